@@ -1,0 +1,51 @@
+# uvbrdf: two commands on a fresh machine (Python >= 3.10): `make demo` and `make test`.
+# Each creates .venv from pyproject.toml when it is missing (fast when present), then runs.
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.uvbrdf-installed
+
+# Headless rendering (pyvista/VTK through EGL + Mesa) and a non-interactive matplotlib.
+export PYVISTA_OFF_SCREEN := true
+export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
+export MPLBACKEND := Agg
+# One documented cache directory for tabulated libraries (see README, "Data").
+export UVBRDF_CACHE_DIR ?= $(CURDIR)/.cache/uvbrdf
+# Tests and CI read the reference data in ../shared when it is there (never required).
+SHARED := $(abspath $(CURDIR)/../shared)
+ifneq ($(wildcard $(SHARED)/README.md),)
+export UVBRDF_SHARED_DIR ?= $(SHARED)
+TEST_DATA_DIR := $(SHARED)
+endif
+
+.PHONY: venv demo test lint notebooks benchmarks clean
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/uvbrdf demo --out results
+
+test: $(STAMP)
+	UVBRDF_DATA_DIR=$(TEST_DATA_DIR) $(BIN)/python -m pytest -q --durations=15 \
+		--doctest-modules uvbrdf tests \
+		--nbval-lax --nbval-current-env --nbval-cell-timeout=900 \
+		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks/*.ipynb
+
+lint: $(STAMP)
+	$(BIN)/ruff check uvbrdf tests tools benchmarks
+
+notebooks: $(STAMP)
+	UVBRDF_DATA_DIR=$(TEST_DATA_DIR) $(BIN)/python tools/build_notebooks.py
+
+benchmarks: $(STAMP)
+	$(BIN)/python benchmarks/run_all.py
+
+clean:
+	rm -rf $(VENV) .cache results

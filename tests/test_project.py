@@ -1,0 +1,56 @@
+"""Project-level checks: environment.yml agrees with pyproject.toml, the README's two commands."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _split(spec: str) -> tuple[str, str]:
+    m = re.match(r"^\s*([A-Za-z0-9_.\-]+)\s*(.*)$", spec)
+    assert m, spec
+    return m.group(1).lower().replace("_", "-"), m.group(2).replace(" ", "")
+
+
+def test_environment_yml_matches_pyproject() -> None:
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    wanted = dict(_split(s) for s in project["dependencies"])
+    wanted.update(_split(s) for s in project["optional-dependencies"]["test"])
+    env = yaml.safe_load((ROOT / "environment.yml").read_text())
+    have: dict[str, str] = {}
+    for dep in env["dependencies"]:
+        if isinstance(dep, dict):
+            for p in dep["pip"]:
+                if not p.startswith("-e"):
+                    have.update([_split(p)])
+        else:
+            have.update([_split(dep)])
+    have.pop("pip", None)
+    python = have.pop("python")
+    assert python == project["requires-python"].replace(" ", "")
+    assert have == wanted
+
+
+def test_readme_has_exactly_the_two_setup_commands() -> None:
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```(?:bash|sh|console)?\n(.*?)```", text, flags=re.S)
+    setup = [b for b in blocks if "make " in b and "make demo" in b or "make test" in b]
+    assert setup, "README needs a code block with `make demo` and `make test`"
+    commands = {line.strip() for b in setup for line in b.splitlines() if line.strip()}
+    assert {"make demo", "make test"} <= commands
+
+
+def test_console_script_lists_subcommands() -> None:
+    out = subprocess.run([sys.executable, "-m", "uvbrdf.cli", "--help"], capture_output=True,
+                         text=True, check=True).stdout
+    from uvbrdf.cli import _available
+
+    for name in _available():
+        assert name in out
