@@ -126,7 +126,7 @@ class NBRDFNetwork:
     >>> z = [np.zeros((6, 2)), np.zeros(2), np.zeros((2, 2)), np.zeros(2), np.zeros((2, 3)),
     ...      np.log1p([0.5, 0.25, 0.125])]
     >>> net = NBRDFNetwork("const", tuple(z))       # constant output exp(b3) - 1
-    >>> net.eval_angles(0.1, 0.2, 0.3)
+    >>> np.round(net.eval_angles(0.1, 0.2, 0.3), 6)
     array([0.5  , 0.25 , 0.125], dtype=float32)
     """
 
@@ -179,7 +179,7 @@ class NBRDFNetwork:
         >>> z = [np.zeros((6, 2)), np.zeros(2), np.zeros((2, 2)), np.zeros(2), np.zeros((2, 3)),
         ...      np.log1p([0.5, 0.5, 0.5])]
         >>> net = NBRDFNetwork("c", tuple(z))
-        >>> net.eval([[0, 0, 1.0], [0, 0, 1.0]], [[0, 0.6, 0.8], [0, 0.6, -0.8]])[:, 0]
+        >>> np.round(net.eval([[0, 0, 1.0], [0, 0, 1.0]], [[0, 0.6, 0.8], [0, 0.6, -0.8]]), 6)[:, 0]
         array([0.5, 0. ], dtype=float32)
         """
         wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=np.float64),
@@ -200,7 +200,7 @@ class NBRDFNetwork:
         >>> z = [np.zeros((6, 2)), np.zeros(2), np.zeros((2, 2)), np.zeros(2), np.zeros((2, 3)),
         ...      np.log1p([0.5, 0.5, 0.5])]
         >>> t = NBRDFNetwork("c", tuple(z)).tabulate((4, 4, 4))
-        >>> t.name, t.values.dtype, float(t.values[0, 0])
+        >>> t.name, t.values.dtype, round(float(t.values[0, 0]), 6)
         ('c', dtype('float32'), 0.5)
         """
         return TabulatedBRDF.from_function(
@@ -225,7 +225,7 @@ class NBRDFStack:
     ...     return NBRDFNetwork(str(v), (np.zeros((6, 2)), np.zeros(2), np.zeros((2, 2)),
     ...                                  np.zeros(2), np.zeros((2, 3)), np.log1p([v] * 3)))
     >>> st = stack_networks([net(0.5), net(2.0)])
-    >>> st.eval_angles([0.1, 0.2, 0.3], 0.0, 0.0)[:, 0, 0]
+    >>> np.round(st.eval_angles([0.1, 0.2, 0.3], 0.0, 0.0)[:, 0, 0], 6)
     array([0.5, 2. ], dtype=float32)
     """
 
@@ -370,7 +370,11 @@ def stack_networks(networks: Iterable[NBRDFNetwork] | dict[str, NBRDFNetwork]) -
 
 
 def _natural_key(s: str) -> list[object]:
-    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", s)]
+    return [(0, int(t)) if t.isdigit() else (1, t) for t in re.split(r"(\d+)", s) if t]
+
+
+def _names(attr: object) -> list[str]:
+    return [n.decode() if isinstance(n, bytes) else str(n) for n in np.atleast_1d(attr)]
 
 
 def read_nbrdf_h5(source: str | os.PathLike[str] | bytes, name: str, where: str = "") -> (
@@ -379,9 +383,10 @@ def read_nbrdf_h5(source: str | os.PathLike[str] | bytes, name: str, where: str 
     """Read one Keras 2 ``.h5`` weight file of Neural-BRDF into an :class:`NBRDFNetwork`.
 
     The HDF5 tree is walked for datasets named ``kernel:0`` / ``bias:0`` (Keras stores
-    ``dense_1/dense_1/kernel:0`` etc.; the exact nesting does not matter), grouped by their top
-    level layer, ordered by the file's ``layer_names`` attribute when present (else natural
-    name order). Exactly three dense layers of shapes (6, H1), (H1, H2), (H2, 3) are required.
+    ``dense_1/dense_1/kernel:0``, full-model files ``model_weights/dense_1/...``; the exact
+    nesting does not matter), grouped by their parent group and ordered by the ``layer_names``
+    attribute when present (else natural name order, ``dense_2`` before ``dense_10``).
+    Exactly three dense layers of shapes (6, H1), (H1, H2), (H2, 3) are required.
 
     Parameters
     ----------
@@ -395,25 +400,32 @@ def read_nbrdf_h5(source: str | os.PathLike[str] | bytes, name: str, where: str 
     import h5py
 
     what = where or (f"{name}.h5" if isinstance(source, bytes) else str(source))
+    found: dict[str, dict[str, np.ndarray]] = {}
+    order: list[str] = []
     try:
         fobj = io.BytesIO(source) if isinstance(source, bytes) else source
         with h5py.File(fobj, "r") as f:
-            found: dict[str, dict[str, np.ndarray]] = {}
 
             def visit(path: str, obj: object) -> None:
                 if isinstance(obj, h5py.Dataset):
-                    leaf = path.rsplit("/", 1)[-1]
+                    group, _, leaf = path.rpartition("/")
                     kind = leaf.split(":")[0]
                     if kind in ("kernel", "bias"):
-                        found.setdefault(path.split("/")[0], {})[kind] = obj[()]
+                        found.setdefault(group, {})[kind] = obj[()]
+                elif isinstance(obj, h5py.Group) and "layer_names" in obj.attrs and not order:
+                    order.extend(_names(obj.attrs["layer_names"]))
 
+            if "layer_names" in f.attrs:
+                order.extend(_names(f.attrs["layer_names"]))
             f.visititems(visit)
-            order = [n.decode() if isinstance(n, bytes) else str(n)
-                     for n in f.attrs.get("layer_names", [])]
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, KeyError) as e:
         raise UvbrdfError(f"{what}: not a readable HDF5 weight file ({e}); re-fetch it") from None
-    layers = [n for n in order if n in found] or sorted(found, key=_natural_key)
-    layers += [n for n in sorted(found, key=_natural_key) if n not in layers]
+
+    def rank(group: str) -> tuple[int, list[object]]:
+        hits = [order.index(c) for c in group.split("/") if c in order]
+        return (hits[0] if hits else len(order), _natural_key(group))
+
+    layers = sorted(found, key=rank)
     if len(layers) != 3 or any(set(found[n]) != {"kernel", "bias"} for n in layers):
         raise UvbrdfError(
             f"{what}: expected 3 dense layers with kernel and bias, found "
