@@ -247,7 +247,8 @@ class NBRDFStack:
         # layer 1 shares the input across materials: one (n, 6) @ (6, M*H1) product
         w1 = np.ascontiguousarray(self.w1.transpose(1, 0, 2).reshape(6, m * h1))
         y = x @ w1
-        y = y.reshape(-1, m, h1).transpose(1, 0, 2)          # (M, n, H1)
+        # (M, n, H1), contiguous: the batched products below are ~2x faster that way
+        y = np.ascontiguousarray(y.reshape(-1, m, h1).transpose(1, 0, 2))
         y += self.b1[:, None, :]
         np.maximum(y, 0, out=y)
         y = np.matmul(y, self.w2)
