@@ -420,16 +420,20 @@ def _metals(rng: np.random.Generator) -> list[SyntheticMaterial]:
         n, k = METAL_NK[metal]
         sharp = _jit(rng, 0.02, 0.25)
         broad = _jit(rng, 0.18, 0.2)
+        haze = (Microfacet(0.4, n, k, weight=_jit(rng, 0.03, 0.3)),
+                Lambertian((0.004, 0.004, 0.004)))
         out.append(SyntheticMaterial(
-            f"synth-{metal}-sharp", t, "metal", (Microfacet(sharp, n, k),),
-            description=f"polished {metal}: GGX alpha={sharp}, conductor Fresnel"))
+            f"synth-{metal}-sharp", t, "metal", (Microfacet(sharp, n, k),) + haze,
+            description=f"polished {metal}: GGX alpha={sharp}, conductor Fresnel, faint haze"))
         out.append(SyntheticMaterial(
             f"synth-{metal}-broad", t, "metal",
-            (Microfacet(broad, n, k, distribution="beckmann"),),
-            description=f"rough {metal}: Beckmann alpha={broad}, conductor Fresnel"))
+            (Microfacet(broad, n, k, distribution="beckmann"),) + haze,
+            description=f"rough {metal}: Beckmann alpha={broad}, conductor Fresnel, faint haze"))
     n, k = METAL_NK["chrome"]
-    out.append(SyntheticMaterial("synth-chrome-mirror", t, "metal", (Microfacet(0.008, n, k),),
-                                 description="mirror chrome, GGX alpha=0.008"))
+    out.append(SyntheticMaterial(
+        "synth-chrome-mirror", t, "metal",
+        (Microfacet(0.008, n, k), Lambertian((0.002, 0.002, 0.002))),
+        description="mirror chrome, GGX alpha=0.008"))
     n, k = METAL_NK["steel"]
     out.append(SyntheticMaterial(
         "synth-steel-greasy", t, "metal",
@@ -442,7 +446,8 @@ def _metals(rng: np.random.Generator) -> list[SyntheticMaterial]:
         description="sandblasted aluminium: very broad conductor lobe"))
     n, k = METAL_NK["tungsten"]
     out.append(SyntheticMaterial(
-        "synth-tungsten-carbide", t, "metal", (Microfacet(0.05, n, k),),
+        "synth-tungsten-carbide", t, "metal",
+        (Microfacet(0.05, n, k), Microfacet(0.35, n, k, weight=0.05)),
         description="tungsten carbide: grey conductor, GGX alpha=0.05"))
     out.append(SyntheticMaterial(
         "synth-oxidized-steel-dark", t, "metal",
