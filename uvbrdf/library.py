@@ -14,7 +14,8 @@ provenance record (source, licence, citation, how it was made, content hash).
     All 100 MERL materials as Neural-BRDF networks (Sztrajman et al. 2021), tabulated on the
     grid (:mod:`uvbrdf.nbrdf`); needs ``merl_nbrdf.zip`` (``uvbrdf fetch merl-nbrdf``).
 ``"merl"``
-    Real MERL ``.binary`` files from a folder (``data_dir`` or ``$UVBRDF_MERL_DIR``), each
+    Real MERL ``.binary`` files from a folder (``data_dir``, else ``$UVBRDF_MERL_DIR``, else
+    the fetch cache of ``uvbrdf fetch merl-100``), each
     size/header-checked; files that fail the check are **skipped with a warning naming them**
     (so a partly downloaded set still loads); an error is raised if none is valid. Each file is
     box-averaged onto the requested grid (:meth:`TabulatedBRDF.resample`, ``"box"``).
@@ -482,6 +483,11 @@ def _tabulate_nbrdf(zip_path: Path, grid: Grid, progress: bool) -> Library:
 def _merl_dir(data_dir: str | os.PathLike[str] | None) -> Path:
     d = data_dir if data_dir is not None else os.environ.get("UVBRDF_MERL_DIR")
     if d is None:
+        from .data import dataset_cache_dir
+
+        fetched = dataset_cache_dir("merl-100")
+        if fetched.is_dir() and any(fetched.glob("*.binary")):
+            return fetched
         raise UvbrdfError(
             "merl: no folder of MERL .binary files given; pass data_dir=... (CLI: --data-dir) or "
             "set UVBRDF_MERL_DIR (get the files with `uvbrdf fetch merl-100`, see "
@@ -601,7 +607,8 @@ def load_library(
         ``"merl-nbrdf"``: the 100 MERL materials from ``merl_nbrdf.zip`` (looked up in
         ``data_dir`` (a folder, its ``merl_fits/``, or the file itself), ``$UVBRDF_DATA_DIR``,
         then the fetch cache; verified by sha256). ``"merl"``: MERL ``.binary`` files in
-        ``data_dir`` or ``$UVBRDF_MERL_DIR``; invalid files are skipped with a warning.
+        ``data_dir``, ``$UVBRDF_MERL_DIR`` or the ``merl-100`` fetch cache; invalid files are
+        skipped with a warning.
     resolution : Grid, name in :data:`uvbrdf.grid.RESOLUTIONS` or 3-tuple
     data_dir : path-like, optional
         Where the source data is (see above).
