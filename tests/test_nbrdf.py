@@ -261,3 +261,22 @@ def test_real_tabulation_is_plausible(shared_networks):
     i = st.names.index("nickel")
     uni = tab[i, g.univariate_indices()]
     assert (uni[0] > 100 * uni[30]).all()
+
+
+def test_blas_threads_restored():
+    """The single-threaded-BLAS section restores numpy's OpenBLAS thread count (or is a no-op)."""
+    from uvbrdf.nbrdf import _openblas_thread_api, _single_threaded_blas
+
+    api = _openblas_thread_api()
+    if api is None:
+        pytest.skip("numpy's BLAS is not a findable OpenBLAS; nothing to restore")
+    get, _ = api
+    before = get()
+    with _single_threaded_blas():
+        assert get() == 1
+    rng = np.random.default_rng(6)
+    NBRDFNetwork("r", _random_weights(rng)).eval_angles(np.zeros(10), 0.0, 0.0)
+    assert get() == before
+    with pytest.raises(RuntimeError), _single_threaded_blas():
+        raise RuntimeError("inside")
+    assert get() == before

@@ -26,11 +26,13 @@ of them at once with batched matrix products in float32.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import io
 import os
 import re
 import zipfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -51,10 +53,8 @@ __all__ = [
     "stack_networks",
 ]
 
-#: Points per chunk for a single network (temporaries ~ chunk x 21 x 4 bytes x a few).
-_CHUNK = 1 << 16
-#: Material-points per chunk for a stack (M x chunk <= this; ~90 MB per (M, chunk, 21) float32).
-_STACK_POINTS = 1 << 20
+#: Points per chunk (temporaries ~ chunk x 21 float32 = 11 MB each at 2^17).
+_CHUNK = 1 << 17
 
 
 def nbrdf_inputs(
@@ -85,6 +85,75 @@ def nbrdf_inputs(
         axis=-1,
     )
     return x.astype(dtype, copy=False)
+
+
+@functools.lru_cache(maxsize=1)
+def _openblas_thread_api() -> tuple[Callable[[], int], Callable[[int], None]] | None:
+    """(get, set) of the thread count of the OpenBLAS that numpy uses, or None if not found."""
+    import ctypes
+
+    here = Path(np.__file__).resolve().parent
+    candidates = [*here.parent.glob("numpy.libs/*openblas*"), *here.glob(".dylibs/*openblas*")]
+    names = [("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
+             ("scipy_openblas_get_num_threads", "scipy_openblas_set_num_threads"),
+             ("openblas_get_num_threads64_", "openblas_set_num_threads64_"),
+             ("openblas_get_num_threads", "openblas_set_num_threads")]
+    for c in candidates:
+        try:
+            lib = ctypes.CDLL(str(c))
+        except OSError:
+            continue
+        for g, s_ in names:
+            if hasattr(lib, g) and hasattr(lib, s_):
+                get, set_ = getattr(lib, g), getattr(lib, s_)
+                get.restype = ctypes.c_int
+                set_.argtypes = [ctypes.c_int]
+                return get, set_
+    return None
+
+
+@contextlib.contextmanager
+def _single_threaded_blas() -> Iterator[None]:
+    """Run the block with numpy's OpenBLAS on one thread, then restore its thread count.
+
+    The networks' products are skinny ((n, 21) @ (21, 21)); OpenBLAS's threading costs more
+    than it gains on them: measured on 2 shared cores, 100 materials on a 90x45x45 grid take
+    about 2.5 s single-threaded against 9-10 s with 2 BLAS threads. Best effort: a no-op when
+    numpy's BLAS is not a findable OpenBLAS.
+    """
+    api = _openblas_thread_api()
+    if api is None:
+        yield
+        return
+    get, set_ = api
+    before = int(get())
+    set_(1)
+    try:
+        yield
+    finally:
+        set_(before)
+
+
+def _forward(
+    x: NDArray[np.float32], weights: Sequence[NDArray[np.float32]], out: NDArray[np.float32]
+) -> None:
+    """One network on one chunk: out (n, 3) = max(0, expm1(relu(relu(x W1 + b1) W2 + b2) W3 + b3)).
+
+    Materials are evaluated one at a time on big chunks rather than as one batched (M, n, 21)
+    product: the per-call matrices are then large enough for BLAS, and the temporaries stay
+    at chunk x 21 floats.
+    """
+    w1, b1, w2, b2, w3, b3 = weights
+    y = x @ w1
+    y += b1
+    np.maximum(y, 0, out=y)
+    y = y @ w2
+    y += b2
+    np.maximum(y, 0, out=y)
+    z = y @ w3
+    z += b3
+    np.expm1(z, out=z)
+    np.maximum(z, 0, out=out)
 
 
 def _check_weights(
@@ -160,12 +229,10 @@ class NBRDFNetwork:
         x = nbrdf_inputs(theta_h, theta_d, phi_d)
         shape = x.shape[:-1]
         x = x.reshape(-1, 6)
-        w1, b1, w2, b2, w3, b3 = self.weights
         out = np.empty((x.shape[0], 3), dtype=np.float32)
-        for s in range(0, x.shape[0], chunk):
-            y = np.maximum(x[s:s + chunk] @ w1 + b1, 0)
-            y = np.maximum(y @ w2 + b2, 0)
-            out[s:s + chunk] = np.maximum(np.expm1(y @ w3 + b3), 0)
+        with _single_threaded_blas():
+            for s in range(0, x.shape[0], chunk):
+                _forward(x[s:s + chunk], self.weights, out[s:s + chunk])
         return out.reshape(*shape, 3)
 
     def eval(self, wi: ArrayLike, wo: ArrayLike) -> NDArray[np.float32]:
@@ -241,38 +308,26 @@ class NBRDFStack:
         return len(self.names)
 
     def _eval_x(self, x: NDArray[np.float32], out: NDArray[np.float32]) -> None:
-        """x (n, 6) float32 -> out (M, n, 3), one chunk."""
-        m = len(self.names)
-        h1 = self.w1.shape[2]
-        # layer 1 shares the input across materials: one (n, 6) @ (6, M*H1) product
-        w1 = np.ascontiguousarray(self.w1.transpose(1, 0, 2).reshape(6, m * h1))
-        y = x @ w1
-        # (M, n, H1), contiguous: the batched products below are ~2x faster that way
-        y = np.ascontiguousarray(y.reshape(-1, m, h1).transpose(1, 0, 2))
-        y += self.b1[:, None, :]
-        np.maximum(y, 0, out=y)
-        y = np.matmul(y, self.w2)
-        y += self.b2[:, None, :]
-        np.maximum(y, 0, out=y)
-        z = np.matmul(y, self.w3)
-        z += self.b3[:, None, :]
-        np.expm1(z, out=z)
-        np.maximum(z, 0, out=out)
+        """x (n, 6) float32 -> out (M, n, 3), one chunk, material by material."""
+        with _single_threaded_blas():
+            for m in range(len(self.names)):
+                _forward(x, (self.w1[m], self.b1[m], self.w2[m], self.b2[m], self.w3[m],
+                             self.b3[m]), out[m])
 
     def eval_angles(
         self, theta_h: ArrayLike, theta_d: ArrayLike, phi_d: ArrayLike
     ) -> NDArray[np.float32]:
         """All networks at the given angles (radians): (M, ..., 3) float32, clipped at >= 0.
 
-        Same values as :meth:`NBRDFNetwork.eval_angles` of each member, computed with batched
-        float32 matrix products in chunks of about 2^20 material-points.
+        Same values as :meth:`NBRDFNetwork.eval_angles` of each member (float32 matrix
+        products, material by material on chunks of 2^17 points).
         """
         x = nbrdf_inputs(theta_h, theta_d, phi_d)
         shape = x.shape[:-1]
         x = x.reshape(-1, 6)
         m = len(self.names)
         out = np.empty((m, x.shape[0], 3), dtype=np.float32)
-        step = max(1024, _STACK_POINTS // max(m, 1))
+        step = _CHUNK
         for s in range(0, x.shape[0], step):
             e = min(x.shape[0], s + step)
             self._eval_x(x[s:e], out[:, s:e])
@@ -311,8 +366,7 @@ class NBRDFStack:
         above = grid.above_horizon()
         th_n, td_n, pd_n = grid.theta_h_nodes(), grid.theta_d_nodes(), grid.phi_d_nodes()
         per_h = grid.n_theta_d * grid.n_phi_d
-        step = max(1024, _STACK_POINTS // max(m, 1))
-        buf = np.empty((m, step, 3), dtype=np.float32)
+        step = _CHUNK
         bar = None
         if progress:
             from tqdm.auto import tqdm
@@ -323,10 +377,8 @@ class NBRDFStack:
             k = np.arange(s, e)
             ih, rem = np.divmod(k, per_h)
             jd, kp = np.divmod(rem, grid.n_phi_d)
-            b = buf[:, : e - s]
-            self._eval_x(nbrdf_inputs(th_n[ih], td_n[jd], pd_n[kp]), b)
-            b[:, ~above[s:e]] = -1
-            out[:, s:e] = b
+            self._eval_x(nbrdf_inputs(th_n[ih], td_n[jd], pd_n[kp]), out[:, s:e])
+            out[:, s:e][:, ~above[s:e]] = -1
             if bar is not None:
                 bar.update(e - s)
         if bar is not None:
