@@ -8,7 +8,8 @@ tabulated bytes are the same on every run) and mirrors MERL's families:
 * **metals** with sharp and broad lobes: a GGX microfacet lobe (Walter et al. 2007) with the
   exact unpolarised *conductor* Fresnel term of complex index :math:`n + ik` (per RGB channel),
   which turns every metal white-ish at grazing :math:`\theta_d`;
-* **metallic paints**: a coloured diffuse base plus a broad tinted "flake" lobe, under a clear
+* **metallic paints**: a coloured diffuse base plus a broad tinted "flake" lobe (aluminium
+  conductor Fresnel times the flake colour), under a clear
   dielectric coat whose transmission :math:`(1-F(\theta_i))(1-F(\theta_o))` dims the base at
   grazing angles; two-layer metals are a conductor under such a coat;
 * **acrylics, plastics, phenolics**: a coloured diffuse body under a dielectric (exact Fresnel in
@@ -473,6 +474,7 @@ def _metallic_paints(rng: np.random.Generator) -> list[SyntheticMaterial]:
         "pearl": ((0.55, 0.55, 0.6), (0.7, 0.75, 0.9)),
     }
     out = []
+    al_n, al_k = METAL_NK["aluminium"]     # flakes: aluminium pigment, tinted
     for colour, (base, flake) in paints.items():
         fa = _jit(rng, 0.25, 0.2)
         ca = _jit(rng, 0.035, 0.25)
@@ -480,7 +482,7 @@ def _metallic_paints(rng: np.random.Generator) -> list[SyntheticMaterial]:
         out.append(SyntheticMaterial(
             f"synth-{colour}-metallic-paint", t, "metallic-paint",
             (Lambertian(_col(rng, base)),
-             Microfacet(fa, 1.5, None, tuple(fw * 12.0 * c for c in flake))),  # type: ignore
+             Microfacet(fa, al_n, al_k, tuple(fw * c for c in flake))),  # type: ignore
             Coat(alpha=ca, eta=1.5),
             description=f"{colour} metallic paint: diffuse base, flake lobe alpha={fa}, "
                         f"clear coat alpha={ca}"))
