@@ -106,12 +106,23 @@ class Grid:
     ) -> NDArray[np.int64]:
         """Flat index of the cell containing each angle, with MERL's reader's ``floor`` rule.
 
-        ``phi_d`` is folded into [0, pi) first (negative values gain pi).
+        ``phi_d`` is folded into [0, pi) first (negative values gain pi; phi_d = pi wraps to
+        bin 0, which reciprocity makes equivalent, where MERL's reader clamps it to bin
+        ``n_phi_d - 1``).  Every node's own angles map back to the node.
+
+        Examples
+        --------
+        >>> g = Grid(90, 45, 45)
+        >>> bool(np.array_equal(g.nearest_index(*g.angles()), np.arange(g.size)))
+        True
         """
         u, v, w = self._continuous(theta_h, theta_d, phi_d)
-        i_h = np.clip(np.floor(u), 0, self.n_theta_h - 1)
-        i_d = np.clip(np.floor(v), 0, self.n_theta_d - 1)
-        i_p = np.clip(np.floor(w), 0, self.n_phi_d - 1)
+        # A tiny nudge so that the nodes' own angles (lower bin edges, computed in floating
+        # point) land in their own bin rather than the one below.
+        eps = 1e-9
+        i_h = np.clip(np.floor(u + eps), 0, self.n_theta_h - 1)
+        i_d = np.clip(np.floor(v + eps), 0, self.n_theta_d - 1)
+        i_p = np.clip(np.floor(w + eps), 0, self.n_phi_d - 1)
         return self.flat_index(i_h, i_d, i_p)
 
     def trilinear(
