@@ -16,7 +16,7 @@ export UVBRDF_CACHE_DIR ?= $(CURDIR)/.cache/uvbrdf
 SHARED := $(abspath $(CURDIR)/../shared)
 ifneq ($(wildcard $(SHARED)/README.md),)
 export UVBRDF_SHARED_DIR ?= $(SHARED)
-TEST_DATA_DIR := $(SHARED)
+TEST_ENV := UVBRDF_DATA_DIR=$(SHARED)
 endif
 
 .PHONY: venv demo test lint notebooks benchmarks clean
@@ -33,7 +33,7 @@ demo: $(STAMP)
 	$(BIN)/uvbrdf demo --out results
 
 test: $(STAMP)
-	UVBRDF_DATA_DIR=$(TEST_DATA_DIR) $(BIN)/python -m pytest -q --durations=15 \
+	$(TEST_ENV) $(BIN)/python -m pytest -q --durations=15 \
 		--doctest-modules uvbrdf tests \
 		--nbval-lax --nbval-current-env --nbval-cell-timeout=900 \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks/*.ipynb
@@ -42,7 +42,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check uvbrdf tests tools benchmarks
 
 notebooks: $(STAMP)
-	UVBRDF_DATA_DIR=$(TEST_DATA_DIR) $(BIN)/python tools/build_notebooks.py
+	$(TEST_ENV) $(BIN)/python tools/build_notebooks.py
 
 benchmarks: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
