@@ -299,3 +299,25 @@ def test_merl_all_invalid_is_an_error(tmp_path, cache_dir):
     (tmp_path / "a.binary").write_bytes(b"\x01" * 12)
     with pytest.warns(UserWarning), pytest.raises(UvbrdfError, match="no valid MERL"):
         load_library("merl", SMALL, data_dir=tmp_path)
+
+
+def test_merl_cache_follows_the_files(merl_dir, tmp_path, cache_dir):
+    import shutil
+
+    from uvbrdf.merl import write_merl
+
+    d, vals = merl_dir
+    own = tmp_path / "own"
+    own.mkdir()
+    shutil.copy(d / "white-paint.binary", own / "white-paint.binary")
+    a = load_library("merl", SMALL, data_dir=own, progress=False)
+    v = vals["white-paint"].copy()
+    v[v >= 0] = 0.1
+    write_merl(own / "white-paint.binary", TabulatedBRDF(MERL_GRID, v, "white-paint"))
+    os_stat = (own / "white-paint.binary").stat()
+    assert os_stat.st_size == 34_992_012
+    b = load_library("merl", SMALL, data_dir=own, progress=False)   # new key: rebuilt
+    ma = a.measured[0]
+    assert np.allclose(a.table[0, ma], 0.8 / np.pi, rtol=1e-6)
+    assert np.allclose(b.table[0, ma], 0.1, rtol=1e-6)
+    assert len(list((cache_dir / "libraries").glob("merl-12x6x6-*.npz"))) == 2

@@ -61,10 +61,12 @@ def cache_dir() -> Path:
     Examples
     --------
     >>> import os
+    >>> old = os.environ.get("UVBRDF_CACHE_DIR")
     >>> os.environ["UVBRDF_CACHE_DIR"] = "/tmp/uvbrdf-doc-cache"
     >>> str(cache_dir())
     '/tmp/uvbrdf-doc-cache'
-    >>> del os.environ["UVBRDF_CACHE_DIR"]
+    >>> _ = os.environ.pop("UVBRDF_CACHE_DIR") if old is None else os.environ.update(
+    ...     UVBRDF_CACHE_DIR=old)
     """
     env = os.environ.get("UVBRDF_CACHE_DIR")
     if env:
@@ -80,8 +82,8 @@ def data_dir() -> Path | None:
     Examples
     --------
     >>> import os
-    >>> os.environ.pop("UVBRDF_DATA_DIR", None) and None
-    >>> data_dir() is None
+    >>> data_dir() == (Path(os.environ["UVBRDF_DATA_DIR"]) if "UVBRDF_DATA_DIR" in os.environ
+    ...                else None)
     True
     """
     env = os.environ.get("UVBRDF_DATA_DIR")
@@ -262,7 +264,9 @@ def find_local_file(
     Examples
     --------
     >>> import tempfile
-    >>> find_local_file("merl-nbrdf", "merl_nbrdf.zip", [tempfile.mkdtemp()]) is None or True
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = (d / "merl_nbrdf.zip").write_bytes(b"not the real file")      # wrong size and hash
+    >>> find_local_file("merl-nbrdf", "merl_nbrdf.zip", [d]) != d / "merl_nbrdf.zip"
     True
     """
     m = read_manifest(name)

@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 from .errors import UvbrdfError
 from .grid import Grid, as_grid
 from .synthetic import TRAITS, definition_hash, geometry, synthetic_materials
+from .tabulated import TabulatedBRDF
 
 __all__ = [
     "TRAITS",
@@ -210,7 +211,7 @@ class Library:
             names_or_indices = [names_or_indices]
         return [self.index(n) for n in names_or_indices]
 
-    def brdf(self, name: str | int):  # -> TabulatedBRDF
+    def brdf(self, name: str | int) -> TabulatedBRDF:
         """Material ``name`` (or index) as a :class:`~uvbrdf.tabulated.TabulatedBRDF` (a view).
 
         Examples
@@ -219,8 +220,6 @@ class Library:
         >>> Library(["x"], np.zeros((1, 8, 3)), g, [TRAITS[2]]).brdf("x").values.shape
         (8, 3)
         """
-        from .tabulated import TabulatedBRDF
-
         i = self.index(name)
         return TabulatedBRDF(self.grid, self.table[i], self.names[i])
 
