@@ -60,13 +60,14 @@ Geometry and what is simplified
   iteration (``heightfield_iterations``; the first intersection along the ray is not searched
   for, so relief steep enough to occlude itself is not modelled).  The sample's radiance towards
   the camera is rendered per photo on the sample grid (true points and normals) and read
-  bilinearly at the hit points; the target's reflectance is a texture of
-  :func:`~uvbrdf.target.albedo_at` (``texture_mm`` per texel) read at the sub-pixel hits, times
-  the flash geometry at the pixel centre.  ``supersample`` x ``supersample`` stratified,
-  jittered rays per pixel (the same jitter in every photo) box-filter the result: no aliasing at
-  board edges.  No cast shadows, inter-reflections, ambient light or vignetting; the sample does
-  not shadow the paper.
-* Texture reads use OpenCV's bilinear :func:`cv2.remap` (weights quantised to 1/32 texel).
+  bilinearly at the hit points; the target's printed reflectance is evaluated exactly
+  (:func:`~uvbrdf.target.albedo_at`) at every sub-pixel hit and multiplied by the flash geometry
+  at the pixel centre (second-order accurate over a pixel's footprint).  ``supersample`` x
+  ``supersample`` stratified, jittered rays per pixel (the same jitter in every photo)
+  box-filter the result: no aliasing at board edges.  No cast shadows, inter-reflections,
+  ambient light or vignetting; the sample does not shadow the paper.
+* Reads of the sample's per-photo radiance and height use OpenCV's bilinear :func:`cv2.remap`
+  (weights quantised to 1/32 texel).
 """
 
 from __future__ import annotations
@@ -868,8 +869,6 @@ class CameraRenderer:
         Must fit inside the window.  None renders the bare target (window shows paper).
     supersample : int
         Rays per pixel side (stratified, jittered; 1 = one ray through each pixel centre).
-    texture_mm : float
-        Texel size of the target's reflectance texture.
     background_albedo : float
         Lambertian albedo of the table around the paper.
     heightfield_iterations : int
@@ -882,7 +881,7 @@ class CameraRenderer:
     Examples
     --------
     >>> cam = phone_camera(64, 48)
-    >>> r = CameraRenderer(cam, default_layout("A5"), supersample=2, texture_mm=0.5)
+    >>> r = CameraRenderer(cam, default_layout("A5"), supersample=2)
     >>> R = look_at([0, 0, 0.5], [0, 0, 0]); t = -R @ [0, 0, 0.5]
     >>> img = r.render(R, t, [0, 0, 0.5], [0, 0, -1], [1.0, 1.0, 1.0], 0.0)
     >>> img.shape, img.dtype, bool(img.max() <= 0.85 / np.pi / 0.25 + 1e-6)
@@ -890,13 +889,11 @@ class CameraRenderer:
     """
 
     def __init__(self, camera: CameraModel, layout: TargetLayout, scene: Scene | None = None,
-                 supersample: int = 3, texture_mm: float = 0.1, background_albedo: float = 0.05,
+                 supersample: int = 3, background_albedo: float = 0.05,
                  heightfield_iterations: int = 3, seed: int = 0,
                  band_rows: int | None = None) -> None:
         if int(supersample) != supersample or supersample < 1:
             raise UvbrdfError(f"supersample must be an integer >= 1, got {supersample!r}")
-        if not texture_mm > 0:
-            raise UvbrdfError(f"texture_mm must be > 0, got {texture_mm}")
         self.camera = camera
         self.layout = layout
         self.scene = scene
@@ -912,20 +909,7 @@ class CameraRenderer:
                     "(size_mm) or a target with a larger window"
                 )
             self._height = _Texture.of_scene(scene, scene.height, "constant")
-        # target reflectance texture over the paper plus a 2 cm margin
-        s = float(texture_mm) / 1000.0
-        pw, ph = layout.paper_size
-        x0, y1 = -pw / 2 - 0.02, ph / 2 + 0.02
-        nx, ny = int(np.ceil((pw + 0.04) / s)), int(np.ceil((ph + 0.04) / s))
-        alb = np.empty((ny, nx), F32)
-        xs = x0 + (np.arange(nx) + 0.5) * s
-        for r0 in range(0, ny, 256):
-            ys = y1 - (np.arange(r0, min(ny, r0 + 256)) + 0.5) * s
-            xx, yy = np.meshgrid(xs, ys)
-            a = albedo_at(layout, np.stack([xx, yy], -1))
-            on = (np.abs(xx) <= pw / 2) & (np.abs(yy) <= ph / 2)
-            alb[r0:r0 + len(ys)] = np.where(on, a, background_albedo)
-        self._albedo = _Texture(alb, x0, y1, s, "constant", background_albedo)
+        self.background_albedo = float(background_albedo)
         # sub-pixel rays (normalised, undistorted camera coordinates), fixed jitter
         rng = np.random.default_rng(seed)
         n = self.supersample
@@ -950,8 +934,16 @@ class CameraRenderer:
             return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]], -1)
         pts = np.stack([u.ravel(), v.ravel()], -1).reshape(-1, 1, 2)
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
-        und = cv2.undistortPointsIter(pts, K, self.camera.dist, None, None, crit)
+        und = cv2.undistortPoints(pts, K, self.camera.dist, R=None, P=None, criteria=crit)
         return und.reshape(u.shape + (2,))
+
+    def _albedo(self, x: NDArray, y: NDArray) -> NDArray[np.float32]:
+        """Printed reflectance at plane points, exact (:func:`uvbrdf.target.albedo_at`), with
+        the table's albedo off the paper."""
+        pw, ph = self.layout.paper_size
+        a = albedo_at(self.layout, np.stack([x, y], -1)).astype(F32)
+        on = (np.abs(x) <= pw / 2) & (np.abs(y) <= ph / 2)
+        return np.where(on, a, F32(self.background_albedo))
 
     def sample_radiance_points(self) -> NDArray[np.float64]:
         """The sample's true surface points (H_s, W_s, 3) at which :meth:`render` expects its
@@ -1022,7 +1014,7 @@ class CameraRenderer:
             t0 = -cf[2] / dz
             X = cf[0] + t0 * dx
             Y = cf[1] + t0 * dy
-            alb = self._albedo.read(X, Y)  # (S, hb, W)
+            alb = self._albedo(X, Y)  # (S, hb, W)
             if self.scene is None:
                 refl = alb.mean(axis=0)
                 out[sl] = (geo * refl)[..., None] * E.astype(F32)
@@ -1077,7 +1069,6 @@ def simulate_capture(
     saturation: float = 1.0,
     flash_color: ArrayLike = (1.0, 1.0, 1.0),
     background_albedo: float = 0.05,
-    texture_mm: float = 0.1,
     heightfield_iterations: int = 3,
     n_novel: int = 4,
     scene_preset: str = "default",
@@ -1118,7 +1109,7 @@ def simulate_capture(
     read_noise_e, saturation, flash_color, n_novel, scene_preset, scene_resolution,
     interpolation, seed, progress
         As in :func:`simulate_rectified_stack`; poses must see every board corner.
-    background_albedo, texture_mm, heightfield_iterations
+    background_albedo, heightfield_iterations
         As in :class:`CameraRenderer`.
 
     Returns
@@ -1132,7 +1123,7 @@ def simulate_capture(
     >>> from uvbrdf.capture_io import read_capture
     >>> d = simulate_capture(Path(tempfile.mkdtemp()) / "cap", _toy_library(4), n_photos=1,
     ...                      width=96, height=72, supersample=1, scene_resolution=32,
-    ...                      texture_mm=0.5, n_novel=1, layout=default_layout("A5"),
+    ...                      n_novel=1, layout=default_layout("A5"),
     ...                      distance_range=(0.3, 0.4))
     >>> cap = read_capture(d)
     >>> len(cap), cap.read_photo(0).shape, (d / "gt.npz").is_file()
@@ -1156,7 +1147,7 @@ def simulate_capture(
         scene = make_scene(scene_preset, library, size_mm=(ww * 1e3, wh * 1e3),
                            resolution=scene_resolution, seed=rng_scene)
     table, grid = _scene_table(library, scene)
-    renderer = CameraRenderer(cam, lay, scene, supersample, texture_mm, background_albedo,
+    renderer = CameraRenderer(cam, lay, scene, supersample, background_albedo,
                               heightfield_iterations, seed=int(rng_jit.integers(2**31)))
     ww, wh = lay.window_size
     must_see = np.concatenate([lay.all_corners(),
@@ -1193,7 +1184,7 @@ def simulate_capture(
         "read_noise_e": float(read_noise_e), "saturation": float(saturation),
         "supersample": int(supersample), "scene": scene.name,
         "materials": list(scene.material_names), "encoding": encoding,
-        "background_albedo": float(background_albedo), "texture_mm": float(texture_mm),
+        "background_albedo": float(background_albedo),
     }
     gt = GroundTruth(scene, poses.rotations, poses.translations, poses.centres, L, axes, E,
                      t_exp, iso, cam.K, cam.dist, (cam.width, cam.height), offset,
