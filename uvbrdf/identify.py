@@ -861,11 +861,12 @@ def _assess(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, u: Array, noi
         D[:, :, j] = (pp - pm) / (2 * hj[:, None])
     Cp = np.einsum("bij,bjk,blk->bil", D, Cu, D)
     # a natural parameter is undetermined when its gradient has a null-space component
-    Ds = D / d[:, None, :]  # gradient w.r.t. the scaled coordinates
-    leak = np.linalg.norm(np.einsum("bij,bjk->bik", Ds, V0), axis=2)
-    undet = leak > 1e-6 * np.maximum(np.linalg.norm(Ds, axis=2), _TINY)
-    sd = np.sqrt(np.maximum(np.einsum("bii->bi", Cp), 0.0)) * sigma[:, None]
-    rel = sd / np.maximum(np.abs(p0), 1e-3)
+    with np.errstate(over="ignore", invalid="ignore"):
+        Ds = D / d[:, None, :]  # gradient w.r.t. the scaled coordinates
+        leak = np.linalg.norm(np.einsum("bij,bjk->bik", Ds, V0), axis=2)
+        undet = ~(leak <= 1e-6 * np.maximum(np.linalg.norm(Ds, axis=2), _TINY))
+        sd = np.sqrt(np.maximum(np.einsum("bii->bi", Cp), 0.0)) * sigma[:, None]
+        rel = sd / np.maximum(np.abs(p0), 1e-3)
     rel = np.where(undet | ~np.isfinite(rel), np.inf, rel)
     ident = np.all(rel <= max_rel_std, axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
