@@ -24,6 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("simulate", "render a synthetic flash capture with ground truth"),
     "align": ("align", "detect the boards, align the photos and write an aligned stack"),
     "reconstruct": ("reconstruct", "estimate per-pixel normals and SV-BRDFs (Sec. 4)"),
+    "surface": ("surface", "integrate a reconstruction's normals into a 3-D surface (Sec. 5.1)"),
+    "relight": ("relight", "re-render, edit materials and map material traits (Sec. 5.2)"),
 }
 
 
