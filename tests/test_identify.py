@@ -224,6 +224,18 @@ def test_bad_input_raises_clear_errors(kwargs, match):
         fit_univariate(model, th, y, **args)
 
 
+def test_bad_rgb_values_name_sample_and_channel():
+    th = np.radians([0, 5, 10, 20, 40, 60.0])
+    y = M.CookTorrance().univariate(th)
+    y[3, 1] = np.nan
+    with pytest.raises(UvbrdfError, match=r"sample 3 \(theta_h = 20 deg\), channel g"):
+        fit_univariate("cook-torrance", th, y)
+    y = M.CookTorrance().univariate(th)
+    y[:, 2] = 0.0
+    with pytest.raises(UvbrdfError, match="zero in channel b"):
+        fit_univariate("cook-torrance", th, y)
+
+
 def test_too_few_samples():
     th = np.radians([0.0, 10.0, 20.0])
     with pytest.raises(UvbrdfError, match="at least 4"):

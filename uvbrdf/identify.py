@@ -712,7 +712,7 @@ def _vp_init(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
     return u_best, best
 
 
-def _line_init(sl: _Slice, th: Array, ch: Array, cd: float, g0: Array, y: Array, w: Array,
+def _line_init(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
                a_lim: Array, min_lobe: Array) -> tuple[Array, Array, Array]:
     """Straight-line (Eq. 2) fits for several floor candidates; the best by weighted residual.
 
@@ -767,7 +767,7 @@ class BatchFit:
     sigma : ndarray (B,)
         Noise level used for ``rel_std``: max(assumed noise, residual-based estimate).
     identifiable : ndarray of bool (B,)
-        All parameters determined: every ``rel_std`` <= the tolerance.
+        All parameters determined (every ``rel_std`` <= the tolerance), physical and converged.
     physical : ndarray of bool (B,)
         Parameters inside the model's physical domain (e.g. 0 <= F0 <= 1).
     converged : ndarray of bool (B,)
@@ -951,7 +951,7 @@ def fit_batch(
     a_lim, sig_tail = _floor_limit(sl, th, y, cd, np.radians(tail_deg))
     # keep only lobe samples well above the noise in the straight line
     min_lobe = np.clip(3.0 * np.nan_to_num(sig_tail, nan=0.0), 0.05, 0.5)
-    u_line, c_line, u_paper = _line_init(sl, th, ch, cd, g0, y, w, a_lim, min_lobe)
+    u_line, c_line, u_paper = _line_init(sl, ch, cd, g0, y, w, a_lim, min_lobe)
     if refine:
         u_vp, c_vp = _vp_init(sl, ch, cd, g0, y, w)
         u0 = np.where((c_vp < c_line)[:, None], u_vp, u_line)
@@ -971,7 +971,8 @@ def fit_batch(
     phys = np.ones(len(u), bool)
     for (lo, hi), v in zip(sl.bounds, params.values(), strict=True):
         phys &= np.isfinite(v) & (v >= lo - 1e-12) & (v <= hi + 1e-12)
-    return BatchFit(model, params, resid, rel, sigma, ident & phys, phys, conv, lobe, fresnel, td)
+    return BatchFit(model, params, resid, rel, sigma, ident & phys & conv, phys, conv, lobe,
+                    fresnel, td)
 
 
 def fit_univariate(
@@ -1041,6 +1042,18 @@ def fit_univariate(
             f"values: {y.shape[0]} samples but theta_h has {th.shape[0]}; give one value (or RGB "
             "triple) per angle"
         )
+    chans = ["grey"] if grey else ["r", "g", "b"]
+    for bad, what, fix in ((~np.isfinite(y), "NaN or infinite", "drop or repair those samples"),
+                           (y < 0, "negative", "a BRDF is non-negative: clip or drop noisy dark "
+                            "samples, or subtract the dark level correctly")):
+        if np.any(bad):
+            k, c = (int(i) for i in np.argwhere(bad)[0])
+            raise UvbrdfError(f"values: {what} BRDF value {y[k, c]:.4g} at sample {k} (theta_h "
+                              f"= {np.degrees(th[k]):.3g} deg), channel {chans[c]}; {fix}")
+    zero = np.flatnonzero(np.max(y, axis=0) <= 0)
+    if zero.size:
+        raise UvbrdfError(f"values: all BRDF values are zero in channel {chans[zero[0]]}; nothing "
+                          "to fit (check the exposure or the channel order)")
     bf = fit_batch(model, th, y.T, theta_d, fresnel=fresnel, noise=noise, refine=refine,
                    assumed_noise=assumed_noise, max_rel_std=max_rel_std, tail_deg=tail_deg)
 
@@ -1050,7 +1063,6 @@ def fit_univariate(
     params = {k: rgb(v) for k, v in bf.params.items()}
     rel = {k: rgb(v) for k, v in bf.rel_std.items()}
     ident = bool(np.all(bf.identifiable))
-    chans = ["grey"] if grey else ["r", "g", "b"]
     thr = f"[{np.degrees(th.min()):.1f}, {np.degrees(th.max()):.1f}] deg"
     groups: dict[str, list[str]] = {}
     for i, c in enumerate(chans):
@@ -1083,5 +1095,4 @@ def fit_univariate(
                    f"{100 * float(np.max(bf.sigma)):.2g}% noise)")
     sl = _slice(model, fresnel)
     brdf = sl.brdf(params)
-    return UnivariateFit(model, params, rgb(bf.residual), ident and bool(np.all(bf.converged)),
-                         message, brdf, rel)
+    return UnivariateFit(model, params, rgb(bf.residual), ident, message, brdf, rel)
