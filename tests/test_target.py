@@ -1,0 +1,234 @@
+"""The printable target: layout, JSON, reflectance model, printable files, CLI."""
+
+from __future__ import annotations
+
+import json
+import re
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uvbrdf.cli import main as cli_main
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.target import (
+    OUTLINE_MM,
+    PAPER_SIZES_MM,
+    TARGET_FORMAT,
+    Board,
+    TargetLayout,
+    albedo_at,
+    default_layout,
+    inside_window,
+    render_target,
+    validate_layout,
+    white_points,
+    write_target,
+)
+
+
+@pytest.mark.parametrize("paper", ["A4", "Letter", "A5"])
+def test_default_layout_is_identifiable_and_fits(paper: str) -> None:
+    lay = default_layout(paper)
+    assert lay.board_ids == ["TL", "TR", "BL", "BR"]
+    pats = [tuple(sorted(b.pattern)) for b in lay.boards]
+    assert len(set(pats)) == 4, "patterns must differ as unordered pairs (rotation-proof)"
+    assert all((b.cols + b.rows) % 2 == 1 for b in lay.boards), "180-degree turn must show"
+    x0, x1, y0, y1 = lay.extent()
+    pw, ph = (v / 1000 for v in PAPER_SIZES_MM[paper])
+    assert -pw / 2 < x0 < x1 < pw / 2 and -ph / 2 < y0 < y1 < ph / 2
+    # boards are outside the window by at least one square, TL/TR above, BL/BR below
+    w, h = lay.window_size
+    for b in lay.boards:
+        bx0, bx1, by0, by1 = b.bounds()
+        if b.id.startswith("T"):
+            assert by0 >= h / 2 + b.square - 1e-9
+        else:
+            assert by1 <= -h / 2 - b.square + 1e-9
+    assert 0.006 <= lay.boards[0].square <= 0.008 if paper != "A5" else True
+
+
+def test_corner_order_is_canonical() -> None:
+    b = Board("X", 4, 3, 0.01, (0.0, 0.0))
+    c = b.corners()
+    assert c.shape == (12, 3)
+    np.testing.assert_allclose(c[0], [0.01, -0.01, 0.0])  # top-left inner corner
+    np.testing.assert_allclose(c[1], [0.02, -0.01, 0.0])  # along +x first
+    np.testing.assert_allclose(c[4], [0.01, -0.02, 0.0])  # then down the page (-y)
+    np.testing.assert_allclose(c[-1], [0.04, -0.03, 0.0])
+    # square (0, 0) is black, squares alternate
+    blk, wht = b.square_centres(True), b.square_centres(False)
+    assert len(blk) + len(wht) == 20
+    np.testing.assert_allclose(blk[0], [0.005, -0.005, 0.0])
+
+
+def test_json_round_trip_and_file(tmp_path: Path) -> None:
+    for lay in (default_layout("A4"), default_layout("A5", charuco=True)):
+        d = lay.to_json()
+        assert d["format"] == TARGET_FORMAT
+        assert TargetLayout.from_json(json.loads(json.dumps(d))) == lay
+        p = lay.save(tmp_path / "t.json")
+        assert TargetLayout.load(p) == lay
+        np.testing.assert_allclose(np.asarray(d["boards"][0]["corners_mm"]) / 1000,
+                                   lay.boards[0].corners()[:, :2], atol=1e-9)
+
+
+def test_json_errors_name_the_field(tmp_path: Path) -> None:
+    d = default_layout().to_json()
+    with pytest.raises(UvbrdfError, match="format"):
+        TargetLayout.from_json({**d, "format": "nope"})
+    bad = json.loads(json.dumps(d))
+    del bad["boards"][1]["square_mm"]
+    with pytest.raises(UvbrdfError, match="board 'TR'.*square_mm"):
+        TargetLayout.from_json(bad)
+    bad = json.loads(json.dumps(d))
+    bad["boards"][0]["corners_mm"][3][0] += 1.0
+    with pytest.raises(UvbrdfError, match="corners_mm"):
+        TargetLayout.from_json(bad)
+    bad = json.loads(json.dumps(d))
+    bad["boards"][0]["pattern"] = [4, 3]  # same as TR
+    with pytest.raises(UvbrdfError, match="not distinct"):
+        TargetLayout.from_json({**bad, "boards": [{k: v for k, v in b.items() if k != "corners_mm"}
+                                                  for b in bad["boards"]]})
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(UvbrdfError, match="bad.json"):
+        TargetLayout.load(tmp_path / "bad.json")
+    with pytest.raises(UvbrdfError, match="no such target"):
+        TargetLayout.load(tmp_path / "missing.json")
+
+
+def test_layout_errors() -> None:
+    with pytest.raises(UvbrdfError, match="paper"):
+        default_layout("A3")
+    with pytest.raises(UvbrdfError, match="closer than one square"):
+        default_layout("A4", window_mm=(60, 60))
+    with pytest.raises(UvbrdfError, match="do not fit"):
+        default_layout("A5", window_mm=(140, 140))
+    with pytest.raises(UvbrdfError, match="square"):
+        validate_layout(TargetLayout("A4", (0.21, 0.297), (0.1, 0.1),
+                                     (Board("S", 4, 4, 0.007, (-0.05, 0.09)),)))
+
+
+def test_albedo_model() -> None:
+    lay = default_layout()
+    wv, bk = lay.albedo_white, lay.albedo_black
+    assert (wv, bk) == (0.85, 0.04)
+    for b in lay.boards:
+        assert np.all(albedo_at(lay, b.square_centres(True)) == bk)
+        assert np.all(albedo_at(lay, b.square_centres(False)) == wv)
+        # the quiet zone half a square outside each board is paper
+        x0, x1, y0, y1 = b.bounds()
+        ring = np.array([[x0 - b.square / 2, (y0 + y1) / 2], [x1 + b.square / 2, (y0 + y1) / 2],
+                         [(x0 + x1) / 2, y0 - b.square / 2], [(x0 + x1) / 2, y1 + b.square / 2]])
+        assert np.all(albedo_at(lay, ring) == wv)
+    w, h = lay.window_size
+    assert albedo_at(lay, [0.0, 0.0]) == wv and inside_window(lay, [0.0, 0.0])
+    t = OUTLINE_MM / 1000
+    assert albedo_at(lay, [w / 2 + t / 2, 0.0]) == bk  # the guide line
+    assert not inside_window(lay, [w / 2 + t / 2, 0.0])
+    assert albedo_at(lay, [0.0, 0.2]) == 0.0  # off the paper
+    # inner corners are where four squares meet: two black, two white around each
+    c = lay.boards[0].corners()[:, :2]
+    e = lay.boards[0].square * 0.25
+    around = np.stack([albedo_at(lay, c + [sx, sy]) for sx in (-e, e) for sy in (-e, e)], -1)
+    assert np.all(np.sort(around, -1) == [bk, bk, wv, wv])
+    assert np.all(albedo_at(lay, white_points(lay)) == wv)
+
+
+def test_render_target_ink_area() -> None:
+    lay = default_layout("A5")
+    dpi = 150
+    img = render_target(lay, dpi=dpi, supersample=2)
+    pw, ph = lay.paper_size
+    assert img.shape == (round(ph / 0.0254 * dpi), round(pw / 0.0254 * dpi))
+    px_area = (0.0254 / dpi) ** 2
+    ink = (255 - img.astype(np.float64)).sum() / 255 * px_area
+    black = sum(len(b.square_centres(True)) * b.square**2 for b in lay.boards)
+    w, h = lay.window_size
+    t = OUTLINE_MM / 1000
+    outline = (w + 2 * t) * (h + 2 * t) - w * h
+    assert ink == pytest.approx(black + outline, rel=0.01)
+    # row 0 is the top of the page: the TL board's black square (0, 0) at the expected pixel
+    b = lay.board("TL")
+    cx, cy = b.square_centres(True)[0][:2]
+    col = int((cx + pw / 2) / (0.0254 / dpi))
+    row = int((ph / 2 - cy) / (0.0254 / dpi))
+    assert img[row, col] == 0 and img[row, col + int(b.square / (0.0254 / dpi))] == 255
+
+
+def _pdf_stream(path: Path) -> bytes:
+    data = path.read_bytes()
+    out = b""
+    for m in re.finditer(rb"stream\r?\n(.*?)endstream", data, re.S):
+        try:
+            out += zlib.decompress(m.group(1))
+        except zlib.error:
+            continue
+    return out
+
+
+def test_write_target_physical_size(tmp_path: Path) -> None:
+    lay = default_layout("A4")
+    paths = write_target(lay, tmp_path / "sub" / "target", dpi=100)
+    assert paths["pdf"].suffix == ".pdf" and all(p.is_file() for p in paths.values())
+    assert not list(tmp_path.rglob("*partial*"))
+    pdf = paths["pdf"].read_bytes()
+    box = [float(v) for v in re.search(rb"/MediaBox \[ *([\d. ]+)\]", pdf).group(1).split()]
+    assert box[2] == pytest.approx(210 / 25.4 * 72, abs=0.01)
+    assert box[3] == pytest.approx(297 / 25.4 * 72, abs=0.01)
+    # every black square is drawn as a 7 mm rectangle at its position on the page
+    rects = re.findall(rb"([\d.]+) ([\d.]+) m\n([\d.]+) [\d.]+ l\n[\d.]+ ([\d.]+) l\n",
+                       _pdf_stream(paths["pdf"]))
+    mm = [tuple(float(v) / 72 * 25.4 for v in r) for r in rects]
+    squares = [(x0, y0) for x0, y0, x1, y1 in mm if abs(x1 - x0 - 7.0) < 1e-3
+               and abs(y1 - y0 - 7.0) < 1e-3]
+    assert len(squares) == sum(len(b.square_centres(True)) for b in lay.boards)
+    b = lay.board("TL")
+    want = (105 + b.origin[0] * 1000, 148.5 + b.origin[1] * 1000 - 7.0)
+    assert min(np.hypot(x - want[0], y - want[1]) for x, y in squares) < 1e-3
+    from PIL import Image
+
+    with Image.open(paths["png"]) as im:
+        assert im.size == (round(210 / 25.4 * 100), round(297 / 25.4 * 100))
+        assert round(im.info["dpi"][0]) == 100
+    assert TargetLayout.load(paths["json"]) == lay
+
+
+def test_charuco_layout_matches_opencv() -> None:
+    import cv2
+
+    from uvbrdf.align import detect_charuco
+    from uvbrdf.target import charuco_board
+
+    lay = default_layout("A4", charuco=True)
+    ids = [int(i) for b in lay.boards for i in charuco_board(b).getIds()]
+    assert len(set(ids)) == len(ids) and max(ids) < 250  # disjoint marker ids, DICT_6X6_250
+    b = lay.board("BR")
+    pps = 64  # rasterise the board with albedo_at and compare with OpenCV's own image
+    v, u = np.mgrid[0:(b.rows + 1) * pps, 0:(b.cols + 1) * pps] + 0.5
+    xy = np.stack([b.origin[0] + u / pps * b.square, b.origin[1] - v / pps * b.square], -1)
+    mine = albedo_at(lay, xy) > 0.4
+    ref = charuco_board(b).generateImage(((b.cols + 1) * pps, (b.rows + 1) * pps),
+                                         marginSize=0, borderBits=1) > 127
+    assert np.mean(mine == ref) > 0.995
+    page = render_target(lay, dpi=200)
+    found = 0
+    for bb in lay.boards:
+        r = detect_charuco(page, charuco_board(bb))
+        assert r is not None, bb.id
+        found += len(r[1]) == bb.n_corners
+    assert found == 4
+    assert cv2.aruco.DICT_6X6_250 is not None
+
+
+def test_cli_target(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "t.pdf"
+    assert cli_main(["target", "--paper", "A5", "--out", str(out), "--dpi", "60"]) == 0
+    assert out.is_file() and out.with_suffix(".json").is_file()
+    assert "TL 5x4" in capsys.readouterr().out
+    assert cli_main(["target", "--paper", "A4", "--out", str(tmp_path / "b.pdf"),
+                     "--window-mm", "50", "50"]) == 2
+    assert "closer than one square" in capsys.readouterr().err
+    assert cli_main(["target", "--charuco", "--out", str(tmp_path / "c.pdf"), "--dpi", "60"]) == 0
+    assert TargetLayout.load(tmp_path / "c.json").is_charuco
