@@ -310,8 +310,8 @@ def test_simulate_capture_writes_a_readable_capture(lib, tmp_path) -> None:
     novel = json.loads((d / "novel" / "novel.json").read_text())
     assert len(novel["photos"]) == 2 and (d / "novel" / "0001.png").is_file()
     assert gt.novel_images.shape == (2, 32, 32, 3)
-    # same seed, same bytes
-    d2 = simulate_capture(tmp_path / "cap2", lib, **kw)
+    # same seed, same bytes (also when photos are rendered in two threads)
+    d2 = simulate_capture(tmp_path / "cap2", lib, workers=2, **kw)
     for i in range(2):
         assert (d / f"photos/{i:04d}.png").read_bytes() == (d2 / f"photos/{i:04d}.png").read_bytes()
     srgb = simulate_capture(tmp_path / "cap3", lib, encoding="srgb8", **kw)

@@ -629,20 +629,24 @@ class _Texture:
         import cv2
 
         shape = x.shape
-        col = ((x - self.x0) / self.s - 0.5).astype(F32).ravel()
-        row = ((self.y1 - y) / self.s - 0.5).astype(F32).ravel()
+        if x.size == 0:
+            return np.zeros(shape + self.data.shape[2:], F32)
+        col = (x - F32(self.x0)) * F32(1.0 / self.s) - F32(0.5)
+        row = (F32(self.y1) - y) * F32(1.0 / self.s) - F32(0.5)
+        col = np.clip(col, -1e6, 1e6, out=np.asarray(col, dtype=F32)).ravel()
+        row = np.clip(row, -1e6, 1e6, out=np.asarray(row, dtype=F32)).ravel()
+        col[np.isnan(col)] = -1e6
+        row[np.isnan(row)] = -1e6
         n = col.size
         width = 4096
         pad = (-n) % width
         if pad:
             col = np.concatenate([col, np.full(pad, -1e6, F32)])
             row = np.concatenate([row, np.full(pad, -1e6, F32)])
-        col = np.nan_to_num(col, nan=-1e6, posinf=-1e6, neginf=-1e6).reshape(-1, width)
-        row = np.nan_to_num(row, nan=-1e6, posinf=-1e6, neginf=-1e6).reshape(-1, width)
         chans = self.data.shape[2] if self.data.ndim == 3 else 1
         border_value = (self.value,) * min(4, chans)
-        out = cv2.remap(self.data, col, row, cv2.INTER_LINEAR, borderMode=self.border,
-                        borderValue=border_value)
+        out = cv2.remap(self.data, col.reshape(-1, width), row.reshape(-1, width),
+                        cv2.INTER_LINEAR, borderMode=self.border, borderValue=border_value)
         out = out.reshape((-1,) + self.data.shape[2:])[:n]
         return out.reshape(shape + self.data.shape[2:])
 
@@ -909,6 +913,9 @@ class CameraRenderer:
                     "(size_mm) or a target with a larger window"
                 )
             self._height = _Texture.of_scene(scene, scene.height, "constant")
+            # how far outside the sample's edge a ray can still meet its relief (rays up to
+            # 72 degrees from the vertical), plus two texels
+            self._margin = float(np.abs(scene.height).max()) * 3.0 + 2 * scene.pixel_size
         self.background_albedo = float(background_albedo)
         # sub-pixel rays (normalised, undistorted camera coordinates), fixed jitter
         rng = np.random.default_rng(seed)
@@ -1014,24 +1021,42 @@ class CameraRenderer:
             t0 = -cf[2] / dz
             X = cf[0] + t0 * dx
             Y = cf[1] + t0 * dy
-            alb = self._albedo(X, Y)  # (S, hb, W)
             if self.scene is None:
-                refl = alb.mean(axis=0)
+                refl = self._albedo(X, Y).mean(axis=0)
                 out[sl] = (geo * refl)[..., None] * E.astype(F32)
                 continue
-            hx, hy = _heightfield_hits(cf, dx, dy, dz, self._height, self.heightfield_iterations)
-            inside = (np.abs(hx) <= F32(sw / 2)) & (np.abs(hy) <= F32(sh / 2))
-            refl = np.where(inside, F32(0), alb).mean(axis=0)
-            samp = np.where(inside[..., None], rad.read(hx, hy), F32(0)).mean(axis=0)
+            # only rays that may meet the sample go through the height field
+            near = np.flatnonzero((np.abs(X) <= F32(sw / 2 + self._margin))
+                                  & (np.abs(Y) <= F32(sh / 2 + self._margin)))
+            flat = X.size
+            inside = np.zeros(flat, dtype=bool)
+            samp = np.zeros((flat, 3), F32)
+            if near.size:
+                hx, hy = _heightfield_hits(cf, dx.ravel()[near], dy.ravel()[near],
+                                           dz.ravel()[near], self._height,
+                                           self.heightfield_iterations)
+                ins = (np.abs(hx) <= F32(sw / 2)) & (np.abs(hy) <= F32(sh / 2))
+                inside[near] = ins
+                samp[near[ins]] = rad.read(hx[ins], hy[ins])
+            refl = np.zeros(flat, F32)
+            outside = np.flatnonzero(~inside)
+            refl[outside] = self._albedo(X.ravel()[outside], Y.ravel()[outside])
+            refl = refl.reshape(X.shape).mean(axis=0)
+            samp = samp.reshape(X.shape + (3,)).mean(axis=0)
             out[sl] = (geo * refl)[..., None] * E.astype(F32) + samp
         return out
 
 
 class _LazyPhotos(Sequence):
-    """Renders photo i on demand (so write_capture never holds all photos in memory)."""
+    """Renders photo i on demand (so write_capture never holds all photos in memory); with
+    ``workers > 1`` the next photos are rendered ahead in threads (numpy and OpenCV release the
+    GIL), each with its own random stream, so the bytes do not depend on ``workers``."""
 
-    def __init__(self, n: int, make: Any, progress: Any) -> None:
+    def __init__(self, n: int, make: Any, progress: Any, workers: int = 1) -> None:
         self.n, self.make, self.progress = n, make, progress
+        self.workers = max(1, int(workers))
+        self._pool: Any = None
+        self._futures: dict[int, Any] = {}
 
     def __len__(self) -> int:
         return self.n
@@ -1039,10 +1064,30 @@ class _LazyPhotos(Sequence):
     def __getitem__(self, i: int) -> NDArray[np.float32]:  # type: ignore[override]
         if not 0 <= i < self.n:
             raise IndexError(i)
-        img = self.make(i)
+        if self.workers == 1:
+            img = self.make(i)
+        else:
+            if self._pool is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._pool = ThreadPoolExecutor(self.workers)
+            for j in range(i, min(self.n, i + self.workers)):
+                if j not in self._futures:
+                    self._futures[j] = self._pool.submit(self.make, j)
+            img = self._futures.pop(i).result()
+            if i == self.n - 1:
+                self.close()
         if self.progress is not None:
             self.progress.update(1)
         return img
+
+    def close(self) -> None:
+        if self._pool is not None:
+            for f in self._futures.values():
+                f.cancel()
+            self._pool.shutdown(wait=True)
+            self._pool = None
+            self._futures.clear()
 
 
 def simulate_capture(
@@ -1075,6 +1120,7 @@ def simulate_capture(
     scene_resolution: int = 200,
     interpolation: str = "trilinear",
     seed: int = 0,
+    workers: int = 1,
     progress: bool = False,
 ) -> Path:
     """Simulate a hand-held phone capture of the target and sample; write a capture directory.
@@ -1111,6 +1157,9 @@ def simulate_capture(
         As in :func:`simulate_rectified_stack`; poses must see every board corner.
     background_albedo, heightfield_iterations
         As in :class:`CameraRenderer`.
+    workers : int
+        Photos rendered concurrently in threads (2 uses both cores of a 2-core machine; the
+        output is byte-identical for any value).
 
     Returns
     -------
@@ -1193,12 +1242,16 @@ def simulate_capture(
     extra = {"ground_truth": {"file": "gt.npz", "novel": "novel/novel.json",
                               "simulator": meta,
                               "light_intensities": E.tolist()}}
+    if int(workers) < 1:
+        raise UvbrdfError(f"workers must be >= 1, got {workers!r}")
+    photos = _LazyPhotos(int(n_photos), make, bar, int(workers))
     try:
-        write_capture(out, _LazyPhotos(int(n_photos), make, bar), target=lay, camera=cam,
+        write_capture(out, photos, target=lay, camera=cam,
                       flash_offset_m=offset, falloff_exponent=float(falloff_exponent),
                       encoding=encoding, exposures_s=t_exp.tolist(), isos=iso.tolist(),
                       extra=extra)
     finally:
+        photos.close()
         if bar is not None:
             bar.close()
     try:

@@ -47,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--novel", type=int, default=4,
                         help="novel-lighting ground-truth images (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="photos rendered concurrently (threads; same bytes; default 1)")
     parser.add_argument("--library", default="synthetic",
                         help="material library: synthetic, merl-nbrdf or merl (default "
                              "synthetic)")
@@ -97,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     out = simulate_capture(args.out, lib, width=w, height=h, encoding=args.encoding,
                            distortion=PHONE_DISTORTION if args.distortion else None,
-                           supersample=args.supersample, **common)
+                           supersample=args.supersample, workers=args.workers, **common)
     print(f"wrote {out} ({args.photos} photos {w}x{h}, ground truth gt.npz, novel/) in "
           f"{time.perf_counter() - t0:.1f} s")
     return 0

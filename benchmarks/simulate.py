@@ -1,0 +1,90 @@
+"""Benchmark of the capture simulator: the default camera capture and the rectified stack.
+
+Times :func:`uvbrdf.simulate.simulate_capture` (640 x 480, 100 photos, 3 x 3 rays per pixel,
+16-bit PNG, ground truth and novel lighting) and :func:`uvbrdf.simulate.simulate_rectified_stack`
+(100 photos on the 200 x 200 default sample grid), each with its Python-heap peak
+(:mod:`tracemalloc`, numpy's buffers included) and the process's peak resident size.  Writes
+``benchmarks/results/simulate.json``.
+
+Usage::
+
+    .venv/bin/python benchmarks/simulate.py            # the defaults above
+    .venv/bin/python benchmarks/simulate.py --quick    # 10 photos each (a smoke test)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results" / "simulate.json"
+
+
+def _measure(fn, *args, **kwargs) -> tuple[object, dict[str, float]]:
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    out = fn(*args, **kwargs)
+    wall = time.perf_counter() - t0
+    cpu = time.process_time() - cpu0
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB -> MiB on Linux
+    return out, {"seconds": round(wall, 2), "cpu_seconds": round(cpu, 2),
+                 "peak_traced_mib": round(peak / 2**20, 1), "peak_rss_mib": round(rss, 1)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="10 photos per job")
+    ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
+    args = ap.parse_args(argv)
+
+    from uvbrdf.library import load_library
+    from uvbrdf.simulate import simulate_capture, simulate_rectified_stack
+
+    n = 10 if args.quick else 100
+    t0 = time.perf_counter()
+    lib = load_library("synthetic", "medium", progress=False)
+    lib_s = time.perf_counter() - t0
+    results: dict[str, object] = {
+        "benchmark": "simulate",
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "cpus": os.cpu_count(),
+        "library_load_seconds": round(lib_s, 2),
+    }
+    _, m = _measure(simulate_rectified_stack, lib, n_photos=n, seed=0)
+    results["rectified_stack"] = {"photos": n, "grid": [200, 200], **m}
+    print(f"rectified stack, {n} photos 200x200: {m['seconds']} s, "
+          f"peak {m['peak_traced_mib']} MiB traced", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        out, m = _measure(simulate_capture, Path(tmp) / "cap", lib, n_photos=n, seed=0)
+        size = sum(f.stat().st_size for f in Path(out).rglob("*") if f.is_file())
+    results["capture"] = {"photos": n, "size": [640, 480], "supersample": 3,
+                          "encoding": "linear16", "bytes_written": size, **m,
+                          "seconds_per_photo": round(m["seconds"] / n, 3)}
+    print(f"capture, {n} photos 640x480: {m['seconds']} s "
+          f"({m['seconds'] / n:.2f} s/photo), peak {m['peak_traced_mib']} MiB traced, "
+          f"{size / 2**20:.0f} MiB written", flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_json = args.out.with_name(args.out.name + ".tmp")
+    tmp_json.write_text(json.dumps(results, indent=1) + "\n")
+    tmp_json.replace(args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
