@@ -82,25 +82,37 @@ def _hat(z: NDArray) -> NDArray[np.float64]:
 def _solve_debevec(Z: NDArray[np.int64], log_t: NDArray[np.float64], lam: float
                    ) -> tuple[NDArray[np.float64], float]:
     """Debevec & Malik (1997) least squares for one channel; Z is (N pixels, P exposures)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import spsolve
+
     n, p = Z.shape
-    rows = n * p + 1 + 254
-    A = np.zeros((rows, 256 + n))
-    b = np.zeros(rows)
-    w = _hat(Z)
-    k = 0
-    for i in range(n):
-        for j in range(p):
-            A[k, Z[i, j]] = w[i, j]
-            A[k, 256 + i] = -w[i, j]
-            b[k] = w[i, j] * log_t[j]
-            k += 1
-    A[k, 128] = 1.0  # anchor g(128) = 0 (re-anchored at 255 afterwards)
-    k += 1
-    for z in range(1, 255):
-        wz = _hat(np.array(z))
-        A[k, z - 1], A[k, z], A[k, z + 1] = lam * wz, -2 * lam * wz, lam * wz
-        k += 1
-    x, *_ = np.linalg.lstsq(A, b, rcond=None)
+    w = _hat(Z).ravel()
+    k = np.arange(n * p)
+    pix = np.repeat(np.arange(n), p)
+    r_ = [k, k]
+    c_ = [Z.ravel(), 256 + pix]
+    v_ = [w, -w]
+    b = [w * np.tile(log_t, n)]
+    # anchor g(128) = 0 (the caller re-anchors)
+    r_.append(np.array([n * p]))
+    c_.append(np.array([128]))
+    v_.append(np.array([1.0]))
+    b.append(np.array([0.0]))
+    # smoothness: lam * w(z) * (g(z-1) - 2 g(z) + g(z+1)), z = 1..254
+    z = np.arange(1, 255)
+    wz = lam * _hat(z)
+    rows = n * p + 1 + (z - 1)
+    for off, f in ((-1, 1.0), (0, -2.0), (1, 1.0)):
+        r_.append(rows)
+        c_.append(z + off)
+        v_.append(f * wz)
+    b.append(np.zeros(254))
+    A = coo_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))),
+                   shape=(n * p + 255, 256 + n)).tocsr()
+    rhs = np.concatenate(b)
+    # normal equations: (256 + n) unknowns, sparse and well conditioned (hat weights >= 1)
+    x = spsolve((A.T @ A).tocsc(), A.T @ rhs)
+    w = w.reshape(n, p)
     g = x[:256]
     lnE = x[256:]
     data = (g[Z] - lnE[:, None] - log_t[None, :]) * w
