@@ -41,7 +41,8 @@ level 65535) or 8-bit sRGB.
 Poses: hand-held, 15-40 cm from the look-at point (near the sample centre, jittered by 1.5 cm),
 from directions uniform over a cap of ``max_polar_deg`` about the zenith, looking at that point,
 the image's long side roughly along the target's long side (roll 90 degrees +- 15).  For camera
-captures, poses that do not see every board corner and the window are redrawn.
+captures, poses that do not see every board (with a one-square quiet zone) and the window are
+redrawn: with the default A4 target and the 60-degree phone camera that leaves 20-40 cm.
 
 Geometry and what is simplified
 -------------------------------
@@ -1047,6 +1048,19 @@ class CameraRenderer:
         return out
 
 
+def _target_outline(layout: TargetLayout) -> NDArray[np.float64]:
+    """Points a photo must see for the boards to be detectable: every board's outer corners
+    expanded by a one-square quiet zone, and the window's corners."""
+    pts = []
+    for b in layout.boards:
+        x0, x1, y0, y1 = b.bounds()
+        s = b.square
+        pts += [[x0 - s, y0 - s, 0], [x1 + s, y0 - s, 0], [x1 + s, y1 + s, 0], [x0 - s, y1 + s, 0]]
+    ww, wh = layout.window_size
+    pts += [[-ww / 2, -wh / 2, 0], [ww / 2, -wh / 2, 0], [ww / 2, wh / 2, 0], [-ww / 2, wh / 2, 0]]
+    return np.array(pts, dtype=np.float64)
+
+
 class _LazyPhotos(Sequence):
     """Renders photo i on demand (so write_capture never holds all photos in memory); with
     ``workers > 1`` the next photos are rendered ahead in threads (numpy and OpenCV release the
@@ -1154,7 +1168,8 @@ def simulate_capture(
     distance_range, max_polar_deg, falloff_exponent, exposure_level, exposure_jitter,
     read_noise_e, saturation, flash_color, n_novel, scene_preset, scene_resolution,
     interpolation, seed, progress
-        As in :func:`simulate_rectified_stack`; poses must see every board corner.
+        As in :func:`simulate_rectified_stack`; poses must see every board with a one-square
+        quiet zone around it (poses that do not are redrawn).
     background_albedo, heightfield_iterations
         As in :class:`CameraRenderer`.
     workers : int
@@ -1199,9 +1214,7 @@ def simulate_capture(
     renderer = CameraRenderer(cam, lay, scene, supersample, background_albedo,
                               heightfield_iterations, seed=int(rng_jit.integers(2**31)))
     ww, wh = lay.window_size
-    must_see = np.concatenate([lay.all_corners(),
-                               [[-ww / 2, -wh / 2, 0], [ww / 2, -wh / 2, 0],
-                                [ww / 2, wh / 2, 0], [-ww / 2, wh / 2, 0]]])
+    must_see = _target_outline(lay)
     poses = sample_poses(int(n_photos), rng_pose, cam, distance_range, max_polar_deg,
                          visible_points=must_see, margin_px=max(4.0, 0.01 * cam.width))
     offset = _offset3(flash_offset_m)
