@@ -2,7 +2,8 @@
 
 Times :func:`uvbrdf.simulate.simulate_capture` (640 x 480, 100 photos, 3 x 3 rays per pixel,
 16-bit PNG, ground truth and novel lighting) and :func:`uvbrdf.simulate.simulate_rectified_stack`
-(100 photos on the 200 x 200 default sample grid), each with its Python-heap peak
+(100 photos on the 200 x 200 default sample grid), and the capture again with two worker
+threads, each with its wall and CPU time, its Python-heap peak
 (:mod:`tracemalloc`, numpy's buffers included) and the process's peak resident size.  Writes
 ``benchmarks/results/simulate.json``.
 
@@ -78,6 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"capture, {n} photos 640x480: {m['seconds']} s "
           f"({m['seconds'] / n:.2f} s/photo), peak {m['peak_traced_mib']} MiB traced, "
           f"{size / 2**20:.0f} MiB written", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        _, m = _measure(simulate_capture, Path(tmp) / "cap", lib, n_photos=n, seed=0, workers=2)
+    results["capture_2_workers"] = {"photos": n, "workers": 2, **m}
+    print(f"capture, {n} photos 640x480, 2 worker threads: {m['seconds']} s", flush=True)
+    results["load_average_1min_after"] = round(os.getloadavg()[0], 2)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp_json = args.out.with_name(args.out.name + ".tmp")
     tmp_json.write_text(json.dumps(results, indent=1) + "\n")

@@ -29,6 +29,7 @@ from uvbrdf.simulate import (
     simulate_capture,
     simulate_rectified_stack,
 )
+from uvbrdf.stack import AlignedStack
 from uvbrdf.target import default_layout
 
 WHITE = 0.5
@@ -119,12 +120,17 @@ def test_rectified_geometry_matches_the_poses(lib) -> None:
     # documented parallax: plane geometry vs the true 3-D points
     true = geometry_at(gt.scene.surface_points(), C, st.light_positions,
                        st.light_intensities, st.light_axes, st.falloff_exponent)
-    ang = np.degrees(np.arccos(np.clip(np.sum(true.light_dirs * geo.light_dirs, -1), -1, 1)))
-    relief = float(np.abs(gt.height).max())
+    # (a point moved by |h| changes the direction to the light by at most asin(|h| / r) and r^2
+    # by at most |h| (r1 + r2)); these are the bounds quoted in the module docstring
+    a, b = true.light_dirs.astype(np.float64), geo.light_dirs.astype(np.float64)
+    ang = np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, -1))
+    h = np.abs(gt.height)[None].astype(np.float64)
+    relief = float(h.max())
     assert 0.3e-3 < relief < 3e-3
-    assert ang.max() < np.degrees(relief / 0.15) * 1.01
-    rel_r2 = np.abs(true.light_dist**2 / geo.light_dist**2 - 1)
-    assert rel_r2.max() < 2.2 * relief / 0.15
+    r1, r2 = true.light_dist.astype(np.float64), geo.light_dist.astype(np.float64)
+    assert np.all(ang <= np.arcsin(np.minimum(h / np.minimum(r1, r2), 1)) + 1e-6)
+    assert np.degrees(ang).max() < 1.0
+    assert np.all(np.abs(r1**2 - r2**2) <= h * (r1 + r2) + 1e-7)
 
 
 def test_validity_mask_is_lit_seen_and_unsaturated(lib) -> None:
@@ -353,6 +359,13 @@ def test_cli_simulate(tmp_path, cache_dir, capsys) -> None:
     cap = read_capture(out)
     assert len(cap) == 2 and cap.camera.width == 96
     assert (out / "gt.npz").is_file()
+    rect = tmp_path / "cli-stack"
+    assert main(["simulate", "--out", str(rect), "--rectified", "--photos", "3",
+                 "--library-resolution", "coarse", "--scene-resolution", "16", "--novel",
+                 "0"]) == 0
+    st = AlignedStack.load(rect / "stack.npz")
+    assert st.n_photos == 3 and st.shape == (16, 16)
+    assert GroundTruth.load(rect / "gt.npz").n_photos == 3
     assert main(["simulate", "--out", str(tmp_path / "bad"), "--size", "big"]) == 2
     assert "WIDTHxHEIGHT" in capsys.readouterr().err
     assert main(["simulate", "--out", str(tmp_path / "bad"), "--noise", "-1"]) == 2
