@@ -16,6 +16,7 @@ from uvbrdf.align import (
     Pose,
     _apply_h,
     align_capture,
+    alignment_errors,
     calibrate_from_views,
     detect_boards,
     detect_charuco,
@@ -271,6 +272,10 @@ def test_alignment_against_ground_truth(simulated) -> None:
     assert max(e_rel) < 0.01, np.round(e_rel, 4)
     assert max(r["rel_residual_median"] for r in st.meta["light_residual"]) < 0.01
     assert st.falloff_exponent == gt.falloff_exponent
+    errs = alignment_errors(st, gt)
+    np.testing.assert_allclose(errs["centre_mm"], np.array(dc) * 1e3, rtol=1e-9)
+    np.testing.assert_allclose(errs["rotation_deg"], da, rtol=1e-9)
+    assert np.max(np.abs(errs["registration_px"] - reg)) < 0.01  # subsampled world points
     # the world grid is the sample window, row 0 at the top
     np.testing.assert_allclose(st.world_points[0, 0], [-0.04975, 0.04975, 0], atol=1e-7)
     assert st.valid.mean() > 0.9

@@ -126,4 +126,7 @@ def test_flash_falloff_real_greycard(shared_dir: Path) -> None:
     crv = response_curve_from_bracket(read_bracket(files), exposures_from_exif(files))
     fit2 = flash_falloff_from_greycard(img, focal_35mm=f35, curve=crv)
     assert fit2.rms_rel < fit.rms_rel  # the calibrated linearisation fits the model better
+    fixed = flash_falloff_from_greycard(img, focal_35mm=f35, curve=crv, fit_axis=False)
+    np.testing.assert_allclose(fixed.axis, [0, 0, 1])
+    assert fixed.rms_rel >= fit2.rms_rel  # two more parameters can only fit better
     assert isinstance(crv, ResponseCurve)

@@ -66,6 +66,7 @@ __all__ = [
     "align_capture",
     "align_rectified",
     "blur_metric",
+    "alignment_errors",
 ]
 
 
@@ -1000,7 +1001,7 @@ def align_capture(
     blur_ratio: float = 0.25,
     max_saturated_fraction: float = 0.5,
     saturation: float = 0.98,
-    dark_threshold: float = 0.002,
+    dark_threshold: float = 5e-4,
     max_reprojection_px: float = 2.0,
     progress: bool = True,
     verbose: bool = True,
@@ -1028,7 +1029,9 @@ def align_capture(
     saturation : float
         Fraction of the white level (1.0) at or above which a pixel is saturated (invalid).
     dark_threshold : float
-        Linear intensity (mean of RGB) below which a pixel is too dark (shadow/noise): invalid.
+        Linear intensity (mean of RGB, white level 1) below which a pixel is too dark (shadow or
+        noise): invalid.  The default 5e-4 is about the read-noise floor of a phone sensor at
+        base ISO (a few electrons of a ~10^4-electron full well); dark materials above it stay.
     max_reprojection_px : float
         A photo whose PnP reprojection RMS exceeds this is dropped (bad detection).
     progress, verbose : bool
@@ -1173,7 +1176,7 @@ def _report(cap: Capture, kept: list[int], dropped: dict[str, str], verbose: boo
 
 
 def align_rectified(
-    capture: Capture | str | Path, *, saturation: float = 0.98, dark_threshold: float = 0.002,
+    capture: Capture | str | Path, *, saturation: float = 0.98, dark_threshold: float = 5e-4,
     min_photos: int = 3, verbose: bool = True,
 ) -> AlignedStack:
     """Read a pre-rectified capture (kind ``"rectified"``) straight into an AlignedStack.
@@ -1227,3 +1230,52 @@ def align_rectified(
         print(f"read {len(imgs)} rectified photos from {cap.root.name}")
     return AlignedStack(inten, valid, world, cams, lights, E, px, axes, cap.falloff_exponent,
                         meta)
+
+
+def alignment_errors(stack: AlignedStack, truth: Any) -> dict[str, NDArray[np.float64]]:
+    """Per-photo errors of an aligned stack against a simulator's ground truth.
+
+    Parameters
+    ----------
+    stack : AlignedStack
+        From :func:`align_capture` (``meta["photos"]`` names ``photos/NNNN.png``, ``meta``
+        holds ``camera_rotations`` and the intrinsics used).
+    truth : object
+        With ``rotations`` (Q, 3, 3), ``translations`` (Q, 3), ``K``, ``dist`` and
+        ``light_intensities`` (Q, 3), e.g. :class:`uvbrdf.simulate.GroundTruth`.
+
+    Returns
+    -------
+    dict of (kept photos,) arrays: ``photo`` (index in the capture), ``centre_mm`` (camera
+    centre error), ``rotation_deg``, ``registration_px`` (RMS over the stack's world points of
+    the distance between where the estimated and the true camera see them, in photo pixels),
+    ``light_rel`` (max over RGB of :math:`|E_q/E_q^{true} - 1|`), ``white_rel`` (median
+    relative misprediction of the white squares after compensation).
+
+    Examples
+    --------
+    >>> # see notebooks/03_capture_and_alignment.py and benchmarks/align.py
+    """
+    idx = np.array([int(Path(p).stem) for p in stack.meta["photos"]])
+    K_est = np.asarray(stack.meta["camera"]["K"], dtype=np.float64)
+    d_est = np.asarray(stack.meta["camera"]["dist"], dtype=np.float64)
+    K_true = np.asarray(truth.K, dtype=np.float64)
+    d_true = np.asarray(truth.dist, dtype=np.float64)
+    w = stack.world_points.reshape(-1, 3)[:: max(1, stack.world_points.size // 3 // 4000)]
+    out: dict[str, list[float]] = {k: [] for k in ("centre_mm", "rotation_deg",
+                                                   "registration_px", "light_rel", "white_rel")}
+    for k, i in enumerate(idx):
+        R = np.asarray(stack.meta["camera_rotations"][k], dtype=np.float64)
+        est = Pose(R, -R @ stack.camera_positions[k])
+        tru = Pose(np.asarray(truth.rotations[i]), np.asarray(truth.translations[i]))
+        dc, da = pose_errors(est, tru)
+        diff = project_points(w, est, K_est, d_est) - project_points(w, tru, K_true, d_true)
+        out["centre_mm"].append(dc * 1e3)
+        out["rotation_deg"].append(float(np.degrees(da)))
+        out["registration_px"].append(float(np.sqrt(np.mean(np.sum(diff**2, axis=1)))))
+        e_true = np.asarray(truth.light_intensities[i], dtype=np.float64)
+        out["light_rel"].append(float(np.max(np.abs(stack.light_intensities[k] / e_true - 1))))
+        out["white_rel"].append(float(stack.meta["light_residual"][k]["rel_residual_median"]))
+    res = {k: np.asarray(v) for k, v in out.items()}
+    res["photo"] = idx
+    return res

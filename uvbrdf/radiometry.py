@@ -302,6 +302,7 @@ def flash_falloff_from_greycard(
     focal_35mm: float | None = None,
     work_width: int = 160,
     crop: float = 0.0,
+    fit_axis: bool = True,
 ) -> FlashFalloff:
     r"""Fit the flash's angular falloff :math:`I = A\cos^k\alpha\cos^3\beta` to a grey card photo.
 
@@ -318,6 +319,9 @@ def flash_falloff_from_greycard(
         The fit runs on the image resized to this width (area averaging).
     crop : float
         Fraction of the width/height ignored at each border (card edges, fingers).
+    fit_axis : bool
+        Fit the flash axis (two tilt angles; this also absorbs a card that is not exactly
+        fronto-parallel) or keep it on the optical axis.
 
     Returns
     -------
@@ -384,11 +388,14 @@ def flash_falloff_from_greycard(
         return np.exp(lnA) * ca**k * cbm**3
 
     def resid(p: NDArray[np.float64]) -> NDArray[np.float64]:
-        return model(p) / obs - 1.0
+        q = p if fit_axis else np.r_[p, 0.0, 0.0]
+        return model(q) / obs - 1.0
 
     p0 = np.array([np.log(np.percentile(obs, 95)), 1.0, 0.0, 0.0])
+    if not fit_axis:
+        p0 = p0[:2]
     sol = least_squares(resid, p0, method="lm", xtol=1e-12, ftol=1e-12)
-    lnA, k, ax, ay = sol.x
+    lnA, k, ax, ay = sol.x if fit_axis else np.r_[sol.x, 0.0, 0.0]
     a = np.array([ax, ay, 1.0])
     a /= np.linalg.norm(a)
     full = np.full((wh, ww), np.nan, dtype=np.float32)

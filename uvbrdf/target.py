@@ -692,10 +692,7 @@ def write_target(
     >>> sorted(p.suffix for p in out.values())
     ['.json', '.pdf', '.png']
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # no pyplot: leaves the caller's backend alone
     from matplotlib.patches import Rectangle
 
     out_path = Path(out_path)
