@@ -36,6 +36,7 @@
 # %%
 # %matplotlib inline
 import os
+import shutil
 import tempfile
 import time
 import warnings
@@ -356,3 +357,4 @@ if HAVE_SHARED:
     assert all(v[1] < 0.5 for v in dec.values())
     assert real["charuco"]["gboriginal.jpg"] is None
     assert real["fall"].rms_rel < real["fall_srgb"].rms_rel < 0.06
+shutil.rmtree(WORK)  # the simulated capture and target files were temporary

@@ -413,3 +413,32 @@ def test_self_calibration_without_camera(simulated, tmp_path: Path) -> None:
     assert abs(cam["K"][0][0] - cap.camera.K[0, 0]) < 0.01 * cap.camera.K[0, 0]
     assert np.max(np.linalg.norm(st.camera_positions - ref.camera_positions, axis=1)) < 0.003
     assert isinstance(CameraModel.from_json(cam), CameraModel)
+    with pytest.raises(UvbrdfError, match="no 35 mm-equivalent focal length"):
+        align_capture(d, progress=False, verbose=False, intrinsics="exif")
+    with pytest.raises(UvbrdfError, match="no 'camera' field"):
+        align_capture(d, progress=False, verbose=False, intrinsics="capture")
+
+
+def test_intrinsics_from_exif_of_jpeg_photos(tmp_path: Path) -> None:
+    from PIL import Image
+
+    from uvbrdf.align import _intrinsics
+
+    (tmp_path / "photos").mkdir()
+    for i in range(2):
+        ex = Image.Exif()
+        ex.get_ifd(0x8769)[0xA405] = 27  # FocalLengthIn35mmFilm
+        Image.fromarray(np.zeros((480, 640, 3), np.uint8)).save(tmp_path / f"photos/{i}.jpg",
+                                                                exif=ex.tobytes())
+    (tmp_path / "capture.json").write_text(json.dumps({
+        "format": "uvbrdf-capture/1", "kind": "photos", "encoding": "srgb8",
+        "target": default_layout().to_json(),
+        "photos": [{"file": f"photos/{i}.jpg"} for i in range(2)]}))
+    cap = read_capture(tmp_path)
+    cam, info = _intrinsics(cap, {0: (640, 480), 1: (640, 480)}, {}, "auto")
+    assert info["source"] == "exif"
+    assert cam.K[0, 0] == pytest.approx(27 * 800 / 43.2666, rel=1e-6)
+    with pytest.raises(UvbrdfError, match="too few photos with boards"):
+        _intrinsics(cap, {0: (640, 480)}, {}, "self")
+    with pytest.raises(UvbrdfError, match="intrinsics must be"):
+        _intrinsics(cap, {0: (640, 480)}, {}, "guess")

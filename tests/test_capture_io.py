@@ -229,6 +229,19 @@ def test_intrinsics_from_exif(tmp_path: Path) -> None:
     assert K2[0, 0] == pytest.approx(50 / 36 * 3600, rel=1e-4)
     with pytest.raises(UvbrdfError, match="capture.json"):
         intrinsics_from_exif(4.0, 640, 480)
+    from PIL import Image
+
+    ex = Image.Exif()
+    ex[0x010F] = "TestCam"
+    ifd = ex.get_ifd(0x8769)
+    ifd[0xA405], ifd[0x829A], ifd[0x8827] = 26, 0.004, 400
+    Image.fromarray(np.zeros((6, 8, 3), np.uint8)).save(tmp_path / "e.jpg", exif=ex.tobytes())
+    want = {"width": 8, "height": 6, "make": "TestCam", "focal_35mm": 26.0, "exposure_s": 0.004,
+            "iso": 400.0}
+    assert read_exif(tmp_path / "e.jpg") == pytest.approx(want)
+    tags = _parse_exif_jpeg((tmp_path / "e.jpg").read_bytes())  # no-Pillow fallback
+    assert (tags[0x010F], tags[0xA405], tags[0x8827]) == ("TestCam", 26, 400)
+    assert tags[0x829A] == pytest.approx(0.004)
     png = write_photo(tmp_path / "noexif.png", np.zeros((2, 3)), "srgb8")
     assert read_exif(png) == {"width": 3, "height": 2}
     assert _parse_exif_jpeg(png.read_bytes()) == {}

@@ -220,6 +220,19 @@ def test_charuco_layout_matches_opencv() -> None:
         found += len(r[1]) == bb.n_corners
     assert found == 4
     assert cv2.aruco.DICT_6X6_250 is not None
+    from uvbrdf.align import detect_boards
+
+    page = render_target(lay, dpi=200, supersample=3)
+    det = detect_boards(page, lay)  # ChArUco layouts are detected by marker ids
+    assert sorted(det) == ["BL", "BR", "TL", "TR"]
+    pw, ph = lay.paper_size
+    hpx, wpx = page.shape
+    for bid, d in det.items():
+        assert len(d.image_points) == lay.board(bid).n_corners
+        # image position of each corner = its world position on the page raster
+        want = np.c_[(d.object_points[:, 0] + pw / 2) / (pw / wpx) - 0.5,
+                     (ph / 2 - d.object_points[:, 1]) / (ph / hpx) - 0.5]
+        assert np.max(np.abs(d.image_points - want)) < 0.3, bid
 
 
 def test_cli_target(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -534,12 +534,17 @@ def _refine_subpix(g: NDArray[np.uint8], pts: NDArray[np.float64], cols: int,
     calibration RMS drops from 0.235 to 0.18 px (larger windows made it worse: 0.5 px).  A
     corner that moves by more than a quarter square is left where the detector put it.
     """
-    import cv2
 
     grid = pts.reshape(rows, cols, 2)
     steps = np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=-1).ravel(),
                             np.linalg.norm(np.diff(grid, axis=0), axis=-1).ravel()])
-    sq = float(np.median(steps))
+    return _subpix(g, pts, float(np.median(steps)))
+
+
+def _subpix(g: NDArray[np.uint8], pts: NDArray[np.float64], sq: float) -> NDArray[np.float64]:
+    """:func:`_refine_subpix` for corners whose square size in pixels is ``sq``."""
+    import cv2
+
     win = int(np.clip(round(0.4 * sq), 2, 6))
     sigma = float(np.clip(0.15 * sq, 0.5, 1.5))
     gg = cv2.GaussianBlur(g.astype(np.float32), (0, 0), sigma)
@@ -593,13 +598,20 @@ def detect_charuco(
 
 
 def _detect_charuco_boards(g: NDArray[np.uint8], layout: TargetLayout) -> dict[str, BoardDetection]:
+    import cv2
+
     out = {}
     for b in layout.boards:
         r = detect_charuco(g, charuco_board(b), min_corners=4)
         if r is None:
             continue
         c, ids = r
-        out[b.id] = BoardDetection(b.id, c, b.corners()[ids], 0.0)
+        obj = b.corners()[ids]
+        H, _ = cv2.findHomography(obj[:, :2], c, 0)
+        if H is not None:  # refine like the plain boards (square size from the homography)
+            step = _apply_h(H, obj[:, :2] + [b.square, 0.0]) - _apply_h(H, obj[:, :2])
+            c = _subpix(g, c, float(np.median(np.linalg.norm(step, axis=1))))
+        out[b.id] = BoardDetection(b.id, c, obj, 0.0)
     return out
 
 
@@ -959,36 +971,45 @@ def _progress(it: Any, total: int, desc: str, show: bool) -> Any:
 
 
 def _intrinsics(cap: Capture, sizes: dict[int, tuple[int, int]],
-                corr: dict[int, dict[str, BoardDetection]], verbose: bool
+                corr: dict[int, dict[str, BoardDetection]], mode: str
                 ) -> tuple[CameraModel, dict[str, Any]]:
-    if cap.camera is not None:
+    """Intrinsics by ``mode``: "auto" (capture.json, else EXIF, else self-calibration),
+    "capture", "exif" or "self" (calibrate from the boards, EXIF as the initial guess)."""
+    cj = cap.root / "capture.json"
+    if mode not in ("auto", "capture", "exif", "self"):
+        raise UvbrdfError(f"intrinsics must be 'auto', 'capture', 'exif' or 'self', got {mode!r}")
+    if cap.camera is not None and mode in ("auto", "capture"):
         return cap.camera, {"source": "capture.json"}
+    if mode == "capture":
+        raise UvbrdfError(f"{cj}: intrinsics='capture' but there is no 'camera' field")
     size_set = set(sizes.values())
     if len(size_set) != 1:
         raise UvbrdfError(
-            f"{cap.root / 'capture.json'}: photos have different sizes {sorted(size_set)} and no "
-            "'camera' is given; give one camera per capture with photos of one size"
+            f"{cj}: photos have different sizes {sorted(size_set)} and no 'camera' is given; "
+            "give one camera per capture with photos of one size"
         )
     w, h = next(iter(size_set))
     exif = read_exif(cap.photo_path(0))
     K_exif = None
-    if exif.get("focal_35mm") or (exif.get("focal_mm") and exif.get("sensor_width_mm")):
+    if exif.get("focal_35mm"):
         K_exif = intrinsics_from_exif(exif.get("focal_mm"), w, h,
                                       focal_35mm=exif.get("focal_35mm"))
+    if K_exif is not None and mode in ("auto", "exif"):
+        return CameraModel(K_exif, np.zeros(5), w, h), {"source": "exif", "exif": exif}
+    if mode == "exif":
+        raise UvbrdfError(f"{cap.photo_path(0)}: no 35 mm-equivalent focal length in EXIF")
     views = [i for i in corr if len(corr[i]) > 0]
     n_corners = sum(sum(len(d.image_points) for d in corr[i].values()) for i in views)
-    if len(views) >= 3 and n_corners >= 60:
-        obj = [np.concatenate([d.object_points for d in corr[i].values()]) for i in views]
-        img = [np.concatenate([d.image_points for d in corr[i].values()]) for i in views]
-        cam, rms = calibrate_from_views(obj, img, (w, h), K_exif)
-        return cam, {"source": "self-calibrated", "calibration_rms_px": rms,
-                     "views": len(views), "exif_K": None if K_exif is None else K_exif.tolist()}
-    if K_exif is not None:
-        return CameraModel(K_exif, np.zeros(5), w, h), {"source": "exif", "exif": exif}
-    raise UvbrdfError(
-        f"{cap.root / 'capture.json'}: no 'camera' intrinsics, no EXIF focal length and too few "
-        f"photos with boards ({len(views)}) to self-calibrate; add 'camera' to capture.json"
-    )
+    if len(views) < 3 or n_corners < 60:
+        raise UvbrdfError(
+            f"{cj}: no 'camera' intrinsics, no EXIF focal length and too few photos with boards "
+            f"({len(views)}) to self-calibrate; add 'camera' to capture.json"
+        )
+    obj = [np.concatenate([d.object_points for d in corr[i].values()]) for i in views]
+    img = [np.concatenate([d.image_points for d in corr[i].values()]) for i in views]
+    cam, rms = calibrate_from_views(obj, img, (w, h), K_exif)
+    return cam, {"source": "self-calibrated", "calibration_rms_px": rms, "views": len(views),
+                 "exif_K": None if K_exif is None else K_exif.tolist()}
 
 
 def align_capture(
@@ -1003,6 +1024,7 @@ def align_capture(
     saturation: float = 0.98,
     dark_threshold: float = 5e-4,
     max_reprojection_px: float = 2.0,
+    intrinsics: str = "auto",
     progress: bool = True,
     verbose: bool = True,
 ) -> AlignedStack:
@@ -1034,6 +1056,11 @@ def align_capture(
         base ISO (a few electrons of a ~10^4-electron full well); dark materials above it stay.
     max_reprojection_px : float
         A photo whose PnP reprojection RMS exceeds this is dropped (bad detection).
+    intrinsics : {"auto", "capture", "exif", "self"}
+        Where the camera matrix comes from: ``"auto"`` = ``capture.json`` ``camera``, else the
+        EXIF 35 mm-equivalent focal length (no distortion), else self-calibration from the
+        board correspondences of all kept photos (Zhang 2000; k1, k2, p1, p2); ``"self"``
+        always self-calibrates (EXIF, when present, is the initial guess).
     progress, verbose : bool
         tqdm bars over photos; print the kept/dropped report.
 
@@ -1092,7 +1119,7 @@ def align_capture(
             f"{cap.root}: only {len(dets)} usable photos (need >= {min_photos}); "
             + "; ".join(f"{k}: {v}" for k, v in list(dropped.items())[:5])
         )
-    camera, cam_info = _intrinsics(cap, sizes, dets, verbose)
+    camera, cam_info = _intrinsics(cap, sizes, dets, intrinsics)
     world = rectification_grid(layout, pixel_size_m, region)
     gh, gw = world.shape[:2]
     kept: list[int] = []

@@ -694,7 +694,7 @@ def _parse_tiff(t: bytes) -> dict[int, Any]:
     if len(t) < 8:
         return {}
     e = "<" if t[:2] == b"II" else ">"
-    sizes = {1: 1, 2: 1, 3: 2, 4: 4, 5: 8, 7: 1, 9: 4, 10: 8}
+    sizes = {1: 1, 2: 1, 3: 2, 4: 4, 5: 8, 7: 1, 9: 4, 10: 8, 11: 4, 12: 8}
     out: dict[int, Any] = {}
 
     def ifd(off: int) -> None:
@@ -720,6 +720,8 @@ def _parse_tiff(t: bytes) -> dict[int, Any]:
             elif typ in (5, 10):
                 num, den = struct.unpack(e + ("II" if typ == 5 else "ii"), raw[:8])
                 out[tag] = num / den if den else 0.0
+            elif typ in (11, 12):
+                out[tag] = struct.unpack(e + ("f" if typ == 11 else "d"), raw[:sz // cnt])[0]
         if 0x8769 in out and isinstance(out[0x8769], int):
             sub = out.pop(0x8769)
             ifd(sub)

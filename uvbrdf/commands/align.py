@@ -26,6 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="boards a photo must show to be kept (default: all)")
     parser.add_argument("--min-photos", type=int, default=3,
                         help="fewer usable photos is an error (default 3)")
+    parser.add_argument("--intrinsics", default="auto", choices=["auto", "capture", "exif", "self"],
+                        help="camera matrix from capture.json, EXIF or self-calibration from the "
+                             "boards (default auto: in that order)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -39,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("always")
         stack = align_capture(args.capture_dir, args.mm_per_pixel * 1e-3, region=args.region,
                               min_boards=args.min_boards, min_photos=args.min_photos,
+                              intrinsics=args.intrinsics,
                               progress=not args.no_progress, verbose=True)
     for w in caught:
         print(f"  warning: {w.message}")
