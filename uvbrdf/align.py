@@ -464,8 +464,9 @@ def detect_boards(
     for i, k in zip(ids, best[1], strict=True):
         b = layout.board(i)
         orders, contrast = found[i]
-        pts = _refine_subpix(g_full, orders[k] / scale, b.cols, b.rows)
-        alts = [o / scale for j, o in enumerate(orders) if j != k]
+        # back to full-resolution pixels (pixel centres at integers in both images)
+        pts = _refine_subpix(g_full, (orders[k] + 0.5) / scale - 0.5, b.cols, b.rows)
+        alts = [(o + 0.5) / scale - 0.5 for j, o in enumerate(orders) if j != k]
         out[i] = BoardDetection(i, pts, b.corners(), contrast, alts)
     return out
 
