@@ -22,6 +22,7 @@ dependencies:
   - nbclient>=0.9,<1
   - nbformat>=5.9,<6
   - jupytext>=1.16,<2
+  - ipywidgets>=8,<9
   # test extras
   - pytest>=8,<10
   - hypothesis>=6.90,<7
