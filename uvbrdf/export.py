@@ -419,9 +419,10 @@ def surface_image(rec: Reconstruction, height: ArrayLike | None = None,
 
     The default view looks from the sample's lower edge (-y, slightly to +x) and above, so
     the sample appears the right way up (``elevation`` / ``azimuth`` are the degrees added to
-    pyvista's isometric view).  ``z_scale="auto"`` exaggerates the relief so that its range is 8 % of the sample's width
-    (between 1x and 50x).  ``height`` defaults to :func:`surface_from_reconstruction`.
-    Needs an OpenGL implementation for VTK (see :mod:`uvbrdf.surface`).
+    pyvista's isometric view).  ``z_scale="auto"`` exaggerates the relief so that its range is
+    8 % of the sample's width (between 1x and 50x).  ``height`` defaults to
+    :func:`surface_from_reconstruction`.  Needs an OpenGL implementation for VTK (see
+    :mod:`uvbrdf.surface`).
     """
     h = surface_from_reconstruction(rec) if height is None else np.asarray(height, np.float64)
     if z_scale == "auto":
