@@ -451,7 +451,8 @@ def lobe_roughness(slices: ArrayLike, theta_h: ArrayLike, floor_deg: float = 60.
     :math:`\cos^2\theta\,\alpha^2 + \sin^2\theta = \sqrt2\,\alpha^2`, so
     :math:`\alpha^2 = \sin^2\theta_{1/2} / (\sqrt2 - 1 + \sin^2\theta_{1/2})`.  The Fresnel,
     shadowing and :math:`1/\cos^2\theta_h` factors of a real collocated slice are ignored (they
-    change little across a narrow lobe and widen the estimate for broad ones).  A slice with no
+    change little across a narrow lobe), and a broad lobe (:math:`\alpha \gtrsim 0.4`) still rises
+    above the floor angle, so it is underestimated by up to ~10 %.  A slice with no
     lobe (peak not above the floor) gets :math:`\alpha = 1`.
 
     Parameters
