@@ -1,0 +1,789 @@
+r"""Per-pixel normals and SV-BRDFs from an aligned stack (Hui et al. 2017, Sec. 4, Eqs. 4-7).
+
+The pipeline (:func:`reconstruct`):
+
+1. **Exemplars** (Sec. 4, "Identifying BRDF exemplars"): with flat normals, fit every dictionary
+   atom at a dense random sample of pixels with the :math:`\ell_1` prior of Eq. (4) on
+   energy-normalised atoms and keep the K (= 10) with the largest summed shares
+   (:mod:`uvbrdf.exemplars`).
+2. **Initial abundances** :math:`\mathbf c^{(0)}` on :math:`\hat D` with flat normals (Eq. 5).
+3. **Iterative local search** (Eq. 6), coarse to fine
+   (:data:`uvbrdf.normal_search.DEFAULT_SCHEDULE`, :math:`T_\theta` 5 to 0.1 degrees, :math:`T_\phi` 50 to 1 degree), each level followed by the
+   NNLS update of :math:`\mathbf c` (Eq. 7); extra finest-level iterations until the normals stop
+   moving (at most ``max_iter``, the paper: "within 10 iterations").  One normal per pixel, one
+   abundance vector per channel: the candidate cost is summed over RGB.
+4. **Flash scale and white balance** when the capture is not radiometrically calibrated: the
+   abundances of a mixture of real materials sum to about one, so the per-channel median of
+   :math:`\sum_k c_{pk}` is the unknown global scale of :math:`E_q` (divided out of
+   :math:`\mathbf c`, multiplied into the stored light intensities).
+5. **Confidence**: in-sample relative residual, per-pixel :math:`\theta_h` histogram (which part of
+   the lobe each pixel saw), and a Laplace-approximation standard deviation of the normal.
+
+**What the data cannot pin down is regularised** (the lessons of a straightforward
+implementation that overfitted 9-photo captures): a Laplace prior on the tilt from the mean plane
+(:math:`\alpha\,\angle(\mathbf n, \mathbf e_z)`), edge-aware spatial coherence of normals
+(:math:`\beta\lVert\mathbf n-\bar{\mathbf n}\rVert^2`) and of abundances
+(:math:`\mu\lVert\mathbf c-\bar{\mathbf c}\rVert^2`, :math:`\bar{\cdot}` the neighbourhood mean of
+the previous iterate, weighted by the similarity of the pixels' observed intensities).  All three scale
+with one strength :math:`s` chosen by **leave-one-photo-out cross-validation** on a central crop
+(k-fold over photos when there are many), and the held-out-photo error is always reported beside
+the in-sample fit (``result.meta["cv"]``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import UvbrdfError
+from .exemplars import EXEMPLAR_METHODS, select_exemplars
+from .normal_search import (
+    DEFAULT_SCHEDULE,
+    SearchLevel,
+    SliceBank,
+    candidate_normals,
+    design_matrix,
+    fit_abundances,
+    score_candidates,
+    slice_bank,
+)
+from .reconstruction import Reconstruction
+from .stack import AlignedStack
+
+__all__ = [
+    "ReconstructOptions",
+    "reconstruct",
+    "crop_stack",
+    "photo_subset",
+    "relative_rmse",
+    "heldout_photo_error",
+    "capture_theta_d_max",
+    "is_calibrated",
+]
+
+F32 = np.float32
+
+
+@dataclass
+class ReconstructOptions:
+    """Options of :func:`reconstruct` (all have working defaults).
+
+    Attributes
+    ----------
+    k : number of exemplars (the paper: 10).
+    exemplar_method : ``"l1"`` (energy-normalised, default) or ``"raw-l1"`` (the paper verbatim).
+    exemplar_lam : l1 weight of the exemplar step (relative to each pixel's signal).
+    exemplar_pixels : pixels sampled for the exemplar step.
+    schedule : coarse-to-fine levels of Eq. (6).
+    max_iter : cap on search iterations (each: candidate scan + abundance update).
+    level_repeats, repeat_fraction : a level is repeated (at most ``level_repeats`` times) while
+        more than this fraction of the normals moved, so tilts beyond the sum of the thresholds
+        are reached.
+    converged_fraction : stop at the finest level when fewer normals than this fraction move.
+    refit : ``"scale"`` (per-candidate 1-D NNLS refit along c, default) or ``"none"`` (Eq. 6).
+    full_refit_levels, hard_factor : on the first levels, pixels whose relative cost exceeds
+        ``hard_factor`` times the median get a full NNLS fit of c for every candidate (variable
+        projection), so a lobe missing from the flat-normal fit can appear.
+    regularization : strength s, or ``"cv"`` to choose it from ``cv_strengths``.
+    tilt_prior, normal_smoothness, abundance_smoothness : base weights (times s) of the three
+        priors (tilt in relative-squared-residual units per radian; the others per unit squared
+        deviation).
+    cv_strengths, cv_folds, cv_crop : the cross-validation grid, number of photo folds (LOO when
+        the capture has at most ``loo_max`` photos) and crop size in pixels.
+    calibrated : radiometric calibration known (None: from ``stack.meta``; default calibrated).
+    saturation : intensities at or above this value are masked (None: keep the stack's mask).
+    tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
+    coverage_bins_deg : edges of the theta_h histogram, degrees.
+    seed : seed of the pixel sampling.
+    """
+
+    k: int = 10
+    exemplar_method: str = "l1"
+    exemplar_lam: float = 0.01
+    exemplar_pixels: int = 768
+    schedule: tuple[SearchLevel, ...] = DEFAULT_SCHEDULE
+    max_iter: int = 16
+    level_repeats: int = 3
+    repeat_fraction: float = 0.05
+    converged_fraction: float = 0.01
+    refit: str = "scale"
+    full_refit_levels: int = 2
+    hard_factor: float = 3.0
+    regularization: float | str = "cv"
+    tilt_prior: float = 5e-3
+    normal_smoothness: float = 0.3
+    abundance_smoothness: float = 1e-2
+    cv_strengths: tuple[float, ...] = (0.0, 1.0, 10.0, 100.0)
+    cv_folds: int = 4
+    loo_max: int = 12
+    cv_crop: int = 24
+    calibrated: bool | None = None
+    saturation: float | None = None
+    tile_elements: int = 1_500_000
+    coverage_bins_deg: tuple[float, ...] = (0, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 45, 60, 90)
+    seed: int = 0
+
+    def check(self) -> None:
+        if self.k < 1:
+            raise UvbrdfError(f"reconstruct: k must be >= 1, got {self.k}")
+        if self.exemplar_method not in EXEMPLAR_METHODS:
+            raise UvbrdfError(f"reconstruct: exemplar_method must be one of {EXEMPLAR_METHODS}")
+        if self.refit not in ("scale", "none"):
+            raise UvbrdfError(f"reconstruct: refit must be 'scale' or 'none', got {self.refit!r}")
+        if not (isinstance(self.regularization, str) and self.regularization == "cv"):
+            try:
+                ok = float(self.regularization) >= 0
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise UvbrdfError("reconstruct: regularization must be 'cv' or a number >= 0, "
+                                  f"got {self.regularization!r}")
+        if len(self.schedule) == 0 or self.max_iter < 1:
+            raise UvbrdfError("reconstruct: the schedule must have a level and max_iter >= 1")
+
+
+# ------------------------------------------------------------------------------------------------
+# small stack helpers
+# ------------------------------------------------------------------------------------------------
+def crop_stack(stack: AlignedStack, rows: slice, cols: slice) -> AlignedStack:
+    """A sub-stack of pixel rows/cols (all photos).
+
+    Examples
+    --------
+    >>> # crop_stack(stack, slice(0, 16), slice(8, 24)).shape == (16, 16)
+    """
+    return AlignedStack(stack.intensities[:, rows, cols], stack.valid[:, rows, cols],
+                        stack.world_points[rows, cols], stack.camera_positions,
+                        stack.light_positions, stack.light_intensities, stack.pixel_size,
+                        stack.light_axes, stack.falloff_exponent, dict(stack.meta))
+
+
+def photo_subset(stack: AlignedStack, photos: Sequence[int] | NDArray[np.int64]) -> AlignedStack:
+    """A stack with only some photos (e.g. the training photos of a held-out test)."""
+    p = np.asarray(photos, dtype=np.int64)
+    if p.size == 0:
+        raise UvbrdfError("photo_subset: no photos selected")
+    if p.min() < 0 or p.max() >= stack.n_photos:
+        raise UvbrdfError(f"photo_subset: photo indices must lie in 0..{stack.n_photos - 1}")
+    return AlignedStack(stack.intensities[p], stack.valid[p], stack.world_points,
+                        stack.camera_positions[p], stack.light_positions[p],
+                        stack.light_intensities[p], stack.pixel_size, stack.light_axes[p],
+                        stack.falloff_exponent, dict(stack.meta))
+
+
+def relative_rmse(pred: NDArray, obs: NDArray, valid: NDArray | None = None) -> float:
+    r"""Relative RMSE :math:`\sqrt{\sum (\hat I-I)^2 / \sum I^2}` over valid pixels (and channels).
+
+    Examples
+    --------
+    >>> relative_rmse(np.array([1.1, 2.0]), np.array([1.0, 2.0]))
+    0.044721...
+    """
+    pred = np.asarray(pred, np.float64)
+    obs = np.asarray(obs, np.float64)
+    m = np.isfinite(obs) & np.isfinite(pred)
+    if valid is not None:
+        v = np.asarray(valid, bool)
+        m &= v[..., None] if v.ndim == obs.ndim - 1 else v
+    den = float(np.sum(np.where(m, obs, 0) ** 2))
+    if den <= 0:
+        return float("nan")
+    return float(np.sqrt(np.sum(np.where(m, pred - obs, 0) ** 2) / den))
+
+
+def capture_theta_d_max(stack: AlignedStack) -> float:
+    """Largest theta_d (half the light-view angle) over all photos and the sample's corners."""
+    h, w = stack.shape
+    pts = stack.world_points[[0, 0, h - 1, h - 1, h // 2], [0, w - 1, 0, w - 1, w // 2]]
+    lv = stack.light_positions[:, None] - pts[None]
+    vv = stack.camera_positions[:, None] - pts[None]
+    lv /= np.linalg.norm(lv, axis=-1, keepdims=True)
+    vv /= np.linalg.norm(vv, axis=-1, keepdims=True)
+    td = np.arctan2(np.linalg.norm(lv - vv, axis=-1), np.linalg.norm(lv + vv, axis=-1))
+    return float(td.max())
+
+
+def is_calibrated(stack: AlignedStack, override: bool | None = None) -> bool:
+    """Whether the stack's light intensities are absolute (radiometrically calibrated).
+
+    ``override`` wins; else ``stack.meta["radiometrically_calibrated"]`` (bool) or
+    ``stack.meta["radiometric_calibration"]`` (``"calibrated"`` / ``"absolute"`` vs anything
+    else); default True.
+    """
+    if override is not None:
+        return bool(override)
+    m = stack.meta or {}
+    if "radiometrically_calibrated" in m:
+        return bool(m["radiometrically_calibrated"])
+    if "radiometric_calibration" in m:
+        v = m["radiometric_calibration"]
+        return bool(v) if isinstance(v, bool) else str(v).lower() in ("calibrated", "absolute")
+    return True
+
+
+# ------------------------------------------------------------------------------------------------
+# per-tile data
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class _Tile:
+    rows: slice
+    flat: slice
+    half: NDArray[np.float32]
+    light: NDArray[np.float32]
+    view: NDArray[np.float32]
+    theta_d: NDArray[np.float32]
+    irr: NDArray[np.float32]
+    td_mean: NDArray[np.float32]
+    obs: NDArray[np.float32]
+    w: NDArray[np.float32]
+    energy: NDArray[np.float64]
+
+
+def _tile_data(stack: AlignedStack, rows: slice, valid: NDArray[np.bool_]) -> _Tile:
+    h, w = stack.shape
+    g = stack.geometry(rows, slice(None))
+    q = stack.n_photos
+
+    def pq(a: NDArray) -> NDArray:  # (Q, h, w, ...) -> (P, Q, ...)
+        return np.ascontiguousarray(np.moveaxis(a.reshape(q, -1, *a.shape[3:]), 0, 1))
+
+    light, view = pq(g.light_dirs), pq(g.view_dirs)
+    s = light + view
+    half = (s / np.linalg.norm(s, axis=-1, keepdims=True)).astype(F32)
+    td = np.arctan2(np.linalg.norm(light - view, axis=-1), np.linalg.norm(s, axis=-1)).astype(F32)
+    obs = pq(stack.intensities[:, rows])
+    wv = pq(valid[:, rows]).astype(F32)
+    bad = ~np.all(np.isfinite(obs), axis=-1)
+    obs = np.where(bad[..., None], 0, obs).astype(F32)
+    wv[bad] = 0
+    energy = np.sum(wv[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
+    td_mean = (np.sum(wv * td, axis=1) / np.maximum(wv.sum(axis=1), 1)).astype(F32)
+    r0 = rows.start or 0
+    r1 = rows.stop if rows.stop is not None else h
+    return _Tile(rows, slice(r0 * w, r1 * w), half, light, view, td, pq(g.irradiance), td_mean,
+                 obs, wv, energy)
+
+
+def _tiles(stack: AlignedStack, n_cand: int, budget: int) -> list[slice]:
+    h, w = stack.shape
+    per = max(1, int(budget // max(1, n_cand * stack.n_photos * w)))
+    return [slice(r, min(h, r + per)) for r in range(0, h, per)]
+
+
+# ------------------------------------------------------------------------------------------------
+# spatial coherence (edge-aware neighbourhood means)
+# ------------------------------------------------------------------------------------------------
+_OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+
+
+def _neighbour_weights(stack: AlignedStack, valid: NDArray[np.bool_]) -> NDArray[np.float32]:
+    """(8, H, W) weights exp(-d^2 / 2 sigma^2) of the guide-image distance to each neighbour.
+
+    The guide is the pixel's mean observed log intensity over its valid photos (RGB); pixels
+    across a material edge look different in every photo, so smoothing stops at edges.
+    """
+    w_ = valid.astype(np.float64)
+    cnt = w_.sum(axis=0)
+    mean = np.einsum("qhw,qhwc->hwc", w_, np.nan_to_num(stack.intensities.astype(np.float64)))
+    mean = mean / np.maximum(cnt, 1)[..., None]
+    guide = np.log(np.maximum(mean, 1e-6 * max(float(mean.max()), 1e-30)))
+    h, w = stack.shape
+    pad = np.pad(guide, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    d2 = np.stack([np.sum((pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] - guide) ** 2, axis=-1)
+                   for dy, dx in _OFFSETS])
+    sig2 = max(float(np.median(d2[:4])), 1e-4) * 4.0
+    wts = np.exp(-d2 / (2 * sig2))
+    # no neighbours across the border or into pixels without data
+    ok = np.pad(cnt > 0, 1, constant_values=False)
+    for i, (dy, dx) in enumerate(_OFFSETS):
+        wts[i] *= ok[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+        if abs(dy) + abs(dx) == 2:
+            wts[i] *= 0.5
+    return wts.astype(F32)
+
+
+def _neighbour_mean(x: NDArray, wts: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Weighted mean of the 8 neighbours of every pixel of x (H, W, ...)."""
+    h, w = x.shape[:2]
+    pad = np.pad(x, ((1, 1), (1, 1)) + ((0, 0),) * (x.ndim - 2), mode="edge")
+    acc = np.zeros(x.shape, np.float64)
+    tot = np.zeros((h, w), np.float64)
+    for i, (dy, dx) in enumerate(_OFFSETS):
+        wi = wts[i].reshape(h, w, *([1] * (x.ndim - 2)))
+        acc += wi * pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+        tot += wts[i]
+    out = np.where((tot > 0).reshape(h, w, *([1] * (x.ndim - 2))),
+                   acc / np.maximum(tot, 1e-30).reshape(h, w, *([1] * (x.ndim - 2))), x)
+    return out.astype(F32)
+
+
+# ------------------------------------------------------------------------------------------------
+# the solver
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class _State:
+    normals: NDArray[np.float32]     # (H*W, 3)
+    c: NDArray[np.float32]           # (H*W, K, 3)
+    cost: NDArray[np.float32]        # (H*W,) relative data cost
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+def _weights(opts: ReconstructOptions, s: float) -> tuple[float, float, float]:
+    return s * opts.tilt_prior, s * opts.normal_smoothness, s * opts.abundance_smoothness
+
+
+def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+                        tiles: list[slice]) -> NDArray[np.float32]:
+    h, w = stack.shape
+    c = np.zeros((h * w, bank.n_exemplars, 3), F32)
+    for rows in tiles:
+        t = _tile_data(stack, rows, valid)
+        n0 = np.tile(np.array([0, 0, 1], F32), (t.obs.shape[0], 1))
+        b = design_matrix(n0, bank, t.half, t.light, t.view, t.theta_d, t.irr)
+        c[t.flat] = fit_abundances(b, t.obs, t.w)
+    return c
+
+
+def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+           opts: ReconstructOptions, strength: float, c0: NDArray[np.float32] | None = None,
+           bar: Any = None) -> _State:
+    """Eqs. (5)-(7) with the priors, over the whole image, tile by tile, level by level."""
+    h, w = stack.shape
+    n_pix = h * w
+    alpha, beta, mu = _weights(opts, strength)
+    ncand = 1 + max(lv.n_theta * lv.n_phi for lv in opts.schedule)
+    tiles = _tiles(stack, ncand, opts.tile_elements)
+    if c0 is None:
+        c0 = _initial_abundances(stack, bank, valid, _tiles(stack, bank.n_exemplars * 2,
+                                                            opts.tile_elements))
+    state = _State(np.tile(np.array([0, 0, 1], F32), (n_pix, 1)), c0.copy(),
+                   np.full(n_pix, np.nan, F32))
+    state.cost = _costs(stack, bank, valid, state.normals, state.c, tiles)
+    wts = _neighbour_weights(stack, valid) if (beta > 0 or mu > 0) else None
+    sched = list(opts.schedule)
+    li, rep, it = 0, 0, 0
+    while it < opts.max_iter:
+        level = sched[li]
+        nbar = cbar = None
+        if wts is not None:
+            nb = _neighbour_mean(state.normals.reshape(h, w, 3), wts).reshape(n_pix, 3)
+            nbar = nb / np.maximum(np.linalg.norm(nb, axis=-1, keepdims=True), 1e-12)
+            cbar = _neighbour_mean(state.c.reshape(h, w, -1, 3), wts).reshape(state.c.shape)
+        moved = np.zeros(n_pix, bool)
+        median_cost = float(np.nanmedian(state.cost)) if np.isfinite(state.cost).any() \
+            else float("nan")
+        for rows in tiles:
+            t = _tile_data(stack, rows, valid)
+            sl = t.flat
+            has = t.energy > 0
+            cand = candidate_normals(state.normals[sl], level)
+            tabs = bank.pixel_tables(state.c[sl], t.td_mean)
+            cost = score_candidates(cand, tabs, bank, t.half, t.light, t.view, t.irr, t.obs,
+                                    t.w, refit=opts.refit)
+            cost = cost / np.where(has, t.energy, 1.0)[:, None].astype(F32)
+            if alpha > 0:
+                cost = cost + F32(alpha) * np.arccos(np.clip(cand[..., 2], -1, 1))
+            if beta > 0 and nbar is not None:
+                cost = cost + F32(beta) * np.sum((cand - nbar[sl, None]) ** 2, axis=-1)
+            best = np.argmin(cost, axis=1)
+            best = np.where(has, best, 0)
+            n_new = cand[np.arange(cand.shape[0]), best]
+            # variable projection for badly fitted pixels at the coarse levels: the abundances
+            # of a flat-normal fit may lack the lobe that the right normal needs (sharp
+            # specular materials), so there every candidate gets its own NNLS fit of c
+            if li < opts.full_refit_levels and np.isfinite(median_cost):
+                hard = np.flatnonzero(has & (state.cost[sl] > opts.hard_factor * median_cost))
+                if hard.size:
+                    n_new[hard] = _full_refit_search(cand[hard], bank, t, hard, state.c[sl][hard],
+                                                     cost[hard], alpha, beta, nbar, sl)
+            moved[sl] = np.any(n_new != state.normals[sl], axis=1)
+            b = design_matrix(n_new, bank, t.half, t.light, t.view, t.theta_d, t.irr)
+            c_new = fit_abundances(b, t.obs, t.w, x0=state.c[sl], ridge=mu,
+                                   prior=None if cbar is None else cbar[sl])
+            c_new[~has] = 0
+            state.normals[sl] = n_new
+            state.c[sl] = c_new
+            pred = np.einsum("pqkc,pkc->pqc", b, c_new)
+            r = np.sum(t.w[..., None] * (t.obs - pred) ** 2, axis=(1, 2))
+            state.cost[sl] = np.where(has, r / np.where(has, t.energy, 1), np.nan)
+            if bar is not None:
+                bar.update(1)
+        frac = float(moved.mean())
+        state.history.append({"iteration": it + 1, "t_theta_deg": float(np.degrees(level.t_theta)),
+                              "t_phi_deg": float(np.degrees(level.t_phi)), "moved": frac,
+                              "mean_cost": float(np.nanmean(state.cost))
+                              if np.isfinite(state.cost).any() else float("nan")})
+        it += 1
+        last = li == len(sched) - 1
+        if last and frac < opts.converged_fraction:
+            break
+        if not last and (frac < opts.repeat_fraction or rep + 1 >= opts.level_repeats):
+            li, rep = li + 1, 0
+        else:
+            rep += 1
+    return state
+
+
+def _full_refit_search(cand: NDArray, bank: SliceBank, t: _Tile, rows: NDArray, c0: NDArray,
+                       cost0: NDArray, alpha: float, beta: float, nbar: NDArray | None,
+                       sl: slice) -> NDArray[np.float32]:
+    """Best candidate when each one gets its own NNLS fit of the abundances (Eqs. 5 and 7)."""
+    best_cost = np.full(rows.size, np.inf)
+    best = cand[:, 0].copy()
+    e = t.energy[rows]
+    for j in range(cand.shape[1]):
+        nj = cand[:, j]
+        b = design_matrix(nj, bank, t.half[rows], t.light[rows], t.view[rows], t.theta_d[rows],
+                          t.irr[rows])
+        cj = fit_abundances(b, t.obs[rows], t.w[rows], x0=c0)
+        pred = np.einsum("pqkc,pkc->pqc", b, cj)
+        r = np.sum(t.w[rows][..., None] * (t.obs[rows] - pred) ** 2, axis=(1, 2)) / e
+        if alpha > 0:
+            r = r + alpha * np.arccos(np.clip(nj[:, 2], -1, 1))
+        if beta > 0 and nbar is not None:
+            r = r + beta * np.sum((nj - nbar[sl][rows]) ** 2, axis=-1)
+        better = r < best_cost
+        best_cost = np.where(better, r, best_cost)
+        best[better] = nj[better]
+    return best
+
+
+def _costs(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_], normals: NDArray,
+           c: NDArray, tiles: list[slice]) -> NDArray[np.float32]:
+    """Relative data cost per pixel (NaN without data)."""
+    out = np.full(normals.shape[0], np.nan, F32)
+    for rows in tiles:
+        t = _tile_data(stack, rows, valid)
+        b = design_matrix(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
+        pred = np.einsum("pqkc,pkc->pqc", b, c[t.flat])
+        r = np.sum(t.w[..., None] * (t.obs - pred) ** 2, axis=(1, 2))
+        has = t.energy > 0
+        out[t.flat] = np.where(has, r / np.where(has, t.energy, 1), np.nan)
+    return out
+
+
+def _predict(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
+             tiles: list[slice]) -> NDArray[np.float32]:
+    """Predicted intensities (Q, H, W, 3) with the slice model (near-collocated photos)."""
+    h, w = stack.shape
+    out = np.zeros((stack.n_photos, h * w, 3), F32)
+    valid = np.ones((stack.n_photos, h, w), bool)
+    for rows in tiles:
+        t = _tile_data(stack, rows, valid)
+        b = design_matrix(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
+        out[:, t.flat] = np.moveaxis(np.einsum("pqkc,pkc->pqc", b, c[t.flat]), 0, 1)
+    return out.reshape(stack.n_photos, h, w, 3)
+
+
+def _folds(q: int, opts: ReconstructOptions) -> list[NDArray[np.int64]]:
+    if q <= opts.loo_max:
+        return [np.array([i]) for i in range(q)]
+    nf = max(2, min(opts.cv_folds, q))
+    return [np.arange(f, q, nf) for f in range(nf)]
+
+
+def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+                    opts: ReconstructOptions, bar: Any = None) -> dict[str, Any]:
+    """Leave-one-photo-out (or k-fold over photos) CV of the prior strength on a central crop."""
+    h, w = stack.shape
+    cs = min(opts.cv_crop, h), min(opts.cv_crop, w)
+    r0, c0 = (h - cs[0]) // 2, (w - cs[1]) // 2
+    crop = crop_stack(stack, slice(r0, r0 + cs[0]), slice(c0, c0 + cs[1]))
+    vcrop = valid[:, r0:r0 + cs[0], c0:c0 + cs[1]]
+    folds = _folds(stack.n_photos, opts)
+    if stack.n_photos < 3:
+        return {"chosen": float(opts.cv_strengths[-1]), "strengths": list(opts.cv_strengths),
+                "heldout_error": [], "train_error": [], "folds": 0,
+                "note": "fewer than 3 photos: no cross-validation, strongest prior used"}
+    held = np.zeros((len(opts.cv_strengths), len(folds)))
+    train = np.zeros_like(held)
+    for f, test in enumerate(folds):
+        tr = np.setdiff1d(np.arange(stack.n_photos), test)
+        sub = photo_subset(crop, tr)
+        vsub = vcrop[tr]
+        c_init = None
+        for i, s in enumerate(opts.cv_strengths):
+            st = _solve(sub, bank, vsub, opts, float(s), c0=c_init)
+            if c_init is None:
+                c_init = _initial_abundances(sub, bank, vsub, [slice(None)])
+            test_stack = photo_subset(crop, test)
+            pt = _predict(test_stack, bank, st.normals, st.c, [slice(None)])
+            held[i, f] = relative_rmse(pt, test_stack.intensities, vcrop[test])
+            pr = _predict(sub, bank, st.normals, st.c, [slice(None)])
+            train[i, f] = relative_rmse(pr, sub.intensities, vsub)
+            if bar is not None:
+                bar.update(1)
+    mh = held.mean(axis=1)
+    best = int(np.argmin(mh))
+    return {"chosen": float(opts.cv_strengths[best]), "strengths": [float(s) for s in
+                                                                    opts.cv_strengths],
+            "heldout_error": mh.tolist(), "train_error": train.mean(axis=1).tolist(),
+            "folds": len(folds), "crop": [int(r0), int(c0), int(cs[0]), int(cs[1])]}
+
+
+def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+                              state: _State, opts: ReconstructOptions, tiles: list[slice]
+                              ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    h, w = stack.shape
+    edges = np.radians(np.asarray(opts.coverage_bins_deg, dtype=np.float64))
+    cov = np.zeros((h * w, len(edges) - 1), np.uint16)
+    resid = np.full(h * w, np.nan, F32)
+    sig = np.full(h * w, np.nan, F32)
+    delta = np.radians(0.5)
+    for rows in tiles:
+        t = _tile_data(stack, rows, valid)
+        sl = t.flat
+        n = state.normals[sl]
+        cos_h = np.einsum("px,pqx->pq", n, t.half)
+        th = np.arccos(np.clip(cos_h, -1, 1))
+        for b in range(len(edges) - 1):
+            inb = (th >= edges[b]) & (th < edges[b + 1]) & (t.w > 0)
+            cov[sl, b] = inb.sum(axis=1)
+        has = t.energy > 0
+        # in-sample relative residual and a Laplace estimate of the normal's std
+        t1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1, 0, 0]], [[0, 1, 0]]))
+        t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+        t2 = np.cross(n, t1)
+        cand = np.stack([n, n + delta * t1, n - delta * t1, n + delta * t2, n - delta * t2], 1)
+        cand = (cand / np.linalg.norm(cand, axis=-1, keepdims=True)).astype(F32)
+        tabs = bank.pixel_tables(state.c[sl], t.td_mean)
+        cost = score_candidates(cand, tabs, bank, t.half, t.light, t.view, t.irr, t.obs, t.w,
+                                refit="none").astype(np.float64)
+        e = np.where(has, t.energy, 1.0)
+        resid[sl] = np.where(has, np.sqrt(np.maximum(cost[:, 0], 0) / e), np.nan)
+        curv = (cost[:, 1] + cost[:, 2] + cost[:, 3] + cost[:, 4] - 4 * cost[:, 0]) / (
+            2 * delta**2)
+        nobs = 3 * t.w.sum(axis=1)
+        dof = np.maximum(nobs - 3 * bank.n_exemplars - 2, np.maximum(nobs / 4, 1))
+        s2 = np.maximum(cost[:, 0], 0) / dof
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sd = np.sqrt(s2 / curv)
+        sd = np.where(curv > 0, np.minimum(sd, np.pi / 2), np.pi / 2)
+        sig[sl] = np.where(has, sd, np.nan)
+    return cov.reshape(h, w, -1), edges, resid.reshape(h, w), sig.reshape(h, w)
+
+
+def _as_library(library: Any) -> tuple[list[str], NDArray[np.float32], Any]:
+    for attr in ("names", "table", "grid"):
+        if not hasattr(library, attr):
+            raise UvbrdfError("reconstruct: library must have names, table (M, grid.size, 3) and "
+                              "grid (see uvbrdf.library.load_library), got "
+                              f"{type(library).__name__}")
+    table = np.asarray(library.table)
+    names = list(library.names)
+    if table.ndim != 3 or table.shape[0] != len(names) or table.shape[1] != library.grid.size:
+        raise UvbrdfError(f"reconstruct: library table {table.shape} does not match its "
+                          f"{len(names)} names and grid {library.grid.shape}")
+    if table.shape[0] == 0:
+        raise UvbrdfError("reconstruct: the library is empty; load a library with materials")
+    return names, table, library.grid
+
+
+def _check_stack(stack: AlignedStack, opts: ReconstructOptions) -> NDArray[np.bool_]:
+    if not isinstance(stack, AlignedStack):
+        raise UvbrdfError(f"reconstruct: expected an AlignedStack, got {type(stack).__name__}")
+    stack.validate("reconstruct: stack")
+    h, w = stack.shape
+    if h == 0 or w == 0:
+        raise UvbrdfError(f"reconstruct: the stack has no pixels ({h} x {w})")
+    finite = np.all(np.isfinite(stack.intensities), axis=-1)
+    valid = stack.valid & finite
+    if opts.saturation is not None:
+        valid &= ~np.any(stack.intensities >= opts.saturation, axis=-1)
+    if not valid.any():
+        raise UvbrdfError("reconstruct: every pixel of every photo is masked (valid is all False "
+                          "or the intensities are NaN); check the alignment's validity mask")
+    if not np.any(np.where(valid[..., None], stack.intensities, 0) > 0):
+        raise UvbrdfError("reconstruct: no valid pixel has any signal (all intensities are 0); "
+                          "check exposure and the flash")
+    return valid
+
+
+def reconstruct(
+    stack: AlignedStack,
+    library: Any,
+    options: ReconstructOptions | None = None,
+    progress: bool = False,
+    **overrides: Any,
+) -> Reconstruction:
+    r"""Estimate per-pixel normals and SV-BRDFs from an aligned stack (Sec. 4, Eqs. 4-7).
+
+    Parameters
+    ----------
+    stack : AlignedStack
+        Linear intensities, validity mask and the capture geometry.
+    library : Library-like
+        The dictionary D: ``names``, ``table`` (M, grid.size, 3), ``grid``
+        (:func:`uvbrdf.library.load_library`).  Leave the true materials out to test what the
+        method is for: materials outside its dictionary.
+    options : ReconstructOptions, optional
+        Defaults are the paper's (K = 10, T_theta 5 -> 0.1 deg, T_phi 50 -> 1 deg) plus the priors
+        with cross-validated strength.
+    progress : bool
+        tqdm progress bar.
+    **overrides
+        Any :class:`ReconstructOptions` field, e.g. ``k=5, regularization=0``.
+
+    Returns
+    -------
+    Reconstruction
+
+    Examples
+    --------
+    >>> # result = reconstruct(stack, load_library("synthetic"), k=10)
+    >>> # result.render(camera_position=[0, 0, 0.3], light_position=[0.05, 0, 0.3])
+    """
+    opts = ReconstructOptions(**asdict(options)) if options is not None else ReconstructOptions()
+    for key, val in overrides.items():
+        if not hasattr(opts, key):
+            raise UvbrdfError(f"reconstruct: unknown option {key!r}")
+        setattr(opts, key, val)
+    opts.check()
+    t0 = time.perf_counter()
+    valid = _check_stack(stack, opts)
+    names, table, grid = _as_library(library)
+    h, w = stack.shape
+    td_max = capture_theta_d_max(stack)
+    rng = np.random.default_rng(opts.seed)
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=1, desc="reconstruct", unit="step")
+
+    # 1. exemplars (flat normals, whole dictionary, dense random sample of pixels)
+    full_bank = slice_bank(table, grid, td_max)
+    has_px = np.flatnonzero(valid.reshape(stack.n_photos, -1).any(axis=0))
+    npx = min(opts.exemplar_pixels, has_px.size)
+    pick = np.sort(rng.choice(has_px, size=npx, replace=False))
+    rr, cc = np.divmod(pick, w)
+    g = stack.geometry(slice(None), slice(None))
+    sel_l = np.moveaxis(g.light_dirs[:, rr, cc], 0, 1)
+    sel_v = np.moveaxis(g.view_dirs[:, rr, cc], 0, 1)
+    sel_irr = np.moveaxis(g.irradiance[:, rr, cc], 0, 1)
+    del g
+    sel_s = sel_l + sel_v
+    sel_h = (sel_s / np.linalg.norm(sel_s, axis=-1, keepdims=True)).astype(F32)
+    sel_td = np.arctan2(np.linalg.norm(sel_l - sel_v, axis=-1),
+                        np.linalg.norm(sel_s, axis=-1)).astype(F32)
+    sel_obs = np.nan_to_num(np.moveaxis(stack.intensities[:, rr, cc], 0, 1)).astype(F32)
+    sel_w = np.moveaxis(valid[:, rr, cc], 0, 1).astype(F32)
+    n0 = np.tile(np.array([0, 0, 1], F32), (npx, 1))
+    dsel = design_matrix(n0, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+    sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
+                           lam=opts.exemplar_lam, names=names)
+    del dsel, full_bank
+    idx = sel.indices
+    ex_table = np.ascontiguousarray(table[idx], dtype=F32)
+    bank = slice_bank(ex_table, grid, td_max)
+    t_ex = time.perf_counter()
+
+    # 2-3. strength (cross-validation) and the full solve
+    n_levels = opts.max_iter
+    ncand = 1 + max(lv.n_theta * lv.n_phi for lv in opts.schedule)
+    tiles = _tiles(stack, ncand, opts.tile_elements)
+    cv: dict[str, Any] | None = None
+    if isinstance(opts.regularization, str):
+        if bar is not None:
+            bar.total += len(opts.cv_strengths) * len(_folds(stack.n_photos, opts))
+            bar.set_description("reconstruct (cross-validation)")
+        cv = _cross_validate(stack, bank, valid, opts, bar)
+        strength = cv["chosen"]
+    else:
+        strength = float(opts.regularization)
+    t_cv = time.perf_counter()
+    if bar is not None:
+        bar.total += n_levels * len(tiles)
+        bar.set_description("reconstruct (normal search)")
+    state = _solve(stack, bank, valid, opts, strength, bar=bar)
+    t_solve = time.perf_counter()
+
+    # 4. flash scale / white balance
+    calibrated = is_calibrated(stack, opts.calibrated)
+    scale = np.ones(3)
+    c = state.c
+    if not calibrated:
+        tot = c.sum(axis=1)  # (P, 3)
+        good = np.isfinite(state.cost) & (tot.sum(axis=1) > 0)
+        if good.any():
+            scale = np.median(tot[good], axis=0).astype(np.float64)
+            scale = np.where(scale > 0, scale, 1.0)
+        c = (c / scale[None, None, :]).astype(F32)
+
+    # 5. confidence maps
+    cov, edges, resid, sig = _coverage_and_uncertainty(stack, bank, valid, state, opts, tiles)
+    pred = _predict(stack, bank, state.normals, state.c, tiles)
+    in_sample = relative_rmse(pred, stack.intensities, valid)
+    t_end = time.perf_counter()
+    if bar is not None:
+        bar.update(bar.total - bar.n)
+        bar.close()
+    meta = {
+        "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opts).items()
+                    if k != "schedule"},
+        "schedule_deg": [[float(np.degrees(lv.t_theta)), float(np.degrees(lv.t_phi)),
+                          lv.n_theta, lv.n_phi] for lv in opts.schedule],
+        "strength": strength,
+        "cv": cv,
+        "exemplar_scores": {names[i]: float(sel.scores[i]) for i in np.argsort(-sel.scores)[:20]},
+        "exemplar_method": sel.method,
+        "calibrated": calibrated,
+        "flash_scale": scale.tolist(),
+        "in_sample_error": in_sample,
+        "history": state.history,
+        "theta_d_max_deg": float(np.degrees(td_max)),
+        "timing_s": {"exemplars": t_ex - t0, "cv": t_cv - t_ex, "search": t_solve - t_cv,
+                     "maps": t_end - t_solve, "total": t_end - t0},
+        "n_photos": stack.n_photos,
+        "stack_meta": stack.meta,
+    }
+    return Reconstruction(
+        normals=state.normals.reshape(h, w, 3),
+        abundances=c.reshape(h, w, -1, 3),
+        exemplar_names=[names[i] for i in idx],
+        exemplar_table=ex_table,
+        grid=grid,
+        residual=resid,
+        coverage=cov,
+        coverage_edges=edges,
+        normal_uncertainty=sig,
+        world_points=stack.world_points,
+        pixel_size=stack.pixel_size,
+        camera_positions=stack.camera_positions,
+        light_positions=stack.light_positions,
+        light_intensities=stack.light_intensities * scale[None, :],
+        light_axes=stack.light_axes,
+        falloff_exponent=stack.falloff_exponent,
+        valid_count=valid.sum(axis=0).astype(np.int16),
+        meta=meta,
+    )
+
+
+def heldout_photo_error(
+    stack: AlignedStack,
+    library: Any,
+    heldout: Sequence[int] | NDArray[np.int64],
+    options: ReconstructOptions | None = None,
+    **overrides: Any,
+) -> dict[str, Any]:
+    """Reconstruct without the ``heldout`` photos, then re-render them (full 3-D tables).
+
+    Returns ``{"train_error", "heldout_error", "result"}``: relative RMSEs (valid pixels) of the
+    in-sample fit and of the held-out photos, and the reconstruction.
+    """
+    held = np.asarray(heldout, dtype=np.int64)
+    train = np.setdiff1d(np.arange(stack.n_photos), held)
+    if held.size == 0 or train.size == 0:
+        raise UvbrdfError("heldout_photo_error: need at least one held-out and one training photo")
+    res = reconstruct(photo_subset(stack, train), library, options, **overrides)
+    preds = np.stack([res.render(stack.camera_positions[q], stack.light_positions[q],
+                                 stack.light_intensities[q] * np.asarray(res.meta["flash_scale"]),
+                                 stack.light_axes[q], stack.falloff_exponent) for q in held])
+    err = relative_rmse(preds, stack.intensities[held], stack.valid[held])
+    return {"train_error": float(res.meta["in_sample_error"]), "heldout_error": err,
+            "result": res}
