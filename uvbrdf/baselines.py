@@ -214,7 +214,7 @@ def fit_cook_torrance(table: ArrayLike, grid: Grid, *, weights: ArrayLike | None
     bb = b.reshape(ms.size, M, 3, 3)
     e = (rr[None] - 2 * np.einsum("kmcj,kmcj->kmc", c, bb)
          + np.einsum("kmci,kij,kmcj->kmc", c, G, c))
-    sse = e.sum(axis=2)                                               # (n_m, M)
+    sse = np.maximum(e, 0.0).sum(axis=2)                              # (n_m, M)
     coef = c
     best = np.argmin(sse, axis=0)
     c = coef[best, np.arange(M)]                                   # (M, 3, 3)

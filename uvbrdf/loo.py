@@ -199,10 +199,11 @@ def prepare(table: ArrayLike, grid: Grid, names: list[str] | tuple[str, ...] | N
     grams = {k: np.zeros((3, M, M)) for k in ("plain", "cosine")}
     for s in _tqdm(range(0, rows.size, _TILE), progress, desc="Gram matrices"):
         r = rows[s:s + _TILE]
-        X = np.ascontiguousarray(T[:, r, :].transpose(2, 0, 1))       # (3, M, t)
-        grams["plain"] += (X @ X.transpose(0, 2, 1)).astype(np.float64)
-        Xw = X * cw[s:s + _TILE].astype(np.float32)
-        grams["cosine"] += (Xw @ Xw.transpose(0, 2, 1)).astype(np.float64)
+        for c in range(3):
+            X = np.maximum(T[:, r, c], 0.0).astype(np.float64)          # (M, t)
+            grams["plain"][c] += X @ X.T
+            X *= cw[s:s + _TILE]
+            grams["cosine"][c] += X @ X.T
     return LooSetup(T, grid, names, rows, cw, grams)
 
 

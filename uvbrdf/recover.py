@@ -20,7 +20,8 @@ which :func:`nnls_l1` solves *exactly* (to round-off) with the active-set method
 Hanson (1974), "Solving Least Squares Problems", Ch. 23, written on the Gram form and run in
 lock-step over a batch of independent problems (materials x trials x RGB channels), so one call
 solves thousands of small systems with a few dozen vectorised iterations.  A tiny ridge
-(``ridge`` x the mean of diag G) makes every sub-problem non-singular when the number of atoms
+(``ridge`` x each atom's own :math:`G_{jj}`, so it is invariant to the atoms' scales) makes
+every sub-problem non-singular when the number of atoms
 exceeds the number of samples; it changes the objective by a relative ~1e-10.
 
 Recovery is per RGB channel (each channel has its own abundances), as in Hui et al. (2016).
@@ -82,7 +83,7 @@ class _Design:
 
     def gc(self, c: Array) -> Array:
         r = self.A @ c[:, :, None]
-        return (self.At @ r)[:, :, 0] + self.ridge[:, None] * c
+        return (self.At @ r)[:, :, 0] + self.ridge * c
 
     def sub(self, idx: NDArray[np.int64], valid: NDArray[np.bool_]) -> Array:
         B, n, K = self.At.shape
@@ -104,7 +105,7 @@ class _Gram:
 
     def gc(self, c: Array) -> Array:
         g = c @ self.G.T if self.G.ndim == 2 else (self.G @ c[:, :, None])[:, :, 0]
-        return g + self.ridge[:, None] * c
+        return g + self.ridge * c
 
     def sub(self, idx: NDArray[np.int64], valid: NDArray[np.bool_]) -> Array:
         if self.G.ndim == 2:
@@ -170,7 +171,8 @@ def _active_set(ops: _Design | _Gram, f: Array, allowed: NDArray[np.bool_], tol:
         idx = np.argsort(~P, axis=1, kind="stable")[:, :k]
         valid = np.take_along_axis(P, idx, axis=1)
         Gpp = ops.sub(idx, valid)
-        Gpp = Gpp + np.eye(k)[None] * np.where(valid, ops.ridge[:, None], 1.0)[:, :, None]
+        rp = np.where(valid, np.take_along_axis(ops.ridge, idx, axis=1), 1.0)
+        Gpp = Gpp + np.eye(k)[None] * rp[:, :, None]
         rhs = np.where(valid, np.take_along_axis(f, idx, axis=1), 0.0)
         zp = np.linalg.solve(Gpp, rhs[..., None])[..., 0]
         z = np.zeros((nw, n))
@@ -205,6 +207,12 @@ def _active_set(ops: _Design | _Gram, f: Array, allowed: NDArray[np.bool_], tol:
     return out_c, out_it
 
 
+def _ridge(diag: Array, rel: float) -> Array:
+    """Per-atom ridge rel * G_jj, floored at 1e-300 (+ a trace-relative floor for zero atoms)."""
+    floor = 1e-3 * rel * diag.mean(axis=-1, keepdims=True) + 1e-300
+    return np.maximum(rel * diag, floor)
+
+
 def _prepare_lam(lam: ArrayLike, batch: tuple[int, ...], n: int) -> Array:
     lam = np.asarray(lam, dtype=np.float64)
     if lam.ndim <= len(batch):  # one value per problem: same penalty on every atom
@@ -236,7 +244,7 @@ def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
     allowed : array_like of bool, (..., n), optional
         Atoms that may be used; the others are held at zero.
     ridge : float
-        Relative Tikhonov term (times the mean of diag G) that keeps sub-problems definite.
+        Relative Tikhonov term (times each :math:`G_{jj}`) that keeps sub-problems definite.
     tol : float
         Relative tolerance of the optimality test (on the gradient, relative to ``max |b|``).
     max_iter : int, optional
@@ -257,6 +265,7 @@ def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
     array([[0.5, 0. ]])
     """
     b = np.asarray(b, dtype=np.float64)
+    lam_batch = b.shape[:-1]
     if b.ndim == 1:
         b = b[None]
     batch, n = b.shape[:-1], b.shape[-1]
@@ -265,9 +274,8 @@ def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
         raise UvbrdfError(f"nnls_l1_gram: G has shape {G.shape}, expected (..., {n}, {n})")
     Gf = G if G.ndim == 2 else np.broadcast_to(G, batch + (n, n)).reshape(-1, n, n)
     B = int(np.prod(batch))
-    diag = np.diagonal(Gf, axis1=-2, axis2=-1).mean(axis=-1)
-    ridge_abs = np.broadcast_to(ridge * np.maximum(diag, 1e-300), (B,)).copy()
-    lamf = _prepare_lam(lam, batch, n)
+    ridge_abs = np.broadcast_to(_ridge(np.diagonal(Gf, axis1=-2, axis2=-1), ridge), (B, n))
+    lamf = np.broadcast_to(_prepare_lam(lam, lam_batch, n), (B, n))
     f = b.reshape(-1, n) - 0.5 * lamf
     al = (np.ones((B, n), bool) if allowed is None
           else np.broadcast_to(np.asarray(allowed, bool), batch + (n,)).reshape(-1, n))
@@ -321,18 +329,17 @@ def nnls_l1(A: ArrayLike, y: ArrayLike, lam: ArrayLike = 0.0, *,
                           "A (..., K, n) and y (..., K)")
     batch, K, n = A.shape[:-2], A.shape[-2], A.shape[-1]
     squeeze = A.ndim == 2
+    lamf = _prepare_lam(lam, batch, n)
     if squeeze:
         A, y, batch = A[None], y[None], (1,)
     Af = A.reshape(-1, K, n)
     yf = y.reshape(-1, K)
     B = Af.shape[0]
-    lamf = _prepare_lam(lam, batch, n)
     al = (np.ones((B, n), bool) if allowed is None
           else np.broadcast_to(np.asarray(allowed, bool), batch + (n,)).reshape(-1, n))
     At = np.swapaxes(Af, 1, 2)
     f = (At @ yf[:, :, None])[..., 0] - 0.5 * lamf
-    diag = np.einsum("bkn,bkn->b", Af, Af) / n
-    ridge_abs = ridge * np.maximum(diag, 1e-300)
+    ridge_abs = _ridge(np.einsum("bkn,bkn->bn", Af, Af), ridge)
     c, it = _active_set(_Design(Af, ridge_abs), f, al, tol, max_iter or 3 * n + 20)
     c = c.reshape(batch + (n,))
     it = it.reshape(batch)

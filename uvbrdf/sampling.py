@@ -65,8 +65,11 @@ __all__ = [
 
 #: The sampling strategies of Fig. 3, in display order.
 METHODS: tuple[str, ...] = ("univariate", "bivariate", "isotropic", "optimal")
-#: Strategies :func:`sample` draws by name (``isotropic-grid``: isotropic, uniform over bins).
-RANDOM_METHODS: tuple[str, ...] = ("univariate", "bivariate", "isotropic", "isotropic-grid")
+#: Strategies :func:`sample` draws by name: the random ones of :data:`METHODS` and two variants,
+#: ``univariate-stratified`` (one sample per stratum of the theta_h axis) and
+#: ``isotropic-grid`` (isotropic, uniform over the table's bins).
+RANDOM_METHODS: tuple[str, ...] = ("univariate", "bivariate", "isotropic",
+                                   "univariate-stratified", "isotropic-grid")
 
 _INTERP = ("nearest", "trilinear")
 
@@ -290,9 +293,12 @@ def univariate(grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
         Batch shape, e.g. ``(n_materials, n_trials)``; every element draws independently.
     rng : Generator or seed
     interp : {"nearest", "trilinear"}
-    spacing : {"grid", "angle"}
+    spacing : {"grid", "stratified", "angle"}
         ``grid``: K distinct :math:`\theta_h` bins, uniformly (the sqrt-warped axis packs
-        them near the specular peak); ``angle``: :math:`\theta_h` uniform in [0, pi/2).
+        them near the specular peak) -- the paper's "randomly sample the :math:`\theta_h`
+        axis"; ``stratified``: one random position in each of K equal strata of the warped axis
+        (even coverage, as a flash photo sweeping :math:`\theta_h` gives); ``angle``:
+        :math:`\theta_h` uniform in [0, pi/2) (rarely near the peak).
     valid : array_like of bool, (grid.size,), optional
         Cells that may be read (default: nodes above the horizon).
 
@@ -311,15 +317,24 @@ def univariate(grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
         ok = valid[grid.univariate_indices()]
         i = _pick_bins(rng, shape, ok, int(n_samples)).astype(np.float64)
         u = i + rng.random(i.shape)
-    elif spacing == "angle":
-        u = np.sqrt(rng.random(shape + (int(n_samples),))) * nh
+    elif spacing in ("angle", "stratified"):
+        k = int(n_samples)
+        if spacing == "angle":
+            u = np.sqrt(rng.random(shape + (k,))) * nh
+        else:
+            u = (np.arange(k) + rng.random(shape + (k,))) / k * nh
         ok_all = valid[grid.univariate_indices()]
+        if not ok_all.any():
+            raise UvbrdfError("univariate: no valid bin on the univariate slice")
         i = np.clip(np.floor(u), 0, nh - 1).astype(int)
-        if not ok_all[i].all():
-            u = np.where(ok_all[i], u, np.flatnonzero(ok_all)[0] + 0.0)
-        i = np.floor(u)
+        if not ok_all[i].all():  # move samples off unmeasured bins to the closest measured one
+            good = np.flatnonzero(ok_all)
+            near = good[np.abs(good[None, :] - i.reshape(-1, 1)).argmin(axis=1)].reshape(i.shape)
+            u = np.where(ok_all[i], u, near + 0.5)
+        i = np.clip(np.floor(u), 0, nh - 1)
     else:
-        raise UvbrdfError(f"univariate: spacing must be 'grid' or 'angle', got {spacing!r}")
+        raise UvbrdfError(f"univariate: spacing must be 'grid', 'stratified' or 'angle', got "
+                          f"{spacing!r}")
     th = _theta_h_of(u, nh)
     zero = np.zeros_like(th)
     return _finish(grid, "univariate", interp, th, zero, zero,
@@ -582,8 +597,9 @@ def optimal(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
 def sample(method: str, grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
            rng: np.random.Generator | int | None = None, interp: str = "nearest",
            valid: ArrayLike | None = None) -> Samples:
-    """Draw with one of the random strategies by name: 'univariate', 'bivariate', 'isotropic'
-    (hemisphere pairs) or 'isotropic-grid' (uniform over the table's bins).
+    """Draw with one of the random strategies by name (:data:`RANDOM_METHODS`): 'univariate',
+    'bivariate', 'isotropic' (hemisphere pairs), 'univariate-stratified' (one sample per
+    stratum of the theta_h axis) or 'isotropic-grid' (uniform over the table's bins).
 
     Examples
     --------
@@ -600,10 +616,11 @@ def sample(method: str, grid: Grid, n_samples: int, *, shape: int | tuple[int, .
         return bivariate(grid, n_samples, **kw)  # type: ignore[arg-type]
     if method == "isotropic":
         return isotropic(grid, n_samples, **kw)  # type: ignore[arg-type]
-    if method == "isotropic-grid":
-        S = isotropic(grid, n_samples, spacing="grid", **kw)  # type: ignore[arg-type]
-        return Samples("isotropic-grid", S.grid, S.index, S.weight, S.theta_h, S.theta_d,
-                       S.phi_d)
+    if method in ("univariate-stratified", "isotropic-grid"):
+        fn = univariate if method == "univariate-stratified" else isotropic
+        S = fn(grid, n_samples, spacing="stratified" if fn is univariate else "grid",
+               **kw)  # type: ignore[arg-type]
+        return Samples(method, S.grid, S.index, S.weight, S.theta_h, S.theta_d, S.phi_d)
     raise UvbrdfError(f"sample: method must be one of {RANDOM_METHODS} (use optimal() for the "
                       f"dictionary-driven set), got {method!r}")
 
