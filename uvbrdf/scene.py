@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import UvbrdfError
+from .npzio import load_npz, save_npz
 
 __all__ = [
     "Scene",
@@ -190,14 +191,7 @@ class Scene:
     # -- I/O -----------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
         """Write the scene to one ``.npz`` (temporary name, then rename)."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(".npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".partial.npz")
-        np.savez_compressed(tmp, **self.to_arrays())
-        tmp.replace(path)
-        return path
+        return save_npz(path, self.to_arrays())
 
     def to_arrays(self, prefix: str = "") -> dict[str, NDArray[Any]]:
         """The scene as a dict of arrays (keys optionally prefixed), for npz files."""
@@ -235,16 +229,8 @@ class Scene:
     @classmethod
     def load(cls, path: str | Path) -> Scene:
         """Read a scene written by :meth:`save`."""
-        path = Path(path)
-        if not path.is_file():
-            raise UvbrdfError(f"{path}: no such scene file")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                return cls.from_arrays(z, source=str(path))
-        except UvbrdfError:
-            raise
-        except Exception as e:  # zip/IO errors
-            raise UvbrdfError(f"{path}: cannot read scene ({e})") from e
+        return cls.from_arrays(load_npz(path, SCENE_FORMAT, "scene", "save the scene again"),
+                               source=str(path))
 
 
 # --------------------------------------------------------------------------------------------

@@ -85,6 +85,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .capture_io import CameraModel, write_capture, write_photo
 from .errors import UvbrdfError
+from .npzio import load_npz, save_npz
 from .scene import Scene, make_scene
 from .shading import INTERPOLATIONS, render_points
 from .stack import AlignedStack
@@ -564,45 +565,28 @@ class GroundTruth:
         >>> bool(np.array_equal(g2.normals, gt.normals)), g2.material_names == gt.material_names
         (True, True)
         """
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(".npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".partial.npz")
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
         arrays.update(self.scene.to_arrays("scene_"))
         # convenience copies under the names readers look for first
         arrays.update(normals=self.normals, height=self.height, labels=self.labels,
-                      abundances=self.abundances, material_names=np.array(self.material_names))
-        np.savez_compressed(tmp, format=np.array(GT_FORMAT),
-                            image_size=np.array(self.image_size, dtype=np.int64),
-                            falloff_exponent=np.array(self.falloff_exponent),
-                            meta=np.array(json.dumps(self.meta)), **arrays)
-        tmp.replace(path)
-        return path
+                      abundances=self.abundances, material_names=np.array(self.material_names),
+                      image_size=np.array(self.image_size, dtype=np.int64),
+                      falloff_exponent=np.array(self.falloff_exponent),
+                      meta=np.array(json.dumps(self.meta)))
+        return save_npz(path, arrays, fmt=GT_FORMAT)
 
     @classmethod
     def load(cls, path: str | Path) -> GroundTruth:
         """Read a ``gt.npz`` written by :meth:`save`."""
-        path = Path(path)
-        if not path.is_file():
-            raise UvbrdfError(f"{path}: no such ground-truth file; simulate a capture first")
+        z = load_npz(path, GT_FORMAT, "ground-truth", "simulate a capture first")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                fmt = str(z["format"]) if "format" in z else ""
-                if fmt != GT_FORMAT:
-                    raise UvbrdfError(f"{path}: not a ground-truth file (format {fmt!r})")
-                scene = Scene.from_arrays(z, "scene_", str(path))
-                kw = {k: z[k] for k in cls._ARRAYS}
-                w, h = (int(v) for v in z["image_size"])
-                return cls(scene=scene, image_size=(w, h),
-                           falloff_exponent=float(z["falloff_exponent"]),
-                           meta=json.loads(str(z["meta"])), **kw)
-        except UvbrdfError:
-            raise
-        except Exception as e:  # zip/IO/key errors
-            raise UvbrdfError(f"{path}: cannot read ground truth ({e}); re-run the simulator") \
-                from e
+            scene = Scene.from_arrays(z, "scene_", str(path))
+            kw = {k: z[k] for k in cls._ARRAYS}
+            w, h = (int(v) for v in z["image_size"])
+        except KeyError as e:
+            raise UvbrdfError(f"{path}: ground truth lacks field {e}; re-run the simulator") from e
+        return cls(scene=scene, image_size=(w, h), falloff_exponent=float(z["falloff_exponent"]),
+                   meta=json.loads(str(z["meta"])), **kw)
 
 
 # --------------------------------------------------------------------------------------------

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import UvbrdfError
+from .npzio import load_npz, save_npz
 
 __all__ = ["AlignedStack", "StackGeometry"]
 
@@ -183,46 +184,23 @@ class AlignedStack:
     # -- I/O --------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
         """Write the stack to one ``.npz`` file (written to a temporary name, then renamed)."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(".npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".partial.npz")
-        np.savez_compressed(
-            tmp,
-            format=np.array(STACK_FORMAT),
-            intensities=self.intensities,
-            valid=self.valid,
-            world_points=self.world_points,
-            camera_positions=self.camera_positions,
-            light_positions=self.light_positions,
-            light_intensities=self.light_intensities,
-            light_axes=self.light_axes,
-            pixel_size=np.array(self.pixel_size),
-            falloff_exponent=np.array(self.falloff_exponent),
-            meta=np.array(json.dumps(self.meta)),
-        )
-        tmp.replace(path)
-        return path
+        return save_npz(path, {
+            "intensities": self.intensities,
+            "valid": self.valid,
+            "world_points": self.world_points,
+            "camera_positions": self.camera_positions,
+            "light_positions": self.light_positions,
+            "light_intensities": self.light_intensities,
+            "light_axes": self.light_axes,
+            "pixel_size": np.array(self.pixel_size),
+            "falloff_exponent": np.array(self.falloff_exponent),
+            "meta": np.array(json.dumps(self.meta)),
+        }, fmt=STACK_FORMAT)
 
     @classmethod
     def load(cls, path: str | Path) -> AlignedStack:
         """Read a stack written by :meth:`save`, with a clear error for anything else."""
-        path = Path(path)
-        if not path.is_file():
-            raise UvbrdfError(f"{path}: no such aligned-stack file; run `uvbrdf align` first")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                fmt = str(z["format"]) if "format" in z else ""
-                if fmt != STACK_FORMAT:
-                    raise UvbrdfError(
-                        f"{path}: not an aligned stack (format {fmt!r}, expected {STACK_FORMAT!r})"
-                    )
-                data = {k: z[k] for k in z.files}
-        except UvbrdfError:
-            raise
-        except Exception as e:  # zipfile/pickle/IO errors
-            raise UvbrdfError(f"{path}: cannot read aligned stack ({e}); re-run alignment") from e
+        data = load_npz(path, STACK_FORMAT, "aligned stack", "run `uvbrdf align` first")
         return cls(
             intensities=data["intensities"],
             valid=data["valid"],
