@@ -8,7 +8,8 @@ The pipeline (:func:`reconstruct`):
    (:mod:`uvbrdf.exemplars`).
 2. **Initial abundances** :math:`\mathbf c^{(0)}` on :math:`\hat D` with flat normals (Eq. 5).
 3. **Iterative local search** (Eq. 6), coarse to fine
-   (:data:`uvbrdf.normal_search.DEFAULT_SCHEDULE`, :math:`T_\theta` 5 to 0.1 degrees, :math:`T_\phi` 50 to 1 degree), each level followed by the
+   (:data:`uvbrdf.normal_search.DEFAULT_SCHEDULE`, :math:`T_\theta` 5 to 0.1 degrees,
+   :math:`T_\phi` 50 to 1 degree), each level followed by the
    NNLS update of :math:`\mathbf c` (Eq. 7); extra finest-level iterations until the normals stop
    moving (at most ``max_iter``, the paper: "within 10 iterations").  One normal per pixel, one
    abundance vector per channel: the candidate cost is summed over RGB.
@@ -34,7 +35,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -99,6 +100,7 @@ class ReconstructOptions:
     saturation : intensities at or above this value are masked (None: keep the stack's mask).
     tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
     coverage_bins_deg : edges of the theta_h histogram, degrees.
+    reselect : select the exemplars again with coarse normal estimates (see :func:`reconstruct`).
     seed : seed of the pixel sampling.
     """
 
@@ -126,6 +128,7 @@ class ReconstructOptions:
     saturation: float | None = None
     tile_elements: int = 1_500_000
     coverage_bins_deg: tuple[float, ...] = (0, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 45, 60, 90)
+    reselect: bool = True
     seed: int = 0
 
     def check(self) -> None:
@@ -338,12 +341,14 @@ def _weights(opts: ReconstructOptions, s: float) -> tuple[float, float, float]:
 
 
 def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
-                        tiles: list[slice]) -> NDArray[np.float32]:
+                        tiles: list[slice], normals: NDArray | None = None
+                        ) -> NDArray[np.float32]:
     h, w = stack.shape
     c = np.zeros((h * w, bank.n_exemplars, 3), F32)
     for rows in tiles:
         t = _tile_data(stack, rows, valid)
-        n0 = np.tile(np.array([0, 0, 1], F32), (t.obs.shape[0], 1))
+        n0 = np.tile(np.array([0, 0, 1], F32), (t.obs.shape[0], 1)) if normals is None \
+            else normals[t.flat]
         b = design_matrix(n0, bank, t.half, t.light, t.view, t.theta_d, t.irr)
         c[t.flat] = fit_abundances(b, t.obs, t.w)
     return c
@@ -351,7 +356,7 @@ def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.
 
 def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
            opts: ReconstructOptions, strength: float, c0: NDArray[np.float32] | None = None,
-           bar: Any = None) -> _State:
+           bar: Any = None, n0: NDArray[np.float32] | None = None) -> _State:
     """Eqs. (5)-(7) with the priors, over the whole image, tile by tile, level by level."""
     h, w = stack.shape
     n_pix = h * w
@@ -360,13 +365,14 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     tiles = _tiles(stack, ncand, opts.tile_elements)
     if c0 is None:
         c0 = _initial_abundances(stack, bank, valid, _tiles(stack, bank.n_exemplars * 2,
-                                                            opts.tile_elements))
-    state = _State(np.tile(np.array([0, 0, 1], F32), (n_pix, 1)), c0.copy(),
-                   np.full(n_pix, np.nan, F32))
+                                                            opts.tile_elements), n0)
+    normals = np.tile(np.array([0, 0, 1], F32), (n_pix, 1)) if n0 is None else n0.copy()
+    state = _State(normals, c0.copy(), np.full(n_pix, np.nan, F32))
     state.cost = _costs(stack, bank, valid, state.normals, state.c, tiles)
     wts = _neighbour_weights(stack, valid) if (beta > 0 or mu > 0) else None
     sched = list(opts.schedule)
     li, rep, it = 0, 0, 0
+    prev_cost = np.inf
     while it < opts.max_iter:
         level = sched[li]
         nbar = cbar = None
@@ -420,8 +426,10 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
                               if np.isfinite(state.cost).any() else float("nan")})
         it += 1
         last = li == len(sched) - 1
-        if last and frac < opts.converged_fraction:
+        mc = state.history[-1]["mean_cost"]
+        if last and (frac < opts.converged_fraction or prev_cost - mc < 1e-3 * abs(mc)):
             break
+        prev_cost = mc
         if not last and (frac < opts.repeat_fraction or rep + 1 >= opts.level_repeats):
             li, rep = li + 1, 0
         else:
@@ -638,7 +646,7 @@ def reconstruct(
     >>> # result = reconstruct(stack, load_library("synthetic"), k=10)
     >>> # result.render(camera_position=[0, 0, 0.3], light_position=[0.05, 0, 0.3])
     """
-    opts = ReconstructOptions(**asdict(options)) if options is not None else ReconstructOptions()
+    opts = replace(options) if options is not None else ReconstructOptions()
     for key, val in overrides.items():
         if not hasattr(opts, key):
             raise UvbrdfError(f"reconstruct: unknown option {key!r}")
@@ -677,10 +685,25 @@ def reconstruct(
     dsel = design_matrix(n0, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
     sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                            lam=opts.exemplar_lam, names=names)
-    del dsel, full_bank
+    del dsel
     idx = sel.indices
+    bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
+    n_start = None
+    first_selection = [names[i] for i in idx]
+    if opts.reselect:
+        # flat normals misplace the lobes of tilted pixels (sharp speculars are then explained
+        # by the wrong atoms): estimate the normals coarsely, then select again with them
+        quick = replace(opts, max_iter=10)
+        qs = _solve(stack, bank, valid, quick, 0.0)
+        n_start = qs.normals
+        dsel = design_matrix(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+        sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
+                               lam=opts.exemplar_lam, names=names)
+        del dsel
+        idx = sel.indices
+        bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
+    del full_bank
     ex_table = np.ascontiguousarray(table[idx], dtype=F32)
-    bank = slice_bank(ex_table, grid, td_max)
     t_ex = time.perf_counter()
 
     # 2-3. strength (cross-validation) and the full solve
@@ -700,7 +723,11 @@ def reconstruct(
     if bar is not None:
         bar.total += n_levels * len(tiles)
         bar.set_description("reconstruct (normal search)")
-    state = _solve(stack, bank, valid, opts, strength, bar=bar)
+    final = opts
+    if n_start is not None:  # continue from the first solve's normals, from a finer level
+        final = replace(opts, schedule=opts.schedule[2:] if len(opts.schedule) > 3
+                        else opts.schedule)
+    state = _solve(stack, bank, valid, final, strength, bar=bar, n0=n_start)
     t_solve = time.perf_counter()
 
     # 4. flash scale / white balance
@@ -732,6 +759,7 @@ def reconstruct(
         "cv": cv,
         "exemplar_scores": {names[i]: float(sel.scores[i]) for i in np.argsort(-sel.scores)[:20]},
         "exemplar_method": sel.method,
+        "first_selection": first_selection,
         "calibrated": calibrated,
         "flash_scale": scale.tolist(),
         "in_sample_error": in_sample,

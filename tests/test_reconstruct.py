@@ -1,0 +1,212 @@
+"""Sec. 4 end to end on small simulated captures: exact recovery, render, I/O, CLI, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uvbrdf.baseline_lambert import fit_baseline
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.grid import Grid
+from uvbrdf.library import TRAITS, Library
+from uvbrdf.models import GGX, CookTorrance, Lambert
+from uvbrdf.reconstruct import (
+    ReconstructOptions,
+    crop_stack,
+    heldout_photo_error,
+    photo_subset,
+    reconstruct,
+    relative_rmse,
+)
+from uvbrdf.reconstruction import Reconstruction, angular_error
+from uvbrdf.scene import make_scene
+from uvbrdf.simulate import simulate_rectified_stack
+from uvbrdf.stack import AlignedStack
+
+
+def small_library() -> Library:
+    """Eight analytic materials on a small grid (fast to build, distinct lobes and colours)."""
+    g = Grid(45, 10, 8)
+    th, td, pd = g.angles()
+    mats = {
+        "red-matte": Lambert(albedo=(0.6, 0.15, 0.1)),
+        "grey-matte": Lambert(albedo=(0.4, 0.4, 0.4)),
+        "blue-satin": CookTorrance(rho_d=(0.05, 0.1, 0.4), F0=0.08, m=0.3),
+        "white-gloss": CookTorrance(rho_d=(0.5, 0.5, 0.45), F0=0.05, m=0.12),
+        "gold-metal": GGX(rho_d=0.0, F0=(0.9, 0.6, 0.2), alpha=0.15),
+        "steel-metal": GGX(rho_d=0.01, F0=(0.55, 0.55, 0.55), alpha=0.25),
+        "green-plastic": CookTorrance(rho_d=(0.1, 0.4, 0.1), F0=0.04, m=0.2),
+        "black-gloss": CookTorrance(rho_d=0.02, F0=0.05, m=0.08),
+    }
+    above = g.above_horizon()
+    table = np.stack([np.where(above[:, None], m.eval_angles(th, td, pd), -1.0)
+                      for m in mats.values()]).astype(np.float32)
+    return Library(list(mats), table, g, [TRAITS[i % len(TRAITS)] for i in range(len(mats))])
+
+
+@pytest.fixture(scope="module")
+def lib() -> Library:
+    return small_library()
+
+
+@pytest.fixture(scope="module")
+def noiseless(lib: Library):
+    scene = make_scene("default", lib, size_mm=24, resolution=20, seed=3,
+                       materials=["red-matte", "blue-satin", "white-gloss", "gold-metal"],
+                       relief=0.6)
+    return simulate_rectified_stack(lib, scene, n_photos=60, noise=0.0, seed=3)
+
+
+FAST = dict(regularization=0.0, exemplar_pixels=256)
+
+
+def test_exact_recovery_noiseless(lib: Library, noiseless) -> None:
+    stack, gt = noiseless
+    res = reconstruct(stack, lib, k=4, **FAST)
+    assert set(res.exemplar_names) == set(gt.material_names)
+    err = np.degrees(angular_error(res.normals, gt.normals))
+    assert err.mean() < 0.5, err.mean()
+    assert np.percentile(err, 95) < 1.5
+    assert res.meta["in_sample_error"] < 0.02
+    # per-pixel BRDF on demand equals D_hat c at the univariate slice
+    r, c = 5, 7
+    brdf = res.brdf_at(r, c)
+    th = np.linspace(0.05, 0.6, 5)
+    from uvbrdf.shading import eval_table
+
+    direct = np.einsum("tkc,kc->tc", eval_table(res.exemplar_table, res.grid, th, 0.0, 0.0),
+                       res.abundances[r, c])
+    assert np.allclose(brdf.univariate(th), direct, rtol=1e-4, atol=1e-6)
+    # re-rendering a capture photo reproduces it
+    assert relative_rmse(res.render_photo(0), stack.intensities[0], stack.valid[0]) < 0.03
+
+
+def test_exemplar_selection_in_and_out_of_dictionary(lib: Library, noiseless) -> None:
+    stack, gt = noiseless
+    res = reconstruct(stack, lib, k=6, max_iter=4, **FAST)
+    assert set(gt.material_names) <= set(res.exemplar_names)
+    # without the true materials the method still explains the photos reasonably
+    out = lib.without(list(gt.material_names))
+    res2 = reconstruct(stack, out, k=4, max_iter=6, **FAST)
+    assert not set(res2.exemplar_names) & set(gt.material_names)
+    assert res2.meta["in_sample_error"] < 0.35
+    assert np.isfinite(res2.normals).all()
+
+
+def test_save_load_render_and_maps(lib: Library, noiseless, tmp_path) -> None:
+    stack, _ = noiseless
+    res = reconstruct(crop_stack(stack, slice(0, 8), slice(0, 10)), lib, k=3, max_iter=3, **FAST)
+    p = res.save(tmp_path / "r")
+    back = Reconstruction.load(p)
+    assert back.exemplar_names == res.exemplar_names
+    assert np.array_equal(back.normals, res.normals)
+    assert np.array_equal(back.abundances, res.abundances)
+    img = back.render([0.0, 0.0, 0.3], [0.05, 0.0, 0.3], light_intensity=0.1)
+    assert img.shape == (8, 10, 3) and img.dtype == np.float32 and np.all(img >= 0)
+    assert np.allclose(img, res.render([0.0, 0.0, 0.3], [0.05, 0.0, 0.3], 0.1))
+    maps = back.save_maps(tmp_path / "maps")
+    assert (tmp_path / "maps" / "normals.png").is_file() and len(maps) == 3 + 4
+    assert back.coverage.sum(axis=-1).max() <= stack.n_photos
+    assert np.all(np.isfinite(back.normal_uncertainty))
+    with pytest.raises(UvbrdfError):
+        back.brdf_at(8, 0)
+    with pytest.raises(UvbrdfError):
+        Reconstruction.load(tmp_path / "missing.npz")
+
+
+def test_uncalibrated_flash_scale(lib: Library, noiseless) -> None:
+    stack, gt = noiseless
+    s = crop_stack(stack, slice(0, 10), slice(0, 10))
+    scaled = AlignedStack(s.intensities, s.valid, s.world_points, s.camera_positions,
+                          s.light_positions, s.light_intensities * [[2.0, 1.5, 3.0]],
+                          s.pixel_size, s.light_axes, s.falloff_exponent,
+                          {"radiometrically_calibrated": False})
+    res = reconstruct(scaled, lib, k=4, max_iter=4, **FAST)
+    assert res.meta["calibrated"] is False
+    # abundances of a one-material-per-pixel scene sum to ~1 after the scale is divided out
+    assert np.allclose(np.median(res.abundances.sum(axis=2).reshape(-1, 3), axis=0), 1, atol=0.1)
+    # the stored light intensities carry the scale: re-rendering photo 0 still matches
+    assert relative_rmse(res.render_photo(0), s.intensities[0], s.valid[0]) < 0.05
+
+
+def test_heldout_and_cv_beat_baseline(lib: Library) -> None:
+    scene = make_scene("default", lib, size_mm=24, resolution=16, seed=5,
+                       materials=["grey-matte", "green-plastic", "white-gloss", "steel-metal"],
+                       relief=0.6)
+    stack, _ = simulate_rectified_stack(lib, scene, n_photos=14, noise=0.01, seed=5)
+    held = np.arange(9, 14)
+    out = heldout_photo_error(stack, lib, held, k=5, exemplar_pixels=256, cv_crop=12,
+                              cv_strengths=(0.0, 10.0))
+    res = out["result"]
+    assert res.meta["cv"]["folds"] == 9 and res.meta["strength"] in (0.0, 10.0)
+    base = fit_baseline(photo_subset(stack, np.arange(9)))
+    pred = np.stack([base.render(stack.camera_positions[q], stack.light_positions[q],
+                                 stack.light_intensities[q], stack.light_axes[q],
+                                 stack.falloff_exponent) for q in held])
+    base_err = relative_rmse(pred, stack.intensities[held], stack.valid[held])
+    assert out["heldout_error"] < base_err
+    assert out["train_error"] <= out["heldout_error"] + 0.05
+
+
+def test_nan_and_masked_pixels_are_tolerated(lib: Library, noiseless) -> None:
+    stack, _ = noiseless
+    s = crop_stack(stack, slice(0, 8), slice(0, 8))
+    inten = s.intensities.copy()
+    inten[:, 0, 0] = np.nan                  # one pixel NaN in every photo
+    valid = s.valid.copy()
+    valid[:, 1, :] = False                   # one row masked in every photo
+    bad = AlignedStack(inten, valid, s.world_points, s.camera_positions, s.light_positions,
+                       s.light_intensities, s.pixel_size, s.light_axes, s.falloff_exponent)
+    res = reconstruct(bad, lib, k=3, max_iter=3, **FAST)
+    assert np.isfinite(res.normals).all()
+    assert np.isnan(res.residual[0, 0]) and np.isnan(res.residual[1]).all()
+    assert np.allclose(res.normals[1], [0, 0, 1]) and np.all(res.abundances[1] == 0)
+    assert res.valid_count[0, 0] == 0 and res.valid_count[2, 2] == s.n_photos
+
+
+def test_bad_input(lib: Library, noiseless) -> None:
+    stack, _ = noiseless
+    s = crop_stack(stack, slice(0, 4), slice(0, 4))
+    masked = AlignedStack(s.intensities, np.zeros_like(s.valid), s.world_points,
+                          s.camera_positions, s.light_positions, s.light_intensities,
+                          s.pixel_size, s.light_axes)
+    with pytest.raises(UvbrdfError, match="masked"):
+        reconstruct(masked, lib)
+    with pytest.raises(UvbrdfError, match="no photos"):
+        AlignedStack(np.zeros((0, 4, 4, 3)), np.zeros((0, 4, 4), bool), s.world_points,
+                     np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), 1e-3)
+    with pytest.raises(UvbrdfError, match="shape"):
+        AlignedStack(s.intensities, s.valid[:, :3], s.world_points, s.camera_positions,
+                     s.light_positions, s.light_intensities, s.pixel_size)
+    wrong = Library(lib.names[:2], lib.table[:2], lib.grid, lib.traits[:2])
+    wrong.table = lib.table[:2, :100]
+    with pytest.raises(UvbrdfError, match="library"):
+        reconstruct(s, wrong)
+    with pytest.raises(UvbrdfError, match="unknown option"):
+        reconstruct(s, lib, not_an_option=1)
+    with pytest.raises(UvbrdfError, match="regularization"):
+        reconstruct(s, lib, regularization=-1)
+    with pytest.raises(UvbrdfError):
+        reconstruct(s, lib, options=ReconstructOptions(k=0))
+    with pytest.raises(UvbrdfError, match="expected an AlignedStack"):
+        reconstruct("stack.npz", lib)
+
+
+def test_cli_reconstruct(tmp_path, noiseless, monkeypatch, capsys) -> None:
+    from uvbrdf.cli import main
+
+    stack, _ = noiseless
+    p = crop_stack(stack, slice(0, 6), slice(0, 6)).save(tmp_path / "stack.npz")
+    monkeypatch.setenv("UVBRDF_CACHE_DIR", str(tmp_path / "cache"))
+    import uvbrdf.library as L
+
+    monkeypatch.setattr(L, "load_library", lambda *a, **k: small_library())
+    rc = main(["reconstruct", str(p), "--out", str(tmp_path / "out"), "-k", "3",
+               "--regularization", "0", "--no-progress"])
+    assert rc == 0
+    res = Reconstruction.load(tmp_path / "out")
+    assert res.shape == (6, 6) and (tmp_path / "out" / "summary.json").is_file()
+    assert "wrote" in capsys.readouterr().out
+    assert main(["reconstruct", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "o2")]) == 2
+    assert main(["reconstruct", str(p), "--out", str(tmp_path / "o3"), "--regularization",
+                 "x"]) == 2
