@@ -244,3 +244,20 @@ def test_merl_nbrdf_leave_one_out_at_coarse_resolution(shared_dir, cache_dir):
         med = np.median(ours.per_material(m, "cosine"))
         assert np.median(fl) < med < 1.0
         assert med < np.median(ref.per_material(m, "cosine"))
+
+
+def test_cli_runs_on_a_users_own_table(lib, tmp_path):
+    from uvbrdf.cli import main
+
+    path = tmp_path / "mine.npz"
+    np.savez(path, table=lib, grid=np.array(G.shape), names=np.array([f"x{i}" for i in
+                                                                        range(len(lib))]))
+    out = tmp_path / "res"
+    rc = main(["loo", "--table", str(path), "--methods", "univariate,bivariate", "--samples",
+               "6", "--trials", "2", "--alpha", "0.001", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    res = LooResult.load(out / "loo_mine_16x8x8.json")
+    assert res.names[0] == "x0" and res.config["alpha"] == 1e-3
+    assert (out / "loo_mine_16x8x8.png").stat().st_size > 1000
+    np.savez(tmp_path / "bad.npz", table=lib[:, :5], grid=np.array(G.shape))
+    assert main(["loo", "--table", str(tmp_path / "bad.npz"), "--no-progress"]) == 2

@@ -191,3 +191,19 @@ def test_solver_input_errors():
     S = univariate(g, 4, rng=0)
     with pytest.raises(UvbrdfError, match="y has shape"):
         recover(S, np.ones((5, 3)), _dictionary(g, 3, 0))
+
+
+def test_recover_with_allowed_atoms_equals_a_smaller_dictionary():
+    g = Grid(20, 8, 8)
+    D = _dictionary(g, 7, 2)
+    truth = 0.4 * D[3] + 0.3 * D[5]
+    S = bivariate(g, 12, shape=(2,), rng=3)
+    y = measure(truth, S)
+    allowed = np.arange(7) != 3
+    fit = recover(S, y, D, alpha=1e-2, space="log", allowed=allowed)
+    ref = recover(S, y, D[allowed], alpha=1e-2, space="log")
+    assert np.all(fit.coef[:, 3] == 0)
+    assert np.allclose(fit.coef[:, allowed], ref.coef, atol=1e-9)
+    assert np.allclose(fit.lam, ref.lam)
+    with pytest.raises(UvbrdfError, match="allowed"):
+        recover(S, y, D, allowed=np.ones(3, bool))

@@ -67,7 +67,7 @@ from .sampling import (
     add_noise,
     bin_cosines,
     design_matrix,
-    optimal,
+    optimal_folds,
     sample,
     valid_bins,
 )
@@ -86,6 +86,7 @@ __all__ = [
     "dictionary_floor",
     "leave_one_out",
     "budget_sweep",
+    "figure_errors",
 ]
 
 #: Error metrics, in reporting order.
@@ -493,17 +494,12 @@ def _draw(setup: LooSetup, method: str, n_samples: int, trials: int, interp: str
         return sample(method, setup.grid, n_samples, shape=(M, trials), rng=rng, interp=interp,
                       valid=valid)
     # optimal: one deterministic set per fold, chosen from the fold's training dictionary
-    w = setup.bin_weights(fit_space)
     gram_all = setup.grams["plain" if fit_space == "plain" else "cosine"].sum(axis=0)
-    per = []
-    for m in _tqdm(range(M), progress, desc="optimal sets", leave=False):
-        atoms = np.delete(np.arange(M), m)
-        S = optimal(setup.table, setup.grid, n_samples, rng=rng, valid=valid, weights=w,
-                    gram=gram_all[np.ix_(atoms, atoms)], atoms=atoms)
-        per.append(S)
-    stack = {k: np.stack([getattr(S, k) for S in per])[:, None].repeat(trials, 1)
-             for k in ("index", "weight", "theta_h", "theta_d", "phi_d")}
-    return Samples("optimal", setup.grid, **stack)
+    S = optimal_folds(setup.table, setup.grid, n_samples, rng=rng, valid=valid,
+                      weights=setup.bin_weights(fit_space), gram=gram_all, progress=progress)
+    rep = {k: np.repeat(getattr(S, k)[:, None], trials, axis=1)
+           for k in ("index", "weight", "theta_h", "theta_d", "phi_d")}
+    return Samples("optimal", setup.grid, **rep)
 
 
 def _solve_batch(A: NDArray, y: NDArray, alpha: NDArray, allowed: NDArray,
@@ -682,13 +678,13 @@ def leave_one_out(table: ArrayLike | LooSetup, grid: Grid | None = None, *,
         valid[setup.rows] = True
         ct = fit_cook_torrance(setup.table, setup.grid, weights=setup.bin_weights("cosine"),
                                valid=valid, progress=progress)
-        est = ct.evaluate(setup.grid, rows=setup.rows)                # (M, R, 3)
-        errors["cook-torrance"] = _row_errors(setup, est, metrics)[:, None]
+        errors["cook-torrance"] = _per_material_errors(
+            setup, lambda i: ct.evaluate(setup.grid, rows=setup.rows, material=i), metrics)
         timings["cook-torrance"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        biv = np.stack([bivariate_model(setup.table[i], setup.grid, valid)[setup.rows]
-                        for i in range(M)])
-        errors["bivariate-model"] = _row_errors(setup, biv, metrics)[:, None]
+        errors["bivariate-model"] = _per_material_errors(
+            setup, lambda i: bivariate_model(setup.table[i], setup.grid, valid)[setup.rows],
+            metrics)
         timings["bivariate-model"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     config = dict(n_materials=M, grid=list(setup.grid.shape), methods=list(methods),
@@ -700,18 +696,19 @@ def leave_one_out(table: ArrayLike | LooSetup, grid: Grid | None = None, *,
     return LooResult(setup.names, tuple(metrics), errors, alphas, config, timings)
 
 
-def _row_errors(setup: LooSetup, est_rows: NDArray, metrics: tuple[str, ...]
-                ) -> NDArray[np.float64]:
-    """Errors of estimates given on ``setup.rows`` (M, R, 3) against each material."""
+def _per_material_errors(setup: LooSetup, estimate: Any, metrics: tuple[str, ...]
+                         ) -> NDArray[np.float64]:
+    """(M, 1, n_metrics) errors of ``estimate(i) -> (len(rows), 3)`` against each material."""
     M = setup.n_materials
-    num = np.zeros((M, len(metrics)))
-    den = np.zeros((M, len(metrics)))
-    for s in range(0, setup.rows.size, _TILE):
-        r = setup.rows[s:s + _TILE]
-        est = np.maximum(est_rows[:, s:s + _TILE].astype(np.float64), 0.0)
-        tru = np.maximum(setup.table[:, r, :].astype(np.float64), 0.0)
-        _accumulate(num, den, est, tru, setup.cos_w[s:s + _TILE], metrics)
-    return np.sqrt(num / np.maximum(den, 1e-300))
+    out = np.zeros((M, 1, len(metrics)))
+    for i in range(M):
+        num = np.zeros((1, len(metrics)))
+        den = np.zeros((1, len(metrics)))
+        est = np.maximum(np.asarray(estimate(i), dtype=np.float64), 0.0)
+        tru = np.maximum(setup.table[i, setup.rows].astype(np.float64), 0.0)
+        _accumulate(num, den, est[None], tru[None], setup.cos_w, metrics)
+        out[i, 0] = np.sqrt(num[0] / np.maximum(den[0], 1e-300))
+    return out
 
 
 def budget_sweep(setup: LooSetup, budgets: tuple[int, ...] = (5, 10, 20, 40, 80), *,
@@ -736,3 +733,62 @@ def budget_sweep(setup: LooSetup, budgets: tuple[int, ...] = (5, 10, 20, 40, 80)
         out[int(k)] = leave_one_out(setup, methods=methods, n_samples=int(k), metrics=metrics,
                                     baselines=False, progress=False, **kwargs)
     return out
+
+
+#: Colours and line styles of the methods in :func:`figure_errors`.
+STYLE: dict[str, tuple[str, str]] = {
+    "univariate": ("C3", "-"), "univariate-stratified": ("C1", "-"),
+    "bivariate": ("C0", "-"), "isotropic": ("C2", "-"), "isotropic-grid": ("C2", "--"),
+    "optimal": ("C4", "-"), "dictionary-floor": ("k", ":"), "cook-torrance": ("C5", "-."),
+    "bivariate-model": ("C7", "-."),
+}
+
+
+def figure_errors(result: LooResult, metric: str = HEADLINE, *, methods: list[str] | None = None,
+                  ax: Any = None, path: str | os.PathLike[str] | None = None,
+                  log: bool = True, dpi: int = 80) -> Any:
+    """Fig. 3 of the paper: per-material errors of every method, each sorted, with its mean.
+
+    Parameters
+    ----------
+    result : LooResult
+    metric : str
+    methods : list of str, optional (default: all in the result)
+    ax : matplotlib Axes, optional
+    path : where to save the figure (PNG/PDF by suffix, written atomically), optional
+    log : log-scaled error axis
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    methods = result.methods if methods is None else methods
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=dpi)
+    else:
+        fig = ax.figure
+    x = np.arange(1, len(result.names) + 1)
+    for m in methods:
+        e = np.sort(result.per_material(m, metric))
+        col, ls = STYLE.get(m, ("C9", "-"))
+        ax.plot(x, e, color=col, ls=ls, lw=1.4, label=f"{m} (mean {e.mean():.2f})")
+        ax.axhline(e.mean(), color=col, ls=ls, lw=0.6, alpha=0.5)
+    ax.set_xlabel("materials, sorted by error (per method)")
+    ax.set_ylabel(f"relative BRDF error ({metric})")
+    if log:
+        ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize=7, loc="upper left")
+    cfg = result.config
+    ax.set_title(f"leave-one-out, {cfg.get('n_materials', '?')} materials, "
+                 f"{cfg.get('n_samples', '?')} samples, {cfg.get('fit_space', '?')} fit",
+                 fontsize=9)
+    if path is not None:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.stem + ".partial" + p.suffix)
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, p)
+    return fig

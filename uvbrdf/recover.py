@@ -468,7 +468,8 @@ class Recovery:
 def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: float = 1e-3,
             lam: ArrayLike | None = None, space: str = "plain",
             sample_weights: ArrayLike | None = None,
-            atom_weights: ArrayLike | None = None) -> Recovery:
+            atom_weights: ArrayLike | None = None,
+            allowed: ArrayLike | None = None) -> Recovery:
     r"""Recover abundances from measurements ``y = S rho`` with Eq. (3), per RGB channel.
 
     Parameters
@@ -490,6 +491,9 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
         :math:`\sum_i w_i^2 (y_i - S_i D c)^2`.
     atom_weights : array_like, (n_atoms,) or (n_atoms, 3), optional
         Weights of the l1 norm (e.g. atom norms: equivalent to normalising the atoms).
+    allowed : array_like of bool, (n_atoms,) or (..., n_atoms), optional
+        Atoms that may be used (e.g. all but the material being recovered, without copying
+        the table); the penalty rule then uses the allowed columns only.
 
     Returns
     -------
@@ -522,8 +526,15 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
     w = np.moveaxis(w, -1, -2)                      # (..., 3, K)
     A = A * w[..., None]
     yc = yc * w
+    al = None
+    if allowed is not None:
+        al = np.asarray(allowed, bool)
+        if al.shape[-1] != A.shape[-1]:
+            raise UvbrdfError(f"recover: allowed has {al.shape[-1]} atoms, the dictionary "
+                              f"{A.shape[-1]}")
+        al = np.broadcast_to(al[..., None, :], A.shape[:-2] + (A.shape[-1],))
     if lam is None:
-        lam_c = lambda_rule(A, yc, alpha)
+        lam_c = lambda_rule(A, yc, alpha, allowed=al)
     else:
         lam_c = np.broadcast_to(np.asarray(lam, dtype=np.float64), y.shape[:-2] + (3,))
     lam_full = lam_c[..., None]
@@ -531,7 +542,7 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
         aw = np.asarray(atom_weights, dtype=np.float64)
         aw = aw.T if aw.ndim == 2 else aw[None, :]
         lam_full = lam_full * aw
-    c = nnls_l1(A, yc, lam_full)                    # (..., 3, n)
+    c = nnls_l1(A, yc, lam_full, allowed=al)        # (..., 3, n)
     return Recovery(coef=np.moveaxis(c, -2, -1), lam=np.asarray(lam_c))
 
 

@@ -57,6 +57,7 @@ __all__ = [
     "bivariate",
     "isotropic",
     "optimal",
+    "optimal_folds",
     "sample",
     "measure",
     "add_noise",
@@ -486,6 +487,44 @@ def _weighted_gram(dictionary: NDArray, rows: NDArray[np.int64], weights: NDArra
     return G
 
 
+def _greedy_condition(X: NDArray[np.float64], G: NDArray[np.float64], K: int, kb: int,
+                      shortlist: int) -> NDArray[np.int64]:
+    """Greedy minimisation of the condition number of the sampled principal components.
+
+    ``X`` (M, Nc, 3): the (weighted) atoms at the candidate bins; ``G`` (M, M): their Gram
+    matrix over the whole table. Returns K candidate positions (into Nc).
+    """
+    from scipy.linalg import eigh
+
+    M, Nc = X.shape[0], X.shape[1]
+    ev, V = eigh(G, subset_by_index=[M - kb, M - 1])                   # top kb, ascending
+    ev, V = np.maximum(ev[::-1], 1e-300), V[:, ::-1]
+    Q = (np.ascontiguousarray(X.transpose(1, 2, 0)).reshape(Nc * 3, M) @ V) / np.sqrt(ev)
+    chosen: list[int] = []
+    avail = np.ones(Nc, dtype=bool)
+    for t in range(1, K + 1):
+        k = min(t, kb)
+        Qf = Q[:, :k]                                                  # (Nc * 3, k)
+        Qs = Q.reshape(Nc, 3, kb)[chosen, :, :k].reshape(-1, k)
+        SS = Qs.T @ Qs
+        eps = 1e-9 * max(np.trace(SS), 1e-300) + 1e-300
+        inv = np.linalg.inv(SS + eps * np.eye(k))
+        lev = ((Qf @ inv) * Qf).reshape(Nc, 3 * k).sum(axis=1)
+        if not avail.any():
+            avail[:] = True                  # budget beyond the pool: allow repeats
+        lev = np.where(avail, lev, -np.inf)
+        n_top = min(shortlist, Nc)
+        top = np.argpartition(-lev, n_top - 1)[:n_top]
+        top = top[np.isfinite(lev[top])]
+        Qt = Q.reshape(Nc, 3, kb)[top, :, :k]
+        e = np.linalg.eigvalsh(SS[None] + np.swapaxes(Qt, 1, 2) @ Qt)
+        cond = np.sqrt(np.maximum(e[:, -1], 0) / np.maximum(e[:, 0], 1e-300))
+        best = int(top[np.lexsort((-lev[top], cond))[0]])
+        chosen.append(best)
+        avail[best] = False
+    return np.asarray(chosen, dtype=np.int64)
+
+
 def optimal(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
             rng: np.random.Generator | int | None = None, valid: ArrayLike | None = None,
             weights: ArrayLike | None = None, n_candidates: int = 4096,
@@ -552,39 +591,13 @@ def optimal(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
          else np.asarray(gram, dtype=np.float64))
     if G.shape != (atoms.size, atoms.size):
         raise UvbrdfError(f"optimal: gram has shape {G.shape}, expected {(atoms.size,) * 2}")
-    from scipy.linalg import eigh
-
-    ev, V = eigh(G, subset_by_index=[G.shape[0] - kb, G.shape[0] - 1])   # top kb, ascending
-    ev, V = np.maximum(ev[::-1], 1e-300), V[:, ::-1]
     cand = rows if rows.size <= n_candidates else np.sort(
         rng.choice(rows, size=n_candidates, replace=False))
     X = np.maximum(D[np.ix_(atoms, cand)], 0.0).astype(np.float64)   # (M, Nc, 3)
     if w is not None:
         X = X * w[cand][None, :, None]
-    Q = (np.ascontiguousarray(X.transpose(1, 2, 0)) @ V) / np.sqrt(ev)  # (Nc, 3, kb) PCs
-    chosen: list[int] = []
-    avail = np.ones(cand.size, dtype=bool)
-    for t in range(1, K + 1):
-        k = min(t, kb)
-        Qk = Q[:, :, :k]
-        Qs = Qk[chosen].reshape(-1, k)
-        SS = Qs.T @ Qs
-        eps = 1e-9 * max(np.trace(SS), 1e-300) + 1e-300
-        inv = np.linalg.inv(SS + eps * np.eye(k))
-        lev = ((Qk @ inv) * Qk).sum(axis=(1, 2))
-        if not avail.any():
-            avail[:] = True                  # budget beyond the pool: allow repeats
-        lev = np.where(avail, lev, -np.inf)
-        top = np.argsort(lev)[::-1][:shortlist]
-        top = top[np.isfinite(lev[top])]
-        Qt = Qk[top]
-        M_ = SS[None] + np.swapaxes(Qt, 1, 2) @ Qt
-        e = np.linalg.eigvalsh(M_)
-        cond = np.sqrt(np.maximum(e[:, -1], 0) / np.maximum(e[:, 0], 1e-300))
-        best = int(top[np.lexsort((-lev[top], cond))[0]])
-        chosen.append(best)
-        avail[best] = False
-    idx = cand[np.asarray(chosen)]
+    chosen = _greedy_condition(X, G, K, kb, shortlist)
+    idx = cand[chosen]
     i_h, rem = np.divmod(idx, grid.n_theta_d * grid.n_phi_d)
     i_d, i_p = np.divmod(rem, grid.n_phi_d)
     th = grid.theta_h_nodes()[i_h]
@@ -592,6 +605,73 @@ def optimal(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
     pd = grid.phi_d_nodes()[i_p]
     return Samples("optimal", grid, idx[:, None].astype(np.int64),
                    np.ones((K, 1), np.float32), th, td, pd)
+
+
+def optimal_folds(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
+                  rng: np.random.Generator | int | None = None,
+                  valid: ArrayLike | None = None, weights: ArrayLike | None = None,
+                  gram: ArrayLike | None = None, n_candidates: int = 4096,
+                  n_basis: int | None = None, shortlist: int = 48,
+                  progress: bool = False) -> Samples:
+    r"""The :func:`optimal` set of every leave-one-out fold: fold ``m`` is chosen from all
+    materials but ``m``; the folds share one random candidate pool (gathered once).
+
+    Parameters
+    ----------
+    dictionary : array_like, (M, grid.size, 3)
+    grid, n_samples, rng, valid, weights, n_candidates, n_basis, shortlist
+        As in :func:`optimal`.
+    gram : array_like, (M, M), optional
+        :math:`\sum_c D_c^\top W^2 D_c` of the whole library (each fold drops a row/column).
+    progress : bool
+
+    Returns
+    -------
+    Samples with batch shape (M,).
+
+    Examples
+    --------
+    >>> g = Grid(16, 4, 4)
+    >>> D = np.random.default_rng(0).uniform(0, 1, (5, g.size, 3))
+    >>> S = optimal_folds(D, g, 4, rng=0)
+    >>> S.index.shape, bool(np.array_equal(S[2].index, optimal(np.delete(D, 2, 0), g, 4,
+    ...                                    rng=0).index))
+    ((5, 4, 1), True)
+    """
+    grid, rng = _check_grid(grid), _rng(rng)
+    D = np.asarray(dictionary)
+    if D.ndim != 3 or D.shape[1] != grid.size:
+        raise UvbrdfError(f"optimal_folds: dictionary has shape {D.shape}, expected (M, "
+                          f"{grid.size}, 3) on grid {grid.shape}")
+    M = D.shape[0]
+    valid = (grid.above_horizon() & valid_bins(D)) if valid is None else np.asarray(valid, bool)
+    w = None if weights is None else np.asarray(weights, dtype=np.float64)
+    rows = np.flatnonzero(valid)
+    if rows.size == 0:
+        raise UvbrdfError("optimal_folds: no valid bins")
+    K = int(n_samples)
+    kb = min(K if n_basis is None else int(n_basis), M - 1)
+    G = (_weighted_gram(D, rows, w, np.arange(M)) if gram is None
+         else np.asarray(gram, dtype=np.float64))
+    cand = rows if rows.size <= n_candidates else np.sort(
+        rng.choice(rows, size=n_candidates, replace=False))
+    X = np.maximum(D[:, cand, :], 0.0).astype(np.float64)
+    if w is not None:
+        X = X * w[cand][None, :, None]
+    it = range(M)
+    if progress:
+        from tqdm.auto import tqdm
+
+        it = tqdm(it, desc="optimal sets", leave=False)
+    idx = np.empty((M, K), dtype=np.int64)
+    for m in it:
+        atoms = np.delete(np.arange(M), m)
+        idx[m] = cand[_greedy_condition(X[atoms], G[np.ix_(atoms, atoms)], K, kb, shortlist)]
+    i_h, rem = np.divmod(idx, grid.n_theta_d * grid.n_phi_d)
+    i_d, i_p = np.divmod(rem, grid.n_phi_d)
+    return Samples("optimal", grid, idx[..., None], np.ones((M, K, 1), np.float32),
+                   grid.theta_h_nodes()[i_h], grid.theta_d_nodes()[i_d],
+                   grid.phi_d_nodes()[i_p])
 
 
 def sample(method: str, grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
