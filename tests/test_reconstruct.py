@@ -136,9 +136,9 @@ def test_heldout_and_cv_beat_baseline(lib: Library) -> None:
     stack, _ = simulate_rectified_stack(lib, scene, n_photos=14, noise=0.01, seed=5)
     held = np.arange(9, 14)
     out = heldout_photo_error(stack, lib, held, k=5, exemplar_pixels=256, cv_crop=12,
-                              cv_strengths=(0.0, 10.0))
+                              cv_models=((5, 0.0), (2, 1.0)))
     res = out["result"]
-    assert res.meta["cv"]["folds"] == 9 and res.meta["strength"] in (0.0, 10.0)
+    assert res.meta["cv"]["folds"] == 9 and res.meta["cv"]["chosen"] in ([5, 0.0], [2, 1.0])
     base = fit_baseline(photo_subset(stack, np.arange(9)))
     pred = np.stack([base.render(stack.camera_positions[q], stack.light_positions[q],
                                  stack.light_intensities[q], stack.light_axes[q],

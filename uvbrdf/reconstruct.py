@@ -26,9 +26,11 @@ implementation that overfitted 9-photo captures): a Laplace prior on the tilt fr
 (:math:`\beta\lVert\mathbf n-\bar{\mathbf n}\rVert^2`) and of abundances
 (:math:`\mu\lVert\mathbf c-\bar{\mathbf c}\rVert^2`, :math:`\bar{\cdot}` the neighbourhood mean of
 the previous iterate, weighted by the similarity of the pixels' observed intensities).  All three scale
-with one strength :math:`s` chosen by **leave-one-photo-out cross-validation** on a central crop
-(k-fold over photos when there are many), and the held-out-photo error is always reported beside
-the in-sample fit (``result.meta["cv"]``).
+with one strength :math:`s`; :math:`s` and the number of free parameters per pixel (the number
+K' <= K of exemplars, best-scored first) are chosen together by **leave-one-photo-out
+cross-validation** on a central crop (k-fold over photos when there are many), and the
+held-out-photo error is always reported beside the in-sample fit (``result.meta["cv"]``).  With 9
+photos the CV typically picks two or three exemplars; with 100, all ten.
 """
 
 from __future__ import annotations
@@ -90,12 +92,15 @@ class ReconstructOptions:
     full_refit_levels, hard_factor : on the first levels, pixels whose relative cost exceeds
         ``hard_factor`` times the median get a full NNLS fit of c for every candidate (variable
         projection), so a lobe missing from the flat-normal fit can appear.
-    regularization : strength s, or ``"cv"`` to choose it from ``cv_strengths``.
+    regularization : strength s, or ``"cv"`` to choose the model (K' exemplars, s) from
+        ``cv_models`` by cross-validation over photos.
     tilt_prior, normal_smoothness, abundance_smoothness : base weights (times s) of the three
         priors (tilt in relative-squared-residual units per radian; the others per unit squared
         deviation).
-    cv_strengths, cv_folds, cv_crop : the cross-validation grid, number of photo folds (LOO when
-        the capture has at most ``loo_max`` photos) and crop size in pixels.
+    cv_models, cv_folds, cv_crop, cv_max_iter : the candidate models (number of exemplars, taken
+        best-first, and prior strength), number of photo folds (leave-one-photo-out when the
+        capture has at most ``loo_max`` photos), crop size in pixels and search iterations of
+        the cross-validation fits.
     calibrated : radiometric calibration known (None: from ``stack.meta``; default calibrated).
     saturation : intensities at or above this value are masked (None: keep the stack's mask).
     tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
@@ -120,7 +125,9 @@ class ReconstructOptions:
     tilt_prior: float = 5e-3
     normal_smoothness: float = 0.3
     abundance_smoothness: float = 1e-2
-    cv_strengths: tuple[float, ...] = (0.0, 1.0, 10.0, 100.0)
+    cv_models: tuple[tuple[int, float], ...] = ((10, 0.0), (10, 1.0), (10, 10.0), (5, 1.0),
+                                                (3, 1.0), (2, 1.0), (1, 1.0))
+    cv_max_iter: int = 8
     cv_folds: int = 4
     loo_max: int = 12
     cv_crop: int = 24
@@ -495,42 +502,54 @@ def _folds(q: int, opts: ReconstructOptions) -> list[NDArray[np.int64]]:
     return [np.arange(f, q, nf) for f in range(nf)]
 
 
+def _sub_bank(bank: SliceBank, k: int) -> SliceBank:
+    return SliceBank(np.ascontiguousarray(bank.values[:k]), bank.grid)
+
+
 def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
                     opts: ReconstructOptions, bar: Any = None) -> dict[str, Any]:
-    """Leave-one-photo-out (or k-fold over photos) CV of the prior strength on a central crop."""
+    """Leave-one-photo-out (or k-fold over photos) CV of the model size and prior strength.
+
+    Every candidate model (number of exemplars K' <= K, the best-scored ones, and strength s) is
+    fitted on the training photos of a central crop and scored on the held-out photos.
+    """
     h, w = stack.shape
     cs = min(opts.cv_crop, h), min(opts.cv_crop, w)
     r0, c0 = (h - cs[0]) // 2, (w - cs[1]) // 2
     crop = crop_stack(stack, slice(r0, r0 + cs[0]), slice(c0, c0 + cs[1]))
     vcrop = valid[:, r0:r0 + cs[0], c0:c0 + cs[1]]
-    folds = _folds(stack.n_photos, opts)
+    models = [(min(int(k), bank.n_exemplars), float(s)) for k, s in opts.cv_models]
+    models = list(dict.fromkeys(models))
     if stack.n_photos < 3:
-        return {"chosen": float(opts.cv_strengths[-1]), "strengths": list(opts.cv_strengths),
-                "heldout_error": [], "train_error": [], "folds": 0,
-                "note": "fewer than 3 photos: no cross-validation, strongest prior used"}
-    held = np.zeros((len(opts.cv_strengths), len(folds)))
+        k, s = min(models, key=lambda m: (m[0], -m[1]))
+        return {"chosen": [k, s], "models": [list(m) for m in models], "heldout_error": [],
+                "train_error": [], "folds": 0,
+                "note": "fewer than 3 photos: no cross-validation, the simplest model is used"}
+    folds = _folds(stack.n_photos, opts)
+    held = np.zeros((len(models), len(folds)))
     train = np.zeros_like(held)
+    cv_opts = replace(opts, max_iter=min(opts.max_iter, opts.cv_max_iter))
     for f, test in enumerate(folds):
         tr = np.setdiff1d(np.arange(stack.n_photos), test)
         sub = photo_subset(crop, tr)
         vsub = vcrop[tr]
-        c_init = None
-        for i, s in enumerate(opts.cv_strengths):
-            st = _solve(sub, bank, vsub, opts, float(s), c0=c_init)
-            if c_init is None:
-                c_init = _initial_abundances(sub, bank, vsub, [slice(None)])
-            test_stack = photo_subset(crop, test)
-            pt = _predict(test_stack, bank, st.normals, st.c, [slice(None)])
+        test_stack = photo_subset(crop, test)
+        c_init: dict[int, NDArray[np.float32]] = {}
+        for i, (k, s) in enumerate(models):
+            b = _sub_bank(bank, k)
+            if k not in c_init:
+                c_init[k] = _initial_abundances(sub, b, vsub, [slice(None)])
+            st = _solve(sub, b, vsub, cv_opts, s, c0=c_init[k])
+            pt = _predict(test_stack, b, st.normals, st.c, [slice(None)])
             held[i, f] = relative_rmse(pt, test_stack.intensities, vcrop[test])
-            pr = _predict(sub, bank, st.normals, st.c, [slice(None)])
+            pr = _predict(sub, b, st.normals, st.c, [slice(None)])
             train[i, f] = relative_rmse(pr, sub.intensities, vsub)
             if bar is not None:
                 bar.update(1)
-    mh = held.mean(axis=1)
-    best = int(np.argmin(mh))
-    return {"chosen": float(opts.cv_strengths[best]), "strengths": [float(s) for s in
-                                                                    opts.cv_strengths],
-            "heldout_error": mh.tolist(), "train_error": train.mean(axis=1).tolist(),
+    mh = np.nanmean(held, axis=1)
+    best = int(np.nanargmin(mh)) if np.isfinite(mh).any() else 0
+    return {"chosen": list(models[best]), "models": [list(m) for m in models],
+            "heldout_error": mh.tolist(), "train_error": np.nanmean(train, axis=1).tolist(),
             "folds": len(folds), "crop": [int(r0), int(c0), int(cs[0]), int(cs[1])]}
 
 
@@ -713,10 +732,14 @@ def reconstruct(
     cv: dict[str, Any] | None = None
     if isinstance(opts.regularization, str):
         if bar is not None:
-            bar.total += len(opts.cv_strengths) * len(_folds(stack.n_photos, opts))
+            bar.total += len(opts.cv_models) * len(_folds(stack.n_photos, opts))
             bar.set_description("reconstruct (cross-validation)")
         cv = _cross_validate(stack, bank, valid, opts, bar)
-        strength = cv["chosen"]
+        k_cv, strength = int(cv["chosen"][0]), float(cv["chosen"][1])
+        if k_cv < bank.n_exemplars:      # fewer free parameters when the photos are few
+            idx = idx[:k_cv]
+            bank = _sub_bank(bank, k_cv)
+            ex_table = np.ascontiguousarray(ex_table[:k_cv])
     else:
         strength = float(opts.regularization)
     t_cv = time.perf_counter()
