@@ -84,6 +84,8 @@ def select_exemplars(
     method: str = "l1",
     lam: float = 0.01,
     names: list[str] | None = None,
+    pool_size: int = 32,
+    screen_pixels: int = 128,
 ) -> ExemplarSelection:
     r"""Pick the K exemplars of Eq. (5) from flat-normal fits of the whole dictionary.
 
@@ -100,6 +102,8 @@ def select_exemplars(
         verbatim: raw abundances summed, kept for comparison).
     lam : float
         :math:`\ell_1` weight, relative to each pixel's signal norm.
+    pool_size, screen_pixels : with more than ``pool_size`` atoms, a first fit on
+        ``screen_pixels`` pixels keeps the ``pool_size`` best-scored atoms for the full fit.
 
     Examples
     --------
@@ -146,10 +150,23 @@ def select_exemplars(
         order = np.argsort(-scores, kind="stable")
     else:
         an = a / np.where(cn > 0, cn, 1)[:, None, :]
-        gram = np.matmul(np.swapaxes(an, 1, 2), an)
-        rhs = np.einsum("nqm,nq->nm", an, y)
+        pool = np.arange(m)
+        if m > pool_size and an.shape[0] > 2 * screen_pixels:
+            # screening: atoms used by a small subsample, plus the best-correlated ones
+            step = an.shape[0] // screen_pixels
+            sub = an[::step][:screen_pixels]
+            ys, yn = y[::step][:screen_pixels], ynorm[::step][:screen_pixels]
+            g0 = np.matmul(np.swapaxes(sub, 1, 2), sub)
+            r0 = np.einsum("nqm,nq->nm", sub, ys)
+            c0 = l1_nnls_batch(g0, r0, lam * yn)
+            s0 = (c0 / yn[:, None]).sum(axis=0) + 1e-9 * (r0 / yn[:, None]).sum(axis=0)
+            pool = np.sort(np.argsort(-s0, kind="stable")[:pool_size])
+        sub = np.ascontiguousarray(an[:, :, pool])
+        gram = np.matmul(np.swapaxes(sub, 1, 2), sub)
+        rhs = np.einsum("nqm,nq->nm", sub, y)
         c = l1_nnls_batch(gram, rhs, lam * ynorm)
-        scores = (c / ynorm[:, None]).sum(axis=0)
+        scores = np.zeros(m)
+        scores[pool] = (c / ynorm[:, None]).sum(axis=0)
         order = np.argsort(-scores, kind="stable")
     idx = np.asarray(order[:k], dtype=np.int64)
     tot = float(np.sum(np.maximum(scores[np.isfinite(scores)], 0))) or 1.0

@@ -211,6 +211,8 @@ def nnls_batch(
         solve_on = solve_sparse  # noqa: F811
 
     rows = np.arange(n)
+    orig = np.arange(n)
+    out = np.zeros((k, n))
     f_prev = np.full(n, np.inf)
     for _ in range(max_iter):
         if rows.size == 0:
@@ -256,7 +258,14 @@ def nnls_batch(
         f_prev[rows] = f
         passive[j[add], rows[add]] = True
         rows = rows[add]
-    return np.maximum(x, 0.0).T.reshape(*lead, k)
+        if rows.size < 0.7 * x.shape[1]:   # compact the working arrays (cheaper gathers)
+            out[:, orig] = x
+            orig = orig[rows]
+            gt, bt, x, passive = gt[:, :, rows], bt[:, rows], x[:, rows], passive[:, rows]
+            scale, f_prev = scale[rows], f_prev[rows]
+            rows = np.arange(rows.size)
+    out[:, orig] = x
+    return np.maximum(out, 0.0).T.reshape(*lead, k)
 
 
 # ------------------------------------------------------------------------------------------------

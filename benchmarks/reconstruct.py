@@ -1,0 +1,151 @@
+"""Benchmark of Sec. 4's reconstruction: a 256 x 256 x 100-photo simulated capture, full schedule.
+
+Reports seconds, pixels per second and peak memory of :func:`uvbrdf.reconstruct.reconstruct`, and
+the speed-up against a straightforward per-pixel reference (loops over pixels, iterations and
+candidates, ``scipy.optimize.nnls`` per channel for every candidate) run on the same crop.
+Writes ``benchmarks/results/reconstruct.json``.
+
+Usage: ``python benchmarks/reconstruct.py [--size 256] [--photos 100] [--crop 6]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import nnls
+
+from uvbrdf.library import load_library
+from uvbrdf.normal_search import candidate_normals, design_matrix, slice_bank
+from uvbrdf.reconstruct import (
+    ReconstructOptions,
+    _solve,
+    _tile_data,
+    capture_theta_d_max,
+    crop_stack,
+    reconstruct,
+)
+from uvbrdf.reconstruction import angular_error
+from uvbrdf.scene import make_scene
+from uvbrdf.simulate import simulate_rectified_stack
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def reference_pixel_loop(stack, table, grid, opts: ReconstructOptions) -> np.ndarray:
+    """Straightforward Sec. 4: every pixel, every level, every candidate, scipy NNLS per channel."""
+    bank = slice_bank(table, grid, capture_theta_d_max(stack))
+    t = _tile_data(stack, slice(None), stack.valid)
+    normals = np.tile(np.array([0, 0, 1], np.float32), (t.obs.shape[0], 1))
+    for p in range(t.obs.shape[0]):
+        n = normals[p:p + 1]
+        for level in opts.schedule:
+            cand = candidate_normals(n, level)[0]
+            best, best_cost = n[0], np.inf
+            for cn in cand:
+                b = design_matrix(cn[None], bank, t.half[p:p + 1], t.light[p:p + 1],
+                                  t.view[p:p + 1], t.theta_d[p:p + 1], t.irr[p:p + 1])[0]
+                sw = np.sqrt(t.w[p])[:, None]
+                cost = 0.0
+                for ch in range(3):
+                    _, r = nnls((b[:, :, ch] * sw).astype(np.float64),
+                                (t.obs[p, :, ch] * sw[:, 0]).astype(np.float64))
+                    cost += r * r
+                if cost < best_cost:
+                    best, best_cost = cn, cost
+            n = best[None]
+        normals[p] = n[0]
+    return normals
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--photos", type=int, default=100)
+    ap.add_argument("--crop", type=int, default=16, help="crop side for the reference comparison")
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "reconstruct.json"))
+    args = ap.parse_args(argv)
+
+    lib = load_library("synthetic", "medium", progress=False)
+    scene = make_scene("default", lib, size_mm=100, resolution=args.size, seed=0)
+    t0 = time.perf_counter()
+    stack, gt = simulate_rectified_stack(lib, scene, n_photos=args.photos, noise=0.01, seed=0)
+    t_sim = time.perf_counter() - t0
+    h, w = stack.shape
+    print(f"simulated {w} x {h} x {stack.n_photos} in {t_sim:.1f} s")
+
+    # the full pipeline, fixed prior strength (cross-validation timed separately below)
+    opts = ReconstructOptions(regularization=1.0)
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.perf_counter()
+    res = reconstruct(stack, lib, opts, progress=True)
+    t_full = time.perf_counter() - t0
+    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    err = np.degrees(angular_error(res.normals, gt.normals))
+    print(f"reconstruct: {t_full:.1f} s, {h * w / t_full:.0f} px/s, normal error mean "
+          f"{err.mean():.2f} p95 {np.percentile(err, 95):.2f} deg")
+
+    # vectorised search vs the per-pixel reference on the same crop, same exemplars, one pass
+    # through the schedule
+    c = args.crop
+    crop = crop_stack(stack, slice(h // 2, h // 2 + c), slice(w // 2, w // 2 + c))
+    table = res.exemplar_table
+    bank = slice_bank(table, res.grid, capture_theta_d_max(crop))
+    one_pass = ReconstructOptions(regularization=0.0, level_repeats=1, max_iter=len(opts.schedule),
+                                  full_refit_levels=len(opts.schedule), hard_factor=0.0)
+    t0 = time.perf_counter()
+    _solve(crop, bank, crop.valid, one_pass, 0.0)
+    t_vec = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    reference_pixel_loop(crop, table, res.grid, one_pass)
+    t_ref = time.perf_counter() - t0
+    # the default (scale-refit) search on the same crop
+    t0 = time.perf_counter()
+    _solve(crop, bank, crop.valid, replace_opts(one_pass), 0.0)
+    t_fast = time.perf_counter() - t0
+    print(f"crop {c} x {c}: reference {t_ref:.2f} s, vectorised full-NNLS search {t_vec:.3f} s "
+          f"({t_ref / t_vec:.0f}x), default scale-refit search {t_fast:.3f} s "
+          f"({t_ref / t_fast:.0f}x)")
+
+    out = {
+        "machine": {"cpus": 2, "python": platform.python_version(),
+                    "processor": platform.processor() or platform.machine()},
+        "capture": {"width": w, "height": h, "photos": stack.n_photos, "noise": 0.01,
+                    "simulate_s": t_sim},
+        "reconstruct_s": t_full,
+        "pixels_per_s": h * w / t_full,
+        "timing_s": res.meta["timing_s"],
+        "iterations": len(res.meta["history"]),
+        "peak_rss_mb": max(rss0, rss1) / 1024.0,
+        "normal_error_deg": {"mean": float(err.mean()), "p95": float(np.percentile(err, 95))},
+        "in_sample_error": res.meta["in_sample_error"],
+        "crop": c,
+        "reference_s": t_ref,
+        "vectorised_full_nnls_s": t_vec,
+        "vectorised_default_s": t_fast,
+        "speedup_full_nnls": t_ref / t_vec,
+        "speedup_default": t_ref / t_fast,
+        "target": {"seconds": 30, "speedup": 50},
+    }
+    p = Path(args.out)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_suffix(".json.partial")
+    tmp.write_text(json.dumps(out, indent=2))
+    tmp.replace(p)
+    print(f"wrote {p}")
+    return 0
+
+
+def replace_opts(o: ReconstructOptions) -> ReconstructOptions:
+    from dataclasses import replace
+
+    return replace(o, full_refit_levels=0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
