@@ -3,7 +3,8 @@ global specular lobe.
 
 .. math::
     \rho_p(\theta_h) = \frac{a_p}{\pi} + k_s\,\frac{\exp(-\tan^2\theta_h/m^2)}
-        {\pi m^2\cos^4\theta_h}\,\frac{1}{4\cos\theta_i\cos\theta_o},\qquad \mathbf n_p = \mathbf e_z,
+        {\pi m^2\cos^4\theta_h}\,\frac{1}{4\cos\theta_i\cos\theta_o},\qquad
+    \mathbf n_p = \mathbf e_z,
 
 with RGB albedo :math:`a_p \ge 0` per pixel and a Beckmann lobe (Cook & Torrance 1982) of one
 roughness :math:`m` and one RGB strength :math:`k_s` for the whole sample.  It is fitted by

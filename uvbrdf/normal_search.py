@@ -440,7 +440,7 @@ class SliceBank:
         Examples
         --------
         >>> g = Grid(4, 2, 2)
-        >>> t = np.zeros((1, g.size, 3), np.float32); t[0, g.flat_index(1, 0, 0)] = 1
+        >>> t = np.zeros((1, g.size, 3), np.float32); t[0, g.flat_index(1, 0, [0, 1])] = 1
         >>> b = slice_bank(t, g, 0.0)
         >>> float(b.eval(np.array([(0.5 / 4) ** 2 * np.pi / 2]), np.array([0.0]))[0, 0, 0])
         0.5

@@ -25,8 +25,8 @@ implementation that overfitted 9-photo captures): a Laplace prior on the tilt fr
 (:math:`\alpha\,\angle(\mathbf n, \mathbf e_z)`), edge-aware spatial coherence of normals
 (:math:`\beta\lVert\mathbf n-\bar{\mathbf n}\rVert^2`) and of abundances
 (:math:`\mu\lVert\mathbf c-\bar{\mathbf c}\rVert^2`, :math:`\bar{\cdot}` the neighbourhood mean of
-the previous iterate, weighted by the similarity of the pixels' observed intensities).  All three scale
-with one strength :math:`s`; :math:`s` and the number of free parameters per pixel (the number
+the previous iterate, weighted by the similarity of the pixels' observed intensities).  All three
+scale with one strength :math:`s`; :math:`s` and the number of free parameters per pixel (the number
 K' <= K of exemplars, best-scored first) are chosen together by **leave-one-photo-out
 cross-validation** on a central crop (k-fold over photos when there are many), and the
 held-out-photo error is always reported beside the in-sample fit (``result.meta["cv"]``).  With 9
@@ -67,6 +67,9 @@ __all__ = [
     "heldout_photo_error",
     "capture_theta_d_max",
     "is_calibrated",
+    "degrade_srgb8",
+    "misregister",
+    "brdf_relative_error",
 ]
 
 F32 = np.float32
@@ -838,3 +841,74 @@ def heldout_photo_error(
     err = relative_rmse(preds, stack.intensities[held], stack.valid[held])
     return {"train_error": float(res.meta["in_sample_error"]), "heldout_error": err,
             "result": res}
+
+
+# ------------------------------------------------------------------------------------------------
+# evaluation helpers (robustness studies and ground-truth comparisons; notebook 04)
+# ------------------------------------------------------------------------------------------------
+def degrade_srgb8(stack: AlignedStack, gain: float = 1.0, clip: float = 254.0 / 255.0
+                  ) -> AlignedStack:
+    """The stack as an 8-bit sRGB camera would deliver it: ``gain`` times the linear values,
+    sRGB-encoded, quantised to 8 bits and clipped, decoded back to linear (divided by ``gain``);
+    clipped values are masked.
+
+    Examples
+    --------
+    >>> # degrade_srgb8(stack, gain=2.0): over-exposed by one stop, highlights clipped
+    """
+    from .capture_io import linear_to_srgb, srgb_to_linear
+
+    x = np.nan_to_num(stack.intensities) * np.float32(gain)
+    code = np.round(linear_to_srgb(x) * 255.0) / 255.0
+    sat = np.any(code >= clip, axis=-1) | np.any(x >= 1.0, axis=-1)
+    lin = srgb_to_linear(code) / np.float32(gain)
+    meta = dict(stack.meta)
+    meta["degraded"] = {"srgb8": True, "gain": float(gain), "clipped_fraction": float(sat.mean())}
+    return AlignedStack(lin, stack.valid & ~sat, stack.world_points, stack.camera_positions,
+                        stack.light_positions, stack.light_intensities, stack.pixel_size,
+                        stack.light_axes, stack.falloff_exponent, meta)
+
+
+def misregister(stack: AlignedStack, max_shift_px: float, seed: int = 0) -> AlignedStack:
+    """Shift every photo by a random sub-pixel translation of up to ``max_shift_px`` (bilinear
+    resampling, edge pixels masked): the residual misregistration of an imperfect alignment."""
+    from scipy.ndimage import shift as nd_shift
+
+    rng = np.random.default_rng(seed)
+    out = np.empty_like(stack.intensities)
+    valid = stack.valid.copy()
+    m = int(np.ceil(max_shift_px))
+    for q in range(stack.n_photos):
+        ang = rng.uniform(0, 2 * np.pi)
+        r = max_shift_px * np.sqrt(rng.uniform(0, 1))
+        d = (r * np.sin(ang), r * np.cos(ang))
+        for c in range(3):
+            out[q, ..., c] = nd_shift(np.nan_to_num(stack.intensities[q, ..., c]), d, order=1,
+                                      mode="nearest")
+        if m:
+            valid[q, :m] = valid[q, -m:] = False
+            valid[q, :, :m] = valid[q, :, -m:] = False
+    meta = dict(stack.meta)
+    meta["degraded"] = {"misregistration_px": float(max_shift_px), "seed": seed}
+    return AlignedStack(out, valid, stack.world_points, stack.camera_positions,
+                        stack.light_positions, stack.light_intensities, stack.pixel_size,
+                        stack.light_axes, stack.falloff_exponent, meta)
+
+
+def brdf_relative_error(result: Reconstruction, table: NDArray, abundances: NDArray,
+                        pixels: Sequence[tuple[int, int]]) -> NDArray[np.float64]:
+    r"""Relative BRDF error :math:`\lVert\hat\rho_p-\rho_p\rVert/\lVert\rho_p\rVert` over the cells
+    measured in both, for some pixels.
+
+    ``table`` (M, G, 3) holds the true materials on the result's grid and ``abundances``
+    (H, W, M) their true per-pixel weights (a simulator's ground truth).
+    """
+    t = np.asarray(table, np.float64)
+    out = []
+    for r, c in pixels:
+        est = result.brdf_at(int(r), int(c)).values
+        true = np.einsum("mgc,m->gc", np.maximum(t, 0), np.asarray(abundances[r, c], float))
+        ok = np.all(est >= 0, axis=-1) & np.all(t >= 0, axis=(0, 2))
+        den = np.linalg.norm(true[ok])
+        out.append(np.linalg.norm(est[ok] - true[ok]) / den if den > 0 else np.nan)
+    return np.asarray(out)
