@@ -1,0 +1,374 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 05 — Surface, relighting, material editing and material-trait maps
+#
+# *Hui et al., "Reflectance Capture using Univariate Sampling of BRDFs", ICCV 2017 — Sec. 5.1
+# (3-D surface, relighting) and Sec. 5.2 (material editing, Fig. 6; material traits, Fig. 7).*
+#
+# Chapter 04 turned a stack of flash photos into per-pixel normals $\hat{\mathbf n}_p$ and
+# SV-BRDFs $\hat\rho_p = \hat D\hat{\mathbf c}_p$ (abundances of $K$ library exemplars). This
+# chapter uses that result the way the paper does: it integrates the normals into a 3-D surface,
+# re-renders the sample under lights the capture never used, edits materials region by region
+# and maps *material traits* (metal, fabric/diffuse paint, acrylic/plastic). Everything runs on a
+# simulated capture, so each application is compared with the simulator's ground truth; a
+# second, "oracle" reconstruction holding the true normals and abundances separates what the
+# application code loses from what the reconstruction got wrong.
+
+# %%
+# %matplotlib inline
+import os
+import tempfile
+import time
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
+os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from uvbrdf import edit, export, relight, traits  # noqa: E402
+from uvbrdf.library import TRAITS, load_library  # noqa: E402
+from uvbrdf.reconstruct import reconstruct, relative_rmse  # noqa: E402
+from uvbrdf.reconstruction import angular_error  # noqa: E402
+from uvbrdf.render import auto_exposure, linear_to_srgb8  # noqa: E402
+from uvbrdf.scene import make_scene  # noqa: E402
+from uvbrdf.simulate import simulate_rectified_stack  # noqa: E402
+
+plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
+warnings.filterwarnings("ignore", message="IProgress not found")  # tqdm without ipywidgets
+T0 = time.time()
+WORK = Path(tempfile.mkdtemp(prefix="uvbrdf05-"))
+
+# %% [markdown]
+# ## 0. A capture and its reconstruction
+#
+# A 40 mm sample on a 64 x 64 grid (0.625 mm pixels) with the default relief — bumps, ridges,
+# a dome and embossed "UV" letters, 1.6 mm from lowest to highest point — made of four library
+# materials from all three trait groups; 40 hand-held flash photos with 1 % shot noise, as
+# perfect alignment would give them (chapter 03 shows the alignment). The reconstruction uses
+# the package's default options (K = 10 exemplars, coarse-to-fine normal search,
+# cross-validated priors) with the whole synthetic library as dictionary.
+
+# %%
+lib = load_library("synthetic", "coarse", progress=False)
+scene = make_scene("default", lib, size_mm=40, resolution=64, seed=3)
+stack, gt = simulate_rectified_stack(lib, scene, n_photos=40, noise=0.01, seed=1, n_novel=4)
+t = time.time()
+rec = reconstruct(stack, lib)
+T_REC = time.time() - t
+
+# the oracle: the same geometry with the true (hence certain) normals and the true abundances
+rows = [lib.index(n) for n in gt.material_names]
+oracle = replace(rec, normals=gt.normals, normal_uncertainty=np.zeros(rec.shape, np.float32),
+                 exemplar_names=list(gt.material_names),
+                 exemplar_table=lib.table[rows],
+                 abundances=np.repeat(gt.abundances[..., None], 3, axis=-1))
+err_n = np.degrees(angular_error(rec.normals, gt.normals))
+roles = scene.meta["roles"]
+print(f"reconstructed {rec.shape[0]}x{rec.shape[1]} px from {stack.n_photos} photos in "
+      f"{T_REC:.0f} s; median normal error {np.median(err_n):.2f} deg")
+for role, name in roles.items():
+    print(f"  {role:8s} {name:26s} {lib.traits[lib.index(name)]}")
+print("exemplars:", ", ".join(n.removeprefix("synth-") for n in rec.exemplar_names))
+
+# %% [markdown]
+# ## 1. The 3-D surface (Sec. 5.1)
+#
+# "We integrate the estimated normals using Poisson reconstruction [1] to obtain the 3D
+# surface." A normal gives the surface gradient $p = \partial_x h = -n_x/n_z$,
+# $q = \partial_y h = -n_y/n_z$, and the height is the least-squares solution
+#
+# $$\hat h = \arg\min_h \sum_p w_p\,\lVert\nabla h(p) - (p_p, q_p)\rVert^2 ,$$
+#
+# for $w_p = 1$ the Neumann Poisson equation $\nabla^2 h = \partial_x p + \partial_y q$, solved
+# exactly by a cosine transform (`uvbrdf.surface`). With confidence weights
+# $w_p = \sigma_0^2/(\sigma_p^2 + \sigma_0^2)$ from each normal's standard deviation $\sigma_p$
+# (a Laplace estimate stored with the reconstruction, $\sigma_0 = 0.5^\circ$), doubtful normals
+# first borrow from their confident neighbours (normalised convolution) and then count less
+# (weighted conjugate gradients): `export.surface_from_reconstruction`. The height is known up
+# to a constant; both sides are compared with zero mean.
+
+# %%
+h_true = gt.height - gt.height.mean()
+h_rec = export.surface_from_reconstruction(rec)                 # confidence weighted
+h_plain = export.surface_from_reconstruction(rec, weights=None)  # plain Poisson
+h_orc = export.surface_from_reconstruction(oracle)
+relief = float(np.ptp(gt.height))
+
+
+def rms_um(h):
+    return 1e6 * float(np.sqrt(np.mean((h - h_true) ** 2)))
+
+
+surf = {"weighted": rms_um(h_rec), "plain": rms_um(h_plain), "oracle": rms_um(h_orc),
+        "flat plane": rms_um(np.zeros_like(h_true))}
+print(f"relief {relief * 1e3:.2f} mm peak to peak; RMS height error (um): "
+      + ", ".join(f"{k} {v:.0f}" for k, v in surf.items()))
+mesh_file = export.save_mesh(export.surface_mesh(rec, h_rec), WORK / "surface.ply")
+print(f"mesh: {mesh_file.name}, {mesh_file.stat().st_size // 1024} kB")
+
+# %%
+img_rec = export.surface_image(rec, h_rec, z_scale=8, window_size=(400, 300))
+img_true = export.surface_image(oracle, h_true, z_scale=8, window_size=(400, 300))
+row = int(np.argmax(np.ptp(gt.height, axis=1)))
+x_mm = (rec.world_points[row, :, 0] - rec.world_points[row, 0, 0]) * 1e3
+fig, ax = plt.subplots(1, 3, figsize=(12, 3.2), gridspec_kw={"width_ratios": [1, 1, 1.2]})
+ax[0].imshow(img_rec[20:-20, 40:-40])
+ax[0].set_title("reconstructed surface (8x relief)")
+ax[1].imshow(img_true[20:-20, 40:-40])
+ax[1].set_title("true surface (8x relief)")
+for a in ax[:2]:
+    a.axis("off")
+ax[2].plot(x_mm, h_true[row] * 1e3, "k", label="truth")
+ax[2].plot(x_mm, h_rec[row] * 1e3, label="reconstruction, weighted")
+ax[2].plot(x_mm, h_plain[row] * 1e3, ":", label="reconstruction, plain")
+ax[2].plot(x_mm, h_orc[row] * 1e3, "--", lw=0.8, label="oracle normals")
+ax[2].set_xlabel("x (mm)")
+ax[2].set_ylabel("height (mm)")
+ax[2].legend(fontsize=7)
+ax[2].set_title(f"profile along row {row}")
+fig.tight_layout()
+
+# %% [markdown]
+# Integration itself is accurate: the true normals come back to the true height within about
+# 15 um RMS, 1 % of the relief (the oracle; what is left is the difference between the
+# simulator's central differences and the solver's forward differences). The reconstructed
+# surface keeps the shape — the dome, bumps and letters are where they should be — but its
+# error is set by the normals: a bias of a degree or two over a region integrates into tens of
+# micrometres, and any systematic flattening of the normals by the reconstruction's priors
+# shows up directly as a shallower surface. Confidence weighting only helps where the
+# reconstruction *knows* its normals are poor (the unit tests show it removing 95 % of the
+# damage done by scattered bad normals); it cannot undo a confident bias.
+#
+# ## 2. Relighting
+#
+# With $\hat{\mathbf n}_p$ and the full 3-D exemplar tables the sample renders for any camera
+# $\mathbf C$ and point light $\mathbf L$,
+# $I_p = E\,\hat\rho_p(\theta_h,\theta_d,\phi_d)\,(\hat{\mathbf n}_p\cdot\mathbf l)^+ /
+# \lVert\mathbf L-\mathbf x_p\rVert^2$. The simulator kept four renderings of the true sample
+# under lights 10-15 cm away from a camera 30 cm above the sample — views the capture never
+# had ($\theta_d$ up to ~14$^\circ$, against < 2$^\circ$ in the flash photos), like the
+# paper's Fig. 5e.
+
+# %%
+frames = relight.relight_sequence(rec, gt.novel_camera_positions, gt.novel_light_positions,
+                                  gt.novel_light_intensities, progress=False)
+frames_orc = relight.relight_sequence(oracle, gt.novel_camera_positions,
+                                      gt.novel_light_positions, gt.novel_light_intensities,
+                                      progress=False)
+rel_err = [relative_rmse(f, g) for f, g in zip(frames, gt.novel_images, strict=True)]
+rel_orc = [relative_rmse(f, g) for f, g in zip(frames_orc, gt.novel_images, strict=True)]
+print("relative RMS error per novel light: reconstruction "
+      + ", ".join(f"{e:.3f}" for e in rel_err) + "; oracle "
+      + ", ".join(f"{e:.4f}" for e in rel_orc))
+lab = gt.labels
+per_material = {}
+for role, name in roles.items():
+    k = list(gt.material_names).index(name)
+    per_material[role] = np.mean([relative_rmse(f[lab == k], g[lab == k])
+                                  for f, g in zip(frames, gt.novel_images, strict=True)])
+print("  per material (mean over lights): "
+      + ", ".join(f"{r} {v:.3f}" for r, v in per_material.items()))
+e = auto_exposure(gt.novel_images)
+sheet = relight.contact_sheet(np.concatenate([gt.novel_images, frames]), columns=4, exposure=e)
+orbit = relight.light_orbit(8, radius=0.08, height=0.25, camera_height=0.30)
+orbit_frames = relight.relight_sequence(rec, orbit["camera_positions"],
+                                        orbit["light_positions"], progress=False)
+fig, ax = plt.subplots(1, 2, figsize=(12, 3.4), gridspec_kw={"width_ratios": [1, 1]})
+ax[0].imshow(sheet)
+ax[0].set_title("novel lights: truth (top) and relit reconstruction (bottom)")
+ax[1].imshow(relight.contact_sheet(orbit_frames, columns=4))
+ax[1].set_title("a light orbit (8 cm radius, 25 cm high), common exposure")
+for a in ax:
+    a.axis("off")
+fig.tight_layout()
+
+# %% [markdown]
+# The oracle's residual (a few tenths of a percent) is what the renderer gives away by
+# placing every pixel on the plane $z = 0$ instead of at its true height. The reconstruction's
+# error differs a lot between materials (per-material line above): it is small where the
+# exemplars contain the material or a close substitute, and large where they do not — a glossy
+# material that no exemplar reproduces is relit with the wrong highlight, and its normals,
+# fitted with the wrong BRDF, are off as well.
+#
+# ## 3. Material editing (Sec. 5.2, Fig. 6)
+#
+# A pixel's BRDF is linear in its abundances, so the mean BRDF of a region $R$ is the BRDF of
+# its mean abundances: $\bar\rho_R = \hat D\,\bar{\mathbf c}_R$ with
+# $\bar{\mathbf c}_R = |R|^{-1}\sum_{p\in R}\hat{\mathbf c}_p$ (per channel). *Swapping* two
+# regions gives each the other's $\bar{\mathbf c}$; *transferring* gives a region the mean
+# BRDF of a region of another reconstruction, on the union of both exemplar sets. The edited
+# sample is rendered with the original normals and lights. Here the regions are the ones a user
+# would paint — the left background and the letters (taken from the simulator's labels) — and
+# the source of the transfer is a second capture: a small flat sample of blue metallic paint
+# (20 photos), reconstructed with the same defaults.
+
+# %%
+lab = gt.labels
+idx = {role: list(gt.material_names).index(name) for role, name in roles.items()}
+left, letters, disc = lab == idx["left"], lab == idx["letters"], lab == idx["disc"]
+swapped = edit.swap_materials(rec, left, letters)
+
+paint_scene = make_scene("flat", lib, size_mm=20, resolution=24, seed=5,
+                         materials=["synth-blue-metallic-paint"])
+paint_stack, _ = simulate_rectified_stack(lib, paint_scene, n_photos=20, noise=0.01, seed=2,
+                                          n_novel=1)
+t = time.time()
+paint = reconstruct(paint_stack, lib)
+T_REC2 = time.time() - t
+transferred = edit.transfer_material(rec, disc, paint, np.ones(paint.shape, bool))
+cam, light = gt.novel_camera_positions[0], gt.novel_light_positions[0]
+E = gt.novel_light_intensities[0]
+views = {name: relight.relight(r, cam, light, E)
+         for name, r in [("reconstruction", rec), ("letters <-> background", swapped),
+                         ("disc <- blue metallic paint", transferred)]}
+added = transferred.exemplar_names[rec.n_exemplars:]
+print(f"source reconstructed in {T_REC2:.0f} s; the transfer added {len(added)} exemplars "
+      f"(union of {rec.n_exemplars} + {paint.n_exemplars} -> {transferred.n_exemplars})")
+
+# %%
+ex = auto_exposure(views["reconstruction"])
+fig, ax = plt.subplots(1, 4, figsize=(12, 3.2))
+for a, (name, img) in zip(ax, views.items(), strict=False):
+    a.imshow(linear_to_srgb8(img * ex))
+    a.set_title(name)
+changed_swap = np.any(views["letters <-> background"] != views["reconstruction"], axis=-1)
+changed_tr = np.any(np.abs(views["disc <- blue metallic paint"] - views["reconstruction"])
+                    > 1e-6 * views["reconstruction"].max(), axis=-1)
+ax[3].imshow(np.stack([changed_swap, changed_tr, np.zeros_like(changed_tr)], -1).astype(float))
+ax[3].set_title("changed pixels: swap (red), transfer (green)")
+for a in ax:
+    a.axis("off")
+fig.tight_layout()
+
+# %% [markdown]
+# Rendering is per pixel, so an edit changes exactly the pixels of its regions and nothing
+# else (right panel), and the letters keep their embossed shading because the normals are the
+# reconstruction's. A swapped region loses its own spatial variation: every pixel gets the
+# region's *mean* BRDF, as in the paper.
+#
+# ## 4. Material traits (Sec. 5.2, Fig. 7)
+#
+# Each library material carries a trait label (the paper's groups: metal + metallic paint,
+# fabric + diffuse paint, acrylic + plastic). For a trait group $M_i$ the paper maps
+#
+# $$m_p^i = \frac{\sum_{j\in M_i} c_p(j)}{\sum_k c_p(k)} .$$
+#
+# Abundances of atoms of very different brightness are not comparable — one unit of a black
+# plastic reflects a hundredth of what one unit of white paint does — so each abundance is
+# weighted by its atom's directional albedo at normal incidence,
+# $a_k = \int_{\Omega^+}\rho_k(\mathbf n,\omega_o)\cos\theta_o\,d\omega_o$, and summed over R, G
+# and B: $m_p^i$ is then *the fraction of the pixel's reflected energy that comes from
+# materials of trait $i$* (`traits.trait_maps`, `weighting="energy"`). The ground truth applies
+# the same definition to the simulator's abundances over the true materials; each pixel's
+# label is its dominant trait. Accuracy is measured on all pixels and on "pure" pixels (one
+# true material above 95 %, away from blend bands and edges).
+
+# %%
+m_rec = traits.trait_maps(rec, lib)
+m_raw = traits.trait_maps(rec, lib, weighting="none")
+m_true = traits.scene_trait_maps(gt.abundances, gt.material_names, lib)
+m_orc = traits.trait_maps(oracle, lib)
+seg_rec, seg_true = traits.trait_segmentation(m_rec), traits.trait_segmentation(m_true)
+pure = gt.abundances.max(axis=-1) > 0.95
+acc = {"all": traits.segmentation_accuracy(seg_rec, seg_true),
+       "pure": traits.segmentation_accuracy(seg_rec, seg_true, pure),
+       "pure, unweighted": traits.segmentation_accuracy(traits.trait_segmentation(m_raw),
+                                                        seg_true, pure),
+       "oracle": traits.segmentation_accuracy(traits.trait_segmentation(m_orc), seg_true)}
+print("trait segmentation accuracy: " + ", ".join(f"{k} {v:.3f}" for k, v in acc.items()))
+print("mean |m_rec - m_true| per trait: "
+      + ", ".join(f"{g} {v:.3f}" for g, v in zip(TRAITS, np.abs(m_rec - m_true).mean((0, 1)),
+                                                 strict=True)))
+
+# %%
+fig, ax = plt.subplots(2, 4, figsize=(12, 5.6))
+for r, (name, m) in enumerate([("reconstruction", m_rec), ("truth", m_true)]):
+    for i, g in enumerate(TRAITS):
+        ax[r, i].imshow(m[..., i], cmap="gray", vmin=0, vmax=1)
+        ax[r, i].set_title(f"{name}: {g}", fontsize=8)
+    ax[r, 3].imshow(traits.trait_false_colour(m))
+    ax[r, 3].set_title(f"{name}: false colour", fontsize=8)
+for a in ax.ravel():
+    a.axis("off")
+fig.tight_layout()
+
+# %% [markdown]
+# A trait map is only as good as the exemplars: a pixel's trait comes from the labels of the
+# exemplars it is explained by, so a material the exemplar step missed is attributed to the
+# trait of whichever exemplars imitate it best. With the true abundances (oracle) the maps are
+# exactly the ground truth.
+#
+# ## 5. Game-engine maps (PBR export)
+#
+# For engines that use a metallic-roughness material the reconstruction is exported as a base
+# colour (the diffuse floor $\pi\hat\rho_p$ at $\theta_h = 60^\circ$, or for metals the albedo),
+# a metallic map (here: the metal trait fraction), a roughness from the half width of each
+# pixel's univariate lobe (inverting a GGX lobe's half maximum) and a tangent-space normal map
+# (`export.pbr_maps`, `export.save_pbr_maps`). This is a display approximation: the engine's
+# GGX model is not the tabulated BRDF.
+
+# %%
+pbr = export.pbr_maps(rec, metallic=m_rec[..., TRAITS.index("metal+metallic-paint")])
+pbr_files = export.save_pbr_maps(pbr, WORK / "pbr")
+fig, ax = plt.subplots(1, 4, figsize=(12, 3.0))
+ax[0].imshow(linear_to_srgb8(pbr["base_color"]))
+ax[0].set_title("base colour")
+ax[1].imshow(pbr["metallic"], cmap="gray", vmin=0, vmax=1)
+ax[1].set_title("metallic")
+ax[2].imshow(pbr["roughness"], cmap="gray", vmin=0, vmax=1)
+ax[2].set_title("roughness")
+ax[3].imshow((pbr["normal"] + 1) / 2)
+ax[3].set_title("normal map")
+for a in ax:
+    a.axis("off")
+fig.tight_layout()
+
+# %% [markdown]
+# ## 6. Checks
+#
+# * **Surface:** integrating the true normals reproduces the height within 2 % of the relief;
+#   the reconstructed surface is within 15 % of the relief (RMS), clearly closer to the truth
+#   than a flat plane, and confidence weighting does not make it worse (by more than 10 %).
+# * **Relighting:** the oracle matches the novel-light ground truth within 2 % (relative RMS),
+#   so the renderer is not what limits the relit reconstruction (whose error is printed in
+#   Sec. 2 and is dominated by materials its exemplars do not cover).
+# * **Editing:** swapped and transferred renders are identical to the original outside the
+#   edited regions and differ inside them; the transfer's exemplar set is the union.
+# * **Traits:** fractions sum to one; the oracle's maps are the ground truth; the reconstructed
+#   segmentation agrees with the ground truth on at least 80 % of the pure pixels, and the
+#   energy weighting is not worse than raw abundances there.
+
+# %%
+assert surf["oracle"] < 0.02 * relief * 1e6, surf
+assert surf["weighted"] < 0.15 * relief * 1e6, surf
+assert surf["weighted"] < 0.9 * surf["flat plane"], surf
+assert surf["weighted"] < 1.1 * surf["plain"], surf
+assert max(rel_orc) < 0.02, rel_orc
+outside = ~(left | letters)
+assert np.array_equal(views["letters <-> background"][outside],
+                      views["reconstruction"][outside])
+assert changed_swap[left].mean() > 0.9 and changed_swap[letters].mean() > 0.9
+assert np.allclose(views["disc <- blue metallic paint"][~disc], views["reconstruction"][~disc],
+                   rtol=1e-5, atol=1e-6 * views["reconstruction"].max())
+assert changed_tr[disc].mean() > 0.9 and not changed_tr[~disc].any()
+assert set(transferred.exemplar_names) == set(rec.exemplar_names) | set(paint.exemplar_names)
+assert np.allclose(m_rec.sum(-1), 1, atol=1e-5) and np.allclose(m_true.sum(-1), 1, atol=1e-5)
+assert np.allclose(m_orc, m_true, atol=1e-5) and acc["oracle"] == 1.0
+assert acc["pure"] >= 0.80 and acc["pure"] >= acc["pure, unweighted"], acc
+print(f"all checks passed in {time.time() - T0:.0f} s")
