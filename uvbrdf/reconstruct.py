@@ -108,7 +108,8 @@ class ReconstructOptions:
     saturation : intensities at or above this value are masked (None: keep the stack's mask).
     tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
     coverage_bins_deg : edges of the theta_h histogram, degrees.
-    reselect : select the exemplars again with coarse normal estimates (see :func:`reconstruct`).
+    reselect, reselect_rounds : select the exemplars again with the estimated normals (at most
+        ``reselect_rounds`` times, until the set is stable).
     seed : seed of the pixel sampling.
     """
 
@@ -139,6 +140,7 @@ class ReconstructOptions:
     tile_elements: int = 1_500_000
     coverage_bins_deg: tuple[float, ...] = (0, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 45, 60, 90)
     reselect: bool = True
+    reselect_rounds: int = 2
     seed: int = 0
 
     def check(self) -> None:
@@ -712,18 +714,26 @@ def reconstruct(
     bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
     n_start = None
     first_selection = [names[i] for i in idx]
-    if opts.reselect:
+    rounds = opts.reselect_rounds if opts.reselect else 0
+    for rnd in range(rounds):
         # flat normals misplace the lobes of tilted pixels (sharp speculars are then explained
-        # by the wrong atoms): estimate the normals coarsely, then select again with them
-        quick = replace(opts, max_iter=10)
-        qs = _solve(stack, bank, valid, quick, 0.0)
+        # by the wrong atoms): estimate the normals, then select again with them, until the
+        # exemplar set no longer changes
+        if rnd == 0:
+            qs = _solve(stack, bank, valid, replace(opts, max_iter=10), 0.0)
+        else:
+            qs = _solve(stack, bank, valid, replace(opts, schedule=opts.schedule[2:],
+                                                    max_iter=6), 0.0, n0=n_start)
         n_start = qs.normals
         dsel = design_matrix(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
         sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                                lam=opts.exemplar_lam, names=names)
         del dsel
+        same = set(sel.indices.tolist()) == set(idx.tolist())
         idx = sel.indices
         bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
+        if same:
+            break
     del full_bank
     ex_table = np.ascontiguousarray(table[idx], dtype=F32)
     t_ex = time.perf_counter()
