@@ -15,7 +15,6 @@ from uvbrdf.errors import UvbrdfError
 from uvbrdf.grid import Grid
 from uvbrdf.library import TRAITS, load_library
 from uvbrdf.models import CookTorrance
-from uvbrdf.reconstruct import relative_rmse
 from uvbrdf.reconstruction import Reconstruction
 from uvbrdf.scene import make_scene, normals_from_height
 from uvbrdf.simulate import simulate_rectified_stack
@@ -77,6 +76,11 @@ def _bare(normals, world_points, ps, unc=None, valid_count=None):  # type: ignor
         pixel_size=ps, camera_positions=np.array([[0, 0, 0.3]]),
         light_positions=np.array([[0, 0, 0.3]]), light_intensities=np.ones((1, 3)),
         light_axes=np.array([[0, 0, -1.0]]), valid_count=valid_count)
+
+
+def relative_rmse(pred, obs) -> float:  # type: ignore[no-untyped-def]
+    pred, obs = np.asarray(pred, np.float64), np.asarray(obs, np.float64)
+    return float(np.sqrt(np.sum((pred - obs) ** 2) / np.sum(obs**2)))
 
 
 def _rms(a, b) -> float:  # type: ignore[no-untyped-def]
