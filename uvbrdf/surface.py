@@ -20,6 +20,8 @@ Array convention: images are (H, W) with row ``i`` at world ``y = y0 + i * pixel
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import fft, sparse
@@ -158,8 +160,9 @@ def _weighted_refine(z0, p, q, wgt, d):  # type: ignore[no-untyped-def]
         return sparse.csr_matrix((vals, (rows, cols)), shape=(m, n))
 
     dx, dy = diff_op(1), diff_op(0)
-    wx = 0.5 * (wgt[:, 1:] + wgt[:, :-1]).ravel()
-    wy = 0.5 * (wgt[1:, :] + wgt[:-1, :]).ravel()
+    # an edge is as trustworthy as the worse of its two pixels
+    wx = np.minimum(wgt[:, 1:], wgt[:, :-1]).ravel()
+    wy = np.minimum(wgt[1:, :], wgt[:-1, :]).ravel()
     px = 0.5 * (p[:, 1:] + p[:, :-1]).ravel()
     qy = 0.5 * (q[1:, :] + q[:-1, :]).ravel()
     a = (dx.T @ sparse.diags(wx) @ dx + dy.T @ sparse.diags(wy) @ dy
@@ -215,6 +218,8 @@ def render_surface(mesh, *, z_scale: float = 5.0, window_size: tuple[int, int] =
     ``libegl1 libgl1-mesa-dri`` and ``VTK_DEFAULT_OPENGL_WINDOW=vtkEGLRenderWindow``; the
     project's CI script installs them).  In JupyterLab, ``mesh.plot()`` is interactive instead.
     """
+    if not os.environ.get("DISPLAY"):  # headless: use EGL, skip VTK's X probe and its warning
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     import pyvista as pv
 
     m = mesh.copy()
