@@ -28,7 +28,7 @@ implementation that overfitted 9-photo captures): a Laplace prior on the tilt fr
 the previous iterate, weighted by the similarity of the pixels' observed intensities).  All three
 scale with one strength :math:`s`; :math:`s` and the number of free parameters per pixel (the number
 K' <= K of exemplars, best-scored first) are chosen together by **leave-one-photo-out
-cross-validation** on a central crop (k-fold over photos when there are many), and the
+cross-validation** on a strided sub-image (k-fold over photos when there are many), and the
 held-out-photo error is always reported beside the in-sample fit (``result.meta["cv"]``).  With 9
 photos the CV typically picks two or three exemplars; with 100, all ten.
 """
@@ -103,7 +103,11 @@ class ReconstructOptions:
     cv_models, cv_folds, cv_crop, cv_max_iter : the candidate models (number of exemplars, taken
         best-first, and prior strength), number of photo folds (leave-one-photo-out when the
         capture has at most ``loo_max`` photos), crop size in pixels and search iterations of
-        the cross-validation fits.
+        the cross-validation fits.  ``cv_models`` is searched when the capture has at most
+        ``loo_max`` photos; with more photos the data pin the per-pixel parameters down and
+        ``cv_models_many`` (default: only the paper's K = 10 without priors) is used, the
+        k-fold CV then only *reports* its held-out error (a held-out RMSE dominated by a few
+        highlights is too noisy to choose priors that 100 photos do not need).
     calibrated : radiometric calibration known (None: from ``stack.meta``; default calibrated).
     saturation : intensities at or above this value are masked (None: keep the stack's mask).
     tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
@@ -131,6 +135,7 @@ class ReconstructOptions:
     abundance_smoothness: float = 1e-2
     cv_models: tuple[tuple[int, float], ...] = ((10, 0.0), (10, 1.0), (10, 10.0), (5, 1.0),
                                                 (3, 1.0), (2, 1.0), (1, 1.0))
+    cv_models_many: tuple[tuple[int, float], ...] = ((10, 0.0),)
     cv_max_iter: int = 8
     cv_folds: int = 4
     loo_max: int = 12
@@ -516,14 +521,22 @@ def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
     """Leave-one-photo-out (or k-fold over photos) CV of the model size and prior strength.
 
     Every candidate model (number of exemplars K' <= K, the best-scored ones, and strength s) is
-    fitted on the training photos of a central crop and scored on the held-out photos.
+    fitted on the training photos of a strided sub-image spanning the sample and scored on the
+    held-out photos.
     """
     h, w = stack.shape
-    cs = min(opts.cv_crop, h), min(opts.cv_crop, w)
-    r0, c0 = (h - cs[0]) // 2, (w - cs[1]) // 2
-    crop = crop_stack(stack, slice(r0, r0 + cs[0]), slice(c0, c0 + cs[1]))
-    vcrop = valid[:, r0:r0 + cs[0], c0:c0 + cs[1]]
-    models = [(min(int(k), bank.n_exemplars), float(s)) for k, s in opts.cv_models]
+    # a strided sub-image (about cv_crop x cv_crop pixels) spanning the whole sample, so that
+    # every material takes part in the choice (a central crop may hold only one)
+    sr, sc = max(1, h // opts.cv_crop), max(1, w // opts.cv_crop)
+    r0, c0 = (h - sr * min(opts.cv_crop, h)) // 2 + sr // 2, (w - sc * min(opts.cv_crop, w)) // 2 \
+        + sc // 2
+    rows = slice(r0, r0 + sr * min(opts.cv_crop, h), sr)
+    cols = slice(c0, c0 + sc * min(opts.cv_crop, w), sc)
+    crop = crop_stack(stack, rows, cols)
+    vcrop = valid[:, rows, cols]
+    cs = crop.shape
+    cand = opts.cv_models if stack.n_photos <= opts.loo_max else opts.cv_models_many
+    models = [(min(int(k), bank.n_exemplars), float(s)) for k, s in cand]
     models = list(dict.fromkeys(models))
     if stack.n_photos < 3:
         k, s = min(models, key=lambda m: (m[0], -m[1]))
@@ -555,7 +568,8 @@ def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
     best = int(np.nanargmin(mh)) if np.isfinite(mh).any() else 0
     return {"chosen": list(models[best]), "models": [list(m) for m in models],
             "heldout_error": mh.tolist(), "train_error": np.nanmean(train, axis=1).tolist(),
-            "folds": len(folds), "crop": [int(r0), int(c0), int(cs[0]), int(cs[1])]}
+            "folds": len(folds), "crop": [int(r0), int(c0), int(cs[0]), int(cs[1])],
+            "stride": [int(sr), int(sc)]}
 
 
 def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
