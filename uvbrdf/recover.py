@@ -71,19 +71,21 @@ Array = NDArray[np.float64]
 # the batched active-set solver
 # --------------------------------------------------------------------------------------------
 class _Design:
-    """Gram operations of G = A^T A (+ ridge) from design matrices A (B, K, n), never forming G."""
+    """Gram operations of G = A^T A (+ ridge) from design matrices, never forming G.
 
-    def __init__(self, A: Array, ridge: Array) -> None:
-        self.A = np.ascontiguousarray(A)
-        self.At = np.ascontiguousarray(np.swapaxes(A, 1, 2))      # (B, n, K), rows = atoms
+    Holds ``At`` (B, n, K) = A transposed, C-contiguous, so a passive-set block is a row gather.
+    """
+
+    def __init__(self, At: Array, ridge: Array) -> None:
+        self.At = At
         self.ridge = ridge
 
     def take(self, keep: NDArray[np.bool_]) -> _Design:
-        return _Design(self.A[keep], self.ridge[keep])
+        return _Design(self.At[keep], self.ridge[keep])
 
     def gc(self, c: Array) -> Array:
-        r = self.A @ c[:, :, None]
-        return (self.At @ r)[:, :, 0] + self.ridge * c
+        r = np.einsum("bnk,bn->bk", self.At, c)
+        return (self.At @ r[:, :, None])[:, :, 0] + self.ridge * c
 
     def sub(self, idx: NDArray[np.int64], valid: NDArray[np.bool_]) -> Array:
         B, n, K = self.At.shape
@@ -337,10 +339,10 @@ def nnls_l1(A: ArrayLike, y: ArrayLike, lam: ArrayLike = 0.0, *,
     B = Af.shape[0]
     al = (np.ones((B, n), bool) if allowed is None
           else np.broadcast_to(np.asarray(allowed, bool), batch + (n,)).reshape(-1, n))
-    At = np.swapaxes(Af, 1, 2)
+    At = np.ascontiguousarray(np.swapaxes(Af, 1, 2))
     f = (At @ yf[:, :, None])[..., 0] - 0.5 * lamf
     ridge_abs = _ridge(np.einsum("bkn,bkn->bn", Af, Af), ridge)
-    c, it = _active_set(_Design(Af, ridge_abs), f, al, tol, max_iter or 3 * n + 20)
+    c, it = _active_set(_Design(At, ridge_abs), f, al, tol, max_iter or 3 * n + 20)
     c = c.reshape(batch + (n,))
     it = it.reshape(batch)
     if squeeze:
