@@ -457,6 +457,15 @@ class SliceBank:
         return ((1 - fe) * ((1 - ge) * vt[i, j] + ge * vt[i, j1])
                 + fe * ((1 - ge) * vt[i1, j] + ge * vt[i1, j1])).astype(F32)
 
+    def energy_weights(self, theta_max: float = np.radians(60.0)) -> NDArray[np.float64]:
+        """(K, 3) RMS of each exemplar's collocated slice over theta_h in [0, theta_max], divided
+        by the median over the exemplars: the weights of the energy-normalised l1 prior."""
+        th = self.grid.theta_h_nodes()
+        v = self.values[:, th <= theta_max, 0, :].astype(np.float64)
+        e = np.sqrt(np.mean(v**2, axis=1))
+        med = np.median(e, axis=0)
+        return e / np.where(med > 0, med, 1.0)
+
     def pixel_tables(self, abundances: ArrayLike, theta_d: ArrayLike) -> NDArray[np.float32]:
         r"""Per-pixel slice of :math:`\hat D \mathbf c_p` along theta_h at the pixel's mean theta_d.
 
@@ -619,13 +628,16 @@ def fit_abundances(
     x0: NDArray | None = None,
     ridge: float | NDArray = 0.0,
     prior: NDArray | None = None,
+    l1: float = 0.0,
+    l1_weights: NDArray | None = None,
 ) -> NDArray[np.float32]:
     r"""Per-pixel, per-channel NNLS of Eq. (7): :math:`\min_{c\ge0}\lVert I - \hat B c\rVert_W^2
     + \mu\lVert c - \bar c\rVert^2`.
 
     ``ridge`` :math:`\mu` is relative: it is multiplied by mean(diag G) of each problem, so it is
     dimensionless (scalar or (P,)); ``prior`` :math:`\bar c` (P, K, 3) is the value the ridge pulls
-    towards (0 when None).
+    towards (0 when None).  ``l1`` adds Eq. (4)'s prior :math:`\lambda\sum_k w_k c_k` with
+    per-atom weights ``l1_weights`` (K, 3) (also relative to mean(diag G)).
 
     Returns (P, K, 3) float32.
     """
@@ -644,6 +656,10 @@ def fit_abundances(
             rhs = rhs + mu_p[..., None] * np.moveaxis(np.asarray(prior, np.float64), 2, 1)
     else:
         gram = gram + (1e-12 * np.trace(gram, axis1=2, axis2=3) / k)[..., None, None] * np.eye(k)
+    if l1 > 0:
+        unit = np.trace(gram, axis1=2, axis2=3) / k                    # P, 3
+        wk = np.ones((k, 3)) if l1_weights is None else np.asarray(l1_weights, np.float64)
+        rhs = rhs - l1 * unit[..., None] * wk.T[None]
     start = None if x0 is None else np.moveaxis(np.asarray(x0), 2, 1)
     c = nnls_batch(gram, rhs, x0=start)
     return np.moveaxis(c, 1, 2).astype(F32)

@@ -92,6 +92,10 @@ class ReconstructOptions:
         are reached.
     converged_fraction : stop at the finest level when fewer normals than this fraction move.
     refit : ``"scale"`` (per-candidate 1-D NNLS refit along c, default) or ``"none"`` (Eq. 6).
+    l1 : weight of Eq. (4)'s l1 prior in the abundance updates, on energy-normalised atoms
+        (each atom's weight is the RMS of its whole collocated slice): an atom whose lobe a pixel
+        never saw costs what its lobe weighs.  Off by default: measured on the default capture
+        it also suppressed the true sharp metal (in-sample error 3 % -> 27 % at 0.01).
     full_refit_levels, hard_factor : on the first levels, pixels whose relative cost exceeds
         ``hard_factor`` times the median get a full NNLS fit of c for every candidate (variable
         projection), so a lobe missing from the flat-normal fit can appear.
@@ -127,6 +131,7 @@ class ReconstructOptions:
     repeat_fraction: float = 0.05
     converged_fraction: float = 0.01
     refit: str = "scale"
+    l1: float = 0.0
     full_refit_levels: int = 2
     hard_factor: float = 3.0
     regularization: float | str = "cv"
@@ -387,6 +392,7 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     state = _State(normals, c0.copy(), np.full(n_pix, np.nan, F32))
     state.cost = _costs(stack, bank, valid, state.normals, state.c, tiles)
     wts = _neighbour_weights(stack, valid) if (beta > 0 or mu > 0) else None
+    l1w = bank.energy_weights()
     sched = list(opts.schedule)
     li, rep, it = 0, 0, 0
     prev_cost = np.inf
@@ -427,7 +433,8 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
             moved[sl] = np.any(n_new != state.normals[sl], axis=1)
             b = design_matrix(n_new, bank, t.half, t.light, t.view, t.theta_d, t.irr)
             c_new = fit_abundances(b, t.obs, t.w, x0=state.c[sl], ridge=mu,
-                                   prior=None if cbar is None else cbar[sl])
+                                   prior=None if cbar is None else cbar[sl], l1=opts.l1,
+                                   l1_weights=l1w)
             c_new[~has] = 0
             state.normals[sl] = n_new
             state.c[sl] = c_new

@@ -1,0 +1,350 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 04 — Per-pixel normals and SV-BRDFs from the aligned stack
+#
+# *Hui et al., "Reflectance Capture using Univariate Sampling of BRDFs", ICCV 2017 — Sec. 4
+# (Eqs. 4-7), Fig. 5.*
+#
+# Photo $q$ sees pixel $p$ of a near-planar sample, lit by the flash next to the lens, as
+#
+# $$I_p^q = \frac{E_q\,a_q(p)}{r_{pq}^2}\;\rho_p(\theta_h,\theta_d,\phi_d)\;(\mathbf n_p\cdot
+# \mathbf l_p^q),\qquad \rho_p = D\,\mathbf c_p,\ \mathbf c_p\ge 0,$$
+#
+# i.e. $\mathbf I_p = B(\mathbf n_p,\mathbf l_p,\mathbf v_p)\,\mathbf c_p$ with $B = SD$. The paper
+# estimates normals and abundances per pixel (Eq. 4, with an $\ell_1$ prior), first on the whole
+# dictionary with flat normals to pick K = 10 **exemplars** $\hat D$, then by an **iterative local
+# search** (Eq. 6: a grid of $(\tilde\theta,\tilde\phi)$ candidates around the current normal,
+# $T_\theta$ from 5 to 0.1 deg and $T_\phi$ from 50 to 1 deg) alternating with the NNLS update of
+# $\mathbf c$ (Eq. 7). This chapter runs `uvbrdf.reconstruct` on simulated captures with ground
+# truth and checks normals, BRDFs, novel-lighting re-renderings and held-out photos, and how all
+# of it degrades.
+
+# %%
+# %matplotlib inline
+import time
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from uvbrdf.baseline_lambert import fit_baseline
+from uvbrdf.library import load_library
+from uvbrdf.reconstruct import (
+    brdf_relative_error,
+    degrade_srgb8,
+    misregister,
+    photo_subset,
+    reconstruct,
+    relative_rmse,
+)
+from uvbrdf.reconstruction import angular_error, normals_to_rgb
+from uvbrdf.scene import make_scene
+from uvbrdf.simulate import simulate_rectified_stack
+
+plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
+T0 = time.time()
+lib = load_library("synthetic", "medium", progress=False)
+
+
+def normal_errors(res, gt):
+    e = np.degrees(angular_error(res.normals, gt.normals))
+    return float(e.mean()), float(np.percentile(e, 95)), e
+
+
+def novel_rmse(res, gt):
+    return [relative_rmse(res.render(gt.novel_camera_positions[i], gt.novel_light_positions[i],
+                                     gt.novel_light_intensities[i]), gt.novel_images[i])
+            for i in range(len(gt.novel_images))]
+
+
+def heldout(res_or_base, stack, photos):
+    pred = np.stack([res_or_base.render(stack.camera_positions[q], stack.light_positions[q],
+                                        stack.light_intensities[q], stack.light_axes[q],
+                                        stack.falloff_exponent) for q in photos])
+    return relative_rmse(pred, stack.intensities[photos], stack.valid[photos])
+
+
+# %% [markdown]
+# ## 1. The default capture
+#
+# 100 hand-held flash photos (1 % noise, flash 1 cm from the lens, camera 15-40 cm away, flash
+# falloff $\cos^2$), of a 40 mm sample with four library materials and relief (bumps, a ridge
+# and embossed lettering), rendered on a 48 x 48 grid by `uvbrdf.simulate`. Six extra photos are
+# held out for the held-out-photo check. The reconstruction chooses its prior strength and its
+# number of exemplars by cross-validation over photos (Sec. 5 of this notebook).
+
+# %%
+scene = make_scene("default", lib, size_mm=40, resolution=48, seed=1)
+stack_all, gt = simulate_rectified_stack(lib, scene, n_photos=106, noise=0.01, seed=1)
+train, held = np.arange(100), np.arange(100, 106)
+stack = photo_subset(stack_all, train)
+t = time.time()
+res = reconstruct(stack, lib, cv_crop=16)
+t_default = time.time() - t
+mean_err, p95_err, err = normal_errors(res, gt)
+print(f"materials: {gt.material_names}")
+print(f"exemplars: {res.exemplar_names[:6]} ...  (K' = {res.n_exemplars}, s = {res.meta['strength']})")
+print(f"normal error: mean {mean_err:.2f} deg, 95th percentile {p95_err:.2f} deg; "
+      f"in-sample error {100 * res.meta['in_sample_error']:.1f} %; {t_default:.0f} s")
+
+# %% [markdown]
+# Normal maps in false colour ($(\mathbf n + 1)/2$, as the paper's Fig. 5b), the angular error
+# and its histogram:
+
+# %%
+fig, ax = plt.subplots(1, 4, figsize=(12, 3))
+ax[0].imshow(normals_to_rgb(gt.normals)); ax[0].set_title("true normals")
+ax[1].imshow(normals_to_rgb(res.normals)); ax[1].set_title("estimated normals")
+im = ax[2].imshow(err, vmin=0, vmax=5, cmap="magma"); ax[2].set_title("error (deg)")
+plt.colorbar(im, ax=ax[2], fraction=0.046)
+ax[3].hist(err.ravel(), bins=40, range=(0, 6)); ax[3].set_xlabel("normal error (deg)")
+for a in ax[:3]:
+    a.axis("off")
+plt.tight_layout()
+
+# %% [markdown]
+# Abundance maps of the exemplars (mean over RGB), the $\theta_h$ coverage (the smallest
+# $\theta_h$ each pixel saw: where it is large the specular peak was never observed and the
+# BRDF's lobe is extrapolated from the dictionary) and the normal uncertainty (Laplace
+# approximation from the curvature of the data cost):
+
+# %%
+k_show = min(4, res.n_exemplars)
+fig, ax = plt.subplots(1, k_show + 2, figsize=(2.6 * (k_show + 2), 2.6))
+for k in range(k_show):
+    ax[k].imshow(res.abundances[..., k, :].mean(-1), cmap="viridis")
+    ax[k].set_title(res.exemplar_names[k].replace("synth-", ""), fontsize=8)
+ax[k_show].imshow(np.degrees(res.theta_h_min()), cmap="cividis"); ax[k_show].set_title("min θh seen")
+ax[k_show + 1].imshow(np.degrees(res.normal_uncertainty), vmax=3); ax[k_show + 1].set_title("σ_n (deg)")
+for a in ax:
+    a.axis("off")
+plt.tight_layout()
+
+# %% [markdown]
+# Per-pixel BRDFs: the measured intensities divided by the shading ($E_q a_q/r^2\,\mathbf n\cdot
+# \mathbf l$, with the estimated normal) against $\theta_h$, and the fitted univariate slice
+# $\hat D\hat{\mathbf c}_p$ (`result.brdf_at(row, col)`, built on demand):
+
+# %%
+g = stack.geometry()
+fig, ax = plt.subplots(1, 4, figsize=(12, 2.8))
+for a, lab in zip(ax, range(4)):
+    rr, cc = np.argwhere(gt.abundances[..., lab] > 0.99)[len(np.argwhere(gt.abundances[..., lab] > 0.99)) // 2]
+    n = res.normals[rr, cc]
+    l_, v_ = g.light_dirs[:, rr, cc], g.view_dirs[:, rr, cc]
+    h_ = (l_ + v_) / np.linalg.norm(l_ + v_, axis=-1, keepdims=True)
+    th = np.arccos(np.clip(h_ @ n, -1, 1))
+    shade = g.irradiance[:, rr, cc] * np.clip(l_ @ n, 1e-6, None)[:, None]
+    ok = stack.valid[:, rr, cc]
+    meas = stack.intensities[:, rr, cc] / shade
+    grid_th = np.linspace(0, th.max(), 200)
+    fit = res.brdf_at(rr, cc).univariate(grid_th)
+    for c, col in enumerate("rgb"):
+        a.semilogy(np.degrees(th[ok]), meas[ok, c], ".", color=col, ms=3)
+        a.semilogy(np.degrees(grid_th), fit[:, c], "-", color=col, lw=1)
+    a.set_title(gt.material_names[lab].replace("synth-", ""), fontsize=8)
+    a.set_xlabel("θh (deg)")
+ax[0].set_ylabel("ρ (1/sr)")
+plt.tight_layout()
+
+# %% [markdown]
+# ### Novel lighting, held-out photos and per-pixel BRDF error
+#
+# The result re-renders the sample for any camera and light (`result.render(camera, light)`,
+# full 3-D exemplar tables, so non-collocated lights see the BRDF's $\theta_d$ dependence).
+# The simulator's ground truth holds four renderings with the light 10-15 cm from the camera.
+# Held-out photos are six capture photos the reconstruction did not see. The per-pixel BRDF
+# relative error is over all measured cells of the 3-D table, at pure pixels of each material.
+
+# %%
+nov = novel_rmse(res, gt)
+ho = heldout(res, stack_all, held)
+base100 = fit_baseline(stack)
+ho_base100 = heldout(base100, stack_all, held)
+true_rows = [lib.names.index(n) for n in gt.material_names]
+brdf_err = {}
+for lab, name in enumerate(gt.material_names):
+    px = np.argwhere(gt.abundances[..., lab] > 0.99)[::25][:4]
+    brdf_err[name] = float(np.median(brdf_relative_error(res, lib.table[true_rows],
+                                                         gt.abundances, px)))
+print("novel-lighting relative RMSE:", np.round(nov, 3))
+print(f"held-out photos: {ho:.3f} (in-sample {res.meta['in_sample_error']:.3f}); "
+      f"baseline {ho_base100:.3f} (in-sample {base100.in_sample_error:.3f})")
+print("per-pixel BRDF relative error:", {k.replace('synth-', ''): round(v, 3) for k, v in brdf_err.items()})
+
+# %%
+i = int(np.argmax(nov))
+img_r = res.render(gt.novel_camera_positions[i], gt.novel_light_positions[i], gt.novel_light_intensities[i])
+top = np.percentile(gt.novel_images[i], 99.5)
+fig, ax = plt.subplots(1, 3, figsize=(9, 3))
+ax[0].imshow(np.clip(gt.novel_images[i] / top, 0, 1) ** (1 / 2.2)); ax[0].set_title("novel light: truth")
+ax[1].imshow(np.clip(img_r / top, 0, 1) ** (1 / 2.2)); ax[1].set_title("re-rendered")
+ax[2].imshow(np.abs(img_r - gt.novel_images[i]).sum(-1) / top, vmax=1); ax[2].set_title("|difference|")
+for a in ax:
+    a.axis("off")
+plt.tight_layout()
+
+# %% [markdown]
+# The novel-lighting error is dominated by highlights on the tilted parts of the relief: with
+# the light 10-15 cm from the camera, a flat sample shows no highlight in the 40 mm window, so
+# the image's energy sits in the few tilted pixels whose mirror direction happens to meet the
+# light, and a one-degree normal error there moves a sharp highlight by two degrees. The issue's
+# target (3 %) is **not met** on these samples; the next cell repeats the check on a sample of
+# diffuse and glossy (no metallic) materials, where the photos whose highlights fall on flat
+# parts come out within a few per cent and the others do not.
+
+# %%
+scene_g = make_scene("default", lib, size_mm=40, resolution=32, seed=4,
+                     materials=["synth-white-chalk", "synth-yellow-plastic",
+                                "synth-violet-acrylic", "synth-green-felt"])
+stack_g, gt_g = simulate_rectified_stack(lib, scene_g, n_photos=100, noise=0.01, seed=4)
+res_g = reconstruct(stack_g, lib, regularization=1.0, k=10)
+nov_g = novel_rmse(res_g, gt_g)
+mean_g, p95_g, _ = normal_errors(res_g, gt_g)
+print(f"glossy/diffuse sample: normal error {mean_g:.2f} / {p95_g:.2f} deg, novel RMSE {np.round(nov_g, 3)}")
+lab_err = {n.replace("synth-", ""): round(float(np.degrees(angular_error(res_g.normals, gt_g.normals))[gt_g.labels == k].mean()), 2)
+           for k, n in enumerate(gt_g.material_names)}
+print("mean normal error per material (deg):", lab_err)
+
+# %% [markdown]
+# ## 2. Outside the dictionary
+#
+# The method's real use is on materials its dictionary does not contain: leave the four true
+# materials out and reconstruct again.
+
+# %%
+lib_out = lib.without(list(gt.material_names))
+res_out = reconstruct(stack, lib_out, regularization=1.0)
+mean_o, p95_o, err_o = normal_errors(res_out, gt)
+nov_o = novel_rmse(res_out, gt)
+ho_o = heldout(res_out, stack_all, held)
+brdf_err_o = {}
+for lab, name in enumerate(gt.material_names):
+    px = np.argwhere(gt.abundances[..., lab] > 0.99)[::25][:4]
+    brdf_err_o[name] = float(np.median(brdf_relative_error(res_out, lib.table[true_rows],
+                                                           gt.abundances, px)))
+print(f"exemplars: {[n.replace('synth-', '') for n in res_out.exemplar_names[:5]]} ...")
+print(f"normal error {mean_o:.2f} / {p95_o:.2f} deg; held-out {ho_o:.3f}; novel {np.round(nov_o, 3)}")
+print("BRDF error:", {k.replace('synth-', ''): round(v, 3) for k, v in brdf_err_o.items()})
+
+# %% [markdown]
+# ## 3. Few photos: held-out photos against the flat-normal Lambert + global-lobe baseline
+#
+# An independent, direct implementation of Sec. 4 fitted 9-photo hand-held captures closely but
+# re-rendered held-out photos worse than a baseline with flat normals, per-pixel Lambert albedo
+# and one global specular lobe (`uvbrdf.baseline_lambert`). Here the same comparison on a
+# 9-photo capture (six more photos held out). The cross-validation (leave-one-photo-out with 9
+# photos) chooses both the prior strength and how many exemplars to keep.
+
+# %%
+scene9 = make_scene("default", lib, size_mm=40, resolution=24, seed=2)
+stack9_all, gt9 = simulate_rectified_stack(lib, scene9, n_photos=15, noise=0.01, seed=2)
+tr9, ho9_idx = np.arange(9), np.arange(9, 15)
+stack9 = photo_subset(stack9_all, tr9)
+res9 = reconstruct(stack9, lib, cv_crop=24)
+ho9 = heldout(res9, stack9_all, ho9_idx)
+base9 = fit_baseline(stack9)
+ho9_base = heldout(base9, stack9_all, ho9_idx)
+res9_raw = reconstruct(stack9, lib, regularization=0.0)
+ho9_raw = heldout(res9_raw, stack9_all, ho9_idx)
+cv9 = res9.meta["cv"]
+print(f"CV chose K' = {cv9['chosen'][0]}, s = {cv9['chosen'][1]}")
+print(f"9 photos, held-out error: ours {ho9:.3f} (in-sample {res9.meta['in_sample_error']:.3f}), "
+      f"unregularised K=10 {ho9_raw:.3f} (in-sample {res9_raw.meta['in_sample_error']:.3f}), "
+      f"baseline {ho9_base:.3f} (in-sample {base9.in_sample_error:.3f})")
+
+# %%
+fig, ax = plt.subplots(figsize=(5, 2.8))
+labels = [f"K={k}, s={s:g}" for k, s in cv9["models"]]
+ax.plot(cv9["heldout_error"], "o-", label="held-out (LOO)")
+ax.plot(cv9["train_error"], "s--", label="in-sample")
+ax.set_xticks(range(len(labels)), labels, rotation=45, ha="right")
+ax.set_ylabel("relative RMSE"); ax.legend(); ax.set_title("leave-one-photo-out CV, 9 photos")
+plt.tight_layout()
+
+# %% [markdown]
+# ## 4. Graceful degradation
+#
+# Curves on a smaller sample (20 x 20 px, fixed prior strength s = 1, K = 10 unless varied):
+# number of photos, noise, K, flash offset, 8-bit sRGB input with clipped highlights
+# (over-exposed by up to two stops) and misregistration of up to two pixels.
+
+# %%
+scene_s = make_scene("default", lib, size_mm=30, resolution=20, seed=7)
+
+
+def run(n_photos=100, noise=0.01, k=10, offset=0.01, degrade=None, seed=7):
+    st, g_ = simulate_rectified_stack(lib, scene_s, n_photos=n_photos, noise=noise,
+                                      flash_offset_m=offset, seed=seed)
+    if degrade is not None:
+        st = degrade(st)
+    r = reconstruct(st, lib, regularization=1.0, k=k, max_iter=10, exemplar_pixels=256,
+                    reselect_rounds=1)
+    m, p, _ = normal_errors(r, g_)
+    return m, p, r.meta["in_sample_error"]
+
+
+curves = {
+    "photos": ([10, 25, 50, 100, 150], lambda v: run(n_photos=v)),
+    "noise %": ([0.1, 1, 5], lambda v: run(noise=v / 100)),
+    "K": ([1, 3, 10], lambda v: run(k=v)),
+    "flash offset cm": ([0.5, 1, 3], lambda v: run(offset=v / 100)),
+    "sRGB-8 gain": ([1, 4], lambda v: run(degrade=lambda s: degrade_srgb8(s, gain=v))),
+    "misregistration px": ([0, 1, 2], lambda v: run(degrade=lambda s: misregister(s, v))),
+}
+curve_res = {name: (xs, [f(x) for x in xs]) for name, (xs, f) in curves.items()}
+fig, ax = plt.subplots(1, 6, figsize=(15, 2.6), sharey=True)
+for a, (name, (xs, ys)) in zip(ax, curve_res.items()):
+    a.plot(xs, [y[0] for y in ys], "o-", label="mean")
+    a.plot(xs, [y[1] for y in ys], "s--", label="95th pct")
+    a.set_xlabel(name)
+ax[0].set_ylabel("normal error (deg)"); ax[0].legend()
+plt.tight_layout()
+
+# %% [markdown]
+# ## 5. What the numbers say
+#
+# * **Normals** on the default capture (100 photos, 1 % noise, 1 cm offset, four materials,
+#   relief) meet the targets (mean <= 1 deg, 95th percentile <= 3 deg); outside the dictionary
+#   they degrade gracefully (about 1.5 / 4 deg).
+# * **9 photos**: the leave-one-photo-out CV keeps few exemplars and the held-out-photo error
+#   beats the flat-normal Lambert + global-lobe baseline; unregularised, all ten exemplars
+#   overfit exactly as the independent implementation did (tiny in-sample error, large
+#   held-out error).
+# * **Not met**: with 100 photos the held-out-photo error does *not* beat the baseline, and the
+#   novel-lighting re-renderings are far from the 3 % target. Both are dominated by a few
+#   pixels whose fitted BRDF carries a sharp lobe (from a metal-like exemplar) at half-angles the
+#   pixel never saw (the $\theta_h$-coverage map shows where): the collocated photos cannot see
+#   it, a held-out or non-collocated photo that does shows a spurious highlight. The per-pixel
+#   BRDF errors above say the same. An energy-weighted $\ell_1$ prior (``l1=``) suppresses such
+#   lobes but also the true sharp metal; a prior on the unobserved part of the lobe is the
+#   missing piece.
+
+# %%
+print(f"notebook run time {time.time() - T0:.0f} s")
+targets = {
+    "normals mean <= 1 deg": mean_err <= 1.0,
+    "normals p95 <= 3 deg": p95_err <= 3.0,
+    "held-out beats baseline, 9 photos": ho9 < ho9_base,
+    "held-out beats baseline, 100 photos": ho < ho_base100,
+    "novel lighting <= 3 %": max(nov) <= 0.03,
+}
+for k, v in targets.items():
+    print(f"{'PASS' if v else 'FAIL'}  {k}")
+assert mean_err <= 1.0 and p95_err <= 3.0, (mean_err, p95_err)
+assert ho9 < ho9_base, (ho9, ho9_base)
+assert ho9_raw > ho9, (ho9_raw, ho9)                       # the regularisation is what helps
+assert mean_o < 2.0 and np.isfinite(ho_o)                  # out of dictionary: still sensible
+ph = curve_res["photos"][1]
+assert ph[-1][0] < ph[0][0]                                # more photos, better normals
