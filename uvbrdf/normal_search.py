@@ -630,6 +630,8 @@ def fit_abundances(
     prior: NDArray | None = None,
     l1: float = 0.0,
     l1_weights: NDArray | None = None,
+    channels: str = "independent",
+    n_alt: int = 3,
 ) -> NDArray[np.float32]:
     r"""Per-pixel, per-channel NNLS of Eq. (7): :math:`\min_{c\ge0}\lVert I - \hat B c\rVert_W^2
     + \mu\lVert c - \bar c\rVert^2`.
@@ -639,8 +641,20 @@ def fit_abundances(
     towards (0 when None).  ``l1`` adds Eq. (4)'s prior :math:`\lambda\sum_k w_k c_k` with
     per-atom weights ``l1_weights`` (K, 3) (also relative to mean(diag G)).
 
+    ``channels="independent"`` fits one abundance vector per channel (3K unknowns);
+    ``channels="gain"`` fits one abundance vector shared by the channels times a per-pixel RGB
+    gain, :math:`c_{pkc} = a_{pk}\,g_{pc}` (K + 2 unknowns; ``n_alt`` alternations of an NNLS for
+    :math:`a` on the stacked RGB observations and a closed-form least-squares gain).  The gain
+    model keeps every lobe the same in all channels up to the pixel's colour, so a channel cannot
+    borrow a lobe the others do not have (unseen, colour-inconsistent highlights).
+
     Returns (P, K, 3) float32.
     """
+    if channels == "gain":
+        return _fit_gain(design, intensity, weight, x0, ridge, prior, n_alt)
+    if channels != "independent":
+        raise UvbrdfError(f"fit_abundances: channels must be 'independent' or 'gain', "
+                          f"got {channels!r}")
     b_ = np.moveaxis(design, 3, 1).astype(np.float64)             # P, 3, Q, K
     w = weight.astype(np.float64)[:, None, :, None]
     gram = np.einsum("pcqk,pcql->pckl", b_ * w, b_, optimize=True)
@@ -663,3 +677,51 @@ def fit_abundances(
     start = None if x0 is None else np.moveaxis(np.asarray(x0), 2, 1)
     c = nnls_batch(gram, rhs, x0=start)
     return np.moveaxis(c, 1, 2).astype(F32)
+
+
+def _fit_gain(design: NDArray[np.float32], intensity: NDArray[np.float32],
+              weight: NDArray[np.float32], x0: NDArray | None, ridge: float | NDArray,
+              prior: NDArray | None, n_alt: int) -> NDArray[np.float32]:
+    """c = a g^T per pixel: alternate NNLS for a (stacked RGB) and least squares for g."""
+    b = design.astype(np.float64)                                  # P, Q, K, 3
+    y = intensity.astype(np.float64)                               # P, Q, 3
+    w = weight.astype(np.float64)[:, :, None]                      # P, Q, 1
+    p, _, k, _ = b.shape
+    if x0 is not None:
+        x = np.asarray(x0, np.float64)
+        g = x.sum(axis=1)
+        g = g / np.maximum(g.mean(axis=1, keepdims=True), 1e-30)
+        g = np.where(g.sum(axis=1, keepdims=True) > 0, g, 1.0)
+        a_prev = x.mean(axis=2)
+    else:
+        g = np.ones((p, 3))
+        a_prev = None
+    mu = np.asarray(ridge, dtype=np.float64)
+    pri = None if prior is None else np.asarray(prior, np.float64).mean(axis=2)
+    a = np.zeros((p, k))
+    for _ in range(max(1, n_alt)):
+        bg = b * g[:, None, None, :]                               # P, Q, K, 3
+        gram = np.einsum("pqkc,pqlc->pkl", bg * w[..., None], bg, optimize=True)
+        rhs = np.einsum("pqkc,pqc->pk", bg * w[..., None], y, optimize=True)
+        unit = np.trace(gram, axis1=1, axis2=2) / k + 1e-30
+        if np.any(mu > 0):
+            mu_p = (mu.reshape(-1) if mu.ndim else mu) * unit
+            gram = gram + mu_p[:, None, None] * np.eye(k)
+            if pri is not None:
+                rhs = rhs + mu_p[:, None] * pri
+        else:
+            gram = gram + (1e-12 * unit)[:, None, None] * np.eye(k)
+        a = nnls_batch(gram, rhs, x0=a_prev)
+        a_prev = a
+        pred = np.einsum("pqkc,pk->pqc", b, a)                      # gain 1
+        num = np.sum(w * y * pred, axis=1)
+        den = np.sum(w * pred * pred, axis=1)
+        g_new = np.where(den > 0, np.maximum(num, 0) / np.where(den > 0, den, 1), 0.0)
+        m = g_new.mean(axis=1, keepdims=True)
+        g = np.where(m > 0, g_new / np.where(m > 0, m, 1), 1.0)
+    # final scale of a for the normalised gains
+    pred = np.einsum("pqkc,pk->pqc", b * g[:, None, None, :], a)
+    num = np.sum(w * y * pred, axis=(1, 2))
+    den = np.sum(w * pred * pred, axis=(1, 2))
+    s = np.where(den > 0, np.maximum(num, 0) / np.where(den > 0, den, 1), 0.0)
+    return (a[:, :, None] * g[:, None, :] * s[:, None, None]).astype(F32)

@@ -96,6 +96,8 @@ class ReconstructOptions:
         (each atom's weight is the RMS of its whole collocated slice): an atom whose lobe a pixel
         never saw costs what its lobe weighs.  Off by default: measured on the default capture
         it also suppressed the true sharp metal (in-sample error 3 % -> 27 % at 0.01).
+    channels : ``"gain"`` (default: one abundance vector per pixel times an RGB gain, so every
+        lobe has the same shape in all channels) or ``"independent"`` (abundances per channel).
     full_refit_levels, hard_factor : on the first levels, pixels whose relative cost exceeds
         ``hard_factor`` times the median get a full NNLS fit of c for every candidate (variable
         projection), so a lobe missing from the flat-normal fit can appear.
@@ -132,6 +134,7 @@ class ReconstructOptions:
     converged_fraction: float = 0.01
     refit: str = "scale"
     l1: float = 0.0
+    channels: str = "gain"
     full_refit_levels: int = 2
     hard_factor: float = 3.0
     regularization: float | str = "cv"
@@ -158,6 +161,9 @@ class ReconstructOptions:
             raise UvbrdfError(f"reconstruct: k must be >= 1, got {self.k}")
         if self.exemplar_method not in EXEMPLAR_METHODS:
             raise UvbrdfError(f"reconstruct: exemplar_method must be one of {EXEMPLAR_METHODS}")
+        if self.channels not in ("gain", "independent"):
+            raise UvbrdfError(f"reconstruct: channels must be 'gain' or 'independent', got "
+                              f"{self.channels!r}")
         if self.refit not in ("scale", "none"):
             raise UvbrdfError(f"reconstruct: refit must be 'scale' or 'none', got {self.refit!r}")
         if not (isinstance(self.regularization, str) and self.regularization == "cv"):
@@ -363,8 +369,8 @@ def _weights(opts: ReconstructOptions, s: float) -> tuple[float, float, float]:
 
 
 def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
-                        tiles: list[slice], normals: NDArray | None = None
-                        ) -> NDArray[np.float32]:
+                        tiles: list[slice], normals: NDArray | None = None,
+                        channels: str = "independent") -> NDArray[np.float32]:
     h, w = stack.shape
     c = np.zeros((h * w, bank.n_exemplars, 3), F32)
     for rows in tiles:
@@ -372,7 +378,7 @@ def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.
         n0 = np.tile(np.array([0, 0, 1], F32), (t.obs.shape[0], 1)) if normals is None \
             else normals[t.flat]
         b = design_matrix(n0, bank, t.half, t.light, t.view, t.theta_d, t.irr)
-        c[t.flat] = fit_abundances(b, t.obs, t.w)
+        c[t.flat] = fit_abundances(b, t.obs, t.w, channels=channels)
     return c
 
 
@@ -387,7 +393,8 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     tiles = _tiles(stack, ncand, opts.tile_elements)
     if c0 is None:
         c0 = _initial_abundances(stack, bank, valid, _tiles(stack, bank.n_exemplars * 2,
-                                                            opts.tile_elements), n0)
+                                                            opts.tile_elements), n0,
+                                 opts.channels)
     normals = np.tile(np.array([0, 0, 1], F32), (n_pix, 1)) if n0 is None else n0.copy()
     state = _State(normals, c0.copy(), np.full(n_pix, np.nan, F32))
     state.cost = _costs(stack, bank, valid, state.normals, state.c, tiles)
@@ -429,12 +436,13 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
                 hard = np.flatnonzero(has & (state.cost[sl] > opts.hard_factor * median_cost))
                 if hard.size:
                     n_new[hard] = _full_refit_search(cand[hard], bank, t, hard, state.c[sl][hard],
-                                                     cost[hard], alpha, beta, nbar, sl)
+                                                     cost[hard], alpha, beta, nbar, sl,
+                                                     opts.channels)
             moved[sl] = np.any(n_new != state.normals[sl], axis=1)
             b = design_matrix(n_new, bank, t.half, t.light, t.view, t.theta_d, t.irr)
             c_new = fit_abundances(b, t.obs, t.w, x0=state.c[sl], ridge=mu,
                                    prior=None if cbar is None else cbar[sl], l1=opts.l1,
-                                   l1_weights=l1w)
+                                   l1_weights=l1w, channels=opts.channels)
             c_new[~has] = 0
             state.normals[sl] = n_new
             state.c[sl] = c_new
@@ -463,7 +471,7 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
 
 def _full_refit_search(cand: NDArray, bank: SliceBank, t: _Tile, rows: NDArray, c0: NDArray,
                        cost0: NDArray, alpha: float, beta: float, nbar: NDArray | None,
-                       sl: slice) -> NDArray[np.float32]:
+                       sl: slice, channels: str = "independent") -> NDArray[np.float32]:
     """Best candidate when each one gets its own NNLS fit of the abundances (Eqs. 5 and 7)."""
     best_cost = np.full(rows.size, np.inf)
     best = cand[:, 0].copy()
@@ -472,7 +480,7 @@ def _full_refit_search(cand: NDArray, bank: SliceBank, t: _Tile, rows: NDArray, 
         nj = cand[:, j]
         b = design_matrix(nj, bank, t.half[rows], t.light[rows], t.view[rows], t.theta_d[rows],
                           t.irr[rows])
-        cj = fit_abundances(b, t.obs[rows], t.w[rows], x0=c0)
+        cj = fit_abundances(b, t.obs[rows], t.w[rows], x0=c0, channels=channels)
         pred = np.einsum("pqkc,pkc->pqc", b, cj)
         r = np.sum(t.w[rows][..., None] * (t.obs[rows] - pred) ** 2, axis=(1, 2)) / e
         if alpha > 0:
@@ -563,7 +571,8 @@ def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
         for i, (k, s) in enumerate(models):
             b = _sub_bank(bank, k)
             if k not in c_init:
-                c_init[k] = _initial_abundances(sub, b, vsub, [slice(None)])
+                c_init[k] = _initial_abundances(sub, b, vsub, [slice(None)],
+                                                channels=opts.channels)
             st = _solve(sub, b, vsub, cv_opts, s, c0=c_init[k])
             pt = _predict(test_stack, b, st.normals, st.c, [slice(None)])
             held[i, f] = relative_rmse(pt, test_stack.intensities, vcrop[test])
