@@ -25,7 +25,7 @@ G = Grid(30, 15, 15)
 
 def _truth(n: int = 4, seed: int = 0) -> CookTorranceFit:
     rng = np.random.default_rng(seed)
-    m = M_GRID[rng.integers(20, 70, n)]
+    m = M_GRID[rng.integers(15, 52, n)]          # roughness 0.005 .. 0.4, on the fit grid
     return CookTorranceFit(rho_d=rng.uniform(0.05, 0.5, (n, 3)), rho_s=rng.uniform(0.1, 1, (n, 3)),
                            F0=rng.uniform(0.05, 0.95, (n, 3)), m=m, sse=np.zeros(n))
 

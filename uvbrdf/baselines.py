@@ -48,8 +48,8 @@ __all__ = [
     "M_GRID",
 ]
 
-#: Default roughness grid of the Cook-Torrance fit (log-spaced, 9 % steps).
-M_GRID: NDArray[np.float64] = np.geomspace(0.001, 1.0, 80)
+#: Default roughness grid of the Cook-Torrance fit (log-spaced, 12 % steps).
+M_GRID: NDArray[np.float64] = np.geomspace(0.001, 1.0, 60)
 
 
 def cook_torrance_lobe(grid: Grid, m: float, F0: float, rows: ArrayLike | None = None

@@ -527,7 +527,7 @@ def _greedy_condition(X: NDArray[np.float64], G: NDArray[np.float64], K: int, kb
 
 def optimal(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
             rng: np.random.Generator | int | None = None, valid: ArrayLike | None = None,
-            weights: ArrayLike | None = None, n_candidates: int = 4096,
+            weights: ArrayLike | None = None, n_candidates: int = 2048,
             n_basis: int | None = None, shortlist: int = 48,
             gram: ArrayLike | None = None, atoms: ArrayLike | None = None,
             interp: str = "nearest") -> Samples:
@@ -610,7 +610,7 @@ def optimal(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
 def optimal_folds(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
                   rng: np.random.Generator | int | None = None,
                   valid: ArrayLike | None = None, weights: ArrayLike | None = None,
-                  gram: ArrayLike | None = None, n_candidates: int = 4096,
+                  gram: ArrayLike | None = None, n_candidates: int = 2048,
                   n_basis: int | None = None, shortlist: int = 48,
                   progress: bool = False) -> Samples:
     r"""The :func:`optimal` set of every leave-one-out fold: fold ``m`` is chosen from all
