@@ -581,9 +581,16 @@ def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
             if bar is not None:
                 bar.update(1)
     mh = np.nanmean(held, axis=1)
+    se = np.nanstd(held, axis=1) / np.sqrt(max(len(folds), 1))
     best = int(np.nanargmin(mh)) if np.isfinite(mh).any() else 0
-    return {"chosen": list(models[best]), "models": [list(m) for m in models],
-            "heldout_error": mh.tolist(), "train_error": np.nanmean(train, axis=1).tolist(),
+    # one-standard-error rule (Hastie, Tibshirani & Friedman, "The Elements of Statistical
+    # Learning", 7.10): the simplest model (fewest exemplars, then strongest prior) whose CV
+    # error is within one standard error of the best; the CV error of a few folds is noisy
+    ok = np.flatnonzero(mh <= mh[best] + se[best])
+    simplest = min(ok.tolist(), key=lambda i: (models[i][0], -models[i][1]))
+    return {"chosen": list(models[simplest]), "best": list(models[best]),
+            "models": [list(m) for m in models], "heldout_error": mh.tolist(),
+            "heldout_se": se.tolist(), "train_error": np.nanmean(train, axis=1).tolist(),
             "folds": len(folds), "crop": [int(r0), int(c0), int(cs[0]), int(cs[1])],
             "stride": [int(sr), int(sc)]}
 
