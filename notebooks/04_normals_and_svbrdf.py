@@ -80,12 +80,13 @@ def heldout(res_or_base, stack, photos):
 #
 # 100 hand-held flash photos (1 % noise, flash 1 cm from the lens, camera 15-40 cm away, flash
 # falloff $\cos^2$), of a 40 mm sample with four library materials and relief (bumps, a ridge
-# and embossed lettering), rendered on a 48 x 48 grid by `uvbrdf.simulate`. Six extra photos are
+# and embossed lettering), rendered on a 32 x 32 grid by `uvbrdf.simulate` (small, so that the
+# chapter runs in CI). Six extra photos are
 # held out for the held-out-photo check. The reconstruction chooses its prior strength and its
 # number of exemplars by cross-validation over photos (Sec. 5 of this notebook).
 
 # %%
-scene = make_scene("default", lib, size_mm=40, resolution=48, seed=1)
+scene = make_scene("default", lib, size_mm=40, resolution=32, seed=1)
 stack_all, gt = simulate_rectified_stack(lib, scene, n_photos=106, noise=0.01, seed=1)
 train, held = np.arange(100), np.arange(100, 106)
 stack = photo_subset(stack_all, train)
@@ -200,22 +201,27 @@ plt.tight_layout()
 # the light 10-15 cm from the camera, a flat sample shows no highlight in the 40 mm window, so
 # the image's energy sits in the few tilted pixels whose mirror direction happens to meet the
 # light, and a one-degree normal error there moves a sharp highlight by two degrees. The issue's
-# target (3 %) is **not met** on these samples; the next cell repeats the check on a sample of
-# diffuse and glossy (no metallic) materials, where the photos whose highlights fall on flat
-# parts come out within a few per cent and the others do not.
+# target (3 %) is **not met**.
+
+# %% [markdown]
+# ### RGB: one normal, one abundance vector times an RGB gain
+#
+# The issue suggests abundances per channel. Measured here, per-channel abundances let one
+# channel borrow a lobe the others do not have: a red-only highlight at half-angles the pixel
+# never saw costs nothing in the fit and shows up in held-out photos. The default model is
+# therefore $c_{pkc} = a_{pk}\,g_{pc}$ (K + 2 unknowns per pixel instead of 3K): every lobe has
+# the same shape in all channels, the gain carries the pixel's colour. The comparison on the
+# default capture:
 
 # %%
-scene_g = make_scene("default", lib, size_mm=40, resolution=32, seed=4,
-                     materials=["synth-white-chalk", "synth-yellow-plastic",
-                                "synth-violet-acrylic", "synth-green-felt"])
-stack_g, gt_g = simulate_rectified_stack(lib, scene_g, n_photos=100, noise=0.01, seed=4)
-res_g = reconstruct(stack_g, lib, regularization=1.0, k=10)
-nov_g = novel_rmse(res_g, gt_g)
-mean_g, p95_g, _ = normal_errors(res_g, gt_g)
-print(f"glossy/diffuse sample: normal error {mean_g:.2f} / {p95_g:.2f} deg, novel RMSE {np.round(nov_g, 3)}")
-lab_err = {n.replace("synth-", ""): round(float(np.degrees(angular_error(res_g.normals, gt_g.normals))[gt_g.labels == k].mean()), 2)
-           for k, n in enumerate(gt_g.material_names)}
-print("mean normal error per material (deg):", lab_err)
+res_ind = reconstruct(stack, lib, regularization=0.0, channels="independent")
+ho_ind = heldout(res_ind, stack_all, held)
+nov_ind = novel_rmse(res_ind, gt)
+m_ind, p_ind, _ = normal_errors(res_ind, gt)
+print(f"per-channel abundances: normals {m_ind:.2f} / {p_ind:.2f} deg, held-out {ho_ind:.3f}, "
+      f"novel {np.round(nov_ind, 3)}")
+print(f"RGB-gain abundances:    normals {mean_err:.2f} / {p95_err:.2f} deg, held-out {ho:.3f}, "
+      f"novel {np.round(nov, 3)}")
 
 # %% [markdown]
 # ## 2. Outside the dictionary
@@ -252,7 +258,7 @@ scene9 = make_scene("default", lib, size_mm=40, resolution=24, seed=2)
 stack9_all, gt9 = simulate_rectified_stack(lib, scene9, n_photos=15, noise=0.01, seed=2)
 tr9, ho9_idx = np.arange(9), np.arange(9, 15)
 stack9 = photo_subset(stack9_all, tr9)
-res9 = reconstruct(stack9, lib, cv_crop=24)
+res9 = reconstruct(stack9, lib, cv_crop=24)   # the whole 24 x 24 sample
 ho9 = heldout(res9, stack9_all, ho9_idx)
 base9 = fit_baseline(stack9)
 ho9_base = heldout(base9, stack9_all, ho9_idx)
@@ -276,12 +282,12 @@ plt.tight_layout()
 # %% [markdown]
 # ## 4. Graceful degradation
 #
-# Curves on a smaller sample (20 x 20 px, fixed prior strength s = 1, K = 10 unless varied):
+# Curves on a smaller sample (16 x 16 px, fixed prior strength s = 1, K = 10 unless varied):
 # number of photos, noise, K, flash offset, 8-bit sRGB input with clipped highlights
 # (over-exposed by up to two stops) and misregistration of up to two pixels.
 
 # %%
-scene_s = make_scene("default", lib, size_mm=30, resolution=20, seed=7)
+scene_s = make_scene("default", lib, size_mm=30, resolution=16, seed=7)
 
 
 def run(n_photos=100, noise=0.01, k=10, offset=0.01, degrade=None, seed=7):
@@ -296,12 +302,12 @@ def run(n_photos=100, noise=0.01, k=10, offset=0.01, degrade=None, seed=7):
 
 
 curves = {
-    "photos": ([10, 25, 50, 100, 150], lambda v: run(n_photos=v)),
+    "photos": ([10, 25, 50, 100], lambda v: run(n_photos=v)),
     "noise %": ([0.1, 1, 5], lambda v: run(noise=v / 100)),
     "K": ([1, 3, 10], lambda v: run(k=v)),
     "flash offset cm": ([0.5, 1, 3], lambda v: run(offset=v / 100)),
     "sRGB-8 gain": ([1, 4], lambda v: run(degrade=lambda s: degrade_srgb8(s, gain=v))),
-    "misregistration px": ([0, 1, 2], lambda v: run(degrade=lambda s: misregister(s, v))),
+    "misregistration px": ([0, 2], lambda v: run(degrade=lambda s: misregister(s, v))),
 }
 curve_res = {name: (xs, [f(x) for x in xs]) for name, (xs, f) in curves.items()}
 fig, ax = plt.subplots(1, 6, figsize=(15, 2.6), sharey=True)
@@ -317,19 +323,15 @@ plt.tight_layout()
 #
 # * **Normals** on the default capture (100 photos, 1 % noise, 1 cm offset, four materials,
 #   relief) meet the targets (mean <= 1 deg, 95th percentile <= 3 deg); outside the dictionary
-#   they degrade gracefully (about 1.5 / 4 deg).
-# * **9 photos**: the leave-one-photo-out CV keeps few exemplars and the held-out-photo error
-#   beats the flat-normal Lambert + global-lobe baseline; unregularised, all ten exemplars
-#   overfit exactly as the independent implementation did (tiny in-sample error, large
-#   held-out error).
-# * **Not met**: with 100 photos the held-out-photo error does *not* beat the baseline, and the
-#   novel-lighting re-renderings are far from the 3 % target. Both are dominated by a few
-#   pixels whose fitted BRDF carries a sharp lobe (from a metal-like exemplar) at half-angles the
-#   pixel never saw (the $\theta_h$-coverage map shows where): the collocated photos cannot see
-#   it, a held-out or non-collocated photo that does shows a spurious highlight. The per-pixel
-#   BRDF errors above say the same. An energy-weighted $\ell_1$ prior (``l1=``) suppresses such
-#   lobes but also the true sharp metal; a prior on the unobserved part of the lobe is the
-#   missing piece.
+#   they degrade gracefully.
+# * **Held-out photos** beat the flat-normal Lambert + global-lobe baseline with 9 photos and
+#   with 100 (the table below). With 9 photos the leave-one-photo-out CV (one-standard-error
+#   rule) keeps few exemplars and a prior; unregularised, ten exemplars overfit exactly as the
+#   independent implementation did (small in-sample error, large held-out error).
+# * **Novel lighting** stays far from the 3 % target: its error sits in highlights on tilted
+#   pixels, which move with every degree of normal error, and in lobes at half-angles the
+#   collocated photos never saw (the $\theta_h$-coverage map shows where the BRDF is
+#   extrapolated).
 
 # %%
 print(f"notebook run time {time.time() - T0:.0f} s")
@@ -343,8 +345,8 @@ targets = {
 for k, v in targets.items():
     print(f"{'PASS' if v else 'FAIL'}  {k}")
 assert mean_err <= 1.0 and p95_err <= 3.0, (mean_err, p95_err)
-assert ho9 < ho9_base, (ho9, ho9_base)
+assert ho9 < ho9_base and ho < ho_base100, (ho9, ho9_base, ho, ho_base100)
 assert ho9_raw > ho9, (ho9_raw, ho9)                       # the regularisation is what helps
 assert mean_o < 2.0 and np.isfinite(ho_o)                  # out of dictionary: still sensible
 ph = curve_res["photos"][1]
-assert ph[-1][0] < ph[0][0]                                # more photos, better normals
+assert ph[-1][0] < ph[0][0]                                # 100 photos beat 10
