@@ -6,8 +6,8 @@ Loads ``merl-nbrdf`` at the notebook's resolution (90 x 45 x 45) when its data i
 * ``prepare``: the per-metric Gram matrices every fold shares;
 * the full leave-one-out of the notebook: 100 materials x 5 trials x the methods of Fig. 3
   (univariate, univariate-stratified, bivariate, isotropic, isotropic-grid, optimal), 20
-  samples, log-space recovery with lambda cross-validated per group, all three metrics, and the
-  whole-table baselines; per stage;
+  samples, log-space recovery with lambda cross-validated per group (1 trial per inner fold),
+  all three metrics, and the whole-table baselines; per stage;
 * the solver alone: problems per second of :func:`uvbrdf.recover.nnls_l1` on the univariate
   folds (100 materials x 5 trials x 3 channels, 99 atoms, 20 samples).
 
@@ -30,7 +30,11 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# as in the notebook: one OpenBLAS thread (many small batched calls; threads oversubscribe a
+# shared 2-core machine). Set OPENBLAS_NUM_THREADS yourself to measure otherwise.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "loo.json"
@@ -70,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         name = "synthetic"
     setup, t_prep = _timed(prepare, lib.table, lib.grid, lib.names)
     res, t_loo = _timed(leave_one_out, setup, methods=METHODS, n_samples=20, trials=trials,
-                        fit_space="log", alpha="cv", progress=True)
+                        fit_space="log", alpha="cv", cv_trials=1, progress=True)
 
     # the solver alone on the univariate folds
     M = setup.n_materials
@@ -97,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "cpus": os.cpu_count(),
+        "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         "library": name,
         "materials": M,
         "grid": list(lib.grid.shape),

@@ -30,15 +30,19 @@
 import os
 import time
 
-import matplotlib.pyplot as plt
-import numpy as np
-from IPython.display import Markdown, display
+# the work here is many small batched linear-algebra calls: on a shared 2-core machine OpenBLAS's
+# threads oversubscribe the cores and make them 2-15x slower, so use one (set before numpy loads)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from uvbrdf import baselines, loo, recover, sampling
-from uvbrdf.data import find_local_file
-from uvbrdf.library import load_library
-from uvbrdf.render import render_sphere, tonemap
-from uvbrdf.tabulated import TabulatedBRDF
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from IPython.display import Markdown, display  # noqa: E402
+
+from uvbrdf import baselines, loo, recover, sampling  # noqa: E402
+from uvbrdf.data import find_local_file  # noqa: E402
+from uvbrdf.library import load_library  # noqa: E402
+from uvbrdf.render import render_sphere, tonemap  # noqa: E402
+from uvbrdf.tabulated import TabulatedBRDF  # noqa: E402
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 T0 = time.time()

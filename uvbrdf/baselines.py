@@ -114,6 +114,28 @@ class CookTorranceFit:
     m: NDArray[np.float64]
     sse: NDArray[np.float64]
 
+    def evaluator(self, grid: Grid, rows: ArrayLike | None = None):  # noqa: ANN201
+        """A function ``i -> (n_rows, 3)`` tabulating material ``i`` (the lobe geometry is
+        computed once, so evaluating many materials is cheap).
+
+        Examples
+        --------
+        >>> fit = CookTorranceFit(np.full((2, 3), 0.5), np.zeros((2, 3)), np.ones((2, 3)),
+        ...                       np.array([0.2, 0.3]), np.zeros(2))
+        >>> fit.evaluator(Grid(4, 2, 2), rows=[0, 1])(1).shape
+        (2, 3)
+        """
+        r = np.arange(grid.size) if rows is None else np.asarray(rows, dtype=np.int64)
+        basis = _CTBasis(grid, r)
+
+        def one(i: int) -> NDArray[np.float32]:
+            l1, l0 = basis.lobes(float(self.m[i]))
+            a, b = self.rho_s[i] * self.F0[i], self.rho_s[i] * (1 - self.F0[i])
+            return (self.rho_d[i] / np.pi + l1[:, None] * a + l0[:, None] * b).astype(
+                np.float32)
+
+        return one
+
     def evaluate(self, grid: Grid, rows: ArrayLike | None = None, material: int | None = None
                  ) -> NDArray[np.float32]:
         """Tabulate the fitted BRDFs, (M, n_rows, 3), or (n_rows, 3) for one ``material``.
@@ -126,14 +148,8 @@ class CookTorranceFit:
         True
         """
         mats = range(self.m.size) if material is None else [int(material)]
-        r = np.arange(grid.size) if rows is None else np.asarray(rows, dtype=np.int64)
-        basis = _CTBasis(grid, r)
-        out = []
-        for i in mats:
-            one, zero = basis.lobes(float(self.m[i]))
-            a, b = self.rho_s[i] * self.F0[i], self.rho_s[i] * (1 - self.F0[i])
-            out.append((self.rho_d[i] / np.pi + one[:, None] * a + zero[:, None] * b)
-                       .astype(np.float32))
+        one = self.evaluator(grid, rows)
+        out = [one(i) for i in mats]
         return out[0] if material is not None else np.stack(out)
 
 
@@ -203,12 +219,17 @@ def fit_cook_torrance(table: ArrayLike, grid: Grid, *, weights: ArrayLike | None
         ww = np.ones(r.size) if w is None else w[r] ** 2
         rr += np.einsum("mtc,t,mtc->mc", X, ww, X)
         Xw = (X * ww[None, :, None]).transpose(1, 0, 2).reshape(r.size, M * 3)
-        cols = np.empty((ms.size, 3, r.size))
-        cols[:, 0] = 1.0 / np.pi
+        lob = np.empty((ms.size, 2, r.size))
         for k, m in enumerate(ms):
-            cols[k, 1], cols[k, 2] = basis.lobes(float(m))
-        G += np.einsum("kit,t,kjt->kij", cols, ww, cols)
-        b += (cols.reshape(-1, r.size) @ Xw).reshape(ms.size, 3, M * 3)
+            lob[k, 0], lob[k, 1] = basis.lobes(float(m))
+        lw = lob * ww
+        c0 = 1.0 / np.pi
+        G[:, 0, 0] += c0 * c0 * ww.sum()
+        G[:, 0, 1:] += c0 * lw.sum(axis=2)
+        G[:, 1:, 1:] += lw @ np.swapaxes(lob, 1, 2)
+        b[:, 0] += c0 * Xw.sum(axis=0)
+        b[:, 1:] += (lob.reshape(-1, r.size) @ Xw).reshape(ms.size, 2, M * 3)
+    G[:, 1:, 0] = G[:, 0, 1:]
     b = b.transpose(0, 2, 1)                                          # (n_m, M*3, 3)
     c = nnls_l1_gram(np.repeat(G, M * 3, axis=0), b.reshape(-1, 3)).reshape(ms.size, M, 3, 3)
     bb = b.reshape(ms.size, M, 3, 3)

@@ -685,7 +685,7 @@ def leave_one_out(table: ArrayLike | LooSetup, grid: Grid | None = None, *,
         ct = fit_cook_torrance(setup.table, setup.grid, weights=setup.bin_weights("cosine"),
                                valid=valid, progress=progress)
         errors["cook-torrance"] = _per_material_errors(
-            setup, lambda i: ct.evaluate(setup.grid, rows=setup.rows, material=i), metrics)
+            setup, ct.evaluator(setup.grid, rows=setup.rows), metrics)
         timings["cook-torrance"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         errors["bivariate-model"] = _per_material_errors(
