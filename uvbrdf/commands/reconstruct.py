@@ -16,7 +16,8 @@ HELP = "estimate per-pixel normals and SV-BRDFs (Sec. 4)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("input", help="capture directory (with capture.json) or aligned stack .npz")
+    parser.add_argument("input", help="capture directory (with capture.json, raw or rectified "
+                                      "photos), a folder holding stack.npz, or a stack .npz")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--library", default="synthetic",
                         help="dictionary: synthetic, merl-nbrdf or merl (default synthetic)")
@@ -39,7 +40,10 @@ def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedS
 
     if path.is_dir():
         if not (path / "capture.json").is_file():
-            raise UvbrdfError(f"{path}: a directory must be a capture (holding capture.json)")
+            if (path / "stack.npz").is_file():      # e.g. `uvbrdf simulate --rectified`
+                return AlignedStack.load(path / "stack.npz")
+            raise UvbrdfError(f"{path}: a directory must be a capture (holding capture.json) "
+                              "or hold a stack.npz")
         from ..align import align_capture
 
         return align_capture(path, mm_per_pixel * 1e-3, progress=progress, verbose=False)
