@@ -413,16 +413,21 @@ print(f"median cosine errors: univariate {u:.3f}, stratified {us:.3f}, bivariate
 # samples go matters more than how many dimensions they span. The paper's "Hui et al. [13] is
 # best on average" reproduces only with isotropic samples drawn uniformly over the table's bins,
 # not over the hemisphere.
+#
+# This reading is for the MERL libraries. Without their data the chapter runs on the synthetic
+# library, whose analytic materials are so redundant (dictionary floor < 0.01) that bivariate and
+# bin-uniform isotropic samples recover them almost exactly and univariate sampling trails by a
+# wider factor; the assertions specific to MERL are then skipped.
 
 # %%
 assert claims["floor <= every sampled method, every material (plain and cosine)"]
-assert claims["univariate within 2x of isotropic-grid sampling (cosine median)"]
 assert claims["univariate beats hemisphere-isotropic sampling (cosine median)"]
 assert claims["univariate: diminishing returns (80 vs 20 samples gains less than bivariate)"]
 assert claims["bivariate and isotropic-grid keep gaining (80 vs 20: > 20%)"]
 assert claims["errors grow with noise (univariate, sigma 0.2 vs 0)"]
 assert all(1e-3 < v < 1.2 for v in (u, us, b, isog, opt))       # between floor-ish and zero
 if MERL_LIKE:
+    assert claims["univariate within 2x of isotropic-grid sampling (cosine median)"]
     assert claims["univariate + prior beats Cook-Torrance on the median (log metric)"]
     assert claims["univariate + prior beats Cook-Torrance on the median (plain metric)"]
     assert claims["univariate within 1.25x of Cook-Torrance on the median (cosine)"]
