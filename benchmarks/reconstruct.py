@@ -69,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--photos", type=int, default=100)
     ap.add_argument("--crop", type=int, default=16, help="crop side for the reference comparison")
     ap.add_argument("--reselect", action="store_true", help="include the reselection rounds")
+    ap.add_argument("--workers", type=int, default=2, help="threads over tiles (default 2)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "reconstruct.json"))
     args = ap.parse_args(argv)
 
@@ -80,9 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     h, w = stack.shape
     print(f"simulated {w} x {h} x {stack.n_photos} in {t_sim:.1f} s")
 
-    # exemplar step + the full coarse-to-fine schedule, fixed prior strength; the exemplar
-    # reselection rounds and the cross-validation (each another solve) are off here
-    opts = ReconstructOptions(regularization=1.0, reselect=args.reselect)
+    # exemplar step + the full coarse-to-fine schedule with the settings the cross-validation
+    # uses for 100 photos (K = 10, no priors); the exemplar reselection rounds and the CV
+    # (each another solve) are off here
+    opts = ReconstructOptions(regularization=0.0, reselect=args.reselect, workers=args.workers)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0 = time.perf_counter()
     res = reconstruct(stack, lib, opts, progress=True)
@@ -120,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         "capture": {"width": w, "height": h, "photos": stack.n_photos, "noise": 0.01,
                     "simulate_s": t_sim},
         "reconstruct_s": t_full,
-        "options": {"regularization": 1.0, "reselect": bool(args.reselect), "cv": False},
+        "options": {"regularization": 0.0, "reselect": bool(args.reselect), "cv": False,
+                    "workers": args.workers},
         "pixels_per_s": h * w / t_full,
         "timing_s": res.meta["timing_s"],
         "iterations": len(res.meta["history"]),

@@ -120,6 +120,7 @@ class ReconstructOptions:
     coverage_bins_deg : edges of the theta_h histogram, degrees.
     reselect, reselect_rounds : select the exemplars again with the estimated normals (at most
         ``reselect_rounds`` times, until the set is stable).
+    workers : threads over tiles in the normal search (results do not depend on it).
     seed : seed of the pixel sampling.
     """
 
@@ -154,6 +155,7 @@ class ReconstructOptions:
     coverage_bins_deg: tuple[float, ...] = (0, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 45, 60, 90)
     reselect: bool = True
     reselect_rounds: int = 2
+    workers: int = 1
     seed: int = 0
 
     def check(self) -> None:
@@ -413,7 +415,10 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
         moved = np.zeros(n_pix, bool)
         median_cost = float(np.nanmedian(state.cost)) if np.isfinite(state.cost).any() \
             else float("nan")
-        for rows in tiles:
+
+        def step(rows: slice, level: SearchLevel = level, li: int = li, nbar: Any = nbar,
+                 cbar: Any = cbar, median_cost: float = median_cost,
+                 moved: NDArray = moved) -> None:
             t = _tile_data(stack, rows, valid)
             sl = t.flat
             has = t.energy > 0
@@ -451,6 +456,16 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
             state.cost[sl] = np.where(has, r / np.where(has, t.energy, 1), np.nan)
             if bar is not None:
                 bar.update(1)
+
+        if opts.workers > 1 and len(tiles) > 1:
+            # tiles touch disjoint pixels; numpy releases the GIL in the heavy kernels
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(max_workers=opts.workers) as ex:
+                list(ex.map(step, tiles))
+        else:
+            for rows in tiles:
+                step(rows)
         frac = float(moved.mean())
         state.history.append({"iteration": it + 1, "t_theta_deg": float(np.degrees(level.t_theta)),
                               "t_phi_deg": float(np.degrees(level.t_phi)), "moved": frac,
