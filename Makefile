@@ -10,6 +10,8 @@ STAMP  := $(VENV)/.uvbrdf-installed
 export PYVISTA_OFF_SCREEN := true
 export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
 export MPLBACKEND := Agg
+# The batched solvers do many small products: one BLAS thread is faster on a 2-core machine.
+export OPENBLAS_NUM_THREADS ?= 1
 # One documented cache directory for tabulated libraries (see README, "Data").
 export UVBRDF_CACHE_DIR ?= $(CURDIR)/.cache/uvbrdf
 # Tests and CI read the reference data in ../shared when it is there (never required).
