@@ -56,5 +56,7 @@ def test_as_grid_and_errors() -> None:
         as_grid("huge")
     with pytest.raises(UvbrdfError, match="positive integer"):
         Grid(0, 1, 1)
+    with pytest.raises(UvbrdfError, match="expected NH,ND,NP"):
+        as_grid("90,x,45")
     with pytest.raises(UvbrdfError, match="resolution must be"):
         as_grid(3.5)  # type: ignore[arg-type]

@@ -191,9 +191,18 @@ def as_grid(resolution: Grid | str | tuple[int, int, int]) -> Grid:
     (90, 45, 45)
     >>> as_grid((10, 5, 5)).size
     250
+    >>> as_grid("10,5,5").shape
+    (10, 5, 5)
     """
     if isinstance(resolution, Grid):
         return resolution
+    if isinstance(resolution, str) and "," in resolution:  # "NH,ND,NP" from a command line
+        try:
+            resolution = tuple(int(x) for x in resolution.split(","))
+        except ValueError:
+            raise UvbrdfError(
+                f"resolution {resolution!r}: expected NH,ND,NP integers (e.g. 90,45,45)"
+            ) from None
     if isinstance(resolution, str):
         try:
             return RESOLUTIONS[resolution]

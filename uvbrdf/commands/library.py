@@ -28,17 +28,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
-def _resolution(text: str):
-    from ..errors import UvbrdfError
-
-    if "," in text:
-        try:
-            return tuple(int(x) for x in text.split(","))
-        except ValueError:
-            raise UvbrdfError(f"--resolution {text!r}: expected NH,ND,NP integers") from None
-    return text
-
-
 def run(args: argparse.Namespace) -> int:
     import matplotlib
 
@@ -47,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from ..render import library_figure
 
     t0 = time.time()
-    lib = load_library(args.name, _resolution(args.resolution), data_dir=args.data_dir,
+    lib = load_library(args.name, args.resolution, data_dir=args.data_dir,
                        cache=not args.no_cache, progress=not args.no_progress)
     dt = time.time() - t0
     print(f"{lib!r}: table {lib.table.shape} float32 ({lib.table.nbytes / 1e6:.0f} MB), "

@@ -69,15 +69,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
-def _resolution(text: str):
-    if "," in text:
-        try:
-            return tuple(int(x) for x in text.split(","))
-        except ValueError:
-            raise UvbrdfError(f"--resolution {text!r}: expected NH,ND,NP integers") from None
-    return text
-
-
 def read_table(path: Path):
     """Read a user's library ``.npz``: returns (table (M, N, 3) float32, Grid, names)."""
     from ..grid import as_grid
@@ -127,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         from ..library import load_library
 
-        lib = load_library(args.library, _resolution(args.resolution), data_dir=args.data_dir,
+        lib = load_library(args.library, args.resolution, data_dir=args.data_dir,
                            progress=not args.no_progress)
         table, grid, names, label = lib.table, lib.grid, lib.names, args.library
     print(f"{label}: {table.shape[0]} materials on grid {grid.shape} "
