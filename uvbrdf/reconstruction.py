@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import UvbrdfError
 from .grid import Grid
+from .npzio import load_npz, save_npz
 from .tabulated import TabulatedBRDF
 
 __all__ = ["Reconstruction", "RESULT_FORMAT", "normals_to_rgb", "angular_error"]
@@ -259,15 +260,21 @@ class Reconstruction:
 
     # -- I/O --------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write everything to one ``.npz`` (temporary name, then rename)."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(".npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".partial.npz")
-        np.savez_compressed(
-            tmp,
-            format=np.array(RESULT_FORMAT),
+        """Write everything to one ``.npz`` (``.npz`` added; temporary name, then rename).
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> r = Reconstruction(np.tile([0, 0, 1.0], (1, 2, 1)), np.ones((1, 2, 1, 3)), ["white"],
+        ...                    np.full((1, Grid(2, 2, 2).size, 3), 0.3), Grid(2, 2, 2),
+        ...                    np.zeros((1, 2)), np.zeros((1, 2, 2), np.uint16),
+        ...                    np.radians([0.0, 10, 20]), np.zeros((1, 2)), np.zeros((1, 2, 3)),
+        ...                    1e-3, *np.zeros((4, 1, 3)))
+        >>> back = Reconstruction.load(r.save(Path(tempfile.mkdtemp()) / "r"))
+        >>> back.exemplar_names, back.grid.shape, back.normals.shape
+        (['white'], (2, 2, 2), (1, 2, 3))
+        """
+        return save_npz(path, dict(
             normals=self.normals, abundances=self.abundances,
             exemplar_names=np.array(json.dumps(self.exemplar_names)),
             exemplar_table=self.exemplar_table,
@@ -278,37 +285,28 @@ class Reconstruction:
             light_positions=self.light_positions, light_intensities=self.light_intensities,
             light_axes=self.light_axes, falloff_exponent=np.array(self.falloff_exponent),
             valid_count=self.valid_count, meta=np.array(json.dumps(self.meta, default=str)),
-        )
-        tmp.replace(path)
-        return path
+        ), fmt=RESULT_FORMAT)
 
     @classmethod
     def load(cls, path: str | Path) -> Reconstruction:
-        """Read a file written by :meth:`save`."""
+        """Read a file written by :meth:`save` (a folder means its ``reconstruction.npz``)."""
         path = Path(path)
         if path.is_dir():
             path = path / "reconstruction.npz"
-        if not path.is_file():
-            raise UvbrdfError(f"{path}: no such reconstruction file; run `uvbrdf reconstruct`")
+        d = load_npz(path, RESULT_FORMAT, "reconstruction", "run `uvbrdf reconstruct`")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                fmt = str(z["format"]) if "format" in z.files else ""
-                if fmt != RESULT_FORMAT:
-                    raise UvbrdfError(f"{path}: not a reconstruction (format {fmt!r}, expected "
-                                      f"{RESULT_FORMAT!r})")
-                d = {k: z[k] for k in z.files}
-        except UvbrdfError:
-            raise
-        except Exception as e:
-            raise UvbrdfError(f"{path}: cannot read reconstruction ({e}); re-run it") from e
-        return cls(
-            normals=d["normals"], abundances=d["abundances"],
-            exemplar_names=json.loads(str(d["exemplar_names"])),
-            exemplar_table=d["exemplar_table"], grid=Grid(*(int(v) for v in d["grid"])),
-            residual=d["residual"], coverage=d["coverage"], coverage_edges=d["coverage_edges"],
-            normal_uncertainty=d["normal_uncertainty"], world_points=d["world_points"],
-            pixel_size=float(d["pixel_size"]), camera_positions=d["camera_positions"],
-            light_positions=d["light_positions"], light_intensities=d["light_intensities"],
-            light_axes=d["light_axes"], falloff_exponent=float(d["falloff_exponent"]),
-            valid_count=d["valid_count"], meta=json.loads(str(d["meta"])),
-        )
+            return cls(
+                normals=d["normals"], abundances=d["abundances"],
+                exemplar_names=json.loads(str(d["exemplar_names"])),
+                exemplar_table=d["exemplar_table"], grid=Grid(*(int(v) for v in d["grid"])),
+                residual=d["residual"], coverage=d["coverage"],
+                coverage_edges=d["coverage_edges"],
+                normal_uncertainty=d["normal_uncertainty"], world_points=d["world_points"],
+                pixel_size=float(d["pixel_size"]), camera_positions=d["camera_positions"],
+                light_positions=d["light_positions"], light_intensities=d["light_intensities"],
+                light_axes=d["light_axes"], falloff_exponent=float(d["falloff_exponent"]),
+                valid_count=d["valid_count"], meta=json.loads(str(d["meta"])),
+            )
+        except KeyError as e:
+            raise UvbrdfError(f"{path}: reconstruction lacks field {e}; re-run "
+                              "`uvbrdf reconstruct`") from e
