@@ -1,9 +1,9 @@
 """Datasets: manifests (``data_manifest/*.json``), the cache, and hash-checked fetch.
 
 Every external dataset the project can use is described by one JSON manifest in the project's
-``data_manifest/`` folder (or ``$UVBRDF_MANIFEST_DIR``): its files with download URLs, sizes and
-sha256 hashes where published, its licence and how to cite it (:func:`read_manifest`,
-:func:`validate_manifest`).
+``data_manifest/`` folder (copied into wheels; see :func:`manifest_dir`): its files with download
+URLs, sizes and sha256 hashes where published, its licence and how to cite it
+(:func:`read_manifest`, :func:`validate_manifest`).
 
 Where things live (the project's only on-disk state):
 
@@ -90,8 +90,47 @@ def data_dir() -> Path | None:
     return Path(env).expanduser() if env else None
 
 
+#: A checkout (or editable install) of the project: the folder holding ``uvbrdf/``.
+_CHECKOUT_ROOT: Path = Path(__file__).resolve().parents[1]
+#: The imported ``uvbrdf`` package folder (``site-packages/uvbrdf`` for an installed wheel).
+_PACKAGE_ROOT: Path = Path(__file__).resolve().parent
+_MANIFEST_FOLDER = "data_manifest"
+
+
+def _manifest_places() -> list[tuple[str, Path]]:
+    """The candidate manifest folders after ``$UVBRDF_MANIFEST_DIR``, in lookup order."""
+    return [
+        ("the source checkout", _CHECKOUT_ROOT / _MANIFEST_FOLDER),
+        ("the installed package", _PACKAGE_ROOT / _MANIFEST_FOLDER),
+    ]
+
+
 def manifest_dir() -> Path:
-    """Folder of the dataset manifests: ``$UVBRDF_MANIFEST_DIR``, else ``<project>/data_manifest``.
+    """Folder of the dataset manifests (``*.json``), for checkouts and installed wheels alike.
+
+    The manifests are kept once, in the project's ``data_manifest/`` folder; the wheel build
+    ships a copy of them as package data at ``uvbrdf/data_manifest/`` (``pyproject.toml``
+    maps that resource-only package onto the root folder, so nothing is duplicated in git).
+    The first of these that exists is used:
+
+    1. ``$UVBRDF_MANIFEST_DIR`` when set (an explicit choice: it must be an existing folder);
+    2. ``<checkout>/data_manifest`` next to the ``uvbrdf/`` source folder, when that folder
+       sits in a project checkout (a ``pyproject.toml`` beside it): a plain or editable
+       install (``pip install -e .``, as ``make`` does) reads the manifests in place, so edits
+       to them take effect at once;
+    3. ``<package>/data_manifest`` inside the imported ``uvbrdf`` package, i.e.
+       ``importlib.resources.files("uvbrdf") / "data_manifest"`` for a regular (non-zipped)
+       install from a wheel or ``pip install .``.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    UvbrdfError
+        When ``$UVBRDF_MANIFEST_DIR`` is set but not a folder, or when none of the places
+        exists (the message lists every place looked and what to do).
 
     Examples
     --------
@@ -99,7 +138,26 @@ def manifest_dir() -> Path:
     True
     """
     env = os.environ.get("UVBRDF_MANIFEST_DIR")
-    return Path(env).expanduser() if env else Path(__file__).resolve().parents[1] / "data_manifest"
+    if env:
+        d = Path(env).expanduser()
+        if not d.is_dir():
+            raise UvbrdfError(
+                f"UVBRDF_MANIFEST_DIR={env!r} is not a folder; set it to a folder of dataset "
+                "manifests (*.json, e.g. a checkout's data_manifest/) or unset it to use the "
+                "manifests shipped with uvbrdf")
+        return d
+    places = _manifest_places()
+    checkout, installed = places[0][1], places[1][1]
+    if checkout.is_dir() and (checkout.parent / "pyproject.toml").is_file():
+        return checkout
+    if installed.is_dir():
+        return installed
+    looked = "; ".join(f"{what}: {p}" for what, p in places)
+    raise UvbrdfError(
+        f"no dataset manifest folder found (looked at $UVBRDF_MANIFEST_DIR: unset; {looked}); "
+        "reinstall uvbrdf from a wheel or checkout (wheels ship uvbrdf/data_manifest/*.json), "
+        "or set UVBRDF_MANIFEST_DIR to a folder of manifests such as a checkout's "
+        "data_manifest/")
 
 
 def list_manifests() -> list[str]:
