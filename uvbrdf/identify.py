@@ -87,6 +87,11 @@ _TINY = 1e-300
 # --------------------------------------------------------------------------------------------
 # the univariate slices of the four models, as  rho = a g0 + b g1(s)
 # --------------------------------------------------------------------------------------------
+def _tan2(ch: Array) -> Array:
+    c2 = np.maximum(ch**2, _TINY)
+    return (1.0 - c2) / c2
+
+
 class _Slice:
     """One model's univariate slice in the separable form rho = a g0 + b g1(theta_h; s)."""
 
@@ -119,8 +124,7 @@ class _Slice:
 
     def x(self, ch: Array) -> Array:
         if self.x_kind == "tan2":
-            c2 = np.maximum(ch**2, _TINY)
-            return (1.0 - c2) / c2
+            return _tan2(ch)
         return np.log(np.maximum(ch, _TINY))
 
     def from_line(self, slope: Array, intercept: Array) -> tuple[Array, Array]:
@@ -139,17 +143,12 @@ class _Slice:
         return cls(**p)  # type: ignore[call-arg]
 
 
-def _tan2(ch: Array) -> Array:
-    c2 = np.maximum(ch**2, _TINY)
-    return (1.0 - c2) / c2
+class _TanSquaredLobe(_Slice):
+    r"""Lobes :math:`g_1 = h(\theta_h, \theta_d)\exp(-\tan^2\theta_h/s^2)/s^2`: Beckmann
+    (Cook-Torrance, Eq. 2, s = m) and isotropic Ward (s = alpha).  The line of Eq. (2) is then
+    :math:`\log(b/s^2) - \tan^2\theta_h/s^2`; each model supplies its ``h``."""
 
-
-class _CookTorrance(_Slice):
-    name = "cook-torrance"
-    names = ("rho_d", "F0", "m")
     x_kind = "tan2"
-    s_range = (2e-3, 5.0)
-    bounds = ((0.0, 1.0), (0.0, 1.0), (0.0, np.inf))
 
     def g1(self, ch: Array, cd: Array, s: Array) -> Array:
         s2 = s**2
@@ -160,17 +159,24 @@ class _CookTorrance(_Slice):
     def dlog_g1(self, ch: Array, cd: Array, s: Array) -> Array:
         return 2.0 * _tan2(ch) / s**2 - 2.0
 
-    def h(self, ch: Array, cd: Array) -> Array:
-        g = np.minimum(1.0, 2.0 * ch**2)
-        with np.errstate(divide="ignore", over="ignore"):
-            return g / (np.pi * ch**6 * cd**2)
-
     def from_line(self, slope: Array, intercept: Array) -> tuple[Array, Array]:
         ok = slope < 0
         s = np.where(ok, 1.0 / np.sqrt(np.where(ok, -slope, 1.0)), np.nan)
         with np.errstate(over="ignore"):
             b = s**2 * np.exp(np.minimum(intercept, 700.0))
         return b, s
+
+
+class _CookTorrance(_TanSquaredLobe):
+    name = "cook-torrance"
+    names = ("rho_d", "F0", "m")
+    s_range = (2e-3, 5.0)
+    bounds = ((0.0, 1.0), (0.0, 1.0), (0.0, np.inf))
+
+    def h(self, ch: Array, cd: Array) -> Array:
+        g = np.minimum(1.0, 2.0 * ch**2)
+        with np.errstate(divide="ignore", over="ignore"):
+            return g / (np.pi * ch**6 * cd**2)
 
     def fresnel_of(self, f0: Array, cd: float) -> Array:
         if self.fresnel == "constant":
@@ -209,35 +215,18 @@ class _CookTorrance(_Slice):
         return models.CookTorrance(**p, fresnel=self.fresnel)
 
 
-class _Ward(_Slice):
+class _Ward(_TanSquaredLobe):
     name = "ward"
     names = ("rho_d", "rho_s", "alpha")
-    x_kind = "tan2"
     s_range = (2e-3, 5.0)
     bounds = ((0.0, 1.0), (0.0, np.inf), (0.0, np.inf))
 
     def g0(self, ch: Array, cd: Array) -> Array:
         return np.full_like(ch, 1.0 / np.pi)
 
-    def g1(self, ch, cd, s):  # type: ignore[override]
-        s2 = s**2
-        with np.errstate(over="ignore", divide="ignore", invalid="ignore", under="ignore"):
-            out = self.h(ch, cd) * np.exp(-_tan2(ch) / s2) / s2
-        return np.nan_to_num(out, nan=0.0, posinf=0.0)
-
-    def dlog_g1(self, ch, cd, s):  # type: ignore[override]
-        return 2.0 * _tan2(ch) / s**2 - 2.0
-
     def h(self, ch, cd):  # type: ignore[override]
         with np.errstate(divide="ignore"):
             return 1.0 / (4.0 * np.pi * ch * cd)
-
-    def from_line(self, slope, intercept):  # type: ignore[override]
-        ok = slope < 0
-        s = np.where(ok, 1.0 / np.sqrt(np.where(ok, -slope, 1.0)), np.nan)
-        with np.errstate(over="ignore"):
-            b = s**2 * np.exp(np.minimum(intercept, 700.0))
-        return b, s
 
 
 class _BlinnPhong(_Slice):
@@ -406,6 +395,15 @@ def _check_batch(theta_h: ArrayLike, values: ArrayLike) -> tuple[Array, Array]:
     return np.ascontiguousarray(th), y
 
 
+def _check_channels(theta_h: ArrayLike, values: ArrayLike) -> tuple[Array, Array, bool]:
+    """values (N,) or (N, 3) -> validated theta_h and values as rows (1 or 3, N), and whether
+    ``values`` was one channel (for results shaped like ``values``)."""
+    y = np.asarray(values, float)
+    single = y.ndim == 1
+    th, yb = _check_batch(theta_h, y[None] if single else y.T)
+    return th, yb, single
+
+
 # --------------------------------------------------------------------------------------------
 # the paper's steps: floor from the limit, the straight line of Eq. (2)
 # --------------------------------------------------------------------------------------------
@@ -477,10 +475,7 @@ def floor_limit(
     """
     sl = _slice(model, "constant")
     td = _check_theta_d(theta_d)
-    y = np.asarray(values, float)
-    single = y.ndim == 1
-    yb = y[None] if single else y.T
-    th, yb = _check_batch(theta_h, yb)
+    th, yb, single = _check_channels(theta_h, values)
     a, _ = _floor_limit(sl, th, yb, np.cos(td), np.radians(tail_deg))
     return a[0] if single else a
 
@@ -600,10 +595,7 @@ def line_fit(
     sl = _slice(model, fresnel)
     td = _check_theta_d(theta_d)
     cd = np.cos(td)
-    y = np.asarray(values, float)
-    single = y.ndim == 1
-    yb = y[None] if single else y.T
-    th, yb = _check_batch(theta_h, yb)
+    th, yb, single = _check_channels(theta_h, values)
     a = np.broadcast_to(np.asarray(floor, float), (yb.shape[0],)).astype(float)
     ch = np.cos(th)
     slope, icpt = _line(sl, sl.x(ch), yb, sl.g0(ch, cd), sl.h(ch, cd), a)
@@ -821,15 +813,20 @@ class UnivariateFit:
     rel_std: dict[str, Array] = field(default_factory=dict)
 
 
+def _noise_weights(v: Array, noise: str, tiny: float = 0.0) -> Array:
+    """Least-squares weights for values or model values ``v`` (B, N): ``1/v`` for relative noise
+    (``v`` floored at 1e-9 of its row's maximum, plus ``tiny``), 1 for absolute noise."""
+    if noise == "relative":
+        return 1.0 / np.maximum(v, 1e-9 * np.max(v, axis=1, keepdims=True) + tiny)
+    return np.ones_like(v)
+
+
 def _assess(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, u: Array, noise: str,
             assumed_noise: float, max_rel_std: float) -> tuple[Array, dict, Array, Array, Array]:
     """Residual, predicted relative std per parameter, sigma, identifiable, lobe fraction."""
     f, jac = _model(sl, ch, cd, g0, u)
     nn = y.shape[1]
-    if noise == "relative":
-        w = 1.0 / np.maximum(f, 1e-9 * np.max(f, axis=1, keepdims=True) + _TINY)
-    else:
-        w = np.ones_like(f)
+    w = _noise_weights(f, noise, _TINY)
     r = w * (f - y)
     resid = np.sqrt(np.mean(r * r, axis=1))
     sig_hat = resid * np.sqrt(nn / max(nn - 3, 1))
@@ -944,10 +941,7 @@ def fit_batch(
     cd = float(np.cos(td))
     ch = np.cos(th)
     g0 = sl.g0(ch, cd)
-    if noise == "relative":
-        w = 1.0 / np.maximum(y, 1e-9 * np.max(y, axis=1, keepdims=True))
-    else:
-        w = np.ones_like(y)
+    w = _noise_weights(y, noise)
     a_lim, sig_tail = _floor_limit(sl, th, y, cd, np.radians(tail_deg))
     # keep only lobe samples well above the noise in the straight line
     min_lobe = np.clip(3.0 * np.nan_to_num(sig_tail, nan=0.0), 0.05, 0.5)
@@ -958,8 +952,7 @@ def fit_batch(
         u, conv = _lm(sl, ch, cd, g0, y, w, u0)
         if noise == "relative":  # re-weight by the fitted model (removes the 1/y bias)
             f, _ = _model(sl, ch, cd, g0, u)
-            w2 = 1.0 / np.maximum(f, 1e-9 * np.max(f, axis=1, keepdims=True) + _TINY)
-            u, conv = _lm(sl, ch, cd, g0, y, w2, u)
+            u, conv = _lm(sl, ch, cd, g0, y, _noise_weights(f, noise, _TINY), u)
     else:
         u = u_paper
         conv = np.all(np.isfinite(u), axis=1)
