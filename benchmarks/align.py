@@ -18,34 +18,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import resource
 import sys
 import tempfile
 import time
-import tracemalloc
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))  # the sibling _common, also when imported or run with -m
+from _common import machine_info, measure, write_json  # noqa: E402
+
 RESULTS = HERE / "results" / "align.json"
-
-
-def _measure(fn, *args, **kwargs) -> tuple[object, dict[str, float]]:  # noqa: ANN001
-    tracemalloc.start()
-    t0 = time.perf_counter()
-    cpu0 = time.process_time()
-    out = fn(*args, **kwargs)
-    wall = time.perf_counter() - t0
-    cpu = time.process_time() - cpu0
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB -> MiB on Linux
-    return out, {"seconds": round(wall, 2), "cpu_seconds": round(cpu, 2),
-                 "peak_traced_mib": round(peak / 2**20, 1), "peak_rss_mib": round(rss, 1)}
 
 
 def _summary(err: dict[str, np.ndarray]) -> dict[str, float]:
@@ -73,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     n = 10 if args.quick else 100
     lib = load_library("synthetic", "medium", progress=False)
     results: dict[str, object] = {
-        "benchmark": "align", "python": platform.python_version(), "numpy": np.__version__,
-        "cpus": os.cpu_count(), "photos": n, "size": [640, 480], "mm_per_pixel": 0.5,
+        "benchmark": "align", **machine_info(), "photos": n, "size": [640, 480],
+        "mm_per_pixel": 0.5,
     }
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -83,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         gt = GroundTruth.load(cap / "gt.npz")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
-            stack, m = _measure(align_capture, cap, 0.5e-3, progress=False, verbose=False)
+            stack, m = measure(align_capture, cap, 0.5e-3, progress=False, verbose=False)
         results["known_intrinsics"] = {
             **m, "seconds_per_photo": round(m["seconds"] / n, 3), "kept": stack.n_photos,
             "grid": list(stack.shape), **_summary(alignment_errors(stack, gt))}
@@ -95,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         cj.write_text(json.dumps(j))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
-            stack, m = _measure(align_capture, cap, 0.5e-3, progress=False, verbose=False)
+            stack, m = measure(align_capture, cap, 0.5e-3, progress=False, verbose=False)
         cam = stack.meta["camera"]
         results["self_calibrated"] = {
             **m, "seconds_per_photo": round(m["seconds"] / n, 3), "kept": stack.n_photos,
@@ -103,10 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             "focal_error_px": round(abs(cam["K"][0][0] - float(gt.K[0, 0])), 3),
             **_summary(alignment_errors(stack, gt))}
         print(f"align {n} photos (self-calibrated): {m['seconds']} s", flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_json = args.out.with_name(args.out.name + ".tmp")
-    tmp_json.write_text(json.dumps(results, indent=1) + "\n")
-    tmp_json.replace(args.out)
+    write_json(args.out, results)
     print(json.dumps(results, indent=1))
     print(f"wrote {args.out}")
     return 0

@@ -16,34 +16,17 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
-import resource
 import sys
 import tempfile
 import time
-import tracemalloc
 from pathlib import Path
 
-import numpy as np
-
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))  # the sibling _common, also when imported or run with -m
+from _common import machine_info, measure, write_json  # noqa: E402
+
 RESULTS = HERE / "results" / "simulate.json"
-
-
-def _measure(fn, *args, **kwargs) -> tuple[object, dict[str, float]]:
-    tracemalloc.start()
-    t0 = time.perf_counter()
-    cpu0 = time.process_time()
-    out = fn(*args, **kwargs)
-    wall = time.perf_counter() - t0
-    cpu = time.process_time() - cpu0
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB -> MiB on Linux
-    return out, {"seconds": round(wall, 2), "cpu_seconds": round(cpu, 2),
-                 "peak_traced_mib": round(peak / 2**20, 1), "peak_rss_mib": round(rss, 1)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,17 +44,15 @@ def main(argv: list[str] | None = None) -> int:
     lib_s = time.perf_counter() - t0
     results: dict[str, object] = {
         "benchmark": "simulate",
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "cpus": os.cpu_count(),
+        **machine_info(),
         "library_load_seconds": round(lib_s, 2),
     }
-    _, m = _measure(simulate_rectified_stack, lib, n_photos=n, seed=0)
+    _, m = measure(simulate_rectified_stack, lib, n_photos=n, seed=0)
     results["rectified_stack"] = {"photos": n, "grid": [200, 200], **m}
     print(f"rectified stack, {n} photos 200x200: {m['seconds']} s, "
           f"peak {m['peak_traced_mib']} MiB traced", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        out, m = _measure(simulate_capture, Path(tmp) / "cap", lib, n_photos=n, seed=0)
+        out, m = measure(simulate_capture, Path(tmp) / "cap", lib, n_photos=n, seed=0)
         size = sum(f.stat().st_size for f in Path(out).rglob("*") if f.is_file())
     results["capture"] = {"photos": n, "size": [640, 480], "supersample": 3,
                           "encoding": "linear16", "bytes_written": size, **m,
@@ -80,14 +61,11 @@ def main(argv: list[str] | None = None) -> int:
           f"({m['seconds'] / n:.2f} s/photo), peak {m['peak_traced_mib']} MiB traced, "
           f"{size / 2**20:.0f} MiB written", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        _, m = _measure(simulate_capture, Path(tmp) / "cap", lib, n_photos=n, seed=0, workers=2)
+        _, m = measure(simulate_capture, Path(tmp) / "cap", lib, n_photos=n, seed=0, workers=2)
     results["capture_2_workers"] = {"photos": n, "workers": 2, **m}
     print(f"capture, {n} photos 640x480, 2 worker threads: {m['seconds']} s", flush=True)
     results["load_average_1min_after"] = round(os.getloadavg()[0], 2)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_json = args.out.with_name(args.out.name + ".tmp")
-    tmp_json.write_text(json.dumps(results, indent=1) + "\n")
-    tmp_json.replace(args.out)
+    write_json(args.out, results)
     print(f"wrote {args.out}")
     return 0
 
