@@ -52,11 +52,13 @@ __all__ = [
     "make_schedule",
     "candidate_normals",
     "normal_angles",
+    "peak_normals",
     "SliceBank",
     "slice_bank",
     "score_candidates",
     "design_matrix",
     "fit_abundances",
+    "channel_grams",
 ]
 
 F32 = np.float32
@@ -330,8 +332,87 @@ def normal_angles(n: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64
     return np.arctan2(np.hypot(n[..., 0], n[..., 1]), n[..., 2]), np.arctan2(n[..., 1], n[..., 0])
 
 
+def peak_normals(
+    half: NDArray,
+    irradiance: NDArray,
+    intensity: NDArray,
+    weight: NDArray,
+    max_tilt: float = np.radians(60.0),
+    passes: int = 2,
+) -> NDArray[np.float32]:
+    r"""Starting normals from where each pixel's brightness peaks over the photos.
+
+    With the light next to the lens, :math:`\theta_h` is the angle between the normal and the
+    half vector, and the observed radiance factor
+    :math:`y_q = I_q / (E_q a_q / r_q^2) = \rho(\theta_h)\,\cos\theta_i` of *any* isotropic
+    BRDF whose collocated slice decreases away from the specular peak (Lambert included: then
+    :math:`y = \cos\theta_h`) is largest where :math:`\mathbf h_q = \mathbf n`, and it is
+    radially symmetric about that point.  Near the peak :math:`\log y` is therefore a radially
+    symmetric quadratic in the half vector's projection :math:`\mathbf x_q = (h_x, h_y)`,
+
+    .. math:: \log y_q \approx a + \mathbf b\cdot\mathbf x_q + c\,\lVert\mathbf x_q
+              \rVert^2, \qquad (n_x, n_y) = -\mathbf b / 2c \quad (c < 0),
+
+    fitted by weighted least squares (weights: brightness, then a window around the previous
+    peak of four times the fitted lobe's width).  This is the starting point of the local search
+    of Eq. (6) (the paper starts from the flat normal, which for tilts beyond the first
+    threshold lets sharp lobes be explained by the wrong exemplars).  Pixels without a peak
+    (:math:`c \ge 0`) start flat; tilts are capped at ``max_tilt``.
+
+    Parameters
+    ----------
+    half : (P, Q, 3) unit half vectors
+    irradiance, intensity : (P, Q, 3)
+    weight : (P, Q) validity weights
+    max_tilt : float, radians
+    passes : int, number of windowed refits
+
+    Returns
+    -------
+    (P, 3) float32 unit normals.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> h = rng.normal(size=(1, 40, 3)) * [0.2, 0.2, 0] + [0, 0, 1]
+    >>> h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    >>> n = np.array([np.sin(0.1), 0, np.cos(0.1)])
+    >>> y = np.repeat(np.clip(h @ n, 0, None)[..., None], 3, -1)     # Lambert, collocated
+    >>> est = peak_normals(h, np.ones_like(y), y, np.ones((1, 40)))
+    >>> bool(np.degrees(np.arccos(est[0] @ n)) < 0.5)   # from 5.7 deg (flat)
+    True
+    """
+    y = np.sum(intensity, axis=-1, dtype=np.float64) / np.maximum(
+        np.sum(irradiance, axis=-1, dtype=np.float64), 1e-30)
+    ok = (np.asarray(weight) > 0) & (y > 0) & np.isfinite(y)
+    ymax = np.max(np.where(ok, y, 0.0), axis=1, keepdims=True)
+    rel = np.where(ok, y / np.where(ymax > 0, ymax, 1.0), 0.0)
+    ly = np.log(np.where(ok, rel, 1.0))
+    x = np.asarray(half[..., 0], np.float64)
+    z = np.asarray(half[..., 1], np.float64)
+    design = np.stack([np.ones_like(x), x, z, x * x + z * z], axis=-1)
+    wt = rel
+    peak = np.zeros((y.shape[0], 2))
+    good = np.zeros(y.shape[0], bool)
+    for _ in range(max(1, int(passes))):
+        g = np.einsum("pqi,pqj,pq->pij", design, design, wt) + 1e-9 * np.eye(4)
+        beta = spd_solve_batch(g, np.einsum("pqi,pq->pi", design, wt * ly))
+        c = beta[:, 3]
+        good = (c < -1e-6) & (np.sum(wt > 0, axis=1) >= 4)
+        cs = np.where(good, c, -1.0)
+        peak = np.where(good[:, None], -beta[:, 1:3] / (2 * cs)[:, None], 0.0)
+        width2 = np.maximum(-1.0 / (2 * cs), np.sin(np.radians(5.0)) ** 2)
+        d2 = (x - peak[:, :1]) ** 2 + (z - peak[:, 1:]) ** 2
+        wt = np.where(ok, np.exp(-d2 / (8 * width2[:, None])) * np.sqrt(rel), 0.0)
+    r = np.hypot(peak[:, 0], peak[:, 1])
+    peak *= np.minimum(1.0, np.sin(max_tilt) / np.maximum(r, 1e-12))[:, None]
+    nz = np.sqrt(np.maximum(1.0 - np.sum(peak**2, axis=-1), 0.0))
+    return np.concatenate([peak, nz[:, None]], axis=-1).astype(F32)
+
+
 def candidate_normals(
-    normals: ArrayLike, level: SearchLevel, max_tilt: float = np.radians(80.0)
+    normals: ArrayLike, level: SearchLevel, max_tilt: float = np.radians(80.0),
+    t_theta: ArrayLike | None = None, t_phi: ArrayLike | None = None,
 ) -> NDArray[np.float32]:
     r"""Candidate set :math:`\mathcal N^{(j)}` of Eq. (6) around the current normals.
 
@@ -343,7 +424,8 @@ def candidate_normals(
     azimuth is within :math:`T_\theta` of the current normal, so there the azimuths span the full
     circle (the pole plus ``n_theta - 1`` rings up to :math:`\theta^{(j-1)}+T_\theta`, same
     number of candidates).  Tilts are capped at ``max_tilt``.  The current normal is always
-    candidate 0.
+    candidate 0.  ``t_theta`` / ``t_phi`` (P,) give every pixel its own thresholds (a
+    pixel-wise schedule); the grid size comes from ``level``.
 
     Returns
     -------
@@ -361,10 +443,15 @@ def candidate_normals(
     th0, ph0 = normal_angles(n)
     nt, nph = level.n_theta, level.n_phi
     m = nt * nph
-    dt = np.linspace(-level.t_theta, level.t_theta, nt) if nt > 1 else np.zeros(1)
-    dp = np.linspace(-level.t_phi, level.t_phi, nph) if nph > 1 else np.zeros(1)
-    th_reg = (th0[:, None, None] + dt[None, :, None] + 0 * dp[None, None, :]).reshape(len(n), m)
-    ph_reg = (ph0[:, None, None] + 0 * dt[None, :, None] + dp[None, None, :]).reshape(len(n), m)
+    tt = np.broadcast_to(np.asarray(level.t_theta if t_theta is None else t_theta, float),
+                         th0.shape)
+    tp = np.broadcast_to(np.asarray(level.t_phi if t_phi is None else t_phi, float), th0.shape)
+    ut = np.linspace(-1.0, 1.0, nt) if nt > 1 else np.zeros(1)
+    up = np.linspace(-1.0, 1.0, nph) if nph > 1 else np.zeros(1)
+    dt = tt[:, None, None] * ut[None, :, None]
+    dp = tp[:, None, None] * up[None, None, :]
+    th_reg = (th0[:, None, None] + dt + 0 * dp).reshape(len(n), m)
+    ph_reg = (ph0[:, None, None] + 0 * dt + dp).reshape(len(n), m)
     # polar windows: the pole plus rings up to th0 + T, spread over the full azimuth circle
     rings = max(nt - 1, 1)
     per = max(int(np.ceil((m - 1) / rings)), 1)
@@ -376,9 +463,9 @@ def candidate_normals(
     if ft.size < m:
         ft = np.pad(ft, (0, m - ft.size))
         fp = np.pad(fp, (0, m - fp.size))
-    th_pol = (th0 + level.t_theta)[:, None] * ft[None, :]
+    th_pol = (th0 + tt)[:, None] * ft[None, :]
     ph_pol = ph0[:, None] + fp[None, :]
-    polar = (th0 <= level.t_theta)[:, None]
+    polar = (th0 <= tt)[:, None]
     th = np.where(polar, th_pol, th_reg)
     ph = np.where(polar, ph_pol, ph_reg)
     ph = np.where(th < 0, ph + np.pi, ph)        # a negative tilt is the opposite azimuth
@@ -448,14 +535,29 @@ class SliceBank:
         th = np.asarray(theta_h)
         td = np.broadcast_to(np.asarray(theta_d), th.shape)
         i, f, j, gf = self.coords(th, td)
-        v = self.values
-        i1 = np.minimum(i + 1, v.shape[1] - 1)
-        j1 = np.minimum(j + 1, v.shape[2] - 1)
-        vt = np.moveaxis(v, 0, 2)  # (n_h, J, K, 3)
-        fe = f[..., None, None]
-        ge = gf[..., None, None]
-        return ((1 - fe) * ((1 - ge) * vt[i, j] + ge * vt[i, j1])
-                + fe * ((1 - ge) * vt[i1, j] + ge * vt[i1, j1])).astype(F32)
+        k = self.n_exemplars
+        nj = self.n_td
+        flat = self._flat()                                   # (n_h * J, K * 3)
+        base = (i * nj + j).ravel()
+        jn = np.minimum(j + 1, nj - 1).ravel() - j.ravel()    # 0 or 1
+        fe = f.reshape(-1, 1)
+        ge = gf.reshape(-1, 1)
+        lo = np.take(flat, base, axis=0)
+        hi = np.take(flat, base + nj, axis=0)
+        lo += ge * (np.take(flat, base + jn, axis=0) - lo)
+        hi += ge * (np.take(flat, base + nj + jn, axis=0) - hi)
+        lo += fe * (hi - lo)
+        return lo.reshape(*th.shape, k, 3)
+
+    def _flat(self) -> NDArray[np.float32]:
+        """The values as (n_h * J, K * 3) rows plus one padding theta_h row (for i + 1)."""
+        cached = getattr(self, "_flat_cache", None)
+        if cached is None:
+            v = np.moveaxis(self.values, 0, 2)                # n_h, J, K, 3
+            v = np.concatenate([v, v[-1:]], axis=0)
+            cached = np.ascontiguousarray(v.reshape(-1, self.n_exemplars * 3), dtype=F32)
+            object.__setattr__(self, "_flat_cache", cached)
+        return cached
 
     def energy_weights(self, theta_max: float = np.radians(60.0)) -> NDArray[np.float64]:
         """(K, 3) RMS of each exemplar's collocated slice over theta_h in [0, theta_max], divided
@@ -650,16 +752,12 @@ def fit_abundances(
 
     Returns (P, K, 3) float32.
     """
-    if channels == "gain":
-        return _fit_gain(design, intensity, weight, x0, ridge, prior, n_alt)
-    if channels != "independent":
+    if channels not in ("independent", "gain"):
         raise UvbrdfError(f"fit_abundances: channels must be 'independent' or 'gain', "
                           f"got {channels!r}")
-    b_ = np.moveaxis(design, 3, 1).astype(np.float64)             # P, 3, Q, K
-    w = weight.astype(np.float64)[:, None, :, None]
-    gram = np.einsum("pcqk,pcql->pckl", b_ * w, b_, optimize=True)
-    rhs = np.einsum("pcqk,pcq->pck", b_ * w, np.moveaxis(intensity, 2, 1).astype(np.float64),
-                    optimize=True)
+    gram, rhs = channel_grams(design, intensity, weight)          # (P, 3, K, K), (P, 3, K)
+    if channels == "gain":
+        return _fit_gain(gram, rhs, x0, ridge, prior, n_alt)
     k = design.shape[2]
     mu = np.asarray(ridge, dtype=np.float64)
     if np.any(mu > 0):
@@ -679,14 +777,44 @@ def fit_abundances(
     return np.moveaxis(c, 1, 2).astype(F32)
 
 
-def _fit_gain(design: NDArray[np.float32], intensity: NDArray[np.float32],
-              weight: NDArray[np.float32], x0: NDArray | None, ridge: float | NDArray,
-              prior: NDArray | None, n_alt: int) -> NDArray[np.float32]:
-    """c = a g^T per pixel: alternate NNLS for a (stacked RGB) and least squares for g."""
-    b = design.astype(np.float64)                                  # P, Q, K, 3
-    y = intensity.astype(np.float64)                               # P, Q, 3
-    w = weight.astype(np.float64)[:, :, None]                      # P, Q, 1
-    p, _, k, _ = b.shape
+def channel_grams(design: NDArray, intensity: NDArray, weight: NDArray
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    r"""Per-channel normal equations of Eq. (7): :math:`G_c = \hat B_c^\top W \hat B_c` and
+    :math:`\mathbf b_c = \hat B_c^\top W \mathbf I_c`, (P, 3, K, K) and (P, 3, K).
+
+    One batched matrix product per channel (the products of a pixel's Q photos are summed in
+    BLAS), in float64: the normal equations square the condition number of near-collinear
+    exemplars, which float32 does not survive.
+
+    Examples
+    --------
+    >>> b = np.ones((1, 4, 2, 3), np.float32); y = np.ones((1, 4, 3), np.float32)
+    >>> g, r = channel_grams(b, y, np.ones((1, 4), np.float32))
+    >>> g.shape, float(g[0, 0, 0, 1]), float(r[0, 2, 1])
+    ((1, 3, 2, 2), 4.0, 4.0)
+    """
+    sw = np.sqrt(np.maximum(np.asarray(weight, np.float64), 0))   # P, Q
+    p, _, k, _ = design.shape
+    gram = np.empty((p, 3, k, k))
+    rhs = np.empty((p, 3, k))
+    for ch in range(3):
+        x = np.swapaxes(design[..., ch], 1, 2) * sw[:, None, :]                  # P, K, Q
+        yw = (np.asarray(intensity[..., ch], np.float64) * sw)[:, :, None]        # P, Q, 1
+        gram[:, ch] = np.matmul(x, np.swapaxes(x, 1, 2))
+        rhs[:, ch] = np.matmul(x, yw)[..., 0]
+    return gram, rhs
+
+
+def _fit_gain(gram: NDArray[np.float64], rhs: NDArray[np.float64], x0: NDArray | None,
+              ridge: float | NDArray, prior: NDArray | None, n_alt: int) -> NDArray[np.float32]:
+    r"""c = a g^T per pixel: alternate an NNLS for a and a closed-form gain g, in K-space.
+
+    With :math:`c_{kc} = a_k g_c` the stacked-RGB normal equations are
+    :math:`G(g) = \sum_c g_c^2 G_c`, :math:`\mathbf b(g) = \sum_c g_c \mathbf b_c`, and the
+    least-squares gain for fixed :math:`a` is :math:`g_c = a^\top\mathbf b_c / a^\top G_c a`,
+    so every alternation costs O(K^2) per pixel once the per-channel Grams are known.
+    """
+    p, _, k, _ = gram.shape
     if x0 is not None:
         x = np.asarray(x0, np.float64)
         g = x.sum(axis=1)
@@ -700,28 +828,25 @@ def _fit_gain(design: NDArray[np.float32], intensity: NDArray[np.float32],
     pri = None if prior is None else np.asarray(prior, np.float64).mean(axis=2)
     a = np.zeros((p, k))
     for _ in range(max(1, n_alt)):
-        bg = b * g[:, None, None, :]                               # P, Q, K, 3
-        gram = np.einsum("pqkc,pqlc->pkl", bg * w[..., None], bg, optimize=True)
-        rhs = np.einsum("pqkc,pqc->pk", bg * w[..., None], y, optimize=True)
-        unit = np.trace(gram, axis1=1, axis2=2) / k + 1e-30
+        gm = np.einsum("pc,pckl->pkl", g * g, gram)
+        rm = np.einsum("pc,pck->pk", g, rhs)
+        unit = np.trace(gm, axis1=1, axis2=2) / k + 1e-30
         if np.any(mu > 0):
             mu_p = (mu.reshape(-1) if mu.ndim else mu) * unit
-            gram = gram + mu_p[:, None, None] * np.eye(k)
+            gm = gm + mu_p[:, None, None] * np.eye(k)
             if pri is not None:
-                rhs = rhs + mu_p[:, None] * pri
+                rm = rm + mu_p[:, None] * pri
         else:
-            gram = gram + (1e-12 * unit)[:, None, None] * np.eye(k)
-        a = nnls_batch(gram, rhs, x0=a_prev)
+            gm = gm + (1e-12 * unit)[:, None, None] * np.eye(k)
+        a = nnls_batch(gm, rm, x0=a_prev)
         a_prev = a
-        pred = np.einsum("pqkc,pk->pqc", b, a)                      # gain 1
-        num = np.sum(w * y * pred, axis=1)
-        den = np.sum(w * pred * pred, axis=1)
+        num = np.einsum("pk,pck->pc", a, rhs)
+        den = np.einsum("pk,pckl,pl->pc", a, gram, a)
         g_new = np.where(den > 0, np.maximum(num, 0) / np.where(den > 0, den, 1), 0.0)
         m = g_new.mean(axis=1, keepdims=True)
         g = np.where(m > 0, g_new / np.where(m > 0, m, 1), 1.0)
     # final scale of a for the normalised gains
-    pred = np.einsum("pqkc,pk->pqc", b * g[:, None, None, :], a)
-    num = np.sum(w * y * pred, axis=(1, 2))
-    den = np.sum(w * pred * pred, axis=(1, 2))
-    s = np.where(den > 0, np.maximum(num, 0) / np.where(den > 0, den, 1), 0.0)
-    return (a[:, :, None] * g[:, None, :] * s[:, None, None]).astype(F32)
+    num = np.einsum("pc,pk,pck->p", g, a, rhs)
+    den = np.einsum("pc,pk,pckl,pl->p", g * g, a, gram, a)
+    sc = np.where(den > 0, np.maximum(num, 0) / np.where(den > 0, den, 1), 0.0)
+    return (a[:, :, None] * g[:, None, :] * sc[:, None, None]).astype(F32)

@@ -52,6 +52,7 @@ from .normal_search import (
     candidate_normals,
     design_matrix,
     fit_abundances,
+    peak_normals,
     score_candidates,
     slice_bank,
 )
@@ -86,11 +87,10 @@ class ReconstructOptions:
     exemplar_lam : l1 weight of the exemplar step (relative to each pixel's signal).
     exemplar_pixels : pixels sampled for the exemplar step.
     schedule : coarse-to-fine levels of Eq. (6).
-    max_iter : cap on search iterations (each: candidate scan + abundance update).
-    level_repeats, repeat_fraction : a level is repeated (at most ``level_repeats`` times) while
-        more than this fraction of the normals moved, so tilts beyond the sum of the thresholds
-        are reached.
-    converged_fraction : stop at the finest level when fewer normals than this fraction move.
+    max_iter : cap on search iterations (each: candidate scan of the pixels still searching +
+        abundance update of those that moved).
+    level_repeats : a pixel stays at its level while it moves, at most this many times, then
+        descends (so tilts beyond the sum of the thresholds are reached).
     refit : ``"scale"`` (per-candidate 1-D NNLS refit along c, default) or ``"none"`` (Eq. 6).
     l1 : weight of Eq. (4)'s l1 prior in the abundance updates, on energy-normalised atoms
         (each atom's weight is the RMS of its whole collocated slice): an atom whose lobe a pixel
@@ -117,10 +117,16 @@ class ReconstructOptions:
     calibrated : radiometric calibration known (None: from ``stack.meta``; default calibrated).
     saturation : intensities at or above this value are masked (None: keep the stack's mask).
     tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
+    cache_bytes : per-pixel geometry is kept between iterations when it takes less than this.
+    gain_alternations : alternations of the RGB-gain abundance fit per update (warm-started).
     coverage_bins_deg : edges of the theta_h histogram, degrees.
     reselect, reselect_rounds : select the exemplars again with the estimated normals (at most
         ``reselect_rounds`` times, until the set is stable).
-    workers : threads over tiles in the normal search (results do not depend on it).
+    start : starting normals of the search: ``"peak"`` (default, where each pixel's brightness
+        peaks over the photos, :func:`uvbrdf.normal_search.peak_normals`) or ``"flat"`` (the
+        paper: the mean plane's normal).
+    workers : threads over tiles in the normal search (0: one per CPU, at most 4; results do
+        not depend on it).
     seed : seed of the pixel sampling.
     """
 
@@ -129,10 +135,8 @@ class ReconstructOptions:
     exemplar_lam: float = 0.01
     exemplar_pixels: int = 768
     schedule: tuple[SearchLevel, ...] = DEFAULT_SCHEDULE
-    max_iter: int = 16
-    level_repeats: int = 3
-    repeat_fraction: float = 0.05
-    converged_fraction: float = 0.01
+    max_iter: int = 40
+    level_repeats: int = 4
     refit: str = "scale"
     l1: float = 0.0
     channels: str = "gain"
@@ -145,17 +149,20 @@ class ReconstructOptions:
     cv_models: tuple[tuple[int, float], ...] = ((10, 0.0), (10, 1.0), (10, 10.0), (5, 1.0),
                                                 (3, 1.0), (2, 1.0), (1, 1.0))
     cv_models_many: tuple[tuple[int, float], ...] = ((10, 0.0),)
-    cv_max_iter: int = 8
+    cv_max_iter: int = 16
     cv_folds: int = 4
     loo_max: int = 12
     cv_crop: int = 24
     calibrated: bool | None = None
     saturation: float | None = None
     tile_elements: int = 1_500_000
+    cache_bytes: float = 2e9
+    gain_alternations: int = 2
     coverage_bins_deg: tuple[float, ...] = (0, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 45, 60, 90)
     reselect: bool = True
-    reselect_rounds: int = 2
-    workers: int = 1
+    reselect_rounds: int = 1
+    start: str = "peak"
+    workers: int = 0
     seed: int = 0
 
     def check(self) -> None:
@@ -176,6 +183,8 @@ class ReconstructOptions:
             if not ok:
                 raise UvbrdfError("reconstruct: regularization must be 'cv' or a number >= 0, "
                                   f"got {self.regularization!r}")
+        if self.start not in ("peak", "flat"):
+            raise UvbrdfError(f"reconstruct: start must be 'peak' or 'flat', got {self.start!r}")
         if len(self.schedule) == 0 or self.max_iter < 1:
             raise UvbrdfError("reconstruct: the schedule must have a level and max_iter >= 1")
 
@@ -366,6 +375,12 @@ class _State:
     history: list[dict[str, float]] = field(default_factory=list)
 
 
+def _n_workers(opts: ReconstructOptions) -> int:
+    import os
+
+    return int(opts.workers) if opts.workers > 0 else max(1, min(4, os.cpu_count() or 1))
+
+
 def _weights(opts: ReconstructOptions, s: float) -> tuple[float, float, float]:
     return s * opts.tilt_prior, s * opts.normal_smoothness, s * opts.abundance_smoothness
 
@@ -384,113 +399,172 @@ def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.
     return c
 
 
+def _start_normals(stack: AlignedStack, valid: NDArray[np.bool_],
+                   budget: int) -> NDArray[np.float32]:
+    """Per-pixel starting normals from the brightness peak (:func:`peak_normals`), (H*W, 3)."""
+    h, w = stack.shape
+    out = np.empty((h * w, 3), F32)
+    for rows in _tiles(stack, 8, budget):
+        t = _tile_data(stack, rows, valid)
+        out[t.flat] = peak_normals(t.half, t.irr, t.obs, t.w)
+    return out
+
+
+def _subset(t: _Tile, loc: NDArray[np.int64]) -> _Tile:
+    """The tile's data at some of its pixels (local indices)."""
+    return _Tile(t.rows, t.flat, t.half[loc], t.light[loc], t.view[loc], t.theta_d[loc],
+                 t.irr[loc], t.td_mean[loc], t.obs[loc], t.w[loc], t.energy[loc])
+
+
 def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
            opts: ReconstructOptions, strength: float, c0: NDArray[np.float32] | None = None,
            bar: Any = None, n0: NDArray[np.float32] | None = None) -> _State:
-    """Eqs. (5)-(7) with the priors, over the whole image, tile by tile, level by level."""
+    r"""Eqs. (5)-(7) with the priors: a pixel-wise coarse-to-fine pattern search.
+
+    Every pixel walks down the schedule on its own: at its current level it scores the
+    candidate grid of Eq. (6) around its normal; if a candidate beats the current normal it
+    moves there, refits its abundances (Eq. 7) and stays at the level (at most
+    ``level_repeats`` moves per level), else it descends to the next, finer level.  A pixel that
+    has passed the finest level is done, so later iterations only touch the pixels still moving
+    (a compass search, Kolda, Lewis & Torczon 2003, SIAM Review 45(3), Sec. 3, with the paper's
+    thresholds as its step sizes).
+    """
     h, w = stack.shape
     n_pix = h * w
     alpha, beta, mu = _weights(opts, strength)
-    ncand = 1 + max(lv.n_theta * lv.n_phi for lv in opts.schedule)
+    sched = list(opts.schedule)
+    n_lev = len(sched)
+    ncand = 1 + max(lv.n_theta * lv.n_phi for lv in sched)
     tiles = _tiles(stack, ncand, opts.tile_elements)
+    if n0 is None:
+        n0 = _start_normals(stack, valid, opts.tile_elements) if opts.start == "peak" else \
+            np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
     if c0 is None:
         c0 = _initial_abundances(stack, bank, valid, _tiles(stack, bank.n_exemplars * 2,
                                                             opts.tile_elements), n0,
                                  opts.channels)
-    normals = np.tile(np.array([0, 0, 1], F32), (n_pix, 1)) if n0 is None else n0.copy()
-    state = _State(normals, c0.copy(), np.full(n_pix, np.nan, F32))
+    state = _State(n0.copy(), c0.copy(), np.full(n_pix, np.nan, F32))
     state.cost = _costs(stack, bank, valid, state.normals, state.c, tiles)
     wts = _neighbour_weights(stack, valid) if (beta > 0 or mu > 0) else None
     l1w = bank.energy_weights()
-    sched = list(opts.schedule)
-    li, rep, it = 0, 0, 0
-    prev_cost = np.inf
-    while it < opts.max_iter:
-        level = sched[li]
+    # per-tile data is kept between iterations when it fits the memory budget
+    per_px = stack.n_photos * 20 * 4
+    cache: dict[int, _Tile] | None = {} if n_pix * per_px <= opts.cache_bytes else None
+    lev = np.zeros(n_pix, np.int16)
+    rep = np.zeros(n_pix, np.int16)
+    lev[~np.isfinite(state.cost)] = n_lev          # no data: nothing to search
+    it = 0
+    while it < opts.max_iter and np.any(lev < n_lev):
         nbar = cbar = None
         if wts is not None:
             nb = _neighbour_mean(state.normals.reshape(h, w, 3), wts).reshape(n_pix, 3)
             nbar = nb / np.maximum(np.linalg.norm(nb, axis=-1, keepdims=True), 1e-12)
             cbar = _neighbour_mean(state.c.reshape(h, w, -1, 3), wts).reshape(state.c.shape)
+        active0 = lev < n_lev
         moved = np.zeros(n_pix, bool)
-        median_cost = float(np.nanmedian(state.cost)) if np.isfinite(state.cost).any() \
-            else float("nan")
+        finite = np.isfinite(state.cost)
+        median_cost = float(np.median(state.cost[finite])) if finite.any() else float("nan")
 
-        def step(rows: slice, level: SearchLevel = level, li: int = li, nbar: Any = nbar,
-                 cbar: Any = cbar, median_cost: float = median_cost,
-                 moved: NDArray = moved) -> None:
-            t = _tile_data(stack, rows, valid)
-            sl = t.flat
-            has = t.energy > 0
-            cand = candidate_normals(state.normals[sl], level)
-            tabs = bank.pixel_tables(state.c[sl], t.td_mean)
-            cost = score_candidates(cand, tabs, bank, t.half, t.light, t.view, t.irr, t.obs,
-                                    t.w, refit=opts.refit)
-            cost = cost / np.where(has, t.energy, 1.0)[:, None].astype(F32)
-            if alpha > 0:
-                cost = cost + F32(alpha) * np.arccos(np.clip(cand[..., 2], -1, 1))
-            if beta > 0 and nbar is not None:
-                cost = cost + F32(beta) * np.sum((cand - nbar[sl, None]) ** 2, axis=-1)
-            best = np.argmin(cost, axis=1)
-            best = np.where(has, best, 0)
-            n_new = cand[np.arange(cand.shape[0]), best]
-            # variable projection for badly fitted pixels at the coarse levels: the abundances
-            # of a flat-normal fit may lack the lobe that the right normal needs (sharp
-            # specular materials), so there every candidate gets its own NNLS fit of c
-            if li < opts.full_refit_levels and np.isfinite(median_cost):
-                hard = np.flatnonzero(has & (state.cost[sl] > opts.hard_factor * median_cost))
-                if hard.size:
-                    n_new[hard] = _full_refit_search(cand[hard], bank, t, hard, state.c[sl][hard],
-                                                     cost[hard], alpha, beta, nbar, sl,
-                                                     opts.channels)
-            moved[sl] = np.any(n_new != state.normals[sl], axis=1)
-            b = design_matrix(n_new, bank, t.half, t.light, t.view, t.theta_d, t.irr)
-            c_new = fit_abundances(b, t.obs, t.w, x0=state.c[sl], ridge=mu,
-                                   prior=None if cbar is None else cbar[sl], l1=opts.l1,
-                                   l1_weights=l1w, channels=opts.channels)
-            c_new[~has] = 0
-            state.normals[sl] = n_new
-            state.c[sl] = c_new
-            pred = np.einsum("pqkc,pkc->pqc", b, c_new)
-            r = np.sum(t.w[..., None] * (t.obs - pred) ** 2, axis=(1, 2))
-            state.cost[sl] = np.where(has, r / np.where(has, t.energy, 1), np.nan)
-            if bar is not None:
-                bar.update(1)
+        def step(ti: int, nbar: Any = nbar, cbar: Any = cbar, median_cost: float = median_cost,
+                 moved: NDArray = moved, active0: NDArray = active0) -> None:
+            rows = tiles[ti]
+            r0 = (rows.start or 0) * w
+            r1 = min(h, rows.stop) * w
+            loc = np.flatnonzero(active0[r0:r1])
+            if loc.size == 0:
+                return
+            if cache is not None and ti in cache:
+                full = cache[ti]
+            else:
+                full = _tile_data(stack, rows, valid)
+                if cache is not None:
+                    cache[ti] = full
+            t = _subset(full, loc)
+            gi = r0 + loc
+            n_new = state.normals[gi].copy()
+            lv_p = lev[gi]
+            for li in np.unique(lv_p):
+                grp = np.flatnonzero(lv_p == li)
+                level = sched[int(li)]
+                tg = _subset(t, grp)
+                gg = gi[grp]
+                cand = candidate_normals(state.normals[gg], level)
+                tabs = bank.pixel_tables(state.c[gg], tg.td_mean)
+                cost = score_candidates(cand, tabs, bank, tg.half, tg.light, tg.view, tg.irr,
+                                        tg.obs, tg.w, refit=opts.refit)
+                cost = cost / np.where(tg.energy > 0, tg.energy, 1.0)[:, None].astype(F32)
+                if alpha > 0:
+                    cost = cost + F32(alpha) * np.arccos(np.clip(cand[..., 2], -1, 1))
+                if beta > 0 and nbar is not None:
+                    cost = cost + F32(beta) * np.sum((cand - nbar[gg, None]) ** 2, axis=-1)
+                best = np.argmin(cost, axis=1)
+                pick = cand[np.arange(cand.shape[0]), best]
+                # variable projection for badly fitted pixels at the coarse levels: their
+                # abundances may lack the lobe that the right normal needs (sharp specular
+                # materials), so there every candidate gets its own NNLS fit of c
+                if li < opts.full_refit_levels and np.isfinite(median_cost):
+                    hard = np.flatnonzero(state.cost[gg] > opts.hard_factor * median_cost)
+                    if hard.size:
+                        pick[hard] = _full_refit_search(cand[hard], bank, tg, hard,
+                                                        state.c[gg][hard], alpha, beta,
+                                                        None if nbar is None else nbar[gg],
+                                                        opts.channels)
+                n_new[grp] = pick
+            mv = np.any(n_new != state.normals[gi], axis=1)
+            moved[gi] = mv
+            if mv.any():
+                m = np.flatnonzero(mv)
+                tm = _subset(t, m)
+                gm = gi[m]
+                b = design_matrix(n_new[m], bank, tm.half, tm.light, tm.view, tm.theta_d,
+                                  tm.irr)
+                c_new = fit_abundances(b, tm.obs, tm.w, x0=state.c[gm], ridge=mu,
+                                       prior=None if cbar is None else cbar[gm], l1=opts.l1,
+                                       l1_weights=l1w, channels=opts.channels,
+                                       n_alt=opts.gain_alternations)
+                state.normals[gm] = n_new[m]
+                state.c[gm] = c_new
+                pred = np.einsum("pqkc,pkc->pqc", b, c_new)
+                r = np.sum(tm.w[..., None] * (tm.obs - pred) ** 2, axis=(1, 2))
+                state.cost[gm] = r / np.where(tm.energy > 0, tm.energy, 1)
 
-        if opts.workers > 1 and len(tiles) > 1:
+        if _n_workers(opts) > 1 and len(tiles) > 1:
             # tiles touch disjoint pixels; numpy releases the GIL in the heavy kernels
             from concurrent.futures import ThreadPoolExecutor
 
-            with ThreadPoolExecutor(max_workers=opts.workers) as ex:
-                list(ex.map(step, tiles))
+            with ThreadPoolExecutor(max_workers=_n_workers(opts)) as ex:
+                list(ex.map(step, range(len(tiles))))
         else:
-            for rows in tiles:
-                step(rows)
-        frac = float(moved.mean())
-        state.history.append({"iteration": it + 1, "t_theta_deg": float(np.degrees(level.t_theta)),
-                              "t_phi_deg": float(np.degrees(level.t_phi)), "moved": frac,
-                              "mean_cost": float(np.nanmean(state.cost))
-                              if np.isfinite(state.cost).any() else float("nan")})
+            for ti in range(len(tiles)):
+                step(ti)
+        # the pixel-wise schedule: a pixel that moved stays at its level (a bounded number of
+        # times), one that did not descends to the next, finer level
+        stay = active0 & moved & (rep + 1 < opts.level_repeats)
+        down = active0 & ~stay
+        rep[stay] += 1
+        rep[down] = 0
+        lev[down] += 1
         it += 1
-        last = li == len(sched) - 1
-        mc = state.history[-1]["mean_cost"]
-        if last and (frac < opts.converged_fraction or prev_cost - mc < 1e-3 * abs(mc)):
-            break
-        prev_cost = mc
-        if not last and (frac < opts.repeat_fraction or rep + 1 >= opts.level_repeats):
-            li, rep = li + 1, 0
-        else:
-            rep += 1
+        finite = np.isfinite(state.cost)
+        state.history.append({
+            "iteration": it, "active": float(active0.mean()), "moved": float(moved.mean()),
+            "mean_level": float(np.minimum(lev, n_lev - 1).mean()),
+            "mean_cost": float(state.cost[finite].mean()) if finite.any() else float("nan")})
+        if bar is not None:
+            bar.update(int(down.sum()))
     return state
 
 
 def _full_refit_search(cand: NDArray, bank: SliceBank, t: _Tile, rows: NDArray, c0: NDArray,
-                       cost0: NDArray, alpha: float, beta: float, nbar: NDArray | None,
-                       sl: slice, channels: str = "independent") -> NDArray[np.float32]:
-    """Best candidate when each one gets its own NNLS fit of the abundances (Eqs. 5 and 7)."""
+                       alpha: float, beta: float, nbar: NDArray | None,
+                       channels: str) -> NDArray[np.float32]:
+    """Best candidate when each one gets its own NNLS fit of the abundances (Eqs. 5 and 7).
+
+    ``rows`` index the tile data ``t``; ``nbar`` holds the neighbourhood normals of those rows.
+    """
     best_cost = np.full(rows.size, np.inf)
     best = cand[:, 0].copy()
-    e = t.energy[rows]
+    e = np.where(t.energy[rows] > 0, t.energy[rows], 1.0)
     for j in range(cand.shape[1]):
         nj = cand[:, j]
         b = design_matrix(nj, bank, t.half[rows], t.light[rows], t.view[rows], t.theta_d[rows],
@@ -501,7 +575,7 @@ def _full_refit_search(cand: NDArray, bank: SliceBank, t: _Tile, rows: NDArray, 
         if alpha > 0:
             r = r + alpha * np.arccos(np.clip(nj[:, 2], -1, 1))
         if beta > 0 and nbar is not None:
-            r = r + beta * np.sum((nj - nbar[sl][rows]) ** 2, axis=-1)
+            r = r + beta * np.sum((nj - nbar[rows]) ** 2, axis=-1)
         better = r < best_cost
         best_cost = np.where(better, r, best_cost)
         best[better] = nj[better]
@@ -757,25 +831,24 @@ def reconstruct(
                         np.linalg.norm(sel_s, axis=-1)).astype(F32)
     sel_obs = np.nan_to_num(np.moveaxis(stack.intensities[:, rr, cc], 0, 1)).astype(F32)
     sel_w = np.moveaxis(valid[:, rr, cc], 0, 1).astype(F32)
-    n0 = np.tile(np.array([0, 0, 1], F32), (npx, 1))
-    dsel = design_matrix(n0, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+    # the paper selects with flat normals; we use the brightness-peak normals (flat with
+    # start="flat"), so that the lobes of tilted pixels are not explained by the wrong atoms
+    n_start = _start_normals(stack, valid, opts.tile_elements) if opts.start == "peak" else \
+        np.tile(np.array([0, 0, 1], F32), (h * w, 1))
+    dsel = design_matrix(n_start[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
     sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                            lam=opts.exemplar_lam, names=names)
     del dsel
     idx = sel.indices
     bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
-    n_start = None
     first_selection = [names[i] for i in idx]
     rounds = opts.reselect_rounds if opts.reselect else 0
-    for rnd in range(rounds):
+    for _ in range(rounds):
         # flat normals misplace the lobes of tilted pixels (sharp speculars are then explained
         # by the wrong atoms): estimate the normals, then select again with them, until the
         # exemplar set no longer changes
-        if rnd == 0:
-            qs = _solve(stack, bank, valid, replace(opts, max_iter=10), 0.0)
-        else:
-            qs = _solve(stack, bank, valid, replace(opts, schedule=opts.schedule[2:],
-                                                    max_iter=6), 0.0, n0=n_start)
+        qs = _solve(stack, bank, valid, replace(opts, max_iter=min(opts.max_iter, 12)), 0.0,
+                    n0=n_start)
         n_start = qs.normals
         dsel = design_matrix(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
         sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
@@ -791,13 +864,14 @@ def reconstruct(
     t_ex = time.perf_counter()
 
     # 2-3. strength (cross-validation) and the full solve
-    n_levels = opts.max_iter
     ncand = 1 + max(lv.n_theta * lv.n_phi for lv in opts.schedule)
     tiles = _tiles(stack, ncand, opts.tile_elements)
     cv: dict[str, Any] | None = None
     if isinstance(opts.regularization, str):
         if bar is not None:
-            bar.total += len(opts.cv_models) * len(_folds(stack.n_photos, opts))
+            many = stack.n_photos > opts.loo_max
+            bar.total += len(opts.cv_models_many if many else opts.cv_models) * \
+                len(_folds(stack.n_photos, opts))
             bar.set_description("reconstruct (cross-validation)")
         cv = _cross_validate(stack, bank, valid, opts, bar)
         k_cv, strength = int(cv["chosen"][0]), float(cv["chosen"][1])
@@ -809,13 +883,9 @@ def reconstruct(
         strength = float(opts.regularization)
     t_cv = time.perf_counter()
     if bar is not None:
-        bar.total += n_levels * len(tiles)
+        bar.total += h * w * len(opts.schedule)
         bar.set_description("reconstruct (normal search)")
-    final = opts
-    if n_start is not None:  # continue from the first solve's normals, from a finer level
-        final = replace(opts, schedule=opts.schedule[2:] if len(opts.schedule) > 3
-                        else opts.schedule)
-    state = _solve(stack, bank, valid, final, strength, bar=bar, n0=n_start)
+    state = _solve(stack, bank, valid, opts, strength, bar=bar, n0=n_start)
     t_solve = time.perf_counter()
 
     # 4. flash scale / white balance
