@@ -118,6 +118,9 @@ class ReconstructOptions:
     saturation : intensities at or above this value are masked (None: keep the stack's mask).
     tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
     cache_bytes : per-pixel geometry is kept between iterations when it takes less than this.
+    restarts, restart_factor : pixels whose cost ends above ``restart_factor`` times the median
+        are searched again from the half vectors of their ``restarts`` brightest photos; the
+        best end point wins.
     gain_alternations : alternations of the RGB-gain abundance fit per update (warm-started).
     coverage_bins_deg : edges of the theta_h histogram, degrees.
     reselect, reselect_rounds : select the exemplars again with the estimated normals (at most
@@ -157,6 +160,8 @@ class ReconstructOptions:
     saturation: float | None = None
     tile_elements: int = 1_500_000
     cache_bytes: float = 2e9
+    restarts: int = 5
+    restart_factor: float = 1.5
     gain_alternations: int = 2
     coverage_bins_deg: tuple[float, ...] = (0, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 45, 60, 90)
     reselect: bool = True
@@ -451,8 +456,29 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     per_px = stack.n_photos * 20 * 4
     cache: dict[int, _Tile] | None = {} if n_pix * per_px <= opts.cache_bytes else None
     lev = np.zeros(n_pix, np.int16)
-    rep = np.zeros(n_pix, np.int16)
     lev[~np.isfinite(state.cost)] = n_lev          # no data: nothing to search
+    _pattern_search(stack, bank, valid, opts, state, lev, tiles, cache, wts, l1w,
+                    (alpha, beta, mu), bar)
+    # restarts for the pixels the search left badly fitted: a sharp lobe seen off its peak can
+    # hold the search in a local minimum, so start again from the half vectors of the pixel's
+    # brightest photos (where a sharp lobe's peak must lie) and keep the better end point
+    if opts.restarts > 0 and opts.start == "peak":
+        _restart(stack, bank, valid, opts, state, tiles, cache, wts, l1w, (alpha, beta, mu))
+    return state
+
+
+def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+                    opts: ReconstructOptions, state: _State, lev: NDArray[np.int16],
+                    tiles: list[slice], cache: dict[int, _Tile] | None, wts: NDArray | None,
+                    l1w: NDArray, weights: tuple[float, float, float], bar: Any = None) -> None:
+    """The pixel-wise schedule of :func:`_solve` for the pixels with ``lev < len(schedule)``
+    (updates ``state`` in place)."""
+    h, w = stack.shape
+    n_pix = h * w
+    alpha, beta, mu = weights
+    sched = list(opts.schedule)
+    n_lev = len(sched)
+    rep = np.zeros(n_pix, np.int16)
     it = 0
     while it < opts.max_iter and np.any(lev < n_lev):
         nbar = cbar = None
@@ -507,8 +533,8 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
                     if hard.size:
                         pick[hard] = _full_refit_search(cand[hard], bank, tg, hard,
                                                         state.c[gg][hard], alpha, beta,
-                                                        None if nbar is None else nbar[gg],
-                                                        opts.channels)
+                                                        None if nbar is None
+                                                        else nbar[gg][hard], opts.channels)
                 n_new[grp] = pick
             mv = np.any(n_new != state.normals[gi], axis=1)
             moved[gi] = mv
@@ -552,34 +578,138 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
             "mean_cost": float(state.cost[finite].mean()) if finite.any() else float("nan")})
         if bar is not None:
             bar.update(int(down.sum()))
-    return state
+
+
+def _restart(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+             opts: ReconstructOptions, state: _State, tiles: list[slice],
+             cache: dict[int, _Tile] | None, wts: NDArray | None, l1w: NDArray,
+             weights: tuple[float, float, float]) -> None:
+    h, w = stack.shape
+    n_lev = len(opts.schedule)
+    finite = np.isfinite(state.cost)
+    if not finite.any():
+        return
+    med = float(np.median(state.cost[finite]))
+    hard = np.flatnonzero(finite & (state.cost > opts.restart_factor * med))
+    if hard.size == 0:
+        return
+    alpha = weights[0]
+
+    def total(n: NDArray, c: NDArray) -> NDArray:
+        return c + alpha * np.arccos(np.clip(n[:, 2], -1, 1))
+
+    best_n = state.normals[hard].copy()
+    best_c = state.c[hard].copy()
+    best_cost = state.cost[hard].copy()
+    starts = _bright_half_vectors(stack, valid, hard, opts.restarts)     # (R, P_hard, 3)
+    for n_try in starts:
+        state.normals[hard] = n_try
+        state.c[hard] = _initial_abundances_at(stack, bank, valid, hard, n_try, opts.channels)
+        lev = np.full(h * w, n_lev, np.int16)
+        lev[hard] = 0
+        sub = replace(opts, max_iter=min(opts.max_iter, 24))
+        state.cost[hard] = _costs_at(stack, bank, valid, hard, state.normals[hard],
+                                     state.c[hard])
+        _pattern_search(stack, bank, valid, sub, state, lev, tiles, cache, wts, l1w, weights)
+        better = total(state.normals[hard], state.cost[hard]) < total(best_n, best_cost)
+        best_n[better] = state.normals[hard][better]
+        best_c[better] = state.c[hard][better]
+        best_cost[better] = state.cost[hard][better]
+    state.normals[hard] = best_n
+    state.c[hard] = best_c
+    state.cost[hard] = best_cost
+    state.history.append({"iteration": len(state.history) + 1, "restarted": float(hard.size),
+                          "mean_cost": float(np.nanmean(state.cost))})
+
+
+def _pixel_data(stack: AlignedStack, valid: NDArray[np.bool_], pix: NDArray[np.int64]) -> _Tile:
+    """Per-pixel data (like a tile) at scattered flat pixel indices."""
+    h, w = stack.shape
+    rr, cc = np.divmod(pix, w)
+    g = stack.geometry(rr, cc)                    # integer index arrays: (Q, 1, P, ...)
+    q, n = stack.n_photos, pix.size
+    light = np.moveaxis(g.light_dirs.reshape(q, n, 3), 0, 1)
+    view = np.moveaxis(g.view_dirs.reshape(q, n, 3), 0, 1)
+    irr = np.ascontiguousarray(np.moveaxis(g.irradiance.reshape(q, n, 3), 0, 1))
+    s = light + view
+    half = (s / np.linalg.norm(s, axis=-1, keepdims=True)).astype(F32)
+    td = np.arctan2(np.linalg.norm(light - view, axis=-1), np.linalg.norm(s, axis=-1)).astype(F32)
+    obs = np.moveaxis(stack.intensities[:, rr, cc], 0, 1)
+    wv = np.moveaxis(valid[:, rr, cc], 0, 1).astype(F32)
+    bad = ~np.all(np.isfinite(obs), axis=-1)
+    obs = np.where(bad[..., None], 0, obs).astype(F32)
+    wv[bad] = 0
+    energy = np.sum(wv[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
+    td_mean = (np.sum(wv * td, axis=1) / np.maximum(wv.sum(axis=1), 1)).astype(F32)
+    return _Tile(slice(0, 0), slice(0, 0), half, light.astype(F32), view.astype(F32), td, irr,
+                 td_mean, obs, wv, energy)
+
+
+def _bright_half_vectors(stack: AlignedStack, valid: NDArray[np.bool_], pix: NDArray[np.int64],
+                         n: int) -> NDArray[np.float32]:
+    """Half vectors of each pixel's ``n`` brightest photos (radiance per unit irradiance)."""
+    t = _pixel_data(stack, valid, pix)
+    y = np.where(t.w > 0, t.obs.sum(-1) / np.maximum(t.irr.sum(-1), 1e-30), -np.inf)
+    order = np.argsort(-y, axis=1)[:, :n]
+    hv = np.take_along_axis(t.half, order[..., None], axis=1)                  # P, n, 3
+    return np.ascontiguousarray(np.moveaxis(hv, 1, 0))
+
+
+def _initial_abundances_at(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+                           pix: NDArray[np.int64], normals: NDArray,
+                           channels: str) -> NDArray[np.float32]:
+    t = _pixel_data(stack, valid, pix)
+    b = design_matrix(normals, bank, t.half, t.light, t.view, t.theta_d, t.irr)
+    return fit_abundances(b, t.obs, t.w, channels=channels)
+
+
+def _costs_at(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+              pix: NDArray[np.int64], normals: NDArray, c: NDArray) -> NDArray[np.float32]:
+    t = _pixel_data(stack, valid, pix)
+    b = design_matrix(normals, bank, t.half, t.light, t.view, t.theta_d, t.irr)
+    pred = np.einsum("pqkc,pkc->pqc", b, c)
+    r = np.sum(t.w[..., None] * (t.obs - pred) ** 2, axis=(1, 2))
+    return (r / np.where(t.energy > 0, t.energy, 1)).astype(F32)
 
 
 def _full_refit_search(cand: NDArray, bank: SliceBank, t: _Tile, rows: NDArray, c0: NDArray,
                        alpha: float, beta: float, nbar: NDArray | None,
-                       channels: str) -> NDArray[np.float32]:
+                       channels: str, chunk_elements: int = 30_000_000) -> NDArray[np.float32]:
     """Best candidate when each one gets its own NNLS fit of the abundances (Eqs. 5 and 7).
 
-    ``rows`` index the tile data ``t``; ``nbar`` holds the neighbourhood normals of those rows.
+    ``rows`` index the tile data ``t``; ``nbar`` holds the neighbourhood normals of those rows
+    (in the order of ``rows``).  All (pixel, candidate) pairs are solved as one batch (in
+    chunks of bounded size).
     """
-    best_cost = np.full(rows.size, np.inf)
-    best = cand[:, 0].copy()
-    e = np.where(t.energy[rows] > 0, t.energy[rows], 1.0)
-    for j in range(cand.shape[1]):
-        nj = cand[:, j]
-        b = design_matrix(nj, bank, t.half[rows], t.light[rows], t.view[rows], t.theta_d[rows],
-                          t.irr[rows])
-        cj = fit_abundances(b, t.obs[rows], t.w[rows], x0=c0, channels=channels)
-        pred = np.einsum("pqkc,pkc->pqc", b, cj)
-        r = np.sum(t.w[rows][..., None] * (t.obs[rows] - pred) ** 2, axis=(1, 2)) / e
+    p, nc = cand.shape[:2]
+    q = t.obs.shape[1]
+    k = bank.n_exemplars
+    per = max(1, int(chunk_elements // max(1, nc * q * k * 3)))
+    out = cand[:, 0].copy()
+    for a in range(0, p, per):
+        r = rows[a:a + per]
+        m = r.size
+        cj = cand[a:a + per].reshape(-1, 3)
+
+        def rep(x: NDArray, r: NDArray = r) -> NDArray:
+            return np.repeat(x[r], nc, axis=0)
+
+        b = design_matrix(cj, bank, rep(t.half), rep(t.light), rep(t.view), rep(t.theta_d),
+                          rep(t.irr))
+        obs, wt = rep(t.obs), rep(t.w)
+        c = fit_abundances(b, obs, wt, x0=np.repeat(c0[a:a + per], nc, axis=0),
+                           channels=channels)
+        pred = np.einsum("pqkc,pkc->pqc", b, c)
+        e = np.where(t.energy[r] > 0, t.energy[r], 1.0)
+        cost = (np.sum(wt[..., None] * (obs - pred) ** 2, axis=(1, 2)).reshape(m, nc)
+                / e[:, None])
+        cs = cand[a:a + per]
         if alpha > 0:
-            r = r + alpha * np.arccos(np.clip(nj[:, 2], -1, 1))
+            cost = cost + alpha * np.arccos(np.clip(cs[..., 2], -1, 1))
         if beta > 0 and nbar is not None:
-            r = r + beta * np.sum((nj - nbar[rows]) ** 2, axis=-1)
-        better = r < best_cost
-        best_cost = np.where(better, r, best_cost)
-        best[better] = nj[better]
-    return best
+            cost = cost + beta * np.sum((cs - nbar[a:a + per, None]) ** 2, axis=-1)
+        out[a:a + per] = cs[np.arange(m), np.argmin(cost, axis=1)]
+    return out
 
 
 def _costs(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_], normals: NDArray,
