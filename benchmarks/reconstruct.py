@@ -11,10 +11,9 @@ Usage: ``python benchmarks/reconstruct.py [--size 256] [--photos 100] [--crop 6]
 from __future__ import annotations
 
 import argparse
-import json
-import platform
-import resource
+import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +34,8 @@ from uvbrdf.scene import make_scene
 from uvbrdf.simulate import simulate_rectified_stack
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine_info, peak_rss_mib, write_json  # noqa: E402
 
 
 def reference_pixel_loop(stack, table, grid, opts: ReconstructOptions) -> np.ndarray:
@@ -68,7 +69,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--photos", type=int, default=100)
     ap.add_argument("--crop", type=int, default=16, help="crop side for the reference comparison")
-    ap.add_argument("--reselect", action="store_true", help="include the reselection rounds")
     ap.add_argument("--workers", type=int, default=2, help="threads over tiles (default 2)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "reconstruct.json"))
     args = ap.parse_args(argv)
@@ -81,15 +81,12 @@ def main(argv: list[str] | None = None) -> int:
     h, w = stack.shape
     print(f"simulated {w} x {h} x {stack.n_photos} in {t_sim:.1f} s")
 
-    # exemplar step + the full coarse-to-fine schedule with the settings the cross-validation
-    # uses for 100 photos (K = 10, no priors); the exemplar reselection rounds and the CV
-    # (each another solve) are off here
-    opts = ReconstructOptions(regularization=0.0, reselect=args.reselect, workers=args.workers)
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    # the defaults a user gets (exemplars, reselection round, k-fold CV report, the pixel-wise
+    # search over the full schedule with restarts, confidence maps)
+    opts = ReconstructOptions(workers=args.workers)
     t0 = time.perf_counter()
     res = reconstruct(stack, lib, opts, progress=True)
     t_full = time.perf_counter() - t0
-    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     err = np.degrees(angular_error(res.normals, gt.normals))
     print(f"reconstruct: {t_full:.1f} s, {h * w / t_full:.0f} px/s, normal error mean "
           f"{err.mean():.2f} p95 {np.percentile(err, 95):.2f} deg")
@@ -100,34 +97,36 @@ def main(argv: list[str] | None = None) -> int:
     crop = crop_stack(stack, slice(h // 2, h // 2 + c), slice(w // 2, w // 2 + c))
     table = res.exemplar_table
     bank = slice_bank(table, res.grid, capture_theta_d_max(crop))
-    one_pass = ReconstructOptions(regularization=0.0, level_repeats=1, max_iter=len(opts.schedule),
-                                  full_refit_levels=len(opts.schedule), hard_factor=0.0)
+    # the reference's algorithm vectorised: flat start, one pass through the schedule, a full
+    # NNLS of the abundances for every candidate
+    one_pass = ReconstructOptions(regularization=0.0, start="flat", restarts=0, level_repeats=1,
+                                  max_iter=len(opts.schedule),
+                                  full_refit_levels=len(opts.schedule), hard_factor=0.0,
+                                  workers=1)
     t0 = time.perf_counter()
     _solve(crop, bank, crop.valid, one_pass, 0.0)
     t_vec = time.perf_counter() - t0
     t0 = time.perf_counter()
     reference_pixel_loop(crop, table, res.grid, one_pass)
     t_ref = time.perf_counter() - t0
-    # the default (scale-refit) search on the same crop
+    # the default search (peak start, scale refit, repeats, restarts) on the same crop
     t0 = time.perf_counter()
-    _solve(crop, bank, crop.valid, replace_opts(one_pass), 0.0)
+    _solve(crop, bank, crop.valid, replace(opts, workers=1), 0.0)
     t_fast = time.perf_counter() - t0
     print(f"crop {c} x {c}: reference {t_ref:.2f} s, vectorised full-NNLS search {t_vec:.3f} s "
           f"({t_ref / t_vec:.0f}x), default scale-refit search {t_fast:.3f} s "
           f"({t_ref / t_fast:.0f}x)")
 
     out = {
-        "machine": {"cpus": 2, "python": platform.python_version(),
-                    "processor": platform.processor() or platform.machine()},
+        "machine": machine_info(),
         "capture": {"width": w, "height": h, "photos": stack.n_photos, "noise": 0.01,
                     "simulate_s": t_sim},
         "reconstruct_s": t_full,
-        "options": {"regularization": 0.0, "reselect": bool(args.reselect), "cv": False,
-                    "workers": args.workers},
+        "options": {"defaults": True, "workers": args.workers},
         "pixels_per_s": h * w / t_full,
         "timing_s": res.meta["timing_s"],
         "iterations": len(res.meta["history"]),
-        "peak_rss_mb": max(rss0, rss1) / 1024.0,
+        "peak_rss_mb": peak_rss_mib(),
         "normal_error_deg": {"mean": float(err.mean()), "p95": float(np.percentile(err, 95))},
         "in_sample_error": res.meta["in_sample_error"],
         "crop": c,
@@ -138,19 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_default": t_ref / t_fast,
         "target": {"seconds": 30, "speedup": 50},
     }
-    p = Path(args.out)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_suffix(".json.partial")
-    tmp.write_text(json.dumps(out, indent=2))
-    tmp.replace(p)
-    print(f"wrote {p}")
+    print(f"wrote {write_json(Path(args.out), out)}")
     return 0
-
-
-def replace_opts(o: ReconstructOptions) -> ReconstructOptions:
-    from dataclasses import replace
-
-    return replace(o, full_refit_levels=0)
 
 
 if __name__ == "__main__":

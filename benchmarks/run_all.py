@@ -17,7 +17,8 @@ HERE = Path(__file__).resolve().parent
 
 
 def main(argv: list[str]) -> int:
-    names = argv or sorted(p.stem for p in HERE.glob("*.py") if p.stem != "run_all")
+    names = argv or sorted(p.stem for p in HERE.glob("*.py")
+                           if p.stem != "run_all" and not p.stem.startswith("_"))
     failed = []
     for name in names:
         t0 = time.time()

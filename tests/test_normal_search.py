@@ -157,3 +157,33 @@ def test_score_is_minimal_at_the_true_normal() -> None:
 def test_slice_bank_bad_table() -> None:
     with pytest.raises(UvbrdfError):
         slice_bank(np.zeros((2, 10, 3)), Grid(4, 2, 2), 0.01)
+
+
+def test_peak_normals_and_per_pixel_thresholds() -> None:
+    from uvbrdf.normal_search import peak_normals
+
+    half, light, view, td, irr = _toy_capture(n_pix=20, q=60, seed=5)
+    rng = np.random.default_rng(1)
+    tilt = rng.uniform(0, 0.2, 20)
+    az = rng.uniform(0, 2 * np.pi, 20)
+    n_true = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)], -1)
+    # a Lambertian plus a Gaussian lobe in theta_h, collocated-like capture
+    cos_h = np.einsum("px,pqx->pq", n_true, half)
+    th = np.arccos(np.clip(cos_h, -1, 1))
+    shade = np.clip(np.einsum("px,pqx->pq", n_true, light), 0, None)
+    y = (0.3 + 2.0 * np.exp(-th**2 / (2 * 0.08**2))) * shade
+    obs = (y[..., None] * irr).astype(np.float32)
+    est = peak_normals(half, irr, obs, np.ones(y.shape, np.float32))
+    err = np.degrees(angular_error(est, n_true))
+    # a starting point for the search: well inside the first threshold (5 deg) and far closer
+    # than the flat normal (the diffuse + lobe mixture is not exactly quadratic in log I)
+    assert err.mean() < 0.45 * np.degrees(tilt).mean() and err.max() < 6.0, err
+    # no data: flat
+    assert np.allclose(peak_normals(half, irr, obs, np.zeros(y.shape, np.float32)),
+                       [0, 0, 1])
+    # per-pixel thresholds: candidate spread follows each pixel's own T_theta
+    n0 = np.tile([0.0, np.sin(0.2), np.cos(0.2)], (2, 1))
+    c = candidate_normals(n0, SearchLevel(np.radians(5), np.radians(1e-6), 3, 1),
+                          t_theta=np.radians([1.0, 4.0]), t_phi=np.zeros(2))
+    spread = np.degrees(np.arccos(np.clip(np.einsum("pcx,px->pc", c, n0), -1, 1))).max(axis=1)
+    assert np.allclose(spread, [1.0, 4.0], atol=1e-3)

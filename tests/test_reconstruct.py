@@ -210,3 +210,37 @@ def test_cli_reconstruct(tmp_path, noiseless, monkeypatch, capsys) -> None:
     assert main(["reconstruct", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "o2")]) == 2
     assert main(["reconstruct", str(p), "--out", str(tmp_path / "o3"), "--regularization",
                  "x"]) == 2
+
+
+def test_pixelwise_schedule_and_start(lib: Library, noiseless) -> None:
+    """Every pixel walks the whole schedule (active fraction reaches 0); the brightness-peak
+    start is closer to the truth than flat, and the search from it ends better than from flat."""
+    from uvbrdf.normal_search import slice_bank
+    from uvbrdf.reconstruct import _solve, _start_normals, capture_theta_d_max
+
+    stack, gt = noiseless
+    rows = [lib.names.index(n) for n in gt.material_names]
+    bank = slice_bank(lib.table[rows], lib.grid, capture_theta_d_max(stack))
+    n_gt = gt.normals.reshape(-1, 3)
+    flat_err = np.degrees(angular_error(np.array([0.0, 0.0, 1.0]), n_gt))
+    start = _start_normals(stack, stack.valid, 1_000_000)
+    start_err = np.degrees(angular_error(start, n_gt))
+    assert start_err.mean() < 0.6 * flat_err.mean(), (start_err.mean(), flat_err.mean())
+    opts = ReconstructOptions(regularization=0.0, restarts=0)
+    st = _solve(stack, bank, stack.valid, opts, 0.0)
+    hist = [h for h in st.history if "active" in h]
+    assert hist[0]["active"] == 1.0 and hist[-1]["active"] > 0
+    assert len(hist) < opts.max_iter                    # converged before the cap
+    assert hist[-1]["mean_level"] == len(opts.schedule) - 1
+    err = np.degrees(angular_error(st.normals, n_gt))
+    flat = _solve(stack, bank, stack.valid, ReconstructOptions(regularization=0.0, restarts=0,
+                                                               start="flat"), 0.0)
+    err_flat = np.degrees(angular_error(flat.normals, n_gt))
+    assert err.mean() < 0.3 and err.mean() <= err_flat.mean() + 0.05, (err.mean(),
+                                                                        err_flat.mean())
+    # restarts never make a pixel's cost worse
+    st_r = _solve(stack, bank, stack.valid, ReconstructOptions(regularization=0.0, restarts=3,
+                                                               restart_factor=1.0), 0.0)
+    assert np.nanmean(st_r.cost) <= np.nanmean(st.cost) * 1.0001
+    with pytest.raises(UvbrdfError, match="start"):
+        reconstruct(stack, lib, start="tilted")

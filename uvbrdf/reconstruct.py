@@ -2,17 +2,21 @@ r"""Per-pixel normals and SV-BRDFs from an aligned stack (Hui et al. 2017, Sec. 
 
 The pipeline (:func:`reconstruct`):
 
-1. **Exemplars** (Sec. 4, "Identifying BRDF exemplars"): with flat normals, fit every dictionary
-   atom at a dense random sample of pixels with the :math:`\ell_1` prior of Eq. (4) on
+1. **Exemplars** (Sec. 4, "Identifying BRDF exemplars"): at the starting normals of step 2 (the
+   paper: flat normals), fit every dictionary atom at a dense random sample of pixels with the :math:`\ell_1` prior of Eq. (4) on
    energy-normalised atoms and keep the K (= 10) with the largest summed shares
    (:mod:`uvbrdf.exemplars`).
-2. **Initial abundances** :math:`\mathbf c^{(0)}` on :math:`\hat D` with flat normals (Eq. 5).
+2. **Starting normals and abundances**: where each pixel's brightness peaks over the photos
+   (:func:`uvbrdf.normal_search.peak_normals`; the paper starts flat, ``start="flat"``), and
+   :math:`\mathbf c^{(0)}` on :math:`\hat D` at those normals (Eq. 5).  The exemplars of step 1
+   are selected at these normals too, and once more after a first search (``reselect``).
 3. **Iterative local search** (Eq. 6), coarse to fine
    (:data:`uvbrdf.normal_search.DEFAULT_SCHEDULE`, :math:`T_\theta` 5 to 0.1 degrees,
-   :math:`T_\phi` 50 to 1 degree), each level followed by the
-   NNLS update of :math:`\mathbf c` (Eq. 7); extra finest-level iterations until the normals stop
-   moving (at most ``max_iter``, the paper: "within 10 iterations").  One normal per pixel, one
-   abundance vector per channel: the candidate cost is summed over RGB.
+   :math:`T_\phi` 50 to 1 degree), **pixel by pixel**: a pixel stays at its level while a
+   candidate beats its normal (then the NNLS update of its :math:`\mathbf c`, Eq. 7) and
+   descends when none does, so converged pixels drop out and moving ones are not cut short.
+   Pixels left badly fitted are searched again from the half vectors of their brightest photos
+   (``restarts``).  One normal per pixel; the candidate cost is summed over RGB.
 4. **Flash scale and white balance** when the capture is not radiometrically calibrated: the
    abundances of a mixture of real materials sum to about one, so the per-channel median of
    :math:`\sum_k c_{pk}` is the unknown global scale of :math:`E_q` (divided out of
