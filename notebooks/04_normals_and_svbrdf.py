@@ -197,11 +197,53 @@ for a in ax:
 plt.tight_layout()
 
 # %% [markdown]
-# The novel-lighting error is dominated by highlights on the tilted parts of the relief: with
-# the light 10-15 cm from the camera, a flat sample shows no highlight in the 40 mm window, so
-# the image's energy sits in the few tilted pixels whose mirror direction happens to meet the
-# light, and a one-degree normal error there moves a sharp highlight by two degrees. The issue's
-# target (3 %) is **not met**.
+# What limits the novel-lighting error? Swap in the ground truth for one half of the estimate at
+# a time: true normals with the estimated BRDFs, estimated normals with the true BRDFs (the
+# remaining 1-2 % with both true come from rendering on the plane z = 0 instead of the relief's
+# true heights).
+
+# %%
+import dataclasses
+
+true_ab = np.repeat(gt.abundances[..., None], 3, -1).astype(np.float32)
+oracle = dataclasses.replace(res, normals=gt.normals, abundances=true_ab,
+                             exemplar_names=list(gt.material_names),
+                             exemplar_table=lib.table[true_rows])
+nov_both = novel_rmse(oracle, gt)
+nov_true_n = novel_rmse(dataclasses.replace(res, normals=gt.normals), gt)
+nov_true_brdf = novel_rmse(dataclasses.replace(oracle, normals=res.normals), gt)
+print("true normals + true BRDFs:      ", np.round(nov_both, 3))
+print("true normals + estimated BRDFs: ", np.round(nov_true_n, 3))
+print("estimated normals + true BRDFs: ", np.round(nov_true_brdf, 3))
+print("estimated both:                 ", np.round(nov, 3))
+
+# %% [markdown]
+# Both halves matter, and both in a handful of pixels: with the light 10-15 cm from the camera a
+# flat sample shows no highlight in the 40 mm window, so the image's energy sits in the few
+# tilted pixels whose mirror direction happens to meet the light. There a half-degree normal
+# error moves a sharp highlight by a degree, and an exemplar whose peak lies at half-angles the
+# pixel never saw (the $\theta_h$-coverage map) costs almost nothing in the fit but lights up
+# under the new light. The target (3 %) is **not met** on these highlight-dominated
+# images.
+
+# %% [markdown]
+# ### Where the search starts
+#
+# The paper starts the local search from the flat normal. With relief, tilts beyond the first
+# threshold let sharp lobes be explained by the wrong exemplars and the search stalls in a local
+# minimum. `uvbrdf` starts from where each pixel's brightness peaks over the photos (with the
+# light at the lens that is where $\mathbf h = \mathbf n$ for any isotropic BRDF whose slice
+# falls off from its peak: a radially symmetric quadratic fit of $\log I$ in the half vector's
+# projection, `uvbrdf.normal_search.peak_normals`), walks the schedule pixel by pixel, and
+# restarts badly fitted pixels from the half vectors of their brightest photos:
+
+# %%
+res_flat = reconstruct(stack, lib, regularization=0.0, start="flat", restarts=0)
+m_flat, p_flat, _ = normal_errors(res_flat, gt)
+print(f"flat start (the paper): normals {m_flat:.2f} / {p_flat:.2f} deg, "
+      f"in-sample {res_flat.meta['in_sample_error']:.3f}")
+print(f"peak start + restarts:  normals {mean_err:.2f} / {p95_err:.2f} deg, "
+      f"in-sample {res.meta['in_sample_error']:.3f}")
 
 # %% [markdown]
 # ### RGB: one normal, one abundance vector times an RGB gain
@@ -295,8 +337,7 @@ def run(n_photos=100, noise=0.01, k=10, offset=0.01, degrade=None, seed=7):
                                       flash_offset_m=offset, seed=seed)
     if degrade is not None:
         st = degrade(st)
-    r = reconstruct(st, lib, regularization=1.0, k=k, max_iter=10, exemplar_pixels=256,
-                    reselect_rounds=1)
+    r = reconstruct(st, lib, regularization=1.0, k=k, exemplar_pixels=256)
     m, p, _ = normal_errors(r, g_)
     return m, p, r.meta["in_sample_error"]
 
@@ -331,7 +372,9 @@ plt.tight_layout()
 # * **Novel lighting** stays far from the 3 % target: its error sits in highlights on tilted
 #   pixels, which move with every degree of normal error, and in lobes at half-angles the
 #   collocated photos never saw (the $\theta_h$-coverage map shows where the BRDF is
-#   extrapolated).
+#   extrapolated); the swap test above splits it between the two.
+# * **Starting point**: the brightness-peak start with restarts beats the paper's flat start on
+#   normals and in-sample fit.
 
 # %%
 print(f"notebook run time {time.time() - T0:.0f} s")
@@ -340,6 +383,7 @@ targets = {
     "normals p95 <= 3 deg": p95_err <= 3.0,
     "held-out beats baseline, 9 photos": ho9 < ho9_base,
     "held-out beats baseline, 100 photos": ho < ho_base100,
+    "held-out beats baseline, out of dictionary": ho_o < ho_base100,
     "novel lighting <= 3 %": max(nov) <= 0.03,
 }
 for k, v in targets.items():
@@ -347,6 +391,7 @@ for k, v in targets.items():
 assert mean_err <= 1.0 and p95_err <= 3.0, (mean_err, p95_err)
 assert ho9 < ho9_base and ho < ho_base100, (ho9, ho9_base, ho, ho_base100)
 assert ho9_raw > ho9, (ho9_raw, ho9)                       # the regularisation is what helps
+assert mean_err < m_flat and p95_err < p_flat, (mean_err, m_flat, p95_err, p_flat)
 assert mean_o < 2.0 and np.isfinite(ho_o)                  # out of dictionary: still sensible
 ph = curve_res["photos"][1]
 assert ph[-1][0] < ph[0][0]                                # 100 photos beat 10
