@@ -15,6 +15,7 @@ dependencies:
   - matplotlib>=3.8,<4
   - pooch>=1.8,<2
   - tqdm>=4.66,<5
+  - numba>=0.60,<1
   - h5py>=3.10,<4
   - imageio>=2.31,<3
   - rawpy>=0.19,<1

@@ -3,8 +3,9 @@ r"""Per-pixel normals and SV-BRDFs from an aligned stack (Hui et al. 2017, Sec. 
 The pipeline (:func:`reconstruct`):
 
 1. **Exemplars** (Sec. 4, "Identifying BRDF exemplars"): at the starting normals of step 2 (the
-   paper: flat normals), fit every dictionary atom at a dense random sample of pixels with the :math:`\ell_1` prior of Eq. (4) on
-   energy-normalised atoms and keep the K (= 10) with the largest summed shares
+   paper: flat normals), fit every dictionary atom at a dense random sample of pixels with the
+   :math:`\ell_1` prior of Eq. (4) on energy-normalised atoms and keep the K (= 10) with the
+   largest summed shares
    (:mod:`uvbrdf.exemplars`).
 2. **Starting normals and abundances**: where each pixel's brightness peaks over the photos
    (:func:`uvbrdf.normal_search.peak_normals`; the paper starts flat, ``start="flat"``), and
@@ -55,12 +56,12 @@ from .normal_search import (
     SliceBank,
     candidate_normals,
     design_matrix,
-    fit_abundances,
     peak_normals,
     score_candidates,
     slice_bank,
 )
 from .reconstruction import Reconstruction
+from .search_kernel import fit_at, search_step
 from .stack import AlignedStack
 
 __all__ = [
@@ -390,8 +391,39 @@ def _n_workers(opts: ReconstructOptions) -> int:
     return int(opts.workers) if opts.workers > 0 else max(1, min(4, os.cpu_count() or 1))
 
 
+def _set_threads(opts: ReconstructOptions) -> None:
+    """Threads of the compiled search (numba's pool; capped by NUMBA_NUM_THREADS)."""
+    import numba
+
+    numba.set_num_threads(max(1, min(_n_workers(opts), numba.config.NUMBA_NUM_THREADS)))
+
+
 def _weights(opts: ReconstructOptions, s: float) -> tuple[float, float, float]:
     return s * opts.tilt_prior, s * opts.normal_smoothness, s * opts.abundance_smoothness
+
+
+def _fit_tile(bank: SliceBank, t: _Tile, normals: NDArray, c_prev: NDArray | None,
+              channels: str, refit: bool = True) -> tuple[NDArray[np.float32], NDArray]:
+    """Abundances (Eq. 7, warm-started from ``c_prev``) and relative cost at fixed normals,
+    compiled (:func:`uvbrdf.search_kernel.fit_at`); cost NaN where a pixel has no data."""
+    p = t.obs.shape[0]
+    k = bank.n_exemplars
+    c0 = np.zeros((p, k, 3), F32) if c_prev is None else np.ascontiguousarray(c_prev, F32)
+    c_out = np.empty((p, k, 3), F32)
+    cost = np.empty(p, F32)
+    fit_at(np.ascontiguousarray(normals, F32), t.half, t.light, t.view, t.theta_d, t.irr, t.obs,
+           t.w, t.energy, c0, _bank_hjkc(bank), bank.grid.n_theta_d, channels == "gain", 3,
+           bool(refit), c_out, cost)
+    return c_out, np.where(t.energy > 0, cost, np.nan).astype(F32)
+
+
+def _bank_hjkc(bank: SliceBank) -> NDArray[np.float32]:
+    """The slice bank as (n_h, J, K, 3), the layout of the compiled kernels (cached)."""
+    cached = getattr(bank, "_hjkc", None)
+    if cached is None:
+        cached = np.ascontiguousarray(np.moveaxis(bank.values, 0, 2), dtype=F32)
+        object.__setattr__(bank, "_hjkc", cached)
+    return cached
 
 
 def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
@@ -403,8 +435,7 @@ def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.
         t = _tile_data(stack, rows, valid)
         n0 = np.tile(np.array([0, 0, 1], F32), (t.obs.shape[0], 1)) if normals is None \
             else normals[t.flat]
-        b = design_matrix(n0, bank, t.half, t.light, t.view, t.theta_d, t.irr)
-        c[t.flat] = fit_abundances(b, t.obs, t.w, channels=channels)
+        c[t.flat] = _fit_tile(bank, t, n0, None, channels)[0]
     return c
 
 
@@ -441,10 +472,7 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     h, w = stack.shape
     n_pix = h * w
     alpha, beta, mu = _weights(opts, strength)
-    sched = list(opts.schedule)
-    n_lev = len(sched)
-    ncand = 1 + max(lv.n_theta * lv.n_phi for lv in sched)
-    tiles = _tiles(stack, ncand, opts.tile_elements)
+    tiles = _tiles(stack, 3, opts.tile_elements)
     if n0 is None:
         n0 = _start_normals(stack, valid, opts.tile_elements) if opts.start == "peak" else \
             np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
@@ -460,7 +488,7 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     per_px = stack.n_photos * 20 * 4
     cache: dict[int, _Tile] | None = {} if n_pix * per_px <= opts.cache_bytes else None
     lev = np.zeros(n_pix, np.int16)
-    lev[~np.isfinite(state.cost)] = n_lev          # no data: nothing to search
+    lev[~np.isfinite(state.cost)] = len(opts.schedule)      # no data: nothing to search
     _pattern_search(stack, bank, valid, opts, state, lev, tiles, cache, wts, l1w,
                     (alpha, beta, mu), bar)
     # restarts for the pixels the search left badly fitted: a sharp lobe seen off its peak can
@@ -482,6 +510,12 @@ def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
     alpha, beta, mu = weights
     sched = list(opts.schedule)
     n_lev = len(sched)
+    t_theta = np.array([lv.t_theta for lv in sched])
+    t_phi = np.array([lv.t_phi for lv in sched])
+    max_cand = 1 + max(lv.n_theta * lv.n_phi for lv in sched)
+    bank_hjkc = _bank_hjkc(bank)
+    l1w = np.ascontiguousarray(l1w, dtype=np.float64)
+    _set_threads(opts)
     rep = np.zeros(n_pix, np.int16)
     it = 0
     while it < opts.max_iter and np.any(lev < n_lev):
@@ -495,14 +529,14 @@ def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
         finite = np.isfinite(state.cost)
         median_cost = float(np.median(state.cost[finite])) if finite.any() else float("nan")
 
-        def step(ti: int, nbar: Any = nbar, cbar: Any = cbar, median_cost: float = median_cost,
-                 moved: NDArray = moved, active0: NDArray = active0) -> None:
-            rows = tiles[ti]
+        k = bank.n_exemplars
+        zeros_n = np.zeros((0, 3), F32)
+        for ti, rows in enumerate(tiles):
             r0 = (rows.start or 0) * w
             r1 = min(h, rows.stop) * w
             loc = np.flatnonzero(active0[r0:r1])
             if loc.size == 0:
-                return
+                continue
             if cache is not None and ti in cache:
                 full = cache[ti]
             else:
@@ -511,62 +545,35 @@ def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
                     cache[ti] = full
             t = _subset(full, loc)
             gi = r0 + loc
-            n_new = state.normals[gi].copy()
             lv_p = lev[gi]
-            for li in np.unique(lv_p):
-                grp = np.flatnonzero(lv_p == li)
-                level = sched[int(li)]
-                tg = _subset(t, grp)
-                gg = gi[grp]
-                cand = candidate_normals(state.normals[gg], level)
-                tabs = bank.pixel_tables(state.c[gg], tg.td_mean)
-                cost = score_candidates(cand, tabs, bank, tg.half, tg.light, tg.view, tg.irr,
-                                        tg.obs, tg.w, refit=opts.refit)
-                cost = cost / np.where(tg.energy > 0, tg.energy, 1.0)[:, None].astype(F32)
-                if alpha > 0:
-                    cost = cost + F32(alpha) * np.arccos(np.clip(cand[..., 2], -1, 1))
-                if beta > 0 and nbar is not None:
-                    cost = cost + F32(beta) * np.sum((cand - nbar[gg, None]) ** 2, axis=-1)
-                best = np.argmin(cost, axis=1)
-                pick = cand[np.arange(cand.shape[0]), best]
-                # variable projection for badly fitted pixels at the coarse levels: their
-                # abundances may lack the lobe that the right normal needs (sharp specular
-                # materials), so there every candidate gets its own NNLS fit of c
-                if li < opts.full_refit_levels and np.isfinite(median_cost):
-                    hard = np.flatnonzero(state.cost[gg] > opts.hard_factor * median_cost)
-                    if hard.size:
-                        pick[hard] = _full_refit_search(cand[hard], bank, tg, hard,
-                                                        state.c[gg][hard], alpha, beta,
-                                                        None if nbar is None
-                                                        else nbar[gg][hard], opts.channels)
-                n_new[grp] = pick
-            mv = np.any(n_new != state.normals[gi], axis=1)
-            moved[gi] = mv
-            if mv.any():
-                m = np.flatnonzero(mv)
-                tm = _subset(t, m)
-                gm = gi[m]
-                b = design_matrix(n_new[m], bank, tm.half, tm.light, tm.view, tm.theta_d,
-                                  tm.irr)
-                c_new = fit_abundances(b, tm.obs, tm.w, x0=state.c[gm], ridge=mu,
-                                       prior=None if cbar is None else cbar[gm], l1=opts.l1,
-                                       l1_weights=l1w, channels=opts.channels,
-                                       n_alt=opts.gain_alternations)
-                state.normals[gm] = n_new[m]
-                state.c[gm] = c_new
-                pred = np.einsum("pqkc,pkc->pqc", b, c_new)
-                r = np.sum(tm.w[..., None] * (tm.obs - pred) ** 2, axis=(1, 2))
-                state.cost[gm] = r / np.where(tm.energy > 0, tm.energy, 1)
+            # candidates of Eq. (6) at every pixel's own level (grouped by grid size)
+            cand = None
+            for shape in {(lv.n_theta, lv.n_phi) for lv in (sched[i] for i in np.unique(lv_p))}:
+                sel = np.flatnonzero([(sched[i].n_theta, sched[i].n_phi) == shape for i in lv_p])
+                lv0 = next(lv for lv in sched if (lv.n_theta, lv.n_phi) == shape)
+                cs = candidate_normals(state.normals[gi[sel]], lv0, t_theta=t_theta[lv_p[sel]],
+                                       t_phi=t_phi[lv_p[sel]])
+                if cand is None:
+                    cand = np.zeros((gi.size, max_cand, 3), F32)
+                    cand[:] = state.normals[gi][:, None, :]      # padding: the current normal
+                cand[sel, :cs.shape[1]] = cs
+            hard = (lv_p < opts.full_refit_levels) & np.isfinite(median_cost) & \
+                (state.cost[gi] > opts.hard_factor * median_cost)
+            outs = (np.empty((gi.size, 3), F32), np.empty((gi.size, k, 3), F32),
+                    np.empty(gi.size, F32), np.empty(gi.size, np.bool_))
+            search_step(cand, t.half, t.light, t.view, t.theta_d, t.td_mean, t.irr, t.obs, t.w,
+                        t.energy, np.ascontiguousarray(state.c[gi]), state.cost[gi], bank_hjkc,
+                        bank.grid.n_theta_d, hard, float(alpha), float(beta),
+                        zeros_n if nbar is None else np.ascontiguousarray(nbar[gi], F32),
+                        float(mu), np.ascontiguousarray(state.c[gi] if cbar is None
+                                                        else cbar[gi], F32),
+                        cbar is not None, float(opts.l1), l1w, opts.channels == "gain",
+                        int(opts.gain_alternations), opts.refit == "scale", *outs)
+            state.normals[gi] = outs[0]
+            state.c[gi] = outs[1]
+            state.cost[gi] = np.where(t.energy > 0, outs[2], np.nan)
+            moved[gi] = outs[3]
 
-        if _n_workers(opts) > 1 and len(tiles) > 1:
-            # tiles touch disjoint pixels; numpy releases the GIL in the heavy kernels
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(max_workers=_n_workers(opts)) as ex:
-                list(ex.map(step, range(len(tiles))))
-        else:
-            for ti in range(len(tiles)):
-                step(ti)
         # the pixel-wise schedule: a pixel that moved stays at its level (a bounded number of
         # times), one that did not descends to the next, finer level
         stay = active0 & moved & (rep + 1 < opts.level_repeats)
@@ -662,58 +669,12 @@ def _bright_half_vectors(stack: AlignedStack, valid: NDArray[np.bool_], pix: NDA
 def _initial_abundances_at(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
                            pix: NDArray[np.int64], normals: NDArray,
                            channels: str) -> NDArray[np.float32]:
-    t = _pixel_data(stack, valid, pix)
-    b = design_matrix(normals, bank, t.half, t.light, t.view, t.theta_d, t.irr)
-    return fit_abundances(b, t.obs, t.w, channels=channels)
+    return _fit_tile(bank, _pixel_data(stack, valid, pix), normals, None, channels)[0]
 
 
 def _costs_at(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
               pix: NDArray[np.int64], normals: NDArray, c: NDArray) -> NDArray[np.float32]:
-    t = _pixel_data(stack, valid, pix)
-    b = design_matrix(normals, bank, t.half, t.light, t.view, t.theta_d, t.irr)
-    pred = np.einsum("pqkc,pkc->pqc", b, c)
-    r = np.sum(t.w[..., None] * (t.obs - pred) ** 2, axis=(1, 2))
-    return (r / np.where(t.energy > 0, t.energy, 1)).astype(F32)
-
-
-def _full_refit_search(cand: NDArray, bank: SliceBank, t: _Tile, rows: NDArray, c0: NDArray,
-                       alpha: float, beta: float, nbar: NDArray | None,
-                       channels: str, chunk_elements: int = 30_000_000) -> NDArray[np.float32]:
-    """Best candidate when each one gets its own NNLS fit of the abundances (Eqs. 5 and 7).
-
-    ``rows`` index the tile data ``t``; ``nbar`` holds the neighbourhood normals of those rows
-    (in the order of ``rows``).  All (pixel, candidate) pairs are solved as one batch (in
-    chunks of bounded size).
-    """
-    p, nc = cand.shape[:2]
-    q = t.obs.shape[1]
-    k = bank.n_exemplars
-    per = max(1, int(chunk_elements // max(1, nc * q * k * 3)))
-    out = cand[:, 0].copy()
-    for a in range(0, p, per):
-        r = rows[a:a + per]
-        m = r.size
-        cj = cand[a:a + per].reshape(-1, 3)
-
-        def rep(x: NDArray, r: NDArray = r) -> NDArray:
-            return np.repeat(x[r], nc, axis=0)
-
-        b = design_matrix(cj, bank, rep(t.half), rep(t.light), rep(t.view), rep(t.theta_d),
-                          rep(t.irr))
-        obs, wt = rep(t.obs), rep(t.w)
-        c = fit_abundances(b, obs, wt, x0=np.repeat(c0[a:a + per], nc, axis=0),
-                           channels=channels)
-        pred = np.einsum("pqkc,pkc->pqc", b, c)
-        e = np.where(t.energy[r] > 0, t.energy[r], 1.0)
-        cost = (np.sum(wt[..., None] * (obs - pred) ** 2, axis=(1, 2)).reshape(m, nc)
-                / e[:, None])
-        cs = cand[a:a + per]
-        if alpha > 0:
-            cost = cost + alpha * np.arccos(np.clip(cs[..., 2], -1, 1))
-        if beta > 0 and nbar is not None:
-            cost = cost + beta * np.sum((cs - nbar[a:a + per, None]) ** 2, axis=-1)
-        out[a:a + per] = cs[np.arange(m), np.argmin(cost, axis=1)]
-    return out
+    return _fit_tile(bank, _pixel_data(stack, valid, pix), normals, c, "gain", refit=False)[1]
 
 
 def _costs(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_], normals: NDArray,
@@ -722,11 +683,7 @@ def _costs(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_], norma
     out = np.full(normals.shape[0], np.nan, F32)
     for rows in tiles:
         t = _tile_data(stack, rows, valid)
-        b = design_matrix(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
-        pred = np.einsum("pqkc,pkc->pqc", b, c[t.flat])
-        r = np.sum(t.w[..., None] * (t.obs - pred) ** 2, axis=(1, 2))
-        has = t.energy > 0
-        out[t.flat] = np.where(has, r / np.where(has, t.energy, 1), np.nan)
+        out[t.flat] = _fit_tile(bank, t, normals[t.flat], c[t.flat], "gain", refit=False)[1]
     return out
 
 

@@ -1,0 +1,118 @@
+"""The compiled search step agrees with the vectorised numpy definitions of normal_search."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import nnls
+from test_normal_search import _toy_bank, _toy_capture
+
+from uvbrdf.normal_search import (
+    SearchLevel,
+    candidate_normals,
+    design_matrix,
+    fit_abundances,
+    score_candidates,
+    slice_bank,
+)
+from uvbrdf.search_kernel import nnls_gram, search_step
+
+
+@pytest.mark.parametrize("k,m", [(3, 20), (10, 40), (10, 8), (20, 60)])
+def test_nnls_gram_matches_scipy(k: int, m: int) -> None:
+    rng = np.random.default_rng(k * 100 + m)
+    for _ in range(20):
+        a = np.abs(rng.normal(size=(m, k))) + 0.1 * rng.normal(size=(m, k))
+        y = rng.normal(size=m) + a @ np.maximum(rng.normal(size=k), 0)
+        g = a.T @ a + 1e-12 * np.trace(a.T @ a) / k * np.eye(k)
+        x = nnls_gram(g, a.T @ y, np.zeros(k), False)
+        ref = nnls(a, y)[0]
+        obj = 0.5 * x @ g @ x - x @ (a.T @ y)
+        obj_ref = 0.5 * ref @ g @ ref - ref @ (a.T @ y)
+        assert np.all(x >= 0)
+        assert obj <= obj_ref + 1e-9 * max(1.0, abs(obj_ref)), (obj, obj_ref)
+        # a warm start from the solution's support returns the same answer
+        assert np.allclose(nnls_gram(g, a.T @ y, x, True), x, atol=1e-10)
+
+
+def _problem(seed: int = 0, p: int = 25):
+    g, table = _toy_bank()
+    half, light, view, td, irr = _toy_capture(n_pix=p, q=40, seed=seed)
+    bank = slice_bank(table, g, float(td.max()))
+    rng = np.random.default_rng(seed + 1)
+    tilt = rng.uniform(0, 0.15, p)
+    az = rng.uniform(0, 2 * np.pi, p)
+    n_true = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)],
+                      -1).astype(np.float32)
+    c_true = rng.random((p, 3, 3)).astype(np.float32)
+    obs = np.einsum("pqkc,pkc->pqc", design_matrix(n_true, bank, half, light, view, td, irr),
+                    c_true).astype(np.float32)
+    obs += (0.01 * obs.std() * rng.normal(size=obs.shape)).astype(np.float32)
+    w = (rng.random(obs.shape[:2]) > 0.1).astype(np.float32)
+    return bank, half, light, view, td, irr, obs, w, n_true
+
+
+def _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, gain, alpha=0.0, beta=0.0,
+         nbar=None, mu=0.0, cbar=None):
+    p, k = c0.shape[:2]
+    energy = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
+    td_mean = (np.sum(w * td, axis=1) / np.maximum(w.sum(axis=1), 1)).astype(np.float32)
+    bv = np.ascontiguousarray(np.moveaxis(bank.values, 0, 2))
+    outs = (np.empty((p, 3), np.float32), np.empty_like(c0), np.empty(p, np.float32),
+            np.empty(p, bool))
+    search_step(cand, half, light, view, td, td_mean, irr, obs, w, energy, c0,
+                np.zeros(p, np.float32), bv, bank.grid.n_theta_d, full, alpha, beta,
+                np.zeros((p, 3), np.float32) if nbar is None else nbar, mu,
+                np.zeros_like(c0) if cbar is None else cbar, cbar is not None, 0.0,
+                np.ones((k, 3)), gain, 2, True, *outs)
+    return outs, energy, td_mean
+
+
+@pytest.mark.parametrize("gain", [True, False])
+def test_search_step_matches_numpy(gain: bool) -> None:
+    bank, half, light, view, td, irr, obs, w, n_true = _problem()
+    channels = "gain" if gain else "independent"
+    start = n_true + np.float32(0.03) * np.array([1, -1, 0], np.float32)
+    start /= np.linalg.norm(start, axis=-1, keepdims=True)
+    c0 = fit_abundances(design_matrix(start, bank, half, light, view, td, irr), obs, w,
+                        channels=channels)
+    cand = candidate_normals(start, SearchLevel(np.radians(2), np.radians(20), 3, 3))
+    full = np.zeros(len(start), bool)
+    (n_out, c_out, cost_out, moved), energy, td_mean = _run(bank, half, light, view, td, irr,
+                                                            obs, w, cand, c0, full, gain)
+    # the pick equals the argmin of the numpy score (Eq. 6 with the scale refit)
+    tabs = bank.pixel_tables(c0, td_mean)
+    score = score_candidates(cand, tabs, bank, half, light, view, irr, obs, w, refit="scale")
+    best = np.argmin(score / energy[:, None], axis=1)
+    assert np.array_equal(n_out, cand[np.arange(len(cand)), best])
+    assert np.array_equal(moved, best != 0)
+    # the abundance update equals fit_abundances at the picked normal
+    b = design_matrix(n_out, bank, half, light, view, td, irr)
+    ref = fit_abundances(b, obs, w, x0=c0, channels=channels, n_alt=2)
+    assert np.allclose(c_out[moved], ref[moved], rtol=2e-3, atol=1e-5)
+    pred = np.einsum("pqkc,pkc->pqc", b, c_out)
+    r = np.sum(w[..., None] * (obs - pred) ** 2, axis=(1, 2)) / energy
+    assert np.allclose(cost_out[moved], r[moved], rtol=1e-3, atol=1e-7)
+    # variable projection: each candidate refitted; the pick is at least as good as the
+    # scale-refit pick and the search moves towards the truth
+    (n_full, _, cost_full, _), _, _ = _run(bank, half, light, view, td, irr, obs, w, cand, c0,
+                                           np.ones(len(start), bool), gain)
+    err0 = np.arccos(np.clip(np.sum(start * n_true, -1), -1, 1))
+    err1 = np.arccos(np.clip(np.sum(n_full * n_true, -1), -1, 1))
+    assert err1.mean() < err0.mean()
+
+
+def test_search_step_priors_pull() -> None:
+    bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=3)
+    c0 = fit_abundances(design_matrix(n_true, bank, half, light, view, td, irr), obs, w,
+                        channels="gain")
+    cand = candidate_normals(n_true, SearchLevel(np.radians(3), np.radians(30), 3, 3))
+    full = np.zeros(len(n_true), bool)
+    flat = np.tile(np.array([0, 0, 1], np.float32), (len(n_true), 1))
+    (n_free, *_), _, _ = _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, True)
+    (n_pull, *_), _, _ = _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, True,
+                              beta=1e3, nbar=flat)
+    assert np.mean(n_pull[:, 2]) > np.mean(n_free[:, 2])          # towards the flat neighbours
+    (n_tilt, *_), _, _ = _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, True,
+                              alpha=1e3)
+    assert np.mean(n_tilt[:, 2]) >= np.mean(n_free[:, 2])

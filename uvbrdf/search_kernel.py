@@ -1,0 +1,506 @@
+r"""Compiled per-pixel kernels of the Eq. (6) search (numba): score, pick, refit, per pixel.
+
+The vectorised numpy functions of :mod:`uvbrdf.normal_search` define the mathematics (and stay
+the reference the tests compare against); this module runs the same per-pixel step compiled,
+in parallel over pixels, so that the (pixel x candidate x photo) work of a capture is not spread
+over dozens of array passes:
+
+for every pixel p at its level of the schedule,
+
+1. collapse its BRDF :math:`\hat D\mathbf c_p` into a slice along :math:`\theta_h` at the
+   pixel's mean :math:`\theta_d` (:meth:`~uvbrdf.normal_search.SliceBank.pixel_tables`);
+2. score every candidate normal of Eq. (6)
+   (:func:`~uvbrdf.normal_search.score_candidates`, with the per-channel scale refit) plus the
+   tilt and smoothness priors, or, for badly fitted pixels at the coarse levels, give every
+   candidate its own NNLS fit of the abundances (variable projection);
+3. if a candidate beats the current normal, move there and refit the abundances (Eq. 7) with
+   the RGB-gain model (:func:`~uvbrdf.normal_search.fit_abundances` ``channels="gain"``) or
+   per channel, and update the pixel's relative cost.
+
+The NNLS is Lawson & Hanson's active-set method (1974, *Solving Least Squares Problems*,
+ch. 23) on the normal equations, with a Cholesky factorisation of the passive block.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+from numpy.typing import NDArray
+
+__all__ = ["nnls_gram", "search_step", "fit_at"]
+
+HALF_PI = math.pi / 2
+
+
+@njit(cache=True, nogil=True)
+def _chol_solve_masked(g: NDArray, b: NDArray, mask: NDArray, out: NDArray) -> None:
+    """Solve g[m, m] x = b[m] for the masked variables (others 0), Cholesky, clamped pivots."""
+    k = b.shape[0]
+    idx = np.empty(k, np.int64)
+    s = 0
+    for i in range(k):
+        if mask[i]:
+            idx[s] = i
+            s += 1
+    for i in range(k):
+        out[i] = 0.0
+    if s == 0:
+        return
+    scale = 1e-300
+    for a in range(s):
+        v = abs(g[idx[a], idx[a]])
+        if v > scale:
+            scale = v
+    lo = np.zeros((s, s))
+    for j in range(s):
+        d = g[idx[j], idx[j]]
+        for m in range(j):
+            d -= lo[j, m] * lo[j, m]
+        if d <= 1e-13 * scale:
+            d = 1e-13 * scale
+        d = math.sqrt(d)
+        lo[j, j] = d
+        for i in range(j + 1, s):
+            t = g[idx[i], idx[j]]
+            for m in range(j):
+                t -= lo[i, m] * lo[j, m]
+            lo[i, j] = t / d
+    y = np.empty(s)
+    for j in range(s):
+        t = b[idx[j]]
+        for m in range(j):
+            t -= lo[j, m] * y[m]
+        y[j] = t / lo[j, j]
+    for j in range(s - 1, -1, -1):
+        t = y[j]
+        for m in range(j + 1, s):
+            t -= lo[m, j] * out[idx[m]]
+        out[idx[j]] = t / lo[j, j]
+
+
+@njit(cache=True, nogil=True)
+def nnls_gram(g: NDArray, b: NDArray, x0: NDArray, warm: bool, tol: float = 1e-9
+              ) -> NDArray:
+    r"""NNLS on normal equations, :math:`\min_{x\ge0}\tfrac12 x^\top G x - b^\top x`, one problem.
+
+    The active-set method of Lawson & Hanson (1974, ch. 23) as in
+    :func:`uvbrdf.normal_search.nnls_batch`: the passive set starts at the support of ``x0``
+    when ``warm`` (else full for K <= 16, empty above), the inner loop steps back to
+    feasibility, the outer loop adds the most violated variable while the objective improves.
+
+    Examples
+    --------
+    >>> from scipy.optimize import nnls
+    >>> rng = np.random.default_rng(0)
+    >>> a = rng.normal(size=(20, 4)); y = rng.normal(size=20)
+    >>> x = nnls_gram(a.T @ a, a.T @ y, np.zeros(4), False)
+    >>> bool(np.allclose(x, nnls(a, y)[0], atol=1e-9))
+    True
+    """
+    k = b.shape[0]
+    passive = np.empty(k, np.bool_)
+    for i in range(k):
+        passive[i] = (x0[i] > 0) if warm else (k <= 16)
+    x = np.zeros(k)
+    z = np.empty(k)
+    scale = 0.0
+    gmax = 0.0
+    for i in range(k):
+        if abs(b[i]) > scale:
+            scale = abs(b[i])
+        for j in range(k):
+            if abs(g[i, j]) > gmax:
+                gmax = abs(g[i, j])
+    scale = max(scale, gmax * 1e-12) + 1e-300
+    f_prev = np.inf
+    for _outer in range(3 * k + 5):
+        for _inner in range(k + 1):
+            _chol_solve_masked(g, b, passive, z)
+            anybad = False
+            for i in range(k):
+                if passive[i] and z[i] <= 0:
+                    anybad = True
+            if not anybad:
+                for i in range(k):
+                    x[i] = z[i] if passive[i] else 0.0
+                break
+            alpha = np.inf
+            for i in range(k):
+                if passive[i] and z[i] <= 0:
+                    den = x[i] - z[i]
+                    r = x[i] / den if den != 0 else np.inf
+                    if r < alpha:
+                        alpha = r
+            alpha = min(max(alpha, 0.0), 1.0)
+            for i in range(k):
+                if passive[i]:
+                    bad = z[i] <= 0
+                    den = x[i] - z[i]
+                    r = x[i] / den if (bad and den != 0) else np.inf
+                    x[i] = x[i] + alpha * (z[i] - x[i])
+                    if x[i] <= 1e-14 * scale or (bad and r <= alpha + 1e-15):
+                        passive[i] = False
+                        x[i] = 0.0
+                else:
+                    x[i] = 0.0
+        # optimality: the gradient b - G x must be <= 0 on the zero set
+        f = 0.0
+        best = -1
+        wbest = -np.inf
+        for i in range(k):
+            gx = 0.0
+            for j in range(k):
+                gx += g[i, j] * x[j]
+            f += 0.5 * x[i] * gx - b[i] * x[i]
+            if not passive[i]:
+                wi = b[i] - gx
+                if wi > wbest:
+                    wbest = wi
+                    best = i
+        if best < 0 or wbest <= tol * scale or not (f < f_prev - 1e-13 * abs(f)):
+            break
+        f_prev = f
+        passive[best] = True
+    for i in range(k):
+        if x[i] < 0:
+            x[i] = 0.0
+    return x
+
+
+@njit(cache=True, nogil=True)
+def _acos(x: float) -> float:
+    """arccos by Abramowitz & Stegun (1964) 4.4.46, absolute error <= 2e-8 rad."""
+    ax = min(abs(x), 1.0)
+    r = math.sqrt(1.0 - ax) * (1.5707963050 + ax * (-0.2145988016 + ax * (0.0889789874 + ax * (
+        -0.0501743046 + ax * (0.0308918810 + ax * (-0.0170881256 + ax * (0.0066700901 + ax * (
+            -0.0012624911))))))))
+    return r if x >= 0 else math.pi - r
+
+
+@njit(cache=True, nogil=True)
+def _coords_h(theta_h: float, nh: int) -> tuple[int, float]:
+    if theta_h < 0.0:
+        theta_h = 0.0
+    if theta_h > HALF_PI:
+        theta_h = HALF_PI
+    u = math.sqrt(theta_h / HALF_PI) * nh
+    if u > nh - 1:
+        u = nh - 1.0
+    i = int(u)
+    if i > nh - 2:
+        i = max(nh - 2, 0)
+    return i, u - i
+
+
+@njit(cache=True, nogil=True)
+def _coords_d(theta_d: float, ntd_grid: int, nj: int) -> tuple[int, int, float]:
+    v = theta_d * (ntd_grid / HALF_PI)
+    if v < 0.0:
+        v = 0.0
+    if v > nj - 1:
+        v = nj - 1.0
+    j = int(v)
+    if j > nj - 2:
+        j = max(nj - 2, 0)
+    return j, min(j + 1, nj - 1), v - j
+
+
+@njit(cache=True, nogil=True)
+def _design(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view: NDArray,
+            theta_d: NDArray, irr: NDArray, bank: NDArray, ntd_grid: int, out: NDArray) -> None:
+    """B[q, k, c] of Eq. (5) at normal n (bilinear in sqrt theta_h and theta_d)."""
+    nq = half.shape[0]
+    nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
+    for q in range(nq):
+        ch = n0 * half[q, 0] + n1 * half[q, 1] + n2 * half[q, 2]
+        cl = n0 * light[q, 0] + n1 * light[q, 1] + n2 * light[q, 2]
+        cv = n0 * view[q, 0] + n1 * view[q, 1] + n2 * view[q, 2]
+        shade = cl if (cl > 0 and cv > 0) else 0.0
+        if ch > 1.0:
+            ch = 1.0
+        if ch < -1.0:
+            ch = -1.0
+        i, f = _coords_h(_acos(ch), nh)
+        j, j1, gd = _coords_d(theta_d[q], ntd_grid, nj)
+        for kk in range(k):
+            for c in range(3):
+                lo = bank[i, j, kk, c] + gd * (bank[i, j1, kk, c] - bank[i, j, kk, c])
+                hi = bank[i + 1, j, kk, c] + gd * (bank[i + 1, j1, kk, c] - bank[i + 1, j, kk, c])
+                out[q, kk, c] = (lo + f * (hi - lo)) * shade * irr[q, c]
+
+
+@njit(cache=True, nogil=True)
+def _grams(bq: NDArray, obs: NDArray, w: NDArray, gram: NDArray, rhs: NDArray) -> None:
+    nq, k = bq.shape[0], bq.shape[1]
+    gram[:] = 0.0
+    rhs[:] = 0.0
+    for q in range(nq):
+        wq = w[q]
+        if wq <= 0:
+            continue
+        for c in range(3):
+            yq = obs[q, c] * wq
+            for a in range(k):
+                ba = bq[q, a, c]
+                if ba == 0.0:
+                    continue
+                rhs[c, a] += ba * yq
+                wb = ba * wq
+                for b2 in range(a, k):
+                    gram[c, a, b2] += wb * bq[q, b2, c]
+    for c in range(3):
+        for a in range(k):
+            for b2 in range(a + 1, k):
+                gram[c, b2, a] = gram[c, a, b2]
+
+
+@njit(cache=True, nogil=True)
+def _fit(gram: NDArray, rhs: NDArray, c_prev: NDArray, mu: float, prior: NDArray,
+         has_prior: bool, l1: float, l1w: NDArray, gain: bool, n_alt: int, out: NDArray) -> None:
+    """Abundances from the per-channel normal equations, like ``fit_abundances``."""
+    k = rhs.shape[1]
+    if not gain:
+        for c in range(3):
+            gm = gram[c].copy()
+            rm = rhs[c].copy()
+            tr = 0.0
+            for a in range(k):
+                tr += gm[a, a]
+            if mu > 0:
+                unit = tr / k + 1e-30
+                for a in range(k):
+                    gm[a, a] += mu * unit
+                    if has_prior:
+                        rm[a] += mu * unit * prior[a, c]
+            else:
+                for a in range(k):
+                    gm[a, a] += 1e-12 * tr / k
+            if l1 > 0:
+                tr2 = 0.0
+                for a in range(k):
+                    tr2 += gm[a, a]
+                for a in range(k):
+                    rm[a] -= l1 * tr2 / k * l1w[a, c]
+            x0 = np.empty(k)
+            for a in range(k):
+                x0[a] = c_prev[a, c]
+            x = nnls_gram(gm, rm, x0, True)
+            for a in range(k):
+                out[a, c] = x[a]
+        return
+    # RGB gain: c_kc = a_k g_c
+    g = np.empty(3)
+    tot = 0.0
+    for c in range(3):
+        s = 0.0
+        for a in range(k):
+            s += c_prev[a, c]
+        g[c] = s
+        tot += s
+    mean = tot / 3
+    for c in range(3):
+        g[c] = g[c] / max(mean, 1e-30) if tot > 0 else 1.0
+    a_prev = np.empty(k)
+    for a in range(k):
+        a_prev[a] = (c_prev[a, 0] + c_prev[a, 1] + c_prev[a, 2]) / 3
+    pri = np.zeros(k)
+    if has_prior:
+        for a in range(k):
+            pri[a] = (prior[a, 0] + prior[a, 1] + prior[a, 2]) / 3
+    av = np.zeros(k)
+    gm = np.empty((k, k))
+    rm = np.empty(k)
+    for _ in range(max(1, n_alt)):
+        for a in range(k):
+            rm[a] = g[0] * rhs[0, a] + g[1] * rhs[1, a] + g[2] * rhs[2, a]
+            for b2 in range(k):
+                gm[a, b2] = (g[0] * g[0] * gram[0, a, b2] + g[1] * g[1] * gram[1, a, b2]
+                             + g[2] * g[2] * gram[2, a, b2])
+        tr = 0.0
+        for a in range(k):
+            tr += gm[a, a]
+        unit = tr / k + 1e-30
+        if mu > 0:
+            for a in range(k):
+                gm[a, a] += mu * unit
+                if has_prior:
+                    rm[a] += mu * unit * pri[a]
+        else:
+            for a in range(k):
+                gm[a, a] += 1e-12 * unit
+        av = nnls_gram(gm, rm, a_prev, True)
+        a_prev = av
+        gn = np.empty(3)
+        for c in range(3):
+            num = 0.0
+            den = 0.0
+            for a in range(k):
+                num += av[a] * rhs[c, a]
+                t = 0.0
+                for b2 in range(k):
+                    t += gram[c, a, b2] * av[b2]
+                den += av[a] * t
+            gn[c] = max(num, 0.0) / den if den > 0 else 0.0
+        m = (gn[0] + gn[1] + gn[2]) / 3
+        for c in range(3):
+            g[c] = gn[c] / m if m > 0 else 1.0
+    num = 0.0
+    den = 0.0
+    for c in range(3):
+        for a in range(k):
+            num += g[c] * av[a] * rhs[c, a]
+            t = 0.0
+            for b2 in range(k):
+                t += gram[c, a, b2] * av[b2]
+            den += g[c] * g[c] * av[a] * t
+    sc = max(num, 0.0) / den if den > 0 else 0.0
+    for a in range(k):
+        for c in range(3):
+            out[a, c] = av[a] * g[c] * sc
+
+
+@njit(cache=True, nogil=True)
+def _cost(bq: NDArray, cv: NDArray, obs: NDArray, w: NDArray) -> float:
+    nq, k = bq.shape[0], bq.shape[1]
+    r = 0.0
+    for q in range(nq):
+        if w[q] <= 0:
+            continue
+        for c in range(3):
+            p = 0.0
+            for a in range(k):
+                p += bq[q, a, c] * cv[a, c]
+            d = obs[q, c] - p
+            r += w[q] * d * d
+    return r
+
+
+@njit(cache=True, parallel=True)
+def search_step(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, theta_d: NDArray,
+                td_mean: NDArray, irr: NDArray, obs: NDArray, w: NDArray, energy: NDArray,
+                c: NDArray, cost: NDArray, bank: NDArray, ntd_grid: int, full: NDArray,
+                alpha: float, beta: float, nbar: NDArray, mu: float, cbar: NDArray,
+                has_prior: bool, l1: float, l1w: NDArray, gain: bool, n_alt: int,
+                refit_scale: bool, normals_out: NDArray, c_out: NDArray, cost_out: NDArray,
+                moved: NDArray) -> None:
+    """One step of the pixel-wise search for P pixels (see the module docstring).
+
+    Arrays: cand (P, C, 3) candidate normals (candidate 0 = current); half, light, view
+    (P, Q, 3); theta_d (P, Q); td_mean (P,); irr, obs (P, Q, 3); w (P, Q); energy (P,);
+    c (P, K, 3) current abundances; cost (P,) current relative cost; bank (n_h, J, K, 3) the
+    exemplar slices; full (P,) bool, variable projection for that pixel; nbar (P, 3),
+    cbar (P, K, 3) neighbourhood means (used when beta / mu > 0); l1w (K, 3).
+    Outputs normals_out (P, 3), c_out (P, K, 3), cost_out (P,), moved (P,) bool.
+    """
+    p_n, n_c = cand.shape[0], cand.shape[1]
+    nq = half.shape[1]
+    nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
+    for p in prange(p_n):
+        e = energy[p] if energy[p] > 0 else 1.0
+        # 1. the pixel's slice along theta_h at its mean theta_d
+        j, j1, gd = _coords_d(td_mean[p], ntd_grid, nj)
+        tab = np.zeros((nh, 3))
+        for i in range(nh):
+            for kk in range(k):
+                for ch in range(3):
+                    v = bank[i, j, kk, ch] + gd * (bank[i, j1, kk, ch] - bank[i, j, kk, ch])
+                    tab[i, ch] += c[p, kk, ch] * v
+        bq = np.empty((nq, k, 3))
+        gram = np.empty((3, k, k))
+        rhs = np.empty((3, k))
+        cv = np.empty((k, 3))
+        best = 0
+        best_cost = np.inf
+        for ci in range(n_c):
+            n0, n1, n2 = cand[p, ci, 0], cand[p, ci, 1], cand[p, ci, 2]
+            if full[p]:
+                _design(n0, n1, n2, half[p], light[p], view[p], theta_d[p], irr[p], bank,
+                        ntd_grid, bq)
+                _grams(bq, obs[p], w[p], gram, rhs)
+                _fit(gram, rhs, c[p], 0.0, cbar[p], False, 0.0, l1w, gain, 1, cv)
+                total = _cost(bq, cv, obs[p], w[p]) / e
+            else:
+                yy = np.zeros(3)
+                yp = np.zeros(3)
+                pp = np.zeros(3)
+                for q in range(nq):
+                    wq = w[p, q]
+                    if wq <= 0:
+                        continue
+                    ch_ = n0 * half[p, q, 0] + n1 * half[p, q, 1] + n2 * half[p, q, 2]
+                    cl = n0 * light[p, q, 0] + n1 * light[p, q, 1] + n2 * light[p, q, 2]
+                    cvv = n0 * view[p, q, 0] + n1 * view[p, q, 1] + n2 * view[p, q, 2]
+                    shade = cl if (cl > 0 and cvv > 0) else 0.0
+                    ch_ = min(max(ch_, -1.0), 1.0)
+                    i, f = _coords_h(_acos(ch_), nh)
+                    for chn in range(3):
+                        rho = tab[i, chn] + f * (tab[i + 1, chn] - tab[i, chn])
+                        a = rho * shade * irr[p, q, chn]
+                        y = obs[p, q, chn]
+                        yy[chn] += wq * y * y
+                        yp[chn] += wq * a * y
+                        pp[chn] += wq * a * a
+                total = 0.0
+                for chn in range(3):
+                    if refit_scale:
+                        sc = max(yp[chn], 0.0) / pp[chn] if pp[chn] > 0 else 0.0
+                        total += yy[chn] - sc * yp[chn]
+                    else:
+                        total += yy[chn] - 2 * yp[chn] + pp[chn]
+                total = max(total, 0.0) / e
+            if alpha > 0:
+                total += alpha * math.acos(min(max(n2, -1.0), 1.0))
+            if beta > 0:
+                d0 = n0 - nbar[p, 0]
+                d1 = n1 - nbar[p, 1]
+                d2 = n2 - nbar[p, 2]
+                total += beta * (d0 * d0 + d1 * d1 + d2 * d2)
+            if total < best_cost:
+                best_cost = total
+                best = ci
+        n0, n1, n2 = cand[p, best, 0], cand[p, best, 1], cand[p, best, 2]
+        same = n0 == cand[p, 0, 0] and n1 == cand[p, 0, 1] and n2 == cand[p, 0, 2]
+        normals_out[p, 0] = n0
+        normals_out[p, 1] = n1
+        normals_out[p, 2] = n2
+        moved[p] = not same
+        if same:
+            c_out[p] = c[p]
+            cost_out[p] = cost[p]
+            continue
+        # 3. the abundance update at the new normal (Eq. 7), with the priors
+        _design(n0, n1, n2, half[p], light[p], view[p], theta_d[p], irr[p], bank, ntd_grid, bq)
+        _grams(bq, obs[p], w[p], gram, rhs)
+        _fit(gram, rhs, c[p], mu, cbar[p], has_prior, l1, l1w, gain, n_alt, cv)
+        c_out[p] = cv
+        cost_out[p] = _cost(bq, cv, obs[p], w[p]) / e
+
+
+@njit(cache=True, parallel=True)
+def fit_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, theta_d: NDArray,
+           irr: NDArray, obs: NDArray, w: NDArray, energy: NDArray, c_prev: NDArray,
+           bank: NDArray, ntd_grid: int, gain: bool, n_alt: int, refit: bool,
+           c_out: NDArray, cost_out: NDArray) -> None:
+    """Abundances (Eq. 7, no priors; warm-started from ``c_prev``) when ``refit``, and the
+    relative data cost, at fixed normals (P, 3); arrays as in :func:`search_step`."""
+    p_n = normals.shape[0]
+    nq = half.shape[1]
+    k = bank.shape[2]
+    l1w = np.zeros((k, 3))
+    for p in prange(p_n):
+        bq = np.empty((nq, k, 3))
+        _design(normals[p, 0], normals[p, 1], normals[p, 2], half[p], light[p], view[p],
+                theta_d[p], irr[p], bank, ntd_grid, bq)
+        cv = np.empty((k, 3))
+        if refit:
+            gram = np.empty((3, k, k))
+            rhs = np.empty((3, k))
+            _grams(bq, obs[p], w[p], gram, rhs)
+            _fit(gram, rhs, c_prev[p], 0.0, c_prev[p], False, 0.0, l1w, gain, n_alt, cv)
+        else:
+            cv[:] = c_prev[p]
+        c_out[p] = cv
+        e = energy[p] if energy[p] > 0 else 1.0
+        cost_out[p] = _cost(bq, cv, obs[p], w[p]) / e
