@@ -116,3 +116,22 @@ def test_search_step_priors_pull() -> None:
     (n_tilt, *_), _, _ = _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, True,
                               alpha=1e3)
     assert np.mean(n_tilt[:, 2]) >= np.mean(n_free[:, 2])
+
+
+@pytest.mark.parametrize("refit", ["none", "scale"])
+def test_score_at_matches_score_candidates(refit: str) -> None:
+    from uvbrdf.search_kernel import score_at
+
+    bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=7)
+    c0 = fit_abundances(design_matrix(n_true, bank, half, light, view, td, irr), obs, w,
+                        channels="gain")
+    cand = candidate_normals(n_true, SearchLevel(np.radians(2), np.radians(20), 3, 3))
+    td_mean = (np.sum(w * td, axis=1) / np.maximum(w.sum(axis=1), 1)).astype(np.float32)
+    ref = score_candidates(cand, bank.pixel_tables(c0, td_mean), bank, half, light, view, irr,
+                           obs, w, refit=refit)
+    out = np.empty(cand.shape[:2], np.float32)
+    score_at(cand, half, light, view, td_mean, irr, obs, w, c0,
+             np.ascontiguousarray(np.moveaxis(bank.values, 0, 2)), bank.grid.n_theta_d,
+             refit == "scale", out)
+    scale = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))[:, None]
+    assert np.allclose(out / scale, ref / scale, atol=2e-5)

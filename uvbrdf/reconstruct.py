@@ -57,11 +57,10 @@ from .normal_search import (
     candidate_normals,
     design_matrix,
     peak_normals,
-    score_candidates,
     slice_bank,
 )
 from .reconstruction import Reconstruction
-from .search_kernel import fit_at, search_step
+from .search_kernel import fit_at, score_at, search_step
 from .stack import AlignedStack
 
 __all__ = [
@@ -700,6 +699,16 @@ def _predict(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
     return out.reshape(stack.n_photos, h, w, 3)
 
 
+def _in_sample_error(stack: AlignedStack, valid: NDArray[np.bool_], cost: NDArray) -> float:
+    r"""In-sample relative RMSE :math:`\sqrt{\sum_p r_p / \sum_p E_p}` from the per-pixel
+    relative costs :math:`r_p / E_p` (the same number as :func:`relative_rmse` of the fit)."""
+    obs = np.nan_to_num(stack.intensities.astype(np.float64))
+    energy = np.einsum("qhw,qhwc->hw", valid.astype(np.float64), obs**2).ravel()
+    ok = np.isfinite(cost) & (energy > 0)
+    den = float(energy[ok].sum())
+    return float(np.sqrt(np.sum(cost[ok] * energy[ok]) / den)) if den > 0 else float("nan")
+
+
 def _folds(q: int, opts: ReconstructOptions) -> list[NDArray[np.int64]]:
     if q <= opts.loo_max:
         return [np.array([i]) for i in range(q)]
@@ -800,9 +809,11 @@ def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, valid: NDArr
         t2 = np.cross(n, t1)
         cand = np.stack([n, n + delta * t1, n - delta * t1, n + delta * t2, n - delta * t2], 1)
         cand = (cand / np.linalg.norm(cand, axis=-1, keepdims=True)).astype(F32)
-        tabs = bank.pixel_tables(state.c[sl], t.td_mean)
-        cost = score_candidates(cand, tabs, bank, t.half, t.light, t.view, t.irr, t.obs, t.w,
-                                refit="none").astype(np.float64)
+        cost32 = np.empty(cand.shape[:2], F32)
+        score_at(cand, t.half, t.light, t.view, t.td_mean, t.irr, t.obs, t.w,
+                 np.ascontiguousarray(state.c[sl]), _bank_hjkc(bank), bank.grid.n_theta_d,
+                 False, cost32)
+        cost = cost32.astype(np.float64)
         e = np.where(has, t.energy, 1.0)
         resid[sl] = np.where(has, np.sqrt(np.maximum(cost[:, 0], 0) / e), np.nan)
         curv = (cost[:, 1] + cost[:, 2] + cost[:, 3] + cost[:, 4] - 4 * cost[:, 0]) / (
@@ -993,8 +1004,7 @@ def reconstruct(
 
     # 5. confidence maps
     cov, edges, resid, sig = _coverage_and_uncertainty(stack, bank, valid, state, opts, tiles)
-    pred = _predict(stack, bank, state.normals, state.c, tiles)
-    in_sample = relative_rmse(pred, stack.intensities, valid)
+    in_sample = _in_sample_error(stack, valid, state.cost)
     t_end = time.perf_counter()
     if bar is not None:
         bar.update(bar.total - bar.n)

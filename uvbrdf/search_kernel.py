@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit, prange
 from numpy.typing import NDArray
 
-__all__ = ["nnls_gram", "search_step", "fit_at"]
+__all__ = ["nnls_gram", "search_step", "fit_at", "score_at"]
 
 HALF_PI = math.pi / 2
 
@@ -377,6 +377,72 @@ def _cost(bq: NDArray, cv: NDArray, obs: NDArray, w: NDArray) -> float:
     return r
 
 
+@njit(cache=True, nogil=True)
+def _pixel_table(bank: NDArray, cp: NDArray, td: float, ntd_grid: int, tab: NDArray) -> None:
+    """The pixel's BRDF slice along theta_h at theta_d = td: tab[i, c] = sum_k c_kc D_kc."""
+    nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
+    j, j1, gd = _coords_d(td, ntd_grid, nj)
+    tab[:] = 0.0
+    for i in range(nh):
+        for kk in range(k):
+            for ch in range(3):
+                v = bank[i, j, kk, ch] + gd * (bank[i, j1, kk, ch] - bank[i, j, kk, ch])
+                tab[i, ch] += cp[kk, ch] * v
+
+
+@njit(cache=True, nogil=True)
+def _score_one(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view: NDArray,
+               irr: NDArray, obs: NDArray, w: NDArray, tab: NDArray, refit_scale: bool
+               ) -> float:
+    """Weighted squared residual of one candidate normal with the pixel's slice ``tab``
+    (Eq. 6; with the exact per-channel scale refit when ``refit_scale``)."""
+    nq = half.shape[0]
+    nh = tab.shape[0]
+    yy = np.zeros(3)
+    yp = np.zeros(3)
+    pp = np.zeros(3)
+    for q in range(nq):
+        wq = w[q]
+        if wq <= 0:
+            continue
+        ch_ = n0 * half[q, 0] + n1 * half[q, 1] + n2 * half[q, 2]
+        cl = n0 * light[q, 0] + n1 * light[q, 1] + n2 * light[q, 2]
+        cvv = n0 * view[q, 0] + n1 * view[q, 1] + n2 * view[q, 2]
+        shade = cl if (cl > 0 and cvv > 0) else 0.0
+        ch_ = min(max(ch_, -1.0), 1.0)
+        i, f = _coords_h(_acos(ch_), nh)
+        for chn in range(3):
+            rho = tab[i, chn] + f * (tab[i + 1, chn] - tab[i, chn])
+            a = rho * shade * irr[q, chn]
+            y = obs[q, chn]
+            yy[chn] += wq * y * y
+            yp[chn] += wq * a * y
+            pp[chn] += wq * a * a
+    total = 0.0
+    for chn in range(3):
+        if refit_scale:
+            sc = max(yp[chn], 0.0) / pp[chn] if pp[chn] > 0 else 0.0
+            total += yy[chn] - sc * yp[chn]
+        else:
+            total += yy[chn] - 2 * yp[chn] + pp[chn]
+    return max(total, 0.0)
+
+
+@njit(cache=True, parallel=True)
+def score_at(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, td_mean: NDArray,
+             irr: NDArray, obs: NDArray, w: NDArray, c: NDArray, bank: NDArray, ntd_grid: int,
+             refit_scale: bool, out: NDArray) -> None:
+    """Data cost of every candidate (P, C) like :func:`uvbrdf.normal_search.score_candidates`
+    (not divided by the pixel's energy)."""
+    nh = bank.shape[0]
+    for p in prange(cand.shape[0]):
+        tab = np.empty((nh, 3))
+        _pixel_table(bank, c[p], td_mean[p], ntd_grid, tab)
+        for ci in range(cand.shape[1]):
+            out[p, ci] = _score_one(cand[p, ci, 0], cand[p, ci, 1], cand[p, ci, 2], half[p],
+                                    light[p], view[p], irr[p], obs[p], w[p], tab, refit_scale)
+
+
 @njit(cache=True, parallel=True)
 def search_step(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, theta_d: NDArray,
                 td_mean: NDArray, irr: NDArray, obs: NDArray, w: NDArray, energy: NDArray,
@@ -396,17 +462,12 @@ def search_step(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, the
     """
     p_n, n_c = cand.shape[0], cand.shape[1]
     nq = half.shape[1]
-    nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
+    nh, k = bank.shape[0], bank.shape[2]
     for p in prange(p_n):
         e = energy[p] if energy[p] > 0 else 1.0
         # 1. the pixel's slice along theta_h at its mean theta_d
-        j, j1, gd = _coords_d(td_mean[p], ntd_grid, nj)
-        tab = np.zeros((nh, 3))
-        for i in range(nh):
-            for kk in range(k):
-                for ch in range(3):
-                    v = bank[i, j, kk, ch] + gd * (bank[i, j1, kk, ch] - bank[i, j, kk, ch])
-                    tab[i, ch] += c[p, kk, ch] * v
+        tab = np.empty((nh, 3))
+        _pixel_table(bank, c[p], td_mean[p], ntd_grid, tab)
         bq = np.empty((nq, k, 3))
         gram = np.empty((3, k, k))
         rhs = np.empty((3, k))
@@ -422,34 +483,8 @@ def search_step(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, the
                 _fit(gram, rhs, c[p], 0.0, cbar[p], False, 0.0, l1w, gain, 1, cv)
                 total = _cost(bq, cv, obs[p], w[p]) / e
             else:
-                yy = np.zeros(3)
-                yp = np.zeros(3)
-                pp = np.zeros(3)
-                for q in range(nq):
-                    wq = w[p, q]
-                    if wq <= 0:
-                        continue
-                    ch_ = n0 * half[p, q, 0] + n1 * half[p, q, 1] + n2 * half[p, q, 2]
-                    cl = n0 * light[p, q, 0] + n1 * light[p, q, 1] + n2 * light[p, q, 2]
-                    cvv = n0 * view[p, q, 0] + n1 * view[p, q, 1] + n2 * view[p, q, 2]
-                    shade = cl if (cl > 0 and cvv > 0) else 0.0
-                    ch_ = min(max(ch_, -1.0), 1.0)
-                    i, f = _coords_h(_acos(ch_), nh)
-                    for chn in range(3):
-                        rho = tab[i, chn] + f * (tab[i + 1, chn] - tab[i, chn])
-                        a = rho * shade * irr[p, q, chn]
-                        y = obs[p, q, chn]
-                        yy[chn] += wq * y * y
-                        yp[chn] += wq * a * y
-                        pp[chn] += wq * a * a
-                total = 0.0
-                for chn in range(3):
-                    if refit_scale:
-                        sc = max(yp[chn], 0.0) / pp[chn] if pp[chn] > 0 else 0.0
-                        total += yy[chn] - sc * yp[chn]
-                    else:
-                        total += yy[chn] - 2 * yp[chn] + pp[chn]
-                total = max(total, 0.0) / e
+                total = _score_one(n0, n1, n2, half[p], light[p], view[p], irr[p], obs[p], w[p],
+                                   tab, refit_scale) / e
             if alpha > 0:
                 total += alpha * math.acos(min(max(n2, -1.0), 1.0))
             if beta > 0:
