@@ -60,7 +60,7 @@ def _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, gain, alpha=0
     bv = np.ascontiguousarray(np.moveaxis(bank.values, 0, 2))
     outs = (np.empty((p, 3), np.float32), np.empty_like(c0), np.empty(p, np.float32),
             np.empty(p, bool))
-    search_step(cand, half, light, view, td, td_mean, irr, obs, w, energy, c0,
+    search_step(np.arange(p), cand, half, light, view, td, td_mean, irr, obs, w, energy, c0,
                 np.zeros(p, np.float32), bv, bank.grid.n_theta_d, full, alpha, beta,
                 np.zeros((p, 3), np.float32) if nbar is None else nbar, mu,
                 np.zeros_like(c0) if cbar is None else cbar, cbar is not None, 0.0,

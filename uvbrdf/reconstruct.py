@@ -542,7 +542,7 @@ def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
                 full = _tile_data(stack, rows, valid)
                 if cache is not None:
                     cache[ti] = full
-            t = _subset(full, loc)
+            t = full
             gi = r0 + loc
             lv_p = lev[gi]
             # candidates of Eq. (6) at every pixel's own level (grouped by grid size)
@@ -560,8 +560,9 @@ def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
                 (state.cost[gi] > opts.hard_factor * median_cost)
             outs = (np.empty((gi.size, 3), F32), np.empty((gi.size, k, 3), F32),
                     np.empty(gi.size, F32), np.empty(gi.size, np.bool_))
-            search_step(cand, t.half, t.light, t.view, t.theta_d, t.td_mean, t.irr, t.obs, t.w,
-                        t.energy, np.ascontiguousarray(state.c[gi]), state.cost[gi], bank_hjkc,
+            search_step(loc, cand, t.half, t.light, t.view, t.theta_d, t.td_mean, t.irr, t.obs,
+                        t.w, t.energy, np.ascontiguousarray(state.c[gi]), state.cost[gi],
+                        bank_hjkc,
                         bank.grid.n_theta_d, hard, float(alpha), float(beta),
                         zeros_n if nbar is None else np.ascontiguousarray(nbar[gi], F32),
                         float(mu), np.ascontiguousarray(state.c[gi] if cbar is None
@@ -570,7 +571,7 @@ def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
                         int(opts.gain_alternations), opts.refit == "scale", *outs)
             state.normals[gi] = outs[0]
             state.c[gi] = outs[1]
-            state.cost[gi] = np.where(t.energy > 0, outs[2], np.nan)
+            state.cost[gi] = np.where(t.energy[loc] > 0, outs[2], np.nan)
             moved[gi] = outs[3]
 
         # the pixel-wise schedule: a pixel that moved stays at its level (a bounded number of

@@ -207,7 +207,7 @@ def _coords_d(theta_d: float, ntd_grid: int, nj: int) -> tuple[int, int, float]:
     return j, min(j + 1, nj - 1), v - j
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def _design(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view: NDArray,
             theta_d: NDArray, irr: NDArray, bank: NDArray, ntd_grid: int, out: NDArray) -> None:
     """B[q, k, c] of Eq. (5) at normal n (bilinear in sqrt theta_h and theta_d)."""
@@ -231,7 +231,7 @@ def _design(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view
                 out[q, kk, c] = (lo + f * (hi - lo)) * shade * irr[q, c]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def _grams(bq: NDArray, obs: NDArray, w: NDArray, gram: NDArray, rhs: NDArray) -> None:
     nq, k = bq.shape[0], bq.shape[1]
     gram[:] = 0.0
@@ -361,7 +361,7 @@ def _fit(gram: NDArray, rhs: NDArray, c_prev: NDArray, mu: float, prior: NDArray
             out[a, c] = av[a] * g[c] * sc
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def _cost(bq: NDArray, cv: NDArray, obs: NDArray, w: NDArray) -> float:
     nq, k = bq.shape[0], bq.shape[1]
     r = 0.0
@@ -377,7 +377,7 @@ def _cost(bq: NDArray, cv: NDArray, obs: NDArray, w: NDArray) -> float:
     return r
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def _pixel_table(bank: NDArray, cp: NDArray, td: float, ntd_grid: int, tab: NDArray) -> None:
     """The pixel's BRDF slice along theta_h at theta_d = td: tab[i, c] = sum_k c_kc D_kc."""
     nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
@@ -390,7 +390,7 @@ def _pixel_table(bank: NDArray, cp: NDArray, td: float, ntd_grid: int, tab: NDAr
                 tab[i, ch] += cp[kk, ch] * v
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def _score_one(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view: NDArray,
                irr: NDArray, obs: NDArray, w: NDArray, tab: NDArray, refit_scale: bool
                ) -> float:
@@ -398,9 +398,9 @@ def _score_one(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, v
     (Eq. 6; with the exact per-channel scale refit when ``refit_scale``)."""
     nq = half.shape[0]
     nh = tab.shape[0]
-    yy = np.zeros(3)
-    yp = np.zeros(3)
-    pp = np.zeros(3)
+    yy0 = yy1 = yy2 = 0.0
+    yp0 = yp1 = yp2 = 0.0
+    pp0 = pp1 = pp2 = 0.0
     for q in range(nq):
         wq = w[q]
         if wq <= 0:
@@ -411,20 +411,26 @@ def _score_one(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, v
         shade = cl if (cl > 0 and cvv > 0) else 0.0
         ch_ = min(max(ch_, -1.0), 1.0)
         i, f = _coords_h(_acos(ch_), nh)
-        for chn in range(3):
-            rho = tab[i, chn] + f * (tab[i + 1, chn] - tab[i, chn])
-            a = rho * shade * irr[q, chn]
-            y = obs[q, chn]
-            yy[chn] += wq * y * y
-            yp[chn] += wq * a * y
-            pp[chn] += wq * a * a
-    total = 0.0
-    for chn in range(3):
-        if refit_scale:
-            sc = max(yp[chn], 0.0) / pp[chn] if pp[chn] > 0 else 0.0
-            total += yy[chn] - sc * yp[chn]
-        else:
-            total += yy[chn] - 2 * yp[chn] + pp[chn]
+        ws = wq * shade
+        a0 = (tab[i, 0] + f * (tab[i + 1, 0] - tab[i, 0])) * irr[q, 0]
+        a1 = (tab[i, 1] + f * (tab[i + 1, 1] - tab[i, 1])) * irr[q, 1]
+        a2 = (tab[i, 2] + f * (tab[i + 1, 2] - tab[i, 2])) * irr[q, 2]
+        y0, y1, y2 = obs[q, 0], obs[q, 1], obs[q, 2]
+        yy0 += wq * y0 * y0
+        yy1 += wq * y1 * y1
+        yy2 += wq * y2 * y2
+        yp0 += ws * a0 * y0
+        yp1 += ws * a1 * y1
+        yp2 += ws * a2 * y2
+        pp0 += ws * shade * a0 * a0
+        pp1 += ws * shade * a1 * a1
+        pp2 += ws * shade * a2 * a2
+    if refit_scale:
+        total = (yy0 - (max(yp0, 0.0) / pp0 if pp0 > 0 else 0.0) * yp0
+                 + yy1 - (max(yp1, 0.0) / pp1 if pp1 > 0 else 0.0) * yp1
+                 + yy2 - (max(yp2, 0.0) / pp2 if pp2 > 0 else 0.0) * yp2)
+    else:
+        total = (yy0 - 2 * yp0 + pp0) + (yy1 - 2 * yp1 + pp1) + (yy2 - 2 * yp2 + pp2)
     return max(total, 0.0)
 
 
@@ -444,17 +450,20 @@ def score_at(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, td_mea
 
 
 @njit(cache=True, parallel=True)
-def search_step(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, theta_d: NDArray,
-                td_mean: NDArray, irr: NDArray, obs: NDArray, w: NDArray, energy: NDArray,
-                c: NDArray, cost: NDArray, bank: NDArray, ntd_grid: int, full: NDArray,
+def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, view: NDArray,
+                theta_d: NDArray, td_mean: NDArray, irr: NDArray, obs: NDArray, w: NDArray,
+                energy: NDArray, c: NDArray, cost: NDArray, bank: NDArray, ntd_grid: int,
+                full: NDArray,
                 alpha: float, beta: float, nbar: NDArray, mu: float, cbar: NDArray,
                 has_prior: bool, l1: float, l1w: NDArray, gain: bool, n_alt: int,
                 refit_scale: bool, normals_out: NDArray, c_out: NDArray, cost_out: NDArray,
                 moved: NDArray) -> None:
     """One step of the pixel-wise search for P pixels (see the module docstring).
 
-    Arrays: cand (P, C, 3) candidate normals (candidate 0 = current); half, light, view
-    (P, Q, 3); theta_d (P, Q); td_mean (P,); irr, obs (P, Q, 3); w (P, Q); energy (P,);
+    Arrays: rows (P,) the pixels' rows in the data arrays half, light, view (N, Q, 3),
+    theta_d (N, Q), td_mean (N,), irr, obs (N, Q, 3), w (N, Q), energy (N,) (a whole tile,
+    so that the active pixels need no copies); cand (P, C, 3) candidate normals (candidate
+    0 = current);
     c (P, K, 3) current abundances; cost (P,) current relative cost; bank (n_h, J, K, 3) the
     exemplar slices; full (P,) bool, variable projection for that pixel; nbar (P, 3),
     cbar (P, K, 3) neighbourhood means (used when beta / mu > 0); l1w (K, 3).
@@ -464,10 +473,11 @@ def search_step(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, the
     nq = half.shape[1]
     nh, k = bank.shape[0], bank.shape[2]
     for p in prange(p_n):
-        e = energy[p] if energy[p] > 0 else 1.0
+        r = rows[p]
+        e = energy[r] if energy[r] > 0 else 1.0
         # 1. the pixel's slice along theta_h at its mean theta_d
         tab = np.empty((nh, 3))
-        _pixel_table(bank, c[p], td_mean[p], ntd_grid, tab)
+        _pixel_table(bank, c[p], td_mean[r], ntd_grid, tab)
         bq = np.empty((nq, k, 3))
         gram = np.empty((3, k, k))
         rhs = np.empty((3, k))
@@ -477,13 +487,13 @@ def search_step(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, the
         for ci in range(n_c):
             n0, n1, n2 = cand[p, ci, 0], cand[p, ci, 1], cand[p, ci, 2]
             if full[p]:
-                _design(n0, n1, n2, half[p], light[p], view[p], theta_d[p], irr[p], bank,
+                _design(n0, n1, n2, half[r], light[r], view[r], theta_d[r], irr[r], bank,
                         ntd_grid, bq)
-                _grams(bq, obs[p], w[p], gram, rhs)
+                _grams(bq, obs[r], w[r], gram, rhs)
                 _fit(gram, rhs, c[p], 0.0, cbar[p], False, 0.0, l1w, gain, 1, cv)
-                total = _cost(bq, cv, obs[p], w[p]) / e
+                total = _cost(bq, cv, obs[r], w[r]) / e
             else:
-                total = _score_one(n0, n1, n2, half[p], light[p], view[p], irr[p], obs[p], w[p],
+                total = _score_one(n0, n1, n2, half[r], light[r], view[r], irr[r], obs[r], w[r],
                                    tab, refit_scale) / e
             if alpha > 0:
                 total += alpha * math.acos(min(max(n2, -1.0), 1.0))
@@ -506,11 +516,11 @@ def search_step(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, the
             cost_out[p] = cost[p]
             continue
         # 3. the abundance update at the new normal (Eq. 7), with the priors
-        _design(n0, n1, n2, half[p], light[p], view[p], theta_d[p], irr[p], bank, ntd_grid, bq)
-        _grams(bq, obs[p], w[p], gram, rhs)
+        _design(n0, n1, n2, half[r], light[r], view[r], theta_d[r], irr[r], bank, ntd_grid, bq)
+        _grams(bq, obs[r], w[r], gram, rhs)
         _fit(gram, rhs, c[p], mu, cbar[p], has_prior, l1, l1w, gain, n_alt, cv)
         c_out[p] = cv
-        cost_out[p] = _cost(bq, cv, obs[p], w[p]) / e
+        cost_out[p] = _cost(bq, cv, obs[r], w[r]) / e
 
 
 @njit(cache=True, parallel=True)
