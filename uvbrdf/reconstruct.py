@@ -618,7 +618,9 @@ def _restart(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
         state.c[hard] = _initial_abundances_at(stack, bank, valid, hard, n_try, opts.channels)
         lev = np.full(h * w, n_lev, np.int16)
         lev[hard] = 0
-        sub = replace(opts, max_iter=min(opts.max_iter, 24))
+        # the restart is the exploration: no variable projection inside it (measured: as
+        # accurate and a third faster)
+        sub = replace(opts, max_iter=min(opts.max_iter, 24), full_refit_levels=0)
         state.cost[hard] = _costs_at(stack, bank, valid, hard, state.normals[hard],
                                      state.c[hard])
         _pattern_search(stack, bank, valid, sub, state, lev, tiles, cache, wts, l1w, weights)
@@ -946,12 +948,16 @@ def reconstruct(
     bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
     first_selection = [names[i] for i in idx]
     rounds = opts.reselect_rounds if opts.reselect else 0
+    first: tuple[_State, NDArray[np.int64]] | None = None
     for _ in range(rounds):
-        # flat normals misplace the lobes of tilted pixels (sharp speculars are then explained
-        # by the wrong atoms): estimate the normals, then select again with them, until the
-        # exemplar set no longer changes
-        qs = _solve(stack, bank, valid, replace(opts, max_iter=min(opts.max_iter, 12)), 0.0,
-                    n0=n_start)
+        # starting normals can still misplace the lobes of tilted pixels (sharp speculars are
+        # then explained by the wrong atoms): estimate the normals, then select again with
+        # them, until the exemplar set no longer changes
+        if bar is not None:
+            bar.total += h * w * len(opts.schedule)
+            bar.set_description("reconstruct (exemplars: first search)")
+        qs = _solve(stack, bank, valid, opts, 0.0, n0=n_start, bar=bar)
+        first = (qs, idx.copy())
         n_start = qs.normals
         dsel = design_matrix(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
         sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
@@ -985,10 +991,16 @@ def reconstruct(
     else:
         strength = float(opts.regularization)
     t_cv = time.perf_counter()
-    if bar is not None:
-        bar.total += h * w * len(opts.schedule)
-        bar.set_description("reconstruct (normal search)")
-    state = _solve(stack, bank, valid, opts, strength, bar=bar, n0=n_start)
+    if first is not None and strength == 0 and sorted(first[1].tolist()) == sorted(idx.tolist()):
+        # the first search already used these exemplars without priors: it is the solution
+        qs, used = first
+        order = [int(np.flatnonzero(used == i)[0]) for i in idx]
+        state = _State(qs.normals, np.ascontiguousarray(qs.c[:, order]), qs.cost, qs.history)
+    else:
+        if bar is not None:
+            bar.total += h * w * len(opts.schedule)
+            bar.set_description("reconstruct (normal search)")
+        state = _solve(stack, bank, valid, opts, strength, bar=bar, n0=n_start)
     t_solve = time.perf_counter()
 
     # 4. flash scale / white balance
