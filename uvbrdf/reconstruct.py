@@ -122,6 +122,8 @@ class ReconstructOptions:
     saturation : intensities at or above this value are masked (None: keep the stack's mask).
     tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
     cache_bytes : per-pixel geometry is kept between iterations when it takes less than this.
+    continue_level : after a reselection the final search continues from the first search's
+        normals at this level of the schedule (its coarser levels and restarts are done).
     restarts, restart_factor : pixels whose cost ends above ``restart_factor`` times the median
         are searched again from the half vectors of their ``restarts`` brightest photos; the
         best end point wins.
@@ -165,6 +167,7 @@ class ReconstructOptions:
     tile_elements: int = 1_500_000
     cache_bytes: float = 2e9
     restarts: int = 5
+    continue_level: int = 3
     restart_factor: float = 1.5
     gain_alternations: int = 2
     coverage_bins_deg: tuple[float, ...] = (0, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 45, 60, 90)
@@ -1000,7 +1003,12 @@ def reconstruct(
         if bar is not None:
             bar.total += h * w * len(opts.schedule)
             bar.set_description("reconstruct (normal search)")
-        state = _solve(stack, bank, valid, opts, strength, bar=bar, n0=n_start)
+        final = opts
+        if first is not None and opts.continue_level > 0:
+            # continue from the first search's normals at a finer level (its coarse levels
+            # are done); its hard pixels already had their restarts
+            final = replace(opts, schedule=opts.schedule[opts.continue_level:], restarts=0)
+        state = _solve(stack, bank, valid, final, strength, bar=bar, n0=n_start)
     t_solve = time.perf_counter()
 
     # 4. flash scale / white balance
