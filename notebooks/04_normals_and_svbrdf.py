@@ -366,7 +366,8 @@ plt.tight_layout()
 #   relief) meet the targets (mean <= 1 deg, 95th percentile <= 3 deg); outside the dictionary
 #   they degrade gracefully.
 # * **Held-out photos** beat the flat-normal Lambert + global-lobe baseline with 9 photos and
-#   with 100 (the table below). With 9 photos the leave-one-photo-out CV (one-standard-error
+#   with 100, and also when the dictionary does not contain the true materials (the table
+#   below). With 9 photos the leave-one-photo-out CV (one-standard-error
 #   rule) keeps few exemplars and a prior; unregularised, ten exemplars overfit exactly as the
 #   independent implementation did (small in-sample error, large held-out error).
 # * **Novel lighting** stays far from the 3 % target: its error sits in highlights on tilted
@@ -392,6 +393,6 @@ assert mean_err <= 1.0 and p95_err <= 3.0, (mean_err, p95_err)
 assert ho9 < ho9_base and ho < ho_base100, (ho9, ho9_base, ho, ho_base100)
 assert ho9_raw > ho9, (ho9_raw, ho9)                       # the regularisation is what helps
 assert mean_err < m_flat and p95_err < p_flat, (mean_err, m_flat, p95_err, p_flat)
-assert mean_o < 2.0 and np.isfinite(ho_o)                  # out of dictionary: still sensible
+assert mean_o < 2.0 and ho_o < ho_base100, (mean_o, ho_o, ho_base100)   # out of dictionary
 ph = curve_res["photos"][1]
 assert ph[-1][0] < ph[0][0]                                # 100 photos beat 10

@@ -117,13 +117,18 @@ class ReconstructOptions:
         ``loo_max`` photos; with more photos the data pin the per-pixel parameters down and
         ``cv_models_many`` (default: only the paper's K = 10 without priors) is used, the
         k-fold CV then only *reports* its held-out error (a held-out RMSE dominated by a few
-        highlights is too noisy to choose priors that 100 photos do not need).
+        highlights is too noisy to choose priors that 100 photos do not need).  The few-photo
+        candidates are all regularised: with 9 photos an unregularised K = 10 fit has about as
+        many unknowns per pixel as observations of its highlight, and leave-one-photo-out does
+        not see it fail (measured on notebook 04's 9-photo capture: LOO rated it best, 0.17,
+        while on six new photos it was the worst, 0.57, against 0.24 for the chosen model).
     calibrated : radiometric calibration known (None: from ``stack.meta``; default calibrated).
     saturation : intensities at or above this value are masked (None: keep the stack's mask).
     tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
     cache_bytes : per-pixel geometry is kept between iterations when it takes less than this.
-    continue_level : after a reselection the final search continues from the first search's
-        normals at this level of the schedule (its coarser levels and restarts are done).
+    continue_level : after a reselection the final search (without priors) continues from the
+        first search's normals at this level of the schedule (its coarser levels and restarts
+        are done).
     restarts, restart_factor : pixels whose cost ends above ``restart_factor`` times the median
         are searched again from the half vectors of their ``restarts`` brightest photos; the
         best end point wins.
@@ -155,8 +160,8 @@ class ReconstructOptions:
     tilt_prior: float = 5e-3
     normal_smoothness: float = 0.3
     abundance_smoothness: float = 1e-2
-    cv_models: tuple[tuple[int, float], ...] = ((10, 0.0), (10, 1.0), (10, 10.0), (5, 1.0),
-                                                (3, 1.0), (2, 1.0), (1, 1.0))
+    cv_models: tuple[tuple[int, float], ...] = ((10, 1.0), (10, 10.0), (5, 1.0), (3, 1.0),
+                                                (2, 1.0), (1, 1.0))
     cv_models_many: tuple[tuple[int, float], ...] = ((10, 0.0),)
     cv_max_iter: int = 16
     cv_folds: int = 4
@@ -1004,9 +1009,11 @@ def reconstruct(
             bar.total += h * w * len(opts.schedule)
             bar.set_description("reconstruct (normal search)")
         final = opts
-        if first is not None and opts.continue_level > 0:
+        if first is not None and opts.continue_level > 0 and strength == 0:
             # continue from the first search's normals at a finer level (its coarse levels
-            # are done); its hard pixels already had their restarts
+            # are done); its hard pixels already had their restarts.  With priors the search
+            # walks the whole schedule again, so that they can pull the first search's
+            # (unregularised) normals back
             final = replace(opts, schedule=opts.schedule[opts.continue_level:], restarts=0)
         state = _solve(stack, bank, valid, final, strength, bar=bar, n0=n_start)
     t_solve = time.perf_counter()
