@@ -2,15 +2,15 @@ r"""Per-pixel normals and SV-BRDFs from an aligned stack (Hui et al. 2017, Sec. 
 
 The pipeline (:func:`reconstruct`):
 
-1. **Exemplars** (Sec. 4, "Identifying BRDF exemplars"): at the starting normals of step 2 (the
-   paper: flat normals), fit every dictionary atom at a dense random sample of pixels with the
-   :math:`\ell_1` prior of Eq. (4) on energy-normalised atoms and keep the K (= 10) with the
-   largest summed shares
-   (:mod:`uvbrdf.exemplars`).
+1. **Exemplars** (Sec. 4, "Identifying BRDF exemplars"): fit every dictionary atom at a dense
+   random sample of pixels with the :math:`\ell_1` prior of Eq. (4) on energy-normalised atoms
+   and keep the K (= 10) with the largest summed shares (:mod:`uvbrdf.exemplars`).  The paper
+   fits with flat normals; here each sampled pixel uses the flat or the brightness-peak normal
+   of step 2, whichever the union of the two selections fits better.
 2. **Starting normals and abundances**: where each pixel's brightness peaks over the photos
-   (:func:`uvbrdf.normal_search.peak_normals`; the paper starts flat, ``start="flat"``), and
-   :math:`\mathbf c^{(0)}` on :math:`\hat D` at those normals (Eq. 5).  The exemplars of step 1
-   are selected at these normals too, and once more after a first search (``reselect``).
+   (:func:`uvbrdf.normal_search.peak_normals`) or the flat normal (the paper's start, and
+   ``start="flat"``), whichever fits better with :math:`\mathbf c^{(0)}` on :math:`\hat D`
+   (Eq. 5).  The exemplars are selected once more after a first search (``reselect``).
 3. **Iterative local search** (Eq. 6), coarse to fine
    (:data:`uvbrdf.normal_search.DEFAULT_SCHEDULE`, :math:`T_\theta` 5 to 0.1 degrees,
    :math:`T_\phi` 50 to 1 degree), **pixel by pixel**: a pixel stays at its level while a
@@ -56,6 +56,7 @@ from .normal_search import (
     SliceBank,
     candidate_normals,
     design_matrix,
+    fit_abundances,
     peak_normals,
     slice_bank,
 )
@@ -136,9 +137,9 @@ class ReconstructOptions:
     coverage_bins_deg : edges of the theta_h histogram, degrees.
     reselect, reselect_rounds : select the exemplars again with the estimated normals (at most
         ``reselect_rounds`` times, until the set is stable).
-    start : starting normals of the search: ``"peak"`` (default, where each pixel's brightness
-        peaks over the photos, :func:`uvbrdf.normal_search.peak_normals`) or ``"flat"`` (the
-        paper: the mean plane's normal).
+    start : starting normals of the search: ``"peak"`` (default: per pixel the better fitting
+        of where its brightness peaks over the photos, :func:`uvbrdf.normal_search.peak_normals`,
+        and the flat normal) or ``"flat"`` (the paper: the mean plane's normal).
     workers : threads over tiles in the normal search (0: one per CPU, at most 4; results do
         not depend on it).
     seed : seed of the pixel sampling.
@@ -220,6 +221,16 @@ def crop_stack(stack: AlignedStack, rows: slice, cols: slice) -> AlignedStack:
                         stack.world_points[rows, cols], stack.camera_positions,
                         stack.light_positions, stack.light_intensities, stack.pixel_size,
                         stack.light_axes, stack.falloff_exponent, dict(stack.meta))
+
+
+def pixel_sample(stack: AlignedStack, rows: NDArray[np.int64], cols: NDArray[np.int64]
+                 ) -> AlignedStack:
+    """A 1 x N stack of scattered pixels (all photos), for per-pixel work on a sample."""
+    return AlignedStack(stack.intensities[:, rows, cols][:, None],
+                        stack.valid[:, rows, cols][:, None], stack.world_points[rows, cols][None],
+                        stack.camera_positions, stack.light_positions, stack.light_intensities,
+                        stack.pixel_size, stack.light_axes, stack.falloff_exponent,
+                        dict(stack.meta))
 
 
 def photo_subset(stack: AlignedStack, photos: Sequence[int] | NDArray[np.int64]) -> AlignedStack:
@@ -480,15 +491,22 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     n_pix = h * w
     alpha, beta, mu = _weights(opts, strength)
     tiles = _tiles(stack, 3, opts.tile_elements)
+    flat = np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
+    best_of_two = n0 is None and opts.start == "peak" and c0 is None
     if n0 is None:
-        n0 = _start_normals(stack, valid, opts.tile_elements) if opts.start == "peak" else \
-            np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
+        n0 = _start_normals(stack, valid, opts.tile_elements) if opts.start == "peak" else flat
     if c0 is None:
-        c0 = _initial_abundances(stack, bank, valid, _tiles(stack, bank.n_exemplars * 2,
-                                                            opts.tile_elements), n0,
-                                 opts.channels)
+        c0 = _initial_abundances(stack, bank, valid, tiles, n0, opts.channels)
     state = _State(n0.copy(), c0.copy(), np.full(n_pix, np.nan, F32))
     state.cost = _costs(stack, bank, valid, state.normals, state.c, tiles)
+    if best_of_two:
+        # the brightness peak is a guess: where the flat normal fits better, start there
+        c_flat = _initial_abundances(stack, bank, valid, tiles, flat, opts.channels)
+        cost_flat = _costs(stack, bank, valid, flat, c_flat, tiles)
+        use = np.isfinite(cost_flat) & ~(state.cost <= cost_flat)
+        state.normals[use] = flat[use]
+        state.c[use] = c_flat[use]
+        state.cost[use] = cost_flat[use]
     wts = _neighbour_weights(stack, valid) if (beta > 0 or mu > 0) else None
     l1w = bank.energy_weights()
     # per-tile data is kept between iterations when it fits the memory budget
@@ -944,14 +962,36 @@ def reconstruct(
                         np.linalg.norm(sel_s, axis=-1)).astype(F32)
     sel_obs = np.nan_to_num(np.moveaxis(stack.intensities[:, rr, cc], 0, 1)).astype(F32)
     sel_w = np.moveaxis(valid[:, rr, cc], 0, 1).astype(F32)
-    # the paper selects with flat normals; we use the brightness-peak normals (flat with
-    # start="flat"), so that the lobes of tilted pixels are not explained by the wrong atoms
-    n_start = _start_normals(stack, valid, opts.tile_elements) if opts.start == "peak" else \
-        np.tile(np.array([0, 0, 1], F32), (h * w, 1))
-    dsel = design_matrix(n_start[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+    # the paper selects with flat normals.  With start="peak" each sampled pixel uses whichever
+    # of the flat and the brightness-peak normal the union of the two selections fits better:
+    # flat normals misplace the lobes of tilted pixels, a poor peak guess those of flat ones
+    flat_pick = np.tile(np.array([0, 0, 1], F32), (npx, 1))
+    n_sel = flat_pick
+    if opts.start == "peak":
+        peak_pick = _start_normals(pixel_sample(stack, rr, cc), valid[:, rr, cc][:, None],
+                                   opts.tile_elements)
+        pool: list[int] = []
+        designs = []
+        for nn in (flat_pick, peak_pick):
+            d = design_matrix(nn, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+            s_ = select_exemplars(d, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
+                                  lam=opts.exemplar_lam, names=names)
+            pool += [int(i) for i in s_.indices if int(i) not in pool]
+            designs.append(d)
+        res_ = []
+        for d in designs:
+            dp = np.ascontiguousarray(d[:, :, pool])
+            cp = fit_abundances(dp, sel_obs, sel_w, channels="gain")
+            pred = np.einsum("pqkc,pkc->pqc", dp, cp)
+            res_.append(np.sum(sel_w[..., None] * (sel_obs - pred) ** 2, axis=(1, 2)))
+        use_peak = res_[1] < res_[0]
+        n_sel = np.where(use_peak[:, None], peak_pick, flat_pick).astype(F32)
+        del designs
+    dsel = design_matrix(n_sel, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
     sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                            lam=opts.exemplar_lam, names=names)
     del dsel
+    n_start = None
     idx = sel.indices
     bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
     first_selection = [names[i] for i in idx]
@@ -964,7 +1004,7 @@ def reconstruct(
         if bar is not None:
             bar.total += h * w * len(opts.schedule)
             bar.set_description("reconstruct (exemplars: first search)")
-        qs = _solve(stack, bank, valid, opts, 0.0, n0=n_start, bar=bar)
+        qs = _solve(stack, bank, valid, opts, 0.0, bar=bar)
         first = (qs, idx.copy())
         n_start = qs.normals
         dsel = design_matrix(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
@@ -1015,7 +1055,8 @@ def reconstruct(
             # walks the whole schedule again, so that they can pull the first search's
             # (unregularised) normals back
             final = replace(opts, schedule=opts.schedule[opts.continue_level:], restarts=0)
-        state = _solve(stack, bank, valid, final, strength, bar=bar, n0=n_start)
+        state = _solve(stack, bank, valid, final, strength, bar=bar,
+                       n0=n_start if first is not None else None)
     t_solve = time.perf_counter()
 
     # 4. flash scale / white balance
