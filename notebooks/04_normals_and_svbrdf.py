@@ -293,7 +293,11 @@ print("BRDF error:", {k.replace('synth-', ''): round(v, 3) for k, v in brdf_err_
 # re-rendered held-out photos worse than a baseline with flat normals, per-pixel Lambert albedo
 # and one global specular lobe (`uvbrdf.baseline_lambert`). Here the same comparison on a
 # 9-photo capture (six more photos held out). The cross-validation (leave-one-photo-out with 9
-# photos) chooses both the prior strength and how many exemplars to keep.
+# photos) chooses both the prior strength and how many exemplars to keep, among regularised
+# models only: leave-one-photo-out does not see the unregularised ten-exemplar fit fail (each
+# left-out photo resembles its eight neighbours, while new photos catch highlights at
+# half-angles none of the nine saw), so it is not offered to the CV; it is fitted below for
+# comparison.
 
 # %%
 scene9 = make_scene("default", lib, size_mm=40, resolution=24, seed=2)
