@@ -537,7 +537,7 @@ class SliceBank:
         i, f, j, gf = self.coords(th, td)
         k = self.n_exemplars
         nj = self.n_td
-        flat = self._flat()                                   # (n_h * J, K * 3)
+        flat = self._padded().reshape(-1, k * 3)              # (n_h * J, K * 3) rows
         base = (i * nj + j).ravel()
         jn = np.minimum(j + 1, nj - 1).ravel() - j.ravel()    # 0 or 1
         fe = f.reshape(-1, 1)
@@ -549,14 +549,18 @@ class SliceBank:
         lo += fe * (hi - lo)
         return lo.reshape(*th.shape, k, 3)
 
-    def _flat(self) -> NDArray[np.float32]:
-        """The values as (n_h * J, K * 3) rows plus one padding theta_h row (for i + 1)."""
-        cached = getattr(self, "_flat_cache", None)
+    def hjkc(self) -> NDArray[np.float32]:
+        """The values as a contiguous (n_h, J, K, 3) float32 array, the layout of the compiled
+        kernels (:mod:`uvbrdf.search_kernel`); built once."""
+        return self._padded()[:-1]
+
+    def _padded(self) -> NDArray[np.float32]:
+        """(n_h + 1, J, K, 3): the values with the last theta_h row repeated (``eval``'s i + 1)."""
+        cached = getattr(self, "_padded_cache", None)
         if cached is None:
-            v = np.moveaxis(self.values, 0, 2)                # n_h, J, K, 3
-            v = np.concatenate([v, v[-1:]], axis=0)
-            cached = np.ascontiguousarray(v.reshape(-1, self.n_exemplars * 3), dtype=F32)
-            object.__setattr__(self, "_flat_cache", cached)
+            v = np.moveaxis(self.values, 0, 2)
+            cached = np.ascontiguousarray(np.concatenate([v, v[-1:]], axis=0), dtype=F32)
+            self._padded_cache = cached
         return cached
 
     def energy_weights(self, theta_max: float = np.radians(60.0)) -> NDArray[np.float64]:

@@ -41,7 +41,7 @@ photos the CV typically picks two or three exemplars; with 100, all ten.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -430,31 +430,50 @@ def _fit_tile(bank: SliceBank, t: _Tile, normals: NDArray, c_prev: NDArray | Non
     c_out = np.empty((p, k, 3), F32)
     cost = np.empty(p, F32)
     fit_at(np.ascontiguousarray(normals, F32), t.half, t.light, t.view, t.theta_d, t.irr, t.obs,
-           t.w, t.energy, c0, _bank_hjkc(bank), bank.grid.n_theta_d, channels == "gain", 3,
+           t.w, t.energy, c0, bank.hjkc(), bank.grid.n_theta_d, channels == "gain", 3,
            bool(refit), c_out, cost)
     return c_out, np.where(t.energy > 0, cost, np.nan).astype(F32)
 
 
-def _bank_hjkc(bank: SliceBank) -> NDArray[np.float32]:
-    """The slice bank as (n_h, J, K, 3), the layout of the compiled kernels (cached)."""
-    cached = getattr(bank, "_hjkc", None)
-    if cached is None:
-        cached = np.ascontiguousarray(np.moveaxis(bank.values, 0, 2), dtype=F32)
-        object.__setattr__(bank, "_hjkc", cached)
-    return cached
+def _tile_source(stack: AlignedStack, valid: NDArray[np.bool_], tiles: list[slice],
+                 cache_bytes: float) -> Callable[[int], _Tile]:
+    """Per-tile data by tile index, kept in memory when all of it fits ``cache_bytes``."""
+    h, w = stack.shape
+    keep = h * w * stack.n_photos * 20 * 4 <= cache_bytes
+    cache: dict[int, _Tile] = {}
+
+    def get(ti: int) -> _Tile:
+        t = cache.get(ti)
+        if t is None:
+            t = _tile_data(stack, tiles[ti], valid)
+            if keep:
+                cache[ti] = t
+        return t
+
+    return get
+
+
+def _fit_tiles(bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
+               normals: NDArray, c_prev: NDArray | None, channels: str, refit: bool = True
+               ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """:func:`_fit_tile` over the whole image: abundances (H*W, K, 3) and relative costs."""
+    n_pix = normals.shape[0]
+    c = np.zeros((n_pix, bank.n_exemplars, 3), F32)
+    cost = np.full(n_pix, np.nan, F32)
+    for ti in range(len(tiles)):
+        t = get(ti)
+        c[t.flat], cost[t.flat] = _fit_tile(bank, t, normals[t.flat],
+                                            None if c_prev is None else c_prev[t.flat],
+                                            channels, refit)
+    return c, cost
 
 
 def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
                         tiles: list[slice], normals: NDArray | None = None,
                         channels: str = "independent") -> NDArray[np.float32]:
     h, w = stack.shape
-    c = np.zeros((h * w, bank.n_exemplars, 3), F32)
-    for rows in tiles:
-        t = _tile_data(stack, rows, valid)
-        n0 = np.tile(np.array([0, 0, 1], F32), (t.obs.shape[0], 1)) if normals is None \
-            else normals[t.flat]
-        c[t.flat] = _fit_tile(bank, t, n0, None, channels)[0]
-    return c
+    n0 = np.tile(np.array([0, 0, 1], F32), (h * w, 1)) if normals is None else normals
+    return _fit_tiles(bank, tiles, _tile_source(stack, valid, tiles, 0), n0, None, channels)[0]
 
 
 def _start_normals(stack: AlignedStack, valid: NDArray[np.bool_],
@@ -466,12 +485,6 @@ def _start_normals(stack: AlignedStack, valid: NDArray[np.bool_],
         t = _tile_data(stack, rows, valid)
         out[t.flat] = peak_normals(t.half, t.irr, t.obs, t.w)
     return out
-
-
-def _subset(t: _Tile, loc: NDArray[np.int64]) -> _Tile:
-    """The tile's data at some of its pixels (local indices)."""
-    return _Tile(t.rows, t.flat, t.half[loc], t.light[loc], t.view[loc], t.theta_d[loc],
-                 t.irr[loc], t.td_mean[loc], t.obs[loc], t.w[loc], t.energy[loc])
 
 
 def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
@@ -491,43 +504,39 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     n_pix = h * w
     alpha, beta, mu = _weights(opts, strength)
     tiles = _tiles(stack, 3, opts.tile_elements)
+    # per-tile data is kept between iterations when it fits the memory budget
+    get = _tile_source(stack, valid, tiles, opts.cache_bytes)
     flat = np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
     best_of_two = n0 is None and opts.start == "peak" and c0 is None
     if n0 is None:
         n0 = _start_normals(stack, valid, opts.tile_elements) if opts.start == "peak" else flat
-    if c0 is None:
-        c0 = _initial_abundances(stack, bank, valid, tiles, n0, opts.channels)
-    state = _State(n0.copy(), c0.copy(), np.full(n_pix, np.nan, F32))
-    state.cost = _costs(stack, bank, valid, state.normals, state.c, tiles)
+    c0, cost0 = _fit_tiles(bank, tiles, get, n0, c0, opts.channels, refit=c0 is None)
+    state = _State(n0.copy(), c0, cost0)
     if best_of_two:
         # the brightness peak is a guess: where the flat normal fits better, start there
-        c_flat = _initial_abundances(stack, bank, valid, tiles, flat, opts.channels)
-        cost_flat = _costs(stack, bank, valid, flat, c_flat, tiles)
+        c_flat, cost_flat = _fit_tiles(bank, tiles, get, flat, None, opts.channels)
         use = np.isfinite(cost_flat) & ~(state.cost <= cost_flat)
         state.normals[use] = flat[use]
         state.c[use] = c_flat[use]
         state.cost[use] = cost_flat[use]
     wts = _neighbour_weights(stack, valid) if (beta > 0 or mu > 0) else None
     l1w = bank.energy_weights()
-    # per-tile data is kept between iterations when it fits the memory budget
-    per_px = stack.n_photos * 20 * 4
-    cache: dict[int, _Tile] | None = {} if n_pix * per_px <= opts.cache_bytes else None
     lev = np.zeros(n_pix, np.int16)
     lev[~np.isfinite(state.cost)] = len(opts.schedule)      # no data: nothing to search
-    _pattern_search(stack, bank, valid, opts, state, lev, tiles, cache, wts, l1w,
-                    (alpha, beta, mu), bar)
+    _pattern_search(stack, opts, state, lev, bank, tiles, get, wts, l1w, (alpha, beta, mu),
+                    bar)
     # restarts for the pixels the search left badly fitted: a sharp lobe seen off its peak can
     # hold the search in a local minimum, so start again from the half vectors of the pixel's
     # brightest photos (where a sharp lobe's peak must lie) and keep the better end point
     if opts.restarts > 0 and opts.start == "peak":
-        _restart(stack, bank, valid, opts, state, tiles, cache, wts, l1w, (alpha, beta, mu))
+        _restart(stack, valid, opts, state, bank, tiles, get, wts, l1w, (alpha, beta, mu))
     return state
 
 
-def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
-                    opts: ReconstructOptions, state: _State, lev: NDArray[np.int16],
-                    tiles: list[slice], cache: dict[int, _Tile] | None, wts: NDArray | None,
-                    l1w: NDArray, weights: tuple[float, float, float], bar: Any = None) -> None:
+def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State,
+                    lev: NDArray[np.int16], bank: SliceBank, tiles: list[slice],
+                    get: Callable[[int], _Tile], wts: NDArray | None, l1w: NDArray,
+                    weights: tuple[float, float, float], bar: Any = None) -> None:
     """The pixel-wise schedule of :func:`_solve` for the pixels with ``lev < len(schedule)``
     (updates ``state`` in place)."""
     h, w = stack.shape
@@ -538,7 +547,7 @@ def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
     t_theta = np.array([lv.t_theta for lv in sched])
     t_phi = np.array([lv.t_phi for lv in sched])
     max_cand = 1 + max(lv.n_theta * lv.n_phi for lv in sched)
-    bank_hjkc = _bank_hjkc(bank)
+    bank_hjkc = bank.hjkc()
     l1w = np.ascontiguousarray(l1w, dtype=np.float64)
     _set_threads(opts)
     rep = np.zeros(n_pix, np.int16)
@@ -562,13 +571,7 @@ def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
             loc = np.flatnonzero(active0[r0:r1])
             if loc.size == 0:
                 continue
-            if cache is not None and ti in cache:
-                full = cache[ti]
-            else:
-                full = _tile_data(stack, rows, valid)
-                if cache is not None:
-                    cache[ti] = full
-            t = full
+            t = get(ti)
             gi = r0 + loc
             lv_p = lev[gi]
             # candidates of Eq. (6) at every pixel's own level (grouped by grid size)
@@ -617,10 +620,9 @@ def _pattern_search(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
             bar.update(int(down.sum()))
 
 
-def _restart(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
-             opts: ReconstructOptions, state: _State, tiles: list[slice],
-             cache: dict[int, _Tile] | None, wts: NDArray | None, l1w: NDArray,
-             weights: tuple[float, float, float]) -> None:
+def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions,
+             state: _State, bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
+             wts: NDArray | None, l1w: NDArray, weights: tuple[float, float, float]) -> None:
     h, w = stack.shape
     n_lev = len(opts.schedule)
     finite = np.isfinite(state.cost)
@@ -638,18 +640,16 @@ def _restart(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     best_n = state.normals[hard].copy()
     best_c = state.c[hard].copy()
     best_cost = state.cost[hard].copy()
-    starts = _bright_half_vectors(stack, valid, hard, opts.restarts)     # (R, P_hard, 3)
-    for n_try in starts:
+    t = _pixel_data(stack, valid, hard)
+    # the restart is the exploration: no variable projection inside it (measured: as accurate
+    # and a third faster)
+    sub = replace(opts, max_iter=min(opts.max_iter, 24), full_refit_levels=0)
+    for n_try in _bright_half_vectors(t, opts.restarts):                # (R, P_hard, 3)
         state.normals[hard] = n_try
-        state.c[hard] = _initial_abundances_at(stack, bank, valid, hard, n_try, opts.channels)
+        state.c[hard], state.cost[hard] = _fit_tile(bank, t, n_try, None, opts.channels)
         lev = np.full(h * w, n_lev, np.int16)
         lev[hard] = 0
-        # the restart is the exploration: no variable projection inside it (measured: as
-        # accurate and a third faster)
-        sub = replace(opts, max_iter=min(opts.max_iter, 24), full_refit_levels=0)
-        state.cost[hard] = _costs_at(stack, bank, valid, hard, state.normals[hard],
-                                     state.c[hard])
-        _pattern_search(stack, bank, valid, sub, state, lev, tiles, cache, wts, l1w, weights)
+        _pattern_search(stack, sub, state, lev, bank, tiles, get, wts, l1w, weights)
         better = total(state.normals[hard], state.cost[hard]) < total(best_n, best_cost)
         best_n[better] = state.normals[hard][better]
         best_c[better] = state.c[hard][better]
@@ -663,56 +663,16 @@ def _restart(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
 
 def _pixel_data(stack: AlignedStack, valid: NDArray[np.bool_], pix: NDArray[np.int64]) -> _Tile:
     """Per-pixel data (like a tile) at scattered flat pixel indices."""
-    h, w = stack.shape
-    rr, cc = np.divmod(pix, w)
-    g = stack.geometry(rr, cc)                    # integer index arrays: (Q, 1, P, ...)
-    q, n = stack.n_photos, pix.size
-    light = np.moveaxis(g.light_dirs.reshape(q, n, 3), 0, 1)
-    view = np.moveaxis(g.view_dirs.reshape(q, n, 3), 0, 1)
-    irr = np.ascontiguousarray(np.moveaxis(g.irradiance.reshape(q, n, 3), 0, 1))
-    s = light + view
-    half = (s / np.linalg.norm(s, axis=-1, keepdims=True)).astype(F32)
-    td = np.arctan2(np.linalg.norm(light - view, axis=-1), np.linalg.norm(s, axis=-1)).astype(F32)
-    obs = np.moveaxis(stack.intensities[:, rr, cc], 0, 1)
-    wv = np.moveaxis(valid[:, rr, cc], 0, 1).astype(F32)
-    bad = ~np.all(np.isfinite(obs), axis=-1)
-    obs = np.where(bad[..., None], 0, obs).astype(F32)
-    wv[bad] = 0
-    energy = np.sum(wv[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
-    td_mean = (np.sum(wv * td, axis=1) / np.maximum(wv.sum(axis=1), 1)).astype(F32)
-    return _Tile(slice(0, 0), slice(0, 0), half, light.astype(F32), view.astype(F32), td, irr,
-                 td_mean, obs, wv, energy)
+    rr, cc = np.divmod(pix, stack.shape[1])
+    return _tile_data(pixel_sample(stack, rr, cc), slice(None), valid[:, rr, cc][:, None])
 
 
-def _bright_half_vectors(stack: AlignedStack, valid: NDArray[np.bool_], pix: NDArray[np.int64],
-                         n: int) -> NDArray[np.float32]:
+def _bright_half_vectors(t: _Tile, n: int) -> NDArray[np.float32]:
     """Half vectors of each pixel's ``n`` brightest photos (radiance per unit irradiance)."""
-    t = _pixel_data(stack, valid, pix)
     y = np.where(t.w > 0, t.obs.sum(-1) / np.maximum(t.irr.sum(-1), 1e-30), -np.inf)
     order = np.argsort(-y, axis=1)[:, :n]
     hv = np.take_along_axis(t.half, order[..., None], axis=1)                  # P, n, 3
     return np.ascontiguousarray(np.moveaxis(hv, 1, 0))
-
-
-def _initial_abundances_at(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
-                           pix: NDArray[np.int64], normals: NDArray,
-                           channels: str) -> NDArray[np.float32]:
-    return _fit_tile(bank, _pixel_data(stack, valid, pix), normals, None, channels)[0]
-
-
-def _costs_at(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
-              pix: NDArray[np.int64], normals: NDArray, c: NDArray) -> NDArray[np.float32]:
-    return _fit_tile(bank, _pixel_data(stack, valid, pix), normals, c, "gain", refit=False)[1]
-
-
-def _costs(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_], normals: NDArray,
-           c: NDArray, tiles: list[slice]) -> NDArray[np.float32]:
-    """Relative data cost per pixel (NaN without data)."""
-    out = np.full(normals.shape[0], np.nan, F32)
-    for rows in tiles:
-        t = _tile_data(stack, rows, valid)
-        out[t.flat] = _fit_tile(bank, t, normals[t.flat], c[t.flat], "gain", refit=False)[1]
-    return out
 
 
 def _predict(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
@@ -840,7 +800,7 @@ def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, valid: NDArr
         cand = (cand / np.linalg.norm(cand, axis=-1, keepdims=True)).astype(F32)
         cost32 = np.empty(cand.shape[:2], F32)
         score_at(cand, t.half, t.light, t.view, t.td_mean, t.irr, t.obs, t.w,
-                 np.ascontiguousarray(state.c[sl]), _bank_hjkc(bank), bank.grid.n_theta_d,
+                 np.ascontiguousarray(state.c[sl]), bank.hjkc(), bank.grid.n_theta_d,
                  False, cost32)
         cost = cost32.astype(np.float64)
         e = np.where(has, t.energy, 1.0)
@@ -950,26 +910,15 @@ def reconstruct(
     has_px = np.flatnonzero(valid.reshape(stack.n_photos, -1).any(axis=0))
     npx = min(opts.exemplar_pixels, has_px.size)
     pick = np.sort(rng.choice(has_px, size=npx, replace=False))
-    rr, cc = np.divmod(pick, w)
-    g = stack.geometry(slice(None), slice(None))
-    sel_l = np.moveaxis(g.light_dirs[:, rr, cc], 0, 1)
-    sel_v = np.moveaxis(g.view_dirs[:, rr, cc], 0, 1)
-    sel_irr = np.moveaxis(g.irradiance[:, rr, cc], 0, 1)
-    del g
-    sel_s = sel_l + sel_v
-    sel_h = (sel_s / np.linalg.norm(sel_s, axis=-1, keepdims=True)).astype(F32)
-    sel_td = np.arctan2(np.linalg.norm(sel_l - sel_v, axis=-1),
-                        np.linalg.norm(sel_s, axis=-1)).astype(F32)
-    sel_obs = np.nan_to_num(np.moveaxis(stack.intensities[:, rr, cc], 0, 1)).astype(F32)
-    sel_w = np.moveaxis(valid[:, rr, cc], 0, 1).astype(F32)
+    ts = _pixel_data(stack, valid, pick)
+    sel_h, sel_l, sel_v, sel_td, sel_irr = ts.half, ts.light, ts.view, ts.theta_d, ts.irr
+    sel_obs, sel_w = ts.obs, ts.w
     # the paper selects with flat normals.  With start="peak" each sampled pixel uses whichever
     # of the flat and the brightness-peak normal the union of the two selections fits better:
     # flat normals misplace the lobes of tilted pixels, a poor peak guess those of flat ones
     flat_pick = np.tile(np.array([0, 0, 1], F32), (npx, 1))
-    n_sel = flat_pick
     if opts.start == "peak":
-        peak_pick = _start_normals(pixel_sample(stack, rr, cc), valid[:, rr, cc][:, None],
-                                   opts.tile_elements)
+        peak_pick = peak_normals(ts.half, ts.irr, ts.obs, ts.w)
         pool: list[int] = []
         designs = []
         for nn in (flat_pick, peak_pick):
@@ -985,9 +934,10 @@ def reconstruct(
             pred = np.einsum("pqkc,pkc->pqc", dp, cp)
             res_.append(np.sum(sel_w[..., None] * (sel_obs - pred) ** 2, axis=(1, 2)))
         use_peak = res_[1] < res_[0]
-        n_sel = np.where(use_peak[:, None], peak_pick, flat_pick).astype(F32)
+        dsel = np.where(use_peak[:, None, None, None], designs[1], designs[0])
         del designs
-    dsel = design_matrix(n_sel, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+    else:
+        dsel = design_matrix(flat_pick, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
     sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                            lam=opts.exemplar_lam, names=names)
     del dsel
