@@ -57,7 +57,7 @@ def _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, gain, alpha=0
     p, k = c0.shape[:2]
     energy = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
     td_mean = (np.sum(w * td, axis=1) / np.maximum(w.sum(axis=1), 1)).astype(np.float32)
-    bv = np.ascontiguousarray(np.moveaxis(bank.values, 0, 2))
+    bv = bank.hjkc()
     outs = (np.empty((p, 3), np.float32), np.empty_like(c0), np.empty(p, np.float32),
             np.empty(p, bool))
     search_step(np.arange(p), cand, half, light, view, td, td_mean, irr, obs, w, energy, c0,
@@ -131,7 +131,7 @@ def test_score_at_matches_score_candidates(refit: str) -> None:
                            obs, w, refit=refit)
     out = np.empty(cand.shape[:2], np.float32)
     score_at(cand, half, light, view, td_mean, irr, obs, w, c0,
-             np.ascontiguousarray(np.moveaxis(bank.values, 0, 2)), bank.grid.n_theta_d,
+             bank.hjkc(), bank.grid.n_theta_d,
              refit == "scale", out)
     scale = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))[:, None]
     assert np.allclose(out / scale, ref / scale, atol=2e-5)
