@@ -473,6 +473,11 @@ def candidate_normals(
     st = np.sin(th)
     cand = np.stack([st * np.cos(ph), st * np.sin(ph), np.cos(th)], axis=-1)
     nn = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    if nt % 2 == 1 and nph % 2 == 1:
+        # the window's centre is the current normal itself: make it an exact copy (the compiled
+        # search skips exact copies of candidate 0)
+        centre = (nt // 2) * nph + nph // 2
+        cand[:, centre] = np.where(polar, cand[:, centre], nn)
     return np.concatenate([nn[:, None, :], cand], axis=1).astype(F32)
 
 

@@ -61,7 +61,7 @@ from .normal_search import (
     slice_bank,
 )
 from .reconstruction import Reconstruction
-from .search_kernel import fit_at, score_at, search_step
+from .search_kernel import fit_at, prune_at, score_at, search_step
 from .stack import AlignedStack
 
 __all__ = [
@@ -105,7 +105,14 @@ class ReconstructOptions:
         lobe has the same shape in all channels) or ``"independent"`` (abundances per channel).
     full_refit_levels, hard_factor : on the first levels, pixels whose relative cost exceeds
         ``hard_factor`` times the median get a full NNLS fit of c for every candidate (variable
-        projection), so a lobe missing from the flat-normal fit can appear.
+        projection).  Off by default: with the brightness-peak start and the restarts it no
+        longer changed the result (notebook 04's captures) and took a third of the time.
+    polish_levels : without priors, the last levels of the schedule are searched again with
+        variable projection for every pixel (:func:`_polish`).
+    unseen_rise, unseen_tolerance : after the search, an exemplar whose lobe rises by more
+        than ``unseen_rise`` between the smallest half-angle a pixel saw and theta_h = 0 is
+        dropped from that pixel when the fit's residual grows by less than
+        ``unseen_tolerance`` (relative) without it (:func:`_prune_unseen_peaks`; 0 disables).
     regularization : strength s, or ``"cv"`` to choose the model (K' exemplars, s) from
         ``cv_models`` by cross-validation over photos.
     tilt_prior, normal_smoothness, abundance_smoothness : base weights (times s) of the three
@@ -155,7 +162,7 @@ class ReconstructOptions:
     refit: str = "scale"
     l1: float = 0.0
     channels: str = "gain"
-    full_refit_levels: int = 2
+    full_refit_levels: int = 0
     hard_factor: float = 3.0
     regularization: float | str = "cv"
     tilt_prior: float = 5e-3
@@ -173,6 +180,9 @@ class ReconstructOptions:
     tile_elements: int = 1_500_000
     cache_bytes: float = 2e9
     restarts: int = 5
+    polish_levels: int = 2
+    unseen_rise: float = 10.0
+    unseen_tolerance: float = 0.5
     continue_level: int = 3
     restart_factor: float = 1.5
     gain_alternations: int = 2
@@ -489,7 +499,8 @@ def _start_normals(stack: AlignedStack, valid: NDArray[np.bool_],
 
 def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
            opts: ReconstructOptions, strength: float, c0: NDArray[np.float32] | None = None,
-           bar: Any = None, n0: NDArray[np.float32] | None = None) -> _State:
+           bar: Any = None, n0: NDArray[np.float32] | None = None,
+           source: tuple[list[slice], Callable[[int], _Tile]] | None = None) -> _State:
     r"""Eqs. (5)-(7) with the priors: a pixel-wise coarse-to-fine pattern search.
 
     Every pixel walks down the schedule on its own: at its current level it scores the
@@ -503,9 +514,8 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     h, w = stack.shape
     n_pix = h * w
     alpha, beta, mu = _weights(opts, strength)
-    tiles = _tiles(stack, 3, opts.tile_elements)
     # per-tile data is kept between iterations when it fits the memory budget
-    get = _tile_source(stack, valid, tiles, opts.cache_bytes)
+    tiles, get = _search_tiles(stack, valid, opts) if source is None else source
     flat = np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
     best_of_two = n0 is None and opts.start == "peak" and c0 is None
     if n0 is None:
@@ -531,6 +541,72 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     if opts.restarts > 0 and opts.start == "peak":
         _restart(stack, valid, opts, state, bank, tiles, get, wts, l1w, (alpha, beta, mu))
     return state
+
+
+def _prune_unseen_peaks(bank: SliceBank, opts: ReconstructOptions, state: _State,
+                        source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
+    r"""Drop exemplars whose lobe lies where a pixel never looked, unless its photos need them.
+
+    An exemplar whose slice rises by more than ``unseen_rise`` between the smallest
+    :math:`\theta_h` a pixel saw and :math:`\theta_h = 0` (at the pixel's mean
+    :math:`\theta_d`) is *eligible*; eligible exemplars are removed one at a time (the one whose
+    removal costs least first, the others refitted) while the residual grows by less than
+    ``unseen_tolerance`` (:func:`uvbrdf.search_kernel.prune_at`).  Such a share is pinned
+    down only by the tail of its lobe, so the collocated photos hardly see it, but it
+    dominates any view that meets the peak: measured on four simulated default captures
+    (notebook 04's, seeds 1, 3, 5, 7), a pixel of PVC had taken 24 % of a chrome mirror whose
+    peak it never saw (held-out photos 1.65 -> 0.07 on that capture, mean 0.47 -> 0.06), and
+    with 9 photos and outside the dictionary the held-out error did not grow.  Normals are
+    kept.  Updates ``state`` in place.
+    """
+    tiles, get = source
+    hjkc = bank.hjkc()
+    for ti in range(len(tiles)):
+        t = get(ti)
+        n = np.ascontiguousarray(state.normals[t.flat], F32)
+        ch = np.einsum("pqi,pi->pq", t.half, n)
+        ch = np.where(t.w > 0, ch, -1.0)
+        th_min = np.arccos(np.clip(ch.max(axis=1), -1, 1))
+        peak = bank.eval(np.zeros_like(th_min), t.td_mean).mean(-1)         # (P, K)
+        edge = bank.eval(th_min, t.td_mean).mean(-1)
+        eligible = peak > opts.unseen_rise * np.maximum(edge, 1e-30)
+        c_out = np.empty_like(state.c[t.flat])
+        cost = np.empty(n.shape[0], F32)
+        prune_at(n, t.half, t.light, t.view, t.theta_d, t.irr, t.obs, t.w, t.energy,
+                 np.ascontiguousarray(state.c[t.flat]), hjkc, bank.grid.n_theta_d,
+                 opts.channels == "gain", 3, np.ascontiguousarray(eligible),
+                 float(opts.unseen_tolerance), c_out, cost)
+        state.c[t.flat] = c_out
+        state.cost[t.flat] = np.where(t.energy > 0, cost, np.nan)
+
+
+def _search_tiles(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions
+                  ) -> tuple[list[slice], Callable[[int], _Tile]]:
+    """The search's tiles and their data source (shared by the solves of one reconstruction)."""
+    tiles = _tiles(stack, 3, opts.tile_elements)
+    return tiles, _tile_source(stack, valid, tiles, opts.cache_bytes)
+
+
+def _polish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, state: _State,
+            source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
+    r"""The last ``polish_levels`` levels of the schedule again, every candidate with its own
+    NNLS fit of the abundances (variable projection, Golub & Pereyra 1973, SIAM J. Numer. Anal.
+    10(2)).
+
+    The scale-refit search scores a candidate with the pixel's current BRDF, so a mixture whose
+    minor exemplar is a sharp lobe can hold a tilted normal: the sharp share explains the
+    brightest photos at the wrong normal and would overshoot at the right one.  With a refit
+    per candidate the share can shrink as the normal moves.  Measured on notebook 04's default
+    capture: normals 0.55 -> 0.47 deg mean, held-out photos 0.118 -> 0.107, the largest
+    novel-lighting error 2.4 -> 0.43 (a yellow plastic pixel had taken 11 % of a sharp copper
+    at a normal 0.8 deg off).  Updates ``state`` in place.
+    """
+    n_lev = len(opts.schedule)
+    lev = np.full(state.cost.shape[0], n_lev, np.int16)
+    lev[np.isfinite(state.cost)] = max(0, n_lev - opts.polish_levels)
+    sub = replace(opts, full_refit_levels=n_lev, hard_factor=0.0)
+    _pattern_search(stack, sub, state, lev, bank, source[0], source[1], None,
+                    bank.energy_weights(), (0.0, 0.0, 0.0))
 
 
 def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State,
@@ -945,6 +1021,7 @@ def reconstruct(
     idx = sel.indices
     bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
     first_selection = [names[i] for i in idx]
+    source = _search_tiles(stack, valid, opts)
     rounds = opts.reselect_rounds if opts.reselect else 0
     first: tuple[_State, NDArray[np.int64]] | None = None
     for _ in range(rounds):
@@ -954,7 +1031,7 @@ def reconstruct(
         if bar is not None:
             bar.total += h * w * len(opts.schedule)
             bar.set_description("reconstruct (exemplars: first search)")
-        qs = _solve(stack, bank, valid, opts, 0.0, bar=bar)
+        qs = _solve(stack, bank, valid, opts, 0.0, bar=bar, source=source)
         first = (qs, idx.copy())
         n_start = qs.normals
         dsel = design_matrix(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
@@ -1006,7 +1083,11 @@ def reconstruct(
             # (unregularised) normals back
             final = replace(opts, schedule=opts.schedule[opts.continue_level:], restarts=0)
         state = _solve(stack, bank, valid, final, strength, bar=bar,
-                       n0=n_start if first is not None else None)
+                       n0=n_start if first is not None else None, source=source)
+    if opts.polish_levels > 0 and strength == 0:
+        _polish(stack, bank, opts, state, source)
+    if opts.unseen_rise > 0:
+        _prune_unseen_peaks(bank, opts, state, source)
     t_solve = time.perf_counter()
 
     # 4. flash scale / white balance

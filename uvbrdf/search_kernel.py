@@ -210,9 +210,13 @@ def _coords_d(theta_d: float, ntd_grid: int, nj: int) -> tuple[int, int, float]:
 @njit(cache=True, nogil=True, fastmath=True)
 def _design(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view: NDArray,
             theta_d: NDArray, irr: NDArray, bank: NDArray, ntd_grid: int, out: NDArray) -> None:
-    """B[q, k, c] of Eq. (5) at normal n (bilinear in sqrt theta_h and theta_d)."""
+    """B[c, k, q] of Eq. (5) at normal n (bilinear in sqrt theta_h and theta_d), channel-major
+    with the photos last so that the sums over photos below run over contiguous memory."""
     nq = half.shape[0]
     nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
+    m = k * 3
+    flat = bank.reshape((nh, nj, m))
+    tmp = np.empty(m)
     for q in range(nq):
         ch = n0 * half[q, 0] + n1 * half[q, 1] + n2 * half[q, 2]
         cl = n0 * light[q, 0] + n1 * light[q, 1] + n2 * light[q, 2]
@@ -224,36 +228,51 @@ def _design(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view
             ch = -1.0
         i, f = _coords_h(_acos(ch), nh)
         j, j1, gd = _coords_d(theta_d[q], ntd_grid, nj)
-        for kk in range(k):
-            for c in range(3):
-                lo = bank[i, j, kk, c] + gd * (bank[i, j1, kk, c] - bank[i, j, kk, c])
-                hi = bank[i + 1, j, kk, c] + gd * (bank[i + 1, j1, kk, c] - bank[i + 1, j, kk, c])
-                out[q, kk, c] = (lo + f * (hi - lo)) * shade * irr[q, c]
+        a00 = flat[i, j]
+        a01 = flat[i, j1]
+        a10 = flat[i + 1, j]
+        a11 = flat[i + 1, j1]
+        for t in range(m):
+            lo = a00[t] + gd * (a01[t] - a00[t])
+            hi = a10[t] + gd * (a11[t] - a10[t])
+            tmp[t] = lo + f * (hi - lo)
+        for c in range(3):
+            s = shade * irr[q, c]
+            for kk in range(k):
+                out[c, kk, q] = tmp[kk * 3 + c] * s
+
+
+@njit(cache=True, nogil=True)
+def _channels_first(obs: NDArray) -> NDArray:
+    """(Q, 3) -> contiguous (3, Q) float64."""
+    nq = obs.shape[0]
+    out = np.empty((3, nq))
+    for q in range(nq):
+        for c in range(3):
+            out[c, q] = obs[q, c]
+    return out
 
 
 @njit(cache=True, nogil=True, fastmath=True)
-def _grams(bq: NDArray, obs: NDArray, w: NDArray, gram: NDArray, rhs: NDArray) -> None:
-    nq, k = bq.shape[0], bq.shape[1]
-    gram[:] = 0.0
-    rhs[:] = 0.0
-    for q in range(nq):
-        wq = w[q]
-        if wq <= 0:
-            continue
-        for c in range(3):
-            yq = obs[q, c] * wq
-            for a in range(k):
-                ba = bq[q, a, c]
-                if ba == 0.0:
-                    continue
-                rhs[c, a] += ba * yq
-                wb = ba * wq
-                for b2 in range(a, k):
-                    gram[c, a, b2] += wb * bq[q, b2, c]
+def _grams(bq: NDArray, obs_t: NDArray, w: NDArray, gram: NDArray, rhs: NDArray) -> None:
+    """Per-channel normal equations: gram[c] = B_c^T W B_c, rhs[c] = B_c^T W y_c
+    (bq (3, K, Q), obs_t (3, Q))."""
+    k, nq = bq.shape[1], bq.shape[2]
+    wb = np.empty(nq)
     for c in range(3):
         for a in range(k):
-            for b2 in range(a + 1, k):
-                gram[c, b2, a] = gram[c, a, b2]
+            for q in range(nq):
+                wb[q] = w[q] * bq[c, a, q]
+            t = 0.0
+            for q in range(nq):
+                t += wb[q] * obs_t[c, q]
+            rhs[c, a] = t
+            for b2 in range(a, k):
+                t = 0.0
+                for q in range(nq):
+                    t += wb[q] * bq[c, b2, q]
+                gram[c, a, b2] = t
+                gram[c, b2, a] = t
 
 
 @njit(cache=True, nogil=True)
@@ -362,18 +381,21 @@ def _fit(gram: NDArray, rhs: NDArray, c_prev: NDArray, mu: float, prior: NDArray
 
 
 @njit(cache=True, nogil=True, fastmath=True)
-def _cost(bq: NDArray, cv: NDArray, obs: NDArray, w: NDArray) -> float:
-    nq, k = bq.shape[0], bq.shape[1]
+def _cost(bq: NDArray, cv: NDArray, obs_t: NDArray, w: NDArray) -> float:
+    """Weighted squared residual sum_q,c w_q (y_qc - sum_k B_ckq c_kc)^2."""
+    k, nq = bq.shape[1], bq.shape[2]
+    pred = np.empty(nq)
     r = 0.0
-    for q in range(nq):
-        if w[q] <= 0:
-            continue
-        for c in range(3):
-            p = 0.0
-            for a in range(k):
-                p += bq[q, a, c] * cv[a, c]
-            d = obs[q, c] - p
-            r += w[q] * d * d
+    for c in range(3):
+        for q in range(nq):
+            pred[q] = obs_t[c, q]
+        for a in range(k):
+            x = cv[a, c]
+            if x != 0.0:
+                for q in range(nq):
+                    pred[q] -= x * bq[c, a, q]
+        for q in range(nq):
+            r += w[q] * pred[q] * pred[q]
     return r
 
 
@@ -478,7 +500,8 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         # 1. the pixel's slice along theta_h at its mean theta_d
         tab = np.empty((nh, 3))
         _pixel_table(bank, c[p], td_mean[r], ntd_grid, tab)
-        bq = np.empty((nq, k, 3))
+        bq = np.empty((3, k, nq))
+        obs_t = _channels_first(obs[r])
         gram = np.empty((3, k, k))
         rhs = np.empty((3, k))
         cv = np.empty((k, 3))
@@ -486,12 +509,14 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         best_cost = np.inf
         for ci in range(n_c):
             n0, n1, n2 = cand[p, ci, 0], cand[p, ci, 1], cand[p, ci, 2]
+            if ci > 0 and n0 == cand[p, 0, 0] and n1 == cand[p, 0, 1] and n2 == cand[p, 0, 2]:
+                continue                                # a copy of the current normal
             if full[p]:
                 _design(n0, n1, n2, half[r], light[r], view[r], theta_d[r], irr[r], bank,
                         ntd_grid, bq)
-                _grams(bq, obs[r], w[r], gram, rhs)
+                _grams(bq, obs_t, w[r], gram, rhs)
                 _fit(gram, rhs, c[p], 0.0, cbar[p], False, 0.0, l1w, gain, 1, cv)
-                total = _cost(bq, cv, obs[r], w[r]) / e
+                total = _cost(bq, cv, obs_t, w[r]) / e
             else:
                 total = _score_one(n0, n1, n2, half[r], light[r], view[r], irr[r], obs[r], w[r],
                                    tab, refit_scale) / e
@@ -517,10 +542,10 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
             continue
         # 3. the abundance update at the new normal (Eq. 7), with the priors
         _design(n0, n1, n2, half[r], light[r], view[r], theta_d[r], irr[r], bank, ntd_grid, bq)
-        _grams(bq, obs[r], w[r], gram, rhs)
+        _grams(bq, obs_t, w[r], gram, rhs)
         _fit(gram, rhs, c[p], mu, cbar[p], has_prior, l1, l1w, gain, n_alt, cv)
         c_out[p] = cv
-        cost_out[p] = _cost(bq, cv, obs[r], w[r]) / e
+        cost_out[p] = _cost(bq, cv, obs_t, w[r]) / e
 
 
 @njit(cache=True, parallel=True)
@@ -535,17 +560,122 @@ def fit_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, theta
     k = bank.shape[2]
     l1w = np.zeros((k, 3))
     for p in prange(p_n):
-        bq = np.empty((nq, k, 3))
+        bq = np.empty((3, k, nq))
+        obs_t = _channels_first(obs[p])
         _design(normals[p, 0], normals[p, 1], normals[p, 2], half[p], light[p], view[p],
                 theta_d[p], irr[p], bank, ntd_grid, bq)
         cv = np.empty((k, 3))
         if refit:
             gram = np.empty((3, k, k))
             rhs = np.empty((3, k))
-            _grams(bq, obs[p], w[p], gram, rhs)
+            _grams(bq, obs_t, w[p], gram, rhs)
             _fit(gram, rhs, c_prev[p], 0.0, c_prev[p], False, 0.0, l1w, gain, n_alt, cv)
         else:
             cv[:] = c_prev[p]
         c_out[p] = cv
         e = energy[p] if energy[p] > 0 else 1.0
-        cost_out[p] = _cost(bq, cv, obs[p], w[p]) / e
+        cost_out[p] = _cost(bq, cv, obs_t, w[p]) / e
+
+
+@njit(cache=True, nogil=True)
+def _gram_rss(gram: NDArray, rhs: NDArray, yy: NDArray, cv: NDArray) -> float:
+    """Residual sum of squares from the normal equations: sum_c y'y - 2 x'b + x'Gx."""
+    k = rhs.shape[1]
+    r = 0.0
+    for c in range(3):
+        r += yy[c]
+        for a in range(k):
+            x = cv[a, c]
+            if x == 0.0:
+                continue
+            r -= 2.0 * x * rhs[c, a]
+            t = 0.0
+            for b2 in range(k):
+                t += gram[c, a, b2] * cv[b2, c]
+            r += x * t
+    return max(r, 0.0)
+
+
+@njit(cache=True, parallel=True)
+def prune_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, theta_d: NDArray,
+             irr: NDArray, obs: NDArray, w: NDArray, energy: NDArray, c_prev: NDArray,
+             bank: NDArray, ntd_grid: int, gain: bool, n_alt: int, eligible: NDArray,
+             tolerance: float, c_out: NDArray, cost_out: NDArray) -> None:
+    r"""Backward elimination of exemplars per pixel by the Bayesian information criterion.
+
+    At fixed normals, repeatedly drop the ``eligible[p]`` exemplar whose removal (with the NNLS
+    refit of the others) raises the residual least, while
+    :math:`n\ln(\mathrm{RSS}_{-j}/\mathrm{RSS}) < \mathrm{penalty}\cdot\ln n` (Schwarz 1978,
+    *Ann. Statist.* 6(2); n = the pixel's valid observations, one parameter per exemplar).
+    Arrays as in :func:`fit_at`; eligible (P, K) bool.
+    """
+    p_n = normals.shape[0]
+    nq = half.shape[1]
+    k = bank.shape[2]
+    l1w = np.zeros((k, 3))
+    for p in prange(p_n):
+        bq = np.empty((3, k, nq))
+        obs_t = _channels_first(obs[p])
+        _design(normals[p, 0], normals[p, 1], normals[p, 2], half[p], light[p], view[p],
+                theta_d[p], irr[p], bank, ntd_grid, bq)
+        gram = np.empty((3, k, k))
+        rhs = np.empty((3, k))
+        _grams(bq, obs_t, w[p], gram, rhs)
+        yy = np.zeros(3)
+        n_obs = 0
+        for q in range(nq):
+            if w[p, q] > 0:
+                n_obs += 3
+                for c in range(3):
+                    yy[c] += w[p, q] * obs[p, q, c] * obs[p, q, c]
+        cur = np.empty((k, 3))
+        for a in range(k):
+            for c in range(3):
+                cur[a, c] = c_prev[p, a, c]
+        rss = _gram_rss(gram, rhs, yy, cur)
+        active = np.zeros(k, np.bool_)
+        for a in range(k):
+            active[a] = cur[a, 0] + cur[a, 1] + cur[a, 2] > 0
+        gm = np.empty((3, k, k))
+        rm = np.empty((3, k))
+        cv = np.empty((k, 3))
+        best_c = np.empty((k, 3))
+        while n_obs > 1 and rss > 0:
+            n_act = 0
+            for a in range(k):
+                if active[a]:
+                    n_act += 1
+            if n_act <= 1:
+                break
+            best_j = -1
+            best_rss = np.inf
+            for j in range(k):
+                if not (active[j] and eligible[p, j]):
+                    continue
+                gm[:] = gram
+                rm[:] = rhs
+                for c in range(3):
+                    for a in range(k):
+                        if not active[a] or a == j:
+                            for b2 in range(k):
+                                gm[c, a, b2] = 0.0
+                                gm[c, b2, a] = 0.0
+                            gm[c, a, a] = 1.0
+                            rm[c, a] = 0.0
+                _fit(gm, rm, cur, 0.0, cur, False, 0.0, l1w, gain, n_alt, cv)
+                r_j = _gram_rss(gram, rhs, yy, cv)
+                if r_j < best_rss:
+                    best_rss = r_j
+                    best_j = j
+                    best_c[:] = cv
+            if best_j < 0 or best_rss > (1.0 + tolerance) * rss:
+                break
+            active[best_j] = False
+            cur[:] = best_c
+            rss = best_rss
+            for a in range(k):
+                if cur[a, 0] + cur[a, 1] + cur[a, 2] <= 0:
+                    active[a] = False
+        c_out[p] = cur
+        e = energy[p] if energy[p] > 0 else 1.0
+        cost_out[p] = _cost(bq, cur, obs_t, w[p]) / e
