@@ -135,3 +135,56 @@ def test_score_at_matches_score_candidates(refit: str) -> None:
              refit == "scale", out)
     scale = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))[:, None]
     assert np.allclose(out / scale, ref / scale, atol=2e-5)
+
+
+def test_prune_at_drops_only_unneeded_eligible_exemplars() -> None:
+    """Backward elimination: an eligible exemplar the photos do not need is dropped (the others
+    refitted), a needed one and a non-eligible one are kept, and the returned cost is the
+    refitted pixel's."""
+    from uvbrdf.search_kernel import fit_at, prune_at
+
+    bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=3, p=12)
+    p, k = len(n_true), bank.n_exemplars
+    # the truth uses exemplar 0 only; the start adds a small share of exemplar 1
+    c_true = np.zeros((p, k, 3), np.float32)
+    c_true[:, 0] = 1.0
+    obs = np.einsum("pqkc,pkc->pqc", design_matrix(n_true, bank, half, light, view, td, irr),
+                    c_true).astype(np.float32)
+    c0 = c_true.copy()
+    c0[:, 1] = 0.02
+    energy = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
+    args = (n_true, half, light, view, td, irr, obs, w, energy)
+    bv = bank.hjkc()
+
+    def run(eligible: np.ndarray, tol: float):
+        c_out, cost = np.empty_like(c0), np.empty(p, np.float32)
+        prune_at(*args, c0, bv, bank.grid.n_theta_d, True, 3, eligible, tol, c_out, cost)
+        return c_out, cost
+
+    everything = np.ones((p, k), bool)
+    c_out, cost = run(everything, 0.5)
+    assert np.all(c_out[:, 1] == 0)                      # the unneeded share is gone
+    assert np.allclose(c_out[:, 0], 1.0, atol=1e-3)      # the true one refitted, kept
+    assert np.all(cost < 1e-6)
+    # the same cost as a fit at these abundances
+    c_chk, cost_chk = np.empty_like(c0), np.empty(p, np.float32)
+    fit_at(*args, c_out, bv, bank.grid.n_theta_d, True, 3, False, c_chk, cost_chk)
+    assert np.allclose(cost, cost_chk, atol=1e-7)
+    # not eligible: kept as it was
+    only0 = np.zeros((p, k), bool)
+    only0[:, 0] = True
+    c_kept, _ = run(only0, 0.5)
+    assert np.allclose(c_kept[:, 1], 0.02)
+    # even with zero tolerance: the start's share made the fit worse, dropping it improves it
+    c_strict, _ = run(everything, 0.0)
+    assert np.all(c_strict[:, 1] == 0)
+    # a share the photos do need is kept: the data made of both exemplars
+    c_both = c_true.copy()
+    c_both[:, 1] = 0.5
+    obs2 = np.einsum("pqkc,pkc->pqc", design_matrix(n_true, bank, half, light, view, td, irr),
+                     c_both).astype(np.float32)
+    e2 = np.sum(w[..., None] * obs2.astype(np.float64) ** 2, axis=(1, 2))
+    c_out2, cost2 = np.empty_like(c0), np.empty(p, np.float32)
+    prune_at(n_true, half, light, view, td, irr, obs2, w, e2, c_both, bv, bank.grid.n_theta_d,
+             True, 3, everything, 0.5, c_out2, cost2)
+    assert np.allclose(c_out2[:, :2], c_both[:, :2], atol=1e-3)
