@@ -218,13 +218,51 @@ print("estimated normals + true BRDFs: ", np.round(nov_true_brdf, 3))
 print("estimated both:                 ", np.round(nov, 3))
 
 # %% [markdown]
-# Both halves matter, and both in a handful of pixels: with the light 10-15 cm from the camera a
-# flat sample shows no highlight in the 40 mm window, so the image's energy sits in the few
-# tilted pixels whose mirror direction happens to meet the light. There a half-degree normal
-# error moves a sharp highlight by a degree, and an exemplar whose peak lies at half-angles the
-# pixel never saw (the $\theta_h$-coverage map) costs almost nothing in the fit but lights up
-# under the new light. The issue's target (3 %) is **not met** on these highlight-dominated
-# images.
+# The normals dominate (the estimated BRDFs at the true normals are within a few per cent on
+# three of the four images), and only in a handful of pixels: with the light 10-15 cm from the
+# camera a flat sample shows no highlight in the 40 mm window, so the image's energy sits in
+# the few tilted pixels whose mirror direction happens to meet the light. There a few tenths of
+# a degree of normal error move a sharp highlight off its pixel. The BRDF half used to matter
+# as much: an exemplar whose peak lies at half-angles the pixel never saw (the
+# $\theta_h$-coverage map) costs almost nothing in the fit but lights up under the new light;
+# the two guards below are what removed most of it. The issue's target (3 %) is **not met** on these highlight-dominated
+# images: even the true BRDFs rendered at the estimated normals (the third row) stay far from
+# it, and those normals fit the training photos as well as the true ones do.
+
+# %% [markdown]
+# ### Two guards against lobes the pixel never saw
+#
+# Two steps after the search keep small shares of sharp exemplars from trading against the
+# normal (`uvbrdf.reconstruct`, options `polish_levels` and `unseen_rise`):
+#
+# * **Polish**: the last two levels of the schedule again, every candidate normal with its own
+#   NNLS fit of the abundances (variable projection). The scale-refit search scores a candidate
+#   with the pixel's current BRDF, so a yellow-plastic pixel that had taken 11 % of a sharp
+#   copper (which lit its brightest photos at a normal 0.8 deg off) could not get rid of it: at
+#   the right normal the copper would overshoot.
+# * **Unseen lobes**: an exemplar whose slice rises more than tenfold between the smallest
+#   $\theta_h$ a pixel saw and $\theta_h = 0$ is dropped from that pixel when the fit's
+#   residual grows by less than 50 % without it (one at a time, the others refitted).
+#
+# Without them, on this capture:
+
+# %%
+res_plain = reconstruct(stack, lib, cv_crop=16, polish_levels=0, unseen_rise=0.0)
+m_plain, p_plain, _ = normal_errors(res_plain, gt)
+nov_plain = novel_rmse(res_plain, gt)
+ho_plain = heldout(res_plain, stack_all, held)
+print(f"without: normals {m_plain:.2f} / {p_plain:.2f} deg, held-out {ho_plain:.3f}, "
+      f"novel {np.round(nov_plain, 3)}")
+print(f"with:    normals {mean_err:.2f} / {p95_err:.2f} deg, held-out {ho:.3f}, "
+      f"novel {np.round(nov, 3)}")
+
+# %% [markdown]
+# Over four simulated default captures (this one and seeds 3, 5, 7) the two steps took the
+# normals from 0.46 / 1.21 to 0.36 / 0.96 deg (mean / 95th percentile), the held-out-photo error
+# from 0.122 to 0.064 (on seed 7 a PVC pixel had taken 24 % of a chrome mirror whose peak it
+# never saw: a held-out photo that met the peak made that capture's error 1.65 with the polish
+# alone) and the worst novel-lighting image from 0.30 to 0.15 (geometric mean); outside the
+# dictionary the held-out error went from 0.167 to 0.153, with 9 photos it stayed at 0.236.
 
 # %% [markdown]
 # ### Where the search starts
@@ -297,7 +335,7 @@ print("BRDF error:", {k.replace('synth-', ''): round(v, 3) for k, v in brdf_err_
 # models only: leave-one-photo-out does not see the unregularised ten-exemplar fit fail (each
 # left-out photo resembles its eight neighbours, while new photos catch highlights at
 # half-angles none of the nine saw), so it is not offered to the CV; it is fitted below for
-# comparison.
+# comparison, with and without the two guards of Sec. 1 (polish, unseen-lobe pruning).
 
 # %%
 scene9 = make_scene("default", lib, size_mm=40, resolution=24, seed=2)
@@ -310,10 +348,14 @@ base9 = fit_baseline(stack9)
 ho9_base = heldout(base9, stack9_all, ho9_idx)
 res9_raw = reconstruct(stack9, lib, regularization=0.0)
 ho9_raw = heldout(res9_raw, stack9_all, ho9_idx)
+res9_bare = reconstruct(stack9, lib, regularization=0.0, polish_levels=0, unseen_rise=0.0)
+ho9_bare = heldout(res9_bare, stack9_all, ho9_idx)
 cv9 = res9.meta["cv"]
 print(f"CV chose K' = {cv9['chosen'][0]}, s = {cv9['chosen'][1]}")
 print(f"9 photos, held-out error: ours {ho9:.3f} (in-sample {res9.meta['in_sample_error']:.3f}), "
       f"unregularised K=10 {ho9_raw:.3f} (in-sample {res9_raw.meta['in_sample_error']:.3f}), "
+      f"the same without the guards {ho9_bare:.3f} "
+      f"(in-sample {res9_bare.meta['in_sample_error']:.3f}), "
       f"baseline {ho9_base:.3f} (in-sample {base9.in_sample_error:.3f})")
 
 # %%
@@ -372,9 +414,13 @@ plt.tight_layout()
 # * **Held-out photos** beat the flat-normal Lambert + global-lobe baseline with 9 photos and
 #   with 100, and also when the dictionary does not contain the true materials (the table
 #   below). With 9 photos the leave-one-photo-out CV (one-standard-error
-#   rule) keeps few exemplars and a prior; unregularised, ten exemplars overfit exactly as the
-#   independent implementation did (small in-sample error, large held-out error).
-# * **Novel lighting** stays far from the 3 % target: its error sits in highlights on tilted
+#   rule) keeps few exemplars and a prior. Unregularised and without the guards, ten exemplars
+#   overfit exactly as the independent implementation did (small in-sample error, large
+#   held-out error); the unseen-lobe pruning removes most of that overfit (the shares it drops
+#   are the lobes none of the nine photos saw), so the unregularised fit with the guards is
+#   about as good as the CV's choice here.
+# * **Novel lighting** improved with the polish and the unseen-lobe pruning (the worst image
+#   2.4 -> about 0.4 here) but stays far from the 3 % target: its error sits in highlights on tilted
 #   pixels, which move with every degree of normal error, and in lobes at half-angles the
 #   collocated photos never saw (the $\theta_h$-coverage map shows where the BRDF is
 #   extrapolated); the swap test above splits it between the two.
@@ -395,8 +441,9 @@ for k, v in targets.items():
     print(f"{'PASS' if v else 'FAIL'}  {k}")
 assert mean_err <= 1.0 and p95_err <= 3.0, (mean_err, p95_err)
 assert ho9 < ho9_base and ho < ho_base100, (ho9, ho9_base, ho, ho_base100)
-assert ho9_raw > ho9, (ho9_raw, ho9)                       # the regularisation is what helps
+assert ho9_bare > ho9 and ho9_bare > ho9_raw, (ho9_bare, ho9, ho9_raw)  # what the overfit costs
 assert mean_err < m_flat and p95_err < p_flat, (mean_err, m_flat, p95_err, p_flat)
+assert mean_err < m_plain and max(nov) < max(nov_plain), (mean_err, m_plain, nov, nov_plain)
 assert mean_o < 2.0 and ho_o < ho_base100, (mean_o, ho_o, ho_base100)   # out of dictionary
 ph = curve_res["photos"][1]
 assert ph[-1][0] < ph[0][0]                                # 100 photos beat 10
