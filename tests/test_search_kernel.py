@@ -188,3 +188,13 @@ def test_prune_at_drops_only_unneeded_eligible_exemplars() -> None:
     prune_at(n_true, half, light, view, td, irr, obs2, w, e2, c_both, bv, bank.grid.n_theta_d,
              True, 3, everything, 0.5, c_out2, cost2)
     assert np.allclose(c_out2[:, :2], c_both[:, :2], atol=1e-3)
+
+
+def test_design_at_matches_design_matrix() -> None:
+    from uvbrdf.search_kernel import design_at
+
+    bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=5, p=9)
+    ref = design_matrix(n_true, bank, half, light, view, td, irr)
+    out = np.empty_like(ref)
+    design_at(n_true, half, light, view, td, irr, bank.hjkc(), bank.grid.n_theta_d, out)
+    assert np.allclose(out, ref, rtol=1e-4, atol=1e-6 * float(np.abs(ref).max()))

@@ -55,13 +55,12 @@ from .normal_search import (
     SearchLevel,
     SliceBank,
     candidate_normals,
-    design_matrix,
     fit_abundances,
     peak_normals,
     slice_bank,
 )
 from .reconstruction import Reconstruction
-from .search_kernel import fit_at, prune_at, score_at, search_step
+from .search_kernel import design_at, fit_at, prune_at, score_at, search_step
 from .stack import AlignedStack
 
 __all__ = [
@@ -445,6 +444,16 @@ def _fit_tile(bank: SliceBank, t: _Tile, normals: NDArray, c_prev: NDArray | Non
     return c_out, np.where(t.energy > 0, cost, np.nan).astype(F32)
 
 
+def _design(normals: NDArray, bank: SliceBank, half: NDArray, light: NDArray, view: NDArray,
+            theta_d: NDArray, irr: NDArray) -> NDArray[np.float32]:
+    """:func:`uvbrdf.normal_search.design_matrix`, compiled
+    (:func:`uvbrdf.search_kernel.design_at`)."""
+    out = np.empty((*half.shape[:2], bank.n_exemplars, 3), F32)
+    design_at(np.ascontiguousarray(normals, F32), half, light, view, theta_d, irr, bank.hjkc(),
+              bank.grid.n_theta_d, out)
+    return out
+
+
 def _tile_source(stack: AlignedStack, valid: NDArray[np.bool_], tiles: list[slice],
                  cache_bytes: float) -> Callable[[int], _Tile]:
     """Per-tile data by tile index, kept in memory when all of it fits ``cache_bytes``."""
@@ -599,11 +608,13 @@ def _polish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     per candidate the share can shrink as the normal moves.  Measured on notebook 04's default
     capture: normals 0.55 -> 0.47 deg mean, held-out photos 0.118 -> 0.107, the largest
     novel-lighting error 2.4 -> 0.43 (a yellow plastic pixel had taken 11 % of a sharp copper
-    at a normal 0.8 deg off).  Updates ``state`` in place.
+    at a normal 0.8 deg off).  A pixel made of one exemplar is skipped: for it the scale refit
+    already is the NNLS fit over its support.  Updates ``state`` in place.
     """
     n_lev = len(opts.schedule)
     lev = np.full(state.cost.shape[0], n_lev, np.int16)
-    lev[np.isfinite(state.cost)] = max(0, n_lev - opts.polish_levels)
+    mixed = np.count_nonzero(state.c.sum(axis=-1) > 0, axis=1) >= 2
+    lev[np.isfinite(state.cost) & mixed] = max(0, n_lev - opts.polish_levels)
     sub = replace(opts, full_refit_levels=n_lev, hard_factor=0.0)
     _pattern_search(stack, sub, state, lev, bank, source[0], source[1], None,
                     bank.energy_weights(), (0.0, 0.0, 0.0))
@@ -623,6 +634,8 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
     t_theta = np.array([lv.t_theta for lv in sched])
     t_phi = np.array([lv.t_phi for lv in sched])
     max_cand = 1 + max(lv.n_theta * lv.n_phi for lv in sched)
+    shapes = [(lv.n_theta, lv.n_phi) for lv in sched]
+    shape_id = np.array([shapes.index(sh) for sh in shapes])     # levels with the same grid
     bank_hjkc = bank.hjkc()
     l1w = np.ascontiguousarray(l1w, dtype=np.float64)
     _set_threads(opts)
@@ -652,9 +665,9 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
             lv_p = lev[gi]
             # candidates of Eq. (6) at every pixel's own level (grouped by grid size)
             cand = None
-            for shape in {(lv.n_theta, lv.n_phi) for lv in (sched[i] for i in np.unique(lv_p))}:
-                sel = np.flatnonzero([(sched[i].n_theta, sched[i].n_phi) == shape for i in lv_p])
-                lv0 = next(lv for lv in sched if (lv.n_theta, lv.n_phi) == shape)
+            for sid in np.unique(shape_id[lv_p]):
+                sel = np.flatnonzero(shape_id[lv_p] == sid)
+                lv0 = sched[int(np.flatnonzero(shape_id == sid)[0])]
                 cs = candidate_normals(state.normals[gi[sel]], lv0, t_theta=t_theta[lv_p[sel]],
                                        t_phi=t_phi[lv_p[sel]])
                 if cand is None:
@@ -759,7 +772,7 @@ def _predict(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
     valid = np.ones((stack.n_photos, h, w), bool)
     for rows in tiles:
         t = _tile_data(stack, rows, valid)
-        b = design_matrix(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
+        b = _design(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
         out[:, t.flat] = np.moveaxis(np.einsum("pqkc,pkc->pqc", b, c[t.flat]), 0, 1)
     return out.reshape(stack.n_photos, h, w, 3)
 
@@ -998,7 +1011,7 @@ def reconstruct(
         pool: list[int] = []
         designs = []
         for nn in (flat_pick, peak_pick):
-            d = design_matrix(nn, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+            d = _design(nn, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
             s_ = select_exemplars(d, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                                   lam=opts.exemplar_lam, names=names)
             pool += [int(i) for i in s_.indices if int(i) not in pool]
@@ -1013,7 +1026,7 @@ def reconstruct(
         dsel = np.where(use_peak[:, None, None, None], designs[1], designs[0])
         del designs
     else:
-        dsel = design_matrix(flat_pick, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+        dsel = _design(flat_pick, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
     sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                            lam=opts.exemplar_lam, names=names)
     del dsel
@@ -1034,7 +1047,7 @@ def reconstruct(
         qs = _solve(stack, bank, valid, opts, 0.0, bar=bar, source=source)
         first = (qs, idx.copy())
         n_start = qs.normals
-        dsel = design_matrix(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+        dsel = _design(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
         sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                                lam=opts.exemplar_lam, names=names)
         del dsel

@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit, prange
 from numpy.typing import NDArray
 
-__all__ = ["nnls_gram", "search_step", "fit_at", "score_at"]
+__all__ = ["nnls_gram", "search_step", "fit_at", "score_at", "prune_at", "design_at"]
 
 HALF_PI = math.pi / 2
 
@@ -679,3 +679,21 @@ def prune_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, the
         c_out[p] = cur
         e = energy[p] if energy[p] > 0 else 1.0
         cost_out[p] = _cost(bq, cur, obs_t, w[p]) / e
+
+
+@njit(cache=True, parallel=True)
+def design_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, theta_d: NDArray,
+              irr: NDArray, bank: NDArray, ntd_grid: int, out: NDArray) -> None:
+    """:func:`uvbrdf.normal_search.design_matrix` compiled: out (P, Q, K, 3) float32 for the
+    normals (P, 3); arrays as in :func:`fit_at`."""
+    p_n = normals.shape[0]
+    nq = half.shape[1]
+    k = bank.shape[2]
+    for p in prange(p_n):
+        bq = np.empty((3, k, nq))
+        _design(normals[p, 0], normals[p, 1], normals[p, 2], half[p], light[p], view[p],
+                theta_d[p], irr[p], bank, ntd_grid, bq)
+        for q in range(nq):
+            for kk in range(k):
+                for c in range(3):
+                    out[p, q, kk, c] = bq[c, kk, q]
