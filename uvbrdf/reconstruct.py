@@ -106,8 +106,10 @@ class ReconstructOptions:
         ``hard_factor`` times the median get a full NNLS fit of c for every candidate (variable
         projection).  Off by default: with the brightness-peak start and the restarts it no
         longer changed the result (notebook 04's captures) and took a third of the time.
-    polish_levels : without priors, the last levels of the schedule are searched again with
-        variable projection for every pixel (:func:`_polish`).
+    polish_levels, polish_rise : without priors, the last levels of the schedule are searched
+        again with variable projection for the pixels that mix exemplars one of which rises by
+        more than ``polish_rise`` where the pixel never looked (:func:`_polish`; 0: every
+        mixture).
     unseen_rise, unseen_tolerance : after the search, an exemplar whose lobe rises by more
         than ``unseen_rise`` between the smallest half-angle a pixel saw and theta_h = 0 is
         dropped from that pixel when the fit's residual grows by less than
@@ -180,6 +182,7 @@ class ReconstructOptions:
     cache_bytes: float = 2e9
     restarts: int = 5
     polish_levels: int = 2
+    polish_rise: float = 1.5
     unseen_rise: float = 10.0
     unseen_tolerance: float = 0.5
     continue_level: int = 3
@@ -552,6 +555,16 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     return state
 
 
+def _unseen_rise(bank: SliceBank, t: _Tile, normals: NDArray) -> NDArray[np.float32]:
+    """(P, K) how much each exemplar's slice rises between the smallest theta_h a pixel saw
+    (at its normal) and theta_h = 0, at the pixel's mean theta_d (RGB mean)."""
+    ch = np.where(t.w > 0, np.einsum("pqi,pi->pq", t.half, normals), -1.0)
+    th_min = np.arccos(np.clip(ch.max(axis=1), -1, 1))
+    peak = bank.eval(np.zeros_like(th_min), t.td_mean).mean(-1)
+    edge = bank.eval(th_min, t.td_mean).mean(-1)
+    return (peak / np.maximum(edge, 1e-30)).astype(F32)
+
+
 def _prune_unseen_peaks(bank: SliceBank, opts: ReconstructOptions, state: _State,
                         source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
     r"""Drop exemplars whose lobe lies where a pixel never looked, unless its photos need them.
@@ -573,12 +586,7 @@ def _prune_unseen_peaks(bank: SliceBank, opts: ReconstructOptions, state: _State
     for ti in range(len(tiles)):
         t = get(ti)
         n = np.ascontiguousarray(state.normals[t.flat], F32)
-        ch = np.einsum("pqi,pi->pq", t.half, n)
-        ch = np.where(t.w > 0, ch, -1.0)
-        th_min = np.arccos(np.clip(ch.max(axis=1), -1, 1))
-        peak = bank.eval(np.zeros_like(th_min), t.td_mean).mean(-1)         # (P, K)
-        edge = bank.eval(th_min, t.td_mean).mean(-1)
-        eligible = peak > opts.unseen_rise * np.maximum(edge, 1e-30)
+        eligible = _unseen_rise(bank, t, n) > opts.unseen_rise
         c_out = np.empty_like(state.c[t.flat])
         cost = np.empty(n.shape[0], F32)
         prune_at(n, t.half, t.light, t.view, t.theta_d, t.irr, t.obs, t.w, t.energy,
@@ -608,12 +616,23 @@ def _polish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     per candidate the share can shrink as the normal moves.  Measured on notebook 04's default
     capture: normals 0.55 -> 0.47 deg mean, held-out photos 0.118 -> 0.107, the largest
     novel-lighting error 2.4 -> 0.43 (a yellow plastic pixel had taken 11 % of a sharp copper
-    at a normal 0.8 deg off).  A pixel made of one exemplar is skipped: for it the scale refit
-    already is the NNLS fit over its support.  Updates ``state`` in place.
+    at a normal 0.8 deg off).  Only mixtures are polished (for one exemplar the scale refit
+    already is the NNLS fit over the support) that use an exemplar still rising by more than
+    ``polish_rise`` beyond the pixel's smallest observed half-angle (:func:`_unseen_rise`;
+    measured on four captures: the same normals, held-out and novel-lighting errors to within
+    2 %, half the time of polishing every pixel).  Updates ``state`` in place.
     """
     n_lev = len(opts.schedule)
     lev = np.full(state.cost.shape[0], n_lev, np.int16)
-    mixed = np.count_nonzero(state.c.sum(axis=-1) > 0, axis=1) >= 2
+    used = state.c.sum(axis=-1) > 0
+    mixed = np.count_nonzero(used, axis=1) >= 2
+    if opts.polish_rise > 0:
+        steep = np.zeros_like(used)
+        for ti in range(len(source[0])):
+            t = source[1](ti)
+            n = np.ascontiguousarray(state.normals[t.flat], F32)
+            steep[t.flat] = _unseen_rise(bank, t, n) > opts.polish_rise
+        mixed &= (steep & used).any(axis=1)
     lev[np.isfinite(state.cost) & mixed] = max(0, n_lev - opts.polish_levels)
     sub = replace(opts, full_refit_levels=n_lev, hard_factor=0.0)
     _pattern_search(stack, sub, state, lev, bank, source[0], source[1], None,
