@@ -216,14 +216,14 @@ def test_pixelwise_schedule_and_start(lib: Library, noiseless) -> None:
     """Every pixel walks the whole schedule (active fraction reaches 0); the brightness-peak
     start is closer to the truth than flat, and the search from it ends better than from flat."""
     from uvbrdf.normal_search import slice_bank
-    from uvbrdf.reconstruct import _solve, _start_normals, capture_theta_d_max
+    from uvbrdf.reconstruct import _search_tiles, _solve, _start_normals, capture_theta_d_max
 
     stack, gt = noiseless
     rows = [lib.names.index(n) for n in gt.material_names]
     bank = slice_bank(lib.table[rows], lib.grid, capture_theta_d_max(stack))
     n_gt = gt.normals.reshape(-1, 3)
     flat_err = np.degrees(angular_error(np.array([0.0, 0.0, 1.0]), n_gt))
-    start = _start_normals(stack, stack.valid, 1_000_000)
+    start = _start_normals(n_gt.shape[0], *_search_tiles(stack, stack.valid, ReconstructOptions()))
     start_err = np.degrees(angular_error(start, n_gt))
     assert start_err.mean() < 0.6 * flat_err.mean(), (start_err.mean(), flat_err.mean())
     opts = ReconstructOptions(regularization=0.0, restarts=0)

@@ -498,13 +498,12 @@ def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.
     return _fit_tiles(bank, tiles, _tile_source(stack, valid, tiles, 0), n0, None, channels)[0]
 
 
-def _start_normals(stack: AlignedStack, valid: NDArray[np.bool_],
-                   budget: int) -> NDArray[np.float32]:
+def _start_normals(n_pix: int, tiles: list[slice], get: Callable[[int], _Tile]
+                   ) -> NDArray[np.float32]:
     """Per-pixel starting normals from the brightness peak (:func:`peak_normals`), (H*W, 3)."""
-    h, w = stack.shape
-    out = np.empty((h * w, 3), F32)
-    for rows in _tiles(stack, 8, budget):
-        t = _tile_data(stack, rows, valid)
+    out = np.empty((n_pix, 3), F32)
+    for ti in range(len(tiles)):
+        t = get(ti)
         out[t.flat] = peak_normals(t.half, t.irr, t.obs, t.w)
     return out
 
@@ -531,7 +530,7 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     flat = np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
     best_of_two = n0 is None and opts.start == "peak" and c0 is None
     if n0 is None:
-        n0 = _start_normals(stack, valid, opts.tile_elements) if opts.start == "peak" else flat
+        n0 = _start_normals(n_pix, tiles, get) if opts.start == "peak" else flat
     c0, cost0 = _fit_tiles(bank, tiles, get, n0, c0, opts.channels, refit=c0 is None)
     state = _State(n0.copy(), c0, cost0)
     if best_of_two:
@@ -881,8 +880,9 @@ def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
             "stride": [int(sr), int(sc)]}
 
 
-def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
-                              state: _State, opts: ReconstructOptions, tiles: list[slice]
+def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, state: _State,
+                              opts: ReconstructOptions,
+                              source: tuple[list[slice], Callable[[int], _Tile]]
                               ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     h, w = stack.shape
     edges = np.radians(np.asarray(opts.coverage_bins_deg, dtype=np.float64))
@@ -890,8 +890,8 @@ def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, valid: NDArr
     resid = np.full(h * w, np.nan, F32)
     sig = np.full(h * w, np.nan, F32)
     delta = np.radians(0.5)
-    for rows in tiles:
-        t = _tile_data(stack, rows, valid)
+    for ti in range(len(source[0])):
+        t = source[1](ti)
         sl = t.flat
         n = state.normals[sl]
         cos_h = np.einsum("px,pqx->pq", n, t.half)
@@ -1080,8 +1080,6 @@ def reconstruct(
     t_ex = time.perf_counter()
 
     # 2-3. strength (cross-validation) and the full solve
-    ncand = 1 + max(lv.n_theta * lv.n_phi for lv in opts.schedule)
-    tiles = _tiles(stack, ncand, opts.tile_elements)
     cv: dict[str, Any] | None = None
     if isinstance(opts.regularization, str):
         if bar is not None:
@@ -1135,7 +1133,7 @@ def reconstruct(
         c = (c / scale[None, None, :]).astype(F32)
 
     # 5. confidence maps
-    cov, edges, resid, sig = _coverage_and_uncertainty(stack, bank, valid, state, opts, tiles)
+    cov, edges, resid, sig = _coverage_and_uncertainty(stack, bank, state, opts, source)
     in_sample = _in_sample_error(stack, valid, state.cost)
     t_end = time.perf_counter()
     if bar is not None:
