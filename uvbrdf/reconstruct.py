@@ -138,9 +138,11 @@ class ReconstructOptions:
     continue_level : after a reselection the final search (without priors) continues from the
         first search's normals at this level of the schedule (its coarser levels and restarts
         are done).
-    restarts, restart_factor : pixels whose cost ends above ``restart_factor`` times the median
-        are searched again from the half vectors of their ``restarts`` brightest photos; the
-        best end point wins.
+    restarts, restart_factor, restart_level : pixels whose cost ends above ``restart_factor``
+        times the median are searched again from the half vectors of their ``restarts``
+        brightest photos, from level ``restart_level`` of the schedule on (a half vector is
+        already within a lobe's width of the peak; measured on four captures level 1 was as
+        accurate as level 0); the best end point wins.
     gain_alternations : alternations of the RGB-gain abundance fit per update (warm-started).
     coverage_bins_deg : edges of the theta_h histogram, degrees.
     reselect, reselect_rounds : select the exemplars again with the estimated normals (at most
@@ -187,6 +189,7 @@ class ReconstructOptions:
     unseen_tolerance: float = 0.5
     continue_level: int = 3
     restart_factor: float = 1.5
+    restart_level: int = 1
     gain_alternations: int = 2
     coverage_bins_deg: tuple[float, ...] = (0, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 45, 60, 90)
     reselect: bool = True
@@ -755,7 +758,7 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
         state.normals[hard] = n_try
         state.c[hard], state.cost[hard] = _fit_tile(bank, t, n_try, None, opts.channels)
         lev = np.full(h * w, n_lev, np.int16)
-        lev[hard] = 0
+        lev[hard] = min(opts.restart_level, n_lev - 1)
         _pattern_search(stack, sub, state, lev, bank, tiles, get, wts, l1w, weights)
         better = total(state.normals[hard], state.cost[hard]) < total(best_n, best_cost)
         best_n[better] = state.normals[hard][better]
