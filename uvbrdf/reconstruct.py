@@ -798,11 +798,14 @@ def _predict(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
     return out.reshape(stack.n_photos, h, w, 3)
 
 
-def _in_sample_error(stack: AlignedStack, valid: NDArray[np.bool_], cost: NDArray) -> float:
+def _in_sample_error(source: tuple[list[slice], Callable[[int], _Tile]], cost: NDArray
+                     ) -> float:
     r"""In-sample relative RMSE :math:`\sqrt{\sum_p r_p / \sum_p E_p}` from the per-pixel
     relative costs :math:`r_p / E_p` (the same number as :func:`relative_rmse` of the fit)."""
-    obs = np.nan_to_num(stack.intensities.astype(np.float64))
-    energy = np.einsum("qhw,qhwc->hw", valid.astype(np.float64), obs**2).ravel()
+    energy = np.zeros(cost.shape[0])
+    for ti in range(len(source[0])):
+        t = source[1](ti)
+        energy[t.flat] = t.energy
     ok = np.isfinite(cost) & (energy > 0)
     den = float(energy[ok].sum())
     return float(np.sqrt(np.sum(cost[ok] * energy[ok]) / den)) if den > 0 else float("nan")
@@ -1137,7 +1140,7 @@ def reconstruct(
 
     # 5. confidence maps
     cov, edges, resid, sig = _coverage_and_uncertainty(stack, bank, state, opts, source)
-    in_sample = _in_sample_error(stack, valid, state.cost)
+    in_sample = _in_sample_error(source, state.cost)
     t_end = time.perf_counter()
     if bar is not None:
         bar.update(bar.total - bar.n)
