@@ -412,47 +412,59 @@ def _pixel_table(bank: NDArray, cp: NDArray, td: float, ntd_grid: int, tab: NDAr
                 tab[i, ch] += cp[kk, ch] * v
 
 
-@njit(cache=True, nogil=True, fastmath=True)
-def _score_one(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view: NDArray,
-               irr: NDArray, obs: NDArray, w: NDArray, tab: NDArray, refit_scale: bool
-               ) -> float:
-    """Weighted squared residual of one candidate normal with the pixel's slice ``tab``
-    (Eq. 6; with the exact per-channel scale refit when ``refit_scale``)."""
+@njit(cache=True, nogil=True)
+def _score_prep(half: NDArray, light: NDArray, view: NDArray, irr: NDArray, obs: NDArray,
+                w: NDArray, geo: NDArray, wt: NDArray, yy: NDArray) -> None:
+    """Per-pixel, candidate-independent parts of :func:`_score_one` as contiguous rows:
+    geo (9, Q) the half, light and view vectors, wt (6, Q) w E y and w E^2 per channel,
+    yy (3,) sum w y^2."""
     nq = half.shape[0]
+    yy[:] = 0.0
+    for q in range(nq):
+        for i in range(3):
+            geo[i, q] = half[q, i]
+            geo[3 + i, q] = light[q, i]
+            geo[6 + i, q] = view[q, i]
+        wq = w[q] if w[q] > 0 else 0.0
+        for c in range(3):
+            wt[c, q] = wq * irr[q, c] * obs[q, c]
+            wt[3 + c, q] = wq * irr[q, c] * irr[q, c]
+            yy[c] += wq * obs[q, c] * obs[q, c]
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _score_one(n0: float, n1: float, n2: float, geo: NDArray, wt: NDArray, yy: NDArray,
+                tab: NDArray, refit_scale: bool) -> float:
+    """Weighted squared residual of one candidate normal with the pixel's slice ``tab``
+    (Eq. 6; with the exact per-channel scale refit when ``refit_scale``), on the rows of
+    :func:`_score_prep`."""
+    nq = geo.shape[1]
     nh = tab.shape[0]
-    yy0 = yy1 = yy2 = 0.0
     yp0 = yp1 = yp2 = 0.0
     pp0 = pp1 = pp2 = 0.0
     for q in range(nq):
-        wq = w[q]
-        if wq <= 0:
-            continue
-        ch_ = n0 * half[q, 0] + n1 * half[q, 1] + n2 * half[q, 2]
-        cl = n0 * light[q, 0] + n1 * light[q, 1] + n2 * light[q, 2]
-        cvv = n0 * view[q, 0] + n1 * view[q, 1] + n2 * view[q, 2]
+        ch_ = n0 * geo[0, q] + n1 * geo[1, q] + n2 * geo[2, q]
+        cl = n0 * geo[3, q] + n1 * geo[4, q] + n2 * geo[5, q]
+        cvv = n0 * geo[6, q] + n1 * geo[7, q] + n2 * geo[8, q]
         shade = cl if (cl > 0 and cvv > 0) else 0.0
         ch_ = min(max(ch_, -1.0), 1.0)
         i, f = _coords_h(_acos(ch_), nh)
-        ws = wq * shade
-        a0 = (tab[i, 0] + f * (tab[i + 1, 0] - tab[i, 0])) * irr[q, 0]
-        a1 = (tab[i, 1] + f * (tab[i + 1, 1] - tab[i, 1])) * irr[q, 1]
-        a2 = (tab[i, 2] + f * (tab[i + 1, 2] - tab[i, 2])) * irr[q, 2]
-        y0, y1, y2 = obs[q, 0], obs[q, 1], obs[q, 2]
-        yy0 += wq * y0 * y0
-        yy1 += wq * y1 * y1
-        yy2 += wq * y2 * y2
-        yp0 += ws * a0 * y0
-        yp1 += ws * a1 * y1
-        yp2 += ws * a2 * y2
-        pp0 += ws * shade * a0 * a0
-        pp1 += ws * shade * a1 * a1
-        pp2 += ws * shade * a2 * a2
+        a0 = tab[i, 0] + f * (tab[i + 1, 0] - tab[i, 0])
+        a1 = tab[i, 1] + f * (tab[i + 1, 1] - tab[i, 1])
+        a2 = tab[i, 2] + f * (tab[i + 1, 2] - tab[i, 2])
+        s2 = shade * shade
+        yp0 += shade * a0 * wt[0, q]
+        yp1 += shade * a1 * wt[1, q]
+        yp2 += shade * a2 * wt[2, q]
+        pp0 += s2 * a0 * a0 * wt[3, q]
+        pp1 += s2 * a1 * a1 * wt[4, q]
+        pp2 += s2 * a2 * a2 * wt[5, q]
     if refit_scale:
-        total = (yy0 - (max(yp0, 0.0) / pp0 if pp0 > 0 else 0.0) * yp0
-                 + yy1 - (max(yp1, 0.0) / pp1 if pp1 > 0 else 0.0) * yp1
-                 + yy2 - (max(yp2, 0.0) / pp2 if pp2 > 0 else 0.0) * yp2)
+        total = (yy[0] - (max(yp0, 0.0) / pp0 if pp0 > 0 else 0.0) * yp0
+                 + yy[1] - (max(yp1, 0.0) / pp1 if pp1 > 0 else 0.0) * yp1
+                 + yy[2] - (max(yp2, 0.0) / pp2 if pp2 > 0 else 0.0) * yp2)
     else:
-        total = (yy0 - 2 * yp0 + pp0) + (yy1 - 2 * yp1 + pp1) + (yy2 - 2 * yp2 + pp2)
+        total = (yy[0] - 2 * yp0 + pp0) + (yy[1] - 2 * yp1 + pp1) + (yy[2] - 2 * yp2 + pp2)
     return max(total, 0.0)
 
 
@@ -463,12 +475,17 @@ def score_at(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, td_mea
     """Data cost of every candidate (P, C) like :func:`uvbrdf.normal_search.score_candidates`
     (not divided by the pixel's energy)."""
     nh = bank.shape[0]
+    nq = half.shape[1]
     for p in prange(cand.shape[0]):
         tab = np.empty((nh, 3))
         _pixel_table(bank, c[p], td_mean[p], ntd_grid, tab)
+        geo = np.empty((9, nq))
+        wt = np.empty((6, nq))
+        yy = np.empty(3)
+        _score_prep(half[p], light[p], view[p], irr[p], obs[p], w[p], geo, wt, yy)
         for ci in range(cand.shape[1]):
-            out[p, ci] = _score_one(cand[p, ci, 0], cand[p, ci, 1], cand[p, ci, 2], half[p],
-                                    light[p], view[p], irr[p], obs[p], w[p], tab, refit_scale)
+            out[p, ci] = _score_one(cand[p, ci, 0], cand[p, ci, 1], cand[p, ci, 2], geo, wt, yy,
+                                     tab, refit_scale)
 
 
 @njit(cache=True, parallel=True)
@@ -505,6 +522,10 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         gram = np.empty((3, k, k))
         rhs = np.empty((3, k))
         cv = np.empty((k, 3))
+        geo = np.empty((9, nq))
+        wt = np.empty((6, nq))
+        yy = np.empty(3)
+        _score_prep(half[r], light[r], view[r], irr[r], obs[r], w[r], geo, wt, yy)
         best = 0
         best_cost = np.inf
         for ci in range(n_c):
@@ -518,8 +539,7 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
                 _fit(gram, rhs, c[p], 0.0, cbar[p], False, 0.0, l1w, gain, 1, cv)
                 total = _cost(bq, cv, obs_t, w[r]) / e
             else:
-                total = _score_one(n0, n1, n2, half[r], light[r], view[r], irr[r], obs[r], w[r],
-                                   tab, refit_scale) / e
+                total = _score_one(n0, n1, n2, geo, wt, yy, tab, refit_scale) / e
             if alpha > 0:
                 total += alpha * math.acos(min(max(n2, -1.0), 1.0))
             if beta > 0:
