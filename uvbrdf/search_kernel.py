@@ -253,6 +253,43 @@ def _channels_first(obs: NDArray) -> NDArray:
     return out
 
 
+@njit(cache=True, nogil=True)
+def _atom_table(bank: NDArray, td: float, ntd_grid: int, out: NDArray) -> None:
+    """Every exemplar's slice along theta_h at theta_d = td: out[i, k * 3 + c]."""
+    nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
+    j, j1, gd = _coords_d(td, ntd_grid, nj)
+    for i in range(nh):
+        for kk in range(k):
+            for c in range(3):
+                out[i, kk * 3 + c] = bank[i, j, kk, c] + gd * (bank[i, j1, kk, c]
+                                                               - bank[i, j, kk, c])
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _design_td(n0: float, n1: float, n2: float, geo: NDArray, irr: NDArray, atab: NDArray,
+               k: int, out: NDArray) -> None:
+    """:func:`_design` with every photo at the pixel's mean theta_d (the exemplar slices
+    ``atab`` of :func:`_atom_table`): the per-candidate fits of the variable projection."""
+    nq = geo.shape[1]
+    nh, m = atab.shape[0], atab.shape[1]
+    tmp = np.empty(m)
+    for q in range(nq):
+        ch = n0 * geo[0, q] + n1 * geo[1, q] + n2 * geo[2, q]
+        cl = n0 * geo[3, q] + n1 * geo[4, q] + n2 * geo[5, q]
+        cv = n0 * geo[6, q] + n1 * geo[7, q] + n2 * geo[8, q]
+        shade = cl if (cl > 0 and cv > 0) else 0.0
+        ch = min(max(ch, -1.0), 1.0)
+        i, f = _coords_h(_acos(ch), nh)
+        a0 = atab[i]
+        a1 = atab[i + 1]
+        for t in range(m):
+            tmp[t] = a0[t] + f * (a1[t] - a0[t])
+        for c in range(3):
+            sc = shade * irr[q, c]
+            for kk in range(k):
+                out[c, kk, q] = tmp[kk * 3 + c] * sc
+
+
 @njit(cache=True, nogil=True, fastmath=True)
 def _grams(bq: NDArray, obs_t: NDArray, w: NDArray, gram: NDArray, rhs: NDArray) -> None:
     """Per-channel normal equations: gram[c] = B_c^T W B_c, rhs[c] = B_c^T W y_c
@@ -526,6 +563,9 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         wt = np.empty((6, nq))
         yy = np.empty(3)
         _score_prep(half[r], light[r], view[r], irr[r], obs[r], w[r], geo, wt, yy)
+        atab = np.empty((nh, 3 * k) if full[p] else (1, 1))
+        if full[p]:
+            _atom_table(bank, td_mean[r], ntd_grid, atab)
         best = 0
         best_cost = np.inf
         for ci in range(n_c):
@@ -533,8 +573,7 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
             if ci > 0 and n0 == cand[p, 0, 0] and n1 == cand[p, 0, 1] and n2 == cand[p, 0, 2]:
                 continue                                # a copy of the current normal
             if full[p]:
-                _design(n0, n1, n2, half[r], light[r], view[r], theta_d[r], irr[r], bank,
-                        ntd_grid, bq)
+                _design_td(n0, n1, n2, geo, irr[r], atab, k, bq)
                 _grams(bq, obs_t, w[r], gram, rhs)
                 _fit(gram, rhs, c[p], 0.0, cbar[p], False, 0.0, l1w, gain, 1, cv)
                 total = _cost(bq, cv, obs_t, w[r]) / e
