@@ -258,11 +258,11 @@ print(f"with:    normals {mean_err:.2f} / {p95_err:.2f} deg, held-out {ho:.3f}, 
 
 # %% [markdown]
 # Over four simulated default captures (this one and seeds 3, 5, 7) the two steps took the
-# normals from 0.46 / 1.21 to 0.36 / 0.96 deg (mean / 95th percentile), the held-out-photo error
-# from 0.122 to 0.064 (on seed 7 a PVC pixel had taken 24 % of a chrome mirror whose peak it
+# normals from 0.45 / 1.19 to 0.36 / 0.96 deg (mean / 95th percentile), the held-out-photo error
+# from 0.128 to 0.065 (on seed 7 a PVC pixel had taken 24 % of a chrome mirror whose peak it
 # never saw: a held-out photo that met the peak made that capture's error 1.65 with the polish
-# alone) and the worst novel-lighting image from 0.30 to 0.15 (geometric mean); outside the
-# dictionary the held-out error went from 0.167 to 0.153, with 9 photos it stayed at 0.236.
+# alone) and the worst novel-lighting image from 0.29 to 0.12 (geometric mean); outside the
+# dictionary the held-out error is 0.156 (0.167 before), with 9 photos 0.236 (0.235).
 
 # %% [markdown]
 # ### Where the search starts

@@ -607,6 +607,20 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         cost_out[p] = _cost(bq, cv, obs_t, w[r]) / e
 
 
+@njit(cache=True, nogil=True)
+def _normal_equations(n: NDArray, half: NDArray, light: NDArray, view: NDArray,
+                      theta_d: NDArray, irr: NDArray, obs: NDArray, w: NDArray, bank: NDArray,
+                      ntd_grid: int, grams: bool, bq: NDArray, gram: NDArray, rhs: NDArray
+                      ) -> NDArray:
+    """One pixel's design ``bq`` at normal n and (when ``grams``) its normal equations;
+    returns the observations channel-first (3, Q)."""
+    obs_t = _channels_first(obs)
+    _design(n[0], n[1], n[2], half, light, view, theta_d, irr, bank, ntd_grid, bq)
+    if grams:
+        _grams(bq, obs_t, w, gram, rhs)
+    return obs_t
+
+
 @njit(cache=True, parallel=True)
 def fit_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, theta_d: NDArray,
            irr: NDArray, obs: NDArray, w: NDArray, energy: NDArray, c_prev: NDArray,
@@ -620,14 +634,12 @@ def fit_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, theta
     l1w = np.zeros((k, 3))
     for p in prange(p_n):
         bq = np.empty((3, k, nq))
-        obs_t = _channels_first(obs[p])
-        _design(normals[p, 0], normals[p, 1], normals[p, 2], half[p], light[p], view[p],
-                theta_d[p], irr[p], bank, ntd_grid, bq)
+        gram = np.empty((3, k, k))
+        rhs = np.empty((3, k))
+        obs_t = _normal_equations(normals[p], half[p], light[p], view[p], theta_d[p], irr[p],
+                                  obs[p], w[p], bank, ntd_grid, refit, bq, gram, rhs)
         cv = np.empty((k, 3))
         if refit:
-            gram = np.empty((3, k, k))
-            rhs = np.empty((3, k))
-            _grams(bq, obs_t, w[p], gram, rhs)
             _fit(gram, rhs, c_prev[p], 0.0, c_prev[p], False, 0.0, l1w, gain, n_alt, cv)
         else:
             cv[:] = c_prev[p]
@@ -663,10 +675,10 @@ def prune_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, the
     r"""Backward elimination of exemplars per pixel by the Bayesian information criterion.
 
     At fixed normals, repeatedly drop the ``eligible[p]`` exemplar whose removal (with the NNLS
-    refit of the others) raises the residual least, while
-    :math:`n\ln(\mathrm{RSS}_{-j}/\mathrm{RSS}) < \mathrm{penalty}\cdot\ln n` (Schwarz 1978,
-    *Ann. Statist.* 6(2); n = the pixel's valid observations, one parameter per exemplar).
-    Arrays as in :func:`fit_at`; eligible (P, K) bool.
+    refit of the others) raises the residual least, while the residual sum of squares stays
+    within ``1 + tolerance`` of the current one (a backward elimination, as in stepwise
+    regression; the pixel keeps at least one exemplar).  Arrays as in :func:`fit_at`;
+    eligible (P, K) bool.
     """
     p_n = normals.shape[0]
     nq = half.shape[1]
@@ -674,12 +686,10 @@ def prune_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, the
     l1w = np.zeros((k, 3))
     for p in prange(p_n):
         bq = np.empty((3, k, nq))
-        obs_t = _channels_first(obs[p])
-        _design(normals[p, 0], normals[p, 1], normals[p, 2], half[p], light[p], view[p],
-                theta_d[p], irr[p], bank, ntd_grid, bq)
         gram = np.empty((3, k, k))
         rhs = np.empty((3, k))
-        _grams(bq, obs_t, w[p], gram, rhs)
+        obs_t = _normal_equations(normals[p], half[p], light[p], view[p], theta_d[p], irr[p],
+                                  obs[p], w[p], bank, ntd_grid, True, bq, gram, rhs)
         yy = np.zeros(3)
         n_obs = 0
         for q in range(nq):
