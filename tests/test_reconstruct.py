@@ -244,3 +244,25 @@ def test_pixelwise_schedule_and_start(lib: Library, noiseless) -> None:
     assert np.nanmean(st_r.cost) <= np.nanmean(st.cost) * 1.0001
     with pytest.raises(UvbrdfError, match="start"):
         reconstruct(stack, lib, start="tilted")
+
+
+def test_unseen_rise_measures_the_lobe_beyond_the_observed_half_angles() -> None:
+    """A Lambertian exemplar does not rise towards theta_h = 0, a sharp Cook-Torrance lobe
+    rises the more the further from its peak the pixel's closest photo was."""
+    from test_normal_search import _toy_bank
+
+    from uvbrdf.normal_search import slice_bank
+    from uvbrdf.reconstruct import _Tile, _unseen_rise
+
+    g, table = _toy_bank()                        # Lambert, sharp CT (m 0.2), broad CT (m 0.4)
+    bank = slice_bank(table, g, np.radians(2.0))
+    th = np.radians([[1.0, 8.0], [10.0, 20.0]])   # two pixels, two photos each
+    half = np.stack([np.sin(th), np.zeros_like(th), np.cos(th)], -1).astype(np.float32)
+    ones = np.ones((2, 2), np.float32)
+    t = _Tile(slice(0, 1), slice(0, 2), half, half, half, 0 * ones, np.ones((2, 2, 3), np.float32),
+              np.zeros(2, np.float32), np.ones((2, 2, 3), np.float32), ones, np.ones(2))
+    rise = _unseen_rise(bank, t, np.tile(np.array([0, 0, 1], np.float32), (2, 1)))
+    assert rise.shape == (2, 3)
+    assert np.allclose(rise[:, 0], 1.0, atol=0.02)             # Lambert: flat
+    assert np.all(rise[:, 1] > rise[:, 2])                     # the sharper lobe rises more
+    assert rise[1, 1] > rise[0, 1] > 1.0                       # and more when seen further off

@@ -615,10 +615,10 @@ def _polish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     The scale-refit search scores a candidate with the pixel's current BRDF, so a mixture whose
     minor exemplar is a sharp lobe can hold a tilted normal: the sharp share explains the
     brightest photos at the wrong normal and would overshoot at the right one.  With a refit
-    per candidate the share can shrink as the normal moves.  Measured on notebook 04's default
-    capture: normals 0.55 -> 0.47 deg mean, held-out photos 0.118 -> 0.107, the largest
-    novel-lighting error 2.4 -> 0.43 (a yellow plastic pixel had taken 11 % of a sharp copper
-    at a normal 0.8 deg off).  Only mixtures are polished (for one exemplar the scale refit
+    per candidate the share can shrink as the normal moves (on notebook 04's default capture a
+    yellow plastic pixel had taken 11 % of a sharp copper at a normal 0.8 deg off; the notebook
+    compares the capture with and without this step and :func:`_prune_unseen_peaks`).
+    Only mixtures are polished (for one exemplar the scale refit
     already is the NNLS fit over the support) that use an exemplar still rising by more than
     ``polish_rise`` beyond the pixel's smallest observed half-angle (:func:`_unseen_rise`;
     measured on four captures: the same normals, held-out and novel-lighting errors to within
