@@ -64,6 +64,15 @@ def reference_pixel_loop(stack, table, grid, opts: ReconstructOptions) -> np.nda
     return normals
 
 
+def _best_of(n: int, fn) -> float:
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--size", type=int, default=256)
@@ -103,16 +112,12 @@ def main(argv: list[str] | None = None) -> int:
                                   max_iter=len(opts.schedule),
                                   full_refit_levels=len(opts.schedule), hard_factor=0.0,
                                   workers=1)
-    t0 = time.perf_counter()
-    _solve(crop, bank, crop.valid, one_pass, 0.0)
-    t_vec = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    reference_pixel_loop(crop, table, res.grid, one_pass)
-    t_ref = time.perf_counter() - t0
+    # each timed three times, the fastest kept (timeit's convention: the others measure the
+    # machine's other work)
+    t_vec = _best_of(3, lambda: _solve(crop, bank, crop.valid, one_pass, 0.0))
+    t_ref = _best_of(3, lambda: reference_pixel_loop(crop, table, res.grid, one_pass))
     # the default search (peak start, scale refit, repeats, restarts) on the same crop
-    t0 = time.perf_counter()
-    _solve(crop, bank, crop.valid, replace(opts, workers=1), 0.0)
-    t_fast = time.perf_counter() - t0
+    t_fast = _best_of(3, lambda: _solve(crop, bank, crop.valid, replace(opts, workers=1), 0.0))
     print(f"crop {c} x {c}: reference {t_ref:.2f} s, vectorised full-NNLS search {t_vec:.3f} s "
           f"({t_ref / t_vec:.0f}x), default scale-refit search {t_fast:.3f} s "
           f"({t_ref / t_fast:.0f}x)")
