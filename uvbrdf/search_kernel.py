@@ -610,15 +610,19 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
 @njit(cache=True, nogil=True)
 def _normal_equations(n: NDArray, half: NDArray, light: NDArray, view: NDArray,
                       theta_d: NDArray, irr: NDArray, obs: NDArray, w: NDArray, bank: NDArray,
-                      ntd_grid: int, grams: bool, bq: NDArray, gram: NDArray, rhs: NDArray
-                      ) -> NDArray:
-    """One pixel's design ``bq`` at normal n and (when ``grams``) its normal equations;
-    returns the observations channel-first (3, Q)."""
+                      ntd_grid: int, grams: bool
+                      ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """One pixel's design at normal n (3, K, Q), its normal equations (when ``grams``:
+    gram (3, K, K), rhs (3, K)) and its observations channel-first (3, Q)."""
+    k, nq = bank.shape[2], half.shape[0]
+    bq = np.empty((3, k, nq))
+    gram = np.empty((3, k, k))
+    rhs = np.empty((3, k))
     obs_t = _channels_first(obs)
     _design(n[0], n[1], n[2], half, light, view, theta_d, irr, bank, ntd_grid, bq)
     if grams:
         _grams(bq, obs_t, w, gram, rhs)
-    return obs_t
+    return bq, gram, rhs, obs_t
 
 
 @njit(cache=True, parallel=True)
@@ -629,15 +633,12 @@ def fit_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, theta
     """Abundances (Eq. 7, no priors; warm-started from ``c_prev``) when ``refit``, and the
     relative data cost, at fixed normals (P, 3); arrays as in :func:`search_step`."""
     p_n = normals.shape[0]
-    nq = half.shape[1]
     k = bank.shape[2]
     l1w = np.zeros((k, 3))
     for p in prange(p_n):
-        bq = np.empty((3, k, nq))
-        gram = np.empty((3, k, k))
-        rhs = np.empty((3, k))
-        obs_t = _normal_equations(normals[p], half[p], light[p], view[p], theta_d[p], irr[p],
-                                  obs[p], w[p], bank, ntd_grid, refit, bq, gram, rhs)
+        bq, gram, rhs, obs_t = _normal_equations(normals[p], half[p], light[p], view[p],
+                                                 theta_d[p], irr[p], obs[p], w[p], bank,
+                                                 ntd_grid, refit)
         cv = np.empty((k, 3))
         if refit:
             _fit(gram, rhs, c_prev[p], 0.0, c_prev[p], False, 0.0, l1w, gain, n_alt, cv)
@@ -685,11 +686,9 @@ def prune_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, the
     k = bank.shape[2]
     l1w = np.zeros((k, 3))
     for p in prange(p_n):
-        bq = np.empty((3, k, nq))
-        gram = np.empty((3, k, k))
-        rhs = np.empty((3, k))
-        obs_t = _normal_equations(normals[p], half[p], light[p], view[p], theta_d[p], irr[p],
-                                  obs[p], w[p], bank, ntd_grid, True, bq, gram, rhs)
+        bq, gram, rhs, obs_t = _normal_equations(normals[p], half[p], light[p], view[p],
+                                                 theta_d[p], irr[p], obs[p], w[p], bank,
+                                                 ntd_grid, True)
         yy = np.zeros(3)
         n_obs = 0
         for q in range(nq):
