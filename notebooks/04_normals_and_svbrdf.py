@@ -236,7 +236,8 @@ print("estimated both:                 ", np.round(nov, 3))
 # normal (`uvbrdf.reconstruct`, options `polish_levels` and `unseen_rise`):
 #
 # * **Polish**: the last two levels of the schedule again, every candidate normal with its own
-#   NNLS fit of the abundances (variable projection). The scale-refit search scores a candidate
+#   NNLS fit of the abundances (variable projection), for the pixels that mix exemplars one of
+#   which still rises beyond the half-angles the pixel saw. The scale-refit search scores a candidate
 #   with the pixel's current BRDF, so a yellow-plastic pixel that had taken 11 % of a sharp
 #   copper (which lit its brightest photos at a normal 0.8 deg off) could not get rid of it: at
 #   the right normal the copper would overshoot.
@@ -420,10 +421,11 @@ plt.tight_layout()
 #   are the lobes none of the nine photos saw), so the unregularised fit with the guards is
 #   about as good as the CV's choice here.
 # * **Novel lighting** improved with the polish and the unseen-lobe pruning (the worst image
-#   2.4 -> about 0.4 here) but stays far from the 3 % target: its error sits in highlights on tilted
-#   pixels, which move with every degree of normal error, and in lobes at half-angles the
-#   collocated photos never saw (the $\theta_h$-coverage map shows where the BRDF is
-#   extrapolated); the swap test above splits it between the two.
+#   2.4 -> about 0.4 here) but stays far from the 3 % target: its error sits in highlights on a
+#   handful of tilted pixels, which a few tenths of a degree of normal error move off their
+#   pixel (the swap test above: with the guards it is now mostly the normals; the lobes at
+#   half-angles the collocated photos never saw, which the $\theta_h$-coverage map shows,
+#   were the other half before).
 # * **Starting point**: the brightness-peak start with restarts beats the paper's flat start on
 #   normals and in-sample fit.
 
