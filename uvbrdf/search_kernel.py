@@ -11,8 +11,9 @@ for every pixel p at its level of the schedule,
    pixel's mean :math:`\theta_d` (:meth:`~uvbrdf.normal_search.SliceBank.pixel_tables`);
 2. score every candidate normal of Eq. (6)
    (:func:`~uvbrdf.normal_search.score_candidates`, with the per-channel scale refit) plus the
-   tilt and smoothness priors, or, for badly fitted pixels at the coarse levels, give every
-   candidate its own NNLS fit of the abundances (variable projection);
+   tilt and smoothness priors, or, for the pixels marked ``full`` (badly fitted pixels at the
+   coarse levels, the polish of :mod:`uvbrdf.reconstruct`), give every candidate its own NNLS
+   fit of the abundances (variable projection);
 3. if a candidate beats the current normal, move there and refit the abundances (Eq. 7) with
    the RGB-gain model (:func:`~uvbrdf.normal_search.fit_abundances` ``channels="gain"``) or
    per channel, and update the pixel's relative cost.
@@ -208,6 +209,20 @@ def _coords_d(theta_d: float, ntd_grid: int, nj: int) -> tuple[int, int, float]:
 
 
 @njit(cache=True, nogil=True, fastmath=True)
+def _photo_at(n0: float, n1: float, n2: float, h0: float, h1: float, h2: float, l0: float,
+              l1: float, l2: float, v0: float, v1: float, v2: float, nh: int
+              ) -> tuple[float, int, float]:
+    """One photo at normal n: the shading (n . l, 0 where light or view is below the surface)
+    and the theta_h node and fraction of the half vector h."""
+    cl = n0 * l0 + n1 * l1 + n2 * l2
+    cv = n0 * v0 + n1 * v1 + n2 * v2
+    shade = cl if (cl > 0 and cv > 0) else 0.0
+    ch = min(max(n0 * h0 + n1 * h1 + n2 * h2, -1.0), 1.0)
+    i, f = _coords_h(_acos(ch), nh)
+    return shade, i, f
+
+
+@njit(cache=True, nogil=True, fastmath=True)
 def _design(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view: NDArray,
             theta_d: NDArray, irr: NDArray, bank: NDArray, ntd_grid: int, out: NDArray) -> None:
     """B[c, k, q] of Eq. (5) at normal n (bilinear in sqrt theta_h and theta_d), channel-major
@@ -218,15 +233,8 @@ def _design(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view
     flat = bank.reshape((nh, nj, m))
     tmp = np.empty(m)
     for q in range(nq):
-        ch = n0 * half[q, 0] + n1 * half[q, 1] + n2 * half[q, 2]
-        cl = n0 * light[q, 0] + n1 * light[q, 1] + n2 * light[q, 2]
-        cv = n0 * view[q, 0] + n1 * view[q, 1] + n2 * view[q, 2]
-        shade = cl if (cl > 0 and cv > 0) else 0.0
-        if ch > 1.0:
-            ch = 1.0
-        if ch < -1.0:
-            ch = -1.0
-        i, f = _coords_h(_acos(ch), nh)
+        shade, i, f = _photo_at(n0, n1, n2, half[q, 0], half[q, 1], half[q, 2], light[q, 0],
+                                light[q, 1], light[q, 2], view[q, 0], view[q, 1], view[q, 2], nh)
         j, j1, gd = _coords_d(theta_d[q], ntd_grid, nj)
         a00 = flat[i, j]
         a01 = flat[i, j1]
@@ -274,12 +282,8 @@ def _design_td(n0: float, n1: float, n2: float, geo: NDArray, irr: NDArray, atab
     nh, m = atab.shape[0], atab.shape[1]
     tmp = np.empty(m)
     for q in range(nq):
-        ch = n0 * geo[0, q] + n1 * geo[1, q] + n2 * geo[2, q]
-        cl = n0 * geo[3, q] + n1 * geo[4, q] + n2 * geo[5, q]
-        cv = n0 * geo[6, q] + n1 * geo[7, q] + n2 * geo[8, q]
-        shade = cl if (cl > 0 and cv > 0) else 0.0
-        ch = min(max(ch, -1.0), 1.0)
-        i, f = _coords_h(_acos(ch), nh)
+        shade, i, f = _photo_at(n0, n1, n2, geo[0, q], geo[1, q], geo[2, q], geo[3, q],
+                                geo[4, q], geo[5, q], geo[6, q], geo[7, q], geo[8, q], nh)
         a0 = atab[i]
         a1 = atab[i + 1]
         for t in range(m):
@@ -480,12 +484,8 @@ def _score_one(n0: float, n1: float, n2: float, geo: NDArray, wt: NDArray, yy: N
     yp0 = yp1 = yp2 = 0.0
     pp0 = pp1 = pp2 = 0.0
     for q in range(nq):
-        ch_ = n0 * geo[0, q] + n1 * geo[1, q] + n2 * geo[2, q]
-        cl = n0 * geo[3, q] + n1 * geo[4, q] + n2 * geo[5, q]
-        cvv = n0 * geo[6, q] + n1 * geo[7, q] + n2 * geo[8, q]
-        shade = cl if (cl > 0 and cvv > 0) else 0.0
-        ch_ = min(max(ch_, -1.0), 1.0)
-        i, f = _coords_h(_acos(ch_), nh)
+        shade, i, f = _photo_at(n0, n1, n2, geo[0, q], geo[1, q], geo[2, q], geo[3, q],
+                                geo[4, q], geo[5, q], geo[6, q], geo[7, q], geo[8, q], nh)
         a0 = tab[i, 0] + f * (tab[i + 1, 0] - tab[i, 0])
         a1 = tab[i, 1] + f * (tab[i + 1, 1] - tab[i, 1])
         a2 = tab[i, 2] + f * (tab[i + 1, 2] - tab[i, 2])
@@ -551,9 +551,14 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
     for p in prange(p_n):
         r = rows[p]
         e = energy[r] if energy[r] > 0 else 1.0
-        # 1. the pixel's slice along theta_h at its mean theta_d
+        # 1. the pixel's slice along theta_h at its mean theta_d (scale refit) or every
+        # exemplar's (variable projection)
         tab = np.empty((nh, 3))
-        _pixel_table(bank, c[p], td_mean[r], ntd_grid, tab)
+        atab = np.empty((nh, 3 * k) if full[p] else (1, 1))
+        if full[p]:
+            _atom_table(bank, td_mean[r], ntd_grid, atab)
+        else:
+            _pixel_table(bank, c[p], td_mean[r], ntd_grid, tab)
         bq = np.empty((3, k, nq))
         obs_t = _channels_first(obs[r])
         gram = np.empty((3, k, k))
@@ -563,9 +568,6 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         wt = np.empty((6, nq))
         yy = np.empty(3)
         _score_prep(half[r], light[r], view[r], irr[r], obs[r], w[r], geo, wt, yy)
-        atab = np.empty((nh, 3 * k) if full[p] else (1, 1))
-        if full[p]:
-            _atom_table(bank, td_mean[r], ntd_grid, atab)
         best = 0
         best_cost = np.inf
         for ci in range(n_c):
