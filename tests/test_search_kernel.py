@@ -15,7 +15,25 @@ from uvbrdf.normal_search import (
     score_candidates,
     slice_bank,
 )
-from uvbrdf.search_kernel import nnls_gram, search_step
+from uvbrdf.search_kernel import candidates_at, nnls_gram, search_step
+
+
+@pytest.mark.parametrize("n_theta,n_phi", [(3, 3), (5, 5), (3, 1), (1, 3), (2, 2), (4, 3)])
+def test_candidates_at_matches_candidate_normals(n_theta: int, n_phi: int) -> None:
+    # random normals, some at and near the pole (the polar windows), pixel-wise thresholds
+    rng = np.random.default_rng(n_theta * 10 + n_phi)
+    n = rng.normal(size=(400, 3))
+    n[:, 2] = 3 * np.abs(n[:, 2])
+    n[:20] = [0.0, 0.0, 1.0]
+    n[20:40, :2] *= 1e-3
+    n = (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
+    tt = rng.uniform(1e-3, 0.3, size=len(n))
+    tp = rng.uniform(1e-2, 1.0, size=len(n))
+    ref = candidate_normals(n, SearchLevel(0.1, 0.5, n_theta, n_phi), t_theta=tt, t_phi=tp)
+    out = np.full(ref.shape, np.nan, np.float32)
+    candidates_at(n, tt, tp, n_theta, n_phi, np.radians(80.0), out)
+    np.testing.assert_allclose(out, ref, atol=1e-7)
+    assert np.array_equal(out[:, 0], ref[:, 0])
 
 
 @pytest.mark.parametrize("k,m", [(3, 20), (10, 40), (10, 8), (20, 60)])

@@ -49,6 +49,7 @@ __all__ = [
     "spd_solve_batch",
     "SearchLevel",
     "DEFAULT_SCHEDULE",
+    "MAX_CANDIDATE_TILT",
     "make_schedule",
     "candidate_normals",
     "normal_angles",
@@ -318,6 +319,9 @@ def make_schedule(
 #: reaches tilts beyond the sum of the thresholds).
 DEFAULT_SCHEDULE = make_schedule()
 
+#: Candidate normals are tilted at most this far from the mean plane's normal (radians).
+MAX_CANDIDATE_TILT = float(np.radians(80.0))
+
 
 def normal_angles(n: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Polar angle from +z and azimuth of unit normals (..., 3).
@@ -411,7 +415,7 @@ def peak_normals(
 
 
 def candidate_normals(
-    normals: ArrayLike, level: SearchLevel, max_tilt: float = np.radians(80.0),
+    normals: ArrayLike, level: SearchLevel, max_tilt: float = MAX_CANDIDATE_TILT,
     t_theta: ArrayLike | None = None, t_phi: ArrayLike | None = None,
 ) -> NDArray[np.float32]:
     r"""Candidate set :math:`\mathcal N^{(j)}` of Eq. (6) around the current normals.

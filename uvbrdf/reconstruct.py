@@ -52,15 +52,15 @@ from .errors import UvbrdfError
 from .exemplars import EXEMPLAR_METHODS, select_exemplars
 from .normal_search import (
     DEFAULT_SCHEDULE,
+    MAX_CANDIDATE_TILT,
     SearchLevel,
     SliceBank,
-    candidate_normals,
     fit_abundances,
     peak_normals,
     slice_bank,
 )
 from .reconstruction import Reconstruction
-from .search_kernel import design_at, fit_at, prune_at, score_at, search_step
+from .search_kernel import candidates_at, design_at, fit_at, prune_at, score_at, search_step
 from .stack import AlignedStack
 
 __all__ = [
@@ -425,10 +425,14 @@ def _n_workers(opts: ReconstructOptions) -> int:
 
 
 def _set_threads(opts: ReconstructOptions) -> None:
-    """Threads of the compiled search (numba's pool; capped by NUMBA_NUM_THREADS)."""
+    """Threads of the compiled search (numba's pool; capped by NUMBA_NUM_THREADS), handing
+    pixels out in chunks of 16: a search step costs from one score to a full NNLS per
+    candidate, so numba's default equal split leaves one thread idle (measured: 9.3 -> 7.2 us
+    per pixel-step on two threads)."""
     import numba
 
     numba.set_num_threads(max(1, min(_n_workers(opts), numba.config.NUMBA_NUM_THREADS)))
+    numba.set_parallel_chunksize(16)
 
 
 def _weights(opts: ReconstructOptions, s: float) -> tuple[float, float, float]:
@@ -528,6 +532,7 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     h, w = stack.shape
     n_pix = h * w
     alpha, beta, mu = _weights(opts, strength)
+    _set_threads(opts)
     # per-tile data is kept between iterations when it fits the memory budget
     tiles, get = _search_tiles(stack, valid, opts) if source is None else source
     flat = np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
@@ -685,16 +690,20 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
             gi = r0 + loc
             lv_p = lev[gi]
             # candidates of Eq. (6) at every pixel's own level (grouped by grid size)
-            cand = None
-            for sid in np.unique(shape_id[lv_p]):
-                sel = np.flatnonzero(shape_id[lv_p] == sid)
+            n_cur = state.normals[gi]
+            cand = np.empty((gi.size, max_cand, 3), F32)
+            cand[:] = n_cur[:, None, :]                          # padding: the current normal
+            sids = np.unique(shape_id[lv_p])
+            for sid in sids:
+                sel = None if sids.size == 1 else np.flatnonzero(shape_id[lv_p] == sid)
                 lv0 = sched[int(np.flatnonzero(shape_id == sid)[0])]
-                cs = candidate_normals(state.normals[gi[sel]], lv0, t_theta=t_theta[lv_p[sel]],
-                                       t_phi=t_phi[lv_p[sel]])
-                if cand is None:
-                    cand = np.zeros((gi.size, max_cand, 3), F32)
-                    cand[:] = state.normals[gi][:, None, :]      # padding: the current normal
-                cand[sel, :cs.shape[1]] = cs
+                ls = lv_p if sel is None else lv_p[sel]
+                out_c = cand if sel is None else np.empty((sel.size, max_cand, 3), F32)
+                candidates_at(n_cur if sel is None else n_cur[sel], t_theta[ls], t_phi[ls],
+                              lv0.n_theta, lv0.n_phi, MAX_CANDIDATE_TILT, out_c)
+                if sel is not None:
+                    m = 1 + lv0.n_theta * lv0.n_phi
+                    cand[sel, :m] = out_c[:, :m]
             hard = (lv_p < opts.full_refit_levels) & np.isfinite(median_cost) & \
                 (state.cost[gi] > opts.hard_factor * median_cost)
             outs = (np.empty((gi.size, 3), F32), np.empty((gi.size, k, 3), F32),
@@ -1007,6 +1016,7 @@ def reconstruct(
             raise UvbrdfError(f"reconstruct: unknown option {key!r}")
         setattr(opts, key, val)
     opts.check()
+    _set_threads(opts)
     t0 = time.perf_counter()
     valid = _check_stack(stack, opts)
     names, table, grid = _as_library(library)

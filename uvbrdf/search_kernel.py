@@ -30,7 +30,8 @@ import numpy as np
 from numba import njit, prange
 from numpy.typing import NDArray
 
-__all__ = ["nnls_gram", "search_step", "fit_at", "score_at", "prune_at", "design_at"]
+__all__ = ["nnls_gram", "candidates_at", "search_step", "fit_at", "score_at", "prune_at",
+           "design_at"]
 
 HALF_PI = math.pi / 2
 
@@ -223,31 +224,77 @@ def _photo_at(n0: float, n1: float, n2: float, h0: float, h1: float, h2: float, 
 
 
 @njit(cache=True, nogil=True, fastmath=True)
-def _design(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view: NDArray,
-            theta_d: NDArray, irr: NDArray, bank: NDArray, ntd_grid: int, out: NDArray) -> None:
+def _photos_at(n0: float, n1: float, n2: float, geo: NDArray, nh: int, shade: NDArray,
+               node: NDArray, frac: NDArray) -> None:
+    """:func:`_photo_at` for every photo (rows of :func:`_geo_rows`): a loop without table
+    gathers, so that it vectorises; the gathers follow in their own loops."""
+    for q in range(geo.shape[1]):
+        shade[q], node[q], frac[q] = _photo_at(n0, n1, n2, geo[0, q], geo[1, q], geo[2, q],
+                                               geo[3, q], geo[4, q], geo[5, q], geo[6, q],
+                                               geo[7, q], geo[8, q], nh)
+
+
+@njit(cache=True, nogil=True)
+def _geo_rows(half: NDArray, light: NDArray, view: NDArray, irr: NDArray, geo: NDArray,
+              irr_t: NDArray) -> None:
+    """A pixel's photos as contiguous rows: geo (9, Q) the half, light and view vectors,
+    irr_t (3, Q) the irradiance per channel."""
+    for q in range(half.shape[0]):
+        for i in range(3):
+            geo[i, q] = half[q, i]
+            geo[3 + i, q] = light[q, i]
+            geo[6 + i, q] = view[q, i]
+            irr_t[i, q] = irr[q, i]
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _design_rows(n0: float, n1: float, n2: float, geo: NDArray, theta_d: NDArray,
+                 irr_t: NDArray, bank: NDArray, ntd_grid: int, out: NDArray, buf: NDArray,
+                 shade: NDArray, node: NDArray, frac: NDArray) -> None:
     """B[c, k, q] of Eq. (5) at normal n (bilinear in sqrt theta_h and theta_d), channel-major
-    with the photos last so that the sums over photos below run over contiguous memory."""
-    nq = half.shape[0]
+    with the photos last so that the sums over photos below run over contiguous memory.
+
+    Three passes: the geometry of every photo (no gathers, vectorises), the bilinear lookups
+    photo-major into ``buf`` (Q, 3 K) (contiguous exemplar rows), then the shading per channel
+    into ``out`` (contiguous stores; measured 6.7 -> 4.3 us per pixel against one pass that
+    scattered into ``out``).  ``buf``, ``shade``, ``node``, ``frac`` are work arrays."""
+    nq = geo.shape[1]
     nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
     m = k * 3
     flat = bank.reshape((nh, nj, m))
-    tmp = np.empty(m)
+    _photos_at(n0, n1, n2, geo, nh, shade, node, frac)
     for q in range(nq):
-        shade, i, f = _photo_at(n0, n1, n2, half[q, 0], half[q, 1], half[q, 2], light[q, 0],
-                                light[q, 1], light[q, 2], view[q, 0], view[q, 1], view[q, 2], nh)
+        i = node[q]
+        f = frac[q]
         j, j1, gd = _coords_d(theta_d[q], ntd_grid, nj)
         a00 = flat[i, j]
         a01 = flat[i, j1]
         a10 = flat[i + 1, j]
         a11 = flat[i + 1, j1]
+        bq = buf[q]
         for t in range(m):
             lo = a00[t] + gd * (a01[t] - a00[t])
             hi = a10[t] + gd * (a11[t] - a10[t])
-            tmp[t] = lo + f * (hi - lo)
-        for c in range(3):
-            s = shade * irr[q, c]
-            for kk in range(k):
-                out[c, kk, q] = tmp[kk * 3 + c] * s
+            bq[t] = lo + f * (hi - lo)
+    for c in range(3):
+        for kk in range(k):
+            o = out[c, kk]
+            col = kk * 3 + c
+            for q in range(nq):
+                o[q] = buf[q, col] * shade[q] * irr_t[c, q]
+
+
+@njit(cache=True, nogil=True)
+def _design(n0: float, n1: float, n2: float, half: NDArray, light: NDArray, view: NDArray,
+            theta_d: NDArray, irr: NDArray, bank: NDArray, ntd_grid: int, out: NDArray) -> None:
+    """:func:`_design_rows` from a pixel's (Q, 3) arrays (allocates its work arrays)."""
+    nq = half.shape[0]
+    geo = np.empty((9, nq))
+    irr_t = np.empty((3, nq))
+    _geo_rows(half, light, view, irr, geo, irr_t)
+    _design_rows(n0, n1, n2, geo, theta_d, irr_t, bank, ntd_grid, out,
+                 np.empty((nq, bank.shape[2] * 3)), np.empty(nq), np.empty(nq, np.int64),
+                 np.empty(nq))
 
 
 @njit(cache=True, nogil=True)
@@ -263,35 +310,33 @@ def _channels_first(obs: NDArray) -> NDArray:
 
 @njit(cache=True, nogil=True)
 def _atom_table(bank: NDArray, td: float, ntd_grid: int, out: NDArray) -> None:
-    """Every exemplar's slice along theta_h at theta_d = td: out[i, k * 3 + c]."""
+    """Every exemplar's slice along theta_h at theta_d = td: out[k * 3 + c, i]."""
     nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
     j, j1, gd = _coords_d(td, ntd_grid, nj)
     for i in range(nh):
         for kk in range(k):
             for c in range(3):
-                out[i, kk * 3 + c] = bank[i, j, kk, c] + gd * (bank[i, j1, kk, c]
+                out[kk * 3 + c, i] = bank[i, j, kk, c] + gd * (bank[i, j1, kk, c]
                                                                - bank[i, j, kk, c])
 
 
 @njit(cache=True, nogil=True, fastmath=True)
-def _design_td(n0: float, n1: float, n2: float, geo: NDArray, irr: NDArray, atab: NDArray,
-               k: int, out: NDArray) -> None:
+def _design_td(n0: float, n1: float, n2: float, geo: NDArray, irr_t: NDArray, atab: NDArray,
+               k: int, out: NDArray, shade: NDArray, node: NDArray, frac: NDArray) -> None:
     """:func:`_design` with every photo at the pixel's mean theta_d (the exemplar slices
-    ``atab`` of :func:`_atom_table`): the per-candidate fits of the variable projection."""
+    ``atab`` (3 K, n_h) of :func:`_atom_table`, irradiance ``irr_t`` (3, Q)): the
+    per-candidate fits of the variable projection.  ``shade``, ``node``, ``frac`` (Q,) are
+    work arrays."""
     nq = geo.shape[1]
-    nh, m = atab.shape[0], atab.shape[1]
-    tmp = np.empty(m)
-    for q in range(nq):
-        shade, i, f = _photo_at(n0, n1, n2, geo[0, q], geo[1, q], geo[2, q], geo[3, q],
-                                geo[4, q], geo[5, q], geo[6, q], geo[7, q], geo[8, q], nh)
-        a0 = atab[i]
-        a1 = atab[i + 1]
-        for t in range(m):
-            tmp[t] = a0[t] + f * (a1[t] - a0[t])
-        for c in range(3):
-            sc = shade * irr[q, c]
-            for kk in range(k):
-                out[c, kk, q] = tmp[kk * 3 + c] * sc
+    _photos_at(n0, n1, n2, geo, atab.shape[1], shade, node, frac)
+    for c in range(3):
+        for kk in range(k):
+            row = atab[kk * 3 + c]
+            o = out[c, kk]
+            for q in range(nq):
+                i = node[q]
+                a0 = row[i]
+                o[q] = (a0 + frac[q] * (row[i + 1] - a0)) * shade[q] * irr_t[c, q]
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -442,30 +487,45 @@ def _cost(bq: NDArray, cv: NDArray, obs_t: NDArray, w: NDArray) -> float:
 
 @njit(cache=True, nogil=True, fastmath=True)
 def _pixel_table(bank: NDArray, cp: NDArray, td: float, ntd_grid: int, tab: NDArray) -> None:
-    """The pixel's BRDF slice along theta_h at theta_d = td: tab[i, c] = sum_k c_kc D_kc."""
+    """The pixel's BRDF slice along theta_h at theta_d = td: tab[i, c] = sum_k c_kc D_kc
+    (over the exemplars the pixel uses)."""
     nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
     j, j1, gd = _coords_d(td, ntd_grid, nj)
-    tab[:] = 0.0
+    flat = bank.reshape((nh, nj, k * 3))
+    w0 = np.empty(k * 3)
+    w1 = np.empty(k * 3)
+    cols = np.empty(k * 3, np.int64)
+    m = 0
+    for kk in range(k):
+        if cp[kk, 0] == 0.0 and cp[kk, 1] == 0.0 and cp[kk, 2] == 0.0:
+            continue
+        for ch in range(3):
+            cols[m] = kk * 3 + ch
+            w0[m] = cp[kk, ch] * (1.0 - gd)
+            w1[m] = cp[kk, ch] * gd
+            m += 1
     for i in range(nh):
-        for kk in range(k):
-            for ch in range(3):
-                v = bank[i, j, kk, ch] + gd * (bank[i, j1, kk, ch] - bank[i, j, kk, ch])
-                tab[i, ch] += cp[kk, ch] * v
+        b0 = flat[i, j]
+        b1 = flat[i, j1]
+        t0 = t1 = t2 = 0.0
+        for a in range(0, m, 3):
+            c0 = cols[a]
+            t0 += w0[a] * b0[c0] + w1[a] * b1[c0]
+            t1 += w0[a + 1] * b0[c0 + 1] + w1[a + 1] * b1[c0 + 1]
+            t2 += w0[a + 2] * b0[c0 + 2] + w1[a + 2] * b1[c0 + 2]
+        tab[i, 0] = t0
+        tab[i, 1] = t1
+        tab[i, 2] = t2
 
 
 @njit(cache=True, nogil=True)
-def _score_prep(half: NDArray, light: NDArray, view: NDArray, irr: NDArray, obs: NDArray,
-                w: NDArray, geo: NDArray, wt: NDArray, yy: NDArray) -> None:
-    """Per-pixel, candidate-independent parts of :func:`_score_one` as contiguous rows:
-    geo (9, Q) the half, light and view vectors, wt (6, Q) w E y and w E^2 per channel,
-    yy (3,) sum w y^2."""
-    nq = half.shape[0]
+def _score_prep(irr: NDArray, obs: NDArray, w: NDArray, wt: NDArray, yy: NDArray) -> None:
+    """Per-pixel, candidate-independent parts of :func:`_score_one` as contiguous rows (the
+    geometry rows come from :func:`_geo_rows`): wt (6, Q) w E y and w E^2 per channel, yy (3,)
+    sum w y^2."""
+    nq = irr.shape[0]
     yy[:] = 0.0
     for q in range(nq):
-        for i in range(3):
-            geo[i, q] = half[q, i]
-            geo[3 + i, q] = light[q, i]
-            geo[6 + i, q] = view[q, i]
         wq = w[q] if w[q] > 0 else 0.0
         for c in range(3):
             wt[c, q] = wq * irr[q, c] * obs[q, c]
@@ -475,24 +535,26 @@ def _score_prep(half: NDArray, light: NDArray, view: NDArray, irr: NDArray, obs:
 
 @njit(cache=True, nogil=True, fastmath=True)
 def _score_one(n0: float, n1: float, n2: float, geo: NDArray, wt: NDArray, yy: NDArray,
-                tab: NDArray, refit_scale: bool) -> float:
+               tab: NDArray, refit_scale: bool, shade: NDArray, node: NDArray, frac: NDArray
+               ) -> float:
     """Weighted squared residual of one candidate normal with the pixel's slice ``tab``
     (Eq. 6; with the exact per-channel scale refit when ``refit_scale``), on the rows of
-    :func:`_score_prep`."""
+    :func:`_geo_rows` and :func:`_score_prep` (``shade``, ``node``, ``frac``: work arrays)."""
     nq = geo.shape[1]
-    nh = tab.shape[0]
+    _photos_at(n0, n1, n2, geo, tab.shape[0], shade, node, frac)
     yp0 = yp1 = yp2 = 0.0
     pp0 = pp1 = pp2 = 0.0
     for q in range(nq):
-        shade, i, f = _photo_at(n0, n1, n2, geo[0, q], geo[1, q], geo[2, q], geo[3, q],
-                                geo[4, q], geo[5, q], geo[6, q], geo[7, q], geo[8, q], nh)
+        i = node[q]
+        f = frac[q]
+        sh = shade[q]
         a0 = tab[i, 0] + f * (tab[i + 1, 0] - tab[i, 0])
         a1 = tab[i, 1] + f * (tab[i + 1, 1] - tab[i, 1])
         a2 = tab[i, 2] + f * (tab[i + 1, 2] - tab[i, 2])
-        s2 = shade * shade
-        yp0 += shade * a0 * wt[0, q]
-        yp1 += shade * a1 * wt[1, q]
-        yp2 += shade * a2 * wt[2, q]
+        s2 = sh * sh
+        yp0 += sh * a0 * wt[0, q]
+        yp1 += sh * a1 * wt[1, q]
+        yp2 += sh * a2 * wt[2, q]
         pp0 += s2 * a0 * a0 * wt[3, q]
         pp1 += s2 * a1 * a1 * wt[4, q]
         pp2 += s2 * a2 * a2 * wt[5, q]
@@ -519,10 +581,70 @@ def score_at(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, td_mea
         geo = np.empty((9, nq))
         wt = np.empty((6, nq))
         yy = np.empty(3)
-        _score_prep(half[p], light[p], view[p], irr[p], obs[p], w[p], geo, wt, yy)
+        _geo_rows(half[p], light[p], view[p], irr[p], geo, np.empty((3, nq)))
+        _score_prep(irr[p], obs[p], w[p], wt, yy)
+        shade = np.empty(nq)
+        node = np.empty(nq, np.int64)
+        frac = np.empty(nq)
         for ci in range(cand.shape[1]):
             out[p, ci] = _score_one(cand[p, ci, 0], cand[p, ci, 1], cand[p, ci, 2], geo, wt, yy,
-                                     tab, refit_scale)
+                                     tab, refit_scale, shade, node, frac)
+
+
+@njit(cache=True, parallel=True)
+def candidates_at(normals: NDArray, t_theta: NDArray, t_phi: NDArray, n_theta: int, n_phi: int,
+                  max_tilt: float, out: NDArray) -> None:
+    """:func:`uvbrdf.normal_search.candidate_normals` compiled: the Eq. (6) grid around every
+    normal (P, 3) with its own thresholds ``t_theta``, ``t_phi`` (P,), written to the first
+    ``1 + n_theta * n_phi`` candidates of ``out`` (P, C, 3) float32 (the current normal
+    first; the window's centre an exact copy of it; polar windows as rings over the full
+    azimuth circle)."""
+    m = n_theta * n_phi
+    rings = max(n_theta - 1, 1)
+    per = max(int(math.ceil((m - 1) / rings)), 1)
+    # the polar window's nodes (fraction of th0 + T, azimuth offset), as candidate_normals
+    ft = np.zeros(m)
+    fp = np.zeros(m)
+    for a in range(1, m):
+        r = (a - 1) // per
+        if r < rings:
+            ft[a] = (r + 1) / rings
+            fp[a] = ((a - 1) % per) / per * 2 * math.pi + r * (math.pi / per)
+    centre = (n_theta // 2) * n_phi + n_phi // 2 if (n_theta % 2 == 1 and n_phi % 2 == 1) \
+        else -1
+    for p in prange(normals.shape[0]):
+        x = np.float64(normals[p, 0])
+        y = np.float64(normals[p, 1])
+        z = np.float64(normals[p, 2])
+        nrm = math.sqrt(x * x + y * y + z * z)
+        th0 = math.atan2(math.hypot(x, y), z)
+        ph0 = math.atan2(y, x)
+        tt = t_theta[p]
+        tp = t_phi[p]
+        polar = th0 <= tt
+        out[p, 0, 0] = x / nrm
+        out[p, 0, 1] = y / nrm
+        out[p, 0, 2] = z / nrm
+        for a in range(m):
+            if polar:
+                th = (th0 + tt) * ft[a]
+                ph = ph0 + fp[a]
+            else:
+                it, ip = a // n_phi, a % n_phi
+                th = th0 + (tt * (-1.0 + 2.0 * it / (n_theta - 1)) if n_theta > 1 else 0.0)
+                ph = ph0 + (tp * (-1.0 + 2.0 * ip / (n_phi - 1)) if n_phi > 1 else 0.0)
+            if a == centre and not polar:
+                out[p, 1 + a, 0] = out[p, 0, 0]
+                out[p, 1 + a, 1] = out[p, 0, 1]
+                out[p, 1 + a, 2] = out[p, 0, 2]
+                continue
+            if th < 0:
+                ph += math.pi
+            th = min(abs(th), max_tilt)
+            st = math.sin(th)
+            out[p, 1 + a, 0] = st * math.cos(ph)
+            out[p, 1 + a, 1] = st * math.sin(ph)
+            out[p, 1 + a, 2] = math.cos(th)
 
 
 @njit(cache=True, parallel=True)
@@ -554,7 +676,7 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         # 1. the pixel's slice along theta_h at its mean theta_d (scale refit) or every
         # exemplar's (variable projection)
         tab = np.empty((nh, 3))
-        atab = np.empty((nh, 3 * k) if full[p] else (1, 1))
+        atab = np.empty((3 * k, nh) if full[p] else (1, 1))
         if full[p]:
             _atom_table(bank, td_mean[r], ntd_grid, atab)
         else:
@@ -567,7 +689,13 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         geo = np.empty((9, nq))
         wt = np.empty((6, nq))
         yy = np.empty(3)
-        _score_prep(half[r], light[r], view[r], irr[r], obs[r], w[r], geo, wt, yy)
+        irr_t = np.empty((3, nq))
+        _geo_rows(half[r], light[r], view[r], irr[r], geo, irr_t)
+        _score_prep(irr[r], obs[r], w[r], wt, yy)
+        buf = np.empty((nq, 3 * k))
+        shade = np.empty(nq)
+        node = np.empty(nq, np.int64)
+        frac = np.empty(nq)
         best = 0
         best_cost = np.inf
         for ci in range(n_c):
@@ -575,12 +703,13 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
             if ci > 0 and n0 == cand[p, 0, 0] and n1 == cand[p, 0, 1] and n2 == cand[p, 0, 2]:
                 continue                                # a copy of the current normal
             if full[p]:
-                _design_td(n0, n1, n2, geo, irr[r], atab, k, bq)
+                _design_td(n0, n1, n2, geo, irr_t, atab, k, bq, shade, node, frac)
                 _grams(bq, obs_t, w[r], gram, rhs)
                 _fit(gram, rhs, c[p], 0.0, cbar[p], False, 0.0, l1w, gain, 1, cv)
                 total = _cost(bq, cv, obs_t, w[r]) / e
             else:
-                total = _score_one(n0, n1, n2, geo, wt, yy, tab, refit_scale) / e
+                total = _score_one(n0, n1, n2, geo, wt, yy, tab, refit_scale, shade, node,
+                                   frac) / e
             if alpha > 0:
                 total += alpha * math.acos(min(max(n2, -1.0), 1.0))
             if beta > 0:
@@ -602,7 +731,8 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
             cost_out[p] = cost[p]
             continue
         # 3. the abundance update at the new normal (Eq. 7), with the priors
-        _design(n0, n1, n2, half[r], light[r], view[r], theta_d[r], irr[r], bank, ntd_grid, bq)
+        _design_rows(n0, n1, n2, geo, theta_d[r], irr_t, bank, ntd_grid, bq, buf, shade, node,
+                     frac)
         _grams(bq, obs_t, w[r], gram, rhs)
         _fit(gram, rhs, c[p], mu, cbar[p], has_prior, l1, l1w, gain, n_alt, cv)
         c_out[p] = cv
