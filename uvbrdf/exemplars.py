@@ -131,37 +131,49 @@ def select_exemplars(
         )
     k = int(min(max(k, 1), m))
     sw = np.sqrt(np.maximum(weight, 0)).astype(np.float32)
-    # one abundance per atom and pixel, shared by the channels: the atom's colour is evidence
-    a = np.ascontiguousarray(np.moveaxis(design * sw[:, :, None, None], 3, 1)
-                             .reshape(p, 3 * q, m))                            # (P, 3Q, M)
-    y = np.ascontiguousarray((intensity * sw[:, :, None]).transpose(0, 2, 1).reshape(p, 3 * q))
+    # rows (photo, channel), one abundance per atom and pixel shared by the channels: the
+    # atom's colour is evidence
+    y = (intensity * sw[:, :, None]).reshape(p, 3 * q)
     ynorm = np.linalg.norm(y, axis=1)
-    use = ynorm > 0
-    a, y, ynorm = a[use], y[use], ynorm[use]
-    if y.shape[0] == 0:
+    use = np.flatnonzero(ynorm > 0)
+    if use.size == 0:
         raise UvbrdfError("select_exemplars: no valid observation with signal at the sampled "
                           "pixels; check the validity mask and exposure")
-    cn = np.linalg.norm(a, axis=1)                                             # (N, M)
+    y, ynorm = y[use], ynorm[use]
+
+    def weighted(pix: NDArray | slice, atoms: NDArray | slice) -> NDArray:
+        """(N, 3Q, M') sqrt(w)-weighted design rows of some pixels and atoms (only those are
+        laid out: the full (P, 3Q, M) copy took most of the selection's time)."""
+        d = design[use[pix]][:, :, atoms]
+        return np.swapaxes(d * sw[use[pix]][:, :, None, None], 2, 3).reshape(d.shape[0], 3 * q,
+                                                                              d.shape[2])
+
+    def normalised(a: NDArray) -> NDArray:
+        cn = np.linalg.norm(a, axis=1)                                         # (N, M')
+        return a / np.where(cn > 0, cn, 1)[:, None, :]
+
     if method == "raw-l1":
+        a = weighted(slice(None), slice(None))
+        cn = np.linalg.norm(a, axis=1)
         gram = np.matmul(np.swapaxes(a, 1, 2), a)
         rhs = np.einsum("nqm,nq->nm", a, y)
         c = l1_nnls_batch(gram, rhs, lam * ynorm * np.sqrt(np.mean(cn**2, axis=1)))
         scores = c.sum(axis=0)
         order = np.argsort(-scores, kind="stable")
     else:
-        an = a / np.where(cn > 0, cn, 1)[:, None, :]
         pool = np.arange(m)
-        if m > pool_size and an.shape[0] > 2 * screen_pixels:
+        if m > pool_size and use.size > 2 * screen_pixels:
             # screening: atoms used by a small subsample, plus the best-correlated ones
-            step = an.shape[0] // screen_pixels
-            sub = an[::step][:screen_pixels]
-            ys, yn = y[::step][:screen_pixels], ynorm[::step][:screen_pixels]
+            step = use.size // screen_pixels
+            rows = np.arange(0, use.size, step)[:screen_pixels]
+            sub = normalised(weighted(rows, slice(None)))
+            ys, yn = y[rows], ynorm[rows]
             g0 = np.matmul(np.swapaxes(sub, 1, 2), sub)
             r0 = np.einsum("nqm,nq->nm", sub, ys)
             c0 = l1_nnls_batch(g0, r0, lam * yn)
             s0 = (c0 / yn[:, None]).sum(axis=0) + 1e-9 * (r0 / yn[:, None]).sum(axis=0)
             pool = np.sort(np.argsort(-s0, kind="stable")[:pool_size])
-        sub = np.ascontiguousarray(an[:, :, pool])
+        sub = normalised(weighted(slice(None), pool))
         gram = np.matmul(np.swapaxes(sub, 1, 2), sub)
         rhs = np.einsum("nqm,nq->nm", sub, y)
         c = l1_nnls_batch(gram, rhs, lam * ynorm)

@@ -138,11 +138,13 @@ class ReconstructOptions:
     continue_level : after a reselection the final search (without priors) continues from the
         first search's normals at this level of the schedule (its coarser levels and restarts
         are done).
-    restarts, restart_factor, restart_level : pixels whose cost ends above ``restart_factor``
-        times the median are searched again from the half vectors of their ``restarts``
-        brightest photos, from level ``restart_level`` of the schedule on (a half vector is
-        already within a lobe's width of the peak; measured on four captures level 1 was as
-        accurate as level 0); the best end point wins.
+    restarts, restart_factor, restart_level, restart_finish_levels : pixels whose cost ends
+        above ``restart_factor`` times the median are searched again from the half vectors
+        of their ``restarts`` brightest photos, from level ``restart_level`` of the schedule
+        on (a half vector is already within a lobe's width of the peak; measured on four
+        captures level 1 was as accurate as level 0); the best end point wins.  The tries
+        stop ``restart_finish_levels`` levels before the end of the schedule and only a
+        winning try walks the finest levels (0: every try walks them all).
     gain_alternations : alternations of the RGB-gain abundance fit per update (warm-started).
     coverage_bins_deg : edges of the theta_h histogram, degrees.
     reselect, reselect_rounds : select the exemplars again with the estimated normals (at most
@@ -190,6 +192,7 @@ class ReconstructOptions:
     continue_level: int = 3
     restart_factor: float = 1.5
     restart_level: int = 1
+    restart_finish_levels: int = 2
     gain_alternations: int = 2
     coverage_bins_deg: tuple[float, ...] = (0, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 45, 60, 90)
     reselect: bool = True
@@ -759,23 +762,35 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
     best_n = state.normals[hard].copy()
     best_c = state.c[hard].copy()
     best_cost = state.cost[hard].copy()
+    won = np.zeros(hard.size, bool)
     t = _pixel_data(stack, valid, hard)
     # the restart is the exploration: no variable projection inside it (measured: as accurate
-    # and a third faster)
-    sub = replace(opts, max_iter=min(opts.max_iter, 24), full_refit_levels=0)
+    # and a third faster).  The tries stop ``restart_finish_levels`` before the end of the
+    # schedule; only a try that beats the pixel's end point there walks the finest levels
+    # (distinct basins differ by far more than those levels gain)
+    start = min(opts.restart_level, n_lev - 1)
+    stop = max(start + 1, n_lev - max(opts.restart_finish_levels, 0))
+    sub = replace(opts, max_iter=min(opts.max_iter, 24), full_refit_levels=0,
+                  schedule=opts.schedule[:stop])
     for n_try in _bright_half_vectors(t, opts.restarts):                # (R, P_hard, 3)
         state.normals[hard] = n_try
         state.c[hard], state.cost[hard] = _fit_tile(bank, t, n_try, None, opts.channels)
-        lev = np.full(h * w, n_lev, np.int16)
-        lev[hard] = min(opts.restart_level, n_lev - 1)
+        lev = np.full(h * w, stop, np.int16)
+        lev[hard] = start
         _pattern_search(stack, sub, state, lev, bank, tiles, get, wts, l1w, weights)
         better = total(state.normals[hard], state.cost[hard]) < total(best_n, best_cost)
         best_n[better] = state.normals[hard][better]
         best_c[better] = state.c[hard][better]
         best_cost[better] = state.cost[hard][better]
+        won |= better
     state.normals[hard] = best_n
     state.c[hard] = best_c
     state.cost[hard] = best_cost
+    if stop < n_lev and won.any():
+        lev = np.full(h * w, n_lev, np.int16)
+        lev[hard[won]] = stop
+        _pattern_search(stack, replace(opts, full_refit_levels=0), state, lev, bank, tiles, get,
+                        wts, l1w, weights)
     state.history.append({"iteration": len(state.history) + 1, "restarted": float(hard.size),
                           "mean_cost": float(np.nanmean(state.cost))})
 
