@@ -216,3 +216,51 @@ def test_design_at_matches_design_matrix() -> None:
     out = np.empty_like(ref)
     design_at(n_true, half, light, view, td, irr, bank.hjkc(), bank.grid.n_theta_d, out)
     assert np.allclose(out, ref, rtol=1e-4, atol=1e-6 * float(np.abs(ref).max()))
+
+
+def test_pixel_photo_data_matches_stack_geometry() -> None:
+    from uvbrdf.search_kernel import pixel_photo_data
+    from uvbrdf.stack import AlignedStack
+
+    rng = np.random.default_rng(5)
+    q, h, w = 7, 4, 5
+    yy, xx = np.mgrid[:h, :w] * 0.01
+    pts = np.stack([xx, yy, 0.002 * rng.normal(size=(h, w))], -1)
+    cams = np.column_stack([rng.normal(0, 0.05, (q, 2)), rng.uniform(0.2, 0.4, q)])
+    lights = cams + [0.01, 0.0, 0.0]
+    axes = -cams / np.linalg.norm(cams, axis=1, keepdims=True)
+    inten = rng.uniform(0, 1, (q, h, w, 3)).astype(np.float32)
+    inten[2, 1, 3, 0] = np.nan                                   # a non-finite observation
+    valid = rng.uniform(size=(q, h, w)) > 0.2
+    st = AlignedStack(intensities=inten, valid=valid, world_points=pts, camera_positions=cams,
+                      light_positions=lights, light_intensities=rng.uniform(1, 2, (q, 3)),
+                      light_axes=axes, pixel_size=0.01, falloff_exponent=2.0, meta={})
+    g = st.geometry()
+    p = h * w
+    out = [np.empty((p, q, 3), np.float32) for _ in range(3)]
+    td, irr, obs = np.empty((p, q), np.float32), np.empty((p, q, 3), np.float32), \
+        np.empty((p, q, 3), np.float32)
+    wv, energy, td_mean = np.empty((p, q), np.float32), np.empty(p), np.empty(p, np.float32)
+    pixel_photo_data(pts.reshape(-1, 3), lights, cams, axes, st.light_intensities, 2.0,
+                     inten.reshape(q, p, 3), valid.reshape(q, p), out[0], out[1], out[2], td,
+                     irr, obs, wv, energy, td_mean)
+
+    def pq(a: np.ndarray) -> np.ndarray:
+        return np.moveaxis(a.reshape(q, p, *a.shape[3:]), 0, 1)
+
+    light, view = pq(g.light_dirs), pq(g.view_dirs)
+    np.testing.assert_allclose(out[1], light, atol=2e-7)      # float32 rounding
+    np.testing.assert_allclose(out[2], view, atol=2e-7)
+    s = light.astype(np.float64) + view
+    np.testing.assert_allclose(out[0], s / np.linalg.norm(s, axis=-1, keepdims=True), atol=1e-7)
+    np.testing.assert_allclose(td, np.arctan2(np.linalg.norm(light - view, axis=-1),
+                                              np.linalg.norm(s, axis=-1)), atol=1e-6)
+    np.testing.assert_allclose(irr, pq(g.irradiance), rtol=1e-6)
+    bad = ~np.all(np.isfinite(pq(inten)), axis=-1)
+    w_ref = pq(valid) & ~bad
+    np.testing.assert_array_equal(wv, w_ref.astype(np.float32))
+    np.testing.assert_array_equal(obs, np.where(bad[..., None], 0, pq(inten)))
+    np.testing.assert_allclose(energy, np.sum(w_ref[..., None] * np.nan_to_num(
+        pq(inten)).astype(np.float64) ** 2, axis=(1, 2)), rtol=1e-12)
+    np.testing.assert_allclose(td_mean, np.sum(w_ref * td, 1) / np.maximum(w_ref.sum(1), 1),
+                               atol=1e-6)

@@ -60,7 +60,15 @@ from .normal_search import (
     slice_bank,
 )
 from .reconstruction import Reconstruction
-from .search_kernel import candidates_at, design_at, fit_at, prune_at, score_at, search_step
+from .search_kernel import (
+    candidates_at,
+    design_at,
+    fit_at,
+    pixel_photo_data,
+    prune_at,
+    score_at,
+    search_step,
+)
 from .stack import AlignedStack
 
 __all__ = [
@@ -333,28 +341,27 @@ class _Tile:
 
 
 def _tile_data(stack: AlignedStack, rows: slice, valid: NDArray[np.bool_]) -> _Tile:
+    """Pixel-major (P, Q, ...) data of a band of rows (compiled,
+    :func:`uvbrdf.search_kernel.pixel_photo_data`: the geometry of
+    :meth:`~uvbrdf.stack.AlignedStack.geometry`, half vectors, theta_d, masked observations)."""
     h, w = stack.shape
-    g = stack.geometry(rows, slice(None))
-    q = stack.n_photos
-
-    def pq(a: NDArray) -> NDArray:  # (Q, h, w, ...) -> (P, Q, ...)
-        return np.ascontiguousarray(np.moveaxis(a.reshape(q, -1, *a.shape[3:]), 0, 1))
-
-    light, view = pq(g.light_dirs), pq(g.view_dirs)
-    s = light + view
-    half = (s / np.linalg.norm(s, axis=-1, keepdims=True)).astype(F32)
-    td = np.arctan2(np.linalg.norm(light - view, axis=-1), np.linalg.norm(s, axis=-1)).astype(F32)
-    obs = pq(stack.intensities[:, rows])
-    wv = pq(valid[:, rows]).astype(F32)
-    bad = ~np.all(np.isfinite(obs), axis=-1)
-    obs = np.where(bad[..., None], 0, obs).astype(F32)
-    wv[bad] = 0
-    energy = np.sum(wv[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
-    td_mean = (np.sum(wv * td, axis=1) / np.maximum(wv.sum(axis=1), 1)).astype(F32)
     r0 = rows.start or 0
-    r1 = rows.stop if rows.stop is not None else h
-    return _Tile(rows, slice(r0 * w, r1 * w), half, light, view, td, pq(g.irradiance), td_mean,
-                 obs, wv, energy)
+    r1 = min(h, rows.stop) if rows.stop is not None else h
+    q = stack.n_photos
+    pts = np.ascontiguousarray(stack.world_points[r0:r1].reshape(-1, 3), dtype=np.float64)
+    n_p = pts.shape[0]
+    inten = np.ascontiguousarray(stack.intensities[:, r0:r1].reshape(q, n_p, 3))
+    vmask = np.ascontiguousarray(valid[:, r0:r1].reshape(q, n_p))
+    f64 = np.float64
+    half, light, view, irr, obs = (np.empty((n_p, q, 3), F32) for _ in range(5))
+    td, wv = np.empty((n_p, q), F32), np.empty((n_p, q), F32)
+    energy, td_mean = np.empty(n_p), np.empty(n_p, F32)
+    pixel_photo_data(pts, np.asarray(stack.light_positions, f64),
+                     np.asarray(stack.camera_positions, f64), np.asarray(stack.light_axes, f64),
+                     np.asarray(stack.light_intensities, f64), float(stack.falloff_exponent),
+                     inten, vmask, half, light, view, td, irr, obs, wv, energy, td_mean)
+    return _Tile(slice(r0, r1), slice(r0 * w, r1 * w), half, light, view, td, irr, td_mean, obs,
+                 wv, energy)
 
 
 def _tiles(stack: AlignedStack, n_cand: int, budget: int) -> list[slice]:

@@ -25,7 +25,8 @@ from .grid import Grid
 from .npzio import load_npz, save_npz
 from .tabulated import TabulatedBRDF
 
-__all__ = ["Reconstruction", "RESULT_FORMAT", "normals_to_rgb", "angular_error"]
+__all__ = ["Reconstruction", "RESULT_FORMAT", "normals_to_rgb", "angular_error",
+           "perturb_normals"]
 
 RESULT_FORMAT = "uvbrdf-reconstruction/1"
 F32 = np.float32
@@ -54,6 +55,28 @@ def angular_error(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
+
+
+def perturb_normals(normals: ArrayLike, angle: float, seed: int | np.random.Generator = 0
+                    ) -> NDArray[np.float32]:
+    """Every unit normal (..., 3) tilted by exactly ``angle`` (radians) in a random direction
+    (uniform over the circle of directions perpendicular to it): the normal errors of a
+    sensitivity study, e.g. how much of a re-rendering error a given normal accuracy costs.
+
+    Examples
+    --------
+    >>> n = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    >>> p = perturb_normals(n, np.radians(0.5), seed=1)
+    >>> np.round(np.degrees(angular_error(n, p)), 4).tolist()
+    [0.5, 0.5]
+    """
+    rng = np.random.default_rng(seed)
+    n = np.asarray(normals, dtype=np.float64)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    t = rng.normal(size=n.shape)
+    t -= np.sum(t * n, axis=-1, keepdims=True) * n
+    t /= np.maximum(np.linalg.norm(t, axis=-1, keepdims=True), 1e-300)
+    return (n * np.cos(angle) + t * np.sin(angle)).astype(np.float32)
 
 
 def _srgb8(x: NDArray) -> NDArray[np.uint8]:

@@ -30,8 +30,8 @@ import numpy as np
 from numba import njit, prange
 from numpy.typing import NDArray
 
-__all__ = ["nnls_gram", "candidates_at", "search_step", "fit_at", "score_at", "prune_at",
-           "design_at"]
+__all__ = ["nnls_gram", "pixel_photo_data", "candidates_at", "search_step", "fit_at",
+           "score_at", "prune_at", "design_at"]
 
 HALF_PI = math.pi / 2
 
@@ -589,6 +589,70 @@ def score_at(cand: NDArray, half: NDArray, light: NDArray, view: NDArray, td_mea
         for ci in range(cand.shape[1]):
             out[p, ci] = _score_one(cand[p, ci, 0], cand[p, ci, 1], cand[p, ci, 2], geo, wt, yy,
                                      tab, refit_scale, shade, node, frac)
+
+
+@njit(cache=True, parallel=True)
+def pixel_photo_data(points: NDArray, light_pos: NDArray, camera_pos: NDArray,
+                     light_axes: NDArray, light_int: NDArray, falloff: float,
+                     intensities: NDArray, valid: NDArray, half: NDArray, light: NDArray,
+                     view: NDArray, theta_d: NDArray, irr: NDArray, obs: NDArray, w: NDArray,
+                     energy: NDArray, td_mean: NDArray) -> None:
+    """Per pixel and photo, what the search reads (pixel-major, one pass): the geometry of
+    :meth:`uvbrdf.stack.AlignedStack.geometry` (unit light and view directions, irradiance
+    E_q a_q / r^2 with the flash's falloff ``cos^falloff``), the half vector and theta_d, the
+    observations with their validity weights (non-finite observations masked), the pixel's
+    weighted energy and mean theta_d.
+
+    Inputs: points (P, 3) world points; light_pos, camera_pos, light_axes, light_int (Q, 3);
+    intensities (Q, P, 3); valid (Q, P).  Outputs: half, light, view, irr, obs (P, Q, 3),
+    theta_d, w (P, Q) float32; energy (P,) float64; td_mean (P,) float32.
+    """
+    n_p = points.shape[0]
+    n_q = light_pos.shape[0]
+    for p in prange(n_p):
+        e = 0.0
+        tsum = 0.0
+        wsum = 0.0
+        for q in range(n_q):
+            lx = light_pos[q, 0] - points[p, 0]
+            ly = light_pos[q, 1] - points[p, 1]
+            lz = light_pos[q, 2] - points[p, 2]
+            vx = camera_pos[q, 0] - points[p, 0]
+            vy = camera_pos[q, 1] - points[p, 1]
+            vz = camera_pos[q, 2] - points[p, 2]
+            ld = math.sqrt(lx * lx + ly * ly + lz * lz)
+            vd = math.sqrt(vx * vx + vy * vy + vz * vz)
+            lx, ly, lz = lx / ld, ly / ld, lz / ld
+            vx, vy, vz = vx / vd, vy / vd, vz / vd
+            cos_a = -(lx * light_axes[q, 0] + ly * light_axes[q, 1] + lz * light_axes[q, 2])
+            cos_a = min(max(cos_a, 0.0), 1.0)
+            fall = cos_a ** falloff if falloff != 0 else 1.0
+            # the float32 directions, as the (Q, H, W) geometry stores them
+            l0, l1, l2 = np.float32(lx), np.float32(ly), np.float32(lz)
+            v0, v1, v2 = np.float32(vx), np.float32(vy), np.float32(vz)
+            light[p, q, 0], light[p, q, 1], light[p, q, 2] = l0, l1, l2
+            view[p, q, 0], view[p, q, 1], view[p, q, 2] = v0, v1, v2
+            s0, s1, s2 = l0 + v0, l1 + v1, l2 + v2
+            d0, d1, d2 = l0 - v0, l1 - v1, l2 - v2
+            sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+            half[p, q, 0], half[p, q, 1], half[p, q, 2] = s0 / sn, s1 / sn, s2 / sn
+            td = math.atan2(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), sn)
+            theta_d[p, q] = td
+            finite = True
+            for c in range(3):
+                irr[p, q, c] = light_int[q, c] * (fall / (ld * ld))
+                if not math.isfinite(intensities[q, p, c]):
+                    finite = False
+            wq = 1.0 if (valid[q, p] and finite) else 0.0
+            w[p, q] = wq
+            for c in range(3):
+                y = intensities[q, p, c] if finite else 0.0
+                obs[p, q, c] = y
+                e += wq * np.float64(np.float32(y)) ** 2
+            tsum += wq * np.float32(td)
+            wsum += wq
+        energy[p] = e
+        td_mean[p] = tsum / max(wsum, 1.0)
 
 
 @njit(cache=True, parallel=True)
