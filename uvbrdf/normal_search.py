@@ -399,8 +399,9 @@ def peak_normals(
     peak = np.zeros((y.shape[0], 2))
     good = np.zeros(y.shape[0], bool)
     for _ in range(max(1, int(passes))):
-        g = np.einsum("pqi,pqj,pq->pij", design, design, wt) + 1e-9 * np.eye(4)
-        beta = spd_solve_batch(g, np.einsum("pqi,pq->pi", design, wt * ly))
+        dw = np.swapaxes(design * wt[..., None], 1, 2)                    # (P, 4, Q)
+        g = np.matmul(dw, design) + 1e-9 * np.eye(4)
+        beta = spd_solve_batch(g, np.matmul(dw, ly[..., None])[..., 0])
         c = beta[:, 3]
         good = (c < -1e-6) & (np.sum(wt > 0, axis=1) >= 4)
         cs = np.where(good, c, -1.0)
