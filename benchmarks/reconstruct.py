@@ -5,7 +5,10 @@ the speed-up against a straightforward per-pixel reference (loops over pixels, i
 candidates, ``scipy.optimize.nnls`` per channel for every candidate) run on the same crop.
 Writes ``benchmarks/results/reconstruct.json``.
 
-Usage: ``python benchmarks/reconstruct.py [--size 256] [--photos 100] [--crop 6]``
+Every timing is the fastest of several runs (timeit's convention: the slower ones measure the
+machine's other work; on the shared 2-core machine single runs scattered by +-20 %).
+
+Usage: ``python benchmarks/reconstruct.py [--size 256] [--photos 100] [--crop 16] [--repeat 2]``
 """
 
 from __future__ import annotations
@@ -79,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--photos", type=int, default=100)
     ap.add_argument("--crop", type=int, default=16, help="crop side for the reference comparison")
     ap.add_argument("--workers", type=int, default=2, help="threads over tiles (default 2)")
+    ap.add_argument("--repeat", type=int, default=2,
+                    help="full reconstructions timed, the fastest reported (default 2)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "reconstruct.json"))
     args = ap.parse_args(argv)
 
@@ -93,9 +98,14 @@ def main(argv: list[str] | None = None) -> int:
     # the defaults a user gets (exemplars, reselection round, k-fold CV report, the pixel-wise
     # search over the full schedule with restarts, confidence maps)
     opts = ReconstructOptions(workers=args.workers)
-    t0 = time.perf_counter()
-    res = reconstruct(stack, lib, opts, progress=True)
-    t_full = time.perf_counter() - t0
+    runs: list[float] = []
+    for _ in range(max(1, args.repeat)):
+        t0 = time.perf_counter()
+        r = reconstruct(stack, lib, opts, progress=True)
+        runs.append(time.perf_counter() - t0)
+        if runs[-1] == min(runs):
+            res = r                                     # the stage timings of the fastest run
+    t_full = min(runs)
     err = np.degrees(angular_error(res.normals, gt.normals))
     print(f"reconstruct: {t_full:.1f} s, {h * w / t_full:.0f} px/s, normal error mean "
           f"{err.mean():.2f} p95 {np.percentile(err, 95):.2f} deg")
@@ -127,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         "capture": {"width": w, "height": h, "photos": stack.n_photos, "noise": 0.01,
                     "simulate_s": t_sim},
         "reconstruct_s": t_full,
+        "reconstruct_runs_s": runs,
         "options": {"defaults": True, "workers": args.workers},
         "pixels_per_s": h * w / t_full,
         "timing_s": res.meta["timing_s"],

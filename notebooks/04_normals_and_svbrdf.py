@@ -228,6 +228,42 @@ print("estimated both:                 ", np.round(nov, 3))
 # the two guards below are what removed most of it. The issue's target (3 %) is **not met** on these highlight-dominated
 # images: even the true BRDFs rendered at the estimated normals (the third row) stay far from
 # it, and those normals fit the training photos as well as the true ones do.
+#
+# How accurate would the normals have to be? Render the *true* BRDFs at the true normals, each
+# tilted by a fixed angle $\delta$ in a random direction
+# (`uvbrdf.reconstruction.perturb_normals`, five draws per $\delta$):
+
+# %%
+from uvbrdf.reconstruction import perturb_normals
+
+deltas = [0.0, 0.02, 0.05, 0.1, 0.2, 0.5]
+sens = np.array([np.mean([novel_rmse(dataclasses.replace(
+    oracle, normals=perturb_normals(gt.normals, np.radians(d), seed=s)), gt) for s in range(5)],
+    axis=0) for d in deltas])
+for d, row in zip(deltas, sens):
+    print(f"normals off by {d:4.2f} deg: novel-lighting RMSE {np.round(row, 3)}")
+fig, ax = plt.subplots(figsize=(5, 3))
+for i in range(sens.shape[1]):
+    ax.plot(deltas[1:], sens[1:, i], "o-", label=f"novel image {i}")
+ax.axhline(0.03, color="k", ls="--", lw=1, label="target 3 %")
+ax.axvline(err.mean(), color="gray", ls=":", lw=1, label="estimate's mean error")
+ax.set_xscale("log"); ax.set_xlabel("normal error (deg), true BRDFs"); ax.set_ylabel("relative RMSE")
+ax.legend(fontsize=7); plt.tight_layout()
+
+# %% [markdown]
+# With exact BRDFs, normals 0.05 deg off already miss the 3 % on some of these images, and the
+# target needs them to about 0.02 deg, the level where the rendering's own approximation (the
+# plane instead of the relief, first row) takes the rest of the budget. That is an order of
+# magnitude below the mean error of the estimate (dotted line) and below what a per-pixel fit
+# of 100 photos at 1 % noise pins down where a sharp lobe shows in only a few of them. The
+# target, as stated for images whose energy sits in a few glints, is out of reach of any
+# per-pixel estimate of this capture; a prior across pixels (one material, one smooth surface)
+# would be the way to get closer.
+
+# %%
+assert sens[deltas.index(0.05)].max() > 0.03        # 0.05 deg of normal error already misses it
+assert sens[deltas.index(0.5)].max() > 5 * 0.03     # the estimate's error level: far beyond it
+assert np.all(np.diff(sens.max(axis=1)) > 0)        # the worst image degrades monotonically
 
 # %% [markdown]
 # ### Two guards against lobes the pixel never saw
@@ -259,11 +295,12 @@ print(f"with:    normals {mean_err:.2f} / {p95_err:.2f} deg, held-out {ho:.3f}, 
 
 # %% [markdown]
 # Over four simulated default captures (this one and seeds 3, 5, 7) the two steps took the
-# normals from 0.45 / 1.19 to 0.36 / 0.96 deg (mean / 95th percentile), the held-out-photo error
-# from 0.128 to 0.065 (on seed 7 a PVC pixel had taken 24 % of a chrome mirror whose peak it
+# normals from 0.48 / 1.25 to 0.37 / 0.99 deg (mean / 95th percentile), the held-out-photo error
+# from 0.130 to 0.062 (on seed 7 a PVC pixel had taken 24 % of a chrome mirror whose peak it
 # never saw: a held-out photo that met the peak made that capture's error 1.65 with the polish
-# alone) and the worst novel-lighting image from 0.29 to 0.12 (geometric mean); outside the
-# dictionary the held-out error is 0.156 (0.167 before), with 9 photos 0.236 (0.235).
+# alone) and the worst novel-lighting image from 0.31 to 0.12 (geometric mean); outside the
+# dictionary the held-out error is 0.154 (0.167 without them), with 9 photos 0.25 (still below
+# the baseline's 0.275).
 
 # %% [markdown]
 # ### Where the search starts
@@ -419,13 +456,14 @@ plt.tight_layout()
 #   overfit exactly as the independent implementation did (small in-sample error, large
 #   held-out error); the unseen-lobe pruning removes most of that overfit (the shares it drops
 #   are the lobes none of the nine photos saw), so the unregularised fit with the guards is
-#   about as good as the CV's choice here.
+#   better than the CV's choice here (0.21 vs 0.25; both below the baseline's 0.275).
 # * **Novel lighting** improved with the polish and the unseen-lobe pruning (the worst image
 #   2.4 -> about 0.4 here) but stays far from the 3 % target: its error sits in highlights on a
 #   handful of tilted pixels, which a few tenths of a degree of normal error move off their
 #   pixel (the swap test above: with the guards it is now mostly the normals; the lobes at
 #   half-angles the collocated photos never saw, which the $\theta_h$-coverage map shows,
-#   were the other half before).
+#   were the other half before). The sensitivity curve puts a number on it: even with exact
+#   BRDFs the target needs normals to about 0.02 deg on these glint-dominated images.
 # * **Starting point**: the brightness-peak start with restarts beats the paper's flat start on
 #   normals and in-sample fit.
 
