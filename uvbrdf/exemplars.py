@@ -144,7 +144,10 @@ def select_exemplars(
     def weighted(pix: NDArray | slice, atoms: NDArray | slice) -> NDArray:
         """(N, 3Q, M') sqrt(w)-weighted design rows of some pixels and atoms (only those are
         laid out: the full (P, 3Q, M) copy took most of the selection's time)."""
-        d = design[use[pix]][:, :, atoms]
+        d = design if isinstance(atoms, slice) else np.take(design, atoms, axis=2)
+        rows = use[pix]
+        if rows.size < p or not np.array_equal(rows, np.arange(p)):
+            d = d[rows]
         return np.swapaxes(d * sw[use[pix]][:, :, None, None], 2, 3).reshape(d.shape[0], 3 * q,
                                                                               d.shape[2])
 
