@@ -122,12 +122,12 @@ def main(argv: list[str] | None = None) -> int:
                                   max_iter=len(opts.schedule),
                                   full_refit_levels=len(opts.schedule), hard_factor=0.0,
                                   workers=1)
-    # each timed three times, the fastest kept (timeit's convention: the others measure the
+    # each timed five times, the fastest kept (timeit's convention: the others measure the
     # machine's other work)
-    t_vec = _best_of(3, lambda: _solve(crop, bank, crop.valid, one_pass, 0.0))
-    t_ref = _best_of(3, lambda: reference_pixel_loop(crop, table, res.grid, one_pass))
+    t_vec = _best_of(5, lambda: _solve(crop, bank, crop.valid, one_pass, 0.0))
+    t_ref = _best_of(5, lambda: reference_pixel_loop(crop, table, res.grid, one_pass))
     # the default search (peak start, scale refit, repeats, restarts) on the same crop
-    t_fast = _best_of(3, lambda: _solve(crop, bank, crop.valid, replace(opts, workers=1), 0.0))
+    t_fast = _best_of(5, lambda: _solve(crop, bank, crop.valid, replace(opts, workers=1), 0.0))
     print(f"crop {c} x {c}: reference {t_ref:.2f} s, vectorised full-NNLS search {t_vec:.3f} s "
           f"({t_ref / t_vec:.0f}x), default scale-refit search {t_fast:.3f} s "
           f"({t_ref / t_fast:.0f}x)")
