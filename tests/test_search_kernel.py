@@ -71,7 +71,7 @@ def _problem(seed: int = 0, p: int = 25):
 
 
 def _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, gain, alpha=0.0, beta=0.0,
-         nbar=None, mu=0.0, cbar=None):
+         nbar=None, mu=0.0, cbar=None, tabs=None, tab_ok=None):
     p, k = c0.shape[:2]
     energy = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
     td_mean = (np.sum(w * td, axis=1) / np.maximum(w.sum(axis=1), 1)).astype(np.float32)
@@ -79,11 +79,37 @@ def _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, gain, alpha=0
     outs = (np.empty((p, 3), np.float32), np.empty_like(c0), np.empty(p, np.float32),
             np.empty(p, bool))
     search_step(np.arange(p), cand, half, light, view, td, td_mean, irr, obs, w, energy, c0,
-                np.zeros(p, np.float32), bv, bank.grid.n_theta_d, full, alpha, beta,
+                np.zeros(p, np.float32), bv, bank.grid.n_theta_d, full,
+                np.empty((0, bv.shape[0], 3)) if tabs is None else tabs,
+                np.zeros(0, np.bool_) if tab_ok is None else tab_ok, alpha, beta,
                 np.zeros((p, 3), np.float32) if nbar is None else nbar, mu,
                 np.zeros_like(c0) if cbar is None else cbar, cbar is not None, 0.0,
                 np.ones((k, 3)), gain, 2, True, *outs)
     return outs, energy, td_mean
+
+
+def test_search_step_slice_cache() -> None:
+    # two steps with the pixels' slices cached give the same moves as without the cache; the
+    # cache is valid exactly for the pixels that did not move
+    bank, half, light, view, td, irr, obs, w, n_true = _problem()
+    start = n_true + np.float32(0.02) * np.array([1, -1, 0], np.float32)
+    start /= np.linalg.norm(start, axis=-1, keepdims=True)
+    c0 = fit_abundances(design_matrix(start, bank, half, light, view, td, irr), obs, w,
+                        channels="gain")
+    p = len(start)
+    tabs, ok = np.full((p, bank.hjkc().shape[0], 3), np.nan), np.zeros(p, bool)
+    level = SearchLevel(np.radians(1), np.radians(10), 3, 3)
+    n_a, c_a, n_b, c_b = start, c0, start, c0
+    for _ in range(2):
+        full = np.zeros(p, bool)
+        (n_a, c_a, _, mv_a), *_ = _run(bank, half, light, view, td, irr, obs, w,
+                                       candidate_normals(n_a, level), c_a, full, True)
+        (n_b, c_b, _, mv_b), *_ = _run(bank, half, light, view, td, irr, obs, w,
+                                       candidate_normals(n_b, level), c_b, full, True,
+                                       tabs=tabs, tab_ok=ok)
+        assert np.array_equal(n_a, n_b) and np.array_equal(c_a, c_b)
+        assert np.array_equal(ok, ~mv_b)
+    assert mv_a.any() and not mv_a.all()
 
 
 @pytest.mark.parametrize("gain", [True, False])

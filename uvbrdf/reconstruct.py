@@ -687,6 +687,12 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
     l1w = np.ascontiguousarray(l1w, dtype=np.float64)
     _set_threads(opts)
     rep = np.zeros(n_pix, np.int16)
+    # the pixels' slices, kept between steps while their abundances do not change (when they
+    # fit in a quarter of the geometry cache's budget)
+    nh = bank_hjkc.shape[0]
+    cache_tabs = n_pix * nh * 24 <= opts.cache_bytes / 4
+    tabs = np.empty((n_pix if cache_tabs else 0, nh, 3))
+    tab_ok = np.zeros(n_pix if cache_tabs else 0, bool)
     it = 0
     while it < opts.max_iter and np.any(lev < n_lev):
         nbar = cbar = None
@@ -732,7 +738,9 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
             search_step(loc, cand, t.half, t.light, t.view, t.theta_d, t.td_mean, t.irr, t.obs,
                         t.w, t.energy, np.ascontiguousarray(state.c[gi]), state.cost[gi],
                         bank_hjkc,
-                        bank.grid.n_theta_d, hard, float(alpha), float(beta),
+                        bank.grid.n_theta_d, hard,
+                        tabs[r0:r1] if cache_tabs else tabs, tab_ok[r0:r1] if cache_tabs
+                        else tab_ok, float(alpha), float(beta),
                         zeros_n if nbar is None else np.ascontiguousarray(nbar[gi], F32),
                         float(mu), np.ascontiguousarray(state.c[gi] if cbar is None
                                                         else cbar[gi], F32),

@@ -739,7 +739,7 @@ def candidates_at(normals: NDArray, t_theta: NDArray, t_phi: NDArray, n_theta: i
 def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, view: NDArray,
                 theta_d: NDArray, td_mean: NDArray, irr: NDArray, obs: NDArray, w: NDArray,
                 energy: NDArray, c: NDArray, cost: NDArray, bank: NDArray, ntd_grid: int,
-                full: NDArray,
+                full: NDArray, tabs: NDArray, tab_ok: NDArray,
                 alpha: float, beta: float, nbar: NDArray, mu: float, cbar: NDArray,
                 has_prior: bool, l1: float, l1w: NDArray, gain: bool, n_alt: int,
                 refit_scale: bool, normals_out: NDArray, c_out: NDArray, cost_out: NDArray,
@@ -751,24 +751,29 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
     so that the active pixels need no copies); cand (P, C, 3) candidate normals (candidate
     0 = current);
     c (P, K, 3) current abundances; cost (P,) current relative cost; bank (n_h, J, K, 3) the
-    exemplar slices; full (P,) bool, variable projection for that pixel; nbar (P, 3),
+    exemplar slices; full (P,) bool, variable projection for that pixel; tabs (N, n_h, 3),
+    tab_ok (N,) bool: a cache of the pixels' slices (valid where tab_ok; a step that moves
+    a pixel refits its abundances and clears its flag; N = 0: no cache); nbar (P, 3),
     cbar (P, K, 3) neighbourhood means (used when beta / mu > 0); l1w (K, 3).
     Outputs normals_out (P, 3), c_out (P, K, 3), cost_out (P,), moved (P,) bool.
     """
     p_n, n_c = cand.shape[0], cand.shape[1]
     nq = half.shape[1]
     nh, k = bank.shape[0], bank.shape[2]
+    cached = tabs.shape[0] > 0
     for p in prange(p_n):
         r = rows[p]
         e = energy[r] if energy[r] > 0 else 1.0
-        # 1. the pixel's slice along theta_h at its mean theta_d (scale refit) or every
-        # exemplar's (variable projection)
-        tab = np.empty((nh, 3))
+        # 1. the pixel's slice along theta_h at its mean theta_d (scale refit; kept between
+        # steps while the abundances do not change) or every exemplar's (variable projection)
+        tab = tabs[r] if cached else np.empty((nh, 3))
         atab = np.empty((3 * k, nh) if full[p] else (1, 1))
         if full[p]:
             _atom_table(bank, td_mean[r], ntd_grid, atab)
-        else:
+        elif not (cached and tab_ok[r]):
             _pixel_table(bank, c[p], td_mean[r], ntd_grid, tab)
+            if cached:
+                tab_ok[r] = True
         bq = np.empty((3, k, nq))
         obs_t = _channels_first(obs[r])
         bq32 = np.empty((3, k, nq) if full[p] else (1, 1, 1), np.float32)
@@ -820,6 +825,8 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
             c_out[p] = c[p]
             cost_out[p] = cost[p]
             continue
+        if cached:
+            tab_ok[r] = False
         # 3. the abundance update at the new normal (Eq. 7), with the priors
         _design_rows(n0, n1, n2, geo, theta_d[r], irr_t, bank, ntd_grid, bq, buf, shade, node,
                      frac)
