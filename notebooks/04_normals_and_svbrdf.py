@@ -133,6 +133,20 @@ for a in ax:
 plt.tight_layout()
 
 # %% [markdown]
+# $\sigma_n$ holds the abundances fixed, so it is optimistic: it *ranks* the pixels (where it
+# is large the error tends to be large) but does not calibrate them, most of all at pixels
+# where a share of a sharp exemplar can trade against the normal:
+
+# %%
+from scipy.stats import spearmanr
+
+z = err / np.degrees(res.normal_uncertainty)
+rank_corr = spearmanr(err.ravel(), res.normal_uncertainty.ravel())[0]
+print(f"normal error / sigma_n: median {np.median(z):.1f}, 90th percentile "
+      f"{np.percentile(z, 90):.1f}; rank correlation of error and sigma_n {rank_corr:.2f}")
+assert np.median(z) > 1 and rank_corr > 0.3
+
+# %% [markdown]
 # Per-pixel BRDFs: the measured intensities divided by the shading ($E_q a_q/r^2\,\mathbf n\cdot
 # \mathbf l$, with the estimated normal) against $\theta_h$, and the fitted univariate slice
 # $\hat D\hat{\mathbf c}_p$ (`result.brdf_at(row, col)`, built on demand):

@@ -117,7 +117,11 @@ class Reconstruction:
     coverage_edges : (B + 1,) float64
     normal_uncertainty : (H, W) float32
         Standard deviation (radians) of the normal from the curvature of the data cost at the
-        solution (Laplace approximation); large where the photos do not pin the normal down.
+        solution with the abundances held fixed (Laplace approximation); large where the
+        photos do not pin the normal down.  Holding the BRDF fixed makes it a lower bound: on
+        notebook 04's capture the errors are a median 2.4 times it (much more at glint pixels,
+        where a share of a sharp exemplar trades against the normal); it ranks pixels rather
+        than calibrates them.
     world_points : (H, W, 3) float32
     pixel_size : float
     camera_positions, light_positions, light_intensities, light_axes : (Q, 3)
