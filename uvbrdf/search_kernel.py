@@ -321,22 +321,49 @@ def _atom_table(bank: NDArray, td: float, ntd_grid: int, out: NDArray) -> None:
 
 
 @njit(cache=True, nogil=True, fastmath=True)
+def _atom_rows(atab: NDArray, node: NDArray, t0: NDArray, dt: NDArray) -> None:
+    """The exemplar slices ``atab`` (3 K, n_h) at each photo's theta_h node: t0[m, q] =
+    atab[m, node[q]] and the step to the next node dt[m, q] (so that a design at nearby
+    normals, whose photos fall on the same nodes, needs no table lookups)."""
+    for m in range(atab.shape[0]):
+        row = atab[m]
+        for q in range(node.shape[0]):
+            i = node[q]
+            a0 = row[i]
+            t0[m, q] = a0
+            dt[m, q] = row[i + 1] - a0
+
+
+@njit(cache=True, nogil=True, fastmath=True)
 def _design_td(n0: float, n1: float, n2: float, geo: NDArray, irr_t: NDArray, atab: NDArray,
-               k: int, out: NDArray, shade: NDArray, node: NDArray, frac: NDArray) -> None:
+               k: int, out: NDArray, shade: NDArray, node: NDArray, frac: NDArray,
+               node0: NDArray, t0: NDArray, dt: NDArray) -> None:
     """:func:`_design` with every photo at the pixel's mean theta_d (the exemplar slices
     ``atab`` (3 K, n_h) of :func:`_atom_table`, irradiance ``irr_t`` (3, Q)): the
-    per-candidate fits of the variable projection.  ``shade``, ``node``, ``frac`` (Q,) are
-    work arrays."""
+    per-candidate fits of the variable projection.  The photos whose theta_h node is
+    ``node0`` (the current normal's, most of them at the fine levels) interpolate the rows
+    ``t0``, ``dt`` of :func:`_atom_rows` without lookups; the others read ``atab`` (the same
+    values either way).  ``shade``, ``node``, ``frac`` (Q,) are work arrays."""
     nq = geo.shape[1]
     _photos_at(n0, n1, n2, geo, atab.shape[1], shade, node, frac)
     for c in range(3):
         for kk in range(k):
-            row = atab[kk * 3 + c]
+            m = kk * 3 + c
             o = out[c, kk]
+            a = t0[m]
+            d = dt[m]
             for q in range(nq):
-                i = node[q]
-                a0 = row[i]
-                o[q] = (a0 + frac[q] * (row[i + 1] - a0)) * shade[q] * irr_t[c, q]
+                o[q] = (a[q] + frac[q] * d[q]) * shade[q] * irr_t[c, q]
+    for q in range(nq):
+        if node[q] != node0[q]:
+            i = node[q]
+            f = frac[q]
+            for c in range(3):
+                sc = shade[q] * irr_t[c, q]
+                for kk in range(k):
+                    row = atab[kk * 3 + c]
+                    a0 = row[i]
+                    out[c, kk, q] = (a0 + f * (row[i + 1] - a0)) * sc
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -768,6 +795,9 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         # steps while the abundances do not change) or every exemplar's (variable projection)
         tab = tabs[r] if cached else np.empty((nh, 3))
         atab = np.empty((3 * k, nh) if full[p] else (1, 1))
+        node0 = np.empty(nq if full[p] else 1, np.int64)
+        t0 = np.empty((3 * k, nq) if full[p] else (1, 1))
+        dt = np.empty((3 * k, nq) if full[p] else (1, 1))
         if full[p]:
             _atom_table(bank, td_mean[r], ntd_grid, atab)
         elif not (cached and tab_ok[r]):
@@ -791,6 +821,10 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         shade = np.empty(nq)
         node = np.empty(nq, np.int64)
         frac = np.empty(nq)
+        if full[p]:
+            _photos_at(cand[p, 0, 0], cand[p, 0, 1], cand[p, 0, 2], geo, nh, shade, node0,
+                       frac)
+            _atom_rows(atab, node0, t0, dt)
         best = 0
         best_cost = np.inf
         for ci in range(n_c):
@@ -798,7 +832,8 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
             if ci > 0 and n0 == cand[p, 0, 0] and n1 == cand[p, 0, 1] and n2 == cand[p, 0, 2]:
                 continue                                # a copy of the current normal
             if full[p]:
-                _design_td(n0, n1, n2, geo, irr_t, atab, k, bq32, shade, node, frac)
+                _design_td(n0, n1, n2, geo, irr_t, atab, k, bq32, shade, node, frac, node0,
+                           t0, dt)
                 _grams32(bq32, obs32, w[r], gram, rhs)
                 _fit(gram, rhs, c[p], 0.0, cbar[p], False, 0.0, l1w, gain, 1, cv)
                 total = _cost(bq32, cv, obs_t, w[r]) / e
