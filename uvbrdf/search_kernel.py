@@ -20,6 +20,13 @@ for every pixel p at its level of the schedule,
 
 The NNLS is Lawson & Hanson's active-set method (1974, *Solving Least Squares Problems*,
 ch. 23) on the normal equations, with a Cholesky factorisation of the passive block.
+
+What keeps a step cheap (measured single-threaded on the 256 x 256 benchmark's data): the
+photos' geometry is computed in one vectorisable pass before the table lookups; the pixel's
+slice is summed over its own exemplars only and kept between steps while its abundances do not
+change; the variable projection's per-candidate designs and Grams are float32 (they only rank
+the candidates; the fit a move keeps is float64) and interpolate rows precomputed at the
+current normal's :math:`\theta_h` nodes, where nearly all photos stay at the fine levels.
 """
 
 from __future__ import annotations
