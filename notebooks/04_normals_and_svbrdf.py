@@ -313,8 +313,8 @@ print(f"with:    normals {mean_err:.2f} / {p95_err:.2f} deg, held-out {ho:.3f}, 
 # from 0.130 to 0.062 (on seed 7 a PVC pixel had taken 24 % of a chrome mirror whose peak it
 # never saw: a held-out photo that met the peak made that capture's error 1.65 with the polish
 # alone) and the worst novel-lighting image from 0.31 to 0.12 (geometric mean); outside the
-# dictionary the held-out error is 0.154 (0.167 without them), with 9 photos 0.25 (still below
-# the baseline's 0.275).
+# dictionary the held-out error is 0.154 (0.167 without them), with 9 photos 0.236 (the
+# baseline's: 0.275).
 
 # %% [markdown]
 # ### Where the search starts
@@ -470,7 +470,7 @@ plt.tight_layout()
 #   overfit exactly as the independent implementation did (small in-sample error, large
 #   held-out error); the unseen-lobe pruning removes most of that overfit (the shares it drops
 #   are the lobes none of the nine photos saw), so the unregularised fit with the guards is
-#   better than the CV's choice here (0.21 vs 0.25; both below the baseline's 0.275).
+#   better than the CV's choice here (0.21 vs 0.24; both below the baseline's 0.275).
 # * **Novel lighting** improved with the polish and the unseen-lobe pruning (the worst image
 #   2.4 -> about 0.4 here) but stays far from the 3 % target: its error sits in highlights on a
 #   handful of tilted pixels, which a few tenths of a degree of normal error move off their

@@ -156,7 +156,8 @@ class ReconstructOptions:
         on (a half vector is already within a lobe's width of the peak; measured on four
         captures level 1 was as accurate as level 0); the best end point wins.  The tries
         stop ``restart_finish_levels`` levels before the end of the schedule and only a
-        winning try walks the finest levels (0: every try walks them all).
+        winning try walks the finest levels (0: every try walks them all; only with more
+        than ``loo_max`` photos and without priors).
     gain_alternations : alternations of the RGB-gain abundance fit per update (warm-started).
     coverage_bins_deg : edges of the theta_h histogram, degrees.
     reselect, reselect_rounds : select the exemplars again with the estimated normals (at most
@@ -795,7 +796,12 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
     # schedule; only a try that beats the pixel's end point there walks the finest levels
     # (distinct basins differ by far more than those levels gain)
     start = min(opts.restart_level, n_lev - 1)
-    stop = max(start + 1, n_lev - max(opts.restart_finish_levels, 0))
+    # with few photos (or priors) every try walks all levels: there the coarse levels' cost
+    # does not rank the tries (measured on three 9-photo captures: held-out 0.086 -> 0.19 on
+    # one, through the first search's exemplar reselection)
+    few = stack.n_photos <= opts.loo_max or any(wt > 0 for wt in weights)
+    finish = 0 if few else max(opts.restart_finish_levels, 0)
+    stop = max(start + 1, n_lev - finish)
     sub = replace(opts, max_iter=min(opts.max_iter, 24), full_refit_levels=0,
                   schedule=opts.schedule[:stop])
     for n_try in _bright_half_vectors(t, opts.restarts):                # (R, P_hard, 3)
