@@ -254,7 +254,7 @@ deltas = [0.0, 0.02, 0.05, 0.1, 0.2, 0.5]
 sens = np.array([np.mean([novel_rmse(dataclasses.replace(
     oracle, normals=perturb_normals(gt.normals, np.radians(d), seed=s)), gt) for s in range(5)],
     axis=0) for d in deltas])
-for d, row in zip(deltas, sens):
+for d, row in zip(deltas, sens, strict=True):
     print(f"normals off by {d:4.2f} deg: novel-lighting RMSE {np.round(row, 3)}")
 fig, ax = plt.subplots(figsize=(5, 3))
 for i in range(sens.shape[1]):
