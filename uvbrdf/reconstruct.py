@@ -703,8 +703,11 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
             cbar = _neighbour_mean(state.c.reshape(h, w, -1, 3), wts).reshape(state.c.shape)
         active0 = lev < n_lev
         moved = np.zeros(n_pix, bool)
-        finite = np.isfinite(state.cost)
-        median_cost = float(np.median(state.cost[finite])) if finite.any() else float("nan")
+        median_cost = float("nan")           # only the hard-pixel test of full_refit_levels
+        if opts.full_refit_levels > 0:
+            finite = np.isfinite(state.cost)
+            if finite.any():
+                median_cost = float(np.median(state.cost[finite]))
 
         k = bank.n_exemplars
         zeros_n = np.zeros((0, 3), F32)
@@ -739,9 +742,8 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
             search_step(loc, cand, t.half, t.light, t.view, t.theta_d, t.td_mean, t.irr, t.obs,
                         t.w, t.energy, np.ascontiguousarray(state.c[gi]), state.cost[gi],
                         bank_hjkc,
-                        bank.grid.n_theta_d, hard,
-                        tabs[r0:r1] if cache_tabs else tabs, tab_ok[r0:r1] if cache_tabs
-                        else tab_ok, float(alpha), float(beta),
+                        bank.grid.n_theta_d, hard, tabs[r0:r1], tab_ok[r0:r1],
+                        float(alpha), float(beta),
                         zeros_n if nbar is None else np.ascontiguousarray(nbar[gi], F32),
                         float(mu), np.ascontiguousarray(state.c[gi] if cbar is None
                                                         else cbar[gi], F32),

@@ -944,7 +944,7 @@ def prune_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, the
              irr: NDArray, obs: NDArray, w: NDArray, energy: NDArray, c_prev: NDArray,
              bank: NDArray, ntd_grid: int, gain: bool, n_alt: int, eligible: NDArray,
              tolerance: float, c_out: NDArray, cost_out: NDArray) -> None:
-    r"""Backward elimination of exemplars per pixel by the Bayesian information criterion.
+    r"""Backward elimination of exemplars per pixel within a residual tolerance.
 
     At fixed normals, repeatedly drop the ``eligible[p]`` exemplar whose removal (with the NNLS
     refit of the others) raises the residual least, while the residual sum of squares stays
