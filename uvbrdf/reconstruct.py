@@ -66,6 +66,7 @@ from .search_kernel import (
     fit_at,
     pixel_photo_data,
     prune_at,
+    refine_at,
     score_at,
     search_step,
 )
@@ -198,7 +199,9 @@ class ReconstructOptions:
     tile_elements: int = 1_500_000
     cache_bytes: float = 2e9
     restarts: int = 5
-    polish_levels: int = 2
+    polish_levels: int = 1
+    refine_iterations: int = 20
+    refine_tolerance: float = 1e-4
     polish_rise: float = 1.5
     unseen_rise: float = 10.0
     unseen_tolerance: float = 0.5
@@ -622,6 +625,30 @@ def _prune_unseen_peaks(bank: SliceBank, opts: ReconstructOptions, state: _State
                  np.ascontiguousarray(state.c[t.flat]), hjkc, bank.grid.n_theta_d,
                  opts.channels == "gain", 3, np.ascontiguousarray(eligible),
                  float(opts.unseen_tolerance), c_out, cost)
+        state.c[t.flat] = c_out
+        state.cost[t.flat] = np.where(t.energy > 0, cost, np.nan)
+
+
+def _refine(bank: SliceBank, opts: ReconstructOptions, state: _State,
+            source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
+    """Every pixel's normal refined by Levenberg-Marquardt steps with variable projection
+    (:func:`uvbrdf.search_kernel.refine_at`), after the grid search of Eq. (6) has put it in
+    its basin.  Updates ``state`` in place."""
+    tiles, get = source
+    hjkc = bank.hjkc()
+    for ti in range(len(tiles)):
+        t = get(ti)
+        p = t.obs.shape[0]
+        n_out = np.empty((p, 3), F32)
+        c_out = np.empty_like(state.c[t.flat])
+        cost = np.empty(p, F32)
+        refine_at(np.ascontiguousarray(state.normals[t.flat], F32), t.half, t.light, t.view,
+                  t.theta_d, t.irr, t.obs, t.w, t.energy, np.ascontiguousarray(state.c[t.flat]),
+                  np.nan_to_num(state.cost[t.flat], nan=1.0), hjkc, bank.grid.n_theta_d,
+                  opts.channels == "gain", 3, int(opts.refine_iterations),
+                  float(opts.refine_tolerance), MAX_CANDIDATE_TILT, n_out, c_out, cost,
+                  np.empty(p, np.int64))
+        state.normals[t.flat] = n_out
         state.c[t.flat] = c_out
         state.cost[t.flat] = np.where(t.energy > 0, cost, np.nan)
 
@@ -1185,6 +1212,8 @@ def reconstruct(
                        prev_cost=keep)
     if opts.polish_levels > 0 and strength == 0:
         _polish(stack, bank, opts, state, source)
+    if opts.refine_iterations > 0 and strength == 0:
+        _refine(bank, opts, state, source)
     if opts.unseen_rise > 0:
         _prune_unseen_peaks(bank, opts, state, source)
     t_solve = time.perf_counter()

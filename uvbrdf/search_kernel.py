@@ -38,7 +38,7 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 __all__ = ["nnls_gram", "pixel_photo_data", "candidates_at", "search_step", "fit_at",
-           "score_at", "prune_at", "design_at"]
+           "score_at", "prune_at", "design_at", "refine_at"]
 
 HALF_PI = math.pi / 2
 
@@ -1036,3 +1036,195 @@ def design_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, th
             for kk in range(k):
                 for c in range(3):
                     out[p, q, kk, c] = bq[c, kk, q]
+
+
+@njit(cache=True, nogil=True)
+def _vp_eval(n: NDArray, geo: NDArray, theta_d: NDArray, irr_t: NDArray, bank: NDArray,
+                  ntd_grid: int, obs_t: NDArray, w: NDArray, sw: NDArray, c0: NDArray,
+                  gain: bool, n_alt: int, bq: NDArray, buf: NDArray, shade: NDArray,
+                  node: NDArray, frac: NDArray, gram: NDArray, rhs: NDArray, cv: NDArray,
+                  r: NDArray) -> float:
+    """Variable projection at normal n (rows of :func:`_geo_rows`): the NNLS fit ``cv``
+    (K, 3) warm-started from ``c0``, the weighted residuals ``r`` (3 Q, ``sw`` = sqrt w) and
+    their sum of squares."""
+    nq = geo.shape[1]
+    s = bank.shape[2]
+    _design_rows(n[0], n[1], n[2], geo, theta_d, irr_t, bank, ntd_grid, bq, buf, shade, node,
+                 frac)
+    _grams(bq, obs_t, w, gram, rhs)
+    _fit(gram, rhs, c0, 0.0, c0, False, 0.0, np.zeros((s, 3)), gain, n_alt, cv)
+    tot = 0.0
+    for c in range(3):
+        for q in range(nq):
+            pred = 0.0
+            for a in range(s):
+                pred += cv[a, c] * bq[c, a, q]
+            v = sw[q] * (obs_t[c, q] - pred)
+            r[c * nq + q] = v
+            tot += v * v
+    return tot
+
+
+@njit(cache=True, nogil=True)
+def _unit_step(n: NDArray, ta: NDArray, tb: NDArray, u: float, v: float, out: NDArray) -> None:
+    """out = normalise(n + u ta + v tb)."""
+    s = 0.0
+    for i in range(3):
+        out[i] = n[i] + u * ta[i] + v * tb[i]
+        s += out[i] * out[i]
+    s = math.sqrt(s)
+    for i in range(3):
+        out[i] /= s
+
+
+@njit(cache=True, nogil=True)
+def _tangents(n: NDArray, ta: NDArray, tb: NDArray) -> None:
+    """An orthonormal basis (ta, tb) of the plane perpendicular to the unit vector n."""
+    if abs(n[0]) < 0.9:
+        ta[0], ta[1], ta[2] = 0.0, n[2], -n[1]           # n x (1, 0, 0)
+    else:
+        ta[0], ta[1], ta[2] = -n[2], 0.0, n[0]           # n x (0, 1, 0)
+    s = math.sqrt(ta[0] * ta[0] + ta[1] * ta[1] + ta[2] * ta[2])
+    for i in range(3):
+        ta[i] /= s
+    tb[0] = n[1] * ta[2] - n[2] * ta[1]
+    tb[1] = n[2] * ta[0] - n[0] * ta[2]
+    tb[2] = n[0] * ta[1] - n[1] * ta[0]
+
+
+#: Forward-difference step (radians) of the refinement's Jacobian, the largest step it takes
+#: and the step below which it stops (0.02, 1 and 0.001 deg).
+REFINE_H = math.radians(0.02)
+REFINE_MAX_STEP = math.radians(1.0)
+REFINE_MIN_STEP = math.radians(0.001)
+
+
+@njit(cache=True, parallel=True)
+def refine_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray,
+              theta_d: NDArray, irr: NDArray, obs: NDArray, w: NDArray, energy: NDArray,
+              c: NDArray, cost: NDArray, bank: NDArray, ntd_grid: int, gain: bool,
+              n_alt: int, max_iter: int, rel_tol: float, max_tilt: float,
+              normals_out: NDArray, c_out: NDArray, cost_out: NDArray, iters_out: NDArray
+              ) -> None:
+    r"""Levenberg-Marquardt refinement of each pixel's normal with variable projection.
+
+    Minimises the pixel's data cost of Eq. (4) over its normal (two tangent-plane
+    coordinates), the abundances refitted by NNLS for every normal tried (variable projection,
+    Golub & Pereyra 1973, SIAM J. Numer. Anal. 10(2)).  The Jacobian of the weighted residuals
+    is taken by forward differences (:data:`REFINE_H`) through the projection; steps are
+    damped (Levenberg 1944, Marquardt 1963: :math:`(J^\top J + \lambda\,
+    \mathrm{diag}\,J^\top J)\,\delta = -J^\top r`), capped at :data:`REFINE_MAX_STEP`,
+    kept only when they lower the cost, and the pixel stops after ``max_iter`` steps, a step
+    below :data:`REFINE_MIN_STEP` or a relative decrease below ``rel_tol``.  Where the grid of
+    Eq. (6) ends in a narrow curved valley (a sharp lobe seen only on its flank) its
+    axis-aligned moves all go uphill, while Gauss-Newton steps follow the valley.
+
+    Arrays as in :func:`fit_at`, cost (P,) the current relative costs (kept for pixels
+    without data); outputs normals_out (P, 3), c_out (P, K, 3), cost_out (P,) relative cost,
+    iters_out (P,) accepted steps.
+    """
+    p_n = normals.shape[0]
+    nq = half.shape[1]
+    k = bank.shape[2]
+    cos_max = math.cos(max_tilt)
+    h = REFINE_H
+    for p in prange(p_n):
+        normals_out[p] = normals[p]
+        c_out[p] = c[p]
+        cost_out[p] = cost[p]
+        iters_out[p] = 0
+        if energy[p] <= 0:
+            continue
+        geo = np.empty((9, nq))
+        irr_t = np.empty((3, nq))
+        _geo_rows(half[p], light[p], view[p], irr[p], geo, irr_t)
+        obs_t = _channels_first(obs[p])
+        sw = np.empty(nq)
+        for q in range(nq):
+            sw[q] = math.sqrt(w[p, q]) if w[p, q] > 0 else 0.0
+        bq = np.empty((3, k, nq))
+        buf = np.empty((nq, 3 * k))
+        shade = np.empty(nq)
+        node = np.empty(nq, np.int64)
+        frac = np.empty(nq)
+        gram = np.empty((3, k, k))
+        rhs = np.empty((3, k))
+        c0 = c[p].astype(np.float64)
+        cv = np.empty((k, 3))
+        ct = np.empty((k, 3))
+        m = 3 * nq
+        r = np.empty(m)
+        ra = np.empty(m)
+        rb = np.empty(m)
+        rt = np.empty(m)
+        n = normals[p].astype(np.float64)
+        nt = np.empty(3)
+        ta = np.empty(3)
+        tb = np.empty(3)
+        td = theta_d[p]
+        wp = w[p]
+        f = _vp_eval(n, geo, td, irr_t, bank, ntd_grid, obs_t, wp, sw, c0, gain, n_alt, bq,
+                     buf, shade, node, frac, gram, rhs, cv, r)
+        c0[:] = cv
+        lam = 1e-3
+        for _ in range(max_iter):
+            _tangents(n, ta, tb)
+            _unit_step(n, ta, tb, h, 0.0, nt)
+            _vp_eval(nt, geo, td, irr_t, bank, ntd_grid, obs_t, wp, sw, c0, gain, n_alt, bq,
+                     buf, shade, node, frac, gram, rhs, ct, ra)
+            _unit_step(n, ta, tb, 0.0, h, nt)
+            _vp_eval(nt, geo, td, irr_t, bank, ntd_grid, obs_t, wp, sw, c0, gain, n_alt, bq,
+                     buf, shade, node, frac, gram, rhs, ct, rb)
+            a11 = a12 = a22 = g1 = g2 = 0.0
+            for i in range(m):
+                ja = (ra[i] - r[i]) / h
+                jb = (rb[i] - r[i]) / h
+                a11 += ja * ja
+                a12 += ja * jb
+                a22 += jb * jb
+                g1 += ja * r[i]
+                g2 += jb * r[i]
+            if a11 + a22 <= 0:
+                break
+            moved = False
+            step = 0.0
+            rel = 0.0
+            for _try in range(6):
+                d11 = a11 * (1.0 + lam) + 1e-300
+                d22 = a22 * (1.0 + lam) + 1e-300
+                det = d11 * d22 - a12 * a12
+                if det <= 0:
+                    lam *= 4.0
+                    continue
+                u = -(d22 * g1 - a12 * g2) / det
+                v = -(d11 * g2 - a12 * g1) / det
+                step = math.sqrt(u * u + v * v)
+                if step > REFINE_MAX_STEP:
+                    u *= REFINE_MAX_STEP / step
+                    v *= REFINE_MAX_STEP / step
+                    step = REFINE_MAX_STEP
+                _unit_step(n, ta, tb, u, v, nt)
+                if nt[2] >= cos_max:
+                    ft = _vp_eval(nt, geo, td, irr_t, bank, ntd_grid, obs_t, wp, sw, c0, gain,
+                                  n_alt, bq, buf, shade, node, frac, gram, rhs, ct, rt)
+                    if ft < f:
+                        rel = (f - ft) / f
+                        n[:] = nt
+                        r[:] = rt
+                        c0[:] = ct
+                        f = ft
+                        lam = max(lam / 3.0, 1e-7)
+                        moved = True
+                        iters_out[p] += 1
+                        break
+                lam *= 4.0
+            if not moved or step < REFINE_MIN_STEP or rel < rel_tol:
+                break
+        e = energy[p]
+        if iters_out[p] > 0:
+            for i in range(3):
+                normals_out[p, i] = n[i]
+            c_out[p] = c0
+        else:
+            c_out[p] = c[p]
+        cost_out[p] = f / e if iters_out[p] > 0 else cost[p]
