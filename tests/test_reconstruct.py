@@ -65,9 +65,12 @@ def test_exact_recovery_noiseless(lib: Library, noiseless) -> None:
     res = reconstruct(stack, lib, k=4, **FAST)
     assert set(res.exemplar_names) == set(gt.material_names)
     err = np.degrees(angular_error(res.normals, gt.normals))
-    assert err.mean() < 0.5, err.mean()
-    assert np.percentile(err, 95) < 1.5
-    assert res.meta["in_sample_error"] < 0.02
+    # the stack's geometry is the plane z = 0 while the pixels were rendered on the relief,
+    # so a few hundredths of a degree remain (measured 0.018 / 0.054 deg; without the final
+    # Levenberg-Marquardt refinement 0.054 / 0.118)
+    assert err.mean() < 0.04, err.mean()
+    assert np.percentile(err, 95) < 0.1
+    assert res.meta["in_sample_error"] < 0.005
     # per-pixel BRDF on demand equals D_hat c at the univariate slice
     r, c = 5, 7
     brdf = res.brdf_at(r, c)

@@ -290,3 +290,52 @@ def test_pixel_photo_data_matches_stack_geometry() -> None:
         pq(inten)).astype(np.float64) ** 2, axis=(1, 2)), rtol=1e-12)
     np.testing.assert_allclose(td_mean, np.sum(w_ref * td, 1) / np.maximum(w_ref.sum(1), 1),
                                atol=1e-6)
+
+
+@pytest.mark.parametrize("gain", [True, False])
+def test_refine_at_recovers_noise_free_normals(gain: bool) -> None:
+    """Levenberg-Marquardt with variable projection: from normals 0.5-1.5 deg off, noise-free
+    data of the true normals are fitted exactly; a step never raises the cost; pixels without
+    data are passed through."""
+    from uvbrdf.search_kernel import fit_at, refine_at
+
+    bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=7, p=20)
+    p, k = len(n_true), bank.n_exemplars
+    rng = np.random.default_rng(8)
+    # one exemplar or a mixture of two; one colour per pixel (gain) or per exemplar
+    c_true = np.zeros((p, k, 3), np.float32)
+    c_true[:, 0] = rng.uniform(0.5, 1.5, (p, 1))
+    c_true[::2, 1] = 0.3
+    c_true *= np.array([1.0, 0.8, 0.6]) if gain else rng.uniform(0.5, 1.0, (p, k, 3))
+    obs = np.einsum("pqkc,pkc->pqc", design_matrix(n_true, bank, half, light, view, td, irr),
+                    c_true).astype(np.float32)
+    from uvbrdf.reconstruction import perturb_normals
+
+    start = perturb_normals(n_true, np.radians(1.0), seed=9).astype(np.float32)
+    energy = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
+    energy[3] = 0.0                                        # a pixel without data
+    bv = bank.hjkc()
+    c0, cost0 = np.empty((p, k, 3), np.float32), np.empty(p, np.float32)
+    fit_at(start, half, light, view, td, irr, obs, w, energy, np.zeros_like(c0), bv,
+           bank.grid.n_theta_d, gain, 3, True, c0, cost0)
+    cost0[3] = 0.123
+    n_out, c_out = np.empty_like(start), np.empty_like(c0)
+    cost, its = np.empty(p, np.float32), np.empty(p, np.int64)
+    refine_at(start, half, light, view, td, irr, obs, w, energy, c0, cost0, bv,
+              bank.grid.n_theta_d, gain, 3, 30, 0.0, np.radians(80.0), n_out, c_out, cost, its)
+    a, b = n_out.astype(np.float64), n_true.astype(np.float64)
+    err = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, -1)))
+    ok = np.arange(p) != 3
+    assert np.all(err[ok] < 0.01), err
+    assert np.all(cost[ok] <= cost0[ok]) and np.all(cost[ok] < 1e-6)
+    assert np.all(its[ok] > 0)
+    assert np.array_equal(n_out[3], start[3]) and cost[3] == np.float32(0.123) and its[3] == 0
+    # the returned cost is that of the returned normals and abundances
+    c_chk, cost_chk = np.empty_like(c0), np.empty(p, np.float32)
+    fit_at(n_out, half, light, view, td, irr, obs, w, energy, c_out, bv, bank.grid.n_theta_d,
+           gain, 3, False, c_chk, cost_chk)
+    assert np.allclose(cost[ok], cost_chk[ok], atol=1e-7)
+    # with one iteration allowed every pixel takes at most one step
+    refine_at(start, half, light, view, td, irr, obs, w, energy, c0, cost0, bv,
+              bank.grid.n_theta_d, gain, 3, 1, 0.0, np.radians(80.0), n_out, c_out, cost, its)
+    assert its.max() == 1

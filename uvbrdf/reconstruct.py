@@ -17,7 +17,11 @@ The pipeline (:func:`reconstruct`):
    candidate beats its normal (then the NNLS update of its :math:`\mathbf c`, Eq. 7) and
    descends when none does, so converged pixels drop out and moving ones are not cut short.
    Pixels left badly fitted are searched again from the half vectors of their brightest photos
-   (``restarts``).  One normal per pixel; the candidate cost is summed over RGB.
+   (``restarts``).  One normal per pixel; the candidate cost is summed over RGB.  Without
+   priors the grid's end point is then refined by Levenberg-Marquardt steps with the
+   abundances refitted at every normal tried (variable projection,
+   :func:`uvbrdf.search_kernel.refine_at`): the grid's fixed (theta, phi) steps stall in the
+   narrow curved valleys of sharp lobes seen only on their flanks.
 4. **Flash scale and white balance** when the capture is not radiometrically calibrated: the
    abundances of a mixture of real materials sum to about one, so the per-channel median of
    :math:`\sum_k c_{pk}` is the unknown global scale of :math:`E_q` (divided out of
@@ -119,6 +123,16 @@ class ReconstructOptions:
         again with variable projection for the pixels that mix exemplars one of which rises by
         more than ``polish_rise`` where the pixel never looked (:func:`_polish`; 0: every
         mixture).
+    refine_iterations, refine_tolerance : without priors, every pixel's normal is then refined
+        by at most ``refine_iterations`` Levenberg-Marquardt steps with the abundances refitted
+        for every normal tried (:func:`uvbrdf.search_kernel.refine_at`; a pixel stops when a
+        step lowers its cost by less than ``refine_tolerance``, relative; 0 iterations: off).
+        The grid of Eq. (6) leaves a sharp lobe seen only on its flank 2-3 deg off in a
+        narrow valley where every axis-aligned move goes uphill (measured on notebook 04's
+        capture without noise, the true materials as the dictionary: copper normals 0.32 ->
+        0.03 deg mean); on four default captures with 1 % noise normals 0.372 / 0.987 ->
+        0.309 / 0.879 deg, held-out photos 0.062 -> 0.059, worst novel-lighting image 0.122 ->
+        0.066 (geometric mean), with ``polish_levels`` 2 -> 1 at the same time.
     unseen_rise, unseen_tolerance : after the search, an exemplar whose lobe rises by more
         than ``unseen_rise`` between the smallest half-angle a pixel saw and theta_h = 0 is
         dropped from that pixel when the fit's residual grows by less than
