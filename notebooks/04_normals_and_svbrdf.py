@@ -510,14 +510,21 @@ plt.tight_layout()
 #   overfit exactly as the independent implementation did (small in-sample error, large
 #   held-out error); the unseen-lobe pruning removes most of that overfit (the shares it drops
 #   are the lobes none of the nine photos saw), so the unregularised fit with the guards is
-#   better than the CV's choice here (0.21 vs 0.24; both below the baseline's 0.275).
-# * **Novel lighting** improved with the polish and the unseen-lobe pruning (the worst image
-#   2.4 -> about 0.4 here) but stays far from the 3 % target: its error sits in highlights on a
+#   better than the CV's choice here (0.17 vs 0.24; both below the baseline's 0.275).
+# * **Novel lighting** improved with the polish, the unseen-lobe pruning and the final
+#   Levenberg-Marquardt refinement (the worst image 2.4 -> 0.4 -> 0.16 here; over four
+#   captures 0.12 -> 0.066, geometric mean; one of the four, seed 3, is within 3 % on all four
+#   images) but stays above the 3 % target: its error sits in highlights on a
 #   handful of tilted pixels, which a few tenths of a degree of normal error move off their
 #   pixel (the swap test above: with the guards it is now mostly the normals; the lobes at
 #   half-angles the collocated photos never saw, which the $\theta_h$-coverage map shows,
 #   were the other half before). The sensitivity curve puts a number on it: even with exact
-#   BRDFs the target needs normals to about 0.02 deg on these glint-dominated images.
+#   BRDFs the target needs normals to about 0.02 deg on these glint-dominated images.  The
+#   pixels behind the worst image here are a glossy violet acrylic whose peak no photo saw
+#   (smallest half-angle 3 deg): their estimated normals, 0.3-0.7 deg off, fit the training
+#   photos *better* than the true ones (relative cost 0.00116 vs 0.00117), so no per-pixel
+#   estimator can do better from these photos; a prior across pixels (one material, one
+#   smooth surface) would be needed.
 # * **Starting point**: the brightness-peak start with restarts beats the paper's flat start on
 #   normals and in-sample fit.
 
