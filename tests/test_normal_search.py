@@ -10,6 +10,7 @@ from uvbrdf.errors import UvbrdfError
 from uvbrdf.grid import Grid
 from uvbrdf.normal_search import (
     DEFAULT_SCHEDULE,
+    PAPER_SCHEDULE,
     SearchLevel,
     candidate_normals,
     design_matrix,
@@ -66,13 +67,15 @@ def test_nnls_bad_shapes() -> None:
 
 
 def test_schedule_is_the_papers() -> None:
-    t = np.degrees([lv.t_theta for lv in DEFAULT_SCHEDULE])
-    p = np.degrees([lv.t_phi for lv in DEFAULT_SCHEDULE])
+    t = np.degrees([lv.t_theta for lv in PAPER_SCHEDULE])
+    p = np.degrees([lv.t_phi for lv in PAPER_SCHEDULE])
     assert t[0] == pytest.approx(5.0) and t[-1] == pytest.approx(0.1)
     assert p[0] == pytest.approx(50.0) and p[-1] == pytest.approx(1.0)
     assert np.all(np.diff(t) < 0) and np.all(np.diff(p) < 0)
     with pytest.raises(UvbrdfError):
         make_schedule((1.0, 2.0), (3.0,))
+    # the search's default leaves the paper's last level to the refinement
+    assert DEFAULT_SCHEDULE == PAPER_SCHEDULE[:-1]
 
 
 def test_candidates_respect_thresholds() -> None:

@@ -23,8 +23,9 @@ interpolation.  Novel, non-collocated renderings use the full 3-D tables instead
 
 **The search** (Eq. 6): a grid of (:math:`\tilde\theta, \tilde\phi`) candidates with
 :math:`|\tilde\theta-\theta^{(j-1)}|\le T_\theta`, :math:`|\tilde\phi-\phi^{(j-1)}|\le T_\phi`,
-coarse to fine (:data:`DEFAULT_SCHEDULE`: :math:`T_\theta` 5 to 0.1 degrees, :math:`T_\phi` 50 to 1
-degree).  All candidates of all pixels of a tile are scored at once; the per-pixel BRDF
+coarse to fine (:data:`PAPER_SCHEDULE`: :math:`T_\theta` 5 to 0.1 degrees, :math:`T_\phi` 50 to 1
+degree; :data:`DEFAULT_SCHEDULE` leaves the last level to the refinement that follows).  All
+candidates of all pixels of a tile are scored at once; the per-pixel BRDF
 :math:`\hat D\mathbf c_p` is collapsed into a per-pixel slice along :math:`\theta_h` first, so
 scoring a candidate costs two gathers per photo and channel.  With ``refit="scale"`` every
 candidate gets the exact one-dimensional NNLS refit of the abundances along
@@ -49,6 +50,7 @@ __all__ = [
     "spd_solve_batch",
     "SearchLevel",
     "DEFAULT_SCHEDULE",
+    "PAPER_SCHEDULE",
     "MAX_CANDIDATE_TILT",
     "make_schedule",
     "candidate_normals",
@@ -317,7 +319,16 @@ def make_schedule(
 #: The paper's thresholds, T_theta 5 -> 0.1 deg and T_phi 50 -> 1 deg, halving per level, with
 #: 3 x 3 candidates per level (a level is repeated while many normals still move, so the search
 #: reaches tilts beyond the sum of the thresholds).
-DEFAULT_SCHEDULE = make_schedule()
+PAPER_SCHEDULE = make_schedule()
+
+#: The schedule :func:`uvbrdf.reconstruct.reconstruct` walks: the paper's without its last level
+#: (0.1 / 1 deg).  Without priors the search's end point is refined by Levenberg-Marquardt steps
+#: (:func:`uvbrdf.search_kernel.refine_at`), which go below any grid; measured on four simulated
+#: default captures the same errors or lower (normals 0.309 -> 0.307 deg, held-out photos
+#: 0.059 -> 0.056, worst novel image 0.066 -> 0.063) and 16 % less time on the 256 x 256
+#: benchmark; with 9 photos (priors, no refinement) three captures' held-out errors 0.236 /
+#: 0.086 / 0.397 -> 0.228 / 0.085 / 0.382.
+DEFAULT_SCHEDULE = PAPER_SCHEDULE[:-1]
 
 #: Candidate normals are tilted at most this far from the mean plane's normal (radians).
 MAX_CANDIDATE_TILT = float(np.radians(80.0))

@@ -12,10 +12,11 @@ The pipeline (:func:`reconstruct`):
    ``start="flat"``), whichever fits better with :math:`\mathbf c^{(0)}` on :math:`\hat D`
    (Eq. 5).  The exemplars are selected once more after a first search (``reselect``).
 3. **Iterative local search** (Eq. 6), coarse to fine
-   (:data:`uvbrdf.normal_search.DEFAULT_SCHEDULE`, :math:`T_\theta` 5 to 0.1 degrees,
-   :math:`T_\phi` 50 to 1 degree), **pixel by pixel**: a pixel stays at its level while a
-   candidate beats its normal (then the NNLS update of its :math:`\mathbf c`, Eq. 7) and
-   descends when none does, so converged pixels drop out and moving ones are not cut short.
+   (:data:`uvbrdf.normal_search.DEFAULT_SCHEDULE`: the paper's :math:`T_\theta` 5 to 0.1
+   degrees, :math:`T_\phi` 50 to 1 degree, without its last level), **pixel by pixel**: a
+   pixel stays at its level while a candidate beats its normal (then the NNLS update of its
+   :math:`\mathbf c`, Eq. 7) and descends when none does, so converged pixels drop out and
+   moving ones are not cut short.
    Pixels left badly fitted are searched again from the half vectors of their brightest photos
    (``restarts``).  One normal per pixel; the candidate cost is summed over RGB.  Without
    priors the grid's end point is then refined by Levenberg-Marquardt steps with the
@@ -103,7 +104,8 @@ class ReconstructOptions:
     exemplar_method : ``"l1"`` (energy-normalised, default) or ``"raw-l1"`` (the paper verbatim).
     exemplar_lam : l1 weight of the exemplar step (relative to each pixel's signal).
     exemplar_pixels : pixels sampled for the exemplar step.
-    schedule : coarse-to-fine levels of Eq. (6).
+    schedule : coarse-to-fine levels of Eq. (6) (default: the paper's without its last level,
+        :data:`uvbrdf.normal_search.DEFAULT_SCHEDULE`; ``PAPER_SCHEDULE`` for all of it).
     max_iter : cap on search iterations (each: candidate scan of the pixels still searching +
         abundance update of those that moved).
     level_repeats : a pixel stays at its level while it moves, at most this many times, then
@@ -1084,8 +1086,9 @@ def reconstruct(
         (:func:`uvbrdf.library.load_library`).  Leave the true materials out to test what the
         method is for: materials outside its dictionary.
     options : ReconstructOptions, optional
-        Defaults are the paper's (K = 10, T_theta 5 -> 0.1 deg, T_phi 50 -> 1 deg) plus the priors
-        with cross-validated strength.
+        Defaults are the paper's (K = 10, T_theta 5 -> 0.15 deg, T_phi 50 -> 1.5 deg, the last
+        level left to the Levenberg-Marquardt refinement) plus the priors with cross-validated
+        strength.
     progress : bool
         tqdm progress bar.
     **overrides
