@@ -23,9 +23,11 @@ import numpy as np
 from scipy.optimize import nnls
 
 from uvbrdf.library import load_library
-from uvbrdf.normal_search import candidate_normals, design_matrix, slice_bank
+from uvbrdf.normal_search import PAPER_SCHEDULE, candidate_normals, design_matrix, slice_bank
 from uvbrdf.reconstruct import (
     ReconstructOptions,
+    _refine,
+    _search_tiles,
     _solve,
     _tile_data,
     capture_theta_d_max,
@@ -116,18 +118,25 @@ def main(argv: list[str] | None = None) -> int:
     crop = crop_stack(stack, slice(h // 2, h // 2 + c), slice(w // 2, w // 2 + c))
     table = res.exemplar_table
     bank = slice_bank(table, res.grid, capture_theta_d_max(crop))
-    # the reference's algorithm vectorised: flat start, one pass through the schedule, a full
-    # NNLS of the abundances for every candidate
+    # the reference's algorithm vectorised: flat start, one pass through the paper's schedule,
+    # a full NNLS of the abundances for every candidate
     one_pass = ReconstructOptions(regularization=0.0, start="flat", restarts=0, level_repeats=1,
-                                  max_iter=len(opts.schedule),
-                                  full_refit_levels=len(opts.schedule), hard_factor=0.0,
+                                  schedule=PAPER_SCHEDULE, max_iter=len(PAPER_SCHEDULE),
+                                  full_refit_levels=len(PAPER_SCHEDULE), hard_factor=0.0,
                                   workers=1)
     # each timed five times, the fastest kept (timeit's convention: the others measure the
     # machine's other work)
     t_vec = _best_of(5, lambda: _solve(crop, bank, crop.valid, one_pass, 0.0))
     t_ref = _best_of(5, lambda: reference_pixel_loop(crop, table, res.grid, one_pass))
-    # the default search (peak start, scale refit, repeats, restarts) on the same crop
-    t_fast = _best_of(5, lambda: _solve(crop, bank, crop.valid, replace(opts, workers=1), 0.0))
+    # the default search (peak start, scale refit, repeats, restarts, then the
+    # Levenberg-Marquardt refinement) on the same crop
+    fast = replace(opts, workers=1)
+
+    def default_search() -> None:
+        state = _solve(crop, bank, crop.valid, fast, 0.0)
+        _refine(bank, fast, state, _search_tiles(crop, crop.valid, fast))
+
+    t_fast = _best_of(5, default_search)
     print(f"crop {c} x {c}: reference {t_ref:.2f} s, vectorised full-NNLS search {t_vec:.3f} s "
           f"({t_ref / t_vec:.0f}x), default scale-refit search {t_fast:.3f} s "
           f"({t_ref / t_fast:.0f}x)")

@@ -1092,6 +1092,25 @@ def _tangents(n: NDArray, ta: NDArray, tb: NDArray) -> None:
     tb[2] = n[0] * ta[1] - n[1] * ta[0]
 
 
+@njit(cache=True, nogil=True)
+def _support_bank(bank: NDArray, cv: NDArray) -> tuple[NDArray, NDArray]:
+    """The exemplars a fit uses (indices, at least one) and their slices (n_h, J, S, 3)."""
+    k = bank.shape[2]
+    idx = np.empty(k, np.int64)
+    s = 0
+    for a in range(k):
+        if cv[a, 0] + cv[a, 1] + cv[a, 2] > 0:
+            idx[s] = a
+            s += 1
+    if s == 0:
+        idx[0] = 0
+        s = 1
+    sub = np.empty((bank.shape[0], bank.shape[1], s, 3), bank.dtype)
+    for a in range(s):
+        sub[:, :, a] = bank[:, :, idx[a]]
+    return idx[:s], sub
+
+
 #: Forward-difference step (radians) of the refinement's Jacobian, the largest step it takes
 #: and the step below which it stops (0.02, 1 and 0.001 deg).
 REFINE_H = math.radians(0.02)
@@ -1168,13 +1187,26 @@ def refine_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray,
         c0[:] = cv
         lam = 1e-3
         for _ in range(max_iter):
+            # the Jacobian through the projection on the exemplars the current fit uses (the
+            # same derivative while the active set holds, at a fraction of the cost); the
+            # trial steps refit on all of them, so an exemplar can still enter
+            idx, sub = _support_bank(bank, c0)
+            ns = idx.size
+            cs = np.empty((ns, 3))
+            for a in range(ns):
+                cs[a] = c0[idx[a]]
+            bqs = np.empty((3, ns, nq))
+            bufs = np.empty((nq, 3 * ns))
+            grs = np.empty((3, ns, ns))
+            rhss = np.empty((3, ns))
+            cts = np.empty((ns, 3))
             _tangents(n, ta, tb)
             _unit_step(n, ta, tb, h, 0.0, nt)
-            _vp_eval(nt, geo, td, irr_t, bank, ntd_grid, obs_t, wp, sw, c0, gain, n_alt, bq,
-                     buf, shade, node, frac, gram, rhs, ct, ra)
+            _vp_eval(nt, geo, td, irr_t, sub, ntd_grid, obs_t, wp, sw, cs, gain, n_alt, bqs,
+                     bufs, shade, node, frac, grs, rhss, cts, ra)
             _unit_step(n, ta, tb, 0.0, h, nt)
-            _vp_eval(nt, geo, td, irr_t, bank, ntd_grid, obs_t, wp, sw, c0, gain, n_alt, bq,
-                     buf, shade, node, frac, gram, rhs, ct, rb)
+            _vp_eval(nt, geo, td, irr_t, sub, ntd_grid, obs_t, wp, sw, cs, gain, n_alt, bqs,
+                     bufs, shade, node, frac, grs, rhss, cts, rb)
             a11 = a12 = a22 = g1 = g2 = 0.0
             for i in range(m):
                 ja = (ra[i] - r[i]) / h
