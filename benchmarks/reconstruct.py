@@ -137,9 +137,10 @@ def main(argv: list[str] | None = None) -> int:
         _refine(bank, fast, state, _search_tiles(crop, crop.valid, fast))
 
     t_fast = _best_of(5, default_search)
+    t_grid = _best_of(5, lambda: _solve(crop, bank, crop.valid, fast, 0.0))
     print(f"crop {c} x {c}: reference {t_ref:.2f} s, vectorised full-NNLS search {t_vec:.3f} s "
-          f"({t_ref / t_vec:.0f}x), default scale-refit search {t_fast:.3f} s "
-          f"({t_ref / t_fast:.0f}x)")
+          f"({t_ref / t_vec:.0f}x), default search {t_fast:.3f} s ({t_ref / t_fast:.0f}x; its "
+          f"grid search alone {t_grid:.3f} s, {t_ref / t_grid:.0f}x)")
 
     out = {
         "machine": machine_info(),
@@ -157,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
         "crop": c,
         "reference_s": t_ref,
         "vectorised_full_nnls_s": t_vec,
+        "default_grid_search_only_s": t_grid,
+        "speedup_grid_search_only": t_ref / t_grid,
         "vectorised_default_s": t_fast,
         "speedup_full_nnls": t_ref / t_vec,
         "speedup_default": t_ref / t_fast,

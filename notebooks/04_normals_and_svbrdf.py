@@ -314,7 +314,12 @@ print(f"with:    normals {mean_err:.2f} / {p95_err:.2f} deg, held-out {ho:.3f}, 
 # never saw: a held-out photo that met the peak made that capture's error 1.65 with the polish
 # alone) and the worst novel-lighting image from 0.31 to 0.12 (geometric mean); outside the
 # dictionary the held-out error is 0.154 (0.167 without them), with 9 photos 0.236 (the
-# baseline's: 0.275).
+# baseline's: 0.275). Those numbers predate the Levenberg-Marquardt refinement below; with it
+# (today's defaults) the two steps still take the four captures' held-out error from 0.395 to
+# 0.056 (seed 7's chrome share alone makes 1.41 without the pruning) and the worst novel image
+# from 0.113 to 0.063, while the normals are the same to 0.005 deg. On this capture alone the
+# held-out error is slightly lower without them (above): the guards pay off where a lobe's peak
+# was missed, not everywhere.
 
 # %% [markdown]
 # ### The last step: Levenberg-Marquardt on each normal
@@ -353,8 +358,11 @@ assert e0["with refinement"].mean() < 0.05
 # every summary the right way: over the four simulated default captures (this one and seeds 3,
 # 5, 7) normals 0.372 / 0.987 -> 0.309 / 0.879 deg, held-out photos 0.062 -> 0.059, the worst
 # novel-lighting image 0.122 -> 0.066 (geometric mean; the polish was cut from two levels to one
-# at the same time, which the refinement makes up for, and the 256 x 256 benchmark runs as fast
-# as before).
+# at the same time, which the refinement makes up for). Since the refinement goes below any grid,
+# the search now stops one level short of the paper's schedule (0.15 / 1.5 deg instead of
+# 0.1 / 1 deg; `uvbrdf.normal_search.PAPER_SCHEDULE` keeps the paper's): the same four captures
+# then give 0.307 / 0.880 deg, 0.056 and 0.063, with 9 photos (priors, no refinement) the
+# held-out errors are no worse, and the 256 x 256 benchmark takes 22 s instead of 30.
 
 # %% [markdown]
 # ### Where the search starts
@@ -510,10 +518,10 @@ plt.tight_layout()
 #   overfit exactly as the independent implementation did (small in-sample error, large
 #   held-out error); the unseen-lobe pruning removes most of that overfit (the shares it drops
 #   are the lobes none of the nine photos saw), so the unregularised fit with the guards is
-#   better than the CV's choice here (0.17 vs 0.24; both below the baseline's 0.275).
+#   as good as the CV's choice here (0.24 vs 0.23; both below the baseline's 0.275).
 # * **Novel lighting** improved with the polish, the unseen-lobe pruning and the final
-#   Levenberg-Marquardt refinement (the worst image 2.4 -> 0.4 -> 0.16 here; over four
-#   captures 0.12 -> 0.066, geometric mean; one of the four, seed 3, is within 3 % on all four
+#   Levenberg-Marquardt refinement (the worst image 2.4 -> 0.4 -> 0.27 here; over four
+#   captures 0.12 -> 0.063, geometric mean; one of the four, seed 3, is within 3 % on all four
 #   images) but stays above the 3 % target: its error sits in highlights on a
 #   handful of tilted pixels, which a few tenths of a degree of normal error move off their
 #   pixel (the swap test above: with the guards it is now mostly the normals; the lobes at
