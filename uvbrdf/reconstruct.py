@@ -131,7 +131,7 @@ class ReconstructOptions:
         step lowers its cost by less than ``refine_tolerance``, relative; 0 iterations: off).
         The grid of Eq. (6) leaves a sharp lobe seen only on its flank 2-3 deg off in a
         narrow valley where every axis-aligned move goes uphill (measured on notebook 04's
-        capture without noise, the true materials as the dictionary: copper normals 0.32 ->
+        capture without noise, the true materials as the dictionary: copper normals 0.44 ->
         0.03 deg mean); on four default captures with 1 % noise normals 0.372 / 0.987 ->
         0.309 / 0.879 deg, held-out photos 0.062 -> 0.059, worst novel-lighting image 0.122 ->
         0.066 (geometric mean), with ``polish_levels`` 2 -> 1 at the same time.

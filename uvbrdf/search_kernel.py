@@ -18,6 +18,9 @@ for every pixel p at its level of the schedule,
    the RGB-gain model (:func:`~uvbrdf.normal_search.fit_abundances` ``channels="gain"``) or
    per channel, and update the pixel's relative cost.
 
+After the search, :func:`refine_at` takes Levenberg-Marquardt steps on each normal with the
+abundances refitted for every normal tried (variable projection).
+
 The NNLS is Lawson & Hanson's active-set method (1974, *Solving Least Squares Problems*,
 ch. 23) on the normal equations, with a Cholesky factorisation of the passive block.
 
