@@ -191,6 +191,10 @@ def test_bad_input(lib: Library, noiseless) -> None:
         reconstruct(s, lib, regularization=-1)
     with pytest.raises(UvbrdfError):
         reconstruct(s, lib, options=ReconstructOptions(k=0))
+    with pytest.raises(UvbrdfError, match="refine_iterations"):
+        reconstruct(s, lib, refine_iterations=-1)
+    with pytest.raises(UvbrdfError, match="refine_tolerance"):
+        reconstruct(s, lib, refine_tolerance=float("nan"))
     with pytest.raises(UvbrdfError, match="expected an AlignedStack"):
         reconstruct("stack.npz", lib)
 

@@ -254,6 +254,9 @@ class ReconstructOptions:
                                   f"got {self.regularization!r}")
         if self.start not in ("peak", "flat"):
             raise UvbrdfError(f"reconstruct: start must be 'peak' or 'flat', got {self.start!r}")
+        if self.refine_iterations < 0 or not self.refine_tolerance >= 0:
+            raise UvbrdfError("reconstruct: refine_iterations and refine_tolerance must be >= 0, "
+                              f"got {self.refine_iterations} and {self.refine_tolerance}")
         if len(self.schedule) == 0 or self.max_iter < 1:
             raise UvbrdfError("reconstruct: the schedule must have a level and max_iter >= 1")
 
