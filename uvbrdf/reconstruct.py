@@ -663,7 +663,7 @@ def _refine(bank: SliceBank, opts: ReconstructOptions, state: _State,
         cost = np.empty(p, F32)
         refine_at(np.ascontiguousarray(state.normals[t.flat], F32), t.half, t.light, t.view,
                   t.theta_d, t.irr, t.obs, t.w, t.energy, np.ascontiguousarray(state.c[t.flat]),
-                  np.nan_to_num(state.cost[t.flat], nan=1.0), hjkc, bank.grid.n_theta_d,
+                  np.ascontiguousarray(state.cost[t.flat]), hjkc, bank.grid.n_theta_d,
                   opts.channels == "gain", 3, int(opts.refine_iterations),
                   float(opts.refine_tolerance), MAX_CANDIDATE_TILT, n_out, c_out, cost,
                   np.empty(p, np.int64))

@@ -1043,10 +1043,9 @@ def design_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, th
 
 @njit(cache=True, nogil=True)
 def _vp_eval(n: NDArray, geo: NDArray, theta_d: NDArray, irr_t: NDArray, bank: NDArray,
-                  ntd_grid: int, obs_t: NDArray, w: NDArray, sw: NDArray, c0: NDArray,
-                  gain: bool, n_alt: int, bq: NDArray, buf: NDArray, shade: NDArray,
-                  node: NDArray, frac: NDArray, gram: NDArray, rhs: NDArray, cv: NDArray,
-                  r: NDArray) -> float:
+             ntd_grid: int, obs_t: NDArray, w: NDArray, sw: NDArray, c0: NDArray, gain: bool,
+             n_alt: int, bq: NDArray, buf: NDArray, shade: NDArray, node: NDArray,
+             frac: NDArray, gram: NDArray, rhs: NDArray, cv: NDArray, r: NDArray) -> float:
     """Variable projection at normal n (rows of :func:`_geo_rows`): the NNLS fit ``cv``
     (K, 3) warm-started from ``c0``, the weighted residuals ``r`` (3 Q, ``sw`` = sqrt w) and
     their sum of squares."""
@@ -1255,11 +1254,8 @@ def refine_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray,
                 lam *= 4.0
             if not moved or step < REFINE_MIN_STEP or rel < rel_tol:
                 break
-        e = energy[p]
-        if iters_out[p] > 0:
+        if iters_out[p] > 0:                    # else the inputs copied above stand
             for i in range(3):
                 normals_out[p, i] = n[i]
             c_out[p] = c0
-        else:
-            c_out[p] = c[p]
-        cost_out[p] = f / e if iters_out[p] > 0 else cost[p]
+            cost_out[p] = f / energy[p]
