@@ -1,11 +1,11 @@
 """Benchmark of alignment: a default simulated capture -> AlignedStack, timed, with its accuracy.
 
-Simulates the default camera capture (:func:`uvbrdf.simulate.simulate_capture`: 640 x 480,
+Simulates the default camera capture (:func:`uvbrdf.capture.simulate.simulate_capture`: 640 x 480,
 100 photos, 3 x 3 rays per pixel, 16-bit PNG; not timed here, see ``benchmarks/simulate.py``),
-then times :func:`uvbrdf.align.align_capture` at 0.5 mm per pixel with the intrinsics of
+then times :func:`uvbrdf.capture.align.align_capture` at 0.5 mm per pixel with the intrinsics of
 ``capture.json`` and once more with them removed (self-calibration from the boards), each with
 its Python-heap peak (:mod:`tracemalloc`) and the process's peak resident size, and the accuracy
-against the simulator's ground truth (:func:`uvbrdf.align.alignment_errors`).  Writes
+against the simulator's ground truth (:func:`uvbrdf.capture.align.alignment_errors`).  Writes
 ``benchmarks/results/align.json``.
 
 Usage::
@@ -51,9 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     args = ap.parse_args(argv)
 
-    from uvbrdf.align import align_capture, alignment_errors
-    from uvbrdf.library import load_library
-    from uvbrdf.simulate import GroundTruth, simulate_capture
+    from uvbrdf.capture.align import align_capture, alignment_errors
+    from uvbrdf.capture.simulate import GroundTruth, simulate_capture
+    from uvbrdf.library.core import load_library
 
     n = 10 if args.quick else 100
     lib = load_library("synthetic", "medium", progress=False)

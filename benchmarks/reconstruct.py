@@ -1,6 +1,7 @@
 """Benchmark of Sec. 4's reconstruction: a 256 x 256 x 100-photo simulated capture, full schedule.
 
-Reports seconds, pixels per second and peak memory of :func:`uvbrdf.reconstruct.reconstruct`, and
+Reports seconds, pixels per second and peak memory of :func:`uvbrdf.svbrdf.pipeline.reconstruct`,
+and
 the speed-up against a straightforward per-pixel reference (loops over pixels, iterations and
 candidates, ``scipy.optimize.nnls`` per channel for every candidate) run on the same crop.
 Writes ``benchmarks/results/reconstruct.json``.
@@ -22,9 +23,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import nnls
 
-from uvbrdf.library import load_library
-from uvbrdf.normal_search import PAPER_SCHEDULE, candidate_normals, design_matrix, slice_bank
-from uvbrdf.reconstruct import (
+from uvbrdf.capture.scene import make_scene
+from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.library.core import load_library
+from uvbrdf.svbrdf.pipeline import (
     ReconstructOptions,
     _refine,
     _search_tiles,
@@ -34,9 +36,8 @@ from uvbrdf.reconstruct import (
     crop_stack,
     reconstruct,
 )
-from uvbrdf.reconstruction import angular_error
-from uvbrdf.scene import make_scene
-from uvbrdf.simulate import simulate_rectified_stack
+from uvbrdf.svbrdf.result import angular_error
+from uvbrdf.svbrdf.search import PAPER_SCHEDULE, candidate_normals, design_matrix, slice_bank
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -34,10 +34,10 @@ import tempfile
 import matplotlib.pyplot as plt
 import numpy as np
 
-from uvbrdf import coords
-from uvbrdf.data import find_local_file
-from uvbrdf.library import MERL_TRAITS, TRAITS, load_library
-from uvbrdf.render import render_sphere, sphere_normals, tonemap
+from uvbrdf.brdf import coords
+from uvbrdf.brdf.render import render_sphere, sphere_normals, tonemap
+from uvbrdf.library.core import MERL_TRAITS, TRAITS, load_library
+from uvbrdf.library.data import find_local_file
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 
@@ -166,7 +166,7 @@ fig.tight_layout()
 #
 # The paper labels every MERL material with one of three traits, *metal + metallic paint*,
 # *fabric + diffuse paint* and *acrylic + plastic*, and sums the recovered abundances per trait.
-# Materials outside those names get the closest group (`uvbrdf.library.MERL_TRAITS`):
+# Materials outside those names get the closest group (`uvbrdf.library.core.MERL_TRAITS`):
 # metallic minerals and effect paints go to metal; matte ceramics and foam go to
 # fabric/diffuse; finished woods, phenolics, rubbers, polymers and polished stones (a coloured
 # body under a dielectric gloss) go to acrylic + plastic.
@@ -180,10 +180,10 @@ for t in TRAITS:
 # ## Checks
 
 # %%
-from uvbrdf.grid import MERL_GRID  # noqa: E402
-from uvbrdf.merl import read_merl, write_merl  # noqa: E402
-from uvbrdf.models import Lambert  # noqa: E402
-from uvbrdf.tabulated import TabulatedBRDF  # noqa: E402
+from uvbrdf.brdf.grid import MERL_GRID  # noqa: E402
+from uvbrdf.brdf.merl import read_merl, write_merl  # noqa: E402
+from uvbrdf.brdf.models import Lambert  # noqa: E402
+from uvbrdf.brdf.tabulated import TabulatedBRDF  # noqa: E402
 
 rng = np.random.default_rng(0)
 a = coords.normalize(rng.normal(size=(2000, 3)) * [1, 1, 0] + [0, 0, 1.2])
@@ -194,7 +194,7 @@ assert np.allclose(a2, a, atol=1e-9) and np.allclose(b2, b, atol=1e-9)   # coord
 w = coords.normalize(rng.normal(size=(50, 3)) * [1, 1, 0] + [0, 0, 1])
 assert np.allclose(coords.dirs_to_half_diff(w, w)[2], 0.0)               # collocated: theta_d = 0
 
-# a MERL .binary file written and read back through uvbrdf.merl
+# a MERL .binary file written and read back through uvbrdf.brdf.merl
 vals = np.full((MERL_GRID.size, 3), -1.0)
 above = MERL_GRID.above_horizon()
 vals[above] = [0.1, 0.2, 0.3]

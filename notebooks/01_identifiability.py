@@ -35,7 +35,8 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 
-from uvbrdf import crb, identify, models
+from uvbrdf.brdf import models
+from uvbrdf.sampling import crb, identify
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 T0 = time.time()
@@ -372,7 +373,7 @@ for model, truth in OTHER.items():
 # The paper argues (Sec. 1, and the remark of Sec. 3.2) that with few measurements,
 # *concentrating* them on the specular slice identifies a BRDF better than spreading them over
 # the bivariate $(\theta_h, \theta_d)$ or the full isotropic space. For analytic models this is a
-# question about the **Cramer-Rao bound** (`uvbrdf.crb`): with relative Gaussian noise
+# question about the **Cramer-Rao bound** (`uvbrdf.sampling.crb`): with relative Gaussian noise
 # $y_k = \rho_k(1+\sigma\varepsilon_k)$ the Fisher information is exactly
 #
 # $$\mathcal I(\mathbf p) = \Big(\frac1{\sigma^2} + 2\Big) J_r^\top J_r, \qquad

@@ -38,11 +38,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from IPython.display import Markdown, display  # noqa: E402
 
-from uvbrdf import baselines, loo, recover, sampling  # noqa: E402
-from uvbrdf.data import find_local_file  # noqa: E402
-from uvbrdf.library import load_library  # noqa: E402
-from uvbrdf.render import render_sphere, tonemap  # noqa: E402
-from uvbrdf.tabulated import TabulatedBRDF  # noqa: E402
+from uvbrdf.brdf.render import render_sphere, tonemap  # noqa: E402
+from uvbrdf.brdf.tabulated import TabulatedBRDF  # noqa: E402
+from uvbrdf.library.core import load_library  # noqa: E402
+from uvbrdf.library.data import find_local_file  # noqa: E402
+from uvbrdf.sampling import analytic_fits as baselines  # noqa: E402
+from uvbrdf.sampling import loo, recover
+from uvbrdf.sampling import operators as sampling
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 T0 = time.time()

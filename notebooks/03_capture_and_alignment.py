@@ -26,7 +26,7 @@
 # > find world coordinates of all pixels."
 #
 # This chapter builds that pipeline and measures it. We print a target (a sample window framed
-# by four distinct checkerboards), photograph it with the simulator of `uvbrdf.simulate` (which
+# by four distinct checkerboards), photograph it with the simulator of `uvbrdf.capture.simulate` (which
 # knows the truth), find and identify the boards in every photo, recover each camera pose,
 # resample every photo onto a common metric grid of the sample window, and estimate each
 # photo's flash intensity from the white squares. The result is the `AlignedStack` that the
@@ -46,10 +46,10 @@ import cv2
 import matplotlib.pyplot as plt
 import numpy as np
 
-from uvbrdf import align, capture_io, radiometry, target
-from uvbrdf.coords import dirs_to_half_diff
-from uvbrdf.library import load_library
-from uvbrdf.simulate import GroundTruth, simulate_capture
+from uvbrdf.brdf.coords import dirs_to_half_diff
+from uvbrdf.capture import align, capture_io, radiometry, target
+from uvbrdf.capture.simulate import GroundTruth, simulate_capture
+from uvbrdf.library.core import load_library
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 warnings.filterwarnings("ignore", message="IProgress not found")  # tqdm without ipywidgets
@@ -160,7 +160,7 @@ print(f"boards {sorted(det)}; {sum(len(d.image_points) for d in det.values())} c
 #
 # $$E_q = \frac{I_s\, r_s^2}{(a_w/\pi)\,\cos\theta_s\,\cos^k\alpha_s},$$
 #
-# the irradiance model of the stack (`uvbrdf.stack`), and the median over squares is robust to
+# the irradiance model of the stack (`uvbrdf.capture.stack`), and the median over squares is robust to
 # a square that is occluded or saturated. Invalid pixels (red outlines below): outside the
 # photo, saturated ($\geq 0.98$ of white, e.g. a specular highlight) or darker than the sensor's
 # noise floor.
@@ -243,7 +243,7 @@ print(f"PnP reprojection RMS: median {np.median(stack.meta['reprojection_rms_px'
 #   marker decoding and pose; files of other dictionaries must decode to nothing, not crash;
 # * a phone's exposure bracket of a colour chart (10 exposures, 0.001-0.6 s from EXIF) and a
 #   flash photo of an 18 % grey card at 20 cm: the response curve (Debevec & Malik 1997) and the
-#   flash falloff $I = A\cos^k\alpha\cos^3\beta$ (`uvbrdf.radiometry`).
+#   flash falloff $I = A\cos^k\alpha\cos^3\beta$ (`uvbrdf.capture.radiometry`).
 
 # %%
 shared = Path(os.environ.get("UVBRDF_SHARED_DIR", Path("..") / ".." / "shared")).resolve()

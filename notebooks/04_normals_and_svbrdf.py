@@ -27,7 +27,7 @@
 # dictionary with flat normals to pick K = 10 **exemplars** $\hat D$, then by an **iterative local
 # search** (Eq. 6: a grid of $(\tilde\theta,\tilde\phi)$ candidates around the current normal,
 # $T_\theta$ from 5 to 0.1 deg and $T_\phi$ from 50 to 1 deg) alternating with the NNLS update of
-# $\mathbf c$ (Eq. 7). This chapter runs `uvbrdf.reconstruct` on simulated captures with ground
+# $\mathbf c$ (Eq. 7). This chapter runs `uvbrdf.svbrdf.pipeline` on simulated captures with ground
 # truth and checks normals, BRDFs, novel-lighting re-renderings and held-out photos, and how all
 # of it degrades.
 
@@ -38,9 +38,11 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 
-from uvbrdf.baseline_lambert import fit_baseline
-from uvbrdf.library import load_library
-from uvbrdf.reconstruct import (
+from uvbrdf.capture.scene import make_scene
+from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.library.core import load_library
+from uvbrdf.svbrdf.baseline import fit_baseline
+from uvbrdf.svbrdf.pipeline import (
     brdf_relative_error,
     degrade_srgb8,
     misregister,
@@ -48,9 +50,7 @@ from uvbrdf.reconstruct import (
     reconstruct,
     relative_rmse,
 )
-from uvbrdf.reconstruction import angular_error, normals_to_rgb
-from uvbrdf.scene import make_scene
-from uvbrdf.simulate import simulate_rectified_stack
+from uvbrdf.svbrdf.result import angular_error, normals_to_rgb
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 T0 = time.time()
@@ -80,7 +80,7 @@ def heldout(res_or_base, stack, photos):
 #
 # 100 hand-held flash photos (1 % noise, flash 1 cm from the lens, camera 15-40 cm away, flash
 # falloff $\cos^2$), of a 40 mm sample with four library materials and relief (bumps, a ridge
-# and embossed lettering), rendered on a 32 x 32 grid by `uvbrdf.simulate` (small, so that the
+# and embossed lettering), rendered on a 32 x 32 grid by `uvbrdf.capture.simulate` (small, so that the
 # chapter runs in CI). Six extra photos are
 # held out for the held-out-photo check. The reconstruction chooses its prior strength and its
 # number of exemplars by cross-validation over photos (Sec. 5 of this notebook).
@@ -245,10 +245,10 @@ print("estimated both:                 ", np.round(nov, 3))
 #
 # How accurate would the normals have to be? Render the *true* BRDFs at the true normals, each
 # tilted by a fixed angle $\delta$ in a random direction
-# (`uvbrdf.reconstruction.perturb_normals`, five draws per $\delta$):
+# (`uvbrdf.svbrdf.result.perturb_normals`, five draws per $\delta$):
 
 # %%
-from uvbrdf.reconstruction import perturb_normals
+from uvbrdf.svbrdf.result import perturb_normals
 
 deltas = [0.0, 0.02, 0.05, 0.1, 0.2, 0.5]
 sens = np.array([np.mean([novel_rmse(dataclasses.replace(
@@ -283,7 +283,7 @@ assert np.all(np.diff(sens.max(axis=1)) > 0)        # the worst image degrades m
 # ### Two guards against lobes the pixel never saw
 #
 # Two steps after the search keep small shares of sharp exemplars from trading against the
-# normal (`uvbrdf.reconstruct`, options `polish_levels` and `unseen_rise`):
+# normal (`uvbrdf.svbrdf.pipeline`, options `polish_levels` and `unseen_rise`):
 #
 # * **Polish**: the last two levels of the schedule again, every candidate normal with its own
 #   NNLS fit of the abundances (variable projection), for the pixels that mix exemplars one of
@@ -331,7 +331,7 @@ print(f"with:    normals {mean_err:.2f} / {p95_err:.2f} deg, held-out {ho:.3f}, 
 # true materials as the dictionary the grid search alone leaves copper normals 2-3 degrees off
 # at costs $10^6$ times that of the truth. So, without priors, the search's end point is refined
 # by Levenberg-Marquardt steps on the normal's two tangent-plane coordinates, the abundances
-# refitted by NNLS for every normal tried (variable projection; `uvbrdf.search_kernel.refine_at`,
+# refitted by NNLS for every normal tried (variable projection; `uvbrdf.svbrdf.kernel.refine_at`,
 # option `refine_iterations`). On the noise-free version of this capture:
 
 # %%
@@ -360,7 +360,7 @@ assert e0["with refinement"].mean() < 0.05
 # novel-lighting image 0.122 -> 0.066 (geometric mean; the polish was cut from two levels to one
 # at the same time, which the refinement makes up for). Since the refinement goes below any grid,
 # the search now stops one level short of the paper's schedule (0.15 / 1.5 deg instead of
-# 0.1 / 1 deg; `uvbrdf.normal_search.PAPER_SCHEDULE` keeps the paper's): the same four captures
+# 0.1 / 1 deg; `uvbrdf.svbrdf.search.PAPER_SCHEDULE` keeps the paper's): the same four captures
 # then give 0.307 / 0.880 deg, 0.056 and 0.063, with 9 photos (priors, no refinement) the
 # held-out errors are no worse, and the 256 x 256 benchmark takes 22 s instead of 30.
 
@@ -372,7 +372,7 @@ assert e0["with refinement"].mean() < 0.05
 # minimum. `uvbrdf` starts from where each pixel's brightness peaks over the photos (with the
 # light at the lens that is where $\mathbf h = \mathbf n$ for any isotropic BRDF whose slice
 # falls off from its peak: a radially symmetric quadratic fit of $\log I$ in the half vector's
-# projection, `uvbrdf.normal_search.peak_normals`), walks the schedule pixel by pixel, and
+# projection, `uvbrdf.svbrdf.search.peak_normals`), walks the schedule pixel by pixel, and
 # restarts badly fitted pixels from the half vectors of their brightest photos:
 
 # %%
@@ -429,7 +429,7 @@ print("BRDF error:", {k.replace('synth-', ''): round(v, 3) for k, v in brdf_err_
 #
 # An independent, direct implementation of Sec. 4 fitted 9-photo hand-held captures closely but
 # re-rendered held-out photos worse than a baseline with flat normals, per-pixel Lambert albedo
-# and one global specular lobe (`uvbrdf.baseline_lambert`). Here the same comparison on a
+# and one global specular lobe (`uvbrdf.svbrdf.baseline`). Here the same comparison on a
 # 9-photo capture (six more photos held out). The cross-validation (leave-one-photo-out with 9
 # photos) chooses both the prior strength and how many exemplars to keep, among regularised
 # models only: leave-one-photo-out does not see the unregularised ten-exemplar fit fail (each

@@ -41,13 +41,18 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from uvbrdf import edit, export, relight, traits  # noqa: E402
-from uvbrdf.library import TRAITS, load_library  # noqa: E402
-from uvbrdf.reconstruct import reconstruct, relative_rmse  # noqa: E402
-from uvbrdf.reconstruction import angular_error  # noqa: E402
-from uvbrdf.render import auto_exposure, linear_to_srgb8  # noqa: E402
-from uvbrdf.scene import make_scene  # noqa: E402
-from uvbrdf.simulate import simulate_rectified_stack  # noqa: E402
+from uvbrdf.apply import (
+    edit,  # noqa: E402
+    relight,
+    traits,
+)
+from uvbrdf.brdf.render import auto_exposure, linear_to_srgb8  # noqa: E402
+from uvbrdf.capture.scene import make_scene  # noqa: E402
+from uvbrdf.capture.simulate import simulate_rectified_stack  # noqa: E402
+from uvbrdf.library.core import TRAITS, load_library  # noqa: E402
+from uvbrdf.surface import mesh as export
+from uvbrdf.svbrdf.pipeline import reconstruct, relative_rmse  # noqa: E402
+from uvbrdf.svbrdf.result import angular_error  # noqa: E402
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 warnings.filterwarnings("ignore", message="IProgress not found")  # tqdm without ipywidgets
@@ -96,7 +101,7 @@ print("exemplars:", ", ".join(n.removeprefix("synth-") for n in rec.exemplar_nam
 # $$\hat h = \arg\min_h \sum_p w_p\,\lVert\nabla h(p) - (p_p, q_p)\rVert^2 ,$$
 #
 # for $w_p = 1$ the Neumann Poisson equation $\nabla^2 h = \partial_x p + \partial_y q$, solved
-# exactly by a cosine transform (`uvbrdf.surface`). With confidence weights
+# exactly by a cosine transform (`uvbrdf.surface.integrate`). With confidence weights
 # $w_p = \sigma_0^2/(\sigma_p^2 + \sigma_0^2)$ from each normal's standard deviation $\sigma_p$
 # (a Laplace estimate stored with the reconstruction, $\sigma_0 = 0.5^\circ$), doubtful normals
 # first borrow from their confident neighbours (normalised convolution) and then count less

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from uvbrdf.align import (
+from uvbrdf.capture.align import (
     Pose,
     _apply_h,
     align_capture,
@@ -26,11 +26,11 @@ from uvbrdf.align import (
     pose_errors,
     project_points,
 )
-from uvbrdf.capture_io import CameraModel, read_capture, read_photo, write_capture
-from uvbrdf.cli import main as cli_main
+from uvbrdf.capture.capture_io import CameraModel, read_capture, read_photo, write_capture
+from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.capture.target import albedo_at, default_layout
+from uvbrdf.cli.main import main as cli_main
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.stack import AlignedStack
-from uvbrdf.target import albedo_at, default_layout
 
 K = np.array([[520.0, 0, 319.5], [0, 520.0, 239.5], [0, 0, 1]])
 
@@ -218,8 +218,8 @@ def test_calibrate_from_views_recovers_intrinsics() -> None:
 
 # -- whole captures --------------------------------------------------------------------------------
 def _library() -> SimpleNamespace:
-    from uvbrdf.grid import Grid
-    from uvbrdf.models import CookTorrance, Lambert
+    from uvbrdf.brdf.grid import Grid
+    from uvbrdf.brdf.models import CookTorrance, Lambert
 
     g = Grid(16, 8, 8)
     th, td, pd = g.angles()
@@ -233,7 +233,7 @@ def _library() -> SimpleNamespace:
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, AlignedStack]:
-    from uvbrdf.simulate import simulate_capture
+    from uvbrdf.capture.simulate import simulate_capture
 
     d = simulate_capture(tmp_path_factory.mktemp("sim") / "cap", _library(), n_photos=5,
                          supersample=2, scene_resolution=64, n_novel=1, seed=3)
@@ -244,7 +244,7 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, AlignedSt
 
 
 def test_alignment_against_ground_truth(simulated) -> None:
-    from uvbrdf.simulate import GroundTruth
+    from uvbrdf.capture.simulate import GroundTruth
 
     d, st = simulated
     gt = GroundTruth.load(d / "gt.npz")
@@ -284,7 +284,7 @@ def test_alignment_against_ground_truth(simulated) -> None:
 def test_rectified_photo_matches_a_direct_render(simulated) -> None:
     """Rectified intensities of the paper margin follow the irradiance model of the stack."""
     d, st = simulated
-    from uvbrdf.align import rectification_grid, rectify_photo
+    from uvbrdf.capture.align import rectification_grid, rectify_photo
 
     cap = read_capture(d)
     lay = cap.target
@@ -422,7 +422,7 @@ def test_self_calibration_without_camera(simulated, tmp_path: Path) -> None:
 def test_intrinsics_from_exif_of_jpeg_photos(tmp_path: Path) -> None:
     from PIL import Image
 
-    from uvbrdf.align import _intrinsics
+    from uvbrdf.capture.align import _intrinsics
 
     (tmp_path / "photos").mkdir()
     for i in range(2):

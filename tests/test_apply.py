@@ -10,15 +10,17 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from uvbrdf import cli, edit, export, relight, traits
+from uvbrdf import cli
+from uvbrdf.apply import edit, relight, traits
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.models import CookTorrance
+from uvbrdf.brdf.tabulated import TabulatedBRDF
+from uvbrdf.capture.scene import make_scene, normals_from_height
+from uvbrdf.capture.simulate import simulate_rectified_stack
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.library import TRAITS, load_library
-from uvbrdf.models import CookTorrance
-from uvbrdf.reconstruction import Reconstruction
-from uvbrdf.scene import make_scene, normals_from_height
-from uvbrdf.simulate import simulate_rectified_stack
-from uvbrdf.tabulated import TabulatedBRDF
+from uvbrdf.library.core import TRAITS, load_library
+from uvbrdf.surface import mesh as export
+from uvbrdf.svbrdf.result import Reconstruction
 
 GRID = Grid(32, 16, 16)
 MATERIALS = ["synth-grey-paint", "synth-nylon", "synth-walnut-lacquered", "synth-copper-broad"]

@@ -8,7 +8,9 @@ import csv
 import numpy as np
 import pytest
 
-from uvbrdf.baselines import (
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.sampling.analytic_fits import (
     M_GRID,
     CookTorranceFit,
     _CTBasis,
@@ -16,9 +18,7 @@ from uvbrdf.baselines import (
     cook_torrance_lobe,
     fit_cook_torrance,
 )
-from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.sampling import bin_cosines, valid_bins
+from uvbrdf.sampling.operators import bin_cosines, valid_bins
 
 G = Grid(30, 15, 15)
 
@@ -44,7 +44,7 @@ def test_lobe_basis_equals_the_model_lobe():
 def test_lobe_matches_ngan_cook_torrance_formula():
     # F_S D G / (4 cos_i cos_o), D = exp(-tan^2/m^2) / (pi m^2 cos^4), at one generic node
     th, td, pd = (a[1234] for a in G.angles())
-    from uvbrdf.coords import half_diff_to_dirs
+    from uvbrdf.brdf.coords import half_diff_to_dirs
 
     wi, wo = half_diff_to_dirs(th, td, pd)
     ci, co, ch, cd = wi[2], wo[2], np.cos(th), np.cos(td)
@@ -119,7 +119,7 @@ def test_fit_beats_ngan_published_parameters_on_merl_nbrdf(shared_dir, cache_dir
     """Our cosine-weighted fit of the Neural-BRDF MERL tables is never worse than Ngan et al.'s
     published Cook-Torrance parameters (same model family) in the same objective, and its
     roughnesses agree with theirs."""
-    from uvbrdf.library import load_library
+    from uvbrdf.library.core import load_library
 
     lib = load_library("merl-nbrdf", "coarse", data_dir=shared_dir, progress=False)
     g, T = lib.grid, lib.table

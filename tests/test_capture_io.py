@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import uvbrdf.capture_io as cio
-from uvbrdf.capture_io import (
+import uvbrdf.capture.capture_io as cio
+from uvbrdf.capture.capture_io import (
     CameraModel,
     _parse_exif_jpeg,
     intrinsics_from_exif,
@@ -22,8 +22,8 @@ from uvbrdf.capture_io import (
     write_capture,
     write_photo,
 )
+from uvbrdf.capture.target import default_layout
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.target import default_layout
 
 K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
 

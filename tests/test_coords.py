@@ -1,4 +1,4 @@
-"""Property-based tests of the Rusinkiewicz coordinates (uvbrdf.coords)."""
+"""Property-based tests of the Rusinkiewicz coordinates (uvbrdf.brdf.coords)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uvbrdf.coords import (
+from uvbrdf.brdf.coords import (
     dirs_to_half_diff,
     fold_phi_d,
     half_diff_to_dirs,

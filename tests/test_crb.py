@@ -1,13 +1,15 @@
-"""Tests of uvbrdf.crb: Fisher information, Cramer-Rao bounds, designs, Monte Carlo efficiency."""
+"""Tests of uvbrdf.sampling.crb: Fisher information, Cramer-Rao bounds, designs, Monte Carlo
+efficiency."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from uvbrdf import models as M
-from uvbrdf.coords import dirs_to_half_diff, half_diff_to_dirs
-from uvbrdf.crb import (
+from uvbrdf.brdf import models as M
+from uvbrdf.brdf.coords import dirs_to_half_diff, half_diff_to_dirs
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.sampling.crb import (
     compare_designs,
     crb,
     design,
@@ -17,7 +19,6 @@ from uvbrdf.crb import (
     parameter_names,
     simulate_univariate,
 )
-from uvbrdf.errors import UvbrdfError
 
 
 def _slice_dirs(th: np.ndarray, td: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

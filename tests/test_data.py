@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from uvbrdf import data
-from uvbrdf.cli import main
+from uvbrdf.cli.main import main
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.library import data
 
 
 # ---------------------------------------------------------------------------------------------

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from uvbrdf.cli import main
+from uvbrdf.cli.main import main
 
 
 def test_demo_pipeline_writes_everything(tmp_path, cache_dir) -> None:

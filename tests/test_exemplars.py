@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.exemplars import l1_nnls_batch, select_exemplars
+from uvbrdf.svbrdf.exemplars import l1_nnls_batch, select_exemplars
 
 
 def _problem(seed: int = 0):

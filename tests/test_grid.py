@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from uvbrdf.brdf.grid import MERL_GRID, Grid, as_grid
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import MERL_GRID, Grid, as_grid
 
 
 @pytest.mark.parametrize("g", [MERL_GRID, Grid(90, 45, 45), Grid(7, 5, 3)])

@@ -1,4 +1,5 @@
-"""Tests of uvbrdf.identify: exact recovery, noisy consistency, the offset case, bad input, CLI."""
+"""Tests of uvbrdf.sampling.identify: exact recovery, noisy consistency, the offset case, bad
+input, CLI."""
 
 from __future__ import annotations
 
@@ -7,10 +8,10 @@ import json
 import numpy as np
 import pytest
 
-from uvbrdf import models as M
-from uvbrdf.cli import main
+from uvbrdf.brdf import models as M
+from uvbrdf.cli.main import main
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.identify import (
+from uvbrdf.sampling.identify import (
     MODEL_NAMES,
     PARAM_NAMES,
     fit_batch,

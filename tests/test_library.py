@@ -8,11 +8,11 @@ import warnings
 import numpy as np
 import pytest
 
-import uvbrdf.library as libmod
+import uvbrdf.library.core as libmod
+from uvbrdf.brdf.grid import MERL_GRID, Grid, as_grid
+from uvbrdf.brdf.tabulated import TabulatedBRDF
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import MERL_GRID, Grid, as_grid
-from uvbrdf.library import MERL_TRAITS, TRAITS, Library, library_cache_path, load_library
-from uvbrdf.tabulated import TabulatedBRDF
+from uvbrdf.library.core import MERL_TRAITS, TRAITS, Library, library_cache_path, load_library
 
 SMALL = Grid(12, 6, 6)
 
@@ -48,7 +48,7 @@ def test_synthetic_same_bytes_twice(cache_dir):
 
 
 def test_synthetic_table_matches_material_eval(synth):
-    from uvbrdf.synthetic import synthetic_materials
+    from uvbrdf.library.synthetic import synthetic_materials
 
     mats = synthetic_materials()
     th, td, pd = SMALL.angles()
@@ -201,7 +201,7 @@ def test_merl_nbrdf_library(nbrdf_lib, shared_dir):
     assert "CC-BY-SA-4.0" in lib.provenance["licence"]
     assert "Sztrajman" in lib.provenance["citation"]
     # nodes hold the network values at the node angles
-    from uvbrdf.nbrdf import read_nbrdf_zip
+    from uvbrdf.brdf.nbrdf import read_nbrdf_zip
 
     zp = shared_dir / "merl_fits" / "merl_nbrdf.zip"
     net = read_nbrdf_zip(zp, materials=["gold-metallic-paint"])["gold-metallic-paint"]
@@ -238,8 +238,8 @@ def test_merl_nbrdf_data_dir_argument(shared_dir, cache_dir, monkeypatch):
 # ---------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def merl_dir(tmp_path_factory):
-    from uvbrdf.merl import write_merl
-    from uvbrdf.models import GGX
+    from uvbrdf.brdf.merl import write_merl
+    from uvbrdf.brdf.models import GGX
 
     d = tmp_path_factory.mktemp("merl")
     above = MERL_GRID.above_horizon()
@@ -304,7 +304,7 @@ def test_merl_all_invalid_is_an_error(tmp_path, cache_dir):
 def test_merl_cache_follows_the_files(merl_dir, tmp_path, cache_dir):
     import shutil
 
-    from uvbrdf.merl import write_merl
+    from uvbrdf.brdf.merl import write_merl
 
     d, vals = merl_dir
     own = tmp_path / "own"

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.models import CookTorrance
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.loo import (
+from uvbrdf.sampling.loo import (
     BASELINES,
     HEADLINE,
     METRICS,
@@ -21,9 +22,8 @@ from uvbrdf.loo import (
     prepare,
     relative_errors,
 )
-from uvbrdf.models import CookTorrance
-from uvbrdf.recover import reconstruct
-from uvbrdf.sampling import bin_cosines
+from uvbrdf.sampling.operators import bin_cosines
+from uvbrdf.sampling.recover import reconstruct
 
 G = Grid(16, 8, 8)
 
@@ -148,7 +148,7 @@ def test_cross_validation_never_looks_at_the_held_out_material(lib):
               alpha_grid=(0.0, 1e-3, 1e-2, 1e-1), cv_groups=2, cv_trials=2, baselines=False,
               metrics=("plain", "cosine"), progress=False, seed=1)
     res = leave_one_out(lib, G, **kw)
-    from uvbrdf.loo import _groups
+    from uvbrdf.sampling.loo import _groups
 
     groups = _groups(len(lib), 2, np.random.default_rng([1, 99]))
     for g in (0, 1):
@@ -229,7 +229,7 @@ def test_merl_nbrdf_leave_one_out_at_coarse_resolution(shared_dir, cache_dir):
     """On the Neural-BRDF MERL library: recovery from 20 samples lies between the dictionary
     floor and predicting zero, and the log-space estimator is better than Eq. (3) in plain
     space with a fixed penalty (the chapter's finding, at a coarse grid)."""
-    from uvbrdf.library import load_library
+    from uvbrdf.library.core import load_library
 
     lib = load_library("merl-nbrdf", "coarse", data_dir=shared_dir, progress=False)
     s = prepare(lib.table, lib.grid, lib.names)
@@ -247,7 +247,7 @@ def test_merl_nbrdf_leave_one_out_at_coarse_resolution(shared_dir, cache_dir):
 
 
 def test_cli_runs_on_a_users_own_table(lib, tmp_path):
-    from uvbrdf.cli import main
+    from uvbrdf.cli.main import main
 
     path = tmp_path / "mine.npz"
     np.savez(path, table=lib, grid=np.array(G.shape), names=np.array([f"x{i}" for i in

@@ -1,4 +1,4 @@
-"""MERL .binary I/O (uvbrdf.merl): layout, scales, index rules, round trips and bad files."""
+"""MERL .binary I/O (uvbrdf.brdf.merl): layout, scales, index rules, round trips and bad files."""
 
 from __future__ import annotations
 
@@ -8,10 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.coords import dirs_to_half_diff, half_diff_to_dirs
-from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import MERL_GRID, Grid
-from uvbrdf.merl import (
+from uvbrdf.brdf.coords import dirs_to_half_diff, half_diff_to_dirs
+from uvbrdf.brdf.grid import MERL_GRID, Grid
+from uvbrdf.brdf.merl import (
     MERL_FILE_SIZE,
     MERL_N,
     MERL_SCALE,
@@ -22,8 +21,9 @@ from uvbrdf.merl import (
     validate_merl_file,
     write_merl,
 )
-from uvbrdf.models import CookTorrance, Lambert
-from uvbrdf.tabulated import TabulatedBRDF
+from uvbrdf.brdf.models import CookTorrance, Lambert
+from uvbrdf.brdf.tabulated import TabulatedBRDF
+from uvbrdf.errors import UvbrdfError
 
 HALF_PI = np.pi / 2
 

@@ -1,12 +1,13 @@
-"""Unit tests of uvbrdf.models: closed forms, reciprocity, the collocated Eq. (1), positivity."""
+"""Unit tests of uvbrdf.brdf.models: closed forms, reciprocity, the collocated Eq. (1),
+positivity."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from uvbrdf import models as M
-from uvbrdf.coords import half_diff_to_dirs, normalize, spherical_to_vector
+from uvbrdf.brdf import models as M
+from uvbrdf.brdf.coords import half_diff_to_dirs, normalize, spherical_to_vector
 from uvbrdf.errors import UvbrdfError
 
 
@@ -138,7 +139,7 @@ def test_isotropy_and_world_frame(brdf, dirs):
     np.testing.assert_allclose(brdf.eval(wi @ R.T, wo @ R.T), brdf.eval(wi, wo), rtol=1e-10)
     # eval_nlv on a tilted normal equals eval in the local frame
     n = normalize(np.array([0.3, -0.2, 0.9]))
-    from uvbrdf.coords import local_frame
+    from uvbrdf.brdf.coords import local_frame
 
     frame = local_frame(n)  # rows t, b, n: world = local @ frame
     got = brdf.eval_nlv(n, 2.5 * (wi @ frame), wo @ frame)

@@ -1,4 +1,5 @@
-"""Neural-BRDF networks (uvbrdf.nbrdf): forward pass, stacking, the zip reader and its errors."""
+"""Neural-BRDF networks (uvbrdf.brdf.nbrdf): forward pass, stacking, the zip reader and its
+errors."""
 
 from __future__ import annotations
 
@@ -11,16 +12,16 @@ import h5py
 import numpy as np
 import pytest
 
-from uvbrdf.coords import dirs_to_half_diff, half_diff_to_dirs
-from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.nbrdf import (
+from uvbrdf.brdf.coords import dirs_to_half_diff, half_diff_to_dirs
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.nbrdf import (
     NBRDFNetwork,
     nbrdf_inputs,
     read_nbrdf_h5,
     read_nbrdf_zip,
     stack_networks,
 )
+from uvbrdf.errors import UvbrdfError
 
 
 def _random_weights(rng, h1=21, h2=21, scale=0.5):
@@ -265,7 +266,7 @@ def test_real_tabulation_is_plausible(shared_networks):
 
 def test_blas_threads_restored():
     """The single-threaded-BLAS section restores numpy's OpenBLAS thread count (or is a no-op)."""
-    from uvbrdf.nbrdf import _openblas_thread_api, _single_threaded_blas
+    from uvbrdf.brdf.nbrdf import _openblas_thread_api, _single_threaded_blas
 
     api = _openblas_thread_api()
     if api is None:

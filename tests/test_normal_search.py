@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
+from uvbrdf.brdf.grid import Grid
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.normal_search import (
+from uvbrdf.svbrdf.result import angular_error
+from uvbrdf.svbrdf.search import (
     DEFAULT_SCHEDULE,
     PAPER_SCHEDULE,
     SearchLevel,
@@ -22,7 +23,6 @@ from uvbrdf.normal_search import (
     slice_bank,
     spd_solve_batch,
 )
-from uvbrdf.reconstruction import angular_error
 
 
 @pytest.mark.parametrize("k", [3, 10, 30])
@@ -96,7 +96,7 @@ def test_candidates_respect_thresholds() -> None:
 
 
 def _toy_bank() -> tuple[Grid, np.ndarray]:
-    from uvbrdf.models import CookTorrance, Lambert
+    from uvbrdf.brdf.models import CookTorrance, Lambert
 
     g = Grid(32, 8, 8)
     th, td, pd = g.angles()
@@ -150,7 +150,7 @@ def test_score_is_minimal_at_the_true_normal() -> None:
     assert np.allclose(c_fit, c, atol=1e-4)
     # the slice bank reproduces the full table where phi_d does not matter (theta_d = 0)
     th = np.linspace(0, 1.2, 7)
-    from uvbrdf.shading import eval_table
+    from uvbrdf.capture.shading import eval_table
 
     ref = eval_table(table, g, th, 0.0, 0.0)
     assert np.allclose(bank.eval(th, np.zeros_like(th)), ref, rtol=1e-5, atol=1e-7)
@@ -163,7 +163,7 @@ def test_slice_bank_bad_table() -> None:
 
 
 def test_peak_normals_and_per_pixel_thresholds() -> None:
-    from uvbrdf.normal_search import peak_normals
+    from uvbrdf.svbrdf.search import peak_normals
 
     half, light, view, td, irr = _toy_capture(n_pix=20, q=60, seed=5)
     rng = np.random.default_rng(1)

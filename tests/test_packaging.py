@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from uvbrdf import data
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.library import data
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 NETWORK_HINTS = ("No matching distribution found for setuptools", "NewConnectionError",
@@ -154,7 +154,7 @@ def test_installed_wheel_finds_its_manifests(wheel, tmp_path):
     with zipfile.ZipFile(wheel) as z:
         z.extractall(site)
     code = (
-        "import json, uvbrdf.data as d\n"
+        "import json, uvbrdf.library.data as d\n"
         "m = d.read_manifest('merl-nbrdf')\n"
         "print(json.dumps([d.__file__, str(d.manifest_dir()), d.list_manifests(),"
         " m['files'][0]['size']]))\n"

@@ -52,9 +52,9 @@ def test_readme_has_exactly_the_two_setup_commands() -> None:
 
 
 def test_console_script_lists_subcommands() -> None:
-    out = subprocess.run([sys.executable, "-m", "uvbrdf.cli", "--help"], capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "uvbrdf.cli.main", "--help"], capture_output=True,
                          text=True, check=True).stdout
-    from uvbrdf.cli import _available
+    from uvbrdf.cli.main import _available
 
     for name in _available():
         assert name in out

@@ -7,9 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.capture_io import srgb_to_linear
-from uvbrdf.errors import UvbrdfError
-from uvbrdf.radiometry import (
+from uvbrdf.capture.capture_io import srgb_to_linear
+from uvbrdf.capture.radiometry import (
     ResponseCurve,
     exposures_from_exif,
     flash_falloff_from_greycard,
@@ -17,6 +16,7 @@ from uvbrdf.radiometry import (
     read_bracket,
     response_curve_from_bracket,
 )
+from uvbrdf.errors import UvbrdfError
 
 
 def _bracket(curve, times, seed: int = 0) -> list[np.ndarray]:  # noqa: ANN001
@@ -114,7 +114,7 @@ def test_flash_falloff_synthetic() -> None:
 def test_flash_falloff_real_greycard(shared_dir: Path) -> None:
     p = _phone(shared_dir) / "greycard_low.jpg"
     img = read_bracket([p])[0]
-    from uvbrdf.capture_io import read_exif
+    from uvbrdf.capture.capture_io import read_exif
 
     f35 = read_exif(p)["focal_35mm"]
     fit = flash_falloff_from_greycard(img, focal_35mm=f35)

@@ -5,12 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uvbrdf.baseline_lambert import fit_baseline
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.models import GGX, CookTorrance, Lambert
+from uvbrdf.capture.scene import make_scene
+from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.library import TRAITS, Library
-from uvbrdf.models import GGX, CookTorrance, Lambert
-from uvbrdf.reconstruct import (
+from uvbrdf.library.core import TRAITS, Library
+from uvbrdf.svbrdf.baseline import fit_baseline
+from uvbrdf.svbrdf.pipeline import (
     ReconstructOptions,
     crop_stack,
     heldout_photo_error,
@@ -18,10 +21,7 @@ from uvbrdf.reconstruct import (
     reconstruct,
     relative_rmse,
 )
-from uvbrdf.reconstruction import Reconstruction, angular_error
-from uvbrdf.scene import make_scene
-from uvbrdf.simulate import simulate_rectified_stack
-from uvbrdf.stack import AlignedStack
+from uvbrdf.svbrdf.result import Reconstruction, angular_error
 
 
 def small_library() -> Library:
@@ -75,7 +75,7 @@ def test_exact_recovery_noiseless(lib: Library, noiseless) -> None:
     r, c = 5, 7
     brdf = res.brdf_at(r, c)
     th = np.linspace(0.05, 0.6, 5)
-    from uvbrdf.shading import eval_table
+    from uvbrdf.capture.shading import eval_table
 
     direct = np.einsum("tkc,kc->tc", eval_table(res.exemplar_table, res.grid, th, 0.0, 0.0),
                        res.abundances[r, c])
@@ -200,12 +200,12 @@ def test_bad_input(lib: Library, noiseless) -> None:
 
 
 def test_cli_reconstruct(tmp_path, noiseless, monkeypatch, capsys) -> None:
-    from uvbrdf.cli import main
+    from uvbrdf.cli.main import main
 
     stack, _ = noiseless
     p = crop_stack(stack, slice(0, 6), slice(0, 6)).save(tmp_path / "stack.npz")
     monkeypatch.setenv("UVBRDF_CACHE_DIR", str(tmp_path / "cache"))
-    import uvbrdf.library as L
+    import uvbrdf.library.core as L
 
     monkeypatch.setattr(L, "load_library", lambda *a, **k: small_library())
     rc = main(["reconstruct", str(p), "--out", str(tmp_path / "out"), "-k", "3",
@@ -222,8 +222,8 @@ def test_cli_reconstruct(tmp_path, noiseless, monkeypatch, capsys) -> None:
 def test_pixelwise_schedule_and_start(lib: Library, noiseless) -> None:
     """Every pixel walks the whole schedule (active fraction reaches 0); the brightness-peak
     start is closer to the truth than flat, and the search from it ends better than from flat."""
-    from uvbrdf.normal_search import slice_bank
-    from uvbrdf.reconstruct import _search_tiles, _solve, _start_normals, capture_theta_d_max
+    from uvbrdf.svbrdf.pipeline import _search_tiles, _solve, _start_normals, capture_theta_d_max
+    from uvbrdf.svbrdf.search import slice_bank
 
     stack, gt = noiseless
     rows = [lib.names.index(n) for n in gt.material_names]
@@ -258,8 +258,8 @@ def test_unseen_rise_measures_the_lobe_beyond_the_observed_half_angles() -> None
     rises the more the further from its peak the pixel's closest photo was."""
     from test_normal_search import _toy_bank
 
-    from uvbrdf.normal_search import slice_bank
-    from uvbrdf.reconstruct import _Tile, _unseen_rise
+    from uvbrdf.svbrdf.pipeline import _Tile, _unseen_rise
+    from uvbrdf.svbrdf.search import slice_bank
 
     g, table = _toy_bank()                        # Lambert, sharp CT (m 0.2), broad CT (m 0.4)
     bank = slice_bank(table, g, np.radians(2.0))

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from uvbrdf.brdf.grid import Grid
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.reconstruction import RESULT_FORMAT, Reconstruction
+from uvbrdf.svbrdf.result import RESULT_FORMAT, Reconstruction
 
 
 def small_reconstruction(seed: int = 0) -> Reconstruction:

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize, nnls
 
+from uvbrdf.brdf.grid import Grid
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.recover import (
+from uvbrdf.sampling.operators import at_angles, bivariate, measure, univariate
+from uvbrdf.sampling.recover import (
     fit_weights,
     lambda_rule,
     nnls_l1,
@@ -17,7 +18,6 @@ from uvbrdf.recover import (
     reconstruct,
     recover,
 )
-from uvbrdf.sampling import at_angles, bivariate, measure, univariate
 
 
 def _kkt_violation(A, y, c, lam):

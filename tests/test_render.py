@@ -5,11 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uvbrdf.cli import main
-from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.models import BlinnPhong, Lambert
-from uvbrdf.render import (
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.models import BlinnPhong, Lambert
+from uvbrdf.brdf.render import (
     auto_exposure,
     library_figure,
     linear_to_srgb8,
@@ -17,7 +15,9 @@ from uvbrdf.render import (
     sphere_normals,
     tonemap,
 )
-from uvbrdf.tabulated import TabulatedBRDF
+from uvbrdf.brdf.tabulated import TabulatedBRDF
+from uvbrdf.cli.main import main
+from uvbrdf.errors import UvbrdfError
 
 
 def test_lambert_sphere_is_the_cosine_law():
@@ -92,7 +92,7 @@ def test_library_figure_and_cli(tmp_path, cache_dir):
     import matplotlib
 
     matplotlib.use("Agg")
-    from uvbrdf.library import load_library
+    from uvbrdf.library.core import load_library
 
     lib = load_library("synthetic", Grid(16, 8, 8), progress=False)
     fig = library_figure(lib, ["synth-gold-sharp", 5, "synth-red-velvet"], tmp_path / "f.png",

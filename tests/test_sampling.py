@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.models import CookTorrance
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.models import CookTorrance
-from uvbrdf.sampling import (
+from uvbrdf.sampling.operators import (
     RANDOM_METHODS,
     add_noise,
     at_angles,

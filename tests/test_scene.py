@@ -1,4 +1,5 @@
-"""Synthetic samples (uvbrdf.scene): relief, normals, material maps, presets, determinism."""
+"""Synthetic samples (uvbrdf.capture.scene): relief, normals, material maps, presets,
+determinism."""
 
 from __future__ import annotations
 
@@ -7,10 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from uvbrdf import models
-from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.scene import (
+from uvbrdf.brdf import models
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.capture.scene import (
     SCENE_PRESETS,
     Scene,
     default_scene,
@@ -20,6 +20,7 @@ from uvbrdf.scene import (
     specularity,
     text_mask,
 )
+from uvbrdf.errors import UvbrdfError
 
 
 @dataclass

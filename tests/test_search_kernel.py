@@ -7,7 +7,8 @@ import pytest
 from scipy.optimize import nnls
 from test_normal_search import _toy_bank, _toy_capture
 
-from uvbrdf.normal_search import (
+from uvbrdf.svbrdf.kernel import candidates_at, nnls_gram, search_step
+from uvbrdf.svbrdf.search import (
     SearchLevel,
     candidate_normals,
     design_matrix,
@@ -15,7 +16,6 @@ from uvbrdf.normal_search import (
     score_candidates,
     slice_bank,
 )
-from uvbrdf.search_kernel import candidates_at, nnls_gram, search_step
 
 
 @pytest.mark.parametrize("n_theta,n_phi", [(3, 3), (5, 5), (3, 1), (1, 3), (2, 2), (4, 3)])
@@ -164,7 +164,7 @@ def test_search_step_priors_pull() -> None:
 
 @pytest.mark.parametrize("refit", ["none", "scale"])
 def test_score_at_matches_score_candidates(refit: str) -> None:
-    from uvbrdf.search_kernel import score_at
+    from uvbrdf.svbrdf.kernel import score_at
 
     bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=7)
     c0 = fit_abundances(design_matrix(n_true, bank, half, light, view, td, irr), obs, w,
@@ -185,7 +185,7 @@ def test_prune_at_drops_only_unneeded_eligible_exemplars() -> None:
     """Backward elimination: an eligible exemplar the photos do not need is dropped (the others
     refitted), a needed one and a non-eligible one are kept, and the returned cost is the
     refitted pixel's."""
-    from uvbrdf.search_kernel import fit_at, prune_at
+    from uvbrdf.svbrdf.kernel import fit_at, prune_at
 
     bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=3, p=12)
     p, k = len(n_true), bank.n_exemplars
@@ -235,7 +235,7 @@ def test_prune_at_drops_only_unneeded_eligible_exemplars() -> None:
 
 
 def test_design_at_matches_design_matrix() -> None:
-    from uvbrdf.search_kernel import design_at
+    from uvbrdf.svbrdf.kernel import design_at
 
     bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=5, p=9)
     ref = design_matrix(n_true, bank, half, light, view, td, irr)
@@ -245,8 +245,8 @@ def test_design_at_matches_design_matrix() -> None:
 
 
 def test_pixel_photo_data_matches_stack_geometry() -> None:
-    from uvbrdf.search_kernel import pixel_photo_data
-    from uvbrdf.stack import AlignedStack
+    from uvbrdf.capture.stack import AlignedStack
+    from uvbrdf.svbrdf.kernel import pixel_photo_data
 
     rng = np.random.default_rng(5)
     q, h, w = 7, 4, 5
@@ -297,7 +297,7 @@ def test_refine_at_recovers_noise_free_normals(gain: bool) -> None:
     """Levenberg-Marquardt with variable projection: from normals 0.5-1.5 deg off, noise-free
     data of the true normals are fitted exactly; a step never raises the cost; pixels without
     data are passed through."""
-    from uvbrdf.search_kernel import fit_at, refine_at
+    from uvbrdf.svbrdf.kernel import fit_at, refine_at
 
     bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=7, p=20)
     p, k = len(n_true), bank.n_exemplars
@@ -309,7 +309,7 @@ def test_refine_at_recovers_noise_free_normals(gain: bool) -> None:
     c_true *= np.array([1.0, 0.8, 0.6]) if gain else rng.uniform(0.5, 1.0, (p, k, 3))
     obs = np.einsum("pqkc,pkc->pqc", design_matrix(n_true, bank, half, light, view, td, irr),
                     c_true).astype(np.float32)
-    from uvbrdf.reconstruction import perturb_normals
+    from uvbrdf.svbrdf.result import perturb_normals
 
     start = perturb_normals(n_true, np.radians(1.0), seed=9).astype(np.float32)
     energy = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))

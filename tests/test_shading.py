@@ -1,15 +1,14 @@
-"""The forward image-formation model (uvbrdf.shading): angles, table evaluation, shading."""
+"""The forward image-formation model (uvbrdf.capture.shading): angles, table evaluation, shading."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from uvbrdf import models
-from uvbrdf.coords import dirs_to_half_diff, half_diff_to_dirs, normalize, spherical_to_vector
-from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid, as_grid
-from uvbrdf.shading import (
+from uvbrdf.brdf import models
+from uvbrdf.brdf.coords import dirs_to_half_diff, half_diff_to_dirs, normalize, spherical_to_vector
+from uvbrdf.brdf.grid import Grid, as_grid
+from uvbrdf.capture.shading import (
     eval_table,
     geometry_at,
     local_angles,
@@ -17,7 +16,8 @@ from uvbrdf.shading import (
     render_stack_pixels,
     shade,
 )
-from uvbrdf.stack import AlignedStack
+from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.errors import UvbrdfError
 
 
 def _random_dirs(rng: np.random.Generator, n: int, max_theta: float) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""The capture simulator (uvbrdf.simulate): physics of the rendered images, poses, ground truth."""
+"""The capture simulator (uvbrdf.capture.simulate): physics of the rendered images, poses, ground
+truth."""
 
 from __future__ import annotations
 
@@ -9,13 +10,12 @@ import cv2
 import numpy as np
 import pytest
 
-from uvbrdf import models
-from uvbrdf.capture_io import read_capture
-from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.scene import Scene, make_scene
-from uvbrdf.shading import geometry_at
-from uvbrdf.simulate import (
+from uvbrdf.brdf import models
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.capture.capture_io import read_capture
+from uvbrdf.capture.scene import Scene, make_scene
+from uvbrdf.capture.shading import geometry_at
+from uvbrdf.capture.simulate import (
     FLASH_POWER,
     PHONE_DISTORTION,
     CameraRenderer,
@@ -29,8 +29,9 @@ from uvbrdf.simulate import (
     simulate_capture,
     simulate_rectified_stack,
 )
-from uvbrdf.stack import AlignedStack
-from uvbrdf.target import default_layout
+from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.capture.target import default_layout
+from uvbrdf.errors import UvbrdfError
 
 WHITE = 0.5
 
@@ -349,7 +350,7 @@ def test_bad_inputs(lib, tmp_path) -> None:
 
 
 def test_cli_simulate(tmp_path, cache_dir, capsys) -> None:
-    from uvbrdf.cli import main
+    from uvbrdf.cli.main import main
 
     out = tmp_path / "cli-cap"
     rc = main(["simulate", "--out", str(out), "--photos", "2", "--size", "96x72",

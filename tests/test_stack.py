@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.stack import AlignedStack
 
 
 def _stack(q: int = 3, h: int = 4, w: int = 5) -> AlignedStack:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.surface import (
+from uvbrdf.surface.integrate import (
     height_mesh,
     height_to_normals,
     integrate_normals,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uvbrdf.coords import spherical_to_vector
-from uvbrdf.models import GGX, dielectric_fresnel
-from uvbrdf.synthetic import (
+from uvbrdf.brdf.coords import spherical_to_vector
+from uvbrdf.brdf.models import GGX, dielectric_fresnel
+from uvbrdf.library.synthetic import (
     TRAITS,
     Geometry,
     Lambertian,

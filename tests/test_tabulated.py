@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uvbrdf.coords import dirs_to_half_diff, half_diff_to_dirs
+from uvbrdf.brdf.coords import dirs_to_half_diff, half_diff_to_dirs
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.models import CookTorrance
+from uvbrdf.brdf.tabulated import TabulatedBRDF
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.grid import Grid
-from uvbrdf.models import CookTorrance
-from uvbrdf.tabulated import TabulatedBRDF
 
 HALF_PI = np.pi / 2
 CT = CookTorrance(rho_d=(0.05, 0.1, 0.2), F0=0.5, m=0.5, fresnel="schlick")

@@ -10,9 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.cli import main as cli_main
-from uvbrdf.errors import UvbrdfError
-from uvbrdf.target import (
+from uvbrdf.capture.target import (
     OUTLINE_MM,
     PAPER_SIZES_MM,
     TARGET_FORMAT,
@@ -26,6 +24,8 @@ from uvbrdf.target import (
     white_points,
     write_target,
 )
+from uvbrdf.cli.main import main as cli_main
+from uvbrdf.errors import UvbrdfError
 
 
 @pytest.mark.parametrize("paper", ["A4", "Letter", "A5"])
@@ -198,8 +198,8 @@ def test_write_target_physical_size(tmp_path: Path) -> None:
 def test_charuco_layout_matches_opencv() -> None:
     import cv2
 
-    from uvbrdf.align import detect_charuco
-    from uvbrdf.target import charuco_board
+    from uvbrdf.capture.align import detect_charuco
+    from uvbrdf.capture.target import charuco_board
 
     lay = default_layout("A4", charuco=True)
     ids = [int(i) for b in lay.boards for i in charuco_board(b).getIds()]
@@ -220,7 +220,7 @@ def test_charuco_layout_matches_opencv() -> None:
         found += len(r[1]) == bb.n_corners
     assert found == 4
     assert cv2.aruco.DICT_6X6_250 is not None
-    from uvbrdf.align import detect_boards
+    from uvbrdf.capture.align import detect_boards
 
     page = render_target(lay, dpi=200, supersample=3)
     det = detect_boards(page, lay)  # ChArUco layouts are detected by marker ids

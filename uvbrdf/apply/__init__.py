@@ -1,0 +1,5 @@
+"""Sec. 5's applications of a reconstruction: relighting, material editing and trait maps.
+
+:mod:`~uvbrdf.apply.relight` (novel lights, orbits), :mod:`~uvbrdf.apply.edit` (material
+editing, Fig. 6) and :mod:`~uvbrdf.apply.traits` (material-trait maps, Fig. 7).
+"""

@@ -1,0 +1,772 @@
+r"""Capture directories, photos, RAW files and EXIF: everything read from or written to disk.
+
+Hui et al. (ICCV 2017), Sec. 4 and 5: about 100 hand-held flash photos of a nearly planar target
+(iPhone 6s, 2016 x 1512 pixels); the intrinsics are known from a one-time pre-calibration.  This
+module reads such captures into linear RGB arrays; :mod:`uvbrdf.capture.align` turns them into an
+:class:`uvbrdf.capture.stack.AlignedStack`.
+
+Capture directory format (``uvbrdf-capture/1``)
+-----------------------------------------------
+::
+
+    DIR/capture.json
+    DIR/photos/0000.png ...
+
+``capture.json``::
+
+    {"format": "uvbrdf-capture/1",
+     "kind": "photos" | "rectified",
+     "target": <inline layout JSON (uvbrdf-target/1)> | "target.json" (path relative to DIR),
+     "camera": {"K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "dist": [k1, k2, p1, p2, k3],
+                "width": W, "height": H},
+     "flash": {"offset_m": [dx, dy, dz], "falloff_exponent": k},
+     "encoding": "linear16" | "srgb8" | "raw",
+     "photos": [{"file": "photos/0000.png", "exposure_s": 0.01, "iso": 100}, ...]}
+
+* ``camera`` is optional: without it the intrinsics come from the photos' EXIF focal length
+  (:func:`intrinsics_from_exif`), else they are self-calibrated from the boards over all views
+  (:func:`uvbrdf.capture.align.align_capture`).  ``K`` is in pixels with the OpenCV convention
+  (pixel
+  centres at integer coordinates); ``dist`` are OpenCV distortion coefficients.
+* ``flash.offset_m`` is the flash position in the camera frame (OpenCV: x right, y down,
+  z forward), metres; ``falloff_exponent`` the exponent ``k`` of the flash's
+  :math:`\cos^k` angular falloff about the optical axis (0 = isotropic).  Defaults 0.
+* ``encoding``: ``linear16`` = 16-bit PNG (or TIFF) proportional to scene radiance, white level
+  65535; ``srgb8`` = 8-bit PNG/JPEG, linearised with the sRGB EOTF; ``raw`` = camera RAW/DNG read
+  with rawpy with a linear output curve.
+* ``exposure_s`` and ``iso`` per photo are optional (taken from EXIF when absent); the photo's
+  light intensity :math:`E_q` is estimated from the target's white squares in any case.
+* ``kind: "rectified"``: photos already resampled onto the sample plane (as public hand-held
+  flash datasets provide); then ``"plane": {"width_m": ..., "height_m": ...}`` gives the physical
+  extent of the photos (centred on the world origin, row 0 at the top, i.e. at
+  :math:`y = +h/2`), and every photo entry carries ``"camera_position"`` and
+  ``"light_position"`` (metres, world frame) and optionally ``"light_intensity"`` (one number or
+  RGB).  ``target`` and ``camera`` are then not needed.
+* Any other top-level key (e.g. a simulator's ``"ground_truth"``) is kept in
+  :attr:`Capture.extra`.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import struct
+import tempfile
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uvbrdf.capture.target import TargetLayout
+from uvbrdf.errors import UvbrdfError
+
+__all__ = [
+    "CAPTURE_FORMAT",
+    "ENCODINGS",
+    "CameraModel",
+    "PhotoEntry",
+    "Capture",
+    "read_capture",
+    "write_capture",
+    "read_photo",
+    "write_photo",
+    "read_exif",
+    "intrinsics_from_exif",
+    "srgb_to_linear",
+    "linear_to_srgb",
+]
+
+CAPTURE_FORMAT = "uvbrdf-capture/1"
+ENCODINGS = ("linear16", "srgb8", "raw")
+KINDS = ("photos", "rectified")
+_JPEG_WARNED = False
+
+
+# -- colour -----------------------------------------------------------------------------------
+def srgb_to_linear(v: ArrayLike) -> NDArray[np.float32]:
+    """The sRGB EOTF (IEC 61966-2-1): encoded values in [0, 1] to linear.
+
+    Examples
+    --------
+    >>> [round(float(x), 5) for x in srgb_to_linear([0.0, 0.04045, 0.5, 1.0])]
+    [0.0, 0.00313, 0.21404, 1.0]
+    """
+    v = np.asarray(v, dtype=np.float64)
+    out = np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+    return out.astype(np.float32)
+
+
+def linear_to_srgb(v: ArrayLike) -> NDArray[np.float32]:
+    """Inverse of :func:`srgb_to_linear` (values clipped to [0, 1] first).
+
+    Examples
+    --------
+    >>> round(float(linear_to_srgb(srgb_to_linear(0.3))), 6)
+    0.3
+    """
+    v = np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0)
+    out = np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1 / 2.4) - 0.055)
+    return out.astype(np.float32)
+
+
+# -- data types -------------------------------------------------------------------------------
+@dataclass
+class CameraModel:
+    """Pinhole intrinsics with OpenCV distortion.
+
+    Examples
+    --------
+    >>> cam = CameraModel(np.array([[500., 0, 320], [0, 500, 240], [0, 0, 1]]), np.zeros(5), 640,
+    ...                   480)
+    >>> CameraModel.from_json(cam.to_json()).K[0, 0]
+    np.float64(500.0)
+    """
+
+    K: NDArray[np.float64]
+    dist: NDArray[np.float64]
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        self.K = np.asarray(self.K, dtype=np.float64).reshape(3, 3)
+        self.dist = np.asarray(self.dist, dtype=np.float64).ravel()
+        self.width, self.height = int(self.width), int(self.height)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"K": self.K.tolist(), "dist": self.dist.tolist(), "width": self.width,
+                "height": self.height}
+
+    @classmethod
+    def from_json(cls, d: Any, source: str = "camera") -> CameraModel:
+        """Parse ``{"K", "dist", "width", "height"}``, naming ``source`` in every error."""
+        if not isinstance(d, dict):
+            raise UvbrdfError(f"{source}: must be an object with K, dist, width, height")
+        for k in ("K", "width", "height"):
+            if k not in d:
+                raise UvbrdfError(f"{source}: missing field {k!r}")
+        try:
+            K = np.asarray(d["K"], dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise UvbrdfError(f"{source}.K: not a 3x3 matrix of numbers ({e})") from e
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise UvbrdfError(f"{source}.K: need a finite 3x3 matrix with fx, fy > 0, got {d['K']}")
+        try:
+            dist = np.asarray(d.get("dist", [0, 0, 0, 0, 0]), dtype=np.float64).ravel()
+        except (TypeError, ValueError) as e:
+            raise UvbrdfError(f"{source}.dist: must be a list of numbers ({e})") from e
+        if dist.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
+            raise UvbrdfError(
+                f"{source}.dist: need 4, 5, 8, 12 or 14 OpenCV coefficients, got {dist.size}"
+            )
+        try:
+            w, h = int(d["width"]), int(d["height"])
+        except (TypeError, ValueError) as e:
+            raise UvbrdfError(f"{source}: width/height must be integers ({e})") from e
+        if w <= 0 or h <= 0:
+            raise UvbrdfError(f"{source}: width/height must be positive, got {w} x {h}")
+        return cls(K, dist, w, h)
+
+
+@dataclass
+class PhotoEntry:
+    """One photo of a capture: its file (relative to the capture directory) and metadata."""
+
+    file: str
+    exposure_s: float | None = None
+    iso: float | None = None
+    camera_position: NDArray[np.float64] | None = None
+    light_position: NDArray[np.float64] | None = None
+    light_intensity: NDArray[np.float64] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"file": self.file}
+        if self.exposure_s is not None:
+            d["exposure_s"] = float(self.exposure_s)
+        if self.iso is not None:
+            d["iso"] = float(self.iso)
+        for k in ("camera_position", "light_position", "light_intensity"):
+            v = getattr(self, k)
+            if v is not None:
+                d[k] = np.asarray(v, dtype=float).tolist()
+        return d
+
+
+@dataclass
+class Capture:
+    """A validated capture directory (see the module docstring for the format).
+
+    Attributes
+    ----------
+    root : Path
+        The capture directory.
+    kind : str
+        ``"photos"`` or ``"rectified"``.
+    target : TargetLayout or None
+        The printed target (required for ``"photos"``).
+    camera : CameraModel or None
+        Known intrinsics, or None (EXIF / self-calibration in alignment).
+    flash_offset : (3,) float64
+        Flash position in the camera frame (metres).
+    falloff_exponent : float
+    encoding : str
+    photos : list of PhotoEntry
+    plane : (float, float) or None
+        ``(width_m, height_m)`` of rectified photos.
+    extra : dict
+        Unrecognised top-level keys of ``capture.json``.
+    """
+
+    root: Path
+    kind: str
+    target: TargetLayout | None
+    camera: CameraModel | None
+    flash_offset: NDArray[np.float64]
+    falloff_exponent: float
+    encoding: str
+    photos: list[PhotoEntry]
+    plane: tuple[float, float] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def photo_path(self, i: int) -> Path:
+        """Absolute path of photo ``i``."""
+        return self.root / self.photos[i].file
+
+    def read_photo(self, i: int) -> NDArray[np.float32]:
+        """Photo ``i`` as linear float32 RGB (H, W, 3), see :func:`read_photo`."""
+        return read_photo(self.photo_path(i), self.encoding)
+
+    def __len__(self) -> int:
+        return len(self.photos)
+
+
+# -- capture.json -----------------------------------------------------------------------------
+def _vec(v: Any, n: int, where: str) -> NDArray[np.float64]:
+    try:
+        a = np.asarray(v, dtype=np.float64).ravel()
+    except (TypeError, ValueError) as e:
+        raise UvbrdfError(f"{where}: must be {n} numbers, got {v!r}") from e
+    if a.size != n or not np.all(np.isfinite(a)):
+        raise UvbrdfError(f"{where}: must be {n} finite numbers, got {v!r}")
+    return a
+
+
+def _opt_float(v: Any, where: str) -> float | None:
+    if v is None:
+        return None
+    try:
+        f = float(v)
+    except (TypeError, ValueError) as e:
+        raise UvbrdfError(f"{where}: must be a number, got {v!r}") from e
+    if not np.isfinite(f) or f <= 0:
+        raise UvbrdfError(f"{where}: must be a positive number, got {v!r}")
+    return f
+
+
+def read_capture(capture_dir: str | Path) -> Capture:
+    """Read and validate ``capture_dir/capture.json`` (format in the module docstring).
+
+    Every problem raises :class:`UvbrdfError` naming the file and the field: a missing
+    directory or ``capture.json``, invalid JSON, a wrong format tag, kind or encoding, a bad
+    camera matrix, a missing photo file, a missing per-photo position for rectified captures.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> try:
+    ...     read_capture(d)
+    ... except UvbrdfError as e:
+    ...     print(str(e).split(": ", 1)[1][:22])
+    no capture.json in thi
+    """
+    root = Path(capture_dir)
+    if not root.is_dir():
+        raise UvbrdfError(f"{root}: no such capture directory")
+    cj = root / "capture.json"
+    if not cj.is_file():
+        raise UvbrdfError(f"{cj}: no capture.json in this directory; see "
+                          "uvbrdf.capture.capture_io for "
+                          "the format (or write one with `uvbrdf simulate`)")
+    try:
+        d = json.loads(cj.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise UvbrdfError(f"{cj}: not valid JSON ({e})") from e
+    if not isinstance(d, dict):
+        raise UvbrdfError(f"{cj}: must hold a JSON object")
+    if d.get("format") != CAPTURE_FORMAT:
+        raise UvbrdfError(f"{cj}: 'format' is {d.get('format')!r}, expected {CAPTURE_FORMAT!r}")
+    kind = d.get("kind", "photos")
+    if kind not in KINDS:
+        raise UvbrdfError(f"{cj}: 'kind' must be one of {KINDS}, got {kind!r}")
+    encoding = d.get("encoding", "srgb8")
+    if encoding not in ENCODINGS:
+        raise UvbrdfError(f"{cj}: 'encoding' must be one of {ENCODINGS}, got {encoding!r}")
+
+    target = None
+    t = d.get("target")
+    if isinstance(t, str):
+        tp = root / t
+        if not tp.is_file():
+            raise UvbrdfError(f"{cj}: 'target' names {t!r}, but {tp} does not exist")
+        target = TargetLayout.load(tp)
+    elif isinstance(t, dict):
+        target = TargetLayout.from_json(t, f"{cj}: target")
+    elif t is not None:
+        raise UvbrdfError(f"{cj}: 'target' must be an inline layout or a file name, got {t!r}")
+    if kind == "photos" and target is None:
+        raise UvbrdfError(f"{cj}: kind 'photos' needs a 'target' (inline or 'target.json')")
+
+    camera = None
+    if d.get("camera") is not None:
+        camera = CameraModel.from_json(d["camera"], f"{cj}: camera")
+
+    flash = d.get("flash") or {}
+    if not isinstance(flash, dict):
+        raise UvbrdfError(f"{cj}: 'flash' must be an object with offset_m and falloff_exponent")
+    offset = _vec(flash.get("offset_m", [0.0, 0.0, 0.0]), 3, f"{cj}: flash.offset_m")
+    try:
+        k = float(flash.get("falloff_exponent", 0.0))
+    except (TypeError, ValueError) as e:
+        raise UvbrdfError(f"{cj}: flash.falloff_exponent must be a number") from e
+    if not (np.isfinite(k) and k >= 0):
+        raise UvbrdfError(f"{cj}: flash.falloff_exponent must be >= 0, got {k}")
+
+    plane = None
+    if kind == "rectified":
+        p = d.get("plane")
+        if not isinstance(p, dict) or "width_m" not in p or "height_m" not in p:
+            raise UvbrdfError(f"{cj}: kind 'rectified' needs 'plane': {{'width_m', 'height_m'}}")
+        pw = _opt_float(p["width_m"], f"{cj}: plane.width_m")
+        ph = _opt_float(p["height_m"], f"{cj}: plane.height_m")
+        plane = (float(pw), float(ph))  # type: ignore[arg-type]
+
+    photos_json = d.get("photos")
+    if not isinstance(photos_json, list) or not photos_json:
+        raise UvbrdfError(f"{cj}: 'photos' must be a non-empty list of {{'file': ...}} entries")
+    photos = []
+    for i, pj in enumerate(photos_json):
+        where = f"{cj}: photos[{i}]"
+        if isinstance(pj, str):
+            pj = {"file": pj}
+        if not isinstance(pj, dict) or not isinstance(pj.get("file"), str):
+            raise UvbrdfError(f"{where}: needs a 'file' (path relative to the capture directory)")
+        if not (root / pj["file"]).is_file():
+            raise UvbrdfError(f"{where}: photo file {root / pj['file']} does not exist")
+        e = PhotoEntry(pj["file"], _opt_float(pj.get("exposure_s"), f"{where}.exposure_s"),
+                       _opt_float(pj.get("iso"), f"{where}.iso"))
+        if kind == "rectified":
+            for key in ("camera_position", "light_position"):
+                if key not in pj:
+                    raise UvbrdfError(f"{where}: kind 'rectified' needs {key!r} (metres, world)")
+            e.camera_position = _vec(pj["camera_position"], 3, f"{where}.camera_position")
+            e.light_position = _vec(pj["light_position"], 3, f"{where}.light_position")
+            if "light_intensity" in pj:
+                li = pj["light_intensity"]
+                n_li = 1 if isinstance(li, (int, float)) else 3
+                e.light_intensity = np.broadcast_to(
+                    _vec(li, n_li, f"{where}.light_intensity"), (3,)).copy()
+            if e.camera_position[2] <= 0 or e.light_position[2] <= 0:
+                raise UvbrdfError(f"{where}: camera/light must be above the plane (z > 0)")
+        photos.append(e)
+    known = {"format", "kind", "target", "camera", "flash", "encoding", "photos", "plane"}
+    extra = {k: v for k, v in d.items() if k not in known}
+    return Capture(root, kind, target, camera, offset, k, encoding, photos, plane, extra)
+
+
+def write_capture(
+    out_dir: str | Path,
+    images: Sequence[ArrayLike],
+    *,
+    target: TargetLayout | None = None,
+    camera: CameraModel | None = None,
+    flash_offset_m: ArrayLike = (0.0, 0.0, 0.0),
+    falloff_exponent: float = 0.0,
+    encoding: str = "linear16",
+    exposures_s: Sequence[float | None] | None = None,
+    isos: Sequence[float | None] | None = None,
+    kind: str = "photos",
+    plane: tuple[float, float] | None = None,
+    camera_positions: ArrayLike | None = None,
+    light_positions: ArrayLike | None = None,
+    light_intensities: ArrayLike | None = None,
+    extra: dict[str, Any] | None = None,
+    target_file: bool = True,
+) -> Path:
+    """Write a capture directory (used by :mod:`uvbrdf.capture.simulate`).
+
+    The directory is assembled under a temporary name beside ``out_dir`` and renamed into place
+    at the end, so a failure never leaves a half-written capture.  An existing capture directory
+    (one holding ``capture.json``) is replaced; any other non-empty directory is an error.
+
+    Parameters
+    ----------
+    out_dir : path
+    images : sequence of (H, W, 3) or (H, W) arrays
+        Linear intensities, white level 1.0 (values above are clipped when encoded).
+    target, camera, flash_offset_m, falloff_exponent, encoding, exposures_s, isos, kind, plane
+        As in the format (module docstring); ``encoding`` is ``"linear16"`` or ``"srgb8"``.
+    camera_positions, light_positions, light_intensities : (Q, 3) arrays
+        Required for ``kind="rectified"``.
+    extra : dict
+        More top-level JSON keys (e.g. ``"ground_truth"``); must be JSON-serialisable.
+    target_file : bool
+        Write the layout to ``target.json`` and reference it (default), else inline it.
+
+    Returns
+    -------
+    Path of the capture directory.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from uvbrdf.capture.target import default_layout
+    >>> d = Path(tempfile.mkdtemp()) / "cap"
+    >>> imgs = [np.full((4, 6, 3), 0.5, np.float32)] * 2
+    >>> _ = write_capture(d, imgs, target=default_layout(), exposures_s=[0.01, 0.02])
+    >>> cap = read_capture(d)
+    >>> len(cap), cap.photos[1].exposure_s, float(cap.read_photo(0)[0, 0, 0].round(4))
+    (2, 0.02, 0.5)
+    """
+    out_dir = Path(out_dir)
+    if encoding not in ("linear16", "srgb8"):
+        raise UvbrdfError(
+            f"write_capture: encoding must be 'linear16' or 'srgb8', got {encoding!r}")
+    if kind not in KINDS:
+        raise UvbrdfError(f"write_capture: kind must be one of {KINDS}, got {kind!r}")
+    n = len(images)
+    if n == 0:
+        raise UvbrdfError("write_capture: no images to write")
+    if kind == "photos" and target is None:
+        raise UvbrdfError("write_capture: kind 'photos' needs target=TargetLayout")
+    if kind == "rectified":
+        if plane is None or camera_positions is None or light_positions is None:
+            raise UvbrdfError("write_capture: kind 'rectified' needs plane, camera_positions and "
+                              "light_positions")
+        cps = np.asarray(camera_positions, dtype=float).reshape(n, 3)
+        lps = np.asarray(light_positions, dtype=float).reshape(n, 3)
+    if out_dir.exists() and any(out_dir.iterdir()) and not (out_dir / "capture.json").is_file():
+        raise UvbrdfError(f"{out_dir}: exists and is not a capture directory; choose another "
+                          "--out or empty it")
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=out_dir.name + ".", suffix=".partial", dir=out_dir.parent))
+    try:
+        (tmp / "photos").mkdir()
+        entries = []
+        for i, img in enumerate(images):
+            name = f"photos/{i:04d}.png"
+            write_photo(tmp / name, img, encoding)
+            e = PhotoEntry(name)
+            if exposures_s is not None:
+                e.exposure_s = exposures_s[i]
+            if isos is not None:
+                e.iso = isos[i]
+            if kind == "rectified":
+                e.camera_position, e.light_position = cps[i], lps[i]
+                if light_intensities is not None:
+                    e.light_intensity = np.asarray(light_intensities, dtype=float)[i]
+            entries.append(e.to_json())
+        d: dict[str, Any] = {"format": CAPTURE_FORMAT, "kind": kind}
+        if target is not None:
+            if target_file:
+                target.save(tmp / "target.json")
+                d["target"] = "target.json"
+            else:
+                d["target"] = target.to_json()
+        if camera is not None:
+            d["camera"] = camera.to_json()
+        d["flash"] = {"offset_m": [float(v) for v in np.asarray(flash_offset_m).ravel()],
+                      "falloff_exponent": float(falloff_exponent)}
+        d["encoding"] = encoding
+        if plane is not None:
+            d["plane"] = {"width_m": float(plane[0]), "height_m": float(plane[1])}
+        d["photos"] = entries
+        for k, v in (extra or {}).items():
+            if k in d:
+                raise UvbrdfError(f"write_capture: extra key {k!r} clashes with a format field")
+            d[k] = v
+        try:
+            text = json.dumps(d, indent=1)
+        except TypeError as e:
+            raise UvbrdfError(f"write_capture: extra is not JSON-serialisable ({e})") from e
+        (tmp / "capture.json").write_text(text + "\n")
+        tmp.chmod(0o755)
+        if out_dir.exists():
+            old = out_dir.with_name(out_dir.name + ".old-partial")
+            if old.exists():
+                shutil.rmtree(old)
+            out_dir.rename(old)
+            tmp.rename(out_dir)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir
+
+
+# -- photos -----------------------------------------------------------------------------------
+def write_photo(path: str | Path, image: ArrayLike, encoding: str = "linear16") -> Path:
+    """Write a linear image (white level 1.0) as a 16-bit linear or 8-bit sRGB PNG.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = Path(tempfile.mkdtemp()) / "a.png"
+    >>> _ = write_photo(p, np.full((2, 2, 3), 0.25), "srgb8")
+    >>> float(read_photo(p, "srgb8")[0, 0, 0].round(3))
+    0.25
+    """
+    import cv2
+
+    path = Path(path)
+    img = np.asarray(image, dtype=np.float64)
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=-1)
+    if img.ndim != 3 or img.shape[-1] != 3:
+        raise UvbrdfError(f"{path}: image must be (H, W, 3) or (H, W), got {img.shape}")
+    img = np.nan_to_num(img, nan=0.0)
+    if encoding == "linear16":
+        q = np.round(np.clip(img, 0.0, 1.0) * 65535.0).astype(np.uint16)
+    elif encoding == "srgb8":
+        q = np.round(linear_to_srgb(img).astype(np.float64) * 255.0).astype(np.uint8)
+    else:
+        raise UvbrdfError(f"{path}: cannot write encoding {encoding!r} (use linear16 or srgb8)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".partial" + path.suffix)
+    if not cv2.imwrite(str(tmp), np.ascontiguousarray(q[..., ::-1])):
+        raise UvbrdfError(f"{path}: cannot write image")
+    tmp.replace(path)
+    return path
+
+
+def read_photo(path: str | Path, encoding: str = "srgb8") -> NDArray[np.float32]:
+    """Read a photo as linear float32 RGB (H, W, 3), white level 1.0.
+
+    ``linear16``: a 16-bit PNG/TIFF divided by 65535 (an 8-bit file is an error).  ``srgb8``:
+    8-bit values linearised with the sRGB EOTF (:func:`srgb_to_linear`); for JPEG a one-time
+    warning says that camera tone curves are not exactly sRGB (calibrate the response with
+    :func:`uvbrdf.capture.radiometry.response_curve_from_bracket` for accurate work).  ``raw``: a
+    camera
+    RAW/DNG demosaiced by rawpy with a linear curve (gamma 1, no auto-brightening, camera white
+    balance), divided by the white level.  Grey images are replicated to three channels.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = Path(tempfile.mkdtemp()) / "a.png"
+    >>> _ = write_photo(p, np.full((2, 3), 0.5), "linear16")
+    >>> read_photo(p, "linear16").shape
+    (2, 3, 3)
+    """
+    global _JPEG_WARNED
+    path = Path(path)
+    if not path.is_file():
+        raise UvbrdfError(f"{path}: photo file does not exist")
+    if encoding == "raw":
+        return _read_raw(path)
+    if encoding not in ENCODINGS:
+        raise UvbrdfError(f"{path}: unknown encoding {encoding!r}; use one of {ENCODINGS}")
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise UvbrdfError(f"{path}: cannot decode the image (corrupt or unsupported format)")
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = img[..., :3]
+    if img.ndim == 3:
+        img = img[..., ::-1]
+    else:
+        img = np.repeat(img[..., None], 3, axis=-1)
+    if encoding == "linear16":
+        if img.dtype != np.uint16:
+            raise UvbrdfError(f"{path}: encoding 'linear16' needs a 16-bit image, got "
+                              f"{img.dtype}; set \"encoding\": \"srgb8\" for 8-bit photos")
+        return (img.astype(np.float32) / 65535.0).astype(np.float32)
+    # srgb8
+    if img.dtype == np.uint16:
+        v = img.astype(np.float64) / 65535.0
+    elif img.dtype == np.uint8:
+        v = img.astype(np.float64) / 255.0
+    else:
+        raise UvbrdfError(f"{path}: unsupported pixel type {img.dtype} for encoding 'srgb8'")
+    if path.suffix.lower() in (".jpg", ".jpeg") and not _JPEG_WARNED:
+        _JPEG_WARNED = True
+        warnings.warn(
+            f"{path.name}: JPEG linearised with the sRGB EOTF; camera tone curves are not exactly"
+            " sRGB (use RAW/16-bit linear photos or a calibrated response curve for accuracy)",
+            stacklevel=2,
+        )
+    return srgb_to_linear(v)
+
+
+def _read_raw(path: Path) -> NDArray[np.float32]:
+    try:
+        import rawpy
+    except ImportError as e:  # pragma: no cover - rawpy is a dependency
+        raise UvbrdfError(f"{path}: reading RAW needs rawpy (pip install rawpy)") from e
+    try:
+        with rawpy.imread(str(path)) as raw:
+            rgb = raw.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16,
+                                  use_camera_wb=True, user_flip=0)
+    except Exception as e:  # rawpy raises its own LibRawError family
+        raise UvbrdfError(f"{path}: cannot read as a camera RAW/DNG file ({e})") from e
+    return (rgb.astype(np.float32) / 65535.0).astype(np.float32)
+
+
+# -- EXIF -------------------------------------------------------------------------------------
+_EXIF_TAGS = {
+    0x010F: "make", 0x0110: "model", 0x829A: "exposure_s", 0x8827: "iso", 0x920A: "focal_mm",
+    0xA405: "focal_35mm", 0x8769: "_exif_ifd", 0xA002: "exif_width", 0xA003: "exif_height",
+}
+
+
+def read_exif(path: str | Path) -> dict[str, Any]:
+    """Focal length, 35 mm-equivalent focal length, exposure time, ISO, make and model.
+
+    Uses Pillow when available, else a minimal JPEG/TIFF EXIF parser (APP1 segment).  Missing
+    tags are absent from the result; a file without EXIF gives ``{}``.  The image size in pixels
+    is returned as ``width``/``height`` when the file can be opened.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = Path(tempfile.mkdtemp()) / "a.png"
+    >>> _ = write_photo(p, np.zeros((2, 2)), "srgb8")
+    >>> read_exif(p)
+    {'width': 2, 'height': 2}
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise UvbrdfError(f"{path}: file does not exist")
+    out: dict[str, Any] = {}
+    try:
+        from PIL import Image
+    except ImportError:
+        Image = None  # noqa: N806
+    if Image is not None:
+        try:
+            with Image.open(path) as im:
+                out["width"], out["height"] = int(im.size[0]), int(im.size[1])
+                ex = im.getexif()
+                tags = dict(ex)
+                tags.update(dict(ex.get_ifd(0x8769)))
+        except Exception as e:
+            raise UvbrdfError(f"{path}: cannot read the image header ({e})") from e
+    else:
+        tags = _parse_exif_jpeg(path.read_bytes())
+    for tag, name in _EXIF_TAGS.items():
+        if tag in tags and not name.startswith("_"):
+            v = tags[tag]
+            if isinstance(v, tuple):
+                v = v[0]
+            if name in ("make", "model"):
+                out[name] = str(v).strip("\x00 ")
+            else:
+                try:
+                    out[name] = float(v)
+                except (TypeError, ValueError, ZeroDivisionError):
+                    continue
+    out.pop("exif_width", None)
+    out.pop("exif_height", None)
+    return out
+
+
+def _parse_exif_jpeg(data: bytes) -> dict[int, Any]:
+    """Minimal EXIF reader: IFD0 and the Exif sub-IFD of a JPEG APP1 segment (or a TIFF)."""
+    if data[:2] == b"\xff\xd8":
+        i = 2
+        while i + 4 <= len(data) and data[i] == 0xFF:
+            marker, size = data[i + 1], struct.unpack(">H", data[i + 2 : i + 4])[0]
+            if marker == 0xE1 and data[i + 4 : i + 10] == b"Exif\x00\x00":
+                return _parse_tiff(data[i + 10 : i + 2 + size])
+            if marker == 0xDA:
+                break
+            i += 2 + size
+        return {}
+    if data[:4] in (b"II*\x00", b"MM\x00*"):
+        return _parse_tiff(data)
+    return {}
+
+
+def _parse_tiff(t: bytes) -> dict[int, Any]:
+    if len(t) < 8:
+        return {}
+    e = "<" if t[:2] == b"II" else ">"
+    sizes = {1: 1, 2: 1, 3: 2, 4: 4, 5: 8, 7: 1, 9: 4, 10: 8, 11: 4, 12: 8}
+    out: dict[int, Any] = {}
+
+    def ifd(off: int) -> None:
+        if off + 2 > len(t):
+            return
+        n = struct.unpack(e + "H", t[off : off + 2])[0]
+        for k in range(n):
+            p = off + 2 + 12 * k
+            if p + 12 > len(t):
+                return
+            tag, typ, cnt = struct.unpack(e + "HHI", t[p : p + 8])
+            sz = sizes.get(typ, 1) * cnt
+            vo = p + 8 if sz <= 4 else struct.unpack(e + "I", t[p + 8 : p + 12])[0]
+            raw = t[vo : vo + sz]
+            if len(raw) < sz:
+                continue
+            if typ == 2:
+                out[tag] = raw.rstrip(b"\x00").decode("latin-1")
+            elif typ == 3:
+                out[tag] = struct.unpack(e + "H", raw[:2])[0]
+            elif typ in (4, 9):
+                out[tag] = struct.unpack(e + ("I" if typ == 4 else "i"), raw[:4])[0]
+            elif typ in (5, 10):
+                num, den = struct.unpack(e + ("II" if typ == 5 else "ii"), raw[:8])
+                out[tag] = num / den if den else 0.0
+            elif typ in (11, 12):
+                out[tag] = struct.unpack(e + ("f" if typ == 11 else "d"), raw[:sz // cnt])[0]
+        if 0x8769 in out and isinstance(out[0x8769], int):
+            sub = out.pop(0x8769)
+            ifd(sub)
+
+    ifd(struct.unpack(e + "I", t[4:8])[0])
+    return out
+
+
+def intrinsics_from_exif(
+    focal_mm: float | None,
+    width: int,
+    height: int,
+    sensor_width_mm: float | None = None,
+    focal_35mm: float | None = None,
+) -> NDArray[np.float64]:
+    r"""A pinhole matrix K from EXIF focal length (principal point at the image centre).
+
+    With the sensor width: :math:`f_{px} = f_{mm}\, W / w_{sensor}`.  With the 35 mm-equivalent
+    focal length (EXIF tag FocalLengthIn35mmFilm, defined on the diagonal, CIPA DC-008):
+    :math:`f_{px} = f_{35}\, \sqrt{W^2 + H^2} / 43.27`.  Square pixels, no skew; the principal
+    point is :math:`((W - 1)/2, (H - 1)/2)` (OpenCV pixel-centre convention).
+
+    Examples
+    --------
+    >>> K = intrinsics_from_exif(3.95, 800, 600, focal_35mm=27.0)
+    >>> float(K[0, 0].round(1)), float(K[0, 2])
+    (624.0, 399.5)
+    >>> float(intrinsics_from_exif(4.0, 1000, 750, sensor_width_mm=8.0)[1, 1])
+    500.0
+    """
+    if width <= 0 or height <= 0:
+        raise UvbrdfError(
+            f"intrinsics_from_exif: image size must be positive, got {width}x{height}")
+    if sensor_width_mm is not None and focal_mm:
+        if not sensor_width_mm > 0:
+            raise UvbrdfError("intrinsics_from_exif: sensor_width_mm must be positive")
+        f = float(focal_mm) * width / float(sensor_width_mm)
+    elif focal_35mm:
+        f = float(focal_35mm) * float(np.hypot(width, height)) / 43.2666
+    else:
+        raise UvbrdfError(
+            "intrinsics_from_exif: need the focal length with the sensor width, or the 35 mm "
+            "equivalent focal length (EXIF FocalLengthIn35mmFilm); put 'camera' in capture.json"
+        )
+    return np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])

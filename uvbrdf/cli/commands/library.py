@@ -1,0 +1,54 @@
+"""``uvbrdf library NAME``: tabulate a material library and write its figure.
+
+Tabulates (or loads from the cache) the library at the requested resolution, prints its size,
+trait groups and provenance, and writes ``<out>/library_<NAME>_<resolution>.png`` (univariate
+slices on a log scale and spheres under a collocated light,
+:func:`uvbrdf.brdf.render.library_figure`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+HELP = "tabulate a material library and write its figure"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", choices=["synthetic", "merl-nbrdf", "merl"], help="library")
+    parser.add_argument("--resolution", default="medium",
+                        help="grid: merl, half, medium, coarse or NH,ND,NP (default medium)")
+    parser.add_argument("--data-dir", default=None,
+                        help="folder with the source data (merl_nbrdf.zip, or MERL .binary "
+                             "files); default $UVBRDF_DATA_DIR / $UVBRDF_MERL_DIR / the cache")
+    parser.add_argument("--out", default="results", help="output folder (default results/)")
+    parser.add_argument("--materials", default=None,
+                        help="comma-separated names to show in the figure (default: 8 spread)")
+    parser.add_argument("--no-cache", action="store_true", help="do not read/write the cache")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from uvbrdf.brdf.render import library_figure
+    from uvbrdf.library.core import load_library
+
+    t0 = time.time()
+    lib = load_library(args.name, args.resolution, data_dir=args.data_dir,
+                       cache=not args.no_cache, progress=not args.no_progress)
+    dt = time.time() - t0
+    print(f"{lib!r}: table {lib.table.shape} float32 ({lib.table.nbytes / 1e6:.0f} MB), "
+          f"{dt:.1f} s")
+    for trait, idx in lib.trait_groups().items():
+        print(f"  {trait:22s} {len(idx):3d} materials")
+    print(f"  source: {lib.provenance.get('source', '?')[:120]}")
+    print(f"  licence: {lib.provenance.get('licence', '?')}")
+    names = [s.strip() for s in args.materials.split(",")] if args.materials else None
+    nh, nd, npd = lib.grid.shape
+    out = Path(args.out) / f"library_{args.name}_{nh}x{nd}x{npd}.png"
+    library_figure(lib, names, out)
+    print(f"  figure: {out}")
+    return 0

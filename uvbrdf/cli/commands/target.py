@@ -1,0 +1,43 @@
+"""``uvbrdf target``: write the printable four-checkerboard target (PDF, PNG, JSON layout).
+
+Writes ``OUT.pdf`` at the paper's exact physical size (print at 100 %, "actual size"), ``OUT.png``
+at ``--dpi`` and ``OUT.json``, the layout that ``capture.json`` refers to
+(:mod:`uvbrdf.capture.target`).  Measure a printed square with a ruler: it must be ``--square-mm``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "write the printable four-checkerboard target (PDF, PNG, JSON layout)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--paper", default="A4", choices=["A4", "Letter", "A5"],
+                        help="paper size (default A4)")
+    parser.add_argument("--out", default="target.pdf",
+                        help="PDF to write; the PNG and JSON go beside it (default target.pdf)")
+    parser.add_argument("--window-mm", nargs=2, type=float, metavar=("W", "H"), default=None,
+                        help="sample window width and height in mm (default 100 100; A5 80 80)")
+    parser.add_argument("--square-mm", type=float, default=None,
+                        help="checker square side in mm (default 7; A5 6)")
+    parser.add_argument("--charuco", action="store_true",
+                        help="ChArUco boards (DICT_6X6_250 markers): survive partial occlusion")
+    parser.add_argument("--dpi", type=float, default=300.0, help="PNG resolution (default 300)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from uvbrdf.capture.target import default_layout, write_target
+
+    window = tuple(args.window_mm) if args.window_mm else None
+    lay = default_layout(args.paper, window_mm=window, square_mm=args.square_mm,
+                         charuco=args.charuco)
+    paths = write_target(lay, args.out, dpi=args.dpi)
+    w, h = lay.window_size
+    print(f"target on {lay.paper}: window {w * 1e3:.0f} x {h * 1e3:.0f} mm, squares "
+          f"{lay.boards[0].square * 1e3:g} mm, boards "
+          + ", ".join(f"{b.id} {b.cols}x{b.rows}" for b in lay.boards))
+    for kind, p in paths.items():
+        print(f"  {kind}: {p}")
+    print("print the PDF at 100 % (actual size) and check one square with a ruler")
+    return 0

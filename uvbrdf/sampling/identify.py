@@ -1,0 +1,1092 @@
+r"""Identifiability of analytic BRDFs from univariate samples (Hui et al. 2017, Sec. 3.1).
+
+A (nearly) collocated flash and lens see only the *univariate* slice
+:math:`\rho(\theta_h, \theta_d, \phi_d)` at a fixed, known :math:`\theta_d` (0 when
+collocated; :math:`\phi_d = \pi/2` for a small flash/lens offset, as in
+:meth:`uvbrdf.brdf.models.AnalyticBRDF.univariate`). On that slice
+:math:`\cos\theta_i = \cos\theta_o = \cos\theta_h\cos\theta_d`, and every model fitted
+here takes the separable form
+
+.. math:: \rho(\theta_h) = a\, g_0(\theta_h) + b\, g_1(\theta_h; s)
+
+with a known *floor* basis :math:`g_0`, a known *lobe* shape :math:`g_1` and three unknowns, the
+floor coefficient :math:`a`, the lobe coefficient :math:`b` and the lobe width :math:`s`
+(:math:`c_h = \cos\theta_h`, :math:`c_d = \cos\theta_d`, :math:`t = \tan^2\theta_h`):
+
+* ``cook-torrance`` (``rho_d, F0, m``, the paper's Eq. (1)): :math:`g_0 = 1`,
+  :math:`g_1 = G e^{-t/m^2}/(\pi m^2 c_h^6 c_d^2)` with :math:`G = \min(1, 2c_h^2)`,
+  :math:`a = \rho_d`, :math:`b = (1-\rho_d) F(\theta_d)`;
+* ``blinn-phong`` (``rho_d, rho_s, n``): :math:`g_0 = 1/\pi`,
+  :math:`g_1 = (n+2) c_h^n / 2\pi`, :math:`a = \rho_d`, :math:`b = \rho_s`;
+* ``ward`` (``rho_d, rho_s, alpha``): :math:`g_0 = 1/\pi`,
+  :math:`g_1 = e^{-t/\alpha^2}/(4\pi\alpha^2 c_h c_d)`, :math:`a = \rho_d`, :math:`b = \rho_s`;
+* ``ashikhmin-shirley`` (``R_d, R_s, n``, its coupled diffuse term):
+  :math:`g_0 = \tfrac{28}{23\pi}(1-(1-c_h c_d/2)^5)^2`,
+  :math:`g_1 = (n+1) c_h^{n-1}/(8\pi c_d^2)`, :math:`a = R_d(1-R_s)`, :math:`b = F(\theta_d)`,
+
+where :math:`F` is the model's Fresnel factor at the known :math:`\theta_d` (Cook-Torrance:
+``constant`` :math:`F_0`, Schlick or exact dielectric; Ashikhmin-Shirley: Schlick in :math:`R_s`).
+
+**The paper's estimator** (Sec. 3.1): the floor is the limit :math:`a = \lim_{\theta_h\to\pi/2}
+\rho/g_0` (the lobe vanishes faster than :math:`g_0`; footnote 1: extrapolate from samples near
+:math:`\pi/2`, :func:`floor_limit`), and then the *linearisation*, Eq. (2),
+
+.. math:: \log\frac{\pi(\rho(\theta_h)-\rho_d)\cos^6\theta_h}{(1-\rho_d)\,G}
+          = \log\frac{F_0}{m^2} - \frac{\tan^2\theta_h}{m^2}
+
+is a straight line in :math:`\tan^2\theta_h` (Ward: the same with :math:`\cos\theta_h`;
+Blinn-Phong and Ashikhmin-Shirley: a straight line in :math:`\log\cos\theta_h` with slope
+:math:`n` resp. :math:`n-1`), see :func:`linearize` and :func:`line_fit`. :func:`fit_univariate`
+then refines all three parameters by non-linear least squares (Levenberg-Marquardt on relative
+residuals), initialised from the best of the straight-line fits and a variable-projection scan
+over :math:`s`. The least squares run in the coordinates :math:`(a, b, \log s)`, a bijection of
+the natural parameters for a known :math:`\theta_d`, so the minimiser is the natural-parameter
+minimiser.
+
+Parameter conventions are exactly those of :mod:`uvbrdf.brdf.models` (Cook-Torrance's ``rho_d`` is
+the
+additive floor of Eq. (1) itself, no :math:`1/\pi`; the Blinn-Phong and Ward ``rho_d`` are
+Lambertian albedos, floor :math:`\rho_d/\pi`). Each RGB channel is fitted independently, so
+``m``, ``n`` and ``alpha`` come out per channel too.
+
+Every fit says whether its parameters are *determined* by the samples: the predicted standard
+error of each parameter (the covariance :math:`\sigma^2 (J^\top J)^{-1}` of the relative
+residuals at the fit, carried to the natural parameters, with :math:`\sigma` the larger of an
+assumed noise level and the fit's own residual) is compared with a tolerance. Samples that miss
+the lobe, or a phone that never sees :math:`\theta_h` large enough to separate the floor from a
+rough lobe, give ``identifiable=False`` and a message naming the undetermined parameters, never a
+silent number.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+import uvbrdf.brdf.models as models
+from uvbrdf.errors import UvbrdfError
+
+__all__ = [
+    "MODEL_NAMES",
+    "PARAM_NAMES",
+    "UnivariateFit",
+    "BatchFit",
+    "fit_univariate",
+    "fit_batch",
+    "floor_limit",
+    "linearize",
+    "line_fit",
+]
+
+Array = NDArray[np.float64]
+HALF_PI = np.pi / 2
+_TINY = 1e-300
+
+
+# --------------------------------------------------------------------------------------------
+# the univariate slices of the four models, as  rho = a g0 + b g1(s)
+# --------------------------------------------------------------------------------------------
+def _tan2(ch: Array) -> Array:
+    c2 = np.maximum(ch**2, _TINY)
+    return (1.0 - c2) / c2
+
+
+class _Slice:
+    """One model's univariate slice in the separable form rho = a g0 + b g1(theta_h; s)."""
+
+    name: str = ""
+    names: tuple[str, str, str] = ("", "", "")
+    #: abscissa of the straight line of Eq. (2): "tan2" (tan^2 theta_h) or "logcos"
+    x_kind: str = "tan2"
+    #: range of the width parameter s (for the initial scan and the LM box)
+    s_range: tuple[float, float] = (1e-3, 10.0)
+    #: parameter domain (natural), for the physical-validity check
+    bounds: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, 1.0), (0.0, np.inf))
+
+    def __init__(self, fresnel: str = "constant") -> None:
+        self.fresnel = fresnel
+
+    # -- bases -----------------------------------------------------------------------------
+    def g0(self, ch: Array, cd: Array) -> Array:
+        return np.ones_like(ch)
+
+    def g1(self, ch: Array, cd: Array, s: Array) -> Array:
+        raise NotImplementedError
+
+    def dlog_g1(self, ch: Array, cd: Array, s: Array) -> Array:
+        """d log g1 / d log s."""
+        raise NotImplementedError
+
+    def h(self, ch: Array, cd: Array) -> Array:
+        """(rho - a g0) / h = exp(intercept + slope x): the known factor removed by Eq. (2)."""
+        raise NotImplementedError
+
+    def x(self, ch: Array) -> Array:
+        if self.x_kind == "tan2":
+            return _tan2(ch)
+        return np.log(np.maximum(ch, _TINY))
+
+    def from_line(self, slope: Array, intercept: Array) -> tuple[Array, Array]:
+        """(b, s) from the slope and intercept of the straight line (NaN when impossible)."""
+        raise NotImplementedError
+
+    # -- parameters ------------------------------------------------------------------------
+    def natural(self, a: Array, b: Array, s: Array, cd: float) -> tuple[Array, Array, Array]:
+        return a, b, s
+
+    def internal(self, p0: Array, p1: Array, p2: Array, cd: float) -> tuple[Array, Array, Array]:
+        return p0, p1, p2
+
+    def brdf(self, p: dict[str, Array]) -> models.AnalyticBRDF:
+        cls = models.MODELS[self.name]
+        return cls(**p)  # type: ignore[call-arg]
+
+
+class _TanSquaredLobe(_Slice):
+    r"""Lobes :math:`g_1 = h(\theta_h, \theta_d)\exp(-\tan^2\theta_h/s^2)/s^2`: Beckmann
+    (Cook-Torrance, Eq. 2, s = m) and isotropic Ward (s = alpha).  The line of Eq. (2) is then
+    :math:`\log(b/s^2) - \tan^2\theta_h/s^2`; each model supplies its ``h``."""
+
+    x_kind = "tan2"
+
+    def g1(self, ch: Array, cd: Array, s: Array) -> Array:
+        s2 = s**2
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore", under="ignore"):
+            out = self.h(ch, cd) * np.exp(-_tan2(ch) / s2) / s2
+        return np.nan_to_num(out, nan=0.0, posinf=0.0)
+
+    def dlog_g1(self, ch: Array, cd: Array, s: Array) -> Array:
+        return 2.0 * _tan2(ch) / s**2 - 2.0
+
+    def from_line(self, slope: Array, intercept: Array) -> tuple[Array, Array]:
+        ok = slope < 0
+        s = np.where(ok, 1.0 / np.sqrt(np.where(ok, -slope, 1.0)), np.nan)
+        with np.errstate(over="ignore"):
+            b = s**2 * np.exp(np.minimum(intercept, 700.0))
+        return b, s
+
+
+class _CookTorrance(_TanSquaredLobe):
+    name = "cook-torrance"
+    names = ("rho_d", "F0", "m")
+    s_range = (2e-3, 5.0)
+    bounds = ((0.0, 1.0), (0.0, 1.0), (0.0, np.inf))
+
+    def h(self, ch: Array, cd: Array) -> Array:
+        g = np.minimum(1.0, 2.0 * ch**2)
+        with np.errstate(divide="ignore", over="ignore"):
+            return g / (np.pi * ch**6 * cd**2)
+
+    def fresnel_of(self, f0: Array, cd: float) -> Array:
+        if self.fresnel == "constant":
+            return np.asarray(f0, float)
+        if self.fresnel == "schlick":
+            return models.schlick_fresnel(f0, cd)
+        return models.dielectric_fresnel(models.ior_from_f0(f0), cd)
+
+    def f0_of(self, f: Array, cd: float) -> Array:
+        """Invert the Fresnel factor F(theta_d) for F0 (monotone in F0)."""
+        f = np.asarray(f, float)
+        if self.fresnel == "constant":
+            return f
+        if self.fresnel == "schlick":
+            x = (1.0 - cd) ** 5
+            return (f - x) / (1.0 - x)
+        lo = np.zeros_like(f)
+        hi = np.full_like(f, 0.999999)
+        for _ in range(60):  # bisection: exact to ~1e-18 in F0
+            mid = 0.5 * (lo + hi)
+            big = self.fresnel_of(mid, cd) > f
+            hi = np.where(big, mid, hi)
+            lo = np.where(big, lo, mid)
+        return 0.5 * (lo + hi)
+
+    def natural(self, a, b, s, cd):  # type: ignore[override]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = b / (1.0 - a)
+        return a, self.f0_of(f, cd), s
+
+    def internal(self, p0, p1, p2, cd):  # type: ignore[override]
+        p0 = np.asarray(p0, float)
+        return p0, (1.0 - p0) * self.fresnel_of(p1, cd), np.asarray(p2, float)
+
+    def brdf(self, p: dict[str, Array]) -> models.AnalyticBRDF:
+        return models.CookTorrance(**p, fresnel=self.fresnel)
+
+
+class _Ward(_TanSquaredLobe):
+    name = "ward"
+    names = ("rho_d", "rho_s", "alpha")
+    s_range = (2e-3, 5.0)
+    bounds = ((0.0, 1.0), (0.0, np.inf), (0.0, np.inf))
+
+    def g0(self, ch: Array, cd: Array) -> Array:
+        return np.full_like(ch, 1.0 / np.pi)
+
+    def h(self, ch, cd):  # type: ignore[override]
+        with np.errstate(divide="ignore"):
+            return 1.0 / (4.0 * np.pi * ch * cd)
+
+
+class _BlinnPhong(_Slice):
+    name = "blinn-phong"
+    names = ("rho_d", "rho_s", "n")
+    x_kind = "logcos"
+    s_range = (0.05, 1e5)
+    bounds = ((0.0, 1.0), (0.0, np.inf), (0.0, np.inf))
+
+    def g0(self, ch, cd):  # type: ignore[override]
+        return np.full_like(ch, 1.0 / np.pi)
+
+    def g1(self, ch, cd, s):  # type: ignore[override]
+        with np.errstate(under="ignore"):
+            return (s + 2.0) / (2.0 * np.pi) * np.maximum(ch, 0.0) ** s
+
+    def dlog_g1(self, ch, cd, s):  # type: ignore[override]
+        return s / (s + 2.0) + s * np.log(np.maximum(ch, _TINY))
+
+    def h(self, ch, cd):  # type: ignore[override]
+        return np.full_like(ch, 1.0 / (2.0 * np.pi))
+
+    def from_line(self, slope, intercept):  # type: ignore[override]
+        s = np.where(slope > 0, slope, np.nan)
+        with np.errstate(over="ignore"):
+            return np.exp(np.minimum(intercept, 700.0)) / (s + 2.0), s
+
+
+class _AshikhminShirley(_Slice):
+    name = "ashikhmin-shirley"
+    names = ("R_d", "R_s", "n")
+    x_kind = "logcos"
+    s_range = (0.05, 1e5)
+    bounds = ((0.0, 1.0), (0.0, 1.0), (0.0, np.inf))
+
+    def g0(self, ch, cd):  # type: ignore[override]
+        c = ch * cd
+        return 28.0 / (23.0 * np.pi) * (1.0 - (1.0 - c / 2.0) ** 5) ** 2
+
+    def g1(self, ch, cd, s):  # type: ignore[override]
+        with np.errstate(under="ignore", divide="ignore", over="ignore", invalid="ignore"):
+            out = (s + 1.0) * np.maximum(ch, _TINY) ** (s - 1.0) / (8.0 * np.pi * cd**2)
+        return np.nan_to_num(out, nan=0.0, posinf=0.0)
+
+    def dlog_g1(self, ch, cd, s):  # type: ignore[override]
+        return s / (s + 1.0) + s * np.log(np.maximum(ch, _TINY))
+
+    def h(self, ch, cd):  # type: ignore[override]
+        return np.full_like(ch, 1.0) / (8.0 * np.pi * cd**2)
+
+    def from_line(self, slope, intercept):  # type: ignore[override]
+        s = np.where(slope > -1.0, slope + 1.0, np.nan)
+        with np.errstate(over="ignore"):
+            return np.exp(np.minimum(intercept, 700.0)) / (s + 1.0), s
+
+    def natural(self, a, b, s, cd):  # type: ignore[override]
+        x = (1.0 - cd) ** 5
+        rs = (b - x) / (1.0 - x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rd = a / (1.0 - rs)
+        return rd, rs, s
+
+    def internal(self, p0, p1, p2, cd):  # type: ignore[override]
+        x = (1.0 - cd) ** 5
+        p1 = np.asarray(p1, float)
+        return np.asarray(p0, float) * (1.0 - p1), p1 + (1.0 - p1) * x, np.asarray(p2, float)
+
+
+_SLICES: dict[str, type[_Slice]] = {
+    c.name: c for c in (_CookTorrance, _BlinnPhong, _Ward, _AshikhminShirley)
+}
+
+#: the models :func:`fit_univariate` knows
+MODEL_NAMES: tuple[str, ...] = tuple(_SLICES)
+#: their natural parameter names, in the order (floor, lobe, width)
+PARAM_NAMES: dict[str, tuple[str, str, str]] = {k: v.names for k, v in _SLICES.items()}
+
+
+def _slice(model: str, fresnel: str) -> _Slice:
+    if model not in _SLICES:
+        raise UvbrdfError(
+            f"model: unknown model {model!r}; choose one of {', '.join(MODEL_NAMES)}"
+        )
+    if fresnel not in ("constant", "schlick", "exact"):
+        raise UvbrdfError(
+            f"fresnel: must be 'constant', 'schlick' or 'exact', got {fresnel!r}"
+        )
+    if fresnel != "constant" and model != "cook-torrance":
+        raise UvbrdfError(
+            f"fresnel: only the cook-torrance model has a Fresnel option, not {model!r} "
+            "(Ashikhmin-Shirley always uses Schlick's factor); leave fresnel='constant'"
+        )
+    return _SLICES[model](fresnel)
+
+
+# --------------------------------------------------------------------------------------------
+# input checks
+# --------------------------------------------------------------------------------------------
+def _check_theta_d(theta_d: float) -> float:
+    try:
+        td = float(theta_d)
+    except (TypeError, ValueError):
+        raise UvbrdfError(
+            f"theta_d: the flash/lens offset must be one number (radians), got {theta_d!r}"
+        ) from None
+    if not np.isfinite(td) or td < 0 or td >= HALF_PI:
+        raise UvbrdfError(
+            f"theta_d: must be a finite angle in [0, pi/2) radians, got {td!r}"
+        )
+    return td
+
+
+def _check_batch(theta_h: ArrayLike, values: ArrayLike) -> tuple[Array, Array]:
+    """theta_h (N,) or (B, N) and values (B, N) -> both (B, N), validated."""
+    th = np.asarray(theta_h, dtype=np.float64)
+    y = np.asarray(values, dtype=np.float64)
+    if y.ndim != 2:
+        raise UvbrdfError(f"values: expected shape (batch, N), got {y.shape}")
+    if th.ndim == 1:
+        th = np.broadcast_to(th, y.shape)
+    if th.shape != y.shape:
+        raise UvbrdfError(
+            f"theta_h: shape {np.shape(theta_h)} does not match values {y.shape}; give one "
+            "theta_h per sample"
+        )
+    if not np.all(np.isfinite(th)):
+        raise UvbrdfError("theta_h: contains NaN or infinite angles; drop those samples")
+    if np.any(th < 0):
+        raise UvbrdfError(
+            f"theta_h: angles must be >= 0 (got min {th.min():.4g}); theta_h is an elevation"
+        )
+    if np.any(th > HALF_PI + 1e-9):
+        raise UvbrdfError(
+            f"theta_h: angles must be radians in [0, pi/2), got max {th.max():.4g}; did you pass "
+            "degrees? use numpy.radians"
+        )
+    if np.any(th >= HALF_PI - 1e-9):
+        raise UvbrdfError(
+            "theta_h: a sample at theta_h = pi/2 cannot be observed (light and view at grazing; "
+            "Hui et al. 2017, footnote 1); sample close to pi/2 instead"
+        )
+    if not np.all(np.isfinite(y)):
+        bad = np.argwhere(~np.isfinite(y))[0]
+        raise UvbrdfError(
+            f"values: NaN or infinite BRDF value at sample {tuple(int(i) for i in bad)}; drop or "
+            "repair those samples"
+        )
+    if np.any(y < 0):
+        bad = np.argwhere(y < 0)[0]
+        raise UvbrdfError(
+            f"values: negative BRDF value {y[tuple(bad)]:.4g} at sample "
+            f"{tuple(int(i) for i in bad)}; a BRDF is non-negative (clip or drop noisy "
+            "dark samples, or subtract the dark level correctly)"
+        )
+    n_distinct = int(np.min(np.sum(np.diff(np.sort(th, axis=1), axis=1) > 1e-12, axis=1) + 1))
+    if n_distinct < 4:
+        raise UvbrdfError(
+            f"theta_h: only {n_distinct} distinct angles; the models have 3 parameters, so at "
+            "least 4 samples at distinct theta_h are needed (and more for noisy data)"
+        )
+    if np.any(np.max(y, axis=1) <= 0):
+        raise UvbrdfError(
+            "values: all BRDF values are zero for a channel; nothing to fit (check the exposure "
+            "or the channel order)"
+        )
+    return np.ascontiguousarray(th), y
+
+
+def _check_channels(theta_h: ArrayLike, values: ArrayLike) -> tuple[Array, Array, bool]:
+    """values (N,) or (N, 3) -> validated theta_h and values as rows (1 or 3, N), and whether
+    ``values`` was one channel (for results shaped like ``values``)."""
+    y = np.asarray(values, float)
+    single = y.ndim == 1
+    th, yb = _check_batch(theta_h, y[None] if single else y.T)
+    return th, yb, single
+
+
+# --------------------------------------------------------------------------------------------
+# the paper's steps: floor from the limit, the straight line of Eq. (2)
+# --------------------------------------------------------------------------------------------
+def _floor_limit(sl: _Slice, th: Array, y: Array, cd: float,
+                 tail: float) -> tuple[Array, Array]:
+    """Extrapolate a = lim rho/g0 at theta_h -> pi/2 from the tail samples.
+
+    Returns the floor (B,) (NaN where no sample reaches ``tail``) and the relative RMS scatter
+    of the tail about its straight line (B,) (NaN with fewer than 4 tail samples), a noise
+    estimate.
+    """
+    ch = np.cos(th)
+    z = y / sl.g0(ch, cd)
+    mask = th >= tail
+    cnt = mask.sum(axis=1)
+    u = ch**2
+    w = mask.astype(float)
+    sw = w.sum(1)
+    su = (w * u).sum(1)
+    sz = (w * z).sum(1)
+    suu = (w * u * u).sum(1)
+    suz = (w * u * z).sum(1)
+    det = sw * suu - su**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a_line = (suu * sz - su * suz) / det
+        beta = (sw * suz - su * sz) / det
+        a_mean = sz / sw
+    wide = (np.max(np.where(mask, u, -np.inf), axis=1)
+            - np.min(np.where(mask, u, np.inf), axis=1)) > 1e-6
+    use_line = (cnt >= 3) & wide & np.isfinite(a_line)
+    a = np.where(use_line, a_line, a_mean)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fit = np.where(use_line[:, None], a_line[:, None] + beta[:, None] * u, a_mean[:, None])
+        rel = np.where(mask, (z - fit) / np.maximum(np.abs(fit), _TINY), 0.0)
+        sig = np.sqrt(np.sum(rel**2, axis=1) / np.maximum(cnt - 2, 1))
+    sig = np.where(cnt >= 4, sig, np.nan)
+    return np.where(cnt >= 1, np.maximum(a, 0.0), np.nan), sig
+
+
+def floor_limit(
+    model: str,
+    theta_h: ArrayLike,
+    values: ArrayLike,
+    theta_d: float = 0.0,
+    *,
+    tail_deg: float = 60.0,
+) -> Array:
+    r"""The floor of the slice from its limit at :math:`\theta_h\to\pi/2` (Sec. 3.1, footnote 1).
+
+    The lobe of every model vanishes faster than its floor basis as :math:`\theta_h\to\pi/2`, so
+    :math:`a = \lim \rho/g_0` (Cook-Torrance: :math:`\rho_d = \rho(\pi/2)`; Blinn-Phong, Ward:
+    :math:`\rho_d = \pi\rho(\pi/2)`; Ashikhmin-Shirley, for :math:`n > 3`:
+    :math:`R_d(1-R_s) = \lim \rho / g_0`). :math:`\pi/2` itself cannot be observed, so the value
+    is extrapolated by a straight line in :math:`\cos^2\theta_h` through the samples with
+    :math:`\theta_h \ge` ``tail_deg`` (their mean when fewer than 3), clipped at 0.
+
+    Returns
+    -------
+    ndarray, shape (3,) or ()
+        Per channel (shape follows ``values``: (N,) -> scalar, (N, 3) -> (3,)); NaN where no
+        sample reaches ``tail_deg`` (a phone rarely sees :math:`\theta_h > 40^\circ`).
+
+    Examples
+    --------
+    >>> th = np.radians(np.linspace(0.0, 85.0, 40))
+    >>> ct = models.CookTorrance(rho_d=0.1, F0=0.5, m=0.2)
+    >>> round(float(floor_limit("cook-torrance", th, ct.univariate(th)[:, 0])), 10)
+    0.1
+    """
+    sl = _slice(model, "constant")
+    td = _check_theta_d(theta_d)
+    th, yb, single = _check_channels(theta_h, values)
+    a, _ = _floor_limit(sl, th, yb, np.cos(td), np.radians(tail_deg))
+    return a[0] if single else a
+
+
+def linearize(
+    model: str,
+    theta_h: ArrayLike,
+    values: ArrayLike,
+    floor: ArrayLike,
+    theta_d: float = 0.0,
+    *,
+    fresnel: str = "constant",
+) -> tuple[Array, Array]:
+    r"""Abscissa and left-hand side of the straight line of Eq. (2) (and its analogues).
+
+    Cook-Torrance: :math:`x = \tan^2\theta_h`, :math:`\mathrm{lhs} = \log\frac{\pi(\rho-\rho_d)
+    \cos^6\theta_h\cos^2\theta_d}{(1-\rho_d)G}` so that lhs :math:`= \log(F/m^2) - x/m^2` (Eq. 2,
+    with the offset's known :math:`\cos^2\theta_d`, :math:`F = F(\theta_d)`); Ward:
+    lhs :math:`=\log(4\pi(\rho-\rho_d/\pi)\cos\theta_h\cos\theta_d) = \log(\rho_s/\alpha^2) -
+    x/\alpha^2`; Blinn-Phong: :math:`x = \log\cos\theta_h`, lhs :math:`= \log(2\pi(\rho-\rho_d/\pi))
+    = \log(\rho_s(n+2)) + n x`; Ashikhmin-Shirley: lhs :math:`= \log(8\pi\cos^2\theta_d
+    (\rho - a g_0)) = \log((n+1)F) + (n-1)x`.
+
+    ``floor`` is the floor coefficient :math:`a` (:math:`\rho_d`, or :math:`R_d(1-R_s)`), one per
+    channel. Samples with :math:`\rho \le a g_0` give lhs = NaN (outside the lobe).
+
+    Returns
+    -------
+    x, lhs : ndarray, shapes (N,) and (N,) or (N, 3) like ``values``
+
+    Examples
+    --------
+    >>> th = np.radians([0.0, 5.0, 10.0, 15.0])
+    >>> ct = models.CookTorrance(rho_d=0.1, F0=0.5, m=0.2)
+    >>> x, lhs = linearize("cook-torrance", th, ct.univariate(th)[:, 0], 0.1)
+    >>> bool(np.allclose(np.diff(lhs) / np.diff(x), -1 / 0.2**2))
+    True
+    """
+    sl = _slice(model, fresnel)
+    td = _check_theta_d(theta_d)
+    th = np.asarray(theta_h, float)
+    y = np.asarray(values, float)
+    a = np.asarray(floor, float)
+    ch, cd = np.cos(th), np.cos(td)
+    if y.ndim == 2:
+        ch_ = ch[:, None]
+    else:
+        ch_ = ch
+    z = (y - a * sl.g0(ch_, cd)) / sl.h(ch_, cd)
+    if model == "cook-torrance":
+        z = z / (1.0 - a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lhs = np.where(z > 0, np.log(np.where(z > 0, z, 1.0)), np.nan)
+    return sl.x(ch), lhs
+
+
+def _line(sl: _Slice, x: Array, y: Array, g0: Array, hh: Array, a: Array,
+          min_lobe: float | Array = 0.05) -> tuple[Array, Array]:
+    """Weighted straight-line fit of Eq. (2) for floors a (B,): slope, intercept (B,).
+
+    Only samples whose lobe is at least ``min_lobe`` of the value enter the line: where the lobe
+    has decayed into the noise the logarithm is meaningless and, at large tan^2, has a large
+    leverage.
+    """
+    lobe = y - a[:, None] * g0
+    z = lobe / hh
+    ok = (lobe > np.reshape(min_lobe, (-1, 1)) * y) & np.isfinite(z) & (z > 0)
+    # var(log z) ~ (sigma y / lobe)^2 for relative noise sigma: weight (lobe / y)^2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(ok, (lobe / np.maximum(y, _TINY)) ** 2, 0.0)
+        lz = np.where(ok, np.log(np.where(ok, z, 1.0)), 0.0)
+    xx = np.where(ok, x, 0.0)
+    sw = w.sum(1)
+    sx = (w * xx).sum(1)
+    sy = (w * lz).sum(1)
+    sxx = (w * xx * xx).sum(1)
+    sxy = (w * xx * lz).sum(1)
+    det = sw * sxx - sx**2
+    n_ok = ok.sum(1)
+    good = (n_ok >= 2) & (det > 1e-12 * np.maximum(sw * sxx, _TINY))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(good, (sw * sxy - sx * sy) / det, np.nan)
+        icpt = np.where(good, (sy - slope * sx) / sw, np.nan)
+    return slope, icpt
+
+
+def line_fit(
+    model: str,
+    theta_h: ArrayLike,
+    values: ArrayLike,
+    floor: ArrayLike,
+    theta_d: float = 0.0,
+    *,
+    fresnel: str = "constant",
+) -> dict[str, Array]:
+    r"""The paper's estimator without refinement: parameters from the straight line of Eq. (2).
+
+    With the floor :math:`a` known (e.g. from :func:`floor_limit`), a weighted least-squares line
+    through the :func:`linearize` points (weights :math:`((\rho - a g_0)/\rho)^2`, the inverse
+    variance of the log under relative noise) gives the slope (:math:`-1/m^2`, :math:`-1/\alpha^2`,
+    :math:`n`, :math:`n-1`) and intercept, hence all three parameters.
+
+    Returns
+    -------
+    dict
+        Natural parameter name -> value per channel (NaN when the line is impossible, e.g. a
+        slope of the wrong sign).
+
+    Examples
+    --------
+    >>> th = np.radians(np.linspace(0.0, 30.0, 10))
+    >>> w = models.Ward(rho_d=0.2, rho_s=0.05, alpha=0.15)
+    >>> p = line_fit("ward", th, w.univariate(th)[:, 0], 0.2)
+    >>> [round(float(p[k]), 8) for k in ("rho_d", "rho_s", "alpha")]
+    [0.2, 0.05, 0.15]
+    """
+    sl = _slice(model, fresnel)
+    td = _check_theta_d(theta_d)
+    cd = np.cos(td)
+    th, yb, single = _check_channels(theta_h, values)
+    a = np.broadcast_to(np.asarray(floor, float), (yb.shape[0],)).astype(float)
+    ch = np.cos(th)
+    slope, icpt = _line(sl, sl.x(ch), yb, sl.g0(ch, cd), sl.h(ch, cd), a)
+    b, s = sl.from_line(slope, icpt)
+    p = sl.natural(a, b, s, cd)
+    out = dict(zip(sl.names, p, strict=True))
+    return {k: (v[0] if single else v) for k, v in out.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# batched Levenberg-Marquardt in (a, b, log s)
+# --------------------------------------------------------------------------------------------
+def _model(sl: _Slice, ch: Array, cd: float, g0: Array, u: Array) -> tuple[Array, Array]:
+    """Model values (B, N) and Jacobian (B, N, 3) w.r.t. u = (a, b, log s)."""
+    a, b, s = u[:, 0:1], u[:, 1:2], np.exp(u[:, 2:3])
+    g1 = sl.g1(ch, cd, s)
+    f = a * g0 + b * g1
+    jac = np.stack([g0 + 0.0 * g1, g1, b * g1 * sl.dlog_g1(ch, cd, s)], axis=-1)
+    return f, jac
+
+
+def _project(u: Array, sl: _Slice) -> Array:
+    u = u.copy()
+    u[:, 0] = np.maximum(u[:, 0], 0.0)
+    u[:, 1] = np.maximum(u[:, 1], 1e-300)
+    lo, hi = np.log(sl.s_range[0]) - 1.0, np.log(sl.s_range[1]) + 1.0
+    u[:, 2] = np.clip(u[:, 2], lo, hi)
+    return u
+
+
+def _lm(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array, u0: Array,
+        max_iter: int = 300) -> tuple[Array, NDArray[np.bool_]]:
+    """Minimise sum (w (f(u) - y))^2 for each row, vectorised over the batch."""
+    u = _project(u0, sl)
+    B = len(u)
+    f, jac = _model(sl, ch, cd, g0, u)
+    r = w * (f - y)
+    cost = np.sum(r * r, axis=1)
+    lam = np.full(B, 1e-3)
+    active = np.isfinite(cost)
+    conv = np.zeros(B, bool)
+    for _ in range(max_iter):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        J = w[idx, :, None] * jac[idx]
+        A = np.einsum("bni,bnj->bij", J, J)
+        g = np.einsum("bni,bn->bi", J, r[idx])
+        d = np.einsum("bii->bi", A)
+        damp = lam[idx, None] * d + 1e-15 * np.max(d, axis=1, keepdims=True) + 1e-300
+        M = A + damp[:, :, None] * np.eye(3)
+        try:
+            du = -np.linalg.solve(M, g[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            du = -np.einsum("bij,bj->bi", np.linalg.pinv(M), g)
+        un = _project(u[idx] + du, sl)
+        fn, jn = _model(sl, ch[idx], cd, g0[idx], un)
+        rn = w[idx] * (fn - y[idx])
+        cn = np.sum(rn * rn, axis=1)
+        better = np.isfinite(cn) & (cn <= cost[idx])
+        step = np.max(np.abs(un - u[idx]) / (np.abs(u[idx]) + 1e-12), axis=1)
+        gain = (cost[idx] - cn) / np.maximum(cost[idx], _TINY)
+        bi = idx[better]
+        u[bi], f[bi], jac[bi], r[bi], cost[bi] = un[better], fn[better], jn[better], rn[better], \
+            cn[better]
+        lam[bi] = np.maximum(lam[bi] / 3.0, 1e-12)
+        lam[idx[~better]] *= 4.0
+        done = (better & ((step < 1e-13) | (gain < 1e-16) | (cn < 1e-30))) | (
+            lam[idx] > 1e12)
+        conv[idx[done & better]] = True
+        conv[idx[lam[idx] > 1e12]] = True  # no further decrease possible: a (local) minimum
+        active[idx[done]] = False
+    return u, conv
+
+
+def _vp_init(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
+             n_grid: int = 32) -> tuple[Array, Array]:
+    """Variable projection: scan s on a log grid, (a, b) >= 0 by weighted linear LS."""
+    B = len(y)
+    best = np.full(B, np.inf)
+    u_best = np.zeros((B, 3))
+    for s in np.geomspace(*sl.s_range, n_grid):
+        g1 = sl.g1(ch, cd, np.full((B, 1), s))
+        p, q = w * g0, w * g1
+        t = w * y
+        spp, sqq, spq = (p * p).sum(1), (q * q).sum(1), (p * q).sum(1)
+        spt, sqt = (p * t).sum(1), (q * t).sum(1)
+        det = spp * sqq - spq**2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = (sqq * spt - spq * sqt) / det
+            b = (spp * sqt - spq * spt) / det
+            a_only = spt / spp
+            b_only = sqt / sqq
+        bad = ~np.isfinite(a) | ~np.isfinite(b) | (a < 0) | (b < 0)
+        # fall back to one-column fits on the boundary of the positive quadrant
+        ca = np.sum((p * np.maximum(np.nan_to_num(a_only), 0.0)[:, None] - t) ** 2, 1)
+        cb = np.sum((q * np.maximum(np.nan_to_num(b_only), 0.0)[:, None] - t) ** 2, 1)
+        use_a = bad & (ca <= cb)
+        use_b = bad & (ca > cb)
+        a = np.where(use_a, np.maximum(np.nan_to_num(a_only), 0), np.where(use_b, 0.0, a))
+        b = np.where(use_b, np.maximum(np.nan_to_num(b_only), 0), np.where(use_a, 0.0, b))
+        c = np.sum((p * a[:, None] + q * b[:, None] - t) ** 2, 1)
+        better = np.isfinite(c) & (c < best)
+        best = np.where(better, c, best)
+        u_best[better] = np.stack([a, b, np.full(B, np.log(s))], 1)[better]
+    return u_best, best
+
+
+def _line_init(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
+               a_lim: Array, min_lobe: Array) -> tuple[Array, Array, Array]:
+    """Straight-line (Eq. 2) fits for several floor candidates; the best by weighted residual.
+
+    Returns u (B, 3), its cost (B,) and the u of the paper's own choice (floor = limit if
+    available, else the best candidate).
+    """
+    B = len(y)
+    zmin = np.min(y / g0, axis=1)
+    fracs = np.array([0.0, 0.5, 0.8, 0.9, 0.95, 0.98, 0.99, 0.995, 0.999])
+    cands = [np.where(np.isfinite(a_lim), a_lim, 0.0)] + [f * zmin for f in fracs]
+    x = sl.x(ch)
+    hh = sl.h(ch, cd)
+    best = np.full(B, np.inf)
+    u_best = np.zeros((B, 3))
+    u_paper = np.full((B, 3), np.nan)
+    for k, a in enumerate(cands):
+        slope, icpt = _line(sl, x, y, g0, hh, a, min_lobe)
+        b, s = sl.from_line(slope, icpt)
+        s_ok = np.isfinite(s) & (s > 0) & np.isfinite(b) & (b > 0)
+        s_c = np.where(s_ok, s, 1.0)
+        u = np.stack([a, np.where(s_ok, b, 1.0), np.log(s_c)], 1)
+        f, _ = _model(sl, ch, cd, g0, u)
+        c = np.where(s_ok, np.sum((w * (f - y)) ** 2, 1), np.inf)
+        c = np.where(np.isfinite(c), c, np.inf)
+        if k == 0:
+            u_paper = np.where((np.isfinite(a_lim) & s_ok)[:, None], u, np.nan)
+        better = c < best
+        best = np.where(better, c, best)
+        u_best[better] = u[better]
+    u_paper = np.where(np.isnan(u_paper), u_best, u_paper)
+    return u_best, best, u_paper
+
+
+# --------------------------------------------------------------------------------------------
+# results
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BatchFit:
+    """Fits of many independent univariate sample sets (one row each), see :func:`fit_batch`.
+
+    Attributes
+    ----------
+    model : str
+    params : dict of name -> ndarray (B,)
+        Natural parameters (conventions of :mod:`uvbrdf.brdf.models`).
+    residual : ndarray (B,)
+        RMS of the weighted residual: relative, :math:`\\sqrt{\\mathrm{mean}((f-y)/f)^2}`, for
+        ``noise='relative'`` (an estimate of the relative noise level); absolute RMS otherwise.
+    rel_std : dict of name -> ndarray (B,)
+        Predicted standard error of each parameter relative to its value
+        (:math:`\\max(|p|, 10^{-3})`), at the noise level ``sigma``.
+    sigma : ndarray (B,)
+        Noise level used for ``rel_std``: max(assumed noise, residual-based estimate).
+    identifiable : ndarray of bool (B,)
+        All parameters determined (every ``rel_std`` <= the tolerance), physical and converged.
+    physical : ndarray of bool (B,)
+        Parameters inside the model's physical domain (e.g. 0 <= F0 <= 1).
+    converged : ndarray of bool (B,)
+    lobe_fraction : ndarray (B,)
+        Largest lobe-to-total ratio over the samples, :math:`\\max_k b g_1/f`: near 0 means the
+        samples miss the specular lobe.
+    """
+
+    model: str
+    params: dict[str, Array]
+    residual: Array
+    rel_std: dict[str, Array]
+    sigma: Array
+    identifiable: NDArray[np.bool_]
+    physical: NDArray[np.bool_]
+    converged: NDArray[np.bool_]
+    lobe_fraction: Array
+    fresnel: str = "constant"
+    theta_d: float = 0.0
+
+
+@dataclass(frozen=True)
+class UnivariateFit:
+    """An analytic BRDF fitted to univariate samples, per RGB channel (:func:`fit_univariate`).
+
+    Attributes
+    ----------
+    model : str
+        One of :data:`MODEL_NAMES`.
+    params : dict of name -> ndarray (3,)
+        The model's natural parameters per channel, in :mod:`uvbrdf.brdf.models` conventions.
+    residual : ndarray (3,)
+        RMS relative residual per channel (``noise='relative'``), or absolute RMS.
+    identifiable : bool
+        True when every parameter of every channel is determined by the samples
+        (predicted relative standard error <= ``max_rel_std``) and physically valid.
+    message : str
+        What was identified, or which parameters are not identifiable from these samples and why.
+    brdf : models.AnalyticBRDF
+        The fitted model, ready to evaluate.
+    rel_std : dict of name -> ndarray (3,)
+        Predicted relative standard error of each parameter per channel.
+    """
+
+    model: str
+    params: dict[str, Array]
+    residual: Array
+    identifiable: bool
+    message: str
+    brdf: models.AnalyticBRDF
+    rel_std: dict[str, Array] = field(default_factory=dict)
+
+
+def _noise_weights(v: Array, noise: str, tiny: float = 0.0) -> Array:
+    """Least-squares weights for values or model values ``v`` (B, N): ``1/v`` for relative noise
+    (``v`` floored at 1e-9 of its row's maximum, plus ``tiny``), 1 for absolute noise."""
+    if noise == "relative":
+        return 1.0 / np.maximum(v, 1e-9 * np.max(v, axis=1, keepdims=True) + tiny)
+    return np.ones_like(v)
+
+
+def _assess(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, u: Array, noise: str,
+            assumed_noise: float, max_rel_std: float) -> tuple[Array, dict, Array, Array, Array]:
+    """Residual, predicted relative std per parameter, sigma, identifiable, lobe fraction."""
+    f, jac = _model(sl, ch, cd, g0, u)
+    nn = y.shape[1]
+    w = _noise_weights(f, noise, _TINY)
+    r = w * (f - y)
+    resid = np.sqrt(np.mean(r * r, axis=1))
+    sig_hat = resid * np.sqrt(nn / max(nn - 3, 1))
+    if noise == "relative":
+        sigma = np.maximum(assumed_noise, sig_hat)
+    else:
+        sigma = np.maximum(assumed_noise * np.max(y, axis=1), sig_hat)
+    J = w[:, :, None] * jac
+    A = np.einsum("bni,bnj->bij", J, J)
+    # scale-free information, its null space (directions the samples do not see) and the
+    # pseudo-inverse: the covariance of the determined combinations, per unit sigma
+    d = np.sqrt(np.maximum(np.einsum("bii->bi", A), _TINY))
+    An = A / (d[:, :, None] * d[:, None, :])
+    lam, V = np.linalg.eigh(An)
+    null = lam < 1e-13 * np.maximum(lam[:, -1:], _TINY)
+    inv_lam = np.where(null, 0.0, 1.0 / np.where(null, 1.0, lam))
+    Cu = np.einsum("bik,bk,bjk->bij", V, inv_lam, V) / (d[:, :, None] * d[:, None, :])
+    V0 = V * null[:, None, :]  # null-space vectors in the scaled coordinates
+    # delta method: natural params p(u), D = dp/du by central differences
+    p0 = np.stack(sl.natural(u[:, 0], u[:, 1], np.exp(u[:, 2]), cd), 1)
+    D = np.zeros((len(u), 3, 3))
+    for j in range(3):
+        hj = 1e-6 * np.maximum(np.abs(u[:, j]), 1e-3)
+        up, um = u.copy(), u.copy()
+        up[:, j] += hj
+        um[:, j] -= hj
+        pp = np.stack(sl.natural(up[:, 0], up[:, 1], np.exp(up[:, 2]), cd), 1)
+        pm = np.stack(sl.natural(um[:, 0], um[:, 1], np.exp(um[:, 2]), cd), 1)
+        D[:, :, j] = (pp - pm) / (2 * hj[:, None])
+    Cp = np.einsum("bij,bjk,blk->bil", D, Cu, D)
+    # a natural parameter is undetermined when its gradient has a null-space component
+    with np.errstate(over="ignore", invalid="ignore"):
+        Ds = D / d[:, None, :]  # gradient w.r.t. the scaled coordinates
+        leak = np.linalg.norm(np.einsum("bij,bjk->bik", Ds, V0), axis=2)
+        undet = ~(leak <= 1e-6 * np.maximum(np.linalg.norm(Ds, axis=2), _TINY))
+        sd = np.sqrt(np.maximum(np.einsum("bii->bi", Cp), 0.0)) * sigma[:, None]
+        rel = sd / np.maximum(np.abs(p0), 1e-3)
+    rel = np.where(undet | ~np.isfinite(rel), np.inf, rel)
+    ident = np.all(rel <= max_rel_std, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lobe = np.max(np.where(f > 0, u[:, 1:2] * sl.g1(ch, cd, np.exp(u[:, 2:3])) / f, 0.0),
+                      axis=1)
+    rel_d = {k: rel[:, i] for i, k in enumerate(sl.names)}
+    return resid, rel_d, sigma, ident, lobe
+
+
+def fit_batch(
+    model: str,
+    theta_h: ArrayLike,
+    values: ArrayLike,
+    theta_d: float = 0.0,
+    *,
+    fresnel: str = "constant",
+    noise: str = "relative",
+    refine: bool = True,
+    assumed_noise: float = 0.01,
+    max_rel_std: float = 0.2,
+    tail_deg: float = 60.0,
+) -> BatchFit:
+    r"""Fit a model to many univariate sample sets at once (vectorised; Sec. 3.1).
+
+    The engine behind :func:`fit_univariate`, for Monte Carlo studies: row ``i`` of ``values`` is
+    one channel of one measurement, fitted independently of the others.
+
+    Parameters
+    ----------
+    model : {"cook-torrance", "blinn-phong", "ward", "ashikhmin-shirley"}
+    theta_h : array_like, shape (N,) or (B, N)
+        Half-angle elevations in radians, in :math:`[0, \pi/2)` (one set for all rows, or one per
+        row).
+    values : array_like, shape (B, N)
+        BRDF values (1/sr, linear), non-negative and finite.
+    theta_d : float
+        The known, fixed flash/lens offset angle (radians); samples are at
+        :math:`(\theta_h, \theta_d, \phi_d=\pi/2)` as in
+        :meth:`uvbrdf.brdf.models.AnalyticBRDF.univariate`.
+    fresnel : {"constant", "schlick", "exact"}
+        Cook-Torrance's Fresnel form (matters only when ``theta_d > 0``).
+    noise : {"relative", "absolute"}
+        Noise model of the least squares: relative (residuals divided by the model value,
+        re-weighted once at the fit; the realistic choice for photos) or absolute.
+    refine : bool
+        False returns the paper's straight-line estimate (floor from :func:`floor_limit` when
+        samples reach ``tail_deg``, else the best floor candidate) without the non-linear
+        refinement.
+    assumed_noise : float
+        Noise floor (relative, or relative to the maximum value for ``noise='absolute'``) used to
+        predict parameter errors when the fit residual is smaller (e.g. noiseless data).
+    max_rel_std : float
+        A parameter is *determined* when its predicted relative standard error is at most this.
+    tail_deg : float
+        Samples with :math:`\theta_h \ge` ``tail_deg`` degrees are used for the floor's limit.
+
+    Returns
+    -------
+    BatchFit
+
+    Examples
+    --------
+    >>> th = np.radians(np.linspace(0.0, 80.0, 30))
+    >>> y = np.stack([models.BlinnPhong(0.2, 0.1, 40.0).univariate(th)[:, 0],
+    ...               models.BlinnPhong(0.4, 0.3, 400.0).univariate(th)[:, 0]])
+    >>> fit = fit_batch("blinn-phong", th, y)
+    >>> np.round(fit.params["n"], 6)
+    array([ 40., 400.])
+    """
+    sl = _slice(model, fresnel)
+    td = _check_theta_d(theta_d)
+    if noise not in ("relative", "absolute"):
+        raise UvbrdfError(f"noise: must be 'relative' or 'absolute', got {noise!r}")
+    th, y = _check_batch(theta_h, values)
+    cd = float(np.cos(td))
+    ch = np.cos(th)
+    g0 = sl.g0(ch, cd)
+    w = _noise_weights(y, noise)
+    a_lim, sig_tail = _floor_limit(sl, th, y, cd, np.radians(tail_deg))
+    # keep only lobe samples well above the noise in the straight line
+    min_lobe = np.clip(3.0 * np.nan_to_num(sig_tail, nan=0.0), 0.05, 0.5)
+    u_line, c_line, u_paper = _line_init(sl, ch, cd, g0, y, w, a_lim, min_lobe)
+    if refine:
+        u_vp, c_vp = _vp_init(sl, ch, cd, g0, y, w)
+        u0 = np.where((c_vp < c_line)[:, None], u_vp, u_line)
+        u, conv = _lm(sl, ch, cd, g0, y, w, u0)
+        if noise == "relative":  # re-weight by the fitted model (removes the 1/y bias)
+            f, _ = _model(sl, ch, cd, g0, u)
+            u, conv = _lm(sl, ch, cd, g0, y, _noise_weights(f, noise, _TINY), u)
+    else:
+        u = u_paper
+        conv = np.all(np.isfinite(u), axis=1)
+        u = np.where(np.isfinite(u), u, 0.0)
+    resid, rel, sigma, ident, lobe = _assess(sl, ch, cd, g0, y, u, noise, assumed_noise,
+                                             max_rel_std)
+    p = sl.natural(u[:, 0], u[:, 1], np.exp(u[:, 2]), cd)
+    params = dict(zip(sl.names, (np.asarray(v, float) for v in p), strict=True))
+    phys = np.ones(len(u), bool)
+    for (lo, hi), v in zip(sl.bounds, params.values(), strict=True):
+        phys &= np.isfinite(v) & (v >= lo - 1e-12) & (v <= hi + 1e-12)
+    return BatchFit(model, params, resid, rel, sigma, ident & phys & conv, phys, conv, lobe,
+                    fresnel, td)
+
+
+def fit_univariate(
+    model: str,
+    theta_h: ArrayLike,
+    values: ArrayLike,
+    theta_d: float = 0.0,
+    *,
+    fresnel: str = "constant",
+    noise: str = "relative",
+    refine: bool = True,
+    assumed_noise: float = 0.01,
+    max_rel_std: float = 0.2,
+    tail_deg: float = 60.0,
+) -> UnivariateFit:
+    r"""Fit an analytic BRDF to univariate (collocated) samples, per RGB channel (Sec. 3.1).
+
+    The paper's estimator for Cook-Torrance (floor from the limit at :math:`\pi/2`, footnote 1;
+    the straight line of Eq. (2); non-linear least-squares refinement), and the same argument for
+    Blinn-Phong, isotropic Ward and Ashikhmin-Shirley; see the module docstring and
+    :func:`fit_batch` for the options.
+
+    Parameters
+    ----------
+    model : {"cook-torrance", "blinn-phong", "ward", "ashikhmin-shirley"}
+    theta_h : array_like, shape (N,)
+        Half-angle elevations (radians) of the samples, in :math:`[0, \pi/2)`.
+    values : array_like, shape (N,) or (N, 3)
+        BRDF values (1/sr, linear RGB). A single channel is fitted once and returned as grey.
+    theta_d : float
+        Known fixed flash/lens offset (radians); 0 for a collocated setup.
+
+    Returns
+    -------
+    UnivariateFit
+        ``params`` per channel: cook-torrance ``rho_d, F0, m``; blinn-phong ``rho_d, rho_s, n``;
+        ward ``rho_d, rho_s, alpha``; ashikhmin-shirley ``R_d, R_s, n`` (conventions of
+        :mod:`uvbrdf.brdf.models`), the RMS residual and the identifiability verdict.
+
+    Raises
+    ------
+    UvbrdfError
+        Unknown model, fewer than 4 distinct angles, angles outside :math:`[0, \pi/2)`,
+        NaN/negative values, mismatched shapes.
+
+    Examples
+    --------
+    >>> th = np.radians(np.linspace(0.0, 85.0, 40))
+    >>> truth = models.CookTorrance(rho_d=[0.1, 0.2, 0.3], F0=[0.9, 0.6, 0.3], m=0.2)
+    >>> fit = fit_univariate("cook-torrance", th, truth.univariate(th))
+    >>> np.round(fit.params["F0"], 6), np.round(fit.params["m"], 6), fit.identifiable
+    (array([0.9, 0.6, 0.3]), array([0.2, 0.2, 0.2]), True)
+    """
+    th = np.asarray(theta_h, float)
+    if th.ndim != 1:
+        raise UvbrdfError(f"theta_h: expected shape (N,), got {th.shape}")
+    y = np.asarray(values, float)
+    if y.ndim == 1:
+        y = y[:, None]
+        grey = True
+    elif y.ndim == 2 and y.shape[1] == 3:
+        grey = False
+    else:
+        raise UvbrdfError(f"values: expected shape (N,) or (N, 3), got {np.shape(values)}")
+    if y.shape[0] != th.shape[0]:
+        raise UvbrdfError(
+            f"values: {y.shape[0]} samples but theta_h has {th.shape[0]}; give one value (or RGB "
+            "triple) per angle"
+        )
+    chans = ["grey"] if grey else ["r", "g", "b"]
+    for bad, what, fix in ((~np.isfinite(y), "NaN or infinite", "drop or repair those samples"),
+                           (y < 0, "negative", "a BRDF is non-negative: clip or drop noisy dark "
+                            "samples, or subtract the dark level correctly")):
+        if np.any(bad):
+            k, c = (int(i) for i in np.argwhere(bad)[0])
+            raise UvbrdfError(f"values: {what} BRDF value {y[k, c]:.4g} at sample {k} (theta_h "
+                              f"= {np.degrees(th[k]):.3g} deg), channel {chans[c]}; {fix}")
+    zero = np.flatnonzero(np.max(y, axis=0) <= 0)
+    if zero.size:
+        raise UvbrdfError(f"values: all BRDF values are zero in channel {chans[zero[0]]}; nothing "
+                          "to fit (check the exposure or the channel order)")
+    bf = fit_batch(model, th, y.T, theta_d, fresnel=fresnel, noise=noise, refine=refine,
+                   assumed_noise=assumed_noise, max_rel_std=max_rel_std, tail_deg=tail_deg)
+
+    def rgb(v: Array) -> Array:
+        return np.repeat(v, 3) if grey else np.asarray(v)
+
+    params = {k: rgb(v) for k, v in bf.params.items()}
+    rel = {k: rgb(v) for k, v in bf.rel_std.items()}
+    ident = bool(np.all(bf.identifiable))
+    thr = f"[{np.degrees(th.min()):.1f}, {np.degrees(th.max()):.1f}] deg"
+    groups: dict[str, list[str]] = {}
+    for i, c in enumerate(chans):
+        bad = [k for k in bf.params if not bf.rel_std[k][i] <= max_rel_std]
+        parts = []
+        if bad:
+            worst = max(float(bf.rel_std[k][i]) for k in bad)
+            why = " - the samples miss the specular lobe" if bf.lobe_fraction[i] < 1e-3 else ""
+            parts.append(f"not identifiable from these samples: {', '.join(bad)} (predicted "
+                         f"relative std up to {worst:.2g} at {100 * bf.sigma[i]:.2g}% noise){why}")
+        unphys = [k for (lo, hi), k in zip(_SLICES[model].bounds, bf.params, strict=True)
+                  if not (lo - 1e-12 <= bf.params[k][i] <= hi + 1e-12)]
+        if unphys:
+            parts.append("outside the model's physical range: " + ", ".join(
+                f"{k} = {bf.params[k][i]:.4g}" for k in unphys))
+        if not bf.converged[i]:
+            parts.append("the least-squares refinement did not converge")
+        if parts:
+            groups.setdefault("; ".join(parts), []).append(c)
+    if groups:
+        message = "; ".join(
+            f"channel{'s' if len(cs) > 1 else ''} {', '.join(cs)}: {m}"
+            for m, cs in groups.items()) + (
+            f" (samples cover theta_h in {thr}; sample the lobe more densely, or reach larger "
+            "theta_h to separate the floor)")
+    else:
+        worst = max(float(np.max(v)) for v in bf.rel_std.values())
+        message = (f"identified {', '.join(bf.params)} from {th.size} samples over {thr} "
+                   f"(largest predicted relative std {worst:.2g} at "
+                   f"{100 * float(np.max(bf.sigma)):.2g}% noise)")
+    sl = _slice(model, fresnel)
+    brdf = sl.brdf(params)
+    return UnivariateFit(model, params, rgb(bf.residual), ident, message, brdf, rel)

@@ -1,0 +1,572 @@
+r"""Dictionary-based BRDF recovery from sparse samples: Eq. (3) of Hui et al. (2017), Sec. 3.2.
+
+A BRDF is modelled as a non-negative combination of measured materials (the dictionary
+:math:`D = [\rho_1, \ldots, \rho_M]`), :math:`\rho = D\mathbf c,\ \mathbf c \ge 0`, and the
+abundances are estimated from samples :math:`y_i = S_i\rho + \eta` by
+
+.. math::
+    \widehat{\mathbf c} = \operatorname*{arg\,min}_{\mathbf c \ge 0}
+        \sum_i \lVert y_i - S_i D \mathbf c\rVert_2^2 + \lambda \lVert \mathbf c\rVert_1 .
+    \tag{3}
+
+For :math:`\mathbf c \ge 0` the :math:`\ell_1` term is *linear*, :math:`\lambda \mathbf 1^\top
+\mathbf c`, so Eq. (3) is the convex quadratic programme
+
+.. math::
+    \min_{\mathbf c \ge 0}\ \mathbf c^\top G \mathbf c - 2 \mathbf f^\top \mathbf c,\qquad
+    G = A^\top A,\quad \mathbf f = A^\top y - \tfrac{\lambda}{2}\mathbf 1,\quad A = S D,
+
+which :func:`nnls_l1` solves *exactly* (to round-off) with the active-set method of Lawson &
+Hanson (1974), "Solving Least Squares Problems", Ch. 23, written on the Gram form and run in
+lock-step over a batch of independent problems (materials x trials x RGB channels), so one call
+solves thousands of small systems with a few dozen vectorised iterations.  A tiny ridge
+(``ridge`` x each atom's own :math:`G_{jj}`, so it is invariant to the atoms' scales) makes
+every sub-problem non-singular when the number of atoms
+exceeds the number of samples; it changes the objective by a relative ~1e-10.
+
+Recovery is per RGB channel (each channel has its own abundances), as in Hui et al. (2016).
+The penalty :math:`\lambda` follows the scale-free rule of :func:`lambda_rule`,
+:math:`\lambda = \alpha\,\lVert y\rVert\,\bar a` with :math:`\bar a` the RMS column norm of
+:math:`A`, so :math:`\alpha` is dimensionless: the data term and the penalty then both scale as
+:math:`\lVert y\rVert^2`.  :mod:`uvbrdf.sampling.loo` chooses :math:`\alpha` by cross-validation
+over the
+training materials.
+
+Any dictionary works: a table ``(M, grid.size, 3)`` on a stated :class:`~uvbrdf.brdf.grid.Grid`
+(negative = unmeasured) -- a built-in library, a user's own measured materials or another
+database -- together with a :class:`~uvbrdf.sampling.operators.Samples` operator on the same grid::
+
+    from uvbrdf import recover, sampling
+    S = sampling.univariate(grid, 20, rng=np.random.default_rng(0))
+    y = sampling.measure(my_material_table, S)          # (20, 3) measurements
+    fit = recover.recover(S, y, my_dictionary_table)     # abundances per channel
+    rho_hat = recover.reconstruct(fit.coef, my_dictionary_table)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.sampling.operators import Samples, design_matrix
+
+__all__ = [
+    "nnls_l1",
+    "nnls_l1_gram",
+    "lambda_rule",
+    "FIT_SPACES",
+    "fit_weights",
+    "Recovery",
+    "recover",
+    "reconstruct",
+    "objective",
+]
+
+Array = NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------------------------
+# the batched active-set solver
+# --------------------------------------------------------------------------------------------
+class _Design:
+    """Gram operations of G = A^T A (+ ridge) from design matrices, never forming G.
+
+    Holds ``At`` (B, n, K) = A transposed, C-contiguous, so a passive-set block is a row gather.
+    """
+
+    def __init__(self, At: Array, ridge: Array) -> None:
+        self.At = At
+        self.ridge = ridge
+
+    def take(self, keep: NDArray[np.bool_]) -> _Design:
+        return _Design(self.At[keep], self.ridge[keep])
+
+    def gc(self, c: Array) -> Array:
+        r = np.einsum("bnk,bn->bk", self.At, c)
+        return (self.At @ r[:, :, None])[:, :, 0] + self.ridge * c
+
+    def sub(self, idx: NDArray[np.int64], valid: NDArray[np.bool_]) -> Array:
+        B, n, K = self.At.shape
+        rows = (np.arange(B)[:, None] * n + idx).ravel()
+        Ap = self.At.reshape(B * n, K)[rows].reshape(B, idx.shape[1], K)
+        Ap *= valid[:, :, None]
+        return Ap @ np.swapaxes(Ap, 1, 2)
+
+
+class _Gram:
+    """Gram operations from explicit Gram matrices G (B, n, n) or one shared (n, n)."""
+
+    def __init__(self, G: Array, ridge: Array) -> None:
+        self.G = G
+        self.ridge = ridge
+
+    def take(self, keep: NDArray[np.bool_]) -> _Gram:
+        return _Gram(self.G if self.G.ndim == 2 else self.G[keep], self.ridge[keep])
+
+    def gc(self, c: Array) -> Array:
+        g = c @ self.G.T if self.G.ndim == 2 else (self.G @ c[:, :, None])[:, :, 0]
+        return g + self.ridge * c
+
+    def sub(self, idx: NDArray[np.int64], valid: NDArray[np.bool_]) -> Array:
+        if self.G.ndim == 2:
+            g = self.G[idx[:, :, None], idx[:, None, :]]
+        else:
+            b = np.arange(idx.shape[0])[:, None, None]
+            g = self.G[b, idx[:, :, None], idx[:, None, :]]
+        return g * (valid[:, :, None] & valid[:, None, :])
+
+
+def _active_set(ops: _Design | _Gram, f: Array, allowed: NDArray[np.bool_], tol: float,
+                max_iter: int) -> tuple[Array, NDArray[np.int64]]:
+    """Lawson-Hanson on min c^T G c - 2 f^T c, c >= 0, c_j = 0 where not allowed.
+
+    All problems iterate in lock-step; converged ones are compacted away in batches.
+    Returns c (B, n) and the number of iterations each problem took (-1 if it hit max_iter).
+    """
+    B, n = f.shape
+    out_c = np.zeros((B, n))
+    out_it = np.full(B, -1, dtype=np.int64)
+    ids = np.arange(B)
+    c = np.zeros((B, n))
+    P = np.zeros((B, n), dtype=bool)
+    banned = ~allowed
+    need_add = np.ones(B, dtype=bool)
+    done = np.zeros(B, dtype=bool)
+    last = np.full(B, -1, dtype=np.int64)
+    thresh = tol * (np.abs(f).max(axis=1) + 1e-300)
+    for it in range(1, max_iter + 1):
+        nw = ids.size
+        ar = np.arange(nw)
+        # outer step: add the most violated coordinate of the problems that need one
+        add = need_add & ~done
+        if add.any():
+            w = f - ops.gc(c)
+            w = np.where(P | banned, -np.inf, w)
+            j = np.argmax(w, axis=1)
+            wj = w[ar, j]
+            conv = add & ~(wj > thresh)
+            done |= conv
+            out_it[ids[conv]] = it
+            go = add & ~conv
+            P[go, j[go]] = True
+            last = np.where(go, j, last)
+        # compact when enough problems have converged
+        if done.all():
+            out_c[ids] = c
+            break
+        if done.sum() * 4 >= nw:
+            out_c[ids[done]] = c[done]
+            keep = ~done
+            ids, c, P, banned, need_add, last, thresh, f = (
+                a[keep] for a in (ids, c, P, banned, need_add, last, thresh, f))
+            done = np.zeros(ids.size, dtype=bool)
+            ops = ops.take(keep)
+            nw = ids.size
+            ar = np.arange(nw)
+        # solve the unconstrained problem on the passive set P
+        k = int(P.sum(axis=1).max())
+        if k == 0:
+            need_add[:] = True
+            continue
+        idx = np.argsort(~P, axis=1, kind="stable")[:, :k]
+        valid = np.take_along_axis(P, idx, axis=1)
+        Gpp = ops.sub(idx, valid)
+        rp = np.where(valid, np.take_along_axis(ops.ridge, idx, axis=1), 1.0)
+        Gpp = Gpp + np.eye(k)[None] * rp[:, :, None]
+        rhs = np.where(valid, np.take_along_axis(f, idx, axis=1), 0.0)
+        zp = np.linalg.solve(Gpp, rhs[..., None])[..., 0]
+        z = np.zeros((nw, n))
+        np.put_along_axis(z, idx, np.where(valid, zp, 0.0), axis=1)
+        bad = P & (z <= 0) & ~done[:, None]
+        feasible = ~bad.any(axis=1)
+        upd = feasible & ~done
+        c[upd] = z[upd]
+        need_add |= upd
+        inf = ~feasible
+        if inf.any():
+            zi, ci, bi = z[inf], c[inf], bad[inf]
+            ratio = np.where(bi, ci / np.maximum(ci - zi, 1e-300), np.inf)
+            alpha = np.clip(ratio.min(axis=1), 0.0, 1.0)
+            ci = ci + alpha[:, None] * (zi - ci)
+            keep_p = P[inf] & (ci > 1e-15 * (np.abs(ci).max(axis=1, keepdims=True) + 1e-300))
+            keep_p &= ~(bi & (ratio <= alpha[:, None]))
+            # a freshly added coordinate that round-off makes infeasible: ban it, stop re-adding
+            li = last[inf]
+            stuck = (alpha == 0.0) & (li >= 0)
+            if stuck.any():
+                rs = np.flatnonzero(inf)[stuck]
+                banned[rs, li[stuck]] = True
+                keep_p[stuck, li[stuck]] = False
+            c[inf] = np.where(keep_p, ci, 0.0)
+            P[inf] = keep_p
+            need_add[inf] = False
+            last[inf] = -1
+    else:
+        out_c[ids] = c
+        out_it[ids[~done]] = -1
+    return out_c, out_it
+
+
+def _ridge(diag: Array, rel: float) -> Array:
+    """Per-atom ridge rel * G_jj, floored at 1e-300 (+ a trace-relative floor for zero atoms)."""
+    floor = 1e-3 * rel * diag.mean(axis=-1, keepdims=True) + 1e-300
+    return np.maximum(rel * diag, floor)
+
+
+def _prepare_lam(lam: ArrayLike, batch: tuple[int, ...], n: int) -> Array:
+    lam = np.asarray(lam, dtype=np.float64)
+    if lam.ndim <= len(batch):  # one value per problem: same penalty on every atom
+        lam = np.broadcast_to(lam, batch)[..., None]
+    lam = np.broadcast_to(lam, batch + (n,))
+    if np.any(lam < 0) or not np.all(np.isfinite(lam)):
+        raise UvbrdfError("nnls_l1: lam must be finite and >= 0")
+    return lam.reshape(-1, n)
+
+
+def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
+                 allowed: ArrayLike | None = None, ridge: float = 1e-10, tol: float = 1e-10,
+                 max_iter: int | None = None, return_iterations: bool = False
+                 ) -> Array | tuple[Array, NDArray[np.int64]]:
+    r"""Exactly solve :math:`\min_{c\ge0} c^\top G c - 2 b^\top c + \lambda^\top c` (batched).
+
+    This is Eq. (3) written on the Gram matrix (:math:`G = A^\top A`, :math:`b = A^\top y`),
+    useful when many problems share one Gram matrix -- e.g. the leave-one-out best fits of every
+    material by the others (``allowed`` removes the held-out atom).
+
+    Parameters
+    ----------
+    G : array_like, (n, n) or (..., n, n)
+        Symmetric positive semi-definite Gram matrices (one shared, or one per problem).
+    b : array_like, (..., n)
+        Linear terms, one row per problem.
+    lam : float or array_like, broadcastable to (...) or (..., n)
+        l1 weights: a scalar per problem, or one per atom (a weighted l1 norm).
+    allowed : array_like of bool, (..., n), optional
+        Atoms that may be used; the others are held at zero.
+    ridge : float
+        Relative Tikhonov term (times each :math:`G_{jj}`) that keeps sub-problems definite.
+    tol : float
+        Relative tolerance of the optimality test (on the gradient, relative to ``max |b|``).
+    max_iter : int, optional
+        Iteration cap of the lock-step loop (default ``3 n + 20``).
+    return_iterations : bool
+        Also return the per-problem iteration counts (-1 = did not converge).
+
+    Returns
+    -------
+    c : ndarray, (..., n), float64, non-negative.
+
+    Examples
+    --------
+    >>> G = np.array([[2.0, 0.0], [0.0, 1.0]]); b = np.array([[2.0, -1.0]])
+    >>> nnls_l1_gram(G, b)                 # unconstrained optimum (1, -1) is clipped
+    array([[1., 0.]])
+    >>> np.round(nnls_l1_gram(G, b, lam=2.0), 6)   # the l1 term shifts b by lam/2
+    array([[0.5, 0. ]])
+    """
+    b = np.asarray(b, dtype=np.float64)
+    lam_batch = b.shape[:-1]
+    if b.ndim == 1:
+        b = b[None]
+    batch, n = b.shape[:-1], b.shape[-1]
+    G = np.asarray(G, dtype=np.float64)
+    if G.shape[-2:] != (n, n):
+        raise UvbrdfError(f"nnls_l1_gram: G has shape {G.shape}, expected (..., {n}, {n})")
+    Gf = G if G.ndim == 2 else np.broadcast_to(G, batch + (n, n)).reshape(-1, n, n)
+    B = int(np.prod(batch))
+    ridge_abs = np.broadcast_to(_ridge(np.diagonal(Gf, axis1=-2, axis2=-1), ridge), (B, n))
+    lamf = np.broadcast_to(_prepare_lam(lam, lam_batch, n), (B, n))
+    f = b.reshape(-1, n) - 0.5 * lamf
+    al = (np.ones((B, n), bool) if allowed is None
+          else np.broadcast_to(np.asarray(allowed, bool), batch + (n,)).reshape(-1, n))
+    c, it = _active_set(_Gram(Gf, ridge_abs), f, al, tol, max_iter or 3 * n + 20)
+    c = c.reshape(batch + (n,))
+    return (c, it.reshape(batch)) if return_iterations else c
+
+
+def nnls_l1(A: ArrayLike, y: ArrayLike, lam: ArrayLike = 0.0, *,
+            allowed: ArrayLike | None = None, ridge: float = 1e-10, tol: float = 1e-10,
+            max_iter: int | None = None, return_iterations: bool = False
+            ) -> Array | tuple[Array, NDArray[np.int64]]:
+    r"""Exactly solve Eq. (3), :math:`\min_{c\ge0}\lVert y - Ac\rVert^2 + \lambda\lVert c
+    \rVert_1`, for a batch of problems.
+
+    The :math:`\ell_1` term is linear on :math:`c \ge 0`, so this is a convex QP solved by the
+    active-set method of Lawson & Hanson (1974) on :math:`(A^\top A, A^\top y - \lambda/2)`,
+    in lock-step over the batch. The Gram matrices are never formed: only their passive-set
+    blocks (at most ~K x K for K samples).
+
+    Parameters
+    ----------
+    A : array_like, (..., K, n)
+        Sampled dictionaries :math:`S D` (K measurements, n atoms).
+    y : array_like, (..., K)
+        Measurements.
+    lam : float or array_like, broadcastable to (...) or (..., n)
+        Penalty: one value per problem, or one per atom (weighted l1).
+    allowed : array_like of bool, (..., n), optional
+        Atoms that may enter the solution (the others are fixed at zero): leave-one-out folds
+        share one A with the held-out atom disallowed.
+    ridge, tol, max_iter, return_iterations
+        As in :func:`nnls_l1_gram`.
+
+    Returns
+    -------
+    c : ndarray, (..., n), float64.
+
+    Examples
+    --------
+    >>> A = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]); y = np.array([1.0, 2.0, 3.0])
+    >>> np.round(nnls_l1(A, y), 6)
+    array([1., 2.])
+    >>> np.round(nnls_l1(A, y, lam=0.3), 6)   # each coefficient shrinks by lam/2 / 3 = 0.05
+    array([0.95, 1.95])
+    """
+    A = np.asarray(A, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if A.ndim < 2 or y.shape != A.shape[:-1]:
+        raise UvbrdfError(f"nnls_l1: A has shape {A.shape} and y {y.shape}; expected "
+                          "A (..., K, n) and y (..., K)")
+    batch, K, n = A.shape[:-2], A.shape[-2], A.shape[-1]
+    squeeze = A.ndim == 2
+    lamf = _prepare_lam(lam, batch, n)
+    if squeeze:
+        A, y, batch = A[None], y[None], (1,)
+    Af = A.reshape(-1, K, n)
+    yf = y.reshape(-1, K)
+    B = Af.shape[0]
+    al = (np.ones((B, n), bool) if allowed is None
+          else np.broadcast_to(np.asarray(allowed, bool), batch + (n,)).reshape(-1, n))
+    At = np.ascontiguousarray(np.swapaxes(Af, 1, 2))
+    f = (At @ yf[:, :, None])[..., 0] - 0.5 * lamf
+    ridge_abs = _ridge(np.einsum("bkn,bkn->bn", Af, Af), ridge)
+    c, it = _active_set(_Design(At, ridge_abs), f, al, tol, max_iter or 3 * n + 20)
+    c = c.reshape(batch + (n,))
+    it = it.reshape(batch)
+    if squeeze:
+        c, it = c[0], it[0]
+    return (c, it) if return_iterations else c
+
+
+def objective(A: ArrayLike, y: ArrayLike, c: ArrayLike, lam: ArrayLike = 0.0) -> Array:
+    r"""Value of Eq. (3), :math:`\lVert y - Ac\rVert^2 + \lambda^\top c`, per problem.
+
+    Examples
+    --------
+    >>> float(objective([[1.0, 0.0]], [2.0], [1.0, 5.0], lam=0.5))
+    4.0
+    """
+    A, y, c = (np.asarray(a, dtype=np.float64) for a in (A, y, c))
+    r = y - np.einsum("...kn,...n->...k", A, c)
+    lam = np.asarray(lam, dtype=np.float64)
+    pen = (lam * c).sum(-1) if lam.ndim and lam.shape[-1] == c.shape[-1] else lam * c.sum(-1)
+    return (r**2).sum(-1) + pen
+
+
+def lambda_rule(A: ArrayLike, y: ArrayLike, alpha: ArrayLike, *,
+                allowed: ArrayLike | None = None) -> Array:
+    r"""The scale-free penalty :math:`\lambda = \alpha\,\lVert y\rVert_2\,\bar a`.
+
+    :math:`\bar a` is the RMS norm of the (allowed) columns of :math:`A`. With this choice the
+    penalty and the data term of Eq. (3) both scale as :math:`\lVert y\rVert^2`, so one
+    dimensionless :math:`\alpha` fits materials of any albedo and any sample count.
+
+    Parameters
+    ----------
+    A : array_like, (..., K, n)
+    y : array_like, (..., K)
+    alpha : float or array_like broadcastable to (...)
+    allowed : array_like of bool, (..., n), optional
+
+    Returns
+    -------
+    lam : ndarray, (...)
+
+    Examples
+    --------
+    >>> float(lambda_rule(np.eye(2) * 3.0, [3.0, 4.0], 0.1))
+    1.5
+    """
+    A = np.asarray(A, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    col2 = np.einsum("...kn,...kn->...n", A, A)
+    if allowed is None:
+        rms = np.sqrt(col2.mean(-1))
+    else:
+        al = np.broadcast_to(np.asarray(allowed, bool), col2.shape)
+        rms = np.sqrt((col2 * al).sum(-1) / np.maximum(al.sum(-1), 1))
+    return np.asarray(alpha, dtype=np.float64) * np.linalg.norm(y, axis=-1) * rms
+
+
+#: Norms the data term of Eq. (3) can be measured in (see :func:`fit_weights`).
+FIT_SPACES: tuple[str, ...] = ("plain", "cosine", "log")
+
+
+def fit_weights(samples: Samples, y: ArrayLike, space: str = "plain") -> Array:
+    r"""Per-sample, per-channel weights :math:`\omega` of the data term
+    :math:`\sum_i \omega_i^2 (y_i - S_i D c)^2` of Eq. (3) in a chosen space.
+
+    * ``plain`` -- :math:`\omega = 1`: Eq. (3) as written.
+    * ``cosine`` -- :math:`\omega = \cos	heta_i\cos	heta_o` of each sample: a least-squares
+      fit of reflected radiance, so grazing samples (huge BRDF values, tiny radiance) no longer
+      dominate the fit.
+    * ``log`` -- :math:`\omega = \kappa / (1 + \kappa y)` with :math:`\kappa =
+      \cos	heta_i\cos	heta_o`: the first-order (Gauss-Newton) linearisation of the log-space
+      residual :math:`\ln(1+\kappa y) - \ln(1+\kappa\,S D c)` at the measurements, i.e. a
+      relative error for bright samples (specular peaks) and a cosine-weighted one for dark
+      samples; the problem stays an exact NNLS.
+
+    Parameters
+    ----------
+    samples : Samples
+    y : array_like, (..., K, 3)
+        Measurements (negative values are treated as 0 in the log weights).
+    space : {"plain", "cosine", "log"}
+
+    Returns
+    -------
+    ndarray, (..., K, 3)
+
+    Examples
+    --------
+    >>> from uvbrdf.brdf.grid import Grid
+    >>> from uvbrdf.sampling.operators import at_angles
+    >>> S = at_angles(Grid(8, 4, 4), [0.0], [0.0], [0.0])
+    >>> fit_weights(S, [[3.0, 1.0, 0.0]], "log")
+    array([[0.25, 0.5 , 1.  ]])
+    """
+    y = np.asarray(y, dtype=np.float64)
+    if y.shape[:-1] != samples.theta_h.shape:
+        raise UvbrdfError(f"fit_weights: y has shape {y.shape}, expected "
+                          f"{samples.theta_h.shape + (3,)}")
+    if space == "plain":
+        return np.ones_like(y)
+    k = samples.cosine_weights()[..., None]
+    if space == "cosine":
+        return np.broadcast_to(k, y.shape).copy()
+    if space == "log":
+        return k / (1.0 + k * np.maximum(y, 0.0))
+    raise UvbrdfError(f"fit_weights: space must be one of {FIT_SPACES}, got {space!r}")
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """Result of :func:`recover`: abundances per RGB channel and the penalties used.
+
+    Attributes
+    ----------
+    coef : ndarray, (..., n_atoms, 3)
+        Non-negative abundances :math:`\\hat c` per channel.
+    lam : ndarray, (..., 3)
+        The penalty :math:`\\lambda` of each channel.
+    """
+
+    coef: Array
+    lam: Array
+
+
+def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: float = 1e-3,
+            lam: ArrayLike | None = None, space: str = "plain",
+            sample_weights: ArrayLike | None = None,
+            atom_weights: ArrayLike | None = None,
+            allowed: ArrayLike | None = None) -> Recovery:
+    r"""Recover abundances from measurements ``y = S rho`` with Eq. (3), per RGB channel.
+
+    Parameters
+    ----------
+    samples : Samples
+        The sampling operator (any batch shape ``(...)``, K samples) on the dictionary's grid.
+    y : array_like, (..., K, 3)
+        Measurements (e.g. from :func:`uvbrdf.sampling.operators.measure`).
+    dictionary : array_like, (n_atoms, grid.size, 3)
+        The dictionary table (negative = unmeasured; such cells count as 0).
+    alpha : float
+        Dimensionless penalty of :func:`lambda_rule` (ignored when ``lam`` is given).
+    lam : array_like, broadcastable to (..., 3), optional
+        Explicit penalties per problem and channel.
+    space : {"plain", "cosine", "log"}
+        Norm of the data term (:func:`fit_weights`); ignored when ``sample_weights`` is given.
+    sample_weights : array_like, (..., K) or (..., K, 3), optional
+        Explicit per-sample weights: recovery in the norm
+        :math:`\sum_i w_i^2 (y_i - S_i D c)^2`.
+    atom_weights : array_like, (n_atoms,) or (n_atoms, 3), optional
+        Weights of the l1 norm (e.g. atom norms: equivalent to normalising the atoms).
+    allowed : array_like of bool, (n_atoms,) or (..., n_atoms), optional
+        Atoms that may be used (e.g. all but the material being recovered, without copying
+        the table); the penalty rule then uses the allowed columns only.
+
+    Returns
+    -------
+    Recovery
+
+    Examples
+    --------
+    >>> from uvbrdf.brdf.grid import Grid
+    >>> from uvbrdf.sampling.operators import univariate, measure
+    >>> g = Grid(8, 2, 2)
+    >>> D = np.random.default_rng(1).uniform(0.1, 1.0, (3, g.size, 3)).astype(np.float32)
+    >>> S = univariate(g, 6, rng=np.random.default_rng(0))
+    >>> fit = recover(S, measure(0.5 * D[0] + 0.2 * D[2], S), D, alpha=0.0)
+    >>> np.round(fit.coef[:, 0], 4)
+    array([0.5, 0. , 0.2])
+    """
+    A = design_matrix(dictionary, samples)          # (..., K, n, 3)
+    y = np.asarray(y, dtype=np.float64)
+    if y.shape != A.shape[:-2] + (3,):
+        raise UvbrdfError(f"recover: y has shape {y.shape}, expected {A.shape[:-2] + (3,)} "
+                          "(the samples' batch shape, K samples, 3 channels)")
+    A = np.moveaxis(A, -1, -3)                      # (..., 3, K, n)
+    yc = np.moveaxis(y, -1, -2)                     # (..., 3, K)
+    if sample_weights is None:
+        w = fit_weights(samples, y, space)
+    else:
+        w = np.asarray(sample_weights, dtype=np.float64)
+        if w.shape == y.shape[:-1]:
+            w = np.broadcast_to(w[..., None], y.shape)
+    w = np.moveaxis(w, -1, -2)                      # (..., 3, K)
+    A = A * w[..., None]
+    yc = yc * w
+    al = None
+    if allowed is not None:
+        al = np.asarray(allowed, bool)
+        if al.shape[-1] != A.shape[-1]:
+            raise UvbrdfError(f"recover: allowed has {al.shape[-1]} atoms, the dictionary "
+                              f"{A.shape[-1]}")
+        al = np.broadcast_to(al[..., None, :], A.shape[:-2] + (A.shape[-1],))
+    if lam is None:
+        lam_c = lambda_rule(A, yc, alpha, allowed=al)
+    else:
+        lam_c = np.broadcast_to(np.asarray(lam, dtype=np.float64), y.shape[:-2] + (3,))
+    lam_full = lam_c[..., None]
+    if atom_weights is not None:
+        aw = np.asarray(atom_weights, dtype=np.float64)
+        aw = aw.T if aw.ndim == 2 else aw[None, :]
+        lam_full = lam_full * aw
+    c = nnls_l1(A, yc, lam_full, allowed=al)        # (..., 3, n)
+    return Recovery(coef=np.moveaxis(c, -2, -1), lam=np.asarray(lam_c))
+
+
+def reconstruct(coef: ArrayLike, dictionary: ArrayLike) -> NDArray[np.float32]:
+    r"""The recovered BRDF table :math:`\hat\rho = D\hat c`, per channel.
+
+    Parameters
+    ----------
+    coef : array_like, (..., n_atoms, 3)
+    dictionary : array_like, (n_atoms, N, 3); negative (unmeasured) cells count as 0.
+
+    Returns
+    -------
+    ndarray, (..., N, 3), float32
+
+    Examples
+    --------
+    >>> D = np.array([[[1.0, 2.0, 3.0]], [[-1.0, 1.0, 1.0]]])   # 2 atoms, 1 bin
+    >>> reconstruct(np.array([[2.0, 1.0, 0.0], [1.0, 1.0, 1.0]]), D)   # coef (atoms, 3)
+    array([[2., 3., 1.]], dtype=float32)
+    """
+    D = np.maximum(np.asarray(dictionary, dtype=np.float32), 0.0)
+    c = np.asarray(coef, dtype=np.float32)
+    return np.einsum("mnc,...mc->...nc", D, c)

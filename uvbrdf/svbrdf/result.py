@@ -1,0 +1,339 @@
+r"""The result of Sec. 4: per-pixel normals and SV-BRDFs, saved as one file plus PNG maps.
+
+A :class:`Reconstruction` holds the normal map, the K exemplars :math:`\hat D` (full 3-D tables on
+their grid) with per-pixel, per-channel abundance maps :math:`\hat{\mathbf c}_p`, the in-sample
+residual, a :math:`\theta_h`-coverage histogram per pixel (which part of the specular lobe each
+pixel actually saw: the confidence of its BRDF), a normal-uncertainty map, and the geometry of the
+capture.  The per-pixel BRDF :math:`\hat\rho_p = \hat D\hat{\mathbf c}_p` (Sec. 4, last line) is
+built on demand (:meth:`Reconstruction.brdf_at`); it is never materialised for all pixels.
+:meth:`Reconstruction.render` re-renders the sample for any camera and light position (collocated or
+not) with the full tables through :func:`uvbrdf.capture.shading.render_points`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.tabulated import TabulatedBRDF
+from uvbrdf.common.npzio import load_npz, save_npz
+from uvbrdf.errors import UvbrdfError
+
+__all__ = ["Reconstruction", "RESULT_FORMAT", "normals_to_rgb", "angular_error",
+           "perturb_normals"]
+
+RESULT_FORMAT = "uvbrdf-reconstruction/1"
+F32 = np.float32
+
+
+def normals_to_rgb(normals: ArrayLike) -> NDArray[np.uint8]:
+    """False-colour normal map (the paper's Fig. 5b convention): RGB = (n + 1) / 2.
+
+    Examples
+    --------
+    >>> normals_to_rgb(np.array([[[0.0, 0.0, 1.0]]])).tolist()
+    [[[128, 128, 255]]]
+    """
+    n = np.asarray(normals, dtype=np.float64)
+    return np.clip(np.round((n + 1) * 127.5), 0, 255).astype(np.uint8)
+
+
+def angular_error(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Angle (radians) between unit vectors ``a`` and ``b`` (..., 3), accurate near 0.
+
+    Examples
+    --------
+    >>> round(float(np.degrees(angular_error([0, 0, 1.0], [0, np.sin(0.01), np.cos(0.01)]))), 6)
+    0.572958
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
+
+
+def perturb_normals(normals: ArrayLike, angle: float, seed: int | np.random.Generator = 0
+                    ) -> NDArray[np.float32]:
+    """Every unit normal (..., 3) tilted by exactly ``angle`` (radians) in a random direction
+    (uniform over the circle of directions perpendicular to it): the normal errors of a
+    sensitivity study, e.g. how much of a re-rendering error a given normal accuracy costs.
+
+    Examples
+    --------
+    >>> n = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    >>> p = perturb_normals(n, np.radians(0.5), seed=1)
+    >>> np.round(np.degrees(angular_error(n, p)), 4).tolist()
+    [0.5, 0.5]
+    """
+    rng = np.random.default_rng(seed)
+    n = np.asarray(normals, dtype=np.float64)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    t = rng.normal(size=n.shape)
+    t -= np.sum(t * n, axis=-1, keepdims=True) * n
+    t /= np.maximum(np.linalg.norm(t, axis=-1, keepdims=True), 1e-300)
+    return (n * np.cos(angle) + t * np.sin(angle)).astype(np.float32)
+
+
+def _srgb8(x: NDArray) -> NDArray[np.uint8]:
+    x = np.clip(np.asarray(x, dtype=np.float64), 0, 1)
+    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+    return np.round(s * 255).astype(np.uint8)
+
+
+def _write_png(path: Path, img: NDArray[np.uint8]) -> None:
+    import imageio.v3 as iio
+
+    tmp = path.with_name(path.stem + ".partial.png")
+    iio.imwrite(tmp, img)
+    tmp.replace(path)
+
+
+@dataclass
+class Reconstruction:
+    """Per-pixel normals and SV-BRDF of a near-planar sample (Hui et al. 2017, Sec. 4).
+
+    Parameters
+    ----------
+    normals : (H, W, 3) float32
+        Unit normals, world frame (+z towards the camera).
+    abundances : (H, W, K, 3) float32
+        Non-negative per-channel abundances of the exemplars.
+    exemplar_names : list of str
+        The K exemplars, in the order of the abundance axis.
+    exemplar_table : (K, grid.size, 3) float32
+        Their full tables (negative = unmeasured).
+    grid : Grid
+    residual : (H, W) float32
+        In-sample relative RMS residual per pixel, :math:`\\lVert I-\\hat I\\rVert/\\lVert I\\rVert`
+        over the valid photos (NaN where a pixel had no valid photo).
+    coverage : (H, W, B) uint16
+        Histogram of the :math:`\\theta_h` each pixel saw (valid photos, final normal) over
+        ``coverage_edges`` (B + 1 edges, radians).
+    coverage_edges : (B + 1,) float64
+    normal_uncertainty : (H, W) float32
+        Standard deviation (radians) of the normal from the curvature of the data cost at the
+        solution with the abundances held fixed (Laplace approximation); large where the
+        photos do not pin the normal down.  Holding the BRDF fixed makes it a lower bound: on
+        notebook 04's capture the errors are a median 2.4 times it (much more at glint pixels,
+        where a share of a sharp exemplar trades against the normal); it ranks pixels rather
+        than calibrates them.
+    world_points : (H, W, 3) float32
+    pixel_size : float
+    camera_positions, light_positions, light_intensities, light_axes : (Q, 3)
+        The capture's geometry (light intensities include the estimated flash scale).
+    falloff_exponent : float
+    valid_count : (H, W) int16
+        Number of valid photos per pixel.
+    meta : dict
+        Options, timings, exemplar scores, flash scale, cross-validation, in-sample and
+        held-out errors.
+    """
+
+    normals: NDArray[np.float32]
+    abundances: NDArray[np.float32]
+    exemplar_names: list[str]
+    exemplar_table: NDArray[np.float32]
+    grid: Grid
+    residual: NDArray[np.float32]
+    coverage: NDArray[np.uint16]
+    coverage_edges: NDArray[np.float64]
+    normal_uncertainty: NDArray[np.float32]
+    world_points: NDArray[np.float32]
+    pixel_size: float
+    camera_positions: NDArray[np.float64]
+    light_positions: NDArray[np.float64]
+    light_intensities: NDArray[np.float64]
+    light_axes: NDArray[np.float64]
+    falloff_exponent: float = 0.0
+    valid_count: NDArray[np.int16] | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.normals = np.asarray(self.normals, F32)
+        self.abundances = np.asarray(self.abundances, F32)
+        self.exemplar_table = np.asarray(self.exemplar_table, F32)
+        self.exemplar_names = [str(s) for s in self.exemplar_names]
+        h, w = self.normals.shape[:2]
+        k = len(self.exemplar_names)
+        if self.abundances.shape != (h, w, k, 3):
+            raise UvbrdfError(f"Reconstruction: abundances {self.abundances.shape} do not match "
+                              f"normals {self.normals.shape} and {k} exemplars")
+        if self.exemplar_table.shape != (k, self.grid.size, 3):
+            raise UvbrdfError(f"Reconstruction: exemplar_table {self.exemplar_table.shape}, "
+                              f"expected {(k, self.grid.size, 3)}")
+        if self.valid_count is None:
+            self.valid_count = np.zeros((h, w), np.int16)
+
+    # -- shape ------------------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.normals.shape[0]), int(self.normals.shape[1]))
+
+    @property
+    def n_exemplars(self) -> int:
+        return len(self.exemplar_names)
+
+    # -- the per-pixel BRDF, on demand ------------------------------------------------------
+    def brdf_at(self, row: int, col: int) -> TabulatedBRDF:
+        r"""The pixel's BRDF :math:`\hat\rho_p = \hat D\hat{\mathbf c}_p` as a TabulatedBRDF.
+
+        Cells unmeasured in an exemplar with non-zero abundance are unmeasured in the result.
+        """
+        h, w = self.shape
+        if not (0 <= row < h and 0 <= col < w):
+            raise UvbrdfError(f"brdf_at: pixel ({row}, {col}) outside the {h} x {w} map")
+        c = self.abundances[row, col].astype(np.float64)  # K, 3
+        t = self.exemplar_table.astype(np.float64)
+        used = np.any(c > 0, axis=1)
+        vals = np.einsum("kgc,kc->gc", np.maximum(t, 0), c)
+        unmeasured = np.any(np.any(t[used] < 0, axis=-1), axis=0) if used.any() else \
+            np.zeros(self.grid.size, bool)
+        vals[unmeasured] = -1.0
+        return TabulatedBRDF(self.grid, vals, f"pixel ({row}, {col})")
+
+    def univariate_at(self, row: int, col: int, theta_h: ArrayLike) -> NDArray[np.float64]:
+        """The pixel's collocated slice rho(theta_h, 0, 0) at the given angles, (..., 3)."""
+        return self.brdf_at(row, col).univariate(theta_h)
+
+    # -- rendering --------------------------------------------------------------------------
+    def render(
+        self,
+        camera_position: ArrayLike,
+        light_position: ArrayLike,
+        light_intensity: ArrayLike = 1.0,
+        light_axis: ArrayLike | None = None,
+        falloff_exponent: float | None = None,
+        progress: bool = False,
+    ) -> NDArray[np.float32]:
+        r"""Linear RGB image (H, W, 3) on the sample plane for one camera and point light.
+
+        :math:`I_p = E\,a/r^2\;\hat\rho_p(\theta_h,\theta_d,\phi_d)\,(\mathbf n_p\cdot\mathbf l)^+`
+        with the full 3-D exemplar tables (trilinear), so non-collocated lights are rendered
+        with the BRDF's :math:`\theta_d, \phi_d` dependence.  ``light_axis`` / ``falloff_exponent``
+        model the flash's angular falloff (default: isotropic unless an axis is given, then the
+        capture's exponent).
+
+        Examples
+        --------
+        >>> # r.render([0, 0, 0.3], [0.01, 0, 0.3], light_intensity=0.5)  -> (H, W, 3)
+        """
+        from uvbrdf.capture.shading import render_points
+
+        cam = np.asarray(camera_position, dtype=np.float64).reshape(1, 3)
+        lig = np.asarray(light_position, dtype=np.float64).reshape(1, 3)
+        e = np.broadcast_to(np.asarray(light_intensity, dtype=np.float64), (3,)).reshape(1, 3)
+        if not (np.all(np.isfinite(cam)) and np.all(np.isfinite(lig)) and np.all(np.isfinite(e))):
+            raise UvbrdfError("render: camera_position, light_position and light_intensity must "
+                              "be finite")
+        axes = None if light_axis is None else np.asarray(light_axis, float).reshape(1, 3)
+        k = (self.falloff_exponent if falloff_exponent is None else float(falloff_exponent)) \
+            if axes is not None else 0.0
+        img = render_points(self.exemplar_table, self.grid, self.world_points, self.normals,
+                            self.abundances, cam, lig, e, light_axes=axes, falloff_exponent=k,
+                            progress=progress)
+        return np.asarray(img[0], dtype=F32)
+
+    def render_photo(self, q: int) -> NDArray[np.float32]:
+        """Re-render photo ``q`` of the capture (its camera, flash, intensity and falloff)."""
+        if not 0 <= q < len(self.camera_positions):
+            raise UvbrdfError(f"render_photo: photo {q} out of range "
+                              f"0..{len(self.camera_positions) - 1}")
+        return self.render(self.camera_positions[q], self.light_positions[q],
+                           self.light_intensities[q], self.light_axes[q], self.falloff_exponent)
+
+    # -- maps -------------------------------------------------------------------------------
+    def theta_h_min(self) -> NDArray[np.float32]:
+        """Smallest theta_h (radians) each pixel saw: how close it came to the specular peak."""
+        edges = self.coverage_edges
+        seen = self.coverage > 0
+        first = np.argmax(seen, axis=-1)
+        out = edges[first].astype(F32)
+        out[~seen.any(axis=-1)] = np.nan
+        return out
+
+    def save_maps(self, folder: str | Path) -> list[Path]:
+        """Write PNG maps: normals (false colour), each exemplar's abundance (grey, RGB mean),
+        residual, theta_h coverage (min theta_h seen), normal uncertainty."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        out = []
+
+        def put(name: str, img: NDArray[np.uint8]) -> None:
+            p = folder / name
+            _write_png(p, img)
+            out.append(p)
+
+        put("normals.png", normals_to_rgb(self.normals))
+        ab = self.abundances.mean(axis=-1)
+        top = np.nanpercentile(ab, 99) if np.isfinite(ab).any() else 1.0
+        top = float(top) if top > 0 else 1.0
+        for k, name in enumerate(self.exemplar_names):
+            safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)
+            put(f"abundance_{k:02d}_{safe}.png",
+                np.clip(np.nan_to_num(ab[..., k]) / top * 255, 0, 255).astype(np.uint8))
+
+        def grey(x: NDArray, hi: float) -> NDArray[np.uint8]:
+            return np.clip(np.nan_to_num(x, nan=hi) / hi * 255, 0, 255).astype(np.uint8)
+
+        put("residual.png", grey(self.residual, 0.2))
+        put("theta_h_min.png", grey(np.degrees(self.theta_h_min()), 30.0))
+        put("normal_uncertainty.png", grey(np.degrees(self.normal_uncertainty), 5.0))
+        return out
+
+    # -- I/O --------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write everything to one ``.npz`` (``.npz`` added; temporary name, then rename).
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> r = Reconstruction(np.tile([0, 0, 1.0], (1, 2, 1)), np.ones((1, 2, 1, 3)), ["white"],
+        ...                    np.full((1, Grid(2, 2, 2).size, 3), 0.3), Grid(2, 2, 2),
+        ...                    np.zeros((1, 2)), np.zeros((1, 2, 2), np.uint16),
+        ...                    np.radians([0.0, 10, 20]), np.zeros((1, 2)), np.zeros((1, 2, 3)),
+        ...                    1e-3, *np.zeros((4, 1, 3)))
+        >>> back = Reconstruction.load(r.save(Path(tempfile.mkdtemp()) / "r"))
+        >>> back.exemplar_names, back.grid.shape, back.normals.shape
+        (['white'], (2, 2, 2), (1, 2, 3))
+        """
+        return save_npz(path, dict(
+            normals=self.normals, abundances=self.abundances,
+            exemplar_names=np.array(json.dumps(self.exemplar_names)),
+            exemplar_table=self.exemplar_table,
+            grid=np.array(self.grid.shape),
+            residual=self.residual, coverage=self.coverage, coverage_edges=self.coverage_edges,
+            normal_uncertainty=self.normal_uncertainty, world_points=self.world_points,
+            pixel_size=np.array(self.pixel_size), camera_positions=self.camera_positions,
+            light_positions=self.light_positions, light_intensities=self.light_intensities,
+            light_axes=self.light_axes, falloff_exponent=np.array(self.falloff_exponent),
+            valid_count=self.valid_count, meta=np.array(json.dumps(self.meta, default=str)),
+        ), fmt=RESULT_FORMAT)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Reconstruction:
+        """Read a file written by :meth:`save` (a folder means its ``reconstruction.npz``)."""
+        path = Path(path)
+        if path.is_dir():
+            path = path / "reconstruction.npz"
+        d = load_npz(path, RESULT_FORMAT, "reconstruction", "run `uvbrdf reconstruct`")
+        try:
+            return cls(
+                normals=d["normals"], abundances=d["abundances"],
+                exemplar_names=json.loads(str(d["exemplar_names"])),
+                exemplar_table=d["exemplar_table"], grid=Grid(*(int(v) for v in d["grid"])),
+                residual=d["residual"], coverage=d["coverage"],
+                coverage_edges=d["coverage_edges"],
+                normal_uncertainty=d["normal_uncertainty"], world_points=d["world_points"],
+                pixel_size=float(d["pixel_size"]), camera_positions=d["camera_positions"],
+                light_positions=d["light_positions"], light_intensities=d["light_intensities"],
+                light_axes=d["light_axes"], falloff_exponent=float(d["falloff_exponent"]),
+                valid_count=d["valid_count"], meta=json.loads(str(d["meta"])),
+            )
+        except KeyError as e:
+            raise UvbrdfError(f"{path}: reconstruction lacks field {e}; re-run "
+                              "`uvbrdf reconstruct`") from e
