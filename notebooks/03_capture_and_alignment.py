@@ -301,10 +301,11 @@ if HAVE_SHARED:
     f35 = capture_io.read_exif(pf / "greycard_low.jpg")["focal_35mm"]
     fall_srgb = radiometry.flash_falloff_from_greycard(grey, focal_35mm=f35)
     fall = radiometry.flash_falloff_from_greycard(grey, focal_35mm=f35, curve=curve)
-    fall_fixed = radiometry.flash_falloff_from_greycard(grey, focal_35mm=f35, curve=curve,
-                                                        fit_axis=False)
-    real["fall"], real["fall_srgb"] = fall, fall_srgb
-    fig, axs = plt.subplots(1, 4, figsize=(11, 2.6))
+    fall_free = radiometry.flash_falloff_from_greycard(grey, focal_35mm=f35, curve=curve,
+                                                       fit_axis=True)
+    real["fall"], real["fall_srgb"], real["fall_free"], real["curve"] = (
+        fall, fall_srgb, fall_free, curve)
+    fig, axs = plt.subplots(1, 4, figsize=(12, 2.9))
     z = np.arange(256)
     for c, col in enumerate("rgb"):
         axs[0].semilogy(z, curve.linear[:, c], color=col, lw=1, label=f"recovered {col.upper()}")
@@ -314,30 +315,48 @@ if HAVE_SHARED:
     axs[0].set_title(f"response, {len(times)} exposures", fontsize=8)
     axs[0].legend(fontsize=6)
     lim = (0, float(np.nanmax(fall.observed)))
-    axs[1].imshow(fall.observed, cmap="gray", vmin=lim[0], vmax=lim[1])
+    im1 = axs[1].imshow(fall.observed, cmap="gray", vmin=lim[0], vmax=lim[1])
     axs[1].set_title("grey card (linearised)", fontsize=8)
-    axs[2].imshow(fall.model, cmap="gray", vmin=lim[0], vmax=lim[1])
-    axs[2].set_title(f"fit: k = {fall.exponent:.2f}", fontsize=8)
-    r = axs[3].imshow(fall.observed / fall.model - 1, cmap="RdBu", vmin=-0.1, vmax=0.1)
+    fig.colorbar(im1, ax=axs[1], fraction=0.046, label="linear value (code 128 = 0.216)")
+    im2 = axs[2].imshow(fall.model, cmap="gray", vmin=lim[0], vmax=lim[1])
+    axs[2].set_title(f"fit: k = {fall.exponent:.2f}, card tilted {fall.card_tilt_deg:.1f} deg",
+                     fontsize=8)
+    fig.colorbar(im2, ax=axs[2], fraction=0.046, label="linear value")
+    r = axs[3].imshow(100 * (fall.observed / fall.model - 1), cmap="RdBu", vmin=-6, vmax=6)
     axs[3].set_title("relative residual", fontsize=8)
-    fig.colorbar(r, ax=axs[3], fraction=0.046)
+    fig.colorbar(r, ax=axs[3], fraction=0.046, label="%")
     for a in axs[1:]:
-        a.axis("off")
+        a.set_xticks([]), a.set_yticks([])
+    plt.tight_layout()
     plt.show()
     print(f"response deviates from sRGB by up to {100 * curve.deviation_from_srgb(32, 224):.0f} %"
-          f" (codes 32-224)\nflash falloff, calibrated curve: k = {fall.exponent:.2f}, axis "
-          f"tilted {np.degrees(np.arccos(fall.axis[2])):.1f} deg, fit RMS "
-          f"{100 * fall.rms_rel:.1f} %; axis fixed on the optical axis: k = "
-          f"{fall_fixed.exponent:.2f}, RMS {100 * fall_fixed.rms_rel:.1f} %; sRGB-linearised: "
-          f"k = {fall_srgb.exponent:.2f}, RMS {100 * fall_srgb.rms_rel:.1f} %")
+          f" (codes 32-224); steepest step above code 200: "
+          f"{np.diff(curve.log_exposure, axis=0)[200:].max():.3f} log units per code\n"
+          f"flash falloff, calibrated curve, flash on the optical axis: k = {fall.exponent:.2f}, "
+          f"card tilted {fall.card_tilt_deg:.1f} deg, fit RMS {100 * fall.rms_rel:.2f} %\n"
+          f"  flash axis fitted too: k = {fall_free.exponent:.2f}, flash axis tilted "
+          f"{fall_free.axis_tilt_deg:.1f} deg (its bound is 10 deg per direction), card "
+          f"{fall_free.card_tilt_deg:.1f} deg, RMS {100 * fall_free.rms_rel:.2f} %\n"
+          f"  sRGB-linearised: k = {fall_srgb.exponent:.2f}, RMS {100 * fall_srgb.rms_rel:.2f} %")
 
 # %% [markdown]
 # The recovered curve is far from the sRGB EOTF (the phone's JPEG tone curve), and with it the
-# grey card fits the $\cos^k$ falloff model better than with the sRGB assumption: photos for
-# reconstruction should be RAW or linearised with a calibrated curve. The fitted exponent folds
-# the flash's own falloff together with lens vignetting, which is what the irradiance model of
-# the stack needs; the tilt of the fitted axis also absorbs a card that is not exactly
-# fronto-parallel.
+# grey card fits the falloff model better than with the sRGB assumption: photos for
+# reconstruction should be RAW or linearised with a calibrated curve. The curve's smoothness
+# prior has the same weight at every code, so the sparsely sampled shoulder above code ~230
+# rises smoothly (the phone's highlight roll-off) instead of sitting flat and then jumping.
+#
+# The falloff model is the physics of the card: a Lambertian plane with unit normal
+# $\mathbf m$, seen along the ray $\mathbf r$, lies at distance $d/(\mathbf m\cdot\mathbf r)$ and
+# is lit at incidence cosine $\mathbf m\cdot\mathbf r$, so it receives
+# $I(\alpha)\,(\mathbf m\cdot\mathbf r)^3/d^2$ with $I(\alpha) = A\cos^k\alpha$ the flash's angular
+# falloff. The card's tilt and the flash's axis are separate parameters: a phone's flash points
+# along the optical axis, and a hand-held card is rarely exactly fronto-parallel. Fitting the
+# flash axis as well pins it at its bound and buys only a fraction of a per cent of residual
+# (above), so the flash stays on the axis. The exponent folds the flash's own falloff together
+# with what remains of lens vignetting after the phone's lens-shading correction, which is what
+# the irradiance model of the stack needs. The remaining residual (a few per cent, in rings
+# around the centre) is the phone's processing, which no smooth falloff model captures.
 #
 # ## 8. Checks
 
@@ -356,5 +375,12 @@ if HAVE_SHARED:
     assert {f"img_0{i}.jpg" for i in range(4)} <= set(dec)
     assert all(v[1] < 0.5 for v in dec.values())
     assert real["charuco"]["gboriginal.jpg"] is None
-    assert real["fall"].rms_rel < real["fall_srgb"].rms_rel < 0.06
+    fall, free = real["fall"], real["fall_free"]
+    assert fall.rms_rel < real["fall_srgb"].rms_rel < 0.06
+    # physically plausible falloff: flash on the optical axis, a LED-like exponent, a card
+    # tilted as a hand-held one is, and the free flash axis not worth its two parameters
+    assert np.allclose(fall.axis, [0, 0, 1]) and 0.3 < fall.exponent < 4
+    assert fall.card_tilt_deg < 20 and fall.rms_rel < 0.025
+    assert fall.rms_rel - free.rms_rel < 0.005
+    assert np.diff(real["curve"].log_exposure, axis=0)[200:].max() < 0.08
 shutil.rmtree(WORK)  # the simulated capture and target files were temporary

@@ -2,43 +2,13 @@
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import pytest
 
-from uvbrdf.layers import LAYERS, layer_of, may_import
+from uvbrdf.layers import LAYERS, layer_of, may_import, module_imports, module_name
 
 PKG = Path(__file__).resolve().parents[1] / "uvbrdf"
-
-
-def _module_name(path: Path) -> str:
-    rel = path.relative_to(PKG.parent).with_suffix("")
-    parts = list(rel.parts)
-    if parts[-1] == "__init__":
-        parts.pop()
-    return ".".join(parts)
-
-
-def _imports(path: Path) -> list[tuple[int, str]]:
-    """Every uvbrdf module a file imports (top level and inside functions), with line numbers."""
-    tree = ast.parse(path.read_text(), filename=str(path))
-    me = _module_name(path)
-    package = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
-    out = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            out += [(node.lineno, a.name) for a in node.names if a.name.startswith("uvbrdf")]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")
-                base = base[: len(base) - (node.level - 1)]
-                name = ".".join(base + ([node.module] if node.module else []))
-            else:
-                name = node.module or ""
-            if name.startswith("uvbrdf"):
-                out.append((node.lineno, name))
-    return out
 
 
 MODULES = sorted(p for p in PKG.rglob("*.py"))
@@ -46,7 +16,7 @@ MODULES = sorted(p for p in PKG.rglob("*.py"))
 
 def test_every_module_is_in_a_layer():
     for path in MODULES:
-        layer_of(_module_name(path))  # raises for a module in no layer
+        layer_of(module_name(path, PKG.parent))  # raises for a module in no layer
 
 
 def test_every_layer_is_a_subpackage():
@@ -56,13 +26,30 @@ def test_every_layer_is_a_subpackage():
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PKG)))
 def test_no_module_imports_downstream(path):
-    me = _module_name(path)
-    bad = [f"line {line}: {name} ({layer_of(name)})" for line, name in _imports(path)
-           if not may_import(me, name)]
+    me = module_name(path, PKG.parent)
+    bad = [f"line {line}: {name} ({layer_of(name)})"
+           for line, name in module_imports(path, PKG.parent) if not may_import(me, name)]
     assert not bad, f"{me} ({layer_of(me)}) imports from a later layer: " + "; ".join(bad)
 
 
 def test_the_checker_catches_a_downstream_import(tmp_path):
+    pkg = tmp_path / "uvbrdf" / "brdf"
+    pkg.mkdir(parents=True)
+    bad = pkg / "bad.py"
+    bad.write_text("def f():\n    from ..svbrdf.result import Reconstruction\n")
+    (name,) = [n for _, n in module_imports(bad, tmp_path)]
+    assert name == "uvbrdf.svbrdf.result"
+    assert not may_import(module_name(bad, tmp_path), name)
     assert not may_import("uvbrdf.brdf.grid", "uvbrdf.svbrdf.result")
     assert not may_import("uvbrdf.common.npzio", "uvbrdf.brdf.grid")
     assert may_import("uvbrdf.cli.main", "uvbrdf.apply.traits")
+
+
+def test_architecture_module_table_is_current():
+    """docs/architecture.md lists every module, as tools/import_graph.py generates it."""
+    import subprocess
+    import sys
+
+    tool = PKG.parent / "tools" / "import_graph.py"
+    out = subprocess.run([sys.executable, str(tool), "--check"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr

@@ -166,7 +166,7 @@ def test_installed_wheel_finds_its_manifests(wheel, tmp_path):
                        env=env, cwd=tmp_path, timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
     mod, mdir, names, size = json.loads(r.stdout.strip().splitlines()[-1])
-    assert Path(mod).parent == site / "uvbrdf"
+    assert Path(mod).parents[1] == site / "uvbrdf"
     assert Path(mdir) == site / "uvbrdf" / "data_manifest"
     assert names == sorted(p.stem for p in (PROJECT_ROOT / "data_manifest").glob("*.json"))
     assert size == json.loads((PROJECT_ROOT / "data_manifest" / "merl-nbrdf.json")

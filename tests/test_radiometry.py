@@ -89,6 +89,28 @@ def test_real_bracket_linearises_better_than_srgb(shared_dir: Path) -> None:
     assert crv.deviation_from_srgb() > 0.3
 
 
+def test_flash_falloff_separates_card_tilt_from_flash_axis() -> None:
+    """An on-axis flash (k = 1) on a card tilted by 12 deg: the fit puts the tilt on the card."""
+    K = np.array([[300.0, 0, 159.5], [0, 300, 119.5], [0, 0, 1]])
+    v, u = np.mgrid[0:240, 0:320]
+    d = np.stack([(u - 159.5) / 300, (v - 119.5) / 300, np.ones(u.shape)], -1)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    card = np.array([np.tan(np.radians(12.0)), 0.0, 1.0])
+    card /= np.linalg.norm(card)
+    img = 0.6 * d[..., 2] ** 1.0 * np.clip(d @ card, 0, 1) ** 3
+    img = img * (1 + np.random.default_rng(1).normal(0, 0.005, img.shape))
+    fit = flash_falloff_from_greycard(np.repeat(img[..., None], 3, -1).astype(np.float32), K,
+                                      fit_axis=True)
+    assert fit.exponent == pytest.approx(1.0, abs=0.1)
+    assert fit.card_tilt_deg == pytest.approx(12.0, abs=1.0)
+    assert fit.axis_tilt_deg < 1.0
+    # the bounds hold even when the data would pull beyond them
+    tight = flash_falloff_from_greycard(np.repeat(img[..., None], 3, -1).astype(np.float32), K,
+                                        fit_axis=True, fit_card_tilt=False,
+                                        max_axis_tilt_deg=3.0)
+    assert np.degrees(np.arctan(np.abs(tight.axis[:2] / tight.axis[2]))).max() <= 3.0 + 1e-6
+
+
 def test_flash_falloff_synthetic() -> None:
     K = np.array([[300.0, 0, 159.5], [0, 300, 119.5], [0, 0, 1]])
     v, u = np.mgrid[0:240, 0:320]
@@ -99,7 +121,9 @@ def test_flash_falloff_synthetic() -> None:
     img = 0.6 * np.clip(d @ axis, 0, 1) ** 4.0 * d[..., 2] ** 3
     rng = np.random.default_rng(0)
     img = img * (1 + rng.normal(0, 0.01, img.shape))
-    fit = flash_falloff_from_greycard(np.repeat(img[..., None], 3, -1).astype(np.float32), K)
+    # a card known to be fronto-parallel: the tilt is the flash's
+    fit = flash_falloff_from_greycard(np.repeat(img[..., None], 3, -1).astype(np.float32), K,
+                                      fit_axis=True, fit_card_tilt=False)
     assert fit.exponent == pytest.approx(4.0, abs=0.1)
     assert np.degrees(np.arccos(np.clip(fit.axis @ axis, -1, 1))) < 0.5
     assert fit.rms_rel < 0.02
@@ -126,7 +150,12 @@ def test_flash_falloff_real_greycard(shared_dir: Path) -> None:
     crv = response_curve_from_bracket(read_bracket(files), exposures_from_exif(files))
     fit2 = flash_falloff_from_greycard(img, focal_35mm=f35, curve=crv)
     assert fit2.rms_rel < fit.rms_rel  # the calibrated linearisation fits the model better
-    fixed = flash_falloff_from_greycard(img, focal_35mm=f35, curve=crv, fit_axis=False)
-    np.testing.assert_allclose(fixed.axis, [0, 0, 1])
-    assert fixed.rms_rel >= fit2.rms_rel  # two more parameters can only fit better
+    np.testing.assert_allclose(fit2.axis, [0, 0, 1])     # the flash on the optical axis
+    # physically plausible: a LED's falloff (with the phone's lens shading), a hand-held card
+    assert 0.3 < fit2.exponent < 4 and fit2.card_tilt_deg < 20 and fit2.rms_rel < 0.025
+    free = flash_falloff_from_greycard(img, focal_35mm=f35, curve=crv, fit_axis=True)
+    assert free.rms_rel <= fit2.rms_rel + 1e-9  # two more parameters can only fit better
+    assert free.axis_tilt_deg <= np.degrees(np.arctan(np.sqrt(2) * np.tan(np.radians(10)))) + 1e-6
+    # the recovered tone curve has no plateau-and-jump shoulder above code 200
+    assert np.diff(crv.log_exposure, axis=0)[200:].max() < 0.08
     assert isinstance(crv, ResponseCurve)

@@ -12,6 +12,9 @@ True
 
 from __future__ import annotations
 
+import ast
+from pathlib import Path
+
 #: The sub-packages in the paper's flow: BRDF core -> material sets -> Sec. 3 sampling and recovery
 #: -> Sec. 4 capture -> Sec. 4 reconstruction -> Sec. 5 surface -> Sec. 5 applications -> CLI.
 LAYERS: tuple[str, ...] = (
@@ -69,3 +72,66 @@ def may_import(importer: str, imported: str) -> bool:
     if a == "package":
         return True
     return LAYERS.index(b) <= LAYERS.index(a)
+
+
+def module_name(path: Path, root: Path) -> str:
+    """The dotted name of the module at ``path``, a file below the folder ``root`` holding it.
+
+    Examples
+    --------
+    >>> module_name(Path("/x/uvbrdf/brdf/grid.py"), Path("/x"))
+    'uvbrdf.brdf.grid'
+    >>> module_name(Path("/x/uvbrdf/brdf/__init__.py"), Path("/x"))
+    'uvbrdf.brdf'
+    """
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def module_imports(path: Path, root: Path) -> list[tuple[int, str]]:
+    """Every ``uvbrdf`` module the file at ``path`` imports, anywhere in it, with line numbers.
+
+    Relative imports are resolved against the file's package; ``from uvbrdf.x import name`` counts
+    as an import of ``uvbrdf.x`` (the names it takes may be sub-modules or attributes).
+
+    Examples
+    --------
+    >>> import uvbrdf.library.core as m
+    >>> root = Path(m.__file__).parents[2]
+    >>> any(name == "uvbrdf.errors" for _, name in module_imports(Path(m.__file__), root))
+    True
+    """
+    tree = ast.parse(path.read_text(), filename=str(path))
+    me = module_name(path, root)
+    package = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
+    out: list[tuple[int, str]] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names if a.name.startswith("uvbrdf")]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module or ""
+            if name == "uvbrdf" or name.startswith("uvbrdf."):
+                out.append((node.lineno, name))
+    return out
+
+
+def import_graph(package_dir: Path) -> dict[str, set[str]]:
+    """Module -> the set of ``uvbrdf`` modules it imports, for every module below ``package_dir``.
+
+    Examples
+    --------
+    >>> import uvbrdf
+    >>> graph = import_graph(Path(uvbrdf.__file__).parent)
+    >>> "uvbrdf.errors" in graph["uvbrdf.brdf.grid"]
+    True
+    """
+    root = package_dir.parent
+    return {module_name(p, root): {n for _, n in module_imports(p, root)}
+            for p in sorted(package_dir.rglob("*.py"))}

@@ -19,7 +19,7 @@ flash's angular falloff must be known.  Two one-time calibrations:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -53,11 +53,37 @@ class ResponseCurve:
         Pixels used in the fit.
     residual : float
         RMS of the data term of the fit (log units).
+    support : (256, 3) int64, optional
+        How many of the fit's observations fell on each code: where it is small the curve is
+        set by the smoothness prior alone (:meth:`reliable_range`).
     """
 
     log_exposure: NDArray[np.float64]
     n_samples: int = 0
     residual: float = 0.0
+    support: NDArray[np.int64] | None = None
+
+    def reliable_range(self, min_count: int = 3) -> tuple[int, int]:
+        """The codes ``(lo, hi)`` between which every channel had at least ``min_count``
+        observations within +-2 codes; values outside are extrapolated by the smoothness prior
+        and are better treated as clipped.
+
+        Examples
+        --------
+        >>> support = np.ones((256, 3), np.int64)
+        >>> support[241:] = 0                      # nothing brighter than code 240 was seen
+        >>> ResponseCurve(np.zeros((256, 3)), support=support).reliable_range(min_count=3)
+        (0, 240)
+        """
+        if self.support is None:
+            return 0, 255
+        k = np.ones(5, dtype=np.int64)
+        near = np.stack([np.convolve(self.support[:, c], k, mode="same") for c in range(3)], -1)
+        ok = np.all(near >= min_count, axis=-1)
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            return 128, 128
+        return int(idx[0]), int(idx[-1])
 
     @property
     def linear(self) -> NDArray[np.float64]:
@@ -98,9 +124,11 @@ def _solve_debevec(Z: NDArray[np.int64], log_t: NDArray[np.float64], lam: float
     c_.append(np.array([128]))
     v_.append(np.array([1.0]))
     b.append(np.array([0.0]))
-    # smoothness: lam * w(z) * (g(z-1) - 2 g(z) + g(z+1)), z = 1..254
+    # smoothness: lam * (g(z-1) - 2 g(z) + g(z+1)), z = 1..254, with the same weight at every
+    # code (the mid-range hat weight): Debevec & Malik weight it by the hat, which leaves the
+    # sparsely sampled ends (a JPEG shoulder above ~230) free to plateau and jump
     z = np.arange(1, 255)
-    wz = lam * _hat(z)
+    wz = np.full(z.shape, lam * float(_hat(np.array(128.0))))
     rows = n * p + 1 + (z - 1)
     for off, f in ((-1, 1.0), (0, -2.0), (1, 1.0)):
         r_.append(rows)
@@ -199,7 +227,8 @@ def response_curve_from_bracket(
     # enforce monotonicity (the fit can wiggle where few samples exist), anchor at code 128
     g = np.maximum.accumulate(g, axis=0)
     g += np.log(float(srgb_to_linear(128 / 255.0))) - g[128]
-    return ResponseCurve(g, int(len(yy)), float(np.mean(res)))
+    support = np.stack([np.bincount(Z[..., c].ravel(), minlength=256) for c in range(3)], -1)
+    return ResponseCurve(g, int(len(yy)), float(np.mean(res)), support.astype(np.int64))
 
 
 def linearise(image: ArrayLike, curve: ResponseCurve) -> NDArray[np.float32]:
@@ -284,6 +313,8 @@ class FlashFalloff:
         The linearised luminance it was fitted to.
     hotspot_px : (float, float)
         Where the flash axis meets the image (pixels, full resolution).
+    card_normal : (3,) float64
+        Unit normal of the card's plane in the camera frame (``[0, 0, 1]`` fronto-parallel).
     """
 
     exponent: float
@@ -293,6 +324,17 @@ class FlashFalloff:
     model: NDArray[np.float32]
     observed: NDArray[np.float32]
     hotspot_px: tuple[float, float]
+    card_normal: NDArray[np.float64] = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+
+    @property
+    def axis_tilt_deg(self) -> float:
+        """Angle between the flash axis and the optical axis (degrees)."""
+        return float(np.degrees(np.arccos(np.clip(self.axis[2], -1.0, 1.0))))
+
+    @property
+    def card_tilt_deg(self) -> float:
+        """Angle between the card's normal and the optical axis (degrees)."""
+        return float(np.degrees(np.arccos(np.clip(self.card_normal[2], -1.0, 1.0))))
 
 
 def flash_falloff_from_greycard(
@@ -302,9 +344,24 @@ def flash_falloff_from_greycard(
     focal_35mm: float | None = None,
     work_width: int = 160,
     crop: float = 0.0,
-    fit_axis: bool = True,
+    fit_axis: bool = False,
+    fit_card_tilt: bool = True,
+    max_axis_tilt_deg: float = 10.0,
+    max_card_tilt_deg: float = 30.0,
+    exponent_range: tuple[float, float] = (0.0, 8.0),
 ) -> FlashFalloff:
-    r"""Fit the flash's angular falloff :math:`I = A\cos^k\alpha\cos^3\beta` to a grey card photo.
+    r"""Fit the flash's angular falloff :math:`I = A\cos^k\alpha\,(\mathbf m\cdot\mathbf r)^3`
+    to a grey card photo.
+
+    A Lambertian card on the plane :math:`\mathbf m\cdot\mathbf X = d` seen along the unit ray
+    :math:`\mathbf r` lies at distance :math:`t = d/(\mathbf m\cdot\mathbf r)` and receives the
+    flash at incidence cosine :math:`\mathbf m\cdot\mathbf r`, so its irradiance is
+    :math:`I(\alpha)(\mathbf m\cdot\mathbf r)/t^2 \propto \cos^k\alpha\,(\mathbf m\cdot
+    \mathbf r)^3`, with :math:`\alpha` the angle to the flash axis (inverse-square law and
+    Lambert's cosine; for a fronto-parallel card :math:`\mathbf m\cdot\mathbf r = \cos\beta`).
+    The card's tilt and the flash axis are fitted separately, each within a physical bound: a
+    phone's flash points along the optical axis to within a few degrees, so a hot spot far off
+    centre is the card's tilt, not the flash's.
 
     Parameters
     ----------
@@ -320,8 +377,16 @@ def flash_falloff_from_greycard(
     crop : float
         Fraction of the width/height ignored at each border (card edges, fingers).
     fit_axis : bool
-        Fit the flash axis (two tilt angles; this also absorbs a card that is not exactly
-        fronto-parallel) or keep it on the optical axis.
+        Fit the flash axis too (two tilt angles, within ``max_axis_tilt_deg`` of the optical axis
+        in each direction). Off by default: a phone's flash points along its optical axis, and a
+        fitted flash tilt trades against the card's tilt (on a real phone's grey card a 13 deg
+        flash tilt, pinned at its bound, lowered the RMS residual from 1.84 % to 1.69 %).
+    fit_card_tilt : bool
+        Fit the card's normal (within ``max_card_tilt_deg``) or take it fronto-parallel.
+    max_axis_tilt_deg, max_card_tilt_deg : float
+        Bounds of the two tilts (per direction, degrees).
+    exponent_range : (float, float)
+        Bounds of :math:`k` (a bare LED is :math:`k \approx 1`; lens vignetting adds to it).
 
     Returns
     -------
@@ -366,7 +431,6 @@ def flash_falloff_from_greycard(
     U, V = np.meshgrid(uu, vv)
     rays = np.stack([(U - Km[0, 2]) / Km[0, 0], (V - Km[1, 2]) / Km[1, 1], np.ones_like(U)], -1)
     rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
-    cb = rays[..., 2]
     m = np.ones((wh, ww), dtype=bool)
     if crop > 0:
         cy, cx = int(round(crop * wh)), int(round(crop * ww))
@@ -378,31 +442,47 @@ def flash_falloff_from_greycard(
                           "or black)")
     obs = small[m].astype(np.float64)
     R = rays[m]
-    cbm = cb[m]
 
-    def model(p: NDArray[np.float64]) -> NDArray[np.float64]:
-        lnA, k, ax, ay = p
-        a = np.array([ax, ay, 1.0])
-        a /= np.linalg.norm(a)
-        ca = np.clip(R @ a, 1e-6, 1.0)
-        return np.exp(lnA) * ca**k * cbm**3
+    ta, tc = np.tan(np.radians(max_axis_tilt_deg)), np.tan(np.radians(max_card_tilt_deg))
+    # parameters: ln A, k, flash axis (ax, ay), card normal (mx, my); the fixed ones are pinned
+    free = np.array([True, True, fit_axis, fit_axis, fit_card_tilt, fit_card_tilt])
+    lo = np.array([-np.inf, exponent_range[0], -ta, -ta, -tc, -tc])
+    hi = np.array([np.inf, exponent_range[1], ta, ta, tc, tc])
 
-    def resid(p: NDArray[np.float64]) -> NDArray[np.float64]:
-        q = p if fit_axis else np.r_[p, 0.0, 0.0]
-        return model(q) / obs - 1.0
+    def unit(x: float, y: float) -> NDArray[np.float64]:
+        v = np.array([x, y, 1.0])
+        return v / np.linalg.norm(v)
 
-    p0 = np.array([np.log(np.percentile(obs, 95)), 1.0, 0.0, 0.0])
-    if not fit_axis:
-        p0 = p0[:2]
-    sol = least_squares(resid, p0, method="lm", xtol=1e-12, ftol=1e-12)
-    lnA, k, ax, ay = sol.x if fit_axis else np.r_[sol.x, 0.0, 0.0]
-    a = np.array([ax, ay, 1.0])
-    a /= np.linalg.norm(a)
-    full = np.full((wh, ww), np.nan, dtype=np.float32)
-    ca = np.clip(rays @ a, 1e-6, 1.0)
-    full[:] = (np.exp(lnA) * ca**k * cb**3).astype(np.float32)
+    def full_params(q: NDArray[np.float64]) -> NDArray[np.float64]:
+        p = np.zeros(6)
+        p[free] = q
+        return p
+
+    def model(p: NDArray[np.float64], rays_: NDArray[np.float64]) -> NDArray[np.float64]:
+        lnA, k, ax, ay, mx, my = p
+        ca = np.clip(rays_ @ unit(ax, ay), 1e-6, 1.0)
+        cm = np.clip(rays_ @ unit(mx, my), 1e-6, 1.0)
+        return np.exp(lnA) * ca**k * cm**3
+
+    # where k is close to 3 a tilted flash and a tilted card make nearly the same image; a weak
+    # prior (a 10 deg flash tilt costs as much as 0.2 % of RMS residual) then gives the tilt to
+    # the card, the more likely of the two for a hand-held card and a phone's fixed flash
+    w_axis = np.sqrt(obs.size) * 0.002 / np.tan(np.radians(10.0))
+
+    def resid(q: NDArray[np.float64]) -> NDArray[np.float64]:
+        p = full_params(q)
+        return np.r_[model(p, R) / obs - 1.0, w_axis * p[2:4]]
+
+    p0 = np.array([np.log(np.percentile(obs, 95)), 1.0, 0.0, 0.0, 0.0, 0.0])
+    p0[1] = float(np.clip(p0[1], *exponent_range))
+    sol = least_squares(resid, p0[free], bounds=(lo[free], hi[free]), method="trf",
+                        xtol=1e-12, ftol=1e-12)
+    lnA, k, ax, ay, mx, my = full_params(sol.x)
+    a = unit(ax, ay)
+    full = model(full_params(sol.x), rays).astype(np.float32)
     hot = (float(Km[0, 0] * ax + Km[0, 2]), float(Km[1, 1] * ay + Km[1, 2]))
-    rms = float(np.sqrt(np.mean(resid(sol.x) ** 2)))
+    rms = float(np.sqrt(np.mean(resid(sol.x)[:-2] ** 2)))
     obs_full = np.where(m, small, np.nan).astype(np.float32)
-    return FlashFalloff(float(k), a, float(np.exp(lnA)), rms, full, obs_full, hot)
+    return FlashFalloff(float(k), a, float(np.exp(lnA)), rms, full, obs_full, hot, unit(mx, my))
+
 
