@@ -66,11 +66,14 @@ fig = plt.figure(figsize=(9, 3.6))
 ax = fig.add_subplot(1, 2, 1, projection="3d")
 u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 25), np.linspace(0, np.pi / 2, 9))
 ax.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.85", lw=0.5)
-for vec, name, col in ((np.array([0, 0, 1.0]), "n", "k"), (wi, r"$\omega_i$", "tab:orange"),
-                       (wo, r"$\omega_o$", "tab:blue"), (h, "h", "tab:red"),
-                       (d, "d (in h's frame)", "tab:green")):
+# labels at the arrow tips, nudged apart where tips are close (h and d point near each other)
+for vec, name, col, nudge in ((np.array([0, 0, 1.0]), "n", "k", (0, 0, 0.08)),
+                              (wi, r"$\omega_i$", "tab:orange", (0.05, 0, 0)),
+                              (wo, r"$\omega_o$", "tab:blue", (-0.1, 0, 0)),
+                              (h, "h", "tab:red", (0.08, 0.05, 0.05)),
+                              (d, "d (in h's frame)", "tab:green", (0.05, -0.1, -0.12))):
     ax.quiver(0, 0, 0, *vec, color=col, lw=2, arrow_length_ratio=0.08)
-    ax.text(*(1.1 * vec), name, color=col)
+    ax.text(*(1.08 * vec + np.array(nudge)), name, color=col, fontsize=9)
 ax.set_box_aspect((1, 1, 0.5))
 ax.set_axis_off()
 ax.set_title(rf"$\theta_h$={np.degrees(th):.1f}°, $\theta_d$={np.degrees(td):.1f}°, "
@@ -88,7 +91,7 @@ ax2.set_xlabel(r"$\theta_h$ (deg)")
 ax2.set_ylabel(r"$\theta_d$ (deg)")
 ax2.set_title(r"synth-red-phenolic, $\log_{10}\rho$ (red) at $\phi_d=90°$")
 ax2.legend(loc="upper right", fontsize=8)
-fig.colorbar(im, ax=ax2, shrink=0.8)
+fig.colorbar(im, ax=ax2, shrink=0.8, label=r"$\log_{10}\rho$ ($\rho$ in 1/sr)")
 fig.tight_layout()
 
 # %% [markdown]
@@ -118,7 +121,8 @@ merl_show = ["gold-metallic-paint", "red-phenolic", "pink-felt", "white-paint"]
 # ## 3. Univariate slices $\rho(\theta_h, 0, 0)$
 #
 # The paper's measurement: one value per $\theta_h$ (Sec. 3). Metals are sharp and high
-# (hundreds of 1/sr at $\theta_h = 0$), plastics have a sharp lobe on a diffuse floor,
+# (tens of 1/sr at $\theta_h = 0$ for these, the peak values are printed below the plot;
+# mirror-like MERL metals reach thousands), plastics have a sharp lobe on a diffuse floor,
 # fabrics are flat or rise at grazing angles (sheen, retro-reflection).
 # When `merl_nbrdf.zip` is available (`uvbrdf fetch merl-nbrdf`, or `UVBRDF_DATA_DIR`), the
 # right panel shows MERL materials from the Neural-BRDF library for comparison.
@@ -143,6 +147,10 @@ for a in axes[0]:
     a.grid(True, alpha=0.3)
     a.legend(fontsize=6.5, ncol=2)
 fig.tight_layout()
+plt.show()
+peaks = {n.removeprefix("synth-"): float(uni[lib.index(n), 0, 1]) for n in show}
+print("green-channel value at theta_h = 0 (1/sr):",
+      ", ".join(f"{n} {v:.3g}" for n, v in peaks.items()))
 
 # %% [markdown]
 # ## 4. Spheres under a collocated light
@@ -217,6 +225,7 @@ img = render_sphere(Lambert(albedo=0.5), size=64)
 assert np.allclose(img[m_, 0], 0.5 / np.pi * n_[m_, 2], atol=1e-6)
 # metals are far brighter at theta_h = 0 than diffuse paints; all slices positive
 assert uni[lib.index("synth-gold-sharp"), 0, 1] > 100 * uni[lib.index("synth-white-paint"), 0, 1]
+assert 10 < peaks["gold-sharp"] < 1000                    # "tens of 1/sr" in the text
 assert np.all(uni > 0)
 if merl:
     assert len(merl) == 100 and merl.traits == [MERL_TRAITS[n] for n in merl.names]

@@ -74,7 +74,8 @@ rng = np.random.default_rng(2017)
 # all but one abscissa, so two different $(F_0, m)$ cannot produce the same samples (at two or
 # more distinct $\theta_h$ inside the lobe), and $m = (-\text{slope})^{-1/2}$,
 # $F_0 = m^2 e^{\text{intercept}}$. $\square$
-#
+
+# %% [markdown]
 # **The fixed offset.** At $(\theta_h, \theta_d, \pi/2)$, $G = \min(1, 2\cos\theta_h
 # \cos\theta_o/\cos\theta_d) = \min(1, 2\cos^2\theta_h)$ again, the denominator gains the known
 # factor $\cos^2\theta_d$, and $F = F(\theta_d; F_0)$ is a known, strictly increasing function of
@@ -82,7 +83,8 @@ rng = np.random.default_rng(2017)
 # with $\eta = (1+\sqrt{F_0})/(1-\sqrt{F_0})$). Eq. (2) becomes
 # $\log\frac{\pi(\rho-\rho_d)\cos^6\theta_h\cos^2\theta_d}{(1-\rho_d)G} = \log\frac{F(\theta_d;
 # F_0)}{m^2} - \frac{\tan^2\theta_h}{m^2}$, and $F_0$ follows by inverting $F$.
-#
+
+# %% [markdown]
 # ### The other models (the paper's supplement)
 #
 # Every model below has the form $\rho = a\,g_0(\theta_h) + b\,g_1(\theta_h; s)$ with known
@@ -93,14 +95,16 @@ rng = np.random.default_rng(2017)
 # 0$, $\rho_d = \pi\rho(\pi/2)$, and
 # $$\log\big(2\pi(\rho - \rho_d/\pi)\big) = \log\big(\rho_s(n+2)\big) + n\log\cos\theta_h,$$
 # a straight line in $\log\cos\theta_h$ of slope $n$; then $\rho_s = e^{\text{intercept}}/(n+2)$.
-#
+
+# %% [markdown]
 # **Isotropic Ward** (1992): with $\sqrt{\cos\theta_i\cos\theta_o} = \cos\theta_h\cos\theta_d$
 # on the slice, $\rho = \frac{\rho_d}{\pi} + \rho_s\frac{e^{-\tan^2\theta_h/\alpha^2}}
 # {4\pi\alpha^2\cos\theta_h\cos\theta_d}$; $\rho_d = \pi\rho(\pi/2)$ and
 # $$\log\big(4\pi(\rho - \rho_d/\pi)\cos\theta_h\cos\theta_d\big) = \log\frac{\rho_s}{\alpha^2}
 #   - \frac{\tan^2\theta_h}{\alpha^2},$$
 # Eq. (2) with slope $-1/\alpha^2$.
-#
+
+# %% [markdown]
 # **Ashikhmin-Shirley** (2000), with its coupled diffuse term: on the slice
 # $\max(\cos\theta_i, \cos\theta_o) = \cos\theta_h\cos\theta_d$ and
 # $$\rho = R_d(1-R_s)\,q(\cos\theta_h\cos\theta_d) + \frac{(n+1)\cos^{n-1}\theta_h}
@@ -115,7 +119,8 @@ rng = np.random.default_rng(2017)
 # $x = (1-\cos\theta_d)^5$, and $R_d = A/(1-R_s)$. (For $n \le 3$ identifiability still holds:
 # $q$ is a polynomial with the monomials $c^2, \dots, c^{10}$, not a single power, so $q$ and
 # $c^{n-1}$ are linearly independent on any interval.)
-#
+
+# %% [markdown]
 # **Beyond the limit.** A phone rarely sees $\theta_h > 40°$, so footnote 1's extrapolation is
 # impossible. The models are analytic in $\theta_h$ (piecewise, for $G$), so the slice on an
 # interval still determines all three parameters *in exact arithmetic* — but how well under noise
@@ -292,6 +297,7 @@ for mat, prm in MATS.items():
     res[(mat, "n")] = [study(prm, n=n) for n in NS]
     res[(mat, "range")] = [study(prm, th_max=r) for r in RANGES]
 
+# %%
 fig, ax = plt.subplots(4, 3, figsize=(10, 9), sharex="col")
 cols = {"shiny": "C0", "medium": "C1", "rough": "C3"}
 for j, (key, xs, lab) in enumerate([("sigma", np.array(SIGMAS) * 100, "noise (%)"),
@@ -315,8 +321,10 @@ for j, (key, xs, lab) in enumerate([("sigma", np.array(SIGMAS) * 100, "noise (%)
             a_.set_xscale("log")
 ax[0, 0].legend(fontsize=7)
 plt.tight_layout()
+plt.show()
 
 
+# %%
 def med(mat, key, idx, param):
     return float(res[(mat, key)][idx][0][1, NAMES.index(param)])
 
