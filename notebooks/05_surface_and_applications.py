@@ -29,7 +29,6 @@
 # %%
 # %matplotlib inline
 import os
-import tempfile
 import time
 import warnings
 from dataclasses import replace
@@ -57,7 +56,8 @@ from uvbrdf.svbrdf.result import angular_error  # noqa: E402
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 warnings.filterwarnings("ignore", message="IProgress not found")  # tqdm without ipywidgets
 T0 = time.time()
-WORK = Path(tempfile.mkdtemp(prefix="uvbrdf05-"))
+OUT = Path("outputs") / "05_surface_and_applications"   # next to this notebook
+OUT.mkdir(parents=True, exist_ok=True)
 
 # %% [markdown]
 # ## 0. A capture and its reconstruction
@@ -67,7 +67,10 @@ WORK = Path(tempfile.mkdtemp(prefix="uvbrdf05-"))
 # materials from all three trait groups; 40 hand-held flash photos with 1 % shot noise, as
 # perfect alignment would give them (chapter 03 shows the alignment). The reconstruction uses
 # the package's default options (K = 10 exemplars, coarse-to-fine normal search,
-# cross-validated priors) with the whole synthetic library as dictionary.
+# cross-validated priors) with the whole synthetic library as dictionary, so the four true
+# materials are among its atoms. That is the easy case: the method's real use is on materials
+# its dictionary does not contain, so a second reconstruction of the same photos uses the
+# library *without* the four true materials, and every application below is shown on both.
 
 # %%
 lib = load_library("synthetic", "coarse", progress=False)
@@ -76,6 +79,10 @@ stack, gt = simulate_rectified_stack(lib, scene, n_photos=40, noise=0.01, seed=1
 t = time.time()
 rec = reconstruct(stack, lib)
 T_REC = time.time() - t
+lib_out = lib.without(list(gt.material_names))     # the true materials left out
+t = time.time()
+rec_out = reconstruct(stack, lib_out)
+T_REC_OUT = time.time() - t
 
 # the oracle: the same geometry with the true (hence certain) normals and the true abundances
 rows = [lib.index(n) for n in gt.material_names]
@@ -84,12 +91,18 @@ oracle = replace(rec, normals=gt.normals, normal_uncertainty=np.zeros(rec.shape,
                  exemplar_table=lib.table[rows],
                  abundances=np.repeat(gt.abundances[..., None], 3, axis=-1))
 err_n = np.degrees(angular_error(rec.normals, gt.normals))
+err_n_out = np.degrees(angular_error(rec_out.normals, gt.normals))
 roles = scene.meta["roles"]
 print(f"reconstructed {rec.shape[0]}x{rec.shape[1]} px from {stack.n_photos} photos in "
-      f"{T_REC:.0f} s; median normal error {np.median(err_n):.2f} deg")
+      f"{T_REC:.0f} s; median normal error {np.median(err_n):.2f} deg "
+      f"(true materials left out of the dictionary: {np.median(err_n_out):.2f} deg, "
+      f"{T_REC_OUT:.0f} s)")
 for role, name in roles.items():
-    print(f"  {role:8s} {name:26s} {lib.traits[lib.index(name)]}")
+    print(f"  {role:8s} {name:26s} {lib.traits[lib.index(name)]:22s} "
+          f"{'an exemplar' if name in rec.exemplar_names else 'NOT an exemplar'}")
 print("exemplars:", ", ".join(n.removeprefix("synth-") for n in rec.exemplar_names))
+print("exemplars without the true materials:",
+      ", ".join(n.removeprefix("synth-") for n in rec_out.exemplar_names))
 
 # %% [markdown]
 # ## 1. The 3-D surface (Sec. 5.1)
@@ -113,6 +126,7 @@ h_true = gt.height - gt.height.mean()
 h_rec = export.surface_from_reconstruction(rec)                 # confidence weighted
 h_plain = export.surface_from_reconstruction(rec, weights=None)  # plain Poisson
 h_orc = export.surface_from_reconstruction(oracle)
+h_out = export.surface_from_reconstruction(rec_out)
 relief = float(np.ptp(gt.height))
 
 
@@ -121,11 +135,11 @@ def rms_um(h):
 
 
 surf = {"weighted": rms_um(h_rec), "plain": rms_um(h_plain), "oracle": rms_um(h_orc),
-        "flat plane": rms_um(np.zeros_like(h_true))}
+        "out of dictionary": rms_um(h_out), "flat plane": rms_um(np.zeros_like(h_true))}
 print(f"relief {relief * 1e3:.2f} mm peak to peak; RMS height error (um): "
       + ", ".join(f"{k} {v:.0f}" for k, v in surf.items()))
-mesh_file = export.save_mesh(export.surface_mesh(rec, h_rec), WORK / "surface.ply")
-print(f"mesh: {mesh_file.name}, {mesh_file.stat().st_size // 1024} kB")
+mesh_file = export.save_mesh(export.surface_mesh(rec, h_rec), OUT / "surface.ply")
+print(f"mesh: {mesh_file}, {mesh_file.stat().st_size // 1024} kB (open it in any mesh viewer)")
 
 # %%
 img_rec = export.surface_image(rec, h_rec, z_scale=8, window_size=(400, 300))
@@ -143,10 +157,28 @@ ax[2].plot(x_mm, h_true[row] * 1e3, "k", label="truth")
 ax[2].plot(x_mm, h_rec[row] * 1e3, label="reconstruction, weighted")
 ax[2].plot(x_mm, h_plain[row] * 1e3, ":", label="reconstruction, plain")
 ax[2].plot(x_mm, h_orc[row] * 1e3, "--", lw=0.8, label="oracle normals")
+ax[2].plot(x_mm, h_out[row] * 1e3, "-.", lw=0.8, label="out of dictionary")
 ax[2].set_xlabel("x (mm)")
 ax[2].set_ylabel("height (mm)")
 ax[2].legend(fontsize=7)
 ax[2].set_title(f"profile along row {row}")
+fig.tight_layout()
+plt.show()
+
+# %% [markdown]
+# The reconstructed surface from four sides (the sample turned by 90 degrees between views,
+# relief exaggerated 8 times, textured with the reconstruction's albedo):
+
+# %%
+views_3d = [export.surface_image(rec, h_rec, z_scale=8, window_size=(360, 270), azimuth=az,
+                                 elevation=el)
+            for az, el in ((-120, 25), (-30, 25), (60, 25), (150, 45))]
+fig, ax = plt.subplots(1, 4, figsize=(12, 2.6))
+for a, img, name in zip(ax, views_3d, ("front", "right", "back", "left, from higher up"),
+                        strict=True):
+    a.imshow(img[15:-15, 30:-30])
+    a.set_title(name, fontsize=8)
+    a.axis("off")
 fig.tight_layout()
 
 # %% [markdown]
@@ -176,27 +208,35 @@ frames = relight.relight_sequence(rec, gt.novel_camera_positions, gt.novel_light
 frames_orc = relight.relight_sequence(oracle, gt.novel_camera_positions,
                                       gt.novel_light_positions, gt.novel_light_intensities,
                                       progress=False)
-rel_err = [relative_rmse(f, g) for f, g in zip(frames, gt.novel_images, strict=True)]
-rel_orc = [relative_rmse(f, g) for f, g in zip(frames_orc, gt.novel_images, strict=True)]
-print("relative RMS error per novel light: reconstruction "
-      + ", ".join(f"{e:.3f}" for e in rel_err) + "; oracle "
-      + ", ".join(f"{e:.4f}" for e in rel_orc))
+frames_out = relight.relight_sequence(rec_out, gt.novel_camera_positions,
+                                      gt.novel_light_positions, gt.novel_light_intensities,
+                                      progress=False)
+rel = {name: [relative_rmse(f, g) for f, g in zip(fr, gt.novel_images, strict=True)]
+       for name, fr in (("reconstruction", frames), ("out of dictionary", frames_out),
+                        ("oracle", frames_orc))}
+rel_err, rel_orc, rel_out = rel["reconstruction"], rel["oracle"], rel["out of dictionary"]
+for name, errs in rel.items():
+    print(f"relative RMS error per novel light, {name:18s}: "
+          + ", ".join(f"{e:.3f}" for e in errs))
 lab = gt.labels
 per_material = {}
 for role, name in roles.items():
     k = list(gt.material_names).index(name)
-    per_material[role] = np.mean([relative_rmse(f[lab == k], g[lab == k])
-                                  for f, g in zip(frames, gt.novel_images, strict=True)])
-print("  per material (mean over lights): "
-      + ", ".join(f"{r} {v:.3f}" for r, v in per_material.items()))
+    per_material[role] = [np.mean([relative_rmse(f[lab == k], g[lab == k])
+                                   for f, g in zip(fr, gt.novel_images, strict=True)])
+                          for fr in (frames, frames_out)]
+print("per material (mean over lights), in / out of dictionary: "
+      + ", ".join(f"{r} {v[0]:.3f} / {v[1]:.3f}" for r, v in per_material.items()))
 e = auto_exposure(gt.novel_images)
-sheet = relight.contact_sheet(np.concatenate([gt.novel_images, frames]), columns=4, exposure=e)
+sheet = relight.contact_sheet(np.concatenate([gt.novel_images, frames, frames_out]), columns=4,
+                              exposure=e)
 orbit = relight.light_orbit(8, radius=0.08, height=0.25, camera_height=0.30)
 orbit_frames = relight.relight_sequence(rec, orbit["camera_positions"],
                                         orbit["light_positions"], progress=False)
 fig, ax = plt.subplots(1, 2, figsize=(12, 3.4), gridspec_kw={"width_ratios": [1, 1]})
 ax[0].imshow(sheet)
-ax[0].set_title("novel lights: truth (top) and relit reconstruction (bottom)")
+ax[0].set_title("novel lights: truth (top), relit reconstruction (middle),\n"
+                "relit out-of-dictionary reconstruction (bottom)", fontsize=8)
 ax[1].imshow(relight.contact_sheet(orbit_frames, columns=4))
 ax[1].set_title("a light orbit (8 cm radius, 25 cm high), common exposure")
 for a in ax:
@@ -205,11 +245,17 @@ fig.tight_layout()
 
 # %% [markdown]
 # The oracle's residual (a few tenths of a percent) is what the renderer gives away by
-# placing every pixel on the plane $z = 0$ instead of at its true height. The reconstruction's
-# error differs a lot between materials (per-material line above): it is small where the
-# exemplars contain the material or a close substitute, and large where they do not — a glossy
-# material that no exemplar reproduces is relit with the wrong highlight, and its normals,
-# fitted with the wrong BRDF, are off as well.
+# placing every pixel on the plane $z = 0$ instead of at its true height. With the true
+# materials in the dictionary (all four are exemplars, Sec. 0) what is left is the normals:
+# under a light away from the camera the energy of these images sits in the highlights of a
+# few tilted pixels, which a fraction of a degree of normal error moves off their pixel
+# (chapter 04 measures this), so the glossiest materials carry the largest per-material error.
+# Without the true materials the exemplars only imitate them on the univariate slice, and the
+# novel lights, which see the BRDFs at difference angles the flash photos never did, show it:
+# the out-of-dictionary errors are one to two orders of magnitude larger, almost all of it on
+# the two glossy materials (the lacquered wood and the copper letters, per-material line), whose
+# imitations' lobes brighten at larger difference angles where the true ones do not. The matte
+# and weakly glossy materials relight nearly as well as in the dictionary.
 #
 # ## 3. Material editing (Sec. 5.2, Fig. 6)
 #
@@ -289,35 +335,75 @@ m_rec = traits.trait_maps(rec, lib)
 m_raw = traits.trait_maps(rec, lib, weighting="none")
 m_true = traits.scene_trait_maps(gt.abundances, gt.material_names, lib)
 m_orc = traits.trait_maps(oracle, lib)
+m_out = traits.trait_maps(rec_out, lib_out)      # traits of materials the dictionary never saw
 seg_rec, seg_true = traits.trait_segmentation(m_rec), traits.trait_segmentation(m_true)
+seg_out = traits.trait_segmentation(m_out)
 pure = gt.abundances.max(axis=-1) > 0.95
 acc = {"all": traits.segmentation_accuracy(seg_rec, seg_true),
        "pure": traits.segmentation_accuracy(seg_rec, seg_true, pure),
        "pure, unweighted": traits.segmentation_accuracy(traits.trait_segmentation(m_raw),
                                                         seg_true, pure),
-       "oracle": traits.segmentation_accuracy(traits.trait_segmentation(m_orc), seg_true)}
+       "oracle": traits.segmentation_accuracy(traits.trait_segmentation(m_orc), seg_true),
+       "out of dictionary, all": traits.segmentation_accuracy(seg_out, seg_true),
+       "out of dictionary, pure": traits.segmentation_accuracy(seg_out, seg_true, pure)}
+acc_material = {role: float(np.mean(seg_out[(lab == idx[role]) & pure]
+                                    == seg_true[(lab == idx[role]) & pure]))
+                for role in roles}
 print("trait segmentation accuracy: " + ", ".join(f"{k} {v:.3f}" for k, v in acc.items()))
 print("mean |m_rec - m_true| per trait: "
       + ", ".join(f"{g} {v:.3f}" for g, v in zip(TRAITS, np.abs(m_rec - m_true).mean((0, 1)),
                                                  strict=True)))
 
+print("out of dictionary, pure pixels classified right per material: "
+      + ", ".join(f"{r} ({lib.traits[lib.index(roles[r])]}) {v:.2f}"
+                  for r, v in acc_material.items()))
+
+# %% [markdown]
+# Fig. 7's top panel: the trait fractions $m_p^i$ of two pixels, one inside a region of one
+# material and one in a blend band between two, for the reconstruction, the out-of-dictionary
+# reconstruction and the truth.
+
 # %%
-fig, ax = plt.subplots(2, 4, figsize=(12, 5.6))
-for r, (name, m) in enumerate([("reconstruction", m_rec), ("truth", m_true)]):
+blend = (gt.abundances.max(-1) < 0.7) & (gt.abundances.max(-1) > 0.3)
+pix = {"pure pixel": tuple(np.argwhere(pure & (lab == idx["disc"]))[0]),
+       "blend pixel": tuple(np.argwhere(blend)[len(np.argwhere(blend)) // 2])}
+fig, ax = plt.subplots(1, 2, figsize=(10, 2.8), sharey=True)
+xb = np.arange(len(TRAITS))
+for a, (pname, (pr, pc)) in zip(ax, pix.items(), strict=True):
+    for j, (name, m) in enumerate([("reconstruction", m_rec), ("out of dictionary", m_out),
+                                   ("truth", m_true)]):
+        a.bar(xb + (j - 1) * 0.27, m[pr, pc], width=0.27, label=name)
+    a.set_xticks(xb, [t.replace("+", " + ") for t in TRAITS], fontsize=7)
+    a.set_title(f"{pname} (row {pr}, column {pc})", fontsize=8)
+ax[0].set_ylabel("trait fraction $m_p^i$")
+ax[0].legend(fontsize=7)
+fig.tight_layout()
+plt.show()
+
+# %%
+fig, ax = plt.subplots(3, 4, figsize=(12, 8.4))
+for r, (name, m) in enumerate([("reconstruction", m_rec), ("out of dictionary", m_out),
+                               ("truth", m_true)]):
     for i, g in enumerate(TRAITS):
-        ax[r, i].imshow(m[..., i], cmap="gray", vmin=0, vmax=1)
+        im = ax[r, i].imshow(m[..., i], cmap="gray", vmin=0, vmax=1)
         ax[r, i].set_title(f"{name}: {g}", fontsize=8)
+        fig.colorbar(im, ax=ax[r, i], fraction=0.046, label="fraction of reflected energy")
     ax[r, 3].imshow(traits.trait_false_colour(m))
-    ax[r, 3].set_title(f"{name}: false colour", fontsize=8)
+    ax[r, 3].set_title(f"{name}: false colour (R metal, G fabric, B plastic)", fontsize=7)
 for a in ax.ravel():
-    a.axis("off")
+    a.set_xticks([]), a.set_yticks([])
 fig.tight_layout()
 
 # %% [markdown]
 # A trait map is only as good as the exemplars: a pixel's trait comes from the labels of the
-# exemplars it is explained by, so a material the exemplar step missed is attributed to the
-# trait of whichever exemplars imitate it best. With the true abundances (oracle) the maps are
-# exactly the ground truth.
+# exemplars it is explained by, so a material the dictionary lacks is attributed to the trait of
+# whichever atoms imitate it best on the univariate slice. With the true abundances (oracle) the
+# maps are exactly the ground truth. Out of the dictionary the traits of the unseen materials
+# follow from the atoms that imitate them: the paint, the nylon and the lacquered wood keep
+# their traits on nearly all pure pixels, but no metal made it into the exemplars (Sec. 0), so
+# the copper letters are explained by non-metals and lose their trait entirely (the
+# per-material line). A trait map of a material outside the dictionary is only right when the
+# dictionary has a material of the same kind whose slice imitates it.
 #
 # ## 5. Game-engine maps (PBR export)
 #
@@ -330,18 +416,20 @@ fig.tight_layout()
 
 # %%
 pbr = export.pbr_maps(rec, metallic=m_rec[..., TRAITS.index("metal+metallic-paint")])
-pbr_files = export.save_pbr_maps(pbr, WORK / "pbr")
+pbr_files = export.save_pbr_maps(pbr, OUT / "pbr")
 fig, ax = plt.subplots(1, 4, figsize=(12, 3.0))
 ax[0].imshow(linear_to_srgb8(pbr["base_color"]))
-ax[0].set_title("base colour")
-ax[1].imshow(pbr["metallic"], cmap="gray", vmin=0, vmax=1)
+ax[0].set_title("base colour (sRGB)")
+im = ax[1].imshow(pbr["metallic"], cmap="gray", vmin=0, vmax=1)
 ax[1].set_title("metallic")
-ax[2].imshow(pbr["roughness"], cmap="gray", vmin=0, vmax=1)
+fig.colorbar(im, ax=ax[1], fraction=0.046, label="metalness (0-1)")
+im = ax[2].imshow(pbr["roughness"], cmap="gray", vmin=0, vmax=1)
 ax[2].set_title("roughness")
+fig.colorbar(im, ax=ax[2], fraction=0.046, label="GGX roughness (0-1)")
 ax[3].imshow((pbr["normal"] + 1) / 2)
-ax[3].set_title("normal map")
+ax[3].set_title("tangent-space normal map")
 for a in ax:
-    a.axis("off")
+    a.set_xticks([]), a.set_yticks([])
 fig.tight_layout()
 
 # %% [markdown]
@@ -351,13 +439,15 @@ fig.tight_layout()
 #   the reconstructed surface is within 15 % of the relief (RMS), clearly closer to the truth
 #   than a flat plane, and confidence weighting does not make it worse (by more than 10 %).
 # * **Relighting:** the oracle matches the novel-light ground truth within 2 % (relative RMS),
-#   so the renderer is not what limits the relit reconstruction (whose error is printed in
-#   Sec. 2 and is dominated by materials its exemplars do not cover).
+#   so the renderer is not what limits the relit reconstruction; the reconstruction with the
+#   true materials in its dictionary relights within the bound below, and leaving them out
+#   costs accuracy (Sec. 2) without breaking the normals or the surface.
 # * **Editing:** swapped and transferred renders are identical to the original outside the
 #   edited regions and differ inside them; the transfer's exemplar set is the union.
 # * **Traits:** fractions sum to one; the oracle's maps are the ground truth; the reconstructed
 #   segmentation agrees with the ground truth on at least 80 % of the pure pixels, and the
-#   energy weighting is not worse than raw abundances there.
+#   energy weighting is not worse than raw abundances there; out of the dictionary the traits
+#   of the unseen materials are still right on most pure pixels.
 
 # %%
 assert surf["oracle"] < 0.02 * relief * 1e6, surf
@@ -365,6 +455,9 @@ assert surf["weighted"] < 0.15 * relief * 1e6, surf
 assert surf["weighted"] < 0.9 * surf["flat plane"], surf
 assert surf["weighted"] < 1.1 * surf["plain"], surf
 assert max(rel_orc) < 0.02, rel_orc
+assert max(rel_err) < 0.5 and np.mean(rel_err) < 0.25, rel_err      # the reconstruction relit
+assert np.mean(rel_out) > np.mean(rel_err), (rel_out, rel_err)      # out of dictionary: worse
+assert np.median(err_n_out) < 3.0 and surf["out of dictionary"] < surf["flat plane"], surf
 outside = ~(left | letters)
 assert np.array_equal(views["letters <-> background"][outside],
                       views["reconstruction"][outside])
@@ -377,4 +470,6 @@ assert np.allclose(m_rec.sum(-1), 1, atol=1e-5) and np.allclose(m_true.sum(-1), 
 assert np.allclose(m_orc, m_true, atol=1e-5) and acc["oracle"] == 1.0
 # energy weighting is never worse than raw abundance shares (up to one pixel in a few hundred)
 assert acc["pure"] >= 0.80 and acc["pure"] >= acc["pure, unweighted"] - 0.005, acc
+assert acc["out of dictionary, pure"] >= 0.6, acc                   # unseen materials' traits
+assert min(acc_material[r] for r in ("left", "disc", "right")) > 0.9, acc_material
 print(f"all checks passed in {time.time() - T0:.0f} s")

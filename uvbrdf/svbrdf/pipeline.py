@@ -1394,3 +1394,33 @@ def brdf_relative_error(result: Reconstruction, table: NDArray, abundances: NDAr
         den = np.linalg.norm(true[ok])
         out.append(np.linalg.norm(est[ok] - true[ok]) / den if den > 0 else np.nan)
     return np.asarray(out)
+
+
+def paper_options(**overrides: Any) -> ReconstructOptions:
+    """The options that run Sec. 4 of Hui et al. (2017) as published, and nothing else.
+
+    Exemplars by the summed abundances of Eq. (4) on flat normals (``exemplar_method="raw-l1"``,
+    no reselection), then from the flat normal the coarse-to-fine grid of Eq. (6) over the
+    paper's whole schedule (:math:`T_\\theta` 5 to 0.1 deg, :math:`T_\\phi` 50 to 1 deg) with
+    the abundances held fixed while the candidates are scored (``refit="none"``), alternating
+    with the NNLS update of Eq. (7), per colour channel, without priors. None of the project's
+    additions (brightness-peak start, restarts, scale refit, RGB gain, polish, unseen-lobe
+    pruning, Levenberg-Marquardt refinement, cross-validated priors) is on; ``overrides``
+    switch them back one at a time.
+
+    Examples
+    --------
+    >>> opts = paper_options()
+    >>> opts.start, opts.refit, opts.refine_iterations, len(opts.schedule)
+    ('flat', 'none', 0, 7)
+    >>> paper_options(start="peak").start
+    'peak'
+    """
+    from uvbrdf.svbrdf.search import PAPER_SCHEDULE
+
+    base = dict(exemplar_method="raw-l1", reselect=False, start="flat", restarts=0,
+                schedule=PAPER_SCHEDULE, refit="none", channels="independent",
+                regularization=0.0, polish_levels=0, unseen_rise=0.0, refine_iterations=0,
+                full_refit_levels=0)
+    base.update(overrides)
+    return ReconstructOptions(**base)

@@ -1,0 +1,194 @@
+"""A reconstruction scored against the simulator's ground truth (chapter 04's measurements).
+
+Hui et al. (2017) judge Sec. 4 by normal maps, relit images under lights the capture never used
+(their Fig. 5d-e) and photos held out of the fit. With a simulated capture
+(:func:`uvbrdf.capture.simulate.simulate_rectified_stack`) all three have exact references, and
+this module measures them the same way for every variant of the method:
+
+* :func:`normal_errors` - angular error of the normals (degrees);
+* :func:`novel_light_errors` - re-renderings under the simulator's novel lights, as the linear
+  relative RMSE *and* after the tone curve a viewer sees (:func:`tonemapped_rmse`): a glint a
+  fraction of a degree off its pixel dominates the first and barely shows in the second;
+* :func:`oracle_floor` - what the true BRDFs score at normals as wrong as the estimate's: the
+  floor no BRDF estimate can beat at that normal accuracy;
+* :func:`heldout_error` - photos of the capture that the fit did not see;
+* :func:`evaluate` - all of them for one reconstruction, as one dictionary (the rows of the
+  chapter's tables and of ``benchmarks/ablation.py``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uvbrdf.capture.simulate import GroundTruth
+from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.svbrdf.pipeline import relative_rmse
+from uvbrdf.svbrdf.result import Reconstruction, angular_error, perturb_normals
+
+__all__ = [
+    "normal_errors",
+    "tonemapped_rmse",
+    "novel_light_errors",
+    "oracle_reconstruction",
+    "oracle_floor",
+    "heldout_error",
+    "evaluate",
+]
+
+
+def normal_errors(result: Reconstruction, truth: GroundTruth) -> NDArray[np.float64]:
+    """Per-pixel angle (degrees) between the reconstructed and the true normals.
+
+    Examples
+    --------
+    >>> import types
+    >>> n = np.zeros((2, 2, 3)); n[..., 2] = 1
+    >>> r, t = types.SimpleNamespace(normals=n), types.SimpleNamespace(normals=n)
+    >>> float(normal_errors(r, t).max())
+    0.0
+    """
+    return np.degrees(angular_error(result.normals, truth.normals))
+
+
+def tonemapped_rmse(pred: ArrayLike, obs: ArrayLike, percentile: float = 99.5) -> float:
+    """Relative RMSE of two linear images after the display transform a viewer sees.
+
+    Both images are scaled by the same exposure (the ``percentile`` of ``obs`` maps to white),
+    clipped to [0, 1] and encoded with the sRGB curve (IEC 61966-2-1); the error is
+    ``||s(pred) - s(obs)|| / ||s(obs)||``. Unlike the linear RMSE it weighs a pixel by how it
+    looks, so a highlight that moved by a pixel counts as a few bright pixels, not as the
+    image's whole energy.
+
+    Examples
+    --------
+    >>> obs = np.linspace(0.01, 1.0, 48).reshape(4, 4, 3)
+    >>> tonemapped_rmse(obs, obs)
+    0.0
+    >>> 0 < tonemapped_rmse(0.9 * obs, obs) < 0.1        # 10 % darker: ~4 % after the tone curve
+    True
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    p = np.asarray(pred, dtype=np.float64)
+    if o.shape != p.shape:
+        raise UvbrdfError(f"tonemapped_rmse: shapes differ, {p.shape} vs {o.shape}")
+    top = float(np.percentile(o, percentile))
+    if not top > 0:
+        raise UvbrdfError("tonemapped_rmse: the reference image is black")
+
+    def srgb(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        x = np.clip(x / top, 0.0, 1.0)
+        return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+
+    so = srgb(o)
+    return float(np.linalg.norm(srgb(p) - so) / max(np.linalg.norm(so), 1e-300))
+
+
+def novel_light_errors(result: Reconstruction, truth: GroundTruth) -> dict[str, list[float]]:
+    """Re-render the sample under the simulator's novel lights (Sec. 5.1, Fig. 5d-e).
+
+    Returns ``{"linear": [...], "tonemapped": [...]}``, one value per novel image: the relative
+    RMSE of the linear images (``relative_rmse``) and :func:`tonemapped_rmse`.
+    """
+    lin, tm = [], []
+    for i in range(len(truth.novel_images)):
+        img = result.render(truth.novel_camera_positions[i], truth.novel_light_positions[i],
+                            truth.novel_light_intensities[i])
+        lin.append(relative_rmse(img, truth.novel_images[i]))
+        tm.append(tonemapped_rmse(img, truth.novel_images[i]))
+    return {"linear": lin, "tonemapped": tm}
+
+
+def oracle_reconstruction(result: Reconstruction, truth: GroundTruth, library: Any
+                          ) -> Reconstruction:
+    """``result`` with the truth put in: true normals, the true materials as its exemplars
+    (from ``library``, which must hold them) and the true abundances (the same in R, G, B).
+
+    Rendering it isolates what the renderer itself gives away (every pixel on the plane
+    z = 0 instead of at its true height).
+    """
+    names = list(truth.material_names)
+    missing = [n for n in names if n not in library.names]
+    if missing:
+        raise UvbrdfError(f"oracle_reconstruction: the library lacks the true materials "
+                          f"{missing}; pass the library the capture was simulated from")
+    rows = [library.names.index(n) for n in names]
+    ab = np.repeat(np.asarray(truth.abundances, np.float32)[..., None], 3, axis=-1)
+    return dataclasses.replace(result, normals=np.asarray(truth.normals, np.float32),
+                               abundances=ab, exemplar_names=names,
+                               exemplar_table=np.asarray(library.table)[rows])
+
+
+def oracle_floor(result: Reconstruction, truth: GroundTruth, library: Any, draws: int = 3,
+                 seed: int = 0) -> dict[str, list[float]]:
+    """The novel-light errors of the *true* BRDFs at normals as wrong as the estimate's.
+
+    Every true normal is tilted by the reconstruction's own angular error at that pixel, in a
+    random direction (``draws`` draws, averaged), and the true materials are rendered there
+    (:func:`oracle_reconstruction`). No BRDF estimate can be expected to beat this floor at the
+    estimate's normal accuracy; the ratio of the estimate's error to it says how much the BRDF
+    half loses.
+    """
+    oracle = oracle_reconstruction(result, truth, library)
+    err = np.radians(normal_errors(result, truth))[..., None]
+    rng = np.random.default_rng(seed)
+    runs = [novel_light_errors(dataclasses.replace(
+        oracle, normals=perturb_normals(truth.normals, err, seed=rng)), truth)
+        for _ in range(draws)]
+    return {k: list(np.mean([r[k] for r in runs], axis=0)) for k in ("linear", "tonemapped")}
+
+
+def heldout_error(model: Any, stack: AlignedStack, photos: Sequence[int]) -> float:
+    """Relative RMSE (valid pixels) of re-rendering the ``photos`` of ``stack`` with ``model``.
+
+    ``model`` is a :class:`~uvbrdf.svbrdf.result.Reconstruction` or a baseline with the same
+    ``render(camera, light, intensity, axis, falloff)`` signature
+    (:class:`~uvbrdf.svbrdf.baseline.LambertLobeBaseline`); the photos must not have been
+    fitted.
+    """
+    q = np.asarray(photos, dtype=np.int64)
+    if q.size == 0:
+        raise UvbrdfError("heldout_error: no held-out photos given")
+    pred = np.stack([model.render(stack.camera_positions[i], stack.light_positions[i],
+                                  stack.light_intensities[i], stack.light_axes[i],
+                                  stack.falloff_exponent) for i in q])
+    return relative_rmse(pred, stack.intensities[q], stack.valid[q])
+
+
+def evaluate(result: Reconstruction, truth: GroundTruth, stack_all: AlignedStack,
+             heldout: Sequence[int], library: Any | None = None) -> dict[str, Any]:
+    """Every measurement of a reconstruction of a simulated capture, in one dictionary.
+
+    Parameters
+    ----------
+    result : Reconstruction
+        Fitted to the photos of ``stack_all`` not in ``heldout``.
+    truth : GroundTruth
+    stack_all : AlignedStack
+        All photos, the held-out ones included.
+    heldout : sequence of int
+    library : Library, optional
+        The library the capture was simulated from: adds the oracle floor.
+
+    Returns
+    -------
+    dict
+        ``normals_mean``, ``normals_p95`` (deg), ``heldout``, ``novel_linear``,
+        ``novel_tonemapped`` (lists), ``in_sample`` and, with ``library``, ``floor_linear``,
+        ``floor_tonemapped``.
+    """
+    e = normal_errors(result, truth)
+    nov = novel_light_errors(result, truth)
+    out = {"normals_mean": float(e.mean()), "normals_p95": float(np.percentile(e, 95)),
+           "heldout": heldout_error(result, stack_all, heldout),
+           "novel_linear": nov["linear"], "novel_tonemapped": nov["tonemapped"],
+           "in_sample": float(result.meta.get("in_sample_error", np.nan))}
+    if library is not None:
+        floor = oracle_floor(result, truth, library)
+        out["floor_linear"], out["floor_tonemapped"] = floor["linear"], floor["tonemapped"]
+    return out
