@@ -41,7 +41,7 @@ test: $(STAMP)
 		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks/*.ipynb
 
 lint: $(STAMP)
-	$(BIN)/ruff check uvbrdf tests tools benchmarks
+	$(BIN)/ruff check uvbrdf tests tools benchmarks notebooks
 
 notebooks: $(STAMP)
 	$(TEST_ENV) $(BIN)/python tools/build_notebooks.py

@@ -26,7 +26,8 @@
 # > find world coordinates of all pixels."
 #
 # This chapter builds that pipeline and measures it. We print a target (a sample window framed
-# by four distinct checkerboards), photograph it with the simulator of `uvbrdf.capture.simulate` (which
+# by four distinct checkerboards), photograph it with the simulator of `uvbrdf.capture.simulate`
+# (which
 # knows the truth), find and identify the boards in every photo, recover each camera pose,
 # resample every photo onto a common metric grid of the sample window, and estimate each
 # photo's flash intensity from the white squares. The result is the `AlignedStack` that the
@@ -160,7 +161,8 @@ print(f"boards {sorted(det)}; {sum(len(d.image_points) for d in det.values())} c
 #
 # $$E_q = \frac{I_s\, r_s^2}{(a_w/\pi)\,\cos\theta_s\,\cos^k\alpha_s},$$
 #
-# the irradiance model of the stack (`uvbrdf.capture.stack`), and the median over squares is robust to
+# the irradiance model of the stack (`uvbrdf.capture.stack`), and the median over squares is robust
+# to
 # a square that is occluded or saturated. Invalid pixels (red outlines below): outside the
 # photo, saturated ($\geq 0.98$ of white, e.g. a specular highlight) or darker than the sensor's
 # noise floor.

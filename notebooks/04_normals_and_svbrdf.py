@@ -48,6 +48,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 
+from uvbrdf.apply.explore import pixel_observations
 from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import simulate_rectified_stack
 from uvbrdf.library.core import load_library
@@ -364,27 +365,18 @@ print(f"normal error / sigma_n: median {np.median(z):.1f}, 90th percentile "
 # %% [markdown]
 # Per-pixel BRDFs: the measured intensities divided by the shading
 # ($E_q a_q/r^2\,\mathbf n\cdot\mathbf l$ at the estimated normal) against $\theta_h$, and the
-# fitted univariate slice $\hat D\hat{\mathbf c}_p$ (`result.brdf_at(row, col)`), at a pure
-# pixel of each material:
+# fitted univariate slice $\hat D\hat{\mathbf c}_p$ (`uvbrdf.apply.explore.pixel_observations`),
+# at a pure pixel of each material:
 
 # %%
-g = stack.geometry()
 fig, ax = plt.subplots(1, 4, figsize=(12, 2.8))
 for a, lab in zip(ax, range(4), strict=True):
     pure = np.argwhere(gt.abundances[..., lab] > 0.99)
-    rr, cc = pure[len(pure) // 2]
-    n = res.normals[rr, cc]
-    l_, v_ = g.light_dirs[:, rr, cc], g.view_dirs[:, rr, cc]
-    h_ = (l_ + v_) / np.linalg.norm(l_ + v_, axis=-1, keepdims=True)
-    th = np.arccos(np.clip(h_ @ n, -1, 1))
-    shade = g.irradiance[:, rr, cc] * np.clip(l_ @ n, 1e-6, None)[:, None]
-    ok = stack.valid[:, rr, cc]
-    meas = stack.intensities[:, rr, cc] / shade
-    grid_th = np.linspace(0, th.max(), 200)
-    fit = res.brdf_at(rr, cc).univariate(grid_th)
+    obs = pixel_observations(stack, res, *pure[len(pure) // 2])
+    ok = obs["valid"]
     for c, col in enumerate("rgb"):
-        a.semilogy(np.degrees(th[ok]), meas[ok, c], ".", color=col, ms=3)
-        a.semilogy(np.degrees(grid_th), fit[:, c], "-", color=col, lw=1)
+        a.semilogy(np.degrees(obs["theta_h"][ok]), obs["rho"][ok, c], ".", color=col, ms=3)
+        a.semilogy(np.degrees(obs["fit_theta_h"]), obs["fit_rho"][:, c], "-", color=col, lw=1)
     a.set_title(gt.material_names[lab].removeprefix("synth-"), fontsize=8)
     a.set_xlabel(r"$\theta_h$ (deg)")
 ax[0].set_ylabel(r"$\rho$ (1/sr)")

@@ -1,0 +1,182 @@
+"""Look inside a reconstruction: one pixel's observations against its fit, and a movable light.
+
+What a reader of Sec. 4 wants to see of a result: at a pixel, the photos' intensities turned
+back into BRDF values (divided by the shading :math:`E_q a_q/r^2\\,\\mathbf n\\cdot\\mathbf l` at
+the estimated normal) against :math:`\\theta_h`, beside the fitted univariate slice
+:math:`\\hat D\\hat{\\mathbf c}_p` and the abundances that make it; and the sample relit by a
+light the user moves. :func:`pixel_observations` and :func:`relit_srgb` compute, the two
+figure functions draw, and :func:`explorer` wires them to ipywidgets sliders for JupyterLab
+(the ``notebooks`` extra).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.svbrdf.pipeline import crop_stack
+from uvbrdf.svbrdf.result import Reconstruction
+
+__all__ = ["pixel_observations", "pixel_figure", "relit_srgb", "explorer"]
+
+
+def pixel_observations(stack: AlignedStack, result: Reconstruction, row: int, col: int,
+                       n_fit: int = 200) -> dict[str, NDArray]:
+    """The BRDF values one pixel's photos measured, and the fitted slice, against theta_h.
+
+    Parameters
+    ----------
+    stack : AlignedStack
+        The photos the reconstruction was fitted to.
+    result : Reconstruction
+    row, col : int
+        The pixel.
+    n_fit : int
+        Points of the fitted curve, from 0 to the largest observed theta_h.
+
+    Returns
+    -------
+    dict
+        ``theta_h`` (Q,) radians, ``rho`` (Q, 3) measured BRDF values (1/sr, the intensity
+        divided by the shading at the estimated normal), ``valid`` (Q,), ``fit_theta_h``
+        (n_fit,), ``fit_rho`` (n_fit, 3) the fitted univariate slice, ``abundances`` (K, 3).
+
+    Examples
+    --------
+    >>> from uvbrdf.library.core import load_library
+    >>> from uvbrdf.capture.scene import make_scene
+    >>> from uvbrdf.capture.simulate import simulate_rectified_stack
+    >>> from uvbrdf.svbrdf.pipeline import reconstruct
+    >>> lib = load_library("synthetic", "coarse", progress=False)
+    >>> scene = make_scene("flat", lib, size_mm=10, resolution=8, seed=0,
+    ...                    materials=["synth-red-phenolic"])
+    >>> st, _ = simulate_rectified_stack(lib, scene, n_photos=20, noise=0.0, seed=0)
+    >>> rec = reconstruct(st, lib, regularization=0.0, k=3, progress=False)
+    >>> obs = pixel_observations(st, rec, 3, 4)
+    >>> obs["rho"].shape, obs["fit_rho"].shape
+    ((20, 3), (200, 3))
+    """
+    h, w = stack.shape
+    if not (0 <= row < h and 0 <= col < w):
+        raise UvbrdfError(f"pixel_observations: pixel ({row}, {col}) is outside the "
+                          f"{h} x {w} stack")
+    one = crop_stack(stack, slice(row, row + 1), slice(col, col + 1))
+    g = one.geometry()
+    n = np.asarray(result.normals[row, col], np.float64)
+    l_, v_ = g.light_dirs[:, 0, 0], g.view_dirs[:, 0, 0]
+    hv = (l_ + v_) / np.linalg.norm(l_ + v_, axis=-1, keepdims=True)
+    theta_h = np.arccos(np.clip(hv @ n, -1.0, 1.0))
+    shade = g.irradiance[:, 0, 0] * np.clip(l_ @ n, 1e-6, None)[:, None]
+    rho = one.intensities[:, 0, 0] / shade
+    valid = one.valid[:, 0, 0] & (l_ @ n > 0)
+    fit_th = np.linspace(0.0, float(theta_h[valid].max()) if valid.any() else np.pi / 3, n_fit)
+    fit = result.brdf_at(row, col).univariate(fit_th)
+    return {"theta_h": theta_h, "rho": rho, "valid": valid, "fit_theta_h": fit_th,
+            "fit_rho": np.asarray(fit), "abundances": np.asarray(result.abundances[row, col])}
+
+
+def pixel_figure(stack: AlignedStack, result: Reconstruction, row: int, col: int,
+                 fig: Any = None) -> Any:
+    """Two panels for one pixel: measured BRDF values and the fitted slice against theta_h
+    (log scale, per channel), and its abundances per exemplar. Returns the matplotlib figure."""
+    import matplotlib.pyplot as plt
+
+    obs = pixel_observations(stack, result, row, col)
+    if fig is None:
+        fig = plt.figure(figsize=(10, 3.2))
+    fig.clf()
+    a0, a1 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.4, 1]})
+    ok = obs["valid"]
+    for c, col_ in enumerate("rgb"):
+        a0.semilogy(np.degrees(obs["theta_h"][ok]), np.maximum(obs["rho"][ok, c], 1e-6), ".",
+                    color=col_, ms=4, label=f"photos ({col_.upper()})" if c == 0 else None)
+        a0.semilogy(np.degrees(obs["fit_theta_h"]), np.maximum(obs["fit_rho"][:, c], 1e-6), "-",
+                    color=col_, lw=1.2, label="fitted slice" if c == 0 else None)
+    a0.set_xlabel(r"$\theta_h$ (deg)")
+    a0.set_ylabel(r"$\rho$ (1/sr)")
+    a0.set_title(f"pixel (row {row}, column {col}): {int(ok.sum())} photos", fontsize=9)
+    a0.legend(fontsize=7)
+    ab = obs["abundances"]
+    names = [n.removeprefix("synth-") for n in result.exemplar_names]
+    x = np.arange(len(names))
+    for c, col_ in enumerate("rgb"):
+        a1.bar(x + (c - 1) * 0.27, ab[:, c], width=0.27, color=col_)
+    a1.set_xticks(x, names, rotation=60, ha="right", fontsize=7)
+    a1.set_ylabel("abundance")
+    a1.set_title("abundances (R, G, B)", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def relit_srgb(result: Reconstruction, light_position: ArrayLike,
+               camera_position: ArrayLike = (0.0, 0.0, 0.3), exposure: float | None = None
+               ) -> NDArray[np.uint8]:
+    """The sample relit by an isotropic point light (metres, sample frame), as 8-bit sRGB.
+
+    ``exposure`` scales the linear image before the sRGB curve (default: its 99th percentile
+    maps to white).
+
+    Examples
+    --------
+    >>> # relit_srgb(rec, [0.05, 0.0, 0.2]).shape == (*rec.shape, 3)
+    """
+    img = np.asarray(result.render(camera_position, light_position), np.float64)
+    if exposure is None:
+        top = float(np.percentile(img, 99))
+        exposure = 1.0 / top if top > 0 else 1.0
+    x = np.clip(img * exposure, 0.0, 1.0)
+    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+    return np.round(255 * s).astype(np.uint8)
+
+
+def explorer(stack: AlignedStack, result: Reconstruction) -> Any:
+    """An ipywidgets panel: sliders pick a pixel (its :func:`pixel_figure`) and move a light
+    (the relit sample, :func:`relit_srgb`). Needs ipywidgets (``pip install uvbrdf[notebooks]``)
+    and a live kernel; in a saved notebook only the last drawn state remains."""
+    try:
+        import ipywidgets as W
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        raise UvbrdfError("explorer: needs ipywidgets; install the notebooks extra "
+                          "(pip install 'uvbrdf[notebooks]')") from e
+    import matplotlib.pyplot as plt
+
+    h, w = result.shape
+    half = 0.5 * result.pixel_size * max(h, w)
+    row = W.IntSlider(h // 2, 0, h - 1, description="row")
+    col = W.IntSlider(w // 2, 0, w - 1, description="column")
+    lx = W.FloatSlider(0.0, -0.3, 0.3, step=0.005, description="light x (m)")
+    ly = W.FloatSlider(0.05, -0.3, 0.3, step=0.005, description="light y (m)")
+    lz = W.FloatSlider(0.25, 0.05, 0.6, step=0.005, description="light z (m)")
+    out_px, out_light = W.Output(), W.Output()
+
+    def draw_pixel(*_: Any) -> None:
+        with out_px:
+            out_px.clear_output(wait=True)
+            fig = pixel_figure(stack, result, row.value, col.value)
+            plt.show(fig)
+
+    def draw_light(*_: Any) -> None:
+        with out_light:
+            out_light.clear_output(wait=True)
+            fig, ax = plt.subplots(figsize=(4, 4))
+            ax.imshow(relit_srgb(result, (lx.value, ly.value, lz.value)),
+                      extent=(-half * 1e3, half * 1e3, half * 1e3, -half * 1e3))
+            ax.plot(col.value * result.pixel_size * 1e3 - half * 1e3,
+                    row.value * result.pixel_size * 1e3 - half * 1e3, "c+", ms=12)
+            ax.set_xlabel("x (mm)")
+            ax.set_ylabel("y (mm)")
+            ax.set_title("relit (cross: the picked pixel)", fontsize=9)
+            plt.show(fig)
+
+    for s_ in (row, col):
+        s_.observe(draw_pixel, names="value")
+        s_.observe(draw_light, names="value")
+    for s_ in (lx, ly, lz):
+        s_.observe(draw_light, names="value")
+    draw_pixel()
+    draw_light()
+    return W.VBox([W.HBox([row, col]), out_px, W.HBox([lx, ly, lz]), out_light])
