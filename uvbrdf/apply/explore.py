@@ -11,6 +11,8 @@ figure functions draw, and :func:`explorer` wires them to ipywidgets sliders for
 
 from __future__ import annotations
 
+import importlib.util
+import os
 from typing import Any
 
 import numpy as np
@@ -21,7 +23,8 @@ from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.pipeline import crop_stack
 from uvbrdf.svbrdf.result import Reconstruction
 
-__all__ = ["pixel_observations", "pixel_figure", "relit_srgb", "explorer"]
+__all__ = ["pixel_observations", "pixel_figure", "relit_srgb", "explorer", "notebook_backend",
+           "surface_view"]
 
 
 def pixel_observations(stack: AlignedStack, result: Reconstruction, row: int, col: int,
@@ -143,21 +146,23 @@ def explorer(stack: AlignedStack, result: Reconstruction) -> Any:
         raise UvbrdfError("explorer: needs ipywidgets; install the notebooks extra "
                           "(pip install 'uvbrdf[notebooks]')") from e
     import matplotlib.pyplot as plt
+    from IPython.display import display
 
     h, w = result.shape
     half = 0.5 * result.pixel_size * max(h, w)
-    row = W.IntSlider(h // 2, 0, h - 1, description="row")
-    col = W.IntSlider(w // 2, 0, w - 1, description="column")
-    lx = W.FloatSlider(0.0, -0.3, 0.3, step=0.005, description="light x (m)")
-    ly = W.FloatSlider(0.05, -0.3, 0.3, step=0.005, description="light y (m)")
-    lz = W.FloatSlider(0.25, 0.05, 0.6, step=0.005, description="light z (m)")
+    row = W.IntSlider(value=h // 2, min=0, max=h - 1, description="row")
+    col = W.IntSlider(value=w // 2, min=0, max=w - 1, description="column")
+    lx = W.FloatSlider(value=0.0, min=-0.3, max=0.3, step=0.005, description="light x (m)")
+    ly = W.FloatSlider(value=0.05, min=-0.3, max=0.3, step=0.005, description="light y (m)")
+    lz = W.FloatSlider(value=0.25, min=0.05, max=0.6, step=0.005, description="light z (m)")
     out_px, out_light = W.Output(), W.Output()
 
     def draw_pixel(*_: Any) -> None:
         with out_px:
             out_px.clear_output(wait=True)
             fig = pixel_figure(stack, result, row.value, col.value)
-            plt.show(fig)
+            display(fig)
+            plt.close(fig)
 
     def draw_light(*_: Any) -> None:
         with out_light:
@@ -170,7 +175,8 @@ def explorer(stack: AlignedStack, result: Reconstruction) -> Any:
             ax.set_xlabel("x (mm)")
             ax.set_ylabel("y (mm)")
             ax.set_title("relit (cross: the picked pixel)", fontsize=9)
-            plt.show(fig)
+            display(fig)
+            plt.close(fig)
 
     for s_ in (row, col):
         s_.observe(draw_pixel, names="value")
@@ -180,3 +186,49 @@ def explorer(stack: AlignedStack, result: Reconstruction) -> Any:
     draw_pixel()
     draw_light()
     return W.VBox([W.HBox([row, col]), out_px, W.HBox([lx, ly, lz]), out_light])
+
+
+def notebook_backend() -> str:
+    """pyvista's notebook backend for this session: ``"static"`` (a PNG kept in the saved
+    notebook) when rendering off screen (``PYVISTA_OFF_SCREEN=true``, as in CI and ``make``) or
+    when trame is not installed, else ``"trame"`` (an interactive view served by the kernel).
+    ``UVBRDF_PYVISTA_BACKEND`` overrides.
+
+    Examples
+    --------
+    >>> notebook_backend() in ("static", "trame", "html", "client", "server")
+    True
+    """
+    forced = os.environ.get("UVBRDF_PYVISTA_BACKEND")
+    if forced:
+        return forced
+    if os.environ.get("PYVISTA_OFF_SCREEN", "").lower() in ("1", "true", "yes"):
+        return "static"
+    return "trame" if importlib.util.find_spec("trame") is not None else "static"
+
+
+def surface_view(result: Reconstruction, height: ArrayLike, z_scale: float = 8.0,
+                 backend: str | None = None, window_size: tuple[int, int] = (700, 450)) -> Any:
+    """Show the textured 3-D surface in a notebook with pyvista (Sec. 5.1).
+
+    Interactive (rotate, zoom) with the ``trame`` backend in JupyterLab, a static picture
+    otherwise (:func:`notebook_backend` chooses). ``height`` in metres, from
+    :func:`uvbrdf.surface.mesh.surface_from_reconstruction`; the relief is drawn ``z_scale``
+    times exaggerated.
+    """
+    if not os.environ.get("DISPLAY"):
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    import pyvista as pv
+
+    from uvbrdf.surface.mesh import surface_mesh
+
+    mesh = surface_mesh(result, np.asarray(height, np.float64))
+    mesh.points[:, 2] *= z_scale
+    backend = backend or notebook_backend()
+    pl = pv.Plotter(window_size=list(window_size), off_screen=backend == "static")
+    rgb = "rgb" in mesh.point_data
+    pl.add_mesh(mesh, scalars="rgb" if rgb else None, rgb=rgb, smooth_shading=True)
+    pl.view_isometric()
+    pl.camera.elevation = 25
+    pl.add_text(f"relief x{z_scale:g}", font_size=9)
+    return pl.show(jupyter_backend=backend, return_viewer=backend != "static")
