@@ -25,19 +25,13 @@ from scipy.optimize import nnls
 
 from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.stack import capture_theta_d_max, crop_stack
 from uvbrdf.library.core import load_library
-from uvbrdf.svbrdf.pipeline import (
-    ReconstructOptions,
-    _refine,
-    _search_tiles,
-    _solve,
-    _tile_data,
-    capture_theta_d_max,
-    crop_stack,
-    reconstruct,
-)
+from uvbrdf.svbrdf.options import ReconstructOptions
+from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import angular_error
 from uvbrdf.svbrdf.search import PAPER_SCHEDULE, candidate_normals, design_matrix, slice_bank
+from uvbrdf.svbrdf.solver import _refine, _search_tiles, _solve, _tile_data
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -40,16 +40,16 @@ import numpy as np
 
 from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.stack import photo_subset
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf.baseline import fit_baseline
-from uvbrdf.svbrdf.pipeline import (
+from uvbrdf.svbrdf.evaluation import (
     brdf_relative_error,
     degrade_srgb8,
     misregister,
-    photo_subset,
-    reconstruct,
     relative_rmse,
 )
+from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import angular_error, normals_to_rgb
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})

@@ -51,7 +51,8 @@ from uvbrdf.capture.scene import make_scene  # noqa: E402
 from uvbrdf.capture.simulate import simulate_rectified_stack  # noqa: E402
 from uvbrdf.library.core import TRAITS, load_library  # noqa: E402
 from uvbrdf.surface import mesh as export
-from uvbrdf.svbrdf.pipeline import reconstruct, relative_rmse  # noqa: E402
+from uvbrdf.svbrdf.evaluation import relative_rmse  # noqa: E402
+from uvbrdf.svbrdf.pipeline import reconstruct  # noqa: E402
 from uvbrdf.svbrdf.result import angular_error  # noqa: E402
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})

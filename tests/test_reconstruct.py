@@ -9,18 +9,13 @@ from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import GGX, CookTorrance, Lambert
 from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import simulate_rectified_stack
-from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.core import TRAITS, Library
 from uvbrdf.svbrdf.baseline import fit_baseline
-from uvbrdf.svbrdf.pipeline import (
-    ReconstructOptions,
-    crop_stack,
-    heldout_photo_error,
-    photo_subset,
-    reconstruct,
-    relative_rmse,
-)
+from uvbrdf.svbrdf.evaluation import heldout_photo_error, relative_rmse
+from uvbrdf.svbrdf.options import ReconstructOptions
+from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import Reconstruction, angular_error
 
 
@@ -222,8 +217,9 @@ def test_cli_reconstruct(tmp_path, noiseless, monkeypatch, capsys) -> None:
 def test_pixelwise_schedule_and_start(lib: Library, noiseless) -> None:
     """Every pixel walks the whole schedule (active fraction reaches 0); the brightness-peak
     start is closer to the truth than flat, and the search from it ends better than from flat."""
-    from uvbrdf.svbrdf.pipeline import _search_tiles, _solve, _start_normals, capture_theta_d_max
+    from uvbrdf.capture.stack import capture_theta_d_max
     from uvbrdf.svbrdf.search import slice_bank
+    from uvbrdf.svbrdf.solver import _search_tiles, _solve, _start_normals
 
     stack, gt = noiseless
     rows = [lib.names.index(n) for n in gt.material_names]
@@ -258,8 +254,8 @@ def test_unseen_rise_measures_the_lobe_beyond_the_observed_half_angles() -> None
     rises the more the further from its peak the pixel's closest photo was."""
     from test_normal_search import _toy_bank
 
-    from uvbrdf.svbrdf.pipeline import _Tile, _unseen_rise
     from uvbrdf.svbrdf.search import slice_bank
+    from uvbrdf.svbrdf.solver import _Tile, _unseen_rise
 
     g, table = _toy_bank()                        # Lambert, sharp CT (m 0.2), broad CT (m 0.4)
     bank = slice_bank(table, g, np.radians(2.0))

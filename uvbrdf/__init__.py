@@ -43,7 +43,7 @@ _PUBLIC: dict[str, str] = {
     "simulate_capture": "uvbrdf.capture.simulate",
     "align_capture": "uvbrdf.capture.align",
     "reconstruct": "uvbrdf.svbrdf.pipeline",
-    "ReconstructOptions": "uvbrdf.svbrdf.pipeline",
+    "ReconstructOptions": "uvbrdf.svbrdf.options",
     "Reconstruction": "uvbrdf.svbrdf.result",
     "integrate_normals": "uvbrdf.surface.integrate",
     "relight": "uvbrdf.apply.relight",

@@ -20,6 +20,7 @@ falloff about its axis (``light_axes``, exponent ``falloff_exponent``; 0 means i
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,15 @@ from numpy.typing import NDArray
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["AlignedStack", "StackGeometry"]
+__all__ = [
+    "AlignedStack",
+    "StackGeometry",
+    "capture_theta_d_max",
+    "crop_stack",
+    "is_calibrated",
+    "photo_subset",
+    "pixel_sample",
+]
 
 STACK_FORMAT = "uvbrdf-aligned-stack/1"
 
@@ -213,3 +222,72 @@ class AlignedStack:
             falloff_exponent=float(data["falloff_exponent"]),
             meta=json.loads(str(data["meta"])),
         )
+
+
+# ------------------------------------------------------------------------------------------------
+# stack operations (sub-stacks of pixels or photos, capture-wide queries)
+# ------------------------------------------------------------------------------------------------
+def crop_stack(stack: AlignedStack, rows: slice, cols: slice) -> AlignedStack:
+    """A sub-stack of pixel rows/cols (all photos).
+
+    Examples
+    --------
+    >>> # crop_stack(stack, slice(0, 16), slice(8, 24)).shape == (16, 16)
+    """
+    return AlignedStack(stack.intensities[:, rows, cols], stack.valid[:, rows, cols],
+                        stack.world_points[rows, cols], stack.camera_positions,
+                        stack.light_positions, stack.light_intensities, stack.pixel_size,
+                        stack.light_axes, stack.falloff_exponent, dict(stack.meta))
+
+
+def pixel_sample(stack: AlignedStack, rows: NDArray[np.int64], cols: NDArray[np.int64]
+                 ) -> AlignedStack:
+    """A 1 x N stack of scattered pixels (all photos), for per-pixel work on a sample."""
+    return AlignedStack(stack.intensities[:, rows, cols][:, None],
+                        stack.valid[:, rows, cols][:, None], stack.world_points[rows, cols][None],
+                        stack.camera_positions, stack.light_positions, stack.light_intensities,
+                        stack.pixel_size, stack.light_axes, stack.falloff_exponent,
+                        dict(stack.meta))
+
+
+def photo_subset(stack: AlignedStack, photos: Sequence[int] | NDArray[np.int64]) -> AlignedStack:
+    """A stack with only some photos (e.g. the training photos of a held-out test)."""
+    p = np.asarray(photos, dtype=np.int64)
+    if p.size == 0:
+        raise UvbrdfError("photo_subset: no photos selected")
+    if p.min() < 0 or p.max() >= stack.n_photos:
+        raise UvbrdfError(f"photo_subset: photo indices must lie in 0..{stack.n_photos - 1}")
+    return AlignedStack(stack.intensities[p], stack.valid[p], stack.world_points,
+                        stack.camera_positions[p], stack.light_positions[p],
+                        stack.light_intensities[p], stack.pixel_size, stack.light_axes[p],
+                        stack.falloff_exponent, dict(stack.meta))
+
+
+def capture_theta_d_max(stack: AlignedStack) -> float:
+    """Largest theta_d (half the light-view angle) over all photos and the sample's corners."""
+    h, w = stack.shape
+    pts = stack.world_points[[0, 0, h - 1, h - 1, h // 2], [0, w - 1, 0, w - 1, w // 2]]
+    lv = stack.light_positions[:, None] - pts[None]
+    vv = stack.camera_positions[:, None] - pts[None]
+    lv /= np.linalg.norm(lv, axis=-1, keepdims=True)
+    vv /= np.linalg.norm(vv, axis=-1, keepdims=True)
+    td = np.arctan2(np.linalg.norm(lv - vv, axis=-1), np.linalg.norm(lv + vv, axis=-1))
+    return float(td.max())
+
+
+def is_calibrated(stack: AlignedStack, override: bool | None = None) -> bool:
+    """Whether the stack's light intensities are absolute (radiometrically calibrated).
+
+    ``override`` wins; else ``stack.meta["radiometrically_calibrated"]`` (bool) or
+    ``stack.meta["radiometric_calibration"]`` (``"calibrated"`` / ``"absolute"`` vs anything
+    else); default True.
+    """
+    if override is not None:
+        return bool(override)
+    m = stack.meta or {}
+    if "radiometrically_calibrated" in m:
+        return bool(m["radiometrically_calibrated"])
+    if "radiometric_calibration" in m:
+        v = m["radiometric_calibration"]
+        return bool(v) if isinstance(v, bool) else str(v).lower() in ("calibrated", "absolute")
+    return True

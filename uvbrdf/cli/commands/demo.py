@@ -85,7 +85,8 @@ def _pipeline(args: argparse.Namespace, lib: Any, out: Path) -> dict[str, Any]:
         surface_mesh,
         write_png,
     )
-    from uvbrdf.svbrdf.pipeline import reconstruct, relative_rmse
+    from uvbrdf.svbrdf.evaluation import relative_rmse
+    from uvbrdf.svbrdf.pipeline import reconstruct
     from uvbrdf.svbrdf.result import angular_error
 
     progress = not args.no_progress

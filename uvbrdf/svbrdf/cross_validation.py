@@ -1,0 +1,96 @@
+"""Cross-validation over photos of the model size and prior strength (Sec. 4, Eqs. 5-6).
+
+:func:`_cross_validate` fits every candidate model (K' <= K exemplars, the best-scored ones, and
+a prior strength s) on the training photos of a strided sub-image and scores it on the held-out
+photos (leave-one-photo-out for few photos, k-fold over photos otherwise); the simplest model
+within one standard error of the best is chosen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
+from uvbrdf.svbrdf.evaluation import relative_rmse
+from uvbrdf.svbrdf.options import ReconstructOptions
+from uvbrdf.svbrdf.search import SliceBank
+from uvbrdf.svbrdf.solver import _initial_abundances, _predict, _solve
+
+
+def _folds(q: int, opts: ReconstructOptions) -> list[NDArray[np.int64]]:
+    if q <= opts.loo_max:
+        return [np.array([i]) for i in range(q)]
+    nf = max(2, min(opts.cv_folds, q))
+    return [np.arange(f, q, nf) for f in range(nf)]
+
+
+def _sub_bank(bank: SliceBank, k: int) -> SliceBank:
+    return SliceBank(np.ascontiguousarray(bank.values[:k]), bank.grid)
+
+
+def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+                    opts: ReconstructOptions, bar: Any = None) -> dict[str, Any]:
+    """Leave-one-photo-out (or k-fold over photos) CV of the model size and prior strength.
+
+    Every candidate model (number of exemplars K' <= K, the best-scored ones, and strength s) is
+    fitted on the training photos of a strided sub-image spanning the sample and scored on the
+    held-out photos.
+    """
+    h, w = stack.shape
+    # a strided sub-image (about cv_crop x cv_crop pixels) spanning the whole sample, so that
+    # every material takes part in the choice (a central crop may hold only one)
+    sr, sc = max(1, h // opts.cv_crop), max(1, w // opts.cv_crop)
+    r0, c0 = (h - sr * min(opts.cv_crop, h)) // 2 + sr // 2, (w - sc * min(opts.cv_crop, w)) // 2 \
+        + sc // 2
+    rows = slice(r0, r0 + sr * min(opts.cv_crop, h), sr)
+    cols = slice(c0, c0 + sc * min(opts.cv_crop, w), sc)
+    crop = crop_stack(stack, rows, cols)
+    vcrop = valid[:, rows, cols]
+    cs = crop.shape
+    cand = opts.cv_models if stack.n_photos <= opts.loo_max else opts.cv_models_many
+    models = [(min(int(k), bank.n_exemplars), float(s)) for k, s in cand]
+    models = list(dict.fromkeys(models))
+    if stack.n_photos < 3:
+        k, s = min(models, key=lambda m: (m[0], -m[1]))
+        return {"chosen": [k, s], "models": [list(m) for m in models], "heldout_error": [],
+                "train_error": [], "folds": 0,
+                "note": "fewer than 3 photos: no cross-validation, the simplest model is used"}
+    folds = _folds(stack.n_photos, opts)
+    held = np.zeros((len(models), len(folds)))
+    train = np.zeros_like(held)
+    cv_opts = replace(opts, max_iter=min(opts.max_iter, opts.cv_max_iter))
+    for f, test in enumerate(folds):
+        tr = np.setdiff1d(np.arange(stack.n_photos), test)
+        sub = photo_subset(crop, tr)
+        vsub = vcrop[tr]
+        test_stack = photo_subset(crop, test)
+        c_init: dict[int, NDArray[np.float32]] = {}
+        for i, (k, s) in enumerate(models):
+            b = _sub_bank(bank, k)
+            if k not in c_init:
+                c_init[k] = _initial_abundances(sub, b, vsub, [slice(None)],
+                                                channels=opts.channels)
+            st = _solve(sub, b, vsub, cv_opts, s, c0=c_init[k])
+            pt = _predict(test_stack, b, st.normals, st.c, [slice(None)])
+            held[i, f] = relative_rmse(pt, test_stack.intensities, vcrop[test])
+            pr = _predict(sub, b, st.normals, st.c, [slice(None)])
+            train[i, f] = relative_rmse(pr, sub.intensities, vsub)
+            if bar is not None:
+                bar.update(1)
+    mh = np.nanmean(held, axis=1)
+    se = np.nanstd(held, axis=1) / np.sqrt(max(len(folds), 1))
+    best = int(np.nanargmin(mh)) if np.isfinite(mh).any() else 0
+    # one-standard-error rule (Hastie, Tibshirani & Friedman, "The Elements of Statistical
+    # Learning", 7.10): the simplest model (fewest exemplars, then strongest prior) whose CV
+    # error is within one standard error of the best; the CV error of a few folds is noisy
+    ok = np.flatnonzero(mh <= mh[best] + se[best])
+    simplest = min(ok.tolist(), key=lambda i: (models[i][0], -models[i][1]))
+    return {"chosen": list(models[simplest]), "best": list(models[best]),
+            "models": [list(m) for m in models], "heldout_error": mh.tolist(),
+            "heldout_se": se.tolist(), "train_error": np.nanmean(train, axis=1).tolist(),
+            "folds": len(folds), "crop": [int(r0), int(c0), int(cs[0]), int(cs[1])],
+            "stride": [int(sr), int(sc)]}

@@ -1,0 +1,144 @@
+"""Evaluating a reconstruction: photo errors, held-out photos, BRDF errors, degraded stacks.
+
+:func:`relative_rmse` (the error measure of every fit and held-out test),
+:func:`heldout_photo_error` (reconstruct without some photos, re-render them),
+:func:`brdf_relative_error` against a simulator's ground truth, and the robustness helpers
+:func:`degrade_srgb8` (an 8-bit sRGB camera) and :func:`misregister` (residual misalignment).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uvbrdf.capture.stack import AlignedStack, photo_subset
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.svbrdf.options import ReconstructOptions
+from uvbrdf.svbrdf.result import Reconstruction
+
+__all__ = [
+    "relative_rmse",
+    "heldout_photo_error",
+    "degrade_srgb8",
+    "misregister",
+    "brdf_relative_error",
+]
+
+
+def relative_rmse(pred: NDArray, obs: NDArray, valid: NDArray | None = None) -> float:
+    r"""Relative RMSE :math:`\sqrt{\sum (\hat I-I)^2 / \sum I^2}` over valid pixels (and channels).
+
+    Examples
+    --------
+    >>> relative_rmse(np.array([1.1, 2.0]), np.array([1.0, 2.0]))
+    0.044721...
+    """
+    pred = np.asarray(pred, np.float64)
+    obs = np.asarray(obs, np.float64)
+    m = np.isfinite(obs) & np.isfinite(pred)
+    if valid is not None:
+        v = np.asarray(valid, bool)
+        m &= v[..., None] if v.ndim == obs.ndim - 1 else v
+    den = float(np.sum(np.where(m, obs, 0) ** 2))
+    if den <= 0:
+        return float("nan")
+    return float(np.sqrt(np.sum(np.where(m, pred - obs, 0) ** 2) / den))
+
+
+def heldout_photo_error(
+    stack: AlignedStack,
+    library: Any,
+    heldout: Sequence[int] | NDArray[np.int64],
+    options: ReconstructOptions | None = None,
+    **overrides: Any,
+) -> dict[str, Any]:
+    """Reconstruct without the ``heldout`` photos, then re-render them (full 3-D tables).
+
+    Returns ``{"train_error", "heldout_error", "result"}``: relative RMSEs (valid pixels) of the
+    in-sample fit and of the held-out photos, and the reconstruction.
+    """
+    held = np.asarray(heldout, dtype=np.int64)
+    train = np.setdiff1d(np.arange(stack.n_photos), held)
+    if held.size == 0 or train.size == 0:
+        raise UvbrdfError("heldout_photo_error: need at least one held-out and one training photo")
+    # imported here: the pipeline's cross-validation uses this module's relative_rmse
+    from uvbrdf.svbrdf.pipeline import reconstruct
+
+    res = reconstruct(photo_subset(stack, train), library, options, **overrides)
+    preds = np.stack([res.render(stack.camera_positions[q], stack.light_positions[q],
+                                 stack.light_intensities[q] * np.asarray(res.meta["flash_scale"]),
+                                 stack.light_axes[q], stack.falloff_exponent) for q in held])
+    err = relative_rmse(preds, stack.intensities[held], stack.valid[held])
+    return {"train_error": float(res.meta["in_sample_error"]), "heldout_error": err,
+            "result": res}
+
+
+def degrade_srgb8(stack: AlignedStack, gain: float = 1.0, clip: float = 254.0 / 255.0
+                  ) -> AlignedStack:
+    """The stack as an 8-bit sRGB camera would deliver it: ``gain`` times the linear values,
+    sRGB-encoded, quantised to 8 bits and clipped, decoded back to linear (divided by ``gain``);
+    clipped values are masked.
+
+    Examples
+    --------
+    >>> # degrade_srgb8(stack, gain=2.0): over-exposed by one stop, highlights clipped
+    """
+    from uvbrdf.capture.capture_io import linear_to_srgb, srgb_to_linear
+
+    x = np.nan_to_num(stack.intensities) * np.float32(gain)
+    code = np.round(linear_to_srgb(x) * 255.0) / 255.0
+    sat = np.any(code >= clip, axis=-1) | np.any(x >= 1.0, axis=-1)
+    lin = srgb_to_linear(code) / np.float32(gain)
+    meta = dict(stack.meta)
+    meta["degraded"] = {"srgb8": True, "gain": float(gain), "clipped_fraction": float(sat.mean())}
+    return AlignedStack(lin, stack.valid & ~sat, stack.world_points, stack.camera_positions,
+                        stack.light_positions, stack.light_intensities, stack.pixel_size,
+                        stack.light_axes, stack.falloff_exponent, meta)
+
+
+def misregister(stack: AlignedStack, max_shift_px: float, seed: int = 0) -> AlignedStack:
+    """Shift every photo by a random sub-pixel translation of up to ``max_shift_px`` (bilinear
+    resampling, edge pixels masked): the residual misregistration of an imperfect alignment."""
+    from scipy.ndimage import shift as nd_shift
+
+    rng = np.random.default_rng(seed)
+    out = np.empty_like(stack.intensities)
+    valid = stack.valid.copy()
+    m = int(np.ceil(max_shift_px))
+    for q in range(stack.n_photos):
+        ang = rng.uniform(0, 2 * np.pi)
+        r = max_shift_px * np.sqrt(rng.uniform(0, 1))
+        d = (r * np.sin(ang), r * np.cos(ang))
+        for c in range(3):
+            out[q, ..., c] = nd_shift(np.nan_to_num(stack.intensities[q, ..., c]), d, order=1,
+                                      mode="nearest")
+        if m:
+            valid[q, :m] = valid[q, -m:] = False
+            valid[q, :, :m] = valid[q, :, -m:] = False
+    meta = dict(stack.meta)
+    meta["degraded"] = {"misregistration_px": float(max_shift_px), "seed": seed}
+    return AlignedStack(out, valid, stack.world_points, stack.camera_positions,
+                        stack.light_positions, stack.light_intensities, stack.pixel_size,
+                        stack.light_axes, stack.falloff_exponent, meta)
+
+
+def brdf_relative_error(result: Reconstruction, table: NDArray, abundances: NDArray,
+                        pixels: Sequence[tuple[int, int]]) -> NDArray[np.float64]:
+    r"""Relative BRDF error :math:`\lVert\hat\rho_p-\rho_p\rVert/\lVert\rho_p\rVert` over the cells
+    measured in both, for some pixels.
+
+    ``table`` (M, G, 3) holds the true materials on the result's grid and ``abundances``
+    (H, W, M) their true per-pixel weights (a simulator's ground truth).
+    """
+    t = np.asarray(table, np.float64)
+    out = []
+    for r, c in pixels:
+        est = result.brdf_at(int(r), int(c)).values
+        true = np.einsum("mgc,m->gc", np.maximum(t, 0), np.asarray(abundances[r, c], float))
+        ok = np.all(est >= 0, axis=-1) & np.all(t >= 0, axis=(0, 2))
+        den = np.linalg.norm(true[ok])
+        out.append(np.linalg.norm(est[ok] - true[ok]) / den if den > 0 else np.nan)
+    return np.asarray(out)

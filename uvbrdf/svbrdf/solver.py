@@ -1,0 +1,603 @@
+r"""The per-tile normal search behind :func:`uvbrdf.svbrdf.pipeline.reconstruct` (Sec. 4, Eqs. 5-7).
+
+Pixel-major tile data (:func:`_tile_data`), the edge-aware neighbourhood means of the priors, the
+coarse-to-fine search of Eq. (6) with its restarts (:func:`_solve`), the variable-projection
+polish and Levenberg-Marquardt refinement without priors, the pruning of exemplars whose lobe a
+pixel never saw, and the re-rendering of a fit (:func:`_predict`).  The compiled inner loops are
+in :mod:`uvbrdf.svbrdf.kernel`; the whole pipeline and its documentation is
+:mod:`uvbrdf.svbrdf.pipeline`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uvbrdf.capture.stack import AlignedStack, pixel_sample
+from uvbrdf.svbrdf.kernel import (
+    candidates_at,
+    design_at,
+    fit_at,
+    pixel_photo_data,
+    prune_at,
+    refine_at,
+    search_step,
+)
+from uvbrdf.svbrdf.options import ReconstructOptions
+from uvbrdf.svbrdf.search import (
+    MAX_CANDIDATE_TILT,
+    SliceBank,
+    peak_normals,
+)
+
+F32 = np.float32
+
+
+# ------------------------------------------------------------------------------------------------
+# per-tile data
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class _Tile:
+    rows: slice
+    flat: slice
+    half: NDArray[np.float32]
+    light: NDArray[np.float32]
+    view: NDArray[np.float32]
+    theta_d: NDArray[np.float32]
+    irr: NDArray[np.float32]
+    td_mean: NDArray[np.float32]
+    obs: NDArray[np.float32]
+    w: NDArray[np.float32]
+    energy: NDArray[np.float64]
+
+
+def _tile_data(stack: AlignedStack, rows: slice, valid: NDArray[np.bool_]) -> _Tile:
+    """Pixel-major (P, Q, ...) data of a band of rows (compiled,
+    :func:`uvbrdf.svbrdf.kernel.pixel_photo_data`: the geometry of
+    :meth:`~uvbrdf.capture.stack.AlignedStack.geometry`, half vectors, theta_d, masked
+    observations)."""
+    h, w = stack.shape
+    r0 = rows.start or 0
+    r1 = min(h, rows.stop) if rows.stop is not None else h
+    q = stack.n_photos
+    pts = np.ascontiguousarray(stack.world_points[r0:r1].reshape(-1, 3), dtype=np.float64)
+    n_p = pts.shape[0]
+    inten = np.ascontiguousarray(stack.intensities[:, r0:r1].reshape(q, n_p, 3))
+    vmask = np.ascontiguousarray(valid[:, r0:r1].reshape(q, n_p))
+    f64 = np.float64
+    half, light, view, irr, obs = (np.empty((n_p, q, 3), F32) for _ in range(5))
+    td, wv = np.empty((n_p, q), F32), np.empty((n_p, q), F32)
+    energy, td_mean = np.empty(n_p), np.empty(n_p, F32)
+    pixel_photo_data(pts, np.asarray(stack.light_positions, f64),
+                     np.asarray(stack.camera_positions, f64), np.asarray(stack.light_axes, f64),
+                     np.asarray(stack.light_intensities, f64), float(stack.falloff_exponent),
+                     inten, vmask, half, light, view, td, irr, obs, wv, energy, td_mean)
+    return _Tile(slice(r0, r1), slice(r0 * w, r1 * w), half, light, view, td, irr, td_mean, obs,
+                 wv, energy)
+
+
+def _tiles(stack: AlignedStack, n_cand: int, budget: int) -> list[slice]:
+    h, w = stack.shape
+    per = max(1, int(budget // max(1, n_cand * stack.n_photos * w)))
+    return [slice(r, min(h, r + per)) for r in range(0, h, per)]
+
+
+# ------------------------------------------------------------------------------------------------
+# spatial coherence (edge-aware neighbourhood means)
+# ------------------------------------------------------------------------------------------------
+_OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+
+
+def _neighbour_weights(stack: AlignedStack, valid: NDArray[np.bool_]) -> NDArray[np.float32]:
+    """(8, H, W) weights exp(-d^2 / 2 sigma^2) of the guide-image distance to each neighbour.
+
+    The guide is the pixel's mean observed log intensity over its valid photos (RGB); pixels
+    across a material edge look different in every photo, so smoothing stops at edges.
+    """
+    w_ = valid.astype(np.float64)
+    cnt = w_.sum(axis=0)
+    mean = np.einsum("qhw,qhwc->hwc", w_, np.nan_to_num(stack.intensities.astype(np.float64)))
+    mean = mean / np.maximum(cnt, 1)[..., None]
+    guide = np.log(np.maximum(mean, 1e-6 * max(float(mean.max()), 1e-30)))
+    h, w = stack.shape
+    pad = np.pad(guide, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    d2 = np.stack([np.sum((pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] - guide) ** 2, axis=-1)
+                   for dy, dx in _OFFSETS])
+    sig2 = max(float(np.median(d2[:4])), 1e-4) * 4.0
+    wts = np.exp(-d2 / (2 * sig2))
+    # no neighbours across the border or into pixels without data
+    ok = np.pad(cnt > 0, 1, constant_values=False)
+    for i, (dy, dx) in enumerate(_OFFSETS):
+        wts[i] *= ok[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+        if abs(dy) + abs(dx) == 2:
+            wts[i] *= 0.5
+    return wts.astype(F32)
+
+
+def _neighbour_mean(x: NDArray, wts: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Weighted mean of the 8 neighbours of every pixel of x (H, W, ...)."""
+    h, w = x.shape[:2]
+    pad = np.pad(x, ((1, 1), (1, 1)) + ((0, 0),) * (x.ndim - 2), mode="edge")
+    acc = np.zeros(x.shape, np.float64)
+    tot = np.zeros((h, w), np.float64)
+    for i, (dy, dx) in enumerate(_OFFSETS):
+        wi = wts[i].reshape(h, w, *([1] * (x.ndim - 2)))
+        acc += wi * pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+        tot += wts[i]
+    out = np.where((tot > 0).reshape(h, w, *([1] * (x.ndim - 2))),
+                   acc / np.maximum(tot, 1e-30).reshape(h, w, *([1] * (x.ndim - 2))), x)
+    return out.astype(F32)
+
+
+# ------------------------------------------------------------------------------------------------
+# the solver
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class _State:
+    normals: NDArray[np.float32]     # (H*W, 3)
+    c: NDArray[np.float32]           # (H*W, K, 3)
+    cost: NDArray[np.float32]        # (H*W,) relative data cost
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+def _n_workers(opts: ReconstructOptions) -> int:
+    import os
+
+    return int(opts.workers) if opts.workers > 0 else max(1, min(4, os.cpu_count() or 1))
+
+
+def _set_threads(opts: ReconstructOptions) -> None:
+    """Threads of the compiled search (numba's pool; capped by NUMBA_NUM_THREADS), handing
+    pixels out in chunks of 16: a search step costs from one score to a full NNLS per
+    candidate, so numba's default equal split leaves one thread idle (measured: 9.3 -> 7.2 us
+    per pixel-step on two threads)."""
+    import numba
+
+    numba.set_num_threads(max(1, min(_n_workers(opts), numba.config.NUMBA_NUM_THREADS)))
+    numba.set_parallel_chunksize(16)
+
+
+def _weights(opts: ReconstructOptions, s: float) -> tuple[float, float, float]:
+    return s * opts.tilt_prior, s * opts.normal_smoothness, s * opts.abundance_smoothness
+
+
+def _fit_tile(bank: SliceBank, t: _Tile, normals: NDArray, c_prev: NDArray | None,
+              channels: str, refit: bool = True) -> tuple[NDArray[np.float32], NDArray]:
+    """Abundances (Eq. 7, warm-started from ``c_prev``) and relative cost at fixed normals,
+    compiled (:func:`uvbrdf.svbrdf.kernel.fit_at`); cost NaN where a pixel has no data."""
+    p = t.obs.shape[0]
+    k = bank.n_exemplars
+    c0 = np.zeros((p, k, 3), F32) if c_prev is None else np.ascontiguousarray(c_prev, F32)
+    c_out = np.empty((p, k, 3), F32)
+    cost = np.empty(p, F32)
+    fit_at(np.ascontiguousarray(normals, F32), t.half, t.light, t.view, t.theta_d, t.irr, t.obs,
+           t.w, t.energy, c0, bank.hjkc(), bank.grid.n_theta_d, channels == "gain", 3,
+           bool(refit), c_out, cost)
+    return c_out, np.where(t.energy > 0, cost, np.nan).astype(F32)
+
+
+def _design(normals: NDArray, bank: SliceBank, half: NDArray, light: NDArray, view: NDArray,
+            theta_d: NDArray, irr: NDArray) -> NDArray[np.float32]:
+    """:func:`uvbrdf.svbrdf.search.design_matrix`, compiled
+    (:func:`uvbrdf.svbrdf.kernel.design_at`)."""
+    out = np.empty((*half.shape[:2], bank.n_exemplars, 3), F32)
+    design_at(np.ascontiguousarray(normals, F32), half, light, view, theta_d, irr, bank.hjkc(),
+              bank.grid.n_theta_d, out)
+    return out
+
+
+def _tile_source(stack: AlignedStack, valid: NDArray[np.bool_], tiles: list[slice],
+                 cache_bytes: float) -> Callable[[int], _Tile]:
+    """Per-tile data by tile index, kept in memory when all of it fits ``cache_bytes``."""
+    h, w = stack.shape
+    keep = h * w * stack.n_photos * 20 * 4 <= cache_bytes
+    cache: dict[int, _Tile] = {}
+
+    def get(ti: int) -> _Tile:
+        t = cache.get(ti)
+        if t is None:
+            t = _tile_data(stack, tiles[ti], valid)
+            if keep:
+                cache[ti] = t
+        return t
+
+    return get
+
+
+def _fit_tiles(bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
+               normals: NDArray, c_prev: NDArray | None, channels: str, refit: bool = True
+               ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """:func:`_fit_tile` over the whole image: abundances (H*W, K, 3) and relative costs."""
+    n_pix = normals.shape[0]
+    c = np.zeros((n_pix, bank.n_exemplars, 3), F32)
+    cost = np.full(n_pix, np.nan, F32)
+    for ti in range(len(tiles)):
+        t = get(ti)
+        c[t.flat], cost[t.flat] = _fit_tile(bank, t, normals[t.flat],
+                                            None if c_prev is None else c_prev[t.flat],
+                                            channels, refit)
+    return c, cost
+
+
+def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+                        tiles: list[slice], normals: NDArray | None = None,
+                        channels: str = "independent") -> NDArray[np.float32]:
+    h, w = stack.shape
+    n0 = np.tile(np.array([0, 0, 1], F32), (h * w, 1)) if normals is None else normals
+    return _fit_tiles(bank, tiles, _tile_source(stack, valid, tiles, 0), n0, None, channels)[0]
+
+
+def _start_normals(n_pix: int, tiles: list[slice], get: Callable[[int], _Tile]
+                   ) -> NDArray[np.float32]:
+    """Per-pixel starting normals from the brightness peak (:func:`peak_normals`), (H*W, 3)."""
+    out = np.empty((n_pix, 3), F32)
+    for ti in range(len(tiles)):
+        t = get(ti)
+        out[t.flat] = peak_normals(t.half, t.irr, t.obs, t.w)
+    return out
+
+
+def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+           opts: ReconstructOptions, strength: float, c0: NDArray[np.float32] | None = None,
+           bar: Any = None, n0: NDArray[np.float32] | None = None,
+           source: tuple[list[slice], Callable[[int], _Tile]] | None = None,
+           prev_cost: NDArray | None = None) -> _State:
+    r"""Eqs. (5)-(7) with the priors: a pixel-wise coarse-to-fine pattern search.
+
+    Every pixel walks down the schedule on its own: at its current level it scores the
+    candidate grid of Eq. (6) around its normal; if a candidate beats the current normal it
+    moves there, refits its abundances (Eq. 7) and stays at the level (at most
+    ``level_repeats`` moves per level), else it descends to the next, finer level.  A pixel that
+    has passed the finest level is done, so later iterations only touch the pixels still moving
+    (a compass search, Kolda, Lewis & Torczon 2003, SIAM Review 45(3), Sec. 3, with the paper's
+    thresholds as its step sizes).
+    """
+    h, w = stack.shape
+    n_pix = h * w
+    alpha, beta, mu = _weights(opts, strength)
+    _set_threads(opts)
+    # per-tile data is kept between iterations when it fits the memory budget
+    tiles, get = _search_tiles(stack, valid, opts) if source is None else source
+    flat = np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
+    best_of_two = n0 is None and opts.start == "peak" and c0 is None
+    if n0 is None:
+        n0 = _start_normals(n_pix, tiles, get) if opts.start == "peak" else flat
+    c0, cost0 = _fit_tiles(bank, tiles, get, n0, c0, opts.channels, refit=c0 is None)
+    state = _State(n0.copy(), c0, cost0)
+    if best_of_two:
+        # the brightness peak is a guess: where the flat normal fits better, start there
+        c_flat, cost_flat = _fit_tiles(bank, tiles, get, flat, None, opts.channels)
+        use = np.isfinite(cost_flat) & ~(state.cost <= cost_flat)
+        state.normals[use] = flat[use]
+        state.c[use] = c_flat[use]
+        state.cost[use] = cost_flat[use]
+    wts = _neighbour_weights(stack, valid) if (beta > 0 or mu > 0) else None
+    l1w = bank.energy_weights()
+    lev = np.zeros(n_pix, np.int16)
+    lev[~np.isfinite(state.cost)] = len(opts.schedule)      # no data: nothing to search
+    if prev_cost is not None:
+        # a continued search: pixels that the new exemplars fit as well as the old ones at
+        # their normals (relative cost change within continue_tolerance) keep them
+        same = np.abs(state.cost - prev_cost) <= opts.continue_tolerance * prev_cost
+        lev[same] = len(opts.schedule)
+    _pattern_search(stack, opts, state, lev, bank, tiles, get, wts, l1w, (alpha, beta, mu),
+                    bar)
+    # restarts for the pixels the search left badly fitted: a sharp lobe seen off its peak can
+    # hold the search in a local minimum, so start again from the half vectors of the pixel's
+    # brightest photos (where a sharp lobe's peak must lie) and keep the better end point
+    if opts.restarts > 0 and opts.start == "peak":
+        _restart(stack, valid, opts, state, bank, tiles, get, wts, l1w, (alpha, beta, mu))
+    return state
+
+
+def _unseen_rise(bank: SliceBank, t: _Tile, normals: NDArray) -> NDArray[np.float32]:
+    """(P, K) how much each exemplar's slice rises between the smallest theta_h a pixel saw
+    (at its normal) and theta_h = 0, at the pixel's mean theta_d (RGB mean)."""
+    ch = np.where(t.w > 0, np.einsum("pqi,pi->pq", t.half, normals), -1.0)
+    th_min = np.arccos(np.clip(ch.max(axis=1), -1, 1))
+    peak = bank.eval(np.zeros_like(th_min), t.td_mean).mean(-1)
+    edge = bank.eval(th_min, t.td_mean).mean(-1)
+    return (peak / np.maximum(edge, 1e-30)).astype(F32)
+
+
+def _prune_unseen_peaks(bank: SliceBank, opts: ReconstructOptions, state: _State,
+                        source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
+    r"""Drop exemplars whose lobe lies where a pixel never looked, unless its photos need them.
+
+    An exemplar whose slice rises by more than ``unseen_rise`` between the smallest
+    :math:`\theta_h` a pixel saw and :math:`\theta_h = 0` (at the pixel's mean
+    :math:`\theta_d`) is *eligible*; eligible exemplars are removed one at a time (the one whose
+    removal costs least first, the others refitted) while the residual grows by less than
+    ``unseen_tolerance`` (:func:`uvbrdf.svbrdf.kernel.prune_at`).  Such a share is pinned
+    down only by the tail of its lobe, so the collocated photos hardly see it, but it
+    dominates any view that meets the peak: measured on four simulated default captures
+    (notebook 04's, seeds 1, 3, 5, 7), a pixel of PVC had taken 24 % of a chrome mirror whose
+    peak it never saw (held-out photos 1.65 -> 0.07 on that capture, mean 0.47 -> 0.06), and
+    with 9 photos and outside the dictionary the held-out error did not grow.  Normals are
+    kept.  Updates ``state`` in place.
+    """
+    tiles, get = source
+    hjkc = bank.hjkc()
+    for ti in range(len(tiles)):
+        t = get(ti)
+        n = np.ascontiguousarray(state.normals[t.flat], F32)
+        eligible = _unseen_rise(bank, t, n) > opts.unseen_rise
+        c_out = np.empty_like(state.c[t.flat])
+        cost = np.empty(n.shape[0], F32)
+        prune_at(n, t.half, t.light, t.view, t.theta_d, t.irr, t.obs, t.w, t.energy,
+                 np.ascontiguousarray(state.c[t.flat]), hjkc, bank.grid.n_theta_d,
+                 opts.channels == "gain", 3, np.ascontiguousarray(eligible),
+                 float(opts.unseen_tolerance), c_out, cost)
+        state.c[t.flat] = c_out
+        state.cost[t.flat] = np.where(t.energy > 0, cost, np.nan)
+
+
+def _refine(bank: SliceBank, opts: ReconstructOptions, state: _State,
+            source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
+    """Every pixel's normal refined by Levenberg-Marquardt steps with variable projection
+    (:func:`uvbrdf.svbrdf.kernel.refine_at`), after the grid search of Eq. (6) has put it in
+    its basin.  Updates ``state`` in place."""
+    tiles, get = source
+    hjkc = bank.hjkc()
+    for ti in range(len(tiles)):
+        t = get(ti)
+        p = t.obs.shape[0]
+        n_out = np.empty((p, 3), F32)
+        c_out = np.empty_like(state.c[t.flat])
+        cost = np.empty(p, F32)
+        refine_at(np.ascontiguousarray(state.normals[t.flat], F32), t.half, t.light, t.view,
+                  t.theta_d, t.irr, t.obs, t.w, t.energy, np.ascontiguousarray(state.c[t.flat]),
+                  np.ascontiguousarray(state.cost[t.flat]), hjkc, bank.grid.n_theta_d,
+                  opts.channels == "gain", 3, int(opts.refine_iterations),
+                  float(opts.refine_tolerance), MAX_CANDIDATE_TILT, n_out, c_out, cost,
+                  np.empty(p, np.int64))
+        state.normals[t.flat] = n_out
+        state.c[t.flat] = c_out
+        state.cost[t.flat] = np.where(t.energy > 0, cost, np.nan)
+
+
+def _search_tiles(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions
+                  ) -> tuple[list[slice], Callable[[int], _Tile]]:
+    """The search's tiles and their data source (shared by the solves of one reconstruction)."""
+    tiles = _tiles(stack, 3, opts.tile_elements)
+    return tiles, _tile_source(stack, valid, tiles, opts.cache_bytes)
+
+
+def _polish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, state: _State,
+            source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
+    r"""The last ``polish_levels`` levels of the schedule again, every candidate with its own
+    NNLS fit of the abundances (variable projection, Golub & Pereyra 1973, SIAM J. Numer. Anal.
+    10(2)).
+
+    The scale-refit search scores a candidate with the pixel's current BRDF, so a mixture whose
+    minor exemplar is a sharp lobe can hold a tilted normal: the sharp share explains the
+    brightest photos at the wrong normal and would overshoot at the right one.  With a refit
+    per candidate the share can shrink as the normal moves (on notebook 04's default capture a
+    yellow plastic pixel had taken 11 % of a sharp copper at a normal 0.8 deg off; the notebook
+    compares the capture with and without this step and :func:`_prune_unseen_peaks`).
+    Only mixtures are polished (for one exemplar the scale refit
+    already is the NNLS fit over the support) that use an exemplar still rising by more than
+    ``polish_rise`` beyond the pixel's smallest observed half-angle (:func:`_unseen_rise`;
+    measured on four captures: the same normals, held-out and novel-lighting errors to within
+    2 %, half the time of polishing every pixel).  Updates ``state`` in place.
+    """
+    n_lev = len(opts.schedule)
+    lev = np.full(state.cost.shape[0], n_lev, np.int16)
+    used = state.c.sum(axis=-1) > 0
+    mixed = np.count_nonzero(used, axis=1) >= 2
+    if opts.polish_rise > 0:
+        steep = np.zeros_like(used)
+        for ti in range(len(source[0])):
+            t = source[1](ti)
+            n = np.ascontiguousarray(state.normals[t.flat], F32)
+            steep[t.flat] = _unseen_rise(bank, t, n) > opts.polish_rise
+        mixed &= (steep & used).any(axis=1)
+    lev[np.isfinite(state.cost) & mixed] = max(0, n_lev - opts.polish_levels)
+    sub = replace(opts, full_refit_levels=n_lev, hard_factor=0.0)
+    _pattern_search(stack, sub, state, lev, bank, source[0], source[1], None,
+                    bank.energy_weights(), (0.0, 0.0, 0.0))
+
+
+def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State,
+                    lev: NDArray[np.int16], bank: SliceBank, tiles: list[slice],
+                    get: Callable[[int], _Tile], wts: NDArray | None, l1w: NDArray,
+                    weights: tuple[float, float, float], bar: Any = None) -> None:
+    """The pixel-wise schedule of :func:`_solve` for the pixels with ``lev < len(schedule)``
+    (updates ``state`` in place)."""
+    h, w = stack.shape
+    n_pix = h * w
+    alpha, beta, mu = weights
+    sched = list(opts.schedule)
+    n_lev = len(sched)
+    t_theta = np.array([lv.t_theta for lv in sched])
+    t_phi = np.array([lv.t_phi for lv in sched])
+    max_cand = 1 + max(lv.n_theta * lv.n_phi for lv in sched)
+    shapes = [(lv.n_theta, lv.n_phi) for lv in sched]
+    shape_id = np.array([shapes.index(sh) for sh in shapes])     # levels with the same grid
+    bank_hjkc = bank.hjkc()
+    l1w = np.ascontiguousarray(l1w, dtype=np.float64)
+    _set_threads(opts)
+    rep = np.zeros(n_pix, np.int16)
+    # the pixels' slices, kept between steps while their abundances do not change (when they
+    # fit in a quarter of the geometry cache's budget)
+    nh = bank_hjkc.shape[0]
+    cache_tabs = n_pix * nh * 24 <= opts.cache_bytes / 4
+    tabs = np.empty((n_pix if cache_tabs else 0, nh, 3))
+    tab_ok = np.zeros(n_pix if cache_tabs else 0, bool)
+    it = 0
+    while it < opts.max_iter and np.any(lev < n_lev):
+        nbar = cbar = None
+        if wts is not None:
+            nb = _neighbour_mean(state.normals.reshape(h, w, 3), wts).reshape(n_pix, 3)
+            nbar = nb / np.maximum(np.linalg.norm(nb, axis=-1, keepdims=True), 1e-12)
+            cbar = _neighbour_mean(state.c.reshape(h, w, -1, 3), wts).reshape(state.c.shape)
+        active0 = lev < n_lev
+        moved = np.zeros(n_pix, bool)
+        median_cost = float("nan")           # only the hard-pixel test of full_refit_levels
+        if opts.full_refit_levels > 0:
+            finite = np.isfinite(state.cost)
+            if finite.any():
+                median_cost = float(np.median(state.cost[finite]))
+
+        k = bank.n_exemplars
+        zeros_n = np.zeros((0, 3), F32)
+        for ti, rows in enumerate(tiles):
+            r0 = (rows.start or 0) * w
+            r1 = min(h, rows.stop) * w
+            loc = np.flatnonzero(active0[r0:r1])
+            if loc.size == 0:
+                continue
+            t = get(ti)
+            gi = r0 + loc
+            lv_p = lev[gi]
+            # candidates of Eq. (6) at every pixel's own level (grouped by grid size)
+            n_cur = state.normals[gi]
+            cand = np.empty((gi.size, max_cand, 3), F32)
+            cand[:] = n_cur[:, None, :]                          # padding: the current normal
+            sids = np.unique(shape_id[lv_p])
+            for sid in sids:
+                sel = None if sids.size == 1 else np.flatnonzero(shape_id[lv_p] == sid)
+                lv0 = sched[int(np.flatnonzero(shape_id == sid)[0])]
+                ls = lv_p if sel is None else lv_p[sel]
+                out_c = cand if sel is None else np.empty((sel.size, max_cand, 3), F32)
+                candidates_at(n_cur if sel is None else n_cur[sel], t_theta[ls], t_phi[ls],
+                              lv0.n_theta, lv0.n_phi, MAX_CANDIDATE_TILT, out_c)
+                if sel is not None:
+                    m = 1 + lv0.n_theta * lv0.n_phi
+                    cand[sel, :m] = out_c[:, :m]
+            hard = (lv_p < opts.full_refit_levels) & np.isfinite(median_cost) & \
+                (state.cost[gi] > opts.hard_factor * median_cost)
+            outs = (np.empty((gi.size, 3), F32), np.empty((gi.size, k, 3), F32),
+                    np.empty(gi.size, F32), np.empty(gi.size, np.bool_))
+            search_step(loc, cand, t.half, t.light, t.view, t.theta_d, t.td_mean, t.irr, t.obs,
+                        t.w, t.energy, np.ascontiguousarray(state.c[gi]), state.cost[gi],
+                        bank_hjkc,
+                        bank.grid.n_theta_d, hard, tabs[r0:r1], tab_ok[r0:r1],
+                        float(alpha), float(beta),
+                        zeros_n if nbar is None else np.ascontiguousarray(nbar[gi], F32),
+                        float(mu), np.ascontiguousarray(state.c[gi] if cbar is None
+                                                        else cbar[gi], F32),
+                        cbar is not None, float(opts.l1), l1w, opts.channels == "gain",
+                        int(opts.gain_alternations), opts.refit == "scale", *outs)
+            state.normals[gi] = outs[0]
+            state.c[gi] = outs[1]
+            state.cost[gi] = np.where(t.energy[loc] > 0, outs[2], np.nan)
+            moved[gi] = outs[3]
+
+        # the pixel-wise schedule: a pixel that moved stays at its level (a bounded number of
+        # times), one that did not descends to the next, finer level
+        stay = active0 & moved & (rep + 1 < opts.level_repeats)
+        down = active0 & ~stay
+        rep[stay] += 1
+        rep[down] = 0
+        lev[down] += 1
+        it += 1
+        finite = np.isfinite(state.cost)
+        state.history.append({
+            "iteration": it, "active": float(active0.mean()), "moved": float(moved.mean()),
+            "mean_level": float(np.minimum(lev, n_lev - 1).mean()),
+            "mean_cost": float(state.cost[finite].mean()) if finite.any() else float("nan")})
+        if bar is not None:
+            bar.update(int(down.sum()))
+
+
+def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions,
+             state: _State, bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
+             wts: NDArray | None, l1w: NDArray, weights: tuple[float, float, float]) -> None:
+    h, w = stack.shape
+    n_lev = len(opts.schedule)
+    finite = np.isfinite(state.cost)
+    if not finite.any():
+        return
+    med = float(np.median(state.cost[finite]))
+    hard = np.flatnonzero(finite & (state.cost > opts.restart_factor * med))
+    if hard.size == 0:
+        return
+    alpha = weights[0]
+
+    def total(n: NDArray, c: NDArray) -> NDArray:
+        return c + alpha * np.arccos(np.clip(n[:, 2], -1, 1))
+
+    best_n = state.normals[hard].copy()
+    best_c = state.c[hard].copy()
+    best_cost = state.cost[hard].copy()
+    won = np.zeros(hard.size, bool)
+    t = _pixel_data(stack, valid, hard)
+    # the restart is the exploration: no variable projection inside it (measured: as accurate
+    # and a third faster).  The tries stop ``restart_finish_levels`` before the end of the
+    # schedule; only a try that beats the pixel's end point there walks the finest levels
+    # (distinct basins differ by far more than those levels gain)
+    start = min(opts.restart_level, n_lev - 1)
+    # with few photos (or priors) every try walks all levels: there the coarse levels' cost
+    # does not rank the tries (measured on three 9-photo captures: held-out 0.086 -> 0.19 on
+    # one, through the first search's exemplar reselection)
+    few = stack.n_photos <= opts.loo_max or any(wt > 0 for wt in weights)
+    finish = 0 if few else max(opts.restart_finish_levels, 0)
+    stop = max(start + 1, n_lev - finish)
+    sub = replace(opts, max_iter=min(opts.max_iter, 24), full_refit_levels=0,
+                  schedule=opts.schedule[:stop])
+    for n_try in _bright_half_vectors(t, opts.restarts):                # (R, P_hard, 3)
+        state.normals[hard] = n_try
+        state.c[hard], state.cost[hard] = _fit_tile(bank, t, n_try, None, opts.channels)
+        lev = np.full(h * w, stop, np.int16)
+        lev[hard] = start
+        _pattern_search(stack, sub, state, lev, bank, tiles, get, wts, l1w, weights)
+        better = total(state.normals[hard], state.cost[hard]) < total(best_n, best_cost)
+        best_n[better] = state.normals[hard][better]
+        best_c[better] = state.c[hard][better]
+        best_cost[better] = state.cost[hard][better]
+        won |= better
+    state.normals[hard] = best_n
+    state.c[hard] = best_c
+    state.cost[hard] = best_cost
+    if stop < n_lev and won.any():
+        lev = np.full(h * w, n_lev, np.int16)
+        lev[hard[won]] = stop
+        _pattern_search(stack, replace(opts, full_refit_levels=0), state, lev, bank, tiles, get,
+                        wts, l1w, weights)
+    state.history.append({"iteration": len(state.history) + 1, "restarted": float(hard.size),
+                          "mean_cost": float(np.nanmean(state.cost))})
+
+
+def _pixel_data(stack: AlignedStack, valid: NDArray[np.bool_], pix: NDArray[np.int64]) -> _Tile:
+    """Per-pixel data (like a tile) at scattered flat pixel indices."""
+    rr, cc = np.divmod(pix, stack.shape[1])
+    return _tile_data(pixel_sample(stack, rr, cc), slice(None), valid[:, rr, cc][:, None])
+
+
+def _bright_half_vectors(t: _Tile, n: int) -> NDArray[np.float32]:
+    """Half vectors of each pixel's ``n`` brightest photos (radiance per unit irradiance)."""
+    y = np.where(t.w > 0, t.obs.sum(-1) / np.maximum(t.irr.sum(-1), 1e-30), -np.inf)
+    order = np.argsort(-y, axis=1)[:, :n]
+    hv = np.take_along_axis(t.half, order[..., None], axis=1)                  # P, n, 3
+    return np.ascontiguousarray(np.moveaxis(hv, 1, 0))
+
+
+def _predict(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
+             tiles: list[slice]) -> NDArray[np.float32]:
+    """Predicted intensities (Q, H, W, 3) with the slice model (near-collocated photos)."""
+    h, w = stack.shape
+    out = np.zeros((stack.n_photos, h * w, 3), F32)
+    valid = np.ones((stack.n_photos, h, w), bool)
+    for rows in tiles:
+        t = _tile_data(stack, rows, valid)
+        b = _design(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
+        out[:, t.flat] = np.moveaxis(np.einsum("pqkc,pkc->pqc", b, c[t.flat]), 0, 1)
+    return out.reshape(stack.n_photos, h, w, 3)
+
+
+def _in_sample_error(source: tuple[list[slice], Callable[[int], _Tile]], cost: NDArray
+                     ) -> float:
+    r"""In-sample relative RMSE :math:`\sqrt{\sum_p r_p / \sum_p E_p}` from the per-pixel
+    relative costs :math:`r_p / E_p` (the same number as :func:`relative_rmse` of the fit)."""
+    energy = np.zeros(cost.shape[0])
+    for ti in range(len(source[0])):
+        t = source[1](ti)
+        energy[t.flat] = t.energy
+    ok = np.isfinite(cost) & (energy > 0)
+    den = float(energy[ok].sum())
+    return float(np.sqrt(np.sum(cost[ok] * energy[ok]) / den)) if den > 0 else float("nan")
