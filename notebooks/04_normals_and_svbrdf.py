@@ -51,18 +51,13 @@ import numpy as np
 from uvbrdf.apply.explore import pixel_observations
 from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.stack import crop_stack, photo_subset
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf import ground_truth as gtm
 from uvbrdf.svbrdf.baseline import fit_baseline
-from uvbrdf.svbrdf.pipeline import (
-    brdf_relative_error,
-    crop_stack,
-    degrade_srgb8,
-    misregister,
-    paper_options,
-    photo_subset,
-    reconstruct,
-)
+from uvbrdf.svbrdf.evaluation import brdf_relative_error, degrade_srgb8, misregister
+from uvbrdf.svbrdf.options import paper_options
+from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import angular_error, normals_to_rgb, perturb_normals
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})

@@ -18,9 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.capture.stack import AlignedStack, crop_stack
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.svbrdf.pipeline import crop_stack
 from uvbrdf.svbrdf.result import Reconstruction
 
 __all__ = ["pixel_observations", "pixel_figure", "relit_srgb", "explorer", "notebook_backend",

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.capture.simulate import GroundTruth
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.svbrdf.pipeline import relative_rmse
+from uvbrdf.svbrdf.evaluation import relative_rmse
 from uvbrdf.svbrdf.result import Reconstruction, angular_error, perturb_normals
 
 __all__ = [
