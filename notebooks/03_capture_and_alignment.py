@@ -38,7 +38,6 @@
 # %matplotlib inline
 import os
 import shutil
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -55,7 +54,9 @@ from uvbrdf.library.core import load_library
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 warnings.filterwarnings("ignore", message="IProgress not found")  # tqdm without ipywidgets
 T0 = time.time()
-WORK = Path(tempfile.mkdtemp(prefix="uvbrdf03-"))
+OUT = Path("outputs") / "03_capture_and_alignment"   # the target, capture and stack, kept
+shutil.rmtree(OUT, ignore_errors=True)
+OUT.mkdir(parents=True)
 
 # %% [markdown]
 # ## 1. The printed target
@@ -72,7 +73,7 @@ WORK = Path(tempfile.mkdtemp(prefix="uvbrdf03-"))
 
 # %%
 layout = target.default_layout("A4")
-paths = target.write_target(layout, WORK / "target.pdf", dpi=60)
+paths = target.write_target(layout, OUT / "target.pdf", dpi=60)
 page = target.render_target(layout, dpi=60)
 fig, ax = plt.subplots(figsize=(3.4, 4.6))
 pw, ph = layout.paper_size
@@ -104,7 +105,7 @@ print({k: p.name for k, p in paths.items()},
 # %%
 lib = load_library("synthetic", "coarse", progress=False)
 t = time.time()
-cap_dir = simulate_capture(WORK / "capture", lib, n_photos=12, supersample=2,
+cap_dir = simulate_capture(OUT / "capture", lib, n_photos=12, supersample=2,
                            scene_resolution=100, n_novel=1, seed=3)
 sim_s = time.time() - t
 cap = capture_io.read_capture(cap_dir)
@@ -385,4 +386,5 @@ if HAVE_SHARED:
     assert fall.card_tilt_deg < 20 and fall.rms_rel < 0.025
     assert fall.rms_rel - free.rms_rel < 0.005
     assert np.diff(real["curve"].log_exposure, axis=0)[200:].max() < 0.08
-shutil.rmtree(WORK)  # the simulated capture and target files were temporary
+stack.save(OUT / "stack.npz")   # chapter 04 reconstructs this stack (its Sec. 8)
+print(f"target, capture and aligned stack kept in {OUT}/")

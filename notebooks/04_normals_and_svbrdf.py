@@ -43,19 +43,22 @@
 # %%
 # %matplotlib inline
 import dataclasses
+import shutil
 import time
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
 from uvbrdf.apply.explore import pixel_observations
 from uvbrdf.capture.scene import make_scene
-from uvbrdf.capture.simulate import simulate_rectified_stack
-from uvbrdf.capture.stack import crop_stack, photo_subset
+from uvbrdf.capture.simulate import GroundTruth, simulate_rectified_stack
+from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf import ground_truth as gtm
 from uvbrdf.svbrdf.baseline import fit_baseline
 from uvbrdf.svbrdf.evaluation import brdf_relative_error, degrade_srgb8, misregister
+from uvbrdf.svbrdf.ground_truth import truth_normals_at
 from uvbrdf.svbrdf.options import paper_options
 from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import angular_error, normals_to_rgb, perturb_normals
@@ -588,7 +591,42 @@ ax[0].legend()
 fig.tight_layout()
 
 # %% [markdown]
-# ## 9. What the numbers say
+# ## 9. On the stack chapter 03 aligned
+#
+# Every capture above was rendered straight onto the sample plane, as perfect alignment would
+# deliver it. Chapter 03 aligned a simulated capture from its raw photos (12 photos, boards
+# detected, poses estimated, photos rectified at 0.5 mm) and saved the stack in
+# `outputs/03_capture_and_alignment/stack.npz`; when that file is missing (chapter 03 not run)
+# the same two calls rebuild it. The method runs on it unchanged, here on the central
+# 48 x 48 px (24 mm) of the window:
+
+# %%
+ch03 = Path("outputs") / "03_capture_and_alignment"
+if not (ch03 / "stack.npz").is_file():
+    from uvbrdf.capture.align import align_capture
+    from uvbrdf.capture.simulate import simulate_capture
+
+    shutil.rmtree(ch03, ignore_errors=True)
+    simulate_capture(ch03 / "capture", load_library("synthetic", "coarse", progress=False),
+                     n_photos=12, supersample=2, scene_resolution=100, n_novel=1, seed=3)
+    align_capture(ch03 / "capture", pixel_size_m=0.5e-3, progress=False,
+                  verbose=False).save(ch03 / "stack.npz")
+stack03 = AlignedStack.load(ch03 / "stack.npz")
+h3, w3 = stack03.shape
+win = (slice(h3 // 2 - 24, h3 // 2 + 24), slice(w3 // 2 - 24, w3 // 2 + 24))
+sub03 = crop_stack(stack03, *win)
+res03 = reconstruct(sub03, lib, progress=False)
+gt03 = GroundTruth.load(ch03 / "capture" / "gt.npz")
+err03 = np.degrees(angular_error(res03.normals, truth_normals_at(gt03, sub03.world_points)))
+print(f"chapter 03's stack: {sub03.n_photos} photos, {sub03.shape[0]} x {sub03.shape[1]} px; "
+      f"normals {err03.mean():.2f} / {np.percentile(err03, 95):.2f} deg (mean / 95th "
+      f"percentile); in-sample {res03.meta['in_sample_error']:.3f}")
+
+# %% [markdown]
+# With twelve photos the cross-validated priors carry the fit, and alignment's sub-pixel
+# registration error adds to the noise; the normals are still within a few degrees.
+#
+# ## 10. What the numbers say
 #
 # * The paper's algorithm recovers the normals of the flat and gently sloped parts; the changes
 #   of Sec. 3 together take the mean normal error well below a degree (the table of Sec. 3.7).
@@ -623,3 +661,4 @@ assert max(e_o["novel_tonemapped"]) > max(e_all["novel_tonemapped"])         # a
 assert np.median(z) > 1 and rank_corr > 0.3                                  # sigma_n ranks
 ph = curve_res["photos"][1]
 assert ph[-1][0] < ph[0][0]                                                  # 100 photos beat 10
+assert np.median(err03) < 5.0, np.median(err03)                             # chapter 03's stack

@@ -54,6 +54,7 @@ from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import GroundTruth, simulate_capture
 from uvbrdf.library.core import load_library
 from uvbrdf.surface.mesh import surface_from_reconstruction
+from uvbrdf.svbrdf.ground_truth import truth_normals_at
 from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import angular_error, normals_to_rgb
 
@@ -199,11 +200,7 @@ assert rel < 0.2, rel
 assert panel is not None and len(frames) == 4
 if SIMULATED:
     gt = GroundTruth.load(CAPTURE / "gt.npz")
-    wp = gt.scene.world_points()
-    x, y = wp[0, :, 0], wp[:, 0, 1]
-    j = np.clip(np.rint((stack.world_points[..., 0] - x[0]) / (x[1] - x[0])), 0, len(x) - 1)
-    i = np.clip(np.rint((stack.world_points[..., 1] - y[0]) / (y[1] - y[0])), 0, len(y) - 1)
-    truth = gt.scene.normals[i.astype(int), j.astype(int)]
+    truth = truth_normals_at(gt, stack.world_points)
     err = np.degrees(angular_error(rec.normals, truth))
     print(f"normals against the simulator's truth: mean {err.mean():.2f} deg, median "
           f"{np.median(err):.2f} deg")

@@ -32,6 +32,7 @@ from uvbrdf.svbrdf.evaluation import relative_rmse
 from uvbrdf.svbrdf.result import Reconstruction, angular_error, perturb_normals
 
 __all__ = [
+    "truth_normals_at",
     "normal_errors",
     "tonemapped_rmse",
     "novel_light_errors",
@@ -40,6 +41,28 @@ __all__ = [
     "heldout_error",
     "evaluate",
 ]
+
+
+def truth_normals_at(truth: GroundTruth, world_points: ArrayLike) -> NDArray[np.float32]:
+    """The simulated sample's true normals at arbitrary points of the sample plane (nearest
+    grid point): the truth for a stack aligned from photos, whose pixel grid is not the scene's.
+
+    Examples
+    --------
+    >>> import types
+    >>> n = np.zeros((4, 4, 3)); n[..., 2] = 1; n[0, 0] = [0.6, 0, 0.8]
+    >>> xs = np.arange(4) * 1e-3
+    >>> scene = types.SimpleNamespace(normals=n,
+    ...     world_points=lambda: np.stack([*np.meshgrid(xs, xs), np.zeros((4, 4))], -1))
+    >>> truth_normals_at(types.SimpleNamespace(scene=scene), [[0.0002, 0.0001, 0.0]]).tolist()
+    [[0.6000000238418579, 0.0, 0.800000011920929]]
+    """
+    wp = truth.scene.world_points()
+    x, y = wp[0, :, 0], wp[:, 0, 1]
+    pts = np.asarray(world_points, dtype=np.float64)
+    j = np.clip(np.rint((pts[..., 0] - x[0]) / (x[1] - x[0])), 0, len(x) - 1).astype(int)
+    i = np.clip(np.rint((pts[..., 1] - y[0]) / (y[1] - y[0])), 0, len(y) - 1).astype(int)
+    return np.asarray(truth.scene.normals, np.float32)[i, j]
 
 
 def normal_errors(result: Reconstruction, truth: GroundTruth) -> NDArray[np.float64]:
