@@ -24,6 +24,10 @@ dependencies:
   - nbformat>=5.9,<6
   - jupytext>=1.16,<2
   - ipywidgets>=8,<9
+  - jsonschema>=4.18,<5
+  - pillow>=10,<14
+  - pillow-heif>=0.16,<2
+  - av>=12,<19
   # test extras
   - pytest>=8,<10
   - hypothesis>=6.90,<7

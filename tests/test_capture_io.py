@@ -112,22 +112,29 @@ def _edit(d: Path, **changes: object) -> None:
 @pytest.mark.parametrize(
     "change, pattern",
     [
-        ({"format": "x/1"}, "'format'"),
-        ({"kind": "video"}, "'kind'"),
-        ({"encoding": "jpeg"}, "'encoding'"),
+        ({"format": "x/1"}, 'format: is "x/1", expected "uvbrdf-capture/1"'),
+        ({"kind": "video"}, 'kind: must be one of "photos", "rectified", got "video"'),
+        ({"encoding": "jpeg"}, "encoding: must be one of .*gamma2.2"),
         ({"target": None}, "needs a 'target'"),
         ({"target": "nothere.json"}, "nothere.json"),
-        ({"target": 5}, "'target'"),
+        ({"target": 5}, "target: must be of type string or object"),
         ({"camera": {"K": [[1, 0], [0, 1]], "width": 16, "height": 12}}, r"camera\.K"),
         ({"camera": {"K": K.tolist(), "width": 16}}, "'height'"),
         ({"camera": {"K": K.tolist(), "dist": [1, 2, 3], "width": 16, "height": 12}},
          r"camera\.dist"),
         ({"flash": {"offset_m": [0, 0]}}, r"flash\.offset_m"),
         ({"flash": {"falloff_exponent": -1}}, "falloff_exponent"),
-        ({"photos": []}, "'photos'"),
+        ({"photos": []}, "photos: must not be empty"),
         ({"photos": [{"file": "photos/9999.png"}]}, r"photos\[0\].*9999.png"),
         ({"photos": [{"file": "photos/0000.png", "exposure_s": "fast"}]}, "exposure_s"),
-        ({"photos": [{"name": "photos/0000.png"}]}, r"photos\[0\]: needs a 'file'"),
+        ({"photos": [{"name": "photos/0000.png"}]}, r"unknown key 'name' at photos\[0\]"),
+        ({"photos": [{"exposure_s": 0.1}]}, r"photos\[0\]: missing field 'file'"),
+        ({"photos": [{"file": "photos/0000.png", "exposure": 0.1}]},
+         r"unknown key 'exposure' at photos\[0\]; did you mean 'exposure_s'\?"),
+        ({"flash": {"offset_mm": [0, 0, 0]}}, "at flash; did you mean 'offset_m'"),
+        ({"camera": {"intrinsics": "cam.json"}}, "camera.intrinsics names .cam.json.*does not exist"),
+        ({"camera": {"intrinsics": "cam.json", "K": K.tolist()}}, "not both"),
+        ({"flash": {"falloff_exponent": float("nan")}}, "finite"),
         ({"kind": "rectified"}, "'plane'"),
     ],
 )
@@ -245,3 +252,76 @@ def test_intrinsics_from_exif(tmp_path: Path) -> None:
     png = write_photo(tmp_path / "noexif.png", np.zeros((2, 3)), "srgb8")
     assert read_exif(png) == {"width": 3, "height": 2}
     assert _parse_exif_jpeg(png.read_bytes()) == {}
+
+
+def test_unknown_key_suggests_the_known_one(tmp_path: Path) -> None:
+    d = _good(tmp_path)
+    j = json.loads((d / "capture.json").read_text())
+    j["flahs"] = j.pop("flash")
+    (d / "capture.json").write_text(json.dumps(j))
+    with pytest.raises(UvbrdfError, match="unknown key 'flahs' at the top level; did you mean "
+                                          "'flash'") as e:
+        read_capture(d)
+    assert str(d / "capture.json") in str(e.value)
+    j.pop("flahs")
+    j["colour_chart"] = True  # nothing close: the known keys and the x- rule are named
+    (d / "capture.json").write_text(json.dumps(j))
+    with pytest.raises(UvbrdfError, match="known keys: .*flash.*must start with 'x-'"):
+        read_capture(d)
+
+
+def test_own_keys_and_schema_keys_are_kept(tmp_path: Path) -> None:
+    d = _good(tmp_path)
+    _edit(d, **{"x-lab": {"operator": "me"}, "notes": "velvet", "intake": {"tool": "test"}})
+    cap = read_capture(d)
+    assert cap.extra == {"x-lab": {"operator": "me"}, "notes": "velvet",
+                         "intake": {"tool": "test"}}
+
+
+def test_missing_flash_block_warns_with_the_default(tmp_path: Path) -> None:
+    d = _good(tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        read_capture(d)  # written with a flash block: silent
+    _edit(d, flash=None)
+    with pytest.warns(UserWarning, match=r"no 'flash' block.*offset_m \[0, 0, 0\].*"
+                                         r"falloff_exponent 0.*--flash-offset"):
+        cap = read_capture(d)
+    np.testing.assert_array_equal(cap.flash_offset, 0.0)
+    assert cap.falloff_exponent == 0.0
+
+
+def test_camera_from_an_intrinsics_file(tmp_path: Path) -> None:
+    d = _good(tmp_path)
+    doc = {"format": "uvbrdf-intrinsics/1", "K": (K * [[1.01], [1], [1]]).tolist(),
+           "dist": [0.1, 0, 0, 0, 0], "width": 16, "height": 12, "rms_px": 0.2}
+    (d / "intrinsics.json").write_text(json.dumps(doc))
+    _edit(d, camera={"intrinsics": "intrinsics.json"})
+    cap = read_capture(d)
+    assert cap.camera.K[0, 0] == pytest.approx(505.0) and cap.camera.dist[0] == 0.1
+    (d / "intrinsics.json").write_text(json.dumps(dict(doc, format="opencv")))
+    with pytest.raises(UvbrdfError, match="intrinsics.json: 'format' is 'opencv'"):
+        read_capture(d)
+    (d / "intrinsics.json").write_text(json.dumps(dict(doc, width=0)))
+    with pytest.raises(UvbrdfError, match="intrinsics.json: width/height must be positive"):
+        read_capture(d)
+
+
+def test_malformed_capture_json(tmp_path: Path) -> None:
+    d = _good(tmp_path)
+    (d / "capture.json").write_text("[1, 2]")
+    with pytest.raises(UvbrdfError, match="must hold a JSON object"):
+        read_capture(d)
+    (d / "capture.json").write_bytes(b"\xff\xfe{")
+    with pytest.raises(UvbrdfError, match="not valid JSON"):
+        read_capture(d)
+
+
+def test_schema_ships_with_the_package() -> None:
+    from importlib import resources
+
+    p = resources.files("uvbrdf.capture").joinpath("capture_schema.json")
+    s = json.loads(p.read_text())
+    assert s["properties"]["format"]["const"] == cio.CAPTURE_FORMAT
+    assert set(cio.ENCODINGS) <= set(s["properties"]["encoding"]["enum"])
+    assert "gamma2.2" in s["properties"]["encoding"]["enum"]

@@ -20,20 +20,33 @@ Capture directory format (``uvbrdf-capture/1``)
      "camera": {"K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "dist": [k1, k2, p1, p2, k3],
                 "width": W, "height": H},
      "flash": {"offset_m": [dx, dy, dz], "falloff_exponent": k},
-     "encoding": "linear16" | "srgb8" | "raw",
+     "encoding": "linear16" | "srgb8" | "raw" | "gamma2.2",
      "photos": [{"file": "photos/0000.png", "exposure_s": 0.01, "iso": 100}, ...]}
 
-* ``camera`` is optional: without it the intrinsics come from the photos' EXIF focal length
+Every ``capture.json`` is checked against the JSON Schema shipped with the package
+(``uvbrdf/capture/capture_schema.json``, :func:`capture_schema`) when it is read: a key the format
+does not define is an error that names the key and suggests the closest known one (``"flahs"`` ->
+did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-``.
+
+* ``camera`` is optional: inline as above, or ``{"intrinsics": "intrinsics.json"}`` naming a file
+  written by ``uvbrdf calibrate`` (:func:`read_intrinsics`; a path relative to ``DIR``), so one
+  calibration serves every capture of the phone.  Without it the intrinsics come from the photos'
+  EXIF focal length
   (:func:`intrinsics_from_exif`), else they are self-calibrated from the boards over all views
   (:func:`uvbrdf.capture.align.align_capture`).  ``K`` is in pixels with the OpenCV convention
   (pixel
   centres at integer coordinates); ``dist`` are OpenCV distortion coefficients.
 * ``flash.offset_m`` is the flash position in the camera frame (OpenCV: x right, y down,
   z forward), metres; ``falloff_exponent`` the exponent ``k`` of the flash's
-  :math:`\cos^k` angular falloff about the optical axis (0 = isotropic).  Defaults 0.
+  :math:`\cos^k` angular falloff about the optical axis (0 = isotropic); ``source`` (optional
+  text) says where the numbers come from.  A ``"photos"`` capture without a ``flash`` block is
+  read with the flash at the lens (offset 0) and no falloff, and a warning names that default
+  (it is the paper's collocated approximation, but a phone's flash sits about a centimetre from
+  its lens: measure it, or pass ``--flash-offset`` to ``uvbrdf init``).
 * ``encoding``: ``linear16`` = 16-bit PNG (or TIFF) proportional to scene radiance, white level
   65535; ``srgb8`` = 8-bit PNG/JPEG, linearised with the sRGB EOTF; ``raw`` = camera RAW/DNG read
-  with rawpy with a linear output curve.
+  with rawpy with a linear output curve; ``gamma2.2`` = 8/16-bit values encoded with a pure 2.2
+  power (as some public datasets store them).
 * ``exposure_s`` and ``iso`` per photo are optional (taken from EXIF when absent); the photo's
   light intensity :math:`E_q` is estimated from the target's white squares in any case.
 * ``kind: "rectified"``: photos already resampled onto the sample plane (as public hand-held
@@ -42,13 +55,15 @@ Capture directory format (``uvbrdf-capture/1``)
   :math:`y = +h/2`), and every photo entry carries ``"camera_position"`` and
   ``"light_position"`` (metres, world frame) and optionally ``"light_intensity"`` (one number or
   RGB).  ``target`` and ``camera`` are then not needed.
-* Any other top-level key (e.g. a simulator's ``"ground_truth"``) is kept in
-  :attr:`Capture.extra`.
+* The other keys the schema defines (a simulator's ``"ground_truth"``, ``uvbrdf init``'s
+  ``"intake"`` record, ``"notes"``) and ``x-...`` keys are kept in :attr:`Capture.extra`.
 """
 
 from __future__ import annotations
 
+import difflib
 import json
+import re
 import shutil
 import struct
 import tempfile
@@ -76,11 +91,16 @@ __all__ = [
     "write_photo",
     "read_exif",
     "intrinsics_from_exif",
+    "capture_schema",
+    "validate_capture_json",
+    "read_intrinsics",
+    "INTRINSICS_FORMAT",
     "srgb_to_linear",
     "linear_to_srgb",
 ]
 
 CAPTURE_FORMAT = "uvbrdf-capture/1"
+INTRINSICS_FORMAT = "uvbrdf-intrinsics/1"
 ENCODINGS = ("linear16", "srgb8", "raw")
 KINDS = ("photos", "rectified")
 _JPEG_WARNED = False
@@ -266,6 +286,155 @@ def _opt_float(v: Any, where: str) -> float | None:
     return f
 
 
+# -- the JSON Schema ----------------------------------------------------------------------------
+_SCHEMA: dict[str, Any] | None = None
+
+
+def capture_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of ``uvbrdf-capture/1``, shipped as package data.
+
+    Examples
+    --------
+    >>> s = capture_schema()
+    >>> s["title"], s["properties"]["encoding"]["enum"]
+    ('uvbrdf-capture/1', ['linear16', 'srgb8', 'raw', 'gamma2.2'])
+    """
+    global _SCHEMA
+    if _SCHEMA is None:
+        from importlib import resources
+
+        text = resources.files("uvbrdf.capture").joinpath("capture_schema.json").read_text()
+        _SCHEMA = json.loads(text)
+    return _SCHEMA
+
+
+def _json_path(path: Sequence[Any]) -> str:
+    out = ""
+    for p in path:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or "(top level)"
+
+
+def _schema_at(schema: dict[str, Any], path: Sequence[Any]) -> dict[str, Any]:
+    """The sub-schema that describes the object at ``path`` (follows properties and items)."""
+    s = schema
+    for p in path:
+        if isinstance(p, int):
+            s = s.get("items", {})
+        else:
+            s = s.get("properties", {}).get(p, {})
+        if "$ref" in s:
+            s = schema["$defs"][s["$ref"].rsplit("/", 1)[1]]
+    return s
+
+
+def validate_capture_json(d: Any, source: str = "capture.json") -> None:
+    """Check a parsed ``capture.json`` against :func:`capture_schema`; one clear error.
+
+    An unknown key names the closest key the format defines (:func:`difflib.get_close_matches`).
+    Other problems name the field (``photos[3].exposure_s``) and what it must be.
+
+    Raises
+    ------
+    UvbrdfError
+        ``"<source>: <field>: <problem>"`` for the first problem found.
+
+    Examples
+    --------
+    >>> good = {"format": "uvbrdf-capture/1", "photos": ["photos/0000.png"]}
+    >>> validate_capture_json(good)
+    >>> try:
+    ...     validate_capture_json(dict(good, flahs={}))
+    ... except UvbrdfError as e:
+    ...     print(e)
+    capture.json: unknown key 'flahs' at the top level; did you mean 'flash'?
+    """
+    import jsonschema
+
+    schema = capture_schema()
+    validator = jsonschema.Draft202012Validator(schema)
+    errors = list(validator.iter_errors(d))
+    if not errors:
+        return
+    # an unknown key first (the most common slip), then the most relevant error
+    unknown = [e for e in errors if e.validator == "additionalProperties"]
+    if unknown:
+        e = unknown[0]
+        sub = _schema_at(schema, list(e.absolute_path))
+        allowed = sorted(sub.get("properties", {}))
+        keys = [k for k in e.instance if k not in allowed and not any(
+            re.match(p, k) for p in sub.get("patternProperties", {}))]
+        key = keys[0] if keys else "?"
+        where = _json_path(list(e.absolute_path))
+        where = "the top level" if where == "(top level)" else where
+        close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
+        hint = (f"did you mean {close[0]!r}?" if close else
+                f"known keys: {', '.join(allowed)}")
+        if not e.absolute_path and not close:
+            hint += " (keys of your own must start with 'x-')"
+        raise UvbrdfError(f"{source}: unknown key {key!r} at {where}; {hint}")
+    e = jsonschema.exceptions.best_match(errors)
+    where = _json_path(list(e.absolute_path))
+    v, inst = e.validator, e.instance
+    shown = json.dumps(inst)
+    shown = shown if len(shown) <= 60 else shown[:57] + "..."
+    if v == "const":
+        msg = f"is {shown}, expected {json.dumps(e.validator_value)}"
+    elif v == "enum":
+        msg = f"must be one of {', '.join(json.dumps(x) for x in e.validator_value)}, got {shown}"
+    elif v == "required":
+        missing = [k for k in e.validator_value if k not in inst]
+        msg = f"missing field {missing[0]!r}" if missing else e.message
+    elif v == "type":
+        t = e.validator_value
+        t = " or ".join(t) if isinstance(t, list) else t
+        msg = f"must be of type {t}, got {shown}"
+    elif v in ("minItems", "maxItems"):
+        n = e.validator_value
+        if n == 1 and v == "minItems":
+            msg = f"must not be empty, got {shown}"
+        else:
+            msg = f"must have {'at least' if v == 'minItems' else 'at most'} {n} entries, " \
+                  f"got {shown}"
+    elif v in ("minimum", "exclusiveMinimum"):
+        op = ">=" if v == "minimum" else ">"
+        msg = f"must be {op} {e.validator_value}, got {shown}"
+    elif v == "minLength":
+        msg = "must not be empty"
+    else:
+        msg = e.message
+    raise UvbrdfError(f"{source}: {where}: {msg}")
+
+
+def read_intrinsics(path: str | Path) -> CameraModel:
+    """Read an intrinsics file written by ``uvbrdf calibrate`` (``uvbrdf-intrinsics/1``).
+
+    The file holds ``K``, ``dist``, ``width`` and ``height`` as in ``capture.json``'s ``camera``
+    (plus the calibration's report, which is ignored here).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = Path(tempfile.mkdtemp()) / "intrinsics.json"
+    >>> _ = p.write_text(json.dumps({"format": "uvbrdf-intrinsics/1", "width": 640, "height": 480,
+    ...     "K": [[500, 0, 319.5], [0, 500, 239.5], [0, 0, 1]], "dist": [0, 0, 0, 0, 0]}))
+    >>> read_intrinsics(p).K[0, 0]
+    np.float64(500.0)
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise UvbrdfError(f"{path}: no such intrinsics file; write one with `uvbrdf calibrate`")
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise UvbrdfError(f"{path}: not valid JSON ({e})") from e
+    if not isinstance(d, dict) or d.get("format") != INTRINSICS_FORMAT:
+        got = d.get("format") if isinstance(d, dict) else type(d).__name__
+        raise UvbrdfError(f"{path}: 'format' is {got!r}, expected {INTRINSICS_FORMAT!r} "
+                          "(write it with `uvbrdf calibrate`)")
+    return CameraModel.from_json(d, str(path))
+
+
 def read_capture(capture_dir: str | Path) -> Capture:
     """Read and validate ``capture_dir/capture.json`` (format in the module docstring).
 
@@ -290,21 +459,16 @@ def read_capture(capture_dir: str | Path) -> Capture:
     if not cj.is_file():
         raise UvbrdfError(f"{cj}: no capture.json in this directory; see "
                           "uvbrdf.capture.capture_io for "
-                          "the format (or write one with `uvbrdf simulate`)")
+                          "the format (or write one with `uvbrdf init PHOTOS --out DIR`)")
     try:
         d = json.loads(cj.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise UvbrdfError(f"{cj}: not valid JSON ({e})") from e
     if not isinstance(d, dict):
         raise UvbrdfError(f"{cj}: must hold a JSON object")
-    if d.get("format") != CAPTURE_FORMAT:
-        raise UvbrdfError(f"{cj}: 'format' is {d.get('format')!r}, expected {CAPTURE_FORMAT!r}")
+    validate_capture_json(d, str(cj))
     kind = d.get("kind", "photos")
-    if kind not in KINDS:
-        raise UvbrdfError(f"{cj}: 'kind' must be one of {KINDS}, got {kind!r}")
     encoding = d.get("encoding", "srgb8")
-    if encoding not in ENCODINGS:
-        raise UvbrdfError(f"{cj}: 'encoding' must be one of {ENCODINGS}, got {encoding!r}")
 
     target = None
     t = d.get("target")
@@ -315,25 +479,36 @@ def read_capture(capture_dir: str | Path) -> Capture:
         target = TargetLayout.load(tp)
     elif isinstance(t, dict):
         target = TargetLayout.from_json(t, f"{cj}: target")
-    elif t is not None:
-        raise UvbrdfError(f"{cj}: 'target' must be an inline layout or a file name, got {t!r}")
     if kind == "photos" and target is None:
         raise UvbrdfError(f"{cj}: kind 'photos' needs a 'target' (inline or 'target.json')")
 
     camera = None
-    if d.get("camera") is not None:
-        camera = CameraModel.from_json(d["camera"], f"{cj}: camera")
+    cam_json = d.get("camera")
+    if cam_json is not None and "intrinsics" in cam_json:
+        if set(cam_json) - {"intrinsics", "source"}:
+            raise UvbrdfError(f"{cj}: camera: give either 'intrinsics' (a file) or K/dist/width/"
+                              "height inline, not both")
+        ip = root / cam_json["intrinsics"]
+        if not ip.is_file():
+            raise UvbrdfError(f"{cj}: camera.intrinsics names {cam_json['intrinsics']!r}, but "
+                              f"{ip} does not exist; write it with `uvbrdf calibrate`")
+        camera = read_intrinsics(ip)
+    elif cam_json is not None:
+        camera = CameraModel.from_json(cam_json, f"{cj}: camera")
 
-    flash = d.get("flash") or {}
-    if not isinstance(flash, dict):
-        raise UvbrdfError(f"{cj}: 'flash' must be an object with offset_m and falloff_exponent")
+    flash = d.get("flash")
+    if flash is None:
+        flash = {}
+        if kind == "photos":
+            warnings.warn(
+                f"{cj}: no 'flash' block: taking the flash at the lens (offset_m [0, 0, 0], "
+                "the collocated approximation) with no angular falloff (falloff_exponent 0); "
+                "measure the flash's offset from the lens and add it (or use `uvbrdf init "
+                "--flash-offset`)", stacklevel=2)
     offset = _vec(flash.get("offset_m", [0.0, 0.0, 0.0]), 3, f"{cj}: flash.offset_m")
-    try:
-        k = float(flash.get("falloff_exponent", 0.0))
-    except (TypeError, ValueError) as e:
-        raise UvbrdfError(f"{cj}: flash.falloff_exponent must be a number") from e
-    if not (np.isfinite(k) and k >= 0):
-        raise UvbrdfError(f"{cj}: flash.falloff_exponent must be >= 0, got {k}")
+    k = float(flash.get("falloff_exponent", 0.0))
+    if not np.isfinite(k):
+        raise UvbrdfError(f"{cj}: flash.falloff_exponent must be a finite number >= 0, got {k}")
 
     plane = None
     if kind == "rectified":
@@ -373,7 +548,7 @@ def read_capture(capture_dir: str | Path) -> Capture:
                 raise UvbrdfError(f"{where}: camera/light must be above the plane (z > 0)")
         photos.append(e)
     known = {"format", "kind", "target", "camera", "flash", "encoding", "photos", "plane"}
-    extra = {k: v for k, v in d.items() if k not in known}
+    extra = {key: v for key, v in d.items() if key not in known}
     return Capture(root, kind, target, camera, offset, k, encoding, photos, plane, extra)
 
 
