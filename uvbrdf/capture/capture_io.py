@@ -797,15 +797,50 @@ def _read_raw(path: Path) -> NDArray[np.float32]:
 _EXIF_TAGS = {
     0x010F: "make", 0x0110: "model", 0x829A: "exposure_s", 0x8827: "iso", 0x920A: "focal_mm",
     0xA405: "focal_35mm", 0x8769: "_exif_ifd", 0xA002: "exif_width", 0xA003: "exif_height",
+    0x0112: "orientation", 0xA403: "white_balance", 0x9209: "flash_fired",
 }
+_RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".nef", ".arw", ".orf", ".rw2", ".raf", ".pef")
+
+
+def _exif_fields(tags: dict[int, Any]) -> dict[str, Any]:
+    """Named EXIF fields from raw tag numbers (see :func:`read_exif`)."""
+    out: dict[str, Any] = {}
+    for tag, name in _EXIF_TAGS.items():
+        if tag not in tags or name.startswith("_") or name.startswith("exif_"):
+            continue
+        v = tags[tag]
+        if isinstance(v, tuple):
+            v = v[0]
+        if name in ("make", "model"):
+            out[name] = str(v).strip("\x00 ")
+            continue
+        try:
+            f = float(v)
+        except (TypeError, ValueError, ZeroDivisionError):
+            continue
+        if name == "orientation":
+            if 1 <= f <= 8:
+                out[name] = int(f)
+        elif name == "white_balance":  # EXIF 2.3 WhiteBalance: 0 auto, 1 manual
+            if f in (0, 1):
+                out[name] = "auto" if f == 0 else "manual"
+        elif name == "flash_fired":  # EXIF 2.3 Flash: bit 0 = fired
+            out[name] = bool(int(f) & 1)
+        else:
+            out[name] = f
+    return out
 
 
 def read_exif(path: str | Path) -> dict[str, Any]:
-    """Focal length, 35 mm-equivalent focal length, exposure time, ISO, make and model.
+    """Focal length, 35 mm-equivalent focal length, exposure, ISO, make, model, orientation,
+    white balance and whether the flash fired (EXIF 2.3 / CIPA DC-008 tags).
 
-    Uses Pillow when available, else a minimal JPEG/TIFF EXIF parser (APP1 segment).  Missing
+    Uses Pillow when available (HEIC/HEIF through pillow-heif), else a minimal JPEG/TIFF EXIF
+    parser (APP1 segment); RAW files (DNG, ...) are TIFF-based and read with that parser.  Missing
     tags are absent from the result; a file without EXIF gives ``{}``.  The image size in pixels
-    is returned as ``width``/``height`` when the file can be opened.
+    is returned as ``width``/``height`` when the file can be opened.  ``orientation`` is the
+    EXIF value 1-8 (1 = upright), ``white_balance`` ``"auto"`` or ``"manual"``, ``flash_fired``
+    a bool.
 
     Examples
     --------
@@ -819,11 +854,20 @@ def read_exif(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise UvbrdfError(f"{path}: file does not exist")
     out: dict[str, Any] = {}
+    if path.suffix.lower() in _RAW_SUFFIXES:
+        return _exif_fields(_parse_exif_jpeg(path.read_bytes()))
     try:
         from PIL import Image
     except ImportError:
         Image = None  # noqa: N806
     if Image is not None:
+        if path.suffix.lower() in (".heic", ".heif", ".hif"):
+            try:
+                import pillow_heif
+            except ImportError as e:
+                raise UvbrdfError(f"{path}: reading HEIC/HEIF needs pillow-heif (pip install "
+                                  "pillow-heif)") from e
+            pillow_heif.register_heif_opener()
         try:
             with Image.open(path) as im:
                 out["width"], out["height"] = int(im.size[0]), int(im.size[1])
@@ -834,20 +878,7 @@ def read_exif(path: str | Path) -> dict[str, Any]:
             raise UvbrdfError(f"{path}: cannot read the image header ({e})") from e
     else:
         tags = _parse_exif_jpeg(path.read_bytes())
-    for tag, name in _EXIF_TAGS.items():
-        if tag in tags and not name.startswith("_"):
-            v = tags[tag]
-            if isinstance(v, tuple):
-                v = v[0]
-            if name in ("make", "model"):
-                out[name] = str(v).strip("\x00 ")
-            else:
-                try:
-                    out[name] = float(v)
-                except (TypeError, ValueError, ZeroDivisionError):
-                    continue
-    out.pop("exif_width", None)
-    out.pop("exif_height", None)
+    out.update(_exif_fields(tags))
     return out
 
 

@@ -21,6 +21,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "identify": ("identify", "fit an analytic BRDF model to univariate samples (Sec. 3.1)"),
     "loo": ("loo", "leave-one-out BRDF recovery over a library (Sec. 3.2, Fig. 3)"),
     "target": ("target", "write the printable four-checkerboard target (PDF, PNG, JSON layout)"),
+    "init": ("init", "write a capture folder (capture.json + photos) from photos or a video"),
+    "calibrate": ("calibrate", "calibrate the camera once from board photos -> intrinsics.json"),
     "simulate": ("simulate", "render a synthetic flash capture with ground truth"),
     "align": ("align", "detect the boards, align the photos and write an aligned stack"),
     "reconstruct": ("reconstruct", "estimate per-pixel normals and SV-BRDFs (Sec. 4)"),
