@@ -13,12 +13,15 @@ import pytest
 from uvbrdf.capture.target import (
     OUTLINE_MM,
     PAPER_SIZES_MM,
+    PRINT_MARGIN_MM,
     TARGET_FORMAT,
     Board,
     TargetLayout,
     albedo_at,
+    annotation_keepout,
     default_layout,
     inside_window,
+    render_annotations,
     render_target,
     validate_layout,
     white_points,
@@ -245,3 +248,75 @@ def test_cli_target(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "closer than one square" in capsys.readouterr().err
     assert cli_main(["target", "--charuco", "--out", str(tmp_path / "c.pdf"), "--dpi", "60"]) == 0
     assert TargetLayout.load(tmp_path / "c.json").is_charuco
+
+
+def _annotation_texts(lay: TargetLayout) -> str:
+    from uvbrdf.capture.target import _annotations
+
+    return " | ".join(e["s"] for e in _annotations(lay) if e["kind"] == "text")
+
+
+@pytest.mark.parametrize("paper, charuco", [("A4", False), ("Letter", False), ("A5", False),
+                                            ("A4", True)])
+def test_annotations_are_printed_outside_boards_and_window(paper: str, charuco: bool) -> None:
+    from uvbrdf.capture.target import _annotations
+
+    lay = default_layout(paper, charuco=charuco)
+    kinds = [e["kind"] for e in _annotations(lay)]
+    assert kinds.count("scale") == 1 and kinds.count("arrow") == 1
+    text = _annotation_texts(lay)
+    for want in ("uvbrdf reflectance target", "TOP", "PRINT AT 100 %", "mm",
+                 *(f"{b.id}\n{b.cols}x{b.rows}" for b in lay.boards)):
+        assert want in text, want
+    dpi = 100
+    ann = render_annotations(lay, dpi=dpi)
+    assert ann.shape == render_target(lay, dpi=20 * 5).shape
+    ink = ann < 250
+    assert ink.sum() > 2000  # something is printed
+    pw, ph = lay.paper_size
+    px = 0.0254 / dpi
+    rows, cols = np.nonzero(ink)
+    x = -pw / 2 + (cols + 0.5) * px
+    y = ph / 2 - (rows + 0.5) * px
+    for x0, x1, y0, y1 in annotation_keepout(lay):  # one pixel of antialiasing allowed
+        inside = (x > x0 + px) & (x < x1 - px) & (y > y0 + px) & (y < y1 - px)
+        assert not inside.any(), (x0, x1, y0, y1)
+    m = PRINT_MARGIN_MM / 1000 - px
+    assert np.all((np.abs(x) < pw / 2 - m) & (np.abs(y) < ph / 2 - m))
+
+
+def test_annotated_page_still_detects_and_scale_bar_is_true_to_size() -> None:
+    from uvbrdf.capture.align import detect_boards
+
+    lay = default_layout("A5")  # the tightest page: its scale bar runs beside the window
+    page = np.minimum(render_target(lay, dpi=100), render_annotations(lay, dpi=100))
+    assert sorted(detect_boards(page, lay)) == ["BL", "BR", "TL", "TR"]
+    # A4: a 100 mm bar below the boards, 0.2 mm thick; measure its ink at 400 dpi
+    lay = default_layout("A4")
+    dpi = 400
+    ann = render_annotations(lay, dpi=dpi)
+    from uvbrdf.capture.target import _annotations
+
+    bar = next(e for e in _annotations(lay) if e["kind"] == "scale")
+    assert bar["length"] == 100 and not bar["vertical"]
+    pw, ph = lay.paper_size
+    row = int(round((ph / 2 - bar["y"] / 1000) / (0.0254 / dpi) - 0.5))
+    line = np.r_[False, ann[row - 1: row + 2].min(axis=0) < 128, False]
+    edges = np.flatnonzero(np.diff(line.astype(int)))
+    runs = edges[1::2] - edges[::2]  # contiguous ink along the bar's row: the bar is the longest
+    length_mm = runs.max() * 25.4 / dpi
+    assert length_mm == pytest.approx(100.0 + 0.2, abs=0.15)  # ticks are 0.2 mm wide
+
+
+def test_write_target_carries_the_annotations(tmp_path: Path) -> None:
+    lay = default_layout("A5")
+    paths = write_target(lay, tmp_path / "t.pdf", dpi=60)
+    from PIL import Image
+
+    with Image.open(paths["png"]) as im:
+        png = np.asarray(im)
+    plain = render_target(lay, dpi=60)
+    assert png.shape == plain.shape and (png < plain).sum() > 200  # annotations added
+    assert np.array_equal(np.maximum(png, plain), plain)  # nothing of the target removed
+    pdf = paths["pdf"].read_bytes()
+    assert pdf.count(b"/Type /Font") >= 1 or b"/Font" in pdf

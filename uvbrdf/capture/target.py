@@ -37,8 +37,12 @@ Printed reflectance
 -------------------
 Paper white ``0.85`` and ink black ``0.04`` (diffuse albedo, documented defaults stored in the
 layout).  The window is outlined by a thin ink line just outside it (a guide for placing the
-sample); the PDF additionally carries a one-line caption in the bottom margin that
-:func:`albedo_at` does not model (it is far from the boards and the window).
+sample).  The printed files (:func:`write_target`) also carry a title, an orientation mark
+(an arrow pointing to the top of the page, "TOP"), "print at 100 %" with a millimetre scale
+bar to check the print with a ruler, and each board's id and pattern beside it
+(:func:`render_annotations`); they lie outside :func:`annotation_keepout` (every board and the
+window grown by 1.5 squares), so :func:`albedo_at`, which the detector, the lighting
+compensation and the simulator rely on, does not model them.
 """
 
 from __future__ import annotations
@@ -65,6 +69,8 @@ __all__ = [
     "inside_window",
     "white_points",
     "render_target",
+    "render_annotations",
+    "annotation_keepout",
     "write_target",
 ]
 
@@ -625,6 +631,187 @@ def white_points(layout: TargetLayout, board_id: str | None = None) -> NDArray[n
     return np.concatenate(out, axis=0)
 
 
+# -- printed annotations ------------------------------------------------------------------------
+#: Clearance (in squares) kept free of annotations around every board and around the window.
+ANNOTATION_CLEARANCE_SQUARES = 1.5
+_PT_MM = 25.4 / 72.0  # one typographic point in mm
+
+
+def annotation_keepout(layout: TargetLayout) -> list[tuple[float, float, float, float]]:
+    """Boxes ``(x_min, x_max, y_min, y_max)`` (metres) that annotations must not touch.
+
+    Every board and the window (with its guide line), each grown by
+    :data:`ANNOTATION_CLEARANCE_SQUARES` squares: the boards' quiet zones (which the detector
+    and the ChArUco lighting points use) and the sample stay clear.
+
+    Examples
+    --------
+    >>> boxes = annotation_keepout(default_layout())
+    >>> len(boxes), [round(v * 1000, 1) for v in boxes[-1]]
+    (5, [-60.9, 60.9, -60.9, 60.9])
+    """
+    c = ANNOTATION_CLEARANCE_SQUARES * max(b.square for b in layout.boards)
+    out = [(x0 - c, x1 + c, y0 - c, y1 + c) for x0, x1, y0, y1 in
+           (b.bounds() for b in layout.boards)]
+    w, h = layout.window_size
+    t = OUTLINE_MM / 1000.0 + c
+    out.append((-w / 2 - t, w / 2 + t, -h / 2 - t, h / 2 + t))
+    return out
+
+
+def _scale_bar_mm(usable_mm: float) -> int:
+    for n in (100, 50, 40, 30, 20, 10):
+        if n <= usable_mm:
+            return n
+    return 0
+
+
+def _annotations(layout: TargetLayout) -> list[dict[str, Any]]:
+    """The printed annotations, in page millimetres (origin at the window centre, y up).
+
+    Title and subtitle above the top boards; the orientation mark (an arrow with "TOP") at the
+    top left; "print at 100 %" and a millimetre scale bar below the bottom boards (or, when
+    there is no room there, upright along the left of the window); each board's
+    id and pattern beside it, on the side away from the window.  An element whose free band is
+    too small for it is left out.
+    """
+    mm = 1000.0
+    pw, ph = (v * mm for v in layout.paper_size)
+    m = PRINT_MARGIN_MM
+    x0, x1, y0, y1 = (v * mm for v in layout.extent())
+    c = ANNOTATION_CLEARANCE_SQUARES * max(b.square for b in layout.boards) * mm
+    top = (y1 + c, ph / 2 - m)  # free band above the boards
+    bottom = (-ph / 2 + m, y0 - c)  # and below them
+    el: list[dict[str, Any]] = []
+    w, h = (v * mm for v in layout.window_size)
+    sq = layout.boards[0].square * mm
+    band = top[1] - top[0]
+    if band >= 8:
+        arrow = min(band * 0.6, 14.0)
+        ax0 = -pw / 2 + m + 2
+        el.append({"kind": "arrow", "x": ax0 + arrow / 3, "y0": top[1] - arrow,
+                   "y1": top[1] - 1, "w": arrow / 1.5})
+        el.append({"kind": "text", "x": ax0 + arrow / 1.5 + 2, "y": top[1] - arrow / 2,
+                   "s": "TOP", "size": min(10.0, arrow / 1.6 / _PT_MM), "ha": "left",
+                   "va": "center", "weight": "bold"})
+        t = min(16.0, 0.55 * band / 1.6 / _PT_MM)
+        yc = (top[0] + top[1]) / 2
+        el.append({"kind": "text", "x": 0.0, "y": yc + 0.15 * t * _PT_MM,
+                   "s": "uvbrdf reflectance target", "size": t, "ha": "center",
+                   "va": "bottom", "weight": "bold"})
+        kind = "ChArUco (DICT_6X6_250)" if layout.is_charuco else "checkerboard"
+        el.append({"kind": "text", "x": 0.0, "y": yc - 0.15 * t * _PT_MM,
+                   "s": f"{layout.paper} | sample window {w:.0f} x {h:.0f} mm | {kind} "
+                        f"squares {sq:g} mm", "size": 0.55 * t, "ha": "center", "va": "top"})
+    band = bottom[1] - bottom[0]
+    bar = _scale_bar_mm(min(pw - 2 * m - 20, 100.0))
+    side = (-pw / 2 + m, x0 - c)  # free band left of the boards and the window
+    if band >= 12 and bar:  # below the bottom boards
+        t = min(9.0, 0.3 * band / 1.4 / _PT_MM)
+        ytxt = bottom[1] - 1
+        el.append({"kind": "text", "x": 0.0, "y": ytxt, "size": t, "ha": "center", "va": "top",
+                   "weight": "bold",
+                   "s": f"PRINT AT 100 % (actual size, no fit to page): the bar below must "
+                        f"measure {bar} mm"})
+        ybar = ytxt - 1.6 * t * _PT_MM - 4
+        el.append({"kind": "scale", "x0": -bar / 2, "length": bar, "y": ybar,
+                   "size": 0.8 * t, "vertical": False})
+    elif side[1] - side[0] >= 12:  # else upright along the left of the window
+        bar = _scale_bar_mm(h - 10)
+        if bar:
+            t = min(6.0, (side[1] - side[0]) / 6 / _PT_MM)
+            xb = side[0] + 0.45 * (side[1] - side[0])
+            el.append({"kind": "scale", "x0": xb, "length": bar, "y": -bar / 2,
+                       "size": t, "vertical": True})
+            el.append({"kind": "text", "x": xb + 4.5, "y": 0.0, "size": t, "ha": "left",
+                       "va": "center", "weight": "bold", "rotation": 90,
+                       "s": f"PRINT AT 100 % (no fit to page): this bar = {bar} mm"})
+    for b in layout.boards:
+        bx0, bx1, by0, by1 = (v * mm for v in b.bounds())
+        left = (bx0 + bx1) / 2 < 0
+        free = (bx0 - c) - (-pw / 2 + m) if left else (pw / 2 - m) - (bx1 + c)
+        if free < 6:
+            continue
+        size = min(8.0, free / 4.5 / _PT_MM)
+        el.append({"kind": "text", "x": bx0 - c if left else bx1 + c, "y": (by0 + by1) / 2,
+                   "s": f"{b.id}\n{b.cols}x{b.rows}", "size": size,
+                   "ha": "right" if left else "left", "va": "center", "weight": "bold"})
+    return el
+
+
+def _draw_annotations(ax: Any, layout: TargetLayout) -> None:
+    """Draw :func:`_annotations` on a matplotlib axes in page millimetres."""
+    from matplotlib.patches import Polygon, Rectangle
+
+    for e in _annotations(layout):
+        if e["kind"] == "text":
+            ax.text(e["x"], e["y"], e["s"], ha=e["ha"], va=e["va"], fontsize=e["size"],
+                    fontweight=e.get("weight", "normal"), color="black",
+                    multialignment="center", linespacing=1.1, rotation=e.get("rotation", 0))
+        elif e["kind"] == "arrow":
+            x, y0, y1, w = e["x"], e["y0"], e["y1"], e["w"]
+            head = (y1 - y0) * 0.45
+            ax.add_patch(Polygon([(x - w / 2, y1 - head), (x, y1), (x + w / 2, y1 - head)],
+                                 closed=True, facecolor="black", edgecolor="none"))
+            ax.add_patch(Rectangle((x - w / 8, y0), w / 4, y1 - y0 - head, facecolor="black",
+                                   edgecolor="none"))
+        elif e["kind"] == "scale":
+            n, lw = int(e["length"]), 0.2 / _PT_MM  # 0.2 mm lines, in points
+            v = e["vertical"]
+
+            def xy(a: float, b: float, e: dict[str, Any] = e, v: bool = v) -> tuple[float, float]:
+                # a along the bar from its start, b across it (ticks on the +b side)
+                return (e["x0"] + b, e["y"] + a) if v else (e["x0"] + a, e["y"] + b)
+
+            p0, p1 = xy(0, -0.1), xy(n, 0.1)
+            ax.add_patch(Rectangle(p0, p1[0] - p0[0], p1[1] - p0[1], facecolor="black",
+                                   edgecolor="none"))
+            for i in range(n + 1):
+                tick = 3.0 if i % 10 == 0 else (2.0 if i % 5 == 0 else 1.2)
+                (xa, ya), (xb, yb) = xy(i, 0), xy(i, tick)
+                ax.plot([xa, xb], [ya, yb], color="black", linewidth=lw, solid_capstyle="butt")
+                if i % 10 == 0:
+                    tx, ty = xy(i, -0.8)
+                    ax.text(tx, ty, f"{i}", ha="right" if v else "center",
+                            va="center" if v else "top", fontsize=e["size"])
+            tx, ty = xy(n + 2, 0)
+            ax.text(tx, ty, "mm", ha="center" if v else "left", va="bottom" if v else "center",
+                    fontsize=e["size"])
+
+
+def render_annotations(layout: TargetLayout, dpi: float = 300.0) -> NDArray[np.uint8]:
+    """The printed annotations alone, rasterised at print scale (255 = paper, 0 = ink).
+
+    Same page raster as :func:`render_target` (row 0 at the top).  :func:`albedo_at` does not
+    model them: they lie outside :func:`annotation_keepout`, so neither the board detector nor
+    the lighting compensation nor the simulator's sample window sees them.
+
+    Examples
+    --------
+    >>> lay = default_layout("A5")
+    >>> img = render_annotations(lay, dpi=50)
+    >>> img.shape == render_target(lay, dpi=50).shape, int(img.min()) < 128
+    (True, True)
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    pw, ph = layout.paper_size
+    px = 0.0254 / dpi
+    wpx, hpx = int(round(pw / px)), int(round(ph / px))
+    fig = Figure(figsize=(wpx / dpi, hpx / dpi), dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set_xlim(-pw / 2 * 1000, pw / 2 * 1000)
+    ax.set_ylim(-ph / 2 * 1000, ph / 2 * 1000)
+    ax.set_axis_off()
+    _draw_annotations(ax, layout)
+    canvas.draw()
+    rgba = np.asarray(canvas.buffer_rgba())
+    g = rgba[..., :3].mean(axis=-1)
+    return np.round(g).astype(np.uint8)[:hpx, :wpx]
+
+
 # -- printable files ---------------------------------------------------------------------------
 def render_target(layout: TargetLayout, dpi: float = 300.0, supersample: int = 1) -> NDArray:
     """Rasterise the whole page at print scale.
@@ -721,16 +908,14 @@ def write_target(
     t = OUTLINE_MM
     ax.add_patch(Rectangle((-w / 2 * mm - t / 2, -h / 2 * mm - t / 2), w * mm + t, h * mm + t,
                            fill=False, edgecolor="black", linewidth=t / 25.4 * 72))
-    caption = (f"uvbrdf target ({layout.paper}, window {w * mm:.0f} x {h * mm:.0f} mm, squares "
-               f"{layout.boards[0].square * mm:g} mm). Print at 100 % (actual size).")
-    ax.text(0, -ph / 2 * mm + PRINT_MARGIN_MM + 1, caption, ha="center", va="bottom", fontsize=6)
+    _draw_annotations(ax, layout)
     ax.set_aspect("equal")
 
     paths = {"pdf": out_path, "png": out_path.with_suffix(".png"),
              "json": out_path.with_suffix(".json")}
     tmp_pdf = out_path.with_name(out_path.name + ".partial.pdf")
     fig.savefig(tmp_pdf, format="pdf")
-    img = render_target(layout, dpi=dpi)
+    img = np.minimum(render_target(layout, dpi=dpi), render_annotations(layout, dpi=dpi))
     tmp_png = paths["png"].with_name(paths["png"].name + ".partial.png")
     _write_png_with_dpi(tmp_png, img, dpi)
     layout.save(paths["json"])

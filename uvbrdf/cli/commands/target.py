@@ -2,7 +2,7 @@
 
 Writes ``OUT.pdf`` at the paper's exact physical size (print at 100 %, "actual size"), ``OUT.png``
 at ``--dpi`` and ``OUT.json``, the layout that ``capture.json`` refers to
-(:mod:`uvbrdf.capture.target`).  Measure a printed square with a ruler: it must be ``--square-mm``.
+(:mod:`uvbrdf.capture.target`).  Check the printed scale bar (and a square) with a ruler.
 """
 
 from __future__ import annotations
@@ -39,5 +39,5 @@ def run(args: argparse.Namespace) -> int:
           + ", ".join(f"{b.id} {b.cols}x{b.rows}" for b in lay.boards))
     for kind, p in paths.items():
         print(f"  {kind}: {p}")
-    print("print the PDF at 100 % (actual size) and check one square with a ruler")
+    print("print the PDF at 100 % (actual size) and check its scale bar with a ruler")
     return 0
