@@ -355,20 +355,20 @@ def _write_video(path: Path, frames: list[np.ndarray], fps: int = 10) -> Path:
 
 def test_video_keeps_sharp_frames_with_all_boards(page, tmp_path: Path) -> None:
     frames = []
-    for k in range(9):
+    for k in range(6):
         C = [0.02 * np.cos(k), 0.02 * np.sin(k), 0.42]
         blur = 2.5 if k in (1, 4) else 0.0  # motion-blurred frames
         frames.append(_view(page, C, blur=blur))
-    frames[7] = _view(page, [0.0, 0.0, 0.16])  # too close: a board out of view
+    frames[5] = _view(page, [0.0, 0.0, 0.16])  # too close: a board out of view
     vid = _write_video(tmp_path / "scan.mp4", frames)
-    out = init_capture(vid, tmp_path / "cap", n_frames=3, **_quiet())
+    out = init_capture(vid, tmp_path / "cap", n_frames=2, **_quiet())
     cap = read_capture(out)
     j = json.loads((out / "capture.json").read_text())
-    assert len(cap) == 3 and cap.encoding == "srgb8" and cap.camera is None
+    assert len(cap) == 2 and cap.encoding == "srgb8" and cap.camera is None
     times = [p["frame_time_s"] for p in j["photos"]]
     assert times == sorted(times)
     kept = {round(t * 10) for t in times}  # frame indices at 10 fps
-    assert not kept & {1, 4, 7}, kept
+    assert len(kept) == 2 and not kept & {1, 4, 5}, kept
     assert all(p["source"] == "scan.mp4" for p in j["photos"])
     assert j["intake"]["kind"] == "video"
 
@@ -398,3 +398,35 @@ def test_cli_init(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(argv) == 2
     assert "already exists" in capsys.readouterr().err
     assert main(argv + ["--force"]) == 0
+
+
+def test_readme_scanning_commands_run(page, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """The README's protocol: its `uvbrdf target`, `init` and `align` commands, as written."""
+    import re
+    import shlex
+
+    from uvbrdf.capture.calibrate import Calibration, write_intrinsics
+    from uvbrdf.capture.capture_io import CameraModel
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("## Scanning your own material", 1)[1].split("\n## ", 1)[0]
+    target_cmd = re.search(r"`(uvbrdf target [^`]+)`", section)[1]
+    block = re.search(r"```bash\n(.*?)```", section, re.S)[1]
+    lines = [ln.strip() for ln in block.splitlines() if ln.strip()]
+    assert lines[0].startswith("uvbrdf init photos/ --out capture")
+    assert lines[1].startswith("uvbrdf align capture")
+    monkeypatch.chdir(tmp_path)
+    _jpegs(tmp_path / "photos", [_view(page, c) for c in VIEWS])
+    write_intrinsics(Calibration(CameraModel(K, np.zeros(5), 640, 480), 0.1, [], {},
+                                 {"kind": "checkerboard"}), tmp_path / "intrinsics.json")
+    for cmd in [target_cmd, *lines[:2]]:
+        argv = shlex.split(cmd)
+        assert argv[0] == "uvbrdf"
+        more = ["--dpi", "40"] if argv[1] == "target" else ["--no-progress"]  # quick
+        assert main(argv[1:] + more) == 0, cmd
+    out = capsys.readouterr().out
+    assert "wrote stack.npz: 3 photos" in out
+    cap = read_capture(tmp_path / "capture")
+    np.testing.assert_allclose(cap.camera.K, K)
+    np.testing.assert_allclose(cap.flash_offset, [0.01, 0, 0])
