@@ -430,3 +430,57 @@ def test_readme_scanning_commands_run(page, tmp_path: Path, monkeypatch: pytest.
     cap = read_capture(tmp_path / "capture")
     np.testing.assert_allclose(cap.camera.K, K)
     np.testing.assert_allclose(cap.flash_offset, [0.01, 0, 0])
+
+
+def _write_dng(path: Path, rgb: np.ndarray, orientation: int = 1, exposure: float = 0.01,
+               iso: int = 100, wb: tuple[float, float, float] = (2.0, 1.0, 1.5)) -> Path:
+    """A minimal DNG 1.4 (RGGB Bayer mosaic, 12-bit) that LibRaw reads, written with tifffile."""
+    tifffile = pytest.importorskip("tifffile", reason="tifffile is not installed")
+    h, w, _ = rgb.shape
+    lin = np.clip(rgb, 0, 1) * 3000
+    cfa = np.zeros((h, w), np.uint16)
+    cfa[0::2, 0::2] = lin[0::2, 0::2, 0] / wb[0]
+    cfa[0::2, 1::2] = lin[0::2, 1::2, 1]
+    cfa[1::2, 0::2] = lin[1::2, 0::2, 1]
+    cfa[1::2, 1::2] = lin[1::2, 1::2, 2] / wb[2]
+    cfa += 64
+
+    def rat(v: float) -> list[int]:
+        return [int(round(v * 10000)), 10000]
+
+    ident = tuple(x for v in (1, 0, 0, 0, 1, 0, 0, 0, 1) for x in (v * 10000, 10000))
+    neutral = tuple(x for v in (1 / wb[0], 1.0, 1 / wb[2]) for x in rat(v))
+    tags = [(50706, "B", 4, (1, 4, 0, 0), True), (50707, "B", 4, (1, 1, 0, 0), True),
+            (50708, "s", 0, "Test Phone", True), (33421, "H", 2, (2, 2), True),
+            (33422, "B", 4, (0, 1, 1, 2), True), (50714, "H", 1, (64,), True),
+            (50717, "H", 1, (4095,), True), (50721, "2i", 9, ident, True),
+            (50728, "2I", 3, neutral, True), (274, "H", 1, (orientation,), True),
+            (33434, "2I", 1, tuple(rat(exposure)), True), (34855, "H", 1, (iso,), True),
+            (271, "s", 0, "TestMaker", True)]
+    tifffile.imwrite(path, cfa, photometric=32803, extratags=tags, bitspersample=16)
+    return path
+
+
+def test_dng_photos_are_linear_and_upright(tmp_path: Path) -> None:
+    (tmp_path / "src").mkdir()
+    rgb = np.full((32, 48, 3), 0.2)
+    rgb[:8, :8] = 0.6  # a bright top-left block as stored
+    _write_dng(tmp_path / "src" / "a.dng", rgb, orientation=6)
+    _write_dng(tmp_path / "src" / "b.dng", rgb, orientation=6, wb=(2.4, 1.0, 1.5))
+    Image.fromarray(np.zeros((4, 4, 3), np.uint8)).save(tmp_path / "src" / "a.jpg")  # its pair
+    with pytest.warns(UserWarning, match="RAW files' as-shot white balance varies"):
+        out = init_capture(tmp_path / "src", tmp_path / "cap", **_quiet())
+    cap = read_capture(out)
+    assert cap.encoding == "linear16" and len(cap) == 2  # the JPEG of the pair is not used
+    img = cap.read_photo(0)
+    assert img.shape == (48, 32, 3)  # LibRaw applied the orientation
+    assert img[:4, -4:].mean() > 2 * img[-4:, :4].mean()  # the block is now top-right
+    j = json.loads((out / "capture.json").read_text())
+    assert j["photos"][0]["exposure_s"] == pytest.approx(0.01)
+    assert j["photos"][0]["iso"] == 100 and j["photos"][0]["source"] == "a.dng"
+    # linear: twice the light, twice the value (below saturation)
+    _write_dng(tmp_path / "c.dng", rgb * 0.5, orientation=6)
+    half = load_photo(tmp_path / "c.dng").image.astype(float)
+    full = load_photo(tmp_path / "src" / "a.dng").image.astype(float)
+    ratio = full[10:40, 5:20].mean() / half[10:40, 5:20].mean()
+    assert ratio == pytest.approx(2.0, rel=0.05)
