@@ -126,3 +126,4 @@ def test_cli_calibrate_then_init_reuses_it(shared_dir: Path, tmp_path: Path,
     assert np.allclose(cap.camera.K, read_intrinsics(out).K)
     j = json.loads((tmp_path / "cap" / "capture.json").read_text())
     assert j["camera"] == {"intrinsics": "intrinsics.json"}
+

@@ -484,3 +484,21 @@ def test_dng_photos_are_linear_and_upright(tmp_path: Path) -> None:
     full = load_photo(tmp_path / "src" / "a.dng").image.astype(float)
     ratio = full[10:40, 5:20].mean() / half[10:40, 5:20].mean()
     assert ratio == pytest.approx(2.0, rel=0.05)
+
+
+def test_calibrate_from_photos_of_the_printed_target(page, tmp_path: Path) -> None:
+    """`uvbrdf calibrate --board target`: the target's four boards give the intrinsics."""
+    from uvbrdf.capture.calibrate import calibrate_camera
+
+    d = tmp_path / "views"
+    d.mkdir()
+    for k, C in enumerate([[0.02, -0.03, 0.42], [-0.12, 0.02, 0.40], [0.1, 0.1, 0.44]]):
+        cv2.imwrite(str(d / f"{k}.png"), _view(page, C, roll=90 + 20 * k))
+    cal = calibrate_camera(d, "target", layout=default_layout(), distortion="k1k2p",
+                           progress=False)
+    assert [v["corners"] for v in cal.views] == [80, 80, 80] and cal.rms_px < 0.3
+    sd = cal.extra["std_px"]
+    assert abs(cal.camera.K[0, 0] - K[0, 0]) < max(3 * sd["fx"], 0.005 * K[0, 0])
+    assert abs(cal.camera.K[1, 2] - K[1, 2]) < max(3 * sd["cy"], 2.0)
+    with pytest.raises(UvbrdfError, match="needs the target layout"):
+        calibrate_camera(d, "target", progress=False)
