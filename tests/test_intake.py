@@ -478,6 +478,8 @@ def test_dng_photos_are_linear_and_upright(tmp_path: Path) -> None:
     j = json.loads((out / "capture.json").read_text())
     assert j["photos"][0]["exposure_s"] == pytest.approx(0.01)
     assert j["photos"][0]["iso"] == 100 and j["photos"][0]["source"] == "a.dng"
+    meta = load_photo(tmp_path / "src" / "a.dng", pixels=False)  # header only, no demosaicing
+    assert meta.image is None and meta.shape == (48, 32, 3) and meta.dtype == np.uint16
     # linear: twice the light, twice the value (below saturation)
     _write_dng(tmp_path / "c.dng", rgb * 0.5, orientation=6)
     half = load_photo(tmp_path / "c.dng").image.astype(float)

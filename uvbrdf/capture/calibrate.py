@@ -188,6 +188,7 @@ def board_views(
             listed = "; ".join(f"{n} is {w}x{h}" for (w, h), n in sizes.items())
             raise UvbrdfError(f"photos have different sizes ({listed}); calibrate one camera "
                               "and one image size (and orientation) at a time")
+        assert ph.image is not None
         g = to_gray8(ph.image, linear=ph.image.dtype == np.uint16)
         if board == "checkerboard":
             c = find_checkerboard(g, (cols, rows))

@@ -97,21 +97,37 @@ class SourcePhoto:
         :func:`uvbrdf.capture.capture_io.read_exif` of the original (orientation included).
     white_balance : tuple of float or None
         RAW only: the camera's as-shot white-balance multipliers (R, G, B), G = 1.
+    shape : tuple of int
+        The upright image's shape, also when ``image`` was not kept (``pixels=False``).
+    dtype : numpy dtype
+        ``uint8`` or ``uint16``.
     """
 
     path: Path
-    image: NDArray[Any]
+    image: NDArray[Any] | None
     exif: dict[str, Any] = field(default_factory=dict)
     white_balance: tuple[float, float, float] | None = None
+    shape: tuple[int, ...] = ()
+    dtype: Any = None
+
+    def __post_init__(self) -> None:
+        if self.image is not None:
+            self.shape = tuple(int(v) for v in self.image.shape)
+            self.dtype = self.image.dtype
 
     @property
     def size(self) -> tuple[int, int]:
         """(width, height) in pixels."""
-        return int(self.image.shape[1]), int(self.image.shape[0])
+        return int(self.shape[1]), int(self.shape[0])
 
     @property
     def grey(self) -> bool:
-        return self.image.ndim == 2
+        return len(self.shape) == 2
+
+    def without_pixels(self) -> SourcePhoto:
+        """The same metadata, the pixels dropped (to hold many photos' headers)."""
+        return SourcePhoto(self.path, None, self.exif, self.white_balance, self.shape,
+                           self.dtype)
 
 
 def list_photos(folder: str | Path) -> list[Path]:
@@ -178,8 +194,11 @@ def _heif_opener(path: Path) -> None:
     pillow_heif.register_heif_opener()
 
 
-def load_photo(path: str | Path) -> SourcePhoto:
+def load_photo(path: str | Path, pixels: bool = True) -> SourcePhoto:
     """Decode one input photo upright, with its EXIF (see the module docstring for formats).
+
+    With ``pixels=False`` only the metadata (shape, type, EXIF, white balance) is returned; a
+    RAW file is then not demosaiced at all.
 
     Examples
     --------
@@ -199,7 +218,7 @@ def load_photo(path: str | Path) -> SourcePhoto:
     if not path.is_file():
         raise UvbrdfError(f"{path}: photo file does not exist")
     if kind == "raw":
-        return _load_raw(path)
+        return _load_raw(path, pixels)
     if kind == "heif":
         _heif_opener(path)
         from PIL import Image, ImageOps
@@ -212,7 +231,8 @@ def load_photo(path: str | Path) -> SourcePhoto:
         except Exception as e:
             raise UvbrdfError(f"{path}: cannot decode the HEIC/HEIF photo ({e})") from e
         exif["width"], exif["height"] = int(img.shape[1]), int(img.shape[0])
-        return SourcePhoto(path, img, exif)
+        ph = SourcePhoto(path, img, exif)
+        return ph if pixels else ph.without_pixels()
     exif = read_exif(path)
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)  # as stored: EXIF orientation not applied
     if img is None:
@@ -226,7 +246,8 @@ def load_photo(path: str | Path) -> SourcePhoto:
     if img.dtype not in (np.uint8, np.uint16):
         raise UvbrdfError(f"{path}: pixel type {img.dtype} is not supported (8- or 16-bit only)")
     img = apply_orientation(img, exif.get("orientation"))
-    return SourcePhoto(path, img, exif)
+    ph = SourcePhoto(path, img, exif)
+    return ph if pixels else ph.without_pixels()
 
 
 def _exif_of_pil(im: Any) -> dict[str, Any]:
@@ -237,25 +258,32 @@ def _exif_of_pil(im: Any) -> dict[str, Any]:
     return capture_io._exif_fields(tags)
 
 
-def _load_raw(path: Path) -> SourcePhoto:
+def _load_raw(path: Path, pixels: bool = True) -> SourcePhoto:
     try:
         import rawpy
     except ImportError as e:  # pragma: no cover - rawpy is a dependency
         raise UvbrdfError(f"{path}: reading DNG needs rawpy (pip install rawpy)") from e
     from uvbrdf.capture import capture_io
 
+    rgb = None
     try:
         with rawpy.imread(str(path)) as raw:
-            rgb = raw.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16,
-                                  use_camera_wb=True)  # user_flip default: the file's flip
             wb = [float(v) for v in raw.camera_whitebalance[:3]]
+            sz = raw.sizes
+            shape: tuple[int, ...] = ((sz.width, sz.height, 3) if sz.flip in (5, 6) else
+                                      (sz.height, sz.width, 3))
+            if pixels:
+                rgb = raw.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16,
+                                      use_camera_wb=True)  # user_flip default: the file's flip
+                shape = rgb.shape
     except Exception as e:  # rawpy raises its own LibRawError family
         raise UvbrdfError(f"{path}: cannot read as a camera RAW/DNG file ({e})") from e
     exif = capture_io._exif_fields(capture_io._parse_exif_jpeg(path.read_bytes()))
     exif.pop("orientation", None)  # applied by LibRaw
-    exif["width"], exif["height"] = int(rgb.shape[1]), int(rgb.shape[0])
+    exif["width"], exif["height"] = int(shape[1]), int(shape[0])
     g = wb[1] if wb[1] > 0 else 1.0
-    return SourcePhoto(path, rgb, exif, (wb[0] / g, 1.0, wb[2] / g))
+    return SourcePhoto(path, rgb, exif, (wb[0] / g, 1.0, wb[2] / g), tuple(shape),
+                       np.dtype(np.uint16))
 
 
 # -- video ------------------------------------------------------------------------------------
@@ -488,7 +516,7 @@ def init_capture(
             raise UvbrdfError(f"{source}: no photos here (JPEG, HEIC/HEIF, DNG, PNG or TIFF); "
                               "put the capture's photos in this folder")
         for p in _bar(files, len(files), "reading photos", progress):
-            photos.append(load_photo(p))
+            photos.append(load_photo(p, pixels=False))  # metadata only: memory stays small
         sizes = {ph.size for ph in photos}
         kinds = {PHOTO_SUFFIXES[ph.path.suffix.lower()] for ph in photos}
         _say(verbose, f"{source}: {len(photos)} photos ({', '.join(sorted(kinds))})")
@@ -509,7 +537,7 @@ def init_capture(
     if is_video:
         encoding = "srgb8"
     else:
-        depths = {ph.image.dtype.itemsize for ph in photos}
+        depths = {np.dtype(ph.dtype).itemsize for ph in photos}
         if len(depths) > 1:
             raise UvbrdfError(f"{source}: mixes 8-bit and 16-bit photos; a capture needs one "
                               "encoding (use only the RAW/16-bit or only the 8-bit files)")
@@ -688,7 +716,11 @@ def _write_source(tmp: Path, i: int, ph: SourcePhoto) -> dict[str, Any]:
         shutil.copyfile(ph.path, tmp / name)
     else:  # rotated, HEIC or RAW: lossless PNG (8-bit keeps its EXIF, orientation reset)
         name = f"photos/{i:04d}.png"
-        _write_png(tmp / name, ph.image, _exif_bytes(ph) if ph.image.dtype == np.uint8 else None)
+        img = ph.image if ph.image is not None else load_photo(ph.path).image
+        assert img is not None
+        if img.shape != ph.shape:
+            raise UvbrdfError(f"{ph.path}: decoded as {img.shape}, expected {ph.shape}")
+        _write_png(tmp / name, img, _exif_bytes(ph) if img.dtype == np.uint8 else None)
     entry["file"] = name
     entry["source"] = ph.path.name
     for key in ("exposure_s", "iso"):
