@@ -91,6 +91,10 @@ def test_write_capture_refuses_foreign_directory(tmp_path: Path) -> None:
     with pytest.raises(UvbrdfError, match="JSON"):
         write_capture(tmp_path / "y", _imgs(1), target=default_layout(),
                       extra={"bad": object()})
+    with pytest.raises(UvbrdfError, match="write_capture: unknown key 'ground_truht'.*did you "
+                                          "mean 'ground_truth'"):
+        write_capture(tmp_path / "y", _imgs(1), target=default_layout(),
+                      extra={"ground_truht": {}})
     assert not (tmp_path / "y").exists() and len(list(tmp_path.iterdir())) == 1
 
 

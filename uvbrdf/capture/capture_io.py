@@ -667,6 +667,7 @@ def write_capture(
             text = json.dumps(d, indent=1)
         except TypeError as e:
             raise UvbrdfError(f"write_capture: extra is not JSON-serialisable ({e})") from e
+        validate_capture_json(json.loads(text), "write_capture")  # never write what read rejects
         (tmp / "capture.json").write_text(text + "\n")
         tmp.chmod(0o755)
         if out_dir.exists():
