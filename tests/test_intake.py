@@ -360,8 +360,8 @@ def test_video_keeps_sharp_frames_with_all_boards(page, tmp_path: Path) -> None:
         blur = 2.5 if k in (1, 4) else 0.0  # motion-blurred frames
         frames.append(_view(page, C, blur=blur))
     frames[5] = _view(page, [0.0, 0.0, 0.16])  # too close: a board out of view
-    vid = _write_video(tmp_path / "scan.mp4", frames)
-    out = init_capture(vid, tmp_path / "cap", n_frames=2, **_quiet())
+    _write_video(tmp_path / "scan.mp4", frames)
+    out = init_capture(tmp_path, tmp_path / "cap", n_frames=2, **_quiet())  # the folder
     cap = read_capture(out)
     j = json.loads((out / "capture.json").read_text())
     assert len(cap) == 2 and cap.encoding == "srgb8" and cap.camera is None
@@ -381,6 +381,8 @@ def test_video_with_no_usable_frame(tmp_path: Path) -> None:
         init_capture(vid, tmp_path / "cap", **_quiet())
     assert not (tmp_path / "cap").exists()
     (tmp_path / "junk.mp4").write_bytes(b"not a video at all")
+    with pytest.raises(UvbrdfError, match="holds 2 videos and no photos; name one video"):
+        init_capture(tmp_path, tmp_path / "cap", **_quiet())
     with pytest.raises(UvbrdfError, match="junk.mp4: cannot"):
         init_capture(tmp_path / "junk.mp4", tmp_path / "cap", **_quiet())
 

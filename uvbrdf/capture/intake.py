@@ -490,6 +490,14 @@ def init_capture(
     out = Path(out_dir)
     if not source.exists():
         raise UvbrdfError(f"{source}: no such folder or video")
+    if source.is_dir() and not list_photos(source):
+        videos = sorted(p for p in source.iterdir()
+                        if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES)
+        if len(videos) == 1:  # a folder holding just the video
+            source = videos[0]
+        elif videos:
+            raise UvbrdfError(f"{source}: holds {len(videos)} videos and no photos; name one "
+                              f"video ({', '.join(v.name for v in videos[:3])})")
     is_video = source.is_file() and source.suffix.lower() in VIDEO_SUFFIXES
     if source.is_file() and not is_video:
         raise UvbrdfError(f"{source}: give a folder of photos or a video "
