@@ -260,7 +260,7 @@ def test_exposure_and_white_balance_varying_warn(tmp_path: Path) -> None:
         warnings.simplefilter("always")
         init_capture(d, tmp_path / "cap", **_quiet())
     msgs = " | ".join(str(x.message) for x in w)
-    assert "exposure time varies between photos (0.01-0.02s)" in msgs
+    assert "exposure time varies between photos (0.01-0.02 s)" in msgs
     assert "ISO varies between photos (100-200)" in msgs
     assert "white balance varies between photos" in msgs
     assert "flash did not fire in 1 photos (IMG_9.JPG)" in msgs

@@ -560,7 +560,7 @@ def init_capture(
     # -- exposure, white balance, flash ----------------------------------------------------------
     exif0 = photos[0].exif if photos else {}
     if photos:
-        for key, label, unit in (("exposure_s", "exposure time", "s"), ("iso", "ISO", "")):
+        for key, label, unit in (("exposure_s", "exposure time", " s"), ("iso", "ISO", "")):
             sp = _spread([ph.exif.get(key) for ph in photos])
             if sp is not None and sp[1] > 1.02 * sp[0]:
                 warn(f"{source}: {label} varies between photos ({sp[0]:g}-{sp[1]:g}{unit}); "
