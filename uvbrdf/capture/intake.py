@@ -331,7 +331,7 @@ def select_video_frames(
     blur_ratio: float = 0.5,
     candidates_per_stretch: int = 3,
     progress: bool = True,
-) -> list[tuple[float, float, NDArray[np.uint8]]]:
+) -> list[tuple[float, float, tuple[int, int], bytes]]:
     """Pick sharp frames of a torch-lit video in which every board of the target is found.
 
     Pass 1 scores every frame's sharpness (variance of the Laplacian on a 320-pixel-wide grey
@@ -342,7 +342,9 @@ def select_video_frames(
 
     Returns
     -------
-    list of (time_s, sharpness, (H, W, 3) uint8 RGB), in time order.
+    list of (time_s, sharpness, (width, height), PNG bytes), in time order
+        The frames PNG-encoded (RGB, lossless), so that 40 frames of a 4K video take tens of
+        megabytes, not a gigabyte.
 
     Raises
     ------
@@ -378,7 +380,7 @@ def select_video_frames(
         idx = idx[ok[idx]]
         for i in idx[np.argsort(-s[idx])][:candidates_per_stretch]:
             want[int(i)] = k
-    best: dict[int, tuple[float, float, NDArray[np.uint8]]] = {}
+    best: dict[int, tuple[float, float, tuple[int, int], bytes]] = {}
     need = set(layout.board_ids)
     checked = 0
     for i, t, img in _bar(_frames(video), len(s), "finding boards in frames", progress):
@@ -387,7 +389,10 @@ def select_video_frames(
             continue
         checked += 1
         if set(detect_boards(img, layout)) >= need:
-            best[k] = (t, float(s[i]), img)
+            ok_png, png = cv2.imencode(".png", np.ascontiguousarray(img[..., ::-1]))
+            if not ok_png:
+                raise UvbrdfError(f"{video}: cannot encode frame {i} as PNG")
+            best[k] = (t, float(s[i]), (img.shape[1], img.shape[0]), png.tobytes())
     if not best:
         raise UvbrdfError(
             f"{video}: no usable frame: none of the {checked} sharpest frames (of {len(s)}) "
@@ -512,11 +517,11 @@ def init_capture(
 
     # -- decode ---------------------------------------------------------------------------------
     photos: list[SourcePhoto] = []
-    frames: list[tuple[float, float, NDArray[np.uint8]]] = []
+    frames: list[tuple[float, float, tuple[int, int], bytes]] = []
     if is_video:
         frames = select_video_frames(source, layout, n_frames, progress=progress)
         _say(verbose, f"video {source.name}: kept {len(frames)} sharp frames with all boards")
-        sizes = {(f[2].shape[1], f[2].shape[0]) for f in frames}
+        sizes = {f[2] for f in frames}
         kinds = {"video"}
     else:
         files = list_photos(source)
@@ -635,9 +640,9 @@ def init_capture(
         (tmp / "photos").mkdir()
         entries: list[dict[str, Any]] = []
         if is_video:
-            for i, (t, sh, img) in enumerate(frames):
+            for i, (t, sh, _size, png) in enumerate(frames):
                 name = f"photos/{i:04d}.png"
-                _write_png(tmp / name, img)
+                (tmp / name).write_bytes(png)
                 entries.append({"file": name, "source": source.name,
                                 "frame_time_s": round(max(t, 0.0), 6),
                                 "sharpness": round(sh, 3)})
