@@ -358,7 +358,7 @@ def test_video_keeps_sharp_frames_with_all_boards(page, tmp_path: Path) -> None:
     for k in range(6):
         C = [0.02 * np.cos(k), 0.02 * np.sin(k), 0.42]
         blur = 2.5 if k in (1, 4) else 0.0  # motion-blurred frames
-        frames.append(_view(page, C, blur=blur))
+        frames.append((_view(page, C, blur=blur) * [1.0, 0.85, 0.6]).astype(np.uint8))  # warm
     frames[5] = _view(page, [0.0, 0.0, 0.16])  # too close: a board out of view
     _write_video(tmp_path / "scan.mp4", frames)
     out = init_capture(tmp_path, tmp_path / "cap", n_frames=2, **_quiet())  # the folder
@@ -369,6 +369,8 @@ def test_video_keeps_sharp_frames_with_all_boards(page, tmp_path: Path) -> None:
     assert times == sorted(times)
     kept = {round(t * 10) for t in times}  # frame indices at 10 fps
     assert len(kept) == 2 and not kept & {1, 4, 5}, kept
+    r, g, b = cap.read_photo(0).reshape(-1, 3).mean(axis=0)  # the torch's warm tint survives
+    assert r > g > b
     assert all(p["source"] == "scan.mp4" for p in j["photos"])
     assert j["intake"]["kind"] == "video"
 
