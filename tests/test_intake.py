@@ -13,7 +13,12 @@ import pytest
 from PIL import Image
 
 from uvbrdf.capture import intake
-from uvbrdf.capture.capture_io import intrinsics_from_exif, read_capture, read_exif
+from uvbrdf.capture.capture_io import (
+    intrinsics_from_exif,
+    linear_to_srgb,
+    read_capture,
+    read_exif,
+)
 from uvbrdf.capture.intake import apply_orientation, init_capture, list_photos, load_photo
 from uvbrdf.capture.target import albedo_at, default_layout
 from uvbrdf.cli.main import main
@@ -157,7 +162,8 @@ def test_heic_photos(tmp_path: Path) -> None:
 
     pillow_heif.register_heif_opener()
     (tmp_path / "src").mkdir()
-    for i, im in enumerate(_small(2, 16, 24)):
+    imgs = _small(1, 16, 24) + [np.tile(np.uint8([200, 120, 40]), (16, 24, 1))]
+    for i, im in enumerate(imgs):
         Image.fromarray(im).save(tmp_path / "src" / f"IMG_{i}.HEIC", quality=95,
                                  exif=_exif(f35=26.0))
     out = init_capture(tmp_path / "src", tmp_path / "cap", **_quiet())
@@ -165,6 +171,8 @@ def test_heic_photos(tmp_path: Path) -> None:
     assert cap.encoding == "srgb8" and [p.file for p in cap.photos] == ["photos/0000.png",
                                                                          "photos/0001.png"]
     assert cap.read_photo(1).shape == (16, 24, 3)
+    np.testing.assert_allclose(linear_to_srgb(cap.read_photo(1)).mean(axis=(0, 1)) * 255,
+                               [200, 120, 40], atol=6)  # colours in RGB order
     assert cap.camera.K[0, 0] == pytest.approx(26 * np.hypot(24, 16) / 43.2666, rel=1e-6)
     assert read_exif(cap.photo_path(0))["focal_35mm"] == 26.0
 
