@@ -144,10 +144,20 @@ fig.tight_layout()
 # $\hat D\hat{\mathbf c}_p$ should pass through them; where the photos never reached small
 # $\theta_h$ the curve's peak is extrapolated from the dictionary. The bars are the pixel's
 # abundances of the exemplars. In JupyterLab the sliders of the explorer below pick any pixel
-# and move a light; here, the sample's centre:
+# and move a light; here, the glossiest of a 5 x 5 grid of pixels (the largest ratio between
+# the fitted slice's peak and its value at the largest observed $\theta_h$):
 
 # %%
-r0, c0 = rec.shape[0] // 2, rec.shape[1] // 2
+grid = [(int(r), int(c)) for r in np.linspace(5, rec.shape[0] - 6, 5)
+        for c in np.linspace(5, rec.shape[1] - 6, 5)]
+
+
+def gloss(rc):
+    f = explore.pixel_observations(stack, rec, *rc)["fit_rho"][:, 1]
+    return f.max() / max(f[-1], 1e-12)
+
+
+r0, c0 = max(grid, key=gloss)
 fig = explore.pixel_figure(stack, rec, r0, c0)
 plt.show()
 obs = explore.pixel_observations(stack, rec, r0, c0)
