@@ -24,6 +24,8 @@ dependencies:
   - nbformat>=5.9,<6
   - jupytext>=1.16,<2
   - ipywidgets>=8,<9
+  - pyamg>=5,<6
+  - pygltflib>=1.16,<2
   # test extras
   - pytest>=8,<10
   - hypothesis>=6.90,<7

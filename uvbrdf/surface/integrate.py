@@ -11,8 +11,8 @@ and the least-squares surface solves the Poisson equation :math:`\nabla^2 h = \p
 \partial_y q` with Neumann boundaries, which the discrete cosine transform diagonalises
 (Simchony, Chellappa & Shao, "Direct analytical methods for solving Poisson equations in computer
 vision problems", IEEE TPAMI 12(5), 1990).  Optional per-pixel weights (e.g. a reconstruction's
-confidence) are handled by conjugate gradients on the weighted normal equations, started from the
-unweighted solution.
+confidence) make the normal equations a weighted Laplacian, solved by multigrid-preconditioned
+conjugate gradients (pyamg) started from the unweighted solution, or by a sparse direct solve.
 
 Array convention: images are (H, W) with row ``i`` at world ``y = y0 + i * pixel_size`` and column
 ``j`` at ``x = x0 + j * pixel_size`` (the sample grid of an
@@ -35,6 +35,8 @@ __all__ = [
     "height_to_normals",
     "integrate_normals",
     "poisson_integrate",
+    "weighted_laplacian",
+    "SOLVERS",
     "height_mesh",
     "render_surface",
 ]
@@ -92,23 +94,46 @@ def _divergence(p: NDArray[np.float64], q: NDArray[np.float64], d: float) -> NDA
     return f
 
 
+#: Solvers of the weighted integration (:func:`poisson_integrate`).
+SOLVERS = ("amg", "direct", "cg")
+
+
 def poisson_integrate(
     p: ArrayLike,
     q: ArrayLike,
     pixel_size: float = 1.0,
     weights: ArrayLike | None = None,
+    solver: str = "amg",
+    tol: float = 1e-8,
+    progress: bool = False,
 ) -> NDArray[np.float64]:
     r"""Least-squares height field from gradients, :math:`\min_h \sum w\,\|\nabla h - (p,q)\|^2`.
 
     Unweighted: a DCT solve of the Neumann Poisson equation (Simchony et al. 1990), exact for
-    integrable fields up to discretisation.  Weighted: conjugate gradients on the weighted
-    normal equations, warm-started from the unweighted solution.  The result has zero mean.
+    integrable fields up to discretisation.  Weighted: the normal equations
+    :math:`(D_x^\top W_x D_x + D_y^\top W_y D_y)\,h = D_x^\top W_x p + D_y^\top W_y q`, a
+    weighted 5-point Laplacian (:func:`weighted_laplacian`), solved by
+
+    * ``"amg"`` (default): conjugate gradients preconditioned by a smoothed-aggregation
+      algebraic multigrid V-cycle (Vanek, Mandel & Brezina, "Algebraic multigrid by smoothed
+      aggregation for second and fourth order elliptic problems", Computing 56, 1996; pyamg),
+      warm-started from the unweighted solution: O(N) work, about 15 iterations whatever the
+      weights' contrast;
+    * ``"direct"``: a sparse LU factorisation (SuperLU, symmetric minimum-degree ordering), exact
+      but super-linear in time and memory (fine up to a few 10^5 pixels);
+    * ``"cg"``: unpreconditioned conjugate gradients (at most 2000 iterations), the reference the
+      benchmark ``benchmarks/surface.py`` compares against.
+
+    The result has zero mean.
 
     Parameters
     ----------
     p, q : (H, W) gradients along columns (x) and rows (y), in height units per world unit.
     pixel_size : world units per pixel.
     weights : (H, W) non-negative confidence, optional.
+    solver : {"amg", "direct", "cg"}
+    tol : relative residual :math:`\|b - Ah\| / \|b\|` at which the iterative solvers stop.
+    progress : show a tqdm bar over the solver's iterations.
 
     Examples
     --------
@@ -118,6 +143,10 @@ def poisson_integrate(
     >>> z = poisson_integrate(p, q, pixel_size=0.1)
     >>> bool(np.abs(z - (h - h.mean())).max() < 0.02)
     True
+    >>> w = np.ones((32, 32)); w[:8] = 0.01
+    >>> za, zd = (poisson_integrate(p, q, 0.1, w, solver=s) for s in ("amg", "direct"))
+    >>> bool(np.abs(za - zd).max() < 1e-6)
+    True
     """
     p = np.asarray(p, dtype=np.float64)
     q = np.asarray(q, dtype=np.float64)
@@ -125,6 +154,12 @@ def poisson_integrate(
         raise UvbrdfError(f"p and q must be equal-shaped 2-D arrays, got {p.shape} and {q.shape}")
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
         raise UvbrdfError("gradients contain NaN or infinite values; fill them before integrating")
+    if solver not in SOLVERS:
+        raise UvbrdfError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+    if not (np.isfinite(tol) and 0 < tol < 1):
+        raise UvbrdfError(f"tol must be in (0, 1), got {tol}")
+    if not (np.isfinite(pixel_size) and pixel_size > 0):
+        raise UvbrdfError(f"pixel_size must be positive, got {pixel_size}")
     h_, w_ = p.shape
     d = float(pixel_size)
     f = _divergence(p, q, d)
@@ -141,42 +176,101 @@ def poisson_integrate(
     wgt = np.asarray(weights, dtype=np.float64)
     if wgt.shape != p.shape or np.any(wgt < 0) or not np.all(np.isfinite(wgt)):
         raise UvbrdfError("weights must be finite, non-negative and shaped like the gradients")
-    z = _weighted_refine(z, p, q, wgt, d)
+    if not wgt.any():
+        raise UvbrdfError("weights are all zero; give some pixels a positive weight")
+    z = _weighted_solve(z, p, q, wgt, d, solver, tol, progress)
     return z - z.mean()
 
 
-def _weighted_refine(z0, p, q, wgt, d):  # type: ignore[no-untyped-def]
-    """CG on sum_x w (Dx z - p)^2 + sum_y w (Dy z - q)^2 with forward differences."""
+def weighted_laplacian(weights: ArrayLike) -> tuple[sparse.csr_matrix, NDArray[np.float64],
+                                                   NDArray[np.float64]]:
+    r"""Weighted 5-point Laplacian :math:`D_x^\top W_x D_x + D_y^\top W_y D_y` of an (H, W) grid.
+
+    Unit pixel spacing, forward differences; an edge between two pixels carries the smaller of
+    their weights (it is as trustworthy as the worse of its ends).  Returns the (HW, HW)
+    symmetric positive semi-definite CSR matrix (row-major pixel order) and the edge weights
+    ``wx`` (H, W-1) and ``wy`` (H-1, W).
+
+    Examples
+    --------
+    >>> a, wx, wy = weighted_laplacian(np.ones((2, 3)))
+    >>> a.toarray()[0].tolist(), float(abs(a.sum()))
+    ([2.0, -1.0, 0.0, -1.0, 0.0, 0.0], 0.0)
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    h_, w_ = w.shape
+    wx = np.minimum(w[:, 1:], w[:, :-1])
+    wy = np.minimum(w[1:, :], w[:-1, :])
+    ex = np.zeros((h_, w_))
+    ex[:, :-1] = wx  # edge to the right-hand neighbour
+    ey = np.zeros((h_, w_))
+    ey[:-1, :] = wy  # edge to the neighbour below
+    diag = ex + ey
+    diag[:, 1:] += wx
+    diag[1:, :] += wy
+    n = h_ * w_
+    right = -ex.ravel()[:-1]
+    down = -ey.ravel()[:n - w_]
+    a = sparse.diags([diag.ravel(), right, right, down, down], [0, 1, -1, w_, -w_],
+                     shape=(n, n), format="csr")
+    return a, wx, wy
+
+
+def _weighted_solve(z0, p, q, wgt, d, solver, tol, progress):  # type: ignore[no-untyped-def]
+    """Minimise sum_x w (Dx z - p)^2 + sum_y w (Dy z - q)^2 (forward differences)."""
     h_, w_ = p.shape
     n = h_ * w_
-    idx = np.arange(n).reshape(h_, w_)
+    # the system in units of pixel steps: (L + eps I) z = d * div_w(p, q), L of unit spacing
+    lap, wx, wy = weighted_laplacian(wgt)
+    px = 0.5 * (p[:, 1:] + p[:, :-1]) * wx
+    qy = 0.5 * (q[1:, :] + q[:-1, :]) * wy
+    b = np.zeros((h_, w_))
+    b[:, :-1] -= px
+    b[:, 1:] += px
+    b[:-1, :] -= qy
+    b[1:, :] += qy
+    b = (b * d).ravel()
+    # a tiny multiple of the identity fixes the free constant (as the CG reference always did)
+    eps = 1e-9 * (wx.mean() + wy.mean()) if wx.size and wy.size else 1e-9
+    a = (lap + sparse.identity(n, format="csr") * eps).tocsr()
+    if solver == "direct":
+        from scipy.sparse.linalg import splu
 
-    def diff_op(axis: int) -> sparse.csr_matrix:
-        a = idx[:, :-1] if axis == 1 else idx[:-1, :]
-        b = idx[:, 1:] if axis == 1 else idx[1:, :]
-        m = a.size
-        rows = np.r_[np.arange(m), np.arange(m)]
-        cols = np.r_[a.ravel(), b.ravel()]
-        vals = np.r_[-np.ones(m), np.ones(m)] / d
-        return sparse.csr_matrix((vals, (rows, cols)), shape=(m, n))
+        z = splu(a.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(b)
+        return z.reshape(h_, w_)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
 
-    dx, dy = diff_op(1), diff_op(0)
-    # an edge is as trustworthy as the worse of its two pixels
-    wx = np.minimum(wgt[:, 1:], wgt[:, :-1]).ravel()
-    wy = np.minimum(wgt[1:, :], wgt[:-1, :]).ravel()
-    px = 0.5 * (p[:, 1:] + p[:, :-1]).ravel()
-    qy = 0.5 * (q[1:, :] + q[:-1, :]).ravel()
-    a = (dx.T @ sparse.diags(wx) @ dx + dy.T @ sparse.diags(wy) @ dy
-         + sparse.identity(n) * 1e-9 * (wx.mean() + wy.mean()) / d**2)
-    b = dx.T @ (wx * px) + dy.T @ (wy * qy)
-    z, _ = cg(a, b, x0=z0.ravel(), rtol=1e-8, maxiter=2000)
-    return z.reshape(h_, w_)
+        bar = tqdm(total=None, desc=f"surface: {solver} solve {h_}x{w_}", unit="it",
+                   leave=False)
+
+    def tick(_x: NDArray[np.float64] | None = None) -> None:
+        if bar is not None:
+            bar.update(1)
+
+    try:
+        if solver == "cg":
+            z, _ = cg(a, b, x0=z0.ravel(), rtol=tol, maxiter=2000, callback=tick)
+        else:
+            import pyamg
+
+            ml = pyamg.smoothed_aggregation_solver(a, B=np.ones((n, 1)), improve_candidates=None)
+            z = ml.solve(b, x0=z0.ravel(), tol=tol, maxiter=200, accel="cg", callback=tick)
+    finally:
+        if bar is not None:
+            bar.close()
+    return np.asarray(z).reshape(h_, w_)
 
 
 def integrate_normals(
-    normals: ArrayLike, pixel_size: float, weights: ArrayLike | None = None
+    normals: ArrayLike, pixel_size: float, weights: ArrayLike | None = None,
+    solver: str = "amg", progress: bool = False,
 ) -> NDArray[np.float64]:
     """Height field (H, W), zero mean, from a normal map by Poisson integration.
+
+    :func:`normals_to_gradients`, then :func:`poisson_integrate` (``solver``, ``progress``: see
+    there).
 
     Examples
     --------
@@ -187,7 +281,7 @@ def integrate_normals(
     True
     """
     p, q = normals_to_gradients(normals)
-    return poisson_integrate(p, q, pixel_size, weights)
+    return poisson_integrate(p, q, pixel_size, weights, solver=solver, progress=progress)
 
 
 def height_mesh(height: ArrayLike, pixel_size: float, texture: ArrayLike | None = None,

@@ -253,6 +253,8 @@ def surface_from_reconstruction(
     rec: Reconstruction,
     weights: str | ArrayLike | None = "confidence",
     fill_sigma_px: float = 1.0,
+    solver: str = "amg",
+    progress: bool = False,
 ) -> NDArray[np.float64]:
     r"""Height field (H, W), metres, zero mean, from the reconstruction's normals (Sec. 5.1).
 
@@ -266,12 +268,16 @@ def surface_from_reconstruction(
     ----------
     rec : Reconstruction
     weights : "confidence", None or (H, W) array
-        ``"confidence"``: :func:`surface_weights` (weighted least squares by conjugate
-        gradients); None: plain DCT Poisson solve of the normals as they are; or explicit
-        non-negative weights (1 = confident).
+        ``"confidence"``: :func:`surface_weights` (weighted least squares, see
+        :func:`uvbrdf.surface.integrate.poisson_integrate`); None: plain DCT Poisson solve of the
+        normals as they are; or explicit non-negative weights (1 = confident).
     fill_sigma_px : float
         With weights, low-confidence normals are first replaced by their confident neighbours'
         (:func:`fill_normals`, Gaussian of this many pixels; 0 = off).
+    solver : {"amg", "direct", "cg"}
+        Solver of the weighted integration (multigrid-preconditioned CG by default).
+    progress : bool
+        Show a tqdm bar over the solver's iterations.
 
     Returns
     -------
@@ -312,7 +318,7 @@ def surface_from_reconstruction(
         n = fill_normals(n, wgt, fill_sigma_px)
         if np.all(wgt == wgt.flat[0]):
             wgt = None  # uniform weights: the exact DCT solve
-    return integrate_normals(n, rec.pixel_size, wgt)
+    return integrate_normals(n, rec.pixel_size, wgt, solver=solver, progress=progress)
 
 
 def _world_layout(rec: Reconstruction, img: NDArray) -> NDArray:

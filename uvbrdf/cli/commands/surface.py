@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weights", choices=("confidence", "none"), default="confidence",
                         help="per-pixel confidence weighting of the Poisson integration "
                              "(default confidence)")
+    parser.add_argument("--solver", choices=("amg", "direct", "cg"), default="amg",
+                        help="solver of the weighted integration: multigrid-preconditioned CG "
+                             "(default), sparse direct, or plain CG")
     parser.add_argument("--formats", nargs="+", default=["ply"],
                         help="mesh formats to write: ply obj stl vtk vtp (default ply)")
     parser.add_argument("--z-scale", default="auto",
@@ -74,33 +77,57 @@ def run(args: argparse.Namespace) -> int:
             raise UvbrdfError(f"--z-scale must be 'auto' or a number, got {z_scale!r}") from None
         if not z_scale > 0:
             raise UvbrdfError(f"--z-scale must be positive, got {z_scale}")
+    from tqdm.auto import tqdm
+
     t0 = time.perf_counter()
     rec = Reconstruction.load(args.reconstruction)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    height = surface_from_reconstruction(rec, None if args.weights == "none" else "confidence")
-    tmp = out / "height.partial.npy"
-    np.save(tmp, height)
-    tmp.replace(out / "height.npy")
-    written = [out / "height.npy"]
-    mesh = surface_mesh(rec, height, "albedo")
-    for f in fmts:
-        written.append(save_mesh(mesh, out / f"surface{f}"))
-    written.append(write_png(out / "albedo.png", linear_to_srgb8(albedo_map(rec))))
-    if not args.no_image:
-        written.append(write_png(out / "surface.png",
-                                 surface_image(rec, height, "albedo", z_scale=z_scale)))
-    if args.pbr:
-        metallic = None
-        if args.traits:
-            from uvbrdf.apply.traits import trait_maps
-            from uvbrdf.library.core import TRAITS
+    stages = ["integrate", "mesh files", "albedo"] + ([] if args.no_image else ["picture"]) + \
+        (["PBR maps"] if args.pbr else [])
+    bar = tqdm(total=len(stages), desc="surface", unit="stage")
 
-            from .relight import load_trait_library
+    def stage(name: str) -> None:
+        bar.set_postfix_str(name)
 
-            metallic = trait_maps(rec, load_trait_library(args.traits, rec))[
-                ..., list(TRAITS).index("metal+metallic-paint")]
-        written += save_pbr_maps(pbr_maps(rec, metallic), out / "pbr")
+    try:
+        stage("integrate")
+        height = surface_from_reconstruction(
+            rec, None if args.weights == "none" else "confidence", solver=args.solver,
+            progress=True)
+        bar.update(1)
+        stage("mesh files")
+        tmp = out / "height.partial.npy"
+        np.save(tmp, height)
+        tmp.replace(out / "height.npy")
+        written = [out / "height.npy"]
+        mesh = surface_mesh(rec, height, "albedo")
+        for f in fmts:
+            written.append(save_mesh(mesh, out / f"surface{f}"))
+        bar.update(1)
+        stage("albedo")
+        written.append(write_png(out / "albedo.png", linear_to_srgb8(albedo_map(rec))))
+        bar.update(1)
+        if not args.no_image:
+            stage("picture")
+            written.append(write_png(out / "surface.png",
+                                     surface_image(rec, height, "albedo", z_scale=z_scale)))
+            bar.update(1)
+        if args.pbr:
+            stage("PBR maps")
+            metallic = None
+            if args.traits:
+                from uvbrdf.apply.traits import trait_maps
+                from uvbrdf.library.core import TRAITS
+
+                from .relight import load_trait_library
+
+                metallic = trait_maps(rec, load_trait_library(args.traits, rec))[
+                    ..., list(TRAITS).index("metal+metallic-paint")]
+            written += save_pbr_maps(pbr_maps(rec, metallic), out / "pbr")
+            bar.update(1)
+    finally:
+        bar.close()
     rng = float(np.ptp(height)) * 1e3
     print(f"surface: {rec.shape[0]}x{rec.shape[1]} pixels, relief range {rng:.3f} mm "
           f"(RMS {float(np.std(height)) * 1e3:.3f} mm); wrote {len(written)} files to {out} in "
