@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reconstruct": ("reconstruct", "estimate per-pixel normals and SV-BRDFs (Sec. 4)"),
     "surface": ("surface", "integrate a reconstruction's normals into a 3-D surface (Sec. 5.1)"),
     "relight": ("relight", "re-render, edit materials and map material traits (Sec. 5.2)"),
+    "export": ("export", "export the material as glTF 2.0 (.glb), OBJ + MTL and PNG textures"),
 }
 
 
