@@ -12,9 +12,11 @@ albedo map (:func:`albedo_map`), :func:`save_mesh` writes PLY / OBJ / STL / VTK 
 :func:`surface_image` is an off-screen picture of it
 (:func:`uvbrdf.surface.integrate.render_surface`).
 
-:func:`pbr_maps` exports what game engines call a metallic-roughness material: base colour,
-metallic, roughness (from the width of the univariate specular lobe, Sec. 3) and a tangent-space
-normal map; :func:`save_pbr_maps` writes them as PNGs.
+:func:`pbr_maps` is a quick approximation of what game engines call a metallic-roughness
+material: base colour, metallic, roughness (from the width of the univariate specular lobe alone,
+Sec. 3) and a tangent-space normal map; :func:`save_pbr_maps` writes them as PNGs.
+:func:`uvbrdf.apply.pbr.fit_gltf_material` fits the engines' BRDF to the whole tabulated BRDF
+instead, and :func:`uvbrdf.apply.gltf.export_material` writes it as glTF / OBJ.
 
 Orientation: a reconstruction's pixel ``(i, j)`` sits at ``world_points[i, j]``; in the
 project's stacks rows run along :math:`-y` and columns along :math:`+x`

@@ -40,8 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-image", action="store_true",
                         help="do not render surface.png (no OpenGL needed)")
     parser.add_argument("--pbr", action="store_true",
-                        help="also write PBR maps (base colour, metallic, roughness, normal) in "
-                             "OUT/pbr; metallic needs --traits")
+                        help="also write quick PBR maps (base colour, metallic, roughness from "
+                             "the lobe width, normal) in OUT/pbr; metallic needs --traits "
+                             "(`uvbrdf export` fits the full glTF material instead)")
     parser.add_argument("--traits", default=None, metavar="LIBRARY",
                         help="library of the exemplars (name or saved .npz) for the metallic "
                              "map of --pbr")
