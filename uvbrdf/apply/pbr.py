@@ -300,7 +300,8 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
     dict of float32 maps in the reconstruction's pixel order: ``base_color`` (H, W, 3) linear,
     ``metallic`` (H, W), ``roughness`` (H, W) perceptual (:math:`\alpha = r^2`), ``fit_error``
     (H, W): the relative RMS error of the fitted cosine-weighted BRDF over the directions,
-    :math:`\sqrt{\sum w(f-y)^2/\sum w y^2}`.
+    :math:`\sqrt{\sum w(f-y)^2/\sum w y^2}` (NaN where the pixel's BRDF is zero everywhere;
+    such a pixel gets black, dielectric, roughness 1).
 
     Examples
     --------
@@ -337,11 +338,15 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
         c = ab[p0:p0 + chunk]
         y = np.einsum("pkc,ksc->psc", c, e) * cos_i[None, :, None]
         ym = y.mean(axis=(1, 2), keepdims=True)
-        wgt = (y + 0.01 * ym + 1e-12) ** (-4.0 / 3.0) / 9.0
-        x, cost = _fit_chunk(y, wgt, geo, cand, iterations)
+        dead = ~(ym[:, 0, 0] > 0)  # no reflectance at all (e.g. a pixel no photo saw)
+        ym[dead] = 1.0
+        wgt = (np.where(dead[:, None, None], 0.0, y) + 0.01 * ym) ** (-4.0 / 3.0) / 9.0
+        x, cost = _fit_chunk(np.where(dead[:, None, None], 0.0, y), wgt, geo, cand, iterations)
+        x[dead] = (0.0, 0.0, 0.0, 0.0, 1.0)
         out[p0:p0 + chunk] = x
-        err[p0:p0 + chunk] = np.sqrt(cost / np.maximum(np.einsum("psc,psc->p", wgt, y * y),
-                                                       1e-300))
+        e_c = np.sqrt(cost / np.maximum(np.einsum("psc,psc->p", wgt, y * y), 1e-300))
+        e_c[dead] = np.nan
+        err[p0:p0 + chunk] = e_c
     out = out.reshape(h, w, 5)
     return {"base_color": out[..., :3].astype(F32), "metallic": out[..., 3].astype(F32),
             "roughness": out[..., 4].astype(F32), "fit_error": err.reshape(h, w).astype(F32)}
