@@ -296,6 +296,7 @@ def test_cli_export_writes_refuses_and_replaces(known, tmp_path, capsys, monkeyp
     assert cli.main(["export", str(path.parent), "--out", str(out)]) == 0
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(["material.glb", "material.obj", "material.mtl", "material.json",
+                            "fit_comparison.png",
                             "base_color.png", "metallic_roughness.png", "roughness.png",
                             "metallic.png", "normal.png"])
     summary = json.loads((out / "material.json").read_text())

@@ -17,7 +17,8 @@ r"""The scanned material for artists and engines: glTF 2.0 binary (.glb), OBJ + 
   ``metallic.png``, ``normal.png``;
 * ``material.json``: the fit's errors (:func:`uvbrdf.apply.pbr.fit_report`, under the capture's
   flashes and novel lights, beside the lobe-width approximation
-  :func:`uvbrdf.surface.mesh.pbr_maps`) and what was written.
+  :func:`uvbrdf.surface.mesh.pbr_maps`) and what was written, and ``fit_comparison.png``
+  (:func:`uvbrdf.apply.pbr.fit_figure`: both renderings side by side).
 
 Texture layout: row 0 of every texture is the sample's top (+y), columns run along +x; UV
 (0, 0) is the top-left corner (glTF's convention) and vertex ``(i, j)`` sits at the centre of
@@ -408,7 +409,7 @@ def export_material(reconstruction: Reconstruction, out_dir: str | Path,
     >>> from uvbrdf.apply.edit import _doc_reconstruction
     >>> files = export_material(_doc_reconstruction(), tempfile.mkdtemp(), ("glb",))
     >>> sorted(files)
-    ['glb', 'json']
+    ['fit_comparison', 'glb', 'json']
     """
     from uvbrdf.apply.pbr import fit_gltf_material, fit_report
 
@@ -468,8 +469,19 @@ def export_material(reconstruction: Reconstruction, out_dir: str | Path,
                                      extras={"uvbrdf": summary})
         done("report" if report else None)
         if report:
+            import matplotlib.pyplot as plt
+
+            from uvbrdf.apply.pbr import fit_figure
+
             rep = fit_report(rec, m, baseline=pbr_maps(rec))
             summary["fit"] = _jsonable(rep)
+            fig = fit_figure(rec, rep)
+            fp = out / "fit_comparison.png"
+            tmp_png = out / "fit_comparison.partial.png"
+            fig.savefig(tmp_png, dpi=110)
+            plt.close(fig)
+            tmp_png.replace(fp)
+            files["fit_comparison"] = fp
             done(None)
         summary["files"] = sorted(p.name for p in files.values())
         jp = out / "material.json"

@@ -55,6 +55,7 @@ __all__ = [
     "fit_gltf_material",
     "render_gltf",
     "fit_report",
+    "fit_figure",
 ]
 
 F32 = np.float32
@@ -457,3 +458,55 @@ def fit_report(rec: Reconstruction, maps: dict[str, NDArray], n_capture: int = 4
     out["images"] = {"capture_rec": cap_rec, "capture_gltf": cap_fit, "novel_rec": nov_rec,
                      "novel_gltf": nov_fit}
     return out
+
+
+def fit_figure(rec: Reconstruction, report: dict[str, Any], max_columns: int = 4):  # type: ignore[no-untyped-def]
+    """A matplotlib figure of :func:`fit_report`'s renderings: for each light (columns; capture
+    flashes, then novel lights), the reconstruction's rendering above the glTF material's, both
+    with the same exposure (the 99th percentile of the pair maps to white), and the relative
+    RMS difference in the title.  Images are shown the right way up (+y at the top).
+
+    Examples
+    --------
+    >>> from uvbrdf.apply.edit import _doc_reconstruction
+    >>> rec = _doc_reconstruction()
+    >>> fig = fit_figure(rec, fit_report(rec, fit_gltf_material(rec)))
+    >>> len(fig.axes)
+    8
+    """
+    import matplotlib.pyplot as plt
+
+    from uvbrdf.brdf.render import auto_exposure, linear_to_srgb8
+
+    im = report.get("images", {})
+    cols: list[tuple[str, NDArray, NDArray, float]] = []
+    for key, label in (("capture", "capture flash"), ("novel", "novel light")):
+        for i, (a, b) in enumerate(zip(im.get(f"{key}_rec", []), im.get(f"{key}_gltf", []),
+                                       strict=True)):
+            cols.append((f"{label} {i + 1}", a, b, report[key]["per_image"][i]))
+    if not cols:
+        raise UvbrdfError("fit_figure: the report holds no renderings; build it with fit_report()")
+    sel = [cols[i] for i in np.unique(np.linspace(0, len(cols) - 1, min(max_columns, len(cols)))
+                                      .round().astype(int))]
+    sx, sy = np.sign(rec.world_points[0, 1, 0] - rec.world_points[0, 0, 0]), \
+        np.sign(rec.world_points[1, 0, 1] - rec.world_points[0, 0, 1])
+
+    def show(img: NDArray) -> NDArray:
+        out = img[::-1] if sy > 0 else img
+        return out[:, ::-1] if sx < 0 else out
+
+    fig, axes = plt.subplots(2, len(sel), figsize=(2.6 * len(sel), 5.6), squeeze=False,
+                             layout="constrained")
+    for c, (title, a, b, err) in enumerate(sel):
+        e = auto_exposure(np.concatenate([a, b]))
+        for r, (img, who) in enumerate(((a, "reconstruction"), (b, "glTF material"))):
+            ax = axes[r, c]
+            ax.imshow(linear_to_srgb8(show(img) * e))
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if c == 0:
+                ax.set_ylabel(who)
+        axes[0, c].set_title(f"{title}\nrel. RMS diff. {100 * err:.1f} %", fontsize=9)
+    fig.suptitle("glTF metallic-roughness fit vs. the tabulated SV-BRDF (same exposure per "
+                 "column)", fontsize=10)
+    return fig
