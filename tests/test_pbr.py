@@ -128,6 +128,7 @@ def test_fit_beats_the_lobe_width_maps_on_library_materials(sim) -> None:  # typ
         r = rep[key]
         assert r["rel_rmse"] < 0.35, (key, r)
         assert r["rel_rmse"] < 0.5 * r["baseline_rel_rmse"], (key, r)
+        assert r["srgb8_rmse"] < 12 and r["srgb8_rmse"] < 0.5 * r["baseline_srgb8_rmse"]
         assert len(r["per_image"]) == len(rep["images"][f"{key}_rec"])
     assert 0 < rep["fit_error_median"] < rep["fit_error_p95"] < 0.5
     # the copper is a metal, the paint is not
@@ -145,6 +146,8 @@ def test_fit_bad_input(known) -> None:  # type: ignore[no-untyped-def]
         pbr.fit_gltf_material(rec, directions=(np.zeros((3, 3)), np.zeros((3, 3))))
     with pytest.raises(UvbrdfError, match="n_roughness"):
         pbr.fit_gltf_material(rec, n_roughness=1)
+    with pytest.raises(UvbrdfError, match="power"):
+        pbr.fit_gltf_material(rec, power=0.0)
     with pytest.raises(UvbrdfError, match="maps need"):
         pbr.render_gltf({}, rec, [[0, 0, 0.3]], [[0, 0, 0.3]], [[1.0, 1, 1]])
     with pytest.raises(UvbrdfError, match="theta_h_max_deg"):

@@ -23,7 +23,9 @@ tabulated exemplars; :func:`fit_gltf_material` finds the five glTF parameters th
 over the directions that matter (:func:`fit_directions`: half angles up to 75 deg, difference
 angles up to 60 deg, both directions at least 5 deg above the horizon) in cosine-weighted
 radiance :math:`\rho\cos\theta_i` under a cube-root (lightness-like, as CIE L*) error, so that
-the dark diffuse floor counts as much as a bright highlight.  It is a grid search over
+the dark diffuse floor counts as much as a bright highlight (of the powers 1/3, 1/2 and 1, it
+gave the smallest difference in displayed 8-bit sRGB on the library materials of the tests).
+It is a grid search over
 roughness with metallic 0 or 1 and the base colour in closed form, then a Levenberg-Marquardt
 polish of all five parameters in the box :math:`[0, 1]^5`.
 
@@ -283,7 +285,8 @@ def _fit_chunk(y: NDArray, w: NDArray, geo: tuple[NDArray, ...], cand: tuple[NDA
 
 def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLike] | None = None,
                       n_roughness: int = 40, iterations: int = 4, chunk: int = 1024,
-                      progress: bool = False) -> dict[str, NDArray[np.float32]]:
+                      power: float = 1 / 3, progress: bool = False
+                      ) -> dict[str, NDArray[np.float32]]:
     r"""Per-pixel glTF metallic-roughness parameters fitted to the reconstruction's BRDFs.
 
     For each pixel, the target is its BRDF :math:`\hat\rho_p = \hat D\hat{\mathbf c}_p`
@@ -294,7 +297,9 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
     highlight.  First a grid search over ``n_roughness`` perceptual roughnesses (0.03 .. 1)
     with metallic 0 or 1, where the model is linear in the base colour and each channel's base
     colour has a closed form (clipped to [0, 1]); then ``iterations`` Levenberg-Marquardt steps
-    on all five parameters (Marquardt 1963; forward-difference Jacobian, box [0, 1]).
+    on all five parameters (Marquardt 1963; analytic Jacobian, box [0, 1]).  ``power`` is the
+    compression: 1/3 the cube root, 1 plain least squares of the cosine-weighted BRDF (weights
+    :math:`p^2 (y+\epsilon)^{2p-2}`).
 
     Returns
     -------
@@ -312,9 +317,9 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
     >>> bool(abs(b[0, 0] - 0.8) < 0.05 and abs(b[0, -1] - 0.2) < 0.02), float(m["metallic"].max())
     (True, 0.0)
     """
-    if n_roughness < 2 or iterations < 0 or chunk < 1:
-        raise UvbrdfError("fit_gltf_material: n_roughness >= 2, iterations >= 0 and chunk >= 1 "
-                          "needed")
+    if n_roughness < 2 or iterations < 0 or chunk < 1 or not 0 < power <= 1:
+        raise UvbrdfError("fit_gltf_material: n_roughness >= 2, iterations >= 0, chunk >= 1 and "
+                          "power in (0, 1] needed")
     wi, wo = fit_directions() if directions is None else (
         np.asarray(directions[0], np.float64), np.asarray(directions[1], np.float64))
     if wi.ndim != 2 or wi.shape != wo.shape or wi.shape[1] != 3 or len(wi) < 6:
@@ -341,7 +346,7 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
         ym = y.mean(axis=(1, 2), keepdims=True)
         dead = ~(ym[:, 0, 0] > 0)  # no reflectance at all (e.g. a pixel no photo saw)
         ym[dead] = 1.0
-        wgt = (np.where(dead[:, None, None], 0.0, y) + 0.01 * ym) ** (-4.0 / 3.0) / 9.0
+        wgt = power**2 * (np.where(dead[:, None, None], 0.0, y) + 0.01 * ym) ** (2 * power - 2)
         x, cost = _fit_chunk(np.where(dead[:, None, None], 0.0, y), wgt, geo, cand, iterations)
         x[dead] = (0.0, 0.0, 0.0, 0.0, 1.0)
         out[p0:p0 + chunk] = x
@@ -399,6 +404,15 @@ def _rel_rmse(pred: NDArray, ref: NDArray) -> float:
     return float(np.sqrt(np.sum((pred - ref) ** 2) / max(np.sum(ref**2), 1e-300)))
 
 
+def _srgb8_rmse(pred: NDArray, ref: NDArray, exposure: float) -> float:
+    """RMS difference in 8-bit sRGB levels of two linear image sets at one exposure."""
+    from uvbrdf.brdf.render import linear_to_srgb8
+
+    a = linear_to_srgb8(np.asarray(pred, np.float64) * exposure).astype(np.float64)
+    b = linear_to_srgb8(np.asarray(ref, np.float64) * exposure).astype(np.float64)
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
 def fit_report(rec: Reconstruction, maps: dict[str, NDArray], n_capture: int = 4,
                novel: dict[str, ArrayLike] | None = None, baseline: dict[str, NDArray] | None
                = None) -> dict[str, Any]:
@@ -409,19 +423,23 @@ def fit_report(rec: Reconstruction, maps: dict[str, NDArray], n_capture: int = 4
     ``light_positions`` (Q, 3), default :func:`uvbrdf.apply.relight.light_orbit` of 4 lights
     10 cm off axis, 30 cm up, an isotropic source with the capture's median intensity), the
     relative RMS difference :math:`\lVert I_{glTF} - I_{rec}\rVert / \lVert I_{rec}\rVert`
-    over all pixels and channels, per image and overall; ``baseline`` maps (e.g.
+    over all pixels and channels, per image and overall, and the RMS difference in 8-bit sRGB
+    levels at one exposure (the 99th percentile of the reconstruction's renderings maps to
+    white: the difference a person sees); ``baseline`` maps (e.g.
     :func:`uvbrdf.surface.mesh.pbr_maps`, roughness from the lobe width alone) are scored the
     same way for comparison.  Also the median and 95th percentile of the per-pixel BRDF fit
     error (``fit_error`` map).
 
     Returns
     -------
-    dict with ``capture`` and ``novel`` (each ``rel_rmse``, ``per_image``, and
-    ``baseline_rel_rmse`` when a baseline is given), ``fit_error_median``, ``fit_error_p95``,
-    plus ``images``: the renderings (``capture_rec``, ``capture_gltf``, ``novel_rec``,
-    ``novel_gltf``; (Q, H, W, 3) linear) for figures.
+    dict with ``capture`` and ``novel`` (each ``rel_rmse``, ``per_image``, ``srgb8_rmse``, and
+    ``baseline_rel_rmse`` / ``baseline_srgb8_rmse`` when a baseline is given),
+    ``fit_error_median``, ``fit_error_p95``, ``capture_photos`` (indices), plus ``images``: the
+    renderings (``capture_rec``, ``capture_gltf``, ``novel_rec``, ``novel_gltf``; (Q, H, W, 3)
+    linear) for figures.
     """
     from uvbrdf.apply.relight import default_intensity, light_orbit
+    from uvbrdf.brdf.render import auto_exposure
 
     q_all = len(rec.camera_positions)
     if q_all == 0:
@@ -444,11 +462,15 @@ def fit_report(rec: Reconstruction, maps: dict[str, NDArray], n_capture: int = 4
                                            rec.light_intensities[qs], rec.light_axes[qs],
                                            rec.falloff_exponent)),
             ("novel", nov_rec, nov_fit, (ncam, nlig, np.tile(e0, (len(ncam), 1))))):
+        expo = auto_exposure(ref)
         d: dict[str, Any] = {"rel_rmse": _rel_rmse(fit, ref),
                              "per_image": [_rel_rmse(f, r) for f, r in zip(fit, ref,
-                                                                           strict=True)]}
+                                                                           strict=True)],
+                             "srgb8_rmse": _srgb8_rmse(fit, ref, expo)}
         if baseline is not None:
-            d["baseline_rel_rmse"] = _rel_rmse(render_gltf(baseline, rec, *args), ref)
+            base = render_gltf(baseline, rec, *args)
+            d["baseline_rel_rmse"] = _rel_rmse(base, ref)
+            d["baseline_srgb8_rmse"] = _srgb8_rmse(base, ref, expo)
         out[key] = d
     fe = np.asarray(maps.get("fit_error", np.full(rec.shape, np.nan)), np.float64)
     out["fit_error_median"] = float(np.nanmedian(fe)) if np.isfinite(fe).any() else float("nan")
