@@ -92,6 +92,16 @@ def test_weighted_solution_satisfies_the_normal_equations() -> None:
     assert abs(lap - lap.T).max() == 0
 
 
+@pytest.mark.parametrize("shape", [(1, 6), (6, 1), (2, 2), (3, 5)])
+def test_solvers_agree_on_thin_and_tiny_grids(shape: tuple[int, int]) -> None:
+    rng = np.random.default_rng(5)
+    p, q, w = rng.normal(size=shape), rng.normal(size=shape), rng.uniform(0.1, 1, shape)
+    z = {s: poisson_integrate(p, q, 1e-3, w, solver=s) for s in SOLVERS}
+    scale = max(np.ptp(z["direct"]), 1e-12)
+    for s in ("amg", "cg"):
+        assert np.abs(z[s] - z["direct"]).max() < 1e-6 * scale, s
+
+
 def test_solver_progress_bar(capsys) -> None:  # type: ignore[no-untyped-def]
     nrm, d, w = _noisy_weighted_case(24)
     integrate_normals(nrm, d, w, progress=True)

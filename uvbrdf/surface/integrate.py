@@ -198,21 +198,19 @@ def weighted_laplacian(weights: ArrayLike) -> tuple[sparse.csr_matrix, NDArray[n
     ([2.0, -1.0, 0.0, -1.0, 0.0, 0.0], 0.0)
     """
     w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 2:
+        raise UvbrdfError(f"weights must be a 2-D (H, W) array, got shape {w.shape}")
     h_, w_ = w.shape
     wx = np.minimum(w[:, 1:], w[:, :-1])
     wy = np.minimum(w[1:, :], w[:-1, :])
-    ex = np.zeros((h_, w_))
-    ex[:, :-1] = wx  # edge to the right-hand neighbour
-    ey = np.zeros((h_, w_))
-    ey[:-1, :] = wy  # edge to the neighbour below
-    diag = ex + ey
-    diag[:, 1:] += wx
-    diag[1:, :] += wy
+    idx = np.arange(h_ * w_).reshape(h_, w_)
+    a_ = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()])  # edge ends
+    b_ = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()])
+    we = np.concatenate([wx.ravel(), wy.ravel()])
     n = h_ * w_
-    right = -ex.ravel()[:-1]
-    down = -ey.ravel()[:n - w_]
-    a = sparse.diags([diag.ravel(), right, right, down, down], [0, 1, -1, w_, -w_],
-                     shape=(n, n), format="csr")
+    a = sparse.coo_matrix((np.concatenate([we, we, -we, -we]),
+                           (np.concatenate([a_, b_, a_, b_]), np.concatenate([a_, b_, b_, a_]))),
+                          shape=(n, n)).tocsr()
     return a, wx, wy
 
 
