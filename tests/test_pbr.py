@@ -119,6 +119,9 @@ def test_fit_recovers_tabulated_gltf_materials(known) -> None:  # type: ignore[n
         assert float(m["fit_error"][sl].max()) < 0.05
     rep = pbr.fit_report(rec, m)
     assert rep["capture"]["rel_rmse"] < 0.05 and rep["novel"]["rel_rmse"] < 0.05
+    # the metal wins whatever the margin demanded of it; without the margin nothing changes here
+    m1 = pbr.fit_gltf_material(rec, metal_margin=1.0)
+    np.testing.assert_allclose(m1["metallic"], m["metallic"], atol=1e-6)
 
 
 def test_fit_beats_the_lobe_width_maps_on_library_materials(sim) -> None:  # type: ignore[no-untyped-def]
@@ -148,6 +151,8 @@ def test_fit_bad_input(known) -> None:  # type: ignore[no-untyped-def]
         pbr.fit_gltf_material(rec, n_roughness=1)
     with pytest.raises(UvbrdfError, match="power"):
         pbr.fit_gltf_material(rec, power=0.0)
+    with pytest.raises(UvbrdfError, match="metal_margin"):
+        pbr.fit_gltf_material(rec, metal_margin=1.5)
     with pytest.raises(UvbrdfError, match="maps need"):
         pbr.render_gltf({}, rec, [[0, 0, 0.3]], [[0, 0, 0.3]], [[1.0, 1, 1]])
     with pytest.raises(UvbrdfError, match="theta_h_max_deg"):

@@ -27,7 +27,7 @@ the dark diffuse floor counts as much as a bright highlight (of the powers 1/3, 
 gave the smallest difference in displayed 8-bit sRGB on the library materials of the tests).
 It is a grid search over
 roughness with metallic 0 or 1 and the base colour in closed form, then a Levenberg-Marquardt
-polish of all five parameters in the box :math:`[0, 1]^5`.
+polish of all five parameters in the box :math:`[0, 1]^5` from the best start of each branch.
 
 :func:`render_gltf` renders the fitted maps with the capture's image-formation model
 (:math:`E\cos^k\alpha/r^2\,f\,(\mathbf n\cdot\mathbf l)^+`, as
@@ -242,8 +242,15 @@ def _normal_equations(w: NDArray, res: NDArray, jb: NDArray, jm: NDArray, jr: ND
 
 
 def _fit_chunk(y: NDArray, w: NDArray, geo: tuple[NDArray, ...], cand: tuple[NDArray, ...],
-               iterations: int) -> tuple[NDArray, NDArray]:
-    """Fit parameters (P, 5) to targets y (P, S, 3) with weights w; returns x and loss (P,)."""
+               iterations: int, metal_margin: float = 0.5) -> tuple[NDArray, NDArray]:
+    """Fit parameters (P, 5) to targets y (P, S, 3) with weights w; returns x and loss (P,).
+
+    The grid search keeps the best candidate of each branch (metallic 0 and 1); both are
+    polished and the better result is kept, so a coarse roughness grid that happens to favour
+    the wrong branch cannot trap the fit in it; the metal branch must beat the dielectric one
+    by the factor ``metal_margin`` (a mixture of dielectric lobes is otherwise often matched
+    about as well by a dark, partly metallic lobe, which renders as speckle).
+    """
     a, bb, met, rough = cand
     p = y.shape[0]
     wt = np.ascontiguousarray(w.transpose(0, 2, 1)).reshape(p * 3, -1)
@@ -254,11 +261,26 @@ def _fit_chunk(y: NDArray, w: NDArray, geo: tuple[NDArray, ...], cand: tuple[NDA
     bcol = np.clip((sya - sab) / np.maximum(saa, 1e-300), 0, 1)
     loss = bcol**2 * saa + 2 * bcol * sab + sbb - 2 * bcol * sya - 2 * syb + syy[:, None]
     loss = loss.reshape(p, 3, -1).sum(1)
-    g = np.argmin(loss, axis=1)
-    x = np.empty((p, 5))
-    x[:, :3] = np.take_along_axis(bcol.reshape(p, 3, -1), g[:, None, None], 2)[..., 0]
-    x[:, 3] = met[g]
-    x[:, 4] = rough[g]
+    bcol = bcol.reshape(p, 3, -1)
+    starts = []
+    for branch in (0.0, 1.0):
+        cols = np.flatnonzero(met == branch)
+        g = cols[np.argmin(loss[:, cols], axis=1)]
+        x = np.empty((p, 5))
+        x[:, :3] = np.take_along_axis(bcol, g[:, None, None], 2)[..., 0]
+        x[:, 3] = met[g]
+        x[:, 4] = rough[g]
+        starts.append(x)
+    x, cost = _polish(np.concatenate(starts), np.concatenate([y, y]), np.concatenate([w, w]),
+                      geo, iterations)
+    pick = cost[p:] < metal_margin * cost[:p]
+    return np.where(pick[:, None], x[p:], x[:p]), np.where(pick, cost[p:], cost[:p])
+
+
+def _polish(x: NDArray, y: NDArray, w: NDArray, geo: tuple[NDArray, ...], iterations: int
+            ) -> tuple[NDArray, NDArray]:
+    """Levenberg-Marquardt on all five parameters, box-constrained; returns x and loss."""
+    p = len(x)
     lo = np.array([0, 0, 0, 0, _R_MIN])
     f, jb, jm, jr = _model(x, *geo, jacobian=True)
     res = f - y
@@ -284,8 +306,8 @@ def _fit_chunk(y: NDArray, w: NDArray, geo: tuple[NDArray, ...], cand: tuple[NDA
 
 
 def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLike] | None = None,
-                      n_roughness: int = 40, iterations: int = 4, chunk: int = 1024,
-                      power: float = 1 / 3, progress: bool = False
+                      n_roughness: int = 64, iterations: int = 5, chunk: int = 1024,
+                      power: float = 1 / 3, metal_margin: float = 0.5, progress: bool = False
                       ) -> dict[str, NDArray[np.float32]]:
     r"""Per-pixel glTF metallic-roughness parameters fitted to the reconstruction's BRDFs.
 
@@ -294,12 +316,16 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
     :func:`fit_directions`); the error is the squared difference of cube roots, linearised at
     the target (weights :math:`\tfrac19 (y + \epsilon)^{-4/3}`, :math:`\epsilon` 1 % of the
     pixel's mean): a lightness-like metric in which the diffuse floor counts as much as the
-    highlight.  First a grid search over ``n_roughness`` perceptual roughnesses (0.03 .. 1)
-    with metallic 0 or 1, where the model is linear in the base colour and each channel's base
-    colour has a closed form (clipped to [0, 1]); then ``iterations`` Levenberg-Marquardt steps
-    on all five parameters (Marquardt 1963; analytic Jacobian, box [0, 1]).  ``power`` is the
-    compression: 1/3 the cube root, 1 plain least squares of the cosine-weighted BRDF (weights
-    :math:`p^2 (y+\epsilon)^{2p-2}`).
+    highlight.  First a grid search over ``n_roughness`` perceptual roughnesses (0.03 .. 1,
+    geometric steps) with metallic 0 or 1, where the model is linear in the base colour and each
+    channel's base colour has a closed form (clipped to [0, 1]); then, from the best candidate
+    of each of the two branches, ``iterations`` Levenberg-Marquardt steps on all five parameters
+    (Marquardt 1963; analytic Jacobian, box [0, 1]), keeping the better of the two results; the
+    metal one only when its error is below ``metal_margin`` times the dielectric one's (glTF's
+    guidance: metallic is 0 or 1 for most real materials; a mixture of dielectric exemplars is
+    otherwise often matched about as well by a dark, partly metallic lobe).
+    ``power`` is the compression: 1/3 the cube root, 1 plain least squares of the
+    cosine-weighted BRDF (weights :math:`p^2 (y+\epsilon)^{2p-2}`).
 
     Returns
     -------
@@ -317,9 +343,10 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
     >>> bool(abs(b[0, 0] - 0.8) < 0.05 and abs(b[0, -1] - 0.2) < 0.02), float(m["metallic"].max())
     (True, 0.0)
     """
-    if n_roughness < 2 or iterations < 0 or chunk < 1 or not 0 < power <= 1:
-        raise UvbrdfError("fit_gltf_material: n_roughness >= 2, iterations >= 0, chunk >= 1 and "
-                          "power in (0, 1] needed")
+    if n_roughness < 2 or iterations < 0 or chunk < 1 or not 0 < power <= 1 or \
+            not 0 < metal_margin <= 1:
+        raise UvbrdfError("fit_gltf_material: n_roughness >= 2, iterations >= 0, chunk >= 1, "
+                          "power and metal_margin in (0, 1] needed")
     wi, wo = fit_directions() if directions is None else (
         np.asarray(directions[0], np.float64), np.asarray(directions[1], np.float64))
     if wi.ndim != 2 or wi.shape != wo.shape or wi.shape[1] != 3 or len(wi) < 6:
@@ -329,7 +356,7 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
     nl, nv, nh, vh = _half_terms(wi, wo)
     cos_i = np.maximum(nl, 0)
     geo = (cos_i, nl, nv, nh, vh)
-    rough = np.linspace(_R_MIN, 1.0, n_roughness)
+    rough = np.geomspace(_R_MIN, 1.0, n_roughness)
     cand = _candidates(cos_i, nl, nv, nh, vh, rough)
     h, w = rec.shape
     ab = rec.abundances.reshape(h * w, rec.n_exemplars, 3).astype(np.float64)
@@ -347,7 +374,8 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
         dead = ~(ym[:, 0, 0] > 0)  # no reflectance at all (e.g. a pixel no photo saw)
         ym[dead] = 1.0
         wgt = power**2 * (np.where(dead[:, None, None], 0.0, y) + 0.01 * ym) ** (2 * power - 2)
-        x, cost = _fit_chunk(np.where(dead[:, None, None], 0.0, y), wgt, geo, cand, iterations)
+        x, cost = _fit_chunk(np.where(dead[:, None, None], 0.0, y), wgt, geo, cand, iterations,
+                             metal_margin)
         x[dead] = (0.0, 0.0, 0.0, 0.0, 1.0)
         out[p0:p0 + chunk] = x
         e_c = np.sqrt(cost / np.maximum(np.einsum("psc,psc->p", wgt, y * y), 1e-300))
