@@ -63,8 +63,15 @@ def main(argv: list[str] | None = None) -> int:
     from uvbrdf.surface.integrate import integrate_normals
 
     nrm, d, w = case(args.size)
+    import os
+
+    import pyamg
+    import scipy
+
     out: dict = {"size": [args.size, args.size], "pixels": args.size**2,
-                 "machine": machine_info(), "solvers": {}}
+                 "machine": machine_info(), "scipy": scipy.__version__,
+                 "pyamg": pyamg.__version__, "load_average_1min": os.getloadavg()[0],
+                 "solvers": {}}
     heights = {}
     for solver, repeats in (("amg", args.repeats), ("direct", 1), ("cg", 1)):
         runs = []

@@ -3,7 +3,7 @@ r"""A glTF 2.0 metallic-roughness material fitted per pixel to the recovered SV-
 Game engines and DCC tools (Blender, Unreal, three.js, Filament) render one BRDF, the glTF 2.0
 metallic-roughness model (Khronos, *glTF 2.0 Specification*, Appendix B, "BRDF
 Implementation"): a Lambertian base and a GGX / Trowbridge-Reitz microfacet lobe with the
-height-uncorrelated Smith visibility and Schlick's Fresnel,
+separable (height-uncorrelated) Smith visibility and Schlick's Fresnel,
 
 .. math::
     f = (1 - F)\,\frac{c_{diff}}{\pi} + F\,D\,V,\qquad
@@ -24,10 +24,10 @@ over the directions that matter (:func:`fit_directions`: half angles up to 75 de
 angles up to 60 deg, both directions at least 5 deg above the horizon) in cosine-weighted
 radiance :math:`\rho\cos\theta_i` under a cube-root (lightness-like, as CIE L*) error, so that
 the dark diffuse floor counts as much as a bright highlight (of the powers 1/3, 1/2 and 1, it
-gave the smallest difference in displayed 8-bit sRGB on the library materials of the tests).
-It is a grid search over
-roughness with metallic 0 or 1 and the base colour in closed form, then a Levenberg-Marquardt
-polish of all five parameters in the box :math:`[0, 1]^5` from the best start of each branch.
+gave the smallest difference in displayed 8-bit sRGB on the library materials of the tests).  It
+is a grid search over roughness with metallic 0 or 1 and the base colour in closed form, then a
+Levenberg-Marquardt polish of all five parameters in the box :math:`[0, 1]^5` from the best start
+of each branch.
 
 :func:`render_gltf` renders the fitted maps with the capture's image-formation model
 (:math:`E\cos^k\alpha/r^2\,f\,(\mathbf n\cdot\mathbf l)^+`, as
