@@ -238,6 +238,13 @@ def test_obj_mtl_and_pngs(known, tmp_path) -> None:  # type: ignore[no-untyped-d
         assert (files["mtl"].parent / line.split()[-1]).is_file(), line
     assert iio.imread(files["base_color"]).shape == (h, w, 3)
     assert iio.imread(files["roughness"]).shape == (h, w)
+    # and a real OBJ reader (VTK's) sees the same mesh with its UVs
+    import pyvista as pv
+
+    back = pv.read(files["obj"])
+    assert back.n_points == h * w and back.n_cells == 2 * (h - 1) * (w - 1)
+    uv = np.asarray(back.active_texture_coordinates)
+    assert uv.shape == (h * w, 2) and 0 < uv.min() and uv.max() < 1
     assert not list((tmp_path / "m").glob("*.partial*"))
 
 
