@@ -340,3 +340,49 @@ def test_cli_export_writes_refuses_and_replaces(known, tmp_path, capsys, monkeyp
     assert "disk full" in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_normal_texture_lights_the_right_side_in_a_gltf_renderer(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # A white Lambertian dome on a *flat* mesh: all its shading comes from the normal texture.
+    # VTK's glTF importer (which follows the spec's tangent-space convention) must light the
+    # side of the dome that faces the light: right for a light at +x, top for one at +y.
+    import pyvista as pv
+
+    n = 40
+    ps = 1e-3
+    yy, xx = np.mgrid[0:n, 0:n] - (n - 1) / 2
+    r2 = (xx**2 + yy**2) / (0.3 * n) ** 2
+    inside = r2 < 1
+    # height of a dome; rows run along -y, so world y = -row
+    g = np.where(inside, 1.0, 0.0)
+    nx = np.where(inside, xx / (0.3 * n), 0.0) * g
+    ny = np.where(inside, -yy / (0.3 * n), 0.0) * g
+    nz = np.sqrt(np.clip(1 - nx**2 - ny**2, 0.05, 1))
+    normals = np.stack([nx, ny, nz], -1)
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    grid = Grid(8, 4, 4)
+    rec = _rec_from_tables(np.full((1, grid.size, 3), 0.8 / np.pi), np.ones((n, n, 1, 3)), grid,
+                           ps, normals)
+    files = gltf.export_material(rec, tmp_path / "m", ("glb",), height=np.zeros(rec.shape),
+                                 report=False)
+
+    def shot(light_dir: tuple[float, float, float]) -> np.ndarray:
+        pl = pv.Plotter(off_screen=True, window_size=(200, 200), lighting="none")
+        pl.import_gltf(str(files["glb"]))
+        for lt in list(pl.renderer.lights):
+            pl.renderer.remove_light(lt)
+        pl.add_light(pv.Light(position=light_dir, focal_point=(0, 0, 0),
+                              light_type="scene light", positional=False))
+        pl.camera_position = "xy"
+        img = pl.screenshot(None, return_img=True).astype(np.float64).mean(-1)
+        pl.close()
+        return img
+
+    c = 100
+    half = 25
+    for d, axis, sign in (((1, 0, 1), 1, 1), ((-1, 0, 1), 1, -1), ((0, 1, 1), 0, -1),
+                          ((0, -1, 1), 0, 1)):
+        img = shot(d)[c - half:c + half, c - half:c + half]
+        lo, hi = (img[:, :half], img[:, half:]) if axis == 1 else (img[:half], img[half:])
+        diff = float(hi.mean() - lo.mean())
+        assert sign * diff > 5, (d, diff)  # image rows grow downwards: +y is the top half
