@@ -28,6 +28,8 @@ dependencies:
   - pillow>=10,<14
   - pillow-heif>=0.16,<2
   - av>=12,<19
+  - pyamg>=5,<6
+  - pygltflib>=1.16,<2
   # test extras
   - pytest>=8,<10
   - hypothesis>=6.90,<7
