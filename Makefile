@@ -42,6 +42,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check uvbrdf tests tools benchmarks
+	$(BIN)/python -m mypy
 
 notebooks: $(STAMP)
 	$(TEST_ENV) $(BIN)/python tools/build_notebooks.py

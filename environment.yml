@@ -28,6 +28,7 @@ dependencies:
   - pytest>=8,<10
   - hypothesis>=6.90,<7
   - ruff>=0.5
+  - mypy>=1.10,<3
   - pip:
       # not packaged on conda-forge under this name (conda's "opencv" lacks the contrib modules)
       - opencv-contrib-python-headless>=4.10,<6

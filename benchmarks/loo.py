@@ -8,7 +8,7 @@ Loads ``merl-nbrdf`` at the notebook's resolution (90 x 45 x 45) when its data i
   (univariate, univariate-stratified, bivariate, isotropic, isotropic-grid, optimal), 20
   samples, log-space recovery with lambda cross-validated per group (1 trial per inner fold),
   all three metrics, and the whole-table baselines; per stage;
-* the solver alone: problems per second of :func:`uvbrdf.sampling.recover.nnls_l1` on the univariate
+* the solver alone: problems per second of :func:`uvbrdf.common.nnls.nnls_l1` on the univariate
   folds (100 materials x 5 trials x 3 channels, 99 atoms, 20 samples).
 
 Also records the summary table of that run. Writes ``benchmarks/results/loo.json``.
@@ -57,11 +57,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     args = ap.parse_args(argv)
 
+    from uvbrdf.common.nnls import nnls_l1
     from uvbrdf.errors import UvbrdfError
     from uvbrdf.library.core import load_library
     from uvbrdf.sampling.loo import leave_one_out, prepare
     from uvbrdf.sampling.operators import design_matrix, univariate
-    from uvbrdf.sampling.recover import fit_weights, lambda_rule, nnls_l1
+    from uvbrdf.sampling.recover import fit_weights, lambda_rule
 
     resolution = "coarse" if args.quick else "medium"
     trials = 2 if args.quick else 5

@@ -25,6 +25,7 @@ from scipy.optimize import nnls
 
 from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.common.metrics import angular_error
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf.pipeline import (
     ReconstructOptions,
@@ -36,7 +37,6 @@ from uvbrdf.svbrdf.pipeline import (
     crop_stack,
     reconstruct,
 )
-from uvbrdf.svbrdf.result import angular_error
 from uvbrdf.svbrdf.search import PAPER_SCHEDULE, candidate_normals, design_matrix, slice_bank
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -335,10 +335,7 @@ print(f"with:    normals {mean_err:.2f} / {p95_err:.2f} deg, held-out {ho:.3f}, 
 # option `refine_iterations`). On the noise-free version of this capture:
 
 # %%
-from types import SimpleNamespace
-
-true_lib = SimpleNamespace(names=list(gt.material_names), table=lib.table[true_rows],
-                           grid=lib.grid)
+true_lib = lib.subset(gt.material_names)
 stack0_all, gt0 = simulate_rectified_stack(lib, scene, n_photos=100, noise=0.0, seed=1)
 wp0 = stack0_all.world_points.copy()
 wp0[..., 2] = gt0.height                 # the true heights: only the search is left to blame

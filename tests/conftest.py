@@ -34,3 +34,29 @@ def cache_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     d = tmp_path / "uvbrdf-cache"
     monkeypatch.setenv("UVBRDF_CACHE_DIR", str(d))
     return d
+
+
+# -- the `slow` marker ----------------------------------------------------------------------------
+#: Tests measured at more than ~3 s on the 2-core development machine, one pytest node id (or
+#: id prefix, covering every parametrisation) a line in ``tests/slow_tests.txt``; they, and every
+#: notebook cell, get the ``slow`` marker, so ``pytest -m "not slow"`` is the fast suite (``make
+#: test`` still runs everything).
+SLOW_LIST = Path(__file__).with_name("slow_tests.txt")
+
+
+def _slow_ids() -> tuple[str, ...]:
+    if not SLOW_LIST.is_file():
+        return ()
+    lines = (ln.split("#", 1)[0].strip() for ln in SLOW_LIST.read_text().splitlines())
+    return tuple(ln for ln in lines if ln)
+
+
+@pytest.hookimpl(tryfirst=True)  # before `-m` deselects by marker
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the tests listed in ``slow_tests.txt`` and all notebook cells ``slow``."""
+    slow = _slow_ids()
+    for item in items:
+        nodeid = item.nodeid
+        if nodeid.split("::", 1)[0].endswith(".ipynb") or any(
+                nodeid == s or nodeid.startswith(s + "[") for s in slow):
+            item.add_marker(pytest.mark.slow)

@@ -6,7 +6,6 @@ import json
 import shutil
 import warnings
 from pathlib import Path
-from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -217,18 +216,11 @@ def test_calibrate_from_views_recovers_intrinsics() -> None:
 
 
 # -- whole captures --------------------------------------------------------------------------------
-def _library() -> SimpleNamespace:
-    from uvbrdf.brdf.grid import Grid
-    from uvbrdf.brdf.models import CookTorrance, Lambert
+def _library():
+    """Four analytic materials (matte, shiny, satin, blue) on a coarse grid."""
+    from uvbrdf.capture.scene import _toy_library
 
-    g = Grid(16, 8, 8)
-    th, td, pd = g.angles()
-    mats = {"matte": Lambert(albedo=(0.6, 0.5, 0.4)),
-            "shiny": CookTorrance(rho_d=0.05, F0=0.6, m=0.15),
-            "satin": CookTorrance(rho_d=0.1, F0=0.3, m=0.35),
-            "blue": Lambert(albedo=(0.1, 0.2, 0.6))}
-    table = np.stack([m.eval_angles(th, td, pd) for m in mats.values()]).astype(np.float32)
-    return SimpleNamespace(names=list(mats), table=table, grid=g)
+    return _toy_library(4)
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.svbrdf.exemplars import l1_nnls_batch, select_exemplars
+from uvbrdf.svbrdf.exemplars import select_exemplars
 
 
 def _problem(seed: int = 0):
@@ -29,12 +29,6 @@ def _problem(seed: int = 0):
     y = np.einsum("pqmc,pm->pqc", d, c)
     y = y * (1 + 0.01 * rng.normal(size=y.shape))
     return d, y.astype(np.float32), np.ones((p, q), np.float32)
-
-
-def test_l1_nnls_is_exact_on_a_diagonal_problem() -> None:
-    g = np.array([[[4.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]]])
-    b = np.array([[2.0, 0.05, -1.0]])
-    assert np.allclose(l1_nnls_batch(g, b, 0.1), [[(2.0 - 0.1) / 4, 0.0, 0.0]])
 
 
 def test_energy_normalised_selection_finds_the_true_atoms() -> None:

@@ -1,14 +1,13 @@
-"""Batched NNLS, candidate normals / the search schedule, slice bank and the Eq. (6) cost."""
+"""Candidate normals / the search schedule, slice bank and the Eq. (6) cost."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.optimize import nnls
 
 from uvbrdf.brdf.grid import Grid
+from uvbrdf.common.metrics import angular_error
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.svbrdf.result import angular_error
 from uvbrdf.svbrdf.search import (
     DEFAULT_SCHEDULE,
     PAPER_SCHEDULE,
@@ -17,53 +16,10 @@ from uvbrdf.svbrdf.search import (
     design_matrix,
     fit_abundances,
     make_schedule,
-    nnls_batch,
     normal_angles,
     score_candidates,
     slice_bank,
-    spd_solve_batch,
 )
-
-
-@pytest.mark.parametrize("k", [3, 10, 30])
-def test_nnls_batch_matches_scipy(k: int) -> None:
-    rng = np.random.default_rng(k)
-    n, q = 300, 40
-    a = rng.random((n, q, k))
-    a[:, :, 1] = 0.98 * a[:, :, 0] + 0.02 * a[:, :, 1]       # near-collinear atoms
-    x_true = np.maximum(rng.normal(size=(n, k)), 0)
-    y = np.einsum("nqk,nk->nq", a, x_true) + 0.05 * rng.normal(size=(n, q))
-    g = np.einsum("nqk,nql->nkl", a, a)
-    b = np.einsum("nqk,nq->nk", a, y)
-    x = nnls_batch(g, b)
-    ref = np.array([nnls(a[i], y[i])[0] for i in range(n)])
-
-    def obj(z: np.ndarray) -> np.ndarray:
-        return np.sum((y - np.einsum("nqk,nk->nq", a, z)) ** 2, axis=1)
-
-    assert np.all(x >= 0)
-    assert np.all(obj(x) <= obj(ref) * (1 + 1e-9) + 1e-12)
-    # warm start from the solution is a fixed point
-    assert np.allclose(nnls_batch(g, b, x0=x), x, atol=1e-10)
-
-
-def test_nnls_exact_recovery_and_spd_solve() -> None:
-    rng = np.random.default_rng(1)
-    a = rng.random((50, 60, 5))
-    x_true = np.zeros((50, 5))
-    x_true[:, [0, 3]] = rng.random((50, 2)) + 0.1
-    y = np.einsum("nqk,nk->nq", a, x_true)
-    x = nnls_batch(np.einsum("nqk,nql->nkl", a, a), np.einsum("nqk,nq->nk", a, y))
-    assert np.allclose(x, x_true, atol=1e-8)
-    m = rng.normal(size=(20, 4, 4))
-    spd = np.einsum("nij,nkj->nik", m, m) + np.eye(4)
-    rhs = rng.normal(size=(20, 4))
-    assert np.allclose(spd_solve_batch(spd, rhs), np.linalg.solve(spd, rhs[..., None])[..., 0])
-
-
-def test_nnls_bad_shapes() -> None:
-    with pytest.raises(UvbrdfError):
-        nnls_batch(np.zeros((3, 2, 2)), np.zeros((3, 3)))
 
 
 def test_schedule_is_the_papers() -> None:

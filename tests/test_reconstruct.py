@@ -10,6 +10,7 @@ from uvbrdf.brdf.models import GGX, CookTorrance, Lambert
 from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.common.metrics import angular_error
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.core import TRAITS, Library
 from uvbrdf.svbrdf.baseline import fit_baseline
@@ -21,7 +22,7 @@ from uvbrdf.svbrdf.pipeline import (
     reconstruct,
     relative_rmse,
 )
-from uvbrdf.svbrdf.result import Reconstruction, angular_error
+from uvbrdf.svbrdf.result import Reconstruction
 
 
 def small_library() -> Library:

@@ -7,13 +7,12 @@ import pytest
 from scipy.optimize import minimize, nnls
 
 from uvbrdf.brdf.grid import Grid
+from uvbrdf.common.nnls import nnls_l1, nnls_l1_gram
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.operators import at_angles, bivariate, measure, univariate
 from uvbrdf.sampling.recover import (
     fit_weights,
     lambda_rule,
-    nnls_l1,
-    nnls_l1_gram,
     objective,
     reconstruct,
     recover,

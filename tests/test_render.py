@@ -1,4 +1,4 @@
-"""Sphere rendering, tone mapping, the library figure and the `uvbrdf library` command."""
+"""Sphere rendering, the library figure and the `uvbrdf library` command."""
 
 from __future__ import annotations
 
@@ -7,14 +7,7 @@ import pytest
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import BlinnPhong, Lambert
-from uvbrdf.brdf.render import (
-    auto_exposure,
-    library_figure,
-    linear_to_srgb8,
-    render_sphere,
-    sphere_normals,
-    tonemap,
-)
+from uvbrdf.brdf.render import render_sphere, sphere_normals
 from uvbrdf.brdf.tabulated import TabulatedBRDF
 from uvbrdf.cli.main import main
 from uvbrdf.errors import UvbrdfError
@@ -75,24 +68,12 @@ def test_bad_arguments():
         render_sphere(lambda wi, wo: np.ones(3), size=8)
 
 
-def test_srgb_and_tonemap():
-    x = np.linspace(0, 1, 256)
-    s = linear_to_srgb8(x)
-    assert s.dtype == np.uint8 and s[0] == 0 and s[-1] == 255
-    assert np.all(np.diff(s.astype(int)) >= 0)
-    assert linear_to_srgb8(0.5) == 188                   # 1.055 * 0.5**(1/2.4) - 0.055
-    assert linear_to_srgb8(0.001) == round(12.92 * 0.001 * 255)
-    img = np.full((4, 4, 3), 10.0)
-    assert np.all(tonemap(img) == 255)
-    assert np.all(tonemap(img, exposure=0.05) == linear_to_srgb8(0.5))
-    assert np.all(tonemap(img, "auto") == 255) and auto_exposure(img) == pytest.approx(0.1)
-
-
 def test_library_figure_and_cli(tmp_path, cache_dir):
     import matplotlib
 
     matplotlib.use("Agg")
     from uvbrdf.library.core import load_library
+    from uvbrdf.library.figure import library_figure
 
     lib = load_library("synthetic", Grid(16, 8, 8), progress=False)
     fig = library_figure(lib, ["synth-gold-sharp", 5, "synth-red-velvet"], tmp_path / "f.png",

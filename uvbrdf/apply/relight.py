@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.brdf.render import auto_exposure, linear_to_srgb8
+from uvbrdf.common.colour import linear_to_srgb8, percentile_exposure
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.result import Reconstruction
 
@@ -144,8 +144,8 @@ def contact_sheet(frames: ArrayLike, columns: int = 4, exposure: float | str = "
     """Tile linear frames (N, H, W, 3) into one 8-bit sRGB image with a common exposure.
 
     ``exposure="auto"``: the 99th percentile of all frames maps to 1
-    (:func:`uvbrdf.brdf.render.auto_exposure`), so brightness differences between lights stay
-    visible.
+    (:func:`uvbrdf.common.colour.percentile_exposure`), so brightness differences between lights
+    stay visible.
 
     Examples
     --------
@@ -160,7 +160,7 @@ def contact_sheet(frames: ArrayLike, columns: int = 4, exposure: float | str = "
         raise UvbrdfError(f"contact_sheet: frames must be (N, H, W, 3), got {f.shape}")
     if int(columns) < 1 or gap < 0:
         raise UvbrdfError("contact_sheet: columns must be >= 1 and gap >= 0")
-    e = auto_exposure(f) if exposure == "auto" else float(exposure)
+    e = percentile_exposure(f) if exposure == "auto" else float(exposure)
     n, h, w = f.shape[:3]
     cols = min(int(columns), n)
     rows = -(-n // cols)

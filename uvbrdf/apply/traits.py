@@ -28,13 +28,12 @@ exemplar name in the library the exemplars came from (or any name -> trait mappi
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import TRAITS
+from uvbrdf.library.core import TRAITS, Dictionary
 from uvbrdf.surface.mesh import directional_albedo
 from uvbrdf.svbrdf.result import Reconstruction
 
@@ -61,7 +60,7 @@ TRAIT_COLOURS: dict[str, tuple[float, float, float]] = {
 }
 
 
-def _trait_lookup(source: Any) -> Mapping[str, str]:
+def _trait_lookup(source: Dictionary | Mapping[str, str]) -> Mapping[str, str]:
     if isinstance(source, Mapping):
         return {str(k): str(v) for k, v in source.items()}
     if hasattr(source, "names") and hasattr(source, "traits"):
@@ -71,7 +70,8 @@ def _trait_lookup(source: Any) -> Mapping[str, str]:
                       f"got {type(source).__name__}")
 
 
-def exemplar_traits(names: Sequence[str], library: Any) -> list[str]:
+def exemplar_traits(names: Sequence[str], library: Dictionary | Mapping[str, str]
+                    ) -> list[str]:
     """Trait label of each named material, looked up in a Library or a name -> trait mapping.
 
     Examples
@@ -150,8 +150,8 @@ def trait_fractions(abundances: ArrayLike, traits: Sequence[str],
     return out.astype(F32)
 
 
-def trait_maps(rec: Reconstruction, library: Any, weighting: str = "energy",
-               groups: Sequence[str] = TRAITS,
+def trait_maps(rec: Reconstruction, library: Dictionary | Mapping[str, str],
+               weighting: str = "energy", groups: Sequence[str] = TRAITS,
                exemplar_albedo: ArrayLike | None = None) -> NDArray[np.float32]:
     r"""Trait maps (H, W, G) of a reconstruction (Sec. 5.2, Fig. 7), groups in ``groups`` order.
 
@@ -183,7 +183,7 @@ def trait_maps(rec: Reconstruction, library: Any, weighting: str = "energy",
     return trait_fractions(rec.abundances, traits, energies, groups)
 
 
-def scene_trait_maps(abundances: ArrayLike, material_names: Sequence[str], library: Any,
+def scene_trait_maps(abundances: ArrayLike, material_names: Sequence[str], library: Dictionary,
                      weighting: str = "energy", groups: Sequence[str] = TRAITS
                      ) -> NDArray[np.float32]:
     """Ground-truth trait maps (H, W, G) of a simulated scene's abundances over library materials.

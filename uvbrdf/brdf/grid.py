@@ -99,7 +99,8 @@ class Grid:
         u = np.sqrt(th / HALF_PI) * self.n_theta_h
         v = np.asarray(theta_d, dtype=np.float64) / HALF_PI * self.n_theta_d
         w = np.mod(np.asarray(phi_d, dtype=np.float64), np.pi) / np.pi * self.n_phi_d
-        return np.broadcast_arrays(u, v, w)
+        ub, vb, wb = np.broadcast_arrays(u, v, w)
+        return ub, vb, wb
 
     def nearest_index(
         self, theta_h: ArrayLike, theta_d: ArrayLike, phi_d: ArrayLike
@@ -182,7 +183,7 @@ RESOLUTIONS: dict[str, Grid] = {
 }
 
 
-def as_grid(resolution: Grid | str | tuple[int, int, int]) -> Grid:
+def as_grid(resolution: Grid | str | tuple[int, ...]) -> Grid:
     """Coerce a :class:`Grid`, a name in :data:`RESOLUTIONS` or a 3-tuple to a Grid.
 
     Examples

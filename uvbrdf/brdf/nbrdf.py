@@ -35,6 +35,7 @@ import zipfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -426,7 +427,7 @@ def _natural_key(s: str) -> list[object]:
     return [(0, int(t)) if t.isdigit() else (1, t) for t in re.split(r"(\d+)", s) if t]
 
 
-def _names(attr: object) -> list[str]:
+def _names(attr: Any) -> list[str]:
     return [n.decode() if isinstance(n, bytes) else str(n) for n in np.atleast_1d(attr)]
 
 

@@ -1,4 +1,4 @@
-r"""Render BRDFs as spheres and draw library figures (univariate slices + spheres).
+r"""Render BRDFs as spheres.
 
 :func:`render_sphere` shades an orthographic unit sphere under a distant point light with any
 BRDF evaluator ``f(wi, wo) -> (..., 3)`` (a :class:`~uvbrdf.brdf.tabulated.TabulatedBRDF`'s
@@ -13,25 +13,29 @@ the rendering equation for a distant point light of irradiance :math:`E` at norm
 With the default collocated light (:math:`\omega_i = \omega_o`, the flash setting of Hui et al.
 2017, Sec. 3) every pixel samples the univariate slice at :math:`\theta_h = \theta_n`.
 
-:func:`tonemap` turns a linear image into 8-bit sRGB (IEC 61966-2-1 transfer function);
-:func:`library_figure` draws a figure of univariate slices (log scale) and rendered spheres.
+Tone mapping and sRGB are :mod:`uvbrdf.common.colour`'s (:func:`tonemap` and
+:func:`linear_to_srgb8` are importable from here too, where the chapters use them); the figure
+of a whole library is :func:`uvbrdf.library.figure.library_figure`.
 """
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Sequence
-from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.coords import normalize, to_local
+from uvbrdf.common.colour import linear_to_srgb8, percentile_exposure, tonemap
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["sphere_normals", "render_sphere", "linear_to_srgb8", "auto_exposure", "tonemap",
-           "library_figure"]
+#: The former name of :func:`uvbrdf.common.colour.percentile_exposure` (chapters 00-05 use it).
+auto_exposure = percentile_exposure
+
+__all__ = ["sphere_normals", "render_sphere",
+           # re-exported from uvbrdf.common.colour for the chapters
+           "linear_to_srgb8", "auto_exposure", "tonemap"]
 
 BRDFEval = Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike]
 
@@ -151,129 +155,3 @@ def render_sphere(
         vals[s:s + chunk] = fr * cos[:, None]
     img[mask] = (exposure * irradiance * vals).astype(np.float32)
     return img
-
-
-def linear_to_srgb8(img: ArrayLike) -> NDArray[np.uint8]:
-    """Encode linear values in [0, 1] (clipped) as 8-bit sRGB (IEC 61966-2-1).
-
-    Examples
-    --------
-    >>> linear_to_srgb8([0.0, 0.0031308, 0.2159, 1.0, 2.0])
-    array([  0,  10, 128, 255, 255], dtype=uint8)
-    """
-    x = np.clip(np.asarray(img, dtype=np.float64), 0.0, 1.0)
-    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
-    return np.round(s * 255.0).astype(np.uint8)
-
-
-def auto_exposure(img: ArrayLike, percentile: float = 99.0, mask: ArrayLike | None = None
-                  ) -> float:
-    """Exposure that maps the given percentile of the (masked) luminance-free max channel to 1.
-
-    Examples
-    --------
-    >>> auto_exposure(np.full((2, 2, 3), 4.0))
-    0.25
-    """
-    a = np.asarray(img, dtype=np.float64)
-    m = a.max(axis=-1)
-    if mask is not None:
-        m = m[np.asarray(mask, dtype=bool)]
-    m = m[np.isfinite(m) & (m > 0)]
-    if m.size == 0:
-        return 1.0
-    p = float(np.percentile(m, percentile))
-    return 1.0 / p if p > 0 else 1.0
-
-
-def tonemap(img: ArrayLike, exposure: float | str = 1.0) -> NDArray[np.uint8]:
-    """Linear image -> 8-bit sRGB: multiply by ``exposure`` (``"auto"``: :func:`auto_exposure`),
-    clip to [0, 1], apply the sRGB transfer function.
-
-    Examples
-    --------
-    >>> tonemap(np.array([[[0.5, 1.0, 4.0]]]), exposure=0.5)
-    array([[[137, 188, 255]]], dtype=uint8)
-    """
-    a = np.asarray(img, dtype=np.float64)
-    e = auto_exposure(a) if exposure == "auto" else float(exposure)
-    return linear_to_srgb8(a * e)
-
-
-def library_figure(
-    library: Any,
-    names: Sequence[str | int] | None = None,
-    path: str | os.PathLike[str] | None = None,
-    size: int = 96,
-    dpi: int = 80,
-    light_dir: ArrayLike | None = None,
-    exposure: float | str = np.pi,
-):
-    """Figure of a library: univariate slices on a log scale and rendered spheres.
-
-    Top: :math:`\\rho(\\theta_h, 0, 0)` (the nodes ``(i, 0, 0)``, green channel) of the chosen
-    materials against :math:`\\theta_h` in degrees, log scale. Below: one sphere per material
-    under a collocated light (or ``light_dir``), rendered from its table with nearest-cell
-    lookup, all with the same ``exposure`` (default :math:`\\pi`: a white Lambertian surface
-    facing the light is white; highlights clip as in a photograph) or ``"auto"`` (each sphere's
-    99th percentile -> white).
-
-    Parameters
-    ----------
-    library : :class:`uvbrdf.library.core.Library`
-    names : materials (names or indices); default up to 8 spread over the library.
-    path : where to save the figure (PNG/PDF by suffix, written atomically); None: do not save.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    import matplotlib.pyplot as plt
-
-    if names is None:
-        k = min(8, len(library))
-        names = list(np.linspace(0, len(library) - 1, k).round().astype(int))
-    idx = [library.index(n) for n in names]
-    if not idx:
-        raise UvbrdfError("library_figure: no materials to show")
-    ncol = len(idx)
-    fig = plt.figure(figsize=(max(6.0, 1.3 * ncol), 5.2), dpi=dpi)
-    gs = fig.add_gridspec(2, ncol, height_ratios=[2.2, 1.0])
-    ax = fig.add_subplot(gs[0, :])
-    th = np.degrees(library.grid.theta_h_nodes())
-    uni = library.univariate()
-    cmap = plt.get_cmap("tab10")
-    for j, i in enumerate(idx):
-        y = uni[i, :, 1].astype(float)
-        y = np.where(y > 0, y, np.nan)
-        ax.semilogy(th, y, color=cmap(j % 10), lw=1.4, label=library.names[i])
-    ax.set_xlabel(r"$\theta_h$ (deg), $\theta_d=\phi_d=0$")
-    ax.set_ylabel(r"$\rho$ (1/sr, green)")
-    ax.set_xlim(0, 90)
-    top = np.nanmax(np.where(uni[idx, :, 1] > 0, uni[idx, :, 1], np.nan))
-    if np.isfinite(top):
-        ax.set_ylim(max(1e-4, top * 1e-7), top * 3.0)
-    ax.grid(True, which="both", alpha=0.25)
-    ax.legend(fontsize=7, ncol=2, loc="upper right")
-    src = library.provenance.get("library", "")
-    ax.set_title(f"univariate slices: {src} library, grid {library.grid.shape}", fontsize=9)
-    for j, i in enumerate(idx):
-        a = fig.add_subplot(gs[1, j])
-        img = render_sphere(library.brdf(i).eval, size=size, light_dir=light_dir)
-        _, mask = sphere_normals(size)
-        e = auto_exposure(img, 99.0, mask) if exposure == "auto" else float(exposure)
-        a.imshow(tonemap(img, e))
-        a.set_axis_off()
-        a.set_title(library.names[i], fontsize=6, color=cmap(j % 10))
-    fig.tight_layout()
-    if path is not None:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(f".{p.stem}.tmp-{os.getpid()}{p.suffix}")
-        try:
-            fig.savefig(tmp, dpi=dpi)
-            os.replace(tmp, p)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-    return fig

@@ -55,6 +55,7 @@ from uvbrdf.capture.capture_io import (
 )
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.capture.target import Board, TargetLayout, charuco_board, white_points
+from uvbrdf.common.colour import linear_to_srgb8
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -105,7 +106,7 @@ def to_gray8(image: ArrayLike, linear: bool | None = None) -> NDArray[np.uint8]:
     v = v / hi if hi > 0 else v
     v = np.clip(v, 0.0, 1.0)
     if linear:
-        v = np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1 / 2.4) - 0.055)
+        return linear_to_srgb8(v)
     return np.round(v * 255.0).astype(np.uint8)
 
 

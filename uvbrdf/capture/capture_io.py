@@ -62,6 +62,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.target import TargetLayout
+from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear, write_png
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -76,6 +77,7 @@ __all__ = [
     "write_photo",
     "read_exif",
     "intrinsics_from_exif",
+    # re-exported from uvbrdf.common.colour (chapter 03 uses them from here)
     "srgb_to_linear",
     "linear_to_srgb",
 ]
@@ -84,33 +86,6 @@ CAPTURE_FORMAT = "uvbrdf-capture/1"
 ENCODINGS = ("linear16", "srgb8", "raw")
 KINDS = ("photos", "rectified")
 _JPEG_WARNED = False
-
-
-# -- colour -----------------------------------------------------------------------------------
-def srgb_to_linear(v: ArrayLike) -> NDArray[np.float32]:
-    """The sRGB EOTF (IEC 61966-2-1): encoded values in [0, 1] to linear.
-
-    Examples
-    --------
-    >>> [round(float(x), 5) for x in srgb_to_linear([0.0, 0.04045, 0.5, 1.0])]
-    [0.0, 0.00313, 0.21404, 1.0]
-    """
-    v = np.asarray(v, dtype=np.float64)
-    out = np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-    return out.astype(np.float32)
-
-
-def linear_to_srgb(v: ArrayLike) -> NDArray[np.float32]:
-    """Inverse of :func:`srgb_to_linear` (values clipped to [0, 1] first).
-
-    Examples
-    --------
-    >>> round(float(linear_to_srgb(srgb_to_linear(0.3))), 6)
-    0.3
-    """
-    v = np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0)
-    out = np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1 / 2.4) - 0.055)
-    return out.astype(np.float32)
 
 
 # -- data types -------------------------------------------------------------------------------
@@ -521,8 +496,6 @@ def write_photo(path: str | Path, image: ArrayLike, encoding: str = "linear16") 
     >>> float(read_photo(p, "srgb8")[0, 0, 0].round(3))
     0.25
     """
-    import cv2
-
     path = Path(path)
     img = np.asarray(image, dtype=np.float64)
     if img.ndim == 2:
@@ -536,24 +509,19 @@ def write_photo(path: str | Path, image: ArrayLike, encoding: str = "linear16") 
         q = np.round(linear_to_srgb(img).astype(np.float64) * 255.0).astype(np.uint8)
     else:
         raise UvbrdfError(f"{path}: cannot write encoding {encoding!r} (use linear16 or srgb8)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial" + path.suffix)
-    if not cv2.imwrite(str(tmp), np.ascontiguousarray(q[..., ::-1])):
-        raise UvbrdfError(f"{path}: cannot write image")
-    tmp.replace(path)
-    return path
+    return write_png(path, q)
 
 
 def read_photo(path: str | Path, encoding: str = "srgb8") -> NDArray[np.float32]:
     """Read a photo as linear float32 RGB (H, W, 3), white level 1.0.
 
     ``linear16``: a 16-bit PNG/TIFF divided by 65535 (an 8-bit file is an error).  ``srgb8``:
-    8-bit values linearised with the sRGB EOTF (:func:`srgb_to_linear`); for JPEG a one-time
-    warning says that camera tone curves are not exactly sRGB (calibrate the response with
-    :func:`uvbrdf.capture.radiometry.response_curve_from_bracket` for accurate work).  ``raw``: a
-    camera
-    RAW/DNG demosaiced by rawpy with a linear curve (gamma 1, no auto-brightening, camera white
-    balance), divided by the white level.  Grey images are replicated to three channels.
+    8-bit values linearised with the sRGB EOTF (:func:`uvbrdf.common.colour.srgb_to_linear`);
+    for JPEG a one-time warning says that camera tone curves are not exactly sRGB (calibrate
+    the response with :func:`uvbrdf.capture.radiometry.response_curve_from_bracket` for
+    accurate work).  ``raw``: a camera RAW/DNG demosaiced by rawpy with a linear curve (gamma 1,
+    no auto-brightening, camera white balance), divided by the white level.  Grey images are
+    replicated to three channels.
 
     Examples
     --------

@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_io import read_exif, srgb_to_linear
+from uvbrdf.capture.capture_io import read_exif
+from uvbrdf.common.colour import srgb_to_linear
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -151,7 +152,7 @@ def response_curve_from_bracket(
     >>> rng = np.random.default_rng(0)
     >>> radiance = np.kron(rng.uniform(0.02, 1.0, (8, 8, 3)), np.ones((8, 8, 1)))
     >>> times = [0.05, 0.1, 0.2, 0.4, 0.8, 1.6]
-    >>> from uvbrdf.capture.capture_io import linear_to_srgb
+    >>> from uvbrdf.common.colour import linear_to_srgb
     >>> imgs = [np.round(linear_to_srgb(radiance * t) * 255).astype(np.uint8) for t in times]
     >>> crv = response_curve_from_bracket(imgs, times, n_samples=60)
     >>> crv.deviation_from_srgb(30, 230) < 0.05

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.library.core import TRAITS, Dictionary, Library
 
 __all__ = [
     "Scene",
@@ -307,7 +308,7 @@ def _ramp(t: NDArray[np.float64]) -> NDArray[np.float64]:
     return t * t * (3.0 - 2.0 * t)
 
 
-def specularity(library: Any) -> NDArray[np.float64]:
+def specularity(library: Dictionary) -> NDArray[np.float64]:
     r"""Peak-to-diffuse ratio of each library material on the univariate slice.
 
     :math:`\bar\rho(\theta_h = 0) / \operatorname{median}_{40^\circ\le\theta_h\le 60^\circ}
@@ -334,7 +335,7 @@ def specularity(library: Any) -> NDArray[np.float64]:
     return np.nan_to_num(r, nan=1.0, posinf=1e9)
 
 
-def pick_materials(library: Any, n: int, rng: np.random.Generator,
+def pick_materials(library: Dictionary, n: int, rng: np.random.Generator,
                    materials: Sequence[str] | None = None) -> list[str]:
     """``n`` library materials spread from diffuse to shiny (sorted by :func:`specularity`).
 
@@ -438,7 +439,7 @@ def _finish(c: _Canvas, name: str, height: NDArray[np.float64], weights: NDArray
                  name, meta)
 
 
-def _preset_default(c: _Canvas, library: Any, materials: Sequence[str] | None,
+def _preset_default(c: _Canvas, library: Dictionary, materials: Sequence[str] | None,
                     relief: float) -> Scene:
     """Four materials (two background regions blended across a band, shiny embossed "UV"
     letters, a bumpy disc) on a relief of bumps, ridges, lettering and a slight bow."""
@@ -485,7 +486,7 @@ def _preset_default(c: _Canvas, library: Any, materials: Sequence[str] | None,
     return _finish(c, "default", height, weights, [left, disc_mat, right, letters], meta)
 
 
-def _preset_flat_two(c: _Canvas, library: Any, materials: Sequence[str] | None,
+def _preset_flat_two(c: _Canvas, library: Dictionary, materials: Sequence[str] | None,
                      relief: float) -> Scene:
     """A flat sample: two materials, left and right halves blended across a central band."""
     names = pick_materials(library, 2, c.rng, materials)
@@ -497,14 +498,14 @@ def _preset_flat_two(c: _Canvas, library: Any, materials: Sequence[str] | None,
     return _finish(c, "flat-two-materials", np.zeros(c.shape), weights, names, meta)
 
 
-def _preset_flat(c: _Canvas, library: Any, materials: Sequence[str] | None,
+def _preset_flat(c: _Canvas, library: Dictionary, materials: Sequence[str] | None,
                  relief: float) -> Scene:
     """A flat sample of one material."""
     names = pick_materials(library, 1, c.rng, materials)
     return _finish(c, "flat", np.zeros(c.shape), np.ones(c.shape + (1,)), names, {})
 
 
-def _preset_embossed(c: _Canvas, library: Any, materials: Sequence[str] | None,
+def _preset_embossed(c: _Canvas, library: Dictionary, materials: Sequence[str] | None,
                      relief: float) -> Scene:
     """Embossed "UV" lettering (1.5 mm x relief) of one material on a background of another."""
     names = pick_materials(library, 2, c.rng, materials)
@@ -515,7 +516,7 @@ def _preset_embossed(c: _Canvas, library: Any, materials: Sequence[str] | None,
     return _finish(c, "embossed", height, weights, names, {"relief": relief, "text": "UV"})
 
 
-def _preset_bumps(c: _Canvas, library: Any, materials: Sequence[str] | None,
+def _preset_bumps(c: _Canvas, library: Dictionary, materials: Sequence[str] | None,
                   relief: float) -> Scene:
     """One material on Gaussian bumps and dents (0.5-2 mm x relief): a normal-recovery test."""
     names = pick_materials(library, 1, c.rng, materials)
@@ -535,7 +536,7 @@ SCENE_PRESETS: dict[str, tuple[Callable[..., Scene], int, str]] = {
 
 def make_scene(
     preset: str,
-    library: Any,
+    library: Dictionary,
     size_mm: float | tuple[float, float] = 100.0,
     resolution: int = 200,
     seed: int | np.random.Generator = 0,
@@ -548,9 +549,10 @@ def make_scene(
     ----------
     preset : str
         A key of :data:`SCENE_PRESETS`.
-    library
-        Anything with ``names``, ``table`` (M, grid.size, 3) and ``grid`` (e.g. a
-        :class:`uvbrdf.library.core.Library`); materials are picked from it
+    library : :class:`uvbrdf.library.core.Dictionary`
+        ``names``, ``table`` (M, grid.size, 3) and ``grid`` (a
+        :class:`uvbrdf.library.core.Library` or a :meth:`~uvbrdf.library.core.Library.subset`
+        of one); materials are picked from it
         (:func:`pick_materials`) unless ``materials`` names them.
     size_mm : float or (float, float)
         Sample width (and height) in millimetres (default: the 100 mm target window).
@@ -611,7 +613,7 @@ def make_scene(
     return scene
 
 
-def default_scene(library: Any, size_mm: float | tuple[float, float] = 100.0,
+def default_scene(library: Dictionary, size_mm: float | tuple[float, float] = 100.0,
                   resolution: int = 200, seed: int | np.random.Generator = 0,
                   **kwargs: Any) -> Scene:
     """The default sample: ``make_scene("default", ...)``.
@@ -628,14 +630,7 @@ def default_scene(library: Any, size_mm: float | tuple[float, float] = 100.0,
 # --------------------------------------------------------------------------------------------
 # a tiny library for doctests (two or more analytic materials on a coarse grid)
 # --------------------------------------------------------------------------------------------
-@dataclass
-class _ToyLibrary:
-    names: list[str]
-    table: NDArray[np.float32]
-    grid: Any
-
-
-def _toy_library(n: int = 2) -> _ToyLibrary:
+def _toy_library(n: int = 2) -> Library:
     """A small library of analytic materials on a coarse grid (doctests only)."""
     from uvbrdf.brdf.grid import Grid
     from uvbrdf.brdf.models import CookTorrance, Lambert
@@ -644,12 +639,15 @@ def _toy_library(n: int = 2) -> _ToyLibrary:
     th, td, pd = g.angles()
     mats = {"matte": Lambert(albedo=(0.6, 0.5, 0.4)),
             "shiny": CookTorrance(rho_d=0.05, F0=0.6, m=0.15)}
-    extra = [("satin", CookTorrance(rho_d=0.1, F0=0.3, m=0.35)),
-             ("blue", Lambert(albedo=(0.1, 0.2, 0.6))), ("glossy", CookTorrance(0.02, 0.8, 0.1))]
-    for name, m in extra[: max(0, n - 2)]:
+    traits = [TRAITS[1], TRAITS[0]]
+    extra = [("satin", CookTorrance(rho_d=0.1, F0=0.3, m=0.35), TRAITS[2]),
+             ("blue", Lambert(albedo=(0.1, 0.2, 0.6)), TRAITS[1]),
+             ("glossy", CookTorrance(0.02, 0.8, 0.1), TRAITS[2])]
+    for name, m, trait in extra[: max(0, n - 2)]:
         mats[name] = m
+        traits.append(trait)
     table = np.stack([m.eval_angles(th, td, pd) for m in mats.values()]).astype(np.float32)
-    return _ToyLibrary(list(mats), table, g)
+    return Library(list(mats), table, g, traits, {"library": "toy"})
 
 
 def _doc_scene() -> Scene:

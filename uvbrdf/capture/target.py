@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uvbrdf.common.colour import write_png
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -732,23 +733,11 @@ def write_target(
     fig.savefig(tmp_pdf, format="pdf")
     img = render_target(layout, dpi=dpi)
     tmp_png = paths["png"].with_name(paths["png"].name + ".partial.png")
-    _write_png_with_dpi(tmp_png, img, dpi)
+    write_png(tmp_png, img, dpi=dpi)
     layout.save(paths["json"])
     tmp_pdf.replace(paths["pdf"])
     tmp_png.replace(paths["png"])
     return paths
-
-
-def _write_png_with_dpi(path: Path, img: NDArray[np.uint8], dpi: float) -> None:
-    try:
-        from PIL import Image
-
-        Image.fromarray(img).save(path, format="PNG", dpi=(dpi, dpi))
-    except ImportError:  # pragma: no cover - PIL ships with matplotlib
-        import cv2
-
-        if not cv2.imwrite(str(path), img):
-            raise UvbrdfError(f"{path}: cannot write PNG") from None
 
 
 def _atomic_write_text(path: Path, text: str) -> None:

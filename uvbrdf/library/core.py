@@ -39,7 +39,7 @@ import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,6 +53,7 @@ __all__ = [
     "TRAITS",
     "MERL_TRAITS",
     "LIBRARIES",
+    "Dictionary",
     "Library",
     "load_library",
     "library_cache_path",
@@ -115,13 +116,43 @@ def _table_hash(names: Sequence[str], table: NDArray[np.float32]) -> str:
     h = hashlib.sha256()
     h.update("\n".join(names).encode())
     h.update(str(table.shape).encode())
-    h.update(np.ascontiguousarray(table).view(np.uint8).reshape(-1))
+    h.update(np.ascontiguousarray(table).tobytes())
     return h.hexdigest()
 
 
 # --------------------------------------------------------------------------------------------
 # the Library
 # --------------------------------------------------------------------------------------------
+@runtime_checkable
+class Dictionary(Protocol):
+    """What the method needs of a dictionary of materials (Hui et al. 2017, Sec. 3.2 and 5.2).
+
+    ``names`` (M,), a stacked ``table`` (M, grid.size, 3) of tabulated BRDFs (1/sr, MERL scale,
+    negative = unmeasured) on ``grid``, and one trait label per material in ``traits``.
+    :class:`Library` is the one implementation; a sub-dictionary is :meth:`Library.subset`.
+    Functions downstream (the simulator, the scenes, the reconstruction, the trait maps) accept
+    any object with these four attributes.
+
+    Examples
+    --------
+    >>> g = Grid(2, 2, 2)
+    >>> isinstance(Library(["x"], np.zeros((1, 8, 3)), g, [TRAITS[2]]), Dictionary)
+    True
+    """
+
+    @property
+    def names(self) -> list[str]: ...
+
+    @property
+    def table(self) -> NDArray[np.float32]: ...
+
+    @property
+    def grid(self) -> Grid: ...
+
+    @property
+    def traits(self) -> list[str]: ...
+
+
 @dataclass(eq=False)
 class Library:
     """A stack of tabulated materials on one grid, with trait labels and provenance.

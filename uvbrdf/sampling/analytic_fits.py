@@ -36,9 +36,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import CookTorrance
+from uvbrdf.common.nnls import nnls_l1_gram
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.operators import valid_bins
-from uvbrdf.sampling.recover import nnls_l1_gram
 
 __all__ = [
     "CookTorranceFit",

@@ -36,7 +36,7 @@ only.)
 
 Speed: the folds share everything but one dictionary column, so each method gathers
 :math:`S D` for the whole library once per (material, trial) and solves all folds, trials and
-channels in one batched call of :func:`uvbrdf.sampling.recover.nnls_l1` with the held-out atom
+channels in one batched call of :func:`uvbrdf.common.nnls.nnls_l1` with the held-out atom
 disallowed; the plain and cosine errors come from the library's Gram matrices (no
 reconstruction), the log error from one streamed pass over the table.
 
@@ -60,6 +60,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
+from uvbrdf.common.metrics import BRDF_METRICS, brdf_error_terms
+from uvbrdf.common.nnls import nnls_l1, nnls_l1_gram
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.analytic_fits import bivariate_model, fit_cook_torrance
 from uvbrdf.sampling.operators import (
@@ -73,7 +75,7 @@ from uvbrdf.sampling.operators import (
     sample,
     valid_bins,
 )
-from uvbrdf.sampling.recover import FIT_SPACES, fit_weights, lambda_rule, nnls_l1, nnls_l1_gram
+from uvbrdf.sampling.recover import FIT_SPACES, fit_weights, lambda_rule
 
 __all__ = [
     "METRICS",
@@ -92,8 +94,8 @@ __all__ = [
     "figure_errors",
 ]
 
-#: Error metrics, in reporting order.
-METRICS: tuple[str, ...] = ("plain", "cosine", "log")
+#: Error metrics, in reporting order (:data:`uvbrdf.common.metrics.BRDF_METRICS`).
+METRICS: tuple[str, ...] = BRDF_METRICS
 #: The metric the chapter leads with and cross-validates lambda on (see the module docstring).
 HEADLINE: str = "cosine"
 #: Candidate dimensionless penalties alpha for cross-validation.
@@ -248,24 +250,11 @@ def relative_errors(setup: LooSetup, estimate: ArrayLike, material: int | ArrayL
         r = setup.rows[s:s + _TILE]
         est = np.maximum(E[:, r, :].astype(np.float64), 0.0)
         tru = np.maximum(setup.table[mat][:, r, :].astype(np.float64), 0.0)
-        _accumulate(num, den, est, tru, setup.cos_w[s:s + _TILE], metrics)
+        dn, dd = brdf_error_terms(est, tru, setup.cos_w[s:s + _TILE], metrics)
+        num += dn
+        den += dd
     out = np.sqrt(num / np.maximum(den, 1e-300))
     return out[0] if single else out
-
-
-def _accumulate(num: NDArray, den: NDArray, est: NDArray, tru: NDArray, cw: NDArray,
-                metrics: tuple[str, ...]) -> None:
-    for k, mname in enumerate(metrics):
-        if mname == "plain":
-            a, b = est, tru
-        elif mname == "cosine":
-            a, b = est * cw[:, None], tru * cw[:, None]
-        elif mname == "log":
-            a, b = np.log1p(est * cw[:, None]), np.log1p(tru * cw[:, None])
-        else:
-            raise UvbrdfError(f"unknown metric {mname!r}; use one of {METRICS}")
-        num[:, k] += ((a - b) ** 2).sum(axis=(-2, -1))
-        den[:, k] += (b**2).sum(axis=(-2, -1))
 
 
 def gram_errors(setup: LooSetup, coef: ArrayLike, material: ArrayLike, metric: str
@@ -372,7 +361,7 @@ def dictionary_floor(setup: LooSetup, metric: str = HEADLINE) -> NDArray[np.floa
     r"""Leave-one-out best fits :math:`\min_{c\ge0}\lVert W(D_{-m}c - \rho_m)\rVert` of every
     material by the others, on the whole table (the bound for any sampled method).
 
-    Solved on the shared Gram matrix (:func:`uvbrdf.sampling.recover.nnls_l1_gram` with the held-out
+    Solved on the shared Gram matrix (:func:`uvbrdf.common.nnls.nnls_l1_gram` with the held-out
     atom disallowed).  Returns the abundances (M, M, 3) (zero on the diagonal).
 
     Examples
@@ -712,11 +701,9 @@ def _per_material_errors(setup: LooSetup, estimate: Any, metrics: tuple[str, ...
     M = setup.n_materials
     out = np.zeros((M, 1, len(metrics)))
     for i in range(M):
-        num = np.zeros((1, len(metrics)))
-        den = np.zeros((1, len(metrics)))
         est = np.maximum(np.asarray(estimate(i), dtype=np.float64), 0.0)
         tru = np.maximum(setup.table[i, setup.rows].astype(np.float64), 0.0)
-        _accumulate(num, den, est[None], tru[None], setup.cos_w, metrics)
+        num, den = brdf_error_terms(est[None], tru[None], setup.cos_w, metrics)
         out[i, 0] = np.sqrt(num[0] / np.maximum(den[0], 1e-300))
     return out
 

@@ -33,14 +33,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
-from uvbrdf.brdf.render import linear_to_srgb8
+from uvbrdf.common.colour import linear_to_srgb8, write_png
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.surface.integrate import height_mesh, integrate_normals, render_surface
 from uvbrdf.svbrdf.result import Reconstruction
 
 __all__ = [
     "MESH_FORMATS",
-    "write_png",
     "directional_albedo",
     "albedo_map",
     "surface_weights",
@@ -58,33 +57,6 @@ F32 = np.float32
 
 #: File formats :func:`save_mesh` writes (by suffix).
 MESH_FORMATS = (".ply", ".obj", ".stl", ".vtk", ".vtp")
-
-
-# ------------------------------------------------------------------------------------------------
-# small I/O helper
-# ------------------------------------------------------------------------------------------------
-def write_png(path: str | Path, img: ArrayLike) -> Path:
-    """Write an 8-bit (H, W) or (H, W, 3) image as PNG (temporary name, then rename).
-
-    Examples
-    --------
-    >>> import tempfile, imageio.v3 as iio
-    >>> p = write_png(Path(tempfile.mkdtemp()) / "a.png", np.full((2, 3, 3), 7, np.uint8))
-    >>> iio.imread(p).shape, p.name
-    ((2, 3, 3), 'a.png')
-    """
-    import imageio.v3 as iio
-
-    path = Path(path)
-    a = np.asarray(img)
-    if a.dtype != np.uint8 or a.ndim not in (2, 3):
-        raise UvbrdfError(f"{path}: write_png needs an 8-bit (H, W) or (H, W, 3) image, got "
-                          f"{a.dtype} {a.shape}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".partial.png")
-    iio.imwrite(tmp, a)
-    tmp.replace(path)
-    return path
 
 
 # ------------------------------------------------------------------------------------------------

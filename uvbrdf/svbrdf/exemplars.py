@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from uvbrdf.common.nnls import nnls_l1_gram
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.svbrdf.search import nnls_batch
 
-__all__ = ["ExemplarSelection", "l1_nnls_batch", "select_exemplars", "EXEMPLAR_METHODS"]
+__all__ = ["ExemplarSelection", "select_exemplars", "EXEMPLAR_METHODS"]
 
 EXEMPLAR_METHODS = ("l1", "raw-l1")
 
@@ -53,27 +53,14 @@ class ExemplarSelection:
     names: list[str] = field(default_factory=list)
 
 
-def l1_nnls_batch(gram: NDArray, rhs: NDArray, lam: NDArray | float) -> NDArray[np.float64]:
-    r""":math:`\min_{c\ge0}\tfrac12 c^\top G c - b^\top c + \lambda\sum_k c_k` for a batch, exactly.
+def _l1_fit(gram: NDArray, rhs: NDArray, lam: NDArray | float) -> NDArray[np.float64]:
+    r""":math:`\min_{c\ge0}\tfrac12 c^\top G c - b^\top c + \lambda\sum_k c_k` (Eq. 4), per problem.
 
-    On the non-negative orthant :math:`\lVert c\rVert_1 = \mathbf 1^\top c`, so the
-    :math:`\ell_1`-regularised NNLS of Eq. (4) is an NNLS with the shifted right-hand side
-    :math:`b - \lambda\mathbf 1`, solved by :func:`uvbrdf.svbrdf.search.nnls_batch`
-    (Lawson-Hanson active set).
-
-    Parameters
-    ----------
-    gram : (N, M, M), rhs : (N, M), lam : scalar or (N,)
-
-    Examples
-    --------
-    >>> g = np.array([[[2.0, 0.0], [0.0, 1.0]]]); b = np.array([[2.0, -1.0]])
-    >>> np.round(l1_nnls_batch(g, b, 0.5), 6)     # (2 - 0.5) / 2 = 0.75 ; second clipped to 0
-    array([[0.75, 0.  ]])
+    The same minimiser as :func:`uvbrdf.common.nnls.nnls_l1_gram` with the penalty doubled (that
+    solver's objective is twice this one); the ridge only keeps duplicated atoms definite.
     """
-    b = np.asarray(rhs, dtype=np.float64)
-    lam = np.broadcast_to(np.asarray(lam, dtype=np.float64), b.shape[:1])[:, None]
-    return nnls_batch(np.asarray(gram, dtype=np.float64), b - lam)
+    lam2 = 2.0 * np.asarray(lam, dtype=np.float64)
+    return np.asarray(nnls_l1_gram(gram, rhs, lam2, ridge=1e-12, tol=1e-9))
 
 
 def select_exemplars(
@@ -160,7 +147,7 @@ def select_exemplars(
         cn = np.linalg.norm(a, axis=1)
         gram = np.matmul(np.swapaxes(a, 1, 2), a)
         rhs = np.einsum("nqm,nq->nm", a, y)
-        c = l1_nnls_batch(gram, rhs, lam * ynorm * np.sqrt(np.mean(cn**2, axis=1)))
+        c = _l1_fit(gram, rhs, lam * ynorm * np.sqrt(np.mean(cn**2, axis=1)))
         scores = c.sum(axis=0)
         order = np.argsort(-scores, kind="stable")
     else:
@@ -173,13 +160,13 @@ def select_exemplars(
             ys, yn = y[rows], ynorm[rows]
             g0 = np.matmul(np.swapaxes(sub, 1, 2), sub)
             r0 = np.einsum("nqm,nq->nm", sub, ys)
-            c0 = l1_nnls_batch(g0, r0, lam * yn)
+            c0 = _l1_fit(g0, r0, lam * yn)
             s0 = (c0 / yn[:, None]).sum(axis=0) + 1e-9 * (r0 / yn[:, None]).sum(axis=0)
             pool = np.sort(np.argsort(-s0, kind="stable")[:pool_size])
         sub = normalised(weighted(slice(None), pool))
         gram = np.matmul(np.swapaxes(sub, 1, 2), sub)
         rhs = np.einsum("nqm,nq->nm", sub, y)
-        c = l1_nnls_batch(gram, rhs, lam * ynorm)
+        c = _l1_fit(gram, rhs, lam * ynorm)
         scores = np.zeros(m)
         scores[pool] = (c / ynorm[:, None]).sum(axis=0)
         order = np.argsort(-scores, kind="stable")

@@ -97,8 +97,9 @@ def nnls_gram(g: NDArray, b: NDArray, x0: NDArray, warm: bool, tol: float = 1e-9
               ) -> NDArray:
     r"""NNLS on normal equations, :math:`\min_{x\ge0}\tfrac12 x^\top G x - b^\top x`, one problem.
 
-    The active-set method of Lawson & Hanson (1974, ch. 23) as in
-    :func:`uvbrdf.svbrdf.search.nnls_batch`: the passive set starts at the support of ``x0``
+    The active-set method of Lawson & Hanson (1974, ch. 23), compiled for one problem (the
+    batched numpy reference is :func:`uvbrdf.common.nnls.nnls_l1_gram`; it cannot be called
+    inside this module's per-pixel loops): the passive set starts at the support of ``x0``
     when ``warm`` (else full for K <= 16, empty above), the inner loop steps back to
     feasibility, the outer loop adds the most violated variable while the objective improves.
 

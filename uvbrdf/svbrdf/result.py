@@ -22,11 +22,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.tabulated import TabulatedBRDF
+from uvbrdf.common.colour import write_png
+from uvbrdf.common.metrics import angular_error
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["Reconstruction", "RESULT_FORMAT", "normals_to_rgb", "angular_error",
-           "perturb_normals"]
+__all__ = ["Reconstruction", "RESULT_FORMAT", "normals_to_rgb", "perturb_normals",
+           "angular_error"]  # angular_error: from uvbrdf.common.metrics (chapters 04-05)
 
 RESULT_FORMAT = "uvbrdf-reconstruction/1"
 F32 = np.float32
@@ -42,19 +44,6 @@ def normals_to_rgb(normals: ArrayLike) -> NDArray[np.uint8]:
     """
     n = np.asarray(normals, dtype=np.float64)
     return np.clip(np.round((n + 1) * 127.5), 0, 255).astype(np.uint8)
-
-
-def angular_error(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
-    """Angle (radians) between unit vectors ``a`` and ``b`` (..., 3), accurate near 0.
-
-    Examples
-    --------
-    >>> round(float(np.degrees(angular_error([0, 0, 1.0], [0, np.sin(0.01), np.cos(0.01)]))), 6)
-    0.572958
-    """
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
 
 
 def perturb_normals(normals: ArrayLike, angle: float, seed: int | np.random.Generator = 0
@@ -77,20 +66,6 @@ def perturb_normals(normals: ArrayLike, angle: float, seed: int | np.random.Gene
     t -= np.sum(t * n, axis=-1, keepdims=True) * n
     t /= np.maximum(np.linalg.norm(t, axis=-1, keepdims=True), 1e-300)
     return (n * np.cos(angle) + t * np.sin(angle)).astype(np.float32)
-
-
-def _srgb8(x: NDArray) -> NDArray[np.uint8]:
-    x = np.clip(np.asarray(x, dtype=np.float64), 0, 1)
-    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
-    return np.round(s * 255).astype(np.uint8)
-
-
-def _write_png(path: Path, img: NDArray[np.uint8]) -> None:
-    import imageio.v3 as iio
-
-    tmp = path.with_name(path.stem + ".partial.png")
-    iio.imwrite(tmp, img)
-    tmp.replace(path)
 
 
 @dataclass
@@ -198,7 +173,7 @@ class Reconstruction:
 
     def univariate_at(self, row: int, col: int, theta_h: ArrayLike) -> NDArray[np.float64]:
         """The pixel's collocated slice rho(theta_h, 0, 0) at the given angles, (..., 3)."""
-        return self.brdf_at(row, col).univariate(theta_h)
+        return np.asarray(self.brdf_at(row, col).univariate(theta_h), dtype=np.float64)
 
     # -- rendering --------------------------------------------------------------------------
     def render(
@@ -265,7 +240,7 @@ class Reconstruction:
 
         def put(name: str, img: NDArray[np.uint8]) -> None:
             p = folder / name
-            _write_png(p, img)
+            write_png(p, img)
             out.append(p)
 
         put("normals.png", normals_to_rgb(self.normals))

@@ -1,5 +1,6 @@
-r"""The numerical workhorses of Sec. 4: batched NNLS, the sampled slices of the exemplars and the
-coarse-to-fine local normal search of Eq. (6).
+r"""The numerical workhorses of Sec. 4: the sampled slices of the exemplars, the per-pixel
+abundance fits (Eq. 7, on :func:`uvbrdf.common.nnls.nnls_l1_gram`) and the coarse-to-fine local
+normal search of Eq. (6).
 
 Image formation (Hui et al. 2017, Sec. 4): photo ``q`` sees pixel ``p`` (channel ``c``) as
 
@@ -43,11 +44,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
+from uvbrdf.common.nnls import nnls_l1_gram, spd_solve_batch
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
-    "nnls_batch",
-    "spd_solve_batch",
     "SearchLevel",
     "DEFAULT_SCHEDULE",
     "PAPER_SCHEDULE",
@@ -66,211 +66,6 @@ __all__ = [
 
 F32 = np.float32
 HALF_PI = np.pi / 2
-
-
-# ------------------------------------------------------------------------------------------------
-# batched linear algebra
-# ------------------------------------------------------------------------------------------------
-def _chol_solve_t(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Cholesky solve with the batch on the *last* axis: a (K, K, N), b (K, N) -> x (K, N)."""
-    k = a.shape[0]
-    scale = np.maximum(np.abs(a[np.arange(k), np.arange(k)]).max(axis=0), 1e-300)
-    lo = np.zeros_like(a)
-    for j in range(k):
-        s = a[j, j] - np.einsum("kn,kn->n", lo[j, :j], lo[j, :j]) if j else a[j, j].copy()
-        s = np.where(s > 1e-13 * scale, s, 1e-13 * scale)
-        d = np.sqrt(s)
-        lo[j, j] = d
-        for i in range(j + 1, k):
-            t = a[i, j] - np.einsum("kn,kn->n", lo[i, :j], lo[j, :j]) if j else a[i, j]
-            lo[i, j] = t / d
-    y = np.empty_like(b)
-    for j in range(k):
-        t = b[j] - np.einsum("kn,kn->n", lo[j, :j], y[:j]) if j else b[j]
-        y[j] = t / lo[j, j]
-    x = np.empty_like(b)
-    for j in range(k - 1, -1, -1):
-        t = y[j] - np.einsum("kn,kn->n", lo[j + 1:, j], x[j + 1:]) if j < k - 1 else y[j]
-        x[j] = t / lo[j, j]
-    return x
-
-
-def spd_solve_batch(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
-    """Solve many small symmetric positive definite systems ``a x = b`` at once.
-
-    A Cholesky factorisation vectorised over the batch (loops over the K pivots only, each step a
-    contiguous vector operation over all problems), which for K <= ~20 is far faster than one
-    LAPACK call per matrix.  Non-positive pivots are replaced by a tiny positive number, so
-    singular (semi-definite) systems return a finite answer instead of failing.
-
-    Parameters
-    ----------
-    a : (..., K, K) array
-    b : (..., K) array
-
-    Returns
-    -------
-    x : (..., K) float64
-
-    Examples
-    --------
-    >>> a = np.array([[4.0, 2.0], [2.0, 3.0]])
-    >>> np.round(spd_solve_batch(a[None], np.array([[2.0, 1.0]])), 12)
-    array([[0.5, 0. ]])
-    """
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    k = b.shape[-1]
-    lead = b.shape[:-1]
-    at = np.ascontiguousarray(np.moveaxis(a.reshape(-1, k, k), 0, -1))
-    bt = np.ascontiguousarray(b.reshape(-1, k).T)
-    return _chol_solve_t(at, bt).T.reshape(*lead, k)
-
-
-def nnls_batch(
-    gram: ArrayLike,
-    rhs: ArrayLike,
-    x0: ArrayLike | None = None,
-    max_iter: int | None = None,
-    tol: float = 1e-9,
-) -> NDArray[np.float64]:
-    r"""Non-negative least squares for a batch of small problems, on their normal equations.
-
-    Solves :math:`\min_{x\ge0} \tfrac12 x^\top G x - b^\top x` (i.e. :math:`\min_{x\ge 0}\lVert
-    y-Ax\rVert^2` with :math:`G = A^\top A`, :math:`b = A^\top y`, plus any ridge or prior folded
-    into ``G`` and ``b``) for every leading index at once, by the active-set method of Lawson &
-    Hanson (1974, *Solving Least Squares Problems*, ch. 23) vectorised over the batch: each outer
-    step adds the most violated variable of every unconverged problem, each inner step moves back
-    to feasibility along the segment to the unconstrained solution on the passive set.  A warm
-    start ``x0`` seeds the passive set (the support of ``x0``), so re-solving after a small change
-    takes one or two steps; without it, for K <= 16 the passive set starts full (the unconstrained
-    solution, from which the inner loop drops the negative variables: fewer steps than
-    Lawson-Hanson's empty start for well-posed problems, same optimum), for larger K (dictionary
-    fits with sparse solutions) empty, as in Lawson-Hanson.
-
-    Parameters
-    ----------
-    gram : (..., K, K) array, symmetric positive semi-definite
-    rhs : (..., K) array
-    x0 : (..., K) array, optional warm start (only its support is used)
-    max_iter : int, default 3 K + 5 outer steps
-    tol : float, relative tolerance on the gradient for optimality
-
-    Returns
-    -------
-    x : (..., K) float64, non-negative
-
-    Examples
-    --------
-    >>> from scipy.optimize import nnls
-    >>> rng = np.random.default_rng(0)
-    >>> a = rng.normal(size=(20, 4)); y = rng.normal(size=20)
-    >>> x = nnls_batch((a.T @ a)[None], (a.T @ y)[None])[0]
-    >>> bool(np.allclose(x, nnls(a, y)[0], atol=1e-9))
-    True
-    """
-    g = np.asarray(gram, dtype=np.float64)
-    b = np.asarray(rhs, dtype=np.float64)
-    if g.shape[-2:] != (b.shape[-1], b.shape[-1]) or g.shape[:-2] != b.shape[:-1]:
-        raise UvbrdfError(f"nnls_batch: gram {g.shape} and rhs {b.shape} do not match")
-    lead = b.shape[:-1]
-    k = b.shape[-1]
-    gt = np.ascontiguousarray(np.moveaxis(g.reshape(-1, k, k), 0, -1))   # K, K, N
-    bt = np.ascontiguousarray(b.reshape(-1, k).T)                         # K, N
-    n = bt.shape[1]
-    x = np.zeros((k, n))
-    # cold start: small K from the unconstrained solution, large K from the empty set
-    passive = np.full((k, n), k <= 16, dtype=bool)
-    if x0 is not None:
-        passive = np.ascontiguousarray(np.asarray(x0, dtype=np.float64).reshape(n, k).T > 0)
-    scale = np.maximum(np.abs(bt).max(axis=0), np.abs(gt).max(axis=(0, 1)) * 1e-12) + 1e-300
-    max_iter = 3 * k + 5 if max_iter is None else int(max_iter)
-    eye = np.eye(k, dtype=bool)[:, :, None]
-
-    def solve_on(gr: NDArray, br: NDArray, pas: NDArray) -> NDArray[np.float64]:
-        both = pas[:, None, :] & pas[None, :, :]
-        gm = np.where(both, gr, 0.0) + (eye & ~pas[:, None, :])
-        bm = np.where(pas, br, 0.0)
-        return np.where(pas, _chol_solve_t(gm, bm), 0.0)
-
-    def solve_sparse(gr: NDArray, br: NDArray, pas: NDArray) -> NDArray[np.float64]:
-        # large K, small passive sets: solve on the gathered passive block only
-        cnt = pas.sum(axis=0)
-        smax = int(cnt.max()) if cnt.size else 0
-        z = np.zeros_like(br)
-        if smax == 0:
-            return z
-        order = np.argsort(~pas, axis=0, kind="stable")[:smax]          # (s, N)
-        inside = np.arange(smax)[:, None] < cnt[None, :]
-        cols = np.arange(br.shape[1])
-        gs = gr[order[:, None, :], order[None, :, :], cols[None, None, :]]
-        both = inside[:, None, :] & inside[None, :, :]
-        gs = np.where(both, gs, 0.0) + (np.eye(smax, dtype=bool)[:, :, None] & ~inside[:, None, :])
-        bs = np.where(inside, br[order, cols[None, :]], 0.0)
-        zs = _chol_solve_t(gs, bs)
-        rr, cc = np.nonzero(inside)
-        z[order[rr, cc], cc] = zs[rr, cc]
-        return z
-
-    if k > 16:
-        solve_on = solve_sparse  # noqa: F811
-
-    rows = np.arange(n)
-    orig = np.arange(n)
-    out = np.zeros((k, n))
-    f_prev = np.full(n, np.inf)
-    for _ in range(max_iter):
-        if rows.size == 0:
-            break
-        # inner loop on a shrinking working set: problems whose passive solution is infeasible
-        work = rows
-        for _inner in range(k + 1):
-            gr, br = gt[:, :, work], bt[:, work]
-            pas = passive[:, work]
-            xr = x[:, work]
-            z = solve_on(gr, br, pas)
-            bad = pas & (z <= 0)
-            anybad = bad.any(axis=0)
-            ok = ~anybad
-            x[:, work[ok]] = z[:, ok]
-            if not anybad.any():
-                break
-            work, pas, xr, z, bad = work[anybad], pas[:, anybad], xr[:, anybad], z[:, anybad], \
-                bad[:, anybad]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = np.where(bad, xr / (xr - z), np.inf)
-            alpha = np.clip(ratio.min(axis=0), 0.0, 1.0)
-            xr = xr + alpha * (z - xr)
-            drop = pas & ((xr <= 1e-14 * scale[work]) | (bad & (ratio <= alpha + 1e-15)))
-            pas = pas & ~drop
-            x[:, work] = np.where(pas, xr, 0.0)
-            passive[:, work] = pas
-        else:
-            gr, br = gt[:, :, work], bt[:, work]
-            xr = np.maximum(solve_on(gr, br, passive[:, work]), 0.0)
-            x[:, work] = xr
-            passive[:, work] = passive[:, work] & (xr > 0)
-        # optimality: the gradient w = b - G x must be <= 0 on the zero set
-        gr, br, xr = gt[:, :, rows], bt[:, rows], x[:, rows]
-        gx = np.einsum("ijn,jn->in", gr, xr)
-        f = 0.5 * np.einsum("in,in->n", xr, gx) - np.einsum("in,in->n", br, xr)
-        w = np.where(passive[:, rows], -np.inf, br - gx)
-        j = np.argmax(w, axis=0)
-        add = w[j, np.arange(rows.size)] > tol * scale[rows]
-        # stop problems that no longer improve (near-collinear atoms can make a freshly added
-        # variable drop out again, which would cycle)
-        add &= f < f_prev[rows] - 1e-13 * np.abs(f)
-        f_prev[rows] = f
-        passive[j[add], rows[add]] = True
-        rows = rows[add]
-        if rows.size < 0.7 * x.shape[1]:   # compact the working arrays (cheaper gathers)
-            out[:, orig] = x
-            orig = orig[rows]
-            gt, bt, x, passive = gt[:, :, rows], bt[:, rows], x[:, rows], passive[:, rows]
-            scale, f_prev = scale[rows], f_prev[rows]
-            rows = np.arange(rows.size)
-    out[:, orig] = x
-    return np.maximum(out, 0.0).T.reshape(*lead, k)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -798,7 +593,8 @@ def fit_abundances(
         wk = np.ones((k, 3)) if l1_weights is None else np.asarray(l1_weights, np.float64)
         rhs = rhs - l1 * unit[..., None] * wk.T[None]
     start = None if x0 is None else np.moveaxis(np.asarray(x0), 2, 1)
-    c = nnls_batch(gram, rhs, x0=start)
+    # the caller's relative ridge (above) keeps the fits definite: no solver ridge on top
+    c = nnls_l1_gram(gram, rhs, x0=start, ridge=0.0, tol=1e-9)
     return np.moveaxis(c, 1, 2).astype(F32)
 
 
@@ -863,7 +659,7 @@ def _fit_gain(gram: NDArray[np.float64], rhs: NDArray[np.float64], x0: NDArray |
                 rm = rm + mu_p[:, None] * pri
         else:
             gm = gm + (1e-12 * unit)[:, None, None] * np.eye(k)
-        a = nnls_batch(gm, rm, x0=a_prev)
+        a = nnls_l1_gram(gm, rm, x0=a_prev, ridge=0.0, tol=1e-9)
         a_prev = a
         num = np.einsum("pk,pck->pc", a, rhs)
         den = np.einsum("pk,pckl,pl->pc", a, gram, a)

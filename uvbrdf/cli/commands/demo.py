@@ -42,8 +42,8 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    from uvbrdf.brdf.render import library_figure
     from uvbrdf.library.core import load_library
+    from uvbrdf.library.figure import library_figure
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -74,19 +74,18 @@ def _truth_at(gt: Any, points: np.ndarray) -> np.ndarray:
 
 def _pipeline(args: argparse.Namespace, lib: Any, out: Path) -> dict[str, Any]:
     from uvbrdf.apply.relight import relight
-    from uvbrdf.brdf.render import tonemap
     from uvbrdf.capture.align import align_capture, alignment_errors
     from uvbrdf.capture.scene import make_scene
     from uvbrdf.capture.simulate import GroundTruth, parse_size, simulate_capture
+    from uvbrdf.common.colour import tonemap, write_png
+    from uvbrdf.common.metrics import angular_error, relative_rmse
     from uvbrdf.surface.mesh import (
         save_mesh,
         surface_from_reconstruction,
         surface_image,
         surface_mesh,
-        write_png,
     )
-    from uvbrdf.svbrdf.pipeline import reconstruct, relative_rmse
-    from uvbrdf.svbrdf.result import angular_error
+    from uvbrdf.svbrdf.pipeline import reconstruct
 
     progress = not args.no_progress
     width, height = parse_size(args.size)

@@ -3,7 +3,7 @@
 Tabulates (or loads from the cache) the library at the requested resolution, prints its size,
 trait groups and provenance, and writes ``<out>/library_<NAME>_<resolution>.png`` (univariate
 slices on a log scale and spheres under a collocated light,
-:func:`uvbrdf.brdf.render.library_figure`).
+:func:`uvbrdf.library.figure.library_figure`).
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    from uvbrdf.brdf.render import library_figure
     from uvbrdf.library.core import load_library
+    from uvbrdf.library.figure import library_figure
 
     t0 = time.time()
     lib = load_library(args.name, args.resolution, data_dir=args.data_dir,

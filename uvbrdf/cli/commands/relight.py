@@ -70,8 +70,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from uvbrdf.apply.relight import contact_sheet, light_orbit, relight, relight_sequence
-    from uvbrdf.brdf.render import auto_exposure, linear_to_srgb8
-    from uvbrdf.surface.mesh import write_png
+    from uvbrdf.common.colour import linear_to_srgb8, percentile_exposure, write_png
     from uvbrdf.svbrdf.result import Reconstruction
 
     cam = np.asarray(args.camera_mm, float) / 1000.0
@@ -93,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     written = []
     img = relight(rec, cam, light, args.intensity, progress=True)
-    e = args.exposure if args.exposure is not None else auto_exposure(img)
+    e = args.exposure if args.exposure is not None else percentile_exposure(img)
     tmp = out / "relit.partial.npy"
     np.save(tmp, img)
     tmp.replace(out / "relit.npy")

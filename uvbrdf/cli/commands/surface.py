@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from uvbrdf.brdf.render import linear_to_srgb8
+    from uvbrdf.common.colour import linear_to_srgb8, write_png
     from uvbrdf.surface.mesh import (
         MESH_FORMATS,
         albedo_map,
@@ -57,7 +57,6 @@ def run(args: argparse.Namespace) -> int:
         surface_from_reconstruction,
         surface_image,
         surface_mesh,
-        write_png,
     )
     from uvbrdf.svbrdf.result import Reconstruction
 
