@@ -19,11 +19,13 @@ with its support (re-solving after a small change takes one or two steps).  A ti
 sub-problem definite when atoms outnumber samples or are collinear.
 
 The compiled search of :mod:`uvbrdf.svbrdf.kernel` keeps its own single-problem ``nnls_gram``
-(numba): it runs inside a per-pixel ``prange`` loop, where no numpy call can be made, and one
-problem at a time a numpy call costs ~0.2 ms of overhead against the compiled solver's few
-microseconds (``benchmarks/nnls.py`` measures both on the same problems; numbers in
-``benchmarks/results/nnls.json``).  ``tests/test_nnls.py`` holds every solver of the package to
-:func:`scipy.optimize.nnls` on random and degenerate problems.
+(numba): it runs inside a per-pixel ``prange`` loop, where no numpy call can be made, and it
+needs one problem solved at a time, where this batched solver pays its whole vectorised set-up
+per call.  ``benchmarks/nnls.py`` measures both on the same 2000 problems (40 samples, 10 atoms;
+on the shared 2-core machine under load): compiled 20 us per problem, batched 100 us, this
+solver called once per problem 8.4 ms, :func:`scipy.optimize.nnls` in a loop 90 us
+(``benchmarks/results/nnls.json``).  ``tests/test_nnls.py`` holds every solver of the package
+to :func:`scipy.optimize.nnls` on random and degenerate problems.
 
 :func:`spd_solve_batch` is the batched Cholesky solve of small symmetric positive definite
 systems the normal search uses for its local fits.
