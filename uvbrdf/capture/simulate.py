@@ -95,6 +95,7 @@ from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.capture.target import TargetLayout, albedo_at, default_layout
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.library.core import Dictionary
 
 __all__ = [
     "FLASH_POWER",
@@ -106,7 +107,7 @@ __all__ = [
     "look_at",
     "sample_poses",
     "project_points",
-    "auto_exposure",
+    "flash_exposure",
     "add_sensor_noise",
     "flash_lights",
     "novel_lighting",
@@ -349,7 +350,7 @@ def _offset3(flash_offset_m: ArrayLike) -> NDArray[np.float64]:
     return o
 
 
-def auto_exposure(
+def flash_exposure(
     light_positions: ArrayLike,
     light_axes: ArrayLike,
     look_points: ArrayLike,
@@ -360,7 +361,9 @@ def auto_exposure(
     white_albedo: float = 0.85,
     flash_color: ArrayLike = (1.0, 1.0, 1.0),
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    r"""Per-photo exposure: :math:`E_q` (Q, 3), exposure times (s) and ISO values.
+    r"""The simulated camera's auto-exposure for flash photos: :math:`E_q` (Q, 3), exposure
+    times (s) and ISO values.  (Exposure for *displaying* a linear image is
+    :func:`uvbrdf.common.colour.percentile_exposure`.)
 
     The gain puts a white Lambertian point (``white_albedo``) at the look-at point at ``level``
     of full scale, :math:`g = \ell\,\pi r^2 / (a \cos^k\alpha\cos\theta)`, times a log-normal
@@ -370,7 +373,7 @@ def auto_exposure(
 
     Examples
     --------
-    >>> E, t, iso = auto_exposure([[0, 0, 0.3]], [[0, 0, -1]], [[0, 0, 0]], 2.0, None)
+    >>> E, t, iso = flash_exposure([[0, 0, 0.3]], [[0, 0, -1]], [[0, 0, 0]], 2.0, None)
     >>> round(float(E[0, 0]), 6), round(float(E[0, 0]) * 0.85 / np.pi / 0.09, 6), iso.tolist()
     (0.08316, 0.25, [100.0])
     """
@@ -656,7 +659,7 @@ def _heightfield_hits(origin: NDArray, dx: NDArray, dy: NDArray, dz: NDArray,
 # --------------------------------------------------------------------------------------------
 # rectified stack
 # --------------------------------------------------------------------------------------------
-def _scene_table(library: Any, scene: Scene) -> tuple[NDArray[np.float32], Any]:
+def _scene_table(library: Dictionary, scene: Scene) -> tuple[NDArray[np.float32], Any]:
     for attr in ("names", "table", "grid"):
         if not hasattr(library, attr):
             raise UvbrdfError("library: expected a uvbrdf.library.core.Library "
@@ -690,7 +693,7 @@ def _render_novel(table: NDArray, grid: Any, scene: Scene, n_novel: int,
 
 
 def simulate_rectified_stack(
-    library: Any,
+    library: Dictionary,
     scene: Scene | None = None,
     n_photos: int = 100,
     noise: float = 0.01,
@@ -741,7 +744,7 @@ def simulate_rectified_stack(
     falloff_exponent : float
         k of the flash's cos^k angular falloff.
     exposure_level, exposure_jitter, flash_color
-        Auto-exposure (:func:`auto_exposure`).
+        Auto-exposure (:func:`flash_exposure`).
     read_noise_e, saturation
         Sensor (:func:`add_sensor_noise`).
     parallax : bool
@@ -783,7 +786,7 @@ def simulate_rectified_stack(
                          visible_points=corners)
     offset = _offset3(flash_offset_m)
     L, axes = flash_lights(poses, offset)
-    E, t_exp, iso = auto_exposure(L, axes, poses.look_points, falloff_exponent, rng_exp,
+    E, t_exp, iso = flash_exposure(L, axes, poses.look_points, falloff_exponent, rng_exp,
                                   exposure_level, exposure_jitter, flash_color=flash_color)
     pts = scene.surface_points()
     clean, cos_i, cos_o = render_points(table, grid, pts, scene.normals, scene.abundances,
@@ -1098,7 +1101,7 @@ class _LazyPhotos(Sequence):
 
 def simulate_capture(
     out_dir: str | Path,
-    library: Any,
+    library: Dictionary,
     scene: Scene | None = None,
     n_photos: int = 100,
     width: int = 640,
@@ -1212,7 +1215,7 @@ def simulate_capture(
                          visible_points=must_see, margin_px=max(4.0, 0.01 * cam.width))
     offset = _offset3(flash_offset_m)
     L, axes = flash_lights(poses, offset)
-    E, t_exp, iso = auto_exposure(L, axes, poses.look_points, falloff_exponent, rng_exp,
+    E, t_exp, iso = flash_exposure(L, axes, poses.look_points, falloff_exponent, rng_exp,
                                   exposure_level, exposure_jitter, flash_color=flash_color)
     pts = scene.surface_points()
     noise_seeds = rng_noise.integers(0, 2**62, size=int(n_photos))

@@ -54,7 +54,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear
+from uvbrdf.common.metrics import relative_error, relative_rmse
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.library.core import Dictionary
 from uvbrdf.svbrdf.exemplars import EXEMPLAR_METHODS, select_exemplars
 from uvbrdf.svbrdf.kernel import (
     candidates_at,
@@ -298,26 +301,6 @@ def photo_subset(stack: AlignedStack, photos: Sequence[int] | NDArray[np.int64])
                         stack.camera_positions[p], stack.light_positions[p],
                         stack.light_intensities[p], stack.pixel_size, stack.light_axes[p],
                         stack.falloff_exponent, dict(stack.meta))
-
-
-def relative_rmse(pred: NDArray, obs: NDArray, valid: NDArray | None = None) -> float:
-    r"""Relative RMSE :math:`\sqrt{\sum (\hat I-I)^2 / \sum I^2}` over valid pixels (and channels).
-
-    Examples
-    --------
-    >>> relative_rmse(np.array([1.1, 2.0]), np.array([1.0, 2.0]))
-    0.044721...
-    """
-    pred = np.asarray(pred, np.float64)
-    obs = np.asarray(obs, np.float64)
-    m = np.isfinite(obs) & np.isfinite(pred)
-    if valid is not None:
-        v = np.asarray(valid, bool)
-        m &= v[..., None] if v.ndim == obs.ndim - 1 else v
-    den = float(np.sum(np.where(m, obs, 0) ** 2))
-    if den <= 0:
-        return float("nan")
-    return float(np.sqrt(np.sum(np.where(m, pred - obs, 0) ** 2) / den))
 
 
 def capture_theta_d_max(stack: AlignedStack) -> float:
@@ -1036,7 +1019,7 @@ def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, state: _Stat
     return cov.reshape(h, w, -1), edges, resid.reshape(h, w), sig.reshape(h, w)
 
 
-def _as_library(library: Any) -> tuple[list[str], NDArray[np.float32], Any]:
+def _as_library(library: Dictionary) -> tuple[list[str], NDArray[np.float32], Any]:
     for attr in ("names", "table", "grid"):
         if not hasattr(library, attr):
             raise UvbrdfError("reconstruct: library must have names, table (M, grid.size, 3) and "
@@ -1074,7 +1057,7 @@ def _check_stack(stack: AlignedStack, opts: ReconstructOptions) -> NDArray[np.bo
 
 def reconstruct(
     stack: AlignedStack,
-    library: Any,
+    library: Dictionary,
     options: ReconstructOptions | None = None,
     progress: bool = False,
     **overrides: Any,
@@ -1085,9 +1068,10 @@ def reconstruct(
     ----------
     stack : AlignedStack
         Linear intensities, validity mask and the capture geometry.
-    library : Library-like
+    library : :class:`uvbrdf.library.core.Dictionary`
         The dictionary D: ``names``, ``table`` (M, grid.size, 3), ``grid``
-        (:func:`uvbrdf.library.core.load_library`).  Leave the true materials out to test what the
+        (:func:`uvbrdf.library.core.load_library`, or its
+        :meth:`~uvbrdf.library.core.Library.subset`).  Leave the true materials out to test what the
         method is for: materials outside its dictionary.
     options : ReconstructOptions, optional
         Defaults are the paper's (K = 10, T_theta 5 -> 0.15 deg, T_phi 50 -> 1.5 deg, the last
@@ -1302,7 +1286,7 @@ def reconstruct(
 
 def heldout_photo_error(
     stack: AlignedStack,
-    library: Any,
+    library: Dictionary,
     heldout: Sequence[int] | NDArray[np.int64],
     options: ReconstructOptions | None = None,
     **overrides: Any,
@@ -1338,8 +1322,6 @@ def degrade_srgb8(stack: AlignedStack, gain: float = 1.0, clip: float = 254.0 / 
     --------
     >>> # degrade_srgb8(stack, gain=2.0): over-exposed by one stop, highlights clipped
     """
-    from uvbrdf.capture.capture_io import linear_to_srgb, srgb_to_linear
-
     x = np.nan_to_num(stack.intensities) * np.float32(gain)
     code = np.round(linear_to_srgb(x) * 255.0) / 255.0
     sat = np.any(code >= clip, axis=-1) | np.any(x >= 1.0, axis=-1)
@@ -1391,6 +1373,5 @@ def brdf_relative_error(result: Reconstruction, table: NDArray, abundances: NDAr
         est = result.brdf_at(int(r), int(c)).values
         true = np.einsum("mgc,m->gc", np.maximum(t, 0), np.asarray(abundances[r, c], float))
         ok = np.all(est >= 0, axis=-1) & np.all(t >= 0, axis=(0, 2))
-        den = np.linalg.norm(true[ok])
-        out.append(np.linalg.norm(est[ok] - true[ok]) / den if den > 0 else np.nan)
-    return np.asarray(out)
+        out.append(relative_error(est[ok], true[ok]))
+    return np.asarray(out, dtype=np.float64)

@@ -16,9 +16,12 @@ import argparse
 import json
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from uvbrdf.library.core import Library
 
 HELP = "run the main job on the embedded default data, writing figures to results/"
 
@@ -72,7 +75,7 @@ def _truth_at(gt: Any, points: np.ndarray) -> np.ndarray:
     return gt.scene.normals[i, j]
 
 
-def _pipeline(args: argparse.Namespace, lib: Any, out: Path) -> dict[str, Any]:
+def _pipeline(args: argparse.Namespace, lib: Library, out: Path) -> dict[str, Any]:
     from uvbrdf.apply.relight import relight
     from uvbrdf.capture.align import align_capture, alignment_errors
     from uvbrdf.capture.scene import make_scene
