@@ -14,15 +14,14 @@ from uvbrdf.capture.capture_io import (
     CameraModel,
     _parse_exif_jpeg,
     intrinsics_from_exif,
-    linear_to_srgb,
     read_capture,
     read_exif,
     read_photo,
-    srgb_to_linear,
     write_capture,
     write_photo,
 )
 from uvbrdf.capture.target import default_layout
+from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear
 from uvbrdf.errors import UvbrdfError
 
 K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.capture.capture_io import srgb_to_linear
 from uvbrdf.capture.radiometry import (
     ResponseCurve,
     exposures_from_exif,
@@ -16,6 +15,7 @@ from uvbrdf.capture.radiometry import (
     read_bracket,
     response_curve_from_bracket,
 )
+from uvbrdf.common.colour import srgb_to_linear
 from uvbrdf.errors import UvbrdfError
 
 
