@@ -47,16 +47,17 @@ import numpy as np
 
 from uvbrdf.apply import explore
 from uvbrdf.apply.relight import relight
-from uvbrdf.brdf.render import linear_to_srgb8
 from uvbrdf.capture.align import align_capture
 from uvbrdf.capture.capture_io import read_capture
 from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import GroundTruth, simulate_capture
+from uvbrdf.common.colour import linear_to_srgb8
+from uvbrdf.common.metrics import angular_error
 from uvbrdf.library.core import load_library
 from uvbrdf.surface.mesh import surface_from_reconstruction
 from uvbrdf.svbrdf.ground_truth import truth_normals_at
 from uvbrdf.svbrdf.pipeline import reconstruct
-from uvbrdf.svbrdf.result import angular_error, normals_to_rgb
+from uvbrdf.svbrdf.result import normals_to_rgb
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 T0 = time.time()

@@ -130,9 +130,7 @@ def relit_srgb(result: Reconstruction, light_position: ArrayLike,
     if exposure is None:
         top = float(np.percentile(img, 99))
         exposure = 1.0 / top if top > 0 else 1.0
-    x = np.clip(img * exposure, 0.0, 1.0)
-    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
-    return np.round(255 * s).astype(np.uint8)
+    return linear_to_srgb8(img * exposure)
 
 
 def explorer(stack: AlignedStack, result: Reconstruction) -> Any:

@@ -15,7 +15,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.stack import AlignedStack, photo_subset
+from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear
+from uvbrdf.common.metrics import relative_error, relative_rmse
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.library.core import Dictionary
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.result import Reconstruction
 
@@ -28,29 +31,9 @@ __all__ = [
 ]
 
 
-def relative_rmse(pred: NDArray, obs: NDArray, valid: NDArray | None = None) -> float:
-    r"""Relative RMSE :math:`\sqrt{\sum (\hat I-I)^2 / \sum I^2}` over valid pixels (and channels).
-
-    Examples
-    --------
-    >>> relative_rmse(np.array([1.1, 2.0]), np.array([1.0, 2.0]))
-    0.044721...
-    """
-    pred = np.asarray(pred, np.float64)
-    obs = np.asarray(obs, np.float64)
-    m = np.isfinite(obs) & np.isfinite(pred)
-    if valid is not None:
-        v = np.asarray(valid, bool)
-        m &= v[..., None] if v.ndim == obs.ndim - 1 else v
-    den = float(np.sum(np.where(m, obs, 0) ** 2))
-    if den <= 0:
-        return float("nan")
-    return float(np.sqrt(np.sum(np.where(m, pred - obs, 0) ** 2) / den))
-
-
 def heldout_photo_error(
     stack: AlignedStack,
-    library: Any,
+    library: Dictionary,
     heldout: Sequence[int] | NDArray[np.int64],
     options: ReconstructOptions | None = None,
     **overrides: Any,
@@ -86,8 +69,6 @@ def degrade_srgb8(stack: AlignedStack, gain: float = 1.0, clip: float = 254.0 / 
     --------
     >>> # degrade_srgb8(stack, gain=2.0): over-exposed by one stop, highlights clipped
     """
-    from uvbrdf.capture.capture_io import linear_to_srgb, srgb_to_linear
-
     x = np.nan_to_num(stack.intensities) * np.float32(gain)
     code = np.round(linear_to_srgb(x) * 255.0) / 255.0
     sat = np.any(code >= clip, axis=-1) | np.any(x >= 1.0, axis=-1)
@@ -139,6 +120,5 @@ def brdf_relative_error(result: Reconstruction, table: NDArray, abundances: NDAr
         est = result.brdf_at(int(r), int(c)).values
         true = np.einsum("mgc,m->gc", np.maximum(t, 0), np.asarray(abundances[r, c], float))
         ok = np.all(est >= 0, axis=-1) & np.all(t >= 0, axis=(0, 2))
-        den = np.linalg.norm(true[ok])
-        out.append(np.linalg.norm(est[ok] - true[ok]) / den if den > 0 else np.nan)
-    return np.asarray(out)
+        out.append(relative_error(est[ok], true[ok]))
+    return np.asarray(out, dtype=np.float64)

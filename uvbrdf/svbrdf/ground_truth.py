@@ -7,7 +7,8 @@ this module measures them the same way for every variant of the method:
 
 * :func:`normal_errors` - angular error of the normals (degrees);
 * :func:`novel_light_errors` - re-renderings under the simulator's novel lights, as the linear
-  relative RMSE *and* after the tone curve a viewer sees (:func:`tonemapped_rmse`): a glint a
+  relative RMSE *and* after the tone curve a viewer sees
+  (:func:`uvbrdf.common.metrics.tonemapped_rmse`): a glint a
   fraction of a degree off its pixel dominates the first and barely shows in the second;
 * :func:`oracle_floor` - what the true BRDFs score at normals as wrong as the estimate's: the
   floor no BRDF estimate can beat at that normal accuracy;
@@ -27,14 +28,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.simulate import GroundTruth
 from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.common.metrics import relative_rmse, tonemapped_rmse
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.svbrdf.evaluation import relative_rmse
 from uvbrdf.svbrdf.result import Reconstruction, angular_error, perturb_normals
 
 __all__ = [
     "truth_normals_at",
     "normal_errors",
-    "tonemapped_rmse",
     "novel_light_errors",
     "oracle_reconstruction",
     "oracle_floor",
@@ -79,44 +79,12 @@ def normal_errors(result: Reconstruction, truth: GroundTruth) -> NDArray[np.floa
     return np.degrees(angular_error(result.normals, truth.normals))
 
 
-def tonemapped_rmse(pred: ArrayLike, obs: ArrayLike, percentile: float = 99.5) -> float:
-    """Relative RMSE of two linear images after the display transform a viewer sees.
-
-    Both images are scaled by the same exposure (the ``percentile`` of ``obs`` maps to white),
-    clipped to [0, 1] and encoded with the sRGB curve (IEC 61966-2-1); the error is
-    ``||s(pred) - s(obs)|| / ||s(obs)||``. Unlike the linear RMSE it weighs a pixel by how it
-    looks, so a highlight that moved by a pixel counts as a few bright pixels, not as the
-    image's whole energy.
-
-    Examples
-    --------
-    >>> obs = np.linspace(0.01, 1.0, 48).reshape(4, 4, 3)
-    >>> tonemapped_rmse(obs, obs)
-    0.0
-    >>> 0 < tonemapped_rmse(0.9 * obs, obs) < 0.1        # 10 % darker: ~4 % after the tone curve
-    True
-    """
-    o = np.asarray(obs, dtype=np.float64)
-    p = np.asarray(pred, dtype=np.float64)
-    if o.shape != p.shape:
-        raise UvbrdfError(f"tonemapped_rmse: shapes differ, {p.shape} vs {o.shape}")
-    top = float(np.percentile(o, percentile))
-    if not top > 0:
-        raise UvbrdfError("tonemapped_rmse: the reference image is black")
-
-    def srgb(x: NDArray[np.float64]) -> NDArray[np.float64]:
-        x = np.clip(x / top, 0.0, 1.0)
-        return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
-
-    so = srgb(o)
-    return float(np.linalg.norm(srgb(p) - so) / max(np.linalg.norm(so), 1e-300))
-
-
 def novel_light_errors(result: Reconstruction, truth: GroundTruth) -> dict[str, list[float]]:
     """Re-render the sample under the simulator's novel lights (Sec. 5.1, Fig. 5d-e).
 
     Returns ``{"linear": [...], "tonemapped": [...]}``, one value per novel image: the relative
-    RMSE of the linear images (``relative_rmse``) and :func:`tonemapped_rmse`.
+    RMSE of the linear images (``relative_rmse``) and
+    :func:`~uvbrdf.common.metrics.tonemapped_rmse`.
     """
     lin, tm = [], []
     for i in range(len(truth.novel_images)):

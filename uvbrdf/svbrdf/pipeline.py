@@ -55,6 +55,7 @@ from numpy.typing import NDArray
 
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.library.core import Dictionary
 from uvbrdf.svbrdf.cross_validation import _cross_validate, _folds, _sub_bank
 from uvbrdf.svbrdf.exemplars import select_exemplars
 from uvbrdf.svbrdf.kernel import score_at
@@ -125,7 +126,7 @@ def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, state: _Stat
     return cov.reshape(h, w, -1), edges, resid.reshape(h, w), sig.reshape(h, w)
 
 
-def _as_library(library: Any) -> tuple[list[str], NDArray[np.float32], Any]:
+def _as_library(library: Dictionary) -> tuple[list[str], NDArray[np.float32], Any]:
     for attr in ("names", "table", "grid"):
         if not hasattr(library, attr):
             raise UvbrdfError("reconstruct: library must have names, table (M, grid.size, 3) and "
@@ -163,7 +164,7 @@ def _check_stack(stack: AlignedStack, opts: ReconstructOptions) -> NDArray[np.bo
 
 def reconstruct(
     stack: AlignedStack,
-    library: Any,
+    library: Dictionary,
     options: ReconstructOptions | None = None,
     progress: bool = False,
     **overrides: Any,
@@ -174,9 +175,10 @@ def reconstruct(
     ----------
     stack : AlignedStack
         Linear intensities, validity mask and the capture geometry.
-    library : Library-like
+    library : :class:`uvbrdf.library.core.Dictionary`
         The dictionary D: ``names``, ``table`` (M, grid.size, 3), ``grid``
-        (:func:`uvbrdf.library.core.load_library`).  Leave the true materials out to test what the
+        (:func:`uvbrdf.library.core.load_library`, or its
+        :meth:`~uvbrdf.library.core.Library.subset`).  Leave the true materials out to test what the
         method is for: materials outside its dictionary.
     options : ReconstructOptions, optional
         Defaults are the paper's (K = 10, T_theta 5 -> 0.15 deg, T_phi 50 -> 1.5 deg, the last
