@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.stack import AlignedStack, crop_stack
+from uvbrdf.common.colour import linear_to_srgb8
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.result import Reconstruction
 
