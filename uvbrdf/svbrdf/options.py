@@ -16,95 +16,73 @@ __all__ = ["ReconstructOptions"]
 
 @dataclass
 class ReconstructOptions:
-    """Options of :func:`reconstruct` (all have working defaults).
+    """Options of :func:`~uvbrdf.svbrdf.pipeline.reconstruct` (all have working defaults).
+
+    One line per field, by step of the pipeline; the measurements behind the defaults are in
+    ``docs/reconstruction_notes.md``.
 
     Attributes
     ----------
-    k : number of exemplars (the paper: 10).
-    exemplar_method : ``"l1"`` (energy-normalised, default) or ``"raw-l1"`` (the paper verbatim).
-    exemplar_lam : l1 weight of the exemplar step (relative to each pixel's signal).
+    k : number of exemplars K (the paper: 10).
+    exemplar_method : ``"l1"`` (energy-normalised atoms, default) or ``"raw-l1"`` (the paper).
+    exemplar_lam : l1 weight of the exemplar step, relative to each pixel's signal.
     exemplar_pixels : pixels sampled for the exemplar step.
-    schedule : coarse-to-fine levels of Eq. (6) (default: the paper's without its last level,
-        :data:`uvbrdf.svbrdf.search.DEFAULT_SCHEDULE`; ``PAPER_SCHEDULE`` for all of it).
-    max_iter : cap on search iterations (each: candidate scan of the pixels still searching +
-        abundance update of those that moved).
-    level_repeats : a pixel stays at its level while it moves, at most this many times, then
-        descends (so tilts beyond the sum of the thresholds are reached).
-    refit : ``"scale"`` (per-candidate 1-D NNLS refit along c, default) or ``"none"`` (Eq. 6).
-    l1 : weight of Eq. (4)'s l1 prior in the abundance updates, on energy-normalised atoms
-        (each atom's weight is the RMS of its whole collocated slice): an atom whose lobe a pixel
-        never saw costs what its lobe weighs.  Off by default: measured on the default capture
-        it also suppressed the true sharp metal (in-sample error 3 % -> 27 % at 0.01).
-    channels : ``"gain"`` (default: one abundance vector per pixel times an RGB gain, so every
-        lobe has the same shape in all channels) or ``"independent"`` (abundances per channel).
-    full_refit_levels, hard_factor : on the first levels, pixels whose relative cost exceeds
-        ``hard_factor`` times the median get a full NNLS fit of c for every candidate (variable
-        projection).  Off by default: with the brightness-peak start and the restarts it no
-        longer changed the result (notebook 04's captures) and took a third of the time.
-    polish_levels, polish_rise : without priors, the last levels of the schedule are searched
-        again with variable projection for the pixels that mix exemplars one of which rises by
-        more than ``polish_rise`` where the pixel never looked (:func:`_polish`; 0: every
-        mixture).
-    refine_iterations, refine_tolerance : without priors, every pixel's normal is then refined
-        by at most ``refine_iterations`` Levenberg-Marquardt steps with the abundances refitted
-        for every normal tried (:func:`uvbrdf.svbrdf.kernel.refine_at`; a pixel stops when a
-        step lowers its cost by less than ``refine_tolerance``, relative; 0 iterations: off).
-        The grid of Eq. (6) leaves a sharp lobe seen only on its flank 2-3 deg off in a
-        narrow valley where every axis-aligned move goes uphill (measured on notebook 04's
-        capture without noise, the true materials as the dictionary: copper normals 0.44 ->
-        0.03 deg mean); on four default captures with 1 % noise normals 0.372 / 0.987 ->
-        0.309 / 0.879 deg, held-out photos 0.062 -> 0.059, worst novel-lighting image 0.122 ->
-        0.066 (geometric mean), with ``polish_levels`` 2 -> 1 at the same time.
-    unseen_rise, unseen_tolerance : after the search, an exemplar whose lobe rises by more
-        than ``unseen_rise`` between the smallest half-angle a pixel saw and theta_h = 0 is
-        dropped from that pixel when the fit's residual grows by less than
-        ``unseen_tolerance`` (relative) without it (:func:`_prune_unseen_peaks`; 0 disables).
-    regularization : strength s, or ``"cv"`` to choose the model (K' exemplars, s) from
-        ``cv_models`` by cross-validation over photos.
-    tilt_prior, normal_smoothness, abundance_smoothness : base weights (times s) of the three
-        priors (tilt in relative-squared-residual units per radian; the others per unit squared
-        deviation).
-    cv_models, cv_folds, cv_crop, cv_max_iter : the candidate models (number of exemplars, taken
-        best-first, and prior strength), number of photo folds (leave-one-photo-out when the
-        capture has at most ``loo_max`` photos), crop size in pixels and search iterations of
-        the cross-validation fits.  ``cv_models`` is searched when the capture has at most
-        ``loo_max`` photos; with more photos the data pin the per-pixel parameters down and
-        ``cv_models_many`` (default: only the paper's K = 10 without priors) is used, the
-        k-fold CV then only *reports* its held-out error (a held-out RMSE dominated by a few
-        highlights is too noisy to choose priors that 100 photos do not need).  The few-photo
-        candidates are all regularised: with 9 photos an unregularised K = 10 fit has about as
-        many unknowns per pixel as observations of its highlight, and leave-one-photo-out does
-        not see it fail (measured on notebook 04's 9-photo capture: LOO rated it best, 0.17,
-        while on six new photos it was the worst, 0.57, against 0.24 for the chosen model).
+    reselect : select the exemplars again with the estimated normals.
+    reselect_rounds : at most this many reselections (until the set is stable).
+    start : starting normals, ``"peak"`` (the better of brightness peak and flat) or ``"flat"``.
+    schedule : coarse-to-fine levels of Eq. (6) (:data:`~uvbrdf.svbrdf.search.DEFAULT_SCHEDULE`).
+    max_iter : cap on search iterations (candidate scan + abundance update of moved pixels).
+    level_repeats : a pixel stays at its level while it moves, at most this many times.
+    refit : ``"scale"`` (1-D NNLS refit along c per candidate, default) or ``"none"`` (Eq. 6).
+    l1 : weight of Eq. (4)'s l1 prior in the abundance updates (energy-normalised; 0: off).
+    channels : ``"gain"`` (one abundance vector times an RGB gain) or ``"independent"``.
+    full_refit_levels : first levels on which hard pixels get a full NNLS per candidate (0: off).
+    hard_factor : a pixel is hard when its relative cost exceeds this times the median.
+    regularization : prior strength s, or ``"cv"`` to choose (K', s) by cross-validation.
+    tilt_prior : weight (times s) of the Laplace prior on the tilt from the mean plane.
+    normal_smoothness : weight (times s) of the edge-aware coherence of normals.
+    abundance_smoothness : weight (times s) of the edge-aware coherence of abundances.
+    cv_models : candidate models (K', s) searched with at most ``loo_max`` photos.
+    cv_models_many : candidate models with more photos (default: K = 10 without priors).
+    cv_max_iter : search iterations of each cross-validation fit.
+    cv_folds : photo folds when the capture has more than ``loo_max`` photos.
+    loo_max : up to this many photos the CV leaves one photo out at a time.
+    cv_crop : side (pixels) of the strided sub-image the cross-validation fits.
     calibrated : radiometric calibration known (None: from ``stack.meta``; default calibrated).
     saturation : intensities at or above this value are masked (None: keep the stack's mask).
     tile_elements : (pixel x candidate x photo) elements per tile (bounds memory).
     cache_bytes : per-pixel geometry is kept between iterations when it takes less than this.
-    continue_level, continue_tolerance : after a reselection the final search (without
-        priors) continues from the first search's normals at level ``continue_level`` of the
-        schedule (its coarser levels and restarts are done), for the pixels whose cost at
-        those normals the new exemplars change by more than ``continue_tolerance``
-        (relative; the others keep the first search's normals with the new exemplars' fit;
-        measured on four captures: the same errors to within 1 %, 57 % of the 256^2
-        benchmark's pixels skipped).
-    restarts, restart_factor, restart_level, restart_finish_levels : pixels whose cost ends
-        above ``restart_factor`` times the median are searched again from the half vectors
-        of their ``restarts`` brightest photos, from level ``restart_level`` of the schedule
-        on (a half vector is already within a lobe's width of the peak; measured on four
-        captures level 1 was as accurate as level 0); the best end point wins.  The tries
-        stop ``restart_finish_levels`` levels before the end of the schedule and only a
-        winning try walks the finest levels (0: every try walks them all; only with more
-        than ``loo_max`` photos and without priors).
+    restarts : hard pixels are searched again from their this-many brightest half vectors.
+    polish_levels : last levels searched again with variable projection (no priors; 0: off).
+    refine_iterations : Levenberg-Marquardt steps refining each normal (no priors; 0: off).
+    refine_tolerance : a pixel's refinement stops below this relative cost decrease.
+    polish_rise : only mixtures with an exemplar rising by more than this where unseen are
+        polished (0: every mixture).
+    unseen_rise : an exemplar rising by more than this where a pixel never looked may be
+        dropped from it (0: never).
+    unseen_tolerance : ... when the pixel's residual grows by less than this (relative).
+    continue_level : after a reselection the final search starts at this level (0: from the
+        start).
+    continue_tolerance : ... only for pixels whose cost the new exemplars change by more than
+        this (relative).
+    restart_factor : pixels whose cost ends above this times the median are restarted.
+    restart_level : level of the schedule the restarts start at.
+    restart_finish_levels : restarts stop this many levels early; only a winning try finishes.
     gain_alternations : alternations of the RGB-gain abundance fit per update (warm-started).
-    coverage_bins_deg : edges of the theta_h histogram, degrees.
-    reselect, reselect_rounds : select the exemplars again with the estimated normals (at most
-        ``reselect_rounds`` times, until the set is stable).
-    start : starting normals of the search: ``"peak"`` (default: per pixel the better fitting
-        of where its brightness peaks over the photos, :func:`uvbrdf.svbrdf.search.peak_normals`,
-        and the flat normal) or ``"flat"`` (the paper: the mean plane's normal).
-    workers : threads over tiles in the normal search (0: one per CPU, at most 4; results do
-        not depend on it).
+    coverage_bins_deg : edges of the per-pixel theta_h histogram, degrees.
+    workers : threads over tiles in the search (0: one per CPU, at most 4; same results).
     seed : seed of the pixel sampling.
+
+    Examples
+    --------
+    >>> o = ReconstructOptions(k=5, regularization=0.0)
+    >>> o.check()
+    >>> o.k, o.restarts
+    (5, 5)
+    >>> ReconstructOptions(start="middle").check()
+    Traceback (most recent call last):
+    ...
+    uvbrdf.errors.UvbrdfError: reconstruct: start must be 'peak' or 'flat', got 'middle'
     """
 
     k: int = 10
@@ -155,6 +133,7 @@ class ReconstructOptions:
     seed: int = 0
 
     def check(self) -> None:
+        """Raise :class:`~uvbrdf.errors.UvbrdfError` naming the first invalid option."""
         if self.k < 1:
             raise UvbrdfError(f"reconstruct: k must be >= 1, got {self.k}")
         if self.exemplar_method not in EXEMPLAR_METHODS:
