@@ -14,7 +14,6 @@ import pytest
 
 from uvbrdf.capture.align import (
     Pose,
-    _apply_h,
     align_capture,
     alignment_errors,
     calibrate_from_views,
@@ -27,6 +26,7 @@ from uvbrdf.capture.align import (
     project_points,
 )
 from uvbrdf.capture.capture_io import CameraModel, read_capture, read_photo, write_capture
+from uvbrdf.capture.pose import _apply_h
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.capture.target import albedo_at, default_layout
 from uvbrdf.cli.main import main as cli_main

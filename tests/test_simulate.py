@@ -24,7 +24,7 @@ from uvbrdf.capture.simulate import (
     look_at,
     parse_size,
     phone_camera,
-    project_points,
+    project_with_depth,
     sample_poses,
     simulate_capture,
     simulate_rectified_stack,
@@ -285,7 +285,7 @@ def test_rendered_checkerboards_are_where_the_camera_projects_them(dist) -> None
     img = rend.render(R, t, c, R[2], [0.3, 0.3, 0.3], 0.0)
     gray = np.clip(img[..., 1] / img[..., 1].max() * 255, 0, 255).astype(np.uint8)
     for b in lay.boards:
-        proj, _ = project_points(cam, R, t, b.corners())
+        proj, _ = project_with_depth(cam, R, t, b.corners())
         x0, y0 = np.floor(proj.min(0) - 30).astype(int).clip(0)
         x1, y1 = np.ceil(proj.max(0) + 30).astype(int)
         crop = gray[y0:y1, x0:x1]
@@ -312,7 +312,7 @@ def test_simulate_capture_writes_a_readable_capture(lib, tmp_path) -> None:
     photo = cap.read_photo(0)
     assert photo.shape == (90, 120, 3) and 0.02 < photo.mean() < 0.5
     # the window's centre pixel sees the sample: compare with the ground-truth pose
-    uv, _ = project_points(cap.camera, gt.rotations[0], gt.translations[0], [[0.0, 0.0, 0.0]])
+    uv, _ = project_with_depth(cap.camera, gt.rotations[0], gt.translations[0], [[0.0, 0.0, 0.0]])
     assert 0 <= uv[0, 0] < 120 and 0 <= uv[0, 1] < 90
     novel = json.loads((d / "novel" / "novel.json").read_text())
     assert len(novel["photos"]) == 2 and (d / "novel" / "0001.png").is_file()

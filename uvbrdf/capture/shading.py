@@ -1,7 +1,7 @@
-r"""The forward image-formation model shared by the simulator and the reconstruction.
+r"""Rendering tabulated SV-BRDFs with the image-formation model (simulator and reconstruction).
 
 Hui et al. (ICCV 2017), Sec. 4: photo :math:`q` sees pixel :math:`p` of a near-planar sample with
-linear intensity
+linear intensity (the model of :mod:`uvbrdf.capture.image_formation`, written there once)
 
 .. math::
     I_p^q = \frac{E_q\, a_q(p)}{r_{pq}^2}\;
@@ -42,7 +42,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.coords import dirs_to_half_diff, local_frame, normalize
 from uvbrdf.brdf.grid import Grid
-from uvbrdf.capture.stack import StackGeometry
+from uvbrdf.capture.image_formation import (
+    LightViewGeometry,
+    light_view_geometry,
+    shaded_intensity,
+)
 from uvbrdf.errors import UvbrdfError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -300,9 +304,7 @@ def shade(
         mix = np.sum(rho * cu, axis=-2)
     else:
         mix = np.einsum("...md,...m->...d", rho, np.broadcast_to(cu, rho.shape[:-1]))
-    front = (cos_i > 0) & (cos_o > 0)
-    out = np.asarray(irradiance, dtype=F32) * mix * np.where(front, cos_i, F32(0))[..., None]
-    out = out.astype(F32, copy=False)
+    out = shaded_intensity(irradiance, mix, cos_i, cos_o)
     if return_cosines:
         return out, cos_i, cos_o
     return out
@@ -315,8 +317,8 @@ def geometry_at(
     light_intensities: ArrayLike,
     light_axes: ArrayLike | None = None,
     falloff_exponent: float = 0.0,
-) -> StackGeometry:
-    r"""Per photo light/view geometry of arbitrary 3-D points (the stack's formula).
+) -> LightViewGeometry:
+    r"""Per photo light/view geometry of arbitrary 3-D points (the stack's formula), checked.
 
     Computes, for points :math:`\mathbf x` (P..., 3) and photos :math:`q`, the unit directions
     to the light and camera, the distances, and the irradiance factor
@@ -338,8 +340,10 @@ def geometry_at(
 
     Returns
     -------
-    StackGeometry
-        Arrays (Q, P..., ...) float32.
+    LightViewGeometry
+        Arrays (Q, P..., ...) float32
+        (:func:`uvbrdf.capture.image_formation.light_view_geometry` after the checks above and
+        normalising the axes).
 
     Examples
     --------
@@ -363,19 +367,7 @@ def geometry_at(
             "geometry_at: camera_positions, light_positions, light_intensities and light_axes "
             f"must all have {q} rows of 3; got {cam.shape}, {lig.shape}, {e.shape}, {axes.shape}"
         )
-    extra = (None,) * (p.ndim - 1)
-    sel = (slice(None),) + extra
-    lvec = lig[sel] - p[None]
-    vvec = cam[sel] - p[None]
-    ld = np.linalg.norm(lvec, axis=-1)
-    vd = np.linalg.norm(vvec, axis=-1)
-    l_dir = lvec / ld[..., None]
-    v_dir = vvec / vd[..., None]
-    cos_a = np.clip(np.sum(-l_dir * axes[sel], axis=-1), 0.0, 1.0)
-    fall = cos_a**falloff_exponent if falloff_exponent else np.ones_like(cos_a)
-    irr = e[sel] * (fall / ld**2)[..., None]
-    return StackGeometry(l_dir.astype(F32), v_dir.astype(F32), ld.astype(F32), vd.astype(F32),
-                         irr.astype(F32))
+    return light_view_geometry(p, cam, lig, e, axes, falloff_exponent)
 
 
 def _tile_rows(q: int, w: int, m: int, tile_rows: int | None) -> int:

@@ -14,25 +14,29 @@ World frame: the sample plane is z = 0, +z towards the camera, metres.  Photo ``
 
 where :math:`E_q` (``light_intensities``, RGB) folds flash power, exposure and gain,
 :math:`r_{pq}` is the light-to-point distance and :math:`a_q(p) = \cos^k\alpha` the flash's angular
-falloff about its axis (``light_axes``, exponent ``falloff_exponent``; 0 means isotropic).
+falloff about its axis (``light_axes``, exponent ``falloff_exponent``; 0 means isotropic): the
+model of :mod:`uvbrdf.capture.image_formation`, which :meth:`AlignedStack.geometry` evaluates.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from uvbrdf.capture.geometry import CaptureGeometry
+from uvbrdf.capture.image_formation import LightViewGeometry
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
     "AlignedStack",
+    "CaptureGeometry",
     "StackGeometry",
     "capture_theta_d_max",
     "crop_stack",
@@ -44,22 +48,18 @@ __all__ = [
 STACK_FORMAT = "uvbrdf-aligned-stack/1"
 
 
-@dataclass
-class StackGeometry:
-    """Per photo and pixel light/view geometry of (a tile of) an :class:`AlignedStack`.
-
-    All arrays are (Q, H, W, ...) float32: unit light and view directions in the world frame,
-    distances in metres, and the irradiance factor :math:`E_q a_q(p) / r_{pq}^2` (Q, H, W, 3).
-    """
-
-    light_dirs: NDArray[np.float32]
-    view_dirs: NDArray[np.float32]
-    light_dist: NDArray[np.float32]
-    view_dist: NDArray[np.float32]
-    irradiance: NDArray[np.float32]
+#: The per photo and pixel light/view geometry of (a tile of) an :class:`AlignedStack`
+#: (:class:`uvbrdf.capture.image_formation.LightViewGeometry`, arrays (Q, H, W, ...)).
+StackGeometry = LightViewGeometry
 
 
-@dataclass
+#: The geometry fields of a stack, readable (and given to the constructor) as before they moved
+#: into :class:`~uvbrdf.capture.geometry.CaptureGeometry`.
+_GEOMETRY_ARGS = ("world_points", "camera_positions", "light_positions", "light_intensities",
+                  "pixel_size", "light_axes", "falloff_exponent")
+
+
+@dataclass(init=False)
 class AlignedStack:
     r"""Linear photos of a near-planar sample on a common metric grid, with known lights and views.
 
@@ -84,6 +84,12 @@ class AlignedStack:
         Angular falloff exponent k of the flash, :math:`\cos^k` about its axis.
     meta : dict
         JSON-serialisable provenance: photo names, what was dropped and why, units, etc.
+    capture_geometry : CaptureGeometry, optional
+        The geometry as one object (instead of, or updated by, the seven fields above).
+
+    The seven geometry fields live in one :class:`~uvbrdf.capture.geometry.CaptureGeometry`
+    (``stack.capture_geometry``, shared with the reconstruction); they stay readable as
+    attributes, and ``dataclasses.replace(stack, world_points=...)`` updates them.
 
     Examples
     --------
@@ -93,37 +99,89 @@ class AlignedStack:
     >>> s = AlignedStack(np.ones((q, h, w, 3)), np.ones((q, h, w), bool), pts,
     ...                  np.array([[0, 0, .3], [.05, 0, .3]]), np.array([[0, 0, .3], [.05, 0, .3]]),
     ...                  np.ones((q, 3)), 1e-3)
-    >>> s.n_photos, s.shape
-    (2, (3, 4))
+    >>> s.n_photos, s.shape, s.capture_geometry.n_photos
+    (2, (3, 4), 2)
+    >>> s2 = AlignedStack(s.intensities[:1], s.valid[:1],
+    ...                   capture_geometry=s.capture_geometry.photos([0]))
+    >>> s2.camera_positions.tolist()
+    [[0.0, 0.0, 0.3]]
     """
 
     intensities: NDArray[np.float32]
     valid: NDArray[np.bool_]
-    world_points: NDArray[np.float32]
-    camera_positions: NDArray[np.float64]
-    light_positions: NDArray[np.float64]
-    light_intensities: NDArray[np.float64]
-    pixel_size: float
-    light_axes: NDArray[np.float64] | None = None
-    falloff_exponent: float = 0.0
+    capture_geometry: CaptureGeometry
     meta: dict[str, Any] = field(default_factory=dict)
 
-    def __post_init__(self) -> None:
-        self.intensities = np.asarray(self.intensities, dtype=np.float32)
-        self.valid = np.asarray(self.valid, dtype=bool)
-        self.world_points = np.asarray(self.world_points, dtype=np.float32)
-        self.camera_positions = np.asarray(self.camera_positions, dtype=np.float64)
-        self.light_positions = np.asarray(self.light_positions, dtype=np.float64)
-        li = np.asarray(self.light_intensities, dtype=np.float64)
-        if li.ndim == 1:
-            li = np.repeat(li[:, None], 3, axis=1)
-        self.light_intensities = li
-        if self.light_axes is None:
-            self.light_axes = np.tile([0.0, 0.0, -1.0], (len(self.camera_positions), 1))
-        self.light_axes = np.asarray(self.light_axes, dtype=np.float64)
-        self.pixel_size = float(self.pixel_size)
-        self.falloff_exponent = float(self.falloff_exponent)
+    def __init__(
+        self,
+        intensities: ArrayLike,
+        valid: ArrayLike,
+        world_points: ArrayLike | None = None,
+        camera_positions: ArrayLike | None = None,
+        light_positions: ArrayLike | None = None,
+        light_intensities: ArrayLike | None = None,
+        pixel_size: float | None = None,
+        light_axes: ArrayLike | None = None,
+        falloff_exponent: float | None = None,
+        meta: dict[str, Any] | None = None,
+        *,
+        capture_geometry: CaptureGeometry | None = None,
+    ) -> None:
+        args = dict(world_points=world_points, camera_positions=camera_positions,
+                    light_positions=light_positions, light_intensities=light_intensities,
+                    pixel_size=pixel_size, light_axes=light_axes,
+                    falloff_exponent=falloff_exponent)
+        given = {k: v for k, v in args.items() if v is not None}
+        if capture_geometry is None:
+            missing = [k for k in _GEOMETRY_ARGS[:5] if k not in given]
+            if missing:
+                raise UvbrdfError(f"AlignedStack: {', '.join(missing)} missing; pass them or a "
+                                  "capture_geometry")
+            capture_geometry = CaptureGeometry(**given)
+        elif given:
+            capture_geometry = replace(capture_geometry, **given)
+        self.intensities = np.asarray(intensities, dtype=np.float32)
+        self.valid = np.asarray(valid, dtype=bool)
+        self.capture_geometry = capture_geometry
+        self.meta = {} if meta is None else meta
         self.validate()
+
+    # -- the geometry's fields, as attributes -----------------------------------------------
+    @property
+    def world_points(self) -> NDArray[np.float32]:
+        """(H, W, 3) world point of each pixel (metres)."""
+        return self.capture_geometry.world_points
+
+    @property
+    def camera_positions(self) -> NDArray[np.float64]:
+        """(Q, 3) camera centres (metres)."""
+        return self.capture_geometry.camera_positions
+
+    @property
+    def light_positions(self) -> NDArray[np.float64]:
+        """(Q, 3) flash positions (metres)."""
+        return self.capture_geometry.light_positions
+
+    @property
+    def light_intensities(self) -> NDArray[np.float64]:
+        r"""(Q, 3) :math:`E_q` per photo and channel."""
+        return self.capture_geometry.light_intensities
+
+    @property
+    def pixel_size(self) -> float:
+        """Metres per sample pixel."""
+        return self.capture_geometry.pixel_size
+
+    @property
+    def light_axes(self) -> NDArray[np.float64]:
+        """(Q, 3) unit flash axes."""
+        assert self.capture_geometry.light_axes is not None
+        return self.capture_geometry.light_axes
+
+    @property
+    def falloff_exponent(self) -> float:
+        r"""k of the flash's :math:`\cos^k` falloff."""
+        return self.capture_geometry.falloff_exponent
 
     # -- checks -------------------------------------------------------------------------------
     def validate(self, source: str = "AlignedStack") -> None:
@@ -135,22 +193,10 @@ class AlignedStack:
         q, h, w, _ = self.intensities.shape
         if q == 0:
             raise UvbrdfError(f"{source}: the stack holds no photos; capture or keep more photos")
-        expect = {
-            "valid": (self.valid, (q, h, w)),
-            "world_points": (self.world_points, (h, w, 3)),
-            "camera_positions": (self.camera_positions, (q, 3)),
-            "light_positions": (self.light_positions, (q, 3)),
-            "light_intensities": (self.light_intensities, (q, 3)),
-            "light_axes": (self.light_axes, (q, 3)),
-        }
-        for name, (arr, shape) in expect.items():
-            if arr.shape != shape:
-                raise UvbrdfError(f"{source}: {name} has shape {arr.shape}, expected {shape}")
-        for name in ("camera_positions", "light_positions", "light_intensities", "world_points"):
-            if not np.all(np.isfinite(getattr(self, name))):
-                raise UvbrdfError(f"{source}: {name} contains NaN or infinite values")
-        if not self.pixel_size > 0:
-            raise UvbrdfError(f"{source}: pixel_size must be positive, got {self.pixel_size}")
+        if self.valid.shape != (q, h, w):
+            raise UvbrdfError(f"{source}: valid has shape {self.valid.shape}, expected "
+                              f"{(q, h, w)}")
+        self.capture_geometry.validate(source, n_photos=q, shape=(h, w))
 
     # -- shape ------------------------------------------------------------------------------
     @property
@@ -165,30 +211,20 @@ class AlignedStack:
     def geometry(
         self, rows: slice = slice(None), cols: slice = slice(None), photos: Any = slice(None)
     ) -> StackGeometry:
-        """Light/view directions, distances and irradiance factors for a tile.
+        """Light/view directions, distances and irradiance factors :math:`E_q a_q(p)/r_{pq}^2`
+        of a tile, (Q, h, w, ...) float32 (:meth:`CaptureGeometry.light_view`, the model of
+        :func:`uvbrdf.capture.image_formation.light_view_geometry` at the plane points).
 
         Examples
         --------
-        >>> # see the class example; geometry() of a 1 x 1 tile:
-        >>> # s.geometry(slice(0, 1), slice(0, 1)).light_dirs.shape == (Q, 1, 1, 3)
+        >>> pts = np.zeros((1, 1, 3))
+        >>> s = AlignedStack(np.ones((1, 1, 1, 3)), np.ones((1, 1, 1), bool), pts,
+        ...                  [[0, 0, 0.5]], [[0, 0, 0.5]], [[1.0, 1.0, 1.0]], 1e-3)
+        >>> g = s.geometry(slice(0, 1), slice(0, 1))
+        >>> g.light_dirs.shape, float(g.irradiance[0, 0, 0, 0])
+        ((1, 1, 1, 3), 4.0)
         """
-        p = self.world_points[rows, cols].astype(np.float64)[None]  # 1,h,w,3
-        lp = self.light_positions[photos][:, None, None, :]
-        cp = self.camera_positions[photos][:, None, None, :]
-        lvec = lp - p
-        vvec = cp - p
-        ld = np.linalg.norm(lvec, axis=-1)
-        vd = np.linalg.norm(vvec, axis=-1)
-        l_dir = lvec / ld[..., None]
-        v_dir = vvec / vd[..., None]
-        axes = self.light_axes[photos][:, None, None, :]
-        cos_a = np.clip(np.sum(-l_dir * axes, axis=-1), 0.0, 1.0)
-        fall = cos_a ** self.falloff_exponent if self.falloff_exponent else np.ones_like(cos_a)
-        e = self.light_intensities[photos][:, None, None, :]
-        irr = e * (fall / ld**2)[..., None]
-        f32 = np.float32
-        return StackGeometry(l_dir.astype(f32), v_dir.astype(f32), ld.astype(f32),
-                             vd.astype(f32), irr.astype(f32))
+        return self.capture_geometry.light_view(rows, cols, photos)
 
     # -- I/O --------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
@@ -196,13 +232,7 @@ class AlignedStack:
         return save_npz(path, {
             "intensities": self.intensities,
             "valid": self.valid,
-            "world_points": self.world_points,
-            "camera_positions": self.camera_positions,
-            "light_positions": self.light_positions,
-            "light_intensities": self.light_intensities,
-            "light_axes": self.light_axes,
-            "pixel_size": np.array(self.pixel_size),
-            "falloff_exponent": np.array(self.falloff_exponent),
+            **self.capture_geometry.to_arrays(),
             "meta": np.array(json.dumps(self.meta)),
         }, fmt=STACK_FORMAT)
 
@@ -210,18 +240,13 @@ class AlignedStack:
     def load(cls, path: str | Path) -> AlignedStack:
         """Read a stack written by :meth:`save`, with a clear error for anything else."""
         data = load_npz(path, STACK_FORMAT, "aligned stack", "run `uvbrdf align` first")
-        return cls(
-            intensities=data["intensities"],
-            valid=data["valid"],
-            world_points=data["world_points"],
-            camera_positions=data["camera_positions"],
-            light_positions=data["light_positions"],
-            light_intensities=data["light_intensities"],
-            light_axes=data["light_axes"],
-            pixel_size=float(data["pixel_size"]),
-            falloff_exponent=float(data["falloff_exponent"]),
-            meta=json.loads(str(data["meta"])),
-        )
+        try:
+            geo = CaptureGeometry.from_arrays(data)
+        except KeyError as e:
+            raise UvbrdfError(f"{path}: aligned stack lacks field {e}; re-run `uvbrdf align`"
+                              ) from e
+        return cls(data["intensities"], data["valid"], meta=json.loads(str(data["meta"])),
+                   capture_geometry=geo)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -232,22 +257,23 @@ def crop_stack(stack: AlignedStack, rows: slice, cols: slice) -> AlignedStack:
 
     Examples
     --------
-    >>> # crop_stack(stack, slice(0, 16), slice(8, 24)).shape == (16, 16)
+    >>> s = AlignedStack(np.ones((1, 4, 5, 3)), np.ones((1, 4, 5), bool), np.zeros((4, 5, 3)),
+    ...                  [[0, 0, 0.3]], [[0, 0, 0.3]], [1.0], 1e-3)
+    >>> crop_stack(s, slice(0, 2), slice(1, 4)).shape
+    (2, 3)
     """
     return AlignedStack(stack.intensities[:, rows, cols], stack.valid[:, rows, cols],
-                        stack.world_points[rows, cols], stack.camera_positions,
-                        stack.light_positions, stack.light_intensities, stack.pixel_size,
-                        stack.light_axes, stack.falloff_exponent, dict(stack.meta))
+                        meta=dict(stack.meta),
+                        capture_geometry=stack.capture_geometry.crop(rows, cols))
 
 
 def pixel_sample(stack: AlignedStack, rows: NDArray[np.int64], cols: NDArray[np.int64]
                  ) -> AlignedStack:
     """A 1 x N stack of scattered pixels (all photos), for per-pixel work on a sample."""
+    geo = replace(stack.capture_geometry, world_points=stack.world_points[rows, cols][None])
     return AlignedStack(stack.intensities[:, rows, cols][:, None],
-                        stack.valid[:, rows, cols][:, None], stack.world_points[rows, cols][None],
-                        stack.camera_positions, stack.light_positions, stack.light_intensities,
-                        stack.pixel_size, stack.light_axes, stack.falloff_exponent,
-                        dict(stack.meta))
+                        stack.valid[:, rows, cols][:, None], meta=dict(stack.meta),
+                        capture_geometry=geo)
 
 
 def photo_subset(stack: AlignedStack, photos: Sequence[int] | NDArray[np.int64]) -> AlignedStack:
@@ -257,10 +283,8 @@ def photo_subset(stack: AlignedStack, photos: Sequence[int] | NDArray[np.int64])
         raise UvbrdfError("photo_subset: no photos selected")
     if p.min() < 0 or p.max() >= stack.n_photos:
         raise UvbrdfError(f"photo_subset: photo indices must lie in 0..{stack.n_photos - 1}")
-    return AlignedStack(stack.intensities[p], stack.valid[p], stack.world_points,
-                        stack.camera_positions[p], stack.light_positions[p],
-                        stack.light_intensities[p], stack.pixel_size, stack.light_axes[p],
-                        stack.falloff_exponent, dict(stack.meta))
+    return AlignedStack(stack.intensities[p], stack.valid[p], meta=dict(stack.meta),
+                        capture_geometry=stack.capture_geometry.photos(p))
 
 
 def capture_theta_d_max(stack: AlignedStack) -> float:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uvbrdf.capture.image_formation import flash_falloff
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 
@@ -74,8 +75,8 @@ class LambertLobeBaseline:
         e = np.broadcast_to(np.asarray(light_intensity, float), (3,))
         fall = np.ones_like(r)
         if light_axis is not None and falloff_exponent:
-            ax = np.asarray(light_axis, float).reshape(1, 1, 3)
-            fall = np.clip(np.sum(-ld * ax, -1), 0, 1) ** falloff_exponent
+            fall = flash_falloff(ld, np.asarray(light_axis, float).reshape(1, 1, 3),
+                                 falloff_exponent)
         rho = self._rho(ld, vd)
         cos_i = np.clip(ld[..., 2], 0, None)
         front = (ld[..., 2] > 0) & (vd[..., 2] > 0)

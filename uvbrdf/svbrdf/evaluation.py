@@ -68,9 +68,7 @@ def heldout_photo_error(
     from uvbrdf.svbrdf.pipeline import reconstruct
 
     res = reconstruct(photo_subset(stack, train), library, options, **overrides)
-    preds = np.stack([res.render(stack.camera_positions[q], stack.light_positions[q],
-                                 stack.light_intensities[q] * np.asarray(res.meta["flash_scale"]),
-                                 stack.light_axes[q], stack.falloff_exponent) for q in held])
+    preds = np.stack([res.render_photo(int(q), stack.capture_geometry) for q in held])
     err = relative_rmse(preds, stack.intensities[held], stack.valid[held])
     return {"train_error": float(res.meta["in_sample_error"]), "heldout_error": err,
             "result": res}
@@ -94,9 +92,8 @@ def degrade_srgb8(stack: AlignedStack, gain: float = 1.0, clip: float = 254.0 / 
     lin = srgb_to_linear(code) / np.float32(gain)
     meta = dict(stack.meta)
     meta["degraded"] = {"srgb8": True, "gain": float(gain), "clipped_fraction": float(sat.mean())}
-    return AlignedStack(lin, stack.valid & ~sat, stack.world_points, stack.camera_positions,
-                        stack.light_positions, stack.light_intensities, stack.pixel_size,
-                        stack.light_axes, stack.falloff_exponent, meta)
+    return AlignedStack(lin, stack.valid & ~sat, meta=meta,
+                        capture_geometry=stack.capture_geometry)
 
 
 def misregister(stack: AlignedStack, max_shift_px: float, seed: int = 0) -> AlignedStack:
@@ -120,9 +117,7 @@ def misregister(stack: AlignedStack, max_shift_px: float, seed: int = 0) -> Alig
             valid[q, :, :m] = valid[q, :, -m:] = False
     meta = dict(stack.meta)
     meta["degraded"] = {"misregistration_px": float(max_shift_px), "seed": seed}
-    return AlignedStack(out, valid, stack.world_points, stack.camera_positions,
-                        stack.light_positions, stack.light_intensities, stack.pixel_size,
-                        stack.light_axes, stack.falloff_exponent, meta)
+    return AlignedStack(out, valid, meta=meta, capture_geometry=stack.capture_geometry)
 
 
 def brdf_relative_error(result: Reconstruction, table: NDArray, abundances: NDArray,

@@ -193,8 +193,28 @@ def reconstruct(
 
     Examples
     --------
-    >>> # result = reconstruct(stack, load_library("synthetic"), k=10)
-    >>> # result.render(camera_position=[0, 0, 0.3], light_position=[0.05, 0, 0.3])
+    A simulated capture (8 x 8 pixels, 8 photos, no noise) of two materials with embossed
+    relief, reconstructed with the true materials as the dictionary:
+
+    >>> from uvbrdf.brdf.grid import Grid
+    >>> from uvbrdf.brdf.models import CookTorrance, Lambert
+    >>> from uvbrdf.capture.scene import make_scene
+    >>> from uvbrdf.capture.simulate import simulate_rectified_stack
+    >>> from uvbrdf.library.core import Library
+    >>> from uvbrdf.svbrdf.result import angular_error
+    >>> g = Grid(16, 4, 4)
+    >>> mats = [Lambert(albedo=(0.6, 0.2, 0.1)), CookTorrance(rho_d=0.1, F0=0.05, m=0.2)]
+    >>> table = np.stack([m.eval_angles(*g.angles()) for m in mats]).astype(np.float32)
+    >>> lib = Library(["red-matte", "gloss"], table, g, ["fabric+diffuse-paint", "acrylic+plastic"])
+    >>> scene = make_scene("embossed", lib, size_mm=10, resolution=8, seed=0)
+    >>> stack, truth = simulate_rectified_stack(lib, scene, n_photos=8, noise=0.0, seed=0)
+    >>> result = reconstruct(stack, lib, k=2, regularization=0.0)
+    >>> result.normals.shape, sorted(result.exemplar_names)
+    ((8, 8, 3), ['gloss', 'red-matte'])
+    >>> bool(np.degrees(angular_error(result.normals, truth.normals)).mean() < 0.5)
+    True
+    >>> result.render(camera_position=[0, 0, 0.3], light_position=[0.05, 0, 0.3]).shape
+    (8, 8, 3)
     """
     opts = replace(options) if options is not None else ReconstructOptions()
     for key, val in overrides.items():
@@ -377,13 +397,7 @@ def reconstruct(
         coverage=cov,
         coverage_edges=edges,
         normal_uncertainty=sig,
-        world_points=stack.world_points,
-        pixel_size=stack.pixel_size,
-        camera_positions=stack.camera_positions,
-        light_positions=stack.light_positions,
-        light_intensities=stack.light_intensities * scale[None, :],
-        light_axes=stack.light_axes,
-        falloff_exponent=stack.falloff_exponent,
         valid_count=valid.sum(axis=0).astype(np.int16),
         meta=meta,
+        capture_geometry=stack.capture_geometry.with_flash_scale(scale),
     )

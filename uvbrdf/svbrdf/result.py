@@ -13,7 +13,7 @@ not) with the full tables through :func:`uvbrdf.capture.shading.render_points`.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.tabulated import TabulatedBRDF
+from uvbrdf.capture.geometry import CaptureGeometry
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
@@ -93,7 +94,7 @@ def _write_png(path: Path, img: NDArray[np.uint8]) -> None:
     tmp.replace(path)
 
 
-@dataclass
+@dataclass(init=False)
 class Reconstruction:
     """Per-pixel normals and SV-BRDF of a near-planar sample (Hui et al. 2017, Sec. 4).
 
@@ -132,6 +133,15 @@ class Reconstruction:
     meta : dict
         Options, timings, exemplar scores, flash scale, cross-validation, in-sample and
         held-out errors.
+    capture_geometry : CaptureGeometry, optional
+        The capture's geometry as one object (instead of, or updated by, the seven geometry
+        fields above): the stack's, with the estimated flash scale
+        (:attr:`~uvbrdf.capture.geometry.CaptureGeometry.flash_scale`).
+
+    The geometry fields live in ``capture_geometry`` (the same type the
+    :class:`~uvbrdf.capture.stack.AlignedStack` holds) and stay readable as attributes;
+    ``light_intensities`` includes the flash scale.  ``dataclasses.replace(result,
+    normals=...)`` works as for any dataclass (geometry fields included).
     """
 
     normals: NDArray[np.float32]
@@ -143,15 +153,103 @@ class Reconstruction:
     coverage: NDArray[np.uint16]
     coverage_edges: NDArray[np.float64]
     normal_uncertainty: NDArray[np.float32]
-    world_points: NDArray[np.float32]
-    pixel_size: float
-    camera_positions: NDArray[np.float64]
-    light_positions: NDArray[np.float64]
-    light_intensities: NDArray[np.float64]
-    light_axes: NDArray[np.float64]
-    falloff_exponent: float = 0.0
+    capture_geometry: CaptureGeometry
     valid_count: NDArray[np.int16] | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+
+    def __init__(
+        self,
+        normals: ArrayLike,
+        abundances: ArrayLike,
+        exemplar_names: list[str],
+        exemplar_table: ArrayLike,
+        grid: Grid,
+        residual: ArrayLike,
+        coverage: ArrayLike,
+        coverage_edges: ArrayLike,
+        normal_uncertainty: ArrayLike,
+        world_points: ArrayLike | None = None,
+        pixel_size: float | None = None,
+        camera_positions: ArrayLike | None = None,
+        light_positions: ArrayLike | None = None,
+        light_intensities: ArrayLike | None = None,
+        light_axes: ArrayLike | None = None,
+        falloff_exponent: float | None = None,
+        valid_count: ArrayLike | None = None,
+        meta: dict[str, Any] | None = None,
+        *,
+        capture_geometry: CaptureGeometry | None = None,
+    ) -> None:
+        given = {k: v for k, v in dict(
+            world_points=world_points, pixel_size=pixel_size, camera_positions=camera_positions,
+            light_positions=light_positions, light_intensities=light_intensities,
+            light_axes=light_axes, falloff_exponent=falloff_exponent).items() if v is not None}
+        if capture_geometry is None:
+            missing = [k for k in ("world_points", "pixel_size", "camera_positions",
+                                   "light_positions", "light_intensities") if k not in given]
+            if missing:
+                raise UvbrdfError(f"Reconstruction: {', '.join(missing)} missing; pass them or "
+                                  "a capture_geometry")
+            capture_geometry = CaptureGeometry(**given)
+        elif given:
+            capture_geometry = replace(capture_geometry, **given)
+        self.normals = normals  # type: ignore[assignment]
+        self.abundances = abundances  # type: ignore[assignment]
+        self.exemplar_names = exemplar_names
+        self.exemplar_table = exemplar_table  # type: ignore[assignment]
+        self.grid = grid
+        self.residual = residual  # type: ignore[assignment]
+        self.coverage = coverage  # type: ignore[assignment]
+        self.coverage_edges = coverage_edges  # type: ignore[assignment]
+        self.normal_uncertainty = normal_uncertainty  # type: ignore[assignment]
+        self.capture_geometry = capture_geometry
+        self.valid_count = valid_count  # type: ignore[assignment]
+        self.meta = {} if meta is None else meta
+        self.__post_init__()
+
+    # -- the capture geometry's fields, as attributes ----------------------------------------
+    @property
+    def world_points(self) -> NDArray[np.float32]:
+        """(H, W, 3) world point of each pixel (metres)."""
+        return self.capture_geometry.world_points
+
+    @property
+    def pixel_size(self) -> float:
+        """Metres per pixel."""
+        return self.capture_geometry.pixel_size
+
+    @property
+    def camera_positions(self) -> NDArray[np.float64]:
+        """(Q, 3) camera centres of the capture (metres)."""
+        return self.capture_geometry.camera_positions
+
+    @property
+    def light_positions(self) -> NDArray[np.float64]:
+        """(Q, 3) flash positions of the capture (metres)."""
+        return self.capture_geometry.light_positions
+
+    @property
+    def light_intensities(self) -> NDArray[np.float64]:
+        r"""(Q, 3) :math:`E_q` of the capture times the estimated flash scale."""
+        return self.capture_geometry.light_intensities
+
+    @property
+    def light_axes(self) -> NDArray[np.float64]:
+        """(Q, 3) unit flash axes of the capture."""
+        assert self.capture_geometry.light_axes is not None
+        return self.capture_geometry.light_axes
+
+    @property
+    def falloff_exponent(self) -> float:
+        r"""k of the flash's :math:`\cos^k` falloff."""
+        return self.capture_geometry.falloff_exponent
+
+    @property
+    def flash_scale(self) -> NDArray[np.float64]:
+        """(3,) the global RGB scale of the light intensities estimated by the reconstruction
+        (ones for a calibrated capture)."""
+        assert self.capture_geometry.flash_scale is not None
+        return self.capture_geometry.flash_scale
 
     def __post_init__(self) -> None:
         self.normals = np.asarray(self.normals, F32)
@@ -220,7 +318,18 @@ class Reconstruction:
 
         Examples
         --------
-        >>> # r.render([0, 0, 0.3], [0.01, 0, 0.3], light_intensity=0.5)  -> (H, W, 3)
+        A 1 x 2 Lambertian sample (albedo 0.5) seen and lit from 0.5 m straight above:
+        :math:`E\,\rho\cos\theta / r^2 = 1 \cdot (0.5/\pi) \cdot 1 / 0.25`.
+
+        >>> g = Grid(4, 2, 2)
+        >>> r = Reconstruction(np.tile([0, 0, 1.0], (1, 2, 1)), np.ones((1, 2, 1, 3)), ["white"],
+        ...                    np.full((1, g.size, 3), 0.5 / np.pi), g, np.zeros((1, 2)),
+        ...                    np.zeros((1, 2, 1), np.uint16), np.radians([0.0, 90.0]),
+        ...                    np.zeros((1, 2)), np.zeros((1, 2, 3)), 1e-3, [[0, 0, 0.5]],
+        ...                    [[0, 0, 0.5]], [[1.0, 1.0, 1.0]])
+        >>> img = r.render(camera_position=[0, 0, 0.5], light_position=[0, 0, 0.5])
+        >>> img.shape, round(float(img[0, 0, 0]), 4)
+        ((1, 2, 3), 0.6366)
         """
         from uvbrdf.capture.shading import render_points
 
@@ -238,13 +347,24 @@ class Reconstruction:
                             progress=progress)
         return np.asarray(img[0], dtype=F32)
 
-    def render_photo(self, q: int) -> NDArray[np.float32]:
-        """Re-render photo ``q`` of the capture (its camera, flash, intensity and falloff)."""
-        if not 0 <= q < len(self.camera_positions):
-            raise UvbrdfError(f"render_photo: photo {q} out of range "
-                              f"0..{len(self.camera_positions) - 1}")
-        return self.render(self.camera_positions[q], self.light_positions[q],
-                           self.light_intensities[q], self.light_axes[q], self.falloff_exponent)
+    def render_photo(self, q: int, geometry: CaptureGeometry | None = None
+                     ) -> NDArray[np.float32]:
+        """Re-render photo ``q`` of the capture (its camera, flash, intensity and falloff).
+
+        ``geometry`` renders photo ``q`` of another capture of the same sample instead (e.g.
+        the held-out photos of a stack), its light intensities brought to this result's flash
+        scale.
+        """
+        if geometry is None:
+            geo = self.capture_geometry
+        else:
+            assert geometry.flash_scale is not None
+            geo = geometry.with_flash_scale(self.flash_scale / geometry.flash_scale)
+        if not 0 <= q < geo.n_photos:
+            raise UvbrdfError(f"render_photo: photo {q} out of range 0..{geo.n_photos - 1}")
+        assert geo.light_axes is not None
+        return self.render(geo.camera_positions[q], geo.light_positions[q],
+                           geo.light_intensities[q], geo.light_axes[q], geo.falloff_exponent)
 
     # -- maps -------------------------------------------------------------------------------
     def theta_h_min(self) -> NDArray[np.float32]:
@@ -307,32 +427,38 @@ class Reconstruction:
             exemplar_table=self.exemplar_table,
             grid=np.array(self.grid.shape),
             residual=self.residual, coverage=self.coverage, coverage_edges=self.coverage_edges,
-            normal_uncertainty=self.normal_uncertainty, world_points=self.world_points,
-            pixel_size=np.array(self.pixel_size), camera_positions=self.camera_positions,
-            light_positions=self.light_positions, light_intensities=self.light_intensities,
-            light_axes=self.light_axes, falloff_exponent=np.array(self.falloff_exponent),
-            valid_count=self.valid_count, meta=np.array(json.dumps(self.meta, default=str)),
+            normal_uncertainty=self.normal_uncertainty, **self.capture_geometry.to_arrays(),
+            valid_count=self.valid_count, meta=np.array(json.dumps(self._meta_out(), default=str)),
         ), fmt=RESULT_FORMAT)
+
+    def _meta_out(self) -> dict[str, Any]:
+        """``meta`` as written: with the geometry's flash scale when it is not one."""
+        fs = self.flash_scale
+        if "flash_scale" in self.meta or np.all(fs == 1.0):
+            return self.meta
+        return {**self.meta, "flash_scale": fs.tolist()}
 
     @classmethod
     def load(cls, path: str | Path) -> Reconstruction:
-        """Read a file written by :meth:`save` (a folder means its ``reconstruction.npz``)."""
+        """Read a file written by :meth:`save` (a folder means its ``reconstruction.npz``).
+
+        The flash scale the stored light intensities include is ``meta["flash_scale"]``."""
         path = Path(path)
         if path.is_dir():
             path = path / "reconstruction.npz"
         d = load_npz(path, RESULT_FORMAT, "reconstruction", "run `uvbrdf reconstruct`")
         try:
+            meta = json.loads(str(d["meta"]))
+            fs = meta.get("flash_scale") if isinstance(meta, dict) else None
             return cls(
                 normals=d["normals"], abundances=d["abundances"],
                 exemplar_names=json.loads(str(d["exemplar_names"])),
                 exemplar_table=d["exemplar_table"], grid=Grid(*(int(v) for v in d["grid"])),
                 residual=d["residual"], coverage=d["coverage"],
                 coverage_edges=d["coverage_edges"],
-                normal_uncertainty=d["normal_uncertainty"], world_points=d["world_points"],
-                pixel_size=float(d["pixel_size"]), camera_positions=d["camera_positions"],
-                light_positions=d["light_positions"], light_intensities=d["light_intensities"],
-                light_axes=d["light_axes"], falloff_exponent=float(d["falloff_exponent"]),
-                valid_count=d["valid_count"], meta=json.loads(str(d["meta"])),
+                normal_uncertainty=d["normal_uncertainty"],
+                valid_count=d["valid_count"], meta=meta,
+                capture_geometry=CaptureGeometry.from_arrays(d, fs),
             )
         except KeyError as e:
             raise UvbrdfError(f"{path}: reconstruction lacks field {e}; re-run "
