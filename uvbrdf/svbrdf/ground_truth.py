@@ -30,6 +30,7 @@ from uvbrdf.capture.simulate import GroundTruth
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import relative_rmse, tonemapped_rmse
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.library.core import Dictionary
 from uvbrdf.svbrdf.result import Reconstruction, angular_error, perturb_normals
 
 __all__ = [
@@ -95,7 +96,7 @@ def novel_light_errors(result: Reconstruction, truth: GroundTruth) -> dict[str, 
     return {"linear": lin, "tonemapped": tm}
 
 
-def oracle_reconstruction(result: Reconstruction, truth: GroundTruth, library: Any
+def oracle_reconstruction(result: Reconstruction, truth: GroundTruth, library: Dictionary
                           ) -> Reconstruction:
     """``result`` with the truth put in: true normals, the true materials as its exemplars
     (from ``library``, which must hold them) and the true abundances (the same in R, G, B).
@@ -115,7 +116,7 @@ def oracle_reconstruction(result: Reconstruction, truth: GroundTruth, library: A
                                exemplar_table=np.asarray(library.table)[rows])
 
 
-def oracle_floor(result: Reconstruction, truth: GroundTruth, library: Any, draws: int = 3,
+def oracle_floor(result: Reconstruction, truth: GroundTruth, library: Dictionary, draws: int = 3,
                  seed: int = 0) -> dict[str, list[float]]:
     """The novel-light errors of the *true* BRDFs at normals as wrong as the estimate's.
 
@@ -152,7 +153,7 @@ def heldout_error(model: Any, stack: AlignedStack, photos: Sequence[int]) -> flo
 
 
 def evaluate(result: Reconstruction, truth: GroundTruth, stack_all: AlignedStack,
-             heldout: Sequence[int], library: Any | None = None) -> dict[str, Any]:
+             heldout: Sequence[int], library: Dictionary | None = None) -> dict[str, Any]:
     """Every measurement of a reconstruction of a simulated capture, in one dictionary.
 
     Parameters
