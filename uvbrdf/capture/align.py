@@ -1219,7 +1219,9 @@ def align_rectified(
 
     The photos already lie on the plane (``plane.width_m`` x ``plane.height_m``, centred on the
     origin, row 0 at +y); positions come from ``capture.json``.  Light intensities are the
-    per-photo ``light_intensity`` (default 1: relative scale unknown); the flash axis is taken
+    per-photo ``light_intensity`` (default 1: relative scale unknown, recorded in ``meta`` as
+    ``light_intensity_known: false``, which makes reconstruction estimate the flash scale and
+    white balance); the flash axis is taken
     as the direction from the camera to the plane centre.
 
     Examples
@@ -1261,7 +1263,9 @@ def align_rectified(
     meta = {"source": str(cap.root), "kind": "rectified",
             "photos": [p.file for p in cap.photos], "dropped": {}, "pixel_size_m": px,
             "light_intensity_known": all(p.light_intensity is not None for p in cap.photos),
-            "units": "metres, linear RGB"}
+            "units": "metres, linear RGB", "encoding": cap.encoding}
+    if "radiometric_calibration" in cap.extra:       # e.g. an imported renderer's power scale
+        meta["radiometric_calibration"] = cap.extra["radiometric_calibration"]
     if verbose:
         print(f"read {len(imgs)} rectified photos from {cap.root.name}")
     return AlignedStack(inten, valid, world, cams, lights, E, px, axes, cap.falloff_exponent,

@@ -20,7 +20,7 @@ Capture directory format (``uvbrdf-capture/1``)
      "camera": {"K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "dist": [k1, k2, p1, p2, k3],
                 "width": W, "height": H},
      "flash": {"offset_m": [dx, dy, dz], "falloff_exponent": k},
-     "encoding": "linear16" | "srgb8" | "raw",
+     "encoding": "linear16" | "srgb8" | "raw" | "gamma2.2",
      "photos": [{"file": "photos/0000.png", "exposure_s": 0.01, "iso": 100}, ...]}
 
 * ``camera`` is optional: without it the intrinsics come from the photos' EXIF focal length
@@ -33,7 +33,10 @@ Capture directory format (``uvbrdf-capture/1``)
   :math:`\cos^k` angular falloff about the optical axis (0 = isotropic).  Defaults 0.
 * ``encoding``: ``linear16`` = 16-bit PNG (or TIFF) proportional to scene radiance, white level
   65535; ``srgb8`` = 8-bit PNG/JPEG, linearised with the sRGB EOTF; ``raw`` = camera RAW/DNG read
-  with rawpy with a linear output curve.
+  with rawpy with a linear output curve; ``gamma2.2`` = 8-bit (or 16-bit) values decoded with a
+  pure power law, linear = v^2.2 (MaterialGAN-style rectified captures, Guo et al. 2020; not the
+  piecewise sRGB curve).  A 16-bit file with ``srgb8`` or ``gamma2.2`` is decoded from its 16
+  bits with a warning (16-bit photos are usually linear: ``linear16``).
 * ``exposure_s`` and ``iso`` per photo are optional (taken from EXIF when absent); the photo's
   light intensity :math:`E_q` is estimated from the target's white squares in any case.
 * ``kind: "rectified"``: photos already resampled onto the sample plane (as public hand-held
@@ -41,7 +44,11 @@ Capture directory format (``uvbrdf-capture/1``)
   extent of the photos (centred on the world origin, row 0 at the top, i.e. at
   :math:`y = +h/2`), and every photo entry carries ``"camera_position"`` and
   ``"light_position"`` (metres, world frame) and optionally ``"light_intensity"`` (one number or
-  RGB).  ``target`` and ``camera`` are then not needed.
+  RGB).  ``target`` and ``camera`` are then not needed.  Positions above 5 m or a plane side
+  over 3 m are refused (centimetres given as metres), above 1.5 m / 0.6 m they are warned about.
+  Without ``light_intensity`` the flash's scale is unknown and reconstruction treats the stack
+  as uncalibrated; a top-level ``"radiometric_calibration": "uncalibrated"`` says the same when
+  the intensities given are only a relative scale.
 * Any other top-level key (e.g. a simulator's ``"ground_truth"``) is kept in
   :attr:`Capture.extra`.
 """
@@ -78,12 +85,19 @@ __all__ = [
     "intrinsics_from_exif",
     "srgb_to_linear",
     "linear_to_srgb",
+    "gamma22_to_linear",
+    "linear_to_gamma22",
 ]
 
 CAPTURE_FORMAT = "uvbrdf-capture/1"
-ENCODINGS = ("linear16", "srgb8", "raw")
+ENCODINGS = ("linear16", "srgb8", "raw", "gamma2.2")
 KINDS = ("photos", "rectified")
 _JPEG_WARNED = False
+_DEEP_WARNED: set[str] = set()
+#: a rectified capture's camera/light higher than this (metres) or a plane side larger is refused
+#: (centimetres or millimetres given as metres); above the ``_WARN`` values a warning is given
+MAX_HEIGHT_M, MAX_PLANE_M = 5.0, 3.0
+WARN_HEIGHT_M, WARN_PLANE_M = 1.5, 0.6
 
 
 # -- colour -----------------------------------------------------------------------------------
@@ -111,6 +125,30 @@ def linear_to_srgb(v: ArrayLike) -> NDArray[np.float32]:
     v = np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0)
     out = np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1 / 2.4) - 0.055)
     return out.astype(np.float32)
+
+
+def gamma22_to_linear(v: ArrayLike) -> NDArray[np.float32]:
+    """Pure 2.2 power-law decoding, linear = v^2.2 (MaterialGAN's encoding, Guo et al. 2020).
+
+    Examples
+    --------
+    >>> [round(float(x), 5) for x in gamma22_to_linear([0.0, 0.5, 1.0])]
+    [0.0, 0.21764, 1.0]
+    """
+    v = np.clip(np.asarray(v, dtype=np.float64), 0.0, None)
+    return (v ** 2.2).astype(np.float32)
+
+
+def linear_to_gamma22(v: ArrayLike) -> NDArray[np.float32]:
+    """Inverse of :func:`gamma22_to_linear` (values clipped to [0, 1] first).
+
+    Examples
+    --------
+    >>> round(float(linear_to_gamma22(gamma22_to_linear(0.3))), 6)
+    0.3
+    """
+    v = np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0)
+    return (v ** (1 / 2.2)).astype(np.float32)
 
 
 # -- data types -------------------------------------------------------------------------------
@@ -372,9 +410,28 @@ def read_capture(capture_dir: str | Path) -> Capture:
             if e.camera_position[2] <= 0 or e.light_position[2] <= 0:
                 raise UvbrdfError(f"{where}: camera/light must be above the plane (z > 0)")
         photos.append(e)
+    if kind == "rectified":
+        _check_rectified_scale(cj, plane, photos)
     known = {"format", "kind", "target", "camera", "flash", "encoding", "photos", "plane"}
     extra = {k: v for k, v in d.items() if k not in known}
     return Capture(root, kind, target, camera, offset, k, encoding, photos, plane, extra)
+
+
+def _check_rectified_scale(cj: Path, plane: tuple[float, float] | None,
+                           photos: list[PhotoEntry]) -> None:
+    """Refuse (or warn about) a rectified capture's geometry that is implausible in metres."""
+    zs = [float(v[2]) for p in photos for v in (p.camera_position, p.light_position)
+          if v is not None]
+    top = max(zs) if zs else 0.0
+    side = max(plane) if plane else 0.0
+    hint = ("positions and plane must be in metres (centimetres? divide by 100; a MaterialGAN "
+            "folder: use `uvbrdf import materialgan`)")
+    if top > MAX_HEIGHT_M or side > MAX_PLANE_M:
+        raise UvbrdfError(f"{cj}: implausible geometry for a flash capture: camera/light up to "
+                          f"{top:.3g} m above a {side:.3g} m plane; {hint}")
+    if top > WARN_HEIGHT_M or side > WARN_PLANE_M:
+        warnings.warn(f"{cj}: unusual geometry for a hand-held flash capture: camera/light up to "
+                      f"{top:.3g} m above a {side:.3g} m plane; check that {hint}", stacklevel=3)
 
 
 def write_capture(
@@ -432,9 +489,9 @@ def write_capture(
     (2, 0.02, 0.5)
     """
     out_dir = Path(out_dir)
-    if encoding not in ("linear16", "srgb8"):
+    if encoding not in ("linear16", "srgb8", "gamma2.2"):
         raise UvbrdfError(
-            f"write_capture: encoding must be 'linear16' or 'srgb8', got {encoding!r}")
+            f"write_capture: encoding must be 'linear16', 'srgb8' or 'gamma2.2', got {encoding!r}")
     if kind not in KINDS:
         raise UvbrdfError(f"write_capture: kind must be one of {KINDS}, got {kind!r}")
     n = len(images)
@@ -534,8 +591,11 @@ def write_photo(path: str | Path, image: ArrayLike, encoding: str = "linear16") 
         q = np.round(np.clip(img, 0.0, 1.0) * 65535.0).astype(np.uint16)
     elif encoding == "srgb8":
         q = np.round(linear_to_srgb(img).astype(np.float64) * 255.0).astype(np.uint8)
+    elif encoding == "gamma2.2":
+        q = np.round(linear_to_gamma22(img).astype(np.float64) * 255.0).astype(np.uint8)
     else:
-        raise UvbrdfError(f"{path}: cannot write encoding {encoding!r} (use linear16 or srgb8)")
+        raise UvbrdfError(f"{path}: cannot write encoding {encoding!r} (use linear16, srgb8 or "
+                          "gamma2.2)")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial" + path.suffix)
     if not cv2.imwrite(str(tmp), np.ascontiguousarray(q[..., ::-1])):
@@ -548,7 +608,8 @@ def read_photo(path: str | Path, encoding: str = "srgb8") -> NDArray[np.float32]
     """Read a photo as linear float32 RGB (H, W, 3), white level 1.0.
 
     ``linear16``: a 16-bit PNG/TIFF divided by 65535 (an 8-bit file is an error).  ``srgb8``:
-    8-bit values linearised with the sRGB EOTF (:func:`srgb_to_linear`); for JPEG a one-time
+    8-bit values linearised with the sRGB EOTF (:func:`srgb_to_linear`); ``gamma2.2``: 8-bit
+    values to the power 2.2 (:func:`gamma22_to_linear`); for JPEG a one-time
     warning says that camera tone curves are not exactly sRGB (calibrate the response with
     :func:`uvbrdf.capture.radiometry.response_curve_from_bracket` for accurate work).  ``raw``: a
     camera
@@ -587,13 +648,20 @@ def read_photo(path: str | Path, encoding: str = "srgb8") -> NDArray[np.float32]
             raise UvbrdfError(f"{path}: encoding 'linear16' needs a 16-bit image, got "
                               f"{img.dtype}; set \"encoding\": \"srgb8\" for 8-bit photos")
         return (img.astype(np.float32) / 65535.0).astype(np.float32)
-    # srgb8
+    # srgb8 / gamma2.2
     if img.dtype == np.uint16:
         v = img.astype(np.float64) / 65535.0
+        if encoding not in _DEEP_WARNED:
+            _DEEP_WARNED.add(encoding)
+            warnings.warn(f"{path.name}: a 16-bit image with encoding {encoding!r} is decoded with "
+                          "that curve from its 16 bits; 16-bit photos are usually linear: set "
+                          "\"encoding\": \"linear16\" in capture.json if so", stacklevel=2)
     elif img.dtype == np.uint8:
         v = img.astype(np.float64) / 255.0
     else:
-        raise UvbrdfError(f"{path}: unsupported pixel type {img.dtype} for encoding 'srgb8'")
+        raise UvbrdfError(f"{path}: unsupported pixel type {img.dtype} for encoding {encoding!r}")
+    if encoding == "gamma2.2":
+        return gamma22_to_linear(v)
     if path.suffix.lower() in (".jpg", ".jpeg") and not _JPEG_WARNED:
         _JPEG_WARNED = True
         warnings.warn(

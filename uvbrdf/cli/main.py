@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "loo": ("loo", "leave-one-out BRDF recovery over a library (Sec. 3.2, Fig. 3)"),
     "target": ("target", "write the printable four-checkerboard target (PDF, PNG, JSON layout)"),
     "simulate": ("simulate", "render a synthetic flash capture with ground truth"),
+    "import": ("import_", "import a public capture dataset (MaterialGAN layout) as a rectified "
+                          "capture"),
     "align": ("align", "detect the boards, align the photos and write an aligned stack"),
     "reconstruct": ("reconstruct", "estimate per-pixel normals and SV-BRDFs (Sec. 4)"),
     "surface": ("surface", "integrate a reconstruction's normals into a 3-D surface (Sec. 5.1)"),

@@ -337,7 +337,14 @@ def is_calibrated(stack: AlignedStack, override: bool | None = None) -> bool:
 
     ``override`` wins; else ``stack.meta["radiometrically_calibrated"]`` (bool) or
     ``stack.meta["radiometric_calibration"]`` (``"calibrated"`` / ``"absolute"`` vs anything
-    else); default True.
+    else); else False when ``stack.meta["light_intensity_known"]`` is False (a rectified capture
+    without ``light_intensity``); default True.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> is_calibrated(SimpleNamespace(meta={"light_intensity_known": False}))
+    False
     """
     if override is not None:
         return bool(override)
@@ -347,6 +354,8 @@ def is_calibrated(stack: AlignedStack, override: bool | None = None) -> bool:
     if "radiometric_calibration" in m:
         v = m["radiometric_calibration"]
         return bool(v) if isinstance(v, bool) else str(v).lower() in ("calibrated", "absolute")
+    if m.get("light_intensity_known") is False:
+        return False
     return True
 
 
@@ -1254,6 +1263,11 @@ def reconstruct(
     # 5. confidence maps
     cov, edges, resid, sig = _coverage_and_uncertainty(stack, bank, state, opts, source)
     in_sample = _in_sample_error(source, state.cost)
+    # the same fit over every pixel with data, clipped and dark ones included (valid-only
+    # errors flatter a capture whose highlights are clipped)
+    seen = np.all(np.isfinite(stack.intensities), axis=-1)
+    in_sample_all = relative_rmse(_predict(stack, bank, state.normals, state.c, source[0]),
+                                  stack.intensities, seen)
     t_end = time.perf_counter()
     if bar is not None:
         bar.update(bar.total - bar.n)
@@ -1271,6 +1285,9 @@ def reconstruct(
         "calibrated": calibrated,
         "flash_scale": scale.tolist(),
         "in_sample_error": in_sample,
+        "in_sample_error_all": in_sample_all,
+        "in_sample_pixels": "in_sample_error: valid pixels only; in_sample_error_all: every "
+                            "pixel with data (clipped and dark ones included)",
         "history": state.history,
         "theta_d_max_deg": float(np.degrees(td_max)),
         "timing_s": {"exemplars": t_ex - t0, "cv": t_cv - t_ex, "search": t_solve - t_cv,

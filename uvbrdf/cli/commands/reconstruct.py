@@ -79,15 +79,19 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     path = res.save(out / "reconstruction.npz")
     maps = res.save_maps(out)
-    summary = {k: res.meta[k] for k in ("strength", "cv", "in_sample_error", "flash_scale",
-                                        "calibrated", "timing_s")}
+    summary = {k: res.meta.get(k) for k in ("strength", "cv", "in_sample_error",
+                                            "in_sample_error_all", "in_sample_pixels",
+                                            "flash_scale", "calibrated", "timing_s")}
     summary["exemplars"] = res.exemplar_names
     tmp = out / "summary.json.partial"
     tmp.write_text(json.dumps(summary, indent=2, default=str))
     tmp.replace(out / "summary.json")
     h, w = res.shape
     print(f"wrote {path} ({w} x {h} pixels, {stack.n_photos} photos) and {len(maps)} maps; "
-          f"in-sample error {100 * res.meta['in_sample_error']:.2f} %, exemplars "
+          f"in-sample error {100 * res.meta['in_sample_error']:.2f} % over valid pixels, "
+          f"{100 * res.meta.get('in_sample_error_all', float('nan')):.2f} % over all pixels; "
+          f"{'calibrated' if res.meta['calibrated'] else 'uncalibrated (flash scale estimated)'}"
+          "; exemplars "
           f"{', '.join(res.exemplar_names[:4])}{' ...' if res.n_exemplars > 4 else ''}")
     if res.meta.get("cv"):
         cv = res.meta["cv"]
