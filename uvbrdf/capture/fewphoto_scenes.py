@@ -262,5 +262,6 @@ def fewphoto_scene(
         "clipped_fraction": truth.clipped_fraction, "shifts_px": shifts,
         "vignetting": vignetting, "units": "metres, linear RGB",
     }
+    axes = -cams / np.linalg.norm(cams, axis=1, keepdims=True)   # as align_rectified
     return AlignedStack(inten, valid, world, cams, lights, np.ones((n_photos, 3)), px,
-                        None, 0.0, meta), truth
+                        axes, 0.0, meta), truth
