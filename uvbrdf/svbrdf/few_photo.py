@@ -81,7 +81,7 @@ class FewPhotoModel:
     def render(self, camera_position: ArrayLike, light_position: ArrayLike,
                light_intensity: ArrayLike = 1.0, light_axis: ArrayLike | None = None
                ) -> NDArray[np.float32]:
-        """Linear RGB (H, W, 3) for one camera and point light (the stack's image formation),
+        r"""Linear RGB (H, W, 3) for one camera and point light (the stack's image formation),
         with the fitted :math:`\cos^k` fall-off about ``light_axis`` (default: from the camera
         towards the sample's centre; flash fall-off and lens vignetting of a collocated phone).
 
@@ -505,7 +505,7 @@ def fit_few_photo(
     seed: int = 0,
     progress: bool = False,
 ) -> FewPhotoModel:
-    """Fit the nested few-photo family and choose its level by leave-one-photo-out (module text).
+    r"""Fit the nested few-photo family and choose its level by leave-one-photo-out (module text).
 
     Parameters
     ----------
