@@ -36,21 +36,25 @@ Gamma-encoded photos are decoded to linear on reading (:mod:`uvbrdf.capture.capt
 
 from __future__ import annotations
 
+import json
 import time
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.baseline import beckmann_lobe
 
 __all__ = ["LEVELS", "FewPhotoModel", "fit_few_photo", "fit_level", "heldout_scaled_error"]
 
 LEVELS = ("baseline", "segments", "normals", "full")
+FORMAT = "uvbrdf-few-photo/1"
 F32 = np.float32
 _M_GRID = np.geomspace(0.02, 0.7, 18)
 
@@ -108,6 +112,32 @@ class FewPhotoModel:
                         ld.reshape(1, -1, 3), vd.reshape(1, -1, 3), self.albedo.reshape(-1, 3),
                         self.roughness.ravel(), self.ks.reshape(-1, 3))
         return pred.reshape(*self.shape, 3).astype(F32)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the model to one ``.npz`` (temporary name, then renamed).
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+        >>> st, _ = fewphoto_scene("lid", resolution=10, seed=0)
+        >>> p = fit_level(st, "baseline").save(Path(tempfile.mkdtemp()) / "m.npz")
+        >>> FewPhotoModel.load(p).shape
+        (10, 10)
+        """
+        return save_npz(path, {
+            "normals": self.normals, "albedo": self.albedo, "roughness": self.roughness,
+            "ks": self.ks, "labels": self.labels, "level": self.level,
+            "world_points": self.world_points,
+            "falloff_exponent": np.array(self.falloff_exponent),
+            "meta": np.array(json.dumps(self.meta, default=str))}, fmt=FORMAT)
+
+    @classmethod
+    def load(cls, path: str | Path) -> FewPhotoModel:
+        """Read a model written by :meth:`save`."""
+        d = load_npz(path, FORMAT, "few-photo model", "run `uvbrdf reconstruct --model auto`")
+        return cls(d["normals"], d["albedo"], d["roughness"], d["ks"], d["labels"], d["level"],
+                   d["world_points"], float(d["falloff_exponent"]), json.loads(str(d["meta"])))
 
     def render_photo(self, stack: AlignedStack, q: int) -> NDArray[np.float32]:
         """Re-render photo ``q`` of ``stack`` (its camera, light and intensity)."""

@@ -31,6 +31,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="estimate the global flash scale and white balance")
     parser.add_argument("--mm-per-pixel", type=float, default=0.5,
                         help="rectified pixel size when aligning a capture directory (mm)")
+    parser.add_argument("--model", default="dictionary", choices=["dictionary", "auto"],
+                        help="dictionary: the per-pixel dictionary fit of Sec. 4 (default); "
+                             "auto: the few-photo family (baseline -> segment lobes -> normals "
+                             "-> per-pixel lobes) chosen by leave-one-photo-out, which falls "
+                             "back to the flat Lambert + lobe baseline when the photos are few")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -67,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
         raise UvbrdfError(f"--exemplars must be >= 1, got {args.exemplars}")
     progress = not args.no_progress
     stack = _load_stack(Path(args.input), args.mm_per_pixel, progress)
+    if args.model == "auto":
+        return _run_auto(stack, Path(args.out), progress)
     lib = load_library(args.library, args.resolution, progress=progress)
     if args.exclude:
         missing = [n for n in args.exclude if n not in lib.names]
@@ -97,4 +104,33 @@ def run(args: argparse.Namespace) -> int:
         cv = res.meta["cv"]
         print(f"  prior strength {res.meta['strength']:g} by {cv['folds']}-fold photo CV; "
               f"held-out error {100 * min(cv['heldout_error']):.2f} %")
+    return 0
+
+
+def _run_auto(stack, out: Path, progress: bool) -> int:  # noqa: ANN001
+    import warnings
+
+    from uvbrdf.svbrdf.few_photo import fit_few_photo
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = fit_few_photo(stack, progress=progress)
+    out.mkdir(parents=True, exist_ok=True)
+    path = model.save(out / "few_photo.npz")
+    m = model.meta
+    summary = {k: m[k] for k in ("chosen", "level_share", "regions", "fell_back", "cv",
+                                 "falloff_exponent", "flash_scale", "timing_s")}
+    tmp = out / "summary.json.partial"
+    tmp.write_text(json.dumps(summary, indent=2, default=str))
+    tmp.replace(out / "summary.json")
+    h, w = model.shape
+    cv = m["cv"]
+    print(f"wrote {path} ({w} x {h} pixels, {stack.n_photos} photos): level {m['chosen']} by "
+          f"{cv['folds']}-fold leave-one-photo-out (one-standard-error rule)")
+    for lv, mean, se in zip(m["levels"], cv["heldout_mean"], cv["heldout_se"], strict=True):
+        print(f"  {lv:9s} held-out error {100 * mean:.1f} +- {100 * se:.1f} %")
+    shares = ", ".join(f"{k} {100 * v:.0f} %" for k, v in m["level_share"].items() if v > 0)
+    print(f"  level per region: {shares} of the pixels")
+    for wmsg in caught:
+        print(f"  warning: {wmsg.message}")
     return 0

@@ -1,0 +1,155 @@
+"""The realistic few-photo suite and the few-photo model (tiny sizes)."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uvbrdf.capture.fewphoto_scenes import SCENES, fewphoto_scene, novel_lights, render_truth
+from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.svbrdf.baseline import fit_baseline
+from uvbrdf.svbrdf.few_photo import (
+    LEVELS,
+    FewPhotoModel,
+    _one_se,
+    fit_few_photo,
+    fit_level,
+    heldout_scaled_error,
+)
+from uvbrdf.svbrdf.pipeline import relative_rmse
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_scenes_look_like_real_few_photo_captures(name: str) -> None:
+    st, gt = fewphoto_scene(name, resolution=32, seed=1)
+    assert st.n_photos == 9 and st.shape == (32, 32)
+    assert 0.02 <= gt.clipped_fraction <= 0.06
+    z = st.camera_positions[:, 2]
+    assert z.min() >= 0.10 and z.max() <= 0.30
+    shifts = np.linalg.norm(st.meta["shifts_px"], axis=1)
+    assert shifts.min() >= 0.5 and shifts.max() <= 1.0
+    codes = st.intensities ** (1 / 2.2) * 255
+    assert np.allclose(codes, np.round(codes), atol=2e-3)       # 8-bit gamma-2.2 values
+    np.testing.assert_allclose(np.linalg.norm(gt.normals, axis=-1), 1, atol=1e-5)
+    tilt = np.degrees(np.arccos(gt.normals[..., 2]))
+    assert tilt.max() > 0.5                                     # relief
+    st2, _ = fewphoto_scene(name, resolution=32, seed=1)
+    np.testing.assert_array_equal(st.intensities, st2.intensities)
+    assert not st.meta["light_intensity_known"]
+
+
+def test_scene_photos_follow_the_truth_without_nuisances() -> None:
+    st, gt = fewphoto_scene("lid", resolution=24, seed=2, misregistration_px=(0.0, 0.0),
+                            vignetting=0.0, noise=0.0)
+    for q in (0, 5):
+        pred = render_truth(gt, st.camera_positions[q], st.light_positions[q]) * gt.gain
+        assert relative_rmse(pred, st.intensities[q], st.valid[q]) < 0.01
+    with pytest.raises(UvbrdfError, match="name must be one of"):
+        fewphoto_scene("marble", resolution=16)
+    assert novel_lights(0.08, 3).shape == (3, 3)
+
+
+def test_heldout_metric_scale_and_lower_bounds() -> None:
+    obs = np.ones((4, 4, 3))
+    valid = np.ones((4, 4), bool)
+    valid[0, 0] = False
+    clipped = ~valid
+    pred = 3 * np.ones((4, 4, 3))
+    pred[0, 0] = 10.0                       # above the clipped value: no cost
+    assert heldout_scaled_error(pred, obs, valid, clipped)[0] == pytest.approx(0, abs=1e-12)
+    pred[0, 0] = 0.0                        # below it: costs its shortfall
+    e, num, den = heldout_scaled_error(pred, obs, valid, clipped)
+    assert num == pytest.approx(3.0) and den == pytest.approx(48.0)
+
+
+def test_one_standard_error_rule_prefers_the_simpler_level() -> None:
+    assert _one_se(np.array([0.50, 0.45, 0.44]), np.array([0.02, 0.02, 0.02])) == 1
+    assert _one_se(np.array([0.50, 0.45, 0.40]), np.array([0.02, 0.02, 0.02])) == 2
+    assert _one_se(np.array([0.40, 0.39]), np.array([0.03, 0.03])) == 0
+
+
+def _unclipped(st: AlignedStack) -> AlignedStack:
+    return AlignedStack(st.intensities, np.ones_like(st.valid), st.world_points,
+                        st.camera_positions, st.light_positions, st.light_intensities,
+                        st.pixel_size, st.light_axes, st.falloff_exponent, st.meta)
+
+
+def test_level_zero_is_the_baseline_and_levels_nest() -> None:
+    st, _ = fewphoto_scene("card", resolution=20, seed=0)
+    s = _unclipped(st)
+    base = fit_baseline(s)
+    m0 = fit_level(s, "baseline")
+    # same model, same exact least squares (the roughness grids differ slightly)
+    pb = np.stack([base.render(s.camera_positions[q], s.light_positions[q])
+                   for q in range(s.n_photos)])
+    p0 = np.stack([m0.render_photo(s, q) for q in range(s.n_photos)])
+    e_b, e_0 = relative_rmse(pb, s.intensities), relative_rmse(p0, s.intensities)
+    assert e_b == pytest.approx(base.in_sample_error, rel=1e-3)
+    assert abs(e_0 - e_b) < 0.02 * e_b
+    assert np.median(np.abs(m0.albedo - base.albedo)) < 0.15 * np.median(base.albedo)
+    errs = []
+    for lv in LEVELS:
+        m = fit_level(s, lv)
+        pred = np.stack([m.render_photo(s, q) for q in range(s.n_photos)])
+        errs.append(relative_rmse(pred, s.intensities))
+    assert errs[1] <= errs[0] * 1.01 and errs[3] <= errs[2] * 1.01
+    assert min(errs[1:]) < errs[0]
+
+
+def test_clipped_pixels_are_lower_bounds() -> None:
+    st, gt = fewphoto_scene("lid", resolution=20, seed=3, clip_fraction=0.05)
+    clipped = ~st.valid & np.any(st.intensities >= 0.98, -1)
+    assert clipped.any()
+    m = fit_level(st, "segments")
+    pred = np.stack([m.render_photo(st, q) for q in range(st.n_photos)])
+    # the censored fit predicts at least (nearly) the clipped value where the photos clip
+    assert np.median(pred.max(-1)[clipped]) >= 0.9
+    dropped = fit_baseline(st)                  # the baseline drops them
+    pb = np.stack([dropped.render(st.camera_positions[q], st.light_positions[q])
+                   for q in range(st.n_photos)])
+    assert np.median(pred.max(-1)[clipped]) > np.median(pb.max(-1)[clipped])
+
+
+def test_fit_few_photo_reports_levels_and_falls_back_with_a_warning(tmp_path: Path) -> None:
+    st, _ = fewphoto_scene("card", resolution=20, seed=0)
+    m = fit_few_photo(st, cv_pixels=20)
+    meta = m.meta
+    assert meta["chosen"] in LEVELS and meta["cv"]["folds"] == 9
+    assert len(meta["cv"]["heldout_mean"]) == len(LEVELS)
+    assert abs(sum(meta["level_share"].values()) - 1) < 1e-9
+    assert {r["level"] for r in meta["regions"]} <= set(LEVELS)
+    assert m.level.shape == (20, 20) and m.normals.shape == (20, 20, 3)
+    m2 = FewPhotoModel.load(m.save(tmp_path / "m.npz"))
+    np.testing.assert_array_equal(m2.albedo, m.albedo)
+    # a sample that is exactly the baseline's model: the family keeps the baseline, and says so
+    b = fit_level(st, "baseline")
+    rng = np.random.default_rng(0)
+    imgs = np.stack([b.render_photo(st, q) for q in range(st.n_photos)])
+    imgs *= 1 + 0.05 * rng.standard_normal(imgs.shape).astype(np.float32)
+    plain = AlignedStack(imgs, np.ones_like(st.valid), st.world_points, st.camera_positions,
+                         st.light_positions, st.light_intensities, st.pixel_size, st.light_axes)
+    with pytest.warns(UserWarning, match="baseline"):
+        mb = fit_few_photo(plain, cv_pixels=20, levels=("baseline", "segments"))
+    assert mb.meta["fell_back"] and np.all(mb.level == 0)
+    with pytest.raises(UvbrdfError, match="levels must start"):
+        fit_few_photo(st, levels=("segments",))
+
+
+def test_cli_reconstruct_model_auto(tmp_path: Path, capsys) -> None:
+    from uvbrdf.cli.main import main
+
+    st, _ = fewphoto_scene("tile", resolution=16, seed=0)
+    p = st.save(tmp_path / "stack.npz")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc = main(["reconstruct", str(p), "--out", str(tmp_path / "out"), "--model", "auto",
+                   "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "leave-one-photo-out" in text and "level per region" in text
+    assert (tmp_path / "out" / "few_photo.npz").is_file()
+    assert (tmp_path / "out" / "summary.json").is_file()
