@@ -447,7 +447,7 @@ def fit_level(stack: AlignedStack, level: str = "baseline", *, n_segments: int =
     --------
     >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
     >>> st, _ = fewphoto_scene("card", resolution=12, seed=0)
-    >>> fit_level(st, "segments").labels.max() <= 2
+    >>> int(fit_level(st, "segments").labels.max()) <= 2
     True
     """
     if level not in LEVELS:
