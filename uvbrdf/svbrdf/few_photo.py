@@ -406,22 +406,23 @@ class _Options:
     seed: int = 0
 
 
-def _fit_all(d: _Data, upto: int, o: _Options, scale_px: float = 1.0) -> list[_Fit]:
-    """Fit levels 0..upto (each from the previous one)."""
+def _fit_all(d: _Data, upto: int, o: _Options, scale_px: float = 1.0,
+             fits: list[_Fit] | None = None) -> list[_Fit]:
+    """Fit levels 0..upto (each from the previous one), continuing ``fits`` if given."""
     p = d.y.shape[1]
     flat = np.tile([0.0, 0.0, 1.0], (p, 1))
     zeros = np.zeros(p, np.int64)
-    fits = [_fit_lobes(d, flat, zeros, 1, o.clip_iterations)]
-    if upto >= 1:
+    fits = list(fits) if fits else [_fit_lobes(d, flat, zeros, 1, o.clip_iterations)]
+    if upto >= 1 and len(fits) < 2:
         lab = _segment(_features(d, fits[0]), d.shape, o.n_segments,
                        max(0.5, o.segment_smoothing_px / scale_px), o.seed)
         fits.append(_fit_lobes(d, flat, lab, o.n_segments, o.clip_iterations))
-    if upto >= 2:
+    if upto >= 2 and len(fits) < 3:
         f1 = fits[1]
         pred = _predict(f1.n, d.irr, d.ld, d.vd, f1.a, f1.m, f1.ks) if d.clip.any() else None
         n = _normal_search(d, f1, o.tilt_prior, max(0.5, o.normal_smoothing_px / scale_px), pred)
         fits.append(_fit_lobes(d, n, f1.labels, o.n_segments, o.clip_iterations))
-    if upto >= 3:
+    if upto >= 3 and len(fits) < 4:
         f2 = fits[2]
         fits.append(_fit_lobes(d, f2.n, f2.labels, o.n_segments, o.clip_iterations,
                                per_pixel=True, prior=f2))
@@ -594,7 +595,7 @@ def fit_few_photo(
     ds = _with_falloff(ds, k_fall)
     # regions for the choice: the segmentation of the whole capture (scoring only, not fitting)
     full = _with_falloff(_data(stack, saturation), k_fall)
-    fits_full = _fit_all(full, top, o)
+    fits_full = _fit_all(full, min(top, 1), o)
     region_full = fits_full[1].labels if top >= 1 else np.zeros(h * w, np.int64)
     sl = slice(stride // 2, None, stride)
     region = region_full.reshape(h, w)[sl, sl].ravel()
@@ -651,9 +652,12 @@ def fit_few_photo(
         else:
             regions_meta.append({"region": r, "share": share, "level": LEVELS[chosen]})
     pix_level = level_of_region[region_full]
+    used = int(pix_level.max())
+    if used > 1:                           # the costlier levels only where some region uses them
+        fits_full = _fit_all(full, used, o, fits=fits_full)
     out = _Fit(fits_full[0].n.copy(), fits_full[0].a.copy(), fits_full[0].m.copy(),
                fits_full[0].ks.copy(), region_full)
-    for li in range(1, top + 1):
+    for li in range(1, used + 1):
         sel = pix_level == li
         f = fits_full[li]
         out.n[sel], out.a[sel], out.m[sel], out.ks[sel] = f.n[sel], f.a[sel], f.m[sel], f.ks[sel]
