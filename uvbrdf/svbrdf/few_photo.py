@@ -245,8 +245,12 @@ def _shared_lobe(d: _Data, n: NDArray, labels: NDArray[np.int64], n_seg: int, pr
     aa = ws2.sum(0) / np.pi**2
     ay = wsy.sum(0) / np.pi
     yy = np.sum(w * y**2, 0)
+    # the Beckmann term of beckmann_lobe, its m-independent factors computed once
+    chc = np.clip(ch, 1e-6, 1.0)
+    t2 = (1 - chc**2) / chc**2
+    inv = 1.0 / (np.pi * chc**4 * 4 * np.clip(ci, 1e-6, None) * np.clip(co, 1e-6, None))
     for m in _M_GRID:
-        lobe = _lobe(ch, ci, co, np.asarray(m))                    # Q, P
+        lobe = np.exp(-t2 / m**2) * (inv / m**2)                    # Q, P
         ab = np.einsum("qpc,qp->pc", ws2, lobe) / np.pi
         bb = np.einsum("qpc,qp->pc", ws2, lobe**2)
         by = np.einsum("qpc,qp->pc", wsy, lobe)
@@ -267,15 +271,12 @@ def _shared_lobe(d: _Data, n: NDArray, labels: NDArray[np.int64], n_seg: int, pr
             best_m = np.where(better, m, best_m)
             best_ks = np.where(better[:, None], ks, best_ks)
         else:
-            nums = np.zeros((n_seg, 3))
-            dens = np.zeros((n_seg, 3))
-            np.add.at(nums, labels, num)
-            np.add.at(dens, labels, den)
+            nums = np.column_stack([np.bincount(labels, num[:, c], n_seg) for c in range(3)])
+            dens = np.column_stack([np.bincount(labels, den[:, c], n_seg) for c in range(3)])
             ks = np.maximum(np.where(dens > 0, nums / np.where(dens > 0, dens, 1), 0), 0)
             kp = ks[labels]
             sse = yy - ay**2 / safe - 2 * kp * num + kp**2 * den
-            err = np.zeros(n_seg)
-            np.add.at(err, labels, np.sum(sse, -1))
+            err = np.bincount(labels, np.sum(sse, -1), n_seg)
             better = err < best_err
             best_err = np.where(better, err, best_err)
             best_m = np.where(better, m, best_m)
@@ -402,7 +403,7 @@ class _Options:
     tilt_prior: float = 0.3
     normal_smoothing_px: float = 1.0
     segment_smoothing_px: float = 1.5
-    clip_iterations: int = 2
+    clip_iterations: int = 1
     seed: int = 0
 
 
@@ -625,8 +626,8 @@ def fit_few_photo(
             r2 = (np.where(v, (s * pred - test.y) ** 2, 0)
                   + np.where(c, np.maximum(0, test.y - s * pred) ** 2, 0)).sum(axis=(0, 2))
             e2 = np.where(v | c, test.y**2, 0).sum(axis=(0, 2))
-            np.add.at(num[ci, fi], region, r2)
-            np.add.at(den[ci, fi], region, e2)
+            num[ci, fi] = np.bincount(region, r2, n_reg)
+            den[ci, fi] = np.bincount(region, e2, n_reg)
     nf = max(len(folds), 1)
     if folds:
         mean = np.nanmean(err, 1)
