@@ -45,8 +45,10 @@ did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-`
   its lens: measure it, or pass ``--flash-offset`` to ``uvbrdf init``).
 * ``encoding``: ``linear16`` = 16-bit PNG (or TIFF) proportional to scene radiance, white level
   65535; ``srgb8`` = 8-bit PNG/JPEG, linearised with the sRGB EOTF; ``raw`` = camera RAW/DNG read
-  with rawpy with a linear output curve; ``gamma2.2`` = 8/16-bit values encoded with a pure 2.2
-  power (as some public datasets store them).
+  with rawpy with a linear output curve; ``gamma2.2`` = 8-bit (or 16-bit) values decoded with a
+  pure power law, linear = v^2.2 (MaterialGAN-style rectified captures, Guo et al. 2020; not the
+  piecewise sRGB curve).  A 16-bit file with ``srgb8`` or ``gamma2.2`` is decoded from its 16
+  bits with a warning (16-bit photos are usually linear: ``linear16``).
 * ``exposure_s`` and ``iso`` per photo are optional (taken from EXIF when absent); the photo's
   light intensity :math:`E_q` is estimated from the target's white squares in any case.
 * ``kind: "rectified"``: photos already resampled onto the sample plane (as public hand-held
@@ -54,7 +56,11 @@ did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-`
   extent of the photos (centred on the world origin, row 0 at the top, i.e. at
   :math:`y = +h/2`), and every photo entry carries ``"camera_position"`` and
   ``"light_position"`` (metres, world frame) and optionally ``"light_intensity"`` (one number or
-  RGB).  ``target`` and ``camera`` are then not needed.
+  RGB).  ``target`` and ``camera`` are then not needed.  Positions above 5 m or a plane side
+  over 3 m are refused (centimetres given as metres), above 1.5 m / 0.6 m they are warned about.
+  Without ``light_intensity`` the flash's scale is unknown and reconstruction treats the stack
+  as uncalibrated; a top-level ``"radiometric_calibration": "uncalibrated"`` says the same when
+  the intensities given are only a relative scale.
 * The other keys the schema defines (a simulator's ``"ground_truth"``, ``uvbrdf init``'s
   ``"intake"`` record, ``"notes"``) and ``x-...`` keys are kept in :attr:`Capture.extra`.
 """
@@ -77,7 +83,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.target import TargetLayout
-from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear, write_png
+from uvbrdf.common.colour import (
+    gamma22_to_linear,
+    linear_to_gamma22,
+    linear_to_srgb,
+    srgb_to_linear,
+    write_png,
+)
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -99,13 +111,20 @@ __all__ = [
     # re-exported from uvbrdf.common.colour (chapter 03 uses them from here)
     "srgb_to_linear",
     "linear_to_srgb",
+    "gamma22_to_linear",
+    "linear_to_gamma22",
 ]
 
 CAPTURE_FORMAT = "uvbrdf-capture/1"
 INTRINSICS_FORMAT = "uvbrdf-intrinsics/1"
-ENCODINGS = ("linear16", "srgb8", "raw")
+ENCODINGS = ("linear16", "srgb8", "raw", "gamma2.2")
 KINDS = ("photos", "rectified")
 _JPEG_WARNED = False
+_DEEP_WARNED: set[str] = set()
+#: a rectified capture's camera/light higher than this (metres) or a plane side larger is refused
+#: (centimetres or millimetres given as metres); above the ``_WARN`` values a warning is given
+MAX_HEIGHT_M, MAX_PLANE_M = 5.0, 3.0
+WARN_HEIGHT_M, WARN_PLANE_M = 1.5, 0.6
 
 
 # -- data types -------------------------------------------------------------------------------
@@ -522,9 +541,28 @@ def read_capture(capture_dir: str | Path) -> Capture:
             if e.camera_position[2] <= 0 or e.light_position[2] <= 0:
                 raise UvbrdfError(f"{where}: camera/light must be above the plane (z > 0)")
         photos.append(e)
+    if kind == "rectified":
+        _check_rectified_scale(cj, plane, photos)
     known = {"format", "kind", "target", "camera", "flash", "encoding", "photos", "plane"}
     extra = {key: v for key, v in d.items() if key not in known}
     return Capture(root, kind, target, camera, offset, k, encoding, photos, plane, extra)
+
+
+def _check_rectified_scale(cj: Path, plane: tuple[float, float] | None,
+                           photos: list[PhotoEntry]) -> None:
+    """Refuse (or warn about) a rectified capture's geometry that is implausible in metres."""
+    zs = [float(v[2]) for p in photos for v in (p.camera_position, p.light_position)
+          if v is not None]
+    top = max(zs) if zs else 0.0
+    side = max(plane) if plane else 0.0
+    hint = ("positions and plane must be in metres (centimetres? divide by 100; a MaterialGAN "
+            "folder: use `uvbrdf import materialgan`)")
+    if top > MAX_HEIGHT_M or side > MAX_PLANE_M:
+        raise UvbrdfError(f"{cj}: implausible geometry for a flash capture: camera/light up to "
+                          f"{top:.3g} m above a {side:.3g} m plane; {hint}")
+    if top > WARN_HEIGHT_M or side > WARN_PLANE_M:
+        warnings.warn(f"{cj}: unusual geometry for a hand-held flash capture: camera/light up to "
+                      f"{top:.3g} m above a {side:.3g} m plane; check that {hint}", stacklevel=3)
 
 
 def write_capture(
@@ -582,9 +620,9 @@ def write_capture(
     (2, 0.02, 0.5)
     """
     out_dir = Path(out_dir)
-    if encoding not in ("linear16", "srgb8"):
+    if encoding not in ("linear16", "srgb8", "gamma2.2"):
         raise UvbrdfError(
-            f"write_capture: encoding must be 'linear16' or 'srgb8', got {encoding!r}")
+            f"write_capture: encoding must be 'linear16', 'srgb8' or 'gamma2.2', got {encoding!r}")
     if kind not in KINDS:
         raise UvbrdfError(f"write_capture: kind must be one of {KINDS}, got {kind!r}")
     n = len(images)
@@ -683,8 +721,11 @@ def write_photo(path: str | Path, image: ArrayLike, encoding: str = "linear16") 
         q = np.round(np.clip(img, 0.0, 1.0) * 65535.0).astype(np.uint16)
     elif encoding == "srgb8":
         q = np.round(linear_to_srgb(img).astype(np.float64) * 255.0).astype(np.uint8)
+    elif encoding == "gamma2.2":
+        q = np.round(linear_to_gamma22(img).astype(np.float64) * 255.0).astype(np.uint8)
     else:
-        raise UvbrdfError(f"{path}: cannot write encoding {encoding!r} (use linear16 or srgb8)")
+        raise UvbrdfError(f"{path}: cannot write encoding {encoding!r} (use linear16, srgb8 or "
+                          "gamma2.2)")
     return write_png(path, q)
 
 
@@ -693,6 +734,7 @@ def read_photo(path: str | Path, encoding: str = "srgb8") -> NDArray[np.float32]
 
     ``linear16``: a 16-bit PNG/TIFF divided by 65535 (an 8-bit file is an error).  ``srgb8``:
     8-bit values linearised with the sRGB EOTF (:func:`uvbrdf.common.colour.srgb_to_linear`);
+    ``gamma2.2``: 8-bit values to the power 2.2 (:func:`uvbrdf.common.colour.gamma22_to_linear`);
     for JPEG a one-time warning says that camera tone curves are not exactly sRGB (calibrate
     the response with :func:`uvbrdf.capture.radiometry.response_curve_from_bracket` for
     accurate work).  ``raw``: a camera RAW/DNG demosaiced by rawpy with a linear curve (gamma 1,
@@ -731,13 +773,20 @@ def read_photo(path: str | Path, encoding: str = "srgb8") -> NDArray[np.float32]
             raise UvbrdfError(f"{path}: encoding 'linear16' needs a 16-bit image, got "
                               f"{img.dtype}; set \"encoding\": \"srgb8\" for 8-bit photos")
         return (img.astype(np.float32) / 65535.0).astype(np.float32)
-    # srgb8
+    # srgb8 / gamma2.2
     if img.dtype == np.uint16:
         v = img.astype(np.float64) / 65535.0
+        if encoding not in _DEEP_WARNED:
+            _DEEP_WARNED.add(encoding)
+            warnings.warn(f"{path.name}: a 16-bit image with encoding {encoding!r} is decoded with "
+                          "that curve from its 16 bits; 16-bit photos are usually linear: set "
+                          "\"encoding\": \"linear16\" in capture.json if so", stacklevel=2)
     elif img.dtype == np.uint8:
         v = img.astype(np.float64) / 255.0
     else:
-        raise UvbrdfError(f"{path}: unsupported pixel type {img.dtype} for encoding 'srgb8'")
+        raise UvbrdfError(f"{path}: unsupported pixel type {img.dtype} for encoding {encoding!r}")
+    if encoding == "gamma2.2":
+        return gamma22_to_linear(v)
     if path.suffix.lower() in (".jpg", ".jpeg") and not _JPEG_WARNED:
         _JPEG_WARNED = True
         warnings.warn(

@@ -304,7 +304,14 @@ def is_calibrated(stack: AlignedStack, override: bool | None = None) -> bool:
 
     ``override`` wins; else ``stack.meta["radiometrically_calibrated"]`` (bool) or
     ``stack.meta["radiometric_calibration"]`` (``"calibrated"`` / ``"absolute"`` vs anything
-    else); default True.
+    else); else False when ``stack.meta["light_intensity_known"]`` is False (a rectified capture
+    without ``light_intensity``); default True.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> is_calibrated(SimpleNamespace(meta={"light_intensity_known": False}))
+    False
     """
     if override is not None:
         return bool(override)
@@ -314,4 +321,6 @@ def is_calibrated(stack: AlignedStack, override: bool | None = None) -> bool:
     if "radiometric_calibration" in m:
         v = m["radiometric_calibration"]
         return bool(v) if isinstance(v, bool) else str(v).lower() in ("calibrated", "absolute")
+    if m.get("light_intensity_known") is False:
+        return False
     return True

@@ -24,6 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "init": ("init", "write a capture folder (capture.json + photos) from photos or a video"),
     "calibrate": ("calibrate", "calibrate the camera once from board photos -> intrinsics.json"),
     "simulate": ("simulate", "render a synthetic flash capture with ground truth"),
+    "import": ("import_", "import a public capture dataset (MaterialGAN layout) as a rectified "
+                          "capture"),
     "align": ("align", "detect the boards, align the photos and write an aligned stack"),
     "reconstruct": ("reconstruct", "estimate per-pixel normals and SV-BRDFs (Sec. 4)"),
     "surface": ("surface", "integrate a reconstruction's normals into a 3-D surface (Sec. 5.1)"),

@@ -26,8 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["srgb_to_linear", "linear_to_srgb", "linear_to_srgb8", "percentile_exposure",
-           "tonemap", "write_png"]
+__all__ = ["srgb_to_linear", "linear_to_srgb", "linear_to_srgb8", "gamma22_to_linear",
+           "linear_to_gamma22", "percentile_exposure", "tonemap", "write_png"]
 
 
 def srgb_to_linear(v: ArrayLike) -> NDArray[np.float32]:
@@ -223,3 +223,28 @@ def write_png(path: str | Path, img: ArrayLike, dpi: float | None = None) -> Pat
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def gamma22_to_linear(v: ArrayLike) -> NDArray[np.float32]:
+    """Pure 2.2 power-law decoding, linear = v^2.2 (MaterialGAN's encoding, Guo et al. 2020;
+    not the piecewise sRGB curve).
+
+    Examples
+    --------
+    >>> [round(float(x), 5) for x in gamma22_to_linear([0.0, 0.5, 1.0])]
+    [0.0, 0.21764, 1.0]
+    """
+    v = np.clip(np.asarray(v, dtype=np.float64), 0.0, None)
+    return (v ** 2.2).astype(np.float32)
+
+
+def linear_to_gamma22(v: ArrayLike) -> NDArray[np.float32]:
+    """Inverse of :func:`gamma22_to_linear` (values clipped to [0, 1] first).
+
+    Examples
+    --------
+    >>> round(float(linear_to_gamma22(gamma22_to_linear(0.3))), 6)
+    0.3
+    """
+    v = np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0)
+    return (v ** (1 / 2.2)).astype(np.float32)

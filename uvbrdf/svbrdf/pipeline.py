@@ -54,6 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
+from uvbrdf.common.metrics import relative_rmse
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.core import Dictionary
 from uvbrdf.svbrdf.cross_validation import _cross_validate, _folds, _sub_bank
@@ -67,6 +68,7 @@ from uvbrdf.svbrdf.solver import (
     _in_sample_error,
     _pixel_data,
     _polish,
+    _predict,
     _prune_unseen_peaks,
     _refine,
     _search_tiles,
@@ -365,6 +367,11 @@ def reconstruct(
     # 5. confidence maps
     cov, edges, resid, sig = _coverage_and_uncertainty(stack, bank, state, opts, source)
     in_sample = _in_sample_error(source, state.cost)
+    # the same fit over every pixel with data, clipped and dark ones included (valid-only
+    # errors flatter a capture whose highlights are clipped)
+    seen = np.all(np.isfinite(stack.intensities), axis=-1)
+    in_sample_all = relative_rmse(_predict(stack, bank, state.normals, state.c, source[0]),
+                                  stack.intensities, seen)
     t_end = time.perf_counter()
     if bar is not None:
         bar.update(bar.total - bar.n)
@@ -382,6 +389,9 @@ def reconstruct(
         "calibrated": calibrated,
         "flash_scale": scale.tolist(),
         "in_sample_error": in_sample,
+        "in_sample_error_all": in_sample_all,
+        "in_sample_pixels": "in_sample_error: valid pixels only; in_sample_error_all: every "
+                            "pixel with data (clipped and dark ones included)",
         "history": state.history,
         "theta_d_max_deg": float(np.degrees(td_max)),
         "timing_s": {"exemplars": t_ex - t0, "cv": t_cv - t_ex, "search": t_solve - t_cv,
