@@ -1,17 +1,34 @@
 """The ``uvbrdf`` command line: a thin layer that parses arguments and calls the package.
 
 Sub-commands live in :mod:`uvbrdf.cli.commands`, one module each, imported only when used so that
-``uvbrdf --help`` is fast.  Errors of the project (:class:`uvbrdf.errors.UvbrdfError`) print one
-line and exit with status 2, never a traceback.
+``uvbrdf --help`` is fast.  Every sub-command runs through one guarded entry, :func:`guarded`:
+
+* errors of the project (:class:`uvbrdf.errors.UvbrdfError`, and OS errors naming a file) print
+  one line ``uvbrdf CMD: error: ...`` naming the file or argument and the fix, exit status 2;
+* any other exception prints one line and "rerun with --debug for the traceback", exit status 1
+  (``--debug`` prints the traceback too);
+* ``KeyboardInterrupt`` prints ``interrupted``, exit status 130 (outputs go through
+  :class:`uvbrdf.common.outputs.OutputTransaction`, so nothing is left behind);
+* each warning prints as one line ``uvbrdf CMD: warning: ...`` (no source path or code line).
+
+A new command needs nothing for this: add it to :data:`COMMANDS` and it is guarded, and gets
+``--force`` (replace an existing output) and ``--debug`` unless it defines them itself.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
+import traceback
+import warnings
+from collections.abc import Callable
+from typing import Any, TextIO
 
 from uvbrdf.errors import UvbrdfError
+
+__all__ = ["COMMANDS", "build_parser", "guarded", "main"]
 
 #: name -> (module under uvbrdf.cli.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -48,24 +65,105 @@ def build_parser() -> argparse.ArgumentParser:
         p.set_defaults(_module=mod)
         module = importlib.import_module(f"uvbrdf.cli.commands.{mod}")
         module.add_arguments(p)
+        if "--force" not in p._option_string_actions:
+            p.add_argument("--force", action="store_true",
+                           help="replace an existing output that is not a uvbrdf output")
+        if "--debug" not in p._option_string_actions:
+            p.add_argument("--debug", action="store_true",
+                           help="print the traceback of an unexpected error")
     return parser
 
 
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
+def guarded(command: str, func: Callable[[], Any], debug: bool = False,
+            stream: TextIO | None = None) -> int:
+    """Run ``func()`` (a sub-command) and turn every way it can end into an exit status.
+
+    Parameters
+    ----------
+    command : the sub-command's name, prefixed to every message line.
+    func : the work; its return value (None = 0) is the exit status.
+    debug : print the traceback of unexpected exceptions too.
+    stream : where the one-line messages go (default ``sys.stderr``).
+
+    Returns
+    -------
+    int
+        ``func``'s status, 2 for a :class:`UvbrdfError` (or an OS error naming a file), 1 for
+        any other exception, 130 for ``KeyboardInterrupt``.
+
+    Examples
+    --------
+    >>> import io
+    >>> def bad():
+    ...     raise UvbrdfError("--size 0x0: must be positive; give WIDTHxHEIGHT")
+    >>> err = io.StringIO()
+    >>> guarded("simulate", bad, stream=err), err.getvalue()
+    (2, 'uvbrdf simulate: error: --size 0x0: must be positive; give WIDTHxHEIGHT\\n')
+    >>> err = io.StringIO()
+    >>> guarded("simulate", lambda: {}["x"], stream=err)
+    1
+    >>> print(err.getvalue().strip())
+    uvbrdf simulate: internal error: KeyError: 'x' (rerun with --debug for the traceback)
+    """
+    out = sys.stderr if stream is None else stream
+    prefix = f"uvbrdf {command}:"
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: TextIO | None = None, line: str | None = None) -> None:
+        print(f"{prefix} warning: {_one_line(message)}", file=out)
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            for cat in (DeprecationWarning, PendingDeprecationWarning):
+                warnings.simplefilter("ignore", cat)
+            warnings.showwarning = show
+            return int(func() or 0)
+    except UvbrdfError as e:
+        if debug:
+            traceback.print_exc(file=out)
+        print(f"{prefix} error: {_one_line(e)}", file=out)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prefix} interrupted; nothing was written", file=out)
+        return 130
+    except MemoryError:
+        if debug:
+            traceback.print_exc(file=out)
+        print(f"{prefix} error: out of memory; use smaller sizes or counts (the up-front limit "
+              "is $UVBRDF_MAX_BYTES)", file=out)
+        return 2
+    except OSError as e:
+        if debug:
+            traceback.print_exc(file=out)
+        if e.filename:
+            print(f"{prefix} error: {e.filename}: {e.strerror or _one_line(e)}; check the path, "
+                  "its permissions and the free space", file=out)
+            return 2
+        print(f"{prefix} internal error: {type(e).__name__}: {_one_line(e)} (rerun with --debug "
+              "for the traceback)", file=out)
+        return 1
+    except Exception as e:  # noqa: BLE001 - the one place that catches everything
+        if debug:
+            traceback.print_exc(file=out)
+        print(f"{prefix} internal error: {type(e).__name__}: {_one_line(e)}"
+              + ("" if debug else " (rerun with --debug for the traceback)"), file=out)
+        return 1
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The ``uvbrdf`` console script: parse ``argv`` and run the sub-command guarded."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
         return 0
     module = importlib.import_module(f"uvbrdf.cli.commands.{args._module}")
-    try:
-        return int(module.run(args) or 0)
-    except UvbrdfError as e:
-        print(f"uvbrdf {args.command}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    return guarded(args.command, lambda: module.run(args), debug=bool(getattr(args, "debug", 0)))
 
 
 if __name__ == "__main__":  # pragma: no cover
