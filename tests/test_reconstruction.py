@@ -29,7 +29,8 @@ def small_reconstruction(seed: int = 0) -> Reconstruction:
         coverage_edges=np.radians(np.linspace(0, 60, 7)),
         normal_uncertainty=rng.uniform(0, 0.01, (3, 4)).astype(np.float32),
         world_points=rng.normal(size=(3, 4, 3)).astype(np.float32), pixel_size=5e-4,
-        camera_positions=rng.normal(size=(q, 3)), light_positions=rng.normal(size=(q, 3)),
+        camera_positions=np.abs(rng.normal(size=(q, 3))),  # above the plane z = 0
+        light_positions=np.abs(rng.normal(size=(q, 3))),
         light_intensities=rng.uniform(0.1, 1, (q, 3)), light_axes=rng.normal(size=(q, 3)),
         falloff_exponent=2.5, valid_count=rng.integers(0, q, (3, 4)).astype(np.int16),
         meta={"k": 2, "options": {"regularization": 0.1}, "note": "test"},
@@ -144,7 +145,7 @@ def test_interrupted_save_leaves_no_file(tmp_path: Path, monkeypatch: pytest.Mon
     def boom(*args: object, **kwargs: object) -> None:
         raise OSError("disk full")
 
-    monkeypatch.setattr(np, "savez_compressed", boom)
+    monkeypatch.setattr(np.lib.format, "write_array", boom)
     r.meta = {"changed": True}
     with pytest.raises(OSError, match="disk full"):
         r.save(p)

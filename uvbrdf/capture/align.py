@@ -1021,6 +1021,14 @@ def _intrinsics(cap: Capture, sizes: dict[int, tuple[int, int]],
                  "exif_K": None if K_exif is None else K_exif.tolist()}
 
 
+def _too_few(root: Path, n: int, need: int, dropped: dict[str, str]) -> str:
+    """The message of a capture with fewer usable photos than ``need``: why, and the fix."""
+    why = "; ".join(f"{k}: {v}" for k, v in list(dropped.items())[:5])
+    return (f"{root}: only {n} usable photo{'' if n == 1 else 's'} (need >= {need})"
+            + (f"; dropped {why}" if why else "")
+            + "; take more photos (10-150, moving the phone, all four boards in view)")
+
+
 def align_capture(
     capture_dir: str | Path,
     pixel_size_m: float = 0.5e-3,
@@ -1124,10 +1132,7 @@ def align_capture(
             dets.pop(i)
     if len(dets) < min_photos:
         _report(cap, [], dropped, verbose)
-        raise UvbrdfError(
-            f"{cap.root}: only {len(dets)} usable photos (need >= {min_photos}); "
-            + "; ".join(f"{k}: {v}" for k, v in list(dropped.items())[:5])
-        )
+        raise UvbrdfError(_too_few(cap.root, len(dets), min_photos, dropped))
     camera, cam_info = _intrinsics(cap, sizes, dets, intrinsics)
     world = rectification_grid(layout, pixel_size_m, region)
     gh, gw = world.shape[:2]
@@ -1183,10 +1188,7 @@ def align_capture(
         info["saturated_fraction"].append(sat_frac)
     if len(kept) < min_photos:
         _report(cap, kept, dropped, verbose)
-        raise UvbrdfError(
-            f"{cap.root}: only {len(kept)} usable photos (need >= {min_photos}); "
-            + "; ".join(f"{k}: {v}" for k, v in list(dropped.items())[:5])
-        )
+        raise UvbrdfError(_too_few(cap.root, len(kept), min_photos, dropped))
     meta: dict[str, Any] = {
         "source": str(cap.root), "kind": "photos", "photos": [cap.photos[i].file for i in kept],
         "dropped": dropped, "camera": {**camera.to_json(), **cam_info},
@@ -1240,7 +1242,7 @@ def align_rectified(
                               f"from the first photo's {shape[1]}x{shape[0]}")
         imgs.append(im)
     if len(imgs) < min_photos:
-        raise UvbrdfError(f"{cap.root}: only {len(imgs)} photos (need >= {min_photos})")
+        raise UvbrdfError(_too_few(cap.root, len(imgs), min_photos, {}))
     assert shape is not None
     h, w = shape[:2]
     pw, ph = cap.plane

@@ -27,12 +27,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.common.npzio import load_npz, save_npz
+from uvbrdf.common.npzio import json_field, load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["AlignedStack", "StackGeometry"]
 
 STACK_FORMAT = "uvbrdf-aligned-stack/1"
+
+#: arrays a stack file must hold
+_REQUIRED = ("intensities", "valid", "world_points", "camera_positions", "light_positions",
+             "light_intensities", "light_axes", "pixel_size", "falloff_exponent", "meta")
 
 
 @dataclass
@@ -137,11 +141,25 @@ class AlignedStack:
         for name, (arr, shape) in expect.items():
             if arr.shape != shape:
                 raise UvbrdfError(f"{source}: {name} has shape {arr.shape}, expected {shape}")
-        for name in ("camera_positions", "light_positions", "light_intensities", "world_points"):
+        for name in ("camera_positions", "light_positions", "light_intensities", "world_points",
+                     "light_axes"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise UvbrdfError(f"{source}: {name} contains NaN or infinite values")
-        if not self.pixel_size > 0:
+        for name in ("camera_positions", "light_positions"):
+            z = getattr(self, name)[:, 2]
+            if np.any(z <= 0):
+                k = int(np.flatnonzero(z <= 0)[0])
+                raise UvbrdfError(
+                    f"{source}: {name} of photo {k} is on or below the sample plane (z = "
+                    f"{z[k]:.4g} m; the world frame has +z towards the camera): fix the "
+                    "capture's positions or their sign")
+        if np.any(self.light_intensities < 0):
+            raise UvbrdfError(f"{source}: light_intensities must be >= 0")
+        if not (self.pixel_size > 0 and np.isfinite(self.pixel_size)):
             raise UvbrdfError(f"{source}: pixel_size must be positive, got {self.pixel_size}")
+        if not (np.isfinite(self.falloff_exponent) and self.falloff_exponent >= 0):
+            raise UvbrdfError(f"{source}: falloff_exponent must be a finite number >= 0, got "
+                              f"{self.falloff_exponent}")
 
     # -- shape ------------------------------------------------------------------------------
     @property
@@ -200,16 +218,38 @@ class AlignedStack:
     @classmethod
     def load(cls, path: str | Path) -> AlignedStack:
         """Read a stack written by :meth:`save`, with a clear error for anything else."""
-        data = load_npz(path, STACK_FORMAT, "aligned stack", "run `uvbrdf align` first")
-        return cls(
-            intensities=data["intensities"],
-            valid=data["valid"],
-            world_points=data["world_points"],
-            camera_positions=data["camera_positions"],
-            light_positions=data["light_positions"],
-            light_intensities=data["light_intensities"],
-            light_axes=data["light_axes"],
-            pixel_size=float(data["pixel_size"]),
-            falloff_exponent=float(data["falloff_exponent"]),
-            meta=json.loads(str(data["meta"])),
-        )
+        fix = "re-create it with `uvbrdf align` (or `uvbrdf simulate --rectified`)"
+        data = load_npz(path, STACK_FORMAT, "aligned stack", fix, required=_REQUIRED)
+        meta = json_field(data, "meta", path, fix)
+        if not isinstance(meta, dict):
+            raise UvbrdfError(f"{path}: 'meta' must be a JSON object; {fix}")
+        for name in ("intensities", "valid", "world_points", "camera_positions",
+                     "light_positions", "light_intensities", "light_axes"):
+            kind = data[name].dtype.kind
+            if kind not in ("b" if name == "valid" else "fiu"):
+                raise UvbrdfError(f"{path}: {name} has dtype {data[name].dtype}, expected "
+                                  f"{'bool' if name == 'valid' else 'numbers'}; {fix}")
+        try:
+            pixel_size = float(data["pixel_size"])
+            falloff = float(data["falloff_exponent"])
+        except (TypeError, ValueError):
+            raise UvbrdfError(f"{path}: pixel_size and falloff_exponent must be single numbers; "
+                              f"{fix}") from None
+        try:
+            stack = cls.__new__(cls)
+            stack.intensities = np.asarray(data["intensities"], np.float32)
+            stack.valid = np.asarray(data["valid"], bool)
+            stack.world_points = np.asarray(data["world_points"], np.float32)
+            stack.camera_positions = np.asarray(data["camera_positions"], np.float64)
+            stack.light_positions = np.asarray(data["light_positions"], np.float64)
+            stack.light_intensities = np.asarray(data["light_intensities"], np.float64)
+            stack.light_axes = np.asarray(data["light_axes"], np.float64)
+            stack.pixel_size, stack.falloff_exponent, stack.meta = pixel_size, falloff, meta
+            stack.validate(str(path))
+        except UvbrdfError as e:
+            raise UvbrdfError(f"{e}; {fix}") from None
+        ok = stack.valid[..., None] & ~np.isfinite(stack.intensities)
+        if ok.any():
+            raise UvbrdfError(f"{path}: {int(ok.any(-1).sum())} valid pixel(s) have NaN or "
+                              f"infinite intensities (mark them invalid); {fix}")
+        return stack

@@ -695,6 +695,8 @@ def write_target(
     from matplotlib.figure import Figure  # no pyplot: leaves the caller's backend alone
     from matplotlib.patches import Rectangle
 
+    if not 0 < dpi < float("inf"):
+        raise UvbrdfError(f"write_target: dpi must be a positive number, got {dpi!r}")
     out_path = Path(out_path)
     if out_path.suffix.lower() != ".pdf":
         out_path = out_path.with_suffix(".pdf")
@@ -729,13 +731,17 @@ def write_target(
     paths = {"pdf": out_path, "png": out_path.with_suffix(".png"),
              "json": out_path.with_suffix(".json")}
     tmp_pdf = out_path.with_name(out_path.name + ".partial.pdf")
-    fig.savefig(tmp_pdf, format="pdf")
-    img = render_target(layout, dpi=dpi)
     tmp_png = paths["png"].with_name(paths["png"].name + ".partial.png")
-    _write_png_with_dpi(tmp_png, img, dpi)
-    layout.save(paths["json"])
-    tmp_pdf.replace(paths["pdf"])
-    tmp_png.replace(paths["png"])
+    try:
+        fig.savefig(tmp_pdf, format="pdf")
+        img = render_target(layout, dpi=dpi)
+        _write_png_with_dpi(tmp_png, img, dpi)
+        layout.save(paths["json"])
+        tmp_pdf.replace(paths["pdf"])
+        tmp_png.replace(paths["png"])
+    finally:                     # nothing half-written is left on failure or interrupt
+        tmp_pdf.unlink(missing_ok=True)
+        tmp_png.unlink(missing_ok=True)
     return paths
 
 

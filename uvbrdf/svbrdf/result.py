@@ -22,13 +22,24 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.tabulated import TabulatedBRDF
-from uvbrdf.common.npzio import load_npz, save_npz
+from uvbrdf.common.npzio import json_field, load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["Reconstruction", "RESULT_FORMAT", "normals_to_rgb", "angular_error",
+__all__ = ["Reconstruction", "RESULT_FORMAT", "RUN_KEYS", "normals_to_rgb", "angular_error",
            "perturb_normals"]
 
 RESULT_FORMAT = "uvbrdf-reconstruction/1"
+
+#: keys of ``meta`` that depend on the run, not on the input and seed (timings): kept in memory
+#: and written by the command line to ``run.json``, never into ``reconstruction.npz``, so that the
+#: same input and seed give a byte-identical file
+RUN_KEYS: tuple[str, ...] = ("timing_s",)
+
+#: arrays a reconstruction file must hold
+_REQUIRED = ("normals", "abundances", "exemplar_names", "exemplar_table", "grid", "residual",
+             "coverage", "coverage_edges", "normal_uncertainty", "world_points", "pixel_size",
+             "camera_positions", "light_positions", "light_intensities", "light_axes",
+             "falloff_exponent", "valid_count", "meta")
 F32 = np.float32
 
 
@@ -296,7 +307,7 @@ class Reconstruction:
         ...                    np.full((1, Grid(2, 2, 2).size, 3), 0.3), Grid(2, 2, 2),
         ...                    np.zeros((1, 2)), np.zeros((1, 2, 2), np.uint16),
         ...                    np.radians([0.0, 10, 20]), np.zeros((1, 2)), np.zeros((1, 2, 3)),
-        ...                    1e-3, *np.zeros((4, 1, 3)))
+        ...                    1e-3, *np.ones((4, 1, 3)))
         >>> back = Reconstruction.load(r.save(Path(tempfile.mkdtemp()) / "r"))
         >>> back.exemplar_names, back.grid.shape, back.normals.shape
         (['white'], (2, 2, 2), (1, 2, 3))
@@ -311,7 +322,9 @@ class Reconstruction:
             pixel_size=np.array(self.pixel_size), camera_positions=self.camera_positions,
             light_positions=self.light_positions, light_intensities=self.light_intensities,
             light_axes=self.light_axes, falloff_exponent=np.array(self.falloff_exponent),
-            valid_count=self.valid_count, meta=np.array(json.dumps(self.meta, default=str)),
+            valid_count=self.valid_count,
+            meta=np.array(json.dumps({k: v for k, v in self.meta.items() if k not in RUN_KEYS},
+                                     default=str)),
         ), fmt=RESULT_FORMAT)
 
     @classmethod
@@ -320,20 +333,103 @@ class Reconstruction:
         path = Path(path)
         if path.is_dir():
             path = path / "reconstruction.npz"
-        d = load_npz(path, RESULT_FORMAT, "reconstruction", "run `uvbrdf reconstruct`")
+        fix = "run `uvbrdf reconstruct`"
+        d = load_npz(path, RESULT_FORMAT, "reconstruction", fix, required=_REQUIRED)
+        names = json_field(d, "exemplar_names", path, fix)
+        meta = json_field(d, "meta", path, fix)
+        if not isinstance(names, list) or not isinstance(meta, dict):
+            raise UvbrdfError(f"{path}: 'exemplar_names' must be a JSON list and 'meta' a JSON "
+                              f"object; {fix}")
+        grid = np.asarray(d["grid"]).ravel()
+        if grid.size != 3 or not np.all(grid >= 1):
+            raise UvbrdfError(f"{path}: 'grid' must be 3 positive integers, got {grid.tolist()}; "
+                              f"{fix}")
         try:
-            return cls(
-                normals=d["normals"], abundances=d["abundances"],
-                exemplar_names=json.loads(str(d["exemplar_names"])),
-                exemplar_table=d["exemplar_table"], grid=Grid(*(int(v) for v in d["grid"])),
+            rec = cls(
+                normals=d["normals"], abundances=d["abundances"], exemplar_names=names,
+                exemplar_table=d["exemplar_table"], grid=Grid(*(int(v) for v in grid)),
                 residual=d["residual"], coverage=d["coverage"],
                 coverage_edges=d["coverage_edges"],
                 normal_uncertainty=d["normal_uncertainty"], world_points=d["world_points"],
                 pixel_size=float(d["pixel_size"]), camera_positions=d["camera_positions"],
                 light_positions=d["light_positions"], light_intensities=d["light_intensities"],
                 light_axes=d["light_axes"], falloff_exponent=float(d["falloff_exponent"]),
-                valid_count=d["valid_count"], meta=json.loads(str(d["meta"])),
+                valid_count=d["valid_count"], meta=meta,
             )
-        except KeyError as e:
-            raise UvbrdfError(f"{path}: reconstruction lacks field {e}; re-run "
-                              "`uvbrdf reconstruct`") from e
+        except (TypeError, ValueError) as e:
+            if isinstance(e, UvbrdfError):
+                raise UvbrdfError(f"{path}: {str(e).removeprefix('Reconstruction: ')}; "
+                                  f"{fix}") from None
+            raise UvbrdfError(f"{path}: inconsistent arrays ({e}); {fix}") from None
+        rec.validate(str(path))
+        return rec
+
+    def validate(self, source: str = "Reconstruction") -> None:
+        """Check shapes and values: (H, W, 3) unit normals (NaN only where nothing was seen),
+        finite non-negative abundances, geometry arrays (Q, 3) with cameras and lights above
+        the sample plane; raises :class:`UvbrdfError` naming ``source`` and the fix.
+
+        Examples
+        --------
+        >>> r = Reconstruction(np.full((1, 1, 3), np.nan), np.zeros((1, 1, 1, 3)), ["a"],
+        ...                    np.zeros((1, 8, 3)), Grid(2, 2, 2), np.zeros((1, 1)),
+        ...                    np.zeros((1, 1, 2), np.uint16), np.zeros(3), np.zeros((1, 1)),
+        ...                    np.zeros((1, 1, 3)), 1e-3, *np.ones((4, 1, 3)))
+        >>> try:
+        ...     r.validate("r.npz")
+        ... except UvbrdfError as e:
+        ...     print(str(e)[:45])
+        r.npz: every normal is NaN (nothing was recon
+        """
+        fix = "re-run `uvbrdf reconstruct`"
+        h, w = self.shape
+        n = self.normals
+        if n.ndim != 3 or n.shape[-1] != 3 or h == 0 or w == 0:
+            raise UvbrdfError(f"{source}: normals have shape {n.shape}, expected (H, W, 3); {fix}")
+        for name, arr, shape in (("residual", self.residual, (h, w)),
+                                 ("normal_uncertainty", self.normal_uncertainty, (h, w)),
+                                 ("world_points", self.world_points, (h, w, 3)),
+                                 ("valid_count", self.valid_count, (h, w))):
+            if np.shape(arr) != shape:
+                raise UvbrdfError(f"{source}: {name} has shape {np.shape(arr)}, expected {shape} "
+                                  f"like the normals; {fix}")
+        if np.ndim(self.coverage) != 3 or np.shape(self.coverage)[:2] != (h, w) or \
+                np.shape(self.coverage_edges) != (np.shape(self.coverage)[-1] + 1,):
+            raise UvbrdfError(f"{source}: coverage {np.shape(self.coverage)} / coverage_edges "
+                              f"{np.shape(self.coverage_edges)} do not match the {h} x {w} "
+                              f"normals; {fix}")
+        q = np.shape(self.camera_positions)[0] if np.ndim(self.camera_positions) == 2 else -1
+        for name in ("camera_positions", "light_positions", "light_intensities", "light_axes"):
+            arr = np.asarray(getattr(self, name))
+            if arr.shape != (q, 3) or q < 1:
+                raise UvbrdfError(f"{source}: {name} has shape {arr.shape}, expected (photos, 3)"
+                                  f"; {fix}")
+            if not np.all(np.isfinite(arr)):
+                raise UvbrdfError(f"{source}: {name} contains NaN or infinite values; {fix}")
+        for name in ("camera_positions", "light_positions"):
+            z = np.asarray(getattr(self, name))[:, 2]
+            if np.any(z <= 0):
+                raise UvbrdfError(f"{source}: {name} has {int(np.sum(z <= 0))} point(s) on or "
+                                  "below the sample plane (z <= 0; +z points towards the camera)"
+                                  f"; {fix}")
+        if not np.all(np.isfinite(self.world_points)):
+            raise UvbrdfError(f"{source}: world_points contain NaN or infinite values; {fix}")
+        if not (self.pixel_size > 0 and np.isfinite(self.pixel_size)):
+            raise UvbrdfError(f"{source}: pixel_size must be positive, got {self.pixel_size}; "
+                              f"{fix}")
+        fin = np.all(np.isfinite(n), axis=-1)
+        if not fin.any():
+            raise UvbrdfError(f"{source}: every normal is NaN (nothing was reconstructed); {fix}")
+        length = np.linalg.norm(n[fin].astype(np.float64), axis=-1)
+        bad = np.abs(length - 1.0) > 1e-3
+        if bad.any():
+            raise UvbrdfError(f"{source}: {int(bad.sum())} normal(s) are not unit vectors "
+                              f"(length {float(length[bad][0]):.3g}); {fix}")
+        ab = self.abundances
+        if not np.isfinite(ab).any():
+            raise UvbrdfError(f"{source}: every abundance is NaN (no BRDF was reconstructed); "
+                              f"{fix}")
+        if np.any(ab[np.isfinite(ab)] < 0):
+            raise UvbrdfError(f"{source}: abundances must be non-negative; {fix}")
+        if not np.all(np.isfinite(self.exemplar_table)):
+            raise UvbrdfError(f"{source}: exemplar_table contains NaN or infinite values; {fix}")

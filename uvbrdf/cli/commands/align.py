@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import warnings
 
+import numpy as np
+
 HELP = "detect the boards, align the photos and write an aligned stack"
 
 
@@ -33,27 +35,57 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from uvbrdf.capture.align import align_capture
+    from uvbrdf.capture.capture_io import read_capture
+    from uvbrdf.common.budget import check_bytes
+    from uvbrdf.common.outputs import OutputTransaction
     from uvbrdf.errors import UvbrdfError
 
-    if not args.mm_per_pixel > 0:
-        raise UvbrdfError(f"--mm-per-pixel must be positive, got {args.mm_per_pixel}")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        stack = align_capture(args.capture_dir, args.mm_per_pixel * 1e-3, region=args.region,
+    if not 0 < args.mm_per_pixel < float("inf"):
+        raise UvbrdfError(f"--mm-per-pixel must be a positive number, got {args.mm_per_pixel}; "
+                          "e.g. 0.5")
+    if args.min_photos < 1:
+        raise UvbrdfError(f"--min-photos must be >= 1, got {args.min_photos}")
+    out = Path(args.out)
+    if out.suffix != ".npz":
+        out = out.with_suffix(".npz")
+    cap = read_capture(args.capture_dir)
+    px = args.mm_per_pixel * 1e-3
+    if cap.kind == "photos" and cap.target is not None:
+        if args.region == "window":
+            ww, wh = cap.target.window_size
+        else:
+            x0, x1, y0, y1 = cap.target.extent()
+            ww, wh = x1 - x0, y1 - y0
+        # photos x pixels x (RGB float32 + validity + resampling temporaries)
+        check_bytes(max(len(cap), 1) * (ww / px) * (wh / px) * 24.0,
+                    f"--mm-per-pixel {args.mm_per_pixel:g} ({ww / px:.3g} x {wh / px:.3g} "
+                    f"pixels x {len(cap)} photos)", "use a larger --mm-per-pixel (0.5 is the "
+                    "default)")
+    with OutputTransaction(force=args.force) as tx:
+        tmp = tx.file(out)
+        stack = align_capture(cap.root, px, region=args.region,
                               min_boards=args.min_boards, min_photos=args.min_photos,
                               intrinsics=args.intrinsics,
                               progress=not args.no_progress, verbose=True)
-    for w in caught:
-        print(f"  warning: {w.message}")
-    path = stack.save(args.out)
+        _warn_grey(stack)
+        stack.save(tmp)
     h, w = stack.shape
     m = stack.meta
-    print(f"wrote {path}: {stack.n_photos} photos, {w} x {h} pixels of {args.mm_per_pixel:g} mm, "
+    print(f"wrote {out}: {stack.n_photos} photos, {w} x {h} pixels of {args.mm_per_pixel:g} mm, "
           f"camera {m.get('camera', {}).get('source', '?')}")
     if m.get("reprojection_rms_px"):
-        import numpy as np
-
         print(f"  reprojection RMS median {np.median(m['reprojection_rms_px']):.3f} px, "
               f"valid pixels {100 * stack.valid.mean():.1f} %")
     return 0
+
+
+def _warn_grey(stack) -> None:  # noqa: ANN001 - an AlignedStack
+    """Warn when every photo is grey-scale (R = G = B): no colour can be recovered."""
+    i = stack.intensities
+    if np.array_equal(i[..., 0], i[..., 1]) and np.array_equal(i[..., 1], i[..., 2]):
+        warnings.warn("the photos are grey-scale (R = G = B in every pixel): the reconstruction "
+                      "will have no colour; take colour photos (or ignore this for a grey "
+                      "sample)", UserWarning, stacklevel=2)

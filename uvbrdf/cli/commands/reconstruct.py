@@ -3,7 +3,9 @@
 The input is a capture directory (raw photos with the target, or a pre-rectified capture; aligned
 with :func:`uvbrdf.capture.align.align_capture`) or a saved aligned stack (``.npz``).  Writes
 ``DIR/reconstruction.npz`` (load with :meth:`uvbrdf.svbrdf.result.Reconstruction.load`), PNG maps
-(normals, abundances, residual, theta_h coverage, normal uncertainty) and ``DIR/summary.json``.
+(normals, abundances, residual, theta_h coverage, normal uncertainty), ``DIR/summary.json`` and
+``DIR/run.json`` (timings: the only run-dependent values, kept out of the result files so that
+the same input and seed give byte-identical results).
 """
 
 from __future__ import annotations
@@ -13,6 +15,9 @@ import json
 from pathlib import Path
 
 HELP = "estimate per-pixel normals and SV-BRDFs (Sec. 4)"
+
+#: fewer photos cannot separate a pixel's normal from its BRDF (the paper uses about 100)
+MIN_PHOTOS = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,9 +58,18 @@ def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedS
 
 
 def run(args: argparse.Namespace) -> int:
+    from uvbrdf.common.outputs import OutputTransaction
+
+    with OutputTransaction(force=args.force) as tx:
+        folder = tx.folder(args.out)
+        return _reconstruct(args, folder)
+
+
+def _reconstruct(args: argparse.Namespace, out: Path) -> int:
     from uvbrdf.errors import UvbrdfError
     from uvbrdf.library.core import load_library
     from uvbrdf.svbrdf.pipeline import reconstruct
+    from uvbrdf.svbrdf.result import RUN_KEYS
 
     reg: float | str = args.regularization
     if reg != "cv":
@@ -63,10 +77,19 @@ def run(args: argparse.Namespace) -> int:
             reg = float(reg)
         except ValueError:
             raise UvbrdfError(f"--regularization must be a number or 'cv', got {reg!r}") from None
+        if not 0 <= reg < float("inf"):
+            raise UvbrdfError(f"--regularization must be a finite number >= 0 or 'cv', got "
+                              f"{args.regularization}")
     if args.exemplars < 1:
         raise UvbrdfError(f"--exemplars must be >= 1, got {args.exemplars}")
+    if not 0 < args.mm_per_pixel < float("inf"):
+        raise UvbrdfError(f"--mm-per-pixel must be a positive number, got {args.mm_per_pixel}")
     progress = not args.no_progress
     stack = _load_stack(Path(args.input), args.mm_per_pixel, progress)
+    if stack.n_photos < MIN_PHOTOS:
+        raise UvbrdfError(f"{args.input}: the stack holds {stack.n_photos} photo"
+                          f"{'' if stack.n_photos == 1 else 's'}, too few to separate normal and "
+                          f"BRDF (need >= {MIN_PHOTOS}); capture more photos (10-150)")
     lib = load_library(args.library, args.resolution, progress=progress)
     if args.exclude:
         missing = [n for n in args.exclude if n not in lib.names]
@@ -75,20 +98,19 @@ def run(args: argparse.Namespace) -> int:
         lib = lib.without(args.exclude)
     res = reconstruct(stack, lib, progress=progress, k=args.exemplars, regularization=reg,
                       calibrated=False if args.uncalibrated else None)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     path = res.save(out / "reconstruction.npz")
     maps = res.save_maps(out)
     summary = {k: res.meta[k] for k in ("strength", "cv", "in_sample_error", "flash_scale",
-                                        "calibrated", "timing_s")}
+                                        "calibrated")}
     summary["exemplars"] = res.exemplar_names
-    tmp = out / "summary.json.partial"
-    tmp.write_text(json.dumps(summary, indent=2, default=str))
-    tmp.replace(out / "summary.json")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    # run-dependent values (timings) apart from the results, which are byte-identical per seed
+    run_info = {k: res.meta[k] for k in RUN_KEYS if k in res.meta}
+    (out / "run.json").write_text(json.dumps(run_info, indent=2, default=str))
     h, w = res.shape
-    print(f"wrote {path} ({w} x {h} pixels, {stack.n_photos} photos) and {len(maps)} maps; "
-          f"in-sample error {100 * res.meta['in_sample_error']:.2f} %, exemplars "
-          f"{', '.join(res.exemplar_names[:4])}{' ...' if res.n_exemplars > 4 else ''}")
+    print(f"wrote {Path(args.out) / path.name} ({w} x {h} pixels, {stack.n_photos} photos) and "
+          f"{len(maps)} maps; in-sample error {100 * res.meta['in_sample_error']:.2f} %, "
+          f"exemplars {', '.join(res.exemplar_names[:4])}{' ...' if res.n_exemplars > 4 else ''}")
     if res.meta.get("cv"):
         cv = res.meta["cv"]
         print(f"  prior strength {res.meta['strength']:g} by {cv['folds']}-fold photo CV; "

@@ -75,6 +75,39 @@ def run(args: argparse.Namespace) -> int:
         raise UvbrdfError(f"--supersample must be >= 1, got {args.supersample}")
     if args.scene_resolution < 8:
         raise UvbrdfError(f"--scene-resolution must be >= 8, got {args.scene_resolution}")
+    if not 0 <= args.falloff < float("inf"):
+        raise UvbrdfError(f"--falloff must be a finite exponent >= 0 (0 = isotropic flash), got "
+                          f"{args.falloff:g}")
+    if args.novel < 0:
+        raise UvbrdfError(f"--novel must be >= 0 (0 = no novel-lighting images), got "
+                          f"{args.novel}")
+    if args.workers < 1:
+        raise UvbrdfError(f"--workers must be >= 1, got {args.workers}")
+    if not abs(args.flash_offset_mm) < float("inf"):
+        raise UvbrdfError(f"--flash-offset-mm must be a finite number, got {args.flash_offset_mm}")
+    from uvbrdf.common.budget import check_bytes
+    from uvbrdf.common.outputs import OutputTransaction
+
+    res2 = float(args.scene_resolution) ** 2
+    check_bytes(256.0 * res2 + 64.0 * args.novel * res2, f"--scene-resolution "
+                f"{args.scene_resolution}", "use a smaller --scene-resolution (200 is the default)")
+    if args.rectified:
+        check_bytes(64.0 * args.photos * res2, f"--rectified --photos {args.photos} with "
+                    f"--scene-resolution {args.scene_resolution}",
+                    "use fewer --photos or a smaller --scene-resolution")
+    else:
+        check_bytes(float(w) * h * (48.0 * args.supersample**2 + 64.0) * args.workers,
+                    f"--size {w}x{h} with --supersample {args.supersample}",
+                    "use a smaller --size or --supersample")
+    def is_capture(p: Path) -> bool:    # a previous simulation: replaced as a whole
+        return (p / "capture.json").is_file() or (p / "gt.npz").is_file()
+
+    with OutputTransaction(force=args.force) as tx:
+        folder = tx.folder(args.out, ours=is_capture, replace=True)
+        return _simulate(args, w, h, folder)
+
+
+def _simulate(args: argparse.Namespace, w: int, h: int, folder: Path) -> int:
     from uvbrdf.capture.simulate import PHONE_DISTORTION, simulate_capture, simulate_rectified_stack
     from uvbrdf.library.core import load_library
 
@@ -90,16 +123,15 @@ def run(args: argparse.Namespace) -> int:
         cam = phone_camera(w, h, dist=PHONE_DISTORTION if args.distortion else None)
         stack, gt = simulate_rectified_stack(lib, camera=cam, **common)
         out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        stack.save(out / "stack.npz")
-        gt.save(out / "gt.npz")
+        stack.save(folder / "stack.npz")
+        gt.save(folder / "gt.npz")
         print(f"wrote {out / 'stack.npz'} ({stack.n_photos} photos, {stack.shape[0]}x"
               f"{stack.shape[1]} pixels) and {out / 'gt.npz'} in "
               f"{time.perf_counter() - t0:.1f} s")
         return 0
-    out = simulate_capture(args.out, lib, width=w, height=h, encoding=args.encoding,
-                           distortion=PHONE_DISTORTION if args.distortion else None,
-                           supersample=args.supersample, workers=args.workers, **common)
-    print(f"wrote {out} ({args.photos} photos {w}x{h}, ground truth gt.npz, novel/) in "
+    simulate_capture(folder, lib, width=w, height=h, encoding=args.encoding,
+                     distortion=PHONE_DISTORTION if args.distortion else None,
+                     supersample=args.supersample, workers=args.workers, **common)
+    print(f"wrote {args.out} ({args.photos} photos {w}x{h}, ground truth gt.npz, novel/) in "
           f"{time.perf_counter() - t0:.1f} s")
     return 0

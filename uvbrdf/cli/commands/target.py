@@ -27,12 +27,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uvbrdf.capture.target import default_layout, write_target
+    from pathlib import Path
 
+    from uvbrdf.capture.target import default_layout, write_target
+    from uvbrdf.common.budget import check_bytes
+    from uvbrdf.common.outputs import OutputTransaction
+    from uvbrdf.errors import UvbrdfError
+
+    if not 0 < args.dpi < float("inf"):
+        raise UvbrdfError(f"--dpi must be a positive number, got {args.dpi:g}; e.g. --dpi 300")
+    out = Path(args.out)
+    if out.suffix.lower() != ".pdf":
+        out = out.with_suffix(".pdf")
     window = tuple(args.window_mm) if args.window_mm else None
     lay = default_layout(args.paper, window_mm=window, square_mm=args.square_mm,
                          charuco=args.charuco)
-    paths = write_target(lay, args.out, dpi=args.dpi)
+    pw, ph = lay.paper_size
+    check_bytes(48.0 * (pw / 0.0254 * args.dpi) * (ph / 0.0254 * args.dpi),
+                f"--dpi {args.dpi:g}", "use a smaller --dpi (300-1200 is plenty for printing)")
+    with OutputTransaction(force=args.force) as tx:
+        tmp = tx.files_in(out.parent, [out.name, out.with_suffix(".png").name,
+                                       out.with_suffix(".json").name])
+        written = write_target(lay, tmp / out.name, dpi=args.dpi)
+    paths = {k: out.parent / p.name for k, p in written.items()}
     w, h = lay.window_size
     print(f"target on {lay.paper}: window {w * 1e3:.0f} x {h * 1e3:.0f} mm, squares "
           f"{lay.boards[0].square * 1e3:g} mm, boards "
