@@ -83,7 +83,8 @@ def is_project_file(path: str | os.PathLike[str]) -> bool:
 
 
 def is_project_folder(path: str | os.PathLike[str]) -> bool:
-    """Whether folder ``path`` holds a uvbrdf output (one of :data:`PROJECT_FILES`).
+    """Whether folder ``path`` holds a uvbrdf output (one of :data:`PROJECT_FILES`, or a tagged
+    ``.npz`` / JSON file that :func:`is_project_file` recognises).
 
     Examples
     --------
@@ -96,7 +97,12 @@ def is_project_folder(path: str | os.PathLike[str]) -> bool:
     True
     """
     p = Path(path)
-    return p.is_dir() and any(any(p.glob(g)) for g in PROJECT_FILES)
+    if not p.is_dir():
+        return False
+    if any(any(p.glob(g)) for g in PROJECT_FILES):
+        return True
+    tagged = (f for f in sorted(p.iterdir())[:200] if f.suffix.lower() in (".npz", ".json"))
+    return any(is_project_file(f) for f in tagged)
 
 
 @dataclass

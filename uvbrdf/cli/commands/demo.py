@@ -42,11 +42,16 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
+    from uvbrdf.common.outputs import OutputTransaction
+
+    with OutputTransaction(force=args.force) as tx:
+        return _demo(args, tx.folder(args.out))
+
+
+def _demo(args: argparse.Namespace, out: Path) -> int:
     from uvbrdf.brdf.render import library_figure
     from uvbrdf.library.core import load_library
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"started": time.strftime("%Y-%m-%d %H:%M:%S")}
     t0 = time.time()
     lib = load_library("synthetic", args.resolution, progress=not args.no_progress)
@@ -55,11 +60,11 @@ def run(args: argparse.Namespace) -> int:
     fig = library_figure(lib, path=out / "library.png")
     fig.clf()
     print(f"library: {len(lib)} synthetic materials, grid {lib.grid.shape} "
-          f"-> {out / 'library.png'}")
+          f"-> {Path(args.out) / 'library.png'}")
     if not args.library_only:
         report["capture"] = _pipeline(args, lib, out)
     (out / "report.json").write_text(json.dumps(report, indent=2))
-    print(f"report -> {out / 'report.json'}")
+    print(f"report -> {Path(args.out) / 'report.json'}")
     return 0
 
 
@@ -98,7 +103,7 @@ def _pipeline(args: argparse.Namespace, lib: Any, out: Path) -> dict[str, Any]:
     gt = GroundTruth.load(cap / "gt.npz")
     rep["simulate_seconds"] = round(time.time() - t, 1)
     rep["materials"] = list(gt.material_names)
-    print(f"simulated {args.photos} photos of {', '.join(gt.material_names)} -> {cap}")
+    print(f"simulated {args.photos} photos of {', '.join(gt.material_names)} -> {Path(args.out) / cap.name}")
 
     t = time.time()
     stack = align_capture(cap, pixel_size_m=args.mm_per_pixel * 1e-3, progress=progress)
@@ -138,5 +143,5 @@ def _pipeline(args: argparse.Namespace, lib: Any, out: Path) -> dict[str, Any]:
     img = relight(rec, [0.0, 0.0, 0.30], [0.08, 0.05, 0.25])
     write_png(out / "relit.png", tonemap(img, "auto"))
     rep["surface_seconds"] = round(time.time() - t, 1)
-    print(f"surface, relit render and maps -> {out}")
+    print(f"surface, relit render and maps -> {args.out}")
     return rep

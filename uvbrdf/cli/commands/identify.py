@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -69,6 +68,18 @@ def read_samples(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]:
     if not data:
         raise UvbrdfError(f"{path}: no samples after the header")
     a = np.array(data, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        k = int(np.flatnonzero(~np.all(np.isfinite(a), axis=1))[0])
+        raise UvbrdfError(f"{path}, line {k + 2}: NaN or infinite value; drop or repair that "
+                          "sample")
+    th = a[:, 0]
+    if th.min() < 0 or th.max() >= 90:
+        raise UvbrdfError(f"{path}: theta_h_deg must be in [0, 90) degrees, got {th.min():.4g} "
+                          f"to {th.max():.4g}")
+    if len(th) >= 3 and th.max() <= np.pi / 2 + 1e-9:
+        raise UvbrdfError(f"{path}: every theta_h_deg is within [0, {np.pi / 2:.4f}] (max "
+                          f"{th.max():.4g}): these look like radians; convert the column to "
+                          "degrees (numpy.degrees)")
     theta_d = None
     if a.shape[1] == 5:
         td = a[:, 4]
@@ -76,6 +87,8 @@ def read_samples(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]:
             raise UvbrdfError(
                 f"{path}: theta_d_deg varies ({td.min():.4g} to {td.max():.4g}); univariate "
                 "samples have one fixed flash/lens offset: split the file by offset")
+        if not 0 <= td[0] < 90:
+            raise UvbrdfError(f"{path}: theta_d_deg must be in [0, 90) degrees, got {td[0]:.4g}")
         theta_d = float(np.radians(td[0]))
     return np.radians(a[:, 0]), a[:, 1:4], theta_d
 
@@ -89,8 +102,27 @@ def _table(fit: UnivariateFit) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from uvbrdf.common.outputs import OutputTransaction
+
+    with OutputTransaction(force=getattr(args, "force", False)) as tx:
+        tmp = None if args.json is None else tx.file(args.json, what="--json", ours=_is_fit)
+        return _identify(args, tmp)
+
+
+def _is_fit(path: Path) -> bool:
+    """Whether ``path`` is a fit written by ``uvbrdf identify --json`` (replaced silently)."""
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False
+    return isinstance(d, dict) and {"model", "params", "identifiable"} <= set(d)
+
+
+def _identify(args: argparse.Namespace, json_tmp: Path | None) -> int:
     theta_h, values, td_file = read_samples(Path(args.samples))
     if args.theta_d is not None:
+        if not 0 <= args.theta_d < 90:
+            raise UvbrdfError(f"--theta-d must be in [0, 90) degrees, got {args.theta_d:g}")
         td = float(np.radians(args.theta_d))
         if td_file is not None and abs(td - td_file) > 1e-9:
             raise UvbrdfError(
@@ -105,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
           + f", {len(theta_h)} samples, theta_d = {np.degrees(td):.3g} deg")
     print(_table(fit))
     print(("identified: " if fit.identifiable else "NOT IDENTIFIABLE: ") + fit.message)
-    if args.json is not None:
+    if json_tmp is not None:
         out = {
             "model": fit.model,
             "fresnel": args.fresnel,
@@ -117,10 +149,5 @@ def run(args: argparse.Namespace) -> int:
             "identifiable": fit.identifiable,
             "message": fit.message,
         }
-        tmp = args.json.with_name(args.json.name + ".partial")
-        try:
-            tmp.write_text(json.dumps(out, indent=2))
-            os.replace(tmp, args.json)
-        except OSError as e:
-            raise UvbrdfError(f"--json {args.json}: cannot write ({e.strerror})") from None
+        json_tmp.write_text(json.dumps(out, indent=2))
     return 0 if fit.identifiable else 1

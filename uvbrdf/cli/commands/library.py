@@ -33,6 +33,14 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
+    from uvbrdf.common.outputs import OutputTransaction
+
+    with OutputTransaction(force=args.force) as tx:
+        folder = tx.files_in(args.out)
+        return _library(args, folder)
+
+
+def _library(args: argparse.Namespace, folder: Path) -> int:
     from uvbrdf.brdf.render import library_figure
     from uvbrdf.library.core import load_library
 
@@ -48,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"  licence: {lib.provenance.get('licence', '?')}")
     names = [s.strip() for s in args.materials.split(",")] if args.materials else None
     nh, nd, npd = lib.grid.shape
-    out = Path(args.out) / f"library_{args.name}_{nh}x{nd}x{npd}.png"
-    library_figure(lib, names, out)
-    print(f"  figure: {out}")
+    name = f"library_{args.name}_{nh}x{nd}x{npd}.png"
+    library_figure(lib, names, folder / name)
+    print(f"  figure: {Path(args.out) / name}")
     return 0

@@ -89,6 +89,21 @@ def read_table(path: Path):
     if table.ndim != 3 or table.shape[1:] != (grid.size, 3):
         raise UvbrdfError(f"{path}: table has shape {table.shape}, expected (M, {grid.size}, 3) "
                           f"for grid {grid.shape}")
+    if table.shape[0] < 2:
+        raise UvbrdfError(f"{path}: leave-one-out needs at least 2 materials, the table holds "
+                          f"{table.shape[0]}; add materials")
+    if names is not None and len(names) != table.shape[0]:
+        raise UvbrdfError(f"{path}: {len(names)} names for {table.shape[0]} materials; give one "
+                          "name per material (or none)")
+    bad = ~np.isfinite(table)
+    if bad.any():
+        raise UvbrdfError(f"{path}: the table holds {int(bad.sum()):,} NaN/infinite values; mark "
+                          "unmeasured cells with a negative value (the MERL convention)")
+    measured = np.all(table >= 0, axis=(0, 2))
+    if not measured.any():
+        raise UvbrdfError(f"{path}: no bin is measured (>= 0) in every material; leave-one-out "
+                          "samples bins that all materials measured: drop the materials "
+                          "without data")
     return table, grid, names
 
 
@@ -96,13 +111,15 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    from uvbrdf.sampling.loo import figure_errors, leave_one_out, prepare
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     if not methods:
         raise UvbrdfError("--methods: give at least one sampled method")
     if args.samples < 1 or args.trials < 1:
-        raise UvbrdfError("--samples and --trials must be positive")
+        raise UvbrdfError(f"--samples and --trials must be positive, got {args.samples} and "
+                          f"{args.trials}")
+    if not 0 <= args.noise < float("inf"):
+        raise UvbrdfError(f"--noise must be a finite number >= 0, got {args.noise}")
     alpha: float | str
     if args.alpha == "cv":
         alpha = "cv"
@@ -111,6 +128,26 @@ def run(args: argparse.Namespace) -> int:
             alpha = float(args.alpha)
         except ValueError:
             raise UvbrdfError(f"--alpha {args.alpha!r}: give a number >= 0 or 'cv'") from None
+        if not 0 <= alpha < float("inf"):
+            raise UvbrdfError(f"--alpha {args.alpha!r}: give a finite number >= 0 or 'cv'")
+    from uvbrdf.brdf.grid import as_grid
+    from uvbrdf.common.outputs import OutputTransaction
+
+    if args.table is None:
+        n_bins = as_grid(args.resolution).size
+        if args.samples > n_bins:
+            raise UvbrdfError(f"--samples {args.samples}: more than the {n_bins:,} bins of the "
+                              f"{args.resolution} grid; the paper uses 20")
+    with OutputTransaction(force=args.force) as tx:
+        folder = tx.files_in(args.out)
+        return _loo(args, methods, alpha, folder)
+
+
+def _loo(args: argparse.Namespace, methods: tuple[str, ...], alpha: float | str,
+         folder: Path) -> int:
+    from uvbrdf.common.budget import check_bytes
+    from uvbrdf.sampling.loo import figure_errors, leave_one_out, prepare
+
     t0 = time.time()
     if args.table is not None:
         table, grid, names = read_table(args.table)
@@ -123,6 +160,13 @@ def run(args: argparse.Namespace) -> int:
         table, grid, names, label = lib.table, lib.grid, lib.names, args.library
     print(f"{label}: {table.shape[0]} materials on grid {grid.shape} "
           f"({time.time() - t0:.1f} s to load)")
+    if args.samples > grid.size:
+        raise UvbrdfError(f"--samples {args.samples}: more than the {grid.size:,} bins of the "
+                          f"grid {grid.shape}; the paper uses 20")
+    # per trial and method: the sampled dictionary (materials x samples x RGB, float64) for every
+    # left-out material, and its regularisation path
+    check_bytes(64.0 * table.shape[0] ** 2 * args.samples * 3, f"--samples {args.samples} with "
+                f"{table.shape[0]} materials", "use fewer --samples (the paper uses 20)")
     setup = prepare(table, grid, names, progress=not args.no_progress)
     res = leave_one_out(setup, methods=methods, n_samples=args.samples, trials=args.trials,
                         interp=args.interp, noise=args.noise, alpha=alpha,
@@ -132,8 +176,8 @@ def run(args: argparse.Namespace) -> int:
     print(res.markdown())
     nh, nd, npd = grid.shape
     stem = f"loo_{label}_{nh}x{nd}x{npd}"
-    out_json = res.save(args.out / f"{stem}.json")
-    out_png = args.out / f"{stem}.png"
-    figure_errors(res, path=out_png)
-    print(f"wrote {out_json} and {out_png} ({res.timings['total']:.1f} s)")
+    res.save(folder / f"{stem}.json")
+    figure_errors(res, path=folder / f"{stem}.png")
+    print(f"wrote {args.out / f'{stem}.json'} and {args.out / f'{stem}.png'} "
+          f"({res.timings['total']:.1f} s)")
     return 0

@@ -69,9 +69,6 @@ def load_trait_library(spec: str, rec: Any) -> Any:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from uvbrdf.apply.relight import contact_sheet, light_orbit, relight, relight_sequence
-    from uvbrdf.brdf.render import auto_exposure, linear_to_srgb8
-    from uvbrdf.surface.mesh import write_png
     from uvbrdf.svbrdf.result import Reconstruction
 
     cam = np.asarray(args.camera_mm, float) / 1000.0
@@ -86,17 +83,44 @@ def run(args: argparse.Namespace) -> int:
         raise UvbrdfError(f"--exposure must be positive, got {args.exposure}")
     if args.orbit < 0:
         raise UvbrdfError(f"--orbit must be >= 0, got {args.orbit}")
+    if not 0 < args.orbit_radius_mm < float("inf"):
+        raise UvbrdfError(f"--orbit-radius-mm must be a positive number, got "
+                          f"{args.orbit_radius_mm}")
+    from uvbrdf.common.budget import check_bytes
+    from uvbrdf.common.outputs import OutputTransaction
+
     t0 = time.perf_counter()
-    rec = Reconstruction.load(args.reconstruction)
-    lib = load_trait_library(args.traits, rec) if args.traits else None
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    with OutputTransaction(force=args.force) as tx:
+        out = tx.folder(args.out)
+        rec = Reconstruction.load(args.reconstruction)
+        h, w = rec.shape
+        # every orbit frame (float32 RGB) is held for the contact sheet
+        check_bytes(2.0 * args.orbit * h * w * 3 * 4, f"--orbit {args.orbit} ({h} x {w} "
+                    "pixels each)", "use fewer --orbit lights (8-16 make a good contact sheet)")
+        lib = load_trait_library(args.traits, rec) if args.traits else None
+        written = _relight(args, rec, lib, cam, light, out)
+    print(f"relight: {rec.shape[0]}x{rec.shape[1]} pixels, light at "
+          f"{' '.join(f'{v:g}' for v in args.light_mm)} mm; wrote {written} files to "
+          f"{args.out} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _relight(args: argparse.Namespace, rec: Any, lib: Any, cam: Any, light: Any,
+             out: Path) -> int:
+    """Write the relit images (and trait maps) into ``out``; returns the number of files."""
+    import numpy as np
+
+    from uvbrdf.apply.relight import contact_sheet, light_orbit, relight, relight_sequence
+    from uvbrdf.brdf.render import auto_exposure, linear_to_srgb8
+    from uvbrdf.surface.mesh import write_png
+
     written = []
     img = relight(rec, cam, light, args.intensity, progress=True)
+    if not np.isfinite(img).any():
+        raise UvbrdfError(f"{args.reconstruction}: the relit image is NaN everywhere (no usable "
+                          "normal or abundance); re-run `uvbrdf reconstruct`")
     e = args.exposure if args.exposure is not None else auto_exposure(img)
-    tmp = out / "relit.partial.npy"
-    np.save(tmp, img)
-    tmp.replace(out / "relit.npy")
+    np.save(out / "relit.npy", img)
     written += [out / "relit.npy", write_png(out / "relit.png", linear_to_srgb8(img * e))]
     if args.orbit:
         orb = light_orbit(args.orbit, radius=args.orbit_radius_mm / 1000.0, height=light[2],
@@ -112,9 +136,7 @@ def run(args: argparse.Namespace) -> int:
 
         m = trait_maps(rec, lib, weighting=args.weighting)
         seg = trait_segmentation(m)
-        tmp = out / "traits.partial.npy"
-        np.save(tmp, m)
-        tmp.replace(out / "traits.npy")
+        np.save(out / "traits.npy", m)
         written += [out / "traits.npy", write_png(out / "traits.png", trait_false_colour(m))]
         for i, g in enumerate(TRAITS):
             slug = g.replace("+", "_")
@@ -128,11 +150,6 @@ def run(args: argparse.Namespace) -> int:
                    "mean_fraction": [float(v) for v in m.reshape(-1, len(TRAITS)).mean(0)],
                    "area_fraction": [float(np.mean(seg == i)) for i in range(len(TRAITS))],
                    "exemplars": rec.exemplar_names}
-        tmp = out / "traits.partial.json"
-        tmp.write_text(json.dumps(summary, indent=1))
-        tmp.replace(out / "traits.json")
+        (out / "traits.json").write_text(json.dumps(summary, indent=1))
         written.append(out / "traits.json")
-    print(f"relight: {rec.shape[0]}x{rec.shape[1]} pixels, light at "
-          f"{' '.join(f'{v:g}' for v in args.light_mm)} mm; wrote {len(written)} files to {out} "
-          f"in {time.perf_counter() - t0:.1f} s")
-    return 0
+    return len(written)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 from uvbrdf.errors import UvbrdfError
 
@@ -45,20 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from uvbrdf.brdf.render import linear_to_srgb8
-    from uvbrdf.surface.mesh import (
-        MESH_FORMATS,
-        albedo_map,
-        pbr_maps,
-        save_mesh,
-        save_pbr_maps,
-        surface_from_reconstruction,
-        surface_image,
-        surface_mesh,
-        write_png,
-    )
+    from uvbrdf.common.outputs import OutputTransaction
+    from uvbrdf.surface.mesh import MESH_FORMATS
     from uvbrdf.svbrdf.result import Reconstruction
 
     fmts = [f if f.startswith(".") else "." + f for f in (s.lower() for s in args.formats)]
@@ -72,16 +61,41 @@ def run(args: argparse.Namespace) -> int:
             z_scale = float(z_scale)
         except ValueError:
             raise UvbrdfError(f"--z-scale must be 'auto' or a number, got {z_scale!r}") from None
-        if not z_scale > 0:
-            raise UvbrdfError(f"--z-scale must be positive, got {z_scale}")
+        if not 0 < z_scale < float("inf"):
+            raise UvbrdfError(f"--z-scale must be a positive number, got {z_scale}")
     t0 = time.perf_counter()
-    rec = Reconstruction.load(args.reconstruction)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    with OutputTransaction(force=args.force) as tx:
+        out = tx.folder(args.out)
+        rec = Reconstruction.load(args.reconstruction)
+        n_written, relief_mm, rms_mm = _surface(args, rec, out, fmts, z_scale)
+    print(f"surface: {rec.shape[0]}x{rec.shape[1]} pixels, relief range {relief_mm:.3f} mm "
+          f"(RMS {rms_mm:.3f} mm); wrote {n_written} files to {args.out} in "
+          f"{time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _surface(args: argparse.Namespace, rec: Any, out: Path, fmts: list[str],
+             z_scale: float | str) -> tuple[int, float, float]:
+    """Write the surface files into ``out``; returns (files written, relief and RMS in mm)."""
+    import numpy as np
+
+    from uvbrdf.brdf.render import linear_to_srgb8
+    from uvbrdf.surface.mesh import (
+        albedo_map,
+        pbr_maps,
+        save_mesh,
+        save_pbr_maps,
+        surface_from_reconstruction,
+        surface_image,
+        surface_mesh,
+        write_png,
+    )
+
     height = surface_from_reconstruction(rec, None if args.weights == "none" else "confidence")
-    tmp = out / "height.partial.npy"
-    np.save(tmp, height)
-    tmp.replace(out / "height.npy")
+    if not np.isfinite(height).any():
+        raise UvbrdfError(f"{args.reconstruction}: the integrated height is NaN everywhere (no "
+                          "usable normal); re-run `uvbrdf reconstruct`")
+    np.save(out / "height.npy", height)
     written = [out / "height.npy"]
     mesh = surface_mesh(rec, height, "albedo")
     for f in fmts:
@@ -101,8 +115,5 @@ def run(args: argparse.Namespace) -> int:
             metallic = trait_maps(rec, load_trait_library(args.traits, rec))[
                 ..., list(TRAITS).index("metal+metallic-paint")]
         written += save_pbr_maps(pbr_maps(rec, metallic), out / "pbr")
-    rng = float(np.ptp(height)) * 1e3
-    print(f"surface: {rec.shape[0]}x{rec.shape[1]} pixels, relief range {rng:.3f} mm "
-          f"(RMS {float(np.std(height)) * 1e3:.3f} mm); wrote {len(written)} files to {out} in "
-          f"{time.perf_counter() - t0:.1f} s")
-    return 0
+    return (len(written), float(np.nanmax(height) - np.nanmin(height)) * 1e3,
+            float(np.nanstd(height)) * 1e3)
