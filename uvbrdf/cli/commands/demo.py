@@ -103,7 +103,8 @@ def _pipeline(args: argparse.Namespace, lib: Any, out: Path) -> dict[str, Any]:
     gt = GroundTruth.load(cap / "gt.npz")
     rep["simulate_seconds"] = round(time.time() - t, 1)
     rep["materials"] = list(gt.material_names)
-    print(f"simulated {args.photos} photos of {', '.join(gt.material_names)} -> {Path(args.out) / cap.name}")
+    print(f"simulated {args.photos} photos of {', '.join(gt.material_names)} -> "
+          f"{Path(args.out) / cap.name}")
 
     t = time.time()
     stack = align_capture(cap, pixel_size_m=args.mm_per_pixel * 1e-3, progress=progress)
