@@ -148,7 +148,8 @@ def read_merl(
     Raises
     ------
     UvbrdfError
-        Missing file, not a file, wrong size, wrong header, or NaN/inf values (naming the file).
+        Missing file, not a file, wrong size, wrong header, NaN/inf values or no measured cell
+        (naming the file).
 
     Examples
     --------
@@ -173,8 +174,13 @@ def read_merl(
             f"{p}: {int(bad.sum()):,} NaN/inf values (first in channel {'RGB'[first // MERL_N]} at "
             f"index {first % MERL_N}); the file is corrupt, re-download it"
         )
-    values = np.empty((MERL_N, 3), dtype=dtype)
     chans = raw.reshape(3, MERL_N)
+    if not np.any(np.all(chans >= 0, axis=0)):
+        raise UvbrdfError(
+            f"{p}: 0 % of the cells are measured (every value is negative, MERL's mark for "
+            "unmeasured): the file is corrupt or holds no measurement; re-download the material"
+        )
+    values = np.empty((MERL_N, 3), dtype=dtype)
     for c in range(3):
         values[:, c] = chans[c] * MERL_SCALE[c]
     return TabulatedBRDF(MERL_GRID, values, name=p.stem if name is None else name)

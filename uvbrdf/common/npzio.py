@@ -106,12 +106,13 @@ def load_npz(path: str | Path, fmt: str, what: str, hint: str = "re-create it",
             if found != fmt:
                 raise UvbrdfError(f"{path}: not a {what} (format {found!r}, expected {fmt!r}); "
                                   f"{hint}")
-            missing = [k for k in required if k not in z.files]
+            data = {k: z[k] for k in z.files}
+            missing = [k for k in required if k not in data]
             if missing:
                 raise UvbrdfError(f"{path}: {what} lacks field{'s' if len(missing) > 1 else ''} "
                                   f"{', '.join(repr(k) for k in missing)} (damaged or written "
                                   f"by something else); {hint}")
-            return {k: z[k] for k in z.files}
+            return data
     except UvbrdfError:
         raise
     except ValueError as e:   # object arrays: never load pickles, never suggest allow_pickle

@@ -1036,6 +1036,11 @@ def fit_univariate(
             f"values: {y.shape[0]} samples but theta_h has {th.shape[0]}; give one value (or RGB "
             "triple) per angle"
         )
+    if th.size >= 3 and np.all(np.isfinite(th)) and 0 < th.max() < np.radians(HALF_PI):
+        raise UvbrdfError(
+            f"theta_h: every angle is below {np.degrees(np.radians(HALF_PI)):.3g} deg (max "
+            f"{th.max():.4g} rad): these look like radians converted to radians a second time; "
+            "pass the angles through numpy.radians once")
     chans = ["grey"] if grey else ["r", "g", "b"]
     for bad, what, fix in ((~np.isfinite(y), "NaN or infinite", "drop or repair those samples"),
                            (y < 0, "negative", "a BRDF is non-negative: clip or drop noisy dark "

@@ -76,6 +76,11 @@ def read_table(path: Path):
     if not path.is_file():
         raise UvbrdfError(f"{path}: no such file; give an .npz with arrays 'table' (M, N, 3) "
                           "and 'grid' (n_theta_h, n_theta_d, n_phi_d)")
+    import zipfile
+
+    if not zipfile.is_zipfile(path):
+        raise UvbrdfError(f"{path}: not an .npz archive (a text or other file named .npz?); "
+                          "save the table with numpy.savez(path, table=..., grid=...)")
     try:
         with np.load(path, allow_pickle=False) as z:
             if "table" not in z or "grid" not in z:
@@ -84,8 +89,13 @@ def read_table(path: Path):
             table = np.asarray(z["table"], dtype=np.float32)
             grid = as_grid(tuple(int(x) for x in np.asarray(z["grid"]).ravel()))
             names = [str(n) for n in z["names"]] if "names" in z else None
-    except (OSError, ValueError) as e:
-        raise UvbrdfError(f"{path}: not a readable .npz ({e})") from None
+    except UvbrdfError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        why = "it holds Python objects (pickled arrays), which uvbrdf never loads" \
+            if "pickle" in str(e) else str(e)
+        raise UvbrdfError(f"{path}: not a readable .npz ({why}); save plain numeric arrays "
+                          "table, grid [, names]") from None
     if table.ndim != 3 or table.shape[1:] != (grid.size, 3):
         raise UvbrdfError(f"{path}: table has shape {table.shape}, expected (M, {grid.size}, 3) "
                           f"for grid {grid.shape}")

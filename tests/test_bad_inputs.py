@@ -1,0 +1,752 @@
+"""A catalogue of bad and edge inputs, tried as a new user would, across every sub-command.
+
+Each case runs the command line in-process and asserts its exit status, that standard error holds
+exactly one ``uvbrdf CMD: error: ...`` line (no traceback) naming the file or argument and the
+fix, and that no output is left behind (nothing at ``--out``, no temporary sibling; a file that
+was there before is untouched).  Cases that need a real capture result share one tiny simulated
+stack (8 x 8 pixels, 5 photos) and its reconstruction, built once per session.  A second table
+tries the library's file readers directly.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from uvbrdf.cli.main import main
+from uvbrdf.errors import UvbrdfError
+
+COARSE = ["--resolution", "coarse"]
+REC = ["--resolution", "coarse", "-k", "3", "--regularization", "0", "--no-progress"]
+SIM = ["--library-resolution", "coarse", "--scene-resolution", "8", "--photos", "2",
+       "--novel", "0", "--supersample", "1", "--size", "64x48"]
+
+
+# ------------------------------------------------------------------------------------------------
+# session inputs: one tiny simulated stack, its reconstruction, a few captures
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class Base:
+    root: Path
+    stack: Path
+    rec: Path
+    arrays: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+    def npz(self, which: str, dst: Path, **changes: Any) -> Path:
+        """A copy of the stack or reconstruction file with arrays replaced (None = removed)."""
+        data = dict(self.arrays[which])
+        for k, v in changes.items():
+            if v is None:
+                data.pop(k, None)
+            else:
+                data[k] = v
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(dst, **data)
+        return dst
+
+
+@pytest.fixture(scope="session")
+def base(tmp_path_factory: pytest.TempPathFactory) -> Base:
+    root = tmp_path_factory.mktemp("bad-inputs")
+    assert main(["simulate", "--rectified", "--out", str(root / "sim"), "--photos", "5",
+                 "--scene-resolution", "8", "--library-resolution", "coarse", "--novel",
+                 "0"]) == 0
+    stack = root / "sim" / "stack.npz"
+    assert main(["reconstruct", str(stack), "--out", str(root / "rec"), *REC]) == 0
+    b = Base(root, stack, root / "rec" / "reconstruction.npz")
+    for k, p in (("stack", b.stack), ("rec", b.rec)):
+        with np.load(p) as z:
+            b.arrays[k] = {n: z[n] for n in z.files}
+    return b
+
+
+def _write_capture(d: Path, n: int, kind: str = "rectified", grey: bool = False,
+                   below: bool = False) -> Path:
+    from uvbrdf.capture.capture_io import write_capture
+
+    rng = np.random.default_rng(0)
+    if kind == "photos":
+        imgs = [np.full((48, 64, 3), 0.3, np.float32) for _ in range(n)]
+        from uvbrdf.capture.target import default_layout
+
+        return write_capture(d, imgs, target=default_layout("A4"))
+    imgs = [rng.uniform(0.05, 0.5, (8, 8, 3)).astype(np.float32) for _ in range(n)]
+    if grey:
+        imgs = [np.repeat(im[..., :1], 3, axis=-1) for im in imgs]
+    cps = np.array([[0.01 * i, 0, 0.3] for i in range(n)])
+    if below:
+        cps[0, 2] = -0.3
+    return write_capture(d, imgs, kind="rectified", plane=(0.04, 0.04), camera_positions=cps,
+                         light_positions=cps + [0.01, 0, 0])
+
+
+# ------------------------------------------------------------------------------------------------
+# the catalogue
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class Case:
+    id: str
+    argv: Callable[[Base, Path], list[str]]
+    expect: tuple[str, ...]           # fragments of the one message line
+    status: int = 2
+    out: str | None = "out"           # what must not be left (relative to the case folder)
+    before: Callable[[Path], None] | None = None   # creates a file that must stay untouched
+
+
+def _text(path: Path, text: str = "mine") -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+def _pickled(path: Path) -> Path:
+    np.savez(path, format=np.array("uvbrdf-aligned-stack/1"),
+             intensities=np.array([{"a": 1}], dtype=object))
+    return path
+
+
+def _nan_normals(b: Base, w: Path) -> Path:
+    n = b.arrays["rec"]["normals"].copy()
+    n[:] = np.nan
+    return b.npz("rec", w / "r.npz", normals=n)
+
+
+def _zero_normals(b: Base, w: Path) -> Path:
+    n = b.arrays["rec"]["normals"].copy()
+    n[2, 3] = 0.0
+    return b.npz("rec", w / "r.npz", normals=n)
+
+
+def _nan_abundances(b: Base, w: Path) -> Path:
+    return b.npz("rec", w / "r.npz", abundances=np.full_like(b.arrays["rec"]["abundances"],
+                                                              np.nan))
+
+
+def _stack_with(b: Base, w: Path, **changes: Any) -> Path:
+    return b.npz("stack", w / "s.npz", **changes)
+
+
+def _few_photos(b: Base, w: Path, q: int) -> Path:
+    a = b.arrays["stack"]
+    return _stack_with(b, w, **{k: a[k][:q] for k in (
+        "intensities", "valid", "camera_positions", "light_positions", "light_intensities",
+        "light_axes")})
+
+
+def _below(b: Base, w: Path, which: str) -> Path:
+    a = b.arrays[which]["camera_positions"].copy()
+    a[1, 2] = -abs(a[1, 2])
+    return b.npz(which, w / ("s.npz" if which == "stack" else "r.npz"), camera_positions=a)
+
+
+def _nan_intensity(b: Base, w: Path) -> Path:
+    i = b.arrays["stack"]["intensities"].copy()
+    i[0, 1, 1] = np.nan
+    v = b.arrays["stack"]["valid"].copy()
+    v[0, 1, 1] = True
+    return _stack_with(b, w, intensities=i, valid=v)
+
+
+def _table(w: Path, fill: float, m: int = 3) -> Path:
+    t = np.full((m, 4 * 3 * 2, 3), fill, np.float32)
+    np.savez(w / "t.npz", table=t, grid=np.array([4, 3, 2]))
+    return w / "t.npz"
+
+
+def _csv(w: Path, rows: list[str], header: str = "theta_h_deg,r,g,b") -> Path:
+    return _text(w / "s.csv", "\n".join([header, *rows]) + "\n")
+
+
+GOOD_ROWS = [f"{t},{0.1 + 2 * np.exp(-t / 5):.5f},{0.1 + 2 * np.exp(-t / 5):.5f},"
+             f"{0.1 + 2 * np.exp(-t / 5):.5f}" for t in range(0, 80, 5)]
+RAD_ROWS = [f"{np.radians(t):.5f},0.5,0.5,0.5" for t in range(0, 80, 5)]
+
+S = str
+CASES: list[Case] = [
+    # ---- target ------------------------------------------------------------------------------
+    Case("target-dpi-0", lambda b, w: ["target", "--out", S(w / "out.pdf"), "--dpi", "0"],
+         ("--dpi", "positive"), out="out.pdf"),
+    Case("target-dpi-negative", lambda b, w: ["target", "--out", S(w / "out.pdf"), "--dpi",
+                                              "-5"], ("--dpi",), out="out.pdf"),
+    Case("target-dpi-nan", lambda b, w: ["target", "--out", S(w / "out.pdf"), "--dpi", "nan"],
+         ("--dpi",), out="out.pdf"),
+    Case("target-dpi-200000", lambda b, w: ["target", "--out", S(w / "out.pdf"), "--dpi",
+                                            "200000"],
+         ("--dpi 200000", "needs about", "TiB", "UVBRDF_MAX_BYTES", "smaller --dpi"),
+         out="out.pdf"),
+    Case("target-out-under-a-file", lambda b, w: ["target", "--out", S(_text(w / "f") / "t.pdf")],
+         ("--out", "is a file"), out="f/t.pdf"),
+    Case("target-out-existing-file", lambda b, w: ["target", "--out", S(w / "out.pdf")],
+         ("--out", "out.pdf", "exists", "--force"), out=None,
+         before=lambda w: _text(w / "out.pdf") and None),
+    Case("target-out-is-a-folder", lambda b, w: ["target", "--out",
+                                                 S(_mkdir(w / "out.pdf"))],
+         ("--out", "is a folder"), out=None),
+    Case("target-out-unwritable", lambda b, w: ["target", "--out", "/proc/uvbrdf/t.pdf"],
+         ("--out", "/proc/uvbrdf", "choose a writable place"), out=None),
+    Case("target-window-too-big", lambda b, w: ["target", "--out", S(w / "out.pdf"),
+                                                "--window-mm", "500", "500"],
+         ("do not fit", "--window-mm"), out="out.pdf"),
+    Case("target-square-negative", lambda b, w: ["target", "--out", S(w / "out.pdf"),
+                                                 "--square-mm", "-1"],
+         ("must be positive",), out="out.pdf"),
+    Case("target-unknown-paper", lambda b, w: ["target", "--out", S(w / "out.pdf"), "--paper",
+                                               "B5"], ("--paper", "invalid choice"),
+         out="out.pdf"),
+    # ---- simulate ----------------------------------------------------------------------------
+    Case("simulate-novel-negative", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                                  "--novel", "-2"], ("--novel", ">= 0")),
+    Case("simulate-falloff-negative", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                                    "--falloff", "-2"], ("--falloff", ">= 0")),
+    Case("simulate-falloff-nan", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                               "--falloff", "nan"], ("--falloff",)),
+    Case("simulate-size-200000", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                               "--size", "200000x200000"],
+         ("--size 200000x200000", "needs about", "smaller --size")),
+    Case("simulate-scene-resolution-huge", lambda b, w: ["simulate", "--out", S(w / "out"),
+                                                         *SIM, "--scene-resolution", "2000000"],
+         ("--scene-resolution 2000000", "needs about")),
+    Case("simulate-rectified-photos-2e9", lambda b, w: ["simulate", "--out", S(w / "out"),
+                                                        *SIM, "--rectified", "--photos",
+                                                        "2000000000"],
+         ("--photos 2000000000", "needs about", "fewer --photos")),
+    Case("simulate-photos-0", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                            "--photos", "0"], ("--photos", ">= 1")),
+    Case("simulate-noise-negative", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                                  "--noise", "-1"], ("--noise",)),
+    Case("simulate-supersample-0", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                                 "--supersample", "0"], ("--supersample",)),
+    Case("simulate-size-garbage", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                                "--size", "big"], ("WIDTHxHEIGHT",)),
+    Case("simulate-scene-unknown", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                                 "--scene", "marble"], ("--scene", "marble")),
+    Case("simulate-scene-resolution-4", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                                      "--scene-resolution", "4"],
+         ("--scene-resolution", ">= 8")),
+    Case("simulate-workers-0", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                             "--workers", "0"], ("--workers",)),
+    Case("simulate-flash-offset-nan", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                                    "--flash-offset-mm", "nan"],
+         ("--flash-offset-mm",)),
+    Case("simulate-out-is-a-file", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM],
+         ("--out", "is a file", "--force"), out=None, before=lambda w: _text(w / "out") and None),
+    Case("simulate-rectified-into-foreign-folder",
+         lambda b, w: ["simulate", "--rectified", "--out", S(w / "out"), *SIM],
+         ("--out", "not empty", "--force"), out=None,
+         before=lambda w: _text(w / "out" / "notes.txt") and None),
+    Case("simulate-out-unwritable", lambda b, w: ["simulate", "--out", "/proc/uvbrdf-sim",
+                                                  *SIM], ("--out", "/proc/uvbrdf-sim"),
+         out=None),
+    Case("simulate-unknown-library", lambda b, w: ["simulate", "--out", S(w / "out"), *SIM,
+                                                   "--library", "nosuch"], ("nosuch",)),
+    # ---- align -------------------------------------------------------------------------------
+    Case("align-missing-capture", lambda b, w: ["align", S(w / "nope"), "--out",
+                                                S(w / "out.npz")], ("nope",), out="out.npz"),
+    Case("align-folder-without-capture-json", lambda b, w: ["align", S(_mkdir(w / "empty")),
+                                                            "--out", S(w / "out.npz")],
+         ("empty", "capture.json"), out="out.npz"),
+    Case("align-capture-json-garbage",
+         lambda b, w: ["align", S(_text(w / "c" / "capture.json", "{oops").parent), "--out",
+                       S(w / "out.npz")], ("capture.json",), out="out.npz"),
+    Case("align-mm-per-pixel-0", lambda b, w: ["align", S(w), "--out", S(w / "out.npz"),
+                                               "--mm-per-pixel", "0"],
+         ("--mm-per-pixel", "positive"), out="out.npz"),
+    Case("align-mm-per-pixel-negative", lambda b, w: ["align", S(w), "--out", S(w / "out.npz"),
+                                                      "--mm-per-pixel", "-1"],
+         ("--mm-per-pixel",), out="out.npz"),
+    Case("align-mm-per-pixel-tiny",
+         lambda b, w: ["align", S(_write_capture(w / "cap", 2, "photos")), "--out",
+                       S(w / "out.npz"), "--mm-per-pixel", "0.00001"],
+         ("--mm-per-pixel 1e-05", "needs about", "larger --mm-per-pixel"), out="out.npz"),
+    Case("align-min-photos-0", lambda b, w: ["align", S(w), "--out", S(w / "out.npz"),
+                                             "--min-photos", "0"], ("--min-photos",),
+         out="out.npz"),
+    Case("align-out-existing-foreign-file",
+         lambda b, w: ["align", S(_write_capture(w / "cap", 3)), "--out", S(w / "out.npz")],
+         ("--out", "out.npz", "exists", "--force"), out=None,
+         before=lambda w: _text(w / "out.npz") and None),
+    Case("align-out-is-a-folder",
+         lambda b, w: ["align", S(_write_capture(w / "cap", 3)), "--out",
+                       S(_mkdir(w / "o.npz"))], ("--out", "is a folder"), out=None),
+    Case("align-out-under-a-file",
+         lambda b, w: ["align", S(_write_capture(w / "cap", 3)), "--out",
+                       S(_text(w / "f") / "s.npz")], ("--out", "is a file"), out="f/s.npz"),
+    Case("align-two-blank-photos",
+         lambda b, w: ["align", S(_write_capture(w / "cap", 2, "photos")), "--out",
+                       S(w / "out.npz"), "--no-progress"],
+         ("cap", "usable photos", "need >= 3", "take more photos"), out="out.npz"),
+    Case("align-one-rectified-photo",
+         lambda b, w: ["align", S(_write_capture(w / "cap", 1)), "--out", S(w / "out.npz")],
+         ("only 1 usable photo (need >= 3)", "take more photos"), out="out.npz"),
+    Case("align-two-rectified-photos",
+         lambda b, w: ["align", S(_write_capture(w / "cap", 2)), "--out", S(w / "out.npz")],
+         ("only 2 usable photos (need >= 3)", "take more photos"), out="out.npz"),
+    Case("align-camera-below-plane",
+         lambda b, w: ["align", S(_write_capture(w / "cap", 3, below=True)), "--out",
+                       S(w / "out.npz")], ("capture.json", "above the plane"), out="out.npz"),
+    # ---- reconstruct -------------------------------------------------------------------------
+    Case("reconstruct-missing-input", lambda b, w: ["reconstruct", S(w / "nope.npz"), "--out",
+                                                    S(w / "out"), *REC], ("nope.npz",)),
+    Case("reconstruct-text-named-npz",
+         lambda b, w: ["reconstruct", S(_text(w / "s.npz", "hello")), "--out", S(w / "out"),
+                       *REC], ("s.npz", "not an .npz archive")),
+    Case("reconstruct-pickled-arrays",
+         lambda b, w: ["reconstruct", S(_pickled(w / "s.npz")), "--out", S(w / "out"), *REC],
+         ("s.npz", "pickled", "never loads")),
+    Case("reconstruct-stack-missing-array",
+         lambda b, w: ["reconstruct", S(_stack_with(b, w, light_positions=None)), "--out",
+                       S(w / "out"), *REC], ("s.npz", "'light_positions'", "uvbrdf align")),
+    Case("reconstruct-stack-corrupt-meta",
+         lambda b, w: ["reconstruct", S(_stack_with(b, w, meta=np.array("{broken"))), "--out",
+                       S(w / "out"), *REC], ("s.npz", "'meta' is not valid JSON")),
+    Case("reconstruct-stack-meta-not-text",
+         lambda b, w: ["reconstruct", S(_stack_with(b, w, meta=np.zeros(3))), "--out",
+                       S(w / "out"), *REC], ("s.npz", "'meta' must be one JSON string")),
+    Case("reconstruct-camera-below-plane",
+         lambda b, w: ["reconstruct", S(_below(b, w, "stack")), "--out", S(w / "out"), *REC],
+         ("s.npz", "camera_positions", "below the sample plane")),
+    Case("reconstruct-one-photo",
+         lambda b, w: ["reconstruct", S(_few_photos(b, w, 1)), "--out", S(w / "out"), *REC],
+         ("1 photo,", "need >= 3", "capture more photos")),
+    Case("reconstruct-two-photos",
+         lambda b, w: ["reconstruct", S(_few_photos(b, w, 2)), "--out", S(w / "out"), *REC],
+         ("2 photos", "need >= 3")),
+    Case("reconstruct-nan-cameras",
+         lambda b, w: ["reconstruct", S(_stack_with(b, w, camera_positions=np.full((5, 3),
+                                                                                    np.nan))),
+                       "--out", S(w / "out"), *REC], ("s.npz", "camera_positions", "NaN")),
+    Case("reconstruct-nan-valid-intensity",
+         lambda b, w: ["reconstruct", S(_nan_intensity(b, w)), "--out", S(w / "out"), *REC],
+         ("s.npz", "NaN or infinite intensities")),
+    Case("reconstruct-intensities-3d",
+         lambda b, w: ["reconstruct", S(_stack_with(b, w, intensities=np.ones((5, 8, 8)))),
+                       "--out", S(w / "out"), *REC], ("s.npz", "intensities must be")),
+    Case("reconstruct-valid-not-bool",
+         lambda b, w: ["reconstruct", S(_stack_with(b, w, valid=np.array(["x"] * 320).reshape(
+             5, 8, 8))), "--out", S(w / "out"), *REC], ("s.npz", "valid", "dtype")),
+    Case("reconstruct-reconstruction-given-as-stack",
+         lambda b, w: ["reconstruct", S(b.rec), "--out", S(w / "out"), *REC],
+         ("reconstruction.npz", "not a aligned stack")),
+    Case("reconstruct-out-is-a-file",
+         lambda b, w: ["reconstruct", S(b.stack), "--out", S(w / "out"), *REC],
+         ("--out", "is a file"), out=None, before=lambda w: _text(w / "out") and None),
+    Case("reconstruct-out-foreign-folder",
+         lambda b, w: ["reconstruct", S(b.stack), "--out", S(w / "out"), *REC],
+         ("--out", "not empty"), out=None,
+         before=lambda w: _text(w / "out" / "holiday.jpg") and None),
+    Case("reconstruct-out-unwritable",
+         lambda b, w: ["reconstruct", S(b.stack), "--out", "/proc/uvbrdf-rec", *REC],
+         ("--out", "/proc/uvbrdf-rec"), out=None),
+    Case("reconstruct-regularization-garbage",
+         lambda b, w: ["reconstruct", S(b.stack), "--out", S(w / "out"), *REC,
+                       "--regularization", "x"], ("--regularization",)),
+    Case("reconstruct-regularization-negative",
+         lambda b, w: ["reconstruct", S(b.stack), "--out", S(w / "out"), *REC,
+                       "--regularization", "-1"], ("--regularization", ">= 0")),
+    Case("reconstruct-exemplars-0",
+         lambda b, w: ["reconstruct", S(b.stack), "--out", S(w / "out"), *REC, "-k", "0"],
+         ("--exemplars",)),
+    Case("reconstruct-exclude-unknown",
+         lambda b, w: ["reconstruct", S(b.stack), "--out", S(w / "out"), *REC, "--exclude",
+                       "unobtainium"], ("--exclude", "unobtainium")),
+    Case("reconstruct-folder-without-stack",
+         lambda b, w: ["reconstruct", S(_mkdir(w / "d")), "--out", S(w / "out"), *REC],
+         ("capture.json", "stack.npz")),
+    Case("reconstruct-unknown-library",
+         lambda b, w: ["reconstruct", S(b.stack), "--out", S(w / "out"), *REC, "--library",
+                       "nosuch"], ("nosuch",)),
+    # ---- surface -----------------------------------------------------------------------------
+    Case("surface-missing", lambda b, w: ["surface", S(w / "nope.npz"), "--out", S(w / "out")],
+         ("nope.npz", "no such reconstruction", "uvbrdf reconstruct")),
+    Case("surface-folder-without-reconstruction",
+         lambda b, w: ["surface", S(_mkdir(w / "d")), "--out", S(w / "out")],
+         ("reconstruction.npz", "no such")),
+    Case("surface-text-named-npz",
+         lambda b, w: ["surface", S(_text(w / "r.npz", "x")), "--out", S(w / "out")],
+         ("r.npz", "not an .npz archive")),
+    Case("surface-normals-wrong-shape",
+         lambda b, w: ["surface", S(b.npz("rec", w / "r.npz", normals=np.zeros((8, 8, 2)))),
+                       "--out", S(w / "out")], ("r.npz", "normals have shape")),
+    Case("surface-normals-all-nan",
+         lambda b, w: ["surface", S(_nan_normals(b, w)), "--out", S(w / "out")],
+         ("r.npz", "every normal is NaN")),
+    Case("surface-normals-zero-length",
+         lambda b, w: ["surface", S(_zero_normals(b, w)), "--out", S(w / "out")],
+         ("r.npz", "not unit vectors")),
+    Case("surface-abundances-all-nan",
+         lambda b, w: ["surface", S(_nan_abundances(b, w)), "--out", S(w / "out")],
+         ("r.npz", "every abundance is NaN")),
+    Case("surface-corrupt-exemplar-names",
+         lambda b, w: ["surface", S(b.npz("rec", w / "r.npz",
+                                          exemplar_names=np.array("[oops"))),
+                       "--out", S(w / "out")], ("r.npz", "'exemplar_names' is not valid JSON")),
+    Case("surface-corrupt-meta",
+         lambda b, w: ["surface", S(b.npz("rec", w / "r.npz", meta=np.array("{"))), "--out",
+                       S(w / "out")], ("r.npz", "'meta' is not valid JSON")),
+    Case("surface-missing-normals",
+         lambda b, w: ["surface", S(b.npz("rec", w / "r.npz", normals=None)), "--out",
+                       S(w / "out")], ("r.npz", "'normals'")),
+    Case("surface-camera-below-plane",
+         lambda b, w: ["surface", S(_below(b, w, "rec")), "--out", S(w / "out")],
+         ("r.npz", "below the sample plane")),
+    Case("surface-stack-given", lambda b, w: ["surface", S(b.stack), "--out", S(w / "out")],
+         ("stack.npz", "not a reconstruction")),
+    Case("surface-out-is-a-file", lambda b, w: ["surface", S(b.rec), "--out", S(w / "out")],
+         ("--out", "is a file"), out=None, before=lambda w: _text(w / "out") and None),
+    Case("surface-out-unwritable", lambda b, w: ["surface", S(b.rec), "--out", "/proc/uvbrdf-s"],
+         ("--out", "/proc/uvbrdf-s"), out=None),
+    Case("surface-out-foreign-folder", lambda b, w: ["surface", S(b.rec), "--out", S(w / "out")],
+         ("--out", "not empty"), out=None, before=lambda w: _text(w / "out" / "a.txt") and None),
+    Case("surface-unknown-format", lambda b, w: ["surface", S(b.rec), "--out", S(w / "out"),
+                                                 "--formats", "xyz"], ("--formats", "xyz")),
+    Case("surface-z-scale-negative", lambda b, w: ["surface", S(b.rec), "--out", S(w / "out"),
+                                                   "--z-scale", "-1"], ("--z-scale",)),
+    Case("surface-z-scale-garbage", lambda b, w: ["surface", S(b.rec), "--out", S(w / "out"),
+                                                  "--z-scale", "tall"], ("--z-scale", "tall")),
+    # ---- relight -----------------------------------------------------------------------------
+    Case("relight-orbit-huge", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"),
+                                             "--orbit", "10000000"],
+         ("--orbit 10000000", "needs about", "fewer --orbit")),
+    Case("relight-orbit-negative", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"),
+                                                 "--orbit", "-1"], ("--orbit",)),
+    Case("relight-orbit-radius-0", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"),
+                                                 "--orbit-radius-mm", "0"],
+         ("--orbit-radius-mm",)),
+    Case("relight-light-below", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"),
+                                              "--light-mm", "0", "0", "-100"],
+         ("--light-mm", "above the sample")),
+    Case("relight-camera-nan", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"),
+                                             "--camera-mm", "nan", "0", "300"],
+         ("--camera-mm", "finite")),
+    Case("relight-intensity-0", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"),
+                                              "--intensity", "0"], ("--intensity",)),
+    Case("relight-exposure-negative", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"),
+                                                    "--exposure", "-1"], ("--exposure",)),
+    Case("relight-unknown-traits", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"),
+                                                 "--traits", "nosuch"], ("--traits", "nosuch")),
+    Case("relight-abundances-all-nan",
+         lambda b, w: ["relight", S(_nan_abundances(b, w)), "--out", S(w / "out")],
+         ("r.npz", "every abundance is NaN")),
+    Case("relight-normals-all-nan",
+         lambda b, w: ["relight", S(_nan_normals(b, w)), "--out", S(w / "out")],
+         ("r.npz", "every normal is NaN")),
+    Case("relight-out-is-a-file", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out")],
+         ("--out", "is a file"), out=None, before=lambda w: _text(w / "out") and None),
+    Case("relight-out-unwritable", lambda b, w: ["relight", S(b.rec), "--out", "/proc/uvbrdf-l"],
+         ("--out", "/proc/uvbrdf-l"), out=None),
+    # ---- loo ---------------------------------------------------------------------------------
+    Case("loo-samples-1e8", lambda b, w: ["loo", "--library", "synthetic", *COARSE, "--out",
+                                          S(w / "out"), "--samples", "100000000"],
+         ("--samples 100000000", "bins", "the paper uses 20")),
+    Case("loo-samples-0", lambda b, w: ["loo", "--out", S(w / "out"), "--samples", "0"],
+         ("--samples",)),
+    Case("loo-trials-0", lambda b, w: ["loo", "--out", S(w / "out"), "--trials", "0"],
+         ("--trials",)),
+    Case("loo-noise-negative", lambda b, w: ["loo", "--out", S(w / "out"), "--noise", "-1"],
+         ("--noise",)),
+    Case("loo-alpha-garbage", lambda b, w: ["loo", "--out", S(w / "out"), "--alpha", "lots"],
+         ("--alpha", "lots")),
+    Case("loo-alpha-negative", lambda b, w: ["loo", "--out", S(w / "out"), "--alpha", "-1"],
+         ("--alpha",)),
+    Case("loo-no-methods", lambda b, w: ["loo", "--out", S(w / "out"), "--methods", ","],
+         ("--methods",)),
+    Case("loo-table-missing", lambda b, w: ["loo", "--table", S(w / "t.npz"), "--out",
+                                            S(w / "out")], ("t.npz", "no such file")),
+    Case("loo-table-text", lambda b, w: ["loo", "--table", S(_text(w / "t.npz")), "--out",
+                                         S(w / "out")], ("t.npz", "not an .npz archive")),
+    Case("loo-table-pickled", lambda b, w: ["loo", "--table", S(_pickled(w / "t.npz")), "--out",
+                                            S(w / "out")], ("t.npz",)),
+    Case("loo-table-all-nan", lambda b, w: ["loo", "--table", S(_table(w, np.nan)), "--out",
+                                            S(w / "out")], ("t.npz", "NaN", "negative")),
+    Case("loo-table-all-unmeasured", lambda b, w: ["loo", "--table", S(_table(w, -1.0)),
+                                                   "--out", S(w / "out")],
+         ("t.npz", "no bin is measured")),
+    Case("loo-table-one-material", lambda b, w: ["loo", "--table", S(_table(w, 0.5, m=1)),
+                                                 "--out", S(w / "out")],
+         ("t.npz", "at least 2 materials")),
+    Case("loo-table-wrong-shape",
+         lambda b, w: ["loo", "--table", S(_saved(w / "t.npz", table=np.ones((3, 5, 3)),
+                                                  grid=np.array([4, 3, 2]))), "--out",
+                       S(w / "out")], ("t.npz", "expected (M, 24, 3)")),
+    Case("loo-out-is-a-file", lambda b, w: ["loo", "--table", S(_table(w, 0.5)), "--out",
+                                            S(w / "out")], ("--out", "is a file"), out=None,
+         before=lambda w: _text(w / "out") and None),
+    # ---- identify ----------------------------------------------------------------------------
+    Case("identify-radians-in-degree-column",
+         lambda b, w: ["identify", S(_csv(w, RAD_ROWS)), "--json", S(w / "out.json")],
+         ("s.csv", "theta_h_deg", "radians", "degrees"), out="out.json"),
+    Case("identify-missing-file", lambda b, w: ["identify", S(w / "nope.csv")],
+         ("nope.csv", "no such file"), out=None),
+    Case("identify-missing-column", lambda b, w: ["identify", S(_csv(w, ["1,2,3"],
+                                                                      "theta_h_deg,r,g"))],
+         ("s.csv", "missing column(s) b"), out=None),
+    Case("identify-angle-over-90", lambda b, w: ["identify", S(_csv(w, GOOD_ROWS + [
+        "95,0.1,0.1,0.1"]))], ("s.csv", "[0, 90)"), out=None),
+    Case("identify-nan-row", lambda b, w: ["identify", S(_csv(w, GOOD_ROWS + [
+        "50,nan,0.1,0.1"]))], ("s.csv", "line", "NaN"), out=None),
+    Case("identify-theta-d-95", lambda b, w: ["identify", S(_csv(w, GOOD_ROWS)), "--theta-d",
+                                              "95"], ("--theta-d",), out=None),
+    Case("identify-negative-value", lambda b, w: ["identify", S(_csv(w, GOOD_ROWS + [
+        "77,-0.5,0.1,0.1"]))], ("negative",), out=None),
+    Case("identify-json-is-a-folder",
+         lambda b, w: ["identify", S(_csv(w, GOOD_ROWS)), "--json", S(_mkdir(w / "o.json"))],
+         ("--json", "is a folder"), out=None),
+    Case("identify-json-foreign-file",
+         lambda b, w: ["identify", S(_csv(w, GOOD_ROWS)), "--json", S(w / "out.json")],
+         ("--json", "exists", "--force"), out=None,
+         before=lambda w: _text(w / "out.json", '{"mine": 1}') and None),
+    # ---- library / fetch ---------------------------------------------------------------------
+    Case("library-merl-empty-folder",
+         lambda b, w: ["library", "merl", "--data-dir", S(_mkdir(w / "merl")), "--out",
+                       S(w / "out"), "--no-progress", "--no-cache"], ("merl",)),
+    Case("library-bad-resolution", lambda b, w: ["library", "synthetic", "--resolution",
+                                                 "enormous", "--out", S(w / "out")],
+         ("enormous",)),
+    Case("library-out-is-a-file", lambda b, w: ["library", "synthetic", "--out", S(w / "out")],
+         ("--out", "is a file"), out=None, before=lambda w: _text(w / "out") and None),
+    Case("fetch-unknown", lambda b, w: ["fetch", "nosuch", "--dest", S(w / "out")],
+         ("nosuch",)),
+    Case("fetch-no-name", lambda b, w: ["fetch"], ("give a dataset NAME",), out=None),
+]
+
+
+def _mkdir(p: Path) -> Path:
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def _saved(p: Path, **arrays: Any) -> Path:
+    np.savez(p, **arrays)
+    return p
+
+
+def _snapshot(w: Path) -> dict[str, bytes | None]:
+    return {str(p.relative_to(w)): (p.read_bytes() if p.is_file() else None)
+            for p in sorted(w.rglob("*"))}
+
+
+def _message_lines(err: str, command: str) -> list[str]:
+    lines = [s.strip() for s in err.replace("\r", "\n").splitlines()]
+    return [s for s in lines if s.startswith(f"uvbrdf {command}:")]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_catalogue(case: Case, base: Base, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                   monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    w = tmp_path / "case"
+    w.mkdir()
+    if case.before is not None:
+        case.before(w)
+    argv = case.argv(base, w)
+    before = _snapshot(w)
+    try:
+        status = main(argv)
+    except SystemExit as e:          # argparse's own usage errors
+        status = int(e.code or 0)
+    err = capsys.readouterr().err
+    assert status == case.status, err
+    assert "Traceback" not in err
+    lines = _message_lines(err, argv[0])
+    errors = [s for s in lines if not s.startswith(f"uvbrdf {argv[0]}: warning: ")]
+    assert len(errors) == 1, err        # one error line; warnings (one line each) may precede it
+    line = errors[0]
+    assert line.startswith(f"uvbrdf {argv[0]}: error: ")
+    for frag in case.expect:
+        assert frag in line, (frag, line)
+    assert "allow_pickle" not in line
+    # nothing left behind: no output, no temporary sibling, files that were there untouched
+    after = _snapshot(w)
+    created = sorted(set(after) - set(before))
+    assert not created, created
+    if case.out is not None:
+        assert not (w / case.out).exists()
+    assert {k: before[k] for k in before} == {k: after.get(k) for k in before}
+    assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_catalogue_covers_every_command() -> None:
+    from uvbrdf.cli.main import COMMANDS
+
+    counts: dict[str, int] = {}
+    for c in CASES:
+        counts[c.id.split("-")[0]] = counts.get(c.id.split("-")[0], 0) + 1
+    assert len(CASES) >= 80
+    assert set(COMMANDS) - {"demo"} <= set(counts), counts
+
+
+# ------------------------------------------------------------------------------------------------
+# the guard itself: warnings, interrupts, unexpected errors, --force
+# ------------------------------------------------------------------------------------------------
+def test_grey_photos_warn_in_one_line(base: Base, tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    cap = _write_capture(tmp_path / "cap", 3, grey=True)
+    assert main(["align", str(cap), "--out", str(tmp_path / "s.npz")]) == 0
+    err = capsys.readouterr().err
+    lines = _message_lines(err, "align")
+    assert len(lines) == 1 and lines[0].startswith("uvbrdf align: warning: the photos are "
+                                                   "grey-scale"), err
+    assert ".py" not in err and "UserWarning" not in err
+    assert (tmp_path / "s.npz").is_file()
+
+
+def test_interrupt_leaves_nothing(base: Base, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """Ctrl-C after reconstruction.npz and a first map were written: nothing stays."""
+    import uvbrdf.svbrdf.pipeline as pipeline
+    from uvbrdf.svbrdf.result import Reconstruction
+
+    done = Reconstruction.load(base.rec)
+    monkeypatch.setattr(pipeline, "reconstruct", lambda *a, **k: done)
+    real_maps = Reconstruction.save_maps
+
+    def interrupted(self: Reconstruction, folder: Path) -> Any:
+        real_maps(self, folder)
+        assert (Path(folder) / "reconstruction.npz").is_file()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Reconstruction, "save_maps", interrupted)
+    assert main(["reconstruct", str(base.stack), "--out", str(tmp_path / "out"), *REC]) == 130
+    assert "uvbrdf reconstruct: interrupted; nothing was written" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_unexpected_error_one_line_and_debug(base: Base, tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    import uvbrdf.surface.mesh as mesh
+
+    def broken(*a: Any, **k: Any) -> Any:
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(mesh, "surface_from_reconstruction", broken)
+    out = tmp_path / "out"
+    assert main(["surface", str(base.rec), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.strip() == ("uvbrdf surface: internal error: ZeroDivisionError: a bug (rerun with "
+                           "--debug for the traceback)")
+    assert main(["surface", str(base.rec), "--out", str(out), "--debug"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and err.strip().endswith("ZeroDivisionError: a bug")
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_force_replaces_and_project_outputs_are_replaced(base: Base, tmp_path: Path) -> None:
+    pdf = tmp_path / "t.pdf"
+    pdf.write_text("mine")
+    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30"]) == 2
+    assert pdf.read_text() == "mine"
+    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30", "--force"]) == 0
+    assert pdf.read_bytes().startswith(b"%PDF")
+    # a uvbrdf output is replaced without --force
+    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.json", "t.pdf", "t.png"]
+
+
+def test_memory_limit_is_configurable(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("UVBRDF_MAX_BYTES", "1M")
+    assert main(["target", "--paper", "A5", "--out", str(tmp_path / "t.pdf")]) == 2
+    assert "over the memory limit 1.0 MiB ($UVBRDF_MAX_BYTES)" in capsys.readouterr().err
+    monkeypatch.setenv("UVBRDF_MAX_BYTES", "lots")
+    assert main(["target", "--paper", "A5", "--out", str(tmp_path / "t.pdf")]) == 2
+    assert "$UVBRDF_MAX_BYTES='lots'" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+# ------------------------------------------------------------------------------------------------
+# determinism: timings go to run.json, the result files are byte-identical per input and seed
+# ------------------------------------------------------------------------------------------------
+def test_same_input_same_bytes(base: Base, tmp_path: Path) -> None:
+    out = tmp_path / "again"
+    assert main(["reconstruct", str(base.stack), "--out", str(out), *REC]) == 0
+    first = base.rec.parent
+    names = sorted(p.name for p in first.iterdir())
+    assert names == sorted(p.name for p in out.iterdir()) and "run.json" in names
+    for n in names:
+        if n != "run.json":
+            assert (first / n).read_bytes() == (out / n).read_bytes(), n
+    run = json.loads((out / "run.json").read_text())
+    assert run["timing_s"]["total"] > 0
+    with np.load(out / "reconstruction.npz") as z:
+        assert "timing_s" not in json.loads(str(z["meta"]))
+
+
+# ------------------------------------------------------------------------------------------------
+# the library's readers, called directly
+# ------------------------------------------------------------------------------------------------
+def _merl_all_negative(w: Path) -> Path:
+    from uvbrdf.brdf.merl import MERL_N, write_merl
+
+    p = w / "dark.binary"
+    write_merl(p, np.full((MERL_N, 3), -1.0))
+    return p
+
+
+def _zip_without_h5(w: Path) -> Path:
+    p = w / "nets.zip"
+    with zipfile.ZipFile(p, "w") as z:
+        z.writestr("readme.txt", "no networks")
+    return p
+
+
+def _call(name: str, w: Path) -> Any:
+    from uvbrdf.brdf.merl import read_merl
+    from uvbrdf.brdf.nbrdf import read_nbrdf_zip
+    from uvbrdf.capture.stack import AlignedStack
+    from uvbrdf.capture.target import TargetLayout
+    from uvbrdf.common.npzio import load_npz
+    from uvbrdf.sampling.identify import fit_univariate
+    from uvbrdf.svbrdf.result import Reconstruction
+
+    th = np.radians(np.radians(np.linspace(0, 80, 20)))   # converted twice
+    calls: dict[str, Callable[[], Any]] = {
+        "merl-all-negative": lambda: read_merl(_merl_all_negative(w)),
+        "merl-short": lambda: read_merl(_text(w / "m.binary", "short")),
+        "nbrdf-not-a-zip": lambda: read_nbrdf_zip(_text(w / "n.zip")),
+        "nbrdf-no-networks": lambda: read_nbrdf_zip(_zip_without_h5(w)),
+        "layout-not-json": lambda: TargetLayout.load(_text(w / "target.json", "{")),
+        "layout-wrong-format": lambda: TargetLayout.load(_text(w / "target.json",
+                                                               '{"format": "x"}')),
+        "npz-text": lambda: load_npz(_text(w / "x.npz"), "uvbrdf-aligned-stack/1", "stack"),
+        "npz-pickled": lambda: load_npz(_pickled(w / "x.npz"), "uvbrdf-aligned-stack/1",
+                                        "stack"),
+        "stack-missing": lambda: AlignedStack.load(w / "none.npz"),
+        "reconstruction-missing": lambda: Reconstruction.load(w / "none.npz"),
+        "fit-double-radians": lambda: fit_univariate("cook-torrance", th,
+                                                     np.full((20, 3), 0.2)),
+    }
+    return calls[name]()
+
+
+LIBRARY_CASES = {
+    "merl-all-negative": ("dark.binary", "0 % of the cells are measured", "re-download"),
+    "merl-short": ("m.binary", "wrong size", "re-download"),
+    "nbrdf-not-a-zip": ("n.zip", "not a valid zip", "re-download"),
+    "nbrdf-no-networks": ("nets.zip", "no <material>.h5"),
+    "layout-not-json": ("target.json", "not valid JSON"),
+    "layout-wrong-format": ("target.json", "uvbrdf target"),
+    "npz-text": ("x.npz", "not an .npz archive"),
+    "npz-pickled": ("x.npz", "pickled", "never loads"),
+    "stack-missing": ("none.npz", "no such aligned stack file", "uvbrdf align"),
+    "reconstruction-missing": ("none.npz", "no such reconstruction file"),
+    "fit-double-radians": ("theta_h", "radians converted to radians a second time",
+                           "numpy.radians once"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(LIBRARY_CASES))
+def test_library_readers(name: str, tmp_path: Path) -> None:
+    with pytest.raises(UvbrdfError) as e:
+        _call(name, tmp_path)
+    msg = str(e.value)
+    assert "\n" not in msg and "allow_pickle" not in msg
+    for frag in LIBRARY_CASES[name]:
+        assert frag in msg, (frag, msg)
