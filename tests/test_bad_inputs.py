@@ -278,6 +278,9 @@ CASES: list[Case] = [
     Case("align-out-under-a-file",
          lambda b, w: ["align", S(_write_capture(w / "cap", 3)), "--out",
                        S(_text(w / "f") / "s.npz")], ("--out", "is a file"), out="f/s.npz"),
+    Case("align-out-unwritable",
+         lambda b, w: ["align", S(_write_capture(w / "cap", 3)), "--out", "/proc/uvbrdf/s.npz"],
+         ("--out", "/proc/uvbrdf"), out=None),
     Case("align-two-blank-photos",
          lambda b, w: ["align", S(_write_capture(w / "cap", 2, "photos")), "--out",
                        S(w / "out.npz"), "--no-progress"],
@@ -362,6 +365,9 @@ CASES: list[Case] = [
     Case("reconstruct-unknown-library",
          lambda b, w: ["reconstruct", S(b.stack), "--out", S(w / "out"), *REC, "--library",
                        "nosuch"], ("nosuch",)),
+    Case("reconstruct-mm-per-pixel-0",
+         lambda b, w: ["reconstruct", S(b.stack), "--out", S(w / "out"), *REC,
+                       "--mm-per-pixel", "0"], ("--mm-per-pixel",)),
     # ---- surface -----------------------------------------------------------------------------
     Case("surface-missing", lambda b, w: ["surface", S(w / "nope.npz"), "--out", S(w / "out")],
          ("nope.npz", "no such reconstruction", "uvbrdf reconstruct")),
@@ -410,6 +416,9 @@ CASES: list[Case] = [
                                                    "--z-scale", "-1"], ("--z-scale",)),
     Case("surface-z-scale-garbage", lambda b, w: ["surface", S(b.rec), "--out", S(w / "out"),
                                                   "--z-scale", "tall"], ("--z-scale", "tall")),
+    Case("surface-pbr-unknown-traits",
+         lambda b, w: ["surface", S(b.rec), "--out", S(w / "out"), "--no-image", "--pbr",
+                       "--traits", "nosuch"], ("--traits", "nosuch")),
     # ---- relight -----------------------------------------------------------------------------
     Case("relight-orbit-huge", lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"),
                                              "--orbit", "10000000"],
@@ -441,6 +450,9 @@ CASES: list[Case] = [
          ("--out", "is a file"), out=None, before=lambda w: _text(w / "out") and None),
     Case("relight-out-unwritable", lambda b, w: ["relight", S(b.rec), "--out", "/proc/uvbrdf-l"],
          ("--out", "/proc/uvbrdf-l"), out=None),
+    Case("relight-traits-missing-file",
+         lambda b, w: ["relight", S(b.rec), "--out", S(w / "out"), "--traits",
+                       S(w / "lib.npz")], ("--traits", "lib.npz")),
     # ---- loo ---------------------------------------------------------------------------------
     Case("loo-samples-1e8", lambda b, w: ["loo", "--library", "synthetic", *COARSE, "--out",
                                           S(w / "out"), "--samples", "100000000"],
@@ -478,6 +490,14 @@ CASES: list[Case] = [
     Case("loo-out-is-a-file", lambda b, w: ["loo", "--table", S(_table(w, 0.5)), "--out",
                                             S(w / "out")], ("--out", "is a file"), out=None,
          before=lambda w: _text(w / "out") and None),
+    Case("loo-table-names-mismatch",
+         lambda b, w: ["loo", "--table", S(_saved(w / "t.npz", table=np.ones((3, 24, 3)),
+                                                  grid=np.array([4, 3, 2]),
+                                                  names=np.array(["a", "b"]))), "--out",
+                       S(w / "out")], ("t.npz", "2 names for 3 materials")),
+    Case("loo-out-unwritable", lambda b, w: ["loo", "--table", S(_table(w, 0.5)), "--out",
+                                             "/proc/uvbrdf-loo"], ("--out", "/proc/uvbrdf-loo"),
+         out=None),
     # ---- identify ----------------------------------------------------------------------------
     Case("identify-radians-in-degree-column",
          lambda b, w: ["identify", S(_csv(w, RAD_ROWS)), "--json", S(w / "out.json")],
@@ -502,6 +522,9 @@ CASES: list[Case] = [
          lambda b, w: ["identify", S(_csv(w, GOOD_ROWS)), "--json", S(w / "out.json")],
          ("--json", "exists", "--force"), out=None,
          before=lambda w: _text(w / "out.json", '{"mine": 1}') and None),
+    Case("identify-json-unwritable",
+         lambda b, w: ["identify", S(_csv(w, GOOD_ROWS)), "--json", "/proc/uvbrdf/fit.json"],
+         ("--json", "/proc/uvbrdf"), out=None),
     # ---- library / fetch ---------------------------------------------------------------------
     Case("library-merl-empty-folder",
          lambda b, w: ["library", "merl", "--data-dir", S(_mkdir(w / "merl")), "--out",
@@ -616,6 +639,21 @@ def test_interrupt_leaves_nothing(base: Base, tmp_path: Path, monkeypatch: pytes
     assert main(["reconstruct", str(base.stack), "--out", str(tmp_path / "out"), *REC]) == 130
     assert "uvbrdf reconstruct: interrupted; nothing was written" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_interrupted_simulation_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    """Ctrl-C while the rectified stack is being written: no folder, no temporary sibling."""
+    from uvbrdf.capture.stack import AlignedStack
+
+    def interrupted(self: AlignedStack, path: Path) -> Any:
+        _text(Path(path).parent / "half-written")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(AlignedStack, "save", interrupted)
+    assert main(["simulate", "--rectified", "--out", str(tmp_path / "out"), *SIM]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
 
 
 def test_unexpected_error_one_line_and_debug(base: Base, tmp_path: Path,

@@ -180,10 +180,11 @@ class OutputTransaction:
         """
         path = Path(path)
         self._check_file(path, what, ours or is_project_file)
-        parent = self._make_parent(path, what)
-        tmp = parent / f".{path.stem}.partial-{os.getpid()}{path.suffix}"
+        final = Path(os.path.abspath(path))
+        parent = self._make_parent(final, what)
+        tmp = parent / f".{final.stem}.partial-{os.getpid()}{final.suffix}"
         self._probe(tmp, what, path, folder=False)
-        self._items.append(_Item("file", path, tmp))
+        self._items.append(_Item("file", final, tmp))
         return tmp
 
     def folder(self, path: str | os.PathLike[str], what: str = "--out",
@@ -210,10 +211,11 @@ class OutputTransaction:
                 raise UvbrdfError(f"{_what(what, path)}: folder is not empty and holds no uvbrdf "
                                   "output; choose an empty or new folder, or pass --force to "
                                   "write into it")
-        parent = self._make_parent(path, what)
-        tmp = parent / f".{path.name}.partial-{os.getpid()}"
+        final = Path(os.path.abspath(path))       # "." and "a/.." have no name of their own
+        parent = self._make_parent(final, what)
+        tmp = parent / f".{final.name}.partial-{os.getpid()}"
         self._probe(tmp, what, path, folder=True)
-        self._items.append(_Item("folder", path, tmp, replace=replace, clear=clear))
+        self._items.append(_Item("folder", final, tmp, replace=replace, clear=clear))
         return tmp
 
     def files_in(self, folder: str | os.PathLike[str], names: Iterable[str] = (),
@@ -298,12 +300,12 @@ class OutputTransaction:
                               "another name, or pass --force to replace it")
 
     def _make_parent(self, path: Path, what: str) -> Path:
-        parent = path.absolute().parent
+        parent = Path(os.path.abspath(path)).parent
         self._make_dirs(parent, what)
         return parent
 
     def _make_dirs(self, folder: Path, what: str) -> None:
-        folder = folder.absolute()
+        folder = Path(os.path.abspath(folder))
         missing = []
         p = folder
         while not p.exists():

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -82,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _warn_grey(stack) -> None:  # noqa: ANN001 - an AlignedStack
+def _warn_grey(stack: Any) -> None:
     """Warn when every photo is grey-scale (R = G = B): no colour can be recovered."""
     i = stack.intensities
     if np.array_equal(i[..., 0], i[..., 1]) and np.array_equal(i[..., 1], i[..., 2]):
