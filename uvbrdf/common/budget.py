@@ -58,10 +58,15 @@ def max_bytes() -> int:
     Examples
     --------
     >>> import os
+    >>> saved = os.environ.get("UVBRDF_MAX_BYTES")
     >>> os.environ["UVBRDF_MAX_BYTES"] = "2G"
     >>> max_bytes()
     2147483648
-    >>> del os.environ["UVBRDF_MAX_BYTES"]
+    >>> os.environ["UVBRDF_MAX_BYTES"] = "500M"
+    >>> format_bytes(max_bytes())
+    '500.0 MiB'
+    >>> _ = os.environ.pop("UVBRDF_MAX_BYTES") if saved is None else os.environ.update(
+    ...     UVBRDF_MAX_BYTES=saved)
     """
     raw = os.environ.get(ENV_VAR, "").strip()
     if not raw:
