@@ -353,7 +353,9 @@ class Library:
                 table = z["table"]
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
                 json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise UvbrdfError(f"{p}: not a readable uvbrdf library file ({e}); delete it "
+            # numpy's hint for a non-zip file (load it unsafely) is never the fix
+            why = "not an .npz archive of plain arrays" if "pickle" in str(e) else str(e)
+            raise UvbrdfError(f"{p}: not a readable uvbrdf library file ({why}); delete it "
                               "(it is rebuilt when it is a cache file)") from None
         if meta.get("format") != _FORMAT:
             raise UvbrdfError(f"{p}: unknown library format {meta.get('format')!r}")

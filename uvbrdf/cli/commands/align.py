@@ -40,7 +40,6 @@ def run(args: argparse.Namespace) -> int:
 
     from uvbrdf.capture.align import align_capture
     from uvbrdf.capture.capture_io import read_capture
-    from uvbrdf.common.budget import check_bytes
     from uvbrdf.common.outputs import OutputTransaction
     from uvbrdf.errors import UvbrdfError
 
@@ -54,17 +53,7 @@ def run(args: argparse.Namespace) -> int:
         out = out.with_suffix(".npz")
     cap = read_capture(args.capture_dir)
     px = args.mm_per_pixel * 1e-3
-    if cap.kind == "photos" and cap.target is not None:
-        if args.region == "window":
-            ww, wh = cap.target.window_size
-        else:
-            x0, x1, y0, y1 = cap.target.extent()
-            ww, wh = x1 - x0, y1 - y0
-        # photos x pixels x (RGB float32 + validity + resampling temporaries)
-        check_bytes(max(len(cap), 1) * (ww / px) * (wh / px) * 24.0,
-                    f"--mm-per-pixel {args.mm_per_pixel:g} ({ww / px:.3g} x {wh / px:.3g} "
-                    f"pixels x {len(cap)} photos)", "use a larger --mm-per-pixel (0.5 is the "
-                    "default)")
+    check_align_budget(cap, args.mm_per_pixel, args.region)
     with OutputTransaction(force=args.force) as tx:
         tmp = tx.file(out)
         stack = align_capture(cap.root, px, region=args.region,
@@ -81,6 +70,24 @@ def run(args: argparse.Namespace) -> int:
         print(f"  reprojection RMS median {np.median(m['reprojection_rms_px']):.3f} px, "
               f"valid pixels {100 * stack.valid.mean():.1f} %")
     return 0
+
+
+def check_align_budget(cap: Any, mm_per_pixel: float, region: str = "window") -> None:
+    """Refuse, before reading any photo, an aligned stack too large for the memory limit
+    (:func:`uvbrdf.common.budget.check_bytes`): photos x rectified pixels x ~24 bytes."""
+    from uvbrdf.common.budget import check_bytes
+
+    px = mm_per_pixel * 1e-3
+    if cap.kind == "photos" and cap.target is not None:
+        if region == "window":
+            ww, wh = cap.target.window_size
+        else:
+            x0, x1, y0, y1 = cap.target.extent()
+            ww, wh = x1 - x0, y1 - y0
+        # photos x pixels x (RGB float32 + validity + resampling temporaries)
+        check_bytes(max(len(cap), 1) * (ww / px) * (wh / px) * 24.0,
+                    f"--mm-per-pixel {mm_per_pixel:g} ({ww / px:.3g} x {wh / px:.3g} pixels x "
+                    f"{len(cap)} photos)", "use a larger --mm-per-pixel (0.5 is the default)")
 
 
 def _warn_grey(stack: Any) -> None:

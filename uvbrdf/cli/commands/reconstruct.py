@@ -50,7 +50,11 @@ def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedS
             raise UvbrdfError(f"{path}: a directory must be a capture (holding capture.json) "
                               "or hold a stack.npz")
         from uvbrdf.capture.align import align_capture
+        from uvbrdf.capture.capture_io import read_capture
 
+        from .align import check_align_budget
+
+        check_align_budget(read_capture(path), mm_per_pixel)
         return align_capture(path, mm_per_pixel * 1e-3, progress=progress, verbose=False)
     if path.is_file():
         return AlignedStack.load(path)
