@@ -108,6 +108,7 @@ def _pipeline(args: argparse.Namespace, lib: Any, out: Path) -> dict[str, Any]:
 
     t = time.time()
     stack = align_capture(cap, pixel_size_m=args.mm_per_pixel * 1e-3, progress=progress)
+    stack.meta["source"] = str(Path(args.out) / cap.name)   # where it ends up, not the temporary
     stack.save(out / "stack.npz")
     err = alignment_errors(stack, gt)
     rep["align"] = {"seconds": round(time.time() - t, 1), "kept": stack.n_photos,
