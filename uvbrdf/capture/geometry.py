@@ -133,11 +133,24 @@ class CaptureGeometry:
             if arr.shape != shp:
                 raise UvbrdfError(f"{source}: {name} has shape {arr.shape}, expected {shp}")
         for name in ("camera_positions", "light_positions", "light_intensities", "world_points",
-                     "flash_scale"):
+                     "light_axes", "flash_scale"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise UvbrdfError(f"{source}: {name} contains NaN or infinite values")
-        if not self.pixel_size > 0:
+        for name in ("camera_positions", "light_positions"):
+            z = getattr(self, name)[:, 2]
+            if np.any(z <= 0):
+                k = int(np.flatnonzero(z <= 0)[0])
+                raise UvbrdfError(
+                    f"{source}: {name} of photo {k} is on or below the sample plane (z = "
+                    f"{z[k]:.4g} m; the world frame has +z towards the camera): fix the "
+                    "capture's positions or their sign")
+        if np.any(self.light_intensities < 0):
+            raise UvbrdfError(f"{source}: light_intensities must be >= 0")
+        if not (self.pixel_size > 0 and np.isfinite(self.pixel_size)):
             raise UvbrdfError(f"{source}: pixel_size must be positive, got {self.pixel_size}")
+        if not (np.isfinite(self.falloff_exponent) and self.falloff_exponent >= 0):
+            raise UvbrdfError(f"{source}: falloff_exponent must be a finite number >= 0, got "
+                              f"{self.falloff_exponent}")
 
     # -- shape --------------------------------------------------------------------------------
     @property

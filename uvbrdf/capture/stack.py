@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.geometry import CaptureGeometry
 from uvbrdf.capture.image_formation import LightViewGeometry
-from uvbrdf.common.npzio import load_npz, save_npz
+from uvbrdf.common.npzio import json_field, load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -46,6 +46,10 @@ __all__ = [
 ]
 
 STACK_FORMAT = "uvbrdf-aligned-stack/1"
+
+#: arrays a stack file must hold
+_REQUIRED = ("intensities", "valid", "world_points", "camera_positions", "light_positions",
+             "light_intensities", "light_axes", "pixel_size", "falloff_exponent", "meta")
 
 
 #: The per photo and pixel light/view geometry of (a tile of) an :class:`AlignedStack`
@@ -239,14 +243,37 @@ class AlignedStack:
     @classmethod
     def load(cls, path: str | Path) -> AlignedStack:
         """Read a stack written by :meth:`save`, with a clear error for anything else."""
-        data = load_npz(path, STACK_FORMAT, "aligned stack", "run `uvbrdf align` first")
+        fix = "re-create it with `uvbrdf align` (or `uvbrdf simulate --rectified`)"
+        data = load_npz(path, STACK_FORMAT, "aligned stack", fix, required=_REQUIRED)
+        meta = json_field(data, "meta", path, fix)
+        if not isinstance(meta, dict):
+            raise UvbrdfError(f"{path}: 'meta' must be a JSON object; {fix}")
+        for name in ("intensities", "valid", "world_points", "camera_positions",
+                     "light_positions", "light_intensities", "light_axes"):
+            kind = data[name].dtype.kind
+            if kind not in ("b" if name == "valid" else "fiu"):
+                raise UvbrdfError(f"{path}: {name} has dtype {data[name].dtype}, expected "
+                                  f"{'bool' if name == 'valid' else 'numbers'}; {fix}")
         try:
-            geo = CaptureGeometry.from_arrays(data)
-        except KeyError as e:
-            raise UvbrdfError(f"{path}: aligned stack lacks field {e}; re-run `uvbrdf align`"
-                              ) from e
-        return cls(data["intensities"], data["valid"], meta=json.loads(str(data["meta"])),
-                   capture_geometry=geo)
+            float(data["pixel_size"]), float(data["falloff_exponent"])
+        except (TypeError, ValueError):
+            raise UvbrdfError(f"{path}: pixel_size and falloff_exponent must be single numbers; "
+                              f"{fix}") from None
+        try:
+            stack = cls.__new__(cls)
+            stack.intensities = np.asarray(data["intensities"], np.float32)
+            stack.valid = np.asarray(data["valid"], bool)
+            stack.capture_geometry = CaptureGeometry.from_arrays(data)
+            stack.meta = meta
+            stack.validate(str(path))
+        except UvbrdfError as e:
+            msg = str(e) if str(path) in str(e) else f"{path}: {e}"
+            raise UvbrdfError(f"{msg}; {fix}") from None
+        ok = stack.valid[..., None] & ~np.isfinite(stack.intensities)
+        if ok.any():
+            raise UvbrdfError(f"{path}: {int(ok.any(-1).sum())} valid pixel(s) have NaN or "
+                              f"infinite intensities (mark them invalid); {fix}")
+        return stack
 
 
 # ------------------------------------------------------------------------------------------------
