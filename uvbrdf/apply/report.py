@@ -304,7 +304,7 @@ def detections_section(capture_dir: str | Path, stack: Any, n: int = 3) -> str:
         return section("Board detections", _p("No kept photo to show."), "boards")
     fig, axes = plt.subplots(1, len(pick), figsize=(5.2 * len(pick), 4.2), squeeze=False)
     colours = plt.cm.tab10.colors
-    for ax, i in zip(axes[0], pick):
+    for ax, i in zip(axes[0], pick, strict=True):
         img = cap.read_photo(i)
         dets = detect_boards(img, cap.target)
         ax.imshow(_display8(img), extent=[-0.5, img.shape[1] - 0.5, img.shape[0] - 0.5, -0.5])
@@ -644,7 +644,7 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any) -> str:
             panels.append(("baseline", check["pred_baseline"][j]))
         ext = _extent_mm(stack.world_points)
         fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4.6 * (len(panels) + 1), 4.2))
-        for ax, (t, im) in zip(axes, panels):
+        for ax, (t, im) in zip(axes[:-1], panels, strict=True):
             ax.imshow(_display8(np.where(stack.valid[q][..., None], im, 0), e), extent=ext,
                       interpolation="nearest")
             ax.set_title(t)
@@ -774,12 +774,12 @@ def render_page(title: str, warnings: Sequence[str], sections: Sequence[str],
             f"<li>{html.escape(w)}</li>" for w in warnings) + "</ul></div>"
     else:
         warn = '<div class="ok" id="warnings">No warnings.</div>'
-    toc = "".join(f'<a href="#{a}">{html.escape(t)}</a> · ' for a, t in _anchors(sections))
+    toc = " · ".join(f'<a href="#{a}">{html.escape(t)}</a>' for a, t in _anchors(sections))
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>{html.escape(title)}</title><style>{_CSS}</style>"
             f"<script>{_SCRIPT}</script></head><body>"
             f"<h1>{html.escape(title)}</h1><p>{html.escape(subtitle)}</p>{warn}"
-            f"<p>{toc.rstrip(' · ')}</p>" + "\n".join(sections)
+            f"<p>{toc}</p>" + "\n".join(sections)
             + '<p id="selfcheck" data-images="-1" data-loaded="-1" data-errors="[]"></p>'
             "</body></html>\n")
 

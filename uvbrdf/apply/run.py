@@ -426,7 +426,8 @@ def stage_relight(ctx: RunContext) -> None:
     np.save(ctx.path("relit/relit.npy"), stackd)
     for i, img in enumerate(imgs):
         write_png(ctx.path(f"relit/relit_{i:02d}.png"), linear_to_srgb8(img * e))
-    ctx.relit = [(np.asarray(lt, float), im) for lt, im in zip(ctx.options.novel_lights_m, imgs)]
+    ctx.relit = [(np.asarray(lt, float), im)
+                 for lt, im in zip(ctx.options.novel_lights_m, imgs, strict=True)]
     ctx.extra["relit_exposure"] = float(e)
     (ctx.work / "relit" / "lights.json").write_text(json.dumps(
         {"camera_mm": (cam * 1e3).tolist(),

@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reconstruct": ("reconstruct", "estimate per-pixel normals and SV-BRDFs (Sec. 4)"),
     "surface": ("surface", "integrate a reconstruction's normals into a 3-D surface (Sec. 5.1)"),
     "relight": ("relight", "re-render, edit materials and map material traits (Sec. 5.2)"),
+    "run": ("run", "align, reconstruct, integrate, relight and report a capture in one go"),
 }
 
 

@@ -1,0 +1,81 @@
+"""``uvbrdf run CAPTURE --out OUT``: align, reconstruct, check, surface, relight, traits, report.
+
+The whole chain of :func:`uvbrdf.apply.run.run_capture` on one capture folder (``capture.json``
+beside the photos), a progress bar per stage, one line at the end saying where the report is.
+``OUT`` must not exist unless ``--force``; nothing is left half-written on failure.
+
+Examples::
+
+    uvbrdf run my_capture --out my_scan
+    uvbrdf run my_capture --out my_scan --mm-per-pixel 1 --holdout 6 --force
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from uvbrdf.errors import UvbrdfError
+
+HELP = "align, reconstruct, integrate, relight and report a capture in one go"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("capture", type=Path, help="capture folder holding capture.json")
+    parser.add_argument("--out", required=True, type=Path, help="output folder (new)")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out")
+    parser.add_argument("--mm-per-pixel", type=float, default=0.5,
+                        help="rectified pixel size in mm (default 0.5)")
+    parser.add_argument("--library", default="synthetic",
+                        help="dictionary: synthetic, merl-nbrdf or merl (default synthetic)")
+    parser.add_argument("--resolution", default="medium", help="library grid (default medium)")
+    parser.add_argument("-k", "--exemplars", type=int, default=None,
+                        help="K exemplars (default: the reconstruction's, 10)")
+    parser.add_argument("--holdout", type=int, default=4,
+                        help="photos held out to check the result (default 4; 0 = none)")
+    parser.add_argument("--intrinsics", default="auto", choices=["auto", "capture", "exif", "self"],
+                        help="camera matrix source for the alignment (default auto)")
+    parser.add_argument("--no-image", action="store_true",
+                        help="do not render the 3-D surface (no OpenGL needed)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def options_from_args(args: argparse.Namespace) -> object:
+    """A :class:`uvbrdf.apply.run.RunOptions` from the parsed arguments (shared with ``demo``)."""
+    from uvbrdf.apply.run import RunOptions
+
+    if not args.mm_per_pixel > 0:
+        raise UvbrdfError(f"--mm-per-pixel must be positive, got {args.mm_per_pixel}")
+    rec: dict[str, object] = {}
+    if getattr(args, "exemplars", None) is not None:
+        if args.exemplars < 1:
+            raise UvbrdfError(f"-k/--exemplars must be >= 1, got {args.exemplars}")
+        rec["k"] = args.exemplars
+    return RunOptions(pixel_size_m=args.mm_per_pixel * 1e-3, library=args.library,
+                      resolution=args.resolution, holdout=args.holdout,
+                      intrinsics=getattr(args, "intrinsics", "auto"),
+                      surface_image=not args.no_image, reconstruct=rec,
+                      progress=not args.no_progress)
+
+
+def summary_line(ctx: object) -> str:
+    """The one closing line: photos, held-out error against the baseline, time, report path."""
+    n = ctx.numbers  # type: ignore[attr-defined]
+    al = n.get("align", {})
+    ho = n.get("heldout") or {}
+    check = ""
+    if ho.get("ours") is not None:
+        check = f"held-out photos {100 * ho['ours']:.1f} % (baseline {100 * ho['baseline']:.1f} %), "
+    return (f"uvbrdf run: {al.get('kept', '?')} of {al.get('photos', '?')} photos aligned, "
+            f"{check}{n['timings_s']['total']:.0f} s; report: "
+            f"{ctx.out / 'report.html'}")  # type: ignore[attr-defined]
+
+
+def run(args: argparse.Namespace) -> int:
+    from uvbrdf.apply.run import run_capture
+
+    ctx = run_capture(args.capture, args.out, options_from_args(args), force=args.force)
+    for w in ctx.warnings:
+        print(f"  warning: {w}")
+    print(summary_line(ctx))
+    return 0
