@@ -12,7 +12,7 @@ from uvbrdf.cli.main import main
 from uvbrdf.errors import UvbrdfError
 
 RUN_ARGS = ["--mm-per-pixel", "4", "--resolution", "coarse", "--holdout", "2", "-k", "6",
-            "--no-progress"]
+            "--regularization", "0", "--no-progress"]
 
 #: every file `uvbrdf run` writes for this capture (6 exemplars)
 EXPECTED = ["report.html", "run.json", "stack.npz", "reconstruction.npz",
@@ -122,6 +122,8 @@ def test_bad_inputs(tmp_path, capsys) -> None:
     assert "--mm-per-pixel" in capsys.readouterr().err
     assert main(["run", str(empty), "--out", str(tmp_path / "o"), "--holdout", "-1"]) == 2
     assert "--holdout" in capsys.readouterr().err
+    assert main(["run", str(empty), "--out", str(tmp_path / "o"), "--regularization", "x"]) == 2
+    assert "--regularization" in capsys.readouterr().err
     with pytest.raises(UvbrdfError, match="no stage 'nope'"):
         run_capture(empty, tmp_path / "o", RunOptions(progress=False),
                     extra_stages=[("nope", Stage("x", lambda c: None))])

@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resolution", default="medium", help="library grid (default medium)")
     parser.add_argument("-k", "--exemplars", type=int, default=None,
                         help="K exemplars (default: the reconstruction's, 10)")
+    parser.add_argument("--regularization", default="cv",
+                        help="prior strength, or 'cv' to choose it by photo cross-validation "
+                             "(default cv)")
     parser.add_argument("--holdout", type=int, default=4,
                         help="photos held out to check the result (default 4; 0 = none)")
     parser.add_argument("--intrinsics", default="auto", choices=["auto", "capture", "exif", "self"],
@@ -51,6 +54,14 @@ def options_from_args(args: argparse.Namespace) -> object:
         if args.exemplars < 1:
             raise UvbrdfError(f"-k/--exemplars must be >= 1, got {args.exemplars}")
         rec["k"] = args.exemplars
+    reg = getattr(args, "regularization", "cv")
+    if reg != "cv":
+        try:
+            rec["regularization"] = float(reg)
+        except ValueError:
+            raise UvbrdfError(f"--regularization must be 'cv' or a number, got {reg!r}") from None
+        if not rec["regularization"] >= 0:
+            raise UvbrdfError(f"--regularization must be >= 0, got {reg}")
     return RunOptions(pixel_size_m=args.mm_per_pixel * 1e-3, library=args.library,
                       resolution=args.resolution, holdout=args.holdout,
                       intrinsics=getattr(args, "intrinsics", "auto"),
@@ -65,7 +76,8 @@ def summary_line(ctx: object) -> str:
     ho = n.get("heldout") or {}
     check = ""
     if ho.get("ours") is not None:
-        check = f"held-out photos {100 * ho['ours']:.1f} % (baseline {100 * ho['baseline']:.1f} %), "
+        check = (f"held-out photos {100 * ho['ours']:.1f} % "
+                 f"(baseline {100 * ho['baseline']:.1f} %), ")
     return (f"uvbrdf run: {al.get('kept', '?')} of {al.get('photos', '?')} photos aligned, "
             f"{check}{n['timings_s']['total']:.0f} s; report: "
             f"{ctx.out / 'report.html'}")  # type: ignore[attr-defined]
