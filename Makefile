@@ -31,6 +31,8 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# `uvbrdf run` on the simulated capture (cached under $(UVBRDF_CACHE_DIR)); its last line is the
+# report's path (results/report.html); results/report.json holds the accuracy against the truth.
 demo: $(STAMP)
 	$(BIN)/uvbrdf demo --out results
 

@@ -30,6 +30,7 @@ Files written into ``OUT`` by the default stages::
 from __future__ import annotations
 
 import json
+import os
 import platform
 import shutil
 import tempfile
@@ -528,6 +529,7 @@ def run_capture(
     --------
     >>> import tempfile
     >>> run_capture(Path(tempfile.mkdtemp()) / "nothing", Path(tempfile.mkdtemp()) / "out")
+    ... # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
     uvbrdf.errors.UvbrdfError: ...nothing: no such capture folder
@@ -551,6 +553,9 @@ def run_capture(
         todo.insert(names.index(before) if before else len(todo), st)
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
+    umask = os.umask(0)
+    os.umask(umask)
+    work.chmod(0o777 & ~umask)                  # mkdtemp's 0700 is not what a folder gets
     ctx = RunContext(source=src, out=out, work=work, options=opts)
     for k, v in (context or {}).items():
         setattr(ctx, k, v)
