@@ -351,7 +351,9 @@ def alignment_section(stack: Any, heldout: Sequence[str] = ()) -> str:
         a0.set_ylabel("RMS error (px)")
         a0.set_xlabel("kept photo")
         a0.set_title(f"board corners re-projected (median {np.median(rms):.3f} px)")
-        a0.legend(fontsize=8)
+        a0.set_ylim(0, 1.3 * max(float(rms.max()), float(hrms.max()) if hrms.size else 0.0,
+                                 1e-3))
+        a0.legend(fontsize=8, loc="upper right", ncol=2)
     else:
         a0.text(0.5, 0.5, "pre-rectified capture: no reprojection errors", ha="center",
                 transform=a0.transAxes)
@@ -365,7 +367,7 @@ def alignment_section(stack: Any, heldout: Sequence[str] = ()) -> str:
     a1.set_aspect("equal")
     a1.set_xlabel("x (mm)")
     a1.set_ylabel("y (mm)")
-    a1.set_title("camera centres above the sample (dashed)")
+    a1.set_title("camera centres (sample dashed)")
     fig.colorbar(sc, ax=a1, label="height above the sample (mm)")
     fig.tight_layout()
     text = _p("Left: how far the detected board corners lie from where the estimated pose "
