@@ -88,12 +88,24 @@ def test_report_in_headless_browser(result, tmp_path) -> None:
     assert res["screenshot"].stat().st_size > 10_000
 
 
-def test_existing_output_is_refused_then_forced(result, capture, capsys) -> None:
+def test_existing_output_is_refused(result, capture, capsys) -> None:
     before = (result / "run.json").read_bytes()
     assert main(["run", str(capture), "--out", str(result), *RUN_ARGS]) == 2
-    assert "already exists" in capsys.readouterr().err and "--force" in capsys.readouterr().err \
-        or (result / "run.json").read_bytes() == before
+    err = capsys.readouterr().err
+    assert "already exists" in err and "--force" in err
     assert (result / "run.json").read_bytes() == before
+
+
+def test_force_replaces_the_output_whole(capture, tmp_path) -> None:
+    out = tmp_path / "scan"
+    out.mkdir()
+    (out / "old.txt").write_text("from an earlier run")
+    note = Stage("note", lambda ctx: ctx.path("note.txt").write_text("new"))
+    with pytest.raises(UvbrdfError, match="already exists"):
+        run_capture(capture, out, RunOptions(progress=False), stages=[note])
+    ctx = run_capture(capture, out, RunOptions(progress=False), stages=[note], force=True)
+    assert sorted(p.name for p in out.iterdir()) == ["note.txt", "run.json"]
+    assert ctx.work == out.absolute() and sorted(p.name for p in tmp_path.iterdir()) == ["scan"]
 
 
 def test_failing_stage_leaves_nothing(capture, tmp_path) -> None:
@@ -131,6 +143,6 @@ def test_bad_inputs(tmp_path, capsys) -> None:
 
 def test_holdout_indices_spread_and_bounded() -> None:
     h = holdout_indices(100, 5)
-    assert h.tolist() == [17, 33, 50, 66, 83]
+    assert h.tolist() == [16, 33, 50, 66, 82]           # evenly spread, never the ends
     assert holdout_indices(7, 4).tolist() == [3] and holdout_indices(6, 4).size == 0
     assert holdout_indices(40, 0).size == 0
