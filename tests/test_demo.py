@@ -19,7 +19,8 @@ def test_demo_runs_the_pipeline_and_caches_its_capture(tmp_path, monkeypatch, ca
     monkeypatch.setenv("UVBRDF_CACHE_DIR", str(cache))
     out = tmp_path / "results"
     args = ["demo", "--out", str(out), "--photos", "8", "--size", "480x360", "--mm-per-pixel",
-            "4", "--resolution", "coarse", "--holdout", "2", "--no-progress"]
+            "4", "--resolution", "coarse", "--holdout", "2", "--regularization", "0",
+            "--no-progress"]
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert f"report: {out.absolute() / 'report.html'}" in printed.splitlines()[-1]

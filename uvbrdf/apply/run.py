@@ -264,7 +264,9 @@ def ground_truth_oracle(rec: Any, stack: Any, capture_dir: Path, library: Any) -
         rec, normals=np.asarray(gt.normals)[i, j], abundances=ab,
         exemplar_names=list(gt.material_names),
         exemplar_table=np.asarray(library.table)[rows], grid=library.grid,
-        light_intensities=stack.light_intensities, meta={"oracle": "simulator ground truth"})
+        camera_positions=stack.camera_positions, light_positions=stack.light_positions,
+        light_intensities=stack.light_intensities, light_axes=stack.light_axes,
+        meta={"oracle": "simulator ground truth"})
 
 
 def _versions() -> dict[str, str]:

@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed of the capture")
     parser.add_argument("--holdout", type=int, default=4,
                         help="photos held out to check the result (default 4)")
+    parser.add_argument("--regularization", default="cv",
+                        help="prior strength, or 'cv' to choose it by photo cross-validation "
+                             "(default cv)")
     parser.add_argument("--leave-out-truth", action="store_true",
                         help="remove the sample's true materials from the dictionary")
     parser.add_argument("--library-only", action="store_true",
@@ -161,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     from uvbrdf.errors import UvbrdfError
     from uvbrdf.library.core import load_library
 
-    from .run import summary_line
+    from .run import parse_strength, summary_line
 
     if not args.mm_per_pixel > 0:
         raise UvbrdfError(f"--mm-per-pixel must be positive, got {args.mm_per_pixel}")
@@ -205,8 +208,10 @@ def run(args: argparse.Namespace) -> int:
     def lib_stage(ctx: Any) -> None:
         library_png(ctx.path("library.png"))
 
+    reg = {} if args.regularization == "cv" else {
+        "regularization": parse_strength(args.regularization)}
     opts = RunOptions(pixel_size_m=args.mm_per_pixel * 1e-3, resolution=args.resolution,
-                      holdout=args.holdout, progress=progress)
+                      holdout=args.holdout, reconstruct=reg, progress=progress)
     ctx = run_capture(cap, out, opts, force=True, context={"library": dictionary},
                       extra_stages=[("align", Stage("library", lib_stage, "library figure")),
                                     ("report", _truth_stage(report, name)),

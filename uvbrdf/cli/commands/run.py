@@ -43,6 +43,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+def parse_strength(text: str) -> float:
+    """``--regularization``'s value as a prior strength (>= 0), with a clear error."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise UvbrdfError(f"--regularization must be 'cv' or a number, got {text!r}") from None
+    if not v >= 0:
+        raise UvbrdfError(f"--regularization must be >= 0, got {text}")
+    return v
+
+
 def options_from_args(args: argparse.Namespace) -> object:
     """A :class:`uvbrdf.apply.run.RunOptions` from the parsed arguments (shared with ``demo``)."""
     from uvbrdf.apply.run import RunOptions
@@ -56,12 +67,7 @@ def options_from_args(args: argparse.Namespace) -> object:
         rec["k"] = args.exemplars
     reg = getattr(args, "regularization", "cv")
     if reg != "cv":
-        try:
-            rec["regularization"] = float(reg)
-        except ValueError:
-            raise UvbrdfError(f"--regularization must be 'cv' or a number, got {reg!r}") from None
-        if not rec["regularization"] >= 0:
-            raise UvbrdfError(f"--regularization must be >= 0, got {reg}")
+        rec["regularization"] = parse_strength(reg)
     return RunOptions(pixel_size_m=args.mm_per_pixel * 1e-3, library=args.library,
                       resolution=args.resolution, holdout=args.holdout,
                       intrinsics=getattr(args, "intrinsics", "auto"),
