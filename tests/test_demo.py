@@ -26,7 +26,7 @@ def test_demo_runs_the_pipeline_and_caches_its_capture(tmp_path, monkeypatch, ca
     assert f"report: {out.absolute() / 'report.html'}" in printed.splitlines()[-1]
     for name in ("library.png", "stack.npz", "reconstruction.npz", "surface/surface.png",
                  "surface/surface.ply", "relit/relit_00.png", "report.json", "report.html",
-                 "run.json", "maps/normals.png", "traits/traits.png"):
+                 "run.json", "maps/normals.png", "traits/traits.png", "capture/capture.json"):
         assert (out / name).is_file(), name
     rep = json.loads((out / "report.json").read_text())
     cap = rep["capture"]

@@ -6,6 +6,7 @@
    paper: raw photos of the printed four-checkerboard target).  The capture is cached in the
    project's cache directory (``$UVBRDF_CACHE_DIR/demo-captures/``), so a second run starts
    from it.
+   ``OUT/capture`` links to it.
 3. Runs the whole chain of :func:`uvbrdf.apply.run.run_capture` on it (align, reconstruct,
    held-out check, surface, relight, traits, ``report.html``), plus one stage that compares the
    result with the simulator's ground truth: ``report.json`` (alignment, normal errors, timings)
@@ -207,6 +208,12 @@ def run(args: argparse.Namespace) -> int:
 
     def lib_stage(ctx: Any) -> None:
         library_png(ctx.path("library.png"))
+        link = ctx.work / "capture"            # OUT/capture: the photos (chapter 06 reads them)
+        try:
+            link.symlink_to(cap.absolute(), target_is_directory=True)
+        except OSError:                          # no symlinks here: copy the capture
+            shutil.copytree(cap, link)
+        ctx.files["capture/capture.json"] = ctx.out / "capture" / "capture.json"
 
     reg = {} if args.regularization == "cv" else {
         "regularization": parse_strength(args.regularization)}
