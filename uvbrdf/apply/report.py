@@ -615,6 +615,9 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any) -> str:
         else:
             verdict = ("The reconstruction does <b>not</b> beat the baseline on these photos: "
                        "treat its normals and specular maps with caution.")
+    if orc is not None and np.isfinite(orc):
+        verdict += (f" The simulated truth itself scores {_pct(orc)}: the reconstruction is "
+                    f"{100 * (ours - orc):.1f} percentage points above that floor.")
     words = (
         f"{len(check['photos'])} photos, spread over the capture, were set aside before the "
         "reconstruction and are predicted here from their camera and flash positions alone. "
