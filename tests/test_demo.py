@@ -36,7 +36,8 @@ def test_demo_runs_the_pipeline_and_caches_its_capture(tmp_path, monkeypatch, ca
     assert 0 <= cap["reconstruct"]["normal_error_deg_mean"] < 20
     assert 0 < cap["reconstruct"]["in_sample_relative_rmse"] < 0.5
     assert cap["heldout"]["ours"] > 0 and len(cap["heldout"]["photos"]) == 2
-    assert '<section id="truth">' in (out / "report.html").read_text(encoding="utf-8")
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert '<section id="truth">' in page and "<title>uvbrdf demo: a simulated capture" in page
     # the capture is cached: asking for it again does not simulate
     from uvbrdf.cli.commands.demo import demo_capture
     from uvbrdf.library.core import load_library

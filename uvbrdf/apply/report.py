@@ -849,7 +849,8 @@ def build_report(ctx: Any, progress: bool = False) -> str:
     for w in warn:
         ctx.warn(w)
     ctx.numbers["warnings"] = list(ctx.warnings)
-    title = f"uvbrdf report: {Path(str(ctx.capture_dir or ctx.source)).name}"
+    title = ctx.extra.get("title") or \
+        f"uvbrdf report: {Path(str(ctx.capture_dir or ctx.source)).name}"
     sub = (f"Reflectance capture by univariate sampling (Hui et al. 2017): "
            f"{ctx.numbers.get('align', {}).get('kept', '?')} photos aligned, "
            f"{rec.shape[1] if rec is not None else '?'} x "

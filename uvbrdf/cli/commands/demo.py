@@ -219,7 +219,9 @@ def run(args: argparse.Namespace) -> int:
         "regularization": parse_strength(args.regularization)}
     opts = RunOptions(pixel_size_m=args.mm_per_pixel * 1e-3, resolution=args.resolution,
                       holdout=args.holdout, reconstruct=reg, progress=progress)
-    ctx = run_capture(cap, out, opts, force=True, context={"library": dictionary},
+    title = f"uvbrdf demo: a simulated capture of {len(gt_names)} materials ({args.photos} photos)"
+    ctx = run_capture(cap, out, opts, force=True,
+                      context={"library": dictionary, "extra": {"title": title}},
                       extra_stages=[("align", Stage("library", lib_stage, "library figure")),
                                     ("report", _truth_stage(report, name)),
                                     ("", Stage("report.json", write_json, "accuracy"))])
