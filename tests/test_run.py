@@ -146,3 +146,18 @@ def test_holdout_indices_spread_and_bounded() -> None:
     assert h.tolist() == [16, 33, 50, 66, 82]           # evenly spread, never the ends
     assert holdout_indices(7, 4).tolist() == [3] and holdout_indices(6, 4).size == 0
     assert holdout_indices(40, 0).size == 0
+
+
+def test_contact_sheet_marks_kept_held_and_dropped(capture) -> None:
+    from types import SimpleNamespace
+
+    from uvbrdf.apply.report import contact_sheet_section
+
+    meta = {"photos": [f"photos/{i:04d}.png" for i in range(10) if i != 4],
+            "dropped": {"photos/0004.png": "blurred (Laplacian variance 1.0 < 0.25 x median 9.0)"}}
+    html = contact_sheet_section(capture, SimpleNamespace(meta=meta), ["photos/0007.png"])
+    assert html.count('<figure class="kept">') == 8
+    assert html.count('<figure class="held">') == 1 and "0007.png: held out" in html
+    assert html.count('<figure class="dropped">') == 1
+    assert "0004.png: dropped: blurred (Laplacian variance 1.0" in html
+    assert "9 kept" in html and "1 dropped" in html
