@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["png_data_uri", "jpeg_data_uri", "figure_data_uri", "img_tag", "section",
+__all__ = ["png_data_uri", "jpeg_data_uri", "figure_data_uri", "img_tag", "section", "extent_mm",
            "specular_peak", "contact_sheet_section", "detections_section", "alignment_section",
            "normals_section", "materials_section", "abundances_section", "traits_section",
            "trust_section", "heldout_section", "surface_section", "relight_section",
@@ -180,7 +180,15 @@ def _pctl(x: ArrayLike, q: float, default: float = 0.0) -> float:
     return float(np.percentile(a, q)) if a.size else default
 
 
-def _extent_mm(world_points: ArrayLike) -> list[float]:
+def extent_mm(world_points: ArrayLike) -> list[float]:
+    """``imshow`` extent [left, right, bottom, top] in mm of a map on these world points.
+
+    Examples
+    --------
+    >>> from uvbrdf.apply.edit import _doc_reconstruction
+    >>> [round(v, 1) for v in extent_mm(_doc_reconstruction().world_points)]
+    [-2.5, 2.5, -1.5, 1.5]
+    """
     wp = np.asarray(world_points, np.float64) * 1e3
     return [float(wp[0, 0, 0]), float(wp[0, -1, 0]), float(wp[-1, 0, 1]), float(wp[0, 0, 1])]
 
@@ -361,7 +369,7 @@ def alignment_section(stack: Any, heldout: Sequence[str] = ()) -> str:
         a0.set_ylabel("RMS error (px)")
     sc = a1.scatter(cams[:, 0], cams[:, 1], c=cams[:, 2], cmap="viridis", s=30,
                     edgecolors=np.where(held, "#36c", "none").tolist(), linewidths=1.5)
-    ext = _extent_mm(stack.world_points)
+    ext = extent_mm(stack.world_points)
     a1.add_patch(plt.Rectangle((min(ext[:2]), min(ext[2:])), abs(ext[1] - ext[0]),
                                abs(ext[3] - ext[2]), fill=False, ls="--", color="k"))
     a1.set_aspect("equal")
@@ -400,7 +408,7 @@ def normals_section(rec: Any) -> str:
 
     from uvbrdf.svbrdf.result import normals_to_rgb
 
-    ext = _extent_mm(rec.world_points)
+    ext = extent_mm(rec.world_points)
     n = np.asarray(rec.normals, np.float64)
     tilt = np.degrees(np.arccos(np.clip(n[..., 2], -1, 1)))
     fig, (a0, a1, a2) = plt.subplots(1, 3, figsize=(14, 4.4),
@@ -440,7 +448,7 @@ def materials_section(rec: Any, roughness: ArrayLike | None = None) -> str:
         from uvbrdf.surface.mesh import pbr_maps
         roughness = pbr_maps(rec)["roughness"]
     diffuse, peak = specular_peak(rec)
-    ext = _extent_mm(rec.world_points)
+    ext = extent_mm(rec.world_points)
     fig, ax = plt.subplots(2, 2, figsize=(12, 9.5))
     ax[0, 0].imshow(linear_to_srgb8(np.clip(diffuse, 0, 1)), extent=ext, interpolation="nearest")
     ax[0, 0].set_title("diffuse colour (sRGB)")
@@ -474,7 +482,7 @@ def abundances_section(rec: Any) -> str:
     k = rec.n_exemplars
     cols = min(4, k)
     rows = int(np.ceil(k / cols))
-    ext = _extent_mm(rec.world_points)
+    ext = extent_mm(rec.world_points)
     ab = np.asarray(rec.abundances, np.float64).mean(-1)
     top = max(1e-6, float(_pctl(ab, 99.5)))
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.2 * rows), squeeze=False)
@@ -512,7 +520,7 @@ def traits_section(rec: Any, fractions: ArrayLike | None) -> str:
         return section("Material traits", _p("Not computed."), "traits")
     m = np.asarray(fractions)
     seg = trait_segmentation(m)
-    ext = _extent_mm(rec.world_points)
+    ext = extent_mm(rec.world_points)
     fig, ax = plt.subplots(figsize=(7, 5))
     ax.imshow(trait_false_colour(m), extent=ext, interpolation="nearest")
     _map_axes(ax, ext)
@@ -543,7 +551,7 @@ def trust_section(rec: Any, warnings_out: list[str] | None = None) -> str:
     """
     import matplotlib.pyplot as plt
 
-    ext = _extent_mm(rec.world_points)
+    ext = extent_mm(rec.world_points)
     thmin = np.degrees(rec.theta_h_min())
     res = 100 * np.asarray(rec.residual, np.float64)
     sig = np.degrees(np.asarray(rec.normal_uncertainty, np.float64))
@@ -647,7 +655,7 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any) -> str:
         panels = [("measured", meas), ("this reconstruction", check["pred"][j])]
         if "pred_baseline" in check:
             panels.append(("baseline", check["pred_baseline"][j]))
-        ext = _extent_mm(stack.world_points)
+        ext = extent_mm(stack.world_points)
         fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4.6 * (len(panels) + 1), 4.2))
         for ax, (t, im) in zip(axes[:-1], panels, strict=True):
             ax.imshow(_display8(np.where(stack.valid[q][..., None], im, 0), e), extent=ext,

@@ -97,7 +97,7 @@ def _truth_stage(report: dict[str, Any], dictionary_name: str) -> Any:
     def truth(ctx: Any) -> None:
         import matplotlib.pyplot as plt
 
-        from uvbrdf.apply.report import _extent_mm, figure_data_uri, img_tag, section
+        from uvbrdf.apply.report import extent_mm, figure_data_uri, img_tag, section
         from uvbrdf.capture.align import alignment_errors
         from uvbrdf.capture.simulate import GroundTruth
         from uvbrdf.svbrdf.pipeline import photo_subset, relative_rmse
@@ -129,7 +129,7 @@ def _truth_stage(report: dict[str, Any], dictionary_name: str) -> Any:
             "in_sample_relative_rmse": round(in_sample, 4)}
         cap["heldout"] = {k: ctx.check.get(k) for k in ("photos", "ours", "baseline", "oracle")}
         fig, ax = plt.subplots(figsize=(6.5, 5))
-        ext = _extent_mm(stack.world_points)
+        ext = extent_mm(stack.world_points)
         im = ax.imshow(e_map, extent=ext, cmap="magma", vmin=0,
                        vmax=max(2.0, float(np.percentile(e, 99))), interpolation="nearest")
         fig.colorbar(im, ax=ax, label="angle to the true normal (deg)")
