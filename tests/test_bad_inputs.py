@@ -549,6 +549,46 @@ CASES: list[Case] = [
     Case("fetch-unknown", lambda b, w: ["fetch", "nosuch", "--dest", S(w / "out")],
          ("nosuch",)),
     Case("fetch-no-name", lambda b, w: ["fetch"], ("give a dataset NAME",), out=None),
+    # -- init, calibrate, run, export, import -----------------------------------------------
+    Case("init-empty-folder", lambda b, w: ["init", S(_mkdir(w / "photos")), "--out", S(w / "out")],
+         ("photos", "no photos here", "put the capture's photos")),
+    Case("init-missing-folder", lambda b, w: ["init", S(w / "nope"), "--out", S(w / "out")],
+         ("nope", "no such folder or video")),
+    Case("init-existing-output",
+         lambda b, w: ["init", S(_mkdir(w / "photos")), "--out", S(w / "done")],
+         ("done", "already exists", "--force"), out=None,
+         before=lambda w: _text(w / "done" / "capture.json", "{}") and None),
+    Case("calibrate-missing", lambda b, w: ["calibrate", S(w / "nope"), "--board",
+                                            "checkerboard", "--out", S(w / "i.json")],
+         ("nope", "no such photo or folder"), out="i.json"),
+    Case("calibrate-empty", lambda b, w: ["calibrate", S(_mkdir(w / "p")), "--board",
+                                          "checkerboard", "--out", S(w / "i.json")],
+         ("no photos to calibrate from",), out="i.json"),
+    Case("calibrate-unknown-board", lambda b, w: ["calibrate", S(_mkdir(w / "p")), "--board",
+                                                  "hexagon", "--out", S(w / "i.json")],
+         ("--board", "invalid choice", "hexagon"), out="i.json"),
+    Case("run-missing", lambda b, w: ["run", S(w / "nope"), "--out", S(w / "out")],
+         ("nope", "no such capture folder")),
+    Case("run-folder-without-photos", lambda b, w: ["run", S(_mkdir(w / "p")), "--out",
+                                                    S(w / "out")],
+         ("no photos here",)),
+    Case("export-missing", lambda b, w: ["export", S(w / "nope.npz"), "--out", S(w / "out")],
+         ("nope.npz", "no such reconstruction", "uvbrdf reconstruct")),
+    Case("export-text-named-npz",
+         lambda b, w: ["export", S(_text(w / "r.npz", "x")), "--out", S(w / "out")],
+         ("r.npz", "not an .npz archive")),
+    Case("export-unknown-format",
+         lambda b, w: ["export", S(b.rec), "--format", "gif", "--out", S(w / "out")],
+         ("--format", "invalid choice", "gif")),
+    Case("import-missing", lambda b, w: ["import", "materialgan", S(w / "nope"), "--out",
+                                         S(w / "out")],
+         ("nope", "no such MaterialGAN capture folder")),
+    Case("import-folder-without-photos",
+         lambda b, w: ["import", "materialgan", S(_mkdir(w / "mg")), "--out", S(w / "out")],
+         ("mg", "no photos named 00.png")),
+    Case("import-unknown-format",
+         lambda b, w: ["import", "foo", S(_mkdir(w / "mg")), "--out", S(w / "out")],
+         ("invalid choice", "foo")),
 ]
 
 
@@ -680,8 +720,10 @@ def test_unexpected_error_one_line_and_debug(base: Base, tmp_path: Path,
     out = tmp_path / "out"
     assert main(["surface", str(base.rec), "--out", str(out)]) == 1
     err = capsys.readouterr().err
-    assert err.strip() == ("uvbrdf surface: internal error: ZeroDivisionError: a bug (rerun with "
-                           "--debug for the traceback)")
+    # one message line (the stage progress bar aside)
+    assert _message_lines(err, "surface") == [
+        "uvbrdf surface: internal error: ZeroDivisionError: a bug (rerun with --debug for the "
+        "traceback)"]
     assert main(["surface", str(base.rec), "--out", str(out), "--debug"]) == 1
     err = capsys.readouterr().err
     assert "Traceback" in err and err.strip().endswith("ZeroDivisionError: a bug")

@@ -162,8 +162,8 @@ def test_cli_import_and_align_report_the_capture_pixel_size(tmp_path: Path, caps
     assert "4 photos of 32 px over 12 cm" in text and "uncalibrated" in text
     assert main(["align", str(tmp_path / "cap"), "--out", str(tmp_path / "s.npz"),
                  "--mm-per-pixel", "0.5", "--no-progress"]) == 0
-    text = capsys.readouterr().out
-    assert f"pixels of {120 / 32:.4g} mm" in text and "0.5 ignored" in text
+    got = capsys.readouterr()
+    assert f"pixels of {120 / 32:.4g} mm" in got.out and "0.5 ignored" in got.err
     assert main(["import", "materialgan", str(tmp_path / "nope"), "--out",
                  str(tmp_path / "c2")]) == 2
 

@@ -600,11 +600,11 @@ def run_capture(
     bar = None
     if opts.progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=len(todo), desc="uvbrdf run", unit="stage")
+        bar = tqdm(total=len(todo), desc="stages", unit="stage")
     try:
         for i, st in enumerate(todo):
             if bar is not None:
-                bar.set_description(f"uvbrdf run [{i + 1}/{len(todo)}] {st.name}")
+                bar.set_description(f"stage {i + 1}/{len(todo)}: {st.name}")
             t = time.perf_counter()
             if st.name == "report":
                 ctx.timings["total"] = round(t - t_all, 2)
