@@ -26,7 +26,8 @@ def _split(spec: str) -> tuple[str, str]:
 def test_environment_yml_matches_pyproject() -> None:
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     wanted = dict(_split(s) for s in project["dependencies"])
-    wanted.update(_split(s) for s in project["optional-dependencies"]["test"])
+    for extra in ("notebooks", "test"):
+        wanted.update(_split(s) for s in project["optional-dependencies"][extra])
     env = yaml.safe_load((ROOT / "environment.yml").read_text())
     have: dict[str, str] = {}
     for dep in env["dependencies"]:
@@ -58,3 +59,24 @@ def test_console_script_lists_subcommands() -> None:
 
     for name in _available():
         assert name in out
+
+
+def test_core_library_imports_without_the_notebook_and_test_extras() -> None:
+    """`pip install uvbrdf` without extras: every layer up to the CLI imports."""
+    blocked = ["jupyterlab", "ipykernel", "ipywidgets", "nbclient", "nbformat", "jupytext",
+               "nbval", "trame", "trame_pyvista", "pytest", "hypothesis", "IPython"]
+    code = (
+        "import importlib.abc, sys\n"
+        f"BLOCKED = {blocked!r}\n"
+        "class Block(importlib.abc.MetaPathFinder):\n"
+        "    def find_spec(self, name, path, target=None):\n"
+        "        if name.split('.')[0] in BLOCKED:\n"
+        "            raise ImportError('blocked: ' + name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import uvbrdf, uvbrdf.cli.main, uvbrdf.svbrdf.pipeline, uvbrdf.apply.run\n"
+        "import uvbrdf.apply.explore, uvbrdf.apply.gltf, uvbrdf.capture.intake\n"
+        "print(uvbrdf.reconstruct.__module__)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "uvbrdf.svbrdf.pipeline"
