@@ -166,7 +166,7 @@ class Reconstruction:
         *,
         capture_geometry: CaptureGeometry | None = None,
     ) -> None:
-        given = {k: v for k, v in dict(
+        given: dict[str, Any] = {k: v for k, v in dict(
             world_points=world_points, pixel_size=pixel_size, camera_positions=camera_positions,
             light_positions=light_positions, light_intensities=light_intensities,
             light_axes=light_axes, falloff_exponent=falloff_exponent).items() if v is not None}
@@ -490,8 +490,9 @@ class Reconstruction:
                                  ("normal_uncertainty", self.normal_uncertainty, (h, w)),
                                  ("world_points", self.world_points, (h, w, 3)),
                                  ("valid_count", self.valid_count, (h, w))):
-            if np.shape(arr) != shape:
-                raise UvbrdfError(f"{source}: {name} has shape {np.shape(arr)}, expected {shape} "
+            if np.shape(arr) != shape:  # type: ignore[arg-type]
+                raise UvbrdfError(f"{source}: {name} has shape {np.shape(arr)}, "  # type: ignore[arg-type]
+                                  f"expected {shape} "
                                   f"like the normals; {fix}")
         if np.ndim(self.coverage) != 3 or np.shape(self.coverage)[:2] != (h, w) or \
                 np.shape(self.coverage_edges) != (np.shape(self.coverage)[-1] + 1,):
