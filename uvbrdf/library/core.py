@@ -55,6 +55,9 @@ __all__ = [
     "LIBRARIES",
     "Library",
     "load_library",
+    "load_nbrdf_zip",
+    "read_table_npz",
+    "load_source",
     "library_cache_path",
     "tabulate_synthetic",
 ]
@@ -678,3 +681,154 @@ def load_library(
         warnings.warn(f"could not write the library cache {path}: {e}", stacklevel=2)
     return lib
 
+
+
+def load_nbrdf_zip(
+    path: str | os.PathLike[str],
+    resolution: Grid | str | tuple[int, int, int] = "medium",
+    *,
+    cache: bool = True,
+    progress: bool = True,
+) -> Library:
+    """Tabulate *any* Neural-BRDF zip of the ``merl_nbrdf.zip`` format (Sztrajman et al. 2021).
+
+    The members ``<folder>/<material>.h5`` are read by :func:`uvbrdf.brdf.nbrdf.read_nbrdf_zip`
+    (three dense layers, ``exp(z) - 1`` output); the zip is identified by its own sha256 (no
+    manifest entry is needed), which keys the cache. Materials are unlabelled unless their name
+    is a MERL name.
+
+    Parameters
+    ----------
+    path : path-like
+        The zip file.
+    resolution, cache, progress
+        As in :func:`load_library`.
+
+    Raises
+    ------
+    UvbrdfError
+        Missing or unreadable zip, or members that are not Neural-BRDF weight files.
+    """
+    from uvbrdf.brdf.nbrdf import read_nbrdf_zip, stack_networks
+
+    p = Path(path).expanduser()
+    if not p.is_file():
+        raise UvbrdfError(f"{p}: no such Neural-BRDF zip; give a .zip of <material>.h5 weight "
+                          "files (the format of merl_nbrdf.zip)")
+    grid = as_grid(resolution)
+    h = hashlib.sha256()
+    with open(p, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    digest = h.hexdigest()
+    label = "nbrdf-" + "".join(ch if ch.isalnum() or ch in "-_" else "-" for ch in p.stem)
+
+    def build() -> Library:
+        st = stack_networks(read_nbrdf_zip(p))
+        table = st.tabulate(grid, progress=progress)
+        names = list(st.names)
+        prov = {
+            "library": label,
+            "source": f"{p.name} (sha256 {digest})",
+            "licence": "as stated by the zip's publisher",
+            "citation": "Sztrajman, Rainer, Ritschel, Weyrich, Neural BRDF Representation and "
+                        "Importance Sampling, CGF 40(6), 2021 (network format)",
+            "method": f"Neural-BRDF networks (uvbrdf.brdf.nbrdf) evaluated at the nodes of grid "
+                      f"{grid.shape}, max(0, exp(z) - 1); below-horizon nodes -1; float32",
+            "grid": list(grid.shape),
+        }
+        traits = [MERL_TRAITS.get(n, UNLABELLED) for n in names]
+        prov["sha256"] = _table_hash(names, table)
+        return Library(names, table, grid, traits, prov)
+
+    if not cache:
+        return build()
+    cpath = library_cache_path(label, grid, _key("nbrdf-zip", digest))
+    if cpath.exists():
+        try:
+            lib = Library.load(cpath)
+            if lib.grid == grid:
+                return lib
+        except UvbrdfError as e:
+            warnings.warn(f"rebuilding library cache: {e}", stacklevel=2)
+        cpath.unlink(missing_ok=True)
+    lib = build()
+    lib.provenance["cache_file"] = cpath.name
+    try:
+        lib.save(cpath)
+    except OSError as e:
+        warnings.warn(f"could not write the library cache {cpath}: {e}", stacklevel=2)
+    return lib
+
+
+def read_table_npz(path: str | os.PathLike[str]) -> Library:
+    """Read a user's own material table: an ``.npz`` with ``table`` (M, N, 3), ``grid``
+    (n_theta_h, n_theta_d, n_phi_d) with N their product, and optionally ``names`` (M,).
+
+    Values are BRDFs in 1/sr on MERL's grid warps (:mod:`uvbrdf.brdf.grid`), negative =
+    unmeasured. Materials are unlabelled unless their name is a MERL name.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> np.savez(f"{d}/t.npz", table=np.full((2, 8 * 4 * 4, 3), 0.1, np.float32),
+    ...          grid=[8, 4, 4], names=["a", "b"])
+    >>> lib = read_table_npz(f"{d}/t.npz")
+    >>> lib.names, lib.grid.shape
+    (['a', 'b'], (8, 4, 4))
+    """
+    p = Path(path).expanduser()
+    if not p.is_file():
+        raise UvbrdfError(f"{p}: no such file; give an .npz with arrays 'table' (M, N, 3) "
+                          "and 'grid' (n_theta_h, n_theta_d, n_phi_d)")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            if "table" not in z or "grid" not in z:
+                raise UvbrdfError(f"{p}: needs arrays 'table' and 'grid'; has "
+                                  f"{sorted(z.files)}")
+            table = np.asarray(z["table"], dtype=np.float32)
+            grid = as_grid(tuple(int(x) for x in np.asarray(z["grid"]).ravel()))
+            names = [str(n) for n in z["names"]] if "names" in z else None
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise UvbrdfError(f"{p}: not a readable .npz ({e})") from None
+    if table.ndim != 3 or table.shape[1:] != (grid.size, 3):
+        raise UvbrdfError(f"{p}: table has shape {table.shape}, expected (M, {grid.size}, 3) "
+                          f"for grid {grid.shape}")
+    if names is None:
+        names = [f"{p.stem}-{i}" for i in range(table.shape[0])]
+    if len(names) != table.shape[0]:
+        raise UvbrdfError(f"{p}: {len(names)} names for {table.shape[0]} materials")
+    prov = {"library": p.stem, "source": str(p), "licence": "the user's",
+            "citation": "", "method": "read from a user's .npz table", "grid": list(grid.shape)}
+    prov["sha256"] = _table_hash(names, table)
+    return Library(names, table, grid, [MERL_TRAITS.get(n, UNLABELLED) for n in names], prov)
+
+
+def load_source(
+    spec: str | os.PathLike[str],
+    resolution: Grid | str | tuple[int, int, int] = "medium",
+    *,
+    data_dir: str | os.PathLike[str] | None = None,
+    cache: bool = True,
+    progress: bool = True,
+) -> Library:
+    """A library by name (:data:`LIBRARIES`), a Neural-BRDF ``.zip`` or a user ``.npz`` table.
+
+    ``.npz`` tables keep their own grid (``resolution`` is ignored for them); the others are
+    tabulated on ``resolution``.
+
+    Examples
+    --------
+    >>> load_source("synthetic", (8, 4, 4), cache=False, progress=False).table.shape
+    (109, 128, 3)
+    """
+    s = str(spec)
+    if s in LIBRARIES:
+        return load_library(s, resolution, data_dir=data_dir, cache=cache, progress=progress)
+    if s.endswith(".zip"):
+        return load_nbrdf_zip(s, resolution, cache=cache, progress=progress)
+    if s.endswith(".npz"):
+        return read_table_npz(s)
+    raise UvbrdfError(f"{s!r}: not a library ({', '.join(LIBRARIES)}), a Neural-BRDF .zip or "
+                      "an .npz table")

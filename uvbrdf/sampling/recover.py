@@ -459,20 +459,35 @@ class Recovery:
     Attributes
     ----------
     coef : ndarray, (..., n_atoms, 3)
-        Non-negative abundances :math:`\\hat c` per channel.
+        Non-negative abundances :math:`\\hat c` per channel (the dictionary's atoms, then the
+        analytic atoms when the prior appends them).
     lam : ndarray, (..., 3)
         The penalty :math:`\\lambda` of each channel.
+    prior : str
+        The recovery option used (:data:`uvbrdf.sampling.priors.PRIORS`).
+    atoms : ndarray, (n_analytic, grid.size, 3), optional
+        The analytic atoms appended to the dictionary (None for Eq. (3)).
     """
 
     coef: Array
     lam: Array
+    prior: str = "none"
+    atoms: NDArray[np.float32] | None = None
+
+    def table(self, dictionary: ArrayLike) -> NDArray[np.float32]:
+        """The recovered BRDF table :math:`\\hat\\rho` (..., grid.size, 3), analytic atoms
+        included."""
+        D = np.asarray(dictionary, dtype=np.float32)
+        if self.atoms is not None:
+            D = np.concatenate([np.maximum(D, 0.0), self.atoms])
+        return reconstruct(self.coef, D)
 
 
 def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: float = 1e-3,
             lam: ArrayLike | None = None, space: str = "plain",
             sample_weights: ArrayLike | None = None,
             atom_weights: ArrayLike | None = None,
-            allowed: ArrayLike | None = None) -> Recovery:
+            allowed: ArrayLike | None = None, prior: str = "none") -> Recovery:
     r"""Recover abundances from measurements ``y = S rho`` with Eq. (3), per RGB channel.
 
     Parameters
@@ -497,6 +512,12 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
     allowed : array_like of bool, (n_atoms,) or (..., n_atoms), optional
         Atoms that may be used (e.g. all but the material being recovered, without copying
         the table); the penalty rule then uses the allowed columns only.
+    prior : str
+        Recovery option of :data:`uvbrdf.sampling.priors.PRIORS`: ``"none"`` is Eq. (3) as
+        written (the default, the paper's reference); ``"robust"`` (dictionary + physically
+        based microfacet atoms, l1 weighted by each atom's unseen energy) is the recommended
+        option for materials from outside the dictionary's database (chapter 02, "transfer").
+        With analytic atoms the coefficients cover them too: use :meth:`Recovery.table`.
 
     Returns
     -------
@@ -512,7 +533,18 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
     >>> fit = recover(S, measure(0.5 * D[0] + 0.2 * D[2], S), D, alpha=0.0)
     >>> np.round(fit.coef[:, 0], 4)
     array([0.5, 0. , 0.2])
+    >>> rob = recover(S, measure(D[1], S), D, prior="robust")
+    >>> rob.coef.shape, rob.table(D).shape             # 3 atoms + 21 analytic ones
+    ((24, 3), (32, 3))
     """
+    from uvbrdf.sampling.priors import PRIORS
+
+    if prior not in PRIORS:
+        raise UvbrdfError(f"recover: prior must be one of {PRIORS}, got {prior!r}")
+    if prior != "none":
+        return _recover_prior(samples, y, dictionary, alpha=alpha, space=space,
+                              sample_weights=sample_weights, atom_weights=atom_weights,
+                              allowed=allowed, prior=prior)
     A = design_matrix(dictionary, samples)          # (..., K, n, 3)
     y = np.asarray(y, dtype=np.float64)
     if y.shape != A.shape[:-2] + (3,):
@@ -549,6 +581,68 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
     return Recovery(coef=np.moveaxis(c, -2, -1), lam=np.asarray(lam_c))
 
 
+def _recover_prior(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: float,
+                   space: str, sample_weights: ArrayLike | None,
+                   atom_weights: ArrayLike | None, allowed: ArrayLike | None,
+                   prior: str) -> Recovery:
+    """:func:`recover` under a prior of :mod:`uvbrdf.sampling.priors`."""
+    from uvbrdf.sampling.operators import bin_cosines
+    from uvbrdf.sampling.priors import (
+        analytic_atoms,
+        line_norms,
+        seen_norms,
+        solve_prior,
+        uses_analytic,
+    )
+
+    D = np.maximum(np.asarray(dictionary, dtype=np.float32), 0.0)
+    grid = samples.grid
+    if D.ndim != 3 or D.shape[1:] != (grid.size, 3):
+        raise UvbrdfError(f"recover: dictionary has shape {D.shape}, expected (M, {grid.size}, "
+                          f"3) on grid {grid.shape}")
+    nd = D.shape[0]
+    An = analytic_atoms(grid)[1] if uses_analytic(prior) else None
+    full = D if An is None else np.concatenate([D, An])
+    A = design_matrix(full, samples)                # (..., K, n, 3)
+    y = np.asarray(y, dtype=np.float64)
+    if y.shape != A.shape[:-2] + (3,):
+        raise UvbrdfError(f"recover: y has shape {y.shape}, expected {A.shape[:-2] + (3,)}")
+    if sample_weights is None:
+        w = fit_weights(samples, y, space)
+    else:
+        w = np.asarray(sample_weights, dtype=np.float64)
+        if w.shape == y.shape[:-1]:
+            w = np.broadcast_to(w[..., None], y.shape)
+    A = np.moveaxis(A * w[..., None, :], -1, -3)    # (..., 3, K, n)
+    yc = np.moveaxis(y * w, -1, -2)                 # (..., 3, K)
+    n = full.shape[0]
+    al = np.ones(n, bool)
+    if allowed is not None:
+        a0 = np.asarray(allowed, bool)
+        if a0.shape[-1] != nd:
+            raise UvbrdfError(f"recover: allowed has {a0.shape[-1]} atoms, the dictionary {nd}")
+        al = np.concatenate([a0, np.ones(a0.shape[:-1] + (n - nd,), bool)], axis=-1)
+    al = np.broadcast_to(al[..., None, :], A.shape[:-2] + (n,))
+    aw = None
+    if atom_weights is not None:
+        aw = np.asarray(atom_weights, dtype=np.float64)
+        aw = aw.T if aw.ndim == 2 else np.broadcast_to(aw[None, :], (3, nd))
+        aw = np.concatenate([aw, np.ones((3, n - nd))], axis=1)
+    ci, co = bin_cosines(grid)
+    cw = np.where(grid.above_horizon(), ci * co, 0.0)
+    lines = line_norms(full, grid, cw)              # (n, L, 3)
+    whole = np.sqrt(lines.sum(axis=1)).T            # (3, n)
+    seen = seen_norms(samples, lines)
+    G = None
+    if prior == "gated":
+        X = full.astype(np.float64) * cw[None, :, None]
+        G = np.einsum("ikc,jkc->cij", X, X)
+    c = solve_prior(A, yc, prior, alpha=alpha, allowed=al, n_dict=nd, seen=seen, whole=whole,
+                    energy_gram=G, atom_weights=aw)
+    lam = lambda_rule(A, yc, alpha, allowed=al)
+    return Recovery(coef=np.moveaxis(c, -2, -1), lam=np.asarray(lam), prior=prior, atoms=An)
+
+
 def reconstruct(coef: ArrayLike, dictionary: ArrayLike) -> NDArray[np.float32]:
     r"""The recovered BRDF table :math:`\hat\rho = D\hat c`, per channel.
 
@@ -569,4 +663,7 @@ def reconstruct(coef: ArrayLike, dictionary: ArrayLike) -> NDArray[np.float32]:
     """
     D = np.maximum(np.asarray(dictionary, dtype=np.float32), 0.0)
     c = np.asarray(coef, dtype=np.float32)
+    if c.shape[-2] != D.shape[0]:
+        raise UvbrdfError(f"reconstruct: {c.shape[-2]} coefficients for {D.shape[0]} atoms (a "
+                          "recovery with analytic atoms: use Recovery.table(dictionary))")
     return np.einsum("mnc,...mc->...nc", D, c)

@@ -1,5 +1,7 @@
 """``uvbrdf library NAME``: tabulate a material library and write its figure.
 
+``NAME`` is a built-in library or the path of any Neural-BRDF zip of the ``merl_nbrdf.zip``
+format (``<material>.h5`` Keras weight files; identified and cached by its own sha256).
 Tabulates (or loads from the cache) the library at the requested resolution, prints its size,
 trait groups and provenance, and writes ``<out>/library_<NAME>_<resolution>.png`` (univariate
 slices on a log scale and spheres under a collocated light,
@@ -16,7 +18,8 @@ HELP = "tabulate a material library and write its figure"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("name", choices=["synthetic", "merl-nbrdf", "merl"], help="library")
+    parser.add_argument("name", help="synthetic | merl-nbrdf | merl, or the path of any "
+                                     "Neural-BRDF .zip of the merl_nbrdf.zip format")
     parser.add_argument("--resolution", default="medium",
                         help="grid: merl, half, medium, coarse or NH,ND,NP (default medium)")
     parser.add_argument("--data-dir", default=None,
@@ -34,11 +37,15 @@ def run(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
     from uvbrdf.brdf.render import library_figure
-    from uvbrdf.library.core import load_library
+    from uvbrdf.errors import UvbrdfError
+    from uvbrdf.library.core import LIBRARIES, load_source
 
+    if args.name not in LIBRARIES and not args.name.endswith(".zip"):
+        raise UvbrdfError(f"library {args.name!r}: give one of {', '.join(LIBRARIES)} or a "
+                          "Neural-BRDF .zip")
     t0 = time.time()
-    lib = load_library(args.name, args.resolution, data_dir=args.data_dir,
-                       cache=not args.no_cache, progress=not args.no_progress)
+    lib = load_source(args.name, args.resolution, data_dir=args.data_dir,
+                      cache=not args.no_cache, progress=not args.no_progress)
     dt = time.time() - t0
     print(f"{lib!r}: table {lib.table.shape} float32 ({lib.table.nbytes / 1e6:.0f} MB), "
           f"{dt:.1f} s")
@@ -48,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"  licence: {lib.provenance.get('licence', '?')}")
     names = [s.strip() for s in args.materials.split(",")] if args.materials else None
     nh, nd, npd = lib.grid.shape
-    out = Path(args.out) / f"library_{args.name}_{nh}x{nd}x{npd}.png"
+    label = Path(args.name).stem if args.name.endswith(".zip") else args.name
+    out = Path(args.out) / f"library_{label}_{nh}x{nd}x{npd}.png"
     library_figure(lib, names, out)
     print(f"  figure: {out}")
     return 0

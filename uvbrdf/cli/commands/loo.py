@@ -11,7 +11,15 @@ The library is a built-in one (``--library synthetic | merl-nbrdf | merl``; real
 from ``--data-dir`` or ``$UVBRDF_MERL_DIR``, e.g. ``uvbrdf loo --library merl --resolution
 merl`` at full resolution) or any table of one's own (``--table FILE.npz`` holding ``table``
 (M, N, 3), ``grid`` = (n_theta_h, n_theta_d, n_phi_d) with N their product, and optionally
-``names``; negative values = unmeasured).
+``names``; negative values = unmeasured); ``--library`` also takes the path of any Neural-BRDF
+zip of the ``merl_nbrdf.zip`` format or of such an ``.npz``.
+
+**Cross-library** (``--targets SPEC``): the library is a fixed dictionary and the materials of
+``SPEC`` (a library name, a Neural-BRDF ``.zip`` or an ``.npz`` table on the same grid) are
+recovered with it (:func:`uvbrdf.sampling.transfer.cross_library`), under each recovery option
+of ``--priors`` (:data:`uvbrdf.sampling.priors.PRIORS`; ``none`` = Eq. (3)); the same options
+are scored in-database (a leave-one-out over the dictionary, :func:`uvbrdf.sampling.transfer.
+in_database`) beside it. Writes ``<out>/transfer_<dictionary>_to_<targets>_<grid>.json``.
 """
 
 from __future__ import annotations
@@ -19,8 +27,6 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-
-import numpy as np
 
 from uvbrdf.errors import UvbrdfError
 
@@ -30,13 +36,14 @@ HELP = "leave-one-out BRDF recovery over a library (Sec. 3.2, Fig. 3)"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from uvbrdf.sampling.loo import ALPHA_GRID
     from uvbrdf.sampling.operators import METHODS, RANDOM_METHODS
+    from uvbrdf.sampling.priors import PRIORS
     from uvbrdf.sampling.recover import FIT_SPACES
 
     known = list(METHODS) + [m for m in RANDOM_METHODS if m not in METHODS]
     src = parser.add_mutually_exclusive_group()
     src.add_argument("--library", default="merl-nbrdf",
-                     choices=["synthetic", "merl-nbrdf", "merl"],
-                     help="built-in library (default merl-nbrdf)")
+                     help="synthetic | merl-nbrdf | merl, or a Neural-BRDF .zip / .npz table "
+                          "(default merl-nbrdf)")
     src.add_argument("--table", type=Path, default=None, metavar="FILE.npz",
                      help="your own library: .npz with table (M, N, 3), grid (3 ints), "
                           "optional names")
@@ -64,6 +71,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--no-baselines", action="store_true",
                         help="skip the floor, Cook-Torrance and bivariate-model baselines")
+    parser.add_argument("--targets", default=None, metavar="SPEC",
+                        help="cross-library: recover the materials of SPEC (synthetic | "
+                             "merl-nbrdf | merl | a Neural-BRDF .zip | an .npz table) with the "
+                             "library as a fixed dictionary")
+    parser.add_argument("--priors", default="none,robust",
+                        help="cross-library: comma-separated recovery options from "
+                             f"{', '.join(PRIORS)} (default none,robust)")
     parser.add_argument("--out", type=Path, default=Path("results"),
                         help="output folder (default results/)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -71,25 +85,62 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def read_table(path: Path):
     """Read a user's library ``.npz``: returns (table (M, N, 3) float32, Grid, names)."""
-    from uvbrdf.brdf.grid import as_grid
+    from uvbrdf.library.core import read_table_npz
 
-    if not path.is_file():
-        raise UvbrdfError(f"{path}: no such file; give an .npz with arrays 'table' (M, N, 3) "
-                          "and 'grid' (n_theta_h, n_theta_d, n_phi_d)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "table" not in z or "grid" not in z:
-                raise UvbrdfError(f"{path}: needs arrays 'table' and 'grid'; has "
-                                  f"{sorted(z.files)}")
-            table = np.asarray(z["table"], dtype=np.float32)
-            grid = as_grid(tuple(int(x) for x in np.asarray(z["grid"]).ravel()))
-            names = [str(n) for n in z["names"]] if "names" in z else None
-    except (OSError, ValueError) as e:
-        raise UvbrdfError(f"{path}: not a readable .npz ({e})") from None
-    if table.ndim != 3 or table.shape[1:] != (grid.size, 3):
-        raise UvbrdfError(f"{path}: table has shape {table.shape}, expected (M, {grid.size}, 3) "
-                          f"for grid {grid.shape}")
-    return table, grid, names
+    lib = read_table_npz(path)
+    return lib.table, lib.grid, lib.names
+
+
+def _label(spec: str) -> str:
+    p = Path(spec)
+    return p.stem if p.suffix in (".zip", ".npz") else spec
+
+
+def _run_transfer(args: argparse.Namespace, methods: tuple[str, ...], alpha: float | str,
+                  table, grid, names, label: str) -> int:  # noqa: ANN001
+    import json
+
+    from uvbrdf.library.core import load_source
+    from uvbrdf.sampling.transfer import (
+        cross_library,
+        in_database,
+        prepare_transfer,
+        transfer_table,
+    )
+
+    if alpha == "cv":
+        alpha = 0.0     # chapter 02's cross-validation picks 0 for univariate samples
+    priors = tuple(p.strip() for p in args.priors.split(",") if p.strip())
+    if not priors:
+        raise UvbrdfError("--priors: give at least one recovery option")
+    tgt = load_source(args.targets, grid, data_dir=args.data_dir,
+                      progress=not args.no_progress)
+    if tgt.grid != grid:
+        raise UvbrdfError(f"--targets {args.targets}: grid {tgt.grid.shape} differs from the "
+                          f"dictionary's {grid.shape}; tabulate both on one grid "
+                          "(--resolution)")
+    tlabel = _label(args.targets)
+    print(f"targets {tlabel}: {len(tgt)} materials")
+    ts = prepare_transfer(table, tgt.table, grid, dictionary_names=names,
+                          target_names=tgt.names, dictionary_label=label,
+                          target_label=tlabel, progress=not args.no_progress)
+    kw = dict(methods=methods, priors=priors, n_samples=args.samples, trials=args.trials,
+              alpha=float(alpha), noise=args.noise, fit_space=args.fit_space,
+              baselines=not args.no_baselines, seed=args.seed, progress=not args.no_progress)
+    cross = cross_library(ts, **kw)
+    indb = in_database(ts, **kw)
+    cols = {f"in-database ({label})": indb, f"{label} -> {tlabel}": cross}
+    print("median cosine error (share of trials worse than predicting zero):")
+    print(transfer_table(cols))
+    nh, nd, npd = grid.shape
+    out = args.out / f"transfer_{label}_to_{tlabel}_{nh}x{nd}x{npd}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".partial")
+    tmp.write_text(json.dumps({"cross_library": cross.to_dict(),
+                               "in_database": indb.to_dict()}, indent=1))
+    tmp.replace(out)
+    print(f"wrote {out}")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -116,13 +167,15 @@ def run(args: argparse.Namespace) -> int:
         table, grid, names = read_table(args.table)
         label = args.table.stem
     else:
-        from uvbrdf.library.core import load_library
+        from uvbrdf.library.core import load_source
 
-        lib = load_library(args.library, args.resolution, data_dir=args.data_dir,
-                           progress=not args.no_progress)
-        table, grid, names, label = lib.table, lib.grid, lib.names, args.library
+        lib = load_source(args.library, args.resolution, data_dir=args.data_dir,
+                          progress=not args.no_progress)
+        table, grid, names, label = lib.table, lib.grid, lib.names, _label(args.library)
     print(f"{label}: {table.shape[0]} materials on grid {grid.shape} "
           f"({time.time() - t0:.1f} s to load)")
+    if args.targets is not None:
+        return _run_transfer(args, methods, alpha, table, grid, names, label)
     setup = prepare(table, grid, names, progress=not args.no_progress)
     res = leave_one_out(setup, methods=methods, n_samples=args.samples, trials=args.trials,
                         interp=args.interp, noise=args.noise, alpha=alpha,

@@ -1,0 +1,430 @@
+r"""Cross-library evaluation: a fixed dictionary scored on materials of another database.
+
+The leave-one-out of :mod:`uvbrdf.sampling.loo` (Sec. 3.2, Fig. 3) measures Eq. (3) inside one
+database: the held-out material's neighbours share its measurement set-up, its fitting
+artefacts and its grazing behaviour. The method's real use is on materials that are not in the
+dictionary's database. :func:`cross_library` fixes a dictionary (one library) and recovers every
+material of a *target* set (another library, a user's ``.npz`` table or any Neural-BRDF zip),
+from ``n_samples`` samples per trial of each sampling method, under each recovery option of
+:mod:`uvbrdf.sampling.priors`; :func:`in_database` runs the same code as a leave-one-out over
+the dictionary itself, so the two numbers stand side by side.
+
+Both score whole tables with the metrics of :mod:`uvbrdf.sampling.loo` (``plain``,
+``cosine`` = the headline, ``log``; predicting zero scores 1) over the bins measured in every
+dictionary and target material, plus the whole-table baselines: the *dictionary floor* (the
+best non-negative combination of dictionary atoms fitted to the whole target, the bound for
+Eq. (3) with that dictionary) and a Cook-Torrance fit to the whole target (Ngan et al. 2005's
+cosine-weighted objective).
+
+Everything goes through one :class:`~uvbrdf.sampling.loo.LooSetup` over the stacked table
+``[dictionary; analytic atoms; targets]``, so recovered abundances are scored from its Gram
+matrices without reconstructing tables::
+
+    ts = prepare_transfer(merl.table, syn.table, grid, dictionary_names=merl.names,
+                          target_names=syn.names)
+    res = cross_library(ts, priors=("none", "robust"))
+    print(res.markdown())
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.sampling.analytic_fits import fit_cook_torrance
+from uvbrdf.sampling.loo import (
+    HEADLINE,
+    METRICS,
+    LooResult,
+    LooSetup,
+    _per_material_errors,
+    _tqdm,
+    coef_errors,
+    prepare,
+)
+from uvbrdf.sampling.operators import (
+    METHODS,
+    RANDOM_METHODS,
+    Samples,
+    design_matrix,
+    optimal,
+    sample,
+)
+from uvbrdf.sampling.priors import (
+    PRIORS,
+    analytic_atoms,
+    line_norms,
+    seen_norms,
+    solve_prior,
+    uses_analytic,
+)
+from uvbrdf.sampling.recover import FIT_SPACES, fit_weights, nnls_l1_gram
+
+__all__ = [
+    "TransferSetup",
+    "prepare_transfer",
+    "cross_library",
+    "in_database",
+    "result_key",
+    "transfer_table",
+]
+
+
+@dataclass(frozen=True)
+class TransferSetup:
+    """A dictionary, the analytic atoms and a target set stacked into one :class:`LooSetup`.
+
+    Attributes
+    ----------
+    setup : LooSetup
+        Over the stacked table ``[dictionary; analytic; targets]``.
+    n_dict, n_analytic, n_targets : int
+    dictionary_label, target_label : str
+        What the two sets are (e.g. ``"merl-nbrdf"``, ``"synthetic"``).
+    """
+
+    setup: LooSetup
+    n_dict: int
+    n_analytic: int
+    n_targets: int
+    dictionary_label: str = "dictionary"
+    target_label: str = "targets"
+
+    @property
+    def grid(self) -> Grid:
+        return self.setup.grid
+
+    @property
+    def n_atoms(self) -> int:
+        """Columns a recovery may use: dictionary + analytic atoms."""
+        return self.n_dict + self.n_analytic
+
+    @property
+    def dictionary_names(self) -> tuple[str, ...]:
+        return self.setup.names[:self.n_dict]
+
+    @property
+    def target_names(self) -> tuple[str, ...]:
+        return self.setup.names[self.n_atoms:]
+
+    def whole_norms(self) -> NDArray[np.float64]:
+        """(3, n_atoms) cosine-weighted whole-table norms of the atoms."""
+        d = np.einsum("cii->ci", self.setup.grams["cosine"])
+        return np.sqrt(d[:, :self.n_atoms])
+
+
+def prepare_transfer(dictionary: ArrayLike, targets: ArrayLike | None, grid: Grid, *,
+                     dictionary_names: tuple[str, ...] | list[str] | None = None,
+                     target_names: tuple[str, ...] | list[str] | None = None,
+                     dictionary_label: str = "dictionary", target_label: str = "targets",
+                     analytic: bool = True, progress: bool = False) -> TransferSetup:
+    """Stack a dictionary, the analytic atoms and a target set on one grid (one pass).
+
+    Parameters
+    ----------
+    dictionary : array_like, (M_d, grid.size, 3)
+    targets : array_like, (M_t, grid.size, 3), or None (only :func:`in_database` then)
+    grid : Grid
+        The grid both tables are stated on (tabulate them on the same one).
+    dictionary_names, target_names : sequence of str, optional
+    dictionary_label, target_label : str
+    analytic : bool
+        Append :func:`uvbrdf.sampling.priors.analytic_atoms` (needed by the options that use
+        them).
+    progress : bool
+
+    Examples
+    --------
+    >>> g = Grid(8, 4, 4)
+    >>> rng = np.random.default_rng(0)
+    >>> D = rng.uniform(0.1, 1, (4, g.size, 3)).astype(np.float32)
+    >>> ts = prepare_transfer(D, D[:2] * 0.5, g)
+    >>> ts.n_dict, ts.n_analytic, ts.n_targets, ts.target_names
+    (4, 21, 2, ('target-0', 'target-1'))
+    """
+    if not isinstance(grid, Grid):
+        raise UvbrdfError("prepare_transfer: grid must be a uvbrdf.brdf.grid.Grid")
+    D = np.asarray(dictionary, dtype=np.float32)
+    if D.ndim != 3 or D.shape[1:] != (grid.size, 3):
+        raise UvbrdfError(f"prepare_transfer: dictionary has shape {D.shape}, expected "
+                          f"(M, {grid.size}, 3) for grid {grid.shape}")
+    T = (np.zeros((0, grid.size, 3), np.float32) if targets is None
+         else np.asarray(targets, dtype=np.float32))
+    if T.ndim != 3 or T.shape[1:] != (grid.size, 3):
+        raise UvbrdfError(f"prepare_transfer: targets have shape {T.shape}, expected "
+                          f"(M, {grid.size}, 3) for grid {grid.shape} (tabulate them on the "
+                          "dictionary's grid)")
+    dn = (tuple(dictionary_names) if dictionary_names is not None
+          else tuple(f"atom-{i}" for i in range(D.shape[0])))
+    tn = (tuple(target_names) if target_names is not None
+          else tuple(f"target-{i}" for i in range(T.shape[0])))
+    if len(dn) != D.shape[0] or len(tn) != T.shape[0]:
+        raise UvbrdfError("prepare_transfer: names do not match the tables' material counts")
+    an_names, An = analytic_atoms(grid) if analytic else ((), np.zeros((0, grid.size, 3),
+                                                                        np.float32))
+    table = np.concatenate([D, An, T])
+    setup = prepare(table, grid, dn + tuple(an_names) + tn, progress=progress)
+    return TransferSetup(setup, D.shape[0], len(an_names), T.shape[0], dictionary_label,
+                         target_label)
+
+
+def result_key(method: str, prior: str) -> str:
+    """Name of a (method, prior) row in a result: the method alone for Eq. (3).
+
+    Examples
+    --------
+    >>> result_key("univariate", "none"), result_key("univariate", "robust")
+    ('univariate', 'univariate+robust')
+    """
+    return method if prior == "none" else f"{method}+{prior}"
+
+
+def _draw(ts: TransferSetup, method: str, n_samples: int, shape: tuple[int, int],
+          rng: np.random.Generator, fit_space: str) -> Samples:
+    setup = ts.setup
+    valid = np.zeros(setup.grid.size, dtype=bool)
+    valid[setup.rows] = True
+    if method != "optimal":
+        return sample(method, setup.grid, n_samples, shape=shape, rng=rng, valid=valid)
+    # one deterministic set chosen from the whole dictionary (no target is in it)
+    S = optimal(setup.table[:ts.n_dict], setup.grid, n_samples, rng=rng, valid=valid,
+                weights=setup.bin_weights("plain" if fit_space == "plain" else "cosine"))
+    rep = {k: np.broadcast_to(getattr(S, k), shape + getattr(S, k).shape).copy()
+           for k in ("index", "weight", "theta_h", "theta_d", "phi_d")}
+    return Samples("optimal", setup.grid, **rep)
+
+
+def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool, *,
+              methods: tuple[str, ...], priors: tuple[str, ...], n_samples: int, trials: int,
+              fit_space: str, alpha: float, noise: float, metrics: tuple[str, ...],
+              baselines: bool, seed: int, progress: bool, names: tuple[str, ...],
+              label: str) -> LooResult:
+    from uvbrdf.sampling.operators import add_noise
+
+    t_start = time.perf_counter()
+    setup = ts.setup
+    known = METHODS + tuple(m for m in RANDOM_METHODS if m not in METHODS)
+    for m in methods:
+        if m not in known:
+            raise UvbrdfError(f"{label}: unknown method {m!r}; use some of {known}")
+    for p in priors:
+        if p not in PRIORS:
+            raise UvbrdfError(f"{label}: unknown prior {p!r}; use some of {PRIORS}")
+        if uses_analytic(p) and ts.n_analytic == 0:
+            raise UvbrdfError(f"{label}: prior {p!r} needs the analytic atoms "
+                              "(prepare_transfer(..., analytic=True))")
+    for m in metrics:
+        if m not in METRICS:
+            raise UvbrdfError(f"{label}: unknown metric {m!r}; use some of {METRICS}")
+    if fit_space not in FIT_SPACES:
+        raise UvbrdfError(f"{label}: fit_space must be one of {FIT_SPACES}, got {fit_space!r}")
+    if not (np.isscalar(alpha) and float(alpha) >= 0):
+        raise UvbrdfError(f"{label}: alpha must be a number >= 0, got {alpha!r}")
+    if n_samples < 1 or trials < 1:
+        raise UvbrdfError(f"{label}: n_samples and trials must be positive")
+    Mt, n = targets.size, ts.n_atoms
+    M = setup.n_materials
+    Dtab = setup.table[:n]                                             # a view, no copy
+    whole = ts.whole_norms()                                           # (3, n)
+    Gcos = setup.grams["cosine"][:, :n, :n]
+    lines = (line_norms(Dtab, setup.grid, setup.bin_weights("cosine"))
+             if any(p in ("unseen-energy", "robust", "gated") for p in priors) else None)
+    errors: dict[str, NDArray[np.float64]] = {}
+    timings: dict[str, float] = {}
+    base_allowed = np.ones((Mt, n), bool)
+    if exclude_self:
+        base_allowed[np.arange(Mt), targets] = False
+
+    for method in _tqdm(methods, progress, desc=label):
+        t0 = time.perf_counter()
+        rng = np.random.default_rng([seed, known.index(method)])
+        T_m = 1 if (method == "optimal" and noise == 0) else trials
+        S = _draw(ts, method, n_samples, (Mt, T_m), rng, fit_space)
+        A = design_matrix(Dtab, S)                                     # (Mt, T, K, n, 3)
+        v = np.maximum(setup.table[targets[:, None, None, None], S.index], 0.0)  # (Mt,T,K,P,3)
+        y = np.einsum("mtkp,mtkpc->mtkc", S.weight.astype(np.float64), v)
+        y = add_noise(y, noise, np.random.default_rng([seed, 50 + known.index(method)]))
+        seen = None if lines is None else seen_norms(S, lines)         # (Mt, T, 3, n)
+        if fit_space != "plain":
+            w = fit_weights(S, y, fit_space)
+            A = A * w[..., None, :]
+            y = y * w
+        A = np.ascontiguousarray(A.transpose(0, 1, 4, 2, 3))           # (Mt, T, 3, K, n)
+        y = np.ascontiguousarray(y.transpose(0, 1, 3, 2))              # (Mt, T, 3, K)
+        al = np.broadcast_to(base_allowed[:, None, None, :], A.shape[:3] + (n,))
+        for prior in priors:
+            t1 = time.perf_counter()
+            c = solve_prior(A, y, prior, alpha=alpha, allowed=al, n_dict=ts.n_dict,
+                            seen=seen, whole=whole, energy_gram=Gcos)  # (Mt, T, 3, n)
+            coef = np.zeros((Mt * T_m, M, 3))
+            coef[:, :n] = np.moveaxis(c, -2, -1).reshape(Mt * T_m, n, 3)
+            key = result_key(method, prior)
+            errors[key] = coef_errors(setup, coef, np.repeat(targets, T_m), metrics
+                                      ).reshape(Mt, T_m, -1)
+            timings[key] = time.perf_counter() - t1
+        timings[method] = time.perf_counter() - t0
+    if baselines:
+        t0 = time.perf_counter()
+        errors["dictionary-floor"] = _floor(ts, targets, exclude_self, metrics)
+        timings["dictionary-floor"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        valid = np.zeros(setup.grid.size, dtype=bool)
+        valid[setup.rows] = True
+        ct = fit_cook_torrance(setup.table[targets], setup.grid,
+                               weights=setup.bin_weights("cosine"), valid=valid,
+                               progress=progress)
+        ev = ct.evaluator(setup.grid, rows=setup.rows)
+        sub = LooSetup(setup.table[targets], setup.grid, names, setup.rows, setup.cos_w, {})
+        errors["cook-torrance"] = _per_material_errors(sub, ev, metrics)
+        timings["cook-torrance"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_start
+    config = dict(kind=label, dictionary=ts.dictionary_label,
+                  targets=ts.dictionary_label if exclude_self else ts.target_label,
+                  n_materials=int(Mt), n_dictionary=ts.n_dict, n_analytic=ts.n_analytic,
+                  grid=list(setup.grid.shape), methods=list(methods), priors=list(priors),
+                  n_samples=int(n_samples), trials=int(trials), fit_space=fit_space,
+                  alpha=float(alpha), noise=float(noise), headline=HEADLINE, seed=int(seed),
+                  n_bins=int(setup.rows.size))
+    return LooResult(names, tuple(metrics), errors, {}, config, timings)
+
+
+def _floor(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
+           metrics: tuple[str, ...]) -> NDArray[np.float64]:
+    """(Mt, 1, n_metrics): best whole-table fit of each target by the dictionary atoms."""
+    setup = ts.setup
+    M, nd = setup.n_materials, ts.n_dict
+    out = np.zeros((targets.size, len(metrics)))
+    allowed = np.ones((targets.size, nd), bool)
+    if exclude_self:
+        allowed[np.arange(targets.size), targets] = False
+    for space in ("plain", "cosine"):
+        cols = [k for k, m in enumerate(metrics) if (m == "plain") == (space == "plain")]
+        if not cols:
+            continue
+        G = setup.grams[space]
+        c = np.zeros((targets.size, M, 3))
+        for ch in range(3):
+            c[:, :nd, ch] = nnls_l1_gram(G[ch, :nd, :nd], G[ch, targets, :nd], 0.0,
+                                         allowed=allowed, ridge=1e-12)
+        out[:, cols] = coef_errors(setup, c, targets, tuple(metrics[k] for k in cols))
+    return out[:, None]
+
+
+def cross_library(ts: TransferSetup, *, methods: tuple[str, ...] = ("univariate",),
+                  priors: tuple[str, ...] = ("none", "robust"), n_samples: int = 20,
+                  trials: int = 5, fit_space: str = "log", alpha: float = 0.0,
+                  noise: float = 0.0, metrics: tuple[str, ...] = METRICS,
+                  baselines: bool = True, seed: int = 0, progress: bool = True) -> LooResult:
+    r"""Recover every target material with the fixed dictionary (no target is an atom).
+
+    Parameters
+    ----------
+    ts : TransferSetup
+        From :func:`prepare_transfer` (with targets).
+    methods : tuple of str
+        Sampling methods (:data:`uvbrdf.sampling.operators.METHODS`; ``optimal`` picks one set
+        from the whole dictionary).
+    priors : tuple of str
+        Recovery options of :data:`uvbrdf.sampling.priors.PRIORS`; ``"none"`` is Eq. (3).
+    n_samples, trials, fit_space, noise, seed
+        As in :func:`uvbrdf.sampling.loo.leave_one_out`.
+    alpha : float
+        Dimensionless penalty of Eq. (3) for ``none`` / ``hybrid`` (chapter 02's
+        cross-validation picks 0 for univariate samples).
+    metrics : tuple of str
+    baselines : bool
+        Also score the dictionary floor and the whole-table Cook-Torrance fit.
+    progress : bool
+
+    Returns
+    -------
+    LooResult
+        Rows named :func:`result_key` (``univariate``, ``univariate+robust``, ...), errors
+        (targets, trials, metrics).
+
+    Examples
+    --------
+    >>> from uvbrdf.brdf.models import CookTorrance
+    >>> g = Grid(16, 8, 8)
+    >>> th, td, pd = g.angles()
+    >>> T = np.stack([CookTorrance(rho_d=r, F0=0.5, m=m).eval_angles(th, td, pd)
+    ...               for r in (0.05, 0.2) for m in (0.1, 0.2, 0.4)]).astype(np.float32)
+    >>> ts = prepare_transfer(T[::2], T[1::2], g)
+    >>> res = cross_library(ts, trials=2, n_samples=8, baselines=False, progress=False)
+    >>> res.methods, res.errors["univariate+robust"].shape
+    (['univariate', 'univariate+robust'], (3, 2, 3))
+    """
+    if ts.n_targets == 0:
+        raise UvbrdfError("cross_library: the TransferSetup has no targets; give targets to "
+                          "prepare_transfer")
+    targets = ts.n_atoms + np.arange(ts.n_targets)
+    return _evaluate(ts, targets, False, methods=methods, priors=priors, n_samples=n_samples,
+                     trials=trials, fit_space=fit_space, alpha=alpha, noise=noise,
+                     metrics=metrics, baselines=baselines, seed=seed, progress=progress,
+                     names=ts.target_names, label="cross-library")
+
+
+def in_database(ts: TransferSetup, **kwargs: Any) -> LooResult:
+    """Leave-one-out over the dictionary itself with the same options (the in-database number).
+
+    Every dictionary material is recovered from the other dictionary atoms (and the analytic
+    atoms where the option uses them). Keyword arguments as in :func:`cross_library`.
+
+    Examples
+    --------
+    >>> g = Grid(8, 4, 4)
+    >>> D = np.random.default_rng(0).uniform(0.1, 1, (5, g.size, 3)).astype(np.float32)
+    >>> res = in_database(prepare_transfer(D, None, g), trials=1, n_samples=6,
+    ...                   baselines=False, progress=False)
+    >>> res.errors["univariate"].shape, res.config["targets"]
+    ((5, 1, 3), 'dictionary')
+    """
+    targets = np.arange(ts.n_dict)
+    opts = dict(methods=("univariate",), priors=("none", "robust"), n_samples=20, trials=5,
+                fit_space="log", alpha=0.0, noise=0.0, metrics=METRICS, baselines=True,
+                seed=0, progress=True)
+    unknown = set(kwargs) - set(opts)
+    if unknown:
+        raise UvbrdfError(f"in_database: unknown arguments {sorted(unknown)}")
+    opts.update(kwargs)
+    return _evaluate(ts, targets, True, names=ts.dictionary_names, label="in-database",
+                     **opts)  # type: ignore[arg-type]
+
+
+def transfer_table(results: dict[str, LooResult], metric: str = HEADLINE,
+                   rows: list[str] | None = None) -> str:
+    """A Markdown table: median error per row (method / prior) and column (a named result),
+    with the share of trials worse than predicting zero.
+
+    Examples
+    --------
+    >>> r = LooResult(("a", "b"), ("cosine",), {"univariate": np.array([[[0.5]], [[2.0]]])})
+    >>> print(transfer_table({"run": r}))
+    | method | run |
+    |---|---|
+    | univariate | 1.250 (50 %) |
+    """
+    cols = list(results)
+    if rows is None:
+        rows = []
+        for r in results.values():
+            rows += [m for m in r.methods if m not in rows]
+    lines = ["| method | " + " | ".join(cols) + " |", "|---" * (1 + len(cols)) + "|"]
+    for m in rows:
+        cells = []
+        for c in cols:
+            r = results[c]
+            if m not in r.errors:
+                cells.append("")
+                continue
+            e = r.errors[m][:, :, r.metrics.index(metric)]
+            cells.append(f"{np.median(e.mean(axis=1)):.3f} ({(e > 1).mean():.0%})".replace(
+                "%", " %"))
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
