@@ -22,8 +22,9 @@
 # other materials of the database as a dictionary, how well is the *whole* BRDF recovered when
 # the samples are univariate (collocated light and camera) rather than spread over the bivariate
 # or the full isotropic domain? This chapter reproduces the leave-one-out experiment of Fig. 3
-# over the 100 MERL materials, with the baselines of the paper, and asks how much the answer
-# depends on the error metric, the penalty $\lambda$ and the estimator.
+# over the 100 MERL materials, with the baselines of the paper, asks how much the answer
+# depends on the error metric, the penalty $\lambda$ and the estimator, and finally (§8) how
+# well the recovery transfers to materials from *another* database than the dictionary's.
 
 # %%
 # %matplotlib inline
@@ -110,13 +111,14 @@ for ax, meth in zip(axes, FIG3, strict=True):
                              weights=setup.bin_weights("cosine"))
     else:
         S = sampling.sample(meth, lib.grid, 20, rng=0, valid=valid)
-    ax.scatter(np.degrees(S.theta_h), np.degrees(S.theta_d), s=10, c=np.degrees(S.phi_d),
-               cmap="viridis", vmin=0, vmax=180)
+    sc = ax.scatter(np.degrees(S.theta_h), np.degrees(S.theta_d), s=10, c=np.degrees(S.phi_d),
+                    cmap="viridis", vmin=0, vmax=180)
     ax.set_title(meth, fontsize=8)
     ax.set_xlabel(r"$\theta_h$ (deg)")
     ax.set_xlim(-2, 92)
 axes[0].set_ylabel(r"$\theta_d$ (deg)")
-fig.suptitle(r"20 samples per strategy (colour: $\phi_d$)", fontsize=9, y=1.04)
+fig.colorbar(sc, ax=axes, label=r"$\phi_d$ (deg)", fraction=0.02, pad=0.01)
+fig.suptitle("20 samples per strategy", fontsize=9, y=1.04)
 plt.show()
 
 # %% [markdown]
@@ -167,6 +169,44 @@ res = loo.leave_one_out(setup, methods=FIG3, n_samples=20, trials=5, fit_space="
                         alpha="cv", cv_trials=1, progress=False)
 print(f"leave-one-out: {len(lib)} materials x {len(FIG3)} methods x 5 trials + baselines in "
       f"{time.time() - t:.0f} s")
+
+# %% [markdown]
+# Fig. 3 as the paper draws it: one bar per material, the materials in **one common order**
+# (here by the univariate error), one panel per method, so one sees on which materials
+# univariate samples win. Grey: the dictionary floor of the same material.
+
+# %%
+order = np.argsort(res.per_material("univariate", "cosine"))
+BARS = ("univariate", "bivariate", "isotropic", "isotropic-grid", "optimal", "cook-torrance")
+fig, axes = plt.subplots(len(BARS), 1, figsize=(12, 1.25 * len(BARS) + 0.6), sharex=True,
+                         sharey=True)
+floor_pm = res.per_material("dictionary-floor", "cosine")[order]
+uni_pm = res.per_material("univariate", "cosine")[order]
+for ax, m in zip(axes, BARS, strict=True):
+    e = res.per_material(m, "cosine")[order]
+    col = loo.STYLE[m][0]
+    ax.bar(np.arange(len(e)), np.minimum(e, 2.0), color=col, width=0.8, label=m)
+    ax.bar(np.arange(len(e)), floor_pm, color="0.3", width=0.4)
+    if m != "univariate":
+        ax.scatter(np.arange(len(e)), np.minimum(uni_pm, 2.0), s=3, color="C3", zorder=3)
+    ax.axhline(1.0, color="k", lw=0.6, ls="--")
+    ax.set_ylim(0, 2.0)
+    ax.set_ylabel("cosine err.", fontsize=7)
+    ax.text(0.005, 0.92, f"{m}: better than univariate on "
+            f"{np.mean(e < uni_pm):.0%} of materials" if m != "univariate" else m,
+            transform=ax.transAxes, fontsize=7, va="top")
+axes[-1].set_xticks(np.arange(len(order)), [lib.names[i] for i in order], rotation=90,
+                    fontsize=4)
+axes[-1].set_xlabel("materials, ordered by the univariate error (red dots: univariate; "
+                    "dark bars: dictionary floor; clipped at 2)")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# The same errors, each method sorted on its own (the curves the paper's Fig. 3 summarises by
+# their means), in the headline and the plain metric:
+
+# %%
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 loo.figure_errors(res, "cosine", ax=axes[0])
 loo.figure_errors(res, "plain", ax=axes[1])
@@ -179,6 +219,67 @@ display(Markdown(res.markdown()))
 med = {m: {k: float(np.median(res.per_material(m, k))) for k in res.metrics} for m in res.methods}
 alphas = {m: sorted({float(a) for a in res.alphas[m]}) for m in res.alphas}
 print("cross-validated alpha per method:", alphas)
+
+# %% [markdown]
+# ### Cook-Torrance: Ngan et al.'s published fits beside the refit
+#
+# The paper's Cook-Torrance baseline uses the parameters Ngan et al. (2005) published. Their
+# per-material fits are read here from the data directory (`$UVBRDF_DATA_DIR/merl_fits/
+# ngan2005_cook_torrance.csv`, only the rows flagged `ok`; the table is not part of the
+# project): $f_r = \rho_d/\pi + \rho_s F_S(F_0) D G / (4\cos\theta_i\cos\theta_o)$ with
+# Beckmann $D$ (its README states the normalisation). **This panel runs only when that file is
+# present** (and the library is MERL-like); otherwise the cell says so and the chapter goes on.
+# The published fits were made on the real MERL files, ours on the tables of this library.
+
+# %%
+ngan_csv = None
+if os.environ.get("UVBRDF_DATA_DIR"):
+    for cand in ("merl_fits/ngan2005_cook_torrance.csv", "ngan2005_cook_torrance.csv"):
+        c = os.path.join(os.environ["UVBRDF_DATA_DIR"], cand)
+        if os.path.isfile(c):
+            ngan_csv = c
+            break
+NGAN = None
+if ngan_csv is None or not MERL_LIKE:
+    print("Ngan et al.'s published Cook-Torrance fits not found (needs "
+          "$UVBRDF_DATA_DIR/merl_fits/ngan2005_cook_torrance.csv and a MERL-like library): "
+          "panel skipped")
+else:
+    import csv
+
+    with open(ngan_csv) as fh:
+        rows_ngan = [r for r in csv.DictReader(fh) if r["flag"] == "ok" and r["material"] in
+                     lib.names]
+    ev = []
+    for r in rows_ngan:
+        lobe = baselines.cook_torrance_lobe(lib.grid, float(r["m"]), float(r["F0"]),
+                                            rows=setup.rows)
+        rd = np.array([float(r[f"rho_d_{c}"]) for c in "rgb"])
+        rs = np.array([float(r[f"rho_s_{c}"]) for c in "rgb"])
+        est = np.zeros((lib.grid.size, 3), np.float32)
+        est[setup.rows] = rd / np.pi + lobe[:, None] * rs
+        ev.append(loo.relative_errors(setup, est, lib.index(r["material"])))
+    idx_ngan = [lib.index(r["material"]) for r in rows_ngan]
+    NGAN = {"published": np.array(ev),
+            "refit": np.stack([[res.per_material("cook-torrance", k)[i] for k in res.metrics]
+                               for i in idx_ngan])}
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    for ax, k in zip(axes, ("cosine", "plain"), strict=True):
+        j = res.metrics.index(k)
+        ax.scatter(NGAN["refit"][:, j], NGAN["published"][:, j], s=9, color="C5")
+        lim = [min(NGAN["refit"][:, j].min(), NGAN["published"][:, j].min()) * 0.8,
+               max(NGAN["refit"][:, j].max(), NGAN["published"][:, j].max()) * 1.2]
+        ax.plot(lim, lim, color="0.5", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(f"refit to this library ({k} error)")
+        ax.set_ylabel(f"Ngan et al. published ({k} error)")
+        ax.set_title(f"{len(rows_ngan)} materials with valid published fits", fontsize=8)
+    plt.tight_layout()
+    plt.show()
+    print("median errors, published / refit: " + ", ".join(
+        f"{k} {np.median(NGAN['published'][:, j]):.3f} / {np.median(NGAN['refit'][:, j]):.3f}"
+        for j, k in enumerate(res.metrics)))
 
 # %% [markdown]
 # ## 4. What made the difference: penalty, norm, sampling
@@ -298,7 +399,7 @@ plt.show()
 
 # %%
 BUDGETS = (5, 10, 20, 40, 80)
-SWEEP = ("univariate", "univariate-stratified", "bivariate", "isotropic-grid")
+SWEEP = ("univariate", "bivariate", "isotropic-grid")
 t = time.time()
 sweep = loo.budget_sweep(setup, BUDGETS, methods=SWEEP, trials=2, cv_trials=1,
                          fit_space="log", progress=False)
@@ -337,16 +438,31 @@ plt.show()
 # %% [markdown]
 # ## 7. Noise robustness
 #
-# Relative Gaussian noise $y_i(1+\sigma\varepsilon_i)$ on every sample (20 samples, 2 trials,
-# $\alpha$ cross-validated at each noise level).
+# Relative Gaussian noise $y_i(1+\sigma\varepsilon_i)$ on every sample (20 samples, **5 trials
+# as in §3**, $\alpha$ cross-validated at each noise level). The noise-free point *is* the run
+# of §3 (same draws, same seeds). An earlier version of this section used 2 trials and showed
+# a noise-free bivariate median well below §3's: the per-material error is the **mean over
+# trials** (the paper's statistic), and a mean over more trials catches more of the rare
+# failed trials (error > 1), so its median grows with the trial count. The cell below measures
+# that effect on §3's own trials, then draws the curve with the same 5 trials throughout.
 
 # %%
-SIGMAS = (0.0, 0.05, 0.1, 0.2)
-NOISY = ("univariate", "bivariate", "isotropic-grid")
-noise = {s: loo.leave_one_out(setup, methods=NOISY, trials=2, cv_trials=1, noise=s,
-                              fit_space="log", baselines=False, metrics=("plain", "cosine"),
-                              progress=False) for s in SIGMAS}
-ncurve = {m: np.array([np.median(noise[s].per_material(m, "cosine")) for s in SIGMAS])
+for m in ("univariate", "bivariate"):
+    k = res.metrics.index("cosine")
+    e = res.errors[m][:, :, k]
+    print(f"{m}: median over materials of the mean over the first 2 trials "
+          f"{np.median(e[:, :2].mean(1)):.3f}, over all 5 {np.median(e.mean(1)):.3f}; "
+          f"median of single trials {np.median(e):.3f}")
+
+# %%
+SIGMAS = (0.0, 0.05, 0.2)
+NOISY = ("univariate", "bivariate")
+noise = {0.0: res}
+for sig in SIGMAS[1:]:
+    noise[sig] = loo.leave_one_out(setup, methods=NOISY, trials=5, cv_trials=1, noise=sig,
+                                   fit_space="log", baselines=False,
+                                   metrics=("plain", "cosine"), progress=False)
+ncurve = {m: np.array([np.median(noise[sig].per_material(m, "cosine")) for sig in SIGMAS])
           for m in NOISY}
 fig, ax = plt.subplots(figsize=(5, 3))
 for m in NOISY:
@@ -359,7 +475,156 @@ plt.show()
 print({m: [f"{v:.3f}" for v in ncurve[m]] for m in NOISY})
 
 # %% [markdown]
-# ## 8. The claims, as measured
+# ## 8. Transfer: materials the dictionary never saw
+#
+# Everything above is measured inside one database: the held-out material's neighbours share
+# its measurement set-up and, above all, its behaviour at grazing $\theta_d$, which univariate
+# samples never see. The method's real use is on materials that are not in the dictionary's
+# database. The **cross-library** evaluation (`uvbrdf.sampling.transfer.cross_library`,
+# `uvbrdf loo --library A --targets B`) fixes a dictionary (one library) and recovers every
+# material of another one from the same 20 samples per trial, 5 trials, log-space fit; the
+# same code run as a leave-one-out over the dictionary itself (`in_database`) gives the
+# in-database number beside it. Both directions between the MERL networks and the synthetic
+# library are run.
+#
+# Two databases differ most where the samples do not look: an atom that matches the target's
+# collocated slice can carry any grazing lobe. The recovery options of
+# `uvbrdf.sampling.priors` control that extrapolation (each is `recover(..., prior=...)`; Eq. 3
+# as written, `"none"`, stays the default reference):
+#
+# * `analytic` — only physically based atoms: a Lambertian term and GGX microfacet lobes
+#   (Walter et al. 2007) at 10 roughnesses, each with Schlick's Fresnel at $F_0 = 1$ and at
+#   $F_0 = 0$ (Schlick is linear in $F_0$, so the two span every $F_0$): a microfacet fit of
+#   the samples, whose grazing behaviour physics fixes;
+# * `hybrid` — dictionary and analytic atoms together;
+# * `unseen-energy` — Eq. (3) with an $\ell_1$ weight per atom that grows with the share of its
+#   cosine-weighted energy lying off the $\theta_h$ lines the samples lie on,
+#   $w_j = \min\{(r_j/\tilde r)^2, 30\}$, $r_j = \lVert W D_j\rVert/\lVert W P D_j\rVert$: the
+#   penalty charges energy put where nothing was measured;
+# * `robust` — `hybrid` with those weights (the recommended option for foreign materials);
+# * `gated` — Eq. (3), unless its recovered energy exceeds 1.6 times `robust`'s; then `robust`.
+#
+# The 2 x 6 methods x 6 options x 5 trials (plus the in-database runs) take minutes, so this
+# section reads them from `benchmarks/results/transfer.json`, which `benchmarks/transfer.py`
+# writes (re-run it to regenerate; the cell prints the file's own configuration).
+
+# %%
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from uvbrdf.sampling import priors  # noqa: E402
+from uvbrdf.sampling.transfer import transfer_table  # noqa: E402
+
+TRANSFER_JSON = next((p for p in (Path("../benchmarks/results/transfer.json"),
+                                  Path("benchmarks/results/transfer.json")) if p.is_file()), None)
+assert TRANSFER_JSON is not None, "no benchmarks/results/transfer.json: run benchmarks/transfer.py"
+tr = json.loads(TRANSFER_JSON.read_text())
+
+
+def _result(d):
+    return loo.LooResult(tuple(d["names"]), tuple(d["metrics"]),
+                         {k: np.asarray(v) for k, v in d["errors"].items()}, {}, d["config"],
+                         d["timings"])
+
+
+DIRS = list(tr["runs"])
+XR = {k: _result(v["cross"]) for k, v in tr["runs"].items()}
+IN = {k: _result(v["in_db"]) for k, v in tr["runs"].items()}
+print(f"{TRANSFER_JSON.name}: grid {tr['grid']}, {tr['samples']} samples, {tr['trials']} "
+      f"trials, {tr['fit_space']} fit, alpha {tr['alpha']}; directions {DIRS}; both "
+      f"directions in {tr['cross_library_both_directions']['seconds']:.0f} s "
+      f"({tr['ratio_to_reference']}x the univariate leave-one-out timed in the same run)")
+
+# %% [markdown]
+# **Per method**, Eq. (3) in-database against cross-library (median cosine error over
+# targets; in brackets the share of single trials worse than predicting zero):
+
+# %%
+cols = {}
+for k in DIRS:
+    dname = IN[k].config["dictionary"]
+    cols[f"in-db {dname}"] = IN[k]
+    cols[k] = XR[k]
+display(Markdown(transfer_table(cols, rows=list(FIG3) + ["dictionary-floor", "cook-torrance"])))
+
+# %% [markdown]
+# **Per option**, univariate samples (the same statistic; plain-metric medians below it):
+
+# %%
+OPTS = [f"univariate+{p}" if p != "none" else "univariate" for p in priors.PRIORS]
+display(Markdown(transfer_table(cols, rows=OPTS)))
+display(Markdown(transfer_table(cols, "plain", rows=OPTS)))
+tmed = {(c, m): float(np.median(r.per_material(m, "cosine"))) for c, r in cols.items()
+        for m in OPTS if m in r.errors}
+tfail = {(c, m): float((r.errors[m][:, :, r.metrics.index("cosine")] > 1).mean())
+         for c, r in cols.items() for m in OPTS if m in r.errors}
+
+# %% [markdown]
+# **Where it breaks.** The worst targets of Eq. (3) from the MERL dictionary (synthetic
+# targets, so the pictures need only the MERL networks): the target's collocated slice with
+# the recovery from one trial, and the grazing corner ($\theta_d$ profile at the specular
+# peak, $\theta_h = 0$) where the recovered combination explodes and the chosen prior does
+# not.
+
+# %%
+k_ms = next((k for k in DIRS if k.startswith("merl-nbrdf")), None)
+if k_ms is None or LIB != "merl-nbrdf":
+    print("the pictures need the merl-nbrdf library (merl_nbrdf.zip): skipped")
+else:
+    syn = load_library("synthetic", RES, progress=False)
+    r_ms = XR[k_ms]
+    worst = np.argsort(r_ms.per_material("univariate", "cosine"))[::-1][:3]
+    fig, axes = plt.subplots(2, 3, figsize=(11, 5.2))
+    th_n = np.degrees(lib.grid.theta_h_nodes())
+    td_n = np.degrees(lib.grid.theta_d_nodes())
+    uni_i = lib.grid.univariate_indices()
+    peak = lib.grid.flat_index(0, np.arange(lib.grid.n_theta_d), 0)
+    for j, ti in enumerate(worst):
+        name = r_ms.names[ti]
+        truth = syn.table[syn.index(name)]
+        S = sampling.univariate(lib.grid, 20, rng=np.random.default_rng(3), valid=valid)
+        yv = sampling.measure(truth, S)
+        ests = {p: recover.recover(S, yv, lib.table, alpha=0.0, space="log", prior=p).table(
+            lib.table) for p in ("none", "robust")}
+        ax = axes[0, j]
+        ax.semilogy(th_n, np.maximum(truth[uni_i, 1], 1e-4), "k", lw=1.5, label="target")
+        for p, col in (("none", "C3"), ("robust", "C2")):
+            ax.semilogy(th_n, np.maximum(ests[p][uni_i, 1], 1e-4), color=col, lw=1,
+                        label="Eq. (3)" if p == "none" else "robust")
+        ax.plot(np.degrees(S.theta_h), yv[:, 1], "o", ms=3, color="k")
+        ax.set_title(f"{name}: collocated slice", fontsize=8)
+        ax.set_xlabel(r"$\theta_h$ (deg)")
+        ax.set_ylabel("green BRDF (1/sr)")
+        ax = axes[1, j]
+        ax.semilogy(td_n, np.maximum(truth[peak, 1], 1e-4), "k", lw=1.5, label="target")
+        for p, col in (("none", "C3"), ("robust", "C2")):
+            ax.semilogy(td_n, np.maximum(ests[p][peak, 1], 1e-4), color=col, lw=1,
+                        label="Eq. (3)" if p == "none" else "robust")
+        ax.axvspan(70, 90, color="0.9")
+        ax.set_title(r"grazing corner: $\theta_h = 0$, $\phi_d = 0$", fontsize=8)
+        ax.set_xlabel(r"$\theta_d$ (deg; grey: $\geq 70$)")
+        ax.set_ylabel("green BRDF (1/sr)")
+    axes[0, 0].legend(fontsize=7)
+    plt.tight_layout()
+    plt.show()
+
+# %% [markdown]
+# **Reading.** From the MERL dictionary to the synthetic materials, Eq. (3)'s univariate
+# median rises well above its in-database value and many trials are worse than predicting
+# zero, although the dictionary floor shows that the dictionary *can* represent the targets:
+# the samples do not pick the right combination, and the pictures show why — the recovered
+# combination follows the collocated slice and then departs by orders of magnitude towards
+# grazing $\theta_d$. The physically based atoms alone already transfer far better (their
+# grazing behaviour is fixed by Fresnel and shadowing, not by the database), and the `robust`
+# option keeps that behaviour while still using the dictionary: it removes the failed trials
+# in both directions. Its price is in-database accuracy on the MERL library (the table
+# shows how much), which is why Eq. (3) stays the default and `robust` is the option for
+# materials from elsewhere. The plain-metric rows show the limit of any univariate method:
+# synthetic atoms carry grazing values far below or above MERL's, and nothing measured at
+# $\theta_d = 0$ says which.
+
+# %% [markdown]
+# ## 9. The claims, as measured
 #
 # The assertions below encode what this chapter measured (they are re-checked on every run).
 # Where the paper's claim does not reproduce, the assertion states the measured relation
@@ -393,7 +658,21 @@ claims = {
         curve["univariate"][0] < curve["bivariate"][0],
     "errors grow with noise (univariate, sigma 0.2 vs 0)":
         ncurve["univariate"][-1] > ncurve["univariate"][0],
+    "the noise-free point of §7 is §3's median (same trials)":
+        all(ncurve[m][0] == med[m]["cosine"] for m in NOISY),
 }
+XDIR = {k: (f"in-db {IN[k].config['dictionary']}", k) for k in DIRS}
+for k, (c_in, c_x) in XDIR.items():
+    claims[f"{k}: Eq. (3) degrades out of its database (cosine median)"] = (
+        tmed[(c_x, "univariate")] > tmed[(c_in, "univariate")])
+    claims[f"{k}: robust within 1.3x of the in-database Eq. (3) median"] = (
+        tmed[(c_x, "univariate+robust")] < 1.3 * tmed[(c_in, "univariate")])
+    claims[f"{k}: robust, no trial worse than predicting zero"] = (
+        tfail[(c_x, "univariate+robust")] == 0.0)
+    claims[f"{k}: robust within 1.3x of its own in-database median"] = (
+        tmed[(c_x, "univariate+robust")] < 1.3 * tmed[(c_in, "univariate+robust")])
+    claims[f"{k}: robust beats Eq. (3) on the cross-library median"] = (
+        tmed[(c_x, "univariate+robust")] < tmed[(c_x, "univariate")])
 display(Markdown("\n".join(["| claim | holds |", "|---|---|"]
                            + [f"| {k} | {'yes' if v else 'NO'} |" for k, v in claims.items()])))
 print(f"median cosine errors: univariate {u:.3f}, stratified {us:.3f}, bivariate {b:.3f}, "
@@ -446,4 +725,25 @@ if MERL_LIKE:
     assert np.median(share_plain) > 0.8 and np.median(share_cos) < 0.5
     # the floor is the paper-independent bound: ~0.075 on the Neural-BRDF tables
     assert 0.05 < med["dictionary-floor"]["plain"] < 0.1
+# transfer (from the benchmark's results, both directions)
+assert claims["the noise-free point of §7 is §3's median (same trials)"]
+for k in DIRS:
+    assert claims[f"{k}: Eq. (3) degrades out of its database (cosine median)"]
+    assert claims[f"{k}: robust, no trial worse than predicting zero"]
+    assert claims[f"{k}: robust beats Eq. (3) on the cross-library median"]
+    assert claims[f"{k}: robust within 1.3x of its own in-database median"]
+assert claims["merl-nbrdf->synthetic: robust within 1.3x of the in-database Eq. (3) median"]
+
+# %% [markdown]
+# ## Closing note: transfer in both directions
+#
+# Median cosine error of univariate recovery (20 samples, 5 trials) per option, in-database
+# and cross-library, both directions, as measured by `benchmarks/transfer.py` (share of trials
+# worse than predicting zero in brackets):
+
+# %%
+for k in DIRS:
+    c_in, c_x = XDIR[k]
+    display(Markdown(f"**{k}**\n\n" + transfer_table({c_in: cols[c_in], c_x: cols[c_x]},
+                                                       rows=OPTS + ["dictionary-floor"])))
 print(f"chapter ran in {time.time() - T0:.0f} s")

@@ -1,0 +1,114 @@
+"""Benchmark of the cross-library evaluation: a fixed dictionary scored on another database.
+
+Loads ``merl-nbrdf`` and ``synthetic`` at the chapter's resolution (90 x 45 x 45; needs
+``$UVBRDF_DATA_DIR`` with ``merl_nbrdf.zip``) and runs, in both directions
+(merl-nbrdf -> synthetic, synthetic -> merl-nbrdf), :func:`uvbrdf.sampling.transfer.
+cross_library` over **all targets x the six sampling methods of Fig. 3 x 5 trials** x the
+recovery options of :data:`PRIORS` (20 samples, log-space fit, Eq. (3)'s alpha = 0, the plain
+and cosine metrics from the Gram matrices), with the whole-table baselines, and the same
+options in-database (:func:`uvbrdf.sampling.transfer.in_database`, all six methods). Times every
+stage (wall and CPU seconds) and, in the same run, a fixed reference: the univariate
+leave-one-out of :func:`uvbrdf.sampling.loo.leave_one_out` over merl-nbrdf (5 trials,
+alpha = 0, plain + cosine, no baselines), so the ratio travels between machines.
+
+Writes ``benchmarks/results/transfer.json`` with the timings and every result (chapter 02
+reads its tables from there when it is present). Usage::
+
+    .venv/bin/python benchmarks/transfer.py            # the full run (target: < 5 minutes)
+    .venv/bin/python benchmarks/transfer.py --quick    # coarse grid, 2 trials (a smoke test)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results" / "transfer.json"
+sys.path.insert(0, str(HERE.parent))
+
+METHODS = ("univariate", "univariate-stratified", "bivariate", "isotropic", "isotropic-grid",
+           "optimal")
+PRIORS_RUN = ("none", "analytic", "hybrid", "unseen-energy", "robust", "gated")
+
+
+def _timed(fn, *args, **kwargs):  # noqa: ANN001, ANN202
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn(*args, **kwargs)
+    return out, {"seconds": round(time.perf_counter() - t0, 2),
+                 "cpu_seconds": round(time.process_time() - c0, 2)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="coarse grid, 2 trials")
+    ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
+    args = ap.parse_args(argv)
+
+    from uvbrdf.library.core import load_library
+    from uvbrdf.sampling.loo import leave_one_out, prepare
+    from uvbrdf.sampling.transfer import cross_library, in_database, prepare_transfer
+
+    resolution = "coarse" if args.quick else "medium"
+    trials = 2 if args.quick else 5
+    merl, t_merl = _timed(load_library, "merl-nbrdf", resolution, progress=False)
+    syn, t_syn = _timed(load_library, "synthetic", resolution, progress=False)
+    out: dict = {"benchmark": "transfer", "python": platform.python_version(),
+                 "numpy": np.__version__, "cpus": os.cpu_count(),
+                 "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+                 "grid": list(merl.grid.shape), "methods": list(METHODS),
+                 "priors": list(PRIORS_RUN), "samples": 20, "trials": trials,
+                 "fit_space": "log", "alpha": 0.0, "metrics": ["plain", "cosine"],
+                 "load": {"merl-nbrdf": t_merl, "synthetic": t_syn}, "runs": {}}
+    kw = dict(n_samples=20, trials=trials, fit_space="log", alpha=0.0,
+              metrics=("plain", "cosine"), progress=False)
+    cross_seconds = 0.0
+    cross_cpu = 0.0
+    for dname, D, tname, T in (("merl-nbrdf", merl, "synthetic", syn),
+                               ("synthetic", syn, "merl-nbrdf", merl)):
+        ts, t_prep = _timed(prepare_transfer, D.table, T.table, D.grid,
+                            dictionary_names=D.names, target_names=T.names,
+                            dictionary_label=dname, target_label=tname)
+        cross, t_cross = _timed(cross_library, ts, methods=METHODS, priors=PRIORS_RUN, **kw)
+        indb, t_indb = _timed(in_database, ts, methods=METHODS, priors=PRIORS_RUN, **kw)
+        cross_seconds += t_prep["seconds"] + t_cross["seconds"]
+        cross_cpu += t_prep["cpu_seconds"] + t_cross["cpu_seconds"]
+        out["runs"][f"{dname}->{tname}"] = {"prepare": t_prep, "cross_library": t_cross,
+                                            "in_database": t_indb,
+                                            "cross": cross.to_dict(),
+                                            "in_db": indb.to_dict()}
+        del ts
+        print(f"{dname} -> {tname}: prepare {t_prep['seconds']} s, cross-library "
+              f"{t_cross['seconds']} s, in-database {t_indb['seconds']} s", flush=True)
+    # the fixed reference, timed in the same run
+    setup = prepare(merl.table, merl.grid, merl.names)
+    _, t_ref = _timed(leave_one_out, setup, methods=("univariate",), trials=trials, alpha=0.0,
+                      fit_space="log", baselines=False, metrics=("plain", "cosine"),
+                      progress=False)
+    out["reference_loo_univariate"] = t_ref
+    out["cross_library_both_directions"] = {"seconds": round(cross_seconds, 2),
+                                            "cpu_seconds": round(cross_cpu, 2)}
+    out["ratio_to_reference"] = round(cross_seconds / max(t_ref["seconds"], 1e-9), 2)
+    out["target_seconds"] = 300
+    out["peak_rss_gb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_name(args.out.name + ".partial")
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(args.out)
+    print(f"both directions {cross_seconds:.0f} s wall ({cross_cpu:.0f} s CPU); reference "
+          f"{t_ref['seconds']} s; wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
