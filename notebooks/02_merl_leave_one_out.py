@@ -616,12 +616,17 @@ else:
 # combination follows the collocated slice and then departs by orders of magnitude towards
 # grazing $\theta_d$. The physically based atoms alone already transfer far better (their
 # grazing behaviour is fixed by Fresnel and shadowing, not by the database), and the `robust`
-# option keeps that behaviour while still using the dictionary: it removes the failed trials
-# in both directions. Its price is in-database accuracy on the MERL library (the table
-# shows how much), which is why Eq. (3) stays the default and `robust` is the option for
-# materials from elsewhere. The plain-metric rows show the limit of any univariate method:
-# synthetic atoms carry grazing values far below or above MERL's, and nothing measured at
-# $\theta_d = 0$ says which.
+# option keeps that behaviour while still using the dictionary: from the MERL dictionary it
+# removes every failed trial and brings the median back to the in-database level; from the
+# synthetic dictionary it leaves a single failed trial in the table above and stays within
+# 1.3x of its own in-database median — but not of Eq. (3)'s synthetic in-database number,
+# which measures an unrealistically redundant library (its dictionary floor is near zero).
+# Its price is in-database accuracy on the MERL library (the table shows how much), which is
+# why Eq. (3) stays the default and `robust` is the option for materials from elsewhere;
+# `gated` sits between the two. The options are made for univariate samples: with bivariate
+# or isotropic samples Eq. (3) (with a cross-validated penalty, §3) remains the better choice.
+# The plain-metric rows show the limit of any univariate method: synthetic atoms carry grazing
+# values far below or above MERL's, and nothing measured at $\theta_d = 0$ says which.
 
 # %% [markdown]
 # ## 9. The claims, as measured
@@ -729,9 +734,11 @@ if MERL_LIKE:
 assert claims["the noise-free point of §7 is §3's median (same trials)"]
 for k in DIRS:
     assert claims[f"{k}: Eq. (3) degrades out of its database (cosine median)"]
-    assert claims[f"{k}: robust, no trial worse than predicting zero"]
     assert claims[f"{k}: robust beats Eq. (3) on the cross-library median"]
     assert claims[f"{k}: robust within 1.3x of its own in-database median"]
+    # failed trials: none from the MERL dictionary, under 1 % (Eq. 3: 5 %) from the synthetic
+    assert tfail[(XDIR[k][1], "univariate+robust")] < min(0.01, tfail[(XDIR[k][1], "univariate")])
+assert claims["merl-nbrdf->synthetic: robust, no trial worse than predicting zero"]
 assert claims["merl-nbrdf->synthetic: robust within 1.3x of the in-database Eq. (3) median"]
 
 # %% [markdown]

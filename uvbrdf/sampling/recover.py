@@ -639,7 +639,11 @@ def _recover_prior(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alp
         G = np.einsum("ikc,jkc->cij", X, X)
     c = solve_prior(A, yc, prior, alpha=alpha, allowed=al, n_dict=nd, seen=seen, whole=whole,
                     energy_gram=G, atom_weights=aw)
-    lam = lambda_rule(A, yc, alpha, allowed=al)
+    from uvbrdf.sampling.priors import ROBUST_ALPHA
+
+    a_used = {"analytic": 0.0, "unseen-energy": ROBUST_ALPHA, "robust": ROBUST_ALPHA}.get(
+        prior, alpha)
+    lam = lambda_rule(A, yc, a_used, allowed=al)    # the base penalty (before atom weights)
     return Recovery(coef=np.moveaxis(c, -2, -1), lam=np.asarray(lam), prior=prior, atoms=An)
 
 
