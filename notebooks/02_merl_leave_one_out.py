@@ -537,7 +537,10 @@ print(f"{TRANSFER_JSON.name}: grid {tr['grid']}, {tr['samples']} samples, {tr['t
 
 # %% [markdown]
 # **Per method**, Eq. (3) in-database against cross-library (median cosine error over
-# targets; in brackets the share of single trials worse than predicting zero):
+# targets; in brackets the share of single trials worse than predicting zero). The harness
+# uses one fixed penalty, $\alpha = 0$ (what cross-validation picks for every method but
+# hemisphere-isotropic sampling, §3): the *isotropic* row is therefore not §3's number — its
+# samples rarely see the peak and need the large cross-validated $\alpha$.
 
 # %%
 cols = {}

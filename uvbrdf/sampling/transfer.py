@@ -408,7 +408,7 @@ def transfer_table(results: dict[str, LooResult], metric: str = HEADLINE,
     >>> print(transfer_table({"run": r}))
     | method | run |
     |---|---|
-    | univariate | 1.250 (50 %) |
+    | univariate | 1.250 (50.0 %) |
     """
     cols = list(results)
     if rows is None:
@@ -424,7 +424,6 @@ def transfer_table(results: dict[str, LooResult], metric: str = HEADLINE,
                 cells.append("")
                 continue
             e = r.errors[m][:, :, r.metrics.index(metric)]
-            cells.append(f"{np.median(e.mean(axis=1)):.3f} ({(e > 1).mean():.0%})".replace(
-                "%", " %"))
+            cells.append(f"{np.median(e.mean(axis=1)):.3f} ({100 * (e > 1).mean():.1f} %)")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
