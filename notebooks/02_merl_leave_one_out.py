@@ -566,8 +566,11 @@ tfail = {(c, m): float((r.errors[m][:, :, r.metrics.index("cosine")] > 1).mean()
 # **Where it breaks.** The worst targets of Eq. (3) from the MERL dictionary (synthetic
 # targets, so the pictures need only the MERL networks): the target's collocated slice with
 # the recovery from one trial, and the grazing corner ($\theta_d$ profile at the specular
-# peak, $\theta_h = 0$) where the recovered combination explodes and the chosen prior does
-# not.
+# peak, $\theta_h = 0$) where the recovered combination departs from the target and the
+# chosen prior follows it. The prior is not free: on the slice itself `robust` fits the
+# samples less closely (the diffuse floor of the sharp metals between the samples, the
+# rising retro-reflective end of the oak), because its penalty charges every atom whose
+# energy lies off the measured slice.
 
 # %%
 k_ms = next((k for k in DIRS if k.startswith("merl-nbrdf")), None)
