@@ -37,6 +37,14 @@ than predicting zero). The options here control that extrapolation; each is a ``
   exceeds :data:`GATE` times the ``robust`` recovery's; then ``robust`` (an ensemble that
   keeps Eq. (3) where it is sane and falls back where it explodes).
 
+Also measured and not kept: a low-dimensional log-space model in the manner of Nielsen et al.
+(2015) -- the mean and leading principal components of :math:`\ln(1+\rho\cos\theta_i
+\cos\theta_o)` over the dictionary, fitted to the 20 univariate samples by ridge-regularised
+least squares -- transferred worse than Eq. (3) in both directions (cosine medians 0.92-0.98
+from merl-nbrdf to synthetic and 1.3-2.0 the other way with 3-10 components, 38-51 % of
+trials worse than predicting zero): with the slice alone the components' grazing extrapolation
+is as unconstrained as the atoms'.
+
 All options stay exact non-negative least-squares problems (:func:`uvbrdf.sampling.recover.
 nnls_l1`); none looks at the material being recovered beyond its samples.
 
