@@ -271,7 +271,9 @@ true_lib = lib.subset(list(gt.material_names))
 stack0_all, gt0 = simulate_rectified_stack(lib, scene, n_photos=100, noise=0.0, seed=1)
 wp0 = stack0_all.world_points.copy()
 wp0[..., 2] = gt0.height                 # the true heights: only the search is left to blame
-crop = (slice(24, 56), slice(24, 56))
+copper = np.argwhere(gt0.labels == gt0.material_names.index("synth-copper-sharp"))
+r0_, c0_ = np.clip(copper.mean(axis=0).astype(int) - 16, 0, np.array(gt0.labels.shape) - 32)
+crop = (slice(r0_, r0_ + 32), slice(c0_, c0_ + 32))   # 32 x 32 px around the sharp copper
 stack0 = crop_stack(dataclasses.replace(stack0_all, world_points=wp0), *crop)
 sharp = gt0.labels[crop] == gt0.material_names.index("synth-copper-sharp")
 e0 = {}

@@ -11,7 +11,15 @@ The library is a built-in one (``--library synthetic | merl-nbrdf | merl``; real
 from ``--data-dir`` or ``$UVBRDF_MERL_DIR``, e.g. ``uvbrdf loo --library merl --resolution
 merl`` at full resolution) or any table of one's own (``--table FILE.npz`` holding ``table``
 (M, N, 3), ``grid`` = (n_theta_h, n_theta_d, n_phi_d) with N their product, and optionally
-``names``; negative values = unmeasured).
+``names``; negative values = unmeasured); ``--library`` also takes the path of any Neural-BRDF
+zip of the ``merl_nbrdf.zip`` format or of such an ``.npz``.
+
+**Cross-library** (``--targets SPEC``): the library is a fixed dictionary and the materials of
+``SPEC`` (a library name, a Neural-BRDF ``.zip`` or an ``.npz`` table on the same grid) are
+recovered with it (:func:`uvbrdf.sampling.transfer.cross_library`), under each recovery option
+of ``--priors`` (:data:`uvbrdf.sampling.priors.PRIORS`; ``none`` = Eq. (3)); the same options
+are scored in-database (a leave-one-out over the dictionary, :func:`uvbrdf.sampling.transfer.
+in_database`) beside it. Writes ``<out>/transfer_<dictionary>_to_<targets>_<grid>.json``.
 """
 
 from __future__ import annotations
@@ -19,8 +27,6 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-
-import numpy as np
 
 from uvbrdf.errors import UvbrdfError
 
@@ -30,13 +36,14 @@ HELP = "leave-one-out BRDF recovery over a library (Sec. 3.2, Fig. 3)"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from uvbrdf.sampling.loo import ALPHA_GRID
     from uvbrdf.sampling.operators import METHODS, RANDOM_METHODS
+    from uvbrdf.sampling.priors import PRIORS
     from uvbrdf.sampling.recover import FIT_SPACES
 
     known = list(METHODS) + [m for m in RANDOM_METHODS if m not in METHODS]
     src = parser.add_mutually_exclusive_group()
     src.add_argument("--library", default="merl-nbrdf",
-                     choices=["synthetic", "merl-nbrdf", "merl"],
-                     help="built-in library (default merl-nbrdf)")
+                     help="synthetic | merl-nbrdf | merl, or a Neural-BRDF .zip / .npz table "
+                          "(default merl-nbrdf)")
     src.add_argument("--table", type=Path, default=None, metavar="FILE.npz",
                      help="your own library: .npz with table (M, N, 3), grid (3 ints), "
                           "optional names")
@@ -64,6 +71,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--no-baselines", action="store_true",
                         help="skip the floor, Cook-Torrance and bivariate-model baselines")
+    parser.add_argument("--targets", default=None, metavar="SPEC",
+                        help="cross-library: recover the materials of SPEC (synthetic | "
+                             "merl-nbrdf | merl | a Neural-BRDF .zip | an .npz table) with the "
+                             "library as a fixed dictionary")
+    parser.add_argument("--priors", default="none,robust",
+                        help="cross-library: comma-separated recovery options from "
+                             f"{', '.join(PRIORS)} (default none,robust)")
     parser.add_argument("--out", type=Path, default=Path("results"),
                         help="output folder (default results/)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -71,50 +85,72 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def read_table(path: Path):
     """Read a user's library ``.npz``: returns (table (M, N, 3) float32, Grid, names)."""
-    from uvbrdf.brdf.grid import as_grid
+    import numpy as np
 
-    if not path.is_file():
-        raise UvbrdfError(f"{path}: no such file; give an .npz with arrays 'table' (M, N, 3) "
-                          "and 'grid' (n_theta_h, n_theta_d, n_phi_d)")
-    import zipfile
+    from uvbrdf.library.core import read_table_npz
 
-    if not zipfile.is_zipfile(path):
-        raise UvbrdfError(f"{path}: not an .npz archive (a text or other file named .npz?); "
-                          "save the table with numpy.savez(path, table=..., grid=...)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "table" not in z or "grid" not in z:
-                raise UvbrdfError(f"{path}: needs arrays 'table' and 'grid'; has "
-                                  f"{sorted(z.files)}")
-            table = np.asarray(z["table"], dtype=np.float32)
-            grid = as_grid(tuple(int(x) for x in np.asarray(z["grid"]).ravel()))
-            names = [str(n) for n in z["names"]] if "names" in z else None
-    except UvbrdfError:
-        raise
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
-        why = "it holds Python objects (pickled arrays), which uvbrdf never loads" \
-            if "pickle" in str(e) else str(e)
-        raise UvbrdfError(f"{path}: not a readable .npz ({why}); save plain numeric arrays "
-                          "table, grid [, names]") from None
-    if table.ndim != 3 or table.shape[1:] != (grid.size, 3):
-        raise UvbrdfError(f"{path}: table has shape {table.shape}, expected (M, {grid.size}, 3) "
-                          f"for grid {grid.shape}")
+    lib = read_table_npz(path)
+    table, grid, names = lib.table, lib.grid, lib.names
     if table.shape[0] < 2:
         raise UvbrdfError(f"{path}: leave-one-out needs at least 2 materials, the table holds "
                           f"{table.shape[0]}; add materials")
-    if names is not None and len(names) != table.shape[0]:
-        raise UvbrdfError(f"{path}: {len(names)} names for {table.shape[0]} materials; give one "
-                          "name per material (or none)")
-    bad = ~np.isfinite(table)
-    if bad.any():
-        raise UvbrdfError(f"{path}: the table holds {int(bad.sum()):,} NaN/infinite values; mark "
-                          "unmeasured cells with a negative value (the MERL convention)")
     measured = np.all(table >= 0, axis=(0, 2))
     if not measured.any():
         raise UvbrdfError(f"{path}: no bin is measured (>= 0) in every material; leave-one-out "
                           "samples bins that all materials measured: drop the materials "
                           "without data")
     return table, grid, names
+
+
+def _label(spec: str) -> str:
+    p = Path(spec)
+    return p.stem if p.suffix in (".zip", ".npz") else spec
+
+
+def _run_transfer(args: argparse.Namespace, methods: tuple[str, ...], alpha: float | str,
+                  table, grid, names, label: str, folder: Path) -> int:  # noqa: ANN001
+    """Cross-library and in-database recovery (``--targets``), written into ``folder`` (the
+    output transaction's)."""
+    import json
+
+    from uvbrdf.library.core import load_source
+    from uvbrdf.sampling.transfer import (
+        cross_library,
+        in_database,
+        prepare_transfer,
+        transfer_table,
+    )
+
+    if alpha == "cv":
+        alpha = 0.0     # chapter 02's cross-validation picks 0 for univariate samples
+    priors = tuple(p.strip() for p in args.priors.split(",") if p.strip())
+    if not priors:
+        raise UvbrdfError("--priors: give at least one recovery option")
+    tgt = load_source(args.targets, grid, data_dir=args.data_dir,
+                      progress=not args.no_progress)
+    if tgt.grid != grid:
+        raise UvbrdfError(f"--targets {args.targets}: grid {tgt.grid.shape} differs from the "
+                          f"dictionary's {grid.shape}; tabulate both on one grid "
+                          "(--resolution)")
+    tlabel = _label(args.targets)
+    print(f"targets {tlabel}: {len(tgt)} materials")
+    ts = prepare_transfer(table, tgt.table, grid, dictionary_names=names,
+                          target_names=tgt.names, dictionary_label=label,
+                          target_label=tlabel, progress=not args.no_progress)
+    kw = dict(methods=methods, priors=priors, n_samples=args.samples, trials=args.trials,
+              alpha=float(alpha), noise=args.noise, fit_space=args.fit_space,
+              baselines=not args.no_baselines, seed=args.seed, progress=not args.no_progress)
+    cross = cross_library(ts, **kw)
+    indb = in_database(ts, **kw)
+    cols = {f"in-database ({label})": indb, f"{label} -> {tlabel}": cross}
+    print("median cosine error (share of trials worse than predicting zero):")
+    print(transfer_table(cols))
+    nh, nd, npd = grid.shape
+    name = f"transfer_{label}_to_{tlabel}_{nh}x{nd}x{npd}.json"
+    (folder / name).write_text(json.dumps({"cross_library": cross.to_dict(),
+                                           "in_database": indb.to_dict()}, indent=1))
+    print(f"wrote {args.out / name}")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -163,11 +199,11 @@ def _loo(args: argparse.Namespace, methods: tuple[str, ...], alpha: float | str,
         table, grid, names = read_table(args.table)
         label = args.table.stem
     else:
-        from uvbrdf.library.core import load_library
+        from uvbrdf.library.core import load_source
 
-        lib = load_library(args.library, args.resolution, data_dir=args.data_dir,
-                           progress=not args.no_progress)
-        table, grid, names, label = lib.table, lib.grid, lib.names, args.library
+        lib = load_source(args.library, args.resolution, data_dir=args.data_dir,
+                          progress=not args.no_progress)
+        table, grid, names, label = lib.table, lib.grid, lib.names, _label(args.library)
     print(f"{label}: {table.shape[0]} materials on grid {grid.shape} "
           f"({time.time() - t0:.1f} s to load)")
     if args.samples > grid.size:
@@ -177,6 +213,8 @@ def _loo(args: argparse.Namespace, methods: tuple[str, ...], alpha: float | str,
     # left-out material, and its regularisation path
     check_bytes(64.0 * table.shape[0] ** 2 * args.samples * 3, f"--samples {args.samples} with "
                 f"{table.shape[0]} materials", "use fewer --samples (the paper uses 20)")
+    if args.targets is not None:
+        return _run_transfer(args, methods, alpha, table, grid, names, label, folder)
     setup = prepare(table, grid, names, progress=not args.no_progress)
     res = leave_one_out(setup, methods=methods, n_samples=args.samples, trials=args.trials,
                         interp=args.interp, noise=args.noise, alpha=alpha,
