@@ -414,7 +414,7 @@ def test_cli_init(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_readme_scanning_commands_run(page, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                       capsys: pytest.CaptureFixture[str]) -> None:
-    """The README's protocol: its `uvbrdf target`, `init` and `align` commands, as written."""
+    """The README's protocol: its `uvbrdf target`, `init` and `run` commands, as written."""
     import re
     import shlex
 
@@ -427,7 +427,7 @@ def test_readme_scanning_commands_run(page, tmp_path: Path, monkeypatch: pytest.
     block = re.search(r"```bash\n(.*?)```", section, re.S)[1]
     lines = [ln.strip() for ln in block.splitlines() if ln.strip()]
     assert lines[0].startswith("uvbrdf init photos/ --out capture")
-    assert lines[1].startswith("uvbrdf align capture")
+    assert lines[1].startswith("uvbrdf run capture --out result")
     monkeypatch.chdir(tmp_path)
     _jpegs(tmp_path / "photos", [_view(page, c) for c in VIEWS])
     write_intrinsics(Calibration(CameraModel(K, np.zeros(5), 640, 480), 0.1, [], {},
@@ -435,10 +435,13 @@ def test_readme_scanning_commands_run(page, tmp_path: Path, monkeypatch: pytest.
     for cmd in [target_cmd, *lines[:2]]:
         argv = shlex.split(cmd)
         assert argv[0] == "uvbrdf"
-        more = ["--dpi", "40"] if argv[1] == "target" else ["--no-progress"]  # quick
+        more = {"target": ["--dpi", "40"], "run": ["--no-progress", "--mm-per-pixel", "5"]}.get(
+            argv[1], ["--no-progress"])                                   # quick
         assert main(argv[1:] + more) == 0, cmd
     out = capsys.readouterr().out
-    assert "wrote stack.npz: 3 photos" in out
+    assert "report.html" in out.strip().splitlines()[-1]
+    assert (tmp_path / "result" / "report.html").is_file()
+    assert (tmp_path / "result" / "stack.npz").is_file()
     cap = read_capture(tmp_path / "capture")
     np.testing.assert_allclose(cap.camera.K, K)
     np.testing.assert_allclose(cap.flash_offset, [0.01, 0, 0])
