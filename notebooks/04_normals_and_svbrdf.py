@@ -264,22 +264,21 @@ for name in ev:
 # *Failure.* A sharp lobe seen only on its flank makes the cost a narrow, curved valley in the
 # normal: every candidate of the $3\times3$ grid goes uphill even where the valley falls towards
 # the truth. The cleanest view of it is a capture without noise, the true materials as the whole
-# dictionary and the true heights in the stack, where the only error left is the search's:
+# dictionary and the true heights in the stack, where the only error left is the search's (the
+# same sample on a 32 x 32 grid, to keep it quick):
 
 # %%
 true_lib = lib.subset(list(gt.material_names))
-stack0_all, gt0 = simulate_rectified_stack(lib, scene, n_photos=100, noise=0.0, seed=1)
+scene32 = make_scene("default", lib, size_mm=40, resolution=32, seed=1)   # the same sample, coarser
+stack0_all, gt0 = simulate_rectified_stack(lib, scene32, n_photos=100, noise=0.0, seed=1)
 wp0 = stack0_all.world_points.copy()
 wp0[..., 2] = gt0.height                 # the true heights: only the search is left to blame
-copper = np.argwhere(gt0.labels == gt0.material_names.index("synth-copper-sharp"))
-r0_, c0_ = np.clip(copper.mean(axis=0).astype(int) - 16, 0, np.array(gt0.labels.shape) - 32)
-crop = (slice(r0_, r0_ + 32), slice(c0_, c0_ + 32))   # 32 x 32 px around the sharp copper
-stack0 = crop_stack(dataclasses.replace(stack0_all, world_points=wp0), *crop)
-sharp = gt0.labels[crop] == gt0.material_names.index("synth-copper-sharp")
+stack0 = dataclasses.replace(stack0_all, world_points=wp0)
+sharp = gt0.labels == gt0.material_names.index("synth-copper-sharp")
 e0 = {}
 for name, iters in (("grid search only", 0), ("with refinement", 20)):
     r0 = reconstruct(stack0, true_lib, cv_crop=16, refine_iterations=iters)
-    e0[name] = np.degrees(angular_error(r0.normals, gt0.normals[crop]))
+    e0[name] = np.degrees(angular_error(r0.normals, gt0.normals))
     print(f"{name:17s}: normals {e0[name].mean():.3f} / {np.percentile(e0[name], 95):.3f} deg, "
           f"sharp copper {e0[name][sharp].mean():.3f} deg")
 
