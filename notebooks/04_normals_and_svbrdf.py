@@ -136,6 +136,9 @@ ev = {"paper": gtm.evaluate(res_paper, gt, stack_all, HELD)}
 scores = res_paper.meta["exemplar_scores"]
 print(f"{t_paper:.0f} s; exemplars: "
       + ", ".join(n.removeprefix("synth-") for n in res_paper.exemplar_names))
+found = [n for n in gt.material_names if n in res_paper.exemplar_names]
+print(f"true materials among the exemplars: {len(found)} of {len(gt.material_names)} "
+      f"({', '.join(n.removeprefix('synth-') for n in found)})")
 print(f"normals {ev['paper']['normals_mean']:.2f} / {ev['paper']['normals_p95']:.2f} deg "
       f"(mean / 95th percentile); held-out photos {ev['paper']['heldout']:.3f}; "
       f"in-sample {ev['paper']['in_sample']:.3f}")
@@ -161,9 +164,11 @@ for a in ax[1:]:
 fig.tight_layout()
 
 # %% [markdown]
-# The exemplar step finds the sample's materials among the first atoms. The normals are right on
-# the flat and gently sloped parts and wrong where the relief is steep or the material glossy;
-# the rest of the chapter looks at why, and at what fixes it.
+# The paper's rule keeps only some of the true materials among its ten exemplars (printed
+# above): summed raw abundances favour atoms that explain many pixels' brightness on flat
+# normals, and a sharp metal, whose highlight flat normals put in the wrong photos, scores low.
+# The normals are right on the flat and gently sloped parts and wrong where the relief is steep
+# or the material glossy; the rest of the chapter looks at why, and at what fixes it.
 #
 # ## 3. Where the published algorithm fails, and what fixes it
 #
@@ -507,8 +512,8 @@ fig.tight_layout()
 # On the slice the estimate follows the truth; at larger $\theta_d$ the mixture of other
 # materials' BRDFs drifts away from it (its Fresnel rise and lobe shape are those of the
 # exemplars), which the novel lights, at $\theta_d$ up to ~14 deg, see and the collocated photos
-# cannot. What holds: the normals stay within a few degrees, the held-out photos (collocated,
-# like the training ones) stay close, and both beat the flat-normal baseline of Sec. 6 below.
+# cannot. What holds: the normals stay within a few degrees, and the held-out photos
+# (collocated, like the training ones) stay close and beat the flat-normal baseline (Sec. 7).
 #
 # ## 7. Few photos
 #
