@@ -38,7 +38,7 @@ from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import CookTorrance
 from uvbrdf.common.nnls import nnls_l1_gram
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.operators import valid_bins
+from uvbrdf.sampling.samples import valid_bins
 
 __all__ = [
     "CookTorranceFit",

@@ -64,18 +64,10 @@ from uvbrdf.common.metrics import BRDF_METRICS, brdf_error_terms
 from uvbrdf.common.nnls import nnls_l1, nnls_l1_gram
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.analytic_fits import bivariate_model, fit_cook_torrance
-from uvbrdf.sampling.operators import (
-    METHODS,
-    RANDOM_METHODS,
-    Samples,
-    add_noise,
-    bin_cosines,
-    design_matrix,
-    optimal_folds,
-    sample,
-    valid_bins,
-)
+from uvbrdf.sampling.operators import METHODS, RANDOM_METHODS, sample
+from uvbrdf.sampling.optimal_design import optimal_folds
 from uvbrdf.sampling.recover import FIT_SPACES, fit_weights, lambda_rule
+from uvbrdf.sampling.samples import Samples, add_noise, bin_cosines, design_matrix, valid_bins
 
 __all__ = [
     "METRICS",

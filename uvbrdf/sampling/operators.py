@@ -25,6 +25,11 @@ BRDFs"; the sample position is jittered uniformly inside its bin (which matters 
 trilinear reads).  ``spacing="angle"`` draws uniform angles instead.  :func:`measure` applies an
 operator to a table and optionally adds noise.
 
+The operator type and its reads live in :mod:`uvbrdf.sampling.samples`, the dictionary-driven
+:func:`optimal` sets in :mod:`uvbrdf.sampling.optimal_design`; this module holds the random
+strategies and re-exports the rest, so ``from uvbrdf.sampling.operators import ...`` keeps
+working.
+
 Tables hold negative values in unmeasured cells; samplers never use a cell outside ``valid``
 (default: the bins whose node is above the horizon), and reads treat negative cells as 0.
 
@@ -37,14 +42,26 @@ Example, with a user's own dictionary on any grid::
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.brdf.coords import dirs_to_half_diff, fold_phi_d, half_diff_to_dirs
+from uvbrdf.brdf.coords import dirs_to_half_diff, fold_phi_d
 from uvbrdf.brdf.grid import HALF_PI, Grid
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.sampling.optimal_design import optimal, optimal_folds
+from uvbrdf.sampling.samples import (
+    _INTERP,
+    Samples,
+    _check_grid,
+    _rng,
+    _shape,
+    add_noise,
+    at_angles,
+    bin_cosines,
+    design_matrix,
+    measure,
+    valid_bins,
+)
 
 __all__ = [
     "METHODS",
@@ -71,177 +88,6 @@ METHODS: tuple[str, ...] = ("univariate", "bivariate", "isotropic", "optimal")
 #: ``isotropic-grid`` (isotropic, uniform over the table's bins).
 RANDOM_METHODS: tuple[str, ...] = ("univariate", "bivariate", "isotropic",
                                    "univariate-stratified", "isotropic-grid")
-
-_INTERP = ("nearest", "trilinear")
-
-
-@dataclass(frozen=True)
-class Samples:
-    """A linear sampling operator: ``K`` samples per batch element, each a weighted table read.
-
-    Attributes
-    ----------
-    method : str
-        Name of the strategy that produced it.
-    grid : Grid
-        The grid of the tables it reads.
-    index : ndarray of int64, (..., K, P)
-        Flat table indices of each sample's taps (P = 1 nearest, 8 trilinear).
-    weight : ndarray of float32, (..., K, P)
-        Tap weights (each sample's weights sum to 1).
-    theta_h, theta_d, phi_d : ndarray of float64, (..., K)
-        Where the samples are, in radians (phi_d folded into [0, pi)).
-
-    Examples
-    --------
-    >>> S = at_angles(Grid(10, 5, 5), [0.0, 0.3], [0.0, 0.2], [0.0, 1.0])
-    >>> S.n_samples, S.batch_shape, S.index.shape
-    (2, (), (2, 1))
-    >>> S.apply(np.arange(250.0)[:, None].repeat(3, 1))[:, 0]
-    array([  0., 101.])
-    """
-
-    method: str
-    grid: Grid
-    index: NDArray[np.int64]
-    weight: NDArray[np.float32]
-    theta_h: NDArray[np.float64]
-    theta_d: NDArray[np.float64]
-    phi_d: NDArray[np.float64]
-
-    def __post_init__(self) -> None:
-        if self.index.shape != self.weight.shape or self.index.ndim < 2:
-            raise UvbrdfError(f"Samples: index {self.index.shape} and weight "
-                              f"{self.weight.shape} must share a shape (..., K, P)")
-        for name in ("theta_h", "theta_d", "phi_d"):
-            if getattr(self, name).shape != self.index.shape[:-1]:
-                raise UvbrdfError(f"Samples: {name} must have shape {self.index.shape[:-1]}")
-
-    @property
-    def n_samples(self) -> int:
-        """K, the samples per batch element (the measurement budget)."""
-        return int(self.index.shape[-2])
-
-    @property
-    def batch_shape(self) -> tuple[int, ...]:
-        """Leading shape: e.g. (materials, trials)."""
-        return tuple(self.index.shape[:-2])
-
-    @property
-    def interp(self) -> str:
-        """'nearest' (one tap) or 'trilinear' (eight)."""
-        return "nearest" if self.index.shape[-1] == 1 else "trilinear"
-
-    def __getitem__(self, key: object) -> Samples:
-        """Sub-batch, e.g. ``S[3]`` or ``S[:, :2]`` (the K and tap axes are kept)."""
-        t = self.theta_h[key]  # type: ignore[index]
-        if t.ndim == 0 or t.shape[-1] != self.n_samples:
-            raise UvbrdfError("Samples: index only the batch axes, not the sample axis")
-        return Samples(self.method, self.grid, self.index[key], self.weight[key],  # type: ignore
-                       t, self.theta_d[key], self.phi_d[key])  # type: ignore[index]
-
-    def cosines(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(cos theta_i, cos theta_o) of each sample's light and view directions (..., K)."""
-        wi, wo = half_diff_to_dirs(self.theta_h, self.theta_d, self.phi_d)
-        return wi[..., 2], wo[..., 2]
-
-    def cosine_weights(self) -> NDArray[np.float64]:
-        """cos theta_i * cos theta_o per sample (clipped at 0): weights of a cosine-weighted fit."""
-        ci, co = self.cosines()
-        return np.clip(ci, 0.0, None) * np.clip(co, 0.0, None)
-
-    def apply(self, table: ArrayLike) -> NDArray[np.float64]:
-        """:math:`S\\rho` for one table ``(grid.size, 3)``: returns (..., K, 3), noise-free."""
-        t = np.asarray(table)
-        if t.ndim != 2 or t.shape[0] != self.grid.size:
-            raise UvbrdfError(f"Samples.apply: table has shape {t.shape}, expected "
-                              f"({self.grid.size}, channels) for grid {self.grid.shape}")
-        v = np.maximum(t[self.index], 0.0).astype(np.float64)
-        return np.einsum("...kp,...kpc->...kc", self.weight.astype(np.float64), v)
-
-
-def _check_grid(grid: Grid) -> Grid:
-    if not isinstance(grid, Grid):
-        raise UvbrdfError("sampling: grid must be a uvbrdf.brdf.grid.Grid, "
-                          f"got {type(grid).__name__}"
-                          " (use uvbrdf.brdf.grid.as_grid)")
-    return grid
-
-
-def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:
-    return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-
-
-def _shape(shape: int | tuple[int, ...]) -> tuple[int, ...]:
-    return (int(shape),) if np.ndim(shape) == 0 else tuple(int(s) for s in shape)  # type: ignore
-
-
-def valid_bins(table: ArrayLike) -> NDArray[np.bool_]:
-    """Bins measured (non-negative) in every material and channel of a table.
-
-    Parameters
-    ----------
-    table : array_like, (N, 3) or (M, N, 3)
-
-    Returns
-    -------
-    ndarray of bool, (N,)
-
-    Examples
-    --------
-    >>> valid_bins(np.array([[[1.0, 0, 0], [-1, 0, 0]], [[2.0, 0, 0], [1, 1, 1]]]))
-    array([ True, False])
-    """
-    t = np.asarray(table)
-    if t.ndim == 2:
-        t = t[None]
-    if t.ndim != 3:
-        raise UvbrdfError(f"valid_bins: table must be (N, 3) or (M, N, 3), got {t.shape}")
-    return np.all(t >= 0, axis=(0, 2))
-
-
-def bin_cosines(grid: Grid) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(cos theta_i, cos theta_o) at every grid node, clipped at 0 (flat, storage order).
-
-    Examples
-    --------
-    >>> ci, co = bin_cosines(Grid(4, 2, 2))
-    >>> float(ci[0]), float(co[0])
-    (1.0, 1.0)
-    """
-    wi, wo = half_diff_to_dirs(*_check_grid(grid).angles())
-    return np.clip(wi[..., 2], 0.0, None), np.clip(wo[..., 2], 0.0, None)
-
-
-def at_angles(grid: Grid, theta_h: ArrayLike, theta_d: ArrayLike, phi_d: ArrayLike, *,
-              interp: str = "nearest", method: str = "custom") -> Samples:
-    """A sampling operator reading a table at given angles (radians).
-
-    ``nearest`` uses MERL's reader rule (:meth:`Grid.nearest_index`, ``floor`` per axis);
-    ``trilinear`` interpolates between nodes (:meth:`Grid.trilinear`).
-
-    Examples
-    --------
-    >>> g = Grid(4, 2, 2)
-    >>> S = at_angles(g, [0.1], [0.0], [0.0], interp="trilinear")
-    >>> S.index.shape, round(float(S.weight.sum()), 6)
-    ((1, 8), 1.0)
-    """
-    grid = _check_grid(grid)
-    if interp not in _INTERP:
-        raise UvbrdfError(f"sampling: interp must be one of {_INTERP}, got {interp!r}")
-    th, td, pd = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64)
-                                       for a in (theta_h, theta_d, phi_d)))
-    if th.ndim == 0:
-        th, td, pd = th[None], td[None], pd[None]
-    pd = fold_phi_d(pd)
-    if interp == "nearest":
-        idx = grid.nearest_index(th, td, pd)[..., None]
-        w = np.ones(idx.shape, np.float32)
-    else:
-        idx, w = grid.trilinear(th, td, pd)
-        w = w.astype(np.float32)
-    return Samples(method, grid, idx.astype(np.int64), w, th.copy(), td.copy(), pd.copy())
 
 
 def _theta_h_of(u: NDArray[np.float64], n: int) -> NDArray[np.float64]:
@@ -473,206 +319,6 @@ def isotropic(grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
     return at_angles(grid, *ang, interp=interp, method="isotropic")
 
 
-def _weighted_gram(dictionary: NDArray, rows: NDArray[np.int64], weights: NDArray | None,
-                   atoms: NDArray[np.int64]) -> NDArray[np.float64]:
-    """sum_c D_c^T W^2 D_c over the given bins and atoms, streamed in tiles (M, M)."""
-    M = atoms.size
-    G = np.zeros((M, M))
-    for s in range(0, rows.size, 16384):
-        r = rows[s:s + 16384]
-        X = np.maximum(dictionary[np.ix_(atoms, r)], 0.0).astype(np.float32)   # (M, t, 3)
-        if weights is not None:
-            X = X * weights[r][None, :, None].astype(np.float32)
-        X = X.reshape(M, -1)
-        G += (X @ X.T).astype(np.float64)
-    return G
-
-
-def _greedy_condition(X: NDArray[np.float64], G: NDArray[np.float64], K: int, kb: int,
-                      shortlist: int) -> NDArray[np.int64]:
-    """Greedy minimisation of the condition number of the sampled principal components.
-
-    ``X`` (M, Nc, 3): the (weighted) atoms at the candidate bins; ``G`` (M, M): their Gram
-    matrix over the whole table. Returns K candidate positions (into Nc).
-    """
-    from scipy.linalg import eigh
-
-    M, Nc = X.shape[0], X.shape[1]
-    ev, V = eigh(G, subset_by_index=[M - kb, M - 1])                   # top kb, ascending
-    ev, V = np.maximum(ev[::-1], 1e-300), V[:, ::-1]
-    Q = (np.ascontiguousarray(X.transpose(1, 2, 0)).reshape(Nc * 3, M) @ V) / np.sqrt(ev)
-    chosen: list[int] = []
-    avail = np.ones(Nc, dtype=bool)
-    for t in range(1, K + 1):
-        k = min(t, kb)
-        Qf = Q[:, :k]                                                  # (Nc * 3, k)
-        Qs = Q.reshape(Nc, 3, kb)[chosen, :, :k].reshape(-1, k)
-        SS = Qs.T @ Qs
-        eps = 1e-9 * max(np.trace(SS), 1e-300) + 1e-300
-        inv = np.linalg.inv(SS + eps * np.eye(k))
-        lev = ((Qf @ inv) * Qf).reshape(Nc, 3 * k).sum(axis=1)
-        if not avail.any():
-            avail[:] = True                  # budget beyond the pool: allow repeats
-        lev = np.where(avail, lev, -np.inf)
-        n_top = min(shortlist, Nc)
-        top = np.argpartition(-lev, n_top - 1)[:n_top]
-        top = top[np.isfinite(lev[top])]
-        Qt = Q.reshape(Nc, 3, kb)[top, :, :k]
-        e = np.linalg.eigvalsh(SS[None] + np.swapaxes(Qt, 1, 2) @ Qt)
-        cond = np.sqrt(np.maximum(e[:, -1], 0) / np.maximum(e[:, 0], 1e-300))
-        best = int(top[np.lexsort((-lev[top], cond))[0]])
-        chosen.append(best)
-        avail[best] = False
-    return np.asarray(chosen, dtype=np.int64)
-
-
-def optimal(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
-            rng: np.random.Generator | int | None = None, valid: ArrayLike | None = None,
-            weights: ArrayLike | None = None, n_candidates: int = 2048,
-            n_basis: int | None = None, shortlist: int = 48,
-            gram: ArrayLike | None = None, atoms: ArrayLike | None = None,
-            interp: str = "nearest") -> Samples:
-    r"""An optimised sample set chosen from a training dictionary (after Nielsen et al. 2015).
-
-    Nielsen et al. (2015), "On optimal, minimal BRDF sampling for reflectance acquisition",
-    choose directions that minimise the condition number of the dictionary's principal
-    components sampled there; Xu et al. (2016) extend it to near-field captures. Here, greedily
-    for :math:`t = 1..K`: with :math:`Q_t` the first :math:`\min(t, n_{basis})` principal
-    components of the (channel-stacked, optionally ``weights``-weighted) dictionary,
-    add the candidate bin that minimises :math:`\kappa(S_t Q_t)`.  Candidates are a random pool
-    of ``n_candidates`` valid nodes; the exact condition number is evaluated on the
-    ``shortlist`` candidates of largest leverage :math:`q^\top (S^\top S)^{-1} q`.
-
-    Samples sit on grid nodes, so nearest and trilinear reads coincide.
-
-    Parameters
-    ----------
-    dictionary : array_like, (M, grid.size, 3)
-        The training materials (never the material to be recovered).
-    grid, n_samples, rng, valid
-        As in :func:`univariate`.
-    weights : array_like, (grid.size,), optional
-        Per-bin weights of the space the recovery works in (e.g. cos theta_i cos theta_o).
-    n_candidates, n_basis, shortlist : int
-        Candidate pool size, number of principal components (default K), exact-evaluation
-        shortlist per step.
-    gram : array_like, (M, M), optional
-        Precomputed :math:`\sum_c D_c^\top W^2 D_c` over the valid bins and ``atoms`` (saves a
-        pass over the table when many folds share one library).
-    atoms : array_like of int, optional
-        Materials of ``dictionary`` that form the training set (default: all); lets
-        leave-one-out folds share one table without copying it.
-    interp : str
-        Kept for interface symmetry; nodes read identically either way.
-
-    Examples
-    --------
-    >>> g = Grid(16, 4, 4)
-    >>> D = np.random.default_rng(0).uniform(0, 1, (6, g.size, 3))
-    >>> S = optimal(D, g, 5, rng=0)
-    >>> S.n_samples, len(set(S.index.ravel().tolist()))
-    (5, 5)
-    """
-    grid, rng = _check_grid(grid), _rng(rng)
-    D = np.asarray(dictionary)
-    if D.ndim != 3 or D.shape[1] != grid.size:
-        raise UvbrdfError(f"optimal: dictionary has shape {D.shape}, expected (M, "
-                          f"{grid.size}, 3) on grid {grid.shape}")
-    atoms = np.arange(D.shape[0]) if atoms is None else np.asarray(atoms, dtype=np.int64)
-    if valid is None:
-        valid = grid.above_horizon() & valid_bins(D[atoms])
-    valid = np.asarray(valid, bool)
-    w = None if weights is None else np.asarray(weights, dtype=np.float64)
-    rows = np.flatnonzero(valid)
-    if rows.size == 0:
-        raise UvbrdfError("optimal: no valid bins")
-    K = int(n_samples)
-    kb = min(K if n_basis is None else int(n_basis), atoms.size)
-    G = (_weighted_gram(D, rows, w, atoms) if gram is None
-         else np.asarray(gram, dtype=np.float64))
-    if G.shape != (atoms.size, atoms.size):
-        raise UvbrdfError(f"optimal: gram has shape {G.shape}, expected {(atoms.size,) * 2}")
-    cand = rows if rows.size <= n_candidates else np.sort(
-        rng.choice(rows, size=n_candidates, replace=False))
-    X = np.maximum(D[np.ix_(atoms, cand)], 0.0).astype(np.float64)   # (M, Nc, 3)
-    if w is not None:
-        X = X * w[cand][None, :, None]
-    chosen = _greedy_condition(X, G, K, kb, shortlist)
-    idx = cand[chosen]
-    i_h, rem = np.divmod(idx, grid.n_theta_d * grid.n_phi_d)
-    i_d, i_p = np.divmod(rem, grid.n_phi_d)
-    th = grid.theta_h_nodes()[i_h]
-    td = grid.theta_d_nodes()[i_d]
-    pd = grid.phi_d_nodes()[i_p]
-    return Samples("optimal", grid, idx[:, None].astype(np.int64),
-                   np.ones((K, 1), np.float32), th, td, pd)
-
-
-def optimal_folds(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
-                  rng: np.random.Generator | int | None = None,
-                  valid: ArrayLike | None = None, weights: ArrayLike | None = None,
-                  gram: ArrayLike | None = None, n_candidates: int = 2048,
-                  n_basis: int | None = None, shortlist: int = 48,
-                  progress: bool = False) -> Samples:
-    r"""The :func:`optimal` set of every leave-one-out fold: fold ``m`` is chosen from all
-    materials but ``m``; the folds share one random candidate pool (gathered once).
-
-    Parameters
-    ----------
-    dictionary : array_like, (M, grid.size, 3)
-    grid, n_samples, rng, valid, weights, n_candidates, n_basis, shortlist
-        As in :func:`optimal`.
-    gram : array_like, (M, M), optional
-        :math:`\sum_c D_c^\top W^2 D_c` of the whole library (each fold drops a row/column).
-    progress : bool
-
-    Returns
-    -------
-    Samples with batch shape (M,).
-
-    Examples
-    --------
-    >>> g = Grid(16, 4, 4)
-    >>> D = np.random.default_rng(0).uniform(0, 1, (5, g.size, 3))
-    >>> S = optimal_folds(D, g, 4, rng=0)
-    >>> S.index.shape, bool(np.array_equal(S[2].index, optimal(np.delete(D, 2, 0), g, 4,
-    ...                                    rng=0).index))
-    ((5, 4, 1), True)
-    """
-    grid, rng = _check_grid(grid), _rng(rng)
-    D = np.asarray(dictionary)
-    if D.ndim != 3 or D.shape[1] != grid.size:
-        raise UvbrdfError(f"optimal_folds: dictionary has shape {D.shape}, expected (M, "
-                          f"{grid.size}, 3) on grid {grid.shape}")
-    M = D.shape[0]
-    valid = (grid.above_horizon() & valid_bins(D)) if valid is None else np.asarray(valid, bool)
-    w = None if weights is None else np.asarray(weights, dtype=np.float64)
-    rows = np.flatnonzero(valid)
-    if rows.size == 0:
-        raise UvbrdfError("optimal_folds: no valid bins")
-    K = int(n_samples)
-    kb = min(K if n_basis is None else int(n_basis), M - 1)
-    G = (_weighted_gram(D, rows, w, np.arange(M)) if gram is None
-         else np.asarray(gram, dtype=np.float64))
-    cand = rows if rows.size <= n_candidates else np.sort(
-        rng.choice(rows, size=n_candidates, replace=False))
-    X = np.maximum(D[:, cand, :], 0.0).astype(np.float64)
-    if w is not None:
-        X = X * w[cand][None, :, None]
-    it = range(M)
-    if progress:
-        from tqdm.auto import tqdm
-
-        it = tqdm(it, desc="optimal sets", leave=False)
-    idx = np.empty((M, K), dtype=np.int64)
-    for m in it:
-        atoms = np.delete(np.arange(M), m)
-        idx[m] = cand[_greedy_condition(X[atoms], G[np.ix_(atoms, atoms)], K, kb, shortlist)]
-    i_h, rem = np.divmod(idx, grid.n_theta_d * grid.n_phi_d)
-    i_d, i_p = np.divmod(rem, grid.n_phi_d)
-    return Samples("optimal", grid, idx[..., None], np.ones((M, K, 1), np.float32),
-                   grid.theta_h_nodes()[i_h], grid.theta_d_nodes()[i_d],
-                   grid.phi_d_nodes()[i_p])
 
 
 def sample(method: str, grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
@@ -704,80 +350,3 @@ def sample(method: str, grid: Grid, n_samples: int, *, shape: int | tuple[int, .
         return Samples(method, S.grid, S.index, S.weight, S.theta_h, S.theta_d, S.phi_d)
     raise UvbrdfError(f"sample: method must be one of {RANDOM_METHODS} (use optimal() for the "
                       f"dictionary-driven set), got {method!r}")
-
-
-def add_noise(y: ArrayLike, noise: float, rng: np.random.Generator | int | None = None
-              ) -> NDArray[np.float64]:
-    r"""Multiplicative Gaussian measurement noise, :math:`y(1 + \sigma\varepsilon)`.
-
-    A relative noise level suits BRDF samples whose values span several decades (a photo's
-    shot noise and calibration errors grow with the signal); ``noise`` is :math:`\sigma`.
-
-    Examples
-    --------
-    >>> add_noise([1.0, 2.0], 0.0).tolist()
-    [1.0, 2.0]
-    >>> y = add_noise(np.ones(100000), 0.1, rng=0)
-    >>> round(float(y.std()), 2)
-    0.1
-    """
-    y = np.asarray(y, dtype=np.float64)
-    if noise < 0:
-        raise UvbrdfError(f"add_noise: noise must be >= 0, got {noise}")
-    if noise == 0:
-        return y.copy()
-    return y * (1.0 + noise * _rng(rng).standard_normal(y.shape))
-
-
-def measure(table: ArrayLike, samples: Samples, *, noise: float = 0.0,
-            rng: np.random.Generator | int | None = None) -> NDArray[np.float64]:
-    r"""Measurements :math:`y = S\rho + \eta` of one tabulated BRDF.
-
-    Parameters
-    ----------
-    table : array_like, (grid.size, 3)
-    samples : Samples
-    noise : float
-        Relative noise level (see :func:`add_noise`).
-    rng : Generator or seed
-
-    Returns
-    -------
-    ndarray, (..., K, 3)
-
-    Examples
-    --------
-    >>> g = Grid(4, 2, 2)
-    >>> measure(np.full((g.size, 3), 0.5), univariate(g, 2, rng=0))
-    array([[0.5, 0.5, 0.5],
-           [0.5, 0.5, 0.5]])
-    """
-    return add_noise(samples.apply(table), noise, rng)
-
-
-def design_matrix(dictionary: ArrayLike, samples: Samples) -> NDArray[np.float64]:
-    r""":math:`S D`: every dictionary atom read by the operator, shape (..., K, M, 3).
-
-    Parameters
-    ----------
-    dictionary : array_like, (M, grid.size, 3); negative cells read as 0.
-    samples : Samples
-
-    Examples
-    --------
-    >>> g = Grid(4, 2, 2)
-    >>> D = np.stack([np.full((g.size, 3), 1.0), np.full((g.size, 3), 2.0)])
-    >>> design_matrix(D, univariate(g, 3, shape=(5,), rng=0)).shape
-    (5, 3, 2, 3)
-    """
-    D = np.asarray(dictionary)
-    if D.ndim != 3 or D.shape[1] != samples.grid.size:
-        raise UvbrdfError(f"design_matrix: dictionary has shape {D.shape}, expected (M, "
-                          f"{samples.grid.size}, 3) on grid {samples.grid.shape}")
-    out = None
-    for p in range(samples.index.shape[-1]):
-        v = np.maximum(D[:, samples.index[..., p], :], 0.0).astype(np.float64)  # (M, ..., K, 3)
-        v = v * samples.weight[..., p][None, ..., None]
-        out = v if out is None else out + v
-    assert out is not None
-    return np.moveaxis(out, 0, -2)

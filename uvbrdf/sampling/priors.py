@@ -62,7 +62,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import GGX
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.operators import Samples
+from uvbrdf.sampling.samples import Samples
 
 __all__ = [
     "PRIORS",

@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.common.nnls import nnls_l1
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.operators import Samples, design_matrix
+from uvbrdf.sampling.samples import Samples, design_matrix
 
 __all__ = [
     "lambda_rule",
@@ -302,7 +302,6 @@ def _recover_prior(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alp
                    atom_weights: ArrayLike | None, allowed: ArrayLike | None,
                    prior: str) -> Recovery:
     """:func:`recover` under a prior of :mod:`uvbrdf.sampling.priors`."""
-    from uvbrdf.sampling.operators import bin_cosines
     from uvbrdf.sampling.priors import (
         analytic_atoms,
         line_norms,
@@ -310,6 +309,7 @@ def _recover_prior(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alp
         solve_prior,
         uses_analytic,
     )
+    from uvbrdf.sampling.samples import bin_cosines
 
     D = np.maximum(np.asarray(dictionary, dtype=np.float32), 0.0)
     grid = samples.grid

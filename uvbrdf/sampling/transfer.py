@@ -49,14 +49,8 @@ from uvbrdf.sampling.loo import (
     coef_errors,
     prepare,
 )
-from uvbrdf.sampling.operators import (
-    METHODS,
-    RANDOM_METHODS,
-    Samples,
-    design_matrix,
-    optimal,
-    sample,
-)
+from uvbrdf.sampling.operators import METHODS, RANDOM_METHODS, sample
+from uvbrdf.sampling.optimal_design import optimal
 from uvbrdf.sampling.priors import (
     PRIORS,
     analytic_atoms,
@@ -66,6 +60,7 @@ from uvbrdf.sampling.priors import (
     uses_analytic,
 )
 from uvbrdf.sampling.recover import FIT_SPACES, fit_weights
+from uvbrdf.sampling.samples import Samples, design_matrix
 
 __all__ = [
     "TransferSetup",
@@ -206,7 +201,7 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
               fit_space: str, alpha: float, noise: float, metrics: tuple[str, ...],
               baselines: bool, seed: int, progress: bool, names: tuple[str, ...],
               label: str) -> LooResult:
-    from uvbrdf.sampling.operators import add_noise
+    from uvbrdf.sampling.samples import add_noise
 
     t_start = time.perf_counter()
     setup = ts.setup
