@@ -44,30 +44,41 @@ Any table works (a built-in library, a user's own measured materials, another da
 
     res = leave_one_out(table, grid, names=names)          # table (M, grid.size, 3)
     print(res.markdown())
+
+The shared setup and the error metrics live in :mod:`uvbrdf.sampling.loo_errors`, the result and
+its figure in :mod:`uvbrdf.sampling.loo_result`; this module holds the harness and re-exports the
+rest, so ``from uvbrdf.sampling.loo import ...`` keeps working.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
-from uvbrdf.common.metrics import BRDF_METRICS, brdf_error_terms
-from uvbrdf.common.nnls import nnls_l1, nnls_l1_gram
+from uvbrdf.common.metrics import brdf_error_terms
+from uvbrdf.common.nnls import nnls_l1
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.analytic_fits import bivariate_model, fit_cook_torrance
+from uvbrdf.sampling.loo_errors import (
+    HEADLINE,
+    METRICS,
+    LooSetup,
+    _tqdm,
+    coef_errors,
+    dictionary_floor,
+    gram_errors,
+    prepare,
+    relative_errors,
+)
+from uvbrdf.sampling.loo_result import STYLE, LooResult, figure_errors  # noqa: F401 (re-export)
 from uvbrdf.sampling.operators import METHODS, RANDOM_METHODS, sample
 from uvbrdf.sampling.optimal_design import optimal_folds
 from uvbrdf.sampling.recover import FIT_SPACES, fit_weights, lambda_rule
-from uvbrdf.sampling.samples import Samples, add_noise, bin_cosines, design_matrix, valid_bins
+from uvbrdf.sampling.samples import Samples, add_noise, design_matrix
 
 __all__ = [
     "METRICS",
@@ -86,391 +97,10 @@ __all__ = [
     "figure_errors",
 ]
 
-#: Error metrics, in reporting order (:data:`uvbrdf.common.metrics.BRDF_METRICS`).
-METRICS: tuple[str, ...] = BRDF_METRICS
-#: The metric the chapter leads with and cross-validates lambda on (see the module docstring).
-HEADLINE: str = "cosine"
 #: Candidate dimensionless penalties alpha for cross-validation.
 ALPHA_GRID: tuple[float, ...] = (0.0, 1e-4, 1e-3, 1e-2, 1e-1)
 #: Whole-table baselines (and the dictionary floor), in reporting order.
 BASELINES: tuple[str, ...] = ("dictionary-floor", "cook-torrance", "bivariate-model")
-
-_TILE = 16384
-
-
-def _tqdm(it: Any, progress: bool, **kw: Any) -> Any:
-    if not progress:
-        return it
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # pragma: no cover
-        return it
-    return tqdm(it, **kw)
-
-
-@dataclass(frozen=True)
-class LooSetup:
-    """What every fold shares: the table, the evaluation bins, per-metric Gram matrices.
-
-    Attributes
-    ----------
-    table : ndarray, (M, grid.size, 3)
-        The library (negative = unmeasured).
-    grid : Grid
-    names : tuple of str
-    rows : ndarray of int64
-        Flat indices of the bins measured in every material: the evaluation set.
-    cos_w : ndarray, (len(rows),)
-        :math:`\\cos\\theta_i\\cos\\theta_o` at those bins.
-    grams : dict
-        ``"plain"`` and ``"cosine"``: (3, M, M) Gram matrices :math:`D_c^\\top W^2 D_c`.
-    """
-
-    table: NDArray[np.float32]
-    grid: Grid
-    names: tuple[str, ...]
-    rows: NDArray[np.int64]
-    cos_w: NDArray[np.float64]
-    grams: dict[str, NDArray[np.float64]]
-
-    @property
-    def n_materials(self) -> int:
-        return int(self.table.shape[0])
-
-    def weights(self, metric: str) -> NDArray[np.float64] | None:
-        """Per-row weights of a metric's (linear) norm: None for plain, cos for the others."""
-        if metric == "plain":
-            return None
-        if metric in ("cosine", "log"):
-            return self.cos_w
-        raise UvbrdfError(f"unknown metric {metric!r}; use one of {METRICS}")
-
-    def bin_weights(self, space: str) -> NDArray[np.float64] | None:
-        """Full-grid weights (grid.size,) of a fitting space (None = plain)."""
-        if space == "plain":
-            return None
-        w = np.zeros(self.grid.size)
-        w[self.rows] = self.cos_w
-        return w
-
-
-def prepare(table: ArrayLike, grid: Grid, names: list[str] | tuple[str, ...] | None = None, *,
-            progress: bool = False) -> LooSetup:
-    """Precompute what all leave-one-out folds share (one pass over the table).
-
-    Parameters
-    ----------
-    table : array_like, (M, grid.size, 3)
-        Any tabulated library on ``grid``; negative cells are unmeasured.
-    grid : Grid
-        The grid the table is stated on.
-    names : sequence of str, optional
-    progress : bool
-
-    Examples
-    --------
-    >>> g = Grid(6, 3, 3)
-    >>> T = np.random.default_rng(0).uniform(0, 1, (4, g.size, 3)).astype(np.float32)
-    >>> s = prepare(T, g)
-    >>> s.grams["plain"].shape, s.rows.size == int(g.above_horizon().sum())
-    ((3, 4, 4), True)
-    """
-    if not isinstance(grid, Grid):
-        raise UvbrdfError("prepare: grid must be a uvbrdf.brdf.grid.Grid "
-                          "(see uvbrdf.brdf.grid.as_grid)")
-    T = np.asarray(table)
-    if T.ndim != 3 or T.shape[1] != grid.size or T.shape[2] != 3:
-        raise UvbrdfError(f"prepare: table has shape {T.shape}, expected (M, {grid.size}, 3) "
-                          f"for grid {grid.shape}")
-    M = T.shape[0]
-    if M < 2:
-        raise UvbrdfError("prepare: leave-one-out needs at least 2 materials")
-    T = T.astype(np.float32, copy=False)
-    names = tuple(names) if names is not None else tuple(f"material-{i}" for i in range(M))
-    if len(names) != M:
-        raise UvbrdfError(f"prepare: {len(names)} names for {M} materials")
-    ok = valid_bins(T) & grid.above_horizon()
-    rows = np.flatnonzero(ok)
-    if rows.size == 0:
-        raise UvbrdfError("prepare: no bin is measured in every material")
-    ci, co = bin_cosines(grid)
-    cw = (ci * co)[rows]
-    grams = {k: np.zeros((3, M, M)) for k in ("plain", "cosine")}
-    for s in _tqdm(range(0, rows.size, _TILE), progress, desc="Gram matrices"):
-        r = rows[s:s + _TILE]
-        for c in range(3):
-            X = np.maximum(T[:, r, c], 0.0).astype(np.float64)          # (M, t)
-            grams["plain"][c] += X @ X.T
-            X *= cw[s:s + _TILE]
-            grams["cosine"][c] += X @ X.T
-    return LooSetup(T, grid, names, rows, cw, grams)
-
-
-def relative_errors(setup: LooSetup, estimate: ArrayLike, material: int | ArrayLike,
-                    metrics: tuple[str, ...] = METRICS) -> NDArray[np.float64]:
-    """Relative errors of full tables against library materials, over ``setup.rows``.
-
-    Parameters
-    ----------
-    setup : LooSetup
-    estimate : array_like, (B, grid.size, 3) or (grid.size, 3)
-        Estimated tables (negative cells count as 0).
-    material : int or array_like of int, (B,)
-        The library index each estimate is compared with.
-    metrics : tuple of str
-
-    Returns
-    -------
-    ndarray, (B, len(metrics)) (or (len(metrics),) for one table)
-
-    Examples
-    --------
-    >>> g = Grid(6, 3, 3)
-    >>> T = np.random.default_rng(0).uniform(0, 1, (3, g.size, 3)).astype(np.float32)
-    >>> s = prepare(T, g)
-    >>> relative_errors(s, T[1], 1).tolist(), relative_errors(s, 0 * T[1], 1).tolist()
-    ([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
-    """
-    E = np.asarray(estimate)
-    single = E.ndim == 2
-    if single:
-        E = E[None]
-    mat = np.broadcast_to(np.asarray(material, dtype=np.int64), (E.shape[0],))
-    num = np.zeros((E.shape[0], len(metrics)))
-    den = np.zeros((E.shape[0], len(metrics)))
-    for s in range(0, setup.rows.size, _TILE):
-        r = setup.rows[s:s + _TILE]
-        est = np.maximum(E[:, r, :].astype(np.float64), 0.0)
-        tru = np.maximum(setup.table[mat][:, r, :].astype(np.float64), 0.0)
-        dn, dd = brdf_error_terms(est, tru, setup.cos_w[s:s + _TILE], metrics)
-        num += dn
-        den += dd
-    out = np.sqrt(num / np.maximum(den, 1e-300))
-    return out[0] if single else out
-
-
-def gram_errors(setup: LooSetup, coef: ArrayLike, material: ArrayLike, metric: str
-                ) -> NDArray[np.float64]:
-    r"""Relative error of :math:`D c` against material ``material`` from the Gram matrices.
-
-    :math:`\lVert W(Dc - \rho_m)\rVert^2 = c^\top G c - 2 c^\top G_{:,m} + G_{mm}` per channel,
-    so no table is reconstructed (``plain`` and ``cosine`` only).
-
-    Parameters
-    ----------
-    coef : array_like, (..., M, 3)
-        Abundances over the whole library (held-out atoms carry 0).
-    material : array_like of int, (...)
-    metric : {"plain", "cosine"}
-
-    Examples
-    --------
-    >>> g = Grid(6, 3, 3)
-    >>> T = np.random.default_rng(0).uniform(0, 1, (3, g.size, 3)).astype(np.float32)
-    >>> s = prepare(T, g)
-    >>> c = np.zeros((3, 3)); c[2] = 1.0                 # D c = material 2
-    >>> round(float(gram_errors(s, c, 2, "cosine")), 6), float(gram_errors(s, 0 * c, 0, "plain"))
-    (0.0, 1.0)
-    """
-    if metric not in setup.grams:
-        raise UvbrdfError(f"gram_errors: metric must be one of {sorted(setup.grams)}")
-    G = setup.grams[metric]                                  # (3, M, M)
-    c = np.asarray(coef, dtype=np.float64)
-    m = np.broadcast_to(np.asarray(material, dtype=np.int64), c.shape[:-2])
-    cc = np.moveaxis(c, -1, -2)                              # (..., 3, M)
-    Gc = np.einsum("cij,...cj->...ci", G, cc)
-    quad = (cc * Gc).sum(axis=(-2, -1))
-    cross = np.take_along_axis(Gc, m[..., None, None], axis=-1)[..., 0].sum(-1)
-    diag = np.einsum("cii->ci", G)                           # (3, M)
-    gmm = diag[:, m].sum(0)
-    return np.sqrt(np.maximum(quad - 2 * cross + gmm, 0.0) / np.maximum(gmm, 1e-300))
-
-
-def coef_errors(setup: LooSetup, coef: ArrayLike, material: ArrayLike,
-                metrics: tuple[str, ...] = METRICS) -> NDArray[np.float64]:
-    """Errors of :math:`D c` in every metric: Gram matrices where possible, else one streamed
-    reconstruction (``log``).
-
-    Parameters
-    ----------
-    coef : array_like, (B, M, 3)
-    material : array_like of int, (B,)
-
-    Returns
-    -------
-    ndarray, (B, len(metrics))
-
-    Examples
-    --------
-    >>> g = Grid(6, 3, 3)
-    >>> T = np.random.default_rng(0).uniform(0, 1, (3, g.size, 3)).astype(np.float32)
-    >>> s = prepare(T, g)
-    >>> c = np.zeros((1, 3, 3)); c[0, 0] = 0.5
-    >>> e = coef_errors(s, c, [0])          # half of material 0: 0.5 in the linear metrics
-    >>> np.round(e[0, :2], 6).tolist(), bool(0.4 < e[0, 2] < 0.5)   # log1p is concave
-    ([0.5, 0.5], True)
-    """
-    c = np.asarray(coef, dtype=np.float64)
-    mat = np.asarray(material, dtype=np.int64)
-    out = np.zeros((c.shape[0], len(metrics)))
-    stream = [k for k, m in enumerate(metrics) if m not in setup.grams]
-    for k, m in enumerate(metrics):
-        if m in setup.grams:
-            out[:, k] = gram_errors(setup, c, mat, m)
-    if stream:
-        sm = tuple(metrics[k] for k in stream)
-        num = np.zeros((c.shape[0], len(sm)))
-        den = np.zeros((c.shape[0], len(sm)))
-        c32 = np.ascontiguousarray(c.transpose(2, 0, 1).astype(np.float32))    # (3, B, M)
-        used, inv, counts = np.unique(mat, return_inverse=True, return_counts=True)
-        # problems grouped by material in equal runs (the harness's layout): broadcast, no gather
-        T = int(counts[0])
-        blocks = bool(np.all(counts == T) and np.array_equal(mat, np.repeat(used, T)))
-        for s in range(0, setup.rows.size, _TILE // 4):
-            r = setup.rows[s:s + _TILE // 4]
-            cw = setup.cos_w[s:s + _TILE // 4].astype(np.float32)
-            X = np.ascontiguousarray(np.maximum(setup.table[:, r, :], 0.0).transpose(2, 0, 1))
-            est = c32 @ X                                                      # (3, B, t)
-            for k, mname in enumerate(sm):
-                if mname != "log":  # pragma: no cover - only log is streamed today
-                    raise UvbrdfError(f"coef_errors: cannot stream metric {mname!r}")
-                tru = np.log1p(X[:, used, :] * cw)                             # (3, U, t)
-                np.maximum(est, 0.0, out=est)
-                est *= cw
-                np.log1p(est, out=est)
-                if blocks:
-                    d = est.reshape(3, used.size, T, -1)
-                    d -= tru[:, :, None, :]
-                else:
-                    est -= tru[:, inv, :]
-                num[:, k] += np.einsum("cbt,cbt->b", est, est)
-                den[:, k] += np.einsum("cut,cut->u", tru, tru)[inv]
-        out[:, stream] = np.sqrt(num / np.maximum(den, 1e-300))
-    return out
-
-
-def dictionary_floor(setup: LooSetup, metric: str = HEADLINE) -> NDArray[np.float64]:
-    r"""Leave-one-out best fits :math:`\min_{c\ge0}\lVert W(D_{-m}c - \rho_m)\rVert` of every
-    material by the others, on the whole table (the bound for any sampled method).
-
-    Solved on the shared Gram matrix (:func:`uvbrdf.common.nnls.nnls_l1_gram` with the held-out
-    atom disallowed).  Returns the abundances (M, M, 3) (zero on the diagonal).
-
-    Examples
-    --------
-    >>> g = Grid(6, 3, 3)
-    >>> T = np.random.default_rng(0).uniform(0, 1, (3, g.size, 3)).astype(np.float32)
-    >>> T[2] = 0.5 * T[0] + 0.25 * T[1]
-    >>> c = dictionary_floor(prepare(T, g), "plain")
-    >>> np.round(c[2, :, 0], 4).tolist()
-    [0.5, 0.25, 0.0]
-    """
-    G = setup.grams[metric]
-    M = setup.n_materials
-    allowed = ~np.eye(M, dtype=bool)
-    c = np.zeros((M, M, 3))
-    for ch in range(3):
-        c[:, :, ch] = nnls_l1_gram(G[ch], G[ch], 0.0, allowed=allowed, ridge=1e-12)
-    return c
-
-
-# --------------------------------------------------------------------------------------------
-# results
-# --------------------------------------------------------------------------------------------
-@dataclass
-class LooResult:
-    """Errors of every method on every held-out material.
-
-    Attributes
-    ----------
-    names : tuple of str
-    metrics : tuple of str
-    errors : dict
-        method -> (M, trials, len(metrics)) relative errors (trials = 1 for deterministic
-        methods and the whole-table baselines).
-    alphas : dict
-        sampled method -> (M,) the dimensionless penalty used for each held-out material.
-    config : dict
-    timings : dict
-        Seconds per stage.
-    """
-
-    names: tuple[str, ...]
-    metrics: tuple[str, ...]
-    errors: dict[str, NDArray[np.float64]]
-    alphas: dict[str, NDArray[np.float64]] = field(default_factory=dict)
-    config: dict[str, Any] = field(default_factory=dict)
-    timings: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def methods(self) -> list[str]:
-        return list(self.errors)
-
-    def per_material(self, method: str, metric: str = HEADLINE) -> NDArray[np.float64]:
-        """(M,) error of each held-out material, averaged over trials (as the paper does)."""
-        if method not in self.errors:
-            raise UvbrdfError(f"no method {method!r} in this result; have {self.methods}")
-        if metric not in self.metrics:
-            raise UvbrdfError(f"no metric {metric!r} in this result; have {self.metrics}")
-        return self.errors[method][:, :, self.metrics.index(metric)].mean(axis=1)
-
-    def summary(self) -> list[dict[str, Any]]:
-        """One row per method: mean and median (over materials) of every metric."""
-        out = []
-        for m in self.methods:
-            row: dict[str, Any] = {"method": m}
-            for met in self.metrics:
-                e = self.per_material(m, met)
-                row[f"{met}_mean"] = float(e.mean())
-                row[f"{met}_median"] = float(np.median(e))
-            out.append(row)
-        return out
-
-    def markdown(self, digits: int = 3) -> str:
-        """The summary as a Markdown table (median / mean per metric)."""
-        head = "| method | " + " | ".join(f"{m} median | {m} mean" for m in self.metrics) + " |"
-        sep = "|---" * (1 + 2 * len(self.metrics)) + "|"
-        lines = [head, sep]
-        for row in self.summary():
-            cells = [f"{row[f'{m}_median']:.{digits}f} | {row[f'{m}_mean']:.{digits}f}"
-                     for m in self.metrics]
-            lines.append(f"| {row['method']} | " + " | ".join(cells) + " |")
-        return "\n".join(lines)
-
-    def win_rate(self, a: str, b: str, metric: str = HEADLINE) -> float:
-        """Fraction of materials on which method ``a`` has a lower error than ``b``."""
-        return float(np.mean(self.per_material(a, metric) < self.per_material(b, metric)))
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "names": list(self.names), "metrics": list(self.metrics),
-            "errors": {k: v.tolist() for k, v in self.errors.items()},
-            "alphas": {k: v.tolist() for k, v in self.alphas.items()},
-            "config": self.config, "timings": self.timings, "summary": self.summary(),
-        }
-
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the result as JSON (atomically: a temporary name, then rename)."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name, suffix=".partial")
-        with os.fdopen(fd, "w") as fh:
-            json.dump(self.to_dict(), fh, indent=1)
-        os.replace(tmp, p)
-        return p
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> LooResult:
-        """Read a result written by :meth:`save`."""
-        try:
-            d = json.loads(Path(path).read_text())
-            return cls(tuple(d["names"]), tuple(d["metrics"]),
-                       {k: np.asarray(v, dtype=np.float64) for k, v in d["errors"].items()},
-                       {k: np.asarray(v, dtype=np.float64) for k, v in d["alphas"].items()},
-                       d.get("config", {}), d.get("timings", {}))
-        except (OSError, ValueError, KeyError) as e:
-            raise UvbrdfError(f"{path}: not a leave-one-out result ({e}); re-run `uvbrdf loo`"
-                              ) from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -722,62 +352,3 @@ def budget_sweep(setup: LooSetup, budgets: tuple[int, ...] = (5, 10, 20, 40, 80)
         out[int(k)] = leave_one_out(setup, methods=methods, n_samples=int(k), metrics=metrics,
                                     baselines=False, progress=False, **kwargs)
     return out
-
-
-#: Colours and line styles of the methods in :func:`figure_errors`.
-STYLE: dict[str, tuple[str, str]] = {
-    "univariate": ("C3", "-"), "univariate-stratified": ("C1", "-"),
-    "bivariate": ("C0", "-"), "isotropic": ("C2", "-"), "isotropic-grid": ("C2", "--"),
-    "optimal": ("C4", "-"), "dictionary-floor": ("k", ":"), "cook-torrance": ("C5", "-."),
-    "bivariate-model": ("C7", "-."),
-}
-
-
-def figure_errors(result: LooResult, metric: str = HEADLINE, *, methods: list[str] | None = None,
-                  ax: Any = None, path: str | os.PathLike[str] | None = None,
-                  log: bool = True, dpi: int = 80) -> Any:
-    """Fig. 3 of the paper: per-material errors of every method, each sorted, with its mean.
-
-    Parameters
-    ----------
-    result : LooResult
-    metric : str
-    methods : list of str, optional (default: all in the result)
-    ax : matplotlib Axes, optional
-    path : where to save the figure (PNG/PDF by suffix, written atomically), optional
-    log : log-scaled error axis
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    import matplotlib.pyplot as plt
-
-    methods = result.methods if methods is None else methods
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=dpi)
-    else:
-        fig = ax.figure
-    x = np.arange(1, len(result.names) + 1)
-    for m in methods:
-        e = np.sort(result.per_material(m, metric))
-        col, ls = STYLE.get(m, ("C9", "-"))
-        ax.plot(x, e, color=col, ls=ls, lw=1.4, label=f"{m} (mean {e.mean():.2f})")
-        ax.axhline(e.mean(), color=col, ls=ls, lw=0.6, alpha=0.5)
-    ax.set_xlabel("materials, sorted by error (per method)")
-    ax.set_ylabel(f"relative BRDF error ({metric})")
-    if log:
-        ax.set_yscale("log")
-    ax.grid(True, which="both", alpha=0.25)
-    ax.legend(fontsize=7, loc="upper left")
-    cfg = result.config
-    ax.set_title(f"leave-one-out, {cfg.get('n_materials', '?')} materials, "
-                 f"{cfg.get('n_samples', '?')} samples, {cfg.get('fit_space', '?')} fit",
-                 fontsize=9)
-    if path is not None:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(p.stem + ".partial" + p.suffix)
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, p)
-    return fig

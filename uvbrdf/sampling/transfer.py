@@ -39,16 +39,9 @@ from uvbrdf.brdf.grid import Grid
 from uvbrdf.common.nnls import nnls_l1_gram
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.analytic_fits import fit_cook_torrance
-from uvbrdf.sampling.loo import (
-    HEADLINE,
-    METRICS,
-    LooResult,
-    LooSetup,
-    _per_material_errors,
-    _tqdm,
-    coef_errors,
-    prepare,
-)
+from uvbrdf.sampling.loo import _per_material_errors
+from uvbrdf.sampling.loo_errors import HEADLINE, METRICS, LooSetup, _tqdm, coef_errors, prepare
+from uvbrdf.sampling.loo_result import LooResult
 from uvbrdf.sampling.operators import METHODS, RANDOM_METHODS, sample
 from uvbrdf.sampling.optimal_design import optimal
 from uvbrdf.sampling.priors import (
