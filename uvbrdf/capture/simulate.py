@@ -109,7 +109,7 @@ from uvbrdf.capture.shading import INTERPOLATIONS, render_points
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.capture.target import TargetLayout, default_layout
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import Dictionary
+from uvbrdf.library.dictionary import Dictionary
 
 # the simulator's parts live in hand_held, pose, photo_render and ground_truth; their names stay
 # importable from here

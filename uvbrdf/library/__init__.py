@@ -2,9 +2,12 @@
 
 :mod:`~uvbrdf.library.synthetic` defines the project's own analytic materials,
 :mod:`~uvbrdf.library.data` the dataset manifests and hash-checked fetch, and
-:mod:`~uvbrdf.library.core` the :class:`~uvbrdf.library.core.Library` that stacks them.
+:mod:`~uvbrdf.library.dictionary` the :class:`~uvbrdf.library.dictionary.Library` that stacks
+them, :mod:`~uvbrdf.library.tabulate` their tabulation and :mod:`~uvbrdf.library.core` the
+cached loaders.
 """
 
-from uvbrdf.library.core import LIBRARIES, TRAITS, Library, load_library
+from uvbrdf.library.core import LIBRARIES, TRAITS, load_library
+from uvbrdf.library.dictionary import Library
 
 __all__ = ["LIBRARIES", "TRAITS", "Library", "load_library"]

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike
 from uvbrdf.brdf.render import render_sphere, sphere_normals
 from uvbrdf.common.colour import percentile_exposure, tonemap
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import Library
+from uvbrdf.library.dictionary import Library
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -18,7 +18,7 @@ from uvbrdf.capture.stack import AlignedStack, photo_subset
 from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear
 from uvbrdf.common.metrics import relative_error, relative_rmse
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import Dictionary
+from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.result import Reconstruction
 

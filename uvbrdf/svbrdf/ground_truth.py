@@ -30,7 +30,7 @@ from uvbrdf.capture.simulate import GroundTruth
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import relative_rmse, tonemapped_rmse
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import Dictionary
+from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.result import Reconstruction, angular_error, perturb_normals
 
 __all__ = [

@@ -56,7 +56,7 @@ from numpy.typing import NDArray
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
 from uvbrdf.common.metrics import relative_rmse
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import Dictionary
+from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.cross_validation import _cross_validate, _folds, _sub_bank
 from uvbrdf.svbrdf.exemplars import select_exemplars
 from uvbrdf.svbrdf.kernel import score_at

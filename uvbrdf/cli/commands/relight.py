@@ -53,7 +53,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def load_trait_library(spec: str, rec: Any) -> Any:
     """A library for trait labels: a saved library file, or a name loaded on ``rec``'s grid."""
-    from uvbrdf.library.core import LIBRARIES, Library, load_library
+    from uvbrdf.library.core import LIBRARIES, load_library
+    from uvbrdf.library.dictionary import Library
 
     p = Path(spec)
     if p.suffix == ".npz" or p.exists():
