@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import uvbrdf.capture.capture_io as cio
+import uvbrdf.capture.photo_io as photo_io
 from uvbrdf.capture.capture_io import (
     CameraModel,
     _parse_exif_jpeg,
@@ -202,7 +203,7 @@ def test_read_photo_errors_and_grey(tmp_path: Path) -> None:
 def test_jpeg_warning_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import cv2
 
-    monkeypatch.setattr(cio, "_JPEG_WARNED", False)
+    monkeypatch.setattr(photo_io, "_JPEG_WARNED", False)
     for name in ("a.jpg", "b.jpg"):
         cv2.imwrite(str(tmp_path / name), np.full((4, 4, 3), 128, np.uint8))
     with warnings.catch_warnings(record=True) as w:

@@ -46,9 +46,7 @@ from numpy.typing import NDArray
 from uvbrdf.capture.capture_io import (
     CameraModel,
     Capture,
-    intrinsics_from_exif,
     read_capture,
-    read_exif,
 )
 from uvbrdf.capture.detect import (
     BoardDetection,
@@ -58,6 +56,7 @@ from uvbrdf.capture.detect import (
     find_checkerboard,
     to_gray8,
 )
+from uvbrdf.capture.exif import intrinsics_from_exif, read_exif
 from uvbrdf.capture.geometry import CaptureGeometry
 from uvbrdf.capture.pose import (
     Pose,

@@ -52,11 +52,10 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.capture.capture_io import (
     CAPTURE_FORMAT,
     CameraModel,
-    intrinsics_from_exif,
     read_capture,
-    read_exif,
     read_intrinsics,
 )
+from uvbrdf.capture.exif import intrinsics_from_exif, read_exif
 from uvbrdf.capture.target import TargetLayout, default_layout
 from uvbrdf.errors import UvbrdfError
 
@@ -251,11 +250,11 @@ def load_photo(path: str | Path, pixels: bool = True) -> SourcePhoto:
 
 
 def _exif_of_pil(im: Any) -> dict[str, Any]:
-    from uvbrdf.capture import capture_io
+    from uvbrdf.capture.exif import _exif_fields
 
     tags = dict(im.getexif())
     tags.update(dict(im.getexif().get_ifd(0x8769)))
-    return capture_io._exif_fields(tags)
+    return _exif_fields(tags)
 
 
 def _load_raw(path: Path, pixels: bool = True) -> SourcePhoto:
@@ -263,7 +262,7 @@ def _load_raw(path: Path, pixels: bool = True) -> SourcePhoto:
         import rawpy
     except ImportError as e:  # pragma: no cover - rawpy is a dependency
         raise UvbrdfError(f"{path}: reading DNG needs rawpy (pip install rawpy)") from e
-    from uvbrdf.capture import capture_io
+    from uvbrdf.capture.exif import _exif_fields, _parse_exif_jpeg
 
     rgb = None
     try:
@@ -278,7 +277,7 @@ def _load_raw(path: Path, pixels: bool = True) -> SourcePhoto:
                 shape = rgb.shape
     except Exception as e:  # rawpy raises its own LibRawError family
         raise UvbrdfError(f"{path}: cannot read as a camera RAW/DNG file ({e})") from e
-    exif = capture_io._exif_fields(capture_io._parse_exif_jpeg(path.read_bytes()))
+    exif = _exif_fields(_parse_exif_jpeg(path.read_bytes()))
     exif.pop("orientation", None)  # applied by LibRaw
     exif["width"], exif["height"] = int(shape[1]), int(shape[0])
     g = wb[1] if wb[1] > 0 else 1.0

@@ -87,7 +87,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_io import CameraModel, write_capture, write_photo
+from uvbrdf.capture.capture_io import CameraModel, write_capture
 from uvbrdf.capture.geometry import CaptureGeometry
 from uvbrdf.capture.ground_truth import GroundTruth
 from uvbrdf.capture.hand_held import (
@@ -102,6 +102,7 @@ from uvbrdf.capture.hand_held import (
     phone_camera,
     sample_poses,
 )
+from uvbrdf.capture.photo_io import write_photo
 from uvbrdf.capture.photo_render import CameraRenderer, _heightfield_hits, _Texture
 from uvbrdf.capture.pose import Poses, look_at, project_with_depth
 from uvbrdf.capture.scene import Scene, make_scene
