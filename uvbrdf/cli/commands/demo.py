@@ -97,7 +97,7 @@ def _truth_stage(report: dict[str, Any], dictionary_name: str) -> Any:
     def truth(ctx: Any) -> None:
         import matplotlib.pyplot as plt
 
-        from uvbrdf.apply.report import extent_mm, figure_data_uri, img_tag, section
+        from uvbrdf.apply.report_html import extent_mm, figure_data_uri, img_tag, section
         from uvbrdf.capture.align import alignment_errors
         from uvbrdf.capture.simulate import GroundTruth
         from uvbrdf.capture.stack import photo_subset

@@ -1,0 +1,645 @@
+"""The report's sections: one HTML fragment per stage of the method, each with its figures.
+
+Hui et al. (ICCV 2017): the input photos, the board detections and reprojection errors of the
+alignment (Sec. 4); the normal map (Fig. 5b colours, RGB = (n + 1)/2); the SV-BRDF as diffuse
+albedo, specular peak and GGX roughness; the abundances of the K exemplars (Eq. 5); the
+material-trait map of Sec. 5.2 (Fig. 7); where the univariate samples pin the result down; the
+check on held-out photos against the flat-normal Lambert + lobe baseline; the surface of
+Sec. 5.1; renders under novel lights; and the run's numbers.  Each ``*_section`` function takes
+pipeline objects and returns a fragment built with :mod:`uvbrdf.apply.report_html`.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uvbrdf.apply.report_html import (
+    _display8,
+    _imshow_map,
+    _map_axes,
+    _p,
+    _pctl,
+    extent_mm,
+    figure_data_uri,
+    img_tag,
+    jpeg_data_uri,
+    png_data_uri,
+    section,
+)
+
+__all__ = ["specular_peak", "contact_sheet_section", "detections_section", "alignment_section",
+           "normals_section", "materials_section", "abundances_section", "traits_section",
+           "trust_section", "heldout_section", "surface_section", "material_section",
+           "relight_section", "numbers_section"]
+
+
+# ------------------------------------------------------------------------------------------------
+# the BRDF as maps
+# ------------------------------------------------------------------------------------------------
+def specular_peak(rec: Any, floor_deg: float = 60.0) -> tuple[NDArray[np.float32],
+                                                                 NDArray[np.float32]]:
+    r"""Diffuse albedo and specular peak of each pixel's univariate slice.
+
+    ``diffuse`` (H, W, 3) is :math:`\pi\hat\rho_p(\theta_f, 0, 0)` at :math:`\theta_f` =
+    ``floor_deg`` (outside the lobe; the albedo of a Lambertian surface), ``peak`` (H, W) the
+    channel mean of :math:`\hat\rho_p(0) - \hat\rho_p(\theta_f)` in 1/sr: how far the collocated
+    slice :math:`\hat D_{uni}\hat{\mathbf c}_p` (Eq. 5) rises above its floor.
+
+    Examples
+    --------
+    >>> from uvbrdf.apply.edit import _doc_reconstruction
+    >>> d, s = specular_peak(_doc_reconstruction())
+    >>> d.shape, s.shape, round(float(d[0, 0, 0]), 3)
+    ((4, 6, 3), (4, 6), 0.8)
+    """
+    g = rec.grid
+    th = g.theta_h_nodes()
+    uni = np.maximum(np.asarray(rec.exemplar_table)[:, g.univariate_indices(), :], 0)
+    f = int(np.clip(np.searchsorted(th, np.radians(floor_deg)), 1, th.size - 1))
+    c = np.asarray(rec.abundances, np.float64)
+    top = np.einsum("hwkc,kc->hwc", c, uni[:, 0])
+    floor = np.einsum("hwkc,kc->hwc", c, uni[:, f])
+    return (np.pi * floor).astype(np.float32), (top - floor).mean(axis=-1).astype(np.float32)
+
+
+# ------------------------------------------------------------------------------------------------
+# sections
+# ------------------------------------------------------------------------------------------------
+def contact_sheet_section(capture_dir: str | Path, stack: Any,
+                          heldout: Sequence[str] = (), max_photos: int = 80,
+                          thumb_px: int = 160, progress: bool = False) -> str:
+    """Thumbnails of the input photos: kept (green), held out (blue), dropped (red, with why).
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    from uvbrdf.capture.capture_io import read_capture
+
+    cap = read_capture(capture_dir)
+    kept = set(stack.meta.get("photos", []))
+    dropped = dict(stack.meta.get("dropped", {}))
+    held = set(heldout)
+    idx = list(range(len(cap)))
+    if len(idx) > max_photos:
+        idx = [int(i) for i in np.unique(np.linspace(0, len(cap) - 1, max_photos).round())]
+    it = idx
+    if progress:
+        from tqdm.auto import tqdm
+        it = tqdm(idx, desc="report: contact sheet", unit="photo", leave=False)
+    figs = []
+    for i in it:
+        name = cap.photos[i].file
+        img = cap.read_photo(i)
+        step = max(1, int(np.ceil(img.shape[1] / thumb_px)))
+        small = _display8(img[::step, ::step])
+        if name in dropped:
+            cls, why = "dropped", f"dropped: {dropped[name]}"
+        elif name in held:
+            cls, why = "held", "held out (check)"
+        elif name in kept:
+            cls, why = "kept", "kept"
+        else:
+            cls, why = "dropped", "not used"
+        figs.append(f'<figure class="{cls}">{img_tag(jpeg_data_uri(small), name, cls="")}'
+                    f"<figcaption>{html.escape(Path(name).name)}: {html.escape(why)}"
+                    "</figcaption></figure>")
+    n_kept = len(kept)
+    text = _p(f"{len(cap)} photos in <code>{html.escape(str(cap.root))}</code>: {n_kept} kept "
+              f"(green), {len(held)} of them held out for the check below (blue), "
+              f"{len(dropped)} dropped (red, with the reason)."
+              + (f" Showing {len(idx)} of them, evenly spread." if len(idx) < len(cap) else "")
+              + " Thumbnails are tone-mapped for display (auto exposure, sRGB).")
+    return section("Input photos", text + '<div class="sheet">' + "".join(figs) + "</div>",
+                   "photos")
+
+
+def detections_section(capture_dir: str | Path, stack: Any, n: int = 3) -> str:
+    """The boards found in ``n`` kept photos (corners in the board's canonical order, first corner
+    circled), as the alignment of Sec. 4 used them.
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    import matplotlib.pyplot as plt
+
+    from uvbrdf.capture.align import detect_boards
+    from uvbrdf.capture.capture_io import read_capture
+
+    cap = read_capture(capture_dir)
+    if cap.kind != "photos" or cap.target is None:
+        return section("Board detections", _p("A pre-rectified capture: no boards to detect."),
+                       "boards")
+    names = [p.file for p in cap.photos]
+    kept = [names.index(f) for f in stack.meta.get("photos", []) if f in names]
+    pick = [kept[int(i)] for i in np.unique(np.linspace(0, len(kept) - 1, min(n, len(kept)))
+                                            .round())] if kept else []
+    if not pick:
+        return section("Board detections", _p("No kept photo to show."), "boards")
+    fig, axes = plt.subplots(1, len(pick), figsize=(5.2 * len(pick), 4.2), squeeze=False)
+    colours = plt.cm.tab10.colors
+    for ax, i in zip(axes[0], pick, strict=True):
+        img = cap.read_photo(i)
+        dets = detect_boards(img, cap.target)
+        ax.imshow(_display8(img), extent=[-0.5, img.shape[1] - 0.5, img.shape[0] - 0.5, -0.5])
+        for k, (bid, d) in enumerate(sorted(dets.items())):
+            c = colours[k % len(colours)]
+            pts = d.image_points
+            ax.plot(pts[:, 0], pts[:, 1], ".", ms=2.5, color=c, label=f"board {bid}")
+            ax.plot(pts[0, 0], pts[0, 1], "o", mfc="none", ms=9, color=c)
+        ax.set_title(f"{Path(names[i]).name}: {len(dets)} of {len(cap.target.boards)} boards")
+        ax.set_xlabel("column (px)")
+        ax.set_ylabel("row (px)")
+        ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    text = _p("The checkerboards found in a few of the kept photos; each board's corners give "
+              "the photo's homography and, with the camera matrix, the camera pose (Sec. 4).")
+    return section("Board detections", text + img_tag(figure_data_uri(fig), "board detections"),
+                   "boards")
+
+
+def alignment_section(stack: Any, heldout: Sequence[str] = ()) -> str:
+    """Reprojection error per photo and the camera (flash) positions over the sample.
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    import matplotlib.pyplot as plt
+
+    m = stack.meta
+    names = [Path(p).name for p in m.get("photos", [])]
+    rms = np.asarray(m.get("reprojection_rms_px", []), float)
+    hrms = np.asarray(m.get("homography_rms_px", []), float)
+    cams = np.asarray(stack.camera_positions) * 1e3
+    held = np.array([p in set(heldout) for p in m.get("photos", [])], bool)
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(12, 4.2),
+                                 gridspec_kw={"width_ratios": [1.6, 1]})
+    if rms.size:
+        x = np.arange(rms.size)
+        a0.bar(x - 0.2, rms, 0.4, label="pose (PnP) reprojection RMS")
+        if hrms.size == rms.size:
+            a0.bar(x + 0.2, hrms, 0.4, label="homography RMS")
+        a0.set_xticks(x[:: max(1, x.size // 20)], [names[i] for i in x[:: max(1, x.size // 20)]],
+                      rotation=60, ha="right", fontsize=7)
+        a0.set_ylabel("RMS error (px)")
+        a0.set_xlabel("kept photo")
+        a0.set_title(f"board corners re-projected (median {np.median(rms):.3f} px)")
+        a0.set_ylim(0, 1.3 * max(float(rms.max()), float(hrms.max()) if hrms.size else 0.0,
+                                 1e-3))
+        a0.legend(fontsize=8, loc="upper right", ncol=2)
+    else:
+        a0.text(0.5, 0.5, "pre-rectified capture: no reprojection errors", ha="center",
+                transform=a0.transAxes)
+        a0.set_xlabel("kept photo")
+        a0.set_ylabel("RMS error (px)")
+    sc = a1.scatter(cams[:, 0], cams[:, 1], c=cams[:, 2], cmap="viridis", s=30,
+                    edgecolors=np.where(held, "#36c", "none").tolist(), linewidths=1.5)
+    ext = extent_mm(stack.world_points)
+    a1.add_patch(plt.Rectangle((min(ext[:2]), min(ext[2:])), abs(ext[1] - ext[0]),
+                               abs(ext[3] - ext[2]), fill=False, ls="--", color="k"))
+    a1.set_aspect("equal")
+    a1.set_xlabel("x (mm)")
+    a1.set_ylabel("y (mm)")
+    a1.set_title("camera centres (sample dashed)")
+    fig.colorbar(sc, ax=a1, label="height above the sample (mm)")
+    fig.tight_layout()
+    text = _p("Left: how far the detected board corners lie from where the estimated pose "
+              "projects them; a good alignment is well under a pixel. Right: where the camera "
+              "(and its flash) was for each kept photo, seen from above; blue rings mark the "
+              "photos held out for the check.")
+    return section("Alignment", text + img_tag(figure_data_uri(fig), "alignment errors"),
+                   "alignment")
+
+
+def _normal_key(size: int = 128) -> NDArray[np.uint8]:
+    from uvbrdf.svbrdf.result import normals_to_rgb
+
+    y, x = np.mgrid[1:-1:size * 1j, -1:1:size * 1j]
+    r2 = x**2 + y**2
+    n = np.stack([x, y, np.sqrt(np.clip(1 - r2, 0, 1))], -1)
+    rgb = normals_to_rgb(n)
+    rgb[r2 > 1] = 255
+    return rgb
+
+
+def normals_section(rec: Any) -> str:
+    """The normal map (RGB = (n + 1)/2, the paper's Fig. 5b) with its colour key and the tilt.
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    import matplotlib.pyplot as plt
+
+    from uvbrdf.svbrdf.result import normals_to_rgb
+
+    ext = extent_mm(rec.world_points)
+    n = np.asarray(rec.normals, np.float64)
+    tilt = np.degrees(np.arccos(np.clip(n[..., 2], -1, 1)))
+    fig, (a0, a1, a2) = plt.subplots(1, 3, figsize=(14, 4.4),
+                                     gridspec_kw={"width_ratios": [1, 0.45, 1.1]})
+    a0.imshow(normals_to_rgb(n), extent=ext, interpolation="nearest")
+    a0.set_title("normal map")
+    _map_axes(a0, ext)
+    a1.imshow(_normal_key(), extent=[-1, 1, -1, 1])
+    a1.set_title("colour key")
+    a1.set_xlabel("normal x component")
+    a1.set_ylabel("normal y component")
+    _imshow_map(a2, fig, tilt, ext, "tilt from the sample plane's normal", "tilt (deg)",
+                cmap="magma", vmin=0, vmax=max(5.0, float(_pctl(tilt, 99))))
+    fig.tight_layout()
+    text = _p(f"Per-pixel normals in the sample frame (x right, y up, z towards the camera): "
+              f"median tilt {_pctl(tilt, 50):.1f} deg, 99th percentile "
+              f"{_pctl(tilt, 99):.1f} deg.")
+    return section("Normals", text + img_tag(figure_data_uri(fig), "normal map"), "normals")
+
+
+def materials_section(rec: Any, roughness: ArrayLike | None = None) -> str:
+    """Diffuse albedo, specular peak and GGX roughness maps with colourbars and units.
+
+    ``roughness`` (H, W) is glTF's perceptual roughness (:func:`uvbrdf.surface.mesh.pbr_maps`);
+    computed when not given.
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    from uvbrdf.common.colour import linear_to_srgb8
+
+    if roughness is None:
+        from uvbrdf.surface.mesh import pbr_maps
+        roughness = pbr_maps(rec)["roughness"]
+    diffuse, peak = specular_peak(rec)
+    ext = extent_mm(rec.world_points)
+    fig, ax = plt.subplots(2, 2, figsize=(12, 9.5))
+    ax[0, 0].imshow(linear_to_srgb8(np.clip(diffuse, 0, 1)), extent=ext, interpolation="nearest")
+    ax[0, 0].set_title("diffuse colour (sRGB)")
+    _map_axes(ax[0, 0], ext)
+    _imshow_map(ax[0, 1], fig, diffuse.mean(-1), ext, "diffuse albedo (RGB mean)",
+                "albedo π ρ(θ_h = 60°) (unitless)", cmap="gray", vmin=0,
+                vmax=max(1e-3, float(_pctl(diffuse.mean(-1), 99.5))))
+    pk = np.clip(np.nan_to_num(peak), 1e-3, None)
+    _imshow_map(ax[1, 0], fig, pk, ext, "specular peak above the diffuse floor",
+                "ρ(θ_h = 0) − ρ(θ_h = 60°) (1/sr)", cmap="inferno",
+                norm=LogNorm(vmin=1e-3, vmax=max(2e-3, float(pk.max()))))
+    _imshow_map(ax[1, 1], fig, np.asarray(roughness), ext, "roughness (glTF, √α of GGX)",
+                "roughness (unitless, 0 = mirror)", cmap="viridis", vmin=0, vmax=1)
+    fig.tight_layout()
+    text = _p("The recovered SV-BRDF (each pixel's univariate slice, Eq. 5) summarised as three "
+              "maps: the albedo of its diffuse floor, how high its specular lobe rises above "
+              "that floor (log scale), and the GGX roughness whose lobe has the same half width.")
+    return section("Diffuse, specular and roughness", text + img_tag(figure_data_uri(fig),
+                                                                    "material maps"), "brdf")
+
+
+def abundances_section(rec: Any) -> str:
+    """One map per exemplar of its abundance (RGB mean), named by the exemplar (Eq. 5).
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    import matplotlib.pyplot as plt
+
+    k = rec.n_exemplars
+    cols = min(4, k)
+    rows = int(np.ceil(k / cols))
+    ext = extent_mm(rec.world_points)
+    ab = np.asarray(rec.abundances, np.float64).mean(-1)
+    top = max(1e-6, float(_pctl(ab, 99.5)))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.2 * rows), squeeze=False)
+    for i, ax in enumerate(axes.ravel()):
+        if i >= k:
+            ax.axis("off")
+            continue
+        _imshow_map(ax, fig, ab[..., i], ext, rec.exemplar_names[i], "abundance", cmap="gray",
+                    vmin=0, vmax=top)
+        ax.title.set_fontsize(9)
+    fig.tight_layout()
+    share = ab.sum(axis=(0, 1)) / max(ab.sum(), 1e-12)
+    order = np.argsort(-share)
+    lst = ", ".join(f"{html.escape(rec.exemplar_names[i])} {100 * share[i]:.0f} %" for i in order)
+    text = _p(f"Each pixel's BRDF is a non-negative mix of {k} exemplars chosen from the "
+              f"dictionary (Eq. 5); share of the total abundance: {lst}.")
+    return section("Exemplar abundances", text + img_tag(figure_data_uri(fig), "abundances"),
+                   "abundances")
+
+
+def traits_section(rec: Any, fractions: ArrayLike | None) -> str:
+    """The material-trait map (Sec. 5.2, Fig. 7) with a legend of the groups.
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    from uvbrdf.apply.traits import TRAIT_COLOURS, trait_false_colour, trait_segmentation
+    from uvbrdf.library.core import TRAITS
+
+    if fractions is None:
+        return section("Material traits", _p("Not computed."), "traits")
+    m = np.asarray(fractions)
+    seg = trait_segmentation(m)
+    ext = extent_mm(rec.world_points)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.imshow(trait_false_colour(m), extent=ext, interpolation="nearest")
+    _map_axes(ax, ext)
+    ax.set_title("material traits (colours mixed by energy fraction)")
+    ax.legend(handles=[Patch(color=TRAIT_COLOURS[g], label=f"{g} "
+                             f"({100 * np.mean(seg == i):.0f} % of pixels)")
+                       for i, g in enumerate(TRAITS)],
+              loc="upper left", bbox_to_anchor=(1.02, 1), fontsize=8)
+    fig.tight_layout()
+    legend = "<ul>" + "".join(
+        '<li><span style="display:inline-block;width:1em;height:1em;background:rgb('
+        + ",".join(str(int(round(255 * c))) for c in TRAIT_COLOURS[g]) + f')"></span> '
+        f"{html.escape(g)}: {100 * np.mean(seg == i):.0f} % of the pixels</li>"
+        for i, g in enumerate(TRAITS)) + "</ul>"
+    text = _p("Each exemplar carries its library's trait label; a pixel's colour mixes the "
+              "groups by the share of reflected energy their exemplars contribute.") + legend
+    return section("Material traits", text + img_tag(figure_data_uri(fig), "trait map"), "traits")
+
+
+def trust_section(rec: Any, warnings_out: list[str] | None = None) -> str:
+    """Where to trust the result: smallest theta_h seen, residual, normal uncertainty, photos.
+
+    Appends a warning to ``warnings_out`` when many pixels never saw their highlight.
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    import matplotlib.pyplot as plt
+
+    ext = extent_mm(rec.world_points)
+    thmin = np.degrees(rec.theta_h_min())
+    res = 100 * np.asarray(rec.residual, np.float64)
+    sig = np.degrees(np.asarray(rec.normal_uncertainty, np.float64))
+    cnt = np.asarray(rec.valid_count)
+    fig, ax = plt.subplots(2, 2, figsize=(12, 9.5))
+    _imshow_map(ax[0, 0], fig, thmin, ext, "smallest half-angle θ_h seen", "θ_h min (deg)",
+                cmap="viridis_r", vmin=0, vmax=max(10.0, float(_pctl(thmin, 99))))
+    _imshow_map(ax[0, 1], fig, res, ext, "in-sample residual", "relative RMS residual (%)",
+                cmap="magma", vmin=0, vmax=max(1.0, float(_pctl(res, 99))))
+    _imshow_map(ax[1, 0], fig, sig, ext, "normal uncertainty (lower bound)", "std. dev. (deg)",
+                cmap="cividis", vmin=0, vmax=max(0.5, float(_pctl(sig, 99))))
+    _imshow_map(ax[1, 1], fig, cnt, ext, "photos usable per pixel", "photos", cmap="Blues",
+                vmin=0)
+    fig.tight_layout()
+    seen5 = float(np.mean(np.nan_to_num(thmin, nan=90.0) <= 5.0))
+    seen10 = float(np.mean(np.nan_to_num(thmin, nan=90.0) <= 10.0))
+    if warnings_out is not None and seen10 < 0.5:
+        warnings_out.append(f"only {100 * seen10:.0f} % of the pixels saw a half-angle under "
+                            "10 deg: their specular peaks come from the dictionary prior, not "
+                            "from measurements; take photos closer to the mirror direction")
+    text = _p(
+        "The method measures each pixel's BRDF only along θ_h (the univariate slice). A pixel "
+        "whose smallest θ_h is large never saw its highlight: its specular peak is inferred "
+        f"from the dictionary. Here {100 * seen5:.0f} % of the pixels saw θ_h ≤ 5° and "
+        f"{100 * seen10:.0f} % θ_h ≤ 10°. The residual is how far the fit misses the photos it "
+        f"used (median {_pctl(res, 50):.1f} %); the normal uncertainty is the spread the "
+        f"data allow with the BRDF held fixed (median {_pctl(sig, 50):.2f} deg; a lower "
+        "bound, useful to rank pixels).")
+    return section("Where to trust the result", text + img_tag(figure_data_uri(fig),
+                                                               "confidence maps"), "trust")
+
+
+def _pct(v: float | None) -> str:
+    return "n/a" if v is None or not np.isfinite(v) else f"{100 * v:.1f} %"
+
+
+def heldout_section(check: dict[str, Any], rec: Any, stack: Any) -> str:
+    """The held-out-photo check, in words, beside the flat-normal Lambert baseline's number.
+
+    ``check`` is :func:`uvbrdf.apply.run.heldout_check`'s result (empty: no check).
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    import matplotlib.pyplot as plt
+
+    if not check:
+        return section("Held-out photos", _p(
+            "No photos were held out (too few photos kept, or the check was switched off), so "
+            "there is no test of the result on photos it did not see."), "heldout")
+    ours, base, orc = check["ours"], check.get("baseline"), check.get("oracle")
+    ins = rec.meta.get("in_sample_error")
+    cv = rec.meta.get("cv") or {}
+    rows = [("this reconstruction, photos it did not see", _pct(ours)),
+            ("this reconstruction, photos it was fitted to (in-sample)", _pct(ins)),
+            ("flat normals + per-pixel Lambert albedo + one global lobe (baseline), held out",
+             _pct(base))]
+    if orc is not None:
+        rows.append(("the simulator's true normals and materials, held out", _pct(orc)))
+    tab = "<table><tr><th>prediction of the held-out photos</th><th>relative error</th></tr>" + \
+        "".join(f"<tr><td>{html.escape(a)}</td><td>{b}</td></tr>" for a, b in rows) + "</table>"
+    verdict = ""
+    if base is not None:
+        if ours < base:
+            verdict = (f"The reconstruction predicts them {base / max(ours, 1e-12):.1f} times "
+                       "better than the baseline, so its normals and BRDFs explain how the "
+                       "sample's appearance changes with the light.")
+        else:
+            verdict = ("The reconstruction does <b>not</b> beat the baseline on these photos: "
+                       "treat its normals and specular maps with caution.")
+    if orc is not None and np.isfinite(orc):
+        verdict += (f" The simulated truth itself scores {_pct(orc)}: the reconstruction is "
+                    f"{100 * (ours - orc):.1f} percentage points above that floor.")
+    words = (
+        f"{len(check['photos'])} photos, spread over the capture, were set aside before the "
+        "reconstruction and are predicted here from their camera and flash positions alone. "
+        "The error is the relative RMS difference √(Σ(predicted − measured)² / Σ measured²) "
+        "over the sample's valid pixels: 0 % is a perfect prediction, 100 % is what predicting "
+        "a black photo scores. It is not the error of the normals: a highlight shifted by one "
+        "pixel, or a little too bright, adds a lot because highlights carry most of the "
+        "squared signal, so a few tens of per cent can still go with normals accurate to about "
+        "a degree. Compare it with the baseline fitted to the same photos, which knows nothing "
+        "of normals or spatially varying highlights. ")
+    if orc is not None:
+        words += ("The last row is the floor: the exact simulated sample itself misses the "
+                  "photos by that much (sensor noise, alignment and resampling). ")
+    if cv.get("heldout_error"):
+        words += (f"(The cross-validation that chose the prior strength scored "
+                  f"{_pct(min(cv['heldout_error']))} on a strided sub-image with a shortened "
+                  "search: it ranks models, it does not measure the result.)")
+    fig_html = ""
+    if "pred" in check:
+        per = check["per_photo"]["ours"]
+        j = int(np.argsort(per)[len(per) // 2])
+        q = check["photos"][j]
+        meas = stack.intensities[q]
+        e = None
+        from uvbrdf.brdf.render import auto_exposure
+        e = auto_exposure(meas)
+        panels = [("measured", meas), ("this reconstruction", check["pred"][j])]
+        if "pred_baseline" in check:
+            panels.append(("baseline", check["pred_baseline"][j]))
+        ext = extent_mm(stack.world_points)
+        fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4.6 * (len(panels) + 1), 4.2))
+        for ax, (t, im) in zip(axes[:-1], panels, strict=True):
+            ax.imshow(_display8(np.where(stack.valid[q][..., None], im, 0), e), extent=ext,
+                      interpolation="nearest")
+            ax.set_title(t)
+            _map_axes(ax, ext)
+        diff = np.abs(check["pred"][j] - meas).mean(-1) / max(float(np.percentile(
+            meas.mean(-1), 99)), 1e-12)
+        _imshow_map(axes[-1], fig, np.where(stack.valid[q], 100 * diff, np.nan), ext,
+                    "|reconstruction − measured|", "% of the photo's bright level",
+                    cmap="magma", vmin=0)
+        fig.tight_layout()
+        name = Path(stack.meta.get("photos", [str(q)])[q]).name if stack.meta.get("photos") \
+            else str(q)
+        fig_html = _p(f"The median held-out photo ({html.escape(name)}, same exposure for "
+                      "the three renders):") + img_tag(figure_data_uri(fig), "held-out photo")
+    return section("Held-out photos", _p(words) + tab + _p(verdict) + fig_html, "heldout")
+
+
+def surface_section(image: ArrayLike | None, relief: dict[str, float] | None = None) -> str:
+    """The integrated surface (Sec. 5.1): an off-screen pyvista screenshot.
+
+    Examples
+    --------
+    >>> section_html = surface_section(None)
+    >>> "not rendered" in section_html
+    True
+    """
+    if image is None:
+        return section("3-D surface", _p("The 3-D surface was not rendered (no OpenGL for VTK "
+                                         "here); surface/surface.ply holds the mesh."), "surface")
+    txt = ""
+    if relief:
+        txt = (f"Relief range {relief['relief_range_mm']:.3f} mm (RMS "
+               f"{relief['relief_rms_mm']:.3f} mm), exaggerated in the picture; ")
+    text = _p(txt + "the normals integrated by a confidence-weighted Poisson solve and "
+              "textured with the directional albedo. The mesh is in surface/ (PLY, OBJ).")
+    return section("3-D surface", text + img_tag(png_data_uri(np.asarray(image, np.uint8)),
+                                                 "3-D surface", 800), "surface")
+
+
+def material_section(material_dir: str | Path | None) -> str:
+    """The glTF material export: what was written, how well the one-lobe glTF material
+    reproduces the reconstruction (``material.json``), and the side-by-side renders.
+
+    Examples
+    --------
+    >>> "not exported" in material_section(None)
+    True
+    """
+    if material_dir is None or not (Path(material_dir) / "material.json").is_file():
+        return section("Material for engines", _p("The material was not exported."), "material")
+    d = Path(material_dir)
+    info = json.loads((d / "material.json").read_text())
+    fit = info.get("fit", {})
+    rows = "".join(
+        f"<tr><td>{name}</td><td>{100 * fit[key]['rel_rmse']:.1f} %</td>"
+        f"<td>{fit[key]['srgb8_rmse']:.1f}</td>"
+        f"<td>{100 * fit[key].get('baseline_rel_rmse', float('nan')):.1f} %</td></tr>"
+        for key, name in (("capture", "the capture's flashes"), ("novel", "novel lights"))
+        if key in fit)
+    table = ("<table><tr><th>lights</th><th>glTF fit, relative RMSE</th>"
+             "<th>glTF fit, sRGB RMSE (8-bit codes)</th><th>lobe-width maps, relative RMSE"
+             "</th></tr>" + rows + "</table>") if rows else ""
+    text = _p("A glTF 2.0 metallic-roughness material (Lambert base + GGX, Schlick Fresnel) "
+              "fitted per pixel to the recovered SV-BRDF, for Blender and game engines: "
+              "<code>material/material.glb</code> (mesh with UVs, base colour, packed "
+              "metallic-roughness and tangent-space normal textures), "
+              "<code>material/material.obj</code> + <code>.mtl</code> and the PNG textures. "
+              "The table says how closely the one-lobe glTF material re-renders the "
+              "reconstruction; the tabulated BRDF itself is in reconstruction.npz.")
+    fig = ""
+    if (d / "fit_comparison.png").is_file():
+        import imageio.v3 as iio
+
+        fig = img_tag(png_data_uri(iio.imread(d / "fit_comparison.png")[..., :3]),
+                      "the reconstruction and its glTF fit rendered side by side", 900)
+    return section("Material for engines", text + table + fig, "material")
+
+
+def relight_section(renders: Sequence[tuple[ArrayLike, ArrayLike]], world_points: ArrayLike,
+                    camera_m: ArrayLike, exposure: float | None = None,
+                    panel_px: int = 450) -> str:
+    """Renders under novel point lights, each shown with its shorter side >= ``panel_px`` pixels.
+
+    ``renders``: (light position in metres, linear RGB image) pairs, one exposure for all; each
+    image is enlarged by an integer factor (each sample pixel a block of screen pixels).
+
+    Examples
+    --------
+    >>> # see tests/test_report.py
+    """
+    if not renders:
+        return section("Novel lights", _p("No renders."), "relight")
+    from uvbrdf.brdf.render import auto_exposure
+
+    imgs = [np.asarray(im) for _, im in renders]
+    e = auto_exposure(np.stack(imgs)) if exposure is None else exposure
+    wp = np.asarray(world_points, np.float64)
+    h, w = imgs[0].shape[:2]
+    px_mm = float(np.linalg.norm(wp[0, -1] - wp[0, 0]) / max(w - 1, 1)) * 1e3
+    k = max(1, int(np.ceil(panel_px / max(1, min(h, w)))))
+    figs = []
+    for light, im in renders:
+        lt = np.asarray(light, float) * 1e3
+        big = np.repeat(np.repeat(_display8(im, e), k, axis=0), k, axis=1)
+        cap = f"light at ({lt[0]:.0f}, {lt[1]:.0f}, {lt[2]:.0f}) mm"
+        figs.append(f'<figure style="margin:0">{img_tag(png_data_uri(big), cap)}'
+                    f"<figcaption>{html.escape(cap)}</figcaption></figure>")
+    c = np.asarray(camera_m, float) * 1e3
+    text = _p(f"The reconstruction re-rendered with the camera at ({c[0]:.0f}, {c[1]:.0f}, "
+              f"{c[2]:.0f}) mm above the sample centre and a point light away from it (full 3-D "
+              "exemplar tables, so the lights see the BRDF's θ_d dependence); one exposure for "
+              f"all, sRGB; x to the right, y up; {w} x {h} pixels of {px_mm:.2g} mm, each shown "
+              f"as {k} x {k} screen pixels. Linear renders: relit/relit.npy.")
+    return section("Novel lights", text + '<div style="display:flex;flex-wrap:wrap;gap:8px">'
+                   + "".join(figs) + "</div>", "relight")
+
+
+def numbers_section(numbers: dict[str, Any]) -> str:
+    """A table of the run's numbers (photos, errors, timings, versions).
+
+    Examples
+    --------
+    >>> "<table>" in numbers_section({"align": {"kept": 3}})
+    True
+    """
+    def fmt(v: Any) -> str:
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        if isinstance(v, dict):
+            return ", ".join(f"{k}: {fmt(x)}" for k, x in v.items()) or "none"
+        if isinstance(v, (list, tuple)):
+            return ", ".join(fmt(x) for x in v) if len(v) <= 12 else \
+                ", ".join(fmt(x) for x in v[:12]) + f", ... ({len(v)})"
+        return str(v)
+
+    rows = []
+    for group, vals in numbers.items():
+        if group in ("warnings", "files"):
+            continue
+        if isinstance(vals, dict):
+            for k, v in vals.items():
+                if k in ("per_photo",):
+                    continue
+                rows.append((group, k, fmt(v)))
+        else:
+            rows.append((group, "", fmt(vals)))
+    tab = "<table><tr><th>stage</th><th>quantity</th><th>value</th></tr>" + "".join(
+        f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td><td>{html.escape(c)}</td></tr>"
+        for a, b, c in rows) + "</table>"
+    return section("The numbers", _p("Everything also in run.json (errors are relative RMS, "
+                                     "fractions of 1; times in seconds).") + tab, "numbers")
