@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.capture_io import INTRINSICS_FORMAT, CameraModel
-from uvbrdf.capture.target import TargetLayout
+from uvbrdf.capture.target_layout import TargetLayout
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["BOARDS", "Calibration", "board_views", "calibrate_camera", "write_intrinsics"]

@@ -23,7 +23,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.pose import _apply_h
-from uvbrdf.capture.target import Board, TargetLayout, charuco_board
+from uvbrdf.capture.target_layout import Board, TargetLayout
+from uvbrdf.capture.target_pattern import charuco_board
 from uvbrdf.common.colour import linear_to_srgb8
 from uvbrdf.errors import UvbrdfError
 

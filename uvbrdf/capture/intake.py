@@ -56,7 +56,7 @@ from uvbrdf.capture.capture_io import (
     read_intrinsics,
 )
 from uvbrdf.capture.exif import intrinsics_from_exif, read_exif
-from uvbrdf.capture.target import TargetLayout, default_layout
+from uvbrdf.capture.target_layout import TargetLayout, default_layout
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [

@@ -14,7 +14,8 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.capture.capture_io import CameraModel
 from uvbrdf.capture.image_formation import angular_falloff
 from uvbrdf.capture.scene import Scene
-from uvbrdf.capture.target import TargetLayout, albedo_at
+from uvbrdf.capture.target_layout import TargetLayout
+from uvbrdf.capture.target_pattern import albedo_at
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["CameraRenderer"]

@@ -22,7 +22,8 @@ from uvbrdf.capture.capture_io import (
 from uvbrdf.capture.detect import _sample
 from uvbrdf.capture.image_formation import flash_falloff
 from uvbrdf.capture.pose import Pose, project_points
-from uvbrdf.capture.target import TargetLayout, white_points
+from uvbrdf.capture.target_layout import TargetLayout
+from uvbrdf.capture.target_pattern import white_points
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [

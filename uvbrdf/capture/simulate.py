@@ -108,7 +108,7 @@ from uvbrdf.capture.pose import Poses, look_at, project_with_depth
 from uvbrdf.capture.scene import Scene, make_scene
 from uvbrdf.capture.shading import INTERPOLATIONS, render_points
 from uvbrdf.capture.stack import AlignedStack
-from uvbrdf.capture.target import TargetLayout, default_layout
+from uvbrdf.capture.target_layout import TargetLayout, default_layout
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.core import Dictionary
 

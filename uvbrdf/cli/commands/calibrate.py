@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from uvbrdf.capture.calibrate import calibrate_camera, write_intrinsics
-    from uvbrdf.capture.target import TargetLayout, default_layout
+    from uvbrdf.capture.target_layout import TargetLayout, default_layout
     from uvbrdf.errors import UvbrdfError
 
     if Path(args.out).exists() and not args.force:
