@@ -93,7 +93,7 @@ class Calibration:
 
 
 def _expand(photos: str | Path | Sequence[str | Path]) -> list[Path]:
-    from uvbrdf.capture.intake import list_photos
+    from uvbrdf.capture.source_photos import list_photos
 
     items = [photos] if isinstance(photos, (str, Path)) else list(photos)
     out: list[Path] = []
@@ -141,7 +141,8 @@ def board_views(
     import cv2
 
     from uvbrdf.capture.align import detect_boards, find_checkerboard, to_gray8
-    from uvbrdf.capture.intake import _bar, load_photo
+    from uvbrdf.capture.source_photos import load_photo
+    from uvbrdf.capture.video_frames import _bar
 
     if board not in BOARDS:
         raise UvbrdfError(f"board must be one of {', '.join(BOARDS)}, got {board!r}")
