@@ -21,6 +21,11 @@ for every pixel p at its level of the schedule,
 After the search, :func:`refine_at` takes Levenberg-Marquardt steps on each normal with the
 abundances refitted for every normal tried (variable projection).
 
+It is the one module of the package over ~700 lines, on purpose: numba compiles the kernels
+together with the small inlined helpers they call (NNLS, design rows, slice lookups, the
+image-formation formula), which cannot be imported from other modules' numpy code without
+losing the inlining, and splitting them across files would scatter one compiled unit.
+
 The NNLS is Lawson & Hanson's active-set method (1974, *Solving Least Squares Problems*,
 ch. 23) on the normal equations, with a Cholesky factorisation of the passive block.
 
