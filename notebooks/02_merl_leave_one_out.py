@@ -440,11 +440,11 @@ plt.show()
 #
 # Relative Gaussian noise $y_i(1+\sigma\varepsilon_i)$ on every sample (20 samples, **5 trials
 # as in §3**, $\alpha$ cross-validated at each noise level). The noise-free point *is* the run
-# of §3 (same draws, same seeds). An earlier version of this section used 2 trials and showed
-# a noise-free bivariate median well below §3's: the per-material error is the **mean over
-# trials** (the paper's statistic), and a mean over more trials catches more of the rare
-# failed trials (error > 1), so its median grows with the trial count. The cell below measures
-# that effect on §3's own trials, then draws the curve with the same 5 trials throughout.
+# of §3 (same draws, same seeds). The number of trials matters: the per-material error is the
+# **mean over trials** (the paper's statistic), and a mean over more trials catches more of the
+# rare failed trials (error > 1), so a median over 2 trials comes out well below one over 5. The
+# cell below measures that effect on §3's own trials, then draws the curve with the same 5
+# trials throughout.
 
 # %%
 for m in ("univariate", "bivariate"):
@@ -727,11 +727,11 @@ if MERL_LIKE:
     assert claims["univariate at 80 samples within 10% of its limit"]
     assert claims["univariate's win rate over bivariate falls with the budget"]
     assert claims["univariate beats bivariate on the median at the smallest budget (5 samples)"]
-    # better than the straightforward implementation's medians quoted in the issue
+    # better than a straightforward implementation of Eq. 3 (plain-space fit, fixed alpha)
     assert med["univariate"]["plain"] < 0.90 and med["bivariate"]["plain"] < 0.89
     assert med["univariate"]["cosine"] < 0.78 and med["bivariate"]["cosine"] < 0.91
     assert med["isotropic"]["cosine"] < 1.26
-    # the grazing corner dominates the plain norm (the issue: ~13 % of bins, ~95 % of ||rho||^2)
+    # the grazing corner dominates the plain norm (~13 % of the bins, ~95 % of ||rho||^2)
     # and much less the cosine-weighted one
     assert np.median(share_plain) > 0.8 and np.median(share_cos) < 0.5
     # the floor is the paper-independent bound: ~0.075 on the Neural-BRDF tables
