@@ -195,11 +195,12 @@ def test_missing_light_intensity_means_uncalibrated(tmp_path: Path) -> None:
 
 
 def test_16bit_png_with_an_8bit_encoding_warns(tmp_path: Path) -> None:
-    import uvbrdf.capture.capture_io as cio
 
     p = tmp_path / "a.png"
     cv2.imwrite(str(p), np.full((2, 2, 3), 30000, np.uint16))
-    cio._DEEP_WARNED.clear()
+    from uvbrdf.capture import photo_io
+
+    photo_io._DEEP_WARNED.clear()
     with pytest.warns(UserWarning, match="16-bit image with encoding 'srgb8'"):
         read_photo(p, "srgb8")
     with pytest.warns(UserWarning, match="linear16"):
