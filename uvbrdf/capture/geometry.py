@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.capture.image_formation import LightViewGeometry, light_view_geometry
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["CaptureGeometry", "GEOMETRY_FIELDS"]
+__all__ = ["CaptureGeometry", "GEOMETRY_FIELDS", "HoldsCaptureGeometry"]
 
 #: The fields of a :class:`CaptureGeometry` stored on disk, in order (the keys of the files
 #: written before it existed).
@@ -222,3 +222,58 @@ class CaptureGeometry:
                    pixel_size=float(data["pixel_size"]), light_axes=data["light_axes"],
                    falloff_exponent=float(data["falloff_exponent"]),
                    flash_scale=None if flash_scale is None else np.asarray(flash_scale))
+
+
+class HoldsCaptureGeometry:
+    """The fields of a held :class:`CaptureGeometry` (``self.capture_geometry``) as read-only
+    attributes: what :class:`~uvbrdf.capture.stack.AlignedStack` and
+    :class:`~uvbrdf.svbrdf.result.Reconstruction` share, written once.
+
+    Examples
+    --------
+    >>> class Holder(HoldsCaptureGeometry):
+    ...     def __init__(self, g):
+    ...         self.capture_geometry = g
+    >>> g = CaptureGeometry(np.zeros((1, 1, 3)), [[0, 0, 1.0]], [[0, 0, 1.0]], [1.0], 1e-3)
+    >>> Holder(g).pixel_size, Holder(g).camera_positions.shape
+    (0.001, (1, 3))
+    """
+
+    capture_geometry: CaptureGeometry
+
+    @property
+    def world_points(self) -> NDArray[np.float32]:
+        """(H, W, 3) world point of each pixel (metres)."""
+        return self.capture_geometry.world_points
+
+    @property
+    def pixel_size(self) -> float:
+        """Metres per sample pixel."""
+        return self.capture_geometry.pixel_size
+
+    @property
+    def camera_positions(self) -> NDArray[np.float64]:
+        """(Q, 3) camera centres of the capture (metres)."""
+        return self.capture_geometry.camera_positions
+
+    @property
+    def light_positions(self) -> NDArray[np.float64]:
+        """(Q, 3) flash positions of the capture (metres)."""
+        return self.capture_geometry.light_positions
+
+    @property
+    def light_intensities(self) -> NDArray[np.float64]:
+        r"""(Q, 3) :math:`E_q` per photo and channel (for a reconstruction: times its estimated
+        flash scale)."""
+        return self.capture_geometry.light_intensities
+
+    @property
+    def light_axes(self) -> NDArray[np.float64]:
+        """(Q, 3) unit flash axes."""
+        assert self.capture_geometry.light_axes is not None
+        return self.capture_geometry.light_axes
+
+    @property
+    def falloff_exponent(self) -> float:
+        r"""k of the flash's :math:`\cos^k` falloff."""
+        return self.capture_geometry.falloff_exponent

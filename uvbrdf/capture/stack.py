@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.geometry import CaptureGeometry
+from uvbrdf.capture.geometry import CaptureGeometry, HoldsCaptureGeometry
 from uvbrdf.capture.image_formation import LightViewGeometry
 from uvbrdf.common.npzio import json_field, load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
@@ -64,7 +64,7 @@ _GEOMETRY_ARGS = ("world_points", "camera_positions", "light_positions", "light_
 
 
 @dataclass(init=False)
-class AlignedStack:
+class AlignedStack(HoldsCaptureGeometry):
     r"""Linear photos of a near-planar sample on a common metric grid, with known lights and views.
 
     Parameters
@@ -150,42 +150,7 @@ class AlignedStack:
         self.meta = {} if meta is None else meta
         self.validate()
 
-    # -- the geometry's fields, as attributes -----------------------------------------------
-    @property
-    def world_points(self) -> NDArray[np.float32]:
-        """(H, W, 3) world point of each pixel (metres)."""
-        return self.capture_geometry.world_points
-
-    @property
-    def camera_positions(self) -> NDArray[np.float64]:
-        """(Q, 3) camera centres (metres)."""
-        return self.capture_geometry.camera_positions
-
-    @property
-    def light_positions(self) -> NDArray[np.float64]:
-        """(Q, 3) flash positions (metres)."""
-        return self.capture_geometry.light_positions
-
-    @property
-    def light_intensities(self) -> NDArray[np.float64]:
-        r"""(Q, 3) :math:`E_q` per photo and channel."""
-        return self.capture_geometry.light_intensities
-
-    @property
-    def pixel_size(self) -> float:
-        """Metres per sample pixel."""
-        return self.capture_geometry.pixel_size
-
-    @property
-    def light_axes(self) -> NDArray[np.float64]:
-        """(Q, 3) unit flash axes."""
-        assert self.capture_geometry.light_axes is not None
-        return self.capture_geometry.light_axes
-
-    @property
-    def falloff_exponent(self) -> float:
-        r"""k of the flash's :math:`\cos^k` falloff."""
-        return self.capture_geometry.falloff_exponent
+    # the capture geometry's fields are attributes (HoldsCaptureGeometry)
 
     # -- checks -------------------------------------------------------------------------------
     def validate(self, source: str = "AlignedStack") -> None:

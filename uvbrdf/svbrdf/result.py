@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.tabulated import TabulatedBRDF
-from uvbrdf.capture.geometry import CaptureGeometry
+from uvbrdf.capture.geometry import CaptureGeometry, HoldsCaptureGeometry
 from uvbrdf.common.colour import write_png
 from uvbrdf.common.metrics import angular_error
 from uvbrdf.common.npzio import json_field, load_npz, save_npz
@@ -81,7 +81,7 @@ def perturb_normals(normals: ArrayLike, angle: float, seed: int | np.random.Gene
 
 
 @dataclass(init=False)
-class Reconstruction:
+class Reconstruction(HoldsCaptureGeometry):
     """Per-pixel normals and SV-BRDF of a near-planar sample (Hui et al. 2017, Sec. 4).
 
     Parameters
@@ -193,42 +193,7 @@ class Reconstruction:
         self.meta = {} if meta is None else meta
         self.__post_init__()
 
-    # -- the capture geometry's fields, as attributes ----------------------------------------
-    @property
-    def world_points(self) -> NDArray[np.float32]:
-        """(H, W, 3) world point of each pixel (metres)."""
-        return self.capture_geometry.world_points
-
-    @property
-    def pixel_size(self) -> float:
-        """Metres per pixel."""
-        return self.capture_geometry.pixel_size
-
-    @property
-    def camera_positions(self) -> NDArray[np.float64]:
-        """(Q, 3) camera centres of the capture (metres)."""
-        return self.capture_geometry.camera_positions
-
-    @property
-    def light_positions(self) -> NDArray[np.float64]:
-        """(Q, 3) flash positions of the capture (metres)."""
-        return self.capture_geometry.light_positions
-
-    @property
-    def light_intensities(self) -> NDArray[np.float64]:
-        r"""(Q, 3) :math:`E_q` of the capture times the estimated flash scale."""
-        return self.capture_geometry.light_intensities
-
-    @property
-    def light_axes(self) -> NDArray[np.float64]:
-        """(Q, 3) unit flash axes of the capture."""
-        assert self.capture_geometry.light_axes is not None
-        return self.capture_geometry.light_axes
-
-    @property
-    def falloff_exponent(self) -> float:
-        r"""k of the flash's :math:`\cos^k` falloff."""
-        return self.capture_geometry.falloff_exponent
+    # the capture geometry's fields are attributes (HoldsCaptureGeometry)
 
     @property
     def flash_scale(self) -> NDArray[np.float64]:
