@@ -492,7 +492,7 @@ ax.legend(fontsize=7)
 plt.tight_layout()
 
 # %% [markdown]
-# ## Closing note
+# ## Summary
 #
 # *Numbers from the executed run (seed 2017); the asserts below check the claims.*
 #
@@ -534,7 +534,7 @@ plt.tight_layout()
 #   deviations — the bound is the actual accuracy of univariate identification.
 
 # %%
-# the numbers of the closing note, from this run
+# the numbers of the summary, from this run
 print("max rel. error, noiseless (collocated / 5 deg offset): " + ", ".join(
     f"{m} {exact[(m, 0.0)][0]:.0e}/{exact[(m, 5.0)][0]:.0e}" for m in identify.MODEL_NAMES))
 print("CRB rel. std at K=20, 1%: " + "; ".join(

@@ -748,7 +748,7 @@ assert claims["merl-nbrdf->synthetic: robust, no trial worse than predicting zer
 assert claims["merl-nbrdf->synthetic: robust within 1.3x of the in-database Eq. (3) median"]
 
 # %% [markdown]
-# ## Closing note: transfer in both directions
+# ## Summary: transfer in both directions
 #
 # Median cosine error of univariate recovery (20 samples, 5 trials) per option, in-database
 # and cross-library, both directions, as measured by `benchmarks/transfer.py` (share of trials
