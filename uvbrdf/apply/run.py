@@ -181,14 +181,6 @@ def holdout_indices(n_photos: int, n_held: int, min_train: int = 6) -> NDArray[n
     return np.unique(np.round(np.linspace(0, n_photos - 1, k + 2)[1:-1]).astype(np.int64))
 
 
-def _render_photos(model: Any, stack: Any, photos: NDArray[np.int64],
-                   scale: NDArray[np.float64] | None = None) -> NDArray[np.float32]:
-    s = np.ones(3) if scale is None else np.asarray(scale, np.float64)
-    return np.stack([model.render(stack.camera_positions[q], stack.light_positions[q],
-                                  stack.light_intensities[q] * s, stack.light_axes[q],
-                                  stack.falloff_exponent) for q in photos])
-
-
 def heldout_check(stack: Any, rec: Any, held: Sequence[int], baseline: Any = None,
                   oracle: Any = None) -> dict[str, Any]:
     r"""Re-render photos the reconstruction did not see and score them (relative RMSE).
@@ -210,6 +202,7 @@ def heldout_check(stack: Any, rec: Any, held: Sequence[int], baseline: Any = Non
     >>> # see tests/test_run.py; run_capture calls it with the held-out photos
     """
     from uvbrdf.common.metrics import relative_rmse
+    from uvbrdf.svbrdf.evaluation import render_photos
 
     held = np.asarray(held, np.int64)
     if held.size == 0:
@@ -222,7 +215,7 @@ def heldout_check(stack: Any, rec: Any, held: Sequence[int], baseline: Any = Non
         if model is None:
             out[name] = None
             continue
-        pred = _render_photos(model, stack, held, sc)
+        pred = render_photos(model, stack, held, sc)
         out[name] = relative_rmse(pred, obs, val)
         out["per_photo"][name] = [relative_rmse(pred[i], obs[i], val[i])
                                   for i in range(len(held))]

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.stack import AlignedStack, photo_subset
 from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear
@@ -24,11 +24,28 @@ from uvbrdf.svbrdf.result import Reconstruction
 
 __all__ = [
     "relative_rmse",
+    "render_photos",
     "heldout_photo_error",
     "degrade_srgb8",
     "misregister",
     "brdf_relative_error",
 ]
+
+
+def render_photos(model: Any, stack: AlignedStack, photos: Sequence[int] | NDArray[np.int64],
+                  scale: ArrayLike | None = None) -> NDArray[np.float32]:
+    """Render photos of ``stack`` (its cameras, flashes, intensities times ``scale`` and falloff)
+    with ``model``: a :class:`~uvbrdf.svbrdf.result.Reconstruction` or any model with the same
+    ``render(camera, light, intensity, axis, falloff)`` (the flat Lambert baseline).
+
+    Examples
+    --------
+    >>> # render_photos(rec, stack_all, [100, 101]).shape == (2, H, W, 3)
+    """
+    s = np.ones(3) if scale is None else np.asarray(scale, np.float64)
+    return np.stack([model.render(stack.camera_positions[q], stack.light_positions[q],
+                                  stack.light_intensities[q] * s, stack.light_axes[q],
+                                  stack.falloff_exponent) for q in photos])
 
 
 def heldout_photo_error(

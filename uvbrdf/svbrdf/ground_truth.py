@@ -31,6 +31,7 @@ from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import relative_rmse, tonemapped_rmse
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
+from uvbrdf.svbrdf.evaluation import render_photos
 from uvbrdf.svbrdf.result import Reconstruction, angular_error, perturb_normals
 
 __all__ = [
@@ -146,10 +147,7 @@ def heldout_error(model: Any, stack: AlignedStack, photos: Sequence[int]) -> flo
     q = np.asarray(photos, dtype=np.int64)
     if q.size == 0:
         raise UvbrdfError("heldout_error: no held-out photos given")
-    pred = np.stack([model.render(stack.camera_positions[i], stack.light_positions[i],
-                                  stack.light_intensities[i], stack.light_axes[i],
-                                  stack.falloff_exponent) for i in q])
-    return relative_rmse(pred, stack.intensities[q], stack.valid[q])
+    return relative_rmse(render_photos(model, stack, q), stack.intensities[q], stack.valid[q])
 
 
 def evaluate(result: Reconstruction, truth: GroundTruth, stack_all: AlignedStack,
