@@ -39,7 +39,26 @@ sys.path.insert(0, str(HERE.parent))
 
 METHODS = ("univariate", "univariate-stratified", "bivariate", "isotropic", "isotropic-grid",
            "optimal")
-PRIORS_RUN = ("none", "analytic", "hybrid", "unseen-energy", "robust", "gated")
+PRIORS_RUN = ("none", "analytic", "hybrid", "unseen-energy", "robust", "gated", "fit",
+              "select")
+#: the options made for univariate samples (fit, select: several refits each) run on the
+#: univariate methods only; the other methods get the linear options
+UNIVARIATE = ("univariate", "univariate-stratified")
+PRIORS_OTHER = PRIORS_RUN[:6]
+
+
+def _both(fn, ts, baselines, **kw):  # noqa: ANN001, ANN202
+    """One result over every method: all options on the univariate methods, the linear ones
+    on the others."""
+    from uvbrdf.sampling.loo_result import LooResult
+
+    a = fn(ts, methods=UNIVARIATE, priors=PRIORS_RUN, baselines=baselines, **kw)
+    b = fn(ts, methods=tuple(m for m in METHODS if m not in UNIVARIATE), priors=PRIORS_OTHER,
+           baselines=False, **kw)
+    config = dict(a.config, methods=list(METHODS), priors=list(PRIORS_RUN),
+                  priors_other_methods=list(PRIORS_OTHER))
+    return LooResult(a.names, a.metrics, {**a.errors, **b.errors}, {}, config,
+                     {**a.timings, **b.timings, "total": a.timings["total"] + b.timings["total"]})
 
 
 def _timed(fn, *args, **kwargs):  # noqa: ANN001, ANN202
@@ -57,7 +76,13 @@ def main(argv: list[str] | None = None) -> int:
 
     from uvbrdf.library.core import load_library
     from uvbrdf.sampling.loo import leave_one_out, prepare
-    from uvbrdf.sampling.transfer import cross_library, in_database, prepare_transfer
+    from uvbrdf.sampling.transfer import (
+        choice_split,
+        choose_parameters,
+        cross_library,
+        in_database,
+        prepare_transfer,
+    )
 
     resolution = "coarse" if args.quick else "medium"
     trials = 2 if args.quick else 5
@@ -74,22 +99,36 @@ def main(argv: list[str] | None = None) -> int:
               metrics=("plain", "cosine"), progress=False)
     cross_seconds = 0.0
     cross_cpu = 0.0
+    reuse = {}                       # Cook-Torrance rows per material set (fitted once each)
     for dname, D, tname, T in (("merl-nbrdf", merl, "synthetic", syn),
                                ("synthetic", syn, "merl-nbrdf", merl)):
         ts, t_prep = _timed(prepare_transfer, D.table, T.table, D.grid,
                             dictionary_names=D.names, target_names=T.names,
                             dictionary_label=dname, target_label=tname)
-        cross, t_cross = _timed(cross_library, ts, methods=METHODS, priors=PRIORS_RUN, **kw)
-        indb, t_indb = _timed(in_database, ts, methods=METHODS, priors=PRIORS_RUN, **kw)
-        cross_seconds += t_prep["seconds"] + t_cross["seconds"]
-        cross_cpu += t_prep["cpu_seconds"] + t_cross["cpu_seconds"]
-        out["runs"][f"{dname}->{tname}"] = {"prepare": t_prep, "cross_library": t_cross,
+        # the options' parameters: chosen on the declared choice half of the targets, with
+        # draws of their own seed; the runs below report all targets and each half
+        (params, choice), t_choose = _timed(choose_parameters, ts, on="split", trials=trials)
+        cross, t_cross = _timed(_both, cross_library, ts, reuse.get(tname, True),
+                                params=params, **kw)
+        indb, t_indb = _timed(_both, in_database, ts, reuse.get(dname, True), params=params,
+                              **kw)
+        reuse.setdefault(tname, cross)
+        reuse.setdefault(dname, indb)
+        cross_seconds += t_prep["seconds"] + t_choose["seconds"] + t_cross["seconds"]
+        cross_cpu += t_prep["cpu_seconds"] + t_choose["cpu_seconds"] + t_cross["cpu_seconds"]
+        halves = [h.tolist() for h in choice_split(ts.n_targets)]
+        out["runs"][f"{dname}->{tname}"] = {"prepare": t_prep, "choose": t_choose,
+                                            "cross_library": t_cross,
                                             "in_database": t_indb,
+                                            "choice": choice,
+                                            "split": {"choose": halves[0],
+                                                      "report": halves[1]},
                                             "cross": cross.to_dict(),
                                             "in_db": indb.to_dict()}
         del ts
-        print(f"{dname} -> {tname}: prepare {t_prep['seconds']} s, cross-library "
-              f"{t_cross['seconds']} s, in-database {t_indb['seconds']} s", flush=True)
+        print(f"{dname} -> {tname}: prepare {t_prep['seconds']} s, choice {t_choose['seconds']}"
+              f" s, cross-library {t_cross['seconds']} s, in-database {t_indb['seconds']} s",
+              flush=True)
     # the fixed reference, timed in the same run
     setup = prepare(merl.table, merl.grid, merl.names)
     _, t_ref = _timed(leave_one_out, setup, methods=("univariate",), trials=trials, alpha=0.0,
@@ -98,7 +137,14 @@ def main(argv: list[str] | None = None) -> int:
     out["reference_loo_univariate"] = t_ref
     out["cross_library_both_directions"] = {"seconds": round(cross_seconds, 2),
                                             "cpu_seconds": round(cross_cpu, 2)}
+    total = {k: round(sum(r[s][k] for r in out["runs"].values()
+                          for s in ("prepare", "choose", "cross_library", "in_database"))
+                      + sum(v[k] for v in out["load"].values()), 2)
+             for k in ("seconds", "cpu_seconds")}
+    out["whole_benchmark"] = total
+    out["load_average_1min"] = round(os.getloadavg()[0], 2)
     out["ratio_to_reference"] = round(cross_seconds / max(t_ref["seconds"], 1e-9), 2)
+    out["cpu_ratio_to_reference"] = round(cross_cpu / max(t_ref["cpu_seconds"], 1e-9), 2)
     out["target_seconds"] = 300
     out["peak_rss_gb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -46,6 +46,7 @@ database -- together with a :class:`~uvbrdf.sampling.operators.Samples` operator
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -53,6 +54,9 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.common.nnls import nnls_l1
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.samples import Samples, design_matrix
+
+if TYPE_CHECKING:
+    from uvbrdf.sampling.priors import PriorParams
 
 __all__ = [
     "lambda_rule",
@@ -203,7 +207,8 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
             lam: ArrayLike | None = None, space: str = "plain",
             sample_weights: ArrayLike | None = None,
             atom_weights: ArrayLike | None = None,
-            allowed: ArrayLike | None = None, prior: str = "none") -> Recovery:
+            allowed: ArrayLike | None = None, prior: str = "none",
+            params: PriorParams | None = None) -> Recovery:
     r"""Recover abundances from measurements ``y = S rho`` with Eq. (3), per RGB channel.
 
     Parameters
@@ -234,6 +239,9 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
         based microfacet atoms, l1 weighted by each atom's unseen energy) is the recommended
         option for materials from outside the dictionary's database (chapter 02, "transfer").
         With analytic atoms the coefficients cover them too: use :meth:`Recovery.table`.
+    params : PriorParams, optional
+        Parameters of the options (:class:`uvbrdf.sampling.priors.PriorParams`; default its
+        defaults); ignored by ``"none"``.
 
     Returns
     -------
@@ -260,7 +268,7 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
     if prior != "none":
         return _recover_prior(samples, y, dictionary, alpha=alpha, space=space,
                               sample_weights=sample_weights, atom_weights=atom_weights,
-                              allowed=allowed, prior=prior)
+                              allowed=allowed, prior=prior, params=params)
     A = design_matrix(dictionary, samples)          # (..., K, n, 3)
     y = np.asarray(y, dtype=np.float64)
     if y.shape != A.shape[:-2] + (3,):
@@ -300,9 +308,10 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
 def _recover_prior(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: float,
                    space: str, sample_weights: ArrayLike | None,
                    atom_weights: ArrayLike | None, allowed: ArrayLike | None,
-                   prior: str) -> Recovery:
+                   prior: str, params: PriorParams | None = None) -> Recovery:
     """:func:`recover` under a prior of :mod:`uvbrdf.sampling.priors`."""
     from uvbrdf.sampling.priors import (
+        PriorParams,
         analytic_atoms,
         line_norms,
         seen_norms,
@@ -329,6 +338,7 @@ def _recover_prior(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alp
         w = np.asarray(sample_weights, dtype=np.float64)
         if w.shape == y.shape[:-1]:
             w = np.broadcast_to(w[..., None], y.shape)
+    raw = (np.moveaxis(A, -1, -3), np.moveaxis(y, -1, -2), samples.cosine_weights())
     A = np.moveaxis(A * w[..., None, :], -1, -3)    # (..., 3, K, n)
     yc = np.moveaxis(y * w, -1, -2)                 # (..., 3, K)
     n = full.shape[0]
@@ -350,15 +360,14 @@ def _recover_prior(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alp
     whole = np.sqrt(lines.sum(axis=1)).T            # (3, n)
     seen = seen_norms(samples, lines)
     G = None
-    if prior == "gated":
+    if prior in ("gated", "select"):
         X = full.astype(np.float64) * cw[None, :, None]
         G = np.einsum("ikc,jkc->cij", X, X)
+    pp = PriorParams() if params is None else params
     c = solve_prior(A, yc, prior, alpha=alpha, allowed=al, n_dict=nd, seen=seen, whole=whole,
-                    energy_gram=G, atom_weights=aw)
-    from uvbrdf.sampling.priors import ROBUST_ALPHA
-
-    a_used = {"analytic": 0.0, "unseen-energy": ROBUST_ALPHA, "robust": ROBUST_ALPHA}.get(
-        prior, alpha)
+                    energy_gram=G, atom_weights=aw, params=pp, raw=raw)
+    a_used = {"analytic": 0.0, "fit": 0.0, "unseen-energy": pp.robust_alpha,
+              "robust": pp.robust_alpha}.get(prior, alpha)
     lam = lambda_rule(A, yc, a_used, allowed=al)    # the base penalty (before atom weights)
     return Recovery(coef=np.moveaxis(c, -2, -1), lam=np.asarray(lam), prior=prior, atoms=An)
 

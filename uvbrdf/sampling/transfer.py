@@ -28,6 +28,7 @@ matrices without reconstructing tables::
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -46,6 +47,7 @@ from uvbrdf.sampling.operators import METHODS, RANDOM_METHODS, sample
 from uvbrdf.sampling.optimal_design import optimal
 from uvbrdf.sampling.priors import (
     PRIORS,
+    PriorParams,
     analytic_atoms,
     line_norms,
     seen_norms,
@@ -60,6 +62,9 @@ __all__ = [
     "prepare_transfer",
     "cross_library",
     "in_database",
+    "CHOICE_GRID",
+    "choice_split",
+    "choose_parameters",
     "result_key",
     "transfer_table",
 ]
@@ -192,8 +197,9 @@ def _draw(ts: TransferSetup, method: str, n_samples: int, shape: tuple[int, int]
 def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool, *,
               methods: tuple[str, ...], priors: tuple[str, ...], n_samples: int, trials: int,
               fit_space: str, alpha: float, noise: float, metrics: tuple[str, ...],
-              baselines: bool, seed: int, progress: bool, names: tuple[str, ...],
-              label: str) -> LooResult:
+              baselines: bool | LooResult, seed: int, progress: bool, names: tuple[str, ...],
+              label: str, params: PriorParams | None = None,
+              candidates: list[PriorParams] | None = None) -> LooResult:
     from uvbrdf.sampling.samples import add_noise
 
     t_start = time.perf_counter()
@@ -222,8 +228,10 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
     Dtab = setup.table[:n]                                             # a view, no copy
     whole = ts.whole_norms()                                           # (3, n)
     Gcos = setup.grams["cosine"][:, :n, :n]
+    pp = PriorParams() if params is None else params
+    weighted = ("unseen-energy", "robust", "gated", "select")
     lines = (line_norms(Dtab, setup.grid, setup.bin_weights("cosine"))
-             if any(p in ("unseen-energy", "robust", "gated") for p in priors) else None)
+             if any(p in weighted for p in priors) else None)
     errors: dict[str, NDArray[np.float64]] = {}
     timings: dict[str, float] = {}
     base_allowed = np.ones((Mt, n), bool)
@@ -240,6 +248,10 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
         y = np.einsum("mtkp,mtkpc->mtkc", S.weight.astype(np.float64), v)
         y = add_noise(y, noise, np.random.default_rng([seed, 50 + known.index(method)]))
         seen = None if lines is None else seen_norms(S, lines)         # (Mt, T, 3, n)
+        raw = None
+        if any(p in ("fit", "select") for p in priors):
+            raw = (np.ascontiguousarray(A.transpose(0, 1, 4, 2, 3)),
+                   np.ascontiguousarray(y.transpose(0, 1, 3, 2)), S.cosine_weights())
         if fit_space != "plain":
             w = fit_weights(S, y, fit_space)
             A = A * w[..., None, :]
@@ -247,21 +259,37 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
         A = np.ascontiguousarray(A.transpose(0, 1, 4, 2, 3))           # (Mt, T, 3, K, n)
         y = np.ascontiguousarray(y.transpose(0, 1, 3, 2))              # (Mt, T, 3, K)
         al = np.broadcast_to(base_allowed[:, None, None, :], A.shape[:3] + (n,))
-        for prior in priors:
-            t1 = time.perf_counter()
-            c = solve_prior(A, y, prior, alpha=alpha, allowed=al, n_dict=ts.n_dict,
-                            seen=seen, whole=whole, energy_gram=Gcos)  # (Mt, T, 3, n)
-            coef = np.zeros((Mt * T_m, M, 3))
-            coef[:, :n] = np.moveaxis(c, -2, -1).reshape(Mt * T_m, n, 3)
-            key = result_key(method, prior)
-            errors[key] = coef_errors(setup, coef, np.repeat(targets, T_m), metrics
-                                      ).reshape(Mt, T_m, -1)
-            timings[key] = time.perf_counter() - t1
+        for ci, cand in enumerate([pp] if candidates is None else candidates):
+            cache: dict[str, NDArray[np.float64]] = {}                 # members reused
+            for prior in priors:
+                t1 = time.perf_counter()
+                c = solve_prior(A, y, prior, alpha=alpha, allowed=al, n_dict=ts.n_dict,
+                                seen=seen, whole=whole, energy_gram=Gcos, params=cand,
+                                raw=raw, cache=cache)                  # (Mt, T, 3, n)
+                coef = np.zeros((Mt * T_m, M, 3))
+                coef[:, :n] = np.moveaxis(c, -2, -1).reshape(Mt * T_m, n, 3)
+                key = result_key(method, prior) + ("" if candidates is None else f"@{ci}")
+                errors[key] = coef_errors(setup, coef, np.repeat(targets, T_m), metrics
+                                          ).reshape(Mt, T_m, -1)
+                timings[key] = time.perf_counter() - t1
         timings[method] = time.perf_counter() - t0
-    if baselines:
+    if isinstance(baselines, LooResult):
+        # whole-table baselines of the same materials from another run (same bins): reused
+        if tuple(baselines.names) != tuple(names) or "cook-torrance" not in baselines.errors:
+            raise UvbrdfError(f"{label}: the baselines to reuse are for other materials")
+        order = [baselines.metrics.index(m) for m in metrics]
+        errors["cook-torrance"] = baselines.errors["cook-torrance"][:, :, order]
+        timings["cook-torrance"] = 0.0
+    if baselines is not False:
         t0 = time.perf_counter()
         errors["dictionary-floor"] = _floor(ts, targets, exclude_self, metrics)
         timings["dictionary-floor"] = time.perf_counter() - t0
+        if ts.n_analytic:
+            t0 = time.perf_counter()
+            errors["dictionary+analytic-floor"] = _floor(ts, targets, exclude_self, metrics,
+                                                         analytic=True)
+            timings["dictionary+analytic-floor"] = time.perf_counter() - t0
+    if baselines is True:
         t0 = time.perf_counter()
         valid = np.zeros(setup.grid.size, dtype=bool)
         valid[setup.rows] = True
@@ -279,15 +307,17 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
                   grid=list(setup.grid.shape), methods=list(methods), priors=list(priors),
                   n_samples=int(n_samples), trials=int(trials), fit_space=fit_space,
                   alpha=float(alpha), noise=float(noise), headline=HEADLINE, seed=int(seed),
-                  n_bins=int(setup.rows.size))
+                  n_bins=int(setup.rows.size), params=pp.to_dict())
     return LooResult(names, tuple(metrics), errors, {}, config, timings)
 
 
 def _floor(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
-           metrics: tuple[str, ...]) -> NDArray[np.float64]:
-    """(Mt, 1, n_metrics): best whole-table fit of each target by the dictionary atoms."""
+           metrics: tuple[str, ...], analytic: bool = False) -> NDArray[np.float64]:
+    """(Mt, 1, n_metrics): best whole-table fit of each target by the dictionary atoms (and
+    the analytic atoms with ``analytic``)."""
     setup = ts.setup
-    M, nd = setup.n_materials, ts.n_dict
+    M = setup.n_materials
+    nd = ts.n_atoms if analytic else ts.n_dict
     out = np.zeros((targets.size, len(metrics)))
     allowed = np.ones((targets.size, nd), bool)
     if exclude_self:
@@ -309,7 +339,8 @@ def cross_library(ts: TransferSetup, *, methods: tuple[str, ...] = ("univariate"
                   priors: tuple[str, ...] = ("none", "robust"), n_samples: int = 20,
                   trials: int = 5, fit_space: str = "log", alpha: float = 0.0,
                   noise: float = 0.0, metrics: tuple[str, ...] = METRICS,
-                  baselines: bool = True, seed: int = 0, progress: bool = True) -> LooResult:
+                  baselines: bool | LooResult = True, seed: int = 0, progress: bool = True,
+                  params: PriorParams | None = None) -> LooResult:
     r"""Recover every target material with the fixed dictionary (no target is an atom).
 
     Parameters
@@ -327,9 +358,15 @@ def cross_library(ts: TransferSetup, *, methods: tuple[str, ...] = ("univariate"
         Dimensionless penalty of Eq. (3) for ``none`` / ``hybrid`` (chapter 02's
         cross-validation picks 0 for univariate samples).
     metrics : tuple of str
-    baselines : bool
-        Also score the dictionary floor and the whole-table Cook-Torrance fit.
+    baselines : bool or LooResult
+        Also score the dictionary floors (dictionary atoms; dictionary + analytic atoms) and
+        the whole-table Cook-Torrance fit; a result over the same materials (e.g. the
+        in-database run of the reverse direction) reuses its Cook-Torrance row instead of
+        refitting.
     progress : bool
+    params : PriorParams, optional
+        Parameters of the options (e.g. from :func:`choose_parameters`); default
+        :class:`uvbrdf.sampling.priors.PriorParams`.
 
     Returns
     -------
@@ -356,7 +393,7 @@ def cross_library(ts: TransferSetup, *, methods: tuple[str, ...] = ("univariate"
     return _evaluate(ts, targets, False, methods=methods, priors=priors, n_samples=n_samples,
                      trials=trials, fit_space=fit_space, alpha=alpha, noise=noise,
                      metrics=metrics, baselines=baselines, seed=seed, progress=progress,
-                     names=ts.target_names, label="cross-library")
+                     names=ts.target_names, label="cross-library", params=params)
 
 
 def in_database(ts: TransferSetup, **kwargs: Any) -> LooResult:
@@ -377,13 +414,121 @@ def in_database(ts: TransferSetup, **kwargs: Any) -> LooResult:
     targets = np.arange(ts.n_dict)
     opts = dict(methods=("univariate",), priors=("none", "robust"), n_samples=20, trials=5,
                 fit_space="log", alpha=0.0, noise=0.0, metrics=METRICS, baselines=True,
-                seed=0, progress=True)
+                seed=0, progress=True, params=None)
     unknown = set(kwargs) - set(opts)
     if unknown:
         raise UvbrdfError(f"in_database: unknown arguments {sorted(unknown)}")
     opts.update(kwargs)
     return _evaluate(ts, targets, True, names=ts.dictionary_names, label="in-database",
                      **opts)  # type: ignore[arg-type]
+
+
+#: The parameter grids :func:`choose_parameters` searches, stage by stage (each stage keeps the
+#: choices of the stages before it): the option scored and the candidate values.
+CHOICE_GRID: tuple[tuple[str, dict[str, tuple[Any, ...]]], ...] = (
+    ("robust", {"robust_alpha": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2), "power": (1.0, 2.0)}),
+    ("gated", {"gate": (1.2, 1.6, 2.5, 4.0)}),
+    ("fit", {"fresnel": (0.0, 1.0), "lobes": (1, 2)}),
+)
+
+
+def choice_split(n_targets: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The declared split of a target set: even positions choose, odd positions report.
+
+    Examples
+    --------
+    >>> [a.tolist() for a in choice_split(5)]
+    [[0, 2, 4], [1, 3]]
+    """
+    idx = np.arange(int(n_targets))
+    return idx[0::2], idx[1::2]
+
+
+def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "univariate",
+                      n_samples: int = 20, trials: int = 5, fit_space: str = "log",
+                      alpha: float = 0.0, seed: int = 1, grid: tuple[tuple[str, dict[str, tuple[
+                          Any, ...]]], ...] = CHOICE_GRID, progress: bool = False
+                      ) -> tuple[PriorParams, dict[str, Any]]:
+    r"""Choose the options' parameters (:class:`~uvbrdf.sampling.priors.PriorParams`) without
+    the materials they are reported on.
+
+    Stage by stage (:data:`CHOICE_GRID`: first the ``robust`` penalty and weight exponent, then
+    ``gated``'s gate, then ``fit``'s Fresnel rise and lobes), every candidate is scored by the
+    median over materials of the mean cosine error over trials of that option, and the lowest
+    is kept. The materials scored are
+
+    * ``on="split"`` -- the *choice half* of the targets (:func:`choice_split`: even positions
+      of the target order); report on the other half (and on all, saying so);
+    * ``on="in-database"`` -- the dictionary itself, leave-one-out (every material recovered
+      from the others): no target is looked at.
+
+    The draws use their own ``seed`` (default 1; the reported runs use 0), so not even the
+    sample positions are shared with the runs that are reported.
+
+    Parameters
+    ----------
+    ts : TransferSetup
+    on : {"split", "in-database"}
+    method, n_samples, trials, fit_space, alpha
+        As in :func:`cross_library` (the options are made for univariate samples).
+    seed : int
+    grid : tuple
+        Stages ``(option, {field: candidates})``.
+    progress : bool
+
+    Returns
+    -------
+    params : PriorParams
+    report : dict
+        ``on``, the materials used, and per stage each candidate's score.
+
+    Examples
+    --------
+    >>> from uvbrdf.brdf.models import CookTorrance
+    >>> g = Grid(16, 8, 8)
+    >>> th, td, pd = g.angles()
+    >>> T = np.stack([CookTorrance(rho_d=r, F0=0.5, m=m).eval_angles(th, td, pd)
+    ...               for r in (0.05, 0.2) for m in (0.1, 0.2, 0.4)]).astype(np.float32)
+    >>> ts = prepare_transfer(T[::2], T[1::2], g)
+    >>> pp, rep = choose_parameters(ts, trials=1, n_samples=8,
+    ...                             grid=(("gated", {"gate": (1.2, 4.0)}),))
+    >>> pp.gate in (1.2, 4.0), rep["on"], rep["materials"]
+    (True, 'split', ['target-0', 'target-2'])
+    """
+    if on not in ("split", "in-database"):
+        raise UvbrdfError(f"choose_parameters: on must be 'split' or 'in-database', got {on!r}")
+    if on == "split":
+        if ts.n_targets < 2:
+            raise UvbrdfError("choose_parameters: on='split' needs at least 2 targets")
+        pick = choice_split(ts.n_targets)[0]
+        targets, exclude, names = ts.n_atoms + pick, False, ts.target_names
+    else:
+        pick = np.arange(ts.n_dict)
+        targets, exclude, names = pick, True, ts.dictionary_names
+    chosen = PriorParams()
+    stages = []
+    for prior, fields in grid:
+        keys = list(fields)
+        combos = [dict(zip(keys, vals, strict=True))
+                  for vals in itertools.product(*(fields[k] for k in keys))]
+        cands = [PriorParams(**{**chosen.to_dict(), "members": chosen.members, **c})
+                 for c in combos]
+        res = _evaluate(ts, targets, exclude, methods=(method,), priors=(prior,),
+                        n_samples=n_samples, trials=trials, fit_space=fit_space, alpha=alpha,
+                        noise=0.0, metrics=("cosine",), baselines=False, seed=seed,
+                        progress=progress, names=tuple(names[i] for i in pick),
+                        label="choose-parameters", candidates=cands)
+        key = result_key(method, prior)
+        scores = [float(np.median(res.errors[f"{key}@{i}"][:, :, 0].mean(axis=1)))
+                  for i in range(len(cands))]
+        best = int(np.argmin(scores))
+        chosen = cands[best]
+        stages.append({"option": prior, "candidates": combos, "scores": scores,
+                       "chosen": combos[best]})
+    report = {"on": on, "method": method, "seed": int(seed), "n_samples": int(n_samples),
+              "trials": int(trials), "materials": [names[i] for i in pick], "stages": stages,
+              "params": chosen.to_dict()}
+    return chosen, report
 
 
 def transfer_table(results: dict[str, LooResult], metric: str = HEADLINE,
