@@ -24,6 +24,7 @@ from uvbrdf.sampling.transfer import (
     choose_parameters,
     cross_library,
     prepare_transfer,
+    recommend,
 )
 
 G = Grid(24, 8, 8)
@@ -203,3 +204,20 @@ def test_cross_library_floors_params_and_reused_baselines(small_transfer):
     with pytest.raises(UvbrdfError, match="other materials"):
         cross_library(other, priors=("none",), trials=1, n_samples=10, progress=False,
                       baselines=res)
+
+
+def test_recommend_chooses_on_the_given_rows_only(small_transfer):
+    D, T = small_transfer
+    ts = prepare_transfer(D, T, G)
+    res = cross_library(ts, priors=("none", "robust", "fit"), trials=1, n_samples=10,
+                        progress=False, baselines=False, params=PriorParams(lobes=1))
+    choose, report = choice_split(ts.n_targets)
+    best, score = recommend(res, choose, options=("none", "robust", "fit"))
+    k = res.metrics.index("cosine")
+    meds = {p: np.median(res.errors["univariate" if p == "none" else f"univariate+{p}"]
+                         [choose, :, k].mean(1)) for p in ("none", "robust", "fit")}
+    assert best == min(meds, key=meds.get) and np.isclose(score, meds[best])
+    with pytest.raises(UvbrdfError, match="material row"):
+        recommend(res, [])
+    with pytest.raises(UvbrdfError, match="no 'bivariate'"):
+        recommend(res, choose, method="bivariate")

@@ -50,7 +50,8 @@ than predicting zero). The options here control that extrapolation; each is a ``
 * ``"select"`` -- an ensemble: per problem, the member of :attr:`PriorParams.members`
   (default Eq. 3, ``robust`` and ``fit``) with the smallest :math:`K`-fold held-out log error
   on the problem's own samples (:func:`fold_errors`, :attr:`PriorParams.folds` folds), refitted
-  on all samples. The choice never sees the target beyond its samples.
+  on all samples (``fit``'s held-out error is that of the lobe count it chose, from the same
+  folds). The choice never sees the target beyond its samples.
 
 Every parameter of the options (penalties, gate, weight exponent and cap, Fresnel rise,
 lobes) is a field of :class:`PriorParams`; the module constants are its defaults, and

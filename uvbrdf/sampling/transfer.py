@@ -65,6 +65,7 @@ __all__ = [
     "CHOICE_GRID",
     "choice_split",
     "choose_parameters",
+    "recommend",
     "result_key",
     "transfer_table",
 ]
@@ -529,6 +530,33 @@ def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "un
               "trials": int(trials), "materials": [names[i] for i in pick], "stages": stages,
               "params": chosen.to_dict()}
     return chosen, report
+
+
+def recommend(result: LooResult, rows: ArrayLike, *, method: str = "univariate",
+              options: tuple[str, ...] = PRIORS, metric: str = HEADLINE) -> tuple[str, float]:
+    """The option with the lowest median error over the given materials (the choice half of a
+    declared split: :func:`choice_split`), and that median.
+
+    Report the chosen option on the *other* rows: it was picked on these.
+
+    Examples
+    --------
+    >>> e = {"univariate": np.array([[[0.5]], [[2.0]]]),
+    ...      "univariate+fit": np.array([[[0.2]], [[3.0]]])}
+    >>> r = LooResult(("a", "b"), ("cosine",), e)
+    >>> recommend(r, [0], options=("none", "fit"))
+    ('fit', 0.2)
+    """
+    idx = np.asarray(rows, dtype=np.int64)
+    if idx.size == 0:
+        raise UvbrdfError("recommend: give at least one material row to choose on")
+    k = result.metrics.index(metric)
+    scores = {p: float(np.median(result.errors[result_key(method, p)][idx, :, k].mean(axis=1)))
+              for p in options if result_key(method, p) in result.errors}
+    if not scores:
+        raise UvbrdfError(f"recommend: the result has no {method!r} rows of {options}")
+    best = min(scores, key=scores.__getitem__)
+    return best, scores[best]
 
 
 def transfer_table(results: dict[str, LooResult], metric: str = HEADLINE,
