@@ -5,8 +5,13 @@ Loads ``merl-nbrdf`` and ``synthetic`` at the chapter's resolution (90 x 45 x 45
 (merl-nbrdf -> synthetic, synthetic -> merl-nbrdf), :func:`uvbrdf.sampling.transfer.
 cross_library` over **all targets x the six sampling methods of Fig. 3 x 5 trials** x the
 recovery options of :data:`PRIORS` (20 samples, log-space fit, Eq. (3)'s alpha = 0, the plain
-and cosine metrics from the Gram matrices), with the whole-table baselines, and the same
-options in-database (:func:`uvbrdf.sampling.transfer.in_database`, all six methods). Times every
+and cosine metrics from the Gram matrices; ``fit`` and ``select`` on the two univariate
+methods, for which they are made), with the whole-table baselines, and the same options
+in-database (:func:`uvbrdf.sampling.transfer.in_database`, all six methods). The options'
+parameters are chosen per direction by :func:`uvbrdf.sampling.transfer.choose_parameters` on
+the declared choice half of the targets (even positions; draws of seed 1, the reported runs use
+seed 0); the file records the choice and the split, so every table can be read on the report
+half alone. Times every
 stage (wall and CPU seconds) and, in the same run, a fixed reference: the univariate
 leave-one-out of :func:`uvbrdf.sampling.loo.leave_one_out` over merl-nbrdf (5 trials,
 alpha = 0, plain + cosine, no baselines), so the ratio travels between machines.

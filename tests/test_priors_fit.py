@@ -221,3 +221,23 @@ def test_recommend_chooses_on_the_given_rows_only(small_transfer):
         recommend(res, [])
     with pytest.raises(UvbrdfError, match="no 'bivariate'"):
         recommend(res, choose, method="bivariate")
+
+
+def test_cli_cross_library_chooses_parameters_on_the_split(tmp_path, cache_dir):
+    import json
+
+    from uvbrdf.cli.main import main
+    from uvbrdf.library.core import load_library
+
+    syn = load_library("synthetic", (8, 4, 4), progress=False)
+    np.savez(tmp_path / "mine.npz", table=syn.table[::20] * 0.7, grid=np.array([8, 4, 4]))
+    out = tmp_path / "res"
+    rc = main(["loo", "--library", "synthetic", "--resolution", "8,4,4", "--targets",
+               str(tmp_path / "mine.npz"), "--methods", "univariate", "--priors",
+               "none,fit", "--samples", "6", "--trials", "1", "--no-baselines",
+               "--choose", "split", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    d = json.loads((out / "transfer_synthetic_to_mine_8x4x4.json").read_text())
+    assert d["choice"]["on"] == "split" and len(d["choice"]["materials"]) == 3
+    assert d["cross_library"]["config"]["params"] == d["choice"]["params"]
+    assert set(d["cross_library"]["errors"]) == {"univariate", "univariate+fit"}

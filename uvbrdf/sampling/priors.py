@@ -28,11 +28,10 @@ than predicting zero). The options here control that extrapolation; each is a ``
   The penalty :math:`\lambda\sum_j w_j c_j` then charges the energy the recovery puts where
   it was not measured: atoms that match the collocated slice but carry huge grazing lobes
   need large evidence to enter.
-* ``"robust"`` -- ``hybrid`` with the ``unseen-energy`` weights (:data:`ROBUST_ALPHA`):
-  **the recommended option** for materials from outside the dictionary's database. Measured
-  in chapter 02: it removes the failed trials of cross-library recovery in both directions
-  between ``merl-nbrdf`` and ``synthetic`` at a cost of a few hundredths on the in-database
-  median.
+* ``"robust"`` -- ``hybrid`` with the ``unseen-energy`` weights
+  (:attr:`PriorParams.robust_alpha`): the option that removes (nearly) every failed trial of
+  cross-library recovery in both directions between ``merl-nbrdf`` and ``synthetic``
+  (chapter 02), at a cost on the in-database median.
 * ``"gated"`` -- Eq. (3), unless its recovered energy :math:`\lVert W D\hat{\mathbf c}\rVert`
   exceeds :data:`GATE` times the ``robust`` recovery's; then ``robust`` (an ensemble that
   keeps Eq. (3) where it is sane and falls back where it explodes).
@@ -57,7 +56,11 @@ Every parameter of the options (penalties, gate, weight exponent and cap, Fresne
 lobes) is a field of :class:`PriorParams`; the module constants are its defaults, and
 :func:`uvbrdf.sampling.transfer.choose_parameters` picks them by a declared procedure (on a
 declared half of the targets, or by leave-one-out inside the dictionary's own library) rather
-than on the runs they are reported on.
+than on the runs they are reported on. Which option to use for materials from another
+database is chosen the same way (:func:`uvbrdf.sampling.transfer.recommend` on the declared
+half); measured in chapter 02: ``fit`` with the full Schlick rise from the MERL networks to
+the synthetic library, ``robust`` the other way; inside one database Eq. (3) stays the best,
+so it stays the default.
 
 Also measured and not kept: a low-dimensional log-space model in the manner of Nielsen et al.
 (2015) -- the mean and leading principal components of :math:`\ln(1+\rho\cos\theta_i

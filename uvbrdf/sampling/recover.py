@@ -235,9 +235,10 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
         the table); the penalty rule then uses the allowed columns only.
     prior : str
         Recovery option of :data:`uvbrdf.sampling.priors.PRIORS`: ``"none"`` is Eq. (3) as
-        written (the default, the paper's reference); ``"robust"`` (dictionary + physically
-        based microfacet atoms, l1 weighted by each atom's unseen energy) is the recommended
-        option for materials from outside the dictionary's database (chapter 02, "transfer").
+        written (the default, the paper's reference, and the best inside the dictionary's
+        database); for materials from outside it, ``"robust"`` (dictionary + physically based
+        microfacet atoms, l1 weighted by each atom's unseen energy) or ``"fit"`` (a log-space
+        microfacet fit), chosen on a declared set of such materials (chapter 02, "transfer").
         With analytic atoms the coefficients cover them too: use :meth:`Recovery.table`.
     params : PriorParams, optional
         Parameters of the options (:class:`uvbrdf.sampling.priors.PriorParams`; default its

@@ -13,8 +13,12 @@ Both score whole tables with the metrics of :mod:`uvbrdf.sampling.loo` (``plain`
 ``cosine`` = the headline, ``log``; predicting zero scores 1) over the bins measured in every
 dictionary and target material, plus the whole-table baselines: the *dictionary floor* (the
 best non-negative combination of dictionary atoms fitted to the whole target, the bound for
-Eq. (3) with that dictionary) and a Cook-Torrance fit to the whole target (Ngan et al. 2005's
-cosine-weighted objective).
+Eq. (3) with that dictionary), the same with the analytic atoms added (the bound for the
+options that use them) and a Cook-Torrance fit to the whole target (Ngan et al. 2005's
+cosine-weighted objective). :func:`choose_parameters` picks the options' parameters on a
+declared half of the targets (:func:`choice_split`) or inside the dictionary, and
+:func:`recommend` the option, so that the numbers reported on the other half are not tuned on
+it.
 
 Everything goes through one :class:`~uvbrdf.sampling.loo.LooSetup` over the stacked table
 ``[dictionary; analytic atoms; targets]``, so recovered abundances are scored from its Gram

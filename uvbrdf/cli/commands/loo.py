@@ -78,6 +78,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--priors", default="none,robust",
                         help="cross-library: comma-separated recovery options from "
                              f"{', '.join(PRIORS)} (default none,robust)")
+    parser.add_argument("--choose", default="none", choices=("none", "split", "in-database"),
+                        help="cross-library: choose the options' parameters on the declared "
+                             "choice half of the targets (split) or by leave-one-out inside "
+                             "the dictionary (in-database); default none = the defaults")
     parser.add_argument("--out", type=Path, default=Path("results"),
                         help="output folder (default results/)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -115,6 +119,7 @@ def _run_transfer(args: argparse.Namespace, methods: tuple[str, ...], alpha: flo
 
     from uvbrdf.library.core import load_source
     from uvbrdf.sampling.transfer import (
+        choose_parameters,
         cross_library,
         in_database,
         prepare_transfer,
@@ -140,6 +145,13 @@ def _run_transfer(args: argparse.Namespace, methods: tuple[str, ...], alpha: flo
     kw = dict(methods=methods, priors=priors, n_samples=args.samples, trials=args.trials,
               alpha=float(alpha), noise=args.noise, fit_space=args.fit_space,
               baselines=not args.no_baselines, seed=args.seed, progress=not args.no_progress)
+    choice = None
+    if args.choose != "none":
+        params, choice = choose_parameters(ts, on=args.choose, n_samples=args.samples,
+                                           trials=args.trials, fit_space=args.fit_space,
+                                           alpha=float(alpha), seed=args.seed + 1)
+        kw["params"] = params
+        print(f"parameters chosen {args.choose}: {choice['params']}")
     cross = cross_library(ts, **kw)
     indb = in_database(ts, **kw)
     cols = {f"in-database ({label})": indb, f"{label} -> {tlabel}": cross}
@@ -148,7 +160,8 @@ def _run_transfer(args: argparse.Namespace, methods: tuple[str, ...], alpha: flo
     nh, nd, npd = grid.shape
     name = f"transfer_{label}_to_{tlabel}_{nh}x{nd}x{npd}.json"
     (folder / name).write_text(json.dumps({"cross_library": cross.to_dict(),
-                                           "in_database": indb.to_dict()}, indent=1))
+                                           "in_database": indb.to_dict(), "choice": choice},
+                                          indent=1))
     print(f"wrote {args.out / name}")
     return 0
 
