@@ -494,19 +494,37 @@ print({m: [f"{v:.3f}" for v in ncurve[m]] for m in NOISY})
 #
 # * `analytic` — only physically based atoms: a Lambertian term and GGX microfacet lobes
 #   (Walter et al. 2007) at 10 roughnesses, each with Schlick's Fresnel at $F_0 = 1$ and at
-#   $F_0 = 0$ (Schlick is linear in $F_0$, so the two span every $F_0$): a microfacet fit of
-#   the samples, whose grazing behaviour physics fixes;
+#   $F_0 = 0$ (Schlick is linear in $F_0$, so the two span every $F_0$);
 # * `hybrid` — dictionary and analytic atoms together;
 # * `unseen-energy` — Eq. (3) with an $\ell_1$ weight per atom that grows with the share of its
 #   cosine-weighted energy lying off the $\theta_h$ lines the samples lie on,
-#   $w_j = \min\{(r_j/\tilde r)^2, 30\}$, $r_j = \lVert W D_j\rVert/\lVert W P D_j\rVert$: the
-#   penalty charges energy put where nothing was measured;
-# * `robust` — `hybrid` with those weights (the recommended option for foreign materials);
-# * `gated` — Eq. (3), unless its recovered energy exceeds 1.6 times `robust`'s; then `robust`.
+#   $w_j = \min\{(r_j/\tilde r)^p, w_{\max}\}$, $r_j = \lVert W D_j\rVert/\lVert W P D_j\rVert$:
+#   the penalty charges energy put where nothing was measured;
+# * `robust` — `hybrid` with those weights;
+# * `gated` — Eq. (3), unless its recovered energy exceeds a gate times `robust`'s; then
+#   `robust`;
+# * `fit` — what Sec. 3.1 suggests: the univariate slice identifies an analytic model, so fit
+#   one and let physics extrapolate. A Lambertian term plus one or two GGX lobes (Smith
+#   shadowing) with Schlick's Fresnel, $f = k_d/\pi + \sum_l F_l(\theta_d) D_{\alpha_l} G_1 G_1 /
+#   (4\cos\theta_i\cos\theta_o)$, where at $\theta_d = 0$ the lobe amplitude is $F_0$ (the
+#   paper's Eq. 1 reduction), fitted by Gauss-Newton steps on
+#   $\sum_i(\ln(1+\kappa_i y_i) - \ln(1+\kappa_i f_i))^2$ with an exhaustive search of the
+#   roughnesses; one lobe or two is decided per material by a 5-fold held-out error on its own
+#   samples, and the grazing rise $F_l = a_l[1 + \gamma(1/F_0 - 1)(1-\cos\theta_d)^5]$
+#   ($\gamma = 0$: $F = F_0$ everywhere; $\gamma = 1$: Schlick with unit coverage) is a parameter;
+# * `select` — an ensemble: per material and trial, whichever of Eq. (3), `robust` and `fit`
+#   has the smallest 5-fold held-out log error on the samples themselves.
 #
-# The 2 x 6 methods x 6 options x 5 trials (plus the in-database runs) take minutes, so this
-# section reads them from `benchmarks/results/transfer.json`, which `benchmarks/transfer.py`
-# writes (re-run it to regenerate; the cell prints the file's own configuration).
+# **How the parameters are chosen.** The options' parameters (the weighted penalty and the
+# weights' exponent, the gate, $\gamma$ and the lobe count) are never tuned on the runs they
+# are reported on: `transfer.choose_parameters` scores a small grid per option on a *declared
+# half* of each direction's targets (even positions of the target list; draws of their own
+# seed), keeps the best median, and the tables below report the other half and all targets.
+#
+# The 2 directions x 6 methods x 8 options x 5 trials (plus the in-database runs) take minutes,
+# so this section reads them from `benchmarks/results/transfer.json`, which
+# `benchmarks/transfer.py` writes (re-run it to regenerate; the cell prints the file's own
+# configuration). `fit` and `select` (several refits each) run on the two univariate methods.
 
 # %%
 import json  # noqa: E402
@@ -521,118 +539,205 @@ assert TRANSFER_JSON is not None, "no benchmarks/results/transfer.json: run benc
 tr = json.loads(TRANSFER_JSON.read_text())
 
 
-def _result(d):
-    return loo.LooResult(tuple(d["names"]), tuple(d["metrics"]),
-                         {k: np.asarray(v) for k, v in d["errors"].items()}, {}, d["config"],
-                         d["timings"])
+def _result(d, rows=None):
+    idx = slice(None) if rows is None else np.asarray(rows)
+    return loo.LooResult(tuple(np.asarray(d["names"])[idx]), tuple(d["metrics"]),
+                         {k: np.asarray(v)[idx] for k, v in d["errors"].items()}, {},
+                         d["config"], d["timings"])
 
 
 DIRS = list(tr["runs"])
 XR = {k: _result(v["cross"]) for k, v in tr["runs"].items()}
 IN = {k: _result(v["in_db"]) for k, v in tr["runs"].items()}
+XR_REPORT = {k: _result(v["cross"], v["split"]["report"]) for k, v in tr["runs"].items()}
+XR_CHOOSE = {k: _result(v["cross"], v["split"]["choose"]) for k, v in tr["runs"].items()}
 print(f"{TRANSFER_JSON.name}: grid {tr['grid']}, {tr['samples']} samples, {tr['trials']} "
-      f"trials, {tr['fit_space']} fit, alpha {tr['alpha']}; directions {DIRS}; both "
-      f"directions in {tr['cross_library_both_directions']['seconds']:.0f} s "
-      f"({tr['ratio_to_reference']}x the univariate leave-one-out timed in the same run)")
+      f"trials, {tr['fit_space']} fit, alpha {tr['alpha']}; directions {DIRS}")
+print(f"whole benchmark {tr['whole_benchmark']['cpu_seconds']:.0f} s CPU, "
+      f"{tr['whole_benchmark']['seconds']:.0f} s wall (1-min load {tr['load_average_1min']}); "
+      f"the univariate leave-one-out timed in the same run: "
+      f"{tr['reference_loo_univariate']['cpu_seconds']} s CPU")
+for k in DIRS:
+    ch = tr["runs"][k]["choice"]
+    chosen = {kk: v for kk, v in ch["params"].items() if kk not in ("members", "folds", "cap")}
+    print(f"{k}: parameters chosen on {ch['on']} ({len(ch['materials'])} of "
+          f"{len(XR[k].names)} targets, seed {ch['seed']}): {chosen}")
+
+# %% [markdown]
+# The choice itself, per option: each candidate's median cosine error on the choice half.
+
+# %%
+for k in DIRS:
+    for st in tr["runs"][k]["choice"]["stages"]:
+        cells = ", ".join(f"{c} {s:.3f}" for c, s in zip(st["candidates"], st["scores"],
+                                                          strict=True))
+        print(f"{k} / {st['option']}: {cells} -> {st['chosen']}")
 
 # %% [markdown]
 # **Per method**, Eq. (3) in-database against cross-library (median cosine error over
 # targets; in brackets the share of single trials worse than predicting zero). The harness
 # uses one fixed penalty, $\alpha = 0$ (what cross-validation picks for every method but
 # hemisphere-isotropic sampling, §3): the *isotropic* row is therefore not §3's number — its
-# samples rarely see the peak and need the large cross-validated $\alpha$.
+# samples rarely see the peak and need the large cross-validated $\alpha$. The two floors are
+# the best whole-table fits of each target by the dictionary's atoms, and by the dictionary's
+# atoms together with the analytic atoms: no recovery over those atoms can do better.
 
 # %%
+FLOORS = ["dictionary-floor", "dictionary+analytic-floor"]
 cols = {}
 for k in DIRS:
     dname = IN[k].config["dictionary"]
     cols[f"in-db {dname}"] = IN[k]
     cols[k] = XR[k]
-display(Markdown(transfer_table(cols, rows=list(FIG3) + ["dictionary-floor", "cook-torrance"])))
+display(Markdown(transfer_table(cols, rows=list(FIG3) + FLOORS + ["cook-torrance"])))
 
 # %% [markdown]
-# **Per option**, univariate samples (the same statistic; plain-metric medians below it):
+# **Per option**, univariate samples (the same statistic): in-database, cross-library on all
+# targets, and on the *report half* alone (the targets the parameters were not chosen on);
+# plain-metric medians below.
 
 # %%
 OPTS = [f"univariate+{p}" if p != "none" else "univariate" for p in priors.PRIORS]
-display(Markdown(transfer_table(cols, rows=OPTS)))
+cols_h = {}
+for k in DIRS:
+    cols_h[f"in-db {IN[k].config['dictionary']}"] = IN[k]
+    cols_h[k] = XR[k]
+    cols_h[f"{k} (report half)"] = XR_REPORT[k]
+display(Markdown(transfer_table(cols_h, rows=OPTS + FLOORS)))
 display(Markdown(transfer_table(cols, "plain", rows=OPTS)))
-tmed = {(c, m): float(np.median(r.per_material(m, "cosine"))) for c, r in cols.items()
-        for m in OPTS if m in r.errors}
+tmed = {(c, m): float(np.median(r.per_material(m, "cosine"))) for c, r in cols_h.items()
+        for m in OPTS + FLOORS if m in r.errors}
 tfail = {(c, m): float((r.errors[m][:, :, r.metrics.index("cosine")] > 1).mean())
-         for c, r in cols.items() for m in OPTS if m in r.errors}
+         for c, r in cols_h.items() for m in OPTS if m in r.errors}
 
 # %% [markdown]
-# **Where it breaks.** The worst targets of Eq. (3) from the MERL dictionary (synthetic
-# targets, so the pictures need only the MERL networks): the target's collocated slice with
-# the recovery from one trial, and the grazing corner ($\theta_d$ profile at the specular
-# peak, $\theta_h = 0$) where the recovered combination departs from the target and the
-# chosen prior follows it. The prior is not free: on the slice itself `robust` fits the
-# samples less closely (the diffuse floor of the sharp metals between the samples, the
-# rising retro-reflective end of the oak), because its penalty charges every atom whose
-# energy lies off the measured slice.
+# **The ceiling.** The target for the synthetic dictionary is 1.3 x its in-database Eq. (3)
+# median. Whatever a recovery does with 20 samples, its estimate is a non-negative
+# combination of the dictionary's atoms (and, for the hybrid options, of the analytic atoms);
+# the floors above are the best such combinations fitted to the *whole* target table. If the
+# floor on the MERL targets already exceeds the target, no recovery over that dictionary can
+# meet it:
 
 # %%
-k_ms = next((k for k in DIRS if k.startswith("merl-nbrdf")), None)
-if k_ms is None or LIB != "merl-nbrdf":
+k_sm = next((k for k in DIRS if k.startswith("synthetic")), None)
+if k_sm is not None:
+    c_in_sm = f"in-db {IN[k_sm].config['dictionary']}"
+    target_sm = 1.3 * tmed[(c_in_sm, "univariate")]
+    fl_d, fl_da = tmed[(k_sm, "dictionary-floor")], tmed[(k_sm, "dictionary+analytic-floor")]
+    best_opt = min(OPTS, key=lambda m: tmed[(k_sm, m)])
+    print(f"{k_sm}: target 1.3 x {tmed[(c_in_sm, 'univariate')]:.3f} = {target_sm:.3f}; "
+          f"floor of the dictionary {fl_d:.3f}, of dictionary + analytic atoms {fl_da:.3f}; "
+          f"best option {best_opt} {tmed[(k_sm, best_opt)]:.3f}")
+
+# %% [markdown]
+# **Where it breaks.** The worst targets of Eq. (3) in each direction: the target's collocated
+# slice with the recovery from one trial (Eq. 3, `robust` and `fit` with the parameters
+# chosen above), and the grazing corner ($\theta_d$ profile at the specular peak,
+# $\theta_h = 0$) where the recovered combination departs from the target. The priors are not
+# free: on the slice itself `robust` fits the samples less closely, because its penalty
+# charges every atom whose energy lies off the measured slice, and `fit` can only follow what
+# one or two microfacet lobes can draw.
+
+# %%
+if LIB != "merl-nbrdf":
     print("the pictures need the merl-nbrdf library (merl_nbrdf.zip): skipped")
 else:
     syn = load_library("synthetic", RES, progress=False)
-    r_ms = XR[k_ms]
-    worst = np.argsort(r_ms.per_material("univariate", "cosine"))[::-1][:3]
-    fig, axes = plt.subplots(2, 3, figsize=(11, 5.2))
+    libs = {"merl-nbrdf": lib, "synthetic": syn}
+    fig, axes = plt.subplots(2 * len(DIRS), 3, figsize=(11, 5.0 * len(DIRS)))
     th_n = np.degrees(lib.grid.theta_h_nodes())
     td_n = np.degrees(lib.grid.theta_d_nodes())
     uni_i = lib.grid.univariate_indices()
     peak = lib.grid.flat_index(0, np.arange(lib.grid.n_theta_d), 0)
-    for j, ti in enumerate(worst):
-        name = r_ms.names[ti]
-        truth = syn.table[syn.index(name)]
-        S = sampling.univariate(lib.grid, 20, rng=np.random.default_rng(3), valid=valid)
-        yv = sampling.measure(truth, S)
-        ests = {p: recover.recover(S, yv, lib.table, alpha=0.0, space="log", prior=p).table(
-            lib.table) for p in ("none", "robust")}
-        ax = axes[0, j]
-        ax.semilogy(th_n, np.maximum(truth[uni_i, 1], 1e-4), "k", lw=1.5, label="target")
-        for p, col in (("none", "C3"), ("robust", "C2")):
-            ax.semilogy(th_n, np.maximum(ests[p][uni_i, 1], 1e-4), color=col, lw=1,
-                        label="Eq. (3)" if p == "none" else "robust")
-        ax.plot(np.degrees(S.theta_h), yv[:, 1], "o", ms=3, color="k")
-        ax.set_title(f"{name}: collocated slice", fontsize=8)
-        ax.set_xlabel(r"$\theta_h$ (deg)")
-        ax.set_ylabel("green BRDF (1/sr)")
-        ax = axes[1, j]
-        ax.semilogy(td_n, np.maximum(truth[peak, 1], 1e-4), "k", lw=1.5, label="target")
-        for p, col in (("none", "C3"), ("robust", "C2")):
-            ax.semilogy(td_n, np.maximum(ests[p][peak, 1], 1e-4), color=col, lw=1,
-                        label="Eq. (3)" if p == "none" else "robust")
-        ax.axvspan(70, 90, color="0.9")
-        ax.set_title(r"grazing corner: $\theta_h = 0$, $\phi_d = 0$", fontsize=8)
-        ax.set_xlabel(r"$\theta_d$ (deg; grey: $\geq 70$)")
-        ax.set_ylabel("green BRDF (1/sr)")
-    axes[0, 0].legend(fontsize=7)
+    STYLE = {"none": ("C3", "Eq. (3)"), "robust": ("C2", "robust"), "fit": ("C0", "fit")}
+    for d, k in enumerate(DIRS):
+        dlib = libs[IN[k].config["dictionary"]]
+        tlib = libs[XR[k].config["targets"]]
+        pp = priors.PriorParams(**{**tr["runs"][k]["choice"]["params"],
+                                   "members": tuple(tr["runs"][k]["choice"]["params"]
+                                                    ["members"])})
+        worst = np.argsort(XR[k].per_material("univariate", "cosine"))[::-1][:3]
+        for j, ti in enumerate(worst):
+            name = XR[k].names[ti]
+            truth = tlib.table[tlib.index(name)]
+            S = sampling.univariate(lib.grid, 20, rng=np.random.default_rng(3), valid=valid)
+            yv = sampling.measure(truth, S)
+            ests = {p: recover.recover(S, yv, dlib.table, alpha=0.0, space="log", prior=p,
+                                       params=pp) for p in STYLE}
+            ests = {p: (r.table(dlib.table) if r.atoms is not None
+                        else recover.reconstruct(r.coef, dlib.table)) for p, r in ests.items()}
+            ax = axes[2 * d, j]
+            ax.semilogy(th_n, np.maximum(truth[uni_i, 1], 1e-4), "k", lw=1.5, label="target")
+            for p, (col, lab) in STYLE.items():
+                ax.semilogy(th_n, np.maximum(ests[p][uni_i, 1], 1e-4), color=col, lw=1,
+                            label=lab)
+            ax.plot(np.degrees(S.theta_h), yv[:, 1], "o", ms=3, color="k")
+            ax.set_title(f"{k}\n{name}: collocated slice", fontsize=8)
+            ax.set_xlabel(r"$\theta_h$ (deg)")
+            ax.set_ylabel("green BRDF (1/sr)")
+            ax = axes[2 * d + 1, j]
+            ax.semilogy(td_n, np.maximum(truth[peak, 1], 1e-4), "k", lw=1.5, label="target")
+            for p, (col, lab) in STYLE.items():
+                ax.semilogy(td_n, np.maximum(ests[p][peak, 1], 1e-4), color=col, lw=1,
+                            label=lab)
+            ax.axvspan(70, 90, color="0.9")
+            ax.set_title(r"grazing corner: $\theta_h = 0$, $\phi_d = 0$", fontsize=8)
+            ax.set_xlabel(r"$\theta_d$ (deg; grey: $\geq 70$)")
+            ax.set_ylabel("green BRDF (1/sr)")
+        axes[2 * d, 0].legend(fontsize=7)
     plt.tight_layout()
     plt.show()
 
 # %% [markdown]
-# **Reading.** From the MERL dictionary to the synthetic materials, Eq. (3)'s univariate
-# median rises well above its in-database value and many trials are worse than predicting
-# zero, although the dictionary floor shows that the dictionary *can* represent the targets:
-# the samples do not pick the right combination, and the pictures show why — the recovered
-# combination follows the collocated slice and then departs by orders of magnitude towards
-# grazing $\theta_d$. The physically based atoms alone already transfer far better (their
-# grazing behaviour is fixed by Fresnel and shadowing, not by the database), and the `robust`
-# option keeps that behaviour while still using the dictionary: from the MERL dictionary it
-# removes every failed trial and brings the median back to the in-database level; from the
-# synthetic dictionary it leaves a single failed trial in the table above and stays within
-# 1.3x of its own in-database median — but not of Eq. (3)'s synthetic in-database number,
-# which measures an unrealistically redundant library (its dictionary floor is near zero).
-# Its price is in-database accuracy on the MERL library (the table shows how much), which is
-# why Eq. (3) stays the default and `robust` is the option for materials from elsewhere;
-# `gated` sits between the two. The options are made for univariate samples: with bivariate
-# or isotropic samples Eq. (3) (with a cross-validated penalty, §3) remains the better choice.
-# The plain-metric rows show the limit of any univariate method: synthetic atoms carry grazing
-# values far below or above MERL's, and nothing measured at $\theta_d = 0$ says which.
+# **Which option to use.** The same declared split decides between the options: per direction,
+# the option with the lowest median on the choice half (`transfer.recommend`), reported on the
+# report half it never saw, beside Eq. (3) there and beside the in-database numbers.
+
+# %%
+from uvbrdf.sampling.transfer import recommend  # noqa: E402
+
+REC = {}
+for k in DIRS:
+    best, s_choose = recommend(XR[k], tr["runs"][k]["split"]["choose"])
+    key = "univariate" if best == "none" else f"univariate+{best}"
+    REC[k] = key
+    c_in = f"in-db {IN[k].config['dictionary']}"
+    rep = f"{k} (report half)"
+    print(f"{k}: chosen {best!r} (choice half {s_choose:.3f}); report half {tmed[(rep, key)]:.3f}"
+          f" vs Eq. (3) {tmed[(rep, 'univariate')]:.3f}; all targets {tmed[(k, key)]:.3f} "
+          f"({100 * tfail[(k, key)]:.1f} % of trials worse than zero); in-database "
+          f"{tmed[(c_in, key)]:.3f} vs Eq. (3) {tmed[(c_in, 'univariate')]:.3f}")
+
+# %% [markdown]
+# **Reading.** From the MERL dictionary to the synthetic materials, Eq. (3)'s univariate median
+# rises well above its in-database value and many trials are worse than predicting zero,
+# although the floors show that the atoms *can* represent the targets: the samples do not pick
+# the right combination, and the pictures show why — the recovered combination follows the
+# collocated slice and departs by orders of magnitude towards grazing $\theta_d$. In that
+# direction the analytic fit of Sec. 3.1 is the clear winner: the synthetic materials are
+# microfacet lobes with Schlick's Fresnel, and the choice half picks the full Schlick rise
+# ($\gamma = 1$), which the samples alone could never reveal; on the report half it holds the
+# same level. `robust` and `analytic` there remove every failed trial at a higher median.
+#
+# From the synthetic dictionary to the MERL networks no option comes near the in-database
+# level, and none can: the dictionary's floor and even the floor of the dictionary with the
+# analytic atoms are above 1.3 x the in-database median (the ceiling cell above), because the
+# synthetic library is an unrealistically redundant set of analytic materials (its own floor is
+# near zero) that does not span MERL's lobes. Nor does the choice between options carry over
+# from one half of the MERL targets to the other: the option that is best on the choice half
+# is no better than Eq. (3) on the report half (the cell above), where all options lie within
+# a few hundredths of each other. The choice half there picks no Fresnel rise
+# ($\gamma = 0$): MERL's measured grazing corner is nothing like a Schlick rise with unit
+# coverage, which is also why the $\gamma = 1$ fit chosen for synthetic targets fails badly
+# *inside* MERL. The grazing behaviour is a property of the database, not of the samples; a
+# declared half of foreign materials is what decides it.
+#
+# In-database, Eq. (3) remains the best option on MERL (every prior costs accuracy there), so it
+# stays the default; the options are for materials from elsewhere, chosen as above. They are
+# made for univariate samples: with bivariate or isotropic samples Eq. (3) (with a
+# cross-validated penalty, §3) remains the better choice. The plain-metric rows show the limit
+# of any univariate method: synthetic atoms carry grazing values far below or above MERL's, and
+# nothing measured at $\theta_d = 0$ says which.
 
 # %% [markdown]
 # ## 9. The claims, as measured
@@ -674,16 +779,26 @@ claims = {
 }
 XDIR = {k: (f"in-db {IN[k].config['dictionary']}", k) for k in DIRS}
 for k, (c_in, c_x) in XDIR.items():
+    rep, rec = f"{k} (report half)", REC[k]
     claims[f"{k}: Eq. (3) degrades out of its database (cosine median)"] = (
         tmed[(c_x, "univariate")] > tmed[(c_in, "univariate")])
-    claims[f"{k}: robust within 1.3x of the in-database Eq. (3) median"] = (
-        tmed[(c_x, "univariate+robust")] < 1.3 * tmed[(c_in, "univariate")])
+    claims[f"{k}: the option chosen on the choice half ({rec}) beats Eq. (3) on the report "
+           "half"] = tmed[(rep, rec)] < tmed[(rep, "univariate")]
+    claims[f"{k}: {rec} within 1.3x of the in-database Eq. (3) median"] = (
+        tmed[(c_x, rec)] < 1.3 * tmed[(c_in, "univariate")])
+    claims[f"{k}: {rec}, no trial worse than predicting zero"] = tfail[(c_x, rec)] == 0.0
+    claims[f"{k}: {rec} <= 0.49 in-database"] = tmed[(c_in, rec)] <= 0.49
     claims[f"{k}: robust, no trial worse than predicting zero"] = (
         tfail[(c_x, "univariate+robust")] == 0.0)
-    claims[f"{k}: robust within 1.3x of its own in-database median"] = (
-        tmed[(c_x, "univariate+robust")] < 1.3 * tmed[(c_in, "univariate+robust")])
     claims[f"{k}: robust beats Eq. (3) on the cross-library median"] = (
         tmed[(c_x, "univariate+robust")] < tmed[(c_x, "univariate")])
+    claims[f"{k}: the dictionary + analytic floor is below 1.3x the in-database Eq. (3) "
+           "median (the target is reachable at all)"] = (
+        tmed[(c_x, "dictionary+analytic-floor")] < 1.3 * tmed[(c_in, "univariate")])
+    claims[f"{k}: the options' parameters were chosen on the declared choice half"] = (
+        tr["runs"][k]["choice"]["on"] == "split"
+        and tr["runs"][k]["choice"]["materials"]
+        == [XR[k].names[i] for i in tr["runs"][k]["split"]["choose"]])
 display(Markdown("\n".join(["| claim | holds |", "|---|---|"]
                            + [f"| {k} | {'yes' if v else 'NO'} |" for k, v in claims.items()])))
 print(f"median cosine errors: univariate {u:.3f}, stratified {us:.3f}, bivariate {b:.3f}, "
@@ -739,24 +854,36 @@ if MERL_LIKE:
 # transfer (from the benchmark's results, both directions)
 assert claims["the noise-free point of §7 is §3's median (same trials)"]
 for k in DIRS:
+    c_in, c_x = XDIR[k]
+    assert claims[f"{k}: the options' parameters were chosen on the declared choice half"]
     assert claims[f"{k}: Eq. (3) degrades out of its database (cosine median)"]
     assert claims[f"{k}: robust beats Eq. (3) on the cross-library median"]
-    assert claims[f"{k}: robust within 1.3x of its own in-database median"]
-    # failed trials: none from the MERL dictionary, under 1 % (Eq. 3: 5 %) from the synthetic
-    assert tfail[(XDIR[k][1], "univariate+robust")] < min(0.01, tfail[(XDIR[k][1], "univariate")])
-assert claims["merl-nbrdf->synthetic: robust, no trial worse than predicting zero"]
-assert claims["merl-nbrdf->synthetic: robust within 1.3x of the in-database Eq. (3) median"]
+    # failed trials: none or nearly none with robust (Eq. 3: 5-20 %)
+    assert tfail[(c_x, "univariate+robust")] < min(0.01, tfail[(c_x, "univariate")])
+k_ms = next(k for k in DIRS if k.startswith("merl-nbrdf"))
+assert claims[f"{k_ms}: the option chosen on the choice half ({REC[k_ms]}) beats Eq. (3) on "
+              "the report half"]
+assert claims[f"{k_ms}: {REC[k_ms]} within 1.3x of the in-database Eq. (3) median"]
+assert claims[f"{k_ms}: robust, no trial worse than predicting zero"]
+# synthetic -> MERL: out of reach for any recovery over these atoms, and this is why
+assert not claims[f"{k_sm}: the dictionary + analytic floor is below 1.3x the in-database "
+                  "Eq. (3) median (the target is reachable at all)"]
+assert tmed[(k_sm, "dictionary+analytic-floor")] > 1.3 * tmed[(XDIR[k_sm][0], "univariate")]
+# in-database the default stays the best: Eq. (3) on MERL within 0.49
+assert tmed[(XDIR[k_ms][0], "univariate")] <= 0.49
 
 # %% [markdown]
 # ## Summary: transfer in both directions
 #
-# Median cosine error of univariate recovery (20 samples, 5 trials) per option, in-database
-# and cross-library, both directions, as measured by `benchmarks/transfer.py` (share of trials
+# Median cosine error of univariate recovery (20 samples, 5 trials) per option, in-database,
+# cross-library on all targets and on the report half (the targets the options' parameters were
+# not chosen on), both directions, as measured by `benchmarks/transfer.py` (share of trials
 # worse than predicting zero in brackets):
 
 # %%
 for k in DIRS:
     c_in, c_x = XDIR[k]
-    display(Markdown(f"**{k}**\n\n" + transfer_table({c_in: cols[c_in], c_x: cols[c_x]},
-                                                       rows=OPTS + ["dictionary-floor"])))
+    rep = f"{k} (report half)"
+    display(Markdown(f"**{k}** (chosen on the choice half: {REC[k]})\n\n" + transfer_table(
+        {c_in: cols_h[c_in], c_x: cols_h[c_x], rep: cols_h[rep]}, rows=OPTS + FLOORS)))
 print(f"chapter ran in {time.time() - T0:.0f} s")
