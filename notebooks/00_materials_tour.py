@@ -49,7 +49,7 @@ plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 # $$\mathbf h = \frac{\omega_i + \omega_o}{\lVert \omega_i + \omega_o \rVert}, \qquad
 #   \mathbf d = R_y(-\theta_h)\,R_z(-\phi_h)\,\omega_i ,$$
 #
-# where $(\theta_h, \phi_h)$ and $(\theta_d, \phi_d)$ are the polar angles of $\mathbf h$ and
+# where $(\theta_h, \phi_h)$ and $(\theta_d, \phi_d)$ are the polar angles of $\mathbf{h}$ and
 # $\mathbf d$. An isotropic BRDF depends on $(\theta_h, \theta_d, \phi_d)$ only. A collocated
 # light and camera ($\omega_i = \omega_o$) gives $\mathbf h = \omega_i$, $\theta_d = 0$: every
 # pixel of a flash photograph samples the same one-dimensional slice, at the angle
@@ -62,28 +62,33 @@ th, ph, td, pd = coords.dirs_to_half_diff(wi, wo)
 h = coords.spherical_to_vector(th, ph)
 d = coords.spherical_to_vector(td, pd)
 
-fig = plt.figure(figsize=(9, 3.6))
-ax = fig.add_subplot(1, 2, 1, projection="3d")
+fig = plt.figure(figsize=(4.6, 3.6))
+ax = fig.add_subplot(1, 1, 1, projection="3d")
 u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 25), np.linspace(0, np.pi / 2, 9))
 ax.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.85", lw=0.5)
-# labels at the arrow tips, nudged apart where tips are close (h and d point near each other)
-for vec, name, col, nudge in ((np.array([0, 0, 1.0]), "n", "k", (0, 0, 0.08)),
-                              (wi, r"$\omega_i$", "tab:orange", (0.05, 0, 0)),
-                              (wo, r"$\omega_o$", "tab:blue", (-0.1, 0, 0)),
-                              (h, "h", "tab:red", (0.08, 0.05, 0.05)),
-                              (d, "d (in h's frame)", "tab:green", (0.05, -0.1, -0.12))):
-    ax.quiver(0, 0, 0, *vec, color=col, lw=2, arrow_length_ratio=0.08)
-    ax.text(*(1.08 * vec + np.array(nudge)), name, color=col, fontsize=9)
+# a legend names the vectors (labels at the tips would overlap where h, d and n are close)
+for vec, name, col in ((np.array([0, 0, 1.0]), r"normal $\mathbf{n}$", "k"),
+                       (wi, r"light $\omega_i$", "tab:orange"),
+                       (wo, r"view $\omega_o$", "tab:blue"),
+                       (h, r"half vector $\mathbf{h}$", "tab:red"),
+                       (d, r"difference $\mathbf{d}$ (in $\mathbf{h}$'s frame)", "tab:green")):
+    ax.quiver(0, 0, 0, *vec, color=col, lw=2, arrow_length_ratio=0.08, label=name)
 ax.set_box_aspect((1, 1, 0.5))
 ax.set_axis_off()
+ax.legend(loc="upper left", bbox_to_anchor=(-0.1, 1.0), fontsize=7, frameon=False)
 ax.set_title(rf"$\theta_h$={np.degrees(th):.1f}°, $\theta_d$={np.degrees(td):.1f}°, "
              rf"$\phi_d$={np.degrees(pd):.1f}°")
 
+# %% [markdown]
+# The same angles for a whole plane of directions: a $(\theta_h, \theta_d)$ slice of one
+# material of the synthetic library (`load_library("synthetic", "medium")`) at $\phi_d = 90°$.
+
+# %%
 lib = load_library("synthetic", "medium", progress=False)
 TH, TD = np.meshgrid(np.radians(np.linspace(0, 89, 120)), np.radians(np.linspace(0, 89, 120)),
                      indexing="xy")
 plane = lib.brdf("synth-red-phenolic").eval_angles(TH, TD, np.pi / 2, "trilinear")[..., 0]
-ax2 = fig.add_subplot(1, 2, 2)
+fig, ax2 = plt.subplots(figsize=(5.4, 3.6))
 im = ax2.imshow(np.log10(np.maximum(plane, 1e-4)), origin="lower", extent=(0, 89, 0, 89),
                 cmap="magma", aspect="auto")
 ax2.axhline(0.5, color="c", lw=3, label=r"univariate slice $\theta_d=0$")
@@ -95,10 +100,10 @@ fig.colorbar(im, ax=ax2, shrink=0.8, label=r"$\log_{10}\rho$ ($\rho$ in 1/sr)")
 fig.tight_layout()
 
 # %% [markdown]
-# The right panel is a $(\theta_h,\theta_d)$ slice of a tabulated BRDF. The specular lobe is a
-# band at small $\theta_h$; Fresnel reflection brightens it as $\theta_d \to 90°$. The
-# univariate slice is the bottom row only, so $\theta_d$ effects like this one are invisible
-# to it.
+# The specular lobe is a band at small $\theta_h$; Fresnel reflection brightens it as
+# $\theta_d \to 90°$. The univariate slice is the bottom row only, so $\theta_d$ effects like
+# this one are invisible to it. (Black, top right: grazing directions at which the table holds
+# zero, below the colour scale.)
 #
 # ## 2. The synthetic library
 #
@@ -214,6 +219,7 @@ with tempfile.TemporaryDirectory() as tmp:
     assert np.allclose(back.values[above], vals[above], rtol=1e-12)
     assert not back.measured[~above].any()
 
+# %%
 # library shapes, horizon convention, traits
 assert lib.table.dtype == np.float32 and lib.table.shape == (len(lib), lib.grid.size, 3)
 assert len(lib) >= 90 and set(lib.traits) == set(TRAITS)
