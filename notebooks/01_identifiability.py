@@ -156,9 +156,11 @@ for (f0, m), col in zip([(0.9, 0.08), (0.5, 0.15), (0.5, 0.3), (0.1, 0.5)],
     xx = np.linspace(0, x[keep].max(), 2)
     ax[1].plot(xx, np.log(p["F0"] / p["m"] ** 2) - xx / p["m"] ** 2, "-", color=col, lw=0.8,
                label=f"slope {-1 / p['m'] ** 2:.4g}")
-ax[0].set(xlabel=r"$\theta_h$ (deg)", ylabel=r"$\rho(\theta_h)$", title="univariate slices (Eq. 1)")
+ax[0].set(xlabel=r"$\theta_h$ (deg)", ylabel=r"$\rho(\theta_h)$ (1/sr)",
+          title="univariate slices (Eq. 1)")
 ax[0].legend(fontsize=7)
-ax[1].set(xlabel=r"$\tan^2\theta_h$", ylabel="LHS of Eq. (2)", xlim=(0, 6), ylim=(-30, 6),
+ax[1].set(xlabel=r"$\tan^2\theta_h$ (dimensionless)", ylabel="left-hand side of Eq. (2)",
+          xlim=(0, 6), ylim=(-30, 6),
           title="Eq. (2): straight lines")
 ax[1].legend(fontsize=7)
 plt.tight_layout()
@@ -202,6 +204,7 @@ def draw(model, n):
     }[model]
 
 
+# %%
 exact = {}
 for model in identify.MODEL_NAMES:
     for td_deg in (0.0, 5.0):
@@ -245,23 +248,28 @@ Bm = rho_b.eval_angles(gh, gd, np.full_like(gh, np.pi / 2))[..., 0]
 ratio_max = float(np.max(Bm / A))
 fit_a = identify.fit_univariate("cook-torrance", th1, rho_a.univariate(th1))
 fit_b = identify.fit_univariate("cook-torrance", th1, rho_b.univariate(th1), fresnel="schlick")
-
-fig, ax = plt.subplots(1, 3, figsize=(10.5, 3.1))
-ext = [0, 89, 0, 89]
-for a_, img, t in ((ax[0], A, "constant F"), (ax[1], Bm, "Schlick F")):
-    im = a_.imshow(np.log10(img), origin="lower", extent=ext, vmin=-1.5, vmax=1.5, cmap="magma")
-    a_.set(title=rf"$\log_{{10}}\rho$, {t}", xlabel=r"$\theta_h$", ylabel=r"$\theta_d$")
-    a_.axhline(0.5, color="c", lw=3)
-plt.colorbar(im, ax=ax[:2], shrink=0.8)
-im = ax[2].imshow(Bm / A, origin="lower", extent=ext, cmap="viridis")
-ax[2].set(title="ratio Schlick / constant", xlabel=r"$\theta_h$")
-plt.colorbar(im, ax=ax[2], shrink=0.8)
 print(f"max |difference| on the collocated slice: {slice_diff:.1e}; with a 5 deg offset: "
       f"{off5:.1e} relative; off the slice the ratio reaches {ratio_max:.1f}")
 print("both fits give F0 =", np.round(fit_a.params["F0"][0], 9), np.round(fit_b.params["F0"][0], 9))
 
+# %%
+fig, ax = plt.subplots(1, 3, figsize=(12, 3.3), layout="constrained")
+ext = [0, 89, 0, 89]
+for a_, img, t in ((ax[0], A, "constant F"), (ax[1], Bm, "Schlick F")):
+    im = a_.imshow(np.log10(img), origin="lower", extent=ext, vmin=-1.5, vmax=1.5, cmap="magma")
+    a_.set(title=rf"$\log_{{10}}\rho$, {t}", xlabel=r"$\theta_h$ (deg)",
+           ylabel=r"$\theta_d$ (deg)")
+    a_.axhline(0.5, color="c", lw=3, label=r"univariate slice $\theta_d = 0$")
+    fig.colorbar(im, ax=a_, shrink=0.85, label=r"$\log_{10}\rho$ ($\rho$ in 1/sr)")
+ax[0].legend(loc="upper right", fontsize=7)
+im = ax[2].imshow(Bm / A, origin="lower", extent=ext, cmap="viridis")
+ax[2].set(title="ratio Schlick / constant", xlabel=r"$\theta_h$ (deg)",
+          ylabel=r"$\theta_d$ (deg)")
+fig.colorbar(im, ax=ax[2], shrink=0.85, label=r"$\rho_{\rm Schlick}/\rho_{\rm constant}$")
+plt.show()
+
 # %% [markdown]
-# (Cyan: the univariate slice, the only row a collocated camera sees.)
+# The cyan row is the univariate slice, the only row a collocated camera sees.
 #
 # ## 4. Noise: level, number of samples, and the $\theta_h$ range actually covered
 #
@@ -298,7 +306,8 @@ for mat, prm in MATS.items():
     res[(mat, "range")] = [study(prm, th_max=r) for r in RANGES]
 
 # %%
-fig, ax = plt.subplots(4, 3, figsize=(10, 9), sharex="col")
+PRETTY = {"rho_d": r"$\rho_d$", "F0": "$F_0$", "m": "$m$"}
+fig, ax = plt.subplots(4, 3, figsize=(10, 9.5), sharex="col")
 cols = {"shiny": "C0", "medium": "C1", "rough": "C3"}
 for j, (key, xs, lab) in enumerate([("sigma", np.array(SIGMAS) * 100, "noise (%)"),
                                     ("n", NS, "number of samples N"),
@@ -311,16 +320,18 @@ for j, (key, xs, lab) in enumerate([("sigma", np.array(SIGMAS) * 100, "noise (%)
                               capsize=2, lw=1, label=mat)
             if key == "sigma":
                 ql = np.array([r[0] for r in res[(mat, "line")]])
-                ax[i, j].plot(xs, ql[:, 1, i], "--", color=cols[mat], lw=0.8)
+                ax[i, j].plot(xs, ql[:, 1, i], "--", color=cols[mat], lw=0.8,
+                              label=f"{mat}, Eq. (2) line only")
             ax[i, j].set_yscale("log")
-            ax[i, j].set_ylabel(f"rel. error {NAMES[i]}")
+            ax[i, j].set_ylabel(f"relative error of {PRETTY[NAMES[i]]}")
         ax[3, j].plot(xs, [r[1] for r in res[(mat, key)]], "o-", color=cols[mat], ms=3)
     ax[3, j].set(xlabel=lab, ylabel="fraction identifiable", ylim=(-0.05, 1.05))
     if key in ("sigma", "n"):
         for a_ in ax[:, j]:
             a_.set_xscale("log")
-ax[0, 0].legend(fontsize=7)
-plt.tight_layout()
+fig.legend(*ax[0, 0].get_legend_handles_labels(), loc="upper center", ncol=6, fontsize=7,
+           frameon=False)
+fig.tight_layout(rect=(0, 0, 1, 0.97))
 plt.show()
 
 
@@ -411,7 +422,8 @@ for mat, prm in CRB_MATS.items():
         wi, wo = crb.design(kw.pop("kind"), K, rng, size=DRAWS, **kw)
         bounds[(mat, dname)] = crb.crb(ct, wi, wo, SIG)
 
-fig, ax = plt.subplots(1, 2, figsize=(10, 3.2))
+# %%
+fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
 w = 0.2
 for j, mat in enumerate(CRB_MATS):
     for i, dname in enumerate(DESIGNS):
@@ -423,9 +435,13 @@ for j, mat in enumerate(CRB_MATS):
     ax[j].set_xticks([0, 1], ["$F_0$", "$m$"])
     ax[j].set_yscale("log")
     ax[j].set(title=f"{mat}: m = {CRB_MATS[mat][2]}, K = {K}, $\\sigma$ = 1 %",
-              ylabel="CRB of relative std")
-ax[0].legend(fontsize=7)
-plt.tight_layout()
+              ylabel="CRB of the relative std (dimensionless)")
+fig.legend(*ax[0].get_legend_handles_labels(), loc="upper center", ncol=4, fontsize=8,
+           frameon=False)
+fig.tight_layout(rect=(0, 0, 1, 0.9))
+plt.show()
+
+# %%
 crb_table = {(mat, d, par): float(np.median(bounds[(mat, d)][par]))
              for mat in CRB_MATS for d in DESIGNS for par in ("rho_d", "F0", "m")}
 unident = {(mat, d): float(np.mean(~np.isfinite(bounds[(mat, d)]["m"])))
@@ -451,8 +467,8 @@ for j, mat in enumerate(CRB_MATS):
                 for k in BUDGETS]
         ax[j].loglog(BUDGETS, np.minimum(meds, 1.0), "o-", color=f"C{i}", ms=3, label=dname)
     ax[j].axhline(1.0, color="0.5", ls=":", lw=0.8)
-    ax[j].set(title=f"{mat}: bound on m (clipped at 1 = not identifiable)", xlabel="budget K",
-              ylabel="CRB of relative std of m")
+    ax[j].set(title=f"{mat}: bound on m (clipped at 1 = not identifiable)",
+              xlabel="budget K (samples)", ylabel="CRB of the relative std of m")
 ax[0].legend(fontsize=7)
 plt.tight_layout()
 
@@ -476,6 +492,7 @@ for mat, prm in CRB_MATS.items():
                   + " ".join(f"{n} {e:.2f}" for n, e in zip(mc.names, mc.efficiency, strict=True))
                   + "  | bias/CRB " + " ".join(f"{b:+.2f}" for b in mc.bias))
 
+# %%
 mc = eff[("shiny", 85.0, 0.01)]
 ct = models.CookTorrance(*CRB_MATS["shiny"], fresnel="schlick")
 th20 = np.radians(np.linspace(0.0, 85.0, 20))
@@ -487,7 +504,8 @@ xs = np.linspace(est_m.min(), est_m.max(), 200)
 s_m = mc.crb_std[2]
 ax.plot(xs, np.exp(-0.5 * ((xs - 0.05) / s_m) ** 2) / (s_m * np.sqrt(2 * np.pi)), "C3",
         label="CRB Gaussian")
-ax.set(xlabel="estimated m (truth 0.05)", title="shiny, N = 20, 1 % noise")
+ax.set(xlabel="estimated roughness m (truth 0.05)", ylabel="probability density",
+       title="shiny, N = 20, 1 % noise")
 ax.legend(fontsize=7)
 plt.tight_layout()
 
@@ -563,6 +581,9 @@ assert res[("shiny", "range")][0][1] > 0.9              # a shiny lobe: 20 deg s
 assert res[("shiny", "range")][-1][1] < 0.9             # ... 20 random angles over 85 miss it
 assert res[("rough", "range")][0][1] < 0.5              # rough at <= 20 deg: flagged
 assert med("rough", "range", 0, "rho_d") > 5 * med("rough", "range", 4, "rho_d")
+
+# %%
+# the claims on the other models and on the Cramer-Rao bounds
 for model in OTHER:
     assert others[(model, 85.0)][1] > 0.8 and max(others[(model, 85.0)][0].values()) < 0.05
     assert others[(model, 40.0)][1] > 0.95 and max(others[(model, 40.0)][0].values()) < 0.05
