@@ -110,12 +110,13 @@ cap_dir = simulate_capture(OUT / "capture", lib, n_photos=12, supersample=2,
 sim_s = time.time() - t
 cap = capture_io.read_capture(cap_dir)
 gt = GroundTruth.load(cap_dir / "gt.npz")
-fig, axs = plt.subplots(1, 4, figsize=(10, 2.1))
+fig, axs = plt.subplots(1, 4, figsize=(11, 2.4), sharey=True)
 for ax, i in zip(axs, (0, 3, 6, 9), strict=True):
     ax.imshow(capture_io.linear_to_srgb(cap.read_photo(i) / 0.6))
     C = gt.camera_positions[i]
-    ax.set_title(f"photo {i}: camera at {np.linalg.norm(C) * 100:.0f} cm", fontsize=8)
-    ax.axis("off")
+    ax.set_title(f"photo {i}: camera at {np.linalg.norm(C) * 100:.0f} cm (sRGB)", fontsize=8)
+    ax.set_xlabel("u (px)", fontsize=8)
+axs[0].set_ylabel("v (px)", fontsize=8)
 plt.show()
 print(f"{len(cap)} photos simulated in {sim_s:.0f} s; encoding {cap.encoding}, flash offset "
       f"{cap.flash_offset.tolist()} m, falloff k = {cap.falloff_exponent}")
@@ -143,7 +144,7 @@ for k, (bid, d) in enumerate(sorted(det.items())):
     ax.plot(p[0, 0], p[0, 1], "o", color=f"C{k}", ms=5, mfc="none")
     ax.text(p[:, 0].mean(), p[:, 1].min() - 8, bid, color=f"C{k}", ha="center", fontsize=9)
 ax.set_title("photo 3: boards found, corner 0 circled")
-ax.axis("off")
+ax.set(xlabel="u (px)", ylabel="v (px)")
 plt.show()
 pose = align.estimate_pose(np.concatenate([d.object_points for d in det.values()]),
                            np.concatenate([d.image_points for d in det.values()]),
@@ -180,9 +181,11 @@ for ax, k in zip(axs, (0, 3, 6, 9), strict=True):
               extent=(-50, 50, -50, 50))
     ax.contour(np.linspace(-50, 50, stack.shape[1]), np.linspace(50, -50, stack.shape[0]),
                ~stack.valid[k], levels=[0.5], colors="r", linewidths=0.5)
-    ax.set_title(f"rectified photo {k}", fontsize=8)
+    ax.set_title(f"rectified photo {k} (sRGB)", fontsize=8)
     ax.set_xlabel("x (mm)")
 axs[0].set_ylabel("y (mm)")
+axs[-1].plot([], [], "r-", lw=0.8, label="invalid pixels")
+axs[-1].legend(loc="lower right", fontsize=7)
 plt.show()
 print(f"stack {stack.intensities.shape} ({stack.pixel_size * 1e3:g} mm/pixel) from "
       f"{len(cap)} photos in {align_s:.0f} s; kept {stack.n_photos}, dropped "
@@ -201,13 +204,14 @@ print(f"stack {stack.intensities.shape} ({stack.pixel_size * 1e3:g} mm/pixel) fr
 # %%
 geo = stack.geometry(photos=[0, 3, 6, 9])
 th, _, td, _ = dirs_to_half_diff(geo.light_dirs, geo.view_dirs)
-fig, axs = plt.subplots(1, 5, figsize=(11, 2.3), gridspec_kw={"width_ratios": [1, 1, 1, 1, 0.06]})
+fig, axs = plt.subplots(1, 5, figsize=(11, 2.6), gridspec_kw={"width_ratios": [1, 1, 1, 1, 0.06]})
 for ax, k, im in zip(axs[:4], (0, 3, 6, 9), np.degrees(th), strict=True):
     h = ax.imshow(im, extent=(-50, 50, -50, 50), cmap="viridis", vmin=0, vmax=40)
-    ax.set_title(f"theta_h, photo {k}", fontsize=8)
-    ax.set_xticks([])
-    ax.set_yticks([])
-fig.colorbar(h, cax=axs[4], label="deg")
+    ax.set_title(rf"$\theta_h$ (flat normal), photo {k}", fontsize=8)
+    ax.set_xlabel("x (mm)")
+axs[0].set_ylabel("y (mm)")
+fig.colorbar(h, cax=axs[4], label=r"$\theta_h$ (deg)")
+fig.tight_layout()
 plt.show()
 print(f"theta_h over the four photos: {np.degrees(th).min():.1f}-{np.degrees(th).max():.1f} deg;"
       f" theta_d <= {np.degrees(td).max():.2f} deg")
@@ -276,6 +280,8 @@ else:
           f"homography RMS: raw median {np.median(raw_rms):.2f} px (max {max(raw_rms):.2f}), "
           f"distortion removed median {np.median(und_rms):.3f} px (max {max(und_rms):.3f})")
 
+# %%
+if HAVE_SHARED:
     ch = shared / "real_photos" / "charuco"
     fs = cv2.FileStorage(str(ch / "tutorial_camera_charuco.yml"), cv2.FILE_STORAGE_READ)
     Kc, dc = fs.getNode("camera_matrix").mat(), fs.getNode("distortion_coefficients").mat()
@@ -308,7 +314,19 @@ if HAVE_SHARED:
                                                        fit_axis=True)
     real["fall"], real["fall_srgb"], real["fall_free"], real["curve"] = (
         fall, fall_srgb, fall_free, curve)
-    fig, axs = plt.subplots(1, 4, figsize=(12, 2.9))
+    print(f"response deviates from sRGB by up to {100 * curve.deviation_from_srgb(32, 224):.0f} %"
+          f" (codes 32-224); steepest step above code 200: "
+          f"{np.diff(curve.log_exposure, axis=0)[200:].max():.3f} log units per code\n"
+          f"flash falloff, calibrated curve, flash on the optical axis: k = {fall.exponent:.2f}, "
+          f"card tilted {fall.card_tilt_deg:.1f} deg, fit RMS {100 * fall.rms_rel:.2f} %\n"
+          f"  flash axis fitted too: k = {fall_free.exponent:.2f}, flash axis tilted "
+          f"{fall_free.axis_tilt_deg:.1f} deg (its bound is 10 deg per direction), card "
+          f"{fall_free.card_tilt_deg:.1f} deg, RMS {100 * fall_free.rms_rel:.2f} %\n"
+          f"  sRGB-linearised: k = {fall_srgb.exponent:.2f}, RMS {100 * fall_srgb.rms_rel:.2f} %")
+
+# %%
+if HAVE_SHARED:
+    fig, axs = plt.subplots(1, 4, figsize=(13, 3.0), layout="constrained")
     z = np.arange(256)
     for c, col in enumerate("rgb"):
         axs[0].semilogy(z, curve.linear[:, c], color=col, lw=1, label=f"recovered {col.upper()}")
@@ -320,27 +338,17 @@ if HAVE_SHARED:
     lim = (0, float(np.nanmax(fall.observed)))
     im1 = axs[1].imshow(fall.observed, cmap="gray", vmin=lim[0], vmax=lim[1])
     axs[1].set_title("grey card (linearised)", fontsize=8)
-    fig.colorbar(im1, ax=axs[1], fraction=0.046, label="linear value (code 128 = 0.216)")
+    fig.colorbar(im1, ax=axs[1], fraction=0.046, label="linear value (relative)")
     im2 = axs[2].imshow(fall.model, cmap="gray", vmin=lim[0], vmax=lim[1])
     axs[2].set_title(f"fit: k = {fall.exponent:.2f}, card tilted {fall.card_tilt_deg:.1f} deg",
                      fontsize=8)
-    fig.colorbar(im2, ax=axs[2], fraction=0.046, label="linear value")
+    fig.colorbar(im2, ax=axs[2], fraction=0.046, label="linear value (relative)")
     r = axs[3].imshow(100 * (fall.observed / fall.model - 1), cmap="RdBu", vmin=-6, vmax=6)
     axs[3].set_title("relative residual", fontsize=8)
-    fig.colorbar(r, ax=axs[3], fraction=0.046, label="%")
+    fig.colorbar(r, ax=axs[3], fraction=0.046, label="observed / model - 1 (%)")
     for a in axs[1:]:
-        a.set_xticks([]), a.set_yticks([])
-    plt.tight_layout()
+        a.set(xlabel="u (px, card photo)", ylabel="v (px)")
     plt.show()
-    print(f"response deviates from sRGB by up to {100 * curve.deviation_from_srgb(32, 224):.0f} %"
-          f" (codes 32-224); steepest step above code 200: "
-          f"{np.diff(curve.log_exposure, axis=0)[200:].max():.3f} log units per code\n"
-          f"flash falloff, calibrated curve, flash on the optical axis: k = {fall.exponent:.2f}, "
-          f"card tilted {fall.card_tilt_deg:.1f} deg, fit RMS {100 * fall.rms_rel:.2f} %\n"
-          f"  flash axis fitted too: k = {fall_free.exponent:.2f}, flash axis tilted "
-          f"{fall_free.axis_tilt_deg:.1f} deg (its bound is 10 deg per direction), card "
-          f"{fall_free.card_tilt_deg:.1f} deg, RMS {100 * fall_free.rms_rel:.2f} %\n"
-          f"  sRGB-linearised: k = {fall_srgb.exponent:.2f}, RMS {100 * fall_srgb.rms_rel:.2f} %")
 
 # %% [markdown]
 # The recovered curve is far from the sRGB EOTF (the phone's JPEG tone curve), and with it the
