@@ -23,6 +23,8 @@ dependencies:
   - av>=12,<19
   - pyamg>=5,<6
   - pygltflib>=1.16,<2
+  - zarr>=3.1,<4
+  - distributed>=2025.1
   # notebooks extra
   - jupyterlab>=4.0,<5
   - ipykernel>=6.25,<8

@@ -25,6 +25,10 @@ class ReconstructOptions:
     Attributes
     ----------
     k : number of exemplars K (the paper: 10).
+    exemplars : library names of given exemplars, in order (None: selected from the data, the
+        default).  Given, the selection and reselection are skipped (K is their number; with a
+        number as ``regularization`` no cross-validation runs either): how the tiles of
+        :func:`uvbrdf.svbrdf.tiled.reconstruct_tiled` share exemplars chosen once.
     exemplar_method : ``"l1"`` (energy-normalised atoms, default) or ``"raw-l1"`` (the paper).
     exemplar_lam : l1 weight of the exemplar step, relative to each pixel's signal.
     exemplar_pixels : pixels sampled for the exemplar step.
@@ -87,6 +91,7 @@ class ReconstructOptions:
     """
 
     k: int = 10
+    exemplars: tuple[str, ...] | None = None
     exemplar_method: str = "l1"
     exemplar_lam: float = 0.01
     exemplar_pixels: int = 768

@@ -164,6 +164,16 @@ def _check_stack(stack: AlignedStack, opts: ReconstructOptions) -> NDArray[np.bo
     return valid
 
 
+def _given_exemplars(names: list[str], given: tuple[str, ...]) -> NDArray[np.int64]:
+    """Library indices of the exemplars named by ``options.exemplars``, in their order."""
+    missing = [n for n in given if n not in names]
+    if missing or len(given) == 0 or len(set(given)) != len(given):
+        raise UvbrdfError(f"reconstruct: exemplars {list(given)} must be distinct names of the "
+                          f"library (not in it: {missing}); pass names of library.names")
+    pos = {n: i for i, n in enumerate(names)}
+    return np.array([pos[n] for n in given], dtype=np.int64)
+
+
 def reconstruct(
     stack: AlignedStack,
     library: Dictionary,
@@ -239,69 +249,80 @@ def reconstruct(
         from tqdm.auto import tqdm
         bar = tqdm(total=1, desc="reconstruct", unit="step")
 
-    # 1. exemplars (flat normals, whole dictionary, dense random sample of pixels)
-    full_bank = slice_bank(table, grid, td_max)
-    has_px = np.flatnonzero(valid.reshape(stack.n_photos, -1).any(axis=0))
-    npx = min(opts.exemplar_pixels, has_px.size)
-    pick = np.sort(rng.choice(has_px, size=npx, replace=False))
-    ts = _pixel_data(stack, valid, pick)
-    sel_h, sel_l, sel_v, sel_td, sel_irr = ts.half, ts.light, ts.view, ts.theta_d, ts.irr
-    sel_obs, sel_w = ts.obs, ts.w
-    # the paper selects with flat normals.  With start="peak" each sampled pixel uses whichever
-    # of the flat and the brightness-peak normal the union of the two selections fits better:
-    # flat normals misplace the lobes of tilted pixels, a poor peak guess those of flat ones
-    flat_pick = np.tile(np.array([0, 0, 1], F32), (npx, 1))
-    if opts.start == "peak":
-        peak_pick = peak_normals(ts.half, ts.irr, ts.obs, ts.w)
-        pool: list[int] = []
-        designs = []
-        for nn in (flat_pick, peak_pick):
-            d = _design(nn, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
-            s_ = select_exemplars(d, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
-                                  lam=opts.exemplar_lam, names=names)
-            pool += [int(i) for i in s_.indices if int(i) not in pool]
-            designs.append(d)
-        res_ = []
-        for d in designs:
-            dp = np.ascontiguousarray(d[:, :, pool])
-            cp = fit_abundances(dp, sel_obs, sel_w, channels="gain")
-            pred = np.einsum("pqkc,pkc->pqc", dp, cp)
-            res_.append(np.sum(sel_w[..., None] * (sel_obs - pred) ** 2, axis=(1, 2)))
-        use_peak = res_[1] < res_[0]
-        dsel = np.where(use_peak[:, None, None, None], designs[1], designs[0])
-        del designs
-    else:
-        dsel = _design(flat_pick, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
-    sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
-                           lam=opts.exemplar_lam, names=names)
-    del dsel
     n_start = None
-    idx = sel.indices
-    bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
-    first_selection = [names[i] for i in idx]
-    source = _search_tiles(stack, valid, opts)
-    rounds = opts.reselect_rounds if opts.reselect else 0
     first: tuple[_State, NDArray[np.int64]] | None = None
-    for _ in range(rounds):
-        # starting normals can still misplace the lobes of tilted pixels (sharp speculars are
-        # then explained by the wrong atoms): estimate the normals, then select again with
-        # them, until the exemplar set no longer changes
-        if bar is not None:
-            bar.total += h * w * len(opts.schedule)
-            bar.set_description("reconstruct (exemplars: first search)")
-        qs = _solve(stack, bank, valid, opts, 0.0, bar=bar, source=source)
-        first = (qs, idx.copy())
-        n_start = qs.normals
-        dsel = _design(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+    if opts.exemplars is not None:
+        # given exemplars (e.g. the tiles of uvbrdf.svbrdf.tiled, chosen once for the sample)
+        idx = _given_exemplars(names, opts.exemplars)
+        bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
+        first_selection = [names[i] for i in idx]
+        source = _search_tiles(stack, valid, opts)
+        ex_scores: dict[str, float] = {}
+        ex_method = "given"
+    else:
+        # 1. exemplars (flat normals, whole dictionary, dense random sample of pixels)
+        full_bank = slice_bank(table, grid, td_max)
+        has_px = np.flatnonzero(valid.reshape(stack.n_photos, -1).any(axis=0))
+        npx = min(opts.exemplar_pixels, has_px.size)
+        pick = np.sort(rng.choice(has_px, size=npx, replace=False))
+        ts = _pixel_data(stack, valid, pick)
+        sel_h, sel_l, sel_v, sel_td, sel_irr = ts.half, ts.light, ts.view, ts.theta_d, ts.irr
+        sel_obs, sel_w = ts.obs, ts.w
+        # the paper selects with flat normals.  With start="peak" each sampled pixel uses whichever
+        # of the flat and the brightness-peak normal the union of the two selections fits better:
+        # flat normals misplace the lobes of tilted pixels, a poor peak guess those of flat ones
+        flat_pick = np.tile(np.array([0, 0, 1], F32), (npx, 1))
+        if opts.start == "peak":
+            peak_pick = peak_normals(ts.half, ts.irr, ts.obs, ts.w)
+            pool: list[int] = []
+            designs = []
+            for nn in (flat_pick, peak_pick):
+                d = _design(nn, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+                s_ = select_exemplars(d, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
+                                      lam=opts.exemplar_lam, names=names)
+                pool += [int(i) for i in s_.indices if int(i) not in pool]
+                designs.append(d)
+            res_ = []
+            for d in designs:
+                dp = np.ascontiguousarray(d[:, :, pool])
+                cp = fit_abundances(dp, sel_obs, sel_w, channels="gain")
+                pred = np.einsum("pqkc,pkc->pqc", dp, cp)
+                res_.append(np.sum(sel_w[..., None] * (sel_obs - pred) ** 2, axis=(1, 2)))
+            use_peak = res_[1] < res_[0]
+            dsel = np.where(use_peak[:, None, None, None], designs[1], designs[0])
+            del designs
+        else:
+            dsel = _design(flat_pick, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
         sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                                lam=opts.exemplar_lam, names=names)
         del dsel
-        same = set(sel.indices.tolist()) == set(idx.tolist())
         idx = sel.indices
         bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
-        if same:
-            break
-    del full_bank
+        first_selection = [names[i] for i in idx]
+        source = _search_tiles(stack, valid, opts)
+        rounds = opts.reselect_rounds if opts.reselect else 0
+        for _ in range(rounds):
+            # starting normals can still misplace the lobes of tilted pixels (sharp speculars are
+            # then explained by the wrong atoms): estimate the normals, then select again with
+            # them, until the exemplar set no longer changes
+            if bar is not None:
+                bar.total += h * w * len(opts.schedule)
+                bar.set_description("reconstruct (exemplars: first search)")
+            qs = _solve(stack, bank, valid, opts, 0.0, bar=bar, source=source)
+            first = (qs, idx.copy())
+            n_start = qs.normals
+            dsel = _design(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+            sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
+                                   lam=opts.exemplar_lam, names=names)
+            del dsel
+            same = set(sel.indices.tolist()) == set(idx.tolist())
+            idx = sel.indices
+            bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
+            if same:
+                break
+        del full_bank
+        ex_scores = {names[i]: float(sel.scores[i]) for i in np.argsort(-sel.scores)[:20]}
+        ex_method = sel.method
     ex_table = np.ascontiguousarray(table[idx], dtype=F32)
     t_ex = time.perf_counter()
 
@@ -378,13 +399,13 @@ def reconstruct(
         bar.close()
     meta = {
         "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opts).items()
-                    if k != "schedule"},
+                    if k != "schedule" and not (k == "exemplars" and v is None)},
         "schedule_deg": [[float(np.degrees(lv.t_theta)), float(np.degrees(lv.t_phi)),
                           lv.n_theta, lv.n_phi] for lv in opts.schedule],
         "strength": strength,
         "cv": cv,
-        "exemplar_scores": {names[i]: float(sel.scores[i]) for i in np.argsort(-sel.scores)[:20]},
-        "exemplar_method": sel.method,
+        "exemplar_scores": ex_scores,
+        "exemplar_method": ex_method,
         "first_selection": first_selection,
         "calibrated": calibrated,
         "flash_scale": scale.tolist(),
