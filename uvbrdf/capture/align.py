@@ -87,6 +87,8 @@ __all__ = [
     "detect_charuco",
     "align_capture",
     "align_rectified",
+    "detect_photo",
+    "rectify_photo_of_capture",
     "blur_metric",
     "alignment_errors",
     "to_gray8",
@@ -150,6 +152,84 @@ def _too_few(root: Path, n: int, need: int, dropped: dict[str, str]) -> str:
     return (f"{root}: only {n} usable photo{'' if n == 1 else 's'} (need >= {need})"
             + (f"; dropped {why}" if why else "")
             + "; take more photos (10-150, moving the phone, all four boards in view)")
+
+
+def detect_photo(cap: Capture, i: int, need: int
+                 ) -> tuple[tuple[int, int], float, dict[str, BoardDetection] | None, str]:
+    """Pass 1 of :func:`align_capture` for photo ``i``: its size (w, h), blur metric and board
+    detections (None with the reason when fewer than ``need`` boards are found).
+
+    One photo at a time, so that a loop or a cluster can map it over the photos
+    (:func:`uvbrdf.capture.chunked.align_capture_chunked`).
+
+    Examples
+    --------
+    >>> # see align_capture; tests/test_chunked.py maps it over simulated photos
+    """
+    layout = cap.target
+    assert layout is not None
+    img = cap.read_photo(i)
+    h, w = img.shape[:2]
+    if cap.camera is not None and (w, h) != (cap.camera.width, cap.camera.height):
+        raise UvbrdfError(
+            f"{cap.photo_path(i)}: photo is {w}x{h} but capture.json camera says "
+            f"{cap.camera.width}x{cap.camera.height}; fix 'camera' or the photo"
+        )
+    b = blur_metric(img)
+    d = detect_boards(img, layout)
+    if len(d) < need:
+        missing = [x for x in layout.board_ids if x not in d]
+        return (w, h), b, None, f"boards not found: {', '.join(missing)} (need {need})"
+    return (w, h), b, d, ""
+
+
+def rectify_photo_of_capture(
+    cap: Capture, i: int, d: dict[str, BoardDetection], camera: CameraModel,
+    world: NDArray[np.float64], *, max_reprojection_px: float = 2.0, saturation: float = 0.98,
+    dark_threshold: float = 5e-4, max_saturated_fraction: float = 0.5,
+) -> dict[str, Any] | str:
+    """Pass 2 of :func:`align_capture` for photo ``i``: pose (PnP), rectification onto
+    ``world``, validity mask and light intensity :math:`E_q` (steps 2-5 of the module doc).
+
+    Returns the photo's rectified ``intensities`` (H, W, 3), ``valid`` (H, W), its
+    ``camera_position``, ``light_position``, ``light_axis``, ``light_intensity``, ``rotation``
+    and the per-photo entries of the stack's ``meta``; or the reason (str) it is dropped.
+    One photo at a time, for a loop or a cluster (:mod:`uvbrdf.capture.chunked`).
+
+    Examples
+    --------
+    >>> # see align_capture; tests/test_chunked.py compares the streamed stack with it
+    """
+    layout = cap.target
+    assert layout is not None
+    obj = np.concatenate([x.object_points for x in d.values()])
+    img_pts = np.concatenate([x.image_points for x in d.values()])
+    pose = estimate_pose(obj, img_pts, camera.K, camera.dist)
+    if pose.rms > max_reprojection_px:
+        return f"reprojection RMS {pose.rms:.2f} px > {max_reprojection_px} px"
+    _, hrms = fit_homography(obj, img_pts)
+    photo = cap.read_photo(i)
+    rect, inside, _maps = rectify_photo(photo, world, pose, camera)
+    sat_src = np.any(photo >= saturation, axis=-1).astype(np.float32)
+    sat = rectify_photo(sat_src[..., None], world, pose, camera)[0][..., 0] > 0
+    valid = inside & ~sat & (rect.mean(axis=-1) >= dark_threshold)
+    sat_frac = float(np.mean(sat[inside])) if inside.any() else 1.0
+    if sat_frac > max_saturated_fraction:
+        return f"mostly saturated ({100 * sat_frac:.0f} % of the window)"
+    if not inside.any():
+        return "sample window not in the photo"
+    light = pose.to_world(cap.flash_offset)
+    axis = pose.optical_axis
+    try:
+        E, linfo = estimate_light_intensity(photo, layout, pose, camera, light, axis,
+                                            cap.falloff_exponent, saturation)
+    except UvbrdfError as e:
+        return str(e)
+    return {"intensities": rect, "valid": valid, "camera_position": pose.centre,
+            "light_position": light, "light_axis": axis, "light_intensity": E,
+            "rotation": pose.R.tolist(), "reprojection_rms_px": pose.rms,
+            "homography_rms_px": hrms, "light_residual": linfo, "boards_found": sorted(d),
+            "saturated_fraction": sat_frac}
 
 
 def align_capture(
@@ -249,20 +329,10 @@ def align_capture(
     dets: dict[int, dict[str, BoardDetection]] = {}
     # pass 1: detection
     for i in _progress(range(n), n, "detecting boards", progress):
-        name = cap.photos[i].file
-        img = cap.read_photo(i)
-        h, w = img.shape[:2]
-        if cap.camera is not None and (w, h) != (cap.camera.width, cap.camera.height):
-            raise UvbrdfError(
-                f"{cap.photo_path(i)}: photo is {w}x{h} but capture.json camera says "
-                f"{cap.camera.width}x{cap.camera.height}; fix 'camera' or the photo"
-            )
-        sizes[i] = (w, h)
-        blur[i] = blur_metric(img)
-        d = detect_boards(img, layout)
-        if len(d) < need:
-            missing = [b for b in layout.board_ids if b not in d]
-            dropped[name] = f"boards not found: {', '.join(missing)} (need {need})"
+        size, b, d, why = detect_photo(cap, i, need)
+        sizes[i], blur[i] = size, b
+        if d is None:
+            dropped[cap.photos[i].file] = why
             continue
         dets[i] = d
     med_blur = float(np.median(list(blur.values())))
@@ -284,67 +354,50 @@ def align_capture(
                                   "light_residual": [], "boards_found": [],
                                   "saturated_fraction": []}
     # pass 2: pose, rectification, light
+    params = dict(max_reprojection_px=max_reprojection_px, saturation=saturation,
+                  dark_threshold=dark_threshold, max_saturated_fraction=max_saturated_fraction)
     for i in _progress(sorted(dets), len(dets), "rectifying", progress):
-        name = cap.photos[i].file
-        d = dets[i]
-        obj = np.concatenate([x.object_points for x in d.values()])
-        img_pts = np.concatenate([x.image_points for x in d.values()])
-        pose = estimate_pose(obj, img_pts, camera.K, camera.dist)
-        if pose.rms > max_reprojection_px:
-            dropped[name] = f"reprojection RMS {pose.rms:.2f} px > {max_reprojection_px} px"
-            continue
-        _, hrms = fit_homography(obj, img_pts)
-        photo = cap.read_photo(i)
-        rect, inside, _maps = rectify_photo(photo, world, pose, camera)
-        sat_src = np.any(photo >= saturation, axis=-1).astype(np.float32)
-        sat = rectify_photo(sat_src[..., None], world, pose, camera)[0][..., 0] > 0
-        valid = inside & ~sat & (rect.mean(axis=-1) >= dark_threshold)
-        sat_frac = float(np.mean(sat[inside])) if inside.any() else 1.0
-        if sat_frac > max_saturated_fraction:
-            dropped[name] = f"mostly saturated ({100 * sat_frac:.0f} % of the window)"
-            continue
-        if not inside.any():
-            dropped[name] = "sample window not in the photo"
-            continue
-        light = pose.to_world(cap.flash_offset)
-        axis = pose.optical_axis
-        try:
-            E, linfo = estimate_light_intensity(photo, layout, pose, camera, light, axis,
-                                                cap.falloff_exponent, saturation)
-        except UvbrdfError as e:
-            dropped[name] = str(e)
+        one = rectify_photo_of_capture(cap, i, dets[i], camera, world, **params)
+        if isinstance(one, str):
+            dropped[cap.photos[i].file] = one
             continue
         kept.append(i)
-        stack_i.append(rect)
-        stack_v.append(valid)
-        cams.append(pose.centre)
-        lights.append(light)
-        axes.append(axis)
-        Es.append(E)
-        rots.append(pose.R.tolist())
-        info["reprojection_rms_px"].append(pose.rms)
-        info["homography_rms_px"].append(hrms)
-        info["light_residual"].append(linfo)
-        info["boards_found"].append(sorted(d))
-        info["saturated_fraction"].append(sat_frac)
+        stack_i.append(one["intensities"])
+        stack_v.append(one["valid"])
+        cams.append(one["camera_position"])
+        lights.append(one["light_position"])
+        axes.append(one["light_axis"])
+        Es.append(one["light_intensity"])
+        rots.append(one["rotation"])
+        for key in info:
+            info[key].append(one[key])
     if len(kept) < min_photos:
         _report(cap, kept, dropped, verbose)
         raise UvbrdfError(_too_few(cap.root, len(kept), min_photos, dropped))
-    meta: dict[str, Any] = {
-        "source": str(cap.root), "kind": "photos", "photos": [cap.photos[i].file for i in kept],
-        "dropped": dropped, "camera": {**camera.to_json(), **cam_info},
-        "camera_rotations": rots, "pixel_size_m": float(pixel_size_m),
-        "region": list(region) if isinstance(region, tuple) else region,
-        "grid_shape": [gh, gw], "encoding": cap.encoding,
-        "flash_offset_m": cap.flash_offset.tolist(), "units": "metres, linear RGB",
-        "exposure_s": [cap.photos[i].exposure_s for i in kept],
-        **info,
-    }
+    meta = _photos_meta(cap, kept, dropped, camera, cam_info, rots, pixel_size_m, region,
+                        (gh, gw), info)
     _report(cap, kept, dropped, verbose)
     geometry = CaptureGeometry(world, np.array(cams), np.array(lights), np.array(Es),
                                pixel_size_m, np.array(axes), cap.falloff_exponent)
     return AlignedStack(np.stack(stack_i), np.stack(stack_v), meta=meta,
                         capture_geometry=geometry)
+
+
+def _photos_meta(cap: Capture, kept: list[int], dropped: dict[str, str], camera: CameraModel,
+                 cam_info: dict[str, Any], rots: list[Any], pixel_size_m: float,
+                 region: str | tuple[float, float, float, float], grid_shape: tuple[int, int],
+                 info: dict[str, list[Any]]) -> dict[str, Any]:
+    """The ``meta`` of a stack aligned from photos (what was kept and dropped, and why)."""
+    return {
+        "source": str(cap.root), "kind": "photos", "photos": [cap.photos[i].file for i in kept],
+        "dropped": dropped, "camera": {**camera.to_json(), **cam_info},
+        "camera_rotations": rots, "pixel_size_m": float(pixel_size_m),
+        "region": list(region) if isinstance(region, tuple) else region,
+        "grid_shape": [int(grid_shape[0]), int(grid_shape[1])], "encoding": cap.encoding,
+        "flash_offset_m": cap.flash_offset.tolist(), "units": "metres, linear RGB",
+        "exposure_s": [cap.photos[i].exposure_s for i in kept],
+        **info,
+    }
 
 
 def _report(cap: Capture, kept: list[int], dropped: dict[str, str], verbose: bool) -> None:
@@ -388,7 +441,18 @@ def align_rectified(
     if len(imgs) < min_photos:
         raise UvbrdfError(_too_few(cap.root, len(imgs), min_photos, {}))
     assert shape is not None
-    h, w = shape[:2]
+    world, px = _rectified_world(cap, shape[0], shape[1])
+    inten = np.stack(imgs)
+    valid = ~np.any(inten >= saturation, axis=-1) & (inten.mean(axis=-1) >= dark_threshold)
+    meta, geometry = _rectified_meta_geometry(cap, world, px)
+    if verbose:
+        print(f"read {len(imgs)} rectified photos from {cap.root.name}")
+    return AlignedStack(inten, valid, meta=meta, capture_geometry=geometry)
+
+
+def _rectified_world(cap: Capture, h: int, w: int) -> tuple[NDArray[np.float32], float]:
+    """The world points (h, w, 3) and pixel size of a rectified capture's plane."""
+    assert cap.plane is not None
     pw, ph = cap.plane
     px, py = pw / w, ph / h
     if abs(px - py) > 1e-3 * max(px, py):
@@ -397,8 +461,12 @@ def align_rectified(
     world = rectification_grid((pw, ph), px)
     if world.shape[:2] != (h, w):
         world = rectification_grid((w * px, h * px), px)
-    inten = np.stack(imgs)
-    valid = ~np.any(inten >= saturation, axis=-1) & (inten.mean(axis=-1) >= dark_threshold)
+    return world, px
+
+
+def _rectified_meta_geometry(cap: Capture, world: NDArray[np.float32], px: float
+                             ) -> tuple[dict[str, Any], CaptureGeometry]:
+    """The ``meta`` and geometry of a rectified capture (positions from ``capture.json``)."""
     cams = np.array([p.camera_position for p in cap.photos])
     lights = np.array([p.light_position for p in cap.photos])
     E = np.array([p.light_intensity if p.light_intensity is not None else np.ones(3)
@@ -410,10 +478,7 @@ def align_rectified(
             "units": "metres, linear RGB", "encoding": cap.encoding}
     if "radiometric_calibration" in cap.extra:       # e.g. an imported renderer's power scale
         meta["radiometric_calibration"] = cap.extra["radiometric_calibration"]
-    if verbose:
-        print(f"read {len(imgs)} rectified photos from {cap.root.name}")
-    geometry = CaptureGeometry(world, cams, lights, E, px, axes, cap.falloff_exponent)
-    return AlignedStack(inten, valid, meta=meta, capture_geometry=geometry)
+    return meta, CaptureGeometry(world, cams, lights, E, px, axes, cap.falloff_exponent)
 
 
 def alignment_errors(stack: AlignedStack, truth: Any) -> dict[str, NDArray[np.float64]]:

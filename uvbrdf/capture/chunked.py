@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.geometry import CaptureGeometry, HoldsCaptureGeometry
 from uvbrdf.capture.stack import AlignedStack
@@ -50,6 +50,7 @@ from uvbrdf.errors import UvbrdfError
 
 __all__ = [
     "CHUNKED_FORMAT",
+    "align_capture_chunked",
     "ChunkedStack",
     "ChunkedStackWriter",
     "as_stack",
@@ -451,3 +452,194 @@ def as_stack(path: str | os.PathLike[str], max_bytes: int | None = None
         limit = chunked_threshold() if max_bytes is None else int(max_bytes)
         return cs.load() if cs.nbytes <= limit else cs
     return AlignedStack.load(p)
+
+
+# ------------------------------------------------------------------------------------------------
+# streamed alignment: one photo at a time into a chunked stack, in a loop or on a cluster
+# ------------------------------------------------------------------------------------------------
+_CAPTURES: dict[str, Any] = {}
+
+
+def _capture(root: str) -> Any:
+    """The capture at ``root``, read once per process (each worker reads it from the files)."""
+    from uvbrdf.capture.capture_io import read_capture
+
+    if root not in _CAPTURES:
+        _CAPTURES.clear()
+        _CAPTURES[root] = read_capture(root)
+    return _CAPTURES[root]
+
+
+def _detect_task(i: int, root: str, need: int) -> Any:
+    from uvbrdf.capture.align import detect_photo
+
+    return detect_photo(_capture(root), i, need)
+
+
+def _rectify_task(item: tuple[int, Any], root: str, camera: Any, world: NDArray[np.float32],
+                  params: dict[str, float]) -> Any:
+    from uvbrdf.capture.align import rectify_photo_of_capture
+
+    i, det = item
+    return rectify_photo_of_capture(_capture(root), i, det, camera, world, **params)
+
+
+def _rectified_task(i: int, root: str, saturation: float, dark_threshold: float) -> Any:
+    im = _capture(root).read_photo(i)
+    return im, ~np.any(im >= saturation, axis=-1) & (im.mean(axis=-1) >= dark_threshold)
+
+
+def align_capture_chunked(
+    capture_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    pixel_size_m: float = 0.5e-3,
+    *,
+    region: str | tuple[float, float, float, float] = "window",
+    min_boards: int | None = None,
+    min_photos: int = 3,
+    blur_ratio: float = 0.25,
+    max_saturated_fraction: float = 0.5,
+    saturation: float = 0.98,
+    dark_threshold: float = 5e-4,
+    max_reprojection_px: float = 2.0,
+    intrinsics: str = "auto",
+    chunk: int = DEFAULT_CHUNK,
+    client: Any = None,
+    overwrite: bool = False,
+    progress: bool = True,
+    verbose: bool = True,
+) -> ChunkedStack:
+    """:func:`uvbrdf.capture.align.align_capture` streamed into a chunked stack at ``out``.
+
+    The same two passes (board detection, then pose, rectification and light per photo; the
+    parameters are ``align_capture``'s) with the same results, but each photo is read,
+    rectified and written into the store (:class:`ChunkedStackWriter`) one at a time: memory
+    holds the detections, the geometry and a few photos, whatever their number.  The per-photo
+    work (:func:`~uvbrdf.capture.align.detect_photo`,
+    :func:`~uvbrdf.capture.align.rectify_photo_of_capture`) runs in a loop here or as tasks on
+    ``client`` (a dask.distributed client, :func:`uvbrdf.common.tasks.connect`; the capture
+    folder must then be readable by every worker), in the photos' order either way.  A
+    rectified capture (kind ``"rectified"``) is streamed the same way
+    (:func:`~uvbrdf.capture.align.align_rectified`).
+
+    Examples
+    --------
+    >>> # tests/test_chunked.py: the streamed stack equals align_capture's, byte for byte
+    """
+    from uvbrdf.capture import align as al
+    from uvbrdf.capture.capture_io import read_capture
+    from uvbrdf.common.tasks import run_tasks
+
+    cap = read_capture(capture_dir)
+    root = str(cap.root)
+    _CAPTURES.clear()
+    bar_of = (lambda total, desc: _bar(total, desc)) if progress else (lambda total, desc: None)
+    if cap.kind == "rectified":
+        return _stream_rectified(cap, root, out, saturation, dark_threshold, min_photos, chunk,
+                                 client, overwrite, bar_of, verbose)
+    layout = cap.target
+    assert layout is not None
+    need = len(layout.boards) if min_boards is None else int(min_boards)
+    if not 1 <= need <= len(layout.boards):
+        raise UvbrdfError(f"min_boards must be in 1..{len(layout.boards)}, got {min_boards}")
+    n = len(cap)
+    dropped: dict[str, str] = {}
+    sizes: dict[int, tuple[int, int]] = {}
+    blur: dict[int, float] = {}
+    dets: dict[int, Any] = {}
+    bar = bar_of(n, "detecting boards")
+    for i, (size, b, d, why) in enumerate(run_tasks(_detect_task, range(n), client,
+                                                    args=(root, need), progress=bar)):
+        sizes[i], blur[i] = size, b
+        if d is None:
+            dropped[cap.photos[i].file] = why
+            continue
+        dets[i] = d
+    if bar is not None:
+        bar.close()
+    med_blur = float(np.median(list(blur.values())))
+    for i in list(dets):
+        if blur[i] < blur_ratio * med_blur:
+            dropped[cap.photos[i].file] = (f"blurred (Laplacian variance {blur[i]:.1f} < "
+                                           f"{blur_ratio} x median {med_blur:.1f})")
+            dets.pop(i)
+    if len(dets) < min_photos:
+        al._report(cap, [], dropped, verbose)
+        raise UvbrdfError(al._too_few(cap.root, len(dets), min_photos, dropped))
+    camera, cam_info = al._intrinsics(cap, sizes, dets, intrinsics)
+    world = al.rectification_grid(layout, pixel_size_m, region)
+    kept: list[int] = []
+    rots: list[Any] = []
+    info: dict[str, list[Any]] = {"reprojection_rms_px": [], "homography_rms_px": [],
+                                  "light_residual": [], "boards_found": [],
+                                  "saturated_fraction": []}
+    params = dict(max_reprojection_px=max_reprojection_px, saturation=saturation,
+                  dark_threshold=dark_threshold, max_saturated_fraction=max_saturated_fraction)
+    order = sorted(dets)
+    writer = ChunkedStackWriter(out, world, pixel_size_m, cap.falloff_exponent,
+                                capacity=len(order), chunk=chunk, overwrite=overwrite)
+    bar = bar_of(len(order), "rectifying")
+    items = ((i, dets[i]) for i in order)
+    for i, one in zip(order, run_tasks(_rectify_task, items, client,
+                                       args=(root, camera, world, params), progress=bar),
+                      strict=True):
+        if isinstance(one, str):
+            dropped[cap.photos[i].file] = one
+            continue
+        kept.append(i)
+        writer.append(one["intensities"], one["valid"], one["camera_position"],
+                      one["light_position"], one["light_intensity"], one["light_axis"])
+        rots.append(one["rotation"])
+        for key in info:
+            info[key].append(one[key])
+        del one
+    if bar is not None:
+        bar.close()
+    if len(kept) < min_photos:
+        al._report(cap, kept, dropped, verbose)
+        shutil.rmtree(writer.path, ignore_errors=True)
+        raise UvbrdfError(al._too_few(cap.root, len(kept), min_photos, dropped))
+    meta = al._photos_meta(cap, kept, dropped, camera, cam_info, rots, pixel_size_m, region,
+                           world.shape[:2], info)
+    al._report(cap, kept, dropped, verbose)
+    return writer.close(meta)
+
+
+def _bar(total: int, desc: str) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, leave=False)
+
+
+def _stream_rectified(cap: Any, root: str, out: str | os.PathLike[str], saturation: float,
+                      dark_threshold: float, min_photos: int, chunk: int, client: Any,
+                      overwrite: bool, bar_of: Any, verbose: bool) -> ChunkedStack:
+    """:func:`~uvbrdf.capture.align.align_rectified`, one photo at a time into the store."""
+    from uvbrdf.capture import align as al
+    from uvbrdf.common.tasks import run_tasks
+
+    n = len(cap)
+    if n < min_photos:
+        raise UvbrdfError(al._too_few(cap.root, n, min_photos, {}))
+    first = cap.read_photo(0)
+    h, w = first.shape[:2]
+    del first
+    world, px = al._rectified_world(cap, h, w)
+    meta, geo = al._rectified_meta_geometry(cap, world, px)
+    writer = ChunkedStackWriter(out, world, px, cap.falloff_exponent, capacity=n, chunk=chunk,
+                                overwrite=overwrite)
+    bar = bar_of(n, "reading")
+    for q, (im, valid) in enumerate(run_tasks(_rectified_task, range(n), client,
+                                              args=(root, saturation, dark_threshold),
+                                              progress=bar)):
+        if im.shape[:2] != (h, w):
+            shutil.rmtree(writer.path, ignore_errors=True)
+            raise UvbrdfError(f"{cap.photo_path(q)}: size {im.shape[1]}x{im.shape[0]} differs "
+                              f"from the first photo's {w}x{h}")
+        writer.append(im, valid, geo.camera_positions[q], geo.light_positions[q],
+                      geo.light_intensities[q], geo.light_axes[q])
+    if bar is not None:
+        bar.close()
+    if verbose:
+        print(f"read {n} rectified photos from {cap.root.name}")
+    return writer.close(meta)
