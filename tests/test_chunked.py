@@ -119,12 +119,13 @@ def _peak_streamed(path: Path, q: int, side: int) -> int:
 
 
 def test_streamed_writing_memory_does_not_grow_with_photos(tmp_path: Path) -> None:
-    side = 160                      # one photo: 160 x 160 x 3 float32 = 307 kB
+    side = 256                      # one photo: 256 x 256 x 3 float32 = 786 kB
+    _peak_streamed(tmp_path / "warm.zarr", 2, side)    # imports and codec set-up, not counted
     p4 = _peak_streamed(tmp_path / "q4.zarr", 4, side)
     p12 = _peak_streamed(tmp_path / "q12.zarr", 12, side)
     photo = side * side * 3 * 4
-    # an in-memory stack would need 3x the photo bytes for 3x the photos (8 more photos:
-    # +2.5 MB); the streamed peak stays within a fraction of one photo of the Q = 4 peak
+    # an in-memory stack would need 8 more photos' bytes (+6.3 MB) for Q = 12; the streamed
+    # peak stays within a fraction of one photo of the Q = 4 peak
     assert p12 < p4 + 0.5 * photo, (p4, p12, photo)
     assert p12 < 1.3 * p4, (p4, p12)
 

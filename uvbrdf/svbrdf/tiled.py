@@ -496,7 +496,7 @@ def _assemble(out: Path, stack: AlignedStack | ChunkedStack, library: Dictionary
         "stack_meta": stack.meta,
         "tiles": {"tile": tile, "halo": halo, "n_tiles": len(tiles), "sample_side": sample_side,
                   "sample_shape": decisions["sample_shape"],
-                  "sample_stride": decisions["sample_stride"], "store": out.name},
+                  "sample_stride": decisions["sample_stride"]},
     }
     return Reconstruction(
         normals=maps["normals"], abundances=c, exemplar_names=names, exemplar_table=ex_table,

@@ -4,7 +4,10 @@ Reads a capture directory (format in :mod:`uvbrdf.capture.capture_io`), finds th
 target in every photo, estimates the camera poses, rectifies the photos onto the sample window at
 ``--mm-per-pixel`` and writes an :class:`uvbrdf.capture.stack.AlignedStack` (one ``.npz``).  Photos
 whose boards are not all found, that are blurred or mostly saturated are dropped with a reason
-(kept in the stack's ``meta``).
+(kept in the stack's ``meta``).  An ``--out`` ending in ``.zarr`` streams the photos one at a time
+into a chunked stack instead (:func:`uvbrdf.capture.chunked.align_capture_chunked`: memory does
+not grow with the number of photos), the per-photo work in this process, on ``--workers N`` local
+processes or on the dask cluster at ``--scheduler ADDRESS`` (docs/cluster.md).
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ HELP = "detect the boards, align the photos and write an aligned stack"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("capture_dir", help="capture directory holding capture.json")
-    parser.add_argument("--out", default="stack.npz", help="aligned stack to write (.npz)")
+    parser.add_argument("--out", default="stack.npz",
+                        help="aligned stack to write: .npz (in memory), or .zarr (a chunked "
+                             "stack, streamed photo by photo)")
     parser.add_argument("--mm-per-pixel", type=float, default=None,
                         help="rectified pixel size in mm (default 0.5; a pre-rectified capture "
                              "keeps its own)")
@@ -34,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera matrix from capture.json, EXIF or self-calibration from the "
                              "boards (default auto: in that order)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--chunk", type=int, default=256,
+                        help="pixels a side of a chunk of a .zarr stack (default 256)")
+    parser.add_argument("--workers", type=int, default=0,
+                        help="streamed (.zarr): rectify on a local dask cluster of N processes")
+    parser.add_argument("--scheduler", default=None,
+                        help="streamed (.zarr): rectify on the dask cluster at this address")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,6 +62,11 @@ def run(args: argparse.Namespace) -> int:
     if args.min_photos < 1:
         raise UvbrdfError(f"--min-photos must be >= 1, got {args.min_photos}")
     out = Path(args.out)
+    if out.suffix == ".zarr":
+        return _run_chunked(args, out, mm)
+    if args.workers or args.scheduler:
+        raise UvbrdfError("--workers/--scheduler stream into a chunked stack: give an --out "
+                          "ending in .zarr")
     if out.suffix != ".npz":
         out = out.with_suffix(".npz")
     cap = read_capture(args.capture_dir)
@@ -76,6 +92,29 @@ def run(args: argparse.Namespace) -> int:
     if m.get("reprojection_rms_px"):
         print(f"  reprojection RMS median {np.median(m['reprojection_rms_px']):.3f} px, "
               f"valid pixels {100 * stack.valid.mean():.1f} %")
+    return 0
+
+
+def _run_chunked(args: argparse.Namespace, out: Any, mm: float) -> int:
+    """``--out S.zarr``: the streamed alignment into a chunked stack."""
+    from uvbrdf.capture.chunked import align_capture_chunked, is_chunked_stack
+    from uvbrdf.common.outputs import OutputTransaction
+    from uvbrdf.common.tasks import connect
+    from uvbrdf.errors import UvbrdfError
+
+    if args.chunk < 1:
+        raise UvbrdfError(f"--chunk must be >= 1 pixel, got {args.chunk}")
+    with OutputTransaction(force=args.force) as tx:
+        tmp = tx.folder(out, ours=is_chunked_stack, replace=True)
+        with connect(args.workers, args.scheduler) as client:
+            cs = align_capture_chunked(args.capture_dir, tmp, mm * 1e-3, region=args.region,
+                                       min_boards=args.min_boards, min_photos=args.min_photos,
+                                       intrinsics=args.intrinsics, chunk=args.chunk,
+                                       client=client, overwrite=True,
+                                       progress=not args.no_progress, verbose=True)
+    h, w = cs.shape
+    print(f"wrote {out}: {cs.n_photos} photos, {w} x {h} pixels of "
+          f"{cs.pixel_size * 1e3:.4g} mm in chunks of {cs.chunk[0]} x {cs.chunk[1]} (streamed)")
     return 0
 
 

@@ -1,7 +1,14 @@
 """``uvbrdf reconstruct CAPTURE_OR_STACK --out DIR``: per-pixel normals and SV-BRDFs (Sec. 4).
 
 The input is a capture directory (raw photos with the target, or a pre-rectified capture; aligned
-with :func:`uvbrdf.capture.align.align_capture`) or a saved aligned stack (``.npz``).  Writes
+with :func:`uvbrdf.capture.align.align_capture`), a saved aligned stack (``.npz``) or a chunked
+stack (a ``.zarr`` folder from ``uvbrdf align --out S.zarr``).  A chunked stack, or any of
+``--tile``, ``--workers`` and ``--scheduler``, reconstructs tile by tile
+(:func:`uvbrdf.svbrdf.tiled.reconstruct_tiled`) into a resumable store (``--tiles``, default
+``OUT.tiles.zarr`` beside ``--out``): a re-run after an interruption resumes from the finished
+tiles (``--restart`` starts over); the tiles run in this process, on a local cluster of
+``--workers N`` processes or on the dask cluster at ``--scheduler ADDRESS`` (docs/cluster.md).
+Writes
 ``DIR/reconstruction.npz`` (load with :meth:`uvbrdf.svbrdf.result.Reconstruction.load`), PNG maps
 (normals, abundances, residual, theta_h coverage, normal uncertainty), ``DIR/summary.json`` and
 ``DIR/run.json`` (timings: the only run-dependent values, kept out of the result files so that
@@ -42,6 +49,42 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "-> per-pixel lobes) chosen by leave-one-photo-out, which falls "
                              "back to the flat Lambert + lobe baseline when the photos are few")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_tile_arguments(parser)
+
+
+def add_tile_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of the tiled, resumable, distributed reconstruction (shared with ``run``)."""
+    g = parser.add_argument_group("tiles and clusters (chunked stacks, docs/cluster.md)")
+    g.add_argument("--tile", type=int, default=None,
+                   help="reconstruct tile by tile, PX pixels a side (default 128 for a chunked "
+                        "stack)")
+    g.add_argument("--halo", type=int, default=4,
+                   help="pixels of context around each tile for the spatial priors (default 4)")
+    g.add_argument("--tiles", default=None,
+                   help="the resumable tile store (default OUT.tiles.zarr beside --out)")
+    g.add_argument("--restart", action="store_true",
+                   help="start the tile store over instead of resuming its finished tiles")
+    g.add_argument("--workers", type=int, default=0,
+                   help="run the tiles on a local dask cluster of N worker processes")
+    g.add_argument("--scheduler", default=None,
+                   help="run the tiles on the dask cluster at this address (tcp://HOST:8786)")
+
+
+def is_tiled(args: argparse.Namespace) -> bool:
+    """Whether the arguments ask for the tiled reconstruction (a chunked input or a tile,
+    worker or scheduler option)."""
+    from uvbrdf.capture.chunked import is_chunked_stack
+
+    return (is_chunked_stack(args.input) or args.tile is not None or args.workers > 0
+            or args.scheduler is not None)
+
+
+def tile_store(args: argparse.Namespace) -> Path:
+    """``--tiles``, else ``OUT.tiles.zarr`` beside ``--out``."""
+    if args.tiles:
+        return Path(args.tiles)
+    out = Path(args.out)
+    return out.parent / f"{out.name}.tiles.zarr"
 
 
 def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedStack
@@ -49,6 +92,10 @@ def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedS
     from uvbrdf.errors import UvbrdfError
 
     if path.is_dir():
+        from uvbrdf.capture.chunked import is_chunked_stack, open_chunked_stack
+
+        if is_chunked_stack(path):
+            return open_chunked_stack(path)
         if not (path / "capture.json").is_file():
             if (path / "stack.npz").is_file():      # e.g. `uvbrdf simulate --rectified`
                 return AlignedStack.load(path / "stack.npz")
@@ -100,6 +147,9 @@ def _reconstruct(args: argparse.Namespace, out: Path) -> int:
                           f"{'' if stack.n_photos == 1 else 's'}, too few to separate normal and "
                           f"BRDF (need >= {MIN_PHOTOS}); capture more photos (10-150)")
     if args.model == "auto":
+        if is_tiled(args):
+            raise UvbrdfError("--model auto runs on an in-memory stack: leave out --tile, "
+                              "--workers and --scheduler, or give a .npz stack")
         return _run_auto(stack, out, Path(args.out), progress)
     lib = load_library(args.library, args.resolution, progress=progress)
     if args.exclude:
@@ -107,8 +157,13 @@ def _reconstruct(args: argparse.Namespace, out: Path) -> int:
         if missing:
             raise UvbrdfError(f"--exclude: not in the {args.library} library: {missing}")
         lib = lib.without(args.exclude)
-    res = reconstruct(stack, lib, progress=progress, k=args.exemplars, regularization=reg,
-                      calibrated=False if args.uncalibrated else None)
+    calibrated = False if args.uncalibrated else None
+    if is_tiled(args):
+        res = _reconstruct_tiled(args, stack, lib, progress, k=args.exemplars,
+                                 regularization=reg, calibrated=calibrated)
+    else:
+        res = reconstruct(stack, lib, progress=progress, k=args.exemplars, regularization=reg,
+                          calibrated=calibrated)
     path = res.save(out / "reconstruction.npz")
     maps = res.save_maps(out)
     summary = {k: res.meta.get(k) for k in ("strength", "cv", "in_sample_error",
@@ -132,6 +187,19 @@ def _reconstruct(args: argparse.Namespace, out: Path) -> int:
         print(f"  prior strength {res.meta['strength']:g} by {cv['folds']}-fold photo CV; "
               f"held-out error {100 * min(cv['heldout_error']):.2f} %")
     return 0
+
+
+def _reconstruct_tiled(args: argparse.Namespace, stack, lib, progress: bool,  # noqa: ANN001
+                       **options):  # noqa: ANN003 -> Reconstruction
+    """The tiled reconstruction of ``stack`` with the tile, store and cluster arguments."""
+    from uvbrdf.common.tasks import connect
+    from uvbrdf.svbrdf.tiled import DEFAULT_TILE, reconstruct_tiled
+
+    tile = DEFAULT_TILE if args.tile is None else args.tile
+    with connect(args.workers, args.scheduler) as client:
+        return reconstruct_tiled(stack, lib, out=tile_store(args), tile=tile, halo=args.halo,
+                                 client=client, restart=args.restart, progress=progress,
+                                 verbose=True, **options)
 
 
 def _run_auto(stack, out: Path, final: Path, progress: bool) -> int:  # noqa: ANN001
