@@ -77,6 +77,11 @@ class RunOptions:
         Passed to :func:`uvbrdf.capture.align.align_capture`.
     progress : bool
         tqdm progress bars (one per stage, and the stages' own).
+    tiles : dict, optional
+        Reconstruct tile by tile (:func:`uvbrdf.svbrdf.tiled.reconstruct_tiled`, resumable):
+        ``tile``, ``halo``, ``restart``, ``store`` (default ``OUT.tiles.zarr`` beside the
+        output), ``workers`` / ``scheduler`` (a dask cluster, :func:`uvbrdf.common.tasks.connect`).
+        None (default): the in-memory reconstruction.
     """
 
     pixel_size_m: float = 0.5e-3
@@ -90,6 +95,7 @@ class RunOptions:
     reconstruct: dict[str, Any] = field(default_factory=dict)
     intrinsics: str = "auto"
     progress: bool = True
+    tiles: dict[str, Any] | None = None
 
     def check(self) -> None:
         """Raise :class:`UvbrdfError` naming the first bad setting."""
@@ -366,7 +372,10 @@ def stage_reconstruct(ctx: RunContext) -> None:
     if ctx.library is None:
         ctx.library = load_library(o.library, o.resolution, progress=o.progress)
     sub = photo_subset(stack, train) if held.size else stack
-    rec = reconstruct(sub, ctx.library, progress=o.progress, **o.reconstruct)
+    if o.tiles is not None:
+        rec = _reconstruct_tiles(ctx, sub)
+    else:
+        rec = reconstruct(sub, ctx.library, progress=o.progress, **o.reconstruct)
     rec.meta["heldout_photos"] = [stack.meta.get("photos", [])[q] if stack.meta.get("photos")
                                   else int(q) for q in held]
     rec.save(ctx.path("reconstruction.npz"))
@@ -520,6 +529,19 @@ def _finish(work: Path, out: Path, force: bool) -> None:
     work.rename(out)
     if trash is not None:
         shutil.rmtree(trash, ignore_errors=True)
+
+
+def _reconstruct_tiles(ctx: RunContext, sub: Any) -> Any:
+    """The reconstruction of ``sub`` tile by tile, resumable (``RunOptions.tiles``)."""
+    from uvbrdf.common.tasks import connect
+    from uvbrdf.svbrdf.tiled import reconstruct_tiled
+
+    o = ctx.options
+    t = dict(o.tiles or {})
+    store = t.pop("store", None) or ctx.out.parent / f"{ctx.out.name}.tiles.zarr"
+    with connect(int(t.pop("workers", 0) or 0), t.pop("scheduler", None)) as client:
+        return reconstruct_tiled(sub, ctx.library, out=store, client=client,
+                                 progress=o.progress, verbose=True, **t, **o.reconstruct)
 
 
 def run_capture(

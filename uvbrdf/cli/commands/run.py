@@ -8,6 +8,12 @@ Examples::
 
     uvbrdf run my_capture --out my_scan
     uvbrdf run my_capture --out my_scan --mm-per-pixel 1 --holdout 6 --force
+    uvbrdf run my_capture --out my_scan --tile 256 --scheduler tcp://head:8786
+
+``--tile``, ``--workers`` or ``--scheduler`` reconstruct tile by tile into a resumable store
+(``OUT.tiles.zarr`` beside ``OUT``; a re-run after an interruption resumes its finished tiles,
+``--restart`` starts over), the tiles in this process, on a local cluster or on a dask cluster
+(docs/cluster.md).
 """
 
 from __future__ import annotations
@@ -41,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-image", action="store_true",
                         help="do not render the 3-D surface (no OpenGL needed)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    from .reconstruct import add_tile_arguments
+
+    add_tile_arguments(parser)
 
 
 def parse_strength(text: str) -> float:
@@ -68,11 +77,19 @@ def options_from_args(args: argparse.Namespace) -> object:
     reg = getattr(args, "regularization", "cv")
     if reg != "cv":
         rec["regularization"] = parse_strength(reg)
+    tiles = None
+    if getattr(args, "tile", None) is not None or getattr(args, "workers", 0) \
+            or getattr(args, "scheduler", None):
+        from uvbrdf.svbrdf.tiled import DEFAULT_TILE
+
+        tiles = {"tile": DEFAULT_TILE if args.tile is None else args.tile, "halo": args.halo,
+                 "restart": args.restart, "store": args.tiles, "workers": args.workers,
+                 "scheduler": args.scheduler}
     return RunOptions(pixel_size_m=args.mm_per_pixel * 1e-3, library=args.library,
                       resolution=args.resolution, holdout=args.holdout,
                       intrinsics=getattr(args, "intrinsics", "auto"),
                       surface_image=not args.no_image, reconstruct=rec,
-                      progress=not args.no_progress)
+                      progress=not args.no_progress, tiles=tiles)
 
 
 def summary_line(ctx: object) -> str:
