@@ -162,5 +162,8 @@ def _is_large(obj: Any) -> bool:
 
     if isinstance(obj, np.ndarray):
         return obj.nbytes > 1 << 20
-    table = getattr(obj, "table", None)
-    return isinstance(table, np.ndarray) and table.nbytes > 1 << 20
+    for attr in ("table", "intensities"):           # a dictionary, an in-memory stack
+        arr = getattr(obj, attr, None)
+        if isinstance(arr, np.ndarray) and arr.nbytes > 1 << 20:
+            return True
+    return False

@@ -178,10 +178,14 @@ _OPEN: dict[str, ChunkedStack] = {}
 def _open_ref(ref: AlignedStack | str) -> AlignedStack | ChunkedStack:
     if isinstance(ref, AlignedStack):
         return ref
-    if ref not in _OPEN:
+    try:        # the store's own stamp: a stack rewritten at the same path is opened again
+        key = f"{ref}@{(Path(ref) / 'zarr.json').stat().st_mtime_ns}"
+    except OSError:
+        key = ref
+    if key not in _OPEN:
         _OPEN.clear()
-        _OPEN[ref] = open_chunked_stack(ref)
-    return _OPEN[ref]
+        _OPEN[key] = open_chunked_stack(ref)
+    return _OPEN[key]
 
 
 def _empty_maps(h: int, w: int, k: int, n_bins: int, vc: NDArray) -> dict[str, NDArray]:
@@ -399,9 +403,10 @@ def reconstruct_tiled(
                          "sample_stride": None}
         else:
             decisions = _decide(stack, library, opts, int(sample_side), progress)
+        for stale in out.parent.glob(f".{out.name}.partial-*"):    # of killed earlier runs
+            shutil.rmtree(stale, ignore_errors=True)
         tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
-        if tmp.exists():
-            shutil.rmtree(tmp)
+        out.parent.mkdir(parents=True, exist_ok=True)
         _create_store(tmp, stack.shape, len(decisions["exemplars"]),
                       len(opts.coverage_bins_deg) - 1, int(tile), config, decisions)
         os.replace(tmp, out)

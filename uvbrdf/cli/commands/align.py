@@ -133,7 +133,8 @@ def check_align_budget(cap: Any, mm_per_pixel: float, region: str = "window") ->
         # photos x pixels x (RGB float32 + validity + resampling temporaries)
         check_bytes(max(len(cap), 1) * (ww / px) * (wh / px) * 24.0,
                     f"--mm-per-pixel {mm_per_pixel:g} ({ww / px:.3g} x {wh / px:.3g} pixels x "
-                    f"{len(cap)} photos)", "use a larger --mm-per-pixel (0.5 is the default)")
+                    f"{len(cap)} photos)", "use a larger --mm-per-pixel (0.5 is the default), or "
+                    "stream the photos into a chunked stack with `uvbrdf align --out S.zarr`")
 
 
 def _warn_grey(stack: Any) -> None:

@@ -94,8 +94,8 @@ def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedS
     if path.is_dir():
         from uvbrdf.capture.chunked import is_chunked_stack, open_chunked_stack
 
-        if is_chunked_stack(path):
-            return open_chunked_stack(path)
+        if is_chunked_stack(path) or (path / "zarr.json").is_file():
+            return open_chunked_stack(path)         # a foreign zarr store: its clear error
         if not (path / "capture.json").is_file():
             if (path / "stack.npz").is_file():      # e.g. `uvbrdf simulate --rectified`
                 return AlignedStack.load(path / "stack.npz")
