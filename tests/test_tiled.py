@@ -132,3 +132,19 @@ def test_killed_reconstruct_resumes_to_the_same_bytes(chunked, tmp_path: Path) -
     assert a.keys() == b.keys()
     for k in a:                                    # every array, meta included
         assert a[k] == b[k], k
+
+
+def test_run_options_carry_the_tile_arguments(tmp_path: Path) -> None:
+    import argparse
+
+    from uvbrdf.cli.commands import run as run_cmd
+
+    parser = argparse.ArgumentParser()
+    run_cmd.add_arguments(parser)
+    plain = run_cmd.options_from_args(parser.parse_args(["cap", "--out", "o"]))
+    assert plain.tiles is None                                       # in memory, as before
+    args = parser.parse_args(["cap", "--out", "o", "--tile", "64", "--workers", "2",
+                              "--restart", "--tiles", str(tmp_path / "t.zarr")])
+    assert run_cmd.options_from_args(args).tiles == {
+        "tile": 64, "halo": 4, "restart": True, "store": str(tmp_path / "t.zarr"),
+        "workers": 2, "scheduler": None}
