@@ -57,6 +57,8 @@ from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import Reconstruction
+from uvbrdf.svbrdf.search import slice_bank
+from uvbrdf.svbrdf.solver import _predict, _tiles
 
 __all__ = ["TILED_FORMAT", "plan_tiles", "reconstruct_tiled", "tiles_done"]
 
@@ -233,25 +235,23 @@ def _solve_tile(job: dict[str, Any], stack_ref: AlignedStack | str, library: Dic
                 "residual": res.residual, "normal_uncertainty": res.normal_uncertainty,
                 "coverage": res.coverage, "valid_count": res.valid_count}
         maps = {k: np.ascontiguousarray(v[inner]) for k, v in maps.items()}
-        # in-sample sums over the tile (without its halo): relative RMSE of the re-rendered
-        # photos over the valid pixels and over every pixel with data
-        crop = Reconstruction(
-            maps["normals"], maps["abundances"], res.exemplar_names, res.exemplar_table,
-            res.grid, maps["residual"], maps["coverage"], res.coverage_edges,
-            maps["normal_uncertainty"], valid_count=maps["valid_count"],
-            capture_geometry=res.capture_geometry.crop(*inner))
+        # in-sample sums over the tile (without its halo): the slice model's predictions of
+        # the photos (as the pipeline's in-sample errors), over the valid pixels and over every
+        # pixel with data
+        bank = slice_bank(res.exemplar_table, res.grid, capture_theta_d_max(win))
+        hw = win.shape[0] * win.shape[1]
+        pred = _predict(win, bank, res.normals.reshape(hw, 3),
+                        np.ascontiguousarray(res.abundances.reshape(hw, -1, 3)),
+                        _tiles(win, 3, opts.tile_elements))[:, inner[0], inner[1]]
         obs = win.intensities[:, inner[0], inner[1]].astype(np.float64)
+        pred = pred.astype(np.float64)
+        ok = np.isfinite(pred) & np.isfinite(obs)
+        d2 = np.where(ok, pred - obs, 0) ** 2
+        o2 = np.where(ok, obs, 0) ** 2
         v_in = valid[:, inner[0], inner[1]]
         seen = finite[:, inner[0], inner[1]]
-        for q in range(win.n_photos):
-            pred = crop.render_photo(q).astype(np.float64)
-            ok = np.isfinite(pred) & np.isfinite(obs[q])
-            d2 = np.where(ok, pred - obs[q], 0) ** 2
-            o2 = np.where(ok, obs[q], 0) ** 2
-            sums["num"] += float(d2[v_in[q]].sum())
-            sums["den"] += float(o2[v_in[q]].sum())
-            sums["num_all"] += float(d2[seen[q]].sum())
-            sums["den_all"] += float(o2[seen[q]].sum())
+        sums = {"num": float(d2[v_in].sum()), "den": float(o2[v_in].sum()),
+                "num_all": float(d2[seen].sum()), "den_all": float(o2[seen].sum())}
     import zarr
 
     g = zarr.open_group(str(out), mode="r+")
@@ -368,10 +368,11 @@ def reconstruct_tiled(
     >>> scene = make_scene("embossed", lib, size_mm=10, resolution=8, seed=0)
     >>> stack, truth = simulate_rectified_stack(lib, scene, n_photos=8, noise=0.0, seed=0)
     >>> store = Path(tempfile.mkdtemp()) / "rec.zarr"
-    >>> res = reconstruct_tiled(stack, lib, out=store, tile=4, halo=2, k=2, regularization=0.0)
+    >>> opts = ReconstructOptions(k=2, regularization=0.0, workers=1)
+    >>> res = reconstruct_tiled(stack, lib, opts, out=store, tile=4, halo=2)
     >>> res.normals.shape, tiles_done(store), res.meta["tiles"]["n_tiles"]
     ((8, 8, 3), 4, 4)
-    >>> again = reconstruct_tiled(stack, lib, out=store, tile=4, halo=2, k=2, regularization=0.0)
+    >>> again = reconstruct_tiled(stack, lib, opts, out=store, tile=4, halo=2)  # resumes: done
     >>> bool(np.array_equal(again.abundances, res.abundances))
     True
     """
@@ -493,8 +494,8 @@ def _assemble(out: Path, stack: AlignedStack | ChunkedStack, library: Dictionary
         "in_sample_error_all": float(np.sqrt(tot["num_all"] / tot["den_all"]))
         if tot["den_all"] > 0 else float("nan"),
         "in_sample_pixels": "in_sample_error: valid pixels only; in_sample_error_all: every "
-                            "pixel with data (clipped and dark ones included); both from the "
-                            "re-rendered photos of each tile",
+                            "pixel with data (clipped and dark ones included); both summed over "
+                            "the tiles",
         "history": [],
         "theta_d_max_deg": float(np.degrees(capture_theta_d_max(stack))),  # type: ignore[arg-type]
         "n_photos": int(stack.n_photos),
