@@ -148,3 +148,16 @@ def test_run_options_carry_the_tile_arguments(tmp_path: Path) -> None:
     assert run_cmd.options_from_args(args).tiles == {
         "tile": 64, "halo": 4, "restart": True, "store": str(tmp_path / "t.zarr"),
         "workers": 2, "scheduler": None}
+
+
+def test_cli_refuses_a_store_that_is_not_a_stack(tmp_path: Path, capsys) -> None:
+    import zarr
+
+    from uvbrdf.cli.main import main
+
+    zarr.open_group(str(tmp_path / "x.zarr"), mode="w").attrs["format"] = "mine/1"
+    assert main(["reconstruct", str(tmp_path / "x.zarr"), "--out", str(tmp_path / "r"),
+                 *OPTS]) == 2
+    err = capsys.readouterr().err
+    assert "x.zarr: not a uvbrdf chunked stack" in err and "uvbrdf align" in err
+    assert not (tmp_path / "r").exists()

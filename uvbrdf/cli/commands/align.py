@@ -39,11 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera matrix from capture.json, EXIF or self-calibration from the "
                              "boards (default auto: in that order)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    parser.add_argument("--chunk", type=int, default=256,
+    parser.add_argument("--chunk", type=int, default=256, metavar="PX",
                         help="pixels a side of a chunk of a .zarr stack (default 256)")
-    parser.add_argument("--workers", type=int, default=0,
+    parser.add_argument("--workers", type=int, default=0, metavar="N",
                         help="streamed (.zarr): rectify on a local dask cluster of N processes")
-    parser.add_argument("--scheduler", default=None,
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="streamed (.zarr): rectify on the dask cluster at this address")
 
 

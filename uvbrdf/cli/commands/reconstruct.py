@@ -55,18 +55,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def add_tile_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of the tiled, resumable, distributed reconstruction (shared with ``run``)."""
     g = parser.add_argument_group("tiles and clusters (chunked stacks, docs/cluster.md)")
-    g.add_argument("--tile", type=int, default=None,
+    g.add_argument("--tile", type=int, default=None, metavar="PX",
                    help="reconstruct tile by tile, PX pixels a side (default 128 for a chunked "
                         "stack)")
-    g.add_argument("--halo", type=int, default=4,
+    g.add_argument("--halo", type=int, default=4, metavar="PX",
                    help="pixels of context around each tile for the spatial priors (default 4)")
-    g.add_argument("--tiles", default=None,
+    g.add_argument("--tiles", default=None, metavar="PATH",
                    help="the resumable tile store (default OUT.tiles.zarr beside --out)")
     g.add_argument("--restart", action="store_true",
                    help="start the tile store over instead of resuming its finished tiles")
-    g.add_argument("--workers", type=int, default=0,
+    g.add_argument("--workers", type=int, default=0, metavar="N",
                    help="run the tiles on a local dask cluster of N worker processes")
-    g.add_argument("--scheduler", default=None,
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the tiles on the dask cluster at this address (tcp://HOST:8786)")
 
 
