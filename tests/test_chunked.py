@@ -152,3 +152,18 @@ def test_streamed_alignment_equals_align_capture(capture: Path, tmp_path: Path) 
                                    verbose=False)
     assert cs.n_photos == ref.n_photos >= 3
     _same_stack(cs.load(), ref)
+
+
+def test_streamed_rectified_capture_equals_align_rectified(tmp_path: Path) -> None:
+    from uvbrdf.capture.align import align_rectified
+    from uvbrdf.capture.capture_io import write_capture
+
+    rng = np.random.default_rng(0)
+    imgs = [rng.uniform(0.0, 1.0, (12, 10, 3)).astype(np.float32) for _ in range(5)]
+    cps = np.array([[0.01 * i, 0, 0.3] for i in range(5)])
+    cap = write_capture(tmp_path / "cap", imgs, kind="rectified", plane=(0.05, 0.06),
+                        camera_positions=cps, light_positions=cps + [0.01, 0, 0])
+    ref = align_rectified(cap, verbose=False)
+    cs = align_capture_chunked(cap, tmp_path / "s.zarr", chunk=4, progress=False, verbose=False)
+    assert cs.n_photos == 5 and not ref.valid.all()          # some pixels saturated or dark
+    _same_stack(cs.load(), ref)
