@@ -464,10 +464,14 @@ def _capture(root: str) -> Any:
     """The capture at ``root``, read once per process (each worker reads it from the files)."""
     from uvbrdf.capture.capture_io import read_capture
 
-    if root not in _CAPTURES:
+    try:        # capture.json's stamp: a capture rewritten at the same path is read again
+        key = f"{root}@{(Path(root) / 'capture.json').stat().st_mtime_ns}"
+    except OSError:
+        key = root
+    if key not in _CAPTURES:
         _CAPTURES.clear()
-        _CAPTURES[root] = read_capture(root)
-    return _CAPTURES[root]
+        _CAPTURES[key] = read_capture(root)
+    return _CAPTURES[key]
 
 
 def _detect_task(i: int, root: str, need: int) -> Any:
