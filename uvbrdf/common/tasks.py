@@ -19,6 +19,7 @@ task inside workers, so the result does not depend on the number of workers).
 
 from __future__ import annotations
 
+import logging
 import os
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -77,7 +78,8 @@ def connect(workers: int = 0, scheduler: str | None = None,
             client.close()
         return
     cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None)
+                           host="127.0.0.1", dashboard_address=None,
+                           silence_logs=logging.ERROR)     # no nanny chatter on stderr
     client = Client(cluster)
     try:
         yield client

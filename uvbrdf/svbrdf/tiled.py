@@ -158,9 +158,15 @@ def _config(stack: AlignedStack | ChunkedStack, library: Dictionary, opts: Recon
 
 def _decide(stack: AlignedStack | ChunkedStack, library: Dictionary, opts: ReconstructOptions,
             sample_side: int, progress: bool) -> dict[str, Any]:
-    """Step 1: exemplars (in order) and strength from a reconstruction of the sample."""
+    """Step 1: exemplars (in order) and strength from a reconstruction of the sample.
+
+    The sample's own maps are not kept, so the steps after its final search (polish,
+    Levenberg-Marquardt refinement, unseen-lobe pruning) are skipped there: the exemplar
+    selection and the cross-validation use neither, so the decisions are the same.
+    """
     sample = _sample(stack, sample_side)
-    res = reconstruct(sample, library, opts, progress=progress)
+    quick = replace(opts, polish_levels=0, refine_iterations=0, unseen_rise=0.0)
+    res = reconstruct(sample, library, quick, progress=progress)
     m = res.meta
     return {"exemplars": list(res.exemplar_names), "strength": float(m["strength"]),
             "cv": m["cv"], "exemplar_scores": m["exemplar_scores"],
