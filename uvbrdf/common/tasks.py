@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import os
+import warnings
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
@@ -77,9 +78,13 @@ def connect(workers: int = 0, scheduler: str | None = None,
         finally:
             client.close()
         return
-    cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None,
-                           silence_logs=logging.ERROR)     # no nanny chatter on stderr
+    with warnings.catch_warnings():
+        # without a dashboard the scheduler still serves health checks over HTTP, and says so
+        # when another cluster holds the default port; it then takes a free one
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               silence_logs=logging.ERROR)     # no nanny chatter on stderr
     client = Client(cluster)
     try:
         yield client
