@@ -1,4 +1,4 @@
-# uvbrdf: two commands on a fresh machine (Python >= 3.10): `make demo` and `make test`.
+# uvbrdf: two commands on a fresh machine (Python >= 3.11): `make demo` and `make test`.
 # Each creates .venv from pyproject.toml when it is missing (fast when present), then runs.
 
 PYTHON ?= python3

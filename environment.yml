@@ -4,7 +4,7 @@ name: uvbrdf
 channels:
   - conda-forge
 dependencies:
-  - python>=3.10
+  - python>=3.11
   - pip
   - numpy>=1.26,<3
   - scipy>=1.11,<2

@@ -17,7 +17,7 @@ import os
 import platform
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -74,7 +74,7 @@ def time_chapter(path: Path, timeout: int = 1800) -> dict[str, Any]:
             "cells_seconds": round(sum(c["seconds"] or 0.0 for c in cells), 1),
             "load_average_start": round(load0, 2),
             "load_average_end": round(os.getloadavg()[0], 2),
-            "finished_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "finished_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "cells": cells}
 
 

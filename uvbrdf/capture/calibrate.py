@@ -334,7 +334,7 @@ def write_intrinsics(cal: Calibration, path: str | Path, *, force: bool = False)
     if path.exists() and not force:
         raise UvbrdfError(f"{path}: already exists; choose another --out or pass --force")
     doc = cal.to_json()
-    doc.setdefault("date", datetime.datetime.now(datetime.timezone.utc)
+    doc.setdefault("date", datetime.datetime.now(datetime.UTC)
                    .isoformat(timespec="seconds"))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)

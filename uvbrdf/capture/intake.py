@@ -336,7 +336,7 @@ def init_capture(
         doc["photos"] = entries
         doc["intake"] = {
             "tool": f"uvbrdf init {_version()}",
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             "source": str(source), "kind": "video" if is_video else "photos",
             "camera": {k2: exif0[k2] for k2 in ("make", "model", "focal_mm", "focal_35mm")
                        if k2 in exif0},
