@@ -50,7 +50,7 @@ notebooks: $(STAMP)
 	$(TEST_ENV) $(BIN)/python tools/build_notebooks.py
 
 benchmarks: $(STAMP)
-	$(BIN)/python benchmarks/run_all.py
+	$(BIN)/python benchmarks/run_all.py $(if $(QUICK),--quick)
 
 clean:
 	rm -rf $(VENV) .cache results

@@ -57,3 +57,37 @@ def write_json(path: Path, data: dict[str, Any]) -> Path:
     tmp.write_text(json.dumps(data, indent=1) + "\n")
     tmp.replace(path)
     return path
+
+
+def reference_seconds(repeat: int = 3) -> float:
+    """The fixed reference every scale benchmark times in the same run: 400 seeded
+    ``scipy.optimize.nnls`` problems of 60 x 32 (the per-problem loop of ``nnls.py``), the
+    fastest of ``repeat`` runs, seconds.  Divide a benchmark's time by it to compare runs on a
+    loaded or a different machine."""
+    from scipy.optimize import nnls
+
+    rng = np.random.default_rng(0)
+    probs = [(rng.random((60, 32)), rng.random(60)) for _ in range(400)]
+    best = float("inf")
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        for a, b in probs:
+            nnls(a, b)
+        best = min(best, time.perf_counter() - t0)
+    return round(best, 4)
+
+
+def load_average() -> list[float]:
+    """The 1, 5 and 15 minute load averages (the machine is shared: quote them with times)."""
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo ('' where there is none)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()

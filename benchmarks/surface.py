@@ -59,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=1024, help="grid side in pixels (default 1024)")
     ap.add_argument("--repeats", type=int, default=3, help="runs of the fast solver (best kept)")
+    ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     args = ap.parse_args(argv)
     from uvbrdf.surface.integrate import integrate_normals
 
@@ -94,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
         s["speedup_vs_cg_cpu"] = round(ref["cpu_seconds"] / max(s["cpu_seconds"], 1e-9), 1)
     out["relief_m"] = relief
     out["target"] = "amg under 5 s for 1024 x 1024"
-    write_json(RESULTS, out)
-    print(f"wrote {RESULTS}")
+    write_json(args.out, out)
+    print(f"wrote {args.out}")
     return 0
 
 

@@ -18,7 +18,7 @@ from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
 from uvbrdf.svbrdf.evaluation import relative_rmse
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.search import SliceBank
-from uvbrdf.svbrdf.solver import _initial_abundances, _predict, _solve
+from uvbrdf.svbrdf.solver import _initial_abundances, _neighbour_weights, _predict, _solve
 
 
 def _folds(q: int, opts: ReconstructOptions) -> list[NDArray[np.int64]]:
@@ -60,27 +60,14 @@ def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
                 "train_error": [], "folds": 0,
                 "note": "fewer than 3 photos: no cross-validation, the simplest model is used"}
     folds = _folds(stack.n_photos, opts)
-    held = np.zeros((len(models), len(folds)))
-    train = np.zeros_like(held)
     cv_opts = replace(opts, max_iter=min(opts.max_iter, opts.cv_max_iter))
-    for f, test in enumerate(folds):
-        tr = np.setdiff1d(np.arange(stack.n_photos), test)
-        sub = photo_subset(crop, tr)
-        vsub = vcrop[tr]
-        test_stack = photo_subset(crop, test)
-        c_init: dict[int, NDArray[np.float32]] = {}
-        for i, (k, s) in enumerate(models):
-            b = _sub_bank(bank, k)
-            if k not in c_init:
-                c_init[k] = _initial_abundances(sub, b, vsub, [slice(None)],
-                                                channels=opts.channels)
-            st = _solve(sub, b, vsub, cv_opts, s, c0=c_init[k])
-            pt = _predict(test_stack, b, st.normals, st.c, [slice(None)])
-            held[i, f] = relative_rmse(pt, test_stack.intensities, vcrop[test])
-            pr = _predict(sub, b, st.normals, st.c, [slice(None)])
-            train[i, f] = relative_rmse(pr, sub.intensities, vsub)
-            if bar is not None:
-                bar.update(1)
+    # the folds' fits share one solve per model (_stacked_folds) unless the restarts would
+    # treat the training sets differently (few-photo rule of the restarts, see _restart)
+    few = [stack.n_photos - len(t) <= opts.loo_max for t in folds]
+    if all(f == (stack.n_photos <= opts.loo_max) for f in few):
+        held, train = _fit_stacked(crop, vcrop, bank, folds, models, cv_opts, bar)
+    else:
+        held, train = _fit_per_fold(crop, vcrop, bank, folds, models, cv_opts, bar)
     mh = np.nanmean(held, axis=1)
     se = np.nanstd(held, axis=1) / np.sqrt(max(len(folds), 1))
     best = int(np.nanargmin(mh)) if np.isfinite(mh).any() else 0
@@ -94,3 +81,83 @@ def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
             "heldout_se": se.tolist(), "train_error": np.nanmean(train, axis=1).tolist(),
             "folds": len(folds), "crop": [int(r0), int(c0), int(cs[0]), int(cs[1])],
             "stride": [int(sr), int(sc)]}
+
+
+def _fit_per_fold(crop: AlignedStack, vcrop: NDArray[np.bool_], bank: SliceBank,
+                  folds: list[NDArray[np.int64]], models: list[tuple[int, float]],
+                  cv_opts: ReconstructOptions, bar: Any = None
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Held-out and training errors (models x folds), one solve per model and fold."""
+    held = np.zeros((len(models), len(folds)))
+    train = np.zeros_like(held)
+    for f, test in enumerate(folds):
+        tr = np.setdiff1d(np.arange(crop.n_photos), test)
+        sub = photo_subset(crop, tr)
+        vsub = vcrop[tr]
+        test_stack = photo_subset(crop, test)
+        c_init: dict[int, NDArray[np.float32]] = {}
+        for i, (k, s) in enumerate(models):
+            b = _sub_bank(bank, k)
+            if k not in c_init:
+                c_init[k] = _initial_abundances(sub, b, vsub, [slice(None)],
+                                                channels=cv_opts.channels)
+            st = _solve(sub, b, vsub, cv_opts, s, c0=c_init[k])
+            pt = _predict(test_stack, b, st.normals, st.c, [slice(None)])
+            held[i, f] = relative_rmse(pt, test_stack.intensities, vcrop[test])
+            pr = _predict(sub, b, st.normals, st.c, [slice(None)])
+            train[i, f] = relative_rmse(pr, sub.intensities, vsub)
+            if bar is not None:
+                bar.update(1)
+    return held, train
+
+
+def _stacked_folds(crop: AlignedStack, vcrop: NDArray[np.bool_], folds: list[NDArray[np.int64]]
+                   ) -> tuple[AlignedStack, NDArray[np.bool_], NDArray[np.float32]]:
+    """Every fold's training problem in one stack: the crop repeated once per fold along its
+    rows, fold f's block with its held-out photos masked (a masked photo has weight 0 in every
+    sum of the search, so the block's fit is the fit on the training photos alone), and the
+    edge-aware neighbour weights of each block's training photos (zero across blocks)."""
+    nf = len(folds)
+    vt = np.concatenate([vcrop] * nf, axis=1)
+    hc = crop.shape[0]
+    wts = []
+    for f, test in enumerate(folds):
+        vt[test, f * hc:(f + 1) * hc] = False
+        tr = np.setdiff1d(np.arange(crop.n_photos), test)
+        wts.append(_neighbour_weights(photo_subset(crop, tr), vcrop[tr]))
+    geo = replace(crop.capture_geometry,
+                  world_points=np.concatenate([crop.world_points] * nf, axis=0))
+    tall = AlignedStack(np.concatenate([crop.intensities] * nf, axis=1), vt,
+                        meta=dict(crop.meta), capture_geometry=geo)
+    return tall, vt, np.concatenate(wts, axis=1)
+
+
+def _fit_stacked(crop: AlignedStack, vcrop: NDArray[np.bool_], bank: SliceBank,
+                 folds: list[NDArray[np.int64]], models: list[tuple[int, float]],
+                 cv_opts: ReconstructOptions, bar: Any = None
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_fit_per_fold` with all folds in one solve per model (:func:`_stacked_folds`):
+    the same fits (each fold's restart threshold from its own block), without the per-solve
+    overheads repeated for every fold and with every fold's pixels in one parallel pass
+    (256 x 256 x 9 simulated capture, six models x nine folds: 100 -> 21 CPU s, the same
+    chosen model and held-out errors to three digits)."""
+    tall, vt, wts = _stacked_folds(crop, vcrop, folds)
+    hc = crop.shape[0]
+    held = np.zeros((len(models), len(folds)))
+    train = np.zeros_like(held)
+    c_init: dict[int, NDArray[np.float32]] = {}
+    for i, (k, s) in enumerate(models):
+        b = _sub_bank(bank, k)
+        if k not in c_init:
+            c_init[k] = _initial_abundances(tall, b, vt, [slice(None)],
+                                            channels=cv_opts.channels)
+        st = _solve(tall, b, vt, cv_opts, s, c0=c_init[k], wts=wts, blocks=len(folds))
+        pred = _predict(tall, b, st.normals, st.c, [slice(None)])
+        for f, test in enumerate(folds):
+            tr = np.setdiff1d(np.arange(crop.n_photos), test)
+            blk = pred[:, f * hc:(f + 1) * hc]
+            held[i, f] = relative_rmse(blk[test], crop.intensities[test], vcrop[test])
+            train[i, f] = relative_rmse(blk[tr], crop.intensities[tr], vcrop[tr])
+        if bar is not None:
+            bar.update(len(folds))
+    return held, train

@@ -245,7 +245,8 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
            opts: ReconstructOptions, strength: float, c0: NDArray[np.float32] | None = None,
            bar: Any = None, n0: NDArray[np.float32] | None = None,
            source: tuple[list[slice], Callable[[int], _Tile]] | None = None,
-           prev_cost: NDArray | None = None) -> _State:
+           prev_cost: NDArray | None = None, wts: NDArray[np.float32] | None = None,
+           blocks: int = 1) -> _State:
     r"""Eqs. (5)-(7) with the priors: a pixel-wise coarse-to-fine pattern search.
 
     Every pixel walks down the schedule on its own: at its current level it scores the
@@ -254,7 +255,10 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     ``level_repeats`` moves per level), else it descends to the next, finer level.  A pixel that
     has passed the finest level is done, so later iterations only touch the pixels still moving
     (a compass search, Kolda, Lewis & Torczon 2003, SIAM Review 45(3), Sec. 3, with the paper's
-    thresholds as its step sizes).
+    thresholds as its step sizes).  ``wts`` (8, H, W) replaces the edge-aware neighbour weights
+    of :func:`_neighbour_weights` (the cross-validation's stacked folds bring their own), and
+    ``blocks`` > 1 splits the image into that many equal bands of rows that are separate
+    problems (the stacked folds): the restarts' threshold is then each band's median cost.
     """
     h, w = stack.shape
     n_pix = h * w
@@ -275,7 +279,10 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
         state.normals[use] = flat[use]
         state.c[use] = c_flat[use]
         state.cost[use] = cost_flat[use]
-    wts = _neighbour_weights(stack, valid) if (beta > 0 or mu > 0) else None
+    if beta > 0 or mu > 0:
+        wts = _neighbour_weights(stack, valid) if wts is None else wts
+    else:
+        wts = None
     l1w = bank.energy_weights()
     lev = np.zeros(n_pix, np.int16)
     lev[~np.isfinite(state.cost)] = len(opts.schedule)      # no data: nothing to search
@@ -290,7 +297,8 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     # hold the search in a local minimum, so start again from the half vectors of the pixel's
     # brightest photos (where a sharp lobe's peak must lie) and keep the better end point
     if opts.restarts > 0 and opts.start == "peak":
-        _restart(stack, valid, opts, state, bank, tiles, get, wts, l1w, (alpha, beta, mu))
+        _restart(stack, valid, opts, state, bank, tiles, get, wts, l1w, (alpha, beta, mu),
+                 blocks)
     return state
 
 
@@ -507,13 +515,19 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
 
 def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions,
              state: _State, bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
-             wts: NDArray | None, l1w: NDArray, weights: tuple[float, float, float]) -> None:
+             wts: NDArray | None, l1w: NDArray, weights: tuple[float, float, float],
+             blocks: int = 1) -> None:
     h, w = stack.shape
     n_lev = len(opts.schedule)
     finite = np.isfinite(state.cost)
     if not finite.any():
         return
-    med = float(np.median(state.cost[finite]))
+    # the median cost of each band of rows that is its own problem (one band: the image)
+    med = np.full(h * w, np.nan)
+    for b in range(max(1, blocks)):
+        sl = slice(b * h // blocks * w, (b + 1) * h // blocks * w) if blocks > 1 else slice(None)
+        if finite[sl].any():
+            med[sl] = float(np.median(state.cost[sl][finite[sl]]))
     hard = np.flatnonzero(finite & (state.cost > opts.restart_factor * med))
     if hard.size == 0:
         return

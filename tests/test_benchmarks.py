@@ -1,0 +1,107 @@
+"""The scale benchmarks' arithmetic counts, the cross-validation's stacked folds, and the
+benchmark scripts' quick mode (``benchmarks/run_all.py --quick``)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.models import CookTorrance, Lambert
+from uvbrdf.capture.scene import make_scene
+from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.stack import capture_theta_d_max
+from uvbrdf.library.core import Library
+from uvbrdf.svbrdf.cross_validation import (
+    _cross_validate,
+    _fit_per_fold,
+    _fit_stacked,
+    _folds,
+    _stacked_folds,
+)
+from uvbrdf.svbrdf.options import ReconstructOptions
+from uvbrdf.svbrdf.search import slice_bank
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _scale():
+    spec = importlib.util.spec_from_file_location("scale_bench", BENCH / "scale.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(BENCH))
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_score_flops_per_candidate_photo_and_setup():
+    s = _scale()
+    assert s.PHOTO_GEOMETRY_FLOPS + s.SCORE_ACCUMULATE_FLOPS == 67
+    one = s.score_flops(100, 1, 10, 90)
+    # linear in candidates: 67 per photo plus the per-channel scale refit
+    assert s.score_flops(100, 11, 10, 90) - one == 10 * (100 * 67 + 12)
+    # the pixel slice costs 4 per node, exemplar and channel, paid once per pixel
+    assert s.score_flops(100, 1, 20, 90) - one == 90 * 10 * 3 * 4
+    # variable projection: about K + 10 per candidate x photo x exemplar x channel
+    per = s.variable_projection_flops(100, 10) / (100 * 10 * 3)
+    assert 15 < per < 25
+
+
+@pytest.fixture(scope="module")
+def few_capture():
+    g = Grid(16, 4, 4)
+    mats = [Lambert(albedo=(0.6, 0.2, 0.1)), CookTorrance(rho_d=0.1, F0=0.05, m=0.2),
+            CookTorrance(rho_d=0.3, F0=0.04, m=0.4)]
+    table = np.stack([m.eval_angles(*g.angles()) for m in mats]).astype(np.float32)
+    lib = Library(["red", "gloss", "satin"], table, g, ["fabric+diffuse-paint"] * 3)
+    scene = make_scene("embossed", lib, size_mm=10, resolution=10, seed=0)
+    stack, _ = simulate_rectified_stack(lib, scene, n_photos=7, noise=0.01, seed=1)
+    bank = slice_bank(table, g, capture_theta_d_max(stack))
+    return stack, bank
+
+
+def test_stacked_folds_mask_only_the_held_out_photos(few_capture):
+    stack, _ = few_capture
+    folds = _folds(stack.n_photos, ReconstructOptions())
+    tall, vt, wts = _stacked_folds(stack, stack.valid, folds)
+    h = stack.shape[0]
+    assert tall.shape == (h * len(folds), stack.shape[1]) and wts.shape[1] == h * len(folds)
+    for f, test in enumerate(folds):
+        blk = vt[:, f * h:(f + 1) * h]
+        assert not blk[test].any()
+        others = np.setdiff1d(np.arange(stack.n_photos), test)
+        assert np.array_equal(blk[others], stack.valid[others])
+    # no neighbour weight reaches across a block boundary (up from a block's first row)
+    assert np.all(wts[0, h::h] == 0)
+
+
+def test_stacked_cv_gives_the_per_fold_errors(few_capture):
+    stack, bank = few_capture
+    # the cross-validation's own iteration cap, so that _cross_validate is comparable
+    opts = ReconstructOptions(cv_models=((3, 1.0), (2, 1.0), (1, 0.0)), workers=1, max_iter=16)
+    folds = _folds(stack.n_photos, opts)
+    models = [(3, 1.0), (2, 1.0), (1, 0.0)]
+    held_s, train_s = _fit_stacked(stack, stack.valid, bank, folds, models, opts)
+    held_p, train_p = _fit_per_fold(stack, stack.valid, bank, folds, models, opts)
+    np.testing.assert_allclose(held_s, held_p, rtol=1e-4)
+    np.testing.assert_allclose(train_s, train_p, rtol=1e-4)
+    cv = _cross_validate(stack, bank, stack.valid, opts)
+    np.testing.assert_allclose(cv["heldout_error"], held_p.mean(axis=1), rtol=1e-4)
+
+
+def test_run_all_quick_runs_every_script(tmp_path):
+    r = subprocess.run([sys.executable, str(BENCH / "run_all.py"), "--quick", "--quick-dir",
+                        str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    scale = json.loads((tmp_path / "scale.json").read_text())
+    assert scale["quick"] and scale["reference_s"] > 0
+    assert 0 < scale["kernel"]["fraction_of_peak_2t"] < 1.5
+    assert scale["large"]["peak_rss_mib"] > 0 and scale["few"]["cv"]["folds"] == 9
+    names = sorted(p.stem for p in BENCH.glob("*.py")
+                   if p.stem != "run_all" and not p.stem.startswith("_"))
+    assert sorted(p.stem for p in tmp_path.glob("*.json")) == names
