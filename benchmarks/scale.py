@@ -274,25 +274,41 @@ def main(argv: list[str] | None = None) -> int:
     only = set(args.only or ["kernel", "large", "few"])
     prev = json.loads(args.out.read_text()) if args.out.exists() and not args.quick else {}
     out: dict[str, Any] = {k: v for k, v in prev.items() if k in ("kernel", "large", "few")}
+    for sec in out.values():         # sections of an earlier run: that run's conditions
+        sec.setdefault("conditions_before", {"reference_s": prev.get("reference_s"),
+                                             "load_average": prev.get("load_average_start")})
+        sec.setdefault("conditions_after", {"reference_s": prev.get("reference_s_end"),
+                                            "load_average": prev.get("load_average_end")})
     out.update({"machine": dict(machine_info(), cpu=cpu_model()), "quick": args.quick,
                 "load_average_start": load_average(), "reference_s": reference_seconds()})
     print(f"reference {out['reference_s']:.3f} s, load {out['load_average_start']}", flush=True)
+    # each section also records the reference and the load around it (sections kept from an
+    # earlier run keep theirs)
+    def conditions() -> dict[str, Any]:
+        return {"reference_s": reference_seconds(), "load_average": load_average()}
+
     if "kernel" in only:
+        before = conditions()
         out["kernel"] = kernel_section(24 if args.quick else 96, 12 if args.quick else 100,
                                        8 if args.quick else 64, 2 if args.quick else 5,
                                        256 if args.quick else 2048)
+        out["kernel"].update(conditions_before=before, conditions_after=conditions())
         k = out["kernel"]
         print(f"kernel: {k['achieved_gflops_2t']:.2f} GFLOP/s on 2 threads, "
               f"{100 * k['fraction_of_peak_2t']:.1f} % of the matmul peak "
               f"{k['peak_matmul_gflops_2t']:.1f}", flush=True)
     if "large" in only:
         size, photos = (48, 16) if args.quick else (args.size, args.photos)
-        out["large"] = dict(child_section(size, photos), target_s=180, target_rss_gib=6)
+        before = conditions()
+        out["large"] = dict(child_section(size, photos), target_s=180, target_rss_gib=6,
+                            conditions_before=before, conditions_after=conditions())
         lg = out["large"]
         print(f"large {size}^2 x {photos}: {lg['seconds']:.1f} s, {lg['pixels_per_s']:.0f} px/s, "
               f"peak RSS {lg['peak_rss_mib'] / 1024:.2f} GiB", flush=True)
     if "few" in only:
-        out["few"] = dict(child_section(48 if args.quick else 256, 9), target_s=20)
+        before = conditions()
+        out["few"] = dict(child_section(48 if args.quick else 256, 9), target_s=20,
+                          conditions_before=before, conditions_after=conditions())
         fw = out["few"]
         print(f"few-photo: {fw['seconds']:.1f} s ({fw['timing_s']}), chosen "
               f"{fw.get('cv', {}).get('chosen')}", flush=True)
