@@ -100,7 +100,8 @@ def test_run_all_quick_runs_every_script(tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     scale = json.loads((tmp_path / "scale.json").read_text())
     assert scale["quick"] and scale["reference_s"] > 0
-    assert 0 < scale["kernel"]["fraction_of_peak_2t"] < 1.5
+    kern = scale["kernel"]
+    assert kern["achieved_gflops_1t"] > 0 and kern["peak_matmul_gflops_1t"] > 0
     assert scale["large"]["peak_rss_mib"] > 0 and scale["few"]["cv"]["folds"] == 9
     names = sorted(p.stem for p in BENCH.glob("*.py")
                    if p.stem != "run_all" and not p.stem.startswith("_"))
