@@ -36,6 +36,11 @@ QUICK_ARGS: dict[str, list[str]] = {
     "transfer": ["--quick"],
 }
 
+#: scripts --quick leaves out, and why
+QUICK_SKIP: dict[str, str] = {
+    "streaming_memory": "no --out: it would overwrite benchmarks/results/streaming_memory.json",
+}
+
 
 def names_in_folder() -> list[str]:
     """The benchmark scripts of this folder (every ``*.py`` but this one and ``_*``)."""
@@ -65,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     failed = []
     for name in names:
         extra: list[str] = []
+        if args.quick and name in QUICK_SKIP:
+            print(f"== {name}: left out of --quick ({QUICK_SKIP[name]})", flush=True)
+            continue
         if args.quick:
             extra = QUICK_ARGS.get(name, ["--quick"]) + ["--out",
                                                            str(args.quick_dir / f"{name}.json")]

@@ -13,6 +13,9 @@ Sections (each also written to ``benchmarks/results/scale.json``, with the fixed
   ``--size`` x ``--size`` x ``--photos`` capture (1024 x 1024 x 100; the stack simulated once
   and cached under ``UVBRDF_CACHE_DIR``), in a child process: seconds per stage, pixels per
   second, the child's peak RSS (``ru_maxrss``), normal error against the simulator's truth;
+* ``dask``: the tiled reconstruction (:func:`uvbrdf.svbrdf.tiled.reconstruct_tiled`) with 1 and
+  2 dask workers and in this process at the same thread count: the 2 / 1 ratio and the
+  scheduler's overhead;
 * ``few``: the same defaults on a 256 x 256 x 9 capture (the few-photo regime: the
   leave-one-photo-out cross-validation of the model size and prior strength), seconds per stage
   and the model chosen, also in a child process.
@@ -258,10 +261,42 @@ def child_section(size: int, photos: int) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def dask_section(size: int, photos: int, tile: int, sample_side: int) -> dict:
+    """Throughput of :func:`uvbrdf.svbrdf.tiled.reconstruct_tiled` with 1 and 2 dask workers
+    (:func:`uvbrdf.common.tasks.connect`: local worker processes, one thread each) and in this
+    process at the same thread count (no scheduler), on a cached simulated capture."""
+    import tempfile
+
+    from uvbrdf.common.tasks import connect
+    from uvbrdf.svbrdf.tiled import reconstruct_tiled
+
+    lib, stack, _, _ = _cached_stack(size, photos)
+    res: dict[str, Any] = {"width": size, "height": size, "photos": photos, "tile": tile,
+                           "sample_side": sample_side}
+    with tempfile.TemporaryDirectory(prefix="uvbrdf-scale-") as tmp:
+        for n in (1, 2):
+            for mode in ("in_process", "dask"):
+                with connect(n if mode == "dask" else 0) as client:
+                    t0 = time.perf_counter()
+                    reconstruct_tiled(stack, lib, out=Path(tmp) / f"{mode}{n}.zarr", tile=tile,
+                                      sample_side=sample_side, client=client,
+                                      workers=1 if mode == "dask" else n)
+                    sec = time.perf_counter() - t0
+                res[f"{mode}_{n}_s"] = round(sec, 2)
+                res[f"{mode}_{n}_px_per_s"] = round(size * size / sec, 1)
+                print(f"  {mode} {n}: {sec:.1f} s", flush=True)
+    res["dask_2_over_1"] = round(res["dask_1_s"] / res["dask_2_s"], 3)
+    res["in_process_2_over_1"] = round(res["in_process_1_s"] / res["in_process_2_s"], 3)
+    for n in (1, 2):
+        res[f"scheduler_overhead_{n}"] = round(res[f"dask_{n}_s"] / res[f"in_process_{n}_s"] - 1,
+                                               3)
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="every section at small size")
-    ap.add_argument("--only", nargs="*", default=None, choices=["kernel", "large", "few"])
+    ap.add_argument("--only", nargs="*", default=None, choices=["kernel", "large", "few", "dask"])
     ap.add_argument("--size", type=int, default=1024, help="side of the large map (1024)")
     ap.add_argument("--photos", type=int, default=100, help="photos of the large map (100)")
     ap.add_argument("--child", nargs=2, type=int, metavar=("SIZE", "PHOTOS"),
@@ -271,9 +306,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.child:
         print(json.dumps(run_child(*args.child)))
         return 0
-    only = set(args.only or ["kernel", "large", "few"])
+    only = set(args.only or ["kernel", "large", "few", "dask"])
     prev = json.loads(args.out.read_text()) if args.out.exists() and not args.quick else {}
-    out: dict[str, Any] = {k: v for k, v in prev.items() if k in ("kernel", "large", "few")}
+    out: dict[str, Any] = {k: v for k, v in prev.items() if k in ("kernel", "large", "few", "dask")}
     for sec in out.values():         # sections of an earlier run: that run's conditions
         sec.setdefault("conditions_before", {"reference_s": prev.get("reference_s"),
                                              "load_average": prev.get("load_average_start")})
@@ -312,12 +347,19 @@ def main(argv: list[str] | None = None) -> int:
         fw = out["few"]
         print(f"few-photo: {fw['seconds']:.1f} s ({fw['timing_s']}), chosen "
               f"{fw.get('cv', {}).get('chosen')}", flush=True)
+    if "dask" in only:
+        before = conditions()
+        out["dask"] = dict(dask_section(*((32, 12, 16, 16) if args.quick else (128, 100, 64, 64))),
+                           target_overhead=0.10, conditions_before=before,
+                           conditions_after=conditions())
+        dk = out["dask"]
+        print(f"dask: 2 / 1 workers {dk['dask_2_over_1']:.2f}x, scheduler overhead "
+              f"{100 * dk['scheduler_overhead_1']:.0f} % (1) {100 * dk['scheduler_overhead_2']:.0f}"
+              " % (2)", flush=True)
     out["load_average_end"] = load_average()
     out["reference_s_end"] = reference_seconds()
     out["not_measured"] = {
-        "end_to_end_4032x3024": "not run: the photo simulator has no fast path for big frames",
-        "dask_workers": "not run: needs the dask.distributed executor of the tiled "
-                        "reconstruction, which this branch does not have"}
+        "end_to_end_4032x3024": "not run: the photo simulator has no fast path for big frames"}
     print(f"wrote {write_json(args.out, out)}")
     return 0
 

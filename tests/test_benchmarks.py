@@ -103,6 +103,10 @@ def test_run_all_quick_runs_every_script(tmp_path):
     kern = scale["kernel"]
     assert kern["achieved_gflops_1t"] > 0 and kern["peak_matmul_gflops_1t"] > 0
     assert scale["large"]["peak_rss_mib"] > 0 and scale["few"]["cv"]["folds"] == 9
+    assert scale["dask"]["dask_2_s"] > 0 and scale["dask"]["in_process_1_s"] > 0
+    skip = json.loads(subprocess.run(
+        [sys.executable, "-c", "import json, run_all; print(json.dumps(list(run_all.QUICK_SKIP)))"],
+        cwd=BENCH, capture_output=True, text=True, check=True).stdout)
     names = sorted(p.stem for p in BENCH.glob("*.py")
-                   if p.stem != "run_all" and not p.stem.startswith("_"))
+                   if p.stem != "run_all" and not p.stem.startswith("_") and p.stem not in skip)
     assert sorted(p.stem for p in tmp_path.glob("*.json")) == names
