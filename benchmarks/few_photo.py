@@ -51,7 +51,7 @@ def scene_row(name: str, resolution: int, seed: int) -> dict:
     from uvbrdf.capture.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
     from uvbrdf.svbrdf.baseline import fit_baseline
     from uvbrdf.svbrdf.few_photo import fit_few_photo, heldout_scaled_error
-    from uvbrdf.svbrdf.pipeline import photo_subset
+    from uvbrdf.capture.stack import photo_subset
     from uvbrdf.svbrdf.result import angular_error
 
     st, gt = fewphoto_scene(name, resolution=resolution, seed=seed)
