@@ -153,3 +153,66 @@ def test_cli_reconstruct_model_auto(tmp_path: Path, capsys) -> None:
     assert "leave-one-photo-out" in text and "level per region" in text
     assert (tmp_path / "out" / "few_photo.npz").is_file()
     assert (tmp_path / "out" / "summary.json").is_file()
+
+
+def test_ggx_lobe_is_a_normalised_distribution_with_heavier_tails() -> None:
+    from uvbrdf.svbrdf.baseline import beckmann_lobe
+    from uvbrdf.svbrdf.few_photo import ggx_lobe
+
+    th = np.linspace(0, np.pi / 2, 200_001)
+    for a in (0.05, 0.3):
+        # D = 4 * lobe at cos_i = cos_o = 1; int D cos(theta_h) dw = 1 (Walter et al. 2007)
+        dd = 4 * ggx_lobe(np.cos(th), 1.0, 1.0, a)
+        assert np.trapezoid(dd * np.cos(th) * np.sin(th), th) * 2 * np.pi == pytest.approx(1, 1e-3)
+    assert ggx_lobe(1.0, 1.0, 1.0, 0.1) == pytest.approx(beckmann_lobe(1.0, 1.0, 1.0, 0.1))
+    far = np.cos(np.arctan(0.4))                  # four roughnesses off the peak
+    assert ggx_lobe(far, 1.0, 1.0, 0.1) > 100 * beckmann_lobe(far, 1.0, 1.0, 0.1)
+
+
+def test_levels_above_the_baseline_use_ggx_lobes(tmp_path: Path) -> None:
+    st, _ = fewphoto_scene("tile", resolution=16, seed=0)
+    m0, m1 = fit_level(st, "baseline"), fit_level(st, "segments")
+    assert m0.lobe_shape is not None and m1.lobe_shape is not None
+    assert np.all(m0.lobe_shape == 0) and np.all(m1.lobe_shape == 1)
+    back = FewPhotoModel.load(m1.save(tmp_path / "m1.npz"))
+    q = 3
+    np.testing.assert_array_equal(back.render_photo(st, q), m1.render_photo(st, q))
+    # the same parameters rendered with Beckmann lobes give another image
+    beck = FewPhotoModel(m1.normals, m1.albedo, m1.roughness, m1.ks, m1.labels, m1.level,
+                         m1.world_points, m1.falloff_exponent, {}, np.zeros_like(m1.lobe_shape))
+    assert not np.allclose(beck.render_photo(st, q), m1.render_photo(st, q))
+
+
+def test_real_capture_dictionary_joins_libraries_and_analytic_atoms() -> None:
+    from uvbrdf.svbrdf.few_photo import real_capture_dictionary
+
+    lib = real_capture_dictionary("synthetic+analytic", "coarse")
+    assert len(lib) == 109 + 21 and lib.names[109] == "lambert"
+    assert lib.traits[109] == "fabric+diffuse-paint"
+    assert {lib.traits[i] for i in range(110, 130)} == {"metal+metallic-paint", "acrylic+plastic"}
+    assert real_capture_dictionary("synthetic", "coarse").names == lib.names[:109]
+    for bad in ("analytic", "synthetic++analytic", "synthetic+synthetic", ""):
+        with pytest.raises(UvbrdfError, match="joined by"):
+            real_capture_dictionary(bad, "coarse")
+
+
+def test_choice_of_the_real_capture_model() -> None:
+    from uvbrdf.svbrdf.few_photo import choose_real_capture_model
+
+    base = {"card": 0.6, "lid": 0.3, "tile": 0.4}
+    errors = {
+        "few-photo": {"card": 0.40, "lid": 0.25, "tile": 0.38},     # gains 33, 17, 5 %
+        "dictionary:a": {"card": 0.20, "lid": 0.31, "tile": 0.20},  # best mean, loses on lid
+        "dictionary:b": {"card": 0.50, "lid": 0.29, "tile": 0.39},  # below on all, smaller gain
+        "dictionary:c": {"card": 0.10, "lid": 0.10},                # a scene missing: ignored
+    }
+    name, why = choose_real_capture_model(errors, base)
+    assert name == "few-photo" and "at least" in why
+    # a dictionary below the baseline everywhere and better than the nested model wins
+    better = dict(errors, **{"dictionary:d": {"card": 0.3, "lid": 0.2, "tile": 0.3}})
+    assert choose_real_capture_model(better, base)[0] == "dictionary:d"
+    # no dictionary below the baseline on every scene: the nested model (it holds the baseline)
+    name, why = choose_real_capture_model({"dictionary:a": errors["dictionary:a"]}, base)
+    assert name == "few-photo" and "every scene" in why and "dictionary:a" in why
+    with pytest.raises(UvbrdfError, match="no scenes"):
+        choose_real_capture_model(errors, {})

@@ -5,10 +5,11 @@ With about nine hand-held flash photos a per-pixel fit (Hui et al. 2017, Sec. 4,
 about as many unknowns per pixel as observations of its highlight: it fits the photos it saw and
 re-renders a left-out one worse than the simple flat-normal Lambert + global-lobe baseline
 (:mod:`uvbrdf.svbrdf.baseline`).  :func:`fit_few_photo` fits a **nested family**, each level
-containing the one before,
+adding freedom to the one before,
 
-0. ``"baseline"`` -- flat normals, per-pixel Lambert albedo, one global lobe (the baseline);
-1. ``"segments"`` -- per-pixel albedo and one lobe per segment: pixels are grouped into
+0. ``"baseline"`` -- flat normals, per-pixel Lambert albedo, one global Beckmann lobe (the
+   baseline);
+1. ``"segments"`` -- per-pixel albedo and one GGX lobe per segment: pixels are grouped into
    ``n_segments`` spatially coherent materials (k-means on spatially smoothed per-pixel lobe and
    colour features, then a majority filter: neighbours share a material unless the data differ);
 2. ``"normals"`` -- level 1 plus per-pixel normals with a prior to the plane
@@ -17,8 +18,16 @@ containing the one before,
    the segment's);
 
 all with the same reflectance, :math:`\rho = a_p/\pi + k_s D_m(\theta_h)/(4\cos\theta_i
-\cos\theta_o)` (Beckmann :math:`D`, Cook & Torrance 1982, as in the baseline), and the stack's
-image formation.  The level is chosen by **leave-one-photo-out** (every photo held out once, the
+\cos\theta_o)`, and the stack's image formation.  Level 0 has the baseline's Beckmann
+:math:`D` (Cook & Torrance 1982); from level 1 on :math:`D` is GGX (Trowbridge-Reitz, Walter et
+al. 2007, Eq. 33; :func:`ggx_lobe`): with nine photos the peak of a glossy lobe is seen by one
+or two of them and clipped there, and what the others see is its tail, where Beckmann's falls
+exponentially and GGX's (like real glazes, plastics and inks) as :math:`\tan^{-4}\theta_h`.
+On the glossy tile of the realistic suite a Beckmann lobe per segment re-rendered left-out
+photos no better than the baseline; a GGX lobe per segment did (``benchmarks/few_photo.py``).
+The segmentation's per-pixel lobe features use GGX as well.
+
+The level is chosen by **leave-one-photo-out** (every photo held out once, the
 model fitted on the others, the held-out photo re-rendered and compared after one global scale)
 with the **one-standard-error rule over folds** (Hastie, Tibshirani & Friedman, *The Elements of
 Statistical Learning*, Sec. 7.10): the simplest level whose mean held-out error is within one
@@ -51,21 +60,27 @@ from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.baseline import beckmann_lobe
 
-__all__ = ["LEVELS", "FewPhotoModel", "fit_few_photo", "fit_level", "heldout_scaled_error"]
+__all__ = ["LEVELS", "SHAPES", "DICTIONARIES", "FewPhotoModel", "fit_few_photo", "fit_level",
+           "ggx_lobe", "heldout_scaled_error", "real_capture_dictionary",
+           "choose_real_capture_model"]
 
 LEVELS = ("baseline", "segments", "normals", "full")
 FORMAT = "uvbrdf-few-photo/1"
 F32 = np.float32
 _M_GRID = np.geomspace(0.02, 0.7, 18)
+#: The lobe shapes: 0 Beckmann (the baseline's), 1 GGX / Trowbridge-Reitz (heavier tails).
+SHAPES = ("beckmann", "ggx")
+_GGX = (1,)
 
 
 @dataclass
 class FewPhotoModel:
     """Per-pixel parameters of the few-photo model (any level) and what the choice trusted.
 
-    ``normals`` (H, W, 3), ``albedo`` (H, W, 3), ``roughness`` (H, W) Beckmann m, ``ks`` (H, W, 3);
-    ``labels`` (H, W) segment per pixel; ``level`` (H, W) index into :data:`LEVELS` per pixel;
-    ``meta`` the cross-validation table, the chosen levels and the timing.
+    ``normals`` (H, W, 3), ``albedo`` (H, W, 3), ``roughness`` (H, W) the lobe's m (Beckmann)
+    or alpha (GGX), ``ks`` (H, W, 3); ``labels`` (H, W) segment per pixel; ``level`` (H, W)
+    index into :data:`LEVELS` per pixel; ``meta`` the cross-validation table, the chosen levels
+    and the timing; ``lobe_shape`` (H, W) index into :data:`SHAPES` per pixel.
     """
 
     normals: NDArray[np.float32]
@@ -77,6 +92,7 @@ class FewPhotoModel:
     world_points: NDArray[np.float32]
     falloff_exponent: float = 0.0
     meta: dict[str, Any] = field(default_factory=dict)
+    lobe_shape: NDArray[np.int8] | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -110,7 +126,8 @@ class FewPhotoModel:
         irr = (e * (fall / r**2)[..., None])[None]
         pred = _predict(self.normals.reshape(1, -1, 3), irr.reshape(1, -1, 3),
                         ld.reshape(1, -1, 3), vd.reshape(1, -1, 3), self.albedo.reshape(-1, 3),
-                        self.roughness.ravel(), self.ks.reshape(-1, 3))
+                        self.roughness.ravel(), self.ks.reshape(-1, 3),
+                        None if self.lobe_shape is None else self.lobe_shape.ravel())
         return pred.reshape(*self.shape, 3).astype(F32)
 
     def save(self, path: str | Path) -> Path:
@@ -130,6 +147,8 @@ class FewPhotoModel:
             "ks": self.ks, "labels": self.labels, "level": self.level,
             "world_points": self.world_points,
             "falloff_exponent": np.array(self.falloff_exponent),
+            "lobe_shape": (np.zeros(self.shape, np.int8) if self.lobe_shape is None
+                           else self.lobe_shape),
             "meta": np.array(json.dumps(self.meta, default=str))}, fmt=FORMAT)
 
     @classmethod
@@ -137,7 +156,8 @@ class FewPhotoModel:
         """Read a model written by :meth:`save`."""
         d = load_npz(path, FORMAT, "few-photo model", "run `uvbrdf reconstruct --model auto`")
         return cls(d["normals"], d["albedo"], d["roughness"], d["ks"], d["labels"], d["level"],
-                   d["world_points"], float(d["falloff_exponent"]), json.loads(str(d["meta"])))
+                   d["world_points"], float(d["falloff_exponent"]), json.loads(str(d["meta"])),
+                   d["lobe_shape"] if "lobe_shape" in d else None)
 
     def render_photo(self, stack: AlignedStack, q: int) -> NDArray[np.float32]:
         """Re-render photo ``q`` of ``stack`` (its camera, light and intensity)."""
@@ -188,25 +208,52 @@ def _cosines(n: NDArray, ld: NDArray, vd: NDArray) -> tuple[NDArray, NDArray, ND
     return ci, co, ch, front
 
 
-def _columns(n: NDArray, d: _Data, m: NDArray | float) -> tuple[NDArray, NDArray]:
-    """Diffuse and unit-strength lobe columns (Q, P, 3) for normals n and roughness m (P,)."""
+def _columns(n: NDArray, d: _Data, m: NDArray | float, shape: NDArray | None = None
+             ) -> tuple[NDArray, NDArray]:
+    """Diffuse and unit-strength lobe columns (Q, P, 3) for normals n, roughness m and lobe
+    shape (P,)."""
     ci, co, ch, front = _cosines(n, d.ld, d.vd)
     s = d.irr * (np.clip(ci, 0, None) * front)[..., None]
     m_ = np.broadcast_to(np.asarray(m, float), ch.shape[-1:])
-    lobe = _lobe(ch, ci, co, m_)
+    lobe = _lobe(ch, ci, co, m_, shape)
     return s / np.pi, s * lobe[..., None]
 
 
-def _lobe(ch: NDArray, ci: NDArray, co: NDArray, m: NDArray) -> NDArray[np.float64]:
-    """The baseline's Beckmann term with a per-pixel roughness (broadcast over photos)."""
-    return beckmann_lobe(ch, ci, co, m)
+def _lobe(ch: NDArray, ci: NDArray, co: NDArray, m: NDArray, shape: NDArray | None = None
+         ) -> NDArray[np.float64]:
+    """The lobe term with a per-pixel roughness and shape (broadcast over photos): the
+    baseline's Beckmann (``shape`` 0) or the GGX distribution (1, Walter et al. 2007, Eq. 33)."""
+    beck = beckmann_lobe(ch, ci, co, m)
+    if shape is None or not np.any(shape):
+        return beck
+    return np.where(np.asarray(shape, bool), ggx_lobe(ch, ci, co, m), beck)
+
+
+def ggx_lobe(cos_h: ArrayLike, cos_i: ArrayLike, cos_o: ArrayLike, alpha: ArrayLike
+             ) -> NDArray[np.float64]:
+    r"""Unit-strength GGX (Trowbridge-Reitz) term :math:`D(\theta_h;\alpha)/(4\cos\theta_i
+    \cos\theta_o)` with :math:`D = \alpha^2/(\pi\cos^4\theta_h(\alpha^2+\tan^2\theta_h)^2)`
+    (Walter et al. 2007, Eq. 33): the same peak as Beckmann's at :math:`m = \alpha`, with
+    tails falling as :math:`\tan^{-4}\theta_h` instead of exponentially.
+
+    Examples
+    --------
+    >>> round(float(ggx_lobe(1.0, 1.0, 1.0, 0.5)), 6)    # 1 / (pi alpha^2 * 4), as Beckmann
+    0.31831
+    """
+    ch = np.clip(np.asarray(cos_h, np.float64), 1e-6, 1.0)
+    ci = np.clip(np.asarray(cos_i, np.float64), 1e-6, None)
+    co = np.clip(np.asarray(cos_o, np.float64), 1e-6, None)
+    a2 = np.asarray(alpha, np.float64) ** 2
+    t2 = (1 - ch**2) / ch**2
+    return a2 / (np.pi * ch**4 * (a2 + t2) ** 2) / (4 * ci * co)
 
 
 def _predict(n: NDArray, irr: NDArray, ld: NDArray, vd: NDArray, a: NDArray, m: NDArray,
-             ks: NDArray) -> NDArray[np.float64]:
+             ks: NDArray, shape: NDArray | None = None) -> NDArray[np.float64]:
     ci, co, ch, front = _cosines(n, ld, vd)
     s = irr * (np.clip(ci, 0, None) * front)[..., None]
-    return s * (a / np.pi + ks * _lobe(ch, ci, co, m)[..., None])
+    return s * (a / np.pi + ks * _lobe(ch, ci, co, m, shape)[..., None])
 
 
 def _target(d: _Data, pred: NDArray | None) -> tuple[NDArray, NDArray]:
@@ -226,18 +273,25 @@ class _Fit:
     m: NDArray[np.float64]     # P
     ks: NDArray[np.float64]    # P, 3
     labels: NDArray[np.int64]  # P
+    shape: NDArray[np.int8] | None = None   # P lobe shape (index into SHAPES); None: Beckmann
+
+    def predict(self, d: _Data) -> NDArray[np.float64]:
+        return _predict(self.n, d.irr, d.ld, d.vd, self.a, self.m, self.ks, self.shape)
 
 
 def _shared_lobe(d: _Data, n: NDArray, labels: NDArray[np.int64], n_seg: int, pred: NDArray | None,
-                 per_pixel: bool = False, prior: _Fit | None = None, shrink: float = 1.0
-                 ) -> tuple[NDArray, NDArray, NDArray]:
-    """Albedo per pixel and, per segment (or per pixel), the lobe of the grid m that minimises the
-    (censored) squared error; exact least squares for albedo and strength at every m."""
+                 per_pixel: bool = False, prior: _Fit | None = None, shrink: float = 1.0,
+                 shapes: tuple[int, ...] = (0,)
+                 ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Albedo per pixel and, per segment (or per pixel), the lobe of the grid (shape, m) that
+    minimises the (censored) squared error; exact least squares for albedo and strength at
+    every (shape, m)."""
     w, y = _target(d, pred)
     p = y.shape[1]
     best_err = np.full(p if per_pixel else n_seg, np.inf)
     best_m = np.zeros_like(best_err)
     best_ks = np.zeros((best_err.size, 3))
+    best_sh = np.zeros(best_err.size, np.int8)
     ci, co, ch, front = _cosines(n, d.ld, d.vd)
     sd = d.irr * (np.clip(ci, 0, None) * front)[..., None]        # Q, P, 3
     ws2 = w * sd * sd
@@ -249,8 +303,9 @@ def _shared_lobe(d: _Data, n: NDArray, labels: NDArray[np.int64], n_seg: int, pr
     chc = np.clip(ch, 1e-6, 1.0)
     t2 = (1 - chc**2) / chc**2
     inv = 1.0 / (np.pi * chc**4 * 4 * np.clip(ci, 1e-6, None) * np.clip(co, 1e-6, None))
-    for m in _M_GRID:
-        lobe = np.exp(-t2 / m**2) * (inv / m**2)                    # Q, P
+    for sh, m in ((sh, m) for sh in shapes for m in _M_GRID):
+        lobe = (m**2 / (m**2 + t2) ** 2 * inv if sh == 1
+                else np.exp(-t2 / m**2) * (inv / m**2))                    # Q, P
         ab = np.einsum("qpc,qp->pc", ws2, lobe) / np.pi
         bb = np.einsum("qpc,qp->pc", ws2, lobe**2)
         by = np.einsum("qpc,qp->pc", wsy, lobe)
@@ -270,6 +325,7 @@ def _shared_lobe(d: _Data, n: NDArray, labels: NDArray[np.int64], n_seg: int, pr
             best_err = np.where(better, err, best_err)
             best_m = np.where(better, m, best_m)
             best_ks = np.where(better[:, None], ks, best_ks)
+            best_sh = np.where(better, np.int8(sh), best_sh)
         else:
             nums = np.column_stack([np.bincount(labels, num[:, c], n_seg) for c in range(3)])
             dens = np.column_stack([np.bincount(labels, den[:, c], n_seg) for c in range(3)])
@@ -281,32 +337,35 @@ def _shared_lobe(d: _Data, n: NDArray, labels: NDArray[np.int64], n_seg: int, pr
             best_err = np.where(better, err, best_err)
             best_m = np.where(better, m, best_m)
             best_ks = np.where(better[:, None], ks, best_ks)
+            best_sh = np.where(better, np.int8(sh), best_sh)
     m_p = best_m if per_pixel else best_m[labels]
     ks_p = best_ks if per_pixel else best_ks[labels]
-    a_col, b_col = _columns(n, d, m_p)
+    sh_p = best_sh if per_pixel else best_sh[labels]
+    a_col, b_col = _columns(n, d, m_p, sh_p)
     aa = np.sum(w * a_col**2, 0)
     ay = np.sum(w * a_col * (y - ks_p * b_col), 0)
     a = np.maximum(ay / np.where(aa > 0, aa, 1.0), 0) * (aa > 0)
-    return a, m_p, ks_p
+    return a, m_p, ks_p, sh_p
 
 
 def _fit_lobes(d: _Data, n: NDArray, labels: NDArray, n_seg: int, iters: int,
-               per_pixel: bool = False, prior: _Fit | None = None) -> _Fit:
+               per_pixel: bool = False, prior: _Fit | None = None,
+               shapes: tuple[int, ...] = (0,)) -> _Fit:
     pred = None
-    a = m = ks = None
+    a = m = ks = sh = None
     for _ in range(iters + 1):
-        a, m, ks = _shared_lobe(d, n, labels, n_seg, pred, per_pixel, prior)
+        a, m, ks, sh = _shared_lobe(d, n, labels, n_seg, pred, per_pixel, prior, shapes=shapes)
         if not d.clip.any():
             break
-        pred = _predict(n, d.irr, d.ld, d.vd, a, m, ks)
+        pred = _predict(n, d.irr, d.ld, d.vd, a, m, ks, sh)
     assert a is not None and m is not None and ks is not None
-    return _Fit(n, a, m, ks, labels)
+    return _Fit(n, a, m, ks, labels, sh)
 
 
 def _features(d: _Data, base: _Fit) -> NDArray[np.float64]:
     """Per-pixel features for the segmentation: lobe roughness and strength of a per-pixel fit
     (shrunk to the baseline's) and the albedo's chromaticity and brightness."""
-    pp = _fit_lobes(d, base.n, base.labels, 1, 0, per_pixel=True, prior=base)
+    pp = _fit_lobes(d, base.n, base.labels, 1, 0, per_pixel=True, prior=base, shapes=_GGX)
     a = pp.a + 1e-6
     bright = a.sum(-1)
     chroma = a / bright[:, None]
@@ -363,7 +422,7 @@ def _normal_search(d: _Data, fit: _Fit, tilt_prior: float, smooth: float, pred: 
     p = y.shape[1]
 
     def score(n: NDArray) -> NDArray:
-        a_col, b_col = _columns(n, d, fit.m)
+        a_col, b_col = _columns(n, d, fit.m, fit.shape)
         r = y - fit.ks * b_col
         aa = np.sum(w * a_col**2, 0)
         ar = np.sum(w * a_col * r, 0)
@@ -404,6 +463,7 @@ class _Options:
     normal_smoothing_px: float = 1.0
     segment_smoothing_px: float = 1.5
     clip_iterations: int = 1
+    shapes: tuple[int, ...] = _GGX
     seed: int = 0
 
 
@@ -417,16 +477,17 @@ def _fit_all(d: _Data, upto: int, o: _Options, scale_px: float = 1.0,
     if upto >= 1 and len(fits) < 2:
         lab = _segment(_features(d, fits[0]), d.shape, o.n_segments,
                        max(0.5, o.segment_smoothing_px / scale_px), o.seed)
-        fits.append(_fit_lobes(d, flat, lab, o.n_segments, o.clip_iterations))
+        fits.append(_fit_lobes(d, flat, lab, o.n_segments, o.clip_iterations, shapes=o.shapes))
     if upto >= 2 and len(fits) < 3:
         f1 = fits[1]
-        pred = _predict(f1.n, d.irr, d.ld, d.vd, f1.a, f1.m, f1.ks) if d.clip.any() else None
+        pred = f1.predict(d) if d.clip.any() else None
         n = _normal_search(d, f1, o.tilt_prior, max(0.5, o.normal_smoothing_px / scale_px), pred)
-        fits.append(_fit_lobes(d, n, f1.labels, o.n_segments, o.clip_iterations))
+        fits.append(_fit_lobes(d, n, f1.labels, o.n_segments, o.clip_iterations,
+                               shapes=o.shapes))
     if upto >= 3 and len(fits) < 4:
         f2 = fits[2]
         fits.append(_fit_lobes(d, f2.n, f2.labels, o.n_segments, o.clip_iterations,
-                               per_pixel=True, prior=f2))
+                               per_pixel=True, prior=f2, shapes=o.shapes))
     return fits
 
 
@@ -435,10 +496,12 @@ def _as_model(fit: _Fit, stack: AlignedStack, level: int | NDArray, meta: dict[s
     h, w = stack.shape
     lev = np.broadcast_to(np.asarray(level, np.int8).reshape(-1), (h * w,)).reshape(h, w).copy() \
         if np.ndim(level) else np.full((h, w), int(level), np.int8)
+    shape = np.zeros(h * w, np.int8) if fit.shape is None else fit.shape
     return FewPhotoModel(fit.n.reshape(h, w, 3).astype(F32), fit.a.reshape(h, w, 3).astype(F32),
                          fit.m.reshape(h, w).astype(F32), fit.ks.reshape(h, w, 3).astype(F32),
                          fit.labels.reshape(h, w).astype(np.int16), lev, stack.world_points,
-                         stack.falloff_exponent + falloff, meta)
+                         stack.falloff_exponent + falloff, meta,
+                         shape.reshape(h, w).astype(np.int8))
 
 
 def fit_level(stack: AlignedStack, level: str = "baseline", *, n_segments: int = 3,
@@ -509,8 +572,8 @@ def _choose_falloff(d: _Data, grid: tuple[float, ...], o: _Options) -> float:
     for k in grid:
         dk = _with_falloff(d, k)
         f = _fit_all(dk, 0, o)[0]
-        wt, y = _target(dk, _predict(f.n, dk.irr, dk.ld, dk.vd, f.a, f.m, f.ks))
-        pred = _predict(f.n, dk.irr, dk.ld, dk.vd, f.a, f.m, f.ks)
+        pred = f.predict(dk)
+        wt, y = _target(dk, pred)
         sse = float(np.sum(wt * (pred - y) ** 2))
         best = min(best, (sse, float(k)))
     return best[1]
@@ -615,7 +678,7 @@ def fit_few_photo(
         test = _subset(ds, np.array([hq]))
         for ci, li in enumerate(cand):
             f = fits[li]
-            pred = _predict(f.n, test.irr, test.ld, test.vd, f.a, f.m, f.ks)
+            pred = f.predict(test)
             e, _, _ = heldout_scaled_error(pred, test.y, test.w > 0, test.clip)
             err[ci, fi] = e
             # per region: the same scale, sums within the region
@@ -657,11 +720,13 @@ def fit_few_photo(
     if used > 1:                           # the costlier levels only where some region uses them
         fits_full = _fit_all(full, used, o, fits=fits_full)
     out = _Fit(fits_full[0].n.copy(), fits_full[0].a.copy(), fits_full[0].m.copy(),
-               fits_full[0].ks.copy(), region_full)
+               fits_full[0].ks.copy(), region_full, np.zeros(h * w, np.int8))
+    assert out.shape is not None
     for li in range(1, used + 1):
         sel = pix_level == li
         f = fits_full[li]
         out.n[sel], out.a[sel], out.m[sel], out.ks[sel] = f.n[sel], f.a[sel], f.m[sel], f.ks[sel]
+        out.shape[sel] = 0 if f.shape is None else f.shape[sel]
     fell_back = bool(np.all(pix_level == 0))
     meta = {
         "levels": [LEVELS[i] for i in cand],
@@ -681,3 +746,117 @@ def fit_few_photo(
         warnings.warn("few-photo model: the photos do not support more than the flat-normal "
                       "Lambert + global-lobe baseline; it is used everywhere", stacklevel=2)
     return _as_model(out, stack, pix_level, meta, k_fall)
+
+
+# -- the dictionary of a real capture --------------------------------------------------------------
+#: The candidate dictionaries of a real few-photo capture: the libraries of
+#: :func:`uvbrdf.library.core.load_library`, their union, and each with the analytic Lambert +
+#: GGX atoms of :func:`uvbrdf.sampling.priors.analytic_atoms` appended.
+DICTIONARIES: tuple[str, ...] = ("synthetic", "merl-nbrdf", "synthetic+merl-nbrdf",
+                                 "synthetic+analytic", "merl-nbrdf+analytic",
+                                 "synthetic+merl-nbrdf+analytic")
+_ATOM_TRAITS = {"lambert": "fabric+diffuse-paint", "F1": "metal+metallic-paint",
+                "F0": "acrylic+plastic"}
+
+
+def real_capture_dictionary(spec: str, resolution: str = "medium", *, progress: bool = False
+                            ) -> Any:
+    """The dictionary named by ``spec``: library names joined by ``+``, ``analytic`` for the
+    physically based atoms (a Lambertian and GGX lobes at two Fresnel ends, Walter et al. 2007;
+    :func:`uvbrdf.sampling.priors.analytic_atoms`).
+
+    Parameters
+    ----------
+    spec : str
+        E.g. ``"synthetic"``, ``"synthetic+merl-nbrdf"`` or ``"merl-nbrdf+analytic"`` (one of
+        :data:`DICTIONARIES`, or any ``+``-join of library names and ``analytic``).
+    resolution : str
+        The library grid (:func:`uvbrdf.library.core.load_library`).
+    progress : bool
+
+    Returns
+    -------
+    uvbrdf.library.dictionary.Library
+
+    Examples
+    --------
+    >>> lib = real_capture_dictionary("synthetic+analytic", "coarse")
+    >>> lib.names[-1], len(lib) == 109 + 21
+    ('ggx-a0.7-F0', True)
+    """
+    from uvbrdf.library.core import load_library
+    from uvbrdf.library.dictionary import Library
+    from uvbrdf.sampling.priors import analytic_atoms
+
+    parts = [p.strip() for p in str(spec).split("+")]
+    if not parts or any(not p for p in parts) or parts == ["analytic"] \
+            or len(set(parts)) != len(parts):
+        raise UvbrdfError(f"dictionary {spec!r}: name one or more libraries joined by '+', "
+                          f"optionally with 'analytic' (e.g. {DICTIONARIES[3]!r})")
+    libs = [load_library(p, resolution, progress=progress) for p in parts if p != "analytic"]
+    grid = libs[0].grid
+    names = [n for lib in libs for n in lib.names]
+    tables = [np.asarray(lib.table) for lib in libs]
+    traits = [t for lib in libs for t in lib.traits]
+    if "analytic" in parts:
+        an, at = analytic_atoms(grid)
+        names += list(an)
+        tables.append(at)
+        traits += [_ATOM_TRAITS["lambert" if n == "lambert" else n.rsplit("-", 1)[1]]
+                   for n in an]
+    if len(libs) == 1 and "analytic" not in parts:
+        return libs[0]
+    if len(set(names)) != len(names):
+        raise UvbrdfError(f"dictionary {spec!r}: the libraries share material names")
+    prov = {"source": f"uvbrdf.svbrdf.few_photo.real_capture_dictionary({spec!r})",
+            "parts": {lib.provenance.get("source", p): len(lib) for p, lib in
+                      zip([p for p in parts if p != "analytic"], libs, strict=True)}}
+    return Library(names, np.concatenate(tables, 0), grid, traits, prov)
+
+
+def choose_real_capture_model(errors: dict[str, dict[str, float]], baseline: dict[str, float],
+                              nested: str = "few-photo") -> tuple[str, str]:
+    """The model a real few-photo capture should use, from held-out errors on a suite.
+
+    ``errors[candidate][scene]`` is a candidate's mean leave-one-photo-out error on a scene
+    (relative RMSE after one global scale, :func:`heldout_scaled_error`): the dictionary fits
+    and the nested few-photo model (key ``nested``); ``baseline[scene]`` the flat Lambert +
+    lobe baseline's on the same folds.  Candidates missing a scene are not considered.  A
+    dictionary qualifies only when it is below the baseline on **every** scene; the best
+    qualifying one (largest mean relative gain :math:`1 - e/e_\\text{baseline}`) is chosen
+    unless the nested model gains at least as much.  When no dictionary qualifies the nested
+    model is chosen: it contains the baseline (its level 0) and falls back to it where the
+    photos support nothing more.  Returns ``(candidate, reason)``.
+
+    Examples
+    --------
+    >>> base = {"a": 0.5, "b": 0.4}
+    >>> choose_real_capture_model({"few-photo": {"a": 0.3, "b": 0.35},
+    ...                            "synthetic": {"a": 0.2, "b": 0.45}}, base)[0]
+    'few-photo'
+    >>> choose_real_capture_model({"few-photo": {"a": 0.45, "b": 0.39},
+    ...                            "synthetic": {"a": 0.2, "b": 0.3}}, base)[0]
+    'synthetic'
+    """
+    scenes = sorted(baseline)
+    if not scenes:
+        raise UvbrdfError("choose_real_capture_model: no scenes in the baseline's errors")
+
+    def gain(c: str) -> float:
+        return float(np.mean([1 - errors[c][s] / baseline[s] for s in scenes]))
+
+    full = [c for c, row in errors.items()
+            if all(s in row and np.isfinite(row[s]) for s in scenes)]
+    dicts = [c for c in full if c != nested]
+    ok = sorted(c for c in dicts if all(errors[c][s] < baseline[s] for s in scenes))
+    if not ok:
+        return nested, (f"no dictionary ({', '.join(sorted(dicts)) or 'none measured'}) "
+                        "re-rendered left-out photos better than the flat Lambert + lobe "
+                        "baseline on every scene; the nested model contains the baseline and "
+                        "falls back to it where the photos support nothing more")
+    best = max(ok, key=gain)
+    if nested in full and gain(nested) >= gain(best):
+        return nested, (f"its mean gain over the baseline ({100 * gain(nested):.0f} %) is at "
+                        f"least the best dictionary's ({best}, {100 * gain(best):.0f} %)")
+    return best, (f"below the baseline on every scene with the largest mean gain "
+                  f"({100 * gain(best):.0f} %)")
