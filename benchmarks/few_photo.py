@@ -49,9 +49,9 @@ def _vignette(gt, cam):  # noqa: ANN001, ANN202
 
 def scene_row(name: str, resolution: int, seed: int) -> dict:
     from uvbrdf.capture.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
+    from uvbrdf.capture.stack import photo_subset
     from uvbrdf.svbrdf.baseline import fit_baseline
     from uvbrdf.svbrdf.few_photo import fit_few_photo, heldout_scaled_error
-    from uvbrdf.capture.stack import photo_subset
     from uvbrdf.svbrdf.result import angular_error
 
     st, gt = fewphoto_scene(name, resolution=resolution, seed=seed)

@@ -216,3 +216,36 @@ def test_choice_of_the_real_capture_model() -> None:
     assert name == "few-photo" and "every scene" in why and "dictionary:a" in why
     with pytest.raises(UvbrdfError, match="no scenes"):
         choose_real_capture_model(errors, {})
+
+
+def test_the_documented_real_capture_default_is_the_measured_choice() -> None:
+    import json
+
+    from uvbrdf.svbrdf.few_photo import REAL_CAPTURE_MODEL, choose_real_capture_model
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / \
+        "fewphoto_dictionary.json"
+    res = json.loads(path.read_text())
+    base = res["mean"]["baseline"]
+    errors = {c: row for c, row in res["mean"].items() if c != "baseline"}
+    assert any(c.startswith("dictionary:") for c in errors)
+    assert choose_real_capture_model(errors, base)[0] == REAL_CAPTURE_MODEL == \
+        res["choice"]["model"]
+
+
+def test_cli_warns_when_a_dictionary_fit_gets_few_photos() -> None:
+    from uvbrdf.cli.commands.reconstruct import _warn_few_photos
+
+    st, _ = fewphoto_scene("lid", resolution=8, seed=0)
+    with pytest.warns(UserWarning, match="--model auto"):
+        _warn_few_photos(st)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _warn_few_photos(photo_subset_many(st))
+
+
+def photo_subset_many(st: AlignedStack) -> AlignedStack:
+    """The stack's photos repeated to 18 (out of the few-photo regime)."""
+    from uvbrdf.capture.stack import photo_subset
+
+    return photo_subset(st, np.tile(np.arange(st.n_photos), 2))

@@ -62,7 +62,7 @@ from uvbrdf.svbrdf.baseline import beckmann_lobe
 
 __all__ = ["LEVELS", "SHAPES", "DICTIONARIES", "FewPhotoModel", "fit_few_photo", "fit_level",
            "ggx_lobe", "heldout_scaled_error", "real_capture_dictionary",
-           "choose_real_capture_model"]
+           "choose_real_capture_model", "REAL_CAPTURE_MODEL", "FEW_PHOTOS"]
 
 LEVELS = ("baseline", "segments", "normals", "full")
 FORMAT = "uvbrdf-few-photo/1"
@@ -475,7 +475,10 @@ def _fit_all(d: _Data, upto: int, o: _Options, scale_px: float = 1.0,
     zeros = np.zeros(p, np.int64)
     fits = list(fits) if fits else [_fit_lobes(d, flat, zeros, 1, o.clip_iterations)]
     if upto >= 1 and len(fits) < 2:
-        lab = _segment(_features(d, fits[0]), d.shape, o.n_segments,
+        # features shrunk towards one global lobe of the family's (GGX) shape
+        glob = fits[0] if o.shapes == (0,) else _fit_lobes(d, flat, zeros, 1, o.clip_iterations,
+                                                             shapes=o.shapes)
+        lab = _segment(_features(d, glob), d.shape, o.n_segments,
                        max(0.5, o.segment_smoothing_px / scale_px), o.seed)
         fits.append(_fit_lobes(d, flat, lab, o.n_segments, o.clip_iterations, shapes=o.shapes))
     if upto >= 2 and len(fits) < 3:
@@ -567,11 +570,14 @@ def _subset(d: _Data, idx: NDArray[np.int64]) -> _Data:
 
 def _choose_falloff(d: _Data, grid: tuple[float, ...], o: _Options) -> float:
     """The fall-off exponent k (flash cone and vignetting about the camera's axis, one number
-    per capture) with the smallest in-sample error of the baseline level."""
+    per capture) with the smallest in-sample error of one global lobe of the family's shape
+    (GGX: a Beckmann lobe's missing tails would be explained by the fall-off instead)."""
     best = (np.inf, 0.0)
+    p = d.y.shape[1]
+    flat = np.tile([0.0, 0.0, 1.0], (p, 1))
     for k in grid:
         dk = _with_falloff(d, k)
-        f = _fit_all(dk, 0, o)[0]
+        f = _fit_lobes(dk, flat, np.zeros(p, np.int64), 1, o.clip_iterations, shapes=o.shapes)
         pred = f.predict(dk)
         wt, y = _target(dk, pred)
         sse = float(np.sum(wt * (pred - y) ** 2))
@@ -757,6 +763,17 @@ DICTIONARIES: tuple[str, ...] = ("synthetic", "merl-nbrdf", "synthetic+merl-nbrd
                                  "synthetic+merl-nbrdf+analytic")
 _ATOM_TRAITS = {"lambert": "fabric+diffuse-paint", "F1": "metal+metallic-paint",
                 "F0": "acrylic+plastic"}
+#: What a real few-photo capture (about nine hand-held flash photos, uncalibrated) is
+#: reconstructed with: ``"few-photo"``, this module's nested model (``uvbrdf reconstruct
+#: --model auto``), not a dictionary fit.  Chosen on the realistic suite by
+#: ``benchmarks/fewphoto_dictionary.py`` (``benchmarks/results/fewphoto_dictionary.json``,
+#: :func:`choose_real_capture_model`): no dictionary of :data:`DICTIONARIES` re-rendered the
+#: left-out photos better than the flat Lambert + lobe baseline on every scene, and the nested
+#: model contains that baseline and beat it on every scene (``benchmarks/few_photo.py``).
+REAL_CAPTURE_MODEL = "few-photo"
+#: Up to this many photos a capture is in the few-photo regime of :data:`REAL_CAPTURE_MODEL`
+#: (the dictionary fit's cross-validation leaves one photo out up to the same count).
+FEW_PHOTOS = 12
 
 
 def real_capture_dictionary(spec: str, resolution: str = "medium", *, progress: bool = False

@@ -37,10 +37,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mm-per-pixel", type=float, default=0.5,
                         help="rectified pixel size when aligning a capture directory (mm)")
     parser.add_argument("--model", default="dictionary", choices=["dictionary", "auto"],
-                        help="dictionary: the per-pixel dictionary fit of Sec. 4 (default); "
-                             "auto: the few-photo family (baseline -> segment lobes -> normals "
-                             "-> per-pixel lobes) chosen by leave-one-photo-out, which falls "
-                             "back to the flat Lambert + lobe baseline when the photos are few")
+                        help="dictionary: the per-pixel dictionary fit of Sec. 4 (default, for "
+                             "the paper's ~100 photos); auto: the few-photo family (baseline "
+                             "-> segment GGX lobes -> normals -> per-pixel lobes) chosen by "
+                             "leave-one-photo-out, which falls back to the flat Lambert + lobe "
+                             "baseline where the photos support nothing more. Use auto for a "
+                             "real capture of <= 12 photos: on the realistic few-photo suite "
+                             "no dictionary (synthetic, merl-nbrdf, both, with analytic atoms) "
+                             "beat that baseline on every scene and the few-photo model did "
+                             "(benchmarks/results/fewphoto_dictionary.json, few_photo.json)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -101,6 +106,7 @@ def _reconstruct(args: argparse.Namespace, out: Path) -> int:
                           f"BRDF (need >= {MIN_PHOTOS}); capture more photos (10-150)")
     if args.model == "auto":
         return _run_auto(stack, out, Path(args.out), progress)
+    _warn_few_photos(stack)
     lib = load_library(args.library, args.resolution, progress=progress)
     if args.exclude:
         missing = [n for n in args.exclude if n not in lib.names]
@@ -132,6 +138,19 @@ def _reconstruct(args: argparse.Namespace, out: Path) -> int:
         print(f"  prior strength {res.meta['strength']:g} by {cv['folds']}-fold photo CV; "
               f"held-out error {100 * min(cv['heldout_error']):.2f} %")
     return 0
+
+
+def _warn_few_photos(stack) -> None:  # noqa: ANN001
+    """A warning when a dictionary fit is asked for in the few-photo regime."""
+    import warnings
+
+    from uvbrdf.svbrdf.few_photo import FEW_PHOTOS
+
+    if stack.n_photos <= FEW_PHOTOS:
+        warnings.warn(f"{stack.n_photos} photos: with <= {FEW_PHOTOS} photos the few-photo "
+                      "model (--model auto) re-rendered left-out photos better than every "
+                      "dictionary on the realistic suite (benchmarks/results/"
+                      "fewphoto_dictionary.json)", stacklevel=2)
 
 
 def _run_auto(stack, out: Path, final: Path, progress: bool) -> int:  # noqa: ANN001
