@@ -632,7 +632,147 @@ print(f"chapter 03's stack: {sub03.n_photos} photos, {sub03.shape[0]} x {sub03.s
 # With twelve photos the cross-validated priors carry the fit, and alignment's sub-pixel
 # registration error adds to the noise; the normals are still within a few degrees.
 #
-# ## 10. What the numbers say
+# ## 10. Few photos on realistic captures
+#
+# Real hand-held captures of near-planar samples often have only nine photos, 8-bit
+# gamma-encoded, with clipped highlights, sub-pixel misregistration, vignetting, an unknown
+# flash power and materials in no dictionary. `uvbrdf.capture.fewphoto_scenes` simulates three
+# such samples (a printed card with metallic ink, an embossed plastic lid, a glossy tile with
+# rough grout). For this regime `uvbrdf.svbrdf.few_photo.fit_few_photo` fits a **nested
+# family**: level 0 is the flat-normal Lambert + global-lobe baseline; level 1 shares a GGX lobe
+# within each of a few spatially coherent segments; level 2 adds per-pixel normals with a prior
+# to the plane; level 3 a per-pixel lobe. Clipped pixels enter as lower bounds. Every photo is
+# left out once, each level is fitted to the others and re-renders it (relative RMSE after one
+# global scale), and the **one-standard-error rule** picks the simplest level whose mean
+# held-out error is within one standard error of the best one's, for the whole sample and per
+# segment: a region keeps the baseline unless the photos support more.
+
+# %%
+from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+from uvbrdf.svbrdf.few_photo import LEVELS, fit_few_photo, heldout_scaled_error
+
+t_fp = time.time()
+st_fp, gt_fp = fewphoto_scene("card", resolution=64, seed=0)
+fp_model = fit_few_photo(st_fp)
+cv_fp = fp_model.meta["cv"]
+fp_mean, fp_se = np.array(cv_fp["heldout_mean"]), np.array(cv_fp["heldout_se"])
+for lv, mu, se in zip(LEVELS, fp_mean, fp_se, strict=True):
+    print(f"{lv:9s} left-out photo error {mu:.3f} +- {se:.3f} ({cv_fp['folds']} folds)")
+print("chosen for the sample:", fp_model.meta["chosen"], "| per region:",
+      [(r["level"], round(r["share"], 2)) for r in fp_model.meta["regions"]])
+
+# %%
+fig, ax = plt.subplots(1, 3, figsize=(12, 3.4))
+ib = int(np.argmin(fp_mean))
+ax[0].errorbar(range(len(LEVELS)), fp_mean, yerr=fp_se, fmt="o-", capsize=4)
+ax[0].axhline(fp_mean[ib] + fp_se[ib], color="C3", ls="--", label="best + 1 SE")
+ax[0].plot(LEVELS.index(fp_model.meta["chosen"]), fp_mean[LEVELS.index(fp_model.meta["chosen"])],
+           "*", ms=16, color="C2", label="chosen (simplest within 1 SE)")
+ax[0].set_xticks(range(len(LEVELS)), LEVELS)
+ax[0].set_xlabel("level of the nested family")
+ax[0].set_ylabel("left-out photo error (relative RMSE)")
+ax[0].legend(fontsize=8)
+ax[0].set_title("leave-one-photo-out, card, 9 photos", fontsize=9)
+cmap_lv = plt.get_cmap("viridis", len(LEVELS))
+im = ax[1].imshow(fp_model.level, cmap=cmap_lv, vmin=-0.5, vmax=len(LEVELS) - 0.5)
+cb = fig.colorbar(im, ax=ax[1], ticks=range(len(LEVELS)))
+cb.ax.set_yticklabels(LEVELS)
+cb.set_label("level used")
+ax[1].set_title("level chosen per region", fontsize=9)
+im2 = ax[2].imshow(fp_model.labels, cmap=plt.get_cmap("tab10", int(fp_model.labels.max()) + 1))
+fig.colorbar(im2, ax=ax[2], ticks=range(int(fp_model.labels.max()) + 1)).set_label("segment")
+ax[2].set_title("segments (shared GGX lobes)", fontsize=9)
+for a in ax[1:]:
+    a.set_xlabel("x (pixels)")
+    a.set_ylabel("y (pixels)")
+fig.tight_layout()
+
+# %% [markdown]
+# The choice above is made inside the fit. To judge the fit itself, photos it never saw are
+# left out *outside* it: the model (with its own choice re-run on the remaining eight) and the
+# baseline are fitted without the photo and re-render it.
+
+# %%
+clip_fp = ~st_fp.valid & np.any(st_fp.intensities >= 0.98, -1)
+ho_fp = {"baseline": [], "nested model": []}
+for hq in (1, 4, 7):
+    sub_fp = photo_subset(st_fp, np.setdiff1d(np.arange(st_fp.n_photos), [hq]))
+    cp, lp, ax_q = st_fp.camera_positions[hq], st_fp.light_positions[hq], st_fp.light_axes[hq]
+    for key, pred in (("baseline", fit_baseline(sub_fp).render(cp, lp)),
+                      ("nested model", fit_few_photo(sub_fp).render(cp, lp, 1.0, ax_q))):
+        ho_fp[key].append(heldout_scaled_error(pred, st_fp.intensities[hq], st_fp.valid[hq],
+                                               clip_fp[hq])[0])
+for key, v in ho_fp.items():
+    print(f"{key:12s} left-out photos 1, 4, 7: {np.round(v, 3)}, mean {np.mean(v):.3f}")
+print(f"live section: {time.time() - t_fp:.0f} s")
+
+# %% [markdown]
+# **On the whole suite** (`benchmarks/few_photo.py`, 128 px, all nine photos left out in turn,
+# the model's choice re-run inside every fold; novel lights against the true sample; normals
+# against the true ones):
+
+# %%
+import json
+
+fp_bench = json.loads(Path("../benchmarks/results/few_photo.json").read_text())
+print(f"{'scene':6s} {'baseline':>9s} {'model':>7s} {'gain':>6s} {'worse':>6s} "
+      f"{'novel b/m':>11s} {'normals b/m (deg)':>18s}  chosen")
+for r in fp_bench["rows"]:
+    print(f"{r['scene']:6s} {r['loo_baseline']:9.3f} {r['loo_model']:7.3f} "
+          f"{100 * r['loo_gain']:5.0f}% {r['loo_folds_model_worse']:4d}/9 "
+          f"{r['novel_baseline']:5.3f}/{r['novel_model']:5.3f} "
+          f"{r['normals_baseline_deg']:8.2f}/{r['normals_model_deg']:5.2f}      "
+          f"{r['chosen_all_photos']}")
+fp_gain = fp_bench["mean_loo_gain"]
+print(f"mean gain over the baseline on left-out photos: {100 * fp_gain:.1f} %")
+t256 = fp_bench["timing_256x256x9"]["model_with_choice"]
+print(f"256 x 256 x 9 photos with the model choice: {t256['seconds']:.1f} s "
+      f"({t256['cpu_seconds']:.1f} s CPU)")
+
+# %% [markdown]
+# The card and the lid gain most (the level chosen on all nine photos is in the last column).
+# The tile's glaze is sharp and its grout rough; nine photos see the glaze's peak at a few
+# pixels only and the grooves' normals not at all (its normal error stays that of flat
+# normals), so what it gains comes from the shared lobes: one per segment, with GGX tails,
+# which the photos around a highlight do see.
+#
+# **Which dictionary for a real capture?** The dictionary fit of this chapter
+# (`uvbrdf.reconstruct` with its defaults) with the `synthetic` and `merl-nbrdf` libraries and
+# their union, on the same scenes (`benchmarks/fewphoto_dictionary.py`, which also offers the
+# analytic GGX atoms; each fit takes minutes, so a small size and one left-out photo per
+# scene; a dash marks a scene not measured, and the choice uses only dictionaries measured on
+# every scene):
+
+# %%
+fd = json.loads(Path("../benchmarks/results/fewphoto_dictionary.json").read_text())
+print(f"{fd['resolution']} px, left-out photo(s) {fd['folds']}; error (relative RMSE):")
+print(f"{'':32s}" + "".join(f"{s:>8s}" for s in fd["mean"]["baseline"]))
+for cand, row in fd["mean"].items():
+    print(f"{cand:32s}" + "".join(f"{row[s]:8.3f}" if s in row else f"{'-':>8s}"
+                                  for s in fd["mean"]["baseline"]))
+print("choice:", fd["choice"]["model"], "--", fd["choice"]["reason"])
+
+# %% [markdown]
+# Every dictionary re-renders the left-out photos worse than the flat baseline on at least one
+# scene -- the exemplars imitate materials they are not, and nine photos cannot constrain a
+# ten-exemplar mixture per pixel. (At this size the nested model's segments and normals have
+# few pixels to share, and on this one photo it is not below the baseline either; at 128 px
+# over all nine folds it is, the suite table above.) For a real few-photo capture the default
+# is therefore the nested model (`uvbrdf reconstruct --model auto`), which contains the
+# baseline and falls back to it where the photos support nothing more;
+# `uvbrdf.svbrdf.few_photo.REAL_CAPTURE_MODEL` records this choice.
+
+# %%
+from uvbrdf.svbrdf.few_photo import REAL_CAPTURE_MODEL
+
+assert fd["choice"]["model"] == REAL_CAPTURE_MODEL == "few-photo", fd["choice"]
+assert fp_gain >= 0.25, fp_gain
+assert all(r["loo_model"] < r["loo_baseline"] for r in fp_bench["rows"]), fp_bench["rows"]
+assert np.mean(ho_fp["nested model"]) < np.mean(ho_fp["baseline"]), ho_fp
+assert fp_mean[LEVELS.index(fp_model.meta["chosen"])] <= fp_mean[ib] + fp_se[ib]
+
+# %% [markdown]
+# ## 11. What the numbers say
 #
 # * The paper's algorithm recovers the normals of the flat and gently sloped parts; the changes
 #   of Sec. 3 together take the mean normal error well below a degree (the table of Sec. 3.7).
@@ -644,6 +784,9 @@ print(f"chapter 03's stack: {sub03.n_photos} photos, {sub03.shape[0]} x {sub03.s
 #   only imitate the true materials there.
 # * With 9 photos the cross-validated priors keep the fit below the flat-normal baseline on
 #   held-out photos; without the guards the unregularised fit overfits.
+# * On realistic nine-photo captures (Sec. 10) the nested few-photo model re-renders left-out
+#   photos better than the baseline on every scene of the suite (the table above); no
+#   dictionary does, so a real few-photo capture uses the nested model.
 
 # %%
 print(f"notebook run time {time.time() - T0:.0f} s")

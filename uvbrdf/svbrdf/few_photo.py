@@ -223,10 +223,12 @@ def _lobe(ch: NDArray, ci: NDArray, co: NDArray, m: NDArray, shape: NDArray | No
          ) -> NDArray[np.float64]:
     """The lobe term with a per-pixel roughness and shape (broadcast over photos): the
     baseline's Beckmann (``shape`` 0) or the GGX distribution (1, Walter et al. 2007, Eq. 33)."""
-    beck = beckmann_lobe(ch, ci, co, m)
     if shape is None or not np.any(shape):
-        return beck
-    return np.where(np.asarray(shape, bool), ggx_lobe(ch, ci, co, m), beck)
+        return beckmann_lobe(ch, ci, co, m)
+    g = np.asarray(shape, bool)
+    if g.all():
+        return ggx_lobe(ch, ci, co, m)
+    return np.where(g, ggx_lobe(ch, ci, co, m), beckmann_lobe(ch, ci, co, m))
 
 
 def ggx_lobe(cos_h: ArrayLike, cos_i: ArrayLike, cos_o: ArrayLike, alpha: ArrayLike
