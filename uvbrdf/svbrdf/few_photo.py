@@ -176,10 +176,18 @@ class _Data:
     clip: NDArray[np.bool_]       # Q, P  clipped (lower bound)
     shape: tuple[int, int]
     cos_a: NDArray[np.float64]    # Q, P  cosine off the flash/camera axis
+    _h: NDArray[np.float64] | None = field(default=None, repr=False)
+
+    def half(self) -> NDArray[np.float64]:
+        """The half vectors (Q, P, 3), computed once."""
+        if self._h is None:
+            self._h = _half(self.ld, self.vd)
+        return self._h
 
 
 def _with_falloff(d: _Data, k: float) -> _Data:
-    return _Data(d.irr * (d.cos_a**k)[..., None], d.ld, d.vd, d.y, d.w, d.clip, d.shape, d.cos_a)
+    return _Data(d.irr * (d.cos_a**k)[..., None], d.ld, d.vd, d.y, d.w, d.clip, d.shape, d.cos_a,
+                 d._h)
 
 
 def _data(stack: AlignedStack, saturation: float) -> _Data:
@@ -196,10 +204,17 @@ def _data(stack: AlignedStack, saturation: float) -> _Data:
                  stack.shape, cos_a)
 
 
-def _cosines(n: NDArray, ld: NDArray, vd: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-    """cos_i, cos_o, cos_h (Q, P) and the front mask for normals n (P, 3)."""
+def _half(ld: NDArray, vd: NDArray) -> NDArray[np.float64]:
     h = ld + vd
     h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    return h
+
+
+def _cosines(n: NDArray, ld: NDArray, vd: NDArray, h: NDArray | None = None
+             ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """cos_i, cos_o, cos_h (Q, P) and the front mask for normals n (P, 3)."""
+    if h is None:
+        h = _half(ld, vd)
     if n.ndim == 2:
         ci, co, ch = (np.einsum("qpc,pc->qp", x, n) for x in (ld, vd, h))
     else:
@@ -212,7 +227,7 @@ def _columns(n: NDArray, d: _Data, m: NDArray | float, shape: NDArray | None = N
              ) -> tuple[NDArray, NDArray]:
     """Diffuse and unit-strength lobe columns (Q, P, 3) for normals n, roughness m and lobe
     shape (P,)."""
-    ci, co, ch, front = _cosines(n, d.ld, d.vd)
+    ci, co, ch, front = _cosines(n, d.ld, d.vd, d.half())
     s = d.irr * (np.clip(ci, 0, None) * front)[..., None]
     m_ = np.broadcast_to(np.asarray(m, float), ch.shape[-1:])
     lobe = _lobe(ch, ci, co, m_, shape)
@@ -252,8 +267,9 @@ def ggx_lobe(cos_h: ArrayLike, cos_i: ArrayLike, cos_o: ArrayLike, alpha: ArrayL
 
 
 def _predict(n: NDArray, irr: NDArray, ld: NDArray, vd: NDArray, a: NDArray, m: NDArray,
-             ks: NDArray, shape: NDArray | None = None) -> NDArray[np.float64]:
-    ci, co, ch, front = _cosines(n, ld, vd)
+             ks: NDArray, shape: NDArray | None = None, h: NDArray | None = None
+             ) -> NDArray[np.float64]:
+    ci, co, ch, front = _cosines(n, ld, vd, h)
     s = irr * (np.clip(ci, 0, None) * front)[..., None]
     return s * (a / np.pi + ks * _lobe(ch, ci, co, m, shape)[..., None])
 
@@ -278,7 +294,8 @@ class _Fit:
     shape: NDArray[np.int8] | None = None   # P lobe shape (index into SHAPES); None: Beckmann
 
     def predict(self, d: _Data) -> NDArray[np.float64]:
-        return _predict(self.n, d.irr, d.ld, d.vd, self.a, self.m, self.ks, self.shape)
+        return _predict(self.n, d.irr, d.ld, d.vd, self.a, self.m, self.ks, self.shape,
+                        d.half())
 
 
 def _shared_lobe(d: _Data, n: NDArray, labels: NDArray[np.int64], n_seg: int, pred: NDArray | None,
@@ -294,7 +311,7 @@ def _shared_lobe(d: _Data, n: NDArray, labels: NDArray[np.int64], n_seg: int, pr
     best_m = np.zeros_like(best_err)
     best_ks = np.zeros((best_err.size, 3))
     best_sh = np.zeros(best_err.size, np.int8)
-    ci, co, ch, front = _cosines(n, d.ld, d.vd)
+    ci, co, ch, front = _cosines(n, d.ld, d.vd, d.half())
     sd = d.irr * (np.clip(ci, 0, None) * front)[..., None]        # Q, P, 3
     ws2 = w * sd * sd
     wsy = w * sd * y
@@ -305,13 +322,14 @@ def _shared_lobe(d: _Data, n: NDArray, labels: NDArray[np.int64], n_seg: int, pr
     chc = np.clip(ch, 1e-6, 1.0)
     t2 = (1 - chc**2) / chc**2
     inv = 1.0 / (np.pi * chc**4 * 4 * np.clip(ci, 1e-6, None) * np.clip(co, 1e-6, None))
+    wsb = np.concatenate([ws2, wsy], -1)                             # Q, P, 6
+    safe = np.where(aa > 0, aa, 1.0)
     for sh, m in ((sh, m) for sh in shapes for m in _M_GRID):
         lobe = (m**2 / (m**2 + t2) ** 2 * inv if sh == 1
                 else np.exp(-t2 / m**2) * (inv / m**2))                    # Q, P
-        ab = np.einsum("qpc,qp->pc", ws2, lobe) / np.pi
+        ab_by = np.einsum("qpc,qp->pc", wsb, lobe)
+        ab, by = ab_by[:, :3] / np.pi, ab_by[:, 3:]
         bb = np.einsum("qpc,qp->pc", ws2, lobe**2)
-        by = np.einsum("qpc,qp->pc", wsy, lobe)
-        safe = np.where(aa > 0, aa, 1.0)
         num = by - ab * ay / safe                       # P, 3
         den = bb - ab**2 / safe
         if per_pixel:
@@ -359,7 +377,7 @@ def _fit_lobes(d: _Data, n: NDArray, labels: NDArray, n_seg: int, iters: int,
         a, m, ks, sh = _shared_lobe(d, n, labels, n_seg, pred, per_pixel, prior, shapes=shapes)
         if not d.clip.any():
             break
-        pred = _predict(n, d.irr, d.ld, d.vd, a, m, ks, sh)
+        pred = _predict(n, d.irr, d.ld, d.vd, a, m, ks, sh, d.half())
     assert a is not None and m is not None and ks is not None
     return _Fit(n, a, m, ks, labels, sh)
 
@@ -567,7 +585,7 @@ def _strided(stack: AlignedStack, stride: int) -> AlignedStack:
 
 def _subset(d: _Data, idx: NDArray[np.int64]) -> _Data:
     return _Data(d.irr[idx], d.ld[idx], d.vd[idx], d.y[idx], d.w[idx], d.clip[idx], d.shape,
-                 d.cos_a[idx])
+                 d.cos_a[idx], None if d._h is None else d._h[idx])
 
 
 def _choose_falloff(d: _Data, grid: tuple[float, ...], o: _Options) -> float:
