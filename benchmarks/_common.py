@@ -44,9 +44,9 @@ def measure(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[Any, dic
 
 
 def machine_info() -> dict[str, Any]:
-    """``python`` and ``numpy`` versions and the number of ``cpus``."""
+    """``python`` and ``numpy`` versions, the number of ``cpus`` and the ``cpu_model``."""
     return {"python": platform.python_version(), "numpy": np.__version__,
-            "cpus": os.cpu_count()}
+            "cpus": os.cpu_count(), "cpu_model": cpu_model()}
 
 
 def write_json(path: Path, data: dict[str, Any]) -> Path:

@@ -27,6 +27,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import warnings
 from pathlib import Path
@@ -35,7 +36,13 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # the sibling _common, also when imported or run with -m
-from _common import machine_info, measure, write_json  # noqa: E402
+from _common import (  # noqa: E402
+    load_average,
+    machine_info,
+    measure,
+    reference_seconds,
+    write_json,
+)
 
 RESULTS = HERE / "results" / "few_photo.json"
 
@@ -109,17 +116,49 @@ def scene_row(name: str, resolution: int, seed: int) -> dict:
     }
 
 
+def timing_256(seed: int) -> dict:
+    """The few-photo model with its model choice on the card at 256 x 256 x 9, beside the
+    baseline (the fixed reference of the same run), with the load average around it."""
+    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    from uvbrdf.svbrdf.baseline import fit_baseline
+    from uvbrdf.svbrdf.few_photo import fit_few_photo
+
+    load0 = load_average()
+    st, _ = fewphoto_scene("card", resolution=256, seed=seed)
+    _, tb = measure(fit_baseline, st)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, tm = measure(fit_few_photo, st)
+    t = {"model_with_choice": tm, "baseline_reference": tb,
+         "ratio": round(tm["seconds"] / max(tb["seconds"], 1e-9), 2), "target_s": 20.0,
+         "load_average": [load0, load_average()], "reference_s": reference_seconds()}
+    print(f"timing 256 x 256 x 9: model {tm['seconds']:.1f} s (baseline {tb['seconds']:.1f} s, "
+          f"ratio {t['ratio']})")
+    return t
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="40 px, no 256 px timing")
     ap.add_argument("--resolution", type=int, default=128, help="pixels of the study (128)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
+    ap.add_argument("--timing-only", action="store_true",
+                    help="re-measure only the 256 px timing and update it in --out")
     args = ap.parse_args(argv)
+    if args.timing_only:
+        if not args.out.is_file():
+            print(f"few_photo.py: --timing-only updates an existing result, and {args.out} "
+                  "does not exist: run without --timing-only first", file=sys.stderr)
+            return 2
+        out = json.loads(args.out.read_text())
+        out["timing_256x256x9"] = timing_256(args.seed)
+        out["timing_256x256x9"]["machine"] = machine_info()
+        write_json(args.out, out)
+        print(f"wrote {args.out}")
+        return 0
 
-    from uvbrdf.capture.fewphoto_scenes import SCENES, fewphoto_scene
-    from uvbrdf.svbrdf.baseline import fit_baseline
-    from uvbrdf.svbrdf.few_photo import fit_few_photo
+    from uvbrdf.capture.fewphoto_scenes import SCENES
 
     res = 40 if args.quick else args.resolution
     rows = []
@@ -136,16 +175,7 @@ def main(argv: list[str] | None = None) -> int:
            "metric": "relative linear RMSE after one global scale; clipped pixels as lower "
                      "bounds (held-out photos); novel lights against the true sample"}
     if not args.quick:
-        st, _ = fewphoto_scene("card", resolution=256, seed=args.seed)
-        _, tb = measure(fit_baseline, st)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            _, tm = measure(fit_few_photo, st)
-        out["timing_256x256x9"] = {"model_with_choice": tm, "baseline_reference": tb,
-                                   "ratio": round(tm["seconds"] / max(tb["seconds"], 1e-9), 2),
-                                   "target_s": 20.0}
-        print(f"timing 256 x 256 x 9: model {tm['seconds']:.1f} s (baseline {tb['seconds']:.1f} "
-              f"s, ratio {out['timing_256x256x9']['ratio']})")
+        out["timing_256x256x9"] = timing_256(args.seed)
     print(f"mean leave-one-photo-out gain over the baseline: {100 * out['mean_loo_gain']:.0f} %")
     write_json(args.out, out)
     print(f"wrote {args.out}")

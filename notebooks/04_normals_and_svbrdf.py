@@ -43,12 +43,14 @@
 # %%
 # %matplotlib inline
 import dataclasses
+import json
 import shutil
 import time
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+from IPython.display import Markdown, display
 
 from uvbrdf.apply.explore import pixel_observations
 from uvbrdf.capture.scene import make_scene
@@ -56,6 +58,7 @@ from uvbrdf.capture.simulate import GroundTruth, simulate_rectified_stack
 from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf import ground_truth as gtm
+from uvbrdf.svbrdf.ablation import ADDITIONS
 from uvbrdf.svbrdf.baseline import fit_baseline
 from uvbrdf.svbrdf.evaluation import brdf_relative_error, degrade_srgb8, misregister
 from uvbrdf.svbrdf.ground_truth import truth_normals_at
@@ -176,23 +179,17 @@ fig.tight_layout()
 # (`paper_options(**change)`) and scored the same way: normal error against the truth, the six
 # held-out photos, and re-renderings under four lights 10-15 cm from a camera 30 cm above the
 # sample that the capture never used (worst of the four images, relative RMSE of the linear
-# images).
+# images). The six single-change reconstructions of this capture are the first capture of
+# `benchmarks/ablation.py` (`uvbrdf.svbrdf.ablation.run_configuration`, the same photos, options
+# and scores), read here from its results file; the paper's row above and the defaults' row
+# below are computed live, and Sec. 6.1 checks that they agree with the file. To recompute a row:
+# `run_configuration(ablation_capture(lib), lib, paper_options(**ADDITIONS[name]))`.
 
 # %%
-CHANGES = {
-    "peak start + restarts": dict(start="peak", restarts=5),
-    "scale refit of candidates": dict(refit="scale"),
-    "RGB-gain abundances": dict(channels="gain"),
-    "exemplar reselection": dict(reselect=True, exemplar_method="l1"),
-    "polish + unseen-lobe pruning": dict(polish_levels=1, unseen_rise=10.0),
-    "Levenberg-Marquardt refinement": dict(refine_iterations=20),
-}
-res_change, t_change = {}, {}
-for name, change in CHANGES.items():
-    t = time.time()
-    res_change[name] = reconstruct(stack, lib, paper_options(**change))
-    t_change[name] = time.time() - t
-    ev[name] = gtm.evaluate(res_change[name], gt, stack_all, HELD)
+abl = json.loads(Path("../benchmarks/results/ablation.json").read_text())
+this_capture = abl["captures"]["default seed 1"]["rows"]
+for name in ADDITIONS:                     # each change alone (benchmarks/ablation.py)
+    ev[name] = this_capture[name]["in"]
 t = time.time()
 res = reconstruct(stack, lib)              # the package's defaults: everything together
 t_default = time.time() - t
@@ -515,6 +512,89 @@ fig.tight_layout()
 # cannot. What holds: the normals stay within a few degrees, and the held-out photos
 # (collocated, like the training ones) stay close and beat the flat-normal baseline (Sec. 7).
 #
+# ### 6.1 Four captures, in and out of the dictionary
+#
+# One capture can flatter or wrong a method. `benchmarks/ablation.py` runs every row of the
+# table of Sec. 3 on four simulated captures (this chapter's, a second draw of the same sample,
+# an embossed and a bumpy sample, with two to four materials of the library each
+# (`abl["captures"][name]["materials"]`)), once with the full
+# dictionary and once with the capture's true materials left out
+# (`uvbrdf.svbrdf.ablation.run_configuration`, the same scores as above). Means over the four
+# captures, in / out of the dictionary:
+
+# %%
+COLS = {"normals_mean": "normals, mean (deg)", "normals_p95": "normals, p95 (deg)",
+        "heldout": "held-out photos", "novel_tonemapped_max": "novel light, tone-mapped"}
+caps = abl["captures"]
+
+
+def beats_paper(cap, row="all (the defaults)"):
+    """Whether ``row`` is below the paper's algorithm on every score, in and out."""
+    r = caps[cap]["rows"]
+    return all(r[row][d][c] < r["paper"][d][c] for d in ("in", "out") for c in COLS)
+
+
+table = ["| row | " + " | ".join(f"{v}, in / out" for v in COLS.values()) + " |",
+         "|---|" + "---|" * len(COLS)]
+for name in abl["rows"]:
+    sm = abl["summary"][name]
+    table.append(f"| {name} | " + " | ".join(f"{sm['in'][c]['mean']:.3f} / "
+                                             f"{sm['out'][c]['mean']:.3f}" for c in COLS) + " |")
+display(Markdown("\n".join(table)))
+wins = sum(beats_paper(c) for c in caps)
+worse = {name: sum(caps[c]["rows"][name][d][k] > caps[c]["rows"]["paper"][d][k]
+                   for c in caps for d in ("in", "out") for k in COLS) for name in ADDITIONS}
+print(f"scores (of {len(caps)} captures x 2 dictionaries x {len(COLS)}) on which a change alone "
+      "is worse than the paper's algorithm: "
+      + ", ".join(f"{name} {n}" for name, n in worse.items()))
+print(f"\ncaptures: {', '.join(caps)} ({abl['capture_settings']['resolution']} px, "
+      f"{abl['capture_settings']['n_photos']} photos + {abl['capture_settings']['n_heldout']} "
+      f"held out); the defaults beat the paper's algorithm on every score, in and out of the "
+      f"dictionary, on {wins} of {len(caps)} captures")
+
+fig, ax = plt.subplots(1, 2, figsize=(11, 3.2))
+xc = np.arange(len(caps))
+for a, key, lab_ in ((ax[0], "normals_mean", "mean normal error (deg)"),
+                     (ax[1], "heldout", "held-out photos, relative RMSE")):
+    for k, (row_, d, col, hatch) in enumerate((("paper", "in", "0.6", ""),
+                                               ("paper", "out", "0.6", "//"),
+                                               ("all (the defaults)", "in", "C3", ""),
+                                               ("all (the defaults)", "out", "C3", "//"))):
+        a.bar(xc + 0.2 * (k - 1.5), [caps[c]["rows"][row_][d][key] for c in caps], 0.2,
+              color=col, hatch=hatch, edgecolor="k", lw=0.4,
+              label=f"{'paper' if row_ == 'paper' else 'defaults'}, {d} of the dictionary")
+    a.set_xticks(xc, list(caps), fontsize=8)
+    a.set_xlabel("simulated capture")
+    a.set_ylabel(lab_)
+ax[0].legend(fontsize=7)
+fig.tight_layout()
+
+# %%
+D = "all (the defaults)"
+for d in ("in", "out"):
+    for c in COLS:
+        best_single = min(abl["summary"][r][d][c]["mean"] for r in ADDITIONS)
+        assert abl["summary"][D][d][c]["mean"] < abl["summary"]["paper"][d][c]["mean"], (d, c)
+        assert abl["summary"][D][d][c]["mean"] < best_single, (d, c)     # more than any one change
+        assert abl["summary"][D][d][c]["n"] == len(caps) == 4
+assert wins == len(caps), [c for c in caps if not beats_paper(c)]
+assert sum(n > 0 for n in worse.values()) >= len(ADDITIONS) - 1, worse
+# the benchmark's first capture is this chapter's: its scores are the ones computed above
+for c in ("normals_mean", "normals_p95", "heldout"):
+    for row_, d, live in ((D, "in", ev), ("paper", "in", ev), (D, "out", ev_out),
+                          ("paper", "out", ev_out)):
+        assert np.isclose(this_capture[row_][d][c], live[row_][c], rtol=0.05), (row_, d, c)
+
+# %% [markdown]
+# Where the paper's in and out bars are equal (the embossed sample) its exemplar rule had kept
+# none of the true materials, so leaving them out of the dictionary changed nothing. Most
+# changes alone leave some score of some capture worse than the paper's (the counts printed
+# above; the exemplar reselection alone even breaks the normals' tail), and the one that never
+# does, the refinement, leaves most of the paper's error alone; together they are below the
+# paper's algorithm on every score of every capture, in and out of the dictionary, and below
+# the best single change on every mean. Out of the dictionary the gap narrows for the novel
+# lights, which see the exemplars away from the slice (above).
+#
 # ## 7. Few photos
 #
 # With 9 photos the per-pixel model has about as many unknowns as observations per pixel. The
@@ -712,8 +792,6 @@ print(f"live section: {time.time() - t_fp:.0f} s")
 # against the true ones):
 
 # %%
-import json
-
 fp_bench = json.loads(Path("../benchmarks/results/few_photo.json").read_text())
 print(f"{'scene':6s} {'baseline':>9s} {'model':>7s} {'gain':>6s} {'worse':>6s} "
       f"{'novel b/m':>11s} {'normals b/m (deg)':>18s}  chosen")
