@@ -299,6 +299,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", default=None, choices=["kernel", "large", "few", "dask"])
     ap.add_argument("--size", type=int, default=1024, help="side of the large map (1024)")
     ap.add_argument("--photos", type=int, default=100, help="photos of the large map (100)")
+    ap.add_argument("--dask-size", type=int, default=256,
+                    help="side of the dask section's map (256: 16 tiles of 64 px, enough to "
+                         "amortise each worker's start on the library and the stack)")
     ap.add_argument("--child", nargs=2, type=int, metavar=("SIZE", "PHOTOS"),
                     help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
@@ -349,7 +352,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{fw.get('cv', {}).get('chosen')}", flush=True)
     if "dask" in only:
         before = conditions()
-        out["dask"] = dict(dask_section(*((32, 12, 16, 16) if args.quick else (128, 100, 64, 64))),
+        dask_args = (32, 12, 16, 16) if args.quick else (args.dask_size, 100, 64, 64)
+        out["dask"] = dict(dask_section(*dask_args),
                            target_overhead=0.10, conditions_before=before,
                            conditions_after=conditions())
         dk = out["dask"]
