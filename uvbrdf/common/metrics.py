@@ -185,4 +185,4 @@ def tonemapped_rmse(pred: ArrayLike, obs: ArrayLike, percentile: float = 99.5) -
         return np.asarray(linear_to_srgb(np.clip(x / top, 0.0, 1.0)), np.float64)
 
     so = srgb(o)
-    return float(np.linalg.norm(srgb(p) - so) / max(np.linalg.norm(so), 1e-300))
+    return float(np.linalg.norm(srgb(p) - so)) / max(float(np.linalg.norm(so)), 1e-300)
