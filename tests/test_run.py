@@ -65,6 +65,13 @@ def test_run_writes_every_output(result, capsys) -> None:
     assert len(rj["traits"]["area_fraction"]) == 3
 
 
+def test_run_points_a_few_photo_capture_to_the_few_photo_model(result) -> None:
+    rj = json.loads((result / "run.json").read_text())
+    hint = [w for w in rj["warnings"] if "--model auto" in w]
+    assert len(hint) == 1 and str(result / "stack.npz") in hint[0], rj["warnings"]
+    assert "--model auto --out FEW_PHOTO" in (result / "report.html").read_text(encoding="utf-8")
+
+
 def test_report_html_shows_each_part(result) -> None:
     page = (result / "report.html").read_text(encoding="utf-8")
     for anchor in ("photos", "boards", "alignment", "normals", "brdf", "abundances", "traits",

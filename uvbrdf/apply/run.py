@@ -359,6 +359,7 @@ def stage_reconstruct(ctx: RunContext) -> None:
     ``ctx.held``)."""
     from uvbrdf.capture.stack import photo_subset
     from uvbrdf.library.core import load_library
+    from uvbrdf.svbrdf.few_photo import FEW_PHOTOS
     from uvbrdf.svbrdf.pipeline import reconstruct
 
     o = ctx.options
@@ -367,6 +368,11 @@ def stage_reconstruct(ctx: RunContext) -> None:
     if o.holdout and held.size == 0:
         ctx.warn(f"only {stack.n_photos} photos kept: too few to hold some out, so there is no "
                  "held-out-photo check")
+    if stack.n_photos <= FEW_PHOTOS:
+        ctx.warn(f"{stack.n_photos} photos: this report uses the per-pixel dictionary fit, which "
+                 f"with <= {FEW_PHOTOS} photos re-rendered left-out photos worse than the few-"
+                 "photo model on the realistic suite; for that model run `uvbrdf reconstruct "
+                 f"{ctx.out / 'stack.npz'} --model auto --out FEW_PHOTO`")
     train = np.setdiff1d(np.arange(stack.n_photos), held)
     ctx.train, ctx.held = train, held
     if ctx.library is None:
