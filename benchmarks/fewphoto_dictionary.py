@@ -26,6 +26,7 @@ Usage::
 
     .venv/bin/python benchmarks/fewphoto_dictionary.py                 # 24 px, photo 4 left out
     .venv/bin/python benchmarks/fewphoto_dictionary.py --folds 1 4 7 --resolution 32
+    .venv/bin/python benchmarks/fewphoto_dictionary.py --quick   # 12 px, synthetic only (smoke)
 """
 
 from __future__ import annotations
@@ -85,7 +86,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="refresh the baseline and few-photo rows, keep the dictionary rows")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
+    ap.add_argument("--quick", action="store_true",
+                    help="a smoke test: 12 px, the synthetic dictionaries only")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.resolution = 12
+        args.dictionaries = args.dictionaries or ["synthetic", "synthetic+analytic"]
 
     from uvbrdf.capture.fewphoto_scenes import SCENES, fewphoto_scene
     from uvbrdf.capture.stack import photo_subset
