@@ -457,21 +457,12 @@ def as_stack(path: str | os.PathLike[str], max_bytes: int | None = None
 # ------------------------------------------------------------------------------------------------
 # streamed alignment: one photo at a time into a chunked stack, in a loop or on a cluster
 # ------------------------------------------------------------------------------------------------
-_CAPTURES: dict[str, Any] = {}
-
-
 def _capture(root: str) -> Any:
     """The capture at ``root``, read once per process (each worker reads it from the files)."""
     from uvbrdf.capture.capture_io import read_capture
+    from uvbrdf.common.tasks import load_once
 
-    try:        # capture.json's stamp: a capture rewritten at the same path is read again
-        key = f"{root}@{(Path(root) / 'capture.json').stat().st_mtime_ns}"
-    except OSError:
-        key = root
-    if key not in _CAPTURES:
-        _CAPTURES.clear()
-        _CAPTURES[key] = read_capture(root)
-    return _CAPTURES[key]
+    return load_once(root, "capture.json", read_capture)
 
 
 def _detect_task(i: int, root: str, need: int) -> Any:
@@ -532,11 +523,11 @@ def align_capture_chunked(
     """
     from uvbrdf.capture import align as al
     from uvbrdf.capture.capture_io import read_capture
-    from uvbrdf.common.tasks import run_tasks
+    from uvbrdf.common.tasks import load_once, run_tasks
 
     cap = read_capture(capture_dir)
     root = str(cap.root)
-    _CAPTURES.clear()
+    load_once(root, "capture.json", read_capture, value=cap)   # this process's tasks use it
     bar_of = (lambda total, desc: _bar(total, desc)) if progress else (lambda total, desc: None)
     if cap.kind == "rectified":
         return _stream_rectified(cap, root, out, saturation, dark_threshold, min_photos, chunk,

@@ -25,11 +25,12 @@ import warnings
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from pathlib import Path
+from typing import Any, TypeVar
 
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["connect", "run_tasks", "worker_count"]
+__all__ = ["connect", "load_once", "run_tasks", "worker_count"]
 
 #: seconds :func:`connect` waits for a scheduler given by address to answer
 CONNECT_TIMEOUT_S = 10.0
@@ -161,6 +162,47 @@ def run_tasks(fn: Callable[..., Any], items: Iterable[Any] | Sequence[Any], clie
         if progress is not None:
             progress.update(1)
         yield out
+
+
+T = TypeVar("T")
+
+#: per ``load`` function, the one value :func:`load_once` keeps in this process, with its key
+_LOADED: dict[str, tuple[str, Any]] = {}
+
+
+def load_once(path: str, stamp: str, load: Callable[[str], T], value: T | None = None) -> T:
+    """``load(path)``, read once per process and kept until the file ``path/stamp`` changes.
+
+    The tasks of :func:`run_tasks` name what they read by its path (a capture folder, a chunked
+    stack); a long-lived worker process reads it at its first task and keeps it for the next
+    ones, and reads it again when the folder was rewritten at the same path (the modification
+    time of ``stamp``, e.g. ``capture.json``, is part of the key).  One value per ``load``
+    function is kept.  ``value``, when given, is stored as what ``load(path)`` returns now (a
+    caller that has just read it itself).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = (d / "v.txt").write_text("1")
+    >>> reads = []
+    >>> def read(p):
+    ...     reads.append(p)
+    ...     return (Path(p) / "v.txt").read_text()
+    >>> load_once(str(d), "v.txt", read), load_once(str(d), "v.txt", read), len(reads)
+    ('1', '1', 1)
+    """
+    try:
+        key = f"{path}@{(Path(path) / stamp).stat().st_mtime_ns}"
+    except OSError:
+        key = str(path)
+    name = f"{load.__module__}.{load.__qualname__}"
+    if value is not None:
+        _LOADED[name] = (key, value)
+    hit = _LOADED.get(name)
+    if hit is None or hit[0] != key:
+        hit = _LOADED[name] = (key, load(path))
+    return hit[1]
 
 
 def _is_large(obj: Any) -> bool:

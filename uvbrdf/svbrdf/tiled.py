@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 
 from uvbrdf.capture.chunked import ChunkedStack, open_chunked_stack
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
-from uvbrdf.common.tasks import run_tasks
+from uvbrdf.common.tasks import load_once, run_tasks
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.options import ReconstructOptions
@@ -180,20 +180,12 @@ def _stack_ref(stack: AlignedStack | ChunkedStack) -> AlignedStack | str:
     return str(stack.path) if isinstance(stack, ChunkedStack) else stack
 
 
-_OPEN: dict[str, ChunkedStack] = {}
-
-
 def _open_ref(ref: AlignedStack | str) -> AlignedStack | ChunkedStack:
+    """An in-memory stack as it is, a chunked stack's path opened once per process (opened
+    again when the store was rewritten at the same path: its ``zarr.json`` is the stamp)."""
     if isinstance(ref, AlignedStack):
         return ref
-    try:        # the store's own stamp: a stack rewritten at the same path is opened again
-        key = f"{ref}@{(Path(ref) / 'zarr.json').stat().st_mtime_ns}"
-    except OSError:
-        key = ref
-    if key not in _OPEN:
-        _OPEN.clear()
-        _OPEN[key] = open_chunked_stack(ref)
-    return _OPEN[key]
+    return load_once(ref, "zarr.json", open_chunked_stack)
 
 
 def _empty_maps(h: int, w: int, k: int, n_bins: int, vc: NDArray) -> dict[str, NDArray]:
