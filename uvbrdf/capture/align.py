@@ -37,6 +37,7 @@ OpenCV camera frame (x right, y down, z forward), :math:`X_c = R X_w + t`, camer
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -317,19 +318,71 @@ def align_capture(
     if cap.kind == "rectified":
         return align_rectified(cap, saturation=saturation, dark_threshold=dark_threshold,
                                min_photos=min_photos, verbose=verbose)
+    need = _boards_needed(cap, min_boards)
+    n = len(cap)
+    # pass 1: detection
+    sizes, dets, dropped = _screen_detections(
+        cap, (detect_photo(cap, i, need) for i in _progress(range(n), n, "detecting boards",
+                                                              progress)),
+        blur_ratio, min_photos, verbose)
+    camera, cam_info = _intrinsics(cap, sizes, dets, intrinsics)
+    assert cap.target is not None
+    world = rectification_grid(cap.target, pixel_size_m, region)
+    gh, gw = world.shape[:2]
+    stack_i, stack_v = [], []
+    cams, lights, axes, Es = [], [], [], []
+
+    def keep(one: dict[str, Any]) -> None:
+        stack_i.append(one["intensities"])
+        stack_v.append(one["valid"])
+        cams.append(one["camera_position"])
+        lights.append(one["light_position"])
+        axes.append(one["light_axis"])
+        Es.append(one["light_intensity"])
+
+    # pass 2: pose, rectification, light
+    params = dict(max_reprojection_px=max_reprojection_px, saturation=saturation,
+                  dark_threshold=dark_threshold, max_saturated_fraction=max_saturated_fraction)
+    order = sorted(dets)
+    kept, rots, info = _collect_rectified(
+        cap, order, (rectify_photo_of_capture(cap, i, dets[i], camera, world, **params)
+                     for i in _progress(order, len(order), "rectifying", progress)),
+        dropped, keep)
+    if len(kept) < min_photos:
+        _report(cap, kept, dropped, verbose)
+        raise UvbrdfError(_too_few(cap.root, len(kept), min_photos, dropped))
+    meta = _photos_meta(cap, kept, dropped, camera, cam_info, rots, pixel_size_m, region,
+                        (gh, gw), info)
+    _report(cap, kept, dropped, verbose)
+    geometry = CaptureGeometry(world, np.array(cams), np.array(lights), np.array(Es),
+                               pixel_size_m, np.array(axes), cap.falloff_exponent)
+    return AlignedStack(np.stack(stack_i), np.stack(stack_v), meta=meta,
+                        capture_geometry=geometry)
+
+
+def _boards_needed(cap: Capture, min_boards: int | None) -> int:
+    """How many of the layout's boards a photo must show to be kept (default: all of them)."""
     layout = cap.target
     assert layout is not None
     need = len(layout.boards) if min_boards is None else int(min_boards)
     if not 1 <= need <= len(layout.boards):
         raise UvbrdfError(f"min_boards must be in 1..{len(layout.boards)}, got {min_boards}")
-    n = len(cap)
+    return need
+
+
+def _screen_detections(cap: Capture, results: Iterable[tuple[Any, float, Any, str]],
+                      blur_ratio: float, min_photos: int, verbose: bool
+                      ) -> tuple[dict[int, tuple[int, int]], dict[int, Any], dict[str, str]]:
+    """Pass 1's bookkeeping over :func:`detect_photo`'s results, one per photo in order.
+
+    Photos without their boards are dropped, then those whose variance of the Laplacian is
+    below ``blur_ratio`` times the median; fewer than ``min_photos`` left is an error.  Returns
+    the image sizes, the kept photos' detections and the dropped files' reasons, by photo."""
     dropped: dict[str, str] = {}
     sizes: dict[int, tuple[int, int]] = {}
     blur: dict[int, float] = {}
-    dets: dict[int, dict[str, BoardDetection]] = {}
-    # pass 1: detection
-    for i in _progress(range(n), n, "detecting boards", progress):
-        size, b, d, why = detect_photo(cap, i, need)
+    dets: dict[int, Any] = {}
+    for i, (size, b, d, why) in enumerate(results):
         sizes[i], blur[i] = size, b
         if d is None:
             dropped[cap.photos[i].file] = why
@@ -344,43 +397,35 @@ def align_capture(
     if len(dets) < min_photos:
         _report(cap, [], dropped, verbose)
         raise UvbrdfError(_too_few(cap.root, len(dets), min_photos, dropped))
-    camera, cam_info = _intrinsics(cap, sizes, dets, intrinsics)
-    world = rectification_grid(layout, pixel_size_m, region)
-    gh, gw = world.shape[:2]
+    return sizes, dets, dropped
+
+
+#: the per-photo quality figures of pass 2 recorded in the stack's ``meta``
+_PHOTO_INFO = ("reprojection_rms_px", "homography_rms_px", "light_residual", "boards_found",
+              "saturated_fraction")
+
+
+def _collect_rectified(cap: Capture, order: Sequence[int], results: Iterable[dict[str, Any] | str],
+                      dropped: dict[str, str], keep: Callable[[dict[str, Any]], None]
+                      ) -> tuple[list[int], list[Any], dict[str, list[Any]]]:
+    """Pass 2's bookkeeping over :func:`rectify_photo_of_capture`'s results for the photos
+    ``order``: a reason (str) drops the photo into ``dropped``, a rectified photo goes to
+    ``keep`` (a list or a chunked store).  Returns the kept photos, their camera rotations and
+    the :data:`_PHOTO_INFO` lists."""
     kept: list[int] = []
-    stack_i, stack_v = [], []
-    cams, lights, axes, Es, rots = [], [], [], [], []
-    info: dict[str, list[Any]] = {"reprojection_rms_px": [], "homography_rms_px": [],
-                                  "light_residual": [], "boards_found": [],
-                                  "saturated_fraction": []}
-    # pass 2: pose, rectification, light
-    params = dict(max_reprojection_px=max_reprojection_px, saturation=saturation,
-                  dark_threshold=dark_threshold, max_saturated_fraction=max_saturated_fraction)
-    for i in _progress(sorted(dets), len(dets), "rectifying", progress):
-        one = rectify_photo_of_capture(cap, i, dets[i], camera, world, **params)
+    rots: list[Any] = []
+    info: dict[str, list[Any]] = {key: [] for key in _PHOTO_INFO}
+    for i, one in zip(order, results, strict=True):
         if isinstance(one, str):
             dropped[cap.photos[i].file] = one
             continue
         kept.append(i)
-        stack_i.append(one["intensities"])
-        stack_v.append(one["valid"])
-        cams.append(one["camera_position"])
-        lights.append(one["light_position"])
-        axes.append(one["light_axis"])
-        Es.append(one["light_intensity"])
+        keep(one)
         rots.append(one["rotation"])
         for key in info:
             info[key].append(one[key])
-    if len(kept) < min_photos:
-        _report(cap, kept, dropped, verbose)
-        raise UvbrdfError(_too_few(cap.root, len(kept), min_photos, dropped))
-    meta = _photos_meta(cap, kept, dropped, camera, cam_info, rots, pixel_size_m, region,
-                        (gh, gw), info)
-    _report(cap, kept, dropped, verbose)
-    geometry = CaptureGeometry(world, np.array(cams), np.array(lights), np.array(Es),
-                               pixel_size_m, np.array(axes), cap.falloff_exponent)
-    return AlignedStack(np.stack(stack_i), np.stack(stack_v), meta=meta,
-                        capture_geometry=geometry)
+        del one                    # the photo goes before the next one arrives
+    return kept, rots, info
 
 
 def _photos_meta(cap: Capture, kept: list[int], dropped: dict[str, str], camera: CameraModel,

@@ -532,64 +532,38 @@ def align_capture_chunked(
     if cap.kind == "rectified":
         return _stream_rectified(cap, root, out, saturation, dark_threshold, min_photos, chunk,
                                  client, overwrite, bar_of, verbose)
-    layout = cap.target
-    assert layout is not None
-    need = len(layout.boards) if min_boards is None else int(min_boards)
-    if not 1 <= need <= len(layout.boards):
-        raise UvbrdfError(f"min_boards must be in 1..{len(layout.boards)}, got {min_boards}")
+    need = al._boards_needed(cap, min_boards)
     n = len(cap)
-    dropped: dict[str, str] = {}
-    sizes: dict[int, tuple[int, int]] = {}
-    blur: dict[int, float] = {}
-    dets: dict[int, Any] = {}
     bar = bar_of(n, "detecting boards")
-    for i, (size, b, d, why) in enumerate(run_tasks(_detect_task, range(n), client,
-                                                    args=(root, need), progress=bar)):
-        sizes[i], blur[i] = size, b
-        if d is None:
-            dropped[cap.photos[i].file] = why
-            continue
-        dets[i] = d
-    if bar is not None:
-        bar.close()
-    med_blur = float(np.median(list(blur.values())))
-    for i in list(dets):
-        if blur[i] < blur_ratio * med_blur:
-            dropped[cap.photos[i].file] = (f"blurred (Laplacian variance {blur[i]:.1f} < "
-                                           f"{blur_ratio} x median {med_blur:.1f})")
-            dets.pop(i)
-    if len(dets) < min_photos:
-        al._report(cap, [], dropped, verbose)
-        raise UvbrdfError(al._too_few(cap.root, len(dets), min_photos, dropped))
+    try:
+        sizes, dets, dropped = al._screen_detections(
+            cap, run_tasks(_detect_task, range(n), client, args=(root, need), progress=bar),
+            blur_ratio, min_photos, verbose)
+    finally:
+        if bar is not None:
+            bar.close()
     camera, cam_info = al._intrinsics(cap, sizes, dets, intrinsics)
-    world = al.rectification_grid(layout, pixel_size_m, region)
-    kept: list[int] = []
-    rots: list[Any] = []
-    info: dict[str, list[Any]] = {"reprojection_rms_px": [], "homography_rms_px": [],
-                                  "light_residual": [], "boards_found": [],
-                                  "saturated_fraction": []}
+    assert cap.target is not None
+    world = al.rectification_grid(cap.target, pixel_size_m, region)
     params = dict(max_reprojection_px=max_reprojection_px, saturation=saturation,
                   dark_threshold=dark_threshold, max_saturated_fraction=max_saturated_fraction)
     order = sorted(dets)
     writer = ChunkedStackWriter(out, world, pixel_size_m, cap.falloff_exponent,
                                 capacity=len(order), chunk=chunk, overwrite=overwrite)
-    bar = bar_of(len(order), "rectifying")
-    items = ((i, dets[i]) for i in order)
-    for i, one in zip(order, run_tasks(_rectify_task, items, client,
-                                       args=(root, camera, world, params), progress=bar),
-                      strict=True):
-        if isinstance(one, str):
-            dropped[cap.photos[i].file] = one
-            continue
-        kept.append(i)
+
+    def keep(one: dict[str, Any]) -> None:
         writer.append(one["intensities"], one["valid"], one["camera_position"],
                       one["light_position"], one["light_intensity"], one["light_axis"])
-        rots.append(one["rotation"])
-        for key in info:
-            info[key].append(one[key])
-        del one
-    if bar is not None:
-        bar.close()
+
+    bar = bar_of(len(order), "rectifying")
+    try:
+        kept, rots, info = al._collect_rectified(
+            cap, order, run_tasks(_rectify_task, ((i, dets[i]) for i in order), client,
+                                  args=(root, camera, world, params), progress=bar),
+            dropped, keep)
+    finally:
+        if bar is not None:
+            bar.close()
     if len(kept) < min_photos:
         al._report(cap, kept, dropped, verbose)
         shutil.rmtree(writer.path, ignore_errors=True)
