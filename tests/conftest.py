@@ -36,6 +36,30 @@ def cache_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     return d
 
 
+def random_cook_torrance(n: int, seed: int, grid):  # noqa: ANN001, ANN201
+    """``n`` seeded random Cook-Torrance tables on ``grid`` (Schlick Fresnel), float32, -1 below
+    the horizon (MERL's convention): a measured-like library for the recovery tests."""
+    import numpy as np
+
+    from uvbrdf.brdf.models import CookTorrance
+
+    rng = np.random.default_rng(seed)
+    th, td, pd = grid.angles()
+    up = grid.above_horizon()
+    out = []
+    for _ in range(n):
+        ct = CookTorrance(rho_d=rng.uniform(0.02, 0.3, 3), F0=rng.uniform(0.05, 0.9, 3),
+                          m=rng.uniform(0.08, 0.5), fresnel="schlick")
+        out.append(np.where(up[:, None], ct.eval_angles(th, td, pd), -1.0))
+    return np.stack(out).astype(np.float32)
+
+
+@pytest.fixture(scope="session")
+def ct_library():  # noqa: ANN201
+    """:func:`random_cook_torrance`, for tests: ``ct_library(n, seed, grid)``."""
+    return random_cook_torrance
+
+
 # -- the `slow` marker ----------------------------------------------------------------------------
 #: Tests measured at more than ~3 s on the 2-core development machine, one pytest node id (or
 #: id prefix, covering every parametrisation) a line in ``tests/slow_tests.txt``; they, and every

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from uvbrdf.brdf.grid import Grid
-from uvbrdf.brdf.models import GGX, CookTorrance
+from uvbrdf.brdf.models import GGX
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.operators import measure, univariate
 from uvbrdf.sampling.priors import (
@@ -32,18 +32,6 @@ G = Grid(24, 8, 8)
 
 def _reads(T: np.ndarray, S) -> np.ndarray:  # noqa: ANN001
     return np.moveaxis(design_matrix(T, S), -1, -3)                    # (..., 3, K, n)
-
-
-def _ct_library(n: int, seed: int, grid: Grid = G) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    th, td, pd = grid.angles()
-    up = grid.above_horizon()
-    out = []
-    for _ in range(n):
-        ct = CookTorrance(rho_d=rng.uniform(0.02, 0.3, 3), F0=rng.uniform(0.05, 0.9, 3),
-                          m=rng.uniform(0.08, 0.5), fresnel="schlick")
-        out.append(np.where(up[:, None], ct.eval_angles(th, td, pd), -1.0))
-    return np.stack(out).astype(np.float32)
 
 
 # ---- the log-space microfacet fit ------------------------------------------------------------
@@ -126,8 +114,8 @@ def test_prior_params_are_checked():
 
 
 # ---- the options through recover() -----------------------------------------------------------
-def test_fit_prior_uses_only_analytic_atoms_and_select_picks_by_held_out_error():
-    D = _ct_library(6, 3)
+def test_fit_prior_uses_only_analytic_atoms_and_select_picks_by_held_out_error(ct_library):
+    D = ct_library(6, 3, G)
     th, td, pd = G.angles()
     up = G.above_horizon()
     S = univariate(G, 20, rng=np.random.default_rng(4))
@@ -155,9 +143,9 @@ def test_fit_prior_uses_only_analytic_atoms_and_select_picks_by_held_out_error()
 
 # ---- the honest choice of parameters and the floors -------------------------------------------
 @pytest.fixture(scope="module")
-def small_transfer():
-    D = _ct_library(8, 6)
-    T = _ct_library(6, 7)
+def small_transfer(ct_library):
+    D = ct_library(8, 6, G)
+    T = ct_library(6, 7, G)
     return D, T
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from uvbrdf.brdf.grid import Grid
-from uvbrdf.brdf.models import GGX, CookTorrance
+from uvbrdf.brdf.models import GGX
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.operators import measure, univariate
 from uvbrdf.sampling.priors import (
@@ -33,18 +33,6 @@ from uvbrdf.sampling.transfer import (
 )
 
 G = Grid(16, 8, 8)
-
-
-def _ct_library(n: int, seed: int, grid: Grid = G) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    th, td, pd = grid.angles()
-    up = grid.above_horizon()
-    out = []
-    for _ in range(n):
-        ct = CookTorrance(rho_d=rng.uniform(0.02, 0.3, 3), F0=rng.uniform(0.05, 0.9, 3),
-                          m=rng.uniform(0.08, 0.5), fresnel="schlick")
-        out.append(np.where(up[:, None], ct.eval_angles(th, td, pd), -1.0))
-    return np.stack(out).astype(np.float32)
 
 
 def _grazing_impostors(targets: np.ndarray, gain: float = 200.0, grid: Grid = G) -> np.ndarray:
@@ -79,8 +67,8 @@ def test_unseen_energy_weights_are_scale_free_and_capped():
     assert np.isclose(np.median(unseen_energy_weights(seen[:, :3], whole[:3])), 1.0)
 
 
-def test_seen_norms_are_the_univariate_slice_for_univariate_samples():
-    D = _ct_library(3, 1)
+def test_seen_norms_are_the_univariate_slice_for_univariate_samples(ct_library):
+    D = ct_library(3, 1, G)
     L = line_norms(D, G)
     S = univariate(G, 5, shape=(2,), rng=0)
     s = seen_norms(S, L)
@@ -90,8 +78,8 @@ def test_seen_norms_are_the_univariate_slice_for_univariate_samples():
 
 
 # ---- recovery options -------------------------------------------------------------------------
-def test_prior_none_is_eq3_and_bad_prior_is_refused():
-    D = _ct_library(6, 2)
+def test_prior_none_is_eq3_and_bad_prior_is_refused(ct_library):
+    D = ct_library(6, 2, G)
     S = univariate(G, 8, rng=np.random.default_rng(3))
     y = measure(0.6 * D[1] + 0.3 * D[4], S)
     a = recover(S, y, D, alpha=0.0)
@@ -101,14 +89,14 @@ def test_prior_none_is_eq3_and_bad_prior_is_refused():
         recover(S, y, D, prior="magic")
 
 
-def test_analytic_prior_recovers_a_microfacet_material_outside_the_dictionary():
+def test_analytic_prior_recovers_a_microfacet_material_outside_the_dictionary(ct_library):
     th, td, pd = G.angles()
     up = G.above_horizon()
     # a metal (F0 = 1: the slice fixes the Fresnel term; F0 < 1 is not identifiable at
     # theta_d = 0, where Schlick's F = F0 + (1 - F0) (1 - cos theta_d)^5 = F0 for every F0)
     truth = np.where(up[:, None], GGX(rho_d=[0.1, 0.2, 0.05], F0=1.0, alpha=ANALYTIC_ALPHAS[6]
                                       ).eval_angles(th, td, pd), -1.0).astype(np.float32)
-    D = _ct_library(5, 4)
+    D = ct_library(5, 4, G)
     S = univariate(G, 12, rng=np.random.default_rng(0))
     y = measure(truth, S)
     fit = recover(S, y, D, prior="analytic", space="log")
@@ -123,10 +111,10 @@ def test_analytic_prior_recovers_a_microfacet_material_outside_the_dictionary():
         reconstruct(fit.coef, D)
 
 
-def test_robust_prior_refuses_grazing_impostors():
+def test_robust_prior_refuses_grazing_impostors(ct_library):
     """Eq. (3) picks an atom that matches the slice but explodes at grazing; robust does not."""
-    targets = _ct_library(4, 5)
-    D = np.concatenate([_grazing_impostors(targets), _ct_library(6, 6)])
+    targets = ct_library(4, 5, G)
+    D = np.concatenate([_grazing_impostors(targets), ct_library(6, 6, G)])
     ok = G.above_horizon()
     worse_eq3, worse_rob = [], []
     for i in range(4):
@@ -140,8 +128,8 @@ def test_robust_prior_refuses_grazing_impostors():
     assert max(worse_rob) < 0.5
 
 
-def test_gated_prior_keeps_eq3_when_sane():
-    D = _ct_library(8, 7)
+def test_gated_prior_keeps_eq3_when_sane(ct_library):
+    D = ct_library(8, 7, G)
     S = univariate(G, 10, rng=np.random.default_rng(1))
     y = measure(0.7 * D[2] + 0.2 * D[5], S)
     gated = recover(S, y, D, alpha=0.0, space="log", prior="gated")
@@ -156,9 +144,9 @@ def test_gated_prior_keeps_eq3_when_sane():
 
 # ---- the harness ------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def impostor_setup():
-    targets = _ct_library(5, 8)
-    D = np.concatenate([_grazing_impostors(targets), _ct_library(7, 9)])
+def impostor_setup(ct_library):
+    targets = ct_library(5, 8, G)
+    D = np.concatenate([_grazing_impostors(targets), ct_library(7, 9, G)])
     return prepare_transfer(D, targets, G, dictionary_label="impostors",
                             target_label="ct")
 
@@ -181,8 +169,8 @@ def test_cross_library_scores_targets_not_atoms(impostor_setup):
     assert "| univariate+robust |" in tab and "%" in tab
 
 
-def test_in_database_excludes_the_held_out_material():
-    D = _ct_library(6, 10)
+def test_in_database_excludes_the_held_out_material(ct_library):
+    D = ct_library(6, 10, G)
     D = np.concatenate([D, D[:1] * 1.0001])           # atom 6 = atom 0
     ts = prepare_transfer(D, None, G)
     res = in_database(ts, priors=("none",), trials=2, n_samples=10, baselines=False,
@@ -197,9 +185,9 @@ def test_in_database_excludes_the_held_out_material():
         in_database(ts, priors=("nope",), progress=False)
 
 
-def test_prepare_transfer_checks_grids():
+def test_prepare_transfer_checks_grids(ct_library):
     with pytest.raises(UvbrdfError, match="same|grid"):
-        prepare_transfer(_ct_library(3, 0), _ct_library(2, 0, Grid(8, 4, 4)), G)
+        prepare_transfer(ct_library(3, 0, G), ct_library(2, 0, Grid(8, 4, 4)), G)
 
 
 # ---- any Neural-BRDF zip and a user table as targets (library + CLI) --------------------------
