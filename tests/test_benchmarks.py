@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -94,9 +95,21 @@ def test_stacked_cv_gives_the_per_fold_errors(few_capture):
     np.testing.assert_allclose(cv["heldout_error"], held_p.mean(axis=1), rtol=1e-4)
 
 
+#: benchmark scripts that read the MERL Neural-BRDF networks (the reference data of ../shared,
+#: given by $UVBRDF_DATA_DIR): left out of the quick run when that data is not there
+NEEDS_MERL_DATA = ("transfer",)
+
+
 def test_run_all_quick_runs_every_script(tmp_path):
+    skip = json.loads(subprocess.run(
+        [sys.executable, "-c", "import json, run_all; print(json.dumps(list(run_all.QUICK_SKIP)))"],
+        cwd=BENCH, capture_output=True, text=True, check=True).stdout)
+    if not os.environ.get("UVBRDF_DATA_DIR"):
+        skip += list(NEEDS_MERL_DATA)
+    names = sorted(p.stem for p in BENCH.glob("*.py")
+                   if p.stem != "run_all" and not p.stem.startswith("_") and p.stem not in skip)
     r = subprocess.run([sys.executable, str(BENCH / "run_all.py"), "--quick", "--quick-dir",
-                        str(tmp_path)], capture_output=True, text=True)
+                        str(tmp_path), *names], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     scale = json.loads((tmp_path / "scale.json").read_text())
     assert scale["quick"] and scale["reference_s"] > 0
@@ -104,9 +117,4 @@ def test_run_all_quick_runs_every_script(tmp_path):
     assert kern["achieved_gflops_1t"] > 0 and kern["peak_matmul_gflops_1t"] > 0
     assert scale["large"]["peak_rss_mib"] > 0 and scale["few"]["cv"]["folds"] == 9
     assert scale["dask"]["dask_2_s"] > 0 and scale["dask"]["in_process_1_s"] > 0
-    skip = json.loads(subprocess.run(
-        [sys.executable, "-c", "import json, run_all; print(json.dumps(list(run_all.QUICK_SKIP)))"],
-        cwd=BENCH, capture_output=True, text=True, check=True).stdout)
-    names = sorted(p.stem for p in BENCH.glob("*.py")
-                   if p.stem != "run_all" and not p.stem.startswith("_") and p.stem not in skip)
     assert sorted(p.stem for p in tmp_path.glob("*.json")) == names
