@@ -249,6 +249,56 @@ def test_pixelwise_schedule_and_start(lib: Library, noiseless) -> None:
         reconstruct(stack, lib, start="tilted")
 
 
+def test_search_by_tile_equals_search_by_iteration(lib: Library, noiseless) -> None:
+    """Walking each tile through all its iterations (the default when the pixels are
+    independent problems) gives the same normals, abundances and costs, byte for byte, as
+    iterating over all tiles, and computes each tile's data once per search, not once per
+    iteration."""
+    from dataclasses import replace as dc_replace
+
+    from uvbrdf.capture.stack import capture_theta_d_max
+    from uvbrdf.svbrdf.search import slice_bank
+    from uvbrdf.svbrdf.solver import (
+        _fit_tiles,
+        _pattern_search,
+        _start_normals,
+        _State,
+        _tile_data,
+        _tiles,
+    )
+
+    stack, gt = noiseless
+    rows = [lib.names.index(n) for n in gt.material_names]
+    bank = slice_bank(lib.table[rows], lib.grid, capture_theta_d_max(stack))
+    opts = ReconstructOptions(regularization=0.0)
+    tiles = _tiles(stack, 3, 20_000)                     # a few rows per tile
+    assert len(tiles) >= 4
+    calls: list[int] = []
+
+    def get(ti: int):
+        calls.append(ti)
+        return _tile_data(stack, tiles[ti], stack.valid)
+
+    n0 = _start_normals(stack.shape[0] * stack.shape[1], tiles, get)
+    c0, cost0 = _fit_tiles(bank, tiles, get, n0, None, opts.channels)
+    ends = {}
+    for by_tile in (False, True):
+        st = _State(n0.copy(), c0.copy(), cost0.copy())
+        lev = np.zeros(n0.shape[0], np.int16)
+        calls.clear()
+        _pattern_search(stack, opts, st, lev, bank, tiles, get, None, bank.energy_weights(),
+                        (0.0, 0.0, 0.0), by_tile=by_tile)
+        ends[by_tile] = (st, len(calls), [h["active"] for h in st.history])
+    (a, calls_it, act_it), (b, calls_tile, act_tile) = ends[False], ends[True]
+    assert a.normals.tobytes() == b.normals.tobytes()
+    assert a.c.tobytes() == b.c.tobytes() and a.cost.tobytes() == b.cost.tobytes()
+    assert act_it == act_tile                  # the same history of active pixels
+    assert calls_tile == len(tiles) < calls_it
+    with pytest.raises(ValueError, match="independent"):
+        _pattern_search(stack, dc_replace(opts, full_refit_levels=2), a, lev, bank, tiles, get,
+                        None, bank.energy_weights(), (0.0, 0.0, 0.0), by_tile=True)
+
+
 def test_unseen_rise_measures_the_lobe_beyond_the_observed_half_angles() -> None:
     """A Lambertian exemplar does not rise towards theta_h = 0, a sharp Cook-Torrance lobe
     rises the more the further from its peak the pixel's closest photo was."""

@@ -413,9 +413,14 @@ def _polish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
 def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State,
                     lev: NDArray[np.int16], bank: SliceBank, tiles: list[slice],
                     get: Callable[[int], _Tile], wts: NDArray | None, l1w: NDArray,
-                    weights: tuple[float, float, float], bar: Any = None) -> None:
+                    weights: tuple[float, float, float], bar: Any = None,
+                    by_tile: bool | None = None) -> None:
     """The pixel-wise schedule of :func:`_solve` for the pixels with ``lev < len(schedule)``
-    (updates ``state`` in place)."""
+    (updates ``state`` in place).
+
+    ``by_tile`` walks each tile through all its iterations before the next (None: whenever the
+    pixels are independent problems, which gives the same steps and results as iteration by
+    iteration over all tiles)."""
     h, w = stack.shape
     n_pix = h * w
     alpha, beta, mu = weights
@@ -436,6 +441,110 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
     cache_tabs = n_pix * nh * 24 <= opts.cache_bytes / 4
     tabs = np.empty((n_pix if cache_tabs else 0, nh, 3))
     tab_ok = np.zeros(n_pix if cache_tabs else 0, bool)
+    k = bank.n_exemplars
+    zeros_n = np.zeros((0, 3), F32)
+
+    def step(t: _Tile, r0: int, loc: NDArray[np.int64], median_cost: float,
+             nbar: NDArray | None, cbar: NDArray | None) -> NDArray[np.bool_]:
+        """One candidate scan (and the update of the pixels that moved) for the active pixels
+        ``loc`` of the tile starting at flat index ``r0``; returns which of them moved."""
+        gi = r0 + loc
+        lv_p = lev[gi]
+        # candidates of Eq. (6) at every pixel's own level (grouped by grid size)
+        n_cur = state.normals[gi]
+        cand = np.empty((gi.size, max_cand, 3), F32)
+        cand[:] = n_cur[:, None, :]                          # padding: the current normal
+        sids = np.unique(shape_id[lv_p])
+        for sid in sids:
+            sel = None if sids.size == 1 else np.flatnonzero(shape_id[lv_p] == sid)
+            lv0 = sched[int(np.flatnonzero(shape_id == sid)[0])]
+            ls = lv_p if sel is None else lv_p[sel]
+            out_c = cand if sel is None else np.empty((sel.size, max_cand, 3), F32)
+            candidates_at(n_cur if sel is None else n_cur[sel], t_theta[ls], t_phi[ls],
+                          lv0.n_theta, lv0.n_phi, MAX_CANDIDATE_TILT, out_c)
+            if sel is not None:
+                m = 1 + lv0.n_theta * lv0.n_phi
+                cand[sel, :m] = out_c[:, :m]
+        hard = (lv_p < opts.full_refit_levels) & np.isfinite(median_cost) & \
+            (state.cost[gi] > opts.hard_factor * median_cost)
+        outs = (np.empty((gi.size, 3), F32), np.empty((gi.size, k, 3), F32),
+                np.empty(gi.size, F32), np.empty(gi.size, np.bool_))
+        r1 = r0 + t.obs.shape[0]
+        search_step(loc, cand, t.half, t.light, t.view, t.theta_d, t.td_mean, t.irr, t.obs,
+                    t.w, t.energy, np.ascontiguousarray(state.c[gi]), state.cost[gi],
+                    bank_hjkc,
+                    bank.grid.n_theta_d, hard, tabs[r0:r1], tab_ok[r0:r1],
+                    float(alpha), float(beta),
+                    zeros_n if nbar is None else np.ascontiguousarray(nbar[gi], F32),
+                    float(mu), np.ascontiguousarray(state.c[gi] if cbar is None
+                                                    else cbar[gi], F32),
+                    cbar is not None, float(opts.l1), l1w, opts.channels == "gain",
+                    int(opts.gain_alternations), opts.refit == "scale", *outs)
+        state.normals[gi] = outs[0]
+        state.c[gi] = outs[1]
+        state.cost[gi] = np.where(t.energy[loc] > 0, outs[2], np.nan)
+        return outs[3]
+
+    def descend(sl: slice, active0: NDArray[np.bool_], moved: NDArray[np.bool_]) -> int:
+        """The pixel-wise schedule on the pixels ``sl``: a pixel that moved stays at its level
+        (a bounded number of times), one that did not descends to the next, finer level."""
+        stay = active0 & moved & (rep[sl] + 1 < opts.level_repeats)
+        down = active0 & ~stay
+        rep[sl][stay] += 1
+        rep[sl][down] = 0
+        lev[sl][down] += 1
+        return int(down.sum())
+
+    def bounds(rows: slice) -> tuple[int, int]:
+        return (rows.start or 0) * w, min(h, rows.stop) * w
+
+    def median() -> float:
+        # only the hard-pixel test of full_refit_levels
+        finite = np.isfinite(state.cost)
+        if opts.full_refit_levels > 0 and finite.any():
+            return float(np.median(state.cost[finite]))
+        return float("nan")
+
+    independent = wts is None and (opts.full_refit_levels == 0 or opts.hard_factor == 0)
+    if by_tile and not independent:
+        raise ValueError("_pattern_search: by_tile needs independent pixels (no neighbour "
+                         "weights, no median-relative hard-pixel test)")
+    if independent if by_tile is None else by_tile:
+        # pixels are independent problems (no neighbourhood terms; the hard-pixel test needs
+        # no changing median): walk each tile through all its iterations before the next, so
+        # that its per-pixel geometry is computed once per search, not once per iteration
+        # (the same steps and results; a large capture's geometry does not fit the cache)
+        median_cost = median()
+        def run_tile(ti: int) -> tuple[list[tuple[int, int, float, float, int]],
+                                       tuple[float, float, int]]:
+            r0, r1 = bounds(tiles[ti])
+            sl = slice(r0, r1)
+            per_it: list[tuple[int, int, float, float, int]] = []
+            t = None
+            while len(per_it) < opts.max_iter and np.any(lev[sl] < n_lev):
+                active0 = lev[sl] < n_lev
+                loc = np.flatnonzero(active0)
+                t = get(ti) if t is None else t
+                moved = np.zeros(r1 - r0, bool)
+                moved[loc] = step(t, r0, loc, median_cost, None, None)
+                down = descend(sl, active0, moved)
+                per_it.append((int(active0.sum()), int(moved.sum()), *_sums(lev[sl], n_lev,
+                                                                             state.cost[sl])))
+                if bar is not None:
+                    bar.update(down)
+            return per_it, _sums(lev[sl], n_lev, state.cost[sl])
+
+        runs = [run_tile(ti) for ti in range(len(tiles))]
+        n_it = max((len(r[0]) for r in runs), default=0)
+        for i in range(n_it):
+            rec = [r[0][i] if i < len(r[0]) else (0, 0, *r[1]) for r in runs]
+            tot = np.array(rec, dtype=np.float64).sum(axis=0)
+            state.history.append({
+                "iteration": i + 1, "active": float(tot[0] / n_pix),
+                "moved": float(tot[1] / n_pix), "mean_level": float(tot[2] / n_pix),
+                "mean_cost": float(tot[3] / tot[4]) if tot[4] > 0 else float("nan")})
+        return
+
     it = 0
     while it < opts.max_iter and np.any(lev < n_lev):
         nbar = cbar = None
@@ -445,64 +554,14 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
             cbar = _neighbour_mean(state.c.reshape(h, w, -1, 3), wts).reshape(state.c.shape)
         active0 = lev < n_lev
         moved = np.zeros(n_pix, bool)
-        median_cost = float("nan")           # only the hard-pixel test of full_refit_levels
-        if opts.full_refit_levels > 0:
-            finite = np.isfinite(state.cost)
-            if finite.any():
-                median_cost = float(np.median(state.cost[finite]))
-
-        k = bank.n_exemplars
-        zeros_n = np.zeros((0, 3), F32)
+        median_cost = median()
         for ti, rows in enumerate(tiles):
-            r0 = (rows.start or 0) * w
-            r1 = min(h, rows.stop) * w
+            r0, r1 = bounds(rows)
             loc = np.flatnonzero(active0[r0:r1])
             if loc.size == 0:
                 continue
-            t = get(ti)
-            gi = r0 + loc
-            lv_p = lev[gi]
-            # candidates of Eq. (6) at every pixel's own level (grouped by grid size)
-            n_cur = state.normals[gi]
-            cand = np.empty((gi.size, max_cand, 3), F32)
-            cand[:] = n_cur[:, None, :]                          # padding: the current normal
-            sids = np.unique(shape_id[lv_p])
-            for sid in sids:
-                sel = None if sids.size == 1 else np.flatnonzero(shape_id[lv_p] == sid)
-                lv0 = sched[int(np.flatnonzero(shape_id == sid)[0])]
-                ls = lv_p if sel is None else lv_p[sel]
-                out_c = cand if sel is None else np.empty((sel.size, max_cand, 3), F32)
-                candidates_at(n_cur if sel is None else n_cur[sel], t_theta[ls], t_phi[ls],
-                              lv0.n_theta, lv0.n_phi, MAX_CANDIDATE_TILT, out_c)
-                if sel is not None:
-                    m = 1 + lv0.n_theta * lv0.n_phi
-                    cand[sel, :m] = out_c[:, :m]
-            hard = (lv_p < opts.full_refit_levels) & np.isfinite(median_cost) & \
-                (state.cost[gi] > opts.hard_factor * median_cost)
-            outs = (np.empty((gi.size, 3), F32), np.empty((gi.size, k, 3), F32),
-                    np.empty(gi.size, F32), np.empty(gi.size, np.bool_))
-            search_step(loc, cand, t.half, t.light, t.view, t.theta_d, t.td_mean, t.irr, t.obs,
-                        t.w, t.energy, np.ascontiguousarray(state.c[gi]), state.cost[gi],
-                        bank_hjkc,
-                        bank.grid.n_theta_d, hard, tabs[r0:r1], tab_ok[r0:r1],
-                        float(alpha), float(beta),
-                        zeros_n if nbar is None else np.ascontiguousarray(nbar[gi], F32),
-                        float(mu), np.ascontiguousarray(state.c[gi] if cbar is None
-                                                        else cbar[gi], F32),
-                        cbar is not None, float(opts.l1), l1w, opts.channels == "gain",
-                        int(opts.gain_alternations), opts.refit == "scale", *outs)
-            state.normals[gi] = outs[0]
-            state.c[gi] = outs[1]
-            state.cost[gi] = np.where(t.energy[loc] > 0, outs[2], np.nan)
-            moved[gi] = outs[3]
-
-        # the pixel-wise schedule: a pixel that moved stays at its level (a bounded number of
-        # times), one that did not descends to the next, finer level
-        stay = active0 & moved & (rep + 1 < opts.level_repeats)
-        down = active0 & ~stay
-        rep[stay] += 1
-        rep[down] = 0
-        lev[down] += 1
+            moved[r0 + loc] = step(get(ti), r0, loc, median_cost, nbar, cbar)
+        down = descend(slice(None), active0, moved)
         it += 1
         finite = np.isfinite(state.cost)
         state.history.append({
@@ -510,7 +569,15 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
             "mean_level": float(np.minimum(lev, n_lev - 1).mean()),
             "mean_cost": float(state.cost[finite].mean()) if finite.any() else float("nan")})
         if bar is not None:
-            bar.update(int(down.sum()))
+            bar.update(down)
+
+
+def _sums(lev: NDArray[np.int16], n_lev: int, cost: NDArray) -> tuple[float, float, int]:
+    """Summed level (capped at the finest), summed finite cost and its count: one tile's share
+    of a search iteration's history."""
+    finite = np.isfinite(cost)
+    return (float(np.minimum(lev, n_lev - 1).sum()), float(cost[finite].sum(dtype=np.float64)),
+            int(finite.sum()))
 
 
 def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions,
