@@ -299,6 +299,51 @@ def test_search_by_tile_equals_search_by_iteration(lib: Library, noiseless) -> N
                         None, bank.energy_weights(), (0.0, 0.0, 0.0), by_tile=True)
 
 
+def test_restarts_in_chunks_of_hard_pixels_are_the_same(lib: Library, noiseless,
+                                                        monkeypatch) -> None:
+    """The restarts hold the data of a bounded number of hard pixels at a time; the result
+    does not depend on that number."""
+    from uvbrdf.svbrdf import solver
+
+    stack, _ = noiseless
+    opts = dict(k=3, restart_factor=1.0, **FAST)
+    whole = reconstruct(stack, lib, **opts)
+    monkeypatch.setattr(solver, "_RESTART_CHUNK", 7)
+    chunked = reconstruct(stack, lib, **opts)
+    restarted = [h["restarted"] for h in chunked.meta["history"] if "restarted" in h]
+    assert restarted and max(restarted) > 7                  # several chunks were used
+    assert whole.normals.tobytes() == chunked.normals.tobytes()
+    assert whole.abundances.tobytes() == chunked.abundances.tobytes()
+
+
+def test_in_sample_error_all_by_tile_equals_full_prediction(lib: Library, noiseless) -> None:
+    """The all-pixel in-sample error summed tile by tile is the relative RMSE of the full-size
+    prediction against every finite observation (clipped and masked ones included)."""
+    from uvbrdf.capture.stack import capture_theta_d_max
+    from uvbrdf.common.metrics import relative_rmse
+    from uvbrdf.svbrdf.search import slice_bank
+    from uvbrdf.svbrdf.solver import _in_sample_error_all, _predict, _search_tiles
+
+    stack, _ = noiseless
+    inten = stack.intensities.copy()
+    inten[3, 2, 5] = np.nan                                 # one non-finite observation
+    valid = stack.valid.copy()
+    valid[:, :4] = False                                    # masked rows still count
+    s = AlignedStack(inten, valid, meta=stack.meta, capture_geometry=stack.capture_geometry)
+    r = reconstruct(s, lib, k=3, tile_elements=20_000, **FAST)
+    n = r.normals.reshape(-1, 3).astype(np.float32)
+    rows = [lib.names.index(x) for x in r.exemplar_names]
+    bank = slice_bank(lib.table[rows], lib.grid, capture_theta_d_max(s))
+    c = np.ascontiguousarray(r.abundances.reshape(n.shape[0], -1, 3) *
+                             np.asarray(r.meta["flash_scale"], np.float32), np.float32)
+    source = _search_tiles(s, s.valid, ReconstructOptions(tile_elements=20_000))
+    assert len(source[0]) >= 3
+    seen = np.all(np.isfinite(inten), axis=-1)
+    full = relative_rmse(_predict(s, bank, n, c, source[0]), inten, seen)
+    assert _in_sample_error_all(s, bank, n, c, source) == pytest.approx(full, rel=1e-9)
+    assert r.meta["in_sample_error_all"] == pytest.approx(full, rel=1e-4)
+
+
 def test_unseen_rise_measures_the_lobe_beyond_the_observed_half_angles() -> None:
     """A Lambertian exemplar does not rise towards theta_h = 0, a sharp Cook-Torrance lobe
     rises the more the further from its peak the pixel's closest photo was."""

@@ -54,7 +54,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
-from uvbrdf.common.metrics import relative_rmse
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.cross_validation import _cross_validate, _folds, _sub_bank
@@ -66,9 +65,9 @@ from uvbrdf.svbrdf.search import SliceBank, fit_abundances, peak_normals, slice_
 from uvbrdf.svbrdf.solver import (
     _design,
     _in_sample_error,
+    _in_sample_error_all,
     _pixel_data,
     _polish,
-    _predict,
     _prune_unseen_peaks,
     _refine,
     _search_tiles,
@@ -151,14 +150,18 @@ def _check_stack(stack: AlignedStack, opts: ReconstructOptions) -> NDArray[np.bo
     h, w = stack.shape
     if h == 0 or w == 0:
         raise UvbrdfError(f"reconstruct: the stack has no pixels ({h} x {w})")
-    finite = np.all(np.isfinite(stack.intensities), axis=-1)
-    valid = stack.valid & finite
-    if opts.saturation is not None:
-        valid &= ~np.any(stack.intensities >= opts.saturation, axis=-1)
+    valid = stack.valid.copy()
+    signal = False
+    for q in range(stack.n_photos):          # one photo at a time: no full-size temporaries
+        img = stack.intensities[q]
+        valid[q] &= np.all(np.isfinite(img), axis=-1)
+        if opts.saturation is not None:
+            valid[q] &= ~np.any(img >= opts.saturation, axis=-1)
+        signal = signal or bool(np.any(img[valid[q]] > 0))
     if not valid.any():
         raise UvbrdfError("reconstruct: every pixel of every photo is masked (valid is all False "
                           "or the intensities are NaN); check the alignment's validity mask")
-    if not np.any(np.where(valid[..., None], stack.intensities, 0) > 0):
+    if not signal:
         raise UvbrdfError("reconstruct: no valid pixel has any signal (all intensities are 0); "
                           "check exposure and the flash")
     return valid
@@ -390,9 +393,7 @@ def reconstruct(
     in_sample = _in_sample_error(source, state.cost)
     # the same fit over every pixel with data, clipped and dark ones included (valid-only
     # errors flatter a capture whose highlights are clipped)
-    seen = np.all(np.isfinite(stack.intensities), axis=-1)
-    in_sample_all = relative_rmse(_predict(stack, bank, state.normals, state.c, source[0]),
-                                  stack.intensities, seen)
+    in_sample_all = _in_sample_error_all(stack, bank, state.normals, state.c, source)
     t_end = time.perf_counter()
     if bar is not None:
         bar.update(bar.total - bar.n)

@@ -580,6 +580,10 @@ def _sums(lev: NDArray[np.int16], n_lev: int, cost: NDArray) -> tuple[float, flo
             int(finite.sum()))
 
 
+#: hard pixels whose per-photo data a restart holds at once (about 9 KB each with 100 photos)
+_RESTART_CHUNK = 65_536
+
+
 def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions,
              state: _State, bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
              wts: NDArray | None, l1w: NDArray, weights: tuple[float, float, float],
@@ -607,7 +611,15 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
     best_c = state.c[hard].copy()
     best_cost = state.cost[hard].copy()
     won = np.zeros(hard.size, bool)
-    t = _pixel_data(stack, valid, hard)
+    # each try's start: the half vectors of the pixel's brightest photos and the abundances
+    # fitted there, computed in chunks of hard pixels (their data is not held all at once)
+    tries, fits = [], []
+    for a in range(0, hard.size, _RESTART_CHUNK):
+        t = _pixel_data(stack, valid, hard[a:a + _RESTART_CHUNK])
+        n_t = _bright_half_vectors(t, opts.restarts)                      # (R, chunk, 3)
+        tries.append(n_t)
+        fits.append([_fit_tile(bank, t, n, None, opts.channels) for n in n_t])
+        del t
     # the restart is the exploration: no variable projection inside it (measured: as accurate
     # and a third faster).  The tries stop ``restart_finish_levels`` before the end of the
     # schedule; only a try that beats the pixel's end point there walks the finest levels
@@ -621,9 +633,10 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
     stop = max(start + 1, n_lev - finish)
     sub = replace(opts, max_iter=min(opts.max_iter, 24), full_refit_levels=0,
                   schedule=opts.schedule[:stop])
-    for n_try in _bright_half_vectors(t, opts.restarts):                # (R, P_hard, 3)
+    for r, n_try in enumerate(np.concatenate(tries, axis=1)):          # (R, P_hard, 3)
         state.normals[hard] = n_try
-        state.c[hard], state.cost[hard] = _fit_tile(bank, t, n_try, None, opts.channels)
+        state.c[hard] = np.concatenate([f[r][0] for f in fits])
+        state.cost[hard] = np.concatenate([f[r][1] for f in fits])
         lev = np.full(h * w, stop, np.int16)
         lev[hard] = start
         _pattern_search(stack, sub, state, lev, bank, tiles, get, wts, l1w, weights)
@@ -669,6 +682,26 @@ def _predict(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
         b = _design(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
         out[:, t.flat] = np.moveaxis(np.einsum("pqkc,pkc->pqc", b, c[t.flat]), 0, 1)
     return out.reshape(stack.n_photos, h, w, 3)
+
+
+def _in_sample_error_all(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
+                         source: tuple[list[slice], Callable[[int], _Tile]]) -> float:
+    r"""Relative RMSE :math:`\sqrt{\sum (\hat I-I)^2 / \sum I^2}` of the fit over every pixel
+    and photo whose observation is finite, masked (clipped, dark) ones included: what
+    :func:`~uvbrdf.common.metrics.relative_rmse` of :func:`_predict` against the stack gives,
+    summed tile by tile (no full-size prediction in memory)."""
+    q = stack.n_photos
+    num = den = 0.0
+    for ti in range(len(source[0])):
+        t = source[1](ti)
+        b = _design(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
+        pred = np.einsum("pqkc,pkc->pqc", b, c[t.flat]).astype(np.float64)      # (P, Q, 3)
+        obs = np.asarray(stack.intensities[:, t.rows], np.float64).reshape(q, -1, 3)
+        obs = obs.transpose(1, 0, 2)
+        m = np.isfinite(obs).all(axis=-1, keepdims=True) & np.isfinite(pred)
+        num += float(np.sum(np.where(m, pred - obs, 0.0) ** 2))
+        den += float(np.sum(np.where(m, obs, 0.0) ** 2))
+    return float(np.sqrt(num / den)) if den > 0 else float("nan")
 
 
 def _in_sample_error(source: tuple[list[slice], Callable[[int], _Tile]], cost: NDArray
