@@ -18,13 +18,24 @@ Sections (each also written to ``benchmarks/results/scale.json``, with the fixed
   scheduler's overhead;
 * ``few``: the same defaults on a 256 x 256 x 9 capture (the few-photo regime: the
   leave-one-photo-out cross-validation of the model size and prior strength), seconds per stage
-  and the model chosen, also in a child process.
+  and the model chosen, also in a child process;
+* ``e2e``: end to end from camera photos: ``--e2e-photos`` simulated hand-held flash photos of
+  ``--e2e-photo`` pixels (100 of 4032 x 3024; :func:`uvbrdf.capture.simulate.simulate_capture`
+  with its full camera renderer, rendered once and cached under ``UVBRDF_CACHE_DIR/benchmarks``
+  as a capture directory), then, each in its own fresh interpreter so that its peak RSS is its
+  own: the streamed alignment (detection, pose, rectification of the 100 mm window onto
+  ``--e2e-rect`` x ``--e2e-rect`` pixels, into a chunked zarr stack), the tiled reconstruction
+  from that store with the package defaults, and the surface (Poisson integration and mesh):
+  seconds, CPU seconds and peak RSS per stage (target: every stage <= 8 GiB), normal error
+  against the simulator's truth.  Write it to its own file with
+  ``--only e2e --out benchmarks/results/scale_e2e.json``.
 
 Usage::
 
     python benchmarks/scale.py                 # all sections at full size
     python benchmarks/scale.py --quick         # everything at small size (a test runs this)
     python benchmarks/scale.py --only kernel few
+    python benchmarks/scale.py --only e2e --out benchmarks/results/scale_e2e.json
 """
 
 from __future__ import annotations
@@ -52,6 +63,21 @@ from _common import (  # noqa: E402
 )
 
 RESULTS = HERE / "results" / "scale.json"
+
+#: the sections, in the order they run
+SECTIONS = ("kernel", "large", "few", "dask", "e2e")
+
+#: the end-to-end section's stages, each in its own interpreter
+E2E_STAGES = ("align", "reconstruct", "surface")
+
+
+def parse_size_arg(text: str) -> tuple[int, int]:
+    """``"4032x3024"`` -> (4032, 3024) (argparse type of ``--e2e-photo``)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
+    return w, h
 
 
 # ------------------------------------------------------------------------------------------------
@@ -293,25 +319,205 @@ def dask_section(size: int, photos: int, tile: int, sample_side: int) -> dict:
     return res
 
 
+# ------------------------------------------------------------------------------------------------
+# end to end: camera photos -> streamed alignment -> tiled reconstruction -> surface
+# ------------------------------------------------------------------------------------------------
+def _cache_root() -> Path:
+    """``UVBRDF_CACHE_DIR/benchmarks`` (default ``~/.cache/uvbrdf/benchmarks``)."""
+    cache = Path(os.environ.get("UVBRDF_CACHE_DIR", Path.home() / ".cache" / "uvbrdf"))
+    return cache / "benchmarks"
+
+
+def cached_capture(width: int, height: int, photos: int, rect: int, seed: int = 0,
+                   workers: int = 1) -> tuple[Path, float]:
+    """A simulated hand-held capture (:func:`uvbrdf.capture.simulate.simulate_capture`, its full
+    camera renderer): ``photos`` linear 16-bit photos of ``width`` x ``height`` of the default A4
+    target with a ``rect`` x ``rect`` default scene (synthetic medium library) in its 100 mm
+    window, cached under ``UVBRDF_CACHE_DIR/benchmarks`` (reused when its ``gt.npz`` is
+    there; the capture directory is written under a temporary name and renamed).  Returns the
+    directory and the seconds the simulation took (0 when cached)."""
+    from uvbrdf.capture.simulate import simulate_capture
+    from uvbrdf.library.core import load_library
+
+    out = _cache_root() / f"e2e_capture_{width}x{height}x{photos}_r{rect}_s{seed}"
+    if (out / "gt.npz").is_file() and (out / "capture.json").is_file():
+        return out, 0.0
+    lib = load_library("synthetic", "medium", progress=False)
+    t0 = time.perf_counter()
+    simulate_capture(out, lib, n_photos=photos, width=width, height=height, noise=0.01,
+                     scene_resolution=rect, n_novel=0, seed=seed, workers=workers,
+                     progress=True)
+    return out, time.perf_counter() - t0
+
+
+def _rss_mib() -> float:
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
+
+
+def run_e2e_stage(stage: str, a: str, b: str, rect: int) -> dict:
+    """One stage of the end-to-end run in this (fresh) process: wall and CPU seconds, the
+    process's peak RSS, and the stage's own breakdown.
+
+    * ``align``: :func:`uvbrdf.capture.chunked.align_capture_chunked` of capture ``a`` into the
+      chunked stack ``b`` (streamed: detection, then pose + rectification onto ``rect`` x
+      ``rect`` pixels of the window + light, one photo at a time);
+    * ``reconstruct``: :func:`uvbrdf.svbrdf.tiled.reconstruct_tiled` of the store ``a`` with the
+      package defaults (synthetic medium library, as ``uvbrdf reconstruct S.zarr``), the
+      result saved to ``b/reconstruction.npz``;
+    * ``surface``: :func:`uvbrdf.surface.mesh.surface_from_reconstruction` (confidence-weighted
+      Poisson integration) of ``a/reconstruction.npz``, the height and its mesh
+      (:func:`~uvbrdf.surface.mesh.surface_mesh`, PLY) written into ``b``.
+    """
+    t0, c0 = time.perf_counter(), time.process_time()
+    out: dict[str, Any] = {}
+    if stage == "align":
+        from uvbrdf.capture.capture_io import read_capture
+        from uvbrdf.capture.chunked import align_capture_chunked
+
+        cap = read_capture(a)
+        assert cap.target is not None
+        px = cap.target.window_size[0] / rect
+        times: dict[str, float] = {}
+        cs = align_capture_chunked(a, b, px, overwrite=True, progress=True, verbose=False,
+                                   timings=times)
+        out.update(photos_in=len(cap), photos_kept=cs.n_photos, height=cs.shape[0],
+                   width=cs.shape[1], pixel_size_mm=round(px * 1e3, 5),
+                   timing_s={k: round(v, 2) for k, v in times.items()},
+                   store_mib=round(sum(f.stat().st_size for f in Path(b).rglob("*")
+                                       if f.is_file()) / 2**20, 1))
+    elif stage == "reconstruct":
+        from uvbrdf.library.core import load_library
+        from uvbrdf.svbrdf.tiled import reconstruct_tiled
+
+        lib = load_library("synthetic", "medium", progress=False)
+        Path(b).mkdir(parents=True, exist_ok=True)
+        r = reconstruct_tiled(a, lib, out=Path(b) / "tiles.zarr", restart=True, progress=True)
+        r.save(Path(b) / "reconstruction.npz")
+        out.update(timing_s={k: round(float(v), 2) for k, v in r.meta["timing_s"].items()},
+                   exemplars=r.n_exemplars,
+                   in_sample_error=round(float(r.meta["in_sample_error"]), 4))
+    elif stage == "surface":
+        from uvbrdf.surface.mesh import save_mesh, surface_from_reconstruction, surface_mesh
+        from uvbrdf.svbrdf.result import Reconstruction
+
+        rec = Reconstruction.load(Path(a) / "reconstruction.npz")
+        t1 = time.perf_counter()
+        height = surface_from_reconstruction(rec, "confidence")
+        t2 = time.perf_counter()
+        Path(b).mkdir(parents=True, exist_ok=True)
+        np.save(Path(b) / "height.npy", height)
+        save_mesh(surface_mesh(rec, height, "albedo"), Path(b) / "surface.ply")
+        out.update(timing_s={"load": round(t1 - t0, 2), "integrate": round(t2 - t1, 2),
+                             "mesh": round(time.perf_counter() - t2, 2)},
+                   height_range_mm=round(float(np.ptp(height)) * 1e3, 4))
+    else:
+        raise ValueError(f"unknown stage {stage!r}")
+    out.update(seconds=round(time.perf_counter() - t0, 2),
+               cpu_seconds=round(time.process_time() - c0, 2), peak_rss_mib=_rss_mib())
+    return out
+
+
+def _child(*args: str) -> dict:
+    """This script with ``args`` in a fresh interpreter (its peak RSS its own); the last line of
+    its output parsed as JSON."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(HERE.parent), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+    r = subprocess.run([sys.executable, str(Path(__file__).resolve()), *args], env=env,
+                       stdout=subprocess.PIPE, text=True, check=True)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def e2e_section(width: int, height: int, photos: int, rect: int, stages: list[str],
+                sim_workers: int = 1) -> dict:
+    """End to end from camera photos (Sec. 4): the cached simulated capture
+    (:func:`cached_capture`), then each stage of :func:`run_e2e_stage` in its own fresh
+    interpreter (align -> chunked stack, tiled reconstruction, surface), their seconds and peak
+    RSS, and the reconstructed normals' error against the simulator's truth."""
+    import shutil
+
+    from uvbrdf.capture.ground_truth import GroundTruth
+    from uvbrdf.svbrdf.result import Reconstruction, angular_error
+
+    cap, t_sim = cached_capture(width, height, photos, rect, workers=sim_workers)
+    photo_mib = sum(f.stat().st_size for f in (cap / "photos").glob("*.png")) / 2**20
+    res: dict[str, Any] = {"photo_width": width, "photo_height": height, "photos": photos,
+                           "rectified": rect, "capture": str(cap),
+                           "simulate_s": round(t_sim, 1), "simulated_now": t_sim > 0,
+                           "renderer": "full (uvbrdf.capture.photo_render.CameraRenderer, "
+                                       "supersample 3)",
+                           "photos_mib": round(photo_mib, 1), "stages": {}}
+    work = _cache_root() / f"e2e_run_{width}x{height}x{photos}_r{rect}"
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    try:
+        paths = {"align": (str(cap), str(work / "stack.zarr")),
+                 "reconstruct": (str(work / "stack.zarr"), str(work / "rec")),
+                 "surface": (str(work / "rec"), str(work / "surface"))}
+        for st in stages:
+            before = load_average()
+            r = _child("--e2e-stage", st, *paths[st], str(rect))
+            r["load_average_before"], r["load_average_after"] = before, load_average()
+            res["stages"][st] = r
+            print(f"  e2e {st}: {r['seconds']:.1f} s, peak RSS {r['peak_rss_mib'] / 1024:.2f} "
+                  f"GiB {r.get('timing_s', '')}", flush=True)
+        if "reconstruct" in stages:
+            rec = Reconstruction.load(work / "rec" / "reconstruction.npz")
+            gt = GroundTruth.load(cap / "gt.npz")
+            if gt.normals.shape == rec.normals.shape:
+                err = np.degrees(angular_error(rec.normals, gt.normals))
+                ok = np.isfinite(err)
+                res["normal_error_deg"] = {
+                    "mean": round(float(err[ok].mean()), 3),
+                    "median": round(float(np.median(err[ok])), 3),
+                    "p95": round(float(np.percentile(err[ok], 95)), 3),
+                    "pixels": int(ok.sum())}
+            else:
+                res["normal_error_deg"] = (f"not compared: truth {gt.normals.shape[:2]} vs "
+                                           f"reconstruction {rec.normals.shape[:2]}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    res["seconds_total"] = round(sum(s["seconds"] for s in res["stages"].values()), 1)
+    res["peak_rss_mib"] = max(s["peak_rss_mib"] for s in res["stages"].values())
+    res["target_rss_gib"] = 8
+    res["rss_target_met"] = res["peak_rss_mib"] <= 8 * 1024
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="every section at small size")
-    ap.add_argument("--only", nargs="*", default=None, choices=["kernel", "large", "few", "dask"])
+    ap.add_argument("--only", nargs="*", default=None, choices=list(SECTIONS))
     ap.add_argument("--size", type=int, default=1024, help="side of the large map (1024)")
     ap.add_argument("--photos", type=int, default=100, help="photos of the large map (100)")
     ap.add_argument("--dask-size", type=int, default=256,
                     help="side of the dask section's map (256: 16 tiles of 64 px, enough to "
                          "amortise each worker's start on the library and the stack)")
+    ap.add_argument("--e2e-photo", type=parse_size_arg, default=(4032, 3024), metavar="WxH",
+                    help="photo size of the e2e section (4032x3024)")
+    ap.add_argument("--e2e-photos", type=int, default=100, help="photos of the e2e section (100)")
+    ap.add_argument("--e2e-rect", type=int, default=1024,
+                    help="rectified side of the e2e section's 100 mm window (1024)")
+    ap.add_argument("--e2e-stages", nargs="*", default=list(E2E_STAGES), choices=E2E_STAGES,
+                    help="stages of the e2e section (all; a stage needs the ones before it)")
+    ap.add_argument("--e2e-sim-workers", type=int, default=1,
+                    help="threads rendering the e2e capture when it is not cached (1)")
     ap.add_argument("--child", nargs=2, type=int, metavar=("SIZE", "PHOTOS"),
+                    help=argparse.SUPPRESS)
+    ap.add_argument("--e2e-stage", nargs=4, metavar=("STAGE", "IN", "OUT", "RECT"),
                     help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     args = ap.parse_args(argv)
     if args.child:
         print(json.dumps(run_child(*args.child)))
         return 0
-    only = set(args.only or ["kernel", "large", "few", "dask"])
+    if args.e2e_stage:
+        st, a, b, rect = args.e2e_stage
+        print(json.dumps(run_e2e_stage(st, a, b, int(rect))))
+        return 0
+    only = set(args.only or SECTIONS)
     prev = json.loads(args.out.read_text()) if args.out.exists() and not args.quick else {}
-    out: dict[str, Any] = {k: v for k, v in prev.items() if k in ("kernel", "large", "few", "dask")}
+    out: dict[str, Any] = {k: v for k, v in prev.items() if k in SECTIONS}
     for sec in out.values():         # sections of an earlier run: that run's conditions
         sec.setdefault("conditions_before", {"reference_s": prev.get("reference_s"),
                                              "load_average": prev.get("load_average_start")})
@@ -360,10 +566,27 @@ def main(argv: list[str] | None = None) -> int:
         print(f"dask: 2 / 1 workers {dk['dask_2_over_1']:.2f}x, scheduler overhead "
               f"{100 * dk['scheduler_overhead_1']:.0f} % (1) {100 * dk['scheduler_overhead_2']:.0f}"
               " % (2)", flush=True)
+    if "e2e" in only:
+        before = conditions()
+        if args.quick:
+            e2e_args: tuple[int, ...] = (480, 360, 12, 32)
+        else:
+            e2e_args = (*args.e2e_photo, args.e2e_photos, args.e2e_rect)
+        out["e2e"] = dict(e2e_section(*e2e_args, stages=args.e2e_stages,
+                                      sim_workers=args.e2e_sim_workers),
+                          conditions_before=before, conditions_after=conditions())
+        ee = out["e2e"]
+        print(f"e2e {ee['photo_width']}x{ee['photo_height']} x {ee['photos']} -> "
+              f"{ee['rectified']}^2: {ee['seconds_total']:.1f} s, peak RSS "
+              f"{ee['peak_rss_mib'] / 1024:.2f} GiB, normals {ee.get('normal_error_deg')}",
+              flush=True)
     out["load_average_end"] = load_average()
     out["reference_s_end"] = reference_seconds()
-    out["not_measured"] = {
-        "end_to_end_4032x3024": "not run: the photo simulator has no fast path for big frames"}
+    out.pop("not_measured", None)
+    if "e2e" not in out:
+        out["not_measured"] = {
+            "end_to_end_4032x3024": "not run here: benchmarks/scale.py --only e2e --out "
+                                    "benchmarks/results/scale_e2e.json"}
     print(f"wrote {write_json(args.out, out)}")
     return 0
 

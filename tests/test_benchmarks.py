@@ -117,4 +117,13 @@ def test_run_all_quick_runs_every_script(tmp_path):
     assert kern["achieved_gflops_1t"] > 0 and kern["peak_matmul_gflops_1t"] > 0
     assert scale["large"]["peak_rss_mib"] > 0 and scale["few"]["cv"]["folds"] == 9
     assert scale["dask"]["dask_2_s"] > 0 and scale["dask"]["in_process_1_s"] > 0
+    # end to end from simulated camera photos, each stage in its own interpreter
+    e2e = scale["e2e"]
+    assert sorted(e2e["stages"]) == ["align", "reconstruct", "surface"]
+    assert all(st["seconds"] > 0 and st["peak_rss_mib"] > 0 for st in e2e["stages"].values())
+    assert e2e["stages"]["align"]["photos_kept"] >= 3
+    assert (e2e["stages"]["align"]["height"], e2e["stages"]["align"]["width"]) == (32, 32)
+    assert e2e["normal_error_deg"]["pixels"] == 32 * 32
+    assert e2e["normal_error_deg"]["median"] < 5.0
+    assert "not_measured" not in scale
     assert sorted(p.stem for p in tmp_path.glob("*.json")) == names

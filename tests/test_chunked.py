@@ -148,10 +148,14 @@ def test_streamed_alignment_equals_align_capture(capture: Path, tmp_path: Path) 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         ref = align_capture(capture, 2e-3, progress=False, verbose=False)
+        times: dict[str, float] = {}
         cs = align_capture_chunked(capture, tmp_path / "s.zarr", 2e-3, chunk=16, progress=False,
-                                   verbose=False)
+                                   verbose=False, timings=times)
     assert cs.n_photos == ref.n_photos >= 3
     _same_stack(cs.load(), ref)
+    # the passes' seconds are handed back, not written into the store
+    assert sorted(times) == ["close", "detect", "rectify"] and min(times.values()) > 0
+    assert "timing" not in (tmp_path / "s.zarr" / "zarr.json").read_text()
 
 
 def test_streamed_rectified_capture_equals_align_rectified(tmp_path: Path) -> None:
@@ -164,6 +168,9 @@ def test_streamed_rectified_capture_equals_align_rectified(tmp_path: Path) -> No
     cap = write_capture(tmp_path / "cap", imgs, kind="rectified", plane=(0.05, 0.06),
                         camera_positions=cps, light_positions=cps + [0.01, 0, 0])
     ref = align_rectified(cap, verbose=False)
-    cs = align_capture_chunked(cap, tmp_path / "s.zarr", chunk=4, progress=False, verbose=False)
+    times: dict[str, float] = {}
+    cs = align_capture_chunked(cap, tmp_path / "s.zarr", chunk=4, progress=False, verbose=False,
+                               timings=times)
     assert cs.n_photos == 5 and not ref.valid.all()          # some pixels saturated or dark
+    assert list(times) == ["read"] and times["read"] > 0
     _same_stack(cs.load(), ref)

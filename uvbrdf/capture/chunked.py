@@ -503,6 +503,7 @@ def align_capture_chunked(
     overwrite: bool = False,
     progress: bool = True,
     verbose: bool = True,
+    timings: dict[str, float] | None = None,
 ) -> ChunkedStack:
     """:func:`uvbrdf.capture.align.align_capture` streamed into a chunked stack at ``out``.
 
@@ -517,10 +518,18 @@ def align_capture_chunked(
     rectified capture (kind ``"rectified"``) is streamed the same way
     (:func:`~uvbrdf.capture.align.align_rectified`).
 
+    ``timings``, when given a dict, receives the wall seconds of the passes: ``detect``
+    (reading every photo, its blur metric and board detection), ``rectify`` (reading it again,
+    pose, rectification, validity, light, writing its chunks) and ``close`` (the store's
+    metadata); a rectified capture has ``read`` instead of the first two.  They are not
+    written into the store (its bytes do not depend on the run).
+
     Examples
     --------
     >>> # tests/test_chunked.py: the streamed stack equals align_capture's, byte for byte
     """
+    import time
+
     from uvbrdf.capture import align as al
     from uvbrdf.capture.capture_io import read_capture
     from uvbrdf.common.tasks import load_once, run_tasks
@@ -529,9 +538,13 @@ def align_capture_chunked(
     root = str(cap.root)
     load_once(root, "capture.json", read_capture, value=cap)   # this process's tasks use it
     bar_of = (lambda total, desc: _bar(total, desc)) if progress else (lambda total, desc: None)
+    times = timings if timings is not None else {}
+    t0 = time.perf_counter()
     if cap.kind == "rectified":
-        return _stream_rectified(cap, root, out, saturation, dark_threshold, min_photos, chunk,
-                                 client, overwrite, bar_of, verbose)
+        res = _stream_rectified(cap, root, out, saturation, dark_threshold, min_photos, chunk,
+                                client, overwrite, bar_of, verbose)
+        times["read"] = time.perf_counter() - t0
+        return res
     need = al._boards_needed(cap, min_boards)
     n = len(cap)
     bar = bar_of(n, "detecting boards")
@@ -548,6 +561,8 @@ def align_capture_chunked(
     params = dict(max_reprojection_px=max_reprojection_px, saturation=saturation,
                   dark_threshold=dark_threshold, max_saturated_fraction=max_saturated_fraction)
     order = sorted(dets)
+    times["detect"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     writer = ChunkedStackWriter(out, world, pixel_size_m, cap.falloff_exponent,
                                 capacity=len(order), chunk=chunk, overwrite=overwrite)
 
@@ -571,7 +586,11 @@ def align_capture_chunked(
     meta = al._photos_meta(cap, kept, dropped, camera, cam_info, rots, pixel_size_m, region,
                            world.shape[:2], info)
     al._report(cap, kept, dropped, verbose)
-    return writer.close(meta)
+    times["rectify"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = writer.close(meta)
+    times["close"] = time.perf_counter() - t0
+    return res
 
 
 def _bar(total: int, desc: str) -> Any:

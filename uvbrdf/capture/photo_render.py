@@ -146,13 +146,14 @@ class CameraRenderer:
         n = self.supersample
         h, w = camera.height, camera.width
         vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
-        subs = []
+        # filled one sub-ray at a time in float32 (the float64 list and its stack would take
+        # three times the rays' own size: 4.9 GiB at 4032 x 3024 with supersample 3)
+        self._rays = np.empty((n * n, h, w, 2), F32)  # (S, H, W, 2)
         for a in range(n):
             for b in range(n):
                 ju = (b + rng.random((h, w))) / n - 0.5 if n > 1 else np.zeros((h, w))
                 jv = (a + rng.random((h, w))) / n - 0.5 if n > 1 else np.zeros((h, w))
-                subs.append(self._undistort(uu + ju, vv + jv))
-        self._rays = np.stack(subs).astype(F32)  # (S, H, W, 2)
+                self._rays[a * n + b] = self._undistort(uu + ju, vv + jv)
         self._centre = self._undistort(uu, vv).astype(F32)  # (H, W, 2)
         s_rays = n * n
         self.band_rows = int(band_rows) if band_rows else max(1, 150_000 // (s_rays * w))
