@@ -335,7 +335,8 @@ def cached_capture(width: int, height: int, photos: int, rect: int, seed: int = 
     target with a ``rect`` x ``rect`` default scene (synthetic medium library) in its 100 mm
     window, cached under ``UVBRDF_CACHE_DIR/benchmarks`` (reused when its ``gt.npz`` is
     there; the capture directory is written under a temporary name and renamed).  Returns the
-    directory and the seconds the simulation took (0 when cached)."""
+    directory and the seconds the simulation took (0 when cached); the seconds and the load
+    average of the run that rendered it are kept in its ``simulated.json``."""
     from uvbrdf.capture.simulate import simulate_capture
     from uvbrdf.library.core import load_library
 
@@ -347,7 +348,10 @@ def cached_capture(width: int, height: int, photos: int, rect: int, seed: int = 
     simulate_capture(out, lib, n_photos=photos, width=width, height=height, noise=0.01,
                      scene_resolution=rect, n_novel=0, seed=seed, workers=workers,
                      progress=True)
-    return out, time.perf_counter() - t0
+    sec = time.perf_counter() - t0
+    write_json(out / "simulated.json", {"seconds": round(sec, 1), "workers": workers,
+                                        "load_average_end": load_average()})
+    return out, sec
 
 
 def _rss_mib() -> float:
@@ -446,6 +450,8 @@ def e2e_section(width: int, height: int, photos: int, rect: int, stages: list[st
                            "renderer": "full (uvbrdf.capture.photo_render.CameraRenderer, "
                                        "supersample 3)",
                            "photos_mib": round(photo_mib, 1), "stages": {}}
+    if (cap / "simulated.json").is_file():
+        res["simulated_by_an_earlier_run"] = json.loads((cap / "simulated.json").read_text())
     work = _cache_root() / f"e2e_run_{width}x{height}x{photos}_r{rect}"
     if work.exists():
         shutil.rmtree(work)
