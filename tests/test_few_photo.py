@@ -10,6 +10,7 @@ import pytest
 
 from uvbrdf.capture.fewphoto_scenes import SCENES, fewphoto_scene, novel_lights, render_truth
 from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.common.metrics import relative_rmse
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.baseline import fit_baseline
 from uvbrdf.svbrdf.few_photo import (
@@ -20,7 +21,6 @@ from uvbrdf.svbrdf.few_photo import (
     fit_level,
     heldout_scaled_error,
 )
-from uvbrdf.svbrdf.pipeline import relative_rmse
 
 
 @pytest.mark.parametrize("name", SCENES)
