@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import random_cook_torrance
 from scipy.optimize import nnls
 
 from uvbrdf.brdf.grid import Grid
-from uvbrdf.brdf.models import CookTorrance
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.loo import (
     BASELINES,
@@ -28,21 +28,9 @@ from uvbrdf.sampling.recover import reconstruct
 G = Grid(16, 8, 8)
 
 
-def _library(n: int = 10, seed: int = 0, grid: Grid = G) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    th, td, pd = grid.angles()
-    above = grid.above_horizon()
-    out = []
-    for _ in range(n):
-        ct = CookTorrance(rho_d=rng.uniform(0.02, 0.3, 3), F0=rng.uniform(0.05, 0.9, 3),
-                          m=rng.uniform(0.08, 0.5), fresnel="schlick")
-        out.append(np.where(above[:, None], ct.eval_angles(th, td, pd), -1.0))
-    return np.stack(out).astype(np.float32)
-
-
 @pytest.fixture(scope="module")
 def lib() -> np.ndarray:
-    return _library()
+    return random_cook_torrance(10, 0, G)
 
 
 @pytest.fixture(scope="module")
