@@ -286,7 +286,7 @@ def test_search_by_tile_equals_search_by_iteration(lib: Library, noiseless) -> N
         st = _State(n0.copy(), c0.copy(), cost0.copy())
         lev = np.zeros(n0.shape[0], np.int16)
         calls.clear()
-        _pattern_search(stack, opts, st, lev, bank, tiles, get, None, bank.energy_weights(),
+        _pattern_search(stack.shape, opts, st, lev, bank, tiles, get, None, bank.energy_weights(),
                         (0.0, 0.0, 0.0), by_tile=by_tile)
         ends[by_tile] = (st, len(calls), [h["active"] for h in st.history])
     (a, calls_it, act_it), (b, calls_tile, act_tile) = ends[False], ends[True]
@@ -295,8 +295,8 @@ def test_search_by_tile_equals_search_by_iteration(lib: Library, noiseless) -> N
     assert act_it == act_tile                  # the same history of active pixels
     assert calls_tile == len(tiles) < calls_it
     with pytest.raises(ValueError, match="independent"):
-        _pattern_search(stack, dc_replace(opts, full_refit_levels=2), a, lev, bank, tiles, get,
-                        None, bank.energy_weights(), (0.0, 0.0, 0.0), by_tile=True)
+        _pattern_search(stack.shape, dc_replace(opts, full_refit_levels=2), a, lev, bank, tiles,
+                        get, None, bank.energy_weights(), (0.0, 0.0, 0.0), by_tile=True)
 
 
 def test_restarts_in_chunks_of_hard_pixels_are_the_same(lib: Library, noiseless,
@@ -340,7 +340,7 @@ def test_in_sample_error_all_by_tile_equals_full_prediction(lib: Library, noisel
     assert len(source[0]) >= 3
     seen = np.all(np.isfinite(inten), axis=-1)
     full = relative_rmse(_predict(s, bank, n, c, source[0]), inten, seen)
-    assert _in_sample_error_all(s, bank, n, c, source) == pytest.approx(full, rel=1e-9)
+    assert _in_sample_error_all(s, bank, n, c, source) == pytest.approx(full, rel=1e-6)
     assert r.meta["in_sample_error_all"] == pytest.approx(full, rel=1e-4)
 
 

@@ -71,7 +71,7 @@ def _problem(seed: int = 0, p: int = 25):
 
 
 def _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, gain, alpha=0.0, beta=0.0,
-         nbar=None, mu=0.0, cbar=None, tabs=None, tab_ok=None):
+         nbar=None, mu=0.0, cbar=None, tabs=None, tab_ok=None, vp_support=False):
     p, k = c0.shape[:2]
     energy = np.sum(w[..., None] * obs.astype(np.float64) ** 2, axis=(1, 2))
     td_mean = (np.sum(w * td, axis=1) / np.maximum(w.sum(axis=1), 1)).astype(np.float32)
@@ -84,7 +84,7 @@ def _run(bank, half, light, view, td, irr, obs, w, cand, c0, full, gain, alpha=0
                 np.zeros(0, np.bool_) if tab_ok is None else tab_ok, alpha, beta,
                 np.zeros((p, 3), np.float32) if nbar is None else nbar, mu,
                 np.zeros_like(c0) if cbar is None else cbar, cbar is not None, 0.0,
-                np.ones((k, 3)), gain, 2, True, *outs)
+                np.ones((k, 3)), gain, 2, True, vp_support, *outs)
     return outs, energy, td_mean
 
 
@@ -144,6 +144,38 @@ def test_search_step_matches_numpy(gain: bool) -> None:
     err0 = np.arccos(np.clip(np.sum(start * n_true, -1), -1, 1))
     err1 = np.arccos(np.clip(np.sum(n_full * n_true, -1), -1, 1))
     assert err1.mean() < err0.mean()
+
+
+def test_search_step_variable_projection_on_the_support() -> None:
+    # with vp_support the per-candidate fits use only the exemplars each pixel's fit uses: the
+    # picks equal those of the full variable projection on a bank of just those exemplars, and
+    # where a fit uses every exemplar, those of the full variable projection
+    g, table = _toy_bank()
+    bank, half, light, view, td, irr, obs, w, n_true = _problem(seed=5)
+    start = n_true + np.float32(0.03) * np.array([1, -1, 0], np.float32)
+    start /= np.linalg.norm(start, axis=-1, keepdims=True)
+    c0 = fit_abundances(design_matrix(start, bank, half, light, view, td, irr), obs, w,
+                        channels="gain")
+    cand = candidate_normals(start, SearchLevel(np.radians(2), np.radians(20), 3, 3))
+    full = np.ones(len(start), bool)
+    sparse = c0.copy()
+    sparse[:, 2] = 0
+    sparse[:, :2] = np.maximum(sparse[:, :2], 0.05)
+    (n_s, c_s, _, mv_s), *_ = _run(bank, half, light, view, td, irr, obs, w, cand, sparse,
+                                   full, True, vp_support=True)
+    sub = slice_bank(table[:2], g, float(td.max()))
+    assert np.array_equal(sub.hjkc(), bank.hjkc()[:, :, :2])
+    (n_r, _, _, mv_r), *_ = _run(sub, half, light, view, td, irr, obs, w, cand,
+                                 np.ascontiguousarray(sparse[:, :2]), full, True)
+    assert np.array_equal(n_s, n_r) and np.array_equal(mv_s, mv_r) and mv_s.any()
+    # a pixel that moved is refitted on every exemplar: the dropped one can enter again
+    assert np.any(c_s[mv_s, 2] > 0)
+    dense = np.maximum(c0, 0.05)
+    (n_d, _, _, _), *_ = _run(bank, half, light, view, td, irr, obs, w, cand, dense, full,
+                              True, vp_support=True)
+    (n_f, _, _, _), *_ = _run(bank, half, light, view, td, irr, obs, w, cand, dense, full,
+                              True)
+    assert np.array_equal(n_d, n_f)
 
 
 def test_search_step_priors_pull() -> None:

@@ -325,15 +325,32 @@ def _channels_first(obs: NDArray) -> NDArray:
 
 
 @njit(cache=True, nogil=True)
-def _atom_table(bank: NDArray, td: float, ntd_grid: int, out: NDArray) -> None:
-    """Every exemplar's slice along theta_h at theta_d = td: out[k * 3 + c, i]."""
-    nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
+def _atom_table_of(bank: NDArray, idx: NDArray, td: float, ntd_grid: int, out: NDArray) -> None:
+    """:func:`_atom_table` of the exemplars ``idx``: out[a * 3 + c, i] for exemplar idx[a]."""
+    nh, nj = bank.shape[0], bank.shape[1]
     j, j1, gd = _coords_d(td, ntd_grid, nj)
     for i in range(nh):
-        for kk in range(k):
+        for a in range(idx.size):
+            kk = idx[a]
             for c in range(3):
-                out[kk * 3 + c, i] = bank[i, j, kk, c] + gd * (bank[i, j1, kk, c]
-                                                               - bank[i, j, kk, c])
+                out[a * 3 + c, i] = bank[i, j, kk, c] + gd * (bank[i, j1, kk, c]
+                                                              - bank[i, j, kk, c])
+
+
+@njit(cache=True, nogil=True)
+def _support(cv: NDArray) -> NDArray:
+    """Indices of the exemplars an abundance vector (K, 3) uses (at least one)."""
+    k = cv.shape[0]
+    idx = np.empty(k, np.int64)
+    s = 0
+    for a in range(k):
+        if cv[a, 0] + cv[a, 1] + cv[a, 2] > 0:
+            idx[s] = a
+            s += 1
+    if s == 0:
+        idx[0] = 0
+        s = 1
+    return idx[:s]
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -785,8 +802,8 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
                 full: NDArray, tabs: NDArray, tab_ok: NDArray,
                 alpha: float, beta: float, nbar: NDArray, mu: float, cbar: NDArray,
                 has_prior: bool, l1: float, l1w: NDArray, gain: bool, n_alt: int,
-                refit_scale: bool, normals_out: NDArray, c_out: NDArray, cost_out: NDArray,
-                moved: NDArray) -> None:
+                refit_scale: bool, vp_support: bool, normals_out: NDArray, c_out: NDArray,
+                cost_out: NDArray, moved: NDArray) -> None:
     """One step of the pixel-wise search for P pixels (see the module docstring).
 
     Arrays: rows (P,) the pixels' rows in the data arrays half, light, view (N, Q, 3),
@@ -798,6 +815,10 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
     tab_ok (N,) bool: a cache of the pixels' slices (valid where tab_ok; a step that moves
     a pixel refits its abundances and clears its flag; N = 0: no cache); nbar (P, 3),
     cbar (P, K, 3) neighbourhood means (used when beta / mu > 0); l1w (K, 3).
+    ``vp_support``: the variable projection ranks the candidates with the exemplars the
+    pixel's fit uses (a share can shrink to zero; the update of a pixel that moves refits on
+    all of them, so an exemplar can still enter), as the refinement's Jacobian does
+    (:func:`refine_at`).
     Outputs normals_out (P, 3), c_out (P, K, 3), cost_out (P,), moved (P,) bool.
     """
     p_n, n_c = cand.shape[0], cand.shape[1]
@@ -810,23 +831,41 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
         # 1. the pixel's slice along theta_h at its mean theta_d (scale refit; kept between
         # steps while the abundances do not change) or every exemplar's (variable projection)
         tab = tabs[r] if cached else np.empty((nh, 3))
-        atab = np.empty((3 * k, nh) if full[p] else (1, 1))
+        # the exemplars of the per-candidate fits (variable projection): all, or the support
+        sup = np.arange(k)
+        if full[p] and vp_support:
+            sup = _support(c[p])
+        ks = sup.size
+        atab = np.empty((3 * ks, nh) if full[p] else (1, 1))
         node0 = np.empty(nq if full[p] else 1, np.int64)
-        t0 = np.empty((3 * k, nq) if full[p] else (1, 1))
-        dt = np.empty((3 * k, nq) if full[p] else (1, 1))
+        t0 = np.empty((3 * ks, nq) if full[p] else (1, 1))
+        dt = np.empty((3 * ks, nq) if full[p] else (1, 1))
         if full[p]:
-            _atom_table(bank, td_mean[r], ntd_grid, atab)
+            _atom_table_of(bank, sup, td_mean[r], ntd_grid, atab)
         elif not (cached and tab_ok[r]):
             _pixel_table(bank, c[p], td_mean[r], ntd_grid, tab)
             if cached:
                 tab_ok[r] = True
         bq = np.empty((3, k, nq))
         obs_t = _channels_first(obs[r])
-        bq32 = np.empty((3, k, nq) if full[p] else (1, 1, 1), np.float32)
+        bq32 = np.empty((3, ks, nq) if full[p] else (1, 1, 1), np.float32)
         obs32 = obs_t.astype(np.float32) if full[p] else np.empty((1, 1), np.float32)
         gram = np.empty((3, k, k))
         rhs = np.empty((3, k))
         cv = np.empty((k, 3))
+        # the per-candidate fits' work arrays, on the exemplars ``sup``
+        kf = ks if full[p] else 1
+        gram_s = np.empty((3, kf, kf))
+        rhs_s = np.empty((3, kf))
+        cv_s = np.empty((kf, 3))
+        c_s = np.empty((kf, 3), c.dtype)
+        cbar_s = np.empty((kf, 3), cbar.dtype)
+        l1w_s = np.empty((kf, 3))
+        if full[p]:
+            for a in range(ks):
+                c_s[a] = c[p, sup[a]]
+                cbar_s[a] = cbar[p, sup[a]]
+                l1w_s[a] = l1w[sup[a]]
         geo = np.empty((9, nq))
         wt = np.empty((6, nq))
         yy = np.empty(3)
@@ -848,11 +887,11 @@ def search_step(rows: NDArray, cand: NDArray, half: NDArray, light: NDArray, vie
             if ci > 0 and n0 == cand[p, 0, 0] and n1 == cand[p, 0, 1] and n2 == cand[p, 0, 2]:
                 continue                                # a copy of the current normal
             if full[p]:
-                _design_td(n0, n1, n2, geo, irr_t, atab, k, bq32, shade, node, frac, node0,
+                _design_td(n0, n1, n2, geo, irr_t, atab, ks, bq32, shade, node, frac, node0,
                            t0, dt)
-                _grams32(bq32, obs32, w[r], gram, rhs)
-                _fit(gram, rhs, c[p], 0.0, cbar[p], False, 0.0, l1w, gain, 1, cv)
-                total = _cost(bq32, cv, obs_t, w[r]) / e
+                _grams32(bq32, obs32, w[r], gram_s, rhs_s)
+                _fit(gram_s, rhs_s, c_s, 0.0, cbar_s, False, 0.0, l1w_s, gain, 1, cv_s)
+                total = _cost(bq32, cv_s, obs_t, w[r]) / e
             else:
                 total = _score_one(n0, n1, n2, geo, wt, yy, tab, refit_scale, shade, node,
                                    frac) / e
@@ -1047,6 +1086,43 @@ def design_at(normals: NDArray, half: NDArray, light: NDArray, view: NDArray, th
                     out[p, q, kk, c] = bq[c, kk, q]
 
 
+@njit(cache=True, parallel=True)
+def residual_sums(normals: NDArray, half: NDArray, light: NDArray, view: NDArray,
+                  theta_d: NDArray, irr: NDArray, c: NDArray, bank: NDArray, ntd_grid: int,
+                  intensities: NDArray, num: NDArray, den: NDArray) -> None:
+    """Per pixel, the summed squared residual of the fit (the design of :func:`design_at` at
+    the normals (P, 3) times the abundances c (P, K, 3)) and the summed squared observation,
+    over every photo whose observation is finite, masked or not: the terms of a relative RMSE.
+
+    intensities (Q, P, 3) are the stack's, unmasked; other arrays as in :func:`fit_at`.
+    Outputs num, den (P,) float64.
+    """
+    p_n = normals.shape[0]
+    nq = half.shape[1]
+    k = bank.shape[2]
+    for p in prange(p_n):
+        bq = np.empty((3, k, nq))
+        _design(normals[p, 0], normals[p, 1], normals[p, 2], half[p], light[p], view[p],
+                theta_d[p], irr[p], bank, ntd_grid, bq)
+        a = 0.0
+        b = 0.0
+        for q in range(nq):
+            if not (math.isfinite(intensities[q, p, 0]) and math.isfinite(intensities[q, p, 1])
+                    and math.isfinite(intensities[q, p, 2])):
+                continue
+            for ch in range(3):
+                pred = 0.0
+                for kk in range(k):
+                    pred += bq[ch, kk, q] * c[p, kk, ch]
+                if not math.isfinite(pred):
+                    continue
+                y = np.float64(intensities[q, p, ch])
+                a += (pred - y) ** 2
+                b += y * y
+        num[p] = a
+        den[p] = b
+
+
 @njit(cache=True, nogil=True)
 def _vp_eval(n: NDArray, geo: NDArray, theta_d: NDArray, irr_t: NDArray, bank: NDArray,
              ntd_grid: int, obs_t: NDArray, w: NDArray, sw: NDArray, c0: NDArray, gain: bool,
@@ -1103,20 +1179,11 @@ def _tangents(n: NDArray, ta: NDArray, tb: NDArray) -> None:
 @njit(cache=True, nogil=True)
 def _support_bank(bank: NDArray, cv: NDArray) -> tuple[NDArray, NDArray]:
     """The exemplars a fit uses (indices, at least one) and their slices (n_h, J, S, 3)."""
-    k = bank.shape[2]
-    idx = np.empty(k, np.int64)
-    s = 0
-    for a in range(k):
-        if cv[a, 0] + cv[a, 1] + cv[a, 2] > 0:
-            idx[s] = a
-            s += 1
-    if s == 0:
-        idx[0] = 0
-        s = 1
-    sub = np.empty((bank.shape[0], bank.shape[1], s, 3), bank.dtype)
-    for a in range(s):
+    idx = _support(cv)
+    sub = np.empty((bank.shape[0], bank.shape[1], idx.size, 3), bank.dtype)
+    for a in range(idx.size):
         sub[:, :, a] = bank[:, :, idx[a]]
-    return idx[:s], sub
+    return idx, sub
 
 
 #: Forward-difference step (radians) of the refinement's Jacobian, the largest step it takes

@@ -64,11 +64,11 @@ from uvbrdf.svbrdf.result import Reconstruction
 from uvbrdf.svbrdf.search import SliceBank, fit_abundances, peak_normals, slice_bank
 from uvbrdf.svbrdf.solver import (
     _design,
-    _in_sample_error,
-    _in_sample_error_all,
+    _in_sample_sums,
     _pixel_data,
     _polish,
     _prune_unseen_peaks,
+    _record_runs,
     _refine,
     _search_tiles,
     _set_threads,
@@ -82,49 +82,87 @@ __all__ = ["ReconstructOptions", "reconstruct"]
 F32 = np.float32
 
 
-def _coverage_and_uncertainty(stack: AlignedStack, bank: SliceBank, state: _State,
-                              opts: ReconstructOptions,
-                              source: tuple[list[slice], Callable[[int], _Tile]]
-                              ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-    h, w = stack.shape
-    edges = np.radians(np.asarray(opts.coverage_bins_deg, dtype=np.float64))
-    cov = np.zeros((h * w, len(edges) - 1), np.uint16)
-    resid = np.full(h * w, np.nan, F32)
-    sig = np.full(h * w, np.nan, F32)
+def _tile_maps(bank: SliceBank, state: _State, opts: ReconstructOptions, t: _Tile,
+               edges: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """One tile's confidence maps: the per-pixel theta_h histogram (photos per bin of
+    ``edges``), the in-sample relative residual and a Laplace estimate of the normal's std
+    (the cost's curvature over tilts of 0.5 deg)."""
     delta = np.radians(0.5)
-    for ti in range(len(source[0])):
-        t = source[1](ti)
-        sl = t.flat
-        n = state.normals[sl]
-        cos_h = np.einsum("px,pqx->pq", n, t.half)
-        th = np.arccos(np.clip(cos_h, -1, 1))
-        for b in range(len(edges) - 1):
-            inb = (th >= edges[b]) & (th < edges[b + 1]) & (t.w > 0)
-            cov[sl, b] = inb.sum(axis=1)
-        has = t.energy > 0
-        # in-sample relative residual and a Laplace estimate of the normal's std
-        t1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1, 0, 0]], [[0, 1, 0]]))
-        t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
-        t2 = np.cross(n, t1)
-        cand = np.stack([n, n + delta * t1, n - delta * t1, n + delta * t2, n - delta * t2], 1)
-        cand = (cand / np.linalg.norm(cand, axis=-1, keepdims=True)).astype(F32)
-        cost32 = np.empty(cand.shape[:2], F32)
-        score_at(cand, t.half, t.light, t.view, t.td_mean, t.irr, t.obs, t.w,
-                 np.ascontiguousarray(state.c[sl]), bank.hjkc(), bank.grid.n_theta_d,
-                 False, cost32)
-        cost = cost32.astype(np.float64)
-        e = np.where(has, t.energy, 1.0)
-        resid[sl] = np.where(has, np.sqrt(np.maximum(cost[:, 0], 0) / e), np.nan)
-        curv = (cost[:, 1] + cost[:, 2] + cost[:, 3] + cost[:, 4] - 4 * cost[:, 0]) / (
-            2 * delta**2)
-        nobs = 3 * t.w.sum(axis=1)
-        dof = np.maximum(nobs - 3 * bank.n_exemplars - 2, np.maximum(nobs / 4, 1))
-        s2 = np.maximum(cost[:, 0], 0) / dof
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sd = np.sqrt(s2 / curv)
-        sd = np.where(curv > 0, np.minimum(sd, np.pi / 2), np.pi / 2)
-        sig[sl] = np.where(has, sd, np.nan)
-    return cov.reshape(h, w, -1), edges, resid.reshape(h, w), sig.reshape(h, w)
+    sl = t.flat
+    n = state.normals[sl]
+    cos_h = np.einsum("px,pqx->pq", n, t.half)
+    th = np.arccos(np.clip(cos_h, -1, 1))
+    cov = np.zeros((n.shape[0], len(edges) - 1), np.uint16)
+    for b in range(len(edges) - 1):
+        inb = (th >= edges[b]) & (th < edges[b + 1]) & (t.w > 0)
+        cov[:, b] = inb.sum(axis=1)
+    has = t.energy > 0
+    t1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1, 0, 0]], [[0, 1, 0]]))
+    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+    t2 = np.cross(n, t1)
+    cand = np.stack([n, n + delta * t1, n - delta * t1, n + delta * t2, n - delta * t2], 1)
+    cand = (cand / np.linalg.norm(cand, axis=-1, keepdims=True)).astype(F32)
+    cost32 = np.empty(cand.shape[:2], F32)
+    score_at(cand, t.half, t.light, t.view, t.td_mean, t.irr, t.obs, t.w,
+             np.ascontiguousarray(state.c[sl]), bank.hjkc(), bank.grid.n_theta_d,
+             False, cost32)
+    cost = cost32.astype(np.float64)
+    e = np.where(has, t.energy, 1.0)
+    resid = np.where(has, np.sqrt(np.maximum(cost[:, 0], 0) / e), np.nan)
+    curv = (cost[:, 1] + cost[:, 2] + cost[:, 3] + cost[:, 4] - 4 * cost[:, 0]) / (
+        2 * delta**2)
+    nobs = 3 * t.w.sum(axis=1)
+    dof = np.maximum(nobs - 3 * bank.n_exemplars - 2, np.maximum(nobs / 4, 1))
+    s2 = np.maximum(cost[:, 0], 0) / dof
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sd = np.sqrt(s2 / curv)
+    sd = np.where(curv > 0, np.minimum(sd, np.pi / 2), np.pi / 2)
+    return cov, resid, np.where(has, sd, np.nan)
+
+
+def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, state: _State,
+            source: tuple[list[slice], Callable[[int], _Tile]], strength: float
+            ) -> tuple[dict[str, Any], float, float]:
+    """After the search, tile by tile (each tile's data computed once): the polish, the
+    Levenberg-Marquardt refinement and the pruning (each per pixel, so the order of tiles
+    does not matter), then the confidence maps (:func:`_tile_maps`) and the in-sample error
+    sums.  Updates ``state``; returns the maps and the seconds of the two parts."""
+    h, w = stack.shape
+    tiles, get = source
+    polish = opts.polish_levels > 0 and strength == 0
+    refine = opts.refine_iterations > 0 and strength == 0
+    edges = np.radians(np.asarray(opts.coverage_bins_deg, dtype=np.float64))
+    maps = {"coverage": np.zeros((h * w, len(edges) - 1), np.uint16),
+            "residual": np.full(h * w, np.nan, F32), "sigma": np.full(h * w, np.nan, F32),
+            "energy": np.zeros(h * w), "edges": edges}
+    num = den = 0.0
+    runs = []
+    t_fit = t_maps = 0.0
+    for ti in range(len(tiles)):
+        t = get(ti)
+        one = ([tiles[ti]], lambda _, t=t: t)
+        a = time.perf_counter()
+        if polish:
+            runs += _polish((h, w), bank, opts, state, one, record=False)
+        if refine:
+            _refine(bank, opts, state, one)
+        if opts.unseen_rise > 0:
+            _prune_unseen_peaks(bank, opts, state, one)
+        b = time.perf_counter()
+        maps["coverage"][t.flat], maps["residual"][t.flat], maps["sigma"][t.flat] = \
+            _tile_maps(bank, state, opts, t, edges)
+        maps["energy"][t.flat] = t.energy
+        # the fit over every pixel with data, clipped and dark ones included (valid-only
+        # errors flatter a capture whose highlights are clipped)
+        num_t, den_t = _in_sample_sums(stack, bank, t, state.normals, state.c)
+        num += num_t
+        den += den_t
+        t_fit += b - a
+        t_maps += time.perf_counter() - b
+    if polish:
+        _record_runs(state, runs, h * w)
+    maps["in_sample_all"] = float(np.sqrt(num / den)) if den > 0 else float("nan")
+    return maps, t_fit, t_maps
 
 
 def _as_library(library: Dictionary) -> tuple[list[str], NDArray[np.float32], Any]:
@@ -368,13 +406,8 @@ def reconstruct(
         state = _solve(stack, bank, valid, final, strength, bar=bar,
                        n0=n_start if first is not None else None, source=source,
                        prev_cost=keep)
-    if opts.polish_levels > 0 and strength == 0:
-        _polish(stack, bank, opts, state, source)
-    if opts.refine_iterations > 0 and strength == 0:
-        _refine(bank, opts, state, source)
-    if opts.unseen_rise > 0:
-        _prune_unseen_peaks(bank, opts, state, source)
-    t_solve = time.perf_counter()
+    maps, t_fit, t_maps = _finish(stack, bank, opts, state, source, strength)
+    t_solve = time.perf_counter() - t_maps
 
     # 4. flash scale / white balance
     calibrated = is_calibrated(stack, opts.calibrated)
@@ -388,12 +421,14 @@ def reconstruct(
             scale = np.where(scale > 0, scale, 1.0)
         c = (c / scale[None, None, :]).astype(F32)
 
-    # 5. confidence maps
-    cov, edges, resid, sig = _coverage_and_uncertainty(stack, bank, state, opts, source)
-    in_sample = _in_sample_error(source, state.cost)
-    # the same fit over every pixel with data, clipped and dark ones included (valid-only
-    # errors flatter a capture whose highlights are clipped)
-    in_sample_all = _in_sample_error_all(stack, bank, state.normals, state.c, source)
+    # 5. confidence maps (computed tile by tile in _finish)
+    cov, edges = maps["coverage"].reshape(h, w, -1), maps["edges"]
+    resid, sig = maps["residual"].reshape(h, w), maps["sigma"].reshape(h, w)
+    ok = np.isfinite(state.cost) & (maps["energy"] > 0)
+    den = float(maps["energy"][ok].sum())
+    in_sample = float(np.sqrt(np.sum(state.cost[ok] * maps["energy"][ok]) / den)) \
+        if den > 0 else float("nan")
+    in_sample_all = maps["in_sample_all"]
     t_end = time.perf_counter()
     if bar is not None:
         bar.update(bar.total - bar.n)

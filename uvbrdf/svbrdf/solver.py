@@ -25,6 +25,7 @@ from uvbrdf.svbrdf.kernel import (
     pixel_photo_data,
     prune_at,
     refine_at,
+    residual_sums,
     search_step,
 )
 from uvbrdf.svbrdf.options import ReconstructOptions
@@ -241,6 +242,28 @@ def _start_normals(n_pix: int, tiles: list[slice], get: Callable[[int], _Tile]
     return out
 
 
+def _best_start(bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile], n_pix: int,
+                channels: str) -> _State:
+    """Each pixel's start: its brightness-peak normal (:func:`peak_normals`) or the flat
+    normal, whichever its abundances (Eq. 7) fit better (one pass over the tiles)."""
+    k = bank.n_exemplars
+    state = _State(np.empty((n_pix, 3), F32), np.zeros((n_pix, k, 3), F32),
+                   np.full(n_pix, np.nan, F32))
+    for ti in range(len(tiles)):
+        t = get(ti)
+        sl = t.flat
+        n_peak = np.asarray(peak_normals(t.half, t.irr, t.obs, t.w), F32)
+        c_peak, cost_peak = _fit_tile(bank, t, n_peak, None, channels)
+        # the brightness peak is a guess: where the flat normal fits better, start there
+        n_flat = np.tile(np.array([0, 0, 1], F32), (n_peak.shape[0], 1))
+        c_flat, cost_flat = _fit_tile(bank, t, n_flat, None, channels)
+        use = np.isfinite(cost_flat) & ~(cost_peak <= cost_flat)
+        state.normals[sl] = np.where(use[:, None], n_flat, n_peak)
+        state.c[sl] = np.where(use[:, None, None], c_flat, c_peak)
+        state.cost[sl] = np.where(use, cost_flat, cost_peak)
+    return state
+
+
 def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
            opts: ReconstructOptions, strength: float, c0: NDArray[np.float32] | None = None,
            bar: Any = None, n0: NDArray[np.float32] | None = None,
@@ -268,17 +291,13 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     tiles, get = _search_tiles(stack, valid, opts) if source is None else source
     flat = np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
     best_of_two = n0 is None and opts.start == "peak" and c0 is None
-    if n0 is None:
-        n0 = _start_normals(n_pix, tiles, get) if opts.start == "peak" else flat
-    c0, cost0 = _fit_tiles(bank, tiles, get, n0, c0, opts.channels, refit=c0 is None)
-    state = _State(n0.copy(), c0, cost0)
     if best_of_two:
-        # the brightness peak is a guess: where the flat normal fits better, start there
-        c_flat, cost_flat = _fit_tiles(bank, tiles, get, flat, None, opts.channels)
-        use = np.isfinite(cost_flat) & ~(state.cost <= cost_flat)
-        state.normals[use] = flat[use]
-        state.c[use] = c_flat[use]
-        state.cost[use] = cost_flat[use]
+        state = _best_start(bank, tiles, get, n_pix, opts.channels)
+    else:
+        if n0 is None:
+            n0 = _start_normals(n_pix, tiles, get) if opts.start == "peak" else flat
+        c0, cost0 = _fit_tiles(bank, tiles, get, n0, c0, opts.channels, refit=c0 is None)
+        state = _State(n0.copy(), c0, cost0)
     if beta > 0 or mu > 0:
         wts = _neighbour_weights(stack, valid) if wts is None else wts
     else:
@@ -291,7 +310,7 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
         # their normals (relative cost change within continue_tolerance) keep them
         same = np.abs(state.cost - prev_cost) <= opts.continue_tolerance * prev_cost
         lev[same] = len(opts.schedule)
-    _pattern_search(stack, opts, state, lev, bank, tiles, get, wts, l1w, (alpha, beta, mu),
+    _pattern_search((h, w), opts, state, lev, bank, tiles, get, wts, l1w, (alpha, beta, mu),
                     bar)
     # restarts for the pixels the search left badly fitted: a sharp lobe seen off its peak can
     # hold the search in a local minimum, so start again from the half vectors of the pixel's
@@ -375,8 +394,9 @@ def _search_tiles(stack: AlignedStack, valid: NDArray[np.bool_], opts: Reconstru
     return tiles, _tile_source(stack, valid, tiles, opts.cache_bytes)
 
 
-def _polish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, state: _State,
-            source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
+def _polish(shape: tuple[int, int], bank: SliceBank, opts: ReconstructOptions, state: _State,
+            source: tuple[list[slice], Callable[[int], _Tile]], record: bool = True
+            ) -> list[_TileRun]:
     r"""The last ``polish_levels`` levels of the schedule again, every candidate with its own
     NNLS fit of the abundances (variable projection, Golub & Pereyra 1973, SIAM J. Numer. Anal.
     10(2)).
@@ -391,37 +411,42 @@ def _polish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     already is the NNLS fit over the support) that use an exemplar still rising by more than
     ``polish_rise`` beyond the pixel's smallest observed half-angle (:func:`_unseen_rise`;
     measured on four captures: the same normals, held-out and novel-lighting errors to within
-    2 %, half the time of polishing every pixel).  Updates ``state`` in place.
+    2 %, half the time of polishing every pixel).  Updates ``state`` in place; returns the
+    search's per-tile records (:func:`_pattern_search`).
     """
     n_lev = len(opts.schedule)
     lev = np.full(state.cost.shape[0], n_lev, np.int16)
-    used = state.c.sum(axis=-1) > 0
-    mixed = np.count_nonzero(used, axis=1) >= 2
-    if opts.polish_rise > 0:
-        steep = np.zeros_like(used)
-        for ti in range(len(source[0])):
-            t = source[1](ti)
-            n = np.ascontiguousarray(state.normals[t.flat], F32)
-            steep[t.flat] = _unseen_rise(bank, t, n) > opts.polish_rise
-        mixed &= (steep & used).any(axis=1)
-    lev[np.isfinite(state.cost) & mixed] = max(0, n_lev - opts.polish_levels)
+    for ti in range(len(source[0])):
+        t = source[1](ti)
+        sl = t.flat
+        used = state.c[sl].sum(axis=-1) > 0
+        mixed = np.count_nonzero(used, axis=1) >= 2
+        if opts.polish_rise > 0:
+            n = np.ascontiguousarray(state.normals[sl], F32)
+            mixed &= ((_unseen_rise(bank, t, n) > opts.polish_rise) & used).any(axis=1)
+        lev[sl][np.isfinite(state.cost[sl]) & mixed] = max(0, n_lev - opts.polish_levels)
     sub = replace(opts, full_refit_levels=n_lev, hard_factor=0.0)
-    _pattern_search(stack, sub, state, lev, bank, source[0], source[1], None,
-                    bank.energy_weights(), (0.0, 0.0, 0.0))
+    return _pattern_search(shape, sub, state, lev, bank, source[0], source[1], None,
+                           bank.energy_weights(), (0.0, 0.0, 0.0), record=record,
+                           vp_support=True)
 
 
-def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State,
+def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _State,
                     lev: NDArray[np.int16], bank: SliceBank, tiles: list[slice],
                     get: Callable[[int], _Tile], wts: NDArray | None, l1w: NDArray,
                     weights: tuple[float, float, float], bar: Any = None,
-                    by_tile: bool | None = None) -> None:
+                    by_tile: bool | None = None, record: bool = True,
+                    vp_support: bool = False) -> list[_TileRun]:
     """The pixel-wise schedule of :func:`_solve` for the pixels with ``lev < len(schedule)``
-    (updates ``state`` in place).
+    of an image of ``shape`` (H, W) (updates ``state`` in place).
 
     ``by_tile`` walks each tile through all its iterations before the next (None: whenever the
     pixels are independent problems, which gives the same steps and results as iteration by
-    iteration over all tiles)."""
-    h, w = stack.shape
+    iteration over all tiles).  Walked by tile, the per-tile records of its iterations are
+    returned, and appended to ``state.history`` (:func:`_record_runs`) when ``record``.
+    ``vp_support``: the per-candidate fits of the variable projection use the exemplars each
+    pixel's fit uses (:func:`uvbrdf.svbrdf.kernel.search_step`)."""
+    h, w = shape
     n_pix = h * w
     alpha, beta, mu = weights
     sched = list(opts.schedule)
@@ -479,7 +504,7 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
                     float(mu), np.ascontiguousarray(state.c[gi] if cbar is None
                                                     else cbar[gi], F32),
                     cbar is not None, float(opts.l1), l1w, opts.channels == "gain",
-                    int(opts.gain_alternations), opts.refit == "scale", *outs)
+                    int(opts.gain_alternations), opts.refit == "scale", vp_support, *outs)
         state.normals[gi] = outs[0]
         state.c[gi] = outs[1]
         state.cost[gi] = np.where(t.energy[loc] > 0, outs[2], np.nan)
@@ -499,7 +524,10 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
         return (rows.start or 0) * w, min(h, rows.stop) * w
 
     def median() -> float:
-        # only the hard-pixel test of full_refit_levels
+        # only the hard-pixel test of full_refit_levels (with hard_factor 0 every pixel with
+        # a positive cost is hard, whatever the median)
+        if opts.full_refit_levels > 0 and opts.hard_factor == 0:
+            return 0.0
         finite = np.isfinite(state.cost)
         if opts.full_refit_levels > 0 and finite.any():
             return float(np.median(state.cost[finite]))
@@ -515,8 +543,7 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
         # that its per-pixel geometry is computed once per search, not once per iteration
         # (the same steps and results; a large capture's geometry does not fit the cache)
         median_cost = median()
-        def run_tile(ti: int) -> tuple[list[tuple[int, int, float, float, int]],
-                                       tuple[float, float, int]]:
+        def run_tile(ti: int) -> _TileRun:
             r0, r1 = bounds(tiles[ti])
             sl = slice(r0, r1)
             per_it: list[tuple[int, int, float, float, int]] = []
@@ -535,15 +562,9 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
             return per_it, _sums(lev[sl], n_lev, state.cost[sl])
 
         runs = [run_tile(ti) for ti in range(len(tiles))]
-        n_it = max((len(r[0]) for r in runs), default=0)
-        for i in range(n_it):
-            rec = [r[0][i] if i < len(r[0]) else (0, 0, *r[1]) for r in runs]
-            tot = np.array(rec, dtype=np.float64).sum(axis=0)
-            state.history.append({
-                "iteration": i + 1, "active": float(tot[0] / n_pix),
-                "moved": float(tot[1] / n_pix), "mean_level": float(tot[2] / n_pix),
-                "mean_cost": float(tot[3] / tot[4]) if tot[4] > 0 else float("nan")})
-        return
+        if record:
+            _record_runs(state, runs, n_pix)
+        return runs
 
     it = 0
     while it < opts.max_iter and np.any(lev < n_lev):
@@ -563,13 +584,33 @@ def _pattern_search(stack: AlignedStack, opts: ReconstructOptions, state: _State
             moved[r0 + loc] = step(get(ti), r0, loc, median_cost, nbar, cbar)
         down = descend(slice(None), active0, moved)
         it += 1
-        finite = np.isfinite(state.cost)
-        state.history.append({
-            "iteration": it, "active": float(active0.mean()), "moved": float(moved.mean()),
-            "mean_level": float(np.minimum(lev, n_lev - 1).mean()),
-            "mean_cost": float(state.cost[finite].mean()) if finite.any() else float("nan")})
+        if record:
+            finite = np.isfinite(state.cost)
+            state.history.append({
+                "iteration": it, "active": float(active0.mean()), "moved": float(moved.mean()),
+                "mean_level": float(np.minimum(lev, n_lev - 1).mean()),
+                "mean_cost": float(state.cost[finite].mean()) if finite.any() else float("nan")})
         if bar is not None:
             bar.update(down)
+    return []
+
+
+#: one tile's walk through a search: per iteration (active, moved, summed level, summed
+#: cost, finite costs), and the tile's sums at its end
+_TileRun = tuple[list[tuple[int, int, float, float, int]], tuple[float, float, int]]
+
+
+def _record_runs(state: _State, runs: list[_TileRun], n_pix: int) -> None:
+    """Append the iterations of a search walked tile by tile to ``state.history`` (the same
+    records as iteration by iteration over all tiles)."""
+    n_it = max((len(r[0]) for r in runs), default=0)
+    for i in range(n_it):
+        rec = [r[0][i] if i < len(r[0]) else (0, 0, *r[1]) for r in runs]
+        tot = np.array(rec, dtype=np.float64).sum(axis=0)
+        state.history.append({
+            "iteration": i + 1, "active": float(tot[0] / n_pix),
+            "moved": float(tot[1] / n_pix), "mean_level": float(tot[2] / n_pix),
+            "mean_cost": float(tot[3] / tot[4]) if tot[4] > 0 else float("nan")})
 
 
 def _sums(lev: NDArray[np.int16], n_lev: int, cost: NDArray) -> tuple[float, float, int]:
@@ -602,24 +643,6 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
     hard = np.flatnonzero(finite & (state.cost > opts.restart_factor * med))
     if hard.size == 0:
         return
-    alpha = weights[0]
-
-    def total(n: NDArray, c: NDArray) -> NDArray:
-        return c + alpha * np.arccos(np.clip(n[:, 2], -1, 1))
-
-    best_n = state.normals[hard].copy()
-    best_c = state.c[hard].copy()
-    best_cost = state.cost[hard].copy()
-    won = np.zeros(hard.size, bool)
-    # each try's start: the half vectors of the pixel's brightest photos and the abundances
-    # fitted there, computed in chunks of hard pixels (their data is not held all at once)
-    tries, fits = [], []
-    for a in range(0, hard.size, _RESTART_CHUNK):
-        t = _pixel_data(stack, valid, hard[a:a + _RESTART_CHUNK])
-        n_t = _bright_half_vectors(t, opts.restarts)                      # (R, chunk, 3)
-        tries.append(n_t)
-        fits.append([_fit_tile(bank, t, n, None, opts.channels) for n in n_t])
-        del t
     # the restart is the exploration: no variable projection inside it (measured: as accurate
     # and a third faster).  The tries stop ``restart_finish_levels`` before the end of the
     # schedule; only a try that beats the pixel's end point there walks the finest levels
@@ -633,13 +656,63 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
     stop = max(start + 1, n_lev - finish)
     sub = replace(opts, max_iter=min(opts.max_iter, 24), full_refit_levels=0,
                   schedule=opts.schedule[:stop])
+    won = 0
+    if wts is None:
+        # independent pixels: each chunk of hard pixels is its own problem, its per-photo data
+        # computed once for all its tries (not the data of every tile that holds one)
+        for a in range(0, hard.size, _RESTART_CHUNK):
+            idx = hard[a:a + _RESTART_CHUNK]
+            t = _pixel_data(stack, valid, idx)
+            part = _State(state.normals[idx], state.c[idx], state.cost[idx])
+            won += _tries(opts, sub, part, np.arange(idx.size), (1, idx.size), t, bank,
+                          [slice(0, 1)], lambda _, t=t: t, None, l1w, weights, start, stop)
+            state.normals[idx], state.c[idx], state.cost[idx] = part.normals, part.c, part.cost
+            del t, part
+    else:
+        # each try's start from the half vectors of the pixel's brightest photos, computed in
+        # chunks of hard pixels (their data is not held all at once)
+        ts = [_pixel_data(stack, valid, hard[a:a + _RESTART_CHUNK])
+              for a in range(0, hard.size, _RESTART_CHUNK)]
+        won = _tries(opts, sub, state, hard, (h, w), ts, bank, tiles, get, wts, l1w, weights,
+                     start, stop)
+    state.history.append({"iteration": len(state.history) + 1, "restarted": float(hard.size),
+                          "won": float(won), "mean_cost": float(np.nanmean(state.cost))})
+
+
+def _tries(opts: ReconstructOptions, sub: ReconstructOptions, state: _State,
+           hard: NDArray[np.int64], shape: tuple[int, int], data: _Tile | list[_Tile],
+           bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
+           wts: NDArray | None, l1w: NDArray, weights: tuple[float, float, float],
+           start: int, stop: int) -> int:
+    """The restarts of the pixels ``hard`` of ``state`` (an image of ``shape``): a search with
+    the options ``sub`` from each of their ``opts.restarts`` brightest half vectors (``data``:
+    their per-photo data, in chunks in the order of ``hard``), the best end point kept and,
+    where a try won, walked through the finest levels.  Returns how many pixels a try won."""
+    h, w = shape
+    n_lev = len(opts.schedule)
+    alpha = weights[0]
+
+    def total(n: NDArray, c: NDArray) -> NDArray:
+        return c + alpha * np.arccos(np.clip(n[:, 2], -1, 1))
+
+    best_n = state.normals[hard].copy()
+    best_c = state.c[hard].copy()
+    best_cost = state.cost[hard].copy()
+    won = np.zeros(hard.size, bool)
+    # each try's start: a bright half vector and the abundances fitted there
+    tries, fits = [], []
+    for t in data if isinstance(data, list) else [data]:
+        n_t = _bright_half_vectors(t, opts.restarts)                      # (R, chunk, 3)
+        tries.append(n_t)
+        fits.append([_fit_tile(bank, t, n, None, opts.channels) for n in n_t])
     for r, n_try in enumerate(np.concatenate(tries, axis=1)):          # (R, P_hard, 3)
         state.normals[hard] = n_try
         state.c[hard] = np.concatenate([f[r][0] for f in fits])
         state.cost[hard] = np.concatenate([f[r][1] for f in fits])
         lev = np.full(h * w, stop, np.int16)
         lev[hard] = start
-        _pattern_search(stack, sub, state, lev, bank, tiles, get, wts, l1w, weights)
+        _pattern_search(shape, sub, state, lev, bank, tiles, get, wts, l1w, weights,
+                        record=False)
         better = total(state.normals[hard], state.cost[hard]) < total(best_n, best_cost)
         best_n[better] = state.normals[hard][better]
         best_c[better] = state.c[hard][better]
@@ -651,10 +724,9 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
     if stop < n_lev and won.any():
         lev = np.full(h * w, n_lev, np.int16)
         lev[hard[won]] = stop
-        _pattern_search(stack, replace(opts, full_refit_levels=0), state, lev, bank, tiles, get,
-                        wts, l1w, weights)
-    state.history.append({"iteration": len(state.history) + 1, "restarted": float(hard.size),
-                          "mean_cost": float(np.nanmean(state.cost))})
+        _pattern_search(shape, replace(opts, full_refit_levels=0), state, lev, bank, tiles, get,
+                        wts, l1w, weights, record=False)
+    return int(won.sum())
 
 
 def _pixel_data(stack: AlignedStack, valid: NDArray[np.bool_], pix: NDArray[np.int64]) -> _Tile:
@@ -689,29 +761,24 @@ def _in_sample_error_all(stack: AlignedStack, bank: SliceBank, normals: NDArray,
     r"""Relative RMSE :math:`\sqrt{\sum (\hat I-I)^2 / \sum I^2}` of the fit over every pixel
     and photo whose observation is finite, masked (clipped, dark) ones included: what
     :func:`~uvbrdf.common.metrics.relative_rmse` of :func:`_predict` against the stack gives,
-    summed tile by tile (no full-size prediction in memory)."""
-    q = stack.n_photos
+    summed tile by tile (:func:`_in_sample_sums`; no full-size prediction in memory)."""
     num = den = 0.0
     for ti in range(len(source[0])):
-        t = source[1](ti)
-        b = _design(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
-        pred = np.einsum("pqkc,pkc->pqc", b, c[t.flat]).astype(np.float64)      # (P, Q, 3)
-        obs = np.asarray(stack.intensities[:, t.rows], np.float64).reshape(q, -1, 3)
-        obs = obs.transpose(1, 0, 2)
-        m = np.isfinite(obs).all(axis=-1, keepdims=True) & np.isfinite(pred)
-        num += float(np.sum(np.where(m, pred - obs, 0.0) ** 2))
-        den += float(np.sum(np.where(m, obs, 0.0) ** 2))
+        a, b = _in_sample_sums(stack, bank, source[1](ti), normals, c)
+        num += a
+        den += b
     return float(np.sqrt(num / den)) if den > 0 else float("nan")
 
 
-def _in_sample_error(source: tuple[list[slice], Callable[[int], _Tile]], cost: NDArray
-                     ) -> float:
-    r"""In-sample relative RMSE :math:`\sqrt{\sum_p r_p / \sum_p E_p}` from the per-pixel
-    relative costs :math:`r_p / E_p` (the same number as :func:`relative_rmse` of the fit)."""
-    energy = np.zeros(cost.shape[0])
-    for ti in range(len(source[0])):
-        t = source[1](ti)
-        energy[t.flat] = t.energy
-    ok = np.isfinite(cost) & (energy > 0)
-    den = float(energy[ok].sum())
-    return float(np.sqrt(np.sum(cost[ok] * energy[ok]) / den)) if den > 0 else float("nan")
+def _in_sample_sums(stack: AlignedStack, bank: SliceBank, t: _Tile, normals: NDArray,
+                    c: NDArray) -> tuple[float, float]:
+    """One tile's share of :func:`_in_sample_error_all`: summed squared residual and summed
+    squared observation over its finite observations."""
+    q = stack.n_photos
+    p = t.obs.shape[0]
+    num, den = np.empty(p), np.empty(p)
+    residual_sums(np.ascontiguousarray(normals[t.flat], F32), t.half, t.light, t.view,
+                  t.theta_d, t.irr, np.ascontiguousarray(c[t.flat], F32), bank.hjkc(),
+                  bank.grid.n_theta_d,
+                  np.ascontiguousarray(stack.intensities[:, t.rows].reshape(q, p, 3)), num, den)
+    return float(num.sum()), float(den.sum())
