@@ -411,8 +411,10 @@ def _polish(shape: tuple[int, int], bank: SliceBank, opts: ReconstructOptions, s
     already is the NNLS fit over the support) that use an exemplar still rising by more than
     ``polish_rise`` beyond the pixel's smallest observed half-angle (:func:`_unseen_rise`;
     measured on four captures: the same normals, held-out and novel-lighting errors to within
-    2 %, half the time of polishing every pixel).  Updates ``state`` in place; returns the
-    search's per-tile records (:func:`_pattern_search`).
+    2 %, half the time of polishing every pixel).  The per-candidate fits use the exemplars
+    the pixel's fit uses (a share can shrink to zero; a pixel that moves is refitted on all of
+    them, so an exemplar can still enter), as the refinement's Jacobian does.  Updates
+    ``state`` in place; returns the search's per-tile records (:func:`_pattern_search`).
     """
     n_lev = len(opts.schedule)
     lev = np.full(state.cost.shape[0], n_lev, np.int16)
