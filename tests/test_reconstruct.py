@@ -364,3 +364,17 @@ def test_unseen_rise_measures_the_lobe_beyond_the_observed_half_angles() -> None
     assert np.allclose(rise[:, 0], 1.0, atol=0.02)             # Lambert: flat
     assert np.all(rise[:, 1] > rise[:, 2])                     # the sharper lobe rises more
     assert rise[1, 1] > rise[0, 1] > 1.0                       # and more when seen further off
+
+
+def test_progress_bar_reaches_its_end_and_changes_nothing(lib: Library, noiseless,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    """With ``progress=True`` the bar walks through every stage (the last one: polish,
+    refinement and maps, tile by tile) and ends full; the result is the same, byte for byte."""
+    stack, _ = noiseless
+    quiet = reconstruct(stack, lib, k=3, tile_elements=20_000, **FAST)
+    shown = reconstruct(stack, lib, k=3, tile_elements=20_000, progress=True, **FAST)
+    err = capsys.readouterr().err
+    assert "polish, refinement, maps" in err
+    assert "100%" in err.replace("\r", "\n").strip().splitlines()[-1]     # the last refresh
+    assert shown.normals.tobytes() == quiet.normals.tobytes()
+    assert shown.abundances.tobytes() == quiet.abundances.tobytes()

@@ -121,8 +121,8 @@ def _tile_maps(bank: SliceBank, state: _State, opts: ReconstructOptions, t: _Til
 
 
 def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, state: _State,
-            source: tuple[list[slice], Callable[[int], _Tile]], strength: float
-            ) -> tuple[dict[str, Any], float, float]:
+            source: tuple[list[slice], Callable[[int], _Tile]], strength: float,
+            bar: Any = None) -> tuple[dict[str, Any], float, float]:
     """After the search, tile by tile (each tile's data computed once): the polish, the
     Levenberg-Marquardt refinement and the pruning (each per pixel, so the order of tiles
     does not matter), then the confidence maps (:func:`_tile_maps`) and the in-sample error
@@ -138,6 +138,10 @@ def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     num = den = 0.0
     runs = []
     t_fit = t_maps = 0.0
+    if bar is not None:
+        bar.update(max(0, bar.total - bar.n))          # the search's levels are done
+        bar.total += h * w
+        bar.set_description("reconstruct (polish, refinement, maps)")
     for ti in range(len(tiles)):
         t = get(ti)
         one = ([tiles[ti]], lambda _, t=t: t)
@@ -159,6 +163,8 @@ def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
         den += den_t
         t_fit += b - a
         t_maps += time.perf_counter() - b
+        if bar is not None:
+            bar.update(t.obs.shape[0])
     if polish:
         _record_runs(state, runs, h * w)
     maps["in_sample_all"] = float(np.sqrt(num / den)) if den > 0 else float("nan")
@@ -406,7 +412,7 @@ def reconstruct(
         state = _solve(stack, bank, valid, final, strength, bar=bar,
                        n0=n_start if first is not None else None, source=source,
                        prev_cost=keep)
-    maps, t_fit, t_maps = _finish(stack, bank, opts, state, source, strength)
+    maps, t_fit, t_maps = _finish(stack, bank, opts, state, source, strength, bar)
     t_solve = time.perf_counter() - t_maps
 
     # 4. flash scale / white balance
