@@ -322,7 +322,7 @@ def test_in_sample_error_all_by_tile_equals_full_prediction(lib: Library, noisel
     from uvbrdf.capture.stack import capture_theta_d_max
     from uvbrdf.common.metrics import relative_rmse
     from uvbrdf.svbrdf.search import slice_bank
-    from uvbrdf.svbrdf.solver import _in_sample_error_all, _predict, _search_tiles
+    from uvbrdf.svbrdf.solver import _in_sample_sums, _predict, _search_tiles
 
     stack, _ = noiseless
     inten = stack.intensities.copy()
@@ -340,7 +340,9 @@ def test_in_sample_error_all_by_tile_equals_full_prediction(lib: Library, noisel
     assert len(source[0]) >= 3
     seen = np.all(np.isfinite(inten), axis=-1)
     full = relative_rmse(_predict(s, bank, n, c, source[0]), inten, seen)
-    assert _in_sample_error_all(s, bank, n, c, source) == pytest.approx(full, rel=1e-6)
+    sums = np.sum([_in_sample_sums(s, bank, source[1](ti), n, c)
+                   for ti in range(len(source[0]))], axis=0)
+    assert np.sqrt(sums[0] / sums[1]) == pytest.approx(full, rel=1e-6)
     assert r.meta["in_sample_error_all"] == pytest.approx(full, rel=1e-4)
 
 

@@ -122,11 +122,11 @@ def _tile_maps(bank: SliceBank, state: _State, opts: ReconstructOptions, t: _Til
 
 def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, state: _State,
             source: tuple[list[slice], Callable[[int], _Tile]], strength: float,
-            bar: Any = None) -> tuple[dict[str, Any], float, float]:
+            bar: Any = None) -> tuple[dict[str, Any], float]:
     """After the search, tile by tile (each tile's data computed once): the polish, the
     Levenberg-Marquardt refinement and the pruning (each per pixel, so the order of tiles
-    does not matter), then the confidence maps (:func:`_tile_maps`) and the in-sample error
-    sums.  Updates ``state``; returns the maps and the seconds of the two parts."""
+    does not matter), then the confidence maps (:func:`_tile_maps`) and the in-sample errors.
+    Updates ``state``; returns the maps and errors, and the seconds spent on them."""
     h, w = stack.shape
     tiles, get = source
     polish = opts.polish_levels > 0 and strength == 0
@@ -134,10 +134,11 @@ def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     edges = np.radians(np.asarray(opts.coverage_bins_deg, dtype=np.float64))
     maps = {"coverage": np.zeros((h * w, len(edges) - 1), np.uint16),
             "residual": np.full(h * w, np.nan, F32), "sigma": np.full(h * w, np.nan, F32),
-            "energy": np.zeros(h * w), "edges": edges}
+            "edges": edges}
+    energy = np.zeros(h * w)
     num = den = 0.0
     runs = []
-    t_fit = t_maps = 0.0
+    t_maps = 0.0
     if bar is not None:
         bar.update(max(0, bar.total - bar.n))          # the search's levels are done
         bar.total += h * w
@@ -145,7 +146,6 @@ def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     for ti in range(len(tiles)):
         t = get(ti)
         one = ([tiles[ti]], lambda _, t=t: t)
-        a = time.perf_counter()
         if polish:
             runs += _polish((h, w), bank, opts, state, one, record=False)
         if refine:
@@ -155,20 +155,24 @@ def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
         b = time.perf_counter()
         maps["coverage"][t.flat], maps["residual"][t.flat], maps["sigma"][t.flat] = \
             _tile_maps(bank, state, opts, t, edges)
-        maps["energy"][t.flat] = t.energy
+        energy[t.flat] = t.energy
         # the fit over every pixel with data, clipped and dark ones included (valid-only
         # errors flatter a capture whose highlights are clipped)
         num_t, den_t = _in_sample_sums(stack, bank, t, state.normals, state.c)
         num += num_t
         den += den_t
-        t_fit += b - a
         t_maps += time.perf_counter() - b
         if bar is not None:
             bar.update(t.obs.shape[0])
     if polish:
         _record_runs(state, runs, h * w)
+    # in-sample relative RMSE sqrt(sum_p r_p / sum_p E_p) from the per-pixel relative costs
+    ok = np.isfinite(state.cost) & (energy > 0)
+    e_ok = float(energy[ok].sum())
+    maps["in_sample"] = float(np.sqrt(np.sum(state.cost[ok] * energy[ok]) / e_ok)) \
+        if e_ok > 0 else float("nan")
     maps["in_sample_all"] = float(np.sqrt(num / den)) if den > 0 else float("nan")
-    return maps, t_fit, t_maps
+    return maps, t_maps
 
 
 def _as_library(library: Dictionary) -> tuple[list[str], NDArray[np.float32], Any]:
@@ -412,7 +416,7 @@ def reconstruct(
         state = _solve(stack, bank, valid, final, strength, bar=bar,
                        n0=n_start if first is not None else None, source=source,
                        prev_cost=keep)
-    maps, t_fit, t_maps = _finish(stack, bank, opts, state, source, strength, bar)
+    maps, t_maps = _finish(stack, bank, opts, state, source, strength, bar)
     t_solve = time.perf_counter() - t_maps
 
     # 4. flash scale / white balance
@@ -430,11 +434,7 @@ def reconstruct(
     # 5. confidence maps (computed tile by tile in _finish)
     cov, edges = maps["coverage"].reshape(h, w, -1), maps["edges"]
     resid, sig = maps["residual"].reshape(h, w), maps["sigma"].reshape(h, w)
-    ok = np.isfinite(state.cost) & (maps["energy"] > 0)
-    den = float(maps["energy"][ok].sum())
-    in_sample = float(np.sqrt(np.sum(state.cost[ok] * maps["energy"][ok]) / den)) \
-        if den > 0 else float("nan")
-    in_sample_all = maps["in_sample_all"]
+    in_sample, in_sample_all = maps["in_sample"], maps["in_sample_all"]
     t_end = time.perf_counter()
     if bar is not None:
         bar.update(bar.total - bar.n)

@@ -666,7 +666,7 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
             idx = hard[a:a + _RESTART_CHUNK]
             t = _pixel_data(stack, valid, idx)
             part = _State(state.normals[idx], state.c[idx], state.cost[idx])
-            won += _tries(opts, sub, part, np.arange(idx.size), (1, idx.size), t, bank,
+            won += _tries(opts, sub, part, np.arange(idx.size), (1, idx.size), [t], bank,
                           [slice(0, 1)], lambda _, t=t: t, None, l1w, weights, start, stop)
             state.normals[idx], state.c[idx], state.cost[idx] = part.normals, part.c, part.cost
             del t, part
@@ -682,7 +682,7 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
 
 
 def _tries(opts: ReconstructOptions, sub: ReconstructOptions, state: _State,
-           hard: NDArray[np.int64], shape: tuple[int, int], data: _Tile | list[_Tile],
+           hard: NDArray[np.int64], shape: tuple[int, int], data: list[_Tile],
            bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
            wts: NDArray | None, l1w: NDArray, weights: tuple[float, float, float],
            start: int, stop: int) -> int:
@@ -703,7 +703,7 @@ def _tries(opts: ReconstructOptions, sub: ReconstructOptions, state: _State,
     won = np.zeros(hard.size, bool)
     # each try's start: a bright half vector and the abundances fitted there
     tries, fits = [], []
-    for t in data if isinstance(data, list) else [data]:
+    for t in data:
         n_t = _bright_half_vectors(t, opts.restarts)                      # (R, chunk, 3)
         tries.append(n_t)
         fits.append([_fit_tile(bank, t, n, None, opts.channels) for n in n_t])
@@ -758,24 +758,12 @@ def _predict(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
     return out.reshape(stack.n_photos, h, w, 3)
 
 
-def _in_sample_error_all(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
-                         source: tuple[list[slice], Callable[[int], _Tile]]) -> float:
-    r"""Relative RMSE :math:`\sqrt{\sum (\hat I-I)^2 / \sum I^2}` of the fit over every pixel
-    and photo whose observation is finite, masked (clipped, dark) ones included: what
-    :func:`~uvbrdf.common.metrics.relative_rmse` of :func:`_predict` against the stack gives,
-    summed tile by tile (:func:`_in_sample_sums`; no full-size prediction in memory)."""
-    num = den = 0.0
-    for ti in range(len(source[0])):
-        a, b = _in_sample_sums(stack, bank, source[1](ti), normals, c)
-        num += a
-        den += b
-    return float(np.sqrt(num / den)) if den > 0 else float("nan")
-
-
 def _in_sample_sums(stack: AlignedStack, bank: SliceBank, t: _Tile, normals: NDArray,
                     c: NDArray) -> tuple[float, float]:
-    """One tile's share of :func:`_in_sample_error_all`: summed squared residual and summed
-    squared observation over its finite observations."""
+    r"""One tile's share of the relative RMSE :math:`\sqrt{\sum (\hat I-I)^2 / \sum I^2}` of the
+    fit over every pixel and photo whose observation is finite, masked (clipped, dark) ones
+    included (what :func:`~uvbrdf.common.metrics.relative_rmse` of :func:`_predict` against
+    the stack gives): summed squared residual and summed squared observation."""
     q = stack.n_photos
     p = t.obs.shape[0]
     num, den = np.empty(p), np.empty(p)
