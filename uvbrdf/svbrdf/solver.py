@@ -463,7 +463,7 @@ def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _St
     _set_threads(opts)
     rep = np.zeros(n_pix, np.int16)
     # the pixels' slices, kept between steps while their abundances do not change (when they
-    # fit in a quarter of the geometry cache's budget)
+    # fit in a quarter of the geometry cache's budget; else, walked by tile, for the tile)
     nh = bank_hjkc.shape[0]
     cache_tabs = n_pix * nh * 24 <= opts.cache_bytes / 4
     tabs = np.empty((n_pix if cache_tabs else 0, nh, 3))
@@ -472,9 +472,11 @@ def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _St
     zeros_n = np.zeros((0, 3), F32)
 
     def step(t: _Tile, r0: int, loc: NDArray[np.int64], median_cost: float,
-             nbar: NDArray | None, cbar: NDArray | None) -> NDArray[np.bool_]:
+             nbar: NDArray | None, cbar: NDArray | None,
+             cache: tuple[NDArray, NDArray] | None = None) -> NDArray[np.bool_]:
         """One candidate scan (and the update of the pixels that moved) for the active pixels
-        ``loc`` of the tile starting at flat index ``r0``; returns which of them moved."""
+        ``loc`` of the tile starting at flat index ``r0``; returns which of them moved.
+        ``cache``: the tile's own slice cache (else the image's, when it has one)."""
         gi = r0 + loc
         lv_p = lev[gi]
         # candidates of Eq. (6) at every pixel's own level (grouped by grid size)
@@ -497,10 +499,11 @@ def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _St
         outs = (np.empty((gi.size, 3), F32), np.empty((gi.size, k, 3), F32),
                 np.empty(gi.size, F32), np.empty(gi.size, np.bool_))
         r1 = r0 + t.obs.shape[0]
+        tabs_t, ok_t = (tabs[r0:r1], tab_ok[r0:r1]) if cache is None else cache
         search_step(loc, cand, t.half, t.light, t.view, t.theta_d, t.td_mean, t.irr, t.obs,
                     t.w, t.energy, np.ascontiguousarray(state.c[gi]), state.cost[gi],
                     bank_hjkc,
-                    bank.grid.n_theta_d, hard, tabs[r0:r1], tab_ok[r0:r1],
+                    bank.grid.n_theta_d, hard, tabs_t, ok_t,
                     float(alpha), float(beta),
                     zeros_n if nbar is None else np.ascontiguousarray(nbar[gi], F32),
                     float(mu), np.ascontiguousarray(state.c[gi] if cbar is None
@@ -550,12 +553,13 @@ def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _St
             sl = slice(r0, r1)
             per_it: list[tuple[int, int, float, float, int]] = []
             t = None
+            own = None if cache_tabs else (np.empty((r1 - r0, nh, 3)), np.zeros(r1 - r0, bool))
             while len(per_it) < opts.max_iter and np.any(lev[sl] < n_lev):
                 active0 = lev[sl] < n_lev
                 loc = np.flatnonzero(active0)
                 t = get(ti) if t is None else t
                 moved = np.zeros(r1 - r0, bool)
-                moved[loc] = step(t, r0, loc, median_cost, None, None)
+                moved[loc] = step(t, r0, loc, median_cost, None, None, own)
                 down = descend(sl, active0, moved)
                 per_it.append((int(active0.sum()), int(moved.sum()), *_sums(lev[sl], n_lev,
                                                                              state.cost[sl])))
