@@ -207,6 +207,13 @@ def kernel_section(size: int, photos: int, n_cand: int, repeat: int, peak_n: int
         res[f"achieved_gflops_{threads}t"] = round(flops / best / 1e9, 3)
         res[f"ns_per_candidate_photo_{threads}t"] = round(best / (p * n_cand * photos) * 1e9,
                                                           3)
+    step = search_step_section(t, bank, c, repeat)
+    per_cand = res["ns_per_candidate_photo_1t"] * photos / 1e3
+    step["candidate_us"] = round(per_cand, 3)
+    if step["moved_fraction"] > 0:
+        step["move_us"] = round((step["grid_step_us"] - step["setup_and_one_candidate_us"]
+                                 - 7 * per_cand) / step["moved_fraction"], 3)
+    res["search_step"] = step
     res["flops_per_candidate_photo"] = PHOTO_GEOMETRY_FLOPS + SCORE_ACCUMULATE_FLOPS
     res["flops_total"] = flops
     res["variable_projection_flops_per_candidate"] = variable_projection_flops(photos, k)
@@ -215,6 +222,48 @@ def kernel_section(size: int, photos: int, n_cand: int, repeat: int, peak_n: int
         res[f"fraction_of_peak_{threads}t"] = round(
             res[f"achieved_gflops_{threads}t"] / res[f"peak_matmul_gflops_{threads}t"], 4)
     return res
+
+
+def search_step_section(t: Any, bank: Any, c: np.ndarray, repeat: int) -> dict:
+    """One step of the compiled pattern search (``kernel.search_step``) split into its parts,
+    on one thread, microseconds per pixel: the set-up with one candidate (the pixel's rows, its
+    slice, the current normal's cost), each further candidate of Eq. (6) (from
+    :func:`kernel_section`'s scoring), and the refit of Eq. (7) of a pixel that moves (a 3 x 3
+    grid of 0.15 deg x 1.5 deg around the flat normal, minus the set-up and the candidates,
+    per moved pixel)."""
+    import numba
+
+    from uvbrdf.svbrdf.kernel import candidates_at, search_step
+    from uvbrdf.svbrdf.search import MAX_CANDIDATE_TILT
+
+    p, k = c.shape[0], c.shape[1]
+    hjkc = bank.hjkc()
+    numba.set_num_threads(1)
+    # a normal off the flat one, so that the grid's polar angles are not rings
+    n0 = np.tile(np.array([np.sin(0.05), 0, np.cos(0.05)], np.float32), (p, 1))
+    cost = np.zeros(p, np.float32)
+
+    def timed(cand: np.ndarray) -> tuple[float, float]:
+        outs = (np.empty((p, 3), np.float32), np.empty_like(c), np.empty(p, np.float32),
+                np.empty(p, bool))
+        best = float("inf")
+        for _ in range(repeat + 1):                    # the first call compiles / warms
+            t0 = time.perf_counter()
+            search_step(np.arange(p), cand, t.half, t.light, t.view, t.theta_d, t.td_mean,
+                        t.irr, t.obs, t.w, t.energy, c, cost, hjkc, bank.grid.n_theta_d,
+                        np.zeros(p, bool), np.empty((0, hjkc.shape[0], 3)), np.zeros(0, bool),
+                        0.0, 0.0, np.zeros((0, 3), np.float32), 0.0, c, False, 0.0,
+                        np.ones((k, 3)), True, 2, True, False, *outs)
+            best = min(best, time.perf_counter() - t0)
+        return best / p * 1e6, float(outs[3].mean())
+
+    one, _ = timed(np.repeat(n0[:, None], 10, axis=1))
+    grid = np.empty((p, 10, 3), np.float32)
+    candidates_at(n0, np.full(p, np.radians(0.15)), np.full(p, np.radians(1.5)), 3, 3,
+                  MAX_CANDIDATE_TILT, grid)
+    nine, moved = timed(grid)
+    return {"setup_and_one_candidate_us": round(one, 3), "grid_step_us": round(nine, 3),
+            "moved_fraction": round(moved, 3)}
 
 
 # ------------------------------------------------------------------------------------------------
