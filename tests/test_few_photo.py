@@ -249,3 +249,22 @@ def photo_subset_many(st: AlignedStack) -> AlignedStack:
     from uvbrdf.capture.stack import photo_subset
 
     return photo_subset(st, np.tile(np.arange(st.n_photos), 2))
+
+
+def test_n_valid_counts_valid_photos_and_survives_save(tmp_path):
+    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    from uvbrdf.svbrdf.few_photo import MIN_OBSERVATIONS, FewPhotoModel, fit_level
+    st, _ = fewphoto_scene("tile", resolution=12, seed=0)
+    st.valid[:, :3, :3] = False                 # a corner no photo sees validly
+    st.valid[0, :3, :3] = True                  # ... but one
+    m = fit_level(st, "baseline")
+    assert m.n_valid is not None and m.n_valid.shape == (12, 12)
+    assert np.all(m.n_valid[:3, :3] == 1)
+    assert np.array_equal(m.n_valid, st.valid.sum(0))
+    assert m.under_observed is not None and m.under_observed[:3, :3].all()
+    summary = m.meta["under_observed"]
+    assert summary["min_observations"] == MIN_OBSERVATIONS
+    assert summary["share"] == pytest.approx(float(m.under_observed.mean()))
+    assert summary["bbox"][0] == 0 and summary["bbox"][2] == 0
+    back = FewPhotoModel.load(m.save(tmp_path / "m.npz"))
+    assert np.array_equal(back.n_valid, m.n_valid)

@@ -60,7 +60,8 @@ from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.baseline import beckmann_lobe
 
-__all__ = ["LEVELS", "SHAPES", "DICTIONARIES", "FewPhotoModel", "fit_few_photo", "fit_level",
+__all__ = ["LEVELS", "SHAPES", "MIN_OBSERVATIONS", "under_observed_summary",
+           "DICTIONARIES", "FewPhotoModel", "fit_few_photo", "fit_level",
            "ggx_lobe", "heldout_scaled_error", "real_capture_dictionary",
            "choose_real_capture_model", "REAL_CAPTURE_MODEL", "FEW_PHOTOS"]
 
@@ -71,6 +72,8 @@ _M_GRID = np.geomspace(0.02, 0.7, 18)
 #: The lobe shapes: 0 Beckmann (the baseline's), 1 GGX / Trowbridge-Reitz (heavier tails).
 SHAPES = ("beckmann", "ggx")
 _GGX = (1,)
+#: A pixel seen validly by fewer photos than this is under-observed (:attr:`FewPhotoModel.n_valid`).
+MIN_OBSERVATIONS = 2
 
 
 @dataclass
@@ -80,7 +83,9 @@ class FewPhotoModel:
     ``normals`` (H, W, 3), ``albedo`` (H, W, 3), ``roughness`` (H, W) the lobe's m (Beckmann)
     or alpha (GGX), ``ks`` (H, W, 3); ``labels`` (H, W) segment per pixel; ``level`` (H, W)
     index into :data:`LEVELS` per pixel; ``meta`` the cross-validation table, the chosen levels
-    and the timing; ``lobe_shape`` (H, W) index into :data:`SHAPES` per pixel.
+    and the timing; ``lobe_shape`` (H, W) index into :data:`SHAPES` per pixel; ``n_valid``
+    (H, W) how many photos saw the pixel validly (neither clipped nor dark nor off the sample):
+    a pixel with fewer than :data:`MIN_OBSERVATIONS` is *under-observed*.
     """
 
     normals: NDArray[np.float32]
@@ -93,6 +98,12 @@ class FewPhotoModel:
     falloff_exponent: float = 0.0
     meta: dict[str, Any] = field(default_factory=dict)
     lobe_shape: NDArray[np.int8] | None = None
+    n_valid: NDArray[np.int16] | None = None
+
+    @property
+    def under_observed(self) -> NDArray[np.bool_] | None:
+        """(H, W) True where fewer than :data:`MIN_OBSERVATIONS` photos saw the pixel validly."""
+        return None if self.n_valid is None else self.n_valid < MIN_OBSERVATIONS
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -149,6 +160,8 @@ class FewPhotoModel:
             "falloff_exponent": np.array(self.falloff_exponent),
             "lobe_shape": (np.zeros(self.shape, np.int8) if self.lobe_shape is None
                            else self.lobe_shape),
+            "n_valid": (np.full(self.shape, -1, np.int16) if self.n_valid is None
+                        else self.n_valid),
             "meta": np.array(json.dumps(self.meta, default=str))}, fmt=FORMAT)
 
     @classmethod
@@ -157,7 +170,8 @@ class FewPhotoModel:
         d = load_npz(path, FORMAT, "few-photo model", "run `uvbrdf reconstruct --model auto`")
         return cls(d["normals"], d["albedo"], d["roughness"], d["ks"], d["labels"], d["level"],
                    d["world_points"], float(d["falloff_exponent"]), json.loads(str(d["meta"])),
-                   d["lobe_shape"] if "lobe_shape" in d else None)
+                   d["lobe_shape"] if "lobe_shape" in d else None,
+                   d["n_valid"] if "n_valid" in d and d["n_valid"].min() >= 0 else None)
 
     def render_photo(self, stack: AlignedStack, q: int) -> NDArray[np.float32]:
         """Re-render photo ``q`` of ``stack`` (its camera, light and intensity)."""
@@ -520,11 +534,42 @@ def _as_model(fit: _Fit, stack: AlignedStack, level: int | NDArray, meta: dict[s
     lev = np.broadcast_to(np.asarray(level, np.int8).reshape(-1), (h * w,)).reshape(h, w).copy() \
         if np.ndim(level) else np.full((h, w), int(level), np.int8)
     shape = np.zeros(h * w, np.int8) if fit.shape is None else fit.shape
+    n_valid = _n_valid(stack)
+    meta.setdefault("under_observed", under_observed_summary(n_valid))
     return FewPhotoModel(fit.n.reshape(h, w, 3).astype(F32), fit.a.reshape(h, w, 3).astype(F32),
                          fit.m.reshape(h, w).astype(F32), fit.ks.reshape(h, w, 3).astype(F32),
                          fit.labels.reshape(h, w).astype(np.int16), lev, stack.world_points,
                          stack.falloff_exponent + falloff, meta,
-                         shape.reshape(h, w).astype(np.int8))
+                         shape.reshape(h, w).astype(np.int8), n_valid)
+
+
+def _n_valid(stack: AlignedStack) -> NDArray[np.int16]:
+    """(H, W) the number of photos with a valid, finite observation of each pixel."""
+    fin = np.all(np.isfinite(stack.intensities), -1)
+    return np.sum(stack.valid & fin, axis=0).astype(np.int16)
+
+
+def under_observed_summary(n_valid: ArrayLike) -> dict[str, Any]:
+    """The share of under-observed pixels (fewer than :data:`MIN_OBSERVATIONS` valid photos)
+    and where they lie: the bounding box (rows, columns) and the share per image quadrant.
+
+    Examples
+    --------
+    >>> s = under_observed_summary(np.array([[0, 3], [5, 9]]))
+    >>> s["share"], s["bbox"]
+    (0.25, [0, 1, 0, 1])
+    """
+    nv = np.asarray(n_valid)
+    u = nv < MIN_OBSERVATIONS
+    h, w = nv.shape
+    rows, cols = np.nonzero(u)
+    bbox = ([int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1]
+            if rows.size else None)
+    quads = {f"{a}-{b}": float(u[sa, sb].mean()) if u[sa, sb].size else 0.0
+             for a, sa in (("top", slice(0, h // 2 or 1)), ("bottom", slice(h // 2, None)))
+             for b, sb in (("left", slice(0, w // 2 or 1)), ("right", slice(w // 2, None)))}
+    return {"share": float(u.mean()), "min_observations": MIN_OBSERVATIONS, "bbox": bbox,
+            "share_by_quadrant": quads}
 
 
 def fit_level(stack: AlignedStack, level: str = "baseline", *, n_segments: int = 3,
