@@ -1,17 +1,27 @@
 """Benchmark of the few-photo model on the realistic suite: held-out photos, novel lights, normals.
 
-For each scene of :mod:`uvbrdf.capture.fewphoto_scenes` (card with metallic ink, embossed lid,
-glossy tile with grout; 9 photos, 8-bit gamma, ~4 % clipped, 0.5-1 px misregistration,
-vignetting) it reports, for the project's flat-normal Lambert + global-lobe baseline
-(:func:`uvbrdf.svbrdf.baseline.fit_baseline`) and the few-photo model
-(:func:`uvbrdf.svbrdf.few_photo.fit_few_photo`, its level chosen inside every fit):
+Each scene of :mod:`uvbrdf.capture.fewphoto_scenes` is run as it was first built
+(``realism="ideal"``: card with metallic ink, embossed lid, glossy tile with grout; 9 photos,
+8-bit gamma, ~4 % clipped, 0.5-1 px misregistration, vignetting) and with what real captures get
+wrong (``realism="real"``: an unknown 5-15 mm flash offset, recorded camera positions off by
+2-15 mm, per-photo exposure jitter, a cos^2 flash profile, a black-level clamp), plus the two
+harder scenes (``grazing``: camera ~10 cm above a 10 cm glossy tile, about a fifth of the pixels
+valid in at most one photo; ``relief``: normals tilted by tens of degrees).  For the project's
+flat-normal Lambert + global-lobe baseline (:func:`uvbrdf.svbrdf.baseline.fit_baseline`) and the
+few-photo model (:func:`uvbrdf.svbrdf.few_photo.fit_few_photo` with its defaults, its level chosen
+inside every fit) it reports:
 
 * **leave-one-photo-out**: each photo held out in turn, both fitted on the other 8 (the model's
-  own choice re-run inside, nested), the held-out photo re-rendered; relative linear RMSE after
-  one global scale, clipped pixels as lower bounds (:func:`uvbrdf.svbrdf.few_photo.
-  heldout_scaled_error`), mean over the 9 folds and the folds where the model is worse;
+  own choice re-run inside, nested), the held-out photo re-rendered at its *recorded* camera and
+  light; relative linear RMSE after one global scale, clipped pixels as lower bounds
+  (:func:`uvbrdf.svbrdf.few_photo.heldout_scaled_error`), mean over the 9 folds and the folds
+  where the model is worse; a scene is **broken** when its mean held-out error is >= 0.95 (no
+  better than predicting zero);
+* **in-sample**: fitted on all 9 photos, the same metric on each of them, mean;
+* **level shares** of the fit on all 9 photos and of every fold;
 * **novel lights**: fitted on all 9 photos, rendered at 6 collocated flash positions none of the
-  photos used, against the true sample (same vignetting), same metric without clipping;
+  photos used, against the true sample (same vignetting and flash profile), same metric without
+  clipping;
 * **normals**: mean angular error against the true normals (the baseline's are flat);
 * **timing**: the model on 256 x 256 x 9 photos including its model choice, beside the baseline
   on the same stack (the reference of the ratio).
@@ -21,7 +31,7 @@ Writes ``benchmarks/results/few_photo.json`` with the table.
 Usage::
 
     .venv/bin/python benchmarks/few_photo.py            # 128 px study + 256 px timing
-    .venv/bin/python benchmarks/few_photo.py --quick    # 40 px, no 256 px timing (smoke test)
+    .venv/bin/python benchmarks/few_photo.py --quick    # 16 px, 2 folds, no timing (smoke test)
 """
 
 from __future__ import annotations
@@ -47,6 +57,13 @@ from _common import (  # noqa: E402
 RESULTS = HERE / "results" / "few_photo.json"
 
 
+#: (scene, realism) rows of the study: the first suite as built, then with real flaws, then the
+#: harder scenes (with real flaws).
+ROWS = (("card", "ideal"), ("lid", "ideal"), ("tile", "ideal"), ("card", "real"),
+        ("lid", "real"), ("tile", "real"), ("grazing", "real"), ("relief", "real"))
+BROKEN = 0.95
+
+
 def _vignette(gt, cam):  # noqa: ANN001, ANN202
     ray = gt.world_points.astype(np.float64) - cam
     ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
@@ -54,18 +71,27 @@ def _vignette(gt, cam):  # noqa: ANN001, ANN202
     return (np.clip(ray @ ax, 0, 1) ** 4)[..., None]
 
 
-def scene_row(name: str, resolution: int, seed: int) -> dict:
+def _r(x: float) -> float:
+    return round(float(x), 4)
+
+
+def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
+              folds: int | None = None) -> dict:
     from uvbrdf.capture.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
     from uvbrdf.capture.stack import photo_subset
     from uvbrdf.svbrdf.baseline import fit_baseline
     from uvbrdf.svbrdf.few_photo import fit_few_photo, heldout_scaled_error
     from uvbrdf.svbrdf.result import angular_error
 
-    st, gt = fewphoto_scene(name, resolution=resolution, seed=seed)
+    st, gt = fewphoto_scene(name, realism=realism, resolution=resolution, seed=seed)
     q = st.n_photos
     clipped = ~st.valid & np.any(st.intensities >= 0.98, -1)
+
+    def err(pred: np.ndarray, k: int) -> float:
+        return heldout_scaled_error(pred, st.intensities[k], st.valid[k], clipped[k])[0]
+
     loo_b, loo_m, chosen = [], [], []
-    for hq in range(q):
+    for hq in range(q if folds is None else min(folds, q)):
         tr = np.setdiff1d(np.arange(q), [hq])
         sub = photo_subset(st, tr)
         b = fit_baseline(sub)
@@ -73,34 +99,45 @@ def scene_row(name: str, resolution: int, seed: int) -> dict:
             warnings.simplefilter("ignore")
             m = fit_few_photo(sub)
         cp, lp = st.camera_positions[hq], st.light_positions[hq]
-        loo_b.append(heldout_scaled_error(b.render(cp, lp), st.intensities[hq], st.valid[hq],
-                                          clipped[hq])[0])
-        loo_m.append(heldout_scaled_error(m.render(cp, lp, 1.0, st.light_axes[hq]),
-                                          st.intensities[hq], st.valid[hq], clipped[hq])[0])
-        chosen.append(m.meta["level_share"])
+        loo_b.append(err(b.render(cp, lp), hq))
+        loo_m.append(err(m.render(cp, lp, 1.0, st.light_axes[hq]), hq))
+        chosen.append({k: round(v, 3) for k, v in m.meta["level_share"].items()})
     b = fit_baseline(st)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         m = fit_few_photo(st)
+    ins_b = [err(b.render(st.camera_positions[k], st.light_positions[k]), k) for k in range(q)]
+    ins_m = [err(m.render_photo(st, k), k) for k in range(q)]
     nl_b, nl_m = [], []
     ones = np.ones(gt.normals.shape[:2], bool)
-    for lp in novel_lights(0.08):
-        truth = render_truth(gt, lp, lp) * _vignette(gt, lp)
+    size = float(np.ptp(gt.world_points[..., 0])) + st.pixel_size
+    for lp in novel_lights(size):
+        truth = render_truth(gt, lp, lp, 1.0, -lp / np.linalg.norm(lp),
+                             gt.flash_profile) * _vignette(gt, lp)
         nl_b.append(heldout_scaled_error(b.render(lp, lp), truth, ones)[0])
         nl_m.append(heldout_scaled_error(m.render(lp, lp), truth, ones)[0])
     flat = np.zeros_like(gt.normals)
     flat[..., 2] = 1
+    lb, lm = float(np.mean(loo_b)), float(np.mean(loo_m))
     return {
-        "scene": name, "resolution": resolution, "photos": q,
-        "clipped_fraction": round(float(gt.clipped_fraction), 4),
-        "loo_baseline": round(float(np.mean(loo_b)), 4),
-        "loo_model": round(float(np.mean(loo_m)), 4),
-        "loo_gain": round(float(1 - np.mean(loo_m) / np.mean(loo_b)), 4),
+        "scene": name, "realism": realism, "resolution": resolution, "photos": q,
+        "folds": len(loo_m),
+        "clipped_fraction": _r(gt.clipped_fraction),
+        "under_observed_fraction": _r(gt.under_observed_fraction),
+        "flash_offset_mm": (None if gt.flash_offset_camera is None
+                            else round(float(np.linalg.norm(gt.flash_offset_camera)) * 1e3, 2)),
+        "flash_offset_known": gt.flash_offset_known,
+        "pose_error_mm": [round(float(x) * 1e3, 2) for x in np.linalg.norm(gt.pose_errors, axis=1)],
+        "exposure_gains": [round(float(x), 3) for x in gt.exposure_gains],
+        "flash_profile_k": gt.flash_profile,
+        "loo_baseline": _r(lb), "loo_model": _r(lm), "loo_gain": _r(1 - lm / lb),
+        "broken_model": lm >= BROKEN, "broken_baseline": lb >= BROKEN,
+        "model_above_baseline": lm > lb,
         "loo_folds_model_worse": int(np.sum(np.array(loo_m) > np.array(loo_b))),
-        "loo_per_fold_baseline": [round(float(x), 4) for x in loo_b],
-        "loo_per_fold_model": [round(float(x), 4) for x in loo_m],
-        "novel_baseline": round(float(np.mean(nl_b)), 4),
-        "novel_model": round(float(np.mean(nl_m)), 4),
+        "loo_per_fold_baseline": [_r(x) for x in loo_b],
+        "loo_per_fold_model": [_r(x) for x in loo_m],
+        "in_sample_baseline": _r(np.mean(ins_b)), "in_sample_model": _r(np.mean(ins_m)),
+        "novel_baseline": _r(np.mean(nl_b)), "novel_model": _r(np.mean(nl_m)),
         "normals_baseline_deg": round(float(np.degrees(np.mean(angular_error(flat, gt.normals)))),
                                       3),
         "normals_model_deg": round(float(np.degrees(np.mean(angular_error(m.normals,
@@ -109,6 +146,7 @@ def scene_row(name: str, resolution: int, seed: int) -> dict:
         "level_share_all_photos": {k: round(v, 3) for k, v in m.meta["level_share"].items()},
         "fell_back_all_photos": m.meta["fell_back"],
         "falloff_exponent": m.meta["falloff_exponent"],
+        "albedo_max": _r(np.max(m.albedo)), "ks_max": _r(np.max(m.ks)),
         "cv_heldout_mean": [round(x, 4) for x in m.meta["cv"]["heldout_mean"]],
         "cv_heldout_se": [round(x, 4) for x in m.meta["cv"]["heldout_se"]],
         "level_share_per_fold": chosen,
@@ -139,7 +177,7 @@ def timing_256(seed: int) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="40 px, no 256 px timing")
+    ap.add_argument("--quick", action="store_true", help="16 px, 2 folds, no 256 px timing")
     ap.add_argument("--resolution", type=int, default=128, help="pixels of the study (128)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
@@ -158,25 +196,49 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.out}")
         return 0
 
-    from uvbrdf.capture.fewphoto_scenes import SCENES
-
-    res = 40 if args.quick else args.resolution
+    res = 16 if args.quick else args.resolution
+    folds = 2 if args.quick else None
     rows = []
-    for name in SCENES:
-        rows.append(scene_row(name, res, args.seed))
+    load0 = load_average()
+    for name, realism in ROWS:
+        rows.append(scene_row(name, res, args.seed, realism, folds))
         r = rows[-1]
-        print(f"{name:5s} LOO baseline {r['loo_baseline']:.3f} model {r['loo_model']:.3f} "
-              f"({100 * r['loo_gain']:+.0f} %, worse on {r['loo_folds_model_worse']}/9); novel "
+        flag = " BROKEN" if r["broken_model"] else (" above baseline" if r[
+            "model_above_baseline"] else "")
+        print(f"{name:7s} {realism:5s} LOO baseline {r['loo_baseline']:.3f} model "
+              f"{r['loo_model']:.3f} ({100 * r['loo_gain']:+.0f} %, worse on "
+              f"{r['loo_folds_model_worse']}/{r['folds']}){flag}; in-sample "
+              f"{r['in_sample_baseline']:.3f} / {r['in_sample_model']:.3f}; novel "
               f"{r['novel_baseline']:.3f} / {r['novel_model']:.3f}; normals "
               f"{r['normals_baseline_deg']:.1f} / {r['normals_model_deg']:.1f} deg; "
-              f"{r['chosen_all_photos']}", flush=True)
-    out = {"machine": machine_info(), "rows": rows,
-           "mean_loo_gain": round(float(np.mean([r["loo_gain"] for r in rows])), 4),
+              f"{r['chosen_all_photos']} {r['level_share_all_photos']}", flush=True)
+
+    def summary(sel: list[dict]) -> dict:
+        return {"rows": [f"{r['scene']}/{r['realism']}" for r in sel],
+                "mean_loo_baseline": _r(np.mean([r["loo_baseline"] for r in sel])),
+                "mean_loo_model": _r(np.mean([r["loo_model"] for r in sel])),
+                "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in sel])),
+                "broken": [f"{r['scene']}/{r['realism']}" for r in sel if r["broken_model"]],
+                "above_baseline": [f"{r['scene']}/{r['realism']}" for r in sel
+                                   if r["model_above_baseline"]]}
+
+    ideal = [r for r in rows if r["realism"] == "ideal"]
+    real = [r for r in rows if r["realism"] == "real"]
+    out = {"machine": machine_info(), "quick": bool(args.quick), "rows": rows,
+           "summary_ideal": summary(ideal), "summary_real": summary(real),
+           "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in ideal])),
+           "load_average": [load0, load_average()], "reference_s": reference_seconds(),
+           "broken_threshold": BROKEN,
            "metric": "relative linear RMSE after one global scale; clipped pixels as lower "
-                     "bounds (held-out photos); novel lights against the true sample"}
+                     "bounds (held-out photos, at their recorded camera and light); novel lights "
+                     "against the true sample"}
     if not args.quick:
         out["timing_256x256x9"] = timing_256(args.seed)
-    print(f"mean leave-one-photo-out gain over the baseline: {100 * out['mean_loo_gain']:.0f} %")
+    for key in ("summary_ideal", "summary_real"):
+        sm = out[key]
+        print(f"{key}: mean LOO baseline {sm['mean_loo_baseline']:.3f} model "
+              f"{sm['mean_loo_model']:.3f} (mean gain {100 * sm['mean_loo_gain']:.0f} %); broken "
+              f"{sm['broken'] or 'none'}; above baseline {sm['above_baseline'] or 'none'}")
     write_json(args.out, out)
     print(f"wrote {args.out}")
     return 0

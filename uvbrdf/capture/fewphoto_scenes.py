@@ -5,14 +5,41 @@ Real rectified hand-held captures of near-planar samples (e.g. the MaterialGAN d
 (Hui et al. 2017, Sec. 4) in everything that makes a per-pixel fit overfit: **9 photos** from
 10-30 cm, **8-bit gamma-2.2** values with **2-6 % of the pixels clipped** in the highlights, an
 unknown flash power, **0.5-1 px misregistration**, lens **vignetting**, and materials that are in
-no dictionary.  :func:`fewphoto_scene` simulates three such samples with ground truth:
+no dictionary.  :func:`fewphoto_scene` simulates such samples with ground truth:
 
 * ``"card"`` -- a printed card: a textured diffuse print on paper (GGX, alpha 0.42) with
   metallic-ink glyphs (coloured conductor-like Fresnel, alpha 0.11) and a gentle bend;
 * ``"lid"`` -- an embossed plastic lid: one coloured plastic (alpha 0.07, F0 0.045) with raised
   discs and ridges (normals tilted up to ~25 degrees at their flanks);
 * ``"tile"`` -- a glossy mosaic tile: squares of glazed colours (alpha 0.035) in a recessed,
-  rough, grey grout with bevelled edges.
+  rough, grey grout with bevelled edges;
+* ``"grazing"`` -- a close, grazing capture: a glazed ceramic tile, 10 cm on a side, in a 3 x 3
+  checker of near-black glaze (alpha 0.03, at the corners) and coloured glazes (alpha 0.09),
+  the camera about 10 cm above it, so that view and light are grazing at the edges; with
+  ``realism="real"`` about a fifth of the pixels are valid (neither clipped nor dark) in at
+  most one photo;
+* ``"relief"`` -- a non-flat sample: an embossed plaque (domes and ridges, normals tilted by
+  tens of degrees, up to ~45) in a satin lacquer (alpha 0.2) on a rougher ground.
+
+**Realism.**  With ``realism="ideal"`` the stack records what the photos were taken with (the
+flash 8 mm from the lens, at a known position; exact camera positions; one exposure; an
+isotropic flash): the suite as it was first built.  ``realism="real"`` adds what real captures
+get wrong, each drawn once per capture from its own random stream (the sample, the poses, the
+shifts and the noise are those of the ideal capture of the same seed):
+
+* an **unknown flash offset** of 5-15 mm from the lens, in the camera frame (the same in every
+  photo); the photos are rendered with the true flash, the stack records light = camera (as
+  public datasets do);
+* **camera positions recorded with errors** of millimetres to centimetres (log-uniform
+  magnitude, random direction per photo); the photos are rendered at the true pose, the stack
+  records the perturbed one (and the flash axis that follows from it);
+* a **per-photo exposure gain** jitter (log-normal, 10 %);
+* a **flash angular profile** :math:`\cos^k` about the flash axis (the true camera's optical
+  axis), unknown to a fit.
+* the **black-level clamp** of a phone's pipeline (a linear 0.002 subtracted before the gamma,
+  clamped at 0), which crushes the shadows to codes near 0, so that dark pixels are marked
+  invalid as in real 8-bit photos (the grazing scene's under-observed fifth comes from it
+  and from its clipped highlights).
 
 The reflectance is the GGX microfacet model with Schlick's Fresnel and a Lambertian floor
 (Walter et al. 2007; :class:`uvbrdf.brdf.models.GGX`) per pixel, with parameters chosen away from
@@ -23,7 +50,8 @@ read noise, the 2.2 gamma, 8-bit quantisation and clipping; the returned
 :class:`uvbrdf.capture.stack.AlignedStack` holds the decoded linear values, clipped pixels marked
 invalid (their values kept: they are lower bounds), no light intensity (unknown flash scale).
 
-Ground truth: normals, the per-pixel GGX parameters and :func:`render_truth` for novel lights.
+Ground truth: normals, the per-pixel GGX parameters, the true poses, flash and gains, and
+:func:`render_truth` for novel lights.
 """
 
 from __future__ import annotations
@@ -37,23 +65,51 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.brdf.models import GGX
 from uvbrdf.capture.align import rectification_grid
 from uvbrdf.capture.capture_io import gamma22_to_linear, linear_to_gamma22
+from uvbrdf.capture.image_formation import flash_falloff
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["SCENES", "FewPhotoTruth", "fewphoto_scene", "render_truth", "novel_lights"]
+__all__ = ["SCENES", "HARD_SCENES", "ALL_SCENES", "REALISMS", "FewPhotoTruth", "fewphoto_scene",
+           "render_truth", "novel_lights", "under_observed_fraction"]
 
+#: The first suite's scenes (flat-ish samples, 10-30 cm).
 SCENES = ("card", "lid", "tile")
+#: The harder scenes: a close grazing capture and a non-flat sample.
+HARD_SCENES = ("grazing", "relief")
+ALL_SCENES = SCENES + HARD_SCENES
+REALISMS = ("ideal", "real")
 F32 = np.float32
+
+#: Per scene: sample side (m), camera heights (m), clipped share of all pixels.
+_GEOMETRY: dict[str, tuple[float, tuple[float, float], float]] = {
+    "card": (0.08, (0.10, 0.30), 0.04), "lid": (0.08, (0.10, 0.30), 0.04),
+    "tile": (0.08, (0.10, 0.30), 0.04), "grazing": (0.10, (0.09, 0.11), 0.06),
+    "relief": (0.08, (0.10, 0.30), 0.04),
+}
+#: The grazing scene's near-black glaze: diffuse albedo and GGX alpha.
+_GRAZING_BLACK = 0.001
+_GRAZING_ALPHA = 0.03
+#: ``realism="real"`` defaults: flash offset range (m), pose error range (m), log-normal gain
+#: jitter, flash profile exponent k, black level (linear).
+_REAL: dict[str, Any] = {"flash_offset_m": (0.005, 0.015), "pose_error_m": (0.002, 0.015),
+                         "gain_jitter": 0.10, "flash_profile": 2.0, "black_level": 0.002}
 
 
 @dataclass
 class FewPhotoTruth:
-    """Ground truth of a simulated few-photo capture.
+    r"""Ground truth of a simulated few-photo capture.
 
     ``normals`` (H, W, 3); GGX maps ``rho_d`` (H, W, 3), ``f0`` (H, W, 3), ``alpha`` (H, W);
-    ``labels`` (H, W) int (0 = base material, 1 = ink / relief / grout); ``world_points``
+    ``labels`` (H, W) int (0 = base material, 1 = ink / relief / grout / inlay); ``world_points``
     (H, W, 3); ``gain`` the linear exposure scale the photos were taken with (unknown to a fit);
-    ``clipped_fraction``.
+    ``clipped_fraction``.  What the photos were really taken with (the stack may record
+    otherwise): ``camera_positions``, ``light_positions`` and ``light_axes`` (Q, 3),
+    ``flash_offset_camera`` (3,) the flash's offset from the lens in the camera frame (x right,
+    y up, z along the optical axis; None for the ideal offset, fixed in the world frame) and
+    whether the stack knows it (``flash_offset_known``), ``pose_errors`` (Q, 3)
+    recorded minus true camera position, ``exposure_gains`` (Q,) the per-photo factor on top of
+    ``gain``, ``flash_profile`` the k of the flash's :math:`\cos^k` profile, and
+    ``under_observed_fraction``, the share of pixels valid in at most one photo.
     """
 
     name: str
@@ -65,6 +121,16 @@ class FewPhotoTruth:
     world_points: NDArray[np.float32]
     gain: float
     clipped_fraction: float
+    realism: str = "ideal"
+    camera_positions: NDArray[np.float64] | None = None
+    light_positions: NDArray[np.float64] | None = None
+    light_axes: NDArray[np.float64] | None = None
+    flash_offset_camera: NDArray[np.float64] | None = None
+    flash_offset_known: bool = True
+    pose_errors: NDArray[np.float64] | None = None
+    exposure_gains: NDArray[np.float64] | None = None
+    flash_profile: float = 0.0
+    under_observed_fraction: float = 0.0
 
 
 def _smooth_noise(rng: np.random.Generator, n: int, sigma: float) -> NDArray[np.float64]:
@@ -123,8 +189,39 @@ def _maps(name: str, n: int, px: float, rng: np.random.Generator) -> tuple[NDArr
         z = -0.8e-3 * np.clip(1 - (edge - 0.06) / 0.05, 0, 1) ** 2 * (edge < 0.11)
         z = gaussian_filter(z, 0.6)
         labels = grout
+    elif name == "grazing":
+        glaze = _smooth_noise(rng, n, n / 10)
+        fine = _smooth_noise(rng, n, n / 50)
+        black = _GRAZING_BLACK * np.stack([1 + 0.3 * glaze, 1 + 0.2 * fine, 1.6 - 0.3 * glaze], -1)
+        k = 3                                      # a 3 x 3 checker: black glaze at the corners
+        light = (np.floor(xx * k) + np.floor(yy * k)) % 2 == 1
+        light_cols = np.array([[0.62, 0.50, 0.34], [0.30, 0.48, 0.60], [0.55, 0.58, 0.52],
+                               [0.64, 0.40, 0.30]])
+        rho = np.where(light[..., None], light_cols[np.floor(xx * k).astype(int)
+                                                    + np.floor(yy * k).astype(int) - 1
+                                                    ] * (1 + 0.1 * fine[..., None]), black)
+        f0 = np.full((n, n, 3), 0.045)
+        alpha = np.where(light, 0.09, _GRAZING_ALPHA)
+        z = 0.4e-3 * ((xx - 0.5) ** 2 + (yy - 0.5) ** 2)          # a slightly dished tile
+        labels = light
+    elif name == "relief":
+        paint = _smooth_noise(rng, n, n / 14)
+        domes = np.zeros((n, n))
+        for cx, cy, r in ((0.25, 0.28, 0.10), (0.68, 0.25, 0.08), (0.30, 0.72, 0.12),
+                          (0.72, 0.70, 0.13), (0.50, 0.50, 0.06)):
+            d = np.hypot(xx - cx, yy - cy) / r
+            domes += np.sqrt(np.clip(1 - d**2, 0, None))
+        ridges = np.clip(np.cos(2 * np.pi * (xx - 0.4 * yy) * 7), 0, None) ** 2
+        z = 3.5e-3 * gaussian_filter(domes, n / 90) + 0.9e-3 * ridges * (domes < 0.05)
+        raised = domes > 0.05
+        rho = np.where(raised[..., None], np.stack([0.20 + 0.04 * paint, 0.32 + 0.03 * paint,
+                                                    0.45 + 0.05 * paint], -1),
+                       [0.40, 0.36, 0.30])
+        f0 = np.where(raised[..., None], 0.05, 0.03) * np.ones(3)
+        alpha = np.where(raised, 0.20, 0.45)
+        labels = raised
     else:
-        raise UvbrdfError(f"fewphoto_scene: name must be one of {SCENES}, got {name!r}")
+        raise UvbrdfError(f"fewphoto_scene: name must be one of {ALL_SCENES}, got {name!r}")
     return rho, f0, alpha, z, labels
 
 
@@ -144,10 +241,13 @@ def novel_lights(size_m: float, n: int = 6, seed: int = 100) -> NDArray[np.float
 
 
 def render_truth(truth: FewPhotoTruth, camera_position: ArrayLike, light_position: ArrayLike,
-                 light_intensity: ArrayLike = 1.0) -> NDArray[np.float32]:
+                 light_intensity: ArrayLike = 1.0, light_axis: ArrayLike | None = None,
+                 falloff_exponent: float = 0.0) -> NDArray[np.float32]:
     r"""Linear image (H, W, 3) of the true sample for one camera and point light:
-    :math:`E f_r(\mathbf n, \mathbf l, \mathbf v) (\mathbf n\cdot\mathbf l) / r^2`, no vignetting,
-    no clipping (the reference for novel-light errors).
+    :math:`E\,a\,f_r(\mathbf n, \mathbf l, \mathbf v) (\mathbf n\cdot\mathbf l) / r^2`, no
+    vignetting, no clipping (the reference for novel-light errors), with the flash's angular
+    profile :math:`a = \cos^k` about ``light_axis`` when ``falloff_exponent`` k is not 0
+    (:func:`uvbrdf.capture.image_formation.flash_falloff`).
 
     Examples
     --------
@@ -166,43 +266,117 @@ def render_truth(truth: FewPhotoTruth, camera_position: ArrayLike, light_positio
     f = model.eval_nlv(n, ld, vd)
     cos_i = np.clip(np.sum(n * ld, -1), 0, None)
     e = np.broadcast_to(np.asarray(light_intensity, float), (3,))
+    if falloff_exponent:
+        ax = np.asarray([0.0, 0.0, -1.0] if light_axis is None else light_axis, float)
+        cos_i = cos_i * flash_falloff(ld, ax / np.linalg.norm(ax), falloff_exponent)
     return (e * f * (cos_i / r**2)[..., None]).astype(F32)
+
+
+def under_observed_fraction(valid: ArrayLike, at_most: int = 1) -> float:
+    """Share of pixels valid in at most ``at_most`` photos of a (Q, H, W) validity mask.
+
+    Examples
+    --------
+    >>> v = np.zeros((3, 2, 2), bool); v[:, 0] = True; v[0, 1, 0] = True
+    >>> under_observed_fraction(v)
+    0.5
+    """
+    v = np.asarray(valid, bool)
+    return float(np.mean(v.sum(axis=0) <= at_most))
+
+
+def _camera_frames(cams: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(Q, 3, 3) rows right, up, forward of cameras looking at the origin (the sample's centre),
+    right in the world's x-z plane (a phone held level)."""
+    fwd = -cams / np.linalg.norm(cams, axis=1, keepdims=True)
+    right = np.cross(fwd, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right, axis=1, keepdims=True)
+    up = np.cross(right, fwd)
+    return np.stack([right, up, fwd], axis=1)
+
+
+def _real_flaws(name: str, seed: int, n_photos: int, flash_offset_m: float | None,
+                pose_error_m: tuple[float, float] | None, gain_jitter: float | None,
+                flash_profile: float | None) -> tuple[float, tuple[float, float], float, float,
+                                                      NDArray, NDArray, NDArray]:
+    """Draw the ``realism="real"`` flaws from their own stream: offset distance, pose-error range,
+    jitter, profile, the camera-frame offset (3,), pose errors (Q, 3) and gains (Q,)."""
+    frng = np.random.default_rng([seed, 1 + ALL_SCENES.index(name)])
+    off = (float(frng.uniform(*_REAL["flash_offset_m"])) if flash_offset_m is None
+           else float(flash_offset_m))
+    pe = _REAL["pose_error_m"] if pose_error_m is None else pose_error_m
+    gj = float(_REAL["gain_jitter"] if gain_jitter is None else gain_jitter)
+    k = float(_REAL["flash_profile"] if flash_profile is None else flash_profile)
+    a = frng.uniform(0, 2 * np.pi)
+    off_cam = off * np.array([np.cos(a), np.sin(a), 0.0])
+    lo, hi = float(pe[0]), float(pe[1])
+    mag = (np.exp(frng.uniform(np.log(lo), np.log(hi), n_photos)) if lo > 0
+           else frng.uniform(lo, hi, n_photos))
+    d = frng.standard_normal((n_photos, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    gains = np.exp(gj * frng.standard_normal(n_photos))
+    return off, (lo, hi), gj, k, off_cam, mag[:, None] * d, gains
 
 
 def fewphoto_scene(
     name: str,
     *,
+    realism: str = "ideal",
     resolution: int = 256,
-    size_m: float = 0.08,
+    size_m: float | None = None,
     n_photos: int = 9,
-    heights_m: tuple[float, float] = (0.10, 0.30),
-    clip_fraction: float = 0.04,
+    heights_m: tuple[float, float] | None = None,
+    clip_fraction: float | None = None,
     misregistration_px: tuple[float, float] = (0.5, 1.0),
     vignetting: float = 4.0,
-    flash_offset_m: float = 0.008,
+    flash_offset_m: float | None = None,
+    pose_error_m: tuple[float, float] | None = None,
+    gain_jitter: float | None = None,
+    flash_profile: float | None = None,
+    black_level: float | None = None,
     noise: float = 0.01,
     seed: int = 0,
 ) -> tuple[AlignedStack, FewPhotoTruth]:
-    """Simulate one realistic few-photo capture (module text) with its ground truth.
+    r"""Simulate one realistic few-photo capture (module text) with its ground truth.
 
     Parameters
     ----------
-    name : {"card", "lid", "tile"}
+    name : {"card", "lid", "tile", "grazing", "relief"}
+    realism : {"ideal", "real"}
+        ``"ideal"``: the stack records the true flash, poses and exposure; ``"real"``: unknown
+        flash offset, recorded poses with errors, per-photo gain jitter and a flash profile
+        (module text).  The flaw arguments below override either.
     resolution : int
         Pixels of the square rectified grid.
-    size_m : float
-        Side of the sample (metres).
+    size_m : float, optional
+        Side of the sample (metres; default 0.08, the grazing scene 0.10).
     n_photos : int
         Photos, the camera at ``heights_m`` above the sample and off its centre by up to 70 % of
         its half size (the highlight wanders over the sample as with a hand-held phone).
-    clip_fraction : float
-        The exposure is set so that this fraction of all pixels clips (2-6 % in real captures).
+    heights_m : (float, float), optional
+        Camera heights (default 0.10-0.30 m, the grazing scene 0.09-0.11 m).
+    clip_fraction : float, optional
+        The exposure is set so that this fraction of all pixels clips (default 0.04, 2-6 % in
+        real captures; the grazing scene 0.06).
     misregistration_px : (float, float)
         Range of the per-photo shift (pixels, random direction).
     vignetting : float
-        Exponent k of the :math:`\\cos^k` fall-off off the camera's optical axis (0: none).
-    flash_offset_m : float
-        Flash-to-lens distance (known, the light position carries it).
+        Exponent k of the :math:`\cos^k` fall-off off the camera's optical axis (0: none).
+    flash_offset_m : float, optional
+        Flash-to-lens distance.  Ideal (default 8 mm): a fixed direction in the world's x-y
+        plane, known (the stack's light positions carry it).  Real (default: drawn in 5-15 mm):
+        a fixed direction in the camera frame, unknown (the stack records light = camera).
+    pose_error_m : (float, float), optional
+        Range of the magnitude (log-uniform when the lower end is > 0) of each photo's error
+        in its recorded camera position (ideal: none; real: 2-15 mm).
+    gain_jitter : float, optional
+        Standard deviation of the log of a per-photo exposure factor (ideal: 0; real: 0.10).
+    flash_profile : float, optional
+        k of the flash's :math:`\cos^k` angular profile about the true camera's optical axis
+        (ideal: 0, isotropic; real: 2).
+    black_level : float, optional
+        Linear level the camera's pipeline subtracts (and clamps at 0) before the gamma, as
+        phone pipelines do: it crushes the shadows to codes near 0 (ideal: 0; real: 0.002).
     noise : float
         Relative photon noise at the white level (plus 1/4 code of read noise), before coding.
     seed : int
@@ -216,29 +390,66 @@ def fewphoto_scene(
     >>> st, gt = fewphoto_scene("tile", resolution=24, seed=1)
     >>> st.n_photos, st.shape, 0.01 < gt.clipped_fraction < 0.08
     (9, (24, 24), True)
+    >>> st, gt = fewphoto_scene("card", realism="real", resolution=16, seed=0)
+    >>> bool(np.all(st.light_positions == st.camera_positions)), gt.flash_offset_known
+    (True, False)
     """
     from scipy.ndimage import shift as nd_shift
 
     if resolution < 8 or n_photos < 2:
         raise UvbrdfError("fewphoto_scene: need resolution >= 8 and n_photos >= 2")
+    if realism not in REALISMS:
+        raise UvbrdfError(f"fewphoto_scene: realism must be one of {REALISMS}, got {realism!r}")
+    if name not in ALL_SCENES:
+        raise UvbrdfError(f"fewphoto_scene: name must be one of {ALL_SCENES}, got {name!r}")
+    size0, heights0, clip0 = _GEOMETRY[name]
+    size_m = size0 if size_m is None else size_m
+    heights_m = heights0 if heights_m is None else heights_m
+    clip_fraction = clip0 if clip_fraction is None else clip_fraction
     rng = np.random.default_rng(seed)
     px = size_m / resolution
     world = rectification_grid((size_m, size_m), px)[:resolution, :resolution]
     rho, f0, alpha, z, labels = _maps(name, resolution, px, rng)
     normals = _normals_from_height(z, px)
     truth = FewPhotoTruth(name, normals, rho.astype(F32), f0.astype(F32), alpha.astype(F32),
-                          labels.astype(np.int8), world, 1.0, 0.0)
+                          labels.astype(np.int8), world, 1.0, 0.0, realism)
     cams = np.column_stack([rng.uniform(-0.7, 0.7, (n_photos, 2)) * size_m / 2,
                             rng.uniform(*heights_m, n_photos)])
     ang = rng.uniform(0, 2 * np.pi)
-    lights = cams + flash_offset_m * np.array([np.cos(ang), np.sin(ang), 0.0])
-    lin = np.stack([render_truth(truth, c, ll) for c, ll in zip(cams, lights, strict=True)])
+    frames = _camera_frames(cams)
+    if realism == "ideal":
+        off = 0.008 if flash_offset_m is None else float(flash_offset_m)
+        lights = cams + off * np.array([np.cos(ang), np.sin(ang), 0.0])
+        pe = (0.0, 0.0) if pose_error_m is None else pose_error_m
+        gj = 0.0 if gain_jitter is None else float(gain_jitter)
+        k_flash = 0.0 if flash_profile is None else float(flash_profile)
+        black_level = 0.0 if black_level is None else float(black_level)
+        _, _, _, _, _, pose_err, gains = _real_flaws(name, seed, n_photos, 0.0, pe, gj, 0.0)
+        if not pe[1]:
+            pose_err = np.zeros_like(pose_err)
+        if not gj:
+            gains = np.ones(n_photos)
+        off_cam, known = None, True
+    else:
+        off, pe, gj, k_flash, off_cam, pose_err, gains = _real_flaws(
+            name, seed, n_photos, flash_offset_m, pose_error_m, gain_jitter, flash_profile)
+        black_level = float(_REAL["black_level"]) if black_level is None else float(black_level)
+        lights = cams + off_cam @ frames           # camera frame -> world, per photo
+        known = False
+    axes_true = frames[:, 2]
+    if k_flash:
+        lin = np.stack([render_truth(truth, c, ll, 1.0, a, k_flash)
+                        for c, ll, a in zip(cams, lights, axes_true, strict=True)])
+    else:
+        lin = np.stack([render_truth(truth, c, ll) for c, ll in zip(cams, lights, strict=True)])
     if vignetting:
         for q, c in enumerate(cams):
             ray = world.astype(np.float64) - c
             ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
             axis = -c / np.linalg.norm(c)
             lin[q] *= (np.clip(ray @ axis, 0, 1) ** vignetting)[..., None].astype(F32)
+    if gj:
+        lin *= gains.astype(F32)[:, None, None, None]
     gain = float(1.0 / np.quantile(lin.max(axis=-1), 1.0 - clip_fraction))
     lin *= gain
     shifts = []
@@ -250,18 +461,30 @@ def fewphoto_scene(
             lin[q, ..., ch] = nd_shift(lin[q, ..., ch], shifts[-1], order=1, mode="nearest")
     noisy = lin + rng.standard_normal(lin.shape).astype(F32) * np.float32(noise) * np.sqrt(
         np.clip(lin, 0, None))
-    code = np.round(linear_to_gamma22(noisy + rng.standard_normal(lin.shape) / (4 * 255))
-                    * 255.0)
+    sensor = noisy + rng.standard_normal(lin.shape) / (4 * 255)
+    if black_level:                       # the pipeline's black-level clamp crushes the toe
+        sensor = (sensor - F32(black_level)) / F32(1 - black_level)
+    code = np.round(linear_to_gamma22(sensor) * 255.0)
     inten = gamma22_to_linear(code / 255.0)
     clipped = np.any(code >= 255, axis=-1)
     valid = ~clipped & (inten.mean(-1) >= 5e-4)
     truth.gain, truth.clipped_fraction = gain, float(clipped.mean())
+    rec_cams = cams + pose_err
+    rec_lights = rec_cams + (lights - cams) if known else rec_cams.copy()
+    truth.camera_positions, truth.light_positions = cams, lights
+    truth.light_axes, truth.flash_offset_camera = axes_true, off_cam
+    truth.flash_offset_known, truth.pose_errors = known, pose_err
+    truth.exposure_gains, truth.flash_profile = gains, k_flash
+    truth.under_observed_fraction = under_observed_fraction(valid)
     meta: dict[str, Any] = {
         "source": "uvbrdf.capture.fewphoto_scenes.fewphoto_scene", "scene": name, "seed": seed,
         "kind": "rectified", "encoding": "gamma2.2", "light_intensity_known": False,
         "clipped_fraction": truth.clipped_fraction, "shifts_px": shifts,
         "vignetting": vignetting, "units": "metres, linear RGB",
     }
-    axes = -cams / np.linalg.norm(cams, axis=1, keepdims=True)   # as align_rectified
-    return AlignedStack(inten, valid, world, cams, lights, np.ones((n_photos, 3)), px,
+    if realism != "ideal" or pe[1] or gj or k_flash or black_level:
+        meta.update({"realism": realism, "flash_offset_known": known,
+                     "under_observed_fraction": truth.under_observed_fraction})
+    axes = -rec_cams / np.linalg.norm(rec_cams, axis=1, keepdims=True)   # as align_rectified
+    return AlignedStack(inten, valid, world, rec_cams, rec_lights, np.ones((n_photos, 3)), px,
                         axes, 0.0, meta), truth
