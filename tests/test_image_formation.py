@@ -128,3 +128,44 @@ def test_compiled_design_matches_the_model() -> None:
     scale = float(np.abs(model).max())
     assert scale > 0
     np.testing.assert_allclose(out, model, rtol=1e-4, atol=1e-6 * scale)
+
+
+def test_render_point_light_is_the_geometry_times_the_shading() -> None:
+    from uvbrdf.capture.image_formation import (
+        light_view_geometry,
+        render_point_light,
+        shaded_intensity,
+    )
+
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(-0.05, 0.05, (40, 2)), np.zeros(40)]
+    n = rng.normal([0, 0, 1], 0.2, (40, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cam, light, axis = [0.02, 0.0, 0.2], [0.03, 0.01, 0.2], [0.1, 0.0, -1.0]
+    axis = np.array(axis) / np.linalg.norm(axis)
+
+    def brdf(ld, vd):  # type: ignore[no-untyped-def]
+        return np.full(ld.shape, 0.3) + 0.1 * ld[..., :1] * vd
+
+    img = render_point_light(pts, n, cam, light, brdf, [1.0, 0.5, 2.0], axis, 2.0)
+    g = light_view_geometry(pts, [cam], [light], [[1.0, 0.5, 2.0]], [axis], 2.0)
+    ref = shaded_intensity(g.irradiance, brdf(g.light_dirs.astype(float),
+                                              g.view_dirs.astype(float)),
+                           np.sum(n * g.light_dirs, -1), np.sum(n * g.view_dirs, -1))[0]
+    assert img.dtype == np.float32
+    np.testing.assert_allclose(img, ref, rtol=2e-6, atol=1e-12)
+    back = render_point_light(pts, -n, cam, light, brdf)
+    assert np.all(back == 0)                                     # facing away: black
+
+
+def test_valid_mask_has_one_definition() -> None:
+    from uvbrdf.capture.image_formation import VALIDITY, saturated_mask, valid_mask
+
+    im = np.array([[0.5, 0.5, 0.5], [0.2, VALIDITY.saturation, 0.2], [1e-4, 1e-4, 1e-4],
+                   [0.1, 0.1, 0.1]])
+    assert valid_mask(im).tolist() == [True, False, False, True]
+    assert saturated_mask(im).tolist() == [False, True, False, False]
+    assert valid_mask(im, saturated=[False, False, False, True]).tolist() == [
+        True, True, False, False]
+    assert valid_mask(im, saturation=0.4, dark_threshold=0.0).tolist() == [
+        False, False, True, True]

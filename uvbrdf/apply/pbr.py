@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.coords import half_diff_to_dirs, to_local
 from uvbrdf.brdf.grid import Grid
+from uvbrdf.brdf.microfacet import ggx_ndf
 from uvbrdf.brdf.tabulated import TabulatedBRDF
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.result import Reconstruction
@@ -68,12 +69,20 @@ _R_MIN = 0.03  # smallest perceptual roughness fitted (alpha = 9e-4)
 
 def _ggx_terms(nl: NDArray, nv: NDArray, nh: NDArray, alpha: NDArray
                ) -> NDArray[np.float64]:
-    """D * V of the glTF specular lobe (shapes broadcast)."""
+    r"""D * V of the glTF specular lobe (shapes broadcast): GGX's D
+    (:func:`uvbrdf.brdf.microfacet.ggx_ndf`) times glTF's separable Smith visibility
+    :math:`V = G_1 G_1 / (4 |n\cdot l| |n\cdot v|)` (glTF 2.0 Appendix B.3.2)."""
     a2 = alpha**2
-    d = a2 / (np.pi * (nh**2 * (a2 - 1.0) + 1.0) ** 2)
+    d = _ggx_d(nh, alpha)
     v = 1.0 / ((np.abs(nl) + np.sqrt(a2 + (1 - a2) * nl**2))
                * (np.abs(nv) + np.sqrt(a2 + (1 - a2) * nv**2)))
     return d * v
+
+
+def _ggx_d(nh: NDArray, alpha: NDArray) -> NDArray[np.float64]:
+    """GGX's D at n.h (zero where n.h <= 0, whose lobes glTF never evaluates)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(nh > 0, ggx_ndf(nh, alpha), 0.0)
 
 
 def _half_terms(wi: NDArray, wo: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -197,10 +206,10 @@ def _model(x: NDArray, cos_i: NDArray, nl: NDArray, nv: NDArray, nh: NDArray, vh
     r = x[:, 4:5]
     alpha = r**2
     a2 = alpha**2
-    q = nh**2 * (a2 - 1.0) + 1.0
+    q = nh**2 * (a2 - 1.0) + 1.0            # D = a2 / (pi q^2), for the derivative
     sl = np.sqrt(a2 + (1 - a2) * nl**2)
     sv = np.sqrt(a2 + (1 - a2) * nv**2)
-    dv = (a2 / (np.pi * q**2)) / ((np.abs(nl) + sl) * (np.abs(nv) + sv))  # P, S
+    dv = _ggx_d(nh, alpha) / ((np.abs(nl) + sl) * (np.abs(nv) + sv))  # P, S
     s = ((1 - vh) ** 5)[None, :, None]
     c = cos_i[None, :, None]
     f0 = DIELECTRIC_F0 * (1 - m) + b * m
@@ -406,6 +415,7 @@ def render_gltf(maps: dict[str, NDArray], rec: Reconstruction, camera_positions:
     >>> render_gltf(m, rec, [[0, 0, 0.3]], [[0, 0, 0.3]], [[1.0, 1, 1]]).shape
     (1, 4, 6, 3)
     """
+    from uvbrdf.capture.image_formation import shaded_intensity
     from uvbrdf.capture.shading import geometry_at
 
     need = ("base_color", "metallic", "roughness")
@@ -422,7 +432,7 @@ def render_gltf(maps: dict[str, NDArray], rec: Reconstruction, camera_positions:
         wi = to_local(geom.light_dirs[q].astype(np.float64), n)
         wo = to_local(geom.view_dirs[q].astype(np.float64), n)
         f = gltf_brdf(maps["base_color"], maps["metallic"], maps["roughness"], wi, wo)
-        out[q] = (geom.irradiance[q] * f * np.maximum(wi[..., 2], 0)[..., None]).astype(F32)
+        out[q] = shaded_intensity(geom.irradiance[q], f, wi[..., 2], wo[..., 2], np.float64)
     return out
 
 

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.coords import half_diff_to_dirs, normalize, to_local
+from uvbrdf.brdf.microfacet import beckmann_ndf, ggx_ndf, ggx_smith_g1, tan2_from_cos
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -110,8 +111,7 @@ class _Geometry:
 
     @property
     def tan2_h(self) -> Array:
-        c2 = np.maximum(self.cos_h**2, 1e-300)
-        return (1.0 - c2) / c2
+        return tan2_from_cos(self.cos_h)
 
     @property
     def above(self) -> NDArray[np.bool_]:
@@ -259,10 +259,9 @@ class CookTorrance(AnalyticBRDF):
         return dielectric_fresnel(ior_from_f0(f0), cos_d)
 
     def _eval(self, g: _Geometry) -> Array:
-        m2 = _p(self.m) ** 2
-        d = np.exp(-g.tan2_h / m2) / (m2 * g.cos_h**4)
+        d = beckmann_ndf(g.cos_h, _p(self.m), g.tan2_h)        # includes the 1/pi
         rd = _p(self.rho_d)
-        spec = d * _vgroove_g(g) * self.fresnel_term(g.cos_d) / (np.pi * g.cos_i * g.cos_o)
+        spec = d * _vgroove_g(g) * self.fresnel_term(g.cos_d) / (g.cos_i * g.cos_o)
         return rd + (1.0 - rd) * spec
 
 
@@ -378,15 +377,10 @@ class GGX(AnalyticBRDF):
     per_channel: ClassVar[tuple[str, ...]] = ("rho_d", "F0")
 
     def _eval(self, g: _Geometry) -> Array:
-        a2 = _p(self.alpha) ** 2
-        d = a2 / (np.pi * g.cos_h**4 * (a2 + g.tan2_h) ** 2)
-
-        def g1(c: Array) -> Array:
-            c2 = np.maximum(c**2, 1e-300)
-            return 2.0 / (1.0 + np.sqrt(1.0 + a2 * (1.0 - c2) / c2))
-
-        spec = schlick_fresnel(_p(self.F0), g.cos_d) * d * g1(g.cos_i) * g1(g.cos_o) / (
-            4 * g.cos_i * g.cos_o)
+        a = _p(self.alpha)
+        d = ggx_ndf(g.cos_h, a, g.tan2_h)
+        spec = schlick_fresnel(_p(self.F0), g.cos_d) * d * ggx_smith_g1(g.cos_i, a) \
+            * ggx_smith_g1(g.cos_o, a) / (4 * g.cos_i * g.cos_o)
         return _p(self.rho_d) / np.pi + spec
 
 

@@ -59,6 +59,7 @@ from uvbrdf.capture.detect import (
 )
 from uvbrdf.capture.exif import intrinsics_from_exif, read_exif
 from uvbrdf.capture.geometry import CaptureGeometry
+from uvbrdf.capture.image_formation import VALIDITY, saturated_mask, valid_mask
 from uvbrdf.capture.pose import (
     Pose,
     calibrate_from_views,
@@ -186,8 +187,9 @@ def detect_photo(cap: Capture, i: int, need: int
 
 def rectify_photo_of_capture(
     cap: Capture, i: int, d: dict[str, BoardDetection], camera: CameraModel,
-    world: NDArray[np.float64], *, max_reprojection_px: float = 2.0, saturation: float = 0.98,
-    dark_threshold: float = 5e-4, max_saturated_fraction: float = 0.5,
+    world: NDArray[np.float64], *, max_reprojection_px: float = 2.0,
+    saturation: float = VALIDITY.saturation, dark_threshold: float = VALIDITY.dark_threshold,
+    max_saturated_fraction: float = 0.5,
 ) -> dict[str, Any] | str:
     """Pass 2 of :func:`align_capture` for photo ``i``: pose (PnP), rectification onto
     ``world``, validity mask and light intensity :math:`E_q` (steps 2-5 of the module doc).
@@ -211,9 +213,9 @@ def rectify_photo_of_capture(
     _, hrms = fit_homography(obj, img_pts)
     photo = cap.read_photo(i)
     rect, inside, _maps = rectify_photo(photo, world, pose, camera)
-    sat_src = np.any(photo >= saturation, axis=-1).astype(np.float32)
+    sat_src = saturated_mask(photo, saturation).astype(np.float32)
     sat = rectify_photo(sat_src[..., None], world, pose, camera)[0][..., 0] > 0
-    valid = inside & ~sat & (rect.mean(axis=-1) >= dark_threshold)
+    valid = inside & valid_mask(rect, dark_threshold=dark_threshold, saturated=sat)
     sat_frac = float(np.mean(sat[inside])) if inside.any() else 1.0
     if sat_frac > max_saturated_fraction:
         return f"mostly saturated ({100 * sat_frac:.0f} % of the window)"
@@ -242,8 +244,8 @@ def align_capture(
     min_photos: int = 3,
     blur_ratio: float = 0.25,
     max_saturated_fraction: float = 0.5,
-    saturation: float = 0.98,
-    dark_threshold: float = 5e-4,
+    saturation: float = VALIDITY.saturation,
+    dark_threshold: float = VALIDITY.dark_threshold,
     max_reprojection_px: float = 2.0,
     intrinsics: str = "auto",
     progress: bool = True,
@@ -273,8 +275,8 @@ def align_capture(
         Fraction of the white level (1.0) at or above which a pixel is saturated (invalid).
     dark_threshold : float
         Linear intensity (mean of RGB, white level 1) below which a pixel is too dark (shadow or
-        noise): invalid.  The default 5e-4 is about the read-noise floor of a phone sensor at
-        base ISO (a few electrons of a ~10^4-electron full well); dark materials above it stay.
+        noise): invalid.  The defaults are the project's
+        (:data:`uvbrdf.capture.image_formation.VALIDITY`).
     max_reprojection_px : float
         A photo whose PnP reprojection RMS exceeds this is dropped (bad detection).
     intrinsics : {"auto", "capture", "exif", "self"}
@@ -454,8 +456,8 @@ def _report(cap: Capture, kept: list[int], dropped: dict[str, str], verbose: boo
 
 
 def align_rectified(
-    capture: Capture | str | Path, *, saturation: float = 0.98, dark_threshold: float = 5e-4,
-    min_photos: int = 3, verbose: bool = True,
+    capture: Capture | str | Path, *, saturation: float = VALIDITY.saturation,
+    dark_threshold: float = VALIDITY.dark_threshold, min_photos: int = 3, verbose: bool = True,
 ) -> AlignedStack:
     """Read a pre-rectified capture (kind ``"rectified"``) straight into an AlignedStack.
 
@@ -488,7 +490,7 @@ def align_rectified(
     assert shape is not None
     world, px = _rectified_world(cap, shape[0], shape[1])
     inten = np.stack(imgs)
-    valid = ~np.any(inten >= saturation, axis=-1) & (inten.mean(axis=-1) >= dark_threshold)
+    valid = valid_mask(inten, saturation, dark_threshold)
     meta, geometry = _rectified_meta_geometry(cap, world, px)
     if verbose:
         print(f"read {len(imgs)} rectified photos from {cap.root.name}")

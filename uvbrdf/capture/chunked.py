@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.geometry import CaptureGeometry, HoldsCaptureGeometry
+from uvbrdf.capture.image_formation import VALIDITY, valid_mask
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 
@@ -481,7 +482,7 @@ def _rectify_task(item: tuple[int, Any], root: str, camera: Any, world: NDArray[
 
 def _rectified_task(i: int, root: str, saturation: float, dark_threshold: float) -> Any:
     im = _capture(root).read_photo(i)
-    return im, ~np.any(im >= saturation, axis=-1) & (im.mean(axis=-1) >= dark_threshold)
+    return im, valid_mask(im, saturation, dark_threshold)
 
 
 def align_capture_chunked(
@@ -494,8 +495,8 @@ def align_capture_chunked(
     min_photos: int = 3,
     blur_ratio: float = 0.25,
     max_saturated_fraction: float = 0.5,
-    saturation: float = 0.98,
-    dark_threshold: float = 5e-4,
+    saturation: float = VALIDITY.saturation,
+    dark_threshold: float = VALIDITY.dark_threshold,
     max_reprojection_px: float = 2.0,
     intrinsics: str = "auto",
     chunk: int = DEFAULT_CHUNK,

@@ -65,7 +65,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.brdf.models import GGX
 from uvbrdf.capture.align import rectification_grid
 from uvbrdf.capture.capture_io import gamma22_to_linear, linear_to_gamma22
-from uvbrdf.capture.image_formation import flash_falloff
+from uvbrdf.capture.image_formation import render_point_light, valid_mask
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 
@@ -246,8 +246,8 @@ def render_truth(truth: FewPhotoTruth, camera_position: ArrayLike, light_positio
     r"""Linear image (H, W, 3) of the true sample for one camera and point light:
     :math:`E\,a\,f_r(\mathbf n, \mathbf l, \mathbf v) (\mathbf n\cdot\mathbf l) / r^2`, no
     vignetting, no clipping (the reference for novel-light errors), with the flash's angular
-    profile :math:`a = \cos^k` about ``light_axis`` when ``falloff_exponent`` k is not 0
-    (:func:`uvbrdf.capture.image_formation.flash_falloff`).
+    profile :math:`a = \cos^k` about ``light_axis`` when ``falloff_exponent`` k is not 0: the
+    forward model of :func:`uvbrdf.capture.image_formation.render_point_light`.
 
     Examples
     --------
@@ -255,21 +255,16 @@ def render_truth(truth: FewPhotoTruth, camera_position: ArrayLike, light_positio
     >>> render_truth(gt, [0, 0, .2], [0, 0, .2]).shape
     (16, 16, 3)
     """
-    p = truth.world_points.astype(np.float64)
-    lv = np.asarray(light_position, float) - p
-    vv = np.asarray(camera_position, float) - p
-    r = np.linalg.norm(lv, axis=-1)
-    ld, vd = lv / r[..., None], vv / np.linalg.norm(vv, axis=-1, keepdims=True)
     n = truth.normals.astype(np.float64)
     model = GGX(rho_d=truth.rho_d.astype(np.float64), F0=truth.f0.astype(np.float64),
                 alpha=np.repeat(truth.alpha.astype(np.float64)[..., None], 3, -1))
-    f = model.eval_nlv(n, ld, vd)
-    cos_i = np.clip(np.sum(n * ld, -1), 0, None)
-    e = np.broadcast_to(np.asarray(light_intensity, float), (3,))
+    axis = None
     if falloff_exponent:
         ax = np.asarray([0.0, 0.0, -1.0] if light_axis is None else light_axis, float)
-        cos_i = cos_i * flash_falloff(ld, ax / np.linalg.norm(ax), falloff_exponent)
-    return (e * f * (cos_i / r**2)[..., None]).astype(F32)
+        axis = ax / np.linalg.norm(ax)
+    return render_point_light(truth.world_points, n, camera_position, light_position,
+                              lambda ld, vd: model.eval_nlv(n, ld, vd), light_intensity, axis,
+                              falloff_exponent)
 
 
 def under_observed_fraction(valid: ArrayLike, at_most: int = 1) -> float:
@@ -467,7 +462,7 @@ def fewphoto_scene(
     code = np.round(linear_to_gamma22(sensor) * 255.0)
     inten = gamma22_to_linear(code / 255.0)
     clipped = np.any(code >= 255, axis=-1)
-    valid = ~clipped & (inten.mean(-1) >= 5e-4)
+    valid = valid_mask(inten, saturated=clipped)
     truth.gain, truth.clipped_fraction = gain, float(clipped.mean())
     rec_cams = cams + pose_err
     rec_lights = rec_cams + (lights - cams) if known else rec_cams.copy()

@@ -30,21 +30,35 @@ Functions
 * :func:`light_view_geometry` -- unit light/view directions, distances and the irradiance factor
   :math:`E_q a_q(p) / r_{pq}^2` of points for every photo (a :class:`LightViewGeometry`).
 * :func:`shaded_intensity` -- irradiance factor times BRDF times the clamped cosine.
+* :func:`render_point_light` -- one photo of points with normals and a BRDF (a callable of the
+  world-frame light and view directions): the two functions above in float64, for every
+  re-rendering outside the compiled kernel (the baseline, the few-photo suite's truth, the
+  glTF maps).
+* :class:`ValidityThresholds`, :data:`VALIDITY` and :func:`valid_mask` -- which observed pixels
+  count: neither saturated (any channel at or above ``saturation``) nor too dark (mean of RGB
+  below ``dark_threshold``), the one definition the alignment, the streamed alignment, the
+  light estimation and the simulators use.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike, DTypeLike, NDArray
 
 __all__ = [
     "LightViewGeometry",
+    "VALIDITY",
+    "ValidityThresholds",
     "angular_falloff",
     "flash_falloff",
     "light_view_geometry",
+    "render_point_light",
+    "saturated_mask",
     "shaded_intensity",
+    "valid_mask",
 ]
 
 F32 = np.float32
@@ -127,6 +141,7 @@ def light_view_geometry(
     light_intensities: ArrayLike,
     light_axes: ArrayLike | None = None,
     falloff_exponent: float = 0.0,
+    dtype: DTypeLike = F32,
 ) -> LightViewGeometry:
     r"""Light/view directions, distances and the irradiance factor :math:`E_q a_q(p)/r_{pq}^2`.
 
@@ -142,11 +157,13 @@ def light_view_geometry(
         Unit flash axes, used as given (default straight down, -z).
     falloff_exponent : float
         k of the flash's :math:`\cos^k` falloff (0 = isotropic).
+    dtype : dtype
+        Of the returned arrays (computed in float64; float32 by default).
 
     Returns
     -------
     LightViewGeometry
-        Arrays (Q, P..., ...) float32 (computed in float64).
+        Arrays (Q, P..., ...) of ``dtype``.
 
     Examples
     --------
@@ -172,12 +189,12 @@ def light_view_geometry(
     v_dir = vvec / vd[..., None]
     fall = flash_falloff(l_dir, axes[sel], falloff_exponent)
     irr = e[sel] * (fall / ld**2)[..., None]
-    return LightViewGeometry(l_dir.astype(F32), v_dir.astype(F32), ld.astype(F32),
-                             vd.astype(F32), irr.astype(F32))
+    return LightViewGeometry(l_dir.astype(dtype), v_dir.astype(dtype), ld.astype(dtype),
+                             vd.astype(dtype), irr.astype(dtype))
 
 
 def shaded_intensity(irradiance: ArrayLike, brdf: ArrayLike, cos_i: ArrayLike,
-                     cos_o: ArrayLike) -> NDArray[np.float32]:
+                     cos_o: ArrayLike, dtype: DTypeLike = F32) -> NDArray[np.float32]:
     r"""Intensity :math:`I = \frac{E a}{r^2}\,\rho\,\max(\mathbf n\cdot\mathbf l, 0)`, zero where
     the point faces away from the light or the camera (Sec. 4's forward model).
 
@@ -189,6 +206,8 @@ def shaded_intensity(irradiance: ArrayLike, brdf: ArrayLike, cos_i: ArrayLike,
         The BRDF value :math:`\rho` at each photo's light/view pair (1/sr).
     cos_i, cos_o : (Q, P...)
         :math:`\mathbf n\cdot\mathbf l` and :math:`\mathbf n\cdot\mathbf v`.
+    dtype : dtype
+        Of the arithmetic (float32 by default; the result is float32).
 
     Returns
     -------
@@ -203,9 +222,122 @@ def shaded_intensity(irradiance: ArrayLike, brdf: ArrayLike, cos_i: ArrayLike,
     ...                        np.array([[-0.1]]))[0, 0, 0])
     0.0
     """
-    ci = np.asarray(cos_i, dtype=F32)
-    co = np.asarray(cos_o, dtype=F32)
+    t = np.dtype(dtype).type
+    ci = np.asarray(cos_i, dtype=t)
+    co = np.asarray(cos_o, dtype=t)
     front = (ci > 0) & (co > 0)
-    out = np.asarray(irradiance, dtype=F32) * np.asarray(brdf) \
-        * np.where(front, ci, F32(0))[..., None]
+    out = np.asarray(irradiance, dtype=t) * np.asarray(brdf) \
+        * np.where(front, ci, t(0))[..., None]
     return out.astype(F32, copy=False)
+
+
+def render_point_light(
+    points: ArrayLike,
+    normals: ArrayLike,
+    camera_position: ArrayLike,
+    light_position: ArrayLike,
+    brdf: Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike],
+    light_intensity: ArrayLike = 1.0,
+    light_axis: ArrayLike | None = None,
+    falloff_exponent: float = 0.0,
+) -> NDArray[np.float32]:
+    r"""One photo :math:`I = \frac{E a}{r^2}\,\rho(\mathbf l, \mathbf v)\,
+    \max(\mathbf n\cdot\mathbf l, 0)` of points with normals (Sec. 4's forward model), in
+    float64: :func:`light_view_geometry` and :func:`shaded_intensity` for one camera and light.
+
+    Parameters
+    ----------
+    points, normals : (P..., 3)
+        World points (metres) and unit normals (broadcasting against the points).
+    camera_position, light_position : (3,)
+    brdf : callable
+        ``brdf(light_dirs, view_dirs)`` -> (P..., 3) BRDF values (1/sr) for the unit world-frame
+        directions from the points (P..., 3).
+    light_intensity : float or (3,)
+        :math:`E` per channel.
+    light_axis : (3,), optional
+        The flash's axis for the :math:`\cos^k` falloff (default straight down).
+    falloff_exponent : float
+
+    Returns
+    -------
+    (P..., 3) float32
+
+    Examples
+    --------
+    >>> lambert = lambda ld, vd: np.full(ld.shape, 0.5 / np.pi)
+    >>> img = render_point_light(np.zeros((1, 1, 3)), [0, 0, 1.0], [0, 0, 0.5], [0, 0, 0.5],
+    ...                          lambert)
+    >>> round(float(img[0, 0, 0]), 6)                     # E rho cos / r^2 = 0.5/pi * 4
+    0.63662
+    """
+    p = np.asarray(points, np.float64)
+    e = np.broadcast_to(np.asarray(light_intensity, np.float64), (3,))
+    axes = None if light_axis is None else np.asarray(light_axis, np.float64).reshape(1, 3)
+    g = light_view_geometry(p, np.asarray(camera_position, np.float64).reshape(1, 3),
+                            np.asarray(light_position, np.float64).reshape(1, 3), e[None], axes,
+                            falloff_exponent, dtype=np.float64)
+    ld, vd = g.light_dirs[0], g.view_dirs[0]
+    n = np.asarray(normals, np.float64)
+    return shaded_intensity(g.irradiance[0], brdf(ld, vd), np.sum(n * ld, -1),
+                            np.sum(n * vd, -1), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class ValidityThresholds:
+    """Which observed pixels count (:func:`valid_mask`).
+
+    ``saturation``: linear value (white level 1) at or above which a channel is clipped (a
+    margin below 1 for the demosaicing and JPEG ringing next to clipped pixels);
+    ``dark_threshold``: mean of RGB below which a pixel is too dark (shadow or noise floor; read
+    noise at base ISO is a few electrons of a ~10^4-electron full well, and dark materials above
+    it stay).
+
+    Examples
+    --------
+    >>> VALIDITY.saturation, VALIDITY.dark_threshold
+    (0.98, 0.0005)
+    """
+
+    saturation: float = 0.98
+    dark_threshold: float = 5e-4
+
+
+#: The project's thresholds (every ``saturation`` / ``dark_threshold`` default comes from it).
+VALIDITY = ValidityThresholds()
+
+
+def saturated_mask(intensities: ArrayLike, saturation: float = VALIDITY.saturation
+                   ) -> NDArray[np.bool_]:
+    """(..., 3) -> (...): any channel at or above ``saturation``.
+
+    Examples
+    --------
+    >>> saturated_mask(np.array([[0.5, 0.99, 0.1]])).tolist()
+    [True]
+    """
+    return np.any(np.asarray(intensities) >= saturation, axis=-1)
+
+
+def valid_mask(intensities: ArrayLike, saturation: float = VALIDITY.saturation,
+               dark_threshold: float = VALIDITY.dark_threshold,
+               saturated: ArrayLike | None = None) -> NDArray[np.bool_]:
+    """(..., 3) -> (...): neither saturated nor too dark (:class:`ValidityThresholds`).
+
+    Parameters
+    ----------
+    intensities : (..., 3)
+        Linear values (white level 1).
+    saturation, dark_threshold : float
+    saturated : (...) bool, optional
+        The clipped pixels when the caller knows them otherwise (e.g. from the source photo
+        before resampling, or from the 8-bit codes); then ``saturation`` is not used.
+
+    Examples
+    --------
+    >>> valid_mask(np.array([[0.5, 0.5, 0.5], [0.99, 0.2, 0.2], [1e-4, 1e-4, 1e-4]])).tolist()
+    [True, False, False]
+    """
+    im = np.asarray(intensities)
+    sat = saturated_mask(im, saturation) if saturated is None else np.asarray(saturated, bool)
+    return ~sat & (im.mean(axis=-1) >= dark_threshold)

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.capture_io import CameraModel
-from uvbrdf.capture.image_formation import angular_falloff
+from uvbrdf.capture.image_formation import light_view_geometry
 from uvbrdf.capture.scene import Scene
 from uvbrdf.capture.target_layout import TargetLayout
 from uvbrdf.capture.target_pattern import albedo_at
@@ -227,17 +227,11 @@ class CameraRenderer:
             dz = Rt[2, 0] * xn + Rt[2, 1] * yn + Rt[2, 2]
             with np.errstate(divide="ignore", invalid="ignore"):
                 tc = np.where(dz < 0, -c[2] / dz, np.nan)
-            lx = L[0] - (c[0] + tc * dx)
-            ly = L[1] - (c[1] + tc * dy)
-            lz = np.full_like(lx, L[2])
-            r2 = lx * lx + ly * ly + lz * lz
-            r = np.sqrt(r2)
-            cos_t = np.clip(lz / r, 0.0, 1.0)
-            cos_a = np.clip(-(lx * ax[0] + ly * ax[1] + lz * ax[2]) / r, 0.0, 1.0)
-            geo = cos_t / r2 / np.pi
-            if k:
-                geo = geo * angular_falloff(cos_a, k)
-            geo = np.nan_to_num(geo, nan=0.0)
+            pts = np.stack([c[0] + tc * dx, c[1] + tc * dy, np.zeros_like(tc)], -1)
+            g = light_view_geometry(pts, c[None], L[None], np.ones((1, 3)), ax[None], k,
+                                    dtype=np.float64)
+            cos_t = np.clip(g.light_dirs[0, ..., 2], 0.0, 1.0)
+            geo = np.nan_to_num(g.irradiance[0, ..., 0] * cos_t / np.pi, nan=0.0)
             # sub-pixel rays: reflectance of the target and radiance of the sample
             xs, ys = self._rays[:, sl, :, 0], self._rays[:, sl, :, 1]
             dx = Rt[0, 0] * xs + Rt[0, 1] * ys + Rt[0, 2]

@@ -20,7 +20,7 @@ from uvbrdf.capture.capture_io import (
     CameraModel,
 )
 from uvbrdf.capture.detect import _sample
-from uvbrdf.capture.image_formation import flash_falloff
+from uvbrdf.capture.image_formation import VALIDITY, light_view_geometry, saturated_mask
 from uvbrdf.capture.pose import Pose, project_points
 from uvbrdf.capture.target_layout import TargetLayout
 from uvbrdf.capture.target_pattern import white_points
@@ -118,7 +118,7 @@ def rectify_photo(
 def estimate_light_intensity(
     photo: NDArray, layout: TargetLayout, pose: Pose, camera: CameraModel,
     light_position: ArrayLike, light_axis: ArrayLike, falloff_exponent: float = 0.0,
-    saturation: float = 0.98,
+    saturation: float = VALIDITY.saturation,
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     r"""Light intensity :math:`E_q` (RGB) of one photo from the target's white squares.
 
@@ -150,18 +150,16 @@ def estimate_light_intensity(
     vals = _sample(np.asarray(photo, dtype=np.float32), uv)
     if vals.ndim == 1:
         vals = vals[:, None].repeat(3, axis=1)
-    L = np.asarray(light_position, dtype=np.float64)
-    ax = np.asarray(light_axis, dtype=np.float64)
-    lv = L[None] - P3
-    r = np.linalg.norm(lv, axis=1)
-    ldir = lv / r[:, None]
-    cos_t = np.clip(ldir[:, 2], 0.0, 1.0)
-    fall = flash_falloff(ldir, ax[None], falloff_exponent)
-    geo = layout.albedo_white / np.pi * cos_t * fall / r**2
+    L = np.asarray(light_position, dtype=np.float64).reshape(1, 3)
+    ax = np.asarray(light_axis, dtype=np.float64).reshape(1, 3)
+    g = light_view_geometry(P3, L, L, np.ones((1, 3)), ax, falloff_exponent, dtype=np.float64)
+    cos_t = np.clip(g.light_dirs[0, :, 2], 0.0, 1.0)
+    geo = layout.albedo_white / np.pi * cos_t * g.irradiance[0, :, 0]
     n = len(pts)
     vals = vals.reshape(n, len(offs), 3)
     geo = geo.reshape(n, len(offs))
-    bad = ~np.all(np.isfinite(vals), axis=(1, 2)) | np.any(vals >= saturation, axis=(1, 2))
+    bad = ~np.all(np.isfinite(vals), axis=(1, 2)) | np.any(saturated_mask(vals, saturation),
+                                                           axis=1)
     bad |= np.any(geo <= 0, axis=1)
     est = vals.sum(axis=1) / geo.sum(axis=1)[:, None]
     est = est[~bad]

@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.coords import half_diff_to_dirs, normalize
+from uvbrdf.brdf.microfacet import beckmann_ndf, beckmann_smith_g1, ggx_ndf, ggx_smith_g1
 
 __all__ = [
     "TRAITS",
@@ -244,26 +245,14 @@ class Microfacet:
         return conductor_fresnel(_rgb(self.eta), _rgb(self.k), c)
 
     def f(self, g: Geometry) -> Array:
-        a2 = self.alpha**2
-        ch2 = np.maximum(g.cos_h**2, 1e-300)
-        tan2 = (1.0 - ch2) / ch2
         if self.distribution == "ggx":
-            d = a2 / (np.pi * ch2 * ch2 * (a2 + tan2) ** 2)
-
-            def g1(c: Array) -> Array:
-                c2 = np.maximum(c**2, 1e-300)
-                return 2.0 / (1.0 + np.sqrt(1.0 + a2 * (1.0 - c2) / c2))
+            d = ggx_ndf(g.cos_h, self.alpha)
+            g1 = ggx_smith_g1
         else:
-            d = np.exp(-tan2 / a2) / (np.pi * a2 * ch2 * ch2)
-
-            def g1(c: Array) -> Array:
-                c = np.clip(c, 1e-12, 1.0)
-                x = c / (self.alpha * np.sqrt(1.0 - c * c) + 1e-300)
-                r = (3.535 * x + 2.181 * x * x) / (1.0 + 2.276 * x + 2.577 * x * x)
-                return np.where(x < 1.6, r, 1.0)
-
-        return (_rgb(self.weight) * self.fresnel(g.cos_d) * d * g1(g.cos_i) * g1(g.cos_o)
-                / (4.0 * g.cos_i * g.cos_o))
+            d = beckmann_ndf(g.cos_h, self.alpha)
+            g1 = beckmann_smith_g1
+        return (_rgb(self.weight) * self.fresnel(g.cos_d) * d * g1(g.cos_i, self.alpha)
+                * g1(g.cos_o, self.alpha) / (4.0 * g.cos_i * g.cos_o))
 
 
 @dataclass(frozen=True)

@@ -22,18 +22,21 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.image_formation import flash_falloff
+from uvbrdf.brdf.microfacet import beckmann_ndf
+from uvbrdf.capture.image_formation import render_point_light
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["LambertLobeBaseline", "fit_baseline", "beckmann_lobe"]
 
 F32 = np.float32
+_UP = np.array([0.0, 0.0, 1.0])
 
 
 def beckmann_lobe(cos_h: ArrayLike, cos_i: ArrayLike, cos_o: ArrayLike, m: float
                   ) -> NDArray[np.float64]:
-    r"""Unit-strength Beckmann specular term :math:`D(\theta_h; m)/(4\cos\theta_i\cos\theta_o)`.
+    r"""Unit-strength Beckmann specular term :math:`D(\theta_h; m)/(4\cos\theta_i\cos\theta_o)`
+    (:func:`uvbrdf.brdf.microfacet.beckmann_ndf`, Cook & Torrance 1982), cosines floored at 1e-6.
 
     Examples
     --------
@@ -43,9 +46,7 @@ def beckmann_lobe(cos_h: ArrayLike, cos_i: ArrayLike, cos_o: ArrayLike, m: float
     ch = np.clip(np.asarray(cos_h, np.float64), 1e-6, 1.0)
     ci = np.clip(np.asarray(cos_i, np.float64), 1e-6, None)
     co = np.clip(np.asarray(cos_o, np.float64), 1e-6, None)
-    t2 = (1 - ch**2) / ch**2
-    d = np.exp(-t2 / m**2) / (np.pi * m**2 * ch**4)
-    return d / (4 * ci * co)
+    return beckmann_ndf(ch, m) / (4 * ci * co)
 
 
 @dataclass
@@ -65,23 +66,12 @@ class LambertLobeBaseline:
                light_intensity: ArrayLike = 1.0, light_axis: ArrayLike | None = None,
                falloff_exponent: float = 0.0) -> NDArray[np.float32]:
         """Render the baseline for one camera and point light (same conventions as
-        :meth:`uvbrdf.svbrdf.result.Reconstruction.render`)."""
-        p = self.world_points.astype(np.float64)
-        lv = np.asarray(light_position, float).reshape(1, 1, 3) - p
-        vv = np.asarray(camera_position, float).reshape(1, 1, 3) - p
-        r = np.linalg.norm(lv, axis=-1)
-        ld = lv / r[..., None]
-        vd = vv / np.linalg.norm(vv, axis=-1, keepdims=True)
-        e = np.broadcast_to(np.asarray(light_intensity, float), (3,))
-        fall = np.ones_like(r)
-        if light_axis is not None and falloff_exponent:
-            fall = flash_falloff(ld, np.asarray(light_axis, float).reshape(1, 1, 3),
-                                 falloff_exponent)
-        rho = self._rho(ld, vd)
-        cos_i = np.clip(ld[..., 2], 0, None)
-        front = (ld[..., 2] > 0) & (vd[..., 2] > 0)
-        img = e * (fall / r**2 * cos_i * front)[..., None] * rho
-        return img.astype(F32)
+        :meth:`uvbrdf.svbrdf.result.Reconstruction.render`; the forward model of
+        :func:`uvbrdf.capture.image_formation.render_point_light`)."""
+        axis = None if light_axis is None or not falloff_exponent else light_axis
+        return render_point_light(self.world_points, _UP, camera_position, light_position,
+                                  self._rho, light_intensity, axis,
+                                  falloff_exponent if axis is not None else 0.0)
 
     def _rho(self, ld: NDArray, vd: NDArray) -> NDArray[np.float64]:
         h = ld + vd
@@ -106,6 +96,8 @@ def fit_baseline(stack: AlignedStack, roughness: ArrayLike | None = None) -> Lam
     h, w = stack.shape
     if q == 0 or h * w == 0:
         raise UvbrdfError("fit_baseline: the stack is empty")
+    if ms.size == 0:
+        raise UvbrdfError("fit_baseline: roughness is an empty grid; pass at least one value")
     g = stack.geometry()
     ld = g.light_dirs.astype(np.float64)
     vd = g.view_dirs.astype(np.float64)
@@ -135,6 +127,7 @@ def fit_baseline(stack: AlignedStack, roughness: ArrayLike | None = None) -> Lam
         err = float(np.sum(wv * (pred - y) ** 2))
         if best is None or err < best[0]:
             best = (err, m, ks, a)
+    assert best is not None                 # checked above: the roughness grid is not empty
     err, m, ks, a = best
     tot = float(np.sum(wv * y**2))
     return LambertLobeBaseline(a.astype(F32), ks, float(m), stack.world_points,
