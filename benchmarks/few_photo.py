@@ -26,7 +26,9 @@ inside every fit) it reports:
 * **timing**: the model on 256 x 256 x 9 photos including its model choice, beside the baseline
   on the same stack (the reference of the ratio).
 
-Writes ``benchmarks/results/few_photo.json`` with the table.
+Writes ``benchmarks/results/few_photo.json`` with the table: ``rows`` the first suite as built
+(``realism="ideal"``), ``rows_real`` the scenes with real flaws and the harder scenes, a summary
+of each.
 
 Usage::
 
@@ -224,8 +226,10 @@ def main(argv: list[str] | None = None) -> int:
 
     ideal = [r for r in rows if r["realism"] == "ideal"]
     real = [r for r in rows if r["realism"] == "real"]
-    out = {"machine": machine_info(), "quick": bool(args.quick), "rows": rows,
-           "summary_ideal": summary(ideal), "summary_real": summary(real),
+    # "rows" keeps the first suite as built (chapter 04 reads it); the flawed and harder
+    # scenes are "rows_real"
+    out = {"machine": machine_info(), "quick": bool(args.quick), "rows": ideal,
+           "rows_real": real, "summary_ideal": summary(ideal), "summary_real": summary(real),
            "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in ideal])),
            "load_average": [load0, load_average()], "reference_s": reference_seconds(),
            "broken_threshold": BROKEN,
