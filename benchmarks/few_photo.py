@@ -18,7 +18,9 @@ inside every fit) it reports:
   where the model is worse; a scene is **broken** when its mean held-out error is >= 0.95 (no
   better than predicting zero);
 * **in-sample**: fitted on all 9 photos, the same metric on each of them, mean;
-* **level shares** of the fit on all 9 photos and of every fold;
+* **level shares** of the fit on all 9 photos and of every fold, and per fit what it did
+  (``fit_per_fold``, ``fit_all_photos``: albedo and lobe-strength maxima, how many photos see
+  the pixel of the largest lobe validly, every region's level and CV errors);
 * **novel lights**: fitted on all 9 photos, rendered at 6 collocated flash positions none of the
   photos used, against the true sample (same vignetting and flash profile), same metric without
   clipping;
@@ -34,6 +36,7 @@ Usage::
 
     .venv/bin/python benchmarks/few_photo.py            # 128 px study + 256 px timing
     .venv/bin/python benchmarks/few_photo.py --quick    # 16 px, 2 folds, no timing (smoke test)
+    .venv/bin/python benchmarks/few_photo.py --rows grazing/real   # re-run rows into the result
 """
 
 from __future__ import annotations
@@ -77,6 +80,20 @@ def _r(x: float) -> float:
     return round(float(x), 4)
 
 
+def _fit_summary(m, stack) -> dict:  # noqa: ANN001
+    """What a fit did: its parameters' maxima, where the largest lobe sits (how many photos see
+    that pixel validly), the level and CV errors of every region, meta's chosen level."""
+    nv = stack.valid.sum(0).ravel()
+    ks = np.max(m.ks.reshape(-1, 3), axis=1)
+    return {"chosen": m.meta["chosen"], "albedo_max": _r(np.max(m.albedo)),
+            "ks_max": float(f"{np.max(ks):.4g}"),
+            "valid_photos_at_ks_max": int(nv[int(np.argmax(ks))]),
+            "regions": [{"share": round(r["share"], 3), "level": r["level"],
+                         "heldout_mean": [round(x, 4) for x in r["heldout_mean"]],
+                         "heldout_se": [round(x, 4) for x in r["heldout_se"]]}
+                        for r in m.meta.get("regions", [])]}
+
+
 def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
               folds: int | None = None) -> dict:
     from uvbrdf.capture.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
@@ -92,7 +109,7 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
     def err(pred: np.ndarray, k: int) -> float:
         return heldout_scaled_error(pred, st.intensities[k], st.valid[k], clipped[k])[0]
 
-    loo_b, loo_m, chosen = [], [], []
+    loo_b, loo_m, chosen, fold_fit = [], [], [], []
     for hq in range(q if folds is None else min(folds, q)):
         tr = np.setdiff1d(np.arange(q), [hq])
         sub = photo_subset(st, tr)
@@ -104,6 +121,7 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
         loo_b.append(err(b.render(cp, lp), hq))
         loo_m.append(err(m.render(cp, lp, 1.0, st.light_axes[hq]), hq))
         chosen.append({k: round(v, 3) for k, v in m.meta["level_share"].items()})
+        fold_fit.append(_fit_summary(m, sub))
     b = fit_baseline(st)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -152,6 +170,7 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
         "cv_heldout_mean": [round(x, 4) for x in m.meta["cv"]["heldout_mean"]],
         "cv_heldout_se": [round(x, 4) for x in m.meta["cv"]["heldout_se"]],
         "level_share_per_fold": chosen,
+        "fit_per_fold": fold_fit, "fit_all_photos": _fit_summary(m, st),
         "warnings": [str(w.message) for w in caught],
     }
 
@@ -177,12 +196,50 @@ def timing_256(seed: int) -> dict:
     return t
 
 
+def summary(sel: list[dict]) -> dict:
+    """Means over rows, and which rows are broken or above their baseline."""
+    return {"rows": [f"{r['scene']}/{r['realism']}" for r in sel],
+            "mean_loo_baseline": _r(np.mean([r["loo_baseline"] for r in sel])),
+            "mean_loo_model": _r(np.mean([r["loo_model"] for r in sel])),
+            "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in sel])),
+            "broken": [f"{r['scene']}/{r['realism']}" for r in sel if r["broken_model"]],
+            "above_baseline": [f"{r['scene']}/{r['realism']}" for r in sel
+                               if r["model_above_baseline"]]}
+
+
+def _update_rows(args: argparse.Namespace) -> int:
+    """Re-run the rows named by ``--rows`` and replace them in an existing ``--out``."""
+    want = [tuple(r.split("/")) for r in args.rows]
+    if not args.out.is_file() or any(w not in ROWS for w in want):
+        print(f"few_photo.py: --rows updates rows of an existing result ({args.out}); rows are "
+              f"{['/'.join(r) for r in ROWS]}", file=sys.stderr)
+        return 2
+    out = json.loads(args.out.read_text())
+    for name, realism in want:
+        row = scene_row(name, 16 if args.quick else args.resolution, args.seed, realism,
+                        2 if args.quick else None)
+        key = "rows" if realism == "ideal" else "rows_real"
+        out[key] = [row if (r["scene"], r["realism"]) == (name, realism) else r
+                    for r in out[key]]
+        print(f"{name}/{realism}: LOO baseline {row['loo_baseline']:.3f} model "
+              f"{row['loo_model']:.3f}", flush=True)
+    out["summary_ideal"], out["summary_real"] = summary(out["rows"]), summary(out["rows_real"])
+    out["mean_loo_gain"] = out["summary_ideal"]["mean_loo_gain"]
+    out.setdefault("rows_updated", []).append({"rows": args.rows, "load_average": load_average(),
+                                               "reference_s": reference_seconds()})
+    write_json(args.out, out)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="16 px, 2 folds, no 256 px timing")
     ap.add_argument("--resolution", type=int, default=128, help="pixels of the study (128)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
+    ap.add_argument("--rows", nargs="+", metavar="SCENE/REALISM", default=None,
+                    help="re-run only these rows (e.g. grazing/real) and update them in --out")
     ap.add_argument("--timing-only", action="store_true",
                     help="re-measure only the 256 px timing and update it in --out")
     args = ap.parse_args(argv)
@@ -198,6 +255,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.out}")
         return 0
 
+    if args.rows:
+        return _update_rows(args)
     res = 16 if args.quick else args.resolution
     folds = 2 if args.quick else None
     rows = []
@@ -214,15 +273,6 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['novel_baseline']:.3f} / {r['novel_model']:.3f}; normals "
               f"{r['normals_baseline_deg']:.1f} / {r['normals_model_deg']:.1f} deg; "
               f"{r['chosen_all_photos']} {r['level_share_all_photos']}", flush=True)
-
-    def summary(sel: list[dict]) -> dict:
-        return {"rows": [f"{r['scene']}/{r['realism']}" for r in sel],
-                "mean_loo_baseline": _r(np.mean([r["loo_baseline"] for r in sel])),
-                "mean_loo_model": _r(np.mean([r["loo_model"] for r in sel])),
-                "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in sel])),
-                "broken": [f"{r['scene']}/{r['realism']}" for r in sel if r["broken_model"]],
-                "above_baseline": [f"{r['scene']}/{r['realism']}" for r in sel
-                                   if r["model_above_baseline"]]}
 
     ideal = [r for r in rows if r["realism"] == "ideal"]
     real = [r for r in rows if r["realism"] == "real"]
