@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "LightViewGeometry",
     "angular_falloff",
+    "difference_angle",
     "flash_falloff",
     "light_view_geometry",
     "shaded_intensity",
@@ -174,6 +175,25 @@ def light_view_geometry(
     irr = e[sel] * (fall / ld**2)[..., None]
     return LightViewGeometry(l_dir.astype(F32), v_dir.astype(F32), ld.astype(F32),
                              vd.astype(F32), irr.astype(F32))
+
+
+def difference_angle(points: ArrayLike, camera_positions: ArrayLike,
+                     light_positions: ArrayLike) -> NDArray[np.float64]:
+    r"""The difference angle :math:`\theta_d` (radians) at each point for each camera / light
+    pair, (Q, P...): half the angle between the directions to the light and to the camera
+    (Rusinkiewicz 1998; Hui et al. 2017, Sec. 3: a collocated flash has :math:`\theta_d = 0`).
+    It does not depend on the surface normal.
+
+    Examples
+    --------
+    >>> td = difference_angle(np.zeros((1, 3)), [[0.0, 0, 1], [0, 0, 1]], [[0.0, 0, 1], [1, 0, 1]])
+    >>> np.degrees(td).round(3).tolist()
+    [[0.0], [22.5]]
+    """
+    g = light_view_geometry(points, camera_positions, light_positions,
+                            np.ones((len(np.atleast_2d(camera_positions)), 3)))
+    cos2 = np.sum(np.asarray(g.light_dirs, np.float64) * np.asarray(g.view_dirs, np.float64), -1)
+    return 0.5 * np.arccos(np.clip(cos2, -1.0, 1.0))
 
 
 def shaded_intensity(irradiance: ArrayLike, brdf: ArrayLike, cos_i: ArrayLike,

@@ -28,7 +28,8 @@ from uvbrdf.common.metrics import angular_error
 from uvbrdf.common.npzio import json_field, load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["Reconstruction", "RESULT_FORMAT", "RUN_KEYS", "normals_to_rgb", "perturb_normals",
+__all__ = ["Reconstruction", "RESULT_FORMAT", "RUN_KEYS", "normal_key", "normals_to_rgb",
+           "perturb_normals",
            "angular_error"]  # angular_error: from uvbrdf.common.metrics (chapters 04-05)
 
 RESULT_FORMAT = "uvbrdf-reconstruction/1"
@@ -56,6 +57,24 @@ def normals_to_rgb(normals: ArrayLike) -> NDArray[np.uint8]:
     """
     n = np.asarray(normals, dtype=np.float64)
     return np.clip(np.round((n + 1) * 127.5), 0, 255).astype(np.uint8)
+
+
+def normal_key(size: int = 128) -> NDArray[np.uint8]:
+    """The colour key of :func:`normals_to_rgb`: the hemisphere of unit normals seen from above,
+    (size, size, 3), x to the right and y up over [-1, 1]^2 (show it with
+    ``extent=[-1, 1, -1, 1]``), white outside the unit disc.
+
+    Examples
+    --------
+    >>> k = normal_key(5)
+    >>> k[2, 2].tolist(), k[0, 0].tolist()     # the centre: n = (0, 0, 1); a corner: outside
+    ([128, 128, 255], [255, 255, 255])
+    """
+    y, x = np.mgrid[1:-1:size * 1j, -1:1:size * 1j]
+    r2 = x**2 + y**2
+    rgb = normals_to_rgb(np.stack([x, y, np.sqrt(np.clip(1 - r2, 0, 1))], -1))
+    rgb[r2 > 1] = 255
+    return rgb
 
 
 def perturb_normals(normals: ArrayLike, angle: float, seed: int | np.random.Generator = 0
