@@ -39,7 +39,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(TEST_ENV) $(BIN)/python -m pytest -q --durations=15 \
 		--doctest-modules uvbrdf tests \
-		--nbval-lax --nbval-current-env --nbval-cell-timeout=900 \
+		--nbval --nbval-current-env --nbval-cell-timeout=900 \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks/*.ipynb
 
 lint: $(STAMP)

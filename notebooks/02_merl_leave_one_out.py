@@ -171,36 +171,110 @@ print(f"leave-one-out: {len(lib)} materials x {len(FIG3)} methods x 5 trials + b
       f"{time.time() - t:.0f} s")
 
 # %% [markdown]
-# Fig. 3 as the paper draws it: one bar per material, the materials in **one common order**
-# (here by the univariate error), one panel per method, so one sees on which materials
-# univariate samples win. Grey: the dictionary floor of the same material.
+# **Fig. 3 as the paper draws it.** The paper's baseline for Cook-Torrance is the parameters
+# Ngan et al. (2005) published, fitted to the real MERL files: $f_r = \rho_d/\pi + \rho_s
+# F_S(F_0) D G / (4\cos\theta_i\cos\theta_o)$ with Beckmann $D$
+# (`uvbrdf.library.published_fits`; read from `$UVBRDF_DATA_DIR/merl_fits/
+# ngan2005_cook_torrance.csv`, only the rows flagged `ok`, the others being placeholder copies
+# in the source; the table is not part of the project, and without it the figure shows the
+# refit instead and says so). Below, every material in **one order** (by the univariate plain
+# error), the **plain** error the paper reports on the left and the cosine-weighted one beside
+# it, on a log axis. Each mark is one method; the bivariate *model* of Romeiro et al. 2008 (the
+# whole table averaged over $\phi_d$: no sampling) is its own series.
 
 # %%
-order = np.argsort(res.per_material("univariate", "cosine"))
-BARS = ("univariate", "bivariate", "isotropic", "isotropic-grid", "optimal", "cook-torrance")
-fig, axes = plt.subplots(len(BARS), 1, figsize=(12, 1.25 * len(BARS) + 0.6), sharex=True,
-                         sharey=True)
-floor_pm = res.per_material("dictionary-floor", "cosine")[order]
-uni_pm = res.per_material("univariate", "cosine")[order]
-for ax, m in zip(axes, BARS, strict=True):
-    e = res.per_material(m, "cosine")[order]
-    col = loo.STYLE[m][0]
-    ax.bar(np.arange(len(e)), np.minimum(e, 2.0), color=col, width=0.8, label=m)
-    ax.bar(np.arange(len(e)), floor_pm, color="0.3", width=0.4)
-    if m != "univariate":
-        ax.scatter(np.arange(len(e)), np.minimum(uni_pm, 2.0), s=3, color="C3", zorder=3)
-    ax.axhline(1.0, color="k", lw=0.6, ls="--")
-    ax.set_ylim(0, 2.0)
-    ax.set_ylabel("cosine err.", fontsize=7)
-    ax.text(0.005, 0.92, f"{m}: better than univariate on "
-            f"{np.mean(e < uni_pm):.0%} of materials" if m != "univariate" else m,
-            transform=ax.transAxes, fontsize=7, va="top")
-axes[-1].set_xticks(np.arange(len(order)), [lib.names[i] for i in order], rotation=90,
-                    fontsize=4)
-axes[-1].set_xlabel("materials, ordered by the univariate error (red dots: univariate; "
-                    "dark bars: dictionary floor; clipped at 2)")
-plt.tight_layout()
+from uvbrdf.library.published_fits import find_published_fits, read_published_fits  # noqa: E402
+
+ngan_csv = find_published_fits()
+NGAN = None
+if ngan_csv is not None and MERL_LIKE:
+    pub = read_published_fits(ngan_csv)
+    idx_ngan = [lib.index(n) for n in pub.names if n in lib.names]
+    keep = [i for i, n in enumerate(pub.names) if n in lib.names]
+    ct_pub = baselines.CookTorranceFit(pub.rho_d[keep], pub.rho_s[keep],
+                                       np.repeat(pub.F0[keep, None], 3, 1), pub.m[keep],
+                                       np.zeros(len(keep)))
+    one_ct = ct_pub.evaluator(lib.grid, rows=setup.rows)
+    ev = []
+    for j, i in enumerate(idx_ngan):
+        est = np.zeros((lib.grid.size, 3), np.float32)
+        est[setup.rows] = one_ct(j)
+        ev.append(loo.relative_errors(setup, est, i))
+    NGAN = {"index": np.array(idx_ngan), "published": np.array(ev),
+            "refit": np.stack([[res.per_material("cook-torrance", k)[i] for k in res.metrics]
+                               for i in idx_ngan])}
+    print(f"Ngan et al.'s published Cook-Torrance fits: {len(idx_ngan)} of {len(lib)} "
+          f"materials have a valid fit ({ngan_csv.name})")
+else:
+    print("Ngan et al.'s published Cook-Torrance fits not found (needs "
+          "$UVBRDF_DATA_DIR/merl_fits/ngan2005_cook_torrance.csv and a MERL-like library): "
+          "the figure shows the refit to this library instead")
+
+order = np.argsort(res.per_material("univariate", "plain"))
+ct_err = {k: np.full(len(lib), np.nan) for k in res.metrics}
+if NGAN is not None:
+    for j, k in enumerate(res.metrics):
+        ct_err[k][NGAN["index"]] = NGAN["published"][:, j]
+    ct_label = f"Cook-Torrance, Ngan et al.'s published fit ({len(NGAN['index'])} materials)"
+else:
+    ct_err = {k: res.per_material("cook-torrance", k) for k in res.metrics}
+    ct_label = "Cook-Torrance, refit to this library"
+SERIES = [("bivariate", "bivariate sampling", "o"),
+          ("isotropic", "isotropic sampling (Hui et al. 2016)", "s"),
+          ("optimal", "optimal sampling", "D"),
+          ("bivariate-model", "bivariate model (Romeiro et al. 2008)", "^")]
+ypos = np.arange(len(lib))
+fig, axes = plt.subplots(1, 2, figsize=(12, 17), sharey=True, layout="constrained")
+for ax, k in zip(axes, ("plain", "cosine"), strict=True):
+    uni = res.per_material("univariate", k)[order]
+    ax.barh(ypos, uni, color=loo.STYLE["univariate"][0], height=0.7, alpha=0.55,
+            label="univariate sampling (20 samples, this work)")
+    ax.plot(res.per_material("dictionary-floor", k)[order], ypos, "|", color="k", ms=7,
+            label="dictionary floor (whole table)")
+    for m, lab_, mk in SERIES:
+        ax.plot(res.per_material(m, k)[order], ypos, mk, ms=3.5, mfc="none",
+                color=loo.STYLE[m][0], label=lab_)
+    ax.plot(ct_err[k][order], ypos, "*", ms=6, color=loo.STYLE["cook-torrance"][0],
+            label=ct_label)
+    ax.axvline(1.0, color="0.4", lw=0.8, ls="--", label="predicting zero (error 1)")
+    ax.set_xscale("log")
+    ax.set_xlim(0.01, 30)
+    ax.set_xlabel(f"relative BRDF error, {k}" + (" (the paper's metric)" if k == "plain"
+                                                 else "-weighted"))
+    ax.grid(axis="x", which="major", color="0.85", lw=0.6)
+    ax.set_title(f"{k} error: median univariate {np.median(uni):.3f}", fontsize=9)
+axes[0].set_yticks(ypos, [lib.names[i] for i in order], fontsize=7)
+axes[0].set_ylim(len(lib) - 0.5, -0.5)
+axes[0].set_ylabel("material (sorted by the univariate plain error)")
+handles, labels_ = axes[1].get_legend_handles_labels()
+fig.legend(handles, labels_, loc="outside lower center", ncol=4, fontsize=8)
+fig.suptitle("Fig. 3: leave-one-out over the library, 5 trials per sampled method (errors "
+             "above 30 drawn at the edge)", fontsize=10)
+for ax in axes:
+    for line in ax.lines:
+        x = line.get_xdata()
+        if len(x) == len(lib):
+            line.set_xdata(np.clip(np.asarray(x, float), 0.011, 29))
 plt.show()
+
+# %% [markdown]
+# The numbers behind the figure, on the materials with a valid published fit (medians, and the
+# share of those materials on which univariate recovery from 20 samples has the smaller error
+# than the published Cook-Torrance fit to the *whole* table):
+
+# %%
+sub = NGAN["index"] if NGAN is not None else np.arange(len(lib))
+fig3 = {}
+for k in ("plain", "cosine"):
+    u_k = res.per_material("univariate", k)[sub]
+    fig3[k] = {"univariate": float(np.median(u_k)),
+               "cook-torrance": float(np.nanmedian(ct_err[k][sub])),
+               "univariate < cook-torrance": float(np.mean(u_k < ct_err[k][sub]))}
+    for m, _, _ in SERIES:
+        fig3[k][m] = float(np.median(res.per_material(m, k)[sub]))
+    print(f"{k:6s} medians on {len(sub)} materials: " + ", ".join(
+        f"{m} {v:.3f}" for m, v in fig3[k].items() if m != "univariate < cook-torrance")
+        + f"; univariate below Cook-Torrance on {fig3[k]['univariate < cook-torrance']:.0%}")
 
 # %% [markdown]
 # The same errors, each method sorted on its own (the curves the paper's Fig. 3 summarises by
@@ -223,58 +297,29 @@ print("cross-validated alpha per method:", alphas)
 # %% [markdown]
 # ### Cook-Torrance: Ngan et al.'s published fits beside the refit
 #
-# The paper's Cook-Torrance baseline uses the parameters Ngan et al. (2005) published. Their
-# per-material fits are read here from the data directory (`$UVBRDF_DATA_DIR/merl_fits/
-# ngan2005_cook_torrance.csv`, only the rows flagged `ok`; the table is not part of the
-# project): $f_r = \rho_d/\pi + \rho_s F_S(F_0) D G / (4\cos\theta_i\cos\theta_o)$ with
-# Beckmann $D$ (its README states the normalisation). **This panel runs only when that file is
-# present** (and the library is MERL-like); otherwise the cell says so and the chapter goes on.
-# The published fits were made on the real MERL files, ours on the tables of this library.
+# The published fits were made on the real MERL files with Ngan et al.'s own objective, the
+# tables here are those of this library; §3's Cook-Torrance row is our refit of each table with
+# the cosine-weighted objective (never worse than the published parameters in that objective,
+# `tests/test_baselines.py`). Per material, on the materials with a valid published fit:
 
 # %%
-ngan_csv = None
-if os.environ.get("UVBRDF_DATA_DIR"):
-    for cand in ("merl_fits/ngan2005_cook_torrance.csv", "ngan2005_cook_torrance.csv"):
-        c = os.path.join(os.environ["UVBRDF_DATA_DIR"], cand)
-        if os.path.isfile(c):
-            ngan_csv = c
-            break
-NGAN = None
-if ngan_csv is None or not MERL_LIKE:
-    print("Ngan et al.'s published Cook-Torrance fits not found (needs "
-          "$UVBRDF_DATA_DIR/merl_fits/ngan2005_cook_torrance.csv and a MERL-like library): "
-          "panel skipped")
+if NGAN is None:
+    print("Ngan et al.'s published Cook-Torrance fits not found: panel skipped")
 else:
-    import csv
-
-    with open(ngan_csv) as fh:
-        rows_ngan = [r for r in csv.DictReader(fh) if r["flag"] == "ok" and r["material"] in
-                     lib.names]
-    ev = []
-    for r in rows_ngan:
-        lobe = baselines.cook_torrance_lobe(lib.grid, float(r["m"]), float(r["F0"]),
-                                            rows=setup.rows)
-        rd = np.array([float(r[f"rho_d_{c}"]) for c in "rgb"])
-        rs = np.array([float(r[f"rho_s_{c}"]) for c in "rgb"])
-        est = np.zeros((lib.grid.size, 3), np.float32)
-        est[setup.rows] = rd / np.pi + lobe[:, None] * rs
-        ev.append(loo.relative_errors(setup, est, lib.index(r["material"])))
-    idx_ngan = [lib.index(r["material"]) for r in rows_ngan]
-    NGAN = {"published": np.array(ev),
-            "refit": np.stack([[res.per_material("cook-torrance", k)[i] for k in res.metrics]
-                               for i in idx_ngan])}
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     for ax, k in zip(axes, ("cosine", "plain"), strict=True):
         j = res.metrics.index(k)
-        ax.scatter(NGAN["refit"][:, j], NGAN["published"][:, j], s=9, color="C5")
+        ax.scatter(NGAN["refit"][:, j], NGAN["published"][:, j], s=9, color="C5",
+                   label="one material")
         lim = [min(NGAN["refit"][:, j].min(), NGAN["published"][:, j].min()) * 0.8,
                max(NGAN["refit"][:, j].max(), NGAN["published"][:, j].max()) * 1.2]
-        ax.plot(lim, lim, color="0.5", lw=0.8)
+        ax.plot(lim, lim, color="0.5", lw=0.8, label="equal errors")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(f"refit to this library ({k} error)")
         ax.set_ylabel(f"Ngan et al. published ({k} error)")
-        ax.set_title(f"{len(rows_ngan)} materials with valid published fits", fontsize=8)
+        ax.set_title(f"{len(NGAN['index'])} materials with valid published fits", fontsize=8)
+    axes[0].legend(fontsize=7)
     plt.tight_layout()
     plt.show()
     print("median errors, published / refit: " + ", ".join(
@@ -284,13 +329,12 @@ else:
 # %% [markdown]
 # ## 4. What made the difference: penalty, norm, sampling
 #
-# A straightforward implementation (Eq. 3 in plain space, nearest-bin sampling,
-# $\alpha = 10^{-3}$ fixed) measured median plain errors 0.90 / 0.89 / 0.99 (univariate /
-# bivariate / isotropic) and cosine-weighted 0.78 / 0.91 / 1.26. The table changes one thing at a
-# time (5 trials, univariate and bivariate; the log row is the run of §3; isotropic for the
-# reference only). The last column is
-# the share of single trials that are worse than predicting zero (headline error > 1): the
-# per-material error is the mean over trials, as in the paper, and these failures dominate it.
+# A straightforward implementation is the reference: Eq. (3) in plain space, nearest-bin
+# sampling, $\alpha = 10^{-3}$ fixed. The table changes one thing at a time (5 trials,
+# univariate and bivariate; the log row is the run of §3; isotropic for the reference only).
+# The last column is the share of single trials that are worse than predicting zero (headline
+# error > 1): the per-material error is the mean over trials, as in the paper, and these
+# failures dominate it.
 
 # %%
 ABL = {
@@ -323,27 +367,55 @@ for label, r in abl.items():
                   f"{fails[1]:.0%} |")
 display(Markdown("\n".join(rows)))
 
-# %% [markdown]
-# Reading the table (numbers quoted for `merl-nbrdf`):
-#
-# * **The penalty** is the largest single change. Cross-validation picks $\alpha = 0$ for
-#   univariate and bivariate samples — plain NNLS: non-negativity alone already selects at most
-#   20 atoms — which removes about a third of the univariate cosine error of the fixed
-#   $\alpha = 10^{-3}$ (0.73 → 0.50). For hemisphere-isotropic samples it picks a *large*
-#   $\alpha$ (§3), i.e. it shrinks towards zero: those samples rarely see the specular peak.
-# * **The norm of the data term** matters little for univariate samples (all their weights are
-#   $\cos^2\theta_h$) but a lot for bivariate ones, where a few grazing samples with values up to
-#   $10^3$ otherwise decide the fit: bivariate cosine 0.53 → 0.37 in the cosine or log norm, and
-#   the plain errors of both drop (0.87 → 0.73, 0.64 → 0.53). This is what beats the reference
-#   numbers on every metric.
-# * **Trilinear reads** do not help (slightly worse: interpolating a steep lobe between nodes
-#   blurs the samples that matter most); **unit-norm atoms** (an $\ell_1$ weighted by each atom's
-#   whole-table norm) leave the median alone but cut the share of failed trials.
-#
-# What remains is a heavy tail: roughly one trial in eight is worse than predicting zero,
-# typically a shiny atom whose *unsampled* peak rides on a small coefficient fitted to the
-# samples elsewhere. The per-material mean over trials, the paper's statistic, inherits these
-# failures, which is why the means in §3 sit far above the medians.
+# %%
+from uvbrdf.common.prose import say  # noqa: E402
+
+amed = {label: {(m, k): float(np.median(r.per_material(m, k))) for m in r.methods
+                for k in ("plain", "cosine")} for label, r in abl.items()}
+REF, CV, COS, LOG = ("plain, alpha=1e-3 (reference)", "plain, alpha CV", "cosine, alpha CV",
+                     "log, alpha CV (this chapter)")
+afail = {label: float((r.errors["univariate"][:, :, r.metrics.index("cosine")] > 1).mean())
+         for label, r in abl.items()}
+say(rf"""
+    Reading the table ({LIB}):
+
+    * **The reference** gives median plain errors {amed[REF]['univariate', 'plain']:.3f} /
+      {amed[REF]['bivariate', 'plain']:.3f} / {amed[REF]['isotropic', 'plain']:.3f}
+      (univariate / bivariate / isotropic) and cosine-weighted
+      {amed[REF]['univariate', 'cosine']:.3f} / {amed[REF]['bivariate', 'cosine']:.3f} /
+      {amed[REF]['isotropic', 'cosine']:.3f}.
+    * **The penalty** is the largest single change for univariate samples. Cross-validation
+      picks $\alpha$ = {', '.join(f'{a:g}' for a in alphas['univariate'])} for univariate and
+      {', '.join(f'{a:g}' for a in alphas['bivariate'])} for bivariate samples (plain NNLS:
+      non-negativity alone already selects at most 20 atoms), which takes the univariate cosine
+      error from {amed[REF]['univariate', 'cosine']:.3f} to {amed[CV]['univariate', 'cosine']:.3f}
+      ({1 - amed[CV]['univariate', 'cosine'] / amed[REF]['univariate', 'cosine']:.0%} less). For
+      hemisphere-isotropic samples it picks $\alpha$ =
+      {', '.join(f'{a:g}' for a in alphas['isotropic'])} (§3), i.e. it shrinks towards zero:
+      those samples rarely see the specular peak.
+    * **The norm of the data term** matters little for univariate samples (all their weights
+      are $\cos^2\theta_h$: cosine {amed[CV]['univariate', 'cosine']:.3f} in the plain norm,
+      {amed[COS]['univariate', 'cosine']:.3f} in the cosine norm) but more for bivariate ones,
+      where a few grazing samples with large values otherwise decide the fit: bivariate cosine
+      {amed[CV]['bivariate', 'cosine']:.3f} -> {amed[COS]['bivariate', 'cosine']:.3f} (cosine
+      norm) and {amed[LOG]['bivariate', 'cosine']:.3f} (log norm), and the plain errors drop
+      (univariate {amed[CV]['univariate', 'plain']:.3f} -> {amed[LOG]['univariate', 'plain']:.3f},
+      bivariate {amed[CV]['bivariate', 'plain']:.3f} -> {amed[LOG]['bivariate', 'plain']:.3f}).
+      The log row is below the reference on every metric of both methods (asserted in §9).
+    * **Trilinear reads** do not help (univariate cosine
+      {amed['log, alpha CV, trilinear']['univariate', 'cosine']:.3f} against
+      {amed[LOG]['univariate', 'cosine']:.3f}: interpolating a steep lobe between nodes blurs
+      the samples that matter most); **unit-norm atoms** (an $\ell_1$ weighted by each atom's
+      whole-table norm) leave the median about where it was
+      ({amed['log, alpha CV, unit-norm atoms']['univariate', 'cosine']:.3f}) but cut the share
+      of failed univariate trials from {afail[LOG]:.0%} to
+      {afail['log, alpha CV, unit-norm atoms']:.0%}.
+
+    What remains is a heavy tail: {afail[LOG]:.0%} of the univariate trials of §3 are worse than
+    predicting zero, typically a shiny atom whose *unsampled* peak rides on a small coefficient
+    fitted to the samples elsewhere. The per-material mean over trials, the paper's statistic,
+    inherits these failures, which is why the means in §3 sit far above the medians.
+    """)
 
 # %% [markdown]
 # ## 5. Renderings: recovered vs true
@@ -441,18 +513,22 @@ plt.show()
 # Relative Gaussian noise $y_i(1+\sigma\varepsilon_i)$ on every sample (20 samples, **5 trials
 # as in §3**, $\alpha$ cross-validated at each noise level). The noise-free point *is* the run
 # of §3 (same draws, same seeds). The number of trials matters: the per-material error is the
-# **mean over trials** (the paper's statistic), and a mean over more trials catches more of the
-# rare failed trials (error > 1), so a median over 2 trials comes out well below one over 5. The
-# cell below measures that effect on §3's own trials, then draws the curve with the same 5
-# trials throughout.
+# **mean over trials** (the paper's statistic), and whether a material's few trials include one
+# of the rare failed trials (error > 1) moves its mean a lot, so medians over 2 and over 5
+# trials differ, in either direction. The cell below
+# measures that effect on §3's own trials, then draws the curve with the same 5 trials
+# throughout.
 
 # %%
+trial_med = {}
 for m in ("univariate", "bivariate"):
-    k = res.metrics.index("cosine")
-    e = res.errors[m][:, :, k]
-    print(f"{m}: median over materials of the mean over the first 2 trials "
-          f"{np.median(e[:, :2].mean(1)):.3f}, over all 5 {np.median(e.mean(1)):.3f}; "
-          f"median of single trials {np.median(e):.3f}")
+    e = res.errors[m][:, :, res.metrics.index("cosine")]
+    trial_med[m] = (float(np.median(e[:, :2].mean(1))), float(np.median(e.mean(1))),
+                    float(np.median(e)))
+say("\n".join(
+    f"* {m}: median over materials of the mean over the first 2 trials {v[0]:.3f}, over all 5 "
+    f"{v[1]:.3f} ({'higher' if v[1] > v[0] else 'lower'} with 5 trials); median of single "
+    f"trials {v[2]:.3f}" for m, v in trial_med.items()))
 
 # %%
 SIGMAS = (0.0, 0.05, 0.2)
@@ -805,21 +881,36 @@ print(f"median cosine errors: univariate {u:.3f}, stratified {us:.3f}, bivariate
       f"isotropic {iso:.3f}, isotropic-grid {isog:.3f}, optimal {opt:.3f}, "
       f"Cook-Torrance {ct_:.3f}, floor {fl:.3f}")
 
+# %%
+say(f"""
+    Fig. 3's comparison on the {len(sub)} materials with a valid published Cook-Torrance fit
+    ({'Ngan et al.' if NGAN is not None else 'refit'}): univariate median plain error
+    {fig3['plain']['univariate']:.3f} against {fig3['plain']['cook-torrance']:.3f}, cosine
+    {fig3['cosine']['univariate']:.3f} against {fig3['cosine']['cook-torrance']:.3f}; univariate
+    is below the fit on {fig3['plain']['univariate < cook-torrance']:.0%} (plain) and
+    {fig3['cosine']['univariate < cook-torrance']:.0%} (cosine) of them. Against the refit to
+    this library (all {len(lib)} materials, cosine median {ct_:.3f}) univariate's
+    {u:.3f} is {u / ct_:.2f}x. Share of materials on which univariate beats bivariate samples,
+    per budget: {', '.join(f'{b_} samples {w_:.0%}' for b_, w_ in zip(BUDGETS, wins,
+                                                                    strict=True))}.
+    """)
+
 # %% [markdown]
 # **Reading.** On the headline metric, 20 random univariate samples with the dictionary prior
-# recover the whole BRDF of a held-out MERL material to a median error well below predicting
-# zero and far below hemisphere-isotropic sampling, but they do **not** beat the Cook-Torrance
-# fit to the *entire* table on the cosine median (they come within the stated factor) — they do
-# beat it in the plain and log metrics, and a stratified univariate draw (what a flash photo of
-# a flat sample gives) beats it on the cosine metric too. At 20 samples bivariate samples are
-# better than univariate ones for about two materials in three; univariate sampling wins on the
-# median only at the smallest budget (5 samples) and on about half the materials at 5–10, and its
+# recover the whole BRDF of a held-out MERL material to a median error well below predicting zero
+# and far below hemisphere-isotropic sampling, but they do **not** beat the Cook-Torrance fit to
+# the *entire* table on the cosine median (they come within the stated factor) — they do beat it
+# in the plain and log metrics, and a stratified univariate draw (what a flash photo of a flat
+# sample gives) beats it on the cosine metric too. Against the paper's own baseline, Ngan et al.'s
+# published fits, univariate recovery is better on the plain median (the numbers above). At 20
+# samples bivariate samples are better than univariate ones for most materials; univariate
+# sampling wins on the median only at the smallest budget (the shares per budget above), and its
 # gains saturate at the univariate limit as the Remark says, while bivariate and bin-uniform
 # isotropic samples keep improving. The dictionary-optimised set is the best sampled method by a
 # wide margin — its samples cluster at the specular peak across all $\theta_d$ (§1): where the
-# samples go matters more than how many dimensions they span. The paper's "Hui et al. [13] is
-# best on average" reproduces only with isotropic samples drawn uniformly over the table's bins,
-# not over the hemisphere.
+# samples go matters more than how many dimensions they span. The paper's "Hui et al. [13] is best
+# on average" reproduces only with isotropic samples drawn uniformly over the table's bins, not
+# over the hemisphere.
 #
 # This reading is for the MERL libraries. Without their data the chapter runs on the synthetic
 # library, whose analytic materials are so redundant (dictionary floor < 0.01) that bivariate and
@@ -842,15 +933,19 @@ if MERL_LIKE:
     assert claims["univariate at 80 samples within 10% of its limit"]
     assert claims["univariate's win rate over bivariate falls with the budget"]
     assert claims["univariate beats bivariate on the median at the smallest budget (5 samples)"]
-    # better than a straightforward implementation of Eq. 3 (plain-space fit, fixed alpha)
-    assert med["univariate"]["plain"] < 0.90 and med["bivariate"]["plain"] < 0.89
-    assert med["univariate"]["cosine"] < 0.78 and med["bivariate"]["cosine"] < 0.91
-    assert med["isotropic"]["cosine"] < 1.26
-    # the grazing corner dominates the plain norm (~13 % of the bins, ~95 % of ||rho||^2)
-    # and much less the cosine-weighted one
-    assert np.median(share_plain) > 0.8 and np.median(share_cos) < 0.5
-    # the floor is the paper-independent bound: ~0.075 on the Neural-BRDF tables
-    assert 0.05 < med["dictionary-floor"]["plain"] < 0.1
+    # better than a straightforward implementation of Eq. 3 (plain-space fit, fixed alpha):
+    # the reference row of §4, measured in the same run
+    assert all(med[m][k] < amed[REF][m, k] for m in ("univariate", "bivariate")
+               for k in ("plain", "cosine")), (med, amed[REF])
+    assert med["isotropic"]["cosine"] < amed[REF]["isotropic", "cosine"]
+    # the grazing corner (a small share of the bins) dominates the plain norm and much less
+    # the cosine-weighted one
+    assert np.median(share_plain) > 0.8 and np.median(share_cos) < 0.5 and grazing.mean() < 0.2
+    # Fig. 3 against the paper's baseline: univariate below Ngan et al.'s published fits on
+    # the plain median, and on more than half of the materials with a valid fit
+    if NGAN is not None:
+        assert fig3["plain"]["univariate"] < fig3["plain"]["cook-torrance"], fig3
+        assert fig3["plain"]["univariate < cook-torrance"] > 0.5, fig3
 # transfer (from the benchmark's results, both directions)
 assert claims["the noise-free point of §7 is §3's median (same trials)"]
 for k in DIRS:

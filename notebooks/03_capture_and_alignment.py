@@ -36,6 +36,7 @@
 
 # %%
 # %matplotlib inline
+import inspect
 import os
 import shutil
 import time
@@ -68,8 +69,8 @@ OUT.mkdir(parents=True)
 # pattern whatever the photo's rotation, and each has $\text{cols}+\text{rows}$ odd, so its two
 # outer corner squares differ in colour and a 180° turn is visible on the board itself.
 # `uvbrdf target --paper A4 --out target.pdf` writes the PDF at exact physical size, a 300 dpi
-# PNG and the layout JSON; `target.albedo_at` is the printed reflectance (paper 0.85, ink 0.04)
-# that the simulator renders.
+# PNG and the layout JSON; `target.albedo_at` is the printed reflectance (of paper and ink,
+# printed below) that the simulator renders.
 
 # %%
 layout = target.default_layout("A4")
@@ -90,7 +91,8 @@ ax.set_title("A4 target (red dot: corner 0 of each board)")
 plt.show()
 print({k: p.name for k, p in paths.items()},
       f"square {layout.boards[0].square * 1e3:g} mm, window "
-      f"{layout.window_size[0] * 1e3:g} x {layout.window_size[1] * 1e3:g} mm")
+      f"{layout.window_size[0] * 1e3:g} x {layout.window_size[1] * 1e3:g} mm; printed "
+      f"albedo: paper {layout.albedo_white:g}, ink {layout.albedo_black:g}")
 
 # %% [markdown]
 # ## 2. Simulated hand-held flash photos
@@ -171,9 +173,8 @@ print(f"boards {sorted(det)}; {sum(len(d.image_points) for d in det.values())} c
 
 # %%
 t = time.time()
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", UserWarning)
-    stack = align.align_capture(cap_dir, pixel_size_m=0.5e-3, progress=False)
+# a photo that cannot be aligned is dropped with a warning naming it and why (none here)
+stack = align.align_capture(cap_dir, pixel_size_m=0.5e-3, progress=False)
 align_s = time.time() - t
 fig, axs = plt.subplots(1, 4, figsize=(9, 2.4))
 for ax, k in zip(axs, (0, 3, 6, 9), strict=True):
@@ -187,6 +188,8 @@ axs[0].set_ylabel("y (mm)")
 axs[-1].plot([], [], "r-", lw=0.8, label="invalid pixels")
 axs[-1].legend(loc="lower right", fontsize=7)
 plt.show()
+print("invalid: saturated at >= "
+      f"{inspect.signature(align.align_capture).parameters['saturation'].default:g} of white")
 print(f"stack {stack.intensities.shape} ({stack.pixel_size * 1e3:g} mm/pixel) from "
       f"{len(cap)} photos in {align_s:.0f} s; kept {stack.n_photos}, dropped "
       f"{len(stack.meta['dropped'])}; valid {100 * stack.valid.mean():.1f} %")

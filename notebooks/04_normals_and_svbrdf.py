@@ -56,15 +56,16 @@ from uvbrdf.apply.explore import pixel_observations
 from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import GroundTruth, simulate_rectified_stack
 from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
+from uvbrdf.common.prose import say
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf import ground_truth as gtm
 from uvbrdf.svbrdf.ablation import ADDITIONS
 from uvbrdf.svbrdf.baseline import fit_baseline
 from uvbrdf.svbrdf.evaluation import brdf_relative_error, degrade_srgb8, misregister
 from uvbrdf.svbrdf.ground_truth import truth_normals_at
-from uvbrdf.svbrdf.options import paper_options
+from uvbrdf.svbrdf.options import ReconstructOptions, paper_options
 from uvbrdf.svbrdf.pipeline import reconstruct
-from uvbrdf.svbrdf.result import angular_error, normals_to_rgb, perturb_normals
+from uvbrdf.svbrdf.result import angular_error, normal_key, normals_to_rgb, perturb_normals
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 T0 = time.time()
@@ -73,12 +74,12 @@ lib = load_library("synthetic", "medium", progress=False)
 # %% [markdown]
 # ## 1. The capture
 #
-# A 40 mm sample on a 96 x 96 grid (0.42 mm pixels) with relief (bumps, a ridge and embossed
-# lettering, 1.6 mm from lowest to highest point) and four materials of the synthetic library,
-# photographed 106 times by a hand-held phone 15-40 cm away (1 % noise, flash 1 cm from the
-# lens, $\cos^2$ flash falloff; `uvbrdf.capture.simulate`, as perfect alignment would deliver
-# the stack). The reconstructions fit the first 100 photos; the last six are held out to check
-# them.
+# A 40 mm sample on a 96 x 96 grid with relief (bumps, a ridge and embossed lettering) and four
+# materials of the synthetic library, photographed by a hand-held phone 15-40 cm away (1 %
+# noise, flash 1 cm from the lens, $\cos^2$ flash falloff; `uvbrdf.capture.simulate`, as
+# perfect alignment would deliver the stack). The reconstructions fit the first 100 photos; the
+# last six are held out to check them (the cell prints the pixel size, the relief and the
+# counts).
 
 # %%
 scene = make_scene("default", lib, size_mm=40, resolution=96, seed=1)
@@ -101,8 +102,9 @@ for a in ax:
     a.set_xlabel("x (mm)")
 ax[0].set_ylabel("y (mm)")
 fig.tight_layout()
-print(f"{stack.shape[0]} x {stack.shape[1]} px of {px_mm:.2f} mm, {stack.n_photos} photos "
-      f"(+{len(HELD)} held out); materials: "
+print(f"{stack.shape[0]} x {stack.shape[1]} px of {px_mm:.2f} mm; relief "
+      f"{1e3 * np.ptp(gt.height):.2f} mm from lowest to highest point; {stack_all.n_photos} "
+      f"photos: {stack.n_photos} fitted + {len(HELD)} held out; materials: "
       + ", ".join(n.removeprefix("synth-") for n in gt.material_names))
 
 # %% [markdown]
@@ -283,6 +285,10 @@ for name, iters in (("grid search only", 0), ("with refinement", 20)):
     e0[name] = np.degrees(angular_error(r0.normals, gt0.normals))
     print(f"{name:17s}: normals {e0[name].mean():.3f} / {np.percentile(e0[name], 95):.3f} deg, "
           f"sharp copper {e0[name][sharp].mean():.3f} deg")
+sched = {"paper": paper_options().schedule, "defaults": ReconstructOptions().schedule}
+print("last levels of the search (T_theta / T_phi, deg): " + "; ".join(
+    f"{k} " + ", ".join(f"{np.degrees(lv.t_theta):.2g} / {np.degrees(lv.t_phi):.2g}"
+                        for lv in v[-2:]) for k, v in sched.items()))
 
 # %% [markdown]
 # *Fix.* After the grid search the normal is refined by Levenberg-Marquardt steps on its two
@@ -290,7 +296,7 @@ for name, iters in (("grid search only", 0), ("with refinement", 20)):
 # (variable projection; `uvbrdf.svbrdf.kernel.refine_at`). Without noise it takes the sharp
 # copper's normals an order of magnitude closer (above); with noise it can only reach what the
 # photos determine. Since the refinement goes below any grid, the default schedule stops one
-# level short of the paper's (0.15 / 1.5 deg).
+# level short of the paper's (the last two levels of each are printed above).
 #
 # ### 3.7 All together
 #
@@ -318,6 +324,48 @@ print(f"defaults: {t_default:.0f} s, normals {e_all['normals_mean']:.2f} / "
       f"{e_all['normals_p95']:.2f} deg, held-out {e_all['heldout']:.3f}; the paper's: "
       f"{t_paper:.0f} s, {ev['paper']['normals_mean']:.2f} / {ev['paper']['normals_p95']:.2f} deg, "
       f"held-out {ev['paper']['heldout']:.3f}")
+
+# %% [markdown]
+# The truth, the paper's algorithm and the defaults side by side: normals in the false colour of
+# the paper's Fig. 5b (the key on the right: the colour of each normal direction seen from
+# above) and their angular error against the truth, on one colour scale:
+
+# %%
+err_def = gtm.normal_errors(res, gt)
+vmax_err = float(np.ceil(np.percentile(err_paper, 99)))
+fig = plt.figure(figsize=(13, 7.6), layout="constrained")
+gs = fig.add_gridspec(2, 4, width_ratios=[1, 1, 1, 0.55])
+for j, (title, n_map) in enumerate((("truth", gt.normals), ("the paper's algorithm",
+                                                            res_paper.normals),
+                                    ("the defaults", res.normals))):
+    a = fig.add_subplot(gs[0, j])
+    a.imshow(normals_to_rgb(n_map), extent=ext, interpolation="nearest")
+    a.set_title(f"normals: {title}", fontsize=9)
+    a.set_xlabel("x (mm)")
+    a.set_ylabel("y (mm)")
+a = fig.add_subplot(gs[0, 3])
+a.imshow(normal_key(), extent=[-1, 1, -1, 1])
+a.set_title("colour key", fontsize=9)
+a.set_xlabel("normal, x component")
+a.set_ylabel("normal, y component")
+a = fig.add_subplot(gs[1, 0])
+a.imshow(gt.labels, cmap="tab10", vmin=-0.5, vmax=9.5, extent=ext, interpolation="nearest")
+a.set_title("true materials (as in Sec. 1)", fontsize=9)
+a.set_xlabel("x (mm)")
+for j, (title, e_map) in enumerate((("the paper's algorithm", err_paper),
+                                    ("the defaults", err_def)), start=1):
+    a = fig.add_subplot(gs[1, j])
+    im = a.imshow(e_map, vmin=0, vmax=vmax_err, cmap="magma", extent=ext,
+                  interpolation="nearest")
+    a.set_title(f"normal error: {title}\nmean {e_map.mean():.2f}, 95th percentile "
+                f"{np.percentile(e_map, 95):.2f} deg", fontsize=9)
+    a.set_xlabel("x (mm)")
+fig.colorbar(im, ax=fig.axes[-2:], fraction=0.05, label="angular error (deg), one scale")
+plt.show()
+for title, e_map in (("paper", err_paper), ("defaults", err_def)):
+    print(f"normal error, {title:8s}: mean {e_map.mean():.2f}, median {np.median(e_map):.2f}, "
+          f"95th percentile {np.percentile(e_map, 95):.2f}, max {e_map.max():.1f} deg; above "
+          f"{vmax_err:.0f} deg (the top of the scale): {np.mean(e_map > vmax_err):.1%} of pixels")
 
 # %% [markdown]
 # ## 4. What the result looks like
@@ -350,6 +398,88 @@ fig.colorbar(im, ax=ax[7], fraction=0.046, label="deg")
 for a in ax:
     a.set_xticks([]), a.set_yticks([])
 fig.tight_layout()
+
+# %% [markdown]
+# ### 4.1 The speckled abundances
+#
+# Two of the abundance maps above are speckled over one material's region, pixel by pixel,
+# while the normals there are smooth. The cell below finds that region (the true material whose
+# pure pixels split most between two exemplars) and compares the two exemplars' univariate
+# slices, which is all the photos sample, with and without the specular peak at small
+# $\theta_h$, against what each pixel saw (its smallest $\theta_h$, the map of Sec. 4):
+
+# %%
+ab = res.abundances.mean(-1)                                   # (H, W, K), mean of R, G, B
+split = {}
+for lab, mat in enumerate(gt.material_names):
+    px = gt.abundances[..., lab] > 0.99
+    k1, k2 = np.argsort(ab[px].mean(0))[::-1][:2]
+    pair = ab[px][:, [k1, k2]]
+    share = pair[:, 0] / np.maximum(pair.sum(1), 1e-12)
+    split[mat] = (float(share.std()), int(k1), int(k2), px)
+sp_mat = max(split, key=lambda m: split[m][0])
+sp_std, k1, k2, sp_px = split[sp_mat]
+n1, n2 = (res.exemplar_names[k].removeprefix("synth-") for k in (k1, k2))
+T1, T2 = (res.exemplar_table[k].astype(np.float64) for k in (k1, k2))
+uni = res.grid.univariate_indices()
+th_u = np.degrees(res.grid.theta_h_nodes())
+cov_bins = np.flatnonzero(res.coverage[sp_px].sum(0) > 0)     # theta_h bins the photos saw
+th_top = np.degrees(res.coverage_edges)[cov_bins[-1] + 1]
+g1 = T1[uni, 1]
+th_peak = float(th_u[np.argmax(g1 < 2 * np.interp(30.0, th_u, g1))])  # sharp lobe's half-width
+
+
+def rel_diff(a, b):
+    """Largest over R, G, B of the relative L2 difference of a from b after the best scale of b
+    per channel (the freedom the pixel's RGB gain gives)."""
+    return max(float(np.linalg.norm(a[:, c] - (a[:, c] @ b[:, c]) / (b[:, c] @ b[:, c])
+                                    * b[:, c]) / np.linalg.norm(a[:, c])) for c in range(3))
+
+
+with_peak = th_u <= th_top
+off_peak = (th_u >= th_peak) & with_peak
+d_peak = rel_diff(T1[uni][with_peak], T2[uni][with_peak])
+d_off = rel_diff(T1[uni][off_peak], T2[uni][off_peak])
+th_min = np.degrees(res.theta_h_min())
+missed = sp_px & (th_min >= th_peak)
+share_map = ab[..., k1] / np.maximum(ab[..., k1] + ab[..., k2], 1e-12)
+fig, ax = plt.subplots(1, 3, figsize=(12, 3.0), gridspec_kw={"width_ratios": [1, 1, 1.3]})
+im = ax[0].imshow(share_map, cmap="coolwarm", vmin=0, vmax=1, extent=ext,
+                  interpolation="nearest")
+ax[0].set_title(f"share of {n1} in {n1} + {n2}", fontsize=8)
+fig.colorbar(im, ax=ax[0], fraction=0.046, label="share (0-1)")
+im = ax[1].imshow(np.where(gt.abundances[..., gt.material_names.index(sp_mat)] > 0.99,
+                           th_min >= th_peak, np.nan), cmap="cividis", vmin=0, vmax=1,
+                  extent=ext, interpolation="nearest")
+ax[1].set_title(f"pixels that never saw the peak\n(smallest theta_h >= {th_peak:.1f} deg)",
+                fontsize=8)
+fig.colorbar(im, ax=ax[1], fraction=0.046, ticks=[0, 1], label="1: peak missed")
+for a in ax[:2]:
+    a.set_xlabel("x (mm)")
+scale = (T1[uni][off_peak, 1] @ T2[uni][off_peak, 1]) / (T2[uni][off_peak, 1] ** 2).sum()
+ax[2].semilogy(th_u, g1, "C0", label=n1)
+ax[2].semilogy(th_u, T2[uni, 1] * scale, "C1--", label=f"{n2} x {scale:.2g}")
+ax[2].axvspan(0, th_peak, color="0.92", label=f"the peak (theta_h < {th_peak:.1f} deg)")
+ax[2].set_xlim(0, th_top)
+ax[2].set_xlabel(r"$\theta_h$ (deg), $\theta_d = 0$, up to the largest seen")
+ax[2].set_ylabel(r"green $\rho$ (1/sr)")
+ax[2].set_title("the two exemplars' univariate slices", fontsize=8)
+ax[2].legend(fontsize=7)
+fig.tight_layout()
+plt.show()
+say(f"""
+    The speckled region is the true {sp_mat.removeprefix('synth-')}, whose pure pixels split
+    between the exemplars {n1} and {n2} (standard deviation of {n1}'s share {sp_std:.2f}). Their
+    univariate slices differ by {d_peak:.0%} (relative L2 after the best scale per colour
+    channel, worst channel) when the specular peak below {th_peak:.1f} deg is included, and by
+    {d_off:.0%} without it: away from the peak both are nearly flat in $\\theta_h$.
+    {missed.sum() / sp_px.sum():.0%} of the region's pixels never saw the peak (their smallest
+    $\\theta_h$ is larger), and for those the photos cannot tell one exemplar from a scaled
+    other: the split is decided by the noise, and the abundance maps speckle while the fitted
+    slices, the normals and the collocated re-renderings stay smooth. What differs is what the
+    photos did not see, the peak and the behaviour away from the slice, so the per-pixel BRDF
+    inherits the split (its whole-table error is printed per material in Sec. 6).
+    """)
 
 # %% [markdown]
 # $\sigma_n$ holds the abundances fixed, so it is optimistic: it *ranks* the pixels (where it
@@ -505,12 +635,22 @@ ax[0].set_ylabel(r"$\rho$ (1/sr)")
 ax[0].legend(fontsize=7)
 fig.tight_layout()
 
-# %% [markdown]
-# On the slice the estimate follows the truth; at larger $\theta_d$ the mixture of other
-# materials' BRDFs drifts away from it (its Fresnel rise and lobe shape are those of the
-# exemplars), which the novel lights, at $\theta_d$ up to ~14 deg, see and the collocated photos
-# cannot. What holds: the normals stay within a few degrees, and the held-out photos
-# (collocated, like the training ones) stay close and beat the flat-normal baseline (Sec. 7).
+# %%
+from uvbrdf.capture.image_formation import difference_angle  # noqa: E402
+
+td_flash = np.degrees(difference_angle(stack.world_points, stack_all.camera_positions,
+                                       stack_all.light_positions))
+td_novel = np.degrees(difference_angle(stack.world_points, gt.novel_camera_positions,
+                                       gt.novel_light_positions))
+say(f"""
+    On the slice the estimate follows the truth; at larger $\\theta_d$ the mixture of other
+    materials' BRDFs drifts away from it (its Fresnel rise and lobe shape are those of the
+    exemplars). The novel lights see the sample at $\\theta_d$ from {td_novel.min():.1f} to
+    {td_novel.max():.1f} deg, the flash photos at most at {td_flash.max():.2f} deg: the novel
+    lights see the drift and the collocated photos cannot. What holds: the normals stay within a
+    few degrees, and the held-out photos (collocated, like the training ones) stay close and
+    beat the flat-normal baseline (Sec. 7).
+    """)
 #
 # ### 6.1 Four captures, in and out of the dictionary
 #

@@ -39,15 +39,19 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
 from uvbrdf.apply import (
     edit,  # noqa: E402
+    explore,
     relight,
     traits,
 )
 from uvbrdf.brdf.render import auto_exposure, linear_to_srgb8  # noqa: E402
+from uvbrdf.capture.image_formation import difference_angle  # noqa: E402
 from uvbrdf.capture.scene import make_scene  # noqa: E402
 from uvbrdf.capture.simulate import simulate_rectified_stack  # noqa: E402
+from uvbrdf.common.prose import say  # noqa: E402
 from uvbrdf.library.core import TRAITS, load_library  # noqa: E402
 from uvbrdf.surface import mesh as export
 from uvbrdf.svbrdf.evaluation import relative_rmse  # noqa: E402
@@ -63,8 +67,8 @@ OUT.mkdir(parents=True, exist_ok=True)
 # %% [markdown]
 # ## 0. A capture and its reconstruction
 #
-# A 40 mm sample on a 64 x 64 grid (0.625 mm pixels) with the default relief — bumps, ridges,
-# a dome and embossed "UV" letters, 1.6 mm from lowest to highest point — made of four library
+# A 40 mm sample on a 64 x 64 grid with the default relief — bumps, ridges, a dome and
+# embossed "UV" letters (the cell prints the pixel size and the relief) — made of four library
 # materials from all three trait groups; 40 hand-held flash photos with 1 % shot noise, as
 # perfect alignment would give them (chapter 03 shows the alignment). The reconstruction uses
 # the package's default options (K = 10 exemplars, coarse-to-fine normal search,
@@ -94,6 +98,8 @@ oracle = replace(rec, normals=gt.normals, normal_uncertainty=np.zeros(rec.shape,
 err_n = np.degrees(angular_error(rec.normals, gt.normals))
 err_n_out = np.degrees(angular_error(rec_out.normals, gt.normals))
 roles = scene.meta["roles"]
+print(f"{rec.shape[0]} x {rec.shape[1]} px of {1e3 * stack.pixel_size:.3f} mm, relief "
+      f"{1e3 * np.ptp(gt.height):.2f} mm from lowest to highest point")
 print(f"reconstructed {rec.shape[0]}x{rec.shape[1]} px from {stack.n_photos} photos in "
       f"{T_REC:.0f} s; median normal error {np.median(err_n):.2f} deg "
       f"(true materials left out of the dictionary: {np.median(err_n_out):.2f} deg, "
@@ -171,16 +177,8 @@ plt.show()
 # relief exaggerated 8 times, textured with the reconstruction's albedo):
 
 # %%
-views_3d = [export.surface_image(rec, h_rec, z_scale=8, window_size=(360, 270), azimuth=az,
-                                 elevation=el)
-            for az, el in ((-120, 25), (-30, 25), (60, 25), (150, 45))]
-fig, ax = plt.subplots(1, 4, figsize=(12, 2.6))
-for a, img, name in zip(ax, views_3d, ("front", "right", "back", "left, from higher up"),
-                        strict=True):
-    a.imshow(img[15:-15, 30:-30])
-    a.set_title(name, fontsize=8)
-    a.axis("off")
-fig.tight_layout()
+fig = explore.surface_stills(rec, h_rec, z_scale=8)
+plt.show()
 
 # %% [markdown]
 # Integration itself is accurate: the true normals come back to the true height within about
@@ -200,7 +198,7 @@ fig.tight_layout()
 # $I_p = E\,\hat\rho_p(\theta_h,\theta_d,\phi_d)\,(\hat{\mathbf n}_p\cdot\mathbf l)^+ /
 # \lVert\mathbf L-\mathbf x_p\rVert^2$. The simulator kept four renderings of the true sample
 # under lights 10-15 cm away from a camera 30 cm above the sample — views the capture never
-# had ($\theta_d$ up to ~14$^\circ$, against < 2$^\circ$ in the flash photos), like the
+# had (their difference angles $\theta_d$ beside the flash photos' are printed below), like the
 # paper's Fig. 5e.
 
 # %%
@@ -228,21 +226,51 @@ for role, name in roles.items():
                           for fr in (frames, frames_out)]
 print("per material (mean over lights), in / out of dictionary: "
       + ", ".join(f"{r} {v[0]:.3f} / {v[1]:.3f}" for r, v in per_material.items()))
+td_flash = np.degrees(difference_angle(stack.world_points, stack.camera_positions,
+                                       stack.light_positions))
+td_novel = np.degrees(difference_angle(stack.world_points, gt.novel_camera_positions,
+                                       gt.novel_light_positions))
+print(f"difference angle theta_d: novel lights {td_novel.min():.1f}-{td_novel.max():.1f} deg, "
+      f"flash photos at most {td_flash.max():.2f} deg")
 e = auto_exposure(gt.novel_images)
-sheet = relight.contact_sheet(np.concatenate([gt.novel_images, frames, frames_out]), columns=4,
-                              exposure=e)
+rows_relit = (("truth", gt.novel_images, None), ("relit reconstruction", frames, rel_err),
+              ("relit, out of the dictionary", frames_out, rel_out))
+fig, ax = plt.subplots(3, len(frames), figsize=(12, 9.3), layout="constrained")
+for r_i, (name, imgs, errs) in enumerate(rows_relit):
+    for j, img in enumerate(imgs):
+        a = ax[r_i, j]
+        a.imshow(linear_to_srgb8(img * e), interpolation="nearest")
+        a.set_xticks([]), a.set_yticks([])
+        if errs is not None:
+            a.text(0.03, 0.97, f"rel. RMSE {errs[j]:.3f}", transform=a.transAxes, va="top",
+                   fontsize=9, color="w", bbox=dict(facecolor="k", alpha=0.6, lw=0))
+        if r_i == 0:
+            a.set_title(f"novel light {j}", fontsize=9)
+    ax[r_i, 0].set_ylabel(name, fontsize=9)
+fig.suptitle("novel lights, one exposure for all images (error: relative RMSE of the linear "
+             "image against the truth)", fontsize=10)
+plt.show()
 orbit = relight.light_orbit(8, radius=0.08, height=0.25, camera_height=0.30)
 orbit_frames = relight.relight_sequence(rec, orbit["camera_positions"],
                                         orbit["light_positions"], progress=False)
-fig, ax = plt.subplots(1, 2, figsize=(12, 3.4), gridspec_kw={"width_ratios": [1, 1]})
-ax[0].imshow(sheet)
-ax[0].set_title("novel lights: truth (top), relit reconstruction (middle),\n"
-                "relit out-of-dictionary reconstruction (bottom)", fontsize=8)
-ax[1].imshow(relight.contact_sheet(orbit_frames, columns=4))
-ax[1].set_title("a light orbit (8 cm radius, 25 cm high), common exposure")
-for a in ax:
-    a.axis("off")
+fig, ax = plt.subplots(figsize=(12, 6.4))
+ax.imshow(relight.contact_sheet(orbit_frames, columns=4))
+ax.set_title("a light orbit (8 cm radius, 25 cm high), common exposure")
+ax.axis("off")
 fig.tight_layout()
+plt.show()
+ratio_out = {r: v[1] / v[0] for r, v in per_material.items()}
+glossy = max(per_material, key=lambda r: per_material[r][1])
+say(f"""
+    Out of the dictionary every material relights worse: its error grows by a factor of
+    {min(ratio_out.values()):.1f} to {max(ratio_out.values()):.1f} (per material:
+    {', '.join(f"{r} ({roles[r].removeprefix('synth-')}) {v:.1f}x" for r, v in
+               ratio_out.items())}). The matte {roles['left'].removeprefix('synth-')} loses as
+    much as the others in proportion ({per_material['left'][0]:.3f} ->
+    {per_material['left'][1]:.3f}); what differs is the absolute error, largest on
+    {roles[glossy].removeprefix('synth-')} ({per_material[glossy][0]:.3f} ->
+    {per_material[glossy][1]:.3f}).
+    """)
 
 # %% [markdown]
 # The oracle's residual (a few tenths of a percent) is what the renderer gives away by
@@ -253,9 +281,9 @@ fig.tight_layout()
 # (chapter 04 measures this), so the glossiest materials carry the largest per-material error.
 # Without the true materials the exemplars only imitate them on the univariate slice, and the
 # novel lights, which see the BRDFs at difference angles the flash photos never did, show it:
-# the out-of-dictionary errors are far larger, and they sit on the glossy materials (the
-# per-material line), whose imitations' lobes brighten at larger difference angles where the
-# true ones do not; the matte materials relight nearly as well as in the dictionary.
+# the out-of-dictionary errors are larger on every material by a similar factor (above), and
+# the largest absolute errors sit on the glossiest material, whose imitations' lobes brighten
+# at larger difference angles where the true one does not.
 #
 # ## 3. Material editing (Sec. 5.2, Fig. 6)
 #
@@ -389,10 +417,13 @@ for r, (name, m) in enumerate([("reconstruction", m_rec), ("out of dictionary", 
         ax[r, i].set_title(f"{name}: {g}", fontsize=8)
         fig.colorbar(im, ax=ax[r, i], fraction=0.046, label="fraction of reflected energy")
     ax[r, 3].imshow(traits.trait_false_colour(m))
-    ax[r, 3].set_title(f"{name}: false colour (R metal, G fabric, B plastic)", fontsize=7)
+    ax[r, 3].set_title(f"{name}: traits in false colour", fontsize=8)
 for a in ax.ravel():
     a.set_xticks([]), a.set_yticks([])
-fig.tight_layout()
+fig.legend(handles=[Patch(color=traits.TRAIT_COLOURS[g], label=g.replace("+", " + "))
+                    for g in TRAITS], loc="lower right", ncol=3, fontsize=8,
+           title="false colour: each trait's colour, mixed by its fraction")
+fig.tight_layout(rect=(0, 0.05, 1, 1))
 
 # %% [markdown]
 # A trait map is only as good as the exemplars: a pixel's trait comes from the labels of the

@@ -53,6 +53,7 @@ from uvbrdf.capture.scene import make_scene
 from uvbrdf.capture.simulate import GroundTruth, simulate_capture
 from uvbrdf.common.colour import linear_to_srgb8
 from uvbrdf.common.metrics import angular_error
+from uvbrdf.common.prose import say
 from uvbrdf.library.core import load_library
 from uvbrdf.surface.mesh import surface_from_reconstruction
 from uvbrdf.svbrdf.ground_truth import truth_normals_at
@@ -168,6 +169,28 @@ panel = explore.explorer(stack, rec)
 display(panel)  # noqa: F821 - IPython's display
 
 # %% [markdown]
+# Where the notebook is read without a kernel (on GitHub, say) the widget above shows nothing;
+# here is what it draws at its starting state: the pixel of the sliders (the image centre) and
+# the sample relit by the light of the sliders (0, 5, 25 cm).
+
+# %%
+rc_mid = (rec.shape[0] // 2, rec.shape[1] // 2)
+fig = explore.pixel_figure(stack, rec, *rc_mid)
+plt.show()
+half_mm = 0.5e3 * rec.pixel_size * max(rec.shape)
+fig, ax = plt.subplots(figsize=(4.5, 4.5))
+ax.imshow(explore.relit_srgb(rec, (0.0, 0.05, 0.25)),
+          extent=(-half_mm, half_mm, half_mm, -half_mm))
+ax.plot(rc_mid[1] * 1e3 * rec.pixel_size - half_mm, rc_mid[0] * 1e3 * rec.pixel_size - half_mm,
+        "c+", ms=12, label="the picked pixel")
+ax.set_xlabel("x (mm)")
+ax.set_ylabel("y (mm)")
+ax.set_title("relit, light at (0, 5, 25) cm", fontsize=9)
+ax.legend(fontsize=7, loc="lower right")
+plt.show()
+print(f"the explorer's starting pixel: row {rc_mid[0]}, column {rc_mid[1]} (the image centre)")
+
+# %% [markdown]
 # ## 4. Novel lights and the surface in 3-D
 #
 # The reconstruction renders the sample for any camera and light with the full 3-D BRDFs
@@ -194,17 +217,26 @@ fig.tight_layout()
 explore.surface_view(rec, height, z_scale=8.0)
 
 # %% [markdown]
+# The same surface as a still image from four sides (relief 8x), for readers without a kernel:
+
+# %%
+fig = explore.surface_stills(rec, height, z_scale=8)
+plt.show()
+
+# %% [markdown]
 # ## 5. Checks
 #
 # The chain ran from raw photos: every photo's boards were found, the fitted slice passes
 # through the pixel's measurements, and for a simulated capture the normals are compared with the
-# simulator's truth.
+# simulator's truth: the error map, and its tail (the share of pixels above each error, with
+# its percentiles), since a few badly fitted pixels pull the mean far above the median.
 
 # %%
 ok = obs["valid"]
 fit_at_obs = np.interp(obs["theta_h"][ok], obs["fit_theta_h"], obs["fit_rho"][:, 1])
 rel = np.median(np.abs(fit_at_obs / obs["rho"][ok, 1] - 1))
-print(f"median relative misfit of the fitted slice at the centre pixel's photos: {rel:.3f}")
+print(f"median relative misfit of the fitted slice at the photos of the pixel of Sec. 3 (row "
+      f"{r0}, column {c0}): {rel:.3f}")
 assert stack.n_photos >= 0.8 * len(cap.photos)
 assert np.all(np.isfinite(rec.normals)) and np.isfinite(height).all()
 assert rel < 0.2, rel
@@ -215,5 +247,132 @@ if SIMULATED:
     err = np.degrees(angular_error(rec.normals, truth))
     print(f"normals against the simulator's truth: mean {err.mean():.2f} deg, median "
           f"{np.median(err):.2f} deg")
+    pct = {q: float(np.percentile(err, q)) for q in (50, 90, 95, 99)}
+    worst = err >= pct[95]
+    print("percentiles: " + ", ".join(f"{q}th {v:.2f}" for q, v in pct.items())
+          + f", max {err.max():.1f} deg; the worst 5 % of the pixels carry "
+          f"{err[worst].sum() / err.sum():.0%} of the summed error; share of pixels above 1 / 3 "
+          f"/ 10 deg: {np.mean(err > 1):.1%} / {np.mean(err > 3):.1%} / {np.mean(err > 10):.1%}")
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [1, 1.2]})
+    im = ax[0].imshow(err, cmap="magma", vmin=0, vmax=max(1.0, pct[99]), extent=ext_mm,
+                      interpolation="nearest")
+    fig.colorbar(im, ax=ax[0], fraction=0.046, label="angular error (deg)")
+    ax[0].set_title("normal error against the truth", fontsize=9)
+    ax[0].set_xlabel("x (mm)")
+    ax[0].set_ylabel("y (mm)")
+    srt = np.sort(err.ravel())
+    ax[1].semilogx(srt, 1 - np.arange(srt.size) / srt.size, color="C3")
+    for q, v in pct.items():
+        ax[1].axvline(v, color="0.6", lw=0.7, ls=":")
+        ax[1].text(v, 0.9, f"{q}th", fontsize=7, rotation=90, ha="right")
+    ax[1].axvline(err.mean(), color="C0", lw=1, label=f"mean {err.mean():.2f} deg")
+    ax[1].set_xlabel("angular error (deg)")
+    ax[1].set_ylabel("share of pixels with a larger error")
+    ax[1].set_title("the tail of the normal error", fontsize=9)
+    ax[1].legend(fontsize=7)
+    fig.tight_layout()
+    plt.show()
     assert np.median(err) < 3.0, np.median(err)
 print(f"chapter ran in {time.time() - T0:.0f} s")
+
+# %% [markdown]
+# ## 6. A real capture
+#
+# Every capture of the chapters is simulated, so the truth is known; the paper's Figs. 1 and
+# 5-7 are real phone captures. A public real one: MaterialGAN (Guo et al. 2020) published
+# hand-held flash captures of near-planar samples, rectified to the sample plane, nine 8-bit
+# photos each with the camera positions (the flash at the lens). Their repository states no
+# licence, so the project does not redistribute them: `uvbrdf fetch materialgan-cards-blue`
+# downloads the printed-cards capture from the authors' repository at your request
+# (`data_manifest/materialgan-cards-blue.json` records the source and the pinned commit), and
+# `uvbrdf import materialgan FOLDER --out CAPTURE` turns it into a capture. When that folder
+# is found (the fetch cache, or `$UVBRDF_DATA_DIR/real_cards-blue`), the cells below run on it.
+# Otherwise (offline, and under the tests) they run on a **simulated stand-in**:
+# `uvbrdf.capture.fewphoto_scenes.fewphoto_scene("card")`, nine simulated photos of a printed
+# card with metallic ink, 8-bit, with clipped highlights and misregistration, and the cell
+# says so. Either way a photo is left out of the fit and re-rendered, beside the flat-normal
+# baseline (`uvbrdf.svbrdf.baseline`).
+
+# %%
+from uvbrdf.capture.fewphoto_scenes import fewphoto_scene  # noqa: E402
+from uvbrdf.capture.materialgan import import_materialgan  # noqa: E402
+from uvbrdf.capture.stack import crop_stack, photo_subset  # noqa: E402
+from uvbrdf.common.metrics import relative_rmse  # noqa: E402
+from uvbrdf.library.data import find_local_file  # noqa: E402
+from uvbrdf.svbrdf.baseline import fit_baseline  # noqa: E402
+from uvbrdf.svbrdf.evaluation import render_photos  # noqa: E402
+from uvbrdf.svbrdf.ground_truth import heldout_error  # noqa: E402
+
+found = find_local_file("materialgan-cards-blue", "camera_pos.txt")
+REAL = found is not None and all((found.parent / f"{i:02d}.png").is_file() for i in range(9))
+if REAL:
+    real_cap = import_materialgan(found.parent, OUT / "materialgan_cards_blue", overwrite=True)
+    st_real = align_capture(real_cap, progress=False, verbose=False)
+    print(f"REAL capture: MaterialGAN real_cards-blue from {found.parent} ({st_real.n_photos} "
+          "photos, rectified by the authors)")
+else:
+    st_real, _ = fewphoto_scene("card", resolution=64, seed=0)
+    print("SIMULATED STAND-IN: the MaterialGAN capture was not found (fetch it with `uvbrdf "
+          "fetch materialgan-cards-blue`); these cells run on fewphoto_scene('card'), "
+          f"{st_real.n_photos} simulated photos. Nothing below is a real measurement.")
+h_r, w_r = st_real.shape
+side = min(48, h_r, w_r)
+st_real = crop_stack(st_real, slice((h_r - side) // 2, (h_r + side) // 2),
+                     slice((w_r - side) // 2, (w_r + side) // 2))
+LEFT_OUT = st_real.n_photos // 2
+fit_q = np.setdiff1d(np.arange(st_real.n_photos), [LEFT_OUT])
+rec_real = reconstruct(photo_subset(st_real, fit_q), lib, progress=False)
+base_real = fit_baseline(photo_subset(st_real, fit_q))
+ho_real = {"reconstruction": heldout_error(rec_real, st_real, [LEFT_OUT]),
+           "flat baseline": heldout_error(base_real, st_real, [LEFT_OUT])}
+# the flash power of a phone photo is not known photo by photo, so the left-out photo is also
+# compared after the one brightness scale that fits it best (least squares over valid pixels)
+obs_q, ok_q = st_real.intensities[LEFT_OUT], st_real.valid[LEFT_OUT]
+ho_scaled, ho_scale = {}, {}
+for name, model in (("reconstruction", rec_real), ("flat baseline", base_real)):
+    pred_q = render_photos(model, st_real, [LEFT_OUT])[0]
+    ho_scale[name] = float((pred_q[ok_q] * obs_q[ok_q]).sum() / (pred_q[ok_q] ** 2).sum())
+    ho_scaled[name] = relative_rmse(ho_scale[name] * pred_q, obs_q, ok_q)
+print(f"{side} x {side} px of the centre; fitted {fit_q.size} photos, photo {LEFT_OUT} left out; "
+      "its re-rendering error (relative RMSE), as rendered / after the best brightness scale: "
+      + ", ".join(f"{k} {v:.3f} / {ho_scaled[k]:.3f} (scale {ho_scale[k]:.3g})"
+                  for k, v in ho_real.items()))
+
+# %%
+lbl = "real" if REAL else "SIMULATED stand-in"
+ext_r = 1e3 * st_real.pixel_size * np.array([0, side, side, 0])
+pred = ho_scale["reconstruction"] * render_photos(rec_real, st_real, [LEFT_OUT])[0]
+top = max(float(np.percentile(st_real.intensities[LEFT_OUT], 99.5)), 1e-12)
+fig, ax = plt.subplots(1, 4, figsize=(13, 3.3))
+ax[0].imshow(np.clip(st_real.intensities[fit_q[0]] / top, 0, 1) ** (1 / 2.2), extent=ext_r)
+ax[0].set_title(f"{lbl}: photo {fit_q[0]} (fitted)", fontsize=9)
+ax[1].imshow(np.clip(st_real.intensities[LEFT_OUT] / top, 0, 1) ** (1 / 2.2), extent=ext_r)
+ax[1].set_title(f"{lbl}: photo {LEFT_OUT} (left out)", fontsize=9)
+ax[2].imshow(np.clip(pred / top, 0, 1) ** (1 / 2.2), extent=ext_r)
+ax[2].set_title(f"re-rendered from the other photos (best scale)\nrel. RMSE "
+                f"{ho_scaled['reconstruction']:.3f}", fontsize=9)
+ax[3].imshow(normals_to_rgb(rec_real.normals), extent=ext_r)
+ax[3].set_title("normals, $(\\mathbf{n}+1)/2$", fontsize=9)
+for a in ax:
+    a.set_xlabel("x (mm)")
+ax[0].set_ylabel("y (mm)")
+fig.tight_layout()
+plt.show()
+
+# %%
+better = min(ho_scaled, key=ho_scaled.get)
+say(f"""
+    On the {lbl} capture the left-out photo is re-rendered with a relative RMSE of
+    {ho_real['reconstruction']:.3f} by the dictionary reconstruction and
+    {ho_real['flat baseline']:.3f} by the flat-normal baseline as rendered, and of
+    {ho_scaled['reconstruction']:.3f} and {ho_scaled['flat baseline']:.3f} after each one's best
+    brightness scale ({ho_scale['reconstruction']:.3g} and {ho_scale['flat baseline']:.3g}): the
+    {better} is the better of the two here. With
+    {fit_q.size} photos a ten-exemplar mixture per pixel is barely constrained, and a photo whose
+    highlights fall where no fitted photo had one shows it; chapter 04 (Secs. 7 and 10) measures
+    this regime and the models made for it.
+    """)
+assert all(np.isfinite(v) and v > 0 for v in ho_real.values()), ho_real
+assert np.all(np.isfinite(rec_real.normals))
+assert min(ho_scaled.values()) < 1.0, ho_scaled  # the left-out photo is predicted at all
+print(f"section 6 on the {lbl} capture; chapter ran in {time.time() - T0:.0f} s")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 import nbformat
@@ -30,3 +31,29 @@ def test_cell_times_reads_the_timestamps_of_code_cells_only():
     assert [t["cell"] for t in times] == [1, 2, 3]
     assert times[0] == {"cell": 1, "first_line": "import numpy", "lines": 2, "seconds": 1.25}
     assert times[1]["seconds"] == 60.5 and times[2]["seconds"] is None
+
+
+def test_record_merges_one_chapter_and_stale_finds_a_notebook_from_another_run(tmp_path):
+    nb = nbformat.v4.new_notebook(cells=[
+        _cell("x = 1", "2026-12-18T01:00:00.000Z", "2026-12-18T01:00:02.000Z")])
+    path = tmp_path / "01_x.ipynb"
+    nbformat.write(nb, path)
+    out = tmp_path / "chapters.json"
+    time_chapters.record("00_y", time_chapters.chapter_record(nb, 1.0, 0.5, 0.5), out)
+    time_chapters.record("01_x", time_chapters.chapter_record(nb, 3.04, 0.5, 0.7), out)
+    data = json.loads(out.read_text())
+    assert set(data["chapters"]) == {"00_y", "01_x"}
+    assert data["chapters"]["01_x"]["seconds"] == 3.0
+    assert data["chapters"]["01_x"]["cells_seconds"] == 2.0
+    assert time_chapters.stale(data, [path]) == []
+    nb.cells[0].metadata["execution"]["shell.execute_reply"] = "2026-12-18T01:00:05.000Z"
+    nbformat.write(nb, path)                                     # re-run, times not recorded
+    assert time_chapters.stale(data, [path]) == ["01_x"]
+
+
+CHAPTERS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("[0-9]*.ipynb"))
+
+
+def test_chapters_json_comes_from_the_run_that_wrote_the_notebooks():
+    data = json.loads(time_chapters.OUT.read_text())
+    assert time_chapters.stale(data, CHAPTERS) == []

@@ -1,12 +1,13 @@
-"""Time the chapters: execute each notebook with nbclient, record per-chapter and per-cell wall
-times and the machine's 1-minute load average at start and end.
+"""The chapters' run times: per-chapter and per-cell wall times and the machine's 1-minute load
+average at start and end, recorded by the run that writes the executed notebooks.
 
-Usage: ``python tools/time_chapters.py [notebooks/NN_name.ipynb ...]`` (default: every chapter).
-Each chapter's executed notebook (``.ipynb``, as nbval runs it) is executed in ``notebooks/``
-(so it writes its ``outputs/`` as usual) and *not* saved. The results are merged into
-``benchmarks/results/chapters.json`` (a chapter timed again replaces its entry; the others are
-kept), and the slowest cells are printed. The times depend on what else the machine runs: read
-them with the load averages beside them.
+``tools/build_notebooks.py`` executes each chapter, saves the notebook and merges the chapter's
+entry into ``benchmarks/results/chapters.json`` (:func:`chapter_record`, :func:`record`); the
+per-cell times are read from the notebook's own ``execution`` timestamps, so the file and the
+notebooks come from one run (:func:`stale` checks it). ``python tools/time_chapters.py`` prints
+the recorded times and the slowest cells, and exits 1 if a notebook on disk is not the one its
+entry was recorded with. The times depend on what else the machine runs: read them with the
+load averages beside them.
 """
 
 from __future__ import annotations
@@ -16,13 +17,11 @@ import json
 import os
 import platform
 import sys
-import time
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import nbformat
-from nbclient import NotebookClient
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "chapters.json"
@@ -58,58 +57,66 @@ def cell_times(nb: Any) -> list[dict[str, Any]]:
     return out
 
 
-def time_chapter(path: Path, timeout: int = 1800) -> dict[str, Any]:
-    """Execute one notebook (not saved) and return its wall time, cell times and load averages."""
-    nb = nbformat.read(path, as_version=4)
-    os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
-    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=True,
-                            resources={"metadata": {"path": str(path.parent)}})
-    load0 = os.getloadavg()[0]
-    t0 = time.perf_counter()
-    client.execute()
-    seconds = time.perf_counter() - t0
+def chapter_record(nb: Any, seconds: float, load_start: float, load_end: float
+                   ) -> dict[str, Any]:
+    """The entry of one executed chapter in chapters.json: its wall time, the per-cell times read
+    from the notebook's own ``execution`` timestamps, and the 1-minute load averages at start
+    and end of the run that wrote it."""
     cells = cell_times(nb)
     return {"seconds": round(seconds, 1),
             "cells_seconds": round(sum(c["seconds"] or 0.0 for c in cells), 1),
-            "load_average_start": round(load0, 2),
-            "load_average_end": round(os.getloadavg()[0], 2),
+            "load_average_start": round(load_start, 2),
+            "load_average_end": round(load_end, 2),
             "finished_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "cells": cells}
 
 
+def record(name: str, entry: dict[str, Any], out: Path = OUT) -> None:
+    """Merge one chapter's entry into ``out`` (a chapter recorded again replaces its entry),
+    written atomically."""
+    data = json.loads(out.read_text()) if out.is_file() else {}
+    data["machine"] = {"python": platform.python_version(), "cpus": os.cpu_count()}
+    data.setdefault("chapters", {})[name] = entry
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    tmp.replace(out)
+
+
+def stale(data: dict[str, Any], notebooks: list[Path]) -> list[str]:
+    """The chapters whose entry in ``data`` does not hold the per-cell times of the executed
+    notebook on disk, i.e. that were not written by the run that wrote the notebook."""
+    out = []
+    for p in notebooks:
+        entry = data.get("chapters", {}).get(p.stem)
+        if entry is None or entry["cells"] != cell_times(nbformat.read(p, as_version=4)):
+            out.append(p.stem)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("notebooks", nargs="*", type=Path,
-                    help="chapters to time (default: notebooks/[0-9]*.ipynb)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--top", type=int, default=10, help="slowest cells printed (default 10)")
     args = ap.parse_args(argv)
-    paths = [p.resolve() for p in args.notebooks] or sorted(
-        (ROOT / "notebooks").glob("[0-9]*.ipynb"))
-    data = json.loads(args.out.read_text()) if args.out.is_file() else {}
-    data["machine"] = {"python": platform.python_version(), "cpus": os.cpu_count()}
-    chapters = data.setdefault("chapters", {})
-    for p in paths:
-        if p.suffix != ".ipynb" or not p.is_file():
-            print(f"{p}: not an executed notebook (.ipynb); give notebooks/NN_name.ipynb",
-                  file=sys.stderr)
-            return 2
-        print(f"== {p.stem}", flush=True)
-        chapters[p.stem] = r = time_chapter(p)
-        print(f"   {r['seconds']:.0f} s (load {r['load_average_start']:.1f} -> "
-              f"{r['load_average_end']:.1f})", flush=True)
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_name(args.out.name + ".tmp")
-        tmp.write_text(json.dumps(data, indent=1) + "\n")
-        tmp.replace(args.out)
+    if not args.out.is_file():
+        print(f"{args.out}: no chapter times yet; run tools/build_notebooks.py", file=sys.stderr)
+        return 2
+    data = json.loads(args.out.read_text())
+    chapters = data.get("chapters", {})
+    for name, r in chapters.items():
+        print(f"{name}: {r['seconds']:.0f} s (load {r['load_average_start']:.1f} -> "
+              f"{r['load_average_end']:.1f}, {r['finished_utc']})")
+    old = stale(data, sorted((ROOT / "notebooks").glob("[0-9]*.ipynb")))
+    if old:
+        print(f"not from the run that wrote the notebook: {', '.join(old)}")
     cells = sorted(((c["seconds"] or 0.0, name, c) for name, ch in chapters.items()
                     for c in ch["cells"]), key=lambda x: -x[0])
     print(f"slowest cells (of {len(chapters)} chapters in {args.out.name}):")
     for sec, name, c in cells[:args.top]:
         print(f"  {sec:7.1f} s  {name} cell {c['cell']:2d} ({c['lines']} lines): "
               f"{c['first_line']}")
-    return 0
+    return 1 if old else 0
 
 
 if __name__ == "__main__":

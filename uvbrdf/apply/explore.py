@@ -24,7 +24,13 @@ from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.result import Reconstruction
 
 __all__ = ["pixel_observations", "pixel_figure", "relit_srgb", "explorer", "notebook_backend",
-           "surface_view"]
+           "surface_view", "surface_stills", "SURFACE_VIEWS"]
+
+#: the four still views of :func:`surface_stills`: name -> (azimuth, elevation) in degrees added to
+#: pyvista's isometric view (the sample turned by 90 degrees between the first three)
+SURFACE_VIEWS: dict[str, tuple[float, float]] = {
+    "front": (-120.0, 25.0), "right": (-30.0, 25.0), "back": (60.0, 25.0),
+    "left, from higher up": (150.0, 45.0)}
 
 
 def pixel_observations(stack: AlignedStack, result: Reconstruction, row: int, col: int,
@@ -230,3 +236,24 @@ def surface_view(result: Reconstruction, height: ArrayLike, z_scale: float = 8.0
     pl.camera.elevation = 25
     pl.add_text(f"relief x{z_scale:g}", font_size=9)
     return pl.show(jupyter_backend=backend, return_viewer=backend != "static")
+
+
+def surface_stills(result: Reconstruction, height: ArrayLike, z_scale: float = 8.0,
+                   window_size: tuple[int, int] = (360, 270)) -> Any:
+    """A matplotlib figure of the textured surface from the four sides of :data:`SURFACE_VIEWS`
+    (off-screen pictures, :func:`uvbrdf.surface.mesh.surface_image`): the still counterpart of
+    :func:`surface_view` where a notebook is read without a kernel (Sec. 5.1, Fig. 5c).
+    """
+    import matplotlib.pyplot as plt
+
+    from uvbrdf.surface.mesh import surface_image
+
+    fig, ax = plt.subplots(1, len(SURFACE_VIEWS), figsize=(12, 2.6))
+    for a, (name, (az, el)) in zip(ax, SURFACE_VIEWS.items(), strict=True):
+        img = surface_image(result, np.asarray(height, np.float64), z_scale=z_scale,
+                            window_size=window_size, azimuth=az, elevation=el)
+        a.imshow(img[15:-15, 30:-30])
+        a.set_title(f"{name} (relief x{z_scale:g})", fontsize=8)
+        a.axis("off")
+    fig.tight_layout()
+    return fig
