@@ -164,12 +164,13 @@ fig = explore.pixel_figure(stack, rec, r0, c0)
 plt.show()
 obs = explore.pixel_observations(stack, rec, r0, c0)
 
-# %%
+# %% tags=["nbval-ignore-output"]
 panel = explore.explorer(stack, rec)
 display(panel)  # noqa: F821 - IPython's display
 
 # %% [markdown]
-# Where the notebook is read without a kernel (on GitHub, say) the widget above shows nothing;
+# Where the notebook is read without a kernel (on GitHub, say) the widget above shows nothing
+# (and its output depends on the front-end, so the tests do not compare it);
 # here is what it draws at its starting state: the pixel of the sliders (the image centre) and
 # the sample relit by the light of the sliders (0, 5, 25 cm).
 
@@ -360,17 +361,17 @@ fig.tight_layout()
 plt.show()
 
 # %%
-better = min(ho_scaled, key=ho_scaled.get)
 say(f"""
-    On the {lbl} capture the left-out photo is re-rendered with a relative RMSE of
-    {ho_real['reconstruction']:.3f} by the dictionary reconstruction and
-    {ho_real['flat baseline']:.3f} by the flat-normal baseline as rendered, and of
-    {ho_scaled['reconstruction']:.3f} and {ho_scaled['flat baseline']:.3f} after each one's best
-    brightness scale ({ho_scale['reconstruction']:.3g} and {ho_scale['flat baseline']:.3g}): the
-    {better} is the better of the two here. With
-    {fit_q.size} photos a ten-exemplar mixture per pixel is barely constrained, and a photo whose
-    highlights fall where no fitted photo had one shows it; chapter 04 (Secs. 7 and 10) measures
-    this regime and the models made for it.
+    On the {lbl} capture, as rendered, the left-out photo's relative RMSE is
+    {ho_real['reconstruction']:.3f} for the dictionary reconstruction and
+    {ho_real['flat baseline']:.3f} for the flat-normal baseline: the brightness scale that fits
+    the photo best is {ho_scale['reconstruction']:.3g} for the reconstruction and
+    {ho_scale['flat baseline']:.3g} for the baseline, i.e. the reconstruction predicts it
+    {1 / ho_scale['reconstruction']:.0f} times too bright. After that scale the two are at
+    {ho_scaled['reconstruction']:.3f} and {ho_scaled['flat baseline']:.3f}. With {fit_q.size}
+    photos the level a ten-exemplar mixture per pixel reaches under a new flash position is
+    barely constrained; chapter 04 (Secs. 7 and 10) measures this regime and the models made
+    for it.
     """)
 assert all(np.isfinite(v) and v > 0 for v in ho_real.values()), ho_real
 assert np.all(np.isfinite(rec_real.normals))
