@@ -34,7 +34,7 @@ venv: $(STAMP)
 # `uvbrdf run` on the simulated capture (cached under $(UVBRDF_CACHE_DIR)); its last line is the
 # report's path (results/report.html); results/report.json holds the accuracy against the truth.
 demo: $(STAMP)
-	$(BIN)/uvbrdf demo --out results
+	$(BIN)/uvbrdf demo --out results --force
 
 test: $(STAMP)
 	$(TEST_ENV) $(BIN)/python -m pytest -q --durations=15 \

@@ -842,3 +842,349 @@ def test_library_readers(name: str, tmp_path: Path) -> None:
     assert "\n" not in msg and "allow_pickle" not in msg
     for frag in LIBRARY_CASES[name]:
         assert frag in msg, (frag, msg)
+
+
+# ------------------------------------------------------------------------------------------------
+# the promises of every writing command, checked by walking the parser
+# ------------------------------------------------------------------------------------------------
+def _uvbrdf_json(path: Path) -> Path:
+    return _text(path, json.dumps({"format": "uvbrdf-test/1"}))
+
+
+def _tiny_photos(w: Path, n: int = 3, truncate: int | None = None) -> Path:
+    import cv2
+
+    d = _mkdir(w / "photos")
+    for i in range(n):
+        cv2.imwrite(str(d / f"{i}.jpg"), np.full((48, 64, 3), 90 + 10 * i, np.uint8))
+    if truncate is not None:
+        p = d / f"{truncate}.jpg"
+        p.write_bytes(p.read_bytes()[:200])
+    return d
+
+
+#: command -> (argv writing OUT, what OUT is: "file" or "folder"); the argv must be valid so that
+#: only the output is refused.  Every sub-command that writes is here (test_every_writer_listed).
+WRITERS: dict[str, tuple[Callable[[Base, Path, Path], list[str]], str]] = {
+    "demo": (lambda b, w, o: ["demo", "--out", S(o), "--photos", "3", "--resolution", "coarse",
+                              "--no-progress"], "folder"),
+    "library": (lambda b, w, o: ["library", "synthetic", *COARSE, "--out", S(o),
+                                 "--no-progress"], "folder"),
+    "loo": (lambda b, w, o: ["loo", "--table", S(_table(_mkdir(w / "in"), 0.5)), "--samples",
+                             "4", "--trials", "1", "--no-baselines", "--priors", "none",
+                             "--out", S(o), "--no-progress"], "folder"),
+    "identify": (lambda b, w, o: ["identify", S(_csv(_mkdir(w / "in"), GOOD_ROWS)), "--json",
+                                  S(o)], "file"),
+    "target": (lambda b, w, o: ["target", "--paper", "A5", "--dpi", "20", "--out", S(o)],
+               "file"),
+    "init": (lambda b, w, o: ["init", S(_tiny_photos(_mkdir(w / "in"))), "--out", S(o),
+                              "--no-progress"], "folder"),
+    "calibrate": (lambda b, w, o: ["calibrate", S(_tiny_photos(_mkdir(w / "in"))), "--board",
+                                   "checkerboard", "--pattern", "9", "6", "--square-mm", "25",
+                                   "--out", S(o)], "file"),
+    "simulate": (lambda b, w, o: ["simulate", "--out", S(o), *SIM, "--rectified",
+                                  "--no-progress"], "folder"),
+    "import": (lambda b, w, o: ["import", "materialgan", S(_materialgan(w / "in")), "--out",
+                                S(o)], "folder"),
+    "align": (lambda b, w, o: ["align", S(_write_capture(w / "in" / "cap", 3)), "--out", S(o)],
+              "file"),
+    "reconstruct": (lambda b, w, o: ["reconstruct", S(b.stack), "--out", S(o), *REC], "folder"),
+    "surface": (lambda b, w, o: ["surface", S(b.rec), "--out", S(o), "--no-image"], "folder"),
+    "relight": (lambda b, w, o: ["relight", S(b.rec), "--out", S(o)], "folder"),
+    "export": (lambda b, w, o: ["export", S(b.rec), "--out", S(o), "--format", "png"], "folder"),
+    "run": (lambda b, w, o: ["run", S(_write_capture(w / "in" / "cap", 8)), "--out", S(o),
+                             *COARSE, "--no-image", "--no-progress"], "folder"),
+}
+#: sub-commands that write nothing the user names as an output, and why
+NOT_WRITERS = {"fetch": "downloads a dataset into the data folder, checked by its sha256 (a "
+                        "file that is there and matches is kept, not replaced)"}
+
+
+def _materialgan(d: Path) -> Path:
+    import cv2
+
+    _mkdir(d)
+    for i in range(3):
+        cv2.imwrite(str(d / f"{i:02d}.png"), np.full((16, 16, 3), 100, np.uint8))
+    (d / "image_size.txt").write_text("12.0\n")
+    return d
+
+
+def _subparsers() -> dict[str, Any]:
+    import argparse
+
+    from uvbrdf.cli.main import build_parser
+
+    p = build_parser()
+    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(sub.choices)
+
+
+def test_every_writer_listed_with_one_force_spelling() -> None:
+    """The parser walk: every sub-command has --force (and --overwrite only as import's
+    deprecated alias), and every one with an output option is checked below."""
+    from uvbrdf.cli.main import COMMANDS
+
+    subs = _subparsers()
+    assert set(subs) == set(COMMANDS)
+    for name, sp in subs.items():
+        opts = sp._option_string_actions
+        assert "--force" in opts, name
+        if name == "import":
+            assert "deprecated" in opts["--overwrite"].help
+        else:
+            assert "--overwrite" not in opts, name
+        writes = bool({"--out", "--json"} & set(opts))
+        assert (name in WRITERS) == writes or name in NOT_WRITERS, name
+    assert set(WRITERS) | set(NOT_WRITERS) == set(COMMANDS)
+
+
+def _one_error(err: str, command: str) -> str:
+    lines = [s for s in _message_lines(err, command)
+             if not s.startswith(f"uvbrdf {command}: warning: ")]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize("command", sorted(WRITERS))
+def test_every_writer_refuses_an_existing_output(command: str, base: Base, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str],
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """An existing uvbrdf output is refused without --force; the one line says --force."""
+    monkeypatch.chdir(tmp_path)
+    argv, kind = WRITERS[command]
+    w = _mkdir(tmp_path / "w")
+    if command in ("library", "loo"):           # shared results folders: the figure's own name
+        out = w / "results"
+        assert main(argv(base, w, out)) == 0, capsys.readouterr().err
+        capsys.readouterr()
+    elif kind == "file":
+        suffix = {"target": ".pdf", "align": ".npz"}.get(command, ".json")
+        out = w / f"out{suffix}"
+        _uvbrdf_json(out.with_suffix(".json"))
+        if suffix == ".npz":
+            np.savez(out, format=np.array("uvbrdf-aligned-stack/1"))
+        elif suffix == ".pdf":
+            _text(out, "%PDF- a previous target")
+    else:
+        out = w / "out"
+        _uvbrdf_json(out / "summary.json")
+        (out / "capture.json").write_text("{}")
+    args = argv(base, w, out)
+    before = _snapshot(w)
+    status = main(args)
+    line = _one_error(capsys.readouterr().err, command)
+    assert status == 2 and "--force" in line and ("exist" in line or "already" in line), line
+    after = _snapshot(w)
+    assert {k: after.get(k) for k in before} == before
+    assert not [k for k in after if "partial" in k]
+
+
+@pytest.mark.parametrize("command", sorted(c for c in WRITERS if c not in ("library", "loo")))
+def test_every_writer_refuses_the_wrong_kind_of_path(command: str, base: Base, tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str],
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """A folder where a file is expected (and a file where a folder is) names the fix."""
+    monkeypatch.chdir(tmp_path)
+    argv, kind = WRITERS[command]
+    w = _mkdir(tmp_path / "w")
+    out = w / "out"
+    if kind == "file":
+        _mkdir(out)
+    else:
+        _text(out, "a file of mine")
+    args = argv(base, w, out)
+    before = _snapshot(w)
+    status = main(args)
+    line = _one_error(capsys.readouterr().err, command)
+    assert status == 2, line
+    if kind == "file":
+        assert "is a folder" in line and f"e.g. --{'json' if command == 'identify' else 'out'} " \
+            f"{out}/" in line, line
+    else:
+        assert "is a file" in line, line
+    assert _snapshot(w) == before
+
+
+def test_force_replaces_and_a_previous_output_needs_it(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    pdf = tmp_path / "t.pdf"
+    pdf.write_text("mine")
+    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30"]) == 2
+    assert pdf.read_text() == "mine"
+    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30", "--force"]) == 0
+    assert pdf.read_bytes().startswith(b"%PDF")
+    capsys.readouterr()
+    # a uvbrdf output, too, is replaced only with --force
+    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30"]) == 2
+    assert "exists (a uvbrdf output); choose another name, or pass --force" in \
+        capsys.readouterr().err
+    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30", "--force"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.json", "t.pdf", "t.png"]
+
+
+def test_import_overwrite_is_a_deprecated_force(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    src = _materialgan(tmp_path / "mg")
+    out = tmp_path / "cap"
+    assert main(["import", "materialgan", str(src), "--out", str(out)]) == 0
+    assert main(["import", "materialgan", str(src), "--out", str(out)]) == 2
+    assert "a capture already exists there; choose another --out or pass --force" in \
+        capsys.readouterr().err
+    assert main(["import", "materialgan", str(src), "--out", str(out), "--overwrite"]) == 0
+    assert "uvbrdf import: warning: --overwrite is deprecated and will be removed; use --force" \
+        in capsys.readouterr().err
+    assert main(["import", "materialgan", str(src), "--out", str(out), "--force"]) == 0
+    assert "deprecated" not in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------------------
+# photos: decoded whole at init, boards looked for at init and before run's alignment
+# ------------------------------------------------------------------------------------------------
+def test_init_drops_a_truncated_jpeg_by_name(tmp_path: Path,
+                                             capfd: pytest.CaptureFixture[str]) -> None:
+    src = _tiny_photos(tmp_path, 4, truncate=2)
+    assert main(["init", str(src), "--out", str(tmp_path / "cap"), "--no-progress"]) == 0
+    out, err = capfd.readouterr()
+    assert "warning: 2.jpg: dropped (truncated or corrupt: the file ends before the image " \
+           "does (copy it again from the camera, or remove it))" in out
+    assert "Premature end of JPEG file" not in err + out     # found before libjpeg sees it
+    doc = json.loads((tmp_path / "cap" / "capture.json").read_text())
+    assert [p["source"] for p in doc["photos"]] == ["0.jpg", "1.jpg", "3.jpg"]
+    ws = doc["intake"]["warnings"]
+    assert any(w.startswith("2.jpg: dropped (truncated") for w in ws)
+    assert any("show no board at a quick look" in w for w in ws)
+    assert any("EXIF holds no exposure time" in w and "may vary between photos" in w for w in ws)
+    assert doc["radiometric_calibration"] == "calibrated"
+
+
+def test_init_refuses_when_too_few_photos_can_be_read(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    src = _tiny_photos(tmp_path, 3, truncate=1)
+    assert main(["init", str(src), "--out", str(tmp_path / "cap"), "--no-progress"]) == 2
+    line = _one_error(capsys.readouterr().err, "init")
+    assert "only 2 of 3 photos can be read (need >= 3); 1.jpg: truncated or corrupt" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["photos"]
+
+
+def test_run_stops_early_when_the_first_photos_show_no_board(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]
+                                                             ) -> None:
+    from uvbrdf.capture.capture_io import write_capture
+    from uvbrdf.capture.target import default_layout
+
+    imgs = [np.full((240, 320, 3), 0.002, np.float32) for _ in range(8)]   # a dark room
+    cap = write_capture(tmp_path / "cap", imgs, target=default_layout("A4"))
+    assert main(["run", str(cap), "--out", str(tmp_path / "res"), "--no-progress"]) == 2
+    line = _one_error(capsys.readouterr().err, "run")
+    assert "the first 6 photos show no board, so the run stopped before aligning" in line
+    assert "photos/0000.png" not in line and "0000.png, 0001.png, 0002.png" in line
+    assert "too dark (median grey level" in line.split("likely causes: ")[1][:30]
+    assert "the target is not in view" in line and "too small in the frame" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cap"]
+
+
+# ------------------------------------------------------------------------------------------------
+# calibration state and the in-sample errors
+# ------------------------------------------------------------------------------------------------
+def test_a_capture_without_radiometric_calibration_is_uncalibrated_and_says_so(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cap = _write_capture(tmp_path / "cap", 6)
+    doc = json.loads((cap / "capture.json").read_text())
+    assert doc["radiometric_calibration"] == "uncalibrated"      # no light_intensity given
+    doc = dict(doc)
+    for p in doc["photos"]:
+        p["light_intensity"] = [50.0, 50.0, 50.0]
+    doc.pop("radiometric_calibration")
+    (cap / "capture.json").write_text(json.dumps(doc))
+    assert main(["reconstruct", str(cap), "--out", str(tmp_path / "rec"), *REC]) == 0
+    out, err = capsys.readouterr()
+    assert 'states no "radiometric_calibration": assuming "uncalibrated" (the flash\'s scale ' \
+           "and white balance are estimated from the photos)" in err
+    assert "over the valid pixels (those the fit used)" in out and "over all pixels" in out
+    assert "uncalibrated (flash scale estimated)" in out
+    summary = json.loads((tmp_path / "rec" / "summary.json").read_text())
+    assert summary["calibrated"] is False
+    assert summary["in_sample_error_all"] >= summary["in_sample_error"] * 0.999
+    assert summary["in_sample_error_all"] < 1.0                  # not the 17183 % of before
+
+
+def test_run_json_has_both_in_sample_errors_and_the_capture_warnings(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cap = _write_capture(tmp_path / "cap", 8)
+    doc = json.loads((cap / "capture.json").read_text())
+    doc["intake"] = {"warnings": ["exposure time varies between photos (0.01-0.02 s)"]}
+    (cap / "capture.json").write_text(json.dumps(doc))
+    assert main(["run", str(cap), "--out", str(tmp_path / "res"), *COARSE, "--no-image",
+                 "--no-progress", "--holdout", "0"]) == 0
+    out = capsys.readouterr().out
+    run = json.loads((tmp_path / "res" / "run.json").read_text())
+    rec = run["reconstruct"]
+    assert rec["in_sample_error_all"] >= rec["in_sample_error"] * 0.999
+    assert rec["calibrated"] is False and "valid pixels" in rec["in_sample_pixels"]
+    assert run["capture_warnings"] == ["exposure time varies between photos (0.01-0.02 s)"]
+    assert f"in-sample error {100 * rec['in_sample_error']:.1f} % over the valid pixels " \
+           f"(those the fit used), {100 * rec['in_sample_error_all']:.1f} % over all pixels" in out
+
+
+# ------------------------------------------------------------------------------------------------
+# calibrate: the square size, one camera at a time
+# ------------------------------------------------------------------------------------------------
+CAL = ["--board", "checkerboard", "--pattern", "9", "6"]
+
+
+def test_calibrate_needs_the_square_size(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    src = _tiny_photos(tmp_path, 3)
+    assert main(["calibrate", str(src), *CAL, "--out", str(tmp_path / "i.json")]) == 2
+    line = _one_error(capsys.readouterr().err, "calibrate")
+    assert "--square-mm is required with --board checkerboard: measure one square of the " \
+           "printed board with a ruler (e.g. --square-mm 25)" in line
+    assert not (tmp_path / "i.json").exists()
+
+
+def test_calibrate_refuses_photos_of_two_camera_models(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    from PIL import Image
+
+    src = _mkdir(tmp_path / "p")
+    for i, model in enumerate(["Pixel 7", "Pixel 7", "iPhone 13"]):
+        ex = Image.Exif()
+        ex[0x010F], ex[0x0110] = "Maker", model
+        Image.new("RGB", (64, 48), (90, 90, 90)).save(src / f"{i}.jpg", exif=ex)
+    assert main(["calibrate", str(src), *CAL, "--square-mm", "25", "--out",
+                 str(tmp_path / "i.json")]) == 2
+    line = _one_error(capsys.readouterr().err, "calibrate")
+    assert "photos come from different cameras (0.jpg is from Maker Pixel 7; 2.jpg is from " \
+           "Maker iPhone 13, by their EXIF); calibrate one camera at a time" in line
+
+
+@pytest.mark.shared
+def test_calibrate_refuses_a_stereo_pair_of_cameras(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    import os
+
+    d = Path(os.environ.get("UVBRDF_SHARED_DIR", "")) / "real_photos" / "checkerboards"
+    if not (d / "left01.jpg").is_file():
+        pytest.skip("needs the shared checkerboard photos ($UVBRDF_SHARED_DIR)")
+    assert main(["calibrate", str(d), *CAL, "--square-mm", "25", "--out",
+                 str(tmp_path / "i.json"), "--no-progress"]) == 2
+    line = _one_error(capsys.readouterr().err, "calibrate")
+    assert "the photos look like two cameras: calibrated apart, left01.jpg, left02.jpg ... " \
+           "(13 photos) and right01.jpg, right02.jpg ... (13 photos)" in line
+    assert "calibrate each camera on its own" in line
+    left = _mkdir(tmp_path / "left")
+    for p in sorted(d.glob("left*.jpg")):
+        (left / p.name).write_bytes(p.read_bytes())
+    assert main(["calibrate", str(left), *CAL, "--square-mm", "25", "--out",
+                 str(tmp_path / "i.json"), "--no-progress"]) == 0
+    assert json.loads((tmp_path / "i.json").read_text())["board"]["square_mm"] == 25
+
+
+def test_simulate_no_progress_writes_no_bars(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--out", str(tmp_path / "s"), *SIM, "--rectified",
+                 "--no-progress"]) == 0
+    out, err = capsys.readouterr()
+    assert "\r" not in out + err and "it/s" not in err

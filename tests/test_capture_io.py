@@ -57,7 +57,8 @@ def test_write_read_capture_linear16(tmp_path: Path) -> None:
     np.testing.assert_allclose(cap.flash_offset, [0.01, 0, 0])
     assert cap.falloff_exponent == 2.0
     assert [p.iso for p in cap.photos] == [100, 200, 400]
-    assert cap.extra == {"ground_truth": {"file": "gt.npz"}}
+    assert cap.extra == {"ground_truth": {"file": "gt.npz"},
+                         "radiometric_calibration": "calibrated"}   # stated by write_capture
     for i, im in enumerate(imgs):
         got = cap.read_photo(i)
         assert got.dtype == np.float32 and got.shape == (12, 16, 3)
@@ -280,7 +281,7 @@ def test_own_keys_and_schema_keys_are_kept(tmp_path: Path) -> None:
     _edit(d, **{"x-lab": {"operator": "me"}, "notes": "velvet", "intake": {"tool": "test"}})
     cap = read_capture(d)
     assert cap.extra == {"x-lab": {"operator": "me"}, "notes": "velvet",
-                         "intake": {"tool": "test"}}
+                         "intake": {"tool": "test"}, "radiometric_calibration": "calibrated"}
 
 
 def test_missing_flash_block_warns_with_the_default(tmp_path: Path) -> None:

@@ -276,7 +276,18 @@ def test_exposure_and_white_balance_varying_warn(tmp_path: Path) -> None:
         warnings.simplefilter("always")
         _jpegs(tmp_path / "same", _small(2), wb=1)
         init_capture(tmp_path / "same", tmp_path / "cap2", **_quiet())
-    assert not [x for x in w if "varies" in str(x.message) or "flash" in str(x.message)]
+    assert not [x for x in w if ("varies" in str(x.message) or "flash" in str(x.message))
+                and "no board" not in str(x.message)]
+    assert not [x for x in w if "EXIF holds no exposure time" in str(x.message)]
+    # no exposure in the EXIF at all: nothing shows that it stayed the same
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        for i, im in enumerate(_small(2)):
+            Image.fromarray(im).save(tmp_path / "plain" / f"{i}.jpg" if i else
+                                     _mkdir(tmp_path / "plain") / f"{i}.jpg")
+        init_capture(tmp_path / "plain", tmp_path / "cap3", **_quiet())
+    assert [x for x in w if "EXIF holds no exposure time" in str(x.message)
+            and "exposure may vary between photos" in str(x.message)]
 
 
 def test_existing_output_is_refused_unless_force(tmp_path: Path,
@@ -519,3 +530,8 @@ def test_calibrate_from_photos_of_the_printed_target(page, tmp_path: Path) -> No
     assert abs(cal.camera.K[1, 2] - K[1, 2]) < max(3 * sd["cy"], 2.0)
     with pytest.raises(UvbrdfError, match="needs the target layout"):
         calibrate_camera(d, "target", progress=False)
+
+
+def _mkdir(p: Path) -> Path:
+    p.mkdir(parents=True, exist_ok=True)
+    return p

@@ -148,7 +148,7 @@ def test_bad_folders(tmp_path: Path) -> None:
     with pytest.raises(UvbrdfError, match="square"):
         read_materialgan(d2)
     out = import_materialgan(write_folder(tmp_path / "ok", "text"), tmp_path / "cap")
-    with pytest.raises(UvbrdfError, match="--overwrite"):
+    with pytest.raises(UvbrdfError, match="--force"):
         import_materialgan(tmp_path / "ok", out)
     assert import_materialgan(tmp_path / "ok", out, overwrite=True) == out
 

@@ -12,12 +12,15 @@ from uvbrdf.common.outputs import OutputTransaction, is_project_file, is_project
 from uvbrdf.errors import UvbrdfError
 
 
-def test_folder_merges_into_a_project_folder_and_keeps_other_files(tmp_path: Path) -> None:
+def test_an_existing_output_needs_force_then_merges_and_keeps_other_files(tmp_path: Path
+                                                                          ) -> None:
     out = tmp_path / "rec"
     out.mkdir()
     (out / "summary.json").write_text("{}")
     (out / "mine.txt").write_text("keep")
-    with OutputTransaction() as tx:
+    with pytest.raises(UvbrdfError, match="rec: already holds a uvbrdf output; .*--force"):
+        OutputTransaction().folder(out)
+    with OutputTransaction(force=True) as tx:
         d = tx.folder(out)
         (d / "summary.json").write_text('{"new": 1}')
         assert not (out / "summary.json").read_text().startswith('{"new"')  # not yet moved
@@ -31,7 +34,9 @@ def test_replace_swaps_the_whole_folder(tmp_path: Path) -> None:
     out.mkdir()
     (out / "capture.json").write_text("{}")
     (out / "old.png").write_text("x")
-    with OutputTransaction() as tx:
+    with pytest.raises(UvbrdfError, match="--force"):
+        OutputTransaction().folder(out, replace=True)
+    with OutputTransaction(force=True) as tx:
         d = tx.folder(out, replace=True)
         (d / "capture.json").write_text('{"v": 2}')
     assert sorted(p.name for p in out.iterdir()) == ["capture.json"]
@@ -93,3 +98,65 @@ def test_budget_limit_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> N
         check_bytes(float("nan"), "--x", "smaller")
     monkeypatch.delenv("UVBRDF_MAX_BYTES")
     assert max_bytes() > 0
+
+
+def test_an_existing_project_file_needs_force_and_a_folder_names_the_fix(tmp_path: Path) -> None:
+    np.savez(tmp_path / "s.npz", format=np.array("uvbrdf-aligned-stack/1"))
+    with pytest.raises(UvbrdfError, match=r"s\.npz: exists \(a uvbrdf output\); .*--force"):
+        OutputTransaction().file(tmp_path / "s.npz")
+    (tmp_path / "d.npz").mkdir()
+    with pytest.raises(UvbrdfError, match=r"a file is expected; .*d\.npz/d\.npz"):
+        OutputTransaction().file(tmp_path / "d.npz")
+    with OutputTransaction(force=True) as tx:
+        np.savez(tx.file(tmp_path / "s.npz"), format=np.array("uvbrdf-aligned-stack/1"), x=1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.npz", "s.npz"]
+
+
+def test_partials_name_their_owner_and_stale_ones_are_swept(tmp_path: Path,
+                                                           recwarn: pytest.WarningsRecorder
+                                                           ) -> None:
+    import os
+
+    from uvbrdf.common.outputs import final_name, partial_path, sweep_stale_partials
+
+    tmp = partial_path(tmp_path / "scan")
+    assert tmp.name.startswith(f".scan.partial-{os.getpid()}-")
+    assert final_name(tmp / "maps" / "n.png") == str(tmp_path / "scan" / "maps" / "n.png")
+    dead = tmp_path / ".scan.partial-999999999-5-0"        # no such process
+    reused = tmp_path / f".scan.partial-{os.getpid()}-1-0"   # this pid, another start time
+    legacy = tmp_path / ".scan.partial-abc123"              # records no owner: kept
+    mine = tmp
+    for d in (dead, reused, legacy, mine):
+        d.mkdir()
+    (dead / "big.npy").write_bytes(b"x" * 100)
+    (tmp_path / ".stack.partial-999999999-5-0.npz").write_bytes(b"half")
+    other = tmp_path / ".other.partial-999999999-5-0"       # another output's: not ours to sweep
+    other.mkdir()
+    removed = sweep_stale_partials(tmp_path / "scan")
+    assert sorted(p.name for p in removed) == sorted([dead.name, reused.name])
+    assert legacy.is_dir() and mine.is_dir() and other.is_dir()
+    assert [str(w.message) for w in recwarn][-1].startswith("removed 2 stale partial outputs of "
+                                                            "stopped commands beside")
+    assert [p.name for p in sweep_stale_partials(tmp_path / "stack.npz", say=False)] == [
+        ".stack.partial-999999999-5-0.npz"]
+
+
+def test_a_second_writer_loses_the_race_and_keeps_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    tx = OutputTransaction()
+    mine = tx.folder(out)
+    (mine / "a.txt").write_text("mine")
+    out.mkdir()                                   # another command finished first
+    (out / "a.txt").write_text("theirs")
+    with pytest.raises(UvbrdfError, match="another command wrote it while this one ran; its "
+                                          "output is kept"):
+        tx.commit()
+    assert (out / "a.txt").read_text() == "theirs"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    f = tmp_path / "s.npz"
+    tx = OutputTransaction()
+    (tmp := tx.file(f)).write_bytes(b"mine")
+    f.write_bytes(b"theirs")
+    with pytest.raises(UvbrdfError, match="another command wrote it"):
+        tx.commit()
+    assert f.read_bytes() == b"theirs" and not tmp.exists()

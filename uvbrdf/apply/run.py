@@ -29,11 +29,11 @@ Files written into ``OUT`` by the default stages::
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import platform
 import shutil
-import tempfile
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -268,6 +268,12 @@ def ground_truth_oracle(rec: Any, stack: Any, capture_dir: Path, library: Any) -
         meta={"oracle": "simulator ground truth"})
 
 
+#: What the two in-sample errors of run.json's ``reconstruct`` block measure.
+IN_SAMPLE_PIXELS = ("in_sample_error: relative RMSE of the fitted photos over their valid pixels "
+                    "(the ones the fit used); in_sample_error_all: the same over every pixel of "
+                    "the grid, shadowed, saturated and off-sample pixels included")
+
+
 def _versions() -> dict[str, str]:
     import importlib.metadata as md
 
@@ -327,6 +333,10 @@ def stage_align(ctx: RunContext) -> None:
         raise UvbrdfError(f"{cap}: no capture.json; describe the photos in a capture.json "
                           "(README, 'Capture directory format')")
     ctx.capture_dir = Path(cap)
+    from uvbrdf.capture.intake import capture_warnings, stop_without_boards
+
+    ctx.numbers["capture_warnings"] = capture_warnings(ctx.capture_dir)
+    stop_without_boards(ctx.capture_dir)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         stack = align_capture(cap, ctx.options.pixel_size_m, intrinsics=ctx.options.intrinsics,
@@ -392,7 +402,10 @@ def stage_reconstruct(ctx: RunContext) -> None:
         "photos_fitted": int(train.size), "photos_held_out": int(held.size),
         "library": o.library, "exemplars": rec.exemplar_names,
         "strength": rec.meta.get("strength"),
+        "calibrated": rec.meta.get("calibrated"),
         "in_sample_error": rec.meta.get("in_sample_error"),
+        "in_sample_error_all": rec.meta.get("in_sample_error_all"),
+        "in_sample_pixels": IN_SAMPLE_PIXELS,
         "cv_heldout_error": min(rec.meta["cv"]["heldout_error"])
         if rec.meta.get("cv") and rec.meta["cv"].get("heldout_error") else None,
         "normal_uncertainty_deg_median": float(np.degrees(np.nanmedian(rec.normal_uncertainty))),
@@ -525,14 +538,29 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
 
 
 def _finish(work: Path, out: Path, force: bool) -> None:
-    """Move ``work`` to ``out`` (replacing it when ``force``), leaving nothing half-written."""
+    """Move ``work`` to ``out`` (replacing it when ``force``), leaving nothing half-written.
+
+    Without ``force`` an ``out`` that another run put in place meanwhile is kept and this run
+    fails (the rename onto a non-empty folder is refused atomically)."""
+    from uvbrdf.common.outputs import partial_path
+
     trash = None
     if out.exists():
         if not force:
-            raise UvbrdfError(f"{out} already exists; choose another --out or pass --force")
-        trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+            raise UvbrdfError(f"--out {out}: another run wrote it while this one ran; its result "
+                              "is kept and this one's discarded; choose another --out or pass "
+                              "--force")
+        trash = partial_path(out, "old")
+        trash.mkdir()
         out.rename(trash / out.name)
-    work.rename(out)
+    try:
+        work.rename(out)
+    except OSError as e:
+        if e.errno in (errno.EEXIST, errno.ENOTEMPTY):
+            raise UvbrdfError(f"--out {out}: another run wrote it while this one ran; its "
+                              "result is kept and this one's discarded; choose another --out "
+                              "or pass --force") from None
+        raise
     if trash is not None:
         shutil.rmtree(trash, ignore_errors=True)
 
@@ -599,6 +627,8 @@ def run_capture(
     out = Path(out_dir).absolute()
     if not src.exists():
         raise UvbrdfError(f"{src}: no such capture folder")
+    if out.exists() and not out.is_dir():
+        raise UvbrdfError(f"--out {out}: is a file, not a folder; choose another --out")
     if out.exists() and not force:
         raise UvbrdfError(f"{out} already exists; choose another --out or pass --force")
     if out.resolve() == src.resolve() or src.resolve() in out.resolve().parents:
@@ -610,7 +640,11 @@ def run_capture(
             raise UvbrdfError(f"run_capture: no stage {before!r} to insert {st.name!r} before")
         todo.insert(names.index(before) if before else len(todo), st)
     out.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
+    from uvbrdf.common.outputs import partial_path, sweep_stale_partials
+
+    sweep_stale_partials(out)
+    work = partial_path(out)
+    work.mkdir()
     umask = os.umask(0)
     os.umask(umask)
     work.chmod(0o777 & ~umask)                  # mkdtemp's 0700 is not what a folder gets

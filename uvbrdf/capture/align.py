@@ -441,6 +441,8 @@ def _photos_meta(cap: Capture, kept: list[int], dropped: dict[str, str], camera:
         "grid_shape": [int(grid_shape[0]), int(grid_shape[1])], "encoding": cap.encoding,
         "flash_offset_m": cap.flash_offset.tolist(), "units": "metres, linear RGB",
         "exposure_s": [cap.photos[i].exposure_s for i in kept],
+        **({"radiometric_calibration": cap.extra["radiometric_calibration"]}
+           if "radiometric_calibration" in cap.extra else {}),
         **info,
     }
 

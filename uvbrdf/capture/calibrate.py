@@ -27,6 +27,17 @@ Boards
 
 Photos are read with :func:`uvbrdf.capture.intake.load_photo` (EXIF orientation applied), so the
 intrinsics are those of upright photos, as ``uvbrdf init`` writes them.
+
+One camera at a time
+--------------------
+One set of intrinsics fits one camera, lens and image size.  Photos of different sizes, or whose
+EXIF names different camera models, are refused.  Photos from two cameras of the same model and
+size (a stereo rig's left and right images) are caught by their fit: the photos are split into
+two candidate groups (by file-name prefix, ``left*`` / ``right*``, and by the per-view
+reprojection errors' largest gap) and each group is calibrated apart; a split that lowers the
+squared reprojection error far more than its nine extra parameters can (Chow's F test,
+G. C. Chow, Econometrica 28(3), 1960: F > :data:`SPLIT_F`, and the joint RMS over
+:data:`SPLIT_RMS_RATIO` times the split one) is refused, naming both groups and their fits.
 """
 
 from __future__ import annotations
@@ -48,9 +59,15 @@ from uvbrdf.capture.capture_io import INTRINSICS_FORMAT, CameraModel
 from uvbrdf.capture.target_layout import TargetLayout
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["BOARDS", "Calibration", "board_views", "calibrate_camera", "write_intrinsics"]
+__all__ = ["BOARDS", "Calibration", "board_views", "calibrate_camera", "write_intrinsics",
+           "SPLIT_F", "SPLIT_RMS_RATIO", "split_test"]
 
 BOARDS = ("checkerboard", "charuco", "target")
+
+#: Chow's F statistic above which two groups of photos are taken as two cameras.
+SPLIT_F = 20.0
+#: ... and the ratio of the joint to the split RMS reprojection error above which it is.
+SPLIT_RMS_RATIO = 1.1
 
 
 @dataclass
@@ -182,8 +199,16 @@ def board_views(
     views = []
     dropped: dict[str, str] = {}
     sizes: dict[tuple[int, int], str] = {}
+    models: dict[str, str] = {}
     for f in _bar(files, len(files), "finding boards", progress):
         ph = load_photo(f)
+        model = " ".join(str(ph.exif.get(k, "")).strip() for k in ("make", "model")).strip()
+        if model:
+            models.setdefault(model, f.name)
+            if len(models) > 1:
+                listed = "; ".join(f"{n} is from {m}" for m, n in models.items())
+                raise UvbrdfError(f"photos come from different cameras ({listed}, by their "
+                                  "EXIF); calibrate one camera at a time")
         sizes.setdefault(ph.size, f.name)
         if len(sizes) > 1:
             listed = "; ".join(f"{n} is {w}x{h}" for (w, h), n in sizes.items())
@@ -294,6 +319,10 @@ def calibrate_camera(
 
     std: list[float] = []
     rms, K, dist, per = solve(views)
+    if len(views) >= 2 * min_views:
+        two = split_test(views, per, (w, h), flags, min_views)
+        if two is not None:
+            raise UvbrdfError(two)
     med = float(np.median(per))
     bad = [k for k, e in enumerate(per) if e > max(1.0, outlier_factor * med)]
     if bad and len(views) - len(bad) >= min_views:
@@ -314,6 +343,75 @@ def calibrate_camera(
             f"(1 sigma, {len(views)} views); add photos with the board tilted 20-45 degrees "
             "in different directions and filling more of the frame", stacklevel=2)
     return cal
+
+
+def _groups(views: Sequence[tuple[Path, Any, Any]], per: Sequence[float], min_views: int
+            ) -> list[list[int]]:
+    """Candidate two-camera splits: by file-name prefix and by the per-view errors' largest
+    gap (each group at least ``min_views`` photos)."""
+    import re
+
+    out = []
+    prefix = [re.sub(r"[\d_\-. ]+$", "", v[0].stem).lower() for v in views]
+    names = sorted(set(prefix))
+    if len(names) == 2:
+        g = [k for k, p in enumerate(prefix) if p == names[0]]
+        if min_views <= len(g) <= len(views) - min_views:
+            out.append(g)
+    order = np.argsort(np.log(np.maximum(per, 1e-9)))
+    logs = np.log(np.maximum(np.asarray(per, float)[order], 1e-9))
+    gaps = np.diff(logs)
+    lo, hi = min_views - 1, len(views) - min_views
+    if hi > lo:
+        cut = lo + int(np.argmax(gaps[lo:hi]))
+        out.append(sorted(int(k) for k in order[:cut + 1]))
+    return out
+
+
+def split_test(views: Sequence[tuple[Path, Any, Any]], per: Sequence[float],
+               size: tuple[int, int], flags: int = 0, min_views: int = 3) -> str | None:
+    """Whether the photos fit two cameras far better than one (module docstring); the reason.
+
+    Each candidate split (:func:`_groups`) is calibrated apart and compared with the joint fit
+    by Chow's F statistic on the squared reprojection errors (nine intrinsic parameters more;
+    the poses are per photo either way).  Returns the refusal's text, or None.
+
+    Examples
+    --------
+    >>> # see tests/test_calibrate.py: a stereo set's left and right photos are refused
+    """
+    import cv2
+
+    def fit(idx: Sequence[int]) -> tuple[float, int, Any]:
+        obj = [views[k][1].astype(np.float32).reshape(-1, 1, 3) for k in idx]
+        img = [views[k][2].astype(np.float32).reshape(-1, 1, 2) for k in idx]
+        rms, K, *_ = cv2.calibrateCamera(obj, img, size, None, None, flags=flags)
+        n = sum(len(views[k][2]) for k in idx)
+        return float(rms) ** 2 * n, n, K
+
+    everyone = list(range(len(views)))
+    rss_joint, n_pts, _ = fit(everyone)
+    n_obs = 2 * n_pts
+    for group in _groups(views, per, min_views):
+        rest = [k for k in everyone if k not in group]
+        (ra, na, Ka), (rb, nb, Kb) = fit(group), fit(rest)
+        rss_split = ra + rb
+        dof = n_obs - 18 - 6 * len(views)
+        if rss_split <= 0 or dof <= 0:
+            continue
+        f_stat = ((rss_joint - rss_split) / 9.0) / (rss_split / dof)
+        ratio = float(np.sqrt(rss_joint / n_pts) / np.sqrt(rss_split / n_pts))
+        if f_stat > SPLIT_F and ratio > SPLIT_RMS_RATIO:
+            def name(idx: Sequence[int]) -> str:
+                shown = ", ".join(views[k][0].name for k in list(idx)[:2])
+                return f"{shown}{' ...' if len(idx) > 2 else ''} ({len(idx)} photos)"
+            return (f"the photos look like two cameras: calibrated apart, {name(group)} and "
+                    f"{name(rest)} fit with RMS {np.sqrt(ra / na):.3f} and {np.sqrt(rb / nb):.3f}"
+                    f" px, together {np.sqrt(rss_joint / n_pts):.3f} px (F = {f_stat:.0f}; focal"
+                    f" {Ka[0, 0]:.1f} vs {Kb[0, 0]:.1f} px, principal point ({Ka[0, 2]:.1f}, "
+                    f"{Ka[1, 2]:.1f}) vs ({Kb[0, 2]:.1f}, {Kb[1, 2]:.1f}) px); calibrate each "
+                    "camera on its own")
+    return None
 
 
 def write_intrinsics(cal: Calibration, path: str | Path, *, force: bool = False) -> Path:

@@ -61,6 +61,12 @@ did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-`
   Without ``light_intensity`` the flash's scale is unknown and reconstruction treats the stack
   as uncalibrated; a top-level ``"radiometric_calibration": "uncalibrated"`` says the same when
   the intensities given are only a relative scale.
+* ``radiometric_calibration`` (``"calibrated"``, ``"absolute"`` or ``"uncalibrated"``) states
+  whether the light intensities are absolute.  ``uvbrdf init``, ``uvbrdf simulate`` and
+  :func:`write_capture` always write it (a photo capture is ``"calibrated"``: the flash is
+  measured on the target's paper-white squares).  When it is absent the capture is read as
+  ``"uncalibrated"`` (the reconstruction estimates the flash's scale and white balance) and a
+  warning names the assumption.
 * The other keys the schema defines (a simulator's ``"ground_truth"``, ``uvbrdf init``'s
   ``"intake"`` record, ``"notes"``) and ``x-...`` keys are kept in :attr:`Capture.extra`.
 """
@@ -69,7 +75,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import tempfile
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -90,6 +95,7 @@ from uvbrdf.common.colour import (
     linear_to_srgb,
     srgb_to_linear,
 )
+from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -422,6 +428,12 @@ def read_capture(capture_dir: str | Path) -> Capture:
         _check_rectified_scale(cj, plane, photos)
     known = {"format", "kind", "target", "camera", "flash", "encoding", "photos", "plane"}
     extra = {key: v for key, v in d.items() if key not in known}
+    if "radiometric_calibration" not in extra:
+        warnings.warn(f"{cj}: states no \"radiometric_calibration\": assuming \"uncalibrated\" "
+                      "(the flash's scale and white balance are estimated from the photos); "
+                      "add \"radiometric_calibration\": \"calibrated\" if the light "
+                      "intensities are absolute", stacklevel=2)
+        extra["radiometric_calibration"] = "uncalibrated"
     return Capture(root, kind, target, camera, offset, k, encoding, photos, plane, extra)
 
 
@@ -517,7 +529,9 @@ def write_capture(
         raise UvbrdfError(f"{out_dir}: exists and is not a capture directory; choose another "
                           "--out or empty it")
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=out_dir.name + ".", suffix=".partial", dir=out_dir.parent))
+    sweep_stale_partials(out_dir)
+    tmp = partial_path(out_dir)
+    tmp.mkdir()
     try:
         (tmp / "photos").mkdir()
         entries = []
@@ -549,6 +563,9 @@ def write_capture(
         if plane is not None:
             d["plane"] = {"width_m": float(plane[0]), "height_m": float(plane[1])}
         d["photos"] = entries
+        if "radiometric_calibration" not in (extra or {}):
+            d["radiometric_calibration"] = ("calibrated" if kind == "photos"
+                                            or light_intensities is not None else "uncalibrated")
         for k, v in (extra or {}).items():
             if k in d:
                 raise UvbrdfError(f"write_capture: extra key {k!r} clashes with a format field")
@@ -561,9 +578,7 @@ def write_capture(
         (tmp / "capture.json").write_text(text + "\n")
         tmp.chmod(0o755)
         if out_dir.exists():
-            old = out_dir.with_name(out_dir.name + ".old-partial")
-            if old.exists():
-                shutil.rmtree(old)
+            old = partial_path(out_dir, "old")
             out_dir.rename(old)
             tmp.rename(out_dir)
             shutil.rmtree(old)

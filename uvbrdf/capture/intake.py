@@ -16,7 +16,19 @@ produces into the ``uvbrdf-capture/1`` directory (:mod:`uvbrdf.capture.capture_i
   the pixels, so every written photo is upright and its EXIF orientation is 1), white balance.
   A warning says when exposure, ISO or white balance vary between photos (lock them: the method
   compares intensities across photos), when the white balance was automatic and when the flash
-  did not fire.
+  did not fire, and when JPEG/HEIC photos carry no exposure time at all (then nothing can show
+  that exposure stayed the same).
+* **Every photo is decoded completely** (:func:`uvbrdf.capture.source_photos.decode_preview`):
+  a truncated or unreadable file is dropped with its name and the reason, and when that leaves
+  fewer than :data:`MIN_PHOTOS` photos ``init`` stops with an error naming them.  The decoded
+  preview also gets a quick look for the target (:func:`board_in_view`, on a downscaled grey
+  image): the photos where no board is seen are named, so that a target out of view, a dark
+  room or a target too small in the frame shows at ``init``, not half-way through ``run``.
+* **Radiometric calibration**: a photo capture's flash intensity is measured on the target's
+  paper-white squares in every photo, so ``capture.json`` states
+  ``"radiometric_calibration": "calibrated"``.
+* **Warnings** are printed and recorded in ``capture.json`` (``intake.warnings``), where
+  ``uvbrdf run`` reads them for its report.
 * **Intrinsics**: an ``intrinsics.json`` from ``uvbrdf calibrate`` (copied into the capture and
   referenced as ``"camera": {"intrinsics": "intrinsics.json"}``), else the EXIF 35 mm-equivalent
   focal length (written as the ``camera`` with its source named, no distortion), else none: then
@@ -39,7 +51,6 @@ from __future__ import annotations
 import datetime
 import json
 import shutil
-import tempfile
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -60,11 +71,13 @@ from uvbrdf.capture.source_photos import (
     SourcePhoto,
     _heif_opener,
     apply_orientation,
+    decode_preview,
     list_photos,
     load_photo,
 )
 from uvbrdf.capture.target_layout import TargetLayout, default_layout
 from uvbrdf.capture.video_frames import VIDEO_SUFFIXES, _bar, select_video_frames
+from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -77,10 +90,164 @@ __all__ = [
     "apply_orientation",
     "select_video_frames",
     "init_capture",
+    "board_in_view",
+    "survey_boards",
+    "no_board_advice",
+    "capture_warnings",
+    "stop_without_boards",
+    "MIN_PHOTOS",
 ]
+
+#: Fewest readable photos a capture folder is written with when some had to be dropped (the
+#: alignment needs at least three).
+MIN_PHOTOS = 3
 
 #: The flash offset used when none is given: at the lens (collocated approximation).
 DEFAULT_FLASH_OFFSET_M = (0.0, 0.0, 0.0)
+
+
+# -- a quick look for the target ---------------------------------------------------------------
+def board_in_view(grey: NDArray[np.uint8], layout: TargetLayout) -> bool:
+    """Whether a (downscaled) grey photo shows one of the target's boards, at a quick look.
+
+    OpenCV's sector-based checkerboard detector (Duda & Frese 2018,
+    ``cv2.findChessboardCornersSB`` with image normalisation) is tried with the two largest
+    board patterns of ``layout``; a ChArUco layout is looked for by its markers
+    (:func:`uvbrdf.capture.detect.detect_boards`).  It is a screening test: True means a board
+    is there; False means none was found at this scale, which with a whole photo is nearly
+    always a target out of view, a photo too dark, or a target too small in the frame.
+
+    Examples
+    --------
+    >>> from uvbrdf.capture.target import default_layout, render_target
+    >>> lay = default_layout("A5")
+    >>> page = render_target(lay, dpi=60)
+    >>> board_in_view(page if page.ndim == 2 else page[..., 0], lay)
+    True
+    >>> board_in_view(np.full((300, 400), 128, np.uint8), lay)
+    False
+    """
+    import cv2
+
+    g = np.ascontiguousarray(grey if grey.ndim == 2 else grey[..., 0]).astype(np.uint8)
+    if layout.is_charuco:
+        from uvbrdf.capture.detect import detect_boards
+
+        return bool(detect_boards(g, layout))
+    sizes = sorted({(b.cols, b.rows) for b in layout.boards}, key=lambda s: -s[0] * s[1])
+    for size in sizes[:2]:
+        ok, c = cv2.findChessboardCornersSB(g, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if ok and c is not None:
+            return True
+    return False
+
+
+def survey_boards(files: Sequence[Path], layout: TargetLayout, limit: int | None = None,
+                  stop_at_first: bool = False) -> dict[str, Any]:
+    """Look quickly for the target in photo files (:func:`board_in_view` on a preview).
+
+    Returns a dict with ``seen`` and ``unseen`` (file names), ``unreadable`` (name -> reason)
+    and ``brightness`` (name -> median grey level of the preview, 0-255).  ``limit`` looks at
+    the first photos only; ``stop_at_first`` stops at the first photo that shows a board.
+
+    Examples
+    --------
+    >>> import tempfile, cv2
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = cv2.imwrite(str(d / "grey.png"), np.full((60, 80), 30, np.uint8))
+    >>> r = survey_boards([d / "grey.png"], default_layout("A5"))
+    >>> r["unseen"], r["brightness"]
+    (['grey.png'], {'grey.png': 30.0})
+    """
+    out: dict[str, Any] = {"seen": [], "unseen": [], "unreadable": {}, "brightness": {}}
+    for p in list(files)[:limit]:
+        p = Path(p)
+        try:
+            g = decode_preview(p)
+        except UvbrdfError as e:
+            out["unreadable"][p.name] = str(e).split(": ", 1)[-1]
+            continue
+        out["brightness"][p.name] = float(np.median(g))
+        if board_in_view(g, layout):
+            out["seen"].append(p.name)
+            if stop_at_first:
+                break
+        else:
+            out["unseen"].append(p.name)
+    return out
+
+
+def no_board_advice(names: Sequence[str], brightness: dict[str, float]) -> str:
+    """What to fix when photos show no board: named photos and the likely causes, darkest
+    first when they are dark.
+
+    Examples
+    --------
+    >>> no_board_advice(["a.jpg", "b.jpg"], {"a.jpg": 4.0, "b.jpg": 6.0})  # doctest: +ELLIPSIS
+    'a.jpg, b.jpg: ... too dark (median grey level 4-6 of 255)...'
+    """
+    shown = ", ".join(names[:8]) + (f" and {len(names) - 8} more" if len(names) > 8 else "")
+    levels = [brightness[n] for n in names if n in brightness]
+    dark = bool(levels) and max(levels) < 25
+    causes = ["the target is not in view (keep all four boards in every photo)",
+              "too dark" + (f" (median grey level {min(levels):.0f}-{max(levels):.0f} of 255)"
+                            if dark else "") + " (the flash must light the target)",
+              "the target is too small in the frame (hold the phone 15-40 cm above it)"]
+    if dark:
+        causes.insert(0, causes.pop(1))
+    return f"{shown}: no board of the target seen; likely causes: " + "; ".join(causes)
+
+
+def capture_warnings(capture_dir: Path) -> list[str]:
+    """What to know about a capture before reading its results: the warnings ``uvbrdf init``
+    recorded in ``capture.json`` (``intake.warnings``) and the radiometric assumption when the
+    capture states none (``run.json``'s ``capture_warnings``).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = (d / "capture.json").write_text('{"intake": {"warnings": ["exposure varies"]}}')
+    >>> capture_warnings(d)[0], capture_warnings(d)[1][:40]
+    ('exposure varies', 'capture.json states no radiometric_calib')
+    """
+    try:
+        doc = json.loads((Path(capture_dir) / "capture.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    if not isinstance(doc, dict):
+        return []
+    intake = doc.get("intake") if isinstance(doc.get("intake"), dict) else {}
+    out = [str(w) for w in intake.get("warnings", []) if str(w)]
+    if "radiometric_calibration" not in doc:
+        out.append("capture.json states no radiometric_calibration: the capture is taken as "
+                   "uncalibrated (the flash's scale and white balance are estimated)")
+    return out
+
+
+def stop_without_boards(capture_dir: Path, first: int = 6) -> None:
+    """Stop before the alignment when the first photos of a photo capture show no board.
+
+    The alignment's board search costs up to tens of seconds a photo when no board is there; a
+    quick look at the first ``first`` photos (:func:`uvbrdf.capture.intake.survey_boards`) that
+    finds none stops the run at once, naming them and what to fix.
+
+    Examples
+    --------
+    >>> # see tests/test_bad_inputs.py: `uvbrdf run` on photos without the target
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cap = read_capture(capture_dir)
+    if cap.kind != "photos" or cap.target is None:
+        return
+    files = [cap.root / p.file for p in cap.photos]
+    look = survey_boards(files, cap.target, limit=first, stop_at_first=True)
+    if look["seen"] or not look["unseen"]:
+        return
+    advice = no_board_advice(look["unseen"], look["brightness"])
+    raise UvbrdfError(f"{capture_dir}: the first {len(look['unseen'])} photos show no board, so "
+                      f"the run stopped before aligning: {advice}; retake the photos")
 
 
 # -- init -------------------------------------------------------------------------------------
@@ -102,11 +269,11 @@ def _check_out_dir(out: Path, source: Path, force: bool) -> None:
     if o == src or src.is_relative_to(o):
         raise UvbrdfError(f"{out}: the output folder would replace the photos' folder {source}; "
                           "choose another --out")
+    if out.exists() and not out.is_dir():
+        raise UvbrdfError(f"{out}: is a file, not a folder; choose another --out")
     if out.exists() and not force:
         raise UvbrdfError(f"{out}: already exists; choose another --out or pass --force to "
                           "replace it")
-    if out.exists() and not out.is_dir():
-        raise UvbrdfError(f"{out}: exists and is not a folder; choose another --out")
 
 
 def init_capture(
@@ -184,9 +351,11 @@ def init_capture(
     _check_out_dir(out, source, force)
     layout = _resolve_target(source, target, verbose)
     notes: list[str] = []
+    warned: list[str] = []
 
     def warn(msg: str) -> None:
         notes.append(msg)
+        warned.append(msg)
         warnings.warn(msg, stacklevel=3)
 
     # -- decode ---------------------------------------------------------------------------------
@@ -202,8 +371,31 @@ def init_capture(
         if not files:
             raise UvbrdfError(f"{source}: no photos here (JPEG, HEIC/HEIF, DNG, PNG or TIFF); "
                               "put the capture's photos in this folder")
+        dropped: dict[str, str] = {}
+        unseen: list[str] = []
+        brightness: dict[str, float] = {}
         for p in _bar(files, len(files), "reading photos", progress):
-            photos.append(load_photo(p, pixels=False))  # metadata only: memory stays small
+            try:
+                preview = decode_preview(p)        # the whole file, strictly: truncation shows
+                ph = load_photo(p, pixels=False)   # metadata only: memory stays small
+            except UvbrdfError as e:
+                dropped[p.name] = str(e).split(": ", 1)[-1]
+                continue
+            brightness[p.name] = float(np.median(preview))
+            if not board_in_view(preview, layout):
+                unseen.append(p.name)
+            photos.append(ph)
+        for name, why in dropped.items():
+            warn(f"{name}: dropped ({why})")
+        if dropped and len(photos) < MIN_PHOTOS:
+            raise UvbrdfError(
+                f"{source}: only {len(photos)} of {len(files)} photos can be read (need >= "
+                f"{MIN_PHOTOS}); " + "; ".join(f"{n}: {w}" for n, w in list(dropped.items())[:3])
+                + (" ..." if len(dropped) > 3 else ""))
+        if unseen:
+            warn(f"{source}: {len(unseen)} of {len(photos)} photos show no board at a quick look"
+                 f" ({no_board_advice(unseen, brightness)}); `uvbrdf align` drops photos "
+                 "whose boards it cannot find")
         sizes = {ph.size for ph in photos}
         kinds = {PHOTO_SUFFIXES[ph.path.suffix.lower()] for ph in photos}
         _say(verbose, f"{source}: {len(photos)} photos ({', '.join(sorted(kinds))})")
@@ -255,6 +447,10 @@ def init_capture(
         if len(raw_wb) > 1 and np.any(np.ptp(raw_wb, axis=0) > 0.02 * raw_wb.mean(axis=0)):
             warn(f"{source}: the RAW files' as-shot white balance varies between photos "
                  f"(R/G {raw_wb[:, 0].min():.3f}-{raw_wb[:, 0].max():.3f}); lock it")
+        if kinds & {"jpeg", "heif"} and not any(ph.exif.get("exposure_s") for ph in photos):
+            warn(f"{source}: the photos' EXIF holds no exposure time, so nothing shows that it "
+                 "stayed the same: exposure may vary between photos; lock exposure (AE lock, "
+                 "fixed ISO and shutter) and keep the camera app's EXIF")
         no_flash = [ph.path.name for ph in photos if ph.exif.get("flash_fired") is False]
         if no_flash:
             warn(f"{source}: the flash did not fire in {len(no_flash)} photos "
@@ -309,7 +505,9 @@ def init_capture(
 
     # -- write ------------------------------------------------------------------------------------
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    sweep_stale_partials(out)
+    tmp = partial_path(out)
+    tmp.mkdir()
     try:
         (tmp / "photos").mkdir()
         entries: list[dict[str, Any]] = []
@@ -333,6 +531,7 @@ def init_capture(
         doc["flash"] = {"offset_m": [float(v) for v in offset], "falloff_exponent": k,
                         "source": flash_src}
         doc["encoding"] = encoding
+        doc["radiometric_calibration"] = "calibrated"  # E_q from the target's white squares
         doc["photos"] = entries
         doc["intake"] = {
             "tool": f"uvbrdf init {_version()}",
@@ -340,7 +539,7 @@ def init_capture(
             "source": str(source), "kind": "video" if is_video else "photos",
             "camera": {k2: exif0[k2] for k2 in ("make", "model", "focal_mm", "focal_35mm")
                        if k2 in exif0},
-            "size": [width, height], "notes": notes,
+            "size": [width, height], "notes": notes, "warnings": warned,
         }
         (tmp / "capture.json").write_text(json.dumps(doc, indent=1) + "\n")
         with warnings.catch_warnings():
@@ -437,7 +636,7 @@ def _exif_bytes(ph: SourcePhoto) -> bytes | None:
 
 def _move_into_place(tmp: Path, out: Path) -> None:
     if out.exists():
-        old = out.with_name(f".{out.name}.old-{tmp.name.rsplit('.', 2)[-2]}")
+        old = partial_path(out, "old")
         out.rename(old)
         try:
             tmp.rename(out)

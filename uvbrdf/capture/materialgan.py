@@ -36,7 +36,6 @@ from __future__ import annotations
 import json
 import re
 import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,6 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.capture_io import CAPTURE_FORMAT, read_capture
+from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["MaterialGANFolder", "read_materialgan", "import_materialgan"]
@@ -305,7 +305,7 @@ def import_materialgan(src: str | Path, out: str | Path, *, overwrite: bool = Fa
                               "--out or empty it")
         if (out / "capture.json").is_file() and not overwrite:
             raise UvbrdfError(f"{out}: a capture already exists there; choose another --out or "
-                              "pass --overwrite")
+                              "pass --force")
     e = f.light_power * 1e-4          # P / d_cm^2 = 1e-4 P / d_m^2
     photos = []
     for i, (p, cp, lp) in enumerate(zip(f.files, f.camera_positions, f.light_positions,
@@ -324,7 +324,9 @@ def import_materialgan(src: str | Path, out: str | Path, *, overwrite: bool = Fa
                    "notes": f.notes},
     }
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=out.name + ".", suffix=".partial", dir=out.parent))
+    sweep_stale_partials(out)
+    tmp = partial_path(out)
+    tmp.mkdir()
     try:
         (tmp / "photos").mkdir()
         for p, ph in zip(f.files, photos, strict=True):

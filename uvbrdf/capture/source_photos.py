@@ -21,7 +21,8 @@ from numpy.typing import NDArray
 from uvbrdf.capture.exif import read_exif
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["PHOTO_SUFFIXES", "SourcePhoto", "list_photos", "load_photo", "apply_orientation"]
+__all__ = ["PHOTO_SUFFIXES", "SourcePhoto", "list_photos", "load_photo", "apply_orientation",
+           "decode_preview"]
 
 #: Photo file suffixes (lower case) -> decoder.
 PHOTO_SUFFIXES: dict[str, str] = {
@@ -231,3 +232,76 @@ def _load_raw(path: Path, pixels: bool = True) -> SourcePhoto:
     g = wb[1] if wb[1] > 0 else 1.0
     return SourcePhoto(path, rgb, exif, (wb[0] / g, 1.0, wb[2] / g), tuple(shape),
                        np.dtype(np.uint16))
+
+
+def decode_preview(path: str | Path, max_side: int = 800) -> NDArray[np.uint8]:
+    """Decode a photo file completely and strictly; a grey preview at most ``max_side`` pixels.
+
+    A truncated file (a copy stopped half-way, a card pulled out) is an error here, not a photo
+    with a grey or smeared lower part: JPEG, PNG and TIFF go through Pillow with truncated
+    images refused (``ImageFile.LOAD_TRUNCATED_IMAGES`` off: the decoder must reach the end of
+    the data, JPEG's EOI marker included), a JPEG at a reduced DCT scale (Pillow's ``draft``,
+    which still reads every entropy-coded segment); HEIC and RAW through :func:`load_photo`.
+    The preview is for quick checks (is a board in view, is the photo dark), not measurement.
+
+    Raises
+    ------
+    UvbrdfError
+        ``"<file>: cannot be read (<reason>)"``, naming the file and what is wrong.
+
+    Examples
+    --------
+    >>> import tempfile, cv2
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = cv2.imwrite(str(d / "a.jpg"), np.full((60, 80, 3), 200, np.uint8))
+    >>> decode_preview(d / "a.jpg", max_side=40).shape
+    (30, 40)
+    >>> _ = (d / "cut.jpg").write_bytes((d / "a.jpg").read_bytes()[:300])
+    >>> try:
+    ...     decode_preview(d / "cut.jpg")
+    ... except UvbrdfError as e:
+    ...     print(str(e).split(": ", 1)[1].split(" (")[0])
+    truncated or corrupt: the file ends before the image does
+    """
+    import cv2
+
+    path = Path(path)
+    kind = PHOTO_SUFFIXES.get(path.suffix.lower())
+    if kind in ("raw", "heif"):
+        img = load_photo(path).image
+        assert img is not None
+        g = _grey8(img)
+    else:
+        from PIL import Image, ImageFile, UnidentifiedImageError
+
+        old = ImageFile.LOAD_TRUNCATED_IMAGES
+        ImageFile.LOAD_TRUNCATED_IMAGES = False
+        try:
+            with Image.open(path) as im:
+                if kind == "jpeg":
+                    im.draft("L", (max_side, max_side))
+                im.load()
+                g = _grey8(np.asarray(im))
+        except (OSError, SyntaxError, ValueError, UnidentifiedImageError) as e:
+            text = str(e)
+            why = ("truncated or corrupt: the file ends before the image does"
+                   if "truncated" in text.lower() or "end of" in text.lower() else
+                   f"not a readable image: {text}")
+            raise UvbrdfError(f"{path}: {why} (copy it again from the camera, or "
+                              "remove it)") from None
+        finally:
+            ImageFile.LOAD_TRUNCATED_IMAGES = old
+    s = max_side / max(g.shape)
+    if s < 1:
+        g = cv2.resize(g, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(g)
+
+
+def _grey8(img: NDArray[Any]) -> NDArray[np.uint8]:
+    """8-bit grey of a decoded image (16-bit scaled down, colour averaged)."""
+    a = np.asarray(img)
+    if a.ndim == 3:
+        a = a[..., :3].mean(axis=-1)
+    if a.dtype == np.uint16 or (a.dtype.kind in "iu" and a.size and a.max() > 255):
+        a = a / 257.0
+    return np.clip(np.asarray(a, np.float64), 0, 255).astype(np.uint8)

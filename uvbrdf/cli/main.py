@@ -8,7 +8,10 @@ Sub-commands live in :mod:`uvbrdf.cli.commands`, one module each, imported only 
 * any other exception prints one line and "rerun with --debug for the traceback", exit status 1
   (``--debug`` prints the traceback too);
 * ``KeyboardInterrupt`` prints ``interrupted``, exit status 130 (outputs go through
-  :class:`uvbrdf.common.outputs.OutputTransaction`, so nothing is left behind);
+  :class:`uvbrdf.common.outputs.OutputTransaction`, so nothing is left behind); SIGTERM (what
+  ``timeout``, ``docker stop``, systemd and batch schedulers send) and SIGHUP (a closed terminal)
+  are turned into the same interrupt (:class:`Terminated`), exit status 143 and 129;
+* a full disk (``ENOSPC``, ``EDQUOT``) is one line naming the output, exit status 2;
 * each warning prints as one line ``uvbrdf CMD: warning: ...`` (no source path or code line).
 
 A new command needs nothing for this: add it to :data:`COMMANDS` and it is guarded, and gets
@@ -18,9 +21,12 @@ A new command needs nothing for this: add it to :data:`COMMANDS` and it is guard
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import importlib.util
+import signal
 import sys
+import threading
 import traceback
 import warnings
 from collections.abc import Callable
@@ -28,7 +34,26 @@ from typing import Any, TextIO
 
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["COMMANDS", "build_parser", "guarded", "main"]
+__all__ = ["COMMANDS", "Terminated", "build_parser", "guarded", "main"]
+
+#: signals handled like Ctrl-C: the command stops, its outputs are rolled back
+STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
+    getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+class Terminated(KeyboardInterrupt):
+    """A stop signal (SIGTERM, SIGHUP) raised as an interrupt, so that every ``except
+    BaseException`` / ``finally`` clean-up path runs as for Ctrl-C; exit status 128 + signal."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    for s in STOP_SIGNALS:          # one clean-up: a second signal while it runs is ignored
+        signal.signal(s, signal.SIG_IGN)
+    raise Terminated(signum)
 
 #: name -> (module under uvbrdf.cli.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -84,6 +109,32 @@ def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
+_FULL = (errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC))
+
+
+def _full_disk(e: BaseException | None) -> OSError | None:
+    """The out-of-space OSError behind ``e`` (itself, or what it was raised from or during),
+    or None: some writers (matplotlib's PDF backend) raise an unrelated error while cleaning
+    up after ENOSPC."""
+    for _ in range(8):
+        if e is None:
+            return None
+        if isinstance(e, OSError) and e.errno in _FULL:
+            return e
+        e = e.__cause__ or e.__context__
+    return None
+
+
+def _full_disk_line(prefix: str, e: BaseException) -> str:
+    from uvbrdf.common.outputs import final_name
+
+    full = _full_disk(e)
+    name = getattr(full, "filename", None)
+    where = f" writing {final_name(name)}" if name else ""
+    return (f"{prefix} error: no space left on the device{where}; nothing was written: free "
+            "some space or choose an --out on another disk")
+
+
 def guarded(command: str, func: Callable[[], Any], debug: bool = False,
             stream: TextIO | None = None) -> int:
     """Run ``func()`` (a sub-command) and turn every way it can end into an exit status.
@@ -99,7 +150,8 @@ def guarded(command: str, func: Callable[[], Any], debug: bool = False,
     -------
     int
         ``func``'s status, 2 for a :class:`UvbrdfError` (or an OS error naming a file), 1 for
-        any other exception, 130 for ``KeyboardInterrupt``.
+        any other exception, 130 for ``KeyboardInterrupt``, 128 + N for stop signal N
+        (SIGTERM 143, SIGHUP 129).
 
     Examples
     --------
@@ -122,6 +174,10 @@ def guarded(command: str, func: Callable[[], Any], debug: bool = False,
              file: TextIO | None = None, line: str | None = None) -> None:
         print(f"{prefix} warning: {_one_line(message)}", file=out)
 
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for s in STOP_SIGNALS:
+            previous[s] = signal.signal(s, _raise_terminated)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
@@ -134,6 +190,10 @@ def guarded(command: str, func: Callable[[], Any], debug: bool = False,
             traceback.print_exc(file=out)
         print(f"{prefix} error: {_one_line(e)}", file=out)
         return 2
+    except Terminated as e:
+        print(f"{prefix} stopped by {signal.Signals(e.signum).name}; nothing was written",
+              file=out)
+        return 128 + e.signum
     except KeyboardInterrupt:
         print(f"{prefix} interrupted; nothing was written", file=out)
         return 130
@@ -146,6 +206,9 @@ def guarded(command: str, func: Callable[[], Any], debug: bool = False,
     except OSError as e:
         if debug:
             traceback.print_exc(file=out)
+        if _full_disk(e) is not None:
+            print(_full_disk_line(prefix, e), file=out)
+            return 2
         if e.filename:
             print(f"{prefix} error: {e.filename}: {e.strerror or _one_line(e)}; check the path, "
                   "its permissions and the free space", file=out)
@@ -156,9 +219,15 @@ def guarded(command: str, func: Callable[[], Any], debug: bool = False,
     except Exception as e:  # noqa: BLE001 - the one place that catches everything
         if debug:
             traceback.print_exc(file=out)
+        if _full_disk(e) is not None:      # a writer that failed on ENOSPC raising another error
+            print(_full_disk_line(prefix, e), file=out)
+            return 2
         print(f"{prefix} internal error: {type(e).__name__}: {_one_line(e)}"
               + ("" if debug else " (rerun with --debug for the traceback)"), file=out)
         return 1
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 def main(argv: list[str] | None = None) -> int:

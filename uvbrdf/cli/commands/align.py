@@ -62,6 +62,9 @@ def run(args: argparse.Namespace) -> int:
     if args.min_photos < 1:
         raise UvbrdfError(f"--min-photos must be >= 1, got {args.min_photos}")
     out = Path(args.out)
+    if out.is_dir() and out.suffix != ".zarr":
+        raise UvbrdfError(f"--out {out}: is a folder, where the stack file is expected; give a "
+                          f"file name, e.g. --out {out / 'stack.npz'}")
     if out.suffix == ".zarr":
         return _run_chunked(args, out, mm)
     if args.workers or args.scheduler:

@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pattern", nargs=2, type=int, metavar=("COLS", "ROWS"), default=None,
                         help="checkerboard: inner corners (e.g. 9 6); charuco: squares (e.g. 5 7)")
     parser.add_argument("--square-mm", type=float, default=None,
-                        help="square side in mm (needed for charuco; checkerboard default 1)")
+                        help="the printed board's square side in mm, measured with a ruler "
+                             "(required for checkerboard and charuco; it sets the metric scale)")
     parser.add_argument("--marker-mm", type=float, default=None, help="ChArUco marker side in mm")
     parser.add_argument("--dictionary", default="DICT_6X6_250",
                         help="ChArUco ArUco dictionary (default DICT_6X6_250)")
@@ -43,8 +44,15 @@ def run(args: argparse.Namespace) -> int:
     from uvbrdf.capture.target_layout import TargetLayout, default_layout
     from uvbrdf.errors import UvbrdfError
 
+    if Path(args.out).is_dir():
+        raise UvbrdfError(f"--out {args.out}: is a folder, where a file is expected; give a file "
+                          f"name, e.g. --out {Path(args.out) / 'intrinsics.json'}")
     if Path(args.out).exists() and not args.force:
         raise UvbrdfError(f"{args.out}: already exists; choose another --out or pass --force")
+    if args.board in ("checkerboard", "charuco") and args.square_mm is None:
+        raise UvbrdfError(f"--square-mm is required with --board {args.board}: measure one "
+                          "square of the printed board with a ruler (e.g. --square-mm 25); a "
+                          "wrong size gives a wrong metric scale")
     layout = None
     if args.board == "target":
         layout = TargetLayout.load(args.target) if args.target else default_layout()

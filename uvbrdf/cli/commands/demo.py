@@ -173,6 +173,10 @@ def run(args: argparse.Namespace) -> int:
         raise UvbrdfError(f"--photos must be >= 3, got {args.photos}")
     progress = not args.no_progress
     out = Path(args.out)
+    if out.is_file() or (out.is_dir() and any(out.iterdir()) and not args.force):
+        raise UvbrdfError(f"--out {out}: exists{' and is a file' if out.is_file() else ''}; "
+                          "choose another --out, or pass --force to replace it (the demo "
+                          "replaces the whole folder)")
     report: dict[str, Any] = {"started": time.strftime("%Y-%m-%d %H:%M:%S")}
     t0 = time.time()
     lib = load_library("synthetic", args.resolution, progress=progress)
@@ -220,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
     opts = RunOptions(pixel_size_m=args.mm_per_pixel * 1e-3, resolution=args.resolution,
                       holdout=args.holdout, reconstruct=reg, progress=progress)
     title = f"uvbrdf demo: a simulated capture of {len(gt_names)} materials ({args.photos} photos)"
-    ctx = run_capture(cap, out, opts, force=True,
+    ctx = run_capture(cap, out, opts, force=args.force,
                       context={"library": dictionary, "extra": {"title": title}},
                       extra_stages=[("align", Stage("library", lib_stage, "library figure")),
                                     ("report", _truth_stage(report, name)),

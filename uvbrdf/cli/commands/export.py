@@ -52,10 +52,10 @@ def run(args: argparse.Namespace) -> int:
     from uvbrdf.svbrdf.result import Reconstruction
 
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UvbrdfError(f"--out {out}: is a file, not a folder; choose another path")
     if out.exists() and not args.force:
         raise UvbrdfError(f"--out {out} already exists; choose another folder or add --force")
-    if out.exists() and not out.is_dir():
-        raise UvbrdfError(f"--out {out} exists and is not a folder; choose another path")
     t0 = time.perf_counter()
     rec = Reconstruction.load(args.reconstruction)
     height = None

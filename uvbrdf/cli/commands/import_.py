@@ -16,15 +16,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("format", choices=["materialgan"], help="the dataset's layout")
     parser.add_argument("src", help="the dataset's capture folder (00.png ... and geometry)")
     parser.add_argument("--out", required=True, help="capture directory to write")
-    parser.add_argument("--overwrite", action="store_true",
+    parser.add_argument("--force", action="store_true",
                         help="replace an existing capture directory at --out")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="deprecated spelling of --force")
 
 
 def run(args: argparse.Namespace) -> int:
+    import warnings
+
     from uvbrdf.capture.capture_io import read_capture
     from uvbrdf.capture.materialgan import import_materialgan
 
-    out = import_materialgan(args.src, args.out, overwrite=args.overwrite)
+    from pathlib import Path
+
+    from uvbrdf.errors import UvbrdfError
+
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise UvbrdfError(f"--out {args.out}: is a file, not a folder; choose another --out")
+    if args.overwrite:
+        warnings.warn("--overwrite is deprecated and will be removed; use --force (the same "
+                      "meaning, as in every other command)", UserWarning, stacklevel=1)
+    out = import_materialgan(args.src, args.out, overwrite=args.force or args.overwrite)
     cap = read_capture(out)
     src = cap.extra["source"]
     assert cap.plane is not None

@@ -183,8 +183,9 @@ def _reconstruct(args: argparse.Namespace, out: Path) -> int:
     h, w = res.shape
     print(f"wrote {Path(args.out) / path.name} ({w} x {h} pixels, {stack.n_photos} photos) and "
           f"{len(maps)} maps; in-sample error {100 * res.meta['in_sample_error']:.2f} % over "
-          f"valid pixels, {100 * res.meta.get('in_sample_error_all', float('nan')):.2f} % over "
-          "all pixels; "
+          "the valid pixels (those the fit used), "
+          f"{100 * res.meta.get('in_sample_error_all', float('nan')):.2f} % over all pixels "
+          "(masked ones included); "
           f"{'calibrated' if res.meta['calibrated'] else 'uncalibrated (flash scale estimated)'}"
           "; exemplars "
           f"{', '.join(res.exemplar_names[:4])}{' ...' if res.n_exemplars > 4 else ''}")

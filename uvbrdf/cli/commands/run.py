@@ -112,5 +112,33 @@ def run(args: argparse.Namespace) -> int:
     ctx = run_capture(args.capture, args.out, options_from_args(args), force=args.force)
     for w in ctx.warnings:
         print(f"  warning: {w}")
+    line = in_sample_line(ctx.numbers.get("reconstruct") or {})
+    if line:
+        print(f"  {line}")
     print(summary_line(ctx))
     return 0
+
+
+def in_sample_line(rec: dict[str, object]) -> str:
+    """The fit's in-sample errors, over the valid pixels and over all pixels, named as such.
+
+    Examples
+    --------
+    >>> in_sample_line({"in_sample_error": 0.022, "in_sample_error_all": 0.142,
+    ...                 "calibrated": False})  # doctest: +NORMALIZE_WHITESPACE
+    'in-sample error 2.2 % over the valid pixels (those the fit used), 14.2 % over all pixels
+    (shadowed, saturated and off-sample ones included); uncalibrated: flash scale and white
+    balance estimated'
+    """
+    valid, every = rec.get("in_sample_error"), rec.get("in_sample_error_all")
+    if not isinstance(valid, float):
+        return ""
+    text = f"in-sample error {100 * valid:.1f} % over the valid pixels (those the fit used)"
+    if isinstance(every, float):
+        text += (f", {100 * every:.1f} % over all pixels (shadowed, saturated and off-sample "
+                 "ones included)")
+    cal = rec.get("calibrated")
+    if cal is not None:
+        text += ("; calibrated: absolute flash intensities" if cal else
+                 "; uncalibrated: flash scale and white balance estimated")
+    return text

@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from uvbrdf.capture.scene import SCENE_PRESETS
 
     parser.add_argument("--out", required=True, type=Path,
-                        help="output capture directory (replaced if it holds a capture)")
+                        help="output capture directory (new or empty; --force replaces an "
+                             "existing one)")
     parser.add_argument("--photos", type=int, default=100, help="number of photos (default 100)")
     parser.add_argument("--size", default="640x480",
                         help="image size WIDTHxHEIGHT (default 640x480; iPhone 6s: 2016x1512)")
@@ -57,6 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rectified", action="store_true",
                         help="write an aligned stack (OUT/stack.npz) and OUT/gt.npz rendered "
                              "directly on the sample grid instead of camera photos")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,12 +113,13 @@ def _simulate(args: argparse.Namespace, w: int, h: int, folder: Path) -> int:
     from uvbrdf.capture.simulate import PHONE_DISTORTION, simulate_capture, simulate_rectified_stack
     from uvbrdf.library.core import load_library
 
-    lib = load_library(args.library, args.library_resolution, progress=True)
+    progress = not args.no_progress
+    lib = load_library(args.library, args.library_resolution, progress=progress)
     t0 = time.perf_counter()
     common = dict(n_photos=args.photos, noise=args.noise,
                   flash_offset_m=args.flash_offset_mm / 1000.0, falloff_exponent=args.falloff,
                   n_novel=args.novel, scene_preset=args.scene,
-                  scene_resolution=args.scene_resolution, seed=args.seed, progress=True)
+                  scene_resolution=args.scene_resolution, seed=args.seed, progress=progress)
     if args.rectified:
         from uvbrdf.capture.simulate import phone_camera
 

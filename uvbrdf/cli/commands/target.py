@@ -38,6 +38,9 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.dpi < float("inf"):
         raise UvbrdfError(f"--dpi must be a positive number, got {args.dpi:g}; e.g. --dpi 300")
     out = Path(args.out)
+    if out.is_dir():
+        raise UvbrdfError(f"--out {out}: is a folder, where the PDF's file name is expected; "
+                          f"give a file name, e.g. --out {out / 'target.pdf'}")
     if out.suffix.lower() != ".pdf":
         out = out.with_suffix(".pdf")
     window = tuple(args.window_mm) if args.window_mm else None
