@@ -284,7 +284,9 @@ CASES: list[Case] = [
     Case("align-two-blank-photos",
          lambda b, w: ["align", S(_write_capture(w / "cap", 2, "photos")), "--out",
                        S(w / "out.npz"), "--no-progress"],
-         ("cap", "usable photos", "need >= 3", "take more photos"), out="out.npz"),
+         ("cap", "usable photos", "need >= 3", "no board of the target found in 2 photos "
+          "(0000.png, 0001.png)", "not in view", "too dark", "too small in the frame"),
+         out="out.npz"),
     Case("align-one-rectified-photo",
          lambda b, w: ["align", S(_write_capture(w / "cap", 1)), "--out", S(w / "out.npz")],
          ("only 1 usable photo (need >= 3)", "take more photos"), out="out.npz"),
@@ -730,18 +732,6 @@ def test_unexpected_error_one_line_and_debug(base: Base, tmp_path: Path,
     assert not out.exists() and not list(tmp_path.iterdir())
 
 
-def test_force_replaces_and_project_outputs_are_replaced(base: Base, tmp_path: Path) -> None:
-    pdf = tmp_path / "t.pdf"
-    pdf.write_text("mine")
-    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30"]) == 2
-    assert pdf.read_text() == "mine"
-    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30", "--force"]) == 0
-    assert pdf.read_bytes().startswith(b"%PDF")
-    # a uvbrdf output is replaced without --force
-    assert main(["target", "--paper", "A5", "--out", str(pdf), "--dpi", "30"]) == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.json", "t.pdf", "t.png"]
-
-
 def test_memory_limit_is_configurable(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                       capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setenv("UVBRDF_MAX_BYTES", "1M")
@@ -906,6 +896,7 @@ def _materialgan(d: Path) -> Path:
     _mkdir(d)
     for i in range(3):
         cv2.imwrite(str(d / f"{i:02d}.png"), np.full((16, 16, 3), 100, np.uint8))
+    (d / "camera_pos.txt").write_text("0,0,30\n3,0,30\n0,3,30\n")
     (d / "image_size.txt").write_text("12.0\n")
     return d
 

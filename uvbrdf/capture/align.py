@@ -149,9 +149,16 @@ def _intrinsics(cap: Capture, sizes: dict[int, tuple[int, int]],
 
 def _too_few(root: Path, n: int, need: int, dropped: dict[str, str]) -> str:
     """The message of a capture with fewer usable photos than ``need``: why, and the fix."""
+    head = f"{root}: only {n} usable photo{'' if n == 1 else 's'} (need >= {need})"
+    boardless = [Path(k).name for k, v in dropped.items() if "boards not found" in v]
+    if dropped and len(boardless) == len(dropped):       # the target, not the count, is wrong
+        shown = ", ".join(boardless[:12]) + (f" and {len(boardless) - 12} more"
+                                             if len(boardless) > 12 else "")
+        return (f"{head}; no board of the target found in {len(boardless)} photos ({shown}): "
+                "the target is not in view, the photos are too dark, or the target is too "
+                "small in the frame; retake them with all four boards in view, lit by the flash")
     why = "; ".join(f"{k}: {v}" for k, v in list(dropped.items())[:5])
-    return (f"{root}: only {n} usable photo{'' if n == 1 else 's'} (need >= {need})"
-            + (f"; dropped {why}" if why else "")
+    return (head + (f"; dropped {why}" if why else "")
             + "; take more photos (10-150, moving the phone, all four boards in view)")
 
 

@@ -217,8 +217,9 @@ def capture_warnings(capture_dir: Path) -> list[str]:
         return []
     if not isinstance(doc, dict):
         return []
-    intake = doc.get("intake") if isinstance(doc.get("intake"), dict) else {}
-    out = [str(w) for w in intake.get("warnings", []) if str(w)]
+    intake = doc.get("intake")
+    found = intake.get("warnings", []) if isinstance(intake, dict) else []
+    out = [str(w) for w in found if str(w)]
     if "radiometric_calibration" not in doc:
         out.append("capture.json states no radiometric_calibration: the capture is taken as "
                    "uncalibrated (the flash's scale and white balance are estimated)")

@@ -293,7 +293,7 @@ def decode_preview(path: str | Path, max_side: int = 800) -> NDArray[np.uint8]:
             ImageFile.LOAD_TRUNCATED_IMAGES = old
     s = max_side / max(g.shape)
     if s < 1:
-        g = cv2.resize(g, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+        g = np.asarray(cv2.resize(g, None, fx=s, fy=s, interpolation=cv2.INTER_AREA), np.uint8)
     return np.ascontiguousarray(g)
 
 

@@ -24,12 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import warnings
+    from pathlib import Path
 
     from uvbrdf.capture.capture_io import read_capture
     from uvbrdf.capture.materialgan import import_materialgan
-
-    from pathlib import Path
-
     from uvbrdf.errors import UvbrdfError
 
     if Path(args.out).exists() and not Path(args.out).is_dir():
