@@ -12,7 +12,8 @@ Sub-commands live in :mod:`uvbrdf.cli.commands`, one module each, imported only 
   ``timeout``, ``docker stop``, systemd and batch schedulers send) and SIGHUP (a closed terminal)
   are turned into the same interrupt (:class:`Terminated`), exit status 143 and 129;
 * a full disk (``ENOSPC``, ``EDQUOT``) is one line naming the output, exit status 2;
-* each warning prints as one line ``uvbrdf CMD: warning: ...`` (no source path or code line).
+* each warning prints as one line ``uvbrdf CMD: warning: ...`` (no source path or code line),
+  once however many places raise it;
 
 A new command needs nothing for this: add it to :data:`COMMANDS` and it is guarded, and gets
 ``--force`` (replace an existing output) and ``--debug`` unless it defines them itself.
@@ -170,9 +171,14 @@ def guarded(command: str, func: Callable[[], Any], debug: bool = False,
     out = sys.stderr if stream is None else stream
     prefix = f"uvbrdf {command}:"
 
+    shown: set[str] = set()
+
     def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
              file: TextIO | None = None, line: str | None = None) -> None:
-        print(f"{prefix} warning: {_one_line(message)}", file=out)
+        text = _one_line(message)
+        if text not in shown:          # the same warning from two call sites: said once
+            shown.add(text)
+            print(f"{prefix} warning: {text}", file=out)
 
     previous = {}
     if threading.current_thread() is threading.main_thread():
