@@ -130,12 +130,14 @@ def test_partials_name_their_owner_and_stale_ones_are_swept(tmp_path: Path,
         d.mkdir()
     (dead / "big.npy").write_bytes(b"x" * 100)
     (tmp_path / ".stack.partial-999999999-5-0.npz").write_bytes(b"half")
+    nested = tmp_path / "..scan.partial-999999999-5-0.partial-999999999-5-1"  # a writer's own
+    nested.mkdir()
     other = tmp_path / ".other.partial-999999999-5-0"       # another output's: not ours to sweep
     other.mkdir()
     removed = sweep_stale_partials(tmp_path / "scan")
-    assert sorted(p.name for p in removed) == sorted([dead.name, reused.name])
+    assert sorted(p.name for p in removed) == sorted([dead.name, reused.name, nested.name])
     assert legacy.is_dir() and mine.is_dir() and other.is_dir()
-    assert [str(w.message) for w in recwarn][-1].startswith("removed 2 stale partial outputs of "
+    assert [str(w.message) for w in recwarn][-1].startswith("removed 3 stale partial outputs of "
                                                             "stopped commands beside")
     assert [p.name for p in sweep_stale_partials(tmp_path / "stack.npz", say=False)] == [
         ".stack.partial-999999999-5-0.npz"]

@@ -192,13 +192,15 @@ def owner_alive(pid: int, start: int | None) -> bool:
 
 
 def _stale_candidates(final: Path) -> list[Path]:
-    heads = {f".{final.name}.", f".{final.stem}."}
+    """Hidden siblings of ``final`` that are its temporaries, a temporary's own temporaries
+    (``..NAME.partial-...``, left when a writer inside a command was killed too) included."""
+    heads = (f"{final.name}.", f"{final.stem}.", "uvbrdf.")
     try:
         entries = list(final.parent.iterdir())
     except OSError:
         return []
-    return sorted(p for p in entries
-                  if (any(p.name.startswith(h) for h in heads) or p.name.startswith(".uvbrdf."))
+    return sorted(p for p in entries if p.name.startswith(".")
+                  and p.name.lstrip(".").startswith(heads)
                   and (".partial-" in p.name or ".old-" in p.name))
 
 
