@@ -442,7 +442,7 @@ def test_cli_surface_and_relight_round_trip(tmp_path, rec, lib, capsys) -> None:
 
 def test_cli_bad_input(tmp_path, rec, capsys) -> None:  # type: ignore[no-untyped-def]
     path = rec.save(tmp_path / "r.npz")
-    assert cli.main(["surface", str(tmp_path / "missing.npz"), "--out", str(tmp_path)]) == 2
+    assert cli.main(["surface", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "s")]) == 2
     assert "no such reconstruction" in capsys.readouterr().err
     assert cli.main(["surface", str(path), "--out", str(tmp_path / "o"), "--formats",
                      "xyz"]) == 2

@@ -106,10 +106,13 @@ def run(args: argparse.Namespace) -> int:
 
     with OutputTransaction(force=args.force) as tx:
         folder = tx.folder(args.out, ours=is_capture, replace=True)
-        return _simulate(args, w, h, folder)
+        done = _simulate(args, w, h, folder)
+    print(done)                 # only once the output is in place
+    return 0
 
 
-def _simulate(args: argparse.Namespace, w: int, h: int, folder: Path) -> int:
+def _simulate(args: argparse.Namespace, w: int, h: int, folder: Path) -> str:
+    """Render into ``folder``; the closing line to print."""
     from uvbrdf.capture.simulate import PHONE_DISTORTION, simulate_capture, simulate_rectified_stack
     from uvbrdf.library.core import load_library
 
@@ -128,13 +131,11 @@ def _simulate(args: argparse.Namespace, w: int, h: int, folder: Path) -> int:
         out = Path(args.out)
         stack.save(folder / "stack.npz")
         gt.save(folder / "gt.npz")
-        print(f"wrote {out / 'stack.npz'} ({stack.n_photos} photos, {stack.shape[0]}x"
-              f"{stack.shape[1]} pixels) and {out / 'gt.npz'} in "
-              f"{time.perf_counter() - t0:.1f} s")
-        return 0
+        return (f"wrote {out / 'stack.npz'} ({stack.n_photos} photos, {stack.shape[0]}x"
+                f"{stack.shape[1]} pixels) and {out / 'gt.npz'} in "
+                f"{time.perf_counter() - t0:.1f} s")
     simulate_capture(folder, lib, width=w, height=h, encoding=args.encoding,
                      distortion=PHONE_DISTORTION if args.distortion else None,
                      supersample=args.supersample, workers=args.workers, **common)
-    print(f"wrote {args.out} ({args.photos} photos {w}x{h}, ground truth gt.npz, novel/) in "
-          f"{time.perf_counter() - t0:.1f} s")
-    return 0
+    return (f"wrote {args.out} ({args.photos} photos {w}x{h}, ground truth gt.npz, novel/) in "
+            f"{time.perf_counter() - t0:.1f} s")
