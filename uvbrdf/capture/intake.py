@@ -246,7 +246,17 @@ def stop_without_boards(capture_dir: Path, first: int = 6) -> None:
     look = survey_boards(files, cap.target, limit=first, stop_at_first=True)
     if look["seen"] or not look["unseen"]:
         return
-    advice = no_board_advice(look["unseen"], look["brightness"])
+    sources = {}          # the names the user gave the photos (``uvbrdf init`` records them)
+    try:
+        doc = json.loads((cap.root / "capture.json").read_text(encoding="utf-8"))
+        sources = {Path(e["file"]).name: str(e["source"]) for e in doc.get("photos", [])
+                   if isinstance(e, dict) and e.get("source") and e.get("file")}
+    except (OSError, ValueError, TypeError, AttributeError):
+        pass
+    names = [f"{n} ({sources[n]})" if n in sources else n for n in look["unseen"]]
+    light = {f"{n} ({sources[n]})" if n in sources else n: v
+             for n, v in look["brightness"].items()}
+    advice = no_board_advice(names, light)
     raise UvbrdfError(f"{capture_dir}: the first {len(look['unseen'])} photos show no board, so "
                       f"the run stopped before aligning: {advice}; retake the photos")
 
