@@ -64,8 +64,9 @@ def demo_capture(lib: Any, n_photos: int, width: int, height: int, seed: int,
           f"{width}x{height}-seed{seed}"
     root = cache_dir() / "demo-captures"
     final = root / key
-    if (final / "capture.json").is_file() and (final / "gt.npz").is_file():
-        return final, True
+    if (final / "capture.json").is_file() and (final / "gt.npz").is_file() \
+            and "radiometric_calibration" in (final / "capture.json").read_text():
+        return final, True     # (one cached before captures stated it is simulated again)
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{key}.partial-"))
     try:
