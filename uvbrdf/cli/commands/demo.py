@@ -64,8 +64,9 @@ def demo_capture(lib: Any, n_photos: int, width: int, height: int, seed: int,
           f"{width}x{height}-seed{seed}"
     root = cache_dir() / "demo-captures"
     final = root / key
-    if (final / "capture.json").is_file() and (final / "gt.npz").is_file():
-        return final, True
+    if (final / "capture.json").is_file() and (final / "gt.npz").is_file() \
+            and "radiometric_calibration" in (final / "capture.json").read_text():
+        return final, True     # (one cached before captures stated it is simulated again)
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{key}.partial-"))
     try:
@@ -173,6 +174,10 @@ def run(args: argparse.Namespace) -> int:
         raise UvbrdfError(f"--photos must be >= 3, got {args.photos}")
     progress = not args.no_progress
     out = Path(args.out)
+    if out.is_file() or (out.is_dir() and any(out.iterdir()) and not args.force):
+        raise UvbrdfError(f"--out {out}: exists{' and is a file' if out.is_file() else ''}; "
+                          "choose another --out, or pass --force to replace it (the demo "
+                          "replaces the whole folder)")
     report: dict[str, Any] = {"started": time.strftime("%Y-%m-%d %H:%M:%S")}
     t0 = time.time()
     lib = load_library("synthetic", args.resolution, progress=progress)
@@ -220,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
     opts = RunOptions(pixel_size_m=args.mm_per_pixel * 1e-3, resolution=args.resolution,
                       holdout=args.holdout, reconstruct=reg, progress=progress)
     title = f"uvbrdf demo: a simulated capture of {len(gt_names)} materials ({args.photos} photos)"
-    ctx = run_capture(cap, out, opts, force=True,
+    ctx = run_capture(cap, out, opts, force=args.force,
                       context={"library": dictionary, "extra": {"title": title}},
                       extra_stages=[("align", Stage("library", lib_stage, "library figure")),
                                     ("report", _truth_stage(report, name)),
