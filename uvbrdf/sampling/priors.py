@@ -92,7 +92,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import GGX
+from uvbrdf.common.nnls import nnls_l1
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.sampling.penalty import lambda_rule
 from uvbrdf.sampling.samples import Samples
 
 __all__ = [
@@ -636,7 +638,7 @@ def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, all
     prior : str
         One of :data:`PRIORS`.
     alpha : float or array_like, broadcastable to (..., 3)
-        Dimensionless penalty of :func:`uvbrdf.sampling.recover.lambda_rule` for ``none`` and
+        Dimensionless penalty of :func:`uvbrdf.sampling.penalty.lambda_rule` for ``none`` and
         ``hybrid``; ``unseen-energy``, ``robust`` and ``gated``'s fallback use
         ``params.robust_alpha`` (``analytic`` uses 0: it has few atoms).
     allowed : array_like of bool, broadcastable to (..., 3, n)
@@ -676,9 +678,6 @@ def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, all
     ...             seen=np.ones((1, 3, 2)), whole=[1.0, 5.0])[0, 0].round(3).tolist()
     [1.0, 0.0]
     """
-    from uvbrdf.common.nnls import nnls_l1
-    from uvbrdf.sampling.recover import lambda_rule
-
     _check_prior(prior)
     pp = PriorParams() if params is None else params
     if gate is not None:

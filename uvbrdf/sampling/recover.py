@@ -46,17 +46,23 @@ database -- together with a :class:`~uvbrdf.sampling.operators.Samples` operator
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.common.nnls import nnls_l1
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.samples import Samples, design_matrix
-
-if TYPE_CHECKING:
-    from uvbrdf.sampling.priors import PriorParams
+from uvbrdf.sampling.penalty import lambda_rule
+from uvbrdf.sampling.priors import (
+    PRIORS,
+    PriorParams,
+    analytic_atoms,
+    line_norms,
+    seen_norms,
+    solve_prior,
+    uses_analytic,
+)
+from uvbrdf.sampling.samples import Samples, bin_cosines, design_matrix
 
 __all__ = [
     "lambda_rule",
@@ -84,41 +90,6 @@ def objective(A: ArrayLike, y: ArrayLike, c: ArrayLike, lam: ArrayLike = 0.0) ->
     lam = np.asarray(lam, dtype=np.float64)
     pen = (lam * c).sum(-1) if lam.ndim and lam.shape[-1] == c.shape[-1] else lam * c.sum(-1)
     return (r**2).sum(-1) + pen
-
-
-def lambda_rule(A: ArrayLike, y: ArrayLike, alpha: ArrayLike, *,
-                allowed: ArrayLike | None = None) -> Array:
-    r"""The scale-free penalty :math:`\lambda = \alpha\,\lVert y\rVert_2\,\bar a`.
-
-    :math:`\bar a` is the RMS norm of the (allowed) columns of :math:`A`. With this choice the
-    penalty and the data term of Eq. (3) both scale as :math:`\lVert y\rVert^2`, so one
-    dimensionless :math:`\alpha` fits materials of any albedo and any sample count.
-
-    Parameters
-    ----------
-    A : array_like, (..., K, n)
-    y : array_like, (..., K)
-    alpha : float or array_like broadcastable to (...)
-    allowed : array_like of bool, (..., n), optional
-
-    Returns
-    -------
-    lam : ndarray, (...)
-
-    Examples
-    --------
-    >>> float(lambda_rule(np.eye(2) * 3.0, [3.0, 4.0], 0.1))
-    1.5
-    """
-    A = np.asarray(A, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    col2 = np.einsum("...kn,...kn->...n", A, A)
-    if allowed is None:
-        rms = np.sqrt(col2.mean(-1))
-    else:
-        al = np.broadcast_to(np.asarray(allowed, bool), col2.shape)
-        rms = np.sqrt((col2 * al).sum(-1) / np.maximum(al.sum(-1), 1))
-    return np.asarray(alpha, dtype=np.float64) * np.linalg.norm(y, axis=-1) * rms
 
 
 #: Norms the data term of Eq. (3) can be measured in (see :func:`fit_weights`).
@@ -262,8 +233,6 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
     >>> rob.coef.shape, rob.table(D).shape             # 3 atoms + 21 analytic ones
     ((24, 3), (32, 3))
     """
-    from uvbrdf.sampling.priors import PRIORS
-
     if prior not in PRIORS:
         raise UvbrdfError(f"recover: prior must be one of {PRIORS}, got {prior!r}")
     if prior != "none":
@@ -311,16 +280,6 @@ def _recover_prior(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alp
                    atom_weights: ArrayLike | None, allowed: ArrayLike | None,
                    prior: str, params: PriorParams | None = None) -> Recovery:
     """:func:`recover` under a prior of :mod:`uvbrdf.sampling.priors`."""
-    from uvbrdf.sampling.priors import (
-        PriorParams,
-        analytic_atoms,
-        line_norms,
-        seen_norms,
-        solve_prior,
-        uses_analytic,
-    )
-    from uvbrdf.sampling.samples import bin_cosines
-
     D = np.maximum(np.asarray(dictionary, dtype=np.float32), 0.0)
     grid = samples.grid
     if D.ndim != 3 or D.shape[1:] != (grid.size, 3):
