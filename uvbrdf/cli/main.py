@@ -36,6 +36,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "library": ("library", "tabulate a material library and write its figure"),
     "fetch": ("fetch", "download a dataset named in data_manifest/ (with hash checks)"),
     "identify": ("identify", "fit an analytic BRDF model to univariate samples (Sec. 3.1)"),
+    "recover": ("recover", "recover a whole BRDF from univariate samples with a dictionary "
+                           "(Sec. 3.2, Eq. 3)"),
     "loo": ("loo", "leave-one-out BRDF recovery over a library (Sec. 3.2, Fig. 3)"),
     "target": ("target", "write the printable four-checkerboard target (PDF, PNG, JSON layout)"),
     "init": ("init", "write a capture folder (capture.json + photos) from photos or a video"),

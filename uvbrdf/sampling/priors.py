@@ -51,6 +51,16 @@ than predicting zero). The options here control that extrapolation; each is a ``
   on the problem's own samples (:func:`fold_errors`, :attr:`PriorParams.folds` folds), refitted
   on all samples (``fit``'s held-out error is that of the lobe count it chose, from the same
   folds). The choice never sees the target beyond its samples.
+* ``"safe"`` -- the default for a material that may come from anywhere: the mean of Eq. (3),
+  ``fit`` and ``robust``, each with its recovered cosine-weighted energy capped at
+  :attr:`PriorParams.safe_gate` times the median of the three; per recovery, when Eq. (3)'s
+  held-out error on its own samples exceeds :attr:`PriorParams.safe_margin` times the fit's,
+  Eq. (3)'s share falls back to the fit. Each member fails on different materials (Eq. 3
+  where its atoms explode at grazing, ``fit`` where a lobe is mis-chosen, ``robust`` where the
+  weights over-penalise), so their capped mean is rarely worse than predicting zero, and it
+  keeps part of Eq. (3)'s in-database accuracy. Its parameters are chosen by
+  leave-one-cluster-out inside the dictionary (:func:`uvbrdf.sampling.transfer.
+  choose_parameters` with ``on="cluster"``).
 
 Every parameter of the options (penalties, gate, weight exponent and cap, Fresnel rise,
 lobes) is a field of :class:`PriorParams`; the module constants are its defaults, and
@@ -117,7 +127,7 @@ Array = NDArray[np.float64]
 
 #: The recovery options, the paper's Eq. (3) first.
 PRIORS: tuple[str, ...] = ("none", "analytic", "hybrid", "unseen-energy", "robust", "gated",
-                           "fit", "select")
+                           "fit", "select", "safe")
 #: GGX roughnesses of :func:`analytic_atoms` (log-spaced, mirror-like to matte).
 ANALYTIC_ALPHAS: tuple[float, ...] = tuple(float(a) for a in np.geomspace(0.005, 0.7, 10))
 #: Default dimensionless penalty of the ``robust`` and ``unseen-energy`` options (0 would switch
@@ -128,6 +138,11 @@ GATE: float = 1.6
 #: Exponent p and cap w_max of the unseen-energy weights.
 UNSEEN_POWER: float = 2.0
 UNSEEN_CAP: float = 30.0
+#: ``safe``: cap of each member's recovered energy, in units of the members' median energy.
+SAFE_GATE: float = 1.0
+#: ``safe``: Eq. (3) falls back to the analytic fit when its held-out error on the samples
+#: exceeds this many times the fit's.
+SAFE_MARGIN: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -150,6 +165,9 @@ class PriorParams:
         Sample folds of the held-out criterion of ``fit`` (lobes) and ``select``.
     members : tuple of str
         The options ``select`` chooses among.
+    safe_gate, safe_margin : float
+        ``safe``'s energy cap and held-out fallback margin (:data:`SAFE_GATE`,
+        :data:`SAFE_MARGIN`).
 
     Examples
     --------
@@ -169,8 +187,13 @@ class PriorParams:
     lobes: int = 2
     folds: int = 5
     members: tuple[str, ...] = ("none", "robust", "fit")
+    safe_gate: float = SAFE_GATE
+    safe_margin: float = SAFE_MARGIN
 
     def __post_init__(self) -> None:
+        if not (self.safe_gate > 0 and self.safe_margin > 0):
+            raise UvbrdfError(f"PriorParams: safe_gate and safe_margin must be > 0, got "
+                              f"{self.safe_gate} and {self.safe_margin}")
         if not (self.robust_alpha >= 0 and self.gate > 0 and self.cap >= 1 and self.power >= 0):
             raise UvbrdfError(f"PriorParams: robust_alpha, power >= 0, gate > 0 and cap >= 1 "
                               f"needed, got {self}")
@@ -180,9 +203,9 @@ class PriorParams:
             raise UvbrdfError(f"PriorParams: lobes must be 1 or 2, got {self.lobes}")
         if self.folds < 2:
             raise UvbrdfError(f"PriorParams: folds must be >= 2, got {self.folds}")
-        bad = [m for m in self.members if m not in PRIORS or m == "select"]
+        bad = [m for m in self.members if m not in PRIORS or m in ("select", "safe")]
         if not self.members or bad:
-            raise UvbrdfError(f"PriorParams: members must be options of {PRIORS[:-1]}, got "
+            raise UvbrdfError(f"PriorParams: members must be options of {PRIORS[:-2]}, got "
                               f"{self.members}")
 
     def to_dict(self) -> dict[str, Any]:
@@ -204,10 +227,10 @@ def uses_analytic(prior: str) -> bool:
     Examples
     --------
     >>> [uses_analytic(p) for p in PRIORS]
-    [False, True, True, False, True, True, True, True]
+    [False, True, True, False, True, True, True, True, True]
     """
     _check_prior(prior)
-    return prior in ("analytic", "hybrid", "robust", "gated", "fit", "select")
+    return prior in ("analytic", "hybrid", "robust", "gated", "fit", "select", "safe")
 
 
 def _check_prior(prior: str) -> None:
@@ -769,7 +792,7 @@ def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, all
             c = np.where(two[..., None, None], c2, c)
             e1 = np.where(two, e2, e1)
         cache["fit:held-out"] = e1
-    else:  # select: the member with the smallest held-out log error on the samples
+    elif prior == "select":  # the member with the smallest held-out log error on the samples
         Ar, yr, kap = need_raw()
         sub = dict(alpha=alpha, n_dict=n_dict, seen=seen, whole=whole,
                    energy_gram=energy_gram, atom_weights=atom_weights, params=pp)
@@ -789,5 +812,63 @@ def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, all
             errs.append(fold_errors(Ar, yr, kap, refit, pp.folds))
         best = np.argmin(np.stack(errs), axis=0)[..., None, None]
         c = np.choose(best, sols)
+    else:  # safe: Eq. (3), energy-capped and checked on its samples, averaged with the analytic
+        c = _solve_safe(A, y, alpha=alpha, allowed=al0, n_dict=n_dict, seen=seen, whole=whole,
+                        energy_gram=energy_gram, atom_weights=atom_weights, params=pp, raw=raw,
+                        cache=cache, need_raw=need_raw, keep_rows=keep_rows)
     cache[prior] = c
     return c
+
+
+def _solve_safe(A: Array, y: Array, *, alpha: ArrayLike, allowed: NDArray[np.bool_], n_dict: int,
+                seen: ArrayLike | None, whole: ArrayLike | None,
+                energy_gram: ArrayLike | None, atom_weights: ArrayLike | None,
+                params: PriorParams, raw: Any, cache: dict[str, Array], need_raw: Any,
+                keep_rows: Any) -> Array:
+    r""":func:`solve_prior`'s ``safe``: the mean of three recoveries, each safe in its own way.
+
+    * Eq. (3), :math:`\mathbf c_0`;
+    * ``fit`` (the log-space microfacet fit of Sec. 3.1);
+    * ``robust`` (dictionary and analytic atoms, unseen-energy weights);
+
+    each scaled so that its recovered cosine-weighted energy :math:`\sqrt{\mathbf c^\top G
+    \mathbf c}` is at most ``safe_gate`` times the median of the three: a combination that
+    explodes where the samples do not look (Eq. 3's atoms at grazing, a mis-chosen lobe of the
+    fit) is shrunk to the consensus, never trusted. The members fail on different materials,
+    so the mean also divides what remains of each failure by three.
+
+    The per-recovery check: when Eq. (3)'s :math:`K`-fold held-out log error on its own samples
+    (:func:`fold_errors`) exceeds ``safe_margin`` times the fit's, the recovery does not fit
+    its samples and its share goes to the fit. The flags are left in ``cache["safe:fallback"]``
+    and the held-out errors in ``cache["none:held-out"]`` / ``cache["fit:held-out"]``.
+    """
+    if energy_gram is None:
+        raise UvbrdfError("solve_prior: prior 'safe' needs energy_gram (cosine Gram matrix)")
+    Ar, yr, kap = need_raw()
+    G = np.asarray(energy_gram, dtype=np.float64)
+    sub = dict(alpha=alpha, n_dict=n_dict, seen=seen, whole=whole, energy_gram=energy_gram,
+               atom_weights=atom_weights, params=params)
+    c0 = solve_prior(A, y, "none", allowed=allowed, raw=raw, cache=cache, **sub)
+    cf = solve_prior(A, y, "fit", allowed=allowed, raw=raw, cache=cache, **sub)
+    cr = solve_prior(A, y, "robust", allowed=allowed, raw=raw, cache=cache, **sub)
+    if "none:held-out" not in cache:
+        def refit(keep: NDArray[np.bool_]) -> Array:
+            Ak, yk = keep_rows(keep)
+            return solve_prior(Ak, yk, "none", allowed=allowed, raw=None, **sub)
+
+        cache["none:held-out"] = fold_errors(Ar, yr, kap, refit, params.folds)
+    fallback = cache["none:held-out"] > params.safe_margin * cache["fit:held-out"]
+    cache["safe:fallback"] = fallback
+
+    def energy(c: Array) -> Array:
+        return np.einsum("...ci,cij,...cj->...", c, G, c)
+
+    members = [np.where(fallback[..., None, None], cf, c0), cf, cr]
+    E = np.stack([energy(c) for c in members])
+    ref = np.median(E, axis=0)
+    out = np.zeros_like(c0)
+    for c, e in zip(members, E, strict=True):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.minimum(1.0, params.safe_gate * np.sqrt(ref / e))
+        out += np.where(np.isfinite(scale), scale, 1.0)[..., None, None] * c
+    return out / 3.0

@@ -320,7 +320,7 @@ def _recover_prior(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alp
     whole = np.sqrt(lines.sum(axis=1)).T            # (3, n)
     seen = seen_norms(samples, lines)
     G = None
-    if prior in ("gated", "select"):
+    if prior in ("gated", "select", "safe"):
         X = full.astype(np.float64) * cw[None, :, None]
         G = np.einsum("ikc,jkc->cij", X, X)
     pp = PriorParams() if params is None else params

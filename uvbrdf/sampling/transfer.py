@@ -44,6 +44,8 @@ from uvbrdf.brdf.grid import Grid
 from uvbrdf.common.nnls import nnls_l1_gram
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.analytic_fits import fit_cook_torrance
+from uvbrdf.sampling.bands import band_errors, band_grams
+from uvbrdf.sampling.clusters import library_clusters
 from uvbrdf.sampling.loo import _per_material_errors
 from uvbrdf.sampling.loo_errors import HEADLINE, METRICS, LooSetup, _tqdm, coef_errors, prepare
 from uvbrdf.sampling.loo_result import LooResult
@@ -66,7 +68,10 @@ __all__ = [
     "prepare_transfer",
     "cross_library",
     "in_database",
+    "leave_one_cluster_out",
     "CHOICE_GRID",
+    "SAFE_CHOICE_GRID",
+    "recommend_option",
     "choice_split",
     "choose_parameters",
     "recommend",
@@ -202,9 +207,12 @@ def _draw(ts: TransferSetup, method: str, n_samples: int, shape: tuple[int, int]
 def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool, *,
               methods: tuple[str, ...], priors: tuple[str, ...], n_samples: int, trials: int,
               fit_space: str, alpha: float, noise: float, metrics: tuple[str, ...],
-              baselines: bool | LooResult, seed: int, progress: bool, names: tuple[str, ...],
+              baselines: bool | str | LooResult, seed: int, progress: bool,
+              names: tuple[str, ...],
               label: str, params: PriorParams | None = None,
-              candidates: list[PriorParams] | None = None) -> LooResult:
+              candidates: list[PriorParams] | None = None,
+              clusters: tuple[str, ...] | None = None,
+              bands: tuple[float, ...] | None = None) -> LooResult:
     from uvbrdf.sampling.samples import add_noise
 
     t_start = time.perf_counter()
@@ -234,14 +242,14 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
     whole = ts.whole_norms()                                           # (3, n)
     Gcos = setup.grams["cosine"][:, :n, :n]
     pp = PriorParams() if params is None else params
-    weighted = ("unseen-energy", "robust", "gated", "select")
+    weighted = ("unseen-energy", "robust", "gated", "select", "safe")
     lines = (line_norms(Dtab, setup.grid, setup.bin_weights("cosine"))
              if any(p in weighted for p in priors) else None)
     errors: dict[str, NDArray[np.float64]] = {}
     timings: dict[str, float] = {}
-    base_allowed = np.ones((Mt, n), bool)
-    if exclude_self:
-        base_allowed[np.arange(Mt), targets] = False
+    base_allowed = ~_held_out(ts, targets, exclude_self, clusters)
+    bgrams = None if bands is None else band_grams(setup, bands)
+    band_out: dict[str, list[Any]] = {}
 
     for method in _tqdm(methods, progress, desc=label):
         t0 = time.perf_counter()
@@ -254,7 +262,7 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
         y = add_noise(y, noise, np.random.default_rng([seed, 50 + known.index(method)]))
         seen = None if lines is None else seen_norms(S, lines)         # (Mt, T, 3, n)
         raw = None
-        if any(p in ("fit", "select") for p in priors):
+        if any(p in ("fit", "select", "safe") for p in priors):
             raw = (np.ascontiguousarray(A.transpose(0, 1, 4, 2, 3)),
                    np.ascontiguousarray(y.transpose(0, 1, 3, 2)), S.cosine_weights())
         if fit_space != "plain":
@@ -264,8 +272,12 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
         A = np.ascontiguousarray(A.transpose(0, 1, 4, 2, 3))           # (Mt, T, 3, K, n)
         y = np.ascontiguousarray(y.transpose(0, 1, 3, 2))              # (Mt, T, 3, K)
         al = np.broadcast_to(base_allowed[:, None, None, :], A.shape[:3] + (n,))
+        shared: dict[str, dict[str, NDArray[np.float64]]] = {}
         for ci, cand in enumerate([pp] if candidates is None else candidates):
-            cache: dict[str, NDArray[np.float64]] = {}                 # members reused
+            # members reused; candidates that differ only in safe's own fields share them
+            cache = shared.setdefault(repr(_member_fields(cand)), {})
+            for k in ("safe", "safe:fallback"):
+                cache.pop(k, None)
             for prior in priors:
                 t1 = time.perf_counter()
                 c = solve_prior(A, y, prior, alpha=alpha, allowed=al, n_dict=ts.n_dict,
@@ -276,6 +288,9 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
                 key = result_key(method, prior) + ("" if candidates is None else f"@{ci}")
                 errors[key] = coef_errors(setup, coef, np.repeat(targets, T_m), metrics
                                           ).reshape(Mt, T_m, -1)
+                if bgrams is not None:
+                    band_out[key] = band_errors(setup, bgrams, coef, np.repeat(
+                        targets, T_m)).reshape(Mt, T_m, -1).tolist()
                 timings[key] = time.perf_counter() - t1
         timings[method] = time.perf_counter() - t0
     if isinstance(baselines, LooResult):
@@ -287,11 +302,11 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
         timings["cook-torrance"] = 0.0
     if baselines is not False:
         t0 = time.perf_counter()
-        errors["dictionary-floor"] = _floor(ts, targets, exclude_self, metrics)
+        errors["dictionary-floor"] = _floor(ts, targets, ~base_allowed, metrics)
         timings["dictionary-floor"] = time.perf_counter() - t0
         if ts.n_analytic:
             t0 = time.perf_counter()
-            errors["dictionary+analytic-floor"] = _floor(ts, targets, exclude_self, metrics,
+            errors["dictionary+analytic-floor"] = _floor(ts, targets, ~base_allowed, metrics,
                                                          analytic=True)
             timings["dictionary+analytic-floor"] = time.perf_counter() - t0
     if baselines is True:
@@ -313,20 +328,43 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
                   n_samples=int(n_samples), trials=int(trials), fit_space=fit_space,
                   alpha=float(alpha), noise=float(noise), headline=HEADLINE, seed=int(seed),
                   n_bins=int(setup.rows.size), params=pp.to_dict())
+    if clusters is not None:
+        config["clusters"] = list(clusters)
+    if bands is not None:
+        config["theta_d_bands"] = {"edges_deg": [float(b) for b in bands], "errors": band_out}
     return LooResult(names, tuple(metrics), errors, {}, config, timings)
 
 
-def _floor(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
+def _member_fields(pp: PriorParams) -> dict[str, Any]:
+    """The parameters that the options other than ``safe`` depend on."""
+    return {k: v for k, v in pp.to_dict().items() if not k.startswith("safe_")}
+
+
+def _held_out(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
+              clusters: tuple[str, ...] | None) -> NDArray[np.bool_]:
+    """(Mt, n_atoms): the atoms each target's recovery may not use (itself in-database; its
+    whole cluster of dictionary atoms with ``clusters``)."""
+    held = np.zeros((targets.size, ts.n_atoms), bool)
+    if exclude_self:
+        held[np.arange(targets.size), targets] = True
+    if clusters is not None:
+        if len(clusters) != ts.n_dict or np.any(targets >= ts.n_dict):
+            raise UvbrdfError(f"leave-one-cluster-out: {len(clusters)} cluster labels for "
+                              f"{ts.n_dict} dictionary materials (give one per material)")
+        lab = np.asarray(clusters)
+        held[:, :ts.n_dict] |= lab[targets][:, None] == lab[None, :]
+    return held
+
+
+def _floor(ts: TransferSetup, targets: NDArray[np.int64], held: NDArray[np.bool_],
            metrics: tuple[str, ...], analytic: bool = False) -> NDArray[np.float64]:
     """(Mt, 1, n_metrics): best whole-table fit of each target by the dictionary atoms (and
-    the analytic atoms with ``analytic``)."""
+    the analytic atoms with ``analytic``) it may use (``~held``)."""
     setup = ts.setup
     M = setup.n_materials
     nd = ts.n_atoms if analytic else ts.n_dict
     out = np.zeros((targets.size, len(metrics)))
-    allowed = np.ones((targets.size, nd), bool)
-    if exclude_self:
-        allowed[np.arange(targets.size), targets] = False
+    allowed = ~held[:, :nd]
     for space in ("plain", "cosine"):
         cols = [k for k, m in enumerate(metrics) if (m == "plain") == (space == "plain")]
         if not cols:
@@ -345,7 +383,8 @@ def cross_library(ts: TransferSetup, *, methods: tuple[str, ...] = ("univariate"
                   trials: int = 5, fit_space: str = "log", alpha: float = 0.0,
                   noise: float = 0.0, metrics: tuple[str, ...] = METRICS,
                   baselines: bool | LooResult = True, seed: int = 0, progress: bool = True,
-                  params: PriorParams | None = None) -> LooResult:
+                  params: PriorParams | None = None,
+                  bands: tuple[float, ...] | None = None) -> LooResult:
     r"""Recover every target material with the fixed dictionary (no target is an atom).
 
     Parameters
@@ -398,7 +437,7 @@ def cross_library(ts: TransferSetup, *, methods: tuple[str, ...] = ("univariate"
     return _evaluate(ts, targets, False, methods=methods, priors=priors, n_samples=n_samples,
                      trials=trials, fit_space=fit_space, alpha=alpha, noise=noise,
                      metrics=metrics, baselines=baselines, seed=seed, progress=progress,
-                     names=ts.target_names, label="cross-library", params=params)
+                     names=ts.target_names, label="cross-library", params=params, bands=bands)
 
 
 def in_database(ts: TransferSetup, **kwargs: Any) -> LooResult:
@@ -419,7 +458,7 @@ def in_database(ts: TransferSetup, **kwargs: Any) -> LooResult:
     targets = np.arange(ts.n_dict)
     opts = dict(methods=("univariate",), priors=("none", "robust"), n_samples=20, trials=5,
                 fit_space="log", alpha=0.0, noise=0.0, metrics=METRICS, baselines=True,
-                seed=0, progress=True, params=None)
+                seed=0, progress=True, params=None, bands=None)
     unknown = set(kwargs) - set(opts)
     if unknown:
         raise UvbrdfError(f"in_database: unknown arguments {sorted(unknown)}")
@@ -428,12 +467,69 @@ def in_database(ts: TransferSetup, **kwargs: Any) -> LooResult:
                      **opts)  # type: ignore[arg-type]
 
 
+def leave_one_cluster_out(ts: TransferSetup, clusters: tuple[str, ...] | list[str] | None = None,
+                          **kwargs: Any) -> LooResult:
+    """:func:`in_database` with each material's whole cluster held out of its dictionary.
+
+    The stand-in for "a material the dictionary never saw" (:mod:`uvbrdf.sampling.clusters`):
+    a metal is recovered without any metal, a phenolic without any phenolic or acrylic.
+    Keyword arguments as in :func:`cross_library`; the result's ``config["clusters"]`` holds
+    the labels and ``config["clustering"]`` how they were made.
+
+    Parameters
+    ----------
+    ts : TransferSetup
+    clusters : sequence of str, optional
+        One label per dictionary material; default :func:`uvbrdf.sampling.clusters.
+        library_clusters` (MERL families by name, else k-means clusters of the table).
+
+    Examples
+    --------
+    >>> g = Grid(8, 4, 4)
+    >>> D = np.random.default_rng(0).uniform(0.1, 1, (4, g.size, 3)).astype(np.float32)
+    >>> ts = prepare_transfer(D, None, g, dictionary_names=["steel", "nickel", "pvc", "nylon"])
+    >>> res = leave_one_cluster_out(ts, trials=1, n_samples=6, baselines=False, progress=False)
+    >>> res.config["kind"], res.config["clusters"]
+    ('leave-one-cluster-out', ['metals', 'metals', 'plastics', 'plastics'])
+    """
+    how = "given"
+    if clusters is None:
+        table = ts.setup.table[:ts.n_dict]
+        clusters, how = library_clusters(ts.dictionary_names, table, ts.grid)
+    lab = tuple(str(c) for c in clusters)
+    if len(set(lab)) < 2:
+        raise UvbrdfError("leave-one-cluster-out: the dictionary has a single cluster; "
+                          "every atom would be held out")
+    targets = np.arange(ts.n_dict)
+    opts = dict(methods=("univariate",), priors=("none", "robust"), n_samples=20, trials=5,
+                fit_space="log", alpha=0.0, noise=0.0, metrics=METRICS, baselines=True,
+                seed=0, progress=True, params=None, bands=None)
+    unknown = set(kwargs) - set(opts)
+    if unknown:
+        raise UvbrdfError(f"leave_one_cluster_out: unknown arguments {sorted(unknown)}")
+    opts.update(kwargs)
+    if opts["baselines"] is True:
+        opts["baselines"] = "floors"      # Cook-Torrance does not depend on the held-out set
+    res = _evaluate(ts, targets, True, names=ts.dictionary_names,
+                    label="leave-one-cluster-out", clusters=lab,
+                    **opts)  # type: ignore[arg-type]
+    res.config["clustering"] = how
+    return res
+
+
 #: The parameter grids :func:`choose_parameters` searches, stage by stage (each stage keeps the
 #: choices of the stages before it): the option scored and the candidate values.
 CHOICE_GRID: tuple[tuple[str, dict[str, tuple[Any, ...]]], ...] = (
     ("robust", {"robust_alpha": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2), "power": (1.0, 2.0)}),
     ("gated", {"gate": (1.2, 1.6, 2.5, 4.0)}),
     ("fit", {"fresnel": (0.0, 1.0), "lobes": (1, 2)}),
+)
+
+
+#: The stage :func:`choose_parameters` runs with ``on="cluster"`` after :data:`CHOICE_GRID`:
+#: ``safe``'s energy cap and fallback margin, chosen by leave-one-cluster-out in the dictionary.
+SAFE_CHOICE_GRID: tuple[tuple[str, dict[str, tuple[Any, ...]]], ...] = (
+    ("safe", {"safe_gate": (1.0, 1.2), "safe_margin": (3.0, 1e3)}),
 )
 
 
@@ -452,7 +548,9 @@ def choice_split(n_targets: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
 def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "univariate",
                       n_samples: int = 20, trials: int = 5, fit_space: str = "log",
                       alpha: float = 0.0, seed: int = 1, grid: tuple[tuple[str, dict[str, tuple[
-                          Any, ...]]], ...] = CHOICE_GRID, progress: bool = False
+                          Any, ...]]], ...] = CHOICE_GRID, progress: bool = False,
+                      start: PriorParams | None = None,
+                      clusters: tuple[str, ...] | list[str] | None = None
                       ) -> tuple[PriorParams, dict[str, Any]]:
     r"""Choose the options' parameters (:class:`~uvbrdf.sampling.priors.PriorParams`) without
     the materials they are reported on.
@@ -465,7 +563,13 @@ def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "un
     * ``on="split"`` -- the *choice half* of the targets (:func:`choice_split`: even positions
       of the target order); report on the other half (and on all, saying so);
     * ``on="in-database"`` -- the dictionary itself, leave-one-out (every material recovered
-      from the others): no target is looked at.
+      from the others): no target is looked at;
+    * ``on="cluster"`` -- the dictionary itself, leave-one-cluster-out
+      (:func:`leave_one_cluster_out`: every material recovered without its cluster), the
+      in-library stand-in for materials from elsewhere (e.g. ``grid=SAFE_CHOICE_GRID``).
+
+    For ``safe`` (made to be never worse than predicting zero) the candidates are ranked by
+    the share of trials worse than zero first and the median second.
 
     The draws use their own ``seed`` (default 1; the reported runs use 0), so not even the
     sample positions are shared with the runs that are reported.
@@ -473,13 +577,18 @@ def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "un
     Parameters
     ----------
     ts : TransferSetup
-    on : {"split", "in-database"}
+    on : {"split", "in-database", "cluster"}
     method, n_samples, trials, fit_space, alpha
         As in :func:`cross_library` (the options are made for univariate samples).
     seed : int
     grid : tuple
         Stages ``(option, {field: candidates})``.
     progress : bool
+    start : PriorParams, optional
+        The parameters the first stage starts from (default :class:`PriorParams`).
+    clusters : sequence of str, optional
+        ``on="cluster"``: one label per dictionary material (default
+        :func:`uvbrdf.sampling.clusters.library_clusters`).
 
     Returns
     -------
@@ -500,8 +609,10 @@ def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "un
     >>> pp.gate in (1.2, 4.0), rep["on"], rep["materials"]
     (True, 'split', ['target-0', 'target-2'])
     """
-    if on not in ("split", "in-database"):
-        raise UvbrdfError(f"choose_parameters: on must be 'split' or 'in-database', got {on!r}")
+    if on not in ("split", "in-database", "cluster"):
+        raise UvbrdfError(f"choose_parameters: on must be 'split', 'in-database' or 'cluster', "
+                          f"got {on!r}")
+    labels = None
     if on == "split":
         if ts.n_targets < 2:
             raise UvbrdfError("choose_parameters: on='split' needs at least 2 targets")
@@ -510,7 +621,11 @@ def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "un
     else:
         pick = np.arange(ts.n_dict)
         targets, exclude, names = pick, True, ts.dictionary_names
-    chosen = PriorParams()
+        if on == "cluster":
+            labels = (tuple(str(c) for c in clusters) if clusters is not None else
+                      library_clusters(ts.dictionary_names, ts.setup.table[:ts.n_dict],
+                                       ts.grid)[0])
+    chosen = PriorParams() if start is None else start
     stages = []
     for prior, fields in grid:
         keys = list(fields)
@@ -522,14 +637,16 @@ def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "un
                         n_samples=n_samples, trials=trials, fit_space=fit_space, alpha=alpha,
                         noise=0.0, metrics=("cosine",), baselines=False, seed=seed,
                         progress=progress, names=tuple(names[i] for i in pick),
-                        label="choose-parameters", candidates=cands)
+                        label="choose-parameters", candidates=cands, clusters=labels)
         key = result_key(method, prior)
-        scores = [float(np.median(res.errors[f"{key}@{i}"][:, :, 0].mean(axis=1)))
-                  for i in range(len(cands))]
-        best = int(np.argmin(scores))
+        errs = [res.errors[f"{key}@{i}"][:, :, 0] for i in range(len(cands))]
+        scores = [float(np.median(e.mean(axis=1))) for e in errs]
+        fails = [float((e > 1).mean()) for e in errs]
+        rank = [(f if prior == "safe" else 0.0, sc) for f, sc in zip(fails, scores, strict=True)]
+        best = min(range(len(cands)), key=rank.__getitem__)
         chosen = cands[best]
         stages.append({"option": prior, "candidates": combos, "scores": scores,
-                       "chosen": combos[best]})
+                       "worse_than_zero": fails, "chosen": combos[best]})
     report = {"on": on, "method": method, "seed": int(seed), "n_samples": int(n_samples),
               "trials": int(trials), "materials": [names[i] for i in pick], "stages": stages,
               "params": chosen.to_dict()}
@@ -561,6 +678,59 @@ def recommend(result: LooResult, rows: ArrayLike, *, method: str = "univariate",
         raise UvbrdfError(f"recommend: the result has no {method!r} rows of {options}")
     best = min(scores, key=scores.__getitem__)
     return best, scores[best]
+
+
+def recommend_option(loco: LooResult, *, method: str = "univariate",
+                     options: tuple[str, ...] | None = None, metric: str = HEADLINE
+                     ) -> dict[str, Any]:
+    """The recommended recovery option, chosen on a leave-one-cluster-out run of the dictionary.
+
+    The declared rule: among the options run, those with the fewest trials worse than
+    predicting zero (a recovery must first be safe), and among them the lowest median error.
+    No target is looked at: :func:`leave_one_cluster_out` recovers every dictionary material
+    without its whole cluster, the stand-in for a material the dictionary never saw.
+
+    Returns
+    -------
+    dict
+        ``option``, ``median``, ``worse_than_zero`` (share of trials), ``rule``, ``scores``
+        (per option: median and share) and ``line`` (one sentence saying which and how).
+
+    Examples
+    --------
+    >>> e = {"univariate": np.array([[[0.4], [1.5]], [[0.5], [0.6]]]),
+    ...      "univariate+safe": np.array([[[0.6], [0.7]], [[0.6], [0.7]]])}
+    >>> r = LooResult(("a", "b"), ("cosine",), e, config={"dictionary": "lib"})
+    >>> rec = recommend_option(r)
+    >>> rec["option"], rec["worse_than_zero"]
+    ('safe', 0.0)
+    """
+    k = loco.metrics.index(metric)
+    opts = PRIORS if options is None else options
+    scores = {}
+    for p in opts:
+        key = result_key(method, p)
+        if key in loco.errors:
+            e = loco.errors[key][:, :, k]
+            scores[p] = {"median": float(np.median(e.mean(axis=1))),
+                         "worse_than_zero": float((e > 1).mean())}
+    if not scores:
+        raise UvbrdfError(f"recommend_option: the result has no {method!r} rows of {opts}")
+    best = min(scores, key=lambda p: (scores[p]["worse_than_zero"], scores[p]["median"]))
+    sc = scores[best]
+    n_cl = len(set(loco.config.get("clusters", ())))
+    where = loco.config.get("dictionary", "the dictionary")
+    line = (f"recommended: {best} (chosen by leave-one-cluster-out inside {where}"
+            + (f", {n_cl} clusters" if n_cl else "")
+            + f": fewest trials worse than predicting zero ({100 * sc['worse_than_zero']:.1f} %),"
+            f" then lowest median {metric} error ({sc['median']:.3f})")
+    if best != "none" and "none" in scores:
+        line += f"; Eq. (3) there: {scores['none']['median']:.3f} " \
+                f"({100 * scores['none']['worse_than_zero']:.1f} %)"
+    line += ")"
+    return {"option": best, "median": sc["median"], "worse_than_zero": sc["worse_than_zero"],
+            "rule": "fewest trials worse than zero, then lowest median; leave-one-cluster-out",
+            "scores": scores, "line": line}
 
 
 def transfer_table(results: dict[str, LooResult], metric: str = HEADLINE,

@@ -118,18 +118,24 @@ def _is_fit(path: Path) -> bool:
     return isinstance(d, dict) and {"model", "params", "identifiable"} <= set(d)
 
 
+def resolve_theta_d(theta_d_deg: float | None, td_file: float | None, samples: str) -> float:
+    """The samples' theta_d in radians: ``--theta-d`` (degrees), else the file's column, else 0;
+    the two must agree when both are given."""
+    if theta_d_deg is None:
+        return td_file if td_file is not None else 0.0
+    if not 0 <= theta_d_deg < 90:
+        raise UvbrdfError(f"--theta-d must be in [0, 90) degrees, got {theta_d_deg:g}")
+    td = float(np.radians(theta_d_deg))
+    if td_file is not None and abs(td - td_file) > 1e-9:
+        raise UvbrdfError(
+            f"--theta-d {theta_d_deg} disagrees with the theta_d_deg column of "
+            f"{samples} ({np.degrees(td_file):.4g}); give one of them")
+    return td
+
+
 def _identify(args: argparse.Namespace, json_tmp: Path | None) -> int:
     theta_h, values, td_file = read_samples(Path(args.samples))
-    if args.theta_d is not None:
-        if not 0 <= args.theta_d < 90:
-            raise UvbrdfError(f"--theta-d must be in [0, 90) degrees, got {args.theta_d:g}")
-        td = float(np.radians(args.theta_d))
-        if td_file is not None and abs(td - td_file) > 1e-9:
-            raise UvbrdfError(
-                f"--theta-d {args.theta_d} disagrees with the theta_d_deg column of "
-                f"{args.samples} ({np.degrees(td_file):.4g}); give one of them")
-    else:
-        td = td_file if td_file is not None else 0.0
+    td = resolve_theta_d(args.theta_d, td_file, args.samples)
     fit = fit_univariate(args.model, theta_h, values, td, fresnel=args.fresnel,
                          noise=args.noise)
     print(f"model {args.model}"

@@ -19,7 +19,12 @@ zip of the ``merl_nbrdf.zip`` format or of such an ``.npz``.
 recovered with it (:func:`uvbrdf.sampling.transfer.cross_library`), under each recovery option
 of ``--priors`` (:data:`uvbrdf.sampling.priors.PRIORS`; ``none`` = Eq. (3)); the same options
 are scored in-database (a leave-one-out over the dictionary, :func:`uvbrdf.sampling.transfer.
-in_database`) beside it. Writes ``<out>/transfer_<dictionary>_to_<targets>_<grid>.json``.
+in_database`) beside it, and leave-one-cluster-out (:func:`uvbrdf.sampling.transfer.
+leave_one_cluster_out`: each dictionary material recovered without its whole family, the
+stand-in for a material the dictionary never saw). One line names the recommended option and
+how it was chosen (:func:`uvbrdf.sampling.transfer.recommend_option`: fewest trials worse than
+predicting zero, then the lowest median, on the leave-one-cluster-out run; no target is looked
+at). Writes ``<out>/transfer_<dictionary>_to_<targets>_<grid>.json`` (with ``recommended``).
 """
 
 from __future__ import annotations
@@ -75,13 +80,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="cross-library: recover the materials of SPEC (synthetic | "
                              "merl-nbrdf | merl | a Neural-BRDF .zip | an .npz table) with the "
                              "library as a fixed dictionary")
-    parser.add_argument("--priors", default="none,robust",
+    parser.add_argument("--priors", default="none,robust,safe",
                         help="cross-library: comma-separated recovery options from "
-                             f"{', '.join(PRIORS)} (default none,robust)")
-    parser.add_argument("--choose", default="none", choices=("none", "split", "in-database"),
+                             f"{', '.join(PRIORS)} (default none,robust,safe); the one to use "
+                             "is recommended by leave-one-cluster-out inside the dictionary")
+    parser.add_argument("--choose", default="none",
+                        choices=("none", "split", "in-database", "cluster"),
                         help="cross-library: choose the options' parameters on the declared "
-                             "choice half of the targets (split) or by leave-one-out inside "
-                             "the dictionary (in-database); default none = the defaults")
+                             "choice half of the targets (split), by leave-one-out inside "
+                             "the dictionary (in-database) or by leave-one-cluster-out inside "
+                             "it (cluster, also safe's); default none = the defaults")
     parser.add_argument("--out", type=Path, default=Path("results"),
                         help="output folder (default results/)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -119,10 +127,14 @@ def _run_transfer(args: argparse.Namespace, methods: tuple[str, ...], alpha: flo
 
     from uvbrdf.library.core import load_source
     from uvbrdf.sampling.transfer import (
+        CHOICE_GRID,
+        SAFE_CHOICE_GRID,
         choose_parameters,
         cross_library,
         in_database,
+        leave_one_cluster_out,
         prepare_transfer,
+        recommend_option,
         transfer_table,
     )
 
@@ -147,20 +159,28 @@ def _run_transfer(args: argparse.Namespace, methods: tuple[str, ...], alpha: flo
               baselines=not args.no_baselines, seed=args.seed, progress=not args.no_progress)
     choice = None
     if args.choose != "none":
+        grid_c = CHOICE_GRID + (SAFE_CHOICE_GRID if args.choose == "cluster" else ())
         params, choice = choose_parameters(ts, on=args.choose, n_samples=args.samples,
                                            trials=args.trials, fit_space=args.fit_space,
-                                           alpha=float(alpha), seed=args.seed + 1)
+                                           alpha=float(alpha), seed=args.seed + 1,
+                                           grid=grid_c)
         kw["params"] = params
         print(f"parameters chosen {args.choose}: {choice['params']}")
     cross = cross_library(ts, **kw)
     indb = in_database(ts, **kw)
-    cols = {f"in-database ({label})": indb, f"{label} -> {tlabel}": cross}
+    loco = leave_one_cluster_out(ts, **{**kw, "methods": ("univariate",)})
+    cols = {f"in-database ({label})": indb,
+            f"leave-one-cluster-out ({label})": loco, f"{label} -> {tlabel}": cross}
     print("median cosine error (share of trials worse than predicting zero):")
     print(transfer_table(cols))
+    rec = recommend_option(loco, options=priors)
+    print(rec["line"])
     nh, nd, npd = grid.shape
     name = f"transfer_{label}_to_{tlabel}_{nh}x{nd}x{npd}.json"
     (folder / name).write_text(json.dumps({"cross_library": cross.to_dict(),
-                                           "in_database": indb.to_dict(), "choice": choice},
+                                           "in_database": indb.to_dict(),
+                                           "leave_one_cluster_out": loco.to_dict(),
+                                           "recommended": rec, "choice": choice},
                                           indent=1))
     print(f"wrote {args.out / name}")
     return 0
