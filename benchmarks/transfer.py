@@ -4,14 +4,19 @@ Loads ``merl-nbrdf`` and ``synthetic`` at the chapter's resolution (90 x 45 x 45
 ``$UVBRDF_DATA_DIR`` with ``merl_nbrdf.zip``) and runs, in both directions
 (merl-nbrdf -> synthetic, synthetic -> merl-nbrdf), :func:`uvbrdf.sampling.transfer.
 cross_library` over **all targets x the six sampling methods of Fig. 3 x 5 trials** x the
-recovery options of :data:`PRIORS` (20 samples, log-space fit, Eq. (3)'s alpha = 0, the plain
-and cosine metrics from the Gram matrices; ``fit`` and ``select`` on the two univariate
-methods, for which they are made), with the whole-table baselines, and the same options
-in-database (:func:`uvbrdf.sampling.transfer.in_database`, all six methods). The options'
+recovery options of :data:`PRIORS` but ``safe`` (20 samples, log-space fit, Eq. (3)'s
+alpha = 0, the plain and cosine metrics from the Gram matrices; ``fit`` and ``select`` on the
+two univariate methods, for which they are made), with the whole-table baselines, and the same
+options in-database (:func:`uvbrdf.sampling.transfer.in_database`, all six methods). The options'
 parameters are chosen per direction by :func:`uvbrdf.sampling.transfer.choose_parameters` on
 the declared choice half of the targets (even positions; draws of seed 1, the reported runs use
 seed 0); the file records the choice and the split, so every table can be read on the report
-half alone. Times every
+half alone. The stand-in for materials no dictionary saw (``unseen``): over the merl-nbrdf
+dictionary, the leave-one-cluster-out run (MERL's families held out whole,
+:func:`uvbrdf.sampling.transfer.leave_one_cluster_out`) beside its in-database run, both with
+the error per theta_d band, under the default parameters plus ``safe``'s chosen by
+leave-one-cluster-out (seed 1); the option :func:`uvbrdf.sampling.transfer.recommend_option`
+picks there, and that option from merl-nbrdf to the synthetic library. Times every
 stage (wall and CPU seconds) and, in the same run, a fixed reference: the univariate
 leave-one-out of :func:`uvbrdf.sampling.loo.leave_one_out` over merl-nbrdf (5 trials,
 alpha = 0, plain + cosine, no baselines), so the ratio travels between machines.
@@ -50,6 +55,10 @@ PRIORS_RUN = ("none", "analytic", "hybrid", "unseen-energy", "robust", "gated", 
 #: univariate methods only; the other methods get the linear options
 UNIVARIATE = ("univariate", "univariate-stratified")
 PRIORS_OTHER = PRIORS_RUN[:6]
+#: the options of the leave-one-cluster-out run (the recommendation chooses among them)
+PRIORS_UNSEEN = ("none", "robust", "fit", "select", "safe")
+#: theta_d band edges (degrees) of the error analysis
+BANDS = (0.0, 20.0, 40.0, 60.0, 75.0, 90.0)
 
 
 def _both(fn, ts, baselines, **kw):  # noqa: ANN001, ANN202
@@ -64,6 +73,39 @@ def _both(fn, ts, baselines, **kw):  # noqa: ANN001, ANN202
                   priors_other_methods=list(PRIORS_OTHER))
     return LooResult(a.names, a.metrics, {**a.errors, **b.errors}, {}, config,
                      {**a.timings, **b.timings, "total": a.timings["total"] + b.timings["total"]})
+
+
+def _unseen(ts, trials):  # noqa: ANN001, ANN202
+    """The stand-in for materials the dictionary never saw: leave-one-cluster-out over the
+    dictionary (MERL's families), beside its in-database run, with the theta_d bands; the
+    options' parameters are the defaults plus safe's, chosen by leave-one-cluster-out (draws
+    of seed 1); the recommended option; and that option from the dictionary to the targets."""
+    from uvbrdf.sampling.priors import PriorParams
+    from uvbrdf.sampling.transfer import (
+        SAFE_CHOICE_GRID,
+        choose_parameters,
+        cross_library,
+        in_database,
+        leave_one_cluster_out,
+        recommend_option,
+    )
+
+    kw = dict(methods=("univariate",), priors=PRIORS_UNSEEN, n_samples=20, trials=trials,
+              fit_space="log", alpha=0.0, metrics=("plain", "cosine"), progress=False,
+              bands=BANDS)
+    (params, choice), t_choose = _timed(choose_parameters, ts, on="cluster",
+                                        grid=SAFE_CHOICE_GRID, trials=trials,
+                                        start=PriorParams())
+    indb, t_indb = _timed(in_database, ts, baselines=False, params=params, **kw)
+    loco, t_loco = _timed(leave_one_cluster_out, ts, params=params, **kw)
+    rec = recommend_option(loco, options=PRIORS_UNSEEN)
+    cross, t_cross = _timed(cross_library, ts, params=params, baselines=False,
+                            **{**kw, "priors": ("none", rec["option"])})
+    print(f"unseen: {rec['line']}", flush=True)
+    return {"choice": choice, "recommended": rec, "in_db": indb.to_dict(),
+            "loco": loco.to_dict(), "cross": cross.to_dict(),
+            "timings": {"choose": t_choose, "in_database": t_indb,
+                        "leave_one_cluster_out": t_loco, "cross_library": t_cross}}
 
 
 def _timed(fn, *args, **kwargs):  # noqa: ANN001, ANN202
@@ -89,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         prepare_transfer,
     )
 
+    load_start = [round(x, 2) for x in os.getloadavg()]
     resolution = "coarse" if args.quick else "medium"
     trials = 2 if args.quick else 5
     merl, t_merl = _timed(load_library, "merl-nbrdf", resolution, progress=False)
@@ -130,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
                                                       "report": halves[1]},
                                             "cross": cross.to_dict(),
                                             "in_db": indb.to_dict()}
+        if dname == "merl-nbrdf":
+            out["unseen"] = _unseen(ts, trials)
         del ts
         print(f"{dname} -> {tname}: prepare {t_prep['seconds']} s, choice {t_choose['seconds']}"
               f" s, cross-library {t_cross['seconds']} s, in-database {t_indb['seconds']} s",
@@ -144,8 +189,10 @@ def main(argv: list[str] | None = None) -> int:
                                             "cpu_seconds": round(cross_cpu, 2)}
     total = {k: round(sum(r[s][k] for r in out["runs"].values()
                           for s in ("prepare", "choose", "cross_library", "in_database"))
-                      + sum(v[k] for v in out["load"].values()), 2)
+                      + sum(v[k] for v in out["load"].values())
+                      + sum(v[k] for v in out["unseen"]["timings"].values()), 2)
              for k in ("seconds", "cpu_seconds")}
+    out["load_average_start"] = load_start
     out["whole_benchmark"] = total
     out["load_average_1min"] = round(os.getloadavg()[0], 2)
     out["ratio_to_reference"] = round(cross_seconds / max(t_ref["seconds"], 1e-9), 2)
