@@ -455,16 +455,21 @@ def in_database(ts: TransferSetup, **kwargs: Any) -> LooResult:
     >>> res.errors["univariate"].shape, res.config["targets"]
     ((5, 1, 3), 'dictionary')
     """
-    targets = np.arange(ts.n_dict)
+    opts = _dictionary_options(kwargs, "in_database")
+    return _evaluate(ts, np.arange(ts.n_dict), True, names=ts.dictionary_names,
+                     label="in-database", **opts)
+
+
+def _dictionary_options(kwargs: dict[str, Any], label: str) -> dict[str, Any]:
+    """The runs over the dictionary itself: :func:`cross_library`'s defaults, updated."""
     opts = dict(methods=("univariate",), priors=("none", "robust"), n_samples=20, trials=5,
                 fit_space="log", alpha=0.0, noise=0.0, metrics=METRICS, baselines=True,
                 seed=0, progress=True, params=None, bands=None)
     unknown = set(kwargs) - set(opts)
     if unknown:
-        raise UvbrdfError(f"in_database: unknown arguments {sorted(unknown)}")
+        raise UvbrdfError(f"{label}: unknown arguments {sorted(unknown)}")
     opts.update(kwargs)
-    return _evaluate(ts, targets, True, names=ts.dictionary_names, label="in-database",
-                     **opts)  # type: ignore[arg-type]
+    return opts
 
 
 def leave_one_cluster_out(ts: TransferSetup, clusters: tuple[str, ...] | list[str] | None = None,
@@ -500,19 +505,12 @@ def leave_one_cluster_out(ts: TransferSetup, clusters: tuple[str, ...] | list[st
     if len(set(lab)) < 2:
         raise UvbrdfError("leave-one-cluster-out: the dictionary has a single cluster; "
                           "every atom would be held out")
-    targets = np.arange(ts.n_dict)
-    opts = dict(methods=("univariate",), priors=("none", "robust"), n_samples=20, trials=5,
-                fit_space="log", alpha=0.0, noise=0.0, metrics=METRICS, baselines=True,
-                seed=0, progress=True, params=None, bands=None)
-    unknown = set(kwargs) - set(opts)
-    if unknown:
-        raise UvbrdfError(f"leave_one_cluster_out: unknown arguments {sorted(unknown)}")
-    opts.update(kwargs)
+    opts = _dictionary_options(kwargs, "leave_one_cluster_out")
     if opts["baselines"] is True:
         opts["baselines"] = "floors"      # Cook-Torrance does not depend on the held-out set
-    res = _evaluate(ts, targets, True, names=ts.dictionary_names,
+    res = _evaluate(ts, np.arange(ts.n_dict), True, names=ts.dictionary_names,
                     label="leave-one-cluster-out", clusters=lab,
-                    **opts)  # type: ignore[arg-type]
+                    **opts)
     res.config["clustering"] = how
     return res
 
