@@ -207,9 +207,12 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
     prior : str
         Recovery option of :data:`uvbrdf.sampling.priors.PRIORS`: ``"none"`` is Eq. (3) as
         written (the default, the paper's reference, and the best inside the dictionary's
-        database); for materials from outside it, ``"robust"`` (dictionary + physically based
-        microfacet atoms, l1 weighted by each atom's unseen energy) or ``"fit"`` (a log-space
-        microfacet fit), chosen on a declared set of such materials (chapter 02, "transfer").
+        database); for a material that may come from anywhere, ``"safe"`` (the energy-capped
+        mean of Eq. 3, ``"fit"`` and ``"robust"``, checked on its own samples), the option
+        :func:`uvbrdf.sampling.transfer.recommend_option` picks by leave-one-cluster-out and
+        ``uvbrdf recover`` uses; ``"robust"`` (dictionary + physically based microfacet atoms,
+        l1 weighted by each atom's unseen energy) or ``"fit"`` (a log-space microfacet fit)
+        when a declared set of such materials has chosen them (chapter 02, "transfer").
         With analytic atoms the coefficients cover them too: use :meth:`Recovery.table`.
     params : PriorParams, optional
         Parameters of the options (:class:`uvbrdf.sampling.priors.PriorParams`; default its
