@@ -740,6 +740,106 @@ for k in DIRS:
 # nothing measured at $\theta_d = 0$ says which.
 
 # %% [markdown]
+# **A harder stand-in for unseen materials: leave-one-cluster-out.** A leave-one-out inside
+# MERL keeps each material's near twins in the dictionary (the same phenolic in another
+# pigment, the same metallic paint in another colour), and they share its grazing behaviour.
+# A material from another lab has no twin. Holding out a material's whole *family*
+# (`transfer.leave_one_cluster_out`; MERL's families by name, `uvbrdf.sampling.clusters`:
+# metals, metallic paints, phenolics and acrylics, plastics, fabrics, woods, paints, rubbers,
+# and the stones and ceramics that fit none) makes the recovery extrapolate from other
+# families, as it must for a material nobody put in the dictionary. The same run chooses,
+# without looking at any target, the option to use: the one with the fewest trials worse than
+# predicting zero and then the lowest median (`transfer.recommend_option`). The candidate
+# `safe` is the mean of Eq. (3), `fit` and `robust`, each with its recovered cosine-weighted
+# energy capped at a gate times the median of the three, and with Eq. (3)'s share handed to
+# the fit whenever Eq. (3)'s 5-fold held-out error on its own samples exceeds a margin times
+# the fit's (both parameters chosen by leave-one-cluster-out with draws of their own seed; the
+# other parameters at their defaults).
+
+# %%
+UN = tr["unseen"]
+UN_IN, UN_LO, UN_X = (_result(UN[k]) for k in ("in_db", "loco", "cross"))
+UN_REC = UN["recommended"]
+UN_KEY = "univariate" if UN_REC["option"] == "none" else f"univariate+{UN_REC['option']}"
+UN_D = UN_IN.config["dictionary"]
+UN_COLS = {f"in-db {UN_D}": UN_IN, f"leave-one-cluster-out {UN_D}": UN_LO,
+           f"{UN_D} -> {UN_X.config['targets']}": UN_X}
+print(f"clusters: {len(set(UN_LO.config['clusters']))} ({UN_LO.config['clustering']}); safe's "
+      f"parameters chosen on {UN['choice']['on']} (seed {UN['choice']['seed']}): "
+      f"{UN['choice']['stages'][-1]['chosen']}")
+print(UN_REC["line"])
+display(Markdown(transfer_table(UN_COLS, rows=[f"univariate+{p}" if p != "none" else
+                                               "univariate" for p in UN_REC["scores"]]
+                                + FLOORS)))
+un_med = {(c, m): float(np.median(r.per_material(m, "cosine"))) for c, r in UN_COLS.items()
+          for m in r.errors}
+un_fail = {(c, m): float((r.errors[m][:, :, r.metrics.index("cosine")] > 1).mean())
+           for c, r in UN_COLS.items() for m in r.errors}
+UN_C_IN, UN_C_LO = list(UN_COLS)[:2]
+un_eq3 = un_med[(UN_C_IN, "univariate")]
+print(f"recommended {UN_REC['option']}: leave-one-cluster-out {un_med[(UN_C_LO, UN_KEY)]:.3f} "
+      f"= {un_med[(UN_C_LO, UN_KEY)] / un_eq3:.2f} x the in-database Eq. (3) median {un_eq3:.3f}"
+      f" ({100 * un_fail[(UN_C_LO, UN_KEY)]:.1f} % of trials worse than zero); in-database "
+      f"{un_med[(UN_C_IN, UN_KEY)]:.3f} = {un_med[(UN_C_IN, UN_KEY)] / un_eq3:.2f} x Eq. (3) "
+      f"({100 * un_fail[(UN_C_IN, UN_KEY)]:.1f} %)")
+
+# %% [markdown]
+# **Where the error lives.** Univariate samples all lie at $\theta_d \approx 0$, so
+# everything else, the rise towards grazing $\theta_d$ included, comes from the prior. The
+# cosine error splits over bands of $\theta_d$ as $e^2 = \sum_b e_b^2$ (`uvbrdf.sampling.
+# bands`, from per-band Gram matrices): below, the median $e_b$ per band, in-database and
+# leave-one-cluster-out, for Eq. (3), the analytic fit and the recommended option, the median
+# error of the bands at $\theta_d \geq 60°$ together, $\sqrt{\sum_{b \geq 60°} e_b^2}$, and
+# the median share of $e^2$ that lies there.
+
+# %%
+UN_EDGES = UN_LO.config["theta_d_bands"]["edges_deg"]
+UN_BANDS = [f"{a:.0f}-{b:.0f}" for a, b in zip(UN_EDGES[:-1], UN_EDGES[1:], strict=True)]
+UN_SHOW = list(dict.fromkeys(["univariate", "univariate+fit", UN_KEY]))
+un_band, un_graze, un_hi = {}, {}, {}
+for c, r in ((UN_C_IN, UN_IN), (UN_C_LO, UN_LO)):
+    for m in UN_SHOW:
+        e2 = (np.asarray(r.config["theta_d_bands"]["errors"][m]) ** 2).mean(axis=1)  # (M, B)
+        un_band[(c, m)] = np.median(np.sqrt(e2), axis=0)
+        hi = np.asarray(UN_EDGES[:-1]) >= 60
+        un_graze[(c, m)] = float(np.median(e2[:, hi].sum(1) / np.maximum(e2.sum(1), 1e-300)))
+        un_hi[(c, m)] = float(np.median(np.sqrt(e2[:, hi].sum(1))))
+rows_b = ["| run | option | " + " | ".join(f"$\\theta_d$ {b}°" for b in UN_BANDS)
+          + " | all of $\\geq 60°$ | share of $e^2$ there |", "|---" * (4 + len(UN_BANDS)) + "|"]
+for (c, m), v in un_band.items():
+    rows_b.append(f"| {c} | {m} | " + " | ".join(f"{x:.3f}" for x in v)
+                  + f" | {un_hi[(c, m)]:.3f} | {100 * un_graze[(c, m)]:.0f} % |")
+display(Markdown("\n".join(rows_b)))
+fig, axes = plt.subplots(1, 2, figsize=(10, 3.0), sharey=True)
+xb = np.arange(len(UN_BANDS))
+for ax, c in zip(axes, (UN_C_IN, UN_C_LO), strict=True):
+    for j, m in enumerate(UN_SHOW):
+        ax.bar(xb + (j - 1) * 0.27, un_band[(c, m)], 0.27, label=m)
+    ax.set_xticks(xb, UN_BANDS)
+    ax.set_xlabel(r"$\theta_d$ band (deg)")
+    ax.set_title(c, fontsize=9)
+axes[0].set_ylabel(r"median band error $e_b$ (relative, cosine-weighted)")
+axes[0].legend(fontsize=7)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# **Reading.** Holding out the family costs Eq. (3) what the cross-library runs cost it: its
+# median rises and many more trials become worse than predicting zero, while the analytic
+# fit, which does not use the dictionary, keeps its level exactly. The
+# recommended option comes from this run alone; the cells above give its median relative to
+# the in-database Eq. (3) and its share of failed trials, both in-database and out of family.
+# The bands say why: at $\theta_d < 40°$ every option is within a few hundredths, and most of
+# the squared error sits at $\theta_d \geq 60°$, where the samples say nothing. The analytic
+# fit there underestimates MERL's grazing rise (its collocated $F = F_0$ is kept at every
+# $\theta_d$), Eq. (3)'s out-of-family atoms overshoot it; capping each member's energy at the
+# consensus and averaging is what lowers the grazing bands. Putting the rise back into the
+# fit itself does not help on MERL: with the Schlick rise of the `fit` option ($\gamma > 0$)
+# the fitted lobe amplitude is a poor $F_0$ and the rise overshoots, and one per-$\theta_d$
+# gain learnt from the dictionary's fits in the other families cannot serve metals and
+# dielectrics at once (it trades the median for failed trials).
+
+# %% [markdown]
 # ## 9. The claims, as measured
 #
 # The assertions below encode what this chapter measured (they are re-checked on every run).
@@ -799,6 +899,18 @@ for k, (c_in, c_x) in XDIR.items():
         tr["runs"][k]["choice"]["on"] == "split"
         and tr["runs"][k]["choice"]["materials"]
         == [XR[k].names[i] for i in tr["runs"][k]["split"]["choose"]])
+claims[f"leave-one-cluster-out {UN_D}: Eq. (3) degrades out of family"] = (
+    un_med[(UN_C_LO, "univariate")] > un_eq3)
+claims[f"leave-one-cluster-out {UN_D}: the recommended {UN_KEY} <= 1.3x the in-database Eq. (3) "
+       "median"] = un_med[(UN_C_LO, UN_KEY)] <= 1.3 * un_eq3
+claims[f"leave-one-cluster-out {UN_D}: {UN_KEY}, no trial worse than predicting zero"] = (
+    un_fail[(UN_C_LO, UN_KEY)] == 0.0)
+claims[f"in-database {UN_D}: {UN_KEY} within 10 % of Eq. (3)'s median"] = (
+    un_med[(UN_C_IN, UN_KEY)] <= 1.1 * un_eq3)
+claims[f"leave-one-cluster-out {UN_D}: most of Eq. (3)'s squared error at theta_d >= 60 deg"] = (
+    un_graze[(UN_C_LO, "univariate")] > 0.5)
+claims[f"leave-one-cluster-out {UN_D}: {UN_KEY} lowers Eq. (3)'s error at theta_d >= 60 deg"] = (
+    un_hi[(UN_C_LO, UN_KEY)] < un_hi[(UN_C_LO, "univariate")])
 display(Markdown("\n".join(["| claim | holds |", "|---|---|"]
                            + [f"| {k} | {'yes' if v else 'NO'} |" for k, v in claims.items()])))
 print(f"median cosine errors: univariate {u:.3f}, stratified {us:.3f}, bivariate {b:.3f}, "
@@ -871,6 +983,13 @@ assert not claims[f"{k_sm}: the dictionary + analytic floor is below 1.3x the in
 assert tmed[(k_sm, "dictionary+analytic-floor")] > 1.3 * tmed[(XDIR[k_sm][0], "univariate")]
 # in-database the default stays the best: Eq. (3) on MERL within 0.49
 assert tmed[(XDIR[k_ms][0], "univariate")] <= 0.49
+# leave-one-cluster-out: the issue's targets for the recommended option, and the bands
+for _c in ("Eq. (3) degrades out of family", f"the recommended {UN_KEY} <= 1.3x the in-database "
+           "Eq. (3) median", f"{UN_KEY}, no trial worse than predicting zero",
+           "most of Eq. (3)'s squared error at theta_d >= 60 deg",
+           f"{UN_KEY} lowers Eq. (3)'s error at theta_d >= 60 deg"):
+    assert claims[f"leave-one-cluster-out {UN_D}: {_c}"], _c
+assert UN_REC["worse_than_zero"] == un_fail[(UN_C_LO, UN_KEY)]
 
 # %% [markdown]
 # ## Summary: transfer in both directions
@@ -886,4 +1005,8 @@ for k in DIRS:
     rep = f"{k} (report half)"
     display(Markdown(f"**{k}** (chosen on the choice half: {REC[k]})\n\n" + transfer_table(
         {c_in: cols_h[c_in], c_x: cols_h[c_x], rep: cols_h[rep]}, rows=OPTS + FLOORS)))
+display(Markdown(f"**leave-one-cluster-out over {UN_D}** (recommended there: "
+                 f"{UN_REC['option']})\n\n" + transfer_table(
+                     UN_COLS, rows=[f"univariate+{p}" if p != "none" else "univariate"
+                                    for p in UN_REC["scores"]])))
 print(f"chapter ran in {time.time() - T0:.0f} s")
