@@ -830,10 +830,11 @@ plt.show()
 # recommended option comes from this run alone; the cells above give its median relative to
 # the in-database Eq. (3) and its share of failed trials, both in-database and out of family.
 # The bands say why: at $\theta_d < 40°$ every option is within a few hundredths, and most of
-# the squared error sits at $\theta_d \geq 60°$, where the samples say nothing. The analytic
-# fit there underestimates MERL's grazing rise (its collocated $F = F_0$ is kept at every
-# $\theta_d$), Eq. (3)'s out-of-family atoms overshoot it; capping each member's energy at the
-# consensus and averaging is what lowers the grazing bands. Putting the rise back into the
+# the squared error sits at $\theta_d \geq 60°$, where the samples say nothing. That is also
+# where holding out the family hurts Eq. (3) most (its bands at $\theta_d \geq 60°$ grow,
+# the others barely move): its out-of-family atoms extrapolate the grazing corner from other
+# families. Capping each member's energy at the consensus and averaging is what lowers those
+# bands, in-database and out of family. Putting the rise back into the
 # fit itself does not help on MERL: with the Schlick rise of the `fit` option ($\gamma > 0$)
 # the fitted lobe amplitude is a poor $F_0$ and the rise overshoots, and one per-$\theta_d$
 # gain learnt from the dictionary's fits in the other families cannot serve metals and
