@@ -597,7 +597,7 @@ display(Markdown(transfer_table(cols, rows=list(FIG3) + FLOORS + ["cook-torrance
 # plain-metric medians below.
 
 # %%
-OPTS = [f"univariate+{p}" if p != "none" else "univariate" for p in priors.PRIORS]
+OPTS = [f"univariate+{p}" if p != "none" else "univariate" for p in tr["priors"]]
 cols_h = {}
 for k in DIRS:
     cols_h[f"in-db {IN[k].config['dictionary']}"] = IN[k]
