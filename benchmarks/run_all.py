@@ -27,6 +27,7 @@ HERE = Path(__file__).resolve().parent
 QUICK_ARGS: dict[str, list[str]] = {
     "align": ["--quick"],
     "few_photo": ["--quick"],
+    "run_fewphoto": ["--quick"],
     "loo": ["--quick"],
     "nnls": ["--problems", "20", "--repeat", "1"],
     "reconstruct": ["--size", "24", "--photos", "12", "--crop", "4", "--repeat", "1"],

@@ -112,7 +112,9 @@ def test_sections_have_titles_images_and_explanations(page_parts) -> None:
     page = render_page("report", ["a warning"], sections)
     assert page.index("a warning") < page.index('<section id="alignment">')
     n_img = page.count("<img ")
-    assert n_img == 9                 # one figure in each section but the numbers
+    # one figure in each section but the numbers and the normals: the doc sample is one
+    # tilted plane, said in words instead of a uniform map
+    assert n_img == 8 and "same everywhere (tilted 5.7 deg" in sections[1]
     # every novel-light panel is at least 400 px wide: the figure is 2 x 1.25 x 450 / 100 in
     m = re.search(r'<section id="relight">.*?src="data:image/png;base64,([^"]+)"', page, re.S)
     from io import BytesIO
@@ -129,9 +131,11 @@ def test_page_in_headless_browser(page_parts, tmp_path) -> None:
     page = tmp_path / "report.html"
     page.write_text(render_page("report", [], sections), encoding="utf-8")
     res = browser_check(page, tmp_path / "shot.png", window=(1000, 1400))
-    assert res["images"] == page.read_text().count("<img ") and res["images"] == 9
+    assert res["images"] == page.read_text().count("<img ") and res["images"] == 8
     assert res["loaded"] == res["images"], res
     assert res["errors"] == [] and res["console"] == [], res
+    words = re.findall(r"[A-Za-z]+", res["text"])
+    assert "None" not in words and "nan" not in [w.lower() for w in words]
     from PIL import Image
     shot = np.asarray(Image.open(res["screenshot"]).convert("RGB"))
     assert shot.shape[:2] == (1400, 1000)
@@ -149,3 +153,47 @@ def test_browser_reports_a_broken_image(tmp_path) -> None:
                                                "</section>"]), encoding="utf-8")
     res = browser_check(page)
     assert res["images"] == 2 and res["loaded"] == 1
+
+
+def test_numbers_have_no_none_nan_or_second_clock() -> None:
+    from uvbrdf.apply.report import TIMINGS_TOKEN, fill_timings
+
+    s = numbers_section({"reconstruct": {"strength": None, "in_sample_error": float("nan"),
+                                         "chosen": "segments"}, "seconds": None,
+                         "timings_s": {"align": 1.0, "total": 2.0}})
+    assert "None" not in s and "nan" not in s and "segments" in s
+    assert TIMINGS_TOKEN in s and "align" not in s.split(TIMINGS_TOKEN)[1][:60]
+    filled = fill_timings(s, {"align": 1.0, "report": 0.5, "total": 1.75})
+    assert "align 1.0 s, report 0.5 s; total 1.8 s" in filled and "{{uvbrdf:" not in filled
+
+
+def test_rectified_alignment_has_no_empty_panel(page_parts) -> None:
+    rec, stack, *_ = page_parts
+    import dataclasses
+
+    bare = dataclasses.replace(stack, meta={"photos": stack.meta["photos"]})
+    s = alignment_section(bare, ["photos/0001.png"])
+    assert "already rectified" in s and "no reprojection errors" not in s
+    assert s.count("<img ") == 1
+
+
+def test_heldout_difference_maps_on_a_stated_robust_scale(page_parts) -> None:
+    rec, stack, chk, _ = page_parts
+    s = heldout_section(chk, rec, stack, in_sample=(0.02, 0.14))
+    assert "99th percentile of the differences" in s
+    assert "2.0 % over the valid pixels" in s and "14.0 % over all pixels" in s
+    assert "cross-validation" not in s                     # a score that ranks, not measures
+    one = dict(chk, photos=chk["photos"][:1],
+               per_photo={k: v[:1] for k, v in chk["per_photo"].items()})
+    assert "1 photo, from the middle of the capture, was" in heldout_section(one, rec, stack)
+
+
+def test_singular_exemplar() -> None:
+    import dataclasses
+
+    rec = _doc_reconstruction()
+    one = dataclasses.replace(rec, abundances=rec.abundances[:, :, :1],
+                              exemplar_names=rec.exemplar_names[:1],
+                              exemplar_table=rec.exemplar_table[:1])
+    s = abundances_section(one)
+    assert "mix of 1 exemplars" not in s and "multiple of one exemplar" in s

@@ -1,4 +1,5 @@
-"""`uvbrdf run` on a small simulated capture of raw photos (not a pre-rectified stack)."""
+"""`uvbrdf run` on small simulated captures: ten raw photos with the dictionary fit, and nine
+rectified photos with the few-photo model (the default for <= 12 photos)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from uvbrdf.cli.main import main
 from uvbrdf.errors import UvbrdfError
 
 RUN_ARGS = ["--mm-per-pixel", "4", "--resolution", "coarse", "--holdout", "2", "-k", "6",
-            "--regularization", "0", "--no-progress"]
+            "--regularization", "0", "--no-progress", "--model", "dictionary"]
 
 #: every file `uvbrdf run` writes for this capture (6 exemplars)
 EXPECTED = ["report.html", "run.json", "stack.npz", "reconstruction.npz",
@@ -65,11 +66,12 @@ def test_run_writes_every_output(result, capsys) -> None:
     assert len(rj["traits"]["area_fraction"]) == 3
 
 
-def test_run_points_a_few_photo_capture_to_the_few_photo_model(result) -> None:
+def test_a_dictionary_fit_of_few_photos_says_so(result) -> None:
     rj = json.loads((result / "run.json").read_text())
-    hint = [w for w in rj["warnings"] if "--model auto" in w]
-    assert len(hint) == 1 and str(result / "stack.npz") in hint[0], rj["warnings"]
-    assert "--model auto --out FEW_PHOTO" in (result / "report.html").read_text(encoding="utf-8")
+    assert rj["reconstruct"]["model"] == "dictionary"
+    hint = [w for w in rj["warnings"] if "--model dictionary" in w]
+    assert len(hint) == 1 and "per-pixel dictionary fit" in hint[0], rj["warnings"]
+    assert "leave out --model dictionary" in (result / "report.html").read_text(encoding="utf-8")
 
 
 def test_report_html_shows_each_part(result) -> None:
@@ -84,15 +86,71 @@ def test_report_html_shows_each_part(result) -> None:
 
 
 def test_report_in_headless_browser(result, tmp_path) -> None:
-    from uvbrdf.apply.report import browser_check, find_browser
+    from uvbrdf.apply.report import find_browser
 
     if find_browser() is None:
         pytest.skip("no Chromium on PATH (Debian: apt-get install chromium; .ci/run installs it)")
-    res = browser_check(result / "report.html", tmp_path / "report.png")
-    n = (result / "report.html").read_text(encoding="utf-8").count("<img ")
+    assert_report_reads_well(result, tmp_path)
+
+
+def assert_report_reads_well(out, tmp_path) -> dict:
+    """The report in headless Chromium: every image decodes, no script error, no ``None`` or
+    ``nan`` in the text, no blank figure panel, and its run time is run.json's."""
+    import re
+
+    from uvbrdf.apply.report import browser_check
+
+    page = (out / "report.html").read_text(encoding="utf-8")
+    res = browser_check(out / "report.html", tmp_path / "report.png")
+    n = page.count("<img ")
     assert res["images"] == n and res["loaded"] == n, res
     assert res["errors"] == [] and res["console"] == [], res
     assert res["screenshot"].stat().st_size > 10_000
+    words = re.findall(r"[A-Za-z]+", res["text"])
+    assert "None" not in words and "nan" not in [w.lower() for w in words], \
+        [res["text"][max(0, i - 60):i + 60] for i in [res["text"].find("None"),
+                                                     res["text"].lower().find("nan")]]
+    assert "{{uvbrdf:" not in res["text"]
+    blank = blank_panels(page)
+    assert blank == [], blank
+    rj = json.loads((out / "run.json").read_text())
+    total = f"{rj['timings_s']['total']:.1f}"
+    assert f"the run took {total} s" in res["text"] and f"total {total} s" in res["text"]
+    return res
+
+
+def blank_panels(page: str, min_px: int = 40, share: float = 0.97) -> list[str]:
+    """Figure panels of a report that are one flat colour: each figure is cut into panels at
+    its all-white columns and then rows; a panel where one colour (to 32 levels a channel)
+    covers more than ``share`` of its non-white pixels is blank (a uniform map scores 0.97 or
+    more, as does a map of 0-5 % on a 0-300 % colour scale (0.98); an abundance map with its
+    exemplar in a few per cent of the pixels 0.93-0.96, real few-photo maps at most 0.77)."""
+    import base64
+    import io
+    import re
+
+    from PIL import Image
+
+    def runs(ink):
+        idx = np.flatnonzero(np.diff(np.concatenate([[0], ink.astype(int), [0]])))
+        return [(a, b) for a, b in zip(idx[::2], idx[1::2], strict=True) if b - a >= min_px]
+
+    out = []
+    for k, (alt, uri) in enumerate(re.findall(
+            r'<img class="fig" src="data:image/png;base64,([^"]+)" alt="([^"]*)"', page)):
+        uri, alt = alt, uri
+        im = np.asarray(Image.open(io.BytesIO(base64.b64decode(uri))).convert("RGB"))
+        ink = np.any(im < 245, axis=-1)
+        for c0, c1 in runs(ink.any(axis=0)):
+            for r0, r1 in runs(ink[:, c0:c1].any(axis=1)):
+                px = im[r0:r1, c0:c1].reshape(-1, 3)
+                px = px[np.any(px < 245, axis=-1)]
+                if px.size == 0:
+                    continue
+                _, counts = np.unique(px // 32, axis=0, return_counts=True)
+                if counts.max() > share * len(px):
+                    out.append(f"figure {k} ({alt}): panel rows {r0}-{r1}, columns {c0}-{c1}")
+    return out
 
 
 def test_existing_output_is_refused(result, capture, capsys) -> None:
@@ -169,3 +227,121 @@ def test_contact_sheet_marks_kept_held_and_dropped(capture) -> None:
     assert html.count('<figure class="dropped">') == 1
     assert "0004.png: dropped: blurred (Laplacian variance 1.0" in html
     assert "9 kept" in html and "1 dropped" in html
+
+
+# ------------------------------------------------------------------------------------------------
+# nine rectified photos: the few-photo model from start to end
+# ------------------------------------------------------------------------------------------------
+FEW_EXPECTED = ["report.html", "run.json", "stack.npz", "few_photo.npz", "maps/normals.png",
+                "maps/albedo.png", "maps/roughness.png", "maps/level.png",
+                "maps/under_observed.png", "surface/height.npy", "surface/surface.ply",
+                "surface/albedo.png", "relit/relit.npy", "traits/traits.npy",
+                "material/material.glb", "material/material.json", "material/base_color.png"]
+
+
+def write_fewphoto_capture(folder, resolution: int = 24, scene: str = "card"):
+    """A 9-photo rectified capture folder (gamma-encoded PNGs, camera = flash positions in
+    capture.json) of :func:`uvbrdf.capture.fewphoto_scenes.fewphoto_scene`."""
+    from uvbrdf.capture.capture_io import write_capture
+    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+
+    st, _ = fewphoto_scene(scene, resolution=resolution, seed=0)
+    size = st.pixel_size * resolution
+    return write_capture(folder, list(np.clip(st.intensities, 0, 1)), kind="rectified",
+                         encoding="gamma2.2", plane=(size, size),
+                         camera_positions=st.camera_positions,
+                         light_positions=st.light_positions)
+
+
+@pytest.fixture(scope="module")
+def few_result(tmp_path_factory):
+    import contextlib
+    import io
+
+    cap = write_fewphoto_capture(tmp_path_factory.mktemp("fewcap") / "capture")
+    out = tmp_path_factory.mktemp("fewrun") / "scan"
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["run", str(cap), "--out", str(out), "--mm-per-pixel", f"{80 / 24:.6f}",
+                   "--resolution", "coarse", "--no-image", "--no-progress"])
+    assert rc == 0
+    return out, buf.getvalue()
+
+
+def test_nine_photos_run_the_few_photo_model_end_to_end(few_result) -> None:
+    out, printed = few_result
+    for name in FEW_EXPECTED:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert not (out / "reconstruction.npz").exists()
+    rj = json.loads((out / "run.json").read_text())
+    r = rj["reconstruct"]
+    assert r["model"] == "few-photo" and r["photos_fitted"] == 8 and r["photos_held_out"] == 1
+    assert r["chosen"] in ("baseline", "segments", "normals", "full")
+    assert abs(sum(r["level_share"].values()) - 1) < 1e-6
+    assert 0 < r["in_sample_error"] < 1 and 0 < r["in_sample_error_all"] < 1
+    ho = rj["heldout"]
+    assert ho["metric"] == "scaled" and len(ho["photos"]) == 1
+    assert 0 < ho["ours"] < 1 and 0 < ho["baseline"] < 1
+    # the surface, relighting, traits and glTF come from the model
+    from uvbrdf.svbrdf.few_photo import FewPhotoModel
+
+    model = FewPhotoModel.load(out / "few_photo.npz")
+    assert model.shape == (24, 24)
+    assert np.load(out / "traits" / "traits.npy").shape == (24, 24, 3)
+    mat = json.loads((out / "material" / "material.json").read_text())
+    assert mat["fit"]["capture"]["rel_rmse"] < 0.6       # the glTF maps re-render the model
+    assert "baseline_rel_rmse" not in mat["fit"]["capture"]
+    # the one printed line: level shares and the held-out error against the baseline
+    line = [ln for ln in printed.splitlines() if "few-photo model:" in ln]
+    assert len(line) == 1 and "of the pixels" in line[0], printed
+    assert f"held-out photo error {100 * ho['ours']:.1f} % vs the baseline " \
+           f"{100 * ho['baseline']:.1f} %" in line[0]
+
+
+def test_few_photo_report_sections(few_result) -> None:
+    out, _ = few_result
+    page = (out / "report.html").read_text(encoding="utf-8")
+    for anchor in ("photos", "alignment", "normals", "brdf", "choice", "traits", "heldout",
+                   "surface", "relight", "material", "numbers"):
+        assert f'<section id="{anchor}">' in page, anchor
+    for anchor in ("abundances", "trust"):
+        assert f'<section id="{anchor}">' not in page, anchor
+    assert "What to know about this capture" in page
+    choice = page[page.index('<section id="choice">'):page.index('<section id="traits">')]
+    for lv in ("baseline", "segments", "normals", "full"):      # the CV table, in words
+        assert f"<td>{lv}" in choice, lv
+    assert "one-standard-error rule" in choice and "±" in choice
+    assert 'alt="level and observation maps"' in choice and "Level per pixel: " in choice
+    assert "were seen validly" in choice or "Every pixel was seen validly" in choice
+    held = page[page.index('<section id="heldout">'):page.index('<section id="surface">')]
+    assert "baseline: error" in held and "this reconstruction: error" in held
+    assert "99th percentile of the differences" in held
+    assert "over the valid pixels" in page and "over all pixels" in page
+    import re
+
+    words = re.sub(r'src="data:[^"]+"', "", page)             # the text, not the images
+    assert "mix of 1 exemplars" not in words and not re.search(r"\b1th\b", words)
+    assert "reprojection" not in page.split('<section id="alignment">')[1].split("</section>")[0]
+
+
+def test_few_photo_report_in_headless_browser(few_result, tmp_path) -> None:
+    from uvbrdf.apply.report import find_browser
+
+    if find_browser() is None:
+        pytest.skip("no Chromium on PATH (Debian: apt-get install chromium; .ci/run installs it)")
+    assert_report_reads_well(few_result[0], tmp_path)
+
+
+def test_capture_warnings_open_the_report(tmp_path) -> None:
+    """init's warnings (run.json's ``capture_warnings``) head the "What to know" box."""
+    cap = write_fewphoto_capture(tmp_path / "cap", resolution=12)
+    stages = [s for s in DEFAULT_STAGES if s.name in ("align", "report")]
+    note = "3 photos have no exposure in their EXIF; assumed equal"
+    run_capture(cap, tmp_path / "out", RunOptions(pixel_size_m=0.08 / 12, progress=False),
+                stages=stages, context={"numbers": {"capture_warnings": [note]}})
+    page = (tmp_path / "out" / "report.html").read_text(encoding="utf-8")
+    box = page[page.index('id="warnings"'):page.index("</div>", page.index('id="warnings"'))]
+    assert "What to know about this capture" in box and note in box
+    assert page.index(note) < page.index('<section id="photos">')
+    rj = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert rj["capture_warnings"] == [note] and note not in rj["warnings"]

@@ -391,6 +391,8 @@ def export_material(reconstruction: Reconstruction, out_dir: str | Path,
     Parameters
     ----------
     reconstruction : Reconstruction
+        Or any model with its normals, capture geometry, ``render`` and ``render_photo``
+        (:class:`uvbrdf.apply.model.RunModel`) when ``maps`` is given.
     out_dir : folder to write into (created; files are written under temporary names and
         renamed, so a file is either complete or absent).
     formats : any of ``"glb"``, ``"obj"``, ``"png"`` (``obj`` also writes the PNGs it names).
@@ -473,7 +475,9 @@ def export_material(reconstruction: Reconstruction, out_dir: str | Path,
 
             from uvbrdf.apply.pbr import fit_figure
 
-            rep = fit_report(rec, m, baseline=pbr_maps(rec))
+            # the lobe-width maps exist only for a tabulated (dictionary) BRDF
+            rep = fit_report(rec, m, baseline=pbr_maps(rec)
+                             if isinstance(rec, Reconstruction) else None)
             summary["fit"] = _jsonable(rep)
             fig = fit_figure(rec, rep)
             fp = out / "fit_comparison.png"

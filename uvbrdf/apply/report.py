@@ -37,10 +37,13 @@ from uvbrdf.apply.report_html import (
     section,
 )
 from uvbrdf.apply.report_sections import (
+    TIMINGS_TOKEN,
+    TOTAL_TOKEN,
     abundances_section,
     alignment_section,
     contact_sheet_section,
     detections_section,
+    fill_timings,
     heldout_section,
     material_section,
     materials_section,
@@ -58,21 +61,34 @@ __all__ = ["png_data_uri", "jpeg_data_uri", "figure_data_uri", "img_tag", "secti
            "specular_peak", "contact_sheet_section", "detections_section", "alignment_section",
            "normals_section", "materials_section", "abundances_section", "traits_section",
            "trust_section", "heldout_section", "surface_section", "relight_section",
-           "numbers_section", "render_page", "build_report", "find_browser", "browser_check"]
+           "numbers_section", "render_page", "build_report", "find_browser", "browser_check",
+           "fill_timings", "TIMINGS_TOKEN"]
 
 
 def build_report(ctx: Any, progress: bool = False) -> str:
     """The report of a :class:`uvbrdf.apply.run.RunContext` after the pipeline's stages.
 
+    The sections follow the model the run fitted (:mod:`uvbrdf.apply.model`): the dictionary
+    fit's abundances and confidence maps, or the few-photo model's choice of level and its
+    under-observed pixels.  The run's times are placeholders (:data:`TIMINGS_TOKEN`) that
+    :func:`uvbrdf.apply.run.run_capture` fills in once the run has ended, from the same clock
+    as run.json.
+
     Examples
     --------
     >>> # see tests/test_run.py (OUT/report.html of `uvbrdf run`)
     """
+    from uvbrdf.apply.model import is_few_photo
+    from uvbrdf.apply.report_fewphoto import few_photo_choice_section, few_photo_materials_section
     from uvbrdf.surface.mesh import pbr_maps
 
     rec, stack = ctx.rec, ctx.stack
+    few = rec is not None and is_few_photo(rec)
     held_names = list(rec.meta.get("heldout_photos", [])) if rec is not None else []
-    warn = list(ctx.warnings)
+    warn = list(ctx.numbers.get("capture_warnings") or [])
+    warn += [w for w in ctx.warnings if w not in warn]
+    rn = ctx.numbers.get("reconstruct") or {}
+    in_sample = (rn.get("in_sample_error"), rn.get("in_sample_error_all"))
     builders: list[tuple[str, Any]] = []
     if ctx.capture_dir is not None and stack is not None:
         builders += [("contact sheet", lambda: contact_sheet_section(
@@ -81,23 +97,29 @@ def build_report(ctx: Any, progress: bool = False) -> str:
     if stack is not None:
         builders.append(("alignment", lambda: alignment_section(stack, held_names)))
     if rec is not None:
-        metallic = None
-        if ctx.traits is not None:
-            from uvbrdf.library.core import TRAITS
-            metallic = np.asarray(ctx.traits)[..., list(TRAITS).index("metal+metallic-paint")]
-        rough = pbr_maps(rec, metallic)["roughness"]
+        builders.append(("normals", lambda: normals_section(rec)))
+        if few:
+            builders += [("materials", lambda: few_photo_materials_section(rec)),
+                         ("choice", lambda: few_photo_choice_section(rec))]
+        else:
+            metallic = None
+            if ctx.traits is not None:
+                from uvbrdf.library.core import TRAITS
+                metallic = np.asarray(ctx.traits)[..., list(TRAITS).index("metal+metallic-paint")]
+            rough = pbr_maps(rec, metallic)["roughness"]
+            builders += [("materials", lambda: materials_section(rec, rough)),
+                         ("abundances", lambda: abundances_section(rec))]
+        builders.append(("traits", lambda: traits_section(rec, ctx.traits, few)))
+        if not few:
+            builders.append(("trust", lambda: trust_section(rec, warn)))
         builders += [
-            ("normals", lambda: normals_section(rec)),
-            ("materials", lambda: materials_section(rec, rough)),
-            ("abundances", lambda: abundances_section(rec)),
-            ("traits", lambda: traits_section(rec, ctx.traits)),
-            ("trust", lambda: trust_section(rec, warn)),
-            ("held-out", lambda: heldout_section(ctx.check, rec, stack)),
+            ("held-out", lambda: heldout_section(ctx.check, rec, stack, in_sample)),
             ("surface", lambda: surface_section(ctx.images.get("surface"),
                                                 ctx.numbers.get("surface"))),
-            ("relight", lambda: relight_section(ctx.relit, rec.world_points,
-                                                ctx.options.camera_m,
-                                                ctx.extra.get("relit_exposure"))),
+            ("relight", lambda: relight_section(
+                ctx.relit, rec.world_points, ctx.options.camera_m,
+                ctx.extra.get("relit_exposure"),
+                model_words="the few-photo model's albedo and glossy lobe" if few else None)),
             ("material", lambda: material_section(
                 ctx.work / "material" if "material_files" in ctx.numbers else None)),
         ]
@@ -110,17 +132,32 @@ def build_report(ctx: Any, progress: bool = False) -> str:
     for extra in ctx.extra.get("report_sections", []):
         sections.insert(-1, extra)
     for w in warn:
-        ctx.warn(w)
+        if w not in (ctx.numbers.get("capture_warnings") or []):
+            ctx.warn(w)
     ctx.numbers["warnings"] = list(ctx.warnings)
     title = ctx.extra.get("title") or \
         f"uvbrdf report: {Path(str(ctx.capture_dir or ctx.source)).name}"
-    sub = (f"Reflectance capture by univariate sampling (Hui et al. 2017): "
+    model = ("the few-photo model (a flat Lambert + lobe baseline refined where the photos "
+             "support it)" if few else "the per-pixel dictionary fit (Hui et al. 2017)")
+    sub = (f"Reflectance capture from flash photos with {model}: "
            f"{ctx.numbers.get('align', {}).get('kept', '?')} photos aligned, "
            f"{rec.shape[1] if rec is not None else '?'} x "
            f"{rec.shape[0] if rec is not None else '?'} pixels of "
-           f"{stack.pixel_size * 1e3:.2g} mm; run took {ctx.timings.get('total', 0):.0f} s "
-           "before this report.")
-    return render_page(title, ctx.warnings, sections, sub)
+           f"{stack.pixel_size * 1e3:.2g} mm; the run took {TOTAL_TOKEN} s.")
+    facts = [_error_fact(in_sample, few)] if in_sample[0] is not None else []
+    return render_page(title, warn, sections, sub, facts)
+
+
+def _error_fact(in_sample: tuple[Any, Any], few: bool) -> str:
+    """The in-sample errors over the valid pixels and over all pixels, in one sentence."""
+    v, a = in_sample
+    out = (f"The model misses the photos it was fitted to by {100 * v:.1f} % over the valid "
+           "pixels (neither clipped at white nor too dark: what the fit uses)")
+    if a is not None and np.isfinite(a):
+        out += f" and by {100 * a:.1f} % over all pixels of the sample"
+    out += " (relative RMS" + (", after one brightness scale" if few else "") + \
+        "; 0 % is a perfect fit, 100 % what a black image scores)."
+    return out
 
 
 # ------------------------------------------------------------------------------------------------
@@ -161,7 +198,8 @@ def browser_check(page: str | Path, screenshot: str | Path | None = None,
     Returns
     -------
     dict with ``images``, ``loaded`` (ints), ``errors`` (script errors), ``console`` (console
-    lines of the log) and ``screenshot`` (Path or None).
+    lines of the log), ``text`` (the rendered page's text: the DOM without its tags, scripts
+    and styles) and ``screenshot`` (Path or None).
 
     Examples
     --------
@@ -190,6 +228,8 @@ def browser_check(page: str | Path, screenshot: str | Path | None = None,
             raise UvbrdfError(f"browser_check: {exe} could not load {page} (exit "
                               f"{r.returncode}): {r.stderr.strip()[-300:]}")
         attrs = dict(re.findall(r'data-([a-z]+)="([^"]*)"', m.group(1)))
+        body = re.sub(r"<(script|style)\b.*?</\1>", " ", r.stdout, flags=re.S | re.I)
+        text = html.unescape(re.sub(r"\s+", " ", re.sub(r"<[^>]+>", " ", body))).strip()
         console = [ln for ln in r.stderr.splitlines() if "CONSOLE" in ln]
         shot = None
         if screenshot is not None:
@@ -203,4 +243,4 @@ def browser_check(page: str | Path, screenshot: str | Path | None = None,
                                   f"{r2.returncode}): {r2.stderr.strip()[-300:]}")
     return {"images": int(attrs.get("images", -1)), "loaded": int(attrs.get("loaded", -1)),
             "errors": json.loads(html.unescape(attrs.get("errors", "[]"))), "console": console,
-            "screenshot": shot}
+            "text": text, "screenshot": shot}

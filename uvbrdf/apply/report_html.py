@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["png_data_uri", "jpeg_data_uri", "figure_data_uri", "img_tag", "section", "extent_mm",
-           "render_page"]
+           "render_page", "is_constant"]
 
 _CSS = """
 body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}
@@ -165,6 +165,22 @@ def _pctl(x: ArrayLike, q: float, default: float = 0.0) -> float:
     return float(np.percentile(a, q)) if a.size else default
 
 
+def is_constant(a: Any, rtol: float = 1e-3) -> bool:
+    """Whether a map's finite values span less than ``rtol`` of their magnitude (a map not
+    worth a panel: the report says its value instead).
+
+    Examples
+    --------
+    >>> is_constant(np.full((3, 3), 0.2)), is_constant(np.arange(9.0))
+    (True, False)
+    """
+    v = np.asarray(a, np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return True
+    return float(np.ptp(v)) <= rtol * max(float(np.abs(v).max()), 1e-12)
+
+
 def extent_mm(world_points: ArrayLike) -> list[float]:
     """``imshow`` extent [left, right, bottom, top] in mm of a map on these world points.
 
@@ -192,8 +208,9 @@ def _imshow_map(ax: Any, fig: Any, data: ArrayLike, extent: Sequence[float], tit
 
 
 def render_page(title: str, warnings: Sequence[str], sections: Sequence[str],
-                subtitle: str = "") -> str:
-    """The whole page: title, warnings at the top, sections, the self-check element.
+                subtitle: str = "", facts: Sequence[str] = ()) -> str:
+    """The whole page: title, the "What to know about this capture" box (the ``warnings``,
+    then plain ``facts`` such as the in-sample errors), sections, the self-check element.
 
     Examples
     --------
@@ -201,11 +218,13 @@ def render_page(title: str, warnings: Sequence[str], sections: Sequence[str],
     >>> page.startswith("<!DOCTYPE html>"), "careful" in page, 'id="selfcheck"' in page
     (True, True, True)
     """
-    if warnings:
-        warn = '<div class="warn" id="warnings"><b>Warnings</b><ul>' + "".join(
-            f"<li>{html.escape(w)}</li>" for w in warnings) + "</ul></div>"
-    else:
-        warn = '<div class="ok" id="warnings">No warnings.</div>'
+    items = "".join(f'<li class="warning">{html.escape(w)}</li>' for w in warnings) + \
+        "".join(f"<li>{html.escape(f)}</li>" for f in facts)
+    if not warnings:
+        items = "<li>No warnings: nothing in the photos or the fit needs your attention.</li>" \
+            + items
+    warn = (f'<div class="{"warn" if warnings else "ok"}" id="warnings"><b>What to know about '
+            f"this capture</b><ul>{items}</ul></div>")
     toc = " · ".join(f'<a href="#{a}">{html.escape(t)}</a>' for a, t in _anchors(sections))
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>{html.escape(title)}</title><style>{_CSS}</style>"

@@ -29,6 +29,7 @@ from uvbrdf.apply.report_html import (
     extent_mm,
     figure_data_uri,
     img_tag,
+    is_constant,
     jpeg_data_uri,
     png_data_uri,
     section,
@@ -37,7 +38,8 @@ from uvbrdf.apply.report_html import (
 __all__ = ["specular_peak", "contact_sheet_section", "detections_section", "alignment_section",
            "normals_section", "materials_section", "abundances_section", "traits_section",
            "trust_section", "heldout_section", "surface_section", "material_section",
-           "relight_section", "numbers_section"]
+           "relight_section", "numbers_section", "fill_timings", "TIMINGS_TOKEN",
+           "TOTAL_TOKEN"]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -180,10 +182,12 @@ def alignment_section(stack: Any, heldout: Sequence[str] = ()) -> str:
     rms = np.asarray(m.get("reprojection_rms_px", []), float)
     hrms = np.asarray(m.get("homography_rms_px", []), float)
     cams = np.asarray(stack.camera_positions) * 1e3
-    held = np.array([p in set(heldout) for p in m.get("photos", [])], bool)
-    fig, (a0, a1) = plt.subplots(1, 2, figsize=(12, 4.2),
-                                 gridspec_kw={"width_ratios": [1.6, 1]})
+    photos = list(m.get("photos", []))
+    held = np.array([p in set(heldout) for p in photos], bool) if photos else \
+        np.zeros(len(cams), bool)
     if rms.size:
+        fig, (a0, a1) = plt.subplots(1, 2, figsize=(12, 4.2),
+                                     gridspec_kw={"width_ratios": [1.6, 1]})
         x = np.arange(rms.size)
         a0.bar(x - 0.2, rms, 0.4, label="pose (PnP) reprojection RMS")
         if hrms.size == rms.size:
@@ -197,10 +201,7 @@ def alignment_section(stack: Any, heldout: Sequence[str] = ()) -> str:
                                  1e-3))
         a0.legend(fontsize=8, loc="upper right", ncol=2)
     else:
-        a0.text(0.5, 0.5, "pre-rectified capture: no reprojection errors", ha="center",
-                transform=a0.transAxes)
-        a0.set_xlabel("kept photo")
-        a0.set_ylabel("RMS error (px)")
+        fig, a1 = plt.subplots(figsize=(6.5, 4.6))
     sc = a1.scatter(cams[:, 0], cams[:, 1], c=cams[:, 2], cmap="viridis", s=30,
                     edgecolors=np.where(held, "#36c", "none").tolist(), linewidths=1.5)
     ext = extent_mm(stack.world_points)
@@ -212,10 +213,15 @@ def alignment_section(stack: Any, heldout: Sequence[str] = ()) -> str:
     a1.set_title("camera centres (sample dashed)")
     fig.colorbar(sc, ax=a1, label="height above the sample (mm)")
     fig.tight_layout()
-    text = _p("Left: how far the detected board corners lie from where the estimated pose "
-              "projects them; a good alignment is well under a pixel. Right: where the camera "
-              "(and its flash) was for each kept photo, seen from above; blue rings mark the "
-              "photos held out for the check.")
+    where = ("where the camera (and its flash) was for each kept photo, seen from above; blue "
+             "rings mark the photos held out for the check.")
+    if rms.size:
+        text = _p("Left: how far the detected board corners lie from where the estimated pose "
+                  "projects them; a good alignment is well under a pixel. Right: " + where)
+    else:
+        text = _p("The photos came already rectified onto the sample plane, with the camera "
+                  "and flash positions given in capture.json, so there are no boards to "
+                  "re-project. The plot shows " + where)
     return section("Alignment", text + img_tag(figure_data_uri(fig), "alignment errors"),
                    "alignment")
 
@@ -245,6 +251,15 @@ def normals_section(rec: Any) -> str:
     ext = extent_mm(rec.world_points)
     n = np.asarray(rec.normals, np.float64)
     tilt = np.degrees(np.arccos(np.clip(n[..., 2], -1, 1)))
+    if is_constant(n[..., 0], 1e-6) and is_constant(n[..., 1], 1e-6):
+        flat = _pctl(tilt, 50) < 0.05
+        return section("Normals", _p(
+            "The normals are the same everywhere ("
+            + ("the sample plane's own: the model kept the sample flat, because the photos did "
+               "not show that per-pixel normals predict them better" if flat else
+               f"tilted {_pctl(tilt, 50):.1f} deg from the sample plane's normal")
+            + "), so there is no normal map to show, and the 3-D surface is a plane."),
+            "normals")
     fig, (a0, a1, a2) = plt.subplots(1, 3, figsize=(14, 4.4),
                                      gridspec_kw={"width_ratios": [1, 0.45, 1.1]})
     a0.imshow(normals_to_rgb(n), extent=ext, interpolation="nearest")
@@ -332,12 +347,14 @@ def abundances_section(rec: Any) -> str:
     order = np.argsort(-share)
     lst = ", ".join(f"{html.escape(rec.exemplar_names[i])} {100 * share[i]:.0f} %" for i in order)
     text = _p(f"Each pixel's BRDF is a non-negative mix of {k} exemplars chosen from the "
-              f"dictionary (Eq. 5); share of the total abundance: {lst}.")
+               f"dictionary (Eq. 5); share of the total abundance: {lst}." if k != 1 else
+               f"Every pixel's BRDF is a non-negative multiple of one exemplar chosen from the "
+               f"dictionary (Eq. 5), {lst}.")
     return section("Exemplar abundances", text + img_tag(figure_data_uri(fig), "abundances"),
                    "abundances")
 
 
-def traits_section(rec: Any, fractions: ArrayLike | None) -> str:
+def traits_section(rec: Any, fractions: ArrayLike | None, few_photo: bool = False) -> str:
     """The material-trait map (Sec. 5.2, Fig. 7) with a legend of the groups.
 
     Examples
@@ -355,6 +372,20 @@ def traits_section(rec: Any, fractions: ArrayLike | None) -> str:
     m = np.asarray(fractions)
     seg = trait_segmentation(m)
     ext = extent_mm(rec.world_points)
+    if few_photo:
+        how = ("The few-photo model has no library labels: a pixel's metal share is the glTF "
+               "material's metallic (a surface without a diffuse body is a conductor), and its "
+               "dielectric rest counts as acrylic + plastic in proportion to its smoothness "
+               "(1 − √α) and as fabric + diffuse paint otherwise.")
+    else:
+        how = ("Each exemplar carries its library's trait label; a pixel's colour mixes the "
+               "groups by the share of reflected energy their exemplars contribute.")
+    if all(is_constant(m[..., i], 1e-3) for i in range(m.shape[-1])):
+        words = ", ".join(f"{html.escape(g)} {100 * float(m[..., i].mean()):.0f} %"
+                          for i, g in enumerate(TRAITS))
+        return section("Material traits", _p(how) + _p(
+            f"The whole sample has the same mix of traits ({words}), so there is no map to "
+            "show."), "traits")
     fig, ax = plt.subplots(figsize=(7, 5))
     ax.imshow(trait_false_colour(m), extent=ext, interpolation="nearest")
     _map_axes(ax, ext)
@@ -369,8 +400,7 @@ def traits_section(rec: Any, fractions: ArrayLike | None) -> str:
         + ",".join(str(int(round(255 * c))) for c in TRAIT_COLOURS[g]) + f')"></span> '
         f"{html.escape(g)}: {100 * np.mean(seg == i):.0f} % of the pixels</li>"
         for i, g in enumerate(TRAITS)) + "</ul>"
-    text = _p("Each exemplar carries its library's trait label; a pixel's colour mixes the "
-              "groups by the share of reflected energy their exemplars contribute.") + legend
+    text = _p(how) + legend
     return section("Material traits", text + img_tag(figure_data_uri(fig), "trait map"), "traits")
 
 
@@ -422,10 +452,36 @@ def _pct(v: float | None) -> str:
     return "n/a" if v is None or not np.isfinite(v) else f"{100 * v:.1f} %"
 
 
-def heldout_section(check: dict[str, Any], rec: Any, stack: Any) -> str:
-    """The held-out-photo check, in words, beside the flat-normal Lambert baseline's number.
+def _in_sample_words(valid: float | None, every: float | None) -> str:
+    """The in-sample error over the valid pixels beside the one over all pixels, in words."""
+    if valid is None or not np.isfinite(valid):
+        return ""
+    out = (f"On the photos it was fitted to, the model misses by {_pct(valid)} over the valid "
+           "pixels (those neither clipped at white nor too dark: what the fit uses)")
+    if every is not None and np.isfinite(every):
+        out += (f" and by {_pct(every)} over all pixels of the sample (clipped and dark ones "
+                "included, each at its recorded value)")
+    return out + ". "
 
-    ``check`` is :func:`uvbrdf.apply.run.heldout_check`'s result (empty: no check).
+
+def _robust_top(maps: Sequence[NDArray], q: float = 99.0) -> float:
+    """The ``q``-th percentile of the finite values of ``maps`` (a colour scale a few outliers
+    cannot stretch), at least 1e-6."""
+    vals = np.concatenate([np.asarray(m, np.float64).ravel() for m in maps])
+    return max(_pctl(vals, q), 1e-6)
+
+
+def heldout_section(check: dict[str, Any], rec: Any, stack: Any,
+                    in_sample: tuple[float | None, float | None] | None = None,
+                    diff_percentile: float = 99.0) -> str:
+    """The held-out-photo check, in words, beside the flat-normal Lambert baseline's number,
+    and the median held-out photo shown as photo / model / baseline with their errors and
+    their difference maps (one colour scale: the ``diff_percentile``-th percentile, stated).
+
+    ``check`` is :func:`uvbrdf.apply.run.heldout_check`'s result (empty: no check); with
+    ``check["metric"] == "scaled"`` every prediction was scored (and is shown) after one global
+    scale.  ``in_sample`` is the in-sample error over the valid pixels and over all pixels
+    (default ``rec.meta``'s ``in_sample_error`` / ``in_sample_error_all``).
 
     Examples
     --------
@@ -437,75 +493,102 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any) -> str:
         return section("Held-out photos", _p(
             "No photos were held out (too few photos kept, or the check was switched off), so "
             "there is no test of the result on photos it did not see."), "heldout")
+    scaled = check.get("metric") == "scaled"
     ours, base, orc = check["ours"], check.get("baseline"), check.get("oracle")
-    ins = rec.meta.get("in_sample_error")
-    cv = rec.meta.get("cv") or {}
-    rows = [("this reconstruction, photos it did not see", _pct(ours)),
-            ("this reconstruction, photos it was fitted to (in-sample)", _pct(ins)),
-            ("flat normals + per-pixel Lambert albedo + one global lobe (baseline), held out",
-             _pct(base))]
+    ins, ins_all = in_sample if in_sample is not None else (
+        rec.meta.get("in_sample_error"), rec.meta.get("in_sample_error_all"))
+    n_held = len(check["photos"])
+    rows = [("this reconstruction", _pct(ours)),
+            ("flat normals + per-pixel Lambert albedo + one global lobe (the baseline), fitted "
+             "to the same photos", _pct(base))]
     if orc is not None:
-        rows.append(("the simulator's true normals and materials, held out", _pct(orc)))
-    tab = "<table><tr><th>prediction of the held-out photos</th><th>relative error</th></tr>" + \
-        "".join(f"<tr><td>{html.escape(a)}</td><td>{b}</td></tr>" for a, b in rows) + "</table>"
+        rows.append(("the simulator's true normals and materials", _pct(orc)))
+    tab = ("<table><tr><th>prediction of the held-out photo" + ("" if n_held == 1 else "s")
+           + "</th><th>relative error</th></tr>"
+           + "".join(f"<tr><td>{html.escape(a)}</td><td>{b}</td></tr>" for a, b in rows
+                     if b != "n/a") + "</table>")
     verdict = ""
     if base is not None:
         if ours < base:
-            verdict = (f"The reconstruction predicts them {base / max(ours, 1e-12):.1f} times "
-                       "better than the baseline, so its normals and BRDFs explain how the "
-                       "sample's appearance changes with the light.")
+            verdict = (f"The reconstruction predicts {'it' if n_held == 1 else 'them'} "
+                       f"{base / max(ours, 1e-12):.1f} times better than the baseline, so its "
+                       "normals and BRDFs explain how the sample's appearance changes with "
+                       "the light.")
         else:
-            verdict = ("The reconstruction does <b>not</b> beat the baseline on these photos: "
-                       "treat its normals and specular maps with caution.")
+            verdict = (f"The reconstruction does <b>not</b> beat the baseline on "
+                       f"{'this photo' if n_held == 1 else 'these photos'}: treat its normals "
+                       "and specular maps with caution.")
     if orc is not None and np.isfinite(orc):
         verdict += (f" The simulated truth itself scores {_pct(orc)}: the reconstruction is "
                     f"{100 * (ours - orc):.1f} percentage points above that floor.")
+    held_words = ("1 photo, from the middle of the capture, was" if n_held == 1 else
+                  f"{n_held} photos, spread over the capture, were")
     words = (
-        f"{len(check['photos'])} photos, spread over the capture, were set aside before the "
-        "reconstruction and are predicted here from their camera and flash positions alone. "
-        "The error is the relative RMS difference √(Σ(predicted − measured)² / Σ measured²) "
-        "over the sample's valid pixels: 0 % is a perfect prediction, 100 % is what predicting "
-        "a black photo scores. It is not the error of the normals: a highlight shifted by one "
-        "pixel, or a little too bright, adds a lot because highlights carry most of the "
-        "squared signal, so a few tens of per cent can still go with normals accurate to about "
-        "a degree. Compare it with the baseline fitted to the same photos, which knows nothing "
-        "of normals or spatially varying highlights. ")
+        f"{held_words} set aside before the reconstruction and "
+        f"{'is' if n_held == 1 else 'are'} predicted here from the camera and flash positions "
+        "alone. The error is the relative RMS difference √(Σ(predicted − measured)² / Σ "
+        "measured²) over the sample's valid pixels"
+        + (", after one brightness scale per photo (the flash power is unknown) and with "
+           "clipped pixels counting only when predicted darker than white" if scaled else "")
+        + ": 0 % is a perfect prediction, 100 % is what predicting a black photo scores. It is "
+        "not the error of the normals: a highlight shifted by one pixel, or a little too "
+        "bright, adds a lot because highlights carry most of the squared signal, so a few tens "
+        "of per cent can still go with normals accurate to about a degree. Compare it with the "
+        "baseline fitted to the same photos, which knows nothing of normals or spatially "
+        "varying highlights. ")
     if orc is not None:
         words += ("The last row is the floor: the exact simulated sample itself misses the "
                   "photos by that much (sensor noise, alignment and resampling). ")
-    if cv.get("heldout_error"):
-        words += (f"(The cross-validation that chose the prior strength scored "
-                  f"{_pct(min(cv['heldout_error']))} on a strided sub-image with a shortened "
-                  "search: it ranks models, it does not measure the result.)")
+    words += _in_sample_words(ins, ins_all)
     fig_html = ""
     if "pred" in check:
         per = check["per_photo"]["ours"]
         j = int(np.argsort(per)[len(per) // 2])
         q = check["photos"][j]
-        meas = stack.intensities[q]
-        e = None
+        meas = np.nan_to_num(np.asarray(stack.intensities[q], np.float64))
+        val = np.asarray(stack.valid[q], bool)
         from uvbrdf.brdf.render import auto_exposure
+
         e = auto_exposure(meas)
-        panels = [("measured", meas), ("this reconstruction", check["pred"][j])]
-        if "pred_baseline" in check:
-            panels.append(("baseline", check["pred_baseline"][j]))
+        panels = [("measured photo", meas, None)]
+        for key, label, who in (("pred", "this reconstruction", "ours"),
+                                ("pred_baseline", "baseline", "baseline")):
+            if key not in check:
+                continue
+            pred = np.asarray(check[key][j], np.float64)
+            if scaled:
+                pp = float(np.sum(np.where(val[..., None], pred**2, 0)))
+                pred = pred * (float(np.sum(np.where(val[..., None], pred * meas, 0))) / pp
+                               if pp > 0 else 1.0)
+            panels.append((f"{label}: error {_pct(check['per_photo'][who][j])}", pred, who))
+        bright = max(float(np.percentile(meas.mean(-1), 99)), 1e-12)
+        diffs = [(t, np.where(val, 100 * np.abs(im - meas).mean(-1) / bright, np.nan))
+                 for t, im, who in panels if who is not None]
+        top = _robust_top([d for _, d in diffs], diff_percentile)
         ext = extent_mm(stack.world_points)
-        fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4.6 * (len(panels) + 1), 4.2))
-        for ax, (t, im) in zip(axes[:-1], panels, strict=True):
-            ax.imshow(_display8(np.where(stack.valid[q][..., None], im, 0), e), extent=ext,
+        ncol = len(panels)
+        fig, axes = plt.subplots(2, ncol, figsize=(4.6 * ncol, 8.6), squeeze=False)
+        for ax, (t, im, _) in zip(axes[0], panels, strict=True):
+            ax.imshow(_display8(np.where(val[..., None], im, 0), e), extent=ext,
                       interpolation="nearest")
-            ax.set_title(t)
+            ax.set_title(t, fontsize=10)
             _map_axes(ax, ext)
-        diff = np.abs(check["pred"][j] - meas).mean(-1) / max(float(np.percentile(
-            meas.mean(-1), 99)), 1e-12)
-        _imshow_map(axes[-1], fig, np.where(stack.valid[q], 100 * diff, np.nan), ext,
-                    "|reconstruction − measured|", "% of the photo's bright level",
-                    cmap="magma", vmin=0)
+        axes[1, 0].axis("off")
+        for ax, (t, d) in zip(axes[1, 1:], diffs, strict=True):
+            _imshow_map(ax, fig, d, ext, "|" + t.split(":")[0] + " − photo|",
+                        "% of the photo's bright level", cmap="magma", vmin=0, vmax=top)
         fig.tight_layout()
         name = Path(stack.meta.get("photos", [str(q)])[q]).name if stack.meta.get("photos") \
             else str(q)
-        fig_html = _p(f"The median held-out photo ({html.escape(name)}, same exposure for "
-                      "the three renders):") + img_tag(figure_data_uri(fig), "held-out photo")
+        fig_html = _p(
+            f"The {'held-out' if n_held == 1 else 'median held-out'} photo "
+            f"({html.escape(name)}) and its predictions at the same exposure (top), and the "
+            "difference of each prediction from the photo (bottom) as a share of the photo's "
+            f"bright level (its 99th percentile); the colour scale ends at the "
+            f"{diff_percentile:g}th percentile of the differences ({top:.1f} %), so a few "
+            "clipped or misaligned pixels do not wash it out. Black pixels are not valid "
+            "(clipped, dark or off the sample).") + img_tag(figure_data_uri(fig),
+                                                             "held-out photo")
     return section("Held-out photos", _p(words) + tab + _p(verdict) + fig_html, "heldout")
 
 
@@ -522,11 +605,13 @@ def surface_section(image: ArrayLike | None, relief: dict[str, float] | None = N
         return section("3-D surface", _p("The 3-D surface was not rendered (no OpenGL for VTK "
                                          "here); surface/surface.ply holds the mesh."), "surface")
     txt = ""
-    if relief:
+    if relief and relief.get("relief_range_mm", 0.0) < 1e-4:
+        txt = "The normals are flat, so the surface is a plane; "
+    elif relief:
         txt = (f"Relief range {relief['relief_range_mm']:.3f} mm (RMS "
                f"{relief['relief_rms_mm']:.3f} mm), exaggerated in the picture; ")
     text = _p(txt + "the normals integrated by a confidence-weighted Poisson solve and "
-              "textured with the directional albedo. The mesh is in surface/ (PLY, OBJ).")
+              "textured with the albedo. The mesh is in surface/ (PLY, OBJ).")
     return section("3-D surface", text + img_tag(png_data_uri(np.asarray(image, np.uint8)),
                                                  "3-D surface", 800), "surface")
 
@@ -545,24 +630,36 @@ def material_section(material_dir: str | Path | None) -> str:
     d = Path(material_dir)
     info = json.loads((d / "material.json").read_text())
     fit = info.get("fit", {})
+    keys = [(k, n) for k, n in (("capture", "4 of the capture's flashes"),
+                                ("novel", "4 novel lights around the sample")) if k in fit]
+    with_base = all(fit[k].get("baseline_rel_rmse") is not None for k, _ in keys)
     rows = "".join(
         f"<tr><td>{name}</td><td>{100 * fit[key]['rel_rmse']:.1f} %</td>"
         f"<td>{fit[key]['srgb8_rmse']:.1f}</td>"
-        f"<td>{100 * fit[key].get('baseline_rel_rmse', float('nan')):.1f} %</td></tr>"
-        for key, name in (("capture", "the capture's flashes"), ("novel", "novel lights"))
-        if key in fit)
-    table = ("<table><tr><th>lights</th><th>glTF fit, relative RMSE</th>"
-             "<th>glTF fit, sRGB RMSE (8-bit codes)</th><th>lobe-width maps, relative RMSE"
-             "</th></tr>" + rows + "</table>") if rows else ""
+        + (f"<td>{100 * fit[key]['baseline_rel_rmse']:.1f} %</td>" if with_base else "")
+        + "</tr>" for key, name in keys)
+    table = ("<table><tr><th>lights</th><th>difference, relative RMS</th>"
+             "<th>difference, sRGB RMS (8-bit levels)</th>"
+             + ("<th>quick lobe-width maps, relative RMS</th>" if with_base else "")
+             + "</tr>" + rows + "</table>") if rows else ""
+    explain = ("Both renders use the same normals, cameras and lights; the table says how far "
+               "the glTF material's render is from the reconstruction's: the relative RMS "
+               "difference √(Σ(glTF − reconstruction)² / Σ reconstruction²) over all pixels "
+               "(0 % is identical), and the same difference in 8-bit sRGB levels at one "
+               "exposure (0-255; under about 3 is hard to see). ")
+    if with_base:
+        explain += ("The last column scores, for comparison, quick maps whose roughness comes "
+                    "from the width of each pixel's specular lobe alone (no fit); the fitted "
+                    "material should be closer than they are. ")
     text = _p("A glTF 2.0 metallic-roughness material (Lambert base + GGX, Schlick Fresnel) "
               "fitted per pixel to the recovered SV-BRDF, for Blender and game engines: "
               "<code>material/material.glb</code> (mesh with UVs, base colour, packed "
               "metallic-roughness and tangent-space normal textures), "
               "<code>material/material.obj</code> + <code>.mtl</code> and the PNG textures. "
-              "The table says how closely the one-lobe glTF material re-renders the "
-              "reconstruction; the tabulated BRDF itself is in reconstruction.npz.")
+              "The glTF material is one lobe per pixel, so it can only approximate the "
+              "reconstruction. " + explain)
     fig = ""
-    if (d / "fit_comparison.png").is_file():
+    if table and (d / "fit_comparison.png").is_file():
         import imageio.v3 as iio
 
         fig = img_tag(png_data_uri(iio.imread(d / "fit_comparison.png")[..., :3]),
@@ -572,11 +669,12 @@ def material_section(material_dir: str | Path | None) -> str:
 
 def relight_section(renders: Sequence[tuple[ArrayLike, ArrayLike]], world_points: ArrayLike,
                     camera_m: ArrayLike, exposure: float | None = None,
-                    panel_px: int = 450) -> str:
+                    panel_px: int = 450, model_words: str | None = None) -> str:
     """Renders under novel point lights, each shown with its shorter side >= ``panel_px`` pixels.
 
     ``renders``: (light position in metres, linear RGB image) pairs, one exposure for all; each
     image is enlarged by an integer factor (each sample pixel a block of screen pixels).
+    ``model_words`` says what renders them (default: the dictionary's 3-D tables).
 
     Examples
     --------
@@ -601,45 +699,74 @@ def relight_section(renders: Sequence[tuple[ArrayLike, ArrayLike]], world_points
                     f"<figcaption>{html.escape(cap)}</figcaption></figure>")
     c = np.asarray(camera_m, float) * 1e3
     text = _p(f"The reconstruction re-rendered with the camera at ({c[0]:.0f}, {c[1]:.0f}, "
-              f"{c[2]:.0f}) mm above the sample centre and a point light away from it (full 3-D "
-              "exemplar tables, so the lights see the BRDF's θ_d dependence); one exposure for "
+              f"{c[2]:.0f}) mm above the sample centre and a point light away from it ("
+              + (model_words or "full 3-D exemplar tables, so the lights see the BRDF's θ_d "
+                 "dependence") + "); one exposure for "
               f"all, sRGB; x to the right, y up; {w} x {h} pixels of {px_mm:.2g} mm, each shown "
               f"as {k} x {k} screen pixels. Linear renders: relit/relit.npy.")
     return section("Novel lights", text + '<div style="display:flex;flex-wrap:wrap;gap:8px">'
                    + "".join(figs) + "</div>", "relight")
 
 
-def numbers_section(numbers: dict[str, Any]) -> str:
+#: Stands for the run's timings in a report built before the run ended; replaced by
+#: :func:`fill_timings` with the same numbers that run.json holds.
+TIMINGS_TOKEN = "{{uvbrdf:timings}}"
+#: Stands for the run's total time (seconds), likewise.
+TOTAL_TOKEN = "{{uvbrdf:total}}"
+
+
+def fill_timings(page: str, timings: dict[str, float]) -> str:
+    """Put the run's timings (stage -> seconds, with ``total``) into a page built with
+    :data:`TIMINGS_TOKEN` / :data:`TOTAL_TOKEN`: the report and run.json then quote the
+    same clock.
+
+    Examples
+    --------
+    >>> fill_timings("took " + TOTAL_TOKEN + " s: " + TIMINGS_TOKEN,
+    ...              {"align": 1.0, "report": 0.5, "total": 1.6})
+    'took 1.6 s: align 1.0 s, report 0.5 s; total 1.6 s'
+    """
+    parts = ", ".join(f"{k} {v:.1f} s" for k, v in timings.items() if k != "total")
+    total = float(timings.get("total", sum(v for k, v in timings.items() if k != "total")))
+    return (page.replace(TIMINGS_TOKEN, f"{parts}; total {total:.1f} s")
+            .replace(TOTAL_TOKEN, f"{total:.1f}"))
+
+
+def numbers_section(numbers: dict[str, Any], timings: bool = True) -> str:
     """A table of the run's numbers (photos, errors, timings, versions).
 
     Examples
     --------
     >>> "<table>" in numbers_section({"align": {"kept": 3}})
     True
+
+    The times are a placeholder (:data:`TIMINGS_TOKEN`) that :func:`fill_timings` fills in.
     """
     def fmt(v: Any) -> str:
         if isinstance(v, float):
-            return f"{v:.4g}"
+            return f"{v:.4g}" if np.isfinite(v) else "not measured"
         if isinstance(v, dict):
             return ", ".join(f"{k}: {fmt(x)}" for k, x in v.items()) or "none"
         if isinstance(v, (list, tuple)):
             return ", ".join(fmt(x) for x in v) if len(v) <= 12 else \
                 ", ".join(fmt(x) for x in v[:12]) + f", ... ({len(v)})"
-        return str(v)
+        return "not measured" if v is None else str(v)
 
     rows = []
     for group, vals in numbers.items():
-        if group in ("warnings", "files"):
+        if group in ("warnings", "files", "timings_s", "capture_warnings"):
             continue
         if isinstance(vals, dict):
             for k, v in vals.items():
-                if k in ("per_photo",):
+                if k in ("per_photo",) or v is None:
                     continue
                 rows.append((group, k, fmt(v)))
-        else:
+        elif vals is not None:
             rows.append((group, "", fmt(vals)))
     tab = "<table><tr><th>stage</th><th>quantity</th><th>value</th></tr>" + "".join(
         f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td><td>{html.escape(c)}</td></tr>"
         for a, b, c in rows) + "</table>"
+    timing = _p(f"Time per stage: {TIMINGS_TOKEN}.") if timings else ""
     return section("The numbers", _p("Everything also in run.json (errors are relative RMS, "
-                                     "fractions of 1; times in seconds).") + tab, "numbers")
+                                     "fractions of 1; times in seconds).") + timing + tab,
+                   "numbers")

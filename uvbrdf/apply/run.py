@@ -51,6 +51,9 @@ __all__ = ["RunOptions", "RunContext", "Stage", "DEFAULT_STAGES", "run_capture",
 
 #: Novel point lights of the relight stage (mm, sample frame: centre at the origin, +z up), with
 #: the camera straight above at 300 mm.
+#: The models :class:`RunOptions` chooses between (``model``).
+MODELS = ("auto", "dictionary", "few-photo")
+
 NOVEL_LIGHTS_MM: tuple[tuple[float, float, float], ...] = (
     (120.0, 0.0, 250.0), (-120.0, 0.0, 250.0), (0.0, 120.0, 250.0), (60.0, -60.0, 150.0))
 
@@ -77,6 +80,14 @@ class RunOptions:
         Passed to :func:`uvbrdf.capture.align.align_capture`.
     progress : bool
         tqdm progress bars (one per stage, and the stages' own).
+    model : {"auto", "dictionary", "few-photo"}
+        The model the run fits and makes everything from (:mod:`uvbrdf.apply.model`):
+        ``"auto"`` (default) the few-photo model (:func:`uvbrdf.svbrdf.few_photo.fit_few_photo`)
+        for at most :data:`~uvbrdf.svbrdf.few_photo.FEW_PHOTOS` kept photos, else the
+        dictionary fit (:func:`uvbrdf.svbrdf.pipeline.reconstruct`).
+    few_photo : dict
+        Overrides of :func:`~uvbrdf.svbrdf.few_photo.fit_few_photo`'s options (e.g.
+        ``{"cv_pixels": 16}``).
     tiles : dict, optional
         Reconstruct tile by tile (:func:`uvbrdf.svbrdf.tiled.reconstruct_tiled`, resumable):
         ``tile``, ``halo``, ``restart``, ``store`` (default ``OUT.tiles.zarr`` beside the
@@ -96,12 +107,16 @@ class RunOptions:
     intrinsics: str = "auto"
     progress: bool = True
     tiles: dict[str, Any] | None = None
+    model: str = "auto"
+    few_photo: dict[str, Any] = field(default_factory=dict)
 
     def check(self) -> None:
         """Raise :class:`UvbrdfError` naming the first bad setting."""
         if not self.pixel_size_m > 0:
             raise UvbrdfError(f"pixel size must be positive, got {self.pixel_size_m} m "
                               "(--mm-per-pixel)")
+        if self.model not in MODELS:
+            raise UvbrdfError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
         if int(self.holdout) != self.holdout or self.holdout < 0:
             raise UvbrdfError(f"--holdout must be a whole number >= 0, got {self.holdout}")
         pts = np.asarray([self.camera_m, *self.novel_lights_m], float)
@@ -188,7 +203,7 @@ def holdout_indices(n_photos: int, n_held: int, min_train: int = 6) -> NDArray[n
 
 
 def heldout_check(stack: Any, rec: Any, held: Sequence[int], baseline: Any = None,
-                  oracle: Any = None) -> dict[str, Any]:
+                  oracle: Any = None, scaled: bool = False) -> dict[str, Any]:
     r"""Re-render photos the reconstruction did not see and score them (relative RMSE).
 
     The score of a prediction :math:`\hat I` of photos :math:`I` is
@@ -197,6 +212,9 @@ def heldout_check(stack: Any, rec: Any, held: Sequence[int], baseline: Any = Non
     image scores.  ``rec`` renders with its flash scale (``meta["flash_scale"]``); the
     ``baseline`` (:func:`uvbrdf.svbrdf.baseline.fit_baseline` on the same training photos) and an
     ``oracle`` (e.g. :func:`ground_truth_oracle`, absolute units) with the stack's intensities.
+    ``scaled``: every prediction is scored after one global scale per photo, clipped pixels as
+    lower bounds (:func:`uvbrdf.svbrdf.few_photo.heldout_scaled_error`; the few-photo model's
+    metric, whose flash scale is unknown and absorbed into its albedo).
 
     Returns
     -------
@@ -209,25 +227,42 @@ def heldout_check(stack: Any, rec: Any, held: Sequence[int], baseline: Any = Non
     """
     from uvbrdf.common.metrics import relative_rmse
     from uvbrdf.svbrdf.evaluation import render_photos
+    from uvbrdf.svbrdf.few_photo import heldout_scaled_error
 
     held = np.asarray(held, np.int64)
     if held.size == 0:
         raise UvbrdfError("heldout_check: no held-out photos")
     obs, val = stack.intensities[held], stack.valid[held]
-    out: dict[str, Any] = {"photos": held.tolist(), "per_photo": {}}
-    scale = np.asarray(rec.meta.get("flash_scale", [1.0, 1.0, 1.0]), np.float64)
+    out: dict[str, Any] = {"photos": held.tolist(), "per_photo": {},
+                           "metric": "scaled" if scaled else "absolute"}
+    scale = None if scaled else np.asarray(rec.meta.get("flash_scale", [1.0, 1.0, 1.0]),
+                                           np.float64)
+    clipped = _clipped(obs, val) if scaled else None
+
+    def score(pred: NDArray, i: Any) -> float:
+        if scaled:
+            assert clipped is not None
+            return heldout_scaled_error(pred, obs[i], val[i], clipped[i])[0]
+        return relative_rmse(pred, obs[i], val[i])
+
     for name, model, sc in (("ours", rec, scale), ("baseline", baseline, None),
                             ("oracle", oracle, None)):
         if model is None:
             out[name] = None
             continue
         pred = render_photos(model, stack, held, sc)
-        out[name] = relative_rmse(pred, obs, val)
-        out["per_photo"][name] = [relative_rmse(pred[i], obs[i], val[i])
-                                  for i in range(len(held))]
+        out[name] = score(pred, slice(None))
+        out["per_photo"][name] = [score(pred[i], i) for i in range(len(held))]
         if name in ("ours", "baseline"):
             out["pred" if name == "ours" else "pred_baseline"] = pred
     return out
+
+
+def _clipped(obs: NDArray, valid: NDArray, saturation: float = 0.98) -> NDArray[np.bool_]:
+    """Invalid pixels at the white level: lower bounds of the scaled metric (as
+    :func:`uvbrdf.svbrdf.few_photo.fit_few_photo` treats them)."""
+    o = np.nan_to_num(np.asarray(obs, np.float64))
+    return ~np.asarray(valid, bool) & np.any(o >= saturation, axis=-1)
 
 
 def ground_truth_oracle(rec: Any, stack: Any, capture_dir: Path, library: Any) -> Any:
@@ -307,8 +342,10 @@ def stage_export(ctx: RunContext) -> None:
     written as ``material/material.glb``, OBJ + MTL and PNG textures
     (:func:`uvbrdf.apply.gltf.export_material`)."""
     from uvbrdf.apply.gltf import export_material
+    from uvbrdf.apply.model import gltf_maps
 
     files = export_material(ctx.rec, ctx.work / "material", height=ctx.height,
+                            maps=gltf_maps(ctx.rec, progress=ctx.options.progress),
                             progress=ctx.options.progress)
     for path in files.values():
         rel = Path(path).relative_to(ctx.work)
@@ -364,15 +401,17 @@ def stage_reconstruct(ctx: RunContext) -> None:
 
     o = ctx.options
     stack = ctx.stack
+    if uses_few_photo(o, stack.n_photos):
+        _reconstruct_few_photo(ctx)
+        return
     held = holdout_indices(stack.n_photos, o.holdout)
     if o.holdout and held.size == 0:
         ctx.warn(f"only {stack.n_photos} photos kept: too few to hold some out, so there is no "
                  "held-out-photo check")
     if stack.n_photos <= FEW_PHOTOS:
-        ctx.warn(f"{stack.n_photos} photos: this report uses the per-pixel dictionary fit, which "
+        ctx.warn(f"{stack.n_photos} photos: this run uses the per-pixel dictionary fit, which "
                  f"with <= {FEW_PHOTOS} photos re-rendered left-out photos worse than the few-"
-                 "photo model on the realistic suite; for that model run `uvbrdf reconstruct "
-                 f"{ctx.out / 'stack.npz'} --model auto --out FEW_PHOTO`")
+                 "photo model on the realistic suite (leave out --model dictionary to use it)")
     train = np.setdiff1d(np.arange(stack.n_photos), held)
     ctx.train, ctx.held = train, held
     if ctx.library is None:
@@ -392,11 +431,105 @@ def stage_reconstruct(ctx: RunContext) -> None:
         "photos_fitted": int(train.size), "photos_held_out": int(held.size),
         "library": o.library, "exemplars": rec.exemplar_names,
         "strength": rec.meta.get("strength"),
+        "model": "dictionary",
         "in_sample_error": rec.meta.get("in_sample_error"),
-        "cv_heldout_error": min(rec.meta["cv"]["heldout_error"])
-        if rec.meta.get("cv") and rec.meta["cv"].get("heldout_error") else None,
+        "in_sample_error_all": rec.meta.get("in_sample_error_all"),
         "normal_uncertainty_deg_median": float(np.degrees(np.nanmedian(rec.normal_uncertainty))),
         "seconds": rec.meta.get("timing_s", {}).get("total")}
+
+
+def uses_few_photo(options: RunOptions, n_photos: int) -> bool:
+    """Whether the run fits the few-photo model (``options.model``; ``"auto"``: at most
+    :data:`~uvbrdf.svbrdf.few_photo.FEW_PHOTOS` photos and no tiled reconstruction).
+
+    Examples
+    --------
+    >>> uses_few_photo(RunOptions(), 9), uses_few_photo(RunOptions(), 40)
+    (True, False)
+    >>> uses_few_photo(RunOptions(model="dictionary"), 9)
+    False
+    """
+    from uvbrdf.svbrdf.few_photo import FEW_PHOTOS
+
+    if options.model != "auto":
+        return options.model == "few-photo"
+    return n_photos <= FEW_PHOTOS and options.tiles is None
+
+
+def _reconstruct_few_photo(ctx: RunContext) -> None:
+    """The few-photo model (:func:`uvbrdf.svbrdf.few_photo.fit_few_photo`) fitted to all photos
+    but one held out (the middle photo; none with ``holdout=0`` or under 3 photos), wrapped as
+    a :class:`uvbrdf.apply.model.FewPhotoResult`; writes ``few_photo.npz`` and ``maps/``."""
+    from uvbrdf.apply.model import FewPhotoResult, export_scale
+    from uvbrdf.capture.stack import photo_subset
+    from uvbrdf.svbrdf.few_photo import fit_few_photo
+
+    o, stack = ctx.options, ctx.stack
+    held = holdout_indices(stack.n_photos, 1, min_train=2) if o.holdout else \
+        np.zeros(0, np.int64)
+    train = np.setdiff1d(np.arange(stack.n_photos), held)
+    ctx.train, ctx.held = train, held
+    sub = photo_subset(stack, train) if held.size else stack
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = fit_few_photo(sub, progress=o.progress, **o.few_photo)
+    for w in caught:
+        ctx.warn(str(w.message))
+    model.meta["heldout_photos"] = [stack.meta.get("photos", [])[q] if stack.meta.get("photos")
+                                    else int(q) for q in held]
+    model.save(ctx.path("few_photo.npz"))
+    rec = FewPhotoResult(model, sub.capture_geometry, scale=export_scale(model))
+    for name, img in _few_photo_maps(rec).items():
+        from uvbrdf.common.colour import write_png
+
+        write_png(ctx.path(f"maps/{name}.png"), img)
+    ctx.rec = rec
+    ins, ins_all = _in_sample_errors(rec, sub)
+    m = model.meta
+    ctx.numbers["reconstruct"] = {
+        "model": "few-photo", "photos_fitted": int(train.size),
+        "photos_held_out": int(held.size), "chosen": m.get("chosen"),
+        "level_share": m.get("level_share"),
+        "cv_levels": m.get("levels"),
+        "cv_heldout_mean": (m.get("cv") or {}).get("heldout_mean"),
+        "cv_heldout_se": (m.get("cv") or {}).get("heldout_se"),
+        "under_observed_share": (m.get("under_observed") or {}).get("share"),
+        "export_scale": rec.scale,
+        "in_sample_error": ins, "in_sample_error_all": ins_all,
+        "seconds": m.get("timing_s")}
+
+
+def _few_photo_maps(rec: Any) -> dict[str, NDArray[np.uint8]]:
+    """PNG maps of the few-photo model: normals, albedo (sRGB), roughness, level and
+    under-observed pixels."""
+    from uvbrdf.common.colour import linear_to_srgb8
+    from uvbrdf.svbrdf.few_photo import LEVELS
+    from uvbrdf.svbrdf.result import normals_to_rgb
+
+    m = rec.model
+    a = np.nan_to_num(np.asarray(m.albedo, np.float64))
+    top = max(float(np.percentile(a, 99)), 1e-12)
+    grey = np.round(255 * np.clip(np.nan_to_num(np.asarray(m.roughness, np.float64)), 0, 1))
+    level = np.round(255 * np.asarray(m.level, np.float64) / (len(LEVELS) - 1))
+    out = {"normals": normals_to_rgb(m.normals), "albedo": linear_to_srgb8(a / top),
+           "roughness": grey.astype(np.uint8), "level": level.astype(np.uint8)}
+    if m.under_observed is not None:
+        out["under_observed"] = (255 * np.asarray(m.under_observed)).astype(np.uint8)
+    return out
+
+
+def _in_sample_errors(rec: Any, stack: Any) -> tuple[float, float]:
+    """The few-photo model's in-sample error on the photos it was fitted to, after one global
+    scale (:func:`uvbrdf.svbrdf.few_photo.heldout_scaled_error`): over the valid pixels (clipped
+    ones as lower bounds), and over all pixels (every finite observation a plain target)."""
+    from uvbrdf.svbrdf.few_photo import heldout_scaled_error
+
+    pred = np.stack([rec.render_photo(q) for q in range(stack.n_photos)])
+    obs = stack.intensities
+    valid = stack.valid
+    ins = heldout_scaled_error(pred, obs, valid, _clipped(obs, valid))[0]
+    every = np.all(np.isfinite(obs), axis=-1)
+    return ins, heldout_scaled_error(pred, obs, every)[0]
 
 
 def stage_check(ctx: RunContext) -> None:
@@ -409,26 +542,32 @@ def stage_check(ctx: RunContext) -> None:
     if ctx.held is None or ctx.held.size == 0:
         ctx.check = {}
         return
+    from uvbrdf.apply.model import is_few_photo
+
+    few = is_few_photo(ctx.rec)
     base = fit_baseline(photo_subset(ctx.stack, ctx.train))
     oracle = ground_truth_oracle(ctx.rec, ctx.stack, ctx.capture_dir, ctx.library) \
-        if ctx.capture_dir is not None else None
-    chk = heldout_check(ctx.stack, ctx.rec, ctx.held, base, oracle)
+        if ctx.capture_dir is not None and not few else None
+    chk = heldout_check(ctx.stack, ctx.rec, ctx.held, base, oracle, scaled=few)
     chk["baseline_in_sample"] = base.in_sample_error
     chk["baseline_roughness"] = base.m
     ctx.check = chk
     ctx.numbers["heldout"] = {k: chk[k] for k in ("photos", "ours", "baseline", "oracle",
-                                                 "per_photo", "baseline_in_sample")}
+                                                 "per_photo", "baseline_in_sample", "metric")
+                              if chk.get(k) is not None}
     if chk["baseline"] is not None and chk["ours"] > chk["baseline"]:
-        ctx.warn(f"held-out photos: the reconstruction ({100 * chk['ours']:.1f} %) predicts them "
+        them = "it" if len(chk["photos"]) == 1 else "them"
+        ctx.warn(f"held-out photo{'' if them == 'it' else 's'}: the reconstruction "
+                 f"({100 * chk['ours']:.1f} %) predicts {them} "
                  f"worse than the flat-normal Lambert baseline ({100 * chk['baseline']:.1f} %); "
                  "more photos, or photos nearer the highlights, usually help")
 
 
 def stage_surface(ctx: RunContext) -> None:
     """Confidence-weighted Poisson integration of the normals (Sec. 5.1): ``surface/``."""
+    from uvbrdf.apply.model import albedo_texture, surface_weights_of
     from uvbrdf.common.colour import linear_to_srgb8, write_png
     from uvbrdf.surface.mesh import (
-        albedo_map,
         save_mesh,
         surface_from_reconstruction,
         surface_image,
@@ -436,16 +575,18 @@ def stage_surface(ctx: RunContext) -> None:
     )
 
     rec = ctx.rec
-    height = surface_from_reconstruction(rec, "confidence")
+    height = surface_from_reconstruction(rec, surface_weights_of(rec))
     np.save(ctx.path("surface/height.npy"), height)
-    mesh = surface_mesh(rec, height, "albedo")
+    alb = albedo_texture(rec)
+    tex = linear_to_srgb8(alb / max(1.0, _pctl99(alb)))
+    mesh = surface_mesh(rec, height, tex)
     save_mesh(mesh, ctx.path("surface/surface.ply"))
     save_mesh(mesh, ctx.path("surface/surface.obj"))
-    write_png(ctx.path("surface/albedo.png"), linear_to_srgb8(albedo_map(rec)))
+    write_png(ctx.path("surface/albedo.png"), tex)
     ctx.height = height
     if ctx.options.surface_image:
         try:
-            img = surface_image(rec, height, "albedo", window_size=(800, 600))
+            img = surface_image(rec, height, tex, window_size=(800, 600))
         except Exception as e:  # noqa: BLE001 - no OpenGL for VTK: the report says so
             ctx.warn(f"3-D surface not rendered ({type(e).__name__}: {e})")
         else:
@@ -453,6 +594,13 @@ def stage_surface(ctx: RunContext) -> None:
             ctx.images["surface"] = img
     ctx.numbers["surface"] = {"relief_range_mm": float(np.ptp(height)) * 1e3,
                               "relief_rms_mm": float(np.std(height)) * 1e3}
+
+
+def _pctl99(a: NDArray) -> float:
+    """The 99th percentile of the finite values (0 when there are none)."""
+    v = np.asarray(a, np.float64)
+    v = v[np.isfinite(v)]
+    return float(np.percentile(v, 99)) if v.size else 0.0
 
 
 def stage_relight(ctx: RunContext) -> None:
@@ -482,15 +630,17 @@ def stage_relight(ctx: RunContext) -> None:
 
 def stage_traits(ctx: RunContext) -> None:
     """Material-trait maps (Sec. 5.2, Fig. 7) from the dictionary's labels: ``traits/``."""
-    from uvbrdf.apply.traits import trait_false_colour, trait_maps, trait_segmentation
+    from uvbrdf.apply.model import is_few_photo, model_traits
+    from uvbrdf.apply.traits import trait_false_colour, trait_segmentation
     from uvbrdf.common.colour import write_png
     from uvbrdf.library.core import TRAITS
 
-    m = trait_maps(ctx.rec, ctx.library)
+    m = model_traits(ctx.rec, ctx.library)
     seg = trait_segmentation(m)
     np.save(ctx.path("traits/traits.npy"), m)
     write_png(ctx.path("traits/traits.png"), trait_false_colour(m))
-    summary = {"groups": list(TRAITS), "weighting": "energy",
+    summary = {"groups": list(TRAITS),
+               "weighting": "glTF metallic and smoothness" if is_few_photo(ctx.rec) else "energy",
                "area_fraction": [float(np.mean(seg == i)) for i in range(len(TRAITS))],
                "mean_fraction": [float(v) for v in m.reshape(-1, len(TRAITS)).mean(0)]}
     ctx.path("traits/traits.json").write_text(json.dumps(summary, indent=1))
@@ -499,14 +649,13 @@ def stage_traits(ctx: RunContext) -> None:
 
 
 def stage_report(ctx: RunContext) -> None:
-    """``report.html`` (:func:`uvbrdf.apply.report.build_report`) and ``run.json``."""
+    """``report.html`` (:func:`uvbrdf.apply.report.build_report`), written by
+    :func:`run_capture` once the run has ended, with the times of run.json."""
     from uvbrdf.apply.report import build_report
 
     ctx.numbers["versions"] = _versions()
-    ctx.numbers["timings_s"] = dict(ctx.timings)
     ctx.numbers["warnings"] = list(ctx.warnings)
-    html = build_report(ctx, progress=ctx.options.progress)
-    ctx.path("report.html").write_text(html, encoding="utf-8")
+    ctx.extra["report_html"] = build_report(ctx, progress=ctx.options.progress)
 
 
 #: The default stages, in order.  ``init`` (photos folder -> capture folder) belongs before
@@ -627,8 +776,6 @@ def run_capture(
             if bar is not None:
                 bar.set_description(f"stage {i + 1}/{len(todo)}: {st.name}")
             t = time.perf_counter()
-            if st.name == "report":
-                ctx.timings["total"] = round(t - t_all, 2)
             st.run(ctx)
             ctx.timings[st.name] = round(time.perf_counter() - t, 2)
             if bar is not None:
@@ -637,6 +784,12 @@ def run_capture(
         ctx.numbers["timings_s"] = dict(ctx.timings)
         ctx.numbers["files"] = sorted(ctx.files)
         ctx.numbers["source"] = str(src.absolute())
+        if "report_html" in ctx.extra:
+            from uvbrdf.apply.report import fill_timings
+
+            ctx.path("report.html").write_text(
+                fill_timings(ctx.extra.pop("report_html"), ctx.timings), encoding="utf-8")
+            ctx.numbers["files"] = sorted(ctx.files)
         ctx.path("run.json").write_text(json.dumps(ctx.numbers, indent=1, default=_json))
         _finish(work, out, force)
     except BaseException:

@@ -238,6 +238,7 @@ def _run_auto(stack, out: Path, final: Path, progress: bool) -> int:  # noqa: AN
           f"{cv['folds']}-fold leave-one-photo-out (one-standard-error rule)")
     for lv, mean, se in zip(m["levels"], cv["heldout_mean"], cv["heldout_se"], strict=True):
         print(f"  {lv:9s} held-out error {100 * mean:.1f} +- {100 * se:.1f} %")
-    shares = ", ".join(f"{k} {100 * v:.0f} %" for k, v in m["level_share"].items() if v > 0)
-    print(f"  level per region: {shares} of the pixels")
+    from uvbrdf.apply.model import few_photo_line
+
+    print("  " + few_photo_line(m))
     return 0

@@ -44,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="photos held out to check the result (default 4; 0 = none)")
     parser.add_argument("--intrinsics", default="auto", choices=["auto", "capture", "exif", "self"],
                         help="camera matrix source for the alignment (default auto)")
+    parser.add_argument("--model", default="auto", choices=["auto", "dictionary", "few-photo"],
+                        help="auto (default): the few-photo model for <= 12 kept photos, else "
+                             "the per-pixel dictionary fit of the paper")
     parser.add_argument("--no-image", action="store_true",
                         help="do not render the 3-D surface (no OpenGL needed)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -89,7 +92,8 @@ def options_from_args(args: argparse.Namespace) -> object:
                       resolution=args.resolution, holdout=args.holdout,
                       intrinsics=getattr(args, "intrinsics", "auto"),
                       surface_image=not args.no_image, reconstruct=rec,
-                      progress=not args.no_progress, tiles=tiles)
+                      progress=not args.no_progress, tiles=tiles,
+                      model=getattr(args, "model", "auto"))
 
 
 def summary_line(ctx: object) -> str:
@@ -107,10 +111,14 @@ def summary_line(ctx: object) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from uvbrdf.apply.model import few_photo_line, is_few_photo
     from uvbrdf.apply.run import run_capture
 
     ctx = run_capture(args.capture, args.out, options_from_args(args), force=args.force)
     for w in ctx.warnings:
         print(f"  warning: {w}")
+    if is_few_photo(ctx.rec):
+        ho = ctx.numbers.get("heldout") or {}
+        print("  " + few_photo_line(ctx.rec.meta, ho.get("ours"), ho.get("baseline")))
     print(summary_line(ctx))
     return 0
