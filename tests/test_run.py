@@ -153,6 +153,23 @@ def blank_panels(page: str, min_px: int = 40, share: float = 0.97) -> list[str]:
     return out
 
 
+def test_gltf_material_has_no_metal_specks(result) -> None:
+    """The glTF fit of the run's reconstruction: metallic is 0 or 1, and no metal pixel sits
+    among dielectric ones (before, texels the glTF model cannot reproduce took metallic
+    0.3-1.0 amid neighbours of 0.0-0.1 and rendered as dark specks)."""
+    from scipy.ndimage import uniform_filter
+
+    from uvbrdf.apply.pbr import fit_gltf_material
+    from uvbrdf.svbrdf.result import Reconstruction
+
+    m = fit_gltf_material(Reconstruction.load(result / "reconstruction.npz"))
+    met = m["metallic"]
+    assert set(np.unique(met).tolist()) <= {0.0, 1.0}
+    neighbours = np.rint(9 * uniform_filter(met.astype(float), 3, mode="constant") - met)
+    assert not np.any((met == 1) & (neighbours < 2)), neighbours[met == 1]
+    assert np.all(np.isfinite(m["base_color"])) and np.all(np.isfinite(m["roughness"]))
+
+
 def test_existing_output_is_refused(result, capture, capsys) -> None:
     before = (result / "run.json").read_bytes()
     assert main(["run", str(capture), "--out", str(result), *RUN_ARGS]) == 2
@@ -292,7 +309,7 @@ def test_nine_photos_run_the_few_photo_model_end_to_end(few_result) -> None:
     assert mat["fit"]["capture"]["rel_rmse"] < 0.6       # the glTF maps re-render the model
     assert "baseline_rel_rmse" not in mat["fit"]["capture"]
     # the one printed line: level shares and the held-out error against the baseline
-    line = [ln for ln in printed.splitlines() if "few-photo model:" in ln]
+    line = [ln for ln in printed.splitlines() if "few-photo model, level per region:" in ln]
     assert len(line) == 1 and "of the pixels" in line[0], printed
     assert f"held-out photo error {100 * ho['ours']:.1f} % vs the baseline " \
            f"{100 * ho['baseline']:.1f} %" in line[0]
@@ -314,7 +331,8 @@ def test_few_photo_report_sections(few_result) -> None:
     assert 'alt="level and observation maps"' in choice and "Level per pixel: " in choice
     assert "were seen validly" in choice or "Every pixel was seen validly" in choice
     held = page[page.index('<section id="heldout">'):page.index('<section id="surface">')]
-    assert "baseline: error" in held and "this reconstruction: error" in held
+    assert "(the baseline), fitted to the same photos" in held and "<td>this reconstruction" in held
+    assert "difference of each prediction from the photo" in held
     assert "99th percentile of the differences" in held
     assert "over the valid pixels" in page and "over all pixels" in page
     import re

@@ -322,7 +322,7 @@ def few_photo_line(meta: dict[str, Any], ours: float | None = None,
     """
     shares = ", ".join(f"{k} {100 * v:.0f} %" for k, v in (meta.get("level_share") or {}).items()
                        if v > 0)
-    out = f"few-photo model: {shares or 'no levels'} of the pixels; "
+    out = f"few-photo model, level per region: {shares or 'none'} of the pixels; "
     if ours is not None and baseline is not None:
         return out + (f"held-out photo error {100 * ours:.1f} % vs the baseline "
                       f"{100 * baseline:.1f} %")

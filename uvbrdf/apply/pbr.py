@@ -242,14 +242,13 @@ def _normal_equations(w: NDArray, res: NDArray, jb: NDArray, jm: NDArray, jr: ND
 
 
 def _fit_chunk(y: NDArray, w: NDArray, geo: tuple[NDArray, ...], cand: tuple[NDArray, ...],
-               iterations: int, metal_margin: float = 0.5) -> tuple[NDArray, NDArray]:
-    """Fit parameters (P, 5) to targets y (P, S, 3) with weights w; returns x and loss (P,).
+               iterations: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Fit parameters (P, 5) to targets y (P, S, 3) with weights w, once per branch: returns
+    the dielectric fit and loss (metallic 0) and the metal fit and loss (metallic 1).
 
-    The grid search keeps the best candidate of each branch (metallic 0 and 1); both are
-    polished and the better result is kept, so a coarse roughness grid that happens to favour
-    the wrong branch cannot trap the fit in it; the metal branch must beat the dielectric one
-    by the factor ``metal_margin`` (a mixture of dielectric lobes is otherwise often matched
-    about as well by a dark, partly metallic lobe, which renders as speckle).
+    The grid search keeps the best candidate of each branch; both are polished with their
+    metallic held at the branch's value, so a coarse roughness grid that happens to favour the
+    wrong branch cannot trap the fit in it, and the caller chooses the branch.
     """
     a, bb, met, rough = cand
     p = y.shape[0]
@@ -271,17 +270,45 @@ def _fit_chunk(y: NDArray, w: NDArray, geo: tuple[NDArray, ...], cand: tuple[NDA
         x[:, 3] = met[g]
         x[:, 4] = rough[g]
         starts.append(x)
+    lo = np.tile([0.0, 0, 0, 0, _R_MIN], (2 * p, 1))
+    hi = np.ones((2 * p, 5))
+    hi[:p, 3], lo[p:, 3] = 0.0, 1.0                 # each branch keeps its metallic
     x, cost = _polish(np.concatenate(starts), np.concatenate([y, y]), np.concatenate([w, w]),
-                      geo, iterations)
-    pick = cost[p:] < metal_margin * cost[:p]
-    return np.where(pick[:, None], x[p:], x[:p]), np.where(pick, cost[p:], cost[:p])
+                      geo, iterations, lo, hi)
+    return x[:p], cost[:p], x[p:], cost[p:]
 
 
-def _polish(x: NDArray, y: NDArray, w: NDArray, geo: tuple[NDArray, ...], iterations: int
-            ) -> tuple[NDArray, NDArray]:
-    """Levenberg-Marquardt on all five parameters, box-constrained; returns x and loss."""
+def _metal_pixels(metal_cost: NDArray, dielectric_cost: NDArray, margin: float,
+                  size: int = 3) -> NDArray[np.bool_]:
+    """(H, W) where the metal branch is used: where it beats the dielectric one by the factor
+    ``margin``, at the pixel and in the majority of its ``size`` x ``size`` neighbourhood.
+
+    Metallic is 0 or 1 for most real materials (glTF 2.0 specification, Sec. 3.9.2), and a
+    material covers more than one pixel; a texel whose BRDF neither branch reproduces (a
+    mixture of metal and dielectric exemplars, or brighter than glTF's bounded base colour
+    allows) would otherwise take the branch of its own noisy costs, and a metal pixel among
+    dielectric ones renders black away from its highlight: speckle.  A dielectric pick is never
+    overruled (a metal forced on a dielectric texel renders black as well).
+
+    Examples
+    --------
+    >>> c = np.ones((5, 5)); c[2, 2] = 0.1          # one pixel where the metal branch wins
+    >>> bool(_metal_pixels(c, np.ones((5, 5)), 0.5).any())
+    False
+    """
+    from scipy.ndimage import uniform_filter
+
+    pick = metal_cost < margin * dielectric_cost
+    return pick & (uniform_filter(pick.astype(np.float64), size, mode="nearest") > 0.5)
+
+
+def _polish(x: NDArray, y: NDArray, w: NDArray, geo: tuple[NDArray, ...], iterations: int,
+            lo: NDArray | None = None, hi: NDArray | None = None) -> tuple[NDArray, NDArray]:
+    """Levenberg-Marquardt on all five parameters, box-constrained (``lo`` / ``hi`` per
+    parameter, or per pixel and parameter; default [0, 1]); returns x and loss."""
     p = len(x)
-    lo = np.array([0, 0, 0, 0, _R_MIN])
+    lo = np.array([0, 0, 0, 0, _R_MIN]) if lo is None else lo
+    hi = np.ones(5) if hi is None else hi
     f, jb, jm, jr = _model(x, *geo, jacobian=True)
     res = f - y
     cost = np.einsum("psc,psc->p", w * res, res)
@@ -292,7 +319,7 @@ def _polish(x: NDArray, y: NDArray, w: NDArray, geo: tuple[NDArray, ...], iterat
         dg = np.maximum(np.einsum("pii->pi", jtj), 1e-300)
         delta = np.linalg.solve(jtj + (lam[:, None] * dg)[:, :, None] * eye,
                                 -jtr[..., None])[..., 0]
-        xn = np.clip(x + delta, lo, 1.0)
+        xn = np.clip(x + delta, lo, hi)
         last = it == iterations - 1
         out = _model(xn, *geo, jacobian=not last)
         rn = out[0] - y
@@ -319,11 +346,14 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
     highlight.  First a grid search over ``n_roughness`` perceptual roughnesses (0.03 .. 1,
     geometric steps) with metallic 0 or 1, where the model is linear in the base colour and each
     channel's base colour has a closed form (clipped to [0, 1]); then, from the best candidate
-    of each of the two branches, ``iterations`` Levenberg-Marquardt steps on all five parameters
-    (Marquardt 1963; analytic Jacobian, box [0, 1]), keeping the better of the two results; the
-    metal one only when its error is below ``metal_margin`` times the dielectric one's (glTF's
-    guidance: metallic is 0 or 1 for most real materials; a mixture of dielectric exemplars is
-    otherwise often matched about as well by a dark, partly metallic lobe).
+    of each of the two branches, ``iterations`` Levenberg-Marquardt steps on the base colour and
+    roughness with the branch's metallic held (Marquardt 1963; analytic Jacobian, box [0, 1]).
+    Metallic is 0 or 1 (glTF's guidance for most real materials; a mixture of dielectric
+    exemplars is otherwise often matched about as well by a dark, partly metallic lobe): the
+    metal branch where its error is below ``metal_margin`` times the dielectric one's, at the
+    pixel and in the majority of its 3 x 3 neighbourhood (:func:`_metal_pixels`), so that a texel
+    the glTF model cannot reproduce does not flip to a metal among dielectric neighbours and
+    render as a black speck.
     ``power`` is the compression: 1/3 the cube root, 1 plain least squares of the
     cosine-weighted BRDF (weights :math:`p^2 (y+\epsilon)^{2p-2}`).
 
@@ -360,8 +390,10 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
     cand = _candidates(cos_i, nl, nv, nh, vh, rough)
     h, w = rec.shape
     ab = rec.abundances.reshape(h * w, rec.n_exemplars, 3).astype(np.float64)
-    out = np.zeros((h * w, 5))
-    err = np.zeros(h * w)
+    fits = np.zeros((2, h * w, 5))      # dielectric, metal
+    costs = np.zeros((2, h * w))
+    norm = np.ones(h * w)
+    dead_all = np.zeros(h * w, bool)
     it = range(0, h * w, chunk)
     if progress:
         from tqdm.auto import tqdm
@@ -374,13 +406,17 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
         dead = ~(ym[:, 0, 0] > 0)  # no reflectance at all (e.g. a pixel no photo saw)
         ym[dead] = 1.0
         wgt = power**2 * (np.where(dead[:, None, None], 0.0, y) + 0.01 * ym) ** (2 * power - 2)
-        x, cost = _fit_chunk(np.where(dead[:, None, None], 0.0, y), wgt, geo, cand, iterations,
-                             metal_margin)
-        x[dead] = (0.0, 0.0, 0.0, 0.0, 1.0)
-        out[p0:p0 + chunk] = x
-        e_c = np.sqrt(cost / np.maximum(np.einsum("psc,psc->p", wgt, y * y), 1e-300))
-        e_c[dead] = np.nan
-        err[p0:p0 + chunk] = e_c
+        xd, cd, xm, cm = _fit_chunk(np.where(dead[:, None, None], 0.0, y), wgt, geo, cand,
+                                    iterations)
+        sl = slice(p0, p0 + chunk)
+        fits[0, sl], costs[0, sl], fits[1, sl], costs[1, sl] = xd, cd, xm, cm
+        norm[sl] = np.maximum(np.einsum("psc,psc->p", wgt, y * y), 1e-300)
+        dead_all[sl] = dead
+    metal = _metal_pixels(costs[1].reshape(h, w), costs[0].reshape(h, w), metal_margin).ravel()
+    out = np.where(metal[:, None], fits[1], fits[0])
+    out[dead_all] = (0.0, 0.0, 0.0, 0.0, 1.0)
+    err = np.sqrt(np.where(metal, costs[1], costs[0]) / norm)
+    err[dead_all] = np.nan
     out = out.reshape(h, w, 5)
     return {"base_color": out[..., :3].astype(F32), "metallic": out[..., 3].astype(F32),
             "roughness": out[..., 4].astype(F32), "fit_error": err.reshape(h, w).astype(F32)}

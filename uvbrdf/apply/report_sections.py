@@ -550,7 +550,8 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any,
         from uvbrdf.brdf.render import auto_exposure
 
         e = auto_exposure(meas)
-        panels = [("measured photo", meas, None)]
+        panels: list[tuple[str, NDArray[np.float64], str | None]] = [
+            ("measured photo", meas, None)]
         for key, label, who in (("pred", "this reconstruction", "ours"),
                                 ("pred_baseline", "baseline", "baseline")):
             if key not in check:
