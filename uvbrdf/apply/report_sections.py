@@ -460,7 +460,9 @@ def _in_sample_words(valid: float | None, every: float | None) -> str:
            "pixels (those neither clipped at white nor too dark: what the fit uses)")
     if every is not None and np.isfinite(every):
         out += (f" and by {_pct(every)} over all pixels of the sample (clipped and dark ones "
-                "included, each at its recorded value)")
+                "included, each at its recorded value; the fit was told to ignore those, so "
+                "this figure is large when many pixels are clipped or the sample's edges are "
+                "dark, and is no sign of a bad fit by itself)")
     return out + ". "
 
 
@@ -587,8 +589,9 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any,
             "difference of each prediction from the photo (bottom) as a share of the photo's "
             f"bright level (its 99th percentile); the colour scale ends at the "
             f"{diff_percentile:g}th percentile of the differences ({top:.1f} %), so a few "
-            "clipped or misaligned pixels do not wash it out. Black pixels are not valid "
-            "(clipped, dark or off the sample).") + img_tag(figure_data_uri(fig),
+            "clipped or misaligned pixels do not wash it out. Pixels that are not valid "
+            "(clipped, dark or off the sample) are black in the photos and left blank in the "
+            "differences.") + img_tag(figure_data_uri(fig),
                                                              "held-out photo")
     return section("Held-out photos", _p(words) + tab + _p(verdict) + fig_html, "heldout")
 
