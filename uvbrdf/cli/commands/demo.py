@@ -218,7 +218,8 @@ def run(args: argparse.Namespace) -> int:
     reg = {} if args.regularization == "cv" else {
         "regularization": parse_strength(args.regularization)}
     opts = RunOptions(pixel_size_m=args.mm_per_pixel * 1e-3, resolution=args.resolution,
-                      holdout=args.holdout, reconstruct=reg, progress=progress)
+                      holdout=args.holdout, reconstruct=reg, progress=progress,
+                      model="dictionary")            # the paper's fit, whatever the photo count
     title = f"uvbrdf demo: a simulated capture of {len(gt_names)} materials ({args.photos} photos)"
     ctx = run_capture(cap, out, opts, force=True,
                       context={"library": dictionary, "extra": {"title": title}},
