@@ -291,18 +291,24 @@ print(f"chapter ran in {time.time() - T0:.0f} s")
 # Otherwise (offline, and under the tests) they run on a **simulated stand-in**:
 # `uvbrdf.capture.fewphoto_scenes.fewphoto_scene("card")`, nine simulated photos of a printed
 # card with metallic ink, 8-bit, with clipped highlights and misregistration, and the cell
-# says so. Either way a photo is left out of the fit and re-rendered, beside the flat-normal
-# baseline (`uvbrdf.svbrdf.baseline`).
+# says so. Either way a photo is left out of the fit and re-rendered by three models fitted to
+# the other eight: the **few-photo model** (`uvbrdf.svbrdf.few_photo.fit_few_photo`, what
+# `uvbrdf run` uses for up to twelve photos: a nested family from the flat baseline up to
+# per-pixel normals and lobes, its level chosen by leave-one-photo-out, chapter 04 Sec. 10),
+# the dictionary reconstruction of Sec. 4 (Eqs. 4-7), and the flat-normal baseline
+# (`uvbrdf.svbrdf.baseline`). The flash power of a phone photo is unknown, so each
+# re-rendering is compared after the one brightness scale that fits the photo best, clipped
+# pixels counting as lower bounds (`uvbrdf.common.metrics.heldout_scaled_error`).
 
 # %%
 from uvbrdf.capture.fewphoto_scenes import fewphoto_scene  # noqa: E402
+from uvbrdf.capture.image_formation import saturated_mask  # noqa: E402
 from uvbrdf.capture.materialgan import import_materialgan  # noqa: E402
 from uvbrdf.capture.stack import crop_stack, photo_subset  # noqa: E402
-from uvbrdf.common.metrics import relative_rmse  # noqa: E402
 from uvbrdf.library.data import find_local_file  # noqa: E402
 from uvbrdf.svbrdf.baseline import fit_baseline  # noqa: E402
 from uvbrdf.svbrdf.evaluation import render_photos  # noqa: E402
-from uvbrdf.svbrdf.ground_truth import heldout_error  # noqa: E402
+from uvbrdf.svbrdf.few_photo import LEVELS, fit_few_photo, heldout_scaled_error  # noqa: E402
 
 found = find_local_file("materialgan-cards-blue", "camera_pos.txt")
 REAL = found is not None and all((found.parent / f"{i:02d}.png").is_file() for i in range(9))
@@ -322,38 +328,41 @@ st_real = crop_stack(st_real, slice((h_r - side) // 2, (h_r + side) // 2),
                      slice((w_r - side) // 2, (w_r + side) // 2))
 LEFT_OUT = st_real.n_photos // 2
 fit_q = np.setdiff1d(np.arange(st_real.n_photos), [LEFT_OUT])
-rec_real = reconstruct(photo_subset(st_real, fit_q), lib, progress=False)
-base_real = fit_baseline(photo_subset(st_real, fit_q))
-ho_real = {"reconstruction": heldout_error(rec_real, st_real, [LEFT_OUT]),
-           "flat baseline": heldout_error(base_real, st_real, [LEFT_OUT])}
-# the flash power of a phone photo is not known photo by photo, so the left-out photo is also
-# compared after the one brightness scale that fits it best (least squares over valid pixels)
+train_real = photo_subset(st_real, fit_q)
+fp_real = fit_few_photo(train_real, cv_pixels=side)
+rec_real = reconstruct(train_real, lib, progress=False)
+base_real = fit_baseline(train_real)
 obs_q, ok_q = st_real.intensities[LEFT_OUT], st_real.valid[LEFT_OUT]
-ho_scaled, ho_scale = {}, {}
-for name, model in (("reconstruction", rec_real), ("flat baseline", base_real)):
-    pred_q = render_photos(model, st_real, [LEFT_OUT])[0]
-    ho_scale[name] = float((pred_q[ok_q] * obs_q[ok_q]).sum() / (pred_q[ok_q] ** 2).sum())
-    ho_scaled[name] = relative_rmse(ho_scale[name] * pred_q, obs_q, ok_q)
+clip_q = saturated_mask(obs_q) & ~ok_q
+preds = {"few-photo model": fp_real.render_photo(st_real, LEFT_OUT),
+         "dictionary reconstruction": render_photos(rec_real, st_real, [LEFT_OUT])[0],
+         "flat baseline": render_photos(base_real, st_real, [LEFT_OUT])[0]}
+ho_real = {k: heldout_scaled_error(p, obs_q, ok_q, clip_q)[0] for k, p in preds.items()}
+ho_scale = {k: float((p[ok_q] * obs_q[ok_q]).sum() / (p[ok_q] ** 2).sum())
+            for k, p in preds.items()}
+shares = ", ".join(f"{lv} {100 * v:.0f} %" for lv, v in fp_real.meta["level_share"].items()
+                   if v > 0)
 print(f"{side} x {side} px of the centre; fitted {fit_q.size} photos, photo {LEFT_OUT} left out; "
-      "its re-rendering error (relative RMSE), as rendered / after the best brightness scale: "
-      + ", ".join(f"{k} {v:.3f} / {ho_scaled[k]:.3f} (scale {ho_scale[k]:.3g})"
-                  for k, v in ho_real.items()))
+      "its re-rendering error (relative RMSE after the best brightness scale): "
+      + ", ".join(f"{k} {v:.3f}" for k, v in ho_real.items())
+      + f"; few-photo levels: {shares}")
 
 # %%
 lbl = "real" if REAL else "SIMULATED stand-in"
 ext_r = 1e3 * st_real.pixel_size * np.array([0, side, side, 0])
-pred = ho_scale["reconstruction"] * render_photos(rec_real, st_real, [LEFT_OUT])[0]
 top = max(float(np.percentile(st_real.intensities[LEFT_OUT], 99.5)), 1e-12)
-fig, ax = plt.subplots(1, 4, figsize=(13, 3.3))
-ax[0].imshow(np.clip(st_real.intensities[fit_q[0]] / top, 0, 1) ** (1 / 2.2), extent=ext_r)
-ax[0].set_title(f"{lbl}: photo {fit_q[0]} (fitted)", fontsize=9)
-ax[1].imshow(np.clip(st_real.intensities[LEFT_OUT] / top, 0, 1) ** (1 / 2.2), extent=ext_r)
-ax[1].set_title(f"{lbl}: photo {LEFT_OUT} (left out)", fontsize=9)
-ax[2].imshow(np.clip(pred / top, 0, 1) ** (1 / 2.2), extent=ext_r)
-ax[2].set_title(f"re-rendered from the other photos (best scale)\nrel. RMSE "
-                f"{ho_scaled['reconstruction']:.3f}", fontsize=9)
-ax[3].imshow(normals_to_rgb(rec_real.normals), extent=ext_r)
-ax[3].set_title("normals, $(\\mathbf{n}+1)/2$", fontsize=9)
+fig, ax = plt.subplots(1, 5, figsize=(16, 3.5))
+ax[0].imshow(np.clip(st_real.intensities[LEFT_OUT] / top, 0, 1) ** (1 / 2.2), extent=ext_r)
+ax[0].set_title(f"{lbl}: photo {LEFT_OUT} (left out)", fontsize=9)
+for a, (name, p) in zip(ax[1:4], preds.items(), strict=True):
+    a.imshow(np.clip(ho_scale[name] * p / top, 0, 1) ** (1 / 2.2), extent=ext_r)
+    a.set_title(f"{name}, fitted to the other {fit_q.size}\nrel. RMSE {ho_real[name]:.3f} "
+                "(best scale)", fontsize=9)
+im = ax[4].imshow(fp_real.level, cmap="viridis", vmin=-0.5, vmax=len(LEVELS) - 0.5,
+                  extent=ext_r, interpolation="nearest")
+ax[4].set_title("few-photo model: level per pixel", fontsize=9)
+cb = fig.colorbar(im, ax=ax[4], ticks=range(len(LEVELS)), fraction=0.046)
+cb.ax.set_yticklabels(LEVELS, fontsize=8)
 for a in ax:
     a.set_xlabel("x (mm)")
 ax[0].set_ylabel("y (mm)")
@@ -361,19 +370,19 @@ fig.tight_layout()
 plt.show()
 
 # %%
+best = min(ho_real, key=ho_real.get)
+e_fp, e_rec, e_base = (ho_real[k] for k in preds)
 say(f"""
-    On the {lbl} capture, as rendered, the left-out photo's relative RMSE is
-    {ho_real['reconstruction']:.3f} for the dictionary reconstruction and
-    {ho_real['flat baseline']:.3f} for the flat-normal baseline: the brightness scale that fits
-    the photo best is {ho_scale['reconstruction']:.3g} for the reconstruction and
-    {ho_scale['flat baseline']:.3g} for the baseline, i.e. the reconstruction predicts it
-    {1 / ho_scale['reconstruction']:.0f} times too bright. After that scale the two are at
-    {ho_scaled['reconstruction']:.3f} and {ho_scaled['flat baseline']:.3f}. With {fit_q.size}
-    photos the level a ten-exemplar mixture per pixel reaches under a new flash position is
-    barely constrained; chapter 04 (Secs. 7 and 10) measures this regime and the models made
-    for it.
+    On the {lbl} capture the left-out photo's relative RMSE after its best brightness scale is
+    {e_fp:.3f} for the few-photo model, {e_rec:.3f} for the dictionary reconstruction and
+    {e_base:.3f} for the flat-normal baseline; the lowest is the {best}'s. The few-photo model
+    chose its levels by leave-one-photo-out on the {fit_q.size} photos it saw ({shares} of the
+    pixels): with so few photos a ten-exemplar mixture per pixel is barely constrained under a
+    new flash position, and the nested model adds freedom only where the left-out photos
+    showed a gain (chapter 04, Secs. 7 and 10).
     """)
-assert all(np.isfinite(v) and v > 0 for v in ho_real.values()), ho_real
-assert np.all(np.isfinite(rec_real.normals))
-assert min(ho_scaled.values()) < 1.0, ho_scaled  # the left-out photo is predicted at all
+assert all(np.isfinite(v) and 0 < v < 1 for v in ho_real.values()), ho_real
+assert np.all(np.isfinite(fp_real.normals)) and np.all(np.isfinite(rec_real.normals))
+# the few-photo model contains the baseline and keeps it unless the held-out photos show a gain
+assert ho_real["few-photo model"] <= 1.05 * ho_real["flat baseline"], ho_real
 print(f"section 6 on the {lbl} capture; chapter ran in {time.time() - T0:.0f} s")

@@ -909,6 +909,8 @@ WRITERS: dict[str, tuple[Callable[[Base, Path, Path], list[str]], str]] = {
                                   S(o)], "file"),
     "target": (lambda b, w, o: ["target", "--paper", "A5", "--dpi", "20", "--out", S(o)],
                "file"),
+    "recover": (lambda b, w, o: ["recover", S(_csv(_mkdir(w / "in"), GOOD_ROWS)), "--library",
+                                 "synthetic", *COARSE, "--out", S(o), "--no-progress"], "file"),
     "init": (lambda b, w, o: ["init", S(_tiny_photos(_mkdir(w / "in"))), "--out", S(o),
                               "--no-progress"], "folder"),
     "calibrate": (lambda b, w, o: ["calibrate", S(_tiny_photos(_mkdir(w / "in"))), "--board",
@@ -993,7 +995,7 @@ def test_every_writer_refuses_an_existing_output(command: str, base: Base, tmp_p
         assert main(argv(base, w, out)) == 0, capsys.readouterr().err
         capsys.readouterr()
     elif kind == "file":
-        suffix = {"target": ".pdf", "align": ".npz"}.get(command, ".json")
+        suffix = {"target": ".pdf", "align": ".npz", "recover": ".npz"}.get(command, ".json")
         out = w / f"out{suffix}"
         _uvbrdf_json(out.with_suffix(".json"))
         if suffix == ".npz":

@@ -355,8 +355,11 @@ def test_capture_warnings_open_the_report(tmp_path) -> None:
     cap = write_fewphoto_capture(tmp_path / "cap", resolution=12)
     stages = [s for s in DEFAULT_STAGES if s.name in ("align", "report")]
     note = "3 photos have no exposure in their EXIF; assumed equal"
+    doc = json.loads((cap / "capture.json").read_text())
+    doc["intake"] = {"warnings": [note]}              # as `uvbrdf init` records them
+    (cap / "capture.json").write_text(json.dumps(doc))
     run_capture(cap, tmp_path / "out", RunOptions(pixel_size_m=0.08 / 12, progress=False),
-                stages=stages, context={"numbers": {"capture_warnings": [note]}})
+                stages=stages)
     page = (tmp_path / "out" / "report.html").read_text(encoding="utf-8")
     box = page[page.index('id="warnings"'):page.index("</div>", page.index('id="warnings"'))]
     assert "What to know about this capture" in box and note in box

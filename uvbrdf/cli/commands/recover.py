@@ -58,6 +58,9 @@ def run(args: argparse.Namespace) -> int:
     from uvbrdf.common.outputs import OutputTransaction
 
     out = Path(args.out)
+    if out.is_dir():
+        raise UvbrdfError(f"--out {out}: is a folder, where the recovered BRDF's file is "
+                          f"expected; give a file name, e.g. --out {out / 'recovered.npz'}")
     if out.suffix not in OUT_SUFFIXES:
         raise UvbrdfError(f"--out {out}: give a .binary (MERL file) or .npz (table) path")
     theta_h, values, td_file = read_samples(Path(args.samples))
