@@ -31,7 +31,7 @@ from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import angular_error
 from uvbrdf.svbrdf.search import PAPER_SCHEDULE, candidate_normals, design_matrix, slice_bank
-from uvbrdf.svbrdf.solver import _refine, _search_tiles, _solve, _tile_data
+from uvbrdf.svbrdf.solver import refine, search_tiles, solve, tile_data
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -41,7 +41,7 @@ from _common import machine_info, peak_rss_mib, write_json  # noqa: E402
 def reference_pixel_loop(stack, table, grid, opts: ReconstructOptions) -> np.ndarray:
     """Straightforward Sec. 4: every pixel, every level, every candidate, scipy NNLS per channel."""
     bank = slice_bank(table, grid, capture_theta_d_max(stack))
-    t = _tile_data(stack, slice(None), stack.valid)
+    t = tile_data(stack, slice(None), stack.valid)
     normals = np.tile(np.array([0, 0, 1], np.float32), (t.obs.shape[0], 1))
     for p in range(t.obs.shape[0]):
         n = normals[p:p + 1]
@@ -121,18 +121,18 @@ def main(argv: list[str] | None = None) -> int:
                                   workers=1)
     # each timed five times, the fastest kept (timeit's convention: the others measure the
     # machine's other work)
-    t_vec = _best_of(5, lambda: _solve(crop, bank, crop.valid, one_pass, 0.0))
+    t_vec = _best_of(5, lambda: solve(crop, bank, crop.valid, one_pass, 0.0))
     t_ref = _best_of(5, lambda: reference_pixel_loop(crop, table, res.grid, one_pass))
     # the default search (peak start, scale refit, repeats, restarts, then the
     # Levenberg-Marquardt refinement) on the same crop
     fast = replace(opts, workers=1)
 
     def default_search() -> None:
-        state = _solve(crop, bank, crop.valid, fast, 0.0)
-        _refine(bank, fast, state, _search_tiles(crop, crop.valid, fast))
+        state = solve(crop, bank, crop.valid, fast, 0.0)
+        refine(bank, fast, state, search_tiles(crop, crop.valid, fast))
 
     t_fast = _best_of(5, default_search)
-    t_grid = _best_of(5, lambda: _solve(crop, bank, crop.valid, fast, 0.0))
+    t_grid = _best_of(5, lambda: solve(crop, bank, crop.valid, fast, 0.0))
     print(f"crop {c} x {c}: reference {t_ref:.2f} s, vectorised full-NNLS search {t_vec:.3f} s "
           f"({t_ref / t_vec:.0f}x), default search {t_fast:.3f} s ({t_ref / t_fast:.0f}x; its "
           f"grid search alone {t_grid:.3f} s, {t_ref / t_grid:.0f}x)")

@@ -170,7 +170,7 @@ def kernel_section(size: int, photos: int, n_cand: int, repeat: int, peak_n: int
     from uvbrdf.library.core import load_library
     from uvbrdf.svbrdf.kernel import score_at
     from uvbrdf.svbrdf.search import slice_bank
-    from uvbrdf.svbrdf.solver import _fit_tile, _tile_data
+    from uvbrdf.svbrdf.solver import _fit_tile, tile_data
 
     lib = load_library("synthetic", "medium", progress=False)
     scene = make_scene("default", lib, size_mm=100, resolution=size, seed=0)
@@ -180,7 +180,7 @@ def kernel_section(size: int, photos: int, n_cand: int, repeat: int, peak_n: int
     k = 10
     bank = slice_bank(np.ascontiguousarray(lib.table[:: max(1, len(lib.names) // k)][:k]),
                       lib.grid, capture_theta_d_max(stack))
-    t = _tile_data(stack, slice(None), stack.valid)
+    t = tile_data(stack, slice(None), stack.valid)
     p = t.obs.shape[0]
     flat = np.tile(np.array([0, 0, 1], np.float32), (p, 1))
     c, _ = _fit_tile(bank, t, flat, None, "gain")

@@ -25,7 +25,7 @@ from uvbrdf.capture.align import (
     project_points,
 )
 from uvbrdf.capture.capture_io import CameraModel, read_capture, read_photo, write_capture
-from uvbrdf.capture.pose import _apply_h
+from uvbrdf.capture.pose import apply_homography
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.capture.target import albedo_at, default_layout
 from uvbrdf.cli.main import main as cli_main
@@ -81,7 +81,8 @@ def test_warped_target_corners_and_identity(page, roll: float, C: list[float]) -
     err = []
     for bid, d in det.items():
         np.testing.assert_allclose(d.object_points, lay.board(bid).corners())
-        err.append(np.sum((d.image_points - _apply_h(H, d.object_points[:, :2])) ** 2, axis=1))
+        proj = apply_homography(H, d.object_points[:, :2])
+        err.append(np.sum((d.image_points - proj) ** 2, axis=1))
     e = np.concatenate(err)
     assert np.sqrt(e.mean()) < 0.1, f"corner RMS {np.sqrt(e.mean()):.3f} px"
     assert np.sqrt(e.max()) < 0.3
@@ -96,7 +97,7 @@ def test_cut_boards_are_not_misidentified(page) -> None:
     det = detect_boards(warped_view(page, H), lay)
     assert sorted(det) == ["TL", "TR"]  # BL and BR run off the bottom of the photo
     for d in det.values():
-        assert np.max(np.abs(d.image_points - _apply_h(H, d.object_points[:, :2]))) < 0.3
+        assert np.max(np.abs(d.image_points - apply_homography(H, d.object_points[:, :2]))) < 0.3
 
 
 # -- real photos -----------------------------------------------------------------------------------

@@ -20,11 +20,11 @@ from uvbrdf.capture.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import capture_theta_d_max
 from uvbrdf.library.core import Library
 from uvbrdf.svbrdf.cross_validation import (
-    _cross_validate,
     _fit_per_fold,
     _fit_stacked,
-    _folds,
     _stacked_folds,
+    cross_validate,
+    photo_folds,
 )
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.search import slice_bank
@@ -68,7 +68,7 @@ def few_capture():
 
 def test_stacked_folds_mask_only_the_held_out_photos(few_capture):
     stack, _ = few_capture
-    folds = _folds(stack.n_photos, ReconstructOptions())
+    folds = photo_folds(stack.n_photos, ReconstructOptions())
     tall, vt, wts = _stacked_folds(stack, stack.valid, folds)
     h = stack.shape[0]
     assert tall.shape == (h * len(folds), stack.shape[1]) and wts.shape[1] == h * len(folds)
@@ -83,15 +83,15 @@ def test_stacked_folds_mask_only_the_held_out_photos(few_capture):
 
 def test_stacked_cv_gives_the_per_fold_errors(few_capture):
     stack, bank = few_capture
-    # the cross-validation's own iteration cap, so that _cross_validate is comparable
+    # the cross-validation's own iteration cap, so that cross_validate is comparable
     opts = ReconstructOptions(cv_models=((3, 1.0), (2, 1.0), (1, 0.0)), workers=1, max_iter=16)
-    folds = _folds(stack.n_photos, opts)
+    folds = photo_folds(stack.n_photos, opts)
     models = [(3, 1.0), (2, 1.0), (1, 0.0)]
     held_s, train_s = _fit_stacked(stack, stack.valid, bank, folds, models, opts)
     held_p, train_p = _fit_per_fold(stack, stack.valid, bank, folds, models, opts)
     np.testing.assert_allclose(held_s, held_p, rtol=1e-4)
     np.testing.assert_allclose(train_s, train_p, rtol=1e-4)
-    cv = _cross_validate(stack, bank, stack.valid, opts)
+    cv = cross_validate(stack, bank, stack.valid, opts)
     np.testing.assert_allclose(cv["heldout_error"], held_p.mean(axis=1), rtol=1e-4)
 
 

@@ -13,8 +13,8 @@ import uvbrdf.capture.capture_io as cio
 import uvbrdf.capture.photo_io as photo_io
 from uvbrdf.capture.capture_io import (
     CameraModel,
-    _parse_exif_jpeg,
     intrinsics_from_exif,
+    parse_exif_jpeg,
     read_capture,
     read_exif,
     read_photo,
@@ -224,7 +224,7 @@ def test_exif_of_phone_photos(shared_dir: Path) -> None:
     assert e["iso"] == 100.0 and e["make"] == "HUAWEI"
     assert (e["width"], e["height"]) == (800, 600)
     # the fallback parser reads the same tags
-    tags = _parse_exif_jpeg((d / "colorcard_low" / "10.jpg").read_bytes())
+    tags = parse_exif_jpeg((d / "colorcard_low" / "10.jpg").read_bytes())
     assert tags[0x829A] == pytest.approx(0.6) and tags[0x920A] == pytest.approx(3.95)
     assert tags[0xA405] == 27 and tags[0x8827] == 100
     Kx = intrinsics_from_exif(e["focal_mm"], 800, 600, focal_35mm=e["focal_35mm"])
@@ -251,12 +251,12 @@ def test_intrinsics_from_exif(tmp_path: Path) -> None:
     want = {"width": 8, "height": 6, "make": "TestCam", "focal_35mm": 26.0, "exposure_s": 0.004,
             "iso": 400.0}
     assert read_exif(tmp_path / "e.jpg") == pytest.approx(want)
-    tags = _parse_exif_jpeg((tmp_path / "e.jpg").read_bytes())  # no-Pillow fallback
+    tags = parse_exif_jpeg((tmp_path / "e.jpg").read_bytes())  # no-Pillow fallback
     assert (tags[0x010F], tags[0xA405], tags[0x8827]) == ("TestCam", 26, 400)
     assert tags[0x829A] == pytest.approx(0.004)
     png = write_photo(tmp_path / "noexif.png", np.zeros((2, 3)), "srgb8")
     assert read_exif(png) == {"width": 3, "height": 2}
-    assert _parse_exif_jpeg(png.read_bytes()) == {}
+    assert parse_exif_jpeg(png.read_bytes()) == {}
 
 
 def test_unknown_key_suggests_the_known_one(tmp_path: Path) -> None:

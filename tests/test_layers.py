@@ -6,7 +6,15 @@ from pathlib import Path
 
 import pytest
 
-from uvbrdf.layers import LAYERS, layer_of, may_import, module_imports, module_name
+from uvbrdf.layers import (
+    LAYERS,
+    import_graph,
+    layer_of,
+    may_import,
+    module_imports,
+    module_name,
+    private_imports,
+)
 
 PKG = Path(__file__).resolve().parents[1] / "uvbrdf"
 
@@ -53,3 +61,108 @@ def test_architecture_module_table_is_current():
     tool = PKG.parent / "tools" / "import_graph.py"
     out = subprocess.run([sys.executable, str(tool), "--check"], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+#: underscore names still taken across modules by files that other work is rewriting this
+#: release (the few-photo model, the forward model's callers, sampling, the report): the public
+#: names they should take instead come with those rewrites.  (file below uvbrdf/, name)
+PRIVATE_IMPORTS_PENDING = {
+    ("apply/report_sections.py", "_display8"), ("apply/report_sections.py", "_imshow_map"),
+    ("apply/report_sections.py", "_map_axes"), ("apply/report_sections.py", "_p"),
+    ("apply/report_sections.py", "_pctl"),
+    ("capture/rectify.py", "_sample"),
+    ("capture/simulate.py", "_heightfield_hits"), ("capture/simulate.py", "_Texture"),
+    ("sampling/identify.py", "_floor_limit"), ("sampling/identify.py", "_line"),
+    ("sampling/identify.py", "_SLICES"), ("sampling/identify.py", "_TINY"),
+    ("sampling/identify.py", "_check_batch"), ("sampling/identify.py", "_check_theta_d"),
+    ("sampling/identify.py", "_Slice"), ("sampling/identify.py", "_slice"),
+    ("sampling/identify_line.py", "_TINY"), ("sampling/identify_line.py", "_check_channels"),
+    ("sampling/identify_line.py", "_check_theta_d"), ("sampling/identify_line.py", "_Slice"),
+    ("sampling/identify_line.py", "_slice"),
+    ("sampling/loo.py", "_tqdm"),
+    ("sampling/operators.py", "_INTERP"), ("sampling/operators.py", "_check_grid"),
+    ("sampling/operators.py", "_rng"), ("sampling/operators.py", "_shape"),
+    ("sampling/optimal_design.py", "_check_grid"), ("sampling/optimal_design.py", "_rng"),
+    ("sampling/transfer.py", "_per_material_errors"), ("sampling/transfer.py", "_tqdm"),
+}
+
+
+def test_no_module_imports_another_modules_private_names():
+    """What a module needs from another is that module's public face (its engines' documented
+    functions), never its underscore names (uvbrdf.layers.private_imports)."""
+    bad, pending = [], set()
+    for path in MODULES:
+        rel = str(path.relative_to(PKG))
+        for line, mod, name in private_imports(path, PKG.parent):
+            if (rel, name) in PRIVATE_IMPORTS_PENDING or rel.startswith("svbrdf/few_photo"):
+                pending.add((rel, name))   # few_photo*.py: being split, its imports with it
+            else:
+                bad.append(f"{rel}:{line}: {name} from {mod}")
+    assert not bad, "private names imported across modules: " + "; ".join(bad)
+    # the allow-list shrinks as those files are rewritten: no stale entries
+    assert PRIVATE_IMPORTS_PENDING <= pending, sorted(PRIVATE_IMPORTS_PENDING - pending)
+
+
+def test_the_private_import_checker_catches_one(tmp_path):
+    pkg = tmp_path / "uvbrdf" / "svbrdf"
+    pkg.mkdir(parents=True)
+    bad = pkg / "bad.py"
+    bad.write_text("from .solver import _solve, solve\nfrom uvbrdf.errors import __doc__\n")
+    assert private_imports(bad, tmp_path) == [(1, "uvbrdf.svbrdf.solver", "_solve")]
+
+
+#: import circles still open (sampling/priors <-> sampling/recover is being broken by the
+#: rewrite of sampling/); each as the sorted tuple of its modules
+CYCLES_PENDING = {("uvbrdf.sampling.priors", "uvbrdf.sampling.recover")}
+
+
+def test_no_import_circles():
+    """No module reaches itself through the imports of the package (function-level imports
+    included): each engine can be read, and tested, before the ones that use it."""
+    graph = import_graph(PKG)
+    graph = {m: {n for n in deps if n in graph and n != m} for m, deps in graph.items()}
+    cycles = set()
+    for comp in _strongly_connected(graph):
+        if len(comp) > 1:
+            cycles.add(tuple(sorted(comp)))
+    assert cycles <= CYCLES_PENDING, sorted(cycles - CYCLES_PENDING)
+
+
+def _strongly_connected(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Tarjan's strongly connected components (Tarjan 1972, SIAM J. Comput. 1(2)), iteratively."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    on: set[str] = set()
+    stack: list[str] = []
+    out: list[list[str]] = []
+    for root in graph:
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            w = next(it, None)
+            if w is None:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
+                if low[v] == index[v]:
+                    comp = []
+                    while True:
+                        x = stack.pop()
+                        on.discard(x)
+                        comp.append(x)
+                        if x == v:
+                            break
+                    out.append(comp)
+            elif w not in index:
+                index[w] = low[w] = len(index)
+                stack.append(w)
+                on.add(w)
+                work.append((w, iter(sorted(graph[w]))))
+            elif w in on:
+                low[v] = min(low[v], index[w])
+    return out

@@ -219,30 +219,30 @@ def test_pixelwise_schedule_and_start(lib: Library, noiseless) -> None:
     start is closer to the truth than flat, and the search from it ends better than from flat."""
     from uvbrdf.capture.stack import capture_theta_d_max
     from uvbrdf.svbrdf.search import slice_bank
-    from uvbrdf.svbrdf.solver import _search_tiles, _solve, _start_normals
+    from uvbrdf.svbrdf.solver import _start_normals, search_tiles, solve
 
     stack, gt = noiseless
     rows = [lib.names.index(n) for n in gt.material_names]
     bank = slice_bank(lib.table[rows], lib.grid, capture_theta_d_max(stack))
     n_gt = gt.normals.reshape(-1, 3)
     flat_err = np.degrees(angular_error(np.array([0.0, 0.0, 1.0]), n_gt))
-    start = _start_normals(n_gt.shape[0], *_search_tiles(stack, stack.valid, ReconstructOptions()))
+    start = _start_normals(n_gt.shape[0], *search_tiles(stack, stack.valid, ReconstructOptions()))
     start_err = np.degrees(angular_error(start, n_gt))
     assert start_err.mean() < 0.6 * flat_err.mean(), (start_err.mean(), flat_err.mean())
     opts = ReconstructOptions(regularization=0.0, restarts=0)
-    st = _solve(stack, bank, stack.valid, opts, 0.0)
+    st = solve(stack, bank, stack.valid, opts, 0.0)
     hist = [h for h in st.history if "active" in h]
     assert hist[0]["active"] == 1.0 and hist[-1]["active"] > 0
     assert len(hist) < opts.max_iter                    # converged before the cap
     assert hist[-1]["mean_level"] == len(opts.schedule) - 1
     err = np.degrees(angular_error(st.normals, n_gt))
-    flat = _solve(stack, bank, stack.valid, ReconstructOptions(regularization=0.0, restarts=0,
+    flat = solve(stack, bank, stack.valid, ReconstructOptions(regularization=0.0, restarts=0,
                                                                start="flat"), 0.0)
     err_flat = np.degrees(angular_error(flat.normals, n_gt))
     assert err.mean() < 0.3 and err.mean() <= err_flat.mean() + 0.05, (err.mean(),
                                                                         err_flat.mean())
     # restarts never make a pixel's cost worse
-    st_r = _solve(stack, bank, stack.valid, ReconstructOptions(regularization=0.0, restarts=3,
+    st_r = solve(stack, bank, stack.valid, ReconstructOptions(regularization=0.0, restarts=3,
                                                                restart_factor=1.0), 0.0)
     assert np.nanmean(st_r.cost) <= np.nanmean(st.cost) * 1.0001
     with pytest.raises(UvbrdfError, match="start"):
@@ -259,31 +259,31 @@ def test_search_by_tile_equals_search_by_iteration(lib: Library, noiseless) -> N
     from uvbrdf.capture.stack import capture_theta_d_max
     from uvbrdf.svbrdf.search import slice_bank
     from uvbrdf.svbrdf.solver import (
+        SearchState,
         _fit_tiles,
         _pattern_search,
         _start_normals,
-        _State,
-        _tile_data,
-        _tiles,
+        row_tiles,
+        tile_data,
     )
 
     stack, gt = noiseless
     rows = [lib.names.index(n) for n in gt.material_names]
     bank = slice_bank(lib.table[rows], lib.grid, capture_theta_d_max(stack))
     opts = ReconstructOptions(regularization=0.0)
-    tiles = _tiles(stack, 3, 20_000)                     # a few rows per tile
+    tiles = row_tiles(stack, 3, 20_000)                     # a few rows per tile
     assert len(tiles) >= 4
     calls: list[int] = []
 
     def get(ti: int):
         calls.append(ti)
-        return _tile_data(stack, tiles[ti], stack.valid)
+        return tile_data(stack, tiles[ti], stack.valid)
 
     n0 = _start_normals(stack.shape[0] * stack.shape[1], tiles, get)
     c0, cost0 = _fit_tiles(bank, tiles, get, n0, None, opts.channels)
     ends = {}
     for by_tile in (False, True):
-        st = _State(n0.copy(), c0.copy(), cost0.copy())
+        st = SearchState(n0.copy(), c0.copy(), cost0.copy())
         lev = np.zeros(n0.shape[0], np.int16)
         calls.clear()
         _pattern_search(stack.shape, opts, st, lev, bank, tiles, get, None, bank.energy_weights(),
@@ -322,7 +322,7 @@ def test_in_sample_error_all_by_tile_equals_full_prediction(lib: Library, noisel
     from uvbrdf.capture.stack import capture_theta_d_max
     from uvbrdf.common.metrics import relative_rmse
     from uvbrdf.svbrdf.search import slice_bank
-    from uvbrdf.svbrdf.solver import _in_sample_sums, _predict, _search_tiles
+    from uvbrdf.svbrdf.solver import in_sample_sums, predict_intensities, search_tiles
 
     stack, _ = noiseless
     inten = stack.intensities.copy()
@@ -336,11 +336,11 @@ def test_in_sample_error_all_by_tile_equals_full_prediction(lib: Library, noisel
     bank = slice_bank(lib.table[rows], lib.grid, capture_theta_d_max(s))
     c = np.ascontiguousarray(r.abundances.reshape(n.shape[0], -1, 3) *
                              np.asarray(r.meta["flash_scale"], np.float32), np.float32)
-    source = _search_tiles(s, s.valid, ReconstructOptions(tile_elements=20_000))
+    source = search_tiles(s, s.valid, ReconstructOptions(tile_elements=20_000))
     assert len(source[0]) >= 3
     seen = np.all(np.isfinite(inten), axis=-1)
-    full = relative_rmse(_predict(s, bank, n, c, source[0]), inten, seen)
-    sums = np.sum([_in_sample_sums(s, bank, source[1](ti), n, c)
+    full = relative_rmse(predict_intensities(s, bank, n, c, source[0]), inten, seen)
+    sums = np.sum([in_sample_sums(s, bank, source[1](ti), n, c)
                    for ti in range(len(source[0]))], axis=0)
     assert np.sqrt(sums[0] / sums[1]) == pytest.approx(full, rel=1e-6)
     assert r.meta["in_sample_error_all"] == pytest.approx(full, rel=1e-4)
@@ -352,14 +352,14 @@ def test_unseen_rise_measures_the_lobe_beyond_the_observed_half_angles() -> None
     from test_normal_search import _toy_bank
 
     from uvbrdf.svbrdf.search import slice_bank
-    from uvbrdf.svbrdf.solver import _Tile, _unseen_rise
+    from uvbrdf.svbrdf.solver import Tile, _unseen_rise
 
     g, table = _toy_bank()                        # Lambert, sharp CT (m 0.2), broad CT (m 0.4)
     bank = slice_bank(table, g, np.radians(2.0))
     th = np.radians([[1.0, 8.0], [10.0, 20.0]])   # two pixels, two photos each
     half = np.stack([np.sin(th), np.zeros_like(th), np.cos(th)], -1).astype(np.float32)
     ones = np.ones((2, 2), np.float32)
-    t = _Tile(slice(0, 1), slice(0, 2), half, half, half, 0 * ones, np.ones((2, 2, 3), np.float32),
+    t = Tile(slice(0, 1), slice(0, 2), half, half, half, 0 * ones, np.ones((2, 2, 3), np.float32),
               np.zeros(2, np.float32), np.ones((2, 2, 3), np.float32), ones, np.ones(2))
     rise = _unseen_rise(bank, t, np.tile(np.array([0, 0, 1], np.float32), (2, 1)))
     assert rise.shape == (2, 3)

@@ -191,7 +191,7 @@ def test_prepare_transfer_checks_grids(ct_library):
 
 
 # ---- any Neural-BRDF zip and a user table as targets (library + CLI) --------------------------
-def _nbrdf_zip(path, n=3, seed=0):
+def nbrdf_zip(path, n=3, seed=0):
     rng = np.random.default_rng(seed)
     with zipfile.ZipFile(path, "w") as z:
         for i in range(n):
@@ -210,7 +210,7 @@ def _nbrdf_zip(path, n=3, seed=0):
 def test_any_nbrdf_zip_loads_and_caches(tmp_path, cache_dir):
     from uvbrdf.library.core import load_nbrdf_zip, load_source
 
-    zp = _nbrdf_zip(tmp_path / "other_db.zip")
+    zp = nbrdf_zip(tmp_path / "other_db.zip")
     lib = load_nbrdf_zip(zp, (8, 4, 4), progress=False)
     assert lib.names == ["mat0", "mat1", "mat2"] and lib.table.shape == (3, 128, 3)
     assert np.all(lib.table[:, Grid(8, 4, 4).above_horizon()] >= 0)
@@ -227,7 +227,7 @@ def test_cli_cross_library_on_a_zip_and_a_table(tmp_path, cache_dir):
     from uvbrdf.cli.main import main
     from uvbrdf.library.core import load_library
 
-    zp = _nbrdf_zip(tmp_path / "other_db.zip", n=4, seed=1)
+    zp = nbrdf_zip(tmp_path / "other_db.zip", n=4, seed=1)
     out = tmp_path / "res"
     rc = main(["loo", "--library", "synthetic", "--resolution", "8,4,4", "--targets", str(zp),
                "--methods", "univariate", "--priors", "none,robust", "--samples", "6",

@@ -90,6 +90,15 @@ def module_name(path: Path, root: Path) -> str:
     return ".".join(parts)
 
 
+def _from_module(node: ast.ImportFrom, package: str) -> str:
+    """The dotted module a ``from ... import`` in ``package`` names (relative ones resolved)."""
+    if not node.level:
+        return node.module or ""
+    base = package.split(".")
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def module_imports(path: Path, root: Path) -> list[tuple[int, str]]:
     """Every ``uvbrdf`` module the file at ``path`` imports, anywhere in it, with line numbers.
 
@@ -111,14 +120,36 @@ def module_imports(path: Path, root: Path) -> list[tuple[int, str]]:
         if isinstance(node, ast.Import):
             out += [(node.lineno, a.name) for a in node.names if a.name.startswith("uvbrdf")]
         elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")
-                base = base[: len(base) - (node.level - 1)]
-                name = ".".join(base + ([node.module] if node.module else []))
-            else:
-                name = node.module or ""
+            name = _from_module(node, package)
             if name == "uvbrdf" or name.startswith("uvbrdf."):
                 out.append((node.lineno, name))
+    return out
+
+
+def private_imports(path: Path, root: Path) -> list[tuple[int, str, str]]:
+    """The underscore names the file at ``path`` takes from another ``uvbrdf`` module, with line
+    numbers: ``(line, module, name)`` for every ``from uvbrdf.x import _name`` anywhere in it.
+
+    A module's underscore names are its own business; what another module needs from it is
+    its public face.  Dunder names (``__version__``) are public.
+
+    Examples
+    --------
+    >>> import uvbrdf.svbrdf.pipeline as m
+    >>> private_imports(Path(m.__file__), Path(m.__file__).parents[2])
+    []
+    """
+    tree = ast.parse(path.read_text(), filename=str(path))
+    me = module_name(path, root)
+    package = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
+    out: list[tuple[int, str, str]] = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.ImportFrom):
+            continue
+        name = _from_module(node, package)
+        if (name == "uvbrdf" or name.startswith("uvbrdf.")) and name != me:
+            out += [(node.lineno, name, a.name) for a in node.names
+                    if a.name.startswith("_") and not a.name.startswith("__")]
     return out
 
 

@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.render import linear_to_srgb8
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.surface.mesh import _axis_signs, pbr_maps, surface_from_reconstruction, write_png
+from uvbrdf.surface.mesh import axis_signs, pbr_maps, surface_from_reconstruction, write_png
 from uvbrdf.svbrdf.result import Reconstruction
 
 __all__ = [
@@ -77,7 +77,7 @@ def texture_layout(rec: Reconstruction, img: ArrayLike) -> NDArray:
     >>> bool(np.array_equal(texture_layout(rec, a), a))
     True
     """
-    sx, sy = _axis_signs(rec)
+    sx, sy = axis_signs(rec)
     out = np.asarray(img)
     out = out[::-1] if sy > 0 else out
     return np.ascontiguousarray(out[:, ::-1] if sx < 0 else out)

@@ -142,7 +142,7 @@ def board_views(
 
     from uvbrdf.capture.align import detect_boards, find_checkerboard, to_gray8
     from uvbrdf.capture.source_photos import load_photo
-    from uvbrdf.capture.video_frames import _bar
+    from uvbrdf.common.progress import progress_bar
 
     if board not in BOARDS:
         raise UvbrdfError(f"board must be one of {', '.join(BOARDS)}, got {board!r}")
@@ -182,7 +182,7 @@ def board_views(
     views = []
     dropped: dict[str, str] = {}
     sizes: dict[tuple[int, int], str] = {}
-    for f in _bar(files, len(files), "finding boards", progress):
+    for f in progress_bar(files, len(files), "finding boards", progress, leave=False):
         ph = load_photo(f)
         sizes.setdefault(ph.size, f.name)
         if len(sizes) > 1:

@@ -80,8 +80,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.capture_schema import capture_schema, validate_capture_json
-from uvbrdf.capture.exif import _parse_exif_jpeg as _parse_exif_jpeg
 from uvbrdf.capture.exif import intrinsics_from_exif, read_exif
+from uvbrdf.capture.exif import parse_exif_jpeg as parse_exif_jpeg
 from uvbrdf.capture.photo_io import ENCODINGS, read_photo, write_photo
 from uvbrdf.capture.target_layout import TargetLayout
 from uvbrdf.common.colour import (

@@ -46,6 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.geometry import CaptureGeometry, HoldsCaptureGeometry
 from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -537,7 +538,10 @@ def align_capture_chunked(
     cap = read_capture(capture_dir)
     root = str(cap.root)
     load_once(root, "capture.json", read_capture, value=cap)   # this process's tasks use it
-    bar_of = (lambda total, desc: _bar(total, desc)) if progress else (lambda total, desc: None)
+
+    def bar_of(total: int, desc: str) -> Any:
+        return progress_bar(total=total, desc=desc, show=progress, leave=False)
+
     times = timings if timings is not None else {}
     t0 = time.perf_counter()
     if cap.kind == "rectified":
@@ -591,12 +595,6 @@ def align_capture_chunked(
     res = writer.close(meta)
     times["close"] = time.perf_counter() - t0
     return res
-
-
-def _bar(total: int, desc: str) -> Any:
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, leave=False)
 
 
 def _stream_rectified(cap: Any, root: str, out: str | os.PathLike[str], saturation: float,

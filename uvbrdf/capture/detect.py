@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.pose import _apply_h
+from uvbrdf.capture.pose import apply_homography
 from uvbrdf.capture.target_layout import Board, TargetLayout
 from uvbrdf.capture.target_pattern import charuco_board
 from uvbrdf.common.colour import linear_to_srgb8
@@ -252,7 +252,7 @@ def _patch_means(g: NDArray, H: NDArray[np.float64], centres: NDArray[np.float64
                  half: float = 0.2) -> NDArray[np.float64]:
     offs = np.array([[0, 0], [-half, -half], [half, -half], [-half, half], [half, half]])
     pts = (centres[:, None, :] + offs[None]).reshape(-1, 2)
-    v = _sample(g, _apply_h(H, pts)).reshape(len(centres), len(offs))
+    v = _sample(g, apply_homography(H, pts)).reshape(len(centres), len(offs))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return np.nanmean(v, axis=1)
@@ -337,7 +337,7 @@ def _mask_board(work: NDArray[np.uint8], pts: NDArray[np.float64], cols: int, ro
         return
     quad = np.array([[-grow, -grow], [cols - 1 + grow, -grow], [cols - 1 + grow, rows - 1 + grow],
                      [-grow, rows - 1 + grow]])
-    poly = np.round(_apply_h(H, quad)).astype(np.int32)
+    poly = np.round(apply_homography(H, quad)).astype(np.int32)
     cv2.fillConvexPoly(work, poly, int(value))
 
 
@@ -418,7 +418,7 @@ def detect_boards(
         H, _ = cv2.findHomography(src, dst, 0)
         if H is None:
             continue
-        rms = float(np.sqrt(np.mean(np.sum((_apply_h(H, src) - dst) ** 2, axis=1))))
+        rms = float(np.sqrt(np.mean(np.sum((apply_homography(H, src) - dst) ** 2, axis=1))))
         if best is None or rms < best[0]:
             best = (rms, combo)
     if best is None:
@@ -474,7 +474,7 @@ def _predict_roi(
     x0, x1, y0, y1 = board.bounds()
     m = 2.5 * board.square
     quad = np.array([[x0 - m, y0 - m], [x1 + m, y0 - m], [x1 + m, y1 + m], [x0 - m, y1 + m]])
-    p = _apply_h(H, quad)
+    p = apply_homography(H, quad)
     if not np.all(np.isfinite(p)):
         return None
     h, w = shape[:2]
@@ -573,7 +573,8 @@ def _detect_charuco_boards(g: NDArray[np.uint8], layout: TargetLayout) -> dict[s
         obj = b.corners()[ids]
         H, _ = cv2.findHomography(obj[:, :2], c, 0)
         if H is not None:  # refine like the plain boards (square size from the homography)
-            step = _apply_h(H, obj[:, :2] + [b.square, 0.0]) - _apply_h(H, obj[:, :2])
+            step = (apply_homography(H, obj[:, :2] + [b.square, 0.0])
+                    - apply_homography(H, obj[:, :2]))
             c = _subpix(g, c, float(np.median(np.linalg.norm(step, axis=1))))
         out[b.id] = BoardDetection(b.id, c, obj, 0.0)
     return out

@@ -29,7 +29,7 @@ _EXIF_TAGS = {
 _RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".nef", ".arw", ".orf", ".rw2", ".raf", ".pef")
 
 
-def _exif_fields(tags: dict[int, Any]) -> dict[str, Any]:
+def exif_fields(tags: dict[int, Any]) -> dict[str, Any]:
     """Named EXIF fields from raw tag numbers (see :func:`read_exif`)."""
     out: dict[str, Any] = {}
     for tag, name in _EXIF_TAGS.items():
@@ -83,7 +83,7 @@ def read_exif(path: str | Path) -> dict[str, Any]:
         raise UvbrdfError(f"{path}: file does not exist")
     out: dict[str, Any] = {}
     if path.suffix.lower() in _RAW_SUFFIXES:
-        return _exif_fields(_parse_exif_jpeg(path.read_bytes()))
+        return exif_fields(parse_exif_jpeg(path.read_bytes()))
     try:
         from PIL import Image
     except ImportError:
@@ -105,12 +105,12 @@ def read_exif(path: str | Path) -> dict[str, Any]:
         except Exception as e:
             raise UvbrdfError(f"{path}: cannot read the image header ({e})") from e
     else:
-        tags = _parse_exif_jpeg(path.read_bytes())
-    out.update(_exif_fields(tags))
+        tags = parse_exif_jpeg(path.read_bytes())
+    out.update(exif_fields(tags))
     return out
 
 
-def _parse_exif_jpeg(data: bytes) -> dict[int, Any]:
+def parse_exif_jpeg(data: bytes) -> dict[int, Any]:
     """Minimal EXIF reader: IFD0 and the Exif sub-IFD of a JPEG APP1 segment (or a TIFF)."""
     if data[:2] == b"\xff\xd8":
         i = 2

@@ -171,12 +171,19 @@ def flash_lights(poses: Poses, flash_offset_m: ArrayLike) -> tuple[NDArray, NDAr
     >>> np.linalg.norm(L - p.centres, axis=1).round(9).tolist()
     [0.01, 0.01]
     """
-    o = _offset3(flash_offset_m)
+    o = offset3(flash_offset_m)
     L = poses.centres + np.einsum("qji,j->qi", poses.rotations, o)
     return L, poses.optical_axes
 
 
-def _offset3(flash_offset_m: ArrayLike) -> NDArray[np.float64]:
+def offset3(flash_offset_m: ArrayLike) -> NDArray[np.float64]:
+    """The flash offset from the lens as a 3-vector in metres (a scalar is an offset along x).
+
+    Examples
+    --------
+    >>> offset3(0.01).tolist()
+    [0.01, 0.0, 0.0]
+    """
     o = np.asarray(flash_offset_m, dtype=np.float64).ravel()
     if o.size == 1:
         o = np.array([o[0], 0.0, 0.0])

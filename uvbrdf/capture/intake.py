@@ -58,13 +58,14 @@ from uvbrdf.capture.exif import intrinsics_from_exif
 from uvbrdf.capture.source_photos import (
     PHOTO_SUFFIXES,
     SourcePhoto,
-    _heif_opener,
     apply_orientation,
     list_photos,
     load_photo,
+    register_heif_opener,
 )
 from uvbrdf.capture.target_layout import TargetLayout, default_layout
-from uvbrdf.capture.video_frames import VIDEO_SUFFIXES, _bar, select_video_frames
+from uvbrdf.capture.video_frames import VIDEO_SUFFIXES, select_video_frames
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -202,7 +203,8 @@ def init_capture(
         if not files:
             raise UvbrdfError(f"{source}: no photos here (JPEG, HEIC/HEIF, DNG, PNG or TIFF); "
                               "put the capture's photos in this folder")
-        for p in _bar(files, len(files), "reading photos", progress):
+        for p in progress_bar(files, len(files), "reading photos", progress,
+                              leave=False):
             photos.append(load_photo(p, pixels=False))  # metadata only: memory stays small
         sizes = {ph.size for ph in photos}
         kinds = {PHOTO_SUFFIXES[ph.path.suffix.lower()] for ph in photos}
@@ -321,7 +323,8 @@ def init_capture(
                                 "frame_time_s": round(max(t, 0.0), 6),
                                 "sharpness": round(sh, 3)})
         else:
-            for i, ph in enumerate(_bar(photos, len(photos), "writing photos", progress)):
+            for i, ph in enumerate(progress_bar(photos, len(photos), "writing photos",
+                                                    progress, leave=False)):
                 entries.append(_write_source(tmp, i, ph))
         layout.save(tmp / "target.json")
         if intrinsics is not None:
@@ -424,7 +427,7 @@ def _exif_bytes(ph: SourcePhoto) -> bytes | None:
     from PIL import Image
 
     if ph.path.suffix.lower() in (".heic", ".heif", ".hif"):
-        _heif_opener(ph.path)
+        register_heif_opener(ph.path)
     try:
         with Image.open(ph.path) as im:
             ex = im.getexif()

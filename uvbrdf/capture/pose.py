@@ -37,7 +37,14 @@ __all__ = [
 ]
 
 
-def _apply_h(H: NDArray[np.float64], xy: NDArray[np.float64]) -> NDArray[np.float64]:
+def apply_homography(H: NDArray[np.float64], xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Points ``xy`` (N, 2) mapped by the 3 x 3 homography ``H`` (Hartley & Zisserman, Eq. 2.1).
+
+    Examples
+    --------
+    >>> apply_homography(np.diag([2.0, 3.0, 1.0]), np.array([[1.0, 1.0]])).tolist()
+    [[2.0, 3.0]]
+    """
     p = np.c_[xy, np.ones(len(xy))] @ H.T
     return p[:, :2] / p[:, 2:3]
 
@@ -58,7 +65,7 @@ def fit_homography(
     --------
     >>> H0 = np.array([[800., 30, 320], [-20, -790, 240], [0.1, 0.2, 1]])
     >>> xy = np.random.default_rng(1).uniform(-0.1, 0.1, (20, 2))
-    >>> uv = _apply_h(H0, xy)
+    >>> uv = apply_homography(H0, xy)
     >>> H, rms = fit_homography(xy, uv)
     >>> bool(rms < 1e-4), bool(np.allclose(H / H[2, 2], H0, atol=1e-5))
     (True, True)
@@ -73,7 +80,7 @@ def fit_homography(
     if H is None:
         raise UvbrdfError("fit_homography: degenerate point configuration")
     H = H / H[2, 2]
-    rms = float(np.sqrt(np.mean(np.sum((_apply_h(H, xy) - uv) ** 2, axis=1))))
+    rms = float(np.sqrt(np.mean(np.sum((apply_homography(H, xy) - uv) ** 2, axis=1))))
     return H, rms
 
 

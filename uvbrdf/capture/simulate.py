@@ -93,11 +93,11 @@ from uvbrdf.capture.ground_truth import GroundTruth
 from uvbrdf.capture.hand_held import (
     FLASH_POWER,
     PHONE_DISTORTION,
-    _offset3,
     add_sensor_noise,
     flash_exposure,
     flash_lights,
     novel_lighting,
+    offset3,
     parse_size,
     phone_camera,
     sample_poses,
@@ -264,7 +264,7 @@ def simulate_rectified_stack(
                         [-w / 2, h / 2, 0]])
     poses = sample_poses(int(n_photos), rng_pose, cam, distance_range, max_polar_deg,
                          visible_points=corners)
-    offset = _offset3(flash_offset_m)
+    offset = offset3(flash_offset_m)
     L, axes = flash_lights(poses, offset)
     E, t_exp, iso = flash_exposure(L, axes, poses.look_points, falloff_exponent, rng_exp,
                                   exposure_level, exposure_jitter, flash_color=flash_color)
@@ -499,7 +499,7 @@ def simulate_capture(
     must_see = _target_outline(lay)
     poses = sample_poses(int(n_photos), rng_pose, cam, distance_range, max_polar_deg,
                          visible_points=must_see, margin_px=max(4.0, 0.01 * cam.width))
-    offset = _offset3(flash_offset_m)
+    offset = offset3(flash_offset_m)
     L, axes = flash_lights(poses, offset)
     E, t_exp, iso = flash_exposure(L, axes, poses.look_points, falloff_exponent, rng_exp,
                                   exposure_level, exposure_jitter, flash_color=flash_color)

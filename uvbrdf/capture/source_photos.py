@@ -131,7 +131,9 @@ def apply_orientation(image: NDArray[Any], orientation: int | None) -> NDArray[A
     return np.ascontiguousarray(ops[o](image))
 
 
-def _heif_opener(path: Path) -> None:
+def register_heif_opener(path: Path) -> None:
+    """Register pillow-heif's HEIC/HEIF opener with Pillow, or say which package the photo
+    ``path`` needs."""
     try:
         import pillow_heif
     except ImportError as e:
@@ -167,7 +169,7 @@ def load_photo(path: str | Path, pixels: bool = True) -> SourcePhoto:
     if kind == "raw":
         return _load_raw(path, pixels)
     if kind == "heif":
-        _heif_opener(path)
+        register_heif_opener(path)
         from PIL import Image, ImageOps
 
         try:
@@ -198,11 +200,11 @@ def load_photo(path: str | Path, pixels: bool = True) -> SourcePhoto:
 
 
 def _exif_of_pil(im: Any) -> dict[str, Any]:
-    from uvbrdf.capture.exif import _exif_fields
+    from uvbrdf.capture.exif import exif_fields
 
     tags = dict(im.getexif())
     tags.update(dict(im.getexif().get_ifd(0x8769)))
-    return _exif_fields(tags)
+    return exif_fields(tags)
 
 
 def _load_raw(path: Path, pixels: bool = True) -> SourcePhoto:
@@ -210,7 +212,7 @@ def _load_raw(path: Path, pixels: bool = True) -> SourcePhoto:
         import rawpy
     except ImportError as e:  # pragma: no cover - rawpy is a dependency
         raise UvbrdfError(f"{path}: reading DNG needs rawpy (pip install rawpy)") from e
-    from uvbrdf.capture.exif import _exif_fields, _parse_exif_jpeg
+    from uvbrdf.capture.exif import exif_fields, parse_exif_jpeg
 
     rgb = None
     try:
@@ -225,7 +227,7 @@ def _load_raw(path: Path, pixels: bool = True) -> SourcePhoto:
                 shape = rgb.shape
     except Exception as e:  # rawpy raises its own LibRawError family
         raise UvbrdfError(f"{path}: cannot read as a camera RAW/DNG file ({e})") from e
-    exif = _exif_fields(_parse_exif_jpeg(path.read_bytes()))
+    exif = exif_fields(parse_exif_jpeg(path.read_bytes()))
     exif.pop("orientation", None)  # applied by LibRaw
     exif["width"], exif["height"] = int(shape[1]), int(shape[0])
     g = wb[1] if wb[1] > 0 else 1.0

@@ -66,7 +66,7 @@ from uvbrdf.capture.target_layout import (
 from uvbrdf.capture.target_layout import PRINT_MARGIN_MM as PRINT_MARGIN_MM
 from uvbrdf.capture.target_layout import layout_with as layout_with
 from uvbrdf.capture.target_layout import validate_layout as validate_layout
-from uvbrdf.capture.target_pattern import _charuco_bitmap, albedo_at, inside_window, white_points
+from uvbrdf.capture.target_pattern import albedo_at, charuco_bitmap, inside_window, white_points
 from uvbrdf.capture.target_pattern import charuco_board as charuco_board
 from uvbrdf.common.colour import write_png
 from uvbrdf.errors import UvbrdfError
@@ -357,7 +357,7 @@ def write_target(
                 ax.add_patch(Rectangle(((c[0] - b.square / 2) * mm, (c[1] - b.square / 2) * mm),
                                        b.square * mm, b.square * mm, **k))
         else:
-            bmp = _charuco_bitmap(b, 64)
+            bmp = charuco_bitmap(b, 64)
             x0, x1, y0, y1 = b.bounds()
             ax.imshow(bmp, cmap="gray", vmin=0, vmax=255, interpolation="nearest",
                       extent=(x0 * mm, x1 * mm, y0 * mm, y1 * mm))

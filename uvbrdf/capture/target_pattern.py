@@ -46,7 +46,9 @@ def charuco_board(b: Board) -> Any:
     return _charuco_cv_board(b)
 
 
-def _charuco_bitmap(b: Board, px_per_square: int = 64) -> NDArray[np.uint8]:
+def charuco_bitmap(b: Board, px_per_square: int = 64) -> NDArray[np.uint8]:
+    """The ChArUco board ``b`` drawn by OpenCV (uint8, 0 black, 255 white) at ``px_per_square``
+    pixels per square, on an image of (cols + 1) x (rows + 1) squares."""
     cb = _charuco_cv_board(b)
     size = ((b.cols + 1) * px_per_square, (b.rows + 1) * px_per_square)
     return cb.generateImage(size, marginSize=0, borderBits=1)
@@ -94,7 +96,7 @@ def albedo_at(layout: TargetLayout, xy: ArrayLike) -> NDArray[np.float64]:
             ink[inb] = (a + bb) % 2 == 0
         else:
             pps = 64
-            bmp = _charuco_bitmap(b, pps)
+            bmp = charuco_bitmap(b, pps)
             col = np.clip((u * pps).astype(np.int64), 0, bmp.shape[1] - 1)
             row = np.clip((v * pps).astype(np.int64), 0, bmp.shape[0] - 1)
             ink[inb] = bmp[row, col] < 128

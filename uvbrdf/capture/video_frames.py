@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from uvbrdf.capture.target_layout import TargetLayout
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["VIDEO_SUFFIXES", "select_video_frames"]
@@ -100,7 +101,8 @@ def select_video_frames(
     if n_frames < 1:
         raise UvbrdfError(f"n_frames must be >= 1, got {n_frames}")
     sharp: list[float] = []
-    for _i, _t, img in _bar(_frames(video), None, "scoring video frames", progress):
+    for _i, _t, img in progress_bar(_frames(video), None, "scoring video frames", progress,
+                                    leave=False):
         g = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         if g.shape[1] > 320:
             g = cv2.resize(g, (320, max(1, round(g.shape[0] * 320 / g.shape[1]))),
@@ -120,7 +122,8 @@ def select_video_frames(
     best: dict[int, tuple[float, float, tuple[int, int], bytes]] = {}
     need = set(layout.board_ids)
     checked = 0
-    for i, t, img in _bar(_frames(video), len(s), "finding boards in frames", progress):
+    for i, t, img in progress_bar(_frames(video), len(s), "finding boards in frames", progress,
+                                    leave=False):
         k = want.get(i)
         if k is None or (k in best and best[k][1] >= s[i]):
             continue
@@ -138,9 +141,3 @@ def select_video_frames(
     return [best[k] for k in sorted(best)]
 
 
-def _bar(it: Any, total: int | None, desc: str, show: bool) -> Any:
-    if not show:
-        return it
-    from tqdm.auto import tqdm
-
-    return tqdm(it, total=total, desc=desc, leave=False)

@@ -46,17 +46,17 @@ import numpy as np
 
 from uvbrdf.brdf.grid import Grid, as_grid
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.dictionary import Dictionary, Library, _table_hash
+from uvbrdf.library.dictionary import Dictionary, Library, table_hash
 from uvbrdf.library.synthetic import TRAITS, definition_hash
 from uvbrdf.library.tabulate import (
     MERL_TRAITS,
     UNLABELLED,
-    _merl_dir,
-    _merl_files,
-    _merl_source_key,
-    _nbrdf_zip,
-    _tabulate_merl,
-    _tabulate_nbrdf,
+    merl_dir,
+    merl_files,
+    merl_source_key,
+    nbrdf_zip,
+    tabulate_merl,
+    tabulate_nbrdf,
     tabulate_synthetic,
 )
 
@@ -154,19 +154,19 @@ def load_library(
         def build() -> Library:
             return tabulate_synthetic(grid, progress=progress)
     elif name == "merl-nbrdf":
-        zp = _nbrdf_zip(data_dir)
+        zp = nbrdf_zip(data_dir)
         from uvbrdf.library.data import read_manifest
 
         key = _key("merl-nbrdf", read_manifest("merl-nbrdf")["files"][0]["sha256"])
 
         def build() -> Library:
-            return _tabulate_nbrdf(zp, grid, progress)
+            return tabulate_nbrdf(zp, grid, progress)
     elif name == "merl":
-        folder = _merl_dir(data_dir)
-        key = _key("merl", str(folder.resolve()), _merl_source_key(_merl_files(folder)))
+        folder = merl_dir(data_dir)
+        key = _key("merl", str(folder.resolve()), merl_source_key(merl_files(folder)))
 
         def build() -> Library:
-            return _tabulate_merl(folder, grid, progress)
+            return tabulate_merl(folder, grid, progress)
     else:
         raise UvbrdfError(f"unknown library {name!r}; use one of {', '.join(LIBRARIES)}")
 
@@ -247,7 +247,7 @@ def load_nbrdf_zip(
             "grid": list(grid.shape),
         }
         traits = [MERL_TRAITS.get(n, UNLABELLED) for n in names]
-        prov["sha256"] = _table_hash(names, table)
+        prov["sha256"] = table_hash(names, table)
         return Library(names, table, grid, traits, prov)
 
     if not cache:
@@ -323,7 +323,7 @@ def read_table_npz(path: str | os.PathLike[str]) -> Library:
                           "unmeasured cells with a negative value (the MERL convention)")
     prov = {"library": p.stem, "source": str(p), "licence": "the user's",
             "citation": "", "method": "read from a user's .npz table", "grid": list(grid.shape)}
-    prov["sha256"] = _table_hash(names, table)
+    prov["sha256"] = table_hash(names, table)
     return Library(names, table, grid, [MERL_TRAITS.get(n, UNLABELLED) for n in names], prov)
 
 

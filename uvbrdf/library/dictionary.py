@@ -33,7 +33,9 @@ __all__ = ["Dictionary", "Library"]
 _FORMAT = "uvbrdf-library/1"
 
 
-def _table_hash(names: Sequence[str], table: NDArray[np.float32]) -> str:
+def table_hash(names: Sequence[str], table: NDArray[np.float32]) -> str:
+    """SHA-256 of a library's material names, table shape and table bytes (its identity in
+    provenance records and caches)."""
     h = hashlib.sha256()
     h.update("\n".join(names).encode())
     h.update(str(table.shape).encode())
@@ -189,7 +191,7 @@ class Library:
         prov = dict(self.provenance)
         prov["subset_of"] = self.provenance.get("sha256")
         table = self.table[idx]
-        prov["sha256"] = _table_hash([self.names[i] for i in idx], table)
+        prov["sha256"] = table_hash([self.names[i] for i in idx], table)
         return Library([self.names[i] for i in idx], table, self.grid,
                        [self.traits[i] for i in idx], prov)
 
@@ -247,7 +249,7 @@ class Library:
 
     def content_hash(self) -> str:
         """sha256 of the names and table bytes (what ``provenance['sha256']`` records)."""
-        return _table_hash(self.names, self.table)
+        return table_hash(self.names, self.table)
 
     # -- files --------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from uvbrdf.brdf.grid import Grid, as_grid
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.dictionary import Library, _table_hash
+from uvbrdf.library.dictionary import Library, table_hash
 from uvbrdf.library.synthetic import TRAITS, definition_hash, geometry, synthetic_materials
 
 __all__ = ["MERL_TRAITS", "tabulate_synthetic"]
@@ -74,14 +75,6 @@ UNLABELLED = "unlabelled"
 # --------------------------------------------------------------------------------------------
 # building the libraries
 # --------------------------------------------------------------------------------------------
-def _bar(total: int, desc: str, progress: bool, unit: str = "node"):
-    if not progress:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit=unit, unit_scale=True)
-
-
 def tabulate_synthetic(grid: Grid | str | tuple[int, int, int] = "medium",
                        progress: bool = False, chunk: int = 1 << 15) -> Library:
     """Tabulate the synthetic materials (:func:`uvbrdf.library.synthetic.synthetic_materials`) on a
@@ -104,7 +97,8 @@ def tabulate_synthetic(grid: Grid | str | tuple[int, int, int] = "medium",
     above = np.flatnonzero(grid.above_horizon())
     th_n, td_n, pd_n = grid.theta_h_nodes(), grid.theta_d_nodes(), grid.phi_d_nodes()
     per_h = grid.n_theta_d * grid.n_phi_d
-    bar = _bar(above.size * len(mats), f"tabulate synthetic {grid.shape}", progress)
+    bar = progress_bar(total=above.size * len(mats), desc=f"tabulate synthetic {grid.shape}",
+                       show=progress, unit="node", unit_scale=True)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
         for s in range(0, above.size, chunk):
             k = above[s:s + chunk]
@@ -133,8 +127,7 @@ def tabulate_synthetic(grid: Grid | str | tuple[int, int, int] = "medium",
         "grid": list(grid.shape),
         "families": {m.name: m.family for m in mats},
     }
-    table_hash = _table_hash(names, table)
-    prov["sha256"] = table_hash
+    prov["sha256"] = table_hash(names, table)
     return Library(names, table, grid, [m.trait for m in mats], prov)
 
 
@@ -144,7 +137,7 @@ def _synthetic_version() -> int:
     return SYNTHETIC_VERSION
 
 
-def _nbrdf_zip(data_dir: str | os.PathLike[str] | None) -> Path:
+def nbrdf_zip(data_dir: str | os.PathLike[str] | None) -> Path:
     """Locate a verified ``merl_nbrdf.zip``: data_dir, $UVBRDF_DATA_DIR, the fetch cache."""
     from uvbrdf.library.data import dataset_cache_dir, find_local_file, read_manifest
 
@@ -164,7 +157,8 @@ def _nbrdf_zip(data_dir: str | os.PathLike[str] | None) -> Path:
         "$UVBRDF_DATA_DIR")
 
 
-def _tabulate_nbrdf(zip_path: Path, grid: Grid, progress: bool) -> Library:
+def tabulate_nbrdf(zip_path: Path, grid: Grid, progress: bool) -> Library:
+    """The Neural-BRDF networks of ``zip_path`` (Sztrajman et al. 2021) tabulated on ``grid``."""
     from uvbrdf.brdf.nbrdf import read_nbrdf_zip, stack_networks
     from uvbrdf.library.data import read_manifest
 
@@ -184,11 +178,13 @@ def _tabulate_nbrdf(zip_path: Path, grid: Grid, progress: bool) -> Library:
         "grid": list(grid.shape),
     }
     traits = [MERL_TRAITS.get(n, UNLABELLED) for n in names]
-    prov["sha256"] = _table_hash(names, table)
+    prov["sha256"] = table_hash(names, table)
     return Library(names, table, grid, traits, prov)
 
 
-def _merl_dir(data_dir: str | os.PathLike[str] | None) -> Path:
+def merl_dir(data_dir: str | os.PathLike[str] | None) -> Path:
+    """The folder of MERL ``.binary`` files: ``data_dir``, $UVBRDF_MERL_DIR, else the dataset
+    cache."""
     d = data_dir if data_dir is not None else os.environ.get("UVBRDF_MERL_DIR")
     if d is None:
         from uvbrdf.library.data import dataset_cache_dir
@@ -206,7 +202,8 @@ def _merl_dir(data_dir: str | os.PathLike[str] | None) -> Path:
     return p
 
 
-def _merl_files(folder: Path) -> list[Path]:
+def merl_files(folder: Path) -> list[Path]:
+    """The MERL ``.binary`` files in ``folder`` (or its ``merl-100`` sub-folder), sorted."""
     files = sorted(folder.glob("*.binary"))
     if not files:
         sub = folder / "merl-100"
@@ -217,7 +214,8 @@ def _merl_files(folder: Path) -> list[Path]:
     return files
 
 
-def _merl_source_key(files: list[Path]) -> str:
+def merl_source_key(files: list[Path]) -> str:
+    """A cache key of MERL files: SHA-256 of their names, sizes and modification times."""
     h = hashlib.sha256()
     for f in files:
         st = f.stat()
@@ -225,10 +223,12 @@ def _merl_source_key(files: list[Path]) -> str:
     return h.hexdigest()
 
 
-def _tabulate_merl(folder: Path, grid: Grid, progress: bool) -> Library:
+def tabulate_merl(folder: Path, grid: Grid, progress: bool) -> Library:
+    """The MERL materials in ``folder`` tabulated on ``grid`` (unreadable files left out with a
+    warning)."""
     from uvbrdf.brdf.merl import read_merl, validate_merl_file
 
-    files = _merl_files(folder)
+    files = merl_files(folder)
     good: list[Path] = []
     bad: list[str] = []
     for f in files:
@@ -242,7 +242,8 @@ def _tabulate_merl(folder: Path, grid: Grid, progress: bool) -> Library:
     if not good:
         raise UvbrdfError(f"merl: no valid MERL .binary file in {folder} ({len(bad)} invalid)")
     table = np.empty((len(good), grid.size, 3), dtype=np.float32)
-    bar = _bar(len(good), f"read MERL files -> {grid.shape}", progress, unit="file")
+    bar = progress_bar(total=len(good), desc=f"read MERL files -> {grid.shape}", show=progress,
+                       unit="file", unit_scale=True)
     from uvbrdf.brdf.grid import MERL_GRID
 
     names = []
@@ -273,5 +274,5 @@ def _tabulate_merl(folder: Path, grid: Grid, progress: bool) -> Library:
         "grid": list(grid.shape),
     }
     traits = [MERL_TRAITS.get(n, UNLABELLED) for n in names]
-    prov["sha256"] = _table_hash(names, table)
+    prov["sha256"] = table_hash(names, table)
     return Library(names, table, grid, traits, prov)

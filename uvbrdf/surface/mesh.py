@@ -170,7 +170,7 @@ def surface_weights(rec: Reconstruction, floor_deg: float = 0.5, min_valid: int 
     return np.maximum(w, min_weight)
 
 
-def _axis_signs(rec: Reconstruction) -> tuple[float, float]:
+def axis_signs(rec: Reconstruction) -> tuple[float, float]:
     """Signs of world x along columns and of world y along rows of the reconstruction."""
     wp = np.asarray(rec.world_points, np.float64)
     h, w = rec.shape
@@ -266,7 +266,7 @@ def surface_from_reconstruction(
     >>> bool(np.allclose(np.diff(h, axis=1), 0.1 * rec.pixel_size, atol=1e-9))
     True
     """
-    sx, sy = _axis_signs(rec)
+    sx, sy = axis_signs(rec)
     n = np.array(rec.normals, dtype=np.float64)
     bad = ~np.all(np.isfinite(n), axis=-1)
     n[bad] = (0.0, 0.0, 1.0)
@@ -297,7 +297,7 @@ def surface_from_reconstruction(
 
 def _world_layout(rec: Reconstruction, img: NDArray) -> NDArray:
     """Reorder an (H, W, ...) map so that rows run along +y and columns along +x."""
-    sx, sy = _axis_signs(rec)
+    sx, sy = axis_signs(rec)
     out = img[::-1] if sy < 0 else img
     return out[:, ::-1] if sx < 0 else out
 
@@ -528,7 +528,7 @@ def pbr_maps(rec: Reconstruction, metallic: ArrayLike | None = None,
         rough[r0:r0 + step] = np.sqrt(lobe_roughness(sl, th, floor_deg))
     alb = albedo_map(rec)
     base = (1 - met[..., None]) * diffuse + met[..., None] * alb
-    sx, sy = _axis_signs(rec)
+    sx, sy = axis_signs(rec)
     n = np.array(rec.normals, np.float64)
     n[~np.all(np.isfinite(n), axis=-1)] = (0.0, 0.0, 1.0)
     nt = np.stack([n[..., 0] * sx, -n[..., 1] * sy, n[..., 2]], axis=-1)  # +y = up the image

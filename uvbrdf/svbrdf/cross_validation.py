@@ -1,6 +1,6 @@
 """Cross-validation over photos of the model size and prior strength (Sec. 4, Eqs. 5-6).
 
-:func:`_cross_validate` fits every candidate model (K' <= K exemplars, the best-scored ones, and
+:func:`cross_validate` fits every candidate model (K' <= K exemplars, the best-scored ones, and
 a prior strength s) on the training photos of a strided sub-image and scores it on the held-out
 photos (leave-one-photo-out for few photos, k-fold over photos otherwise); the simplest model
 within one standard error of the best is chosen.
@@ -15,30 +15,47 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
-from uvbrdf.svbrdf.evaluation import relative_rmse
+from uvbrdf.common.metrics import relative_rmse
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.search import SliceBank
-from uvbrdf.svbrdf.solver import _initial_abundances, _neighbour_weights, _predict, _solve
+from uvbrdf.svbrdf.solver import initial_abundances, neighbour_weights, predict_intensities, solve
+
+__all__ = ["cross_validate", "photo_folds", "sub_bank"]
 
 
-def _folds(q: int, opts: ReconstructOptions) -> list[NDArray[np.int64]]:
+def photo_folds(q: int, opts: ReconstructOptions) -> list[NDArray[np.int64]]:
+    """The held-out photos of each fold: one photo at a time up to ``opts.loo_max`` photos,
+    else ``opts.cv_folds`` interleaved folds (every ``cv_folds``-th photo).
+
+    Examples
+    --------
+    >>> [f.tolist() for f in photo_folds(3, ReconstructOptions())]
+    [[0], [1], [2]]
+    >>> [f.tolist() for f in photo_folds(14, ReconstructOptions(cv_folds=4))][0]
+    [0, 4, 8, 12]
+    """
     if q <= opts.loo_max:
         return [np.array([i]) for i in range(q)]
     nf = max(2, min(opts.cv_folds, q))
     return [np.arange(f, q, nf) for f in range(nf)]
 
 
-def _sub_bank(bank: SliceBank, k: int) -> SliceBank:
+def sub_bank(bank: SliceBank, k: int) -> SliceBank:
+    """The first ``k`` exemplars of ``bank`` (the best-scored ones): a model of size K' = k."""
     return SliceBank(np.ascontiguousarray(bank.values[:k]), bank.grid)
 
 
-def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+def cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
                     opts: ReconstructOptions, bar: Any = None) -> dict[str, Any]:
     """Leave-one-photo-out (or k-fold over photos) CV of the model size and prior strength.
 
     Every candidate model (number of exemplars K' <= K, the best-scored ones, and strength s) is
     fitted on the training photos of a strided sub-image spanning the sample and scored on the
-    held-out photos.
+    held-out photos; the simplest model within one standard error of the best is chosen.
+    Returns ``chosen`` and ``best`` ([K', s]), the ``models``, their mean ``heldout_error``,
+    its standard error ``heldout_se`` and ``train_error`` per model, the number of ``folds``,
+    and the sub-image (``crop`` [row, col, height, width] and ``stride``).  ``bar``: a tqdm
+    bar advanced once per model and fold.
     """
     h, w = stack.shape
     # a strided sub-image (about cv_crop x cv_crop pixels) spanning the whole sample, so that
@@ -59,7 +76,7 @@ def _cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool
         return {"chosen": [k, s], "models": [list(m) for m in models], "heldout_error": [],
                 "train_error": [], "folds": 0,
                 "note": "fewer than 3 photos: no cross-validation, the simplest model is used"}
-    folds = _folds(stack.n_photos, opts)
+    folds = photo_folds(stack.n_photos, opts)
     cv_opts = replace(opts, max_iter=min(opts.max_iter, opts.cv_max_iter))
     # the folds' fits share one solve per model (_stacked_folds) unless the restarts would
     # treat the training sets differently (few-photo rule of the restarts, see _restart)
@@ -97,14 +114,14 @@ def _fit_per_fold(crop: AlignedStack, vcrop: NDArray[np.bool_], bank: SliceBank,
         test_stack = photo_subset(crop, test)
         c_init: dict[int, NDArray[np.float32]] = {}
         for i, (k, s) in enumerate(models):
-            b = _sub_bank(bank, k)
+            b = sub_bank(bank, k)
             if k not in c_init:
-                c_init[k] = _initial_abundances(sub, b, vsub, [slice(None)],
+                c_init[k] = initial_abundances(sub, b, vsub, [slice(None)],
                                                 channels=cv_opts.channels)
-            st = _solve(sub, b, vsub, cv_opts, s, c0=c_init[k])
-            pt = _predict(test_stack, b, st.normals, st.c, [slice(None)])
+            st = solve(sub, b, vsub, cv_opts, s, c0=c_init[k])
+            pt = predict_intensities(test_stack, b, st.normals, st.c, [slice(None)])
             held[i, f] = relative_rmse(pt, test_stack.intensities, vcrop[test])
-            pr = _predict(sub, b, st.normals, st.c, [slice(None)])
+            pr = predict_intensities(sub, b, st.normals, st.c, [slice(None)])
             train[i, f] = relative_rmse(pr, sub.intensities, vsub)
             if bar is not None:
                 bar.update(1)
@@ -124,7 +141,7 @@ def _stacked_folds(crop: AlignedStack, vcrop: NDArray[np.bool_], folds: list[NDA
     for f, test in enumerate(folds):
         vt[test, f * hc:(f + 1) * hc] = False
         tr = np.setdiff1d(np.arange(crop.n_photos), test)
-        wts.append(_neighbour_weights(photo_subset(crop, tr), vcrop[tr]))
+        wts.append(neighbour_weights(photo_subset(crop, tr), vcrop[tr]))
     geo = replace(crop.capture_geometry,
                   world_points=np.concatenate([crop.world_points] * nf, axis=0))
     tall = AlignedStack(np.concatenate([crop.intensities] * nf, axis=1), vt,
@@ -147,12 +164,12 @@ def _fit_stacked(crop: AlignedStack, vcrop: NDArray[np.bool_], bank: SliceBank,
     train = np.zeros_like(held)
     c_init: dict[int, NDArray[np.float32]] = {}
     for i, (k, s) in enumerate(models):
-        b = _sub_bank(bank, k)
+        b = sub_bank(bank, k)
         if k not in c_init:
-            c_init[k] = _initial_abundances(tall, b, vt, [slice(None)],
+            c_init[k] = initial_abundances(tall, b, vt, [slice(None)],
                                             channels=cv_opts.channels)
-        st = _solve(tall, b, vt, cv_opts, s, c0=c_init[k], wts=wts, blocks=len(folds))
-        pred = _predict(tall, b, st.normals, st.c, [slice(None)])
+        st = solve(tall, b, vt, cv_opts, s, c0=c_init[k], wts=wts, blocks=len(folds))
+        pred = predict_intensities(tall, b, st.normals, st.c, [slice(None)])
         for f, test in enumerate(folds):
             tr = np.setdiff1d(np.arange(crop.n_photos), test)
             blk = pred[:, f * hc:(f + 1) * hc]

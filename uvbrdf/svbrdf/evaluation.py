@@ -20,6 +20,7 @@ from uvbrdf.common.metrics import relative_error, relative_rmse
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.options import ReconstructOptions
+from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import Reconstruction
 
 __all__ = [
@@ -64,9 +65,6 @@ def heldout_photo_error(
     train = np.setdiff1d(np.arange(stack.n_photos), held)
     if held.size == 0 or train.size == 0:
         raise UvbrdfError("heldout_photo_error: need at least one held-out and one training photo")
-    # imported here: the pipeline's cross-validation uses this module's relative_rmse
-    from uvbrdf.svbrdf.pipeline import reconstruct
-
     res = reconstruct(photo_subset(stack, train), library, options, **overrides)
     preds = np.stack([res.render_photo(int(q), stack.capture_geometry) for q in held])
     err = relative_rmse(preds, stack.intensities[held], stack.valid[held])

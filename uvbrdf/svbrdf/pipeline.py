@@ -56,25 +56,25 @@ from numpy.typing import NDArray
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
-from uvbrdf.svbrdf.cross_validation import _cross_validate, _folds, _sub_bank
+from uvbrdf.svbrdf.cross_validation import cross_validate, photo_folds, sub_bank
 from uvbrdf.svbrdf.exemplars import select_exemplars
 from uvbrdf.svbrdf.kernel import score_at
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.result import Reconstruction
 from uvbrdf.svbrdf.search import SliceBank, fit_abundances, peak_normals, slice_bank
 from uvbrdf.svbrdf.solver import (
-    _design,
-    _in_sample_sums,
-    _pixel_data,
-    _polish,
-    _prune_unseen_peaks,
-    _record_runs,
-    _refine,
-    _search_tiles,
-    _set_threads,
-    _solve,
-    _State,
-    _Tile,
+    SearchState,
+    Tile,
+    in_sample_sums,
+    pixel_data,
+    polish,
+    prune_unseen_peaks,
+    record_runs,
+    refine,
+    search_tiles,
+    set_threads,
+    solve,
+    tile_design,
 )
 
 __all__ = ["ReconstructOptions", "reconstruct"]
@@ -82,7 +82,7 @@ __all__ = ["ReconstructOptions", "reconstruct"]
 F32 = np.float32
 
 
-def _tile_maps(bank: SliceBank, state: _State, opts: ReconstructOptions, t: _Tile,
+def _tile_maps(bank: SliceBank, state: SearchState, opts: ReconstructOptions, t: Tile,
                edges: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """One tile's confidence maps: the per-pixel theta_h histogram (photos per bin of
     ``edges``), the in-sample relative residual and a Laplace estimate of the normal's std
@@ -120,8 +120,8 @@ def _tile_maps(bank: SliceBank, state: _State, opts: ReconstructOptions, t: _Til
     return cov, resid, np.where(has, sd, np.nan)
 
 
-def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, state: _State,
-            source: tuple[list[slice], Callable[[int], _Tile]], strength: float,
+def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, state: SearchState,
+            source: tuple[list[slice], Callable[[int], Tile]], strength: float,
             bar: Any = None) -> tuple[dict[str, Any], float]:
     """After the search, tile by tile (each tile's data computed once): the polish, the
     Levenberg-Marquardt refinement and the pruning (each per pixel, so the order of tiles
@@ -129,8 +129,8 @@ def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     Updates ``state``; returns the maps and errors, and the seconds spent on them."""
     h, w = stack.shape
     tiles, get = source
-    polish = opts.polish_levels > 0 and strength == 0
-    refine = opts.refine_iterations > 0 and strength == 0
+    do_polish = opts.polish_levels > 0 and strength == 0
+    do_refine = opts.refine_iterations > 0 and strength == 0
     edges = np.radians(np.asarray(opts.coverage_bins_deg, dtype=np.float64))
     maps = {"coverage": np.zeros((h * w, len(edges) - 1), np.uint16),
             "residual": np.full(h * w, np.nan, F32), "sigma": np.full(h * w, np.nan, F32),
@@ -146,26 +146,26 @@ def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     for ti in range(len(tiles)):
         t = get(ti)
         one = ([tiles[ti]], lambda _, t=t: t)
-        if polish:
-            runs += _polish((h, w), bank, opts, state, one, record=False)
-        if refine:
-            _refine(bank, opts, state, one)
+        if do_polish:
+            runs += polish((h, w), bank, opts, state, one, record=False)
+        if do_refine:
+            refine(bank, opts, state, one)
         if opts.unseen_rise > 0:
-            _prune_unseen_peaks(bank, opts, state, one)
+            prune_unseen_peaks(bank, opts, state, one)
         b = time.perf_counter()
         maps["coverage"][t.flat], maps["residual"][t.flat], maps["sigma"][t.flat] = \
             _tile_maps(bank, state, opts, t, edges)
         energy[t.flat] = t.energy
         # the fit over every pixel with data, clipped and dark ones included (valid-only
         # errors flatter a capture whose highlights are clipped)
-        num_t, den_t = _in_sample_sums(stack, bank, t, state.normals, state.c)
+        num_t, den_t = in_sample_sums(stack, bank, t, state.normals, state.c)
         num += num_t
         den += den_t
         t_maps += time.perf_counter() - b
         if bar is not None:
             bar.update(t.obs.shape[0])
-    if polish:
-        _record_runs(state, runs, h * w)
+    if do_polish:
+        record_runs(state, runs, h * w)
     # in-sample relative RMSE sqrt(sum_p r_p / sum_p E_p) from the per-pixel relative costs
     ok = np.isfinite(state.cost) & (energy > 0)
     e_ok = float(energy[ok].sum())
@@ -287,7 +287,7 @@ def reconstruct(
             raise UvbrdfError(f"reconstruct: unknown option {key!r}")
         setattr(opts, key, val)
     opts.check()
-    _set_threads(opts)
+    set_threads(opts)
     t0 = time.perf_counter()
     valid = _check_stack(stack, opts)
     names, table, grid = _as_library(library)
@@ -301,13 +301,13 @@ def reconstruct(
         bar = tqdm(total=1, desc="reconstruct", unit="step")
 
     n_start = None
-    first: tuple[_State, NDArray[np.int64]] | None = None
+    first: tuple[SearchState, NDArray[np.int64]] | None = None
     if opts.exemplars is not None:
         # given exemplars (e.g. the tiles of uvbrdf.svbrdf.tiled, chosen once for the sample)
         idx = _given_exemplars(names, opts.exemplars)
         bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
         first_selection = [names[i] for i in idx]
-        source = _search_tiles(stack, valid, opts)
+        source = search_tiles(stack, valid, opts)
         ex_scores: dict[str, float] = {}
         ex_method = "given"
     else:
@@ -316,7 +316,7 @@ def reconstruct(
         has_px = np.flatnonzero(valid.reshape(stack.n_photos, -1).any(axis=0))
         npx = min(opts.exemplar_pixels, has_px.size)
         pick = np.sort(rng.choice(has_px, size=npx, replace=False))
-        ts = _pixel_data(stack, valid, pick)
+        ts = pixel_data(stack, valid, pick)
         sel_h, sel_l, sel_v, sel_td, sel_irr = ts.half, ts.light, ts.view, ts.theta_d, ts.irr
         sel_obs, sel_w = ts.obs, ts.w
         # the paper selects with flat normals.  With start="peak" each sampled pixel uses whichever
@@ -328,7 +328,7 @@ def reconstruct(
             pool: list[int] = []
             designs = []
             for nn in (flat_pick, peak_pick):
-                d = _design(nn, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+                d = tile_design(nn, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
                 s_ = select_exemplars(d, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                                       lam=opts.exemplar_lam, names=names)
                 pool += [int(i) for i in s_.indices if int(i) not in pool]
@@ -343,14 +343,14 @@ def reconstruct(
             dsel = np.where(use_peak[:, None, None, None], designs[1], designs[0])
             del designs
         else:
-            dsel = _design(flat_pick, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+            dsel = tile_design(flat_pick, full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
         sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                                lam=opts.exemplar_lam, names=names)
         del dsel
         idx = sel.indices
         bank = slice_bank(np.ascontiguousarray(table[idx], dtype=F32), grid, td_max)
         first_selection = [names[i] for i in idx]
-        source = _search_tiles(stack, valid, opts)
+        source = search_tiles(stack, valid, opts)
         rounds = opts.reselect_rounds if opts.reselect else 0
         for _ in range(rounds):
             # starting normals can still misplace the lobes of tilted pixels (sharp speculars are
@@ -359,10 +359,10 @@ def reconstruct(
             if bar is not None:
                 bar.total += h * w * len(opts.schedule)
                 bar.set_description("reconstruct (exemplars: first search)")
-            qs = _solve(stack, bank, valid, opts, 0.0, bar=bar, source=source)
+            qs = solve(stack, bank, valid, opts, 0.0, bar=bar, source=source)
             first = (qs, idx.copy())
             n_start = qs.normals
-            dsel = _design(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
+            dsel = tile_design(qs.normals[pick], full_bank, sel_h, sel_l, sel_v, sel_td, sel_irr)
             sel = select_exemplars(dsel, sel_obs, sel_w, k=opts.k, method=opts.exemplar_method,
                                    lam=opts.exemplar_lam, names=names)
             del dsel
@@ -383,13 +383,13 @@ def reconstruct(
         if bar is not None:
             many = stack.n_photos > opts.loo_max
             bar.total += len(opts.cv_models_many if many else opts.cv_models) * \
-                len(_folds(stack.n_photos, opts))
+                len(photo_folds(stack.n_photos, opts))
             bar.set_description("reconstruct (cross-validation)")
-        cv = _cross_validate(stack, bank, valid, opts, bar)
+        cv = cross_validate(stack, bank, valid, opts, bar)
         k_cv, strength = int(cv["chosen"][0]), float(cv["chosen"][1])
         if k_cv < bank.n_exemplars:      # fewer free parameters when the photos are few
             idx = idx[:k_cv]
-            bank = _sub_bank(bank, k_cv)
+            bank = sub_bank(bank, k_cv)
             ex_table = np.ascontiguousarray(ex_table[:k_cv])
     else:
         strength = float(opts.regularization)
@@ -398,7 +398,7 @@ def reconstruct(
         # the first search already used these exemplars without priors: it is the solution
         qs, used = first
         order = [int(np.flatnonzero(used == i)[0]) for i in idx]
-        state = _State(qs.normals, np.ascontiguousarray(qs.c[:, order]), qs.cost, qs.history)
+        state = SearchState(qs.normals, np.ascontiguousarray(qs.c[:, order]), qs.cost, qs.history)
     else:
         if bar is not None:
             bar.total += h * w * len(opts.schedule)
@@ -413,7 +413,7 @@ def reconstruct(
         keep = None
         if final is not opts and opts.continue_tolerance > 0:
             keep = first[0].cost
-        state = _solve(stack, bank, valid, final, strength, bar=bar,
+        state = solve(stack, bank, valid, final, strength, bar=bar,
                        n0=n_start if first is not None else None, source=source,
                        prev_cost=keep)
     maps, t_maps = _finish(stack, bank, opts, state, source, strength, bar)

@@ -1,11 +1,25 @@
 r"""The per-tile normal search behind :func:`uvbrdf.svbrdf.pipeline.reconstruct` (Sec. 4, Eqs. 5-7).
 
-Pixel-major tile data (:func:`_tile_data`), the edge-aware neighbourhood means of the priors, the
-coarse-to-fine search of Eq. (6) with its restarts (:func:`_solve`), the variable-projection
-polish and Levenberg-Marquardt refinement without priors, the pruning of exemplars whose lobe a
-pixel never saw, and the re-rendering of a fit (:func:`_predict`).  The compiled inner loops are
-in :mod:`uvbrdf.svbrdf.kernel`; the whole pipeline and its documentation is
-:mod:`uvbrdf.svbrdf.pipeline`.
+The public face, what :mod:`~uvbrdf.svbrdf.pipeline`, :mod:`~uvbrdf.svbrdf.cross_validation`
+and :mod:`~uvbrdf.svbrdf.tiled` call:
+
+- per-pixel data: :class:`Tile` (pixel-major half vectors, geometry, masked observations) from
+  :func:`tile_data` over a band of rows, :func:`pixel_data` at scattered pixels,
+  :func:`row_tiles` (the bands that fit a memory budget) and :func:`search_tiles` (the bands
+  and their cached data source, shared by the solves of one reconstruction);
+- the search: :func:`solve` (the coarse-to-fine pattern search of Eq. (6) with the priors and
+  its restarts, returning a :class:`SearchState`), :func:`initial_abundances` (Eq. 7 at fixed
+  normals), :func:`neighbour_weights` (the edge-aware neighbourhood of the priors) and
+  :func:`set_threads` (the compiled search's threads);
+- after the search, without priors: :func:`polish` (variable projection over the last levels),
+  :func:`refine` (Levenberg-Marquardt) and :func:`prune_unseen_peaks`, with
+  :func:`record_runs` for their history;
+- the fit's predictions: :func:`tile_design` (the design matrices of Eq. 5),
+  :func:`predict_intensities` (a fit re-rendered with the slice model) and
+  :func:`in_sample_sums` (one tile's share of the in-sample error).
+
+The compiled inner loops are in :mod:`uvbrdf.svbrdf.kernel`; the whole pipeline and its
+documentation is :mod:`uvbrdf.svbrdf.pipeline`.
 """
 
 from __future__ import annotations
@@ -35,6 +49,12 @@ from uvbrdf.svbrdf.search import (
     peak_normals,
 )
 
+__all__ = [
+    "Tile", "SearchState", "TileRun", "tile_data", "pixel_data", "row_tiles", "search_tiles",
+    "solve", "initial_abundances", "neighbour_weights", "set_threads", "polish", "refine",
+    "prune_unseen_peaks", "record_runs", "tile_design", "predict_intensities", "in_sample_sums",
+]
+
 F32 = np.float32
 
 
@@ -42,7 +62,17 @@ F32 = np.float32
 # per-tile data
 # ------------------------------------------------------------------------------------------------
 @dataclass
-class _Tile:
+class Tile:
+    r"""Pixel-major data of P pixels (a band of rows, or scattered pixels) over Q photos.
+
+    ``rows`` and ``flat`` locate the band in the image and in its flattened (H*W) pixels;
+    ``half``, ``light``, ``view`` (P, Q, 3) are the unit half, light and view vectors,
+    ``theta_d`` (P, Q) the difference angle and ``td_mean`` (P,) its mean over the valid photos,
+    ``irr`` (P, Q, 3) the irradiance :math:`E_{qc}\,a_q(p)/r_{pq}^2` of Eq. (5), ``obs`` the
+    observations (0 where masked), ``w`` (P, Q) the photo weights (0 masked, 1 valid) and
+    ``energy`` (P,) each pixel's summed squared valid observation (0: no data).
+    """
+
     rows: slice
     flat: slice
     half: NDArray[np.float32]
@@ -56,7 +86,7 @@ class _Tile:
     energy: NDArray[np.float64]
 
 
-def _tile_data(stack: AlignedStack, rows: slice, valid: NDArray[np.bool_]) -> _Tile:
+def tile_data(stack: AlignedStack, rows: slice, valid: NDArray[np.bool_]) -> Tile:
     """Pixel-major (P, Q, ...) data of a band of rows (compiled,
     :func:`uvbrdf.svbrdf.kernel.pixel_photo_data`: the geometry of
     :meth:`~uvbrdf.capture.stack.AlignedStack.geometry`, half vectors, theta_d, masked
@@ -77,11 +107,21 @@ def _tile_data(stack: AlignedStack, rows: slice, valid: NDArray[np.bool_]) -> _T
                      np.asarray(stack.camera_positions, f64), np.asarray(stack.light_axes, f64),
                      np.asarray(stack.light_intensities, f64), float(stack.falloff_exponent),
                      inten, vmask, half, light, view, td, irr, obs, wv, energy, td_mean)
-    return _Tile(slice(r0, r1), slice(r0 * w, r1 * w), half, light, view, td, irr, td_mean, obs,
+    return Tile(slice(r0, r1), slice(r0 * w, r1 * w), half, light, view, td, irr, td_mean, obs,
                  wv, energy)
 
 
-def _tiles(stack: AlignedStack, n_cand: int, budget: int) -> list[slice]:
+def row_tiles(stack: AlignedStack, n_cand: int, budget: int) -> list[slice]:
+    """Bands of whole rows whose ``n_cand`` candidates x photos x pixels fit ``budget``
+    elements (at least one row each), covering the image top to bottom.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> st = SimpleNamespace(shape=(5, 6), n_photos=4)       # a 5 x 6 stack of 4 photos
+    >>> row_tiles(st, 3, 3 * 4 * 6 * 2)
+    [slice(0, 2, None), slice(2, 4, None), slice(4, 5, None)]
+    """
     h, w = stack.shape
     per = max(1, int(budget // max(1, n_cand * stack.n_photos * w)))
     return [slice(r, min(h, r + per)) for r in range(0, h, per)]
@@ -93,7 +133,7 @@ def _tiles(stack: AlignedStack, n_cand: int, budget: int) -> list[slice]:
 _OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
 
 
-def _neighbour_weights(stack: AlignedStack, valid: NDArray[np.bool_]) -> NDArray[np.float32]:
+def neighbour_weights(stack: AlignedStack, valid: NDArray[np.bool_]) -> NDArray[np.float32]:
     """(8, H, W) weights exp(-d^2 / 2 sigma^2) of the guide-image distance to each neighbour.
 
     The guide is the pixel's mean observed log intensity over its valid photos (RGB); pixels
@@ -138,7 +178,10 @@ def _neighbour_mean(x: NDArray, wts: NDArray[np.float32]) -> NDArray[np.float32]
 # the solver
 # ------------------------------------------------------------------------------------------------
 @dataclass
-class _State:
+class SearchState:
+    """Where a search stands: per-pixel normals (H*W, 3), abundances ``c`` (H*W, K, 3), relative
+    data costs (H*W,; NaN where a pixel has no data) and the per-iteration ``history``."""
+
     normals: NDArray[np.float32]     # (H*W, 3)
     c: NDArray[np.float32]           # (H*W, K, 3)
     cost: NDArray[np.float32]        # (H*W,) relative data cost
@@ -151,7 +194,7 @@ def _n_workers(opts: ReconstructOptions) -> int:
     return int(opts.workers) if opts.workers > 0 else max(1, min(4, os.cpu_count() or 1))
 
 
-def _set_threads(opts: ReconstructOptions) -> None:
+def set_threads(opts: ReconstructOptions) -> None:
     """Threads of the compiled search (numba's pool; capped by NUMBA_NUM_THREADS), handing
     pixels out in chunks of 16: a search step costs from one score to a full NNLS per
     candidate, so numba's default equal split leaves one thread idle (measured: 9.3 -> 7.2 us
@@ -166,7 +209,7 @@ def _weights(opts: ReconstructOptions, s: float) -> tuple[float, float, float]:
     return s * opts.tilt_prior, s * opts.normal_smoothness, s * opts.abundance_smoothness
 
 
-def _fit_tile(bank: SliceBank, t: _Tile, normals: NDArray, c_prev: NDArray | None,
+def _fit_tile(bank: SliceBank, t: Tile, normals: NDArray, c_prev: NDArray | None,
               channels: str, refit: bool = True) -> tuple[NDArray[np.float32], NDArray]:
     """Abundances (Eq. 7, warm-started from ``c_prev``) and relative cost at fixed normals,
     compiled (:func:`uvbrdf.svbrdf.kernel.fit_at`); cost NaN where a pixel has no data."""
@@ -181,7 +224,7 @@ def _fit_tile(bank: SliceBank, t: _Tile, normals: NDArray, c_prev: NDArray | Non
     return c_out, np.where(t.energy > 0, cost, np.nan).astype(F32)
 
 
-def _design(normals: NDArray, bank: SliceBank, half: NDArray, light: NDArray, view: NDArray,
+def tile_design(normals: NDArray, bank: SliceBank, half: NDArray, light: NDArray, view: NDArray,
             theta_d: NDArray, irr: NDArray) -> NDArray[np.float32]:
     """:func:`uvbrdf.svbrdf.search.design_matrix`, compiled
     (:func:`uvbrdf.svbrdf.kernel.design_at`)."""
@@ -192,16 +235,16 @@ def _design(normals: NDArray, bank: SliceBank, half: NDArray, light: NDArray, vi
 
 
 def _tile_source(stack: AlignedStack, valid: NDArray[np.bool_], tiles: list[slice],
-                 cache_bytes: float) -> Callable[[int], _Tile]:
+                 cache_bytes: float) -> Callable[[int], Tile]:
     """Per-tile data by tile index, kept in memory when all of it fits ``cache_bytes``."""
     h, w = stack.shape
     keep = h * w * stack.n_photos * 20 * 4 <= cache_bytes
-    cache: dict[int, _Tile] = {}
+    cache: dict[int, Tile] = {}
 
-    def get(ti: int) -> _Tile:
+    def get(ti: int) -> Tile:
         t = cache.get(ti)
         if t is None:
-            t = _tile_data(stack, tiles[ti], valid)
+            t = tile_data(stack, tiles[ti], valid)
             if keep:
                 cache[ti] = t
         return t
@@ -209,7 +252,7 @@ def _tile_source(stack: AlignedStack, valid: NDArray[np.bool_], tiles: list[slic
     return get
 
 
-def _fit_tiles(bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
+def _fit_tiles(bank: SliceBank, tiles: list[slice], get: Callable[[int], Tile],
                normals: NDArray, c_prev: NDArray | None, channels: str, refit: bool = True
                ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """:func:`_fit_tile` over the whole image: abundances (H*W, K, 3) and relative costs."""
@@ -224,15 +267,17 @@ def _fit_tiles(bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
     return c, cost
 
 
-def _initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+def initial_abundances(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
                         tiles: list[slice], normals: NDArray | None = None,
                         channels: str = "independent") -> NDArray[np.float32]:
+    """Abundances (H*W, K, 3) of Eq. (7) at fixed ``normals`` (default flat), fitted tile by
+    tile over ``tiles`` with the photos ``valid``: the start of a search given its normals."""
     h, w = stack.shape
     n0 = np.tile(np.array([0, 0, 1], F32), (h * w, 1)) if normals is None else normals
     return _fit_tiles(bank, tiles, _tile_source(stack, valid, tiles, 0), n0, None, channels)[0]
 
 
-def _start_normals(n_pix: int, tiles: list[slice], get: Callable[[int], _Tile]
+def _start_normals(n_pix: int, tiles: list[slice], get: Callable[[int], Tile]
                    ) -> NDArray[np.float32]:
     """Per-pixel starting normals from the brightness peak (:func:`peak_normals`), (H*W, 3)."""
     out = np.empty((n_pix, 3), F32)
@@ -242,12 +287,12 @@ def _start_normals(n_pix: int, tiles: list[slice], get: Callable[[int], _Tile]
     return out
 
 
-def _best_start(bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile], n_pix: int,
-                channels: str) -> _State:
+def _best_start(bank: SliceBank, tiles: list[slice], get: Callable[[int], Tile], n_pix: int,
+                channels: str) -> SearchState:
     """Each pixel's start: its brightness-peak normal (:func:`peak_normals`) or the flat
     normal, whichever its abundances (Eq. 7) fit better (one pass over the tiles)."""
     k = bank.n_exemplars
-    state = _State(np.empty((n_pix, 3), F32), np.zeros((n_pix, k, 3), F32),
+    state = SearchState(np.empty((n_pix, 3), F32), np.zeros((n_pix, k, 3), F32),
                    np.full(n_pix, np.nan, F32))
     for ti in range(len(tiles)):
         t = get(ti)
@@ -264,12 +309,12 @@ def _best_start(bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile]
     return state
 
 
-def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
+def solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
            opts: ReconstructOptions, strength: float, c0: NDArray[np.float32] | None = None,
            bar: Any = None, n0: NDArray[np.float32] | None = None,
-           source: tuple[list[slice], Callable[[int], _Tile]] | None = None,
+           source: tuple[list[slice], Callable[[int], Tile]] | None = None,
            prev_cost: NDArray | None = None, wts: NDArray[np.float32] | None = None,
-           blocks: int = 1) -> _State:
+           blocks: int = 1) -> SearchState:
     r"""Eqs. (5)-(7) with the priors: a pixel-wise coarse-to-fine pattern search.
 
     Every pixel walks down the schedule on its own: at its current level it scores the
@@ -279,16 +324,16 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     has passed the finest level is done, so later iterations only touch the pixels still moving
     (a compass search, Kolda, Lewis & Torczon 2003, SIAM Review 45(3), Sec. 3, with the paper's
     thresholds as its step sizes).  ``wts`` (8, H, W) replaces the edge-aware neighbour weights
-    of :func:`_neighbour_weights` (the cross-validation's stacked folds bring their own), and
+    of :func:`neighbour_weights` (the cross-validation's stacked folds bring their own), and
     ``blocks`` > 1 splits the image into that many equal bands of rows that are separate
     problems (the stacked folds): the restarts' threshold is then each band's median cost.
     """
     h, w = stack.shape
     n_pix = h * w
     alpha, beta, mu = _weights(opts, strength)
-    _set_threads(opts)
+    set_threads(opts)
     # per-tile data is kept between iterations when it fits the memory budget
-    tiles, get = _search_tiles(stack, valid, opts) if source is None else source
+    tiles, get = search_tiles(stack, valid, opts) if source is None else source
     flat = np.tile(np.array([0, 0, 1], F32), (n_pix, 1))
     best_of_two = n0 is None and opts.start == "peak" and c0 is None
     if best_of_two:
@@ -297,9 +342,9 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
         if n0 is None:
             n0 = _start_normals(n_pix, tiles, get) if opts.start == "peak" else flat
         c0, cost0 = _fit_tiles(bank, tiles, get, n0, c0, opts.channels, refit=c0 is None)
-        state = _State(n0.copy(), c0, cost0)
+        state = SearchState(n0.copy(), c0, cost0)
     if beta > 0 or mu > 0:
-        wts = _neighbour_weights(stack, valid) if wts is None else wts
+        wts = neighbour_weights(stack, valid) if wts is None else wts
     else:
         wts = None
     l1w = bank.energy_weights()
@@ -321,7 +366,7 @@ def _solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
     return state
 
 
-def _unseen_rise(bank: SliceBank, t: _Tile, normals: NDArray) -> NDArray[np.float32]:
+def _unseen_rise(bank: SliceBank, t: Tile, normals: NDArray) -> NDArray[np.float32]:
     """(P, K) how much each exemplar's slice rises between the smallest theta_h a pixel saw
     (at its normal) and theta_h = 0, at the pixel's mean theta_d (RGB mean)."""
     ch = np.where(t.w > 0, np.einsum("pqi,pi->pq", t.half, normals), -1.0)
@@ -331,8 +376,8 @@ def _unseen_rise(bank: SliceBank, t: _Tile, normals: NDArray) -> NDArray[np.floa
     return (peak / np.maximum(edge, 1e-30)).astype(F32)
 
 
-def _prune_unseen_peaks(bank: SliceBank, opts: ReconstructOptions, state: _State,
-                        source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
+def prune_unseen_peaks(bank: SliceBank, opts: ReconstructOptions, state: SearchState,
+                        source: tuple[list[slice], Callable[[int], Tile]]) -> None:
     r"""Drop exemplars whose lobe lies where a pixel never looked, unless its photos need them.
 
     An exemplar whose slice rises by more than ``unseen_rise`` between the smallest
@@ -363,8 +408,8 @@ def _prune_unseen_peaks(bank: SliceBank, opts: ReconstructOptions, state: _State
         state.cost[t.flat] = np.where(t.energy > 0, cost, np.nan)
 
 
-def _refine(bank: SliceBank, opts: ReconstructOptions, state: _State,
-            source: tuple[list[slice], Callable[[int], _Tile]]) -> None:
+def refine(bank: SliceBank, opts: ReconstructOptions, state: SearchState,
+            source: tuple[list[slice], Callable[[int], Tile]]) -> None:
     """Every pixel's normal refined by Levenberg-Marquardt steps with variable projection
     (:func:`uvbrdf.svbrdf.kernel.refine_at`), after the grid search of Eq. (6) has put it in
     its basin.  Updates ``state`` in place."""
@@ -387,16 +432,16 @@ def _refine(bank: SliceBank, opts: ReconstructOptions, state: _State,
         state.cost[t.flat] = np.where(t.energy > 0, cost, np.nan)
 
 
-def _search_tiles(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions
-                  ) -> tuple[list[slice], Callable[[int], _Tile]]:
+def search_tiles(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions
+                  ) -> tuple[list[slice], Callable[[int], Tile]]:
     """The search's tiles and their data source (shared by the solves of one reconstruction)."""
-    tiles = _tiles(stack, 3, opts.tile_elements)
+    tiles = row_tiles(stack, 3, opts.tile_elements)
     return tiles, _tile_source(stack, valid, tiles, opts.cache_bytes)
 
 
-def _polish(shape: tuple[int, int], bank: SliceBank, opts: ReconstructOptions, state: _State,
-            source: tuple[list[slice], Callable[[int], _Tile]], record: bool = True
-            ) -> list[_TileRun]:
+def polish(shape: tuple[int, int], bank: SliceBank, opts: ReconstructOptions, state: SearchState,
+            source: tuple[list[slice], Callable[[int], Tile]], record: bool = True
+            ) -> list[TileRun]:
     r"""The last ``polish_levels`` levels of the schedule again, every candidate with its own
     NNLS fit of the abundances (variable projection, Golub & Pereyra 1973, SIAM J. Numer. Anal.
     10(2)).
@@ -406,7 +451,7 @@ def _polish(shape: tuple[int, int], bank: SliceBank, opts: ReconstructOptions, s
     brightest photos at the wrong normal and would overshoot at the right one.  With a refit
     per candidate the share can shrink as the normal moves (on notebook 04's default capture a
     yellow plastic pixel had taken 11 % of a sharp copper at a normal 0.8 deg off; the notebook
-    compares the capture with and without this step and :func:`_prune_unseen_peaks`).
+    compares the capture with and without this step and :func:`prune_unseen_peaks`).
     Only mixtures are polished (for one exemplar the scale refit
     already is the NNLS fit over the support) that use an exemplar still rising by more than
     ``polish_rise`` beyond the pixel's smallest observed half-angle (:func:`_unseen_rise`;
@@ -433,19 +478,19 @@ def _polish(shape: tuple[int, int], bank: SliceBank, opts: ReconstructOptions, s
                            vp_support=True)
 
 
-def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _State,
+def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: SearchState,
                     lev: NDArray[np.int16], bank: SliceBank, tiles: list[slice],
-                    get: Callable[[int], _Tile], wts: NDArray | None, l1w: NDArray,
+                    get: Callable[[int], Tile], wts: NDArray | None, l1w: NDArray,
                     weights: tuple[float, float, float], bar: Any = None,
                     by_tile: bool | None = None, record: bool = True,
-                    vp_support: bool = False) -> list[_TileRun]:
-    """The pixel-wise schedule of :func:`_solve` for the pixels with ``lev < len(schedule)``
+                    vp_support: bool = False) -> list[TileRun]:
+    """The pixel-wise schedule of :func:`solve` for the pixels with ``lev < len(schedule)``
     of an image of ``shape`` (H, W) (updates ``state`` in place).
 
     ``by_tile`` walks each tile through all its iterations before the next (None: whenever the
     pixels are independent problems, which gives the same steps and results as iteration by
     iteration over all tiles).  Walked by tile, the per-tile records of its iterations are
-    returned, and appended to ``state.history`` (:func:`_record_runs`) when ``record``.
+    returned, and appended to ``state.history`` (:func:`record_runs`) when ``record``.
     ``vp_support``: the per-candidate fits of the variable projection use the exemplars each
     pixel's fit uses (:func:`uvbrdf.svbrdf.kernel.search_step`)."""
     h, w = shape
@@ -460,7 +505,7 @@ def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _St
     shape_id = np.array([shapes.index(sh) for sh in shapes])     # levels with the same grid
     bank_hjkc = bank.hjkc()
     l1w = np.ascontiguousarray(l1w, dtype=np.float64)
-    _set_threads(opts)
+    set_threads(opts)
     rep = np.zeros(n_pix, np.int16)
     # the pixels' slices, kept between steps while their abundances do not change (when they
     # fit in a quarter of the geometry cache's budget; else, walked by tile, for the tile)
@@ -471,7 +516,7 @@ def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _St
     k = bank.n_exemplars
     zeros_n = np.zeros((0, 3), F32)
 
-    def step(t: _Tile, r0: int, loc: NDArray[np.int64], median_cost: float,
+    def step(t: Tile, r0: int, loc: NDArray[np.int64], median_cost: float,
              nbar: NDArray | None, cbar: NDArray | None,
              cache: tuple[NDArray, NDArray] | None = None) -> NDArray[np.bool_]:
         """One candidate scan (and the update of the pixels that moved) for the active pixels
@@ -548,7 +593,7 @@ def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _St
         # that its per-pixel geometry is computed once per search, not once per iteration
         # (the same steps and results; a large capture's geometry does not fit the cache)
         median_cost = median()
-        def run_tile(ti: int) -> _TileRun:
+        def run_tile(ti: int) -> TileRun:
             r0, r1 = bounds(tiles[ti])
             sl = slice(r0, r1)
             per_it: list[tuple[int, int, float, float, int]] = []
@@ -569,7 +614,7 @@ def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _St
 
         runs = [run_tile(ti) for ti in range(len(tiles))]
         if record:
-            _record_runs(state, runs, n_pix)
+            record_runs(state, runs, n_pix)
         return runs
 
     it = 0
@@ -603,10 +648,10 @@ def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: _St
 
 #: one tile's walk through a search: per iteration (active, moved, summed level, summed
 #: cost, finite costs), and the tile's sums at its end
-_TileRun = tuple[list[tuple[int, int, float, float, int]], tuple[float, float, int]]
+TileRun = tuple[list[tuple[int, int, float, float, int]], tuple[float, float, int]]
 
 
-def _record_runs(state: _State, runs: list[_TileRun], n_pix: int) -> None:
+def record_runs(state: SearchState, runs: list[TileRun], n_pix: int) -> None:
     """Append the iterations of a search walked tile by tile to ``state.history`` (the same
     records as iteration by iteration over all tiles)."""
     n_it = max((len(r[0]) for r in runs), default=0)
@@ -632,7 +677,7 @@ _RESTART_CHUNK = 65_536
 
 
 def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions,
-             state: _State, bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
+             state: SearchState, bank: SliceBank, tiles: list[slice], get: Callable[[int], Tile],
              wts: NDArray | None, l1w: NDArray, weights: tuple[float, float, float],
              blocks: int = 1) -> None:
     h, w = stack.shape
@@ -668,8 +713,8 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
         # computed once for all its tries (not the data of every tile that holds one)
         for a in range(0, hard.size, _RESTART_CHUNK):
             idx = hard[a:a + _RESTART_CHUNK]
-            t = _pixel_data(stack, valid, idx)
-            part = _State(state.normals[idx], state.c[idx], state.cost[idx])
+            t = pixel_data(stack, valid, idx)
+            part = SearchState(state.normals[idx], state.c[idx], state.cost[idx])
             won += _tries(opts, sub, part, np.arange(idx.size), (1, idx.size), [t], bank,
                           [slice(0, 1)], lambda _, t=t: t, None, l1w, weights, start, stop)
             state.normals[idx], state.c[idx], state.cost[idx] = part.normals, part.c, part.cost
@@ -677,7 +722,7 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
     else:
         # each try's start from the half vectors of the pixel's brightest photos, computed in
         # chunks of hard pixels (their data is not held all at once)
-        ts = [_pixel_data(stack, valid, hard[a:a + _RESTART_CHUNK])
+        ts = [pixel_data(stack, valid, hard[a:a + _RESTART_CHUNK])
               for a in range(0, hard.size, _RESTART_CHUNK)]
         won = _tries(opts, sub, state, hard, (h, w), ts, bank, tiles, get, wts, l1w, weights,
                      start, stop)
@@ -685,9 +730,9 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
                           "won": float(won), "mean_cost": float(np.nanmean(state.cost))})
 
 
-def _tries(opts: ReconstructOptions, sub: ReconstructOptions, state: _State,
-           hard: NDArray[np.int64], shape: tuple[int, int], data: list[_Tile],
-           bank: SliceBank, tiles: list[slice], get: Callable[[int], _Tile],
+def _tries(opts: ReconstructOptions, sub: ReconstructOptions, state: SearchState,
+           hard: NDArray[np.int64], shape: tuple[int, int], data: list[Tile],
+           bank: SliceBank, tiles: list[slice], get: Callable[[int], Tile],
            wts: NDArray | None, l1w: NDArray, weights: tuple[float, float, float],
            start: int, stop: int) -> int:
     """The restarts of the pixels ``hard`` of ``state`` (an image of ``shape``): a search with
@@ -735,13 +780,13 @@ def _tries(opts: ReconstructOptions, sub: ReconstructOptions, state: _State,
     return int(won.sum())
 
 
-def _pixel_data(stack: AlignedStack, valid: NDArray[np.bool_], pix: NDArray[np.int64]) -> _Tile:
+def pixel_data(stack: AlignedStack, valid: NDArray[np.bool_], pix: NDArray[np.int64]) -> Tile:
     """Per-pixel data (like a tile) at scattered flat pixel indices."""
     rr, cc = np.divmod(pix, stack.shape[1])
-    return _tile_data(pixel_sample(stack, rr, cc), slice(None), valid[:, rr, cc][:, None])
+    return tile_data(pixel_sample(stack, rr, cc), slice(None), valid[:, rr, cc][:, None])
 
 
-def _bright_half_vectors(t: _Tile, n: int) -> NDArray[np.float32]:
+def _bright_half_vectors(t: Tile, n: int) -> NDArray[np.float32]:
     """Half vectors of each pixel's ``n`` brightest photos (radiance per unit irradiance)."""
     y = np.where(t.w > 0, t.obs.sum(-1) / np.maximum(t.irr.sum(-1), 1e-30), -np.inf)
     order = np.argsort(-y, axis=1)[:, :n]
@@ -749,25 +794,25 @@ def _bright_half_vectors(t: _Tile, n: int) -> NDArray[np.float32]:
     return np.ascontiguousarray(np.moveaxis(hv, 1, 0))
 
 
-def _predict(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
+def predict_intensities(stack: AlignedStack, bank: SliceBank, normals: NDArray, c: NDArray,
              tiles: list[slice]) -> NDArray[np.float32]:
     """Predicted intensities (Q, H, W, 3) with the slice model (near-collocated photos)."""
     h, w = stack.shape
     out = np.zeros((stack.n_photos, h * w, 3), F32)
     valid = np.ones((stack.n_photos, h, w), bool)
     for rows in tiles:
-        t = _tile_data(stack, rows, valid)
-        b = _design(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
+        t = tile_data(stack, rows, valid)
+        b = tile_design(normals[t.flat], bank, t.half, t.light, t.view, t.theta_d, t.irr)
         out[:, t.flat] = np.moveaxis(np.einsum("pqkc,pkc->pqc", b, c[t.flat]), 0, 1)
     return out.reshape(stack.n_photos, h, w, 3)
 
 
-def _in_sample_sums(stack: AlignedStack, bank: SliceBank, t: _Tile, normals: NDArray,
+def in_sample_sums(stack: AlignedStack, bank: SliceBank, t: Tile, normals: NDArray,
                     c: NDArray) -> tuple[float, float]:
     r"""One tile's share of the relative RMSE :math:`\sqrt{\sum (\hat I-I)^2 / \sum I^2}` of the
     fit over every pixel and photo whose observation is finite, masked (clipped, dark) ones
-    included (what :func:`~uvbrdf.common.metrics.relative_rmse` of :func:`_predict` against
-    the stack gives): summed squared residual and summed squared observation."""
+    included (what :func:`~uvbrdf.common.metrics.relative_rmse` of :func:`predict_intensities`
+    against the stack gives): summed squared residual and summed squared observation."""
     q = stack.n_photos
     p = t.obs.shape[0]
     num, den = np.empty(p), np.empty(p)

@@ -58,7 +58,7 @@ from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import Reconstruction
 from uvbrdf.svbrdf.search import slice_bank
-from uvbrdf.svbrdf.solver import _predict, _tiles
+from uvbrdf.svbrdf.solver import predict_intensities, row_tiles
 
 __all__ = ["TILED_FORMAT", "plan_tiles", "reconstruct_tiled", "tiles_done"]
 
@@ -238,9 +238,9 @@ def _solve_tile(job: dict[str, Any], stack_ref: AlignedStack | str, library: Dic
         # pixel with data
         bank = slice_bank(res.exemplar_table, res.grid, capture_theta_d_max(win))
         hw = win.shape[0] * win.shape[1]
-        pred = _predict(win, bank, res.normals.reshape(hw, 3),
+        pred = predict_intensities(win, bank, res.normals.reshape(hw, 3),
                         np.ascontiguousarray(res.abundances.reshape(hw, -1, 3)),
-                        _tiles(win, 3, opts.tile_elements))[:, inner[0], inner[1]]
+                        row_tiles(win, 3, opts.tile_elements))[:, inner[0], inner[1]]
         obs = win.intensities[:, inner[0], inner[1]].astype(np.float64)
         pred = pred.astype(np.float64)
         ok = np.isfinite(pred) & np.isfinite(obs)
