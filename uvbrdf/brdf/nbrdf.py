@@ -118,9 +118,8 @@ def _single_threaded_blas() -> Iterator[None]:
     """Run the block with numpy's OpenBLAS on one thread, then restore its thread count.
 
     The networks' products are skinny ((n, 21) @ (21, 21)); OpenBLAS's threading costs more
-    than it gains on them: measured on 2 shared cores, 100 materials on a 90x45x45 grid take
-    about 2.5 s single-threaded against 9-10 s with 2 BLAS threads. Best effort: a no-op when
-    numpy's BLAS is not a findable OpenBLAS.
+    than it gains on them (docs/reconstruction_notes.md, "Elsewhere in the package"). Best
+    effort: a no-op when numpy's BLAS is not a findable OpenBLAS.
     """
     api = _openblas_thread_api()
     if api is None:

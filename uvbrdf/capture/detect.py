@@ -166,8 +166,8 @@ def _find_candidates(g: NDArray[np.uint8], cols: int, rows: int) -> Any:
     acc = cv2.CALIB_CB_ACCURACY
     exh = cv2.CALIB_CB_EXHAUSTIVE
     nrm = cv2.CALIB_CB_NORMALIZE_IMAGE
-    # cheapest first: NORMALIZE_IMAGE alone found all 26 real test photos 3.5x faster than
-    # ACCURACY (corners are refined afterwards anyway)
+    # cheapest first: NORMALIZE_IMAGE alone finds the boards of real photos fastest (corners
+    # are refined afterwards anyway; docs/reconstruction_notes.md, "Elsewhere in the package")
     attempts = [(lambda: g, nrm), (lambda: g, acc), (lambda: g, nrm | exh)]
     clahe: list[NDArray[np.uint8]] = []
 

@@ -380,8 +380,8 @@ def flash_falloff_from_greycard(
     fit_axis : bool
         Fit the flash axis too (two tilt angles, within ``max_axis_tilt_deg`` of the optical axis
         in each direction). Off by default: a phone's flash points along its optical axis, and a
-        fitted flash tilt trades against the card's tilt (on a real phone's grey card a 13 deg
-        flash tilt, pinned at its bound, lowered the RMS residual from 1.84 % to 1.69 %).
+        fitted flash tilt trades against the card's tilt (a real phone's grey card:
+        docs/reconstruction_notes.md, "Elsewhere in the package").
     fit_card_tilt : bool
         Fit the card's normal (within ``max_card_tilt_deg``) or take it fronto-parallel.
     max_axis_tilt_deg, max_card_tilt_deg : float

@@ -21,9 +21,8 @@ sub-problem definite when atoms outnumber samples or are collinear.
 The compiled search of :mod:`uvbrdf.svbrdf.kernel` keeps its own single-problem ``nnls_gram``
 (numba): it runs inside a per-pixel ``prange`` loop, where no numpy call can be made, and it
 needs one problem solved at a time, where this batched solver pays its whole vectorised set-up
-per call.  ``benchmarks/nnls.py`` measures both on the same 2000 problems (40 samples, 10 atoms;
-on the shared 2-core machine under load): compiled 20 us per problem, batched 100 us, this
-solver called once per problem 8.4 ms, :func:`scipy.optimize.nnls` in a loop 90 us
+per call.  ``benchmarks/nnls.py`` measures both on the same 2000 problems (40 samples, 10
+atoms), against this solver called once per problem and :func:`scipy.optimize.nnls` in a loop
 (``benchmarks/results/nnls.json``).  ``tests/test_nnls.py`` holds every solver of the package
 to :func:`scipy.optimize.nnls` on random and degenerate problems.
 

@@ -156,8 +156,7 @@ def _fit_stacked(crop: AlignedStack, vcrop: NDArray[np.bool_], bank: SliceBank,
     """:func:`_fit_per_fold` with all folds in one solve per model (:func:`_stacked_folds`):
     the same fits (each fold's restart threshold from its own block), without the per-solve
     overheads repeated for every fold and with every fold's pixels in one parallel pass
-    (256 x 256 x 9 simulated capture, six models x nine folds: 100 -> 21 CPU s, the same
-    chosen model and held-out errors to three digits)."""
+    (what it saves: docs/reconstruction_notes.md, "Model choice by cross-validation")."""
     tall, vt, wts = _stacked_folds(crop, vcrop, folds)
     hc = crop.shape[0]
     held = np.zeros((len(models), len(folds)))

@@ -21,20 +21,21 @@ for every pixel p at its level of the schedule,
 After the search, :func:`refine_at` takes Levenberg-Marquardt steps on each normal with the
 abundances refitted for every normal tried (variable projection).
 
-It is the one module of the package over ~700 lines, on purpose: numba compiles the kernels
-together with the small inlined helpers they call (NNLS, design rows, slice lookups, the
-image-formation formula), which cannot be imported from other modules' numpy code without
-losing the inlining, and splitting them across files would scatter one compiled unit.
+It is the longest module of the package, on purpose: numba compiles the kernels together with
+the small inlined helpers they call (NNLS, design rows, slice lookups, the image-formation
+formula), which cannot be imported from other modules' numpy code without losing the inlining,
+and splitting them across files would scatter one compiled unit.
 
 The NNLS is Lawson & Hanson's active-set method (1974, *Solving Least Squares Problems*,
 ch. 23) on the normal equations, with a Cholesky factorisation of the passive block.
 
-What keeps a step cheap (measured single-threaded on the 256 x 256 benchmark's data): the
-photos' geometry is computed in one vectorisable pass before the table lookups; the pixel's
-slice is summed over its own exemplars only and kept between steps while its abundances do not
-change; the variable projection's per-candidate designs and Grams are float32 (they only rank
-the candidates; the fit a move keeps is float64) and interpolate rows precomputed at the
-current normal's :math:`\theta_h` nodes, where nearly all photos stay at the fine levels.
+What keeps a step cheap (where its time goes: docs/reconstruction_notes.md, "Order of work and
+memory at scale"): the photos' geometry is computed in one vectorisable pass before the table
+lookups; the pixel's slice is summed over its own exemplars only and kept between steps while
+its abundances do not change; the variable projection's per-candidate designs and Grams are
+float32 (they only rank the candidates; the fit a move keeps is float64) and interpolate rows
+precomputed at the current normal's :math:`\theta_h` nodes, where nearly all photos stay at the
+fine levels.
 """
 
 from __future__ import annotations
@@ -272,8 +273,9 @@ def _design_rows(n0: float, n1: float, n2: float, geo: NDArray, theta_d: NDArray
 
     Three passes: the geometry of every photo (no gathers, vectorises), the bilinear lookups
     photo-major into ``buf`` (Q, 3 K) (contiguous exemplar rows), then the shading per channel
-    into ``out`` (contiguous stores; measured 6.7 -> 4.3 us per pixel against one pass that
-    scattered into ``out``).  ``buf``, ``shade``, ``node``, ``frac`` are work arrays."""
+    into ``out`` (contiguous stores, where one pass would scatter into ``out``; the measurement:
+    docs/reconstruction_notes.md, "Threads and compiled kernels").  ``buf``, ``shade``,
+    ``node``, ``frac`` are work arrays."""
     nq = geo.shape[1]
     nh, nj, k = bank.shape[0], bank.shape[1], bank.shape[2]
     m = k * 3
@@ -425,8 +427,8 @@ def _grams(bq: NDArray, obs_t: NDArray, w: NDArray, gram: NDArray, rhs: NDArray)
 def _grams32(bq: NDArray, obs_t: NDArray, w: NDArray, gram: NDArray, rhs: NDArray) -> None:
     """:func:`_grams` on a float32 design with float32 sums (twice the SIMD width): the
     variable projection's per-candidate fits, which only rank the candidates (the fit a move
-    keeps is redone in float64; measured on four captures: the same errors to three digits,
-    the step 15 % faster)."""
+    keeps is redone in float64, so the errors do not change: docs/reconstruction_notes.md,
+    "Compiled kernels")."""
     k, nq = bq.shape[1], bq.shape[2]
     wb = np.empty(nq, np.float32)
     for c in range(3):

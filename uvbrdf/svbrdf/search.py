@@ -118,11 +118,9 @@ PAPER_SCHEDULE = make_schedule()
 
 #: The schedule :func:`uvbrdf.svbrdf.pipeline.reconstruct` walks: the paper's without its last level
 #: (0.1 / 1 deg).  Without priors the search's end point is refined by Levenberg-Marquardt steps
-#: (:func:`uvbrdf.svbrdf.kernel.refine_at`), which go below any grid; measured on four simulated
-#: default captures the same errors or lower (normals 0.309 -> 0.307 deg, held-out photos
-#: 0.059 -> 0.056, worst novel image 0.066 -> 0.063) and 16 % less time on the 256 x 256
-#: benchmark; with 9 photos (priors, no refinement) three captures' held-out errors 0.236 /
-#: 0.086 / 0.397 -> 0.228 / 0.085 / 0.382.
+#: (:func:`uvbrdf.svbrdf.kernel.refine_at`), which go below any grid, so the last level only
+#: costs time (the errors with and without it: docs/reconstruction_notes.md, "Refinement of
+#: the grid's end point").
 DEFAULT_SCHEDULE = PAPER_SCHEDULE[:-1]
 
 #: Candidate normals are tilted at most this far from the mean plane's normal (radians).

@@ -197,8 +197,8 @@ def _n_workers(opts: ReconstructOptions) -> int:
 def set_threads(opts: ReconstructOptions) -> None:
     """Threads of the compiled search (numba's pool; capped by NUMBA_NUM_THREADS), handing
     pixels out in chunks of 16: a search step costs from one score to a full NNLS per
-    candidate, so numba's default equal split leaves one thread idle (measured: 9.3 -> 7.2 us
-    per pixel-step on two threads)."""
+    candidate, so numba's default equal split leaves one thread idle (the measurement:
+    docs/reconstruction_notes.md, "Threads and compiled kernels")."""
     import numba
 
     numba.set_num_threads(max(1, min(_n_workers(opts), numba.config.NUMBA_NUM_THREADS)))
@@ -386,10 +386,9 @@ def prune_unseen_peaks(bank: SliceBank, opts: ReconstructOptions, state: SearchS
     removal costs least first, the others refitted) while the residual grows by less than
     ``unseen_tolerance`` (:func:`uvbrdf.svbrdf.kernel.prune_at`).  Such a share is pinned
     down only by the tail of its lobe, so the collocated photos hardly see it, but it
-    dominates any view that meets the peak: measured on four simulated default captures
-    (notebook 04's, seeds 1, 3, 5, 7), a pixel of PVC had taken 24 % of a chrome mirror whose
-    peak it never saw (held-out photos 1.65 -> 0.07 on that capture, mean 0.47 -> 0.06), and
-    with 9 photos and outside the dictionary the held-out error did not grow.  Normals are
+    dominates any view that meets the peak: a pixel of plastic can take a share of a chrome
+    mirror whose peak it never saw, and a novel view toward that peak then shows the mirror
+    (the captures this was measured on: docs/reconstruction_notes.md, "Pruning").  Normals are
     kept.  Updates ``state`` in place.
     """
     tiles, get = source
@@ -449,17 +448,17 @@ def polish(shape: tuple[int, int], bank: SliceBank, opts: ReconstructOptions, st
     The scale-refit search scores a candidate with the pixel's current BRDF, so a mixture whose
     minor exemplar is a sharp lobe can hold a tilted normal: the sharp share explains the
     brightest photos at the wrong normal and would overshoot at the right one.  With a refit
-    per candidate the share can shrink as the normal moves (on notebook 04's default capture a
-    yellow plastic pixel had taken 11 % of a sharp copper at a normal 0.8 deg off; the notebook
-    compares the capture with and without this step and :func:`prune_unseen_peaks`).
+    per candidate the share can shrink as the normal moves (chapter 04 compares a capture with
+    and without this step and :func:`prune_unseen_peaks`).
     Only mixtures are polished (for one exemplar the scale refit
     already is the NNLS fit over the support) that use an exemplar still rising by more than
-    ``polish_rise`` beyond the pixel's smallest observed half-angle (:func:`_unseen_rise`;
-    measured on four captures: the same normals, held-out and novel-lighting errors to within
-    2 %, half the time of polishing every pixel).  The per-candidate fits use the exemplars
-    the pixel's fit uses (a share can shrink to zero; a pixel that moves is refitted on all of
-    them, so an exemplar can still enter), as the refinement's Jacobian does.  Updates
-    ``state`` in place; returns the search's per-tile records (:func:`_pattern_search`).
+    ``polish_rise`` beyond the pixel's smallest observed half-angle (:func:`_unseen_rise`):
+    elsewhere the polish cannot move a share, so polishing every pixel costs time for the
+    same result (docs/reconstruction_notes.md, "Refinement of the grid's end point").  The
+    per-candidate fits use the exemplars the pixel's fit uses (a share can shrink to zero; a
+    pixel that moves is refitted on all of them, so an exemplar can still enter), as the
+    refinement's Jacobian does.  Updates ``state`` in place; returns the search's per-tile
+    records (:func:`_pattern_search`).
     """
     n_lev = len(opts.schedule)
     lev = np.full(state.cost.shape[0], n_lev, np.int16)
@@ -694,14 +693,14 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
     hard = np.flatnonzero(finite & (state.cost > opts.restart_factor * med))
     if hard.size == 0:
         return
-    # the restart is the exploration: no variable projection inside it (measured: as accurate
-    # and a third faster).  The tries stop ``restart_finish_levels`` before the end of the
-    # schedule; only a try that beats the pixel's end point there walks the finest levels
+    # the restart is the exploration: no variable projection inside it (as accurate, and
+    # faster: docs/reconstruction_notes.md, "Restarts").  The tries stop
+    # ``restart_finish_levels`` before the end of the schedule; only a try that beats the
+    # pixel's end point there walks the finest levels
     # (distinct basins differ by far more than those levels gain)
     start = min(opts.restart_level, n_lev - 1)
     # with few photos (or priors) every try walks all levels: there the coarse levels' cost
-    # does not rank the tries (measured on three 9-photo captures: held-out 0.086 -> 0.19 on
-    # one, through the first search's exemplar reselection)
+    # does not rank the tries (docs/reconstruction_notes.md, "Restarts")
     few = stack.n_photos <= opts.loo_max or any(wt > 0 for wt in weights)
     finish = 0 if few else max(opts.restart_finish_levels, 0)
     stop = max(start + 1, n_lev - finish)
