@@ -132,8 +132,8 @@ def with_abundances(rec: Reconstruction, abundances: ArrayLike, edit: dict[str, 
     meta.setdefault("edits", []).append(edit)
     names = list(rec.exemplar_names) if exemplar_names is None else list(exemplar_names)
     table = rec.exemplar_table if exemplar_table is None else np.asarray(exemplar_table)
-    new = {"abundances": np.array(abundances, F32), "exemplar_names": names,
-           "exemplar_table": np.array(table, F32), "meta": meta}
+    new: dict[str, Any] = {"abundances": np.array(abundances, F32), "exemplar_names": names,
+                           "exemplar_table": np.array(table, F32), "meta": meta}
     for f in fields(rec):
         v = getattr(rec, f.name)
         if f.name not in new and isinstance(v, np.ndarray):

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -22,6 +22,10 @@ from uvbrdf.capture.stack import AlignedStack, crop_stack
 from uvbrdf.common.colour import linear_to_srgb8
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.result import Reconstruction
+
+if TYPE_CHECKING:
+    from ipywidgets import VBox
+    from matplotlib.figure import Figure
 
 __all__ = ["pixel_observations", "pixel_figure", "relit_srgb", "explorer", "notebook_backend",
            "surface_view"]
@@ -83,7 +87,7 @@ def pixel_observations(stack: AlignedStack, result: Reconstruction, row: int, co
 
 
 def pixel_figure(stack: AlignedStack, result: Reconstruction, row: int, col: int,
-                 fig: Any = None) -> Any:
+                 fig: Figure | None = None) -> Figure:
     """Two panels for one pixel: measured BRDF values and the fitted slice against theta_h
     (log scale, per channel), and its abundances per exemplar. Returns the matplotlib figure."""
     import matplotlib.pyplot as plt
@@ -134,7 +138,7 @@ def relit_srgb(result: Reconstruction, light_position: ArrayLike,
     return linear_to_srgb8(img * exposure)
 
 
-def explorer(stack: AlignedStack, result: Reconstruction) -> Any:
+def explorer(stack: AlignedStack, result: Reconstruction) -> VBox:
     """An ipywidgets panel: sliders pick a pixel (its :func:`pixel_figure`) and move a light
     (the relit sample, :func:`relit_srgb`). Needs ipywidgets (``pip install uvbrdf[notebooks]``)
     and a live kernel; in a saved notebook only the last drawn state remains."""

@@ -16,7 +16,7 @@ common exposure.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -129,12 +129,12 @@ def relight_sequence(rec: Reconstruction, camera_positions: ArrayLike,
             raise UvbrdfError(f"relight_sequence: light_intensities of shape {e.shape} do not "
                               f"fit {n} lights") from None
     frames = np.zeros((n,) + rec.shape + (3,), F32)
-    it: Sequence[int] | object = range(n)
+    it: Iterable[int] = range(n)
     if progress:
         from tqdm.auto import tqdm
 
         it = tqdm(range(n), desc="relight", unit="frame", leave=False)
-    for i in it:  # type: ignore[attr-defined]
+    for i in it:
         frames[i] = rec.render(cams[i], lights[i], es[i])
     return frames
 

@@ -21,10 +21,10 @@ model of :mod:`uvbrdf.capture.image_formation`, which :meth:`AlignedStack.geomet
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -291,7 +291,14 @@ def capture_theta_d_max(stack: AlignedStack) -> float:
     return float(td.max())
 
 
-def is_calibrated(stack: AlignedStack, override: bool | None = None) -> bool:
+class HasMeta(Protocol):
+    """Anything with a capture's ``meta`` dictionary (an aligned stack, a chunked one)."""
+
+    @property
+    def meta(self) -> Mapping[str, Any] | None: ...
+
+
+def is_calibrated(stack: HasMeta, override: bool | None = None) -> bool:
     """Whether the stack's light intensities are absolute (radiometrically calibrated).
 
     ``override`` wins; else ``stack.meta["radiometrically_calibrated"]`` (bool) or

@@ -32,6 +32,8 @@ systems the normal search uses for its local fits.
 
 from __future__ import annotations
 
+from typing import Literal, overload
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -209,6 +211,27 @@ def _prepare_lam(lam: ArrayLike, batch: tuple[int, ...], n: int) -> Array:
         raise UvbrdfError("nnls_l1: lam must be finite and >= 0 (an l1 weight per problem or "
                           "per atom)")
     return lam.reshape(-1, n)
+
+
+@overload
+def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
+                 allowed: ArrayLike | None = None, x0: ArrayLike | None = None,
+                 ridge: float = 1e-10, tol: float = 1e-10, max_iter: int | None = None,
+                 return_iterations: Literal[False] = False) -> Array: ...
+
+
+@overload
+def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
+                 allowed: ArrayLike | None = None, x0: ArrayLike | None = None,
+                 ridge: float = 1e-10, tol: float = 1e-10, max_iter: int | None = None,
+                 return_iterations: Literal[True]) -> tuple[Array, NDArray[np.int64]]: ...
+
+
+@overload
+def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
+                 allowed: ArrayLike | None = None, x0: ArrayLike | None = None,
+                 ridge: float = 1e-10, tol: float = 1e-10, max_iter: int | None = None,
+                 return_iterations: bool = False) -> Array | tuple[Array, NDArray[np.int64]]: ...
 
 
 def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,

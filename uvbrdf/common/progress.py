@@ -7,9 +7,23 @@ with :func:`progress_bar`; without the flag the loop runs bare and tqdm is never
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, Protocol
 
-__all__ = ["progress_bar"]
+__all__ = ["ProgressBar", "progress_bar"]
+
+
+class ProgressBar(Protocol):
+    """What the package's loops use of a bar they advance by hand (a tqdm bar has it all):
+    its count ``n`` out of ``total``, and ``update``, ``set_description`` and ``close``."""
+
+    n: float
+    total: float
+
+    def update(self, n: float = 1) -> object: ...
+
+    def set_description(self, desc: str | None = None, refresh: bool = True) -> None: ...
+
+    def close(self) -> None: ...
 
 
 def progress_bar(iterable: Iterable[Any] | None = None, total: int | None = None,

@@ -214,7 +214,7 @@ def weighted_laplacian(weights: ArrayLike) -> tuple[sparse.csr_matrix, NDArray[n
     return a, wx, wy
 
 
-def _weighted_solve(z0, p, q, wgt, d, solver, tol, progress):  # type: ignore[no-untyped-def]
+def _weighted_solve(z0, p, q, wgt, d, solver, tol, progress):
     """Minimise sum_x w (Dx z - p)^2 + sum_y w (Dy z - q)^2 (forward differences)."""
     h_, w_ = p.shape
     n = h_ * w_
@@ -283,7 +283,7 @@ def integrate_normals(
 
 
 def height_mesh(height: ArrayLike, pixel_size: float, texture: ArrayLike | None = None,
-                origin: tuple[float, float] = (0.0, 0.0)):  # type: ignore[no-untyped-def]
+                origin: tuple[float, float] = (0.0, 0.0)):
     """A :class:`pyvista.StructuredGrid` of the height field (metres), optionally RGB-coloured.
 
     ``texture`` (H, W, 3) in [0, 1] (e.g. a tone-mapped albedo) becomes point data ``"rgb"``.
@@ -304,7 +304,7 @@ def height_mesh(height: ArrayLike, pixel_size: float, texture: ArrayLike | None 
 
 def render_surface(mesh, *, z_scale: float = 5.0, window_size: tuple[int, int] = (640, 480),
                    elevation: float = 35.0, azimuth: float = -30.0,
-                   screenshot: str | None = None):  # type: ignore[no-untyped-def]
+                   screenshot: str | None = None):
     """Render a :func:`height_mesh` off screen; returns the image (H, W, 3) uint8.
 
     Uses pyvista's off-screen plotter, which needs an OpenGL implementation (on headless Debian:

@@ -29,7 +29,7 @@ the reconstruction's own pixel order.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,6 +39,9 @@ from uvbrdf.common.colour import linear_to_srgb8, write_png
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.surface.integrate import height_mesh, integrate_normals, render_surface
 from uvbrdf.svbrdf.result import Reconstruction
+
+if TYPE_CHECKING:
+    import pyvista as pv
 
 __all__ = [
     "MESH_FORMATS",
@@ -303,7 +306,7 @@ def _world_layout(rec: Reconstruction, img: NDArray) -> NDArray:
 
 
 def surface_mesh(rec: Reconstruction, height: ArrayLike, texture: str | ArrayLike | None =
-                 "albedo"):  # type: ignore[no-untyped-def]
+                 "albedo"):
     """A world-placed :class:`pyvista.StructuredGrid` of the height field, optionally coloured.
 
     ``texture``: ``"albedo"`` (tone-mapped :func:`albedo_map`, sRGB), None, or an (H, W, 3)
@@ -343,7 +346,7 @@ def surface_mesh(rec: Reconstruction, height: ArrayLike, texture: str | ArrayLik
                        None if tw is None else np.ascontiguousarray(tw), origin=origin)
 
 
-def _polydata(mesh):  # type: ignore[no-untyped-def]
+def _polydata(mesh):
     """Triangulated PolyData of a structured height mesh (same points, colours kept)."""
     import pyvista as pv
 
@@ -360,7 +363,7 @@ def _polydata(mesh):  # type: ignore[no-untyped-def]
     return poly
 
 
-def save_mesh(mesh: Any, path: str | Path) -> Path:
+def save_mesh(mesh: pv.PolyData, path: str | Path) -> Path:
     """Write a :func:`surface_mesh` as a triangle mesh (metres): PLY (with vertex colours),
     OBJ, STL, VTK or VTP, chosen by the suffix (temporary name, then rename).
 

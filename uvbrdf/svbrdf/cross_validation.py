@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
 from uvbrdf.common.metrics import relative_rmse
+from uvbrdf.common.progress import ProgressBar
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.search import SliceBank
 from uvbrdf.svbrdf.solver import initial_abundances, neighbour_weights, predict_intensities, solve
@@ -46,7 +47,7 @@ def sub_bank(bank: SliceBank, k: int) -> SliceBank:
 
 
 def cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
-                    opts: ReconstructOptions, bar: Any = None) -> dict[str, Any]:
+                    opts: ReconstructOptions, bar: ProgressBar | None = None) -> dict[str, Any]:
     """Leave-one-photo-out (or k-fold over photos) CV of the model size and prior strength.
 
     Every candidate model (number of exemplars K' <= K, the best-scored ones, and strength s) is
@@ -102,7 +103,7 @@ def cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_
 
 def _fit_per_fold(crop: AlignedStack, vcrop: NDArray[np.bool_], bank: SliceBank,
                   folds: list[NDArray[np.int64]], models: list[tuple[int, float]],
-                  cv_opts: ReconstructOptions, bar: Any = None
+                  cv_opts: ReconstructOptions, bar: ProgressBar | None = None
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Held-out and training errors (models x folds), one solve per model and fold."""
     held = np.zeros((len(models), len(folds)))
@@ -151,7 +152,7 @@ def _stacked_folds(crop: AlignedStack, vcrop: NDArray[np.bool_], folds: list[NDA
 
 def _fit_stacked(crop: AlignedStack, vcrop: NDArray[np.bool_], bank: SliceBank,
                  folds: list[NDArray[np.int64]], models: list[tuple[int, float]],
-                 cv_opts: ReconstructOptions, bar: Any = None
+                 cv_opts: ReconstructOptions, bar: ProgressBar | None = None
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """:func:`_fit_per_fold` with all folds in one solve per model (:func:`_stacked_folds`):
     the same fits (each fold's restart threshold from its own block), without the per-solve

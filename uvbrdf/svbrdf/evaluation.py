@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,6 +24,7 @@ from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import Reconstruction
 
 __all__ = [
+    "RendersPhotos",
     "relative_rmse",
     "render_photos",
     "heldout_photo_error",
@@ -33,7 +34,18 @@ __all__ = [
 ]
 
 
-def render_photos(model: Any, stack: AlignedStack, photos: Sequence[int] | NDArray[np.int64],
+
+class RendersPhotos(Protocol):
+    """A model that renders a photo for one camera and flash, as
+    :meth:`~uvbrdf.svbrdf.result.Reconstruction.render` does (the baselines too)."""
+
+    def render(self, camera_position: ArrayLike, light_position: ArrayLike,
+               light_intensity: ArrayLike = 1.0, light_axis: ArrayLike | None = None,
+               falloff_exponent: float = 0.0) -> NDArray[np.float32]: ...
+
+
+def render_photos(model: RendersPhotos, stack: AlignedStack,
+                  photos: Sequence[int] | NDArray[np.int64],
                   scale: ArrayLike | None = None) -> NDArray[np.float32]:
     """Render photos of ``stack`` (its cameras, flashes, intensities times ``scale`` and falloff)
     with ``model``: a :class:`~uvbrdf.svbrdf.result.Reconstruction` or any model with the same

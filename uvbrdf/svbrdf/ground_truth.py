@@ -31,7 +31,7 @@ from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import relative_rmse, tonemapped_rmse
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
-from uvbrdf.svbrdf.evaluation import render_photos
+from uvbrdf.svbrdf.evaluation import RendersPhotos, render_photos
 from uvbrdf.svbrdf.result import Reconstruction, angular_error, perturb_normals
 
 __all__ = [
@@ -136,7 +136,8 @@ def oracle_floor(result: Reconstruction, truth: GroundTruth, library: Dictionary
     return {k: list(np.mean([r[k] for r in runs], axis=0)) for k in ("linear", "tonemapped")}
 
 
-def heldout_error(model: Any, stack: AlignedStack, photos: Sequence[int]) -> float:
+def heldout_error(model: RendersPhotos, stack: AlignedStack,
+                  photos: Sequence[int] | NDArray[np.int64]) -> float:
     """Relative RMSE (valid pixels) of re-rendering the ``photos`` of ``stack`` with ``model``.
 
     ``model`` is a :class:`~uvbrdf.svbrdf.result.Reconstruction` or a baseline with the same
@@ -151,7 +152,8 @@ def heldout_error(model: Any, stack: AlignedStack, photos: Sequence[int]) -> flo
 
 
 def evaluate(result: Reconstruction, truth: GroundTruth, stack_all: AlignedStack,
-             heldout: Sequence[int], library: Dictionary | None = None) -> dict[str, Any]:
+             heldout: Sequence[int] | NDArray[np.int64], library: Dictionary | None = None
+             ) -> dict[str, Any]:
     """Every measurement of a reconstruction of a simulated capture, in one dictionary.
 
     Parameters

@@ -735,7 +735,7 @@ def pixel_photo_data(points: NDArray, light_pos: NDArray, camera_pos: NDArray,
                 y = intensities[q, p, c] if finite else 0.0
                 obs[p, q, c] = y
                 e += wq * np.float64(np.float32(y)) ** 2
-            tsum += wq * np.float32(td)
+            tsum += wq * np.float32(td)  # type: ignore[assignment]
             wsum += wq
         energy[p] = e
         td_mean[p] = tsum / max(wsum, 1.0)

@@ -186,9 +186,9 @@ def paper_options(**overrides: Any) -> ReconstructOptions:
     >>> paper_options(start="peak").start
     'peak'
     """
-    base = dict(exemplar_method="raw-l1", reselect=False, start="flat", restarts=0,
-                schedule=PAPER_SCHEDULE, refit="none", channels="independent",
-                regularization=0.0, polish_levels=0, unseen_rise=0.0, refine_iterations=0,
-                full_refit_levels=0)
+    base: dict[str, Any] = dict(
+        exemplar_method="raw-l1", reselect=False, start="flat", restarts=0,
+        schedule=PAPER_SCHEDULE, refit="none", channels="independent", regularization=0.0,
+        polish_levels=0, unseen_rise=0.0, refine_iterations=0, full_refit_levels=0)
     base.update(overrides)
     return ReconstructOptions(**base)

@@ -53,7 +53,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from uvbrdf.brdf.grid import Grid
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
+from uvbrdf.common.progress import ProgressBar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.cross_validation import cross_validate, photo_folds, sub_bank
@@ -122,7 +124,7 @@ def _tile_maps(bank: SliceBank, state: SearchState, opts: ReconstructOptions, t:
 
 def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, state: SearchState,
             source: tuple[list[slice], Callable[[int], Tile]], strength: float,
-            bar: Any = None) -> tuple[dict[str, Any], float]:
+            bar: ProgressBar | None = None) -> tuple[dict[str, Any], float]:
     """After the search, tile by tile (each tile's data computed once): the polish, the
     Levenberg-Marquardt refinement and the pruning (each per pixel, so the order of tiles
     does not matter), then the confidence maps (:func:`_tile_maps`) and the in-sample errors.
@@ -132,7 +134,7 @@ def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     do_polish = opts.polish_levels > 0 and strength == 0
     do_refine = opts.refine_iterations > 0 and strength == 0
     edges = np.radians(np.asarray(opts.coverage_bins_deg, dtype=np.float64))
-    maps = {"coverage": np.zeros((h * w, len(edges) - 1), np.uint16),
+    maps: dict[str, Any] = {"coverage": np.zeros((h * w, len(edges) - 1), np.uint16),
             "residual": np.full(h * w, np.nan, F32), "sigma": np.full(h * w, np.nan, F32),
             "edges": edges}
     energy = np.zeros(h * w)
@@ -175,7 +177,7 @@ def _finish(stack: AlignedStack, bank: SliceBank, opts: ReconstructOptions, stat
     return maps, t_maps
 
 
-def _as_library(library: Dictionary) -> tuple[list[str], NDArray[np.float32], Any]:
+def _as_library(library: Dictionary) -> tuple[list[str], NDArray[np.float32], Grid]:
     for attr in ("names", "table", "grid"):
         if not hasattr(library, attr):
             raise UvbrdfError("reconstruct: library must have names, table (M, grid.size, 3) and "
@@ -411,7 +413,7 @@ def reconstruct(
             # (unregularised) normals back
             final = replace(opts, schedule=opts.schedule[opts.continue_level:], restarts=0)
         keep = None
-        if final is not opts and opts.continue_tolerance > 0:
+        if first is not None and final is not opts and opts.continue_tolerance > 0:
             keep = first[0].cost
         state = solve(stack, bank, valid, final, strength, bar=bar,
                        n0=n_start if first is not None else None, source=source,

@@ -58,8 +58,8 @@ def normals_to_rgb(normals: ArrayLike) -> NDArray[np.uint8]:
     return np.clip(np.round((n + 1) * 127.5), 0, 255).astype(np.uint8)
 
 
-def perturb_normals(normals: ArrayLike, angle: float, seed: int | np.random.Generator = 0
-                    ) -> NDArray[np.float32]:
+def perturb_normals(normals: ArrayLike, angle: float | ArrayLike,
+                    seed: int | np.random.Generator = 0) -> NDArray[np.float32]:
     """Every unit normal (..., 3) tilted by exactly ``angle`` (radians) in a random direction
     (uniform over the circle of directions perpendicular to it): the normal errors of a
     sensitivity study, e.g. how much of a re-rendering error a given normal accuracy costs.

@@ -26,12 +26,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.stack import AlignedStack, pixel_sample
+from uvbrdf.common.progress import ProgressBar
 from uvbrdf.svbrdf.kernel import (
     candidates_at,
     design_at,
@@ -201,7 +201,8 @@ def set_threads(opts: ReconstructOptions) -> None:
     docs/reconstruction_notes.md, "Threads and compiled kernels")."""
     import numba
 
-    numba.set_num_threads(max(1, min(_n_workers(opts), numba.config.NUMBA_NUM_THREADS)))
+    cap = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
+    numba.set_num_threads(max(1, min(_n_workers(opts), cap)))
     numba.set_parallel_chunksize(16)
 
 
@@ -311,7 +312,7 @@ def _best_start(bank: SliceBank, tiles: list[slice], get: Callable[[int], Tile],
 
 def solve(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_],
            opts: ReconstructOptions, strength: float, c0: NDArray[np.float32] | None = None,
-           bar: Any = None, n0: NDArray[np.float32] | None = None,
+           bar: ProgressBar | None = None, n0: NDArray[np.float32] | None = None,
            source: tuple[list[slice], Callable[[int], Tile]] | None = None,
            prev_cost: NDArray | None = None, wts: NDArray[np.float32] | None = None,
            blocks: int = 1) -> SearchState:
@@ -431,6 +432,11 @@ def refine(bank: SliceBank, opts: ReconstructOptions, state: SearchState,
         state.cost[t.flat] = np.where(t.energy > 0, cost, np.nan)
 
 
+def _one_tile(t: Tile) -> Callable[[int], Tile]:
+    """The data source of a search over the one tile ``t``."""
+    return lambda _: t
+
+
 def search_tiles(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOptions
                   ) -> tuple[list[slice], Callable[[int], Tile]]:
     """The search's tiles and their data source (shared by the solves of one reconstruction)."""
@@ -480,7 +486,7 @@ def polish(shape: tuple[int, int], bank: SliceBank, opts: ReconstructOptions, st
 def _pattern_search(shape: tuple[int, int], opts: ReconstructOptions, state: SearchState,
                     lev: NDArray[np.int16], bank: SliceBank, tiles: list[slice],
                     get: Callable[[int], Tile], wts: NDArray | None, l1w: NDArray,
-                    weights: tuple[float, float, float], bar: Any = None,
+                    weights: tuple[float, float, float], bar: ProgressBar | None = None,
                     by_tile: bool | None = None, record: bool = True,
                     vp_support: bool = False) -> list[TileRun]:
     """The pixel-wise schedule of :func:`solve` for the pixels with ``lev < len(schedule)``
@@ -715,7 +721,7 @@ def _restart(stack: AlignedStack, valid: NDArray[np.bool_], opts: ReconstructOpt
             t = pixel_data(stack, valid, idx)
             part = SearchState(state.normals[idx], state.c[idx], state.cost[idx])
             won += _tries(opts, sub, part, np.arange(idx.size), (1, idx.size), [t], bank,
-                          [slice(0, 1)], lambda _, t=t: t, None, l1w, weights, start, stop)
+                          [slice(0, 1)], _one_tile(t), None, l1w, weights, start, stop)
             state.normals[idx], state.c[idx], state.cost[idx] = part.normals, part.c, part.cost
             del t, part
     else:

@@ -44,7 +44,7 @@ import shutil
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,6 +59,9 @@ from uvbrdf.svbrdf.pipeline import reconstruct
 from uvbrdf.svbrdf.result import Reconstruction
 from uvbrdf.svbrdf.search import slice_bank
 from uvbrdf.svbrdf.solver import predict_intensities, row_tiles
+
+if TYPE_CHECKING:
+    from distributed import Client
 
 __all__ = ["TILED_FORMAT", "plan_tiles", "reconstruct_tiled", "tiles_done"]
 
@@ -226,7 +229,7 @@ def _solve_tile(job: dict[str, Any], stack_ref: AlignedStack | str, library: Dic
     sums = {"num": 0.0, "den": 0.0, "num_all": 0.0, "den_all": 0.0}
     if not has_signal:      # nothing to fit here (outside the photos, or black): empty maps
         vc = valid[:, inner[0], inner[1]].sum(axis=0).astype(np.int16)
-        maps = _empty_maps(th, tw, len(opts.exemplars or ()), n_bins, vc)
+        maps: dict[str, Any] = _empty_maps(th, tw, len(opts.exemplars or ()), n_bins, vc)
     else:
         res = reconstruct(win, library, opts)
         maps = {"normals": res.normals, "abundances": res.abundances,
@@ -254,7 +257,7 @@ def _solve_tile(job: dict[str, Any], stack_ref: AlignedStack | str, library: Dic
 
     g = zarr.open_group(str(out), mode="r+")
     for name in _MAPS:
-        g[name][rows, cols] = maps[name]
+        g[name][rows, cols] = maps[name]  # type: ignore[index]
     rec = {"rows": [rows.start, rows.stop], "cols": [cols.start, cols.stop], **sums}
     tmp = record.with_name(f".{record.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(rec))
@@ -289,7 +292,7 @@ def _open_store(out: Path, config: dict[str, Any]) -> dict[str, Any] | None:
 
     fix = "pass restart=True (`--restart`) to start it over, or choose another path"
     try:
-        attrs = dict(zarr.open_group(str(out), mode="r").attrs)
+        attrs: dict[str, Any] = dict(zarr.open_group(str(out), mode="r").attrs)
     except Exception:  # noqa: BLE001 - any reader failure is a foreign folder
         raise UvbrdfError(f"{out}: exists and is not a tiled reconstruction store; {fix}"
                           ) from None
@@ -313,7 +316,7 @@ def reconstruct_tiled(
     tile: int = DEFAULT_TILE,
     halo: int = DEFAULT_HALO,
     sample_side: int = DEFAULT_SAMPLE_SIDE,
-    client: Any = None,
+    client: Client | None = None,
     restart: bool = False,
     progress: bool = False,
     verbose: bool = False,
@@ -455,7 +458,7 @@ def _assemble(out: Path, stack: AlignedStack | ChunkedStack, library: Dictionary
         raise UvbrdfError(f"{out}: {len(missing)} of {len(tiles)} tiles are not finished; run "
                           "reconstruct_tiled again to finish them")
     g = zarr.open_group(str(out), mode="r")
-    maps = {name: np.asarray(g[name][...]) for name in _MAPS}
+    maps = {name: np.asarray(g[name][...]) for name in _MAPS}  # type: ignore[index]
     recs = [json.loads((out / "done" / _record_name(*t)).read_text()) for t in tiles]
     tot = {k: float(np.sum([r[k] for r in recs])) for k in ("num", "den", "num_all", "den_all")}
     names = list(decisions["exemplars"])
