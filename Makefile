@@ -36,8 +36,11 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/uvbrdf demo --out results
 
+# Two workers (pytest-xdist) on the two cores: a file's tests (a notebook's cells) stay on one
+# worker, the benchmark smoke runs are spread (tests/conftest.py); WORKERS=0 runs in one process.
+WORKERS ?= 2
 test: $(STAMP)
-	$(TEST_ENV) $(BIN)/python -m pytest -q --durations=15 \
+	$(TEST_ENV) $(BIN)/python -m pytest -q --durations=15 -n $(WORKERS) --dist loadgroup \
 		--doctest-modules uvbrdf tests \
 		--nbval-lax --nbval-current-env --nbval-cell-timeout=900 \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks/*.ipynb

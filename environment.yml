@@ -38,6 +38,7 @@ dependencies:
   - nbval>=0.11,<0.12
   - ruff>=0.5
   - mypy>=1.10,<3
+  - pytest-xdist>=3.5,<4
   - pip:
       # not packaged on conda-forge under this name (conda's "opencv" lacks the contrib modules)
       - opencv-contrib-python-headless>=4.10,<6

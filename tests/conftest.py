@@ -75,12 +75,24 @@ def _slow_ids() -> tuple[str, ...]:
     return tuple(ln for ln in lines if ln)
 
 
+# -- parallel workers (pytest-xdist, ``make test``: ``-n 2 --dist loadgroup``) -------------------
+#: files whose tests are independent runs (each its own subprocess, no shared expensive
+#: fixture), handed to the workers one test at a time; every other file's tests stay together
+#: on one worker, so that a notebook's cells run in order in one kernel and a module-scoped
+#: fixture is built once
+SPREAD_FILES = ("tests/test_benchmarks.py",)
+
+
 @pytest.hookimpl(tryfirst=True)  # before `-m` deselects by marker
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark the tests listed in ``slow_tests.txt`` and all notebook cells ``slow``."""
+    """Mark the tests listed in ``slow_tests.txt`` and all notebook cells ``slow``; group each
+    file's tests for the parallel workers (:data:`SPREAD_FILES` excepted)."""
     slow = _slow_ids()
     for item in items:
         nodeid = item.nodeid
-        if nodeid.split("::", 1)[0].endswith(".ipynb") or any(
+        file = nodeid.split("::", 1)[0]
+        if file.endswith(".ipynb") or any(
                 nodeid == s or nodeid.startswith(s + "[") for s in slow):
             item.add_marker(pytest.mark.slow)
+        if file not in SPREAD_FILES:
+            item.add_marker(pytest.mark.xdist_group(file))

@@ -96,34 +96,74 @@ def test_stacked_cv_gives_the_per_fold_errors(few_capture):
 
 
 #: benchmark scripts that read the MERL Neural-BRDF networks (the reference data of ../shared,
-#: given by $UVBRDF_DATA_DIR): left out of the quick run when that data is not there
+#: given by $UVBRDF_DATA_DIR): skipped when that data is not there
 NEEDS_MERL_DATA = ("transfer",)
 
 
-def test_run_all_quick_runs_every_script(tmp_path):
-    skip = json.loads(subprocess.run(
-        [sys.executable, "-c", "import json, run_all; print(json.dumps(list(run_all.QUICK_SKIP)))"],
-        cwd=BENCH, capture_output=True, text=True, check=True).stdout)
-    if not os.environ.get("UVBRDF_DATA_DIR"):
-        skip += list(NEEDS_MERL_DATA)
-    names = sorted(p.stem for p in BENCH.glob("*.py")
-                   if p.stem != "run_all" and not p.stem.startswith("_") and p.stem not in skip)
+def _run_all():
+    spec = importlib.util.spec_from_file_location("run_all_bench", BENCH / "run_all.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+RUN_ALL = _run_all()
+#: every script ``run_all.py --quick`` runs, each smoke-run by its own test (so that each stays
+#: well under the suite's two-minute limit and the scripts can run on parallel workers);
+#: ``scale`` is run section by section below
+QUICK_SCRIPTS = [n for n in RUN_ALL.names_in_folder() if n not in RUN_ALL.QUICK_SKIP]
+SCALE_SECTIONS = ("kernel", "large", "few", "dask", "e2e")
+
+
+def test_every_script_is_smoke_run_or_skipped_with_a_reason():
+    names = RUN_ALL.names_in_folder()
+    assert "scale" in names and set(QUICK_SCRIPTS) | set(RUN_ALL.QUICK_SKIP) == set(names)
+    assert all(RUN_ALL.QUICK_SKIP.values())
+    assert set(RUN_ALL.QUICK_ARGS) <= set(names)
+
+
+def _quick(name: str, out: Path, *extra: str) -> None:
+    """``run_all.py --quick NAME`` (the script's own quick arguments), into ``out``."""
     r = subprocess.run([sys.executable, str(BENCH / "run_all.py"), "--quick", "--quick-dir",
-                        str(tmp_path), *names], capture_output=True, text=True)
+                        str(out), name, *extra], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    scale = json.loads((tmp_path / "scale.json").read_text())
+
+
+@pytest.mark.parametrize("name", [n for n in QUICK_SCRIPTS if n != "scale"])
+def test_quick_run(name, tmp_path):
+    if name in NEEDS_MERL_DATA and not os.environ.get("UVBRDF_DATA_DIR"):
+        pytest.skip(f"{name} reads the MERL Neural-BRDF networks ($UVBRDF_DATA_DIR unset)")
+    _quick(name, tmp_path)
+    assert sorted(p.stem for p in tmp_path.glob("*.json")) == [name]
+    assert json.loads((tmp_path / f"{name}.json").read_text())
+
+
+@pytest.mark.parametrize("section", SCALE_SECTIONS)
+def test_scale_quick_section(section, tmp_path):
+    out = tmp_path / "scale.json"
+    r = subprocess.run([sys.executable, str(BENCH / "scale.py"), "--quick", "--only", section,
+                        "--out", str(out)], capture_output=True, text=True, cwd=BENCH.parent)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    scale = json.loads(out.read_text())
     assert scale["quick"] and scale["reference_s"] > 0
-    kern = scale["kernel"]
-    assert kern["achieved_gflops_1t"] > 0 and kern["peak_matmul_gflops_1t"] > 0
-    assert scale["large"]["peak_rss_mib"] > 0 and scale["few"]["cv"]["folds"] == 9
-    assert scale["dask"]["dask_2_s"] > 0 and scale["dask"]["in_process_1_s"] > 0
-    # end to end from simulated camera photos, each stage in its own interpreter
-    e2e = scale["e2e"]
-    assert sorted(e2e["stages"]) == ["align", "reconstruct", "surface"]
-    assert all(st["seconds"] > 0 and st["peak_rss_mib"] > 0 for st in e2e["stages"].values())
-    assert e2e["stages"]["align"]["photos_kept"] >= 3
-    assert (e2e["stages"]["align"]["height"], e2e["stages"]["align"]["width"]) == (32, 32)
-    assert e2e["normal_error_deg"]["pixels"] == 32 * 32
-    assert e2e["normal_error_deg"]["median"] < 5.0
-    assert "not_measured" not in scale
-    assert sorted(p.stem for p in tmp_path.glob("*.json")) == names
+    assert sorted(k for k in SCALE_SECTIONS if k in scale) == [section]
+    if section == "kernel":
+        kern = scale["kernel"]
+        assert kern["achieved_gflops_1t"] > 0 and kern["peak_matmul_gflops_1t"] > 0
+    elif section == "large":
+        assert scale["large"]["peak_rss_mib"] > 0
+    elif section == "few":
+        assert scale["few"]["cv"]["folds"] == 9
+    elif section == "dask":
+        assert scale["dask"]["dask_2_s"] > 0 and scale["dask"]["in_process_1_s"] > 0
+    else:
+        # end to end from simulated camera photos, each stage in its own interpreter
+        e2e = scale["e2e"]
+        assert sorted(e2e["stages"]) == ["align", "reconstruct", "surface"]
+        assert all(st["seconds"] > 0 and st["peak_rss_mib"] > 0
+                   for st in e2e["stages"].values())
+        assert e2e["stages"]["align"]["photos_kept"] >= 3
+        assert (e2e["stages"]["align"]["height"], e2e["stages"]["align"]["width"]) == (32, 32)
+        assert e2e["normal_error_deg"]["pixels"] == 32 * 32
+        assert e2e["normal_error_deg"]["median"] < 5.0
+        assert "not_measured" not in scale

@@ -11,6 +11,7 @@ pickles), its tag and the arrays it must hold, and turn any zip/IO/key/JSON erro
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -46,7 +47,9 @@ def save_npz(path: str | Path, arrays: Mapping[str, Any], fmt: str | None = None
     if path.suffix != ".npz":
         path = path.with_suffix(".npz")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial.npz")
+    # one temporary name per process: two processes filling the same cache entry at once
+    # (parallel test workers, dask workers) each write their own file and the last move wins
+    tmp = path.with_name(f"{path.name}.partial-{os.getpid()}.npz")
     data = dict(arrays)
     if fmt is not None:
         data["format"] = np.array(fmt)
