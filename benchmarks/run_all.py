@@ -25,6 +25,8 @@ HERE = Path(__file__).resolve().parent
 
 #: the arguments that make each script small (``--out`` is added)
 QUICK_ARGS: dict[str, list[str]] = {
+    # every configuration row, in and out of the dictionary, on the first capture of four
+    "ablation": ["--quick", "--captures", "1"],
     "align": ["--quick"],
     "few_photo": ["--quick"],
     "loo": ["--quick"],
