@@ -159,7 +159,7 @@ def board_views(
 
     from uvbrdf.capture.align import detect_boards, find_checkerboard, to_gray8
     from uvbrdf.capture.source_photos import load_photo
-    from uvbrdf.capture.video_frames import _bar
+    from uvbrdf.common.progress import progress_bar
 
     if board not in BOARDS:
         raise UvbrdfError(f"board must be one of {', '.join(BOARDS)}, got {board!r}")
@@ -200,7 +200,7 @@ def board_views(
     dropped: dict[str, str] = {}
     sizes: dict[tuple[int, int], str] = {}
     models: dict[str, str] = {}
-    for f in _bar(files, len(files), "finding boards", progress):
+    for f in progress_bar(files, len(files), "finding boards", progress, leave=False):
         ph = load_photo(f)
         model = " ".join(str(ph.exif.get(k, "")).strip() for k in ("make", "model")).strip()
         if model:

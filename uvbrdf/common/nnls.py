@@ -21,9 +21,8 @@ sub-problem definite when atoms outnumber samples or are collinear.
 The compiled search of :mod:`uvbrdf.svbrdf.kernel` keeps its own single-problem ``nnls_gram``
 (numba): it runs inside a per-pixel ``prange`` loop, where no numpy call can be made, and it
 needs one problem solved at a time, where this batched solver pays its whole vectorised set-up
-per call.  ``benchmarks/nnls.py`` measures both on the same 2000 problems (40 samples, 10 atoms;
-on the shared 2-core machine under load): compiled 20 us per problem, batched 100 us, this
-solver called once per problem 8.4 ms, :func:`scipy.optimize.nnls` in a loop 90 us
+per call.  ``benchmarks/nnls.py`` measures both on the same 2000 problems (40 samples, 10
+atoms), against this solver called once per problem and :func:`scipy.optimize.nnls` in a loop
 (``benchmarks/results/nnls.json``).  ``tests/test_nnls.py`` holds every solver of the package
 to :func:`scipy.optimize.nnls` on random and degenerate problems.
 
@@ -32,6 +31,8 @@ systems the normal search uses for its local fits.
 """
 
 from __future__ import annotations
+
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -210,6 +211,27 @@ def _prepare_lam(lam: ArrayLike, batch: tuple[int, ...], n: int) -> Array:
         raise UvbrdfError("nnls_l1: lam must be finite and >= 0 (an l1 weight per problem or "
                           "per atom)")
     return lam.reshape(-1, n)
+
+
+@overload
+def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
+                 allowed: ArrayLike | None = None, x0: ArrayLike | None = None,
+                 ridge: float = 1e-10, tol: float = 1e-10, max_iter: int | None = None,
+                 return_iterations: Literal[False] = False) -> Array: ...
+
+
+@overload
+def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
+                 allowed: ArrayLike | None = None, x0: ArrayLike | None = None,
+                 ridge: float = 1e-10, tol: float = 1e-10, max_iter: int | None = None,
+                 return_iterations: Literal[True]) -> tuple[Array, NDArray[np.int64]]: ...
+
+
+@overload
+def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
+                 allowed: ArrayLike | None = None, x0: ArrayLike | None = None,
+                 ridge: float = 1e-10, tol: float = 1e-10, max_iter: int | None = None,
+                 return_iterations: bool = False) -> Array | tuple[Array, NDArray[np.int64]]: ...
 
 
 def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,

@@ -29,7 +29,7 @@ the reconstruction's own pixel order.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,6 +39,9 @@ from uvbrdf.common.colour import linear_to_srgb8, write_png
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.surface.integrate import height_mesh, integrate_normals, render_surface
 from uvbrdf.svbrdf.result import Reconstruction
+
+if TYPE_CHECKING:
+    import pyvista as pv
 
 __all__ = [
     "MESH_FORMATS",
@@ -170,7 +173,7 @@ def surface_weights(rec: Reconstruction, floor_deg: float = 0.5, min_valid: int 
     return np.maximum(w, min_weight)
 
 
-def _axis_signs(rec: Reconstruction) -> tuple[float, float]:
+def axis_signs(rec: Reconstruction) -> tuple[float, float]:
     """Signs of world x along columns and of world y along rows of the reconstruction."""
     wp = np.asarray(rec.world_points, np.float64)
     h, w = rec.shape
@@ -266,7 +269,7 @@ def surface_from_reconstruction(
     >>> bool(np.allclose(np.diff(h, axis=1), 0.1 * rec.pixel_size, atol=1e-9))
     True
     """
-    sx, sy = _axis_signs(rec)
+    sx, sy = axis_signs(rec)
     n = np.array(rec.normals, dtype=np.float64)
     bad = ~np.all(np.isfinite(n), axis=-1)
     n[bad] = (0.0, 0.0, 1.0)
@@ -297,13 +300,13 @@ def surface_from_reconstruction(
 
 def _world_layout(rec: Reconstruction, img: NDArray) -> NDArray:
     """Reorder an (H, W, ...) map so that rows run along +y and columns along +x."""
-    sx, sy = _axis_signs(rec)
+    sx, sy = axis_signs(rec)
     out = img[::-1] if sy < 0 else img
     return out[:, ::-1] if sx < 0 else out
 
 
 def surface_mesh(rec: Reconstruction, height: ArrayLike, texture: str | ArrayLike | None =
-                 "albedo"):  # type: ignore[no-untyped-def]
+                 "albedo"):
     """A world-placed :class:`pyvista.StructuredGrid` of the height field, optionally coloured.
 
     ``texture``: ``"albedo"`` (tone-mapped :func:`albedo_map`, sRGB), None, or an (H, W, 3)
@@ -343,7 +346,7 @@ def surface_mesh(rec: Reconstruction, height: ArrayLike, texture: str | ArrayLik
                        None if tw is None else np.ascontiguousarray(tw), origin=origin)
 
 
-def _polydata(mesh):  # type: ignore[no-untyped-def]
+def _polydata(mesh):
     """Triangulated PolyData of a structured height mesh (same points, colours kept)."""
     import pyvista as pv
 
@@ -360,7 +363,7 @@ def _polydata(mesh):  # type: ignore[no-untyped-def]
     return poly
 
 
-def save_mesh(mesh: Any, path: str | Path) -> Path:
+def save_mesh(mesh: pv.PolyData, path: str | Path) -> Path:
     """Write a :func:`surface_mesh` as a triangle mesh (metres): PLY (with vertex colours),
     OBJ, STL, VTK or VTP, chosen by the suffix (temporary name, then rename).
 
@@ -528,7 +531,7 @@ def pbr_maps(rec: Reconstruction, metallic: ArrayLike | None = None,
         rough[r0:r0 + step] = np.sqrt(lobe_roughness(sl, th, floor_deg))
     alb = albedo_map(rec)
     base = (1 - met[..., None]) * diffuse + met[..., None] * alb
-    sx, sy = _axis_signs(rec)
+    sx, sy = axis_signs(rec)
     n = np.array(rec.normals, np.float64)
     n[~np.all(np.isfinite(n), axis=-1)] = (0.0, 0.0, 1.0)
     nt = np.stack([n[..., 0] * sx, -n[..., 1] * sy, n[..., 2]], axis=-1)  # +y = up the image

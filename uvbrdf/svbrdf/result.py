@@ -77,8 +77,8 @@ def normal_key(size: int = 128) -> NDArray[np.uint8]:
     return rgb
 
 
-def perturb_normals(normals: ArrayLike, angle: float, seed: int | np.random.Generator = 0
-                    ) -> NDArray[np.float32]:
+def perturb_normals(normals: ArrayLike, angle: float | ArrayLike,
+                    seed: int | np.random.Generator = 0) -> NDArray[np.float32]:
     """Every unit normal (..., 3) tilted by exactly ``angle`` (radians) in a random direction
     (uniform over the circle of directions perpendicular to it): the normal errors of a
     sensitivity study, e.g. how much of a re-rendering error a given normal accuracy costs.
