@@ -67,9 +67,9 @@ def test_architecture_module_table_is_current():
 #: release (the few-photo model, the forward model's callers, sampling, the report): the public
 #: names they should take instead come with those rewrites.  (file below uvbrdf/, name)
 PRIVATE_IMPORTS_PENDING = {
-    ("apply/report_sections.py", "_display8"), ("apply/report_sections.py", "_imshow_map"),
-    ("apply/report_sections.py", "_map_axes"), ("apply/report_sections.py", "_p"),
-    ("apply/report_sections.py", "_pctl"),
+    ("apply/report_sections.py", "display8"), ("apply/report_sections.py", "imshow_map"),
+    ("apply/report_sections.py", "map_axes"), ("apply/report_sections.py", "_p"),
+    ("apply/report_sections.py", "percentile_or"),
     ("capture/rectify.py", "_sample"),
     ("capture/simulate.py", "_heightfield_hits"), ("capture/simulate.py", "_Texture"),
     ("sampling/identify.py", "_floor_limit"), ("sampling/identify.py", "_line"),

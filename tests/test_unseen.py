@@ -221,7 +221,9 @@ def test_recover_cli_writes_a_table_and_refuses_bad_input(tmp_path, ct_library):
     rec = read_table_npz(out)
     assert rec.table.shape == (1, G.size, 3) and rec.grid == G and np.isfinite(rec.table).all()
     assert main(["recover", str(csv), "--library", str(lib), "--out", str(out), "--prior",
-                 "none", "--no-progress"]) == 0                 # replaces its own output
+                 "none", "--no-progress"]) == 2                 # an existing output is refused
+    assert main(["recover", str(csv), "--library", str(lib), "--out", str(out), "--prior",
+                 "none", "--no-progress", "--force"]) == 0      # ... and replaced with --force
     bad = tmp_path / "bad.csv"
     bad.write_text("theta_h_deg,r,g\n1,2,3\n")
     for argv in (["recover", str(bad), "--library", str(lib), "--out", str(out)],

@@ -18,14 +18,14 @@ from typing import Any
 import numpy as np
 
 from uvbrdf.apply.report_html import (
-    _imshow_map,
-    _map_axes,
-    _p,
-    _pctl,
     extent_mm,
     figure_data_uri,
     img_tag,
+    imshow_map,
     is_constant,
+    map_axes,
+    para,
+    percentile_or,
     section,
 )
 
@@ -64,7 +64,7 @@ def few_photo_materials_section(rec: Any) -> str:
     m = rec.model
     ext = extent_mm(rec.world_points)
     a = np.asarray(rec.albedo, np.float64)
-    top = max(_pctl(a, 99.5), 1e-12)
+    top = max(percentile_or(a, 99.5), 1e-12)
     ks = np.clip(np.asarray(rec.ks, np.float64).mean(-1), 0, None)
     rough = np.nan_to_num(np.asarray(m.roughness, np.float64), nan=1.0)
     panels = ["albedo"] + [n for n, v in (("ks", ks), ("rough", rough)) if not is_constant(v)]
@@ -72,31 +72,31 @@ def few_photo_materials_section(rec: Any) -> str:
     ax = dict(zip(panels, axes[0], strict=True))
     ax["albedo"].imshow(linear_to_srgb8(a / top), extent=ext, interpolation="nearest")
     ax["albedo"].set_title("diffuse albedo (sRGB, 99.5th percentile = white)")
-    _map_axes(ax["albedo"], ext)
+    map_axes(ax["albedo"], ext)
     if "ks" in ax:
-        lo = max(_pctl(ks[ks > 0], 1, 1e-6), 1e-9) if np.any(ks > 0) else 1e-9
-        hi = max(_pctl(ks, 99.5), 10 * lo)
-        _imshow_map(ax["ks"], fig, np.clip(ks, lo, hi), ext, "lobe strength k_s (RGB mean)",
+        lo = max(percentile_or(ks[ks > 0], 1, 1e-6), 1e-9) if np.any(ks > 0) else 1e-9
+        hi = max(percentile_or(ks, 99.5), 10 * lo)
+        imshow_map(ax["ks"], fig, np.clip(ks, lo, hi), ext, "lobe strength k_s (RGB mean)",
                     "k_s (unitless, log scale)", cmap="inferno", norm=LogNorm(lo, hi))
     if "rough" in ax:
-        _imshow_map(ax["rough"], fig, rough, ext, "lobe roughness α",
+        imshow_map(ax["rough"], fig, rough, ext, "lobe roughness α",
                     "α (unitless, 0 = mirror)", cmap="viridis", vmin=0,
-                    vmax=max(0.05, _pctl(rough, 99.5)))
+                    vmax=max(0.05, percentile_or(rough, 99.5)))
     fig.tight_layout()
     same = []
     if "ks" not in ax:
-        same.append(f"the lobe strength k<sub>s</sub> is {_pctl(ks, 50):.3g} everywhere")
+        same.append(f"the lobe strength k<sub>s</sub> is {percentile_or(ks, 50):.3g} everywhere")
     if "rough" not in ax:
-        same.append(f"the roughness α is {_pctl(rough, 50):.3g} everywhere")
+        same.append(f"the roughness α is {percentile_or(rough, 50):.3g} everywhere")
     cal = ("The flash's power is unknown: the photos fix albedo and lobe strength only up to "
            "one common factor, chosen here so that the sample's median lobe is as strong as a "
            "dielectric's (a Fresnel reflectance of 4 % at normal incidence, as for most "
            "plastics, paints and glazes) without the bright albedo exceeding 1; the glTF "
            "material below uses the same factor.")
-    text = _p("The few-photo model's reflectance, ρ = a/π + k<sub>s</sub> D(θ<sub>h</sub>; α) / "
+    text = para("The few-photo model's reflectance, ρ = a/π + k<sub>s</sub> D(θ<sub>h</sub>; α) / "
               "(4 cos θ<sub>i</sub> cos θ<sub>o</sub>), as maps: the Lambert albedo a, "
               "the strength k<sub>s</sub> of the glossy lobe and its roughness α (GGX or "
-              f"Beckmann width; small is sharp; median {_pctl(rough, 50):.2f}). "
+              f"Beckmann width; small is sharp; median {percentile_or(rough, 50):.2f}). "
               + (("One lobe covers the whole sample: " + " and ".join(same) + ". ")
                  if same else "") + cal)
     return section("Diffuse, specular and roughness", text + img_tag(figure_data_uri(fig),
@@ -116,7 +116,7 @@ def _cv_table(meta: dict[str, Any]) -> str:
                     f"<td>{html.escape(LEVEL_WORDS.get(lv, ''))}</td>"
                     f"<td>{100 * mu:.1f} ± {100 * s:.1f} %</td></tr>")
     if not rows:
-        return _p("There were too few photos for the leave-one-photo-out choice; the baseline "
+        return para("There were too few photos for the leave-one-photo-out choice; the baseline "
                   "level is used.")
     return ("<table><tr><th>level</th><th>what it fits</th><th>error on the left-out photo "
             "(mean ± standard error over the folds)</th></tr>" + "".join(rows) + "</table>")
@@ -164,14 +164,14 @@ def few_photo_choice_section(rec: Any) -> str:
     norm = BoundaryNorm(np.arange(len(LEVELS) + 1) - 0.5, len(LEVELS))
     im = ax[0].imshow(level, extent=ext, interpolation="nearest", cmap=cmap, norm=norm)
     ax[0].set_title("level used at each pixel")
-    _map_axes(ax[0], ext)
+    map_axes(ax[0], ext)
     cb = fig.colorbar(im, ax=ax[0], shrink=0.85, ticks=range(len(LEVELS)), label="level")
     cb.ax.set_yticklabels(list(LEVELS))
     nv = m.n_valid
     under_text = ""
     if nv is not None:
         nvf = np.asarray(nv, np.float64)
-        _imshow_map(ax[1], fig, nvf, ext, "photos that saw each pixel validly", "photos",
+        imshow_map(ax[1], fig, nvf, ext, "photos that saw each pixel validly", "photos",
                     cmap="Blues", vmin=0, vmax=max(1.0, float(nvf.max())))
         u = np.asarray(m.under_observed, bool)
         if u.any():
@@ -215,8 +215,8 @@ def few_photo_choice_section(rec: Any) -> str:
         + (f"These scores come from a reduced image (every {_ordinal(stride)} pixel), so "
            if stride > 1 else "These scores ")
         + "rank the levels; the check on the held-out photo below measures the result.")
-    text = (_p(words) + _cv_table(meta)
-            + _p(f"Level per pixel: {html.escape(share_words or 'none')} of the pixels. "
+    text = (para(words) + _cv_table(meta)
+            + para(f"Level per pixel: {html.escape(share_words or 'none')} of the pixels. "
                  + under_text))
     return section("How the model was chosen", text + img_tag(figure_data_uri(fig),
                                                               "level and observation maps"),

@@ -144,11 +144,11 @@ def section(title: str, body: str, anchor: str) -> str:
     return f'<section id="{anchor}"><h2>{html.escape(title)}</h2>\n{body}</section>'
 
 
-def _p(text: str) -> str:
+def para(text: str) -> str:
     return f"<p>{text}</p>"
 
 
-def _display8(img: ArrayLike, exposure: float | None = None) -> NDArray[np.uint8]:
+def display8(img: ArrayLike, exposure: float | None = None) -> NDArray[np.uint8]:
     """Linear RGB -> sRGB uint8 for display (auto exposure: 99th percentile -> white)."""
     from uvbrdf.common.colour import linear_to_srgb8
     from uvbrdf.common.colour import percentile_exposure as auto_exposure
@@ -158,7 +158,7 @@ def _display8(img: ArrayLike, exposure: float | None = None) -> NDArray[np.uint8
     return linear_to_srgb8(a * e)
 
 
-def _pctl(x: ArrayLike, q: float, default: float = 0.0) -> float:
+def percentile_or(x: ArrayLike, q: float, default: float = 0.0) -> float:
     """``nanpercentile`` that returns ``default`` for an all-NaN array."""
     a = np.asarray(x, np.float64)
     a = a[np.isfinite(a)]
@@ -194,16 +194,16 @@ def extent_mm(world_points: ArrayLike) -> list[float]:
     return [float(wp[0, 0, 0]), float(wp[0, -1, 0]), float(wp[-1, 0, 1]), float(wp[0, 0, 1])]
 
 
-def _map_axes(ax: Any, extent: Sequence[float]) -> None:
+def map_axes(ax: Any, extent: Sequence[float]) -> None:
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
 
 
-def _imshow_map(ax: Any, fig: Any, data: ArrayLike, extent: Sequence[float], title: str,
+def imshow_map(ax: Any, fig: Any, data: ArrayLike, extent: Sequence[float], title: str,
                 unit: str, **kw: Any) -> None:
     im = ax.imshow(np.asarray(data), extent=extent, interpolation="nearest", **kw)
     ax.set_title(title)
-    _map_axes(ax, extent)
+    map_axes(ax, extent)
     fig.colorbar(im, ax=ax, shrink=0.85, label=unit)
 
 

@@ -21,16 +21,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.apply.report_html import (
-    _display8,
-    _imshow_map,
-    _map_axes,
-    _p,
-    _pctl,
+    display8,
     extent_mm,
     figure_data_uri,
     img_tag,
+    imshow_map,
     is_constant,
     jpeg_data_uri,
+    map_axes,
+    para,
+    percentile_or,
     png_data_uri,
     section,
 )
@@ -101,7 +101,7 @@ def contact_sheet_section(capture_dir: str | Path, stack: Any,
         name = cap.photos[i].file
         img = cap.read_photo(i)
         step = max(1, int(np.ceil(img.shape[1] / thumb_px)))
-        small = _display8(img[::step, ::step])
+        small = display8(img[::step, ::step])
         if name in dropped:
             cls, why = "dropped", f"dropped: {dropped[name]}"
         elif name in held:
@@ -114,7 +114,7 @@ def contact_sheet_section(capture_dir: str | Path, stack: Any,
                     f"<figcaption>{html.escape(Path(name).name)}: {html.escape(why)}"
                     "</figcaption></figure>")
     n_kept = len(kept)
-    text = _p(f"{len(cap)} photos in <code>{html.escape(str(cap.root))}</code>: {n_kept} kept "
+    text = para(f"{len(cap)} photos in <code>{html.escape(str(cap.root))}</code>: {n_kept} kept "
               f"(green), {len(held)} of them held out for the check below (blue), "
               f"{len(dropped)} dropped (red, with the reason)."
               + (f" Showing {len(idx)} of them, evenly spread." if len(idx) < len(cap) else "")
@@ -138,20 +138,20 @@ def detections_section(capture_dir: str | Path, stack: Any, n: int = 3) -> str:
 
     cap = read_capture(capture_dir)
     if cap.kind != "photos" or cap.target is None:
-        return section("Board detections", _p("A pre-rectified capture: no boards to detect."),
+        return section("Board detections", para("A pre-rectified capture: no boards to detect."),
                        "boards")
     names = [p.file for p in cap.photos]
     kept = [names.index(f) for f in stack.meta.get("photos", []) if f in names]
     pick = [kept[int(i)] for i in np.unique(np.linspace(0, len(kept) - 1, min(n, len(kept)))
                                             .round())] if kept else []
     if not pick:
-        return section("Board detections", _p("No kept photo to show."), "boards")
+        return section("Board detections", para("No kept photo to show."), "boards")
     fig, axes = plt.subplots(1, len(pick), figsize=(5.2 * len(pick), 4.2), squeeze=False)
     colours = plt.cm.tab10.colors
     for ax, i in zip(axes[0], pick, strict=True):
         img = cap.read_photo(i)
         dets = detect_boards(img, cap.target)
-        ax.imshow(_display8(img), extent=[-0.5, img.shape[1] - 0.5, img.shape[0] - 0.5, -0.5])
+        ax.imshow(display8(img), extent=[-0.5, img.shape[1] - 0.5, img.shape[0] - 0.5, -0.5])
         for k, (bid, d) in enumerate(sorted(dets.items())):
             c = colours[k % len(colours)]
             pts = d.image_points
@@ -162,7 +162,7 @@ def detections_section(capture_dir: str | Path, stack: Any, n: int = 3) -> str:
         ax.set_ylabel("row (px)")
         ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    text = _p("The checkerboards found in a few of the kept photos; each board's corners give "
+    text = para("The checkerboards found in a few of the kept photos; each board's corners give "
               "the photo's homography and, with the camera matrix, the camera pose (Sec. 4).")
     return section("Board detections", text + img_tag(figure_data_uri(fig), "board detections"),
                    "boards")
@@ -216,10 +216,10 @@ def alignment_section(stack: Any, heldout: Sequence[str] = ()) -> str:
     where = ("where the camera (and its flash) was for each kept photo, seen from above; blue "
              "rings mark the photos held out for the check.")
     if rms.size:
-        text = _p("Left: how far the detected board corners lie from where the estimated pose "
+        text = para("Left: how far the detected board corners lie from where the estimated pose "
                   "projects them; a good alignment is well under a pixel. Right: " + where)
     else:
-        text = _p("The photos came already rectified onto the sample plane, with the camera "
+        text = para("The photos came already rectified onto the sample plane, with the camera "
                   "and flash positions given in capture.json, so there are no boards to "
                   "re-project. The plot shows " + where)
     return section("Alignment", text + img_tag(figure_data_uri(fig), "alignment errors"),
@@ -252,29 +252,29 @@ def normals_section(rec: Any) -> str:
     n = np.asarray(rec.normals, np.float64)
     tilt = np.degrees(np.arccos(np.clip(n[..., 2], -1, 1)))
     if is_constant(n[..., 0], 1e-6) and is_constant(n[..., 1], 1e-6):
-        flat = _pctl(tilt, 50) < 0.05
-        return section("Normals", _p(
+        flat = percentile_or(tilt, 50) < 0.05
+        return section("Normals", para(
             "The normals are the same everywhere ("
             + ("the sample plane's own: the model kept the sample flat, because the photos did "
                "not show that per-pixel normals predict them better" if flat else
-               f"tilted {_pctl(tilt, 50):.1f} deg from the sample plane's normal")
+               f"tilted {percentile_or(tilt, 50):.1f} deg from the sample plane's normal")
             + "), so there is no normal map to show, and the 3-D surface is a plane."),
             "normals")
     fig, (a0, a1, a2) = plt.subplots(1, 3, figsize=(14, 4.4),
                                      gridspec_kw={"width_ratios": [1, 0.45, 1.1]})
     a0.imshow(normals_to_rgb(n), extent=ext, interpolation="nearest")
     a0.set_title("normal map")
-    _map_axes(a0, ext)
+    map_axes(a0, ext)
     a1.imshow(_normal_key(), extent=[-1, 1, -1, 1])
     a1.set_title("colour key")
     a1.set_xlabel("normal x component")
     a1.set_ylabel("normal y component")
-    _imshow_map(a2, fig, tilt, ext, "tilt from the sample plane's normal", "tilt (deg)",
-                cmap="magma", vmin=0, vmax=max(5.0, float(_pctl(tilt, 99))))
+    imshow_map(a2, fig, tilt, ext, "tilt from the sample plane's normal", "tilt (deg)",
+                cmap="magma", vmin=0, vmax=max(5.0, float(percentile_or(tilt, 99))))
     fig.tight_layout()
-    text = _p(f"Per-pixel normals in the sample frame (x right, y up, z towards the camera): "
-              f"median tilt {_pctl(tilt, 50):.1f} deg, 99th percentile "
-              f"{_pctl(tilt, 99):.1f} deg.")
+    text = para(f"Per-pixel normals in the sample frame (x right, y up, z towards the camera): "
+              f"median tilt {percentile_or(tilt, 50):.1f} deg, 99th percentile "
+              f"{percentile_or(tilt, 99):.1f} deg.")
     return section("Normals", text + img_tag(figure_data_uri(fig), "normal map"), "normals")
 
 
@@ -301,18 +301,18 @@ def materials_section(rec: Any, roughness: ArrayLike | None = None) -> str:
     fig, ax = plt.subplots(2, 2, figsize=(12, 9.5))
     ax[0, 0].imshow(linear_to_srgb8(np.clip(diffuse, 0, 1)), extent=ext, interpolation="nearest")
     ax[0, 0].set_title("diffuse colour (sRGB)")
-    _map_axes(ax[0, 0], ext)
-    _imshow_map(ax[0, 1], fig, diffuse.mean(-1), ext, "diffuse albedo (RGB mean)",
+    map_axes(ax[0, 0], ext)
+    imshow_map(ax[0, 1], fig, diffuse.mean(-1), ext, "diffuse albedo (RGB mean)",
                 "albedo π ρ(θ_h = 60°) (unitless)", cmap="gray", vmin=0,
-                vmax=max(1e-3, float(_pctl(diffuse.mean(-1), 99.5))))
+                vmax=max(1e-3, float(percentile_or(diffuse.mean(-1), 99.5))))
     pk = np.clip(np.nan_to_num(peak), 1e-3, None)
-    _imshow_map(ax[1, 0], fig, pk, ext, "specular peak above the diffuse floor",
+    imshow_map(ax[1, 0], fig, pk, ext, "specular peak above the diffuse floor",
                 "ρ(θ_h = 0) − ρ(θ_h = 60°) (1/sr)", cmap="inferno",
                 norm=LogNorm(vmin=1e-3, vmax=max(2e-3, float(pk.max()))))
-    _imshow_map(ax[1, 1], fig, np.asarray(roughness), ext, "roughness (glTF, √α of GGX)",
+    imshow_map(ax[1, 1], fig, np.asarray(roughness), ext, "roughness (glTF, √α of GGX)",
                 "roughness (unitless, 0 = mirror)", cmap="viridis", vmin=0, vmax=1)
     fig.tight_layout()
-    text = _p("The recovered SV-BRDF (each pixel's univariate slice, Eq. 5) summarised as three "
+    text = para("The recovered SV-BRDF (each pixel's univariate slice, Eq. 5) summarised as three "
               "maps: the albedo of its diffuse floor, how high its specular lobe rises above "
               "that floor (log scale), and the GGX roughness whose lobe has the same half width.")
     return section("Diffuse, specular and roughness", text + img_tag(figure_data_uri(fig),
@@ -333,20 +333,20 @@ def abundances_section(rec: Any) -> str:
     rows = int(np.ceil(k / cols))
     ext = extent_mm(rec.world_points)
     ab = np.asarray(rec.abundances, np.float64).mean(-1)
-    top = max(1e-6, float(_pctl(ab, 99.5)))
+    top = max(1e-6, float(percentile_or(ab, 99.5)))
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.2 * rows), squeeze=False)
     for i, ax in enumerate(axes.ravel()):
         if i >= k:
             ax.axis("off")
             continue
-        _imshow_map(ax, fig, ab[..., i], ext, rec.exemplar_names[i], "abundance", cmap="gray",
+        imshow_map(ax, fig, ab[..., i], ext, rec.exemplar_names[i], "abundance", cmap="gray",
                     vmin=0, vmax=top)
         ax.title.set_fontsize(9)
     fig.tight_layout()
     share = ab.sum(axis=(0, 1)) / max(ab.sum(), 1e-12)
     order = np.argsort(-share)
     lst = ", ".join(f"{html.escape(rec.exemplar_names[i])} {100 * share[i]:.0f} %" for i in order)
-    text = _p(f"Each pixel's BRDF is a non-negative mix of {k} exemplars chosen from the "
+    text = para(f"Each pixel's BRDF is a non-negative mix of {k} exemplars chosen from the "
                f"dictionary (Eq. 5); share of the total abundance: {lst}." if k != 1 else
                f"Every pixel's BRDF is a non-negative multiple of one exemplar chosen from the "
                f"dictionary (Eq. 5), {lst}.")
@@ -368,7 +368,7 @@ def traits_section(rec: Any, fractions: ArrayLike | None, few_photo: bool = Fals
     from uvbrdf.library.core import TRAITS
 
     if fractions is None:
-        return section("Material traits", _p("Not computed."), "traits")
+        return section("Material traits", para("Not computed."), "traits")
     m = np.asarray(fractions)
     seg = trait_segmentation(m)
     ext = extent_mm(rec.world_points)
@@ -383,12 +383,12 @@ def traits_section(rec: Any, fractions: ArrayLike | None, few_photo: bool = Fals
     if all(is_constant(m[..., i], 1e-3) for i in range(m.shape[-1])):
         words = ", ".join(f"{html.escape(g)} {100 * float(m[..., i].mean()):.0f} %"
                           for i, g in enumerate(TRAITS))
-        return section("Material traits", _p(how) + _p(
+        return section("Material traits", para(how) + para(
             f"The whole sample has the same mix of traits ({words}), so there is no map to "
             "show."), "traits")
     fig, ax = plt.subplots(figsize=(7, 5))
     ax.imshow(trait_false_colour(m), extent=ext, interpolation="nearest")
-    _map_axes(ax, ext)
+    map_axes(ax, ext)
     ax.set_title("material traits (colours mixed by energy fraction)")
     ax.legend(handles=[Patch(color=TRAIT_COLOURS[g], label=f"{g} "
                              f"({100 * np.mean(seg == i):.0f} % of pixels)")
@@ -400,7 +400,7 @@ def traits_section(rec: Any, fractions: ArrayLike | None, few_photo: bool = Fals
         + ",".join(str(int(round(255 * c))) for c in TRAIT_COLOURS[g]) + f')"></span> '
         f"{html.escape(g)}: {100 * np.mean(seg == i):.0f} % of the pixels</li>"
         for i, g in enumerate(TRAITS)) + "</ul>"
-    text = _p(how) + legend
+    text = para(how) + legend
     return section("Material traits", text + img_tag(figure_data_uri(fig), "trait map"), "traits")
 
 
@@ -421,13 +421,13 @@ def trust_section(rec: Any, warnings_out: list[str] | None = None) -> str:
     sig = np.degrees(np.asarray(rec.normal_uncertainty, np.float64))
     cnt = np.asarray(rec.valid_count)
     fig, ax = plt.subplots(2, 2, figsize=(12, 9.5))
-    _imshow_map(ax[0, 0], fig, thmin, ext, "smallest half-angle θ_h seen", "θ_h min (deg)",
-                cmap="viridis_r", vmin=0, vmax=max(10.0, float(_pctl(thmin, 99))))
-    _imshow_map(ax[0, 1], fig, res, ext, "in-sample residual", "relative RMS residual (%)",
-                cmap="magma", vmin=0, vmax=max(1.0, float(_pctl(res, 99))))
-    _imshow_map(ax[1, 0], fig, sig, ext, "normal uncertainty (lower bound)", "std. dev. (deg)",
-                cmap="cividis", vmin=0, vmax=max(0.5, float(_pctl(sig, 99))))
-    _imshow_map(ax[1, 1], fig, cnt, ext, "photos usable per pixel", "photos", cmap="Blues",
+    imshow_map(ax[0, 0], fig, thmin, ext, "smallest half-angle θ_h seen", "θ_h min (deg)",
+                cmap="viridis_r", vmin=0, vmax=max(10.0, float(percentile_or(thmin, 99))))
+    imshow_map(ax[0, 1], fig, res, ext, "in-sample residual", "relative RMS residual (%)",
+                cmap="magma", vmin=0, vmax=max(1.0, float(percentile_or(res, 99))))
+    imshow_map(ax[1, 0], fig, sig, ext, "normal uncertainty (lower bound)", "std. dev. (deg)",
+                cmap="cividis", vmin=0, vmax=max(0.5, float(percentile_or(sig, 99))))
+    imshow_map(ax[1, 1], fig, cnt, ext, "photos usable per pixel", "photos", cmap="Blues",
                 vmin=0)
     fig.tight_layout()
     seen5 = float(np.mean(np.nan_to_num(thmin, nan=90.0) <= 5.0))
@@ -436,13 +436,13 @@ def trust_section(rec: Any, warnings_out: list[str] | None = None) -> str:
         warnings_out.append(f"only {100 * seen10:.0f} % of the pixels saw a half-angle under "
                             "10 deg: their specular peaks come from the dictionary prior, not "
                             "from measurements; take photos closer to the mirror direction")
-    text = _p(
+    text = para(
         "The method measures each pixel's BRDF only along θ_h (the univariate slice). A pixel "
         "whose smallest θ_h is large never saw its highlight: its specular peak is inferred "
         f"from the dictionary. Here {100 * seen5:.0f} % of the pixels saw θ_h ≤ 5° and "
         f"{100 * seen10:.0f} % θ_h ≤ 10°. The residual is how far the fit misses the photos it "
-        f"used (median {_pctl(res, 50):.1f} %); the normal uncertainty is the spread the "
-        f"data allow with the BRDF held fixed (median {_pctl(sig, 50):.2f} deg; a lower "
+        f"used (median {percentile_or(res, 50):.1f} %); the normal uncertainty is the spread the "
+        f"data allow with the BRDF held fixed (median {percentile_or(sig, 50):.2f} deg; a lower "
         "bound, useful to rank pixels).")
     return section("Where to trust the result", text + img_tag(figure_data_uri(fig),
                                                                "confidence maps"), "trust")
@@ -470,7 +470,7 @@ def _robust_top(maps: Sequence[NDArray], q: float = 99.0) -> float:
     """The ``q``-th percentile of the finite values of ``maps`` (a colour scale a few outliers
     cannot stretch), at least 1e-6."""
     vals = np.concatenate([np.asarray(m, np.float64).ravel() for m in maps])
-    return max(_pctl(vals, q), 1e-6)
+    return max(percentile_or(vals, q), 1e-6)
 
 
 def heldout_section(check: dict[str, Any], rec: Any, stack: Any,
@@ -492,7 +492,7 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any,
     import matplotlib.pyplot as plt
 
     if not check:
-        return section("Held-out photos", _p(
+        return section("Held-out photos", para(
             "No photos were held out (too few photos kept, or the check was switched off), so "
             "there is no test of the result on photos it did not see."), "heldout")
     scaled = check.get("metric") == "scaled"
@@ -572,18 +572,18 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any,
         ncol = len(panels)
         fig, axes = plt.subplots(2, ncol, figsize=(4.6 * ncol, 8.6), squeeze=False)
         for ax, (t, im, _) in zip(axes[0], panels, strict=True):
-            ax.imshow(_display8(np.where(val[..., None], im, 0), e), extent=ext,
+            ax.imshow(display8(np.where(val[..., None], im, 0), e), extent=ext,
                       interpolation="nearest")
             ax.set_title(t, fontsize=10)
-            _map_axes(ax, ext)
+            map_axes(ax, ext)
         axes[1, 0].axis("off")
         for ax, (t, d) in zip(axes[1, 1:], diffs, strict=True):
-            _imshow_map(ax, fig, d, ext, "|" + t.split(":")[0] + " − photo|",
+            imshow_map(ax, fig, d, ext, "|" + t.split(":")[0] + " − photo|",
                         "% of the photo's bright level", cmap="magma", vmin=0, vmax=top)
         fig.tight_layout()
         name = Path(stack.meta.get("photos", [str(q)])[q]).name if stack.meta.get("photos") \
             else str(q)
-        fig_html = _p(
+        fig_html = para(
             f"The {'held-out' if n_held == 1 else 'median held-out'} photo "
             f"({html.escape(name)}) and its predictions at the same exposure (top), and the "
             "difference of each prediction from the photo (bottom) as a share of the photo's "
@@ -593,7 +593,7 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any,
             "(clipped, dark or off the sample) are black in the photos and left blank in the "
             "differences.") + img_tag(figure_data_uri(fig),
                                                              "held-out photo")
-    return section("Held-out photos", _p(words) + tab + _p(verdict) + fig_html, "heldout")
+    return section("Held-out photos", para(words) + tab + para(verdict) + fig_html, "heldout")
 
 
 def surface_section(image: ArrayLike | None, relief: dict[str, float] | None = None) -> str:
@@ -606,7 +606,7 @@ def surface_section(image: ArrayLike | None, relief: dict[str, float] | None = N
     True
     """
     if image is None:
-        return section("3-D surface", _p("The 3-D surface was not rendered (no OpenGL for VTK "
+        return section("3-D surface", para("The 3-D surface was not rendered (no OpenGL for VTK "
                                          "here); surface/surface.ply holds the mesh."), "surface")
     txt = ""
     if relief and relief.get("relief_range_mm", 0.0) < 1e-4:
@@ -614,7 +614,7 @@ def surface_section(image: ArrayLike | None, relief: dict[str, float] | None = N
     elif relief:
         txt = (f"Relief range {relief['relief_range_mm']:.3f} mm (RMS "
                f"{relief['relief_rms_mm']:.3f} mm), exaggerated in the picture; ")
-    text = _p(txt + "the normals integrated by a confidence-weighted Poisson solve and "
+    text = para(txt + "the normals integrated by a confidence-weighted Poisson solve and "
               "textured with the albedo. The mesh is in surface/ (PLY, OBJ).")
     return section("3-D surface", text + img_tag(png_data_uri(np.asarray(image, np.uint8)),
                                                  "3-D surface", 800), "surface")
@@ -630,7 +630,7 @@ def material_section(material_dir: str | Path | None) -> str:
     True
     """
     if material_dir is None or not (Path(material_dir) / "material.json").is_file():
-        return section("Material for engines", _p("The material was not exported."), "material")
+        return section("Material for engines", para("The material was not exported."), "material")
     d = Path(material_dir)
     info = json.loads((d / "material.json").read_text())
     fit = info.get("fit", {})
@@ -655,7 +655,7 @@ def material_section(material_dir: str | Path | None) -> str:
         explain += ("The last column scores, for comparison, quick maps whose roughness comes "
                     "from the width of each pixel's specular lobe alone (no fit); the fitted "
                     "material should be closer than they are. ")
-    text = _p("A glTF 2.0 metallic-roughness material (Lambert base + GGX, Schlick Fresnel) "
+    text = para("A glTF 2.0 metallic-roughness material (Lambert base + GGX, Schlick Fresnel) "
               "fitted per pixel to the recovered SV-BRDF, for Blender and game engines: "
               "<code>material/material.glb</code> (mesh with UVs, base colour, packed "
               "metallic-roughness and tangent-space normal textures), "
@@ -685,7 +685,7 @@ def relight_section(renders: Sequence[tuple[ArrayLike, ArrayLike]], world_points
     >>> # see tests/test_report.py
     """
     if not renders:
-        return section("Novel lights", _p("No renders."), "relight")
+        return section("Novel lights", para("No renders."), "relight")
     from uvbrdf.brdf.render import auto_exposure
 
     imgs = [np.asarray(im) for _, im in renders]
@@ -697,12 +697,12 @@ def relight_section(renders: Sequence[tuple[ArrayLike, ArrayLike]], world_points
     figs = []
     for light, im in renders:
         lt = np.asarray(light, float) * 1e3
-        big = np.repeat(np.repeat(_display8(im, e), k, axis=0), k, axis=1)
+        big = np.repeat(np.repeat(display8(im, e), k, axis=0), k, axis=1)
         cap = f"light at ({lt[0]:.0f}, {lt[1]:.0f}, {lt[2]:.0f}) mm"
         figs.append(f'<figure style="margin:0">{img_tag(png_data_uri(big), cap)}'
                     f"<figcaption>{html.escape(cap)}</figcaption></figure>")
     c = np.asarray(camera_m, float) * 1e3
-    text = _p(f"The reconstruction re-rendered with the camera at ({c[0]:.0f}, {c[1]:.0f}, "
+    text = para(f"The reconstruction re-rendered with the camera at ({c[0]:.0f}, {c[1]:.0f}, "
               f"{c[2]:.0f}) mm above the sample centre and a point light away from it ("
               + (model_words or "full 3-D exemplar tables, so the lights see the BRDF's θ_d "
                  "dependence") + "); one exposure for "
@@ -770,7 +770,7 @@ def numbers_section(numbers: dict[str, Any], timings: bool = True) -> str:
     tab = "<table><tr><th>stage</th><th>quantity</th><th>value</th></tr>" + "".join(
         f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td><td>{html.escape(c)}</td></tr>"
         for a, b, c in rows) + "</table>"
-    timing = _p(f"Time per stage: {TIMINGS_TOKEN}.") if timings else ""
-    return section("The numbers", _p("Everything also in run.json (errors are relative RMS, "
+    timing = para(f"Time per stage: {TIMINGS_TOKEN}.") if timings else ""
+    return section("The numbers", para("Everything also in run.json (errors are relative RMS, "
                                      "fractions of 1; times in seconds).") + timing + tab,
                    "numbers")

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.loo_errors import _TILE, LooSetup
+from uvbrdf.sampling.loo_errors import ROW_TILE, LooSetup
 
 __all__ = ["THETA_D_BANDS", "band_grams", "band_errors"]
 
@@ -64,12 +64,12 @@ def band_grams(setup: LooSetup, edges_deg: tuple[float, ...] = THETA_D_BANDS
     band[td < e[0]] = -1
     M = setup.n_materials
     out = np.zeros((e.size - 1, 3, M, M))
-    for s in range(0, setup.rows.size, _TILE):
-        r = setup.rows[s:s + _TILE]
-        b = band[s:s + _TILE]
+    for s in range(0, setup.rows.size, ROW_TILE):
+        r = setup.rows[s:s + ROW_TILE]
+        b = band[s:s + ROW_TILE]
         for c in range(3):
             X = np.maximum(setup.table[:, r, c], 0.0).astype(np.float64)
-            X *= setup.cos_w[s:s + _TILE]
+            X *= setup.cos_w[s:s + ROW_TILE]
             for k in np.unique(b[b >= 0]):
                 Xk = X[:, b == k]
                 out[k, c] += Xk @ Xk.T

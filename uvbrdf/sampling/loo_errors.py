@@ -40,7 +40,7 @@ METRICS: tuple[str, ...] = BRDF_METRICS
 #: The metric the chapter leads with and cross-validates lambda on (see the module docstring).
 HEADLINE: str = "cosine"
 
-_TILE = 16384
+ROW_TILE = 16384
 
 
 def _tqdm(it: Any, progress: bool, **kw: Any) -> Any:
@@ -141,12 +141,12 @@ def prepare(table: ArrayLike, grid: Grid, names: list[str] | tuple[str, ...] | N
     ci, co = bin_cosines(grid)
     cw = (ci * co)[rows]
     grams = {k: np.zeros((3, M, M)) for k in ("plain", "cosine")}
-    for s in _tqdm(range(0, rows.size, _TILE), progress, desc="Gram matrices"):
-        r = rows[s:s + _TILE]
+    for s in _tqdm(range(0, rows.size, ROW_TILE), progress, desc="Gram matrices"):
+        r = rows[s:s + ROW_TILE]
         for c in range(3):
             X = np.maximum(T[:, r, c], 0.0).astype(np.float64)          # (M, t)
             grams["plain"][c] += X @ X.T
-            X *= cw[s:s + _TILE]
+            X *= cw[s:s + ROW_TILE]
             grams["cosine"][c] += X @ X.T
     return LooSetup(T, grid, names, rows, cw, grams)
 
@@ -183,11 +183,11 @@ def relative_errors(setup: LooSetup, estimate: ArrayLike, material: int | ArrayL
     mat = np.broadcast_to(np.asarray(material, dtype=np.int64), (E.shape[0],))
     num = np.zeros((E.shape[0], len(metrics)))
     den = np.zeros((E.shape[0], len(metrics)))
-    for s in range(0, setup.rows.size, _TILE):
-        r = setup.rows[s:s + _TILE]
+    for s in range(0, setup.rows.size, ROW_TILE):
+        r = setup.rows[s:s + ROW_TILE]
         est = np.maximum(E[:, r, :].astype(np.float64), 0.0)
         tru = np.maximum(setup.table[mat][:, r, :].astype(np.float64), 0.0)
-        dn, dd = brdf_error_terms(est, tru, setup.cos_w[s:s + _TILE], metrics)
+        dn, dd = brdf_error_terms(est, tru, setup.cos_w[s:s + ROW_TILE], metrics)
         num += dn
         den += dd
     out = np.sqrt(num / np.maximum(den, 1e-300))
@@ -271,9 +271,9 @@ def coef_errors(setup: LooSetup, coef: ArrayLike, material: ArrayLike,
         # problems grouped by material in equal runs (the harness's layout): broadcast, no gather
         T = int(counts[0])
         blocks = bool(np.all(counts == T) and np.array_equal(mat, np.repeat(used, T)))
-        for s in range(0, setup.rows.size, _TILE // 4):
-            r = setup.rows[s:s + _TILE // 4]
-            cw = setup.cos_w[s:s + _TILE // 4].astype(np.float32)
+        for s in range(0, setup.rows.size, ROW_TILE // 4):
+            r = setup.rows[s:s + ROW_TILE // 4]
+            cw = setup.cos_w[s:s + ROW_TILE // 4].astype(np.float32)
             X = np.ascontiguousarray(np.maximum(setup.table[:, r, :], 0.0).transpose(2, 0, 1))
             est = c32 @ X                                                      # (3, B, t)
             for k, mname in enumerate(sm):
