@@ -14,7 +14,7 @@ inside every fit) it reports:
 * **leave-one-photo-out**: each photo held out in turn, both fitted on the other 8 (the model's
   own choice re-run inside, nested), the held-out photo re-rendered at its *recorded* camera and
   light; relative linear RMSE after one global scale, clipped pixels as lower bounds
-  (:func:`uvbrdf.svbrdf.few_photo.heldout_scaled_error`), mean over the 9 folds and the folds
+  (:func:`uvbrdf.common.metrics.heldout_scaled_error`), mean over the 9 folds and the folds
   where the model is worse; a scene is **broken** when its mean held-out error is >= 0.95 (no
   better than predicting zero);
 * **in-sample**: fitted on all 9 photos, the same metric on each of them, mean;
@@ -79,8 +79,9 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
               folds: int | None = None) -> dict:
     from uvbrdf.capture.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
     from uvbrdf.capture.stack import photo_subset
+    from uvbrdf.common.metrics import heldout_scaled_error
     from uvbrdf.svbrdf.baseline import fit_baseline
-    from uvbrdf.svbrdf.few_photo import fit_few_photo, heldout_scaled_error
+    from uvbrdf.svbrdf.few_photo import fit_few_photo
     from uvbrdf.svbrdf.result import angular_error
 
     st, gt = fewphoto_scene(name, realism=realism, resolution=resolution, seed=seed)
@@ -90,7 +91,7 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
     def err(pred: np.ndarray, k: int) -> float:
         return heldout_scaled_error(pred, st.intensities[k], st.valid[k], clipped[k])[0]
 
-    loo_b, loo_m, chosen = [], [], []
+    loo_b, loo_m, chosen, refined = [], [], [], []
     for hq in range(q if folds is None else min(folds, q)):
         tr = np.setdiff1d(np.arange(q), [hq])
         sub = photo_subset(st, tr)
@@ -100,8 +101,9 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
             m = fit_few_photo(sub)
         cp, lp = st.camera_positions[hq], st.light_positions[hq]
         loo_b.append(err(b.render(cp, lp), hq))
-        loo_m.append(err(m.render(cp, lp, 1.0, st.light_axes[hq]), hq))
+        loo_m.append(err(m.render_photo(st, hq), hq))   # recorded pose + learned flash offset
         chosen.append({k: round(v, 3) for k, v in m.meta["level_share"].items()})
+        refined.append(m.meta["refinement"]["used"])
     b = fit_baseline(st)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -150,6 +152,17 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
         "cv_heldout_mean": [round(x, 4) for x in m.meta["cv"]["heldout_mean"]],
         "cv_heldout_se": [round(x, 4) for x in m.meta["cv"]["heldout_se"]],
         "level_share_per_fold": chosen,
+        "refinements_per_fold": refined,
+        "refinement_all_photos": {k: v for k, v in m.meta["refinement"].items()
+                                  if k != "leave_one_photo_out"},
+        "refinement_gain_all_photos": {k: {"gain": _r(v["gain"]), "gain_se": _r(v["gain_se"]),
+                                           "kept": v["kept"]}
+                                       for k, v in m.meta["refinement"]
+                                       ["leave_one_photo_out"].items()},
+        "flash_offset_true_camera_mm": (None if gt.flash_offset_camera is None else
+                                        [round(float(x) * 1e3, 2)
+                                         for x in gt.flash_offset_camera[:2]]),
+        "timing_all_photos_s": round(float(m.meta["timing_s"]), 2),
         "warnings": [str(w.message) for w in caught],
     }
 
@@ -179,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="16 px, 2 folds, no 256 px timing")
     ap.add_argument("--resolution", type=int, default=128, help="pixels of the study (128)")
+    ap.add_argument("--folds", type=int, default=None, help="leave out only the first N photos")
+    ap.add_argument("--rows", nargs="*", default=None,
+                    help="scene/realism rows to run (default all, e.g. card/real grazing/real)")
+    ap.add_argument("--no-timing", action="store_true", help="skip the 256 px timing")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     ap.add_argument("--timing-only", action="store_true",
@@ -197,10 +214,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     res = 16 if args.quick else args.resolution
-    folds = 2 if args.quick else None
+    folds = 2 if args.quick else args.folds
     rows = []
     load0 = load_average()
-    for name, realism in ROWS:
+    todo = [r for r in ROWS if args.rows is None or f"{r[0]}/{r[1]}" in args.rows]
+    for name, realism in todo:
         rows.append(scene_row(name, res, args.seed, realism, folds))
         r = rows[-1]
         flag = " BROKEN" if r["broken_model"] else (" above baseline" if r[
@@ -214,6 +232,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['chosen_all_photos']} {r['level_share_all_photos']}", flush=True)
 
     def summary(sel: list[dict]) -> dict:
+        if not sel:
+            return {}
         return {"rows": [f"{r['scene']}/{r['realism']}" for r in sel],
                 "mean_loo_baseline": _r(np.mean([r["loo_baseline"] for r in sel])),
                 "mean_loo_model": _r(np.mean([r["loo_model"] for r in sel])),
@@ -226,16 +246,19 @@ def main(argv: list[str] | None = None) -> int:
     real = [r for r in rows if r["realism"] == "real"]
     out = {"machine": machine_info(), "quick": bool(args.quick), "rows": rows,
            "summary_ideal": summary(ideal), "summary_real": summary(real),
+           "summary_all": summary(rows),
            "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in ideal])),
            "load_average": [load0, load_average()], "reference_s": reference_seconds(),
            "broken_threshold": BROKEN,
            "metric": "relative linear RMSE after one global scale; clipped pixels as lower "
                      "bounds (held-out photos, at their recorded camera and light); novel lights "
                      "against the true sample"}
-    if not args.quick:
+    if not args.quick and not args.no_timing:
         out["timing_256x256x9"] = timing_256(args.seed)
-    for key in ("summary_ideal", "summary_real"):
+    for key in ("summary_ideal", "summary_real", "summary_all"):
         sm = out[key]
+        if not sm:
+            continue
         print(f"{key}: mean LOO baseline {sm['mean_loo_baseline']:.3f} model "
               f"{sm['mean_loo_model']:.3f} (mean gain {100 * sm['mean_loo_gain']:.0f} %); broken "
               f"{sm['broken'] or 'none'}; above baseline {sm['above_baseline'] or 'none'}")

@@ -2,7 +2,7 @@
 
 For each scene of :mod:`uvbrdf.capture.fewphoto_scenes` (card with metallic ink, embossed lid,
 glossy tile with grout; 9 photos, 8-bit gamma, ~4 % clipped, misregistration, vignetting) and
-each dictionary of :data:`uvbrdf.svbrdf.few_photo.DICTIONARIES` (``synthetic``, ``merl-nbrdf``,
+each dictionary of :data:`_few_photo_policy.DICTIONARIES` (``synthetic``, ``merl-nbrdf``,
 their union, and each with the analytic Lambert + GGX atoms), the dictionary reconstruction of
 Sec. 4 (:func:`uvbrdf.reconstruct` with its defaults: cross-validated priors, the capture
 uncalibrated as its metadata says) is fitted with one photo left out and re-renders it; beside
@@ -10,13 +10,13 @@ it, on the same folds, the flat-normal Lambert + global-lobe baseline
 (:func:`uvbrdf.svbrdf.baseline.fit_baseline`) and the nested few-photo model
 (:func:`uvbrdf.svbrdf.few_photo.fit_few_photo`).  The metric is the benchmark
 ``few_photo.py``'s: relative linear RMSE after one global scale, clipped pixels as lower bounds
-(:func:`uvbrdf.svbrdf.few_photo.heldout_scaled_error`).
+(:func:`uvbrdf.common.metrics.heldout_scaled_error`).
 
 A dictionary fit takes minutes even at 12 px on this machine (its cross-validation and exemplar
 selection have a fixed cost), so the study runs at 24 px and on one fold by default
 (``--folds``, default photo 4; more folds multiply the time); the JSON says which folds and
 which dictionaries were measured (it is written after every fit).  The choice
-(:func:`uvbrdf.svbrdf.few_photo.choose_real_capture_model`) is written into the JSON.
+(:func:`_few_photo_policy.choose_real_capture_model`) is written into the JSON.
 
 Writes ``benchmarks/results/fewphoto_dictionary.json`` after every fit (a stopped run keeps what
 it measured); ``--models-only`` refreshes the baseline and few-photo rows and keeps the
@@ -43,20 +43,23 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # the sibling _common, also when imported or run with -m
 from _common import machine_info, write_json  # noqa: E402
+from _few_photo_policy import (  # noqa: E402
+    DICTIONARIES,
+    choose_real_capture_model,
+    real_capture_dictionary,
+)
 
 RESULTS = HERE / "results" / "fewphoto_dictionary.json"
 
 
 def _score(model, st, hq: int, clipped) -> float:  # noqa: ANN001
-    from uvbrdf.svbrdf.few_photo import heldout_scaled_error
+    from uvbrdf.common.metrics import heldout_scaled_error
 
     pred = model.render(st.camera_positions[hq], st.light_positions[hq], 1.0, st.light_axes[hq])
     return float(heldout_scaled_error(pred, st.intensities[hq], st.valid[hq], clipped[hq])[0])
 
 
 def _summary(out: dict) -> None:
-    from uvbrdf.svbrdf.few_photo import choose_real_capture_model
-
     base = {s: float(np.mean(v)) for s, v in out["per_fold"]["baseline"].items()}
     errors = {c: {s: float(np.mean(v)) for s, v in rows.items() if len(v) == len(out["folds"])}
               for c, rows in out["per_fold"].items() if c != "baseline"}
@@ -81,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--folds", type=int, nargs="+", default=[4],
                     help="photos left out, one fold each (default 4)")
     ap.add_argument("--dictionaries", nargs="+", default=None,
-                    help="subset of uvbrdf.svbrdf.few_photo.DICTIONARIES (default all)")
+                    help="subset of _few_photo_policy.DICTIONARIES (default all)")
     ap.add_argument("--models-only", action="store_true",
                     help="refresh the baseline and few-photo rows, keep the dictionary rows")
     ap.add_argument("--seed", type=int, default=0)
@@ -96,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     from uvbrdf.capture.fewphoto_scenes import SCENES, fewphoto_scene
     from uvbrdf.capture.stack import photo_subset
     from uvbrdf.svbrdf.baseline import fit_baseline
-    from uvbrdf.svbrdf.few_photo import DICTIONARIES, fit_few_photo, real_capture_dictionary
+    from uvbrdf.svbrdf.few_photo import fit_few_photo
     from uvbrdf.svbrdf.pipeline import reconstruct
 
     # the libraries and their union first, the analytic atoms after (a stopped run keeps those)

@@ -16,11 +16,25 @@ from uvbrdf.svbrdf.baseline import fit_baseline
 from uvbrdf.svbrdf.few_photo import (
     LEVELS,
     FewPhotoModel,
-    _one_se,
     fit_few_photo,
     fit_level,
     heldout_scaled_error,
 )
+from uvbrdf.svbrdf.selection import one_standard_error
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _policy():  # noqa: ANN202
+    """benchmarks/_few_photo_policy.py (the benchmark policy lives with the benchmarks)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_few_photo_policy",
+                                                  BENCH / "_few_photo_policy.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 @pytest.mark.parametrize("name", SCENES)
@@ -67,9 +81,9 @@ def test_heldout_metric_scale_and_lower_bounds() -> None:
 
 
 def test_one_standard_error_rule_prefers_the_simpler_level() -> None:
-    assert _one_se(np.array([0.50, 0.45, 0.44]), np.array([0.02, 0.02, 0.02])) == 1
-    assert _one_se(np.array([0.50, 0.45, 0.40]), np.array([0.02, 0.02, 0.02])) == 2
-    assert _one_se(np.array([0.40, 0.39]), np.array([0.03, 0.03])) == 0
+    assert one_standard_error(np.array([0.50, 0.45, 0.44]), np.array([0.02, 0.02, 0.02])) == 1
+    assert one_standard_error(np.array([0.50, 0.45, 0.40]), np.array([0.02, 0.02, 0.02])) == 2
+    assert one_standard_error(np.array([0.40, 0.39]), np.array([0.03, 0.03])) == 0
 
 
 def _unclipped(st: AlignedStack) -> AlignedStack:
@@ -184,7 +198,7 @@ def test_levels_above_the_baseline_use_ggx_lobes(tmp_path: Path) -> None:
 
 
 def test_real_capture_dictionary_joins_libraries_and_analytic_atoms() -> None:
-    from uvbrdf.svbrdf.few_photo import real_capture_dictionary
+    real_capture_dictionary = _policy().real_capture_dictionary
 
     lib = real_capture_dictionary("synthetic+analytic", "coarse")
     assert len(lib) == 109 + 21 and lib.names[109] == "lambert"
@@ -197,7 +211,7 @@ def test_real_capture_dictionary_joins_libraries_and_analytic_atoms() -> None:
 
 
 def test_choice_of_the_real_capture_model() -> None:
-    from uvbrdf.svbrdf.few_photo import choose_real_capture_model
+    choose_real_capture_model = _policy().choose_real_capture_model
 
     base = {"card": 0.6, "lid": 0.3, "tile": 0.4}
     errors = {
@@ -221,7 +235,9 @@ def test_choice_of_the_real_capture_model() -> None:
 def test_the_documented_real_capture_default_is_the_measured_choice() -> None:
     import json
 
-    from uvbrdf.svbrdf.few_photo import REAL_CAPTURE_MODEL, choose_real_capture_model
+    from uvbrdf.svbrdf.few_photo import REAL_CAPTURE_MODEL
+
+    choose_real_capture_model = _policy().choose_real_capture_model
 
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / \
         "fewphoto_dictionary.json"

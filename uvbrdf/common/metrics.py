@@ -7,6 +7,8 @@ r"""Error measures, once for the package: relative errors of BRDFs and images, a
   streamed tile by tile (:mod:`uvbrdf.sampling.loo`).
 * :func:`relative_rmse` -- :math:`\sqrt{\sum(\hat I - I)^2 / \sum I^2}` of images over their
   valid pixels: the re-rendering error of held-out photos (Sec. 4, Fig. 5).
+* :func:`heldout_scaled_error` -- the relative RMSE of a re-rendered photo after one global
+  scale, clipped pixels as lower bounds: the held-out error of uncalibrated few-photo captures.
 * :func:`angular_error` -- the angle between unit vectors (normal errors, in radians).
 
 Capture-specific errors (camera poses, registration) stay with the alignment
@@ -22,7 +24,7 @@ from uvbrdf.common.colour import linear_to_srgb
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["BRDF_METRICS", "relative_error", "brdf_error_terms", "relative_rmse",
-           "tonemapped_rmse", "angular_error"]
+           "tonemapped_rmse", "angular_error", "heldout_scaled_error"]
 
 #: The BRDF error norms of the leave-one-out study (Fig. 3): the plain table, the table weighted
 #: by :math:`\cos\theta_i\cos\theta_o` (Ngan et al. 2005's fitting weight) and
@@ -186,3 +188,35 @@ def tonemapped_rmse(pred: ArrayLike, obs: ArrayLike, percentile: float = 99.5) -
 
     so = srgb(o)
     return float(np.linalg.norm(srgb(p) - so)) / max(float(np.linalg.norm(so)), 1e-300)
+
+
+def heldout_scaled_error(pred: ArrayLike, obs: ArrayLike, valid: ArrayLike,
+                         clipped: ArrayLike | None = None) -> tuple[float, float, float]:
+    r"""Relative RMSE of a re-rendered photo after one global scale, clipped pixels as bounds.
+
+    The scale :math:`s = \langle \hat I, I\rangle / \langle\hat I, \hat I\rangle` is fitted
+    over the valid pixels (the flash power of an uncalibrated capture is unknown); the error
+    :math:`\sqrt{\sum r^2 / \sum I^2}` counts valid pixels and, for clipped ones, only a
+    prediction below the clipped value (:math:`r = \max(0, I - s\hat I)`).  A prediction of
+    zero scores exactly 1.  Returns ``(error, sum r^2, sum I^2)``.
+
+    Examples
+    --------
+    >>> e, _, _ = heldout_scaled_error(2 * np.ones((2, 2, 3)), np.ones((2, 2, 3)),
+    ...                                np.ones((2, 2), bool))
+    >>> round(e, 6)
+    0.0
+    >>> heldout_scaled_error(np.zeros((2, 2, 3)), np.ones((2, 2, 3)), np.ones((2, 2), bool))[0]
+    1.0
+    """
+    p = np.asarray(pred, np.float64)
+    y = np.nan_to_num(np.asarray(obs, np.float64))
+    v = np.asarray(valid, bool)[..., None] & np.isfinite(p)
+    c = np.zeros_like(v) if clipped is None else (np.asarray(clipped, bool)[..., None] & ~v)
+    p = np.where(np.isfinite(p), p, 0.0)
+    pp = float(np.sum(np.where(v, p * p, 0)))
+    s = float(np.sum(np.where(v, p * y, 0))) / pp if pp > 0 else 1.0
+    r2 = np.where(v, (s * p - y) ** 2, 0) + np.where(c, np.maximum(0, y - s * p) ** 2, 0)
+    e2 = np.where(v | c, y**2, 0)
+    num, den = float(r2.sum()), float(e2.sum())
+    return (float(np.sqrt(num / den)) if den > 0 else float("nan")), num, den

@@ -1,0 +1,310 @@
+r"""The levels of the nested few-photo family, each fitted from the one before, with the guards
+that keep them physical.
+
+0. ``"baseline"`` -- flat normals, per-pixel Lambert albedo, one global Beckmann lobe;
+1. ``"segments"`` -- per-pixel albedo, one GGX lobe per segment
+   (:func:`uvbrdf.svbrdf.segmentation.segment_features` on per-pixel lobe and colour features);
+2. ``"normals"`` -- level 1 with per-pixel normals (:func:`uvbrdf.svbrdf.normal_search.
+   search_normals`: a prior to the plane and a smoothness prior to the neighbours);
+3. ``"full"`` -- level 2 with a per-pixel lobe and albedo under smoothness priors: roughness and
+   strength shrunk towards the segment's and the neighbours', albedo towards the neighbours'
+   (a Gaussian Markov random field on the maps, solved by alternating exact sweeps; the
+   spatial priors that learned-prior methods replace by a network: Deschaintre et al. 2019 and
+   Gao et al. 2019 regularise per-pixel maps by smoothness or a latent space, Guo et al. 2020's
+   MaterialGAN by a GAN's latent space; Nam et al. 2018 alternate exact sub-problems as here).
+
+**Guards.**  Every albedo and lobe strength is bounded relative to the capture's scale
+(:func:`capture_bounds`: a few times the brightest well-observed albedo of the baseline), so no
+pixel can explain a clipped or grazing observation by an unphysical reflectance; a pixel seen
+validly by fewer than :data:`MIN_OBSERVATIONS` photos takes no part in any shared estimate and
+takes its parameters from its well-observed neighbours in the same segment, or the segment's
+median (:func:`fill_under_observed`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uvbrdf.svbrdf.few_photo_data import PhotoData, censored_target, columns, cosines, predict
+from uvbrdf.svbrdf.normal_search import neighbour_mean, search_normals
+from uvbrdf.svbrdf.segmentation import nearest_trusted, segment_features
+
+__all__ = ["LEVELS", "MIN_OBSERVATIONS", "LevelFit", "Bounds", "FitOptions", "capture_bounds",
+           "fit_lobes", "fit_levels", "fill_under_observed", "observed_pixels", "M_GRID"]
+
+LEVELS = ("baseline", "segments", "normals", "full")
+#: A pixel seen validly by fewer photos than this is under-observed.
+MIN_OBSERVATIONS = 2
+#: The roughness grid of the lobe fits (Beckmann m / GGX alpha).
+M_GRID = np.geomspace(0.02, 0.7, 18)
+_GGX = (1,)
+
+
+@dataclass
+class LevelFit:
+    """Per-pixel parameters (P, ...) of one level: normals, albedo, roughness, lobe strength,
+    segment labels and lobe shape (0 Beckmann, 1 GGX)."""
+
+    n: NDArray[np.float64]
+    a: NDArray[np.float64]
+    m: NDArray[np.float64]
+    ks: NDArray[np.float64]
+    labels: NDArray[np.int64]
+    shape: NDArray[np.int8]
+
+    def predict(self, d: PhotoData) -> NDArray[np.float64]:
+        return predict(self.n, d.irr, d.ld, d.vd, self.a, self.m, self.ks, self.shape,
+                       d.half())
+
+    def copy(self) -> LevelFit:
+        return LevelFit(self.n.copy(), self.a.copy(), self.m.copy(), self.ks.copy(),
+                        self.labels.copy(), self.shape.copy())
+
+
+@dataclass
+class Bounds:
+    """Upper bounds of the albedo and of the lobe strength (per channel, capture units)."""
+
+    albedo: float = np.inf
+    ks: float = np.inf
+
+
+@dataclass
+class FitOptions:
+    n_segments: int = 3
+    tilt_prior: float = 0.3
+    normal_smoothness: float = 1.0
+    map_smoothness: float = 0.5
+    smoothing_px: float = 1.0
+    segment_smoothing_px: float = 1.5
+    clip_iterations: int = 1
+    shapes: tuple[int, ...] = _GGX
+    seed: int = 0
+    #: albedo and strength bounds as multiples of the capture's scale (:func:`capture_bounds`)
+    albedo_bound: float = 4.0
+    ks_bound: float = 25.0
+
+
+def observed_pixels(d: PhotoData) -> NDArray[np.bool_]:
+    """(P,) True where at least :data:`MIN_OBSERVATIONS` photos of ``d`` saw the pixel validly."""
+    return np.asarray(d.w.sum(0) >= MIN_OBSERVATIONS)
+
+
+def capture_bounds(albedo: NDArray, observed: NDArray[np.bool_], o: FitOptions) -> Bounds:
+    """Bounds relative to the capture's scale: the 99th percentile of the well-observed
+    pixels' largest albedo channel (the unknown flash scale is in it)."""
+    a = np.asarray(albedo)[observed].max(-1) if observed.any() else np.asarray(albedo).max(-1)
+    s = float(np.quantile(a, 0.99)) if a.size else 0.0
+    if not np.isfinite(s) or s <= 0:
+        return Bounds()
+    return Bounds(o.albedo_bound * s, o.ks_bound * s)
+
+
+def _albedo(d: PhotoData, w: NDArray, y: NDArray, n: NDArray, m: NDArray, ks: NDArray,
+            sh: NDArray, bounds: Bounds, prior: NDArray | None = None, lam: float = 0.0
+            ) -> NDArray[np.float64]:
+    """Exact per-pixel albedo for fixed lobes, optionally pulled to ``prior`` with weight
+    ``lam`` (relative to the pixel's diffuse energy), clipped to [0, bound]."""
+    a_col, b_col = columns(n, d, m, sh)
+    aa = np.sum(w * a_col**2, 0)
+    ay = np.sum(w * a_col * (y - ks * b_col), 0)
+    if prior is not None and lam > 0:
+        a = (ay + lam * aa * prior) / np.where(aa > 0, aa * (1 + lam), 1.0)
+    else:
+        a = ay / np.where(aa > 0, aa, 1.0)
+    return np.clip(a, 0, bounds.albedo) * (aa > 0)
+
+
+def _lobe_search(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int,
+                 pred: NDArray | None, shapes: tuple[int, ...], bounds: Bounds,
+                 trusted: NDArray[np.bool_], per_pixel: bool = False,
+                 prior_m: NDArray | None = None, prior_ks: NDArray | None = None,
+                 shrink: float = 1.0, grid: NDArray | None = None, m_weight: float = 0.05
+                 ) -> tuple[NDArray, NDArray, NDArray]:
+    """Per segment (or pixel) the lobe (shape, m) of the grid with the smallest censored error,
+    albedo and strength exact at every (shape, m); segments pool only ``trusted`` pixels;
+    per-pixel lobes are shrunk towards ``prior_m``/``prior_ks``."""
+    w, y = censored_target(d, pred)
+    p = y.shape[1]
+    size = p if per_pixel else n_seg
+    best_err = np.full(size, np.inf)
+    grid = M_GRID if grid is None else np.asarray(grid, np.float64)
+    best_m = np.full(size, grid[len(grid) // 2])
+    best_ks = np.zeros((size, 3))
+    best_sh = np.full(size, shapes[0], np.int8)
+    ci, co, ch, front = cosines(n, d.ld, d.vd, d.half())
+    sd = d.irr * (np.clip(ci, 0, None) * front)[..., None]
+    ws2 = w * sd * sd
+    wsy = w * sd * y
+    aa = ws2.sum(0) / np.pi**2
+    ay = wsy.sum(0) / np.pi
+    yy = np.sum(w * y**2, 0)
+    chc = np.clip(ch, 1e-6, 1.0)
+    t2 = (1 - chc**2) / chc**2
+    inv = 1.0 / (np.pi * chc**4 * 4 * np.clip(ci, 1e-6, None) * np.clip(co, 1e-6, None))
+    wsb = np.concatenate([ws2, wsy], -1)
+    safe = np.where(aa > 0, aa, 1.0)
+    tw = trusted.astype(np.float64)
+    for sh, m in ((sh, m) for sh in shapes for m in grid):
+        lob = (m**2 / (m**2 + t2) ** 2 * inv if sh == 1 else np.exp(-t2 / m**2) * (inv / m**2))
+        ab_by = np.einsum("qpc,qp->pc", wsb, lob)
+        ab, by = ab_by[:, :3] / np.pi, ab_by[:, 3:]
+        bb = np.einsum("qpc,qp->pc", ws2, lob**2)
+        num = by - ab * ay / safe
+        den = bb - ab**2 / safe
+        if per_pixel:
+            assert prior_m is not None and prior_ks is not None
+            lam = shrink * np.maximum(den, 1e-30)
+            ks = np.clip((num + lam * prior_ks) / (den + lam), 0, bounds.ks)
+            sse = yy - ay**2 / safe - 2 * ks * num + ks**2 * den
+            err = np.sum(sse + lam * (ks - prior_ks) ** 2, -1)
+            logd = np.log(m / np.maximum(prior_m, 1e-6))
+            err = err + shrink * m_weight * np.sum(yy, -1) * logd**2
+        else:
+            nums = np.column_stack([np.bincount(labels, tw * num[:, c], n_seg) for c in range(3)])
+            dens = np.column_stack([np.bincount(labels, tw * den[:, c], n_seg) for c in range(3)])
+            ks = np.clip(np.where(dens > 0, nums / np.where(dens > 0, dens, 1), 0), 0, bounds.ks)
+            kp = ks[labels]
+            sse = yy - ay**2 / safe - 2 * kp * num + kp**2 * den
+            err = np.bincount(labels, tw * np.sum(sse, -1), n_seg)
+        better = err < best_err
+        best_err = np.where(better, err, best_err)
+        best_m = np.where(better, m, best_m)
+        best_ks = np.where(better[:, None], ks, best_ks)
+        best_sh = np.where(better, np.int8(sh), best_sh)
+    if per_pixel:
+        return best_m, best_ks, best_sh
+    return best_m[labels], best_ks[labels], best_sh[labels]
+
+
+def fit_lobes(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int, o: FitOptions,
+              bounds: Bounds, trusted: NDArray[np.bool_], shapes: tuple[int, ...] = (0,),
+              per_pixel: bool = False, prior: LevelFit | None = None,
+              grid: NDArray | None = None) -> LevelFit:
+    """Lobes per segment (or per pixel, shrunk to ``prior`` and, in a second sweep, to the
+    neighbours' maps) and albedo, with clipped values as lower bounds (``o.clip_iterations``
+    majorisation steps)."""
+    pred = None
+    sweeps = 2 if per_pixel and o.map_smoothness > 0 else 1
+    p = d.y.shape[1]
+    fit = None
+    for _ in range(o.clip_iterations + 1):
+        prior_m = None if prior is None else prior.m
+        prior_ks = None if prior is None else prior.ks
+        a_prior = None
+        for sweep in range(sweeps):
+            if sweep and fit is not None:
+                sig = max(0.5, o.smoothing_px)
+                nb = neighbour_mean(np.column_stack([np.log(fit.m), fit.ks, fit.a]), d.shape,
+                                    sig, trusted)
+                prior_m = np.sqrt(np.exp(nb[:, 0]) * prior.m) if prior is not None else None
+                prior_ks = 0.5 * (nb[:, 1:4] + prior.ks) if prior is not None else None
+                a_prior = nb[:, 4:7]
+            m, ks, sh = _lobe_search(d, n, labels, n_seg, pred, shapes, bounds, trusted,
+                                     per_pixel, prior_m, prior_ks, grid=grid,
+                                     m_weight=0.05 * (1 + 4 * o.map_smoothness * (sweep > 0)))
+            w, y = censored_target(d, pred)
+            a = _albedo(d, w, y, n, m, ks, sh, bounds, a_prior, o.map_smoothness)
+            fit = LevelFit(n, a, np.broadcast_to(m, (p,)).copy(), ks, labels, sh)
+        if not d.clip.any():
+            break
+        assert fit is not None
+        pred = fit.predict(d)
+    assert fit is not None
+    return fit
+
+
+def fill_under_observed(fit: LevelFit, trusted: NDArray[np.bool_], shape: tuple[int, int],
+                        sigma: float = 2.0) -> LevelFit:
+    """``fit`` with every untrusted pixel's parameters taken from the trusted pixels of its
+    segment nearby (Gaussian-weighted, ``sigma`` px), else the segment's median, else the
+    nearest trusted pixel's (module text)."""
+    bad = ~trusted
+    if not bad.any() or not trusted.any():
+        return fit
+    out = fit.copy()
+    x = np.column_stack([fit.n, fit.a, np.log(np.maximum(fit.m, 1e-6)), fit.ks])
+    near = nearest_trusted(trusted.reshape(shape)).ravel()
+    filled = x[near]
+    from scipy.ndimage import gaussian_filter
+
+    for j in np.unique(fit.labels[bad]):
+        seg = fit.labels == j
+        src = seg & trusted
+        tgt = seg & bad
+        if not src.any():
+            continue
+        nb = neighbour_mean(x, shape, sigma, src)
+        wsum = gaussian_filter(src.reshape(shape).astype(float), sigma, mode="nearest").ravel()
+        med = np.median(x[src], 0)
+        val = np.where((wsum > 1e-3)[:, None], nb, med)
+        filled[tgt] = val[tgt]
+    out.n[bad] = filled[bad, 0:3] / np.linalg.norm(filled[bad, 0:3], axis=1, keepdims=True)
+    out.a[bad] = filled[bad, 3:6]
+    out.m[bad] = np.exp(filled[bad, 6])
+    out.ks[bad] = filled[bad, 7:10]
+    out.shape[bad] = fit.shape[near][bad]
+    return out
+
+
+def _features(d: PhotoData, base: LevelFit, o: FitOptions, bounds: Bounds,
+              trusted: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Per-pixel features for the segmentation: lobe roughness and strength of a per-pixel fit
+    (shrunk to the global lobe) and the albedo's chromaticity and brightness."""
+    m, ks, _ = _lobe_search(d, base.n, base.labels, 1, None, _GGX, bounds, trusted, True,
+                            base.m, base.ks)
+    w, y = censored_target(d, None)
+    a = _albedo(d, w, y, base.n, m, ks, np.ones(len(m), np.int8), bounds) + 1e-6
+    bright = a.sum(-1)
+    chroma = a / bright[:, None]
+    spec = ks.sum(-1) / (bright + ks.sum(-1) + 1e-6)
+    return np.column_stack([np.log(m), 2 * spec, chroma[:, :2] * 3, 0.5 * np.log(bright)])
+
+
+def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = None,
+               scale_px: float = 1.0, fits: list[LevelFit] | None = None,
+               labels: NDArray[np.int64] | None = None, n_seg: int | None = None
+               ) -> tuple[list[LevelFit], Bounds]:
+    """Fit levels 0..``upto`` (each from the previous one; continuing ``fits``), with the
+    guards of the module text; ``labels`` (P,) fixes the segments (else k-means).  Returns the
+    fits (under-observed pixels filled) and the bounds used."""
+    p = d.y.shape[1]
+    trusted = observed_pixels(d)
+    flat = np.tile([0.0, 0.0, 1.0], (p, 1))
+    zeros = np.zeros(p, np.int64)
+    sig = max(0.5, o.smoothing_px / scale_px)
+    raw = [f for f in fits] if fits else []
+    if not raw:
+        f0 = fit_lobes(d, flat, zeros, 1, o, Bounds(), trusted)
+        bounds = capture_bounds(f0.a, trusted, o) if bounds is None else bounds
+        f0.a = np.minimum(f0.a, bounds.albedo)
+        raw.append(fill_under_observed(f0, trusted, d.shape, 2 * sig))
+    assert bounds is not None
+    if upto >= 1 and len(raw) < 2:
+        if labels is None:
+            glob = fit_lobes(d, flat, zeros, 1, o, bounds, trusted, shapes=o.shapes)
+            labels = segment_features(_features(d, glob, o, bounds, trusted), d.shape,
+                                      o.n_segments, max(0.5, o.segment_smoothing_px / scale_px),
+                                      o.seed, trusted.reshape(d.shape))
+        k = int(labels.max()) + 1 if n_seg is None else n_seg
+        f1 = fit_lobes(d, flat, labels, k, o, bounds, trusted, shapes=o.shapes)
+        raw.append(fill_under_observed(f1, trusted, d.shape, 2 * sig))
+    k = int(raw[-1].labels.max()) + 1 if n_seg is None else n_seg
+    if upto >= 2 and len(raw) < 3:
+        f1 = raw[1]
+        pred = f1.predict(d) if d.clip.any() else None
+        n = search_normals(d, f1.m, f1.ks, f1.shape, o.tilt_prior, o.normal_smoothness, sig,
+                           pred, bounds.albedo)
+        n[~trusted] = flat[~trusted]
+        f2 = fit_lobes(d, n, f1.labels, k, o, bounds, trusted, shapes=o.shapes)
+        raw.append(fill_under_observed(f2, trusted, d.shape, 2 * sig))
+    if upto >= 3 and len(raw) < 4:
+        f2 = raw[2]
+        oo = FitOptions(**{**o.__dict__, "smoothing_px": sig})
+        f3 = fit_lobes(d, f2.n, f2.labels, k, oo, bounds, trusted, shapes=o.shapes,
+                       per_pixel=True, prior=f2)
+        raw.append(fill_under_observed(f3, trusted, d.shape, 2 * sig))
+    return raw, bounds

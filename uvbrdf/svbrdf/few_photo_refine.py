@@ -1,0 +1,261 @@
+r"""Per-capture refinements of what real few-photo captures get wrong, each kept only where
+leave-one-photo-out says the photos support it.
+
+A hand-held phone capture is not the simulator's ideal: the flash sits 5-15 mm from the lens
+(datasets record camera = light), camera positions estimated from markers are off by millimetres
+to centimetres, the exposure drifts from photo to photo, and the flash's cone is not isotropic.
+Each is a few parameters shared by all pixels, estimated photometrically against the photos a fit
+sees -- the calibration that MaterialGAN (Guo et al. 2020, Sec. 5, which refines the light's
+position and power with the maps) and Gao et al. 2019 leave to the optimiser, here by exact
+sub-problems (variable projection: the reference fit's albedo and lobe strengths are re-solved
+for every candidate):
+
+* ``"falloff"`` -- an extra :math:`\cos^k` of the angle off the flash's axis (flash cone and lens
+  vignetting), one k per capture from a grid;
+* ``"flash_offset"`` -- the flash's offset from the lens in the camera frame (2-D, shared by
+  all photos), by a coarse-to-fine grid search within 2 cm;
+* ``"exposure"`` -- a gain per photo (geometric mean 1), by alternating least squares;
+* ``"pose"`` -- a small translation per photo of the phone (camera and flash together), mean
+  zero, by coordinate search within 3 cm.  A held-out photo keeps its recorded position (and
+  gain 1: the held-out metric fits one scale); the shared falloff and flash offset apply to it.
+
+:func:`choose_refinements` adds them in this order, each only when the re-rendered held-out
+photos improve significantly (:func:`uvbrdf.svbrdf.selection.significant_gain`) at the
+reference level (one lobe per segment).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from functools import partial
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uvbrdf.svbrdf.few_photo_data import (
+    PhotoData,
+    censored_target,
+    photo_subset_data,
+    with_geometry,
+)
+from uvbrdf.svbrdf.selection import paired_gain, significant_gain
+
+__all__ = ["REFINEMENTS", "Refinement", "camera_frames", "refined", "estimate_falloff",
+           "estimate_flash_offset", "estimate_gains", "estimate_pose", "choose_refinements"]
+
+REFINEMENTS = ("falloff", "flash_offset", "exposure", "pose")
+
+#: A reference fit: data -> predicted intensities (Q, P, 3) of that data's photos, and a
+#: function predicting other data with the same maps.
+RefFit = Callable[[PhotoData], Callable[[PhotoData], NDArray[np.float64]]]
+
+
+@dataclass
+class Refinement:
+    """Estimated per-capture corrections (module text); defaults change nothing."""
+
+    k_extra: float = 0.0
+    flash_offset: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    gains: NDArray[np.float64] | None = None
+    pose: NDArray[np.float64] | None = None
+    used: tuple[str, ...] = ()
+
+    def to_json(self) -> dict[str, Any]:
+        return {"used": list(self.used), "falloff_exponent": self.k_extra,
+                "flash_offset_m": [float(x) for x in self.flash_offset],
+                "exposure_gains": None if self.gains is None else
+                [float(x) for x in self.gains],
+                "pose_m": None if self.pose is None else self.pose.round(5).tolist()}
+
+
+def camera_frames(cams: NDArray, axes: NDArray) -> tuple[NDArray, NDArray]:
+    """Unit right and up axes (Q, 3) of each camera's image plane for optical axes ``axes``:
+    right = axis x world y (in the world's x-z plane: a phone held level), up = right x axis.
+
+    Examples
+    --------
+    >>> x, y = camera_frames(np.array([[0, 0, .2]]), np.array([[0, 0, -1.0]]))
+    >>> (x.round(6) + 0.0).tolist(), (y.round(6) + 0.0).tolist()
+    ([[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    """
+    ax = np.asarray(axes, np.float64)
+    ax = ax / np.linalg.norm(ax, axis=1, keepdims=True)
+    right = np.cross(ax, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right, axis=1, keepdims=True)
+    return right, np.cross(right, ax)
+
+
+def _offset_lights(d: PhotoData, lights0: NDArray, offset: NDArray) -> NDArray:
+    ex, ey = camera_frames(d.cams, d.axes)
+    return lights0 + offset[0] * ex + offset[1] * ey
+
+
+def refined(d: PhotoData, r: Refinement, *, held_out: bool = False,
+            recorded: PhotoData | None = None) -> PhotoData:
+    """``d`` (recorded geometry) under refinement ``r``: the fall-off and flash offset always,
+    the gains and poses only for photos the fit sees (``held_out`` False)."""
+    cams, lights = d.cams, d.lights
+    if r.pose is not None and not held_out:
+        cams, lights = cams + r.pose, lights + r.pose
+    lights = _offset_lights(d, lights, r.flash_offset)
+    gains = r.gains if (r.gains is not None and not held_out) else np.ones(d.n_photos)
+    return with_geometry(d, cams=cams, lights=lights, gains=gains, k_extra=r.k_extra)
+
+
+def _sse(d: PhotoData, pred: NDArray) -> float:
+    w, y = censored_target(d, pred)
+    return float(np.sum(w * (pred - y) ** 2))
+
+
+def estimate_falloff(d: PhotoData, r: Refinement, fit: RefFit,
+                     grid: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)) -> Refinement:
+    """The extra fall-off exponent of ``grid`` with the smallest in-sample error."""
+    best = (np.inf, 0.0)
+    for k in grid:
+        rk = replace(r, k_extra=float(k))
+        dk = refined(d, rk)
+        best = min(best, (_sse(dk, fit(dk)(dk)), float(k)))
+    return replace(r, k_extra=best[1])
+
+
+def estimate_flash_offset(d: PhotoData, r: Refinement, fit: RefFit, radius: float = 0.015
+                          ) -> Refinement:
+    """The camera-frame flash offset (metres) with the smallest in-sample error: a 3 x 3 grid
+    over +-``radius``, then 3 x 3 refinements at 0.4 and 0.16 of the spacing."""
+    d0 = refined(d, r)
+    best_o, best = np.zeros(2), _sse(d0, fit(d0)(d0))
+    centre, step = np.zeros(2), radius
+    for _ in range(3):
+        for ox in (-step, 0.0, step):
+            for oy in (-step, 0.0, step):
+                o = centre + [ox, oy]
+                if np.allclose(o, best_o) or np.hypot(*o) > 1.5 * radius:
+                    continue
+                dk = refined(d, replace(r, flash_offset=o))
+                e = _sse(dk, fit(dk)(dk))
+                if e < best:
+                    best, best_o = e, o
+        centre, step = best_o.copy(), step * 0.4
+    return replace(r, flash_offset=best_o)
+
+
+def estimate_gains(d: PhotoData, r: Refinement, fit: RefFit, iterations: int = 3
+                   ) -> Refinement:
+    """Per-photo exposure gains (geometric mean 1): the log-ratio of each valid observation to
+    the reference fit's prediction is split into a photo term and a pixel term by median polish
+    (Tukey 1977; robust to highlights the reference fit misses), the photo term updates the gain,
+    and the reference fit is refitted with it (``iterations`` times)."""
+    g = np.ones(d.n_photos) if r.gains is None else r.gains.copy()
+    v = d.w > 0
+    for _ in range(iterations):
+        dk = refined(d, replace(r, gains=g))
+        pred = fit(dk)(dk).sum(-1)
+        obs = d.y.sum(-1)
+        ok = v & (pred > 0) & (obs > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(ok, np.log(np.where(ok, obs, 1) / np.where(ok, pred, 1)), np.nan)
+        keep = np.isfinite(ratio).sum(0) >= 2
+        if not keep.any():
+            break
+        ratio = ratio[:, keep]
+        alpha = np.zeros(ratio.shape[1])
+        gamma = np.zeros(d.n_photos)
+        for _ in range(8):
+            gamma = np.nan_to_num(np.nanmedian(ratio - alpha, axis=1))
+            alpha = np.nan_to_num(np.nanmedian(ratio - gamma[:, None], axis=0))
+        g = g * np.exp(gamma)
+        g = g / np.exp(np.mean(np.log(g)))
+    return replace(r, gains=g)
+
+
+def estimate_pose(d: PhotoData, r: Refinement, fit: RefFit, step: float = 0.01,
+                  levels: int = 3, limit: float = 0.03) -> Refinement:
+    """Per-photo translations of the phone (camera and flash), mean zero, by coordinate search
+    of each photo's own error with the maps of the reference fit held fixed; the maps are
+    refitted after every level of step size."""
+    q = d.n_photos
+    pose = np.zeros((q, 3)) if r.pose is None else r.pose.copy()
+    for lev in range(levels):
+        dk = refined(d, replace(r, pose=pose))
+        model = fit(dk)
+        s = step / 2**lev
+        for i in range(q):
+            one = photo_subset_data(d, [i])
+            ri = replace(r, pose=pose[i:i + 1],
+                         gains=None if r.gains is None else r.gains[i:i + 1])
+            cur = _sse(refined(one, ri), model(refined(one, ri)))
+            for axis in range(3):
+                for sign in (1.0, -1.0):
+                    cand = pose[i].copy()
+                    cand[axis] += sign * s
+                    if np.abs(cand).max() > limit:
+                        continue
+                    rc = replace(ri, pose=cand[None])
+                    dc = refined(one, rc)
+                    e = _sse(dc, model(dc))
+                    if e < cur:
+                        cur, pose[i] = e, cand
+        pose -= pose.mean(0)
+    return replace(r, pose=pose)
+
+
+_ESTIMATORS = {"falloff": estimate_falloff, "flash_offset": estimate_flash_offset,
+               "exposure": estimate_gains, "pose": estimate_pose}
+
+
+def _heldout(d: PhotoData, r: Refinement, fit: RefFit, hq: int,
+             error: Callable[[NDArray, PhotoData], float]) -> float:
+    q = d.n_photos
+    tr = np.setdiff1d(np.arange(q), [hq])
+    train = photo_subset_data(d, tr)
+    rt = replace(r, gains=None if r.gains is None else r.gains[tr],
+                 pose=None if r.pose is None else r.pose[tr])
+    dt = refined(train, rt)
+    test = refined(photo_subset_data(d, [hq]), r, held_out=True)
+    return error(fit(dt)(test), test)
+
+
+def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, PhotoData], float],
+                       candidates: tuple[str, ...] = REFINEMENTS, z: float = 2.0,
+                       min_gain: float = 0.01,
+                       falloff_grid: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
+                       ) -> tuple[Refinement, dict[str, Any]]:
+    """Add each refinement of ``candidates`` (in :data:`REFINEMENTS` order) when, estimated on
+    the photos of each leave-one-photo-out fold, it lowers the held-out ``error`` of the
+    reference fit significantly; then re-estimate the kept ones on all photos.
+
+    Returns the refinement and a table per candidate: the held-out errors per fold without and
+    with it, the paired gain and its standard error, and whether it was kept.
+    """
+    q = d.n_photos
+    r = Refinement()
+    table: dict[str, Any] = {}
+    estimators = dict(_ESTIMATORS)
+    estimators["falloff"] = partial(estimate_falloff, grid=falloff_grid)
+    base_err = np.array([_heldout(d, r, fit, hq, error) for hq in range(q)])
+    for name in (c for c in REFINEMENTS if c in candidates):
+        est = estimators[name]
+        errs = []
+        for hq in range(q):
+            tr = np.setdiff1d(np.arange(q), [hq])
+            train = photo_subset_data(d, tr)
+            rt = replace(r, gains=None if r.gains is None else r.gains[tr],
+                         pose=None if r.pose is None else r.pose[tr])
+            rf = est(train, rt, fit)                                  # type: ignore[operator]
+            dt = refined(train, rf)
+            r_test = replace(rf, gains=None, pose=None)
+            test = refined(photo_subset_data(d, [hq]), r_test, held_out=True)
+            errs.append(error(fit(dt)(test), test))
+        errs_a = np.array(errs)
+        g, se = paired_gain(base_err, errs_a)
+        keep = significant_gain(base_err, errs_a, z, min_gain)
+        table[name] = {"heldout_without": base_err.round(5).tolist(),
+                       "heldout_with": errs_a.round(5).tolist(), "gain": g, "gain_se": se,
+                       "kept": keep}
+        if keep:
+            r = est(d, r, fit)                                        # type: ignore[operator]
+            r = replace(r, used=r.used + (name,))
+            base_err = np.array([_heldout(d, r, fit, hq, error) for hq in range(q)])
+    return r, table
