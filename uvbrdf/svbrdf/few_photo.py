@@ -318,13 +318,14 @@ def fit_few_photo(
     levels: tuple[str, ...] = LEVELS,
     n_segments: int = 3,
     tilt_prior: float = 0.3,
-    cv_pixels: int = 48,
+    cv_pixels: int = 40,
     refine_pixels: int = 24,
     saturation: float = 0.98,
     per_region: bool = True,
     refinements: tuple[str, ...] = REFINEMENTS,
     falloff_grid: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0),
     significance: float = 2.0,
+    min_gain: float = 0.02,
     seed: int = 0,
     progress: bool = False,
 ) -> FewPhotoModel:
@@ -355,7 +356,9 @@ def fit_few_photo(
         (the ``"falloff"`` refinement).
     significance : float
         A level (and a refinement) must beat the simpler choice by this many standard errors of
-        the paired per-fold gain.
+        the paired per-fold gain ...
+    min_gain : float
+        ... and by at least this share of its held-out error.
     seed : int
     progress : bool
         A tqdm bar over the folds.
@@ -395,36 +398,40 @@ def fit_few_photo(
     stride = max(1, int(round(max(h, w) / cv_pixels)))
     full0 = photo_data(stack, saturation)
     ds0 = photo_data(strided_stack(stack, stride), saturation)
-    # the regions: the segmentation of the whole capture (recorded geometry)
-    fits0, bounds0 = fit_levels(full0, min(top, 1), o)
-    region_full = fits0[-1].labels if top >= 1 else np.zeros(h * w, np.int64)
-    n_reg = int(region_full.max()) + 1
-    sl = slice(stride // 2, None, stride)
-    region = region_full.reshape(h, w)[sl, sl].ravel()
-    # the refinements are a few numbers per capture: a coarser sub-image estimates them
+    # the refinements are a few numbers per capture: a coarser sub-image estimates them, with
+    # its own segmentation; their reference fit is one lobe per segment (GGX; the baseline's
+    # Beckmann when only the baseline is a candidate) on a coarse roughness grid
     r_stride = max(stride, int(round(max(h, w) / refine_pixels)))
-    rs = slice(r_stride // 2, None, r_stride)
-    region_r = region_full.reshape(h, w)[rs, rs].ravel()
     dr0 = photo_data(strided_stack(stack, r_stride), saturation)
-    # the refinements' reference fit: one lobe per region (GGX; the baseline's Beckmann when
-    # only the baseline is a candidate) on a coarse roughness grid, bounds of the whole capture
-    o_ref = FitOptions(**{**o.__dict__, "clip_iterations": 0})
-    flat = np.tile([0.0, 0.0, 1.0], (region_r.size, 1))
-    ref_labels, ref_k = (region_r, n_reg) if top >= 1 else (np.zeros_like(region_r), 1)
+    fits_r, bounds_r = fit_levels(dr0, min(top, 1), o, scale_px=r_stride)
+    ref_labels = fits_r[-1].labels if top >= 1 else np.zeros(dr0.y.shape[1], np.int64)
+    ref_k = int(ref_labels.max()) + 1
     ref_shapes = o.shapes if top >= 1 else (0,)
+    o_ref = FitOptions(**{**o.__dict__, "clip_iterations": 0})
+    flat = np.tile([0.0, 0.0, 1.0], (ref_labels.size, 1))
 
     def ref_fit(dd: PhotoData):  # noqa: ANN202
-        return fit_lobes(dd, flat, ref_labels, ref_k, o_ref, bounds0, observed_pixels(dd),
+        return fit_lobes(dd, flat, ref_labels, ref_k, o_ref, bounds_r, observed_pixels(dd),
                          ref_shapes, grid=M_GRID[::3]).predict
 
     # 1. the refinements, each kept where leave-one-photo-out supports it
+    parts = {"set_up": time.perf_counter() - t0}
     folds = list(range(q)) if q >= 3 else []
     if refinements and folds:
         ref, ref_table = choose_refinements(dr0, ref_fit, _fold_error, refinements,
-                                            significance, falloff_grid=falloff_grid)
+                                            significance, min_gain, falloff_grid=falloff_grid)
     else:
         ref, ref_table = Refinement(), {}
+    parts["refinements"] = time.perf_counter() - t0 - sum(parts.values())
     ds = refined(ds0, ref)
+    full = refined(full0, ref)
+    # the regions: the segmentation of the whole refined capture
+    fits_full, bounds = fit_levels(full, min(top, 1), o)
+    region_full = fits_full[-1].labels if top >= 1 else np.zeros(h * w, np.int64)
+    n_reg = int(region_full.max()) + 1
+    sl = slice(stride // 2, None, stride)
+    region = region_full.reshape(h, w)[sl, sl].ravel()
+    parts["segmentation"] = time.perf_counter() - t0 - sum(parts.values())
     # 2. the level choice by leave-one-photo-out on the refined sub-image
     num = np.zeros((len(cand), len(folds), n_reg))
     den = np.zeros_like(num)
@@ -442,10 +449,11 @@ def fit_few_photo(
             err[ci, fi] = _fold_error(pred, test)
             num[ci, fi], den[ci, fi] = _region_sums(pred, test, region, n_reg)
     nf = len(folds)
+    parts["level_choice"] = time.perf_counter() - t0 - sum(parts.values())
     if folds:
         mean = np.nanmean(err, 1)
         se = np.nanstd(err, 1, ddof=1) / np.sqrt(nf) if nf > 1 else np.zeros(len(cand))
-        ci_s, ok_s = choose_nested(err, significance)
+        ci_s, ok_s = choose_nested(err, significance, min_gain)
         sample_choice = cand[ci_s]
     else:
         mean = se = np.full(len(cand), np.nan)
@@ -459,7 +467,7 @@ def fit_few_photo(
             with np.errstate(invalid="ignore", divide="ignore"):
                 er = np.sqrt(num[:, :, r] / den[:, :, r])
             if np.isfinite(er[0]).sum() >= 2:
-                ci_r, ok_r = choose_nested(er, significance)
+                ci_r, ok_r = choose_nested(er, significance, min_gain)
                 level_of_region[r] = cand[ci_r]
             else:
                 ok_r = np.zeros(len(cand), bool)
@@ -473,9 +481,9 @@ def fit_few_photo(
     pix_level = level_of_region[region_full]
     used = int(pix_level.max())
     # 3. the maps: the levels that some region uses, on the refined full-size capture
-    full = refined(full0, ref)
-    fits_full, bounds = fit_levels(full, used, o, labels=region_full if used >= 1 else None,
-                                   n_seg=n_reg)
+    if used > min(top, 1):
+        fits_full, bounds = fit_levels(full, used, o, bounds, fits=fits_full)
+    parts["maps"] = time.perf_counter() - t0 - sum(parts.values())
     out = fits_full[0].copy()
     out.labels = region_full.copy()
     for li in range(1, used + 1):
@@ -505,6 +513,7 @@ def fit_few_photo(
         "refinement": {**ref.to_json(), "leave_one_photo_out": ref_table},
         "bounds": {"albedo": bounds.albedo, "ks": bounds.ks},
         "timing_s": time.perf_counter() - t0,
+        "timing_parts_s": parts,
     }
     model = _as_model(out, stack, pix_level.reshape(h, w), meta, ref.k_extra,
                       ref.flash_offset)

@@ -31,7 +31,8 @@ from uvbrdf.capture.image_formation import light_view_geometry
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.svbrdf.baseline import beckmann_lobe
 
-__all__ = ["PhotoData", "photo_data", "with_geometry", "photo_subset_data", "strided_stack",
+__all__ = ["PhotoData", "photo_data", "with_geometry", "photo_subset_data", "pixel_subset_data",
+           "strided_stack",
            "ggx_lobe", "lobe", "predict", "columns", "cosines", "censored_target",
            "half_vectors"]
 
@@ -137,6 +138,16 @@ def photo_subset_data(d: PhotoData, idx: ArrayLike) -> PhotoData:
                      d.e[i], d.axes[i], d.k_stack, d.k_extra,
                      None if d.gains is None else d.gains[i], d.irr[i], d.ld[i], d.vd[i],
                      d.cos_a[i], None if d._h is None else d._h[i])
+
+
+def pixel_subset_data(d: PhotoData, idx: ArrayLike, shape: tuple[int, int] | None = None
+                      ) -> PhotoData:
+    """Pixels ``idx`` (flat) of ``d``, on a grid of ``shape`` (default one row)."""
+    i = np.asarray(idx, np.int64)
+    return PhotoData(d.y[:, i], d.w[:, i], d.clip[:, i], (1, i.size) if shape is None else shape,
+                     d.points[i], d.cams, d.lights, d.e, d.axes, d.k_stack, d.k_extra, d.gains,
+                     d.irr[:, i], d.ld[:, i], d.vd[:, i], d.cos_a[:, i],
+                     None if d._h is None else d._h[:, i])
 
 
 def strided_stack(stack: AlignedStack, stride: int) -> AlignedStack:

@@ -28,9 +28,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.svbrdf.few_photo_data import PhotoData, censored_target, columns, cosines, predict
+from uvbrdf.svbrdf.few_photo_data import (
+    PhotoData,
+    censored_target,
+    columns,
+    cosines,
+    pixel_subset_data,
+    predict,
+)
 from uvbrdf.svbrdf.normal_search import neighbour_mean, search_normals
-from uvbrdf.svbrdf.segmentation import nearest_trusted, segment_features
+from uvbrdf.svbrdf.segmentation import majority_filter, nearest_trusted, segment_features
 
 __all__ = ["LEVELS", "MIN_OBSERVATIONS", "LevelFit", "Bounds", "FitOptions", "capture_bounds",
            "fit_lobes", "fit_levels", "fill_under_observed", "observed_pixels", "M_GRID"]
@@ -86,6 +93,11 @@ class FitOptions:
     #: albedo and strength bounds as multiples of the capture's scale (:func:`capture_bounds`)
     albedo_bound: float = 4.0
     ks_bound: float = 25.0
+    #: pixels a shared (per-segment) lobe is estimated on (a regular subsample beyond that)
+    lobe_pixels: int = 8192
+    #: above this many pixels the normals' candidate search runs at half resolution and full
+    #: resolution only refines locally
+    normal_search_pixels: int = 16384
 
 
 def observed_pixels(d: PhotoData) -> NDArray[np.bool_]:
@@ -124,9 +136,9 @@ def _lobe_search(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int
                  prior_m: NDArray | None = None, prior_ks: NDArray | None = None,
                  shrink: float = 1.0, grid: NDArray | None = None, m_weight: float = 0.05
                  ) -> tuple[NDArray, NDArray, NDArray]:
-    """Per segment (or pixel) the lobe (shape, m) of the grid with the smallest censored error,
-    albedo and strength exact at every (shape, m); segments pool only ``trusted`` pixels;
-    per-pixel lobes are shrunk towards ``prior_m``/``prior_ks``."""
+    """Per segment (n_seg,) or pixel (P,) the lobe (m, ks, shape) of the grid with the smallest
+    censored error, albedo and strength exact at every (shape, m); segments pool only
+    ``trusted`` pixels; per-pixel lobes are shrunk towards ``prior_m``/``prior_ks``."""
     w, y = censored_target(d, pred)
     p = y.shape[1]
     size = p if per_pixel else n_seg
@@ -175,9 +187,7 @@ def _lobe_search(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int
         best_m = np.where(better, m, best_m)
         best_ks = np.where(better[:, None], ks, best_ks)
         best_sh = np.where(better, np.int8(sh), best_sh)
-    if per_pixel:
-        return best_m, best_ks, best_sh
-    return best_m[labels], best_ks[labels], best_sh[labels]
+    return best_m, best_ks, best_sh
 
 
 def fit_lobes(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int, o: FitOptions,
@@ -191,6 +201,11 @@ def fit_lobes(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int, o
     sweeps = 2 if per_pixel and o.map_smoothness > 0 else 1
     p = d.y.shape[1]
     fit = None
+    # a shared lobe is a few numbers per segment: estimated on at most o.lobe_pixels pixels
+    sub = None
+    if not per_pixel and p > o.lobe_pixels:
+        sub = np.linspace(0, p - 1, o.lobe_pixels).astype(np.int64)
+        ds = pixel_subset_data(d, sub)
     for _ in range(o.clip_iterations + 1):
         prior_m = None if prior is None else prior.m
         prior_ks = None if prior is None else prior.ks
@@ -203,9 +218,16 @@ def fit_lobes(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int, o
                 prior_m = np.sqrt(np.exp(nb[:, 0]) * prior.m) if prior is not None else None
                 prior_ks = 0.5 * (nb[:, 1:4] + prior.ks) if prior is not None else None
                 a_prior = nb[:, 4:7]
-            m, ks, sh = _lobe_search(d, n, labels, n_seg, pred, shapes, bounds, trusted,
-                                     per_pixel, prior_m, prior_ks, grid=grid,
-                                     m_weight=0.05 * (1 + 4 * o.map_smoothness * (sweep > 0)))
+            mw = 0.05 * (1 + 4 * o.map_smoothness * (sweep > 0))
+            if sub is not None:
+                m, ks, sh = _lobe_search(ds, n[sub], labels[sub], n_seg,
+                                         None if pred is None else pred[:, sub], shapes, bounds,
+                                         trusted[sub], False, grid=grid)
+            else:
+                m, ks, sh = _lobe_search(d, n, labels, n_seg, pred, shapes, bounds, trusted,
+                                         per_pixel, prior_m, prior_ks, grid=grid, m_weight=mw)
+            if not per_pixel:
+                m, ks, sh = m[labels], ks[labels], sh[labels]
             w, y = censored_target(d, pred)
             a = _albedo(d, w, y, n, m, ks, sh, bounds, a_prior, o.map_smoothness)
             fit = LevelFit(n, a, np.broadcast_to(m, (p,)).copy(), ks, labels, sh)
@@ -255,7 +277,7 @@ def _features(d: PhotoData, base: LevelFit, o: FitOptions, bounds: Bounds,
     """Per-pixel features for the segmentation: lobe roughness and strength of a per-pixel fit
     (shrunk to the global lobe) and the albedo's chromaticity and brightness."""
     m, ks, _ = _lobe_search(d, base.n, base.labels, 1, None, _GGX, bounds, trusted, True,
-                            base.m, base.ks)
+                            base.m, base.ks, grid=M_GRID[::2])
     w, y = censored_target(d, None)
     a = _albedo(d, w, y, base.n, m, ks, np.ones(len(m), np.int8), bounds) + 1e-6
     bright = a.sum(-1)
@@ -286,9 +308,25 @@ def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = N
     if upto >= 1 and len(raw) < 2:
         if labels is None:
             glob = fit_lobes(d, flat, zeros, 1, o, bounds, trusted, shapes=o.shapes)
-            labels = segment_features(_features(d, glob, o, bounds, trusted), d.shape,
-                                      o.n_segments, max(0.5, o.segment_smoothing_px / scale_px),
-                                      o.seed, trusted.reshape(d.shape))
+            h, w = d.shape
+            if p > o.normal_search_pixels and min(h, w) >= 4:
+                # the features at half resolution, the labels brought back by nearest pixel
+                grid2 = (np.arange(h)[::2, None] * w + np.arange(w)[None, ::2])
+                idx = grid2.ravel()
+                g2 = LevelFit(glob.n[idx], glob.a[idx], glob.m[idx], glob.ks[idx],
+                              glob.labels[idx], glob.shape[idx])
+                lab2 = segment_features(
+                    _features(pixel_subset_data(d, idx, grid2.shape), g2, o, bounds,
+                              trusted[idx]), grid2.shape, o.n_segments,
+                    max(0.5, o.segment_smoothing_px / scale_px / 2), o.seed,
+                    trusted[idx].reshape(grid2.shape))
+                up = np.repeat(np.repeat(lab2.reshape(grid2.shape), 2, 0), 2, 1)[:h, :w]
+                labels = majority_filter(up, o.n_segments).ravel()
+            else:
+                labels = segment_features(_features(d, glob, o, bounds, trusted), d.shape,
+                                          o.n_segments,
+                                          max(0.5, o.segment_smoothing_px / scale_px), o.seed,
+                                          trusted.reshape(d.shape))
         k = int(labels.max()) + 1 if n_seg is None else n_seg
         f1 = fit_lobes(d, flat, labels, k, o, bounds, trusted, shapes=o.shapes)
         raw.append(fill_under_observed(f1, trusted, d.shape, 2 * sig))
@@ -296,8 +334,19 @@ def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = N
     if upto >= 2 and len(raw) < 3:
         f1 = raw[1]
         pred = f1.predict(d) if d.clip.any() else None
+        init = None
+        h, w = d.shape
+        if p > o.normal_search_pixels and min(h, w) >= 4:
+            grid2 = (np.arange(h)[::2, None] * w + np.arange(w)[None, ::2])
+            idx = grid2.ravel()
+            d2 = pixel_subset_data(d, idx, grid2.shape)
+            n2 = search_normals(d2, f1.m[idx], f1.ks[idx], f1.shape[idx], o.tilt_prior,
+                                o.normal_smoothness, max(0.5, sig / 2),
+                                None if pred is None else pred[:, idx], bounds.albedo)
+            up = np.repeat(np.repeat(n2.reshape(*grid2.shape, 3), 2, 0), 2, 1)[:h, :w]
+            init = up.reshape(-1, 3)
         n = search_normals(d, f1.m, f1.ks, f1.shape, o.tilt_prior, o.normal_smoothness, sig,
-                           pred, bounds.albedo)
+                           pred, bounds.albedo, init=init)
         n[~trusted] = flat[~trusted]
         f2 = fit_lobes(d, n, f1.labels, k, o, bounds, trusted, shapes=o.shapes)
         raw.append(fill_under_observed(f2, trusted, d.shape, 2 * sig))

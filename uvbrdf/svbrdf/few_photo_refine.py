@@ -170,8 +170,8 @@ def estimate_gains(d: PhotoData, r: Refinement, fit: RefFit, iterations: int = 3
     return replace(r, gains=g)
 
 
-def estimate_pose(d: PhotoData, r: Refinement, fit: RefFit, step: float = 0.01,
-                  levels: int = 3, limit: float = 0.03) -> Refinement:
+def estimate_pose(d: PhotoData, r: Refinement, fit: RefFit, step: float = 0.008,
+                  levels: int = 2, limit: float = 0.03) -> Refinement:
     """Per-photo translations of the phone (camera and flash), mean zero, by coordinate search
     of each photo's own error with the maps of the reference fit held fixed; the maps are
     refitted after every level of step size."""

@@ -65,10 +65,12 @@ def neighbour_mean(x: NDArray, shape: tuple[int, int], sigma: float,
 
 def search_normals(d: PhotoData, m: NDArray, ks: NDArray, shape: NDArray | None,
                    tilt_prior: float, smoothness: float, sigma: float, pred: NDArray | None,
-                   albedo_max: float = np.inf, max_tilt_deg: float = 28.0, sweeps: int = 2
-                   ) -> NDArray[np.float64]:
+                   albedo_max: float = np.inf, max_tilt_deg: float = 28.0, sweeps: int = 2,
+                   init: NDArray | None = None) -> NDArray[np.float64]:
     """Per-pixel normals (P, 3) minimising the module text's energy for the lobes (m, ks, shape)
-    fixed; ``sweeps`` alternations with the neighbours' mean (``sigma`` px)."""
+    fixed; ``sweeps`` alternations with the neighbours' mean (``sigma`` px).  With ``init``
+    (e.g. a coarser level's normals) the candidate rings are skipped: only the local passes
+    and the neighbour sweeps run from it."""
     w, y = censored_target(d, pred)
     energy = np.sum(w * y**2, axis=(0, 2))
     p = y.shape[1]
@@ -94,8 +96,11 @@ def search_normals(d: PhotoData, m: NDArray, ks: NDArray, shape: NDArray | None,
 
     best = np.tile([0.0, 0.0, 1.0], (p, 1))
     best_s = score(best, None)
-    for c in tilt_candidates(max_tilt_deg, 5, 8)[1:]:
-        best, best_s = better(best, best_s, np.broadcast_to(c, (p, 3)), None)
+    if init is not None:
+        best, best_s = better(best, best_s, np.asarray(init, np.float64), None)
+    else:
+        for c in tilt_candidates(max_tilt_deg, 5, 8)[1:]:
+            best, best_s = better(best, best_s, np.broadcast_to(c, (p, 3)), None)
     step = np.radians(max_tilt_deg / 5 / 2)
     nbar = None
     for sweep in range(max(1, sweeps)):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["segment_features", "nearest_trusted"]
+__all__ = ["segment_features", "nearest_trusted", "majority_filter"]
 
 
 def nearest_trusted(trusted: NDArray[np.bool_]) -> NDArray[np.int64]:
@@ -46,7 +46,7 @@ def segment_features(feat: NDArray, shape: tuple[int, int], k: int, sigma: float
     ...                                                                               [1, 0])
     True
     """
-    from scipy.ndimage import gaussian_filter, uniform_filter
+    from scipy.ndimage import gaussian_filter
 
     h, w = shape
     f = np.asarray(feat, np.float64).reshape(h * w, -1).copy()
@@ -71,6 +71,21 @@ def segment_features(feat: NDArray, shape: tuple[int, int], k: int, sigma: float
         if np.allclose(newc, c):
             break
         c = newc
-    onehot = np.stack([uniform_filter((lab.reshape(h, w) == j).astype(float), 3, mode="nearest")
+    return majority_filter(lab.reshape(h, w), k).ravel()
+
+
+def majority_filter(labels: NDArray, k: int, size: int = 3) -> NDArray[np.int64]:
+    """(H, W) the most frequent label of each pixel's ``size`` x ``size`` neighbourhood.
+
+    Examples
+    --------
+    >>> lab = np.zeros((3, 3), int)
+    >>> lab[1, 1] = 1
+    >>> int(majority_filter(lab, 2)[1, 1])
+    0
+    """
+    from scipy.ndimage import uniform_filter
+
+    onehot = np.stack([uniform_filter((labels == j).astype(float), size, mode="nearest")
                        for j in range(k)], -1)
-    return np.argmax(onehot, -1).ravel()
+    return np.argmax(onehot, -1).astype(np.int64)
