@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uvbrdf.capture.image_formation import VALIDITY
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import heldout_scaled_error
 from uvbrdf.common.npzio import load_npz, save_npz
@@ -275,7 +276,7 @@ def _as_model(fit: LevelFit, stack: AlignedStack, level: int | NDArray, meta: di
 
 
 def fit_level(stack: AlignedStack, level: str = "baseline", *, n_segments: int = 3,
-              saturation: float = 0.98, seed: int = 0) -> FewPhotoModel:
+              saturation: float = VALIDITY.saturation, seed: int = 0) -> FewPhotoModel:
     """Fit one level of the nested family (module text) to a stack, without any model choice
     or refinement (the guards apply).
 
@@ -320,7 +321,7 @@ def fit_few_photo(
     tilt_prior: float = 0.3,
     cv_pixels: int = 40,
     refine_pixels: int = 24,
-    saturation: float = 0.98,
+    saturation: float = VALIDITY.saturation,
     per_region: bool = True,
     refinements: tuple[str, ...] = REFINEMENTS,
     falloff_grid: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0),

@@ -27,7 +27,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.image_formation import light_view_geometry
+from uvbrdf.brdf.microfacet import ggx_ndf
+from uvbrdf.capture.image_formation import VALIDITY, light_view_geometry
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.svbrdf.baseline import beckmann_lobe
 
@@ -95,7 +96,7 @@ class PhotoData:
         return self._h
 
 
-def photo_data(stack: AlignedStack, saturation: float = 0.98) -> PhotoData:
+def photo_data(stack: AlignedStack, saturation: float = VALIDITY.saturation) -> PhotoData:
     """The stack's photos as :class:`PhotoData` (clipped: invalid, finite, at ``saturation``).
 
     Examples
@@ -195,9 +196,7 @@ def ggx_lobe(cos_h: ArrayLike, cos_i: ArrayLike, cos_o: ArrayLike, alpha: ArrayL
     ch = np.clip(np.asarray(cos_h, np.float64), 1e-6, 1.0)
     ci = np.clip(np.asarray(cos_i, np.float64), 1e-6, None)
     co = np.clip(np.asarray(cos_o, np.float64), 1e-6, None)
-    a2 = np.asarray(alpha, np.float64) ** 2
-    t2 = (1 - ch**2) / ch**2
-    return a2 / (np.pi * ch**4 * (a2 + t2) ** 2) / (4 * ci * co)
+    return ggx_ndf(ch, alpha) / (4 * ci * co)
 
 
 def lobe(ch: NDArray, ci: NDArray, co: NDArray, m: NDArray, shape: NDArray | None = None
