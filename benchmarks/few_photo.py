@@ -183,7 +183,7 @@ def timing_256(seed: int) -> dict:
         warnings.simplefilter("ignore")
         _, tm = measure(fit_few_photo, st)
     t = {"model_with_choice": tm, "baseline_reference": tb,
-         "ratio": round(tm["seconds"] / max(tb["seconds"], 1e-9), 2), "target_s": 20.0,
+         "ratio": round(tm["seconds"] / max(tb["seconds"], 1e-9), 2), "target_s": 10.0,
          "load_average": [load0, load_average()], "reference_s": reference_seconds()}
     print(f"timing 256 x 256 x 9: model {tm['seconds']:.1f} s (baseline {tb['seconds']:.1f} s, "
           f"ratio {t['ratio']})")

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.image_formation import VALIDITY
+from uvbrdf.capture.image_formation import VALIDITY, light_view_geometry
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import heldout_scaled_error
 from uvbrdf.common.npzio import load_npz, save_npz
@@ -150,19 +150,14 @@ class FewPhotoModel:
         >>> m.render(st.camera_positions[0], st.light_positions[0]).shape
         (12, 12, 3)
         """
-        p = self.world_points.astype(np.float64)
-        lv = np.asarray(light_position, float) - p
-        vv = np.asarray(camera_position, float) - p
-        r = np.linalg.norm(lv, axis=-1)
-        ld = lv / r[..., None]
-        vd = vv / np.linalg.norm(vv, axis=-1, keepdims=True)
-        e = np.broadcast_to(np.asarray(light_intensity, float), (3,))
         cp = np.asarray(camera_position, float)
         ax = -cp / np.linalg.norm(cp) if light_axis is None else np.asarray(light_axis, float)
-        fall = np.clip(np.sum(-ld * ax, -1), 0, 1) ** self.falloff_exponent
-        irr = (e * (fall / r**2)[..., None])[None]
-        pred = predict(self.normals.reshape(1, -1, 3).astype(np.float64), irr.reshape(1, -1, 3),
-                       ld.reshape(1, -1, 3), vd.reshape(1, -1, 3), self.albedo.reshape(-1, 3),
+        e = np.broadcast_to(np.asarray(light_intensity, float), (3,))
+        g = light_view_geometry(self.world_points.reshape(-1, 3), cp[None],
+                                np.asarray(light_position, float)[None], e[None], ax[None],
+                                self.falloff_exponent, dtype=np.float64)
+        pred = predict(self.normals.reshape(-1, 3).astype(np.float64), g.irradiance,
+                       g.light_dirs, g.view_dirs, self.albedo.reshape(-1, 3),
                        self.roughness.ravel(), self.ks.reshape(-1, 3),
                        None if self.lobe_shape is None else self.lobe_shape.ravel())
         return pred.reshape(*self.shape, 3).astype(F32)

@@ -73,11 +73,11 @@ class PhotoData:
 
     def _geometry(self) -> None:
         g = light_view_geometry(self.points, self.cams, self.lights, self.e, self.axes,
-                                self.k_stack)
-        self.ld = g.light_dirs.astype(np.float64)
-        self.vd = g.view_dirs.astype(np.float64)
+                                self.k_stack, dtype=np.float64)
+        self.ld = g.light_dirs
+        self.vd = g.view_dirs
         self.cos_a = np.clip(np.einsum("qpc,qc->qp", -self.ld, self.axes), 1e-6, 1.0)
-        irr = g.irradiance.astype(np.float64)
+        irr = g.irradiance
         if self.k_extra:
             irr = irr * (self.cos_a**self.k_extra)[..., None]
         if self.gains is not None:
