@@ -874,13 +874,17 @@ for r in fp_rows:
           f"{r['normals_model_deg']:5.2f}      {r['refinement_all_photos']['used']}")
 fp_gain_all = fp_bench["summary_all"]["mean_loo_gain"]
 print(f"mean gain over the baseline on left-out photos, all rows: {100 * fp_gain_all:.1f} %")
+print("rows above the baseline on their mean:", fp_bench["summary_all"]["above_baseline"]
+      or "none")
 t256 = fp_bench["timing_256x256x9"]["model_with_choice"]
 print(f"256 x 256 x 9 photos with the refinements and the choice: {t256['cpu_seconds']:.1f} s CPU")
 
 # %% [markdown]
 # No scene is broken, and the guards hold the grazing tile below its baseline. Where a region
-# cannot show a significant gain it keeps the baseline, so the model gives back part of what
-# the permissive rule won on the ideal scenes in exchange for never being caught above it.
+# cannot show a significant gain it keeps the baseline, so the model gives back part of what a
+# permissive rule wins on the ideal scenes; the rows above the baseline on their mean are
+# listed under the table (a region whose per-pixel normals won inside the fit's own folds can
+# still lose on a photo none of its folds saw).
 #
 # **Which dictionary for a real capture?** The dictionary fit of this chapter
 # (`uvbrdf.reconstruct` with its defaults) with the `synthetic` and `merl-nbrdf` libraries and
