@@ -16,9 +16,15 @@ export OPENBLAS_NUM_THREADS ?= 1
 export UVBRDF_CACHE_DIR ?= $(CURDIR)/.cache/uvbrdf
 # Tests and CI read the reference data in ../shared when it is there (never required).
 SHARED := $(abspath $(CURDIR)/../shared)
+# The chapters' committed outputs were made with that data, so nbval compares them (strict
+# --nbval) only when it is there; without it the chapters run on their synthetic stand-ins and
+# nbval checks errors and the assert cells (--nbval-lax).
 ifneq ($(wildcard $(SHARED)/README.md),)
 export UVBRDF_SHARED_DIR ?= $(SHARED)
 TEST_ENV := UVBRDF_DATA_DIR=$(SHARED)
+NBVAL := --nbval
+else
+NBVAL := --nbval-lax
 endif
 
 .PHONY: venv demo test lint notebooks benchmarks clean
@@ -42,7 +48,7 @@ WORKERS ?= 2
 test: $(STAMP)
 	$(TEST_ENV) $(BIN)/python -m pytest -q --durations=15 -n $(WORKERS) --dist loadgroup \
 		--doctest-modules uvbrdf tests \
-		--nbval --nbval-current-env --nbval-cell-timeout=900 \
+		$(NBVAL) --nbval-current-env --nbval-cell-timeout=900 \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks/*.ipynb
 
 lint: $(STAMP)
