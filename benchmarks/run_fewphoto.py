@@ -27,8 +27,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: E402
 
@@ -38,15 +36,9 @@ TARGET_S = 120.0
 
 def write_capture_folder(folder: Path, resolution: int, scene: str = "card") -> Path:
     """The simulated 9-photo rectified capture as a capture folder (PNG photos, gamma 2.2)."""
-    from uvbrdf.capture.capture_io import write_capture
-    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    from uvbrdf.capture.fewphoto_scenes import write_fewphoto_capture
 
-    st, _ = fewphoto_scene(scene, resolution=resolution, seed=0)
-    size = st.pixel_size * resolution
-    return write_capture(folder, list(np.clip(st.intensities, 0, 1)), kind="rectified",
-                         encoding="gamma2.2", plane=(size, size),
-                         camera_positions=st.camera_positions,
-                         light_positions=st.light_positions)
+    return write_fewphoto_capture(folder, scene, resolution)
 
 
 def one_run(capture: Path, out: Path, pixel_size_m: float, few_photo: dict) -> dict:

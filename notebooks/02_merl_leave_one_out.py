@@ -1079,7 +1079,7 @@ assert not claims[f"{k_sm}: the dictionary + analytic floor is below 1.3x the in
 assert tmed[(k_sm, "dictionary+analytic-floor")] > 1.3 * tmed[(XDIR[k_sm][0], "univariate")]
 # in-database the default stays the best: Eq. (3) on MERL within 0.49
 assert tmed[(XDIR[k_ms][0], "univariate")] <= 0.49
-# leave-one-cluster-out: the issue's targets for the recommended option, and the bands
+# leave-one-cluster-out: the targets for the recommended option, and the bands
 for _c in ("Eq. (3) degrades out of family", f"the recommended {UN_KEY} <= 1.3x the in-database "
            "Eq. (3) median", f"{UN_KEY}, no trial worse than predicting zero",
            "most of Eq. (3)'s squared error at theta_d >= 60 deg",

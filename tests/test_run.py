@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from uvbrdf.apply.run import DEFAULT_STAGES, RunOptions, Stage, holdout_indices, run_capture
+from uvbrdf.capture.fewphoto_scenes import write_fewphoto_capture
 from uvbrdf.cli.main import main
 from uvbrdf.errors import UvbrdfError
 
@@ -254,20 +255,6 @@ FEW_EXPECTED = ["report.html", "run.json", "stack.npz", "few_photo.npz", "maps/n
                 "maps/under_observed.png", "surface/height.npy", "surface/surface.ply",
                 "surface/albedo.png", "relit/relit.npy", "traits/traits.npy",
                 "material/material.glb", "material/material.json", "material/base_color.png"]
-
-
-def write_fewphoto_capture(folder, resolution: int = 24, scene: str = "card"):
-    """A 9-photo rectified capture folder (gamma-encoded PNGs, camera = flash positions in
-    capture.json) of :func:`uvbrdf.capture.fewphoto_scenes.fewphoto_scene`."""
-    from uvbrdf.capture.capture_io import write_capture
-    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
-
-    st, _ = fewphoto_scene(scene, resolution=resolution, seed=0)
-    size = st.pixel_size * resolution
-    return write_capture(folder, list(np.clip(st.intensities, 0, 1)), kind="rectified",
-                         encoding="gamma2.2", plane=(size, size),
-                         camera_positions=st.camera_positions,
-                         light_positions=st.light_positions)
 
 
 @pytest.fixture(scope="module")

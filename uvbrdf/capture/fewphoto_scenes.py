@@ -57,6 +57,7 @@ Ground truth: normals, the per-pixel GGX parameters, the true poses, flash and g
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -64,13 +65,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.models import GGX
 from uvbrdf.capture.align import rectification_grid
-from uvbrdf.capture.capture_io import gamma22_to_linear, linear_to_gamma22
+from uvbrdf.capture.capture_io import gamma22_to_linear, linear_to_gamma22, write_capture
 from uvbrdf.capture.image_formation import render_point_light, valid_mask
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["SCENES", "HARD_SCENES", "ALL_SCENES", "REALISMS", "FewPhotoTruth", "fewphoto_scene",
-           "render_truth", "novel_lights", "under_observed_fraction"]
+           "render_truth", "novel_lights", "under_observed_fraction", "write_fewphoto_capture"]
 
 #: The first suite's scenes (flat-ish samples, 10-30 cm).
 SCENES = ("card", "lid", "tile")
@@ -483,3 +484,23 @@ def fewphoto_scene(
     axes = -rec_cams / np.linalg.norm(rec_cams, axis=1, keepdims=True)   # as align_rectified
     return AlignedStack(inten, valid, world, rec_cams, rec_lights, np.ones((n_photos, 3)), px,
                         axes, 0.0, meta), truth
+
+
+def write_fewphoto_capture(folder: str | Path, scene: str = "card", resolution: int = 24,
+                           seed: int = 0) -> Path:
+    """Write :func:`fewphoto_scene` as a rectified capture folder (gamma-2.2 PNG photos,
+    camera and flash positions in ``capture.json``), the input ``uvbrdf run`` takes.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> cap = write_fewphoto_capture(Path(tempfile.mkdtemp()) / "cap", resolution=8)
+    >>> len(list((cap / "photos").iterdir()))
+    9
+    """
+    st, _ = fewphoto_scene(scene, resolution=resolution, seed=seed)
+    size = st.pixel_size * resolution
+    return write_capture(folder, list(np.clip(st.intensities, 0, 1)), kind="rectified",
+                         encoding="gamma2.2", plane=(size, size),
+                         camera_positions=st.camera_positions,
+                         light_positions=st.light_positions)
