@@ -33,6 +33,7 @@ $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[notebooks,test]'
+	$(BIN)/python tools/compile_kernels.py
 	@touch $(STAMP)
 
 venv: $(STAMP)

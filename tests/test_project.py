@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -80,3 +81,18 @@ def test_core_library_imports_without_the_notebook_and_test_extras() -> None:
                          cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "uvbrdf.svbrdf.pipeline"
+
+
+def test_make_venv_compiles_the_kernels_once_and_leaves_nothing(tmp_path: Path) -> None:
+    """The README's promise: the environment step builds the compiled kernels (cached beside their
+    source), so no command or test pays for numba's first compile; the script writes only there."""
+    make = (ROOT / "Makefile").read_text()
+    stamp_rule = make.split("$(STAMP): pyproject.toml", 1)[1].split("\n\n", 1)[0]
+    assert "tools/compile_kernels.py" in stamp_rule
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, str(ROOT / "tools" / "compile_kernels.py")],
+                         capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert "compiled the reconstruction kernels" in out.stdout
+    assert list(tmp_path.iterdir()) == []
+    assert list((ROOT / "uvbrdf" / "svbrdf" / "__pycache__").glob("kernel.*.nbi"))
