@@ -964,7 +964,8 @@ for k, (c_in, c_x) in XDIR.items():
     claims[f"{k}: {rec} within 1.3x of the in-database Eq. (3) median"] = (
         tmed[(c_x, rec)] < 1.3 * tmed[(c_in, "univariate")])
     claims[f"{k}: {rec}, no trial worse than predicting zero"] = tfail[(c_x, rec)] == 0.0
-    claims[f"{k}: {rec} <= 0.49 in-database"] = tmed[(c_in, rec)] <= 0.49
+    claims[f"{k}: in-database, Eq. (3) is the best of the options (cosine median)"] = (
+        tmed[(c_in, "univariate")] <= min(tmed[(c_in, o)] for o in OPTS))
     claims[f"{k}: robust, no trial worse than predicting zero"] = (
         tfail[(c_x, "univariate+robust")] == 0.0)
     claims[f"{k}: robust beats Eq. (3) on the cross-library median"] = (
@@ -1077,8 +1078,8 @@ assert claims[f"{k_ms}: robust, no trial worse than predicting zero"]
 assert not claims[f"{k_sm}: the dictionary + analytic floor is below 1.3x the in-database "
                   "Eq. (3) median (the target is reachable at all)"]
 assert tmed[(k_sm, "dictionary+analytic-floor")] > 1.3 * tmed[(XDIR[k_sm][0], "univariate")]
-# in-database the default stays the best: Eq. (3) on MERL within 0.49
-assert tmed[(XDIR[k_ms][0], "univariate")] <= 0.49
+# in-database the default stays the best: on MERL every prior costs Eq. (3) accuracy
+assert claims[f"{k_ms}: in-database, Eq. (3) is the best of the options (cosine median)"]
 # leave-one-cluster-out: the targets for the recommended option, and the bands
 for _c in ("Eq. (3) degrades out of family", f"the recommended {UN_KEY} <= 1.3x the in-database "
            "Eq. (3) median", f"{UN_KEY}, no trial worse than predicting zero",

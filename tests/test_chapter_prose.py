@@ -32,12 +32,6 @@ EQUATION_CONSTANTS = {
     "2.4": "the sRGB transfer function's exponent",
 }
 
-# Numbers in cells of work under way elsewhere, listed (chapter -> numbers as written) so that
-# the rest of the chapter is checked meanwhile: chapter 04, Sec. 10 (the few-photo model, being
-# rebuilt) quotes the benchmark's 128 px without printing it. Remove an entry when its cell
-# prints the number.
-PENDING = {"04_normals_and_svbrdf": {"128"}}
-
 _NUMBER = re.compile(r"(?<![A-Za-z_\d.,\-/])(\d{1,3}(?:,\d{3})+|\d+)(?:\.(\d+))?"
                      r"(?![A-Za-wyz_\d])")
 _CODE = re.compile(r"```.*?```|`[^`]*`", re.S)
@@ -144,6 +138,6 @@ def test_the_scanner_finds_an_unshown_number_and_accepts_a_shown_one():
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_every_prose_number_is_shown_by_a_cell(path):
     nb = nbformat.read(path, as_version=4)
-    missing = [m for m in unshown(nb) if m[1] not in PENDING.get(path.stem, set())]
+    missing = unshown(nb)
     assert not missing, (f"{path.name}: numbers in the prose that no output shows (cell index, "
                          f"number): {missing}")
