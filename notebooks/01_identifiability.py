@@ -36,6 +36,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from uvbrdf.brdf import models
+from uvbrdf.common.prose import say
 from uvbrdf.sampling import crb, identify
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
@@ -346,25 +347,42 @@ print("fraction identifiable, theta_h <= 20 / 40 / 85 deg: "
       + ", ".join(f"{k} {res[(k, 'range')][0][1]:.2f}/{res[(k, 'range')][2][1]:.2f}/"
                   f"{res[(k, 'range')][4][1]:.2f}" for k in MATS))
 
+# %%
+def per_noise(mat, param):
+    """Median over the noise levels of (median relative error of ``param``) / sigma."""
+    return float(np.median([med(mat, "sigma", i, param) / s for i, s in enumerate(SIGMAS)]))
+
+
+slope = {(k, p_): per_noise(k, p_) for k in ("medium", "rough") for p_ in ("F0", "m")}
+rough20 = res[("rough", "range")][0]
+say(f"""
+    What the figure says:
+
+    * **Noise level.** The refined errors grow linearly with $\\sigma$: at $N = 20$ the median
+      error of $m$ is {min(slope[(k, 'm')] for k in ('medium', 'rough')):.2f} -
+      {max(slope[(k, 'm')] for k in ('medium', 'rough')):.2f} x the noise level and that of
+      $F_0$ {min(slope[(k, 'F0')] for k in ('medium', 'rough')):.2f} -
+      {max(slope[(k, 'F0')] for k in ('medium', 'rough')):.2f} x for the medium and rough
+      materials (medians over the noise levels). The shiny lobe (about 3° wide) is hit by only
+      one or two of 20 random angles over 85°, so its errors are larger and widely spread —
+      and {1 - res[('shiny', 'range')][-1][1]:.0%} of its draws are flagged (at the defaults).
+      The paper's straight line alone (dashed) degrades faster with noise: it discards the
+      samples where the lobe is below the noise and weights the rest only approximately.
+    * **Number of samples.** Errors fall roughly as $N^{{-1/2}}$ once the lobe is hit by several
+      samples; with $N = 5$ random angles a shiny lobe is usually missed, and the estimator says
+      so (bottom row).
+    * **The range a phone covers.** A shiny material needs only $\\theta_h \\lesssim 20°$ and is
+      identified *better* from a narrow range (more of the same budget lands in the lobe). A
+      rough lobe ($m = {MATS['rough'][2]}$) is still large at {RANGES[0]:.0f}° -
+      {RANGES[1]:.0f}°, so $\\rho_d$ cannot be separated from it: at $\\theta_h \\le
+      {RANGES[0]:.0f}°$ its median error is {rough20[0][1, 0]:.0%} and only
+      {rough20[1]:.0%} of the fits are declared identifiable (bottom row), while $F_0$ and $m$
+      stay within {rough20[0][1, 1]:.0%} and {rough20[0][1, 2]:.0%}. From {RANGES[2]:.0f}° on,
+      the rough material is identified again ({res[('rough', 'range')][2][1]:.0%} of the fits).
+      This is the practical limit of footnote 1.
+    """)
+
 # %% [markdown]
-# What the figure says:
-#
-# * **Noise level.** The refined errors grow linearly with $\sigma$: at $N = 20$ the median
-#   error of $m$ is about $0.15$ × the noise level and that of $F_0$ about $0.3$ – $0.5$ × for the
-#   medium and rough materials. The shiny lobe (about 3° wide) is hit by only one or two of 20
-#   random angles over 85°, so its errors are larger and widely spread — and a third of its draws
-#   are flagged. The paper's straight line alone (dashed) degrades faster with noise: it discards
-#   the samples where the lobe is below the noise and weights the rest only approximately.
-# * **Number of samples.** Errors fall roughly as $N^{-1/2}$ once the lobe is hit by several
-#   samples; with $N = 5$ random angles a shiny lobe is usually missed, and the estimator says so
-#   (bottom row).
-# * **The range a phone covers.** A shiny material needs only $\theta_h \lesssim 20°$ and is
-#   identified *better* from a narrow range (more of the same budget lands in the lobe). A rough
-#   lobe ($m = 0.4$) is still large at 20° – 30°, so $\rho_d$ cannot be separated from it: its
-#   error reaches 100 % and the fits are flagged *not identifiable* (bottom row), while $F_0$ and
-#   $m$ stay within about 10 %. From 40° on, the rough material is identified again. This is the
-#   practical limit of footnote 1.
-#
 # The other models, at $\sigma = 2\%$, $N = 20$, full range and a phone's range (median relative
 # error of each parameter, and the fraction identifiable):
 
@@ -512,44 +530,7 @@ plt.tight_layout()
 # %% [markdown]
 # ## Summary
 #
-# *Numbers from the executed run (seed 2017); the asserts below check the claims.*
-#
-# * **Exact recovery.** Over 200 random parameter sets per model (shiny to rough), collocated
-#   and with a 5° offset, the largest relative parameter error was $3\times10^{-14}$ /
-#   $8\times10^{-14}$ (Cook-Torrance, collocated / offset with Schlick's Fresnel),
-#   $4\times10^{-14}$ / $1\times10^{-13}$ (Blinn-Phong), $3\times10^{-14}$ / $1\times10^{-13}$
-#   (Ward) and $2\times10^{-13}$ / $4\times10^{-13}$ (Ashikhmin-Shirley) — far below the
-#   required $10^{-6}$. The paper's two steps alone are exact to $10^{-13}$ unless the lobe still
-#   reaches the extrapolation range ($3\times10^{-5}$ for $m = 0.5$).
-# * **Noise** (Cook-Torrance, $N = 20$ random angles over $[0°, 85°]$, 1 % noise): median
-#   relative error of $m$ 0.55 % (shiny), 0.18 % (medium), 0.14 % (rough). Fraction of fits
-#   declared identifiable at $\theta_{h,\max}$ = 20° / 40° / 85°: shiny 0.99 / 0.96 / 0.69,
-#   medium 1.00 / 1.00 / 0.98, rough 0.04 / 0.97 / 1.00 (rough at 20°: $\rho_d$ error ~100 %,
-#   correctly flagged). The other models at 2 % noise: median errors 0.3 % – 3 %.
-# * **The paper's claim, quantitatively** (median CRB of the relative std, $K = 20$,
-#   $\sigma = 1\%$):
-#
-#   | design | shiny $F_0$ | shiny $m$ | rough $F_0$ | rough $m$ |
-#   |---|---|---|---|---|
-#   | univariate, $\theta_h \le 89°$ | 2.1 % (17 % unidentifiable) | 0.90 % | 0.94 % | 0.54 % |
-#   | univariate, $\theta_h \le 40°$ | 0.67 % | 0.15 % | 1.9 % | 0.84 % |
-#   | bivariate $(\theta_h, \theta_d)$ | 1.8 % (13 % unidentifiable) | 0.47 % | 0.70 % | 0.19 % |
-#   | isotropic | $\infty$ (59 % unidentifiable) | $\infty$ | 0.74 % | 0.36 % |
-#
-#   Against the *isotropic* design the claim holds for the shiny material by a wide margin (most
-#   random isotropic budgets never see its lobe), and fails for the rough one, where isotropic
-#   sampling bounds $F_0$ and $m$ better than the slice. Against the *bivariate* design at
-#   $\phi_d = \pi/2$ the claim does **not** hold for Cook-Torrance: the bivariate budget bounds
-#   $m$ 2 – 3 × tighter, because moving along $\theta_d$ raises the lobe relative to the floor by
-#   the model's known factor $F(\theta_d)/\cos^2\theta_d$ (the $1/(\cos\theta_i\cos\theta_o)$
-#   of Eq. (1)) — a grazing-angle gain that real captures rarely deliver (foreshortening, and the
-#   Fresnel effect at grazing that the paper lists among its limitations). What the slice does
-#   buy is *concentration*: a phone's budget over $\theta_h \le 40°$ is the best of all designs
-#   for the shiny lobe (0.15 % on $m$), and it is the only design a hand-held phone realises.
-# * **Efficiency.** The refined estimator reaches the bound: efficiency
-#   $\mathrm{CRB}/\widehat{\operatorname{var}}$ between 0.93 and 1.01 for every parameter,
-#   both materials, both ranges, at 1 % and 5 % noise, with biases within 0.08 CRB standard
-#   deviations — the bound is the actual accuracy of univariate identification.
+# The numbers below are this run's (seed 2017); the asserts after them check the claims.
 
 # %%
 # the numbers of the summary, from this run
@@ -561,6 +542,74 @@ print("CRB rel. std at K=20, 1%: " + "; ".join(
 effs = np.concatenate([mc.efficiency for mc in eff.values()])
 biases = np.concatenate([mc.bias for mc in eff.values()])
 print(f"efficiency {effs.min():.2f} - {effs.max():.2f}, max |bias| {np.abs(biases).max():.2f} CRB")
+
+
+def sci(x):
+    """``x`` as $a\\times10^{b}$ (one significant digit), for the summary."""
+    mant, expo = f"{x:.0e}".split("e")
+    return f"${mant}\\times10^{{{int(expo)}}}$"
+
+
+def pct(mat, d, par):
+    """One cell of the CRB table: the bound in % (two significant digits), with the share of
+    draws whose information is singular."""
+    v = crb_table[(mat, d, par)]
+    cell = "$\\infty$" if not np.isfinite(v) else f"{100 * v:#.2g}".rstrip(".") + " %"
+    return cell + (f" ({unident[(mat, d)]:.0%} unidentifiable)" if par == "F0" and
+                   unident[(mat, d)] else "")
+
+
+PRETTY_MODEL = {"cook-torrance": "Cook-Torrance", "blinn-phong": "Blinn-Phong", "ward": "Ward",
+                "ashikhmin-shirley": "Ashikhmin-Shirley"}
+DESIGN_ROW = {"univariate": "univariate, $\\theta_h \\le 89°$",
+              "univariate <=40°": "univariate, $\\theta_h \\le 40°$",
+              "bivariate": "bivariate $(\\theta_h, \\theta_d)$", "isotropic": "isotropic"}
+other_errs = [v for (e, _) in others.values() for v in e.values()]
+tighter = [crb_table[(mat, "univariate", "m")] / crb_table[(mat, "bivariate", "m")]
+           for mat in CRB_MATS]
+ident = {k: [res[(k, "range")][i][1] for i in (0, 2, 4)] for k in MATS}
+say(f"""
+    * **Exact recovery.** Over {B} random parameter sets per model (shiny to rough), collocated
+      and with a 5° offset, the largest relative parameter error (collocated / offset;
+      Cook-Torrance with Schlick's Fresnel) was """ + ", ".join(
+    f"{sci(exact[(m, 0.0)][0])} / {sci(exact[(m, 5.0)][0])} ({PRETTY_MODEL[m]})"
+    for m in identify.MODEL_NAMES) + f""" — far below the required $10^{{-6}}$. The paper's
+      two steps alone are exact to {sci(max(line_errors[:3]))} unless the lobe still reaches
+      the extrapolation range ({sci(line_errors[3])} for $m = 0.5$).
+    * **Noise** (Cook-Torrance, $N = 20$ random angles over $[0°, 85°]$, 1 % noise): median
+      relative error of $m$ """ + ", ".join(
+    f"{med(k, 'sigma', 2, 'm'):.2%} ({k})" for k in MATS) + """. Fraction of fits declared
+      identifiable at $\\theta_{h,\\max}$ = 20° / 40° / 85°: """ + ", ".join(
+    f"{k} " + " / ".join(f"{v:.2f}" for v in ident[k]) for k in MATS) + f""" (rough at 20°:
+      $\\rho_d$ error {med('rough', 'range', 0, 'rho_d'):.0%}, flagged). The other models at
+      2 % noise: median errors {min(other_errs):.1%} – {max(other_errs):.1%}.
+    * **The paper's claim, quantitatively** (median CRB of the relative std, $K = {K}$,
+      $\\sigma = 1\\%$):
+
+    | design | shiny $F_0$ | shiny $m$ | rough $F_0$ | rough $m$ |
+    | --- | --- | --- | --- | --- |
+    """ + "\n    ".join(f"| {DESIGN_ROW[d]} | " + " | ".join(
+        pct(mat, d, par) for mat in CRB_MATS for par in ("F0", "m")) + " |" for d in DESIGNS)
+    + f"""
+
+    Against the *isotropic* design the claim holds for the shiny material by a wide margin (most
+    random isotropic budgets never see its lobe), and fails for the rough one, where isotropic
+    sampling bounds $F_0$ and $m$ better than the slice. Against the *bivariate* design at
+    $\\phi_d = \\pi/2$ the claim does **not** hold for Cook-Torrance: the bivariate budget bounds
+    $m$ {min(tighter):.1f} – {max(tighter):.1f} x tighter, because moving along $\\theta_d$
+    raises the lobe relative to the floor by the model's known factor
+    $F(\\theta_d)/\\cos^2\\theta_d$ (the $1/(\\cos\\theta_i\\cos\\theta_o)$ of Eq. (1)) — a
+    grazing-angle gain that real captures rarely deliver (foreshortening, and the Fresnel effect
+    at grazing that the paper lists among its limitations). What the slice does buy is
+    *concentration*: a phone's budget over $\\theta_h \\le 40°$ is the best of all designs for
+    the shiny lobe ({crb_table[('shiny', 'univariate <=40°', 'm')]:.2%} on $m$), and it is the
+    only design a hand-held phone realises.
+    * **Efficiency.** The refined estimator reaches the bound: efficiency
+      $\\mathrm{{CRB}}/\\widehat{{\\operatorname{{var}}}}$ between {effs.min():.2f} and
+      {effs.max():.2f} for every parameter, both materials, both ranges, at 1 % and 5 % noise,
+      with biases within {np.abs(biases).max():.2f} CRB standard deviations — the bound is the
+      actual accuracy of univariate identification.
+    """)
 
 # %%
 # the chapter's claims, checked numerically

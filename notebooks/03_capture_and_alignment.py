@@ -357,7 +357,7 @@ if HAVE_SHARED:
 # The recovered curve is far from the sRGB EOTF (the phone's JPEG tone curve), and with it the
 # grey card fits the falloff model better than with the sRGB assumption: photos for
 # reconstruction should be RAW or linearised with a calibrated curve. The curve's smoothness
-# prior has the same weight at every code, so the sparsely sampled shoulder above code ~230
+# prior has the same weight at every code, so the sparsely sampled shoulder near the top codes
 # rises smoothly (the phone's highlight roll-off) instead of sitting flat and then jumping.
 #
 # The falloff model is the physics of the card: a Lambertian plane with unit normal

@@ -111,28 +111,14 @@ print(f"{stack.shape[0]} x {stack.shape[1]} px of {px_mm:.2f} mm; relief "
 # %% [markdown]
 # ## 2. The paper's algorithm, as published
 #
+# `paper_options()` sets the published algorithm exactly (per colour channel, no priors) and
+# `reconstruct` runs it; its two steps are shown one after the other.
+#
 # **Exemplars.** Solving Eq. (4) for all $M$ atoms at every pixel is expensive, so the paper
 # first solves it once with every normal flat, sums the abundances over the pixels,
 # $\mathcal C = \sum_p \hat{\mathbf c}_p \in \mathbb R^M$, and keeps the $K = 10$ atoms with the
-# largest sums as the sample's **exemplars** $\hat D$. Then, without the $\ell_1$ term,
-#
-# $$\{\hat{\mathbf n}_p, \hat{\mathbf c}_p\} = \arg\min_{\mathbf c\ge0,\,\mathbf n}
-#   \lVert\mathbf I_p - \hat B(\mathbf n,\mathbf l_p,\mathbf v_p)\,\mathbf c\rVert_2^2 .
-#   \tag{5}$$
-#
-# **Normals.** From the flat normal, iteration $j$ scans a grid of candidate normals around the
-# current one, $|\tilde\theta - \theta_p^{(j-1)}| \le T_\theta$,
-# $|\tilde\phi - \phi_p^{(j-1)}| \le T_\phi$, coarse to fine ($T_\theta$ from 5 to 0.1 deg,
-# $T_\phi$ from 50 to 1 deg), scores each with the abundances of the previous iteration held
-# fixed,
-#
-# $$\hat{\mathbf n}_p^{(j)} = \arg\min_{\mathbf n\in\mathcal N^{(j)}}\lVert\mathbf I_p -
-#   \hat B(\mathbf n,\mathbf l_p,\mathbf v_p)\,\mathbf c_p^{(j-1)}\rVert_2^2 , \tag{6}$$
-#
-# and then updates the abundances by non-negative least squares at the new normal,
-# $\hat{\mathbf c}_p^{(j)} = \arg\min_{\mathbf c\ge0}\lVert\mathbf I_p - \hat B(\hat{\mathbf
-# n}_p^{(j)})\,\mathbf c\rVert^2$ (Eq. 7). `paper_options()` sets exactly this (per colour
-# channel, no priors); `reconstruct` runs it.
+# largest sums as the sample's **exemplars** $\hat D$. The scores $\mathcal C$ of this capture
+# and the atoms kept:
 
 # %%
 t = time.time()
@@ -145,34 +131,62 @@ print(f"{t_paper:.0f} s; exemplars: "
 found = [n for n in gt.material_names if n in res_paper.exemplar_names]
 print(f"true materials among the exemplars: {len(found)} of {len(gt.material_names)} "
       f"({', '.join(n.removeprefix('synth-') for n in found)})")
-print(f"normals {ev['paper']['normals_mean']:.2f} / {ev['paper']['normals_p95']:.2f} deg "
-      f"(mean / 95th percentile); held-out photos {ev['paper']['heldout']:.3f}; "
-      f"in-sample {ev['paper']['in_sample']:.3f}")
-
-# %%
 names = list(scores)
-fig, ax = plt.subplots(1, 3, figsize=(12, 3.2), gridspec_kw={"width_ratios": [1.5, 1, 1.15]})
+fig, ax = plt.subplots(figsize=(7, 3.2))
 colours = ["C3" if n in gt.material_names else "C0" for n in names]
-ax[0].bar(range(len(names)), [scores[n] for n in names], color=colours)
-ax[0].set_xticks(range(len(names)), [n.removeprefix("synth-") for n in names], rotation=70,
-                 ha="right", fontsize=6)
-ax[0].axvline(9.5, color="k", ls=":", lw=1)
-ax[0].set_ylabel(r"summed abundance $\mathcal{C}$ (share)")
-ax[0].set_title("exemplar scores (red: the true materials; left of the line: kept)", fontsize=8)
-ax[1].imshow(normals_to_rgb(res_paper.normals), extent=ext)
-ax[1].set_title("normals, the paper's algorithm")
-err_paper = gtm.normal_errors(res_paper, gt)
-im = ax[2].imshow(err_paper, vmin=0, vmax=10, cmap="magma", extent=ext)
-ax[2].set_title("normal error")
-fig.colorbar(im, ax=ax[2], fraction=0.046, label="angular error (deg)")
-for a in ax[1:]:
-    a.set_xlabel("x (mm)")
+ax.bar(range(len(names)), [scores[n] for n in names], color=colours)
+ax.set_xticks(range(len(names)), [n.removeprefix("synth-") for n in names], rotation=70,
+              ha="right", fontsize=6)
+ax.axvline(9.5, color="k", ls=":", lw=1)
+ax.set_xlabel("atom of the dictionary, by score")
+ax.set_ylabel(r"summed abundance $\mathcal{C}$ (share)")
+ax.set_title("exemplar scores (red: the true materials; left of the line: kept)", fontsize=8)
 fig.tight_layout()
+plt.show()
 
 # %% [markdown]
 # The paper's rule keeps only some of the true materials among its ten exemplars (printed
 # above): summed raw abundances favour atoms that explain many pixels' brightness on flat
 # normals, and a sharp metal, whose highlight flat normals put in the wrong photos, scores low.
+#
+# **Normals.** Then, without the $\ell_1$ term,
+#
+# $$\{\hat{\mathbf n}_p, \hat{\mathbf c}_p\} = \arg\min_{\mathbf c\ge0,\,\mathbf n}
+#   \lVert\mathbf I_p - \hat B(\mathbf n,\mathbf l_p,\mathbf v_p)\,\mathbf c\rVert_2^2 .
+#   \tag{5}$$
+#
+# From the flat normal, iteration $j$ scans a grid of candidate normals around the
+# current one, $|\tilde\theta - \theta_p^{(j-1)}| \le T_\theta$,
+# $|\tilde\phi - \phi_p^{(j-1)}| \le T_\phi$, coarse to fine ($T_\theta$ from 5 to 0.1 deg,
+# $T_\phi$ from 50 to 1 deg), scores each with the abundances of the previous iteration held
+# fixed,
+#
+# $$\hat{\mathbf n}_p^{(j)} = \arg\min_{\mathbf n\in\mathcal N^{(j)}}\lVert\mathbf I_p -
+#   \hat B(\mathbf n,\mathbf l_p,\mathbf v_p)\,\mathbf c_p^{(j-1)}\rVert_2^2 , \tag{6}$$
+#
+# and then updates the abundances by non-negative least squares at the new normal,
+# $\hat{\mathbf c}_p^{(j)} = \arg\min_{\mathbf c\ge0}\lVert\mathbf I_p - \hat B(\hat{\mathbf
+# n}_p^{(j)})\,\mathbf c\rVert^2$ (Eq. 7). The normals it ends with, their error against the
+# truth and the six held-out photos:
+
+# %%
+print(f"normals {ev['paper']['normals_mean']:.2f} / {ev['paper']['normals_p95']:.2f} deg "
+      f"(mean / 95th percentile); held-out photos {ev['paper']['heldout']:.3f}; "
+      f"in-sample {ev['paper']['in_sample']:.3f}")
+fig, ax = plt.subplots(1, 2, figsize=(7.5, 3.2), gridspec_kw={"width_ratios": [1, 1.15]})
+ax[0].imshow(normals_to_rgb(res_paper.normals), extent=ext)
+ax[0].set_title("normals, the paper's algorithm")
+err_paper = gtm.normal_errors(res_paper, gt)
+im = ax[1].imshow(err_paper, vmin=0, vmax=10, cmap="magma", extent=ext)
+ax[1].set_title("normal error")
+fig.colorbar(im, ax=ax[1], fraction=0.046, label="angular error (deg)")
+for a in ax:
+    a.set_xlabel("x (mm)")
+ax[0].set_ylabel("y (mm)")
+fig.tight_layout()
+plt.show()
+
+# %% [markdown]
 # The normals are right on the flat and gently sloped parts and wrong where the relief is steep
 # or the material glossy; the rest of the chapter looks at why, and at what fixes it.
 #
@@ -182,33 +196,50 @@ fig.tight_layout()
 # (`paper_options(**change)`) and scored the same way: normal error against the truth, the six
 # held-out photos, and re-renderings under four lights 10-15 cm from a camera 30 cm above the
 # sample that the capture never used (worst of the four images, relative RMSE of the linear
-# images). The six single-change reconstructions of this capture are the first capture of
-# `benchmarks/ablation.py` (`uvbrdf.svbrdf.ablation.run_configuration`, the same photos, options
-# and scores), read here from its results file; the paper's row above and the defaults' row
-# below are computed live, and Sec. 6.1 checks that they agree with the file. To recompute a row:
+# images and after the tone curve). The six single-change reconstructions of this capture are
+# the first capture of `benchmarks/ablation.py` (`uvbrdf.svbrdf.ablation.run_configuration`,
+# the same photos, options and scores), read here from its results file: after each change's
+# explanation a cell gives its scores beside the paper's algorithm's in the same benchmark run,
+# and how many of the scores of Sec. 6.1 (four captures, in and out of the dictionary) it
+# leaves worse than the paper's. The defaults' row is computed live in Sec. 3.7, and Sec. 6.1
+# checks that the live rows agree with the file. To recompute a row:
 # `run_configuration(ablation_capture(lib), lib, paper_options(**ADDITIONS[name]))`.
 
 # %%
 abl = json.loads(Path("../benchmarks/results/ablation.json").read_text())
-this_capture = abl["captures"]["default seed 1"]["rows"]
+caps = abl["captures"]
+this_capture = caps["default seed 1"]["rows"]
 for name in ADDITIONS:                     # each change alone (benchmarks/ablation.py)
     ev[name] = this_capture[name]["in"]
-t = time.time()
-res = reconstruct(stack, lib)              # the package's defaults: everything together
-t_default = time.time() - t
-ev["all (the defaults)"] = gtm.evaluate(res, gt, stack_all, HELD, library=lib)
+COLS = {"normals_mean": "normals, mean (deg)", "normals_p95": "normals, p95 (deg)",
+        "heldout": "held-out photos", "novel_tonemapped_max": "novel light, tone-mapped"}
+worse = {name: sum(caps[c]["rows"][name][d][k] > caps[c]["rows"]["paper"][d][k]
+                   for c in caps for d in ("in", "out") for k in COLS) for name in ADDITIONS}
+SCORES = {"normals_mean": "mean normal error", "normals_p95": "95th percentile",
+          "heldout": "held-out photos", "novel_linear_max": "worst novel light",
+          "novel_tonemapped_max": "tone-mapped"}
 
 
-def row(name):
-    e = ev[name]
-    return (f"{name:32s} {e['normals_mean']:5.2f} / {e['normals_p95']:5.2f}   "
-            f"{e['heldout']:6.3f}   {max(e['novel_linear']):6.3f}   "
-            f"{max(e['novel_tonemapped']):6.3f}")
+def alone(name):
+    """Render one change's scores on this capture beside the paper's algorithm's (same run)."""
+    e, p = this_capture[name]["in"], this_capture["paper"]["in"]
+    lower = [SCORES[k] for k in SCORES if e[k] < p[k]]
+    higher = [SCORES[k] for k in SCORES if e[k] > p[k]]
+    say(f"""
+        **{name}, alone** (this capture; in brackets the paper's algorithm in the same run):
+        normals {e['normals_mean']:.2f} / {e['normals_p95']:.2f} deg, mean / 95th percentile
+        ({p['normals_mean']:.2f} / {p['normals_p95']:.2f}); held-out photos
+        {e['heldout']:.3f} ({p['heldout']:.3f}); worst novel light {e['novel_linear_max']:.3f}
+        ({p['novel_linear_max']:.3f}), tone-mapped {e['novel_tonemapped_max']:.3f}
+        ({p['novel_tonemapped_max']:.3f}). Lower than the paper's: {', '.join(lower) or 'none'};
+        higher: {', '.join(higher) or 'none'}. Over the four captures in and out of the
+        dictionary it is worse than the paper's on {worse[name]} of
+        {2 * len(caps) * len(COLS)} scores.
+        """)
 
 
-print(f"{'':32s} normals (deg)   held-out  novel     novel, tone-mapped")
-for name in ev:
-    print(row(name))
+print(f"read {len(ADDITIONS)} single-change rows of {len(caps)} captures from "
+      "benchmarks/results/ablation.json")
 
 # %% [markdown]
 # ### 3.1 Where the search starts
@@ -223,7 +254,11 @@ for name in ev:
 # symmetric quadratic fit of $\log I$ over the half vector's projection
 # (`uvbrdf.svbrdf.search.peak_normals`) and restarts badly fitted pixels from the half vectors of
 # their brightest photos.
-#
+
+# %%
+alone("peak start + restarts")
+
+# %% [markdown]
 # ### 3.2 Scoring a candidate with its own scale
 #
 # *Failure.* Eq. (6) scores candidates with the previous iteration's abundances. Moving the
@@ -233,7 +268,11 @@ for name in ev:
 # *Fix.* Each candidate's abundances are rescaled by the 1-D non-negative least squares along
 # $\mathbf c_p^{(j-1)}$ before it is scored: the shape of the BRDF stays fixed, its magnitude
 # follows the normal (`refit="scale"`, no more expensive than Eq. 6).
-#
+
+# %%
+alone("scale refit of candidates")
+
+# %% [markdown]
 # ### 3.3 One abundance vector times an RGB gain
 #
 # *Failure.* Abundances per colour channel let one channel borrow a lobe the others lack: a
@@ -242,7 +281,11 @@ for name in ev:
 #
 # *Fix.* $c_{pkc} = a_{pk}\,g_{pc}$: every lobe has the same shape in all channels and the gain
 # carries the pixel's colour ($K + 2$ unknowns per pixel instead of $3K$).
-#
+
+# %%
+alone("RGB-gain abundances")
+
+# %% [markdown]
 # ### 3.4 Exemplars chosen again at the estimated normals
 #
 # *Failure.* The flat-normal fit of the exemplar step misreads tilted glossy pixels: their
@@ -251,7 +294,11 @@ for name in ev:
 # *Fix.* After the first search, the exemplars are selected again with the estimated normals
 # (atoms normalised by their energy, so that a dark atom is not preferred for needing a large
 # abundance) and the pixels whose fit the new set changes continue the search.
-#
+
+# %%
+alone("exemplar reselection")
+
+# %% [markdown]
 # ### 3.5 Lobes the pixel never saw
 #
 # *Failure.* A pixel that never saw its peak (no photo with $\theta_h$ near 0) can take a small
@@ -263,7 +310,11 @@ for name in ev:
 # and an exemplar whose slice rises more than tenfold between the smallest observed $\theta_h$
 # and 0 is dropped from the pixel when the residual grows by less than 50 % without it
 # (*unseen-lobe pruning*).
-#
+
+# %%
+alone("polish + unseen-lobe pruning")
+
+# %% [markdown]
 # ### 3.6 Below the grid: Levenberg-Marquardt on each normal
 #
 # *Failure.* A sharp lobe seen only on its flank makes the cost a narrow, curved valley in the
@@ -286,6 +337,8 @@ for name, iters in (("grid search only", 0), ("with refinement", 20)):
     e0[name] = np.degrees(angular_error(r0.normals, gt0.normals))
     print(f"{name:17s}: normals {e0[name].mean():.3f} / {np.percentile(e0[name], 95):.3f} deg, "
           f"sharp copper {e0[name][sharp].mean():.3f} deg")
+gain_sharp = e0["grid search only"][sharp].mean() / e0["with refinement"][sharp].mean()
+print(f"the refinement takes the sharp copper's normals {gain_sharp:.1f} times closer")
 sched = {"paper": paper_options().schedule, "defaults": ReconstructOptions().schedule}
 print("last levels of the search (T_theta / T_phi, deg): " + "; ".join(
     f"{k} " + ", ".join(f"{np.degrees(lv.t_theta):.2g} / {np.degrees(lv.t_phi):.2g}"
@@ -295,18 +348,40 @@ print("last levels of the search (T_theta / T_phi, deg): " + "; ".join(
 # *Fix.* After the grid search the normal is refined by Levenberg-Marquardt steps on its two
 # tangent-plane coordinates, with the abundances refitted by NNLS for every normal tried
 # (variable projection; `uvbrdf.svbrdf.kernel.refine_at`). Without noise it takes the sharp
-# copper's normals an order of magnitude closer (above); with noise it can only reach what the
-# photos determine. Since the refinement goes below any grid, the default schedule stops one
-# level short of the paper's (the last two levels of each are printed above).
-#
+# copper's normals closer by the factor printed above; with noise it can only reach what the
+# photos determine. Since the refinement goes below any grid, the default
+# schedule stops one level short of the paper's (the last two levels of each are printed
+# above). On the noisy capture of this chapter:
+
+# %%
+alone("Levenberg-Marquardt refinement")
+
+# %% [markdown]
 # ### 3.7 All together
 #
 # The package's defaults combine every change above, and with few photos add priors chosen by
 # cross-validation (Sec. 6). Each change alone helps little or even hurts on some measure (the
-# table above): the restarts need the refit to climb, the pruning needs a search that got the
-# normal nearly right, the refinement needs a good starting point. Together:
+# results after each change above, collected in the table below): the restarts need the refit
+# to climb, the pruning needs a search that got the normal nearly right, the refinement needs
+# a good starting point. Together:
 
 # %%
+t = time.time()
+res = reconstruct(stack, lib)              # the package's defaults: everything together
+t_default = time.time() - t
+ev["all (the defaults)"] = gtm.evaluate(res, gt, stack_all, HELD, library=lib)
+
+
+def row(name):
+    e = ev[name]
+    return (f"{name:32s} {e['normals_mean']:5.2f} / {e['normals_p95']:5.2f}   "
+            f"{e['heldout']:6.3f}   {max(e['novel_linear']):6.3f}   "
+            f"{max(e['novel_tonemapped']):6.3f}")
+
+
+print(f"{'':32s} normals (deg)   held-out  novel     novel, tone-mapped")
+for name in ev:
+    print(row(name))
 labels = list(ev)
 fig, ax = plt.subplots(1, 3, figsize=(13, 3.4), sharey=True)
 y = np.arange(len(labels))
@@ -320,6 +395,7 @@ for a, key, lab_ in ((ax[0], "normals_mean", "mean normal error (deg)"),
 ax[0].set_yticks(y, labels, fontsize=8)
 ax[0].invert_yaxis()
 fig.tight_layout()
+plt.show()
 e_all = ev["all (the defaults)"]
 print(f"defaults: {t_default:.0f} s, normals {e_all['normals_mean']:.2f} / "
       f"{e_all['normals_p95']:.2f} deg, held-out {e_all['heldout']:.3f}; the paper's: "
@@ -664,11 +740,6 @@ say(f"""
 # captures, in / out of the dictionary:
 
 # %%
-COLS = {"normals_mean": "normals, mean (deg)", "normals_p95": "normals, p95 (deg)",
-        "heldout": "held-out photos", "novel_tonemapped_max": "novel light, tone-mapped"}
-caps = abl["captures"]
-
-
 def beats_paper(cap, row="all (the defaults)"):
     """Whether ``row`` is below the paper's algorithm on every score, in and out."""
     r = caps[cap]["rows"]
@@ -683,8 +754,6 @@ for name in abl["rows"]:
                                              f"{sm['out'][c]['mean']:.3f}" for c in COLS) + " |")
 display(Markdown("\n".join(table)))
 wins = sum(beats_paper(c) for c in caps)
-worse = {name: sum(caps[c]["rows"][name][d][k] > caps[c]["rows"]["paper"][d][k]
-                   for c in caps for d in ("in", "out") for k in COLS) for name in ADDITIONS}
 print(f"scores (of {len(caps)} captures x 2 dictionaries x {len(COLS)}) on which a change alone "
       "is worse than the paper's algorithm: "
       + ", ".join(f"{name} {n}" for name, n in worse.items()))
@@ -864,8 +933,8 @@ print(f"chapter 03's stack: {sub03.n_photos} photos, {sub03.shape[0]} x {sub03.s
 # `uvbrdf.capture.fewphoto_scenes` simulates such samples (a printed card with metallic ink, an
 # embossed plastic lid, a glossy tile with rough grout; `realism="real"` adds those flaws and a
 # black-level clamp; and two harder ones: `grazing`, a close glossy tile seen at grazing angles
-# where about a fifth of the pixels are valid in at most one photo, and `relief`, a plaque with
-# normals tilted by tens of degrees).
+# where many pixels are valid in at most one photo (the share is printed below), and `relief`,
+# a plaque with normals tilted by tens of degrees).
 #
 # For this regime `uvbrdf.svbrdf.few_photo.fit_few_photo` fits a **nested family**: level 0 is
 # the flat-normal Lambert + global-lobe baseline; level 1 shares a GGX lobe within each of a few
@@ -1083,10 +1152,10 @@ for r in fp_model.meta["regions"]:
 # * With 9 photos the cross-validated priors keep the fit below the flat-normal baseline on
 #   held-out photos; without the guards the unregularised fit overfits.
 # * On realistic nine-photo captures (Sec. 10) the guarded few-photo model is broken on no
-#   scene, including a close grazing capture where a fifth of the pixels are seen once; its
-#   per-capture refinements (flash offset, exposure, pose) are kept only where leaving photos
-#   out supports them; no dictionary does better than the baseline on every scene, so a real
-#   few-photo capture uses the nested model.
+#   scene, including a close grazing capture where many pixels are seen validly by fewer than
+#   two photos (the share printed in Sec. 10); its per-capture refinements (flash offset,
+#   exposure, pose) are kept only where leaving photos out supports them; no dictionary does
+#   better than the baseline on every scene, so a real few-photo capture uses the nested model.
 
 # %%
 print(f"notebook run time {time.time() - T0:.0f} s")

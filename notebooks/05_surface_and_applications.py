@@ -145,6 +145,8 @@ surf = {"weighted": rms_um(h_rec), "plain": rms_um(h_plain), "oracle": rms_um(h_
         "out of dictionary": rms_um(h_out), "flat plane": rms_um(np.zeros_like(h_true))}
 print(f"relief {relief * 1e3:.2f} mm peak to peak; RMS height error (um): "
       + ", ".join(f"{k} {v:.0f}" for k, v in surf.items()))
+print("as a share of the relief: " + ", ".join(f"{k} {v / (relief * 1e6):.1%}"
+                                               for k, v in surf.items()))
 mesh_file = export.save_mesh(export.surface_mesh(rec, h_rec), OUT / "surface.ply")
 print(f"mesh: {mesh_file}, {mesh_file.stat().st_size // 1024} kB (open it in any mesh viewer)")
 
@@ -181,15 +183,17 @@ fig = explore.surface_stills(rec, h_rec, z_scale=8)
 plt.show()
 
 # %% [markdown]
-# Integration itself is accurate: the true normals come back to the true height within about
-# 15 um RMS, 1 % of the relief (the oracle; what is left is the difference between the
-# simulator's central differences and the solver's forward differences). The reconstructed
+# Integration itself is accurate: the true normals come back to the true height within a small
+# share of the relief (the oracle's RMS error, printed above in micrometres and as a share of the
+# relief; what is left is the difference between the simulator's central differences and the
+# solver's forward differences). The reconstructed
 # surface keeps the shape — the dome, bumps and letters are where they should be — but its
 # error is set by the normals: a bias of a degree or two over a region integrates into tens of
 # micrometres, and any systematic flattening of the normals by the reconstruction's priors
 # shows up directly as a shallower surface. Confidence weighting only helps where the
-# reconstruction *knows* its normals are poor (the unit tests show it removing 95 % of the
-# damage done by scattered bad normals); it cannot undo a confident bias.
+# reconstruction *knows* its normals are poor (a unit test requires it to remove at least 90 %
+# of the damage done by scattered bad normals, `tests/test_apply.py`); it cannot undo a
+# confident bias.
 #
 # ## 2. Relighting
 #
