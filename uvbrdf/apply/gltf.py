@@ -328,6 +328,13 @@ def read_glb(path: str | Path) -> dict[str, Any]:
     return out
 
 
+def _rows(fmt: str, values: NDArray) -> str:
+    """``fmt`` filled row by row with ``values`` (N, K): one printf-style formatting of all
+    rows at once (the same text as formatting each row, without a Python loop per row)."""
+    v = np.asarray(values)
+    return (fmt * v.shape[0]) % tuple(v.ravel().tolist()) if v.size else ""
+
+
 def write_obj(path: str | Path, mesh: dict[str, NDArray], texture_files: dict[str, str],
               name: str = "uvbrdf_material") -> list[Path]:
     """Write the mesh as Wavefront OBJ with ``vt`` / ``vn`` and its ``.mtl`` beside it
@@ -358,11 +365,11 @@ def write_obj(path: str | Path, mesh: dict[str, NDArray], texture_files: dict[st
     lines = [f"# uvbrdf: scanned material, metres; {len(pos)} vertices, {len(tri)} triangles",
              f"mtllib {mtl.name}", f"o {name}"]
     body = "\n".join(lines) + "\n"
-    body += "".join(f"v {x:.7g} {y:.7g} {z:.7g}\n" for x, y, z in pos)
-    body += "".join(f"vt {u:.7g} {v:.7g}\n" for u, v in uv_obj)
-    body += "".join(f"vn {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in nrm)
+    body += _rows("v %.7g %.7g %.7g\n", pos)
+    body += _rows("vt %.7g %.7g\n", uv_obj)
+    body += _rows("vn %.6f %.6f %.6f\n", nrm)
     body += f"usemtl {name}\ns 1\n"
-    body += "".join(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}\n" for a, b, c in tri)
+    body += _rows("f %d/%d/%d %d/%d/%d %d/%d/%d\n", np.repeat(tri, 3, axis=1))
     t = texture_files
     mtl_text = (f"# uvbrdf: glTF metallic-roughness material fitted to the scan\n"
                 f"newmtl {name}\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 2\n"

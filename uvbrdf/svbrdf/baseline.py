@@ -108,23 +108,29 @@ def fit_baseline(stack: AlignedStack, roughness: ArrayLike | None = None) -> Lam
     s = g.irradiance.astype(np.float64) * (cos_i * front)[..., None]          # Q, H, W, 3
     y = np.nan_to_num(stack.intensities.astype(np.float64))
     wv = (stack.valid & np.all(np.isfinite(stack.intensities), -1)).astype(np.float64)[..., None]
-    a_col = s / np.pi                                                         # diffuse column
+    # the per-pixel sums of the normal equations, expanded so that each roughness costs three
+    # weighted sums over the photos of its lobe (same least squares, no (Q, H, W, 3) columns
+    # per roughness): A = s / pi (diffuse column), B = s * lobe (specular column)
+    ws2 = wv * s * s
+    wsy = wv * s * y
+    aa = ws2.sum(0) / np.pi**2
+    ay = wsy.sum(0) / np.pi
+    yy = np.sum(wv * y * y, 0)
+    safe = np.where(aa > 0, aa, 1)
     best = None
     for m in ms:
-        b_col = s * beckmann_lobe(hv[..., 2], ld[..., 2], vd[..., 2], m)[..., None]
-        # per pixel: y = a * A + ks * Bc ; eliminate a: a = (A.y - ks A.B) / A.A
-        aa = np.sum(wv * a_col**2, 0)
-        ay = np.sum(wv * a_col * y, 0)
-        ab = np.sum(wv * a_col * b_col, 0)
-        bb = np.sum(wv * b_col**2, 0)
-        by = np.sum(wv * b_col * y, 0)
-        safe = np.where(aa > 0, aa, 1)
+        lob = beckmann_lobe(hv[..., 2], ld[..., 2], vd[..., 2], m)
+        # per pixel: y = a * A + ks * B ; eliminate a: a = (A.y - ks A.B) / A.A
+        ab = np.einsum("qhwc,qhw->hwc", ws2, lob) / np.pi
+        bb = np.einsum("qhwc,qhw->hwc", ws2, lob * lob)
+        by = np.einsum("qhwc,qhw->hwc", wsy, lob)
         num = np.sum(by - ab * ay / safe, axis=(0, 1))
         den = np.sum(bb - ab**2 / safe, axis=(0, 1))
         ks = np.maximum(np.where(den > 0, num / np.where(den > 0, den, 1), 0), 0)
         a = np.maximum((ay - ks * ab) / safe, 0) * (aa > 0)
-        pred = a * a_col + ks * b_col
-        err = float(np.sum(wv * (pred - y) ** 2))
+        # sum_q w (a A + ks B - y)^2, expanded in the same sums
+        err = float(np.sum(yy + a * (a * aa - 2 * ay) + ks * (ks * bb - 2 * by)
+                           + 2 * a * ks * ab))
         if best is None or err < best[0]:
             best = (err, m, ks, a)
     assert best is not None                 # checked above: the roughness grid is not empty

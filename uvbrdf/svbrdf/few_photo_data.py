@@ -35,7 +35,7 @@ from uvbrdf.svbrdf.baseline import beckmann_lobe
 __all__ = ["PhotoData", "photo_data", "with_geometry", "photo_subset_data", "pixel_subset_data",
            "strided_stack",
            "ggx_lobe", "lobe", "predict", "columns", "cosines", "censored_target",
-           "half_vectors"]
+           "half_vectors", "pixel_arrays", "lobe_shapes"]
 
 
 @dataclass
@@ -230,10 +230,36 @@ def columns(n: NDArray, d: PhotoData, m: NDArray | float, shape: NDArray | None 
 def predict(n: NDArray, irr: NDArray, ld: NDArray, vd: NDArray, a: NDArray, m: NDArray,
             ks: NDArray, shape: NDArray | None = None, h: NDArray | None = None
             ) -> NDArray[np.float64]:
-    """Linear intensities (Q, P, 3) of the reflectance of the module text."""
+    """Linear intensities (Q, P, 3) of the reflectance of the module text (per-pixel normals
+    (P, 3): the compiled :func:`uvbrdf.svbrdf.few_photo_kernel.predict_pixels`, one pass)."""
+    if np.ndim(n) == 2 and np.ndim(irr) == 3 and np.shape(irr)[1] == np.shape(n)[0]:
+        from uvbrdf.svbrdf.few_photo_kernel import predict_pixels
+
+        p = np.shape(n)[0]
+        hv = half_vectors(ld, vd) if h is None else h
+        return predict_pixels(*pixel_arrays(n, irr, ld, vd, hv),
+                              _f64(np.broadcast_to(a, (p, 3))),
+                              _f64(np.broadcast_to(np.asarray(m, np.float64), (p,))),
+                              _f64(np.broadcast_to(ks, (p, 3))), lobe_shapes(shape, p))
     ci, co, ch, front = cosines(n, ld, vd, h)
     s = irr * (np.clip(ci, 0, None) * front)[..., None]
     return s * (a / np.pi + ks * lobe(ch, ci, co, m, shape)[..., None])
+
+
+def _f64(x: ArrayLike) -> NDArray[np.float64]:
+    return np.ascontiguousarray(x, dtype=np.float64)
+
+
+def pixel_arrays(*arrays: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+    """The arrays as contiguous float64 (what the compiled kernels take)."""
+    return tuple(_f64(x) for x in arrays)
+
+
+def lobe_shapes(shape: NDArray | None, p: int) -> NDArray[np.int8]:
+    """(P,) lobe shape per pixel (0 Beckmann, 1 GGX; ``None``: Beckmann everywhere)."""
+    if shape is None:
+        return np.zeros(p, np.int8)
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(shape, np.int8), (p,)))
 
 
 def censored_target(d: PhotoData, pred: NDArray | None) -> tuple[NDArray, NDArray]:

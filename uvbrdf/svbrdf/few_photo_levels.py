@@ -33,9 +33,12 @@ from uvbrdf.svbrdf.few_photo_data import (
     censored_target,
     columns,
     cosines,
+    lobe_shapes,
+    pixel_arrays,
     pixel_subset_data,
     predict,
 )
+from uvbrdf.svbrdf.few_photo_kernel import albedo_sums, lobe_grid_sums
 from uvbrdf.svbrdf.normal_search import neighbour_mean, search_normals
 from uvbrdf.svbrdf.segmentation import majority_filter, nearest_trusted, segment_features
 
@@ -120,9 +123,15 @@ def _albedo(d: PhotoData, w: NDArray, y: NDArray, n: NDArray, m: NDArray, ks: ND
             ) -> NDArray[np.float64]:
     """Exact per-pixel albedo for fixed lobes, optionally pulled to ``prior`` with weight
     ``lam`` (relative to the pixel's diffuse energy), clipped to [0, bound]."""
-    a_col, b_col = columns(n, d, m, sh)
-    aa = np.sum(w * a_col**2, 0)
-    ay = np.sum(w * a_col * (y - ks * b_col), 0)
+    p = d.y.shape[1]
+    if np.ndim(n) == 2:            # the compiled sums (one pass over the photos per pixel)
+        aa, ay = albedo_sums(*pixel_arrays(n, d.irr, d.ld, d.vd, d.half(), w, y),
+                             pixel_arrays(np.broadcast_to(np.asarray(m, np.float64), (p,)))[0],
+                             pixel_arrays(np.broadcast_to(ks, (p, 3)))[0], lobe_shapes(sh, p))
+    else:
+        a_col, b_col = columns(n, d, m, sh)
+        aa = np.sum(w * a_col**2, 0)
+        ay = np.sum(w * a_col * (y - ks * b_col), 0)
     if prior is not None and lam > 0:
         a = (ay + lam * aa * prior) / np.where(aa > 0, aa * (1 + lam), 1.0)
     else:
@@ -157,14 +166,12 @@ def _lobe_search(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int
     chc = np.clip(ch, 1e-6, 1.0)
     t2 = (1 - chc**2) / chc**2
     inv = 1.0 / (np.pi * chc**4 * 4 * np.clip(ci, 1e-6, None) * np.clip(co, 1e-6, None))
-    wsb = np.concatenate([ws2, wsy], -1)
     safe = np.where(aa > 0, aa, 1.0)
     tw = trusted.astype(np.float64)
+    t2, inv, ws2, wsy = pixel_arrays(t2, inv, ws2, wsy)
     for sh, m in ((sh, m) for sh in shapes for m in grid):
-        lob = (m**2 / (m**2 + t2) ** 2 * inv if sh == 1 else np.exp(-t2 / m**2) * (inv / m**2))
-        ab_by = np.einsum("qpc,qp->pc", wsb, lob)
+        ab_by, bb = lobe_grid_sums(t2, inv, ws2, wsy, float(m), sh == 1)
         ab, by = ab_by[:, :3] / np.pi, ab_by[:, 3:]
-        bb = np.einsum("qpc,qp->pc", ws2, lob**2)
         num = by - ab * ay / safe
         den = bb - ab**2 / safe
         if per_pixel:

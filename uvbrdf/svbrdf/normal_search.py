@@ -22,7 +22,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.svbrdf.few_photo_data import PhotoData, censored_target, columns
+from uvbrdf.svbrdf.few_photo_data import (
+    PhotoData,
+    censored_target,
+    columns,
+    lobe_shapes,
+    pixel_arrays,
+)
+from uvbrdf.svbrdf.few_photo_kernel import normal_scores
 
 __all__ = ["tilt_candidates", "search_normals", "neighbour_mean"]
 
@@ -75,7 +82,20 @@ def search_normals(d: PhotoData, m: NDArray, ks: NDArray, shape: NDArray | None,
     energy = np.sum(w * y**2, axis=(0, 2))
     p = y.shape[1]
 
+    arrays = pixel_arrays(d.irr, d.ld, d.vd, d.half(), w, y,
+                          np.broadcast_to(np.asarray(m, np.float64), (p,)),
+                          np.broadcast_to(ks, (p, 3)))
+    ggx = lobe_shapes(shape, p)
+    energy_ = pixel_arrays(energy)[0]
+    no_nbar = np.zeros((0, 3))
+
     def score(n: NDArray, nbar: NDArray | None) -> NDArray:
+        if np.ndim(n) == 2:        # the compiled energy (one pass over the photos per pixel)
+            irr, ld, vd, hv, w_, y_, m_, ks_ = arrays
+            return normal_scores(pixel_arrays(n)[0],
+                                 no_nbar if nbar is None else pixel_arrays(nbar)[0], irr, ld,
+                                 vd, hv, w_, y_, m_, ks_, ggx, energy_, float(tilt_prior),
+                                 float(smoothness), float(albedo_max))
         a_col, b_col = columns(n, d, m, shape)
         r = y - ks * b_col
         aa = np.sum(w * a_col**2, 0)
