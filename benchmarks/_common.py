@@ -43,6 +43,19 @@ def measure(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[Any, dic
                  "peak_traced_mib": round(peak / 2**20, 1), "peak_rss_mib": peak_rss_mib()}
 
 
+def timed(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[Any, dict[str, float]]:
+    """Call ``fn(*args, **kwargs)``; return its result and ``seconds`` (wall), ``cpu_seconds``
+    and ``peak_rss_mib`` -- :func:`measure` without :mod:`tracemalloc`, whose bookkeeping of
+    every allocation slows code of many small arrays (use it for times that are targets)."""
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    out = fn(*args, **kwargs)
+    wall = time.perf_counter() - t0
+    cpu = time.process_time() - cpu0
+    return out, {"seconds": round(wall, 2), "cpu_seconds": round(cpu, 2),
+                 "peak_rss_mib": peak_rss_mib()}
+
+
 def machine_info() -> dict[str, Any]:
     """``python`` and ``numpy`` versions, the number of ``cpus`` and the ``cpu_model``."""
     return {"python": platform.python_version(), "numpy": np.__version__,

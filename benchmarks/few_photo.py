@@ -51,8 +51,8 @@ sys.path.insert(0, str(HERE))  # the sibling _common, also when imported or run 
 from _common import (  # noqa: E402
     load_average,
     machine_info,
-    measure,
     reference_seconds,
+    timed,
     write_json,
 )
 
@@ -169,24 +169,29 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
     }
 
 
-def timing_256(seed: int) -> dict:
-    """The few-photo model with its model choice on the card at 256 x 256 x 9, beside the
-    baseline (the fixed reference of the same run), with the load average around it."""
+def timing_256(seed: int, resolution: int = 256) -> dict:
+    """The few-photo model with its model choice on the card at 256 x 256 x 9 (or
+    ``resolution``), beside the baseline (the reference of the ratio), with the load average
+    around it and the fixed reference of the same run."""
     from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
     from uvbrdf.svbrdf.baseline import fit_baseline
     from uvbrdf.svbrdf.few_photo import fit_few_photo
 
     load0 = load_average()
-    st, _ = fewphoto_scene("card", resolution=256, seed=seed)
-    _, tb = measure(fit_baseline, st)
+    st, _ = fewphoto_scene("card", resolution=resolution, seed=seed)
+    _, tb = timed(fit_baseline, st)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        _, tm = measure(fit_few_photo, st)
-    t = {"model_with_choice": tm, "baseline_reference": tb,
-         "ratio": round(tm["seconds"] / max(tb["seconds"], 1e-9), 2), "target_s": 10.0,
-         "load_average": [load0, load_average()], "reference_s": reference_seconds()}
-    print(f"timing 256 x 256 x 9: model {tm['seconds']:.1f} s (baseline {tb['seconds']:.1f} s, "
-          f"ratio {t['ratio']})")
+        _, tm = timed(fit_few_photo, st)
+    t = {"resolution": [resolution, resolution], "photos": st.n_photos,
+         "model_with_choice": tm, "baseline_reference": tb,
+         "ratio": round(tm["seconds"] / max(tb["seconds"], 1e-9), 2),
+         "ratio_cpu": round(tm["cpu_seconds"] / max(tb["cpu_seconds"], 1e-9), 2),
+         "target_s": 10.0, "load_average": [load0, load_average()],
+         "reference_s": reference_seconds()}
+    print(f"timing {resolution} x {resolution} x {st.n_photos}: model {tm['seconds']:.1f} s "
+          f"({tm['cpu_seconds']:.1f} CPU s; baseline {tb['seconds']:.1f} s, "
+          f"{tb['cpu_seconds']:.1f} CPU s, ratio {t['ratio']})")
     return t
 
 

@@ -79,7 +79,7 @@ def png_data_uri(img: ArrayLike) -> str:
     from PIL import Image
 
     buf = io.BytesIO()
-    Image.fromarray(_as_uint8(img)).save(buf, format="PNG", optimize=True)
+    Image.fromarray(_as_uint8(img)).save(buf, format="PNG", compress_level=6)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
