@@ -73,7 +73,15 @@ def predict_pixels(n: NDArray, irr: NDArray, ld: NDArray, vd: NDArray, h: NDArra
                    a: NDArray, m: NDArray, ks: NDArray, ggx: NDArray) -> NDArray[np.float64]:
     """Linear intensities (Q, P, 3) for normals n (P, 3), irradiance factors irr and unit
     light, view and half vectors (Q, P, 3), albedo a (P, 3), roughness m (P,), strength ks
-    (P, 3) and lobe shape ggx (P,) (module text)."""
+    (P, 3) and lobe shape ggx (P,) (module text).
+
+    Examples
+    --------
+    >>> up = np.array([[[0.0, 0.0, 1.0]]])           # light, view and half vector along n
+    >>> predict_pixels(up[0], np.ones((1, 1, 3)), up, up, up, np.full((1, 3), np.pi),
+    ...                np.array([0.5]), np.zeros((1, 3)), np.zeros(1, np.int8)).tolist()
+    [[[1.0, 1.0, 1.0]]]
+    """
     nq, npx = irr.shape[0], irr.shape[1]
     out = np.empty((nq, npx, 3))
     for p in range(npx):
@@ -92,7 +100,17 @@ def albedo_sums(n: NDArray, irr: NDArray, ld: NDArray, vd: NDArray, h: NDArray, 
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per pixel (P, 3) :math:`\\sum_q w A^2` and :math:`\\sum_q w A (y - k_s B)` for the
     diffuse column A = s/pi and the lobe column B = s * lobe (weights w and targets y
-    (Q, P, 3))."""
+    (Q, P, 3)).
+
+    Examples
+    --------
+    >>> up = np.array([[[0.0, 0.0, 1.0]]])
+    >>> aa, ay = albedo_sums(up[0], np.ones((1, 1, 3)), up, up, up, np.ones((1, 1, 3)),
+    ...                      np.ones((1, 1, 3)), np.array([0.5]), np.zeros((1, 3)),
+    ...                      np.zeros(1, np.int8))
+    >>> (ay / aa).round(6).tolist()                  # the exact albedo: y = a / pi
+    [[3.141593, 3.141593, 3.141593]]
+    """
     nq, npx = irr.shape[0], irr.shape[1]
     aa = np.zeros((npx, 3))
     ay = np.zeros((npx, 3))
@@ -117,7 +135,17 @@ def normal_scores(n: NDArray, nbar: NDArray, irr: NDArray, ld: NDArray, vd: NDAr
     """The energy (P,) of :func:`uvbrdf.svbrdf.normal_search.search_normals` for candidate
     normals n (P, 3): squared residual with the albedo refitted (clipped to [0, albedo_max]),
     plus the tilt prior, plus the smoothness prior to nbar (P, 3; no such term when nbar has
-    no rows)."""
+    no rows).
+
+    Examples
+    --------
+    >>> up = np.array([[[0.0, 0.0, 1.0]]])
+    >>> one = np.ones((1, 1, 3))
+    >>> normal_scores(up[0], np.zeros((0, 3)), one, up, up, up, one, one, np.array([0.5]),
+    ...               np.zeros((1, 3)), np.zeros(1, np.int8), np.ones(1), 0.3, 1.0,
+    ...               np.inf).round(12).tolist()     # fitted exactly, untilted
+    [0.0]
+    """
     nq, npx = irr.shape[0], irr.shape[1]
     has_nbar = nbar.shape[0] > 0
     out = np.empty(npx)
@@ -161,7 +189,15 @@ def lobe_grid_sums(t2: NDArray, inv: NDArray, ws2: NDArray, wsy: NDArray, m: flo
     """For one roughness m of the grid, per pixel (P, 6) :math:`\\sum_q [w s^2, w s y] L` and
     (P, 3) :math:`\\sum_q w s^2 L^2` with the lobe L from tan^2 theta_h (t2) and
     1/(pi cos^4 theta_h 4 cos_i cos_o) (inv), both (Q, P): the sums of
-    :func:`uvbrdf.svbrdf.few_photo_levels._lobe_search`."""
+    :func:`uvbrdf.svbrdf.few_photo_levels._lobe_search`.
+
+    Examples
+    --------
+    >>> ab_by, bb = lobe_grid_sums(np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1, 3)),
+    ...                            np.ones((1, 1, 3)), 0.5, True)    # GGX peak: 1 / m^2
+    >>> ab_by.tolist(), bb.tolist()
+    ([[4.0, 4.0, 4.0, 4.0, 4.0, 4.0]], [[16.0, 16.0, 16.0]])
+    """
     nq, npx = t2.shape[0], t2.shape[1]
     ab_by = np.zeros((npx, 6))
     bb = np.zeros((npx, 3))
