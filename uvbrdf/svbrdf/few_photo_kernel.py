@@ -58,14 +58,15 @@ def _lobe(ch: float, ci: float, co: float, m: float, ggx: bool) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _geometry(n: NDArray, ld: NDArray, vd: NDArray, h: NDArray, q: int, p: int
-              ) -> tuple[float, float, float, float]:
-    """cos_i, cos_o, cos_h and the shading factor max(cos_i, 0) * front of photo q, pixel p."""
+def _shade(n: NDArray, ld: NDArray, vd: NDArray, h: NDArray, m: NDArray, ggx: NDArray, q: int,
+           p: int) -> tuple[float, float]:
+    """The shading factor max(cos_i, 0) * front and the unit-strength lobe of photo q, pixel p
+    (:func:`uvbrdf.svbrdf.few_photo_data.cosines` and :func:`_lobe`)."""
     ci = ld[q, p, 0] * n[p, 0] + ld[q, p, 1] * n[p, 1] + ld[q, p, 2] * n[p, 2]
     co = vd[q, p, 0] * n[p, 0] + vd[q, p, 1] * n[p, 1] + vd[q, p, 2] * n[p, 2]
     ch = h[q, p, 0] * n[p, 0] + h[q, p, 1] * n[p, 1] + h[q, p, 2] * n[p, 2]
     sh = max(ci, 0.0) if (ci > 0 and co > 0) else 0.0
-    return ci, co, ch, sh
+    return sh, _lobe(ch, ci, co, m[p], ggx[p] != 0)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -86,8 +87,7 @@ def predict_pixels(n: NDArray, irr: NDArray, ld: NDArray, vd: NDArray, h: NDArra
     out = np.empty((nq, npx, 3))
     for p in range(npx):
         for q in range(nq):
-            ci, co, ch, sh = _geometry(n, ld, vd, h, q, p)
-            lob = _lobe(ch, ci, co, m[p], ggx[p] != 0)
+            sh, lob = _shade(n, ld, vd, h, m, ggx, q, p)
             for c in range(3):
                 s = irr[q, p, c] * sh
                 out[q, p, c] = s * (a[p, c] / _PI + ks[p, c] * lob)
@@ -116,8 +116,7 @@ def albedo_sums(n: NDArray, irr: NDArray, ld: NDArray, vd: NDArray, h: NDArray, 
     ay = np.zeros((npx, 3))
     for p in range(npx):
         for q in range(nq):
-            ci, co, ch, sh = _geometry(n, ld, vd, h, q, p)
-            lob = _lobe(ch, ci, co, m[p], ggx[p] != 0)
+            sh, lob = _shade(n, ld, vd, h, m, ggx, q, p)
             for c in range(3):
                 s = irr[q, p, c] * sh
                 ac = s / _PI
@@ -155,8 +154,7 @@ def normal_scores(n: NDArray, nbar: NDArray, irr: NDArray, ld: NDArray, vd: NDAr
         aa = np.zeros(3)
         ar = np.zeros(3)
         for q in range(nq):
-            ci, co, ch, sh = _geometry(n, ld, vd, h, q, p)
-            lob = _lobe(ch, ci, co, m[p], ggx[p] != 0)
+            sh, lob = _shade(n, ld, vd, h, m, ggx, q, p)
             for c in range(3):
                 s = irr[q, p, c] * sh
                 ac = s / _PI
