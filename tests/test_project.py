@@ -95,4 +95,6 @@ def test_make_venv_compiles_the_kernels_once_and_leaves_nothing(tmp_path: Path) 
     assert out.returncode == 0, out.stderr
     assert "compiled the reconstruction kernels" in out.stdout
     assert list(tmp_path.iterdir()) == []
-    assert list((ROOT / "uvbrdf" / "svbrdf" / "__pycache__").glob("kernel.*.nbi"))
+    cache = ROOT / "uvbrdf" / "svbrdf" / "__pycache__"
+    for module in ("kernel", "few_photo_kernel"):
+        assert list(cache.glob(f"{module}.*.nbi")), module
