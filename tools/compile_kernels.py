@@ -1,14 +1,13 @@
 """Compile the reconstructions' numba kernels once, into their on-disk cache.
 
-``uvbrdf.svbrdf.kernel`` (and ``few_photo_kernel``) is compiled by numba on its first call (``cache=True``: the machine
-code is kept in ``uvbrdf/svbrdf/__pycache__`` and reused until the source changes). On a fresh
-checkout that first call costs about two CPU minutes, and it would otherwise land in whichever
-command or test happens to run first -- with two test workers, in both at once. ``make venv``
-runs this script right after installing, the way pip byte-compiles a package: one tiny simulated
-capture is reconstructed in a temporary folder, by the dictionary fit (the same small settings
-the tests use) and by the few-photo model (``--model auto``, whose kernels are
-``uvbrdf.svbrdf.few_photo_kernel``), which compiles the kernels for the types the package calls
-them with.
+``uvbrdf.svbrdf.kernel`` and ``few_photo_kernel`` are compiled by numba on their first call
+(``cache=True``: the machine code is kept in ``uvbrdf/svbrdf/__pycache__`` and reused until
+the source changes). On a fresh checkout that first call costs about two CPU minutes, and it
+would otherwise land in whichever command or test runs first -- with two test workers, in both
+at once. ``make venv`` runs this script right after installing, the way pip byte-compiles a
+package: one tiny simulated capture is reconstructed in a temporary folder, by the dictionary
+fit (the small settings the tests use) and by the few-photo model (``--model auto``), which
+compiles the kernels for the types the package calls them with.
 
 Usage: ``python tools/compile_kernels.py`` (prints the time it took; nothing is left behind).
 """
