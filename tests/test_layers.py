@@ -64,7 +64,7 @@ def test_architecture_module_table_is_current():
 
 
 #: underscore names still taken across modules by files that other work is rewriting this
-#: release (the few-photo model, the forward model's callers, sampling, the report): the public
+#: release (the few-photo model, the forward model's callers, the report): the public
 #: names they should take instead come with those rewrites.  (file below uvbrdf/, name)
 PRIVATE_IMPORTS_PENDING = {
     ("apply/report_sections.py", "display8"), ("apply/report_sections.py", "imshow_map"),
@@ -72,18 +72,6 @@ PRIVATE_IMPORTS_PENDING = {
     ("apply/report_sections.py", "percentile_or"),
     ("capture/rectify.py", "_sample"),
     ("capture/simulate.py", "_heightfield_hits"), ("capture/simulate.py", "_Texture"),
-    ("sampling/identify.py", "_floor_limit"), ("sampling/identify.py", "_line"),
-    ("sampling/identify.py", "_SLICES"), ("sampling/identify.py", "_TINY"),
-    ("sampling/identify.py", "_check_batch"), ("sampling/identify.py", "_check_theta_d"),
-    ("sampling/identify.py", "_Slice"), ("sampling/identify.py", "_slice"),
-    ("sampling/identify_line.py", "_TINY"), ("sampling/identify_line.py", "_check_channels"),
-    ("sampling/identify_line.py", "_check_theta_d"), ("sampling/identify_line.py", "_Slice"),
-    ("sampling/identify_line.py", "_slice"),
-    ("sampling/loo.py", "_tqdm"),
-    ("sampling/operators.py", "_INTERP"), ("sampling/operators.py", "_check_grid"),
-    ("sampling/operators.py", "_rng"), ("sampling/operators.py", "_shape"),
-    ("sampling/optimal_design.py", "_check_grid"), ("sampling/optimal_design.py", "_rng"),
-    ("sampling/transfer.py", "_per_material_errors"), ("sampling/transfer.py", "_tqdm"),
 }
 
 

@@ -73,18 +73,24 @@ from numpy.typing import ArrayLike, NDArray
 
 import uvbrdf.brdf.models as models
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.identify_line import _floor_limit, _line, floor_limit, line_fit, linearize
+from uvbrdf.sampling.identify_line import (
+    floor_limit,
+    line_fit,
+    linearize,
+    slice_floor_limit,
+    slice_line_fit,
+)
 from uvbrdf.sampling.identify_slices import (
-    _SLICES,
-    _TINY,
     HALF_PI,
     MODEL_NAMES,
     PARAM_NAMES,
+    SLICES,
+    TINY,
     Array,
-    _check_batch,
-    _check_theta_d,
-    _Slice,
-    _slice,
+    Slice,
+    check_batch,
+    check_theta_d,
+    make_slice,
 )
 
 __all__ = [
@@ -103,7 +109,7 @@ __all__ = [
 # --------------------------------------------------------------------------------------------
 # batched Levenberg-Marquardt in (a, b, log s)
 # --------------------------------------------------------------------------------------------
-def _model(sl: _Slice, ch: Array, cd: float, g0: Array, u: Array) -> tuple[Array, Array]:
+def _model(sl: Slice, ch: Array, cd: float, g0: Array, u: Array) -> tuple[Array, Array]:
     """Model values (B, N) and Jacobian (B, N, 3) w.r.t. u = (a, b, log s)."""
     a, b, s = u[:, 0:1], u[:, 1:2], np.exp(u[:, 2:3])
     g1 = sl.g1(ch, cd, s)
@@ -112,7 +118,7 @@ def _model(sl: _Slice, ch: Array, cd: float, g0: Array, u: Array) -> tuple[Array
     return f, jac
 
 
-def _project(u: Array, sl: _Slice) -> Array:
+def _project(u: Array, sl: Slice) -> Array:
     u = u.copy()
     u[:, 0] = np.maximum(u[:, 0], 0.0)
     u[:, 1] = np.maximum(u[:, 1], 1e-300)
@@ -121,7 +127,7 @@ def _project(u: Array, sl: _Slice) -> Array:
     return u
 
 
-def _lm(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array, u0: Array,
+def _lm(sl: Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array, u0: Array,
         max_iter: int = 300) -> tuple[Array, NDArray[np.bool_]]:
     """Minimise sum (w (f(u) - y))^2 for each row, vectorised over the batch."""
     u = _project(u0, sl)
@@ -152,7 +158,7 @@ def _lm(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array, u0: Arr
         cn = np.sum(rn * rn, axis=1)
         better = np.isfinite(cn) & (cn <= cost[idx])
         step = np.max(np.abs(un - u[idx]) / (np.abs(u[idx]) + 1e-12), axis=1)
-        gain = (cost[idx] - cn) / np.maximum(cost[idx], _TINY)
+        gain = (cost[idx] - cn) / np.maximum(cost[idx], TINY)
         bi = idx[better]
         u[bi], f[bi], jac[bi], r[bi], cost[bi] = un[better], fn[better], jn[better], rn[better], \
             cn[better]
@@ -166,7 +172,7 @@ def _lm(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array, u0: Arr
     return u, conv
 
 
-def _vp_init(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
+def _vp_init(sl: Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
              n_grid: int = 32) -> tuple[Array, Array]:
     """Variable projection: scan s on a log grid, (a, b) >= 0 by weighted linear LS."""
     B = len(y)
@@ -199,7 +205,7 @@ def _vp_init(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
     return u_best, best
 
 
-def _line_init(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
+def _line_init(sl: Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
                a_lim: Array, min_lobe: Array) -> tuple[Array, Array, Array]:
     """Straight-line (Eq. 2) fits for several floor candidates; the best by weighted residual.
 
@@ -216,7 +222,7 @@ def _line_init(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, w: Array,
     u_best = np.zeros((B, 3))
     u_paper = np.full((B, 3), np.nan)
     for k, a in enumerate(cands):
-        slope, icpt = _line(sl, x, y, g0, hh, a, min_lobe)
+        slope, icpt = slice_line_fit(sl, x, y, g0, hh, a, min_lobe)
         b, s = sl.from_line(slope, icpt)
         s_ok = np.isfinite(s) & (s > 0) & np.isfinite(b) & (b > 0)
         s_c = np.where(s_ok, s, 1.0)
@@ -316,12 +322,12 @@ def _noise_weights(v: Array, noise: str, tiny: float = 0.0) -> Array:
     return np.ones_like(v)
 
 
-def _assess(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, u: Array, noise: str,
+def _assess(sl: Slice, ch: Array, cd: float, g0: Array, y: Array, u: Array, noise: str,
             assumed_noise: float, max_rel_std: float) -> tuple[Array, dict, Array, Array, Array]:
     """Residual, predicted relative std per parameter, sigma, identifiable, lobe fraction."""
     f, jac = _model(sl, ch, cd, g0, u)
     nn = y.shape[1]
-    w = _noise_weights(f, noise, _TINY)
+    w = _noise_weights(f, noise, TINY)
     r = w * (f - y)
     resid = np.sqrt(np.mean(r * r, axis=1))
     sig_hat = resid * np.sqrt(nn / max(nn - 3, 1))
@@ -333,10 +339,10 @@ def _assess(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, u: Array, noi
     A = np.einsum("bni,bnj->bij", J, J)
     # scale-free information, its null space (directions the samples do not see) and the
     # pseudo-inverse: the covariance of the determined combinations, per unit sigma
-    d = np.sqrt(np.maximum(np.einsum("bii->bi", A), _TINY))
+    d = np.sqrt(np.maximum(np.einsum("bii->bi", A), TINY))
     An = A / (d[:, :, None] * d[:, None, :])
     lam, V = np.linalg.eigh(An)
-    null = lam < 1e-13 * np.maximum(lam[:, -1:], _TINY)
+    null = lam < 1e-13 * np.maximum(lam[:, -1:], TINY)
     inv_lam = np.where(null, 0.0, 1.0 / np.where(null, 1.0, lam))
     Cu = np.einsum("bik,bk,bjk->bij", V, inv_lam, V) / (d[:, :, None] * d[:, None, :])
     V0 = V * null[:, None, :]  # null-space vectors in the scaled coordinates
@@ -356,7 +362,7 @@ def _assess(sl: _Slice, ch: Array, cd: float, g0: Array, y: Array, u: Array, noi
     with np.errstate(over="ignore", invalid="ignore"):
         Ds = D / d[:, None, :]  # gradient w.r.t. the scaled coordinates
         leak = np.linalg.norm(np.einsum("bij,bjk->bik", Ds, V0), axis=2)
-        undet = ~(leak <= 1e-6 * np.maximum(np.linalg.norm(Ds, axis=2), _TINY))
+        undet = ~(leak <= 1e-6 * np.maximum(np.linalg.norm(Ds, axis=2), TINY))
         sd = np.sqrt(np.maximum(np.einsum("bii->bi", Cp), 0.0)) * sigma[:, None]
         rel = sd / np.maximum(np.abs(p0), 1e-3)
     rel = np.where(undet | ~np.isfinite(rel), np.inf, rel)
@@ -428,16 +434,16 @@ def fit_batch(
     >>> np.round(fit.params["n"], 6)
     array([ 40., 400.])
     """
-    sl = _slice(model, fresnel)
-    td = _check_theta_d(theta_d)
+    sl = make_slice(model, fresnel)
+    td = check_theta_d(theta_d)
     if noise not in ("relative", "absolute"):
         raise UvbrdfError(f"noise: must be 'relative' or 'absolute', got {noise!r}")
-    th, y = _check_batch(theta_h, values)
+    th, y = check_batch(theta_h, values)
     cd = float(np.cos(td))
     ch = np.cos(th)
     g0 = sl.g0(ch, cd)
     w = _noise_weights(y, noise)
-    a_lim, sig_tail = _floor_limit(sl, th, y, cd, np.radians(tail_deg))
+    a_lim, sig_tail = slice_floor_limit(sl, th, y, cd, np.radians(tail_deg))
     # keep only lobe samples well above the noise in the straight line
     min_lobe = np.clip(3.0 * np.nan_to_num(sig_tail, nan=0.0), 0.05, 0.5)
     u_line, c_line, u_paper = _line_init(sl, ch, cd, g0, y, w, a_lim, min_lobe)
@@ -447,7 +453,7 @@ def fit_batch(
         u, conv = _lm(sl, ch, cd, g0, y, w, u0)
         if noise == "relative":  # re-weight by the fitted model (removes the 1/y bias)
             f, _ = _model(sl, ch, cd, g0, u)
-            u, conv = _lm(sl, ch, cd, g0, y, _noise_weights(f, noise, _TINY), u)
+            u, conv = _lm(sl, ch, cd, g0, y, _noise_weights(f, noise, TINY), u)
     else:
         u = u_paper
         conv = np.all(np.isfinite(u), axis=1)
@@ -566,7 +572,7 @@ def fit_univariate(
             why = " - the samples miss the specular lobe" if bf.lobe_fraction[i] < 1e-3 else ""
             parts.append(f"not identifiable from these samples: {', '.join(bad)} (predicted "
                          f"relative std up to {worst:.2g} at {100 * bf.sigma[i]:.2g}% noise){why}")
-        unphys = [k for (lo, hi), k in zip(_SLICES[model].bounds, bf.params, strict=True)
+        unphys = [k for (lo, hi), k in zip(SLICES[model].bounds, bf.params, strict=True)
                   if not (lo - 1e-12 <= bf.params[k][i] <= hi + 1e-12)]
         if unphys:
             parts.append("outside the model's physical range: " + ", ".join(
@@ -586,6 +592,6 @@ def fit_univariate(
         message = (f"identified {', '.join(bf.params)} from {th.size} samples over {thr} "
                    f"(largest predicted relative std {worst:.2g} at "
                    f"{100 * float(np.max(bf.sigma)):.2g}% noise)")
-    sl = _slice(model, fresnel)
+    sl = make_slice(model, fresnel)
     brdf = sl.brdf(params)
     return UnivariateFit(model, params, rgb(bf.residual), ident, message, brdf, rel)

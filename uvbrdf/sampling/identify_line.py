@@ -15,21 +15,21 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from uvbrdf.sampling.identify_slices import (
-    _TINY,
+    TINY,
     Array,
-    _check_channels,
-    _check_theta_d,
-    _Slice,
-    _slice,
+    Slice,
+    check_channels,
+    check_theta_d,
+    make_slice,
 )
 
-__all__ = ["floor_limit", "linearize", "line_fit"]
+__all__ = ["floor_limit", "linearize", "line_fit", "slice_floor_limit", "slice_line_fit"]
 
 
 # --------------------------------------------------------------------------------------------
 # the paper's steps: floor from the limit, the straight line of Eq. (2)
 # --------------------------------------------------------------------------------------------
-def _floor_limit(sl: _Slice, th: Array, y: Array, cd: float,
+def slice_floor_limit(sl: Slice, th: Array, y: Array, cd: float,
                  tail: float) -> tuple[Array, Array]:
     """Extrapolate a = lim rho/g0 at theta_h -> pi/2 from the tail samples.
 
@@ -59,7 +59,7 @@ def _floor_limit(sl: _Slice, th: Array, y: Array, cd: float,
     a = np.where(use_line, a_line, a_mean)
     with np.errstate(divide="ignore", invalid="ignore"):
         fit = np.where(use_line[:, None], a_line[:, None] + beta[:, None] * u, a_mean[:, None])
-        rel = np.where(mask, (z - fit) / np.maximum(np.abs(fit), _TINY), 0.0)
+        rel = np.where(mask, (z - fit) / np.maximum(np.abs(fit), TINY), 0.0)
         sig = np.sqrt(np.sum(rel**2, axis=1) / np.maximum(cnt - 2, 1))
     sig = np.where(cnt >= 4, sig, np.nan)
     return np.where(cnt >= 1, np.maximum(a, 0.0), np.nan), sig
@@ -96,10 +96,10 @@ def floor_limit(
     >>> round(float(floor_limit("cook-torrance", th, ct.univariate(th)[:, 0])), 10)
     0.1
     """
-    sl = _slice(model, "constant")
-    td = _check_theta_d(theta_d)
-    th, yb, single = _check_channels(theta_h, values)
-    a, _ = _floor_limit(sl, th, yb, np.cos(td), np.radians(tail_deg))
+    sl = make_slice(model, "constant")
+    td = check_theta_d(theta_d)
+    th, yb, single = check_channels(theta_h, values)
+    a, _ = slice_floor_limit(sl, th, yb, np.cos(td), np.radians(tail_deg))
     return a[0] if single else a
 
 
@@ -138,8 +138,8 @@ def linearize(
     >>> bool(np.allclose(np.diff(lhs) / np.diff(x), -1 / 0.2**2))
     True
     """
-    sl = _slice(model, fresnel)
-    td = _check_theta_d(theta_d)
+    sl = make_slice(model, fresnel)
+    td = check_theta_d(theta_d)
     th = np.asarray(theta_h, float)
     y = np.asarray(values, float)
     a = np.asarray(floor, float)
@@ -156,7 +156,7 @@ def linearize(
     return sl.x(ch), lhs
 
 
-def _line(sl: _Slice, x: Array, y: Array, g0: Array, hh: Array, a: Array,
+def slice_line_fit(sl: Slice, x: Array, y: Array, g0: Array, hh: Array, a: Array,
           min_lobe: float | Array = 0.05) -> tuple[Array, Array]:
     """Weighted straight-line fit of Eq. (2) for floors a (B,): slope, intercept (B,).
 
@@ -169,7 +169,7 @@ def _line(sl: _Slice, x: Array, y: Array, g0: Array, hh: Array, a: Array,
     ok = (lobe > np.reshape(min_lobe, (-1, 1)) * y) & np.isfinite(z) & (z > 0)
     # var(log z) ~ (sigma y / lobe)^2 for relative noise sigma: weight (lobe / y)^2
     with np.errstate(divide="ignore", invalid="ignore"):
-        w = np.where(ok, (lobe / np.maximum(y, _TINY)) ** 2, 0.0)
+        w = np.where(ok, (lobe / np.maximum(y, TINY)) ** 2, 0.0)
         lz = np.where(ok, np.log(np.where(ok, z, 1.0)), 0.0)
     xx = np.where(ok, x, 0.0)
     sw = w.sum(1)
@@ -179,7 +179,7 @@ def _line(sl: _Slice, x: Array, y: Array, g0: Array, hh: Array, a: Array,
     sxy = (w * xx * lz).sum(1)
     det = sw * sxx - sx**2
     n_ok = ok.sum(1)
-    good = (n_ok >= 2) & (det > 1e-12 * np.maximum(sw * sxx, _TINY))
+    good = (n_ok >= 2) & (det > 1e-12 * np.maximum(sw * sxx, TINY))
     with np.errstate(divide="ignore", invalid="ignore"):
         slope = np.where(good, (sw * sxy - sx * sy) / det, np.nan)
         icpt = np.where(good, (sy - slope * sx) / sw, np.nan)
@@ -217,13 +217,13 @@ def line_fit(
     >>> [round(float(p[k]), 8) for k in ("rho_d", "rho_s", "alpha")]
     [0.2, 0.05, 0.15]
     """
-    sl = _slice(model, fresnel)
-    td = _check_theta_d(theta_d)
+    sl = make_slice(model, fresnel)
+    td = check_theta_d(theta_d)
     cd = np.cos(td)
-    th, yb, single = _check_channels(theta_h, values)
+    th, yb, single = check_channels(theta_h, values)
     a = np.broadcast_to(np.asarray(floor, float), (yb.shape[0],)).astype(float)
     ch = np.cos(th)
-    slope, icpt = _line(sl, sl.x(ch), yb, sl.g0(ch, cd), sl.h(ch, cd), a)
+    slope, icpt = slice_line_fit(sl, sl.x(ch), yb, sl.g0(ch, cd), sl.h(ch, cd), a)
     b, s = sl.from_line(slope, icpt)
     p = sl.natural(a, b, s, cd)
     out = dict(zip(sl.names, p, strict=True))

@@ -17,22 +17,24 @@ from numpy.typing import ArrayLike, NDArray
 import uvbrdf.brdf.models as models
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["MODEL_NAMES", "PARAM_NAMES"]
+__all__ = ["MODEL_NAMES", "PARAM_NAMES", "TINY", "Slice", "SLICES", "make_slice", "check_theta_d",
+           "check_batch", "check_channels"]
 
 Array = NDArray[np.float64]
 HALF_PI = np.pi / 2
-_TINY = 1e-300
+#: floor of squared cosines and logs (keeps tan^2 and ratios finite at theta_h = pi/2)
+TINY = 1e-300
 
 
 # --------------------------------------------------------------------------------------------
 # the univariate slices of the four models, as  rho = a g0 + b g1(s)
 # --------------------------------------------------------------------------------------------
 def _tan2(ch: Array) -> Array:
-    c2 = np.maximum(ch**2, _TINY)
+    c2 = np.maximum(ch**2, TINY)
     return (1.0 - c2) / c2
 
 
-class _Slice:
+class Slice:
     """One model's univariate slice in the separable form rho = a g0 + b g1(theta_h; s)."""
 
     name: str = ""
@@ -65,7 +67,7 @@ class _Slice:
     def x(self, ch: Array) -> Array:
         if self.x_kind == "tan2":
             return _tan2(ch)
-        return np.log(np.maximum(ch, _TINY))
+        return np.log(np.maximum(ch, TINY))
 
     def from_line(self, slope: Array, intercept: Array) -> tuple[Array, Array]:
         """(b, s) from the slope and intercept of the straight line (NaN when impossible)."""
@@ -83,7 +85,7 @@ class _Slice:
         return cls(**p)  # type: ignore[call-arg]
 
 
-class _TanSquaredLobe(_Slice):
+class _TanSquaredLobe(Slice):
     r"""Lobes :math:`g_1 = h(\theta_h, \theta_d)\exp(-\tan^2\theta_h/s^2)/s^2`: Beckmann
     (Cook-Torrance, Eq. 2, s = m) and isotropic Ward (s = alpha).  The line of Eq. (2) is then
     :math:`\log(b/s^2) - \tan^2\theta_h/s^2`; each model supplies its ``h``."""
@@ -169,7 +171,7 @@ class _Ward(_TanSquaredLobe):
             return 1.0 / (4.0 * np.pi * ch * cd)
 
 
-class _BlinnPhong(_Slice):
+class _BlinnPhong(Slice):
     name = "blinn-phong"
     names = ("rho_d", "rho_s", "n")
     x_kind = "logcos"
@@ -184,7 +186,7 @@ class _BlinnPhong(_Slice):
             return (s + 2.0) / (2.0 * np.pi) * np.maximum(ch, 0.0) ** s
 
     def dlog_g1(self, ch, cd, s):  # type: ignore[override]
-        return s / (s + 2.0) + s * np.log(np.maximum(ch, _TINY))
+        return s / (s + 2.0) + s * np.log(np.maximum(ch, TINY))
 
     def h(self, ch, cd):  # type: ignore[override]
         return np.full_like(ch, 1.0 / (2.0 * np.pi))
@@ -195,7 +197,7 @@ class _BlinnPhong(_Slice):
             return np.exp(np.minimum(intercept, 700.0)) / (s + 2.0), s
 
 
-class _AshikhminShirley(_Slice):
+class _AshikhminShirley(Slice):
     name = "ashikhmin-shirley"
     names = ("R_d", "R_s", "n")
     x_kind = "logcos"
@@ -208,11 +210,11 @@ class _AshikhminShirley(_Slice):
 
     def g1(self, ch, cd, s):  # type: ignore[override]
         with np.errstate(under="ignore", divide="ignore", over="ignore", invalid="ignore"):
-            out = (s + 1.0) * np.maximum(ch, _TINY) ** (s - 1.0) / (8.0 * np.pi * cd**2)
+            out = (s + 1.0) * np.maximum(ch, TINY) ** (s - 1.0) / (8.0 * np.pi * cd**2)
         return np.nan_to_num(out, nan=0.0, posinf=0.0)
 
     def dlog_g1(self, ch, cd, s):  # type: ignore[override]
-        return s / (s + 1.0) + s * np.log(np.maximum(ch, _TINY))
+        return s / (s + 1.0) + s * np.log(np.maximum(ch, TINY))
 
     def h(self, ch, cd):  # type: ignore[override]
         return np.full_like(ch, 1.0) / (8.0 * np.pi * cd**2)
@@ -235,18 +237,29 @@ class _AshikhminShirley(_Slice):
         return np.asarray(p0, float) * (1.0 - p1), p1 + (1.0 - p1) * x, np.asarray(p2, float)
 
 
-_SLICES: dict[str, type[_Slice]] = {
+SLICES: dict[str, type[Slice]] = {
     c.name: c for c in (_CookTorrance, _BlinnPhong, _Ward, _AshikhminShirley)
 }
 
 #: the models :func:`fit_univariate` knows
-MODEL_NAMES: tuple[str, ...] = tuple(_SLICES)
+MODEL_NAMES: tuple[str, ...] = tuple(SLICES)
 #: their natural parameter names, in the order (floor, lobe, width)
-PARAM_NAMES: dict[str, tuple[str, str, str]] = {k: v.names for k, v in _SLICES.items()}
+PARAM_NAMES: dict[str, tuple[str, str, str]] = {k: v.names for k, v in SLICES.items()}
 
 
-def _slice(model: str, fresnel: str) -> _Slice:
-    if model not in _SLICES:
+def make_slice(model: str, fresnel: str) -> Slice:
+    """The univariate slice of ``model`` (Sec. 3.1, Eqs. 1-2) with its Fresnel option, checked.
+
+    Examples
+    --------
+    >>> make_slice("ward", "constant").name
+    'ward'
+    >>> make_slice("ward", "schlick")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    uvbrdf.errors.UvbrdfError: fresnel: only the cook-torrance model has a Fresnel option, ...
+    """
+    if model not in SLICES:
         raise UvbrdfError(
             f"model: unknown model {model!r}; choose one of {', '.join(MODEL_NAMES)}"
         )
@@ -259,13 +272,20 @@ def _slice(model: str, fresnel: str) -> _Slice:
             f"fresnel: only the cook-torrance model has a Fresnel option, not {model!r} "
             "(Ashikhmin-Shirley always uses Schlick's factor); leave fresnel='constant'"
         )
-    return _SLICES[model](fresnel)
+    return SLICES[model](fresnel)
 
 
 # --------------------------------------------------------------------------------------------
 # input checks
 # --------------------------------------------------------------------------------------------
-def _check_theta_d(theta_d: float) -> float:
+def check_theta_d(theta_d: float) -> float:
+    """The flash/lens offset theta_d (radians) as a float in [0, pi/2), or one clear error.
+
+    Examples
+    --------
+    >>> check_theta_d(0.1)
+    0.1
+    """
     try:
         td = float(theta_d)
     except (TypeError, ValueError):
@@ -279,8 +299,14 @@ def _check_theta_d(theta_d: float) -> float:
     return td
 
 
-def _check_batch(theta_h: ArrayLike, values: ArrayLike) -> tuple[Array, Array]:
-    """theta_h (N,) or (B, N) and values (B, N) -> both (B, N), validated."""
+def check_batch(theta_h: ArrayLike, values: ArrayLike) -> tuple[Array, Array]:
+    """theta_h (N,) or (B, N) and values (B, N) -> both (B, N), validated.
+
+    Examples
+    --------
+    >>> [a.shape for a in check_batch([0.1, 0.2, 0.3, 0.4], np.ones((2, 4)))]
+    [(2, 4), (2, 4)]
+    """
     th = np.asarray(theta_h, dtype=np.float64)
     y = np.asarray(values, dtype=np.float64)
     if y.ndim != 2:
@@ -335,10 +361,17 @@ def _check_batch(theta_h: ArrayLike, values: ArrayLike) -> tuple[Array, Array]:
     return np.ascontiguousarray(th), y
 
 
-def _check_channels(theta_h: ArrayLike, values: ArrayLike) -> tuple[Array, Array, bool]:
+def check_channels(theta_h: ArrayLike, values: ArrayLike) -> tuple[Array, Array, bool]:
     """values (N,) or (N, 3) -> validated theta_h and values as rows (1 or 3, N), and whether
-    ``values`` was one channel (for results shaped like ``values``)."""
+    ``values`` was one channel (for results shaped like ``values``).
+
+    Examples
+    --------
+    >>> th, y, single = check_channels([0.1, 0.2, 0.3, 0.4], np.ones(4))
+    >>> y.shape, single
+    ((1, 4), True)
+    """
     y = np.asarray(values, float)
     single = y.ndim == 1
-    th, yb = _check_batch(theta_h, y[None] if single else y.T)
+    th, yb = check_batch(theta_h, y[None] if single else y.T)
     return th, yb, single

@@ -61,13 +61,13 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.common.metrics import brdf_error_terms
 from uvbrdf.common.nnls import nnls_l1
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.analytic_fits import bivariate_model, fit_cook_torrance
 from uvbrdf.sampling.loo_errors import (
     HEADLINE,
     METRICS,
     LooSetup,
-    _tqdm,
     coef_errors,
     dictionary_floor,
     gram_errors,
@@ -95,6 +95,7 @@ __all__ = [
     "leave_one_out",
     "budget_sweep",
     "figure_errors",
+    "per_material_errors",
 ]
 
 #: Candidate dimensionless penalties alpha for cross-validation.
@@ -253,7 +254,7 @@ def leave_one_out(table: ArrayLike | LooSetup, grid: Grid | None = None, *,
             a_grid = np.asarray(alpha_grid, dtype=np.float64)
             per_mat = np.zeros(M)
             tc = min(cv_trials, T_m)
-            for g in _tqdm(range(groups.max() + 1), progress, desc=f"{method}: CV",
+            for g in progress_bar(range(groups.max() + 1), show=progress, desc=f"{method}: CV",
                            leave=False):
                 inner = np.flatnonzero(groups != g)
                 ok = (groups != g)[None, :] & (inner[:, None] != arange[None, :])  # (I, M)
@@ -299,11 +300,11 @@ def leave_one_out(table: ArrayLike | LooSetup, grid: Grid | None = None, *,
         valid[setup.rows] = True
         ct = fit_cook_torrance(setup.table, setup.grid, weights=setup.bin_weights("cosine"),
                                valid=valid, progress=progress)
-        errors["cook-torrance"] = _per_material_errors(
+        errors["cook-torrance"] = per_material_errors(
             setup, ct.evaluator(setup.grid, rows=setup.rows), metrics)
         timings["cook-torrance"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        errors["bivariate-model"] = _per_material_errors(
+        errors["bivariate-model"] = per_material_errors(
             setup, lambda i: bivariate_model(setup.table[i], setup.grid, valid)[setup.rows],
             metrics)
         timings["bivariate-model"] = time.perf_counter() - t0
@@ -317,9 +318,20 @@ def leave_one_out(table: ArrayLike | LooSetup, grid: Grid | None = None, *,
     return LooResult(setup.names, tuple(metrics), errors, alphas, config, timings)
 
 
-def _per_material_errors(setup: LooSetup, estimate: Any, metrics: tuple[str, ...]
+def per_material_errors(setup: LooSetup, estimate: Any, metrics: tuple[str, ...]
                          ) -> NDArray[np.float64]:
-    """(M, 1, n_metrics) errors of ``estimate(i) -> (len(rows), 3)`` against each material."""
+    """(M, 1, n_metrics) errors of ``estimate(i) -> (len(rows), 3)`` against each material
+    (the metrics of :func:`uvbrdf.common.metrics.brdf_error_terms`; a whole-table estimate
+    such as a fitted analytic model, scored like the recoveries).
+
+    Examples
+    --------
+    >>> g = Grid(8, 4, 4)
+    >>> T = np.random.default_rng(0).uniform(0.1, 1, (2, g.size, 3)).astype(np.float32)
+    >>> s = prepare(T, g)
+    >>> per_material_errors(s, lambda i: s.table[i, s.rows], ("cosine",)).ravel().tolist()
+    [0.0, 0.0]
+    """
     M = setup.n_materials
     out = np.zeros((M, 1, len(metrics)))
     for i in range(M):
@@ -348,7 +360,7 @@ def budget_sweep(setup: LooSetup, budgets: tuple[int, ...] = (5, 10, 20, 40, 80)
     ([3, 6], (5, 1, 2))
     """
     out = {}
-    for k in _tqdm(budgets, progress, desc="budgets"):
+    for k in progress_bar(budgets, show=progress, desc="budgets"):
         out[int(k)] = leave_one_out(setup, methods=methods, n_samples=int(k), metrics=metrics,
                                     baselines=False, progress=False, **kwargs)
     return out

@@ -13,7 +13,6 @@ lower bound of every sampled method). The metrics (``plain``, ``cosine``, ``log`
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.common.metrics import BRDF_METRICS, brdf_error_terms
 from uvbrdf.common.nnls import nnls_l1_gram
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.samples import bin_cosines, valid_bins
 
@@ -41,16 +41,6 @@ METRICS: tuple[str, ...] = BRDF_METRICS
 HEADLINE: str = "cosine"
 
 ROW_TILE = 16384
-
-
-def _tqdm(it: Any, progress: bool, **kw: Any) -> Any:
-    if not progress:
-        return it
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # pragma: no cover
-        return it
-    return tqdm(it, **kw)
 
 
 @dataclass(frozen=True)
@@ -141,7 +131,7 @@ def prepare(table: ArrayLike, grid: Grid, names: list[str] | tuple[str, ...] | N
     ci, co = bin_cosines(grid)
     cw = (ci * co)[rows]
     grams = {k: np.zeros((3, M, M)) for k in ("plain", "cosine")}
-    for s in _tqdm(range(0, rows.size, ROW_TILE), progress, desc="Gram matrices"):
+    for s in progress_bar(range(0, rows.size, ROW_TILE), show=progress, desc="Gram matrices"):
         r = rows[s:s + ROW_TILE]
         for c in range(3):
             X = np.maximum(T[:, r, c], 0.0).astype(np.float64)          # (M, t)

@@ -50,14 +50,14 @@ from uvbrdf.brdf.grid import HALF_PI, Grid
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.optimal_design import optimal, optimal_folds
 from uvbrdf.sampling.samples import (
-    _INTERP,
+    INTERPOLATIONS,
     Samples,
-    _check_grid,
-    _rng,
-    _shape,
     add_noise,
+    as_generator,
     at_angles,
+    batch_shape,
     bin_cosines,
+    check_grid,
     design_matrix,
     measure,
     valid_bins,
@@ -158,7 +158,7 @@ def univariate(grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
     >>> bool(np.all(np.isin(S.index, Grid(90, 45, 45).univariate_indices())))
     True
     """
-    grid, rng, shape = _check_grid(grid), _rng(rng), _shape(shape)
+    grid, rng, shape = check_grid(grid), as_generator(rng), batch_shape(shape)
     valid = grid.above_horizon() if valid is None else np.asarray(valid, bool)
     nh = grid.n_theta_h
     if spacing == "grid":
@@ -215,7 +215,7 @@ def bivariate(grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
     >>> S.n_samples, bool(np.allclose(S.phi_d, np.pi / 2))
     (20, True)
     """
-    grid, rng, shape = _check_grid(grid), _rng(rng), _shape(shape)
+    grid, rng, shape = check_grid(grid), as_generator(rng), batch_shape(shape)
     valid = grid.above_horizon() if valid is None else np.asarray(valid, bool)
     nh, nd = grid.n_theta_h, grid.n_theta_d
     pd0 = float(fold_phi_d(phi_d))
@@ -274,9 +274,9 @@ def isotropic(grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
     ...      < np.median(isotropic(g, 200, rng=0).theta_h))
     True
     """
-    grid, rng, shape = _check_grid(grid), _rng(rng), _shape(shape)
-    if interp not in _INTERP:
-        raise UvbrdfError(f"sampling: interp must be one of {_INTERP}, got {interp!r}")
+    grid, rng, shape = check_grid(grid), as_generator(rng), batch_shape(shape)
+    if interp not in INTERPOLATIONS:
+        raise UvbrdfError(f"sampling: interp must be one of {INTERPOLATIONS}, got {interp!r}")
     valid = grid.above_horizon() if valid is None else np.asarray(valid, bool)
     full = shape + (int(n_samples),)
     if spacing == "grid":
@@ -335,7 +335,7 @@ def sample(method: str, grid: Grid, n_samples: int, *, shape: int | tuple[int, .
     >>> sample("isotropic-grid", Grid(8, 4, 4), 3, rng=0).method
     'isotropic-grid'
     """
-    rng = _rng(rng)
+    rng = as_generator(rng)
     kw = dict(shape=shape, rng=rng, interp=interp, valid=valid)
     if method == "univariate":
         return univariate(grid, n_samples, **kw)  # type: ignore[arg-type]

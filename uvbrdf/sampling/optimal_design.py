@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.samples import Samples, _check_grid, _rng, valid_bins
+from uvbrdf.sampling.samples import Samples, as_generator, check_grid, valid_bins
 
 __all__ = ["optimal", "optimal_folds"]
 
@@ -119,7 +119,7 @@ def optimal(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
     >>> S.n_samples, len(set(S.index.ravel().tolist()))
     (5, 5)
     """
-    grid, rng = _check_grid(grid), _rng(rng)
+    grid, rng = check_grid(grid), as_generator(rng)
     D = np.asarray(dictionary)
     if D.ndim != 3 or D.shape[1] != grid.size:
         raise UvbrdfError(f"optimal: dictionary has shape {D.shape}, expected (M, "
@@ -185,7 +185,7 @@ def optimal_folds(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
     ...                                    rng=0).index))
     ((5, 4, 1), True)
     """
-    grid, rng = _check_grid(grid), _rng(rng)
+    grid, rng = check_grid(grid), as_generator(rng)
     D = np.asarray(dictionary)
     if D.ndim != 3 or D.shape[1] != grid.size:
         raise UvbrdfError(f"optimal_folds: dictionary has shape {D.shape}, expected (M, "

@@ -29,9 +29,14 @@ __all__ = [
     "measure",
     "add_noise",
     "design_matrix",
+    "INTERPOLATIONS",
+    "check_grid",
+    "as_generator",
+    "batch_shape",
 ]
 
-_INTERP = ("nearest", "trilinear")
+#: how a sample reads the table between grid nodes
+INTERPOLATIONS = ("nearest", "trilinear")
 
 
 @dataclass(frozen=True)
@@ -119,7 +124,14 @@ class Samples:
         return np.einsum("...kp,...kpc->...kc", self.weight.astype(np.float64), v)
 
 
-def _check_grid(grid: Grid) -> Grid:
+def check_grid(grid: Grid) -> Grid:
+    """``grid`` itself when it is a :class:`~uvbrdf.brdf.grid.Grid`, else one clear error.
+
+    Examples
+    --------
+    >>> check_grid(Grid(8, 4, 4)).shape
+    (8, 4, 4)
+    """
     if not isinstance(grid, Grid):
         raise UvbrdfError("sampling: grid must be a uvbrdf.brdf.grid.Grid, "
                           f"got {type(grid).__name__}"
@@ -127,11 +139,26 @@ def _check_grid(grid: Grid) -> Grid:
     return grid
 
 
-def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:
+def as_generator(rng: np.random.Generator | int | None) -> np.random.Generator:
+    """A generator as given, or :func:`numpy.random.default_rng` of a seed (None: fresh).
+
+    Examples
+    --------
+    >>> g = np.random.default_rng(0)
+    >>> as_generator(g) is g, type(as_generator(1)).__name__
+    (True, 'Generator')
+    """
     return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
 
 
-def _shape(shape: int | tuple[int, ...]) -> tuple[int, ...]:
+def batch_shape(shape: int | tuple[int, ...]) -> tuple[int, ...]:
+    """A batch shape as a tuple of ints (an int ``n`` is ``(n,)``).
+
+    Examples
+    --------
+    >>> batch_shape(3), batch_shape((2, 4))
+    ((3,), (2, 4))
+    """
     return (int(shape),) if np.ndim(shape) == 0 else tuple(int(s) for s in shape)  # type: ignore
 
 
@@ -168,7 +195,7 @@ def bin_cosines(grid: Grid) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     >>> float(ci[0]), float(co[0])
     (1.0, 1.0)
     """
-    wi, wo = half_diff_to_dirs(*_check_grid(grid).angles())
+    wi, wo = half_diff_to_dirs(*check_grid(grid).angles())
     return np.clip(wi[..., 2], 0.0, None), np.clip(wo[..., 2], 0.0, None)
 
 
@@ -186,9 +213,9 @@ def at_angles(grid: Grid, theta_h: ArrayLike, theta_d: ArrayLike, phi_d: ArrayLi
     >>> S.index.shape, round(float(S.weight.sum()), 6)
     ((1, 8), 1.0)
     """
-    grid = _check_grid(grid)
-    if interp not in _INTERP:
-        raise UvbrdfError(f"sampling: interp must be one of {_INTERP}, got {interp!r}")
+    grid = check_grid(grid)
+    if interp not in INTERPOLATIONS:
+        raise UvbrdfError(f"sampling: interp must be one of {INTERPOLATIONS}, got {interp!r}")
     th, td, pd = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64)
                                        for a in (theta_h, theta_d, phi_d)))
     if th.ndim == 0:
@@ -224,7 +251,7 @@ def add_noise(y: ArrayLike, noise: float, rng: np.random.Generator | int | None 
         raise UvbrdfError(f"add_noise: noise must be >= 0, got {noise}")
     if noise == 0:
         return y.copy()
-    return y * (1.0 + noise * _rng(rng).standard_normal(y.shape))
+    return y * (1.0 + noise * as_generator(rng).standard_normal(y.shape))
 
 
 def measure(table: ArrayLike, samples: Samples, *, noise: float = 0.0,

@@ -42,12 +42,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.common.nnls import nnls_l1_gram
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.analytic_fits import fit_cook_torrance
 from uvbrdf.sampling.bands import band_errors, band_grams
 from uvbrdf.sampling.clusters import library_clusters
-from uvbrdf.sampling.loo import _per_material_errors
-from uvbrdf.sampling.loo_errors import HEADLINE, METRICS, LooSetup, _tqdm, coef_errors, prepare
+from uvbrdf.sampling.loo import per_material_errors
+from uvbrdf.sampling.loo_errors import HEADLINE, METRICS, LooSetup, coef_errors, prepare
 from uvbrdf.sampling.loo_result import LooResult
 from uvbrdf.sampling.operators import METHODS, RANDOM_METHODS, sample
 from uvbrdf.sampling.optimal_design import optimal
@@ -251,7 +252,7 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
     bgrams = None if bands is None else band_grams(setup, bands)
     band_out: dict[str, list[Any]] = {}
 
-    for method in _tqdm(methods, progress, desc=label):
+    for method in progress_bar(methods, show=progress, desc=label):
         t0 = time.perf_counter()
         rng = np.random.default_rng([seed, known.index(method)])
         T_m = 1 if (method == "optimal" and noise == 0) else trials
@@ -318,7 +319,7 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
                                progress=progress)
         ev = ct.evaluator(setup.grid, rows=setup.rows)
         sub = LooSetup(setup.table[targets], setup.grid, names, setup.rows, setup.cos_w, {})
-        errors["cook-torrance"] = _per_material_errors(sub, ev, metrics)
+        errors["cook-torrance"] = per_material_errors(sub, ev, metrics)
         timings["cook-torrance"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     config = dict(kind=label, dictionary=ts.dictionary_label,
