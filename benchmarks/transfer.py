@@ -14,12 +14,16 @@ seed 0); the file records the choice and the split, so every table can be read o
 half alone. The stand-in for materials no dictionary saw (``unseen``): over the merl-nbrdf
 dictionary, the leave-one-cluster-out run (MERL's families held out whole,
 :func:`uvbrdf.sampling.transfer.leave_one_cluster_out`) beside its in-database run, both with
-the error per theta_d band, under the default parameters plus ``safe``'s chosen by
-leave-one-cluster-out (seed 1); the option :func:`uvbrdf.sampling.transfer.recommend_option`
+the error per theta_d band, under the default parameters plus ``safe``'s chosen inside the
+dictionary (:func:`uvbrdf.sampling.transfer.choose_safe_candidate` on leave-one-cluster-out and
+in-database runs with draws of seed 1); the option :func:`uvbrdf.sampling.transfer.recommend_option`
 picks there, and that option from merl-nbrdf to the synthetic library. Times every
-stage (wall and CPU seconds) and, in the same run, a fixed reference: the univariate
-leave-one-out of :func:`uvbrdf.sampling.loo.leave_one_out` over merl-nbrdf (5 trials,
-alpha = 0, plain + cosine, no baselines), so the ratio travels between machines.
+stage (wall and CPU seconds) and, in the same run, two references: the scale benchmarks' fixed
+one (:func:`_common.reference_seconds`, 400 small NNLS problems, timed before and after, with
+the load averages at both ends and the machine) and the univariate leave-one-out of
+:func:`uvbrdf.sampling.loo.leave_one_out` over merl-nbrdf (5 trials, alpha = 0, plain + cosine,
+no baselines), so the ratios travel between machines and loads (``whole_benchmark_in_reference``
+is the whole run's wall time in units of the fixed reference).
 
 Writes ``benchmarks/results/transfer.json`` with the timings and every result (chapter 02
 reads its tables from there when it is present). Usage::
@@ -46,6 +50,8 @@ import numpy as np  # noqa: E402
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "transfer.json"
 sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+import _common  # noqa: E402
 
 METHODS = ("univariate", "univariate-stratified", "bivariate", "isotropic", "isotropic-grid",
            "optimal")
@@ -78,8 +84,9 @@ def _both(fn, ts, baselines, **kw):  # noqa: ANN001, ANN202
 def _unseen(ts, trials):  # noqa: ANN001, ANN202
     """The stand-in for materials the dictionary never saw: leave-one-cluster-out over the
     dictionary (MERL's families), beside its in-database run, with the theta_d bands; the
-    options' parameters are the defaults plus safe's, chosen by leave-one-cluster-out (draws
-    of seed 1); the recommended option; and that option from the dictionary to the targets."""
+    options' parameters are the defaults plus safe's, chosen inside the dictionary
+    (leave-one-cluster-out and in-database, draws of seed 1); the recommended option; and that
+    option from the dictionary to the targets."""
     from uvbrdf.sampling.priors import PriorParams
     from uvbrdf.sampling.transfer import (
         SAFE_CHOICE_GRID,
@@ -131,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         prepare_transfer,
     )
 
-    load_start = [round(x, 2) for x in os.getloadavg()]
+    load_start = _common.load_average()
+    ref_before = _common.reference_seconds()
     resolution = "coarse" if args.quick else "medium"
     trials = 2 if args.quick else 5
     merl, t_merl = _timed(load_library, "merl-nbrdf", resolution, progress=False)
@@ -192,9 +200,16 @@ def main(argv: list[str] | None = None) -> int:
                       + sum(v[k] for v in out["load"].values())
                       + sum(v[k] for v in out["unseen"]["timings"].values()), 2)
              for k in ("seconds", "cpu_seconds")}
+    ref_after = _common.reference_seconds()
+    out["machine"] = _common.machine_info()
+    out["reference_seconds"] = {"before": ref_before, "after": ref_after,
+                                "what": "_common.reference_seconds (400 NNLS 60 x 32, best of 3)"}
     out["load_average_start"] = load_start
+    out["load_average_end"] = _common.load_average()
     out["whole_benchmark"] = total
-    out["load_average_1min"] = round(os.getloadavg()[0], 2)
+    out["whole_benchmark_in_reference"] = round(total["seconds"] / max(
+        0.5 * (ref_before + ref_after), 1e-9), 1)
+    out["load_average_1min"] = out["load_average_end"][0]
     out["ratio_to_reference"] = round(cross_seconds / max(t_ref["seconds"], 1e-9), 2)
     out["cpu_ratio_to_reference"] = round(cross_cpu / max(t_ref["cpu_seconds"], 1e-9), 2)
     out["target_seconds"] = 300
@@ -203,8 +218,9 @@ def main(argv: list[str] | None = None) -> int:
     tmp = args.out.with_name(args.out.name + ".partial")
     tmp.write_text(json.dumps(out, indent=1))
     tmp.replace(args.out)
-    print(f"both directions {cross_seconds:.0f} s wall ({cross_cpu:.0f} s CPU); reference "
-          f"{t_ref['seconds']} s; wrote {args.out}")
+    print(f"whole benchmark {total['seconds']:.0f} s wall ({total['cpu_seconds']:.0f} s CPU, "
+          f"target {out['target_seconds']} s); fixed reference {ref_before} / {ref_after} s; "
+          f"load {load_start} -> {out['load_average_end']}; wrote {args.out}")
     return 0
 
 

@@ -153,6 +153,76 @@ def test_safe_falls_back_when_eq3_does_not_fit_its_samples(ct_library):
     assert not bool(cache2["safe:fallback"].any()) and np.all(c >= 0)
 
 
+def _safe_from(c0, cf, cr, h0, hf, pp):  # noqa: ANN001, ANN202
+    """``safe`` of one problem whose members and held-out errors are given (identity Gram)."""
+    n = c0.shape[-1]
+    cache = {"none": c0, "fit": cf, "robust": cr, "none:held-out": np.array([h0]),
+             "fit:held-out": np.array([hf])}
+    raw = (np.zeros((1, 3, 4, n)), np.zeros((1, 3, 4)), np.ones((1, 4)))
+    c = solve_prior(np.zeros((1, 3, 4, n)), np.zeros((1, 3, 4)), "safe", alpha=0.0,
+                    allowed=np.ones((1, 3, n), bool), n_dict=1, raw=raw, params=pp,
+                    energy_gram=np.broadcast_to(np.eye(n), (3, n, n)), cache=cache)
+    return c, cache
+
+
+def test_safe_weights_follow_the_held_out_check():
+    """Eq. (3)'s share: safe_weight when it predicts its held-out samples at least as well
+    as the fit, a third up to safe_margin times the fit's error, none beyond."""
+    e = np.eye(3)[None, None].repeat(3, axis=1)[:, :, 0]                # (1, 3, 3) unit rows
+    c0, cf, cr = (np.roll(e, k, axis=-1) for k in range(3))           # equal energies
+    pp = PriorParams(safe_weight=0.4, safe_margin=3.0, safe_gate=1.2)
+    c, cache = _safe_from(c0, cf, cr, 1.0, 1.0, pp)
+    assert np.allclose(c, 0.4 * c0 + 0.3 * cf + 0.3 * cr)
+    assert cache["safe:weight"].tolist() == [0.4] and not cache["safe:fallback"].any()
+    c, _ = _safe_from(c0, cf, cr, 2.5, 1.0, pp)
+    assert np.allclose(c, (c0 + cf + cr) / 3)
+    c, cache = _safe_from(c0, cf, cr, 3.5, 1.0, pp)
+    assert np.allclose(c, 2 / 3 * cf + 1 / 3 * cr) and cache["safe:fallback"].all()
+    # both below the floor of fitting their samples: no fallback, however large the ratio
+    c, cache = _safe_from(c0, cf, cr, 1e-4, 0.0, pp)
+    assert np.allclose(c, 0.4 * c0 + 0.3 * cf + 0.3 * cr) and not cache["safe:fallback"].any()
+
+
+def test_safe_caps_each_member_at_the_robust_energy():
+    """A member carrying more than safe_gate times robust's energy is scaled down to it, even
+    when two members explode together (the median of the three would explode with them)."""
+    e = np.eye(3)[None, None].repeat(3, axis=1)[:, :, 0]
+    c0, cf, cr = 5.0 * e, 4.0 * np.roll(e, 1, axis=-1), np.roll(e, 2, axis=-1)
+    pp = PriorParams(safe_weight=0.4, safe_gate=1.2)
+    c, _ = _safe_from(c0, cf, cr, 1.0, 1.0, pp)
+    assert np.allclose(c, 0.4 * 1.2 * e + 0.3 * 1.2 * np.roll(e, 1, axis=-1) + 0.3 * cr)
+    with pytest.raises(UvbrdfError, match="safe_weight"):
+        PriorParams(safe_weight=1.0)
+
+
+def test_choose_safe_candidate_is_safe_first_then_in_database():
+    from uvbrdf.sampling.transfer import SAFE_TOLERANCE, choose_safe_candidate
+
+    # the most accurate in-database candidate loses when it fails out of cluster
+    assert choose_safe_candidate([0.0, SAFE_TOLERANCE, 2 * SAFE_TOLERANCE],
+                                 [0.55, 0.53, 0.49], [0.6, 0.6, 0.6]) == 1
+    # none within the tolerance: the fewest failures, then the out-of-cluster median
+    assert choose_safe_candidate([0.02, 0.01, 0.01], [0.4, 0.5, 0.6], [0.5, 0.7, 0.6]) == 2
+    with pytest.raises(UvbrdfError, match="per candidate"):
+        choose_safe_candidate([0.0], [0.5, 0.6], [0.5])
+
+
+def test_choose_parameters_on_cluster_ranks_safe_by_the_declared_rule(ct_library):
+    from uvbrdf.sampling.transfer import choose_parameters, choose_safe_candidate
+
+    T, labels = _families(ct_library)
+    ts = prepare_transfer(T, None, G, dictionary_names=[f"m{i}" for i in range(12)])
+    grid = (("safe", {"safe_gate": (1.0, 1.3), "safe_weight": (1 / 3, 0.5)}),)
+    pp, rep = choose_parameters(ts, on="cluster", grid=grid, trials=1, n_samples=8,
+                                clusters=labels)
+    st = rep["stages"][-1]
+    assert len(st["in_database"]) == len(st["scores"]) == 4 and "in-database" in st["rule"]
+    best = choose_safe_candidate(st["worse_than_zero"], st["in_database"], st["scores"])
+    assert st["chosen"] == st["candidates"][best]
+    assert (pp.safe_gate, pp.safe_weight) == (st["chosen"]["safe_gate"],
+                                              st["chosen"]["safe_weight"])
+
+
 def test_safe_is_never_worse_than_zero_on_grazing_impostors(ct_library):
     """Atoms that match the targets' collocated slice and explode at grazing: Eq. (3) fails
     on most trials, the safe option on none."""

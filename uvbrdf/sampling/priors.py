@@ -51,16 +51,22 @@ than predicting zero). The options here control that extrapolation; each is a ``
   on the problem's own samples (:func:`fold_errors`, :attr:`PriorParams.folds` folds), refitted
   on all samples (``fit``'s held-out error is that of the lobe count it chose, from the same
   folds). The choice never sees the target beyond its samples.
-* ``"safe"`` -- the default for a material that may come from anywhere: the mean of Eq. (3),
-  ``fit`` and ``robust``, each with its recovered cosine-weighted energy capped at
-  :attr:`PriorParams.safe_gate` times the median of the three; per recovery, when Eq. (3)'s
-  held-out error on its own samples exceeds :attr:`PriorParams.safe_margin` times the fit's,
-  Eq. (3)'s share falls back to the fit. Each member fails on different materials (Eq. 3
-  where its atoms explode at grazing, ``fit`` where a lobe is mis-chosen, ``robust`` where the
-  weights over-penalise), so their capped mean is rarely worse than predicting zero, and it
-  keeps part of Eq. (3)'s in-database accuracy. Its parameters are chosen by
-  leave-one-cluster-out inside the dictionary (:func:`uvbrdf.sampling.transfer.
-  choose_parameters` with ``on="cluster"``).
+* ``"safe"`` -- the default for a material that may come from anywhere: a weighted mean of
+  Eq. (3), ``fit`` and ``robust``, each with its recovered cosine-weighted energy capped at
+  :attr:`PriorParams.safe_gate` times ``robust``'s (the member whose unseen-energy weights
+  bound what it puts where the samples do not look). Per recovery, Eq. (3)'s share follows a
+  check on its own samples, its :math:`K`-fold held-out error :math:`h_0` against the fit's
+  :math:`h_f`: :attr:`PriorParams.safe_weight` when :math:`h_0 \le h_f` (the dictionary's
+  span predicts held-out samples at least as well as the analytic model), an equal third when
+  :math:`h_f < h_0 \le` :attr:`PriorParams.safe_margin` :math:`h_f`, and none (its share goes
+  to the fit) beyond. Each member fails on different materials (Eq. 3 where its atoms explode
+  at grazing, ``fit`` where a lobe is mis-chosen, ``robust`` where the weights over-penalise),
+  so their capped mean is rarely worse than predicting zero, and it keeps part of Eq. (3)'s
+  in-database accuracy. The cap is taken against ``robust`` and not against the members'
+  median because Eq. (3) and ``fit`` can explode on the same samples (one stray sample at
+  large :math:`\theta_h`), and then the median explodes with them. Its parameters are chosen
+  inside the dictionary (:func:`uvbrdf.sampling.transfer.choose_parameters` with
+  ``on="cluster"``: safe under leave-one-cluster-out first, then the in-database median).
 
 Every parameter of the options (penalties, gate, weight exponent and cap, Fresnel rise,
 lobes) is a field of :class:`PriorParams`; the module constants are its defaults, and
@@ -138,11 +144,17 @@ GATE: float = 1.6
 #: Exponent p and cap w_max of the unseen-energy weights.
 UNSEEN_POWER: float = 2.0
 UNSEEN_CAP: float = 30.0
-#: ``safe``: cap of each member's recovered energy, in units of the members' median energy.
-SAFE_GATE: float = 1.0
+#: ``safe``: cap of each member's recovered energy, in units of ``robust``'s energy.
+SAFE_GATE: float = 1.2
+#: ``safe``: Eq. (3)'s share of the mean when its held-out error on the samples is at most the
+#: analytic fit's (the other two members share the rest equally).
+SAFE_WEIGHT: float = 0.4
+#: ``safe``: RMS held-out log residual below which a recovery counts as fitting its samples
+#: (1 %: the held-out check compares Eq. (3) with the fit only above it).
+SAFE_FLOOR: float = 0.01
 #: ``safe``: Eq. (3) falls back to the analytic fit when its held-out error on the samples
-#: exceeds this many times the fit's.
-SAFE_MARGIN: float = 3.0
+#: exceeds this many times the fit's (large: only when Eq. 3 plainly does not fit them).
+SAFE_MARGIN: float = 1e3
 
 
 @dataclass(frozen=True)
@@ -165,8 +177,9 @@ class PriorParams:
         Sample folds of the held-out criterion of ``fit`` (lobes) and ``select``.
     members : tuple of str
         The options ``select`` chooses among.
-    safe_gate, safe_margin : float
-        ``safe``'s energy cap and held-out fallback margin (:data:`SAFE_GATE`,
+    safe_gate, safe_weight, safe_margin : float
+        ``safe``'s energy cap, Eq. (3)'s share when it passes the held-out check, and the
+        held-out fallback margin (:data:`SAFE_GATE`, :data:`SAFE_WEIGHT`,
         :data:`SAFE_MARGIN`).
 
     Examples
@@ -188,12 +201,14 @@ class PriorParams:
     folds: int = 5
     members: tuple[str, ...] = ("none", "robust", "fit")
     safe_gate: float = SAFE_GATE
+    safe_weight: float = SAFE_WEIGHT
     safe_margin: float = SAFE_MARGIN
 
     def __post_init__(self) -> None:
-        if not (self.safe_gate > 0 and self.safe_margin > 0):
-            raise UvbrdfError(f"PriorParams: safe_gate and safe_margin must be > 0, got "
-                              f"{self.safe_gate} and {self.safe_margin}")
+        if not (self.safe_gate > 0 and self.safe_margin >= 1 and 0 < self.safe_weight < 1):
+            raise UvbrdfError(f"PriorParams: safe_gate > 0, safe_margin >= 1 and safe_weight in "
+                              f"(0, 1) needed, got {self.safe_gate}, {self.safe_margin} and "
+                              f"{self.safe_weight}")
         if not (self.robust_alpha >= 0 and self.gate > 0 and self.cap >= 1 and self.power >= 0):
             raise UvbrdfError(f"PriorParams: robust_alpha, power >= 0, gate > 0 and cap >= 1 "
                               f"needed, got {self}")
@@ -810,6 +825,7 @@ def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, all
                                    raw=(Ar * k[:, None], yr * k, kap), **sub)
 
             errs.append(fold_errors(Ar, yr, kap, refit, pp.folds))
+            cache[f"{m}:held-out"] = errs[-1]          # safe reuses Eq. (3)'s
         best = np.argmin(np.stack(errs), axis=0)[..., None, None]
         c = np.choose(best, sols)
     else:  # safe: Eq. (3), energy-capped and checked on its samples, averaged with the analytic
@@ -825,22 +841,29 @@ def _solve_safe(A: Array, y: Array, *, alpha: ArrayLike, allowed: NDArray[np.boo
                 energy_gram: ArrayLike | None, atom_weights: ArrayLike | None,
                 params: PriorParams, raw: Any, cache: dict[str, Array], need_raw: Any,
                 keep_rows: Any) -> Array:
-    r""":func:`solve_prior`'s ``safe``: the mean of three recoveries, each safe in its own way.
+    r""":func:`solve_prior`'s ``safe``: a weighted mean of three recoveries, each safe in its
+    own way.
 
     * Eq. (3), :math:`\mathbf c_0`;
-    * ``fit`` (the log-space microfacet fit of Sec. 3.1);
-    * ``robust`` (dictionary and analytic atoms, unseen-energy weights);
+    * ``fit`` (the log-space microfacet fit of Sec. 3.1), :math:`\mathbf c_f`;
+    * ``robust`` (dictionary and analytic atoms, unseen-energy weights), :math:`\mathbf c_r`;
 
     each scaled so that its recovered cosine-weighted energy :math:`\sqrt{\mathbf c^\top G
-    \mathbf c}` is at most ``safe_gate`` times the median of the three: a combination that
-    explodes where the samples do not look (Eq. 3's atoms at grazing, a mis-chosen lobe of the
-    fit) is shrunk to the consensus, never trusted. The members fail on different materials,
-    so the mean also divides what remains of each failure by three.
+    \mathbf c}` is at most ``safe_gate`` times ``robust``'s: a combination that explodes where
+    the samples do not look (Eq. 3's atoms at grazing, a mis-chosen lobe of the fit) is shrunk
+    towards the recovery whose weights charge such energy, never trusted. The members fail on
+    different materials, so the mean also divides what remains of each failure.
 
-    The per-recovery check: when Eq. (3)'s :math:`K`-fold held-out log error on its own samples
-    (:func:`fold_errors`) exceeds ``safe_margin`` times the fit's, the recovery does not fit
-    its samples and its share goes to the fit. The flags are left in ``cache["safe:fallback"]``
-    and the held-out errors in ``cache["none:held-out"]`` / ``cache["fit:held-out"]``.
+    The per-recovery check on the samples: with :math:`h_0` and :math:`h_f` the
+    :math:`K`-fold held-out log errors of Eq. (3) and of the fit on the recovery's own samples
+    (:func:`fold_errors`; :math:`h_f` raised to the floor :data:`SAFE_FLOOR` of RMS log
+    residual, below which both fit), Eq. (3)'s weight is ``safe_weight`` when
+    :math:`h_0 \le h_f`, 1/3
+    when :math:`h_f < h_0 \le` ``safe_margin`` :math:`h_f`, and 0 beyond (Eq. 3 does not fit
+    its samples: its share goes to the fit); ``fit`` and ``robust`` share the rest equally.
+    The weights of Eq. (3) are left in ``cache["safe:weight"]``, the fallback flags in
+    ``cache["safe:fallback"]`` and the held-out errors in ``cache["none:held-out"]`` /
+    ``cache["fit:held-out"]``.
     """
     if energy_gram is None:
         raise UvbrdfError("solve_prior: prior 'safe' needs energy_gram (cosine Gram matrix)")
@@ -857,18 +880,24 @@ def _solve_safe(A: Array, y: Array, *, alpha: ArrayLike, allowed: NDArray[np.boo
             return solve_prior(Ak, yk, "none", allowed=allowed, raw=None, **sub)
 
         cache["none:held-out"] = fold_errors(Ar, yr, kap, refit, params.folds)
-    fallback = cache["none:held-out"] > params.safe_margin * cache["fit:held-out"]
+    h0 = cache["none:held-out"]
+    # below the floor both fit their samples: their ratio says nothing
+    hf = np.maximum(cache["fit:held-out"], 3 * yr.shape[-1] * SAFE_FLOOR**2)
+    fallback = h0 > params.safe_margin * hf
+    w0 = np.where(h0 <= hf, params.safe_weight, 1.0 / 3.0)
+    wr = (1.0 - w0) / 2.0
+    wf = wr + np.where(fallback, w0, 0.0)             # the fallback hands Eq. (3)'s share on
+    w0 = np.where(fallback, 0.0, w0)
     cache["safe:fallback"] = fallback
+    cache["safe:weight"] = w0
 
     def energy(c: Array) -> Array:
         return np.einsum("...ci,cij,...cj->...", c, G, c)
 
-    members = [np.where(fallback[..., None, None], cf, c0), cf, cr]
-    E = np.stack([energy(c) for c in members])
-    ref = np.median(E, axis=0)
+    ref = energy(cr)
     out = np.zeros_like(c0)
-    for c, e in zip(members, E, strict=True):
+    for c, w in ((c0, w0), (cf, wf), (cr, wr)):
         with np.errstate(divide="ignore", invalid="ignore"):
-            scale = np.minimum(1.0, params.safe_gate * np.sqrt(ref / e))
-        out += np.where(np.isfinite(scale), scale, 1.0)[..., None, None] * c
-    return out / 3.0
+            scale = np.minimum(1.0, params.safe_gate * np.sqrt(ref / energy(c)))
+        out += (w * np.where(np.isfinite(scale), scale, 1.0))[..., None, None] * c
+    return out

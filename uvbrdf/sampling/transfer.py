@@ -72,6 +72,8 @@ __all__ = [
     "leave_one_cluster_out",
     "CHOICE_GRID",
     "SAFE_CHOICE_GRID",
+    "SAFE_TOLERANCE",
+    "choose_safe_candidate",
     "recommend_option",
     "choice_split",
     "choose_parameters",
@@ -277,7 +279,7 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
         for ci, cand in enumerate([pp] if candidates is None else candidates):
             # members reused; candidates that differ only in safe's own fields share them
             cache = shared.setdefault(repr(_member_fields(cand)), {})
-            for k in ("safe", "safe:fallback"):
+            for k in ("safe", "safe:fallback", "safe:weight"):
                 cache.pop(k, None)
             for prior in priors:
                 t1 = time.perf_counter()
@@ -526,10 +528,56 @@ CHOICE_GRID: tuple[tuple[str, dict[str, tuple[Any, ...]]], ...] = (
 
 
 #: The stage :func:`choose_parameters` runs with ``on="cluster"`` after :data:`CHOICE_GRID`:
-#: ``safe``'s energy cap and fallback margin, chosen by leave-one-cluster-out in the dictionary.
+#: ``safe``'s energy cap, Eq. (3)'s share when it passes its held-out check (1/3: the plain
+#: mean) and the fallback margin (1e3: no fallback), chosen inside the dictionary by
+#: :func:`choose_safe_candidate`.
 SAFE_CHOICE_GRID: tuple[tuple[str, dict[str, tuple[Any, ...]]], ...] = (
-    ("safe", {"safe_gate": (1.0, 1.2), "safe_margin": (3.0, 1e3)}),
+    ("safe", {"safe_gate": (1.0, 1.1, 1.2, 1.3), "safe_weight": (1 / 3, 0.4, 0.5),
+              "safe_margin": (3.0, 1e3)}),
 )
+#: :func:`choose_safe_candidate`: the most leave-one-cluster-out trials worse than predicting
+#: zero a candidate may have (half the 1 % the unseen sets are allowed, so that a choice run at
+#: the bound keeps a margin on other draws).
+SAFE_TOLERANCE: float = 0.005
+
+
+def choose_safe_candidate(worse_than_zero: ArrayLike, in_database: ArrayLike,
+                          out_of_cluster: ArrayLike, tolerance: float = SAFE_TOLERANCE) -> int:
+    """The declared rule that picks ``safe``'s parameters: safe first, then accurate at home.
+
+    Among the candidates whose share of leave-one-cluster-out trials worse than predicting
+    zero is at most ``tolerance``, the one with the lowest in-database (leave-one-out) median:
+    what a safe recovery gives up is measured where Eq. (3) is at its best. When none is
+    within the tolerance, the fewest such trials, then the lowest leave-one-cluster-out median.
+
+    Parameters
+    ----------
+    worse_than_zero, in_database, out_of_cluster : array_like, (n_candidates,)
+        Per candidate: the leave-one-cluster-out share of trials worse than zero, and the
+        median cosine errors in-database and leave-one-cluster-out.
+    tolerance : float
+
+    Returns
+    -------
+    int
+        The chosen candidate's index.
+
+    Examples
+    --------
+    >>> choose_safe_candidate([0.0, 0.004, 0.02], [0.56, 0.53, 0.50], [0.60, 0.59, 0.58])
+    1
+    >>> choose_safe_candidate([0.02, 0.01], [0.50, 0.52], [0.58, 0.61])
+    1
+    """
+    f = np.asarray(worse_than_zero, dtype=np.float64)
+    ind = np.asarray(in_database, dtype=np.float64)
+    out = np.asarray(out_of_cluster, dtype=np.float64)
+    if not (f.shape == ind.shape == out.shape) or f.ndim != 1 or f.size == 0:
+        raise UvbrdfError("choose_safe_candidate: give one share and two medians per candidate")
+    ok = np.flatnonzero(f <= tolerance + 1e-12)
+    if ok.size:
+        return int(ok[np.argmin(ind[ok])])
+    return int(np.lexsort((out, f))[0])
 
 
 def choice_split(n_targets: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -568,7 +616,10 @@ def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "un
       in-library stand-in for materials from elsewhere (e.g. ``grid=SAFE_CHOICE_GRID``).
 
     For ``safe`` (made to be never worse than predicting zero) the candidates are ranked by
-    the share of trials worse than zero first and the median second.
+    the share of trials worse than zero first and the median second; with ``on="cluster"``
+    the same candidates also run in-database (leave-one-out over the dictionary, same draws)
+    and :func:`choose_safe_candidate` picks: within :data:`SAFE_TOLERANCE` of never worse
+    than zero leave-one-cluster-out, the lowest in-database median.
 
     The draws use their own ``seed`` (default 1; the reported runs use 0), so not even the
     sample positions are shared with the runs that are reported.
@@ -641,11 +692,26 @@ def choose_parameters(ts: TransferSetup, *, on: str = "split", method: str = "un
         errs = [res.errors[f"{key}@{i}"][:, :, 0] for i in range(len(cands))]
         scores = [float(np.median(e.mean(axis=1))) for e in errs]
         fails = [float((e > 1).mean()) for e in errs]
-        rank = [(f if prior == "safe" else 0.0, sc) for f, sc in zip(fails, scores, strict=True)]
-        best = min(range(len(cands)), key=rank.__getitem__)
+        stage: dict[str, Any] = {"option": prior, "candidates": combos, "scores": scores,
+                                 "worse_than_zero": fails}
+        if prior == "safe" and on == "cluster":
+            home = _evaluate(ts, targets, exclude, methods=(method,), priors=(prior,),
+                             n_samples=n_samples, trials=trials, fit_space=fit_space,
+                             alpha=alpha, noise=0.0, metrics=("cosine",), baselines=False,
+                             seed=seed, progress=progress, names=tuple(names[i] for i in pick),
+                             label="choose-parameters", candidates=cands)
+            stage["in_database"] = [float(np.median(home.errors[f"{key}@{i}"][:, :, 0].mean(
+                axis=1))) for i in range(len(cands))]
+            stage["rule"] = (f"leave-one-cluster-out worse than zero <= {SAFE_TOLERANCE:g}, "
+                             "then the lowest in-database median")
+            best = choose_safe_candidate(fails, stage["in_database"], scores)
+        else:
+            rank = [(f if prior == "safe" else 0.0, sc) for f, sc in zip(fails, scores,
+                                                                         strict=True)]
+            best = min(range(len(cands)), key=rank.__getitem__)
         chosen = cands[best]
-        stages.append({"option": prior, "candidates": combos, "scores": scores,
-                       "worse_than_zero": fails, "chosen": combos[best]})
+        stage["chosen"] = combos[best]
+        stages.append(stage)
     report = {"on": on, "method": method, "seed": int(seed), "n_samples": int(n_samples),
               "trials": int(trials), "materials": [names[i] for i in pick], "stages": stages,
               "params": chosen.to_dict()}
