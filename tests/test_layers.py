@@ -98,9 +98,9 @@ def test_the_private_import_checker_catches_one(tmp_path):
     assert private_imports(bad, tmp_path) == [(1, "uvbrdf.svbrdf.solver", "_solve")]
 
 
-#: import circles still open (sampling/priors <-> sampling/recover is being broken by the
-#: rewrite of sampling/); each as the sorted tuple of its modules
-CYCLES_PENDING = {("uvbrdf.sampling.priors", "uvbrdf.sampling.recover")}
+#: import circles still open, each as the sorted tuple of its modules (none: sampling/priors
+#: no longer imports sampling/recover)
+CYCLES_PENDING: set[tuple[str, ...]] = set()
 
 
 def test_no_import_circles():
