@@ -183,14 +183,19 @@ def test_safe_weights_follow_the_held_out_check():
     assert np.allclose(c, 0.4 * c0 + 0.3 * cf + 0.3 * cr) and not cache["safe:fallback"].any()
 
 
-def test_safe_caps_each_member_at_the_robust_energy():
-    """A member carrying more than safe_gate times robust's energy is scaled down to it, even
-    when two members explode together (the median of the three would explode with them)."""
+def test_safe_caps_each_member_at_the_least_energetic_one():
+    """A member carrying more than safe_gate times the least energetic member's energy is
+    scaled down to it, even when two members explode together (the median of the three would
+    explode with them)."""
     e = np.eye(3)[None, None].repeat(3, axis=1)[:, :, 0]
     c0, cf, cr = 5.0 * e, 4.0 * np.roll(e, 1, axis=-1), np.roll(e, 2, axis=-1)
     pp = PriorParams(safe_weight=0.4, safe_gate=1.2)
     c, _ = _safe_from(c0, cf, cr, 1.0, 1.0, pp)
     assert np.allclose(c, 0.4 * 1.2 * e + 0.3 * 1.2 * np.roll(e, 1, axis=-1) + 0.3 * cr)
+    # the least energetic member is the reference whichever it is
+    c, _ = _safe_from(0.5 * e, cf, 2.0 * cr, 1.0, 1.0, pp)
+    assert np.allclose(c, 0.4 * 0.5 * e + 0.3 * 0.6 * np.roll(e, 1, axis=-1)
+                       + 0.3 * 0.6 * np.roll(e, 2, axis=-1))
     with pytest.raises(UvbrdfError, match="safe_weight"):
         PriorParams(safe_weight=1.0)
 

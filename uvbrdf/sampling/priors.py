@@ -53,8 +53,8 @@ than predicting zero). The options here control that extrapolation; each is a ``
   folds). The choice never sees the target beyond its samples.
 * ``"safe"`` -- the default for a material that may come from anywhere: a weighted mean of
   Eq. (3), ``fit`` and ``robust``, each with its recovered cosine-weighted energy capped at
-  :attr:`PriorParams.safe_gate` times ``robust``'s (the member whose unseen-energy weights
-  bound what it puts where the samples do not look). Per recovery, Eq. (3)'s share follows a
+  :attr:`PriorParams.safe_gate` times the least energetic member's (the most conservative
+  extrapolation to where the samples do not look). Per recovery, Eq. (3)'s share follows a
   check on its own samples, its :math:`K`-fold held-out error :math:`h_0` against the fit's
   :math:`h_f`: :attr:`PriorParams.safe_weight` when :math:`h_0 \le h_f` (the dictionary's
   span predicts held-out samples at least as well as the analytic model), an equal third when
@@ -62,9 +62,10 @@ than predicting zero). The options here control that extrapolation; each is a ``
   to the fit) beyond. Each member fails on different materials (Eq. 3 where its atoms explode
   at grazing, ``fit`` where a lobe is mis-chosen, ``robust`` where the weights over-penalise),
   so their capped mean is rarely worse than predicting zero, and it keeps part of Eq. (3)'s
-  in-database accuracy. The cap is taken against ``robust`` and not against the members'
-  median because Eq. (3) and ``fit`` can explode on the same samples (one stray sample at
-  large :math:`\theta_h`), and then the median explodes with them. Its parameters are chosen
+  in-database accuracy. The cap is taken against the least energetic member and not against
+  the members' median because two members can explode on the same samples (Eq. 3 and ``fit``
+  on one stray sample at large :math:`\theta_h`, Eq. 3 and ``robust`` on a grazing lobe the
+  samples cannot see), and then the median explodes with them. Its parameters are chosen
   inside the dictionary (:func:`uvbrdf.sampling.transfer.choose_parameters` with
   ``on="cluster"``: safe under leave-one-cluster-out first, then the in-database median).
 
@@ -144,11 +145,11 @@ GATE: float = 1.6
 #: Exponent p and cap w_max of the unseen-energy weights.
 UNSEEN_POWER: float = 2.0
 UNSEEN_CAP: float = 30.0
-#: ``safe``: cap of each member's recovered energy, in units of ``robust``'s energy.
+#: ``safe``: cap of each member's recovered energy, in units of the least energetic member's.
 SAFE_GATE: float = 1.2
 #: ``safe``: Eq. (3)'s share of the mean when its held-out error on the samples is at most the
 #: analytic fit's (the other two members share the rest equally).
-SAFE_WEIGHT: float = 0.4
+SAFE_WEIGHT: float = 0.5
 #: ``safe``: RMS held-out log residual below which a recovery counts as fitting its samples
 #: (1 %: the held-out check compares Eq. (3) with the fit only above it).
 SAFE_FLOOR: float = 0.01
@@ -849,10 +850,10 @@ def _solve_safe(A: Array, y: Array, *, alpha: ArrayLike, allowed: NDArray[np.boo
     * ``robust`` (dictionary and analytic atoms, unseen-energy weights), :math:`\mathbf c_r`;
 
     each scaled so that its recovered cosine-weighted energy :math:`\sqrt{\mathbf c^\top G
-    \mathbf c}` is at most ``safe_gate`` times ``robust``'s: a combination that explodes where
-    the samples do not look (Eq. 3's atoms at grazing, a mis-chosen lobe of the fit) is shrunk
-    towards the recovery whose weights charge such energy, never trusted. The members fail on
-    different materials, so the mean also divides what remains of each failure.
+    \mathbf c}` is at most ``safe_gate`` times the least energetic member's: a combination
+    that explodes where the samples do not look (Eq. 3's atoms at grazing, a mis-chosen lobe of
+    the fit) is shrunk towards the most conservative extrapolation, never trusted. The members
+    fail on different materials, so the mean also divides what remains of each failure.
 
     The per-recovery check on the samples: with :math:`h_0` and :math:`h_f` the
     :math:`K`-fold held-out log errors of Eq. (3) and of the fit on the recovery's own samples
@@ -894,7 +895,7 @@ def _solve_safe(A: Array, y: Array, *, alpha: ArrayLike, allowed: NDArray[np.boo
     def energy(c: Array) -> Array:
         return np.einsum("...ci,cij,...cj->...", c, G, c)
 
-    ref = energy(cr)
+    ref = np.minimum(np.minimum(energy(c0), energy(cf)), energy(cr))
     out = np.zeros_like(c0)
     for c, w in ((c0, w0), (cf, wf), (cr, wr)):
         with np.errstate(divide="ignore", invalid="ignore"):
