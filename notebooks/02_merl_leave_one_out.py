@@ -826,11 +826,16 @@ for k in DIRS:
 # families, as it must for a material nobody put in the dictionary. The same run chooses,
 # without looking at any target, the option to use: the one with the fewest trials worse than
 # predicting zero and then the lowest median (`transfer.recommend_option`). The candidate
-# `safe` is the mean of Eq. (3), `fit` and `robust`, each with its recovered cosine-weighted
-# energy capped at a gate times the median of the three, and with Eq. (3)'s share handed to
-# the fit whenever Eq. (3)'s 5-fold held-out error on its own samples exceeds a margin times
-# the fit's (both parameters chosen by leave-one-cluster-out with draws of their own seed; the
-# other parameters at their defaults).
+# `safe` is a weighted mean of Eq. (3), `fit` and `robust`, each with its recovered
+# cosine-weighted energy capped at a gate times that of the least energetic of the three (a
+# recovery that explodes at grazing $\theta_d$, where no sample constrains it, is pulled back
+# to the most conservative member's energy). Eq. (3)'s share is set per recovery by its 5-fold
+# held-out error $h_0$ on its own samples against the fit's $h_f$: a weight $w$ when
+# $h_0 \le h_f$, a third up to a margin times $h_f$, none beyond (its share goes to the fit).
+# The gate, $w$ and the margin are chosen by a declared rule
+# (`transfer.choose_safe_candidate`: among the candidates with at most 0.5 % of
+# leave-one-cluster-out trials worse than zero, the lowest in-database median), on draws of
+# their own seed; the other parameters stay at their defaults.
 
 # %%
 UN = tr["unseen"]
