@@ -29,7 +29,7 @@ Writes ``benchmarks/results/transfer.json`` with the timings and every result (c
 reads its tables from there when it is present). Usage::
 
     .venv/bin/python benchmarks/transfer.py            # the full run (target: < 5 minutes)
-    .venv/bin/python benchmarks/transfer.py --quick    # coarse grid, 2 trials (a smoke test)
+    .venv/bin/python benchmarks/transfer.py --quick    # coarse grid, 1 trial (a smoke test)
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ def _timed(fn, *args, **kwargs):  # noqa: ANN001, ANN202
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="coarse grid, 2 trials")
+    ap.add_argument("--quick", action="store_true", help="coarse grid, 1 trial (a smoke test)")
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     args = ap.parse_args(argv)
 
@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     load_start = _common.load_average()
     ref_before = _common.reference_seconds()
     resolution = "coarse" if args.quick else "medium"
-    trials = 2 if args.quick else 5
+    trials = 1 if args.quick else 5
     merl, t_merl = _timed(load_library, "merl-nbrdf", resolution, progress=False)
     syn, t_syn = _timed(load_library, "synthetic", resolution, progress=False)
     out: dict = {"benchmark": "transfer", "python": platform.python_version(),
