@@ -51,8 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     args = ap.parse_args(argv)
 
-    from uvbrdf.capture.align import align_capture, alignment_errors
-    from uvbrdf.capture.simulate import GroundTruth, simulate_capture
+    from uvbrdf.capture.alignment.align import align_capture, alignment_errors
+    from uvbrdf.capture.simulator.simulate import GroundTruth, simulate_capture
     from uvbrdf.library.core import load_library
 
     n = 10 if args.quick else 100

@@ -79,7 +79,7 @@ def _r(x: float) -> float:
 
 def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
               folds: int | None = None) -> dict:
-    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
+    from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
     from uvbrdf.capture.stack import photo_subset
     from uvbrdf.common.metrics import heldout_scaled_error
     from uvbrdf.svbrdf.baseline import fit_baseline
@@ -172,7 +172,7 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
 def timing_256(seed: int) -> dict:
     """The few-photo model with its model choice on the card at 256 x 256 x 9, beside the
     baseline (the fixed reference of the same run), with the load average around it."""
-    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     from uvbrdf.svbrdf.baseline import fit_baseline
     from uvbrdf.svbrdf.few_photo import fit_few_photo
 

@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         args.resolution = 12
         args.dictionaries = args.dictionaries or ["synthetic", "synthetic+analytic"]
 
-    from uvbrdf.capture.fewphoto_scenes import SCENES, fewphoto_scene
+    from uvbrdf.capture.simulator.fewphoto_scenes import SCENES, fewphoto_scene
     from uvbrdf.capture.stack import photo_subset
     from uvbrdf.svbrdf.baseline import fit_baseline
     from uvbrdf.svbrdf.few_photo import fit_few_photo

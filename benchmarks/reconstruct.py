@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import nnls
 
-from uvbrdf.capture.scene import make_scene
-from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.simulator.scene import make_scene
+from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import capture_theta_d_max, crop_stack
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf.options import ReconstructOptions

@@ -36,7 +36,7 @@ TARGET_S = 120.0
 
 def write_capture_folder(folder: Path, resolution: int, scene: str = "card") -> Path:
     """The simulated 9-photo rectified capture as a capture folder (PNG photos, gamma 2.2)."""
-    from uvbrdf.capture.fewphoto_scenes import write_fewphoto_capture
+    from uvbrdf.capture.simulator.fewphoto_scenes import write_fewphoto_capture
 
     return write_fewphoto_capture(folder, scene, resolution)
 

@@ -164,8 +164,8 @@ def kernel_section(size: int, photos: int, n_cand: int, repeat: int, peak_n: int
     """Achieved GFLOP/s of the compiled candidate scoring against the matmul peak."""
     import numba
 
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_rectified_stack
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
     from uvbrdf.capture.stack import capture_theta_d_max
     from uvbrdf.library.core import load_library
     from uvbrdf.svbrdf.kernel import score_at
@@ -272,8 +272,8 @@ def search_step_section(t: Any, bank: Any, c: np.ndarray, repeat: int) -> dict:
 def _cached_stack(size: int, photos: int, seed: int = 0):  # noqa: ANN202
     """A simulated ``size`` x ``size`` x ``photos`` stack and its true normals, cached under
     ``UVBRDF_CACHE_DIR/benchmarks``."""
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_rectified_stack
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
     from uvbrdf.capture.stack import AlignedStack
     from uvbrdf.library.core import load_library
 
@@ -386,7 +386,7 @@ def cached_capture(width: int, height: int, photos: int, rect: int, seed: int = 
     there; the capture directory is written under a temporary name and renamed).  Returns the
     directory and the seconds the simulation took (0 when cached); the seconds and the load
     average of the run that rendered it are kept in its ``simulated.json``."""
-    from uvbrdf.capture.simulate import simulate_capture
+    from uvbrdf.capture.simulator.simulate import simulate_capture
     from uvbrdf.library.core import load_library
 
     out = _cache_root() / f"e2e_capture_{width}x{height}x{photos}_r{rect}_s{seed}"
@@ -424,8 +424,8 @@ def run_e2e_stage(stage: str, a: str, b: str, rect: int) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     out: dict[str, Any] = {}
     if stage == "align":
-        from uvbrdf.capture.capture_io import read_capture
-        from uvbrdf.capture.chunked import align_capture_chunked
+        from uvbrdf.capture.alignment.chunked import align_capture_chunked
+        from uvbrdf.capture.files.capture_io import read_capture
 
         cap = read_capture(a)
         assert cap.target is not None
@@ -488,7 +488,7 @@ def e2e_section(width: int, height: int, photos: int, rect: int, stages: list[st
     RSS, and the reconstructed normals' error against the simulator's truth."""
     import shutil
 
-    from uvbrdf.capture.ground_truth import GroundTruth
+    from uvbrdf.capture.simulator.ground_truth import GroundTruth
     from uvbrdf.svbrdf.result import Reconstruction, angular_error
 
     cap, t_sim = cached_capture(width, height, photos, rect, workers=sim_workers)

@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     args = ap.parse_args(argv)
 
-    from uvbrdf.capture.simulate import simulate_capture, simulate_rectified_stack
+    from uvbrdf.capture.simulator.simulate import simulate_capture, simulate_rectified_stack
     from uvbrdf.library.core import load_library
 
     n = 10 if args.quick else 100

@@ -53,7 +53,7 @@ def _peak(fn, *args):  # noqa: ANN001, ANN202
 
 
 def _streamed(path: Path, q: int, side: int, tile: int) -> object:
-    from uvbrdf.capture.chunked import ChunkedStackWriter
+    from uvbrdf.capture.alignment.chunked import ChunkedStackWriter
 
     rng = np.random.default_rng(0)
     wr = ChunkedStackWriter(path, np.zeros((side, side, 3), np.float32), 1e-4, capacity=q,

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from uvbrdf.capture.align import (
+from uvbrdf.capture.alignment.align import (
     Pose,
     align_capture,
     alignment_errors,
@@ -24,10 +24,10 @@ from uvbrdf.capture.align import (
     pose_errors,
     project_points,
 )
-from uvbrdf.capture.capture_io import CameraModel, read_capture, read_photo, write_capture
-from uvbrdf.capture.pose import apply_homography
+from uvbrdf.capture.alignment.pose import apply_homography
+from uvbrdf.capture.files.capture_io import CameraModel, read_capture, read_photo, write_capture
+from uvbrdf.capture.printed_target.target import albedo_at, default_layout
 from uvbrdf.capture.stack import AlignedStack
-from uvbrdf.capture.target import albedo_at, default_layout
 from uvbrdf.cli.main import main as cli_main
 from uvbrdf.errors import UvbrdfError
 
@@ -219,14 +219,14 @@ def test_calibrate_from_views_recovers_intrinsics() -> None:
 # -- whole captures --------------------------------------------------------------------------------
 def _library():
     """Four analytic materials (matte, shiny, satin, blue) on a coarse grid."""
-    from uvbrdf.capture.scene import _toy_library
+    from uvbrdf.capture.simulator.scene import _toy_library
 
     return _toy_library(4)
 
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, AlignedStack]:
-    from uvbrdf.capture.simulate import simulate_capture
+    from uvbrdf.capture.simulator.simulate import simulate_capture
 
     d = simulate_capture(tmp_path_factory.mktemp("sim") / "cap", _library(), n_photos=5,
                          supersample=2, scene_resolution=64, n_novel=1, seed=3)
@@ -237,7 +237,7 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, AlignedSt
 
 
 def test_alignment_against_ground_truth(simulated) -> None:
-    from uvbrdf.capture.simulate import GroundTruth
+    from uvbrdf.capture.simulator.simulate import GroundTruth
 
     d, st = simulated
     gt = GroundTruth.load(d / "gt.npz")
@@ -277,7 +277,7 @@ def test_alignment_against_ground_truth(simulated) -> None:
 def test_rectified_photo_matches_a_direct_render(simulated) -> None:
     """Rectified intensities of the paper margin follow the irradiance model of the stack."""
     d, st = simulated
-    from uvbrdf.capture.align import rectification_grid, rectify_photo
+    from uvbrdf.capture.alignment.align import rectification_grid, rectify_photo
 
     cap = read_capture(d)
     lay = cap.target
@@ -415,7 +415,7 @@ def test_self_calibration_without_camera(simulated, tmp_path: Path) -> None:
 def test_intrinsics_from_exif_of_jpeg_photos(tmp_path: Path) -> None:
     from PIL import Image
 
-    from uvbrdf.capture.align import _intrinsics
+    from uvbrdf.capture.alignment.align import _intrinsics
 
     (tmp_path / "photos").mkdir()
     for i in range(2):

@@ -15,8 +15,8 @@ from uvbrdf.apply import edit, relight, traits
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import CookTorrance
 from uvbrdf.brdf.tabulated import TabulatedBRDF
-from uvbrdf.capture.scene import make_scene, normals_from_height
-from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.simulator.scene import make_scene, normals_from_height
+from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.core import TRAITS, load_library
 from uvbrdf.surface import mesh as export

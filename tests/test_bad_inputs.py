@@ -69,12 +69,12 @@ def base(tmp_path_factory: pytest.TempPathFactory) -> Base:
 
 def _write_capture(d: Path, n: int, kind: str = "rectified", grey: bool = False,
                    below: bool = False) -> Path:
-    from uvbrdf.capture.capture_io import write_capture
+    from uvbrdf.capture.files.capture_io import write_capture
 
     rng = np.random.default_rng(0)
     if kind == "photos":
         imgs = [np.full((48, 64, 3), 0.3, np.float32) for _ in range(n)]
-        from uvbrdf.capture.target import default_layout
+        from uvbrdf.capture.printed_target.target import default_layout
 
         return write_capture(d, imgs, target=default_layout("A4"))
     imgs = [rng.uniform(0.05, 0.5, (8, 8, 3)).astype(np.float32) for _ in range(n)]
@@ -824,8 +824,8 @@ def _zip_without_h5(w: Path) -> Path:
 def _call(name: str, w: Path) -> Any:
     from uvbrdf.brdf.merl import read_merl
     from uvbrdf.brdf.nbrdf import read_nbrdf_zip
+    from uvbrdf.capture.printed_target.target import TargetLayout
     from uvbrdf.capture.stack import AlignedStack
-    from uvbrdf.capture.target import TargetLayout
     from uvbrdf.common.npzio import load_npz
     from uvbrdf.sampling.identify import fit_univariate
     from uvbrdf.svbrdf.result import Reconstruction
@@ -1106,8 +1106,8 @@ def test_init_refuses_when_too_few_photos_can_be_read(tmp_path: Path,
 def test_run_stops_early_when_the_first_photos_show_no_board(tmp_path: Path,
                                                              capsys: pytest.CaptureFixture[str]
                                                              ) -> None:
-    from uvbrdf.capture.capture_io import write_capture
-    from uvbrdf.capture.target import default_layout
+    from uvbrdf.capture.files.capture_io import write_capture
+    from uvbrdf.capture.printed_target.target import default_layout
 
     imgs = [np.full((240, 320, 3), 0.002, np.float32) for _ in range(8)]   # a dark room
     cap = write_capture(tmp_path / "cap", imgs, target=default_layout("A4"))

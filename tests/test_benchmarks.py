@@ -15,8 +15,8 @@ import pytest
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import CookTorrance, Lambert
-from uvbrdf.capture.scene import make_scene
-from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.simulator.scene import make_scene
+from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import capture_theta_d_max
 from uvbrdf.library.core import Library
 from uvbrdf.svbrdf.cross_validation import (

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import uvbrdf.capture.capture_io as cio
-import uvbrdf.capture.photo_io as photo_io
-from uvbrdf.capture.capture_io import (
+import uvbrdf.capture.files.capture_io as cio
+import uvbrdf.capture.files.photo_io as photo_io
+from uvbrdf.capture.files.capture_io import (
     CameraModel,
     intrinsics_from_exif,
     parse_exif_jpeg,
@@ -21,7 +21,7 @@ from uvbrdf.capture.capture_io import (
     write_capture,
     write_photo,
 )
-from uvbrdf.capture.target import default_layout
+from uvbrdf.capture.printed_target.target import default_layout
 from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear
 from uvbrdf.errors import UvbrdfError
 
@@ -326,7 +326,7 @@ def test_malformed_capture_json(tmp_path: Path) -> None:
 def test_schema_ships_with_the_package() -> None:
     from importlib import resources
 
-    p = resources.files("uvbrdf.capture").joinpath("capture_schema.json")
+    p = resources.files("uvbrdf.capture.files").joinpath("capture_schema.json")
     s = json.loads(p.read_text())
     assert s["properties"]["format"]["const"] == cio.CAPTURE_FORMAT
     assert set(cio.ENCODINGS) <= set(s["properties"]["encoding"]["enum"])

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.capture.chunked import (
+from uvbrdf.capture.alignment.chunked import (
     ChunkedStack,
     ChunkedStackWriter,
     align_capture_chunked,
@@ -24,7 +24,7 @@ from uvbrdf.errors import UvbrdfError
 
 
 def _library():
-    from uvbrdf.capture.scene import _toy_library
+    from uvbrdf.capture.simulator.scene import _toy_library
 
     return _toy_library(4)
 
@@ -32,8 +32,8 @@ def _library():
 @pytest.fixture(scope="module")
 def small_stack() -> AlignedStack:
     """24 x 24 pixels, 8 photos, simulated on the sample grid."""
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_rectified_stack
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 
     lib = _library()
     scene = make_scene("embossed", lib, size_mm=12, resolution=24, seed=1)
@@ -132,8 +132,8 @@ def test_streamed_writing_memory_does_not_grow_with_photos(tmp_path: Path) -> No
 
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_capture
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_capture
 
     lib = _library()
     scene = make_scene("embossed", lib, resolution=16, seed=0)
@@ -143,7 +143,7 @@ def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_streamed_alignment_equals_align_capture(capture: Path, tmp_path: Path) -> None:
-    from uvbrdf.capture.align import align_capture
+    from uvbrdf.capture.alignment.align import align_capture
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
@@ -159,8 +159,8 @@ def test_streamed_alignment_equals_align_capture(capture: Path, tmp_path: Path) 
 
 
 def test_streamed_rectified_capture_equals_align_rectified(tmp_path: Path) -> None:
-    from uvbrdf.capture.align import align_rectified
-    from uvbrdf.capture.capture_io import write_capture
+    from uvbrdf.capture.alignment.align import align_rectified
+    from uvbrdf.capture.files.capture_io import write_capture
 
     rng = np.random.default_rng(0)
     imgs = [rng.uniform(0.0, 1.0, (12, 10, 3)).astype(np.float32) for _ in range(5)]

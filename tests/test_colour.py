@@ -62,7 +62,7 @@ def test_exposure_and_tonemap() -> None:
 
 def test_the_chapters_old_names_are_the_same_functions() -> None:
     from uvbrdf.brdf import render
-    from uvbrdf.capture import capture_io
+    from uvbrdf.capture.files import capture_io
 
     assert render.auto_exposure is percentile_exposure and render.tonemap is tonemap
     assert render.linear_to_srgb8 is linear_to_srgb8

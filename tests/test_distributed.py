@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.capture.chunked import align_capture_chunked, write_chunked_stack
+from uvbrdf.capture.alignment.chunked import align_capture_chunked, write_chunked_stack
 from uvbrdf.common.tasks import connect, run_tasks, worker_count
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.tiled import reconstruct_tiled, tiles_done
 
 
 def _library():
-    from uvbrdf.capture.scene import _toy_library
+    from uvbrdf.capture.simulator.scene import _toy_library
 
     return _toy_library(4)
 
@@ -33,8 +33,8 @@ def _rec_bytes(res, path: Path) -> dict[str, bytes]:
 
 
 def test_two_worker_cluster_equals_the_in_process_run(client, tmp_path: Path) -> None:
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_rectified_stack
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 
     assert worker_count(client) == 2
     lib = _library()
@@ -58,8 +58,8 @@ def test_two_worker_cluster_equals_the_in_process_run(client, tmp_path: Path) ->
 
 
 def test_streamed_alignment_on_the_cluster_equals_the_loop(client, tmp_path: Path) -> None:
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_capture
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_capture
 
     lib = _library()
     scene = make_scene("embossed", lib, resolution=16, seed=0)

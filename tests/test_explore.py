@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from uvbrdf.apply import explore
-from uvbrdf.capture.scene import make_scene
-from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.simulator.scene import make_scene
+from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf.pipeline import reconstruct

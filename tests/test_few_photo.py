@@ -8,7 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.capture.fewphoto_scenes import SCENES, fewphoto_scene, novel_lights, render_truth
+from uvbrdf.capture.simulator.fewphoto_scenes import (
+    SCENES,
+    fewphoto_scene,
+    novel_lights,
+    render_truth,
+)
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import relative_rmse
 from uvbrdf.errors import UvbrdfError
@@ -268,7 +273,7 @@ def photo_subset_many(st: AlignedStack) -> AlignedStack:
 
 
 def test_n_valid_counts_valid_photos_and_survives_save(tmp_path):
-    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     from uvbrdf.svbrdf.few_photo import MIN_OBSERVATIONS, FewPhotoModel, fit_level
     st, _ = fewphoto_scene("tile", resolution=12, seed=0)
     st.valid[:, :3, :3] = False                 # a corner no photo sees validly

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
 from uvbrdf.capture.stack import AlignedStack, photo_subset
 from uvbrdf.common.metrics import heldout_scaled_error
 from uvbrdf.svbrdf.baseline import fit_baseline

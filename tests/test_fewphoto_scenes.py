@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uvbrdf.capture.fewphoto_scenes import (
+from uvbrdf.capture.image_formation import flash_falloff
+from uvbrdf.capture.simulator.fewphoto_scenes import (
     ALL_SCENES,
     SCENES,
     _camera_frames,
@@ -13,7 +14,6 @@ from uvbrdf.capture.fewphoto_scenes import (
     render_truth,
     under_observed_fraction,
 )
-from uvbrdf.capture.image_formation import flash_falloff
 from uvbrdf.common.metrics import relative_rmse
 from uvbrdf.errors import UvbrdfError
 

@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from uvbrdf.capture import intake
-from uvbrdf.capture.capture_io import (
+from uvbrdf.capture.files.capture_io import (
     intrinsics_from_exif,
     linear_to_srgb,
     read_capture,
     read_exif,
 )
-from uvbrdf.capture.intake import apply_orientation, init_capture, list_photos, load_photo
-from uvbrdf.capture.target import albedo_at, default_layout
+from uvbrdf.capture.ingest import intake
+from uvbrdf.capture.ingest.intake import apply_orientation, init_capture, list_photos, load_photo
+from uvbrdf.capture.printed_target.target import albedo_at, default_layout
 from uvbrdf.cli.main import main
 from uvbrdf.errors import UvbrdfError
 
@@ -102,7 +102,7 @@ def _quiet(**kw: object) -> dict[str, object]:
 
 # -- photos -----------------------------------------------------------------------------------
 def test_jpeg_photos_to_capture_and_alignment(page, tmp_path: Path) -> None:
-    from uvbrdf.capture.align import align_capture
+    from uvbrdf.capture.alignment.align import align_capture
 
     src = _jpegs(tmp_path / "phone", [_view(page, c) for c in VIEWS])
     out = init_capture(tmp_path / "phone", tmp_path / "cap", flash_offset=[0.008, -0.002, 0],
@@ -429,8 +429,8 @@ def test_readme_scanning_commands_run(page, tmp_path: Path, monkeypatch: pytest.
     import re
     import shlex
 
-    from uvbrdf.capture.calibrate import Calibration, write_intrinsics
-    from uvbrdf.capture.capture_io import CameraModel
+    from uvbrdf.capture.alignment.calibrate import Calibration, write_intrinsics
+    from uvbrdf.capture.files.capture_io import CameraModel
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     section = readme.split("## Scanning your own material", 1)[1].split("\n## ", 1)[0]
@@ -516,7 +516,7 @@ def test_dng_photos_are_linear_and_upright(tmp_path: Path) -> None:
 
 def test_calibrate_from_photos_of_the_printed_target(page, tmp_path: Path) -> None:
     """`uvbrdf calibrate --board target`: the target's four boards give the intrinsics."""
-    from uvbrdf.capture.calibrate import calibrate_camera
+    from uvbrdf.capture.alignment.calibrate import calibrate_camera
 
     d = tmp_path / "views"
     d.mkdir()

@@ -6,14 +6,17 @@ from pathlib import Path
 
 import pytest
 
+import uvbrdf.capture
 from uvbrdf.layers import (
     LAYERS,
+    ROOMS,
     import_graph,
     layer_of,
     may_import,
     module_imports,
     module_name,
     private_imports,
+    room_of,
 )
 
 PKG = Path(__file__).resolve().parents[1] / "uvbrdf"
@@ -25,6 +28,19 @@ MODULES = sorted(p for p in PKG.rglob("*.py"))
 def test_every_module_is_in_a_layer():
     for path in MODULES:
         layer_of(module_name(path, PKG.parent))  # raises for a module in no layer
+        room_of(module_name(path, PKG.parent))  # raises for a sub-package that is no room
+
+
+def test_the_capture_rooms_are_its_sub_packages():
+    """uvbrdf.layers.ROOMS (the order) and uvbrdf.capture.ROOM_MODULES (what each room holds,
+    for the former addresses) name the same rooms, and each room holds exactly its files."""
+    assert tuple(uvbrdf.capture.ROOM_MODULES) == ROOMS["capture"]
+    subpackages = sorted(p.parent.name for p in (PKG / "capture").glob("*/__init__.py"))
+    assert subpackages == sorted(ROOMS["capture"])
+    for room, modules in uvbrdf.capture.ROOM_MODULES.items():
+        files = {p.stem for p in (PKG / "capture" / room).glob("*.py")} - {"__init__"}
+        assert files == set(modules), room
+        assert not any((PKG / "capture" / f"{m}.py").exists() for m in modules), room
 
 
 def test_every_layer_is_a_subpackage():
@@ -53,6 +69,50 @@ def test_the_checker_catches_a_downstream_import(tmp_path):
     assert may_import("uvbrdf.cli.main", "uvbrdf.apply.traits")
 
 
+def test_the_checker_catches_an_import_from_a_later_room(tmp_path):
+    pkg = tmp_path / "uvbrdf" / "capture" / "files"
+    pkg.mkdir(parents=True)
+    bad = pkg / "bad.py"
+    bad.write_text("def f():\n    from ..alignment.align import align_capture\n")
+    (name,) = [n for _, n in module_imports(bad, tmp_path)]
+    assert name == "uvbrdf.capture.alignment.align"
+    assert not may_import(module_name(bad, tmp_path), name)
+    assert may_import(name, module_name(bad, tmp_path))
+    assert not may_import("uvbrdf.capture.geometry", "uvbrdf.capture.printed_target.target")
+    assert may_import("uvbrdf.capture.printed_target.target", "uvbrdf.capture.geometry")
+    assert may_import("uvbrdf.svbrdf.pipeline", "uvbrdf.capture.simulator.simulate")
+    with pytest.raises(ValueError, match="no room"):
+        room_of("uvbrdf.capture.elsewhere.x")
+
+
+#: the folders whose code must use the modules' current addresses (notebooks/ follow)
+CODE = [PKG, PKG.parent / "tests", PKG.parent / "benchmarks", PKG.parent / "tools"]
+
+
+def test_no_code_imports_a_former_address():
+    """The package, its tests, benchmarks and tools import the moved capture modules from their
+    rooms; the former addresses are for users' code, for one release."""
+    bad = []
+    for folder in CODE:
+        for path in sorted(folder.rglob("*.py")):
+            bad += [f"{path.relative_to(PKG.parent)}:{line}: {name}"
+                    for line, name in module_imports(path, PKG.parent)
+                    if name in uvbrdf.capture.MOVED]
+    assert not bad, "former addresses imported: " + "; ".join(bad)
+
+
+@pytest.mark.parametrize("old", sorted(uvbrdf.capture.MOVED))
+def test_a_former_address_is_the_moved_module_with_a_warning(old):
+    import importlib
+    import sys
+
+    new = importlib.import_module(uvbrdf.capture.MOVED[old])
+    sys.modules.pop(old, None)  # as in a fresh process, where the first import warns
+    with pytest.warns(DeprecationWarning, match=f"{old} has moved to {new.__name__}"):
+        assert importlib.import_module(old) is new
+    assert new.__spec__.name == new.__name__  # the module keeps its own spec
+
+
 def test_architecture_module_table_is_current():
     """docs/architecture.md lists every module, as tools/import_graph.py generates it."""
     import subprocess
@@ -70,8 +130,9 @@ PRIVATE_IMPORTS_PENDING = {
     ("apply/report_sections.py", "display8"), ("apply/report_sections.py", "imshow_map"),
     ("apply/report_sections.py", "map_axes"), ("apply/report_sections.py", "_p"),
     ("apply/report_sections.py", "percentile_or"),
-    ("capture/rectify.py", "_sample"),
-    ("capture/simulate.py", "_heightfield_hits"), ("capture/simulate.py", "_Texture"),
+    ("capture/alignment/rectify.py", "_sample"),
+    ("capture/simulator/simulate.py", "_heightfield_hits"),
+    ("capture/simulator/simulate.py", "_Texture"),
     ("sampling/identify.py", "_floor_limit"), ("sampling/identify.py", "_line"),
     ("sampling/identify.py", "_SLICES"), ("sampling/identify.py", "_TINY"),
     ("sampling/identify.py", "_check_batch"), ("sampling/identify.py", "_check_theta_d"),

@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from uvbrdf.capture.align import align_capture
-from uvbrdf.capture.capture_io import read_capture, read_photo, write_capture
-from uvbrdf.capture.materialgan import import_materialgan, read_materialgan
+from uvbrdf.capture.alignment.align import align_capture
+from uvbrdf.capture.files.capture_io import read_capture, read_photo, write_capture
+from uvbrdf.capture.files.materialgan import import_materialgan, read_materialgan
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.pipeline import is_calibrated
@@ -198,7 +198,7 @@ def test_16bit_png_with_an_8bit_encoding_warns(tmp_path: Path) -> None:
 
     p = tmp_path / "a.png"
     cv2.imwrite(str(p), np.full((2, 2, 3), 30000, np.uint16))
-    from uvbrdf.capture import photo_io
+    from uvbrdf.capture.files import photo_io
 
     photo_io._DEEP_WARNED.clear()
     with pytest.warns(UserWarning, match="16-bit image with encoding 'srgb8'"):

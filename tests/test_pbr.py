@@ -16,8 +16,8 @@ from uvbrdf.brdf.coords import half_diff_to_dirs
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import GGX
 from uvbrdf.brdf.tabulated import TabulatedBRDF
-from uvbrdf.capture.scene import make_scene
-from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.simulator.scene import make_scene
+from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.core import load_library
 from uvbrdf.surface.mesh import pbr_maps

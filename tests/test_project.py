@@ -74,7 +74,7 @@ def test_core_library_imports_without_the_notebook_and_test_extras() -> None:
         "            raise ImportError('blocked: ' + name)\n"
         "sys.meta_path.insert(0, Block())\n"
         "import uvbrdf, uvbrdf.cli.main, uvbrdf.svbrdf.pipeline, uvbrdf.apply.run\n"
-        "import uvbrdf.apply.explore, uvbrdf.apply.gltf, uvbrdf.capture.intake\n"
+        "import uvbrdf.apply.explore, uvbrdf.apply.gltf, uvbrdf.capture.ingest.intake\n"
         "print(uvbrdf.reconstruct.__module__)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT)

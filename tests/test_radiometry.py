@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.capture.radiometry import (
+from uvbrdf.capture.alignment.radiometry import (
     ResponseCurve,
     exposures_from_exif,
     flash_falloff_from_greycard,
@@ -138,7 +138,7 @@ def test_flash_falloff_synthetic() -> None:
 def test_flash_falloff_real_greycard(shared_dir: Path) -> None:
     p = _phone(shared_dir) / "greycard_low.jpg"
     img = read_bracket([p])[0]
-    from uvbrdf.capture.capture_io import read_exif
+    from uvbrdf.capture.files.capture_io import read_exif
 
     f35 = read_exif(p)["focal_35mm"]
     fit = flash_falloff_from_greycard(img, focal_35mm=f35)

@@ -7,8 +7,8 @@ import pytest
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import GGX, CookTorrance, Lambert
-from uvbrdf.capture.scene import make_scene
-from uvbrdf.capture.simulate import simulate_rectified_stack
+from uvbrdf.capture.simulator.scene import make_scene
+from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.core import TRAITS, Library

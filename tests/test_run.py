@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from uvbrdf.apply.run import DEFAULT_STAGES, RunOptions, Stage, holdout_indices, run_capture
-from uvbrdf.capture.fewphoto_scenes import write_fewphoto_capture
+from uvbrdf.capture.simulator.fewphoto_scenes import write_fewphoto_capture
 from uvbrdf.cli.main import main
 from uvbrdf.errors import UvbrdfError
 
@@ -28,7 +28,7 @@ EXPECTED = ["report.html", "run.json", "stack.npz", "reconstruction.npz",
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory):
     """Ten raw 480 x 360 photos of the target and a sample (simulated, with ground truth)."""
-    from uvbrdf.capture.simulate import simulate_capture
+    from uvbrdf.capture.simulator.simulate import simulate_capture
     from uvbrdf.library.core import load_library
 
     lib = load_library("synthetic", "coarse", progress=False)

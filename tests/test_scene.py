@@ -10,7 +10,7 @@ import pytest
 
 from uvbrdf.brdf import models
 from uvbrdf.brdf.grid import Grid
-from uvbrdf.capture.scene import (
+from uvbrdf.capture.simulator.scene import (
     SCENE_PRESETS,
     Scene,
     default_scene,

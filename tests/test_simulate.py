@@ -12,10 +12,11 @@ import pytest
 
 from uvbrdf.brdf import models
 from uvbrdf.brdf.grid import Grid
-from uvbrdf.capture.capture_io import read_capture
-from uvbrdf.capture.scene import Scene, make_scene
+from uvbrdf.capture.files.capture_io import read_capture
+from uvbrdf.capture.printed_target.target import default_layout
 from uvbrdf.capture.shading import geometry_at
-from uvbrdf.capture.simulate import (
+from uvbrdf.capture.simulator.scene import Scene, make_scene
+from uvbrdf.capture.simulator.simulate import (
     FLASH_POWER,
     PHONE_DISTORTION,
     CameraRenderer,
@@ -30,7 +31,6 @@ from uvbrdf.capture.simulate import (
     simulate_rectified_stack,
 )
 from uvbrdf.capture.stack import AlignedStack
-from uvbrdf.capture.target import default_layout
 from uvbrdf.errors import UvbrdfError
 
 WHITE = 0.5

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uvbrdf.brdf.microfacet import beckmann_ndf
-from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.baseline import fit_baseline
 

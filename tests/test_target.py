@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.capture.target import (
+from uvbrdf.capture.printed_target.target import (
     OUTLINE_MM,
     PAPER_SIZES_MM,
     PRINT_MARGIN_MM,
@@ -201,8 +201,8 @@ def test_write_target_physical_size(tmp_path: Path) -> None:
 def test_charuco_layout_matches_opencv() -> None:
     import cv2
 
-    from uvbrdf.capture.align import detect_charuco
-    from uvbrdf.capture.target import charuco_board
+    from uvbrdf.capture.alignment.align import detect_charuco
+    from uvbrdf.capture.printed_target.target import charuco_board
 
     lay = default_layout("A4", charuco=True)
     ids = [int(i) for b in lay.boards for i in charuco_board(b).getIds()]
@@ -223,7 +223,7 @@ def test_charuco_layout_matches_opencv() -> None:
         found += len(r[1]) == bb.n_corners
     assert found == 4
     assert cv2.aruco.DICT_6X6_250 is not None
-    from uvbrdf.capture.align import detect_boards
+    from uvbrdf.capture.alignment.align import detect_boards
 
     page = render_target(lay, dpi=200, supersample=3)
     det = detect_boards(page, lay)  # ChArUco layouts are detected by marker ids
@@ -251,7 +251,7 @@ def test_cli_target(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def _annotation_texts(lay: TargetLayout) -> str:
-    from uvbrdf.capture.target import _annotations
+    from uvbrdf.capture.printed_target.target import _annotations
 
     return " | ".join(e["s"] for e in _annotations(lay) if e["kind"] == "text")
 
@@ -259,7 +259,7 @@ def _annotation_texts(lay: TargetLayout) -> str:
 @pytest.mark.parametrize("paper, charuco", [("A4", False), ("Letter", False), ("A5", False),
                                             ("A4", True)])
 def test_annotations_are_printed_outside_boards_and_window(paper: str, charuco: bool) -> None:
-    from uvbrdf.capture.target import _annotations
+    from uvbrdf.capture.printed_target.target import _annotations
 
     lay = default_layout(paper, charuco=charuco)
     kinds = [e["kind"] for e in _annotations(lay)]
@@ -286,7 +286,7 @@ def test_annotations_are_printed_outside_boards_and_window(paper: str, charuco: 
 
 
 def test_annotated_page_still_detects_and_scale_bar_is_true_to_size() -> None:
-    from uvbrdf.capture.align import detect_boards
+    from uvbrdf.capture.alignment.align import detect_boards
 
     lay = default_layout("A5")  # the tightest page: its scale bar runs beside the window
     page = np.minimum(render_target(lay, dpi=100), render_annotations(lay, dpi=100))
@@ -295,7 +295,7 @@ def test_annotated_page_still_detects_and_scale_bar_is_true_to_size() -> None:
     lay = default_layout("A4")
     dpi = 400
     ann = render_annotations(lay, dpi=dpi)
-    from uvbrdf.capture.target import _annotations
+    from uvbrdf.capture.printed_target.target import _annotations
 
     bar = next(e for e in _annotations(lay) if e["kind"] == "scale")
     assert bar["length"] == 100 and not bar["vertical"]

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uvbrdf.capture.chunked import write_chunked_stack
+from uvbrdf.capture.alignment.chunked import write_chunked_stack
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.tiled import plan_tiles, reconstruct_tiled, tiles_done
@@ -24,7 +24,7 @@ FAST = {"k": 2, "regularization": 0.0, "workers": 1}
 
 
 def _library():
-    from uvbrdf.capture.scene import _toy_library
+    from uvbrdf.capture.simulator.scene import _toy_library
 
     return _toy_library(4)
 
@@ -32,8 +32,8 @@ def _library():
 @pytest.fixture(scope="module")
 def chunked(tmp_path_factory: pytest.TempPathFactory) -> tuple[AlignedStack, Path]:
     """24 x 24 pixels, 8 photos of the toy library, as a chunked stack in chunks of 12."""
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_rectified_stack
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 
     lib = _library()
     scene = make_scene("embossed", lib, size_mm=12, resolution=24, seed=1)

@@ -8,6 +8,10 @@ A module may import from its own layer and from the layers before it, never from
 True
 >>> layer_of("uvbrdf.svbrdf.kernel")
 'svbrdf'
+
+A layer may hold rooms (sub-packages, :data:`ROOMS`) in an order of their own, checked the same
+way: ``uvbrdf.capture`` is the forward model at the top, then the target, the files, alignment,
+intake and the simulator.
 """
 
 from __future__ import annotations
@@ -23,6 +27,16 @@ LAYERS: tuple[str, ...] = (
 
 #: top-level modules of ``uvbrdf`` that sit below every layer
 BASE_MODULES: tuple[str, ...] = ("errors", "layers")
+
+#: the rooms (sub-packages) of a layer, upstream first. Within such a layer the same rule holds one
+#: level down: a module in a room imports from its own room, the rooms before it and the layer's
+#: top-level modules; a top-level module imports from no room. Every sub-package of the layer is
+#: a room. (capture: the forward model, geometry and stack at the top; the printed target; the
+#: capture's files, which name the target; alignment; intake, which keeps the photos alignment can
+#: use; the simulator, which renders the target and writes files.)
+ROOMS: dict[str, tuple[str, ...]] = {
+    "capture": ("printed_target", "files", "alignment", "ingest", "simulator"),
+}
 
 
 def layer_of(module: str) -> str:
@@ -52,14 +66,42 @@ def layer_of(module: str) -> str:
     return parts[1]
 
 
+def room_of(module: str) -> str | None:
+    """The room of a layer with rooms (:data:`ROOMS`) a dotted module name is in; None for the
+    layer's package and top-level modules, and for every module of a layer without rooms.
+
+    Examples
+    --------
+    >>> room_of("uvbrdf.capture.alignment.pose")
+    'alignment'
+    >>> room_of("uvbrdf.capture.image_formation") is None
+    True
+    """
+    layer = layer_of(module)
+    parts = module.split(".")
+    if layer not in ROOMS or len(parts) < 4:
+        return None
+    if parts[2] not in ROOMS[layer]:
+        raise ValueError(f"room_of: {module!r} is in no room of {layer!r}; add it to "
+                         "uvbrdf.layers.ROOMS")
+    return parts[2]
+
+
 def may_import(importer: str, imported: str) -> bool:
-    """Whether module ``importer`` may import module ``imported`` under the layer rule.
+    """Whether module ``importer`` may import module ``imported`` under the layer rule (and,
+    within a layer with rooms, the room rule).
 
     Examples
     --------
     >>> may_import("uvbrdf.svbrdf.pipeline", "uvbrdf.capture.stack")
     True
     >>> may_import("uvbrdf.capture.stack", "uvbrdf.svbrdf.result")
+    False
+    >>> may_import("uvbrdf.capture.simulator.simulate", "uvbrdf.capture.alignment.pose")
+    True
+    >>> may_import("uvbrdf.capture.alignment.pose", "uvbrdf.capture.simulator.hand_held")
+    False
+    >>> may_import("uvbrdf.capture.stack", "uvbrdf.capture.files.capture_io")
     False
     """
     a, b = layer_of(importer), layer_of(imported)
@@ -71,6 +113,10 @@ def may_import(importer: str, imported: str) -> bool:
         return False
     if a == "package":
         return True
+    if a == b and a in ROOMS:
+        ra, rb = room_of(importer), room_of(imported)
+        rank = {None: -1, **{r: i for i, r in enumerate(ROOMS[a])}}
+        return rank[rb] <= rank[ra]
     return LAYERS.index(b) <= LAYERS.index(a)
 
 

@@ -61,8 +61,8 @@ def pixel_observations(stack: AlignedStack, result: Reconstruction, row: int, co
     Examples
     --------
     >>> from uvbrdf.library.core import load_library
-    >>> from uvbrdf.capture.scene import make_scene
-    >>> from uvbrdf.capture.simulate import simulate_rectified_stack
+    >>> from uvbrdf.capture.simulator.scene import make_scene
+    >>> from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
     >>> from uvbrdf.svbrdf.pipeline import reconstruct
     >>> lib = load_library("synthetic", "coarse", progress=False)
     >>> scene = make_scene("flat", lib, size_mm=10, resolution=8, seed=0,

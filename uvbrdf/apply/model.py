@@ -94,7 +94,7 @@ class FewPhotoResult(HoldsCaptureGeometry):
 
     Examples
     --------
-    >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     >>> from uvbrdf.svbrdf.few_photo import fit_level
     >>> st, _ = fewphoto_scene("lid", resolution=12, seed=0)
     >>> r = FewPhotoResult(fit_level(st, "baseline"), st.capture_geometry)
@@ -160,7 +160,7 @@ def export_scale(model: FewPhotoModel) -> float:
 
     Examples
     --------
-    >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     >>> from uvbrdf.svbrdf.few_photo import fit_level
     >>> st, _ = fewphoto_scene("card", resolution=12, seed=0)
     >>> export_scale(fit_level(st, "segments")) > 0
@@ -234,7 +234,7 @@ def gltf_maps(rec: Any, progress: bool = False) -> dict[str, NDArray[np.float32]
 
     Examples
     --------
-    >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     >>> from uvbrdf.svbrdf.few_photo import fit_level
     >>> st, _ = fewphoto_scene("card", resolution=12, seed=0)
     >>> m = gltf_maps(FewPhotoResult(fit_level(st, "segments"), st.capture_geometry))
@@ -261,7 +261,7 @@ def model_traits(rec: Any, library: Any) -> NDArray[np.float32]:
 
     Examples
     --------
-    >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     >>> from uvbrdf.svbrdf.few_photo import fit_level
     >>> st, _ = fewphoto_scene("tile", resolution=12, seed=0)
     >>> t = model_traits(FewPhotoResult(fit_level(st, "segments"), st.capture_geometry), None)

@@ -48,7 +48,7 @@ def few_photo_materials_section(rec: Any) -> str:
     Examples
     --------
     >>> from uvbrdf.apply.model import FewPhotoResult
-    >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     >>> from uvbrdf.svbrdf.few_photo import fit_level
     >>> st, _ = fewphoto_scene("card", resolution=12, seed=0)
     >>> s = few_photo_materials_section(FewPhotoResult(fit_level(st, "segments"),
@@ -139,7 +139,7 @@ def few_photo_choice_section(rec: Any) -> str:
     Examples
     --------
     >>> from uvbrdf.apply.model import FewPhotoResult
-    >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     >>> from uvbrdf.svbrdf.few_photo import fit_few_photo
     >>> st, _ = fewphoto_scene("card", resolution=12, seed=0)
     >>> s = few_photo_choice_section(FewPhotoResult(fit_few_photo(st, cv_pixels=12),

@@ -83,7 +83,7 @@ def contact_sheet_section(capture_dir: str | Path, stack: Any,
     --------
     >>> # see tests/test_report.py
     """
-    from uvbrdf.capture.capture_io import read_capture
+    from uvbrdf.capture.files.capture_io import read_capture
 
     cap = read_capture(capture_dir)
     kept = set(stack.meta.get("photos", []))
@@ -133,8 +133,8 @@ def detections_section(capture_dir: str | Path, stack: Any, n: int = 3) -> str:
     """
     import matplotlib.pyplot as plt
 
-    from uvbrdf.capture.align import detect_boards
-    from uvbrdf.capture.capture_io import read_capture
+    from uvbrdf.capture.alignment.align import detect_boards
+    from uvbrdf.capture.files.capture_io import read_capture
 
     cap = read_capture(capture_dir)
     if cap.kind != "photos" or cap.target is None:

@@ -278,7 +278,7 @@ def ground_truth_oracle(rec: Any, stack: Any, capture_dir: Path, library: Any) -
     """
     import dataclasses
 
-    from uvbrdf.capture.simulate import GroundTruth
+    from uvbrdf.capture.simulator.simulate import GroundTruth
 
     p = Path(capture_dir) / "gt.npz"
     if not p.is_file():
@@ -332,7 +332,7 @@ def stage_init(ctx: RunContext) -> None:
     if (ctx.source / "capture.json").is_file():
         ctx.capture_dir = ctx.source
         return
-    from uvbrdf.capture.intake import init_capture
+    from uvbrdf.capture.ingest.intake import init_capture
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -363,14 +363,14 @@ def stage_export(ctx: RunContext) -> None:
 def stage_align(ctx: RunContext) -> None:
     """Boards -> poses -> aligned stack (reads ``ctx.capture_dir`` or ``ctx.source``; writes
     ``stack.npz``, sets ``ctx.stack``)."""
-    from uvbrdf.capture.align import align_capture
+    from uvbrdf.capture.alignment.align import align_capture
 
     cap = ctx.capture_dir if ctx.capture_dir is not None else ctx.source
     if not (Path(cap) / "capture.json").is_file():
         raise UvbrdfError(f"{cap}: no capture.json; describe the photos in a capture.json "
                           "(README, 'Capture directory format')")
     ctx.capture_dir = Path(cap)
-    from uvbrdf.capture.intake import capture_warnings, stop_without_boards
+    from uvbrdf.capture.ingest.intake import capture_warnings, stop_without_boards
 
     ctx.numbers["capture_warnings"] = capture_warnings(ctx.capture_dir)
     stop_without_boards(ctx.capture_dir)

@@ -194,7 +194,7 @@ def scene_trait_maps(abundances: ArrayLike, material_names: Sequence[str], libra
 
     Examples
     --------
-    >>> from uvbrdf.capture.scene import _toy_library
+    >>> from uvbrdf.capture.simulator.scene import _toy_library
     >>> lib = _toy_library(2)
     >>> lib.traits = ["fabric+diffuse-paint", "acrylic+plastic"]
     >>> c = np.zeros((1, 2, 2)); c[0, 0, 0] = 1; c[0, 1, 1] = 1

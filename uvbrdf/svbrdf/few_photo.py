@@ -144,7 +144,7 @@ class FewPhotoModel:
 
         Examples
         --------
-        >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+        >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
         >>> st, _ = fewphoto_scene("lid", resolution=12, seed=0)
         >>> m = fit_level(st, "baseline")
         >>> m.render(st.camera_positions[0], st.light_positions[0]).shape
@@ -183,7 +183,7 @@ class FewPhotoModel:
         Examples
         --------
         >>> import tempfile
-        >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+        >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
         >>> st, _ = fewphoto_scene("lid", resolution=10, seed=0)
         >>> p = fit_level(st, "baseline").save(Path(tempfile.mkdtemp()) / "m.npz")
         >>> FewPhotoModel.load(p).shape
@@ -277,7 +277,7 @@ def fit_level(stack: AlignedStack, level: str = "baseline", *, n_segments: int =
 
     Examples
     --------
-    >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     >>> st, _ = fewphoto_scene("card", resolution=12, seed=0)
     >>> int(fit_level(st, "segments").labels.max()) <= 2
     True
@@ -370,7 +370,7 @@ def fit_few_photo(
 
     Examples
     --------
-    >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     >>> st, _ = fewphoto_scene("tile", resolution=16, seed=0)
     >>> m = fit_few_photo(st, cv_pixels=16)
     >>> m.meta["chosen"] in LEVELS

@@ -101,7 +101,7 @@ def photo_data(stack: AlignedStack, saturation: float = VALIDITY.saturation) -> 
 
     Examples
     --------
-    >>> from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     >>> st, _ = fewphoto_scene("lid", resolution=8, seed=0)
     >>> photo_data(st).y.shape
     (9, 64, 3)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.simulate import GroundTruth
+from uvbrdf.capture.simulator.simulate import GroundTruth
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import relative_rmse, tonemapped_rmse
 from uvbrdf.errors import UvbrdfError

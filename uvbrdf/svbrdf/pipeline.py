@@ -265,8 +265,8 @@ def reconstruct(
 
     >>> from uvbrdf.brdf.grid import Grid
     >>> from uvbrdf.brdf.models import CookTorrance, Lambert
-    >>> from uvbrdf.capture.scene import make_scene
-    >>> from uvbrdf.capture.simulate import simulate_rectified_stack
+    >>> from uvbrdf.capture.simulator.scene import make_scene
+    >>> from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
     >>> from uvbrdf.library.core import Library
     >>> from uvbrdf.svbrdf.result import angular_error
     >>> g = Grid(16, 4, 4)

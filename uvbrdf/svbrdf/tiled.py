@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.chunked import ChunkedStack, open_chunked_stack
+from uvbrdf.capture.alignment.chunked import ChunkedStack, open_chunked_stack
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
 from uvbrdf.common.tasks import load_once, run_tasks
 from uvbrdf.errors import UvbrdfError
@@ -359,8 +359,8 @@ def reconstruct_tiled(
     >>> import tempfile
     >>> from uvbrdf.brdf.grid import Grid
     >>> from uvbrdf.brdf.models import CookTorrance, Lambert
-    >>> from uvbrdf.capture.scene import make_scene
-    >>> from uvbrdf.capture.simulate import simulate_rectified_stack
+    >>> from uvbrdf.capture.simulator.scene import make_scene
+    >>> from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
     >>> from uvbrdf.library.core import Library
     >>> g = Grid(16, 4, 4)
     >>> mats = [Lambert(albedo=(0.6, 0.2, 0.1)), CookTorrance(rho_d=0.1, F0=0.05, m=0.2)]

@@ -50,8 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from uvbrdf.capture.align import align_capture
-    from uvbrdf.capture.capture_io import read_capture
+    from uvbrdf.capture.alignment.align import align_capture
+    from uvbrdf.capture.files.capture_io import read_capture
     from uvbrdf.common.outputs import OutputTransaction
     from uvbrdf.errors import UvbrdfError
 
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_chunked(args: argparse.Namespace, out: Any, mm: float) -> int:
     """``--out S.zarr``: the streamed alignment into a chunked stack."""
-    from uvbrdf.capture.chunked import align_capture_chunked, is_chunked_stack
+    from uvbrdf.capture.alignment.chunked import align_capture_chunked, is_chunked_stack
     from uvbrdf.common.outputs import OutputTransaction
     from uvbrdf.common.tasks import connect
     from uvbrdf.errors import UvbrdfError

@@ -40,8 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from uvbrdf.capture.calibrate import calibrate_camera, write_intrinsics
-    from uvbrdf.capture.target_layout import TargetLayout, default_layout
+    from uvbrdf.capture.alignment.calibrate import calibrate_camera, write_intrinsics
+    from uvbrdf.capture.printed_target.target_layout import TargetLayout, default_layout
     from uvbrdf.errors import UvbrdfError
 
     if Path(args.out).is_dir():

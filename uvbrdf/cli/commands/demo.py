@@ -56,8 +56,8 @@ def demo_capture(lib: Any, n_photos: int, width: int, height: int, seed: int,
     Returns (folder, whether it came from the cache).  The folder is written under a temporary
     name and renamed, so an interrupted simulation never counts as cached.
     """
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_capture
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_capture
     from uvbrdf.library.data import cache_dir
 
     key = f"{lib.grid.shape[0]}x{lib.grid.shape[1]}x{lib.grid.shape[2]}-{n_photos}photos-" \
@@ -99,8 +99,8 @@ def _truth_stage(report: dict[str, Any], dictionary_name: str) -> Any:
         import matplotlib.pyplot as plt
 
         from uvbrdf.apply.report_html import extent_mm, figure_data_uri, img_tag, section
-        from uvbrdf.capture.align import alignment_errors
-        from uvbrdf.capture.simulate import GroundTruth
+        from uvbrdf.capture.alignment.align import alignment_errors
+        from uvbrdf.capture.simulator.simulate import GroundTruth
         from uvbrdf.capture.stack import photo_subset
         from uvbrdf.common.metrics import angular_error, relative_rmse
 
@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
     from uvbrdf.apply.run import RunOptions, Stage, run_capture
-    from uvbrdf.capture.simulate import GroundTruth, parse_size
+    from uvbrdf.capture.simulator.simulate import GroundTruth, parse_size
     from uvbrdf.errors import UvbrdfError
     from uvbrdf.library.core import load_library
     from uvbrdf.library.figure import library_figure

@@ -26,8 +26,8 @@ def run(args: argparse.Namespace) -> int:
     import warnings
     from pathlib import Path
 
-    from uvbrdf.capture.capture_io import read_capture
-    from uvbrdf.capture.materialgan import import_materialgan
+    from uvbrdf.capture.files.capture_io import read_capture
+    from uvbrdf.capture.files.materialgan import import_materialgan
     from uvbrdf.errors import UvbrdfError
 
     if Path(args.out).exists() and not Path(args.out).is_dir():

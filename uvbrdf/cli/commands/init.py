@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uvbrdf.capture.intake import init_capture
+    from uvbrdf.capture.ingest.intake import init_capture
 
     offset = None if args.flash_offset is None else [v * 1e-3 for v in args.flash_offset]
     with warnings.catch_warnings(record=True) as caught:

@@ -78,7 +78,7 @@ def add_tile_arguments(parser: argparse.ArgumentParser) -> None:
 def is_tiled(args: argparse.Namespace) -> bool:
     """Whether the arguments ask for the tiled reconstruction (a chunked input or a tile,
     worker or scheduler option)."""
-    from uvbrdf.capture.chunked import is_chunked_stack
+    from uvbrdf.capture.alignment.chunked import is_chunked_stack
 
     return (is_chunked_stack(args.input) or args.tile is not None or args.workers > 0
             or args.scheduler is not None)
@@ -97,7 +97,7 @@ def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedS
     from uvbrdf.errors import UvbrdfError
 
     if path.is_dir():
-        from uvbrdf.capture.chunked import is_chunked_stack, open_chunked_stack
+        from uvbrdf.capture.alignment.chunked import is_chunked_stack, open_chunked_stack
 
         if is_chunked_stack(path) or (path / "zarr.json").is_file():
             return open_chunked_stack(path)         # a foreign zarr store: its clear error
@@ -106,8 +106,8 @@ def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedS
                 return AlignedStack.load(path / "stack.npz")
             raise UvbrdfError(f"{path}: a directory must be a capture (holding capture.json) "
                               "or hold a stack.npz")
-        from uvbrdf.capture.align import align_capture
-        from uvbrdf.capture.capture_io import read_capture
+        from uvbrdf.capture.alignment.align import align_capture
+        from uvbrdf.capture.files.capture_io import read_capture
 
         from .align import check_align_budget
 

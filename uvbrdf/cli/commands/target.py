@@ -29,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from uvbrdf.capture.target import write_target
-    from uvbrdf.capture.target_layout import default_layout
+    from uvbrdf.capture.printed_target.target import write_target
+    from uvbrdf.capture.printed_target.target_layout import default_layout
     from uvbrdf.common.budget import check_bytes
     from uvbrdf.common.outputs import OutputTransaction
     from uvbrdf.errors import UvbrdfError

@@ -14,7 +14,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.target_layout import CHARUCO_DICTIONARY, OUTLINE_MM, Board, TargetLayout
+from uvbrdf.capture.printed_target.target_layout import (
+    CHARUCO_DICTIONARY,
+    OUTLINE_MM,
+    Board,
+    TargetLayout,
+)
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["charuco_board", "albedo_at", "inside_window", "white_points"]
@@ -35,7 +40,7 @@ def charuco_board(b: Board) -> Any:
 
     Examples
     --------
-    >>> from uvbrdf.capture.target_layout import default_layout
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> b = default_layout(charuco=True).board("TR")
     >>> cb = charuco_board(b)
     >>> cb.getChessboardSize(), len(cb.getIds()), int(cb.getIds()[0])
@@ -73,7 +78,7 @@ def albedo_at(layout: TargetLayout, xy: ArrayLike) -> NDArray[np.float64]:
 
     Examples
     --------
-    >>> from uvbrdf.capture.target_layout import default_layout
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> lay = default_layout()
     >>> b = lay.board("TL")
     >>> albedo_at(lay, np.array([b.square_centres(True)[0][:2], b.square_centres(False)[0][:2]]))
@@ -117,7 +122,7 @@ def inside_window(layout: TargetLayout, xy: ArrayLike) -> NDArray[np.bool_]:
 
     Examples
     --------
-    >>> from uvbrdf.capture.target_layout import default_layout
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> inside_window(default_layout(), [[0.0, 0.0], [0.049, -0.049], [0.051, 0.0]]).tolist()
     [True, True, False]
     """
@@ -135,7 +140,7 @@ def white_points(layout: TargetLayout, board_id: str | None = None) -> NDArray[n
 
     Examples
     --------
-    >>> from uvbrdf.capture.target_layout import default_layout
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> lay = default_layout()
     >>> pts = white_points(lay, "TR")
     >>> pts.shape, bool(np.all(albedo_at(lay, pts) == lay.albedo_white))

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_io import (
+from uvbrdf.capture.files.capture_io import (
     CameraModel,
 )
 from uvbrdf.errors import UvbrdfError
@@ -303,7 +303,7 @@ def project_with_depth(camera: CameraModel, R: ArrayLike, t: ArrayLike,
 
     Examples
     --------
-    >>> from uvbrdf.capture.hand_held import phone_camera
+    >>> from uvbrdf.capture.simulator.hand_held import phone_camera
     >>> cam = phone_camera()
     >>> R = look_at([0, 0, 0.3], [0, 0, 0]); t = -R @ [0, 0, 0.3]
     >>> uv, z = project_with_depth(cam, R, t, [[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]])

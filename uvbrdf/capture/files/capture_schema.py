@@ -36,7 +36,7 @@ def capture_schema() -> dict[str, Any]:
     if _SCHEMA is None:
         from importlib import resources
 
-        text = resources.files("uvbrdf.capture").joinpath("capture_schema.json").read_text()
+        text = resources.files("uvbrdf.capture.files").joinpath("capture_schema.json").read_text()
         _SCHEMA = json.loads(text)
     return _SCHEMA
 

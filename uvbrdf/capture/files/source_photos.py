@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.exif import read_exif
+from uvbrdf.capture.files.exif import read_exif
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["PHOTO_SUFFIXES", "SourcePhoto", "list_photos", "load_photo", "apply_orientation",
@@ -201,7 +201,7 @@ def load_photo(path: str | Path, pixels: bool = True) -> SourcePhoto:
 
 
 def _exif_of_pil(im: Any) -> dict[str, Any]:
-    from uvbrdf.capture.exif import exif_fields
+    from uvbrdf.capture.files.exif import exif_fields
 
     tags = dict(im.getexif())
     tags.update(dict(im.getexif().get_ifd(0x8769)))
@@ -213,7 +213,7 @@ def _load_raw(path: Path, pixels: bool = True) -> SourcePhoto:
         import rawpy
     except ImportError as e:  # pragma: no cover - rawpy is a dependency
         raise UvbrdfError(f"{path}: reading DNG needs rawpy (pip install rawpy)") from e
-    from uvbrdf.capture.exif import exif_fields, parse_exif_jpeg
+    from uvbrdf.capture.files.exif import exif_fields, parse_exif_jpeg
 
     rgb = None
     try:

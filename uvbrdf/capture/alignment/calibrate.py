@@ -55,8 +55,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.capture_io import INTRINSICS_FORMAT, CameraModel
-from uvbrdf.capture.target_layout import TargetLayout
+from uvbrdf.capture.files.capture_io import INTRINSICS_FORMAT, CameraModel
+from uvbrdf.capture.printed_target.target_layout import TargetLayout
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["BOARDS", "Calibration", "board_views", "calibrate_camera", "write_intrinsics",
@@ -110,7 +110,7 @@ class Calibration:
 
 
 def _expand(photos: str | Path | Sequence[str | Path]) -> list[Path]:
-    from uvbrdf.capture.source_photos import list_photos
+    from uvbrdf.capture.files.source_photos import list_photos
 
     items = [photos] if isinstance(photos, (str, Path)) else list(photos)
     out: list[Path] = []
@@ -157,8 +157,8 @@ def board_views(
     """
     import cv2
 
-    from uvbrdf.capture.align import detect_boards, find_checkerboard, to_gray8
-    from uvbrdf.capture.source_photos import load_photo
+    from uvbrdf.capture.alignment.align import detect_boards, find_checkerboard, to_gray8
+    from uvbrdf.capture.files.source_photos import load_photo
     from uvbrdf.common.progress import progress_bar
 
     if board not in BOARDS:
@@ -424,7 +424,7 @@ def write_intrinsics(cal: Calibration, path: str | Path, *, force: bool = False)
     ...                   np.zeros(5), 640, 480)
     >>> p = write_intrinsics(Calibration(cam, 0.2, [], {}, {"kind": "checkerboard"}),
     ...                      Path(tempfile.mkdtemp()) / "intrinsics.json")
-    >>> from uvbrdf.capture.capture_io import read_intrinsics
+    >>> from uvbrdf.capture.files.capture_io import read_intrinsics
     >>> read_intrinsics(p).width
     640
     """

@@ -11,11 +11,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_io import CameraModel
+from uvbrdf.capture.files.capture_io import CameraModel
 from uvbrdf.capture.image_formation import light_view_geometry
-from uvbrdf.capture.scene import Scene
-from uvbrdf.capture.target_layout import TargetLayout
-from uvbrdf.capture.target_pattern import albedo_at
+from uvbrdf.capture.printed_target.target_layout import TargetLayout
+from uvbrdf.capture.printed_target.target_pattern import albedo_at
+from uvbrdf.capture.simulator.scene import Scene
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["CameraRenderer"]
@@ -105,9 +105,9 @@ class CameraRenderer:
 
     Examples
     --------
-    >>> from uvbrdf.capture.hand_held import phone_camera
-    >>> from uvbrdf.capture.pose import look_at
-    >>> from uvbrdf.capture.target import default_layout
+    >>> from uvbrdf.capture.simulator.hand_held import phone_camera
+    >>> from uvbrdf.capture.alignment.pose import look_at
+    >>> from uvbrdf.capture.printed_target.target import default_layout
     >>> cam = phone_camera(64, 48)
     >>> r = CameraRenderer(cam, default_layout("A5"), supersample=2)
     >>> R = look_at([0, 0, 0.5], [0, 0, 0]); t = -R @ [0, 0, 0.5]

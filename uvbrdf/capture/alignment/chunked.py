@@ -461,21 +461,21 @@ def as_stack(path: str | os.PathLike[str], max_bytes: int | None = None
 # ------------------------------------------------------------------------------------------------
 def _capture(root: str) -> Any:
     """The capture at ``root``, read once per process (each worker reads it from the files)."""
-    from uvbrdf.capture.capture_io import read_capture
+    from uvbrdf.capture.files.capture_io import read_capture
     from uvbrdf.common.tasks import load_once
 
     return load_once(root, "capture.json", read_capture)
 
 
 def _detect_task(i: int, root: str, need: int) -> Any:
-    from uvbrdf.capture.align import detect_photo
+    from uvbrdf.capture.alignment.align import detect_photo
 
     return detect_photo(_capture(root), i, need)
 
 
 def _rectify_task(item: tuple[int, Any], root: str, camera: Any, world: NDArray[np.float32],
                   params: dict[str, float]) -> Any:
-    from uvbrdf.capture.align import rectify_photo_of_capture
+    from uvbrdf.capture.alignment.align import rectify_photo_of_capture
 
     i, det = item
     return rectify_photo_of_capture(_capture(root), i, det, camera, world, **params)
@@ -532,8 +532,8 @@ def align_capture_chunked(
     """
     import time
 
-    from uvbrdf.capture import align as al
-    from uvbrdf.capture.capture_io import read_capture
+    from uvbrdf.capture.alignment import align as al
+    from uvbrdf.capture.files.capture_io import read_capture
     from uvbrdf.common.tasks import load_once, run_tasks
 
     cap = read_capture(capture_dir)
@@ -602,7 +602,7 @@ def _stream_rectified(cap: Any, root: str, out: str | os.PathLike[str], saturati
                       dark_threshold: float, min_photos: int, chunk: int, client: Any,
                       overwrite: bool, bar_of: Any, verbose: bool) -> ChunkedStack:
     """:func:`~uvbrdf.capture.align.align_rectified`, one photo at a time into the store."""
-    from uvbrdf.capture import align as al
+    from uvbrdf.capture.alignment import align as al
     from uvbrdf.common.tasks import run_tasks
 
     n = len(cap)

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.capture_io import CAPTURE_FORMAT, read_capture
+from uvbrdf.capture.files.capture_io import CAPTURE_FORMAT, read_capture
 from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.errors import UvbrdfError
 

@@ -16,14 +16,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_io import (
+from uvbrdf.capture.alignment.detect import _sample
+from uvbrdf.capture.alignment.pose import Pose, project_points
+from uvbrdf.capture.files.capture_io import (
     CameraModel,
 )
-from uvbrdf.capture.detect import _sample
 from uvbrdf.capture.image_formation import VALIDITY, light_view_geometry, saturated_mask
-from uvbrdf.capture.pose import Pose, project_points
-from uvbrdf.capture.target_layout import TargetLayout
-from uvbrdf.capture.target_pattern import white_points
+from uvbrdf.capture.printed_target.target_layout import TargetLayout
+from uvbrdf.capture.printed_target.target_pattern import white_points
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -46,7 +46,7 @@ def rectification_grid(
 
     Examples
     --------
-    >>> from uvbrdf.capture.target import default_layout
+    >>> from uvbrdf.capture.printed_target.target import default_layout
     >>> p = rectification_grid(default_layout(), 0.001)
     >>> p.shape, [round(float(v), 4) for v in p[0, 0]]
     ((100, 100, 3), [-0.0495, 0.0495, 0.0])

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.scene import Scene
+from uvbrdf.capture.simulator.scene import Scene
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
@@ -115,8 +115,8 @@ class GroundTruth:
         Examples
         --------
         >>> import tempfile
-        >>> from uvbrdf.capture.simulate import simulate_rectified_stack
-        >>> from uvbrdf.capture.scene import _toy_library
+        >>> from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
+        >>> from uvbrdf.capture.simulator.scene import _toy_library
         >>> st, gt = simulate_rectified_stack(_toy_library(4), n_photos=2, scene_resolution=16,
         ...                                  n_novel=1)
         >>> p = gt.save(Path(tempfile.mkdtemp()) / "gt.npz")

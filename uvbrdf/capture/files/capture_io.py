@@ -84,11 +84,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_schema import capture_schema, validate_capture_json
-from uvbrdf.capture.exif import intrinsics_from_exif, read_exif
-from uvbrdf.capture.exif import parse_exif_jpeg as parse_exif_jpeg
-from uvbrdf.capture.photo_io import ENCODINGS, read_photo, write_photo
-from uvbrdf.capture.target_layout import TargetLayout
+from uvbrdf.capture.files.capture_schema import capture_schema, validate_capture_json
+from uvbrdf.capture.files.exif import intrinsics_from_exif, read_exif
+from uvbrdf.capture.files.exif import parse_exif_jpeg as parse_exif_jpeg
+from uvbrdf.capture.files.photo_io import ENCODINGS, read_photo, write_photo
+from uvbrdf.capture.printed_target.target_layout import TargetLayout
 from uvbrdf.common.colour import (
     gamma22_to_linear,
     linear_to_gamma22,
@@ -500,7 +500,7 @@ def write_capture(
     Examples
     --------
     >>> import tempfile
-    >>> from uvbrdf.capture.target import default_layout
+    >>> from uvbrdf.capture.printed_target.target import default_layout
     >>> d = Path(tempfile.mkdtemp()) / "cap"
     >>> imgs = [np.full((4, 6, 3), 0.5, np.float32)] * 2
     >>> _ = write_capture(d, imgs, target=default_layout(), exposures_s=[0.01, 0.02])

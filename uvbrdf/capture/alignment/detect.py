@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.pose import apply_homography
-from uvbrdf.capture.target_layout import Board, TargetLayout
-from uvbrdf.capture.target_pattern import charuco_board
+from uvbrdf.capture.alignment.pose import apply_homography
+from uvbrdf.capture.printed_target.target_layout import Board, TargetLayout
+from uvbrdf.capture.printed_target.target_pattern import charuco_board
 from uvbrdf.common.colour import linear_to_srgb8
 from uvbrdf.errors import UvbrdfError
 
@@ -378,7 +378,7 @@ def detect_boards(
 
     Examples
     --------
-    >>> from uvbrdf.capture.target import default_layout, render_target
+    >>> from uvbrdf.capture.printed_target.target import default_layout, render_target
     >>> lay = default_layout("A5")
     >>> page = render_target(lay, dpi=100)
     >>> sorted(detect_boards(page, lay))
@@ -540,7 +540,7 @@ def detect_charuco(
 
     Examples
     --------
-    >>> from uvbrdf.capture.target import default_layout, charuco_board
+    >>> from uvbrdf.capture.printed_target.target import default_layout, charuco_board
     >>> cb = charuco_board(default_layout(charuco=True).board("BR"))
     >>> img = cb.generateImage((700, 600), marginSize=40)
     >>> c, ids = detect_charuco(img, cb)

@@ -87,10 +87,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_io import CameraModel, write_capture
+from uvbrdf.capture.alignment.pose import Poses, look_at, project_with_depth
+from uvbrdf.capture.files.capture_io import CameraModel, write_capture
+from uvbrdf.capture.files.photo_io import write_photo
 from uvbrdf.capture.geometry import CaptureGeometry
-from uvbrdf.capture.ground_truth import GroundTruth
-from uvbrdf.capture.hand_held import (
+from uvbrdf.capture.printed_target.target_layout import TargetLayout, default_layout
+from uvbrdf.capture.shading import INTERPOLATIONS, render_points
+from uvbrdf.capture.simulator.ground_truth import GroundTruth
+from uvbrdf.capture.simulator.hand_held import (
     FLASH_POWER,
     PHONE_DISTORTION,
     add_sensor_noise,
@@ -102,13 +106,9 @@ from uvbrdf.capture.hand_held import (
     phone_camera,
     sample_poses,
 )
-from uvbrdf.capture.photo_io import write_photo
-from uvbrdf.capture.photo_render import CameraRenderer, _heightfield_hits, _Texture
-from uvbrdf.capture.pose import Poses, look_at, project_with_depth
-from uvbrdf.capture.scene import Scene, make_scene
-from uvbrdf.capture.shading import INTERPOLATIONS, render_points
+from uvbrdf.capture.simulator.photo_render import CameraRenderer, _heightfield_hits, _Texture
+from uvbrdf.capture.simulator.scene import Scene, make_scene
 from uvbrdf.capture.stack import AlignedStack
-from uvbrdf.capture.target_layout import TargetLayout, default_layout
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 
@@ -247,7 +247,7 @@ def simulate_rectified_stack(
 
     Examples
     --------
-    >>> from uvbrdf.capture.scene import _toy_library
+    >>> from uvbrdf.capture.simulator.scene import _toy_library
     >>> st, gt = simulate_rectified_stack(_toy_library(4), n_photos=3, scene_resolution=24)
     >>> st.intensities.shape, st.valid.dtype, gt.abundances.shape
     ((3, 24, 24, 3), dtype('bool'), (24, 24, 4))
@@ -465,8 +465,8 @@ def simulate_capture(
     Examples
     --------
     >>> import tempfile
-    >>> from uvbrdf.capture.scene import _toy_library
-    >>> from uvbrdf.capture.capture_io import read_capture
+    >>> from uvbrdf.capture.simulator.scene import _toy_library
+    >>> from uvbrdf.capture.files.capture_io import read_capture
     >>> d = simulate_capture(Path(tempfile.mkdtemp()) / "cap", _toy_library(4), n_photos=1,
     ...                      width=96, height=72, supersample=1, scene_resolution=32,
     ...                      n_novel=1, layout=default_layout("A5"),

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from uvbrdf.capture.target_layout import TargetLayout
+from uvbrdf.capture.printed_target.target_layout import TargetLayout
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
@@ -95,7 +95,7 @@ def select_video_frames(
     """
     import cv2
 
-    from uvbrdf.capture.align import detect_boards
+    from uvbrdf.capture.alignment.align import detect_boards
 
     video = Path(video)
     if n_frames < 1:

@@ -53,21 +53,26 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.target_layout import CHARUCO_DICTIONARY as CHARUCO_DICTIONARY
-from uvbrdf.capture.target_layout import DEFAULT_PATTERNS as DEFAULT_PATTERNS
-from uvbrdf.capture.target_layout import OUTLINE_MM as OUTLINE_MM
-from uvbrdf.capture.target_layout import (
+from uvbrdf.capture.printed_target.target_layout import CHARUCO_DICTIONARY as CHARUCO_DICTIONARY
+from uvbrdf.capture.printed_target.target_layout import DEFAULT_PATTERNS as DEFAULT_PATTERNS
+from uvbrdf.capture.printed_target.target_layout import OUTLINE_MM as OUTLINE_MM
+from uvbrdf.capture.printed_target.target_layout import (
     PAPER_SIZES_MM,
     TARGET_FORMAT,
     Board,
     TargetLayout,
     default_layout,
 )
-from uvbrdf.capture.target_layout import PRINT_MARGIN_MM as PRINT_MARGIN_MM
-from uvbrdf.capture.target_layout import layout_with as layout_with
-from uvbrdf.capture.target_layout import validate_layout as validate_layout
-from uvbrdf.capture.target_pattern import albedo_at, charuco_bitmap, inside_window, white_points
-from uvbrdf.capture.target_pattern import charuco_board as charuco_board
+from uvbrdf.capture.printed_target.target_layout import PRINT_MARGIN_MM as PRINT_MARGIN_MM
+from uvbrdf.capture.printed_target.target_layout import layout_with as layout_with
+from uvbrdf.capture.printed_target.target_layout import validate_layout as validate_layout
+from uvbrdf.capture.printed_target.target_pattern import (
+    albedo_at,
+    charuco_bitmap,
+    inside_window,
+    white_points,
+)
+from uvbrdf.capture.printed_target.target_pattern import charuco_board as charuco_board
 from uvbrdf.common.colour import write_png
 from uvbrdf.errors import UvbrdfError
 

@@ -59,14 +59,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_io import (
+from uvbrdf.capture.files.capture_io import (
     CAPTURE_FORMAT,
     CameraModel,
     read_capture,
     read_intrinsics,
 )
-from uvbrdf.capture.exif import intrinsics_from_exif
-from uvbrdf.capture.source_photos import (
+from uvbrdf.capture.files.exif import intrinsics_from_exif
+from uvbrdf.capture.files.source_photos import (
     PHOTO_SUFFIXES,
     SourcePhoto,
     apply_orientation,
@@ -75,8 +75,8 @@ from uvbrdf.capture.source_photos import (
     load_photo,
     register_heif_opener,
 )
-from uvbrdf.capture.target_layout import TargetLayout, default_layout
-from uvbrdf.capture.video_frames import VIDEO_SUFFIXES, select_video_frames
+from uvbrdf.capture.ingest.video_frames import VIDEO_SUFFIXES, select_video_frames
+from uvbrdf.capture.printed_target.target_layout import TargetLayout, default_layout
 from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
@@ -120,7 +120,7 @@ def board_in_view(grey: NDArray[np.uint8], layout: TargetLayout) -> bool:
 
     Examples
     --------
-    >>> from uvbrdf.capture.target import default_layout, render_target
+    >>> from uvbrdf.capture.printed_target.target import default_layout, render_target
     >>> lay = default_layout("A5")
     >>> page = render_target(lay, dpi=60)
     >>> board_in_view(page if page.ndim == 2 else page[..., 0], lay)
@@ -132,7 +132,7 @@ def board_in_view(grey: NDArray[np.uint8], layout: TargetLayout) -> bool:
 
     g = np.ascontiguousarray(grey if grey.ndim == 2 else grey[..., 0]).astype(np.uint8)
     if layout.is_charuco:
-        from uvbrdf.capture.detect import detect_boards
+        from uvbrdf.capture.alignment.detect import detect_boards
 
         return bool(detect_boards(g, layout))
     sizes = sorted({(b.cols, b.rows) for b in layout.boards}, key=lambda s: -s[0] * s[1])
@@ -339,7 +339,7 @@ def init_capture(
     ...     _ = cv2.imwrite(str(src / f"{i}.png"), np.full((6, 8, 3), 128, np.uint8))
     >>> out = init_capture(src, src.parent / (src.name + "-cap"), flash_offset=[0.01, 0, 0],
     ...                    progress=False, verbose=False)
-    >>> from uvbrdf.capture.capture_io import read_capture
+    >>> from uvbrdf.capture.files.capture_io import read_capture
     >>> cap = read_capture(out)
     >>> len(cap), cap.encoding, cap.flash_offset.tolist()
     (2, 'srgb8', [0.01, 0.0, 0.0])

@@ -16,9 +16,9 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_io import CameraModel
+from uvbrdf.capture.alignment.pose import Poses, look_at, project_with_depth
+from uvbrdf.capture.files.capture_io import CameraModel
 from uvbrdf.capture.image_formation import angular_falloff
-from uvbrdf.capture.pose import Poses, look_at, project_with_depth
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [

@@ -44,12 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.capture_io import (
-    CameraModel,
-    Capture,
-    read_capture,
-)
-from uvbrdf.capture.detect import (
+from uvbrdf.capture.alignment.detect import (
     BoardDetection,
     blur_metric,
     detect_boards,
@@ -57,10 +52,7 @@ from uvbrdf.capture.detect import (
     find_checkerboard,
     to_gray8,
 )
-from uvbrdf.capture.exif import intrinsics_from_exif, read_exif
-from uvbrdf.capture.geometry import CaptureGeometry
-from uvbrdf.capture.image_formation import VALIDITY, saturated_mask, valid_mask
-from uvbrdf.capture.pose import (
+from uvbrdf.capture.alignment.pose import (
     Pose,
     calibrate_from_views,
     estimate_pose,
@@ -68,7 +60,19 @@ from uvbrdf.capture.pose import (
     pose_errors,
     project_points,
 )
-from uvbrdf.capture.rectify import estimate_light_intensity, rectification_grid, rectify_photo
+from uvbrdf.capture.alignment.rectify import (
+    estimate_light_intensity,
+    rectification_grid,
+    rectify_photo,
+)
+from uvbrdf.capture.files.capture_io import (
+    CameraModel,
+    Capture,
+    read_capture,
+)
+from uvbrdf.capture.files.exif import intrinsics_from_exif, read_exif
+from uvbrdf.capture.geometry import CaptureGeometry
+from uvbrdf.capture.image_formation import VALIDITY, saturated_mask, valid_mask
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 
@@ -309,8 +313,8 @@ def align_capture(
     >>> import tempfile
     >>> from uvbrdf.brdf.grid import Grid
     >>> from uvbrdf.brdf.models import CookTorrance, Lambert
-    >>> from uvbrdf.capture.scene import make_scene
-    >>> from uvbrdf.capture.simulate import simulate_capture
+    >>> from uvbrdf.capture.simulator.scene import make_scene
+    >>> from uvbrdf.capture.simulator.simulate import simulate_capture
     >>> from uvbrdf.library.core import Library
     >>> g = Grid(16, 4, 4)
     >>> mats = [Lambert(albedo=(0.6, 0.2, 0.1)), CookTorrance(rho_d=0.1, F0=0.05, m=0.2)]

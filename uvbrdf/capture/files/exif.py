@@ -72,7 +72,7 @@ def read_exif(path: str | Path) -> dict[str, Any]:
     Examples
     --------
     >>> import tempfile
-    >>> from uvbrdf.capture.photo_io import write_photo
+    >>> from uvbrdf.capture.files.photo_io import write_photo
     >>> p = Path(tempfile.mkdtemp()) / "a.png"
     >>> _ = write_photo(p, np.zeros((2, 2)), "srgb8")
     >>> read_exif(p)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.exif import read_exif
+from uvbrdf.capture.files.exif import read_exif
 from uvbrdf.common.colour import srgb_to_linear
 from uvbrdf.errors import UvbrdfError
 
@@ -257,7 +257,7 @@ def exposures_from_exif(paths: Sequence[str | Path]) -> list[float]:
     Examples
     --------
     >>> import tempfile
-    >>> from uvbrdf.capture.photo_io import write_photo
+    >>> from uvbrdf.capture.files.photo_io import write_photo
     >>> p = Path(tempfile.mkdtemp()) / "a.png"
     >>> _ = write_photo(p, np.zeros((2, 2)), "srgb8")
     >>> try:
@@ -418,7 +418,7 @@ def flash_falloff_from_greycard(
     if K is None:
         if focal_35mm is None:
             raise UvbrdfError("flash_falloff_from_greycard: give K or focal_35mm (EXIF)")
-        from uvbrdf.capture.exif import intrinsics_from_exif
+        from uvbrdf.capture.files.exif import intrinsics_from_exif
 
         K = intrinsics_from_exif(None, w, h, focal_35mm=focal_35mm)
     Km = np.asarray(K, dtype=np.float64)
