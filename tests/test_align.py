@@ -25,7 +25,8 @@ from uvbrdf.capture.alignment.align import (
     project_points,
 )
 from uvbrdf.capture.alignment.pose import apply_homography
-from uvbrdf.capture.files.capture_io import CameraModel, read_capture, read_photo, write_capture
+from uvbrdf.capture.files.capture_io import CameraModel, read_capture, write_capture
+from uvbrdf.capture.files.photo_io import read_photo
 from uvbrdf.capture.printed_target.target import albedo_at, default_layout
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.cli.main import main as cli_main

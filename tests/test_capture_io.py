@@ -11,16 +11,9 @@ import pytest
 
 import uvbrdf.capture.files.capture_io as cio
 import uvbrdf.capture.files.photo_io as photo_io
-from uvbrdf.capture.files.capture_io import (
-    CameraModel,
-    intrinsics_from_exif,
-    parse_exif_jpeg,
-    read_capture,
-    read_exif,
-    read_photo,
-    write_capture,
-    write_photo,
-)
+from uvbrdf.capture.files.capture_io import CameraModel, read_capture, write_capture
+from uvbrdf.capture.files.exif import intrinsics_from_exif, parse_exif_jpeg, read_exif
+from uvbrdf.capture.files.photo_io import read_photo, write_photo
 from uvbrdf.capture.printed_target.target import default_layout
 from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear
 from uvbrdf.errors import UvbrdfError
@@ -329,5 +322,5 @@ def test_schema_ships_with_the_package() -> None:
     p = resources.files("uvbrdf.capture.files").joinpath("capture_schema.json")
     s = json.loads(p.read_text())
     assert s["properties"]["format"]["const"] == cio.CAPTURE_FORMAT
-    assert set(cio.ENCODINGS) <= set(s["properties"]["encoding"]["enum"])
+    assert set(photo_io.ENCODINGS) <= set(s["properties"]["encoding"]["enum"])
     assert "gamma2.2" in s["properties"]["encoding"]["enum"]

@@ -60,14 +60,43 @@ def test_exposure_and_tonemap() -> None:
         percentile_exposure(img, 120.0)
 
 
-def test_the_chapters_old_names_are_the_same_functions() -> None:
-    from uvbrdf.brdf import render
-    from uvbrdf.capture.files import capture_io
+@pytest.mark.parametrize("module, name, same", [
+    ("uvbrdf.brdf.render", "auto_exposure", percentile_exposure),
+    ("uvbrdf.brdf.render", "tonemap", tonemap),
+    ("uvbrdf.brdf.render", "linear_to_srgb8", linear_to_srgb8),
+    ("uvbrdf.capture.files.capture_io", "linear_to_srgb", linear_to_srgb),
+    ("uvbrdf.capture.files.capture_io", "srgb_to_linear", srgb_to_linear),
+])
+def test_the_chapters_old_names_are_the_same_functions_with_a_warning(
+        module: str, name: str, same: object) -> None:
+    """sRGB and exposure have one address (uvbrdf.common.colour); the former re-exports serve
+    the same functions for one release, with a DeprecationWarning on first use."""
+    import importlib
 
-    assert render.auto_exposure is percentile_exposure and render.tonemap is tonemap
-    assert render.linear_to_srgb8 is linear_to_srgb8
-    assert capture_io.linear_to_srgb is linear_to_srgb
-    assert capture_io.srgb_to_linear is srgb_to_linear
+    mod = importlib.import_module(module)
+    mod.__dict__.pop(name, None)  # as in a fresh process, where the first use warns
+    with pytest.warns(DeprecationWarning, match=f"{module}.{name} is uvbrdf.common.colour"):
+        assert getattr(mod, name) is same
+    with pytest.raises(AttributeError, match="no attribute"):
+        mod.no_such_name  # noqa: B018
+
+
+def test_png_bytes_is_what_write_png_writes(tmp_path: Path) -> None:
+    """One PNG encoder: the file holds exactly the in-memory encoding, 8- and 16-bit."""
+    from uvbrdf.common.colour import png_bytes
+
+    rng = np.random.default_rng(0)
+    for img in (rng.integers(0, 256, (5, 7, 3)).astype(np.uint8),
+                rng.integers(0, 65536, (5, 7)).astype(np.uint16)):
+        data = png_bytes(img)
+        assert write_png(tmp_path / f"{img.dtype}.png", img).read_bytes() == data
+        np.testing.assert_array_equal(iio.imread(data, extension=".png"), img)
+    fast = png_bytes(rng.integers(0, 256, (4, 4), np.uint8), compress_level=1)
+    assert fast[:4] == b"\x89PNG"
+    with pytest.raises(UvbrdfError, match="8-bit"):
+        png_bytes(np.zeros((2, 2), np.uint16), dpi=300)
+    with pytest.raises(UvbrdfError, match="png_bytes"):
+        png_bytes(np.zeros((2, 2), np.float32))
 
 
 @pytest.mark.parametrize("shape", [(5, 7), (5, 7, 3), (5, 7, 4)])

@@ -12,16 +12,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from uvbrdf.capture.files.capture_io import (
-    intrinsics_from_exif,
-    linear_to_srgb,
-    read_capture,
-    read_exif,
-)
+from uvbrdf.capture.files.capture_io import read_capture
+from uvbrdf.capture.files.exif import intrinsics_from_exif, read_exif
 from uvbrdf.capture.ingest import intake
 from uvbrdf.capture.ingest.intake import apply_orientation, init_capture, list_photos, load_photo
 from uvbrdf.capture.printed_target.target import albedo_at, default_layout
 from uvbrdf.cli.main import main
+from uvbrdf.common.colour import linear_to_srgb
 from uvbrdf.errors import UvbrdfError
 
 K = intrinsics_from_exif(None, 640, 480, focal_35mm=27.0)  # the camera the EXIF below names

@@ -101,6 +101,26 @@ def test_no_code_imports_a_former_address():
     assert not bad, "former addresses imported: " + "; ".join(bad)
 
 
+def test_no_code_imports_a_name_from_its_former_address():
+    """One import address per name: what a module used to re-export (uvbrdf.common.moved) is
+    imported from where it is defined."""
+    import ast
+    import importlib
+
+    bad = []
+    for folder in CODE:
+        for path in sorted(folder.rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if not (isinstance(node, ast.ImportFrom) and node.module
+                        and node.module.startswith("uvbrdf.") and not node.level):
+                    continue
+                hook = getattr(importlib.import_module(node.module), "__getattr__", None)
+                moved = getattr(hook, "moved", {})
+                bad += [f"{path.relative_to(PKG.parent)}:{node.lineno}: {node.module}.{a.name} "
+                        f"(now {moved[a.name]})" for a in node.names if a.name in moved]
+    assert not bad, "names imported from a former address: " + "; ".join(bad)
+
+
 @pytest.mark.parametrize("old", sorted(uvbrdf.capture.MOVED))
 def test_a_former_address_is_the_moved_module_with_a_warning(old):
     import importlib

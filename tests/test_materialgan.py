@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from uvbrdf.capture.alignment.align import align_capture
-from uvbrdf.capture.files.capture_io import read_capture, read_photo, write_capture
+from uvbrdf.capture.files.capture_io import read_capture, write_capture
 from uvbrdf.capture.files.materialgan import import_materialgan, read_materialgan
+from uvbrdf.capture.files.photo_io import read_photo
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.pipeline import is_calibrated

@@ -138,7 +138,7 @@ def test_flash_falloff_synthetic() -> None:
 def test_flash_falloff_real_greycard(shared_dir: Path) -> None:
     p = _phone(shared_dir) / "greycard_low.jpg"
     img = read_bracket([p])[0]
-    from uvbrdf.capture.files.capture_io import read_exif
+    from uvbrdf.capture.files.exif import read_exif
 
     f35 = read_exif(p)["focal_35mm"]
     fit = flash_falloff_from_greycard(img, focal_35mm=f35)

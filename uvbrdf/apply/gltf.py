@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.brdf.render import linear_to_srgb8
+from uvbrdf.common.colour import linear_to_srgb8, png_bytes, write_png
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.surface.mesh import axis_signs, pbr_maps, surface_from_reconstruction, write_png
+from uvbrdf.surface.mesh import axis_signs, pbr_maps, surface_from_reconstruction
 from uvbrdf.svbrdf.result import Reconstruction
 
 __all__ = [
@@ -190,12 +190,6 @@ def material_textures(rec: Reconstruction, maps: dict[str, NDArray], mesh: dict[
             "normal": grey((nts + 1) / 2)}
 
 
-def _png_bytes(img: NDArray[np.uint8]) -> bytes:
-    import imageio.v3 as iio
-
-    return bytes(iio.imwrite("<bytes>", img, extension=".png"))
-
-
 def write_glb(path: str | Path, mesh: dict[str, NDArray], textures: dict[str, NDArray[np.uint8]],
               name: str = "uvbrdf material", extras: dict[str, Any] | None = None) -> Path:
     """Write a glTF 2.0 binary: the mesh of :func:`material_mesh`, one metallic-roughness
@@ -250,7 +244,7 @@ def write_glb(path: str | Path, mesh: dict[str, NDArray], textures: dict[str, ND
              "TANGENT": add_accessor(mesh["tangents"].astype(np.float32), "VEC4", _ARRAY_BUFFER),
              "TEXCOORD_0": add_accessor(mesh["uv"].astype(np.float32), "VEC2", _ARRAY_BUFFER)}
     ind = add_accessor(mesh["indices"].astype(np.uint32).ravel(), "SCALAR", _ELEMENT_ARRAY_BUFFER)
-    images = [{"bufferView": add_view(_png_bytes(textures[k]), None), "mimeType": "image/png",
+    images = [{"bufferView": add_view(png_bytes(textures[k]), None), "mimeType": "image/png",
                "name": k} for k in need]
     doc: dict[str, Any] = {
         "asset": {"version": "2.0", "generator": "uvbrdf (Hui et al. 2017 reflectance capture)"},

@@ -480,7 +480,7 @@ def _rel_rmse(pred: NDArray, ref: NDArray) -> float:
 
 def _srgb8_rmse(pred: NDArray, ref: NDArray, exposure: float) -> float:
     """RMS difference in 8-bit sRGB levels of two linear image sets at one exposure."""
-    from uvbrdf.brdf.render import linear_to_srgb8
+    from uvbrdf.common.colour import linear_to_srgb8
 
     a = linear_to_srgb8(np.asarray(pred, np.float64) * exposure).astype(np.float64)
     b = linear_to_srgb8(np.asarray(ref, np.float64) * exposure).astype(np.float64)
@@ -513,7 +513,7 @@ def fit_report(rec: Reconstruction, maps: dict[str, NDArray], n_capture: int = 4
     linear) for figures.
     """
     from uvbrdf.apply.relight import default_intensity, light_orbit
-    from uvbrdf.brdf.render import auto_exposure
+    from uvbrdf.common.colour import percentile_exposure as auto_exposure
 
     q_all = len(rec.camera_positions)
     if q_all == 0:
@@ -572,7 +572,8 @@ def fit_figure(rec: Reconstruction, report: dict[str, Any], max_columns: int = 4
     """
     import matplotlib.pyplot as plt
 
-    from uvbrdf.brdf.render import auto_exposure, linear_to_srgb8
+    from uvbrdf.common.colour import linear_to_srgb8
+    from uvbrdf.common.colour import percentile_exposure as auto_exposure
 
     im = report.get("images", {})
     cols: list[tuple[str, NDArray, NDArray, float]] = []

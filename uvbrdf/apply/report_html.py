@@ -76,11 +76,10 @@ def png_data_uri(img: ArrayLike) -> str:
     >>> png_data_uri(np.zeros((2, 3), np.uint8))[:22]
     'data:image/png;base64,'
     """
-    from PIL import Image
+    from uvbrdf.common.colour import png_bytes
 
-    buf = io.BytesIO()
-    Image.fromarray(_as_uint8(img)).save(buf, format="PNG", optimize=True)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    return "data:image/png;base64," + base64.b64encode(
+        png_bytes(_as_uint8(img), optimize=True)).decode("ascii")
 
 
 def jpeg_data_uri(img: ArrayLike, quality: int = 85) -> str:

@@ -549,7 +549,7 @@ def heldout_section(check: dict[str, Any], rec: Any, stack: Any,
         q = check["photos"][j]
         meas = np.nan_to_num(np.asarray(stack.intensities[q], np.float64))
         val = np.asarray(stack.valid[q], bool)
-        from uvbrdf.brdf.render import auto_exposure
+        from uvbrdf.common.colour import percentile_exposure as auto_exposure
 
         e = auto_exposure(meas)
         panels: list[tuple[str, NDArray[np.float64], str | None]] = [
@@ -686,7 +686,7 @@ def relight_section(renders: Sequence[tuple[ArrayLike, ArrayLike]], world_points
     """
     if not renders:
         return section("Novel lights", para("No renders."), "relight")
-    from uvbrdf.brdf.render import auto_exposure
+    from uvbrdf.common.colour import percentile_exposure as auto_exposure
 
     imgs = [np.asarray(im) for _, im in renders]
     e = auto_exposure(np.stack(imgs)) if exposure is None else exposure

@@ -13,8 +13,8 @@ the rendering equation for a distant point light of irradiance :math:`E` at norm
 With the default collocated light (:math:`\omega_i = \omega_o`, the flash setting of Hui et al.
 2017, Sec. 3) every pixel samples the univariate slice at :math:`\theta_h = \theta_n`.
 
-Tone mapping and sRGB are :mod:`uvbrdf.common.colour`'s (:func:`tonemap` and
-:func:`linear_to_srgb8` are importable from here too, where the chapters use them); the figure
+Tone mapping and sRGB are :mod:`uvbrdf.common.colour`'s (:func:`~uvbrdf.common.colour.tonemap`
+and :func:`~uvbrdf.common.colour.linear_to_srgb8`, imported from there only); the figure
 of a whole library is :func:`uvbrdf.library.figure.library_figure`.
 """
 
@@ -27,15 +27,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.coords import normalize, to_local
-from uvbrdf.common.colour import linear_to_srgb8, percentile_exposure, tonemap
+from uvbrdf.common.moved import moved_names
 from uvbrdf.errors import UvbrdfError
 
-#: The former name of :func:`uvbrdf.common.colour.percentile_exposure` (chapters 00-05 use it).
-auto_exposure = percentile_exposure
+__all__ = ["sphere_normals", "render_sphere"]
 
-__all__ = ["sphere_normals", "render_sphere",
-           # re-exported from uvbrdf.common.colour for the chapters
-           "linear_to_srgb8", "auto_exposure", "tonemap"]
+#: names this module used to re-export from uvbrdf.common.colour (``auto_exposure``: the former
+#: name of ``percentile_exposure``): a DeprecationWarning on first use; they go in the next release
+__getattr__ = moved_names(__name__, {
+    "linear_to_srgb8": "uvbrdf.common.colour.linear_to_srgb8",
+    "tonemap": "uvbrdf.common.colour.tonemap",
+    "auto_exposure": "uvbrdf.common.colour.percentile_exposure",
+})
 
 BRDFEval = Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike]
 

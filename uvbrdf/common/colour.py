@@ -11,10 +11,11 @@ Inside the package every image is linear RGB (proportional to radiance); sRGB ap
 
 (:func:`linear_to_srgb`, :func:`srgb_to_linear`; :func:`linear_to_srgb8` quantises to 8 bits).
 :func:`tonemap` is the whole display path: an exposure (a number, or ``"auto"`` from
-:func:`percentile_exposure`), clipping to [0, 1], the sRGB curve, 8 bits.  :func:`write_png`
-writes 8- or 16-bit PNGs through a temporary sibling renamed into place, so a reader never sees
-half a file.  (The simulated camera's own auto-exposure, which picks exposure times and ISO for
-a flash photo, is :func:`uvbrdf.capture.simulate.flash_exposure`.)
+:func:`percentile_exposure`), clipping to [0, 1], the sRGB curve, 8 bits.  :func:`png_bytes` is
+the one PNG encoder (8- or 16-bit, in memory); :func:`write_png` writes its bytes through a
+temporary sibling renamed into place, so a reader never sees half a file.  (The simulated
+camera's own auto-exposure, which picks exposure times and ISO for a flash photo, is
+:func:`uvbrdf.capture.simulator.hand_held.flash_exposure`.)
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["srgb_to_linear", "linear_to_srgb", "linear_to_srgb8", "gamma22_to_linear",
-           "linear_to_gamma22", "percentile_exposure", "tonemap", "write_png"]
+           "linear_to_gamma22", "percentile_exposure", "tonemap", "png_bytes", "write_png"]
 
 
 def srgb_to_linear(v: ArrayLike) -> NDArray[np.float32]:
@@ -167,8 +168,72 @@ def tonemap(img: ArrayLike, exposure: float | str = 1.0) -> NDArray[np.uint8]:
     return linear_to_srgb8(a * e)
 
 
-def write_png(path: str | Path, img: ArrayLike, dpi: float | None = None) -> Path:
-    """Write an 8- or 16-bit image as PNG (a temporary sibling, then renamed into place).
+def png_bytes(img: ArrayLike, dpi: float | None = None, exif: bytes | None = None,
+              optimize: bool = False, compress_level: int = 6) -> bytes:
+    """Encode an 8- or 16-bit image as PNG in memory: the one PNG encoder of the package
+    (:func:`write_png` writes its bytes; glTF textures and report images embed them).
+
+    Parameters
+    ----------
+    img : array_like, (H, W), (H, W, 3) or (H, W, 4), uint8 or uint16
+        Grey, RGB or RGBA, in that channel order.
+    dpi : float, optional
+        Resolution recorded in the file (8-bit only), e.g. for printing a target at 100 %.
+    exif : bytes, optional
+        An EXIF block to carry (8-bit only; a phone photo's, re-encoded).
+    optimize, compress_level
+        zlib effort (8-bit only): Pillow's ``optimize`` and ``compress_level`` (0-9).
+
+    Returns
+    -------
+    bytes, a complete PNG file.
+
+    Examples
+    --------
+    >>> import imageio.v3 as iio
+    >>> data = png_bytes(np.full((2, 3, 3), 7, np.uint8))
+    >>> data[:4], iio.imread(data, extension=".png").shape
+    (b'\\x89PNG', (2, 3, 3))
+    >>> import cv2
+    >>> b16 = png_bytes(np.full((2, 2, 3), 40000, np.uint16))
+    >>> int(cv2.imdecode(np.frombuffer(b16, np.uint8), cv2.IMREAD_UNCHANGED)[0, 0, 0])
+    40000
+    """
+    a = np.asarray(img)
+    if a.dtype not in (np.uint8, np.uint16) or not (
+            a.ndim == 2 or (a.ndim == 3 and a.shape[-1] in (3, 4))):
+        raise UvbrdfError(f"png_bytes: needs an 8- or 16-bit (H, W), (H, W, 3) or (H, W, 4) "
+                          f"image, got {a.dtype} {a.shape}")
+    if a.dtype == np.uint8:
+        import io
+
+        from PIL import Image
+
+        kw: dict[str, object] = {} if dpi is None else {"dpi": (float(dpi), float(dpi))}
+        if exif is not None:
+            kw["exif"] = exif
+        if optimize:
+            kw["optimize"] = True
+        elif compress_level != 6:
+            kw["compress_level"] = int(compress_level)
+        buf = io.BytesIO()
+        Image.fromarray(np.ascontiguousarray(a)).save(buf, format="PNG", **kw)
+        return buf.getvalue()
+    if dpi is not None or exif is not None:
+        raise UvbrdfError("png_bytes: a dpi or EXIF block is recorded in 8-bit images only")
+    import cv2  # 16-bit colour: Pillow has no 16-bit RGB mode, OpenCV does (BGR order)
+
+    b = a if a.ndim == 2 else a[..., [2, 1, 0, 3][: a.shape[-1]]]
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(b))
+    if not ok:
+        raise UvbrdfError(f"png_bytes: OpenCV cannot encode this {a.dtype} {a.shape} image")
+    return data.tobytes()
+
+
+def write_png(path: str | Path, img: ArrayLike, dpi: float | None = None,
+              exif: bytes | None = None) -> Path:
+    """Write an 8- or 16-bit image as PNG (:func:`png_bytes` to a temporary sibling, then renamed
+    into place).
 
     Parameters
     ----------
@@ -178,6 +243,8 @@ def write_png(path: str | Path, img: ArrayLike, dpi: float | None = None) -> Pat
         Grey, RGB or RGBA, in that channel order.
     dpi : float, optional
         Resolution recorded in the file (8-bit only), e.g. for printing a target at 100 %.
+    exif : bytes, optional
+        An EXIF block to carry (8-bit only).
 
     Returns
     -------
@@ -202,22 +269,17 @@ def write_png(path: str | Path, img: ArrayLike, dpi: float | None = None) -> Pat
             a.ndim == 2 or (a.ndim == 3 and a.shape[-1] in (3, 4))):
         raise UvbrdfError(f"{path}: write_png needs an 8- or 16-bit (H, W), (H, W, 3) or "
                           f"(H, W, 4) image, got {a.dtype} {a.shape}")
-    if dpi is not None and a.dtype != np.uint8:
-        raise UvbrdfError(f"{path}: write_png records a dpi for 8-bit images only")
+    if (dpi is not None or exif is not None) and a.dtype != np.uint8:
+        raise UvbrdfError(f"{path}: write_png records a dpi or EXIF for 8-bit images only")
+    data = png_bytes(a, dpi=dpi, exif=exif)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".partial.png")
     try:
-        if a.dtype == np.uint8:
-            from PIL import Image
-
-            kw = {} if dpi is None else {"dpi": (float(dpi), float(dpi))}
-            Image.fromarray(np.ascontiguousarray(a)).save(tmp, format="PNG", **kw)
-        else:  # 16-bit colour: Pillow has no 16-bit RGB mode, OpenCV does (BGR order)
-            import cv2
-
-            b = a if a.ndim == 2 else a[..., [2, 1, 0, 3][: a.shape[-1]]]
-            if not cv2.imwrite(str(tmp), np.ascontiguousarray(b)):
-                raise UvbrdfError(f"{path}: cannot write the PNG; check the folder is writable")
+        try:
+            tmp.write_bytes(data)
+        except OSError as e:
+            raise UvbrdfError(f"{path}: cannot write the PNG ({e.strerror}); check the folder "
+                              "is writable") from e
         tmp.replace(path)
     finally:
         if tmp.exists():

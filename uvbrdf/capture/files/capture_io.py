@@ -84,42 +84,37 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.files.capture_schema import capture_schema, validate_capture_json
-from uvbrdf.capture.files.exif import intrinsics_from_exif, read_exif
-from uvbrdf.capture.files.exif import parse_exif_jpeg as parse_exif_jpeg
-from uvbrdf.capture.files.photo_io import ENCODINGS, read_photo, write_photo
+from uvbrdf.capture.files.capture_schema import validate_capture_json
+from uvbrdf.capture.files.photo_io import read_photo as _read_photo
+from uvbrdf.capture.files.photo_io import write_photo as _write_photo
 from uvbrdf.capture.printed_target.target_layout import TargetLayout
-from uvbrdf.common.colour import (
-    gamma22_to_linear,
-    linear_to_gamma22,
-    linear_to_srgb,
-    srgb_to_linear,
-)
+from uvbrdf.common.moved import moved_names
 from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
     "CAPTURE_FORMAT",
-    "ENCODINGS",
     "CameraModel",
     "PhotoEntry",
     "Capture",
     "read_capture",
     "write_capture",
-    "read_photo",
-    "write_photo",
-    "read_exif",
-    "intrinsics_from_exif",
-    "capture_schema",
-    "validate_capture_json",
     "read_intrinsics",
     "INTRINSICS_FORMAT",
-    # re-exported from uvbrdf.common.colour (chapter 03 uses them from here)
-    "srgb_to_linear",
-    "linear_to_srgb",
-    "gamma22_to_linear",
-    "linear_to_gamma22",
 ]
+
+#: names this module used to re-export, each now imported from its one address (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    **{n: f"uvbrdf.common.colour.{n}" for n in ("srgb_to_linear", "linear_to_srgb",
+                                                "gamma22_to_linear", "linear_to_gamma22")},
+    **{n: f"uvbrdf.capture.files.photo_io.{n}" for n in ("ENCODINGS", "read_photo",
+                                                          "write_photo")},
+    **{n: f"uvbrdf.capture.files.exif.{n}" for n in ("read_exif", "intrinsics_from_exif",
+                                                      "parse_exif_jpeg")},
+    **{n: f"uvbrdf.capture.files.capture_schema.{n}" for n in ("capture_schema",
+                                                                "validate_capture_json")},
+})
 
 CAPTURE_FORMAT = "uvbrdf-capture/1"
 INTRINSICS_FORMAT = "uvbrdf-intrinsics/1"
@@ -254,7 +249,7 @@ class Capture:
 
     def read_photo(self, i: int) -> NDArray[np.float32]:
         """Photo ``i`` as linear float32 RGB (H, W, 3), see :func:`read_photo`."""
-        return read_photo(self.photo_path(i), self.encoding)
+        return _read_photo(self.photo_path(i), self.encoding)
 
     def __len__(self) -> int:
         return len(self.photos)
@@ -537,7 +532,7 @@ def write_capture(
         entries = []
         for i, img in enumerate(images):
             name = f"photos/{i:04d}.png"
-            write_photo(tmp / name, img, encoding)
+            _write_photo(tmp / name, img, encoding)
             e = PhotoEntry(name)
             if exposures_s is not None:
                 e.exposure_s = exposures_s[i]

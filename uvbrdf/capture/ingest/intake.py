@@ -77,6 +77,7 @@ from uvbrdf.capture.files.source_photos import (
 )
 from uvbrdf.capture.ingest.video_frames import VIDEO_SUFFIXES, select_video_frames
 from uvbrdf.capture.printed_target.target_layout import TargetLayout, default_layout
+from uvbrdf.common.colour import write_png
 from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
@@ -593,19 +594,6 @@ def _resolve_target(source: Path, target: str | Path | TargetLayout | None,
     return default_layout()
 
 
-def _write_png(path: Path, img: NDArray[Any], exif: bytes | None = None) -> None:
-    import cv2
-
-    if exif is not None and img.dtype == np.uint8:
-        from PIL import Image
-
-        Image.fromarray(img).save(path, format="PNG", exif=exif)
-        return
-    arr = img if img.ndim == 2 else np.ascontiguousarray(img[..., ::-1])
-    if not cv2.imwrite(str(path), arr):
-        raise UvbrdfError(f"{path}: cannot write image")
-
-
 def _write_source(tmp: Path, i: int, ph: SourcePhoto) -> dict[str, Any]:
     """Copy (when already upright and readable as is) or re-encode one photo; its JSON entry."""
     kind = PHOTO_SUFFIXES[ph.path.suffix.lower()]
@@ -620,7 +608,7 @@ def _write_source(tmp: Path, i: int, ph: SourcePhoto) -> dict[str, Any]:
         assert img is not None
         if img.shape != ph.shape:
             raise UvbrdfError(f"{ph.path}: decoded as {img.shape}, expected {ph.shape}")
-        _write_png(tmp / name, img, _exif_bytes(ph) if img.dtype == np.uint8 else None)
+        write_png(tmp / name, img, exif=_exif_bytes(ph) if img.dtype == np.uint8 else None)
     entry["file"] = name
     entry["source"] = ph.path.name
     for key in ("exposure_s", "iso"):

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from uvbrdf.capture.printed_target.target_layout import TargetLayout
+from uvbrdf.common.colour import png_bytes
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
@@ -129,10 +130,9 @@ def select_video_frames(
             continue
         checked += 1
         if set(detect_boards(img, layout)) >= need:
-            ok_png, png = cv2.imencode(".png", np.ascontiguousarray(img[..., ::-1]))
-            if not ok_png:
-                raise UvbrdfError(f"{video}: cannot encode frame {i} as PNG")
-            best[k] = (t, float(s[i]), (img.shape[1], img.shape[0]), png.tobytes())
+            # zlib level 1, as fast as OpenCV's default: frames are encoded as they are found
+            png = png_bytes(np.asarray(img, np.uint8), compress_level=1)
+            best[k] = (t, float(s[i]), (img.shape[1], img.shape[0]), png)
     if not best:
         raise UvbrdfError(
             f"{video}: no usable frame: none of the {checked} sharpest frames (of {len(s)}) "

@@ -65,9 +65,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.models import GGX
 from uvbrdf.capture.alignment.align import rectification_grid
-from uvbrdf.capture.files.capture_io import gamma22_to_linear, linear_to_gamma22, write_capture
+from uvbrdf.capture.files.capture_io import write_capture
 from uvbrdf.capture.image_formation import render_point_light, valid_mask
 from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.common.colour import gamma22_to_linear, linear_to_gamma22
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["SCENES", "HARD_SCENES", "ALL_SCENES", "REALISMS", "FewPhotoTruth", "fewphoto_scene",
