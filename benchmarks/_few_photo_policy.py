@@ -2,7 +2,7 @@
 is built, and which model a real capture should use given the suite's held-out errors.
 
 Used by ``benchmarks/fewphoto_dictionary.py`` (which measures the candidates on the realistic
-suite of :mod:`uvbrdf.capture.fewphoto_scenes`) and by the tests that check the documented
+suite of :mod:`uvbrdf.capture.simulator.fewphoto_scenes`) and by the tests that check the documented
 default :data:`uvbrdf.svbrdf.few_photo.REAL_CAPTURE_MODEL` against its result file.
 """
 

@@ -1,12 +1,14 @@
 """Benchmark of alignment: a default simulated capture -> AlignedStack, timed, with its accuracy.
 
-Simulates the default camera capture (:func:`uvbrdf.capture.simulate.simulate_capture`: 640 x 480,
-100 photos, 3 x 3 rays per pixel, 16-bit PNG; not timed here, see ``benchmarks/simulate.py``),
-then times :func:`uvbrdf.capture.align.align_capture` at 0.5 mm per pixel with the intrinsics of
-``capture.json`` and once more with them removed (self-calibration from the boards), each with
+Simulates the default camera capture (:func:`uvbrdf.capture.simulator.simulate.simulate_capture`:
+640 x 480, 100 photos, 3 x 3 rays per pixel, 16-bit PNG; not timed here, see
+``benchmarks/simulate.py``),
+then times :func:`uvbrdf.capture.alignment.align.align_capture` at 0.5 mm per pixel with the
+intrinsics of ``capture.json`` and once more with them removed (self-calibration from the boards),
+each with
 its Python-heap peak (:mod:`tracemalloc`) and the process's peak resident size, and the accuracy
-against the simulator's ground truth (:func:`uvbrdf.capture.align.alignment_errors`).  Writes
-``benchmarks/results/align.json``.
+against the simulator's ground truth (:func:`uvbrdf.capture.alignment.align.alignment_errors`).
+Writes ``benchmarks/results/align.json``.
 
 Usage::
 

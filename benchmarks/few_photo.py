@@ -1,6 +1,6 @@
 """Benchmark of the few-photo model on the realistic suite: held-out photos, novel lights, normals.
 
-Each scene of :mod:`uvbrdf.capture.fewphoto_scenes` is run as it was first built
+Each scene of :mod:`uvbrdf.capture.simulator.fewphoto_scenes` is run as it was first built
 (``realism="ideal"``: card with metallic ink, embossed lid, glossy tile with grout; 9 photos,
 8-bit gamma, ~4 % clipped, 0.5-1 px misregistration, vignetting) and with what real captures get
 wrong (``realism="real"``: an unknown 5-15 mm flash offset, recorded camera positions off by

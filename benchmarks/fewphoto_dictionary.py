@@ -1,7 +1,7 @@
 """Benchmark: which dictionary a real few-photo capture should use, on the realistic suite.
 
-For each scene of :mod:`uvbrdf.capture.fewphoto_scenes` (card with metallic ink, embossed lid,
-glossy tile with grout; 9 photos, 8-bit gamma, ~4 % clipped, misregistration, vignetting) and
+For each scene of :mod:`uvbrdf.capture.simulator.fewphoto_scenes` (card with metallic ink, embossed
+lid, glossy tile with grout; 9 photos, 8-bit gamma, ~4 % clipped, misregistration, vignetting) and
 each dictionary of :data:`_few_photo_policy.DICTIONARIES` (``synthetic``, ``merl-nbrdf``,
 their union, and each with the analytic Lambert + GGX atoms), the dictionary reconstruction of
 Sec. 4 (:func:`uvbrdf.reconstruct` with its defaults: cross-validated priors, the capture

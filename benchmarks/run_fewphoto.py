@@ -2,8 +2,8 @@
 
 A real phone capture as MaterialGAN-style datasets give it (nine rectified, gamma-encoded flash
 photos of a near-planar sample, camera = flash positions in capture.json, unknown flash power)
-is simulated by :func:`uvbrdf.capture.fewphoto_scenes.fewphoto_scene` ("card") at the import's
-own resolution, written as a capture folder and run through
+is simulated by :func:`uvbrdf.capture.simulator.fewphoto_scenes.fewphoto_scene` ("card") at the
+import's own resolution, written as a capture folder and run through
 :func:`uvbrdf.apply.run.run_capture` twice: with the few-photo model (its default for <= 12
 photos: the level chosen by leave-one-photo-out) and with its baseline level alone (the flat
 Lambert + global-lobe fit, no choice), which every few-photo run contains.  Each run's stage

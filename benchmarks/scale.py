@@ -20,8 +20,9 @@ Sections (each also written to ``benchmarks/results/scale.json``, with the fixed
   leave-one-photo-out cross-validation of the model size and prior strength), seconds per stage
   and the model chosen, also in a child process;
 * ``e2e``: end to end from camera photos: ``--e2e-photos`` simulated hand-held flash photos of
-  ``--e2e-photo`` pixels (100 of 4032 x 3024; :func:`uvbrdf.capture.simulate.simulate_capture`
-  with its full camera renderer, rendered once and cached under ``UVBRDF_CACHE_DIR/benchmarks``
+  ``--e2e-photo`` pixels (100 of 4032 x 3024;
+  :func:`uvbrdf.capture.simulator.simulate.simulate_capture` with its full camera renderer, rendered
+  once and cached under ``UVBRDF_CACHE_DIR/benchmarks``
   as a capture directory), then, each in its own fresh interpreter so that its peak RSS is its
   own: the streamed alignment (detection, pose, rectification of the 100 mm window onto
   ``--e2e-rect`` x ``--e2e-rect`` pixels, into a chunked zarr stack), the tiled reconstruction
@@ -379,8 +380,9 @@ def _cache_root() -> Path:
 
 def cached_capture(width: int, height: int, photos: int, rect: int, seed: int = 0,
                    workers: int = 1) -> tuple[Path, float]:
-    """A simulated hand-held capture (:func:`uvbrdf.capture.simulate.simulate_capture`, its full
-    camera renderer): ``photos`` linear 16-bit photos of ``width`` x ``height`` of the default A4
+    """A simulated hand-held capture (:func:`uvbrdf.capture.simulator.simulate.simulate_capture`,
+    its full camera renderer): ``photos`` linear 16-bit photos of ``width`` x ``height`` of the
+    default A4
     target with a ``rect`` x ``rect`` default scene (synthetic medium library) in its 100 mm
     window, cached under ``UVBRDF_CACHE_DIR/benchmarks`` (reused when its ``gt.npz`` is
     there; the capture directory is written under a temporary name and renamed).  Returns the
@@ -411,8 +413,8 @@ def run_e2e_stage(stage: str, a: str, b: str, rect: int) -> dict:
     """One stage of the end-to-end run in this (fresh) process: wall and CPU seconds, the
     process's peak RSS, and the stage's own breakdown.
 
-    * ``align``: :func:`uvbrdf.capture.chunked.align_capture_chunked` of capture ``a`` into the
-      chunked stack ``b`` (streamed: detection, then pose + rectification onto ``rect`` x
+    * ``align``: :func:`uvbrdf.capture.alignment.chunked.align_capture_chunked` of capture ``a``
+      into the chunked stack ``b`` (streamed: detection, then pose + rectification onto ``rect`` x
       ``rect`` pixels of the window + light, one photo at a time);
     * ``reconstruct``: :func:`uvbrdf.svbrdf.tiled.reconstruct_tiled` of the store ``a`` with the
       package defaults (synthetic medium library, as ``uvbrdf reconstruct S.zarr``), the

@@ -1,8 +1,8 @@
 """Benchmark of the capture simulator: the default camera capture and the rectified stack.
 
-Times :func:`uvbrdf.capture.simulate.simulate_capture` (640 x 480, 100 photos, 3 x 3 rays per pixel,
-16-bit PNG, ground truth and novel lighting) and
-:func:`uvbrdf.capture.simulate.simulate_rectified_stack`
+Times :func:`uvbrdf.capture.simulator.simulate.simulate_capture` (640 x 480, 100 photos, 3 x 3 rays
+per pixel, 16-bit PNG, ground truth and novel lighting) and
+:func:`uvbrdf.capture.simulator.simulate.simulate_rectified_stack`
 (100 photos on the 200 x 200 default sample grid), and the capture again with two worker
 threads, each with its wall and CPU time, its Python-heap peak
 (:mod:`tracemalloc`, numpy's buffers included) and the process's peak resident size.  Writes

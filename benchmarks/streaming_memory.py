@@ -1,9 +1,9 @@
 """Benchmark of the streamed, chunked stack: peak memory against the number of photos.
 
 Photos of ``--side`` x ``--side`` pixels (random linear RGB, float32) are written into a
-chunked stack one at a time (:class:`uvbrdf.capture.chunked.ChunkedStackWriter`, what the
+chunked stack one at a time (:class:`uvbrdf.capture.alignment.chunked.ChunkedStackWriter`, what the
 streamed alignment does) for Q = ``--photos`` (two or more counts), and read back tile by tile
-(:meth:`~uvbrdf.capture.chunked.ChunkedStack.window`, what each task of the tiled
+(:meth:`~uvbrdf.capture.alignment.chunked.ChunkedStack.window`, what each task of the tiled
 reconstruction does: its memory is one tile of all photos, Q x tile^2, not the image).
 The fixed reference, in the same run: the in-memory
 :class:`~uvbrdf.capture.stack.AlignedStack` of the same photos (``np.stack``, what

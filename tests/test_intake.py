@@ -1,4 +1,4 @@
-"""``uvbrdf init``: photos or a video -> a capture folder (uvbrdf.capture.intake)."""
+"""``uvbrdf init``: photos or a video -> a capture folder (uvbrdf.capture.ingest.intake)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Synthetic samples (uvbrdf.capture.scene): relief, normals, material maps, presets,
+"""Synthetic samples (uvbrdf.capture.simulator.scene): relief, normals, material maps, presets,
 determinism."""
 
 from __future__ import annotations

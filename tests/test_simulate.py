@@ -1,5 +1,5 @@
-"""The capture simulator (uvbrdf.capture.simulate): physics of the rendered images, poses, ground
-truth."""
+"""The capture simulator (uvbrdf.capture.simulator.simulate): physics of the rendered images,
+poses, ground truth."""
 
 from __future__ import annotations
 

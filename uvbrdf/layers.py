@@ -115,7 +115,7 @@ def may_import(importer: str, imported: str) -> bool:
         return True
     if a == b and a in ROOMS:
         ra, rb = room_of(importer), room_of(imported)
-        rank = {None: -1, **{r: i for i, r in enumerate(ROOMS[a])}}
+        rank: dict[str | None, int] = {None: -1, **{r: i for i, r in enumerate(ROOMS[a])}}
         return rank[rb] <= rank[ra]
     return LAYERS.index(b) <= LAYERS.index(a)
 

@@ -3,7 +3,8 @@
 :func:`run_capture` runs a list of :class:`Stage` s on a shared :class:`RunContext` (what each
 stage reads and writes is written on the stage's function).  The stages are those of the paper's
 flow: Sec. 4 alignment of the hand-held flash photos on the four checkerboards
-(:func:`uvbrdf.capture.align.align_capture`), Sec. 4 per-pixel normals and SV-BRDFs (Eqs. 4-7,
+(:func:`uvbrdf.capture.alignment.align.align_capture`), Sec. 4 per-pixel normals and SV-BRDFs (Eqs.
+4-7,
 :func:`uvbrdf.svbrdf.pipeline.reconstruct`), a held-out-photo check against the flat-normal
 Lambert + lobe baseline (:mod:`uvbrdf.svbrdf.baseline`), Sec. 5.1 surface
 (:func:`uvbrdf.surface.mesh.surface_from_reconstruction`), Sec. 5.2 relighting and material traits
@@ -77,7 +78,7 @@ class RunOptions:
     reconstruct : dict
         Overrides of :class:`uvbrdf.svbrdf.pipeline.ReconstructOptions` (e.g. ``{"k": 6}``).
     intrinsics : str
-        Passed to :func:`uvbrdf.capture.align.align_capture`.
+        Passed to :func:`uvbrdf.capture.alignment.align.align_capture`.
     progress : bool
         tqdm progress bars (one per stage, and the stages' own).
     model : {"auto", "dictionary", "few-photo"}
@@ -327,8 +328,8 @@ def _versions() -> dict[str, str]:
 # ------------------------------------------------------------------------------------------------
 def stage_init(ctx: RunContext) -> None:
     """A folder of photos (or a video) without ``capture.json`` becomes a capture folder first
-    (:func:`uvbrdf.capture.intake.init_capture`: EXIF, orientation, intrinsics; ``capture/``);
-    a folder that has one is used as it is."""
+    (:func:`uvbrdf.capture.ingest.intake.init_capture`: EXIF, orientation, intrinsics;
+    ``capture/``); a folder that has one is used as it is."""
     if (ctx.source / "capture.json").is_file():
         ctx.capture_dir = ctx.source
         return
@@ -743,7 +744,7 @@ def run_capture(
     Parameters
     ----------
     source : path
-        A capture folder holding ``capture.json`` (format: :mod:`uvbrdf.capture.capture_io`).
+        A capture folder holding ``capture.json`` (format: :mod:`uvbrdf.capture.files.capture_io`).
     out_dir : path
         Output folder; written as a temporary sibling and moved into place at the end.
     options : RunOptions, optional

@@ -23,11 +23,13 @@ The rooms, each importing only from the top and the rooms before it (``uvbrdf.la
 5. :mod:`uvbrdf.capture.simulator`: synthetic samples, the simulated hand-held phone, photo
    rendering, the simulated captures and their ground truth, the few-photo test scenes.
 
-The modules' former addresses (``uvbrdf.capture.align``, ``uvbrdf.capture.simulate``, ...: every
-module now in a room) still import, as the same module objects, with a ``DeprecationWarning``
-(once per address and process) naming the new one; they go in the next release.
+The modules' former addresses (``uvbrdf.capture.align``, ``uvbrdf.capture.simulate``, ...:
+every module now in a room, :data:`MOVED`) still import, as the same module objects, with a
+``DeprecationWarning`` (once per address and process) naming the new one; they go in the next
+release.
 
->>> import warnings
+>>> import sys, warnings
+>>> _ = sys.modules.pop("uvbrdf.capture.target_layout", None)
 >>> with warnings.catch_warnings(record=True) as caught:
 ...     warnings.simplefilter("always")
 ...     import uvbrdf.capture.target_layout as old
@@ -70,7 +72,7 @@ class _MovedModuleLoader(importlib.abc.Loader):
     def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType:
         new = MOVED[spec.name]
         # stacklevel 2 skips the import machinery's frames: the warning names the importing line
-        warnings.warn(f"{spec.name} has moved to {new}; import it from there (the old address "
+        warnings.warn(f"{spec.name} has moved to {new}; import it from there (the former address "
                       "goes in the next release)", DeprecationWarning, stacklevel=2)
         module = importlib.import_module(new)
         self.spec = module.__spec__

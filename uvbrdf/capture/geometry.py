@@ -122,7 +122,7 @@ class CaptureGeometry:
         """
         q = self.n_photos if n_photos is None else int(n_photos)
         h, w = self.world_points.shape[:2] if shape is None else shape
-        expect = {
+        expect: dict[str, tuple[NDArray[Any] | None, tuple[int, ...]]] = {
             "world_points": (self.world_points, (h, w, 3)),
             "camera_positions": (self.camera_positions, (q, 3)),
             "light_positions": (self.light_positions, (q, 3)),
@@ -130,8 +130,9 @@ class CaptureGeometry:
             "light_axes": (self.light_axes, (q, 3)),
         }
         for name, (arr, shp) in expect.items():
-            if arr.shape != shp:
-                raise UvbrdfError(f"{source}: {name} has shape {arr.shape}, expected {shp}")
+            if arr is None or arr.shape != shp:
+                got = None if arr is None else arr.shape
+                raise UvbrdfError(f"{source}: {name} has shape {got}, expected {shp}")
         for name in ("camera_positions", "light_positions", "light_intensities", "world_points",
                      "light_axes", "flash_scale"):
             if not np.all(np.isfinite(getattr(self, name))):

@@ -16,8 +16,8 @@ photos by the irradiance factor; Eq. 4's :math:`B(\mathbf n, \mathbf l, \mathbf 
 formula per exemplar).  Points that face away from the light or the camera are black.
 
 Everything that forms or inverts an image uses these functions: the simulator
-(:mod:`uvbrdf.capture.simulate`, through :func:`uvbrdf.capture.shading.render_points`), the
-aligned stack (:meth:`uvbrdf.capture.stack.AlignedStack.geometry`), shading
+(:mod:`uvbrdf.capture.simulator.simulate`, through :func:`uvbrdf.capture.shading.render_points`),
+the aligned stack (:meth:`uvbrdf.capture.stack.AlignedStack.geometry`), shading
 (:mod:`uvbrdf.capture.shading`), the light estimation of the alignment and the reconstruction's
 re-rendering.  The compiled search kernel (:func:`uvbrdf.svbrdf.kernel.pixel_photo_data`,
 :func:`uvbrdf.svbrdf.kernel.design_at`) keeps its own inlined copy for speed and is tested

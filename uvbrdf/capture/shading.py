@@ -461,7 +461,7 @@ def render_points(
         res = shade(tab, grid, nrm[sl], c[sl], geo.light_dirs, geo.view_dirs, geo.irradiance,
                     interpolation, return_cosines=return_cosines)
         if return_cosines:
-            out[:, sl], ci[:, sl], co[:, sl] = res  # type: ignore[index,misc]
+            out[:, sl], ci[:, sl], co[:, sl] = res  # type: ignore[index]
         else:
             out[:, sl] = res
     if return_cosines:

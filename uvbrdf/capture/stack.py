@@ -135,7 +135,7 @@ class AlignedStack(HoldsCaptureGeometry):
                     light_positions=light_positions, light_intensities=light_intensities,
                     pixel_size=pixel_size, light_axes=light_axes,
                     falloff_exponent=falloff_exponent)
-        given = {k: v for k, v in args.items() if v is not None}
+        given: dict[str, Any] = {k: v for k, v in args.items() if v is not None}
         if capture_geometry is None:
             missing = [k for k in _GEOMETRY_ARGS[:5] if k not in given]
             if missing:

@@ -12,7 +12,8 @@ r"""Error measures, once for the package: relative errors of BRDFs and images, a
 * :func:`angular_error` -- the angle between unit vectors (normal errors, in radians).
 
 Capture-specific errors (camera poses, registration) stay with the alignment
-(:func:`uvbrdf.capture.align.pose_errors`, :func:`uvbrdf.capture.align.alignment_errors`).
+(:func:`uvbrdf.capture.alignment.align.pose_errors`,
+:func:`uvbrdf.capture.alignment.align.alignment_errors`).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Where independent tasks run: a plain loop in this process, or a dask.distributed cluster.
 
-The per-photo work of the alignment (:mod:`uvbrdf.capture.chunked`) and the tiles of the
+The per-photo work of the alignment (:mod:`uvbrdf.capture.alignment.chunked`) and the tiles of the
 reconstruction (:mod:`uvbrdf.svbrdf.tiled`) are independent, deterministic tasks.  They run
 through one helper, :func:`run_tasks`, which maps a function over items
 

@@ -34,7 +34,7 @@ metallic minerals (hematite-like) to ``"metal+metallic-paint"``.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -245,6 +245,7 @@ class Microfacet:
         return conductor_fresnel(_rgb(self.eta), _rgb(self.k), c)
 
     def f(self, g: Geometry) -> Array:
+        g1: Callable[[ArrayLike, ArrayLike], NDArray[np.float64]]
         if self.distribution == "ggx":
             d = ggx_ndf(g.cos_h, self.alpha)
             g1 = ggx_smith_g1
@@ -349,7 +350,7 @@ class SyntheticMaterial:
 
     def eval_geometry(self, g: Geometry) -> Array:
         """BRDF (..., 3) for a precomputed :class:`Geometry` (no horizon test)."""
-        base = 0.0
+        base: Array | float = 0.0
         for lobe in self.lobes:
             base = base + lobe.f(g)
         if self.coat is None:

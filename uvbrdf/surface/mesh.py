@@ -20,8 +20,8 @@ instead, and :func:`uvbrdf.apply.gltf.export_material` writes it as glTF / OBJ.
 
 Orientation: a reconstruction's pixel ``(i, j)`` sits at ``world_points[i, j]``; in the
 project's stacks rows run along :math:`-y` and columns along :math:`+x`
-(:mod:`uvbrdf.capture.scene`).  :mod:`uvbrdf.surface.integrate` integrates along increasing row /
-column index,
+(:mod:`uvbrdf.capture.simulator.scene`).  :mod:`uvbrdf.surface.integrate` integrates along
+increasing row / column index,
 so the normals are first expressed in the image's (column, row) axes; heights come back in
 the reconstruction's own pixel order.
 """

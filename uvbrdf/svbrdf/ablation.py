@@ -114,8 +114,8 @@ def ablation_capture(library: Library, preset: str = "default", seed: int = 1,
 
     The defaults are chapter 04's capture: the ``"default"`` sample (four materials, relief) of
     40 mm on 96 x 96 px, 106 photos with 1 % noise, scene and photos drawn with ``seed`` = 1
-    (:func:`~uvbrdf.capture.scene.make_scene`,
-    :func:`~uvbrdf.capture.simulate.simulate_rectified_stack`).
+    (:func:`~uvbrdf.capture.simulator.scene.make_scene`,
+    :func:`~uvbrdf.capture.simulator.simulate.simulate_rectified_stack`).
 
     Examples
     --------

@@ -2,8 +2,8 @@
 
 Hui et al. (2017) judge Sec. 4 by normal maps, relit images under lights the capture never used
 (their Fig. 5d-e) and photos held out of the fit. With a simulated capture
-(:func:`uvbrdf.capture.simulate.simulate_rectified_stack`) all three have exact references, and
-this module measures them the same way for every variant of the method:
+(:func:`uvbrdf.capture.simulator.simulate.simulate_rectified_stack`) all three have exact
+references, and this module measures them the same way for every variant of the method:
 
 * :func:`normal_errors` - angular error of the normals (degrees);
 * :func:`novel_light_errors` - re-renderings under the simulator's novel lights, as the linear

@@ -6,13 +6,15 @@ number K' and prior strength s -- are global; everything else is per pixel, with
 spatial-coherence priors reaching a few neighbours.  :func:`reconstruct_tiled` therefore
 
 1. takes the **global decisions once**, on a strided sample of at most ``sample_side`` pixels a
-   side (:meth:`uvbrdf.capture.chunked.ChunkedStack.sample`, which fits in memory): it runs
+   side (:meth:`uvbrdf.capture.alignment.chunked.ChunkedStack.sample`, which fits in memory): it
+   runs
    :func:`~uvbrdf.svbrdf.pipeline.reconstruct` there and keeps its exemplars (in order) and its
    strength;
 2. solves **each tile independently**: the tile plus a ``halo`` of pixels on every side (so the
    coherence priors see neighbours across the tile's border) is read from the stack
-   (:meth:`~uvbrdf.capture.chunked.ChunkedStack.window`), reconstructed with the given exemplars
-   and strength (``ReconstructOptions.exemplars``, a number as ``regularization``), cropped to
+   (:meth:`~uvbrdf.capture.alignment.chunked.ChunkedStack.window`), reconstructed with the given
+   exemplars and strength (``ReconstructOptions.exemplars``, a number as ``regularization``),
+   cropped to
    the tile and written into a chunked result store (zarr, one chunk per tile, so concurrent
    tiles never share a chunk);
 3. writes a **completion record** per tile last (a small JSON file, written to a temporary name
@@ -327,8 +329,8 @@ def reconstruct_tiled(
     Parameters
     ----------
     stack : ChunkedStack, AlignedStack or path of a chunked stack
-        The capture (:mod:`uvbrdf.capture.chunked`).  An in-memory stack works too (its tiles
-        are sliced from memory; on a cluster it is sent to the workers once).
+        The capture (:mod:`uvbrdf.capture.alignment.chunked`).  An in-memory stack works too (its
+        tiles are sliced from memory; on a cluster it is sent to the workers once).
     library : Dictionary
         As for :func:`~uvbrdf.svbrdf.pipeline.reconstruct`.
     options : ReconstructOptions, optional

@@ -28,8 +28,8 @@ The pipeline of :func:`align_capture`, per photo:
 5. drop unusable photos (boards missing, blurred, mostly saturated) with a reason, and mark
    invalid pixels (outside the photo, saturated, too dark).
 
-Conventions: world frame of :mod:`uvbrdf.capture.target` (z = 0 plane, +z towards the camera,
-metres);
+Conventions: world frame of :mod:`uvbrdf.capture.printed_target.target` (z = 0 plane, +z towards
+the camera, metres);
 OpenCV camera frame (x right, y down, z forward), :math:`X_c = R X_w + t`, camera centre
 :math:`C = -R^\top t`; image pixel centres at integer coordinates.
 """
@@ -173,7 +173,7 @@ def detect_photo(cap: Capture, i: int, need: int
     detections (None with the reason when fewer than ``need`` boards are found).
 
     One photo at a time, so that a loop or a cluster can map it over the photos
-    (:func:`uvbrdf.capture.chunked.align_capture_chunked`).
+    (:func:`uvbrdf.capture.alignment.chunked.align_capture_chunked`).
 
     Examples
     --------
@@ -198,7 +198,7 @@ def detect_photo(cap: Capture, i: int, need: int
 
 def rectify_photo_of_capture(
     cap: Capture, i: int, d: dict[str, BoardDetection], camera: CameraModel,
-    world: NDArray[np.float64], *, max_reprojection_px: float = 2.0,
+    world: NDArray[np.floating[Any]], *, max_reprojection_px: float = 2.0,
     saturation: float = VALIDITY.saturation, dark_threshold: float = VALIDITY.dark_threshold,
     max_saturated_fraction: float = 0.5,
 ) -> dict[str, Any] | str:
@@ -208,7 +208,7 @@ def rectify_photo_of_capture(
     Returns the photo's rectified ``intensities`` (H, W, 3), ``valid`` (H, W), its
     ``camera_position``, ``light_position``, ``light_axis``, ``light_intensity``, ``rotation``
     and the per-photo entries of the stack's ``meta``; or the reason (str) it is dropped.
-    One photo at a time, for a loop or a cluster (:mod:`uvbrdf.capture.chunked`).
+    One photo at a time, for a loop or a cluster (:mod:`uvbrdf.capture.alignment.chunked`).
 
     Examples
     --------
@@ -267,8 +267,8 @@ def align_capture(
     Parameters
     ----------
     capture_dir : path
-        A directory in the ``uvbrdf-capture/1`` format (:mod:`uvbrdf.capture.capture_io`); kind
-        ``"rectified"`` is passed to :func:`align_rectified`.
+        A directory in the ``uvbrdf-capture/1`` format (:mod:`uvbrdf.capture.files.capture_io`);
+        kind ``"rectified"`` is passed to :func:`align_rectified`.
     pixel_size_m : float
         Metres per rectified pixel (default 0.5 mm).
     region : "window", "target" or (x_min, x_max, y_min, y_max)
@@ -551,7 +551,7 @@ def alignment_errors(stack: AlignedStack, truth: Any) -> dict[str, NDArray[np.fl
         holds ``camera_rotations`` and the intrinsics used).
     truth : object
         With ``rotations`` (Q, 3, 3), ``translations`` (Q, 3), ``K``, ``dist`` and
-        ``light_intensities`` (Q, 3), e.g. :class:`uvbrdf.capture.simulate.GroundTruth`.
+        ``light_intensities`` (Q, 3), e.g. :class:`uvbrdf.capture.simulator.simulate.GroundTruth`.
 
     Returns
     -------

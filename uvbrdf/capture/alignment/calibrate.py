@@ -7,26 +7,27 @@ technique for camera calibration", IEEE TPAMI 22(11), 2000; ``cv2.calibrateCamer
 result is written as ``intrinsics.json`` (``uvbrdf-intrinsics/1``, :func:`write_intrinsics`),
 which every capture of the same phone reuses: ``uvbrdf init --intrinsics intrinsics.json`` copies
 it in, or write ``"camera": {"intrinsics": "intrinsics.json"}`` in ``capture.json``
-(:func:`uvbrdf.capture.capture_io.read_intrinsics` reads it).
+(:func:`uvbrdf.capture.files.capture_io.read_intrinsics` reads it).
 
 Boards
 ------
 ``"checkerboard"``
     A plain chessboard, ``pattern = (cols, rows)`` *inner* corners (OpenCV's convention; the
     sample board of OpenCV's tutorials is 9 x 6), found with
-    :func:`uvbrdf.capture.align.find_checkerboard`.  The square size only scales the poses, not
-    the intrinsics.
+    :func:`uvbrdf.capture.alignment.align.find_checkerboard`.  The square size only scales the
+    poses, not the intrinsics.
 ``"charuco"``
     A ChArUco board, ``pattern = (columns, rows)`` of *squares* (as ``cv2.aruco.CharucoBoard``),
     square and marker sides, ArUco dictionary (default ``DICT_6X6_250``); partly hidden boards
     still give their visible corners.
 ``"target"``
-    The four boards of the printed uvbrdf target (:mod:`uvbrdf.capture.target`): the capture
-    photos themselves can calibrate the camera, but a dedicated set of photos from many angles
+    The four boards of the printed uvbrdf target (:mod:`uvbrdf.capture.printed_target.target`): the
+    capture photos themselves can calibrate the camera, but a dedicated set of photos from many
+    angles
     (board filling the frame, tilted up to about 45 degrees) calibrates better.
 
-Photos are read with :func:`uvbrdf.capture.intake.load_photo` (EXIF orientation applied), so the
-intrinsics are those of upright photos, as ``uvbrdf init`` writes them.
+Photos are read with :func:`uvbrdf.capture.ingest.intake.load_photo` (EXIF orientation applied), so
+the intrinsics are those of upright photos, as ``uvbrdf init`` writes them.
 
 One camera at a time
 --------------------
@@ -50,7 +51,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -228,9 +229,10 @@ def board_views(
             if n < min_corners:
                 dropped[f.name] = f"{n} ChArUco corners found (need >= {min_corners})"
                 continue
-            o, i = cb.matchImagePoints(corners, ids)
+            o, i = cb.matchImagePoints(cast(Sequence[NDArray[Any]], corners), ids)
             obj, img = o.reshape(-1, 3).astype(np.float64), i.reshape(-1, 2).astype(np.float64)
         else:
+            assert layout is not None  # checked above, for board 'target'
             found = detect_boards(ph.image, layout)
             if not found:
                 dropped[f.name] = "no board of the target found"
@@ -311,7 +313,8 @@ def calibrate_camera(
                               + "; photograph the whole board from several angles")
         obj = [v[1].astype(np.float32).reshape(-1, 1, 3) for v in vs]
         img = [v[2].astype(np.float32).reshape(-1, 1, 2) for v in vs]
-        rms, K, dist, _rv, _tv, sd, _sde, pve = cv2.calibrateCameraExtended(
+        # OpenCV computes K and the distortion from scratch when given None (its stubs omit that)
+        rms, K, dist, _rv, _tv, sd, _sde, pve = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
             obj, img, (w, h), None, None, flags=flags)
         std.clear()
         std.extend(float(v) for v in np.asarray(sd).ravel()[:4])

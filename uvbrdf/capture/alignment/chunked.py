@@ -73,7 +73,7 @@ DEFAULT_CHUNKED_BYTES = 1 << 30
 _PER_PHOTO = ("camera_positions", "light_positions", "light_intensities", "light_axes")
 
 _FIX = ("write it with `uvbrdf align CAPTURE --out STACK.zarr` or "
-        "uvbrdf.capture.chunked.write_chunked_stack")
+        "uvbrdf.capture.alignment.chunked.write_chunked_stack")
 
 
 def chunked_threshold() -> int:
@@ -423,6 +423,7 @@ def write_chunked_stack(stack: AlignedStack, path: str | os.PathLike[str], *,
     >>> # see ChunkedStack; tests/test_chunked.py checks the round trip byte for byte
     """
     g = stack.capture_geometry
+    assert g.light_axes is not None  # CaptureGeometry fills it in
     with ChunkedStackWriter(path, g.world_points, g.pixel_size, g.falloff_exponent,
                             capacity=stack.n_photos, chunk=chunk, overwrite=overwrite) as wr:
         for q in range(stack.n_photos):
@@ -507,18 +508,19 @@ def align_capture_chunked(
     verbose: bool = True,
     timings: dict[str, float] | None = None,
 ) -> ChunkedStack:
-    """:func:`uvbrdf.capture.align.align_capture` streamed into a chunked stack at ``out``.
+    """:func:`uvbrdf.capture.alignment.align.align_capture` streamed into a chunked stack at
+    ``out``.
 
     The same two passes (board detection, then pose, rectification and light per photo; the
     parameters are ``align_capture``'s) with the same results, but each photo is read,
     rectified and written into the store (:class:`ChunkedStackWriter`) one at a time: memory
     holds the detections, the geometry and a few photos, whatever their number.  The per-photo
-    work (:func:`~uvbrdf.capture.align.detect_photo`,
-    :func:`~uvbrdf.capture.align.rectify_photo_of_capture`) runs in a loop here or as tasks on
-    ``client`` (a dask.distributed client, :func:`uvbrdf.common.tasks.connect`; the capture
+    work (:func:`~uvbrdf.capture.alignment.align.detect_photo`,
+    :func:`~uvbrdf.capture.alignment.align.rectify_photo_of_capture`) runs in a loop here or as
+    tasks on ``client`` (a dask.distributed client, :func:`uvbrdf.common.tasks.connect`; the capture
     folder must then be readable by every worker), in the photos' order either way.  A
     rectified capture (kind ``"rectified"``) is streamed the same way
-    (:func:`~uvbrdf.capture.align.align_rectified`).
+    (:func:`~uvbrdf.capture.alignment.align.align_rectified`).
 
     ``timings``, when given a dict, receives the wall seconds of the passes: ``detect``
     (reading every photo, its blur metric and board detection), ``rectify`` (reading it again,
@@ -601,7 +603,8 @@ def align_capture_chunked(
 def _stream_rectified(cap: Any, root: str, out: str | os.PathLike[str], saturation: float,
                       dark_threshold: float, min_photos: int, chunk: int, client: Any,
                       overwrite: bool, bar_of: Any, verbose: bool) -> ChunkedStack:
-    """:func:`~uvbrdf.capture.align.align_rectified`, one photo at a time into the store."""
+    """:func:`~uvbrdf.capture.alignment.align.align_rectified`, one photo at a time into the
+    store."""
     from uvbrdf.capture.alignment import align as al
     from uvbrdf.common.tasks import run_tasks
 
@@ -615,6 +618,7 @@ def _stream_rectified(cap: Any, root: str, out: str | os.PathLike[str], saturati
     meta, geo = al._rectified_meta_geometry(cap, world, px)
     writer = ChunkedStackWriter(out, world, px, cap.falloff_exponent, capacity=n, chunk=chunk,
                                 overwrite=overwrite)
+    assert geo.light_axes is not None  # CaptureGeometry fills it in
     bar = bar_of(n, "reading")
     for q, (im, valid) in enumerate(run_tasks(_rectified_task, range(n), client,
                                               args=(root, saturation, dark_threshold),

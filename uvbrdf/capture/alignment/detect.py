@@ -17,7 +17,7 @@ from __future__ import annotations
 import itertools
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -72,7 +72,7 @@ def to_gray8(image: ArrayLike, linear: bool | None = None) -> NDArray[np.uint8]:
 def _clahe(g: NDArray[np.uint8]) -> NDArray[np.uint8]:
     import cv2
 
-    return cv2.createCLAHE(clipLimit=3.0, tileGridSize=(8, 8)).apply(g)
+    return cast(NDArray[np.uint8], cv2.createCLAHE(clipLimit=3.0, tileGridSize=(8, 8)).apply(g))
 
 
 def blur_metric(image: ArrayLike) -> float:
@@ -222,7 +222,8 @@ class BoardDetection:
     ----------
     board_id : str
     image_points : (N, 2) float64
-        Corners in the canonical order of the board (see :mod:`uvbrdf.capture.target`), pixels.
+        Corners in the canonical order of the board (see
+        :mod:`uvbrdf.capture.printed_target.target`), pixels.
     object_points : (N, 3) float64
         The matching world corners.
     contrast : float
@@ -245,7 +246,7 @@ def _grid_h(pts: NDArray[np.float64], cols: int, rows: int) -> NDArray[np.float6
     j, i = np.mgrid[0:rows, 0:cols]
     src = np.stack([i.ravel(), j.ravel()], -1).astype(np.float64)
     H, _ = cv2.findHomography(src, pts.reshape(-1, 2), 0)
-    return H
+    return cast(NDArray[np.float64], H)
 
 
 def _patch_means(g: NDArray, H: NDArray[np.float64], centres: NDArray[np.float64],
@@ -393,7 +394,8 @@ def detect_boards(
     g = g_full
     if max(g_full.shape) > max_side:
         scale = max_side / max(g_full.shape)
-        g = cv2.resize(g_full, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        g = cast(NDArray[np.uint8], cv2.resize(g_full, None, fx=scale, fy=scale,
+                                               interpolation=cv2.INTER_AREA))
     work = g.copy()
     white = int(np.percentile(g, 98))
     found: dict[str, tuple[list[NDArray[np.float64]], float]] = {}
@@ -415,9 +417,10 @@ def detect_boards(
         if len(ids) == 1 and len(found[ids[0]][0]) == 1:
             best = (0.0, combo)
             break
-        H, _ = cv2.findHomography(src, dst, 0)
-        if H is None:
+        hom, _ = cv2.findHomography(src, dst, 0)
+        if hom is None:
             continue
+        H = cast(NDArray[np.float64], hom)
         rms = float(np.sqrt(np.mean(np.sum((apply_homography(H, src) - dst) ** 2, axis=1))))
         if best is None or rms < best[0]:
             best = (rms, combo)
@@ -468,9 +471,10 @@ def _predict_roi(
 
     src = np.concatenate([layout.board(i).corners()[:, :2] for i in found])
     dst = np.concatenate([found[i][0][0] for i in found])
-    H, _ = cv2.findHomography(src, dst, 0)
-    if H is None:
+    hom, _ = cv2.findHomography(src, dst, 0)
+    if hom is None:
         return None
+    H = cast(NDArray[np.float64], hom)
     x0, x1, y0, y1 = board.bounds()
     m = 2.5 * board.square
     quad = np.array([[x0 - m, y0 - m], [x1 + m, y0 - m], [x1 + m, y1 + m], [x0 - m, y1 + m]])
@@ -571,8 +575,9 @@ def _detect_charuco_boards(g: NDArray[np.uint8], layout: TargetLayout) -> dict[s
             continue
         c, ids = r
         obj = b.corners()[ids]
-        H, _ = cv2.findHomography(obj[:, :2], c, 0)
-        if H is not None:  # refine like the plain boards (square size from the homography)
+        hom, _ = cv2.findHomography(obj[:, :2], c, 0)
+        if hom is not None:  # refine like the plain boards (square size from the homography)
+            H = cast(NDArray[np.float64], hom)
             step = (apply_homography(H, obj[:, :2] + [b.square, 0.0])
                     - apply_homography(H, obj[:, :2]))
             c = _subpix(g, c, float(np.median(np.linalg.norm(step, axis=1))))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -101,7 +102,7 @@ class Pose:
     def rvec(self) -> NDArray[np.float64]:
         import cv2
 
-        return cv2.Rodrigues(self.R)[0].ravel()
+        return cast(NDArray[np.float64], cv2.Rodrigues(self.R)[0].ravel())
 
     @property
     def optical_axis(self) -> NDArray[np.float64]:
@@ -131,7 +132,7 @@ def project_points(
     d = np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64)
     uv, _ = cv2.projectPoints(w, pose.rvec, pose.t.astype(np.float64),
                               np.asarray(K, dtype=np.float64), d)
-    return uv.reshape(-1, 2)
+    return cast(NDArray[np.float64], uv.reshape(-1, 2))
 
 
 def estimate_pose(
@@ -173,7 +174,7 @@ def estimate_pose(
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-12)
     rvec, tvec = cv2.solvePnPRefineLM(X, uv, Km, d, rvec, tvec, crit)
     R = cv2.Rodrigues(rvec)[0]
-    pose = Pose(R, tvec.ravel().astype(np.float64))
+    pose = Pose(cast(NDArray[np.float64], R), tvec.ravel().astype(np.float64))
     err = project_points(X, pose, Km, d) - uv
     pose.rms = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
     return pose
@@ -245,7 +246,8 @@ def calibrate_from_views(
     else:
         K0 = None
     rms, K, dist, _r, _t = cv2.calibrateCamera(obj, img, (int(w), int(h)), K0, None, flags=flags)
-    return CameraModel(K, dist.ravel()[:5], w, h), float(rms)
+    return CameraModel(cast(NDArray[np.float64], K), cast(NDArray[np.float64], dist.ravel()[:5]),
+                       w, h), float(rms)
 
 
 # -- the simulator's camera poses ---------------------------------------------------------------
@@ -324,4 +326,4 @@ def project_with_depth(camera: CameraModel, R: ArrayLike, t: ArrayLike,
         return np.stack([u, v], -1), depth
     rvec, _ = cv2.Rodrigues(R)
     uv, _ = cv2.projectPoints(p.reshape(-1, 1, 3), rvec, t, camera.K, camera.dist)
-    return uv.reshape(-1, 2), depth
+    return cast(NDArray[np.float64], uv.reshape(-1, 2)), depth

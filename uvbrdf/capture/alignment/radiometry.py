@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -141,11 +142,11 @@ def _solve_debevec(Z: NDArray[np.int64], log_t: NDArray[np.float64], lam: float
     rhs = np.concatenate(b)
     # normal equations: (256 + n) unknowns, sparse and well conditioned (hat weights >= 1)
     x = spsolve((A.T @ A).tocsc(), A.T @ rhs)
-    w = w.reshape(n, p)
+    w2 = w.reshape(n, p)
     g = x[:256]
     lnE = x[256:]
-    data = (g[Z] - lnE[:, None] - log_t[None, :]) * w
-    res = float(np.sqrt(np.sum(data**2) / np.sum(w**2)))
+    data = (g[Z] - lnE[:, None] - log_t[None, :]) * w2
+    res = float(np.sqrt(np.sum(data**2) / np.sum(w2**2)))
     return g, res
 
 
@@ -290,7 +291,7 @@ def read_bracket(paths: Sequence[str | Path]) -> list[NDArray[np.uint8]]:
         im = cv2.imread(str(p), cv2.IMREAD_COLOR)
         if im is None:
             raise UvbrdfError(f"{p}: cannot read image")
-        out.append(np.ascontiguousarray(im[..., ::-1]))
+        out.append(cast(NDArray[np.uint8], np.ascontiguousarray(im[..., ::-1])))
     return out
 
 

@@ -2,7 +2,8 @@ r"""Capture directories, photos, RAW files and EXIF: everything read from or wri
 
 Hui et al. (ICCV 2017), Sec. 4 and 5: about 100 hand-held flash photos of a nearly planar target
 (iPhone 6s, 2016 x 1512 pixels); the intrinsics are known from a one-time pre-calibration.  This
-module reads such captures into linear RGB arrays; :mod:`uvbrdf.capture.align` turns them into an
+module reads such captures into linear RGB arrays; :mod:`uvbrdf.capture.alignment.align` turns them
+into an
 :class:`uvbrdf.capture.stack.AlignedStack`.
 
 Capture directory format (``uvbrdf-capture/1``)
@@ -24,8 +25,9 @@ Capture directory format (``uvbrdf-capture/1``)
      "photos": [{"file": "photos/0000.png", "exposure_s": 0.01, "iso": 100}, ...]}
 
 Every ``capture.json`` is checked against the JSON Schema shipped with the package
-(``uvbrdf/capture/capture_schema.json``, :func:`capture_schema`) when it is read: a key the format
-does not define is an error that names the key and suggests the closest known one (``"flahs"`` ->
+(``uvbrdf/capture/files/capture_schema.json``, :func:`capture_schema`) when it is read: a key the
+format does not define is an error that names the key and suggests the closest known one
+(``"flahs"`` ->
 did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-``.
 
 * ``camera`` is optional: inline as above, or ``{"intrinsics": "intrinsics.json"}`` naming a file
@@ -33,8 +35,8 @@ did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-`
   calibration serves every capture of the phone.  Without it the intrinsics come from the photos'
   EXIF focal length
   (:func:`intrinsics_from_exif`), else they are self-calibrated from the boards over all views
-  (:func:`uvbrdf.capture.align.align_capture`).  ``K`` is in pixels with the OpenCV convention
-  (pixel
+  (:func:`uvbrdf.capture.alignment.align.align_capture`).  ``K`` is in pixels with the OpenCV
+  convention (pixel
   centres at integer coordinates); ``dist`` are OpenCV distortion coefficients.
 * ``flash.offset_m`` is the flash position in the camera frame (OpenCV: x right, y down,
   z forward), metres; ``falloff_exponent`` the exponent ``k`` of the flash's
@@ -74,6 +76,7 @@ did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-`
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import warnings
 from collections.abc import Sequence
@@ -307,7 +310,7 @@ def read_intrinsics(path: str | Path) -> CameraModel:
     return CameraModel.from_json(d, str(path))
 
 
-def read_capture(capture_dir: str | Path) -> Capture:
+def read_capture(capture_dir: str | os.PathLike[str]) -> Capture:
     """Read and validate ``capture_dir/capture.json`` (format in the module docstring).
 
     Every problem raises :class:`UvbrdfError` naming the file and the field: a missing
@@ -330,7 +333,7 @@ def read_capture(capture_dir: str | Path) -> Capture:
     cj = root / "capture.json"
     if not cj.is_file():
         raise UvbrdfError(f"{cj}: no capture.json in this directory; see "
-                          "uvbrdf.capture.capture_io for "
+                          "uvbrdf.capture.files.capture_io for "
                           "the format (or write one with `uvbrdf init PHOTOS --out DIR`)")
     try:
         d = json.loads(cj.read_text())
@@ -403,22 +406,22 @@ def read_capture(capture_dir: str | Path) -> Capture:
             raise UvbrdfError(f"{where}: needs a 'file' (path relative to the capture directory)")
         if not (root / pj["file"]).is_file():
             raise UvbrdfError(f"{where}: photo file {root / pj['file']} does not exist")
-        e = PhotoEntry(pj["file"], _opt_float(pj.get("exposure_s"), f"{where}.exposure_s"),
-                       _opt_float(pj.get("iso"), f"{where}.iso"))
+        entry = PhotoEntry(pj["file"], _opt_float(pj.get("exposure_s"), f"{where}.exposure_s"),
+                           _opt_float(pj.get("iso"), f"{where}.iso"))
         if kind == "rectified":
             for key in ("camera_position", "light_position"):
                 if key not in pj:
                     raise UvbrdfError(f"{where}: kind 'rectified' needs {key!r} (metres, world)")
-            e.camera_position = _vec(pj["camera_position"], 3, f"{where}.camera_position")
-            e.light_position = _vec(pj["light_position"], 3, f"{where}.light_position")
+            entry.camera_position = _vec(pj["camera_position"], 3, f"{where}.camera_position")
+            entry.light_position = _vec(pj["light_position"], 3, f"{where}.light_position")
             if "light_intensity" in pj:
                 li = pj["light_intensity"]
                 n_li = 1 if isinstance(li, (int, float)) else 3
-                e.light_intensity = np.broadcast_to(
+                entry.light_intensity = np.broadcast_to(
                     _vec(li, n_li, f"{where}.light_intensity"), (3,)).copy()
-            if e.camera_position[2] <= 0 or e.light_position[2] <= 0:
+            if entry.camera_position[2] <= 0 or entry.light_position[2] <= 0:
                 raise UvbrdfError(f"{where}: camera/light must be above the plane (z > 0)")
-        photos.append(e)
+        photos.append(entry)
     if kind == "rectified":
         _check_rectified_scale(cj, plane, photos)
     known = {"format", "kind", "target", "camera", "flash", "encoding", "photos", "plane"}
@@ -468,7 +471,7 @@ def write_capture(
     extra: dict[str, Any] | None = None,
     target_file: bool = True,
 ) -> Path:
-    """Write a capture directory (used by :mod:`uvbrdf.capture.simulate`).
+    """Write a capture directory (used by :mod:`uvbrdf.capture.simulator.simulate`).
 
     The directory is assembled under a temporary name beside ``out_dir`` and renamed into place
     at the end, so a failure never leaves a half-written capture.  An existing capture directory

@@ -1,8 +1,9 @@
 """The JSON Schema of the capture directory format ``uvbrdf-capture/1`` and its validator.
 
 Hui et al. (ICCV 2017), Sec. 4: a capture is a set of hand-held flash photos of a planar target
-with known intrinsics; :mod:`uvbrdf.capture.capture_io` reads its ``capture.json``.  This module
-holds the JSON Schema (draft 2020-12) shipped as package data (``capture_schema.json``) and the
+with known intrinsics; :mod:`uvbrdf.capture.files.capture_io` reads its ``capture.json``.  This
+module holds the JSON Schema (draft 2020-12) shipped as package data (``capture_schema.json``) and
+the
 check every ``capture.json`` passes when read or written: a key the format does not define is one
 error naming the key and the closest known one (``"flahs"`` -> did you mean ``"flash"``).
 """

@@ -86,9 +86,11 @@ def read_exif(path: str | Path) -> dict[str, Any]:
         return exif_fields(parse_exif_jpeg(path.read_bytes()))
     try:
         from PIL import Image
+
+        have_pillow = True
     except ImportError:
-        Image = None  # noqa: N806
-    if Image is not None:
+        have_pillow = False
+    if have_pillow:
         if path.suffix.lower() in (".heic", ".heif", ".hif"):
             try:
                 import pillow_heif

@@ -15,8 +15,9 @@ or as one JSON file, ``optim.json`` (keys ``im_size``, ``idx``, ``camera_pos``, 
 ``light_pow``); ``idx`` names the photos used (by the number of their file name).  Units are
 centimetres; the world origin is the crop's centre, z the plane's normal towards the camera, x to
 the right and y **up** (image rows grow downward) -- the convention of
-:func:`uvbrdf.capture.align.rectification_grid`, so positions only change units.  The flash is
-collocated with the camera (``light_pos`` may be absent: then it is the camera position).  Their
+:func:`uvbrdf.capture.alignment.align.rectification_grid`, so positions only change units.  The
+flash is collocated with the camera (``light_pos`` may be absent: then it is the camera position).
+Their
 renderer forms an image as
 
 .. math::

@@ -71,7 +71,7 @@ def read_photo(path: str | Path, encoding: str = "srgb8") -> NDArray[np.float32]
     8-bit values linearised with the sRGB EOTF (:func:`uvbrdf.common.colour.srgb_to_linear`);
     ``gamma2.2``: 8-bit values to the power 2.2 (:func:`uvbrdf.common.colour.gamma22_to_linear`);
     for JPEG a one-time warning says that camera tone curves are not exactly sRGB (calibrate
-    the response with :func:`uvbrdf.capture.radiometry.response_curve_from_bracket` for
+    the response with :func:`uvbrdf.capture.alignment.radiometry.response_curve_from_bracket` for
     accurate work).  ``raw``: a camera RAW/DNG demosaiced by rawpy with a linear curve (gamma 1,
     no auto-brightening, camera white balance), divided by the white level.  Grey images are
     replicated to three channels.

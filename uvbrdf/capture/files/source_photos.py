@@ -1,11 +1,11 @@
 """A phone's photo files read as they are: pixels, EXIF, white balance, upright orientation.
 
 Hui et al. (ICCV 2017), Sec. 4 capture about 100 hand-held flash photos with a phone.  This module
-reads what a phone writes before :func:`uvbrdf.capture.intake.init_capture` turns it into a
+reads what a phone writes before :func:`uvbrdf.capture.ingest.intake.init_capture` turns it into a
 capture directory: JPEG and PNG/TIFF through Pillow, HEIC/HEIF through pillow-heif, DNG through
 rawpy (LibRaw: demosaiced with a linear curve and the camera's white balance), each with its EXIF
-fields (:mod:`uvbrdf.capture.exif`) and the EXIF orientation (tag 0x0112, values 1-8) applied so
-that every photo is upright.
+fields (:mod:`uvbrdf.capture.files.exif`) and the EXIF orientation (tag 0x0112, values 1-8) applied
+so that every photo is upright.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ class SourcePhoto:
     image : (H, W) or (H, W, 3) uint8 or uint16
         Pixels as stored: uint8 = display-referred (sRGB), uint16 = linear (RAW, 16-bit files).
     exif : dict
-        :func:`uvbrdf.capture.capture_io.read_exif` of the original (orientation included).
+        :func:`uvbrdf.capture.files.capture_io.read_exif` of the original (orientation included).
     white_balance : tuple of float or None
         RAW only: the camera's as-shot white-balance multipliers (R, G, B), G = 1.
     shape : tuple of int
@@ -177,11 +177,11 @@ def load_photo(path: str | Path, pixels: bool = True) -> SourcePhoto:
             with Image.open(path) as im:
                 exif = _exif_of_pil(im)
                 up = ImageOps.exif_transpose(im)
-                img = np.asarray(up.convert("L" if up.mode in ("L", "I;16") else "RGB"))
+                heif = np.asarray(up.convert("L" if up.mode in ("L", "I;16") else "RGB"))
         except Exception as e:
             raise UvbrdfError(f"{path}: cannot decode the HEIC/HEIF photo ({e})") from e
-        exif["width"], exif["height"] = int(img.shape[1]), int(img.shape[0])
-        ph = SourcePhoto(path, img, exif)
+        exif["width"], exif["height"] = int(heif.shape[1]), int(heif.shape[0])
+        ph = SourcePhoto(path, heif, exif)
         return ph if pixels else ph.without_pixels()
     exif = read_exif(path)
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)  # as stored: EXIF orientation not applied

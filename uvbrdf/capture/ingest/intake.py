@@ -2,23 +2,23 @@ r"""From a folder of phone photos (or a video) to a capture directory: ``uvbrdf 
 
 Hui et al. (ICCV 2017), Sec. 4: about 100 hand-held flash photos of the sample with the four
 boards in view, from a phone whose intrinsics are known.  :func:`init_capture` turns what a phone
-produces into the ``uvbrdf-capture/1`` directory (:mod:`uvbrdf.capture.capture_io`) that
-:func:`uvbrdf.capture.align.align_capture` reads:
+produces into the ``uvbrdf-capture/1`` directory (:mod:`uvbrdf.capture.files.capture_io`) that
+:func:`uvbrdf.capture.alignment.align.align_capture` reads:
 
 * **Photos**: JPEG, HEIC/HEIF (through pillow-heif), DNG (through rawpy: demosaiced with a linear
   curve and the camera's white balance, written as 16-bit linear PNG), PNG and TIFF (8-bit =
   sRGB, 16-bit = linear).  When a phone wrote RAW + JPEG pairs (same file stem) the RAW is used.
 * **Video** (``.mp4``, ``.mov``, ...; decoded with PyAV) filmed with the torch on: the video is
   cut into ``n_frames`` equal stretches of time and from each the sharpest frame (variance of the
-  Laplacian, :func:`uvbrdf.capture.align.blur_metric`) in which all boards of the target are
-  found (:func:`uvbrdf.capture.align.detect_boards`) is kept.
+  Laplacian, :func:`uvbrdf.capture.alignment.align.blur_metric`) in which all boards of the target
+  are found (:func:`uvbrdf.capture.alignment.align.detect_boards`) is kept.
 * **EXIF**: focal length and its 35 mm equivalent, exposure time, ISO, orientation (applied to
   the pixels, so every written photo is upright and its EXIF orientation is 1), white balance.
   A warning says when exposure, ISO or white balance vary between photos (lock them: the method
   compares intensities across photos), when the white balance was automatic and when the flash
   did not fire, and when JPEG/HEIC photos carry no exposure time at all (then nothing can show
   that exposure stayed the same).
-* **Every photo is decoded completely** (:func:`uvbrdf.capture.source_photos.decode_preview`):
+* **Every photo is decoded completely** (:func:`uvbrdf.capture.files.source_photos.decode_preview`):
   a truncated or unreadable file is dropped with its name and the reason, and when that leaves
   fewer than :data:`MIN_PHOTOS` photos ``init`` stops with an error naming them.  The decoded
   preview also gets a quick look for the target (:func:`board_in_view`, on a downscaled grey
@@ -32,8 +32,8 @@ produces into the ``uvbrdf-capture/1`` directory (:mod:`uvbrdf.capture.capture_i
 * **Intrinsics**: an ``intrinsics.json`` from ``uvbrdf calibrate`` (copied into the capture and
   referenced as ``"camera": {"intrinsics": "intrinsics.json"}``), else the EXIF 35 mm-equivalent
   focal length (written as the ``camera`` with its source named, no distortion), else none: then
-  :func:`uvbrdf.capture.align.align_capture` self-calibrates from the boards over all photos, and
-  ``init`` says so.
+  :func:`uvbrdf.capture.alignment.align.align_capture` self-calibrates from the boards over all
+  photos, and ``init`` says so.
 * **Flash**: the offset from ``flash_offset`` (metres, camera frame: x right, y down, z forward;
   measure it on the phone's back from the lens centre to the flash centre).  No table of phones
   is built in: no phone maker publishes the lens-to-flash distance in a citable document we
@@ -42,7 +42,7 @@ produces into the ``uvbrdf-capture/1`` directory (:mod:`uvbrdf.capture.capture_i
   approximation), falloff exponent 0, and the capture records ``"source": "default ..."``.
 
 The capture is assembled in a temporary sibling folder, checked by reading it back
-(:func:`uvbrdf.capture.capture_io.read_capture`, schema included) and moved into place at the
+(:func:`uvbrdf.capture.files.capture_io.read_capture`, schema included) and moved into place at the
 end; an existing output folder is refused unless ``force=True``; a failure leaves nothing.
 """
 
@@ -115,8 +115,8 @@ def board_in_view(grey: NDArray[np.uint8], layout: TargetLayout) -> bool:
     OpenCV's sector-based checkerboard detector (Duda & Frese 2018,
     ``cv2.findChessboardCornersSB`` with image normalisation) is tried with the two largest
     board patterns of ``layout``; a ChArUco layout is looked for by its markers
-    (:func:`uvbrdf.capture.detect.detect_boards`).  It is a screening test: True means a board
-    is there; False means none was found at this scale, which with a whole photo is nearly
+    (:func:`uvbrdf.capture.alignment.detect.detect_boards`).  It is a screening test: True means a
+    board is there; False means none was found at this scale, which with a whole photo is nearly
     always a target out of view, a photo too dark, or a target too small in the frame.
 
     Examples
@@ -232,8 +232,8 @@ def stop_without_boards(capture_dir: Path, first: int = 6) -> None:
     """Stop before the alignment when the first photos of a photo capture show no board.
 
     The alignment's board search costs up to tens of seconds a photo when no board is there; a
-    quick look at the first ``first`` photos (:func:`uvbrdf.capture.intake.survey_boards`) that
-    finds none stops the run at once, naming them and what to fix.
+    quick look at the first ``first`` photos (:func:`uvbrdf.capture.ingest.intake.survey_boards`)
+    that finds none stops the run at once, naming them and what to fix.
 
     Examples
     --------
@@ -414,7 +414,7 @@ def init_capture(
         kinds = {PHOTO_SUFFIXES[ph.path.suffix.lower()] for ph in photos}
         _say(verbose, f"{source}: {len(photos)} photos ({', '.join(sorted(kinds))})")
     if len(sizes) > 1:
-        by = {}
+        by: dict[tuple[int, int], str] = {}
         for ph in photos:
             by.setdefault(ph.size, ph.path.name)
         listed = "; ".join(f"{n} is {w}x{h}" for (w, h), n in sorted(by.items()))

@@ -3,8 +3,8 @@
 An alternative to Hui et al.'s (ICCV 2017, Sec. 4) ~100 hand-held flash photos: a video filmed
 with the phone's torch on, decoded with PyAV (FFmpeg).  The video is cut into ``n_frames`` equal
 stretches of time and from each the sharpest frame (variance of the Laplacian, Pech-Pacheco et
-al. 2000; :func:`uvbrdf.capture.align.blur_metric`) in which every board of the target is found
-is kept, so that the frames spread over the camera path the way separate photos would.
+al. 2000; :func:`uvbrdf.capture.alignment.align.blur_metric`) in which every board of the target is
+found is kept, so that the frames spread over the camera path the way separate photos would.
 """
 
 from __future__ import annotations
@@ -125,14 +125,14 @@ def select_video_frames(
     checked = 0
     for i, t, img in progress_bar(_frames(video), len(s), "finding boards in frames", progress,
                                     leave=False):
-        k = want.get(i)
-        if k is None or (k in best and best[k][1] >= s[i]):
+        stretch = want.get(i)
+        if stretch is None or (stretch in best and best[stretch][1] >= s[i]):
             continue
         checked += 1
         if set(detect_boards(img, layout)) >= need:
             # zlib level 1, as fast as OpenCV's default: frames are encoded as they are found
             png = png_bytes(np.asarray(img, np.uint8), compress_level=1)
-            best[k] = (t, float(s[i]), (img.shape[1], img.shape[0]), png)
+            best[stretch] = (t, float(s[i]), (img.shape[1], img.shape[0]), png)
     if not best:
         raise UvbrdfError(
             f"{video}: no usable frame: none of the {checked} sharpest frames (of {len(s)}) "

@@ -355,7 +355,8 @@ def write_target(
     ax.set_xlim(-pw / 2 * mm, pw / 2 * mm)
     ax.set_ylim(-ph / 2 * mm, ph / 2 * mm)
     ax.set_axis_off()
-    k = {"linewidth": 0, "facecolor": "black", "edgecolor": "none", "antialiased": False}
+    k: dict[str, Any] = {"linewidth": 0, "facecolor": "black", "edgecolor": "none",
+                         "antialiased": False}
     for b in layout.boards:
         if b.kind == "checker":
             for c in b.square_centres(black=True):

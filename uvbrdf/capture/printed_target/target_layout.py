@@ -6,7 +6,7 @@ holds the target as data: a :class:`Board` (inner-corner pattern, square size, p
 checkerboard or ChArUco), the :class:`TargetLayout` of four boards around the window on a sheet of
 paper with its printed albedos (read from and saved as the layout JSON, millimetres on disk,
 metres inside), its validation and the default layouts per paper size.  The frame and the corner
-order are those described in :mod:`uvbrdf.capture.target`.
+order are those described in :mod:`uvbrdf.capture.printed_target.target`.
 """
 
 from __future__ import annotations
@@ -174,7 +174,8 @@ class Board:
             square = float(d["square_mm"]) / 1000.0
             ox, oy = (float(v) / 1000.0 for v in d["origin_mm"])
         except KeyError as e:
-            raise UvbrdfError(f"{where}: missing field {e}; see uvbrdf.capture.target docs") from e
+            raise UvbrdfError(f"{where}: missing field {e}; see "
+                              "uvbrdf.capture.printed_target.target docs") from e
         except (TypeError, ValueError) as e:
             raise UvbrdfError(f"{where}: bad 'pattern'/'square_mm'/'origin_mm' ({e})") from e
         kind = str(d.get("kind", "checker"))
@@ -439,7 +440,8 @@ def default_layout(
         b = Board(bid, c, r, s, (x0, y_top), kind, marker, first if charuco else 0)
         first += b.n_markers
         boards.append(b)
-    lay = TargetLayout(paper, tuple(v / 1000.0 for v in PAPER_SIZES_MM[paper]), (w, h),
+    pw, ph = PAPER_SIZES_MM[paper]
+    lay = TargetLayout(paper, (pw / 1000.0, ph / 1000.0), (w, h),
                        tuple(boards))
     validate_layout(lay, f"default_layout({paper!r})")
     return lay

@@ -1,6 +1,6 @@
 r"""The simulator's ground truth: everything a simulated capture knows and a real one does not.
 
-:class:`GroundTruth` holds the sample (:class:`~uvbrdf.capture.scene.Scene`: true normals,
+:class:`GroundTruth` holds the sample (:class:`~uvbrdf.capture.simulator.scene.Scene`: true normals,
 heights, materials and abundances), the true camera poses, flash positions, axes and
 intensities, exposures, intrinsics and the novel-lighting images, in one ``.npz``.
 """
@@ -29,8 +29,8 @@ class GroundTruth:
     """Everything the simulator knows: the sample, the poses, the camera, the flash and
     held-out renderings under novel lighting.
 
-    The sample's arrays are those of :attr:`scene` (:class:`uvbrdf.capture.scene.Scene`) and are
-    also
+    The sample's arrays are those of :attr:`scene` (:class:`uvbrdf.capture.simulator.scene.Scene`)
+    and are also
     exposed directly: :attr:`normals` (H, W, 3), :attr:`height` (H, W) metres, :attr:`labels`,
     :attr:`abundances` (H, W, M), :attr:`material_names`.
 

@@ -1,7 +1,8 @@
 r"""The simulated hand-held phone: camera, poses, flash, auto-exposure and sensor noise.
 
-The pieces of the capture simulator (:mod:`uvbrdf.capture.simulate`) that describe the phone and
-how it is held (Hui et al. 2017, Sec. 4: ~100 flash photos taken by hand): the pinhole camera of
+The pieces of the capture simulator (:mod:`uvbrdf.capture.simulator.simulate`) that describe the
+phone and how it is held (Hui et al. 2017, Sec. 4: ~100 flash photos taken by hand): the pinhole
+camera of
 a phone (:func:`phone_camera`), hand-held poses 15-40 cm from the sample with every board in view
 (:func:`sample_poses`), the flash beside the lens (:func:`flash_lights`), the auto-exposure that
 sets :math:`E_q` (:func:`flash_exposure`, the image-formation model of
@@ -12,6 +13,7 @@ saturation (:func:`add_sensor_noise`) and the novel lights of the relighting che
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -283,7 +285,7 @@ def add_sensor_noise(
     np.clip(out, 0.0, saturation, out=out)
     sat = out >= F32(saturation)
     if sat.ndim >= 1 and sat.shape[-1] == 3:
-        sat = sat.any(axis=-1)
+        sat = cast(NDArray[np.bool_], sat.any(axis=-1))
     return out.astype(F32, copy=False), sat
 
 

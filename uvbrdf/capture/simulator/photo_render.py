@@ -8,6 +8,8 @@ rendering of :func:`uvbrdf.capture.shading.render_points` with bilinear texture 
 """
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -64,7 +66,7 @@ class _Texture:
         out = cv2.remap(self.data, col.reshape(-1, width), row.reshape(-1, width),
                         cv2.INTER_LINEAR, borderMode=self.border, borderValue=border_value)
         out = out.reshape((-1,) + self.data.shape[2:])[:n]
-        return out.reshape(shape + self.data.shape[2:])
+        return cast(NDArray[np.float32], out.reshape(shape + self.data.shape[2:]))
 
 
 def _heightfield_hits(origin: NDArray, dx: NDArray, dy: NDArray, dz: NDArray,
@@ -167,11 +169,11 @@ class CameraRenderer:
         pts = np.stack([u.ravel(), v.ravel()], -1).reshape(-1, 1, 2)
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
         und = cv2.undistortPoints(pts, K, self.camera.dist, R=None, P=None, criteria=crit)
-        return und.reshape(u.shape + (2,))
+        return cast(NDArray[np.float64], und.reshape(u.shape + (2,)))
 
     def _albedo(self, x: NDArray, y: NDArray) -> NDArray[np.float32]:
-        """Printed reflectance at plane points, exact (:func:`uvbrdf.capture.target.albedo_at`),
-        with
+        """Printed reflectance at plane points, exact
+        (:func:`uvbrdf.capture.printed_target.target.albedo_at`), with
         the table's albedo off the paper."""
         pw, ph = self.layout.paper_size
         a = albedo_at(self.layout, np.stack([x, y], -1)).astype(F32)

@@ -14,7 +14,7 @@ exemplars, Eq. 5).  A :class:`Scene` is such a target, defined on its own metric
   (rows of a library): regions of single materials plus smooth blends of two materials across
   gradient bands; ``labels`` is their arg-max.
 
-Grid convention (shared with :mod:`uvbrdf.capture.target` and
+Grid convention (shared with :mod:`uvbrdf.capture.printed_target.target` and
 :class:`uvbrdf.capture.stack.AlignedStack`): the
 sample is centred on the world origin, :math:`x` grows with the column, :math:`y` *decreases*
 with the row (row 0 is the top edge, like a page), +z points towards the camera.  Pixel
@@ -391,7 +391,7 @@ class _Canvas:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.x.shape  # type: ignore[return-value]
+        return self.x.shape
 
 
 def _bow(c: _Canvas, sag: float, tilt_deg: float) -> NDArray[np.float64]:

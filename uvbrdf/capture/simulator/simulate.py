@@ -3,18 +3,18 @@ r"""A physically based simulator of hand-held flash captures, with ground truth.
 Hui et al. (ICCV 2017), Sec. 4: "a nearly-collocated camera and light source ... We acquire Q
 (typically, about 100) images at different viewpoints of a target ... the four checker board
 patterns attached to the corners of the target [give] the homography".  This module renders
-such captures of a synthetic :class:`uvbrdf.capture.scene.Scene` made of library materials, in two
-forms:
+such captures of a synthetic :class:`uvbrdf.capture.simulator.scene.Scene` made of library
+materials, in two forms:
 
 * :func:`simulate_rectified_stack` -- directly on the sample grid, as an
   :class:`~uvbrdf.capture.stack.AlignedStack` (what perfect alignment would give), for
   reconstruction
   experiments without the camera;
 * :func:`simulate_capture` -- real camera photos of the printed target
-(:mod:`uvbrdf.capture.target`)
-  with the sample in its window, written as a capture directory (:mod:`uvbrdf.capture.capture_io`)
-  that
-  :mod:`uvbrdf.capture.align` turns into a stack.
+(:mod:`uvbrdf.capture.printed_target.target`)
+  with the sample in its window, written as a capture directory
+  (:mod:`uvbrdf.capture.files.capture_io`) that
+  :mod:`uvbrdf.capture.alignment.align` turns into a stack.
 
 Image formation (shared with the reconstruction through :mod:`uvbrdf.capture.shading`)
 -----------------------------------------------------------------------------
@@ -30,8 +30,9 @@ normal :math:`\mathbf n` records
 
 (inverse-square law, cosine term, :math:`\cos^k` angular falloff of the flash about its axis),
 with :math:`\rho = \sum_m c_m \rho_m` for the sample and :math:`\rho = a/\pi` (Lambertian paper
-and ink, :func:`uvbrdf.capture.target.albedo_at`) for the target.  Intensities are in units of the
-sensor's full scale (1.0 = saturation).  :math:`E_q = P\,t_q\,\mathrm{ISO}_q/100` (flash power
+and ink, :func:`uvbrdf.capture.printed_target.target.albedo_at`) for the target.  Intensities are
+in units of the sensor's full scale (1.0 = saturation).  :math:`E_q = P\,t_q\,\mathrm{ISO}_q/100`
+(flash power
 :data:`FLASH_POWER` times exposure time and gain) is chosen per photo by an *auto-exposure* that
 puts white paper at the look-at point at ``exposure_level`` of full scale, with a log-normal error
 (``exposure_jitter``); the exact :math:`E_q` is recorded.
@@ -66,8 +67,8 @@ Geometry and what is simplified
   for, so relief steep enough to occlude itself is not modelled).  The sample's radiance towards
   the camera is rendered per photo on the sample grid (true points and normals) and read
   bilinearly at the hit points; the target's printed reflectance is evaluated exactly
-  (:func:`~uvbrdf.capture.target.albedo_at`) at every sub-pixel hit and multiplied by the flash
-  geometry
+  (:func:`~uvbrdf.capture.printed_target.target.albedo_at`) at every sub-pixel hit and multiplied
+  by the flash geometry
   at the pixel centre (second-order accurate over a pixel's footprint).  ``supersample`` x
   ``supersample`` stratified, jittered rays per pixel (the same jitter in every photo)
   box-filter the result: no aliasing at board edges.  No cast shadows, inter-reflections,
@@ -421,7 +422,7 @@ def simulate_capture(
     """Simulate a hand-held phone capture of the target and sample; write a capture directory.
 
     Writes ``out_dir/capture.json`` and ``out_dir/photos/NNNN.png``
-    (:func:`uvbrdf.capture.capture_io.
+    (:func:`uvbrdf.capture.files.capture_io.
     write_capture`, ``kind: "photos"``, the target layout in ``target.json``, the camera
     intrinsics, flash offset and falloff, per-photo exposure time and ISO), the ground truth
     ``out_dir/gt.npz`` (:class:`GroundTruth`: poses, intrinsics, flash, normals, height,
@@ -440,7 +441,7 @@ def simulate_capture(
         Image size (default 640 x 480; the paper's iPhone 6s: 2016 x 1512).
     encoding : {"linear16", "srgb8"}
     layout : TargetLayout, optional
-        Default :func:`uvbrdf.capture.target.default_layout` (A4, 100 mm window).
+        Default :func:`uvbrdf.capture.printed_target.target.default_layout` (A4, 100 mm window).
     camera : CameraModel, optional
         Overrides ``width``, ``height`` and ``distortion`` (default :func:`phone_camera`).
     distortion : (5,), optional

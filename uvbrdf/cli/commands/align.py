@@ -1,12 +1,14 @@
 """``uvbrdf align CAPTURE_DIR --out stack.npz``: detect the boards, align the photos, write a stack.
 
-Reads a capture directory (format in :mod:`uvbrdf.capture.capture_io`), finds the four boards of the
-target in every photo, estimates the camera poses, rectifies the photos onto the sample window at
+Reads a capture directory (format in :mod:`uvbrdf.capture.files.capture_io`), finds the four boards
+of the target in every photo, estimates the camera poses, rectifies the photos onto the sample
+window at
 ``--mm-per-pixel`` and writes an :class:`uvbrdf.capture.stack.AlignedStack` (one ``.npz``).  Photos
 whose boards are not all found, that are blurred or mostly saturated are dropped with a reason
 (kept in the stack's ``meta``).  An ``--out`` ending in ``.zarr`` streams the photos one at a time
-into a chunked stack instead (:func:`uvbrdf.capture.chunked.align_capture_chunked`: memory does
-not grow with the number of photos), the per-photo work in this process, on ``--workers N`` local
+into a chunked stack instead (:func:`uvbrdf.capture.alignment.chunked.align_capture_chunked`:
+memory does not grow with the number of photos), the per-photo work in this process, on ``--workers
+N`` local
 processes or on the dask cluster at ``--scheduler ADDRESS`` (docs/cluster.md).
 """
 

@@ -1,7 +1,7 @@
 """``uvbrdf calibrate PHOTOS --board charuco|checkerboard|target --out intrinsics.json``.
 
 Calibrates the camera once from photos of a planar board (Zhang 2000; see
-:mod:`uvbrdf.capture.calibrate`) and writes ``intrinsics.json``, which ``uvbrdf init
+:mod:`uvbrdf.capture.alignment.calibrate`) and writes ``intrinsics.json``, which ``uvbrdf init
 --intrinsics`` copies into a capture (``"camera": {"intrinsics": "intrinsics.json"}``).
 ``--pattern`` is the checkerboard's inner corners, or the ChArUco board's squares.
 """

@@ -131,7 +131,7 @@ def _truth_stage(report: dict[str, Any], dictionary_name: str) -> Any:
         cap["heldout"] = {k: ctx.check.get(k) for k in ("photos", "ours", "baseline", "oracle")}
         fig, ax = plt.subplots(figsize=(6.5, 5))
         ext = extent_mm(stack.world_points)
-        im = ax.imshow(e_map, extent=ext, cmap="magma", vmin=0,
+        im = ax.imshow(e_map, extent=(ext[0], ext[1], ext[2], ext[3]), cmap="magma", vmin=0,
                        vmax=max(2.0, float(np.percentile(e, 99))), interpolation="nearest")
         fig.colorbar(im, ax=ax, label="angle to the true normal (deg)")
         ax.set_xlabel("x (mm)")

@@ -1,8 +1,9 @@
 """``uvbrdf import materialgan DIR --out CAPTURE``: a public capture dataset as a uvbrdf capture.
 
 Reads a folder in the MaterialGAN layout (Guo et al. 2020: square 8-bit gamma-2.2 PNGs rectified
-to the sample plane, positions in centimetres, y up; :mod:`uvbrdf.capture.materialgan`) and writes
-a ``kind: "rectified"`` capture directory that ``uvbrdf align`` and ``uvbrdf reconstruct`` read.
+to the sample plane, positions in centimetres, y up; :mod:`uvbrdf.capture.files.materialgan`) and
+writes a ``kind: "rectified"`` capture directory that ``uvbrdf align`` and ``uvbrdf reconstruct``
+read.
 """
 
 from __future__ import annotations

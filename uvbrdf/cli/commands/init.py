@@ -4,7 +4,7 @@ Reads JPEG, HEIC/HEIF, DNG, PNG or TIFF photos (or a torch-lit phone video, keep
 that show all four boards), applies their EXIF orientation, reads focal length, exposure, ISO and
 white balance, warns when exposure or white balance vary, and writes ``CAPTURE/capture.json``
 (validated against the ``uvbrdf-capture/1`` schema), ``target.json`` and ``photos/``
-(:func:`uvbrdf.capture.intake.init_capture`).  The flash offset comes from ``--flash-offset``
+(:func:`uvbrdf.capture.ingest.intake.init_capture`).  The flash offset comes from ``--flash-offset``
 (millimetres, camera frame: x right, y down, z forward), else a printed default (at the lens).
 """
 

@@ -1,8 +1,8 @@
 """``uvbrdf reconstruct CAPTURE_OR_STACK --out DIR``: per-pixel normals and SV-BRDFs (Sec. 4).
 
 The input is a capture directory (raw photos with the target, or a pre-rectified capture; aligned
-with :func:`uvbrdf.capture.align.align_capture`), a saved aligned stack (``.npz``) or a chunked
-stack (a ``.zarr`` folder from ``uvbrdf align --out S.zarr``).  A chunked stack, or any of
+with :func:`uvbrdf.capture.alignment.align.align_capture`), a saved aligned stack (``.npz``) or a
+chunked stack (a ``.zarr`` folder from ``uvbrdf align --out S.zarr``).  A chunked stack, or any of
 ``--tile``, ``--workers`` and ``--scheduler``, reconstructs tile by tile
 (:func:`uvbrdf.svbrdf.tiled.reconstruct_tiled`) into a resumable store (``--tiles``, default
 ``OUT.tiles.zarr`` beside ``--out``): a re-run after an interruption resumes from the finished

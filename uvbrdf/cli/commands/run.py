@@ -20,8 +20,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from uvbrdf.errors import UvbrdfError
+
+if TYPE_CHECKING:
+    from uvbrdf.apply.run import RunOptions
 
 HELP = "align, reconstruct, integrate, relight and report a capture in one go"
 
@@ -66,7 +70,7 @@ def parse_strength(text: str) -> float:
     return v
 
 
-def options_from_args(args: argparse.Namespace) -> object:
+def options_from_args(args: argparse.Namespace) -> RunOptions:
     """A :class:`uvbrdf.apply.run.RunOptions` from the parsed arguments (shared with ``demo``)."""
     from uvbrdf.apply.run import RunOptions
 
@@ -81,8 +85,8 @@ def options_from_args(args: argparse.Namespace) -> object:
     if reg != "cv":
         rec["regularization"] = parse_strength(reg)
     tiles = None
-    if getattr(args, "tile", None) is not None or getattr(args, "workers", 0) \
-            or getattr(args, "scheduler", None):
+    if getattr(args, "tile", None) is not None or bool(getattr(args, "workers", 0)) \
+            or bool(getattr(args, "scheduler", None)):
         from uvbrdf.svbrdf.tiled import DEFAULT_TILE
 
         tiles = {"tile": DEFAULT_TILE if args.tile is None else args.tile, "halo": args.halo,

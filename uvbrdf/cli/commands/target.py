@@ -2,7 +2,8 @@
 
 Writes ``OUT.pdf`` at the paper's exact physical size (print at 100 %, "actual size"), ``OUT.png``
 at ``--dpi`` and ``OUT.json``, the layout that ``capture.json`` refers to
-(:mod:`uvbrdf.capture.target`).  Check the printed scale bar (and a square) with a ruler.
+(:mod:`uvbrdf.capture.printed_target.target`).  Check the printed scale bar (and a square) with a
+ruler.
 """
 
 from __future__ import annotations
