@@ -1,6 +1,6 @@
 """Benchmark of the few-photo model on the realistic suite: held-out photos, novel lights, normals.
 
-Each scene of :mod:`uvbrdf.capture.fewphoto_scenes` is run as it was first built
+Each scene of :mod:`uvbrdf.capture.simulator.fewphoto_scenes` is run as it was first built
 (``realism="ideal"``: card with metallic ink, embossed lid, glossy tile with grout; 9 photos,
 8-bit gamma, ~4 % clipped, 0.5-1 px misregistration, vignetting) and with what real captures get
 wrong (``realism="real"``: an unknown 5-15 mm flash offset, recorded camera positions off by
@@ -79,7 +79,7 @@ def _r(x: float) -> float:
 
 def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
               folds: int | None = None) -> dict:
-    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
+    from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
     from uvbrdf.capture.stack import photo_subset
     from uvbrdf.common.metrics import heldout_scaled_error
     from uvbrdf.svbrdf.baseline import fit_baseline
@@ -173,7 +173,7 @@ def timing_256(seed: int, resolution: int = 256) -> dict:
     """The few-photo model with its model choice on the card at 256 x 256 x 9 (or
     ``resolution``), beside the baseline (the reference of the ratio), with the load average
     around it and the fixed reference of the same run."""
-    from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+    from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
     from uvbrdf.svbrdf.baseline import fit_baseline
     from uvbrdf.svbrdf.few_photo import fit_few_photo
 

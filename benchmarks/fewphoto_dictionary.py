@@ -1,7 +1,7 @@
 """Benchmark: which dictionary a real few-photo capture should use, on the realistic suite.
 
-For each scene of :mod:`uvbrdf.capture.fewphoto_scenes` (card with metallic ink, embossed lid,
-glossy tile with grout; 9 photos, 8-bit gamma, ~4 % clipped, misregistration, vignetting) and
+For each scene of :mod:`uvbrdf.capture.simulator.fewphoto_scenes` (card with metallic ink, embossed
+lid, glossy tile with grout; 9 photos, 8-bit gamma, ~4 % clipped, misregistration, vignetting) and
 each dictionary of :data:`_few_photo_policy.DICTIONARIES` (``synthetic``, ``merl-nbrdf``,
 their union, and each with the analytic Lambert + GGX atoms), the dictionary reconstruction of
 Sec. 4 (:func:`uvbrdf.reconstruct` with its defaults: cross-validated priors, the capture
@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         args.resolution = 12
         args.dictionaries = args.dictionaries or ["synthetic", "synthetic+analytic"]
 
-    from uvbrdf.capture.fewphoto_scenes import SCENES, fewphoto_scene
+    from uvbrdf.capture.simulator.fewphoto_scenes import SCENES, fewphoto_scene
     from uvbrdf.capture.stack import photo_subset
     from uvbrdf.svbrdf.baseline import fit_baseline
     from uvbrdf.svbrdf.few_photo import fit_few_photo

@@ -2,8 +2,8 @@
 
 A real phone capture as MaterialGAN-style datasets give it (nine rectified, gamma-encoded flash
 photos of a near-planar sample, camera = flash positions in capture.json, unknown flash power)
-is simulated by :func:`uvbrdf.capture.fewphoto_scenes.fewphoto_scene` ("card") at the import's
-own resolution, written as a capture folder and run through
+is simulated by :func:`uvbrdf.capture.simulator.fewphoto_scenes.fewphoto_scene` ("card") at the
+import's own resolution, written as a capture folder and run through
 :func:`uvbrdf.apply.run.run_capture` twice: with the few-photo model (its default for <= 12
 photos: the level chosen by leave-one-photo-out) and with its baseline level alone (the flat
 Lambert + global-lobe fit, no choice), which every few-photo run contains.  Each run's stage
@@ -44,7 +44,7 @@ TARGET_S = 120.0
 
 def write_capture_folder(folder: Path, resolution: int, scene: str = "card") -> Path:
     """The simulated 9-photo rectified capture as a capture folder (PNG photos, gamma 2.2)."""
-    from uvbrdf.capture.fewphoto_scenes import write_fewphoto_capture
+    from uvbrdf.capture.simulator.fewphoto_scenes import write_fewphoto_capture
 
     return write_fewphoto_capture(folder, scene, resolution)
 

@@ -20,8 +20,9 @@ Sections (each also written to ``benchmarks/results/scale.json``, with the fixed
   leave-one-photo-out cross-validation of the model size and prior strength), seconds per stage
   and the model chosen, also in a child process;
 * ``e2e``: end to end from camera photos: ``--e2e-photos`` simulated hand-held flash photos of
-  ``--e2e-photo`` pixels (100 of 4032 x 3024; :func:`uvbrdf.capture.simulate.simulate_capture`
-  with its full camera renderer, rendered once and cached under ``UVBRDF_CACHE_DIR/benchmarks``
+  ``--e2e-photo`` pixels (100 of 4032 x 3024;
+  :func:`uvbrdf.capture.simulator.simulate.simulate_capture` with its full camera renderer, rendered
+  once and cached under ``UVBRDF_CACHE_DIR/benchmarks``
   as a capture directory), then, each in its own fresh interpreter so that its peak RSS is its
   own: the streamed alignment (detection, pose, rectification of the 100 mm window onto
   ``--e2e-rect`` x ``--e2e-rect`` pixels, into a chunked zarr stack), the tiled reconstruction
@@ -164,8 +165,8 @@ def kernel_section(size: int, photos: int, n_cand: int, repeat: int, peak_n: int
     """Achieved GFLOP/s of the compiled candidate scoring against the matmul peak."""
     import numba
 
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_rectified_stack
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
     from uvbrdf.capture.stack import capture_theta_d_max
     from uvbrdf.library.core import load_library
     from uvbrdf.svbrdf.kernel import score_at
@@ -272,8 +273,8 @@ def search_step_section(t: Any, bank: Any, c: np.ndarray, repeat: int) -> dict:
 def _cached_stack(size: int, photos: int, seed: int = 0):  # noqa: ANN202
     """A simulated ``size`` x ``size`` x ``photos`` stack and its true normals, cached under
     ``UVBRDF_CACHE_DIR/benchmarks``."""
-    from uvbrdf.capture.scene import make_scene
-    from uvbrdf.capture.simulate import simulate_rectified_stack
+    from uvbrdf.capture.simulator.scene import make_scene
+    from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
     from uvbrdf.capture.stack import AlignedStack
     from uvbrdf.library.core import load_library
 
@@ -379,14 +380,15 @@ def _cache_root() -> Path:
 
 def cached_capture(width: int, height: int, photos: int, rect: int, seed: int = 0,
                    workers: int = 1) -> tuple[Path, float]:
-    """A simulated hand-held capture (:func:`uvbrdf.capture.simulate.simulate_capture`, its full
-    camera renderer): ``photos`` linear 16-bit photos of ``width`` x ``height`` of the default A4
+    """A simulated hand-held capture (:func:`uvbrdf.capture.simulator.simulate.simulate_capture`,
+    its full camera renderer): ``photos`` linear 16-bit photos of ``width`` x ``height`` of the
+    default A4
     target with a ``rect`` x ``rect`` default scene (synthetic medium library) in its 100 mm
     window, cached under ``UVBRDF_CACHE_DIR/benchmarks`` (reused when its ``gt.npz`` is
     there; the capture directory is written under a temporary name and renamed).  Returns the
     directory and the seconds the simulation took (0 when cached); the seconds and the load
     average of the run that rendered it are kept in its ``simulated.json``."""
-    from uvbrdf.capture.simulate import simulate_capture
+    from uvbrdf.capture.simulator.simulate import simulate_capture
     from uvbrdf.library.core import load_library
 
     out = _cache_root() / f"e2e_capture_{width}x{height}x{photos}_r{rect}_s{seed}"
@@ -411,8 +413,8 @@ def run_e2e_stage(stage: str, a: str, b: str, rect: int) -> dict:
     """One stage of the end-to-end run in this (fresh) process: wall and CPU seconds, the
     process's peak RSS, and the stage's own breakdown.
 
-    * ``align``: :func:`uvbrdf.capture.chunked.align_capture_chunked` of capture ``a`` into the
-      chunked stack ``b`` (streamed: detection, then pose + rectification onto ``rect`` x
+    * ``align``: :func:`uvbrdf.capture.alignment.chunked.align_capture_chunked` of capture ``a``
+      into the chunked stack ``b`` (streamed: detection, then pose + rectification onto ``rect`` x
       ``rect`` pixels of the window + light, one photo at a time);
     * ``reconstruct``: :func:`uvbrdf.svbrdf.tiled.reconstruct_tiled` of the store ``a`` with the
       package defaults (synthetic medium library, as ``uvbrdf reconstruct S.zarr``), the
@@ -424,8 +426,8 @@ def run_e2e_stage(stage: str, a: str, b: str, rect: int) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     out: dict[str, Any] = {}
     if stage == "align":
-        from uvbrdf.capture.capture_io import read_capture
-        from uvbrdf.capture.chunked import align_capture_chunked
+        from uvbrdf.capture.alignment.chunked import align_capture_chunked
+        from uvbrdf.capture.files.capture_io import read_capture
 
         cap = read_capture(a)
         assert cap.target is not None
@@ -488,7 +490,7 @@ def e2e_section(width: int, height: int, photos: int, rect: int, stages: list[st
     RSS, and the reconstructed normals' error against the simulator's truth."""
     import shutil
 
-    from uvbrdf.capture.ground_truth import GroundTruth
+    from uvbrdf.capture.simulator.ground_truth import GroundTruth
     from uvbrdf.svbrdf.result import Reconstruction, angular_error
 
     cap, t_sim = cached_capture(width, height, photos, rect, workers=sim_workers)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
 from uvbrdf.svbrdf.few_photo_data import (
     censored_target,
     columns,

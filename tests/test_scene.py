@@ -1,4 +1,4 @@
-"""Synthetic samples (uvbrdf.capture.scene): relief, normals, material maps, presets,
+"""Synthetic samples (uvbrdf.capture.simulator.scene): relief, normals, material maps, presets,
 determinism."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 
 from uvbrdf.brdf import models
 from uvbrdf.brdf.grid import Grid
-from uvbrdf.capture.scene import (
+from uvbrdf.capture.simulator.scene import (
     SCENE_PRESETS,
     Scene,
     default_scene,

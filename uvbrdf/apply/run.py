@@ -3,7 +3,8 @@
 :func:`run_capture` runs a list of :class:`Stage` s on a shared :class:`RunContext` (what each
 stage reads and writes is written on the stage's function).  The stages are those of the paper's
 flow: Sec. 4 alignment of the hand-held flash photos on the four checkerboards
-(:func:`uvbrdf.capture.align.align_capture`), Sec. 4 per-pixel normals and SV-BRDFs (Eqs. 4-7,
+(:func:`uvbrdf.capture.alignment.align.align_capture`), Sec. 4 per-pixel normals and SV-BRDFs (Eqs.
+4-7,
 :func:`uvbrdf.svbrdf.pipeline.reconstruct`), a held-out-photo check against the flat-normal
 Lambert + lobe baseline (:mod:`uvbrdf.svbrdf.baseline`), Sec. 5.1 surface
 (:func:`uvbrdf.surface.mesh.surface_from_reconstruction`), Sec. 5.2 relighting and material traits
@@ -77,7 +78,7 @@ class RunOptions:
     reconstruct : dict
         Overrides of :class:`uvbrdf.svbrdf.pipeline.ReconstructOptions` (e.g. ``{"k": 6}``).
     intrinsics : str
-        Passed to :func:`uvbrdf.capture.align.align_capture`.
+        Passed to :func:`uvbrdf.capture.alignment.align.align_capture`.
     progress : bool
         tqdm progress bars (one per stage, and the stages' own).
     model : {"auto", "dictionary", "few-photo"}
@@ -278,7 +279,7 @@ def ground_truth_oracle(rec: Any, stack: Any, capture_dir: Path, library: Any) -
     """
     import dataclasses
 
-    from uvbrdf.capture.simulate import GroundTruth
+    from uvbrdf.capture.simulator.simulate import GroundTruth
 
     p = Path(capture_dir) / "gt.npz"
     if not p.is_file():
@@ -327,12 +328,12 @@ def _versions() -> dict[str, str]:
 # ------------------------------------------------------------------------------------------------
 def stage_init(ctx: RunContext) -> None:
     """A folder of photos (or a video) without ``capture.json`` becomes a capture folder first
-    (:func:`uvbrdf.capture.intake.init_capture`: EXIF, orientation, intrinsics; ``capture/``);
-    a folder that has one is used as it is."""
+    (:func:`uvbrdf.capture.ingest.intake.init_capture`: EXIF, orientation, intrinsics;
+    ``capture/``); a folder that has one is used as it is."""
     if (ctx.source / "capture.json").is_file():
         ctx.capture_dir = ctx.source
         return
-    from uvbrdf.capture.intake import init_capture
+    from uvbrdf.capture.ingest.intake import init_capture
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -363,14 +364,14 @@ def stage_export(ctx: RunContext) -> None:
 def stage_align(ctx: RunContext) -> None:
     """Boards -> poses -> aligned stack (reads ``ctx.capture_dir`` or ``ctx.source``; writes
     ``stack.npz``, sets ``ctx.stack``)."""
-    from uvbrdf.capture.align import align_capture
+    from uvbrdf.capture.alignment.align import align_capture
 
     cap = ctx.capture_dir if ctx.capture_dir is not None else ctx.source
     if not (Path(cap) / "capture.json").is_file():
         raise UvbrdfError(f"{cap}: no capture.json; describe the photos in a capture.json "
                           "(README, 'Capture directory format')")
     ctx.capture_dir = Path(cap)
-    from uvbrdf.capture.intake import capture_warnings, stop_without_boards
+    from uvbrdf.capture.ingest.intake import capture_warnings, stop_without_boards
 
     ctx.numbers["capture_warnings"] = capture_warnings(ctx.capture_dir)
     stop_without_boards(ctx.capture_dir)
@@ -743,7 +744,7 @@ def run_capture(
     Parameters
     ----------
     source : path
-        A capture folder holding ``capture.json`` (format: :mod:`uvbrdf.capture.capture_io`).
+        A capture folder holding ``capture.json`` (format: :mod:`uvbrdf.capture.files.capture_io`).
     out_dir : path
         Output folder; written as a temporary sibling and moved into place at the end.
     options : RunOptions, optional

@@ -6,13 +6,15 @@ number K' and prior strength s -- are global; everything else is per pixel, with
 spatial-coherence priors reaching a few neighbours.  :func:`reconstruct_tiled` therefore
 
 1. takes the **global decisions once**, on a strided sample of at most ``sample_side`` pixels a
-   side (:meth:`uvbrdf.capture.chunked.ChunkedStack.sample`, which fits in memory): it runs
+   side (:meth:`uvbrdf.capture.alignment.chunked.ChunkedStack.sample`, which fits in memory): it
+   runs
    :func:`~uvbrdf.svbrdf.pipeline.reconstruct` there and keeps its exemplars (in order) and its
    strength;
 2. solves **each tile independently**: the tile plus a ``halo`` of pixels on every side (so the
    coherence priors see neighbours across the tile's border) is read from the stack
-   (:meth:`~uvbrdf.capture.chunked.ChunkedStack.window`), reconstructed with the given exemplars
-   and strength (``ReconstructOptions.exemplars``, a number as ``regularization``), cropped to
+   (:meth:`~uvbrdf.capture.alignment.chunked.ChunkedStack.window`), reconstructed with the given
+   exemplars and strength (``ReconstructOptions.exemplars``, a number as ``regularization``),
+   cropped to
    the tile and written into a chunked result store (zarr, one chunk per tile, so concurrent
    tiles never share a chunk);
 3. writes a **completion record** per tile last (a small JSON file, written to a temporary name
@@ -49,7 +51,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.chunked import ChunkedStack, open_chunked_stack
+from uvbrdf.capture.alignment.chunked import ChunkedStack, open_chunked_stack
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
 from uvbrdf.common.tasks import load_once, run_tasks
 from uvbrdf.errors import UvbrdfError
@@ -327,8 +329,8 @@ def reconstruct_tiled(
     Parameters
     ----------
     stack : ChunkedStack, AlignedStack or path of a chunked stack
-        The capture (:mod:`uvbrdf.capture.chunked`).  An in-memory stack works too (its tiles
-        are sliced from memory; on a cluster it is sent to the workers once).
+        The capture (:mod:`uvbrdf.capture.alignment.chunked`).  An in-memory stack works too (its
+        tiles are sliced from memory; on a cluster it is sent to the workers once).
     library : Dictionary
         As for :func:`~uvbrdf.svbrdf.pipeline.reconstruct`.
     options : ReconstructOptions, optional
@@ -359,8 +361,8 @@ def reconstruct_tiled(
     >>> import tempfile
     >>> from uvbrdf.brdf.grid import Grid
     >>> from uvbrdf.brdf.models import CookTorrance, Lambert
-    >>> from uvbrdf.capture.scene import make_scene
-    >>> from uvbrdf.capture.simulate import simulate_rectified_stack
+    >>> from uvbrdf.capture.simulator.scene import make_scene
+    >>> from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
     >>> from uvbrdf.library.core import Library
     >>> g = Grid(16, 4, 4)
     >>> mats = [Lambert(albedo=(0.6, 0.2, 0.1)), CookTorrance(rho_d=0.1, F0=0.05, m=0.2)]

@@ -1,12 +1,14 @@
 """``uvbrdf align CAPTURE_DIR --out stack.npz``: detect the boards, align the photos, write a stack.
 
-Reads a capture directory (format in :mod:`uvbrdf.capture.capture_io`), finds the four boards of the
-target in every photo, estimates the camera poses, rectifies the photos onto the sample window at
+Reads a capture directory (format in :mod:`uvbrdf.capture.files.capture_io`), finds the four boards
+of the target in every photo, estimates the camera poses, rectifies the photos onto the sample
+window at
 ``--mm-per-pixel`` and writes an :class:`uvbrdf.capture.stack.AlignedStack` (one ``.npz``).  Photos
 whose boards are not all found, that are blurred or mostly saturated are dropped with a reason
 (kept in the stack's ``meta``).  An ``--out`` ending in ``.zarr`` streams the photos one at a time
-into a chunked stack instead (:func:`uvbrdf.capture.chunked.align_capture_chunked`: memory does
-not grow with the number of photos), the per-photo work in this process, on ``--workers N`` local
+into a chunked stack instead (:func:`uvbrdf.capture.alignment.chunked.align_capture_chunked`:
+memory does not grow with the number of photos), the per-photo work in this process, on ``--workers
+N`` local
 processes or on the dask cluster at ``--scheduler ADDRESS`` (docs/cluster.md).
 """
 
@@ -50,8 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from uvbrdf.capture.align import align_capture
-    from uvbrdf.capture.capture_io import read_capture
+    from uvbrdf.capture.alignment.align import align_capture
+    from uvbrdf.capture.files.capture_io import read_capture
     from uvbrdf.common.outputs import OutputTransaction
     from uvbrdf.errors import UvbrdfError
 
@@ -100,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_chunked(args: argparse.Namespace, out: Any, mm: float) -> int:
     """``--out S.zarr``: the streamed alignment into a chunked stack."""
-    from uvbrdf.capture.chunked import align_capture_chunked, is_chunked_stack
+    from uvbrdf.capture.alignment.chunked import align_capture_chunked, is_chunked_stack
     from uvbrdf.common.outputs import OutputTransaction
     from uvbrdf.common.tasks import connect
     from uvbrdf.errors import UvbrdfError

@@ -1,7 +1,7 @@
 """``uvbrdf calibrate PHOTOS --board charuco|checkerboard|target --out intrinsics.json``.
 
 Calibrates the camera once from photos of a planar board (Zhang 2000; see
-:mod:`uvbrdf.capture.calibrate`) and writes ``intrinsics.json``, which ``uvbrdf init
+:mod:`uvbrdf.capture.alignment.calibrate`) and writes ``intrinsics.json``, which ``uvbrdf init
 --intrinsics`` copies into a capture (``"camera": {"intrinsics": "intrinsics.json"}``).
 ``--pattern`` is the checkerboard's inner corners, or the ChArUco board's squares.
 """
@@ -40,8 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from uvbrdf.capture.calibrate import calibrate_camera, write_intrinsics
-    from uvbrdf.capture.target_layout import TargetLayout, default_layout
+    from uvbrdf.capture.alignment.calibrate import calibrate_camera, write_intrinsics
+    from uvbrdf.capture.printed_target.target_layout import TargetLayout, default_layout
     from uvbrdf.errors import UvbrdfError
 
     if Path(args.out).is_dir():

@@ -1,8 +1,9 @@
 """``uvbrdf import materialgan DIR --out CAPTURE``: a public capture dataset as a uvbrdf capture.
 
 Reads a folder in the MaterialGAN layout (Guo et al. 2020: square 8-bit gamma-2.2 PNGs rectified
-to the sample plane, positions in centimetres, y up; :mod:`uvbrdf.capture.materialgan`) and writes
-a ``kind: "rectified"`` capture directory that ``uvbrdf align`` and ``uvbrdf reconstruct`` read.
+to the sample plane, positions in centimetres, y up; :mod:`uvbrdf.capture.files.materialgan`) and
+writes a ``kind: "rectified"`` capture directory that ``uvbrdf align`` and ``uvbrdf reconstruct``
+read.
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ def run(args: argparse.Namespace) -> int:
     import warnings
     from pathlib import Path
 
-    from uvbrdf.capture.capture_io import read_capture
-    from uvbrdf.capture.materialgan import import_materialgan
+    from uvbrdf.capture.files.capture_io import read_capture
+    from uvbrdf.capture.files.materialgan import import_materialgan
     from uvbrdf.errors import UvbrdfError
 
     if Path(args.out).exists() and not Path(args.out).is_dir():

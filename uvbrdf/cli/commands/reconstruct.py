@@ -1,8 +1,8 @@
 """``uvbrdf reconstruct CAPTURE_OR_STACK --out DIR``: per-pixel normals and SV-BRDFs (Sec. 4).
 
 The input is a capture directory (raw photos with the target, or a pre-rectified capture; aligned
-with :func:`uvbrdf.capture.align.align_capture`), a saved aligned stack (``.npz``) or a chunked
-stack (a ``.zarr`` folder from ``uvbrdf align --out S.zarr``).  A chunked stack, or any of
+with :func:`uvbrdf.capture.alignment.align.align_capture`), a saved aligned stack (``.npz``) or a
+chunked stack (a ``.zarr`` folder from ``uvbrdf align --out S.zarr``).  A chunked stack, or any of
 ``--tile``, ``--workers`` and ``--scheduler``, reconstructs tile by tile
 (:func:`uvbrdf.svbrdf.tiled.reconstruct_tiled`) into a resumable store (``--tiles``, default
 ``OUT.tiles.zarr`` beside ``--out``): a re-run after an interruption resumes from the finished
@@ -78,7 +78,7 @@ def add_tile_arguments(parser: argparse.ArgumentParser) -> None:
 def is_tiled(args: argparse.Namespace) -> bool:
     """Whether the arguments ask for the tiled reconstruction (a chunked input or a tile,
     worker or scheduler option)."""
-    from uvbrdf.capture.chunked import is_chunked_stack
+    from uvbrdf.capture.alignment.chunked import is_chunked_stack
 
     return (is_chunked_stack(args.input) or args.tile is not None or args.workers > 0
             or args.scheduler is not None)
@@ -97,7 +97,7 @@ def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedS
     from uvbrdf.errors import UvbrdfError
 
     if path.is_dir():
-        from uvbrdf.capture.chunked import is_chunked_stack, open_chunked_stack
+        from uvbrdf.capture.alignment.chunked import is_chunked_stack, open_chunked_stack
 
         if is_chunked_stack(path) or (path / "zarr.json").is_file():
             return open_chunked_stack(path)         # a foreign zarr store: its clear error
@@ -106,8 +106,8 @@ def _load_stack(path: Path, mm_per_pixel: float, progress: bool):  # -> AlignedS
                 return AlignedStack.load(path / "stack.npz")
             raise UvbrdfError(f"{path}: a directory must be a capture (holding capture.json) "
                               "or hold a stack.npz")
-        from uvbrdf.capture.align import align_capture
-        from uvbrdf.capture.capture_io import read_capture
+        from uvbrdf.capture.alignment.align import align_capture
+        from uvbrdf.capture.files.capture_io import read_capture
 
         from .align import check_align_budget
 

@@ -2,7 +2,8 @@
 
 Writes ``OUT.pdf`` at the paper's exact physical size (print at 100 %, "actual size"), ``OUT.png``
 at ``--dpi`` and ``OUT.json``, the layout that ``capture.json`` refers to
-(:mod:`uvbrdf.capture.target`).  Check the printed scale bar (and a square) with a ruler.
+(:mod:`uvbrdf.capture.printed_target.target`).  Check the printed scale bar (and a square) with a
+ruler.
 """
 
 from __future__ import annotations
@@ -29,8 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from uvbrdf.capture.target import write_target
-    from uvbrdf.capture.target_layout import default_layout
+    from uvbrdf.capture.printed_target.target import write_target
+    from uvbrdf.capture.printed_target.target_layout import default_layout
     from uvbrdf.common.budget import check_bytes
     from uvbrdf.common.outputs import OutputTransaction
     from uvbrdf.errors import UvbrdfError

@@ -2,7 +2,8 @@ r"""Capture directories, photos, RAW files and EXIF: everything read from or wri
 
 Hui et al. (ICCV 2017), Sec. 4 and 5: about 100 hand-held flash photos of a nearly planar target
 (iPhone 6s, 2016 x 1512 pixels); the intrinsics are known from a one-time pre-calibration.  This
-module reads such captures into linear RGB arrays; :mod:`uvbrdf.capture.align` turns them into an
+module reads such captures into linear RGB arrays; :mod:`uvbrdf.capture.alignment.align` turns them
+into an
 :class:`uvbrdf.capture.stack.AlignedStack`.
 
 Capture directory format (``uvbrdf-capture/1``)
@@ -24,8 +25,9 @@ Capture directory format (``uvbrdf-capture/1``)
      "photos": [{"file": "photos/0000.png", "exposure_s": 0.01, "iso": 100}, ...]}
 
 Every ``capture.json`` is checked against the JSON Schema shipped with the package
-(``uvbrdf/capture/capture_schema.json``, :func:`capture_schema`) when it is read: a key the format
-does not define is an error that names the key and suggests the closest known one (``"flahs"`` ->
+(``uvbrdf/capture/files/capture_schema.json``, :func:`capture_schema`) when it is read: a key the
+format does not define is an error that names the key and suggests the closest known one
+(``"flahs"`` ->
 did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-``.
 
 * ``camera`` is optional: inline as above, or ``{"intrinsics": "intrinsics.json"}`` naming a file
@@ -33,8 +35,8 @@ did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-`
   calibration serves every capture of the phone.  Without it the intrinsics come from the photos'
   EXIF focal length
   (:func:`intrinsics_from_exif`), else they are self-calibrated from the boards over all views
-  (:func:`uvbrdf.capture.align.align_capture`).  ``K`` is in pixels with the OpenCV convention
-  (pixel
+  (:func:`uvbrdf.capture.alignment.align.align_capture`).  ``K`` is in pixels with the OpenCV
+  convention (pixel
   centres at integer coordinates); ``dist`` are OpenCV distortion coefficients.
 * ``flash.offset_m`` is the flash position in the camera frame (OpenCV: x right, y down,
   z forward), metres; ``falloff_exponent`` the exponent ``k`` of the flash's
@@ -74,6 +76,7 @@ did you mean ``"flash"``).  Keys of your own go under a name starting with ``x-`
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import warnings
 from collections.abc import Sequence
@@ -84,42 +87,37 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_schema import capture_schema, validate_capture_json
-from uvbrdf.capture.exif import intrinsics_from_exif, read_exif
-from uvbrdf.capture.exif import parse_exif_jpeg as parse_exif_jpeg
-from uvbrdf.capture.photo_io import ENCODINGS, read_photo, write_photo
-from uvbrdf.capture.target_layout import TargetLayout
-from uvbrdf.common.colour import (
-    gamma22_to_linear,
-    linear_to_gamma22,
-    linear_to_srgb,
-    srgb_to_linear,
-)
+from uvbrdf.capture.files.capture_schema import validate_capture_json
+from uvbrdf.capture.files.photo_io import read_photo as _read_photo
+from uvbrdf.capture.files.photo_io import write_photo as _write_photo
+from uvbrdf.capture.printed_target.target_layout import TargetLayout
+from uvbrdf.common.moved import moved_names
 from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
     "CAPTURE_FORMAT",
-    "ENCODINGS",
     "CameraModel",
     "PhotoEntry",
     "Capture",
     "read_capture",
     "write_capture",
-    "read_photo",
-    "write_photo",
-    "read_exif",
-    "intrinsics_from_exif",
-    "capture_schema",
-    "validate_capture_json",
     "read_intrinsics",
     "INTRINSICS_FORMAT",
-    # re-exported from uvbrdf.common.colour (chapter 03 uses them from here)
-    "srgb_to_linear",
-    "linear_to_srgb",
-    "gamma22_to_linear",
-    "linear_to_gamma22",
 ]
+
+#: names this module used to re-export, each now imported from its one address (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    **{n: f"uvbrdf.common.colour.{n}" for n in ("srgb_to_linear", "linear_to_srgb",
+                                                "gamma22_to_linear", "linear_to_gamma22")},
+    **{n: f"uvbrdf.capture.files.photo_io.{n}" for n in ("ENCODINGS", "read_photo",
+                                                          "write_photo")},
+    **{n: f"uvbrdf.capture.files.exif.{n}" for n in ("read_exif", "intrinsics_from_exif",
+                                                      "parse_exif_jpeg")},
+    **{n: f"uvbrdf.capture.files.capture_schema.{n}" for n in ("capture_schema",
+                                                                "validate_capture_json")},
+})
 
 CAPTURE_FORMAT = "uvbrdf-capture/1"
 INTRINSICS_FORMAT = "uvbrdf-intrinsics/1"
@@ -254,7 +252,7 @@ class Capture:
 
     def read_photo(self, i: int) -> NDArray[np.float32]:
         """Photo ``i`` as linear float32 RGB (H, W, 3), see :func:`read_photo`."""
-        return read_photo(self.photo_path(i), self.encoding)
+        return _read_photo(self.photo_path(i), self.encoding)
 
     def __len__(self) -> int:
         return len(self.photos)
@@ -312,7 +310,7 @@ def read_intrinsics(path: str | Path) -> CameraModel:
     return CameraModel.from_json(d, str(path))
 
 
-def read_capture(capture_dir: str | Path) -> Capture:
+def read_capture(capture_dir: str | os.PathLike[str]) -> Capture:
     """Read and validate ``capture_dir/capture.json`` (format in the module docstring).
 
     Every problem raises :class:`UvbrdfError` naming the file and the field: a missing
@@ -335,7 +333,7 @@ def read_capture(capture_dir: str | Path) -> Capture:
     cj = root / "capture.json"
     if not cj.is_file():
         raise UvbrdfError(f"{cj}: no capture.json in this directory; see "
-                          "uvbrdf.capture.capture_io for "
+                          "uvbrdf.capture.files.capture_io for "
                           "the format (or write one with `uvbrdf init PHOTOS --out DIR`)")
     try:
         d = json.loads(cj.read_text())
@@ -408,22 +406,22 @@ def read_capture(capture_dir: str | Path) -> Capture:
             raise UvbrdfError(f"{where}: needs a 'file' (path relative to the capture directory)")
         if not (root / pj["file"]).is_file():
             raise UvbrdfError(f"{where}: photo file {root / pj['file']} does not exist")
-        e = PhotoEntry(pj["file"], _opt_float(pj.get("exposure_s"), f"{where}.exposure_s"),
-                       _opt_float(pj.get("iso"), f"{where}.iso"))
+        entry = PhotoEntry(pj["file"], _opt_float(pj.get("exposure_s"), f"{where}.exposure_s"),
+                           _opt_float(pj.get("iso"), f"{where}.iso"))
         if kind == "rectified":
             for key in ("camera_position", "light_position"):
                 if key not in pj:
                     raise UvbrdfError(f"{where}: kind 'rectified' needs {key!r} (metres, world)")
-            e.camera_position = _vec(pj["camera_position"], 3, f"{where}.camera_position")
-            e.light_position = _vec(pj["light_position"], 3, f"{where}.light_position")
+            entry.camera_position = _vec(pj["camera_position"], 3, f"{where}.camera_position")
+            entry.light_position = _vec(pj["light_position"], 3, f"{where}.light_position")
             if "light_intensity" in pj:
                 li = pj["light_intensity"]
                 n_li = 1 if isinstance(li, (int, float)) else 3
-                e.light_intensity = np.broadcast_to(
+                entry.light_intensity = np.broadcast_to(
                     _vec(li, n_li, f"{where}.light_intensity"), (3,)).copy()
-            if e.camera_position[2] <= 0 or e.light_position[2] <= 0:
+            if entry.camera_position[2] <= 0 or entry.light_position[2] <= 0:
                 raise UvbrdfError(f"{where}: camera/light must be above the plane (z > 0)")
-        photos.append(e)
+        photos.append(entry)
     if kind == "rectified":
         _check_rectified_scale(cj, plane, photos)
     known = {"format", "kind", "target", "camera", "flash", "encoding", "photos", "plane"}
@@ -473,7 +471,7 @@ def write_capture(
     extra: dict[str, Any] | None = None,
     target_file: bool = True,
 ) -> Path:
-    """Write a capture directory (used by :mod:`uvbrdf.capture.simulate`).
+    """Write a capture directory (used by :mod:`uvbrdf.capture.simulator.simulate`).
 
     The directory is assembled under a temporary name beside ``out_dir`` and renamed into place
     at the end, so a failure never leaves a half-written capture.  An existing capture directory
@@ -500,7 +498,7 @@ def write_capture(
     Examples
     --------
     >>> import tempfile
-    >>> from uvbrdf.capture.target import default_layout
+    >>> from uvbrdf.capture.printed_target.target import default_layout
     >>> d = Path(tempfile.mkdtemp()) / "cap"
     >>> imgs = [np.full((4, 6, 3), 0.5, np.float32)] * 2
     >>> _ = write_capture(d, imgs, target=default_layout(), exposures_s=[0.01, 0.02])
@@ -537,7 +535,7 @@ def write_capture(
         entries = []
         for i, img in enumerate(images):
             name = f"photos/{i:04d}.png"
-            write_photo(tmp / name, img, encoding)
+            _write_photo(tmp / name, img, encoding)
             e = PhotoEntry(name)
             if exposures_s is not None:
                 e.exposure_s = exposures_s[i]

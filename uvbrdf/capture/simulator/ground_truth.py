@@ -1,6 +1,6 @@
 r"""The simulator's ground truth: everything a simulated capture knows and a real one does not.
 
-:class:`GroundTruth` holds the sample (:class:`~uvbrdf.capture.scene.Scene`: true normals,
+:class:`GroundTruth` holds the sample (:class:`~uvbrdf.capture.simulator.scene.Scene`: true normals,
 heights, materials and abundances), the true camera poses, flash positions, axes and
 intensities, exposures, intrinsics and the novel-lighting images, in one ``.npz``.
 """
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.scene import Scene
+from uvbrdf.capture.simulator.scene import Scene
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
@@ -29,8 +29,8 @@ class GroundTruth:
     """Everything the simulator knows: the sample, the poses, the camera, the flash and
     held-out renderings under novel lighting.
 
-    The sample's arrays are those of :attr:`scene` (:class:`uvbrdf.capture.scene.Scene`) and are
-    also
+    The sample's arrays are those of :attr:`scene` (:class:`uvbrdf.capture.simulator.scene.Scene`)
+    and are also
     exposed directly: :attr:`normals` (H, W, 3), :attr:`height` (H, W) metres, :attr:`labels`,
     :attr:`abundances` (H, W, M), :attr:`material_names`.
 
@@ -115,8 +115,8 @@ class GroundTruth:
         Examples
         --------
         >>> import tempfile
-        >>> from uvbrdf.capture.simulate import simulate_rectified_stack
-        >>> from uvbrdf.capture.scene import _toy_library
+        >>> from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
+        >>> from uvbrdf.capture.simulator.scene import _toy_library
         >>> st, gt = simulate_rectified_stack(_toy_library(4), n_photos=2, scene_resolution=16,
         ...                                  n_novel=1)
         >>> p = gt.save(Path(tempfile.mkdtemp()) / "gt.npz")

@@ -2,23 +2,23 @@ r"""From a folder of phone photos (or a video) to a capture directory: ``uvbrdf 
 
 Hui et al. (ICCV 2017), Sec. 4: about 100 hand-held flash photos of the sample with the four
 boards in view, from a phone whose intrinsics are known.  :func:`init_capture` turns what a phone
-produces into the ``uvbrdf-capture/1`` directory (:mod:`uvbrdf.capture.capture_io`) that
-:func:`uvbrdf.capture.align.align_capture` reads:
+produces into the ``uvbrdf-capture/1`` directory (:mod:`uvbrdf.capture.files.capture_io`) that
+:func:`uvbrdf.capture.alignment.align.align_capture` reads:
 
 * **Photos**: JPEG, HEIC/HEIF (through pillow-heif), DNG (through rawpy: demosaiced with a linear
   curve and the camera's white balance, written as 16-bit linear PNG), PNG and TIFF (8-bit =
   sRGB, 16-bit = linear).  When a phone wrote RAW + JPEG pairs (same file stem) the RAW is used.
 * **Video** (``.mp4``, ``.mov``, ...; decoded with PyAV) filmed with the torch on: the video is
   cut into ``n_frames`` equal stretches of time and from each the sharpest frame (variance of the
-  Laplacian, :func:`uvbrdf.capture.align.blur_metric`) in which all boards of the target are
-  found (:func:`uvbrdf.capture.align.detect_boards`) is kept.
+  Laplacian, :func:`uvbrdf.capture.alignment.align.blur_metric`) in which all boards of the target
+  are found (:func:`uvbrdf.capture.alignment.align.detect_boards`) is kept.
 * **EXIF**: focal length and its 35 mm equivalent, exposure time, ISO, orientation (applied to
   the pixels, so every written photo is upright and its EXIF orientation is 1), white balance.
   A warning says when exposure, ISO or white balance vary between photos (lock them: the method
   compares intensities across photos), when the white balance was automatic and when the flash
   did not fire, and when JPEG/HEIC photos carry no exposure time at all (then nothing can show
   that exposure stayed the same).
-* **Every photo is decoded completely** (:func:`uvbrdf.capture.source_photos.decode_preview`):
+* **Every photo is decoded completely** (:func:`uvbrdf.capture.files.source_photos.decode_preview`):
   a truncated or unreadable file is dropped with its name and the reason, and when that leaves
   fewer than :data:`MIN_PHOTOS` photos ``init`` stops with an error naming them.  The decoded
   preview also gets a quick look for the target (:func:`board_in_view`, on a downscaled grey
@@ -32,8 +32,8 @@ produces into the ``uvbrdf-capture/1`` directory (:mod:`uvbrdf.capture.capture_i
 * **Intrinsics**: an ``intrinsics.json`` from ``uvbrdf calibrate`` (copied into the capture and
   referenced as ``"camera": {"intrinsics": "intrinsics.json"}``), else the EXIF 35 mm-equivalent
   focal length (written as the ``camera`` with its source named, no distortion), else none: then
-  :func:`uvbrdf.capture.align.align_capture` self-calibrates from the boards over all photos, and
-  ``init`` says so.
+  :func:`uvbrdf.capture.alignment.align.align_capture` self-calibrates from the boards over all
+  photos, and ``init`` says so.
 * **Flash**: the offset from ``flash_offset`` (metres, camera frame: x right, y down, z forward;
   measure it on the phone's back from the lens centre to the flash centre).  No table of phones
   is built in: no phone maker publishes the lens-to-flash distance in a citable document we
@@ -42,7 +42,7 @@ produces into the ``uvbrdf-capture/1`` directory (:mod:`uvbrdf.capture.capture_i
   approximation), falloff exponent 0, and the capture records ``"source": "default ..."``.
 
 The capture is assembled in a temporary sibling folder, checked by reading it back
-(:func:`uvbrdf.capture.capture_io.read_capture`, schema included) and moved into place at the
+(:func:`uvbrdf.capture.files.capture_io.read_capture`, schema included) and moved into place at the
 end; an existing output folder is refused unless ``force=True``; a failure leaves nothing.
 """
 
@@ -59,14 +59,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.capture_io import (
+from uvbrdf.capture.files.capture_io import (
     CAPTURE_FORMAT,
     CameraModel,
     read_capture,
     read_intrinsics,
 )
-from uvbrdf.capture.exif import intrinsics_from_exif
-from uvbrdf.capture.source_photos import (
+from uvbrdf.capture.files.exif import intrinsics_from_exif
+from uvbrdf.capture.files.source_photos import (
     PHOTO_SUFFIXES,
     SourcePhoto,
     apply_orientation,
@@ -75,8 +75,9 @@ from uvbrdf.capture.source_photos import (
     load_photo,
     register_heif_opener,
 )
-from uvbrdf.capture.target_layout import TargetLayout, default_layout
-from uvbrdf.capture.video_frames import VIDEO_SUFFIXES, select_video_frames
+from uvbrdf.capture.ingest.video_frames import VIDEO_SUFFIXES, select_video_frames
+from uvbrdf.capture.printed_target.target_layout import TargetLayout, default_layout
+from uvbrdf.common.colour import write_png
 from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
@@ -114,13 +115,13 @@ def board_in_view(grey: NDArray[np.uint8], layout: TargetLayout) -> bool:
     OpenCV's sector-based checkerboard detector (Duda & Frese 2018,
     ``cv2.findChessboardCornersSB`` with image normalisation) is tried with the two largest
     board patterns of ``layout``; a ChArUco layout is looked for by its markers
-    (:func:`uvbrdf.capture.detect.detect_boards`).  It is a screening test: True means a board
-    is there; False means none was found at this scale, which with a whole photo is nearly
+    (:func:`uvbrdf.capture.alignment.detect.detect_boards`).  It is a screening test: True means a
+    board is there; False means none was found at this scale, which with a whole photo is nearly
     always a target out of view, a photo too dark, or a target too small in the frame.
 
     Examples
     --------
-    >>> from uvbrdf.capture.target import default_layout, render_target
+    >>> from uvbrdf.capture.printed_target.target import default_layout, render_target
     >>> lay = default_layout("A5")
     >>> page = render_target(lay, dpi=60)
     >>> board_in_view(page if page.ndim == 2 else page[..., 0], lay)
@@ -132,7 +133,7 @@ def board_in_view(grey: NDArray[np.uint8], layout: TargetLayout) -> bool:
 
     g = np.ascontiguousarray(grey if grey.ndim == 2 else grey[..., 0]).astype(np.uint8)
     if layout.is_charuco:
-        from uvbrdf.capture.detect import detect_boards
+        from uvbrdf.capture.alignment.detect import detect_boards
 
         return bool(detect_boards(g, layout))
     sizes = sorted({(b.cols, b.rows) for b in layout.boards}, key=lambda s: -s[0] * s[1])
@@ -231,8 +232,8 @@ def stop_without_boards(capture_dir: Path, first: int = 6) -> None:
     """Stop before the alignment when the first photos of a photo capture show no board.
 
     The alignment's board search costs up to tens of seconds a photo when no board is there; a
-    quick look at the first ``first`` photos (:func:`uvbrdf.capture.intake.survey_boards`) that
-    finds none stops the run at once, naming them and what to fix.
+    quick look at the first ``first`` photos (:func:`uvbrdf.capture.ingest.intake.survey_boards`)
+    that finds none stops the run at once, naming them and what to fix.
 
     Examples
     --------
@@ -339,7 +340,7 @@ def init_capture(
     ...     _ = cv2.imwrite(str(src / f"{i}.png"), np.full((6, 8, 3), 128, np.uint8))
     >>> out = init_capture(src, src.parent / (src.name + "-cap"), flash_offset=[0.01, 0, 0],
     ...                    progress=False, verbose=False)
-    >>> from uvbrdf.capture.capture_io import read_capture
+    >>> from uvbrdf.capture.files.capture_io import read_capture
     >>> cap = read_capture(out)
     >>> len(cap), cap.encoding, cap.flash_offset.tolist()
     (2, 'srgb8', [0.01, 0.0, 0.0])
@@ -413,7 +414,7 @@ def init_capture(
         kinds = {PHOTO_SUFFIXES[ph.path.suffix.lower()] for ph in photos}
         _say(verbose, f"{source}: {len(photos)} photos ({', '.join(sorted(kinds))})")
     if len(sizes) > 1:
-        by = {}
+        by: dict[tuple[int, int], str] = {}
         for ph in photos:
             by.setdefault(ph.size, ph.path.name)
         listed = "; ".join(f"{n} is {w}x{h}" for (w, h), n in sorted(by.items()))
@@ -593,19 +594,6 @@ def _resolve_target(source: Path, target: str | Path | TargetLayout | None,
     return default_layout()
 
 
-def _write_png(path: Path, img: NDArray[Any], exif: bytes | None = None) -> None:
-    import cv2
-
-    if exif is not None and img.dtype == np.uint8:
-        from PIL import Image
-
-        Image.fromarray(img).save(path, format="PNG", exif=exif)
-        return
-    arr = img if img.ndim == 2 else np.ascontiguousarray(img[..., ::-1])
-    if not cv2.imwrite(str(path), arr):
-        raise UvbrdfError(f"{path}: cannot write image")
-
-
 def _write_source(tmp: Path, i: int, ph: SourcePhoto) -> dict[str, Any]:
     """Copy (when already upright and readable as is) or re-encode one photo; its JSON entry."""
     kind = PHOTO_SUFFIXES[ph.path.suffix.lower()]
@@ -620,7 +608,7 @@ def _write_source(tmp: Path, i: int, ph: SourcePhoto) -> dict[str, Any]:
         assert img is not None
         if img.shape != ph.shape:
             raise UvbrdfError(f"{ph.path}: decoded as {img.shape}, expected {ph.shape}")
-        _write_png(tmp / name, img, _exif_bytes(ph) if img.dtype == np.uint8 else None)
+        write_png(tmp / name, img, exif=_exif_bytes(ph) if img.dtype == np.uint8 else None)
     entry["file"] = name
     entry["source"] = ph.path.name
     for key in ("exposure_s", "iso"):

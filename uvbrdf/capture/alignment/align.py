@@ -28,8 +28,8 @@ The pipeline of :func:`align_capture`, per photo:
 5. drop unusable photos (boards missing, blurred, mostly saturated) with a reason, and mark
    invalid pixels (outside the photo, saturated, too dark).
 
-Conventions: world frame of :mod:`uvbrdf.capture.target` (z = 0 plane, +z towards the camera,
-metres);
+Conventions: world frame of :mod:`uvbrdf.capture.printed_target.target` (z = 0 plane, +z towards
+the camera, metres);
 OpenCV camera frame (x right, y down, z forward), :math:`X_c = R X_w + t`, camera centre
 :math:`C = -R^\top t`; image pixel centres at integer coordinates.
 """
@@ -44,12 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.capture_io import (
-    CameraModel,
-    Capture,
-    read_capture,
-)
-from uvbrdf.capture.detect import (
+from uvbrdf.capture.alignment.detect import (
     BoardDetection,
     blur_metric,
     detect_boards,
@@ -57,10 +52,7 @@ from uvbrdf.capture.detect import (
     find_checkerboard,
     to_gray8,
 )
-from uvbrdf.capture.exif import intrinsics_from_exif, read_exif
-from uvbrdf.capture.geometry import CaptureGeometry
-from uvbrdf.capture.image_formation import VALIDITY, saturated_mask, valid_mask
-from uvbrdf.capture.pose import (
+from uvbrdf.capture.alignment.pose import (
     Pose,
     calibrate_from_views,
     estimate_pose,
@@ -68,7 +60,19 @@ from uvbrdf.capture.pose import (
     pose_errors,
     project_points,
 )
-from uvbrdf.capture.rectify import estimate_light_intensity, rectification_grid, rectify_photo
+from uvbrdf.capture.alignment.rectify import (
+    estimate_light_intensity,
+    rectification_grid,
+    rectify_photo,
+)
+from uvbrdf.capture.files.capture_io import (
+    CameraModel,
+    Capture,
+    read_capture,
+)
+from uvbrdf.capture.files.exif import intrinsics_from_exif, read_exif
+from uvbrdf.capture.geometry import CaptureGeometry
+from uvbrdf.capture.image_formation import VALIDITY, saturated_mask, valid_mask
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 
@@ -169,7 +173,7 @@ def detect_photo(cap: Capture, i: int, need: int
     detections (None with the reason when fewer than ``need`` boards are found).
 
     One photo at a time, so that a loop or a cluster can map it over the photos
-    (:func:`uvbrdf.capture.chunked.align_capture_chunked`).
+    (:func:`uvbrdf.capture.alignment.chunked.align_capture_chunked`).
 
     Examples
     --------
@@ -194,7 +198,7 @@ def detect_photo(cap: Capture, i: int, need: int
 
 def rectify_photo_of_capture(
     cap: Capture, i: int, d: dict[str, BoardDetection], camera: CameraModel,
-    world: NDArray[np.float64], *, max_reprojection_px: float = 2.0,
+    world: NDArray[np.floating[Any]], *, max_reprojection_px: float = 2.0,
     saturation: float = VALIDITY.saturation, dark_threshold: float = VALIDITY.dark_threshold,
     max_saturated_fraction: float = 0.5,
 ) -> dict[str, Any] | str:
@@ -204,7 +208,7 @@ def rectify_photo_of_capture(
     Returns the photo's rectified ``intensities`` (H, W, 3), ``valid`` (H, W), its
     ``camera_position``, ``light_position``, ``light_axis``, ``light_intensity``, ``rotation``
     and the per-photo entries of the stack's ``meta``; or the reason (str) it is dropped.
-    One photo at a time, for a loop or a cluster (:mod:`uvbrdf.capture.chunked`).
+    One photo at a time, for a loop or a cluster (:mod:`uvbrdf.capture.alignment.chunked`).
 
     Examples
     --------
@@ -263,8 +267,8 @@ def align_capture(
     Parameters
     ----------
     capture_dir : path
-        A directory in the ``uvbrdf-capture/1`` format (:mod:`uvbrdf.capture.capture_io`); kind
-        ``"rectified"`` is passed to :func:`align_rectified`.
+        A directory in the ``uvbrdf-capture/1`` format (:mod:`uvbrdf.capture.files.capture_io`);
+        kind ``"rectified"`` is passed to :func:`align_rectified`.
     pixel_size_m : float
         Metres per rectified pixel (default 0.5 mm).
     region : "window", "target" or (x_min, x_max, y_min, y_max)
@@ -309,8 +313,8 @@ def align_capture(
     >>> import tempfile
     >>> from uvbrdf.brdf.grid import Grid
     >>> from uvbrdf.brdf.models import CookTorrance, Lambert
-    >>> from uvbrdf.capture.scene import make_scene
-    >>> from uvbrdf.capture.simulate import simulate_capture
+    >>> from uvbrdf.capture.simulator.scene import make_scene
+    >>> from uvbrdf.capture.simulator.simulate import simulate_capture
     >>> from uvbrdf.library.core import Library
     >>> g = Grid(16, 4, 4)
     >>> mats = [Lambert(albedo=(0.6, 0.2, 0.1)), CookTorrance(rho_d=0.1, F0=0.05, m=0.2)]
@@ -547,7 +551,7 @@ def alignment_errors(stack: AlignedStack, truth: Any) -> dict[str, NDArray[np.fl
         holds ``camera_rotations`` and the intrinsics used).
     truth : object
         With ``rotations`` (Q, 3, 3), ``translations`` (Q, 3), ``K``, ``dist`` and
-        ``light_intensities`` (Q, 3), e.g. :class:`uvbrdf.capture.simulate.GroundTruth`.
+        ``light_intensities`` (Q, 3), e.g. :class:`uvbrdf.capture.simulator.simulate.GroundTruth`.
 
     Returns
     -------
