@@ -35,7 +35,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from uvbrdf.brdf import coords
-from uvbrdf.brdf.render import render_sphere, sphere_normals, tonemap
+from uvbrdf.brdf.render import render_sphere, sphere_normals
+from uvbrdf.common.colour import tonemap
 from uvbrdf.library.core import MERL_TRAITS, TRAITS, load_library
 from uvbrdf.library.data import find_local_file
 

@@ -39,8 +39,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from IPython.display import Markdown, display  # noqa: E402
 
-from uvbrdf.brdf.render import render_sphere, tonemap  # noqa: E402
+from uvbrdf.brdf.render import render_sphere  # noqa: E402
 from uvbrdf.brdf.tabulated import TabulatedBRDF  # noqa: E402
+from uvbrdf.common.colour import tonemap  # noqa: E402
 from uvbrdf.library.core import load_library  # noqa: E402
 from uvbrdf.library.data import find_local_file  # noqa: E402
 from uvbrdf.sampling import analytic_fits as baselines  # noqa: E402

@@ -25,14 +25,14 @@
 # > within each captured image. Using the homography, we align pixels across different images and
 # > find world coordinates of all pixels."
 #
-# This chapter builds that pipeline and measures it. We print a target (a sample window framed
-# by four distinct checkerboards), photograph it with the simulator of `uvbrdf.capture.simulate`
-# (which
-# knows the truth), find and identify the boards in every photo, recover each camera pose,
-# resample every photo onto a common metric grid of the sample window, and estimate each
-# photo's flash intensity from the white squares. The result is the `AlignedStack` that the
-# reconstruction (Eq. 4) consumes: per pixel, $Q$ intensities with known light and view
-# directions. We then check the detector and the radiometric calibration on real photos.
+# This chapter builds that pipeline and measures it. We print a target (a sample window framed by
+# four distinct checkerboards), photograph it with the simulator of
+# `uvbrdf.capture.simulator.simulate` (which knows the truth), find and identify the boards in
+# every photo, recover each camera pose, resample every photo onto a common metric grid of the
+# sample window, and estimate each photo's flash intensity from the white squares. The result is
+# the `AlignedStack` that the reconstruction (Eq. 4) consumes: per pixel, $Q$ intensities with
+# known light and view directions. We then check the detector and the radiometric calibration on
+# real photos.
 
 # %%
 # %matplotlib inline
@@ -48,8 +48,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from uvbrdf.brdf.coords import dirs_to_half_diff
-from uvbrdf.capture import align, capture_io, radiometry, target
-from uvbrdf.capture.simulate import GroundTruth, simulate_capture
+from uvbrdf.capture.alignment import align, radiometry
+from uvbrdf.capture.files import capture_io, exif
+from uvbrdf.capture.printed_target import target
+from uvbrdf.capture.simulator.simulate import GroundTruth, simulate_capture
+from uvbrdf.common import colour
 from uvbrdf.library.core import load_library
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
@@ -114,7 +117,7 @@ cap = capture_io.read_capture(cap_dir)
 gt = GroundTruth.load(cap_dir / "gt.npz")
 fig, axs = plt.subplots(1, 4, figsize=(11, 2.4), sharey=True)
 for ax, i in zip(axs, (0, 3, 6, 9), strict=True):
-    ax.imshow(capture_io.linear_to_srgb(cap.read_photo(i) / 0.6))
+    ax.imshow(colour.linear_to_srgb(cap.read_photo(i) / 0.6))
     C = gt.camera_positions[i]
     ax.set_title(f"photo {i}: camera at {np.linalg.norm(C) * 100:.0f} cm (sRGB)", fontsize=8)
     ax.set_xlabel("u (px)", fontsize=8)
@@ -139,7 +142,7 @@ print(f"{len(cap)} photos simulated in {sim_s:.0f} s; encoding {cap.encoding}, f
 photo = cap.read_photo(3)
 det = align.detect_boards(photo, layout)
 fig, ax = plt.subplots(figsize=(4.6, 3.5))
-ax.imshow(capture_io.linear_to_srgb(photo / 0.6))
+ax.imshow(colour.linear_to_srgb(photo / 0.6))
 for k, (bid, d) in enumerate(sorted(det.items())):
     p = d.image_points
     ax.plot(p[:, 0], p[:, 1], ".-", color=f"C{k}", ms=2, lw=0.6)
@@ -178,7 +181,7 @@ stack = align.align_capture(cap_dir, pixel_size_m=0.5e-3, progress=False)
 align_s = time.time() - t
 fig, axs = plt.subplots(1, 4, figsize=(9, 2.4))
 for ax, k in zip(axs, (0, 3, 6, 9), strict=True):
-    ax.imshow(capture_io.linear_to_srgb(stack.intensities[k] / 0.4),
+    ax.imshow(colour.linear_to_srgb(stack.intensities[k] / 0.4),
               extent=(-50, 50, -50, 50))
     ax.contour(np.linspace(-50, 50, stack.shape[1]), np.linspace(50, -50, stack.shape[0]),
                ~stack.valid[k], levels=[0.5], colors="r", linewidths=0.5)
@@ -253,7 +256,7 @@ print(f"PnP reprojection RMS: median {np.median(stack.meta['reprojection_rms_px'
 #   marker decoding and pose; files of other dictionaries must decode to nothing, not crash;
 # * a phone's exposure bracket of a colour chart (10 exposures, 0.001-0.6 s from EXIF) and a
 #   flash photo of an 18 % grey card at 20 cm: the response curve (Debevec & Malik 1997) and the
-#   flash falloff $I = A\cos^k\alpha\cos^3\beta$ (`uvbrdf.capture.radiometry`).
+#   flash falloff $I = A\cos^k\alpha\cos^3\beta$ (`uvbrdf.capture.alignment.radiometry`).
 
 # %%
 shared = Path(os.environ.get("UVBRDF_SHARED_DIR", Path("..") / ".." / "shared")).resolve()
@@ -310,7 +313,7 @@ if HAVE_SHARED:
     times = radiometry.exposures_from_exif(bracket)
     curve = radiometry.response_curve_from_bracket(radiometry.read_bracket(bracket), times)
     grey = radiometry.read_bracket([pf / "greycard_low.jpg"])[0]
-    f35 = capture_io.read_exif(pf / "greycard_low.jpg")["focal_35mm"]
+    f35 = exif.read_exif(pf / "greycard_low.jpg")["focal_35mm"]
     fall_srgb = radiometry.flash_falloff_from_greycard(grey, focal_35mm=f35)
     fall = radiometry.flash_falloff_from_greycard(grey, focal_35mm=f35, curve=curve)
     fall_free = radiometry.flash_falloff_from_greycard(grey, focal_35mm=f35, curve=curve,
@@ -333,7 +336,7 @@ if HAVE_SHARED:
     z = np.arange(256)
     for c, col in enumerate("rgb"):
         axs[0].semilogy(z, curve.linear[:, c], color=col, lw=1, label=f"recovered {col.upper()}")
-    axs[0].semilogy(z, capture_io.srgb_to_linear(z / 255), "k--", lw=1, label="sRGB EOTF")
+    axs[0].semilogy(z, colour.srgb_to_linear(z / 255), "k--", lw=1, label="sRGB EOTF")
     axs[0].set_xlabel("8-bit code")
     axs[0].set_ylabel("relative linear value")
     axs[0].set_title(f"response, {len(times)} exposures", fontsize=8)

@@ -54,8 +54,8 @@ import numpy as np
 from IPython.display import Markdown, display
 
 from uvbrdf.apply.explore import pixel_observations
-from uvbrdf.capture.scene import make_scene
-from uvbrdf.capture.simulate import GroundTruth, simulate_rectified_stack
+from uvbrdf.capture.simulator.scene import make_scene
+from uvbrdf.capture.simulator.simulate import GroundTruth, simulate_rectified_stack
 from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
 from uvbrdf.common.prose import say
 from uvbrdf.library.core import load_library
@@ -77,7 +77,7 @@ lib = load_library("synthetic", "medium", progress=False)
 #
 # A 40 mm sample on a 96 x 96 grid with relief (bumps, a ridge and embossed lettering) and four
 # materials of the synthetic library, photographed by a hand-held phone 15-40 cm away (1 %
-# noise, flash 1 cm from the lens, $\cos^2$ flash falloff; `uvbrdf.capture.simulate`, as
+# noise, flash 1 cm from the lens, $\cos^2$ flash falloff; `uvbrdf.capture.simulator.simulate`, as
 # perfect alignment would deliver the stack). The reconstructions fit the first 100 photos; the
 # last six are held out to check them (the cell prints the pixel size, the relief and the
 # counts).
@@ -899,8 +899,8 @@ fig.tight_layout()
 # %%
 ch03 = Path("outputs") / "03_capture_and_alignment"
 if not (ch03 / "stack.npz").is_file():
-    from uvbrdf.capture.align import align_capture
-    from uvbrdf.capture.simulate import simulate_capture
+    from uvbrdf.capture.alignment.align import align_capture
+    from uvbrdf.capture.simulator.simulate import simulate_capture
 
     shutil.rmtree(ch03, ignore_errors=True)
     simulate_capture(ch03 / "capture", load_library("synthetic", "coarse", progress=False),
@@ -924,17 +924,17 @@ print(f"chapter 03's stack: {sub03.n_photos} photos, {sub03.shape[0]} x {sub03.s
 #
 # ## 10. Few photos on realistic captures
 #
-# Real hand-held captures of near-planar samples often have only nine photos, 8-bit
-# gamma-encoded, with clipped highlights, sub-pixel misregistration, vignetting, an unknown
-# flash power and materials in no dictionary. They also get the geometry wrong in ways a
-# simulator does not unless told to: the flash sits 5-15 mm from the lens while the capture
-# records camera = light, camera positions estimated from markers are off by millimetres to
-# centimetres, the exposure drifts from photo to photo, and the flash is not isotropic.
-# `uvbrdf.capture.fewphoto_scenes` simulates such samples (a printed card with metallic ink, an
-# embossed plastic lid, a glossy tile with rough grout; `realism="real"` adds those flaws and a
-# black-level clamp; and two harder ones: `grazing`, a close glossy tile seen at grazing angles
-# where many pixels are valid in at most one photo (the share is printed below), and `relief`,
-# a plaque with normals tilted by tens of degrees).
+# Real hand-held captures of near-planar samples often have only nine photos, 8-bit gamma-encoded,
+# with clipped highlights, sub-pixel misregistration, vignetting, an unknown flash power and
+# materials in no dictionary. They also get the geometry wrong in ways a simulator does not unless
+# told to: the flash sits 5-15 mm from the lens while the capture records camera = light, camera
+# positions estimated from markers are off by millimetres to centimetres, the exposure drifts from
+# photo to photo, and the flash is not isotropic. `uvbrdf.capture.simulator.fewphoto_scenes`
+# simulates such samples (a printed card with metallic ink, an embossed plastic lid, a glossy tile
+# with rough grout; `realism="real"` adds those flaws and a black-level clamp; and two harder
+# ones: `grazing`, a close glossy tile seen at grazing angles where many pixels are valid in at
+# most one photo (the share is printed below), and `relief`, a plaque with normals tilted by tens
+# of degrees).
 #
 # For this regime `uvbrdf.svbrdf.few_photo.fit_few_photo` fits a **nested family**: level 0 is
 # the flat-normal Lambert + global-lobe baseline; level 1 shares a GGX lobe within each of a few
@@ -950,7 +950,7 @@ print(f"chapter 03's stack: {sub03.n_photos} photos, {sub03.shape[0]} x {sub03.s
 # nothing; among those, the one-standard-error rule picks the simplest.
 
 # %%
-from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
 from uvbrdf.common.metrics import heldout_scaled_error
 from uvbrdf.svbrdf.few_photo import LEVELS, MIN_OBSERVATIONS, fit_few_photo
 from uvbrdf.svbrdf.selection import choose_nested

@@ -47,10 +47,10 @@ from uvbrdf.apply import (
     relight,
     traits,
 )
-from uvbrdf.brdf.render import auto_exposure, linear_to_srgb8  # noqa: E402
 from uvbrdf.capture.image_formation import difference_angle  # noqa: E402
-from uvbrdf.capture.scene import make_scene  # noqa: E402
-from uvbrdf.capture.simulate import simulate_rectified_stack  # noqa: E402
+from uvbrdf.capture.simulator.scene import make_scene  # noqa: E402
+from uvbrdf.capture.simulator.simulate import simulate_rectified_stack  # noqa: E402
+from uvbrdf.common.colour import linear_to_srgb8, percentile_exposure  # noqa: E402
 from uvbrdf.common.prose import say  # noqa: E402
 from uvbrdf.library.core import TRAITS, load_library  # noqa: E402
 from uvbrdf.surface import mesh as export
@@ -236,7 +236,7 @@ td_novel = np.degrees(difference_angle(stack.world_points, gt.novel_camera_posit
                                        gt.novel_light_positions))
 print(f"difference angle theta_d: novel lights {td_novel.min():.1f}-{td_novel.max():.1f} deg, "
       f"flash photos at most {td_flash.max():.2f} deg")
-e = auto_exposure(gt.novel_images)
+e = percentile_exposure(gt.novel_images)
 rows_relit = (("truth", gt.novel_images, None), ("relit reconstruction", frames, rel_err),
               ("relit, out of the dictionary", frames_out, rel_out))
 fig, ax = plt.subplots(3, len(frames), figsize=(12, 9.3), layout="constrained")
@@ -325,7 +325,7 @@ print(f"source reconstructed in {T_REC2:.0f} s; the transfer added {len(added)} 
       f"(union of {rec.n_exemplars} + {paint.n_exemplars} -> {transferred.n_exemplars})")
 
 # %%
-ex = auto_exposure(views["reconstruction"])
+ex = percentile_exposure(views["reconstruction"])
 fig, ax = plt.subplots(1, 4, figsize=(12, 3.2))
 for a, (name, img) in zip(ax, views.items(), strict=False):
     a.imshow(linear_to_srgb8(img * ex))

@@ -47,10 +47,10 @@ import numpy as np
 
 from uvbrdf.apply import explore
 from uvbrdf.apply.relight import relight
-from uvbrdf.capture.align import align_capture
-from uvbrdf.capture.capture_io import read_capture
-from uvbrdf.capture.scene import make_scene
-from uvbrdf.capture.simulate import GroundTruth, simulate_capture
+from uvbrdf.capture.alignment.align import align_capture
+from uvbrdf.capture.files.capture_io import read_capture
+from uvbrdf.capture.simulator.scene import make_scene
+from uvbrdf.capture.simulator.simulate import GroundTruth, simulate_capture
 from uvbrdf.common.colour import linear_to_srgb8
 from uvbrdf.common.metrics import angular_error
 from uvbrdf.common.prose import say
@@ -289,8 +289,8 @@ print(f"chapter ran in {time.time() - T0:.0f} s")
 # `uvbrdf import materialgan FOLDER --out CAPTURE` turns it into a capture. When that folder
 # is found (the fetch cache, or `$UVBRDF_DATA_DIR/real_cards-blue`), the cells below run on it.
 # Otherwise (offline, and under the tests) they run on a **simulated stand-in**:
-# `uvbrdf.capture.fewphoto_scenes.fewphoto_scene("card")`, nine simulated photos of a printed
-# card with metallic ink, 8-bit, with clipped highlights and misregistration, and the cell
+# `uvbrdf.capture.simulator.fewphoto_scenes.fewphoto_scene("card")`, nine simulated photos of a
+# printed card with metallic ink, 8-bit, with clipped highlights and misregistration, and the cell
 # says so. Either way a photo is left out of the fit and re-rendered by three models fitted to
 # the other eight: the **few-photo model** (`uvbrdf.svbrdf.few_photo.fit_few_photo`, what
 # `uvbrdf run` uses for up to twelve photos: a nested family from the flat baseline up to
@@ -301,9 +301,9 @@ print(f"chapter ran in {time.time() - T0:.0f} s")
 # pixels counting as lower bounds (`uvbrdf.common.metrics.heldout_scaled_error`).
 
 # %%
-from uvbrdf.capture.fewphoto_scenes import fewphoto_scene  # noqa: E402
+from uvbrdf.capture.files.materialgan import import_materialgan  # noqa: E402
 from uvbrdf.capture.image_formation import saturated_mask  # noqa: E402
-from uvbrdf.capture.materialgan import import_materialgan  # noqa: E402
+from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene  # noqa: E402
 from uvbrdf.capture.stack import crop_stack, photo_subset  # noqa: E402
 from uvbrdf.library.data import find_local_file  # noqa: E402
 from uvbrdf.svbrdf.baseline import fit_baseline  # noqa: E402
