@@ -27,10 +27,12 @@ from uvbrdf.capture.image_formation import render_point_light
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["LambertLobeBaseline", "fit_baseline", "beckmann_lobe"]
+__all__ = ["LambertLobeBaseline", "fit_baseline", "beckmann_lobe", "ROUGHNESS_GRID"]
 
 F32 = np.float32
 _UP = np.array([0.0, 0.0, 1.0])
+#: The baseline's roughness grid (Beckmann m) of :func:`fit_baseline`.
+ROUGHNESS_GRID = np.geomspace(0.03, 0.6, 16)
 
 
 def beckmann_lobe(cos_h: ArrayLike, cos_i: ArrayLike, cos_o: ArrayLike, m: float
@@ -91,7 +93,7 @@ def fit_baseline(stack: AlignedStack, roughness: ArrayLike | None = None) -> Lam
     --------
     >>> # base = fit_baseline(stack); base.render([0, 0, .3], [.1, 0, .3], 1.0)
     """
-    ms = np.geomspace(0.03, 0.6, 16) if roughness is None else np.asarray(roughness, float)
+    ms = ROUGHNESS_GRID if roughness is None else np.asarray(roughness, float)
     q = stack.n_photos
     h, w = stack.shape
     if q == 0 or h * w == 0:

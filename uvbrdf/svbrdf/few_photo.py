@@ -40,7 +40,7 @@ from __future__ import annotations
 import json
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +64,7 @@ from uvbrdf.svbrdf.few_photo_levels import (
     LEVELS,
     M_GRID,
     MIN_OBSERVATIONS,
+    Bounds,
     FitOptions,
     LevelFit,
     fit_levels,
@@ -77,7 +78,7 @@ from uvbrdf.svbrdf.few_photo_refine import (
     choose_refinements,
     refined,
 )
-from uvbrdf.svbrdf.selection import choose_nested
+from uvbrdf.svbrdf.selection import choose_nested, critical_value, one_standard_error
 
 __all__ = ["LEVELS", "SHAPES", "MIN_OBSERVATIONS", "REFINEMENTS", "under_observed_summary",
            "FewPhotoModel", "fit_few_photo", "fit_level", "ggx_lobe", "heldout_scaled_error",
@@ -308,12 +309,26 @@ def _region_sums(pred: NDArray, test: PhotoData, region: NDArray, n_reg: int
     return np.bincount(region, r2, n_reg), np.bincount(region, e2, n_reg)
 
 
+#: The default regularisation path of the normals' prior to the plane (strongest first).
+TILT_PATH = (3.0, 1.0, 0.3)
+
+
+def _tilt_path(tilt_prior: float | tuple[float, ...]) -> tuple[float, ...]:
+    """The candidate weights of the normals' tilt prior, strongest (simplest) first."""
+    path = (float(tilt_prior),) if np.isscalar(tilt_prior) else tuple(
+        float(t) for t in tilt_prior)                             # type: ignore[union-attr]
+    if not path or any(not np.isfinite(t) or t < 0 for t in path):
+        raise UvbrdfError(f"fit_few_photo: tilt_prior must be a weight >= 0 or a non-empty "
+                          f"tuple of them, got {tilt_prior!r}")
+    return tuple(sorted(path, reverse=True))
+
+
 def fit_few_photo(
     stack: AlignedStack,
     *,
     levels: tuple[str, ...] = LEVELS,
     n_segments: int = 3,
-    tilt_prior: float = 0.3,
+    tilt_prior: float | tuple[float, ...] = TILT_PATH,
     cv_pixels: int = 40,
     refine_pixels: int = 24,
     saturation: float = VALIDITY.saturation,
@@ -336,9 +351,11 @@ def fit_few_photo(
         The candidate levels, a prefix-closed subset of :data:`LEVELS` (``"baseline"`` first).
     n_segments : int
         Materials of the ``segments`` level and above.
-    tilt_prior : float
+    tilt_prior : float or tuple of float
         Weight of the normals' prior to the plane (per radian squared, relative to the pixel's
-        energy).
+        energy), or a regularisation path of weights: every leave-one-photo-out fold fits the
+        normals under each, and the strongest whose mean held-out error is within one standard
+        error of the best is used (Hastie et al. 2009, Sec. 7.10; ``meta["tilt_prior"]``).
     cv_pixels : int
         The model choice runs on a strided sub-image of about ``cv_pixels`` pixels a side.
     refine_pixels : int
@@ -351,8 +368,10 @@ def fit_few_photo(
         Candidate exponents k of the extra :math:`\cos^k` fall-off about the flash's axis
         (the ``"falloff"`` refinement).
     significance : float
-        A level (and a refinement) must beat the simpler choice by this many standard errors of
-        the paired per-fold gain ...
+        A level (and a refinement) must beat the simpler choice in a paired one-sided test over
+        the folds at the level of a normal ``significance`` standard errors (Student-t, the
+        level shared by the candidates and regions tested: :func:`uvbrdf.svbrdf.selection.
+        critical_value`) ...
     min_gain : float
         ... and by at least this share of its held-out error.
     seed : int
@@ -389,7 +408,8 @@ def fit_few_photo(
     q = stack.n_photos
     if q < 2:
         raise UvbrdfError(f"fit_few_photo: need >= 2 photos, got {q}")
-    o = FitOptions(n_segments=n_segments, tilt_prior=tilt_prior, seed=seed)
+    tilts = _tilt_path(tilt_prior)
+    o = FitOptions(n_segments=n_segments, tilt_prior=tilts[0], seed=seed)
     h, w = stack.shape
     stride = max(1, int(round(max(h, w) / cv_pixels)))
     full0 = photo_data(stack, saturation)
@@ -436,10 +456,50 @@ def fit_few_photo(
     if progress:
         from tqdm.auto import tqdm
         it = tqdm(folds, desc="few-photo model choice", unit="fold")
+    # the normals' prior to the plane is a regularisation path (strongest first): every fold
+    # fits the normals under each weight, and the strongest within one standard error of the
+    # best is used for the level choice and the maps (shrinkage towards the flat baseline)
+    # every fold fits its levels on the regions' segmentation (the one the maps use, strided):
+    # a segmentation re-run on each fold's sub-image is a different, less stable model than
+    # the one chosen for (a fold could even break where the maps do not)
+    fold_labels = region if top >= 1 else None
+    fold_nseg = n_reg if top >= 1 else None
+    tilt_err = np.full((len(tilts), len(folds)), np.nan)
+    fold_fits: list[tuple[list[list[LevelFit]], Bounds]] = []
+    tests = []
     for fi, hq in enumerate(it):
         tr = np.setdiff1d(np.arange(q), [hq])
-        fits = fit_levels(photo_subset_data(ds, tr), top, o, scale_px=stride)[0]
+        sub = photo_subset_data(ds, tr)
         test = refined(photo_subset_data(ds0, [hq]), ref, held_out=True)
+        tests.append(test)
+        if top < 2:
+            fl, b_f = fit_levels(sub, top, o, scale_px=stride, labels=fold_labels,
+                                 n_seg=fold_nseg)
+            fold_fits.append(([fl], b_f))
+            continue
+        low, b_f = fit_levels(sub, 1, o, scale_px=stride, labels=fold_labels, n_seg=fold_nseg)
+        per_tilt = []
+        for ti, t in enumerate(tilts):
+            ft = fit_levels(sub, 2, replace(o, tilt_prior=t), b_f, scale_px=stride,
+                            fits=low[:2], n_seg=fold_nseg)[0]
+            tilt_err[ti, fi] = _fold_error(ft[2].predict(test), test)
+            per_tilt.append(ft)
+        fold_fits.append((per_tilt, b_f))
+    t_i = 0
+    tilt_mean = tilt_se = None
+    if top >= 2 and len(folds) > 1:
+        tilt_mean = np.nanmean(tilt_err, 1)
+        tilt_se = np.nanstd(tilt_err, 1, ddof=1) / np.sqrt(np.sum(np.isfinite(tilt_err), 1))
+        t_i = one_standard_error(tilt_mean, tilt_se)
+    o = replace(o, tilt_prior=tilts[t_i])
+    for fi, hq in enumerate(folds):
+        per_tilt, b_f = fold_fits[fi]
+        fits = per_tilt[t_i if top >= 2 else 0]
+        if top >= 3:
+            tr = np.setdiff1d(np.arange(q), [hq])
+            fits = fit_levels(photo_subset_data(ds, tr), top, o, b_f, scale_px=stride,
+                              fits=fits, n_seg=fold_nseg)[0]
+        test = tests[fi]
         for ci, li in enumerate(cand):
             pred = fits[li].predict(test)
             err[ci, fi] = _fold_error(pred, test)
@@ -463,7 +523,8 @@ def fit_few_photo(
             with np.errstate(invalid="ignore", divide="ignore"):
                 er = np.sqrt(num[:, :, r] / den[:, :, r])
             if np.isfinite(er[0]).sum() >= 2:
-                ci_r, ok_r = choose_nested(er, significance, min_gain)
+                ci_r, ok_r = choose_nested(er, significance, min_gain,
+                                           (len(cand) - 1) * n_reg)
                 level_of_region[r] = cand[ci_r]
             else:
                 ok_r = np.zeros(len(cand), bool)
@@ -492,9 +553,13 @@ def fit_few_photo(
     meta = {
         "levels": [LEVELS[i] for i in cand],
         "cv": {"folds": nf, "rule": "guarded one standard error over leave-one-photo-out "
-                                    f"folds (a level must beat the baseline by {significance} "
-                                    "standard errors of the paired gain, and predicting "
-                                    "nothing never wins)",
+                                    "folds (a level must beat the baseline by a paired "
+                                    "Student-t test at the one-sided level of z = "
+                                    f"{significance}, Bonferroni-shared by the levels and, per "
+                                    "region, by the regions; predicting nothing never wins)",
+               "critical_value": {"sample": critical_value(significance, nf, len(cand) - 1),
+                                  "region": critical_value(significance, nf,
+                                                           (len(cand) - 1) * n_reg)},
                "heldout_error": err.tolist(), "heldout_mean": [float(x) for x in mean],
                "heldout_se": [float(x) for x in se], "stride": stride,
                "admissible": [LEVELS[cand[i]] for i in np.flatnonzero(ok_s)],
@@ -502,6 +567,11 @@ def fit_few_photo(
         "chosen": max(share, key=lambda k: (share[k], -LEVELS.index(k))),
         "sample_choice": LEVELS[sample_choice],
         "regions": regions_meta,
+        "tilt_prior": {"path": list(tilts), "chosen": tilts[t_i],
+                       "rule": "strongest within one standard error of the best (normals "
+                               "level, leave-one-photo-out)",
+                       "heldout_mean": None if tilt_mean is None else tilt_mean.tolist(),
+                       "heldout_se": None if tilt_se is None else tilt_se.tolist()},
         "fell_back": fell_back,
         "level_share": share,
         "flash_scale": "unknown: absorbed into the albedo and lobe strengths",

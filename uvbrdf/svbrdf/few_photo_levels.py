@@ -1,7 +1,9 @@
 r"""The levels of the nested few-photo family, each fitted from the one before, with the guards
 that keep them physical.
 
-0. ``"baseline"`` -- flat normals, per-pixel Lambert albedo, one global Beckmann lobe;
+0. ``"baseline"`` -- flat normals, per-pixel Lambert albedo, one global Beckmann lobe (the
+   reference baseline of :mod:`uvbrdf.svbrdf.baseline`, on its roughness grid: clipped
+   pixels are left out, not censored);
 1. ``"segments"`` -- per-pixel albedo, one GGX lobe per segment
    (:func:`uvbrdf.svbrdf.segmentation.segment_features` on per-pixel lobe and colour features);
 2. ``"normals"`` -- level 1 with per-pixel normals (:func:`uvbrdf.svbrdf.normal_search.
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from uvbrdf.svbrdf.baseline import ROUGHNESS_GRID
 from uvbrdf.svbrdf.few_photo_data import (
     PhotoData,
     censored_target,
@@ -300,7 +303,11 @@ def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = N
     sig = max(0.5, o.smoothing_px / scale_px)
     raw = [f for f in fits] if fits else []
     if not raw:
-        f0 = fit_lobes(d, flat, zeros, 1, o, Bounds(), trusted)
+        # the baseline level is the reference baseline itself (its roughness grid; clipped
+        # pixels left out, not used as lower bounds: only the levels above it censor), so a
+        # region that keeps the baseline re-renders as the baseline does
+        o0 = FitOptions(**{**o.__dict__, "clip_iterations": 0})
+        f0 = fit_lobes(d, flat, zeros, 1, o0, Bounds(), trusted, grid=ROUGHNESS_GRID)
         bounds = capture_bounds(f0.a, trusted, o) if bounds is None else bounds
         f0.a = np.minimum(f0.a, bounds.albedo)
         raw.append(fill_under_observed(f0, trusted, d.shape, 2 * sig))

@@ -20,8 +20,8 @@ for every candidate):
   gain 1: the held-out metric fits one scale); the shared falloff and flash offset apply to it.
 
 :func:`choose_refinements` adds them in this order, each only when the re-rendered held-out
-photos improve significantly (:func:`uvbrdf.svbrdf.selection.significant_gain`) at the
-reference level (one lobe per segment).
+photos improve significantly (:func:`uvbrdf.svbrdf.selection.significant_gain`, the level
+shared among the candidates) at the reference level (one lobe per segment).
 """
 
 from __future__ import annotations
@@ -235,6 +235,8 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
     estimators = dict(_ESTIMATORS)
     estimators["falloff"] = partial(estimate_falloff, grid=falloff_grid)
     base_err = np.array([_heldout(d, r, fit, hq, error) for hq in range(q)])
+    # every candidate is tested on the same folds: the significance level is shared
+    n_cand = sum(c in candidates for c in REFINEMENTS)
     for name in (c for c in REFINEMENTS if c in candidates):
         est = estimators[name]
         errs = []
@@ -250,7 +252,7 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
             errs.append(error(fit(dt)(test), test))
         errs_a = np.array(errs)
         g, se = paired_gain(base_err, errs_a)
-        keep = significant_gain(base_err, errs_a, z, min_gain)
+        keep = significant_gain(base_err, errs_a, z, min_gain, n_cand)
         table[name] = {"heldout_without": base_err.round(5).tolist(),
                        "heldout_with": errs_a.round(5).tolist(), "gain": g, "gain_se": se,
                        "kept": keep}

@@ -7,8 +7,13 @@ Given the held-out errors of nested candidates (simplest first) over the same fo
   Learning*, 2nd ed., Sec. 7.10), never a single-fold minimum;
 * :func:`paired_gain` -- the mean relative gain of a candidate over a reference across folds
   and its standard error (the folds are paired: the same photo is held out for both);
-* :func:`significant_gain` -- whether that gain is real: larger than ``z`` standard errors and
-  than a minimum share (a paired one-sided test; Dietterich 1998 for paired fold comparisons);
+* :func:`significant_gain` -- whether that gain is real: larger than a critical multiple of its
+  standard error and than a minimum share (a paired one-sided test; Dietterich 1998 for paired
+  fold comparisons);
+* :func:`critical_value` -- that multiple: ``z`` names the one-sided level of a normal test
+  (z = 2: 2.3 %), and with few folds the paired mean difference is Student-t with folds - 1
+  degrees of freedom; when ``comparisons`` candidates are tested on the same folds the level
+  is divided among them (Bonferroni), so the chance that any spurious one is kept stays at it;
 * :func:`choose_nested` -- the rule used by the few-photo model: candidate 0 (the reference)
   unless others beat it significantly; a candidate that re-renders held-out data no better than
   predicting nothing (relative error 1, :func:`uvbrdf.common.metrics.heldout_scaled_error`) is
@@ -21,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["one_standard_error", "paired_gain", "significant_gain", "choose_nested",
-           "ZERO_ERROR"]
+           "critical_value", "ZERO_ERROR"]
 
 #: The relative held-out error of a prediction of zero (after the scale fit): no information.
 ZERO_ERROR = 1.0
@@ -65,10 +70,30 @@ def paired_gain(reference: ArrayLike, candidate: ArrayLike) -> tuple[float, floa
     return float(diff.mean()), float(diff.std(ddof=1) / np.sqrt(ok.sum()))
 
 
+def critical_value(z: float, n_folds: int, comparisons: int = 1) -> float:
+    """The multiple of the standard error a paired gain over ``n_folds`` folds must exceed: the
+    Student-t quantile (``n_folds - 1`` degrees of freedom) at the one-sided level of a normal
+    ``z``, divided among ``comparisons`` tests (module text); ``inf`` with fewer than 2 folds.
+
+    Examples
+    --------
+    >>> round(critical_value(2.0, 1000), 2), round(critical_value(2.0, 9), 2)
+    (2.0, 2.37)
+    >>> round(critical_value(2.0, 9, comparisons=4), 2)
+    3.27
+    """
+    from scipy.stats import norm, t
+
+    if n_folds < 2:
+        return float("inf")
+    return float(t.isf(norm.sf(z) / max(1, int(comparisons)), n_folds - 1))
+
+
 def significant_gain(reference: ArrayLike, candidate: ArrayLike, z: float = 2.0,
-                     min_gain: float = 0.01) -> bool:
-    """True when the candidate's paired gain over the reference exceeds ``z`` standard errors
-    and ``min_gain``.
+                     min_gain: float = 0.01, comparisons: int = 1) -> bool:
+    """True when the candidate's paired gain over the reference exceeds
+    :func:`critical_value` standard errors (level of ``z``, over the valid folds, shared by
+    ``comparisons`` tests) and ``min_gain``.
 
     Examples
     --------
@@ -78,13 +103,16 @@ def significant_gain(reference: ArrayLike, candidate: ArrayLike, z: float = 2.0,
     False
     """
     g, se = paired_gain(reference, candidate)
-    return bool(np.isfinite(g) and g > min_gain and g > z * se)
+    n = int(np.sum(np.isfinite(np.asarray(reference, np.float64))
+                   & np.isfinite(np.asarray(candidate, np.float64))))
+    return bool(np.isfinite(g) and g > min_gain and g > critical_value(z, n, comparisons) * se)
 
 
-def choose_nested(errors: ArrayLike, z: float = 2.0, min_gain: float = 0.01
-                  ) -> tuple[int, NDArray[np.bool_]]:
+def choose_nested(errors: ArrayLike, z: float = 2.0, min_gain: float = 0.01,
+                  comparisons: int | None = None) -> tuple[int, NDArray[np.bool_]]:
     """The chosen candidate of nested ones from their held-out errors (C, folds), and which were
-    admissible (module text).
+    admissible (module text); the significance level is shared by ``comparisons`` tests
+    (default: the C - 1 candidates above the reference).
 
     Examples
     --------
@@ -102,6 +130,7 @@ def choose_nested(errors: ArrayLike, z: float = 2.0, min_gain: float = 0.01
     ok[0] = True
     for c in range(1, n_c):
         ok[c] = bool(np.isfinite(mean[c]) and mean[c] + se[c] < ZERO_ERROR
-                     and significant_gain(err[0], err[c], z, min_gain))
+                     and significant_gain(err[0], err[c], z, min_gain,
+                                          n_c - 1 if comparisons is None else comparisons))
     masked = np.where(ok, mean, np.nan)
     return one_standard_error(masked, np.where(ok, se, np.nan)), ok

@@ -1,0 +1,99 @@
+"""The few-photo model's choice: the reference baseline as level 0, the normals' regularisation
+path, and folds fitted on the maps' own segmentation (tiny sizes, 9 photos)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import uvbrdf.svbrdf.few_photo as few_photo
+from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.errors import UvbrdfError
+from uvbrdf.svbrdf.few_photo import fit_few_photo, fit_level
+from uvbrdf.svbrdf.selection import one_standard_error
+
+
+def _without_clipped_values(st: AlignedStack) -> AlignedStack:
+    """The same stack with every clipped (invalid and bright) value set to zero: still
+    invalid, but no longer a lower bound."""
+    clipped = ~st.valid & np.any(st.intensities >= 0.98, -1)
+    inten = st.intensities.copy()
+    inten[clipped] = 0.0
+    return AlignedStack(inten, st.valid, st.world_points, st.camera_positions,
+                        st.light_positions, st.light_intensities, st.pixel_size,
+                        st.light_axes, st.falloff_exponent, dict(st.meta))
+
+
+def test_the_baseline_level_leaves_clipped_pixels_out_like_the_reference() -> None:
+    st, _ = fewphoto_scene("lid", resolution=20, seed=3, clip_fraction=0.05)
+    assert (~st.valid & np.any(st.intensities >= 0.98, -1)).any()
+    plain = _without_clipped_values(st)
+    a, b = fit_level(st, "baseline"), fit_level(plain, "baseline")
+    # level 0 is the reference baseline: the clipped values do not enter it at all ...
+    np.testing.assert_allclose(a.albedo, b.albedo, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(a.roughness, b.roughness)
+    np.testing.assert_allclose(a.ks, b.ks, rtol=1e-6, atol=1e-12)
+    # ... while the levels above it still use them as lower bounds
+    sa, sb = fit_level(st, "segments"), fit_level(plain, "segments")
+    assert not np.allclose(sa.ks, sb.ks)
+
+
+def _fit(st: AlignedStack, **kw) -> few_photo.FewPhotoModel:  # noqa: ANN003
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fit_few_photo(st, cv_pixels=12, refinements=(), **kw)
+
+
+def test_the_normals_prior_is_chosen_along_its_path_by_the_one_se_rule() -> None:
+    st, _ = fewphoto_scene("lid", resolution=12, seed=0)
+    m = _fit(st, tilt_prior=(0.3, 3.0))
+    tp = m.meta["tilt_prior"]
+    assert tp["path"] == [3.0, 0.3]                      # strongest (simplest) first
+    i = one_standard_error(tp["heldout_mean"], tp["heldout_se"])
+    assert tp["chosen"] == tp["path"][i]
+    assert _fit(st, tilt_prior=1.5).meta["tilt_prior"]["chosen"] == 1.5
+    for bad in ((), (-1.0,), float("nan")):
+        with pytest.raises(UvbrdfError, match="tilt_prior"):
+            fit_few_photo(st, tilt_prior=bad)
+
+
+def test_every_fold_is_fitted_on_the_segmentation_the_maps_use(monkeypatch) -> None:  # noqa: ANN001
+    st, _ = fewphoto_scene("card", resolution=12, seed=0)
+    calls = []
+    real = few_photo.fit_levels
+
+    def spy(d, upto, o, bounds=None, scale_px=1.0, fits=None, labels=None, n_seg=None):  # noqa: ANN001, ANN202
+        calls.append((d.y.shape[0], d.y.shape[1], upto, fits is None, labels))
+        return real(d, upto, o, bounds, scale_px, fits, labels, n_seg)
+
+    monkeypatch.setattr(few_photo, "fit_levels", spy)
+    m = _fit(st)
+    # the fold fits (8 photos of the choice's sub-image) that segment: all given the regions
+    fold = [c for c in calls if c[0] == st.n_photos - 1 and c[2] >= 1 and c[3]]
+    assert len(fold) == st.n_photos
+    region = m.labels[::1, ::1].ravel()
+    for c in fold:
+        assert c[4] is not None and c[4].size == c[1]
+        assert set(np.unique(c[4])) <= set(np.unique(region))
+
+
+def test_few_folds_and_many_comparisons_raise_the_bar() -> None:
+    from uvbrdf.svbrdf.selection import choose_nested, critical_value, significant_gain
+
+    assert critical_value(2.0, 10_000) == pytest.approx(2.0, abs=0.01)
+    assert critical_value(2.0, 9) > critical_value(2.0, 30) > 2.0       # Student-t, 8 df
+    assert critical_value(2.0, 9, 9) > critical_value(2.0, 9, 3) > critical_value(2.0, 9)
+    assert critical_value(2.0, 1) == np.inf
+    rng = np.random.default_rng(1)
+    base = 0.40 + 0.03 * rng.standard_normal(9)
+    gain = 0.02 + np.array([0.02, -0.02, 0.03, -0.01, 0.0, 0.01, -0.03, 0.02, 0.0])
+    cand = base - gain                       # gain / se about 3: a z = 2 test passes ...
+    assert significant_gain(base, cand, 2.0, 0.01)
+    # ... a test shared by nine comparisons (3 levels x 3 regions) does not
+    assert not significant_gain(base, cand, 2.0, 0.01, comparisons=9)
+    e = np.array([base, cand])
+    assert choose_nested(e, 2.0, 0.01)[0] == 1
+    assert choose_nested(e, 2.0, 0.01, comparisons=9)[0] == 0
