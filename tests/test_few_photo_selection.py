@@ -97,3 +97,14 @@ def test_few_folds_and_many_comparisons_raise_the_bar() -> None:
     e = np.array([base, cand])
     assert choose_nested(e, 2.0, 0.01)[0] == 1
     assert choose_nested(e, 2.0, 0.01, comparisons=9)[0] == 0
+
+
+def test_a_region_that_falls_back_re_renders_exactly_as_the_reference_baseline() -> None:
+    from uvbrdf.svbrdf.baseline import fit_baseline
+
+    st, _ = fewphoto_scene("lid", realism="real", resolution=16, seed=0)
+    b, m = fit_baseline(st), fit_level(st, "baseline")
+    assert m.roughness[0, 0] == pytest.approx(b.m)
+    for q in (0, 4, 8):
+        pb = b.render(st.camera_positions[q], st.light_positions[q])
+        np.testing.assert_allclose(m.render_photo(st, q), pb, rtol=1e-4, atol=1e-7)
