@@ -15,8 +15,8 @@ inside every fit) it reports:
   own choice re-run inside, nested), the held-out photo re-rendered at its *recorded* camera and
   light; relative linear RMSE after one global scale, clipped pixels as lower bounds
   (:func:`uvbrdf.common.metrics.heldout_scaled_error`), mean over the 9 folds and the folds
-  where the model is worse; a scene is **broken** when its mean held-out error is >= 0.95 (no
-  better than predicting zero);
+  where the model is worse (by more than :data:`TIE`); a scene is **broken** when its mean
+  held-out error is >= 0.95 (no better than predicting zero);
 * **in-sample**: fitted on all 9 photos, the same metric on each of them, mean;
 * **level shares** of the fit on all 9 photos and of every fold;
 * **novel lights**: fitted on all 9 photos, rendered at 6 collocated flash positions none of the
@@ -64,6 +64,10 @@ RESULTS = HERE / "results" / "few_photo.json"
 ROWS = (("card", "ideal"), ("lid", "ideal"), ("tile", "ideal"), ("card", "real"),
         ("lid", "real"), ("tile", "real"), ("grazing", "real"), ("relief", "real"))
 BROKEN = 0.95
+#: A fold counts as worse when the model's held-out error exceeds the baseline's by more than
+#: this (below the table's 4 decimals: a region that falls back re-renders as the baseline up
+#: to float32 rounding).
+TIE = 5e-5
 
 
 def _vignette(gt, cam):  # noqa: ANN001, ANN202
@@ -137,7 +141,7 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
         "loo_baseline": _r(lb), "loo_model": _r(lm), "loo_gain": _r(1 - lm / lb),
         "broken_model": lm >= BROKEN, "broken_baseline": lb >= BROKEN,
         "model_above_baseline": lm > lb,
-        "loo_folds_model_worse": int(np.sum(np.array(loo_m) > np.array(loo_b))),
+        "loo_folds_model_worse": int(np.sum(np.array(loo_m) > np.array(loo_b) + TIE)),
         "loo_per_fold_baseline": [_r(x) for x in loo_b],
         "loo_per_fold_model": [_r(x) for x in loo_m],
         "in_sample_baseline": _r(np.mean(ins_b)), "in_sample_model": _r(np.mean(ins_m)),
