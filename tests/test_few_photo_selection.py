@@ -108,3 +108,16 @@ def test_a_region_that_falls_back_re_renders_exactly_as_the_reference_baseline()
     for q in (0, 4, 8):
         pb = b.render(st.camera_positions[q], st.light_positions[q])
         np.testing.assert_allclose(m.render_photo(st, q), pb, rtol=1e-4, atol=1e-7)
+
+
+def test_the_baseline_level_estimates_its_lobe_from_every_pixel() -> None:
+    from uvbrdf.svbrdf.baseline import fit_baseline
+    from uvbrdf.svbrdf.few_photo_data import photo_data
+    from uvbrdf.svbrdf.few_photo_levels import FitOptions, fit_levels
+
+    st, _ = fewphoto_scene("tile", realism="real", resolution=16, seed=0)
+    b = fit_baseline(st)
+    # shared lobes above level 0 may use a pixel subsample; level 0 (the baseline) never does
+    f0 = fit_levels(photo_data(st), 0, FitOptions(lobe_pixels=40))[0][0]
+    assert f0.m[0] == pytest.approx(b.m)
+    np.testing.assert_allclose(f0.ks[0], b.ks, rtol=1e-6)

@@ -304,9 +304,11 @@ def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = N
     raw = [f for f in fits] if fits else []
     if not raw:
         # the baseline level is the reference baseline itself (its roughness grid; clipped
-        # pixels left out, not used as lower bounds: only the levels above it censor), so a
-        # region that keeps the baseline re-renders as the baseline does
-        o0 = FitOptions(**{**o.__dict__, "clip_iterations": 0})
+        # pixels left out, not used as lower bounds: only the levels above it censor; its one
+        # lobe from every pixel, as the baseline's), so a region that keeps the baseline
+        # re-renders as the baseline does
+        o0 = FitOptions(**{**o.__dict__, "clip_iterations": 0,
+                           "lobe_pixels": max(o.lobe_pixels, p)})
         f0 = fit_lobes(d, flat, zeros, 1, o0, Bounds(), trusted, grid=ROUGHNESS_GRID)
         bounds = capture_bounds(f0.a, trusted, o) if bounds is None else bounds
         f0.a = np.minimum(f0.a, bounds.albedo)
