@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import uvbrdf.svbrdf.few_photo as few_photo
-from uvbrdf.capture.fewphoto_scenes import fewphoto_scene
+from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.few_photo import fit_few_photo, fit_level
