@@ -1,9 +1,9 @@
 r"""Realistic few-photo captures: simulated hand-held flash captures like the public real ones.
 
 Real rectified hand-held captures of near-planar samples (e.g. the MaterialGAN data, Guo et al.
-2020, imported with :mod:`uvbrdf.capture.files.materialgan`) differ from the paper's 100-photo setting
-(Hui et al. 2017, Sec. 4) in everything that makes a per-pixel fit overfit: **9 photos** from
-10-30 cm, **8-bit gamma-2.2** values with **2-6 % of the pixels clipped** in the highlights, an
+2020, imported with :mod:`uvbrdf.capture.files.materialgan`) differ from the paper's 100-photo
+setting (Hui et al. 2017, Sec. 4) in everything that makes a per-pixel fit overfit: **9 photos**
+from 10-30 cm, **8-bit gamma-2.2** values with **2-6 % of the pixels clipped** in the highlights, an
 unknown flash power, **0.5-1 px misregistration**, lens **vignetting**, and materials that are in
 no dictionary.  :func:`fewphoto_scene` simulates such samples with ground truth:
 
