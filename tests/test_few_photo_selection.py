@@ -96,7 +96,66 @@ def test_few_folds_and_many_comparisons_raise_the_bar() -> None:
     assert not significant_gain(base, cand, 2.0, 0.01, comparisons=9)
     e = np.array([base, cand])
     assert choose_nested(e, 2.0, 0.01)[0] == 1
-    assert choose_nested(e, 2.0, 0.01, comparisons=9)[0] == 0
+    # ... nor one that lost in a larger family (Holm over levels x regions)
+    assert choose_nested(e, 2.0, 0.01, significant=[False])[0] == 0
+    # a significant gain below the practical margin is not taken either
+    assert choose_nested(e, 2.0, 0.10, significant=[True])[0] == 0     # gain 0.055
+
+
+def test_holm_on_the_textbook_example_and_against_bonferroni() -> None:
+    from uvbrdf.svbrdf.selection import holm
+
+    # Holm's step-down at alpha = 0.05 on four p-values: 0.005 <= 0.05/4, 0.01 <= 0.05/3,
+    # then 0.03 > 0.05/2 stops; Bonferroni (p <= 0.0125) keeps the same two here ...
+    assert holm([0.01, 0.04, 0.03, 0.005], 0.05).tolist() == [True, False, False, True]
+    # ... but here only the first, while Holm keeps all four (0.04 <= 0.05/1)
+    p = [0.01, 0.015, 0.02, 0.04]
+    assert holm(p, 0.05).all() and (np.asarray(p) <= 0.05 / 4).sum() == 1
+    # one large p-value stops the steps after it, and a non-finite one counts but never passes
+    assert holm([0.001, 0.9, 0.002], 0.05).tolist() == [True, False, True]
+    assert holm([0.001, np.nan], 0.05).tolist() == [True, False]
+    assert holm([0.03, np.nan], 0.05).tolist() == [False, False]     # 0.03 > 0.05 / 2
+    assert holm(np.zeros((2, 3)), 0.05).shape == (2, 3)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        p = rng.uniform(0, 0.1, size=int(rng.integers(1, 12)))
+        h = holm(p, 0.05)
+        assert np.all(h[p <= 0.05 / p.size])                 # at least what Bonferroni rejects
+        assert not np.any(h[p > 0.05])                       # never beyond the plain level
+        if h.any() and not h.all():
+            assert p[h].max() <= p[~h].min()                 # the smallest p-values first
+
+
+def test_holm_keeps_the_family_wise_level_under_the_null() -> None:
+    from uvbrdf.svbrdf.selection import holm, nested_p_values
+
+    # nine candidates no better than the reference, nine folds of noise: the chance that any
+    # is declared significant stays near the level (2.3 % at z = 2), far below 9 x 2.3 %
+    rng = np.random.default_rng(2)
+    alpha, hits = 0.0228, 0
+    for _ in range(600):
+        e = 0.4 + 0.03 * rng.standard_normal((10, 9))
+        hits += bool(holm(nested_p_values(e), alpha).any())
+    assert hits / 600 < 0.045
+
+
+def test_the_region_choice_applies_holm_over_levels_and_regions() -> None:
+    from scipy.stats import norm
+
+    from uvbrdf.svbrdf.selection import holm
+
+    st, _ = fewphoto_scene("card", resolution=12, seed=0)
+    m = _fit(st)
+    cv = m.meta["cv"]
+    p = np.array(cv["p_value_region"])
+    assert p.shape == (len(m.meta["regions"]), len(m.meta["levels"]) - 1)
+    sig = holm(p, float(norm.sf(2.0)))
+    assert sig.tolist() == cv["significant_region"]
+    for r, entry in enumerate(m.meta["regions"]):
+        kept = [lv for lv in entry.get("admissible", []) if lv != "baseline"]
+        assert all(sig[r, m.meta["levels"].index(lv) - 1] for lv in kept)
+        if not sig[r].any():
+            assert entry["level"] == "baseline"
 
 
 def test_a_region_that_falls_back_re_renders_exactly_as_the_reference_baseline() -> None:
@@ -121,3 +180,28 @@ def test_the_baseline_level_estimates_its_lobe_from_every_pixel() -> None:
     f0 = fit_levels(photo_data(st), 0, FitOptions(lobe_pixels=40))[0][0]
     assert f0.m[0] == pytest.approx(b.m)
     np.testing.assert_allclose(f0.ks[0], b.ks, rtol=1e-6)
+
+
+def test_the_refinements_are_tested_at_holms_step_down_levels(monkeypatch) -> None:  # noqa: ANN001
+    import uvbrdf.svbrdf.few_photo_refine as fr
+    from uvbrdf.svbrdf.few_photo_data import photo_data
+
+    st, _ = fewphoto_scene("card", resolution=12, seed=0)
+    d = photo_data(st)
+    shares, verdicts = [], iter([True, False, True, False])
+
+    def spy(reference, candidate, z, min_gain, comparisons):  # noqa: ANN001, ANN202
+        shares.append(comparisons)
+        return next(verdicts)
+
+    def same(dd, r, fit, **kw):  # noqa: ANN001, ANN003, ANN202
+        return r
+
+    monkeypatch.setattr(fr, "significant_gain", spy)
+    monkeypatch.setattr(fr, "estimate_falloff", same)
+    monkeypatch.setattr(fr, "_ESTIMATORS", dict.fromkeys(fr.REFINEMENTS, same))
+    r, table = fr.choose_refinements(d, lambda dd: (lambda t: t.y), lambda p, t: 0.5)
+    # four candidates: alpha/4 first; after each kept one the family shrinks by one (Holm)
+    assert shares == [4, 3, 3, 2]
+    assert r.used == ("falloff", "exposure")
+    assert [table[n]["kept"] for n in fr.REFINEMENTS] == [True, False, True, False]

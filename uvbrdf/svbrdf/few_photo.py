@@ -78,7 +78,13 @@ from uvbrdf.svbrdf.few_photo_refine import (
     choose_refinements,
     refined,
 )
-from uvbrdf.svbrdf.selection import choose_nested, critical_value, one_standard_error
+from uvbrdf.svbrdf.selection import (
+    choose_nested,
+    critical_value,
+    holm,
+    nested_p_values,
+    one_standard_error,
+)
 
 __all__ = ["LEVELS", "SHAPES", "MIN_OBSERVATIONS", "REFINEMENTS", "under_observed_summary",
            "FewPhotoModel", "fit_few_photo", "fit_level", "ggx_lobe", "heldout_scaled_error",
@@ -369,9 +375,9 @@ def fit_few_photo(
         (the ``"falloff"`` refinement).
     significance : float
         A level (and a refinement) must beat the simpler choice in a paired one-sided test over
-        the folds at the level of a normal ``significance`` standard errors (Student-t, the
-        level shared by the candidates and regions tested: :func:`uvbrdf.svbrdf.selection.
-        critical_value`) ...
+        the folds at the one-sided level of a normal ``significance`` standard errors
+        (Student-t), family-wise over the candidates and regions tested by Holm's step-down
+        procedure (:func:`uvbrdf.svbrdf.selection.holm`) ...
     min_gain : float
         ... and by at least this share of its held-out error.
     seed : int
@@ -517,14 +523,24 @@ def fit_few_photo(
         sample_choice = 0
     level_of_region = np.full(n_reg, sample_choice, np.int64)
     regions_meta = []
+    with np.errstate(invalid="ignore", divide="ignore"):
+        er_all = np.sqrt(num / den)                                   # (levels, folds, regions)
+    # every level of every region is tested against that region's baseline on the same folds:
+    # one family, Holm's step-down at the level of ``significance`` (a region whose baseline
+    # has fewer than two finite folds counts in the family with p = 1)
+    p_reg = np.ones((n_reg, len(cand) - 1))
+    for r in range(n_reg):
+        if np.isfinite(er_all[0, :, r]).sum() >= 2:
+            p_reg[r] = nested_p_values(er_all[:, :, r])
+    from scipy.stats import norm
+
+    sig_reg = holm(p_reg, float(norm.sf(significance)))
     for r in range(n_reg):
         entry: dict[str, Any] = {"region": r, "share": float(np.mean(region_full == r))}
         if per_region and folds:
-            with np.errstate(invalid="ignore", divide="ignore"):
-                er = np.sqrt(num[:, :, r] / den[:, :, r])
+            er = er_all[:, :, r]
             if np.isfinite(er[0]).sum() >= 2:
-                ci_r, ok_r = choose_nested(er, significance, min_gain,
-                                           (len(cand) - 1) * n_reg)
+                ci_r, ok_r = choose_nested(er, significance, min_gain, sig_reg[r])
                 level_of_region[r] = cand[ci_r]
             else:
                 ok_r = np.zeros(len(cand), bool)
@@ -555,11 +571,14 @@ def fit_few_photo(
         "cv": {"folds": nf, "rule": "guarded one standard error over leave-one-photo-out "
                                     "folds (a level must beat the baseline by a paired "
                                     "Student-t test at the one-sided level of z = "
-                                    f"{significance}, Bonferroni-shared by the levels and, per "
-                                    "region, by the regions; predicting nothing never wins)",
-               "critical_value": {"sample": critical_value(significance, nf, len(cand) - 1),
-                                  "region": critical_value(significance, nf,
-                                                           (len(cand) - 1) * n_reg)},
+                                    f"{significance}, family-wise by Holm's step-down over the "
+                                    "levels and, per region, over levels x regions; and by "
+                                    f"{min_gain}; predicting nothing never wins)",
+               "p_value_region": p_reg.tolist(),
+               "significant_region": sig_reg.tolist(),
+               "first_step_critical_value": {
+                   "sample": critical_value(significance, nf, len(cand) - 1),
+                   "region": critical_value(significance, nf, (len(cand) - 1) * n_reg)},
                "heldout_error": err.tolist(), "heldout_mean": [float(x) for x in mean],
                "heldout_se": [float(x) for x in se], "stride": stride,
                "admissible": [LEVELS[cand[i]] for i in np.flatnonzero(ok_s)],

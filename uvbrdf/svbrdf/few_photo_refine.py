@@ -20,8 +20,9 @@ for every candidate):
   gain 1: the held-out metric fits one scale); the shared falloff and flash offset apply to it.
 
 :func:`choose_refinements` adds them in this order, each only when the re-rendered held-out
-photos improve significantly (:func:`uvbrdf.svbrdf.selection.significant_gain`, the level
-shared among the candidates) at the reference level (one lobe per segment).
+photos improve significantly (:func:`uvbrdf.svbrdf.selection.significant_gain`, family-wise
+over the candidates by Holm's step-down levels, Holm 1979, in the order of testing) at the
+reference level (one lobe per segment).
 """
 
 from __future__ import annotations
@@ -235,8 +236,14 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
     estimators = dict(_ESTIMATORS)
     estimators["falloff"] = partial(estimate_falloff, grid=falloff_grid)
     base_err = np.array([_heldout(d, r, fit, hq, error) for hq in range(q)])
-    # every candidate is tested on the same folds: the significance level is shared
+    # every candidate is tested on the same folds, one after the other: Holm's step-down
+    # levels (:func:`uvbrdf.svbrdf.selection.holm`) in the order of testing -- the j-th test
+    # after k kept ones at the level divided by n_cand - k.  For fixed p-values what this keeps
+    # is a subset of what Holm's procedure rejects (the first kept one passed alpha / n_cand,
+    # and none is kept at a level Holm's rank of it does not reach), so the family-wise level
+    # holds, and it keeps at least what Bonferroni's alpha / n_cand keeps
     n_cand = sum(c in candidates for c in REFINEMENTS)
+    n_kept = 0
     for name in (c for c in REFINEMENTS if c in candidates):
         est = estimators[name]
         errs = []
@@ -252,11 +259,12 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
             errs.append(error(fit(dt)(test), test))
         errs_a = np.array(errs)
         g, se = paired_gain(base_err, errs_a)
-        keep = significant_gain(base_err, errs_a, z, min_gain, n_cand)
+        keep = significant_gain(base_err, errs_a, z, min_gain, n_cand - n_kept)
         table[name] = {"heldout_without": base_err.round(5).tolist(),
                        "heldout_with": errs_a.round(5).tolist(), "gain": g, "gain_se": se,
                        "kept": keep}
         if keep:
+            n_kept += 1
             r = est(d, r, fit)                                        # type: ignore[operator]
             r = replace(r, used=r.used + (name,))
             base_err = np.array([_heldout(d, r, fit, hq, error) for hq in range(q)])

@@ -12,12 +12,20 @@ Given the held-out errors of nested candidates (simplest first) over the same fo
   fold comparisons);
 * :func:`critical_value` -- that multiple: ``z`` names the one-sided level of a normal test
   (z = 2: 2.3 %), and with few folds the paired mean difference is Student-t with folds - 1
-  degrees of freedom; when ``comparisons`` candidates are tested on the same folds the level
-  is divided among them (Bonferroni), so the chance that any spurious one is kept stays at it;
+  degrees of freedom; ``comparisons`` divides the level (the k-th step of Holm's procedure
+  tests at the level divided by the k-th largest number of hypotheses not yet rejected);
+* :func:`paired_p_value` -- the one-sided p-value of that paired t-test;
+* :func:`holm` -- which of a family of hypotheses tested together are rejected at a
+  family-wise level by Holm's step-down procedure (Holm 1979): the same guarantee as
+  Bonferroni's division of the level by the family's size (the chance that any true null is
+  rejected stays at most the level), but every hypothesis Bonferroni rejects is rejected and
+  usually more;
 * :func:`choose_nested` -- the rule used by the few-photo model: candidate 0 (the reference)
-  unless others beat it significantly; a candidate that re-renders held-out data no better than
-  predicting nothing (relative error 1, :func:`uvbrdf.common.metrics.heldout_scaled_error`) is
-  never chosen; among the admissible ones the one-standard-error rule.
+  unless others beat it significantly (by default Holm over the candidates; the caller may pass
+  the outcome of Holm over a larger family, e.g. levels x regions) and by ``min_gain``; a
+  candidate that re-renders held-out data no better than predicting nothing (relative error 1,
+  :func:`uvbrdf.common.metrics.heldout_scaled_error`) is never chosen; among the admissible
+  ones the one-standard-error rule.
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["one_standard_error", "paired_gain", "significant_gain", "choose_nested",
-           "critical_value", "ZERO_ERROR"]
+           "critical_value", "paired_p_value", "holm", "nested_p_values", "ZERO_ERROR"]
 
 #: The relative held-out error of a prediction of zero (after the scale fit): no information.
 ZERO_ERROR = 1.0
@@ -108,11 +116,84 @@ def significant_gain(reference: ArrayLike, candidate: ArrayLike, z: float = 2.0,
     return bool(np.isfinite(g) and g > min_gain and g > critical_value(z, n, comparisons) * se)
 
 
+def paired_p_value(reference: ArrayLike, candidate: ArrayLike) -> float:
+    r"""One-sided p-value of the paired t-test that the candidate's gain over the reference
+    (:func:`paired_gain`) is positive: :math:`P(T_{n-1} \ge g / s_g)` over the ``n`` valid
+    folds (Student-t; Dietterich 1998); 1 when it cannot be computed (fewer than 2 folds), 0
+    for a positive gain without spread.
+
+    Examples
+    --------
+    >>> round(paired_p_value([0.5, 0.6, 0.4, 0.5], [0.45, 0.58, 0.33, 0.46]), 4)
+    0.0114
+    >>> paired_p_value([0.5, 0.6], [0.5, 0.6])
+    1.0
+    """
+    from scipy.stats import t
+
+    g, se = paired_gain(reference, candidate)
+    n = int(np.sum(np.isfinite(np.asarray(reference, np.float64))
+                   & np.isfinite(np.asarray(candidate, np.float64))))
+    if not np.isfinite(g) or not np.isfinite(se):
+        return 1.0
+    if se == 0:
+        return 0.0 if g > 0 else 1.0
+    return float(t.sf(g / se, n - 1))
+
+
+def holm(p_values: ArrayLike, alpha: float) -> NDArray[np.bool_]:
+    r"""Which hypotheses of a family are rejected at family-wise level ``alpha`` by Holm's
+    step-down procedure (S. Holm, *A simple sequentially rejective multiple test procedure*,
+    Scand. J. Statist. 6, 65-70, 1979).
+
+    With the m p-values sorted, :math:`p_{(1)} \le \dots \le p_{(m)}`, the hypotheses
+    :math:`H_{(1)}, \dots, H_{(k)}` are rejected for the largest k with
+    :math:`p_{(j)} \le \alpha / (m - j + 1)` for every :math:`j \le k`.  The chance of
+    rejecting any true null hypothesis is at most ``alpha`` whatever their dependence (as with
+    Bonferroni's :math:`p \le \alpha / m`, which it always includes).  Non-finite p-values
+    count in the family and are never rejected.
+
+    Examples
+    --------
+    The four p-values of Holm's procedure at alpha = 0.05 (Bonferroni: only 0.01):
+
+    >>> holm([0.01, 0.04, 0.03, 0.005], 0.05).tolist()
+    [True, False, False, True]
+    >>> holm([0.01, 0.02, 0.03, 0.04], 0.05).tolist()
+    [True, False, False, False]
+    >>> holm([0.01, 0.015, 0.02, 0.04], 0.05).tolist()
+    [True, True, True, True]
+    """
+    p = np.asarray(p_values, np.float64).ravel()
+    p = np.where(np.isfinite(p), p, np.inf)
+    m = p.size
+    order = np.argsort(p, kind="stable")
+    passed = p[order] <= alpha / (m - np.arange(m))
+    k = m if passed.all() else int(np.argmin(passed))
+    out = np.zeros(m, bool)
+    out[order[:k]] = True
+    return out.reshape(np.shape(p_values))
+
+
+def nested_p_values(errors: ArrayLike) -> NDArray[np.float64]:
+    """The :func:`paired_p_value` of every candidate 1..C-1 over candidate 0 from held-out
+    errors (C, folds).
+
+    Examples
+    --------
+    >>> nested_p_values([[0.5, 0.6, 0.4, 0.5], [0.45, 0.5, 0.33, 0.47]]).round(4).tolist()
+    [0.0124]
+    """
+    err = np.asarray(errors, np.float64)
+    return np.array([paired_p_value(err[0], err[c]) for c in range(1, err.shape[0])])
+
+
 def choose_nested(errors: ArrayLike, z: float = 2.0, min_gain: float = 0.01,
-                  comparisons: int | None = None) -> tuple[int, NDArray[np.bool_]]:
+                  significant: ArrayLike | None = None) -> tuple[int, NDArray[np.bool_]]:
     """The chosen candidate of nested ones from their held-out errors (C, folds), and which were
-    admissible (module text); the significance level is shared by ``comparisons`` tests
-    (default: the C - 1 candidates above the reference).
+    admissible (module text).  ``significant`` (C - 1 booleans) says which candidates beat the
+    reference in a test of a larger family (e.g. :func:`holm` over levels x regions); by
+    default :func:`holm` over these C - 1 candidates at the one-sided normal level of ``z``.
 
     Examples
     --------
@@ -121,16 +202,27 @@ def choose_nested(errors: ArrayLike, z: float = 2.0, min_gain: float = 0.01,
     1
     >>> choose_nested([[0.5, 0.5, 0.5], [0.99, 1.0, 1.0]])[0]    # a wins-by-nothing level
     0
+    >>> choose_nested(e, significant=[False, False])[0]           # lost in a larger family
+    0
     """
+    from scipy.stats import norm
+
     err = np.asarray(errors, np.float64)
     n_c, n_f = err.shape
+    if significant is None:
+        sig = holm(nested_p_values(err), float(norm.sf(z)))
+    else:
+        sig = np.asarray(significant, bool).ravel()
+        if sig.size != n_c - 1:
+            raise ValueError(f"choose_nested: significant needs {n_c - 1} entries, got "
+                             f"{sig.size}")
     mean = np.nanmean(err, 1) if n_f else np.full(n_c, np.nan)
     se = (np.nanstd(err, 1, ddof=1) / np.sqrt(n_f)) if n_f > 1 else np.zeros(n_c)
     ok = np.zeros(n_c, bool)
     ok[0] = True
     for c in range(1, n_c):
-        ok[c] = bool(np.isfinite(mean[c]) and mean[c] + se[c] < ZERO_ERROR
-                     and significant_gain(err[0], err[c], z, min_gain,
-                                          n_c - 1 if comparisons is None else comparisons))
+        g = paired_gain(err[0], err[c])[0]
+        ok[c] = bool(sig[c - 1] and np.isfinite(mean[c]) and mean[c] + se[c] < ZERO_ERROR
+                     and np.isfinite(g) and g > min_gain)
     masked = np.where(ok, mean, np.nan)
     return one_standard_error(masked, np.where(ok, se, np.nan)), ok
