@@ -26,7 +26,10 @@ The models (each cites its source):
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
+
+if TYPE_CHECKING:
+    from dataclasses import Field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -138,10 +141,12 @@ class AnalyticBRDF:
     name: ClassVar[str] = ""
     #: parameters that are per RGB channel (others are shared by the channels)
     per_channel: ClassVar[tuple[str, ...]] = ()
+    if TYPE_CHECKING:  # every model is a dataclass: fields() and replace() take any of them
+        __dataclass_fields__: ClassVar[dict[str, Field[Any]]]
 
     def params(self) -> dict[str, Array]:
         """The model's named parameters."""
-        return {f.name: np.asarray(getattr(self, f.name)) for f in fields(self)}  # type: ignore
+        return {f.name: np.asarray(getattr(self, f.name)) for f in fields(self)}
 
     def _eval(self, g: _Geometry) -> Array:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -305,6 +305,27 @@ def nnls_l1_gram(G: ArrayLike, b: ArrayLike, lam: ArrayLike = 0.0, *,
     return (c, it.reshape(batch)) if return_iterations else c
 
 
+@overload
+def nnls_l1(A: ArrayLike, y: ArrayLike, lam: ArrayLike = 0.0, *,
+            allowed: ArrayLike | None = None, ridge: float = 1e-10, tol: float = 1e-10,
+            max_iter: int | None = None, return_iterations: Literal[False] = False
+            ) -> Array: ...
+
+
+@overload
+def nnls_l1(A: ArrayLike, y: ArrayLike, lam: ArrayLike = 0.0, *,
+            allowed: ArrayLike | None = None, ridge: float = 1e-10, tol: float = 1e-10,
+            max_iter: int | None = None, return_iterations: Literal[True]
+            ) -> tuple[Array, NDArray[np.int64]]: ...
+
+
+@overload
+def nnls_l1(A: ArrayLike, y: ArrayLike, lam: ArrayLike = 0.0, *,
+            allowed: ArrayLike | None = None, ridge: float = 1e-10, tol: float = 1e-10,
+            max_iter: int | None = None, return_iterations: bool = False
+            ) -> Array | tuple[Array, NDArray[np.int64]]: ...
+
+
 def nnls_l1(A: ArrayLike, y: ArrayLike, lam: ArrayLike = 0.0, *,
             allowed: ArrayLike | None = None, ridge: float = 1e-10, tol: float = 1e-10,
             max_iter: int | None = None, return_iterations: bool = False

@@ -207,7 +207,7 @@ def fit_cook_torrance(table: ArrayLike, grid: Grid, *, weights: ArrayLike | None
     try:
         from tqdm.auto import tqdm
     except ImportError:  # pragma: no cover
-        def tqdm(x, **_):  # type: ignore[no-redef]
+        def tqdm(x, **_):
             return x
     rr = np.zeros((M, 3))                    # sum w^2 rho^2 per material and channel
     G = np.zeros((ms.size, 3, 3))            # per roughness: Gram of (1/pi, L_1, L_0)

@@ -426,8 +426,8 @@ def monte_carlo(
     th = np.asarray(theta_h, float)
     y = simulate_univariate(brdf, th, theta_d, sigma=sigma, n_trials=n_trials, rng=rng,
                             channel=channel)
-    kw = {"fresnel": brdf.fresnel} if isinstance(brdf, models.CookTorrance) else {}
-    fit = identify.fit_batch(brdf.name, th, y, theta_d, **kw)
+    fresnel = brdf.fresnel if isinstance(brdf, models.CookTorrance) else "constant"
+    fit = identify.fit_batch(brdf.name, th, y, theta_d, fresnel=fresnel)
     names = identify.PARAM_NAMES[brdf.name]
     wi, wo = half_diff_to_dirs(th, np.full_like(th, theta_d), np.full_like(th, np.pi / 2))
     bound = crb(brdf, wi, wo, sigma, names=names, channel=channel)

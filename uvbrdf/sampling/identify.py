@@ -564,7 +564,7 @@ def fit_univariate(
     ident = bool(np.all(bf.identifiable))
     thr = f"[{np.degrees(th.min()):.1f}, {np.degrees(th.max()):.1f}] deg"
     groups: dict[str, list[str]] = {}
-    for i, c in enumerate(chans):
+    for i, chan in enumerate(chans):
         bad = [k for k in bf.params if not bf.rel_std[k][i] <= max_rel_std]
         parts = []
         if bad:
@@ -580,7 +580,7 @@ def fit_univariate(
         if not bf.converged[i]:
             parts.append("the least-squares refinement did not converge")
         if parts:
-            groups.setdefault("; ".join(parts), []).append(c)
+            groups.setdefault("; ".join(parts), []).append(chan)
     if groups:
         message = "; ".join(
             f"channel{'s' if len(cs) > 1 else ''} {', '.join(cs)}: {m}"

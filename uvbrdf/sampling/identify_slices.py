@@ -21,6 +21,8 @@ __all__ = ["MODEL_NAMES", "PARAM_NAMES", "TINY", "Slice", "SLICES", "make_slice"
            "check_batch", "check_channels"]
 
 Array = NDArray[np.float64]
+#: cos(theta_d): one number for a single-theta_d slice, or an array broadcasting with ch
+Cos = Array | float
 HALF_PI = np.pi / 2
 #: floor of squared cosines and logs (keeps tan^2 and ratios finite at theta_h = pi/2)
 TINY = 1e-300
@@ -50,17 +52,17 @@ class Slice:
         self.fresnel = fresnel
 
     # -- bases -----------------------------------------------------------------------------
-    def g0(self, ch: Array, cd: Array) -> Array:
+    def g0(self, ch: Array, cd: Cos) -> Array:
         return np.ones_like(ch)
 
-    def g1(self, ch: Array, cd: Array, s: Array) -> Array:
+    def g1(self, ch: Array, cd: Cos, s: Array) -> Array:
         raise NotImplementedError
 
-    def dlog_g1(self, ch: Array, cd: Array, s: Array) -> Array:
+    def dlog_g1(self, ch: Array, cd: Cos, s: Array) -> Array:
         """d log g1 / d log s."""
         raise NotImplementedError
 
-    def h(self, ch: Array, cd: Array) -> Array:
+    def h(self, ch: Array, cd: Cos) -> Array:
         """(rho - a g0) / h = exp(intercept + slope x): the known factor removed by Eq. (2)."""
         raise NotImplementedError
 
@@ -82,7 +84,7 @@ class Slice:
 
     def brdf(self, p: dict[str, Array]) -> models.AnalyticBRDF:
         cls = models.MODELS[self.name]
-        return cls(**p)  # type: ignore[call-arg]
+        return cls(**p)
 
 
 class _TanSquaredLobe(Slice):
@@ -92,13 +94,13 @@ class _TanSquaredLobe(Slice):
 
     x_kind = "tan2"
 
-    def g1(self, ch: Array, cd: Array, s: Array) -> Array:
+    def g1(self, ch: Array, cd: Cos, s: Array) -> Array:
         s2 = s**2
         with np.errstate(over="ignore", divide="ignore", invalid="ignore", under="ignore"):
             out = self.h(ch, cd) * np.exp(-_tan2(ch) / s2) / s2
         return np.nan_to_num(out, nan=0.0, posinf=0.0)
 
-    def dlog_g1(self, ch: Array, cd: Array, s: Array) -> Array:
+    def dlog_g1(self, ch: Array, cd: Cos, s: Array) -> Array:
         return 2.0 * _tan2(ch) / s**2 - 2.0
 
     def from_line(self, slope: Array, intercept: Array) -> tuple[Array, Array]:
@@ -115,7 +117,7 @@ class _CookTorrance(_TanSquaredLobe):
     s_range = (2e-3, 5.0)
     bounds = ((0.0, 1.0), (0.0, 1.0), (0.0, np.inf))
 
-    def h(self, ch: Array, cd: Array) -> Array:
+    def h(self, ch: Array, cd: Cos) -> Array:
         g = np.minimum(1.0, 2.0 * ch**2)
         with np.errstate(divide="ignore", over="ignore"):
             return g / (np.pi * ch**6 * cd**2)
@@ -144,12 +146,12 @@ class _CookTorrance(_TanSquaredLobe):
             lo = np.where(big, lo, mid)
         return 0.5 * (lo + hi)
 
-    def natural(self, a, b, s, cd):  # type: ignore[override]
+    def natural(self, a: Array, b: Array, s: Array, cd: float) -> tuple[Array, Array, Array]:
         with np.errstate(divide="ignore", invalid="ignore"):
             f = b / (1.0 - a)
         return a, self.f0_of(f, cd), s
 
-    def internal(self, p0, p1, p2, cd):  # type: ignore[override]
+    def internal(self, p0: Array, p1: Array, p2: Array, cd: float) -> tuple[Array, Array, Array]:
         p0 = np.asarray(p0, float)
         return p0, (1.0 - p0) * self.fresnel_of(p1, cd), np.asarray(p2, float)
 
@@ -163,10 +165,10 @@ class _Ward(_TanSquaredLobe):
     s_range = (2e-3, 5.0)
     bounds = ((0.0, 1.0), (0.0, np.inf), (0.0, np.inf))
 
-    def g0(self, ch: Array, cd: Array) -> Array:
+    def g0(self, ch: Array, cd: Cos) -> Array:
         return np.full_like(ch, 1.0 / np.pi)
 
-    def h(self, ch, cd):  # type: ignore[override]
+    def h(self, ch: Array, cd: Cos) -> Array:
         with np.errstate(divide="ignore"):
             return 1.0 / (4.0 * np.pi * ch * cd)
 
@@ -178,20 +180,20 @@ class _BlinnPhong(Slice):
     s_range = (0.05, 1e5)
     bounds = ((0.0, 1.0), (0.0, np.inf), (0.0, np.inf))
 
-    def g0(self, ch, cd):  # type: ignore[override]
+    def g0(self, ch: Array, cd: Cos) -> Array:
         return np.full_like(ch, 1.0 / np.pi)
 
-    def g1(self, ch, cd, s):  # type: ignore[override]
+    def g1(self, ch: Array, cd: Cos, s: Array) -> Array:
         with np.errstate(under="ignore"):
             return (s + 2.0) / (2.0 * np.pi) * np.maximum(ch, 0.0) ** s
 
-    def dlog_g1(self, ch, cd, s):  # type: ignore[override]
+    def dlog_g1(self, ch: Array, cd: Cos, s: Array) -> Array:
         return s / (s + 2.0) + s * np.log(np.maximum(ch, TINY))
 
-    def h(self, ch, cd):  # type: ignore[override]
+    def h(self, ch: Array, cd: Cos) -> Array:
         return np.full_like(ch, 1.0 / (2.0 * np.pi))
 
-    def from_line(self, slope, intercept):  # type: ignore[override]
+    def from_line(self, slope: Array, intercept: Array) -> tuple[Array, Array]:
         s = np.where(slope > 0, slope, np.nan)
         with np.errstate(over="ignore"):
             return np.exp(np.minimum(intercept, 700.0)) / (s + 2.0), s
@@ -204,34 +206,34 @@ class _AshikhminShirley(Slice):
     s_range = (0.05, 1e5)
     bounds = ((0.0, 1.0), (0.0, 1.0), (0.0, np.inf))
 
-    def g0(self, ch, cd):  # type: ignore[override]
+    def g0(self, ch: Array, cd: Cos) -> Array:
         c = ch * cd
         return 28.0 / (23.0 * np.pi) * (1.0 - (1.0 - c / 2.0) ** 5) ** 2
 
-    def g1(self, ch, cd, s):  # type: ignore[override]
+    def g1(self, ch: Array, cd: Cos, s: Array) -> Array:
         with np.errstate(under="ignore", divide="ignore", over="ignore", invalid="ignore"):
             out = (s + 1.0) * np.maximum(ch, TINY) ** (s - 1.0) / (8.0 * np.pi * cd**2)
         return np.nan_to_num(out, nan=0.0, posinf=0.0)
 
-    def dlog_g1(self, ch, cd, s):  # type: ignore[override]
+    def dlog_g1(self, ch: Array, cd: Cos, s: Array) -> Array:
         return s / (s + 1.0) + s * np.log(np.maximum(ch, TINY))
 
-    def h(self, ch, cd):  # type: ignore[override]
+    def h(self, ch: Array, cd: Cos) -> Array:
         return np.full_like(ch, 1.0) / (8.0 * np.pi * cd**2)
 
-    def from_line(self, slope, intercept):  # type: ignore[override]
+    def from_line(self, slope: Array, intercept: Array) -> tuple[Array, Array]:
         s = np.where(slope > -1.0, slope + 1.0, np.nan)
         with np.errstate(over="ignore"):
             return np.exp(np.minimum(intercept, 700.0)) / (s + 1.0), s
 
-    def natural(self, a, b, s, cd):  # type: ignore[override]
+    def natural(self, a: Array, b: Array, s: Array, cd: float) -> tuple[Array, Array, Array]:
         x = (1.0 - cd) ** 5
         rs = (b - x) / (1.0 - x)
         with np.errstate(divide="ignore", invalid="ignore"):
             rd = a / (1.0 - rs)
         return rd, rs, s
 
-    def internal(self, p0, p1, p2, cd):  # type: ignore[override]
+    def internal(self, p0: Array, p1: Array, p2: Array, cd: float) -> tuple[Array, Array, Array]:
         x = (1.0 - cd) ** 5
         p1 = np.asarray(p1, float)
         return np.asarray(p0, float) * (1.0 - p1), p1 + (1.0 - p1) * x, np.asarray(p2, float)

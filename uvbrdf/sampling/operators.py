@@ -174,11 +174,12 @@ def univariate(grid: Grid, n_samples: int, *, shape: int | tuple[int, ...] = (),
         ok_all = valid[grid.univariate_indices()]
         if not ok_all.any():
             raise UvbrdfError("univariate: no valid bin on the univariate slice")
-        i = np.clip(np.floor(u), 0, nh - 1).astype(int)
-        if not ok_all[i].all():  # move samples off unmeasured bins to the closest measured one
+        bins = np.clip(np.floor(u), 0, nh - 1).astype(int)
+        if not ok_all[bins].all():  # move samples off unmeasured bins to the closest measured one
             good = np.flatnonzero(ok_all)
-            near = good[np.abs(good[None, :] - i.reshape(-1, 1)).argmin(axis=1)].reshape(i.shape)
-            u = np.where(ok_all[i], u, near + 0.5)
+            nearest = np.abs(good[None, :] - bins.reshape(-1, 1)).argmin(axis=1)
+            near = good[nearest].reshape(bins.shape)
+            u = np.where(ok_all[bins], u, near + 0.5)
         i = np.clip(np.floor(u), 0, nh - 1)
     else:
         raise UvbrdfError(f"univariate: spacing must be 'grid', 'stratified' or 'angle', got "

@@ -102,7 +102,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -657,6 +657,26 @@ def fold_errors(A: ArrayLike, y: ArrayLike, kappa: ArrayLike, solve: Any, folds:
     return err
 
 
+class _PriorKwargs(TypedDict):
+    """The keyword arguments of :func:`solve_prior` a composite option passes to its members."""
+
+    alpha: ArrayLike
+    n_dict: int
+    seen: ArrayLike | None
+    whole: ArrayLike | None
+    energy_gram: ArrayLike | None
+    atom_weights: ArrayLike | None
+    params: PriorParams | None
+
+
+class _PriorAllKwargs(_PriorKwargs):
+    """:class:`_PriorKwargs` with the mask, the raw samples and the cache."""
+
+    allowed: ArrayLike
+    raw: tuple[ArrayLike, ArrayLike, ArrayLike] | None
+    cache: dict[str, Array] | None
+
+
 def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, allowed: ArrayLike,
                 n_dict: int, seen: ArrayLike | None = None, whole: ArrayLike | None = None,
                 energy_gram: ArrayLike | None = None, atom_weights: ArrayLike | None = None,
@@ -771,11 +791,11 @@ def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, all
         if energy_gram is None:
             raise UvbrdfError("solve_prior: prior 'gated' needs energy_gram (cosine Gram matrix)")
         G = np.asarray(energy_gram, dtype=np.float64)
-        sub = dict(alpha=alpha, allowed=al0, n_dict=n_dict, seen=seen, whole=whole,
-                   energy_gram=energy_gram, atom_weights=atom_weights, params=pp, raw=raw,
-                   cache=cache)
-        c0 = solve_prior(A, y, "none", **sub)
-        c1 = solve_prior(A, y, "robust", **sub)
+        sub_all = _PriorAllKwargs(alpha=alpha, allowed=al0, n_dict=n_dict, seen=seen,
+                                  whole=whole, energy_gram=energy_gram,
+                                  atom_weights=atom_weights, params=pp, raw=raw, cache=cache)
+        c0 = solve_prior(A, y, "none", **sub_all)
+        c1 = solve_prior(A, y, "robust", **sub_all)
         e0 = np.einsum("...ci,cij,...cj->...", c0, G, c0)
         e1 = np.einsum("...ci,cij,...cj->...", c1, G, c1)
         pick = (e0 > pp.gate**2 * e1)[..., None, None]
@@ -810,8 +830,8 @@ def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, all
         cache["fit:held-out"] = e1
     elif prior == "select":  # the member with the smallest held-out log error on the samples
         Ar, yr, kap = need_raw()
-        sub = dict(alpha=alpha, n_dict=n_dict, seen=seen, whole=whole,
-                   energy_gram=energy_gram, atom_weights=atom_weights, params=pp)
+        sub = _PriorKwargs(alpha=alpha, n_dict=n_dict, seen=seen, whole=whole,
+                           energy_gram=energy_gram, atom_weights=atom_weights, params=pp)
         errs, sols = [], []
         for m in pp.members:
             sols.append(solve_prior(A, y, m, allowed=al0, raw=raw, cache=cache, **sub))
@@ -870,8 +890,8 @@ def _solve_safe(A: Array, y: Array, *, alpha: ArrayLike, allowed: NDArray[np.boo
         raise UvbrdfError("solve_prior: prior 'safe' needs energy_gram (cosine Gram matrix)")
     Ar, yr, kap = need_raw()
     G = np.asarray(energy_gram, dtype=np.float64)
-    sub = dict(alpha=alpha, n_dict=n_dict, seen=seen, whole=whole, energy_gram=energy_gram,
-               atom_weights=atom_weights, params=params)
+    sub = _PriorKwargs(alpha=alpha, n_dict=n_dict, seen=seen, whole=whole,
+                       energy_gram=energy_gram, atom_weights=atom_weights, params=params)
     c0 = solve_prior(A, y, "none", allowed=allowed, raw=raw, cache=cache, **sub)
     cf = solve_prior(A, y, "fit", allowed=allowed, raw=raw, cache=cache, **sub)
     cr = solve_prior(A, y, "robust", allowed=allowed, raw=raw, cache=cache, **sub)

@@ -35,6 +35,11 @@ __all__ = [
     "batch_shape",
 ]
 
+#: an index into the batch axes of a :class:`Samples` (an int, a slice, an integer or boolean
+#: array, or a tuple of them), as numpy takes it
+BatchIndex = (int | slice | NDArray[np.integer] | NDArray[np.bool_]
+              | tuple[int | slice | NDArray[np.integer] | NDArray[np.bool_], ...])
+
 #: how a sample reads the table between grid nodes
 INTERPOLATIONS = ("nearest", "trilinear")
 
@@ -96,13 +101,13 @@ class Samples:
         """'nearest' (one tap) or 'trilinear' (eight)."""
         return "nearest" if self.index.shape[-1] == 1 else "trilinear"
 
-    def __getitem__(self, key: object) -> Samples:
+    def __getitem__(self, key: BatchIndex) -> Samples:
         """Sub-batch, e.g. ``S[3]`` or ``S[:, :2]`` (the K and tap axes are kept)."""
-        t = self.theta_h[key]  # type: ignore[index]
+        t = self.theta_h[key]
         if t.ndim == 0 or t.shape[-1] != self.n_samples:
             raise UvbrdfError("Samples: index only the batch axes, not the sample axis")
-        return Samples(self.method, self.grid, self.index[key], self.weight[key],  # type: ignore
-                       t, self.theta_d[key], self.phi_d[key])  # type: ignore[index]
+        return Samples(self.method, self.grid, self.index[key], self.weight[key],
+                       t, self.theta_d[key], self.phi_d[key])
 
     def cosines(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(cos theta_i, cos theta_o) of each sample's light and view directions (..., K)."""
@@ -223,7 +228,7 @@ def at_angles(grid: Grid, theta_h: ArrayLike, theta_d: ArrayLike, phi_d: ArrayLi
     pd = fold_phi_d(pd)
     if interp == "nearest":
         idx = grid.nearest_index(th, td, pd)[..., None]
-        w = np.ones(idx.shape, np.float32)
+        w: NDArray[np.floating] = np.ones(idx.shape, np.float32)
     else:
         idx, w = grid.trilinear(th, td, pd)
         w = w.astype(np.float32)

@@ -235,7 +235,8 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
             raise UvbrdfError(f"{label}: unknown metric {m!r}; use some of {METRICS}")
     if fit_space not in FIT_SPACES:
         raise UvbrdfError(f"{label}: fit_space must be one of {FIT_SPACES}, got {fit_space!r}")
-    if not (np.isscalar(alpha) and float(alpha) >= 0):
+    # numpy's isscalar TypeGuard narrows the float to generic | complex | str | ...
+    if not (np.isscalar(alpha) and float(alpha) >= 0):  # type: ignore[arg-type]
         raise UvbrdfError(f"{label}: alpha must be a number >= 0, got {alpha!r}")
     if n_samples < 1 or trials < 1:
         raise UvbrdfError(f"{label}: n_samples and trials must be positive")
@@ -329,7 +330,8 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
                   n_materials=int(Mt), n_dictionary=ts.n_dict, n_analytic=ts.n_analytic,
                   grid=list(setup.grid.shape), methods=list(methods), priors=list(priors),
                   n_samples=int(n_samples), trials=int(trials), fit_space=fit_space,
-                  alpha=float(alpha), noise=float(noise), headline=HEADLINE, seed=int(seed),
+                  alpha=float(alpha),  # type: ignore[arg-type]  # isscalar's TypeGuard, above
+                  noise=float(noise), headline=HEADLINE, seed=int(seed),
                   n_bins=int(setup.rows.size), params=pp.to_dict())
     if clusters is not None:
         config["clusters"] = list(clusters)
