@@ -38,7 +38,7 @@ capture's flashes and under novel lights.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,6 +49,9 @@ from uvbrdf.brdf.microfacet import ggx_ndf
 from uvbrdf.brdf.tabulated import TabulatedBRDF
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.result import Reconstruction
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "DIELECTRIC_F0",
@@ -196,6 +199,10 @@ def _candidates(cos_i: NDArray, nl: NDArray, nv: NDArray, nh: NDArray, vh: NDArr
     return a, b, met, np.r_[rough, rough]
 
 
+#: the per-sample geometry of :func:`_model`: cos_i, n.l, n.v, n.h and v.h
+_Geo = tuple[NDArray, NDArray, NDArray, NDArray, NDArray]
+
+
 def _model(x: NDArray, cos_i: NDArray, nl: NDArray, nv: NDArray, nh: NDArray, vh: NDArray,
            jacobian: bool = False) -> tuple[NDArray, ...]:
     """f cos_i (P, S, 3) for parameters x (P, 5) = (b_r, b_g, b_b, metallic, roughness), and
@@ -250,7 +257,7 @@ def _normal_equations(w: NDArray, res: NDArray, jb: NDArray, jm: NDArray, jr: ND
     return jtj, jtr
 
 
-def _fit_chunk(y: NDArray, w: NDArray, geo: tuple[NDArray, ...], cand: tuple[NDArray, ...],
+def _fit_chunk(y: NDArray, w: NDArray, geo: _Geo, cand: tuple[NDArray, ...],
                iterations: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Fit parameters (P, 5) to targets y (P, S, 3) with weights w, once per branch: returns
     the dielectric fit and loss (metallic 0) and the metal fit and loss (metallic 1).
@@ -311,7 +318,7 @@ def _metal_pixels(metal_cost: NDArray, dielectric_cost: NDArray, margin: float,
     return pick & (uniform_filter(pick.astype(np.float64), size, mode="nearest") > 0.5)
 
 
-def _polish(x: NDArray, y: NDArray, w: NDArray, geo: tuple[NDArray, ...], iterations: int,
+def _polish(x: NDArray, y: NDArray, w: NDArray, geo: _Geo, iterations: int,
             lo: NDArray | None = None, hi: NDArray | None = None) -> tuple[NDArray, NDArray]:
     """Levenberg-Marquardt on all five parameters, box-constrained (``lo`` / ``hi`` per
     parameter, or per pixel and parameter; default [0, 1]); returns x and loss."""
@@ -556,7 +563,7 @@ def fit_report(rec: Reconstruction, maps: dict[str, NDArray], n_capture: int = 4
     return out
 
 
-def fit_figure(rec: Reconstruction, report: dict[str, Any], max_columns: int = 4):  # type: ignore[no-untyped-def]
+def fit_figure(rec: Reconstruction, report: dict[str, Any], max_columns: int = 4) -> Figure:
     """A matplotlib figure of :func:`fit_report`'s renderings: for each light (columns; capture
     flashes, then novel lights), the reconstruction's rendering above the glTF material's, both
     with the same exposure (the 99th percentile of the pair maps to white), and the relative

@@ -15,10 +15,13 @@ import html
 import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:
+    from matplotlib.colors import ListedColormap
 
 from uvbrdf.apply.report_html import (
     display8,
@@ -147,7 +150,9 @@ def detections_section(capture_dir: str | Path, stack: Any, n: int = 3) -> str:
     if not pick:
         return section("Board detections", para("No kept photo to show."), "boards")
     fig, axes = plt.subplots(1, len(pick), figsize=(5.2 * len(pick), 4.2), squeeze=False)
-    colours = plt.cm.tab10.colors
+    # the stubs type tab10 as a Colormap and its colours as any ArrayLike: a tuple of RGB tuples
+    tab10 = cast("ListedColormap", plt.cm.tab10)
+    colours = cast("Sequence[tuple[float, float, float]]", tab10.colors)
     for ax, i in zip(axes[0], pick, strict=True):
         img = cap.read_photo(i)
         dets = detect_boards(img, cap.target)
@@ -387,7 +392,9 @@ def traits_section(rec: Any, fractions: ArrayLike | None, few_photo: bool = Fals
             f"The whole sample has the same mix of traits ({words}), so there is no map to "
             "show."), "traits")
     fig, ax = plt.subplots(figsize=(7, 5))
-    ax.imshow(trait_false_colour(m), extent=ext, interpolation="nearest")
+    # matplotlib's stub wants a 4-tuple; imshow takes any sequence of four numbers
+    ax.imshow(trait_false_colour(m), extent=ext,  # type: ignore[arg-type]
+              interpolation="nearest")
     map_axes(ax, ext)
     ax.set_title("material traits (colours mixed by energy fraction)")
     ax.legend(handles=[Patch(color=TRAIT_COLOURS[g], label=f"{g} "

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.errors import UvbrdfError
 
@@ -102,7 +102,7 @@ class RunOptions:
     holdout: int = 4
     camera_m: tuple[float, float, float] = (0.0, 0.0, 0.30)
     novel_lights_m: tuple[tuple[float, float, float], ...] = tuple(
-        tuple(v / 1000.0 for v in p) for p in NOVEL_LIGHTS_MM)
+        (x / 1000.0, y / 1000.0, z / 1000.0) for x, y, z in NOVEL_LIGHTS_MM)
     surface_image: bool = True
     reconstruct: dict[str, Any] = field(default_factory=dict)
     intrinsics: str = "auto"
@@ -203,7 +203,7 @@ def holdout_indices(n_photos: int, n_held: int, min_train: int = 6) -> NDArray[n
     return np.unique(np.round(np.linspace(0, n_photos - 1, k + 2)[1:-1]).astype(np.int64))
 
 
-def heldout_check(stack: Any, rec: Any, held: Sequence[int], baseline: Any = None,
+def heldout_check(stack: Any, rec: Any, held: ArrayLike, baseline: Any = None,
                   oracle: Any = None, scaled: bool = False) -> dict[str, Any]:
     r"""Re-render photos the reconstruction did not see and score them (relative RMSE).
 
@@ -230,11 +230,11 @@ def heldout_check(stack: Any, rec: Any, held: Sequence[int], baseline: Any = Non
     from uvbrdf.svbrdf.evaluation import render_photos
     from uvbrdf.svbrdf.few_photo import heldout_scaled_error
 
-    held = np.asarray(held, np.int64)
-    if held.size == 0:
+    idx = np.asarray(held, np.int64)
+    if idx.size == 0:
         raise UvbrdfError("heldout_check: no held-out photos")
-    obs, val = stack.intensities[held], stack.valid[held]
-    out: dict[str, Any] = {"photos": held.tolist(), "per_photo": {},
+    obs, val = stack.intensities[idx], stack.valid[idx]
+    out: dict[str, Any] = {"photos": idx.tolist(), "per_photo": {},
                            "metric": "scaled" if scaled else "absolute"}
     scale = None if scaled else np.asarray(rec.meta.get("flash_scale", [1.0, 1.0, 1.0]),
                                            np.float64)
@@ -251,9 +251,9 @@ def heldout_check(stack: Any, rec: Any, held: Sequence[int], baseline: Any = Non
         if model is None:
             out[name] = None
             continue
-        pred = render_photos(model, stack, held, sc)
+        pred = render_photos(model, stack, idx, sc)
         out[name] = score(pred, slice(None))
-        out["per_photo"][name] = [score(pred[i], i) for i in range(len(held))]
+        out["per_photo"][name] = [score(pred[i], i) for i in range(len(idx))]
         if name in ("ours", "baseline"):
             out["pred" if name == "ours" else "pred_baseline"] = pred
     return out
@@ -560,6 +560,7 @@ def stage_check(ctx: RunContext) -> None:
     from uvbrdf.apply.model import is_few_photo
 
     few = is_few_photo(ctx.rec)
+    assert ctx.train is not None  # set with ctx.held
     base = fit_baseline(photo_subset(ctx.stack, ctx.train))
     oracle = ground_truth_oracle(ctx.rec, ctx.stack, ctx.capture_dir, ctx.library) \
         if ctx.capture_dir is not None and not few else None

@@ -35,7 +35,7 @@ _UP = np.array([0.0, 0.0, 1.0])
 ROUGHNESS_GRID = np.geomspace(0.03, 0.6, 16)
 
 
-def beckmann_lobe(cos_h: ArrayLike, cos_i: ArrayLike, cos_o: ArrayLike, m: float
+def beckmann_lobe(cos_h: ArrayLike, cos_i: ArrayLike, cos_o: ArrayLike, m: ArrayLike
                   ) -> NDArray[np.float64]:
     r"""Unit-strength Beckmann specular term :math:`D(\theta_h; m)/(4\cos\theta_i\cos\theta_o)`
     (:func:`uvbrdf.brdf.microfacet.beckmann_ndf`, Cook & Torrance 1982), cosines floored at 1e-6.

@@ -321,7 +321,8 @@ TILT_PATH = (3.0, 1.0, 0.3)
 
 def _tilt_path(tilt_prior: float | tuple[float, ...]) -> tuple[float, ...]:
     """The candidate weights of the normals' tilt prior, strongest (simplest) first."""
-    path = (float(tilt_prior),) if np.isscalar(tilt_prior) else tuple(
+    # numpy's isscalar TypeGuard narrows the float to generic | complex | str | ...
+    path = (float(tilt_prior),) if np.isscalar(tilt_prior) else tuple(  # type: ignore[arg-type]
         float(t) for t in tilt_prior)                             # type: ignore[union-attr]
     if not path or any(not np.isfinite(t) or t < 0 for t in path):
         raise UvbrdfError(f"fit_few_photo: tilt_prior must be a weight >= 0 or a non-empty "

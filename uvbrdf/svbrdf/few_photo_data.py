@@ -74,10 +74,10 @@ class PhotoData:
     def _geometry(self) -> None:
         g = light_view_geometry(self.points, self.cams, self.lights, self.e, self.axes,
                                 self.k_stack, dtype=np.float64)
-        self.ld = g.light_dirs
-        self.vd = g.view_dirs
+        self.ld = np.asarray(g.light_dirs, np.float64)   # float64 already (dtype above)
+        self.vd = np.asarray(g.view_dirs, np.float64)
         self.cos_a = np.clip(np.einsum("qpc,qc->qp", -self.ld, self.axes), 1e-6, 1.0)
-        irr = g.irradiance
+        irr = np.asarray(g.irradiance, np.float64)
         if self.k_extra:
             irr = irr * (self.cos_a**self.k_extra)[..., None]
         if self.gains is not None:
@@ -237,7 +237,8 @@ def predict(n: NDArray, irr: NDArray, ld: NDArray, vd: NDArray, a: NDArray, m: N
 
         p = np.shape(n)[0]
         hv = half_vectors(ld, vd) if h is None else h
-        return predict_pixels(*pixel_arrays(n, irr, ld, vd, hv),
+        n_, irr_, ld_, vd_, hv_ = pixel_arrays(n, irr, ld, vd, hv)
+        return predict_pixels(n_, irr_, ld_, vd_, hv_,
                               _f64(np.broadcast_to(a, (p, 3))),
                               _f64(np.broadcast_to(np.asarray(m, np.float64), (p,))),
                               _f64(np.broadcast_to(ks, (p, 3))), lobe_shapes(shape, p))

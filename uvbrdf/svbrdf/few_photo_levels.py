@@ -128,7 +128,8 @@ def _albedo(d: PhotoData, w: NDArray, y: NDArray, n: NDArray, m: NDArray, ks: ND
     ``lam`` (relative to the pixel's diffuse energy), clipped to [0, bound]."""
     p = d.y.shape[1]
     if np.ndim(n) == 2:            # the compiled sums (one pass over the photos per pixel)
-        aa, ay = albedo_sums(*pixel_arrays(n, d.irr, d.ld, d.vd, d.half(), w, y),
+        n_, irr, ld, vd, hv, w_, y_ = pixel_arrays(n, d.irr, d.ld, d.vd, d.half(), w, y)
+        aa, ay = albedo_sums(n_, irr, ld, vd, hv, w_, y_,
                              pixel_arrays(np.broadcast_to(np.asarray(m, np.float64), (p,)))[0],
                              pixel_arrays(np.broadcast_to(ks, (p, 3)))[0], lobe_shapes(sh, p))
     else:
@@ -359,8 +360,8 @@ def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = N
             n2 = search_normals(d2, f1.m[idx], f1.ks[idx], f1.shape[idx], o.tilt_prior,
                                 o.normal_smoothness, max(0.5, sig / 2),
                                 None if pred is None else pred[:, idx], bounds.albedo)
-            up = np.repeat(np.repeat(n2.reshape(*grid2.shape, 3), 2, 0), 2, 1)[:h, :w]
-            init = up.reshape(-1, 3)
+            n_up = np.repeat(np.repeat(n2.reshape(*grid2.shape, 3), 2, 0), 2, 1)[:h, :w]
+            init = n_up.reshape(-1, 3)
         n = search_normals(d, f1.m, f1.ks, f1.shape, o.tilt_prior, o.normal_smoothness, sig,
                            pred, bounds.albedo, init=init)
         n[~trusted] = flat[~trusted]

@@ -202,8 +202,12 @@ def estimate_pose(d: PhotoData, r: Refinement, fit: RefFit, step: float = 0.008,
     return replace(r, pose=pose)
 
 
-_ESTIMATORS = {"falloff": estimate_falloff, "flash_offset": estimate_flash_offset,
-               "exposure": estimate_gains, "pose": estimate_pose}
+#: a refinement's estimator: the data, the refinement so far and the fit -> the new refinement
+Estimator = Callable[[PhotoData, Refinement, RefFit], Refinement]
+
+_ESTIMATORS: dict[str, Estimator] = {
+    "falloff": estimate_falloff, "flash_offset": estimate_flash_offset,
+    "exposure": estimate_gains, "pose": estimate_pose}
 
 
 def _heldout(d: PhotoData, r: Refinement, fit: RefFit, hq: int,
@@ -233,7 +237,7 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
     q = d.n_photos
     r = Refinement()
     table: dict[str, Any] = {}
-    estimators = dict(_ESTIMATORS)
+    estimators: dict[str, Estimator] = dict(_ESTIMATORS)
     estimators["falloff"] = partial(estimate_falloff, grid=falloff_grid)
     base_err = np.array([_heldout(d, r, fit, hq, error) for hq in range(q)])
     # every candidate is tested on the same folds, one after the other: Holm's step-down
@@ -252,7 +256,7 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
             train = photo_subset_data(d, tr)
             rt = replace(r, gains=None if r.gains is None else r.gains[tr],
                          pose=None if r.pose is None else r.pose[tr])
-            rf = est(train, rt, fit)                                  # type: ignore[operator]
+            rf = est(train, rt, fit)
             dt = refined(train, rf)
             r_test = replace(rf, gains=None, pose=None)
             test = refined(photo_subset_data(d, [hq]), r_test, held_out=True)
@@ -265,7 +269,7 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
                        "kept": keep}
         if keep:
             n_kept += 1
-            r = est(d, r, fit)                                        # type: ignore[operator]
+            r = est(d, r, fit)
             r = replace(r, used=r.used + (name,))
             base_err = np.array([_heldout(d, r, fit, hq, error) for hq in range(q)])
     return r, table

@@ -49,7 +49,7 @@ def segment_features(feat: NDArray, shape: tuple[int, int], k: int, sigma: float
     from scipy.ndimage import gaussian_filter
 
     h, w = shape
-    f = np.asarray(feat, np.float64).reshape(h * w, -1).copy()
+    f: NDArray[np.float64] = np.asarray(feat, np.float64).reshape(h * w, -1).copy()
     if trusted is not None:
         f = f[nearest_trusted(trusted.reshape(h, w)).ravel()]
     f = f.reshape(h, w, -1)
