@@ -1062,9 +1062,13 @@ for hq in (1, 4, 7):
                                                clip_fp[hq])[0])
 for key, v in ho_fp.items():
     print(f"{key:12s} left-out photos 1, 4, 7: {np.round(v, 3)}, mean {np.mean(v):.3f}")
+below = np.mean(ho_fp["nested model"]) < np.mean(ho_fp["baseline"])
+print(f"nested model {'below' if below else 'not below'} the baseline on these three photos")
 print(f"live section: {time.time() - t_fp:.0f} s")
 
 # %% [markdown]
+# Three left-out photos of one small scene are a small sample: a photo whose highlight no other
+# photo saw can go either way, which is why the choice itself is made only on significant gains.
 # **On the whole suite** (`benchmarks/few_photo.py`: all nine photos left out in turn, the
 # model's refinements and choice re-run inside every fold; in-sample on all nine; novel lights
 # against the true sample; normals against the true ones), the first suite as built and then
@@ -1085,8 +1089,12 @@ fp_gain_all = fp_bench["summary_all"]["mean_loo_gain"]
 print(f"mean gain over the baseline on left-out photos, all rows: {100 * fp_gain_all:.1f} %")
 print("rows above the baseline on their mean:", fp_bench["summary_all"]["above_baseline"]
       or "none")
-t256 = fp_bench["timing_256x256x9"]["model_with_choice"]
-print(f"256 x 256 x 9 photos with the refinements and the choice: {t256['cpu_seconds']:.1f} s CPU")
+run_fp = json.loads(Path("../benchmarks/results/run_fewphoto.json").read_text())
+t256 = run_fp["fit_with_choice"]["model_with_choice"]
+print(f"256 x 256 x 9 photos with the refinements and the choice: {t256['seconds']:.1f} s "
+      f"({t256['cpu_seconds']:.1f} s CPU); `uvbrdf run` end to end on 1024 x 1024 x 9: "
+      f"{run_fp['few_photo_model']['wall_s']:.0f} s ({run_fp['few_photo_model']['cpu_s']:.0f} s "
+      "CPU; benchmarks/run_fewphoto.py)")
 
 # %% [markdown]
 # No scene is broken, and the guards hold the grazing tile below its baseline. Where a region
