@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from uvbrdf.capture.alignment.align import align_capture, alignment_errors
-    from uvbrdf.capture.simulator.simulate import GroundTruth, simulate_capture
+    from uvbrdf.capture.simulator.ground_truth import GroundTruth
+    from uvbrdf.capture.simulator.simulate import simulate_capture
     from uvbrdf.library.core import load_library
 
     n = 10 if args.quick else 100

@@ -17,6 +17,20 @@ inside every fit) it reports:
   (:func:`uvbrdf.common.metrics.heldout_scaled_error`), mean over the 9 folds and the folds
   where the model is worse (by more than :data:`TIE`); a scene is **broken** when its mean
   held-out error is >= 0.95 (no better than predicting zero);
+* **oracle and headroom**: the true sample
+  (:func:`uvbrdf.capture.simulator.fewphoto_scenes.render_photo_truth`: the true maps, the
+  simulator's vignetting, flash profile and exposure, no shift, noise or coding) scored with the
+  same metric on the same held-out photos, rendered at the photo's true pose (``oracle_true``),
+  at its recorded camera and light, where a held-out photo is re-rendered and no fit may refine
+  it (``oracle_recorded``), and at the recorded camera with the true flash offset, the best a
+  fit that learns the offset could do (``oracle_recorded_offset``); ``headroom`` = 1 -
+  ``oracle_recorded_offset`` / baseline is the gain a perfect material estimate would show,
+  beside the model's gain and the 30 % target in each summary.  The photos are misregistered
+  by 0.5-1 px, which no fit can know for a held-out photo: ``oracle_true_shifted`` (the
+  photo's own shift applied) shows what noise and coding alone leave, and
+  ``oracle_recorded_offset_blurred`` (``headroom_blurred``) the truth filtered by the expected
+  shift, the best prediction of a photo whose shift is unknown; a blurred estimate can score
+  better than the sharp truth, so these are what the exact material gives, not bounds;
 * **in-sample**: fitted on all 9 photos, the same metric on each of them, mean;
 * **level shares** of the fit on all 9 photos and of every fold;
 * **novel lights**: fitted on all 9 photos, rendered at 6 collocated flash positions none of the
@@ -34,6 +48,8 @@ Usage::
 
     .venv/bin/python benchmarks/few_photo.py            # 128 px study + 256 px timing
     .venv/bin/python benchmarks/few_photo.py --quick    # 16 px, 2 folds, no timing (smoke test)
+    .venv/bin/python benchmarks/few_photo.py --oracle-only --resolution 64   # add the oracle
+                                                        # columns to an existing result, no fits
 """
 
 from __future__ import annotations
@@ -64,35 +80,77 @@ RESULTS = HERE / "results" / "few_photo.json"
 ROWS = (("card", "ideal"), ("lid", "ideal"), ("tile", "ideal"), ("card", "real"),
         ("lid", "real"), ("tile", "real"), ("grazing", "real"), ("relief", "real"))
 BROKEN = 0.95
-#: A fold counts as worse when the model's held-out error exceeds the baseline's by more than
-#: this (below the table's 4 decimals: a region that falls back re-renders as the baseline up
-#: to float32 rounding).
+#: A fold (and a row, on its mean) counts as worse when the model's held-out error exceeds the
+#: baseline's by more than this (below the table's 4 decimals: a region that falls back
+#: re-renders as the baseline up to float32 rounding).
 TIE = 5e-5
 
 
-def _vignette(gt, cam):  # noqa: ANN001, ANN202
-    ray = gt.world_points.astype(np.float64) - cam
-    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
-    ax = -np.asarray(cam) / np.linalg.norm(cam)
-    return (np.clip(ray @ ax, 0, 1) ** 4)[..., None]
+#: The issue's target for the mean held-out gain over the baseline.
+TARGET_GAIN = 0.30
+#: Oracle columns: the row's key, where :func:`render_photo_truth` puts camera and flash and
+#: what it does about the photo's misregistration.
+ORACLES = (("oracle_true", "true", "none"), ("oracle_recorded", "recorded", "none"),
+           ("oracle_recorded_offset", "recorded_offset", "none"),
+           ("oracle_true_shifted", "true", "photo"),
+           ("oracle_recorded_offset_blurred", "recorded_offset", "expected"))
+#: Headroom columns: 1 - oracle / loo_baseline for these oracles.
+HEADROOMS = (("headroom", "oracle_recorded_offset"), ("headroom_recorded", "oracle_recorded"),
+             ("headroom_true", "oracle_true"),
+             ("headroom_blurred", "oracle_recorded_offset_blurred"))
 
 
 def _r(x: float) -> float:
     return round(float(x), 4)
 
 
+def clipped_pixels(st) -> np.ndarray:  # noqa: ANN001
+    """(Q, H, W) pixels the metric takes as lower bounds: invalid and at the white level."""
+    return ~st.valid & np.any(st.intensities >= 0.98, -1)
+
+
+def oracle_columns(st, gt, photos: int, loo_baseline: float) -> dict:  # noqa: ANN001
+    """The held-out metric of the *true* sample on the first ``photos`` photos (the folds):
+    :func:`render_photo_truth` at the true pose, at the recorded one (what a held-out photo is
+    re-rendered at) and at the recorded camera with the true flash offset (what a fit that
+    learns the offset could reach), each scored like a held-out re-render; besides, at the true
+    pose with the photo's own shift (what noise and coding leave) and at the recorded camera
+    with the true offset filtered by the expected misregistration (the best prediction of a
+    photo whose shift is unknown).  ``headroom`` is the gain over the baseline that the
+    recorded-camera, true-offset oracle gives, ``1 - oracle_recorded_offset / loo_baseline``
+    (the others in :data:`HEADROOMS` likewise)."""
+    from uvbrdf.capture.simulator.fewphoto_scenes import render_photo_truth
+    from uvbrdf.common.metrics import heldout_scaled_error
+
+    clipped = clipped_pixels(st)
+    per: dict[str, list[float]] = {}
+    for key, pose, shift in ORACLES:
+        per[key] = [heldout_scaled_error(render_photo_truth(gt, st, k, pose, shift),
+                                         st.intensities[k], st.valid[k], clipped[k])[0]
+                    for k in range(photos)]
+    out: dict = {key: _r(np.mean(v)) for key, v in per.items()}
+    for key, oracle in HEADROOMS:
+        out[key] = _r(1 - np.mean(per[oracle]) / loo_baseline)
+    out["oracle_per_fold"] = {key: [_r(x) for x in v] for key, v in per.items()}
+    return out
+
+
 def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
               folds: int | None = None) -> dict:
-    from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene, novel_lights, render_truth
+    from uvbrdf.capture.simulator.fewphoto_scenes import (
+        fewphoto_scene,
+        lens_vignetting,
+        novel_lights,
+        render_truth,
+    )
     from uvbrdf.capture.stack import photo_subset
-    from uvbrdf.common.metrics import heldout_scaled_error
+    from uvbrdf.common.metrics import angular_error, heldout_scaled_error
     from uvbrdf.svbrdf.baseline import fit_baseline
     from uvbrdf.svbrdf.few_photo import fit_few_photo
-    from uvbrdf.svbrdf.result import angular_error
 
     st, gt = fewphoto_scene(name, realism=realism, resolution=resolution, seed=seed)
     q = st.n_photos
-    clipped = ~st.valid & np.any(st.intensities >= 0.98, -1)
+    clipped = clipped_pixels(st)
 
     def err(pred: np.ndarray, k: int) -> float:
         return heldout_scaled_error(pred, st.intensities[k], st.valid[k], clipped[k])[0]
@@ -121,14 +179,15 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
     size = float(np.ptp(gt.world_points[..., 0])) + st.pixel_size
     for lp in novel_lights(size):
         truth = render_truth(gt, lp, lp, 1.0, -lp / np.linalg.norm(lp),
-                             gt.flash_profile) * _vignette(gt, lp)
+                             gt.flash_profile) * lens_vignetting(gt.world_points, lp,
+                                                                 st.meta["vignetting"])
         nl_b.append(heldout_scaled_error(b.render(lp, lp), truth, ones)[0])
         nl_m.append(heldout_scaled_error(m.render(lp, lp), truth, ones)[0])
     flat = np.zeros_like(gt.normals)
     flat[..., 2] = 1
     lb, lm = float(np.mean(loo_b)), float(np.mean(loo_m))
     return {
-        "scene": name, "realism": realism, "resolution": resolution, "photos": q,
+        "scene": name, "realism": realism, "resolution": resolution, "seed": seed, "photos": q,
         "folds": len(loo_m),
         "clipped_fraction": _r(gt.clipped_fraction),
         "under_observed_fraction": _r(gt.under_observed_fraction),
@@ -139,8 +198,9 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
         "exposure_gains": [round(float(x), 3) for x in gt.exposure_gains],
         "flash_profile_k": gt.flash_profile,
         "loo_baseline": _r(lb), "loo_model": _r(lm), "loo_gain": _r(1 - lm / lb),
+        **oracle_columns(st, gt, len(loo_b), _r(lb)),
         "broken_model": lm >= BROKEN, "broken_baseline": lb >= BROKEN,
-        "model_above_baseline": lm > lb,
+        "model_above_baseline": lm > lb + TIE,       # as a fold: beyond float32 rounding
         "loo_folds_model_worse": int(np.sum(np.array(loo_m) > np.array(loo_b) + TIE)),
         "loo_per_fold_baseline": [_r(x) for x in loo_b],
         "loo_per_fold_model": [_r(x) for x in loo_m],
@@ -171,6 +231,123 @@ def scene_row(name: str, resolution: int, seed: int, realism: str = "ideal",
         "timing_all_photos_s": round(float(m.meta["timing_s"]), 2),
         "warnings": [str(w.message) for w in caught],
     }
+
+
+def row_summary(sel: list[dict]) -> dict:
+    """A summary of result rows: the mean held-out errors and gain, the broken rows and the
+    rows above the baseline, and the oracle means (:func:`headroom_summary`)."""
+    if not sel:
+        return {}
+    return {"rows": [f"{r['scene']}/{r['realism']}" for r in sel],
+            "mean_loo_baseline": _r(np.mean([r["loo_baseline"] for r in sel])),
+            "mean_loo_model": _r(np.mean([r["loo_model"] for r in sel])),
+            "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in sel])),
+            "broken": [f"{r['scene']}/{r['realism']}" for r in sel if r["broken_model"]],
+            "above_baseline": [f"{r['scene']}/{r['realism']}" for r in sel
+                               if r["model_above_baseline"]],
+            **headroom_summary(sel)}
+
+
+def headroom_summary(sel: list[dict]) -> dict:
+    """Means over rows of the oracle columns and headrooms, beside the target gain."""
+    out = {f"mean_{key}": _r(np.mean([r[key] for r in sel]))
+           for key in [o[0] for o in ORACLES] + [h[0] for h in HEADROOMS]}
+    out["target_gain"] = TARGET_GAIN
+    out["target_within_headroom"] = bool(out["mean_headroom"] >= TARGET_GAIN)
+    out["target_within_headroom_blurred"] = bool(out["mean_headroom_blurred"] >= TARGET_GAIN)
+    return out
+
+
+#: What the oracle columns are (written beside them).
+ORACLE_NOTE = ("oracle_*: the same held-out metric for the true sample (render_photo_truth: true "
+               "maps, vignetting, flash profile, exposure; no shift, noise, black level or "
+               "coding) re-rendered at the photo's true pose, at its recorded camera and light, "
+               "and at the recorded camera with the true flash offset, mean over the held-out "
+               "photos; oracle_true_shifted also with the photo's own sub-pixel shift (what "
+               "noise and coding leave), oracle_recorded_offset_blurred filtered by the "
+               "expected shift (the best prediction when the shift is unknown); headroom = 1 - "
+               "oracle_recorded_offset / loo_baseline (headroom_recorded, headroom_true, "
+               "headroom_blurred likewise): the gain a perfect material estimate would show")
+
+
+def _split(rows: list[dict]) -> dict[str, list[dict]]:
+    ideal = [r for r in rows if r["realism"] == "ideal"]
+    real = [r for r in rows if r["realism"] == "real"]
+    return {"summary_ideal": ideal, "summary_real": real, "summary_all": ideal + real}
+
+
+def add_oracles(path: Path, resolution: int, seed: int) -> str | None:
+    """Add the oracle columns and headrooms to the rows and summaries of the result JSON
+    ``path`` without refitting: render the scenes at ``resolution`` and ``seed``, after
+    checking that the file's rows were run with them (resolution, photo count and, from the
+    scene, the clipped and under-observed fractions, exposure gains and pose errors; the seed
+    when recorded).  Returns the error line (and writes nothing) when they were not."""
+    from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
+
+    if not path.is_file():
+        return (f"few_photo.py: --oracle-only updates an existing result, and {path} does not "
+                "exist: run without --oracle-only first")
+    out = json.loads(path.read_text())
+    rows = out.get("rows", []) + out.get("rows_real", [])
+    if not rows:
+        return f"few_photo.py: {path} has no rows to add oracle columns to"
+    for r in rows:
+        tag = f"{r['scene']}/{r['realism']}"
+        if r["resolution"] != resolution:
+            return (f"few_photo.py: {path} row {tag} was run at {r['resolution']} px, not "
+                    f"{resolution} px: pass --resolution {r['resolution']}")
+        if r.get("seed", seed) != seed:
+            return (f"few_photo.py: {path} row {tag} was run with seed {r['seed']}, not {seed}: "
+                    f"pass --seed {r['seed']}")
+    scenes = []
+    for r in rows:
+        st, gt = fewphoto_scene(r["scene"], realism=r["realism"], resolution=resolution,
+                                seed=seed)
+        rendered = {"photos": st.n_photos, "clipped_fraction": _r(gt.clipped_fraction),
+                    "under_observed_fraction": _r(gt.under_observed_fraction),
+                    "exposure_gains": [round(float(x), 3) for x in gt.exposure_gains],
+                    "pose_error_mm": [round(float(x) * 1e3, 2)
+                                      for x in np.linalg.norm(gt.pose_errors, axis=1)]}
+        for key, val in rendered.items():
+            if r.get(key, val) != val:
+                return (f"few_photo.py: {path} row {r['scene']}/{r['realism']} does not match "
+                        f"the scene at seed {seed}, {resolution} px ({key} {r[key]} in the file, "
+                        f"{val} rendered): pass the --seed it was run with")
+        scenes.append((st, gt))
+    for r, (st, gt) in zip(rows, scenes, strict=True):
+        r.update(oracle_columns(st, gt, r["folds"], r["loo_baseline"]))
+        _print_oracle(r)
+    for key, sel in _split(rows).items():
+        if out.get(key) and sel:
+            out[key].update(headroom_summary(sel))
+    out["oracle_note"] = ORACLE_NOTE
+    write_json(path, out)
+    _print_summaries(out)
+    return None
+
+
+def _print_oracle(r: dict) -> None:
+    print(f"{r['scene']:7s} {r['realism']:5s} oracle true {r['oracle_true']:.3f} recorded "
+          f"{r['oracle_recorded']:.3f} recorded+offset {r['oracle_recorded_offset']:.3f} "
+          f"(blurred {r['oracle_recorded_offset_blurred']:.3f}; true pose and shift "
+          f"{r['oracle_true_shifted']:.3f}); baseline {r['loo_baseline']:.3f} model "
+          f"{r['loo_model']:.3f}; headroom {100 * r['headroom']:+.0f} % (blurred "
+          f"{100 * r['headroom_blurred']:+.0f} %, true pose {100 * r['headroom_true']:+.0f} %), "
+          f"gain {100 * r['loo_gain']:+.0f} %", flush=True)
+
+
+def _print_summaries(out: dict) -> None:
+    for key in ("summary_ideal", "summary_real", "summary_all"):
+        sm = out.get(key)
+        if not sm:
+            continue
+        print(f"{key}: mean LOO baseline {sm['mean_loo_baseline']:.3f} model "
+              f"{sm['mean_loo_model']:.3f} (mean gain {100 * sm['mean_loo_gain']:.0f} %, "
+              f"headroom {100 * sm['mean_headroom']:.0f} %, blurred "
+              f"{100 * sm['mean_headroom_blurred']:.0f} %, at the true pose "
+              f"{100 * sm['mean_headroom_true']:.0f} %; target "
+              f"{100 * sm['target_gain']:.0f} %); broken {sm['broken'] or 'none'}; above "
+              f"baseline {sm['above_baseline'] or 'none'}")
 
 
 def timing_256(seed: int, resolution: int = 256) -> dict:
@@ -211,7 +388,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     ap.add_argument("--timing-only", action="store_true",
                     help="re-measure only the 256 px timing and update it in --out")
+    ap.add_argument("--oracle-only", action="store_true",
+                    help="add the oracle columns and headrooms to --out without refitting "
+                         "(its rows must have been run at --resolution and --seed)")
     args = ap.parse_args(argv)
+    res = 16 if args.quick else args.resolution
+    if args.oracle_only:
+        msg = add_oracles(args.out, res, args.seed)
+        if msg:
+            print(msg, file=sys.stderr)
+            return 2
+        print(f"wrote {args.out}")
+        return 0
     if args.timing_only:
         if not args.out.is_file():
             print(f"few_photo.py: --timing-only updates an existing result, and {args.out} "
@@ -224,7 +412,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.out}")
         return 0
 
-    res = 16 if args.quick else args.resolution
     folds = 2 if args.quick else args.folds
     rows = []
     load0 = load_average()
@@ -241,40 +428,25 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['novel_baseline']:.3f} / {r['novel_model']:.3f}; normals "
               f"{r['normals_baseline_deg']:.1f} / {r['normals_model_deg']:.1f} deg; "
               f"{r['chosen_all_photos']} {r['level_share_all_photos']}", flush=True)
+        _print_oracle(r)
 
-    def summary(sel: list[dict]) -> dict:
-        if not sel:
-            return {}
-        return {"rows": [f"{r['scene']}/{r['realism']}" for r in sel],
-                "mean_loo_baseline": _r(np.mean([r["loo_baseline"] for r in sel])),
-                "mean_loo_model": _r(np.mean([r["loo_model"] for r in sel])),
-                "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in sel])),
-                "broken": [f"{r['scene']}/{r['realism']}" for r in sel if r["broken_model"]],
-                "above_baseline": [f"{r['scene']}/{r['realism']}" for r in sel
-                                   if r["model_above_baseline"]]}
-
-    ideal = [r for r in rows if r["realism"] == "ideal"]
-    real = [r for r in rows if r["realism"] == "real"]
+    groups = _split(rows)
+    ideal, real = groups["summary_ideal"], groups["summary_real"]
     # "rows" keeps the first suite as built (chapter 04 reads it); the flawed and harder
     # scenes are "rows_real"
-    out = {"machine": machine_info(), "quick": bool(args.quick), "rows": ideal,
-           "rows_real": real, "summary_ideal": summary(ideal), "summary_real": summary(real),
-           "summary_all": summary(rows),
+    out = {"machine": machine_info(), "quick": bool(args.quick), "seed": args.seed,
+           "rows": ideal, "rows_real": real,
+           **{key: row_summary(sel) for key, sel in groups.items()},
            "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in ideal])),
            "load_average": [load0, load_average()], "reference_s": reference_seconds(),
            "broken_threshold": BROKEN,
            "metric": "relative linear RMSE after one global scale; clipped pixels as lower "
                      "bounds (held-out photos, at their recorded camera and light); novel lights "
-                     "against the true sample"}
+                     "against the true sample",
+           "oracle_note": ORACLE_NOTE}
     if not args.quick and not args.no_timing:
         out["timing_256x256x9"] = timing_256(args.seed)
-    for key in ("summary_ideal", "summary_real", "summary_all"):
-        sm = out[key]
-        if not sm:
-            continue
-        print(f"{key}: mean LOO baseline {sm['mean_loo_baseline']:.3f} model "
-              f"{sm['mean_loo_model']:.3f} (mean gain {100 * sm['mean_loo_gain']:.0f} %); broken "
-              f"{sm['broken'] or 'none'}; above baseline {sm['above_baseline'] or 'none'}")
+    _print_summaries(out)
     write_json(args.out, out)
     print(f"wrote {args.out}")
     return 0

@@ -60,9 +60,12 @@ def main(argv: list[str] | None = None) -> int:
     from uvbrdf.common.nnls import nnls_l1
     from uvbrdf.errors import UvbrdfError
     from uvbrdf.library.core import load_library
-    from uvbrdf.sampling.loo import leave_one_out, prepare
-    from uvbrdf.sampling.operators import design_matrix, univariate
-    from uvbrdf.sampling.recover import fit_weights, lambda_rule
+    from uvbrdf.sampling.loo import leave_one_out
+    from uvbrdf.sampling.loo_errors import prepare
+    from uvbrdf.sampling.operators import univariate
+    from uvbrdf.sampling.penalty import lambda_rule
+    from uvbrdf.sampling.recover import fit_weights
+    from uvbrdf.sampling.samples import design_matrix
 
     resolution = "coarse" if args.quick else "medium"
     trials = 2 if args.quick else 5

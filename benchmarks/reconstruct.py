@@ -26,10 +26,10 @@ from scipy.optimize import nnls
 from uvbrdf.capture.simulator.scene import make_scene
 from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import capture_theta_d_max, crop_stack
+from uvbrdf.common.metrics import angular_error
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.pipeline import reconstruct
-from uvbrdf.svbrdf.result import angular_error
 from uvbrdf.svbrdf.search import PAPER_SCHEDULE, candidate_normals, design_matrix, slice_bank
 from uvbrdf.svbrdf.solver import refine, search_tiles, solve, tile_data
 

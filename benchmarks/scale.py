@@ -300,8 +300,8 @@ def _cached_stack(size: int, photos: int, seed: int = 0):  # noqa: ANN202
 
 def run_child(size: int, photos: int) -> dict:
     """One default reconstruction (this process): stage times, px/s, peak RSS, normal error."""
+    from uvbrdf.common.metrics import angular_error
     from uvbrdf.svbrdf.pipeline import reconstruct
-    from uvbrdf.svbrdf.result import angular_error
 
     lib, stack, normals, t_sim = _cached_stack(size, photos)
     rss_in = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -491,7 +491,8 @@ def e2e_section(width: int, height: int, photos: int, rect: int, stages: list[st
     import shutil
 
     from uvbrdf.capture.simulator.ground_truth import GroundTruth
-    from uvbrdf.svbrdf.result import Reconstruction, angular_error
+    from uvbrdf.common.metrics import angular_error
+    from uvbrdf.svbrdf.result import Reconstruction
 
     cap, t_sim = cached_capture(width, height, photos, rect, workers=sim_workers)
     photo_mib = sum(f.stat().st_size for f in (cap / "photos").glob("*.png")) / 2**20

@@ -14,8 +14,9 @@ seed 0); the file records the choice and the split, so every table can be read o
 half alone. The stand-in for materials no dictionary saw (``unseen``): over the merl-nbrdf
 dictionary, the leave-one-cluster-out run (MERL's families held out whole,
 :func:`uvbrdf.sampling.transfer.leave_one_cluster_out`) beside its in-database run, both with
-the error per theta_d band, under the default parameters plus ``safe``'s chosen inside the
-dictionary (:func:`uvbrdf.sampling.transfer.choose_safe_candidate` on leave-one-cluster-out and
+the error and the recovered-to-true energy ratio per theta_d band, under the default
+parameters plus ``safe``'s chosen inside the dictionary
+(:func:`uvbrdf.sampling.transfer.choose_safe_candidate` on leave-one-cluster-out and
 in-database runs with draws of seed 1); the option :func:`uvbrdf.sampling.transfer.recommend_option`
 picks there, and that option from merl-nbrdf to the synthetic library. Times every
 stage (wall and CPU seconds) and, in the same run, two references: the scale benchmarks' fixed
@@ -129,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from uvbrdf.library.core import load_library
-    from uvbrdf.sampling.loo import leave_one_out, prepare
+    from uvbrdf.sampling.loo import leave_one_out
+    from uvbrdf.sampling.loo_errors import prepare
     from uvbrdf.sampling.transfer import (
         choice_split,
         choose_parameters,

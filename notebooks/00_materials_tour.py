@@ -37,8 +37,10 @@ import numpy as np
 from uvbrdf.brdf import coords
 from uvbrdf.brdf.render import render_sphere, sphere_normals
 from uvbrdf.common.colour import tonemap
-from uvbrdf.library.core import MERL_TRAITS, TRAITS, load_library
+from uvbrdf.library.core import load_library
 from uvbrdf.library.data import find_local_file
+from uvbrdf.library.synthetic import TRAITS
+from uvbrdf.library.tabulate import MERL_TRAITS
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from uvbrdf.brdf import models
 from uvbrdf.common.prose import say
-from uvbrdf.sampling import crb, identify
+from uvbrdf.sampling import crb, identify, identify_line, identify_slices
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 T0 = time.time()
@@ -135,8 +135,8 @@ rng = np.random.default_rng(2017)
 # ## 2. The straight line of Eq. (2), and exact recovery
 #
 # Slices of four Cook-Torrance materials (left) and the left-hand side of Eq. (2) against
-# $\tan^2\theta_h$ (right), with $\rho_d$ taken from the limit (`identify.floor_limit`) and the
-# straight line fitted by `identify.line_fit` (samples where the lobe is still above 5 % of the
+# $\tan^2\theta_h$ (right), with $\rho_d$ taken from the limit (`identify_line.floor_limit`) and the
+# straight line fitted by `identify_line.line_fit` (samples where the lobe is still above 5 % of the
 # value). The slopes are $-1/m^2$, the intercepts $\log(F_0/m^2)$.
 
 # %%
@@ -147,9 +147,9 @@ for (f0, m), col in zip([(0.9, 0.08), (0.5, 0.15), (0.5, 0.3), (0.1, 0.5)],
                         ["C0", "C1", "C2", "C3"], strict=True):
     ct = models.CookTorrance(rho_d=0.1, F0=f0, m=m)
     y = ct.univariate(th)[:, 0]
-    rd = identify.floor_limit("cook-torrance", th, y)
-    x, lhs = identify.linearize("cook-torrance", th, y, rd)
-    p = identify.line_fit("cook-torrance", th, y, rd)
+    rd = identify_line.floor_limit("cook-torrance", th, y)
+    x, lhs = identify_line.linearize("cook-torrance", th, y, rd)
+    p = identify_line.line_fit("cook-torrance", th, y, rd)
     line_errors.append(max(abs(p["F0"] / f0 - 1), abs(p["m"] / m - 1), abs(rd / 0.1 - 1)))
     ax[0].semilogy(np.degrees(th), y, color=col, label=f"$F_0$={f0}, m={m}")
     keep = np.isfinite(lhs) & (lhs > -30)
@@ -207,7 +207,7 @@ def draw(model, n):
 
 # %%
 exact = {}
-for model in identify.MODEL_NAMES:
+for model in identify_slices.MODEL_NAMES:
     for td_deg in (0.0, 5.0):
         td = np.radians(td_deg)
         p = draw(model, B)
@@ -398,7 +398,7 @@ for model, truth in OTHER.items():
         y = crb.simulate_univariate(truth, thr, sigma=0.02, rng=rng, channel=0)
         fit = identify.fit_batch(model, thr, y)
         e = {k: float(np.median(np.abs(fit.params[k] / np.asarray(getattr(truth, k)) - 1)))
-             for k in identify.PARAM_NAMES[model]}
+             for k in identify_slices.PARAM_NAMES[model]}
         others[(model, th_max)] = (e, float(np.mean(fit.identifiable)))
         print(f"{model:18s} theta_h <= {th_max:2.0f}: "
               + "  ".join(f"{k} {v:6.2%}" for k, v in e.items())
@@ -535,7 +535,7 @@ plt.tight_layout()
 # %%
 # the numbers of the summary, from this run
 print("max rel. error, noiseless (collocated / 5 deg offset): " + ", ".join(
-    f"{m} {exact[(m, 0.0)][0]:.0e}/{exact[(m, 5.0)][0]:.0e}" for m in identify.MODEL_NAMES))
+    f"{m} {exact[(m, 0.0)][0]:.0e}/{exact[(m, 5.0)][0]:.0e}" for m in identify_slices.MODEL_NAMES))
 print("CRB rel. std at K=20, 1%: " + "; ".join(
     f"{mat} {d}: F0 {crb_table[(mat, d, 'F0')]:.2%} m {crb_table[(mat, d, 'm')]:.2%}"
     for mat in CRB_MATS for d in DESIGNS))
@@ -573,7 +573,7 @@ say(f"""
       and with a 5° offset, the largest relative parameter error (collocated / offset;
       Cook-Torrance with Schlick's Fresnel) was """ + ", ".join(
     f"{sci(exact[(m, 0.0)][0])} / {sci(exact[(m, 5.0)][0])} ({PRETTY_MODEL[m]})"
-    for m in identify.MODEL_NAMES) + f""" — far below the required $10^{{-6}}$. The paper's
+    for m in identify_slices.MODEL_NAMES) + f""" — far below the required $10^{{-6}}$. The paper's
       two steps alone are exact to {sci(max(line_errors[:3]))} unless the lobe still reaches
       the extrapolation range ({sci(line_errors[3])} for $m = 0.5$).
     * **Noise** (Cook-Torrance, $N = 20$ random angles over $[0°, 85°]$, 1 % noise): median
@@ -613,7 +613,7 @@ say(f"""
 
 # %%
 # the chapter's claims, checked numerically
-assert len(identify.MODEL_NAMES) == 4
+assert len(identify_slices.MODEL_NAMES) == 4
 for (model, td_deg), (err, _) in exact.items():
     assert err < 1e-6, (model, td_deg, err)            # exact recovery, every model, B >= 100
 assert B >= 100

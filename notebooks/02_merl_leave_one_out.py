@@ -45,7 +45,7 @@ from uvbrdf.common.colour import tonemap  # noqa: E402
 from uvbrdf.library.core import load_library  # noqa: E402
 from uvbrdf.library.data import find_local_file  # noqa: E402
 from uvbrdf.sampling import analytic_fits as baselines  # noqa: E402
-from uvbrdf.sampling import loo, recover
+from uvbrdf.sampling import loo, loo_errors, loo_result, optimal_design, recover, samples
 from uvbrdf.sampling import operators as sampling
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
@@ -61,7 +61,7 @@ elif find_local_file("merl-nbrdf", "merl_nbrdf.zip") is not None:
 else:
     LIB, RES = "synthetic", "medium"
 lib = load_library(LIB, RES, progress=False)
-setup = loo.prepare(lib.table, lib.grid, lib.names)
+setup = loo_errors.prepare(lib.table, lib.grid, lib.names)
 MERL_LIKE = LIB in ("merl", "merl-nbrdf")
 print(f"library: {LIB}, {len(lib)} materials on grid {lib.grid.shape}; "
       f"{setup.rows.size} bins measured in every material")
@@ -108,8 +108,8 @@ fig, axes = plt.subplots(1, len(FIG3), figsize=(11, 2.2), sharey=True)
 for ax, meth in zip(axes, FIG3, strict=True):
     if meth == "optimal":
         atoms = np.delete(np.arange(len(lib)), m0)
-        S = sampling.optimal(lib.table, lib.grid, 20, rng=0, valid=valid, atoms=atoms,
-                             weights=setup.bin_weights("cosine"))
+        S = optimal_design.optimal(lib.table, lib.grid, 20, rng=0, valid=valid, atoms=atoms,
+                                   weights=setup.bin_weights("cosine"))
     else:
         S = sampling.sample(meth, lib.grid, 20, rng=0, valid=valid)
     sc = ax.scatter(np.degrees(S.theta_h), np.degrees(S.theta_d), s=10, c=np.degrees(S.phi_d),
@@ -200,7 +200,7 @@ if ngan_csv is not None and MERL_LIKE:
     for j, i in enumerate(idx_ngan):
         est = np.zeros((lib.grid.size, 3), np.float32)
         est[setup.rows] = one_ct(j)
-        ev.append(loo.relative_errors(setup, est, i))
+        ev.append(loo_errors.relative_errors(setup, est, i))
     NGAN = {"index": np.array(idx_ngan), "published": np.array(ev),
             "refit": np.stack([[res.per_material("cook-torrance", k)[i] for k in res.metrics]
                                for i in idx_ngan])}
@@ -228,14 +228,14 @@ ypos = np.arange(len(lib))
 fig, axes = plt.subplots(1, 2, figsize=(12, 17), sharey=True, layout="constrained")
 for ax, k in zip(axes, ("plain", "cosine"), strict=True):
     uni = res.per_material("univariate", k)[order]
-    ax.barh(ypos, uni, color=loo.STYLE["univariate"][0], height=0.7, alpha=0.55,
+    ax.barh(ypos, uni, color=loo_result.STYLE["univariate"][0], height=0.7, alpha=0.55,
             label="univariate sampling (20 samples, this work)")
     ax.plot(res.per_material("dictionary-floor", k)[order], ypos, "|", color="k", ms=7,
             label="dictionary floor (whole table)")
     for m, lab_, mk in SERIES:
         ax.plot(res.per_material(m, k)[order], ypos, mk, ms=3.5, mfc="none",
-                color=loo.STYLE[m][0], label=lab_)
-    ax.plot(ct_err[k][order], ypos, "*", ms=6, color=loo.STYLE["cook-torrance"][0],
+                color=loo_result.STYLE[m][0], label=lab_)
+    ax.plot(ct_err[k][order], ypos, "*", ms=6, color=loo_result.STYLE["cook-torrance"][0],
             label=ct_label)
     ax.axvline(1.0, color="0.4", lw=0.8, ls="--", label="predicting zero (error 1)")
     ax.set_xscale("log")
@@ -283,8 +283,8 @@ for k in ("plain", "cosine"):
 
 # %%
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-loo.figure_errors(res, "cosine", ax=axes[0])
-loo.figure_errors(res, "plain", ax=axes[1])
+loo_result.figure_errors(res, "cosine", ax=axes[0])
+loo_result.figure_errors(res, "plain", ax=axes[1])
 axes[1].get_legend().remove()
 plt.tight_layout()
 plt.show()
@@ -432,7 +432,7 @@ say(rf"""
 # %%
 show = [n for n in ("gold-metallic-paint", "red-plastic", "blue-fabric", "nickel",
                     "black-obsidian") if n in lib.names][:4] or list(lib.names[:4])
-ci, co = sampling.bin_cosines(lib.grid)
+ci, co = samples.bin_cosines(lib.grid)
 light_off = [np.sin(np.radians(60)), 0.0, np.cos(np.radians(60))]
 fig, axes = plt.subplots(len(show), 8, figsize=(10, 1.35 * len(show) + 0.4))
 for r_i, name in enumerate(show):
@@ -441,7 +441,7 @@ for r_i, name in enumerate(show):
     tabs = {"truth": lib.table[m]}
     for meth in ("univariate", "isotropic-grid"):
         S = sampling.sample(meth, lib.grid, 20, rng=1, valid=valid)
-        fit = recover.recover(S, sampling.measure(lib.table[m], S), lib.table, alpha=0.0,
+        fit = recover.recover(S, samples.measure(lib.table[m], S), lib.table, alpha=0.0,
                               space="log", allowed=allowed)
         tabs[meth] = recover.reconstruct(fit.coef, lib.table)
     ct = baselines.fit_cook_torrance(lib.table[m][None], lib.grid, weights=ci * co, valid=valid)
@@ -486,7 +486,7 @@ curve = {m: np.array([np.median(sweep[k].per_material(m, "cosine")) for k in BUD
 wins = np.array([sweep[k].win_rate("univariate", "bivariate") for k in BUDGETS])
 fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
 for m in SWEEP:
-    col, ls = loo.STYLE[m]
+    col, ls = loo_result.STYLE[m]
     axes[0].plot(BUDGETS, curve[m], marker="o", color=col, ls=ls, label=m)
 axes[0].axhline(med["dictionary-floor"]["cosine"], color="k", ls=":", label="dictionary floor")
 axes[0].axhline(limit, color="C3", ls=":", label="univariate limit (all 90 bins)")
@@ -543,7 +543,7 @@ ncurve = {m: np.array([np.median(noise[sig].per_material(m, "cosine")) for sig i
           for m in NOISY}
 fig, ax = plt.subplots(figsize=(5, 3))
 for m in NOISY:
-    col, ls = loo.STYLE[m]
+    col, ls = loo_result.STYLE[m]
     ax.plot(SIGMAS, ncurve[m], marker="o", color=col, ls=ls, label=m)
 ax.set_xlabel(r"relative noise $\sigma$")
 ax.set_ylabel("median cosine error")
@@ -618,9 +618,9 @@ tr = json.loads(TRANSFER_JSON.read_text())
 
 def _result(d, rows=None):
     idx = slice(None) if rows is None else np.asarray(rows)
-    return loo.LooResult(tuple(np.asarray(d["names"])[idx]), tuple(d["metrics"]),
-                         {k: np.asarray(v)[idx] for k, v in d["errors"].items()}, {},
-                         d["config"], d["timings"])
+    return loo_result.LooResult(tuple(np.asarray(d["names"])[idx]), tuple(d["metrics"]),
+                                {k: np.asarray(v)[idx] for k, v in d["errors"].items()}, {},
+                                d["config"], d["timings"])
 
 
 DIRS = list(tr["runs"])
@@ -738,7 +738,7 @@ else:
             name = XR[k].names[ti]
             truth = tlib.table[tlib.index(name)]
             S = sampling.univariate(lib.grid, 20, rng=np.random.default_rng(3), valid=valid)
-            yv = sampling.measure(truth, S)
+            yv = samples.measure(truth, S)
             ests = {p: recover.recover(S, yv, dlib.table, alpha=0.0, space="log", prior=p,
                                        params=pp) for p in STYLE}
             ests = {p: (r.table(dlib.table) if r.atoms is not None
@@ -830,10 +830,14 @@ for k in DIRS:
 # `safe` is a weighted mean of Eq. (3), `fit` and `robust`, each with its recovered
 # cosine-weighted energy capped at a gate times that of the least energetic of the three (a
 # recovery that explodes at grazing $\theta_d$, where no sample constrains it, is pulled back
-# to the most conservative member's energy). Eq. (3)'s share is set per recovery by its 5-fold
-# held-out error $h_0$ on its own samples against the fit's $h_f$: a weight $w$ when
-# $h_0 \le h_f$, a third up to a margin times $h_f$, none beyond (its share goes to the fit).
-# The gate, $w$ and the margin are chosen by a declared rule
+# to the most conservative member's energy). Each member's share is set per recovery by its
+# 5-fold held-out error $h_m$ on the recovery's own samples (the check `select` uses):
+# $w_m \propto \max(h_m, h_{\min})^{-\kappa}$, the forecast-combination weights of Stock and
+# Watson (2004), equal thirds at $\kappa = 0$ and Bates and Granger's (1969) inverse squared
+# errors at $\kappa = 1$ ($h_{\min}$: an RMS log residual of 1 %, below which a member fits its
+# samples). A recovery whose dictionary span predicts its held-out samples keeps most of
+# Eq. (3); one whose samples Eq. (3) does not fit moves to `fit` and `robust`. The gate and
+# $\kappa$ are chosen by a declared rule
 # (`transfer.choose_safe_candidate`: among the candidates with at most 0.5 % of
 # leave-one-cluster-out trials worse than zero, the lowest in-database median), on draws of
 # their own seed; the other parameters stay at their defaults.
@@ -849,6 +853,14 @@ UN_COLS = {f"in-db {UN_D}": UN_IN, f"leave-one-cluster-out {UN_D}": UN_LO,
 print(f"clusters: {len(set(UN_LO.config['clusters']))} ({UN_LO.config['clustering']}); safe's "
       f"parameters chosen on {UN['choice']['on']} (seed {UN['choice']['seed']}): "
       f"{UN['choice']['stages'][-1]['chosen']}")
+UN_ST = UN["choice"]["stages"][-1]
+UN_GATE = UN_ST["chosen"]["safe_gate"]
+print(f"choice draws, gate {UN_GATE}: " + "; ".join(
+    f"kappa {c['safe_power']:g}: leave-one-cluster-out {100 * f:.1f} % worse than zero, "
+    f"in-database median {i:.3f}" for c, f, i in zip(UN_ST["candidates"],
+                                                     UN_ST["worse_than_zero"],
+                                                     UN_ST["in_database"], strict=True)
+    if c["safe_gate"] == UN_GATE))
 print(UN_REC["line"])
 display(Markdown(transfer_table(UN_COLS, rows=[f"univariate+{p}" if p != "none" else
                                                "univariate" for p in UN_REC["scores"]]
@@ -906,21 +918,58 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# **Reading.** Holding out the family costs Eq. (3) what the cross-library runs cost it: its
-# median rises and many more trials become worse than predicting zero, while the analytic
-# fit, which does not use the dictionary, keeps its level exactly. The
-# recommended option comes from this run alone; the cells above give its median relative to
-# the in-database Eq. (3) and its share of failed trials, both in-database and out of family.
-# The bands say why: at $\theta_d < 40°$ every option is within a few hundredths, and most of
-# the squared error sits at $\theta_d \geq 60°$, where the samples say nothing. That is also
-# where holding out the family hurts Eq. (3) most (its bands at $\theta_d \geq 60°$ grow,
-# the others barely move): its out-of-family atoms extrapolate the grazing corner from other
-# families. Capping each member's energy at the consensus and averaging is what lowers those
-# bands, in-database and out of family. Putting the rise back into the
-# fit itself does not help on MERL: with the Schlick rise of the `fit` option ($\gamma > 0$)
-# the fitted lobe amplitude is a poor $F_0$ and the rise overshoots, and one per-$\theta_d$
-# gain learnt from the dictionary's fits in the other families cannot serve metals and
-# dielectrics at once (it trades the median for failed trials).
+# **What the recommended option gives up at home.** In-database, on the materials where it is
+# worse than Eq. (3) (mean over trials), the share of its excess squared error
+# $\sum_b (e_b^2 - e_{b,\mathrm{Eq.3}}^2)$ that lies in each band; and, per band, the median
+# over trials of the recovered energy over the material's, $\lVert W_b D\hat{\mathbf c}\rVert
+# / \lVert W_b \rho\rVert$ (`bands.band_energy_ratios`; below 1: the band is drawn too low),
+# for each member of the mean and for the mean itself:
+
+# %%
+un_e2 = {m: (np.asarray(UN_IN.config["theta_d_bands"]["errors"][m]) ** 2).mean(axis=1)
+         for m in ("univariate", UN_KEY)}
+un_worse = np.sqrt(un_e2[UN_KEY].sum(1)) > np.sqrt(un_e2["univariate"].sum(1))
+un_excess = (un_e2[UN_KEY] - un_e2["univariate"])[un_worse].sum(0)
+un_excess_share = un_excess / un_excess.sum()
+un_excess_hi = float(un_excess_share[np.asarray(UN_EDGES[:-1]) >= 60].sum())
+print(f"{UN_KEY} worse than Eq. (3) in-database on {un_worse.sum()} of {un_worse.size} "
+      "materials; share of the excess squared error per band: "
+      + ", ".join(f"{b}° {100 * x:.0f} %" for b, x in zip(UN_BANDS, un_excess_share,
+                                                        strict=True))
+      + f"; at theta_d >= 60°: {100 * un_excess_hi:.0f} %")
+UN_MEMBERS = [m for m in ("univariate", "univariate+fit", "univariate+robust", UN_KEY)
+              if m in UN_IN.config["theta_d_bands"]["energy_ratios"]]
+un_ratio = {m: np.nanmedian(np.asarray(UN_IN.config["theta_d_bands"]["energy_ratios"][m]),
+                            axis=(0, 1)) for m in UN_MEMBERS}
+display(Markdown("\n".join(
+    ["| in-database option | " + " | ".join(f"$\\theta_d$ {b}°" for b in UN_BANDS) + " |",
+     "|---" * (1 + len(UN_BANDS)) + "|"]
+    + [f"| {m} | " + " | ".join(f"{x:.2f}" for x in un_ratio[m]) + " |" for m in UN_MEMBERS])))
+
+# %% [markdown]
+# **Reading.** Holding out the family costs Eq. (3) what the cross-library runs cost it: its median
+# rises and many more trials become worse than predicting zero, while the analytic fit, which does
+# not use the dictionary, keeps its level exactly. The recommended option comes from this run alone;
+# the cells above give its median relative to the in-database Eq. (3) and its share of failed
+# trials, both in-database and out of family. The bands say why: at $\theta_d < 40°$ every option is
+# within a few hundredths, and most of the squared error sits at $\theta_d \geq 60°$, where the
+# samples say nothing. That is also where holding out the family hurts Eq. (3) most (its bands at
+# $\theta_d \geq 60°$ grow, the others barely move): its out-of-family atoms extrapolate the grazing
+# corner from other families. Capping each member's energy at the least energetic member's and
+# averaging is what lowers those bands, in-database and out of family. It is also where the option
+# loses against Eq. (3) at home (the cells above): in-database a material's near twins carry its
+# grazing rise, which the analytic members (`fit`, and `robust` whose weights charge grazing energy)
+# draw far too low (their energy ratios at $\theta_d \geq 60°$), so the mean and the cap pull the
+# rise down. The held-out weights recover part of it: where Eq. (3)'s span predicts the held-out
+# samples it keeps more of its share, and the larger gate this allows stays safe out of family (the
+# choice line of the cluster run above: at the chosen gate, equal thirds leave more trials worse
+# than zero). A cap per band does not help: in the grazing bands the least energetic member is an
+# analytic one, below the measured rise, so a per-band reference caps Eq. (3) hardest exactly where
+# its twins make it right. Putting the rise back into the fit itself does not help on MERL either:
+# with the Schlick rise of the `fit` option ($\gamma > 0$) the fitted lobe amplitude is a poor $F_0$
+# and the rise overshoots, and one per-$\theta_d$ gain learnt from the dictionary's fits in the
+# other families cannot serve metals and dielectrics at once (it trades the median for failed
+# trials).
 
 # %% [markdown]
 # ## 9. The claims, as measured
@@ -991,6 +1040,13 @@ claims[f"leave-one-cluster-out {UN_D}: {UN_KEY}, no trial worse than predicting 
     un_fail[(UN_C_LO, UN_KEY)] == 0.0)
 claims[f"in-database {UN_D}: {UN_KEY} within 10 % of Eq. (3)'s median"] = (
     un_med[(UN_C_IN, UN_KEY)] <= 1.1 * un_eq3)
+claims[f"in-database {UN_D}: most of {UN_KEY}'s excess over Eq. (3) at theta_d >= 60 deg"] = (
+    un_excess_hi > 0.5)
+UN_HI = np.asarray(UN_EDGES[:-1]) >= 60
+UN_LOW = f"in-database {UN_D}: fit and robust draw theta_d >= 60 deg too low, Eq. (3) does not"
+claims[UN_LOW] = (
+    all(un_ratio[m][UN_HI].max() < 0.7 for m in ("univariate+fit", "univariate+robust"))
+    and bool(np.all(np.abs(un_ratio["univariate"][UN_HI] - 1) < 0.25)))
 claims[f"leave-one-cluster-out {UN_D}: most of Eq. (3)'s squared error at theta_d >= 60 deg"] = (
     un_graze[(UN_C_LO, "univariate")] > 0.5)
 claims[f"leave-one-cluster-out {UN_D}: {UN_KEY} lowers Eq. (3)'s error at theta_d >= 60 deg"] = (
@@ -1093,6 +1149,9 @@ for _c in ("Eq. (3) degrades out of family", f"the recommended {UN_KEY} <= 1.3x 
            f"{UN_KEY} lowers Eq. (3)'s error at theta_d >= 60 deg"):
     assert claims[f"leave-one-cluster-out {UN_D}: {_c}"], _c
 assert UN_REC["worse_than_zero"] == un_fail[(UN_C_LO, UN_KEY)]
+assert claims[f"in-database {UN_D}: {UN_KEY} within 10 % of Eq. (3)'s median"]
+assert claims[f"in-database {UN_D}: most of {UN_KEY}'s excess over Eq. (3) at theta_d >= 60 deg"]
+assert claims[UN_LOW]
 
 # %% [markdown]
 # ## Summary: transfer in both directions

@@ -36,7 +36,6 @@
 
 # %%
 # %matplotlib inline
-import inspect
 import os
 import shutil
 import time
@@ -48,10 +47,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from uvbrdf.brdf.coords import dirs_to_half_diff
-from uvbrdf.capture.alignment import align, radiometry
+from uvbrdf.capture.alignment import align, detect, radiometry
+from uvbrdf.capture.alignment import pose as camera_pose
 from uvbrdf.capture.files import capture_io, exif
-from uvbrdf.capture.printed_target import target
-from uvbrdf.capture.simulator.simulate import GroundTruth, simulate_capture
+from uvbrdf.capture.printed_target import target, target_layout
+from uvbrdf.capture.simulator.ground_truth import GroundTruth
+from uvbrdf.capture.simulator.simulate import simulate_capture
 from uvbrdf.common import colour
 from uvbrdf.library.core import load_library
 
@@ -76,7 +77,7 @@ OUT.mkdir(parents=True)
 # printed below) that the simulator renders.
 
 # %%
-layout = target.default_layout("A4")
+layout = target_layout.default_layout("A4")
 paths = target.write_target(layout, OUT / "target.pdf", dpi=60)
 page = target.render_target(layout, dpi=60)
 fig, ax = plt.subplots(figsize=(3.4, 4.6))
@@ -129,8 +130,8 @@ print(f"{len(cap)} photos simulated in {sim_s:.0f} s; encoding {cap.encoding}, f
 # %% [markdown]
 # ## 3. Finding and identifying the boards
 #
-# `align.find_checkerboard` wraps OpenCV's sector-based detector (`findChessboardCornersSB`)
-# and refines the corners with `cornerSubPix` on a slightly blurred image. `align.detect_boards`
+# `detect.find_checkerboard` wraps OpenCV's sector-based detector (`findChessboardCornersSB`)
+# and refines the corners with `cornerSubPix` on a slightly blurred image. `detect.detect_boards`
 # searches each pattern, largest first (a small pattern also occurs *inside* a larger board),
 # keeps a detection only if its squares alternate and a white quiet zone surrounds it, masks it
 # and searches on; once one board is known, the others are first searched where it predicts
@@ -140,7 +141,7 @@ print(f"{len(cap)} photos simulated in {sim_s:.0f} s; encoding {cap.encoding}, f
 
 # %%
 photo = cap.read_photo(3)
-det = align.detect_boards(photo, layout)
+det = detect.detect_boards(photo, layout)
 fig, ax = plt.subplots(figsize=(4.6, 3.5))
 ax.imshow(colour.linear_to_srgb(photo / 0.6))
 for k, (bid, d) in enumerate(sorted(det.items())):
@@ -151,9 +152,9 @@ for k, (bid, d) in enumerate(sorted(det.items())):
 ax.set_title("photo 3: boards found, corner 0 circled")
 ax.set(xlabel="u (px)", ylabel="v (px)")
 plt.show()
-pose = align.estimate_pose(np.concatenate([d.object_points for d in det.values()]),
-                           np.concatenate([d.image_points for d in det.values()]),
-                           cap.camera.K, cap.camera.dist)
+pose = camera_pose.estimate_pose(np.concatenate([d.object_points for d in det.values()]),
+                                 np.concatenate([d.image_points for d in det.values()]),
+                                 cap.camera.K, cap.camera.dist)
 print(f"boards {sorted(det)}; {sum(len(d.image_points) for d in det.values())} corners; "
       f"PnP reprojection RMS {pose.rms:.3f} px")
 
@@ -192,7 +193,7 @@ axs[-1].plot([], [], "r-", lw=0.8, label="invalid pixels")
 axs[-1].legend(loc="lower right", fontsize=7)
 plt.show()
 print("invalid: saturated at >= "
-      f"{inspect.signature(align.align_capture).parameters['saturation'].default:g} of white")
+      f"{align.AlignOptions().saturation:g} of white")
 print(f"stack {stack.intensities.shape} ({stack.pixel_size * 1e3:g} mm/pixel) from "
       f"{len(cap)} photos in {align_s:.0f} s; kept {stack.n_photos}, dropped "
       f"{len(stack.meta['dropped'])}; valid {100 * stack.valid.mean():.1f} %")
@@ -250,7 +251,7 @@ print(f"PnP reprojection RMS: median {np.median(stack.meta['reprojection_rms_px'
 #
 # * OpenCV's 26 stereo calibration photos of a 9 x 6 board (640 x 480 grey, two cameras):
 #   detection recall, and the single-board homography residual before and after removing the
-#   lens distortion (self-calibrated per camera from its 13 views, `align.calibrate_from_views`,
+#   lens distortion (self-calibrated per camera from its 13 views, `pose.calibrate_from_views`,
 #   Zhang 2000);
 # * OpenCV's ChArUco photos (5 x 7 board, DICT_6X6_250) with their published intrinsics:
 #   marker decoding and pose; files of other dictionaries must decode to nothing, not crash;
@@ -269,17 +270,17 @@ else:
     j, i = np.mgrid[0:6, 0:9]
     obj = np.c_[np.stack([i.ravel(), j.ravel()], -1) * 0.025, np.zeros(54)]
     files = sorted((shared / "real_photos" / "checkerboards").glob("*.jpg"))
-    corners = {f.name: align.find_checkerboard(cv2.imread(str(f), 0), (9, 6)) for f in files}
+    corners = {f.name: detect.find_checkerboard(cv2.imread(str(f), 0), (9, 6)) for f in files}
     real["detected"] = sum(c is not None for c in corners.values())
     real["n_files"] = len(files)
     raw_rms, und_rms = [], []
     for side in ("left", "right"):
         cs = [c for n, c in corners.items() if n.startswith(side) and c is not None]
-        cam, calib_rms = align.calibrate_from_views([obj] * len(cs), cs, (640, 480))
+        cam, calib_rms = camera_pose.calibrate_from_views([obj] * len(cs), cs, (640, 480))
         for c in cs:
-            raw_rms.append(align.fit_homography(obj, c)[1])
+            raw_rms.append(camera_pose.fit_homography(obj, c)[1])
             u = cv2.undistortPoints(c.reshape(-1, 1, 2), cam.K, cam.dist, P=cam.K)
-            und_rms.append(align.fit_homography(obj, u.reshape(-1, 2))[1])
+            und_rms.append(camera_pose.fit_homography(obj, u.reshape(-1, 2))[1])
         print(f"{side}: calibration RMS {calib_rms:.3f} px, k1 = {cam.dist[0]:.3f}")
     real["raw_rms"], real["und_rms"] = np.array(raw_rms), np.array(und_rms)
     print(f"9x6 boards detected: {real['detected']} / {real['n_files']}; single-board "
@@ -296,11 +297,11 @@ if HAVE_SHARED:
                                    cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250))
     real["charuco"] = {}
     for f in sorted(ch.glob("*.*g")):
-        r = align.detect_charuco(cv2.imread(str(f)), board)
+        r = detect.detect_charuco(cv2.imread(str(f)), board)
         if r is None:
             real["charuco"][f.name] = None
             continue
-        p = align.estimate_pose(board.getChessboardCorners()[r[1]], r[0], Kc, dc)
+        p = camera_pose.estimate_pose(board.getChessboardCorners()[r[1]], r[0], Kc, dc)
         real["charuco"][f.name] = (len(r[1]), p.rms, float(np.linalg.norm(p.t)))
     for name, v in real["charuco"].items():
         print(f"  {name:26s}" + ("no markers decoded" if v is None else

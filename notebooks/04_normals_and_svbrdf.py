@@ -54,9 +54,11 @@ import numpy as np
 from IPython.display import Markdown, display
 
 from uvbrdf.apply.explore import pixel_observations
+from uvbrdf.capture.simulator.ground_truth import GroundTruth
 from uvbrdf.capture.simulator.scene import make_scene
-from uvbrdf.capture.simulator.simulate import GroundTruth, simulate_rectified_stack
+from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
+from uvbrdf.common.metrics import angular_error
 from uvbrdf.common.prose import say
 from uvbrdf.library.core import load_library
 from uvbrdf.svbrdf import ground_truth as gtm
@@ -66,7 +68,7 @@ from uvbrdf.svbrdf.evaluation import brdf_relative_error, degrade_srgb8, misregi
 from uvbrdf.svbrdf.ground_truth import truth_normals_at
 from uvbrdf.svbrdf.options import ReconstructOptions, paper_options
 from uvbrdf.svbrdf.pipeline import reconstruct
-from uvbrdf.svbrdf.result import angular_error, normal_key, normals_to_rgb, perturb_normals
+from uvbrdf.svbrdf.result import normal_key, normals_to_rgb, perturb_normals
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 T0 = time.time()
@@ -945,14 +947,20 @@ print(f"chapter 03's stack: {sub03.n_photos} photos, {sub03.shape[0]} x {sub03.s
 # per photo and a small translation per photo, each estimated against the photos a fit sees and
 # **kept only when leaving each photo out shows a significant gain** (two standard errors of the
 # paired per-fold gain, and at least 2 %). Every photo is then left out once, each level is
-# fitted to the others and re-renders it (relative RMSE after one global scale), and per segment
-# a level replaces the baseline only when it beats it by the same test and predicts better than
-# nothing; among those, the one-standard-error rule picks the simplest.
+# fitted to the others and re-renders it (relative RMSE after one global scale, with the
+# refinements as estimated without that photo). The tests are **gatekept**: first whether any
+# level beats the baseline on the whole sample; only when that is shown, each segment at the
+# full level again (a richer level only after the simpler one has shown its gain there). A
+# segment with a significant gain of its own uses that level; one without keeps the whole
+# sample's level where its own left-out photos re-render better with it, and the baseline
+# otherwise; a level that predicts no better than nothing is never chosen, and among the
+# admissible ones the one-standard-error rule picks the simplest.
 
 # %%
 from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
 from uvbrdf.common.metrics import heldout_scaled_error
-from uvbrdf.svbrdf.few_photo import LEVELS, MIN_OBSERVATIONS, fit_few_photo
+from uvbrdf.svbrdf.few_photo import fit_few_photo
+from uvbrdf.svbrdf.few_photo_levels import LEVELS, MIN_OBSERVATIONS
 from uvbrdf.svbrdf.selection import choose_nested
 
 t_fp = time.time()
@@ -1097,8 +1105,45 @@ print(f"256 x 256 x 9 photos with the refinements and the choice: {t256['seconds
       "CPU; benchmarks/run_fewphoto.py)")
 
 # %% [markdown]
-# No scene is broken, and the guards hold the grazing tile below its baseline. Where a region
-# cannot show a significant gain it keeps the baseline, so the model gives back part of what a
+# **How much is there to gain?** The suite judges a fit by a photo it did not see, re-rendered
+# at that photo's *recorded* camera and light. Scoring the *true* sample the same way
+# (`render_photo_truth`: the true maps with the simulator's vignetting, flash profile and
+# exposure, and nothing of its shift, noise or 8-bit coding) measures what a perfect material
+# estimate would reach: at the true pose; with the photo's own sub-pixel shift as well (only
+# noise and coding left); at the recorded camera with the true flash offset (what a fit that
+# learns the offset exactly re-renders); and that truth blurred by the expected misregistration,
+# the best per-pixel prediction of a photo whose shift is unknown. The *headroom* is one minus
+# the recorded-camera truth's error over the baseline's:
+
+# %%
+print(f"{'scene':14s} {'baseline':>9s} {'model':>7s} {'truth':>6s} {'+shift':>7s} "
+      f"{'recorded':>9s} {'blurred':>8s} {'headroom':>9s} {'gain':>6s}")
+for r in fp_rows:
+    print(f"{r['scene'] + '/' + r['realism']:14s} {r['loo_baseline']:9.3f} {r['loo_model']:7.3f} "
+          f"{r['oracle_true']:6.3f} {r['oracle_true_shifted']:7.3f} "
+          f"{r['oracle_recorded_offset']:9.3f} {r['oracle_recorded_offset_blurred']:8.3f} "
+          f"{100 * r['headroom']:8.0f}% {100 * r['loo_gain']:5.0f}%")
+fp_sum = fp_bench["summary_all"]
+print(f"mean headroom {100 * fp_sum['mean_headroom']:.0f} % "
+      f"({100 * fp_sum['mean_headroom_blurred']:.0f} % blurred), the model's mean gain "
+      f"{100 * fp_sum['mean_loo_gain']:.0f} %")
+
+# %% [markdown]
+# The true sample re-renders its own photos at the true pose only as well as the held-out
+# photo's 0.5-1 px misregistration allows; with that shift applied, what is left is noise and
+# coding (the `+shift` column). Where the poses are recorded exactly (the ideal rows) the model
+# takes most of the card's headroom but little of the lid's and the tile's: what is missing
+# there is the estimate's, the tilted flanks and bevels that flat or strongly shrunk normals do
+# not follow. Where the poses are recorded with millimetre to centimetre errors the headroom
+# shrinks with them: a glossy tile's highlights move with the pose, so even its true sample
+# gains almost nothing, and on the close grazing capture the true sample re-renders the
+# held-out photos *worse* than the blurry baseline (negative headroom): there the baseline is
+# the right answer, and no material estimate could show a gain.
+#
+# %% [markdown]
+# No scene is broken, and the guards hold the grazing tile below its baseline. Where the whole
+# sample cannot show a significant gain every segment keeps the baseline, and a segment that
+# re-renders worse with the sample's level keeps it too, so the model gives back part of what a
 # permissive rule wins on the ideal scenes; the rows above the baseline on their mean are
 # listed under the table (a region whose per-pixel normals won inside the fit's own folds can
 # still lose on a photo none of its folds saw).
@@ -1136,6 +1181,18 @@ assert not any(r["broken_model"] for r in fp_rows), fp_rows
 assert all(r["loo_model"] < 0.95 for r in fp_rows)
 gz_row = [r for r in fp_rows if r["scene"] == "grazing"][0]
 assert gz_row["loo_model"] < gz_row["loo_baseline"], gz_row
+# the headroom: a perfect estimate at the recorded camera re-renders the grazing tile worse than
+# the baseline; noise and coding alone leave little; no ideal row beats its true sample
+assert gz_row["headroom"] < 0 and gz_row["oracle_recorded_offset"] > gz_row["loo_baseline"]
+assert all(r["oracle_true_shifted"] < 0.05 for r in fp_rows)
+assert all(r["loo_model"] > r["oracle_true_shifted"] for r in fp_rows)
+assert all(r["loo_model"] >= r["oracle_recorded_offset_blurred"] for r in fp_rows
+           if r["realism"] == "ideal"), [(r["scene"], r["loo_model"]) for r in fp_rows]
+fp_ideal = {r["scene"]: r for r in fp_bench["rows"]}
+assert fp_ideal["card"]["loo_gain"] > 0.75 * fp_ideal["card"]["headroom"], fp_ideal["card"]
+assert all(fp_ideal[k]["loo_gain"] < 0.6 * fp_ideal[k]["headroom"] for k in ("lid", "tile"))
+tile_real = [r for r in fp_rows if r["scene"] == "tile" and r["realism"] == "real"][0]
+assert tile_real["headroom"] < 0.05 < tile_real["headroom_true"], tile_real
 # the guards: under-observed pixels are many on the grazing tile, and warned about; the maps
 # stay within the capture's bounds; the rule never picks a level that predicts nothing
 assert under_gz.mean() > 0.05 and any("fewer than" in str(w.message) for w in caught_gz)

@@ -51,12 +51,12 @@ from uvbrdf.capture.image_formation import difference_angle  # noqa: E402
 from uvbrdf.capture.simulator.scene import make_scene  # noqa: E402
 from uvbrdf.capture.simulator.simulate import simulate_rectified_stack  # noqa: E402
 from uvbrdf.common.colour import linear_to_srgb8, percentile_exposure  # noqa: E402
+from uvbrdf.common.metrics import angular_error, relative_rmse  # noqa: E402
 from uvbrdf.common.prose import say  # noqa: E402
-from uvbrdf.library.core import TRAITS, load_library  # noqa: E402
+from uvbrdf.library.core import load_library  # noqa: E402
+from uvbrdf.library.synthetic import TRAITS  # noqa: E402
 from uvbrdf.surface import mesh as export
-from uvbrdf.svbrdf.evaluation import relative_rmse  # noqa: E402
 from uvbrdf.svbrdf.pipeline import reconstruct  # noqa: E402
-from uvbrdf.svbrdf.result import angular_error  # noqa: E402
 
 plt.rcParams.update({"figure.dpi": 80, "font.size": 9})
 warnings.filterwarnings("ignore", message="IProgress not found")  # tqdm without ipywidgets

@@ -49,8 +49,9 @@ from uvbrdf.apply import explore
 from uvbrdf.apply.relight import relight
 from uvbrdf.capture.alignment.align import align_capture
 from uvbrdf.capture.files.capture_io import read_capture
+from uvbrdf.capture.simulator.ground_truth import GroundTruth
 from uvbrdf.capture.simulator.scene import make_scene
-from uvbrdf.capture.simulator.simulate import GroundTruth, simulate_capture
+from uvbrdf.capture.simulator.simulate import simulate_capture
 from uvbrdf.common.colour import linear_to_srgb8
 from uvbrdf.common.metrics import angular_error
 from uvbrdf.common.prose import say
@@ -305,10 +306,12 @@ from uvbrdf.capture.files.materialgan import import_materialgan  # noqa: E402
 from uvbrdf.capture.image_formation import saturated_mask  # noqa: E402
 from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene  # noqa: E402
 from uvbrdf.capture.stack import crop_stack, photo_subset  # noqa: E402
+from uvbrdf.common.metrics import heldout_scaled_error  # noqa: E402
 from uvbrdf.library.data import find_local_file  # noqa: E402
 from uvbrdf.svbrdf.baseline import fit_baseline  # noqa: E402
 from uvbrdf.svbrdf.evaluation import render_photos  # noqa: E402
-from uvbrdf.svbrdf.few_photo import LEVELS, fit_few_photo, heldout_scaled_error  # noqa: E402
+from uvbrdf.svbrdf.few_photo import fit_few_photo  # noqa: E402
+from uvbrdf.svbrdf.few_photo_levels import LEVELS  # noqa: E402
 
 found = find_local_file("materialgan-cards-blue", "camera_pos.txt")
 REAL = found is not None and all((found.parent / f"{i:02d}.png").is_file() for i in range(9))

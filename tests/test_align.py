@@ -11,23 +11,21 @@ import cv2
 import numpy as np
 import pytest
 
-from uvbrdf.capture.alignment.align import (
+from uvbrdf.capture.alignment.align import AlignOptions, align_capture, alignment_errors
+from uvbrdf.capture.alignment.detect import detect_boards, detect_charuco, find_checkerboard
+from uvbrdf.capture.alignment.pose import (
     Pose,
-    align_capture,
-    alignment_errors,
+    apply_homography,
     calibrate_from_views,
-    detect_boards,
-    detect_charuco,
     estimate_pose,
-    find_checkerboard,
     fit_homography,
     pose_errors,
     project_points,
 )
-from uvbrdf.capture.alignment.pose import apply_homography
 from uvbrdf.capture.files.capture_io import CameraModel, read_capture, write_capture
 from uvbrdf.capture.files.photo_io import read_photo
-from uvbrdf.capture.printed_target.target import albedo_at, default_layout
+from uvbrdf.capture.printed_target.target_layout import default_layout
+from uvbrdf.capture.printed_target.target_pattern import albedo_at
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.cli.main import main as cli_main
 from uvbrdf.errors import UvbrdfError
@@ -238,7 +236,7 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, AlignedSt
 
 
 def test_alignment_against_ground_truth(simulated) -> None:
-    from uvbrdf.capture.simulator.simulate import GroundTruth
+    from uvbrdf.capture.simulator.ground_truth import GroundTruth
 
     d, st = simulated
     gt = GroundTruth.load(d / "gt.npz")
@@ -278,7 +276,7 @@ def test_alignment_against_ground_truth(simulated) -> None:
 def test_rectified_photo_matches_a_direct_render(simulated) -> None:
     """Rectified intensities of the paper margin follow the irradiance model of the stack."""
     d, st = simulated
-    from uvbrdf.capture.alignment.align import rectification_grid, rectify_photo
+    from uvbrdf.capture.alignment.rectify import rectification_grid, rectify_photo
 
     cap = read_capture(d)
     lay = cap.target
@@ -408,9 +406,15 @@ def test_self_calibration_without_camera(simulated, tmp_path: Path) -> None:
     assert np.max(np.linalg.norm(st.camera_positions - ref.camera_positions, axis=1)) < 0.003
     assert isinstance(CameraModel.from_json(cam), CameraModel)
     with pytest.raises(UvbrdfError, match="no 35 mm-equivalent focal length"):
-        align_capture(d, progress=False, verbose=False, intrinsics="exif")
+        align_capture(d, options=AlignOptions(intrinsics="exif"), progress=False, verbose=False)
     with pytest.raises(UvbrdfError, match="no 'camera' field"):
-        align_capture(d, progress=False, verbose=False, intrinsics="capture")
+        align_capture(d, options=AlignOptions(intrinsics="capture"), progress=False,
+                      verbose=False)
+    with pytest.warns(DeprecationWarning, match=r"pass intrinsics as AlignOptions\(\.\.\.\)"), \
+            pytest.raises(UvbrdfError, match="no 'camera' field"):
+        align_capture(d, progress=False, verbose=False, intrinsics="capture")  # former keyword
+    with pytest.raises(TypeError, match="unexpected keyword argument 'intrinsic'"):
+        align_capture(d, progress=False, verbose=False, intrinsic="capture")
 
 
 def test_intrinsics_from_exif_of_jpeg_photos(tmp_path: Path) -> None:

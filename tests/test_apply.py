@@ -18,7 +18,8 @@ from uvbrdf.brdf.tabulated import TabulatedBRDF
 from uvbrdf.capture.simulator.scene import make_scene, normals_from_height
 from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import TRAITS, load_library
+from uvbrdf.library.core import load_library
+from uvbrdf.library.synthetic import TRAITS
 from uvbrdf.surface import mesh as export
 from uvbrdf.svbrdf.result import Reconstruction
 

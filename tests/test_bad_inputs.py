@@ -74,7 +74,7 @@ def _write_capture(d: Path, n: int, kind: str = "rectified", grey: bool = False,
     rng = np.random.default_rng(0)
     if kind == "photos":
         imgs = [np.full((48, 64, 3), 0.3, np.float32) for _ in range(n)]
-        from uvbrdf.capture.printed_target.target import default_layout
+        from uvbrdf.capture.printed_target.target_layout import default_layout
 
         return write_capture(d, imgs, target=default_layout("A4"))
     imgs = [rng.uniform(0.05, 0.5, (8, 8, 3)).astype(np.float32) for _ in range(n)]
@@ -824,7 +824,7 @@ def _zip_without_h5(w: Path) -> Path:
 def _call(name: str, w: Path) -> Any:
     from uvbrdf.brdf.merl import read_merl
     from uvbrdf.brdf.nbrdf import read_nbrdf_zip
-    from uvbrdf.capture.printed_target.target import TargetLayout
+    from uvbrdf.capture.printed_target.target_layout import TargetLayout
     from uvbrdf.capture.stack import AlignedStack
     from uvbrdf.common.npzio import load_npz
     from uvbrdf.sampling.identify import fit_univariate
@@ -935,11 +935,10 @@ NOT_WRITERS = {"fetch": "downloads a dataset into the data folder, checked by it
 
 
 def _materialgan(d: Path) -> Path:
-    import cv2
+    from uvbrdf.capture.files.photo_io import write_grey_photos
 
     _mkdir(d)
-    for i in range(3):
-        cv2.imwrite(str(d / f"{i:02d}.png"), np.full((16, 16, 3), 100, np.uint8))
+    write_grey_photos(d, 3, (16, 16), 100)
     (d / "camera_pos.txt").write_text("0,0,30\n3,0,30\n0,3,30\n")
     (d / "image_size.txt").write_text("12.0\n")
     return d
@@ -1107,7 +1106,7 @@ def test_run_stops_early_when_the_first_photos_show_no_board(tmp_path: Path,
                                                              capsys: pytest.CaptureFixture[str]
                                                              ) -> None:
     from uvbrdf.capture.files.capture_io import write_capture
-    from uvbrdf.capture.printed_target.target import default_layout
+    from uvbrdf.capture.printed_target.target_layout import default_layout
 
     imgs = [np.full((240, 320, 3), 0.002, np.float32) for _ in range(8)]   # a dark room
     cap = write_capture(tmp_path / "cap", imgs, target=default_layout("A4"))

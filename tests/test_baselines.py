@@ -18,7 +18,7 @@ from uvbrdf.sampling.analytic_fits import (
     cook_torrance_lobe,
     fit_cook_torrance,
 )
-from uvbrdf.sampling.operators import bin_cosines, valid_bins
+from uvbrdf.sampling.samples import bin_cosines, valid_bins
 
 G = Grid(30, 15, 15)
 

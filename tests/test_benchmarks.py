@@ -18,7 +18,7 @@ from uvbrdf.brdf.models import CookTorrance, Lambert
 from uvbrdf.capture.simulator.scene import make_scene
 from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import capture_theta_d_max
-from uvbrdf.library.core import Library
+from uvbrdf.library.dictionary import Library
 from uvbrdf.svbrdf.cross_validation import (
     _fit_per_fold,
     _fit_stacked,
@@ -135,7 +135,71 @@ def test_quick_run(name, tmp_path):
         pytest.skip(f"{name} reads the MERL Neural-BRDF networks ($UVBRDF_DATA_DIR unset)")
     _quick(name, tmp_path)
     assert sorted(p.stem for p in tmp_path.glob("*.json")) == [name]
-    assert json.loads((tmp_path / f"{name}.json").read_text())
+    res = json.loads((tmp_path / f"{name}.json").read_text())
+    assert res
+    if name == "few_photo":
+        _check_few_photo_oracle(res)
+
+
+#: the few-photo benchmark's oracle columns (per row) and their summary means
+ORACLE_KEYS = ("oracle_true", "oracle_recorded", "oracle_recorded_offset", "oracle_true_shifted",
+               "oracle_recorded_offset_blurred", "headroom", "headroom_recorded", "headroom_true",
+               "headroom_blurred")
+
+
+def _check_few_photo_oracle(res: dict) -> None:
+    rows = res["rows"] + res["rows_real"]
+    for r in rows:
+        assert all(np.isfinite(r[k]) for k in ORACLE_KEYS)
+        # (from the unrounded oracle: the 4-decimal rounding over a baseline of ~0.1)
+        assert r["headroom"] == pytest.approx(1 - r["oracle_recorded_offset"] / r["loo_baseline"],
+                                              abs=1e-3)
+        assert all(len(v) == r["folds"] for v in r["oracle_per_fold"].values())
+        assert 0 < r["oracle_true"] < 1 and 0 < r["oracle_recorded"] < 1
+        # the photo's own shift leaves only noise and coding
+        assert r["oracle_true_shifted"] < min(0.05, r["oracle_true"])
+    assert any(r["oracle_recorded"] > r["oracle_true"] for r in res["rows_real"])
+    sm = res["summary_all"]
+    assert sm["target_gain"] == 0.30 and "mean_loo_gain" in sm
+    assert sm["mean_headroom"] == pytest.approx(np.mean([r["headroom"] for r in rows]),
+                                                abs=2e-4)
+
+
+def _few_photo(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(BENCH / "few_photo.py"), *args],
+                          capture_output=True, text=True, cwd=BENCH.parent)
+
+
+def test_few_photo_oracle_only_adds_the_columns_without_refitting(tmp_path):
+    out = tmp_path / "few_photo.json"
+    r = _few_photo("--quick", "--rows", "card/real", "lid/ideal", "--out", str(out))
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    full = json.loads(out.read_text())
+    _check_few_photo_oracle(full)
+    # strip the oracle columns and add them back from the scenes alone: the same numbers
+    bare = json.loads(out.read_text())
+    for row in bare["rows"] + bare["rows_real"]:
+        for k in (*ORACLE_KEYS, "oracle_per_fold", "seed"):
+            del row[k]
+    for key in ("summary_ideal", "summary_real", "summary_all"):
+        bare[key] = {k: v for k, v in bare[key].items()
+                     if not (k.startswith("mean_oracle") or k.startswith("mean_headroom")
+                             or k.startswith("target"))}
+    out.write_text(json.dumps(bare))
+    r = _few_photo("--quick", "--oracle-only", "--out", str(out))
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    back = json.loads(out.read_text())
+    for row in full["rows"] + full["rows_real"]:
+        del row["seed"]
+    assert back == full
+    # a file of another resolution or seed is refused in one line, and left as it was
+    text = out.read_text()
+    for args, says in ((("--resolution", "24"), "was run at 16 px, not 24 px"),
+                       (("--quick", "--seed", "3"), "does not match the scene at seed 3")):
+        r = _few_photo("--oracle-only", *args, "--out", str(out))
+        assert r.returncode == 2 and says in r.stderr and len(r.stderr.splitlines()) == 1
+        assert out.read_text() == text
+    assert "Traceback" not in r.stderr
 
 
 @pytest.mark.parametrize("section", SCALE_SECTIONS)

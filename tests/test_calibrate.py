@@ -58,7 +58,7 @@ def test_checkerboard_left_camera(shared_dir: Path, tmp_path: Path) -> None:
     assert abs(a.camera.K[0, 0] - K[0, 0]) < 0.01 * K[0, 0]
     # undistorting with the result straightens the board's rows (they are straight lines)
     img = cv2.imread(str(left[0]), cv2.IMREAD_GRAYSCALE)
-    from uvbrdf.capture.alignment.align import find_checkerboard
+    from uvbrdf.capture.alignment.detect import find_checkerboard
 
     c = find_checkerboard(img, (9, 6)).reshape(-1, 1, 2)
     und = cv2.undistortPoints(c, K, cal.camera.dist, P=K).reshape(6, 9, 2)

@@ -14,7 +14,7 @@ import uvbrdf.capture.files.photo_io as photo_io
 from uvbrdf.capture.files.capture_io import CameraModel, read_capture, write_capture
 from uvbrdf.capture.files.exif import intrinsics_from_exif, parse_exif_jpeg, read_exif
 from uvbrdf.capture.files.photo_io import read_photo, write_photo
-from uvbrdf.capture.printed_target.target import default_layout
+from uvbrdf.capture.printed_target.target_layout import default_layout
 from uvbrdf.common.colour import linear_to_srgb, srgb_to_linear
 from uvbrdf.errors import UvbrdfError
 

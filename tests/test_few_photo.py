@@ -15,16 +15,11 @@ from uvbrdf.capture.simulator.fewphoto_scenes import (
     render_truth,
 )
 from uvbrdf.capture.stack import AlignedStack
-from uvbrdf.common.metrics import relative_rmse
+from uvbrdf.common.metrics import heldout_scaled_error, relative_rmse
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.baseline import fit_baseline
-from uvbrdf.svbrdf.few_photo import (
-    LEVELS,
-    FewPhotoModel,
-    fit_few_photo,
-    fit_level,
-    heldout_scaled_error,
-)
+from uvbrdf.svbrdf.few_photo import FewPhotoModel, fit_few_photo, fit_level
+from uvbrdf.svbrdf.few_photo_levels import LEVELS
 from uvbrdf.svbrdf.selection import one_standard_error
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -176,7 +171,7 @@ def test_cli_reconstruct_model_auto(tmp_path: Path, capsys) -> None:
 
 def test_ggx_lobe_is_a_normalised_distribution_with_heavier_tails() -> None:
     from uvbrdf.svbrdf.baseline import beckmann_lobe
-    from uvbrdf.svbrdf.few_photo import ggx_lobe
+    from uvbrdf.svbrdf.few_photo_data import ggx_lobe
 
     th = np.linspace(0, np.pi / 2, 200_001)
     for a in (0.05, 0.3):
@@ -274,7 +269,8 @@ def photo_subset_many(st: AlignedStack) -> AlignedStack:
 
 def test_n_valid_counts_valid_photos_and_survives_save(tmp_path):
     from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
-    from uvbrdf.svbrdf.few_photo import MIN_OBSERVATIONS, FewPhotoModel, fit_level
+    from uvbrdf.svbrdf.few_photo import FewPhotoModel, fit_level
+    from uvbrdf.svbrdf.few_photo_levels import MIN_OBSERVATIONS
     st, _ = fewphoto_scene("tile", resolution=12, seed=0)
     st.valid[:, :3, :3] = False                 # a corner no photo sees validly
     st.valid[0, :3, :3] = True                  # ... but one
@@ -289,3 +285,18 @@ def test_n_valid_counts_valid_photos_and_survives_save(tmp_path):
     assert summary["bbox"][0] == 0 and summary["bbox"][2] == 0
     back = FewPhotoModel.load(m.save(tmp_path / "m.npz"))
     assert np.array_equal(back.n_valid, m.n_valid)
+
+
+def test_segments_keep_the_thin_ink_lines_of_the_card() -> None:
+    """The segmentation smooths the colour features (determined by every photo) only at the
+    misregistration's scale: the card's 2-px ink lines at 32 px keep their extent, so that the
+    segments agree with the true materials (the majority material of each segment)."""
+    purity = []
+    for seed in (0, 1, 2):
+        st, gt = fewphoto_scene("card", resolution=32, seed=seed)
+        lab = fit_level(st, "segments").labels.ravel()
+        ink = gt.labels.ravel() > 0
+        major = np.array([ink[lab == j].mean() > 0.5 if np.any(lab == j) else False
+                          for j in range(int(lab.max()) + 1)])
+        purity.append(np.mean(major[lab] == ink))
+    assert np.mean(purity) > 0.74          # colour smoothed as the lobe features: about 0.71

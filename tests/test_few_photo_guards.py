@@ -12,9 +12,10 @@ from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
 from uvbrdf.capture.stack import AlignedStack, photo_subset
 from uvbrdf.common.metrics import heldout_scaled_error
 from uvbrdf.svbrdf.baseline import fit_baseline
-from uvbrdf.svbrdf.few_photo import LEVELS, fit_few_photo, fit_level
+from uvbrdf.svbrdf.few_photo import fit_few_photo, fit_level
 from uvbrdf.svbrdf.few_photo_data import photo_data
 from uvbrdf.svbrdf.few_photo_levels import (
+    LEVELS,
     M_GRID,
     FitOptions,
     fit_levels,
@@ -51,6 +52,10 @@ def test_a_pixel_seen_once_takes_its_segments_values_and_albedo_is_bounded() -> 
         m = fit_level(s, level)
         assert m.under_observed is not None and m.under_observed[:4, :4].all()
         ok = ~m.under_observed
+        assert m.albedo.max() < 10 * np.quantile(m.albedo[ok], 0.99), level
+        if level == "baseline":      # keeps its own albedo, bounded (as fit_baseline, capped)
+            assert np.all(m.albedo[:4, :4] > np.quantile(m.albedo[ok], 0.99))
+            continue
         lab = m.labels[:4, :4]
         for j in np.unique(lab):
             seg = ok & (m.labels == j)

@@ -8,10 +8,15 @@ import pytest
 from uvbrdf.capture.image_formation import flash_falloff
 from uvbrdf.capture.simulator.fewphoto_scenes import (
     ALL_SCENES,
+    PHOTO_POSES,
     SCENES,
     _camera_frames,
+    expected_shift_kernel,
     fewphoto_scene,
+    lens_vignetting,
+    render_photo_truth,
     render_truth,
+    shift_image,
     under_observed_fraction,
 )
 from uvbrdf.common.metrics import relative_rmse
@@ -139,3 +144,101 @@ def test_bad_realism_is_one_clear_error() -> None:
         fewphoto_scene("card", realism="noisy", resolution=12)
     with pytest.raises(UvbrdfError, match="name must be one of"):
         fewphoto_scene("marble", realism="real", resolution=12)
+
+
+def _coding_bound(lin: np.ndarray) -> np.ndarray:
+    """Half an 8-bit gamma-2.2 code at ``lin`` (linear) plus 5 sigma of the read noise."""
+    return 0.5 * 2.2 * np.clip(lin, 0, 1) ** (1.2 / 2.2) / 255 + 5 / (4 * 255)
+
+
+@pytest.mark.parametrize("name", ["card", "tile"])
+def test_render_photo_truth_is_the_photo_at_the_true_pose(name: str) -> None:
+    # no shift, no photon noise: what is left is the read noise and the 8-bit coding
+    st, gt = fewphoto_scene(name, resolution=12, seed=1, misregistration_px=(0.0, 0.0),
+                            noise=0.0)
+    assert 0 < st.valid.mean() < 1
+    for q in range(st.n_photos):
+        img = render_photo_truth(gt, st, q)
+        assert img.dtype == np.float32 and img.shape == (12, 12, 3)
+        v = st.valid[q]
+        assert np.all(np.abs(img - st.intensities[q])[v] <= _coding_bound(img[v]))
+        # clipped pixels are where the truth reaches the white level
+        clipped = ~v & np.any(st.intensities[q] >= 0.98, -1)
+        assert np.all(img[clipped].max(axis=-1) > 0.99)
+    # without the vignetting the same bound fails, and the error grows several-fold
+    q = 0
+    img, v = render_photo_truth(gt, st, q), st.valid[q]
+    bare = render_truth(gt, gt.camera_positions[q], gt.light_positions[q]) * gt.gain
+    assert np.any(np.abs(bare - st.intensities[q])[v] > _coding_bound(bare[v]))
+    assert relative_rmse(bare, st.intensities[q], v) > 3 * relative_rmse(img, st.intensities[q], v)
+
+
+def test_render_photo_truth_with_the_photos_shift_is_the_photo() -> None:
+    st, gt = fewphoto_scene("card", resolution=12, seed=1, noise=0.0)
+    for q in range(st.n_photos):
+        img, v = render_photo_truth(gt, st, q, shift="photo"), st.valid[q]
+        assert np.all(np.abs(img - st.intensities[q])[v] <= _coding_bound(img[v]))
+    # unshifted, the misregistration is most of the error
+    sharp = render_photo_truth(gt, st, 0)
+    assert relative_rmse(sharp, st.intensities[0], st.valid[0]) > 3 * relative_rmse(
+        render_photo_truth(gt, st, 0, shift="photo"), st.intensities[0], st.valid[0])
+
+
+def test_expected_shift_is_the_mean_over_the_simulators_shifts() -> None:
+    st, gt = fewphoto_scene("tile", resolution=12, seed=0)
+    assert st.meta["misregistration_px"] == [0.5, 1.0]
+    sharp = render_photo_truth(gt, st, 2)
+    rng = np.random.default_rng(7)
+    r, a = rng.uniform(0.5, 1.0, 2000), rng.uniform(0, 2 * np.pi, 2000)
+    mc = np.mean([shift_image(sharp, [ri * np.sin(ai), ri * np.cos(ai)])
+                  for ri, ai in zip(r, a, strict=True)], axis=0)
+    expected = render_photo_truth(gt, st, 2, shift="expected")
+    assert relative_rmse(expected, mc) < 0.01 < relative_rmse(sharp, mc)
+    k = expected_shift_kernel((0.0, 0.0))
+    np.testing.assert_allclose(k, np.pad([[1.0]], 1))                   # no shift: identity
+    with pytest.raises(UvbrdfError, match="radius_px"):
+        expected_shift_kernel((0.5, 1.5))
+
+
+def test_render_photo_truth_recorded_poses_differ_for_real_captures() -> None:
+    st, gt = fewphoto_scene("lid", realism="real", resolution=12, seed=2)
+    for q in (0, 5):
+        true, rec, off = (render_photo_truth(gt, st, q, p) for p in PHOTO_POSES)
+        assert relative_rmse(rec, true) > 0.03 and relative_rmse(off, true) > 1e-3
+        assert relative_rmse(off, true) < relative_rmse(rec, true)
+    # with exact poses the true flash offset in the recorded camera's frame is the truth
+    st, gt = fewphoto_scene("lid", realism="real", resolution=12, seed=2, pose_error_m=(0, 0))
+    true, rec, off = (render_photo_truth(gt, st, 3, p) for p in PHOTO_POSES)
+    np.testing.assert_allclose(off, true, rtol=1e-5, atol=1e-7)
+    assert relative_rmse(rec, true) > 0.01
+    # ideal captures record what they were taken with: the three agree
+    st, gt = fewphoto_scene("lid", resolution=12, seed=2)
+    imgs = [render_photo_truth(gt, st, 3, p) for p in PHOTO_POSES]
+    np.testing.assert_allclose(imgs[1], imgs[0], rtol=1e-6)
+    np.testing.assert_allclose(imgs[2], imgs[0], rtol=1e-6)
+
+
+def test_lens_vignetting_is_the_simulators() -> None:
+    kw = {"resolution": 12, "seed": 0, "misregistration_px": (0.0, 0.0), "noise": 0.0,
+          "clip_fraction": 0.0}
+    st4, gt4 = fewphoto_scene("card", vignetting=4.0, **kw)
+    st0, gt0 = fewphoto_scene("card", vignetting=0.0, **kw)
+    assert st4.meta["vignetting"] == 4.0
+    v = lens_vignetting(gt4.world_points, gt4.camera_positions[2], 4.0)
+    assert v.shape == (12, 12, 1) and v.min() < 0.9 and v.max() <= 1
+    lin4 = render_photo_truth(gt4, st4, 2) / gt4.gain
+    lin0 = render_photo_truth(gt0, st0, 2) / gt0.gain
+    np.testing.assert_allclose(lin4, lin0 * v, rtol=1e-5)
+
+
+def test_render_photo_truth_bad_input_is_one_clear_error() -> None:
+    st, gt = fewphoto_scene("card", resolution=8, seed=0)
+    with pytest.raises(UvbrdfError, match="pose must be one of"):
+        render_photo_truth(gt, st, 0, "guessed")
+    with pytest.raises(UvbrdfError, match="photo 9 of a stack of 9"):
+        render_photo_truth(gt, st, 9)
+    with pytest.raises(UvbrdfError, match="shift must be one of"):
+        render_photo_truth(gt, st, 0, shift="random")
+    st.meta = {k: v for k, v in st.meta.items() if k != "shifts_px"}
+    with pytest.raises(UvbrdfError, match="needs the stack's meta"):
+        render_photo_truth(gt, st, 0, shift="photo")

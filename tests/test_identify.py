@@ -11,15 +11,9 @@ import pytest
 from uvbrdf.brdf import models as M
 from uvbrdf.cli.main import main
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.identify import (
-    MODEL_NAMES,
-    PARAM_NAMES,
-    fit_batch,
-    fit_univariate,
-    floor_limit,
-    line_fit,
-    linearize,
-)
+from uvbrdf.sampling.identify import fit_batch, fit_univariate
+from uvbrdf.sampling.identify_line import floor_limit, line_fit, linearize
+from uvbrdf.sampling.identify_slices import MODEL_NAMES, PARAM_NAMES
 
 TH = np.radians(85.0 * (np.arange(40) / 39.0) ** 2)  # dense near the lobe, never pi/2
 

@@ -14,9 +14,16 @@ from PIL import Image
 
 from uvbrdf.capture.files.capture_io import read_capture
 from uvbrdf.capture.files.exif import intrinsics_from_exif, read_exif
+from uvbrdf.capture.files.source_photos import (
+    SourcePhoto,
+    apply_orientation,
+    list_photos,
+    load_photo,
+)
 from uvbrdf.capture.ingest import intake
-from uvbrdf.capture.ingest.intake import apply_orientation, init_capture, list_photos, load_photo
-from uvbrdf.capture.printed_target.target import albedo_at, default_layout
+from uvbrdf.capture.ingest.intake import init_capture
+from uvbrdf.capture.printed_target.target_layout import default_layout
+from uvbrdf.capture.printed_target.target_pattern import albedo_at
 from uvbrdf.cli.main import main
 from uvbrdf.common.colour import linear_to_srgb
 from uvbrdf.errors import UvbrdfError
@@ -299,7 +306,7 @@ def test_existing_output_is_refused_unless_force(tmp_path: Path,
     # a failure half-way leaves the old capture as it was and no temporary folder
     real = intake._write_source
 
-    def failing(tmp: Path, i: int, ph: intake.SourcePhoto) -> dict:
+    def failing(tmp: Path, i: int, ph: SourcePhoto) -> dict:
         if i == 1:
             raise OSError("disk full")
         return real(tmp, i, ph)

@@ -6,16 +6,20 @@ from pathlib import Path
 
 import pytest
 
+import uvbrdf
 import uvbrdf.capture
 from uvbrdf.layers import (
     LAYERS,
     ROOMS,
+    code_trees,
     import_graph,
     layer_of,
     may_import,
+    module_bindings,
     module_imports,
     module_name,
     private_imports,
+    re_exports,
     room_of,
 )
 
@@ -108,17 +112,116 @@ def test_no_code_imports_a_name_from_its_former_address():
     import importlib
 
     bad = []
-    for folder in CODE:
+    for folder in CODE + [PKG.parent / "notebooks"]:
         for path in sorted(folder.rglob("*.py")):
-            for node in ast.walk(ast.parse(path.read_text())):
-                if not (isinstance(node, ast.ImportFrom) and node.module
-                        and node.module.startswith("uvbrdf.") and not node.level):
-                    continue
-                hook = getattr(importlib.import_module(node.module), "__getattr__", None)
-                moved = getattr(hook, "moved", {})
-                bad += [f"{path.relative_to(PKG.parent)}:{node.lineno}: {node.module}.{a.name} "
-                        f"(now {moved[a.name]})" for a in node.names if a.name in moved]
+            for offset, tree in code_trees(path):         # the docstrings' examples too
+                for node in ast.walk(tree):
+                    if not (isinstance(node, ast.ImportFrom) and node.module
+                            and node.module.startswith("uvbrdf.") and not node.level):
+                        continue
+                    try:
+                        module = importlib.import_module(node.module)
+                    except ModuleNotFoundError:   # an example's own module (common.moved's)
+                        continue
+                    hook = getattr(module, "__getattr__", None)
+                    moved = getattr(hook, "moved", {})
+                    bad += [f"{path.relative_to(PKG.parent)}:{offset + node.lineno}: "
+                            f"{node.module}.{a.name} (now {moved[a.name]})"
+                            for a in node.names if a.name in moved]
     assert not bad, "names imported from a former address: " + "; ".join(bad)
+
+
+#: names a module shows again on purpose, each with the reason
+RE_EXPORTS_KEPT = {
+    # the console script's entry point (pyproject.toml [project.scripts] uvbrdf = "uvbrdf.cli:main",
+    # which every installed environment's script names)
+    "uvbrdf.cli.main",
+}
+
+
+
+def test_every_name_has_one_import_address():
+    """A name is imported from the module that defines it: no module lists another's name in
+    its ``__all__``, and no code (package, tests, benchmarks, tools, chapters) takes a name from
+    a module that only imports it (``from m import name`` or ``m.name``).  A sub-package's
+    ``__init__`` names its modules and shows none of their names; ``uvbrdf`` itself loads the
+    chapters' names lazily from their modules (test below)."""
+    found = re_exports(PKG, CODE + [PKG.parent / "notebooks"])
+    bad = [f"{where}:{line}: {name} (defined as {origin})" for where, line, name, origin in found
+           if name not in RE_EXPORTS_KEPT]
+    assert not bad, "names taken from a module that re-exports them: " + "; ".join(bad)
+
+
+def test_the_re_export_checker_catches_one(tmp_path):
+    pkg = tmp_path / "uvbrdf" / "brdf"
+    pkg.mkdir(parents=True)
+    (tmp_path / "uvbrdf" / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("from uvbrdf.brdf.grid import Grid\n__all__ = ['Grid']\n")
+    (pkg / "grid.py").write_text("import numpy as np\nclass Grid: ...\n\n\ndef _k(): ...\n")
+    (pkg / "render.py").write_text("from .grid import Grid as Grid\n"
+                                   "from uvbrdf.brdf.grid import _k\n\nGrid, _k\n")
+    (pkg / "user.py").write_text("from uvbrdf.brdf.render import Grid\n"
+                                 "from uvbrdf.brdf import grid, render as r\n"
+                                 "import uvbrdf.brdf.grid as g\n\n\n"
+                                 "def f():\n    return r.Grid, grid.Grid, grid.np, g._k\n")
+    found = re_exports(tmp_path / "uvbrdf", [tmp_path / "uvbrdf"])
+    assert [(w, line, n) for w, line, n, _ in found] == [
+        ("uvbrdf.brdf.__all__", 0, "uvbrdf.brdf.Grid"),          # a package's face
+        ("uvbrdf/brdf/user.py", 1, "uvbrdf.brdf.render.Grid"),   # from render import Grid
+        ("uvbrdf/brdf/user.py", 7, "uvbrdf.brdf.grid.np"),       # grid.np: grid's own import
+        ("uvbrdf/brdf/user.py", 7, "uvbrdf.brdf.render.Grid"),   # r.Grid
+    ]
+    assert {origin for *_, origin in found} == {"uvbrdf.brdf.grid.Grid", "numpy"}
+    # g._k and render's own "from grid import _k" are private names, the other checker's
+    assert private_imports(pkg / "user.py", tmp_path) == [(7, "uvbrdf.brdf.grid", "_k")]
+    assert private_imports(pkg / "render.py", tmp_path) == [(2, "uvbrdf.brdf.grid", "_k")]
+
+
+def test_the_top_level_names_load_from_their_defining_modules():
+    """``uvbrdf.reconstruct`` and the other chapter names are the objects of the modules that
+    define them, and those modules are their addresses (``uvbrdf._PUBLIC``)."""
+    for name, module in uvbrdf._PUBLIC.items():
+        obj = getattr(uvbrdf, name)
+        assert getattr(obj, "__module__", module) == module, (name, obj.__module__, module)
+
+
+#: the modules that serve names they used to re-export (uvbrdf.common.moved)
+MOVED_NAMES = ["uvbrdf.apply.report", "uvbrdf.brdf.render", "uvbrdf.capture.alignment.align",
+               "uvbrdf.capture.files.capture_io", "uvbrdf.capture.ingest.intake",
+               "uvbrdf.capture.printed_target.target", "uvbrdf.capture.simulator.simulate",
+               "uvbrdf.library", "uvbrdf.library.core", "uvbrdf.sampling.identify",
+               "uvbrdf.sampling.loo", "uvbrdf.sampling.operators", "uvbrdf.svbrdf.few_photo",
+               "uvbrdf.svbrdf.result"]
+
+
+def test_every_module_serving_former_names_is_listed():
+    """Every ``moved_names`` hook of the package is in :data:`MOVED_NAMES` (and so is tested
+    below); the modules are found by their text, without importing them all."""
+    found = sorted(module_name(p, PKG.parent) for p in MODULES
+                   if "__getattr__ = moved_names(" in p.read_text() and p.name != "moved.py")
+    assert found == sorted(MOVED_NAMES)
+
+
+@pytest.mark.parametrize("module", MOVED_NAMES)
+def test_a_former_name_is_its_object_with_a_warning(module):
+    """Each name a module used to re-export is, at its former address, the object at its one
+    address, with a DeprecationWarning naming that address; the module does not bind it."""
+    import importlib
+    import warnings
+
+    mod = importlib.import_module(module)
+    defined, imported, _ = module_bindings(Path(mod.__file__), PKG.parent)
+    for name, address in mod.__getattr__.moved.items():
+        assert name not in defined and name not in imported, (module, name)  # else it never warns
+        home, _, attr = address.rpartition(".")
+        assert module_name(Path(importlib.import_module(home).__file__), PKG.parent) == home
+        mod.__dict__.pop(name, None)            # as in a fresh process, where the first use warns
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            value = getattr(mod, name)
+        assert value is getattr(importlib.import_module(home), attr), (module, name)
+        assert [str(w.message).split(";")[0] for w in caught
+                if w.category is DeprecationWarning] == [f"{module}.{name} is {address}"]
 
 
 @pytest.mark.parametrize("old", sorted(uvbrdf.capture.MOVED))
@@ -143,18 +246,6 @@ def test_architecture_module_table_is_current():
     assert out.returncode == 0, out.stdout + out.stderr
 
 
-#: underscore names still taken across modules by files that other work is rewriting this
-#: release (the few-photo model, the forward model's callers, the report): the public
-#: names they should take instead come with those rewrites.  (file below uvbrdf/, name)
-PRIVATE_IMPORTS_PENDING = {
-    ("apply/report_sections.py", "display8"), ("apply/report_sections.py", "imshow_map"),
-    ("apply/report_sections.py", "map_axes"), ("apply/report_sections.py", "_p"),
-    ("apply/report_sections.py", "percentile_or"),
-    ("capture/alignment/rectify.py", "_sample"),
-    ("capture/simulator/simulate.py", "_heightfield_hits"),
-    ("capture/simulator/simulate.py", "_Texture"),
-}
-
 
 def test_no_module_imports_another_modules_private_names():
     """What a module needs from another is that module's public face (its engines' documented
@@ -163,11 +254,7 @@ def test_no_module_imports_another_modules_private_names():
     for path in MODULES:
         rel = str(path.relative_to(PKG))
         for line, mod, name in private_imports(path, PKG.parent):
-            # few_photo*.py: being split, its imports with it; the allow-list shrinks as the
-            # other files are rewritten (an entry they no longer need is simply removed)
-            if (rel, name) not in PRIVATE_IMPORTS_PENDING and \
-                    not rel.startswith("svbrdf/few_photo"):
-                bad.append(f"{rel}:{line}: {name} from {mod}")
+            bad.append(f"{rel}:{line}: {name} from {mod}")
     assert not bad, "private names imported across modules: " + "; ".join(bad)
 
 
@@ -175,8 +262,12 @@ def test_the_private_import_checker_catches_one(tmp_path):
     pkg = tmp_path / "uvbrdf" / "svbrdf"
     pkg.mkdir(parents=True)
     bad = pkg / "bad.py"
-    bad.write_text("from .solver import _solve, solve\nfrom uvbrdf.errors import __doc__\n")
-    assert private_imports(bad, tmp_path) == [(1, "uvbrdf.svbrdf.solver", "_solve")]
+    bad.write_text("from .solver import _solve, solve\nfrom uvbrdf.errors import __doc__\n"
+                   "from uvbrdf.svbrdf import search\nimport uvbrdf.svbrdf.kernel as kern\n\n\n"
+                   "def f(x):\n    return search._tiles, kern._loop(search.run, x._own, f._x)\n")
+    assert private_imports(bad, tmp_path) == [(1, "uvbrdf.svbrdf.solver", "_solve"),
+                                              (8, "uvbrdf.svbrdf.kernel", "_loop"),
+                                              (8, "uvbrdf.svbrdf.search", "_tiles")]
 
 
 #: import circles still open, each as the sorted tuple of its modules (none: sampling/priors

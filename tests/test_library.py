@@ -12,7 +12,10 @@ import uvbrdf.library.core as libmod
 from uvbrdf.brdf.grid import MERL_GRID, Grid, as_grid
 from uvbrdf.brdf.tabulated import TabulatedBRDF
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import MERL_TRAITS, TRAITS, Library, library_cache_path, load_library
+from uvbrdf.library.core import library_cache_path, load_library
+from uvbrdf.library.dictionary import Library
+from uvbrdf.library.synthetic import TRAITS, definition_hash
+from uvbrdf.library.tabulate import MERL_TRAITS, UNLABELLED, tabulate_synthetic
 
 SMALL = Grid(12, 6, 6)
 
@@ -110,8 +113,8 @@ def test_cache_hit_miss_and_rebuild(cache_dir, monkeypatch):
     files = list((cache_dir / "libraries").glob("synthetic-12x6x6-*.npz"))
     assert len(files) == 1
     assert files[0] == library_cache_path("synthetic", SMALL, libmod._key(
-        "synthetic", libmod.definition_hash()))
-    real = libmod.tabulate_synthetic
+        "synthetic", definition_hash()))
+    real = tabulate_synthetic
 
     def boom(*a, **k):
         raise AssertionError("cache hit expected, but the library was rebuilt")
@@ -266,7 +269,7 @@ def test_merl_library_from_binary_files(merl_dir, cache_dir):
     with pytest.warns(UserWarning, match="broken.binary"):
         lib = load_library("merl", "coarse", data_dir=d, progress=False)
     assert lib.names == ["chrome", "my-sample", "white-paint"]
-    assert lib.traits == [TRAITS[0], libmod.UNLABELLED, TRAITS[1]]
+    assert lib.traits == [TRAITS[0], UNLABELLED, TRAITS[1]]
     assert lib.provenance["skipped"] and "broken.binary" in lib.provenance["skipped"][0]
     g = as_grid("coarse")
     wp = lib.table[lib.index("white-paint")]

@@ -9,21 +9,19 @@ from scipy.optimize import nnls
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.loo import (
-    BASELINES,
+from uvbrdf.sampling.loo import BASELINES, budget_sweep, leave_one_out
+from uvbrdf.sampling.loo_errors import (
     HEADLINE,
     METRICS,
-    LooResult,
-    budget_sweep,
     coef_errors,
     dictionary_floor,
     gram_errors,
-    leave_one_out,
     prepare,
     relative_errors,
 )
-from uvbrdf.sampling.operators import bin_cosines
+from uvbrdf.sampling.loo_result import LooResult
 from uvbrdf.sampling.recover import reconstruct
+from uvbrdf.sampling.samples import bin_cosines
 
 G = Grid(16, 8, 8)
 

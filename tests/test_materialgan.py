@@ -14,9 +14,8 @@ from uvbrdf.capture.alignment.align import align_capture
 from uvbrdf.capture.files.capture_io import read_capture, write_capture
 from uvbrdf.capture.files.materialgan import import_materialgan, read_materialgan
 from uvbrdf.capture.files.photo_io import read_photo
-from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.capture.stack import AlignedStack, is_calibrated
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.svbrdf.pipeline import is_calibrated
 
 N, SIZE_CM = 32, 12.0
 CAMS_CM = np.array([[3.0, 2.0, 25.0], [-2.5, 3.5, 20.0], [1.0, -3.0, 28.0], [-3.0, -2.0, 18.0]])

@@ -9,7 +9,7 @@ import pytest
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import GGX
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.operators import measure, univariate
+from uvbrdf.sampling.operators import univariate
 from uvbrdf.sampling.priors import (
     ANALYTIC_ALPHAS,
     PriorParams,
@@ -18,7 +18,7 @@ from uvbrdf.sampling.priors import (
     fold_errors,
 )
 from uvbrdf.sampling.recover import reconstruct, recover
-from uvbrdf.sampling.samples import design_matrix
+from uvbrdf.sampling.samples import design_matrix, measure
 from uvbrdf.sampling.transfer import (
     choice_split,
     choose_parameters,

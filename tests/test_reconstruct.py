@@ -10,13 +10,15 @@ from uvbrdf.brdf.models import GGX, CookTorrance, Lambert
 from uvbrdf.capture.simulator.scene import make_scene
 from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import AlignedStack, crop_stack, photo_subset
+from uvbrdf.common.metrics import angular_error, relative_rmse
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import TRAITS, Library
+from uvbrdf.library.dictionary import Library
+from uvbrdf.library.synthetic import TRAITS
 from uvbrdf.svbrdf.baseline import fit_baseline
-from uvbrdf.svbrdf.evaluation import heldout_photo_error, relative_rmse
+from uvbrdf.svbrdf.evaluation import heldout_photo_error
 from uvbrdf.svbrdf.options import ReconstructOptions
 from uvbrdf.svbrdf.pipeline import reconstruct
-from uvbrdf.svbrdf.result import Reconstruction, angular_error
+from uvbrdf.svbrdf.result import Reconstruction
 
 
 def small_library() -> Library:

@@ -9,14 +9,10 @@ from scipy.optimize import minimize, nnls
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.common.nnls import nnls_l1, nnls_l1_gram
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.operators import at_angles, bivariate, measure, univariate
-from uvbrdf.sampling.recover import (
-    fit_weights,
-    lambda_rule,
-    objective,
-    reconstruct,
-    recover,
-)
+from uvbrdf.sampling.operators import bivariate, univariate
+from uvbrdf.sampling.penalty import lambda_rule
+from uvbrdf.sampling.recover import fit_weights, objective, reconstruct, recover
+from uvbrdf.sampling.samples import at_angles, measure
 
 
 def _kkt_violation(A, y, c, lam):

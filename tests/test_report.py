@@ -9,19 +9,16 @@ import numpy as np
 import pytest
 
 from uvbrdf.apply.edit import _doc_reconstruction
-from uvbrdf.apply.report import (
+from uvbrdf.apply.report import browser_check, find_browser
+from uvbrdf.apply.report_html import img_tag, png_data_uri, render_page
+from uvbrdf.apply.report_sections import (
     abundances_section,
     alignment_section,
-    browser_check,
-    find_browser,
     heldout_section,
-    img_tag,
     materials_section,
     normals_section,
     numbers_section,
-    png_data_uri,
     relight_section,
-    render_page,
     specular_peak,
     surface_section,
     traits_section,
@@ -156,7 +153,7 @@ def test_browser_reports_a_broken_image(tmp_path) -> None:
 
 
 def test_numbers_have_no_none_nan_or_second_clock() -> None:
-    from uvbrdf.apply.report import TIMINGS_TOKEN, fill_timings
+    from uvbrdf.apply.report_sections import TIMINGS_TOKEN, fill_timings
 
     s = numbers_section({"reconstruct": {"strength": None, "in_sample_error": float("nan"),
                                          "chosen": "segments"}, "seconds": None,

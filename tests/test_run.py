@@ -235,7 +235,7 @@ def test_holdout_indices_spread_and_bounded() -> None:
 def test_contact_sheet_marks_kept_held_and_dropped(capture) -> None:
     from types import SimpleNamespace
 
-    from uvbrdf.apply.report import contact_sheet_section
+    from uvbrdf.apply.report_sections import contact_sheet_section
 
     meta = {"photos": [f"photos/{i:04d}.png" for i in range(10) if i != 4],
             "dropped": {"photos/0004.png": "blurred (Laplacian variance 1.0 < 0.25 x median 9.0)"}}

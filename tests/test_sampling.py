@@ -8,18 +8,14 @@ import pytest
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import CookTorrance
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.operators import (
-    RANDOM_METHODS,
+from uvbrdf.sampling.operators import RANDOM_METHODS, bivariate, isotropic, sample, univariate
+from uvbrdf.sampling.optimal_design import optimal
+from uvbrdf.sampling.samples import (
     add_noise,
     at_angles,
     bin_cosines,
-    bivariate,
     design_matrix,
-    isotropic,
     measure,
-    optimal,
-    sample,
-    univariate,
     valid_bins,
 )
 

@@ -12,24 +12,22 @@ import pytest
 
 from uvbrdf.brdf import models
 from uvbrdf.brdf.grid import Grid
+from uvbrdf.capture.alignment.pose import look_at, project_with_depth
 from uvbrdf.capture.files.capture_io import read_capture
-from uvbrdf.capture.printed_target.target import default_layout
+from uvbrdf.capture.printed_target.target_layout import default_layout
 from uvbrdf.capture.shading import geometry_at
-from uvbrdf.capture.simulator.scene import Scene, make_scene
-from uvbrdf.capture.simulator.simulate import (
+from uvbrdf.capture.simulator.ground_truth import GroundTruth
+from uvbrdf.capture.simulator.hand_held import (
     FLASH_POWER,
     PHONE_DISTORTION,
-    CameraRenderer,
-    GroundTruth,
     add_sensor_noise,
-    look_at,
     parse_size,
     phone_camera,
-    project_with_depth,
     sample_poses,
-    simulate_capture,
-    simulate_rectified_stack,
 )
+from uvbrdf.capture.simulator.photo_render import CameraRenderer
+from uvbrdf.capture.simulator.scene import Scene, make_scene
+from uvbrdf.capture.simulator.simulate import simulate_capture, simulate_rectified_stack
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.errors import UvbrdfError
 

@@ -11,22 +11,22 @@ import numpy as np
 import pytest
 
 from uvbrdf.capture.printed_target.target import (
+    annotation_keepout,
+    render_annotations,
+    render_target,
+    write_target,
+)
+from uvbrdf.capture.printed_target.target_layout import (
     OUTLINE_MM,
     PAPER_SIZES_MM,
     PRINT_MARGIN_MM,
     TARGET_FORMAT,
     Board,
     TargetLayout,
-    albedo_at,
-    annotation_keepout,
     default_layout,
-    inside_window,
-    render_annotations,
-    render_target,
     validate_layout,
-    white_points,
-    write_target,
 )
+from uvbrdf.capture.printed_target.target_pattern import albedo_at, inside_window, white_points
 from uvbrdf.cli.main import main as cli_main
 from uvbrdf.errors import UvbrdfError
 
@@ -201,8 +201,8 @@ def test_write_target_physical_size(tmp_path: Path) -> None:
 def test_charuco_layout_matches_opencv() -> None:
     import cv2
 
-    from uvbrdf.capture.alignment.align import detect_charuco
-    from uvbrdf.capture.printed_target.target import charuco_board
+    from uvbrdf.capture.alignment.detect import detect_charuco
+    from uvbrdf.capture.printed_target.target_pattern import charuco_board
 
     lay = default_layout("A4", charuco=True)
     ids = [int(i) for b in lay.boards for i in charuco_board(b).getIds()]
@@ -223,7 +223,7 @@ def test_charuco_layout_matches_opencv() -> None:
         found += len(r[1]) == bb.n_corners
     assert found == 4
     assert cv2.aruco.DICT_6X6_250 is not None
-    from uvbrdf.capture.alignment.align import detect_boards
+    from uvbrdf.capture.alignment.detect import detect_boards
 
     page = render_target(lay, dpi=200, supersample=3)
     det = detect_boards(page, lay)  # ChArUco layouts are detected by marker ids
@@ -286,7 +286,7 @@ def test_annotations_are_printed_outside_boards_and_window(paper: str, charuco: 
 
 
 def test_annotated_page_still_detects_and_scale_bar_is_true_to_size() -> None:
-    from uvbrdf.capture.alignment.align import detect_boards
+    from uvbrdf.capture.alignment.detect import detect_boards
 
     lay = default_layout("A5")  # the tightest page: its scale bar runs beside the window
     page = np.minimum(render_target(lay, dpi=100), render_annotations(lay, dpi=100))

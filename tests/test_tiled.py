@@ -68,8 +68,8 @@ def test_tiled_reconstruction_and_its_store(chunked, tmp_path: Path) -> None:
     assert res.meta["tiles"]["n_tiles"] == 4 and len(res.exemplar_names) <= 2
     assert np.isfinite(res.meta["in_sample_error"]) and res.meta["in_sample_error"] < 0.2
     # the tiled normals agree with the in-memory reconstruction given the same decisions
+    from uvbrdf.common.metrics import angular_error
     from uvbrdf.svbrdf.pipeline import reconstruct
-    from uvbrdf.svbrdf.result import angular_error
 
     whole = reconstruct(stack, lib, exemplars=tuple(res.exemplar_names), regularization=0.0,
                         calibrated=True, workers=1)

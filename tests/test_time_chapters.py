@@ -57,3 +57,28 @@ CHAPTERS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("[0-9
 def test_chapters_json_comes_from_the_run_that_wrote_the_notebooks():
     data = json.loads(time_chapters.OUT.read_text())
     assert time_chapters.stale(data, CHAPTERS) == []
+
+
+def test_a_chapter_is_stale_when_a_benchmark_result_it_reads_changes(tmp_path):
+    res = tmp_path / "benchmarks" / "results"
+    res.mkdir(parents=True)
+    (res / "a.json").write_text('{"load": 1.0}')
+    script = tmp_path / "02_x.py"
+    script.write_text('p = Path("../benchmarks/results/a.json")  # and no other file\n')
+    inputs = time_chapters.result_inputs(script, tmp_path)
+    assert list(inputs) == ["benchmarks/results/a.json"]
+    data = {"chapters": {"02_x": {"inputs": inputs}}}
+    assert time_chapters.changed_inputs(data, [script], tmp_path) == []
+    (res / "a.json").write_text('{"load": 4.2}')                 # benchmark re-run afterwards
+    assert time_chapters.changed_inputs(data, [script], tmp_path) == [
+        "02_x: benchmarks/results/a.json"]
+
+
+SCRIPTS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("[0-9]*.py"))
+
+
+def test_chapters_ran_on_the_benchmark_results_now_on_disk():
+    """A chapter that prints a benchmark's numbers must be re-executed after the benchmark is
+    re-run (tools/build_notebooks.py notebooks/NN_name.py), else strict nbval fails."""
+    data = json.loads(time_chapters.OUT.read_text())
+    assert time_chapters.changed_inputs(data, SCRIPTS) == []

@@ -13,7 +13,7 @@ import pytest
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import GGX
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.operators import measure, univariate
+from uvbrdf.sampling.operators import univariate
 from uvbrdf.sampling.priors import (
     ANALYTIC_ALPHAS,
     PRIORS,
@@ -24,6 +24,7 @@ from uvbrdf.sampling.priors import (
     unseen_energy_weights,
 )
 from uvbrdf.sampling.recover import reconstruct, recover
+from uvbrdf.sampling.samples import measure
 from uvbrdf.sampling.transfer import (
     cross_library,
     in_database,

@@ -11,12 +11,12 @@ import pytest
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import GGX
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.bands import band_errors, band_grams
+from uvbrdf.sampling.bands import band_energy_ratios, band_errors, band_grams
 from uvbrdf.sampling.clusters import library_clusters, merl_family, table_clusters
-from uvbrdf.sampling.operators import measure, univariate
+from uvbrdf.sampling.operators import univariate
 from uvbrdf.sampling.priors import PriorParams, analytic_atoms, solve_prior
 from uvbrdf.sampling.recover import fit_weights
-from uvbrdf.sampling.samples import design_matrix
+from uvbrdf.sampling.samples import design_matrix, measure
 from uvbrdf.sampling.span import span_check
 from uvbrdf.sampling.transfer import (
     in_database,
@@ -102,7 +102,16 @@ def test_theta_d_bands_split_the_cosine_error(ct_library):
         e = np.asarray(b["errors"][key])                       # (materials, trials, bands)
         assert e.shape == (6, 2, 3)
         assert np.allclose((e ** 2).sum(-1), res.errors[key][:, :, 0] ** 2, rtol=1e-5)
+        # the energy ratio of a band is off 1 by at most its error (triangle inequality)
+        r = np.asarray(b["energy_ratios"][key])
+        assert r.shape == (6, 2, 3) and np.all(r > 0)
+        own = np.einsum("kcmm->mk", band_grams(ts.setup, (0.0, 30.0, 60.0, 90.0))
+                        [:, :, :6, :6])                                 # (6, bands)
+        share = np.sqrt(own / own.sum(1, keepdims=True))[:, None, :]
+        assert np.all(np.abs(r - 1) * share <= e + 1e-6)
     bg = band_grams(ts.setup, (0.0, 45.0, 90.0))
+    with pytest.raises(UvbrdfError, match="band_energy_ratios"):
+        band_energy_ratios(bg, np.zeros((1, 5, 3)), [0])
     assert np.allclose(bg.sum(0), ts.setup.grams["cosine"])
     c = np.zeros((1, ts.setup.n_materials, 3))
     assert np.allclose(band_errors(ts.setup, bg, c, [0]) ** 2 @ np.ones(2), 1.0)
@@ -131,33 +140,37 @@ def _problem(target, D, K=12, seed=0):  # noqa: ANN001, ANN202
                 allowed=np.ones((1, 3, full.shape[0]), bool))
 
 
-def test_safe_falls_back_when_eq3_does_not_fit_its_samples(ct_library):
-    """Per recovery: a dictionary that cannot explain the samples hands Eq. (3)'s share to the
-    analytic fit; a target inside the span keeps Eq. (3)."""
+def test_safe_moves_to_the_fit_when_eq3_does_not_fit_its_samples(ct_library):
+    """Per recovery: a dictionary that cannot explain the samples hands most of Eq. (3)'s
+    share to the analytic members; a target inside the span keeps most of it."""
     th, td, pd = G.angles()
     up = G.above_horizon()[:, None]
     target = np.where(up, GGX(rho_d=0.05, F0=0.9, alpha=0.05).eval_angles(th, td, pd), -1.0)
     flat = np.where(up, np.full((G.size, 3), 1.0 / np.pi), -1.0)[None].astype(np.float32)
-    pp = PriorParams(safe_margin=2.0)
+    pp = PriorParams(safe_power=1.0)
     p = _problem(target, np.concatenate([flat, 0.5 * flat]))
     cache: dict = {}
     solve_prior(p["A"], p["y"], "safe", alpha=0.0, params=pp, cache=cache,
                 **{k: v for k, v in p.items() if k not in ("A", "y")})
-    assert bool(cache["safe:fallback"].all())
-    assert cache["none:held-out"].item() > 2.0 * cache["fit:held-out"].item()
+    w = cache["safe:weights"][0]
+    assert cache["none:held-out"].item() > 10.0 * cache["fit:held-out"].item()
+    assert w[0] < 0.1 and w[1] > 0.4 and np.isclose(w.sum(), 1.0)
     D = ct_library(6, 1, G)
     p2 = _problem(0.7 * D[2] + 0.3 * D[4], D)
     cache2: dict = {}
     c = solve_prior(p2["A"], p2["y"], "safe", alpha=0.0, params=pp, cache=cache2,
                     **{k: v for k, v in p2.items() if k not in ("A", "y")})
-    assert not bool(cache2["safe:fallback"].any()) and np.all(c >= 0)
+    w2 = cache2["safe:weights"][0]
+    assert w2[0] > 1.0 / 3.0 and w2[0] >= w2[1] and np.all(c >= 0)
 
 
-def _safe_from(c0, cf, cr, h0, hf, pp):  # noqa: ANN001, ANN202
-    """``safe`` of one problem whose members and held-out errors are given (identity Gram)."""
+def _safe_from(c0, cf, cr, h0, hf, pp, hr=None):  # noqa: ANN001, ANN202
+    """``safe`` of one problem whose members and held-out errors are given (identity Gram,
+    4 samples: the floor of the held-out errors is 3 * 4 * 1e-4)."""
     n = c0.shape[-1]
     cache = {"none": c0, "fit": cf, "robust": cr, "none:held-out": np.array([h0]),
-             "fit:held-out": np.array([hf])}
+             "fit:held-out": np.array([hf]), "robust:held-out": np.array([hf if hr is None
+                                                                            else hr])}
     raw = (np.zeros((1, 3, 4, n)), np.zeros((1, 3, 4)), np.ones((1, 4)))
     c = solve_prior(np.zeros((1, 3, 4, n)), np.zeros((1, 3, 4)), "safe", alpha=0.0,
                     allowed=np.ones((1, 3, n), bool), n_dict=1, raw=raw, params=pp,
@@ -165,22 +178,22 @@ def _safe_from(c0, cf, cr, h0, hf, pp):  # noqa: ANN001, ANN202
     return c, cache
 
 
-def test_safe_weights_follow_the_held_out_check():
-    """Eq. (3)'s share: safe_weight when it predicts its held-out samples at least as well
-    as the fit, a third up to safe_margin times the fit's error, none beyond."""
+def test_safe_weights_follow_the_held_out_errors():
+    """Each member's share is max(h, floor)^-kappa, normalised: equal thirds at kappa = 0,
+    inverse held-out errors at kappa = 1, and no preference below the floor."""
     e = np.eye(3)[None, None].repeat(3, axis=1)[:, :, 0]                # (1, 3, 3) unit rows
     c0, cf, cr = (np.roll(e, k, axis=-1) for k in range(3))           # equal energies
-    pp = PriorParams(safe_weight=0.4, safe_margin=3.0, safe_gate=1.2)
-    c, cache = _safe_from(c0, cf, cr, 1.0, 1.0, pp)
-    assert np.allclose(c, 0.4 * c0 + 0.3 * cf + 0.3 * cr)
-    assert cache["safe:weight"].tolist() == [0.4] and not cache["safe:fallback"].any()
-    c, _ = _safe_from(c0, cf, cr, 2.5, 1.0, pp)
+    c, cache = _safe_from(c0, cf, cr, 4.0, 1.0, PriorParams(safe_power=0.0))
+    assert np.allclose(c, (c0 + cf + cr) / 3) and np.allclose(cache["safe:weights"], 1 / 3)
+    c, cache = _safe_from(c0, cf, cr, 4.0, 1.0, PriorParams(safe_power=1.0), hr=2.0)
+    w = np.array([0.25, 1.0, 0.5]) / 1.75
+    assert np.allclose(cache["safe:weights"][0], w)
+    assert np.allclose(c, w[0] * c0 + w[1] * cf + w[2] * cr)
+    c, cache = _safe_from(c0, cf, cr, 4.0, 1.0, PriorParams(safe_power=0.5))
+    assert np.allclose(cache["safe:weights"][0], np.array([0.5, 1.0, 1.0]) / 2.5)
+    # both below the floor of fitting their samples: equal shares, however large the ratio
+    c, cache = _safe_from(c0, cf, cr, 1e-4, 0.0, PriorParams(safe_power=1.0), hr=1e-6)
     assert np.allclose(c, (c0 + cf + cr) / 3)
-    c, cache = _safe_from(c0, cf, cr, 3.5, 1.0, pp)
-    assert np.allclose(c, 2 / 3 * cf + 1 / 3 * cr) and cache["safe:fallback"].all()
-    # both below the floor of fitting their samples: no fallback, however large the ratio
-    c, cache = _safe_from(c0, cf, cr, 1e-4, 0.0, pp)
-    assert np.allclose(c, 0.4 * c0 + 0.3 * cf + 0.3 * cr) and not cache["safe:fallback"].any()
 
 
 def test_safe_caps_each_member_at_the_least_energetic_one():
@@ -189,15 +202,15 @@ def test_safe_caps_each_member_at_the_least_energetic_one():
     explode with them)."""
     e = np.eye(3)[None, None].repeat(3, axis=1)[:, :, 0]
     c0, cf, cr = 5.0 * e, 4.0 * np.roll(e, 1, axis=-1), np.roll(e, 2, axis=-1)
-    pp = PriorParams(safe_weight=0.4, safe_gate=1.2)
+    pp = PriorParams(safe_power=0.0, safe_gate=1.2)
     c, _ = _safe_from(c0, cf, cr, 1.0, 1.0, pp)
-    assert np.allclose(c, 0.4 * 1.2 * e + 0.3 * 1.2 * np.roll(e, 1, axis=-1) + 0.3 * cr)
+    assert np.allclose(c, (1.2 * e + 1.2 * np.roll(e, 1, axis=-1) + cr) / 3)
     # the least energetic member is the reference whichever it is
     c, _ = _safe_from(0.5 * e, cf, 2.0 * cr, 1.0, 1.0, pp)
-    assert np.allclose(c, 0.4 * 0.5 * e + 0.3 * 0.6 * np.roll(e, 1, axis=-1)
-                       + 0.3 * 0.6 * np.roll(e, 2, axis=-1))
-    with pytest.raises(UvbrdfError, match="safe_weight"):
-        PriorParams(safe_weight=1.0)
+    assert np.allclose(c, (0.5 * e + 0.6 * np.roll(e, 1, axis=-1)
+                           + 0.6 * np.roll(e, 2, axis=-1)) / 3)
+    with pytest.raises(UvbrdfError, match="safe_power"):
+        PriorParams(safe_power=-1.0)
 
 
 def test_choose_safe_candidate_is_safe_first_then_in_database():
@@ -217,15 +230,15 @@ def test_choose_parameters_on_cluster_ranks_safe_by_the_declared_rule(ct_library
 
     T, labels = _families(ct_library)
     ts = prepare_transfer(T, None, G, dictionary_names=[f"m{i}" for i in range(12)])
-    grid = (("safe", {"safe_gate": (1.0, 1.3), "safe_weight": (1 / 3, 0.5)}),)
+    grid = (("safe", {"safe_gate": (1.0, 1.3), "safe_power": (0.0, 1.0)}),)
     pp, rep = choose_parameters(ts, on="cluster", grid=grid, trials=1, n_samples=8,
                                 clusters=labels)
     st = rep["stages"][-1]
     assert len(st["in_database"]) == len(st["scores"]) == 4 and "in-database" in st["rule"]
     best = choose_safe_candidate(st["worse_than_zero"], st["in_database"], st["scores"])
     assert st["chosen"] == st["candidates"][best]
-    assert (pp.safe_gate, pp.safe_weight) == (st["chosen"]["safe_gate"],
-                                              st["chosen"]["safe_weight"])
+    assert (pp.safe_gate, pp.safe_power) == (st["chosen"]["safe_gate"],
+                                             st["chosen"]["safe_power"])
 
 
 def test_safe_is_never_worse_than_zero_on_grazing_impostors(ct_library):

@@ -38,6 +38,7 @@ def build(script: Path, timeout: int = 1800, times: Path | None = time_chapters.
     os.environ.setdefault("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     client = NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=True,
                             resources={"metadata": {"path": str(script.parent)}})
+    inputs = time_chapters.result_inputs(script)
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     client.execute()
@@ -48,7 +49,7 @@ def build(script: Path, timeout: int = 1800, times: Path | None = time_chapters.
     tmp.replace(out)
     if times is not None:
         time_chapters.record(out.stem, time_chapters.chapter_record(
-            nb, seconds, load0, os.getloadavg()[0]), times)
+            nb, seconds, load0, os.getloadavg()[0], inputs), times)
     print(f"{out.relative_to(ROOT)}: executed in {seconds:.1f} s "
           f"(load {load0:.1f} -> {os.getloadavg()[0]:.1f})")
     return out

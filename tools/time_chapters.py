@@ -13,9 +13,11 @@ load averages beside them.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
+import re
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
@@ -57,13 +59,34 @@ def cell_times(nb: Any) -> list[dict[str, Any]]:
     return out
 
 
-def chapter_record(nb: Any, seconds: float, load_start: float, load_end: float
-                   ) -> dict[str, Any]:
+_RESULT = re.compile(r"benchmarks/results/[A-Za-z0-9_.-]+\.json")
+
+
+def result_inputs(script: Path, root: Path = ROOT) -> dict[str, str]:
+    """The benchmark result files a chapter script reads (every ``benchmarks/results/*.json`` its
+    text names) and the sha256 of each as it is on disk now; a chapter executed against other
+    contents prints other numbers, which nbval would report only in the full suite.
+
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> (d / "benchmarks" / "results").mkdir(parents=True)
+    >>> _ = (d / "benchmarks" / "results" / "x.json").write_text("{}")
+    >>> _ = (d / "c.py").write_text('json.loads(Path("../benchmarks/results/x.json").read_text())')
+    >>> {k: v[:8] for k, v in result_inputs(d / "c.py", d).items()}
+    {'benchmarks/results/x.json': '44136fa3'}
+    """
+    names = sorted(set(_RESULT.findall(script.read_text())))
+    return {n: hashlib.sha256((root / n).read_bytes()).hexdigest()
+            for n in names if (root / n).is_file()}
+
+
+def chapter_record(nb: Any, seconds: float, load_start: float, load_end: float,
+                   inputs: dict[str, str] | None = None) -> dict[str, Any]:
     """The entry of one executed chapter in chapters.json: its wall time, the per-cell times read
-    from the notebook's own ``execution`` timestamps, and the 1-minute load averages at start
-    and end of the run that wrote it."""
+    from the notebook's own ``execution`` timestamps, the 1-minute load averages at start
+    and end of the run that wrote it, and the benchmark results it read (:func:`result_inputs`)."""
     cells = cell_times(nb)
-    return {"seconds": round(seconds, 1),
+    return {"seconds": round(seconds, 1), "inputs": dict(inputs or {}),
             "cells_seconds": round(sum(c["seconds"] or 0.0 for c in cells), 1),
             "load_average_start": round(load_start, 2),
             "load_average_end": round(load_end, 2),
@@ -94,6 +117,19 @@ def stale(data: dict[str, Any], notebooks: list[Path]) -> list[str]:
     return out
 
 
+def changed_inputs(data: dict[str, Any], scripts: list[Path], root: Path = ROOT
+                   ) -> list[str]:
+    """The chapters whose benchmark result files (:func:`result_inputs`) changed after the run
+    that wrote the notebook: ``"02_x: benchmarks/results/y.json"``, one per file."""
+    out = []
+    for s in scripts:
+        entry = data.get("chapters", {}).get(s.stem, {})
+        recorded = entry.get("inputs", {})
+        out += [f"{s.stem}: {n}" for n, h in result_inputs(s, root).items()
+                if recorded.get(n) != h]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=OUT)
@@ -110,13 +146,16 @@ def main(argv: list[str] | None = None) -> int:
     old = stale(data, sorted((ROOT / "notebooks").glob("[0-9]*.ipynb")))
     if old:
         print(f"not from the run that wrote the notebook: {', '.join(old)}")
+    moved = changed_inputs(data, sorted((ROOT / "notebooks").glob("[0-9]*.py")))
+    if moved:
+        print(f"benchmark results changed after the chapter ran: {'; '.join(moved)}")
     cells = sorted(((c["seconds"] or 0.0, name, c) for name, ch in chapters.items()
                     for c in ch["cells"]), key=lambda x: -x[0])
     print(f"slowest cells (of {len(chapters)} chapters in {args.out.name}):")
     for sec, name, c in cells[:args.top]:
         print(f"  {sec:7.1f} s  {name} cell {c['cell']:2d} ({c['lines']} lines): "
               f"{c['first_line']}")
-    return 1 if old else 0
+    return 1 if old or moved else 0
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ _PUBLIC: dict[str, str] = {
     "TabulatedBRDF": "uvbrdf.brdf.tabulated",
     "read_merl": "uvbrdf.brdf.merl",
     "write_merl": "uvbrdf.brdf.merl",
-    "Library": "uvbrdf.library.core",
+    "Library": "uvbrdf.library.dictionary",
     "load_library": "uvbrdf.library.core",
     "recover": "uvbrdf.sampling.recover",
     "leave_one_out": "uvbrdf.sampling.loo",

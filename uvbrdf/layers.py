@@ -172,9 +172,60 @@ def module_imports(path: Path, root: Path) -> list[tuple[int, str]]:
     return out
 
 
+def _package_of(path: Path, root: Path) -> tuple[str, str]:
+    """The dotted name of the module at ``path`` and of the package its relative imports
+    resolve against."""
+    me = module_name(path, root)
+    return me, me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
+
+
+def _module_aliases(tree: ast.AST, package: str, modules: set[str] | None) -> dict[str, str]:
+    """Local names bound to ``uvbrdf`` modules anywhere in ``tree``: ``import uvbrdf.x.y as m``
+    and ``from uvbrdf.x import y`` (``y`` a module: one of ``modules`` when given, else any name
+    that is not an attribute by its spelling, lower case)."""
+    out: dict[str, str] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.asname: a.name for a in node.names
+                    if a.asname and a.name.startswith("uvbrdf")}
+        elif isinstance(node, ast.ImportFrom):
+            base = _from_module(node, package)
+            if base == "uvbrdf" or base.startswith("uvbrdf."):
+                out |= {a.asname or a.name: f"{base}.{a.name}" for a in node.names
+                        if (f"{base}.{a.name}" in modules if modules is not None
+                            else a.name.islower() and not a.name.startswith("_"))}
+    return out
+
+
+def _attribute_uses(tree: ast.AST, aliases: dict[str, str]) -> list[tuple[int, str, str]]:
+    """``(line, module, attribute)`` for every ``m.attr`` whose ``m`` is a module: an alias of
+    ``aliases`` or a dotted ``uvbrdf.x.y`` (the longest module prefix of an attribute chain is
+    what :func:`_dotted` names; the caller keeps the ones that are modules)."""
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute):
+            base = _dotted(node.value, aliases)
+            if base:
+                out.append((node.lineno, base, node.attr))
+    return out
+
+
+def _dotted(node: ast.expr, aliases: dict[str, str]) -> str | None:
+    """The dotted module name an expression spells (``al`` -> its module, ``uvbrdf.x.y``), or
+    None."""
+    if isinstance(node, ast.Name):
+        return aliases.get(node.id, "uvbrdf" if node.id == "uvbrdf" else None)
+    if isinstance(node, ast.Attribute):
+        base = _dotted(node.value, aliases)
+        return f"{base}.{node.attr}" if base else None
+    return None
+
+
 def private_imports(path: Path, root: Path) -> list[tuple[int, str, str]]:
     """The underscore names the file at ``path`` takes from another ``uvbrdf`` module, with line
-    numbers: ``(line, module, name)`` for every ``from uvbrdf.x import _name`` anywhere in it.
+    numbers: ``(line, module, name)`` for every ``from uvbrdf.x import _name`` anywhere in it,
+    and for every ``x._name`` read through a module object (``from uvbrdf import x``,
+    ``import uvbrdf.x as x``).
 
     A module's underscore names are its own business; what another module needs from it is
     its public face.  Dunder names (``__version__``) are public.
@@ -186,8 +237,7 @@ def private_imports(path: Path, root: Path) -> list[tuple[int, str, str]]:
     []
     """
     tree = ast.parse(path.read_text(), filename=str(path))
-    me = module_name(path, root)
-    package = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
+    me, package = _package_of(path, root)
     out: list[tuple[int, str, str]] = []
     for node in ast.walk(tree):
         if not isinstance(node, ast.ImportFrom):
@@ -196,7 +246,139 @@ def private_imports(path: Path, root: Path) -> list[tuple[int, str, str]]:
         if (name == "uvbrdf" or name.startswith("uvbrdf.")) and name != me:
             out += [(node.lineno, name, a.name) for a in node.names
                     if a.name.startswith("_") and not a.name.startswith("__")]
+    out += [(line, mod, attr) for line, mod, attr in
+            _attribute_uses(tree, _module_aliases(tree, package, None))
+            if attr.startswith("_") and not attr.startswith("__") and mod != me]
+    return sorted(out)
+
+
+def _top_level(body: list[ast.stmt]) -> list[ast.stmt]:
+    """The statements that run when a module is imported (inside ``if`` and ``try`` too)."""
+    out: list[ast.stmt] = []
+    for s in body:
+        if isinstance(s, ast.If):
+            out += _top_level(s.body) + _top_level(s.orelse)
+        elif isinstance(s, ast.Try):
+            out += _top_level(s.body) + _top_level(s.orelse) + _top_level(s.finalbody)
+            for h in s.handlers:
+                out += _top_level(h.body)
+        else:
+            out.append(s)
     return out
+
+
+def module_bindings(path: Path, root: Path) -> tuple[set[str], dict[str, str], list[str]]:
+    """What the module at ``path`` binds at import time: the names it defines (``def``,
+    ``class``, assignments), the names it imports (name -> ``"module.name"`` where they come
+    from; ``"module"`` for ``import module``), and its ``__all__`` (empty when it has none).
+
+    Examples
+    --------
+    >>> import uvbrdf.common.moved as m
+    >>> defined, imported, public = module_bindings(Path(m.__file__), Path(m.__file__).parents[2])
+    >>> "moved_names" in defined, imported["warnings"], public
+    (True, 'warnings', ['moved_names'])
+    """
+    tree = ast.parse(path.read_text(), filename=str(path))
+    _, package = _package_of(path, root)
+    defined: set[str] = set()
+    imported: dict[str, str] = {}
+    public: list[str] = []
+    for s in _top_level(tree.body):
+        if isinstance(s, ast.ImportFrom):
+            base = _from_module(s, package)
+            imported |= {a.asname or a.name: f"{base}.{a.name}" for a in s.names}
+        elif isinstance(s, ast.Import):
+            imported |= {a.asname or a.name.split(".")[0]: a.name for a in s.names}
+        elif isinstance(s, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            defined.add(s.name)
+        else:
+            targets = [n.id for n in ast.walk(s) if isinstance(n, ast.Name)
+                       and isinstance(n.ctx, ast.Store)]
+            defined.update(targets)
+            if "__all__" in targets and isinstance(s, ast.Assign | ast.AnnAssign) and s.value:
+                try:
+                    public = [str(n) for n in ast.literal_eval(s.value)]
+                except ValueError:          # built, not written: read by the import test
+                    public = []
+    return defined, {k: v for k, v in imported.items() if k not in defined}, public
+
+
+def code_trees(path: Path) -> list[tuple[int, ast.Module]]:
+    """The code of the file at ``path``: its syntax tree, then one tree per docstring holding
+    runnable examples (``>>>``, :mod:`doctest`), each with the line offset of its docstring
+    (add it to a node's ``lineno``).  An example that does not parse on its own is left out.
+
+    Examples
+    --------
+    >>> import uvbrdf.common.moved as m
+    >>> [offset for offset, _ in code_trees(Path(m.__file__))]
+    [0, 0]
+    """
+    import doctest
+
+    tree = ast.parse(path.read_text(), filename=str(path))
+    out = [(0, tree)]
+    parser = doctest.DocTestParser()
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        doc = ast.get_docstring(node, clean=False)
+        if not doc or ">>>" not in doc:
+            continue
+        source = "".join(ex.source for ex in parser.get_examples(doc))
+        try:
+            out.append((node.body[0].lineno - 1 if node.body else 0, ast.parse(source)))
+        except SyntaxError:
+            continue
+    return out
+
+
+def re_exports(package_dir: Path, code: list[Path]) -> list[tuple[str, int, str, str]]:
+    """Every use of a re-export: a name that a module of ``package_dir`` imports from elsewhere
+    and shows again, listed in its ``__all__`` or taken from it by a file of ``code`` (folders
+    or files: ``from m import name``, or ``m.name`` on the module object; their docstrings'
+    examples included, :func:`code_trees`).
+
+    Returns ``(where, line, "module.name", "where it comes from")``; ``where`` is the file
+    below ``package_dir``'s parent that takes it, or ``"module.__all__"`` (line 0).  A name is
+    fine where it is defined and in a module that imports it for its own use; its one import
+    address is its defining module.  ``uvbrdf`` itself, whose chapter names load lazily from
+    their modules (PEP 562), binds none of them and so shows none.
+
+    Examples
+    --------
+    >>> import uvbrdf
+    >>> pkg = Path(uvbrdf.__file__).parent
+    >>> [r for r in re_exports(pkg, [pkg / "common"]) if r[0].startswith("uvbrdf/common")]
+    []
+    """
+    root = package_dir.parent
+    modules = {module_name(p, root): p for p in sorted(package_dir.rglob("*.py"))}
+    bound = {m: module_bindings(p, root) for m, p in modules.items()}
+    out: list[tuple[str, int, str, str]] = []
+    for m, (_, imported, public) in bound.items():
+        out += [(f"{m}.__all__", 0, f"{m}.{n}", imported[n]) for n in public if n in imported]
+    files = sorted({f for c in code for f in ([c] if c.is_file() else c.rglob("*.py"))})
+    for path in files:
+        try:
+            me, package = _package_of(path, root)
+        except ValueError:              # a file outside the package's folder
+            me, package = "", ""
+        uses = []
+        for offset, tree in code_trees(path):
+            found = _attribute_uses(tree, _module_aliases(tree, package, set(modules)))
+            found += [(node.lineno, _from_module(node, package), a.name)
+                      for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+                      for a in node.names]
+            uses += [(offset + line, mod, name) for line, mod, name in found]
+        where = str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
+        for line, mod, name in uses:
+            if mod in bound and mod != me and f"{mod}.{name}" not in modules:
+                imported = bound[mod][1]
+                if name in imported:
+                    out.append((where, line, f"{mod}.{name}", imported[name]))
+    return sorted(set(out))
 
 
 def import_graph(package_dir: Path) -> dict[str, set[str]]:

@@ -42,7 +42,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.geometry import CaptureGeometry, HoldsCaptureGeometry
-from uvbrdf.svbrdf.few_photo import MIN_OBSERVATIONS, FewPhotoModel
+from uvbrdf.svbrdf.few_photo import FewPhotoModel
+from uvbrdf.svbrdf.few_photo_levels import MIN_OBSERVATIONS
 
 __all__ = ["RunModel", "FewPhotoResult", "export_scale", "is_few_photo", "few_photo_line",
            "albedo_texture", "gltf_maps",
@@ -268,7 +269,7 @@ def model_traits(rec: Any, library: Any) -> NDArray[np.float32]:
     >>> t.shape, bool(np.allclose(t.sum(-1), 1, atol=1e-5))
     ((12, 12, 3), True)
     """
-    from uvbrdf.library.core import TRAITS
+    from uvbrdf.library.synthetic import TRAITS
 
     if not is_few_photo(rec):
         from uvbrdf.apply.traits import trait_maps

@@ -27,42 +27,36 @@ from typing import Any
 
 import numpy as np
 
-from uvbrdf.apply.report_html import (
-    extent_mm,
-    figure_data_uri,
-    img_tag,
-    jpeg_data_uri,
-    png_data_uri,
-    render_page,
-    section,
-)
+from uvbrdf.apply.report_html import render_page
 from uvbrdf.apply.report_sections import (
-    TIMINGS_TOKEN,
     TOTAL_TOKEN,
     abundances_section,
     alignment_section,
     contact_sheet_section,
     detections_section,
-    fill_timings,
     heldout_section,
     material_section,
     materials_section,
     normals_section,
     numbers_section,
     relight_section,
-    specular_peak,
     surface_section,
     traits_section,
     trust_section,
 )
+from uvbrdf.common.moved import moved_names
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["png_data_uri", "jpeg_data_uri", "figure_data_uri", "img_tag", "section", "extent_mm",
-           "specular_peak", "contact_sheet_section", "detections_section", "alignment_section",
-           "normals_section", "materials_section", "abundances_section", "traits_section",
-           "trust_section", "heldout_section", "surface_section", "relight_section",
-           "numbers_section", "render_page", "build_report", "find_browser", "browser_check",
-           "fill_timings", "TIMINGS_TOKEN"]
+__all__ = ["build_report", "find_browser", "browser_check"]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    **{n: f"uvbrdf.apply.report_html.{n}" for n in (
+        "extent_mm", "figure_data_uri", "img_tag", "jpeg_data_uri", "png_data_uri", "section")},
+    **{n: f"uvbrdf.apply.report_sections.{n}" for n in (
+        "fill_timings", "specular_peak", "TIMINGS_TOKEN")},
+})
 
 
 def build_report(ctx: Any, progress: bool = False) -> str:
@@ -104,7 +98,7 @@ def build_report(ctx: Any, progress: bool = False) -> str:
         else:
             metallic = None
             if ctx.traits is not None:
-                from uvbrdf.library.core import TRAITS
+                from uvbrdf.library.synthetic import TRAITS
                 metallic = np.asarray(ctx.traits)[..., list(TRAITS).index("metal+metallic-paint")]
             rough = pbr_maps(rec, metallic)["roughness"]
             builders += [("materials", lambda: materials_section(rec, rough)),

@@ -150,7 +150,7 @@ def few_photo_choice_section(rec: Any) -> str:
     import matplotlib.pyplot as plt
     from matplotlib.colors import BoundaryNorm, ListedColormap
 
-    from uvbrdf.svbrdf.few_photo import LEVELS, MIN_OBSERVATIONS
+    from uvbrdf.svbrdf.few_photo_levels import LEVELS, MIN_OBSERVATIONS
 
     m = rec.model
     meta = rec.meta
@@ -163,7 +163,23 @@ def few_photo_choice_section(rec: Any) -> str:
     cmap = ListedColormap(list(_LEVEL_COLOURS[:len(LEVELS)]))
     norm = BoundaryNorm(np.arange(len(LEVELS) + 1) - 0.5, len(LEVELS))
     im = ax[0].imshow(level, extent=ext, interpolation="nearest", cmap=cmap, norm=norm)
-    ax[0].set_title("level used at each pixel")
+    # the material regions the level is chosen for, outlined and numbered (one level for the
+    # whole sample is then still a map of where the regions lie)
+    lab = np.asarray(m.labels, np.float64)
+    n_lab = int(lab.max()) + 1 if lab.size else 0
+    h_px, w_px = lab.shape
+    for r in range(n_lab):
+        if n_lab > 1:        # each region's own outline: shared borders coincide
+            ax[0].contour((lab == r).astype(float), levels=[0.5], colors="k", linewidths=1.4,
+                          extent=[ext[0], ext[1], ext[3], ext[2]], origin="upper")
+        rows, cols = np.nonzero(lab == r)
+        if rows.size:
+            i = int(np.argmin((rows - np.median(rows)) ** 2 + (cols - np.median(cols)) ** 2))
+            x = ext[0] + (cols[i] + 0.5) / w_px * (ext[1] - ext[0])
+            y = ext[3] + (rows[i] + 0.5) / h_px * (ext[2] - ext[3])
+            ax[0].text(x, y, f"region {r}", ha="center", va="center", fontsize=8,
+                       bbox={"boxstyle": "round", "fc": "white", "ec": "k", "alpha": 0.85})
+    ax[0].set_title("level used at each pixel (material regions outlined)")
     map_axes(ax[0], ext)
     cb = fig.colorbar(im, ax=ax[0], shrink=0.85, ticks=range(len(LEVELS)), label="level")
     cb.ax.set_yticklabels(list(LEVELS))
@@ -210,8 +226,10 @@ def few_photo_choice_section(rec: Any) -> str:
         "prediction, after one brightness scale (the flash power is unknown), where 0 % is "
         "perfect and 100 % is what predicting a black photo scores. The simplest level within "
         "one standard error of the best is kept (the one-standard-error rule), first for the "
-        f"whole sample and then for each of the {_plural(n_reg, 'material region')}, so a "
-        "region keeps the baseline unless its photos show that more detail predicts better. "
+        f"whole sample and then for each of the {_plural(n_reg, 'material region')}: more "
+        "detail is used only where the photos show that it predicts better, and only once the "
+        "whole sample shows it -- in a region either by a gain of its own or, where the "
+        "region's own photos do not predict worse with it, by the whole sample's. "
         + (f"These scores come from a reduced image (every {_ordinal(stride)} pixel), so "
            if stride > 1 else "These scores ")
         + "rank the levels; the check on the held-out photo below measures the result.")

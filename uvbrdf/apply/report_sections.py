@@ -136,7 +136,7 @@ def detections_section(capture_dir: str | Path, stack: Any, n: int = 3) -> str:
     """
     import matplotlib.pyplot as plt
 
-    from uvbrdf.capture.alignment.align import detect_boards
+    from uvbrdf.capture.alignment.detect import detect_boards
     from uvbrdf.capture.files.capture_io import read_capture
 
     cap = read_capture(capture_dir)
@@ -370,7 +370,7 @@ def traits_section(rec: Any, fractions: ArrayLike | None, few_photo: bool = Fals
     from matplotlib.patches import Patch
 
     from uvbrdf.apply.traits import TRAIT_COLOURS, trait_false_colour, trait_segmentation
-    from uvbrdf.library.core import TRAITS
+    from uvbrdf.library.synthetic import TRAITS
 
     if fractions is None:
         return section("Material traits", para("Not computed."), "traits")

@@ -226,9 +226,8 @@ def heldout_check(stack: Any, rec: Any, held: ArrayLike, baseline: Any = None,
     --------
     >>> # see tests/test_run.py; run_capture calls it with the held-out photos
     """
-    from uvbrdf.common.metrics import relative_rmse
+    from uvbrdf.common.metrics import heldout_scaled_error, relative_rmse
     from uvbrdf.svbrdf.evaluation import render_photos
-    from uvbrdf.svbrdf.few_photo import heldout_scaled_error
 
     idx = np.asarray(held, np.int64)
     if idx.size == 0:
@@ -279,7 +278,7 @@ def ground_truth_oracle(rec: Any, stack: Any, capture_dir: Path, library: Any) -
     """
     import dataclasses
 
-    from uvbrdf.capture.simulator.simulate import GroundTruth
+    from uvbrdf.capture.simulator.ground_truth import GroundTruth
 
     p = Path(capture_dir) / "gt.npz"
     if not p.is_file():
@@ -364,7 +363,7 @@ def stage_export(ctx: RunContext) -> None:
 def stage_align(ctx: RunContext) -> None:
     """Boards -> poses -> aligned stack (reads ``ctx.capture_dir`` or ``ctx.source``; writes
     ``stack.npz``, sets ``ctx.stack``)."""
-    from uvbrdf.capture.alignment.align import align_capture
+    from uvbrdf.capture.alignment.align import AlignOptions, align_capture
 
     cap = ctx.capture_dir if ctx.capture_dir is not None else ctx.source
     if not (Path(cap) / "capture.json").is_file():
@@ -377,7 +376,8 @@ def stage_align(ctx: RunContext) -> None:
     stop_without_boards(ctx.capture_dir)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        stack = align_capture(cap, ctx.options.pixel_size_m, intrinsics=ctx.options.intrinsics,
+        stack = align_capture(cap, ctx.options.pixel_size_m,
+                              AlignOptions(intrinsics=ctx.options.intrinsics),
                               progress=ctx.options.progress, verbose=False)
     for w in caught:
         if "dropped" not in str(w.message):          # dropped photos have their own section
@@ -518,7 +518,7 @@ def _few_photo_maps(rec: Any) -> dict[str, NDArray[np.uint8]]:
     """PNG maps of the few-photo model: normals, albedo (sRGB), roughness, level and
     under-observed pixels."""
     from uvbrdf.common.colour import linear_to_srgb8
-    from uvbrdf.svbrdf.few_photo import LEVELS
+    from uvbrdf.svbrdf.few_photo_levels import LEVELS
     from uvbrdf.svbrdf.result import normals_to_rgb
 
     m = rec.model
@@ -537,7 +537,7 @@ def _in_sample_errors(rec: Any, stack: Any) -> tuple[float, float]:
     """The few-photo model's in-sample error on the photos it was fitted to, after one global
     scale (:func:`uvbrdf.svbrdf.few_photo.heldout_scaled_error`): over the valid pixels (clipped
     ones as lower bounds), and over all pixels (every finite observation a plain target)."""
-    from uvbrdf.svbrdf.few_photo import heldout_scaled_error
+    from uvbrdf.common.metrics import heldout_scaled_error
 
     pred = np.stack([rec.render_photo(q) for q in range(stack.n_photos)])
     obs = stack.intensities
@@ -649,7 +649,7 @@ def stage_traits(ctx: RunContext) -> None:
     from uvbrdf.apply.model import is_few_photo, model_traits
     from uvbrdf.apply.traits import trait_false_colour, trait_segmentation
     from uvbrdf.common.colour import write_png
-    from uvbrdf.library.core import TRAITS
+    from uvbrdf.library.synthetic import TRAITS
 
     m = model_traits(ctx.rec, ctx.library)
     seg = trait_segmentation(m)
@@ -822,7 +822,7 @@ def run_capture(
         ctx.numbers["files"] = sorted(ctx.files)
         ctx.numbers["source"] = str(src.absolute())
         if "report_html" in ctx.extra:
-            from uvbrdf.apply.report import fill_timings
+            from uvbrdf.apply.report_sections import fill_timings
 
             ctx.path("report.html").write_text(
                 fill_timings(ctx.extra.pop("report_html"), ctx.timings), encoding="utf-8")

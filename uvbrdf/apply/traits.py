@@ -33,8 +33,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import TRAITS
 from uvbrdf.library.dictionary import Dictionary
+from uvbrdf.library.synthetic import TRAITS
 from uvbrdf.surface.mesh import directional_albedo
 from uvbrdf.svbrdf.result import Reconstruction
 

@@ -36,7 +36,6 @@ from uvbrdf.errors import UvbrdfError
 
 __all__ = [
     "AlignedStack",
-    "CaptureGeometry",
     "StackGeometry",
     "capture_theta_d_max",
     "crop_stack",

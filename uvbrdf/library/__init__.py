@@ -7,7 +7,14 @@ them, :mod:`~uvbrdf.library.tabulate` their tabulation, :mod:`~uvbrdf.library.co
 cached loaders and :mod:`~uvbrdf.library.figure` the library's overview figures.
 """
 
-from uvbrdf.library.core import LIBRARIES, TRAITS, load_library
-from uvbrdf.library.dictionary import Library
+from uvbrdf.common.moved import moved_names
 
-__all__ = ["LIBRARIES", "TRAITS", "Library", "load_library"]
+__all__: list[str] = []
+
+#: names this package used to re-export, each now imported from the module that defines it (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    **{n: f"uvbrdf.library.core.{n}" for n in ("LIBRARIES", "load_library")},
+    "Library": "uvbrdf.library.dictionary.Library",
+    "TRAITS": "uvbrdf.library.synthetic.TRAITS",
+})

@@ -30,8 +30,7 @@ assigned to the closest group by its reflectance (see the table's comments).
 
 The :class:`Library` type lives in :mod:`uvbrdf.library.dictionary`, the tabulation of the
 three libraries (and :data:`MERL_TRAITS`) in :mod:`uvbrdf.library.tabulate`; this module holds
-the cache and the loaders and re-exports the rest, so ``from uvbrdf.library.core import ...``
-keeps working.
+the cache and the loaders; each name is imported from the module that defines it.
 """
 
 from __future__ import annotations
@@ -45,9 +44,10 @@ from pathlib import Path
 import numpy as np
 
 from uvbrdf.brdf.grid import Grid, as_grid
+from uvbrdf.common.moved import moved_names
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.dictionary import Dictionary, Library, table_hash
-from uvbrdf.library.synthetic import TRAITS, definition_hash
+from uvbrdf.library.dictionary import Library, table_hash
+from uvbrdf.library.synthetic import definition_hash
 from uvbrdf.library.tabulate import (
     MERL_TRAITS,
     UNLABELLED,
@@ -61,18 +61,20 @@ from uvbrdf.library.tabulate import (
 )
 
 __all__ = [
-    "TRAITS",
-    "MERL_TRAITS",
     "LIBRARIES",
-    "Dictionary",
-    "Library",
     "load_library",
     "load_nbrdf_zip",
     "read_table_npz",
     "load_source",
     "library_cache_path",
-    "tabulate_synthetic",
 ]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    "Dictionary": "uvbrdf.library.dictionary.Dictionary",
+    "TRAITS": "uvbrdf.library.synthetic.TRAITS",
+})
 
 #: Library names accepted by :func:`load_library`.
 LIBRARIES: tuple[str, ...] = ("synthetic", "merl-nbrdf", "merl")
@@ -143,6 +145,7 @@ def load_library(
 
     Examples
     --------
+    >>> from uvbrdf.library.synthetic import TRAITS
     >>> lib = load_library("synthetic", (8, 4, 4), cache=False, progress=False)
     >>> lib.table.shape, sorted(set(lib.traits)) == sorted(TRAITS)
     ((109, 128, 3), True)

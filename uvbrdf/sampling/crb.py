@@ -43,6 +43,7 @@ import uvbrdf.brdf.models as models
 import uvbrdf.sampling.identify as identify
 from uvbrdf.brdf.coords import half_diff_to_dirs, spherical_to_vector
 from uvbrdf.errors import UvbrdfError
+from uvbrdf.sampling.identify_slices import MODEL_NAMES, PARAM_NAMES
 
 __all__ = [
     "DESIGNS",
@@ -418,17 +419,17 @@ def monte_carlo(
     >>> bool(np.all((mc.efficiency > 0.7) & (mc.efficiency < 1.3)))
     True
     """
-    if brdf.name not in identify.MODEL_NAMES:
+    if brdf.name not in MODEL_NAMES:
         raise UvbrdfError(
             f"brdf: no univariate estimator for model {brdf.name!r}; use one of "
-            f"{', '.join(identify.MODEL_NAMES)}"
+            f"{', '.join(MODEL_NAMES)}"
         )
     th = np.asarray(theta_h, float)
     y = simulate_univariate(brdf, th, theta_d, sigma=sigma, n_trials=n_trials, rng=rng,
                             channel=channel)
     fresnel = brdf.fresnel if isinstance(brdf, models.CookTorrance) else "constant"
     fit = identify.fit_batch(brdf.name, th, y, theta_d, fresnel=fresnel)
-    names = identify.PARAM_NAMES[brdf.name]
+    names = PARAM_NAMES[brdf.name]
     wi, wo = half_diff_to_dirs(th, np.full_like(th, theta_d), np.full_like(th, np.pi / 2))
     bound = crb(brdf, wi, wo, sigma, names=names, channel=channel)
     est = np.stack([fit.params[k] for k in names], axis=1)

@@ -58,10 +58,9 @@ rough lobe, give ``identifiable=False`` and a message naming the undetermined pa
 silent number.
 
 The model slices and the input checks live in :mod:`uvbrdf.sampling.identify_slices`, the
-paper's two steps (:func:`floor_limit`, :func:`linearize`, :func:`line_fit`) in
+paper's two steps (``floor_limit``, ``linearize``, ``line_fit``) in
 :mod:`uvbrdf.sampling.identify_line`; this module holds the non-linear refinement and the
-identifiability verdict and re-exports the rest, so ``from uvbrdf.sampling.identify import ...``
-keeps working.
+identifiability verdict; each name is imported from the module that defines it.
 """
 
 from __future__ import annotations
@@ -72,18 +71,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 import uvbrdf.brdf.models as models
+from uvbrdf.common.moved import moved_names
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.identify_line import (
-    floor_limit,
-    line_fit,
-    linearize,
-    slice_floor_limit,
-    slice_line_fit,
-)
+from uvbrdf.sampling.identify_line import slice_floor_limit, slice_line_fit
 from uvbrdf.sampling.identify_slices import (
     HALF_PI,
-    MODEL_NAMES,
-    PARAM_NAMES,
     SLICES,
     TINY,
     Array,
@@ -93,17 +85,14 @@ from uvbrdf.sampling.identify_slices import (
     make_slice,
 )
 
-__all__ = [
-    "MODEL_NAMES",
-    "PARAM_NAMES",
-    "UnivariateFit",
-    "BatchFit",
-    "fit_univariate",
-    "fit_batch",
-    "floor_limit",
-    "linearize",
-    "line_fit",
-]
+__all__ = ["UnivariateFit", "BatchFit", "fit_univariate", "fit_batch"]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    **{n: f"uvbrdf.sampling.identify_line.{n}" for n in ("floor_limit", "line_fit", "linearize")},
+    **{n: f"uvbrdf.sampling.identify_slices.{n}" for n in ("MODEL_NAMES", "PARAM_NAMES")},
+})
 
 
 # --------------------------------------------------------------------------------------------

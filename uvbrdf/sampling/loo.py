@@ -46,8 +46,8 @@ Any table works (a built-in library, a user's own measured materials, another da
     print(res.markdown())
 
 The shared setup and the error metrics live in :mod:`uvbrdf.sampling.loo_errors`, the result and
-its figure in :mod:`uvbrdf.sampling.loo_result`; this module holds the harness and re-exports the
-rest, so ``from uvbrdf.sampling.loo import ...`` keeps working.
+its figure in :mod:`uvbrdf.sampling.loo_result`; this module holds the harness. Each name is
+imported from the module that defines it.
 """
 
 from __future__ import annotations
@@ -60,6 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.common.metrics import brdf_error_terms
+from uvbrdf.common.moved import moved_names
 from uvbrdf.common.nnls import nnls_l1
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
@@ -72,31 +73,23 @@ from uvbrdf.sampling.loo_errors import (
     dictionary_floor,
     gram_errors,
     prepare,
-    relative_errors,
 )
-from uvbrdf.sampling.loo_result import STYLE, LooResult, figure_errors  # noqa: F401 (re-export)
+from uvbrdf.sampling.loo_result import LooResult
 from uvbrdf.sampling.operators import METHODS, RANDOM_METHODS, sample
 from uvbrdf.sampling.optimal_design import optimal_folds
-from uvbrdf.sampling.recover import FIT_SPACES, fit_weights, lambda_rule
+from uvbrdf.sampling.penalty import lambda_rule
+from uvbrdf.sampling.recover import FIT_SPACES, fit_weights
 from uvbrdf.sampling.samples import Samples, add_noise, design_matrix
 
-__all__ = [
-    "METRICS",
-    "HEADLINE",
-    "ALPHA_GRID",
-    "BASELINES",
-    "LooSetup",
-    "LooResult",
-    "prepare",
-    "relative_errors",
-    "gram_errors",
-    "coef_errors",
-    "dictionary_floor",
-    "leave_one_out",
-    "budget_sweep",
-    "figure_errors",
-    "per_material_errors",
-]
+__all__ = ["ALPHA_GRID", "BASELINES", "leave_one_out", "budget_sweep", "per_material_errors"]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    "relative_errors": "uvbrdf.sampling.loo_errors.relative_errors",
+    "figure_errors": "uvbrdf.sampling.loo_result.figure_errors",
+    "STYLE": "uvbrdf.sampling.loo_result.STYLE",
+})
 
 #: Candidate dimensionless penalties alpha for cross-validation.
 ALPHA_GRID: tuple[float, ...] = (0.0, 1e-4, 1e-3, 1e-2, 1e-1)

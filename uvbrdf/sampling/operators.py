@@ -26,9 +26,8 @@ trilinear reads).  ``spacing="angle"`` draws uniform angles instead.  :func:`mea
 operator to a table and optionally adds noise.
 
 The operator type and its reads live in :mod:`uvbrdf.sampling.samples`, the dictionary-driven
-:func:`optimal` sets in :mod:`uvbrdf.sampling.optimal_design`; this module holds the random
-strategies and re-exports the rest, so ``from uvbrdf.sampling.operators import ...`` keeps
-working.
+``optimal`` sets in :mod:`uvbrdf.sampling.optimal_design`; this module holds the random
+strategies. Each name is imported from the module that defines it.
 
 Tables hold negative values in unmeasured cells; samplers never use a cell outside ``valid``
 (default: the bins whose node is above the horizon), and reads treat negative cells as 0.
@@ -47,39 +46,26 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.coords import dirs_to_half_diff, fold_phi_d
 from uvbrdf.brdf.grid import HALF_PI, Grid
+from uvbrdf.common.moved import moved_names
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.optimal_design import optimal, optimal_folds
 from uvbrdf.sampling.samples import (
     INTERPOLATIONS,
     Samples,
-    add_noise,
     as_generator,
     at_angles,
     batch_shape,
-    bin_cosines,
     check_grid,
-    design_matrix,
-    measure,
-    valid_bins,
 )
 
-__all__ = [
-    "METHODS",
-    "RANDOM_METHODS",
-    "Samples",
-    "valid_bins",
-    "bin_cosines",
-    "at_angles",
-    "univariate",
-    "bivariate",
-    "isotropic",
-    "optimal",
-    "optimal_folds",
-    "sample",
-    "measure",
-    "add_noise",
-    "design_matrix",
-]
+__all__ = ["METHODS", "RANDOM_METHODS", "univariate", "bivariate", "isotropic", "sample"]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    **{n: f"uvbrdf.sampling.optimal_design.{n}" for n in ("optimal", "optimal_folds")},
+    **{n: f"uvbrdf.sampling.samples.{n}" for n in (
+        "add_noise", "bin_cosines", "design_matrix", "measure", "valid_bins")},
+})
 
 #: The sampling strategies of Fig. 3, in display order.
 METHODS: tuple[str, ...] = ("univariate", "bivariate", "isotropic", "optimal")

@@ -54,20 +54,25 @@ than predicting zero). The options here control that extrapolation; each is a ``
 * ``"safe"`` -- the default for a material that may come from anywhere: a weighted mean of
   Eq. (3), ``fit`` and ``robust``, each with its recovered cosine-weighted energy capped at
   :attr:`PriorParams.safe_gate` times the least energetic member's (the most conservative
-  extrapolation to where the samples do not look). Per recovery, Eq. (3)'s share follows a
-  check on its own samples, its :math:`K`-fold held-out error :math:`h_0` against the fit's
-  :math:`h_f`: :attr:`PriorParams.safe_weight` when :math:`h_0 \le h_f` (the dictionary's
-  span predicts held-out samples at least as well as the analytic model), an equal third when
-  :math:`h_f < h_0 \le` :attr:`PriorParams.safe_margin` :math:`h_f`, and none (its share goes
-  to the fit) beyond. Each member fails on different materials (Eq. 3 where its atoms explode
-  at grazing, ``fit`` where a lobe is mis-chosen, ``robust`` where the weights over-penalise),
-  so their capped mean is rarely worse than predicting zero, and it keeps part of Eq. (3)'s
-  in-database accuracy. The cap is taken against the least energetic member and not against
-  the members' median because two members can explode on the same samples (Eq. 3 and ``fit``
-  on one stray sample at large :math:`\theta_h`, Eq. 3 and ``robust`` on a grazing lobe the
-  samples cannot see), and then the median explodes with them. Its parameters are chosen
-  inside the dictionary (:func:`uvbrdf.sampling.transfer.choose_parameters` with
-  ``on="cluster"``: safe under leave-one-cluster-out first, then the in-database median).
+  extrapolation to where the samples do not look). Per recovery, each member's share follows a
+  check on its own samples: with :math:`h_m` its :math:`K`-fold held-out log error
+  (:func:`fold_errors`, the check ``select`` uses), the share is :math:`w_m \propto
+  \max(h_m, h_{\min})^{-\kappa}` (:attr:`PriorParams.safe_power` :math:`\kappa`; the
+  combination weights of Stock & Watson 2004, between the equal weights of :math:`\kappa = 0`
+  and the inverse mean squared errors of Bates & Granger 1969 at :math:`\kappa = 1`;
+  :math:`h_{\min}` the floor :data:`SAFE_FLOOR` of RMS log residual, below which two
+  recoveries both fit their samples and their ratio says nothing). So a recovery whose
+  dictionary span predicts its held-out samples keeps most of Eq. (3), and one whose samples
+  Eq. (3) does not fit moves to ``fit`` and ``robust``. Each member fails on different
+  materials (Eq. 3 where its atoms explode at grazing, ``fit`` where a lobe is mis-chosen,
+  ``robust`` where the weights over-penalise), so their capped mean is rarely worse than
+  predicting zero, and it keeps part of Eq. (3)'s in-database accuracy. The cap is taken
+  against the least energetic member and not against the members' median because two members
+  can explode on the same samples (Eq. 3 and ``fit`` on one stray sample at large
+  :math:`\theta_h`, Eq. 3 and ``robust`` on a grazing lobe the samples cannot see), and then
+  the median explodes with them. Its parameters are chosen inside the dictionary
+  (:func:`uvbrdf.sampling.transfer.choose_parameters` with ``on="cluster"``: safe under
+  leave-one-cluster-out first, then the in-database median).
 
 Every parameter of the options (penalties, gate, weight exponent and cap, Fresnel rise,
 lobes) is a field of :class:`PriorParams`; the module constants are its defaults, and
@@ -95,7 +100,10 @@ its samples.
 References: B. Walter, S. Marschner, H. Li, K. Torrance, "Microfacet models for refraction
 through rough surfaces", EGSR 2007; C. Schlick, "An inexpensive BRDF model for physically-based
 rendering", CGF 13(3), 1994; A. Ngan, F. Durand, W. Matusik, "Experimental analysis of BRDF
-models", EGSR 2005 (microfacet fits to MERL with a cosine-weighted error).
+models", EGSR 2005 (microfacet fits to MERL with a cosine-weighted error); J. M. Bates,
+C. W. J. Granger, "The combination of forecasts", Operational Research Quarterly 20(4), 1969;
+J. H. Stock, M. W. Watson, "Combination forecasts of output growth in a seven-country data
+set", Journal of Forecasting 23(6), 2004.
 """
 
 from __future__ import annotations
@@ -146,16 +154,13 @@ GATE: float = 1.6
 UNSEEN_POWER: float = 2.0
 UNSEEN_CAP: float = 30.0
 #: ``safe``: cap of each member's recovered energy, in units of the least energetic member's.
-SAFE_GATE: float = 1.2
-#: ``safe``: Eq. (3)'s share of the mean when its held-out error on the samples is at most the
-#: analytic fit's (the other two members share the rest equally).
-SAFE_WEIGHT: float = 0.5
+SAFE_GATE: float = 1.4
+#: ``safe``: exponent :math:`\kappa` of the members' shares :math:`w_m \propto h_m^{-\kappa}`
+#: (0: equal thirds; 1: inverse held-out squared error).
+SAFE_POWER: float = 0.25
 #: ``safe``: RMS held-out log residual below which a recovery counts as fitting its samples
-#: (1 %: the held-out check compares Eq. (3) with the fit only above it).
+#: (1 %: the held-out errors are floored there before they weight the members).
 SAFE_FLOOR: float = 0.01
-#: ``safe``: Eq. (3) falls back to the analytic fit when its held-out error on the samples
-#: exceeds this many times the fit's (large: only when Eq. 3 plainly does not fit them).
-SAFE_MARGIN: float = 1e3
 
 
 @dataclass(frozen=True)
@@ -178,10 +183,9 @@ class PriorParams:
         Sample folds of the held-out criterion of ``fit`` (lobes) and ``select``.
     members : tuple of str
         The options ``select`` chooses among.
-    safe_gate, safe_weight, safe_margin : float
-        ``safe``'s energy cap, Eq. (3)'s share when it passes the held-out check, and the
-        held-out fallback margin (:data:`SAFE_GATE`, :data:`SAFE_WEIGHT`,
-        :data:`SAFE_MARGIN`).
+    safe_gate, safe_power : float
+        ``safe``'s energy cap and the exponent of its members' held-out weights
+        (:data:`SAFE_GATE`, :data:`SAFE_POWER`).
 
     Examples
     --------
@@ -202,14 +206,12 @@ class PriorParams:
     folds: int = 5
     members: tuple[str, ...] = ("none", "robust", "fit")
     safe_gate: float = SAFE_GATE
-    safe_weight: float = SAFE_WEIGHT
-    safe_margin: float = SAFE_MARGIN
+    safe_power: float = SAFE_POWER
 
     def __post_init__(self) -> None:
-        if not (self.safe_gate > 0 and self.safe_margin >= 1 and 0 < self.safe_weight < 1):
-            raise UvbrdfError(f"PriorParams: safe_gate > 0, safe_margin >= 1 and safe_weight in "
-                              f"(0, 1) needed, got {self.safe_gate}, {self.safe_margin} and "
-                              f"{self.safe_weight}")
+        if not (self.safe_gate > 0 and 0 <= self.safe_power <= 4):
+            raise UvbrdfError(f"PriorParams: safe_gate > 0 and safe_power in [0, 4] needed, got "
+                              f"{self.safe_gate} and {self.safe_power}")
         if not (self.robust_alpha >= 0 and self.gate > 0 and self.cap >= 1 and self.power >= 0):
             raise UvbrdfError(f"PriorParams: robust_alpha, power >= 0, gate > 0 and cap >= 1 "
                               f"needed, got {self}")
@@ -835,18 +837,9 @@ def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, all
         errs, sols = [], []
         for m in pp.members:
             sols.append(solve_prior(A, y, m, allowed=al0, raw=raw, cache=cache, **sub))
-            if f"{m}:held-out" in cache:      # fit: its folds' errors, at its chosen lobes
-                errs.append(cache[f"{m}:held-out"])
-                continue
-
-            def refit(keep: NDArray[np.bool_], m: str = m) -> Array:
-                k = keep.astype(np.float64)
-                Ak, yk = keep_rows(keep)
-                return solve_prior(Ak, yk, m, allowed=al0,
-                                   raw=(Ar * k[:, None], yr * k, kap), **sub)
-
-            errs.append(fold_errors(Ar, yr, kap, refit, pp.folds))
-            cache[f"{m}:held-out"] = errs[-1]          # safe reuses Eq. (3)'s
+            # fit leaves its folds' errors at its chosen lobes; safe reuses the others'
+            errs.append(_held_out(m, (Ar, yr, kap), allowed=al0, sub=sub, keep_rows=keep_rows,
+                                  folds=pp.folds, cache=cache))
         best = np.argmin(np.stack(errs), axis=0)[..., None, None]
         c = np.choose(best, sols)
     else:  # safe: Eq. (3), energy-capped and checked on its samples, averaged with the analytic
@@ -855,6 +848,25 @@ def solve_prior(A: ArrayLike, y: ArrayLike, prior: str, *, alpha: ArrayLike, all
                         cache=cache, need_raw=need_raw, keep_rows=keep_rows)
     cache[prior] = c
     return c
+
+
+def _held_out(member: str, raw: tuple[Array, Array, Array], *, allowed: NDArray[np.bool_],
+              sub: _PriorKwargs, keep_rows: Any, folds: int, cache: dict[str, Array]) -> Array:
+    """The :math:`K`-fold held-out log error of option ``member`` on its own samples
+    (:func:`fold_errors`, each fold refitted without its samples), computed once per recovery
+    and left in ``cache["<member>:held-out"]`` (``fit`` leaves its own, at its chosen lobes)."""
+    key = f"{member}:held-out"
+    if key not in cache:
+        Ar, yr, kap = raw
+
+        def refit(keep: NDArray[np.bool_]) -> Array:
+            k = keep.astype(np.float64)
+            Ak, yk = keep_rows(keep)
+            return solve_prior(Ak, yk, member, allowed=allowed,
+                               raw=(Ar * k[:, None], yr * k, kap), **sub)
+
+        cache[key] = fold_errors(Ar, yr, kap, refit, folds)
+    return cache[key]
 
 
 def _solve_safe(A: Array, y: Array, *, alpha: ArrayLike, allowed: NDArray[np.bool_], n_dict: int,
@@ -875,16 +887,22 @@ def _solve_safe(A: Array, y: Array, *, alpha: ArrayLike, allowed: NDArray[np.boo
     the fit) is shrunk towards the most conservative extrapolation, never trusted. The members
     fail on different materials, so the mean also divides what remains of each failure.
 
-    The per-recovery check on the samples: with :math:`h_0` and :math:`h_f` the
-    :math:`K`-fold held-out log errors of Eq. (3) and of the fit on the recovery's own samples
-    (:func:`fold_errors`; :math:`h_f` raised to the floor :data:`SAFE_FLOOR` of RMS log
-    residual, below which both fit), Eq. (3)'s weight is ``safe_weight`` when
-    :math:`h_0 \le h_f`, 1/3
-    when :math:`h_f < h_0 \le` ``safe_margin`` :math:`h_f`, and 0 beyond (Eq. 3 does not fit
-    its samples: its share goes to the fit); ``fit`` and ``robust`` share the rest equally.
-    The weights of Eq. (3) are left in ``cache["safe:weight"]``, the fallback flags in
-    ``cache["safe:fallback"]`` and the held-out errors in ``cache["none:held-out"]`` /
-    ``cache["fit:held-out"]``.
+    The per-recovery check on the samples: with :math:`h_m` the :math:`K`-fold held-out log
+    error of member :math:`m` on the recovery's own samples (:func:`fold_errors`; ``fit``'s at
+    the lobe count it chose), raised to the floor :math:`h_{\min} = 3K` :data:`SAFE_FLOOR`
+    :math:`^2` (an RMS log residual of 1 % per sample and channel, below which a member fits
+    its samples), the shares are
+
+    .. math:: w_m = \frac{\max(h_m, h_{\min})^{-\kappa}}{\sum_{m'} \max(h_{m'},
+              h_{\min})^{-\kappa}}
+
+    with :math:`\kappa` = ``safe_power``: the forecast-combination weights of Stock & Watson
+    (2004), equal weights at :math:`\kappa = 0` and Bates & Granger's (1969) inverse mean
+    squared errors at :math:`\kappa = 1`. A member that does not predict its own held-out
+    samples (Eq. 3 with a dictionary whose span misses them) hands its share to those that do.
+    The shares are left in ``cache["safe:weights"]`` (..., 3: Eq. 3, fit, robust) and the
+    held-out errors in ``cache["none:held-out"]``, ``cache["fit:held-out"]`` and
+    ``cache["robust:held-out"]``.
     """
     if energy_gram is None:
         raise UvbrdfError("solve_prior: prior 'safe' needs energy_gram (cosine Gram matrix)")
@@ -892,33 +910,25 @@ def _solve_safe(A: Array, y: Array, *, alpha: ArrayLike, allowed: NDArray[np.boo
     G = np.asarray(energy_gram, dtype=np.float64)
     sub = _PriorKwargs(alpha=alpha, n_dict=n_dict, seen=seen, whole=whole,
                        energy_gram=energy_gram, atom_weights=atom_weights, params=params)
-    c0 = solve_prior(A, y, "none", allowed=allowed, raw=raw, cache=cache, **sub)
-    cf = solve_prior(A, y, "fit", allowed=allowed, raw=raw, cache=cache, **sub)
-    cr = solve_prior(A, y, "robust", allowed=allowed, raw=raw, cache=cache, **sub)
-    if "none:held-out" not in cache:
-        def refit(keep: NDArray[np.bool_]) -> Array:
-            Ak, yk = keep_rows(keep)
-            return solve_prior(Ak, yk, "none", allowed=allowed, raw=None, **sub)
-
-        cache["none:held-out"] = fold_errors(Ar, yr, kap, refit, params.folds)
-    h0 = cache["none:held-out"]
-    # below the floor both fit their samples: their ratio says nothing
-    hf = np.maximum(cache["fit:held-out"], 3 * yr.shape[-1] * SAFE_FLOOR**2)
-    fallback = h0 > params.safe_margin * hf
-    w0 = np.where(h0 <= hf, params.safe_weight, 1.0 / 3.0)
-    wr = (1.0 - w0) / 2.0
-    wf = wr + np.where(fallback, w0, 0.0)             # the fallback hands Eq. (3)'s share on
-    w0 = np.where(fallback, 0.0, w0)
-    cache["safe:fallback"] = fallback
-    cache["safe:weight"] = w0
+    members = ("none", "fit", "robust")
+    cs = [solve_prior(A, y, m, allowed=allowed, raw=raw, cache=cache, **sub) for m in members]
+    # below the floor a member fits its samples: a smaller error there says nothing more
+    floor = 3 * yr.shape[-1] * SAFE_FLOOR**2
+    h = np.stack([np.maximum(_held_out(m, (Ar, yr, kap), allowed=allowed, sub=sub,
+                                       keep_rows=keep_rows, folds=params.folds, cache=cache),
+                             floor) for m in members], axis=-1)
+    w = h ** -params.safe_power
+    w /= w.sum(-1, keepdims=True)
+    cache["safe:weights"] = w
 
     def energy(c: Array) -> Array:
         return np.einsum("...ci,cij,...cj->...", c, G, c)
 
-    ref = np.minimum(np.minimum(energy(c0), energy(cf)), energy(cr))
-    out = np.zeros_like(c0)
-    for c, w in ((c0, w0), (cf, wf), (cr, wr)):
+    en = [energy(c) for c in cs]
+    ref = np.minimum(np.minimum(en[0], en[1]), en[2])
+    out = np.zeros_like(cs[0])
+    for k, (c, e) in enumerate(zip(cs, en, strict=True)):
         with np.errstate(divide="ignore", invalid="ignore"):
-            scale = np.minimum(1.0, params.safe_gate * np.sqrt(ref / energy(c)))
-        out += (w * np.where(np.isfinite(scale), scale, 1.0))[..., None, None] * c
+            scale = np.minimum(1.0, params.safe_gate * np.sqrt(ref / e))
+        out += (w[..., k] * np.where(np.isfinite(scale), scale, 1.0))[..., None, None] * c
     return out

@@ -64,15 +64,7 @@ from uvbrdf.sampling.priors import (
 )
 from uvbrdf.sampling.samples import Samples, bin_cosines, design_matrix
 
-__all__ = [
-    "lambda_rule",
-    "FIT_SPACES",
-    "fit_weights",
-    "Recovery",
-    "recover",
-    "reconstruct",
-    "objective",
-]
+__all__ = ["FIT_SPACES", "fit_weights", "Recovery", "recover", "reconstruct", "objective"]
 
 Array = NDArray[np.float64]
 
@@ -124,7 +116,7 @@ def fit_weights(samples: Samples, y: ArrayLike, space: str = "plain") -> Array:
     Examples
     --------
     >>> from uvbrdf.brdf.grid import Grid
-    >>> from uvbrdf.sampling.operators import at_angles
+    >>> from uvbrdf.sampling.samples import at_angles
     >>> S = at_angles(Grid(8, 4, 4), [0.0], [0.0], [0.0])
     >>> fit_weights(S, [[3.0, 1.0, 0.0]], "log")
     array([[0.25, 0.5 , 1.  ]])
@@ -225,7 +217,8 @@ def recover(samples: Samples, y: ArrayLike, dictionary: ArrayLike, *, alpha: flo
     Examples
     --------
     >>> from uvbrdf.brdf.grid import Grid
-    >>> from uvbrdf.sampling.operators import univariate, measure
+    >>> from uvbrdf.sampling.operators import univariate
+    >>> from uvbrdf.sampling.samples import measure
     >>> g = Grid(8, 2, 2)
     >>> D = np.random.default_rng(1).uniform(0.1, 1.0, (3, g.size, 3)).astype(np.float32)
     >>> S = univariate(g, 6, rng=np.random.default_rng(0))

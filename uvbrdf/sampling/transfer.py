@@ -45,7 +45,7 @@ from uvbrdf.common.nnls import nnls_l1_gram
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.analytic_fits import fit_cook_torrance
-from uvbrdf.sampling.bands import band_errors, band_grams
+from uvbrdf.sampling.bands import band_energy_ratios, band_errors, band_grams
 from uvbrdf.sampling.clusters import library_clusters
 from uvbrdf.sampling.loo import per_material_errors
 from uvbrdf.sampling.loo_errors import HEADLINE, METRICS, LooSetup, coef_errors, prepare
@@ -254,6 +254,7 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
     base_allowed = ~_held_out(ts, targets, exclude_self, clusters)
     bgrams = None if bands is None else band_grams(setup, bands)
     band_out: dict[str, list[Any]] = {}
+    band_energy: dict[str, list[Any]] = {}
 
     for method in progress_bar(methods, show=progress, desc=label):
         t0 = time.perf_counter()
@@ -280,7 +281,7 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
         for ci, cand in enumerate([pp] if candidates is None else candidates):
             # members reused; candidates that differ only in safe's own fields share them
             cache = shared.setdefault(repr(_member_fields(cand)), {})
-            for k in ("safe", "safe:fallback", "safe:weight"):
+            for k in ("safe", "safe:weights"):
                 cache.pop(k, None)
             for prior in priors:
                 t1 = time.perf_counter()
@@ -293,8 +294,11 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
                 errors[key] = coef_errors(setup, coef, np.repeat(targets, T_m), metrics
                                           ).reshape(Mt, T_m, -1)
                 if bgrams is not None:
-                    band_out[key] = band_errors(setup, bgrams, coef, np.repeat(
-                        targets, T_m)).reshape(Mt, T_m, -1).tolist()
+                    mat = np.repeat(targets, T_m)
+                    band_out[key] = band_errors(setup, bgrams, coef, mat).reshape(
+                        Mt, T_m, -1).tolist()
+                    band_energy[key] = band_energy_ratios(bgrams, coef, mat).reshape(
+                        Mt, T_m, -1).tolist()
                 timings[key] = time.perf_counter() - t1
         timings[method] = time.perf_counter() - t0
     if isinstance(baselines, LooResult):
@@ -336,7 +340,8 @@ def _evaluate(ts: TransferSetup, targets: NDArray[np.int64], exclude_self: bool,
     if clusters is not None:
         config["clusters"] = list(clusters)
     if bands is not None:
-        config["theta_d_bands"] = {"edges_deg": [float(b) for b in bands], "errors": band_out}
+        config["theta_d_bands"] = {"edges_deg": [float(b) for b in bands], "errors": band_out,
+                                   "energy_ratios": band_energy}
     return LooResult(names, tuple(metrics), errors, {}, config, timings)
 
 
@@ -416,6 +421,11 @@ def cross_library(ts: TransferSetup, *, methods: tuple[str, ...] = ("univariate"
     params : PriorParams, optional
         Parameters of the options (e.g. from :func:`choose_parameters`); default
         :class:`uvbrdf.sampling.priors.PriorParams`.
+    bands : tuple of float, optional
+        :math:`\theta_d` band edges in degrees: ``config["theta_d_bands"]`` then holds, per
+        row, the band errors (:func:`uvbrdf.sampling.bands.band_errors`) and the band energy
+        ratios (:func:`uvbrdf.sampling.bands.band_energy_ratios`), each (targets, trials,
+        bands).
 
     Returns
     -------
@@ -530,12 +540,11 @@ CHOICE_GRID: tuple[tuple[str, dict[str, tuple[Any, ...]]], ...] = (
 
 
 #: The stage :func:`choose_parameters` runs with ``on="cluster"`` after :data:`CHOICE_GRID`:
-#: ``safe``'s energy cap, Eq. (3)'s share when it passes its held-out check (1/3: the plain
-#: mean) and the fallback margin (1e3: no fallback), chosen inside the dictionary by
+#: ``safe``'s energy cap and the exponent of its members' held-out weights (0: equal thirds;
+#: 1: inverse held-out squared errors, Bates & Granger 1969), chosen inside the dictionary by
 #: :func:`choose_safe_candidate`.
 SAFE_CHOICE_GRID: tuple[tuple[str, dict[str, tuple[Any, ...]]], ...] = (
-    ("safe", {"safe_gate": (1.0, 1.1, 1.2, 1.3), "safe_weight": (1 / 3, 0.4, 0.5),
-              "safe_margin": (3.0, 1e3)}),
+    ("safe", {"safe_gate": (1.0, 1.1, 1.2, 1.3, 1.4, 1.5), "safe_power": (0.0, 0.25, 0.5, 1.0)}),
 )
 #: :func:`choose_safe_candidate`: the most leave-one-cluster-out trials worse than predicting
 #: zero a candidate may have (half the 1 % the unseen sets are allowed, so that a choice run at

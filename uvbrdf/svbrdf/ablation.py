@@ -25,8 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from uvbrdf.capture.simulator.ground_truth import GroundTruth
 from uvbrdf.capture.simulator.scene import make_scene
-from uvbrdf.capture.simulator.simulate import GroundTruth, simulate_rectified_stack
+from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
 from uvbrdf.capture.stack import AlignedStack, photo_subset
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Library

@@ -25,7 +25,6 @@ from uvbrdf.svbrdf.result import Reconstruction
 
 __all__ = [
     "RendersPhotos",
-    "relative_rmse",
     "render_photos",
     "heldout_photo_error",
     "degrade_srgb8",

@@ -19,14 +19,23 @@ re-renders a left-out one worse than the simple flat-normal Lambert + global-lob
 3. **chooses the level per region** by leave-one-photo-out (every photo held out once, each
    level fitted on the others, the held-out photo re-rendered and compared after one global
    scale, :func:`uvbrdf.common.metrics.heldout_scaled_error`) with the guarded one-standard-
-   error rule of :func:`uvbrdf.svbrdf.selection.choose_nested`: a region keeps the baseline
-   unless a level beats it significantly across folds, and a level that re-renders held-out
-   photos no better than predicting nothing is never chosen.
+   error rule of :func:`uvbrdf.svbrdf.selection.choose_nested`: a level beyond the baseline
+   needs a significant gain across folds, tested by serial gatekeeping
+   (:func:`uvbrdf.svbrdf.selection.choose_regions`, Dmitrienko & Tamhane 2007): the whole
+   sample's gain first, and the regions, at the full level, only once it is shown; a region
+   without a significant gain of its own keeps the whole sample's level where its own held-out
+   photos re-render better with it than with the baseline (``region_default="sample"``), else
+   the baseline; a level that re-renders held-out photos no better than predicting nothing is
+   never chosen.  Every fold re-renders its held-out photo with the refinements as estimated
+   without that photo (:attr:`uvbrdf.svbrdf.few_photo_refine.Refinement.folds`), as the
+   photo's own evaluation would.
 
 **Guards.**  Albedo and lobe strength are bounded relative to the capture's scale; a pixel seen
 validly by fewer than :data:`MIN_OBSERVATIONS` photos (:attr:`FewPhotoModel.under_observed`)
-takes its segment's or its neighbours' values instead of its own fit, and a warning says how
-many there are and where when they are many.  The maps hold, per pixel, the parameters of the
+takes its segment's or its neighbours' values instead of its own fit above the baseline level
+(at the baseline level it keeps the baseline's own bounded albedo: a region that falls back
+re-renders as the baseline does), and a warning says how many there are and where when they
+are many.  The maps hold, per pixel, the parameters of the
 level recorded in ``level`` (``meta["level_share"]`` and ``meta["regions"]`` are computed from
 the same map).
 
@@ -50,11 +59,11 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.capture.image_formation import VALIDITY, light_view_geometry
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import heldout_scaled_error
+from uvbrdf.common.moved import moved_names
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.few_photo_data import (
     PhotoData,
-    ggx_lobe,
     photo_data,
     photo_subset_data,
     predict,
@@ -68,6 +77,7 @@ from uvbrdf.svbrdf.few_photo_levels import (
     FitOptions,
     LevelFit,
     fit_levels,
+    fit_levels_coarse,
     fit_lobes,
     observed_pixels,
 )
@@ -76,19 +86,23 @@ from uvbrdf.svbrdf.few_photo_refine import (
     Refinement,
     camera_frames,
     choose_refinements,
+    observed_peak,
     refined,
 )
 from uvbrdf.svbrdf.selection import (
-    choose_nested,
+    choose_regions,
     critical_value,
-    holm,
-    nested_p_values,
     one_standard_error,
 )
 
-__all__ = ["LEVELS", "SHAPES", "MIN_OBSERVATIONS", "REFINEMENTS", "under_observed_summary",
-           "FewPhotoModel", "fit_few_photo", "fit_level", "ggx_lobe", "heldout_scaled_error",
+__all__ = ["SHAPES", "under_observed_summary", "FewPhotoModel", "fit_few_photo", "fit_level",
            "REAL_CAPTURE_MODEL", "FEW_PHOTOS", "UNDER_OBSERVED_WARNING"]
+
+#: a name this module used to show, now imported from where it is defined (a
+#: DeprecationWarning on first use here; it goes in the next release)
+__getattr__ = moved_names(__name__, {
+    "ggx_lobe": "uvbrdf.svbrdf.few_photo_data.ggx_lobe",
+})
 
 FORMAT = "uvbrdf-few-photo/1"
 F32 = np.float32
@@ -315,8 +329,11 @@ def _region_sums(pred: NDArray, test: PhotoData, region: NDArray, n_reg: int
     return np.bincount(region, r2, n_reg), np.bincount(region, e2, n_reg)
 
 
-#: The default regularisation path of the normals' prior to the plane (strongest first).
-TILT_PATH = (3.0, 1.0, 0.3)
+#: The default regularisation path of the normals' prior to the plane (strongest first).  It
+#: reaches strong weights because near-collocated photos determine a pixel's tilt weakly (the
+#: module text of :mod:`uvbrdf.svbrdf.normal_search`): a weight of 10 keeps a tilt of 10 degrees
+#: only where it explains about a third of the pixel's energy, as a highlight it moves does.
+TILT_PATH = (10.0, 3.0, 1.0)
 
 
 def _tilt_path(tilt_prior: float | tuple[float, ...]) -> tuple[float, ...]:
@@ -340,6 +357,7 @@ def fit_few_photo(
     refine_pixels: int = 24,
     saturation: float = VALIDITY.saturation,
     per_region: bool = True,
+    region_default: str = "sample",
     refinements: tuple[str, ...] = REFINEMENTS,
     falloff_grid: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0),
     significance: float = 2.0,
@@ -369,6 +387,10 @@ def fit_few_photo(
         The refinements' leave-one-photo-out runs on one of about ``refine_pixels`` a side.
     per_region : bool
         Choose the level per segment (else one level for the sample).
+    region_default : {"baseline", "sample"}
+        What a region without a significant gain of its own keeps: the baseline, or -- once
+        the gate has shown the whole sample's gain -- the whole sample's level, unless the
+        region's own held-out error with it is above its baseline's.
     refinements : tuple of str
         The candidate refinements (:data:`REFINEMENTS`; ``()``: none).
     falloff_grid : tuple of float
@@ -377,8 +399,9 @@ def fit_few_photo(
     significance : float
         A level (and a refinement) must beat the simpler choice in a paired one-sided test over
         the folds at the one-sided level of a normal ``significance`` standard errors
-        (Student-t), family-wise over the candidates and regions tested by Holm's step-down
-        procedure (:func:`uvbrdf.svbrdf.selection.holm`) ...
+        (Student-t), family-wise: the levels by serial gatekeeping, the whole sample first and
+        only then the regions (:func:`uvbrdf.svbrdf.selection.gatekept_regions`), the
+        refinements at Holm's step-down levels (:func:`uvbrdf.svbrdf.selection.holm`) ...
     min_gain : float
         ... and by at least this share of its held-out error.
     seed : int
@@ -410,6 +433,9 @@ def fit_few_photo(
     if bad:
         raise UvbrdfError(f"fit_few_photo: unknown refinement(s) {bad}; choose from "
                           f"{REFINEMENTS}")
+    if region_default not in ("baseline", "sample"):
+        raise UvbrdfError(f"fit_few_photo: region_default must be 'baseline' or 'sample', got "
+                          f"{region_default!r}")
     top = max(LEVELS.index(lv) for lv in levels)
     cand = sorted({LEVELS.index(lv) for lv in levels})
     q = stack.n_photos
@@ -424,7 +450,7 @@ def fit_few_photo(
     # the refinements are a few numbers per capture: a coarser sub-image estimates them, with
     # its own segmentation; their reference fit is one lobe per segment (GGX; the baseline's
     # Beckmann when only the baseline is a candidate) on a coarse roughness grid
-    r_stride = max(stride, int(round(max(h, w) / refine_pixels)))
+    r_stride = max(1, int(round(max(h, w) / refine_pixels)))
     dr0 = photo_data(strided_stack(stack, r_stride), saturation)
     fits_r, bounds_r = fit_levels(dr0, min(top, 1), o, scale_px=r_stride)
     ref_labels = fits_r[-1].labels if top >= 1 else np.zeros(dr0.y.shape[1], np.int64)
@@ -434,7 +460,9 @@ def fit_few_photo(
     flat = np.tile([0.0, 0.0, 1.0], (ref_labels.size, 1))
 
     def ref_fit(dd: PhotoData):  # noqa: ANN202
-        return fit_lobes(dd, flat, ref_labels, ref_k, o_ref, bounds_r, observed_pixels(dd),
+        # its lobe peaks no brighter than the photos it sees (observed_peak)
+        b = replace(bounds_r, peak=observed_peak(dd))
+        return fit_lobes(dd, flat, ref_labels, ref_k, o_ref, b, observed_pixels(dd),
                          ref_shapes, grid=M_GRID[::3]).predict
 
     # 1. the refinements, each kept where leave-one-photo-out supports it
@@ -474,10 +502,20 @@ def fit_few_photo(
     tilt_err = np.full((len(tilts), len(folds)), np.nan)
     fold_fits: list[tuple[list[list[LevelFit]], Bounds]] = []
     tests = []
+    subs = []
     for fi, hq in enumerate(it):
         tr = np.setdiff1d(np.arange(q), [hq])
-        sub = photo_subset_data(ds, tr)
-        test = refined(photo_subset_data(ds0, [hq]), ref, held_out=True)
+        if ref.used and ref.folds:
+            # the refinements as estimated without the held-out photo (it must not enter the
+            # flash offset or fall-off it is re-rendered with, as in the outer evaluation)
+            rf = ref.folds[hq]
+            sub = refined(photo_subset_data(ds0, tr), rf)
+            test = refined(photo_subset_data(ds0, [hq]), replace(rf, gains=None, pose=None),
+                           held_out=True)
+        else:
+            sub = photo_subset_data(ds, tr)
+            test = refined(photo_subset_data(ds0, [hq]), ref, held_out=True)
+        subs.append(sub)
         tests.append(test)
         if top < 2:
             fl, b_f = fit_levels(sub, top, o, scale_px=stride, labels=fold_labels,
@@ -499,13 +537,12 @@ def fit_few_photo(
         tilt_se = np.nanstd(tilt_err, 1, ddof=1) / np.sqrt(np.sum(np.isfinite(tilt_err), 1))
         t_i = one_standard_error(tilt_mean, tilt_se)
     o = replace(o, tilt_prior=tilts[t_i])
-    for fi, hq in enumerate(folds):
+    for fi in range(len(folds)):
         per_tilt, b_f = fold_fits[fi]
         fits = per_tilt[t_i if top >= 2 else 0]
         if top >= 3:
-            tr = np.setdiff1d(np.arange(q), [hq])
-            fits = fit_levels(photo_subset_data(ds, tr), top, o, b_f, scale_px=stride,
-                              fits=fits, n_seg=fold_nseg)[0]
+            fits = fit_levels(subs[fi], top, o, b_f, scale_px=stride, fits=fits,
+                              n_seg=fold_nseg)[0]
         test = tests[fi]
         for ci, li in enumerate(cand):
             pred = fits[li].predict(test)
@@ -513,39 +550,34 @@ def fit_few_photo(
             num[ci, fi], den[ci, fi] = _region_sums(pred, test, region, n_reg)
     nf = len(folds)
     parts["level_choice"] = time.perf_counter() - t0 - sum(parts.values())
+    with np.errstate(invalid="ignore", divide="ignore"):
+        er_all = np.sqrt(num / den)                                   # (levels, folds, regions)
+    # serial gatekeeping (:func:`uvbrdf.svbrdf.selection.choose_regions`): the whole sample's
+    # gain over the baseline first, at the level of ``significance``; only when it is shown,
+    # every region against its own baseline on the same folds, at the full level again (a
+    # fixed sequence along the nested levels within a region, Holm's sharing between the
+    # regions); a region without a gain of its own keeps the baseline or the sample's level
     if folds:
         mean = np.nanmean(err, 1)
         se = np.nanstd(err, 1, ddof=1) / np.sqrt(nf) if nf > 1 else np.zeros(len(cand))
-        ci_s, ok_s = choose_nested(err, significance, min_gain)
-        sample_choice = cand[ci_s]
+        rc = choose_regions(err, er_all, significance, min_gain, region_default)
+        ok_s, sample_choice = rc.sample_admissible, cand[rc.sample]
+        gate, p_sample, p_reg, sig_reg = rc.gate, rc.p_sample, rc.p_region, rc.significant
     else:
         mean = se = np.full(len(cand), np.nan)
         ok_s = np.zeros(len(cand), bool)
-        sample_choice = 0
+        sample_choice, gate = 0, False
+        p_sample, p_reg = np.ones(len(cand) - 1), np.ones((n_reg, len(cand) - 1))
+        sig_reg = np.zeros((n_reg, len(cand) - 1), bool)
     level_of_region = np.full(n_reg, sample_choice, np.int64)
     regions_meta = []
-    with np.errstate(invalid="ignore", divide="ignore"):
-        er_all = np.sqrt(num / den)                                   # (levels, folds, regions)
-    # every level of every region is tested against that region's baseline on the same folds:
-    # one family, Holm's step-down at the level of ``significance`` (a region whose baseline
-    # has fewer than two finite folds counts in the family with p = 1)
-    p_reg = np.ones((n_reg, len(cand) - 1))
-    for r in range(n_reg):
-        if np.isfinite(er_all[0, :, r]).sum() >= 2:
-            p_reg[r] = nested_p_values(er_all[:, :, r])
-    from scipy.stats import norm
-
-    sig_reg = holm(p_reg, float(norm.sf(significance)))
     for r in range(n_reg):
         entry: dict[str, Any] = {"region": r, "share": float(np.mean(region_full == r))}
         if per_region and folds:
             er = er_all[:, :, r]
-            if np.isfinite(er[0]).sum() >= 2:
-                ci_r, ok_r = choose_nested(er, significance, min_gain, sig_reg[r])
-                level_of_region[r] = cand[ci_r]
-            else:
-                ok_r = np.zeros(len(cand), bool)
-                level_of_region[r] = 0
+            ok_r = rc.admissible[r]
+            level_of_region[r] = cand[int(rc.regions[r])]
+            entry["inherited"] = bool(rc.inherited[r])
             entry.update({"heldout_mean": [float(x) for x in np.nanmean(er, 1)],
                           "heldout_se": [float(x) for x in
                                          np.nanstd(er, 1, ddof=1) / np.sqrt(max(nf, 1))],
@@ -554,9 +586,10 @@ def fit_few_photo(
         regions_meta.append(entry)
     pix_level = level_of_region[region_full]
     used = int(pix_level.max())
-    # 3. the maps: the levels that some region uses, on the refined full-size capture
+    # 3. the maps: the levels that some region uses, on the refined full-size capture (above
+    # MAP_PIXELS the normals and per-pixel lobes on a coarser grid, the albedo at every pixel)
     if used > min(top, 1):
-        fits_full, bounds = fit_levels(full, used, o, bounds, fits=fits_full)
+        fits_full, bounds = fit_levels_coarse(full, used, o, bounds, fits_full)
     parts["maps"] = time.perf_counter() - t0 - sum(parts.values())
     out = fits_full[0].copy()
     out.labels = region_full.copy()
@@ -572,14 +605,22 @@ def fit_few_photo(
         "cv": {"folds": nf, "rule": "guarded one standard error over leave-one-photo-out "
                                     "folds (a level must beat the baseline by a paired "
                                     "Student-t test at the one-sided level of z = "
-                                    f"{significance}, family-wise by Holm's step-down over the "
-                                    "levels and, per region, over levels x regions; and by "
-                                    f"{min_gain}; predicting nothing never wins)",
+                                    f"{significance}, family-wise by serial gatekeeping: the "
+                                    "whole sample first (Holm over the levels), then the "
+                                    "regions (a fixed sequence along the levels, Holm between "
+                                    f"the regions); and by {min_gain}; predicting nothing "
+                                    "never wins; a region without a gain of its own keeps "
+                                    + ("the whole sample's level once its gain is shown, "
+                                       "unless the region re-renders worse with it)"
+                                       if region_default == "sample" else "the baseline)"),
+               "p_value_sample": p_sample.tolist(),
+               "gate_open": gate,
+               "region_default": region_default,
                "p_value_region": p_reg.tolist(),
                "significant_region": sig_reg.tolist(),
                "first_step_critical_value": {
                    "sample": critical_value(significance, nf, len(cand) - 1),
-                   "region": critical_value(significance, nf, (len(cand) - 1) * n_reg)},
+                   "region": critical_value(significance, nf, n_reg)},
                "heldout_error": err.tolist(), "heldout_mean": [float(x) for x in mean],
                "heldout_se": [float(x) for x in se], "stride": stride,
                "admissible": [LEVELS[cand[i]] for i in np.flatnonzero(ok_s)],

@@ -7,7 +7,8 @@ that keep them physical.
 1. ``"segments"`` -- per-pixel albedo, one GGX lobe per segment
    (:func:`uvbrdf.svbrdf.segmentation.segment_features` on per-pixel lobe and colour features);
 2. ``"normals"`` -- level 1 with per-pixel normals (:func:`uvbrdf.svbrdf.normal_search.
-   search_normals`: a prior to the plane and a smoothness prior to the neighbours);
+   search_normals`: a prior to the plane and a smoothness prior to the neighbours), the
+   segments' lobes refitted for them where that fits the photos better (:func:`nested_lobes`);
 3. ``"full"`` -- level 2 with a per-pixel lobe and albedo under smoothness priors: roughness and
    strength shrunk towards the segment's and the neighbours', albedo towards the neighbours'
    (a Gaussian Markov random field on the maps, solved by alternating exact sweeps; the
@@ -18,9 +19,11 @@ that keep them physical.
 **Guards.**  Every albedo and lobe strength is bounded relative to the capture's scale
 (:func:`capture_bounds`: a few times the brightest well-observed albedo of the baseline), so no
 pixel can explain a clipped or grazing observation by an unphysical reflectance; a pixel seen
-validly by fewer than :data:`MIN_OBSERVATIONS` photos takes no part in any shared estimate and
-takes its parameters from its well-observed neighbours in the same segment, or the segment's
-median (:func:`fill_under_observed`).
+validly by fewer than :data:`MIN_OBSERVATIONS` photos takes no part in any shared estimate and,
+above the baseline level, takes its parameters from its well-observed neighbours in the same
+segment, or the segment's median (:func:`fill_under_observed`); at the baseline level it keeps
+the baseline's own bounded albedo, so that a region falling back to the baseline re-renders
+exactly as :func:`uvbrdf.svbrdf.baseline.fit_baseline` does.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import map_coordinates
 
 from uvbrdf.svbrdf.baseline import ROUGHNESS_GRID
 from uvbrdf.svbrdf.few_photo_data import (
@@ -37,6 +41,7 @@ from uvbrdf.svbrdf.few_photo_data import (
     columns,
     cosines,
     lobe_shapes,
+    photo_subset_data,
     pixel_arrays,
     pixel_subset_data,
     predict,
@@ -46,13 +51,17 @@ from uvbrdf.svbrdf.normal_search import neighbour_mean, search_normals
 from uvbrdf.svbrdf.segmentation import majority_filter, nearest_trusted, segment_features
 
 __all__ = ["LEVELS", "MIN_OBSERVATIONS", "LevelFit", "Bounds", "FitOptions", "capture_bounds",
-           "fit_lobes", "fit_levels", "fill_under_observed", "observed_pixels", "M_GRID"]
+           "fit_lobes", "fit_levels", "fill_under_observed", "observed_pixels", "M_GRID",
+           "nested_lobes", "MAP_PIXELS", "fit_levels_coarse"]
 
 LEVELS = ("baseline", "segments", "normals", "full")
 #: A pixel seen validly by fewer photos than this is under-observed.
 MIN_OBSERVATIONS = 2
 #: The roughness grid of the lobe fits (Beckmann m / GGX alpha).
 M_GRID = np.geomspace(0.02, 0.7, 18)
+#: above this many pixels the normals and per-pixel lobes of the levels above the segments are
+#: estimated on a regular coarser grid of at most this many (:func:`fit_levels_coarse`)
+MAP_PIXELS = 256 * 256
 _GGX = (1,)
 
 
@@ -76,13 +85,32 @@ class LevelFit:
         return LevelFit(self.n.copy(), self.a.copy(), self.m.copy(), self.ks.copy(),
                         self.labels.copy(), self.shape.copy())
 
+    def take(self, idx: NDArray[np.int64]) -> LevelFit:
+        """The parameters of the pixels ``idx`` (a subset, or an index map that repeats them)."""
+        return LevelFit(self.n[idx], self.a[idx], self.m[idx], self.ks[idx], self.labels[idx],
+                        self.shape[idx])
+
 
 @dataclass
 class Bounds:
-    """Upper bounds of the albedo and of the lobe strength (per channel, capture units)."""
+    r"""Upper bounds of the albedo and of the lobe strength (per channel, capture units), and of
+    the lobe's peak value :math:`k_s D(0)/4 = k_s/(4\pi m^2)` (GGX and Beckmann alike, Walter
+    et al. 2007, Eq. 33): at roughness m the strength is bounded by
+    :math:`\min(k_s^{max}, 4\pi m^2 f^{max})`."""
 
     albedo: float = np.inf
     ks: float = np.inf
+    peak: float = np.inf
+
+    def ks_at(self, m: float) -> float:
+        """The strength bound of a lobe of roughness ``m``.
+
+        Examples
+        --------
+        >>> round(Bounds(ks=1.0, peak=2.0).ks_at(0.1), 6), Bounds(ks=1.0).ks_at(0.1)
+        (0.251327, 1.0)
+        """
+        return float(min(self.ks, 4 * np.pi * m * m * self.peak))
 
 
 @dataclass
@@ -92,7 +120,12 @@ class FitOptions:
     normal_smoothness: float = 1.0
     map_smoothness: float = 0.5
     smoothing_px: float = 1.0
+    #: smoothing of the segmentation's lobe features (noisy: only the photos with a highlight
+    #: near a pixel determine them) ...
     segment_smoothing_px: float = 1.5
+    #: ... and of its colour features (every photo determines them: smoothed only at the
+    #: scale of the photos' misregistration, so that thin materials keep their extent)
+    colour_smoothing_px: float = 0.5
     clip_iterations: int = 1
     shapes: tuple[int, ...] = _GGX
     seed: int = 0
@@ -147,11 +180,14 @@ def _lobe_search(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int
                  pred: NDArray | None, shapes: tuple[int, ...], bounds: Bounds,
                  trusted: NDArray[np.bool_], per_pixel: bool = False,
                  prior_m: NDArray | None = None, prior_ks: NDArray | None = None,
-                 shrink: float = 1.0, grid: NDArray | None = None, m_weight: float = 0.05
-                 ) -> tuple[NDArray, NDArray, NDArray]:
+                 shrink: float = 1.0, grid: NDArray | None = None, m_weight: float = 0.05,
+                 nonnegative_error: bool = False) -> tuple[NDArray, NDArray, NDArray]:
     """Per segment (n_seg,) or pixel (P,) the lobe (m, ks, shape) of the grid with the smallest
     censored error, albedo and strength exact at every (shape, m); segments pool only
-    ``trusted`` pixels; per-pixel lobes are shrunk towards ``prior_m``/``prior_ks``."""
+    ``trusted`` pixels; per-pixel lobes are shrunk towards ``prior_m``/``prior_ks``.
+    ``nonnegative_error``: a segment's error is that of the albedo clipped at zero (the
+    reference baseline's criterion, :func:`uvbrdf.svbrdf.baseline.fit_baseline`), not of the
+    unconstrained one."""
     w, y = censored_target(d, pred)
     p = y.shape[1]
     size = p if per_pixel else n_seg
@@ -181,7 +217,7 @@ def _lobe_search(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int
         if per_pixel:
             assert prior_m is not None and prior_ks is not None
             lam = shrink * np.maximum(den, 1e-30)
-            ks = np.clip((num + lam * prior_ks) / (den + lam), 0, bounds.ks)
+            ks = np.clip((num + lam * prior_ks) / (den + lam), 0, bounds.ks_at(m))
             sse = yy - ay**2 / safe - 2 * ks * num + ks**2 * den
             err = np.sum(sse + lam * (ks - prior_ks) ** 2, -1)
             logd = np.log(m / np.maximum(prior_m, 1e-6))
@@ -189,9 +225,14 @@ def _lobe_search(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int
         else:
             nums = np.column_stack([np.bincount(labels, tw * num[:, c], n_seg) for c in range(3)])
             dens = np.column_stack([np.bincount(labels, tw * den[:, c], n_seg) for c in range(3)])
-            ks = np.clip(np.where(dens > 0, nums / np.where(dens > 0, dens, 1), 0), 0, bounds.ks)
+            ks = np.clip(np.where(dens > 0, nums / np.where(dens > 0, dens, 1), 0), 0,
+                         bounds.ks_at(m))
             kp = ks[labels]
-            sse = yy - ay**2 / safe - 2 * kp * num + kp**2 * den
+            if nonnegative_error:
+                a = np.maximum((ay - kp * ab) / safe, 0) * (aa > 0)
+                sse = yy + a * (a * aa - 2 * ay) + kp * (kp * bb - 2 * by) + 2 * a * kp * ab
+            else:
+                sse = yy - ay**2 / safe - 2 * kp * num + kp**2 * den
             err = np.bincount(labels, tw * np.sum(sse, -1), n_seg)
         better = err < best_err
         best_err = np.where(better, err, best_err)
@@ -204,7 +245,7 @@ def _lobe_search(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int
 def fit_lobes(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int, o: FitOptions,
               bounds: Bounds, trusted: NDArray[np.bool_], shapes: tuple[int, ...] = (0,),
               per_pixel: bool = False, prior: LevelFit | None = None,
-              grid: NDArray | None = None) -> LevelFit:
+              grid: NDArray | None = None, nonnegative_error: bool = False) -> LevelFit:
     """Lobes per segment (or per pixel, shrunk to ``prior`` and, in a second sweep, to the
     neighbours' maps) and albedo, with clipped values as lower bounds (``o.clip_iterations``
     majorisation steps)."""
@@ -236,7 +277,8 @@ def fit_lobes(d: PhotoData, n: NDArray, labels: NDArray[np.int64], n_seg: int, o
                                          trusted[sub], False, grid=grid)
             else:
                 m, ks, sh = _lobe_search(d, n, labels, n_seg, pred, shapes, bounds, trusted,
-                                         per_pixel, prior_m, prior_ks, grid=grid, m_weight=mw)
+                                         per_pixel, prior_m, prior_ks, grid=grid, m_weight=mw,
+                                         nonnegative_error=nonnegative_error)
             if not per_pixel:
                 m, ks, sh = m[labels], ks[labels], sh[labels]
             w, y = censored_target(d, pred)
@@ -286,7 +328,9 @@ def fill_under_observed(fit: LevelFit, trusted: NDArray[np.bool_], shape: tuple[
 def _features(d: PhotoData, base: LevelFit, o: FitOptions, bounds: Bounds,
               trusted: NDArray[np.bool_]) -> NDArray[np.float64]:
     """Per-pixel features for the segmentation: lobe roughness and strength of a per-pixel fit
-    (shrunk to the global lobe) and the albedo's chromaticity and brightness."""
+    (shrunk to the global lobe) and the albedo's chromaticity and brightness.  The lobe's two
+    rest on the few photos with a highlight near the pixel, the colour's three on every photo:
+    :func:`_feature_sigmas` smooths them accordingly."""
     m, ks, _ = _lobe_search(d, base.n, base.labels, 1, None, _GGX, bounds, trusted, True,
                             base.m, base.ks, grid=M_GRID[::2])
     w, y = censored_target(d, None)
@@ -295,6 +339,20 @@ def _features(d: PhotoData, base: LevelFit, o: FitOptions, bounds: Bounds,
     chroma = a / bright[:, None]
     spec = ks.sum(-1) / (bright + ks.sum(-1) + 1e-6)
     return np.column_stack([np.log(m), 2 * spec, chroma[:, :2] * 3, 0.5 * np.log(bright)])
+
+
+def _feature_sigmas(o: FitOptions, scale_px: float) -> list[float]:
+    """The smoothing (px of a grid ``scale_px`` times coarser) of each column of
+    :func:`_features`: the lobe's two at ``o.segment_smoothing_px``, the colour's three at
+    ``o.colour_smoothing_px``, each at least half a pixel of the grid.
+
+    Examples
+    --------
+    >>> _feature_sigmas(FitOptions(), 1.0), _feature_sigmas(FitOptions(), 3.0)
+    ([1.5, 1.5, 0.5, 0.5, 0.5], [0.5, 0.5, 0.5, 0.5, 0.5])
+    """
+    lobe = max(0.5, o.segment_smoothing_px / scale_px)
+    return [lobe, lobe] + [max(0.5, o.colour_smoothing_px / scale_px)] * 3
 
 
 def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = None,
@@ -317,10 +375,18 @@ def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = N
         # re-renders as the baseline does
         o0 = FitOptions(**{**o.__dict__, "clip_iterations": 0,
                            "lobe_pixels": max(o.lobe_pixels, p)})
-        f0 = fit_lobes(d, flat, zeros, 1, o0, Bounds(), trusted, grid=ROUGHNESS_GRID)
+        # (the lobe's criterion is the baseline's too: the error of the albedo clipped at zero,
+        # over every pixel -- a pixel seen once adds nothing to the lobe's normal equations,
+        # but its error counts where the lobe alone overshoots it)
+        f0 = fit_lobes(d, flat, zeros, 1, o0, Bounds(), np.asarray(d.w.sum(0) > 0),
+                       grid=ROUGHNESS_GRID, nonnegative_error=True)
         bounds = capture_bounds(f0.a, trusted, o) if bounds is None else bounds
         f0.a = np.minimum(f0.a, bounds.albedo)
-        raw.append(fill_under_observed(f0, trusted, d.shape, 2 * sig))
+        # no fill: an under-observed pixel keeps the baseline's own (bounded) albedo, so that a
+        # region falling back to the baseline re-renders exactly as the baseline does (with a
+        # global lobe one valid observation determines the albedo; the fill serves the levels
+        # whose per-pixel lobes or normals one observation cannot determine)
+        raw.append(f0)
     assert bounds is not None
     if upto >= 1 and len(raw) < 2:
         if labels is None:
@@ -330,19 +396,17 @@ def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = N
                 # the features at half resolution, the labels brought back by nearest pixel
                 grid2 = (np.arange(h)[::2, None] * w + np.arange(w)[None, ::2])
                 idx = grid2.ravel()
-                g2 = LevelFit(glob.n[idx], glob.a[idx], glob.m[idx], glob.ks[idx],
-                              glob.labels[idx], glob.shape[idx])
+                g2 = glob.take(idx)
                 lab2 = segment_features(
                     _features(pixel_subset_data(d, idx, grid2.shape), g2, o, bounds,
                               trusted[idx]), grid2.shape, o.n_segments,
-                    max(0.5, o.segment_smoothing_px / scale_px / 2), o.seed,
+                    _feature_sigmas(o, 2 * scale_px), o.seed,
                     trusted[idx].reshape(grid2.shape))
                 up = np.repeat(np.repeat(lab2.reshape(grid2.shape), 2, 0), 2, 1)[:h, :w]
                 labels = majority_filter(up, o.n_segments).ravel()
             else:
                 labels = segment_features(_features(d, glob, o, bounds, trusted), d.shape,
-                                          o.n_segments,
-                                          max(0.5, o.segment_smoothing_px / scale_px), o.seed,
+                                          o.n_segments, _feature_sigmas(o, scale_px), o.seed,
                                           trusted.reshape(d.shape))
         k = int(labels.max()) + 1 if n_seg is None else n_seg
         f1 = fit_lobes(d, flat, labels, k, o, bounds, trusted, shapes=o.shapes)
@@ -366,6 +430,7 @@ def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = N
                            pred, bounds.albedo, init=init)
         n[~trusted] = flat[~trusted]
         f2 = fit_lobes(d, n, f1.labels, k, o, bounds, trusted, shapes=o.shapes)
+        f2 = nested_lobes(d, f2, f1, trusted, bounds, pred, o.lobe_pixels)
         raw.append(fill_under_observed(f2, trusted, d.shape, 2 * sig))
     if upto >= 3 and len(raw) < 4:
         f2 = raw[2]
@@ -374,3 +439,130 @@ def fit_levels(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds | None = N
                        per_pixel=True, prior=f2)
         raw.append(fill_under_observed(f3, trusted, d.shape, 2 * sig))
     return raw, bounds
+
+
+def nested_lobes(d: PhotoData, refit: LevelFit, lower: LevelFit, trusted: NDArray[np.bool_],
+                 bounds: Bounds, pred: NDArray | None = None, pixels: int = 8192) -> LevelFit:
+    """``refit`` (new normals, lobes refitted for them) with, in every segment where it fits
+    the photos worse than the lower level's lobes do under the same normals, those lobes
+    (and the albedo they leave) instead.
+
+    A level that nests the one below must fit its own photos at least as well: with the
+    per-segment lobe fixed the albedo is per pixel, so the photos' censored squared error
+    (clipped values as lower bounds, ``pred`` the majorisation target of
+    :func:`uvbrdf.svbrdf.few_photo_data.censored_target`) splits into per-segment sums over
+    the trusted pixels, and the better of the two lobes can be taken segment by segment (a
+    few sums per segment: on a regular subsample of at most ``pixels`` pixels).  The refit
+    can lose because its segment criterion is the error of the unconstrained albedo while
+    the maps clip the albedo at zero: under near-collocated light a broad lobe is almost
+    collinear with the diffuse column, so a strong broad lobe over a negative albedo can fit
+    best unclipped and, clipped, leave a lobe far brighter than the photos.
+
+    Examples
+    --------
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.svbrdf.few_photo_data import photo_data
+    >>> d = photo_data(fewphoto_scene("lid", resolution=12, seed=0)[0])
+    >>> fits, b = fit_levels(d, 1, FitOptions())
+    >>> f = nested_lobes(d, fits[1], fits[1], observed_pixels(d), b)
+    >>> bool(np.allclose(f.ks, fits[1].ks))
+    True
+    """
+    p = d.y.shape[1]
+    sub = np.linspace(0, p - 1, pixels).astype(np.int64) if p > pixels else np.arange(p)
+    ds = pixel_subset_data(d, sub) if p > pixels else d
+
+    def with_lobes(f: LevelFit, idx: NDArray[np.int64], dd: PhotoData) -> LevelFit:
+        # the lower level's lobes under the refit's normals, the albedo refitted for them
+        out = LevelFit(refit.n[idx], np.zeros((idx.size, 3)), f.m[idx], f.ks[idx],
+                       refit.labels[idx], f.shape[idx])
+        w, y = censored_target(dd, None if pred is None else pred[:, idx])
+        out.a = _albedo(dd, w, y, out.n, out.m, out.ks, out.shape, bounds)
+        return out
+
+    refit_s = refit.take(sub)
+    k = int(refit.labels.max()) + 1
+    sse = [np.bincount(refit_s.labels, _censored_sse(f, ds) * trusted[sub], k)
+           for f in (refit_s, with_lobes(lower, sub, ds))]
+    worse = (sse[0] > sse[1])[refit.labels]
+    if not worse.any():
+        return refit
+    keep = with_lobes(lower, np.arange(p), d)
+    out = refit.copy()
+    out.a[worse], out.m[worse], out.ks[worse] = keep.a[worse], keep.m[worse], keep.ks[worse]
+    out.shape[worse] = keep.shape[worse]
+    return out
+
+
+def _censored_sse(fit: LevelFit, d: PhotoData) -> NDArray[np.float64]:
+    """Per pixel (P,) the squared error of ``fit`` over the photos, clipped values as lower
+    bounds (only a prediction below them counts); one photo at a time."""
+    out = np.zeros(d.y.shape[1])
+    for q in range(d.n_photos):
+        r = fit.predict(photo_subset_data(d, [q]))[0] - d.y[q]
+        valid = d.w[q] > 0
+        out += np.where(valid, np.sum(r**2, -1), 0)
+        out += np.where(d.clip[q] & ~valid, np.sum(np.minimum(r, 0) ** 2, -1), 0)
+    return out
+
+
+def fit_levels_coarse(d: PhotoData, upto: int, o: FitOptions, bounds: Bounds,
+                      fits: list[LevelFit], max_pixels: int = MAP_PIXELS
+                      ) -> tuple[list[LevelFit], Bounds]:
+    """Levels 2..``upto`` of :func:`fit_levels` for a large capture, continuing ``fits`` (levels
+    0 and 1 at full resolution): the normals and the per-pixel lobes on every s-th pixel (at
+    most ``max_pixels``), interpolated back bilinearly (the roughness in log, the normals
+    renormalised, the lobe shape by nearest pixel), and the albedo then solved exactly at every
+    pixel for them, clipped values as lower bounds.
+
+    The normals and the per-pixel lobes vary on the scale of their smoothness priors, several
+    pixels of a large capture, while the albedo carries the detail: it is the one map solved at
+    full resolution (the coarse-to-fine split of the normals' own search, taken one step
+    further).  At or below ``max_pixels`` this is :func:`fit_levels`.
+
+    Examples
+    --------
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
+    >>> from uvbrdf.svbrdf.few_photo_data import photo_data
+    >>> d = photo_data(fewphoto_scene("lid", resolution=24, seed=0)[0])
+    >>> low, b = fit_levels(d, 1, FitOptions())
+    >>> fits, _ = fit_levels_coarse(d, 3, FitOptions(), b, low, max_pixels=144)
+    >>> len(fits), fits[3].a.shape, fits[2].n.shape
+    (4, (576, 3), (576, 3))
+    """
+    h, w = d.shape
+    p = h * w
+    s = int(np.ceil(np.sqrt(p / max(max_pixels, 1))))
+    if s <= 1 or upto < 2 or min(h, w) < 2 * s:
+        return fit_levels(d, upto, o, bounds, fits=fits)
+    rows, cols = np.arange(h)[::s], np.arange(w)[::s]
+    idx = (rows[:, None] * w + cols[None, :]).ravel()
+    coarse, _ = fit_levels(pixel_subset_data(d, idx, (len(rows), len(cols))), upto, o, bounds,
+                           scale_px=s, fits=[f.take(idx) for f in fits[:2]])
+    up = ((np.arange(h) // s)[:, None] * len(cols) + (np.arange(w) // s)[None, :]).ravel()
+    rr, cc = np.meshgrid(np.arange(h) / s, np.arange(w) / s, indexing="ij")
+    at = np.stack([rr.ravel(), cc.ravel()])
+
+    def bilinear(x: NDArray) -> NDArray[np.float64]:
+        g = x.reshape(len(rows), len(cols), -1)
+        return np.stack([map_coordinates(g[..., i], at, order=1, mode="nearest")
+                         for i in range(g.shape[-1])], -1)
+
+    trusted = observed_pixels(d)
+    out = list(fits[:2])
+    for c in coarse[2:upto + 1]:
+        f = c.take(up)                          # the lobe shape by nearest pixel, the rest:
+        n = bilinear(c.n)
+        f.n = n / np.linalg.norm(n, axis=1, keepdims=True)
+        f.m = np.exp(bilinear(np.log(c.m)))[:, 0]
+        f.ks = bilinear(c.ks)
+        f.labels = fits[1].labels.copy()
+        pred = None
+        for _ in range(o.clip_iterations + 1):
+            wgt, y = censored_target(d, pred)
+            f.a = _albedo(d, wgt, y, f.n, f.m, f.ks, f.shape, bounds)
+            if not d.clip.any():
+                break
+            pred = f.predict(d)
+        out.append(fill_under_observed(f, trusted, d.shape, 2 * max(0.5, o.smoothing_px)))
+    return out, bounds

@@ -19,10 +19,12 @@ for every candidate):
   zero, by coordinate search within 3 cm.  A held-out photo keeps its recorded position (and
   gain 1: the held-out metric fits one scale); the shared falloff and flash offset apply to it.
 
-:func:`choose_refinements` adds them in this order, each only when the re-rendered held-out
+:func:`choose_refinements` adds them in this order (every fold on top of the ones it
+estimated itself without its held-out photo), each only when the re-rendered held-out
 photos improve significantly (:func:`uvbrdf.svbrdf.selection.significant_gain`, family-wise
 over the candidates by Holm's step-down levels, Holm 1979, in the order of testing) at the
-reference level (one lobe per segment).
+reference level (one lobe per segment, its peak no brighter than the photos it sees show:
+:func:`observed_peak`).
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ from uvbrdf.svbrdf.few_photo_data import (
 )
 from uvbrdf.svbrdf.selection import paired_gain, significant_gain
 
-__all__ = ["REFINEMENTS", "Refinement", "camera_frames", "refined", "estimate_falloff",
+__all__ = ["REFINEMENTS", "Refinement", "camera_frames", "refined", "observed_peak",
+           "estimate_falloff",
            "estimate_flash_offset", "estimate_gains", "estimate_pose", "choose_refinements"]
 
 REFINEMENTS = ("falloff", "flash_offset", "exposure", "pose")
@@ -62,6 +65,10 @@ class Refinement:
     gains: NDArray[np.float64] | None = None
     pose: NDArray[np.float64] | None = None
     used: tuple[str, ...] = ()
+    #: the same refinements estimated without each photo in turn (fold q: gains and poses of
+    #: the other photos, in their order), for a later leave-one-photo-out that must not see the
+    #: held-out photo through them; empty when not estimated
+    folds: tuple[Refinement, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         return {"used": list(self.used), "falloff_exponent": self.k_extra,
@@ -105,6 +112,36 @@ def refined(d: PhotoData, r: Refinement, *, held_out: bool = False,
     return with_geometry(d, cams=cams, lights=lights, gains=gains, k_extra=r.k_extra)
 
 
+def observed_peak(d: PhotoData, min_cos: float = 0.1) -> float:
+    r"""The largest reflectance the photos of ``d`` show, :math:`\max y / (E \cos\theta_i)`
+    over the valid and the clipped observations (a clipped one is a lower bound of its value;
+    flat normals, :math:`\cos\theta_i \ge` ``min_cos``): the bound of a reference fit's lobe
+    peak (:class:`uvbrdf.svbrdf.few_photo_levels.Bounds`).
+
+    A lobe at the bottom of the roughness grid with a large strength explains a broad, faint
+    highlight of tilted facets by its tail (GGX falls as :math:`m^2/\tan^4\theta_h`) and puts
+    a mirror peak of :math:`k_s/(4\pi m^2)` where none of the photos it saw had one: a held-out
+    photo whose half vector meets the flat normal there is predicted many times brighter than
+    anything observed, the held-out metric's one scale collapses and the fold is lost.  A peak
+    no brighter than the brightest observation keeps what the photos support.
+
+    Examples
+    --------
+    >>> from uvbrdf.svbrdf.few_photo_data import photo_data
+    >>> from uvbrdf.capture.simulator.fewphoto_scenes import fewphoto_scene
+    >>> st, _ = fewphoto_scene("card", resolution=16, seed=0)
+    >>> observed_peak(photo_data(st)) > 0
+    True
+    """
+    ci = np.clip(d.ld[..., 2], min_cos, None)[..., None]
+    seen = (d.w > 0) | d.clip
+    ok = (seen & (d.ld[..., 2] >= min_cos))[..., None] & (d.irr > 0)
+    if not ok.any():
+        return float(np.inf)
+    f = np.where(ok, d.y / np.where(ok, d.irr * ci, 1.0), 0.0)
+    return float(f.max())
+
+
 def _sse(d: PhotoData, pred: NDArray) -> float:
     w, y = censored_target(d, pred)
     return float(np.sum(w * (pred - y) ** 2))
@@ -121,24 +158,67 @@ def estimate_falloff(d: PhotoData, r: Refinement, fit: RefFit,
     return replace(r, k_extra=best[1])
 
 
-def estimate_flash_offset(d: PhotoData, r: Refinement, fit: RefFit, radius: float = 0.015
-                          ) -> Refinement:
+def _quadratic_minimum(values: dict[tuple[int, int], float]) -> NDArray[np.float64] | None:
+    """The minimum (grid units, within one step of the centre) of the least-squares quadratic
+    through the 3 x 3 values around (0, 0); None when it has no minimum there."""
+    u = np.array(list(values), np.float64)
+    e = np.array(list(values.values()))
+    a = np.column_stack([np.ones(len(u)), u, u**2, u[:, 0] * u[:, 1]])
+    c = np.linalg.lstsq(a, e, rcond=None)[0]
+    hess = np.array([[2 * c[3], c[5]], [c[5], 2 * c[4]]])
+    if np.any(np.linalg.eigvalsh(hess) <= 0):
+        return None
+    return np.clip(np.linalg.solve(hess, -c[1:3]), -1.0, 1.0)
+
+
+def estimate_flash_offset(d: PhotoData, r: Refinement, fit: RefFit, radius: float = 0.015,
+                          falloff_grid: tuple[float, ...] | None = None) -> Refinement:
     """The camera-frame flash offset (metres) with the smallest in-sample error: a 3 x 3 grid
-    over +-``radius``, then 3 x 3 refinements at 0.4 and 0.16 of the spacing."""
-    d0 = refined(d, r)
-    best_o, best = np.zeros(2), _sse(d0, fit(d0)(d0))
-    centre, step = np.zeros(2), radius
-    for _ in range(3):
-        for ox in (-step, 0.0, step):
-            for oy in (-step, 0.0, step):
-                o = centre + [ox, oy]
-                if np.allclose(o, best_o) or np.hypot(*o) > 1.5 * radius:
-                    continue
-                dk = refined(d, replace(r, flash_offset=o))
-                e = _sse(dk, fit(dk)(dk))
-                if e < best:
-                    best, best_o = e, o
-        centre, step = best_o.copy(), step * 0.4
+    over +-``radius``, 3 x 3 refinements at 0.4 and 0.16 of the spacing, and the minimum of the
+    quadratic through the last 3 x 3 errors (a continuous estimate, not the grid's).
+
+    The offset and the flash's angular profile both shape the irradiance over the sample (a
+    spot moved off the axis looks like a cone), so when ``r`` uses the fall-off refinement it is
+    re-estimated (``falloff_grid``) at the offset found and the last two levels repeated."""
+    cache: dict[tuple[float, float, float], float] = {}
+
+    def err(rr: Refinement, o: NDArray) -> float:
+        key = (round(float(o[0]), 7), round(float(o[1]), 7), rr.k_extra)
+        if key not in cache:
+            dk = refined(d, replace(rr, flash_offset=o))
+            cache[key] = _sse(dk, fit(dk)(dk))
+        return cache[key]
+
+    def search(rr: Refinement, centre: NDArray, step: float, levels: int
+               ) -> tuple[NDArray, float]:
+        best_o = centre.copy()
+        best = err(rr, best_o)
+        for lev in range(levels):
+            values: dict[tuple[int, int], float] = {}
+            for ix in (-1, 0, 1):
+                for iy in (-1, 0, 1):
+                    o = centre + step * np.array([ix, iy], np.float64)
+                    if np.hypot(*o) > 1.5 * radius:
+                        continue
+                    values[(ix, iy)] = e = err(rr, o)
+                    if e < best:
+                        best, best_o = e, o
+            if lev == levels - 1 and len(values) == 9:
+                u = _quadratic_minimum(values)
+                if u is not None:
+                    o = centre + step * u
+                    e = err(rr, o)
+                    if e < best:
+                        best, best_o = e, o
+            centre, step = best_o.copy(), step * 0.4
+        return best_o, best
+
+    best_o, _ = search(r, np.zeros(2), radius, 3)
+    if falloff_grid is not None and "falloff" in r.used:
+        rk = estimate_falloff(d, replace(r, flash_offset=best_o), fit, grid=falloff_grid)
+        if rk.k_extra != r.k_extra:
+            r = replace(r, k_extra=rk.k_extra)
+            best_o, _ = search(r, best_o, radius * 0.4, 2)
     return replace(r, flash_offset=best_o)
 
 
@@ -231,15 +311,22 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
     the photos of each leave-one-photo-out fold, it lowers the held-out ``error`` of the
     reference fit significantly; then re-estimate the kept ones on all photos.
 
+    Every fold carries its own refinements: a candidate is estimated in fold q on top of the
+    ones kept so far *as estimated without photo q*, so that no held-out photo enters any
+    estimate its error is computed with; the per-fold estimates of the kept ones are returned in
+    :attr:`Refinement.folds`.
+
     Returns the refinement and a table per candidate: the held-out errors per fold without and
     with it, the paired gain and its standard error, and whether it was kept.
     """
     q = d.n_photos
     r = Refinement()
     table: dict[str, Any] = {}
-    estimators: dict[str, Estimator] = dict(_ESTIMATORS)
+    estimators: dict[str, Callable[..., Refinement]] = dict(_ESTIMATORS)
     estimators["falloff"] = partial(estimate_falloff, grid=falloff_grid)
+    estimators["flash_offset"] = partial(estimators["flash_offset"], falloff_grid=falloff_grid)
     base_err = np.array([_heldout(d, r, fit, hq, error) for hq in range(q)])
+    fold_r = [Refinement() for _ in range(q)]
     # every candidate is tested on the same folds, one after the other: Holm's step-down
     # levels (:func:`uvbrdf.svbrdf.selection.holm`) in the order of testing -- the j-th test
     # after k kept ones at the level divided by n_cand - k.  For fixed p-values what this keeps
@@ -250,13 +337,12 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
     n_kept = 0
     for name in (c for c in REFINEMENTS if c in candidates):
         est = estimators[name]
-        errs = []
+        errs, cand_r = [], []
         for hq in range(q):
             tr = np.setdiff1d(np.arange(q), [hq])
             train = photo_subset_data(d, tr)
-            rt = replace(r, gains=None if r.gains is None else r.gains[tr],
-                         pose=None if r.pose is None else r.pose[tr])
-            rf = est(train, rt, fit)
+            rf = est(train, fold_r[hq], fit)
+            cand_r.append(rf)
             dt = refined(train, rf)
             r_test = replace(rf, gains=None, pose=None)
             test = refined(photo_subset_data(d, [hq]), r_test, held_out=True)
@@ -271,5 +357,6 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
             n_kept += 1
             r = est(d, r, fit)
             r = replace(r, used=r.used + (name,))
-            base_err = np.array([_heldout(d, r, fit, hq, error) for hq in range(q)])
-    return r, table
+            fold_r = [replace(rf, used=r.used) for rf in cand_r]
+            base_err = errs_a
+    return replace(r, folds=tuple(fold_r)), table

@@ -26,13 +26,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.simulator.simulate import GroundTruth
+from uvbrdf.capture.simulator.ground_truth import GroundTruth
 from uvbrdf.capture.stack import AlignedStack
-from uvbrdf.common.metrics import relative_rmse, tonemapped_rmse
+from uvbrdf.common.metrics import angular_error, relative_rmse, tonemapped_rmse
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.evaluation import RendersPhotos, render_photos
-from uvbrdf.svbrdf.result import Reconstruction, angular_error, perturb_normals
+from uvbrdf.svbrdf.result import Reconstruction, perturb_normals
 
 __all__ = [
     "truth_normals_at",

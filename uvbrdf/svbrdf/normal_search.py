@@ -15,6 +15,20 @@ the pixel's neighbours from the previous sweep (a Gaussian Markov random field p
 normal map, solved by alternating sweeps; the smoothness terms of Nam et al. 2018 and Gao et al.
 2019 in a search instead of gradient descent).  Candidates: the plane's normal, rings of tilts up
 to ``max_tilt_deg`` and a local pass around each pixel's best.
+
+**Why the priors are strong.**  Under a near-collocated flash every photo lights a pixel from
+close to where it is seen from, and the few photos of a hand-held capture light it from within
+a narrow cone.  The diffuse part then determines the normal as photometric stereo with a
+nearly degenerate light matrix does (Woodham 1980: :math:`I_q = \mathbf b\cdot\mathbf l_q`
+with :math:`\mathbf b = a\,\mathbf n`): the in-plane components of :math:`\mathbf b`, the
+tilt, are determined as much less well than its normal component, the albedo, as the light
+matrix's in-plane singular values are smaller than its normal one (about ten times, for
+cameras 10-30 cm above a sample of 8 cm).  Relative errors of a few per cent -- noise,
+sub-pixel misregistration, the lobe model's mismatch -- are then tilts of several degrees, which
+a free per-pixel normal fits (and re-renders a left-out photo worse with); only a highlight, where
+a photo's half vector meets the normal, pins the normal down, and only where it falls.  Hence
+the prior to the plane, as a regularisation path chosen by leave-one-photo-out
+(:data:`uvbrdf.svbrdf.few_photo.TILT_PATH`), and the smoothness prior.
 """
 
 from __future__ import annotations

@@ -79,7 +79,7 @@ from uvbrdf.svbrdf.solver import (
     tile_design,
 )
 
-__all__ = ["ReconstructOptions", "reconstruct"]
+__all__ = ["reconstruct"]
 
 F32 = np.float32
 
@@ -267,8 +267,8 @@ def reconstruct(
     >>> from uvbrdf.brdf.models import CookTorrance, Lambert
     >>> from uvbrdf.capture.simulator.scene import make_scene
     >>> from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
-    >>> from uvbrdf.library.core import Library
-    >>> from uvbrdf.svbrdf.result import angular_error
+    >>> from uvbrdf.library.dictionary import Library
+    >>> from uvbrdf.common.metrics import angular_error
     >>> g = Grid(16, 4, 4)
     >>> mats = [Lambert(albedo=(0.6, 0.2, 0.1)), CookTorrance(rho_d=0.1, F0=0.05, m=0.2)]
     >>> table = np.stack([m.eval_angles(*g.angles()) for m in mats]).astype(np.float32)

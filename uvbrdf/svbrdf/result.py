@@ -24,13 +24,24 @@ from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.tabulated import TabulatedBRDF
 from uvbrdf.capture.geometry import CaptureGeometry, HoldsCaptureGeometry
 from uvbrdf.common.colour import write_png
-from uvbrdf.common.metrics import angular_error
+from uvbrdf.common.moved import moved_names
 from uvbrdf.common.npzio import json_field, load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["Reconstruction", "RESULT_FORMAT", "RUN_KEYS", "normal_key", "normals_to_rgb",
-           "perturb_normals",
-           "angular_error"]  # angular_error: from uvbrdf.common.metrics (chapters 04-05)
+__all__ = [
+    "Reconstruction",
+    "RESULT_FORMAT",
+    "RUN_KEYS",
+    "normal_key",
+    "normals_to_rgb",
+    "perturb_normals",
+]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    "angular_error": "uvbrdf.common.metrics.angular_error",
+})
 
 RESULT_FORMAT = "uvbrdf-reconstruction/1"
 
@@ -85,6 +96,7 @@ def perturb_normals(normals: ArrayLike, angle: float | ArrayLike,
 
     Examples
     --------
+    >>> from uvbrdf.common.metrics import angular_error
     >>> n = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
     >>> p = perturb_normals(n, np.radians(0.5), seed=1)
     >>> np.round(np.degrees(angular_error(n, p)), 4).tolist()

@@ -1,13 +1,16 @@
 """Spatially coherent segmentation of per-pixel features into a few materials.
 
 K-means (Lloyd 1982) with k-means++ seeding (Arthur & Vassilvitskii 2007) on features smoothed
-over neighbours, then a 3 x 3 majority filter, so that neighbours share a material unless the
-data differ.  Pixels whose features are not trusted (``trusted`` False: e.g. seen validly by
-fewer than two photos) take no part in the clustering and get the label of the nearest trusted
-pixel.
+over neighbours, each at its own scale (a noisy feature more, a well-determined one less, so that
+the smoothing reduces the noise without blurring thin materials into their neighbours), then a
+3 x 3 majority filter, so that neighbours share a material unless the data differ.  Pixels
+whose features are not trusted (``trusted`` False: e.g. seen validly by fewer than two photos)
+take no part in the clustering and get the label of the nearest trusted pixel.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,9 +37,14 @@ def nearest_trusted(trusted: NDArray[np.bool_]) -> NDArray[np.int64]:
     return (ri * w + ci).astype(np.int64)
 
 
-def segment_features(feat: NDArray, shape: tuple[int, int], k: int, sigma: float, seed: int,
+def segment_features(feat: NDArray, shape: tuple[int, int], k: int,
+                     sigma: float | Sequence[float], seed: int,
                      trusted: NDArray[np.bool_] | None = None) -> NDArray[np.int64]:
-    """Labels (P,) in 0..k-1 of per-pixel features (P, F) on an (H, W) grid (module text).
+    """Labels (P,) in 0..k-1 of per-pixel features (P, F) on an (H, W) grid (module text),
+    each feature smoothed with its own Gaussian ``sigma`` (px; one for all, or one per
+    feature: a feature that every photo determines needs less smoothing than one that only the
+    photos with a highlight near the pixel determine, and more blurs thin materials into their
+    neighbours).
 
     Examples
     --------
@@ -45,6 +53,15 @@ def segment_features(feat: NDArray, shape: tuple[int, int], k: int, sigma: float
     >>> segment_features(f, (4, 4), 2, 0.5, 0).reshape(4, 4)[[0, 3], 0].tolist() in ([0, 1],
     ...                                                                               [1, 0])
     True
+    >>> f = np.zeros((64, 2))
+    >>> f[:, 0] = np.tile([0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0], 8)  # a 2-px line
+    >>> f[:, 1] = np.random.default_rng(0).normal(size=64)              # a noisy feature
+    >>> lab = segment_features(f, (8, 8), 2, [0.3, 3.0], 0).reshape(8, 8)
+    >>> bool(np.all(lab[:, 3] != lab[:, 1]))      # the line kept: its feature barely smoothed
+    True
+    >>> lab = segment_features(f, (8, 8), 2, 3.0, 0).reshape(8, 8)
+    >>> bool(np.all(lab[:, 3] != lab[:, 1]))      # smoothed as much as the noise: lost
+    False
     """
     from scipy.ndimage import gaussian_filter
 
@@ -53,8 +70,9 @@ def segment_features(feat: NDArray, shape: tuple[int, int], k: int, sigma: float
     if trusted is not None:
         f = f[nearest_trusted(trusted.reshape(h, w)).ravel()]
     f = f.reshape(h, w, -1)
-    f = np.stack([gaussian_filter(f[..., i], sigma, mode="nearest") for i in range(f.shape[-1])],
-                 -1).reshape(h * w, -1)
+    sig = np.broadcast_to(np.asarray(sigma, np.float64), f.shape[-1:])
+    f = np.stack([gaussian_filter(f[..., i], sig[i], mode="nearest") if sig[i] > 0 else f[..., i]
+                  for i in range(f.shape[-1])], -1).reshape(h * w, -1)
     f = (f - f.mean(0)) / (f.std(0) + 1e-9)
     rng = np.random.default_rng(seed)
     k = max(1, min(k, h * w))

@@ -363,7 +363,7 @@ def reconstruct_tiled(
     >>> from uvbrdf.brdf.models import CookTorrance, Lambert
     >>> from uvbrdf.capture.simulator.scene import make_scene
     >>> from uvbrdf.capture.simulator.simulate import simulate_rectified_stack
-    >>> from uvbrdf.library.core import Library
+    >>> from uvbrdf.library.dictionary import Library
     >>> g = Grid(16, 4, 4)
     >>> mats = [Lambert(albedo=(0.6, 0.2, 0.1)), CookTorrance(rho_d=0.1, F0=0.05, m=0.2)]
     >>> table = np.stack([m.eval_angles(*g.angles()) for m in mats]).astype(np.float32)

@@ -10,10 +10,11 @@ of all pixels."
 
 The pipeline of :func:`align_capture`, per photo:
 
-1. find each board of the target (:func:`detect_boards`: OpenCV's sector-based detector
-   ``findChessboardCornersSB`` for each pattern, largest first, each detection verified --
-   alternating squares and a white quiet zone around it, so that a sub-grid of a larger board or
-   a pattern formed with the sample is rejected -- then masked before the next search), identify
+1. find each board of the target (:func:`~uvbrdf.capture.alignment.detect.detect_boards`:
+   OpenCV's sector-based detector ``findChessboardCornersSB`` for each pattern, largest first,
+   each detection verified -- alternating squares and a white quiet zone around it, so that a
+   sub-grid of a larger board or a pattern formed with the sample is rejected -- then masked
+   before the next search), identify
    and orient it (distinct patterns; the colour of the corner squares, the camera's handedness
    and, when still ambiguous, the consistency of all boards with one homography);
 2. fit the plane-to-image homography on all corners (Hartley & Zisserman 2004, Sec. 4.1) and the
@@ -38,20 +39,14 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.alignment.detect import (
-    BoardDetection,
-    blur_metric,
-    detect_boards,
-    detect_charuco,
-    find_checkerboard,
-    to_gray8,
-)
+from uvbrdf.capture.alignment.detect import BoardDetection, blur_metric, detect_boards
 from uvbrdf.capture.alignment.pose import (
     Pose,
     calibrate_from_views,
@@ -65,43 +60,112 @@ from uvbrdf.capture.alignment.rectify import (
     rectification_grid,
     rectify_photo,
 )
-from uvbrdf.capture.files.capture_io import (
-    CameraModel,
-    Capture,
-    read_capture,
-)
+from uvbrdf.capture.files.capture_io import CameraModel, Capture, read_capture
 from uvbrdf.capture.files.exif import intrinsics_from_exif, read_exif
 from uvbrdf.capture.geometry import CaptureGeometry
 from uvbrdf.capture.image_formation import VALIDITY, saturated_mask, valid_mask
 from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.common.moved import moved_names
 from uvbrdf.errors import UvbrdfError
 
-# the steps are defined in detect, pose and rectify; their names stay importable from here
+# the steps are defined in detect, pose and rectify, and imported from there
 __all__ = [
-    "find_checkerboard",
-    "BoardDetection",
-    "detect_boards",
-    "fit_homography",
-    "Pose",
-    "estimate_pose",
-    "project_points",
-    "pose_errors",
-    "calibrate_from_views",
-    "rectification_grid",
-    "rectify_photo",
-    "estimate_light_intensity",
-    "detect_charuco",
+    "AlignOptions",
+    "align_options",
     "align_capture",
+    "align_photos",
     "align_rectified",
     "detect_photo",
     "rectify_photo_of_capture",
-    "blur_metric",
+    "rectified_geometry",
+    "require_photos",
     "alignment_errors",
-    "to_gray8",
 ]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    "detect_charuco": "uvbrdf.capture.alignment.detect.detect_charuco",
+    "find_checkerboard": "uvbrdf.capture.alignment.detect.find_checkerboard",
+    "to_gray8": "uvbrdf.capture.alignment.detect.to_gray8",
+})
 
 
 # -- the whole capture ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class AlignOptions:
+    """Which photos an alignment keeps and which pixels count: the options of
+    :func:`align_capture` and of its streamed form,
+    :func:`uvbrdf.capture.alignment.chunked.align_capture_chunked`.
+
+    Attributes
+    ----------
+    region : "window", "target" or (x_min, x_max, y_min, y_max)
+        The rectified area (metres).
+    min_boards : int, optional
+        Boards that must be found for a photo to be kept (default: all of the layout's).
+    min_photos : int
+        Fewer usable photos is an error.
+    blur_ratio : float
+        A photo whose variance of the Laplacian is below this fraction of the median over the
+        photos is dropped as blurred.
+    max_saturated_fraction : float
+        A photo with more of its sample-window pixels saturated is dropped.
+    saturation : float
+        Fraction of the white level (1.0) at or above which a pixel is saturated (invalid).
+    dark_threshold : float
+        Linear intensity (mean of RGB, white level 1) below which a pixel is too dark (shadow or
+        noise): invalid.  The defaults are the project's
+        (:data:`uvbrdf.capture.image_formation.VALIDITY`).
+    max_reprojection_px : float
+        A photo whose PnP reprojection RMS exceeds this is dropped (bad detection).
+    intrinsics : {"auto", "capture", "exif", "self"}
+        Where the camera matrix comes from: ``"auto"`` = ``capture.json`` ``camera``, else the
+        EXIF 35 mm-equivalent focal length (no distortion), else self-calibration from the
+        board correspondences of all kept photos (Zhang 2000; k1, k2, p1, p2); ``"self"``
+        always self-calibrates (EXIF, when present, is the initial guess).
+
+    Examples
+    --------
+    >>> AlignOptions(intrinsics="exif").saturation == VALIDITY.saturation
+    True
+    """
+
+    region: str | tuple[float, float, float, float] = "window"
+    min_boards: int | None = None
+    min_photos: int = 3
+    blur_ratio: float = 0.25
+    max_saturated_fraction: float = 0.5
+    saturation: float = VALIDITY.saturation
+    dark_threshold: float = VALIDITY.dark_threshold
+    max_reprojection_px: float = 2.0
+    intrinsics: str = "auto"
+
+
+def align_options(options: AlignOptions | None, former: dict[str, Any]) -> AlignOptions:
+    """``options`` (default :class:`AlignOptions`) with the keywords an alignment took before
+    them (``former``: field -> value), which warn (``DeprecationWarning``; they go in the next
+    release); an unknown keyword is a ``TypeError``, as for any function.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     align_options(None, {"min_photos": 5}).min_photos, caught[0].category.__name__
+    (5, 'DeprecationWarning')
+    """
+    o = AlignOptions() if options is None else options
+    if not former:
+        return o
+    unknown = sorted(set(former) - {f.name for f in fields(AlignOptions)})
+    if unknown:
+        raise TypeError(f"unexpected keyword argument {unknown[0]!r}")
+    warnings.warn(f"pass {', '.join(sorted(former))} as AlignOptions(...) (options=); the "
+                  "keywords go in the next release", DeprecationWarning, stacklevel=3)
+    return replace(o, **former)
+
+
 def _progress(it: Any, total: int, desc: str, show: bool) -> Any:
     if not show:
         return it
@@ -152,6 +216,23 @@ def _intrinsics(cap: Capture, sizes: dict[int, tuple[int, int]],
                  "exif_K": None if K_exif is None else K_exif.tolist()}
 
 
+def require_photos(root: Path, n: int, need: int, dropped: dict[str, str]) -> None:
+    """Refuse a capture at ``root`` with ``n`` usable photos, fewer than ``need``: the error
+    says why (``dropped``: file -> reason) and what to do.
+
+    Examples
+    --------
+    >>> require_photos(Path("cap"), 3, 3, {})
+    >>> require_photos(Path("cap"), 1, 3, {"photos/0.png": "blurred"})
+    Traceback (most recent call last):
+    ...
+    uvbrdf.errors.UvbrdfError: cap: only 1 usable photo (need >= 3); dropped photos/0.png: \
+blurred; take more photos (10-150, moving the phone, all four boards in view)
+    """
+    if n < need:
+        raise UvbrdfError(_too_few(root, n, need, dropped))
+
+
 def _too_few(root: Path, n: int, need: int, dropped: dict[str, str]) -> str:
     """The message of a capture with fewer usable photos than ``need``: why, and the fix."""
     head = f"{root}: only {n} usable photo{'' if n == 1 else 's'} (need >= {need})"
@@ -198,12 +279,12 @@ def detect_photo(cap: Capture, i: int, need: int
 
 def rectify_photo_of_capture(
     cap: Capture, i: int, d: dict[str, BoardDetection], camera: CameraModel,
-    world: NDArray[np.floating[Any]], *, max_reprojection_px: float = 2.0,
-    saturation: float = VALIDITY.saturation, dark_threshold: float = VALIDITY.dark_threshold,
-    max_saturated_fraction: float = 0.5,
+    world: NDArray[np.floating[Any]], options: AlignOptions | None = None, **former: Any,
 ) -> dict[str, Any] | str:
     """Pass 2 of :func:`align_capture` for photo ``i``: pose (PnP), rectification onto
-    ``world``, validity mask and light intensity :math:`E_q` (steps 2-5 of the module doc).
+    ``world``, validity mask and light intensity :math:`E_q` (steps 2-5 of the module doc),
+    with the thresholds of ``options`` (default :class:`AlignOptions`; ``former``: its fields as
+    keywords, as before it, with a ``DeprecationWarning``).
 
     Returns the photo's rectified ``intensities`` (H, W, 3), ``valid`` (H, W), its
     ``camera_position``, ``light_position``, ``light_axis``, ``light_intensity``, ``rotation``
@@ -214,6 +295,8 @@ def rectify_photo_of_capture(
     --------
     >>> # see align_capture; tests/test_chunked.py compares the streamed stack with it
     """
+    o = align_options(options, former)
+    max_reprojection_px, saturation = o.max_reprojection_px, o.saturation
     layout = cap.target
     assert layout is not None
     obj = np.concatenate([x.object_points for x in d.values()])
@@ -226,9 +309,9 @@ def rectify_photo_of_capture(
     rect, inside, _maps = rectify_photo(photo, world, pose, camera)
     sat_src = saturated_mask(photo, saturation).astype(np.float32)
     sat = rectify_photo(sat_src[..., None], world, pose, camera)[0][..., 0] > 0
-    valid = inside & valid_mask(rect, dark_threshold=dark_threshold, saturated=sat)
+    valid = inside & valid_mask(rect, dark_threshold=o.dark_threshold, saturated=sat)
     sat_frac = float(np.mean(sat[inside])) if inside.any() else 1.0
-    if sat_frac > max_saturated_fraction:
+    if sat_frac > o.max_saturated_fraction:
         return f"mostly saturated ({100 * sat_frac:.0f} % of the window)"
     if not inside.any():
         return "sample window not in the photo"
@@ -249,18 +332,11 @@ def rectify_photo_of_capture(
 def align_capture(
     capture_dir: str | Path,
     pixel_size_m: float = 0.5e-3,
+    options: AlignOptions | None = None,
     *,
-    region: str | tuple[float, float, float, float] = "window",
-    min_boards: int | None = None,
-    min_photos: int = 3,
-    blur_ratio: float = 0.25,
-    max_saturated_fraction: float = 0.5,
-    saturation: float = VALIDITY.saturation,
-    dark_threshold: float = VALIDITY.dark_threshold,
-    max_reprojection_px: float = 2.0,
-    intrinsics: str = "auto",
     progress: bool = True,
     verbose: bool = True,
+    **former: Any,
 ) -> AlignedStack:
     """Align a capture directory into an :class:`AlignedStack` (pipeline in the module doc).
 
@@ -271,32 +347,13 @@ def align_capture(
         kind ``"rectified"`` is passed to :func:`align_rectified`.
     pixel_size_m : float
         Metres per rectified pixel (default 0.5 mm).
-    region : "window", "target" or (x_min, x_max, y_min, y_max)
-        The rectified area (metres).
-    min_boards : int, optional
-        Boards that must be found for a photo to be kept (default: all of the layout's).
-    min_photos : int
-        Fewer usable photos is an error.
-    blur_ratio : float
-        A photo whose variance of the Laplacian is below this fraction of the median over the
-        photos is dropped as blurred.
-    max_saturated_fraction : float
-        A photo with more of its sample-window pixels saturated is dropped.
-    saturation : float
-        Fraction of the white level (1.0) at or above which a pixel is saturated (invalid).
-    dark_threshold : float
-        Linear intensity (mean of RGB, white level 1) below which a pixel is too dark (shadow or
-        noise): invalid.  The defaults are the project's
-        (:data:`uvbrdf.capture.image_formation.VALIDITY`).
-    max_reprojection_px : float
-        A photo whose PnP reprojection RMS exceeds this is dropped (bad detection).
-    intrinsics : {"auto", "capture", "exif", "self"}
-        Where the camera matrix comes from: ``"auto"`` = ``capture.json`` ``camera``, else the
-        EXIF 35 mm-equivalent focal length (no distortion), else self-calibration from the
-        board correspondences of all kept photos (Zhang 2000; k1, k2, p1, p2); ``"self"``
-        always self-calibrates (EXIF, when present, is the initial guess).
+    options : AlignOptions, optional
+        Which photos are kept and which pixels count (default :class:`AlignOptions`).
     progress, verbose : bool
         tqdm bars over photos; print the kept/dropped report.
+    **former
+        The fields of :class:`AlignOptions` as keywords, as before it (a
+        ``DeprecationWarning``; they go in the next release).
 
     Returns
     -------
@@ -315,7 +372,7 @@ def align_capture(
     >>> from uvbrdf.brdf.models import CookTorrance, Lambert
     >>> from uvbrdf.capture.simulator.scene import make_scene
     >>> from uvbrdf.capture.simulator.simulate import simulate_capture
-    >>> from uvbrdf.library.core import Library
+    >>> from uvbrdf.library.dictionary import Library
     >>> g = Grid(16, 4, 4)
     >>> mats = [Lambert(albedo=(0.6, 0.2, 0.1)), CookTorrance(rho_d=0.1, F0=0.05, m=0.2)]
     >>> table = np.stack([m.eval_angles(*g.angles()) for m in mats]).astype(np.float32)
@@ -327,23 +384,14 @@ def align_capture(
     >>> stack.n_photos, stack.shape
     (3, (25, 25))
     """
+    o = align_options(options, former)
     cap = read_capture(capture_dir)
     if cap.kind == "rectified":
-        return align_rectified(cap, saturation=saturation, dark_threshold=dark_threshold,
-                               min_photos=min_photos, verbose=verbose)
-    need = _boards_needed(cap, min_boards)
+        return align_rectified(cap, saturation=o.saturation, dark_threshold=o.dark_threshold,
+                               min_photos=o.min_photos, verbose=verbose)
     n = len(cap)
-    # pass 1: detection
-    sizes, dets, dropped = _screen_detections(
-        cap, (detect_photo(cap, i, need) for i in _progress(range(n), n, "detecting boards",
-                                                              progress)),
-        blur_ratio, min_photos, verbose)
-    camera, cam_info = _intrinsics(cap, sizes, dets, intrinsics)
-    assert cap.target is not None
-    world = rectification_grid(cap.target, pixel_size_m, region)
-    gh, gw = world.shape[:2]
-    stack_i, stack_v = [], []
     cams, lights, axes, Es = [], [], [], []
+    stack_i, stack_v = [], []
 
     def keep(one: dict[str, Any]) -> None:
         stack_i.append(one["intensities"])
@@ -353,24 +401,69 @@ def align_capture(
         axes.append(one["light_axis"])
         Es.append(one["light_intensity"])
 
-    # pass 2: pose, rectification, light
-    params = dict(max_reprojection_px=max_reprojection_px, saturation=saturation,
-                  dark_threshold=dark_threshold, max_saturated_fraction=max_saturated_fraction)
-    order = sorted(dets)
-    kept, rots, info = _collect_rectified(
-        cap, order, (rectify_photo_of_capture(cap, i, dets[i], camera, world, **params)
-                     for i in _progress(order, len(order), "rectifying", progress)),
-        dropped, keep)
-    if len(kept) < min_photos:
-        _report(cap, kept, dropped, verbose)
-        raise UvbrdfError(_too_few(cap.root, len(kept), min_photos, dropped))
-    meta = _photos_meta(cap, kept, dropped, camera, cam_info, rots, pixel_size_m, region,
-                        (gh, gw), info)
-    _report(cap, kept, dropped, verbose)
+    meta, world = align_photos(
+        cap, pixel_size_m, o,
+        detect=lambda need: (detect_photo(cap, i, need)
+                             for i in _progress(range(n), n, "detecting boards", progress)),
+        rectify=lambda order, dets, camera, world: (
+            rectify_photo_of_capture(cap, i, dets[i], camera, world, o)
+            for i in _progress(order, len(order), "rectifying", progress)),
+        store=lambda world, n_photos: keep, verbose=verbose)
     geometry = CaptureGeometry(world, np.array(cams), np.array(lights), np.array(Es),
                                pixel_size_m, np.array(axes), cap.falloff_exponent)
     return AlignedStack(np.stack(stack_i), np.stack(stack_v), meta=meta,
                         capture_geometry=geometry)
+
+
+def align_photos(
+    cap: Capture, pixel_size_m: float, options: AlignOptions, *,
+    detect: Callable[[int], Iterable[tuple[tuple[int, int], float,
+                                           dict[str, BoardDetection] | None, str]]],
+    rectify: Callable[[list[int], dict[int, dict[str, BoardDetection]], CameraModel,
+                       NDArray[np.float32]], Iterable[dict[str, Any] | str]],
+    store: Callable[[NDArray[np.float32], int], Callable[[dict[str, Any]], None]],
+    verbose: bool = True,
+) -> tuple[dict[str, Any], NDArray[np.float32]]:
+    """The two passes of :func:`align_capture` over a capture of photos, the per-photo work
+    mapped by the caller: in a loop (:func:`align_capture`) or on a cluster, into a chunked
+    store (:func:`uvbrdf.capture.alignment.chunked.align_capture_chunked`).
+
+    Pass 1 maps :func:`detect_photo` over every photo (``detect(need)``: its results in photo
+    order, ``need`` the boards a photo must show) and drops the photos without their boards or
+    blurred; the intrinsics follow (``options.intrinsics``) and the rectification grid.  Pass 2
+    maps :func:`rectify_photo_of_capture` over the photos kept (``rectify(order, detections,
+    camera, world)``: results in ``order``) and hands each rectified photo to the callback that
+    ``store(world, n_photos)`` returns, once, before the first.  Fewer than
+    ``options.min_photos`` photos left after either pass is an error (the dropped photos are
+    warned about first).
+
+    Returns
+    -------
+    meta : dict
+        The stack's ``meta`` (see :func:`align_capture`).
+    world : (H, W, 3) float32
+        The world points of the rectified grid.
+
+    Examples
+    --------
+    >>> # see align_capture, which runs it in a loop; tests/test_chunked.py, on a store
+    """
+    need = _boards_needed(cap, options.min_boards)
+    sizes, dets, dropped = _screen_detections(cap, detect(need), options.blur_ratio,
+                                              options.min_photos, verbose)
+    camera, cam_info = _intrinsics(cap, sizes, dets, options.intrinsics)
+    assert cap.target is not None
+    world = rectification_grid(cap.target, pixel_size_m, options.region)
+    order = sorted(dets)
+    kept, rots, info = _collect_rectified(cap, order, rectify(order, dets, camera, world),
+                                          dropped, store(world, len(order)))
+    if len(kept) < options.min_photos:
+        _report(cap, kept, dropped, verbose)
+    require_photos(cap.root, len(kept), options.min_photos, dropped)
+    meta = _photos_meta(cap, kept, dropped, camera, cam_info, rots, pixel_size_m,
+                        options.region, world.shape[:2], info)
+    _report(cap, kept, dropped, verbose)
+    return meta, world
 
 
 def _boards_needed(cap: Capture, min_boards: int | None) -> int:
@@ -409,7 +502,7 @@ def _screen_detections(cap: Capture, results: Iterable[tuple[Any, float, Any, st
             dets.pop(i)
     if len(dets) < min_photos:
         _report(cap, [], dropped, verbose)
-        raise UvbrdfError(_too_few(cap.root, len(dets), min_photos, dropped))
+    require_photos(cap.root, len(dets), min_photos, dropped)
     return sizes, dets, dropped
 
 
@@ -498,20 +591,25 @@ def align_rectified(
             raise UvbrdfError(f"{cap.photo_path(i)}: size {im.shape[1]}x{im.shape[0]} differs "
                               f"from the first photo's {shape[1]}x{shape[0]}")
         imgs.append(im)
-    if len(imgs) < min_photos:
-        raise UvbrdfError(_too_few(cap.root, len(imgs), min_photos, {}))
+    require_photos(cap.root, len(imgs), min_photos, {})
     assert shape is not None
-    world, px = _rectified_world(cap, shape[0], shape[1])
     inten = np.stack(imgs)
     valid = valid_mask(inten, saturation, dark_threshold)
-    meta, geometry = _rectified_meta_geometry(cap, world, px)
+    meta, geometry = rectified_geometry(cap, shape[0], shape[1])
     if verbose:
         print(f"read {len(imgs)} rectified photos from {cap.root.name}")
     return AlignedStack(inten, valid, meta=meta, capture_geometry=geometry)
 
 
-def _rectified_world(cap: Capture, h: int, w: int) -> tuple[NDArray[np.float32], float]:
-    """The world points (h, w, 3) and pixel size of a rectified capture's plane."""
+def rectified_geometry(cap: Capture, h: int, w: int) -> tuple[dict[str, Any], CaptureGeometry]:
+    """The ``meta`` and geometry of a rectified capture whose photos are ``h`` x ``w`` pixels:
+    the world points of its plane (square pixels, centred on the origin, row 0 at +y) and the
+    positions of ``capture.json``, the flash axis from each camera to the plane centre.
+
+    Examples
+    --------
+    >>> # see align_rectified; tests/test_chunked.py streams a rectified capture with it
+    """
     assert cap.plane is not None
     pw, ph = cap.plane
     px, py = pw / w, ph / h
@@ -521,12 +619,6 @@ def _rectified_world(cap: Capture, h: int, w: int) -> tuple[NDArray[np.float32],
     world = rectification_grid((pw, ph), px)
     if world.shape[:2] != (h, w):
         world = rectification_grid((w * px, h * px), px)
-    return world, px
-
-
-def _rectified_meta_geometry(cap: Capture, world: NDArray[np.float32], px: float
-                             ) -> tuple[dict[str, Any], CaptureGeometry]:
-    """The ``meta`` and geometry of a rectified capture (positions from ``capture.json``)."""
     cams = np.array([p.camera_position for p in cap.photos])
     lights = np.array([p.light_position for p in cap.photos])
     E = np.array([p.light_intensity if p.light_intensity is not None else np.ones(3)

@@ -158,7 +158,7 @@ def board_views(
     """
     import cv2
 
-    from uvbrdf.capture.alignment.align import detect_boards, find_checkerboard, to_gray8
+    from uvbrdf.capture.alignment.detect import detect_boards, find_checkerboard, to_gray8
     from uvbrdf.capture.files.source_photos import load_photo
     from uvbrdf.common.progress import progress_bar
 

@@ -39,16 +39,19 @@ import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.capture.geometry import CaptureGeometry, HoldsCaptureGeometry
-from uvbrdf.capture.image_formation import VALIDITY, valid_mask
+from uvbrdf.capture.image_formation import valid_mask
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
+
+if TYPE_CHECKING:
+    from uvbrdf.capture.alignment.align import AlignOptions
 
 __all__ = [
     "CHUNKED_FORMAT",
@@ -475,11 +478,11 @@ def _detect_task(i: int, root: str, need: int) -> Any:
 
 
 def _rectify_task(item: tuple[int, Any], root: str, camera: Any, world: NDArray[np.float32],
-                  params: dict[str, float]) -> Any:
+                  options: AlignOptions) -> Any:
     from uvbrdf.capture.alignment.align import rectify_photo_of_capture
 
     i, det = item
-    return rectify_photo_of_capture(_capture(root), i, det, camera, world, **params)
+    return rectify_photo_of_capture(_capture(root), i, det, camera, world, options)
 
 
 def _rectified_task(i: int, root: str, saturation: float, dark_threshold: float) -> Any:
@@ -491,28 +494,22 @@ def align_capture_chunked(
     capture_dir: str | os.PathLike[str],
     out: str | os.PathLike[str],
     pixel_size_m: float = 0.5e-3,
+    options: AlignOptions | None = None,
     *,
-    region: str | tuple[float, float, float, float] = "window",
-    min_boards: int | None = None,
-    min_photos: int = 3,
-    blur_ratio: float = 0.25,
-    max_saturated_fraction: float = 0.5,
-    saturation: float = VALIDITY.saturation,
-    dark_threshold: float = VALIDITY.dark_threshold,
-    max_reprojection_px: float = 2.0,
-    intrinsics: str = "auto",
     chunk: int = DEFAULT_CHUNK,
     client: Any = None,
     overwrite: bool = False,
     progress: bool = True,
     verbose: bool = True,
     timings: dict[str, float] | None = None,
+    **former: Any,
 ) -> ChunkedStack:
     """:func:`uvbrdf.capture.alignment.align.align_capture` streamed into a chunked stack at
     ``out``.
 
-    The same two passes (board detection, then pose, rectification and light per photo; the
-    parameters are ``align_capture``'s) with the same results, but each photo is read,
+    The same two passes (board detection, then pose, rectification and light per photo,
+    :func:`~uvbrdf.capture.alignment.align.align_photos`; ``options`` and ``former`` as in
+    ``align_capture``) with the same results, but each photo is read,
     rectified and written into the store (:class:`ChunkedStackWriter`) one at a time: memory
     holds the detections, the geometry and a few photos, whatever their number.  The per-photo
     work (:func:`~uvbrdf.capture.alignment.align.detect_photo`,
@@ -534,10 +531,11 @@ def align_capture_chunked(
     """
     import time
 
-    from uvbrdf.capture.alignment import align as al
+    from uvbrdf.capture.alignment.align import align_options, align_photos
     from uvbrdf.capture.files.capture_io import read_capture
     from uvbrdf.common.tasks import load_once, run_tasks
 
+    o = align_options(options, former)
     cap = read_capture(capture_dir)
     root = str(cap.root)
     load_once(root, "capture.json", read_capture, value=cap)   # this process's tasks use it
@@ -548,80 +546,73 @@ def align_capture_chunked(
     times = timings if timings is not None else {}
     t0 = time.perf_counter()
     if cap.kind == "rectified":
-        res = _stream_rectified(cap, root, out, saturation, dark_threshold, min_photos, chunk,
-                                client, overwrite, bar_of, verbose)
+        res = _stream_rectified(cap, root, out, o, chunk, client, overwrite, bar_of, verbose)
         times["read"] = time.perf_counter() - t0
         return res
-    need = al._boards_needed(cap, min_boards)
+    writers: list[ChunkedStackWriter] = []
+
+    def mapped(task: Any, items: Any, total: int, desc: str, args: tuple[Any, ...]) -> Any:
+        bar = bar_of(total, desc)
+        try:
+            yield from run_tasks(task, items, client, args=args, progress=bar)
+        finally:
+            if bar is not None:
+                bar.close()
+
+    def store(world: NDArray[np.float32], n_photos: int) -> Any:
+        nonlocal t0
+        times["detect"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        writers.append(ChunkedStackWriter(out, world, pixel_size_m, cap.falloff_exponent,
+                                          capacity=n_photos, chunk=chunk, overwrite=overwrite))
+
+        def keep(one: dict[str, Any]) -> None:
+            writers[0].append(one["intensities"], one["valid"], one["camera_position"],
+                              one["light_position"], one["light_intensity"], one["light_axis"])
+        return keep
+
     n = len(cap)
-    bar = bar_of(n, "detecting boards")
     try:
-        sizes, dets, dropped = al._screen_detections(
-            cap, run_tasks(_detect_task, range(n), client, args=(root, need), progress=bar),
-            blur_ratio, min_photos, verbose)
-    finally:
-        if bar is not None:
-            bar.close()
-    camera, cam_info = al._intrinsics(cap, sizes, dets, intrinsics)
-    assert cap.target is not None
-    world = al.rectification_grid(cap.target, pixel_size_m, region)
-    params = dict(max_reprojection_px=max_reprojection_px, saturation=saturation,
-                  dark_threshold=dark_threshold, max_saturated_fraction=max_saturated_fraction)
-    order = sorted(dets)
-    times["detect"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    writer = ChunkedStackWriter(out, world, pixel_size_m, cap.falloff_exponent,
-                                capacity=len(order), chunk=chunk, overwrite=overwrite)
-
-    def keep(one: dict[str, Any]) -> None:
-        writer.append(one["intensities"], one["valid"], one["camera_position"],
-                      one["light_position"], one["light_intensity"], one["light_axis"])
-
-    bar = bar_of(len(order), "rectifying")
-    try:
-        kept, rots, info = al._collect_rectified(
-            cap, order, run_tasks(_rectify_task, ((i, dets[i]) for i in order), client,
-                                  args=(root, camera, world, params), progress=bar),
-            dropped, keep)
-    finally:
-        if bar is not None:
-            bar.close()
-    if len(kept) < min_photos:
-        al._report(cap, kept, dropped, verbose)
-        shutil.rmtree(writer.path, ignore_errors=True)
-        raise UvbrdfError(al._too_few(cap.root, len(kept), min_photos, dropped))
-    meta = al._photos_meta(cap, kept, dropped, camera, cam_info, rots, pixel_size_m, region,
-                           world.shape[:2], info)
-    al._report(cap, kept, dropped, verbose)
+        meta, _ = align_photos(
+            cap, pixel_size_m, o,
+            detect=lambda need: mapped(_detect_task, range(n), n, "detecting boards",
+                                       (root, need)),
+            rectify=lambda order, dets, camera, world: mapped(
+                _rectify_task, ((i, dets[i]) for i in order), len(order), "rectifying",
+                (root, camera, world, o)),
+            store=store, verbose=verbose)
+    except UvbrdfError:
+        for w in writers:                   # no half-written store
+            shutil.rmtree(w.path, ignore_errors=True)
+        raise
     times["rectify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = writer.close(meta)
+    res = writers[0].close(meta)
     times["close"] = time.perf_counter() - t0
     return res
 
 
-def _stream_rectified(cap: Any, root: str, out: str | os.PathLike[str], saturation: float,
-                      dark_threshold: float, min_photos: int, chunk: int, client: Any,
-                      overwrite: bool, bar_of: Any, verbose: bool) -> ChunkedStack:
+def _stream_rectified(cap: Any, root: str, out: str | os.PathLike[str], options: AlignOptions,
+                      chunk: int, client: Any, overwrite: bool, bar_of: Any,
+                      verbose: bool) -> ChunkedStack:
     """:func:`~uvbrdf.capture.alignment.align.align_rectified`, one photo at a time into the
     store."""
-    from uvbrdf.capture.alignment import align as al
+    from uvbrdf.capture.alignment.align import rectified_geometry, require_photos
     from uvbrdf.common.tasks import run_tasks
 
     n = len(cap)
-    if n < min_photos:
-        raise UvbrdfError(al._too_few(cap.root, n, min_photos, {}))
+    require_photos(cap.root, n, options.min_photos, {})
     first = cap.read_photo(0)
     h, w = first.shape[:2]
     del first
-    world, px = al._rectified_world(cap, h, w)
-    meta, geo = al._rectified_meta_geometry(cap, world, px)
-    writer = ChunkedStackWriter(out, world, px, cap.falloff_exponent, capacity=n, chunk=chunk,
-                                overwrite=overwrite)
+    meta, geo = rectified_geometry(cap, h, w)
+    writer = ChunkedStackWriter(out, geo.world_points, geo.pixel_size, cap.falloff_exponent,
+                                capacity=n, chunk=chunk, overwrite=overwrite)
     assert geo.light_axes is not None  # CaptureGeometry fills it in
     bar = bar_of(n, "reading")
     for q, (im, valid) in enumerate(run_tasks(_rectified_task, range(n), client,
-                                              args=(root, saturation, dark_threshold),
+                                              args=(root, options.saturation,
+                                                    options.dark_threshold),
                                               progress=bar)):
         if im.shape[:2] != (h, w):
             shutil.rmtree(writer.path, ignore_errors=True)

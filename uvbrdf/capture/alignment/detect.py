@@ -35,6 +35,7 @@ __all__ = [
     "BoardDetection",
     "detect_boards",
     "detect_charuco",
+    "sample_bilinear",
 ]
 
 
@@ -197,8 +198,16 @@ def _find_raw(g: NDArray[np.uint8], cols: int, rows: int) -> NDArray[np.float64]
 
 
 # -- sampling ---------------------------------------------------------------------------------
-def _sample(img: NDArray, uv: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Bilinear samples of a (H, W) or (H, W, C) image at (N, 2) pixel coordinates (NaN outside)."""
+def sample_bilinear(img: NDArray, uv: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Bilinear samples of a (H, W) or (H, W, C) image at (N, 2) pixel coordinates (x, y),
+    NaN outside the image (OpenCV's ``remap`` with linear interpolation).
+
+    Examples
+    --------
+    >>> img = np.array([[0.0, 1.0], [2.0, 3.0]])
+    >>> sample_bilinear(img, np.array([[0.5, 0.5], [0.0, 1.0], [2.5, 0.0]])).ravel().tolist()
+    [1.5, 2.0, nan]
+    """
     import cv2
 
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
@@ -253,7 +262,7 @@ def _patch_means(g: NDArray, H: NDArray[np.float64], centres: NDArray[np.float64
                  half: float = 0.2) -> NDArray[np.float64]:
     offs = np.array([[0, 0], [-half, -half], [half, -half], [-half, half], [half, half]])
     pts = (centres[:, None, :] + offs[None]).reshape(-1, 2)
-    v = _sample(g, apply_homography(H, pts)).reshape(len(centres), len(offs))
+    v = sample_bilinear(g, apply_homography(H, pts)).reshape(len(centres), len(offs))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return np.nanmean(v, axis=1)
@@ -379,7 +388,8 @@ def detect_boards(
 
     Examples
     --------
-    >>> from uvbrdf.capture.printed_target.target import default_layout, render_target
+    >>> from uvbrdf.capture.printed_target.target import render_target
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> lay = default_layout("A5")
     >>> page = render_target(lay, dpi=100)
     >>> sorted(detect_boards(page, lay))
@@ -544,7 +554,8 @@ def detect_charuco(
 
     Examples
     --------
-    >>> from uvbrdf.capture.printed_target.target import default_layout, charuco_board
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
+    >>> from uvbrdf.capture.printed_target.target_pattern import charuco_board
     >>> cb = charuco_board(default_layout(charuco=True).board("BR"))
     >>> img = cb.generateImage((700, 600), marginSize=40)
     >>> c, ids = detect_charuco(img, cb)

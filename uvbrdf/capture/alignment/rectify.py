@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.alignment.detect import _sample
+from uvbrdf.capture.alignment.detect import sample_bilinear
 from uvbrdf.capture.alignment.pose import Pose, project_points
 from uvbrdf.capture.files.capture_io import (
     CameraModel,
@@ -46,7 +46,7 @@ def rectification_grid(
 
     Examples
     --------
-    >>> from uvbrdf.capture.printed_target.target import default_layout
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> p = rectification_grid(default_layout(), 0.001)
     >>> p.shape, [round(float(v), 4) for v in p[0, 0]]
     ((100, 100, 3), [-0.0495, 0.0495, 0.0])
@@ -147,7 +147,7 @@ def estimate_light_intensity(
     P = (pts[:, None, :2] + offs[None]).reshape(-1, 2)
     P3 = np.c_[P, np.zeros(len(P))]
     uv = project_points(P3, pose, camera.K, camera.dist)
-    vals = _sample(np.asarray(photo, dtype=np.float32), uv)
+    vals = sample_bilinear(np.asarray(photo, dtype=np.float32), uv)
     if vals.ndim == 1:
         vals = vals[:, None].repeat(3, axis=1)
     L = np.asarray(light_position, dtype=np.float64).reshape(1, 3)

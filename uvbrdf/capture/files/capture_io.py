@@ -87,7 +87,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uvbrdf.capture.files.capture_schema import validate_capture_json
+from uvbrdf.capture.files.capture_schema import validate_capture_json as _validate_capture_json
 from uvbrdf.capture.files.photo_io import read_photo as _read_photo
 from uvbrdf.capture.files.photo_io import write_photo as _write_photo
 from uvbrdf.capture.printed_target.target_layout import TargetLayout
@@ -341,7 +341,7 @@ def read_capture(capture_dir: str | os.PathLike[str]) -> Capture:
         raise UvbrdfError(f"{cj}: not valid JSON ({e})") from e
     if not isinstance(d, dict):
         raise UvbrdfError(f"{cj}: must hold a JSON object")
-    validate_capture_json(d, str(cj))
+    _validate_capture_json(d, str(cj))
     kind = d.get("kind", "photos")
     encoding = d.get("encoding", "srgb8")
 
@@ -498,7 +498,7 @@ def write_capture(
     Examples
     --------
     >>> import tempfile
-    >>> from uvbrdf.capture.printed_target.target import default_layout
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> d = Path(tempfile.mkdtemp()) / "cap"
     >>> imgs = [np.full((4, 6, 3), 0.5, np.float32)] * 2
     >>> _ = write_capture(d, imgs, target=default_layout(), exposures_s=[0.01, 0.02])
@@ -572,7 +572,7 @@ def write_capture(
             text = json.dumps(d, indent=1)
         except TypeError as e:
             raise UvbrdfError(f"write_capture: extra is not JSON-serialisable ({e})") from e
-        validate_capture_json(json.loads(text), "write_capture")  # never write what read rejects
+        _validate_capture_json(json.loads(text), "write_capture")  # never write what read rejects
         (tmp / "capture.json").write_text(text + "\n")
         tmp.chmod(0o755)
         if out_dir.exists():

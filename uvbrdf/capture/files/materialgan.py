@@ -150,10 +150,10 @@ def read_materialgan(src: str | Path) -> MaterialGANFolder:
 
     Examples
     --------
-    >>> import tempfile, cv2
+    >>> import tempfile
+    >>> from uvbrdf.capture.files.photo_io import write_grey_photos
     >>> d = Path(tempfile.mkdtemp())
-    >>> for i in range(2):
-    ...     _ = cv2.imwrite(str(d / f"{i:02d}.png"), np.full((8, 8, 3), 90, np.uint8))
+    >>> _ = write_grey_photos(d, 2)
     >>> _ = (d / "optim.json").write_text(json.dumps({"im_size": 10.0, "idx": [0, 1],
     ...     "camera_pos": [[0, 0, 30], [2, 0, 30]], "light_pow": 1500}))
     >>> f = read_materialgan(d)
@@ -288,10 +288,10 @@ def import_materialgan(src: str | Path, out: str | Path, *, overwrite: bool = Fa
 
     Examples
     --------
-    >>> import tempfile, cv2
+    >>> import tempfile
+    >>> from uvbrdf.capture.files.photo_io import write_grey_photos
     >>> d = Path(tempfile.mkdtemp())
-    >>> for i in range(3):
-    ...     _ = cv2.imwrite(str(d / f"{i:02d}.png"), np.full((8, 8, 3), 90, np.uint8))
+    >>> _ = write_grey_photos(d, 3)
     >>> _ = (d / "camera_pos.txt").write_text("0,0,30\\n3,0,30\\n0,3,30\\n")
     >>> _ = (d / "image_size.txt").write_text("12.0\\n")
     >>> cap = read_capture(import_materialgan(d, d / "capture"))

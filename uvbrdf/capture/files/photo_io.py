@@ -24,7 +24,7 @@ from uvbrdf.common.colour import (
 )
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["ENCODINGS", "read_photo", "write_photo"]
+__all__ = ["ENCODINGS", "read_photo", "write_photo", "write_grey_photos"]
 
 ENCODINGS = ("linear16", "srgb8", "raw", "gamma2.2")
 
@@ -62,6 +62,22 @@ def write_photo(path: str | Path, image: ArrayLike, encoding: str = "linear16") 
         raise UvbrdfError(f"{path}: cannot write encoding {encoding!r} (use linear16, srgb8 or "
                           "gamma2.2)")
     return write_png(path, q)
+
+
+def write_grey_photos(folder: str | Path, n: int, shape: tuple[int, int] = (8, 8),
+                      level: int = 90, name: str = "{:02d}.png") -> list[Path]:
+    """Write ``n`` uniform grey 8-bit PNG photos of ``shape`` (rows, columns) into ``folder``,
+    named ``name.format(i)``: the smallest photos a capture's readers take, for the examples
+    of the readers and importers.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> [p.name for p in write_grey_photos(tempfile.mkdtemp(), 2, (4, 6))]
+    ['00.png', '01.png']
+    """
+    image = np.full((*shape, 3), level, np.uint8)
+    return [write_png(Path(folder) / name.format(i), image) for i in range(n)]
 
 
 def read_photo(path: str | Path, encoding: str = "srgb8") -> NDArray[np.float32]:

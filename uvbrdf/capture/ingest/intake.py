@@ -69,7 +69,6 @@ from uvbrdf.capture.files.exif import intrinsics_from_exif
 from uvbrdf.capture.files.source_photos import (
     PHOTO_SUFFIXES,
     SourcePhoto,
-    apply_orientation,
     decode_preview,
     list_photos,
     load_photo,
@@ -78,19 +77,13 @@ from uvbrdf.capture.files.source_photos import (
 from uvbrdf.capture.ingest.video_frames import VIDEO_SUFFIXES, select_video_frames
 from uvbrdf.capture.printed_target.target_layout import TargetLayout, default_layout
 from uvbrdf.common.colour import write_png
+from uvbrdf.common.moved import moved_names
 from uvbrdf.common.outputs import partial_path, sweep_stale_partials
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
-    "PHOTO_SUFFIXES",
-    "VIDEO_SUFFIXES",
     "DEFAULT_FLASH_OFFSET_M",
-    "SourcePhoto",
-    "list_photos",
-    "load_photo",
-    "apply_orientation",
-    "select_video_frames",
     "init_capture",
     "board_in_view",
     "survey_boards",
@@ -99,6 +92,12 @@ __all__ = [
     "stop_without_boards",
     "MIN_PHOTOS",
 ]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    "apply_orientation": "uvbrdf.capture.files.source_photos.apply_orientation",
+})
 
 #: Fewest readable photos a capture folder is written with when some had to be dropped (the
 #: alignment needs at least three).
@@ -121,7 +120,8 @@ def board_in_view(grey: NDArray[np.uint8], layout: TargetLayout) -> bool:
 
     Examples
     --------
-    >>> from uvbrdf.capture.printed_target.target import default_layout, render_target
+    >>> from uvbrdf.capture.printed_target.target import render_target
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> lay = default_layout("A5")
     >>> page = render_target(lay, dpi=60)
     >>> board_in_view(page if page.ndim == 2 else page[..., 0], lay)
@@ -334,10 +334,10 @@ def init_capture(
 
     Examples
     --------
-    >>> import tempfile, cv2
+    >>> import tempfile
+    >>> from uvbrdf.capture.files.photo_io import write_grey_photos
     >>> src = Path(tempfile.mkdtemp())
-    >>> for i in range(2):
-    ...     _ = cv2.imwrite(str(src / f"{i}.png"), np.full((6, 8, 3), 128, np.uint8))
+    >>> _ = write_grey_photos(src, 2, (6, 8), 128, "{}.png")
     >>> out = init_capture(src, src.parent / (src.name + "-cap"), flash_offset=[0.01, 0, 0],
     ...                    progress=False, verbose=False)
     >>> from uvbrdf.capture.files.capture_io import read_capture

@@ -96,7 +96,7 @@ def select_video_frames(
     """
     import cv2
 
-    from uvbrdf.capture.alignment.align import detect_boards
+    from uvbrdf.capture.alignment.detect import detect_boards
 
     video = Path(video)
     if n_frames < 1:

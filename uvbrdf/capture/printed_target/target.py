@@ -3,9 +3,12 @@ r"""The printable calibration target: a sample window framed by four checkerboar
 Hui et al. (ICCV 2017), Sec. 4, "Acquisition setup and calibration": "For each view, we use the
 four checker board patterns attached to the corners of the target to compute the homography. The
 checker board patterns also allow us to compensate the lighting variations within each captured
-image."  This module defines that target: its geometry (:class:`TargetLayout`), its printed
-reflectance (:func:`albedo_at`, used by the simulator to render it analytically) and its printable
-files (:func:`write_target`: PDF at exact physical size, PNG at print scale and the layout JSON).
+image."  This module writes that target's printable files (:func:`write_target`: PDF at exact
+physical size, PNG at print scale and the layout JSON); its geometry
+(:class:`~uvbrdf.capture.printed_target.target_layout.TargetLayout`) is defined in
+:mod:`~uvbrdf.capture.printed_target.target_layout` and its printed reflectance
+(:func:`~uvbrdf.capture.printed_target.target_pattern.albedo_at`, used by the simulator to render
+it analytically) in :mod:`~uvbrdf.capture.printed_target.target_pattern`.
 
 World frame
 -----------
@@ -53,43 +56,23 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvbrdf.capture.printed_target.target_layout import CHARUCO_DICTIONARY as CHARUCO_DICTIONARY
-from uvbrdf.capture.printed_target.target_layout import DEFAULT_PATTERNS as DEFAULT_PATTERNS
-from uvbrdf.capture.printed_target.target_layout import OUTLINE_MM as OUTLINE_MM
-from uvbrdf.capture.printed_target.target_layout import (
-    PAPER_SIZES_MM,
-    TARGET_FORMAT,
-    Board,
-    TargetLayout,
-    default_layout,
-)
-from uvbrdf.capture.printed_target.target_layout import PRINT_MARGIN_MM as PRINT_MARGIN_MM
-from uvbrdf.capture.printed_target.target_layout import layout_with as layout_with
-from uvbrdf.capture.printed_target.target_layout import validate_layout as validate_layout
-from uvbrdf.capture.printed_target.target_pattern import (
-    albedo_at,
-    charuco_bitmap,
-    inside_window,
-    white_points,
-)
-from uvbrdf.capture.printed_target.target_pattern import charuco_board as charuco_board
+from uvbrdf.capture.printed_target.target_layout import OUTLINE_MM, PRINT_MARGIN_MM, TargetLayout
+from uvbrdf.capture.printed_target.target_pattern import albedo_at, charuco_bitmap
 from uvbrdf.common.colour import write_png
+from uvbrdf.common.moved import moved_names
 from uvbrdf.errors import UvbrdfError
 
-__all__ = [
-    "TARGET_FORMAT",
-    "PAPER_SIZES_MM",
-    "Board",
-    "TargetLayout",
-    "default_layout",
-    "albedo_at",
-    "inside_window",
-    "white_points",
-    "render_target",
-    "render_annotations",
-    "annotation_keepout",
-    "write_target",
-]
+__all__ = ["render_target", "render_annotations", "annotation_keepout", "write_target"]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    **{n: f"uvbrdf.capture.printed_target.target_layout.{n}" for n in (
+        "Board", "CHARUCO_DICTIONARY", "default_layout", "DEFAULT_PATTERNS", "layout_with",
+        "PAPER_SIZES_MM", "TARGET_FORMAT", "validate_layout")},
+    **{n: f"uvbrdf.capture.printed_target.target_pattern.{n}" for n in (
+        "charuco_board", "inside_window", "white_points")},
+})
 
 
 #: Clearance (in squares) kept free of annotations around every board and around the window.
@@ -106,6 +89,7 @@ def annotation_keepout(layout: TargetLayout) -> list[tuple[float, float, float, 
 
     Examples
     --------
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> boxes = annotation_keepout(default_layout())
     >>> len(boxes), [round(v * 1000, 1) for v in boxes[-1]]
     (5, [-60.9, 60.9, -60.9, 60.9])
@@ -248,6 +232,7 @@ def render_annotations(layout: TargetLayout, dpi: float = 300.0) -> NDArray[np.u
 
     Examples
     --------
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> lay = default_layout("A5")
     >>> img = render_annotations(lay, dpi=50)
     >>> img.shape == render_target(lay, dpi=50).shape, int(img.min()) < 128
@@ -292,6 +277,7 @@ def render_target(layout: TargetLayout, dpi: float = 300.0, supersample: int = 1
 
     Examples
     --------
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> img = render_target(default_layout("A5"), dpi=50)
     >>> img.shape, img.dtype, int(img.min()), int(img.max())
     ((413, 291), dtype('uint8'), 0, 255)
@@ -333,6 +319,7 @@ def write_target(
 
     Examples
     --------
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
     >>> out = write_target(default_layout("A5"), d / "t.pdf", dpi=40)

@@ -64,15 +64,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.models import GGX
-from uvbrdf.capture.alignment.align import rectification_grid
+from uvbrdf.capture.alignment.rectify import rectification_grid
 from uvbrdf.capture.files.capture_io import write_capture
 from uvbrdf.capture.image_formation import render_point_light, valid_mask
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.colour import gamma22_to_linear, linear_to_gamma22
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["SCENES", "HARD_SCENES", "ALL_SCENES", "REALISMS", "FewPhotoTruth", "fewphoto_scene",
-           "render_truth", "novel_lights", "under_observed_fraction", "write_fewphoto_capture"]
+__all__ = ["SCENES", "HARD_SCENES", "ALL_SCENES", "REALISMS", "PHOTO_POSES", "PHOTO_SHIFTS",
+           "FewPhotoTruth", "fewphoto_scene", "render_truth", "lens_vignetting", "shift_image",
+           "expected_shift_kernel", "render_photo_truth", "novel_lights",
+           "under_observed_fraction", "write_fewphoto_capture"]
 
 #: The first suite's scenes (flat-ish samples, 10-30 cm).
 SCENES = ("card", "lid", "tile")
@@ -80,6 +82,11 @@ SCENES = ("card", "lid", "tile")
 HARD_SCENES = ("grazing", "relief")
 ALL_SCENES = SCENES + HARD_SCENES
 REALISMS = ("ideal", "real")
+#: Where :func:`render_photo_truth` puts photo q's camera and flash: where the photo was taken,
+#: where the stack records them, or at the recorded camera with the true flash offset.
+PHOTO_POSES = ("true", "recorded", "recorded_offset")
+#: What :func:`render_photo_truth` does about photo q's misregistration.
+PHOTO_SHIFTS = ("none", "photo", "expected")
 F32 = np.float32
 
 #: Per scene: sample side (m), camera heights (m), clipped share of all pixels.
@@ -269,6 +276,182 @@ def render_truth(truth: FewPhotoTruth, camera_position: ArrayLike, light_positio
                               falloff_exponent)
 
 
+def lens_vignetting(world_points: ArrayLike, camera_position: ArrayLike,
+                    exponent: float = 4.0) -> NDArray[np.float64]:
+    r"""Vignetting factor (H, W, 1) of a camera aimed at the sample's centre (the origin):
+    :math:`\cos^k\beta`, :math:`\beta` the angle between the ray from the camera to a point
+    and the optical axis; :math:`k = 4` is the natural vignetting of a thin lens (the
+    cosine-fourth law of image irradiance, Horn, *Robot Vision*, MIT Press 1986, the
+    radiometry of image formation).  The simulator's photos are multiplied by it
+    (``fewphoto_scene(vignetting=k)``).
+
+    Examples
+    --------
+    >>> w = np.array([[[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]]])
+    >>> lens_vignetting(w, [0, 0, 0.2])[..., 0].round(4).tolist()
+    [[1.0, 0.25]]
+    """
+    cam = np.asarray(camera_position, np.float64)
+    ray = np.asarray(world_points, np.float64) - cam
+    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+    axis = -cam / np.linalg.norm(cam)
+    return (np.clip(ray @ axis, 0, 1) ** exponent)[..., None]
+
+
+def shift_image(image: ArrayLike, shift_px: ArrayLike) -> NDArray[np.float32]:
+    """(H, W, C) image moved by a sub-pixel ``shift_px`` (rows, columns), linear interpolation,
+    edges extended: the simulator's misregistration of a photo (``meta["shifts_px"]``).
+
+    Examples
+    --------
+    >>> img = np.zeros((3, 3, 1)); img[1, 1] = 1
+    >>> shift_image(img, [0, 0.5])[1, :, 0].tolist()
+    [0.0, 0.5, 0.5]
+    """
+    from scipy.ndimage import shift as nd_shift
+
+    img = np.asarray(image, F32)
+    return np.stack([nd_shift(img[..., c], shift_px, order=1, mode="nearest")
+                     for c in range(img.shape[-1])], -1)
+
+
+def expected_shift_kernel(radius_px: tuple[float, float], n_radii: int = 8,
+                          n_angles: int = 64) -> NDArray[np.float64]:
+    r"""(3, 3) kernel of the mean of :func:`shift_image` over the simulator's misregistration:
+    a shift of radius uniform in ``radius_px`` (below 1 px) and a uniform direction.
+
+    Linear interpolation by :math:`\mathbf s` weighs neighbour :math:`\mathbf d` by
+    :math:`\prod_i \max(0, 1 - |d_i - s_i|)`, linear in the image, so the mean of the shifted
+    images is the image filtered by the mean weights (midpoint quadrature over radius and
+    angle).  Filtering the true render by it is the expectation of the photo over an unknown
+    shift: per pixel, the prediction with the least squared error in expectation over the
+    shift (Bayes' estimator under squared loss; before a per-photo scale and clipped-pixel
+    bounds, and not for every single shift) when the held-out photo's shift cannot be known.
+
+    Examples
+    --------
+    >>> k = expected_shift_kernel((0.5, 1.0))
+    >>> round(float(k.sum()), 6), bool(k[1, 1] == k.max()), bool(np.allclose(k, k.T))
+    (1.0, True, True)
+    """
+    lo, hi = float(radius_px[0]), float(radius_px[1])
+    if not 0 <= lo <= hi <= 1:
+        raise UvbrdfError(f"expected_shift_kernel: radius_px must be 0 <= lo <= hi <= 1 px, got "
+                          f"{radius_px}")
+    r = lo + (hi - lo) * (np.arange(n_radii) + 0.5) / n_radii
+    a = 2 * np.pi * np.arange(n_angles) / n_angles
+    sy = (r[:, None] * np.sin(a)).ravel()
+    sx = (r[:, None] * np.cos(a)).ravel()
+    d = np.array([-1.0, 0.0, 1.0])
+    wy = np.clip(1 - np.abs(d[:, None] - sy), 0, None)        # (3, S)
+    wx = np.clip(1 - np.abs(d[:, None] - sx), 0, None)
+    return np.einsum("is,js->ij", wy, wx) / sy.size
+
+
+def render_photo_truth(truth: FewPhotoTruth, stack: AlignedStack, q: int,
+                       pose: str = "true", shift: str = "none") -> NDArray[np.float32]:
+    r"""Photo ``q`` of a :func:`fewphoto_scene` capture as the true sample renders it, without
+    the photo's noise, black level, 8-bit quantisation and clipping (and, by default, without
+    its sub-pixel shift).
+
+    The simulator's linear image formation before those steps: :func:`render_truth` (GGX maps,
+    true normals, the flash's :math:`\cos^k` profile about its axis, inverse-square fall-off)
+    times :func:`lens_vignetting` (the stack's ``meta["vignetting"]`` exponent) times the
+    photo's exposure, ``truth.gain * truth.exposure_gains[q]``.  ``pose`` says where the
+    camera and the flash are:
+
+    * ``"true"`` -- where photo q was taken (``truth.camera_positions``, ``light_positions``,
+      ``light_axes``): up to noise, shift and coding this *is* the photo;
+    * ``"recorded"`` -- where the stack records them (camera, light and flash axis): what an
+      evaluation re-renders a held-out photo at, and what a perfect material estimate would
+      give there;
+    * ``"recorded_offset"`` -- the recorded camera, the flash at the true offset from the lens
+      (``truth.flash_offset_camera`` in the recorded camera's frame; the recorded light when
+      the offset is known): what a fit that learns the offset exactly could reach.
+
+    ``shift`` says what is done about the photo's misregistration: ``"none"`` (the sample as
+    it lies in the rectified grid), ``"photo"`` (the photo's own shift, ``meta["shifts_px"]``,
+    which no fit of a held-out photo knows: at the true pose this leaves only noise and coding)
+    or ``"expected"`` (filtered by :func:`expected_shift_kernel` of the capture's
+    ``meta["misregistration_px"]``: the best prediction of a photo whose shift is unknown).
+
+    With ``realism="ideal"`` the three poses agree.  Scored against the photo with
+    :func:`uvbrdf.common.metrics.heldout_scaled_error` (one scale per photo, so the exposure
+    does not matter there), this is the oracle of a held-out-photo evaluation: the error the
+    exact material leaves at that pose.
+
+    Parameters
+    ----------
+    truth : FewPhotoTruth
+        The ground truth :func:`fewphoto_scene` returned with ``stack``.
+    stack : AlignedStack
+        The capture (its recorded poses and ``meta["vignetting"]``).
+    q : int
+        Photo index.
+    pose : {"true", "recorded", "recorded_offset"}
+    shift : {"none", "photo", "expected"}
+
+    Returns
+    -------
+    (H, W, 3) float32
+        Linear values on the photo's scale (1 is the white level).
+
+    Examples
+    --------
+    >>> st, gt = fewphoto_scene("lid", resolution=16, seed=0)
+    >>> img = render_photo_truth(gt, st, 0)
+    >>> bool(np.allclose(img, render_photo_truth(gt, st, 0, "recorded")))
+    True
+    >>> st, gt = fewphoto_scene("lid", realism="real", resolution=16, seed=0)
+    >>> a, b = (render_photo_truth(gt, st, 0, p) for p in ("true", "recorded"))
+    >>> bool(np.abs(a - b).max() > 1e-3)
+    True
+    """
+    if pose not in PHOTO_POSES:
+        raise UvbrdfError(f"render_photo_truth: pose must be one of {PHOTO_POSES}, got {pose!r}")
+    if shift not in PHOTO_SHIFTS:
+        raise UvbrdfError(f"render_photo_truth: shift must be one of {PHOTO_SHIFTS}, got "
+                          f"{shift!r}")
+    meta = stack.meta or {}
+    key = {"photo": "shifts_px", "expected": "misregistration_px"}.get(shift)
+    if key is not None and key not in meta:
+        raise UvbrdfError(f"render_photo_truth: shift={shift!r} needs the stack's "
+                          f"meta[{key!r}]: pass the stack fewphoto_scene returned")
+    if truth.camera_positions is None or truth.light_positions is None:
+        raise UvbrdfError("render_photo_truth: truth has no photo poses: pass the FewPhotoTruth "
+                          "that fewphoto_scene returned with the stack")
+    n = len(truth.camera_positions)
+    if stack.n_photos != n or not 0 <= q < n:
+        raise UvbrdfError(f"render_photo_truth: photo {q} of a stack of {stack.n_photos} and a "
+                          f"truth of {n} photos: pass the stack fewphoto_scene returned with it")
+    if pose == "true":
+        cam = np.asarray(truth.camera_positions[q], np.float64)
+        light = np.asarray(truth.light_positions[q], np.float64)
+        axis = -cam if truth.light_axes is None else truth.light_axes[q]
+    else:
+        cam = np.asarray(stack.camera_positions[q], np.float64)
+        light = np.asarray(stack.light_positions[q], np.float64)
+        axis = -cam if stack.light_axes is None else stack.light_axes[q]
+        if pose == "recorded_offset" and truth.flash_offset_camera is not None:
+            light = cam + truth.flash_offset_camera @ _camera_frames(cam[None])[0]
+    img = render_truth(truth, cam, light, 1.0, axis, truth.flash_profile)
+    k = float(meta.get("vignetting", 4.0))
+    if k:
+        img = img * lens_vignetting(truth.world_points, cam, k).astype(F32)
+    gains = truth.exposure_gains
+    g = F32(truth.gain) * (F32(1.0) if gains is None else F32(gains[q]))
+    img = (img * g).astype(F32)
+    if shift == "photo":
+        img = shift_image(img, meta["shifts_px"][q])
+    elif shift == "expected":
+        from scipy.ndimage import correlate
+
+        kern = expected_shift_kernel(tuple(meta["misregistration_px"]))
+        img = np.stack([correlate(img[..., c], kern.astype(F32), mode="nearest")
+                        for c in range(3)], -1)
+    return img
+
+
 def under_observed_fraction(valid: ArrayLike, at_most: int = 1) -> float:
     """Share of pixels valid in at most ``at_most`` photos of a (Q, H, W) validity mask.
 
@@ -391,8 +574,6 @@ def fewphoto_scene(
     >>> bool(np.all(st.light_positions == st.camera_positions)), gt.flash_offset_known
     (True, False)
     """
-    from scipy.ndimage import shift as nd_shift
-
     if resolution < 8 or n_photos < 2:
         raise UvbrdfError("fewphoto_scene: need resolution >= 8 and n_photos >= 2")
     if realism not in REALISMS:
@@ -441,10 +622,7 @@ def fewphoto_scene(
         lin = np.stack([render_truth(truth, c, ll) for c, ll in zip(cams, lights, strict=True)])
     if vignetting:
         for q, c in enumerate(cams):
-            ray = world.astype(np.float64) - c
-            ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
-            axis = -c / np.linalg.norm(c)
-            lin[q] *= (np.clip(ray @ axis, 0, 1) ** vignetting)[..., None].astype(F32)
+            lin[q] *= lens_vignetting(world, c, vignetting).astype(F32)
     if gj:
         lin *= gains.astype(F32)[:, None, None, None]
     gain = float(1.0 / np.quantile(lin.max(axis=-1), 1.0 - clip_fraction))
@@ -454,8 +632,7 @@ def fewphoto_scene(
         r = rng.uniform(*misregistration_px)
         a = rng.uniform(0, 2 * np.pi)
         shifts.append([r * np.sin(a), r * np.cos(a)])
-        for ch in range(3):
-            lin[q, ..., ch] = nd_shift(lin[q, ..., ch], shifts[-1], order=1, mode="nearest")
+        lin[q] = shift_image(lin[q], shifts[-1])
     noisy = lin + rng.standard_normal(lin.shape).astype(F32) * np.float32(noise) * np.sqrt(
         np.clip(lin, 0, None))
     sensor = noisy + rng.standard_normal(lin.shape) / (4 * 255)
@@ -477,6 +654,7 @@ def fewphoto_scene(
         "source": "uvbrdf.capture.fewphoto_scenes.fewphoto_scene", "scene": name, "seed": seed,
         "kind": "rectified", "encoding": "gamma2.2", "light_intensity_known": False,
         "clipped_fraction": truth.clipped_fraction, "shifts_px": shifts,
+        "misregistration_px": [float(x) for x in misregistration_px],
         "vignetting": vignetting, "units": "metres, linear RGB",
     }
     if realism != "ideal" or pe[1] or gj or k_flash or black_level:

@@ -2,9 +2,9 @@ r"""Rendering a photo of the target and the sample through a camera (the capture
 
 :class:`CameraRenderer` renders noise-free linear photos: the printed target (Lambertian paper
 and ink under the flash, with the model of :mod:`uvbrdf.capture.image_formation`) and the sample
-seen through its height field (:func:`_heightfield_hits`), its radiance read from the per-photo
+seen through its height field (:func:`heightfield_hits`), its radiance read from the per-photo
 rendering of :func:`uvbrdf.capture.shading.render_points` with bilinear texture reads
-(:class:`_Texture`, :func:`cv2.remap`).
+(:class:`SceneTexture`, :func:`cv2.remap`).
 """
 from __future__ import annotations
 
@@ -20,12 +20,12 @@ from uvbrdf.capture.printed_target.target_pattern import albedo_at
 from uvbrdf.capture.simulator.scene import Scene
 from uvbrdf.errors import UvbrdfError
 
-__all__ = ["CameraRenderer"]
+__all__ = ["CameraRenderer", "SceneTexture", "heightfield_hits"]
 
 F32 = np.float32
 
 
-class _Texture:
+class SceneTexture:
     """A 2-D array laid on the world plane: texel (i, j) centred at x0 + (j + 1/2) s,
     y1 - (i + 1/2) s, read bilinearly at world (x, y) with cv2.remap."""
 
@@ -39,7 +39,7 @@ class _Texture:
         self.value = float(value)
 
     @classmethod
-    def of_scene(cls, scene: Scene, data: NDArray, border: str = "replicate") -> _Texture:
+    def of_scene(cls, scene: Scene, data: NDArray, border: str = "replicate") -> SceneTexture:
         w, h = scene.size
         return cls(data, -w / 2, h / 2, scene.pixel_size, border)
 
@@ -69,8 +69,8 @@ class _Texture:
         return cast(NDArray[np.float32], out.reshape(shape + self.data.shape[2:]))
 
 
-def _heightfield_hits(origin: NDArray, dx: NDArray, dy: NDArray, dz: NDArray,
-                      height: _Texture, iterations: int) -> tuple[NDArray, NDArray]:
+def heightfield_hits(origin: NDArray, dx: NDArray, dy: NDArray, dz: NDArray,
+                      height: SceneTexture, iterations: int) -> tuple[NDArray, NDArray]:
     """(x, y) where rays origin + t d meet z = h(x, y), by fixed-point iteration from z = 0."""
     t = -origin[2] / dz
     for _ in range(int(iterations)):
@@ -109,7 +109,7 @@ class CameraRenderer:
     --------
     >>> from uvbrdf.capture.simulator.hand_held import phone_camera
     >>> from uvbrdf.capture.alignment.pose import look_at
-    >>> from uvbrdf.capture.printed_target.target import default_layout
+    >>> from uvbrdf.capture.printed_target.target_layout import default_layout
     >>> cam = phone_camera(64, 48)
     >>> r = CameraRenderer(cam, default_layout("A5"), supersample=2)
     >>> R = look_at([0, 0, 0.5], [0, 0, 0]); t = -R @ [0, 0, 0.5]
@@ -138,7 +138,7 @@ class CameraRenderer:
                     f"target window ({ww * 1e3:.1f} x {wh * 1e3:.1f} mm); make a smaller scene "
                     "(size_mm) or a target with a larger window"
                 )
-            self._height = _Texture.of_scene(scene, scene.height, "constant")
+            self._height = SceneTexture.of_scene(scene, scene.height, "constant")
             # how far outside the sample's edge a ray can still meet its relief (rays up to
             # 72 degrees from the vertical), plus two texels
             self._margin = float(np.abs(scene.height).max()) * 3.0 + 2 * scene.pixel_size
@@ -213,7 +213,7 @@ class CameraRenderer:
         if self.scene is not None:
             if sample_radiance is None:
                 raise UvbrdfError("CameraRenderer.render: a scene needs its sample_radiance")
-            rad = _Texture.of_scene(self.scene, np.asarray(sample_radiance, F32), "replicate")
+            rad = SceneTexture.of_scene(self.scene, np.asarray(sample_radiance, F32), "replicate")
         h, w = self.camera.height, self.camera.width
         out = np.empty((h, w, 3), F32)
         k = float(falloff_exponent)
@@ -254,7 +254,7 @@ class CameraRenderer:
             inside = np.zeros(flat, dtype=bool)
             samp = np.zeros((flat, 3), F32)
             if near.size:
-                hx, hy = _heightfield_hits(cf, dx.ravel()[near], dy.ravel()[near],
+                hx, hy = heightfield_hits(cf, dx.ravel()[near], dy.ravel()[near],
                                            dz.ravel()[near], self._height,
                                            self.heightfield_iterations)
                 ins = (np.abs(hx) <= F32(sw / 2)) & (np.abs(hy) <= F32(sh / 2))

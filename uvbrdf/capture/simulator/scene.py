@@ -38,8 +38,8 @@ from numpy.typing import NDArray
 
 from uvbrdf.common.npzio import load_npz, save_npz
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.library.core import TRAITS
 from uvbrdf.library.dictionary import Dictionary, Library
+from uvbrdf.library.synthetic import TRAITS
 
 __all__ = [
     "Scene",

@@ -96,43 +96,32 @@ from uvbrdf.capture.printed_target.target_layout import TargetLayout, default_la
 from uvbrdf.capture.shading import INTERPOLATIONS, render_points
 from uvbrdf.capture.simulator.ground_truth import GroundTruth
 from uvbrdf.capture.simulator.hand_held import (
-    FLASH_POWER,
-    PHONE_DISTORTION,
     add_sensor_noise,
     flash_exposure,
     flash_lights,
     novel_lighting,
     offset3,
-    parse_size,
     phone_camera,
     sample_poses,
 )
-from uvbrdf.capture.simulator.photo_render import CameraRenderer, _heightfield_hits, _Texture
+from uvbrdf.capture.simulator.photo_render import CameraRenderer, SceneTexture, heightfield_hits
 from uvbrdf.capture.simulator.scene import Scene, make_scene
 from uvbrdf.capture.stack import AlignedStack
+from uvbrdf.common.moved import moved_names
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 
-# the simulator's parts live in hand_held, pose, photo_render and ground_truth; their names stay
-# importable from here
-__all__ = [
-    "FLASH_POWER",
-    "PHONE_DISTORTION",
-    "Poses",
-    "GroundTruth",
-    "CameraRenderer",
-    "phone_camera",
-    "look_at",
-    "sample_poses",
-    "project_with_depth",
-    "flash_exposure",
-    "add_sensor_noise",
-    "flash_lights",
-    "novel_lighting",
-    "simulate_rectified_stack",
-    "simulate_capture",
-    "parse_size",
-]
+# the simulator's parts live in hand_held, pose, photo_render and ground_truth, and are
+# imported from there
+__all__ = ["simulate_rectified_stack", "simulate_capture"]
+
+#: names this module used to re-export, each now imported from where it is defined (a
+#: DeprecationWarning on first use here; they go in the next release)
+__getattr__ = moved_names(__name__, {
+    "FLASH_POWER": "uvbrdf.capture.simulator.hand_held.FLASH_POWER",
+    "parse_size": "uvbrdf.capture.simulator.hand_held.parse_size",
+    "PHONE_DISTORTION": "uvbrdf.capture.simulator.hand_held.PHONE_DISTORTION",
+})
 
 F32 = np.float32
 
@@ -315,18 +304,18 @@ def _apply_parallax(scene: Scene, poses: Poses, clean: NDArray, cos_i: NDArray,
                     cos_o: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """Resample per-photo renderings at the height-field hits of rays through (x, y, 0)."""
     plane = scene.world_points().astype(np.float64)
-    hz = _Texture.of_scene(scene, scene.height, "constant")
+    hz = SceneTexture.of_scene(scene, scene.height, "constant")
     out = np.empty_like(clean)
     ci = np.empty_like(cos_i)
     co = np.empty_like(cos_o)
     for q in range(len(poses)):
         c = poses.centres[q]
         d = plane - c
-        x, y = _heightfield_hits(c, d[..., 0], d[..., 1], d[..., 2], hz, 4)
-        out[q] = _Texture.of_scene(scene, clean[q]).read(x, y)
+        x, y = heightfield_hits(c, d[..., 0], d[..., 1], d[..., 2], hz, 4)
+        out[q] = SceneTexture.of_scene(scene, clean[q]).read(x, y)
         # validity follows the nearest rendered pixel's cosines
-        ci[q] = _Texture.of_scene(scene, cos_i[q]).read(x, y)
-        co[q] = _Texture.of_scene(scene, cos_o[q]).read(x, y)
+        ci[q] = SceneTexture.of_scene(scene, cos_i[q]).read(x, y)
+        co[q] = SceneTexture.of_scene(scene, cos_o[q]).read(x, y)
     return out, ci, co
 
 

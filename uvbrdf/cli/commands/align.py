@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import argparse
 import warnings
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from uvbrdf.capture.alignment.align import AlignOptions
 
 HELP = "detect the boards, align the photos and write an aligned stack"
 
@@ -78,9 +81,7 @@ def run(args: argparse.Namespace) -> int:
     check_align_budget(cap, mm, args.region)
     with OutputTransaction(force=args.force) as tx:
         tmp = tx.file(out)
-        stack = align_capture(cap.root, mm * 1e-3, region=args.region,
-                              min_boards=args.min_boards, min_photos=args.min_photos,
-                              intrinsics=args.intrinsics,
+        stack = align_capture(cap.root, mm * 1e-3, _options(args),
                               progress=not args.no_progress, verbose=True)
         _warn_grey(stack)
         stack.save(tmp)
@@ -100,6 +101,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _options(args: argparse.Namespace) -> AlignOptions:
+    """The alignment's options from the command line."""
+    from uvbrdf.capture.alignment.align import AlignOptions
+
+    return AlignOptions(region=args.region, min_boards=args.min_boards,
+                        min_photos=args.min_photos, intrinsics=args.intrinsics)
+
+
 def _run_chunked(args: argparse.Namespace, out: Any, mm: float) -> int:
     """``--out S.zarr``: the streamed alignment into a chunked stack."""
     from uvbrdf.capture.alignment.chunked import align_capture_chunked, is_chunked_stack
@@ -112,10 +121,8 @@ def _run_chunked(args: argparse.Namespace, out: Any, mm: float) -> int:
     with OutputTransaction(force=args.force) as tx:
         tmp = tx.folder(out, ours=is_chunked_stack, replace=True)
         with connect(args.workers, args.scheduler) as client:
-            cs = align_capture_chunked(args.capture_dir, tmp, mm * 1e-3, region=args.region,
-                                       min_boards=args.min_boards, min_photos=args.min_photos,
-                                       intrinsics=args.intrinsics, chunk=args.chunk,
-                                       client=client, overwrite=True,
+            cs = align_capture_chunked(args.capture_dir, tmp, mm * 1e-3, _options(args),
+                                       chunk=args.chunk, client=client, overwrite=True,
                                        progress=not args.no_progress, verbose=True)
     h, w = cs.shape
     print(f"wrote {out}: {cs.n_photos} photos, {w} x {h} pixels of "

@@ -100,7 +100,7 @@ def _truth_stage(report: dict[str, Any], dictionary_name: str) -> Any:
 
         from uvbrdf.apply.report_html import extent_mm, figure_data_uri, img_tag, section
         from uvbrdf.capture.alignment.align import alignment_errors
-        from uvbrdf.capture.simulator.simulate import GroundTruth
+        from uvbrdf.capture.simulator.ground_truth import GroundTruth
         from uvbrdf.capture.stack import photo_subset
         from uvbrdf.common.metrics import angular_error, relative_rmse
 
@@ -161,7 +161,8 @@ def run(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
     from uvbrdf.apply.run import RunOptions, Stage, run_capture
-    from uvbrdf.capture.simulator.simulate import GroundTruth, parse_size
+    from uvbrdf.capture.simulator.ground_truth import GroundTruth
+    from uvbrdf.capture.simulator.hand_held import parse_size
     from uvbrdf.errors import UvbrdfError
     from uvbrdf.library.core import load_library
     from uvbrdf.library.figure import library_figure

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from uvbrdf.errors import UvbrdfError
-from uvbrdf.sampling.identify import MODEL_NAMES, UnivariateFit, fit_univariate
+from uvbrdf.sampling.identify import UnivariateFit, fit_univariate
+from uvbrdf.sampling.identify_slices import MODEL_NAMES
 
 HELP = "fit an analytic BRDF model to univariate samples (Sec. 3.1)"
 

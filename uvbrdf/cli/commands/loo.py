@@ -225,7 +225,9 @@ def run(args: argparse.Namespace) -> int:
 def _loo(args: argparse.Namespace, methods: tuple[str, ...], alpha: float | str,
          folder: Path) -> int:
     from uvbrdf.common.budget import check_bytes
-    from uvbrdf.sampling.loo import figure_errors, leave_one_out, prepare
+    from uvbrdf.sampling.loo import leave_one_out
+    from uvbrdf.sampling.loo_errors import prepare
+    from uvbrdf.sampling.loo_result import figure_errors
 
     t0 = time.time()
     if args.table is not None:

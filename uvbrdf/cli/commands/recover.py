@@ -78,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _recover(args: argparse.Namespace, theta_h: np.ndarray, values: np.ndarray, td: float,
              tmp: Path) -> int:
-    from uvbrdf.brdf.merl import MERL_GRID, write_merl
+    from uvbrdf.brdf.grid import MERL_GRID
+    from uvbrdf.brdf.merl import write_merl
     from uvbrdf.brdf.tabulated import TabulatedBRDF
     from uvbrdf.library.core import load_source
     from uvbrdf.sampling.clusters import library_clusters

@@ -132,7 +132,7 @@ def _relight(args: argparse.Namespace, rec: Any, lib: Any, cam: Any, light: Any,
             exposure="auto" if args.exposure is None else args.exposure)))
     if lib is not None:
         from uvbrdf.apply.traits import trait_false_colour, trait_maps, trait_segmentation
-        from uvbrdf.library.core import TRAITS
+        from uvbrdf.library.synthetic import TRAITS
 
         m = trait_maps(rec, lib, weighting=args.weighting)
         seg = trait_segmentation(m)

@@ -62,8 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from uvbrdf.capture.simulator.hand_held import parse_size
     from uvbrdf.capture.simulator.scene import SCENE_PRESETS
-    from uvbrdf.capture.simulator.simulate import parse_size
 
     w, h = parse_size(args.size)
     if args.scene not in SCENE_PRESETS:
@@ -113,11 +113,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _simulate(args: argparse.Namespace, w: int, h: int, folder: Path) -> str:
     """Render into ``folder``; the closing line to print."""
-    from uvbrdf.capture.simulator.simulate import (
-        PHONE_DISTORTION,
-        simulate_capture,
-        simulate_rectified_stack,
-    )
+    from uvbrdf.capture.simulator.hand_held import PHONE_DISTORTION
+    from uvbrdf.capture.simulator.simulate import simulate_capture, simulate_rectified_stack
     from uvbrdf.library.core import load_library
 
     progress = not args.no_progress
@@ -128,7 +125,7 @@ def _simulate(args: argparse.Namespace, w: int, h: int, folder: Path) -> str:
                   n_novel=args.novel, scene_preset=args.scene,
                   scene_resolution=args.scene_resolution, seed=args.seed, progress=progress)
     if args.rectified:
-        from uvbrdf.capture.simulator.simulate import phone_camera
+        from uvbrdf.capture.simulator.hand_held import phone_camera
 
         cam = phone_camera(w, h, dist=PHONE_DISTORTION if args.distortion else None)
         stack, gt = simulate_rectified_stack(lib, camera=cam, **common)

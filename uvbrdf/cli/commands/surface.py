@@ -132,7 +132,7 @@ def _surface(args: argparse.Namespace, rec: Any, out: Path, fmts: list[str],
             metallic = None
             if args.traits:
                 from uvbrdf.apply.traits import trait_maps
-                from uvbrdf.library.core import TRAITS
+                from uvbrdf.library.synthetic import TRAITS
 
                 from .relight import load_trait_library
 
