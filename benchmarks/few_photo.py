@@ -50,6 +50,9 @@ Usage::
     .venv/bin/python benchmarks/few_photo.py --quick    # 16 px, 2 folds, no timing (smoke test)
     .venv/bin/python benchmarks/few_photo.py --oracle-only --resolution 64   # add the oracle
                                                         # columns to an existing result, no fits
+    # the committed suite (results/few_photo.json): 64 px, the rows in two processes, the
+    # earlier model's rows kept beside the new ones as ``previous_model``
+    .venv/bin/python benchmarks/few_photo.py --resolution 64 --no-timing --jobs 2 --previous
 """
 
 from __future__ import annotations
@@ -350,6 +353,40 @@ def _print_summaries(out: dict) -> None:
               f"baseline {sm['above_baseline'] or 'none'}")
 
 
+def _row_job(job: tuple[str, str, int, int, int | None]) -> dict:
+    name, realism, resolution, seed, folds = job
+    return scene_row(name, resolution, seed, realism, folds)
+
+
+def run_rows(todo: list[tuple[str, str]], resolution: int, seed: int, folds: int | None,
+             jobs: int = 1) -> list[dict]:
+    """:func:`scene_row` of every (scene, realism) of ``todo``, in ``jobs`` processes (each
+    row is independent and deterministic for its seed, so the rows are the same as in one
+    process), in the order of ``todo``."""
+    work = [(name, realism, resolution, seed, folds) for name, realism in todo]
+    if jobs <= 1 or len(work) <= 1:
+        return [_row_job(w) for w in work]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(min(jobs, len(work)), mp_context=mp.get_context("spawn")) as ex:
+        return list(ex.map(_row_job, work))
+
+
+def git_commit() -> str | None:
+    """The commit of the checkout the benchmark ran from (with ``+`` when it has changes)."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE,
+                              capture_output=True, text=True, timeout=10, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=HERE, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head.stdout.strip() + ("+" if dirty.stdout.strip() else "")
+
+
 def timing_256(seed: int, resolution: int = 256) -> dict:
     """The few-photo model with its model choice on the card at 256 x 256 x 9 (or
     ``resolution``), beside the baseline (the reference of the ratio), with the load average
@@ -388,6 +425,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     ap.add_argument("--timing-only", action="store_true",
                     help="re-measure only the 256 px timing and update it in --out")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="run the rows in this many processes (one file is written)")
+    ap.add_argument("--previous", action="store_true",
+                    help="keep the rows of the existing --out as previous_model, for comparison")
     ap.add_argument("--oracle-only", action="store_true",
                     help="add the oracle columns and headrooms to --out without refitting "
                          "(its rows must have been run at --resolution and --seed)")
@@ -413,12 +454,25 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     folds = 2 if args.quick else args.folds
-    rows = []
     load0 = load_average()
+    unknown = sorted(set(args.rows or ()) - {f"{a}/{b}" for a, b in ROWS})
+    if unknown:
+        print(f"few_photo.py: unknown --rows {' '.join(unknown)}; the rows are "
+              f"{' '.join(f'{a}/{b}' for a, b in ROWS)}", file=sys.stderr)
+        return 2
+    previous = None
+    if args.previous:
+        if not args.out.is_file():
+            print(f"few_photo.py: --previous keeps the rows of {args.out} beside the new ones, "
+                  "and that file does not exist: run without --previous", file=sys.stderr)
+            return 2
+        old = json.loads(args.out.read_text())
+        previous = {k: old[k] for k in ("rows", "rows_real", "summary_all", "run")
+                    if k in old}
     todo = [r for r in ROWS if args.rows is None or f"{r[0]}/{r[1]}" in args.rows]
-    for name, realism in todo:
-        rows.append(scene_row(name, res, args.seed, realism, folds))
-        r = rows[-1]
+    rows = run_rows(todo, res, args.seed, folds, max(1, args.jobs))
+    for r in rows:
+        name, realism = r["scene"], r["realism"]
         flag = " BROKEN" if r["broken_model"] else (" above baseline" if r[
             "model_above_baseline"] else "")
         print(f"{name:7s} {realism:5s} LOO baseline {r['loo_baseline']:.3f} model "
@@ -443,7 +497,11 @@ def main(argv: list[str] | None = None) -> int:
            "metric": "relative linear RMSE after one global scale; clipped pixels as lower "
                      "bounds (held-out photos, at their recorded camera and light); novel lights "
                      "against the true sample",
-           "oracle_note": ORACLE_NOTE}
+           "oracle_note": ORACLE_NOTE,
+           "run": {"argv": list(sys.argv[1:] if argv is None else argv), "jobs": args.jobs,
+                   "commit": git_commit()}}
+    if previous is not None:
+        out["previous_model"] = previous
     if not args.quick and not args.no_timing:
         out["timing_256x256x9"] = timing_256(args.seed)
     _print_summaries(out)

@@ -186,6 +186,23 @@ def test_few_photo_oracle_only_adds_the_columns_without_refitting(tmp_path):
                      if not (k.startswith("mean_oracle") or k.startswith("mean_headroom")
                              or k.startswith("target"))}
     out.write_text(json.dumps(bare))
+    # the same rows in two processes, the earlier file's rows kept beside them: the same rows
+    par = tmp_path / "few_photo_jobs.json"
+    par.write_text(json.dumps(full))
+    r = _few_photo("--quick", "--rows", "card/real", "lid/ideal", "--jobs", "2", "--previous",
+                   "--out", str(par))
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    both = json.loads(par.read_text())
+
+    def _rows(d: dict) -> list[dict]:
+        return [{k: v for k, v in row.items() if not k.startswith("timing")}
+                for row in d["rows"] + d["rows_real"]]
+
+    assert _rows(both) == _rows(full) == _rows(both["previous_model"])
+    assert both["run"]["jobs"] == 2 and "--jobs" in both["run"]["argv"]
+    r = _few_photo("--quick", "--rows", "card/real", "tile/nowhere", "--out", str(par))
+    assert r.returncode == 2 and "unknown --rows tile/nowhere" in r.stderr
+    assert len(r.stderr.splitlines()) == 1
     r = _few_photo("--quick", "--oracle-only", "--out", str(out))
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     back = json.loads(out.read_text())
