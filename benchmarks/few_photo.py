@@ -329,6 +329,41 @@ def add_oracles(path: Path, resolution: int, seed: int) -> str | None:
     return None
 
 
+TABLE_COLUMNS = (("baseline", "loo_baseline"), ("truth at true pose", "oracle_true"),
+                 ("+ its own shift", "oracle_true_shifted"),
+                 ("at recorded pose", "oracle_recorded"),
+                 ("recorded camera, true offset", "oracle_recorded_offset"),
+                 ("the same, blurred", "oracle_recorded_offset_blurred"))
+
+
+def headroom_table(result: dict) -> str:
+    """The markdown table of a result's rows: baseline, model (gain), the oracle columns and
+    the headrooms, with a mean row (the table of ``docs/reconstruction_notes.md``)."""
+    rows = result.get("rows", []) + result.get("rows_real", [])
+    if not rows:
+        return ""
+    res = rows[0]["resolution"]
+    head = [f"{res} px", "baseline", "model (gain)", *(c for c, _ in TABLE_COLUMNS[1:]),
+            "headroom", "headroom, blurred"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+
+    def pct(x: float) -> str:
+        return f"{100 * x:+.0f} %"
+
+    for r in rows:
+        cells = [f"{r['scene']}/{r['realism']}", f"{r['loo_baseline']:.3f}",
+                 f"{r['loo_model']:.3f} ({pct(r['loo_gain'])})",
+                 *(f"{r[k]:.3f}" for _, k in TABLE_COLUMNS[1:]), pct(r["headroom"]),
+                 pct(r["headroom_blurred"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    sm = row_summary(rows)
+    hs = headroom_summary(rows)
+    lines.append(f"| **mean** | {sm['mean_loo_baseline']:.3f} | {sm['mean_loo_model']:.3f} "
+                 f"({pct(sm['mean_loo_gain'])}) |" + " |" * (len(TABLE_COLUMNS) - 1)
+                 + f" **{pct(hs['mean_headroom'])}** | **{pct(hs['mean_headroom_blurred'])}** |")
+    return "\n".join(lines)
+
+
 def _print_oracle(r: dict) -> None:
     print(f"{r['scene']:7s} {r['realism']:5s} oracle true {r['oracle_true']:.3f} recorded "
           f"{r['oracle_recorded']:.3f} recorded+offset {r['oracle_recorded_offset']:.3f} "
@@ -425,6 +460,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     ap.add_argument("--timing-only", action="store_true",
                     help="re-measure only the 256 px timing and update it in --out")
+    ap.add_argument("--table", action="store_true",
+                    help="print the markdown table of --out (rows, oracle, headroom) and exit")
     ap.add_argument("--jobs", type=int, default=1,
                     help="run the rows in this many processes (one file is written)")
     ap.add_argument("--previous", action="store_true",
@@ -434,6 +471,13 @@ def main(argv: list[str] | None = None) -> int:
                          "(its rows must have been run at --resolution and --seed)")
     args = ap.parse_args(argv)
     res = 16 if args.quick else args.resolution
+    if args.table:
+        if not args.out.is_file():
+            print(f"few_photo.py: --table prints the table of an existing result, and "
+                  f"{args.out} does not exist", file=sys.stderr)
+            return 2
+        print(headroom_table(json.loads(args.out.read_text())))
+        return 0
     if args.oracle_only:
         msg = add_oracles(args.out, res, args.seed)
         if msg:

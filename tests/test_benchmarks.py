@@ -165,6 +165,24 @@ def _check_few_photo_oracle(res: dict) -> None:
                                                 abs=2e-4)
 
 
+def _few_photo_module():
+    spec = importlib.util.spec_from_file_location("few_photo_bench", BENCH / "few_photo.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(BENCH))
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", ["few_photo.json", "few_photo_128.json"])
+def test_the_notes_headroom_tables_are_the_committed_results(name):
+    # the headroom tables of the reconstruction notes are `few_photo.py --table` of the
+    # results committed beside them, to the last digit
+    table = _few_photo_module().headroom_table(
+        json.loads((BENCH / "results" / name).read_text()))
+    notes = (BENCH.parent / "docs" / "reconstruction_notes.md").read_text()
+    assert table.count("\n") >= 3 and table in notes, table
+
+
 def _few_photo(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(BENCH / "few_photo.py"), *args],
                           capture_output=True, text=True, cwd=BENCH.parent)
@@ -200,6 +218,8 @@ def test_few_photo_oracle_only_adds_the_columns_without_refitting(tmp_path):
 
     assert _rows(both) == _rows(full) == _rows(both["previous_model"])
     assert both["run"]["jobs"] == 2 and "--jobs" in both["run"]["argv"]
+    r = _few_photo("--table", "--out", str(par))
+    assert r.returncode == 0 and "| card/real |" in r.stdout and "| **mean** |" in r.stdout
     r = _few_photo("--quick", "--rows", "card/real", "tile/nowhere", "--out", str(par))
     assert r.returncode == 2 and "unknown --rows tile/nowhere" in r.stderr
     assert len(r.stderr.splitlines()) == 1
