@@ -247,6 +247,45 @@ def test_architecture_module_table_is_current():
 
 
 
+#: the one module that imports tqdm: every loop's bar is uvbrdf.common.progress.progress_bar
+TQDM_MODULES = {"common/progress.py"}
+
+
+def _tqdm_imports(path: Path) -> list[int]:
+    """The lines of the file at ``path`` (its docstrings' examples included) that import tqdm."""
+    import ast
+
+    lines = []
+    for offset, tree in code_trees(path):
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level:
+                names = [node.module or ""]
+            else:
+                continue
+            if any(n == "tqdm" or n.startswith("tqdm.") for n in names):
+                lines.append(offset + node.lineno)
+    return lines
+
+
+def test_only_the_progress_module_imports_tqdm():
+    """One progress bar for the package: a loop shows its bar with
+    :func:`uvbrdf.common.progress.progress_bar`, which imports tqdm only when a bar is asked for."""
+    bad = [f"{path.relative_to(PKG)}:{line}" for path in MODULES
+           if str(path.relative_to(PKG)) not in TQDM_MODULES for line in _tqdm_imports(path)]
+    assert not bad, "tqdm imported outside uvbrdf/common/progress.py: " + "; ".join(bad)
+    assert _tqdm_imports(PKG / "common" / "progress.py")
+
+
+def test_the_tqdm_checker_catches_one(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text('"""\n>>> import tqdm\n"""\nimport os, tqdm.auto as t\nfrom os import path\n\n\n'
+                   'def f():\n    from tqdm.auto import tqdm\n    from .tqdm import x\n'
+                   '    import tqdm_extra\n')
+    assert _tqdm_imports(bad) == [4, 9, 1]   # the example's line counts from its docstring's
+
+
 def test_no_module_imports_another_modules_private_names():
     """What a module needs from another is that module's public face (its engines' documented
     functions), never its underscore names (uvbrdf.layers.private_imports)."""

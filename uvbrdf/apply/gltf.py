@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.common.colour import linear_to_srgb8, png_bytes, write_png
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.surface.mesh import axis_signs, pbr_maps, surface_from_reconstruction
 from uvbrdf.svbrdf.result import Reconstruction
@@ -400,7 +401,7 @@ def export_material(reconstruction: Reconstruction, out_dir: str | Path,
     height : (H, W) metres, optional; default :func:`surface_from_reconstruction`.
     maps : optional result of :func:`uvbrdf.apply.pbr.fit_gltf_material` (fitted if absent).
     report : score the fit (:func:`uvbrdf.apply.pbr.fit_report`) into ``material.json``.
-    progress : tqdm bars.
+    progress : progress bars.
 
     Returns
     -------
@@ -427,11 +428,7 @@ def export_material(reconstruction: Reconstruction, out_dir: str | Path,
         raise UvbrdfError(f"{out}: exists and is not a folder; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     steps = ["fit", "surface", "files"] + (["report"] if report else [])
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(steps), desc="export", unit="step")
+    bar = progress_bar(total=len(steps), desc="export", show=progress, unit="step")
 
     def done(next_step: str | None) -> None:
         if bar is not None:

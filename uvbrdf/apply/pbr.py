@@ -47,6 +47,7 @@ from uvbrdf.brdf.coords import half_diff_to_dirs, to_local
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.microfacet import ggx_ndf
 from uvbrdf.brdf.tabulated import TabulatedBRDF
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.result import Reconstruction
 
@@ -410,12 +411,8 @@ def fit_gltf_material(rec: Reconstruction, directions: tuple[ArrayLike, ArrayLik
     costs = np.zeros((2, h * w))
     norm = np.ones(h * w)
     dead_all = np.zeros(h * w, bool)
-    it = range(0, h * w, chunk)
-    if progress:
-        from tqdm.auto import tqdm
-
-        it = tqdm(it, desc="PBR fit", unit="chunk", leave=False)
-    for p0 in it:
+    for p0 in progress_bar(range(0, h * w, chunk), desc="PBR fit", show=progress, unit="chunk",
+                           leave=False):
         c = ab[p0:p0 + chunk]
         y = np.einsum("pkc,ksc->psc", c, e) * cos_i[None, :, None]
         ym = y.mean(axis=(1, 2), keepdims=True)

@@ -16,12 +16,11 @@ common exposure.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.common.colour import linear_to_srgb8, percentile_exposure
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.result import Reconstruction
 
@@ -129,12 +128,7 @@ def relight_sequence(rec: Reconstruction, camera_positions: ArrayLike,
             raise UvbrdfError(f"relight_sequence: light_intensities of shape {e.shape} do not "
                               f"fit {n} lights") from None
     frames = np.zeros((n,) + rec.shape + (3,), F32)
-    it: Iterable[int] = range(n)
-    if progress:
-        from tqdm.auto import tqdm
-
-        it = tqdm(range(n), desc="relight", unit="frame", leave=False)
-    for i in it:
+    for i in progress_bar(range(n), desc="relight", show=progress, unit="frame", leave=False):
         frames[i] = rec.render(cams[i], lights[i], es[i])
     return frames
 

@@ -45,6 +45,7 @@ from uvbrdf.apply.report_sections import (
     trust_section,
 )
 from uvbrdf.common.moved import moved_names
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["build_report", "find_browser", "browser_check"]
@@ -118,10 +119,7 @@ def build_report(ctx: Any, progress: bool = False) -> str:
                 ctx.work / "material" if "material_files" in ctx.numbers else None)),
         ]
     builders.append(("numbers", lambda: numbers_section(ctx.numbers)))
-    it: Any = builders
-    if progress:
-        from tqdm.auto import tqdm
-        it = tqdm(builders, desc="report", unit="section", leave=False)
+    it = progress_bar(builders, desc="report", show=progress, unit="section", leave=False)
     sections = [make() for _, make in it]
     for extra in ctx.extra.get("report_sections", []):
         sections.insert(-1, extra)

@@ -37,6 +37,7 @@ from uvbrdf.apply.report_html import (
     png_data_uri,
     section,
 )
+from uvbrdf.common.progress import progress_bar
 
 __all__ = ["specular_peak", "contact_sheet_section", "detections_section", "alignment_section",
            "normals_section", "materials_section", "abundances_section", "traits_section",
@@ -95,12 +96,9 @@ def contact_sheet_section(capture_dir: str | Path, stack: Any,
     idx = list(range(len(cap)))
     if len(idx) > max_photos:
         idx = [int(i) for i in np.unique(np.linspace(0, len(cap) - 1, max_photos).round())]
-    it = idx
-    if progress:
-        from tqdm.auto import tqdm
-        it = tqdm(idx, desc="report: contact sheet", unit="photo", leave=False)
     figs = []
-    for i in it:
+    for i in progress_bar(idx, desc="report: contact sheet", show=progress, unit="photo",
+                          leave=False):
         name = cap.photos[i].file
         img = cap.read_photo(i)
         step = max(1, int(np.ceil(img.shape[1] / thumb_px)))

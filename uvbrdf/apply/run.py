@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["RunOptions", "RunContext", "Stage", "DEFAULT_STAGES", "run_capture",
@@ -80,7 +81,7 @@ class RunOptions:
     intrinsics : str
         Passed to :func:`uvbrdf.capture.alignment.align.align_capture`.
     progress : bool
-        tqdm progress bars (one per stage, and the stages' own).
+        Progress bars (one per stage, and the stages' own).
     model : {"auto", "dictionary", "few-photo"}
         The model the run fits and makes everything from (:mod:`uvbrdf.apply.model`):
         ``"auto"`` (default) the few-photo model (:func:`uvbrdf.svbrdf.few_photo.fit_few_photo`)
@@ -804,10 +805,7 @@ def run_capture(
     for k, v in (context or {}).items():
         setattr(ctx, k, v)
     t_all = time.perf_counter()
-    bar = None
-    if opts.progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(todo), desc="stages", unit="stage")
+    bar = progress_bar(total=len(todo), desc="stages", show=opts.progress, unit="stage")
     try:
         for i, st in enumerate(todo):
             if bar is not None:

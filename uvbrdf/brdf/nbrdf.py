@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.brdf.coords import dirs_to_half_diff
 from uvbrdf.brdf.grid import Grid, as_grid
 from uvbrdf.brdf.tabulated import TabulatedBRDF
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -367,11 +368,8 @@ class NBRDFStack:
         th_n, td_n, pd_n = grid.theta_h_nodes(), grid.theta_d_nodes(), grid.phi_d_nodes()
         per_h = grid.n_theta_d * grid.n_phi_d
         step = _CHUNK
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=grid.size, desc=f"tabulate {m} NBRDF materials", unit="node")
+        bar = progress_bar(total=grid.size, desc=f"tabulate {m} NBRDF materials", show=progress,
+                           unit="node")
         for s in range(0, grid.size, step):
             e = min(grid.size, s + step)
             k = np.arange(s, e)

@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.coords import dirs_to_half_diff
 from uvbrdf.brdf.grid import Grid, as_grid
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["TabulatedBRDF", "INTERPOLATIONS", "RESAMPLE_METHODS"]
@@ -269,7 +270,7 @@ class TabulatedBRDF:
         name : str
         dtype : float dtype of the table (float32 for libraries).
         chunk : int, nodes per call of ``f``.
-        progress : bool, show a tqdm bar.
+        progress : bool, show a progress bar.
 
         Examples
         --------
@@ -283,11 +284,8 @@ class TabulatedBRDF:
         above = np.flatnonzero(grid.above_horizon())
         th_n, td_n, pd_n = grid.theta_h_nodes(), grid.theta_d_nodes(), grid.phi_d_nodes()
         per_h = grid.n_theta_d * grid.n_phi_d
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=above.size, desc=f"tabulate {name}".strip(), unit="node")
+        bar = progress_bar(total=above.size, desc=f"tabulate {name}".strip(), show=progress,
+                           unit="node")
         for s in range(0, above.size, chunk):
             k = above[s:s + chunk]
             ih, rem = np.divmod(k, per_h)

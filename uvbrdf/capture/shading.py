@@ -47,6 +47,7 @@ from uvbrdf.capture.image_formation import (
     light_view_geometry,
     shaded_intensity,
 )
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -417,7 +418,7 @@ def render_points(
         Also return :math:`\mathbf n\cdot\mathbf l` and :math:`\mathbf n\cdot\mathbf v`
         (Q, H, W) float32.
     progress : bool
-        Show a tqdm bar over the tiles.
+        Show a progress bar over the tiles.
 
     Returns
     -------
@@ -449,12 +450,8 @@ def render_points(
     out = np.zeros((q, h, w, 3), dtype=F32)
     ci = np.zeros((q, h, w), dtype=F32) if return_cosines else None
     co = np.zeros((q, h, w), dtype=F32) if return_cosines else None
-    starts = range(0, h, rows)
-    if progress:
-        from tqdm.auto import tqdm
-
-        starts = tqdm(starts, desc="render", unit="tile", leave=False)
-    for r0 in starts:
+    for r0 in progress_bar(range(0, h, rows), desc="render", show=progress, unit="tile",
+                           leave=False):
         sl = slice(r0, min(h, r0 + rows))
         geo = geometry_at(pts[sl], cam, light_positions, light_intensities, light_axes,
                           falloff_exponent)
@@ -530,12 +527,8 @@ def render_stack_pixels(
     tab = np.asarray(table)
     rows = _tile_rows(q, w, tab.shape[0], tile_rows)
     out = np.zeros((q, h, w, 3), dtype=F32)
-    starts = range(0, h, rows)
-    if progress:
-        from tqdm.auto import tqdm
-
-        starts = tqdm(starts, desc="render", unit="tile", leave=False)
-    for r0 in starts:
+    for r0 in progress_bar(range(0, h, rows), desc="render", show=progress, unit="tile",
+                           leave=False):
         sl = slice(r0, min(h, r0 + rows))
         geo = stack.geometry(rows=sl, photos=qidx)
         out[:, sl] = shade(tab, grid, nrm[sl], c[sl], geo.light_dirs, geo.view_dirs,

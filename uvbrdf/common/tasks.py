@@ -125,7 +125,7 @@ def run_tasks(fn: Callable[..., Any], items: Iterable[Any] | Sequence[Any], clie
         inputs such as a dictionary table).
     window : int, optional
         Tasks in flight (default twice the cluster's threads).
-    progress : tqdm-like, optional
+    progress : uvbrdf.common.progress.ProgressBar, optional
         ``progress.update(1)`` after each result.
 
     Examples

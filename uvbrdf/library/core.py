@@ -131,7 +131,7 @@ def load_library(
         Read/write the table in ``<cache_dir>/libraries`` (:func:`library_cache_path`). A cache
         file that fails to load or verify is rebuilt with a warning.
     progress : bool
-        tqdm progress bars while tabulating.
+        Progress bars while tabulating.
 
     Returns
     -------

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import unquote, urlparse
 
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -451,7 +452,7 @@ def fetch(name: str, dest: str | os.PathLike[str] | None = None, progress: bool 
     dest : path-like, optional
         Destination folder (created if needed).
     progress : bool
-        Show download progress bars (tqdm, through pooch).
+        Show download progress bars (pooch's for one file, one over the files for several).
 
     Returns
     -------
@@ -501,11 +502,8 @@ def fetch(name: str, dest: str | os.PathLike[str] | None = None, progress: bool 
             d.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise UvbrdfError(f"cannot create the destination folder {d}: {e}") from None
-        bar = None
-        if progress and len(todo) > 1:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=len(todo), desc=f"fetch {name}", unit="file")
+        bar = progress_bar(total=len(todo), desc=f"fetch {name}", show=progress and len(todo) > 1,
+                           unit="file")
         for entry in todo:
             _download_one(name, entry, d, progress and len(todo) == 1, m["homepage"])
             if bar is not None:

@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.models import CookTorrance
 from uvbrdf.common.nnls import nnls_l1_gram
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.samples import valid_bins
 
@@ -175,7 +176,7 @@ def fit_cook_torrance(table: ArrayLike, grid: Grid, *, weights: ArrayLike | None
     tile : int
         Bins per streamed tile.
     progress : bool
-        Show a tqdm bar over the roughness grid.
+        Show a progress bar over the roughness grid.
 
     Returns
     -------
@@ -204,15 +205,10 @@ def fit_cook_torrance(table: ArrayLike, grid: Grid, *, weights: ArrayLike | None
     ms = M_GRID if m_grid is None else np.asarray(m_grid, dtype=np.float64)
     if ms.min() <= 0 or ms.max() > 1:
         raise UvbrdfError("fit_cook_torrance: m_grid values must be in (0, 1]")
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # pragma: no cover
-        def tqdm(x, **_):
-            return x
     rr = np.zeros((M, 3))                    # sum w^2 rho^2 per material and channel
     G = np.zeros((ms.size, 3, 3))            # per roughness: Gram of (1/pi, L_1, L_0)
     b = np.zeros((ms.size, 3, M * 3))        # per roughness: columns^T W^2 rho
-    for s in tqdm(range(0, rows.size, tile), desc="Cook-Torrance fit", disable=not progress):
+    for s in progress_bar(range(0, rows.size, tile), desc="Cook-Torrance fit", show=progress):
         r = rows[s:s + tile]
         basis = _CTBasis(grid, r)
         X = np.maximum(T[:, r, :], 0.0).astype(np.float64)           # (M, t, 3)

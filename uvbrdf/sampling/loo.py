@@ -177,7 +177,7 @@ def leave_one_out(table: ArrayLike | LooSetup, grid: Grid | None = None, *,
     seed : int
         Seeds every draw (same seed, same numbers).
     progress : bool
-        tqdm progress bars.
+        Progress bars.
 
     Returns
     -------

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.grid import Grid
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.sampling.samples import Samples, as_generator, check_grid, valid_bins
 
@@ -205,13 +206,8 @@ def optimal_folds(dictionary: ArrayLike, grid: Grid, n_samples: int, *,
     X = np.maximum(D[:, cand, :], 0.0).astype(np.float64)
     if w is not None:
         X = X * w[cand][None, :, None]
-    it = range(M)
-    if progress:
-        from tqdm.auto import tqdm
-
-        it = tqdm(it, desc="optimal sets", leave=False)
     idx = np.empty((M, K), dtype=np.int64)
-    for m in it:
+    for m in progress_bar(range(M), desc="optimal sets", show=progress, leave=False):
         atoms = np.delete(np.arange(M), m)
         idx[m] = cand[_greedy_condition(X[atoms], G[np.ix_(atoms, atoms)], K, kb, shortlist)]
     i_h, rem = np.divmod(idx, grid.n_theta_d * grid.n_phi_d)

@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import fft, sparse
 from scipy.sparse.linalg import cg
 
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = [
@@ -133,7 +134,7 @@ def poisson_integrate(
     weights : (H, W) non-negative confidence, optional.
     solver : {"amg", "direct", "cg"}
     tol : relative residual :math:`\|b - Ah\| / \|b\|` at which the iterative solvers stop.
-    progress : show a tqdm bar over the solver's iterations.
+    progress : show a progress bar over the solver's iterations.
 
     Examples
     --------
@@ -236,12 +237,8 @@ def _weighted_solve(z0, p, q, wgt, d, solver, tol, progress):
 
         z = splu(a.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(b)
         return z.reshape(h_, w_)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=None, desc=f"surface: {solver} solve {h_}x{w_}", unit="it",
-                   leave=False)
+    bar = progress_bar(total=None, desc=f"surface: {solver} solve {h_}x{w_}", show=progress,
+                       unit="it", leave=False)
 
     def tick(_x: NDArray[np.float64] | None = None) -> None:
         if bar is not None:

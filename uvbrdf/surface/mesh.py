@@ -254,7 +254,7 @@ def surface_from_reconstruction(
     solver : {"amg", "direct", "cg"}
         Solver of the weighted integration (multigrid-preconditioned CG by default).
     progress : bool
-        Show a tqdm bar over the solver's iterations.
+        Show a progress bar over the solver's iterations.
 
     Returns
     -------

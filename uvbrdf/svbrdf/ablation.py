@@ -153,7 +153,7 @@ def run_configuration(capture: AblationCapture, library: Library,
     out_of_dictionary : bool
         Leave the capture's true materials out of the dictionary (the method's real use).
     progress : bool
-        tqdm progress bar of the reconstruction.
+        Progress bar of the reconstruction.
 
     Returns
     -------

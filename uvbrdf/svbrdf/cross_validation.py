@@ -55,7 +55,7 @@ def cross_validate(stack: AlignedStack, bank: SliceBank, valid: NDArray[np.bool_
     held-out photos; the simplest model within one standard error of the best is chosen.
     Returns ``chosen`` and ``best`` ([K', s]), the ``models``, their mean ``heldout_error``,
     its standard error ``heldout_se`` and ``train_error`` per model, the number of ``folds``,
-    and the sub-image (``crop`` [row, col, height, width] and ``stride``).  ``bar``: a tqdm
+    and the sub-image (``crop`` [row, col, height, width] and ``stride``).  ``bar``: a progress
     bar advanced once per model and fold.
     """
     h, w = stack.shape

@@ -55,7 +55,7 @@ from numpy.typing import NDArray
 
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
-from uvbrdf.common.progress import ProgressBar
+from uvbrdf.common.progress import ProgressBar, progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.cross_validation import cross_validate, photo_folds, sub_bank
@@ -250,7 +250,7 @@ def reconstruct(
         level left to the Levenberg-Marquardt refinement) plus the priors with cross-validated
         strength.
     progress : bool
-        tqdm progress bar.
+        Progress bar.
     **overrides
         Any :class:`ReconstructOptions` field, e.g. ``k=5, regularization=0``.
 
@@ -297,10 +297,7 @@ def reconstruct(
     td_max = capture_theta_d_max(stack)
     rng = np.random.default_rng(opts.seed)
 
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=1, desc="reconstruct", unit="step")
+    bar = progress_bar(total=1, desc="reconstruct", show=progress, unit="step")
 
     n_start = None
     first: tuple[SearchState, NDArray[np.int64]] | None = None

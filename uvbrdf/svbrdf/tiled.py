@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 
 from uvbrdf.capture.alignment.chunked import ChunkedStack, open_chunked_stack
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.common.tasks import load_once, run_tasks
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
@@ -349,7 +350,7 @@ def reconstruct_tiled(
     restart : bool
         Delete an existing store first.
     progress, verbose : bool
-        A tqdm bar over tiles; print ``resuming: D of N tiles done`` when resuming.
+        A progress bar over tiles; print ``resuming: D of N tiles done`` when resuming.
 
     Returns
     -------
@@ -428,10 +429,8 @@ def reconstruct_tiled(
     todo = [(r, c) for r, c in tiles if not (out / "done" / _record_name(r, c)).is_file()]
     jobs = [{"out": str(out), "rows": [r.start, r.stop], "cols": [c.start, c.stop],
              "halo": int(halo)} for r, c in todo]
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(tiles), initial=len(tiles) - len(todo), desc="tiles", unit="tile")
+    bar = progress_bar(total=len(tiles), desc="tiles", show=progress,
+                       initial=len(tiles) - len(todo), unit="tile")
     try:
         for _ in run_tasks(_solve_tile, jobs, client, args=(_stack_ref(stack), sub, tile_opts),
                            progress=bar):

@@ -66,6 +66,7 @@ from uvbrdf.capture.geometry import CaptureGeometry
 from uvbrdf.capture.image_formation import VALIDITY, saturated_mask, valid_mask
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.moved import moved_names
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 # the steps are defined in detect, pose and rectify, and imported from there
@@ -164,14 +165,6 @@ def align_options(options: AlignOptions | None, former: dict[str, Any]) -> Align
     warnings.warn(f"pass {', '.join(sorted(former))} as AlignOptions(...) (options=); the "
                   "keywords go in the next release", DeprecationWarning, stacklevel=3)
     return replace(o, **former)
-
-
-def _progress(it: Any, total: int, desc: str, show: bool) -> Any:
-    if not show:
-        return it
-    from tqdm.auto import tqdm
-
-    return tqdm(it, total=total, desc=desc, leave=False)
 
 
 def _intrinsics(cap: Capture, sizes: dict[int, tuple[int, int]],
@@ -350,7 +343,7 @@ def align_capture(
     options : AlignOptions, optional
         Which photos are kept and which pixels count (default :class:`AlignOptions`).
     progress, verbose : bool
-        tqdm bars over photos; print the kept/dropped report.
+        Progress bars over photos; print the kept/dropped report.
     **former
         The fields of :class:`AlignOptions` as keywords, as before it (a
         ``DeprecationWarning``; they go in the next release).
@@ -404,10 +397,11 @@ def align_capture(
     meta, world = align_photos(
         cap, pixel_size_m, o,
         detect=lambda need: (detect_photo(cap, i, need)
-                             for i in _progress(range(n), n, "detecting boards", progress)),
+                             for i in progress_bar(range(n), n, "detecting boards", progress,
+                                                   leave=False)),
         rectify=lambda order, dets, camera, world: (
             rectify_photo_of_capture(cap, i, dets[i], camera, world, o)
-            for i in _progress(order, len(order), "rectifying", progress)),
+            for i in progress_bar(order, len(order), "rectifying", progress, leave=False)),
         store=lambda world, n_photos: keep, verbose=verbose)
     geometry = CaptureGeometry(world, np.array(cams), np.array(lights), np.array(Es),
                                pixel_size_m, np.array(axes), cap.falloff_exponent)

@@ -326,7 +326,7 @@ def init_capture(
     force : bool
         Replace an existing ``out_dir``.
     progress, verbose : bool
-        tqdm bars; print what was found and decided.
+        Progress bars; print what was found and decided.
 
     Returns
     -------

@@ -108,6 +108,7 @@ from uvbrdf.capture.simulator.photo_render import CameraRenderer, SceneTexture, 
 from uvbrdf.capture.simulator.scene import Scene, make_scene
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.moved import moved_names
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 
@@ -506,11 +507,7 @@ def simulate_capture(
                                     read_noise_e, saturation)
         return noisy / F32(saturation)
 
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=int(n_photos), desc="simulate", unit="photo")
+    bar = progress_bar(total=int(n_photos), desc="simulate", show=progress, unit="photo")
     out = Path(out_dir)
     nl = _render_novel(table, grid, scene, int(n_novel), interpolation)
     meta = {

@@ -83,9 +83,9 @@ def _surface(args: argparse.Namespace, rec: Any, out: Path, fmts: list[str],
     """Write the surface files into ``out`` with a progress bar over the stages; returns
     (files written, relief and RMS in mm)."""
     import numpy as np
-    from tqdm.auto import tqdm
 
     from uvbrdf.common.colour import linear_to_srgb8, write_png
+    from uvbrdf.common.progress import progress_bar
     from uvbrdf.surface.mesh import (
         albedo_map,
         pbr_maps,
@@ -98,7 +98,7 @@ def _surface(args: argparse.Namespace, rec: Any, out: Path, fmts: list[str],
 
     stages = ["integrate", "mesh files", "albedo"] + ([] if args.no_image else ["picture"]) + \
         (["PBR maps"] if args.pbr else [])
-    bar = tqdm(total=len(stages), desc="surface", unit="stage")
+    bar = progress_bar(total=len(stages), desc="surface", unit="stage")
 
     def stage(name: str) -> None:
         bar.set_postfix_str(name)
