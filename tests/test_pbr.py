@@ -124,6 +124,31 @@ def test_fit_recovers_tabulated_gltf_materials(known) -> None:  # type: ignore[n
     np.testing.assert_allclose(m1["metallic"], m["metallic"], atol=1e-6)
 
 
+def test_fit_report_is_nan_for_a_black_reference() -> None:
+    """The relative errors are uvbrdf.common.metrics.relative_error's: NaN where the
+    reconstruction renders black (the former 1e-300 floor gave about 1e151 there), the same
+    number as before elsewhere."""
+    import dataclasses
+
+    from uvbrdf.apply.edit import _doc_reconstruction
+    from uvbrdf.common.metrics import relative_error
+
+    rec = _doc_reconstruction()
+    m = pbr.fit_gltf_material(rec)
+    rep = pbr.fit_report(rec, m)
+    im = rep["images"]
+    for key in ("capture", "novel"):
+        ref = im[f"{key}_rec"].astype(np.float64)
+        fit = im[f"{key}_gltf"].astype(np.float64)
+        old = np.sqrt(np.sum((fit - ref) ** 2) / max(np.sum(ref**2), 1e-300))
+        assert 0 < rep[key]["rel_rmse"] == pytest.approx(old, rel=1e-12)
+        assert rep[key]["rel_rmse"] == relative_error(fit, ref)
+    black = dataclasses.replace(rec, abundances=np.zeros_like(rec.abundances))
+    rep = pbr.fit_report(black, m)
+    for key in ("capture", "novel"):
+        assert np.isnan(rep[key]["rel_rmse"]) and np.isnan(rep[key]["per_image"]).all()
+
+
 def test_fit_beats_the_lobe_width_maps_on_library_materials(sim) -> None:  # type: ignore[no-untyped-def]
     m = pbr.fit_gltf_material(sim)
     rep = pbr.fit_report(sim, m, baseline=pbr_maps(sim))

@@ -47,6 +47,7 @@ from uvbrdf.brdf.coords import half_diff_to_dirs, to_local
 from uvbrdf.brdf.grid import Grid
 from uvbrdf.brdf.microfacet import ggx_ndf
 from uvbrdf.brdf.tabulated import TabulatedBRDF
+from uvbrdf.common.metrics import relative_error
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.result import Reconstruction
@@ -476,12 +477,6 @@ def render_gltf(maps: dict[str, NDArray], rec: Reconstruction, camera_positions:
     return out
 
 
-def _rel_rmse(pred: NDArray, ref: NDArray) -> float:
-    pred = np.asarray(pred, np.float64)
-    ref = np.asarray(ref, np.float64)
-    return float(np.sqrt(np.sum((pred - ref) ** 2) / max(np.sum(ref**2), 1e-300)))
-
-
 def _srgb8_rmse(pred: NDArray, ref: NDArray, exposure: float) -> float:
     """RMS difference in 8-bit sRGB levels of two linear image sets at one exposure."""
     from uvbrdf.common.colour import linear_to_srgb8
@@ -501,9 +496,11 @@ def fit_report(rec: Reconstruction, maps: dict[str, NDArray], n_capture: int = 4
     ``light_positions`` (Q, 3), default :func:`uvbrdf.apply.relight.light_orbit` of 4 lights
     10 cm off axis, 30 cm up, an isotropic source with the capture's median intensity), the
     relative RMS difference :math:`\lVert I_{glTF} - I_{rec}\rVert / \lVert I_{rec}\rVert`
-    over all pixels and channels, per image and overall, and the RMS difference in 8-bit sRGB
-    levels at one exposure (the 99th percentile of the reconstruction's renderings maps to
-    white: the difference a person sees); ``baseline`` maps (e.g.
+    over all pixels and channels, per image and overall
+    (:func:`uvbrdf.common.metrics.relative_error`: NaN for a reference rendered black), and the
+    RMS difference in 8-bit sRGB levels at one exposure (the 99th percentile of the
+    reconstruction's renderings maps to white: the difference a person sees); ``baseline`` maps
+    (e.g.
     :func:`uvbrdf.surface.mesh.pbr_maps`, roughness from the lobe width alone) are scored the
     same way for comparison.  Also the median and 95th percentile of the per-pixel BRDF fit
     error (``fit_error`` map).
@@ -541,13 +538,13 @@ def fit_report(rec: Reconstruction, maps: dict[str, NDArray], n_capture: int = 4
                                            rec.falloff_exponent)),
             ("novel", nov_rec, nov_fit, (ncam, nlig, np.tile(e0, (len(ncam), 1))))):
         expo = auto_exposure(ref)
-        d: dict[str, Any] = {"rel_rmse": _rel_rmse(fit, ref),
-                             "per_image": [_rel_rmse(f, r) for f, r in zip(fit, ref,
-                                                                           strict=True)],
+        d: dict[str, Any] = {"rel_rmse": float(relative_error(fit, ref)),
+                             "per_image": [float(relative_error(f, r))
+                                           for f, r in zip(fit, ref, strict=True)],
                              "srgb8_rmse": _srgb8_rmse(fit, ref, expo)}
         if baseline is not None:
             base = render_gltf(baseline, rec, *args)
-            d["baseline_rel_rmse"] = _rel_rmse(base, ref)
+            d["baseline_rel_rmse"] = float(relative_error(base, ref))
             d["baseline_srgb8_rmse"] = _srgb8_rmse(base, ref, expo)
         out[key] = d
     fe = np.asarray(maps.get("fit_error", np.full(rec.shape, np.nan)), np.float64)
