@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uvbrdf.capture.image_formation import VALIDITY, saturated_mask
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
@@ -259,11 +260,12 @@ def heldout_check(stack: Any, rec: Any, held: ArrayLike, baseline: Any = None,
     return out
 
 
-def _clipped(obs: NDArray, valid: NDArray, saturation: float = 0.98) -> NDArray[np.bool_]:
+def _clipped(obs: NDArray, valid: NDArray, saturation: float = VALIDITY.saturation
+             ) -> NDArray[np.bool_]:
     """Invalid pixels at the white level: lower bounds of the scaled metric (as
     :func:`uvbrdf.svbrdf.few_photo.fit_few_photo` treats them)."""
     o = np.nan_to_num(np.asarray(obs, np.float64))
-    return ~np.asarray(valid, bool) & np.any(o >= saturation, axis=-1)
+    return ~np.asarray(valid, bool) & saturated_mask(o, saturation)
 
 
 def ground_truth_oracle(rec: Any, stack: Any, capture_dir: Path, library: Any) -> Any:

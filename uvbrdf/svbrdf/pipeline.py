@@ -54,6 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.brdf.grid import Grid
+from uvbrdf.capture.image_formation import saturated_mask
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
 from uvbrdf.common.progress import ProgressBar, progress_bar
 from uvbrdf.errors import UvbrdfError
@@ -206,7 +207,7 @@ def _check_stack(stack: AlignedStack, opts: ReconstructOptions) -> NDArray[np.bo
         img = stack.intensities[q]
         valid[q] &= np.all(np.isfinite(img), axis=-1)
         if opts.saturation is not None:
-            valid[q] &= ~np.any(img >= opts.saturation, axis=-1)
+            valid[q] &= ~saturated_mask(img, opts.saturation)
         signal = signal or bool(np.any(img[valid[q]] > 0))
     if not valid.any():
         raise UvbrdfError("reconstruct: every pixel of every photo is masked (valid is all False "

@@ -52,6 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.alignment.chunked import ChunkedStack, open_chunked_stack
+from uvbrdf.capture.image_formation import saturated_mask
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
 from uvbrdf.common.progress import progress_bar
 from uvbrdf.common.tasks import load_once, run_tasks
@@ -226,7 +227,7 @@ def _solve_tile(job: dict[str, Any], stack_ref: AlignedStack | str, library: Dic
     finite = np.all(np.isfinite(win.intensities), axis=-1)
     valid = win.valid & finite
     if opts.saturation is not None:
-        valid &= ~np.any(win.intensities >= opts.saturation, axis=-1)
+        valid &= ~saturated_mask(win.intensities, opts.saturation)
     has_signal = bool(np.any(np.where(valid[..., None], win.intensities, 0) > 0))
     n_bins = len(opts.coverage_bins_deg) - 1
     sums = {"num": 0.0, "den": 0.0, "num_all": 0.0, "den_all": 0.0}
