@@ -45,6 +45,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uvbrdf.capture.image_formation import VALIDITY, saturated_mask
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 
 __all__ = ["RunOptions", "RunContext", "Stage", "DEFAULT_STAGES", "run_capture",
@@ -80,7 +82,7 @@ class RunOptions:
     intrinsics : str
         Passed to :func:`uvbrdf.capture.alignment.align.align_capture`.
     progress : bool
-        tqdm progress bars (one per stage, and the stages' own).
+        Progress bars (one per stage, and the stages' own).
     model : {"auto", "dictionary", "few-photo"}
         The model the run fits and makes everything from (:mod:`uvbrdf.apply.model`):
         ``"auto"`` (default) the few-photo model (:func:`uvbrdf.svbrdf.few_photo.fit_few_photo`)
@@ -258,11 +260,12 @@ def heldout_check(stack: Any, rec: Any, held: ArrayLike, baseline: Any = None,
     return out
 
 
-def _clipped(obs: NDArray, valid: NDArray, saturation: float = 0.98) -> NDArray[np.bool_]:
+def _clipped(obs: NDArray, valid: NDArray, saturation: float = VALIDITY.saturation
+             ) -> NDArray[np.bool_]:
     """Invalid pixels at the white level: lower bounds of the scaled metric (as
     :func:`uvbrdf.svbrdf.few_photo.fit_few_photo` treats them)."""
     o = np.nan_to_num(np.asarray(obs, np.float64))
-    return ~np.asarray(valid, bool) & np.any(o >= saturation, axis=-1)
+    return ~np.asarray(valid, bool) & saturated_mask(o, saturation)
 
 
 def ground_truth_oracle(rec: Any, stack: Any, capture_dir: Path, library: Any) -> Any:
@@ -804,10 +807,7 @@ def run_capture(
     for k, v in (context or {}).items():
         setattr(ctx, k, v)
     t_all = time.perf_counter()
-    bar = None
-    if opts.progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(todo), desc="stages", unit="stage")
+    bar = progress_bar(total=len(todo), desc="stages", show=opts.progress, unit="stage")
     try:
         for i, st in enumerate(todo):
             if bar is not None:

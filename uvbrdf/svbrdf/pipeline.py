@@ -54,8 +54,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.brdf.grid import Grid
+from uvbrdf.capture.image_formation import saturated_mask
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
-from uvbrdf.common.progress import ProgressBar
+from uvbrdf.common.progress import ProgressBar, progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
 from uvbrdf.svbrdf.cross_validation import cross_validate, photo_folds, sub_bank
@@ -206,7 +207,7 @@ def _check_stack(stack: AlignedStack, opts: ReconstructOptions) -> NDArray[np.bo
         img = stack.intensities[q]
         valid[q] &= np.all(np.isfinite(img), axis=-1)
         if opts.saturation is not None:
-            valid[q] &= ~np.any(img >= opts.saturation, axis=-1)
+            valid[q] &= ~saturated_mask(img, opts.saturation)
         signal = signal or bool(np.any(img[valid[q]] > 0))
     if not valid.any():
         raise UvbrdfError("reconstruct: every pixel of every photo is masked (valid is all False "
@@ -250,7 +251,7 @@ def reconstruct(
         level left to the Levenberg-Marquardt refinement) plus the priors with cross-validated
         strength.
     progress : bool
-        tqdm progress bar.
+        Progress bar.
     **overrides
         Any :class:`ReconstructOptions` field, e.g. ``k=5, regularization=0``.
 
@@ -297,10 +298,7 @@ def reconstruct(
     td_max = capture_theta_d_max(stack)
     rng = np.random.default_rng(opts.seed)
 
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=1, desc="reconstruct", unit="step")
+    bar = progress_bar(total=1, desc="reconstruct", show=progress, unit="step")
 
     n_start = None
     first: tuple[SearchState, NDArray[np.int64]] | None = None

@@ -52,7 +52,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvbrdf.capture.alignment.chunked import ChunkedStack, open_chunked_stack
+from uvbrdf.capture.image_formation import saturated_mask
 from uvbrdf.capture.stack import AlignedStack, capture_theta_d_max, is_calibrated
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.common.tasks import load_once, run_tasks
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.library.dictionary import Dictionary
@@ -225,7 +227,7 @@ def _solve_tile(job: dict[str, Any], stack_ref: AlignedStack | str, library: Dic
     finite = np.all(np.isfinite(win.intensities), axis=-1)
     valid = win.valid & finite
     if opts.saturation is not None:
-        valid &= ~np.any(win.intensities >= opts.saturation, axis=-1)
+        valid &= ~saturated_mask(win.intensities, opts.saturation)
     has_signal = bool(np.any(np.where(valid[..., None], win.intensities, 0) > 0))
     n_bins = len(opts.coverage_bins_deg) - 1
     sums = {"num": 0.0, "den": 0.0, "num_all": 0.0, "den_all": 0.0}
@@ -349,7 +351,7 @@ def reconstruct_tiled(
     restart : bool
         Delete an existing store first.
     progress, verbose : bool
-        A tqdm bar over tiles; print ``resuming: D of N tiles done`` when resuming.
+        A progress bar over tiles; print ``resuming: D of N tiles done`` when resuming.
 
     Returns
     -------
@@ -428,10 +430,8 @@ def reconstruct_tiled(
     todo = [(r, c) for r, c in tiles if not (out / "done" / _record_name(r, c)).is_file()]
     jobs = [{"out": str(out), "rows": [r.start, r.stop], "cols": [c.start, c.stop],
              "halo": int(halo)} for r, c in todo]
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(tiles), initial=len(tiles) - len(todo), desc="tiles", unit="tile")
+    bar = progress_bar(total=len(tiles), desc="tiles", show=progress,
+                       initial=len(tiles) - len(todo), unit="tile")
     try:
         for _ in run_tasks(_solve_tile, jobs, client, args=(_stack_ref(stack), sub, tile_opts),
                            progress=bar):
