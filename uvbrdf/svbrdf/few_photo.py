@@ -61,6 +61,7 @@ from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.common.metrics import heldout_scaled_error
 from uvbrdf.common.moved import moved_names
 from uvbrdf.common.npzio import load_npz, save_npz
+from uvbrdf.common.progress import progress_bar
 from uvbrdf.errors import UvbrdfError
 from uvbrdf.svbrdf.few_photo_data import (
     PhotoData,
@@ -406,7 +407,7 @@ def fit_few_photo(
         ... and by at least this share of its held-out error.
     seed : int
     progress : bool
-        A tqdm bar over the folds.
+        A progress bar over the folds.
 
     Returns
     -------
@@ -487,10 +488,7 @@ def fit_few_photo(
     num = np.zeros((len(cand), len(folds), n_reg))
     den = np.zeros_like(num)
     err = np.full((len(cand), len(folds)), np.nan)
-    it: Any = folds
-    if progress:
-        from tqdm.auto import tqdm
-        it = tqdm(folds, desc="few-photo model choice", unit="fold")
+    it = progress_bar(folds, desc="few-photo model choice", show=progress, unit="fold")
     # the normals' prior to the plane is a regularisation path (strongest first): every fold
     # fits the normals under each weight, and the strongest within one standard error of the
     # best is used for the level choice and the maps (shrinkage towards the flat baseline)
