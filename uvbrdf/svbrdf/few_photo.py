@@ -8,7 +8,8 @@ re-renders a left-out one worse than the simple flat-normal Lambert + global-lob
 
 1. **refines the capture** (:mod:`uvbrdf.svbrdf.few_photo_refine`): the flash's fall-off, its
    offset from the lens, per-photo exposure gains and small per-photo position corrections,
-   each kept only when leave-one-photo-out shows a significant gain;
+   each kept only when leave-one-photo-out shows a significant gain (the flash offset, which
+   every phone has, when its gain exceeds one standard error);
 2. fits a **nested family** (:mod:`uvbrdf.svbrdf.few_photo_levels`): ``"baseline"`` (flat
    normals, per-pixel Lambert albedo, one global Beckmann lobe), ``"segments"`` (one GGX lobe
    per segment of a spatially coherent segmentation), ``"normals"`` (per-pixel normals under a
@@ -67,6 +68,7 @@ from uvbrdf.svbrdf.few_photo_data import (
     photo_data,
     photo_subset_data,
     predict,
+    strided_labels,
     strided_stack,
 )
 from uvbrdf.svbrdf.few_photo_levels import (
@@ -355,6 +357,8 @@ def fit_few_photo(
     tilt_prior: float | tuple[float, ...] = TILT_PATH,
     cv_pixels: int = 40,
     refine_pixels: int = 24,
+    segment_pixels: int | None = 64,
+    present: tuple[str, ...] = ("flash_offset",),
     saturation: float = VALIDITY.saturation,
     per_region: bool = True,
     region_default: str = "sample",
@@ -385,6 +389,11 @@ def fit_few_photo(
         The model choice runs on a strided sub-image of about ``cv_pixels`` pixels a side.
     refine_pixels : int
         The refinements' leave-one-photo-out runs on one of about ``refine_pixels`` a side.
+    segment_pixels : int or None
+        ... with the segments of its reference fit found on that sub-image (None) or on a grid
+        of about ``segment_pixels`` a side (at least as fine as the sub-image's) and read at
+        the sub-image's pixels by nearest centre
+        (:func:`uvbrdf.svbrdf.few_photo_data.strided_labels`).
     per_region : bool
         Choose the level per segment (else one level for the sample).
     region_default : {"baseline", "sample"}
@@ -393,6 +402,10 @@ def fit_few_photo(
         region's own held-out error with it is above its baseline's.
     refinements : tuple of str
         The candidate refinements (:data:`REFINEMENTS`; ``()``: none).
+    present : tuple of str
+        Refinements of a flaw every phone capture has (its flash 5-15 mm from its lens),
+        kept by the one-standard-error rule rather than the family-wise test
+        (:func:`uvbrdf.svbrdf.few_photo_refine.choose_refinements`).
     falloff_grid : tuple of float
         Candidate exponents k of the extra :math:`\cos^k` fall-off about the flash's axis
         (the ``"falloff"`` refinement).
@@ -447,13 +460,26 @@ def fit_few_photo(
     stride = max(1, int(round(max(h, w) / cv_pixels)))
     full0 = photo_data(stack, saturation)
     ds0 = photo_data(strided_stack(stack, stride), saturation)
-    # the refinements are a few numbers per capture: a coarser sub-image estimates them, with
-    # its own segmentation; their reference fit is one lobe per segment (GGX; the baseline's
-    # Beckmann when only the baseline is a candidate) on a coarse roughness grid
+    # the refinements are a few numbers per capture: a coarser sub-image estimates them; their
+    # reference fit is one lobe per segment (GGX; the baseline's Beckmann when only the
+    # baseline is a candidate) on a coarse roughness grid.  Its segments are those of the
+    # sub-image itself, or (segment_pixels) found on a finer grid and read at the sub-image's
+    # pixels: a structure a few pixels wide (ink lines, grout) aliases on the sub-image's own
+    # grid, and the segmentation of the aliased image mixes materials
     r_stride = max(1, int(round(max(h, w) / refine_pixels)))
+    l_stride = r_stride if segment_pixels is None else min(
+        r_stride, max(1, int(round(max(h, w) / segment_pixels))))
     dr0 = photo_data(strided_stack(stack, r_stride), saturation)
-    fits_r, bounds_r = fit_levels(dr0, min(top, 1), o, scale_px=r_stride)
-    ref_labels = fits_r[-1].labels if top >= 1 else np.zeros(dr0.y.shape[1], np.int64)
+    own = l_stride == r_stride
+    fits_r, bounds_r = fit_levels(dr0, min(top, 1) if own else 0, o, scale_px=r_stride)
+    if top >= 1 and not own:
+        dl0 = photo_data(strided_stack(stack, l_stride), saturation)
+        fits_l, _ = fit_levels(dl0, 1, o, scale_px=l_stride)
+        ref_labels = strided_labels(fits_l[-1].labels.reshape(dl0.shape), l_stride, r_stride,
+                                    dr0.shape)
+        ref_labels = np.unique(ref_labels, return_inverse=True)[1].astype(np.int64)
+    else:
+        ref_labels = fits_r[-1].labels if top >= 1 else np.zeros(dr0.y.shape[1], np.int64)
     ref_k = int(ref_labels.max()) + 1
     ref_shapes = o.shapes if top >= 1 else (0,)
     o_ref = FitOptions(**{**o.__dict__, "clip_iterations": 0})
@@ -470,7 +496,8 @@ def fit_few_photo(
     folds = list(range(q)) if q >= 3 else []
     if refinements and folds:
         ref, ref_table = choose_refinements(dr0, ref_fit, _fold_error, refinements,
-                                            significance, min_gain, falloff_grid=falloff_grid)
+                                            significance, min_gain, falloff_grid=falloff_grid,
+                                            present=present)
     else:
         ref, ref_table = Refinement(), {}
     parts["refinements"] = time.perf_counter() - t0 - sum(parts.values())

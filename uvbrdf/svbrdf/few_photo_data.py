@@ -33,7 +33,7 @@ from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.svbrdf.baseline import beckmann_lobe
 
 __all__ = ["PhotoData", "photo_data", "with_geometry", "photo_subset_data", "pixel_subset_data",
-           "strided_stack",
+           "strided_stack", "strided_labels",
            "ggx_lobe", "lobe", "predict", "columns", "cosines", "censored_target",
            "half_vectors", "pixel_arrays", "lobe_shapes"]
 
@@ -159,6 +159,25 @@ def strided_stack(stack: AlignedStack, stride: int) -> AlignedStack:
                         stack.light_positions, stack.light_intensities,
                         stack.pixel_size * stride, stack.light_axes, stack.falloff_exponent,
                         dict(stack.meta))
+
+
+def strided_labels(labels: ArrayLike, stride_from: int, stride_to: int,
+                   shape_to: tuple[int, int]) -> NDArray[np.int64]:
+    """Labels (h, w) of the :func:`strided_stack` of stride ``stride_from`` read at the pixels of
+    the one of stride ``stride_to`` (shape ``shape_to``), each at the nearest pixel centre;
+    flattened (P,).
+
+    Examples
+    --------
+    >>> lab = np.arange(16).reshape(4, 4)          # stride 1 of a 4 x 4 image
+    >>> strided_labels(lab, 1, 2, (2, 2)).tolist()  # the centred pixels 1 and 3
+    [5, 7, 13, 15]
+    """
+    lab = np.asarray(labels)
+    centres = [stride_to // 2 + stride_to * np.arange(n) for n in shape_to]
+    idx = [np.clip(np.rint((c - stride_from // 2) / stride_from).astype(np.int64), 0, m - 1)
+           for c, m in zip(centres, lab.shape, strict=True)]
+    return lab[np.ix_(idx[0], idx[1])].ravel().astype(np.int64)
 
 
 def half_vectors(ld: NDArray, vd: NDArray) -> NDArray[np.float64]:

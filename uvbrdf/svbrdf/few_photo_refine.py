@@ -24,7 +24,8 @@ estimated itself without its held-out photo), each only when the re-rendered hel
 photos improve significantly (:func:`uvbrdf.svbrdf.selection.significant_gain`, family-wise
 over the candidates by Holm's step-down levels, Holm 1979, in the order of testing) at the
 reference level (one lobe per segment, its peak no brighter than the photos it sees show:
-:func:`observed_peak`).
+:func:`observed_peak`) -- or, for a flaw every capture of the kind has (the flash offset of
+a phone), when the gain exceeds one standard error (the one-standard-error rule).
 """
 
 from __future__ import annotations
@@ -305,7 +306,8 @@ def _heldout(d: PhotoData, r: Refinement, fit: RefFit, hq: int,
 def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, PhotoData], float],
                        candidates: tuple[str, ...] = REFINEMENTS, z: float = 2.0,
                        min_gain: float = 0.01,
-                       falloff_grid: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
+                       falloff_grid: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0),
+                       present: tuple[str, ...] = ()
                        ) -> tuple[Refinement, dict[str, Any]]:
     """Add each refinement of ``candidates`` (in :data:`REFINEMENTS` order) when, estimated on
     the photos of each leave-one-photo-out fold, it lowers the held-out ``error`` of the
@@ -316,8 +318,19 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
     estimate its error is computed with; the per-fold estimates of the kept ones are returned in
     :attr:`Refinement.folds`.
 
+    A candidate of ``present`` models a flaw that every capture of the kind has -- a phone's
+    flash sits 5-15 mm from its lens, never on it -- so the question is not whether it exists
+    but whether its estimate predicts the held-out photos better: it is kept when its paired
+    gain exceeds one standard error and ``min_gain`` (the one-standard-error rule, Hastie,
+    Tibshirani & Friedman 2009, Sec. 7.10, with the simpler model the default) and is no
+    member of the family-wise test of the others.  The held-out photos are re-rendered at their
+    recorded poses, whose errors (millimetres to centimetres) move a glossy highlight as much
+    as the offset does, so even the true offset on the true sample can lose on some of them and
+    its paired gain stays within a few standard errors of zero.
+
     Returns the refinement and a table per candidate: the held-out errors per fold without and
-    with it, the paired gain and its standard error, and whether it was kept.
+    with it, the paired gain and its standard error, and whether it was kept (for the flash
+    offset also the fold estimates, ``fold_offset_mm``).
     """
     q = d.n_photos
     r = Refinement()
@@ -349,12 +362,20 @@ def choose_refinements(d: PhotoData, fit: RefFit, error: Callable[[NDArray, Phot
             errs.append(error(fit(dt)(test), test))
         errs_a = np.array(errs)
         g, se = paired_gain(base_err, errs_a)
-        keep = significant_gain(base_err, errs_a, z, min_gain, n_cand - n_kept)
+        if name in present:
+            # a flaw every capture has: kept when it predicts the held-out photos better by
+            # more than one standard error (and min_gain), the one-standard-error rule
+            keep = bool(np.isfinite(se) and g > max(se, min_gain))
+        else:
+            keep = significant_gain(base_err, errs_a, z, min_gain, n_cand - n_kept)
         table[name] = {"heldout_without": base_err.round(5).tolist(),
                        "heldout_with": errs_a.round(5).tolist(), "gain": g, "gain_se": se,
                        "kept": keep}
+        if name == "flash_offset":
+            table[name]["fold_offset_mm"] = [(rf.flash_offset * 1e3).round(2).tolist()
+                                             for rf in cand_r]
         if keep:
-            n_kept += 1
+            n_kept += name not in present
             r = est(d, r, fit)
             r = replace(r, used=r.used + (name,))
             fold_r = [replace(rf, used=r.used) for rf in cand_r]
