@@ -60,6 +60,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -499,6 +500,7 @@ def main(argv: list[str] | None = None) -> int:
 
     folds = 2 if args.quick else args.folds
     load0 = load_average()
+    t0 = time.perf_counter()
     unknown = sorted(set(args.rows or ()) - {f"{a}/{b}" for a, b in ROWS})
     if unknown:
         print(f"few_photo.py: unknown --rows {' '.join(unknown)}; the rows are "
@@ -535,7 +537,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {"machine": machine_info(), "quick": bool(args.quick), "seed": args.seed,
            "rows": ideal, "rows_real": real,
            **{key: row_summary(sel) for key, sel in groups.items()},
-           "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in ideal])),
+           "mean_loo_gain": _r(np.mean([r["loo_gain"] for r in ideal])) if ideal else None,
            "load_average": [load0, load_average()], "reference_s": reference_seconds(),
            "broken_threshold": BROKEN,
            "metric": "relative linear RMSE after one global scale; clipped pixels as lower "
@@ -543,7 +545,7 @@ def main(argv: list[str] | None = None) -> int:
                      "against the true sample",
            "oracle_note": ORACLE_NOTE,
            "run": {"argv": list(sys.argv[1:] if argv is None else argv), "jobs": args.jobs,
-                   "commit": git_commit()}}
+                   "commit": git_commit(), "seconds": round(time.perf_counter() - t0, 1)}}
     if previous is not None:
         out["previous_model"] = previous
     if not args.quick and not args.no_timing:

@@ -945,8 +945,11 @@ print(f"chapter 03's stack: {sub03.n_photos} photos, {sub03.shape[0]} x {sub03.s
 # priors. Clipped pixels enter as lower bounds. Before that it **refines the capture**: an extra
 # flash fall-off, the flash's offset from the lens (one 2-D vector in the camera frame), a gain
 # per photo and a small translation per photo, each estimated against the photos a fit sees and
-# **kept only when leaving each photo out shows a significant gain** (two standard errors of the
-# paired per-fold gain, and at least 2 %). Every photo is then left out once, each level is
+# **kept only when leaving each photo out shows a significant gain** (the paired per-fold gain
+# at Holm's family-wise levels over the candidates, and at least 2 %). The flash offset is the
+# exception: every phone's flash sits 5-15 mm from its lens, so the question is only whether its
+# estimate predicts the left-out photos better, and it is kept when its paired gain exceeds one
+# standard error (the one-standard-error rule). Every photo is then left out once, each level is
 # fitted to the others and re-renders it (relative RMSE after one global scale, with the
 # refinements as estimated without that photo). The tests are **gatekept**: first whether any
 # level beats the baseline on the whole sample; only when that is shown, each segment at the
