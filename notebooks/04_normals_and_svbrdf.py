@@ -1135,10 +1135,10 @@ print(f"mean headroom {100 * fp_sum['mean_headroom']:.0f} % "
 # The true sample re-renders its own photos at the true pose only as well as the held-out
 # photo's 0.5-1 px misregistration allows; with that shift applied, what is left is noise and
 # coding (the `+shift` column). Where the poses are recorded exactly (the ideal rows) the model
-# takes most of the card's headroom but little of the lid's and the tile's: what is missing
-# there is the estimate's, the tilted flanks and bevels that flat or strongly shrunk normals do
-# not follow. Where the poses are recorded with millimetre to centimetre errors the headroom
-# shrinks with them: a glossy tile's highlights move with the pose, so even its true sample
+# takes most of the card's headroom, about half of the lid's and almost none of the tile's: what
+# is missing there is the estimate's, the tilted flanks and bevels that flat or strongly shrunk
+# normals do not follow. Where the poses are recorded with millimetre to centimetre errors the
+# headroom shrinks with them: a glossy tile's highlights move with the pose, so even its true sample
 # gains almost nothing, and on the close grazing capture the true sample re-renders the
 # held-out photos *worse* than the blurry baseline (negative headroom): there the baseline is
 # the right answer, and no material estimate could show a gain.
