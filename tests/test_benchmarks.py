@@ -32,12 +32,17 @@ from uvbrdf.svbrdf.search import slice_bank
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def _scale():
-    spec = importlib.util.spec_from_file_location("scale_bench", BENCH / "scale.py")
+def _bench_module(name: str):
+    """The benchmark script ``benchmarks/NAME.py`` as a module (its sibling _common importable)."""
+    spec = importlib.util.spec_from_file_location(f"{name}_bench", BENCH / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
     sys.path.insert(0, str(BENCH))
     spec.loader.exec_module(mod)
     return mod
+
+
+def _scale():
+    return _bench_module("scale")
 
 
 def test_score_flops_per_candidate_photo_and_setup():
@@ -165,19 +170,11 @@ def _check_few_photo_oracle(res: dict) -> None:
                                                 abs=2e-4)
 
 
-def _few_photo_module():
-    spec = importlib.util.spec_from_file_location("few_photo_bench", BENCH / "few_photo.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(BENCH))
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.mark.parametrize("name", ["few_photo.json", "few_photo_128.json"])
 def test_the_notes_headroom_tables_are_the_committed_results(name):
     # the headroom tables of the reconstruction notes are `few_photo.py --table` of the
     # results committed beside them, to the last digit
-    table = _few_photo_module().headroom_table(
+    table = _bench_module("few_photo").headroom_table(
         json.loads((BENCH / "results" / name).read_text()))
     notes = (BENCH.parent / "docs" / "reconstruction_notes.md").read_text()
     assert table.count("\n") >= 3 and table in notes, table
