@@ -30,7 +30,7 @@ Writes ``benchmarks/results/transfer.json`` with the timings and every result (c
 reads its tables from there when it is present). Usage::
 
     .venv/bin/python benchmarks/transfer.py            # the full run (target: < 5 minutes)
-    .venv/bin/python benchmarks/transfer.py --quick    # coarse grid, 1 trial (a smoke test)
+    .venv/bin/python benchmarks/transfer.py --quick    # coarse grid, 1 trial, half the materials (a smoke test)
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def _timed(fn, *args, **kwargs):  # noqa: ANN001, ANN202
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="coarse grid, 1 trial (a smoke test)")
+    ap.add_argument("--quick", action="store_true", help="coarse grid, 1 trial, every other material (a smoke test)")
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     args = ap.parse_args(argv)
 
@@ -146,6 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     trials = 1 if args.quick else 5
     merl, t_merl = _timed(load_library, "merl-nbrdf", resolution, progress=False)
     syn, t_syn = _timed(load_library, "synthetic", resolution, progress=False)
+    if args.quick:
+        # a smoke test: every other material of each library (every family keeps members)
+        merl = merl.subset(range(0, len(merl.names), 2))
+        syn = syn.subset(range(0, len(syn.names), 2))
     out: dict = {"benchmark": "transfer", "python": platform.python_version(),
                  "numpy": np.__version__, "cpus": os.cpu_count(),
                  "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
