@@ -30,7 +30,7 @@ Writes ``benchmarks/results/transfer.json`` with the timings and every result (c
 reads its tables from there when it is present). Usage::
 
     .venv/bin/python benchmarks/transfer.py            # the full run (target: < 5 minutes)
-    .venv/bin/python benchmarks/transfer.py --quick    # coarse grid, 1 trial, half the materials (a smoke test)
+    .venv/bin/python benchmarks/transfer.py --quick    # smoke test: 1 trial, half the materials
 """
 
 from __future__ import annotations
@@ -125,7 +125,8 @@ def _timed(fn, *args, **kwargs):  # noqa: ANN001, ANN202
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="coarse grid, 1 trial, every other material (a smoke test)")
+    ap.add_argument("--quick", action="store_true",
+                    help="coarse grid, 1 trial, every other material (a smoke test)")
     ap.add_argument("--out", type=Path, default=RESULTS, help="result JSON")
     args = ap.parse_args(argv)
 
