@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uvbrdf.brdf.microfacet import ggx_ndf
-from uvbrdf.capture.image_formation import VALIDITY, light_view_geometry
+from uvbrdf.capture.image_formation import VALIDITY, light_view_geometry, saturated_mask
 from uvbrdf.capture.stack import AlignedStack
 from uvbrdf.svbrdf.baseline import beckmann_lobe
 
@@ -110,7 +110,7 @@ def photo_data(stack: AlignedStack, saturation: float = VALIDITY.saturation) -> 
     y = np.nan_to_num(stack.intensities.astype(np.float64)).reshape(q, -1, 3)
     fin = np.all(np.isfinite(stack.intensities), -1).reshape(q, -1)
     w = stack.valid.reshape(q, -1) & fin
-    clip = ~w & fin & np.any(y >= saturation, -1)
+    clip = ~w & fin & saturated_mask(y, saturation)
     return PhotoData(y, w.astype(np.float64), clip, stack.shape,
                      stack.world_points.reshape(-1, 3).astype(np.float64),
                      np.asarray(stack.camera_positions, np.float64),
