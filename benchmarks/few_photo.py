@@ -357,11 +357,10 @@ def headroom_table(result: dict) -> str:
                  *(f"{r[k]:.3f}" for _, k in TABLE_COLUMNS[1:]), pct(r["headroom"]),
                  pct(r["headroom_blurred"])]
         lines.append("| " + " | ".join(cells) + " |")
-    sm = row_summary(rows)
-    hs = headroom_summary(rows)
+    sm = row_summary(rows)               # its means include the headrooms'
     lines.append(f"| **mean** | {sm['mean_loo_baseline']:.3f} | {sm['mean_loo_model']:.3f} "
                  f"({pct(sm['mean_loo_gain'])}) |" + " |" * (len(TABLE_COLUMNS) - 1)
-                 + f" **{pct(hs['mean_headroom'])}** | **{pct(hs['mean_headroom_blurred'])}** |")
+                 + f" **{pct(sm['mean_headroom'])}** | **{pct(sm['mean_headroom_blurred'])}** |")
     return "\n".join(lines)
 
 
